@@ -1,0 +1,75 @@
+"""``dualdob analyze``: rejection, observer bounds, stability and margins of a design."""
+
+from __future__ import annotations
+
+import click
+import numpy as np
+
+from dualdob.designfile import resolve_design
+from dualdob.platform import load_platform
+
+from .options import echo_json, json_option, parse_freqs, platform_option
+
+__all__ = ["command"]
+
+
+@click.command("analyze")
+@platform_option
+@click.option("--design", "design_spec", default="paper", show_default=True,
+              help="A design named in the platform file, or a design.json path.")
+@click.option("--freqs", default="1,2,3,10", show_default=True, help="Comma-separated frequencies [Hz].")
+@json_option
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the rejection curves and |1 - Ga~ Cfa| to this image.")
+def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bool, plot_path: str | None) -> None:
+    """Disturbance rejection of NO-DOB, ACC-DOB and Dual-DOB from the exact loop algebra.
+
+    \b
+    Example:
+      dualdob analyze --design paper --freqs 1,2,3,10
+      dualdob analyze --design design.json --json
+    """
+    from dualdob.tuning.analysis import analyze, db
+
+    platform = load_platform(platform_path)
+    design = resolve_design(design_spec, platform)
+    res = analyze(platform, design, parse_freqs(freqs))
+    if plot_path:
+        from dualdob.plotting import plot_rejection
+
+        d = res.dense
+        plot_rejection(
+            plot_path, d.f_hz,
+            [("three loops (NO-DOB)", d.E0, {"color": "k"}),
+             ("ACC-DOB", d.Eacc, {"color": "tab:blue"}),
+             ("Dual-DOB", d.Edual, {"color": "tab:red"})],
+            [(f"{res.design_name}", d.Da)],
+            title=f"Disturbance rejection, design '{res.design_name}'",
+        )
+    if as_json:
+        echo_json(res.to_json())
+        return
+    r = res.response
+    e0, ea, ed = db(r.E0), db(r.Eacc), db(r.Edual)
+    click.echo(f"platform {platform.name} ({platform.source}); design '{res.design_name}'")
+    click.echo(f"delays: CCD {res.blocks.delay_s * 1e3:.2f} ms, observer model {res.blocks.model_delay_s * 1e3:.2f} ms, "
+               f"actuator hold {res.blocks.plant_delay_s * 1e3:.2f} ms")
+    click.echo("")
+    click.echo(f"{'f [Hz]':>8} {'|E0| dB':>9} {'|Eacc| dB':>10} {'|Edual| dB':>11} {'acc-E0':>8} {'dual-E0':>8}")
+    for fi, a, b, c in zip(res.freqs_hz, e0, ea, ed):
+        click.echo(f"{fi:8.3g} {a:9.2f} {b:10.2f} {c:11.2f} {b - a:8.2f} {c - a:8.2f}")
+    click.echo("")
+    click.echo(f"max small-gain ratio |Cfp||DB - Gp~D~A|/|P0| = {res.small_gain_max:.4f} at {res.small_gain_freq_hz:.3g} Hz"
+               f" ({'<' if res.small_gain_max < 1 else '>='} 1)")
+    click.echo(f"max |(Ga - Ga~)Cfa|/|P3|             = {res.small_gain_acc_max:.4g} at {res.small_gain_acc_freq_hz:.3g} Hz")
+    click.echo(f"max |1 - Ga~ Cfa|                    = {res.acc_dob_max:.4f} ({20 * np.log10(res.acc_dob_max):+.2f} dB) "
+               f"at {res.acc_dob_freq_hz:.3g} Hz")
+    st = res.stability
+    click.echo(f"closed loop: {'STABLE' if st.stable else 'UNSTABLE'} (max Re(pole) = {st.max_real_part:.4g} rad/s; {st.method})")
+    click.echo("margins (dual-DOB | three loops):")
+    for k in ("acceleration", "velocity", "position"):
+        m, m3 = res.margins[k], res.margins_three_loop[k]
+        click.echo(f"  {k:12s} GM {m.gain_margin_db:7.2f} dB @ {m.phase_crossover_hz:7.3g} Hz, PM {m.phase_margin_deg:7.2f} deg @ "
+                   f"{m.gain_crossover_hz:7.3g} Hz | GM {m3.gain_margin_db:7.2f} dB, PM {m3.phase_margin_deg:7.2f} deg")
+    if plot_path:
+        click.echo(f"wrote {plot_path}")

@@ -1,0 +1,86 @@
+"""The ``dualdob`` command: a click group whose subcommands live in ``cli/cmd_*.py``.
+
+Each ``cmd_<name>.py`` module defines ``command`` (a click command or group); it is imported
+only when used, so ``dualdob --help`` stays fast. Errors: a :class:`DualdobInputError`
+becomes one line on stderr and exit status 2; click's usage errors exit 2 too; anything
+else is an internal error, exit status 1 (traceback with ``-v``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import pkgutil
+import sys
+from typing import Any
+
+import click
+
+from dualdob import __version__
+from dualdob.errors import DualdobInputError
+
+__all__ = ["main", "cli"]
+
+_HERE = __name__.rsplit(".", 1)[0]
+
+
+def _command_modules() -> dict[str, str]:
+    pkg = importlib.import_module(_HERE)
+    names = {}
+    for info in pkgutil.iter_modules(pkg.__path__):
+        if info.name.startswith("cmd_"):
+            names[info.name[4:].replace("_", "-")] = f"{_HERE}.{info.name}"
+    return names
+
+
+class _LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(_command_modules())
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        mod = _command_modules().get(name)
+        if mod is None:
+            return None
+        return importlib.import_module(mod).command
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", prog_name="dualdob")
+@click.option("-v", "--verbose", count=True, help="Log progress to stderr (-vv for debug).")
+@click.pass_context
+def cli(ctx: click.Context, verbose: int) -> None:
+    """dualdob: swept-sine data -> models -> dual-DOB compensators -> firmware.
+
+    \b
+    Example:
+      dualdob analyze --design paper --freqs 1,2,3,10
+    """
+    level = logging.WARNING if verbose == 0 else (logging.INFO if verbose == 1 else logging.DEBUG)
+    logging.basicConfig(level=level, format="dualdob: %(levelname)s: %(message)s", stream=sys.stderr)
+    ctx.ensure_object(dict)["verbose"] = verbose
+
+
+def main(argv: list[str] | None = None) -> Any:
+    """Console entry point."""
+    verbose = any(a in ("-v", "-vv", "--verbose") for a in (argv if argv is not None else sys.argv[1:]))
+    try:
+        return cli.main(args=argv, prog_name="dualdob", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.Abort:
+        click.echo("dualdob: aborted", err=True)
+        sys.exit(1)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except DualdobInputError as exc:
+        click.echo(f"dualdob: error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        click.echo("dualdob: interrupted", err=True)
+        sys.exit(130)
+    except Exception as exc:  # internal error
+        if verbose:
+            raise
+        click.echo(f"dualdob: internal error: {type(exc).__name__}: {exc} (rerun with -v for a traceback)", err=True)
+        sys.exit(1)

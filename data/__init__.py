@@ -1,0 +1,1 @@
+"""Bundled data: the reference platform file."""

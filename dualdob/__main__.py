@@ -1,0 +1,5 @@
+"""``python -m dualdob``: the command line."""
+
+from dualdob.cli.main import main
+
+main()

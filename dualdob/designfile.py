@@ -1,0 +1,105 @@
+"""Reading designs: a platform's named design or a ``design.json`` file.
+
+``design.json`` has schema ``dualdob.design``, version 1 (full layout in the README and
+written by ``dualdob tune``). The part every command needs is::
+
+    {"schema": "dualdob.design", "version": 1,
+     "Cfa": {"num": [...], "den": [...], ...},
+     "Cfp": {"num": [...], "den": [...], ...},
+     "models": {"Ga": {"num": ..., "den": ...}, "Gp": {...}, "delay_s": 0.025}}   # optional
+
+``models`` holds the observer models the compensators were designed on; without it the
+platform's models are used.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import DesignFileError
+from .lti import Rational, parse_rational
+from .platform import Design, Platform
+
+__all__ = ["DESIGN_SCHEMA", "DESIGN_VERSION", "load_design", "resolve_design"]
+
+DESIGN_SCHEMA = "dualdob.design"
+DESIGN_VERSION = 1
+
+
+def _tf(obj: Mapping[str, Any], key: str, src: str) -> Rational:
+    if key not in obj:
+        raise DesignFileError(f"{src}: missing key '{key}' (an object with 'num' and 'den')")
+    try:
+        g = parse_rational(obj[key], where=f"{src}: {key}")
+    except ValueError as exc:
+        raise DesignFileError(str(exc)) from None
+    bad = [p for p in g.poles() if p.real >= 0 and abs(p) > 1e-12]
+    if bad:
+        raise DesignFileError(f"{src}: {key} is unstable (pole at {bad[0]:.4g} rad/s); a compensator must be stable")
+    return g
+
+
+def load_design(path: str | Path) -> Design:
+    """Read a ``design.json`` file.
+
+    Raises
+    ------
+    DesignFileError
+        Missing file, invalid JSON, wrong schema or version, missing or malformed key.
+    """
+    src = str(path)
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DesignFileError(f"{src}: design file not found; run 'dualdob tune' or pass --design paper") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DesignFileError(f"{src}: cannot read design file ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise DesignFileError(f"{src}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    if not isinstance(doc, dict):
+        raise DesignFileError(f"{src}: expected a JSON object at the top level")
+    if doc.get("schema") != DESIGN_SCHEMA:
+        raise DesignFileError(f"{src}: schema is {doc.get('schema')!r}, expected '{DESIGN_SCHEMA}'")
+    if doc.get("version") != DESIGN_VERSION:
+        raise DesignFileError(
+            f"{src}: {DESIGN_SCHEMA} version {doc.get('version')!r} is not supported (this dualdob reads version {DESIGN_VERSION})"
+        )
+    cfa = _tf(doc, "Cfa", src)
+    cfp = _tf(doc, "Cfp", src)
+    gam = gpm = None
+    mdelay = None
+    models = doc.get("models")
+    if models is not None:
+        if not isinstance(models, dict):
+            raise DesignFileError(f"{src}: 'models' must be an object")
+        if "Ga" in models:
+            gam = _tf(models, "Ga", f"{src}: models")
+        if "Gp" in models:
+            try:
+                gpm = parse_rational(models["Gp"], where=f"{src}: models.Gp")
+            except ValueError as exc:
+                raise DesignFileError(str(exc)) from None
+        if "delay_s" in models:
+            d = models["delay_s"]
+            if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
+                raise DesignFileError(f"{src}: models.delay_s must be a non-negative number of seconds, got {d!r}")
+            mdelay = float(d)
+    return Design(name=str(doc.get("name", Path(path).stem)), Cfa=cfa, Cfp=cfp,
+                  Ga_model=gam, Gp_model=gpm, model_delay_s=mdelay)
+
+
+def resolve_design(spec: str, platform: Platform) -> Design:
+    """A design from ``spec``: a name of the platform's designs (``"paper"``) or a JSON path.
+
+    Raises
+    ------
+    DesignFileError, PlatformFileError
+    """
+    if spec in platform.designs:
+        return platform.design(spec)
+    if spec.endswith(".json") or Path(spec).exists():
+        return load_design(spec)
+    return platform.design(spec)  # raises with the list of known names

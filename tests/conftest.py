@@ -1,0 +1,29 @@
+"""Shared fixtures: the reference platform and perturbed variants of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualdob.lti import Rational
+from dualdob.platform import Platform, load_platform
+
+
+def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
+    """The paper's form Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))."""
+    den = np.polymul([1 / wn**2, 2 * xi / wn, 1.0], [Ta, 1.0])
+    return Rational(np.array([Ka, 0.0, 0.0]), den)
+
+
+@pytest.fixture(scope="session")
+def platform() -> Platform:
+    return load_platform()
+
+
+@pytest.fixture(scope="session")
+def mismatched(platform: Platform) -> Platform:
+    """Reference platform whose true plant differs from the model (Ka +10 %, wn -5 %, xi +20 %)."""
+    # Eq. 34 in the paper's form: Ka = 3.439/1720, wn = sqrt(1720/1.01...) etc. are not needed;
+    # perturb the true plant directly in that form around the fitted values.
+    Ka, wn, xi, Ta = 3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035
+    return platform.with_changes(Ga=ga_form(Ka, wn, xi, Ta))

@@ -1,0 +1,182 @@
+"""Loop algebra (tuning.loops) against two independent constructions.
+
+Oracle 1: python-control ``interconnect`` of balanced block realisations
+(tuning.closedloop), delays as Padé approximants; the closed forms are evaluated with the
+same Padé delays. Tolerance 1e-8 relative at 200 log-spaced frequencies (issue 2).
+
+Oracle 2: the block diagram's signal equations of DESIGN.md §2 solved as a linear system
+at each frequency, exact delays, written here from the diagram and nothing else.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dualdob.lti import Rational
+from dualdob.tuning.closedloop import closed_loop_ss
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+
+from .conftest import ga_form
+
+W = hz_to_rad(np.logspace(-1, np.log10(2000), 200))
+
+
+def _interconnect_frf(blocks: LoopBlocks, w: np.ndarray, pade: int) -> dict[str, np.ndarray]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sys = closed_loop_ss(blocks, pade_order=pade)
+    s = 1j * w
+    H = np.array([sys(si) for si in s])  # (n, outputs, inputs)
+    return {
+        "Edual": H[:, 0, 0] + s * H[:, 0, 1] + s**2 * H[:, 0, 2],
+        "T": H[:, 0, 3],
+        "noise_acc": H[:, 0, 4],
+        "noise_gyro": H[:, 0, 5],
+        "noise_ccd": H[:, 0, 6],
+    }
+
+
+def _signal_equations(b: LoopBlocks, w: np.ndarray, inp: str) -> np.ndarray:
+    """th per unit of input ``inp`` by solving the diagram's equations at each w."""
+    out = np.empty(w.size, complex)
+    for k, wk in enumerate(w):
+        s = 1j * wk
+        Ga = b.Ga(s) * np.exp(-s * b.plant_delay_s)
+        Gam, Gpm = b.Ga_model(s), b.Gp_model(s)
+        Ca, Cv, Cp, Cfa, Cfp = b.Ca(s), b.Cv(s), b.Cp(s), b.Cfa(s), b.Cfp(s)
+        D, Dm = np.exp(-s * b.delay_s), np.exp(-s * b.model_delay_s)
+        # unknowns: th, a_m, w_m, th_m, v, d_p, r_a, u, d_a
+        n = 9
+        M = np.zeros((n, n), complex)
+        r = np.zeros(n, complex)
+        th, am, wm, thm, v, dp, ra, u, da = range(n)
+        src = {"th_d": 0.0, "th_ref": 0.0, "n_a": 0.0, "n_w": 0.0, "n_th": 0.0}
+        src[inp] = 1.0
+        # th = Ga u / s^2 + th_d
+        M[0, th] = 1; M[0, u] = -Ga / s**2; r[0] = src["th_d"]
+        # a_m = s^2 th + n_a ; w_m = s th + n_w ; th_m = D th + n_th
+        M[1, am] = 1; M[1, th] = -s**2; r[1] = src["n_a"]
+        M[2, wm] = 1; M[2, th] = -s; r[2] = src["n_w"]
+        M[3, thm] = 1; M[3, th] = -D; r[3] = src["n_th"]
+        # d_p = th_m - Gp~ D~ v ; v = Cp (th_ref - th_m) - Cfp d_p
+        M[4, dp] = 1; M[4, thm] = -1; M[4, v] = Gpm * Dm
+        M[5, v] = 1; M[5, thm] = Cp; M[5, dp] = Cfp; r[5] = Cp * src["th_ref"]
+        # r_a = Cv (v - w_m)
+        M[6, ra] = 1; M[6, v] = -Cv; M[6, wm] = Cv
+        # d_a = a_m - Ga~ u ; u = Ca (r_a - a_m) - Cfa d_a
+        M[7, da] = 1; M[7, am] = -1; M[7, u] = Gam
+        M[8, u] = 1; M[8, ra] = -Ca; M[8, am] = Ca; M[8, da] = Cfa
+        out[k] = np.linalg.solve(M, r)[th]
+    return out
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b) / np.abs(b)))
+
+
+@pytest.mark.parametrize("pade", [2, 4, 6])
+def test_closed_forms_match_interconnect(mismatched, pade):
+    b = LoopBlocks.from_platform(mismatched, mismatched.design("paper"))
+    assert not np.allclose(b.Ga.den / b.Ga.den[-1], b.Ga_model.den / b.Ga_model.den[-1])
+    ic = _interconnect_frf(b, W, pade)
+    r = loop_response(b, W, pade_order=pade)
+    for key in ic:
+        assert _rel(ic[key], getattr(r, key)) <= 1e-8, key
+
+
+def test_acc_and_three_loop_forms_match_interconnect(mismatched):
+    b = LoopBlocks.from_platform(mismatched, mismatched.design("paper"))
+    b_acc = b.with_(Cfp=Rational.constant(0.0))
+    b_0 = b_acc.with_(Cfa=Rational.constant(0.0))
+    assert _rel(_interconnect_frf(b_acc, W, 6)["Edual"], loop_response(b, W, pade_order=6).Eacc) <= 1e-8
+    assert _rel(_interconnect_frf(b_0, W, 6)["Edual"], loop_response(b, W, pade_order=6).E0) <= 1e-8
+
+
+@pytest.mark.parametrize("inp,key", [("th_d", "Edual"), ("th_ref", "T"), ("n_a", "noise_acc"),
+                                     ("n_w", "noise_gyro"), ("n_th", "noise_ccd")])
+def test_closed_forms_match_signal_equations(mismatched, inp, key):
+    b = LoopBlocks.from_platform(mismatched, mismatched.design("paper"))
+    w = W[::5]
+    assert _rel(_signal_equations(b, w, inp), getattr(loop_response(b, w), key)) <= 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    ka=st.floats(0.5, 2.0), wn=st.floats(0.7, 1.4), xi=st.floats(0.5, 2.0), ta=st.floats(0.3, 3.0),
+    lat=st.integers(0, 4), mlat=st.integers(0, 4), kfp=st.floats(0.0, 2.0),
+)
+def test_other_plants_match_signal_equations(platform, ka, wn, xi, ta, lat, mlat, kfp):
+    """Any platform, not only the reference: vary Ka, wn, xi, Ta, latency and the design."""
+    g = ga_form(3.439 / 1720 * ka, 41.5 * wn, 0.35 * xi, 0.00035 * ta)
+    b = LoopBlocks.from_platform(platform, platform.design("paper")).with_(
+        Ga=g, delay_s=lat / 100 + 0.005, model_delay_s=mlat / 100 + 0.005,
+        Cfp=platform.design("paper").Cfp * kfp)
+    w = W[::10]
+    assert _rel(_signal_equations(b, w, "th_d"), loop_response(b, w).Edual) <= 1e-9
+
+
+def test_no_observers_reduce_to_three_loops(platform):
+    b = LoopBlocks.from_platform(platform, None)
+    r = loop_response(b, W)
+    np.testing.assert_allclose(r.Edual, r.E0, rtol=1e-13)
+    np.testing.assert_allclose(r.Eacc, r.E0, rtol=1e-13)
+    assert np.all(r.small_gain_p == 0) and np.all(r.small_gain_a == 0)
+
+
+def test_matched_model_without_delay_is_paper_eq3(platform):
+    """Ga = Ga~ and D = D~ = 1: E_dual equals the paper's Eq. 3 as printed."""
+    b = LoopBlocks.from_platform(platform, platform.design("paper")).with_(
+        delay_s=0.0, model_delay_s=0.0, plant_delay_s=0.0, Ga_model=platform.Ga)
+    s = 1j * W
+    Ga, Ca, Cv, Cp = platform.Ga(s), platform.Ca(s), platform.Cv(s), platform.Cp(s)
+    Cfa, Cfp = b.Cfa(s), b.Cfp(s)
+    Gpm = (platform.Gp_model * b.Cfp)(s) / Cfp
+    num = (1 - Ga * Cfa) * (1 - Gpm * Cfp)
+    den = (1 - Gpm * Cfp) * (1 + Ga * Ca + Ga * Ca * Cv / s) + (Cp + Cfp) * Ga * Ca * Cv / s**2
+    assert _rel(loop_response(b, W).Edual, num / den) <= 1e-10
+    # Eq. 2 exact (not its product approximation)
+    e2 = 1 / (1 + Ca * Ga + Cv * Ca * Ga / s + Cp * Cv * Ca * Ga / s**2)
+    assert _rel(loop_response(b, W).E0, e2) <= 1e-12
+
+
+def test_small_gain_decomposition(mismatched):
+    """Den = P0 + Cfp (D B - Gp~ D~ A) and P0 = P3 + (Ga - Ga~) Cfa, pointwise."""
+    b = LoopBlocks.from_platform(mismatched, mismatched.design("paper"))
+    r = loop_response(b, W)
+    s = 1j * W
+    D = np.exp(-s * b.delay_s)
+    Dm = np.exp(-s * b.model_delay_s)
+    Cfp = b.Cfp(s)
+    GpmCfp = (b.Gp_model * b.Cfp)(s)
+    Den = r.P0 + Cfp * D * r.B - GpmCfp * Dm * r.A
+    np.testing.assert_allclose(Den, r.Den, rtol=1e-12)
+    ratio = np.abs(Cfp * D * r.B - GpmCfp * Dm * r.A) / np.abs(r.P0)
+    np.testing.assert_allclose(ratio, r.small_gain_p, rtol=1e-12)
+
+
+def test_reference_paper_design_table1_orderings(platform):
+    """DESIGN.md §3: Dual < NO at 1,2,3,10 Hz; Dual < ACC at 1,2,3; ACC < NO at 10 (about -10 dB);
+    ACC > NO at 2 and 3 Hz."""
+    b = LoopBlocks.from_platform(platform, platform.design("paper"))
+    r = loop_response(b, hz_to_rad([1, 2, 3, 10]))
+    e0, ea, ed = (np.abs(x) for x in (r.E0, r.Eacc, r.Edual))
+    assert np.all(ed < e0)
+    assert np.all(ed[:3] < ea[:3])
+    assert ea[3] < e0[3] and -15 < 20 * np.log10(ea[3] / e0[3]) < -8
+    assert ea[1] > e0[1] and ea[2] > e0[2]
+
+
+def test_paper_acc_dob_peak(platform):
+    """DESIGN.md §4: the paper's Cfa gives |1 - Ga~ Cfa| peaking at 1.52 (+3.6 dB) near 5.4 Hz."""
+    b = LoopBlocks.from_platform(platform, platform.design("paper"))
+    f = np.linspace(1, 20, 4000)
+    da = np.abs(loop_response(b, hz_to_rad(f)).Da)
+    assert da.max() == pytest.approx(1.52, abs=0.01)
+    assert f[da.argmax()] == pytest.approx(5.4, abs=0.2)
+    # below the resonance it cannot be < 1 for positive DC gain of Cfa
+    assert np.all(da[f < 5] > 1)
