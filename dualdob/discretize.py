@@ -1,0 +1,215 @@
+r"""Discretisation of the loop controllers and observer filters, as firmware runs them.
+
+Methods (stated per filter in :class:`DiscreteFilter`):
+
+* **Tustin with prewarping** for the compensators and controllers: ``s -> c (z - 1)/(z + 1)``
+  with ``c = w0 / tan(w0 T / 2)``, so the discrete response equals the continuous one exactly
+  at ``w0`` (``c = 2/T`` without prewarping). Zeros at infinity map to ``z = -1``.
+* **Zero-order-hold equivalent** for a plant *model* driven by a held command and read by a
+  sampler (``Gp~`` in the position observer): exact at the sampling instants.
+
+The observer filter pairs (DESIGN.md §2) are formed in the discrete domain:
+
+* ``Cfa`` and ``Cfa Ga~`` at the fast rate, Tustin prewarped at the notch frequency
+  ``w_fa = sqrt(den[-1]/den[0])`` of Cfa;
+* ``Cfp`` (Tustin, prewarped at its pole ``1/T2``) and ``Cfp Gp~`` = Tustin(Cfp) x ZOH(Gp~) at
+  the CCD rate, with the common factor ``(z - 1)`` (the zero of Cfp at s = 0 against the
+  integrator of Gp~) cancelled exactly, then the model delay ``D~`` as whole frames (a ring
+  buffer in firmware).
+
+Filters are kept as second-order sections (scipy order ``b0 b1 b2 a0 a1 a2``), never as one
+expanded polynomial.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.signal
+
+from .lti import Rational
+from .platform import Design, Platform
+
+__all__ = [
+    "DiscreteFilter",
+    "DiscreteDesign",
+    "discretize",
+    "discretize_zoh",
+    "discretize_design",
+    "natural_frequency",
+]
+
+
+@dataclass(frozen=True)
+class DiscreteFilter:
+    """A discrete SISO filter as second-order sections plus a whole-sample delay.
+
+    Attributes
+    ----------
+    name : str
+    sos : ndarray, shape (n, 6)
+        Sections ``[b0, b1, b2, 1, a1, a2]`` (scipy order). A first-order section has
+        ``b2 = a2 = 0``.
+    fs_hz : float
+        Sampling rate [Hz].
+    method : str
+        How it was obtained (e.g. ``"tustin, prewarp 40.0 Hz"``).
+    delay_samples : int
+        Extra pure delay [samples] applied after the sections.
+    """
+
+    name: str
+    sos: np.ndarray
+    fs_hz: float
+    method: str
+    delay_samples: int = 0
+    continuous: Rational | None = field(default=None, compare=False)
+
+    def response(self, f_hz: Any) -> np.ndarray:
+        """Frequency response at ``f_hz`` [Hz] (including the delay)."""
+        f = np.asarray(f_hz, dtype=float)
+        _, h = scipy.signal.sosfreqz(self.sos, worN=f, fs=self.fs_hz)
+        return h * np.exp(-2j * np.pi * f / self.fs_hz * self.delay_samples)
+
+    def lfilter(self, x: Any) -> np.ndarray:
+        """Filter a signal sampled at ``fs_hz`` (zero initial state), delay included."""
+        y = scipy.signal.sosfilt(self.sos, np.asarray(x, dtype=float))
+        if self.delay_samples:
+            y = np.concatenate([np.zeros(self.delay_samples), y[: y.size - self.delay_samples]])
+        return y
+
+    def pole_radius(self) -> float:
+        """Largest pole magnitude."""
+        p = np.concatenate([np.roots(s[3:]) for s in self.sos]) if len(self.sos) else np.zeros(0)
+        return float(np.max(np.abs(p))) if p.size else 0.0
+
+
+@dataclass(frozen=True)
+class DiscreteDesign:
+    """Every discrete filter of the loop, at its rate.
+
+    Attributes
+    ----------
+    Ca, Cv, Cfa, CfaGa : DiscreteFilter
+        At the fast rate.
+    Cp, Cfp, CfpGp : DiscreteFilter
+        At the CCD rate (``CfpGp`` carries the model delay ``D~`` as ``delay_samples``).
+    """
+
+    Ca: DiscreteFilter
+    Cv: DiscreteFilter
+    Cfa: DiscreteFilter
+    CfaGa: DiscreteFilter
+    Cp: DiscreteFilter
+    Cfp: DiscreteFilter
+    CfpGp: DiscreteFilter
+
+
+def natural_frequency(g: Rational) -> float | None:
+    """``sqrt(den[-1]/den[0])`` of a second-order denominator [rad/s], else ``None``."""
+    d = g.den
+    if d.size == 3 and d[0] != 0 and d[-1] / d[0] > 0:
+        return float(np.sqrt(d[-1] / d[0]))
+    if d.size == 2 and d[0] != 0 and d[-1] / d[0] > 0:
+        return float(d[-1] / d[0])
+    return None
+
+
+def _zpk_to_filter(z: np.ndarray, p: np.ndarray, k: float, fs: float, name: str, method: str,
+                   g: Rational | None, delay: int = 0) -> DiscreteFilter:
+    if k == 0.0:
+        sos = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+    else:
+        sos = scipy.signal.zpk2sos(z, p, k)
+    return DiscreteFilter(name=name, sos=sos, fs_hz=fs, method=method, delay_samples=delay, continuous=g)
+
+
+def _tustin_zpk(g: Rational, fs: float, prewarp_hz: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+    z, p, k = scipy.signal.tf2zpk(g.num, g.den) if not g.is_zero else (np.zeros(0), g.poles(), 0.0)
+    fs_eff = fs
+    if prewarp_hz is not None:
+        w0 = 2 * np.pi * prewarp_hz
+        if not 0 < prewarp_hz < fs / 2:
+            raise ValueError(f"prewarp frequency {prewarp_hz:g} Hz must lie in (0, {fs / 2:g}) Hz")
+        fs_eff = w0 / (2 * np.tan(w0 / (2 * fs)))
+    zd, pd, kd = scipy.signal.bilinear_zpk(z, p, k, fs_eff)
+    return np.asarray(zd), np.asarray(pd), float(np.real(kd))
+
+
+def discretize(g: Rational, fs_hz: float, *, prewarp_hz: float | None = None, name: str = "") -> DiscreteFilter:
+    """Tustin discretisation of a proper ``g`` at ``fs_hz`` [Hz], prewarped at ``prewarp_hz`` [Hz].
+
+    Raises
+    ------
+    ValueError
+        If ``g`` is improper or the prewarp frequency is not below Nyquist.
+    """
+    if not g.is_proper:
+        raise ValueError(f"{name or 'filter'}: cannot discretise an improper transfer function")
+    zd, pd, kd = _tustin_zpk(g, fs_hz, prewarp_hz)
+    method = "tustin" + (f", prewarp {prewarp_hz:.6g} Hz" if prewarp_hz else "")
+    return _zpk_to_filter(zd, pd, kd, fs_hz, name, method, g)
+
+
+def _zoh_zpk(g: Rational, fs_hz: float) -> tuple[np.ndarray, np.ndarray, float]:
+    num, den, _ = scipy.signal.cont2discrete((g.num, g.den), 1.0 / fs_hz, method="zoh")
+    num = np.trim_zeros(np.atleast_1d(np.squeeze(num)), "f")
+    z, p, k = scipy.signal.tf2zpk(num, den)
+    return np.asarray(z), np.asarray(p), float(k)
+
+
+def discretize_zoh(g: Rational, fs_hz: float, *, name: str = "") -> DiscreteFilter:
+    """Zero-order-hold equivalent of ``g`` at ``fs_hz`` [Hz] (exact at the samples)."""
+    z, p, k = _zoh_zpk(g, fs_hz)
+    return _zpk_to_filter(z, p, k, fs_hz, name, "zero-order-hold equivalent", g)
+
+
+def _cancel_unit(z: np.ndarray, p: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Cancel pole/zero pairs at z = 1 (an integrator against a differentiating zero)."""
+    z, p = list(z), list(p)
+    while True:
+        zi = [i for i, v in enumerate(z) if abs(v - 1) < tol]
+        pi = [i for i, v in enumerate(p) if abs(v - 1) < tol]
+        if not zi or not pi:
+            return np.array(z, complex), np.array(p, complex)
+        z.pop(zi[0])
+        p.pop(pi[0])
+
+
+def discretize_design(platform: Platform, design: Design) -> DiscreteDesign:
+    """All discrete filters of ``design`` on ``platform`` (methods: module docstring)."""
+    fast, ccd = platform.rates.fast_hz, platform.rates.ccd_hz
+    gam = design.Ga_model if design.Ga_model is not None else platform.Ga_model
+    gpm = design.Gp_model if design.Gp_model is not None else platform.Gp_model
+    if design.model_delay_s is not None:
+        mframes = int(round(design.model_delay_s * ccd - 0.5))
+    else:
+        mframes = platform.model_delay_frames
+
+    def pw(g: Rational, fs: float) -> float | None:
+        w = natural_frequency(g)
+        if w is None:
+            return None
+        f = w / (2 * np.pi)
+        return f if f < 0.45 * fs else None
+
+    cfa_pw = pw(design.Cfa, fast)
+    cfa = discretize(design.Cfa, fast, prewarp_hz=cfa_pw, name="Cfa")
+    cfaga = discretize(design.Cfa * gam, fast, prewarp_hz=cfa_pw, name="CfaGa")
+    cfp_pw = pw(design.Cfp, ccd)
+    cfp = discretize(design.Cfp, ccd, prewarp_hz=cfp_pw, name="Cfp")
+    zc, pc, kc = _tustin_zpk(design.Cfp, ccd, cfp_pw)
+    zg, pg, kg = _zoh_zpk(gpm, ccd)
+    z, p = _cancel_unit(np.concatenate([zc, zg]), np.concatenate([pc, pg]))
+    cfpgp = _zpk_to_filter(z, p, kc * kg, ccd, "CfpGp",
+                           f"tustin(Cfp{', prewarp %.6g Hz' % cfp_pw if cfp_pw else ''}) x zoh(Gp~), "
+                           f"(z-1) cancelled, model delay {mframes} frames", design.Cfp * gpm, delay=mframes)
+    return DiscreteDesign(
+        Ca=discretize(platform.Ca, fast, name="Ca"),
+        Cv=discretize(platform.Cv, fast, name="Cv"),
+        Cfa=cfa, CfaGa=cfaga,
+        Cp=discretize(platform.Cp, ccd, name="Cp"),
+        Cfp=cfp, CfpGp=cfpgp,
+    )
