@@ -17,8 +17,6 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
 __all__ = ["Rational", "balanced_ss", "parse_rational"]
 
@@ -174,6 +172,9 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     ValueError
         If ``g`` is improper.
     """
+    import scipy.linalg
+    import scipy.signal
+
     if not g.is_proper:
         raise ValueError(f"cannot realise an improper transfer function {g!r}")
     A, B, C, D = scipy.signal.tf2ss(g.num, g.den)

@@ -27,3 +27,37 @@ def mismatched(platform: Platform) -> Platform:
     # perturb the true plant directly in that form around the fitted values.
     Ka, wn, xi, Ta = 3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035
     return platform.with_changes(Ga=ga_form(Ka, wn, xi, Ta))
+
+
+class CliResult:
+    """Outcome of an in-process ``dualdob`` invocation."""
+
+    def __init__(self, returncode: int, stdout: str, stderr: str) -> None:
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+def run_cli_inprocess(*args: str) -> CliResult:
+    """Run ``dualdob ARGS`` in this process (fast: no interpreter start-up, no re-imports).
+
+    Exit status and streams are those a shell would see: ``main`` converts input errors to
+    one stderr line and ``SystemExit(2)``.
+    """
+    import contextlib
+    import io
+
+    from dualdob.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return CliResult(code, out.getvalue(), err.getvalue())
+
+
+@pytest.fixture
+def cli():
+    """``cli("analyze", "--json")`` -> CliResult (in-process)."""
+    return run_cli_inprocess

@@ -20,8 +20,12 @@ from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 from dualdob.tuning.margins import margins_from_response
 
 
-def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dualdob", *args], capture_output=True, text=True, cwd=cwd)
+from .conftest import run_cli_inprocess as run_cli
+
+
+def run_cli_subprocess(*args: str) -> subprocess.CompletedProcess:
+    """The real console experience (interpreter start-up, exit status) for a few checks."""
+    return subprocess.run([sys.executable, "-m", "dualdob", *args], capture_output=True, text=True)
 
 
 REF = reference_platform_path().read_text()
@@ -75,8 +79,9 @@ def test_bad_freqs(freqs):
 
 
 def test_unknown_design():
-    r = run_cli("analyze", "--design", "nonexistent")
+    r = run_cli_subprocess("analyze", "--design", "nonexistent")
     assert r.returncode == 2 and "no design named" in r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
 
 
 def test_analyze_json_matches_independent_computation():
@@ -115,7 +120,7 @@ def test_analyze_text_and_plot(tmp_path):
 
 
 def test_version_and_help():
-    r = run_cli("--version")
+    r = run_cli_subprocess("--version")
     assert r.returncode == 0 and "0.1.0" in r.stdout
     r = run_cli("analyze", "--help")
     assert r.returncode == 0 and "Example" in r.stdout

@@ -1,0 +1,95 @@
+"""A self-contained HTML report: sections of text, tables and embedded PNG figures.
+
+Figures are embedded as ``data:image/png;base64`` URIs, so the single file can be mailed or
+archived without its images. :func:`render` only formats; the content is assembled by
+``dualdob.report`` from the pipeline's files.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+__all__ = ["Figure", "Table", "Section", "figure_png", "render"]
+
+
+@dataclass(frozen=True)
+class Figure:
+    """An embedded PNG figure with a caption."""
+
+    png: bytes
+    caption: str
+    name: str
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table: header row and body rows (cells already formatted as text)."""
+
+    header: Sequence[str]
+    rows: Sequence[Sequence[str]]
+    name: str
+    caption: str = ""
+
+
+@dataclass(frozen=True)
+class Section:
+    """A report section: a title, paragraphs, then figures and tables in order."""
+
+    title: str
+    paragraphs: Sequence[str] = ()
+    items: Sequence[Figure | Table] = field(default_factory=tuple)
+    preformatted: str = ""
+
+
+def figure_png(fig: Any) -> bytes:
+    """Render a matplotlib figure to PNG bytes and close it."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}
+h1{border-bottom:2px solid #444}h2{margin-top:2em;border-bottom:1px solid #bbb}
+table{border-collapse:collapse;margin:1em 0;font-size:0.92em}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}
+th{background:#eee}td:first-child,th:first-child{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}
+img{max-width:100%}pre{background:#f6f6f6;padding:0.8em;overflow-x:auto;font-size:0.8em}
+"""
+
+
+def render(title: str, sections: Sequence[Section], *, subtitle: str = "") -> str:
+    """The whole HTML document as a string."""
+    out = ["<!DOCTYPE html>", "<html lang=\"en\"><head><meta charset=\"utf-8\">",
+           f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
+           f"<h1>{html.escape(title)}</h1>"]
+    if subtitle:
+        out.append(f"<p>{html.escape(subtitle)}</p>")
+    for sec in sections:
+        out.append(f"<section><h2>{html.escape(sec.title)}</h2>")
+        for p in sec.paragraphs:
+            out.append(f"<p>{html.escape(p)}</p>")
+        for item in sec.items:
+            if isinstance(item, Figure):
+                b64 = base64.b64encode(item.png).decode("ascii")
+                out.append(f"<figure id=\"fig-{html.escape(item.name)}\"><img alt=\"{html.escape(item.caption)}\" "
+                           f"src=\"data:image/png;base64,{b64}\"><figcaption>{html.escape(item.caption)}</figcaption></figure>")
+            else:
+                out.append(f"<table id=\"tab-{html.escape(item.name)}\">")
+                if item.caption:
+                    out.append(f"<caption>{html.escape(item.caption)}</caption>")
+                out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in item.header) + "</tr>")
+                for row in item.rows:
+                    out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>")
+                out.append("</table>")
+        if sec.preformatted:
+            out.append(f"<pre>{html.escape(sec.preformatted)}</pre>")
+        out.append("</section>")
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
