@@ -123,6 +123,10 @@ def _zpk_to_filter(z: np.ndarray, p: np.ndarray, k: float, fs: float, name: str,
         sos = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
     else:
         sos = scipy.signal.zpk2sos(z, p, k)
+        # zpk2sos pads missing zeros with zeros at z = 0, i.e. it multiplies a strictly
+        # proper G(z) by z^(np - nz) (one sample early per missing zero). Keep the exact
+        # transfer function by carrying that relative degree as whole-sample delay.
+        delay += max(0, len(p) - len(z))
     return DiscreteFilter(name=name, sos=sos, fs_hz=fs, method=method, delay_samples=delay, continuous=g)
 
 
