@@ -1,0 +1,273 @@
+r"""The paper's two identification experiments on the simulated platform -> ``SweepFile``.
+
+* **Acceleration object** ``Ga``: command ``u`` [V] -> accelerometer ``a_m`` [rad/s^2],
+  1-1000 Hz, **open loop** (``Ga`` is stable and has two zeros at ``s = 0``, so the mirror
+  angle stays bounded without any loop). ``u`` is the DAC output, held (zero-order hold)
+  over each 5 kHz period; the accelerometer is sampled at the start of each period.
+  The sampled response is therefore the ZOH equivalent of ``Ga``,
+  ``Ga(jw) exp(-jw T/2) sinc(f T) + aliases`` with ``T = 1/fast_hz``: at 500 Hz the hold
+  adds -18 deg and -0.14 dB. ``/truth`` attribute ``hold_delay_s`` = ``T/2`` says so; an
+  identifier should fit ``Ga exp(-s T/2)`` or divide the hold out.
+* **Velocity object** ``Gv = w/v``: velocity command ``v`` [rad/s] -> gyro ``w_m``
+  [rad/s], 1-100 Hz, with the acceleration and velocity loops closed (three-loop inner
+  loops, no observer) and the position loop open. The true object is
+  ``Gv = (Ga Ca Cv / s) / (1 + Ga Ca + Ga Ca Cv / s)`` (continuous; the fast hold, i.e.
+  ``Ga -> Ga exp(-s T/2)``, is **not** in ``Gv_num``/``Gv_den``); ``Gp~ = Gv / s``.
+
+Excitations: ``stepped-sine`` (log-spaced steps, each settled then analysed over whole
+periods; windows in ``step_start``/``step_stop``), ``chirp`` (logarithmic sweep) and
+``multisine`` (Schroeder-phased lines on a grid of ``1/period``, periodic, repeated).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+import scipy.signal
+
+from dualdob.errors import SpecificationError
+from dualdob.lti import Rational
+from dualdob.platform import Platform
+from dualdob.sweepfile import Experiment, SweepFile
+
+from .loop import build_loop, noise_sequences, run_setup
+
+__all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "stepped_sine", "chirp", "multisine",
+           "ga_paper_form", "velocity_object", "sweep_experiments"]
+
+SWEEP_EXCITATIONS = ("stepped-sine", "chirp", "multisine")
+
+
+@dataclass(frozen=True)
+class ExcitationSignal:
+    """An excitation sampled at ``fs_hz``; stepped-sine windows when applicable."""
+
+    x: np.ndarray
+    fs_hz: float
+    kind: str
+    step_freq: np.ndarray | None = None
+    step_start: np.ndarray | None = None
+    step_stop: np.ndarray | None = None
+
+
+def _check_range(rng: tuple[float, float], fs: float, what: str) -> None:
+    f0, f1 = rng
+    if not (np.isfinite(f0) and np.isfinite(f1) and 0 < f0 < f1):
+        raise SpecificationError(f"{what} range {f0:g}-{f1:g} Hz: need 0 < low < high")
+    if f1 >= fs / 2:
+        raise SpecificationError(f"{what} range {f0:g}-{f1:g} Hz reaches the sampling Nyquist frequency "
+                                 f"{fs / 2:g} Hz; lower the upper limit")
+
+
+def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float, *,
+                 settle_periods: float = 1.0, settle_s: float = 0.25, measure_periods: int = 2,
+                 measure_s: float = 0.2) -> ExcitationSignal:
+    """Log-spaced stepped sine: each step settles ``max(settle_periods/f, settle_s)`` then is
+    analysed over the fewest whole periods lasting ``>= measure_periods/f`` and ``>= measure_s``.
+
+    Each step starts at phase 0 at its own first sample.
+    """
+    freqs = np.geomspace(f0, f1, n_steps)
+    parts, starts, stops = [], [], []
+    n = 0
+    for f in freqs:
+        ns = int(math.ceil(max(settle_periods / f, settle_s) * fs))
+        periods = max(measure_periods, int(math.ceil(measure_s * f)))
+        nm = int(round(periods * fs / f))
+        k = np.arange(ns + nm)
+        parts.append(amplitude * np.sin(2 * np.pi * f * k / fs))
+        starts.append(n + ns)
+        stops.append(n + ns + nm)
+        n += ns + nm
+    return ExcitationSignal(np.concatenate(parts), fs, "stepped-sine", freqs,
+                            np.array(starts, np.int64), np.array(stops, np.int64))
+
+
+def chirp(f0: float, f1: float, duration_s: float, amplitude: float, fs: float) -> ExcitationSignal:
+    """Logarithmic chirp from ``f0`` to ``f1`` [Hz] over ``duration_s`` [s]."""
+    t = np.arange(int(round(duration_s * fs))) / fs
+    return ExcitationSignal(amplitude * scipy.signal.chirp(t, f0, duration_s, f1, method="logarithmic"), fs, "chirp")
+
+
+def multisine(f0: float, f1: float, period_s: float, n_periods: int, amplitude: float, fs: float,
+              *, n_lines: int = 60) -> ExcitationSignal:
+    """Schroeder-phased multisine, lines log-spaced on the ``1/period_s`` grid in ``[f0, f1]``,
+    scaled so its peak is ``amplitude``, repeated ``n_periods`` times (periodic)."""
+    df = 1.0 / period_s
+    k = np.unique(np.clip(np.round(np.geomspace(f0, f1, n_lines) / df), max(1, math.ceil(f0 / df)), math.floor(f1 / df)))
+    N = int(round(period_s * fs))
+    t = np.arange(N) / fs
+    m = np.arange(1, k.size + 1)
+    ph = -np.pi * m * (m - 1) / k.size
+    x = np.sum(np.sin(2 * np.pi * np.outer(k * df, t) + ph[:, None]), axis=0)
+    x *= amplitude / np.max(np.abs(x))
+    return ExcitationSignal(np.tile(x, n_periods), fs, "multisine")
+
+
+def ga_paper_form(Ga: Rational) -> dict[str, float] | None:
+    """``Ka, wn [rad/s], xi, Ta [s]`` of ``Ga = Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))``.
+
+    Factors the denominator (one real pole ``-1/Ta`` and a complex or real pair); ``None``
+    when ``Ga`` is not of that form.
+    """
+    num, den = Ga.num, Ga.den
+    if num.size != 3 or num[1] != 0 or num[2] != 0 or den.size != 4 or den[-1] == 0:
+        return None
+    p = np.roots(den)
+    real = p[np.abs(p.imag) < 1e-9 * np.abs(p)]
+    if real.size == 3:
+        pr = np.sort(real.real)
+        pole_t = pr[0]  # fastest real pole as the actuator lag
+        pair = pr[1:]
+        wn = float(np.sqrt(pair[0] * pair[1]))
+        xi = float(-(pair[0] + pair[1]) / (2 * wn))
+    elif real.size == 1:
+        pole_t = float(real[0].real)
+        pc = p[np.abs(p.imag) >= 1e-9 * np.abs(p)][0]
+        wn = float(abs(pc))
+        xi = float(-pc.real / wn)
+    else:
+        return None
+    if pole_t >= 0 or wn <= 0:
+        return None
+    return {"Ka": float(num[0] / den[-1]), "wn": wn, "xi": xi, "Ta": float(-1.0 / pole_t)}
+
+
+def velocity_object(platform: Platform) -> Rational:
+    """True ``Gv = w/v = (Ga Ca Cv / s) / (1 + Ga Ca + Ga Ca Cv / s)`` (no hold delay).
+
+    Built as ``Ga Ca Cv / (s (1 + Ga Ca) + Ga Ca Cv)`` from the numerators and
+    denominators, common zeros at ``s = 0`` cancelled.
+    """
+    L1 = platform.Ga * platform.Ca  # n1/d1
+    n1, d1 = L1.num, L1.den
+    nv, dv = platform.Cv.num, platform.Cv.den
+    num = np.polymul(n1, nv)
+    den = np.polyadd(np.polymul(np.polymul([1.0, 0.0], np.polyadd(d1, n1)), dv), np.polymul(n1, nv))
+    while num.size > 1 and den.size > 1 and num[-1] == 0 and abs(den[-1]) <= 1e-300:
+        num, den = num[:-1], den[:-1]
+    return Rational(num, den)
+
+
+def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", seed: int = 0, noise: bool = True,
+                      accel_range_hz: tuple[float, float] = (1.0, 1000.0),
+                      velocity_range_hz: tuple[float, float] = (1.0, 100.0),
+                      accel_amplitude_v: float = 1.0, velocity_amplitude: float = 0.02,
+                      accel_steps: int = 30, velocity_steps: int = 20, duration_s: float = 20.0,
+                      progress: Callable[[int, int], Any] | None = None) -> SweepFile:
+    """Simulate the acceleration and velocity experiments (module docstring) into a SweepFile.
+
+    Parameters
+    ----------
+    platform : Platform
+    excitation : {"stepped-sine", "chirp", "multisine"}
+    seed : int
+        Seed of the sensor noise (acceleration experiment ``seed``, velocity ``seed + 1``
+        drawn from one ``SeedSequence``); same seed, identical datasets.
+    noise : bool
+        Sensor noise on or off.
+    accel_range_hz, velocity_range_hz : (float, float)
+        Sweep ranges [Hz]; must stay below ``fast_hz / 2``.
+    accel_amplitude_v : float
+        Amplitude of ``u`` [V].
+    velocity_amplitude : float
+        Amplitude of ``v`` [rad/s].
+    accel_steps, velocity_steps : int
+        Stepped sine: number of log-spaced steps.
+    duration_s : float
+        Chirp: duration of each experiment; multisine: about this long (whole periods) [s].
+    progress : callable, optional
+        ``progress(done_samples, total_samples)`` after each simulated chunk.
+
+    Returns
+    -------
+    SweepFile
+        Experiments ``acceleration`` and ``velocity``; ``truth`` as in ``docs/simulator.md``.
+
+    Raises
+    ------
+    SpecificationError
+        Unknown excitation, range at or above Nyquist, non-positive amplitude or duration.
+    """
+    if excitation not in SWEEP_EXCITATIONS:
+        raise SpecificationError(f"excitation {excitation!r} is unknown; use one of {', '.join(SWEEP_EXCITATIONS)}")
+    fs = platform.rates.fast_hz
+    _check_range(accel_range_hz, fs, "acceleration sweep")
+    _check_range(velocity_range_hz, fs, "velocity sweep")
+    for name, val in (("acceleration amplitude", accel_amplitude_v), ("velocity amplitude", velocity_amplitude),
+                      ("duration", duration_s)):
+        if not (np.isfinite(val) and val > 0):
+            raise SpecificationError(f"{name} must be positive, got {val!r}")
+    for name, val in (("accel_steps", accel_steps), ("velocity_steps", velocity_steps)):
+        if int(val) < 2:
+            raise SpecificationError(f"{name} must be at least 2, got {val!r}")
+
+    def make(rng: tuple[float, float], amp: float, steps: int, settle_s: float) -> ExcitationSignal:
+        if excitation == "stepped-sine":
+            return stepped_sine(rng[0], rng[1], steps, amp, fs, settle_s=settle_s)
+        if excitation == "chirp":
+            return chirp(rng[0], rng[1], duration_s, amp, fs)
+        period = max(2.0, 1.0 / rng[0])
+        return multisine(rng[0], rng[1], period, max(2, int(round(duration_s / period))), amp, fs)
+
+    ex_a = make(accel_range_hz, accel_amplitude_v, accel_steps, 0.5)
+    ex_v = make(velocity_range_hz, velocity_amplitude, velocity_steps, 0.5)
+    total = ex_a.x.size + ex_v.x.size
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if progress is not None:
+            progress(done[0], total)
+
+    seeds = np.random.SeedSequence(int(seed)).generate_state(2)
+    exps = {}
+    for name, ex, mode, s in (("acceleration", ex_a, "open", seeds[0]), ("velocity", ex_v, "velocity", seeds[1])):
+        setup = build_loop(platform, None, structure="no_dob", mode=mode)
+        N = ex.x.size
+        na, nw, nth = noise_sequences(platform, N, int(s), enabled=noise)
+        z = np.zeros(N)
+        out = run_setup(setup, thd=z, wd=z, ad=z, na=na, nw=nw, nth=nth,
+                        u_ext=ex.x if mode == "open" else None, v_ext=ex.x if mode == "velocity" else None,
+                        progress=tick)
+        y = out[:, 2] if name == "acceleration" else out[:, 3]
+        exps[name] = Experiment(name=name, fs_hz=fs, excitation=excitation, input=ex.x.copy(), output=y.copy(),
+                                input_units="V" if name == "acceleration" else "rad/s",
+                                output_units="rad/s^2" if name == "acceleration" else "rad/s",
+                                step_freq=ex.step_freq, step_start=ex.step_start, step_stop=ex.step_stop)
+    return SweepFile(experiments=exps, truth=_truth(platform, seed, noise, excitation, accel_amplitude_v,
+                                                    velocity_amplitude, accel_range_hz, velocity_range_hz))
+
+
+def _truth(platform: Platform, seed: int, noise: bool, excitation: str, amp_a: float, amp_v: float,
+           ra: tuple[float, float], rv: tuple[float, float]) -> dict[str, Any]:
+    gv = velocity_object(platform)
+    nz = platform.noise
+    t: dict[str, Any] = {
+        "seed": int(seed),
+        "noise": int(bool(noise)),
+        "excitation": excitation,
+        "Ga_num": np.asarray(platform.Ga.num, float), "Ga_den": np.asarray(platform.Ga.den, float),
+        "Gv_num": np.asarray(gv.num, float), "Gv_den": np.asarray(gv.den, float),
+        "Gv_includes_hold": 0,
+        "hold_delay_s": float(platform.hold_delay_s),
+        "fast_hz": float(platform.rates.fast_hz),
+        "acceleration_loop": "open loop: u from the excitation, no controller running",
+        "velocity_loop": "acceleration and velocity loops closed (Ca, Cv; no observer), position loop open",
+        "accel_amplitude_V": float(amp_a), "velocity_amplitude_rad_s": float(amp_v),
+        "accel_range_hz": np.asarray(ra, float), "velocity_range_hz": np.asarray(rv, float),
+        "accel_noise_density": float(nz.accel_noise_density) if noise else 0.0,
+        "accel_bias_random_walk": float(nz.accel_bias_instability) if noise else 0.0,
+        "gyro_arw": float(nz.gyro_arw) if noise else 0.0,
+        "gyro_bias_random_walk": float(nz.gyro_bias_instability) if noise else 0.0,
+        "ccd_noise_rms": float(nz.ccd_noise_rms) if noise else 0.0,
+        "accel_noise_std_per_sample": float(nz.accel_noise_density * math.sqrt(platform.rates.fast_hz / 2)) if noise else 0.0,
+        "gyro_noise_std_per_sample": float(nz.gyro_arw * math.sqrt(platform.rates.fast_hz)) if noise else 0.0,
+    }
+    form = ga_paper_form(platform.Ga)
+    if form is not None:
+        t.update(form)
+    return t
