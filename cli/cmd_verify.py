@@ -1,0 +1,127 @@
+"""``dualdob verify``: time-domain disturbance test of a design (paper Table 1 / Fig. 11)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .options import echo_json, json_option, parse_freqs, platform_option
+
+__all__ = ["command"]
+
+_FORMATS = ("f64", "f32", "q31", "q15")
+_LABELS = {"no_dob": "NO-DOB", "acc_dob": "ACC-DOB", "dual_dob": "Dual-DOB"}
+
+
+def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
+    from dualdob.discretize import discretize_design
+    from dualdob.errors import DualdobInputError
+
+    dd = discretize_design(platform, design)
+    if fmt == "f64":
+        return dd
+    try:
+        from dualdob.firmware import quantized_design
+    except ImportError:
+        raise DualdobInputError(
+            f"--format {fmt}: quantised coefficients need dualdob.firmware.quantized_design, which this "
+            "installation lacks; use --format f64 or install the firmware package") from None
+    return quantized_design(dd, fmt)
+
+
+def _plot(path: str, res) -> None:  # noqa: ANN001
+    from dualdob.plotting import new_figure, save_figure
+
+    n = len(res.rows)
+    fig, axes = new_figure(n, 1, figsize=(8.0, 2.2 * n + 0.6))
+    colors = {"no_dob": "k", "acc_dob": "tab:blue", "dual_dob": "tab:red"}
+    for ax, row in zip(axes[:, 0], res.rows):
+        tr = res.traces[row.freq_hz]
+        for st, (t, th) in tr.items():
+            ax.plot(t, th * 1e6, color=colors[st], lw=0.8, label=f"{_LABELS[st]} (rms {row.rms[st] * 1e6:.3g} urad)")
+        ax.set_ylabel("error [urad]")
+        ax.set_title(f"base disturbance {row.freq_hz:g} Hz", fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    save_figure(fig, path)
+
+
+@click.command("verify")
+@click.argument("design_path", required=False, type=click.Path(dir_okay=False))
+@click.option("--paper", is_flag=True, help="Verify the paper's design (Eqs. 39-40) of the platform.")
+@platform_option
+@click.option("--freqs", default="1,2,3,10", show_default=True, help="Disturbance frequencies [Hz].")
+@click.option("--amplitude", type=float, default=1e-2, show_default=True, help="Disturbance amplitude [rad].")
+@click.option("--duration", type=float, default=20.0, show_default=True,
+              help="Simulated time per run [s]; the first half is discarded as transient.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
+@click.option("--no-noise", is_flag=True, help="Noise-free sensors.")
+@click.option("--discrete", is_flag=True,
+              help="State that the firmware's discrete filters run (always true; with --format, quantised ones).")
+@click.option("--format", "fmt", type=click.Choice(_FORMATS), default="f64", show_default=True,
+              help="Coefficient format of the discrete filters (f32/q31/q15 via dualdob.firmware).")
+@json_option
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Draw the error traces (paper Fig. 11) to this image.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def command(design_path: str | None, paper: bool, platform_path: str | None, freqs: str, amplitude: float,
+            duration: float, seed: int, no_noise: bool, discrete: bool, fmt: str, as_json: bool,
+            plot_path: str | None, quiet: bool) -> None:
+    """Residual line-of-sight error under sinusoidal base motion for NO-DOB, ACC-DOB and
+    Dual-DOB (RMS and peak after transients), printed like the paper's Table 1.
+
+    The design is DESIGN_PATH (a design.json), --paper, or ./design.json.
+
+    \b
+    Example:
+      dualdob verify --paper
+      dualdob verify design.json --freqs 1,2,3,10 --json
+      dualdob verify --paper --discrete --format f64 --plot errors.png
+    """
+    from dualdob.designfile import load_design
+    from dualdob.errors import DesignFileError, SpecificationError
+    from dualdob.platform import load_platform
+    from dualdob.sim.progress import progress_reporter
+    from dualdob.sim.verify import verify
+
+    if paper and design_path:
+        raise SpecificationError("give either a design.json path or --paper, not both")
+    platform = load_platform(platform_path)
+    if paper:
+        design = platform.design("paper")
+    else:
+        path = design_path or "design.json"
+        if not Path(path).is_file():
+            raise DesignFileError(f"{path}: design file not found; pass a design.json path or --paper")
+        design = load_design(path)
+    f = parse_freqs(freqs)
+    if plot_path:
+        folder = Path(plot_path).parent
+        if not folder.is_dir():
+            raise SpecificationError(f"--plot {plot_path}: folder {folder} does not exist; create it or choose another path")
+    dd = _discrete(platform, design, fmt) if (discrete or fmt != "f64") else None
+    n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
+    with progress_reporter(3 * len(f) * n_fast, "verifying", quiet=quiet) as advance:
+        res = verify(platform, design, f, amplitude=amplitude, duration_s=duration, seed=seed, noise=not no_noise,
+                     discrete=dd, keep_traces=bool(plot_path), progress=advance)
+    res.settings["format"] = fmt
+    if plot_path:
+        _plot(plot_path, res)
+    if as_json:
+        echo_json(res.to_json())
+        return
+    s = res.settings
+    click.echo(f"platform {platform.name}; design '{design.name}'; amplitude {amplitude:g} rad; "
+               f"{duration:g} s per run, analysed after {s['transient_s']:g} s; noise {'on' if not no_noise else 'off'}, "
+               f"seed {seed}; filters {fmt}")
+    click.echo(f"{'f [Hz]':>7} | {'RMS [urad]':^32} | {'peak [urad]':^32}")
+    hdr = " ".join(f"{_LABELS[k]:>10}" for k in _LABELS)
+    click.echo(f"{'':>7} | {hdr} | {hdr}")
+    for row in res.rows:
+        r = " ".join(f"{row.rms[k] * 1e6:10.4g}" for k in _LABELS)
+        p = " ".join(f"{row.peak[k] * 1e6:10.4g}" for k in _LABELS)
+        click.echo(f"{row.freq_hz:7.3g} | {r} | {p}")
+    if plot_path:
+        click.echo(f"wrote {plot_path}")
