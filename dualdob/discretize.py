@@ -126,7 +126,10 @@ def _zpk_to_filter(z: np.ndarray, p: np.ndarray, k: float, fs: float, name: str,
         # zpk2sos pads missing zeros with zeros at z = 0, i.e. it multiplies a strictly
         # proper G(z) by z^(np - nz) (one sample early per missing zero). Keep the exact
         # transfer function by carrying that relative degree as whole-sample delay.
-        delay += max(0, len(p) - len(z))
+        extra = max(0, len(p) - len(z))
+        if extra:
+            delay += extra
+            method += f", relative degree {extra} as {extra} sample delay"
     return DiscreteFilter(name=name, sos=sos, fs_hz=fs, method=method, delay_samples=delay, continuous=g)
 
 
