@@ -58,6 +58,7 @@ def _plot(path: str, res) -> None:  # noqa: ANN001
               help="Simulated time per run [s]; the first half is discarded as transient.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
 @click.option("--no-noise", is_flag=True, help="Noise-free sensors.")
+@click.option("--saturate", is_flag=True, help="Clip u at the platform's saturation_v and apply its DAC/ADC bits.")
 @click.option("--discrete", is_flag=True,
               help="State that the firmware's discrete filters run (always true; with --format, quantised ones).")
 @click.option("--format", "fmt", type=click.Choice(_FORMATS), default="f64", show_default=True,
@@ -67,7 +68,7 @@ def _plot(path: str, res) -> None:  # noqa: ANN001
               help="Draw the error traces (paper Fig. 11) to this image.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def command(design_path: str | None, paper: bool, platform_path: str | None, freqs: str, amplitude: float,
-            duration: float, seed: int, no_noise: bool, discrete: bool, fmt: str, as_json: bool,
+            duration: float, seed: int, no_noise: bool, saturate: bool, discrete: bool, fmt: str, as_json: bool,
             plot_path: str | None, quiet: bool) -> None:
     """Residual line-of-sight error under sinusoidal base motion for NO-DOB, ACC-DOB and
     Dual-DOB (RMS and peak after transients), printed like the paper's Table 1.
@@ -105,7 +106,8 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     with progress_reporter(3 * len(f) * n_fast, "verifying", quiet=quiet) as advance:
         res = verify(platform, design, f, amplitude=amplitude, duration_s=duration, seed=seed, noise=not no_noise,
-                     discrete=dd, keep_traces=bool(plot_path), progress=advance)
+                     discrete=dd, keep_traces=bool(plot_path), saturation=saturate, quantization=saturate,
+                     progress=advance)
     res.settings["format"] = fmt
     if plot_path:
         _plot(plot_path, res)

@@ -87,7 +87,8 @@ def analysis_window(t: np.ndarray, freq_hz: float, transient_s: float) -> slice:
 
 def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amplitude: float = 1e-3,
            duration_s: float = 20.0, seed: int = 0, noise: bool = True, discrete: DiscreteDesign | None = None,
-           transient_s: float | None = None, keep_traces: bool = False,
+           transient_s: float | None = None, keep_traces: bool = False, saturation: bool = False,
+           quantization: bool = False,
            progress: Callable[[int], Any] | None = None) -> VerifyResult:
     """Residual line-of-sight error of NO-DOB, ACC-DOB and Dual-DOB under sinusoidal base motion.
 
@@ -110,6 +111,9 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
         Start of the analysis [s]; default half the duration.
     keep_traces : bool
         Keep the analysed error traces (for plotting).
+    saturation, quantization : bool
+        Actuator saturation and DAC/ADC quantisation of ``platform.actuator``
+        (:func:`dualdob.sim.loop.build_loop`); off by default (the linear loop).
     progress : callable, optional
         Called with the number of fast samples done.
 
@@ -147,7 +151,8 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
                 f"{'Cfp' if st == 'dual_dob' else 'Cfa'}"
             )
     setups = {st: build_loop(platform, None if st == "no_dob" else design, structure=st,
-                             discrete=None if st == "no_dob" else discrete) for st in STRUCTURES}
+                             discrete=None if st == "no_dob" else discrete, saturation=saturation,
+                             quantization=quantization) for st in STRUCTURES}
     R = platform.rates.ratio
     N = max(R, int(round(duration_s * fs)))
     t = np.arange(N) / fs
@@ -170,6 +175,6 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
         "platform": platform.name, "design": design.name, "amplitude_rad": float(amplitude),
         "duration_s": float(duration_s), "transient_s": tr, "seed": int(seed), "noise": bool(noise),
         "discrete": "given" if discrete is not None else "f64 (dualdob.discretize.discretize_design)",
-        "spectral_radius": verdicts, "fast_hz": fs, "ccd_hz": platform.rates.ccd_hz,
+        "spectral_radius": verdicts, "saturation": bool(saturation), "quantization": bool(quantization), "fast_hz": fs, "ccd_hz": platform.rates.ccd_hz,
     }
     return VerifyResult(rows=rows, settings=settings, traces=traces)
