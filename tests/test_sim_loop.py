@@ -11,7 +11,7 @@ from dualdob.discretize import discretize_design
 from dualdob.lti import Rational
 from dualdob.platform import Design
 from dualdob.sim import SineDisturbance, simulate
-from dualdob.sim.loop import build_loop, run_setup
+from dualdob.sim.loop import build_loop, noise_sequences, run_setup
 from dualdob.sim.plant import sampled_plant
 from dualdob.sim.stability import multirate_stability
 from dualdob.tuning.closedloop import continuous_stability
@@ -70,6 +70,7 @@ def test_discretisations_against_scipy(platform):
     np.testing.assert_allclose(dd.CfpGp.response(fc), ref, rtol=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")
 def test_open_loop_plant_against_scipy_dlsim(platform):
     """u held at 5 kHz -> accelerometer samples equals scipy's ZOH equivalent of Ga (dlsim),
     i.e. the kernel's plant, hold and sampling instants; 1e-9 of the signal scale."""
@@ -129,3 +130,39 @@ def test_monodromy_matches_simulated_growth(platform, k):
     half = frames // 2
     rate = (np.log(env[-1]) - np.log(env[half])) / (frames - 1 - half)
     assert rate == pytest.approx(np.log(m.spectral_radius), rel=0.01)
+
+
+def test_noise_models_match_their_datasheet_units(platform):
+    """Welch PSD of the accelerometer white noise = N_a^2 (one-sided), gyro rate PSD = 2 N_w^2
+    (IEEE-952 ARW), CCD std = centroid_rms, bias random walk variance K^2 t (10 % each, 40 s)."""
+    fs = platform.rates.fast_hz
+    nz = platform.noise
+    quiet = platform.with_changes(noise=type(nz)(nz.accel_noise_density, 0.0, nz.gyro_arw, 0.0, nz.ccd_noise_rms))
+    na, nw, nth = noise_sequences(quiet, 200_000, 11)
+    f, pa = scipy.signal.welch(na, fs=fs, nperseg=4096)
+    _, pw = scipy.signal.welch(nw, fs=fs, nperseg=4096)
+    band = (f > 10) & (f < 2000)
+    assert np.mean(pa[band]) == pytest.approx(nz.accel_noise_density**2, rel=0.1)
+    assert np.mean(pw[band]) == pytest.approx(2 * nz.gyro_arw**2, rel=0.1)
+    assert np.std(nth) == pytest.approx(nz.ccd_noise_rms, rel=0.1)
+    drift = platform.with_changes(noise=type(nz)(0.0, nz.accel_bias_instability, 0.0, 0.0, 0.0))
+    ends = np.array([noise_sequences(drift, 5000, s)[0][-1] for s in range(400)])
+    assert np.var(ends) == pytest.approx(nz.accel_bias_instability**2 * (4999 / fs), rel=0.15)
+
+
+def test_saturation_and_quantisation(platform):
+    """|u| never exceeds saturation_v; with DAC/ADC bits every command and reading sits on its grid."""
+    from dualdob.platform import Actuator
+
+    p = platform.with_changes(actuator=Actuator(saturation_v=10.0, dac_bits=12, adc_bits=16))
+    d = p.design("paper")
+    dist = SineDisturbance(1e-2, 10.0)  # needs about 27 V linear
+    lin = simulate(p, d, structure="dual_dob", duration_s=1.0, disturbance=dist, noise=True, seed=0)
+    assert np.max(np.abs(lin.u)) > 20
+    r = simulate(p, d, structure="dual_dob", duration_s=1.0, disturbance=dist, noise=True, seed=0,
+                 saturation=True, quantization=True)
+    assert np.max(np.abs(r.u)) == pytest.approx(10.0)
+    lsb_u = 20.0 / 2**12
+    np.testing.assert_allclose(r.u / lsb_u, np.round(r.u / lsb_u), atol=1e-6)
+    lsb_a = 400.0 / 2**16
+    np.testing.assert_allclose(r.a_m / lsb_a, np.round(r.a_m / lsb_a), atol=1e-6)
