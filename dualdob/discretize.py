@@ -18,7 +18,9 @@ The observer filter pairs (DESIGN.md §2) are formed in the discrete domain:
   buffer in firmware).
 
 Filters are kept as second-order sections (scipy order ``b0 b1 b2 a0 a1 a2``), never as one
-expanded polynomial.
+expanded polynomial. Sections come from ``scipy.signal.zpk2sos(pairing="keep_odd")`` (an odd
+order gets one first-order section ``[b0, b1, 0, 1, a1, 0]``), and the overall gain is spread
+over the sections (:func:`balance_section_gains`) so that fixed-point exports keep precision.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ __all__ = [
     "discretize_zoh",
     "discretize_design",
     "natural_frequency",
+    "balance_section_gains",
 ]
 
 
@@ -117,12 +120,32 @@ def natural_frequency(g: Rational) -> float | None:
     return None
 
 
+def balance_section_gains(sos: np.ndarray) -> np.ndarray:
+    """Spread the overall gain over the sections so each numerator has the same peak |b|.
+
+    ``zpk2sos`` puts the whole gain in the first section (e.g. 5.8e-4 for ``Cfa Ga~`` at
+    5 kHz, only ~10 LSB in q15). Scaling section ``i``'s numerator by ``M / m_i``, with
+    ``m_i = max|b_i|`` and ``M`` their geometric mean, keeps the product (the transfer
+    function) unchanged and equalises the coefficient precision across sections.
+    """
+    sos = np.array(sos, dtype=float)
+    if sos.shape[0] < 2:
+        return sos
+    m = np.max(np.abs(sos[:, :3]), axis=1)
+    if np.any(m == 0):
+        return sos
+    target = float(np.exp(np.mean(np.log(m))))
+    sos[:, :3] *= (target / m)[:, None]
+    return sos
+
+
 def _zpk_to_filter(z: np.ndarray, p: np.ndarray, k: float, fs: float, name: str, method: str,
                    g: Rational | None, delay: int = 0) -> DiscreteFilter:
     if k == 0.0:
         sos = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
     else:
-        sos = scipy.signal.zpk2sos(z, p, k)
+        # 'keep_odd': an odd order gets one first-order section [b0, b1, 0, 1, a1, 0]
+        sos = balance_section_gains(scipy.signal.zpk2sos(z, p, k, pairing="keep_odd"))
     return DiscreteFilter(name=name, sos=sos, fs_hz=fs, method=method, delay_samples=delay, continuous=g)
 
 
