@@ -1,1 +1,26 @@
-"""placeholder"""
+"""Firmware export: discrete DOB filters as C headers (CMSIS-DSP layouts) and JSON.
+
+Public API::
+
+    quantized_design(dd, fmt)            # DiscreteDesign with coefficients exactly as exported
+    export_header(platform, design, *, formats, prefix, include_controllers) -> FirmwareExport
+    export_json(platform, design, *, formats, include_controllers) -> dict
+
+Conventions, formats and derivations: ``docs/firmware.md`` and the module docstrings of
+:mod:`dualdob.firmware.quantize` and :mod:`dualdob.firmware.export`.
+"""
+
+from .export import (CONTROLLER_FILTERS, DOB_FILTERS, FIRMWARE_SCHEMA, FIRMWARE_VERSION, SIGN_CONVENTION,
+                     ExportedFilter, FirmwareExport, PrefixError, build_export, check_prefix, export_header,
+                     export_json)
+from .quantize import (FORMATS, CoefficientOverflowError, QuantizedFilter, SectionStabilityError,
+                       UnsupportedFormatError, check_poles, fixed_point_error_bound, parse_formats,
+                       quantize_filter, quantized_design, stage_l1_gains)
+
+__all__ = [
+    "FORMATS", "FIRMWARE_SCHEMA", "FIRMWARE_VERSION", "DOB_FILTERS", "CONTROLLER_FILTERS", "SIGN_CONVENTION",
+    "QuantizedFilter", "ExportedFilter", "FirmwareExport",
+    "CoefficientOverflowError", "SectionStabilityError", "UnsupportedFormatError", "PrefixError",
+    "quantized_design", "quantize_filter", "check_poles", "fixed_point_error_bound", "stage_l1_gains",
+    "parse_formats", "check_prefix", "build_export", "export_header", "export_json",
+]

@@ -1,0 +1,84 @@
+"""``dualdob export``: the discrete DOB filters as a C header (CMSIS-DSP layouts) or JSON."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from dualdob.atomic import write_json_atomic, write_text_atomic
+from dualdob.designfile import resolve_design
+from dualdob.errors import DesignFileError
+from dualdob.platform import load_platform
+
+from .options import platform_option
+
+__all__ = ["command"]
+
+
+@click.command("export")
+@click.argument("design_spec", required=False, metavar="[DESIGN_JSON]")
+@click.option("--paper", is_flag=True, help="Export the platform's 'paper' design (Eqs. 39-40) instead of a file.")
+@platform_option
+@click.option("--target", type=click.Choice(["c", "json"]), default="c", show_default=True,
+              help="c: one C99 header; json: the same sections for other toolchains.")
+@click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
+              help="Output file [default: dualdob_coeffs.h, or dualdob_coeffs.json with --target json].")
+@click.option("--format", "formats", default="f32,q31", show_default=True,
+              help="Coefficient formats among f64,f32,q31,q15 (f64 SOS and f32 CMSIS arrays are always written).")
+@click.option("--prefix", default="DUALDOB", show_default=True,
+              help="C identifier prefix of macros (upper case) and functions (lower case).")
+@click.option("--controllers", is_flag=True, help="Also export the loop controllers Ca, Cv, Cp.")
+def command(design_spec: str | None, paper: bool, platform_path: str | None, target: str, output: str | None,
+            formats: str, prefix: str, controllers: bool) -> None:
+    """Discretise the design at the loop rates and write firmware coefficients.
+
+    DESIGN_JSON is a design.json file (from 'dualdob tune') or a design named in the
+    platform file (e.g. 'paper'). Without it, ./design.json is used if present; pass
+    --paper to export the paper's design. Cfa and Cfa*Ga~ are discretised at the fast
+    rate (Tustin prewarped at Cfa's notch), Cfp (Tustin prewarped at its corner) and
+    Cfp*Gp~ (Tustin x zero-order hold) at the CCD rate, with the model delay as a ring
+    buffer of whole frames. Every written format is checked for coefficient overflow and
+    pole radius; on error nothing is written.
+
+    \b
+    Example:
+      dualdob export --paper --target c -o dualdob_coeffs.h
+      dualdob export design.json --format f32,q31,q15 --prefix MIRROR --controllers
+      dualdob export design.json --target json -o dualdob_coeffs.json
+    """
+    from dualdob.firmware import check_prefix, export_header, export_json, parse_formats
+
+    check_prefix(prefix)
+    fmts = parse_formats(formats)
+    platform = load_platform(platform_path)
+    if paper and design_spec:
+        raise DesignFileError(f"both --paper and a design ({design_spec}) given; pass one of them")
+    if paper:
+        spec = "paper"
+    elif design_spec:
+        spec = design_spec
+    elif Path("design.json").exists():
+        spec = "design.json"
+    else:
+        raise DesignFileError("no design given and no ./design.json; run 'dualdob tune', pass a design.json, or use --paper")
+    design = resolve_design(spec, platform)
+    out = output or ("dualdob_coeffs.h" if target == "c" else "dualdob_coeffs.json")
+    if target == "c":
+        res = export_header(platform, design, formats=fmts, prefix=prefix, include_controllers=controllers)
+        write_text_atomic(out, res.header_text)
+        filters, written = res.filters, res.formats
+    else:
+        doc = export_json(platform, design, formats=fmts, include_controllers=controllers)
+        write_json_atomic(out, doc)
+        from dualdob.firmware import build_export
+
+        b = build_export(platform, design, formats=fmts, include_controllers=controllers)
+        filters, written = b.filters, b.formats
+    click.echo(f"design '{design.name}' on platform '{platform.name}': formats {','.join(written)}")
+    for ef in filters:
+        shifts = ", ".join(f"{f} postShift {ef.formats[f].post_shift}" for f in written if f in ("q31", "q15"))
+        click.echo(f"  {ef.key:7s} {ef.filter.fs_hz:6g} Hz  {ef.num_stages} stage(s)  pole radius {ef.worst_radius['f64']:.6f}"
+                   + (f"  {shifts}" if shifts else "")
+                   + (f"  delay {ef.filter.delay_samples} frames" if ef.filter.delay_samples else ""))
+    click.echo(f"wrote {out}")

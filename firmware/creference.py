@@ -1,0 +1,164 @@
+"""Portable C99 reference code emitted into the header (no CMSIS needed).
+
+The text uses the tokens ``PFX`` (upper-case prefix, for macros) and ``pfx`` (lower-case
+prefix, for functions and types); :func:`render_reference` substitutes them.
+
+* ``pfx_sos_df2t``: a biquad cascade in transposed direct form II with the CMSIS f32
+  layout ``{b0, b1, b2, -a1, -a2}`` and the same operation order as
+  ``arm_biquad_cascade_df2T_f32``; computed in ``PFX_REAL`` (``float`` unless defined).
+* ``pfx_sos_df1_q31`` / ``pfx_sos_df1_q15``: bit-exact plain-C mirrors of
+  ``arm_biquad_cascade_df1_q31`` / ``arm_biquad_cascade_df1_q15`` (64-bit accumulator,
+  shift by ``31 - postShift`` / ``15 - postShift``; q31 wraps, q15 saturates). They rely
+  on ``>>`` of a negative ``int64_t`` being arithmetic, as on gcc, clang and armcc.
+* ``pfx_acc_dob_step`` / ``pfx_pos_dob_step``: the two observer updates
+  ``Cfa d_a = Cfa a_m - (Cfa Ga~) u`` and ``Cfp d_p = Cfp th_m - (Cfp Gp~) D~ v`` with
+  ``D~`` a ring buffer of ``PFX_CFP_GP_DELAY_FRAMES`` frames.
+"""
+
+from __future__ import annotations
+
+__all__ = ["REFERENCE_C", "render_reference"]
+
+REFERENCE_C = r"""
+/* ------------------------------------------------------------------------------------
+ * Portable C99 reference implementation (plain C, no CMSIS). Everything below is
+ * static inline, so several translation units may include this header.
+ * PFX_REAL is the arithmetic type of the floating-point code (default float; define it
+ * to double before including the header to run the f32 coefficients in double).
+ * ---------------------------------------------------------------------------------- */
+#ifndef PFX_REAL
+#define PFX_REAL float
+#endif
+
+/* One sample through a biquad cascade, transposed direct form II, CMSIS f32 layout
+ * {b0, b1, b2, -a1, -a2} per stage (same operation order as arm_biquad_cascade_df2T_f32).
+ * state: 2 values per stage, zero-initialised. */
+static inline PFX_REAL pfx_sos_df2t(const float *coeffs, int num_stages, PFX_REAL *state, PFX_REAL x)
+{
+    int k;
+    for (k = 0; k < num_stages; ++k) {
+        const float *c = coeffs + 5 * k;
+        PFX_REAL *d = state + 2 * k;
+        PFX_REAL y = (PFX_REAL)c[0] * x + d[0];
+        d[0] = (PFX_REAL)c[1] * x + d[1];
+        d[0] += (PFX_REAL)c[3] * y;
+        d[1] = (PFX_REAL)c[2] * x;
+        d[1] += (PFX_REAL)c[4] * y;
+        x = y;
+    }
+    return x;
+}
+
+/* One sample through a q31 DF1 cascade, bit-exact with arm_biquad_cascade_df1_q31:
+ * coeffs {b0, b1, b2, -a1, -a2} in Q31 scaled by 2^-post_shift; state 4 per stage
+ * {x[n-1], x[n-2], y[n-1], y[n-2]}; the output wraps on overflow (keep |x| small enough:
+ * see the l1 gains in the comment of each filter). */
+static inline int32_t pfx_sos_df1_q31(const int32_t *coeffs, int num_stages, int post_shift,
+                                      int32_t *state, int32_t x)
+{
+    int k;
+    for (k = 0; k < num_stages; ++k) {
+        const int32_t *c = coeffs + 5 * k;
+        int32_t *s = state + 4 * k;
+        int64_t acc = (int64_t)c[0] * x;
+        acc += (int64_t)c[1] * s[0];
+        acc += (int64_t)c[2] * s[1];
+        acc += (int64_t)c[3] * s[2];
+        acc += (int64_t)c[4] * s[3];
+        {
+            int32_t y = (int32_t)(uint32_t)(uint64_t)(acc >> (31 - post_shift));
+            s[1] = s[0];
+            s[0] = x;
+            s[3] = s[2];
+            s[2] = y;
+            x = y;
+        }
+    }
+    return x;
+}
+
+/* One sample through a q15 DF1 cascade, bit-exact with arm_biquad_cascade_df1_q15:
+ * coeffs {b0, 0, b1, b2, -a1, -a2} in Q15 scaled by 2^-post_shift; state 4 per stage;
+ * the output saturates to [-32768, 32767]. */
+static inline int16_t pfx_sos_df1_q15(const int16_t *coeffs, int num_stages, int post_shift,
+                                      int16_t *state, int16_t x)
+{
+    int k;
+    for (k = 0; k < num_stages; ++k) {
+        const int16_t *c = coeffs + 6 * k;
+        int16_t *s = state + 4 * k;
+        int64_t acc = (int64_t)c[0] * x;
+        acc += (int64_t)c[2] * s[0];
+        acc += (int64_t)c[3] * s[1];
+        acc += (int64_t)c[4] * s[2];
+        acc += (int64_t)c[5] * s[3];
+        acc >>= (15 - post_shift);
+        if (acc > 32767) acc = 32767;
+        if (acc < -32768) acc = -32768;
+        s[1] = s[0];
+        s[0] = x;
+        s[3] = s[2];
+        s[2] = (int16_t)acc;
+        x = (int16_t)acc;
+    }
+    return x;
+}
+
+/* Acceleration DOB at PFX_CFA_FS_HZ: returns Cfa d_a = Cfa a_m - (Cfa Ga~) u, the term
+ * SUBTRACTED from the acceleration controller's output: u = Ca (r_a - a_m) - Cfa d_a.
+ * a_m: accelerometer sample [rad/s^2]; u: the actuator command [V] that produced a_m,
+ * i.e. the command held during the last sample period (u[k-1]; Cfa Ga~ has a direct
+ * feedthrough, so using u[k] would be an algebraic loop). */
+typedef struct {
+    PFX_REAL cfa[PFX_CFA_STATE_DF2T];
+    PFX_REAL cfa_ga[PFX_CFA_GA_STATE_DF2T];
+} pfx_acc_dob_t;
+
+static inline void pfx_acc_dob_init(pfx_acc_dob_t *s)
+{
+    memset(s, 0, sizeof(*s));
+}
+
+static inline PFX_REAL pfx_acc_dob_step(pfx_acc_dob_t *s, PFX_REAL a_m, PFX_REAL u)
+{
+    PFX_REAL y1 = pfx_sos_df2t(PFX_CFA_CMSIS_F32, PFX_CFA_NUM_STAGES, s->cfa, a_m);
+    PFX_REAL y2 = pfx_sos_df2t(PFX_CFA_GA_CMSIS_F32, PFX_CFA_GA_NUM_STAGES, s->cfa_ga, u);
+    return y1 - y2;
+}
+
+/* Position DOB at PFX_CFP_FS_HZ: returns Cfp d_p = Cfp th_m - (Cfp Gp~)(D~ v), the term
+ * SUBTRACTED from the position controller's output: v = Cp (th_ref - th_m) - Cfp d_p.
+ * th_m: CCD measurement of this frame [rad]; v: velocity command [rad/s] of the last
+ * frame (v[k-1]). D~ (PFX_CFP_GP_DELAY_FRAMES frames) is the ring buffer below. */
+typedef struct {
+    PFX_REAL cfp[PFX_CFP_STATE_DF2T];
+    PFX_REAL cfp_gp[PFX_CFP_GP_STATE_DF2T];
+    PFX_REAL ring[PFX_CFP_GP_DELAY_FRAMES + 1];
+    unsigned head;
+} pfx_pos_dob_t;
+
+static inline void pfx_pos_dob_init(pfx_pos_dob_t *s)
+{
+    memset(s, 0, sizeof(*s));
+}
+
+static inline PFX_REAL pfx_pos_dob_step(pfx_pos_dob_t *s, PFX_REAL th_m, PFX_REAL v)
+{
+    const unsigned n = (unsigned)(PFX_CFP_GP_DELAY_FRAMES + 1);
+    PFX_REAL v_delayed, y1, y2;
+    s->ring[s->head] = v;                       /* newest */
+    s->head = (s->head + 1u) % n;
+    v_delayed = s->ring[s->head];               /* oldest: v from PFX_CFP_GP_DELAY_FRAMES frames ago */
+    y1 = pfx_sos_df2t(PFX_CFP_CMSIS_F32, PFX_CFP_NUM_STAGES, s->cfp, th_m);
+    y2 = pfx_sos_df2t(PFX_CFP_GP_CMSIS_F32, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_delayed);
+    return y1 - y2;
+}
+"""
+
+
+def render_reference(prefix: str) -> str:
+    """The reference code with ``PFX``/``pfx`` replaced by ``prefix`` upper/lower case."""
+    import re
+
+    text = re.sub(r"\bPFX_", prefix.upper() + "_", REFERENCE_C)
+    return re.sub(r"\bpfx_", prefix.lower() + "_", text)

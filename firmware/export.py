@@ -1,0 +1,412 @@
+"""Firmware export of a design: C header (CMSIS-DSP layouts + C99 reference) and JSON.
+
+Filters exported (name in the header -> :class:`~dualdob.discretize.DiscreteDesign` field):
+``CFA`` -> ``Cfa``, ``CFA_GA`` -> ``CfaGa`` (fast rate); ``CFP`` -> ``Cfp``, ``CFP_GP`` ->
+``CfpGp`` (CCD rate; the model delay ``D~`` is ``{PREFIX}_CFP_GP_DELAY_FRAMES``); with
+``include_controllers`` also ``CA``, ``CV`` (fast) and ``CP`` (CCD).
+
+The f64 sections (``_SOS``) and the f32 CMSIS arrays (``_CMSIS_F32``, used by the C
+reference code) are always written; ``formats`` adds ``q31`` and/or ``q15``. Every
+format written is checked (:mod:`dualdob.firmware.quantize`): coefficient overflow and
+pole radius, so a header is only produced when every array in it is usable.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from dualdob import __version__
+from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize_design
+from dualdob.errors import DualdobInputError
+from dualdob.lti import Rational
+from dualdob.platform import Design, Platform
+
+from .creference import render_reference
+from .quantize import (QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats,
+                       quantize_filter, stage_l1_gains)
+
+__all__ = [
+    "FIRMWARE_SCHEMA",
+    "FIRMWARE_VERSION",
+    "DOB_FILTERS",
+    "CONTROLLER_FILTERS",
+    "SIGN_CONVENTION",
+    "PrefixError",
+    "ExportedFilter",
+    "FirmwareExport",
+    "check_prefix",
+    "build_export",
+    "export_header",
+    "export_json",
+]
+
+FIRMWARE_SCHEMA = "dualdob.firmware"
+FIRMWARE_VERSION = 1
+DOB_FILTERS = (("CFA", "Cfa"), ("CFA_GA", "CfaGa"), ("CFP", "Cfp"), ("CFP_GP", "CfpGp"))
+CONTROLLER_FILTERS = (("CA", "Ca"), ("CV", "Cv"), ("CP", "Cp"))
+SIGN_CONVENTION = (
+    "d_a = a_m - Ga~ u;  u = Ca (r_a - a_m) - Cfa d_a = Ca (r_a - a_m) - [Cfa a_m - (Cfa Ga~) u].  "
+    "d_p = th_m - Gp~ D~ v;  v = Cp (th_ref - th_m) - Cfp d_p = Cp (th_ref - th_m) - [Cfp th_m - (Cfp Gp~) D~ v].  "
+    "r_a = Cv (v - w_m).  The DOB outputs are SUBTRACTED from the controller outputs."
+)
+_C_KEYWORDS = {
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
+    "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return",
+    "short", "signed", "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void",
+    "volatile", "while",
+}
+
+
+class PrefixError(DualdobInputError):
+    """The ``--prefix`` is not usable as a C identifier prefix."""
+
+
+def check_prefix(prefix: str) -> str:
+    """Return ``prefix`` if it is a C identifier that is not reserved; raise otherwise.
+
+    Raises
+    ------
+    PrefixError
+    """
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", prefix or ""):
+        raise PrefixError(f"--prefix {prefix!r} is not a C identifier; use letters, digits and '_' "
+                          f"starting with a letter, e.g. DUALDOB")
+    if prefix.startswith("__") or re.match(r"_[A-Z]", prefix) or prefix.lower() in _C_KEYWORDS:
+        raise PrefixError(f"--prefix {prefix!r} is reserved in C; use e.g. DUALDOB")
+    return prefix
+
+
+@dataclass(frozen=True)
+class ExportedFilter:
+    """One filter with all its exported formats.
+
+    Attributes
+    ----------
+    key : str
+        Header name (``CFA`` ...).
+    filter : DiscreteFilter
+        The designed (f64) filter.
+    formats : dict of str -> QuantizedFilter
+        ``"f64"``, ``"f32"`` and the requested fixed-point formats.
+    worst_radius : dict of str -> float
+        Worst pole radius found by the 1-LSB check, per format.
+    response_error : dict of str -> float
+        ``max |H_q - H| / max |H|`` on 512 points in (0, fs/2) per format (coefficient
+        quantisation only).
+    error_bound : dict of str -> float
+        Arithmetic-rounding bound of the CMSIS DF1 kernel for fixed-point formats
+        [output units, for the format's unit-range signals].
+    l1_gains : ndarray
+        l1 gain from the input to each stage's output (f64 sections).
+    """
+
+    key: str
+    filter: DiscreteFilter
+    formats: dict[str, QuantizedFilter]
+    worst_radius: dict[str, float]
+    response_error: dict[str, float]
+    error_bound: dict[str, float]
+    l1_gains: np.ndarray
+
+    @property
+    def num_stages(self) -> int:
+        """Number of sections."""
+        return int(self.filter.sos.shape[0])
+
+
+@dataclass(frozen=True)
+class FirmwareExport:
+    """Everything the header/JSON writers need.
+
+    Attributes
+    ----------
+    platform, design : the inputs
+    discrete : DiscreteDesign
+    filters : list of ExportedFilter
+    formats : tuple of str
+        Formats written (always contains ``"f64"`` and ``"f32"``).
+    prefix : str
+    header_text : str
+        The C header (empty until rendered by :func:`export_header`).
+    """
+
+    platform: Platform
+    design: Design
+    discrete: DiscreteDesign
+    filters: list[ExportedFilter]
+    formats: tuple[str, ...]
+    prefix: str = "DUALDOB"
+    header_text: str = ""
+
+    @property
+    def source_text(self) -> str:
+        """No separate .c file is needed (everything is ``static const``/``static inline``)."""
+        return ""
+
+    def get(self, key: str) -> ExportedFilter:
+        """The exported filter named ``key`` (``"CFA"``...)."""
+        for f in self.filters:
+            if f.key == key:
+                return f
+        raise KeyError(key)
+
+
+def _relative_response_error(ref: DiscreteFilter, q: DiscreteFilter) -> float:
+    f = np.linspace(0.0, 0.5 * ref.fs_hz, 513)[1:]
+    h0, h1 = ref.response(f), q.response(f)
+    peak = float(np.max(np.abs(h0)))
+    return float(np.max(np.abs(h1 - h0)) / peak) if peak > 0 else 0.0
+
+
+def build_export(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
+                 include_controllers: bool = False, prefix: str = "DUALDOB",
+                 discrete: DiscreteDesign | None = None) -> FirmwareExport:
+    """Discretise, quantise and check every exported filter.
+
+    Raises
+    ------
+    UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError
+    """
+    check_prefix(prefix)
+    fmts = parse_formats(formats)
+    allf = tuple(["f64", "f32"] + [f for f in fmts if f not in ("f64", "f32")])
+    dd = discrete if discrete is not None else discretize_design(platform, design)
+    names = list(DOB_FILTERS) + (list(CONTROLLER_FILTERS) if include_controllers else [])
+    out: list[ExportedFilter] = []
+    for key, attr in names:
+        f = getattr(dd, attr)
+        qs, wr, re_, eb = {}, {}, {}, {}
+        for fmt in allf:
+            q = quantize_filter(f, fmt)
+            try:
+                wr[fmt] = check_poles(q, f)
+            except DualdobInputError as exc:
+                raise type(exc)(f"{key} ({fmt}): {exc}") from None
+            qs[fmt] = q
+            re_[fmt] = _relative_response_error(f, q.filter)
+            eb[fmt] = fixed_point_error_bound(q)
+        out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos)))
+    return FirmwareExport(platform, design, dd, out, allf, prefix)
+
+
+# ---------------------------------------------------------------------------------------
+# C rendering
+
+def _c_double(x: float) -> str:
+    s = repr(float(x))
+    if "e" not in s and "." not in s and "inf" not in s and "nan" not in s:
+        s += ".0"
+    return s
+
+
+def _c_float(x: float) -> str:
+    v = np.float32(x)
+    s = np.format_float_scientific(v, unique=True, trim="0") if v != 0 else "0.0"
+    if "e" not in s and "." not in s:
+        s += ".0"
+    return s + "f"
+
+
+def _c_int(x: int, bits: int) -> str:
+    x = int(x)
+    if x == -(2 ** bits):
+        return f"(-{2 ** bits - 1} - 1)"
+    return str(x)
+
+
+def _rows(items: list[str], per_row: int, indent: str = "    ") -> str:
+    lines = [indent + ", ".join(items[i:i + per_row]) for i in range(0, len(items), per_row)]
+    return ",\n".join(lines)
+
+
+def _tf_text(g: Rational | None) -> str:
+    if g is None:
+        return "(none)"
+    fmt = lambda v: "[" + ", ".join(f"{c:.10g}" for c in v) + "]"  # noqa: E731
+    return f"num {fmt(g.num)} / den {fmt(g.den)} (descending powers of s)"
+
+
+def _comment_block(exp: FirmwareExport) -> str:
+    p, d, P = exp.platform, exp.design, exp.prefix.upper()
+    gam = d.Ga_model if d.Ga_model is not None else p.Ga_model
+    gpm = d.Gp_model if d.Gp_model is not None else p.Gp_model
+    cfpgp = exp.get("CFP_GP")
+    lines = [
+        f"dualdob {__version__}: firmware coefficients of design '{d.name}' on platform '{p.name}'.",
+        "Generated file; do not edit. Regenerate with 'dualdob export'.",
+        "",
+        "Design (continuous time, s in rad/s):",
+        f"  Cfa  = {_tf_text(d.Cfa)}",
+        f"  Cfp  = {_tf_text(d.Cfp)}",
+        f"  Ga~  = {_tf_text(gam)}",
+        f"  Gp~  = {_tf_text(gpm)}",
+        f"  D~   = {cfpgp.filter.delay_samples} CCD frames (ring buffer, {P}_CFP_GP_DELAY_FRAMES)",
+        "",
+        f"Sample rates: fast loops {p.rates.fast_hz:g} Hz (CFA, CFA_GA, CA, CV); "
+        f"CCD {p.rates.ccd_hz:g} Hz (CFP, CFP_GP, CP), CCD latency {p.rates.ccd_latency_frames} frames.",
+        "",
+        "Sign convention:",
+    ]
+    lines += ["  " + s.strip() + ("." if not s.strip().endswith(".") else "") for s in SIGN_CONVENTION.split(".  ") if s.strip()]
+    lines += [
+        "",
+        "Layouts (CMSIS-DSP: y = b0 x0 + b1 x1 + b2 x2 + a1' y1 + a2' y2 with a1' = -a1, a2' = -a2):",
+        "  _SOS        double, scipy order {b0, b1, b2, a0 = 1, a1, a2} per stage",
+        "  _CMSIS_F32  {b0, b1, b2, -a1, -a2} per stage: arm_biquad_cascade_df2T_init_f32 (state 2/stage)",
+        "              or arm_biquad_cascade_df1_init_f32 (state 4/stage)",
+    ]
+    if "q31" in exp.formats:
+        lines.append("  _CMSIS_Q31  {b0, b1, b2, -a1, -a2} in Q31 scaled by 2^-_POSTSHIFT_Q31: "
+                     "arm_biquad_cascade_df1_init_q31 (state 4/stage); input headroom: one guard bit")
+    if "q15" in exp.formats:
+        lines.append("  _CMSIS_Q15  {b0, 0, b1, b2, -a1, -a2} in Q15 scaled by 2^-_POSTSHIFT_Q15: "
+                     "arm_biquad_cascade_df1_init_q15 (state 4/stage)")
+    lines += ["  (older CMSIS versions take non-const coefficient pointers: cast the const away.)", "",
+              "Filters (method; stages; worst pole radius under a 1-LSB change; relative response error "
+              "of the rounded coefficients; fixed point: post-shift, arithmetic error bound, l1 gain to the worst stage):"]
+    for ef in exp.filters:
+        lines.append(f"  {ef.key:7s} {ef.filter.fs_hz:g} Hz, {ef.num_stages} stage(s), {ef.filter.method}")
+        for fmt in exp.formats:
+            q = ef.formats[fmt]
+            s = f"    {fmt}: radius {ef.worst_radius[fmt]:.6f}, response error {ef.response_error[fmt]:.2e}"
+            if fmt in ("q31", "q15"):
+                s += (f", postShift {q.post_shift}, rounding bound {ef.error_bound[fmt]:.2e}, "
+                      f"max l1 gain {float(np.max(ef.l1_gains)):.4g}")
+            lines.append(s)
+    return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
+
+
+def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
+    n = ef.num_stages
+    F = f"{P}_{ef.key}"
+    out = [
+        f"/* ---- {ef.key}: {ef.filter.name} at {ef.filter.fs_hz:g} Hz ({ef.filter.method}) ---- */",
+        f"#define {F}_NUM_STAGES {n}",
+        f"#define {F}_FS_HZ {_c_double(ef.filter.fs_hz)}",
+        f"#define {F}_STATE_DF1 {4 * n}   /* state words for the DF1 kernels (f32, q31, q15) */",
+        f"#define {F}_STATE_DF2T {2 * n}  /* state words for arm_biquad_cascade_df2T_f32 */",
+    ]
+    if ef.key == "CFP_GP":
+        out.append(f"#define {F}_DELAY_FRAMES {ef.filter.delay_samples}  /* model delay D~ after the sections [frames] */")
+    sos = ef.formats["f64"].filter.sos
+    out.append(f"static const double {F}_SOS[{6 * n}] = {{\n" + _rows([_c_double(v) for v in sos.ravel()], 6) + "\n};")
+    c32 = ef.formats["f32"].cmsis
+    out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
+    if "q31" in formats:
+        q = ef.formats["q31"]
+        out.append(f"#define {F}_POSTSHIFT_Q31 {q.post_shift}")
+        out.append(f"static const int32_t {F}_CMSIS_Q31[{5 * n}] = {{\n" + _rows([_c_int(v, 31) for v in q.cmsis], 5) + "\n};")
+    if "q15" in formats:
+        q = ef.formats["q15"]
+        c = np.asarray(q.cmsis).reshape(-1, 5)
+        c15 = np.column_stack([c[:, 0], np.zeros(len(c), dtype=np.int64), c[:, 1:]]).ravel()
+        out.append(f"#define {F}_POSTSHIFT_Q15 {q.post_shift}")
+        out.append(f"static const int16_t {F}_CMSIS_Q15[{6 * n}] = {{\n" + _rows([_c_int(v, 15) for v in c15], 6) + "\n};")
+    return "\n".join(out) + "\n"
+
+
+def export_header(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
+                  prefix: str = "DUALDOB", include_controllers: bool = False,
+                  discrete: DiscreteDesign | None = None) -> FirmwareExport:
+    """Render the C header of ``design`` on ``platform``.
+
+    Parameters
+    ----------
+    platform : Platform
+    design : Design
+    formats : sequence of str or str
+        Among ``f64, f32, q31, q15`` (``"f32,q31"`` accepted); f64 and f32 are always written.
+    prefix : str
+        Macro prefix (upper-cased); functions and types use it lower-cased.
+    include_controllers : bool
+        Also export ``CA``, ``CV``, ``CP``.
+    discrete : DiscreteDesign, optional
+        Pre-computed discretisation (default :func:`discretize_design`).
+
+    Returns
+    -------
+    FirmwareExport
+        With ``header_text`` set.
+
+    Raises
+    ------
+    UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError
+    """
+    exp = build_export(platform, design, formats=formats, include_controllers=include_controllers,
+                       prefix=prefix, discrete=discrete)
+    P = prefix.upper()
+    guard = f"{P}_COEFFS_H"
+    parts = [
+        _comment_block(exp),
+        f"#ifndef {guard}\n#define {guard}\n",
+        "#include <stdint.h>\n#include <string.h>\n",
+        "#ifdef __cplusplus\nextern \"C\" {\n#endif\n",
+        f"#define {P}_TOOL_VERSION \"dualdob {__version__}\"",
+        f"#define {P}_FAST_HZ {_c_double(platform.rates.fast_hz)}",
+        f"#define {P}_CCD_HZ {_c_double(platform.rates.ccd_hz)}\n",
+    ]
+    parts += [_filter_block(ef, P, exp.formats) for ef in exp.filters]
+    parts.append(render_reference(prefix))
+    parts.append("#ifdef __cplusplus\n}\n#endif\n")
+    parts.append(f"#endif /* {guard} */\n")
+    text = "\n".join(parts)
+    return FirmwareExport(exp.platform, exp.design, exp.discrete, exp.filters, exp.formats, exp.prefix, text)
+
+
+def _tf_json(g: Rational | None) -> dict[str, Any] | None:
+    return None if g is None else {"num": [float(v) for v in g.num], "den": [float(v) for v in g.den]}
+
+
+def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
+                include_controllers: bool = False, discrete: DiscreteDesign | None = None) -> dict[str, Any]:
+    """The same sections as :func:`export_header`, as a JSON-ready dict (schema ``dualdob.firmware`` v1).
+
+    Layout: ``{"schema", "version", "tool_version", "design": {name, Cfa, Cfp, Ga_model,
+    Gp_model}, "rates": {fast_hz, ccd_hz, ccd_latency_frames}, "sign_convention",
+    "filters": {KEY: {"name", "fs_hz", "method", "num_stages", "delay_samples", "state_df1",
+    "state_df2t", "l1_gains", "sos" (f64, scipy order, rows), "formats": {fmt: {"cmsis"
+    (the CMSIS array: f32 values or integers), "post_shift", "coef_lsb", "worst_pole_radius",
+    "response_error", "rounding_bound"}}}}}``. q15 ``cmsis`` is in the 6-per-stage layout.
+    """
+    exp = build_export(platform, design, formats=formats, include_controllers=include_controllers,
+                       discrete=discrete)
+    d = design
+    filters: dict[str, Any] = {}
+    for ef in exp.filters:
+        fm: dict[str, Any] = {}
+        for fmt in exp.formats:
+            q = ef.formats[fmt]
+            if fmt == "q15":
+                c = np.asarray(q.cmsis).reshape(-1, 5)
+                arr: list[Any] = [int(v) for v in np.column_stack([c[:, 0], np.zeros(len(c), dtype=np.int64), c[:, 1:]]).ravel()]
+            elif fmt == "q31":
+                arr = [int(v) for v in q.cmsis]
+            else:
+                arr = [float(v) for v in q.cmsis]
+            fm[fmt] = {"cmsis": arr, "post_shift": q.post_shift, "coef_lsb": q.coef_lsb,
+                       "worst_pole_radius": ef.worst_radius[fmt], "response_error": ef.response_error[fmt],
+                       "rounding_bound": ef.error_bound[fmt]}
+        filters[ef.key] = {
+            "name": ef.filter.name, "fs_hz": ef.filter.fs_hz, "method": ef.filter.method,
+            "num_stages": ef.num_stages, "delay_samples": int(ef.filter.delay_samples),
+            "state_df1": 4 * ef.num_stages, "state_df2t": 2 * ef.num_stages,
+            "l1_gains": [float(v) for v in ef.l1_gains],
+            "sos": [[float(v) for v in row] for row in ef.formats["f64"].filter.sos],
+            "formats": fm,
+        }
+    return {
+        "schema": FIRMWARE_SCHEMA, "version": FIRMWARE_VERSION, "tool_version": __version__,
+        "design": {"name": d.name, "Cfa": _tf_json(d.Cfa), "Cfp": _tf_json(d.Cfp),
+                   "Ga_model": _tf_json(d.Ga_model if d.Ga_model is not None else platform.Ga_model),
+                   "Gp_model": _tf_json(d.Gp_model if d.Gp_model is not None else platform.Gp_model)},
+        "platform": platform.name,
+        "rates": {"fast_hz": platform.rates.fast_hz, "ccd_hz": platform.rates.ccd_hz,
+                  "ccd_latency_frames": platform.rates.ccd_latency_frames},
+        "sign_convention": SIGN_CONVENTION,
+        "formats": list(exp.formats),
+        "filters": filters,
+    }
