@@ -14,13 +14,13 @@ from .export import (CONTROLLER_FILTERS, DOB_FILTERS, FIRMWARE_SCHEMA, FIRMWARE_
                      ExportedFilter, FirmwareExport, PrefixError, build_export, check_prefix, export_header,
                      export_json)
 from .quantize import (FORMATS, CoefficientOverflowError, QuantizedFilter, SectionStabilityError,
-                       UnsupportedFormatError, check_poles, fixed_point_error_bound, parse_formats,
+                       UnsupportedFormatError, check_poles, fixed_point_error_bound, float32_error_bound, parse_formats,
                        quantize_filter, quantized_design, stage_l1_gains)
 
 __all__ = [
     "FORMATS", "FIRMWARE_SCHEMA", "FIRMWARE_VERSION", "DOB_FILTERS", "CONTROLLER_FILTERS", "SIGN_CONVENTION",
     "QuantizedFilter", "ExportedFilter", "FirmwareExport",
     "CoefficientOverflowError", "SectionStabilityError", "UnsupportedFormatError", "PrefixError",
-    "quantized_design", "quantize_filter", "check_poles", "fixed_point_error_bound", "stage_l1_gains",
+    "quantized_design", "quantize_filter", "check_poles", "fixed_point_error_bound", "float32_error_bound", "stage_l1_gains",
     "parse_formats", "check_prefix", "build_export", "export_header", "export_json",
 ]

@@ -5,7 +5,7 @@ prefix, for functions and types); :func:`render_reference` substitutes them.
 
 * ``pfx_sos_df2t``: a biquad cascade in transposed direct form II with the CMSIS f32
   layout ``{b0, b1, b2, -a1, -a2}`` and the same operation order as
-  ``arm_biquad_cascade_df2T_f32``; computed in ``PFX_REAL`` (``float`` unless defined).
+  ``arm_biquad_cascade_df2T_f32``; computed in ``PFX_REAL`` (``double`` unless defined).
 * ``pfx_sos_df1_q31`` / ``pfx_sos_df1_q15``: bit-exact plain-C mirrors of
   ``arm_biquad_cascade_df1_q31`` / ``arm_biquad_cascade_df1_q15`` (64-bit accumulator,
   shift by ``31 - postShift`` / ``15 - postShift``; q31 wraps, q15 saturates). They rely
@@ -23,11 +23,15 @@ REFERENCE_C = r"""
 /* ------------------------------------------------------------------------------------
  * Portable C99 reference implementation (plain C, no CMSIS). Everything below is
  * static inline, so several translation units may include this header.
- * PFX_REAL is the arithmetic type of the floating-point code (default float; define it
- * to double before including the header to run the f32 coefficients in double).
+ * PFX_REAL is the arithmetic type of the floating-point code. Default double: the f32
+ * coefficients then give exactly the tested response (sosfilt of the exported sections to
+ * ~1e-12). Define PFX_REAL to float before including the header for single-precision FPUs:
+ * float32 arithmetic, like arm_biquad_cascade_df2T_f32, then adds a rounding error that
+ * docs/firmware.md quantifies (about 1e-4 of the peak for CFA_GA at 5 kHz, whose 6.6 Hz
+ * plant pole pair has radius 0.9971).
  * ---------------------------------------------------------------------------------- */
 #ifndef PFX_REAL
-#define PFX_REAL float
+#define PFX_REAL double
 #endif
 
 /* One sample through a biquad cascade, transposed direct form II, CMSIS f32 layout

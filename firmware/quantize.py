@@ -67,6 +67,7 @@ __all__ = [
     "check_poles",
     "stage_l1_gains",
     "fixed_point_error_bound",
+    "float32_error_bound",
 ]
 
 FORMATS = ("f64", "f32", "q31", "q15")
@@ -214,9 +215,39 @@ def quantize_filter(f: DiscreteFilter, fmt: str) -> QuantizedFilter:
             f"{f.name}: coefficient {c[i]:.6g} (stage {i // 5}) overflows {fmt} even with the largest post-shift "
             f"{q.max_postshift} (|c| must be < 2^{q.max_postshift}); use f32, or rescale the signals of this filter")
     del cmax
-    ints = ints.astype(np.int64)
+    ints = _keep_unit_zeros(c, ints.astype(np.int64), 2.0 ** q.bits)
     eff = ints.astype(float) * 2.0 ** (s - q.bits)
     return QuantizedFilter(replace(f, sos=_sos_from_cmsis(eff)), fmt, ints, s, 2.0 ** (s - q.bits))
+
+
+def _keep_unit_zeros(c: np.ndarray, ints: np.ndarray, full: float) -> np.ndarray:
+    """Keep zeros at ``z = 1`` (``b0 + b1 + b2 = 0``) and ``z = -1`` (``b0 - b1 + b2 = 0``) exact.
+
+    Rounding each coefficient on its own moves such zeros off the unit circle; for a
+    differentiating section (the zero of Cfp at s = 0, the s^2 of Ga~) that turns a zero
+    DC gain into a small bias. The middle coefficient is set from the rounded outer ones
+    instead (an integer, so the zero stays exact), when it still fits the word.
+    """
+    c = c.reshape(-1, 5)
+    out = ints.reshape(-1, 5).copy()
+    for k, (b0, b1, b2) in enumerate(c[:, :3]):
+        m = max(abs(b0), abs(b1), abs(b2))
+        if m == 0:
+            continue
+        at_one = abs(b0 + b1 + b2) <= 1e-9 * m
+        at_minus = abs(b0 - b1 + b2) <= 1e-9 * m
+        i0, i2 = int(out[k, 0]), int(out[k, 2])
+        if at_one and at_minus:
+            new = (i0, 0, -i0)
+        elif at_one:
+            new = (i0, -(i0 + i2), i2)
+        elif at_minus:
+            new = (i0, i0 + i2, i2)
+        else:
+            continue
+        if all(-full <= v <= full - 1 for v in new):
+            out[k, :3] = new
+    return out.ravel()
 
 
 def _max_root_radius(a1: float, a2: float) -> float:
@@ -324,3 +355,33 @@ def fixed_point_error_bound(qf: QuantizedFilter) -> float:
         t = np.vstack([rec, sos[k + 1:]])
         total += float(np.sum(np.abs(_impulse(t))))
     return lsb * total
+
+
+def float32_error_bound(qf: QuantizedFilter, x: np.ndarray) -> float:
+    """First-order bound of the float32 DF2T/DF1 arithmetic error for input ``x`` [output units].
+
+    Every float32 operation rounds with a relative error ``<= u = 2^-24``. In stage ``k``
+    the rounded quantities are the products and sums forming ``y_k`` and the two states,
+    each bounded in magnitude by ``S_k = (|b0|+|b1|+|b2|) max|x_k| + (1+|a1|+|a2|) max|y_k|``
+    (``x_k``, ``y_k``: the stage's input and output, computed in float64). Eight roundings
+    per stage enter the stage's recursion and reach the output through ``t_k`` (as in
+    :func:`fixed_point_error_bound`), so to first order in ``u``
+
+        |e| <= u (max|x| ||h||_1 + sum_k 8 S_k ||t_k||_1),
+
+    the first term being the rounding of the input to float32. This is a worst-case bound
+    (the errors are assumed to add coherently); observed errors are typically 10-100x smaller.
+    """
+    u = 2.0 ** -24
+    sos = np.asarray(qf.filter.sos, dtype=float)
+    x = np.asarray(x, dtype=float)
+    total = float(np.max(np.abs(x))) * float(np.sum(np.abs(_impulse(sos))))
+    xk = x
+    for k in range(len(sos)):
+        yk = scipy.signal.sosfilt(sos[k:k + 1], xk)
+        s_k = float(np.sum(np.abs(sos[k, :3])) * np.max(np.abs(xk))
+                    + (1.0 + abs(sos[k, 4]) + abs(sos[k, 5])) * np.max(np.abs(yk)))
+        rec = np.array([[1.0, 0.0, 0.0, 1.0, sos[k, 4], sos[k, 5]]])
+        total += 8.0 * s_k * float(np.sum(np.abs(_impulse(np.vstack([rec, sos[k + 1:]])))))
+        xk = yk
+    return u * total

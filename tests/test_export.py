@@ -1,0 +1,453 @@
+"""Firmware export: header compiles (gcc, two translation units), the C reference matches
+scipy, the CMSIS arrays match the real CMSIS-DSP kernels (cmsisdsp), the exported DOB keeps
+the continuous |1 - Ga~ Cfa|, and bad input fails cleanly."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from dualdob.discretize import DiscreteFilter, discretize_design
+from dualdob.errors import DualdobInputError
+from dualdob.lti import Rational
+from dualdob.platform import Design, Rates
+from dualdob.firmware import (CoefficientOverflowError, SectionStabilityError, UnsupportedFormatError,
+                              check_poles, export_header, export_json, fixed_point_error_bound,
+                              float32_error_bound, quantize_filter, quantized_design)
+
+GCC = shutil.which("gcc")
+needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
+KEYS = {"CFA": "Cfa", "CFA_GA": "CfaGa", "CFP": "Cfp", "CFP_GP": "CfpGp", "CA": "Ca", "CV": "Cv", "CP": "Cp"}
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"]
+
+
+def _other_design() -> Design:
+    """A different notch (25 Hz, xi 0.5, zero at 300 rad/s) and Cfp with other corners."""
+    w, xi = 2 * np.pi * 25.0, 0.5
+    cfa = Rational(np.array([4.0, 1200.0]), np.array([1.0, 2 * xi * w, w * w]))
+    # Cfp = s (1 - Ep), Ep = 0.3 (0.03 s + 1)/(0.01 s + 1) -> 0.7 s (1 - ...) proper form:
+    # s (1 - Ep) = s ((0.01 - 0.009) s + 0.7) / (0.01 s + 1)
+    cfp = Rational(np.array([0.001, 0.7, 0.0]), np.array([0.01, 1.0]) * np.array([1.0, 0.0]) + 0.0)
+    cfp = Rational(np.array([0.7, 0.0]), np.array([0.01, 1.0]))
+    return Design(name="other", Cfa=cfa, Cfp=cfp)
+
+
+CASES = {
+    "paper@5k/100": lambda p: (p, p.design("paper")),
+    "other@5k/100": lambda p: (p, _other_design()),
+    "paper@4k/200": lambda p: (p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=2)),
+                               p.design("paper")),
+}
+
+
+def _c_array(text: str, name: str) -> np.ndarray:
+    m = re.search(rf"static const \w+ {name}\[(\d+)\] = \{{(.*?)\}};", text, re.S)
+    assert m, name
+    vals = [v.strip() for v in m.group(2).replace("\n", " ").split(",") if v.strip()]
+    assert len(vals) == int(m.group(1))
+    conv = []
+    for v in vals:
+        v = v.rstrip("f")
+        if "-" in v and " - 1)" in v:  # (-2147483647 - 1)
+            conv.append(float(-(2 ** 31) if "2147483647" in v else -(2 ** 15)))
+        else:
+            conv.append(float(v))
+    return np.array(conv)
+
+
+def _macro(text: str, name: str) -> float:
+    m = re.search(rf"#define {name} (\S+)", text)
+    assert m, name
+    return float(m.group(1))
+
+
+@pytest.fixture(scope="module")
+def paper_export(platform):
+    return export_header(platform, platform.design("paper"), formats="f32,q31", include_controllers=True)
+
+
+# ------------------------------------------------------------------------------- C side
+
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "coeffs.h"
+/* usage: driver MODE FILE; MODE acc|pos (two columns in), or F32:<name>, Q31:<name>, Q15:<name> */
+#define MAXN 200000
+static double in1[MAXN], in2[MAXN];
+int main(int argc, char **argv)
+{
+    FILE *fp; int n = 0; int i;
+    if (argc < 3) return 3;
+    fp = fopen(argv[2], "r");
+    if (!fp) return 4;
+    while (n < MAXN && fscanf(fp, "%lf %lf", &in1[n], &in2[n]) == 2) ++n;
+    fclose(fp);
+    if (!strcmp(argv[1], "acc")) {
+        pfx_acc_dob_t s; pfx_acc_dob_init(&s);
+        for (i = 0; i < n; ++i) printf("%.17g\n", (double)pfx_acc_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]));
+    } else if (!strcmp(argv[1], "pos")) {
+        pfx_pos_dob_t s; pfx_pos_dob_init(&s);
+        for (i = 0; i < n; ++i) printf("%.17g\n", (double)pfx_pos_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]));
+    }
+    FILTER_CASES
+    else return 5;
+    return 0;
+}
+"""
+
+
+def _filter_cases(P: str, p: str, keys: list[str], fixed: list[str]) -> str:
+    out = []
+    for k in keys:
+        out.append(f"""else if (!strcmp(argv[1], "F32:{k}")) {{
+        PFX_REAL st[{P}_{k}_STATE_DF2T] = {{0}};
+        for (i = 0; i < n; ++i) printf("%.17g\\n", (double){p}_sos_df2t({P}_{k}_CMSIS_F32, {P}_{k}_NUM_STAGES, st, (PFX_REAL)in1[i]));
+    }}""")
+        if "q31" in fixed:
+            out.append(f"""else if (!strcmp(argv[1], "Q31:{k}")) {{
+        int32_t st[{P}_{k}_STATE_DF1] = {{0}};
+        for (i = 0; i < n; ++i) printf("%ld\\n", (long){p}_sos_df1_q31({P}_{k}_CMSIS_Q31, {P}_{k}_NUM_STAGES, {P}_{k}_POSTSHIFT_Q31, st, (int32_t)in1[i]));
+    }}""")
+        if "q15" in fixed:
+            out.append(f"""else if (!strcmp(argv[1], "Q15:{k}")) {{
+        int16_t st[{P}_{k}_STATE_DF1] = {{0}};
+        for (i = 0; i < n; ++i) printf("%ld\\n", (long){p}_sos_df1_q15({P}_{k}_CMSIS_Q15, {P}_{k}_NUM_STAGES, {P}_{k}_POSTSHIFT_Q15, st, (int16_t)in1[i]));
+    }}""")
+    return "\n    ".join(out)
+
+
+class Driver:
+    """The header compiled with a test driver; runs a mode on two input columns."""
+
+    def __init__(self, tmp: Path, header: str, prefix: str, keys: list[str], fixed: list[str], real: str):
+        self.tmp = tmp
+        (tmp / "coeffs.h").write_text(header)
+        src = DRIVER.replace("FILTER_CASES", _filter_cases(prefix.upper(), prefix.lower(), keys, fixed))
+        src = src.replace("pfx_", prefix.lower() + "_").replace("PFX_", prefix.upper() + "_")
+        src = src.replace('#include <stdlib.h>', '#include <stdlib.h>\n#include <string.h>')
+        (tmp / "driver.c").write_text(src)
+        self.exe = tmp / f"driver_{real}"
+        subprocess.run([GCC, *CFLAGS, f"-D{prefix.upper()}_REAL={real}", "-o", str(self.exe), str(tmp / "driver.c")],
+                       check=True, capture_output=True, text=True)
+
+    def run(self, mode: str, x1: np.ndarray, x2: np.ndarray | None = None, ints: bool = False) -> np.ndarray:
+        x2 = np.zeros_like(x1) if x2 is None else x2
+        f = self.tmp / "in.txt"
+        fmt = "%d %d" if ints else "%.17g %.17g"
+        np.savetxt(f, np.column_stack([x1, x2]), fmt=fmt)
+        r = subprocess.run([str(self.exe), mode, str(f)], check=True, capture_output=True, text=True)
+        return np.array([float(v) for v in r.stdout.split()])
+
+
+@needs_gcc
+def test_header_compiles_in_two_translation_units(tmp_path, paper_export):
+    (tmp_path / "dualdob_coeffs.h").write_text(paper_export.header_text)
+    (tmp_path / "a.c").write_text('#include "dualdob_coeffs.h"\n'
+                                  'float run_acc(float a, float u) { dualdob_acc_dob_t s; dualdob_acc_dob_init(&s);\n'
+                                  '  return dualdob_acc_dob_step(&s, a, u); }\n')
+    (tmp_path / "b.c").write_text('#include <stdio.h>\n#include "dualdob_coeffs.h"\n#include "dualdob_coeffs.h"\n'
+                                  'float run_acc(float a, float u);\n'
+                                  'int main(void) { dualdob_pos_dob_t p; dualdob_pos_dob_init(&p);\n'
+                                  '  printf("%d %d %.9g %.9g\\n", DUALDOB_CFA_GA_NUM_STAGES, DUALDOB_CFP_GP_DELAY_FRAMES,\n'
+                                  '    (double)run_acc(1.0f, 0.0f), (double)dualdob_pos_dob_step(&p, 1.0f, 0.0f));\n'
+                                  '  return 0; }\n')
+    exe = tmp_path / "ab"
+    r = subprocess.run([GCC, *CFLAGS, "-o", str(exe), str(tmp_path / "a.c"), str(tmp_path / "b.c")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
+    dd = paper_export.discrete
+    assert int(out[0]) == dd.CfaGa.sos.shape[0]
+    assert int(out[1]) == dd.CfpGp.delay_samples == 2
+    # first output sample of each DOB = b0 of Cfa (resp. Cfp) for a unit input
+    assert float(out[2]) == pytest.approx(dd.Cfa.sos[0, 0], rel=1e-6)
+    assert float(out[3]) == pytest.approx(dd.Cfp.sos[0, 0], rel=1e-6)
+
+
+def test_header_arrays_are_the_exported_values(paper_export):
+    h = paper_export.header_text
+    for ef in paper_export.filters:
+        F = f"DUALDOB_{ef.key}"
+        assert _macro(h, f"{F}_NUM_STAGES") == ef.num_stages
+        assert _macro(h, f"{F}_FS_HZ") == ef.filter.fs_hz
+        np.testing.assert_array_equal(_c_array(h, f"{F}_SOS"), ef.filter.sos.ravel())
+        c32 = _c_array(h, f"{F}_CMSIS_F32")
+        np.testing.assert_array_equal(c32.astype(np.float32), ef.formats["f32"].cmsis.astype(np.float32))
+        # layout {b0, b1, b2, -a1, -a2}: the negated denominators
+        np.testing.assert_allclose(c32.reshape(-1, 5)[:, 3:], -ef.filter.sos[:, 4:], rtol=1e-6, atol=1e-7)
+        q31 = _c_array(h, f"{F}_CMSIS_Q31")
+        s = int(_macro(h, f"{F}_POSTSHIFT_Q31"))
+        np.testing.assert_allclose(q31 * 2.0 ** (s - 31), np.r_[[np.r_[r[:3], -r[4:]] for r in ef.filter.sos]].ravel(),
+                                   atol=2.0 ** (s - 31))
+        assert np.max(np.abs(q31 * 2.0 ** -31)) < 1.0
+    assert "DUALDOB_CFP_GP_DELAY_FRAMES 2" in h
+    for word in ("dualdob 0.1", "Sign convention", "5000 Hz", "100 Hz", "Cfa  = num [6.3, 18000]"):
+        assert word in h
+
+
+@needs_gcc
+@pytest.mark.parametrize("case", list(CASES))
+def test_c_reference_matches_sosfilt(tmp_path, platform, case):
+    plat, design = CASES[case](platform)
+    exp = export_header(plat, design, formats="f32,q31", prefix="LOS", include_controllers=True)
+    keys = [ef.key for ef in exp.filters]
+    drv32 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "float")
+    drv64 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "double")
+    q32 = quantized_design(exp.discrete, "f32")
+    rng = np.random.default_rng(7)
+    n_fast, n_ccd = 3000, 400
+    t = np.arange(n_fast) / plat.rates.fast_hz
+    a = np.sin(2 * np.pi * 5.0 * t) + 0.3 * rng.standard_normal(n_fast)
+    u = 0.5 * np.sin(2 * np.pi * 7.0 * t + 1.0) + 0.1 * rng.standard_normal(n_fast)
+    th = rng.standard_normal(n_ccd) * 1e-3
+    v = rng.standard_normal(n_ccd) * 0.2
+    acc_ref = q32.Cfa.lfilter(a) - q32.CfaGa.lfilter(u)
+    pos_ref = q32.Cfp.lfilter(th) - q32.CfpGp.lfilter(v)
+    # the delay line of the position DOB: D~ frames of v
+    pos_nodelay = q32.Cfp.lfilter(th) - scipy.signal.sosfilt(q32.CfpGp.sos, v)
+    assert np.max(np.abs(pos_ref - pos_nodelay)) > 1e-3 * np.max(np.abs(pos_ref))
+    # default build (PFX_REAL = double): exactly the exported f32 sections
+    y = drv64.run("acc", a, u)
+    assert np.max(np.abs(y - acc_ref)) <= 1e-12 * np.max(np.abs(acc_ref))
+    y = drv64.run("pos", th, v)
+    assert np.max(np.abs(y - pos_ref)) <= 1e-12 * np.max(np.abs(pos_ref))
+    # float32 arithmetic: within the derived first-order bound (and 1e-5 of the peak where
+    # the poles allow it, see docs/firmware.md)
+    vd = np.r_[np.zeros(q32.CfpGp.delay_samples), v][: v.size]
+    acc_b = float32_error_bound(exp.get("CFA").formats["f32"], a) + float32_error_bound(exp.get("CFA_GA").formats["f32"], u)
+    pos_b = float32_error_bound(exp.get("CFP").formats["f32"], th) + float32_error_bound(exp.get("CFP_GP").formats["f32"], vd)
+    y = drv32.run("acc", a, u)
+    assert 0 < np.max(np.abs(y - acc_ref)) <= acc_b
+    y = drv32.run("pos", th, v)
+    assert np.max(np.abs(y - pos_ref)) <= max(pos_b, 1e-5 * np.max(np.abs(pos_ref)))
+    assert np.max(np.abs(y - pos_ref)) <= 1e-5 * np.max(np.abs(pos_ref))
+    for key in keys:
+        f = getattr(q32, KEYS[key])
+        x = a if f.fs_hz == plat.rates.fast_hz else v
+        ref = scipy.signal.sosfilt(f.sos, x)
+        err = np.max(np.abs(drv32.run(f"F32:{key}", x) - ref))
+        assert err <= float32_error_bound(exp.get(key).formats["f32"], x), key
+        if f.pole_radius() < 0.9:
+            assert err <= 1e-5 * np.max(np.abs(ref)), key
+        assert np.max(np.abs(drv64.run(f"F32:{key}", x) - ref)) <= 1e-12 * np.max(np.abs(ref)), key
+
+
+# ------------------------------------------------------------------------------- fixed point
+
+def _fixed_input(qf, n: int, seed: int, bits: int) -> np.ndarray:
+    """A test signal scaled so no stage output can exceed half of full scale (l1 gains)."""
+    from dualdob.firmware import stage_l1_gains
+
+    amp = 0.5 / max(1.0, float(np.max(stage_l1_gains(qf.filter.sos))))
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)
+    x = amp * (0.6 * np.sin(2 * np.pi * t / 97.0) + 0.4 * np.clip(rng.standard_normal(n) / 3, -1, 1))
+    return np.round(x * 2.0 ** bits).astype(np.int64)
+
+
+@needs_gcc
+@pytest.mark.parametrize("case", list(CASES))
+def test_q31_cmsis_kernel_and_c_mirror(tmp_path, platform, case):
+    import cmsisdsp as dsp
+
+    plat, design = CASES[case](platform)
+    exp = export_header(plat, design, formats="f32,q31", include_controllers=True)
+    drv = Driver(tmp_path, exp.header_text, "DUALDOB", [ef.key for ef in exp.filters], ["q31"], "float")
+    for ef in exp.filters:
+        q = ef.formats["q31"]
+        xi = _fixed_input(q, 2000, 3, 31)
+        inst = dsp.arm_biquad_casd_df1_inst_q31()
+        dsp.arm_biquad_cascade_df1_init_q31(inst, q.num_stages, q.cmsis.astype(np.int32),
+                                            np.zeros(4 * q.num_stages, dtype=np.int32), q.post_shift)
+        y_cmsis = np.asarray(dsp.arm_biquad_cascade_df1_q31(inst, xi.astype(np.int32)), dtype=np.int64)
+        y_c = drv.run(f"Q31:{ef.key}", xi.astype(float), ints=True).astype(np.int64)
+        np.testing.assert_array_equal(y_c, y_cmsis, err_msg=ef.key)  # bit-exact mirror
+        ref = scipy.signal.sosfilt(q.filter.sos, xi * 2.0 ** -31)
+        err = np.max(np.abs(y_cmsis * 2.0 ** -31 - ref))
+        bound = fixed_point_error_bound(q)
+        assert err <= bound, (ef.key, err, bound)
+        assert err > 0  # the kernel really is fixed point
+        assert bound < 1e-4 * max(1.0, float(np.max(np.abs(ref)))) * 2 ** 10
+
+
+@needs_gcc
+def test_q15_cmsis_kernel_and_c_mirror(tmp_path, platform):
+    import cmsisdsp as dsp
+
+    p = platform.with_changes(rates=Rates(fast_hz=2000.0, ccd_hz=100.0, ccd_latency_frames=2))
+    design = _other_design()
+    exp = export_header(p, design, formats="f32,q15", include_controllers=False)
+    assert "DUALDOB_CFA_CMSIS_Q15" in exp.header_text
+    drv = Driver(tmp_path, exp.header_text, "DUALDOB", [ef.key for ef in exp.filters], ["q15"], "float")
+    for ef in exp.filters:
+        q = ef.formats["q15"]
+        c15 = _c_array(exp.header_text, f"DUALDOB_{ef.key}_CMSIS_Q15").reshape(-1, 6)
+        assert np.all(c15[:, 1] == 0)
+        xi = _fixed_input(q, 1500, 5, 15)
+        inst = dsp.arm_biquad_casd_df1_inst_q15()
+        dsp.arm_biquad_cascade_df1_init_q15(inst, q.num_stages, c15.ravel().astype(np.int16),
+                                            np.zeros(4 * q.num_stages, dtype=np.int16), q.post_shift)
+        y_cmsis = np.asarray(dsp.arm_biquad_cascade_df1_q15(inst, xi.astype(np.int16)), dtype=np.int64)
+        y_c = drv.run(f"Q15:{ef.key}", xi.astype(float), ints=True).astype(np.int64)
+        np.testing.assert_array_equal(y_c, y_cmsis, err_msg=ef.key)
+        ref = scipy.signal.sosfilt(q.filter.sos, xi * 2.0 ** -15)
+        err = np.max(np.abs(y_cmsis * 2.0 ** -15 - ref))
+        assert err <= fixed_point_error_bound(q), ef.key
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_f32_cmsis_kernels(platform, case):
+    import cmsisdsp as dsp
+
+    plat, design = CASES[case](platform)
+    exp = export_header(plat, design, formats="f32", include_controllers=True)
+    rng = np.random.default_rng(11)
+    for ef in exp.filters:
+        q = ef.formats["f32"]
+        c = _c_array(exp.header_text, f"DUALDOB_{ef.key}_CMSIS_F32").astype(np.float32)
+        x = rng.standard_normal(3000)
+        ref = scipy.signal.sosfilt(q.filter.sos, x)
+        inst = dsp.arm_biquad_cascade_df2T_instance_f32()
+        dsp.arm_biquad_cascade_df2T_init_f32(inst, q.num_stages, c, np.zeros(2 * q.num_stages, dtype=np.float32))
+        y2 = np.asarray(dsp.arm_biquad_cascade_df2T_f32(inst, x.astype(np.float32)), dtype=float)
+        inst1 = dsp.arm_biquad_casd_df1_inst_f32()
+        dsp.arm_biquad_cascade_df1_init_f32(inst1, q.num_stages, c, np.zeros(4 * q.num_stages, dtype=np.float32))
+        y1 = np.asarray(dsp.arm_biquad_cascade_df1_f32(inst1, x.astype(np.float32)), dtype=float)
+        peak = np.max(np.abs(ref))
+        bound = float32_error_bound(q, x)
+        for y in (y1, y2):
+            err = np.max(np.abs(y - ref))
+            assert err <= bound, ef.key
+            if q.filter.pole_radius() < 0.9:
+                assert err <= 1e-5 * peak, ef.key
+
+
+# ------------------------------------------------------------------------------- frequency domain
+
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("fmt", ["f32", "q31"])
+def test_discrete_acc_dob_reproduces_continuous(platform, case, fmt):
+    plat, design = CASES[case](platform)
+    dd = quantized_design(discretize_design(plat, design), fmt)
+    gam = design.Ga_model if design.Ga_model is not None else plat.Ga_model
+    fs = plat.rates.fast_hz
+    f = np.geomspace(0.1, 0.2 * fs, 400)
+    da_c = np.abs(1 - gam.freqresp(2 * np.pi * f) * design.Cfa.freqresp(2 * np.pi * f))
+    da_d = np.abs(1 - dd.CfaGa.response(f))
+    assert np.max(np.abs(20 * np.log10(da_d / da_c))) <= 0.1
+    # and the product really is Cfa x Ga~ (not only its difference from one)
+    ratio = dd.CfaGa.response(f[f < 0.02 * fs]) / (gam.freqresp(2 * np.pi * f[f < 0.02 * fs])
+                                                   * design.Cfa.freqresp(2 * np.pi * f[f < 0.02 * fs]))
+    assert np.max(np.abs(ratio - 1)) < 0.01
+
+
+def test_json_target_matches_header(platform, paper_export):
+    doc = export_json(platform, platform.design("paper"), formats="f32,q31", include_controllers=True)
+    json.dumps(doc, allow_nan=False)
+    assert doc["schema"] == "dualdob.firmware" and doc["version"] == 1
+    for ef in paper_export.filters:
+        j = doc["filters"][ef.key]
+        np.testing.assert_array_equal(np.array(j["sos"]), ef.filter.sos)
+        assert j["formats"]["q31"]["cmsis"] == [int(v) for v in ef.formats["q31"].cmsis]
+        assert j["formats"]["q31"]["post_shift"] == ef.formats["q31"].post_shift
+        assert j["num_stages"] == ef.num_stages
+    assert doc["filters"]["CFP_GP"]["delay_samples"] == 2
+
+
+# ------------------------------------------------------------------------------- checks
+
+def test_quantized_design_values(platform):
+    dd = discretize_design(platform, platform.design("paper"))
+    q32 = quantized_design(dd, "f32")
+    assert np.all(q32.CfaGa.sos.astype(np.float32).astype(float) == q32.CfaGa.sos)
+    assert not np.all(q32.CfaGa.sos == dd.CfaGa.sos)
+    q31 = quantized_design(dd, "q31")
+    for k in ("Cfa", "CfaGa", "Cp", "Cv"):
+        qf = quantize_filter(getattr(dd, k), "q31")
+        scaled = np.asarray(getattr(q31, k).sos)[:, [0, 1, 2, 4, 5]] * 2.0 ** (31 - qf.post_shift)
+        np.testing.assert_array_equal(scaled, np.round(scaled))
+    assert quantize_filter(dd.Cv, "q31").post_shift == 8  # b0 = 200 needs 2^8
+    assert q31.CfpGp.delay_samples == dd.CfpGp.delay_samples
+    np.testing.assert_array_equal(quantized_design(dd, "f64").Cfa.sos, dd.Cfa.sos)
+    # q15 cannot hold the 6.6 Hz plant pole of Ga~ at 5 kHz robustly
+    with pytest.raises(SectionStabilityError, match="too close to the unit circle for q15"):
+        quantized_design(dd, "q15")
+    ok = quantized_design(dd, "q15", only=("Cfa", "Cfp", "CfpGp"))
+    assert ok.CfaGa is dd.CfaGa
+    with pytest.raises(UnsupportedFormatError):
+        quantized_design(dd, "q7")
+
+
+def test_pole_checks():
+    unstable = DiscreteFilter("bad", np.array([[1.0, 0.0, 0.0, 1.0, -1.0, 0.0]]), 100.0, "test")
+    with pytest.raises(SectionStabilityError, match="unstable"):
+        check_poles(quantize_filter(unstable, "f32"), unstable)
+    r = 1 - 2e-5  # real pole 2e-5 inside the circle: fine in q31 and f32, not in q15
+    near = DiscreteFilter("near", np.array([[1e-5, 0.0, 0.0, 1.0, -r, 0.0]]), 100.0, "test")
+    assert check_poles(quantize_filter(near, "q31"), near) < 1
+    assert check_poles(quantize_filter(near, "f32"), near) < 1
+    with pytest.raises(SectionStabilityError, match="q15"):
+        check_poles(quantize_filter(near, "q15"), near)
+    big = DiscreteFilter("big", np.array([[4e4, 0.0, 0.0, 1.0, -0.5, 0.0]]), 100.0, "test")
+    assert quantize_filter(big, "q31").post_shift == 16
+    with pytest.raises(CoefficientOverflowError, match="q15"):
+        quantize_filter(big, "q15")
+    assert issubclass(CoefficientOverflowError, DualdobInputError)
+
+
+# ------------------------------------------------------------------------------- CLI / bad input
+
+def _design_json(path: Path, cfa_num=(6.3, 18000.0)) -> Path:
+    path.write_text(json.dumps({"schema": "dualdob.design", "version": 1, "name": "t",
+                                "Cfa": {"num": list(cfa_num), "den": [1.0, 600.0, 63165.0]},
+                                "Cfp": {"num": [0.6, 0.0], "den": [0.0193, 1.0]}}))
+    return path
+
+
+def _run(args, cwd):
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "dualdob", "export", *args], cwd=cwd, capture_output=True, text=True)
+
+
+def test_cli_writes_header_and_json(tmp_path):
+    d = _design_json(tmp_path / "design.json")
+    r = _run(["--target", "c", "-o", "out.h"], tmp_path)  # ./design.json by default
+    assert r.returncode == 0, r.stderr
+    assert "design 't'" in r.stdout and "DUALDOB_CFA_GA_CMSIS_Q31" in (tmp_path / "out.h").read_text()
+    r = _run([str(d), "--target", "json", "-o", "out.json", "--controllers"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "out.json").read_text())
+    assert set(doc["filters"]) == set(KEYS)
+    r = _run(["--paper", "--prefix", "MIRROR"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "MIRROR_CFA_SOS" in (tmp_path / "dualdob_coeffs.h").read_text()
+    assert "mirror_acc_dob_step" in (tmp_path / "dualdob_coeffs.h").read_text()
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["missing.json"], "not found"),
+    (["bad.json"], "not valid JSON"),
+    (["--paper", "--format", "f16"], "unsupported format"),
+    (["--paper", "--prefix", "2fast"], "not a C identifier"),
+    (["--paper", "--prefix", "my-prefix"], "not a C identifier"),
+    (["huge.json", "--format", "f32,q15"], "overflows q15"),
+    (["--paper", "--format", "q31,q15"], "too close to the unit circle for q15"),
+])
+def test_cli_bad_input(tmp_path, args, needle):
+    (tmp_path / "bad.json").write_text('{"schema": "dualdob.design", "version": 1, "Cfa": ')
+    _design_json(tmp_path / "huge.json", cfa_num=(6.3e8, 1.8e12))
+    r = _run([*args, "-o", "out.h"], tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
+    assert not (tmp_path / "out.h").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.h")]
