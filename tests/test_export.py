@@ -32,9 +32,7 @@ def _other_design() -> Design:
     """A different notch (25 Hz, xi 0.5, zero at 300 rad/s) and Cfp with other corners."""
     w, xi = 2 * np.pi * 25.0, 0.5
     cfa = Rational(np.array([4.0, 1200.0]), np.array([1.0, 2 * xi * w, w * w]))
-    # Cfp = s (1 - Ep), Ep = 0.3 (0.03 s + 1)/(0.01 s + 1) -> 0.7 s (1 - ...) proper form:
-    # s (1 - Ep) = s ((0.01 - 0.009) s + 0.7) / (0.01 s + 1)
-    cfp = Rational(np.array([0.001, 0.7, 0.0]), np.array([0.01, 1.0]) * np.array([1.0, 0.0]) + 0.0)
+    # Cfp = s (1 - Ep) with Ep = 0.3 (0.01/0.3 s + 1)/(0.01 s + 1) (Kp T1 = T2, proper): 0.7 s/(0.01 s + 1)
     cfp = Rational(np.array([0.7, 0.0]), np.array([0.01, 1.0]))
     return Design(name="other", Cfa=cfa, Cfp=cfp)
 
