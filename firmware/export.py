@@ -183,7 +183,7 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
         for fmt in allf:
             q = quantize_filter(f, fmt)
             try:
-                wr[fmt] = check_poles(q, f)
+                wr[fmt] = check_poles(q, f, allow_integrator=(key, attr) in CONTROLLER_FILTERS)
             except DualdobInputError as exc:
                 raise type(exc)(f"{key} ({fmt}): {exc}") from None
             qs[fmt] = q

@@ -198,7 +198,13 @@ def quantize_filter(f: DiscreteFilter, fmt: str) -> QuantizedFilter:
             i = int(np.argmax(np.abs(c)))
             raise CoefficientOverflowError(
                 f"{f.name}: coefficient {c[i]:.4g} (stage {i // 5}) overflows float32; rescale the design")
-        c32 = c.astype(np.float32).astype(float)
+        c32 = c.astype(np.float32).astype(float).reshape(-1, 5)
+        for k in range(len(c32)):  # keep a controller's integrator exact (see _keep_integrators)
+            if _integrator_section(-c[5 * k + 3], -c[5 * k + 4]):
+                c3 = float(np.float32(1.0 - c32[k, 4]))
+                if 1.0 - c3 - c32[k, 4] == 0.0:
+                    c32[k, 3] = c3
+        c32 = c32.ravel()
         lsb = float(np.max(np.spacing(np.abs(c32.reshape(-1, 5)[:, 3:]).astype(np.float32))))
         return QuantizedFilter(replace(f, sos=_sos_from_cmsis(c32)), fmt, c32, 0, lsb)
     q = _FIXED[fmt]
@@ -216,6 +222,7 @@ def quantize_filter(f: DiscreteFilter, fmt: str) -> QuantizedFilter:
             f"{q.max_postshift} (|c| must be < 2^{q.max_postshift}); use f32, or rescale the signals of this filter")
     del cmax
     ints = _keep_unit_zeros(c, ints.astype(np.int64), 2.0 ** q.bits)
+    ints = _keep_integrators(c, ints, 2 ** (q.bits - s), 2.0 ** q.bits)
     eff = ints.astype(float) * 2.0 ** (s - q.bits)
     return QuantizedFilter(replace(f, sos=_sos_from_cmsis(eff)), fmt, ints, s, 2.0 ** (s - q.bits))
 
@@ -250,13 +257,43 @@ def _keep_unit_zeros(c: np.ndarray, ints: np.ndarray, full: float) -> np.ndarray
     return out.ravel()
 
 
+def _keep_integrators(c: np.ndarray, ints: np.ndarray, one: int, full: float) -> np.ndarray:
+    """Keep a pole at ``z = 1`` exact: ``-a1 = 1 + a2`` set from the rounded ``a2`` (``one`` = 1.0)."""
+    c = c.reshape(-1, 5)
+    out = ints.reshape(-1, 5).copy()
+    for k in range(len(c)):
+        if _integrator_section(-c[k, 3], -c[k, 4]):
+            new = one - int(out[k, 4])  # CMSIS: c3 = -a1 = 1 + a2 = 1 - c4
+            if -full <= new <= full - 1:
+                out[k, 3] = new
+    return out.ravel()
+
+
 def _max_root_radius(a1: float, a2: float) -> float:
     r = np.roots([1.0, a1, a2]) if a2 != 0.0 else np.array([-a1])
     return float(np.max(np.abs(r)))
 
 
-def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None) -> float:
+def _integrator_section(a1: float, a2: float, tol: float = 1e-9) -> bool:
+    """True when ``z^2 + a1 z + a2`` (or ``z + a1``) has a pole at ``z = 1`` and the other inside."""
+    if abs(1.0 + a1 + a2) > tol:
+        return False
+    return abs(a2) < 1.0 - tol  # other root = a2 (first order: a2 = 0)
+
+
+def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None, *,
+                allow_integrator: bool = False) -> float:
     """Check the pole radii of ``qf`` (module docstring); return the worst radius found.
+
+    Parameters
+    ----------
+    qf : QuantizedFilter
+    original : DiscreteFilter, optional
+        The designed filter, checked for poles with radius >= 1.
+    allow_integrator : bool
+        Accept one pole exactly at ``z = 1`` per section (a controller's integrator, kept
+        exact by :func:`quantize_filter`); the section's other pole is still checked.
+        Observer filters never allow it.
 
     Raises
     ------
@@ -266,13 +303,21 @@ def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None) -> 
     if original is not None:
         for k, sec in enumerate(_check_normalised(original)):
             r = _max_root_radius(sec[4], sec[5])
-            if r >= 1.0:
+            if r >= 1.0 - 1e-12 and not (allow_integrator and _integrator_section(sec[4], sec[5])):
                 raise SectionStabilityError(
                     f"{name}: stage {k} has a pole at radius {r:.6g} >= 1 (unstable); the filter must be stable to be exported")
     worst = 0.0
     q = qf.coef_lsb
     for k, sec in enumerate(qf.filter.sos):
         a1, a2 = float(sec[4]), float(sec[5])
+        if allow_integrator and abs(1.0 + a1 + a2) <= (1e-12 if fmt == "f64" else 0.0) and abs(a2) < 1.0:
+            rw = abs(a2) + q if a2 != 0.0 else 0.0  # the integrator is exact; check the other pole
+            worst = max(worst, 1.0)
+            if rw >= 1.0:
+                raise SectionStabilityError(
+                    f"{name}: stage {k}: the pole beside the integrator (radius {abs(a2):.6g}) is too close to the "
+                    f"unit circle for {fmt} (1 LSB = {q:.3g}); use a wider format (q31 or f32) for this filter")
+            continue
         r0 = _max_root_radius(a1, a2)
         corners = [(a1 + d1, a2 + d2) for d1 in (-q, q) for d2 in ((-q, q) if a2 != 0.0 else (0.0,))]
         rw = max([r0] + [_max_root_radius(x, y) for x, y in corners])
@@ -315,7 +360,7 @@ def quantized_design(dd: DiscreteDesign, fmt: str, *, only: "tuple[str, ...] | l
             out[key] = f
             continue
         qf = quantize_filter(f, fmt)
-        check_poles(qf, f)
+        check_poles(qf, f, allow_integrator=key in ("Ca", "Cv", "Cp"))
         out[key] = qf.filter
     return DiscreteDesign(**out)
 

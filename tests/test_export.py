@@ -347,6 +347,31 @@ def test_discrete_acc_dob_reproduces_continuous(platform, case, fmt):
     assert np.max(np.abs(ratio - 1)) < 0.01
 
 
+def test_integrating_controllers_export(platform):
+    p2 = platform.with_changes(Cp=Rational(np.array([19.0, 5.0]), np.array([1.0, 0.0])))
+    exp = export_header(p2, p2.design("paper"), formats="f32,q31", include_controllers=True)
+    cp = exp.get("CP")
+    assert cp.worst_radius["q31"] == 1.0
+    c = _c_array(exp.header_text, "DUALDOB_CP_CMSIS_Q31")
+    assert c[3] == 2 ** (31 - cp.formats["q31"].post_shift)  # -a1 = 1 exactly
+    dd = quantized_design(exp.discrete, "q31")
+    assert dd.Cp.sos[0, 4] == -1.0
+
+
+def test_quantized_design_equals_header(paper_export):
+    h = paper_export.header_text
+    q31 = quantized_design(paper_export.discrete, "q31")
+    f32 = quantized_design(paper_export.discrete, "f32")
+    for key, attr in KEYS.items():
+        s = int(_macro(h, f"DUALDOB_{key}_POSTSHIFT_Q31"))
+        c = _c_array(h, f"DUALDOB_{key}_CMSIS_Q31").reshape(-1, 5) * 2.0 ** (s - 31)
+        sos = getattr(q31, attr).sos
+        np.testing.assert_array_equal(c, np.column_stack([sos[:, :3], -sos[:, 4:]]))
+        c = _c_array(h, f"DUALDOB_{key}_CMSIS_F32").reshape(-1, 5).astype(np.float32).astype(float)
+        sos = getattr(f32, attr).sos
+        np.testing.assert_array_equal(c, np.column_stack([sos[:, :3], -sos[:, 4:]]))
+
+
 def test_json_target_matches_header(platform, paper_export):
     doc = export_json(platform, platform.design("paper"), formats="f32,q31", include_controllers=True)
     json.dumps(doc, allow_nan=False)
@@ -394,6 +419,12 @@ def test_pole_checks():
     assert check_poles(quantize_filter(near, "f32"), near) < 1
     with pytest.raises(SectionStabilityError, match="q15"):
         check_poles(quantize_filter(near, "q15"), near)
+    # a controller's integrator (pole exactly at z = 1) is allowed and kept exact
+    integ = DiscreteFilter("Cp", np.array([[19.025, -18.975, 0.0, 1.0, -1.0, 0.0]]), 100.0, "test")
+    for fmt in ("f32", "q31", "q15"):
+        qi = quantize_filter(integ, fmt)
+        assert check_poles(qi, integ, allow_integrator=True) == 1.0
+        assert 1.0 + qi.filter.sos[0, 4] + qi.filter.sos[0, 5] == 0.0
     big = DiscreteFilter("big", np.array([[4e4, 0.0, 0.0, 1.0, -0.5, 0.0]]), 100.0, "test")
     assert quantize_filter(big, "q31").post_shift == 16
     with pytest.raises(CoefficientOverflowError, match="q15"):
