@@ -434,11 +434,39 @@ def test_pole_checks():
 
 # ------------------------------------------------------------------------------- CLI / bad input
 
-def _design_json(path: Path, cfa_num=(6.3, 18000.0)) -> Path:
-    path.write_text(json.dumps({"schema": "dualdob.design", "version": 1, "name": "t",
-                                "Cfa": {"num": list(cfa_num), "den": [1.0, 600.0, 63165.0]},
-                                "Cfp": {"num": [0.6, 0.0], "den": [0.0193, 1.0]}}))
+def _design_json(path: Path, cfa_num=(6.3, 18000.0), models=None) -> Path:
+    doc = {"schema": "dualdob.design", "version": 1, "name": "t",
+           "Cfa": {"num": list(cfa_num), "den": [1.0, 600.0, 63165.0]},
+           "Cfp": {"num": [0.6, 0.0], "den": [0.0193, 1.0]}}
+    if models is not None:
+        doc["models"] = models
+    path.write_text(json.dumps(doc))
     return path
+
+
+def test_design_models_are_used(tmp_path, platform):
+    """design.json's models (Ga~, Gp~, delay) are what the observer filters are built on."""
+    from dualdob.designfile import load_design
+
+    ga = {"num": [3.0, 0.0, 0.0], "den": [0.0004, 1.0, 25.0, 1800.0]}
+    gp = {"num": [1.0], "den": [2e-6, 0.004, 1.0, 0.0]}
+    d = load_design(_design_json(tmp_path / "m.json", models={"Ga": ga, "Gp": gp, "delay_s": 0.035}))
+    exp = export_header(platform, d, formats="f32")
+    assert "DUALDOB_CFP_GP_DELAY_FRAMES 3" in exp.header_text  # (0.035 s * 100 Hz - 0.5 half frame)
+    f = np.geomspace(0.5, 200.0, 50)  # Tustin warping grows as (w T)^2 above
+    gam = Rational(np.array(ga["num"]), np.array(ga["den"]))
+    want = gam.freqresp(2 * np.pi * f) * d.Cfa.freqresp(2 * np.pi * f)
+    got = exp.get("CFA_GA").filter.response(f)
+    assert np.max(np.abs(got / want - 1)) < 0.05
+    ref = export_header(platform, platform.design("paper"), formats="f32").get("CFA_GA").filter.response(f)
+    assert np.max(np.abs(got / ref - 1)) > 0.1  # really a different model
+
+
+def test_uncancelled_integrator_in_observer_is_an_error(tmp_path):
+    _design_json(tmp_path / "d.json", models={"Gp": {"num": [1.0], "den": [0.003, 1.0, 0.0, 0.0]}})
+    r = _run(["d.json", "-o", "out.h"], tmp_path)
+    assert r.returncode == 2 and "unstable" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "out.h").exists()
 
 
 def _run(args, cwd):
