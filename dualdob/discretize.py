@@ -42,6 +42,7 @@ __all__ = [
     "discretize_design",
     "natural_frequency",
     "balance_section_gains",
+    "restore_relative_degree",
 ]
 
 
@@ -139,13 +140,34 @@ def balance_section_gains(sos: np.ndarray) -> np.ndarray:
     return sos
 
 
+def restore_relative_degree(sos: np.ndarray, r: int) -> np.ndarray:
+    """Delay the sections' numerators by ``r`` samples in total.
+
+    ``scipy.signal.zpk2sos`` pads missing zeros *at the origin*, which in the ``z^-1`` form
+    of the sections multiplies the filter by ``z^r`` (a strictly proper ZOH model gains a
+    direct feedthrough, one sample early). Each padded zero is a trailing ``b2 = 0`` of some
+    section; shifting that numerator ``[b0, b1, 0] -> [0, b0, b1]`` multiplies it by ``z^-1``
+    and restores the transfer function.
+    """
+    sos = np.array(sos, dtype=float)
+    for i in range(sos.shape[0]):
+        while r > 0 and sos[i, 2] == 0.0 and np.any(sos[i, :3] != 0.0):
+            sos[i, :3] = [0.0, sos[i, 0], sos[i, 1]]
+            r -= 1
+    if r > 0:  # not expected; keep the transfer function exact with pure-delay sections
+        extra = [[0.0, 0.0, 1.0, 1.0, 0.0, 0.0]] * (r // 2) + [[0.0, 1.0, 0.0, 1.0, 0.0, 0.0]] * (r % 2)
+        sos = np.vstack([sos, extra])
+    return sos
+
+
 def _zpk_to_filter(z: np.ndarray, p: np.ndarray, k: float, fs: float, name: str, method: str,
                    g: Rational | None, delay: int = 0) -> DiscreteFilter:
     if k == 0.0:
         sos = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
     else:
         # 'keep_odd': an odd order gets one first-order section [b0, b1, 0, 1, a1, 0]
-        sos = balance_section_gains(scipy.signal.zpk2sos(z, p, k, pairing="keep_odd"))
+        sos = scipy.signal.zpk2sos(z, p, k, pairing="keep_odd")
+        sos = balance_section_gains(restore_relative_degree(sos, max(0, len(p) - len(z))))
     return DiscreteFilter(name=name, sos=sos, fs_hz=fs, method=method, delay_samples=delay, continuous=g)
 
 

@@ -508,3 +508,22 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
     assert not (tmp_path / "out.h").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.h")]
+
+
+def test_zoh_sections_keep_the_relative_degree(platform):
+    """ZOH(Gp~) as sections equals scipy's cont2discrete transfer function sample by sample
+    (zpk2sos alone would advance it by one sample), and CfpGp = Tustin(Cfp) x ZOH(Gp~) x z^-D."""
+    from dualdob.discretize import discretize_zoh
+
+    g = platform.Gp_model
+    fs = platform.rates.ccd_hz
+    num, den, _ = scipy.signal.cont2discrete((g.num, g.den), 1 / fs, method="zoh")
+    x = np.zeros(50)
+    x[0] = 1.0
+    np.testing.assert_allclose(discretize_zoh(g, fs).lfilter(x), scipy.signal.lfilter(np.squeeze(num), den, x),
+                               rtol=1e-9, atol=1e-15)
+    dd = discretize_design(platform, platform.design("paper"))
+    assert dd.CfpGp.lfilter(x)[: dd.CfpGp.delay_samples + 1].tolist() == [0.0] * (dd.CfpGp.delay_samples + 1)
+    f = np.geomspace(0.1, 45.0, 60)
+    want = dd.Cfp.response(f) * discretize_zoh(g, fs).response(f) * np.exp(-2j * np.pi * f / fs * dd.CfpGp.delay_samples)
+    np.testing.assert_allclose(dd.CfpGp.response(f), want, rtol=1e-9)
