@@ -130,14 +130,23 @@ static inline PFX_REAL pfx_acc_dob_step(pfx_acc_dob_t *s, PFX_REAL a_m, PFX_REAL
     return y1 - y2;
 }
 
-/* Position DOB at PFX_CFP_FS_HZ: returns Cfp d_p = Cfp th_m - (Cfp Gp~)(D~ v), the term
+/* Position DOB at PFX_CFP_FS_HZ: returns Cfp d_p = Cfp th_m - (Cfp Gp~ D~) v, the term
  * SUBTRACTED from the position controller's output: v = Cp (th_ref - th_m) - Cfp d_p.
- * th_m: CCD measurement of this frame [rad]; v: velocity command [rad/s] of the last
- * frame (v[k-1]). D~ (PFX_CFP_GP_DELAY_FRAMES frames) is the ring buffer below. */
+ * th_m: CCD measurement of this frame [rad]; v_prev: the velocity command [rad/s] sent in
+ * the previous frame (v[k-1]; v[k] is computed from this result). CFP_GP is strictly
+ * proper (its zero-order-hold model needs one frame), so its input at frame k is v[k-D],
+ * D = PFX_CFP_GP_DELAY_FRAMES: v_prev delayed by D - 1 frames in the ring buffer. With
+ * D = 0 the header carries PFX_CFP_GP_ADV_CMSIS_F32 (= z Cfp Gp~, proper) fed v_prev. */
+#if PFX_CFP_GP_DELAY_FRAMES > 0
+#define PFX_POS_DOB_RING_LEN (PFX_CFP_GP_DELAY_FRAMES)
+#else
+#define PFX_POS_DOB_RING_LEN 1
+#endif
+
 typedef struct {
     PFX_REAL cfp[PFX_CFP_STATE_DF2T];
     PFX_REAL cfp_gp[PFX_CFP_GP_STATE_DF2T];
-    PFX_REAL ring[PFX_CFP_GP_DELAY_FRAMES + 1];
+    PFX_REAL ring[PFX_POS_DOB_RING_LEN];
     unsigned head;
 } pfx_pos_dob_t;
 
@@ -146,15 +155,21 @@ static inline void pfx_pos_dob_init(pfx_pos_dob_t *s)
     memset(s, 0, sizeof(*s));
 }
 
-static inline PFX_REAL pfx_pos_dob_step(pfx_pos_dob_t *s, PFX_REAL th_m, PFX_REAL v)
+static inline PFX_REAL pfx_pos_dob_step(pfx_pos_dob_t *s, PFX_REAL th_m, PFX_REAL v_prev)
 {
-    const unsigned n = (unsigned)(PFX_CFP_GP_DELAY_FRAMES + 1);
-    PFX_REAL v_delayed, y1, y2;
-    s->ring[s->head] = v;                       /* newest */
-    s->head = (s->head + 1u) % n;
-    v_delayed = s->ring[s->head];               /* oldest: v from PFX_CFP_GP_DELAY_FRAMES frames ago */
+    PFX_REAL y1, y2;
     y1 = pfx_sos_df2t(PFX_CFP_CMSIS_F32, PFX_CFP_NUM_STAGES, s->cfp, th_m);
-    y2 = pfx_sos_df2t(PFX_CFP_GP_CMSIS_F32, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_delayed);
+#if PFX_CFP_GP_DELAY_FRAMES > 0
+    {
+        PFX_REAL v_delayed;
+        s->ring[s->head] = v_prev;                                   /* newest: v[k-1] */
+        s->head = (s->head + 1u) % (unsigned)PFX_POS_DOB_RING_LEN;
+        v_delayed = s->ring[s->head];                                /* oldest: v[k-D] */
+        y2 = pfx_sos_df2t(PFX_CFP_GP_CMSIS_F32, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_delayed);
+    }
+#else
+    y2 = pfx_sos_df2t(PFX_CFP_GP_ADV_CMSIS_F32, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_prev);
+#endif
     return y1 - y2;
 }
 """

@@ -39,6 +39,7 @@ __all__ = [
     "ExportedFilter",
     "FirmwareExport",
     "check_prefix",
+    "advanced_sections",
     "build_export",
     "export_header",
     "export_json",
@@ -296,6 +297,10 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
     out.append(f"static const double {F}_SOS[{6 * n}] = {{\n" + _rows([_c_double(v) for v in sos.ravel()], 6) + "\n};")
     c32 = ef.formats["f32"].cmsis
     out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
+    if ef.key == "CFP_GP" and ef.filter.delay_samples == 0:
+        adv = advanced_sections(c32)
+        out.append("/* z * CFP_GP (one frame earlier, proper): fed v[k-1] when the model delay is 0 frames */")
+        out.append(f"static const float {F}_ADV_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in adv], 5) + "\n};")
     if "q31" in formats:
         q = ef.formats["q31"]
         out.append(f"#define {F}_POSTSHIFT_Q31 {q.post_shift}")
@@ -307,6 +312,22 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
         out.append(f"#define {F}_POSTSHIFT_Q15 {q.post_shift}")
         out.append(f"static const int16_t {F}_CMSIS_Q15[{6 * n}] = {{\n" + _rows([_c_int(v, 15) for v in c15], 6) + "\n};")
     return "\n".join(out) + "\n"
+
+
+def advanced_sections(cmsis: np.ndarray) -> np.ndarray:
+    """``z H`` of a strictly proper cascade in CMSIS layout: un-delay the first numerator with b0 = 0.
+
+    Raises
+    ------
+    DualdobInputError
+        If no section has ``b0 = 0`` (the cascade has a direct feedthrough).
+    """
+    c = np.array(cmsis, dtype=float).reshape(-1, 5)
+    for k in range(len(c)):
+        if c[k, 0] == 0.0 and np.any(c[k, :3] != 0.0):
+            c[k, :3] = [c[k, 1], c[k, 2], 0.0]
+            return c.ravel()
+    raise DualdobInputError("CfpGp has a direct feedthrough; it must be strictly proper (a zero-order-hold model)")
 
 
 def export_header(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),

@@ -208,7 +208,6 @@ def quantize_filter(f: DiscreteFilter, fmt: str) -> QuantizedFilter:
         lsb = float(np.max(np.spacing(np.abs(c32.reshape(-1, 5)[:, 3:]).astype(np.float32))))
         return QuantizedFilter(replace(f, sos=_sos_from_cmsis(c32)), fmt, c32, 0, lsb)
     q = _FIXED[fmt]
-    cmax = float(np.max(np.abs(c)))
     s = 0
     while s <= q.max_postshift:
         ints = np.round(c * 2.0 ** (q.bits - s))
@@ -220,7 +219,6 @@ def quantize_filter(f: DiscreteFilter, fmt: str) -> QuantizedFilter:
         raise CoefficientOverflowError(
             f"{f.name}: coefficient {c[i]:.6g} (stage {i // 5}) overflows {fmt} even with the largest post-shift "
             f"{q.max_postshift} (|c| must be < 2^{q.max_postshift}); use f32, or rescale the signals of this filter")
-    del cmax
     ints = _keep_unit_zeros(c, ints.astype(np.int64), 2.0 ** q.bits)
     ints = _keep_integrators(c, ints, 2 ** (q.bits - s), 2.0 ** q.bits)
     eff = ints.astype(float) * 2.0 ** (s - q.bits)

@@ -215,7 +215,8 @@ def test_c_reference_matches_sosfilt(tmp_path, platform, case):
     # default build (PFX_REAL = double): exactly the exported f32 sections
     y = drv64.run("acc", a, u)
     assert np.max(np.abs(y - acc_ref)) <= 1e-12 * np.max(np.abs(acc_ref))
-    y = drv64.run("pos", th, v)
+    v_prev = np.r_[0.0, v[:-1]]  # the step is given the previous frame's command
+    y = drv64.run("pos", th, v_prev)
     assert np.max(np.abs(y - pos_ref)) <= 1e-12 * np.max(np.abs(pos_ref))
     # float32 arithmetic: within the derived first-order bound (and 1e-5 of the peak where
     # the poles allow it, see docs/firmware.md)
@@ -224,7 +225,7 @@ def test_c_reference_matches_sosfilt(tmp_path, platform, case):
     pos_b = float32_error_bound(exp.get("CFP").formats["f32"], th) + float32_error_bound(exp.get("CFP_GP").formats["f32"], vd)
     y = drv32.run("acc", a, u)
     assert 0 < np.max(np.abs(y - acc_ref)) <= acc_b
-    y = drv32.run("pos", th, v)
+    y = drv32.run("pos", th, v_prev)
     assert np.max(np.abs(y - pos_ref)) <= max(pos_b, 1e-5 * np.max(np.abs(pos_ref)))
     assert np.max(np.abs(y - pos_ref)) <= 1e-5 * np.max(np.abs(pos_ref))
     for key in keys:
@@ -460,6 +461,24 @@ def test_design_models_are_used(tmp_path, platform):
     assert np.max(np.abs(got / want - 1)) < 0.05
     ref = export_header(platform, platform.design("paper"), formats="f32").get("CFA_GA").filter.response(f)
     assert np.max(np.abs(got / ref - 1)) > 0.1  # really a different model
+
+
+@needs_gcc
+@pytest.mark.parametrize("delay_s,frames", [(0.005, 0), (0.015, 1), (0.035, 3)])
+def test_pos_dob_step_for_other_model_delays(tmp_path, platform, delay_s, frames):
+    from dualdob.designfile import load_design
+
+    d = load_design(_design_json(tmp_path / "d.json", models={"delay_s": delay_s}))
+    exp = export_header(platform, d, formats="f32")
+    assert f"DUALDOB_CFP_GP_DELAY_FRAMES {frames}" in exp.header_text
+    assert ("float DUALDOB_CFP_GP_ADV_CMSIS_F32[" in exp.header_text) == (frames == 0)
+    drv = Driver(tmp_path, exp.header_text, "DUALDOB", [], [], "double")
+    q = quantized_design(exp.discrete, "f32")
+    rng = np.random.default_rng(frames)
+    th, v = rng.standard_normal(300) * 1e-3, rng.standard_normal(300)
+    want = q.Cfp.lfilter(th) - q.CfpGp.lfilter(v)
+    got = drv.run("pos", th, np.r_[0.0, v[:-1]])
+    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
 
 
 def test_uncancelled_integrator_in_observer_is_an_error(tmp_path):
