@@ -47,7 +47,7 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
       dualdob export design.json --format f32,q31,q15 --prefix MIRROR --controllers
       dualdob export design.json --target json -o dualdob_coeffs.json
     """
-    from dualdob.firmware import check_prefix, export_header, export_json, parse_formats
+    from dualdob.firmware import build_export, check_prefix, export_header, export_to_json, parse_formats
 
     check_prefix(prefix)
     fmts = parse_formats(formats)
@@ -69,11 +69,8 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
         write_text_atomic(out, res.header_text)
         filters, written = res.filters, res.formats
     else:
-        doc = export_json(platform, design, formats=fmts, include_controllers=controllers)
-        write_json_atomic(out, doc)
-        from dualdob.firmware import build_export
-
         b = build_export(platform, design, formats=fmts, include_controllers=controllers)
+        write_json_atomic(out, export_to_json(b))
         filters, written = b.filters, b.formats
     click.echo(f"design '{design.name}' on platform '{platform.name}': formats {','.join(written)}")
     for ef in filters:

@@ -12,7 +12,7 @@ Conventions, formats and derivations: ``docs/firmware.md`` and the module docstr
 
 from .export import (CONTROLLER_FILTERS, DOB_FILTERS, FIRMWARE_SCHEMA, FIRMWARE_VERSION, SIGN_CONVENTION,
                      ExportedFilter, FirmwareExport, PrefixError, build_export, check_prefix, export_header,
-                     export_json)
+                     export_json, export_to_json)
 from .quantize import (FORMATS, CoefficientOverflowError, QuantizedFilter, SectionStabilityError,
                        UnsupportedFormatError, check_poles, fixed_point_error_bound, float32_error_bound, parse_formats,
                        quantize_filter, quantized_design, stage_l1_gains)
@@ -22,5 +22,5 @@ __all__ = [
     "QuantizedFilter", "ExportedFilter", "FirmwareExport",
     "CoefficientOverflowError", "SectionStabilityError", "UnsupportedFormatError", "PrefixError",
     "quantized_design", "quantize_filter", "check_poles", "fixed_point_error_bound", "float32_error_bound", "stage_l1_gains",
-    "parse_formats", "check_prefix", "build_export", "export_header", "export_json",
+    "parse_formats", "check_prefix", "build_export", "export_header", "export_json", "export_to_json",
 ]

@@ -43,6 +43,7 @@ __all__ = [
     "build_export",
     "export_header",
     "export_json",
+    "export_to_json",
 ]
 
 FIRMWARE_SCHEMA = "dualdob.firmware"
@@ -395,7 +396,12 @@ def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | 
     """
     exp = build_export(platform, design, formats=formats, include_controllers=include_controllers,
                        discrete=discrete)
-    d = design
+    return export_to_json(exp)
+
+
+def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
+    """The JSON document (layout: :func:`export_json`) of an already built export."""
+    platform, d = exp.platform, exp.design
     filters: dict[str, Any] = {}
     for ef in exp.filters:
         fm: dict[str, Any] = {}
