@@ -1,0 +1,531 @@
+"""Fits of ``Ga~`` and ``Gp~`` in the paper's forms to a measured FRF, with uncertainty.
+
+Procedure (both forms):
+
+1. Linear start, Sanathanan–Koerner: with ``G = N/D`` and ``D(0) = 1``, the Levy equation
+   ``N(j w_k) - H_k (D(j w_k) - 1) = H_k`` is linear in the coefficients; it is solved by
+   weighted linear least squares (real and imaginary parts stacked, columns scaled) with the
+   weight ``1 / (sd_k |D_prev(j w_k)|)``, repeated until the coefficients settle (the SK
+   iteration removes Levy's ``|D|`` bias).
+2. The coefficients are factored into the physical parameters and refined by weighted
+   nonlinear least squares on the complex residual (:mod:`dualdob.sysid.wls`), i.e. the
+   maximum-likelihood estimate for circular Gaussian per-line errors of known variance.
+3. Covariance ``(J^T J)^{-1}`` (the inverse Fisher information at the estimate), 95 %
+   intervals ``value +- 1.96 sd``.
+4. Identifiability: a parameter whose relative standard deviation exceeds
+   ``max_rel_sd`` (default 0.5: the 95 % interval would include 0), or that hits its bound,
+   is refused: ``Ta`` and the dead time are then fixed (to 0 or the value given) with the
+   reason in the parameter's ``note`` and in the warnings; ``Ka``, ``wn``, ``xi`` cannot be
+   fixed and raise :class:`IdentificationError`. ``Ta`` is also fixed when the band stops below
+   ``ta_band_ratio`` (0.05) of its corner ``1/(2 pi Ta)``, whatever its interval says.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from dualdob.modelfile import FittedModel, Param
+from dualdob.sweepfile import FRFData
+
+from .errors import IdentificationError
+from .forms import (GA_FORM, GA_PARAMS, GA_UNITS, GP_FORM, _cubic_to_params, ga_jacobian, ga_rational,
+                    ga_response, ga_response_zoh, gp_jacobian, gp_rational, gp_response)
+from .wls import WLSResult, fisher_covariance, stacked, weighted_fit
+
+__all__ = ["fit_ga", "fit_gp", "crb_ga", "crb_gp", "FitLines", "select_lines", "velocity_to_position"]
+
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class FitLines:
+    """Lines chosen for a fit."""
+
+    freq_hz: np.ndarray
+    H: np.ndarray
+    variance: np.ndarray
+    coherence: np.ndarray | None
+    variance_known: bool
+    excluded: tuple[dict[str, Any], ...]
+
+
+def _as_frf(frf: Any) -> tuple[FRFData, tuple[dict[str, Any], ...]]:
+    excluded = tuple(dict(e) for e in getattr(frf, "excluded", ()) or ())
+    if hasattr(frf, "to_frfdata"):
+        frf = frf.to_frfdata()
+    if not isinstance(frf, FRFData):
+        raise TypeError("frf must be an FRFData or an FRFEstimate")
+    return frf, excluded
+
+
+def select_lines(frf: Any, band_hz: tuple[float, float] | None, *, what: str, min_lines: int) -> FitLines:
+    """Keep the lines inside ``band_hz`` [Hz]; list the others as excluded.
+
+    Raises
+    ------
+    IdentificationError
+        Fewer than ``min_lines`` usable lines.
+    """
+    data, excluded = _as_frf(frf)
+    f = np.asarray(data.freq_hz, float)
+    keep = np.ones(f.size, bool)
+    ex = list(excluded)
+    if band_hz is not None:
+        lo, hi = float(band_hz[0]), float(band_hz[1])
+        if not (0 < lo < hi) or not math.isfinite(hi):
+            raise IdentificationError(f"{what}: band {lo:g}-{hi:g} Hz is not an increasing pair of positive frequencies")
+        keep = (f >= lo) & (f <= hi)
+        ex += [{"freq_hz": float(x), "reason": f"outside the fit band {lo:g}-{hi:g} Hz"} for x in f[~keep]]
+    n = int(keep.sum())
+    if n < min_lines:
+        span = f"in {band_hz[0]:g}-{band_hz[1]:g} Hz" if band_hz is not None else "in the data"
+        raise IdentificationError(f"{what}: only {n} usable FRF lines {span} ({len(excluded)} excluded for quality); "
+                                  f"the fit needs at least {min_lines}; widen the band or measure more lines")
+    H = np.asarray(data.H, complex)[keep]
+    if data.variance is not None:
+        v = np.asarray(data.variance, float)[keep]
+        v = np.maximum(v, (1e-13 * np.abs(H)) ** 2 + 1e-300)
+        known = True
+    else:
+        v = np.abs(H) ** 2 + 1e-300
+        known = False
+    coh = None if data.coherence is None else np.asarray(data.coherence, float)[keep]
+    return FitLines(f[keep], H, v, coh, known, tuple(ex))
+
+
+def velocity_to_position(frf: Any) -> Any:
+    """The FRF of ``Gp = (w/v)/s`` from the measured velocity object ``w/v``.
+
+    ``H_p = H / (j w)``, ``var_p = var / w^2``; exclusions are carried over.
+    """
+    data, excluded = _as_frf(frf)
+    w = 2 * np.pi * np.asarray(data.freq_hz, float)
+    out = FRFData(data.freq_hz, np.asarray(data.H) / (1j * w), data.coherence,
+                  None if data.variance is None else np.asarray(data.variance) / w**2)
+    return _WithExcluded(out, excluded)
+
+
+@dataclass(frozen=True)
+class _WithExcluded:
+    data: FRFData
+    excluded: tuple[dict[str, Any], ...]
+
+    def to_frfdata(self) -> FRFData:
+        return self.data
+
+
+# ------------------------------------------------------------------------------ linear start
+def _sk(w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: Sequence[int], den_pows: Sequence[int],
+        iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Sanathanan–Koerner: ``N = sum b_i s^i`` (powers ``num_pows``), ``D = 1 + sum a_j s^j``.
+
+    Returns ``(b, a)`` for the given powers.
+    """
+    s = 1j * w
+    cols = [s**i for i in num_pows] + [-H * s**j for j in den_pows]
+    A = np.column_stack(cols)
+    Dprev = np.ones_like(H)
+    x = np.zeros(A.shape[1])
+    for _ in range(iters):
+        wt = 1.0 / (sd * np.abs(Dprev))
+        M = stacked(A * wt[:, None], np.ones_like(sd))
+        rhs = stacked(H * wt, np.ones_like(sd))
+        norms = np.linalg.norm(M, axis=0)
+        norms[norms == 0] = 1
+        xs, *_ = np.linalg.lstsq(M / norms, rhs, rcond=None)
+        xn = xs / norms
+        D = 1 + sum(xn[len(num_pows) + k] * s**j for k, j in enumerate(den_pows))
+        done = np.allclose(xn, x, rtol=1e-12, atol=0)
+        x, Dprev = xn, D
+        if done:
+            break
+    return x[:len(num_pows)], x[len(num_pows):]
+
+
+def _ga_start(w: np.ndarray, H: np.ndarray, sd: np.ndarray, Ta_fixed: float | None) -> np.ndarray:
+    try:
+        if Ta_fixed is None:
+            b, a = _sk(w, H, sd, [2], [1, 2, 3])
+            p = _cubic_to_params(b[0], np.array([a[2], a[1], a[0], 1.0]))
+        else:
+            Hq = H * (1 + 1j * w * Ta_fixed)
+            b, a = _sk(w, Hq, sd * np.abs(1 + 1j * w * Ta_fixed), [2], [1, 2])
+            if a[1] <= 0:
+                raise ValueError
+            wn = 1 / np.sqrt(a[1])
+            p = np.array([b[0], wn, a[0] * wn / 2, Ta_fixed])
+        if np.all(np.isfinite(p)) and p[1] > 0 and p[2] > 0 and p[3] >= 0 and p[0] != 0:
+            return p
+    except (ValueError, np.linalg.LinAlgError):
+        pass
+    # fallback: resonance at the peak of |H / w^2| ... of |H|, moderate damping
+    k = int(np.argmax(np.abs(H)))
+    wn = w[k]
+    hi = np.abs(H[-1])
+    return np.array([hi / wn**2, wn, 0.3, 0.0 if Ta_fixed is None else Ta_fixed])
+
+
+# ------------------------------------------------------------------------------ helpers
+def _param(value: float, sd: float | None, unit: str, note: str = "") -> Param:
+    ci = None if sd is None else (float(value - Z95 * sd), float(value + Z95 * sd))
+    return Param(float(value), unit, ci, note)
+
+
+def _quality(f: np.ndarray, H: np.ndarray, G: np.ndarray, v: np.ndarray, nb: int = 4) -> dict[str, Any]:
+    """Fit quality in up to ``nb`` log-equal bands: rms/max relative error, dB, degrees, chi2/line."""
+    edges = np.geomspace(f[0], f[-1] * (1 + 1e-12), nb + 1) if f[-1] > f[0] else np.array([f[0], f[0] * 1.000001])
+    bands = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = (f >= lo) & (f < hi) if hi < edges[-1] else (f >= lo) & (f <= hi)
+        if not np.any(m):
+            continue
+        rel = np.abs(H[m] - G[m]) / np.abs(G[m])
+        ddb = 20 * np.log10(np.abs(H[m]) / np.abs(G[m]))
+        dph = np.degrees(np.angle(H[m] / G[m]))
+        bands.append({"f_lo_hz": float(f[m][0]), "f_hi_hz": float(f[m][-1]), "n_lines": int(m.sum()),
+                      "rms_rel_error": float(np.sqrt(np.mean(rel**2))), "max_rel_error": float(rel.max()),
+                      "rms_mag_error_db": float(np.sqrt(np.mean(ddb**2))),
+                      "rms_phase_error_deg": float(np.sqrt(np.mean(dph**2))),
+                      "chi2_per_line": float(np.mean(np.abs(H[m] - G[m]) ** 2 / v[m]))})
+    return {"bands": bands}
+
+
+def _frf_used(L: FitLines) -> FRFData:
+    return FRFData(L.freq_hz, L.H, L.coherence, L.variance if L.variance_known else None)
+
+
+# ------------------------------------------------------------------------------ Ga
+def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mapping[str, float] | None = None,
+           known_delay_s: float = 0.0, sampling_hz: float | None = None, min_lines: int = 8, max_rel_sd: float = 0.5,
+           ta_band_ratio: float = 0.05, warnings: list[str] | None = None) -> FittedModel:
+    """Fit ``Ga~ = Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))`` to the acceleration FRF.
+
+    Parameters
+    ----------
+    frf : FRFEstimate or FRFData
+        Measured ``a/u`` [rad/s^2/V] with per-line variance (if ``variance`` is None the lines
+        are weighted relatively and the covariance comes from the residual).
+    band_hz : (float, float), optional
+        Fit band [Hz]; default all lines.
+    fixed : mapping, optional
+        ``{"Ta": value_s}`` to fix ``Ta`` (the only parameter that may be fixed).
+    known_delay_s : float
+        A known dead time [s] (e.g. the DAC hold, ``0.5/fs``) divided out of the data before
+        fitting; it is not part of ``Ga~``.
+    sampling_hz : float, optional
+        When the data are sampled time series driven through a zero-order hold at this rate
+        [Hz], fit the exactly sampled response of ``Ga~`` (:func:`~dualdob.sysid.forms.zoh_response`)
+        instead of ``Ga~(j w)``: with ``Ga~`` of relative degree 1 the aliases shift the phase
+        by about ``w T / 12`` near 100 Hz at 5 kHz, which would otherwise bias ``Ta``.
+    min_lines : int
+        Fewest lines accepted.
+    max_rel_sd : float
+        Largest relative standard deviation accepted for a free parameter.
+    ta_band_ratio : float
+        ``Ta`` is fixed when ``f_max < ta_band_ratio / (2 pi Ta)``.
+    warnings : list, optional
+        Appended with a sentence for every parameter fixed or interval scaled.
+
+    Returns
+    -------
+    FittedModel
+        ``params`` Ka [rad/s^2/V], wn [rad/s], xi [1], Ta [s] with 95 % intervals (``None`` for
+        a fixed parameter, whose ``note`` says why).
+
+    Raises
+    ------
+    IdentificationError
+        Too few lines; no resonance inside the band; ``Ka``/``wn``/``xi`` not identifiable.
+    """
+    warn = warnings if warnings is not None else []
+    fixed = dict(fixed or {})
+    bad = set(fixed) - {"Ta"}
+    if bad:
+        raise IdentificationError(f"fit_ga: only Ta may be fixed, not {', '.join(sorted(bad))}")
+    L = select_lines(frf, band_hz, what="Ga fit", min_lines=min_lines)
+    f = L.freq_hz
+    w = 2 * np.pi * f
+    H = L.H * np.exp(1j * w * known_delay_s) if known_delay_s else L.H
+    v = L.variance
+    sd = np.sqrt(v)
+    notes: dict[str, str] = {}
+    Ta_fix = fixed.get("Ta")
+    if Ta_fix is not None:
+        notes["Ta"] = f"fixed at {Ta_fix:g} s by the caller"
+
+    def run(Ta_fixed: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
+        p0 = _ga_start(w, H, sd, Ta_fixed)
+        free = [0, 1, 2] if Ta_fixed is not None else [0, 1, 2, 3]
+        full0 = p0.copy()
+        lo = np.array([-np.inf, 1e-9, 1e-6, 0.0])[free]
+        hi = np.array([np.inf, np.inf, 50.0, np.inf])[free]
+        if full0[0] < 0:
+            lo[0], hi[0] = -np.inf, 0.0
+        else:
+            lo[0] = 0.0
+
+        def model(q: np.ndarray) -> np.ndarray:
+            pf = full0.copy()
+            pf[free] = q
+            return ga_response(pf, w) if sampling_hz is None else ga_response_zoh(pf, w, sampling_hz)
+
+        def jac(q: np.ndarray) -> np.ndarray:
+            pf = full0.copy()
+            pf[free] = q
+            if sampling_hz is None:
+                return ga_jacobian(pf, w)[:, free]
+            cols = []
+            for i in range(q.size):
+                h = 1e-6 * max(abs(q[i]), 1e-12)
+                qp, qm = q.copy(), q.copy()
+                qp[i] += h
+                qm[i] -= h
+                cols.append((model(qp) - model(qm)) / (2 * h))
+            return np.column_stack(cols)
+
+        r = weighted_fit(model, jac, H, v, full0[free], lower=lo, upper=hi, variance_known=L.variance_known)
+        pf = full0.copy()
+        pf[free] = r.p
+        return pf, r, free
+
+    p, r, free = run(Ta_fix)
+    if Ta_fix is None:
+        sd_ta = math.sqrt(max(r.cov[3, 3], 0.0))
+        reason = None
+        if p[3] <= 0 or sd_ta > max_rel_sd * p[3]:
+            reason = (f"Ta not identifiable from {f[0]:g}-{f[-1]:g} Hz (estimate {p[3]:.3g} +- {sd_ta:.2g} s); "
+                      f"fixed at 0 s: measure up to 1/(2 pi Ta) or pass fixed={{'Ta': ...}} / --fix-ta")
+        elif 2 * np.pi * f[-1] * p[3] < ta_band_ratio:
+            reason = (f"Ta fixed at 0 s: the band stops at {f[-1]:g} Hz, far below the corner 1/(2 pi Ta) = "
+                      f"{1 / (2 * np.pi * p[3]):.4g} Hz of the estimate {p[3]:.3g} s")
+        if reason:
+            warn.append(reason)
+            notes["Ta"] = reason
+            p, r, free = run(0.0)
+    # resonance inside the band, and the remaining parameters identified
+    wn_hz = p[1] / (2 * np.pi)
+    if not (f[0] <= wn_hz <= f[-1]):
+        raise IdentificationError(f"Ga fit: no resonance inside the band {f[0]:g}-{f[-1]:g} Hz (the fit puts wn at "
+                                  f"{wn_hz:.4g} Hz); widen --band-ga to include the resonance peak")
+    sds = np.sqrt(np.maximum(np.diag(r.cov), 0.0))
+    for i, k in enumerate(free):
+        name = GA_PARAMS[k]
+        if name != "Ta" and (not np.isfinite(sds[i]) or sds[i] > max_rel_sd * abs(p[k])):
+            raise IdentificationError(f"Ga fit: {name} is not identifiable from these lines ({p[k]:.4g} +- {sds[i]:.2g}); "
+                                      "measure more lines around the resonance or lower the noise")
+    if r.scaled and L.variance_known:
+        warn.append(f"Ga fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
+                    f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
+    sd_of = {GA_PARAMS[k]: float(sds[i]) for i, k in enumerate(free)}
+    params = {n: _param(p[i], sd_of.get(n), GA_UNITS[n], notes.get(n, "")) for i, n in enumerate(GA_PARAMS)}
+    G = ga_response(p, w) if sampling_hz is None else ga_response_zoh(p, w, sampling_hz)
+    quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
+               "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,
+               "known_delay_s": float(known_delay_s), "sampling": "none" if sampling_hz is None else f"zoh at {sampling_hz:g} Hz",
+               "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
+    return FittedModel(form=GA_FORM, params=params, tf=ga_rational(p), delay_s=0.0,
+                       covariance=r.cov, covariance_params=tuple(GA_PARAMS[k] for k in free),
+                       frf=_frf_used(L), quality=quality, lines_used=tuple(float(x) for x in f),
+                       lines_excluded=L.excluded)
+
+
+def crb_ga(p: Sequence[float], freq_hz: np.ndarray, variance: np.ndarray, *, free: Sequence[str] = GA_PARAMS) -> np.ndarray:
+    """Cramér–Rao bound of the ``Ga~`` parameters ``free`` for lines ``freq_hz`` [Hz].
+
+    Noise model: circular complex Gaussian per line with ``E|e_k|^2 = variance_k``
+    (:mod:`dualdob.sysid.wls`); the bound is ``(J^T J)^{-1}`` at the true ``p``.
+    """
+    w = 2 * np.pi * np.asarray(freq_hz, float)
+    idx = [GA_PARAMS.index(n) for n in free]
+    J = stacked(ga_jacobian(np.asarray(p, float), w)[:, idx], np.sqrt(np.asarray(variance, float) / 2))
+    return fisher_covariance(J)[0]
+
+
+# ------------------------------------------------------------------------------ Gp
+def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz: tuple[float, float] | None = None,
+           from_velocity: bool = True, min_lines: int = 6, max_rel_sd: float = 0.5,
+           warnings: list[str] | None = None) -> FittedModel:
+    """Fit ``Gp~ = K e^{-s delay} / (s (T1 s + 1)(T2 s + 1))``.
+
+    Parameters
+    ----------
+    frf : FRFEstimate or FRFData
+        The measured velocity object ``w/v`` [1] (``from_velocity=True``, the sweep file's
+        ``/velocity``) or already ``theta/v`` [s] (``from_velocity=False``).
+    fit_gain, fit_delay : bool
+        Fit ``K`` (else 1) and the dead time [s] (else 0).
+    band_hz : (float, float), optional
+    min_lines, max_rel_sd : see :func:`fit_ga`.
+    warnings : list, optional
+
+    Returns
+    -------
+    FittedModel
+        ``params`` T1 >= T2 [s] (and K [1], delay [s] when fitted); ``frf`` holds ``theta/v``.
+        When ``T1`` and ``T2`` cannot be separated (``a1^2 - 4 a2`` within 2 sd of 0, or complex)
+        the fit is redone with a double pole ``T1 = T2`` and says so; when ``T2`` is not
+        identifiable it is fixed at 0; an unidentifiable delay is fixed at 0.
+    """
+    warn = warnings if warnings is not None else []
+    src = velocity_to_position(frf) if from_velocity else frf
+    L = select_lines(src, band_hz, what="Gp fit", min_lines=min_lines)
+    f = L.freq_hz
+    w = 2 * np.pi * f
+    H, v = L.H, L.variance
+    sd = np.sqrt(v)
+    notes: dict[str, str] = {}
+
+    # linear start: K - H s (a2 s^2 + a1 s) = H s  (K free) or  -H s (a2 s^2 + a1 s) = H s - 1
+    s = 1j * w
+    if fit_gain:
+        b, a = _sk(w, H * s, sd * w, [0], [1, 2])
+        K0 = float(b[0])
+    else:
+        b, a = _sk(w, H * s - 0, sd * w, [0], [1, 2])  # K from the same fit, then rescaled
+        K0 = 1.0
+    a1_0, a2_0 = float(abs(a[0])), float(abs(a[1]))
+    if not (np.isfinite(a1_0) and a1_0 > 0):
+        a1_0 = 1.0 / w[-1]
+    a2_0 = a2_0 if np.isfinite(a2_0) and a2_0 > 0 else (a1_0 / 2) ** 2
+
+    def run(mode: str, delay_free: bool, start: np.ndarray) -> tuple[dict[str, float], WLSResult, list[str]]:
+        # parameter vector by mode: "a" (a1, a2), "double" (T), "single" (T1); plus K, delay
+        names = (["K"] if fit_gain else []) + {"a": ["a1", "a2"], "double": ["T"], "single": ["T1"]}[mode] + \
+                (["delay"] if delay_free else [])
+
+        def unpack(q: np.ndarray) -> tuple[float, float, float, float]:
+            d = dict(zip(names, q))
+            K = d.get("K", 1.0)
+            if mode == "a":
+                a1, a2 = d["a1"], d["a2"]
+            elif mode == "double":
+                a1, a2 = 2 * d["T"], d["T"] ** 2
+            else:
+                a1, a2 = d["T1"], 0.0
+            return K, a1, a2, d.get("delay", 0.0)
+
+        def model(q: np.ndarray) -> np.ndarray:
+            return gp_response(*unpack(q)[:3], w, unpack(q)[3])
+
+        def jac(q: np.ndarray) -> np.ndarray:
+            K, a1, a2, dl = unpack(q)
+            Jf = gp_jacobian(K, a1, a2, w, dl)
+            d = dict(zip(names, q))
+            cols = []
+            for n in names:
+                if n == "K":
+                    cols.append(Jf[:, 0])
+                elif n == "a1":
+                    cols.append(Jf[:, 1])
+                elif n == "a2":
+                    cols.append(Jf[:, 2])
+                elif n == "T":
+                    cols.append(Jf[:, 1] * 2 + Jf[:, 2] * 2 * d["T"])
+                elif n == "T1":
+                    cols.append(Jf[:, 1])
+                else:
+                    cols.append(Jf[:, 3])
+            return np.column_stack(cols)
+
+        lo = np.array([-np.inf if n == "K" else 0.0 for n in names])
+        hi = np.full(len(names), np.inf)
+        r = weighted_fit(model, jac, H, v, start[:len(names)], lower=lo, upper=hi, variance_known=L.variance_known)
+        return dict(zip(names, r.p)), r, names
+
+    def start_for(mode: str, delay0: float | None) -> np.ndarray:
+        st = [K0] if fit_gain else []
+        st += {"a": [a1_0, a2_0], "double": [a1_0 / 2], "single": [a1_0]}[mode]
+        if delay0 is not None:
+            st.append(delay0)
+        return np.array(st, float)
+
+    mode = "a"
+    d, r, names = run(mode, False, start_for(mode, None))
+    delay_free = False
+    if fit_delay:
+        K, a1, a2 = d.get("K", 1.0), d["a1"], d["a2"]
+        ph = np.unwrap(np.angle(H / gp_response(K, a1, a2, w)))
+        tau0 = max(float(-(w @ ph) / (w @ w)), 1e-6 / w[-1])
+        d2, r2, names2 = run(mode, True, np.array(list(d.values()) + [tau0]))
+        sd_t = math.sqrt(max(r2.cov[-1, -1], 0.0))
+        if d2["delay"] <= 0 or sd_t > max_rel_sd * d2["delay"]:
+            msg = (f"Gp fit: the dead time is not identifiable in {f[0]:g}-{f[-1]:g} Hz ({d2['delay']:.3g} +- "
+                   f"{sd_t:.2g} s, not separable from T1 + T2); fixed at 0 s")
+            warn.append(msg)
+            notes["delay"] = msg
+        else:
+            d, r, names, delay_free = d2, r2, names2, True
+
+    def sd_of(rr: WLSResult, nm: list[str], key: str) -> float:
+        return math.sqrt(max(rr.cov[nm.index(key), nm.index(key)], 0.0))
+
+    a1, a2 = d["a1"], d["a2"]
+    ia1, ia2 = names.index("a1"), names.index("a2")
+    C = r.cov[np.ix_([ia1, ia2], [ia1, ia2])]
+    disc = a1**2 - 4 * a2
+    gdisc = np.array([2 * a1, -4.0])
+    sd_disc = math.sqrt(max(gdisc @ C @ gdisc, 0.0))
+    sd_a2 = math.sqrt(max(C[1, 1], 0.0))
+    T1 = T2 = None
+    sdT1 = sdT2 = None
+    final_mode = "a"
+    if a2 <= 0 or sd_a2 > max_rel_sd * a2:
+        final_mode = "single"
+        msg = (f"Gp fit: T2 not identifiable in {f[0]:g}-{f[-1]:g} Hz (T1 T2 = {a2:.3g} +- {sd_a2:.2g} s^2); "
+               "fixed at 0 s (single lag): measure to higher frequency to resolve it")
+    elif disc <= 2 * sd_disc:
+        final_mode = "double"
+        msg = (f"Gp fit: T1 and T2 are not separable (a1^2 - 4 a2 = {disc:.3g} +- {sd_disc:.2g} s^2); "
+               "fitted as a double pole T1 = T2")
+    if final_mode != "a":
+        warn.append(msg)
+        key = "T2" if final_mode == "single" else "T1"
+        notes[key] = msg
+        if final_mode == "double":
+            notes["T2"] = msg
+        st = start_for(final_mode, d.get("delay") if delay_free else None)
+        d, r, names = run(final_mode, delay_free, st)
+        if final_mode == "double":
+            T1 = T2 = d["T"]
+            sdT1 = sdT2 = sd_of(r, names, "T")
+        else:
+            T1, T2 = d["T1"], 0.0
+            sdT1, sdT2 = sd_of(r, names, "T1"), None
+        K_, a1, a2, dl = d.get("K", 1.0), (2 * T1 if final_mode == "double" else T1), (T1 * T2), d.get("delay", 0.0)
+    else:
+        sq = math.sqrt(disc)
+        T1, T2 = (a1 + sq) / 2, (a1 - sq) / 2
+        Jt = np.array([[(1 + a1 / sq) / 2, -1 / sq], [(1 - a1 / sq) / 2, 1 / sq]])
+        CT = Jt @ C @ Jt.T
+        sdT1, sdT2 = math.sqrt(max(CT[0, 0], 0)), math.sqrt(max(CT[1, 1], 0))
+        K_, dl = d.get("K", 1.0), d.get("delay", 0.0)
+    if r.scaled and L.variance_known:
+        warn.append(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
+                    f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
+    params: dict[str, Param] = {"T1": _param(T1, sdT1, "s", notes.get("T1", "")),
+                                "T2": _param(T2, sdT2, "s", notes.get("T2", ""))}
+    if fit_gain:
+        params["K"] = _param(K_, sd_of(r, names, "K"), "1")
+    if fit_delay:
+        params["delay"] = _param(dl, sd_of(r, names, "delay") if delay_free else None, "s", notes.get("delay", ""))
+    G = gp_response(K_, a1, a2, w, dl)
+    quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
+               "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,
+               "parametrisation": {"a": "a1 = T1 + T2, a2 = T1 T2", "double": "T1 = T2 = T", "single": "T2 = 0"}[final_mode],
+               "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
+    return FittedModel(form=GP_FORM if (fit_gain or fit_delay) else "1 / (s (T1 s + 1)(T2 s + 1))", params=params,
+                       tf=gp_rational(K_, a1, a2), delay_s=float(dl), covariance=r.cov, covariance_params=tuple(names),
+                       frf=_frf_used(L), quality=quality, lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
+
+
+def crb_gp(K: float, T1: float, T2: float, freq_hz: np.ndarray, variance: np.ndarray, *, fit_gain: bool = False,
+           delay_s: float = 0.0, fit_delay: bool = False) -> np.ndarray:
+    """Cramér–Rao bound of ``(K?, a1, a2, delay?)`` of ``Gp~`` (``theta/v`` lines, same noise model)."""
+    w = 2 * np.pi * np.asarray(freq_hz, float)
+    J = gp_jacobian(K, T1 + T2, T1 * T2, w, delay_s)
+    idx = ([0] if fit_gain else []) + [1, 2] + ([3] if fit_delay else [])
+    return fisher_covariance(stacked(J[:, idx], np.sqrt(np.asarray(variance, float) / 2)))[0]

@@ -1,0 +1,273 @@
+"""Nonparametric FRF estimates from an :class:`~dualdob.sweepfile.Experiment`.
+
+Stepped sine (per-step sine correlation)
+    Each step's analysis window ``[step_start, step_stop)`` (the settled part of the step) is cut
+    into ``K`` blocks of ``m`` whole periods (``K <= max_blocks``; block edges at rounded
+    multiples of ``m fs/f``). In each block the three-parameter least-squares sine fit
+    ``x ~ a cos(w t) + b sin(w t) + c`` (``t`` = absolute sample time, so phases agree between
+    blocks) gives the complex amplitude ``X = a - j b`` of input and output, and
+    ``H_k = Y_k / U_k``. The line is ``H = mean_k H_k``, its variance (of the mean)
+    ``sum_k |H_k - H|^2 / (K (K - 1))``: the spread of repeated periods, which includes
+    whatever the noise really is (coloured, drifting). With white output noise of variance
+    ``s^2`` and a noise-free input of amplitude ``|U|`` over ``N`` samples the expected value is
+    ``4 s^2 / (N |U|^2)`` (each of ``a``, ``b`` has variance ``2 s^2/N``), which the tests check.
+
+Chirp, multisine, noise (H1, Welch)
+    Hann segments of ``nperseg`` samples, 50 % overlap, mean removed; segments holding clipped
+    samples are dropped. ``H1 = S_uy / S_uu``, coherence ``|S_uy|^2 / (S_uu S_yy)``. The
+    residual power ``S_yy - |S_uy|^2/S_uu`` (times ``n/(n - 1)``) estimates the noise power per
+    segment, so ``var(H1) = (S_yy - |S_uy|^2/S_uu) / ((n - 1) S_uu) * 1.056`` (the factor is
+    ``1 + 2 rho^2`` for the correlation ``rho = 0.167`` of 50 %-overlapped Hann segments),
+    equivalently ``|H|^2 (1 - gamma^2) / (gamma^2 n)`` to first order.
+
+Exclusions: lines with coherence below ``coherence_min``, steps with clipped samples, steps
+with fewer than two whole periods; each with its reason. Clipping: a record's extreme value
+counts as a rail when it is held for at least ``clip_run`` consecutive samples; a stepped-sine
+step is clipped when its window touches a rail and its sine fit overshoots that rail by more
+than 1 % of its amplitude (a quantised but unclipped sine does not).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dualdob.sweepfile import Experiment, FRFData
+
+from .errors import IdentificationError
+
+__all__ = ["FRFEstimate", "estimate_frf", "rails", "H1_OVERLAP_FACTOR"]
+
+H1_OVERLAP_FACTOR = 1.056
+
+
+@dataclass(frozen=True)
+class FRFEstimate:
+    """An FRF estimate.
+
+    Attributes
+    ----------
+    experiment : str
+    method : str
+        ``"stepped-sine"``, ``"h1"`` or ``"file"`` (taken from the file's FRF group).
+    freq_hz, H, variance, coherence : ndarray
+        Lines kept [Hz]; response; variance of ``H`` (``E|H - E H|^2``, None if unknown);
+        coherence (None for stepped sine).
+    n_averages : ndarray or None
+        Blocks (stepped sine) or segments (H1) averaged per line.
+    excluded : tuple of dict
+        ``{"freq_hz": f, "reason": text}``.
+    notes : tuple of str
+    """
+
+    experiment: str
+    method: str
+    freq_hz: np.ndarray
+    H: np.ndarray
+    variance: np.ndarray | None
+    coherence: np.ndarray | None
+    n_averages: np.ndarray | None = None
+    excluded: tuple[dict[str, Any], ...] = ()
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_frfdata(self) -> FRFData:
+        """The kept lines as :class:`~dualdob.sweepfile.FRFData`."""
+        return FRFData(self.freq_hz, self.H, self.coherence, self.variance)
+
+
+def rails(x: np.ndarray, clip_run: int = 3) -> tuple[float | None, float | None]:
+    """``(low, high)`` rail values of ``x`` (held for >= ``clip_run`` samples), ``None`` if absent."""
+    out: list[float | None] = []
+    span = float(np.max(x) - np.min(x)) or 1.0
+    for v in (float(np.min(x)), float(np.max(x))):
+        at = np.abs(x - v) <= 1e-9 * span
+        if at.sum() < clip_run:
+            out.append(None)
+            continue
+        # longest run of True
+        d = np.diff(np.concatenate([[0], at.astype(np.int8), [0]]))
+        runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+        out.append(v if runs.max() >= clip_run else None)
+    return out[0], out[1]
+
+
+def _sine_fit(x: np.ndarray, n0: int, w_per_sample: float) -> tuple[complex, float]:
+    """Three-parameter sine fit; returns (complex amplitude a - j b, offset c)."""
+    n = np.arange(n0, n0 + x.size, dtype=float)
+    ph = w_per_sample * n
+    A = np.column_stack([np.cos(ph), np.sin(ph), np.ones_like(ph)])
+    (a, b, c), *_ = np.linalg.lstsq(A, x, rcond=None)
+    return complex(a, -b), float(c)
+
+
+def _stepped_sine(e: Experiment, max_blocks: int, clip_run: int, detect_clipping: bool) -> FRFEstimate:
+    fs = float(e.fs_hz)
+    u, y = e.input, e.output
+    rails_u = rails(u, clip_run) if detect_clipping else (None, None)
+    rails_y = rails(y, clip_run) if detect_clipping else (None, None)
+    fl, Hl, vl, nl, ex = [], [], [], [], []
+    for f, s0, s1 in zip(e.step_freq, e.step_start, e.step_stop):
+        f, s0, s1 = float(f), int(s0), int(s1)
+        P = fs / f
+        n_per = int(math.floor((s1 - s0) / P + 1e-9))
+        if n_per < 2:
+            ex.append({"freq_hz": f, "reason": f"fewer than 2 whole periods in the analysis window ({(s1 - s0) / P:.2f})"})
+            continue
+        K = min(n_per, max_blocks)
+        m = n_per // K
+        K = n_per // m
+        wps = 2 * np.pi * f / fs
+        Hk = np.empty(K, complex)
+        clipped = ""
+        for k in range(K):
+            a, b = s0 + int(round(k * m * P)), s0 + int(round((k + 1) * m * P))
+            U, cu = _sine_fit(u[a:b], a, wps)
+            Y, cy = _sine_fit(y[a:b], a, wps)
+            for name, x, X, c, (lo, hi) in (("input", u[a:b], U, cu, rails_u), ("output", y[a:b], Y, cy, rails_y)):
+                amp = abs(X)
+                if hi is not None and np.any(x >= hi) and c + amp > hi + 0.01 * amp:
+                    clipped = f"clipped {name} (held at {hi:.6g})"
+                if lo is not None and np.any(x <= lo) and c - amp < lo - 0.01 * amp:
+                    clipped = f"clipped {name} (held at {lo:.6g})"
+            if U == 0:
+                clipped = clipped or "no input signal at the step frequency"
+            Hk[k] = Y / U if U != 0 else np.nan
+        if clipped:
+            ex.append({"freq_hz": f, "reason": clipped})
+            continue
+        H = Hk.mean()
+        fl.append(f)
+        Hl.append(H)
+        vl.append(float(np.sum(np.abs(Hk - H) ** 2) / (K * (K - 1))))
+        nl.append(K)
+    order = np.argsort(fl)
+    return FRFEstimate(e.name, "stepped-sine", np.asarray(fl, float)[order], np.asarray(Hl, complex)[order],
+                       np.asarray(vl, float)[order], None, np.asarray(nl)[order], tuple(ex))
+
+
+def _h1(e: Experiment, nperseg: int | None, coherence_min: float, max_lines: int, clip_run: int,
+        detect_clipping: bool, min_input_db: float) -> FRFEstimate:
+    fs = float(e.fs_hz)
+    u, y = e.input, e.output
+    N = u.size
+    if nperseg is None:
+        nperseg = 1 << max(4, int(math.floor(math.log2(max(N // 8, 16)))))
+        nperseg = min(nperseg, 1 << 16)
+    if nperseg > N:
+        raise IdentificationError(f"{e.name}: record of {N} samples is shorter than one Welch segment ({nperseg}); "
+                                  "record longer or lower nperseg")
+    step = nperseg // 2
+    U = np.lib.stride_tricks.sliding_window_view(u, nperseg)[::step]
+    Y = np.lib.stride_tricks.sliding_window_view(y, nperseg)[::step]
+    notes = []
+    if detect_clipping:
+        bad = np.zeros(U.shape[0], bool)
+        for x, seg in ((u, U), (y, Y)):
+            lo, hi = rails(x, clip_run)
+            if hi is not None:
+                bad |= np.any(seg >= hi, axis=1)
+            if lo is not None:
+                bad |= np.any(seg <= lo, axis=1)
+        if bad.all():
+            raise IdentificationError(f"{e.name}: every Welch segment holds clipped samples (signal held at its "
+                                      "extreme); lower the excitation amplitude and measure again")
+        if bad.any():
+            notes.append(f"{int(bad.sum())} of {bad.size} Welch segments dropped for clipped samples")
+        U, Y = U[~bad], Y[~bad]
+    n = U.shape[0]
+    if n < 4:
+        raise IdentificationError(f"{e.name}: only {n} usable Welch segments of {nperseg} samples; the H1 estimate "
+                                  "needs at least 4: record longer or pass a smaller nperseg")
+    win = np.hanning(nperseg + 1)[:-1]
+    Fu = np.fft.rfft((U - U.mean(axis=1, keepdims=True)) * win, axis=1)
+    Fy = np.fft.rfft((Y - Y.mean(axis=1, keepdims=True)) * win, axis=1)
+    Suu = np.mean(np.abs(Fu) ** 2, axis=0)
+    Syy = np.mean(np.abs(Fy) ** 2, axis=0)
+    Suy = np.mean(np.conj(Fu) * Fy, axis=0)
+    f = np.fft.rfftfreq(nperseg, 1 / fs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        H = Suy / Suu
+        coh = np.clip(np.abs(Suy) ** 2 / (Suu * Syy), 0.0, 1.0)
+        var = np.maximum(Syy - np.abs(Suy) ** 2 / Suu, 0.0) / ((n - 1) * Suu) * H1_OVERLAP_FACTOR
+    excited = (Suu >= Suu[2:].max() * 10 ** (min_input_db / 10)) & (np.arange(f.size) >= 2) & np.isfinite(H)
+    if not excited.any():
+        raise IdentificationError(f"{e.name}: the input carries no power; nothing to estimate")
+    notes.append(f"H1 with {n} Hann segments of {nperseg} samples ({fs / nperseg:.4g} Hz resolution); "
+                 f"{int((~excited).sum())} lines without excitation (input more than {-min_input_db:g} dB below its peak) dropped")
+    idx = np.flatnonzero(excited)
+    low = coh[idx] < coherence_min
+    ex = [{"freq_hz": float(f[i]), "reason": f"low coherence {coh[i]:.2f} < {coherence_min:g}"} for i in idx[low]]
+    idx = idx[~low]
+    if idx.size > max_lines:
+        targets = np.geomspace(f[idx[0]], f[idx[-1]], max_lines)
+        pick = np.unique(np.searchsorted(f[idx], targets).clip(0, idx.size - 1))
+        notes.append(f"{idx.size} good lines thinned to {pick.size} log-spaced lines (max_lines)")
+        idx = idx[pick]
+    return FRFEstimate(e.name, "h1", f[idx], H[idx], var[idx], coh[idx], np.full(idx.size, n), tuple(ex), tuple(notes))
+
+
+def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
+    fr = e.frf
+    keep = np.ones(fr.freq_hz.size, bool)
+    ex = []
+    if fr.coherence is not None:
+        low = fr.coherence < coherence_min
+        ex = [{"freq_hz": float(x), "reason": f"low coherence {c:.2f} < {coherence_min:g}"}
+              for x, c in zip(fr.freq_hz[low], fr.coherence[low])]
+        keep = ~low
+    pick = (lambda a: None if a is None else np.asarray(a)[keep])
+    notes = () if fr.variance is not None else ("the FRF carries no variance: lines weighted relatively, "
+                                                "intervals from the fit residual",)
+    return FRFEstimate(e.name, "file", fr.freq_hz[keep], fr.H[keep], pick(fr.variance), pick(fr.coherence),
+                       None, tuple(ex), notes)
+
+
+def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg: int | None = None,
+                 max_lines: int = 400, max_blocks: int = 16, clip_run: int = 3, detect_clipping: bool = True,
+                 min_input_db: float = -40.0, prefer_file_frf: bool = False) -> FRFEstimate:
+    """Estimate the FRF of one experiment (module docstring for the methods).
+
+    Parameters
+    ----------
+    experiment : Experiment
+        Time series (stepped sine with its step windows, or chirp/multisine/noise), or an FRF.
+    coherence_min : float
+        H1 (and file) lines with coherence below this are excluded.
+    nperseg : int, optional
+        Welch segment length [samples]; default the largest power of 2 <= N/8 (>= 15 segments).
+    max_lines : int
+        H1: at most this many (log-spaced) lines are kept.
+    max_blocks : int
+        Stepped sine: at most this many blocks (repeated whole periods) per step.
+    clip_run : int
+        Samples an extreme value must be held to count as a rail (clipping).
+    detect_clipping : bool
+    min_input_db : float
+        H1: lines whose input power is below its peak by more than this [dB] are not excited.
+    prefer_file_frf : bool
+        Use the group's stored FRF even when time series are present.
+
+    Raises
+    ------
+    IdentificationError
+        Nothing usable (all segments clipped, record too short, no input power).
+    """
+    e = experiment
+    if e.input is None or e.output is None or (prefer_file_frf and e.frf is not None):
+        if e.frf is None:
+            raise IdentificationError(f"{e.name}: neither time series nor an FRF to estimate from")
+        return _from_file(e, coherence_min)
+    if e.fs_hz is None:
+        raise IdentificationError(f"{e.name}: missing sampling rate fs; pass --fs (Hz)")
+    if e.input.size != e.output.size:
+        raise IdentificationError(f"{e.name}: input has {e.input.size} samples but output has {e.output.size}")
+    if not (np.all(np.isfinite(e.input)) and np.all(np.isfinite(e.output))):
+        raise IdentificationError(f"{e.name}: NaN or Inf samples in the time series; remove or repair them")
+    if e.excitation == "stepped-sine":
+        if e.step_freq is None or e.step_start is None or e.step_stop is None:
+            raise IdentificationError(f"{e.name}: stepped-sine data without step_freq/step_start/step_stop")
+        return _stepped_sine(e, max_blocks, clip_run, detect_clipping)
+    return _h1(e, nperseg, coherence_min, max_lines, clip_run, detect_clipping, min_input_db)
