@@ -15,8 +15,10 @@ Procedure (both forms):
 4. Identifiability: a parameter whose relative standard deviation exceeds
    ``max_rel_sd`` (default 0.5: the 95 % interval would include 0), or that hits its bound,
    is refused: ``Ta`` and the dead time are then fixed (to 0 or the value given) with the
-   reason in the parameter's ``note`` and in the warnings; ``Ka``, ``wn``, ``xi`` cannot be
-   fixed and raise :class:`IdentificationError`. ``Ta`` is also fixed when the band stops below
+   reason in the parameter's ``note`` and in the warnings; an unresolved ``xi`` (a resonance
+   narrower than the line spacing) keeps its estimate but only a one-sided interval
+   ``[0, upper 95 % bound]``, with a note and a warning; ``Ka`` and ``wn`` cannot be fixed and
+   raise :class:`IdentificationError`. ``Ta`` is also fixed when the band stops below
    ``ta_band_ratio`` (0.05) of its corner ``1/(2 pi Ta)``, whatever its interval says.
 """
 
@@ -312,16 +314,28 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         raise IdentificationError(f"Ga fit: no resonance inside the band {f[0]:g}-{f[-1]:g} Hz (the fit puts wn at "
                                   f"{wn_hz:.4g} Hz); widen --band-ga to include the resonance peak")
     sds = np.sqrt(np.maximum(np.diag(r.cov), 0.0))
+    one_sided: dict[str, tuple[float, float]] = {}
     for i, k in enumerate(free):
         name = GA_PARAMS[k]
-        if name != "Ta" and (not np.isfinite(sds[i]) or sds[i] > max_rel_sd * abs(p[k])):
-            raise IdentificationError(f"Ga fit: {name} is not identifiable from these lines ({p[k]:.4g} +- {sds[i]:.2g}); "
-                                      "measure more lines around the resonance or lower the noise")
+        if name == "Ta" or (np.isfinite(sds[i]) and sds[i] <= max_rel_sd * abs(p[k])):
+            continue
+        if name == "xi" and np.isfinite(sds[i]):
+            hi_b = float(p[k] + Z95 * sds[i])
+            msg = (f"Ga fit: xi not resolved by these lines ({p[k]:.3g} +- {sds[i]:.2g}; the resonance is narrower "
+                   f"than the line spacing near wn); only the bound xi < {hi_b:.3g} (95 %) is supported, ci95 is one-sided")
+            warn.append(msg)
+            notes["xi"] = msg
+            one_sided["xi"] = (0.0, hi_b)
+            continue
+        raise IdentificationError(f"Ga fit: {name} is not identifiable from these lines ({p[k]:.4g} +- {sds[i]:.2g}); "
+                                  "measure more lines around the resonance or lower the noise")
     if r.scaled and L.variance_known:
         warn.append(f"Ga fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
     sd_of = {GA_PARAMS[k]: float(sds[i]) for i, k in enumerate(free)}
     params = {n: _param(p[i], sd_of.get(n), GA_UNITS[n], notes.get(n, "")) for i, n in enumerate(GA_PARAMS)}
+    for n, ci in one_sided.items():
+        params[n] = Param(params[n].value, params[n].unit, ci, params[n].note)
     G = ga_response(p, w) if sampling_hz is None else ga_response_zoh(p, w, sampling_hz)
     quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
                "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,

@@ -20,6 +20,16 @@ Chirp, multisine, noise (H1, Welch)
     ``1 + 2 rho^2`` for the correlation ``rho = 0.167`` of 50 %-overlapped Hann segments),
     equivalently ``|H|^2 (1 - gamma^2) / (gamma^2 n)`` to first order.
 
+Periodic (multisine with a known period ``period_samples``)
+    The record is cut into ``P`` whole periods (a trailing partial period is dropped); each
+    period's DFT (no window: a whole period has no leakage) gives ``U_p, Y_p`` on the excited
+    bins (input power within ``min_input_db`` of its peak and 20 dB above the median bin). ``H = mean_p Y_p / mean_p U_p``.
+    With ``P >= 2`` the variance comes from the spread of the per-period ``H_p`` as for stepped
+    sine. With one period it comes from the non-excited bins next to each excited one
+    (nonparametric noise estimate, Pintelon & Schoukens): with noise powers ``s_y^2``,
+    ``s_u^2`` and cross power ``s_yu`` averaged over the ``n_noise`` nearest non-excited bins,
+    ``var(H_k) = (s_y^2 + |H_k|^2 s_u^2 - 2 Re(conj(H_k) s_yu)) / |U_k|^2``.
+
 Exclusions: lines with coherence below ``coherence_min``, steps with clipped samples, steps
 with fewer than two whole periods; each with its reason. Clipping: a record's extreme value
 counts as a rail when it is held for at least ``clip_run`` consecutive samples; a stepped-sine
@@ -209,6 +219,57 @@ def _h1(e: Experiment, nperseg: int | None, coherence_min: float, max_lines: int
     return FRFEstimate(e.name, "h1", f[idx], H[idx], var[idx], coh[idx], np.full(idx.size, n), tuple(ex), tuple(notes))
 
 
+def _periodic(e: Experiment, period: int, min_input_db: float, n_noise: int = 6) -> FRFEstimate:
+    fs = float(e.fs_hz)
+    u, y = e.input, e.output
+    P = u.size // period
+    if P < 1:
+        raise IdentificationError(f"{e.name}: period of {period} samples is longer than the record ({u.size})")
+    U = np.fft.rfft(u[:P * period].reshape(P, period), axis=1)
+    Y = np.fft.rfft(y[:P * period].reshape(P, period), axis=1)
+    f = np.fft.rfftfreq(period, 1 / fs)
+    Um, Ym = U.mean(axis=0), Y.mean(axis=0)
+    pw = np.abs(Um) ** 2
+    pw[0] = 0.0
+    # excited: within min_input_db of the peak and 20 dB above the median bin (the floor when,
+    # as usual, fewer than half the bins are excited); an odd-harmonic excitation (odd bins
+    # hold > 100x the power of the even ones, e.g. a record whose second half is minus its
+    # first) excites only the odd bins and leaves the even ones to measure the noise
+    exc = (pw >= pw.max() * 10 ** (min_input_db / 10)) & (pw >= 100 * np.median(pw[1:]))
+    odd = np.arange(pw.size) % 2 == 1
+    odd_only = pw[odd].sum() > 100 * pw[~odd][1:].sum()
+    if odd_only:
+        exc &= odd
+    exc[0] = False
+    if not exc.any() or pw.max() == 0:
+        raise IdentificationError(f"{e.name}: the input carries no power; nothing to estimate")
+    k = np.flatnonzero(exc)
+    H = Ym[k] / Um[k]
+    notes = [f"periodic DFT over {P} period(s) of {period} samples ({fs / period:.4g} Hz line spacing); "
+             f"{k.size} excited lines" + (" (odd harmonics only; even lines measure the noise)" if odd_only else "")]
+    if P >= 2:
+        Hp = Y[:, k] / U[:, k]
+        var = np.sum(np.abs(Hp - Hp.mean(axis=0)) ** 2, axis=0) / (P * (P - 1))
+        H = Hp.mean(axis=0)
+        nav = np.full(k.size, P)
+    else:
+        quiet = np.flatnonzero(~exc)
+        quiet = quiet[quiet > 0]
+        if quiet.size < 2:
+            raise IdentificationError(f"{e.name}: one period and no non-excited DFT lines to estimate the noise from; "
+                                      "record several periods")
+        var = np.empty(k.size)
+        for i, kk in enumerate(k):
+            near = quiet[np.argsort(np.abs(quiet - kk), kind="stable")[:n_noise]]
+            sy = np.mean(np.abs(Ym[near]) ** 2)
+            su = np.mean(np.abs(Um[near]) ** 2)
+            syu = np.mean(Ym[near] * np.conj(Um[near]))
+            var[i] = max(float(sy + abs(H[i]) ** 2 * su - 2 * np.real(np.conj(H[i]) * syu)), 0.0) / pw[kk]
+        notes.append(f"variance from the {n_noise} nearest non-excited lines (one period)")
+        nav = np.ones(k.size, int)
+    return FRFEstimate(e.name, "periodic", f[k], H, var, None, nav, (), tuple(notes))
+
+
 def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
     fr = e.frf
     keep = np.ones(fr.freq_hz.size, bool)
@@ -227,7 +288,8 @@ def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
 
 def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg: int | None = None,
                  max_lines: int = 400, max_blocks: int = 16, clip_run: int = 3, detect_clipping: bool = True,
-                 min_input_db: float = -40.0, prefer_file_frf: bool = False) -> FRFEstimate:
+                 min_input_db: float = -40.0, prefer_file_frf: bool = False,
+                 period_samples: int | None = None) -> FRFEstimate:
     """Estimate the FRF of one experiment (module docstring for the methods).
 
     Parameters
@@ -249,6 +311,9 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         H1: lines whose input power is below its peak by more than this [dB] are not excited.
     prefer_file_frf : bool
         Use the group's stored FRF even when time series are present.
+    period_samples : int, optional
+        Period of a periodic (multisine, periodic sweep) excitation [samples]: use the periodic
+        DFT estimator instead of H1.
 
     Raises
     ------
@@ -270,4 +335,8 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         if e.step_freq is None or e.step_start is None or e.step_stop is None:
             raise IdentificationError(f"{e.name}: stepped-sine data without step_freq/step_start/step_stop")
         return _stepped_sine(e, max_blocks, clip_run, detect_clipping)
+    if period_samples is not None:
+        if int(period_samples) < 4:
+            raise IdentificationError(f"{e.name}: period of {period_samples} samples is too short")
+        return _periodic(e, int(period_samples), min_input_db)
     return _h1(e, nperseg, coherence_min, max_lines, clip_run, detect_clipping, min_input_db)

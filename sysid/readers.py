@@ -1,0 +1,189 @@
+"""Readers for CSV/ASCII time series and FRF text files (the HDF5 sweep file is
+:func:`dualdob.sweepfile.read_sweep`).
+
+Text format (both readers): one record per line; fields separated by commas, semicolons,
+tabs or runs of blanks (detected from the first data line); lines starting with ``#`` or ``%``
+and blank lines are ignored; one optional header line of column names. Every error names the
+file and, where it applies, the line and column, and raises :class:`SweepFileError`.
+
+FRF text: columns ``freq_hz, re, im`` and optionally ``coherence`` and ``variance``
+(of the complex value, ``E|H - E H|^2``), in this order.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from dualdob.errors import SweepFileError
+from dualdob.sweepfile import EXCITATIONS, EXPERIMENTS, Experiment, FRFData
+
+__all__ = ["read_table", "read_csv_timeseries", "read_frf_text", "TextTable"]
+
+_NUM = re.compile(r"^[+-]?(\d+\.?\d*([eEdD][+-]?\d+)?|\.\d+([eEdD][+-]?\d+)?|nan|inf|infinity)$", re.I)
+
+
+class TextTable:
+    """A parsed numeric table: ``data`` (rows x columns) and the optional ``header``."""
+
+    def __init__(self, data: np.ndarray, header: list[str] | None, source: str) -> None:
+        self.data = data
+        self.header = header
+        self.source = source
+
+
+def _split(line: str, delim: str | None) -> list[str]:
+    parts = line.split(delim) if delim else line.split()
+    parts = [p.strip() for p in parts]
+    if delim and parts and parts[-1] == "":
+        parts = parts[:-1]          # trailing delimiter
+    return parts
+
+
+def read_table(path: str | Path, *, min_columns: int = 1, max_bytes: int = 2_000_000_000) -> TextTable:
+    """Read a delimited numeric text table (module docstring).
+
+    Raises
+    ------
+    SweepFileError
+        Missing or unreadable file, not text, ragged rows, non-numeric or non-finite fields,
+        no data rows, fewer than ``min_columns`` columns.
+    """
+    src = str(path)
+    p = Path(path)
+    if not p.is_file():
+        raise SweepFileError(f"{src}: file not found")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise SweepFileError(f"{src}: cannot read file ({exc.strerror or exc})") from None
+    if b"\x00" in raw[:4096] or raw[:8] == b"\x89HDF\r\n\x1a\n":
+        raise SweepFileError(f"{src}: binary file, not a text table (an HDF5 sweep file needs the .h5 suffix)")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        try:
+            text = raw.decode("latin-1")
+        except UnicodeDecodeError:  # pragma: no cover - latin-1 decodes everything
+            raise SweepFileError(f"{src}: not a text file") from None
+    lines = [(i + 1, ln.strip()) for i, ln in enumerate(text.splitlines())]
+    lines = [(i, ln) for i, ln in lines if ln and not ln.startswith(("#", "%"))]
+    if not lines:
+        raise SweepFileError(f"{src}: no data rows (only blank or comment lines)")
+    first = lines[0][1]
+    delim = "," if "," in first else (";" if ";" in first else ("\t" if "\t" in first.strip("\t") else None))
+    header = None
+    if not all(_NUM.match(c) for c in _split(first, delim) if c != ""):
+        header = _split(first, delim)
+        lines = lines[1:]
+        if not lines:
+            raise SweepFileError(f"{src}: a header line but no data rows")
+    ncol = None
+    rows: list[list[float]] = []
+    for lineno, ln in lines:
+        cells = _split(ln, delim)
+        if ncol is None:
+            ncol = len(cells)
+            if ncol < min_columns:
+                raise SweepFileError(f"{src}: line {lineno}: {ncol} column(s), expected at least {min_columns}")
+        elif len(cells) != ncol:
+            raise SweepFileError(f"{src}: line {lineno}: {len(cells)} fields, but the first data row has {ncol}; "
+                                 "every row must have the same columns")
+        vals = []
+        for j, c in enumerate(cells):
+            if not _NUM.match(c):
+                raise SweepFileError(f"{src}: line {lineno}, column {j}: {c[:30]!r} is not a number")
+            v = float(c.replace("d", "e").replace("D", "e"))
+            if not math.isfinite(v):
+                raise SweepFileError(f"{src}: line {lineno}, column {j}: non-finite value {c!r} (NaN or Inf); "
+                                     "remove or repair that sample")
+            vals.append(v)
+        rows.append(vals)
+    return TextTable(np.array(rows, dtype=float), header, src)
+
+
+def _column(t: TextTable, col: int | str, option: str) -> np.ndarray:
+    if isinstance(col, str) and not col.lstrip("-").isdigit():
+        if t.header is None or col not in t.header:
+            raise SweepFileError(f"{t.source}: {option} {col!r}: no such column name "
+                                 f"(header: {', '.join(t.header) if t.header else 'none'})")
+        idx = t.header.index(col)
+    else:
+        idx = int(col)
+    if not (0 <= idx < t.data.shape[1]):
+        raise SweepFileError(f"{t.source}: {option} {idx} out of range; the file has columns 0-{t.data.shape[1] - 1}")
+    return t.data[:, idx].copy()
+
+
+def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | str = 0, output_col: int | str = 1,
+                        experiment: str = "acceleration", *, excitation: str = "noise") -> Experiment:
+    """Read input/output time series from a CSV/ASCII table.
+
+    Parameters
+    ----------
+    path : path
+    fs_hz : float
+        Sampling rate [Hz] (text files carry none; required).
+    input_col, output_col : int or str
+        Column index (0-based) or header name.
+    experiment : {"acceleration", "velocity"}
+    excitation : {"chirp", "multisine", "noise"}
+        How the input was generated (stepped sine needs step windows: use the HDF5 file).
+
+    Raises
+    ------
+    SweepFileError
+    """
+    src = str(path)
+    if fs_hz is None:
+        raise SweepFileError(f"{src}: missing sampling rate; a text file carries none, pass --fs HZ")
+    try:
+        fs = float(fs_hz)
+    except (TypeError, ValueError):
+        raise SweepFileError(f"{src}: sampling rate {fs_hz!r} is not a number (Hz)") from None
+    if not math.isfinite(fs) or fs <= 0:
+        raise SweepFileError(f"{src}: sampling rate must be a positive number of Hz, got {fs_hz!r}")
+    if experiment not in EXPERIMENTS:
+        raise SweepFileError(f"{src}: experiment {experiment!r} unknown; expected one of {', '.join(EXPERIMENTS)}")
+    if excitation not in EXCITATIONS or excitation == "stepped-sine":
+        raise SweepFileError(f"{src}: excitation {excitation!r} not supported for text time series; use chirp, "
+                             "multisine or noise (stepped sine needs the step windows of an HDF5 sweep file)")
+    t = read_table(path, min_columns=2)
+    u = _column(t, input_col, "--input-col")
+    y = _column(t, output_col, "--output-col")
+    if isinstance(input_col, int) and isinstance(output_col, int) and input_col == output_col:
+        raise SweepFileError(f"{src}: --input-col and --output-col are both {input_col}; they must differ")
+    if u.size < 16:
+        raise SweepFileError(f"{src}: only {u.size} samples; at least 16 are needed")
+    _, iu, _, ou = EXPERIMENTS[experiment]
+    return Experiment(name=experiment, fs_hz=fs, excitation=excitation, input=u, output=y, input_units=iu, output_units=ou)
+
+
+def read_frf_text(path: str | Path) -> FRFData:
+    """Read an FRF table: ``freq_hz, re, im[, coherence[, variance]]``.
+
+    Raises
+    ------
+    SweepFileError
+        Fewer than 3 or more than 5 columns; frequencies not positive and strictly increasing;
+        coherence outside [0, 1]; negative variance.
+    """
+    t = read_table(path, min_columns=3)
+    src = t.source
+    d = t.data
+    if d.shape[1] > 5:
+        raise SweepFileError(f"{src}: {d.shape[1]} columns; an FRF table has freq_hz, re, im[, coherence[, variance]]")
+    f = d[:, 0]
+    if np.any(f <= 0) or np.any(np.diff(f) <= 0):
+        bad = int(np.flatnonzero((f <= 0) | np.concatenate([[False], np.diff(f) <= 0]))[0])
+        raise SweepFileError(f"{src}: data row {bad + 1}: frequencies (column 0, Hz) must be positive and strictly increasing")
+    coh = d[:, 3] if d.shape[1] >= 4 else None
+    var = d[:, 4] if d.shape[1] >= 5 else None
+    if coh is not None and (np.any(coh < 0) or np.any(coh > 1)):
+        raise SweepFileError(f"{src}: coherence (column 3) must lie in [0, 1]")
+    if var is not None and np.any(var < 0):
+        raise SweepFileError(f"{src}: variance (column 4) must be non-negative")
+    return FRFData(f, d[:, 1] + 1j * d[:, 2], coh, var)
