@@ -1,1 +1,24 @@
-"""placeholder"""
+"""System identification: FRF estimation and fits of ``Ga~`` and ``Gp~`` in the paper's forms.
+
+Public API::
+
+    estimate_frf(experiment, *, coherence_min=0.5, nperseg=None, period_samples=None, ...) -> FRFEstimate
+    fit_ga(frf, *, band_hz=None, fixed=None, known_delay_s=0.0, sampling_hz=None, ...) -> FittedModel
+    fit_gp(frf, *, fit_gain=False, fit_delay=False, band_hz=None, from_velocity=True, ...) -> FittedModel
+    identify(sweep, *, platform=None, band_ga_hz=None, band_gp_hz=None, ...) -> Identification
+    read_csv_timeseries(path, fs_hz, input_col, output_col, experiment, *, excitation="noise") -> Experiment
+    read_frf_text(path) -> FRFData
+    crb_ga(p, freq_hz, variance) / crb_gp(...)  Cramér–Rao bounds of the same noise model
+
+See ``docs/identification.md``.
+"""
+
+from .errors import IdentificationError
+from .fit import crb_ga, crb_gp, fit_ga, fit_gp, velocity_to_position
+from .frf import FRFEstimate, estimate_frf
+from .identify import CrossCheck, Identification, cross_check, identify
+from .readers import read_csv_timeseries, read_frf_text
+
+__all__ = ["IdentificationError", "FRFEstimate", "estimate_frf", "fit_ga", "fit_gp", "crb_ga", "crb_gp",
+           "velocity_to_position", "identify", "Identification", "CrossCheck", "cross_check",
+           "read_csv_timeseries", "read_frf_text"]

@@ -340,6 +340,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
     quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
                "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,
                "known_delay_s": float(known_delay_s), "sampling": "none" if sampling_hz is None else f"zoh at {sampling_hz:g} Hz",
+               "sampling_hz": None if sampling_hz is None else float(sampling_hz),
                "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
     return FittedModel(form=GA_FORM, params=params, tf=ga_rational(p), delay_s=0.0,
                        covariance=r.cov, covariance_params=tuple(GA_PARAMS[k] for k in free),
@@ -493,7 +494,9 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
                "fixed at 0 s (single lag): measure to higher frequency to resolve it")
     elif disc <= 2 * sd_disc:
         final_mode = "double"
-        msg = (f"Gp fit: T1 and T2 are not separable (a1^2 - 4 a2 = {disc:.3g} +- {sd_disc:.2g} s^2); "
+        why = ("the data prefer complex poles, which the form's real T1, T2 cannot give" if disc < 0
+               else "the data cannot tell them apart")
+        msg = (f"Gp fit: T1 and T2 are not separable (a1^2 - 4 a2 = {disc:.3g} +- {sd_disc:.2g} s^2: {why}); "
                "fitted as a double pole T1 = T2")
     if final_mode != "a":
         warn.append(msg)
