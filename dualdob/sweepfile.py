@@ -225,6 +225,23 @@ def read_sweep(path: str | Path) -> SweepFile:
         f = h5py.File(p, "r")
     except OSError as exc:
         raise SweepFileError(f"{src}: not a readable HDF5 file (truncated or another format: {exc})") from None
+    try:
+        return _read_open(f, src)
+    except SweepFileError:
+        raise
+    except Exception as exc:  # corrupt metadata deep in the file, exotic attribute types
+        msg = " ".join(str(exc).split())[:200]
+        raise SweepFileError(f"{src}: malformed or corrupt sweep file ({type(exc).__name__}: {msg})") from None
+    finally:
+        try:
+            f.close()
+        except Exception:  # pragma: no cover - closing a corrupt file
+            pass
+
+
+def _read_open(f: Any, src: str) -> SweepFile:
+    import h5py
+
     with f:
         schema = f.attrs.get("schema")
         schema = schema.decode() if isinstance(schema, bytes) else schema
