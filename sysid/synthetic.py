@@ -78,7 +78,7 @@ def discrete_truth(g: Rational, fs_hz: float, f_hz: np.ndarray) -> np.ndarray:
 
 
 def stepped_sine(g: Rational, name: str, freqs_hz: Sequence[float], *, fs_hz: float = 5000.0, amplitude: float = 1.0,
-                 settle_s: float = 0.2, min_periods: int = 8, min_window_s: float = 0.2, noise_sd: float = 0.0,
+                 settle_s: float = 1.0, min_periods: int = 8, min_window_s: float = 0.2, noise_sd: float = 0.0,
                  seed: int = 0, method: str = "steady") -> Experiment:
     """A stepped-sine experiment through ``g``.
 
