@@ -52,7 +52,7 @@ def _is_hdf5(path: str) -> bool:
 @platform_option
 @click.option("--frf", "is_frf", is_flag=True,
               help="INPUT is an FRF table: freq_hz, re, im[, coherence[, variance]].")
-@click.option("--fs", "fs_hz", type=float, default=None, help="Sampling rate of a CSV/ASCII time series [Hz] (required there).")
+@click.option("--fs", "fs_hz", type=float, default=None, help="Sampling rate of a CSV/ASCII time series [Hz] (required there); with --frf, for --sampling zoh.")
 @click.option("--input-col", default="0", show_default=True, help="CSV: input column (0-based index or header name).")
 @click.option("--output-col", default="1", show_default=True, help="CSV: output column (0-based index or header name).")
 @click.option("--experiment", type=click.Choice(["acceleration", "velocity"]), default="acceleration", show_default=True,
@@ -107,7 +107,9 @@ def command(input_path: str, output: str, plot_path: str | None, as_json: bool, 
     if is_frf:
         frf = read_frf_text(input_path)
         _, iu, _, ou = EXPERIMENTS[experiment]
-        sweep = SweepFile({experiment: Experiment(experiment, None, "", frf=frf, input_units=iu, output_units=ou)},
+        if sampling == "zoh" and fs_hz is None:
+            raise SpecificationError("--sampling zoh with --frf needs --fs (the sample rate the FRF was measured at, Hz)")
+        sweep = SweepFile({experiment: Experiment(experiment, fs_hz, "", frf=frf, input_units=iu, output_units=ou)},
                           source=input_path)
     elif _is_hdf5(input_path) or Path(input_path).suffix.lower() in (".h5", ".hdf5", ".hdf"):
         sweep = read_sweep(input_path)

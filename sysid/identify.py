@@ -154,7 +154,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         e = sweep.experiments["acceleration"]
         from_ts = e.input is not None and e.fs_hz is not None and frfs["acceleration"].method != "file"
         use_zoh = sampling == "zoh" or (sampling == "auto" and from_ts)
-        if sampling == "zoh" and not e.fs_hz:
+        if use_zoh and not e.fs_hz:
             raise IdentificationError("sampling=zoh needs the acceleration experiment's fs")
         ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
                     sampling_hz=float(e.fs_hz) if use_zoh else None, warnings=warns)
