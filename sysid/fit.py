@@ -72,6 +72,7 @@ def select_lines(frf: Any, band_hz: tuple[float, float] | None, *, what: str, mi
     IdentificationError
         Fewer than ``min_lines`` usable lines.
     """
+    nav = getattr(frf, "n_averages", None)
     data, excluded = _as_frf(frf)
     f = np.asarray(data.freq_hz, float)
     keep = np.ones(f.size, bool)
@@ -91,6 +92,12 @@ def select_lines(frf: Any, band_hz: tuple[float, float] | None, *, what: str, mi
     if data.variance is not None:
         v = np.asarray(data.variance, float)[keep]
         v = np.maximum(v, (1e-13 * np.abs(H)) ** 2 + 1e-300)
+        if nav is not None and np.size(nav) == f.size:
+            # a variance estimated from K averages has K - 1 degrees of freedom and
+            # E[1/v_hat] = (K - 1)/(K - 3) / v: scale it so the inverse-variance weights
+            # (and the Fisher information built from them) are unbiased
+            K = np.asarray(nav, float)[keep]
+            v = np.where(K > 3, v * (K - 1) / np.maximum(K - 3, 1), v * 3.0)
         known = True
     else:
         v = np.abs(H) ** 2 + 1e-300
