@@ -203,6 +203,19 @@ def _quality(f: np.ndarray, H: np.ndarray, G: np.ndarray, v: np.ndarray, nb: int
     return {"bands": bands}
 
 
+def clean_json(x: Any) -> Any:
+    """``x`` with numpy scalars made Python and non-finite floats made ``None`` (model.json is strict JSON)."""
+    if isinstance(x, dict):
+        return {k: clean_json(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [clean_json(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
 def _frf_used(L: FitLines) -> FRFData:
     return FRFData(L.freq_hz, L.H, L.coherence, L.variance if L.variance_known else None)
 
@@ -351,7 +364,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
                "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
     return FittedModel(form=GA_FORM, params=params, tf=ga_rational(p), delay_s=0.0,
                        covariance=r.cov, covariance_params=tuple(GA_PARAMS[k] for k in free),
-                       frf=_frf_used(L), quality=quality, lines_used=tuple(float(x) for x in f),
+                       frf=_frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f),
                        lines_excluded=L.excluded)
 
 
@@ -543,7 +556,7 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
                "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
     return FittedModel(form=GP_FORM if (fit_gain or fit_delay) else "1 / (s (T1 s + 1)(T2 s + 1))", params=params,
                        tf=gp_rational(K_, a1, a2), delay_s=float(dl), covariance=r.cov, covariance_params=tuple(names),
-                       frf=_frf_used(L), quality=quality, lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
+                       frf=_frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
 
 
 def crb_gp(K: float, T1: float, T2: float, freq_hz: np.ndarray, variance: np.ndarray, *, fit_gain: bool = False,

@@ -21,7 +21,7 @@ from dualdob.modelfile import FittedModel, ModelFile
 from dualdob.sweepfile import SweepFile
 
 from .errors import IdentificationError
-from .fit import fit_ga, fit_gp
+from .fit import clean_json, fit_ga, fit_gp
 from .frf import FRFEstimate, estimate_frf
 from .synthetic import velocity_object
 
@@ -180,5 +180,5 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         if truth:
             diag["truth_check"] = truth
     diag["warnings"] = list(warns)
-    model = ModelFile(Ga=ga, Gp=gp, source=sweep.source, diagnostics=diag)
+    model = ModelFile(Ga=ga, Gp=gp, source=sweep.source, diagnostics=clean_json(diag))
     return Identification(model=model, frf=frfs, warnings=warns, cross_check=cc, truth_check=truth)
