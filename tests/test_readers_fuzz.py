@@ -7,7 +7,7 @@ import io
 import h5py
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from dualdob.errors import DualdobInputError
@@ -67,6 +67,14 @@ _attr_values = st.one_of(st.none(), st.text(max_size=8), st.integers(-3, 3), st.
 def test_mutated_schema(tmp_path, schema, version, fs, exc, shape, dtype, drop, group_is_ds):
     p = tmp_path / "m.h5"
     p.write_bytes(_valid_bytes(tmp_path))
+    try:
+        _mutate(p, schema, version, fs, exc, shape, dtype, drop, group_is_ds)
+    except (ValueError, TypeError):
+        assume(False)                 # h5py cannot store this value (e.g. NUL in a string): not a reader case
+    _must_be_input_error(read_sweep, p)
+
+
+def _mutate(p, schema, version, fs, exc, shape, dtype, drop, group_is_ds) -> None:
     with h5py.File(p, "r+") as f:
         for key, val in (("schema", schema), ("version", version)):
             if val is None:
@@ -87,8 +95,6 @@ def test_mutated_schema(tmp_path, schema, version, fs, exc, shape, dtype, drop, 
         if group_is_ds:
             del f["acceleration"]
             f.create_dataset("acceleration", data=np.zeros(3))
-    # put schema/version back half of the time so deeper code is reached
-    _must_be_input_error(read_sweep, p)
 
 
 _cell = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(-5, 5).map(str),
