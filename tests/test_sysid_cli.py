@@ -56,6 +56,11 @@ def test_identify_api_truth_and_crosscheck(sweep_path):
         assert abs(r.truth_check[k]["rel_error"]) < 0.01
     assert sum(bool(r.truth_check[k]["covered"]) for k in r.truth_check) >= 3
     assert r.cross_check is not None and r.cross_check.ok and r.cross_check.max_rel_error < 0.1
+    # the Gp FRF stored for tune is theta/v = (w/v)/(j w) of the measured velocity lines
+    vel = r.frf["velocity"]
+    gp = r.model.Gp
+    k = np.searchsorted(vel.freq_hz, gp.frf.freq_hz)
+    assert np.allclose(gp.frf.H, vel.H[k] / (2j * np.pi * vel.freq_hz[k]))
     # the cross-check warns when the platform's controllers are not those of the data
     r2 = identify(read_sweep(sweep_path), platform=P.with_changes(Cv=P.Cv * 0.5))
     assert r2.cross_check is not None and not r2.cross_check.ok
