@@ -45,6 +45,10 @@ def atomic_path(target: str | os.PathLike[str], *, suffix: str = "") -> Iterator
         raise DualdobInputError(f"cannot write {target}: {exc.strerror}; choose a writable path") from exc
     os.close(fd)
     tmp_path = Path(tmp)
+    # mkstemp creates the file 0600; give the result the permissions a plain open() would.
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_path, 0o666 & ~umask)
     try:
         yield tmp_path
         os.replace(tmp_path, target)

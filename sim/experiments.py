@@ -63,8 +63,8 @@ def _check_range(rng: tuple[float, float], fs: float, what: str) -> None:
 
 
 def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float, *,
-                 settle_periods: float = 1.0, settle_s: float = 0.25, measure_periods: int = 2,
-                 measure_s: float = 0.2) -> ExcitationSignal:
+                 settle_periods: float = 1.0, settle_s: float = 0.25, measure_periods: int = 4,
+                 measure_s: float = 0.4) -> ExcitationSignal:
     """Log-spaced stepped sine: each step settles ``max(settle_periods/f, settle_s)`` then is
     analysed over the fewest whole periods lasting ``>= measure_periods/f`` and ``>= measure_s``.
 
@@ -76,7 +76,7 @@ def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float
     for f in freqs:
         ns = int(math.ceil(max(settle_periods / f, settle_s) * fs))
         periods = max(measure_periods, int(math.ceil(measure_s * f)))
-        nm = int(round(periods * fs / f))
+        nm = int(math.ceil(periods * fs / f - 1e-9))  # whole periods: never a sample short
         k = np.arange(ns + nm)
         parts.append(amplitude * np.sin(2 * np.pi * f * k / fs))
         starts.append(n + ns)

@@ -122,7 +122,7 @@ def _stepped_sine(e: Experiment, max_blocks: int, clip_run: int, detect_clipping
     for f, s0, s1 in zip(e.step_freq, e.step_start, e.step_stop):
         f, s0, s1 = float(f), int(s0), int(s1)
         P = fs / f
-        n_per = int(math.floor((s1 - s0) / P + 1e-9))
+        n_per = int(math.floor((s1 - s0) / P + 1e-6))  # rounding of the window to whole samples
         if n_per < 2:
             ex.append({"freq_hz": f, "reason": f"fewer than 2 whole periods in the analysis window ({(s1 - s0) / P:.2f})"})
             continue
