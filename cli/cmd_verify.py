@@ -6,12 +6,13 @@ from pathlib import Path
 
 import click
 
+from dualdob.sim.plots import STRUCTURE_LABELS as _LABELS
+
 from .options import echo_json, json_option, parse_freqs, platform_option
 
 __all__ = ["command"]
 
 _FORMATS = ("f64", "f32", "q31", "q15")
-_LABELS = {"no_dob": "NO-DOB", "acc_dob": "ACC-DOB", "dual_dob": "Dual-DOB"}
 
 
 def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
@@ -28,24 +29,6 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
             f"--format {fmt}: quantised coefficients need dualdob.firmware.quantized_design, which this "
             "installation lacks; use --format f64 or install the firmware package") from None
     return quantized_design(dd, fmt)
-
-
-def _plot(path: str, res) -> None:  # noqa: ANN001
-    from dualdob.plotting import new_figure, save_figure
-
-    n = len(res.rows)
-    fig, axes = new_figure(n, 1, figsize=(8.0, 2.2 * n + 0.6))
-    colors = {"no_dob": "k", "acc_dob": "tab:blue", "dual_dob": "tab:red"}
-    for ax, row in zip(axes[:, 0], res.rows):
-        tr = res.traces[row.freq_hz]
-        for st, (t, th) in tr.items():
-            ax.plot(t, th * 1e6, color=colors[st], lw=0.8, label=f"{_LABELS[st]} (rms {row.rms[st] * 1e6:.3g} urad)")
-        ax.set_ylabel("error [urad]")
-        ax.set_title(f"base disturbance {row.freq_hz:g} Hz", fontsize=9)
-        ax.legend(fontsize=7, loc="upper right")
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("time [s]")
-    save_figure(fig, path)
 
 
 @click.command("verify")
@@ -110,7 +93,9 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
                      progress=advance)
     res.settings["format"] = fmt
     if plot_path:
-        _plot(plot_path, res)
+        from dualdob.sim.plots import plot_errors
+
+        plot_errors(plot_path, res)
     if as_json:
         echo_json(res.to_json())
         return
