@@ -11,12 +11,18 @@ from dualdob.plotting import new_figure, save_figure
 
 from .forms import zoh_response
 
-__all__ = ["plot_fit"]
+__all__ = ["fit_figure", "plot_fit"]
 
 
 def plot_fit(path: str | Path, ident: Any) -> None:
     """Write the fit figure of an :class:`~dualdob.sysid.Identification` to ``path`` (atomically)."""
-    models = [(n, m) for n, m in (("Ga", ident.model.Ga), ("Gp", ident.model.Gp)) if m is not None and m.frf is not None]
+    save_figure(fit_figure(ident.model), path)
+
+
+def fit_figure(model: Any) -> Any:
+    """Bode magnitude/phase of the measured FRFs (2-sigma bars) and fits, and the residuals,
+    of a :class:`~dualdob.modelfile.ModelFile`; one column per model with an FRF."""
+    models = [(n, m) for n, m in (("Ga", model.Ga), ("Gp", model.Gp)) if m is not None and m.frf is not None]
     fig, axes = new_figure(3, max(1, len(models)), figsize=(6.0 * max(1, len(models)), 9.0))
     axes = np.asarray(axes).reshape(3, -1)
     for j, (name, m) in enumerate(models):
@@ -59,4 +65,4 @@ def plot_fit(path: str | Path, ident: Any) -> None:
         for a in axes[:, j]:
             a.set_xscale("log")
             a.grid(True, which="both", alpha=0.3)
-    save_figure(fig, path)
+    return fig
