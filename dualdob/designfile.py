@@ -23,7 +23,7 @@ from .errors import DesignFileError
 from .lti import Rational, parse_rational
 from .platform import Design, Platform
 
-__all__ = ["DESIGN_SCHEMA", "DESIGN_VERSION", "load_design", "resolve_design"]
+__all__ = ["DESIGN_SCHEMA", "DESIGN_VERSION", "load_design", "resolve_design", "write_design"]
 
 DESIGN_SCHEMA = "dualdob.design"
 DESIGN_VERSION = 1
@@ -103,3 +103,26 @@ def resolve_design(spec: str, platform: Platform) -> Design:
     if spec.endswith(".json") or Path(spec).exists():
         return load_design(spec)
     return platform.design(spec)  # raises with the list of known names
+
+
+def write_design(path: str | Path, doc: Mapping[str, Any]) -> None:
+    """Write a ``design.json`` object atomically, after checking it reads back with :func:`load_design`.
+
+    ``doc`` must hold ``schema``, ``version``, ``Cfa``, ``Cfp`` and ``models``
+    (``Ga``, ``Gp``, ``delay_s``); extra keys are kept.
+
+    Raises
+    ------
+    DesignFileError
+        If ``doc`` lacks a required part.
+    """
+    from .atomic import write_json_atomic
+
+    if doc.get("schema") != DESIGN_SCHEMA or doc.get("version") != DESIGN_VERSION:
+        raise DesignFileError(f"{path}: refusing to write a design without schema {DESIGN_SCHEMA} v{DESIGN_VERSION}")
+    models = doc.get("models")
+    if not isinstance(models, Mapping) or not all(k in models for k in ("Ga", "Gp", "delay_s")):
+        raise DesignFileError(f"{path}: a design must carry models.Ga, models.Gp and models.delay_s")
+    for k in ("Cfa", "Cfp"):
+        _tf(doc, k, str(path))
+    write_json_atomic(path, doc)

@@ -1,0 +1,154 @@
+"""``dualdob tune``: place the notch and lead-lag of the dual DOB by constrained convex optimisation."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import click
+
+from dualdob.errors import SpecificationError
+
+from .options import echo_json, json_option, platform_option
+
+__all__ = ["command", "parse_band"]
+
+_UNITS = {"hz": 1.0, "khz": 1e3, "mhz": 1e-3}
+
+
+def parse_band(text: str) -> tuple[float, float]:
+    """``"1-20Hz"`` -> ``(1.0, 20.0)`` [Hz]; units Hz (default), kHz, mHz.
+
+    Raises
+    ------
+    SpecificationError
+    """
+    m = re.fullmatch(r"\s*([0-9.eE+]+)\s*(?:-|\.\.|:|to)\s*([0-9.eE+]+)\s*([A-Za-z]*)\s*", text)
+    if not m:
+        raise SpecificationError(f"--band: {text!r} is not LOW-HIGH with a unit, e.g. 1-20Hz")
+    unit = m.group(3).lower() or "hz"
+    if unit not in _UNITS:
+        raise SpecificationError(f"--band: unknown unit {m.group(3)!r}; use Hz (e.g. 1-20Hz) or kHz")
+    try:
+        lo, hi = float(m.group(1)) * _UNITS[unit], float(m.group(2)) * _UNITS[unit]
+    except ValueError:
+        raise SpecificationError(f"--band: {text!r} is not LOW-HIGH with numbers, e.g. 1-20Hz") from None
+    if hi <= lo:
+        raise SpecificationError(f"--band: {text!r} is reversed or empty; give LOW-HIGH, e.g. 1-20Hz")
+    return lo, hi
+
+
+def _db_or_none(x: float) -> float:
+    return x if math.isfinite(x) else float("inf")
+
+
+@click.command("tune")
+@click.option("--band", default="1-20Hz", show_default=True, help="Design band LOW-HIGH with unit (Hz or kHz).")
+@click.option("--model", "model", default=None,
+              help="model.json from 'dualdob identify', or 'platform' for the platform's own models "
+                   "(the default when omitted).")
+@platform_option
+@click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default="design.json", show_default=True,
+              help="Output design file.")
+@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default="paper", show_default=True,
+              help="Compensator family: the paper's forms or fixed denominators with free numerators.")
+@click.option("--order", type=int, default=None, help="Order N of the fixed-order family (default 3).")
+@click.option("--max-inband-excess-db", type=float, default=0.5, show_default=True,
+              help="In band, 20log10|E_dual/E_0| <= this [dB].")
+@click.option("--out-band-tol-db", type=float, default=3.0, show_default=True,
+              help="Outside the band, 20log10|E_dual/E_0| <= this [dB].")
+@click.option("--peak-db", type=float, default=6.0, show_default=True, help="20log10|E_dual| <= this everywhere [dB].")
+@click.option("--small-gain-margin", type=float, default=0.5, show_default=True,
+              help="Both small-gain ratios (model and measured FRF) <= 1 - margin.")
+@click.option("--acc-dob-limit", type=float, default=1.0, show_default=True,
+              help="|1 - Ga~ Cfa| <= this where attainable (Re Ga~ >= 0, up to the band top); 'inf' drops it.")
+@click.option("--budget-s", type=float, default=1.2, show_default=True, help="Time budget of the outer search [s].")
+@json_option
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
+def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
+            max_inband_excess_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
+            acc_dob_limit: float, budget_s: float, as_json: bool, plot_path: str | None) -> None:
+    """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
+
+    Cone programs (cvxpy + Clarabel) for the numerator coefficients inside a search over the
+    notch frequency, notch damping and lag corner; every constraint is checked on the exact
+    loop algebra and the nominal closed loop must be stable. Writes design.json.
+
+    \b
+    Example:
+      dualdob tune --band 1-20Hz
+      dualdob tune --band 1-20Hz --model model.json -o design.json --plot rejection.png
+      dualdob tune --band 1-20Hz --family fixed-order --order 3 --json
+    """
+    import numpy as np
+
+    from dualdob.designfile import write_design
+    from dualdob.platform import load_platform
+    from dualdob.tuning.api import paper_metrics, tune_platform
+    from dualdob.tuning.designio import design_document
+    from dualdob.tuning.problem import TuneSpec
+
+    lo, hi = parse_band(band)
+    if budget_s <= 0 or not math.isfinite(budget_s):
+        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
+    if model is not None and model != "platform" and not model.endswith(".json") and "/" not in model:
+        pass  # a path without .json is still read as a file (load_model names it if missing)
+    platform = load_platform(platform_path)
+    spec = TuneSpec(band_hz=(lo, hi), family=family, order=order, max_inband_excess_db=max_inband_excess_db,
+                    out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
+                    acc_dob_limit=_db_or_none(acc_dob_limit))
+    run = tune_platform(platform, spec, model, budget_s=budget_s)
+    paper = paper_metrics(run, platform)
+    options = {**spec.to_dict(), "band": band, "budget_s": budget_s}
+    doc = design_document(run.result, run.ctx, run.inputs, platform, options, paper)
+    write_design(out_path, doc)
+    if plot_path:
+        _plot(plot_path, run, platform, spec)
+    if as_json:
+        echo_json(doc)
+        return
+    r = run.result
+    ev = r.evaluation
+    click.echo(f"platform {platform.name}; models: {run.inputs.source}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
+    click.echo(f"Cfa = {np.array2string(r.design.Cfa.num, precision=5)} / {np.array2string(r.design.Cfa.den, precision=5)}")
+    click.echo(f"Cfp = {np.array2string(r.design.Cfp.num, precision=5)} / {np.array2string(r.design.Cfp.den, precision=5)}")
+    click.echo(f"band-average 20log10|E_dual/E_0| = {ev.cost_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
+               f"at {ev.worst_inband_hz:.3g} Hz")
+    if paper:
+        click.echo(f"paper's design on the same metric: {paper['band_average_db']:+.2f} dB, worst {paper['worst_inband_db']:+.2f} dB"
+                   f" ({'feasible' if paper['feasible_under_spec'] else 'violates: ' + ', '.join(paper['violated'])})")
+    inner = r.inner
+    click.echo(f"solver: cvxpy + CLARABEL, status {inner.status}, {inner.iterations} MM iterations, "
+               f"{inner.solver_iterations} interior-point iterations, {r.outer_evaluations} inner solves, {r.time_s:.2f} s")
+    click.echo("constraints (value / limit / margin):")
+    for k, v in ev.values.items():
+        if v.get("margin") is None:
+            click.echo(f"  {k:48s} {v['value']:9.4g} at {v['freq_hz']:.3g} Hz (cannot be bounded there)")
+        else:
+            click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g}  at {v['freq_hz']:.3g} Hz")
+    click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
+    click.echo(f"optimality: first-order check {'passed' if r.kkt['first_order_ok'] else 'FAILED'}; "
+               f"stable ({r.stability['method']})")
+    click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
+
+
+def _plot(path: str, run, platform, spec) -> None:  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    from dualdob.plotting import plot_rejection
+    from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+
+    f = np.geomspace(0.1, min(500.0, platform.rates.fast_hz / 2 * 0.99), 600)
+    w = hz_to_rad(f)
+    tuned = loop_response(LoopBlocks.from_platform(run.inputs.platform, run.result.design), w)
+    curves = [("three loops (NO-DOB)", tuned.E0, {"color": "k"}),
+              ("ACC-DOB tuned", tuned.Eacc, {"color": "tab:blue"}),
+              ("Dual-DOB tuned", tuned.Edual, {"color": "tab:red"})]
+    acc = [("tuned", tuned.Da)]
+    if "paper" in platform.designs:
+        pap = loop_response(LoopBlocks.from_platform(run.inputs.platform, platform.design("paper")), w)
+        curves += [("ACC-DOB paper", pap.Eacc, {"color": "tab:blue", "ls": "--"}),
+                   ("Dual-DOB paper", pap.Edual, {"color": "tab:red", "ls": "--"})]
+        acc.append(("paper", pap.Da))
+    plot_rejection(path, f, curves, acc, band_hz=spec.band_hz, title="dualdob tune: disturbance rejection")

@@ -1,0 +1,156 @@
+"""Inputs and outputs of ``dualdob tune``: models in, ``design.json`` out.
+
+Models: ``--model model.json`` (``dualdob identify``) or ``--model platform`` (the platform's
+own ``Ga_model``/``Gp_model``; also what happens without ``--model``). With a model file the
+nominal plant *is* the fitted ``Ga~`` (the tuner knows nothing better) and the measured FRF
+under ``Ga.frf`` is used for the data-based small-gain rows. The observer delay ``D~`` is the
+platform's CCD latency model plus the fitted dead time of ``Gp`` (if any).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dualdob.errors import ModelFileError
+from dualdob.lti import Rational
+from dualdob.modelfile import FittedModel, ModelFile, Param, load_model
+from dualdob.platform import Platform
+from dualdob.sweepfile import FRFData
+
+from .families import ga_form_params
+from .loops import LoopBlocks, hz_to_rad, loop_response
+from .problem import REPORT_FREQS_HZ
+
+__all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document"]
+
+
+@dataclass(frozen=True)
+class ModelInputs:
+    """The models the tuner designs on.
+
+    Attributes
+    ----------
+    platform : Platform
+        The platform with ``Ga`` (nominal plant), ``Ga_model`` and ``Gp_model`` replaced.
+    model_delay_s : float
+        Observer delay ``D~`` [s].
+    frf_freq_hz, frf_H : ndarray or None
+        Measured FRF of ``Ga`` (for the data small-gain rows).
+    source : str
+        ``"platform"`` or the model file path.
+    """
+
+    platform: Platform
+    model_delay_s: float
+    frf_freq_hz: np.ndarray | None
+    frf_H: np.ndarray | None
+    source: str
+
+
+def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelInputs:
+    """Models from ``--model`` (``None`` or ``"platform"``: the platform's own models).
+
+    Raises
+    ------
+    ModelFileError
+        Missing or invalid file, or one without a ``Ga`` / ``Gp`` model.
+    """
+    if model is None or (isinstance(model, str) and model == "platform"):
+        return ModelInputs(platform, platform.model_delay_s, None, None, "platform")
+    mf = load_model(model) if isinstance(model, str) else model
+    src = mf.path or "model"
+    if mf.Ga is None or mf.Gp is None:
+        missing = "Ga" if mf.Ga is None else "Gp"
+        raise ModelFileError(f"{src}: holds no {missing} model; tuning needs both (run 'dualdob identify' on a sweep "
+                             "with both experiments, or pass --model platform)")
+    try:
+        ga_form_params(mf.Ga.tf)
+    except ValueError as exc:
+        raise ModelFileError(f"{src}: Ga: {exc}") from None
+    p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
+    fr = H = None
+    if mf.Ga.frf is not None:
+        nyq = platform.rates.fast_hz / 2
+        keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
+        fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
+    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src)
+
+
+def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: float | None = None,
+                         xi: float | None = None, Ta: float | None = None, noise: float = 0.02,
+                         seed: int = 0, freqs_hz: np.ndarray | None = None) -> ModelFile:
+    """A ``ModelFile`` built from the platform's ``Ga`` (optionally with changed parameters).
+
+    The platform's Ga is factored into the paper's form (Ka, wn, xi, Ta); given values
+    replace the factored ones. The "measured" FRF is the true response times
+    ``(1 + noise * (e1 + j e2))`` with seeded standard normal ``e1, e2`` (a relative error of
+    ``noise`` rms per component). ``Gp`` is the platform's ``Gp_model``.
+    """
+    f0 = ga_form_params(platform.Ga)
+    Ka = f0["Ka"] if Ka is None else Ka
+    wn = f0["wn"] if wn is None else wn
+    xi = f0["xi"] if xi is None else xi
+    Ta = f0["Ta"] if Ta is None else Ta
+    den = np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]) if Ta > 0 else np.array([1 / wn ** 2, 2 * xi / wn, 1.0])
+    ga = Rational(np.array([Ka, 0.0, 0.0]), den)
+    fr = np.geomspace(0.5, 400.0, 120) if freqs_hz is None else np.asarray(freqs_hz, float)
+    rng = np.random.default_rng(seed)
+    H0 = ga(2j * np.pi * fr)
+    H = H0 * (1 + noise * (rng.standard_normal(fr.size) + 1j * rng.standard_normal(fr.size)))
+    var = (noise * np.abs(H0)) ** 2 * 2
+    params = {"Ka": Param(Ka, "rad/s^2/V"), "wn": Param(wn, "rad/s"), "xi": Param(xi, "1"), "Ta": Param(Ta, "s")}
+    ga_m = FittedModel(form="Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))", params=params, tf=ga,
+                       frf=FRFData(fr, H, np.ones(fr.size), var))
+    gp_m = FittedModel(form="1/(s (T1 s + 1)(T2 s + 1))", params={}, tf=platform.Gp_model)
+    return ModelFile(Ga=ga_m, Gp=gp_m, source="synthetic", diagnostics={"seed": seed, "noise": noise}, path="synthetic")
+
+
+def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platform, options: dict[str, Any],
+                    paper: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``design.json`` object (schema ``dualdob.design`` v1) of a :class:`TuneResult`."""
+    from dualdob import __version__
+    from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
+
+    fam = result.family
+    phys = fam.physical(result.theta, result.x, result.y)
+    d = result.design
+    blocks = LoopBlocks.from_platform(inputs.platform, d)
+    f = np.array(REPORT_FREQS_HZ)
+    f = f[f < platform.rates.fast_hz / 2]
+    r = loop_response(blocks, hz_to_rad(f))
+
+    def db(x: np.ndarray) -> list[float]:
+        return [float(v) for v in 20 * np.log10(np.abs(x))]
+
+    ev = result.evaluation
+    inner = result.inner
+    return {
+        "schema": DESIGN_SCHEMA, "version": DESIGN_VERSION,
+        "name": d.name,
+        "created_by": f"dualdob {__version__} tune",
+        "family": fam.name if fam.name == "paper" else f"fixed-order-{fam.nx}",
+        "Cfa": {**d.Cfa.to_dict(), **phys["Cfa"]},
+        "Cfp": {**d.Cfp.to_dict(), **phys["Cfp"]},
+        "models": {"Ga": inputs.platform.Ga_model.to_dict(), "Gp": inputs.platform.Gp_model.to_dict(),
+                   "delay_s": float(inputs.model_delay_s), "source": inputs.source},
+        "parameters": {"theta": result.theta.to_dict(), "x": [float(v) for v in result.x],
+                       "y": [float(v) for v in result.y]},
+        "predicted_rejection": {"freq_hz": [float(v) for v in f], "E0_db": db(r.E0), "Eacc_db": db(r.Eacc),
+                                "Edual_db": db(r.Edual),
+                                "improvement_dual_db": [a - b for a, b in zip(db(r.Edual), db(r.E0))]},
+        "objective": {"definition": "mean over 200 log-spaced in-band frequencies of 20 log10 |E_dual/E_0| [dB]",
+                      "band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
+                      "worst_inband_freq_hz": ev.worst_inband_hz, **({"paper_design": paper} if paper else {})},
+        "constraints": ev.values,
+        "active_constraints": result.active,
+        "solver": {"name": "cvxpy + CLARABEL", "status": inner.status, "mm_iterations": inner.iterations,
+                   "solver_iterations": inner.solver_iterations, "cone_solve_time_s": inner.solve_time_s,
+                   "outer_evaluations": result.outer_evaluations, "history_db": inner.history_db,
+                   "time_s": result.time_s},
+        "optimality": result.kkt,
+        "stability": result.stability,
+        "inputs": {"platform": platform.source, "model": inputs.source, "options": options},
+    }

@@ -1,0 +1,294 @@
+r"""Compensator families searched by the tuner (DESIGN.md §6, errata §4).
+
+Each family splits its parameters into *nonlinear* ones ``theta = (f_fa, xi_fa, T2)`` (searched
+outside the cone programs) and *linear* ones: the numerator coefficients ``x`` of ``Cfa`` and
+``y`` of ``Cfp`` for a fixed denominator. With the denominators fixed,
+
+* ``Cfa(s) = sum_i x_i phi_i(s)`` and ``Cfp(s) = sum_j y_j psi_j(s)``,
+
+so ``1 - Ga~ Cfa`` and ``1 - Gp~ D~ Cfp`` are affine in ``x`` and ``y``.
+
+``paper``
+    ``Cfa = Kfa (Ta s + 1) / (s^2 + 2 xi_fa w_fa s + w_fa^2)`` (Eq. 26 with the missing ``s``
+    restored; ``Ta`` from the model) and the proper lead-lag ``Cfp = (1 - Kp) s / (T2 s + 1)``,
+    i.e. ``Ep^ = 1 - Gp~ Cfp = Kp (T1 s + 1)/(T2 s + 1)`` with ``Kp T1 = T2`` for ``Gp~ = 1/s``
+    (the only proper member of the Eq. 40 family). One linear coefficient each:
+    ``x = [Kfa / (w_fa^2 c_ref)]``, ``y = [1 - Kp]``.
+``fixed-order`` (order ``N >= 2``)
+    ``Cfa = b(s) / ((s^2 + 2 xi_fa w_fa s + w_fa^2) (s/p_a + 1)^(N-2))`` with ``b`` any
+    polynomial of degree ``N - 1`` (strictly proper), and
+    ``Cfp = s c(s) / (T2 s + 1)^M``, ``M = N - 1``, ``c`` of degree ``M - 1``. It contains the
+    paper family at the same ``theta`` (``b = Kfa (Ta s + 1)(s/p_a + 1)^(N-2)``,
+    ``c = (1 - Kp)(T2 s + 1)^(M-1)``) and allows numerator sign changes (DESIGN.md §4).
+
+Coefficients are scaled so that each linear variable is of order one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dualdob.lti import Rational
+
+__all__ = ["Theta", "Family", "PaperFamily", "FixedOrderFamily", "make_family", "THETA_BOUNDS", "ga_form_params"]
+
+#: Search box of the nonlinear parameters: notch frequency [Hz], notch damping [1], lag time constant [s].
+THETA_BOUNDS = {"f_fa_hz": (1.0, 300.0), "xi_fa": (0.05, 3.0), "T2_s": (5e-4, 0.3)}
+
+
+@dataclass(frozen=True)
+class Theta:
+    """Nonlinear parameters: notch frequency ``f_fa_hz`` [Hz], damping ``xi_fa`` [1], lag ``T2_s`` [s]."""
+
+    f_fa_hz: float
+    xi_fa: float
+    T2_s: float
+
+    @property
+    def w_fa(self) -> float:
+        """Notch frequency [rad/s]."""
+        return 2 * np.pi * self.f_fa_hz
+
+    def clipped(self) -> "Theta":
+        """This point clipped into :data:`THETA_BOUNDS`."""
+        b = THETA_BOUNDS
+        return Theta(float(np.clip(self.f_fa_hz, *b["f_fa_hz"])), float(np.clip(self.xi_fa, *b["xi_fa"])),
+                     float(np.clip(self.T2_s, *b["T2_s"])))
+
+    def to_dict(self) -> dict[str, float]:
+        return {"f_fa_hz": self.f_fa_hz, "xi_fa": self.xi_fa, "T2_s": self.T2_s}
+
+
+def ga_form_params(ga: Rational) -> dict[str, float]:
+    """Factor ``Ga~`` into the paper's form ``Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))``.
+
+    Returns ``{"Ka": [rad/s^2/V], "wn": [rad/s], "xi": [1], "Ta": [s]}``; ``Ta = 0`` when the
+    denominator has no real pole besides the resonant pair.
+
+    Raises
+    ------
+    ValueError
+        If ``Ga~`` has no complex (or double real) resonant pole pair.
+    """
+    p = ga.poles()
+    cplx = [z for z in p if z.imag > 1e-9 * max(1.0, abs(z))]
+    real = sorted([z.real for z in p if abs(z.imag) <= 1e-9 * max(1.0, abs(z))])
+    if cplx:
+        z = cplx[0]
+        wn = abs(z)
+        xi = -z.real / wn
+        rest = real
+    elif len(real) >= 2:
+        # overdamped: the two slowest real poles form the "resonance"
+        r1, r2 = real[-1], real[-2]
+        wn = float(np.sqrt(r1 * r2))
+        xi = float(-(r1 + r2) / (2 * wn))
+        rest = real[:-2]
+    else:
+        raise ValueError("Ga~ has no resonant pole pair; expected Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))")
+    Ta = float(-1.0 / rest[0]) if rest else 0.0
+    # DC-normalised gain: Ga~ ~ Ka s^2 at low frequency
+    w = 1e-3 * wn
+    Ka = float(np.real(ga(1j * w) / (1j * w) ** 2))
+    return {"Ka": Ka, "wn": float(wn), "xi": float(xi), "Ta": Ta}
+
+
+class Family:
+    """A compensator family: nonlinear ``theta``, linear ``x`` (Cfa) and ``y`` (Cfp).
+
+    Attributes
+    ----------
+    name : str
+    nx, ny : int
+        Numbers of linear coefficients of Cfa and Cfp.
+    """
+
+    name: str = ""
+    nx: int = 1
+    ny: int = 1
+
+    def __init__(self, ga_model: Rational) -> None:
+        self.ga_model = ga_model
+        self.form = ga_form_params(ga_model)
+        # |Ga~(j wn)| = Ka wn^2/(2 xi) sets the scale of x: x = 1 makes |Ga~ Cfa(0)| ~ 1 at resonance
+        self.c_ref = 1.0 / abs(complex(ga_model(1j * self.form["wn"])))
+
+    # -- numerator bases -------------------------------------------------------------------
+    def cfa_den(self, th: Theta) -> np.ndarray:
+        raise NotImplementedError
+
+    def cfa_basis(self, th: Theta) -> list[np.ndarray]:
+        """Numerator polynomials (descending powers of s) multiplying ``x_i``."""
+        raise NotImplementedError
+
+    def cfp_den(self, th: Theta) -> np.ndarray:
+        raise NotImplementedError
+
+    def cfp_basis(self, th: Theta) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    # -- evaluation ------------------------------------------------------------------------
+    def cfa_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
+        """``phi_i(s)``, shape ``(len(s), nx)``."""
+        den = np.polyval(self.cfa_den(th), s)
+        return np.stack([np.polyval(b, s) / den for b in self.cfa_basis(th)], axis=1)
+
+    def cfp_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
+        """``psi_j(s)``, shape ``(len(s), ny)``."""
+        den = np.polyval(self.cfp_den(th), s)
+        return np.stack([np.polyval(b, s) / den for b in self.cfp_basis(th)], axis=1)
+
+    def cfa(self, th: Theta, x: np.ndarray) -> Rational:
+        num = sum(xi * np.asarray(b, float) for xi, b in zip(x, _pad(self.cfa_basis(th))))
+        return Rational(np.atleast_1d(num), self.cfa_den(th))
+
+    def cfp(self, th: Theta, y: np.ndarray) -> Rational:
+        num = sum(yi * np.asarray(b, float) for yi, b in zip(y, _pad(self.cfp_basis(th))))
+        return Rational(np.atleast_1d(num), self.cfp_den(th))
+
+    def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Box on ``x`` (keeps every cone program bounded)."""
+        return -20.0 * np.ones(self.nx), 20.0 * np.ones(self.nx)
+
+    def y_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return -5.0 * np.ones(self.ny), 5.0 * np.ones(self.ny)
+
+    def physical(self, th: Theta, x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
+        """Physical parameters of the design (notch frequency, damping, depth; lead-lag corners)."""
+        cfa, cfp = self.cfa(th, x), self.cfp(th, y)
+        wn = self.form["wn"]
+        da_wfa = abs(1 - complex(self.ga_model(1j * th.w_fa) * cfa(1j * th.w_fa)))
+        # Ep^ = 1 - Gp~ Cfp with Gp~ ~ 1/s at low frequency: Ep^(0) = 1 - Cfp'(0)
+        eps = 1e-6 / th.T2_s
+        ep0 = 1.0 - float(np.real(cfp(1j * eps) / (1j * eps)))
+        return {
+            "Cfa": {"notch_freq_hz": th.f_fa_hz, "notch_damping": th.xi_fa,
+                    "notch_depth_db": float(20 * np.log10(max(da_wfa, 1e-300))),
+                    "dc_gain": float(np.real(cfa(1e-9j))),
+                    "Ta_s": self.form["Ta"], "model_resonance_hz": wn / (2 * np.pi),
+                    "zeros_rad_s": _cplx_list(cfa.zeros()), "poles_rad_s": _cplx_list(cfa.poles())},
+            "Cfp": {"lag_time_constant_s": th.T2_s, "lag_corner_hz": 1 / (2 * np.pi * th.T2_s),
+                    "low_freq_gain_Kp": ep0,
+                    "low_freq_attenuation_db": float(20 * np.log10(max(abs(ep0), 1e-300))),
+                    "zeros_rad_s": _cplx_list(cfp.zeros()), "poles_rad_s": _cplx_list(cfp.poles())},
+        }
+
+
+def _cplx_list(z: np.ndarray) -> list[list[float]]:
+    return [[float(v.real), float(v.imag)] for v in np.asarray(z, complex)]
+
+
+def _pad(polys: list[np.ndarray]) -> list[np.ndarray]:
+    n = max(len(p) for p in polys)
+    return [np.concatenate([np.zeros(n - len(p)), p]) for p in polys]
+
+
+class PaperFamily(Family):
+    """The paper's forms (Eqs. 39-40 family); ``x = [Kfa / (w_fa^2 c_ref)]``, ``y = [1 - Kp]``."""
+
+    name = "paper"
+    nx = 1
+    ny = 1
+
+    def cfa_den(self, th: Theta) -> np.ndarray:
+        return np.array([1.0, 2 * th.xi_fa * th.w_fa, th.w_fa ** 2])
+
+    def cfa_basis(self, th: Theta) -> list[np.ndarray]:
+        k = th.w_fa ** 2 * self.c_ref
+        Ta = self.form["Ta"]
+        return [k * np.array([Ta, 1.0])] if Ta > 0 else [np.array([k])]
+
+    def cfp_den(self, th: Theta) -> np.ndarray:
+        return np.array([th.T2_s, 1.0])
+
+    def cfp_basis(self, th: Theta) -> list[np.ndarray]:
+        return [np.array([1.0, 0.0])]
+
+    def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(1), 20.0 * np.ones(1)   # Kfa >= 0 (positive DC gain, as the paper's)
+
+    def y_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(1), np.ones(1)          # 0 <= Kp <= 1
+
+    def from_paper(self, cfa: Rational, cfp: Rational) -> tuple[Theta, np.ndarray, np.ndarray]:
+        """``(theta, x, y)`` of a design in this family's form (e.g. the paper's Eqs. 39-40)."""
+        den = cfa.den / cfa.den[0]
+        w = float(np.sqrt(den[2]))
+        xi = float(den[1] / (2 * w))
+        kfa = float(cfa.num[-1] / cfa.den[0])
+        T2 = float(cfp.den[0] / cfp.den[-1])
+        c = float(cfp.num[0] / cfp.den[-1])
+        th = Theta(w / (2 * np.pi), xi, T2)
+        return th, np.array([kfa / (w ** 2 * self.c_ref)]), np.array([c])
+
+
+class FixedOrderFamily(Family):
+    """Fixed denominators, free numerators of order ``N`` (see module docstring)."""
+
+    name = "fixed-order"
+
+    def __init__(self, ga_model: Rational, order: int = 3, extra_pole_hz: float = 250.0) -> None:
+        if order < 2:
+            raise ValueError("fixed-order family needs --order >= 2")
+        super().__init__(ga_model)
+        self.order = int(order)
+        self.nx = self.order
+        self.ny = self.order - 1
+        self.pa = 2 * np.pi * extra_pole_hz
+
+    def cfa_den(self, th: Theta) -> np.ndarray:
+        d = np.array([1.0, 2 * th.xi_fa * th.w_fa, th.w_fa ** 2])
+        for _ in range(self.order - 2):
+            d = np.polymul(d, [1.0 / self.pa, 1.0])
+        return d
+
+    def cfa_basis(self, th: Theta) -> list[np.ndarray]:
+        k = th.w_fa ** 2 * self.c_ref
+        out = []
+        for i in range(self.nx):
+            p = np.zeros(i + 1)
+            p[0] = k / th.w_fa ** i
+            out.append(p)
+        return out
+
+    def cfp_den(self, th: Theta) -> np.ndarray:
+        d = np.array([1.0])
+        for _ in range(self.ny):
+            d = np.polymul(d, [th.T2_s, 1.0])
+        return d
+
+    def cfp_basis(self, th: Theta) -> list[np.ndarray]:
+        out = []
+        for j in range(self.ny):
+            p = np.zeros(j + 2)
+            p[0] = th.T2_s ** j
+            out.append(p)
+        return out
+
+    def from_paper_coeffs(self, th: Theta, x_paper: np.ndarray, y_paper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Embed a paper-family point at the same ``theta`` (exact containment)."""
+        k = th.w_fa ** 2 * self.c_ref
+        Ta = self.form["Ta"]
+        num = x_paper[0] * k * (np.array([Ta, 1.0]) if Ta > 0 else np.array([1.0]))
+        for _ in range(self.order - 2):
+            num = np.polymul(num, [1.0 / self.pa, 1.0])
+        num = np.concatenate([np.zeros(self.nx - len(num)), num])[-self.nx:]
+        x = np.array([num[self.nx - 1 - i] / (k / th.w_fa ** i) for i in range(self.nx)])
+        c = y_paper[0] * np.array([1.0])
+        for _ in range(self.ny - 1):
+            c = np.polymul(c, [th.T2_s, 1.0])
+        c = np.concatenate([np.zeros(self.ny - len(c)), c])
+        y = np.array([c[self.ny - 1 - j] / th.T2_s ** j for j in range(self.ny)])
+        return x, y
+
+
+def make_family(name: str, ga_model: Rational, order: int | None = None) -> Family:
+    """``"paper"`` or ``"fixed-order"`` (``order`` default 3)."""
+    if name == "paper":
+        return PaperFamily(ga_model)
+    if name == "fixed-order":
+        return FixedOrderFamily(ga_model, 3 if order is None else order)
+    raise ValueError(f"unknown family {name!r}; choose paper or fixed-order")

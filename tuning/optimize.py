@@ -1,0 +1,526 @@
+r"""Solving the tuning problem: cone programs (cvxpy + Clarabel) inside an outer search.
+
+Inner problem (fixed ``theta``): block-coordinate majorisation-minimisation.
+
+* Cost. ``J = mean_k 20 log10 |E_k|`` (``E_0`` is fixed, so minimising ``mean log |E_dual|``
+  is the same). ``log`` is concave, so at the current point ``E_k^p``
+  ``log |E|^2 <= log |E^p|^2 + |E|^2/|E^p|^2 - 1`` (tangent majoriser). For one block
+  ``z`` (``x`` with ``y`` fixed, or ``y`` with ``x`` fixed) ``E_dual = N(z)/M(z)`` with ``N``,
+  ``M`` affine, and ``|M|^2 >= 2 Re(M conj(M^p)) - |M^p|^2 =: l(z)`` (Karimi et al.'s
+  convex-concave step). Hence ``|E|^2 <= |N|^2 / l``, a quadratic-over-linear function
+  (a rotated second-order cone), tight at ``z^p``. Minimising
+  ``sum_k |N_k|^2 / (l_k |E_k^p|^2)`` therefore never increases ``J``.
+* Constraints ``|N| <= b |M|`` become ``|N| <= b Re(M conj M^p)/|M^p|``: second-order cones
+  inside the true feasible set. Every iterate is feasible for the true constraints and ``J``
+  decreases monotonically; a fixed point satisfies the first-order (KKT) conditions of the
+  true block problem because the majorisers match values and gradients there.
+
+Each block problem is compiled once per shape (cvxpy ``Parameter`` s, DPP) and re-solved with
+new parameter values across iterations and across the outer search.
+
+Outer search over ``theta = (f_fa, xi_fa, T2)``: a vectorised screening of the exact cost on a
+coarse grid (numpy), then the cone-program inner solve at the best candidates and a
+compass (pattern) search on ``log theta`` with step halving.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from dualdob.errors import SpecificationError, UnstableDesignError
+from dualdob.platform import Design, Platform
+
+from .families import Family, FixedOrderFamily, PaperFamily, Theta, THETA_BOUNDS
+from .loops import LoopBlocks
+from .problem import AffineRows, Evaluation, TuneContext, block_rows, evaluate
+
+__all__ = ["BlockSolver", "InnerResult", "TuneResult", "solve_inner", "tune", "check_stability",
+           "screen_paper_family", "kkt_report"]
+
+
+# --------------------------------------------------------------------------- stability seam
+def check_stability(platform: Platform, design: Design) -> tuple[bool, dict[str, Any]]:
+    """Nominal closed-loop stability of ``design`` on ``platform`` (the single seam).
+
+    For now the continuous-time loop with Padé delays
+    (:func:`dualdob.tuning.closedloop.continuous_stability`); to be switched to the exact
+    multi-rate discrete loop (``dualdob.sim.multirate_stability``) when it lands.
+
+    Returns
+    -------
+    (stable, detail)
+        ``detail`` holds ``method`` and ``max_real_part`` [rad/s].
+    """
+    from .closedloop import continuous_stability
+
+    rep = continuous_stability(LoopBlocks.from_platform(platform, design))
+    return rep.stable, {"method": rep.method, "max_real_part": float(rep.max_real_part)}
+
+
+# --------------------------------------------------------------------------- cone program
+class BlockSolver:
+    """One compiled block problem (``n`` variables, ``K`` cost rows, ``R`` constraint rows).
+
+    ``solve`` sets the Parameters and re-solves with Clarabel; the problem is DPP, so cvxpy
+    reuses its canonicalisation.
+    """
+
+    def __init__(self, n: int, K: int, R: int) -> None:
+        import cvxpy as cp
+
+        self.cp = cp
+        self.n, self.K, self.R = n, K, R
+        z = cp.Variable(n, name="z")
+        r = cp.Variable(K, name="r")
+        P = cp.Parameter
+        self.p = {
+            "on_r": P(K), "on_i": P(K), "oN_r": P((K, n)), "oN_i": P((K, n)), "ol0": P(K), "olz": P((K, n)),
+            "cn_r": P(R), "cn_i": P(R), "cN_r": P((R, n)), "cN_i": P((R, n)), "cl0": P(R), "clz": P((R, n)),
+            "zlo": P(n), "zhi": P(n),
+        }
+        p = self.p
+        Nr = p["on_r"] + p["oN_r"] @ z
+        Ni = p["on_i"] + p["oN_i"] @ z
+        lam = p["ol0"] + p["olz"] @ z
+        cone_obj = cp.SOC(r + lam, cp.vstack([2 * Nr, 2 * Ni, r - lam]), axis=0)
+        cr = p["cn_r"] + p["cN_r"] @ z
+        ci = p["cn_i"] + p["cN_i"] @ z
+        cl = p["cl0"] + p["clz"] @ z
+        self.cone_rows = cp.SOC(cl, cp.vstack([cr, ci]), axis=0)
+        self.box_lo = z >= p["zlo"]
+        self.box_hi = z <= p["zhi"]
+        self.problem = cp.Problem(cp.Minimize(cp.sum(r) / K), [cone_obj, self.cone_rows, self.box_lo, self.box_hi])
+        self.z, self.r = z, r
+        self.is_dpp = self.problem.is_dpp()
+        assert self.is_dpp, "block problem must be DPP"
+
+    def solve(self, values: dict[str, np.ndarray]) -> dict[str, Any]:
+        for k, v in values.items():
+            self.p[k].value = v
+        cp = self.cp
+        t0 = time.perf_counter()
+        import warnings
+
+        try:
+            with warnings.catch_warnings():
+                # an inaccurate solution is not hidden: its status is returned and checked by the caller
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=cp.CLARABEL, warm_start=True)
+            status = self.problem.status
+        except cp.error.SolverError as exc:  # pragma: no cover - solver failure is reported, not hidden
+            status = f"solver_error: {exc}"
+        dt = time.perf_counter() - t0
+        st = self.problem.solver_stats
+        out = {"status": status, "time_s": dt, "iterations": getattr(st, "num_iters", None),
+               "z": None if self.z.value is None else np.array(self.z.value, float),
+               "objective": self.problem.value}
+        if status in ("optimal", "optimal_inaccurate") and self.cone_rows.dual_value is not None:
+            dv = self.cone_rows.dual_value
+            out["row_duals"] = np.asarray(dv[0] if isinstance(dv, (list, tuple)) else dv, float).ravel()[: self.R]
+            out["box_duals"] = (np.asarray(self.box_lo.dual_value, float), np.asarray(self.box_hi.dual_value, float))
+        return out
+
+
+_SOLVERS: dict[tuple[int, int, int], BlockSolver] = {}
+
+
+def _solver(n: int, K: int, R: int) -> BlockSolver:
+    key = (n, K, R)
+    if key not in _SOLVERS:
+        _SOLVERS[key] = BlockSolver(n, K, R)
+    return _SOLVERS[key]
+
+
+def _params(obj: tuple, rows: AffineRows, zp: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict[str, np.ndarray]:
+    """Normalised parameter values of a block problem linearised at ``zp``."""
+    N0, Nz, M0, Mz = obj
+    Np, Mp = N0 + Nz @ zp, M0 + Mz @ zp
+    Ep = np.abs(Np / Mp)
+    sc = 1.0 / (np.maximum(Ep, 1e-300) * np.abs(Mp))         # N~ = N / (|E^p| |M^p|)
+    # lambda = 2 Re(M conj Mp)/|Mp|^2 - 1
+    cm = np.conj(Mp) / np.abs(Mp) ** 2
+    ol0 = 2 * np.real(M0 * cm) - 1.0
+    olz = 2 * np.real(Mz * cm[:, None])
+    # rows: |N / (b |Mp_r|)| <= Re(M conj Mp_r) / |Mp_r|^2
+    Mpr = rows.M0 + rows.Mz @ zp
+    cmr = np.conj(Mpr) / np.abs(Mpr) ** 2
+    nsc = 1.0 / (rows.b * np.abs(Mpr))
+    return {
+        "on_r": np.real(N0 * sc), "on_i": np.imag(N0 * sc),
+        "oN_r": np.real(Nz * sc[:, None]), "oN_i": np.imag(Nz * sc[:, None]),
+        "ol0": ol0, "olz": olz,
+        "cn_r": np.real(rows.N0 * nsc), "cn_i": np.imag(rows.N0 * nsc),
+        "cN_r": np.real(rows.Nz * nsc[:, None]), "cN_i": np.imag(rows.Nz * nsc[:, None]),
+        "cl0": np.real(rows.M0 * cmr), "clz": np.real(rows.Mz * cmr[:, None]),
+        "zlo": lo, "zhi": hi,
+    }
+
+
+# --------------------------------------------------------------------------- inner problem
+@dataclass
+class InnerResult:
+    """Result of the inner (fixed-theta) problem."""
+
+    theta: Theta
+    x: np.ndarray
+    y: np.ndarray
+    evaluation: Evaluation
+    status: str
+    iterations: int
+    solver_iterations: int
+    solve_time_s: float
+    history_db: list[float]
+    last: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def cost_db(self) -> float:
+        return self.evaluation.cost_db
+
+
+class InfeasibleBlock(Exception):
+    def __init__(self, status: str, which: str) -> None:
+        super().__init__(status)
+        self.status, self.which = status, which
+
+
+def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
+    fam = ctx.family
+    obj, rows = block_rows(ctx, th, which, x, y)
+    zp = x if which == "x" else y
+    lo, hi = fam.x_bounds() if which == "x" else fam.y_bounds()
+    solver = _solver(len(zp), len(obj[0]), len(rows.b))
+    out = solver.solve(_params(obj, rows, zp, lo, hi))
+    out["rows"] = rows
+    out["which"] = which
+    return out
+
+
+def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, max_iter: int = 12,
+                tol_db: float = 1e-4) -> InnerResult:
+    """Block-coordinate MM from a feasible ``(x0, y0)`` at fixed ``theta``.
+
+    Raises
+    ------
+    InfeasibleBlock
+        A cone program came back infeasible or with a non-optimal status.
+    """
+    x, y = np.array(x0, float), np.array(y0, float)
+    ev = evaluate(ctx, th, x, y)
+    hist = [ev.cost_db]
+    nsolv = 0
+    ttot = 0.0
+    status = "optimal"
+    last: dict[str, Any] = {}
+    it = 0
+    for it in range(1, max_iter + 1):
+        for which in ("x", "y"):
+            out = _block_step(ctx, th, which, x, y)
+            ttot += out["time_s"]
+            nsolv += out["iterations"] or 0
+            if out["status"] not in ("optimal", "optimal_inaccurate"):
+                if it == 1 and which == "x" or "infeasible" in str(out["status"]):
+                    raise InfeasibleBlock(out["status"], which)
+                # a later solver failure: keep the last verified point and say so
+                status = f"stopped: {which}-block {out['status']}"
+                last[which] = out
+                break
+            if out["status"] == "optimal_inaccurate":
+                status = "optimal_inaccurate"
+            z = out["z"]
+            xn, yn = (z, y) if which == "x" else (x, z)
+            evn = evaluate(ctx, th, xn, yn)
+            # MM is monotone; accept only non-increasing, feasible steps (guards solver tolerance)
+            if evn.cost_db <= ev.cost_db + 1e-9 and evn.violation <= max(ev.violation, 1e-6):
+                x, y, ev = xn, yn, evn
+            last[which] = out
+        hist.append(ev.cost_db)
+        if status.startswith("stopped") or hist[-2] - hist[-1] < tol_db:
+            break
+    return InnerResult(th, x, y, ev, status, it, nsolv, ttot, hist, last)
+
+
+# --------------------------------------------------------------------------- screening
+def screen_paper_family(ctx: TuneContext, n_f: int = 16, n_xi: int = 7, n_T2: int = 12,
+                        n_lin: int = 16) -> list[tuple[float, Theta, np.ndarray, np.ndarray]]:
+    """Exact cost of the paper family on a coarse grid (vectorised numpy), best candidates first.
+
+    Nominally ``E_dual = Da (Dp/Den)`` with ``Den`` independent of ``Cfa`` up to the hold delay,
+    so the Cfa part ``(f_fa, xi_fa, Kfa)`` is screened with a fixed mild ``Cfp`` and then the
+    Cfp part ``(T2, 1 - Kp)`` with the best Cfa parts. Violations are penalised.
+    """
+    from .problem import evaluate_batch
+
+    fam = ctx.family
+    pf = fam if isinstance(fam, PaperFamily) else PaperFamily(ctx.blocks.Ga_model)
+    sub = TuneContext(ctx.blocks, ctx.spec, pf, ctx.band, ctx.wide, ctx.frf, ctx.nyquist_hz, ctx.frf_freq_hz)
+    fb = THETA_BOUNDS["f_fa_hz"]
+    fs = np.geomspace(max(fb[0], 2.0), min(fb[1], 200.0), n_f)
+    xis = np.geomspace(0.15, 2.5, n_xi)
+    T2s = np.geomspace(2e-3, 0.15, n_T2)
+    xl = np.concatenate([[0.0], np.geomspace(0.02, 4.0, n_lin)])[:, None]
+    yl = np.concatenate([[0.0], np.linspace(0.05, 1.0, n_lin)])[:, None]
+    y_fix = np.full((len(xl), 1), 0.3)
+    cands = []
+    for f in fs:
+        for xi in xis:
+            th = Theta(float(f), float(xi), 0.02)
+            cost, viol = evaluate_batch(sub, th, xl, y_fix)
+            sc = cost + 100 * viol
+            i = int(np.argmin(sc))
+            cands.append((float(sc[i]), th, xl[i].copy()))
+    cands.sort(key=lambda c: c[0])
+    out = []
+    seen = set()
+    for score_a, th_a, xa in cands[:4]:
+        for T2 in T2s:
+            th = Theta(th_a.f_fa_hz, th_a.xi_fa, float(T2))
+            cost, viol = evaluate_batch(sub, th, np.repeat(xa[None, :], len(yl), 0), yl)
+            sc = cost + 100 * viol
+            j = int(np.argmin(sc))
+            key = (th.f_fa_hz, th.xi_fa, th.T2_s)
+            if key not in seen:
+                seen.add(key)
+                out.append((float(sc[j]), th, xa.copy(), yl[j].copy()))
+    out.sort(key=lambda c: c[0])
+    return out
+
+
+def _penalised(ev: Evaluation) -> float:
+    return ev.cost_db + 100.0 * ev.violation
+
+
+# --------------------------------------------------------------------------- outer search
+@dataclass
+class TuneResult:
+    """Everything ``dualdob tune`` reports.
+
+    Attributes
+    ----------
+    theta, x, y : the solution
+    design : Design
+    evaluation : Evaluation (exact cost and constraint values)
+    inner : InnerResult of the solution
+    outer_evaluations : int
+        Number of inner (cone-program) solves in the outer search.
+    active : list of dict
+        Active constraint rows of the final cone programs (positive dual value).
+    kkt : dict
+        Optimality checks (see :func:`kkt_report`).
+    stability : dict
+    time_s : float
+    """
+
+    theta: Theta
+    x: np.ndarray
+    y: np.ndarray
+    family: Family
+    design: Design
+    evaluation: Evaluation
+    inner: InnerResult
+    outer_evaluations: int
+    active: list[dict[str, Any]]
+    kkt: dict[str, Any]
+    stability: dict[str, Any]
+    time_s: float
+    search_log: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _zero_start(fam: Family) -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros(fam.nx), np.zeros(fam.ny)
+
+
+def _embed(fam: Family, th: Theta, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(fam, FixedOrderFamily) and len(x) == 1:
+        return fam.from_paper_coeffs(th, x, y)
+    return x, y
+
+
+def _inner_safe(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, **kw: Any) -> InnerResult | None:
+    try:
+        return solve_inner(ctx, th, x0, y0, **kw)
+    except InfeasibleBlock:
+        return None
+
+
+def _diagnose(ctx: TuneContext) -> str:
+    """Name the binding constraint of an infeasible specification and what to relax."""
+    sp = ctx.spec
+    z = _zero_start(ctx.family)
+    th = Theta(40.0, 1.0, 0.02)
+    ev = evaluate(ctx, th, *z)
+    hints = {
+        "in-band excess [dB]": "--max-inband-excess-db",
+        "out-of-band tolerance [dB]": "--out-band-tol-db",
+        "peak |E_dual| [dB]": "--peak-db",
+        "|1 - Ga~ Cfa| where attainable": "--acc-dob-limit",
+        "small gain Cfp (model)": "--small-gain-margin", "small gain Cfa (model)": "--small-gain-margin",
+        "small gain Cfp (FRF)": "--small-gain-margin", "small gain Cfa (FRF)": "--small-gain-margin",
+    }
+    worst = min(((k, v) for k, v in ev.values.items() if v.get("margin") is not None), key=lambda kv: kv[1]["margin"])
+    k, v = worst
+    if v["margin"] < 0:
+        return (f"infeasible specification: even without observers (three loops) the constraint '{k}' is "
+                f"{v['value']:.3g} > {v['limit']:.3g} at {v['freq_hz']:.3g} Hz; relax {hints.get(k, 'it')}")
+    del sp
+    return "infeasible specification: no member of the family satisfies every constraint; relax " \
+           "--max-inband-excess-db or --acc-dob-limit"
+
+
+def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float = 2.0,
+         check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None) -> TuneResult:
+    """Screen, solve and refine; check the solution; return it.
+
+    Parameters
+    ----------
+    ctx : TuneContext
+    platform : Platform
+        The platform with the nominal models in place (for the stability check).
+    design_models : dict
+        ``Ga_model``, ``Gp_model``, ``model_delay_s`` put into the returned :class:`Design`.
+    budget_s : float
+        Wall-clock budget of the pattern search [s] (the search also stops when converged).
+    check : callable, optional
+        Stability check (default :func:`check_stability`).
+
+    Raises
+    ------
+    SpecificationError
+        No feasible design (message names the binding constraint and what to relax).
+    UnstableDesignError
+        The optimised design is nominally unstable.
+    """
+    t0 = time.perf_counter()
+    fam = ctx.family
+    log: list[dict[str, Any]] = []
+    z0 = _zero_start(fam)
+    ev0 = evaluate(ctx, Theta(40.0, 1.0, 0.02), *z0)
+    if not ev0.feasible:
+        raise SpecificationError(_diagnose(ctx))
+    cands = screen_paper_family(ctx)
+    # candidates: best distinct screening points (feasible first), plus the zero start
+    best: InnerResult | None = None
+    n_eval = 0
+    tried = 0
+    for score, th, xa, ya in cands:
+        if tried >= 3:
+            break
+        tried += 1
+        xs, ys = _embed(fam, th, xa, ya)
+        evs = evaluate(ctx, th, xs, ys)
+        if not evs.feasible:
+            xs, ys = z0
+        r = _inner_safe(ctx, th, xs, ys)
+        n_eval += 1
+        if r is not None:
+            log.append({"theta": th.to_dict(), "cost_db": r.cost_db, "stage": "screen"})
+            if best is None or r.cost_db < best.cost_db:
+                best = r
+    if best is None:
+        r = _inner_safe(ctx, Theta(40.0, 1.0, 0.02), *z0)
+        n_eval += 1
+        if r is None:
+            raise SpecificationError(_diagnose(ctx))
+        best = r
+    # compass search on log theta
+    step = np.log(2.0)
+    keys = ("f_fa_hz", "xi_fa", "T2_s")
+    while step > np.log(1.04) and time.perf_counter() - t0 < budget_s:
+        improved = False
+        for k in keys:
+            for sgn in (+1, -1):
+                d = best.theta.to_dict()
+                d[k] = d[k] * np.exp(sgn * step)
+                th = Theta(**d).clipped()
+                if th == best.theta:
+                    continue
+                r = _inner_safe(ctx, th, best.x, best.y, max_iter=6)
+                if r is None or not r.evaluation.feasible:
+                    r = _inner_safe(ctx, th, *z0, max_iter=8)
+                n_eval += 1
+                if r is not None and r.evaluation.feasible and r.cost_db < best.cost_db - 1e-4:
+                    best = r
+                    improved = True
+                    log.append({"theta": th.to_dict(), "cost_db": r.cost_db, "stage": f"compass {np.exp(step):.3f}"})
+                    break
+            if time.perf_counter() - t0 > budget_s:
+                break
+        if not improved:
+            step /= 2
+    # polish the final point
+    final = _inner_safe(ctx, best.theta, best.x, best.y, max_iter=20, tol_db=1e-6)
+    n_eval += 1
+    if final is None or final.cost_db > best.cost_db:
+        final = best
+    if not final.evaluation.feasible:
+        raise SpecificationError(_diagnose(ctx))
+    design = Design(name=f"tuned-{fam.name}", Cfa=fam.cfa(final.theta, final.x), Cfp=fam.cfp(final.theta, final.y),
+                    **design_models)
+    stable, detail = (check or check_stability)(platform, design)
+    if not stable:
+        raise UnstableDesignError(f"the optimised design is nominally unstable ({detail.get('method')}: max Re(pole) = "
+                                  f"{detail.get('max_real_part'):.3g} rad/s); increase --small-gain-margin")
+    active = _active_rows(final)
+    kkt = kkt_report(ctx, final)
+    return TuneResult(final.theta, final.x, final.y, fam, design, final.evaluation, final, n_eval, active, kkt,
+                      {"stable": stable, **detail}, time.perf_counter() - t0, log)
+
+
+def _active_rows(r: InnerResult, rel: float = 1e-6) -> list[dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for which, o in r.last.items():
+        d = o.get("row_duals")
+        if d is None:
+            continue
+        rows: AffineRows = o["rows"]
+        thr = rel * max(1.0, float(np.max(np.abs(d))))
+        for i in np.nonzero(d > thr)[0]:
+            g = str(rows.group[i])
+            e = out.setdefault(g, {"constraint": g, "freq_hz": [], "max_dual": 0.0, "blocks": set()})
+            e["freq_hz"].append(float(rows.f_hz[i]))
+            e["max_dual"] = max(e["max_dual"], float(d[i]))
+            e["blocks"].add(which)
+    res = []
+    for e in out.values():
+        f = sorted(set(round(v, 4) for v in e["freq_hz"]))
+        res.append({"constraint": e["constraint"], "freq_hz": f[:20], "max_dual": e["max_dual"],
+                    "blocks": sorted(e["blocks"])})
+    return res
+
+
+def kkt_report(ctx: TuneContext, r: InnerResult, *, rel_step: float = 1e-3) -> dict[str, Any]:
+    """Feasibility and optimality checks of a solution.
+
+    * primal: every constraint's exact margin (from :func:`evaluate`) is >= 0;
+    * the final cone programs are optimal, with their dual values (stationarity of the
+      convex subproblem, whose gradient equals the true problem's at a fixed point);
+    * fixed point: one more MM step changes the cost by less than a tolerance;
+    * perturbation: no feasible small step along +-each linear coordinate (and along each
+      nonlinear parameter, re-optimising the linear part) lowers the exact cost.
+    """
+    ev = r.evaluation
+    fam = ctx.family
+    worst = min((v["margin"] for v in ev.values.values() if v.get("margin") is not None), default=np.inf)
+    improving = []
+    for name, vec in (("x", r.x), ("y", r.y)):
+        for i in range(len(vec)):
+            for sgn in (1, -1):
+                z = vec.copy()
+                z[i] += sgn * rel_step * max(abs(z[i]), 1e-2)
+                lo, hi = fam.x_bounds() if name == "x" else fam.y_bounds()
+                if z[i] < lo[i] or z[i] > hi[i]:
+                    continue
+                e = evaluate(ctx, r.theta, z, r.y) if name == "x" else evaluate(ctx, r.theta, r.x, z)
+                if e.feasible and e.cost_db < ev.cost_db - 1e-6:
+                    improving.append({"coord": f"{name}[{i}]", "sign": sgn, "gain_db": ev.cost_db - e.cost_db})
+    duals = {w: {"status": o["status"], "iterations": o["iterations"],
+                 "max_row_dual": float(np.max(o["row_duals"])) if o.get("row_duals") is not None else None}
+             for w, o in r.last.items()}
+    fixed_point_change = float(r.history_db[-2] - r.history_db[-1]) if len(r.history_db) > 1 else 0.0
+    return {"primal_feasible": bool(ev.feasible), "worst_margin": float(worst),
+            "subproblems": duals, "mm_last_change_db": fixed_point_change,
+            "improving_feasible_perturbations": improving,
+            "first_order_ok": bool(ev.feasible and not improving)}

@@ -1,0 +1,465 @@
+r"""The tuning problem: specification, frequency grids and the affine forms of the cone programs.
+
+Cost (the one metric the tuner reports and minimises)
+    ``J = (1/K) sum_k 20 log10 |E_dual(j w_k) / E_0(j w_k)|`` over ``K = 200`` log-spaced
+    frequencies of the band [dB]: the band-average improvement over three loops.
+
+Constraints (``ratio`` below means ``|E_dual| / |E_0|``), each with a CLI option:
+
+* in band: ``ratio <= 10^(max_inband_excess_db/20)`` (``--max-inband-excess-db``, 0.5 dB);
+* outside the band: ``ratio <= 10^(out_band_tol_db/20)`` (``--out-band-tol-db``, 3 dB);
+* everywhere: ``|E_dual| <= 10^(peak_db/20)`` (``--peak-db``, 6 dB, a modulus margin of 0.5);
+* small gain (DESIGN.md §2): ``|Cfp| |D B - Gp~ D~ A| / |P0| <= 1 - margin`` and
+  ``|(Ga - Ga~) Cfa| / |P3| <= 1 - margin`` (``--small-gain-margin``, 0.5), on the model and on
+  the measured FRF of ``model.json`` (the data replace ``Ga``);
+* ``|1 - Ga~ Cfa| <= limit`` (``--acc-dob-limit``, 1.0) where it is attainable: where
+  ``Re Ga~(jw) >= 0``, at and above the model's resonance. Below it ``Ga~ ~ -Ka w^2/wn^2`` is
+  negative real, and any ``Cfa`` whose phase there lies within +-90 deg (every member of the
+  paper family below its notch) gives ``|1 - Ga~ Cfa| > 1`` (DESIGN.md §4); the maximum in that
+  region is reported, not bounded;
+* nominal stability, checked after solving (:func:`dualdob.tuning.optimize.check_stability`).
+
+Every constraint is a *ratio row* ``|N(z)| <= b |M(z)|`` with ``N``, ``M`` affine in the block
+of linear variables ``z`` being optimised (``x`` of Cfa with Cfp fixed, or ``y`` of Cfp with
+Cfa fixed; a plain magnitude bound has a constant ``M``). The inner convex approximation
+``|M| >= Re(M conj(M_k)) / |M_k|`` (tight at the current point ``M_k``) makes each row a
+second-order cone whose feasible set lies inside the true one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dualdob.errors import SpecificationError
+from dualdob.platform import Platform
+
+from .families import Family, Theta
+from .loops import LoopBlocks
+
+__all__ = ["TuneSpec", "TuneContext", "AffineRows", "block_rows", "evaluate", "Evaluation",
+           "REPORT_FREQS_HZ", "N_BAND"]
+
+#: Frequencies of the predicted-rejection table of design.json [Hz].
+REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
+#: Number of log-spaced in-band frequencies of the cost.
+N_BAND = 200
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """What ``dualdob tune`` is asked for (the CLI options, with their defaults).
+
+    Attributes
+    ----------
+    band_hz : (float, float)
+        Design band [Hz].
+    family : str
+        ``"paper"`` or ``"fixed-order"``.
+    order : int or None
+        Order of the fixed-order family (default 3).
+    max_inband_excess_db : float
+        In-band bound on ``20 log10 |E_dual/E_0|`` [dB].
+    out_band_tol_db : float
+        Out-of-band bound on ``20 log10 |E_dual/E_0|`` [dB].
+    peak_db : float
+        Bound on ``20 log10 |E_dual|`` at every frequency [dB].
+    small_gain_margin : float
+        Both small-gain ratios are kept ``<= 1 - margin``.
+    acc_dob_limit : float
+        Bound on ``|1 - Ga~ Cfa|`` where attainable (``inf`` to drop it).
+    """
+
+    band_hz: tuple[float, float] = (1.0, 20.0)
+    family: str = "paper"
+    order: int | None = None
+    max_inband_excess_db: float = 0.5
+    out_band_tol_db: float = 3.0
+    peak_db: float = 6.0
+    small_gain_margin: float = 0.5
+    acc_dob_limit: float = 1.0
+
+    def relaxed(self, **kw: Any) -> "TuneSpec":
+        from dataclasses import replace
+        return replace(self, **kw)
+
+    def validate(self, platform: Platform) -> None:
+        """Refuse contradictory or meaningless options (one line naming the option).
+
+        Raises
+        ------
+        SpecificationError
+        """
+        lo, hi = self.band_hz
+        nyq = platform.rates.fast_hz / 2
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0:
+            raise SpecificationError(f"--band: frequencies must be positive and finite, got {lo:g}-{hi:g} Hz")
+        if hi <= lo:
+            raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz is reversed or empty; give LOW-HIGH, e.g. 1-20Hz")
+        if hi >= nyq:
+            raise SpecificationError(f"--band: upper edge {hi:g} Hz is beyond the fast loop's Nyquist frequency "
+                                     f"{nyq:g} Hz; choose a band below it")
+        if self.family not in ("paper", "fixed-order"):
+            raise SpecificationError(f"--family: unknown family {self.family!r}; choose paper or fixed-order")
+        if self.family == "paper" and self.order is not None:
+            raise SpecificationError("--order: the paper family has a fixed order; use --family fixed-order --order N")
+        if self.order is not None and not (2 <= self.order <= 6):
+            raise SpecificationError(f"--order: {self.order} is outside 2..6")
+        if not (0.0 <= self.small_gain_margin < 1.0):
+            raise SpecificationError(f"--small-gain-margin: {self.small_gain_margin:g} must lie in [0, 1) "
+                                     "(the ratios are kept <= 1 - margin)")
+        if not self.acc_dob_limit > 0:
+            raise SpecificationError(f"--acc-dob-limit: {self.acc_dob_limit:g} must be > 0")
+        if self.peak_db < 0.0:
+            raise SpecificationError(f"--peak-db: {self.peak_db:g} dB contradicts the physics: |E_dual| -> 1 (0 dB) "
+                                     "at high frequency, so the peak bound must be >= 0 dB")
+        if self.max_inband_excess_db < -60 or self.out_band_tol_db < 0.0:
+            raise SpecificationError("--out-band-tol-db: must be >= 0 dB (E_dual = E_0 far outside the band); "
+                                     "--max-inband-excess-db must be > -60 dB")
+        for name, v in (("--max-inband-excess-db", self.max_inband_excess_db), ("--out-band-tol-db", self.out_band_tol_db),
+                        ("--peak-db", self.peak_db)):
+            if not np.isfinite(v):
+                raise SpecificationError(f"{name}: must be a finite number of dB")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"band_hz": list(self.band_hz), "family": self.family, "order": self.order,
+                "max_inband_excess_db": self.max_inband_excess_db, "out_band_tol_db": self.out_band_tol_db,
+                "peak_db": self.peak_db, "small_gain_margin": self.small_gain_margin,
+                "acc_dob_limit": None if not np.isfinite(self.acc_dob_limit) else self.acc_dob_limit}
+
+
+@dataclass
+class _Grid:
+    """Block responses at one frequency grid."""
+
+    w: np.ndarray
+    Ga: np.ndarray
+    Gam: np.ndarray
+    Gpm: np.ndarray
+    Cp: np.ndarray
+    D: np.ndarray
+    Dm: np.ndarray
+    A0: np.ndarray
+    B: np.ndarray
+    P3: np.ndarray
+
+    @classmethod
+    def build(cls, blocks: LoopBlocks, w: np.ndarray, Ga_frf: np.ndarray | None = None) -> "_Grid":
+        s = 1j * w
+        Ga = blocks.Ga(s) * np.exp(-s * blocks.plant_delay_s) if Ga_frf is None else np.asarray(Ga_frf, complex)
+        Ca, Cv, Cp = blocks.Ca(s), blocks.Cv(s), blocks.Cp(s)
+        D = np.exp(-s * blocks.delay_s)
+        GaCa = Ga * Ca
+        A0 = 1.0 + GaCa + GaCa * Cv / s
+        B = GaCa * Cv / s ** 2
+        return cls(w=w, Ga=Ga, Gam=blocks.Ga_model(s), Gpm=blocks.Gp_model(s), Cp=Cp, D=D,
+                   Dm=np.exp(-s * blocks.model_delay_s), A0=A0, B=B, P3=A0 + Cp * D * B)
+
+
+@dataclass
+class TuneContext:
+    """Everything fixed during a tuning run: blocks, grids, spec, family.
+
+    Attributes
+    ----------
+    blocks : LoopBlocks
+        Nominal blocks (compensators zero); ``Ga`` is the nominal plant (the model).
+    spec : TuneSpec
+    family : Family
+    band, wide, frf : _Grid
+        Responses on the 200 in-band frequencies, on a wide log grid (0.05 Hz to the fast
+        Nyquist frequency) and at the measured FRF's lines (``None`` without data).
+    """
+
+    blocks: LoopBlocks
+    spec: TuneSpec
+    family: Family
+    band: _Grid
+    wide: _Grid
+    frf: _Grid | None
+    nyquist_hz: float
+    frf_freq_hz: np.ndarray | None = None
+    groups: list[tuple[str, np.ndarray]] = field(default_factory=list)
+
+    @classmethod
+    def build(cls, blocks: LoopBlocks, spec: TuneSpec, family: Family, nyquist_hz: float, *,
+              frf_freq_hz: np.ndarray | None = None, frf_H: np.ndarray | None = None,
+              n_wide: int = 160) -> "TuneContext":
+        lo, hi = spec.band_hz
+        wb = 2 * np.pi * np.logspace(np.log10(lo), np.log10(hi), N_BAND)
+        fw = np.logspace(np.log10(0.05), np.log10(0.999 * nyquist_hz), n_wide)
+        ww = 2 * np.pi * fw
+        frf = None
+        if frf_freq_hz is not None and frf_H is not None and len(frf_freq_hz):
+            keep = np.asarray(frf_freq_hz) > 0
+            frf_freq_hz = np.asarray(frf_freq_hz, float)[keep]
+            frf = _Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
+        return cls(blocks=blocks, spec=spec, family=family, band=_Grid.build(blocks, wb),
+                   wide=_Grid.build(blocks, ww), frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz)
+
+    @property
+    def f_band(self) -> np.ndarray:
+        return self.band.w / (2 * np.pi)
+
+    @property
+    def f_wide(self) -> np.ndarray:
+        return self.wide.w / (2 * np.pi)
+
+
+@dataclass
+class AffineRows:
+    """Rows ``|N0 + Nz z| <= b |M0 + Mz z|`` of one block problem (complex arrays).
+
+    ``group`` names each row's constraint and ``f_hz`` its frequency.
+    """
+
+    N0: np.ndarray
+    Nz: np.ndarray
+    M0: np.ndarray
+    Mz: np.ndarray
+    b: np.ndarray
+    group: np.ndarray
+    f_hz: np.ndarray
+
+
+def _ratio_bound(ctx: TuneContext, g: _Grid, inband: bool) -> np.ndarray:
+    sp = ctx.spec
+    rho = 10 ** ((sp.max_inband_excess_db if inband else sp.out_band_tol_db) / 20)
+    return np.minimum(rho / np.abs(g.P3), 10 ** (sp.peak_db / 20))
+
+
+def _attainable(g: _Grid, spec: "TuneSpec | None" = None, f_res_hz: float | None = None) -> np.ndarray:
+    """Where ``|1 - Ga~ Cfa| <= limit`` is enforced: ``Re Ga~(jw) >= 0`` and ``f <= band top``.
+
+    Below the resonance ``Re Ga~ < 0`` (cannot hold, DESIGN.md §4). Far above the band any
+    strictly proper ``Cfa`` times the rolling-off ``Ga~`` has a phase past -90 deg, so
+    ``|1 - Ga~ Cfa|`` tends to 1 from above; there it is reported and the out-of-band
+    tolerance on ``E_dual/E_0`` governs.
+    """
+    m = g.Gam.real >= 0
+    if spec is not None:
+        m &= g.w / (2 * np.pi) <= spec.band_hz[1] * (1 + 1e-12)
+    return m
+
+
+def _block_terms(g: _Grid, which: str, phi: np.ndarray, psi: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict[str, tuple]:
+    """Affine forms (c0, C) of every loop quantity in the block variable at grid ``g``."""
+    s = 1j * g.w
+    cfa = phi @ x
+    cfp = psi @ y
+    dG = g.Ga - g.Gam
+    if which == "x":
+        n = phi.shape[1]
+        zero = np.zeros((len(g.w), n), complex)
+        Da = (np.ones_like(cfa), -g.Gam[:, None] * phi)
+        A = (g.A0, dG[:, None] * phi)
+        Dp_v = 1.0 - g.Gpm * cfp * g.Dm
+        Dp = (Dp_v, zero)
+        Cfp = (cfp, zero)
+        Cfa = (np.zeros_like(cfa), phi)
+    else:
+        n = psi.shape[1]
+        zero = np.zeros((len(g.w), n), complex)
+        Da = (1.0 - g.Gam * cfa, zero)
+        A = (g.A0 + dG * cfa, zero)
+        Dp = (np.ones_like(cfp), -(g.Dm * g.Gpm)[:, None] * psi)
+        Cfp = (np.zeros_like(cfp), psi)
+        Cfa = (cfa, zero)
+    del s
+
+    def mul(p: tuple, q: tuple) -> tuple:
+        # product of two affine forms, one of which is constant in z
+        if not np.any(p[1]):
+            return p[0] * q[0], p[0][:, None] * q[1]
+        if not np.any(q[1]):
+            return p[0] * q[0], q[0][:, None] * p[1]
+        raise AssertionError("bilinear product in a single block")
+
+    def add(p: tuple, q: tuple, a: float = 1.0) -> tuple:
+        return p[0] + a * q[0], p[1] + a * q[1]
+
+    DB = g.D * g.B
+    Num = mul(Da, Dp)
+    Den = add(mul(A, Dp), mul((g.Cp + Cfp[0], Cfp[1]), (DB, np.zeros_like(Cfp[1]))))
+    P0 = (A[0] + g.Cp * DB, A[1])
+    Q = mul(Cfp, (DB - g.Gpm * g.Dm * A[0], -(g.Gpm * g.Dm)[:, None] * A[1]) if which == "x" else
+            (DB - g.Gpm * g.Dm * A[0], np.zeros_like(A[1])))
+    SA = mul((dG, np.zeros_like(Cfa[1])), Cfa)
+    return {"Num": Num, "Den": Den, "P0": P0, "Q": Q, "SA": SA, "Da": Da}
+
+
+def block_rows(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray
+               ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], AffineRows]:
+    """Objective forms and constraint rows of the ``which`` (``"x"`` or ``"y"``) block problem.
+
+    Returns
+    -------
+    (Num0, Numz, Den0, Denz)
+        ``E_dual = Num/Den`` on the band grid, affine in the block variable.
+    AffineRows
+    """
+    fam = ctx.family
+    sp = ctx.spec
+    rows: list[tuple] = []
+
+    def add_rows(g: _Grid, name: str, N: tuple, M: tuple, b: np.ndarray, mask: np.ndarray | None = None) -> None:
+        m = np.ones(len(g.w), bool) if mask is None else mask
+        rows.append((N[0][m], N[1][m], M[0][m], M[1][m], np.broadcast_to(b, g.w.shape)[m],
+                     np.full(int(m.sum()), name, dtype=object), g.w[m] / (2 * np.pi)))
+
+    sgb = 1.0 - sp.small_gain_margin
+    grids = [("band", ctx.band), ("wide", ctx.wide)] + ([("frf", ctx.frf)] if ctx.frf is not None else [])
+    obj = None
+    lo, hi = sp.band_hz
+    for gname, g in grids:
+        s = 1j * g.w
+        phi, psi = fam.cfa_resp(th, s), fam.cfp_resp(th, s)
+        T = _block_terms(g, which, phi, psi, x, y)
+        one = (np.ones(len(g.w), complex), np.zeros_like(T["Da"][1]))
+        if gname == "band":
+            obj = (T["Num"][0], T["Num"][1], T["Den"][0], T["Den"][1])
+            add_rows(g, "in-band excess / peak", T["Num"], T["Den"], _ratio_bound(ctx, g, True))
+            if np.isfinite(sp.acc_dob_limit):
+                add_rows(g, "|1 - Ga~ Cfa|", T["Da"], one, sp.acc_dob_limit, _attainable(g, sp))
+        elif gname == "wide":
+            f = g.w / (2 * np.pi)
+            out = (f < lo) | (f > hi)
+            add_rows(g, "out-of-band tolerance / peak", T["Num"], T["Den"], _ratio_bound(ctx, g, False), out)
+            inb = ~out
+            add_rows(g, "in-band excess / peak", T["Num"], T["Den"], _ratio_bound(ctx, g, True), inb)
+            add_rows(g, "small gain Cfp (model)", T["Q"], T["P0"], sgb)
+            add_rows(g, "small gain Cfa (model)", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), sgb)
+            if np.isfinite(sp.acc_dob_limit):
+                add_rows(g, "|1 - Ga~ Cfa|", T["Da"], one, sp.acc_dob_limit, _attainable(g, sp))
+        else:
+            add_rows(g, "small gain Cfp (FRF)", T["Q"], T["P0"], sgb)
+            add_rows(g, "small gain Cfa (FRF)", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), sgb)
+    cat = [np.concatenate([r[i] for r in rows]) for i in range(7)]
+    assert obj is not None
+    return obj, AffineRows(*cat)
+
+
+@dataclass
+class Evaluation:
+    """Exact values of the cost and of every constraint for one design (from the loop algebra)."""
+
+    cost_db: float
+    worst_inband_db: float
+    worst_inband_hz: float
+    values: dict[str, dict[str, float]]
+    feasible: bool
+    violation: float
+
+
+def evaluate_batch(ctx: TuneContext, th: Theta, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact cost [dB] and worst constraint violation of many candidates at once.
+
+    ``X`` has shape ``(m, nx)`` and ``Y`` ``(m, ny)``; model grids only (no FRF rows), for the
+    screening stage of the outer search.
+    """
+    fam, sp = ctx.family, ctx.spec
+    lo, hi = sp.band_hz
+    sgb = 1.0 - sp.small_gain_margin
+    viol = np.zeros(len(X))
+    cost = None
+    for name, g in (("band", ctx.band), ("wide", ctx.wide)):
+        s = 1j * g.w
+        cfa = fam.cfa_resp(th, s) @ X.T          # (K, m)
+        cfp = fam.cfp_resp(th, s) @ Y.T
+        c = lambda v: v[:, None]  # noqa: E731
+        A = c(g.A0) + c(g.Ga - g.Gam) * cfa
+        Da = 1 - c(g.Gam) * cfa
+        Dp = 1 - c(g.Gpm * g.Dm) * cfp
+        DB = c(g.D * g.B)
+        Den = A * Dp + (c(g.Cp) + cfp) * DB
+        Ed = Da * Dp / Den
+        imp = 20 * np.log10(np.abs(Ed) * c(np.abs(g.P3)))
+        f = g.w / (2 * np.pi)
+        inb = (f >= lo * (1 - 1e-12)) & (f <= hi * (1 + 1e-12))
+        if name == "band":
+            cost = imp.mean(axis=0)
+        lim = np.where(inb, sp.max_inband_excess_db, sp.out_band_tol_db)
+        viol = np.maximum(viol, np.max(imp - c(lim), axis=0) / 20)
+        viol = np.maximum(viol, np.max(20 * np.log10(np.abs(Ed)) - sp.peak_db, axis=0) / 20)
+        P0 = A + c(g.Cp) * DB
+        sgp = np.abs(cfp) * np.abs(DB - c(g.Gpm * g.Dm) * A) / np.abs(P0)
+        viol = np.maximum(viol, np.max(sgp - sgb, axis=0))
+        if np.isfinite(sp.acc_dob_limit):
+            att = _attainable(g, sp)
+            if att.any():
+                viol = np.maximum(viol, np.max(np.abs(Da[att]) - sp.acc_dob_limit, axis=0))
+    assert cost is not None
+    return cost, viol
+
+
+def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack: float = 1e-6) -> Evaluation:
+    """Exact cost and constraint values of ``(theta, x, y)`` on the context's grids.
+
+    ``values[name] = {"value", "limit", "margin", "freq_hz"}``: the worst value of each
+    constraint (in its own units: dB for the rejection bounds, ratios otherwise) and
+    ``margin = limit - value`` (>= 0 when satisfied).
+    """
+    fam, sp = ctx.family, ctx.spec
+    res: dict[str, dict[str, float]] = {}
+    lo, hi = sp.band_hz
+
+    def resp(g: _Grid) -> dict[str, np.ndarray]:
+        s = 1j * g.w
+        cfa = fam.cfa_resp(th, s) @ x
+        cfp = fam.cfp_resp(th, s) @ y
+        A = g.A0 + (g.Ga - g.Gam) * cfa
+        Da = 1 - g.Gam * cfa
+        Dp = 1 - g.Gpm * cfp * g.Dm
+        DB = g.D * g.B
+        Den = A * Dp + (g.Cp + cfp) * DB
+        P0 = A + g.Cp * DB
+        return {"Ed": Da * Dp / Den, "E0": 1 / g.P3, "Da": Da,
+                "sgp": np.abs(cfp) * np.abs(DB - g.Gpm * g.Dm * A) / np.abs(P0),
+                "sga": np.abs((g.Ga - g.Gam) * cfa) / np.abs(g.P3)}
+
+    rb = resp(ctx.band)
+    imp = 20 * np.log10(np.abs(rb["Ed"] / rb["E0"]))
+    cost = float(np.mean(imp))
+    iw = int(np.argmax(imp))
+    rw = resp(ctx.wide)
+    fw = ctx.f_wide
+    out = (fw < lo) | (fw > hi)
+
+    def put(name: str, vals: np.ndarray, f: np.ndarray, limit: float) -> None:
+        if vals.size == 0:
+            return
+        i = int(np.argmax(vals))
+        res[name] = {"value": float(vals[i]), "limit": float(limit), "margin": float(limit - vals[i]), "freq_hz": float(f[i])}
+
+    impw = 20 * np.log10(np.abs(rw["Ed"] / rw["E0"]))
+    put("in-band excess [dB]", np.concatenate([imp, impw[~out]]), np.concatenate([ctx.f_band, fw[~out]]),
+        sp.max_inband_excess_db)
+    put("out-of-band tolerance [dB]", impw[out], fw[out], sp.out_band_tol_db)
+    put("peak |E_dual| [dB]", np.concatenate([20 * np.log10(np.abs(rw["Ed"])), 20 * np.log10(np.abs(rb["Ed"]))]),
+        np.concatenate([fw, ctx.f_band]), sp.peak_db)
+    sgb = 1.0 - sp.small_gain_margin
+    put("small gain Cfp (model)", rw["sgp"], fw, sgb)
+    put("small gain Cfa (model)", rw["sga"], fw, sgb)
+    if ctx.frf is not None:
+        rf = resp(ctx.frf)
+        ff = ctx.frf.w / (2 * np.pi)
+        put("small gain Cfp (FRF)", rf["sgp"], ff, sgb)
+        put("small gain Cfa (FRF)", rf["sga"], ff, sgb)
+    da_w, da_b = np.abs(rw["Da"]), np.abs(rb["Da"])
+    att_w, att_b = _attainable(ctx.wide, sp), _attainable(ctx.band, sp)
+    lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else float("inf")
+    put("|1 - Ga~ Cfa| where attainable", np.concatenate([da_w[att_w], da_b[att_b]]),
+        np.concatenate([fw[att_w], ctx.f_band[att_b]]), lim)
+    na_vals = np.concatenate([da_w[~att_w], da_b[~att_b]])
+    na_f = np.concatenate([fw[~att_w], ctx.f_band[~att_b]])
+    if na_vals.size:
+        i = int(np.argmax(na_vals))
+        res["|1 - Ga~ Cfa| where not attainable (reported)"] = {
+            "value": float(na_vals[i]), "limit": None, "margin": None, "freq_hz": float(na_f[i]),
+            "region_hz": [float(na_f.min()), float(na_f.max())]}  # type: ignore[dict-item]
+    viol = max([0.0] + [-(v["margin"]) for v in res.values() if v.get("margin") is not None
+                        and np.isfinite(v["margin"])])
+    return Evaluation(cost_db=cost, worst_inband_db=float(imp[iw]), worst_inband_hz=float(ctx.f_band[iw]),
+                      values=res, feasible=bool(viol <= slack), violation=float(viol))
