@@ -1,0 +1,267 @@
+"""Tests of the tuner (issue 5): algebra oracles, quality, optimality, robustness, CLI errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dualdob.cli.main import cli
+from dualdob.designfile import load_design
+from dualdob.modelfile import write_model
+from dualdob.platform import Design
+from dualdob.tuning import (FixedOrderFamily, PaperFamily, Theta, TuneSpec, check_stability, evaluate, ga_form_params,
+                            paper_metrics, synthetic_model_file, tune_platform)
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+from dualdob.tuning.problem import TuneContext, evaluate_batch
+
+from .conftest import ga_form
+
+PAPER_AVG_DB = -2.689  # reference-platform figure of the paper's design (PREAMBLE, test_loops)
+RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
+
+
+def _ctx(platform, spec, fam):
+    blocks = LoopBlocks.from_platform(platform, None)
+    return TuneContext.build(blocks, spec, fam, platform.rates.fast_hz / 2)
+
+
+@pytest.fixture(scope="module")
+def runs(platform):
+    """Tuned designs shared by several tests (small budgets keep the suite fast)."""
+    return {
+        "paper": tune_platform(platform, TuneSpec(family="paper"), budget_s=0.6),
+        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3), budget_s=0.6),
+        "paper_relaxed": tune_platform(platform, TuneSpec(family="paper", **RELAXED), budget_s=0.8),
+        "fixed_relaxed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **RELAXED), budget_s=0.6),
+    }
+
+
+# ----------------------------------------------------------------------------- algebra oracles
+@pytest.mark.parametrize("Ka,wn,xi,Ta", [(3.439 / 1720, 41.3, 0.35, 0.00035), (0.004, 80.0, 0.1, 0.001),
+                                          (0.001, 20.0, 0.6, 0.0002)])
+def test_ga_form_params_roundtrip(Ka, wn, xi, Ta):
+    got = ga_form_params(ga_form(Ka, wn, xi, Ta))
+    assert got["Ka"] == pytest.approx(Ka, rel=1e-5)
+    assert got["wn"] == pytest.approx(wn, rel=1e-9)
+    assert got["xi"] == pytest.approx(xi, rel=1e-9)
+    assert got["Ta"] == pytest.approx(Ta, rel=1e-9)
+
+
+def test_paper_family_reproduces_eqs_39_40(platform):
+    d = platform.design("paper")
+    fam = PaperFamily(platform.Ga_model)
+    th, x, y = fam.from_paper(d.Cfa, d.Cfp)
+    s = 2j * np.pi * np.geomspace(0.1, 1000, 50)
+    # Ta comes from the factored model (1/2856.68 s vs the paper's 6.3/18000 = 0.00035 s)
+    np.testing.assert_allclose(fam.cfa(th, x)(s), d.Cfa(s), rtol=1e-3)
+    np.testing.assert_allclose(fam.cfp(th, y)(s), d.Cfp(s), rtol=1e-9)
+    # Eq. 40: Kp = 0.4, T2 = 0.0193
+    assert 1 - y[0] == pytest.approx(0.4) and th.T2_s == pytest.approx(0.0193)
+
+
+def test_fixed_order_contains_paper_family(platform):
+    pf, ff = PaperFamily(platform.Ga_model), FixedOrderFamily(platform.Ga_model, 4)
+    th = Theta(30.0, 0.8, 0.02)
+    x, y = np.array([1.3]), np.array([0.55])
+    xf, yf = ff.from_paper_coeffs(th, x, y)
+    s = 2j * np.pi * np.geomspace(0.1, 1000, 50)
+    # the fixed-order family has extra poles at 250 Hz, cancelled by numerator factors
+    np.testing.assert_allclose(ff.cfa(th, xf)(s), pf.cfa(th, x)(s), rtol=1e-8)
+    np.testing.assert_allclose(ff.cfp(th, yf)(s), pf.cfp(th, y)(s), rtol=1e-8)
+
+
+@pytest.mark.parametrize("which", ["paper", "fixed"])
+def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
+    """The tuner's own evaluation == tuning.loops.loop_response on the returned Design."""
+    r = runs[which].result
+    ctx = runs[which].ctx
+    resp = loop_response(LoopBlocks.from_platform(platform, r.design), ctx.band.w)
+    imp = 20 * np.log10(np.abs(resp.Edual / resp.E0))
+    assert r.evaluation.cost_db == pytest.approx(float(np.mean(imp)), abs=1e-9)
+    assert r.evaluation.worst_inband_db == pytest.approx(float(np.max(imp)), abs=1e-9)
+    wide = loop_response(LoopBlocks.from_platform(platform, r.design), ctx.wide.w)
+    assert r.evaluation.values["small gain Cfp (model)"]["value"] == pytest.approx(float(np.max(wide.small_gain_p)), rel=1e-9)
+    # and the batch evaluator agrees with the scalar one
+    c, v = evaluate_batch(ctx, r.theta, r.x[None, :], r.y[None, :])
+    assert c[0] == pytest.approx(r.evaluation.cost_db, abs=1e-9)
+    assert v[0] <= 1e-6
+
+
+# ----------------------------------------------------------------------------- quality (a)-(c)
+def test_paper_design_reference_figures(platform):
+    fam = PaperFamily(platform.Ga_model)
+    d = platform.design("paper")
+    ev = evaluate(_ctx(platform, TuneSpec(), fam), *fam.from_paper(d.Cfa, d.Cfp))
+    assert ev.cost_db == pytest.approx(PAPER_AVG_DB, abs=0.01)
+    assert ev.worst_inband_db == pytest.approx(5.19, abs=0.02)
+    assert not ev.feasible  # the default spec refuses the paper's +5.19 dB excess
+    ev2 = evaluate(_ctx(platform, TuneSpec(**RELAXED), fam), *fam.from_paper(d.Cfa, d.Cfp))
+    assert ev2.feasible
+
+
+def test_a_relaxed_beats_paper_by_3db(platform, runs):
+    best = min(runs["paper_relaxed"].result.evaluation.cost_db, runs["fixed_relaxed"].result.evaluation.cost_db)
+    assert best <= PAPER_AVG_DB - 3.0
+    for k in ("paper_relaxed", "fixed_relaxed"):
+        assert runs[k].result.evaluation.feasible
+        assert paper_metrics(runs[k], platform)["feasible_under_spec"]
+
+
+def test_b_defaults_at_least_as_good_as_paper(runs):
+    f = runs["fixed"].result.evaluation
+    assert f.cost_db <= PAPER_AVG_DB
+    for k in ("paper", "fixed"):
+        ev = runs[k].result.evaluation
+        assert ev.feasible
+        assert ev.worst_inband_db <= 0.5 + 1e-6
+        assert ev.values["|1 - Ga~ Cfa| where attainable"]["value"] <= 1.0 + 1e-6
+    # the paper family alone is within 0.1 dB of the (infeasible) paper design
+    assert runs["paper"].result.evaluation.cost_db <= PAPER_AVG_DB + 0.1
+
+
+def test_c_close_to_brute_force(platform, runs):
+    """Dense brute force of the paper family (coarse theta grid, dense linear grid) vs the tuner."""
+    ctx = runs["paper"].ctx
+    fam = ctx.family
+    X, Y = np.meshgrid(np.linspace(0.0, 4.0, 41), np.linspace(0.0, 1.0, 26))
+    Xc, Yc = X.ravel()[:, None], Y.ravel()[:, None]
+    best = np.inf
+    for f in np.geomspace(5.0, 80.0, 7):
+        for xi in (0.5, 1.0, 2.0, 3.0):
+            for T2 in np.geomspace(0.005, 0.05, 5):
+                c, v = evaluate_batch(ctx, Theta(f, xi, T2), Xc, Yc)
+                ok = v <= 1e-9
+                if ok.any():
+                    best = min(best, float(c[ok].min()))
+    assert np.isfinite(best)
+    assert runs["paper"].result.evaluation.cost_db <= best + 0.2
+
+
+# ----------------------------------------------------------------------------- (e) optimality
+@pytest.mark.parametrize("which", ["paper", "fixed"])
+def test_e_feasibility_and_first_order(runs, which):
+    r = runs[which].result
+    k = r.kkt
+    assert k["primal_feasible"] and k["worst_margin"] >= -1e-6
+    assert k["first_order_ok"], k["improving_feasible_perturbations"]
+    for sub in k["subproblems"].values():
+        assert sub["status"] in ("optimal", "optimal_inaccurate")
+    # independent perturbation of the nonlinear parameters with the linear part fixed
+    ctx = runs[which].ctx
+    for key in ("f_fa_hz", "xi_fa", "T2_s"):
+        for fac in (0.98, 1.02):
+            d = r.theta.to_dict()
+            d[key] *= fac
+            ev = evaluate(ctx, Theta(**d), r.x, r.y)
+            assert not (ev.feasible and ev.cost_db < r.evaluation.cost_db - 0.05)
+    # an active constraint exists (the optimum is constrained) and its margin is ~0
+    assert r.active
+    margins = [v["margin"] for v in r.evaluation.values.values() if v.get("margin") is not None]
+    assert min(margins) < 1e-3
+
+
+# ----------------------------------------------------------------------------- (d) robustness
+def test_d_monte_carlo_stability(platform, runs):
+    """Tuned on the nominal model; stable for every perturbed plant (small set here, 200+ in the bench)."""
+    r = runs["fixed"].result
+    rng = np.random.default_rng(5)
+    f0 = ga_form_params(platform.Ga)
+    worst = -np.inf
+    for _ in range(12):
+        Ka = f0["Ka"] * rng.uniform(0.8, 1.2)
+        wn = f0["wn"] * rng.uniform(0.9, 1.1)
+        xi = f0["xi"] * rng.uniform(0.7, 1.3)
+        lat = platform.rates.ccd_latency_frames + int(rng.integers(-1, 2))
+        from dataclasses import replace
+        p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]), rates=replace(platform.rates, ccd_latency_frames=lat))
+        ok, detail = check_stability(p2, r.design)
+        assert ok, detail
+        resp = loop_response(LoopBlocks.from_platform(p2, r.design), hz_to_rad(np.geomspace(1, 20, 200)))
+        worst = max(worst, float(np.mean(20 * np.log10(np.abs(resp.Edual / resp.E0)))))
+    assert worst < 0.0  # still an improvement on average for every sampled plant
+
+
+@pytest.mark.parametrize("Ka,wn,xi,Ta", [(0.004, 60.0, 0.2, 0.0005), (0.0015, 30.0, 0.5, 0.0002)])
+def test_other_plants(platform, Ka, wn, xi, Ta):
+    """Tune on other plants via a synthetic model.json (model + noisy measured FRF)."""
+    mf = synthetic_model_file(platform, Ka=Ka, wn=wn, xi=xi, Ta=Ta, seed=3)
+    run = tune_platform(platform, TuneSpec(family="paper"), mf, budget_s=0.3)
+    ev = run.result.evaluation
+    assert ev.feasible and ev.cost_db < -0.5
+    assert "small gain Cfa (FRF)" in ev.values and ev.values["small gain Cfa (FRF)"]["margin"] >= 0
+    assert run.result.stability["stable"]
+    ok, _ = check_stability(run.inputs.platform, run.result.design)
+    assert ok
+
+
+# ----------------------------------------------------------------------------- CLI and files
+def _run(args, cwd):
+    return CliRunner().invoke(cli, args, catch_exceptions=False)
+
+
+def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
+    mp = tmp_path / "model.json"
+    write_model(mp, synthetic_model_file(platform, seed=1))
+    out = tmp_path / "design.json"
+    png = tmp_path / "rej.png"
+    res = _run(["tune", "--band", "1-20Hz", "--model", str(mp), "-o", str(out), "--budget-s", "0.3",
+                "--plot", str(png), "--json"], tmp_path)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "dualdob.design" and doc["version"] == 1
+    assert {"Ga", "Gp", "delay_s"} <= set(doc["models"])
+    assert doc["predicted_rejection"]["freq_hz"] == [1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0]
+    assert {"notch_freq_hz", "notch_damping", "notch_depth_db"} <= set(doc["Cfa"])
+    assert {"lag_corner_hz", "low_freq_attenuation_db"} <= set(doc["Cfp"])
+    for v in doc["constraints"].values():
+        assert v["margin"] is None or v["margin"] >= -1e-6
+    d = load_design(out)
+    assert isinstance(d, Design) and d.Ga_model is not None
+    # predicted rejection == the loop algebra on the design as loaded back
+    p2 = platform.with_changes(Ga=d.Ga_model)
+    r = loop_response(LoopBlocks.from_platform(p2, d), hz_to_rad(doc["predicted_rejection"]["freq_hz"]))
+    np.testing.assert_allclose(20 * np.log10(np.abs(r.Edual)), doc["predicted_rejection"]["Edual_db"], atol=1e-9)
+    assert png.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--band", "20-1Hz"], "--band"),
+    (["--band", "5-5Hz"], "--band"),
+    (["--band", "1-3000Hz"], "Nyquist"),
+    (["--band", "1-20furlong"], "unknown unit"),
+    (["--model", "nope/model.json"], "model file not found"),
+    (["--family", "paper", "--order", "3"], "--order"),
+    (["--peak-db", "-1"], "--peak-db"),
+    (["--small-gain-margin", "1.5"], "--small-gain-margin"),
+    (["--peak-db", "0.5", "--out-band-tol-db", "0"], "relax"),
+])
+def test_cli_bad_input(tmp_path, capsys, args, needle):
+    out = tmp_path / "design.json"
+    code, err = _main(["tune", "-o", str(out), "--budget-s", "0.2", *args], capsys)
+    assert code == 2, err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], err
+    assert not out.exists()
+
+
+def _main(argv, capsys):
+    """Run the real entry point (error -> one line + exit 2) in-process."""
+    from dualdob.cli.main import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    return exc.value.code, capsys.readouterr().err
+
+
+def test_cli_model_of_other_version(platform, tmp_path, capsys):
+    mp = tmp_path / "model.json"
+    write_model(mp, synthetic_model_file(platform, seed=1))
+    doc = json.loads(mp.read_text())
+    doc["version"] = 2
+    mp.write_text(json.dumps(doc))
+    out = tmp_path / "design.json"
+    code, err = _main(["tune", "--model", str(mp), "-o", str(out)], capsys)
+    assert code == 2 and "version" in err and len(err.strip().splitlines()) == 1 and not out.exists()
