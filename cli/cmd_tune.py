@@ -62,13 +62,20 @@ def _db_or_none(x: float) -> float:
               help="Both small-gain ratios (model and measured FRF) <= 1 - margin.")
 @click.option("--acc-dob-limit", type=float, default=1.0, show_default=True,
               help="|1 - Ga~ Cfa| <= this where attainable (Re Ga~ >= 0, up to the band top); 'inf' drops it.")
-@click.option("--budget-s", type=float, default=1.2, show_default=True, help="Time budget of the outer search [s].")
+@click.option("--robust-ka", type=float, default=0.2, show_default=True,
+              help="Small-gain rows also on plants with Ka x (1 +- this) (vertices of the robustness set; 0 drops).")
+@click.option("--robust-wn", type=float, default=0.1, show_default=True, help="... and wn x (1 +- this).")
+@click.option("--robust-xi", type=float, default=0.3, show_default=True, help="... and xi x (1 +- this).")
+@click.option("--robust-latency", type=int, default=1, show_default=True,
+              help="... and the CCD latency +- this many frames.")
+@click.option("--budget-s", type=float, default=1.0, show_default=True, help="Time budget of the outer search [s].")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
-            acc_dob_limit: float, budget_s: float, as_json: bool, plot_path: str | None) -> None:
+            acc_dob_limit: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
+            budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Cone programs (cvxpy + Clarabel) for the numerator coefficients inside a search over the
@@ -92,12 +99,11 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     lo, hi = parse_band(band)
     if budget_s <= 0 or not math.isfinite(budget_s):
         raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
-    if model is not None and model != "platform" and not model.endswith(".json") and "/" not in model:
-        pass  # a path without .json is still read as a file (load_model names it if missing)
     platform = load_platform(platform_path)
     spec = TuneSpec(band_hz=(lo, hi), family=family, order=order, max_inband_excess_db=max_inband_excess_db,
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
-                    acc_dob_limit=_db_or_none(acc_dob_limit))
+                    acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
+                    robust_xi=robust_xi, robust_latency_frames=robust_latency)
     run = tune_platform(platform, spec, model, budget_s=budget_s)
     paper = paper_metrics(run, platform)
     options = {**spec.to_dict(), "band": band, "budget_s": budget_s}

@@ -33,10 +33,19 @@ import numpy as np
 
 from dualdob.lti import Rational
 
-__all__ = ["Theta", "Family", "PaperFamily", "FixedOrderFamily", "make_family", "THETA_BOUNDS", "ga_form_params"]
+__all__ = ["Theta", "Family", "PaperFamily", "FixedOrderFamily", "make_family", "THETA_BOUNDS", "theta_bounds", "ga_form_params"]
 
 #: Search box of the nonlinear parameters: notch frequency [Hz], notch damping [1], lag time constant [s].
+#: :func:`theta_bounds` narrows it to the platform's rates.
 THETA_BOUNDS = {"f_fa_hz": (1.0, 300.0), "xi_fa": (0.05, 3.0), "T2_s": (5e-4, 0.3)}
+
+
+def theta_bounds(fast_hz: float, ccd_hz: float) -> dict[str, tuple[float, float]]:
+    """Search box for a platform: the lag corner ``1/(2 pi T2)`` at most the CCD Nyquist
+    frequency (Cfp runs at the CCD rate; a faster corner would only be an artefact of the
+    continuous-time analysis) and the notch at most a tenth of the fast rate."""
+    return {"f_fa_hz": (1.0, min(300.0, fast_hz / 10)), "xi_fa": (0.05, 3.0),
+            "T2_s": (1.0 / (np.pi * ccd_hz), 0.3)}
 
 
 @dataclass(frozen=True)
@@ -52,9 +61,9 @@ class Theta:
         """Notch frequency [rad/s]."""
         return 2 * np.pi * self.f_fa_hz
 
-    def clipped(self) -> "Theta":
-        """This point clipped into :data:`THETA_BOUNDS`."""
-        b = THETA_BOUNDS
+    def clipped(self, bounds: dict[str, tuple[float, float]] | None = None) -> "Theta":
+        """This point clipped into ``bounds`` (default :data:`THETA_BOUNDS`)."""
+        b = THETA_BOUNDS if bounds is None else bounds
         return Theta(float(np.clip(self.f_fa_hz, *b["f_fa_hz"])), float(np.clip(self.xi_fa, *b["xi_fa"])),
                      float(np.clip(self.T2_s, *b["T2_s"])))
 

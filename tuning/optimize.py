@@ -187,11 +187,20 @@ class InfeasibleBlock(Exception):
         self.status, self.which = status, which
 
 
-def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
+def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray,
+                radius: float | None = None) -> dict[str, Any]:
     fam = ctx.family
     obj, rows = block_rows(ctx, th, which, x, y)
-    zp = x if which == "x" else y
-    lo, hi = fam.x_bounds() if which == "x" else fam.y_bounds()
+    if which == "xy":
+        zp = np.concatenate([x, y])
+        lo = np.concatenate([fam.x_bounds()[0], fam.y_bounds()[0]])
+        hi = np.concatenate([fam.x_bounds()[1], fam.y_bounds()[1]])
+    else:
+        zp = x if which == "x" else y
+        lo, hi = fam.x_bounds() if which == "x" else fam.y_bounds()
+    if radius is not None:  # trust region of the joint (linearised) step
+        r = radius * np.maximum(np.abs(zp), 0.05)
+        lo, hi = np.maximum(lo, zp - r), np.minimum(hi, zp + r)
     solver = _solver(len(zp), len(obj[0]), len(rows.b))
     out = solver.solve(_params(obj, rows, zp, lo, hi))
     out["rows"] = rows
@@ -200,7 +209,7 @@ def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nd
 
 
 def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, max_iter: int = 12,
-                tol_db: float = 1e-4) -> InnerResult:
+                tol_db: float = 1e-4, joint: bool = True) -> InnerResult:
     """Block-coordinate MM from a feasible ``(x0, y0)`` at fixed ``theta``.
 
     Raises
@@ -237,6 +246,23 @@ def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, 
             if evn.cost_db <= ev.cost_db + 1e-9 and evn.violation <= max(ev.violation, 1e-6):
                 x, y, ev = xn, yn, evn
             last[which] = out
+        if not status.startswith("stopped") and joint:
+            # joint (x, y) trust-region step: escapes the corners where a constraint couples
+            # the blocks and neither block alone can move
+            rad = 0.3
+            for _ in range(4):
+                out = _block_step(ctx, th, "xy", x, y, radius=rad)
+                ttot += out["time_s"]
+                nsolv += out["iterations"] or 0
+                if out["status"] in ("optimal", "optimal_inaccurate") and out["z"] is not None:
+                    z = out["z"]
+                    xn, yn = z[:len(x)], z[len(x):]
+                    evn = evaluate(ctx, th, xn, yn)
+                    if evn.feasible and evn.cost_db < ev.cost_db - 1e-7:
+                        x, y, ev = xn, yn, evn
+                        last["xy"] = out
+                        break
+                rad /= 3
         hist.append(ev.cost_db)
         if status.startswith("stopped") or hist[-2] - hist[-1] < tol_db:
             break
@@ -244,48 +270,94 @@ def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, 
 
 
 # --------------------------------------------------------------------------- screening
-def screen_paper_family(ctx: TuneContext, n_f: int = 16, n_xi: int = 7, n_T2: int = 12,
-                        n_lin: int = 16) -> list[tuple[float, Theta, np.ndarray, np.ndarray]]:
-    """Exact cost of the paper family on a coarse grid (vectorised numpy), best candidates first.
+def screen_paper_family(ctx: TuneContext, n_f: int = 14, n_xi: int = 7, n_T2: int = 10,
+                        n_lin: int = 12, keep: int = 6) -> list[tuple[float, Theta, np.ndarray, np.ndarray]]:
+    """Joint screening of the paper family on a coarse grid, best distinct candidates first.
 
-    Nominally ``E_dual = Da (Dp/Den)`` with ``Den`` independent of ``Cfa`` up to the hold delay,
-    so the Cfa part ``(f_fa, xi_fa, Kfa)`` is screened with a fixed mild ``Cfp`` and then the
-    Cfp part ``(T2, 1 - Kp)`` with the best Cfa parts. Violations are penalised.
+    Nominally (``Ga = Ga~`` up to the half-sample hold) ``Den`` does not depend on ``Cfa``, so
+    ``20 log10 |E_dual/E_0| = 20 log10 |Da| + 20 log10 |Dp/(Den E_0)|``: a sum of a Cfa part
+    (grid over ``f_fa, xi_fa, Kfa``) and a Cfp part (grid over ``T2, 1 - Kp``). The band cost
+    of every pair is then a sum of two means, and the pointwise rejection bounds are checked
+    for every pair by broadcasting. The small-gain and ``|1 - Ga~ Cfa|`` rows separate too.
+    The survivors are re-evaluated exactly (:func:`evaluate`) before the cone programs.
     """
-    from .problem import evaluate_batch
-
     fam = ctx.family
     pf = fam if isinstance(fam, PaperFamily) else PaperFamily(ctx.blocks.Ga_model)
-    sub = TuneContext(ctx.blocks, ctx.spec, pf, ctx.band, ctx.wide, ctx.frf, ctx.nyquist_hz, ctx.frf_freq_hz)
-    fb = THETA_BOUNDS["f_fa_hz"]
-    fs = np.geomspace(max(fb[0], 2.0), min(fb[1], 200.0), n_f)
-    xis = np.geomspace(0.15, 2.5, n_xi)
-    T2s = np.geomspace(2e-3, 0.15, n_T2)
-    xl = np.concatenate([[0.0], np.geomspace(0.02, 4.0, n_lin)])[:, None]
-    yl = np.concatenate([[0.0], np.linspace(0.05, 1.0, n_lin)])[:, None]
-    y_fix = np.full((len(xl), 1), 0.3)
-    cands = []
+    sp = ctx.spec
+    bd = ctx.bounds or THETA_BOUNDS
+    fb, xb, tb = bd["f_fa_hz"], bd["xi_fa"], bd["T2_s"]
+    fs = np.geomspace(max(fb[0], 2.0), fb[1], n_f)
+    xis = np.geomspace(max(xb[0], 0.15), xb[1], n_xi)
+    T2s = np.geomspace(tb[0], min(tb[1], 0.15), n_T2)
+    xl = np.concatenate([[0.0], np.geomspace(0.03, 4.0, n_lin)])
+    yl = np.concatenate([[0.0], np.linspace(0.08, 1.0, n_lin)])
+    lo, hi = sp.band_hz
+    gs = [ctx.band, ctx.wide]
+    f_all = np.concatenate([g.w for g in gs]) / (2 * np.pi)
+    inb = (f_all >= lo * (1 - 1e-12)) & (f_all <= hi * (1 + 1e-12))
+    nb = len(ctx.band.w)
+    lim_ratio = np.where(inb, sp.max_inband_excess_db, sp.out_band_tol_db)
+    logP3 = np.concatenate([20 * np.log10(np.abs(g.P3)) for g in gs])
+    lim_dual = np.minimum(lim_ratio, sp.peak_db + logP3)     # 20log10|Da| + 20log10|H/E0| <= lim_dual
+    sgb = 1.0 - sp.small_gain_margin
+    # Cfa candidates
+    LA, CA, TA = [], [], []
     for f in fs:
         for xi in xis:
             th = Theta(float(f), float(xi), 0.02)
-            cost, viol = evaluate_batch(sub, th, xl, y_fix)
-            sc = cost + 100 * viol
-            i = int(np.argmin(sc))
-            cands.append((float(sc[i]), th, xl[i].copy()))
-    cands.sort(key=lambda c: c[0])
-    out = []
-    seen = set()
-    for score_a, th_a, xa in cands[:4]:
-        for T2 in T2s:
-            th = Theta(th_a.f_fa_hz, th_a.xi_fa, float(T2))
-            cost, viol = evaluate_batch(sub, th, np.repeat(xa[None, :], len(yl), 0), yl)
-            sc = cost + 100 * viol
-            j = int(np.argmin(sc))
-            key = (th.f_fa_hz, th.xi_fa, th.T2_s)
-            if key not in seen:
-                seen.add(key)
-                out.append((float(sc[j]), th, xa.copy(), yl[j].copy()))
-    out.sort(key=lambda c: c[0])
+            da = np.concatenate([1 - g.Gam[:, None] * (pf.cfa_resp(th, 1j * g.w) @ xl[None, :]) for g in gs])  # (K, m)
+            ok = np.ones(len(xl), bool)
+            if np.isfinite(sp.acc_dob_limit):
+                from .problem import _attainable
+                att = np.concatenate([_attainable(g, sp) for g in gs])
+                if att.any():
+                    ok &= np.max(np.abs(da[att]), axis=0) <= sp.acc_dob_limit
+            l = 20 * np.log10(np.abs(da)).T                      # (m, K)
+            for j in np.nonzero(ok)[0]:
+                LA.append(l[j]); CA.append(float(l[j][:nb].mean())); TA.append((float(f), float(xi), xl[j]))
+    # Cfp candidates (A ~ A0)
+    LH, CH, TH = [], [], []
+    for T2 in T2s:
+        th = Theta(20.0, 1.0, float(T2))
+        hs, sg = [], []
+        for g in gs:
+            cfp = pf.cfp_resp(th, 1j * g.w) @ yl[None, :]
+            Dp = 1 - (g.Gpm * g.Dm)[:, None] * cfp
+            DB = (g.D * g.B)[:, None]
+            Den = g.A0[:, None] * Dp + (g.Cp[:, None] + cfp) * DB
+            hs.append(Dp / Den * g.P3[:, None])
+            P0 = (g.A0 + g.Cp * g.D * g.B)[:, None]
+            sg.append(np.abs(cfp) * np.abs(DB - (g.Gpm * g.Dm * g.A0)[:, None]) / np.abs(P0))
+        h = 20 * np.log10(np.abs(np.concatenate(hs))).T
+        ok = np.max(np.concatenate(sg), axis=0) <= sgb
+        for j in np.nonzero(ok)[0]:
+            LH.append(h[j]); CH.append(float(h[j][:nb].mean())); TH.append((float(T2), yl[j]))
+    LA_, LH_ = np.array(LA), np.array(LH)
+    CA_, CH_ = np.array(CA), np.array(CH)
+    # pair feasibility by broadcasting, in chunks of Cfa candidates
+    best: list[tuple[float, int, int]] = []
+    for i0 in range(0, len(LA_), 64):
+        blk = LA_[i0:i0 + 64]
+        viol = np.max(blk[:, None, :] + LH_[None, :, :] - lim_dual[None, None, :], axis=2)  # (a, h)
+        cost = CA_[i0:i0 + 64, None] + CH_[None, :]
+        cost = np.where(viol <= 0, cost, np.inf)
+        flat = np.argsort(cost, axis=None)[:keep * 8]
+        for q in flat:
+            ia, ih = np.unravel_index(q, cost.shape)
+            if np.isfinite(cost[ia, ih]):
+                best.append((float(cost[ia, ih]), i0 + int(ia), int(ih)))
+    best.sort()
+    out, seen = [], set()
+    for c, ia, ih in best:
+        f, xi, xa = TA[ia]
+        T2, ya = TH[ih]
+        key = (f, xi, T2)
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append((c, Theta(f, xi, T2), np.array([xa]), np.array([ya])))
+        if len(out) >= keep:
+            break
     return out
 
 
@@ -359,6 +431,8 @@ def _diagnose(ctx: TuneContext) -> str:
         "|1 - Ga~ Cfa| where attainable": "--acc-dob-limit",
         "small gain Cfp (model)": "--small-gain-margin", "small gain Cfa (model)": "--small-gain-margin",
         "small gain Cfp (FRF)": "--small-gain-margin", "small gain Cfa (FRF)": "--small-gain-margin",
+        "small gain Cfp (robust set)": "--small-gain-margin or --robust-*",
+        "small gain Cfa (robust set)": "--small-gain-margin or --robust-*",
     }
     worst = min(((k, v) for k, v in ev.values.items() if v.get("margin") is not None), key=lambda kv: kv[1]["margin"])
     k, v = worst
@@ -406,17 +480,17 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     n_eval = 0
     tried = 0
     for score, th, xa, ya in cands:
-        if tried >= 3:
+        if tried >= 2:
             break
         tried += 1
         xs, ys = _embed(fam, th, xa, ya)
         evs = evaluate(ctx, th, xs, ys)
         if not evs.feasible:
             xs, ys = z0
-        r = _inner_safe(ctx, th, xs, ys)
+        r = _inner_safe(ctx, th, xs, ys, max_iter=6, joint=False)
         n_eval += 1
         if r is not None:
-            log.append({"theta": th.to_dict(), "cost_db": r.cost_db, "stage": "screen"})
+            log.append({"theta": th.to_dict(), "cost_db": r.cost_db, "stage": "screen", "screen_cost_db": score})
             if best is None or r.cost_db < best.cost_db:
                 best = r
     if best is None:
@@ -434,12 +508,12 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
             for sgn in (+1, -1):
                 d = best.theta.to_dict()
                 d[k] = d[k] * np.exp(sgn * step)
-                th = Theta(**d).clipped()
+                th = Theta(**d).clipped(ctx.bounds or None)
                 if th == best.theta:
                     continue
-                r = _inner_safe(ctx, th, best.x, best.y, max_iter=6)
+                r = _inner_safe(ctx, th, best.x, best.y, max_iter=4, joint=False)
                 if r is None or not r.evaluation.feasible:
-                    r = _inner_safe(ctx, th, *z0, max_iter=8)
+                    r = _inner_safe(ctx, th, *z0, max_iter=6, joint=False)
                 n_eval += 1
                 if r is not None and r.evaluation.feasible and r.cost_db < best.cost_db - 1e-4:
                     best = r
@@ -451,7 +525,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
         if not improved:
             step /= 2
     # polish the final point
-    final = _inner_safe(ctx, best.theta, best.x, best.y, max_iter=20, tol_db=1e-6)
+    final = _inner_safe(ctx, best.theta, best.x, best.y, max_iter=8, tol_db=1e-5)
     n_eval += 1
     if final is None or final.cost_db > best.cost_db:
         final = best

@@ -36,7 +36,7 @@ import numpy as np
 from dualdob.errors import SpecificationError
 from dualdob.platform import Platform
 
-from .families import Family, Theta
+from .families import Family, Theta, theta_bounds
 from .loops import LoopBlocks
 
 __all__ = ["TuneSpec", "TuneContext", "AffineRows", "block_rows", "evaluate", "Evaluation",
@@ -80,6 +80,10 @@ class TuneSpec:
     peak_db: float = 6.0
     small_gain_margin: float = 0.5
     acc_dob_limit: float = 1.0
+    robust_ka: float = 0.2
+    robust_wn: float = 0.1
+    robust_xi: float = 0.3
+    robust_latency_frames: int = 1
 
     def relaxed(self, **kw: Any) -> "TuneSpec":
         from dataclasses import replace
@@ -118,6 +122,11 @@ class TuneSpec:
         if self.max_inband_excess_db < -60 or self.out_band_tol_db < 0.0:
             raise SpecificationError("--out-band-tol-db: must be >= 0 dB (E_dual = E_0 far outside the band); "
                                      "--max-inband-excess-db must be > -60 dB")
+        for name, v in (("--robust-ka", self.robust_ka), ("--robust-wn", self.robust_wn), ("--robust-xi", self.robust_xi)):
+            if not (0.0 <= v < 0.9):
+                raise SpecificationError(f"{name}: relative half-width {v:g} must lie in [0, 0.9)")
+        if not (0 <= self.robust_latency_frames <= 5):
+            raise SpecificationError(f"--robust-latency: {self.robust_latency_frames} frames must lie in 0..5")
         for name, v in (("--max-inband-excess-db", self.max_inband_excess_db), ("--out-band-tol-db", self.out_band_tol_db),
                         ("--peak-db", self.peak_db)):
             if not np.isfinite(v):
@@ -127,7 +136,9 @@ class TuneSpec:
         return {"band_hz": list(self.band_hz), "family": self.family, "order": self.order,
                 "max_inband_excess_db": self.max_inband_excess_db, "out_band_tol_db": self.out_band_tol_db,
                 "peak_db": self.peak_db, "small_gain_margin": self.small_gain_margin,
-                "acc_dob_limit": None if not np.isfinite(self.acc_dob_limit) else self.acc_dob_limit}
+                "acc_dob_limit": None if not np.isfinite(self.acc_dob_limit) else self.acc_dob_limit,
+                "robust_set": {"Ka": self.robust_ka, "wn": self.robust_wn, "xi": self.robust_xi,
+                               "ccd_latency_frames": self.robust_latency_frames}}
 
 
 @dataclass
@@ -181,12 +192,13 @@ class TuneContext:
     frf: _Grid | None
     nyquist_hz: float
     frf_freq_hz: np.ndarray | None = None
-    groups: list[tuple[str, np.ndarray]] = field(default_factory=list)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    robust: list[_Grid] = field(default_factory=list)
 
     @classmethod
     def build(cls, blocks: LoopBlocks, spec: TuneSpec, family: Family, nyquist_hz: float, *,
               frf_freq_hz: np.ndarray | None = None, frf_H: np.ndarray | None = None,
-              n_wide: int = 160) -> "TuneContext":
+              n_wide: int = 120, ccd_hz: float = 100.0) -> "TuneContext":
         lo, hi = spec.band_hz
         wb = 2 * np.pi * np.logspace(np.log10(lo), np.log10(hi), N_BAND)
         fw = np.logspace(np.log10(0.05), np.log10(0.999 * nyquist_hz), n_wide)
@@ -196,8 +208,10 @@ class TuneContext:
             keep = np.asarray(frf_freq_hz) > 0
             frf_freq_hz = np.asarray(frf_freq_hz, float)[keep]
             frf = _Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
-        return cls(blocks=blocks, spec=spec, family=family, band=_Grid.build(blocks, wb),
-                   wide=_Grid.build(blocks, ww), frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz)
+        robust = _robust_grids(blocks, spec, ccd_hz)
+        return cls(blocks=blocks, spec=spec, family=family, band=_Grid.build(blocks, wb), robust=robust,
+                   wide=_Grid.build(blocks, ww), frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz,
+                   bounds=theta_bounds(2 * nyquist_hz, ccd_hz))
 
     @property
     def f_band(self) -> np.ndarray:
@@ -206,6 +220,46 @@ class TuneContext:
     @property
     def f_wide(self) -> np.ndarray:
         return self.wide.w / (2 * np.pi)
+
+
+def _robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32) -> list[_Grid]:
+    """Plants of the robustness set on which the small-gain rows are also imposed.
+
+    The 8 vertices of ``Ka (1 +- robust_ka)``, ``wn (1 +- robust_wn)``, ``xi (1 +- robust_xi)``
+    (the model in the paper's form, :func:`ga_form_params`), each with the CCD latency
+    ``+robust_latency_frames``, plus the nominal plant with ``-+robust_latency_frames``;
+    32 log-spaced frequencies from 0.5 Hz to 200 Hz. With the three-loop system of each such
+    plant stable, the two small-gain bounds certify its stability with the observers
+    (DESIGN.md §2); this is what keeps the Monte-Carlo set stable.
+    """
+    from .families import ga_form_params
+
+    if spec.robust_ka == spec.robust_wn == spec.robust_xi == 0 and spec.robust_latency_frames == 0:
+        return []
+    try:
+        f0 = ga_form_params(blocks.Ga_model)
+    except ValueError:
+        return []
+    w = 2 * np.pi * np.geomspace(0.5, 200.0, n)
+    s = 1j * w
+    dT = spec.robust_latency_frames / ccd_hz
+    out = []
+
+    def ga(Ka: float, wn: float, xi: float) -> np.ndarray:
+        den = np.polyval([1 / wn ** 2, 2 * xi / wn, 1.0], s) * (f0["Ta"] * s + 1)
+        return Ka * s ** 2 / den * np.exp(-s * blocks.plant_delay_s)
+
+    for a in (-1, 1):
+        for b in (-1, 1):
+            for c in (-1, 1):
+                H = ga(f0["Ka"] * (1 + a * spec.robust_ka), f0["wn"] * (1 + b * spec.robust_wn),
+                       f0["xi"] * (1 + c * spec.robust_xi))
+                out.append(_Grid.build(blocks.with_(delay_s=blocks.delay_s + dT), w, H))
+    H0 = ga(f0["Ka"], f0["wn"], f0["xi"])
+    for sgn in (-1, 1):
+        if dT > 0:
+            out.append(_Grid.build(blocks.with_(delay_s=max(blocks.delay_s + sgn * dT, 0.0)), w, H0))
+    return out
 
 
 @dataclass
@@ -245,12 +299,27 @@ def _attainable(g: _Grid, spec: "TuneSpec | None" = None, f_res_hz: float | None
 
 
 def _block_terms(g: _Grid, which: str, phi: np.ndarray, psi: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict[str, tuple]:
-    """Affine forms (c0, C) of every loop quantity in the block variable at grid ``g``."""
+    """Affine forms (c0, C) of every loop quantity in the block variable at grid ``g``.
+
+    ``which`` is ``"x"``, ``"y"`` (exact affine forms) or ``"xy"`` (both, products linearised).
+    """
+    zp = np.zeros(0)
     s = 1j * g.w
     cfa = phi @ x
     cfp = psi @ y
     dG = g.Ga - g.Gam
-    if which == "x":
+    if which == "xy":
+        nx, ny = phi.shape[1], psi.shape[1]
+        Phi = np.concatenate([phi, np.zeros((len(g.w), ny), complex)], axis=1)
+        Psi = np.concatenate([np.zeros((len(g.w), nx), complex), psi], axis=1)
+        zp = np.concatenate([x, y])
+        zero = np.zeros((len(g.w), nx + ny), complex)
+        Da = (np.ones_like(cfa), -g.Gam[:, None] * Phi)
+        A = (g.A0, dG[:, None] * Phi)
+        Dp = (np.ones_like(cfp), -(g.Dm * g.Gpm)[:, None] * Psi)
+        Cfp = (np.zeros_like(cfp), Psi)
+        Cfa = (np.zeros_like(cfa), Phi)
+    elif which == "x":
         n = phi.shape[1]
         zero = np.zeros((len(g.w), n), complex)
         Da = (np.ones_like(cfa), -g.Gam[:, None] * phi)
@@ -275,7 +344,11 @@ def _block_terms(g: _Grid, which: str, phi: np.ndarray, psi: np.ndarray, x: np.n
             return p[0] * q[0], p[0][:, None] * q[1]
         if not np.any(q[1]):
             return p[0] * q[0], q[0][:, None] * p[1]
-        raise AssertionError("bilinear product in a single block")
+        # joint block: first-order expansion of the bilinear product at zp (not a bound;
+        # the joint step is a trust-region step verified on the exact algebra)
+        pv, qv = p[0] + p[1] @ zp, q[0] + q[1] @ zp
+        C = qv[:, None] * p[1] + pv[:, None] * q[1]
+        return pv * qv - C @ zp, C
 
     def add(p: tuple, q: tuple, a: float = 1.0) -> tuple:
         return p[0] + a * q[0], p[1] + a * q[1]
@@ -284,10 +357,13 @@ def _block_terms(g: _Grid, which: str, phi: np.ndarray, psi: np.ndarray, x: np.n
     Num = mul(Da, Dp)
     Den = add(mul(A, Dp), mul((g.Cp + Cfp[0], Cfp[1]), (DB, np.zeros_like(Cfp[1]))))
     P0 = (A[0] + g.Cp * DB, A[1])
-    Q = mul(Cfp, (DB - g.Gpm * g.Dm * A[0], -(g.Gpm * g.Dm)[:, None] * A[1]) if which == "x" else
-            (DB - g.Gpm * g.Dm * A[0], np.zeros_like(A[1])))
+    Q = mul(Cfp, (DB - g.Gpm * g.Dm * A[0], -(g.Gpm * g.Dm)[:, None] * A[1]))
     SA = mul((dG, np.zeros_like(Cfa[1])), Cfa)
     return {"Num": Num, "Den": Den, "P0": P0, "Q": Q, "SA": SA, "Da": Da}
+
+
+def gname_label(gname: str) -> str:
+    return {"frf": "FRF", "robust": "robust set"}.get(gname, gname)
 
 
 def block_rows(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray
@@ -310,7 +386,8 @@ def block_rows(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
                      np.full(int(m.sum()), name, dtype=object), g.w[m] / (2 * np.pi)))
 
     sgb = 1.0 - sp.small_gain_margin
-    grids = [("band", ctx.band), ("wide", ctx.wide)] + ([("frf", ctx.frf)] if ctx.frf is not None else [])
+    grids = [("band", ctx.band), ("wide", ctx.wide)] + ([("frf", ctx.frf)] if ctx.frf is not None else []) \
+        + [("robust", g) for g in ctx.robust]
     obj = None
     lo, hi = sp.band_hz
     for gname, g in grids:
@@ -334,8 +411,8 @@ def block_rows(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
             if np.isfinite(sp.acc_dob_limit):
                 add_rows(g, "|1 - Ga~ Cfa|", T["Da"], one, sp.acc_dob_limit, _attainable(g, sp))
         else:
-            add_rows(g, "small gain Cfp (FRF)", T["Q"], T["P0"], sgb)
-            add_rows(g, "small gain Cfa (FRF)", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), sgb)
+            add_rows(g, f"small gain Cfp ({gname_label(gname)})", T["Q"], T["P0"], sgb)
+            add_rows(g, f"small gain Cfa ({gname_label(gname)})", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), sgb)
     cat = [np.concatenate([r[i] for r in rows]) for i in range(7)]
     assert obj is not None
     return obj, AffineRows(*cat)
@@ -447,6 +524,11 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
         ff = ctx.frf.w / (2 * np.pi)
         put("small gain Cfp (FRF)", rf["sgp"], ff, sgb)
         put("small gain Cfa (FRF)", rf["sga"], ff, sgb)
+    if ctx.robust:
+        rr = [resp(g) for g in ctx.robust]
+        fr = ctx.robust[0].w / (2 * np.pi)
+        put("small gain Cfp (robust set)", np.concatenate([r["sgp"] for r in rr]), np.tile(fr, len(rr)), sgb)
+        put("small gain Cfa (robust set)", np.concatenate([r["sga"] for r in rr]), np.tile(fr, len(rr)), sgb)
     da_w, da_b = np.abs(rw["Da"]), np.abs(rb["Da"])
     att_w, att_b = _attainable(ctx.wide, sp), _attainable(ctx.band, sp)
     lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else float("inf")

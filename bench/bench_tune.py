@@ -1,0 +1,176 @@
+"""Benchmark of ``dualdob tune`` (issue 5): speed, quality, scipy baselines, Monte-Carlo robustness.
+
+Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json]``.
+
+* wall time of ``dualdob tune --band 1-20Hz`` as a subprocess (interpreter start and imports
+  included), and the in-process time of the tuning itself;
+* the same parametric problem (paper family: f_fa, xi_fa, T2, Kfa, Kp) solved by scipy SLSQP
+  (constraints = the exact margins) from the paper's design, and by differential evolution
+  (penalty), with the objective reached and the time;
+* quality: band average and worst in-band 20log10|E_dual/E_0| for defaults and for the relaxed
+  spec under which the paper's design is feasible, for both families;
+* Monte Carlo: Ka +-20 %, wn +-10 %, xi +-30 %, CCD latency +-1 frame (uniform, seeded):
+  nominal stability of each tuned design on every perturbed plant, and the worst-case
+  band-average improvement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from dualdob.lti import Rational
+from dualdob.platform import load_platform
+from dualdob.tuning import (PaperFamily, Theta, TuneSpec, check_stability, evaluate, ga_form_params, paper_metrics,
+                            tune_platform)
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+
+RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
+
+
+def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
+    return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
+
+
+def cli_wall(n: int = 3) -> list[float]:
+    out = []
+    with tempfile.TemporaryDirectory() as d:
+        for _ in range(n):
+            t = time.perf_counter()
+            r = subprocess.run([sys.executable, "-m", "dualdob", "tune", "--band", "1-20Hz", "-o", f"{d}/design.json"],
+                               capture_output=True, text=True)
+            out.append(time.perf_counter() - t)
+            if r.returncode != 0:
+                raise RuntimeError(r.stderr)
+    return out
+
+
+def scipy_baselines(platform, spec: TuneSpec, seed: int = 0) -> dict:
+    from scipy.optimize import differential_evolution, minimize
+
+    run = tune_platform(platform, spec, budget_s=0.05)  # only for the context (grids)
+    ctx = run.ctx
+    fam = ctx.family
+    assert isinstance(fam, PaperFamily)
+    th0, x0, y0 = fam.from_paper(platform.design("paper").Cfa, platform.design("paper").Cfp)
+
+    def unpack(v):
+        return Theta(float(np.exp(v[0])), float(np.exp(v[1])), float(np.exp(v[2]))), np.array([v[3]]), np.array([v[4]])
+
+    def ev(v):
+        return evaluate(ctx, *unpack(v))
+
+    def margins(v):
+        e = ev(v)
+        return np.array([m["margin"] for m in e.values.values() if m.get("margin") is not None and np.isfinite(m["margin"])])
+
+    v0 = np.array([np.log(th0.f_fa_hz), np.log(th0.xi_fa), np.log(th0.T2_s), x0[0], y0[0]])
+    bounds = [(np.log(1.0), np.log(300.0)), (np.log(0.05), np.log(3.0)), (np.log(5e-4), np.log(0.3)), (0.0, 20.0), (0.0, 1.0)]
+    res = {}
+    t = time.perf_counter()
+    nfev = [0]
+
+    def f(v):
+        nfev[0] += 1
+        return ev(v).cost_db
+    r = minimize(f, v0, method="SLSQP", bounds=bounds, constraints=[{"type": "ineq", "fun": margins}],
+                 options={"maxiter": 200, "ftol": 1e-7})
+    e = ev(r.x)
+    res["SLSQP"] = {"cost_db": e.cost_db, "feasible": e.feasible, "violation": e.violation, "time_s": time.perf_counter() - t,
+                    "nfev": nfev[0], "message": str(r.message), "start": "paper design"}
+    t = time.perf_counter()
+    nfev[0] = 0
+
+    def pen(v):
+        nfev[0] += 1
+        e = ev(v)
+        return e.cost_db + 100 * e.violation
+    r = differential_evolution(pen, [(lo, hi) for lo, hi in bounds[:3]] + [(0.0, 4.0), (0.0, 1.0)], seed=seed,
+                               maxiter=60, popsize=12, tol=1e-7, polish=False)
+    e = ev(r.x)
+    res["differential_evolution"] = {"cost_db": e.cost_db, "feasible": e.feasible, "violation": e.violation,
+                                     "time_s": time.perf_counter() - t, "nfev": nfev[0]}
+    return res
+
+
+def monte_carlo(platform, design, n: int, seed: int = 1) -> dict:
+    rng = np.random.default_rng(seed)
+    f0 = ga_form_params(platform.Ga)
+    w = hz_to_rad(np.geomspace(1, 20, 200))
+    n_unstable, imps = 0, []
+    t = time.perf_counter()
+    for _ in range(n):
+        Ka = f0["Ka"] * rng.uniform(0.8, 1.2)
+        wn = f0["wn"] * rng.uniform(0.9, 1.1)
+        xi = f0["xi"] * rng.uniform(0.7, 1.3)
+        lat = platform.rates.ccd_latency_frames + int(rng.integers(-1, 2))
+        p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]), rates=replace(platform.rates, ccd_latency_frames=lat))
+        ok, _ = check_stability(p2, design)
+        n_unstable += (not ok)
+        r = loop_response(LoopBlocks.from_platform(p2, design), w)
+        imps.append(float(np.mean(20 * np.log10(np.abs(r.Edual / r.E0)))))
+    return {"samples": n, "unstable": n_unstable, "worst_band_average_db": max(imps), "mean_band_average_db": float(np.mean(imps)),
+            "best_band_average_db": min(imps), "time_s": time.perf_counter() - t}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mc", type=int, default=200)
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    platform = load_platform()
+    out: dict = {}
+    walls = cli_wall()
+    out["cli_wall_s"] = walls
+    print(f"dualdob tune --band 1-20Hz: wall {min(walls):.2f} s (min of {len(walls)}; {', '.join(f'{w:.2f}' for w in walls)})")
+    t = time.perf_counter()
+    import cvxpy  # noqa: F401  (imports counted apart)
+    import control  # noqa: F401
+    out["import_cvxpy_control_s"] = time.perf_counter() - t
+    designs = {}
+    for label, spec, budget in [
+        ("paper/default", TuneSpec(family="paper"), 1.2),
+        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 1.2),
+        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 1.2),
+        ("paper/relaxed, budget 5 s", TuneSpec(family="paper", **RELAXED), 5.0),
+        ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 1.2),
+    ]:
+        t = time.perf_counter()
+        run = tune_platform(platform, spec, budget_s=budget)
+        dt = time.perf_counter() - t
+        pm = paper_metrics(run, platform)
+        ev = run.result.evaluation
+        designs[label] = run.result.design
+        out[label] = {"band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db, "time_s": dt,
+                      "paper_band_average_db": pm["band_average_db"], "paper_feasible": pm["feasible_under_spec"],
+                      "gain_over_paper_db": pm["band_average_db"] - ev.cost_db, "inner_solves": run.result.outer_evaluations,
+                      "first_order_ok": run.result.kkt["first_order_ok"], "active": [x["constraint"] for x in run.result.active]}
+        print(f"{label:28s} avg {ev.cost_db:+.2f} dB worst {ev.worst_inband_db:+.2f} dB | paper {pm['band_average_db']:+.2f} dB "
+              f"({'feasible' if pm['feasible_under_spec'] else 'infeasible'}) | gain {pm['band_average_db'] - ev.cost_db:+.2f} dB"
+              f" | {dt:.2f} s in-process, {run.result.outer_evaluations} inner solves")
+    for label, spec in [("default", TuneSpec(family="paper")), ("relaxed", TuneSpec(family="paper", **RELAXED))]:
+        b = scipy_baselines(platform, spec)
+        out[f"scipy/{label}"] = b
+        for k, v in b.items():
+            print(f"scipy {k:24s} ({label}): avg {v['cost_db']:+.2f} dB, feasible {v['feasible']}, {v['time_s']:.2f} s, "
+                  f"{v['nfev']} evaluations")
+    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/relaxed"):
+        mc = monte_carlo(platform, designs[label], a.mc)
+        out[f"monte_carlo/{label}"] = mc
+        print(f"Monte Carlo {label:24s}: {mc['samples']} plants, {mc['unstable']} unstable, worst band average "
+              f"{mc['worst_band_average_db']:+.2f} dB (mean {mc['mean_band_average_db']:+.2f}, best {mc['best_band_average_db']:+.2f})"
+              f", {mc['time_s']:.1f} s")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2, default=float))
+
+
+if __name__ == "__main__":
+    main()
