@@ -34,6 +34,7 @@ from dualdob.tuning import (PaperFamily, Theta, TuneSpec, check_stability, evalu
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
+NO_ROBUST = dict(robust_ka=0.0, robust_wn=0.0, robust_xi=0.0, robust_latency_frames=0)
 
 
 def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
@@ -73,7 +74,8 @@ def scipy_baselines(platform, spec: TuneSpec, seed: int = 0) -> dict:
         return np.array([m["margin"] for m in e.values.values() if m.get("margin") is not None and np.isfinite(m["margin"])])
 
     v0 = np.array([np.log(th0.f_fa_hz), np.log(th0.xi_fa), np.log(th0.T2_s), x0[0], y0[0]])
-    bounds = [(np.log(1.0), np.log(300.0)), (np.log(0.05), np.log(3.0)), (np.log(5e-4), np.log(0.3)), (0.0, 20.0), (0.0, 1.0)]
+    bd = ctx.bounds
+    bounds = [tuple(np.log(bd[k])) for k in ("f_fa_hz", "xi_fa", "T2_s")] + [(0.0, 20.0), (0.0, 1.0)]
     res = {}
     t = time.perf_counter()
     nfev = [0]
@@ -137,11 +139,13 @@ def main() -> None:
     out["import_cvxpy_control_s"] = time.perf_counter() - t
     designs = {}
     for label, spec, budget in [
-        ("paper/default", TuneSpec(family="paper"), 1.2),
-        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 1.2),
-        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 1.2),
+        ("paper/default", TuneSpec(family="paper"), 1.0),
+        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 1.0),
+        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 1.0),
         ("paper/relaxed, budget 5 s", TuneSpec(family="paper", **RELAXED), 5.0),
         ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 1.2),
+        ("paper/relaxed, no robust rows", TuneSpec(family="paper", **RELAXED, **NO_ROBUST), 1.2),
+        ("fixed-order-3/relaxed, no robust rows", TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 1.2),
     ]:
         t = time.perf_counter()
         run = tune_platform(platform, spec, budget_s=budget)
@@ -153,7 +157,7 @@ def main() -> None:
                       "paper_band_average_db": pm["band_average_db"], "paper_feasible": pm["feasible_under_spec"],
                       "gain_over_paper_db": pm["band_average_db"] - ev.cost_db, "inner_solves": run.result.outer_evaluations,
                       "first_order_ok": run.result.kkt["first_order_ok"], "active": [x["constraint"] for x in run.result.active]}
-        print(f"{label:28s} avg {ev.cost_db:+.2f} dB worst {ev.worst_inband_db:+.2f} dB | paper {pm['band_average_db']:+.2f} dB "
+        print(f"{label:40s} avg {ev.cost_db:+.2f} dB worst {ev.worst_inband_db:+.2f} dB | paper {pm['band_average_db']:+.2f} dB "
               f"({'feasible' if pm['feasible_under_spec'] else 'infeasible'}) | gain {pm['band_average_db'] - ev.cost_db:+.2f} dB"
               f" | {dt:.2f} s in-process, {run.result.outer_evaluations} inner solves")
     for label, spec in [("default", TuneSpec(family="paper")), ("relaxed", TuneSpec(family="paper", **RELAXED))]:
@@ -162,7 +166,8 @@ def main() -> None:
         for k, v in b.items():
             print(f"scipy {k:24s} ({label}): avg {v['cost_db']:+.2f} dB, feasible {v['feasible']}, {v['time_s']:.2f} s, "
                   f"{v['nfev']} evaluations")
-    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/relaxed"):
+    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/relaxed",
+                  "fixed-order-3/relaxed, no robust rows"):
         mc = monte_carlo(platform, designs[label], a.mc)
         out[f"monte_carlo/{label}"] = mc
         print(f"Monte Carlo {label:24s}: {mc['samples']} plants, {mc['unstable']} unstable, worst band average "

@@ -41,7 +41,7 @@ def _context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
 
 
 def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None, *,
-                  budget_s: float = 1.0) -> TuneRun:
+                  budget_s: float = 1.0, max_inner: int | None = None) -> TuneRun:
     """Tune the dual-DOB compensators of ``platform`` for ``spec``.
 
     Parameters
@@ -53,6 +53,8 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
         ``model.json`` path, a loaded :class:`ModelFile`, or ``None``/``"platform"``.
     budget_s : float
         Wall-clock budget of the outer pattern search [s].
+    max_inner : int, optional
+        Cap on the inner solves of the pattern search (makes a run independent of machine load).
 
     Raises
     ------
@@ -61,7 +63,7 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
     spec.validate(platform)
     inputs = resolve_models(platform, model)
     ctx = _context(inputs, spec)
-    res = tune(ctx, platform=inputs.platform, budget_s=budget_s,
+    res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner,
                design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
                               "model_delay_s": inputs.model_delay_s})
     return TuneRun(res, ctx, inputs)

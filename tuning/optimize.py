@@ -105,17 +105,23 @@ class BlockSolver:
         t0 = time.perf_counter()
         import warnings
 
-        try:
-            with warnings.catch_warnings():
-                # an inaccurate solution is not hidden: its status is returned and checked by the caller
-                warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=cp.CLARABEL, warm_start=True)
-            status = self.problem.status
-        except cp.error.SolverError as exc:  # pragma: no cover - solver failure is reported, not hidden
-            status = f"solver_error: {exc}"
+        status = "unsolved"
+        retried = False
+        # an inaccurate or failed solve is not hidden: its status is returned and checked by the
+        # caller; a Clarabel failure is retried once with looser tolerances and more iterations
+        for opts in ({}, {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7, "max_iter": 400}):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)
+                    self.problem.solve(solver=cp.CLARABEL, warm_start=True, **opts)
+                status = self.problem.status
+                break
+            except cp.error.SolverError as exc:
+                status = f"solver_error: {exc}"
+                retried = True
         dt = time.perf_counter() - t0
         st = self.problem.solver_stats
-        out = {"status": status, "time_s": dt, "iterations": getattr(st, "num_iters", None),
+        out = {"status": status, "time_s": dt, "retried": retried, "iterations": getattr(st, "num_iters", None),
                "z": None if self.z.value is None else np.array(self.z.value, float),
                "objective": self.problem.value}
         if status in ("optimal", "optimal_inaccurate") and self.cone_rows.dual_value is not None:
@@ -445,6 +451,7 @@ def _diagnose(ctx: TuneContext) -> str:
 
 
 def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float = 2.0,
+         max_inner: int | None = None,
          check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None) -> TuneResult:
     """Screen, solve and refine; check the solution; return it.
 
@@ -457,6 +464,8 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
         ``Ga_model``, ``Gp_model``, ``model_delay_s`` put into the returned :class:`Design`.
     budget_s : float
         Wall-clock budget of the pattern search [s] (the search also stops when converged).
+    max_inner : int, optional
+        Also stop the pattern search after this many inner solves (deterministic runs).
     check : callable, optional
         Stability check (default :func:`check_stability`).
 
@@ -502,7 +511,10 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     # compass search on log theta
     step = np.log(2.0)
     keys = ("f_fa_hz", "xi_fa", "T2_s")
-    while step > np.log(1.04) and time.perf_counter() - t0 < budget_s:
+    def more() -> bool:
+        return time.perf_counter() - t0 < budget_s and (max_inner is None or n_eval < max_inner)
+
+    while step > np.log(1.04) and more():
         improved = False
         for k in keys:
             for sgn in (+1, -1):
@@ -520,7 +532,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
                     improved = True
                     log.append({"theta": th.to_dict(), "cost_db": r.cost_db, "stage": f"compass {np.exp(step):.3f}"})
                     break
-            if time.perf_counter() - t0 > budget_s:
+            if not more():
                 break
         if not improved:
             step /= 2
