@@ -17,8 +17,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 demo: $(STAMP)
-	mkdir -p out
-	$(BIN)/dualdob analyze --design paper --freqs 1,2,3,5,10,20 --plot out/rejection.png
+	$(BIN)/dualdob demo -o out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

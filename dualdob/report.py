@@ -155,7 +155,8 @@ def _design_section(inp: ReportInputs) -> Section:
                            name="predicted_rejection", caption="Predicted rejection (exact loop algebra)"))
     cons = doc.get("constraints")
     if isinstance(cons, Mapping) and cons:
-        active = set(doc.get("active_constraints") or []) if isinstance(doc.get("active_constraints"), list) else set()
+        act = doc.get("active_constraints") if isinstance(doc.get("active_constraints"), list) else []
+        active = {a.get("constraint") if isinstance(a, Mapping) else str(a) for a in act}
         rows = []
         for k, v in cons.items():
             if isinstance(v, Mapping):

@@ -1,0 +1,143 @@
+"""End to end: ``dualdob demo`` writes every file; the HTML report parses, holds every figure
+(non-empty PNG) and table, and its numbers match design.json; the Python API returns
+python-control transfer functions."""
+
+from __future__ import annotations
+
+import base64
+import json
+from html.parser import HTMLParser
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from .conftest import run_cli_inprocess
+
+
+class _Collect(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.figures: dict[str, bytes] = {}
+        self.tables: dict[str, list[list[str]]] = {}
+        self._fig: str | None = None
+        self._table: str | None = None
+        self._cell: list[str] | None = None
+        self._row: list[str] | None = None
+        self.stack: list[str] = []
+
+    def handle_starttag(self, tag, attrs):  # noqa: ANN001
+        a = dict(attrs)
+        if tag not in ("img", "meta", "br"):
+            self.stack.append(tag)
+        if tag == "figure":
+            self._fig = a.get("id", "")
+        elif tag == "img" and self._fig is not None:
+            src = a.get("src", "")
+            assert src.startswith("data:image/png;base64,")
+            self.figures[self._fig] = base64.b64decode(src.split(",", 1)[1])
+        elif tag == "table":
+            self._table = a.get("id", "")
+            self.tables[self._table] = []
+        elif tag == "tr":
+            self._row = []
+        elif tag in ("td", "th"):
+            self._cell = []
+
+    def handle_endtag(self, tag):  # noqa: ANN001
+        assert self.stack and self.stack[-1] == tag, f"unbalanced </{tag}>"
+        self.stack.pop()
+        if tag == "figure":
+            self._fig = None
+        elif tag in ("td", "th") and self._row is not None:
+            self._row.append("".join(self._cell or []))
+            self._cell = None
+        elif tag == "tr" and self._table is not None:
+            self.tables[self._table].append(self._row or [])
+        elif tag == "table":
+            self._table = None
+
+    def handle_data(self, data):  # noqa: ANN001
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("demo")
+    r = run_cli_inprocess("demo", "-o", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "identified Ga~" in r.stdout and "band average" in r.stdout and "wrote:" in r.stdout
+    return out
+
+
+def test_demo_writes_every_file(demo_dir):
+    for name in ("sweep.h5", "model.json", "fit.png", "design.json", "verify.json", "errors.png",
+                 "dualdob_coeffs.h", "rejection.png", "report.html"):
+        p = demo_dir / name
+        assert p.is_file() and p.stat().st_size > 500, name
+    assert not list(demo_dir.glob(".*"))  # no temporary files left
+
+
+def test_report_parses_and_holds_every_figure(demo_dir):
+    html = (demo_dir / "report.html").read_text()
+    parser = _Collect()
+    parser.feed(html)
+    parser.close()
+    for fig in ("fig-fit", "fig-rejection", "fig-acc_dob", "fig-errors"):
+        png = parser.figures[fig]
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000, fig
+    for tab in ("tab-params", "tab-predicted_rejection", "tab-constraints", "tab-table1", "tab-coefficients"):
+        assert len(parser.tables[tab]) >= 3, tab
+
+
+def test_report_numbers_match_design_json(demo_dir):
+    parser = _Collect()
+    parser.feed((demo_dir / "report.html").read_text())
+    doc = json.loads((demo_dir / "design.json").read_text())
+    pr = doc["predicted_rejection"]
+    rows = parser.tables["tab-predicted_rejection"][1:]
+    assert len(rows) == len(pr["freq_hz"])
+    for row, f, e0, ed in zip(rows, pr["freq_hz"], pr["E0_db"], pr["Edual_db"]):
+        assert float(row[0]) == pytest.approx(f)
+        assert float(row[1]) == pytest.approx(e0, abs=0.006)
+        assert float(row[3]) == pytest.approx(ed, abs=0.006)
+    # the exported coefficients table is the header's SOS
+    hdr = (demo_dir / "dualdob_coeffs.h").read_text()
+    coeffs = parser.tables["tab-coefficients"][1:]
+    b0 = float(coeffs[0][3])
+    assert any(abs(float(tok.rstrip(",f")) - b0) <= 1e-8 * max(1, abs(b0))
+               for tok in hdr.replace("{", " ").replace("}", " ").split() if tok.rstrip(",f").replace(".", "", 1)
+               .replace("e-", "", 1).replace("e+", "", 1).lstrip("-").isdigit())
+
+
+def test_report_command_from_folder(demo_dir, tmp_path):
+    out = tmp_path / "r.html"
+    r = run_cli_inprocess("report", "--dir", str(demo_dir), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_size > 100_000
+
+
+def test_report_missing_explicit_file(tmp_path):
+    r = run_cli_inprocess("report", "--design", str(tmp_path / "nope.json"), "-o", str(tmp_path / "r.html"))
+    assert r.returncode == 2 and "not found" in r.stderr
+    assert not (tmp_path / "r.html").exists()
+
+
+def test_api_transfer_functions(demo_dir, platform):
+    """Every block as a python-control TransferFunction, equal to the design's own rationals."""
+    import dualdob.api as dd
+    from dualdob.designfile import load_design
+    from dualdob.tuning.loops import LoopBlocks
+
+    design = load_design(demo_dir / "design.json")
+    tfs = dd.transfer_functions(design, platform)
+    blocks = LoopBlocks.from_platform(platform, design)
+    s = 2j * np.pi * np.array([0.5, 1.0, 5.0, 20.0, 300.0])
+    assert set(tfs) == {"Ga", "Ga_model", "Gp_model", "Ca", "Cv", "Cp", "Cfa", "Cfp"}
+    for name, g in tfs.items():
+        assert isinstance(g, control.TransferFunction)
+        np.testing.assert_allclose(np.asarray(g(s)).ravel(), getattr(blocks, name)(s), rtol=1e-10, err_msg=name)
+    a = dd.analyze(design, platform=platform, freqs_hz=[1, 10])
+    assert a.stability.stable
