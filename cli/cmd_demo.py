@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from .options import platform_option
+from .options import echo_json, json_option, platform_option
 
 __all__ = ["command"]
 
@@ -38,7 +38,8 @@ class _Steps:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulated sweep and the verify runs.")
 @click.option("--band", default="1-20Hz", show_default=True, help="Tuning band.")
 @click.option("--quiet", is_flag=True, help="No progress lines on stderr.")
-def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet: bool) -> None:
+@json_option
+def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet: bool, as_json: bool) -> None:
     """Simulate the sweeps -> identify -> tune -> verify -> export -> report, and summarise.
 
     \b
@@ -130,6 +131,30 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
     steps.done()
 
     # ------------------------------------------------------------------ summary
+    fb = np.geomspace(band_hz[0], band_hz[1], 200)
+    fr = np.array([1.0, 2.0, 3.0, 10.0])
+
+    def improvement(d):  # noqa: ANN001, ANN202
+        r = loop_response(LoopBlocks.from_platform(platform, d), hz_to_rad(np.concatenate([fr, fb])))
+        x = 20 * np.log10(np.abs(r.Edual / r.E0))
+        return x[: fr.size], float(x[fr.size:].mean()), float(x[fr.size:].max())
+
+    ti, tavg, tmax = improvement(tuned.design)
+    has_paper = "paper" in platform.designs
+    pi, pavg, pmax = improvement(platform.design("paper")) if has_paper else (None, None, None)
+    if as_json:
+        echo_json({
+            "platform": platform.source, "seed": seed, "band_hz": list(band_hz),
+            "identified": {k: {"value": p.value, "unit": p.unit, "ci95": p.ci95, "truth": sweep.truth.get(k)}
+                           for k, p in ident.model.Ga.params.items()},
+            "improvement_db": {"freq_hz": fr.tolist(), "tuned": ti.tolist(), "tuned_band_average": tavg,
+                               "tuned_worst_in_band": tmax,
+                               **({"paper": pi.tolist(), "paper_band_average": pavg, "paper_worst_in_band": pmax}
+                                  if has_paper else {})},
+            "verify": ver.to_json(), "verify_paper": ver_paper.to_json() if ver_paper else None,
+            "files": [str(p) for p in paths], "wall_s": time.perf_counter() - steps.t0,
+        })
+        return
     echo = click.echo
     echo(f"dualdob demo on platform '{platform.name}' (seed {seed}), {time.perf_counter() - steps.t0:.1f} s")
     echo("")
@@ -146,20 +171,10 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
     for wmsg in ident.identification.warnings:
         echo(f"  note: {wmsg}")
     echo("")
-    fb = np.geomspace(band_hz[0], band_hz[1], 200)
-    fr = np.array([1.0, 2.0, 3.0, 10.0])
-
-    def improvement(d):  # noqa: ANN001, ANN202
-        r = loop_response(LoopBlocks.from_platform(platform, d), hz_to_rad(np.concatenate([fr, fb])))
-        x = 20 * np.log10(np.abs(r.Edual / r.E0))
-        return x[: fr.size], float(x[fr.size:].mean()), float(x[fr.size:].max())
-
-    ti, tavg, tmax = improvement(tuned.design)
     echo("rejection improvement over three loops, 20log10|E_dual/E_0| [dB], true plant (negative is better):")
     echo(f"  {'design':8s} " + " ".join(f"{v:>7g} Hz" for v in fr) + f"   band average   worst in band")
     echo(f"  {'tuned':8s} " + " ".join(f"{v:10.2f}" for v in ti) + f"   {tavg:12.2f}   {tmax:13.2f}")
-    if "paper" in platform.designs:
-        pi, pavg, pmax = improvement(platform.design("paper"))
+    if has_paper:
         echo(f"  {'paper':8s} " + " ".join(f"{v:10.2f}" for v in pi) + f"   {pavg:12.2f}   {pmax:13.2f}")
     echo("")
     echo("time-domain residual line-of-sight error, RMS [urad] (10 mrad base disturbance, noise on):")

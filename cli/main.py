@@ -33,6 +33,28 @@ def _command_modules() -> dict[str, str]:
     return names
 
 
+def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> None:
+    if value:
+        logging.getLogger().setLevel(logging.INFO if value == 1 else logging.DEBUG)
+
+
+def _add_common_options(cmd: click.Command) -> click.Command:
+    """Give every (sub)command ``--version`` and ``-v/--verbose`` as the group has them."""
+    if getattr(cmd, "_dualdob_common", False):
+        return cmd
+    names = {o for p in cmd.params for o in getattr(p, "opts", [])}
+    if "--version" not in names:
+        click.version_option(__version__, "--version", prog_name="dualdob")(cmd)
+    if "--verbose" not in names:
+        cmd.params.append(click.Option(["-v", "--verbose"], count=True, expose_value=False, callback=_set_verbosity,
+                                       help="Log progress to stderr (-vv for debug)."))
+    if isinstance(cmd, click.Group):
+        for sub in cmd.commands.values():
+            _add_common_options(sub)
+    cmd._dualdob_common = True  # type: ignore[attr-defined]
+    return cmd
+
+
 class _LazyGroup(click.Group):
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(_command_modules())
@@ -41,7 +63,7 @@ class _LazyGroup(click.Group):
         mod = _command_modules().get(name)
         if mod is None:
             return None
-        return importlib.import_module(mod).command
+        return _add_common_options(importlib.import_module(mod).command)
 
 
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -55,14 +77,15 @@ def cli(ctx: click.Context, verbose: int) -> None:
     Example:
       dualdob analyze --design paper --freqs 1,2,3,10
     """
-    level = logging.WARNING if verbose == 0 else (logging.INFO if verbose == 1 else logging.DEBUG)
-    logging.basicConfig(level=level, format="dualdob: %(levelname)s: %(message)s", stream=sys.stderr)
+    if verbose:
+        logging.getLogger().setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
     ctx.ensure_object(dict)["verbose"] = verbose
 
 
 def main(argv: list[str] | None = None) -> Any:
     """Console entry point."""
     verbose = any(a in ("-v", "-vv", "--verbose") for a in (argv if argv is not None else sys.argv[1:]))
+    logging.basicConfig(level=logging.WARNING, format="dualdob: %(levelname)s: %(name)s: %(message)s", stream=sys.stderr)
     try:
         return cli.main(args=argv, prog_name="dualdob", standalone_mode=False)
     except click.exceptions.Exit as exc:

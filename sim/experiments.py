@@ -21,6 +21,8 @@ periods; windows in ``step_start``/``step_stop``), ``chirp`` (logarithmic sweep)
 
 from __future__ import annotations
 
+import logging
+
 import math
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -34,6 +36,8 @@ from dualdob.platform import Platform
 from dualdob.sweepfile import Experiment, SweepFile
 
 from .loop import build_loop, noise_sequences, run_setup
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "stepped_sine", "chirp", "multisine",
            "ga_paper_form", "velocity_object", "sweep_experiments"]
@@ -238,6 +242,8 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
                                 input_units="V" if name == "acceleration" else "rad/s",
                                 output_units="rad/s^2" if name == "acceleration" else "rad/s",
                                 step_freq=ex.step_freq, step_start=ex.step_start, step_stop=ex.step_stop)
+    _log.info("sweep (%s, seed %d): %s", excitation, seed,
+              ", ".join(f"{k} {e.input.size / e.fs_hz:.1f} s" for k, e in exps.items()))
     return SweepFile(experiments=exps, truth=_truth(platform, seed, noise, excitation, accel_amplitude_v,
                                                     velocity_amplitude, accel_range_hz, velocity_range_hz))
 

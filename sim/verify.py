@@ -13,6 +13,8 @@ Before simulating, the exact multi-rate stability of each structure is checked
 
 from __future__ import annotations
 
+import logging
+
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
@@ -26,6 +28,8 @@ from dualdob.platform import Design, Platform
 from .disturbance import SineDisturbance
 from .loop import STRUCTURES, build_loop, noise_sequences, run_setup
 from .stability import multirate_stability
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["VerifyRow", "VerifyResult", "verify", "analysis_window"]
 
@@ -171,6 +175,7 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
             if keep_traces:
                 traces.setdefault(float(f), {})[st] = (t[win].copy(), th.copy())
         rows.append(VerifyRow(float(f), rms, peak))
+        _log.info("verify %g Hz: rms %s urad", f, ", ".join(f"{k} {v * 1e6:.3g}" for k, v in rms.items()))
     settings = {
         "platform": platform.name, "design": design.name, "amplitude_rad": float(amplitude),
         "duration_s": float(duration_s), "transient_s": tr, "seed": int(seed), "noise": bool(noise),

@@ -11,6 +11,8 @@ against the hardware.
 
 from __future__ import annotations
 
+import logging
+
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -24,6 +26,8 @@ from .errors import IdentificationError
 from .fit import clean_json, fit_ga, fit_gp
 from .frf import FRFEstimate, estimate_frf
 from .synthetic import velocity_object
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["Identification", "CrossCheck", "identify", "cross_check"]
 
@@ -143,6 +147,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     frfs: dict[str, FRFEstimate] = {}
     for name, e in sweep.experiments.items():
         frfs[name] = estimate_frf(e, coherence_min=coherence_min, period_samples=period_samples, nperseg=nperseg)
+        _log.info("%s: %s FRF, %d lines, %d excluded", name, frfs[name].method, frfs[name].freq_hz.size,
+                  len(frfs[name].excluded))
     if not frfs:
         raise IdentificationError(f"{sweep.source}: no experiment to identify")
     ga = gp = None
@@ -158,6 +164,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
             raise IdentificationError("sampling=zoh needs the acceleration experiment's fs")
         ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
                     sampling_hz=float(e.fs_hz) if use_zoh else None, warnings=warns)
+    if ga is not None:
+        _log.info("Ga fit: %s", ", ".join(f"{k}={p.value:.6g}" for k, p in ga.params.items()))
     if "velocity" in frfs:
         gp = fit_gp(frfs["velocity"], fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz, warnings=warns)
     cc = None
