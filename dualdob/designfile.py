@@ -14,12 +14,12 @@ platform's models are used.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import DesignFileError
+from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
 from .platform import Design, Platform
 
@@ -51,22 +51,8 @@ def load_design(path: str | Path) -> Design:
         Missing file, invalid JSON, wrong schema or version, missing or malformed key.
     """
     src = str(path)
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DesignFileError(f"{src}: design file not found; run 'dualdob tune' or pass --design paper") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DesignFileError(f"{src}: cannot read design file ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise DesignFileError(f"{src}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    if not isinstance(doc, dict):
-        raise DesignFileError(f"{src}: expected a JSON object at the top level")
-    if doc.get("schema") != DESIGN_SCHEMA:
-        raise DesignFileError(f"{src}: schema is {doc.get('schema')!r}, expected '{DESIGN_SCHEMA}'")
-    if doc.get("version") != DESIGN_VERSION:
-        raise DesignFileError(
-            f"{src}: {DESIGN_SCHEMA} version {doc.get('version')!r} is not supported (this dualdob reads version {DESIGN_VERSION})"
-        )
+    doc = read_versioned_json(path, schema=DESIGN_SCHEMA, version=DESIGN_VERSION, error=DesignFileError,
+                              what="design file", missing_hint="run 'dualdob tune' or pass --design paper")
     cfa = _tf(doc, "Cfa", src)
     cfp = _tf(doc, "Cfp", src)
     gam = gpm = None

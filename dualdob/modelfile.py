@@ -23,7 +23,6 @@ Either of ``Ga`` and ``Gp`` may be absent (a file from one experiment only).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 
 from .atomic import write_json_atomic
 from .errors import ModelFileError
+from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
 from .sweepfile import FRFData
 
@@ -218,19 +218,8 @@ def load_model(path: str | Path) -> ModelFile:
         Missing file, invalid JSON, another schema or version, malformed model.
     """
     src = str(path)
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ModelFileError(f"{src}: model file not found; run 'dualdob identify sweep.h5' first or pass --model") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelFileError(f"{src}: cannot read model file ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(f"{src}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    if not isinstance(doc, dict) or doc.get("schema") != MODEL_SCHEMA:
-        got = doc.get("schema") if isinstance(doc, dict) else None
-        raise ModelFileError(f"{src}: schema is {got!r}, expected '{MODEL_SCHEMA}'")
-    if doc.get("version") != MODEL_VERSION:
-        raise ModelFileError(f"{src}: {MODEL_SCHEMA} version {doc.get('version')!r} is not supported (expected {MODEL_VERSION})")
+    doc = read_versioned_json(path, schema=MODEL_SCHEMA, version=MODEL_VERSION, error=ModelFileError,
+                              what="model file", missing_hint="run 'dualdob identify sweep.h5' first or pass --model")
     ga = _parse_model(doc["Ga"], f"{src}: Ga") if doc.get("Ga") is not None else None
     gp = _parse_model(doc["Gp"], f"{src}: Gp") if doc.get("Gp") is not None else None
     if ga is None and gp is None:
