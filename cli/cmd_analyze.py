@@ -66,6 +66,9 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
                f"at {res.acc_dob_freq_hz:.3g} Hz")
     st = res.stability
     click.echo(f"closed loop: {'STABLE' if st.stable else 'UNSTABLE'} (max Re(pole) = {st.max_real_part:.4g} rad/s; {st.method})")
+    mr = res.multirate
+    click.echo(f"multi-rate discrete loop: {'STABLE' if mr.stable else 'UNSTABLE'} (spectral radius over one CCD frame "
+               f"{mr.spectral_radius:.6f})")
     click.echo("margins (dual-DOB | three loops):")
     for k in ("acceleration", "velocity", "position"):
         m, m3 = res.margins[k], res.margins_three_loop[k]

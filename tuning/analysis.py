@@ -69,6 +69,9 @@ class Analysis:
     acc_dob_max, acc_dob_freq_hz : float
         Max of ``|1 - Ga~ Cfa|`` and where [Hz].
     stability : StabilityReport
+        Continuous loop, delays as Padé approximants.
+    multirate : dualdob.sim.MultirateStability
+        The exact discrete multi-rate loop (spectral radius over one CCD frame).
     margins : dict of str to LoopMargins
         Margins of the dual-DOB loops (``acceleration``, ``velocity``, ``position``).
     margins_three_loop : dict of str to LoopMargins
@@ -86,6 +89,7 @@ class Analysis:
     acc_dob_max: float
     acc_dob_freq_hz: float
     stability: StabilityReport
+    multirate: Any
     margins: dict[str, LoopMargins]
     margins_three_loop: dict[str, LoopMargins]
     blocks: LoopBlocks
@@ -109,8 +113,11 @@ class Analysis:
             "delay_s": self.blocks.delay_s,
             "model_delay_s": self.blocks.model_delay_s,
             "plant_delay_s": self.blocks.plant_delay_s,
-            "stable": self.stability.stable,
-            "stability": {"method": self.stability.method, "max_real_part": self.stability.max_real_part},
+            "stable": bool(self.stability.stable and self.multirate.stable),
+            "stability": {"method": self.stability.method, "max_real_part": self.stability.max_real_part,
+                          "stable": self.stability.stable},
+            "stability_multirate": {"method": self.multirate.method, "spectral_radius": self.multirate.spectral_radius,
+                                    "stable": self.multirate.stable},
             "small_gain_max": self.small_gain_max,
             "small_gain_freq_hz": self.small_gain_freq_hz,
             "small_gain_acc_max": self.small_gain_acc_max,
@@ -140,6 +147,8 @@ def analyze(platform: Platform, design: Design | None, freqs_hz: Any, *,
     -------
     Analysis
     """
+    from dualdob.sim import multirate_stability
+
     f = check_freqs(freqs_hz, platform)
     blocks = LoopBlocks.from_platform(platform, design)
     resp = loop_response(blocks, hz_to_rad(f))
@@ -161,6 +170,7 @@ def analyze(platform: Platform, design: Design | None, freqs_hz: Any, *,
         acc_dob_max=float(da[i_da]),
         acc_dob_freq_hz=float(fd[i_da]),
         stability=continuous_stability(blocks, pade_order=pade_order),
+        multirate=multirate_stability(platform, design),
         margins=loop_margins(blocks),
         margins_three_loop=loop_margins(three),
         blocks=blocks,
