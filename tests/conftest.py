@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Reproducible property tests: the same examples on every run and machine (no flaky CI).
+settings.register_profile("dualdob", derandomize=True, deadline=None, database=None)
+settings.load_profile("dualdob")
 
 from dualdob.lti import Rational
 from dualdob.platform import Platform, load_platform
