@@ -3,9 +3,12 @@
 The text uses the tokens ``PFX`` (upper-case prefix, for macros) and ``pfx`` (lower-case
 prefix, for functions and types); :func:`render_reference` substitutes them.
 
+* ``pfx_sos_ref``: the low-roundoff realisation of the sections (``_REF`` arrays, 9
+  coefficients and 4 state words per stage; :mod:`dualdob.firmware.realization`),
+  computed in ``PFX_REAL`` (``float`` unless defined). The DOB steps use it.
 * ``pfx_sos_df2t``: a biquad cascade in transposed direct form II with the CMSIS f32
   layout ``{b0, b1, b2, -a1, -a2}`` and the same operation order as
-  ``arm_biquad_cascade_df2T_f32``; computed in ``PFX_REAL`` (``double`` unless defined).
+  ``arm_biquad_cascade_df2T_f32``, in ``PFX_REAL``.
 * ``pfx_sos_df1_q31`` / ``pfx_sos_df1_q15``: bit-exact plain-C mirrors of
   ``arm_biquad_cascade_df1_q31`` / ``arm_biquad_cascade_df1_q15`` (64-bit accumulator,
   shift by ``31 - postShift`` / ``15 - postShift``; q31 wraps, q15 saturates). They rely
@@ -23,16 +26,43 @@ REFERENCE_C = r"""
 /* ------------------------------------------------------------------------------------
  * Portable C99 reference implementation (plain C, no CMSIS). Everything below is
  * static inline, so several translation units may include this header.
- * PFX_REAL is the arithmetic type of the floating-point code. Default double: the f32
- * coefficients then give exactly the tested response (sosfilt of the exported sections to
- * ~1e-12). Define PFX_REAL to float before including the header for single-precision FPUs:
- * float32 arithmetic, like arm_biquad_cascade_df2T_f32, then adds a rounding error that
- * docs/firmware.md quantifies (about 1e-4 of the peak for CFA_GA at 5 kHz, whose 6.6 Hz
- * plant pole pair has radius 0.9971).
+ *
+ * PFX_REAL (defined at the top of this header, default float as on a Cortex-M4F) is the
+ * arithmetic type of the floating-point code. The DOB steps run each filter's _REF
+ * coefficients: the SAME sections as _SOS/_CMSIS_F32, realised as a delta-form state
+ * space with residual carry (docs/firmware.md), which keeps float32 within ~1e-6 of the
+ * peak of exact arithmetic even for CFA_GA, whose plant pole pair sits at radius 0.9971.
+ * pfx_sos_df2t mirrors arm_biquad_cascade_df2T_f32 on the _CMSIS_F32 arrays (about 1e-4
+ * of the peak for such filters in float32).
+ * Needs IEEE addition: do not compile with -ffast-math / -fassociative-math.
  * ---------------------------------------------------------------------------------- */
-#ifndef PFX_REAL
-#define PFX_REAL double
+#if defined(__FAST_MATH__)
+#error "PFX reference code needs IEEE floating-point addition (TwoSum); remove -ffast-math"
 #endif
+
+/* One sample through a cascade in the low-roundoff realisation (_REF arrays, 9 per stage
+ * {d, c1, c2, g1, g2, f11, f12, f21, f22}; state 4 per stage {x1, x2, lo1, lo2},
+ * zero-initialised; _STATE_REF words):
+ *   y = d v + c1 x1 + c2 x2;   x_i += f_i1 x1 + f_i2 x2 + g_i v   (x = x1, x2 before the update)
+ * with each sum x_i + dx_i split exactly into x_i + lo_i (TwoSum) and lo_i added to the
+ * next dx_i. */
+static inline PFX_REAL pfx_sos_ref(const PFX_REAL *coeffs, int num_stages, PFX_REAL *state, PFX_REAL x)
+{
+    int k;
+    for (k = 0; k < num_stages; ++k) {
+        const PFX_REAL *c = coeffs + 9 * k;
+        PFX_REAL *s = state + 4 * k;
+        PFX_REAL x1 = s[0], x2 = s[1];
+        PFX_REAL y = c[0] * x + c[1] * x1 + c[2] * x2;
+        PFX_REAL e1 = c[5] * x1 + c[6] * x2 + c[3] * x + s[2];
+        PFX_REAL e2 = c[7] * x1 + c[8] * x2 + c[4] * x + s[3];
+        PFX_REAL n, z;
+        n = x1 + e1; z = n - x1; s[2] = (x1 - (n - z)) + (e1 - z); s[0] = n;
+        n = x2 + e2; z = n - x2; s[3] = (x2 - (n - z)) + (e2 - z); s[1] = n;
+        x = y;
+    }
+    return x;
+}
 
 /* One sample through a biquad cascade, transposed direct form II, CMSIS f32 layout
  * {b0, b1, b2, -a1, -a2} per stage (same operation order as arm_biquad_cascade_df2T_f32).
@@ -114,8 +144,8 @@ static inline int16_t pfx_sos_df1_q15(const int16_t *coeffs, int num_stages, int
  * i.e. the command held during the last sample period (u[k-1]; Cfa Ga~ has a direct
  * feedthrough, so using u[k] would be an algebraic loop). */
 typedef struct {
-    PFX_REAL cfa[PFX_CFA_STATE_DF2T];
-    PFX_REAL cfa_ga[PFX_CFA_GA_STATE_DF2T];
+    PFX_REAL cfa[PFX_CFA_STATE_REF];
+    PFX_REAL cfa_ga[PFX_CFA_GA_STATE_REF];
 } pfx_acc_dob_t;
 
 static inline void pfx_acc_dob_init(pfx_acc_dob_t *s)
@@ -125,8 +155,8 @@ static inline void pfx_acc_dob_init(pfx_acc_dob_t *s)
 
 static inline PFX_REAL pfx_acc_dob_step(pfx_acc_dob_t *s, PFX_REAL a_m, PFX_REAL u)
 {
-    PFX_REAL y1 = pfx_sos_df2t(PFX_CFA_CMSIS_F32, PFX_CFA_NUM_STAGES, s->cfa, a_m);
-    PFX_REAL y2 = pfx_sos_df2t(PFX_CFA_GA_CMSIS_F32, PFX_CFA_GA_NUM_STAGES, s->cfa_ga, u);
+    PFX_REAL y1 = pfx_sos_ref(PFX_CFA_REF, PFX_CFA_NUM_STAGES, s->cfa, a_m);
+    PFX_REAL y2 = pfx_sos_ref(PFX_CFA_GA_REF, PFX_CFA_GA_NUM_STAGES, s->cfa_ga, u);
     return y1 - y2;
 }
 
@@ -136,7 +166,7 @@ static inline PFX_REAL pfx_acc_dob_step(pfx_acc_dob_t *s, PFX_REAL a_m, PFX_REAL
  * the previous frame (v[k-1]; v[k] is computed from this result). CFP_GP is strictly
  * proper (its zero-order-hold model needs one frame), so its input at frame k is v[k-D],
  * D = PFX_CFP_GP_DELAY_FRAMES: v_prev delayed by D - 1 frames in the ring buffer. With
- * D = 0 the header carries PFX_CFP_GP_ADV_CMSIS_F32 (= z Cfp Gp~, proper) fed v_prev. */
+ * D = 0 the header carries PFX_CFP_GP_ADV_REF (= z Cfp Gp~, proper) fed v_prev. */
 #if PFX_CFP_GP_DELAY_FRAMES > 0
 #define PFX_POS_DOB_RING_LEN (PFX_CFP_GP_DELAY_FRAMES)
 #else
@@ -144,8 +174,8 @@ static inline PFX_REAL pfx_acc_dob_step(pfx_acc_dob_t *s, PFX_REAL a_m, PFX_REAL
 #endif
 
 typedef struct {
-    PFX_REAL cfp[PFX_CFP_STATE_DF2T];
-    PFX_REAL cfp_gp[PFX_CFP_GP_STATE_DF2T];
+    PFX_REAL cfp[PFX_CFP_STATE_REF];
+    PFX_REAL cfp_gp[PFX_CFP_GP_STATE_REF];
     PFX_REAL ring[PFX_POS_DOB_RING_LEN];
     unsigned head;
 } pfx_pos_dob_t;
@@ -158,17 +188,17 @@ static inline void pfx_pos_dob_init(pfx_pos_dob_t *s)
 static inline PFX_REAL pfx_pos_dob_step(pfx_pos_dob_t *s, PFX_REAL th_m, PFX_REAL v_prev)
 {
     PFX_REAL y1, y2;
-    y1 = pfx_sos_df2t(PFX_CFP_CMSIS_F32, PFX_CFP_NUM_STAGES, s->cfp, th_m);
+    y1 = pfx_sos_ref(PFX_CFP_REF, PFX_CFP_NUM_STAGES, s->cfp, th_m);
 #if PFX_CFP_GP_DELAY_FRAMES > 0
     {
         PFX_REAL v_delayed;
         s->ring[s->head] = v_prev;                                   /* newest: v[k-1] */
         s->head = (s->head + 1u) % (unsigned)PFX_POS_DOB_RING_LEN;
         v_delayed = s->ring[s->head];                                /* oldest: v[k-D] */
-        y2 = pfx_sos_df2t(PFX_CFP_GP_CMSIS_F32, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_delayed);
+        y2 = pfx_sos_ref(PFX_CFP_GP_REF, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_delayed);
     }
 #else
-    y2 = pfx_sos_df2t(PFX_CFP_GP_ADV_CMSIS_F32, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_prev);
+    y2 = pfx_sos_ref(PFX_CFP_GP_ADV_REF, PFX_CFP_GP_NUM_STAGES, s->cfp_gp, v_prev);
 #endif
     return y1 - y2;
 }

@@ -26,6 +26,7 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .creference import render_reference
+from .realization import REF_COEFS_PER_STAGE, REF_STATE_PER_STAGE, reference_coefficients
 from .quantize import (QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats,
                        quantize_filter, stage_l1_gains)
 
@@ -40,6 +41,7 @@ __all__ = [
     "FirmwareExport",
     "check_prefix",
     "advanced_sections",
+    "advanced_sos",
     "build_export",
     "export_header",
     "export_json",
@@ -291,17 +293,25 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
         f"#define {F}_FS_HZ {_c_double(ef.filter.fs_hz)}",
         f"#define {F}_STATE_DF1 {4 * n}   /* state words for the DF1 kernels (f32, q31, q15) */",
         f"#define {F}_STATE_DF2T {2 * n}  /* state words for arm_biquad_cascade_df2T_f32 */",
+        f"#define {F}_STATE_REF {REF_STATE_PER_STAGE * n}   /* state words for {P.lower()}_sos_ref */",
     ]
     if ef.key == "CFP_GP":
         out.append(f"#define {F}_DELAY_FRAMES {ef.filter.delay_samples}  /* model delay D~ after the sections [frames] */")
     sos = ef.formats["f64"].filter.sos
     out.append(f"static const double {F}_SOS[{6 * n}] = {{\n" + _rows([_c_double(v) for v in sos.ravel()], 6) + "\n};")
+    ref = reference_coefficients(sos)
+    out.append(f"/* {P.lower()}_sos_ref realisation of the same sections: {{d, c1, c2, g1, g2, f11, f12, f21, f22}} per stage */")
+    out.append(f"static const {P}_REAL {F}_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
+               + _rows([_c_double(v) for v in ref.ravel()], REF_COEFS_PER_STAGE) + "\n};")
     c32 = ef.formats["f32"].cmsis
     out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
     if ef.key == "CFP_GP" and ef.filter.delay_samples == 0:
         adv = advanced_sections(c32)
         out.append("/* z * CFP_GP (one frame earlier, proper): fed v[k-1] when the model delay is 0 frames */")
         out.append(f"static const float {F}_ADV_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in adv], 5) + "\n};")
+        aref = reference_coefficients(advanced_sos(sos))
+        out.append(f"static const {P}_REAL {F}_ADV_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
+                   + _rows([_c_double(v) for v in aref.ravel()], REF_COEFS_PER_STAGE) + "\n};")
     if "q31" in formats:
         q = ef.formats["q31"]
         out.append(f"#define {F}_POSTSHIFT_Q31 {q.post_shift}")
@@ -313,6 +323,13 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
         out.append(f"#define {F}_POSTSHIFT_Q15 {q.post_shift}")
         out.append(f"static const int16_t {F}_CMSIS_Q15[{6 * n}] = {{\n" + _rows([_c_int(v, 15) for v in c15], 6) + "\n};")
     return "\n".join(out) + "\n"
+
+
+def advanced_sos(sos: np.ndarray) -> np.ndarray:
+    """``z H`` of strictly proper sections in scipy layout (see :func:`advanced_sections`)."""
+    s = np.asarray(sos, dtype=float)
+    c = advanced_sections(np.column_stack([s[:, :3], -s[:, 4:]]).ravel()).reshape(-1, 5)
+    return np.column_stack([c[:, :3], np.ones(len(c)), -c[:, 3:]])
 
 
 def advanced_sections(cmsis: np.ndarray) -> np.ndarray:
@@ -370,6 +387,9 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
         f"#define {P}_TOOL_VERSION \"dualdob {__version__}\"",
         f"#define {P}_FAST_HZ {_c_double(platform.rates.fast_hz)}",
         f"#define {P}_CCD_HZ {_c_double(platform.rates.ccd_hz)}\n",
+        f"/* arithmetic type of the C reference ({prefix.lower()}_sos_ref, the DOB steps): float as on a Cortex-M4F;\n"
+        f" * define {P}_REAL to double before including this header for a double-precision build. */\n"
+        f"#ifndef {P}_REAL\n#define {P}_REAL float\n#endif\n",
     ]
     parts += [_filter_block(ef, P, exp.formats) for ef in exp.filters]
     parts.append(render_reference(prefix))

@@ -21,6 +21,7 @@ from dualdob.platform import Design, Rates
 from dualdob.firmware import (CoefficientOverflowError, SectionStabilityError, UnsupportedFormatError,
                               check_poles, export_header, export_json, fixed_point_error_bound,
                               float32_error_bound, quantize_filter, quantized_design)
+from dualdob.firmware.realization import reference_coefficients, reference_error_bound, reference_filter
 
 GCC = shutil.which("gcc")
 needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
@@ -105,6 +106,10 @@ int main(int argc, char **argv)
 def _filter_cases(P: str, p: str, keys: list[str], fixed: list[str]) -> str:
     out = []
     for k in keys:
+        out.append(f"""else if (!strcmp(argv[1], "REF:{k}")) {{
+        PFX_REAL st[{P}_{k}_STATE_REF] = {{0}};
+        for (i = 0; i < n; ++i) printf("%.17g\\n", (double){p}_sos_ref({P}_{k}_REF, {P}_{k}_NUM_STAGES, st, (PFX_REAL)in1[i]));
+    }}""")
         out.append(f"""else if (!strcmp(argv[1], "F32:{k}")) {{
         PFX_REAL st[{P}_{k}_STATE_DF2T] = {{0}};
         for (i = 0; i < n; ++i) printf("%.17g\\n", (double){p}_sos_df2t({P}_{k}_CMSIS_F32, {P}_{k}_NUM_STAGES, st, (PFX_REAL)in1[i]));
@@ -191,52 +196,96 @@ def test_header_arrays_are_the_exported_values(paper_export):
         assert word in h
 
 
+def _f32(x: np.ndarray) -> np.ndarray:
+    """A test signal of float32 samples (what the firmware's DOB steps receive)."""
+    return np.asarray(x, dtype=np.float32).astype(float)
+
+
 @needs_gcc
 @pytest.mark.parametrize("case", list(CASES))
 def test_c_reference_matches_sosfilt(tmp_path, platform, case):
+    """The float (default) build of the C reference is within 1e-5 of the peak of sosfilt of
+    the exported f64 sections, for both DOB steps and every filter, and within the derived
+    bound; the double build within 1e-10 (sosfilt itself rounds in double: ~1e-13). The CMSIS-order DF2T in float stays within its
+    (looser) bound against sosfilt of the f32-rounded sections."""
     plat, design = CASES[case](platform)
     exp = export_header(plat, design, formats="f32,q31", prefix="LOS", include_controllers=True)
     keys = [ef.key for ef in exp.filters]
     drv32 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "float")
     drv64 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "double")
-    q32 = quantized_design(exp.discrete, "f32")
+    dd, q32 = exp.discrete, quantized_design(exp.discrete, "f32")
     rng = np.random.default_rng(7)
     n_fast, n_ccd = 3000, 400
     t = np.arange(n_fast) / plat.rates.fast_hz
-    a = np.sin(2 * np.pi * 5.0 * t) + 0.3 * rng.standard_normal(n_fast)
-    u = 0.5 * np.sin(2 * np.pi * 7.0 * t + 1.0) + 0.1 * rng.standard_normal(n_fast)
-    th = rng.standard_normal(n_ccd) * 1e-3
-    v = rng.standard_normal(n_ccd) * 0.2
-    acc_ref = q32.Cfa.lfilter(a) - q32.CfaGa.lfilter(u)
-    pos_ref = q32.Cfp.lfilter(th) - q32.CfpGp.lfilter(v)
+    a = _f32(np.sin(2 * np.pi * 5.0 * t) + 0.3 * rng.standard_normal(n_fast))
+    u = _f32(0.5 * np.sin(2 * np.pi * 7.0 * t + 1.0) + 0.1 * rng.standard_normal(n_fast))
+    th = _f32(rng.standard_normal(n_ccd) * 1e-3)
+    v = _f32(rng.standard_normal(n_ccd) * 0.2)
+    acc_ref = dd.Cfa.lfilter(a) - dd.CfaGa.lfilter(u)
+    pos_ref = dd.Cfp.lfilter(th) - dd.CfpGp.lfilter(v)
     # the delay line of the position DOB: D~ frames of v
-    pos_nodelay = q32.Cfp.lfilter(th) - scipy.signal.sosfilt(q32.CfpGp.sos, v)
+    pos_nodelay = dd.Cfp.lfilter(th) - scipy.signal.sosfilt(dd.CfpGp.sos, v)
     assert np.max(np.abs(pos_ref - pos_nodelay)) > 1e-3 * np.max(np.abs(pos_ref))
-    # default build (PFX_REAL = double): exactly the exported f32 sections
-    y = drv64.run("acc", a, u)
-    assert np.max(np.abs(y - acc_ref)) <= 1e-12 * np.max(np.abs(acc_ref))
     v_prev = np.r_[0.0, v[:-1]]  # the step is given the previous frame's command
-    y = drv64.run("pos", th, v_prev)
-    assert np.max(np.abs(y - pos_ref)) <= 1e-12 * np.max(np.abs(pos_ref))
-    # float32 arithmetic: within the derived first-order bound (and 1e-5 of the peak where
-    # the poles allow it, see docs/firmware.md)
-    vd = np.r_[np.zeros(q32.CfpGp.delay_samples), v][: v.size]
-    acc_b = float32_error_bound(exp.get("CFA").formats["f32"], a) + float32_error_bound(exp.get("CFA_GA").formats["f32"], u)
-    pos_b = float32_error_bound(exp.get("CFP").formats["f32"], th) + float32_error_bound(exp.get("CFP_GP").formats["f32"], vd)
-    y = drv32.run("acc", a, u)
-    assert 0 < np.max(np.abs(y - acc_ref)) <= acc_b
-    y = drv32.run("pos", th, v_prev)
-    assert np.max(np.abs(y - pos_ref)) <= max(pos_b, 1e-5 * np.max(np.abs(pos_ref)))
-    assert np.max(np.abs(y - pos_ref)) <= 1e-5 * np.max(np.abs(pos_ref))
+    vd = np.r_[np.zeros(dd.CfpGp.delay_samples), v][: v.size]
+    acc_b = reference_error_bound(dd.Cfa.sos, a) + reference_error_bound(dd.CfaGa.sos, u)
+    pos_b = reference_error_bound(dd.Cfp.sos, th) + reference_error_bound(dd.CfpGp.sos, vd)
+    for drv, tol in ((drv64, 1e-10), (drv32, 1e-5)):
+        for mode, x1, x2, ref, bound in (("acc", a, u, acc_ref, acc_b), ("pos", th, v_prev, pos_ref, pos_b)):
+            err = np.max(np.abs(drv.run(mode, x1, x2) - ref))
+            assert err <= tol * np.max(np.abs(ref)), (mode, drv.exe.name, err / np.max(np.abs(ref)))
+            if drv is drv32:
+                assert 0 < err <= bound, (mode, err, bound)
     for key in keys:
-        f = getattr(q32, KEYS[key])
+        f = getattr(dd, KEYS[key])
         x = a if f.fs_hz == plat.rates.fast_hz else v
         ref = scipy.signal.sosfilt(f.sos, x)
-        err = np.max(np.abs(drv32.run(f"F32:{key}", x) - ref))
-        assert err <= float32_error_bound(exp.get(key).formats["f32"], x), key
-        if f.pole_radius() < 0.9:
-            assert err <= 1e-5 * np.max(np.abs(ref)), key
-        assert np.max(np.abs(drv64.run(f"F32:{key}", x) - ref)) <= 1e-12 * np.max(np.abs(ref)), key
+        peak = np.max(np.abs(ref))
+        err = np.max(np.abs(drv32.run(f"REF:{key}", x) - ref))
+        assert err <= 1e-5 * peak, (key, err / peak)
+        assert err <= reference_error_bound(f.sos, x), key
+        assert np.max(np.abs(drv64.run(f"REF:{key}", x) - ref)) <= 1e-10 * peak, key
+        # the CMSIS-order DF2T on the f32 arrays: only within its first-order bound
+        f_32 = getattr(q32, KEYS[key])
+        ref32 = scipy.signal.sosfilt(f_32.sos, x)
+        assert np.max(np.abs(drv32.run(f"F32:{key}", x) - ref32)) <= float32_error_bound(exp.get(key).formats["f32"], x), key
+
+
+@needs_gcc
+def test_c_reference_is_the_documented_algorithm(tmp_path, platform):
+    """The compiled float reference equals, bit for bit, the Python model of the realisation
+    (reference_filter in float32), and the float32 DF2T of the same sections is >= 10x worse
+    for CFA_GA (the 0.9971 pole pair) -- the reason for the realisation."""
+    exp = export_header(platform, platform.design("paper"), formats="f32", prefix="LOS")
+    drv = Driver(tmp_path, exp.header_text, "LOS", ["CFA_GA"], [], "float")
+    rng = np.random.default_rng(3)
+    t = np.arange(2000) / platform.rates.fast_hz
+    x = _f32(np.sin(2 * np.pi * 6.6 * t) + 0.3 * rng.standard_normal(t.size))
+    sos = exp.discrete.CfaGa.sos
+    y_c = drv.run("REF:CFA_GA", x)
+    np.testing.assert_array_equal(y_c, reference_filter(reference_coefficients(sos), x, np.float32))
+    ref = scipy.signal.sosfilt(sos, x)
+    peak = np.max(np.abs(ref))
+    e_ref = np.max(np.abs(y_c - ref)) / peak
+    e_df2t = np.max(np.abs(drv.run("F32:CFA_GA", x) - scipy.signal.sosfilt(quantized_design(exp.discrete, "f32").CfaGa.sos, x))) / peak
+    assert e_ref < 2e-6 and e_df2t > 10 * e_ref, (e_ref, e_df2t)
+
+
+def test_reference_realization_is_the_same_transfer_function(platform):
+    """Each realised section has the section's transfer function (python-control / scipy ss2tf)."""
+    from dualdob.firmware.realization import section_realization
+
+    dd = discretize_design(platform, platform.design("paper"))
+    f = np.linspace(0.0, 2400.0, 97)
+    for key in ("Cfa", "CfaGa", "Cfp", "CfpGp", "Ca", "Cv", "Cp"):
+        for sec in getattr(dd, key).sos:
+            A, B, C, d = section_realization(sec)
+            num, den = scipy.signal.ss2tf(A, B[:, None], C[None, :], np.array([[d]]))
+            fs = getattr(dd, key).fs_hz
+            w = f[f < fs / 2]
+            _, h_ss = scipy.signal.freqz(num[0], den, worN=w, fs=fs)
+            _, h = scipy.signal.sosfreqz(sec[None, :], worN=w, fs=fs)
+            np.testing.assert_allclose(h_ss, h, rtol=1e-9, atol=1e-10 * np.max(np.abs(h)), err_msg=key)
 
 
 # ------------------------------------------------------------------------------- fixed point
@@ -472,13 +521,15 @@ def test_pos_dob_step_for_other_model_delays(tmp_path, platform, delay_s, frames
     exp = export_header(platform, d, formats="f32")
     assert f"DUALDOB_CFP_GP_DELAY_FRAMES {frames}" in exp.header_text
     assert ("float DUALDOB_CFP_GP_ADV_CMSIS_F32[" in exp.header_text) == (frames == 0)
-    drv = Driver(tmp_path, exp.header_text, "DUALDOB", [], [], "double")
-    q = quantized_design(exp.discrete, "f32")
+    assert ("DUALDOB_CFP_GP_ADV_REF[" in exp.header_text) == (frames == 0)
+    q = exp.discrete
     rng = np.random.default_rng(frames)
-    th, v = rng.standard_normal(300) * 1e-3, rng.standard_normal(300)
+    th, v = _f32(rng.standard_normal(300) * 1e-3), _f32(rng.standard_normal(300))
     want = q.Cfp.lfilter(th) - q.CfpGp.lfilter(v)
-    got = drv.run("pos", th, np.r_[0.0, v[:-1]])
-    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
+    for real, tol in (("double", 1e-10), ("float", 1e-5)):
+        drv = Driver(tmp_path, exp.header_text, "DUALDOB", [], [], real)
+        got = drv.run("pos", th, np.r_[0.0, v[:-1]])
+        assert np.max(np.abs(got - want)) <= tol * np.max(np.abs(want)), real
 
 
 def test_uncancelled_integrator_in_observer_is_an_error(tmp_path):
