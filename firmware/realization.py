@@ -14,8 +14,10 @@ Realisation ("delta-form state space with residual carry"). Each section
 
 * complex poles ``sigma +- j omega``: the normal (coupled) form
   ``A = [[sigma, -omega], [omega, sigma]]``, ``B = [g, 0]``;
-* real poles ``p1 >= p2`` (also ``a2 = 0``): the triangular form
-  ``A = [[p1, h], [0, p2]]``, ``h = 1 - p1`` (1 for an integrator), ``B = [0, g]``;
+* real poles ``p1 <= p2`` (also ``a2 = 0``): the triangular form
+  ``A = [[p1, h], [0, p2]]``, ``h = 1 - p1`` (1 if ``p1 = 1``), ``B = [0, g]``: the pole
+  nearer ``z = 1`` filters the input, the other one the output (this order gives the
+  smaller bound below, e.g. 6e-6 instead of 1.7e-5 of the peak for ``CA``);
 * a first-order section: ``A = p``, ``B = g``;
 
 ``C`` follows from the partial fractions of ``G`` and ``g`` equalises ``|B| = |C|``. The
@@ -39,9 +41,10 @@ with ``e2`` formed from the *old* ``x1`` (the C code keeps it in a temporary).
 Error bound (:func:`reference_error_bound`, first order in ``u``, round to nearest,
 ``gamma_n = n u``). Write ``X = hi + lo`` for the represented state. TwoSum is exact, so
 ``X[k+1] = X + F X + B v + eps`` with the injected error
-``|eps_i| <= gamma_4 (sum_j |F_ij| M_j + |g_i| V + u M_i) + u sum_j |F_ij| M_j`` (rounding
-of ``e_i``, and ``F lo`` omitted since ``dx`` is formed from ``hi``; ``|lo| <= u |x|``),
-and the output is off by ``|eta| <= gamma_3 (|d| V + sum_j |c_j| M_j) + u sum_j |c_j| M_j``
+``|eps_i| <= gamma_m (sum_j |F_ij| M_j + |g_i| V + u M_i) + u sum_j |F_ij| M_j`` (rounding
+of ``e_i``, ``m`` <= 4 its terms that are not exactly zero; and ``F lo``, omitted since
+``dx`` is formed from ``hi``, ``|lo| <= u |x|``), and the output is off by
+``|eta| <= gamma_m (|d| V + sum_j |c_j| M_j) + u sum_j |c_j| M_j`` (``m`` <= 3)
 (``M_j = max |x_j|``, ``V = max |v|``, computed in float64 on the actual signal). The
 errors reach the cascade output through ``t_{k,i} = C_k (zI - A_k)^-1 e_i prod_{j>k} H_j``
 and ``h_{k+1..}`` respectively, and the input is rounded once (no error if it is already float32), so
@@ -92,9 +95,9 @@ def section_realization(sec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
         gc = np.array([beta1, (beta0 + beta1 * s) / w])
     else:  # real poles p1 >= p2: triangular, B = [0, g]
         q = float(np.sqrt(disc))
-        p1, p2 = -a1 / 2.0 + q, -a1 / 2.0 - q
+        p2, p1 = -a1 / 2.0 + q, -a1 / 2.0 - q
         if a2 == 0.0:
-            p1, p2 = max(-a1, 0.0), min(-a1, 0.0)
+            p2, p1 = max(-a1, 0.0), min(-a1, 0.0)
         h = 1.0 - p1 if 1.0 - p1 > 1e-6 else 1.0
         A[:] = [[p1, h], [0.0, p2]]
         # C (zI - A)^-1 [0, g]^T = g (c1 h + c2 (z - p1)) / den
@@ -194,12 +197,17 @@ def reference_error_bound(sos: np.ndarray, x: np.ndarray) -> float:
         F = coefs[k, 5:].reshape(2, 2)
         n = _impulse_len(A, rest)
         for i in range(2):
-            eps = 4 * u * (np.abs(F[i]) @ M + abs(B[i]) * V + u * M[i]) + u * (np.abs(F[i]) @ M)
+            # terms of e_i = f_i1 x1 + f_i2 x2 + g_i v + lo_i that are not exactly zero: each
+            # carries at most m roundings (its product and the m - 1 additions)
+            terms = [abs(F[i, 0]) * M[0], abs(F[i, 1]) * M[1], abs(B[i]) * V, u * M[i]]
+            m = sum(1 for w in (F[i, 0], F[i, 1], B[i]) if w != 0.0) + (M[i] > 0)
+            eps = m * u * sum(terms) + u * (np.abs(F[i]) @ M)
             if eps == 0.0:
                 continue
             bi, ai = scipy.signal.ss2tf(A, np.eye(2)[:, i:i + 1], C[None, :], np.zeros((1, 1)))
             total += eps * float(np.sum(np.abs(_chain_impulse(bi[0], ai, rest, n))))
-        eta = 3 * u * (abs(d) * V + np.abs(C) @ M) + u * (np.abs(C) @ M)
+        m = sum(1 for w in (d, C[0], C[1]) if w != 0.0)
+        eta = m * u * (abs(d) * V + np.abs(C) @ M) + u * (np.abs(C) @ M)
         total += eta * float(np.sum(np.abs(_chain_impulse([1.0], [1.0], rest, n))))
         v = scipy.signal.sosfilt(sec[None, :], v)
     return float(total)

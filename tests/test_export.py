@@ -243,7 +243,9 @@ def test_c_reference_matches_sosfilt(tmp_path, platform, case):
         peak = np.max(np.abs(ref))
         err = np.max(np.abs(drv32.run(f"REF:{key}", x) - ref))
         assert err <= 1e-5 * peak, (key, err / peak)
-        assert err <= reference_error_bound(f.sos, x), key
+        bound = reference_error_bound(f.sos, x)
+        assert err <= bound, key
+        assert bound <= 1e-5 * peak, (key, bound / peak)  # the worst case meets the issue too
         assert np.max(np.abs(drv64.run(f"REF:{key}", x) - ref)) <= 1e-10 * peak, key
         # the CMSIS-order DF2T on the f32 arrays: only within its first-order bound
         f_32 = getattr(q32, KEYS[key])
