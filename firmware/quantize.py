@@ -279,6 +279,24 @@ def _integrator_section(a1: float, a2: float, tol: float = 1e-9) -> bool:
     return abs(a2) < 1.0 - tol  # other root = a2 (first order: a2 = 0)
 
 
+def _why_not(qf: QuantizedFilter, a1: float, a2: float) -> str:
+    """Whether a smaller post-shift (rescaling the numerators) would help, for the error message."""
+    if qf.fmt not in _FIXED:
+        return "the pole pair is too sensitive for float32"
+    bits = _FIXED[qf.fmt].bits
+    s_den = 0
+    while max(abs(a1), abs(a2)) * 2.0 ** (bits - s_den) > 2.0 ** bits - 1:
+        s_den += 1
+    q_min = 2.0 ** (s_den - bits)
+    corners = [(a1 + d1, a2 + d2) for d1 in (-q_min, q_min) for d2 in ((-q_min, q_min) if a2 != 0.0 else (0.0,))]
+    r_min = max(_max_root_radius(x, y) for x, y in corners)
+    if r_min >= 1.0:
+        return (f"even the smallest post-shift {s_den} that holds a1, a2 (LSB {q_min:.3g}) reaches {r_min:.6g}: "
+                f"no section order or numerator scaling fixes this with the direct-form CMSIS kernels")
+    return (f"the post-shift {qf.post_shift} is forced by the numerator gain; scaled down to post-shift {s_den} "
+            f"it would pass (radius {r_min:.6g}), but that needs a gain stage outside the cascade")
+
+
 def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None, *,
                 allow_integrator: bool = False) -> float:
     """Check the pole radii of ``qf`` (module docstring); return the worst radius found.
@@ -306,9 +324,14 @@ def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None, *,
                     f"{name}: stage {k} has a pole at radius {r:.6g} >= 1 (unstable); the filter must be stable to be exported")
     worst = 0.0
     q = qf.coef_lsb
+    # an exact integrator is accepted only where the design has one: a leaky integrator
+    # (e.g. Cv's pole at 0.9998) rounded onto z = 1 is a change of the controller, refused
+    designed = (_check_normalised(original) if original is not None else None)
     for k, sec in enumerate(qf.filter.sos):
         a1, a2 = float(sec[4]), float(sec[5])
-        if allow_integrator and abs(1.0 + a1 + a2) <= (1e-12 if fmt == "f64" else 0.0) and abs(a2) < 1.0:
+        has_int = designed is None or _integrator_section(designed[k, 4], designed[k, 5])
+        if (allow_integrator and has_int and abs(1.0 + a1 + a2) <= (1e-12 if fmt == "f64" else 0.0)
+                and abs(a2) < 1.0):
             rw = abs(a2) + q if a2 != 0.0 else 0.0  # the integrator is exact; check the other pole
             worst = max(worst, 1.0)
             if rw >= 1.0:
@@ -317,13 +340,16 @@ def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None, *,
                     f"unit circle for {fmt} (1 LSB = {q:.3g}); use a wider format (q31 or f32) for this filter")
             continue
         r0 = _max_root_radius(a1, a2)
+        da1, da2 = (a1, a2) if designed is None else (float(designed[k, 4]), float(designed[k, 5]))
+        rd = _max_root_radius(da1, da2)
         corners = [(a1 + d1, a2 + d2) for d1 in (-q, q) for d2 in ((-q, q) if a2 != 0.0 else (0.0,))]
         rw = max([r0] + [_max_root_radius(x, y) for x, y in corners])
         worst = max(worst, rw)
         if r0 >= 1.0 or rw >= 1.0:
             raise SectionStabilityError(
-                f"{name}: stage {k} pole radius {r0:.6g} is too close to the unit circle for {fmt} "
-                f"(a 1-LSB change of a1/a2, {q:.3g}, reaches radius {rw:.6g}); use a wider format (q31 or f32) for this filter")
+                f"{name}: stage {k} pole radius {rd:.6g} is too close to the unit circle for {fmt} "
+                f"(1 - r = {1 - rd:.2g}; a 1-LSB change of a1/a2, {q:.3g}, reaches radius {rw:.6g}; "
+                f"{_why_not(qf, da1, da2)}); use a wider format (q31 or f32) for this filter")
     return worst
 
 
