@@ -599,3 +599,54 @@ def test_zoh_sections_keep_the_relative_degree(platform):
     f = np.geomspace(0.1, 45.0, 60)
     want = dd.Cfp.response(f) * discretize_zoh(g, fs).response(f) * np.exp(-2j * np.pi * f / fs * dd.CfpGp.delay_samples)
     np.testing.assert_allclose(dd.CfpGp.response(f), want, rtol=1e-9)
+
+
+# ------------------------------------------------------------------------------- verify --discrete
+
+def _verify_cli(args, capsys):
+    from dualdob.cli.main import main
+
+    code = 0
+    try:
+        main(["verify", *args])
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_verify_discrete_runs_the_exported_coefficients(capsys, platform):
+    """`dualdob verify --paper --discrete --format f32|q31` runs end to end with the coefficients
+    exactly as exported; its Table-1 numbers agree with the f64 run within 0.5 % (measured:
+    f32 <= 0.1 %, the CMSIS f32 rounding of CFA_GA near its 6.6 Hz poles; q31 <= 1e-5) but are
+    not identical (the quantised filters really ran)."""
+    common = ["--paper", "--discrete", "--freqs", "3,10", "--duration", "1", "--quiet", "--json"]
+    res = {}
+    for fmt in ("f64", "f32", "q31"):
+        code, out, err = _verify_cli([*common, "--format", fmt], capsys)
+        assert code == 0, err
+        res[fmt] = json.loads(out)
+        assert res[fmt]["settings"]["format"] == fmt
+    for fmt in ("f32", "q31"):
+        diffs = []
+        for r0, r1 in zip(res["f64"]["rows"], res[fmt]["rows"]):
+            assert r1["rms"]["no_dob"] == r0["rms"]["no_dob"]  # no DOB filters: identical
+            for k in ("acc_dob", "dual_dob"):
+                diffs.append(abs(r1["rms"][k] / r0["rms"][k] - 1))
+        assert max(diffs) <= 5e-3, (fmt, diffs)
+        assert max(diffs) > 0, fmt
+    # the simulated filters are the exported ones
+    dd = quantized_design(discretize_design(platform, platform.design("paper")), "q31")
+    exp = export_header(platform, platform.design("paper"), formats="q31")
+    c = _c_array(exp.header_text, "DUALDOB_CFA_GA_CMSIS_Q31").reshape(-1, 5) * 2.0 ** (
+        int(_macro(exp.header_text, "DUALDOB_CFA_GA_POSTSHIFT_Q31")) - 31)
+    np.testing.assert_array_equal(c, np.column_stack([dd.CfaGa.sos[:, :3], -dd.CfaGa.sos[:, 4:]]))
+
+
+def test_verify_discrete_refuses_a_filter_quantised_past_stability(capsys):
+    code, out, err = _verify_cli(["--paper", "--discrete", "--format", "q15", "--freqs", "3", "--duration", "0.1",
+                                  "--quiet"], capsys)
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    # the first filter checked that q15 cannot hold: Cv (leaky integrator, post-shift 8); CfaGa fails too
+    assert len(lines) == 1 and "too close to the unit circle for q15" in lines[0] and "Cv" in lines[0]
