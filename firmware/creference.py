@@ -13,9 +13,12 @@ prefix, for functions and types); :func:`render_reference` substitutes them.
   ``arm_biquad_cascade_df1_q31`` / ``arm_biquad_cascade_df1_q15`` (64-bit accumulator,
   shift by ``31 - postShift`` / ``15 - postShift``; q31 wraps, q15 saturates). They rely
   on ``>>`` of a negative ``int64_t`` being arithmetic, as on gcc, clang and armcc.
-* ``pfx_acc_dob_step`` / ``pfx_pos_dob_step``: the two observer updates
-  ``Cfa d_a = Cfa a_m - (Cfa Ga~) u`` and ``Cfp d_p = Cfp th_m - (Cfp Gp~) D~ v`` with
-  ``D~`` a ring buffer of ``PFX_CFP_GP_DELAY_FRAMES`` frames.
+* ``pfx_acc_dob_step`` + ``pfx_acc_dob_update``: the command
+  ``u = Ca(.) - [Cfa a_m - (Cfa Ga~) u]`` solved for ``u`` (the direct feedthrough of
+  ``Cfa Ga~``), then ``Cfa Ga~`` fed the applied command: the timing of the simulation
+  (:mod:`dualdob.sim.kernel`), so ``dualdob verify --discrete`` reports this code.
+* ``pfx_pos_dob_step``: ``Cfp d_p = Cfp th_m - (Cfp Gp~) D~ v`` given ``v[k-1]``, with
+  ``D~`` a ring buffer of ``PFX_CFP_GP_DELAY_FRAMES`` frames (the simulation's timing too).
 """
 
 from __future__ import annotations
@@ -138,11 +141,33 @@ static inline int16_t pfx_sos_df1_q15(const int16_t *coeffs, int num_stages, int
     return x;
 }
 
-/* Acceleration DOB at PFX_CFA_FS_HZ: returns Cfa d_a = Cfa a_m - (Cfa Ga~) u, the term
- * SUBTRACTED from the acceleration controller's output: u = Ca (r_a - a_m) - Cfa d_a.
- * a_m: accelerometer sample [rad/s^2]; u: the actuator command [V] that produced a_m,
- * i.e. the command held during the last sample period (u[k-1]; Cfa Ga~ has a direct
- * feedthrough, so using u[k] would be an algebraic loop). */
+/* Cascade output as an affine function of the input, without advancing the state:
+ * pfx_sos_ref(coeffs, n, state, x) would return f + (*g) x. */
+static inline PFX_REAL pfx_sos_ref_affine(const PFX_REAL *coeffs, int num_stages, const PFX_REAL *state, PFX_REAL *g)
+{
+    int k;
+    PFX_REAL f = 0, gg = 1;
+    for (k = 0; k < num_stages; ++k) {
+        const PFX_REAL *c = coeffs + 9 * k;
+        const PFX_REAL *s = state + 4 * k;
+        f = c[0] * f + c[1] * s[0] + c[2] * s[1];
+        gg = c[0] * gg;
+    }
+    *g = gg;
+    return f;
+}
+
+/* Acceleration DOB at PFX_CFA_FS_HZ, same timing as the simulation behind 'dualdob verify':
+ *   u[k] = Ca(r_a - a_m)[k] - (Cfa a_m)[k] + (Cfa Ga~ u)[k].
+ * CFA_GA has a direct feedthrough (b0 products), so this is solved for u[k] exactly:
+ *   u[k] = (ca_out - (Cfa a_m)[k] + f) / (1 - g),  (Cfa Ga~ u)[k] = f + g u[k].
+ * Per fast sample k:
+ *   1. a_m = accelerometer [rad/s^2]; ca_out = Ca (r_a - a_m) [V] (your controller, or
+ *      pfx_sos_ref(PFX_CA_REF, ...) when exported with --controllers);
+ *   2. u = pfx_acc_dob_step(&s, ca_out, a_m)   [V, before saturation];
+ *   3. clip / quantise u for the DAC, write it (held until sample k+1);
+ *   4. pfx_acc_dob_update(&s, u_applied)       (feeds the applied command to CFA_GA).
+ * Call 2 and 4 exactly once per sample, in this order. */
 typedef struct {
     PFX_REAL cfa[PFX_CFA_STATE_REF];
     PFX_REAL cfa_ga[PFX_CFA_GA_STATE_REF];
@@ -153,20 +178,31 @@ static inline void pfx_acc_dob_init(pfx_acc_dob_t *s)
     memset(s, 0, sizeof(*s));
 }
 
-static inline PFX_REAL pfx_acc_dob_step(pfx_acc_dob_t *s, PFX_REAL a_m, PFX_REAL u)
+static inline PFX_REAL pfx_acc_dob_step(pfx_acc_dob_t *s, PFX_REAL ca_out, PFX_REAL a_m)
 {
+    PFX_REAL g;
     PFX_REAL y1 = pfx_sos_ref(PFX_CFA_REF, PFX_CFA_NUM_STAGES, s->cfa, a_m);
-    PFX_REAL y2 = pfx_sos_ref(PFX_CFA_GA_REF, PFX_CFA_GA_NUM_STAGES, s->cfa_ga, u);
-    return y1 - y2;
+    PFX_REAL f = pfx_sos_ref_affine(PFX_CFA_GA_REF, PFX_CFA_GA_NUM_STAGES, s->cfa_ga, &g);
+    return (ca_out - y1 + f) / ((PFX_REAL)1 - g);
 }
 
-/* Position DOB at PFX_CFP_FS_HZ: returns Cfp d_p = Cfp th_m - (Cfp Gp~ D~) v, the term
- * SUBTRACTED from the position controller's output: v = Cp (th_ref - th_m) - Cfp d_p.
- * th_m: CCD measurement of this frame [rad]; v_prev: the velocity command [rad/s] sent in
- * the previous frame (v[k-1]; v[k] is computed from this result). CFP_GP is strictly
- * proper (its zero-order-hold model needs one frame), so its input at frame k is v[k-D],
- * D = PFX_CFP_GP_DELAY_FRAMES: v_prev delayed by D - 1 frames in the ring buffer. With
- * D = 0 the header carries PFX_CFP_GP_ADV_REF (= z Cfp Gp~, proper) fed v_prev. */
+static inline void pfx_acc_dob_update(pfx_acc_dob_t *s, PFX_REAL u_applied)
+{
+    (void)pfx_sos_ref(PFX_CFA_GA_REF, PFX_CFA_GA_NUM_STAGES, s->cfa_ga, u_applied);
+}
+
+/* Position DOB at PFX_CFP_FS_HZ: returns Cfp d_p = Cfp th_m - (Cfp Gp~ D~) v [rad/s], the term
+ * SUBTRACTED from the position controller's output. Per CCD frame k:
+ *   1. th_m = the CCD measurement delivered in frame k [rad] (it already carries the
+ *      sensor's latency; do not delay it again);
+ *   2. dp = pfx_pos_dob_step(&s, th_m, v_prev), v_prev = v[k-1] [rad/s], the velocity
+ *      command of the previous frame (0 in the first frame);
+ *   3. v = Cp (th_ref - th_m) - dp [rad/s]; hold v for the fast loop; v_prev = v.
+ * CFP_GP is strictly proper (its zero-order-hold model needs one frame), so its input at
+ * frame k is v[k-D], D = PFX_CFP_GP_DELAY_FRAMES (the model delay D~): v_prev delayed by
+ * D - 1 frames in a ring buffer of D entries (PFX_POS_DOB_RING_LEN words; 1 if D = 0, when
+ * the header carries PFX_CFP_GP_ADV_REF = z Cfp Gp~, proper, fed v_prev directly). This is
+ * the simulation's timing. */
 #if PFX_CFP_GP_DELAY_FRAMES > 0
 #define PFX_POS_DOB_RING_LEN (PFX_CFP_GP_DELAY_FRAMES)
 #else

@@ -91,7 +91,11 @@ int main(int argc, char **argv)
     fclose(fp);
     if (!strcmp(argv[1], "acc")) {
         pfx_acc_dob_t s; pfx_acc_dob_init(&s);
-        for (i = 0; i < n; ++i) printf("%.17g\n", (double)pfx_acc_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]));
+        for (i = 0; i < n; ++i) {   /* in1 = Ca output, in2 = a_m; u applied unclipped */
+            PFX_REAL u = pfx_acc_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]);
+            pfx_acc_dob_update(&s, u);
+            printf("%.17g\n", (double)u);
+        }
     } else if (!strcmp(argv[1], "pos")) {
         pfx_pos_dob_t s; pfx_pos_dob_init(&s);
         for (i = 0; i < n; ++i) printf("%.17g\n", (double)pfx_pos_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]));
@@ -154,8 +158,8 @@ class Driver:
 def test_header_compiles_in_two_translation_units(tmp_path, paper_export):
     (tmp_path / "dualdob_coeffs.h").write_text(paper_export.header_text)
     (tmp_path / "a.c").write_text('#include "dualdob_coeffs.h"\n'
-                                  'float run_acc(float a, float u) { dualdob_acc_dob_t s; dualdob_acc_dob_init(&s);\n'
-                                  '  return dualdob_acc_dob_step(&s, a, u); }\n')
+                                  'float run_acc(float a, float ca) { dualdob_acc_dob_t s; float u; dualdob_acc_dob_init(&s);\n'
+                                  '  u = dualdob_acc_dob_step(&s, ca, a); dualdob_acc_dob_update(&s, u); return u; }\n')
     (tmp_path / "b.c").write_text('#include <stdio.h>\n#include "dualdob_coeffs.h"\n#include "dualdob_coeffs.h"\n'
                                   'float run_acc(float a, float u);\n'
                                   'int main(void) { dualdob_pos_dob_t p; dualdob_pos_dob_init(&p);\n'
@@ -170,8 +174,9 @@ def test_header_compiles_in_two_translation_units(tmp_path, paper_export):
     dd = paper_export.discrete
     assert int(out[0]) == dd.CfaGa.sos.shape[0]
     assert int(out[1]) == dd.CfpGp.delay_samples == 2
-    # first output sample of each DOB = b0 of Cfa (resp. Cfp) for a unit input
-    assert float(out[2]) == pytest.approx(dd.Cfa.sos[0, 0], rel=1e-6)
+    # first sample: u = -b0(Cfa) / (1 - g), g = prod b0(Cfa Ga~); Cfp d_p = b0(Cfp) for a unit input
+    g = float(np.prod(dd.CfaGa.sos[:, 0]))
+    assert float(out[2]) == pytest.approx(-dd.Cfa.sos[0, 0] / (1 - g), rel=1e-6)
     assert float(out[3]) == pytest.approx(dd.Cfp.sos[0, 0], rel=1e-6)
 
 
@@ -221,21 +226,24 @@ def test_c_reference_matches_sosfilt(tmp_path, platform, case):
     u = _f32(0.5 * np.sin(2 * np.pi * 7.0 * t + 1.0) + 0.1 * rng.standard_normal(n_fast))
     th = _f32(rng.standard_normal(n_ccd) * 1e-3)
     v = _f32(rng.standard_normal(n_ccd) * 0.2)
-    acc_ref = dd.Cfa.lfilter(a) - dd.CfaGa.lfilter(u)
+    ca = u  # any Ca output sequence [V]
     pos_ref = dd.Cfp.lfilter(th) - dd.CfpGp.lfilter(v)
     # the delay line of the position DOB: D~ frames of v
     pos_nodelay = dd.Cfp.lfilter(th) - scipy.signal.sosfilt(dd.CfpGp.sos, v)
     assert np.max(np.abs(pos_ref - pos_nodelay)) > 1e-3 * np.max(np.abs(pos_ref))
     v_prev = np.r_[0.0, v[:-1]]  # the step is given the previous frame's command
     vd = np.r_[np.zeros(dd.CfpGp.delay_samples), v][: v.size]
-    acc_b = reference_error_bound(dd.Cfa.sos, a) + reference_error_bound(dd.CfaGa.sos, u)
     pos_b = reference_error_bound(dd.Cfp.sos, th) + reference_error_bound(dd.CfpGp.sos, vd)
     for drv, tol in ((drv64, 1e-10), (drv32, 1e-5)):
-        for mode, x1, x2, ref, bound in (("acc", a, u, acc_ref, acc_b), ("pos", th, v_prev, pos_ref, pos_b)):
-            err = np.max(np.abs(drv.run(mode, x1, x2) - ref))
-            assert err <= tol * np.max(np.abs(ref)), (mode, drv.exe.name, err / np.max(np.abs(ref)))
-            if drv is drv32:
-                assert 0 < err <= bound, (mode, err, bound)
+        err = np.max(np.abs(drv.run("pos", th, v_prev) - pos_ref))
+        assert err <= tol * np.max(np.abs(pos_ref)), (drv.exe.name, err / np.max(np.abs(pos_ref)))
+        if drv is drv32:
+            assert 0 < err <= pos_b, (err, pos_b)
+        # acceleration DOB: the returned u satisfies the loop equation of the simulation,
+        # u = ca - [Cfa a_m - (Cfa Ga~) u], checked with scipy on the C output
+        uc = drv.run("acc", ca, a)
+        resid = uc - (ca - dd.Cfa.lfilter(a) + dd.CfaGa.lfilter(uc))
+        assert np.max(np.abs(resid)) <= tol * np.max(np.abs(uc)), (drv.exe.name, np.max(np.abs(resid)))
     for key in keys:
         f = getattr(dd, KEYS[key])
         x = a if f.fs_hz == plat.rates.fast_hz else v
