@@ -14,7 +14,7 @@ pole radius, so a header is only produced when every array in it is usable.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -26,7 +26,7 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .creference import render_reference
-from .realization import REF_COEFS_PER_STAGE, REF_STATE_PER_STAGE, reference_coefficients
+from .realization import REF_COEFS_PER_STAGE, REF_STATE_PER_STAGE, reference_coefficients, reference_sos
 from .quantize import (QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats,
                        quantize_filter, stage_l1_gains)
 
@@ -100,7 +100,7 @@ class ExportedFilter:
         Worst pole radius found by the 1-LSB check, per format.
     response_error : dict of str -> float
         ``max |H_q - H| / max |H|`` on 512 points in (0, fs/2) per format (coefficient
-        quantisation only).
+        quantisation only); key ``"ref32"``: the ``_REF`` coefficients rounded to float.
     error_bound : dict of str -> float
         Arithmetic-rounding bound of the CMSIS DF1 kernel for fixed-point formats
         [output units, for the format's unit-range signals].
@@ -193,6 +193,8 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
             qs[fmt] = q
             re_[fmt] = _relative_response_error(f, q.filter)
             eb[fmt] = fixed_point_error_bound(q)
+        ref32 = reference_coefficients(f.sos).astype(np.float32).astype(float)
+        re_["ref32"] = _relative_response_error(f, replace(f, sos=reference_sos(ref32)))
         out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos)))
     return FirmwareExport(platform, design, dd, out, allf, prefix)
 
@@ -256,12 +258,46 @@ def _comment_block(exp: FirmwareExport) -> str:
         "Sign convention:",
     ]
     lines += ["  " + s.strip() + ("." if not s.strip().endswith(".") else "") for s in SIGN_CONVENTION.split(".  ") if s.strip()]
+    pl = exp.prefix.lower()
+    D = cfpgp.filter.delay_samples
     lines += [
+        "",
+        "Filters, inputs -> outputs (SI units, no hidden scaling: the float arrays take and give these",
+        "units; a fixed-point filter applies the same H to integer words, so its output word carries",
+        "the input's scale factor (a_m = S * word -> Cfa a_m = S * output word); mind the l1 gains below):",
+        "  CFA     accelerometer a_m [rad/s^2]    -> V          (fast rate)",
+        "  CFA_GA  command u [V]                  -> V          (fast rate; direct feedthrough b0 products)",
+        "  CFP     CCD angle th_m [rad]           -> rad/s      (CCD rate)",
+        "  CFP_GP  velocity command v [rad/s]     -> rad/s      (CCD rate; strictly proper; + D~ frames)",
+    ]
+    if any(ef.key in ("CA", "CV", "CP") for ef in exp.filters):
+        lines += [
+            "  CA      r_a - a_m [rad/s^2]            -> V          (fast rate)",
+            "  CV      v - w_m [rad/s]                -> rad/s^2    (fast rate)",
+            "  CP      th_ref - th_m [rad]            -> rad/s      (CCD rate)",
+        ]
+    lines += [
+        "",
+        "Calling sequence (plain-C reference below; this is the timing 'dualdob verify --discrete' simulates):",
+        f"  every CCD frame k ({p.rates.ccd_hz:g} Hz), when the frame's centroid th_m arrives (it already carries",
+        f"  the camera latency of {p.rates.ccd_latency_frames} frames; do not delay it again):",
+        f"      dp = {pl}_pos_dob_step(&pos, th_m, v_prev);   // v_prev = v of frame k-1 [rad/s], 0 at start",
+        "      v  = Cp(th_ref - th_m) - dp;   v_prev = v;      // v [rad/s] held for the fast loop",
+        f"    the ring buffer inside pos holds D~ = {D} frame(s) of v ({P}_CFP_GP_DELAY_FRAMES); CFP_GP sees v[k-D~].",
+        f"  every fast sample ({p.rates.fast_hz:g} Hz), after reading a_m [rad/s^2] and w_m [rad/s]:",
+        "      r_a = Cv(v - w_m);   ca = Ca(r_a - a_m);",
+        f"      u = {pl}_acc_dob_step(&acc, ca, a_m);          // solves u = ca - [Cfa a_m - (Cfa Ga~) u] for u [V]",
+        "      u = clip(u); write u to the DAC (held until the next sample);",
+        f"      {pl}_acc_dob_update(&acc, u);                  // the APPLIED u[k] enters CFA_GA",
+        f"  {P}_REAL (default float) is the arithmetic type; -D{P}_REAL=double for a double build.",
         "",
         "Layouts (CMSIS-DSP: y = b0 x0 + b1 x1 + b2 x2 + a1' y1 + a2' y2 with a1' = -a1, a2' = -a2):",
         "  _SOS        double, scipy order {b0, b1, b2, a0 = 1, a1, a2} per stage",
+        "  _REF        the same sections for the plain-C reference (delta-form state space with",
+        f"              residual carry, 9 per stage, state 4/stage: {pl}_sos_ref; float32 within ~1e-6 of exact)",
         "  _CMSIS_F32  {b0, b1, b2, -a1, -a2} per stage: arm_biquad_cascade_df2T_init_f32 (state 2/stage)",
-        "              or arm_biquad_cascade_df1_init_f32 (state 4/stage)",
+        "              or arm_biquad_cascade_df1_init_f32 (state 4/stage); in float32 these direct forms",
+        "              lose ~1e-4 of the peak on CFA_GA (pole radius 0.997): prefer the reference code there",
     ]
     if "q31" in exp.formats:
         lines.append("  _CMSIS_Q31  {b0, b1, b2, -a1, -a2} in Q31 scaled by 2^-_POSTSHIFT_Q31: "
@@ -281,6 +317,7 @@ def _comment_block(exp: FirmwareExport) -> str:
                 s += (f", postShift {q.post_shift}, rounding bound {ef.error_bound[fmt]:.2e}, "
                       f"max l1 gain {float(np.max(ef.l1_gains)):.4g}")
             lines.append(s)
+        lines.append(f"    _REF in float: response error {ef.response_error['ref32']:.2e}")
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
 
@@ -288,12 +325,12 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
     n = ef.num_stages
     F = f"{P}_{ef.key}"
     out = [
-        f"/* ---- {ef.key}: {ef.filter.name} at {ef.filter.fs_hz:g} Hz ({ef.filter.method}) ---- */",
+        f"// ---- {ef.key}: {ef.filter.name} at {ef.filter.fs_hz:g} Hz ({ef.filter.method}) ----",
         f"#define {F}_NUM_STAGES {n}",
         f"#define {F}_FS_HZ {_c_double(ef.filter.fs_hz)}",
-        f"#define {F}_STATE_DF1 {4 * n}   /* state words for the DF1 kernels (f32, q31, q15) */",
-        f"#define {F}_STATE_DF2T {2 * n}  /* state words for arm_biquad_cascade_df2T_f32 */",
-        f"#define {F}_STATE_REF {REF_STATE_PER_STAGE * n}   /* state words for {P.lower()}_sos_ref */",
+        f"#define {F}_STATE_DF1 {4 * n}   // state words for the DF1 kernels (f32, q31, q15)",
+        f"#define {F}_STATE_DF2T {2 * n}  // state words for arm_biquad_cascade_df2T_f32",
+        f"#define {F}_STATE_REF {REF_STATE_PER_STAGE * n}   // state words for {P.lower()}_sos_ref",
     ]
     if ef.key == "CFP_GP":
         out.append(f"#define {F}_DELAY_FRAMES {ef.filter.delay_samples}  /* model delay D~ after the sections [frames] */")

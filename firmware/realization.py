@@ -61,7 +61,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
-__all__ = ["REF_COEFS_PER_STAGE", "REF_STATE_PER_STAGE", "section_realization", "reference_coefficients",
+__all__ = ["REF_COEFS_PER_STAGE", "REF_STATE_PER_STAGE", "section_realization", "reference_coefficients", "reference_sos",
            "reference_filter", "reference_error_bound"]
 
 REF_COEFS_PER_STAGE = 9
@@ -211,3 +211,21 @@ def reference_error_bound(sos: np.ndarray, x: np.ndarray) -> float:
         total += eta * float(np.sum(np.abs(_chain_impulse([1.0], [1.0], rest, n))))
         v = scipy.signal.sosfilt(sec[None, :], v)
     return float(total)
+
+
+def reference_sos(coefs: np.ndarray) -> np.ndarray:
+    """Sections (scipy layout) realised by reference coefficients, e.g. after float32 rounding.
+
+    ``A = I + F`` (what the delta-form update computes), ``B, C, d`` as given; used for the
+    coefficient-rounding response error of the ``_REF`` arrays.
+    """
+    out = []
+    for d, c1, c2, g1, g2, f11, f12, f21, f22 in np.asarray(coefs, dtype=float):
+        if c2 == 0.0 and g2 == 0.0 and f12 == 0.0 and f21 == 0.0 and f22 == 0.0:
+            p = 1.0 + f11  # first order: d + c1 g1 z^-1 / (1 - p z^-1)
+            out.append([d, c1 * g1 - d * p, 0.0, 1.0, -p, 0.0])
+            continue
+        A = np.eye(2) + np.array([[f11, f12], [f21, f22]])
+        num, den = scipy.signal.ss2tf(A, np.array([[g1], [g2]]), np.array([[c1, c2]]), np.array([[d]]))
+        out.append(list(num[0]) + list(den))
+    return np.array(out, dtype=float)
