@@ -447,7 +447,8 @@ def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | 
     Layout: ``{"schema", "version", "tool_version", "design": {name, Cfa, Cfp, Ga_model,
     Gp_model}, "rates": {fast_hz, ccd_hz, ccd_latency_frames}, "sign_convention",
     "filters": {KEY: {"name", "fs_hz", "method", "num_stages", "delay_samples", "state_df1",
-    "state_df2t", "l1_gains", "sos" (f64, scipy order, rows), "formats": {fmt: {"cmsis"
+    "state_df2t", "l1_gains", "sos" (f64, scipy order, rows), "reference" {"layout",
+    "state_per_stage", "coefs"} (the C reference's realisation), "formats": {fmt: {"cmsis"
     (the CMSIS array: f32 values or integers), "post_shift", "coef_lsb", "worst_pole_radius",
     "response_error", "rounding_bound"}}}}}``. q15 ``cmsis`` is in the 6-per-stage layout.
     """
@@ -480,6 +481,9 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
             "state_df1": 4 * ef.num_stages, "state_df2t": 2 * ef.num_stages,
             "l1_gains": [float(v) for v in ef.l1_gains],
             "sos": [[float(v) for v in row] for row in ef.formats["f64"].filter.sos],
+            "reference": {"layout": "d c1 c2 g1 g2 f11 f12 f21 f22 per stage (delta-form state space, "
+                                    "dualdob.firmware.realization)", "state_per_stage": REF_STATE_PER_STAGE,
+                          "coefs": [float(v) for v in reference_coefficients(ef.filter.sos).ravel()]},
             "formats": fm,
         }
     return {
