@@ -41,6 +41,17 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
     buffer of whole frames. Every written format is checked for coefficient overflow and
     pole radius; on error nothing is written.
 
+    The header carries, per filter, its input/output signals and units (CFA: a_m
+    [rad/s^2] -> V; CFA_GA: u [V] -> V; CFP: th_m [rad] -> rad/s; CFP_GP: v [rad/s] ->
+    rad/s), the sign convention (DOB outputs are subtracted from the controller outputs)
+    and a plain-C99 reference in float (-D<PREFIX>_REAL=double for double). Per fast
+    sample: u = <prefix>_acc_dob_step(&acc, Ca(r_a - a_m), a_m); clip u; write the DAC;
+    <prefix>_acc_dob_update(&acc, u). Per CCD frame: dp = <prefix>_pos_dob_step(&pos,
+    th_m, v_prev) with v_prev the previous frame's v; v = Cp(th_ref - th_m) - dp (the
+    model delay D~ is a ring buffer of <PREFIX>_CFP_GP_DELAY_FRAMES entries inside pos).
+    This is the timing 'dualdob verify --discrete' simulates. q15 cannot hold the
+    paper design (CFA_GA's 0.997 pole pair; the error explains why).
+
     \b
     Example:
       dualdob export --paper --target c -o dualdob_coeffs.h
