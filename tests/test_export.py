@@ -658,3 +658,29 @@ def test_verify_discrete_refuses_a_filter_quantised_past_stability(capsys):
     lines = err.strip().splitlines()
     # the first filter checked that q15 cannot hold: Cv (leaky integrator, post-shift 8); CfaGa fails too
     assert len(lines) == 1 and "too close to the unit circle for q15" in lines[0] and "Cv" in lines[0]
+
+
+@needs_gcc
+def test_c_dob_steps_reproduce_the_simulated_firmware(tmp_path, platform):
+    """The header's DOB steps, fed the sensor readings of a closed-loop simulation (the one
+    behind `dualdob verify --discrete`), return the commands the simulation applied: same
+    timing (u[k] solved through CFA_GA's feedthrough, v[k-1] and the D~ ring for CFP_GP)."""
+    from dualdob.sim.disturbance import SineDisturbance
+    from dualdob.sim.loop import simulate
+
+    design = platform.design("paper")
+    res = simulate(platform, design, structure="dual_dob", duration_s=0.3,
+                   disturbance=SineDisturbance(1e-3, 3.0), noise=True, seed=4)
+    dd = discretize_design(platform, design)
+    R = platform.rates.ratio
+    ra = scipy.signal.sosfilt(dd.Cv.sos, res.v - res.w_m)
+    ca = scipy.signal.sosfilt(dd.Ca.sos, ra - res.a_m)
+    th_m, v_frames = np.asarray(res.th_m), res.v[::R][: len(res.th_m)]
+    cp = scipy.signal.sosfilt(dd.Cp.sos, -th_m)
+    exp = export_header(platform, design, formats="f32")
+    for real, tol in (("double", 1e-9), ("float", 1e-5)):
+        drv = Driver(tmp_path, exp.header_text, "DUALDOB", [], [], real)
+        u = drv.run("acc", ca, res.a_m)
+        assert np.max(np.abs(u - res.u)) <= tol * np.max(np.abs(res.u)), real
+        dp = drv.run("pos", th_m, np.r_[0.0, v_frames[:-1]])
+        assert np.max(np.abs(cp - dp - v_frames)) <= tol * np.max(np.abs(v_frames)), real
