@@ -12,7 +12,7 @@ from .options import echo_json, json_option, parse_freqs, platform_option
 
 __all__ = ["command"]
 
-_FORMATS = ("f64", "f32", "q31", "q15")
+_FORMATS = ("f64", "f32", "ref32", "q31", "q15")
 
 
 def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
@@ -45,7 +45,8 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
 @click.option("--discrete", is_flag=True,
               help="State that the firmware's discrete filters run (always true; with --format, quantised ones).")
 @click.option("--format", "fmt", type=click.Choice(_FORMATS), default="f64", show_default=True,
-              help="Coefficient format of the discrete filters (f32/q31/q15 via dualdob.firmware).")
+              help="Coefficient format of the discrete filters via dualdob.firmware: f32 = the CMSIS f32 arrays, "
+                   "ref32 = the header's C reference in float, q31/q15 = the CMSIS fixed-point arrays.")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Draw the error traces (paper Fig. 11) to this image.")

@@ -356,14 +356,16 @@ def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None, *,
 def quantized_design(dd: DiscreteDesign, fmt: str, *, only: "tuple[str, ...] | list[str] | None" = None) -> DiscreteDesign:
     """The same filters with coefficients exactly as exported in ``fmt``.
 
-    ``f32``: float32-rounded; ``q31``/``q15``: the integer coefficients with the post-shift
+    ``f32``: the CMSIS f32 arrays (float32-rounded direct-form coefficients); ``ref32``: the
+    C reference's ``_REF`` coefficients rounded to float (what the header's DOB steps run in
+    the default float build); ``q31``/``q15``: the integer coefficients with the post-shift
     scaling undone. Use it to simulate what the firmware computes (coefficient
     quantisation only; arithmetic rounding is bounded by :func:`fixed_point_error_bound`).
 
     Parameters
     ----------
     dd : DiscreteDesign
-    fmt : {"f64", "f32", "q31", "q15"}
+    fmt : {"f64", "f32", "ref32", "q31", "q15"}
     only : sequence of str, optional
         Attribute names (e.g. ``("Cfa", "CfaGa", "Cfp", "CfpGp")``) to quantise and check;
         the others are returned unchanged. Default: all seven filters.
@@ -383,10 +385,30 @@ def quantized_design(dd: DiscreteDesign, fmt: str, *, only: "tuple[str, ...] | l
         if only is not None and key not in only:
             out[key] = f
             continue
+        if fmt == "ref32":
+            out[key] = _reference_float_filter(f, allow_integrator=key in ("Ca", "Cv", "Cp"))
+            continue
         qf = quantize_filter(f, fmt)
         check_poles(qf, f, allow_integrator=key in ("Ca", "Cv", "Cp"))
         out[key] = qf.filter
     return DiscreteDesign(**out)
+
+
+def _reference_float_filter(f: DiscreteFilter, *, allow_integrator: bool) -> DiscreteFilter:
+    """``f`` as the C reference runs it in float: its ``_REF`` coefficients rounded to float32."""
+    from .realization import reference_coefficients, reference_sos
+
+    sos = _check_normalised(f)
+    for k, sec in enumerate(sos):
+        r = _max_root_radius(sec[4], sec[5])
+        if r >= 1.0 - 1e-12 and not (allow_integrator and _integrator_section(sec[4], sec[5])):
+            raise SectionStabilityError(f"{f.name}: stage {k} has a pole at radius {r:.6g} >= 1 (unstable)")
+    q = reference_sos(reference_coefficients(sos).astype(np.float32).astype(float))
+    for k, sec in enumerate(q):
+        r = _max_root_radius(sec[4], sec[5])
+        if r > 1.0 or (r == 1.0 and not allow_integrator):
+            raise SectionStabilityError(f"{f.name}: stage {k} reaches pole radius {r:.9g} in float; use f64")
+    return replace(f, sos=q)
 
 
 def _impulse(sos: np.ndarray, *, max_len: int = 1 << 18) -> np.ndarray:

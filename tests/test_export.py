@@ -625,23 +625,24 @@ def _verify_cli(args, capsys):
 
 def test_verify_discrete_runs_the_exported_coefficients(capsys, platform):
     """`dualdob verify --paper --discrete --format f32|q31` runs end to end with the coefficients
-    exactly as exported; its Table-1 numbers agree with the f64 run within 0.5 % (measured:
-    f32 <= 0.1 %, the CMSIS f32 rounding of CFA_GA near its 6.6 Hz poles; q31 <= 1e-5) but are
-    not identical (the quantised filters really ran)."""
+    exactly as exported; its Table-1 numbers agree with the f64 run (f32 = CMSIS arrays within
+    0.5 %, measured <= 0.1 %, the f32 rounding of CFA_GA near its 6.6 Hz poles; ref32 = the C
+    reference in float within 1e-5, measured 1e-7; q31 within 1e-4, measured 1e-5) but are not
+    identical (the quantised filters really ran)."""
     common = ["--paper", "--discrete", "--freqs", "3,10", "--duration", "1", "--quiet", "--json"]
     res = {}
-    for fmt in ("f64", "f32", "q31"):
+    for fmt in ("f64", "f32", "ref32", "q31"):
         code, out, err = _verify_cli([*common, "--format", fmt], capsys)
         assert code == 0, err
         res[fmt] = json.loads(out)
         assert res[fmt]["settings"]["format"] == fmt
-    for fmt in ("f32", "q31"):
+    for fmt, tol in (("f32", 5e-3), ("ref32", 1e-5), ("q31", 1e-4)):
         diffs = []
         for r0, r1 in zip(res["f64"]["rows"], res[fmt]["rows"]):
             assert r1["rms"]["no_dob"] == r0["rms"]["no_dob"]  # no DOB filters: identical
             for k in ("acc_dob", "dual_dob"):
                 diffs.append(abs(r1["rms"][k] / r0["rms"][k] - 1))
-        assert max(diffs) <= 5e-3, (fmt, diffs)
+        assert max(diffs) <= tol, (fmt, diffs)
         assert max(diffs) > 0, fmt
     # the simulated filters are the exported ones
     dd = quantized_design(discretize_design(platform, platform.design("paper")), "q31")
