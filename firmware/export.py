@@ -339,7 +339,7 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
     ref = reference_coefficients(sos)
     out.append(f"/* {P.lower()}_sos_ref realisation of the same sections: {{d, c1, c2, g1, g2, f11, f12, f21, f22}} per stage */")
     out.append(f"static const {P}_REAL {F}_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
-               + _rows([_c_double(v) for v in ref.ravel()], REF_COEFS_PER_STAGE) + "\n};")
+               + _rows([f"{P}_R({_c_double(v)})" for v in ref.ravel()], 3) + "\n};")
     c32 = ef.formats["f32"].cmsis
     out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
     if ef.key == "CFP_GP" and ef.filter.delay_samples == 0:
@@ -348,7 +348,7 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
         out.append(f"static const float {F}_ADV_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in adv], 5) + "\n};")
         aref = reference_coefficients(advanced_sos(sos))
         out.append(f"static const {P}_REAL {F}_ADV_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
-                   + _rows([_c_double(v) for v in aref.ravel()], REF_COEFS_PER_STAGE) + "\n};")
+                   + _rows([f"{P}_R({_c_double(v)})" for v in aref.ravel()], 3) + "\n};")
     if "q31" in formats:
         q = ef.formats["q31"]
         out.append(f"#define {F}_POSTSHIFT_Q31 {q.post_shift}")
@@ -426,7 +426,8 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
         f"#define {P}_CCD_HZ {_c_double(platform.rates.ccd_hz)}\n",
         f"/* arithmetic type of the C reference ({prefix.lower()}_sos_ref, the DOB steps): float as on a Cortex-M4F;\n"
         f" * define {P}_REAL to double before including this header for a double-precision build. */\n"
-        f"#ifndef {P}_REAL\n#define {P}_REAL float\n#endif\n",
+        f"#ifndef {P}_REAL\n#define {P}_REAL float\n#endif\n"
+        f"#define {P}_R(x) (({P}_REAL)(x))  /* _REF literals: rounded once, at compile time */\n",
     ]
     parts += [_filter_block(ef, P, exp.formats) for ef in exp.filters]
     parts.append(render_reference(prefix))

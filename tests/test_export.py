@@ -26,7 +26,7 @@ from dualdob.firmware.realization import reference_coefficients, reference_error
 GCC = shutil.which("gcc")
 needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
 KEYS = {"CFA": "Cfa", "CFA_GA": "CfaGa", "CFP": "Cfp", "CFP_GP": "CfpGp", "CA": "Ca", "CV": "Cv", "CP": "Cp"}
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"]
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-O1"]
 
 
 def _other_design() -> Design:
