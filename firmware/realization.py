@@ -17,7 +17,7 @@ Realisation ("delta-form state space with residual carry"). Each section
 * real poles ``p1 <= p2`` (also ``a2 = 0``): the triangular form
   ``A = [[p1, h], [0, p2]]``, ``h = 1 - p1`` (1 if ``p1 = 1``), ``B = [0, g]``: the pole
   nearer ``z = 1`` filters the input, the other one the output (this order gives the
-  smaller bound below, e.g. 6e-6 instead of 1.7e-5 of the peak for ``CA``);
+  smaller bound below, ~3x for ``CA``);
 * a first-order section: ``A = p``, ``B = g``;
 
 ``C`` follows from the partial fractions of ``G`` and ``g`` equalises ``|B| = |C|``. The

@@ -442,6 +442,7 @@ def test_json_target_matches_header(platform, paper_export):
         assert j["formats"]["q31"]["cmsis"] == [int(v) for v in ef.formats["q31"].cmsis]
         assert j["formats"]["q31"]["post_shift"] == ef.formats["q31"].post_shift
         assert j["num_stages"] == ef.num_stages
+        np.testing.assert_array_equal(np.array(j["reference"]["coefs"]), reference_coefficients(ef.filter.sos).ravel())
     assert doc["filters"]["CFP_GP"]["delay_samples"] == 2
 
 
