@@ -14,7 +14,7 @@ pole radius, so a header is only produced when every array in it is usable.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -26,6 +26,7 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .creference import render_reference
+from .realization import REF_COEFS_PER_STAGE, REF_STATE_PER_STAGE, reference_coefficients, reference_sos
 from .quantize import (QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats,
                        quantize_filter, stage_l1_gains)
 
@@ -40,6 +41,7 @@ __all__ = [
     "FirmwareExport",
     "check_prefix",
     "advanced_sections",
+    "advanced_sos",
     "build_export",
     "export_header",
     "export_json",
@@ -98,7 +100,7 @@ class ExportedFilter:
         Worst pole radius found by the 1-LSB check, per format.
     response_error : dict of str -> float
         ``max |H_q - H| / max |H|`` on 512 points in (0, fs/2) per format (coefficient
-        quantisation only).
+        quantisation only); key ``"ref32"``: the ``_REF`` coefficients rounded to float.
     error_bound : dict of str -> float
         Arithmetic-rounding bound of the CMSIS DF1 kernel for fixed-point formats
         [output units, for the format's unit-range signals].
@@ -191,6 +193,8 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
             qs[fmt] = q
             re_[fmt] = _relative_response_error(f, q.filter)
             eb[fmt] = fixed_point_error_bound(q)
+        ref32 = reference_coefficients(f.sos).astype(np.float32).astype(float)
+        re_["ref32"] = _relative_response_error(f, replace(f, sos=reference_sos(ref32)))
         out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos)))
     return FirmwareExport(platform, design, dd, out, allf, prefix)
 
@@ -254,12 +258,46 @@ def _comment_block(exp: FirmwareExport) -> str:
         "Sign convention:",
     ]
     lines += ["  " + s.strip() + ("." if not s.strip().endswith(".") else "") for s in SIGN_CONVENTION.split(".  ") if s.strip()]
+    pl = exp.prefix.lower()
+    D = cfpgp.filter.delay_samples
     lines += [
+        "",
+        "Filters, inputs -> outputs (SI units, no hidden scaling: the float arrays take and give these",
+        "units; a fixed-point filter applies the same H to integer words, so its output word carries",
+        "the input's scale factor (a_m = S * word -> Cfa a_m = S * output word); mind the l1 gains below):",
+        "  CFA     accelerometer a_m [rad/s^2]    -> V          (fast rate)",
+        "  CFA_GA  command u [V]                  -> V          (fast rate; direct feedthrough b0 products)",
+        "  CFP     CCD angle th_m [rad]           -> rad/s      (CCD rate)",
+        "  CFP_GP  velocity command v [rad/s]     -> rad/s      (CCD rate; strictly proper; + D~ frames)",
+    ]
+    if any(ef.key in ("CA", "CV", "CP") for ef in exp.filters):
+        lines += [
+            "  CA      r_a - a_m [rad/s^2]            -> V          (fast rate)",
+            "  CV      v - w_m [rad/s]                -> rad/s^2    (fast rate)",
+            "  CP      th_ref - th_m [rad]            -> rad/s      (CCD rate)",
+        ]
+    lines += [
+        "",
+        "Calling sequence (plain-C reference below; this is the timing 'dualdob verify --discrete' simulates):",
+        f"  every CCD frame k ({p.rates.ccd_hz:g} Hz), when the frame's centroid th_m arrives (it already carries",
+        f"  the camera latency of {p.rates.ccd_latency_frames} frames; do not delay it again):",
+        f"      dp = {pl}_pos_dob_step(&pos, th_m, v_prev);   // v_prev = v of frame k-1 [rad/s], 0 at start",
+        "      v  = Cp(th_ref - th_m) - dp;   v_prev = v;      // v [rad/s] held for the fast loop",
+        f"    the ring buffer inside pos holds D~ = {D} frame(s) of v ({P}_CFP_GP_DELAY_FRAMES); CFP_GP sees v[k-D~].",
+        f"  every fast sample ({p.rates.fast_hz:g} Hz), after reading a_m [rad/s^2] and w_m [rad/s]:",
+        "      r_a = Cv(v - w_m);   ca = Ca(r_a - a_m);",
+        f"      u = {pl}_acc_dob_step(&acc, ca, a_m);          // solves u = ca - [Cfa a_m - (Cfa Ga~) u] for u [V]",
+        "      u = clip(u); write u to the DAC (held until the next sample);",
+        f"      {pl}_acc_dob_update(&acc, u);                  // the APPLIED u[k] enters CFA_GA",
+        f"  {P}_REAL (default float) is the arithmetic type; -D{P}_REAL=double for a double build.",
         "",
         "Layouts (CMSIS-DSP: y = b0 x0 + b1 x1 + b2 x2 + a1' y1 + a2' y2 with a1' = -a1, a2' = -a2):",
         "  _SOS        double, scipy order {b0, b1, b2, a0 = 1, a1, a2} per stage",
+        "  _REF        the same sections for the plain-C reference (delta-form state space with",
+        f"              residual carry, 9 per stage, state 4/stage: {pl}_sos_ref; float32 within ~1e-6 of exact)",
         "  _CMSIS_F32  {b0, b1, b2, -a1, -a2} per stage: arm_biquad_cascade_df2T_init_f32 (state 2/stage)",
-        "              or arm_biquad_cascade_df1_init_f32 (state 4/stage)",
+        "              or arm_biquad_cascade_df1_init_f32 (state 4/stage); in float32 these direct forms",
+        "              lose ~1e-4 of the peak on CFA_GA (pole radius 0.997): prefer the reference code there",
     ]
     if "q31" in exp.formats:
         lines.append("  _CMSIS_Q31  {b0, b1, b2, -a1, -a2} in Q31 scaled by 2^-_POSTSHIFT_Q31: "
@@ -279,6 +317,7 @@ def _comment_block(exp: FirmwareExport) -> str:
                 s += (f", postShift {q.post_shift}, rounding bound {ef.error_bound[fmt]:.2e}, "
                       f"max l1 gain {float(np.max(ef.l1_gains)):.4g}")
             lines.append(s)
+        lines.append(f"    _REF in float: response error {ef.response_error['ref32']:.2e}")
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
 
@@ -286,22 +325,30 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
     n = ef.num_stages
     F = f"{P}_{ef.key}"
     out = [
-        f"/* ---- {ef.key}: {ef.filter.name} at {ef.filter.fs_hz:g} Hz ({ef.filter.method}) ---- */",
+        f"// ---- {ef.key}: {ef.filter.name} at {ef.filter.fs_hz:g} Hz ({ef.filter.method}) ----",
         f"#define {F}_NUM_STAGES {n}",
         f"#define {F}_FS_HZ {_c_double(ef.filter.fs_hz)}",
-        f"#define {F}_STATE_DF1 {4 * n}   /* state words for the DF1 kernels (f32, q31, q15) */",
-        f"#define {F}_STATE_DF2T {2 * n}  /* state words for arm_biquad_cascade_df2T_f32 */",
+        f"#define {F}_STATE_DF1 {4 * n}   // state words for the DF1 kernels (f32, q31, q15)",
+        f"#define {F}_STATE_DF2T {2 * n}  // state words for arm_biquad_cascade_df2T_f32",
+        f"#define {F}_STATE_REF {REF_STATE_PER_STAGE * n}   // state words for {P.lower()}_sos_ref",
     ]
     if ef.key == "CFP_GP":
         out.append(f"#define {F}_DELAY_FRAMES {ef.filter.delay_samples}  /* model delay D~ after the sections [frames] */")
     sos = ef.formats["f64"].filter.sos
     out.append(f"static const double {F}_SOS[{6 * n}] = {{\n" + _rows([_c_double(v) for v in sos.ravel()], 6) + "\n};")
+    ref = reference_coefficients(sos)
+    out.append(f"/* {P.lower()}_sos_ref realisation of the same sections: {{d, c1, c2, g1, g2, f11, f12, f21, f22}} per stage */")
+    out.append(f"static const {P}_REAL {F}_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
+               + _rows([f"{P}_R({_c_double(v)})" for v in ref.ravel()], 3) + "\n};")
     c32 = ef.formats["f32"].cmsis
     out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
     if ef.key == "CFP_GP" and ef.filter.delay_samples == 0:
         adv = advanced_sections(c32)
         out.append("/* z * CFP_GP (one frame earlier, proper): fed v[k-1] when the model delay is 0 frames */")
         out.append(f"static const float {F}_ADV_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in adv], 5) + "\n};")
+        aref = reference_coefficients(advanced_sos(sos))
+        out.append(f"static const {P}_REAL {F}_ADV_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
+                   + _rows([f"{P}_R({_c_double(v)})" for v in aref.ravel()], 3) + "\n};")
     if "q31" in formats:
         q = ef.formats["q31"]
         out.append(f"#define {F}_POSTSHIFT_Q31 {q.post_shift}")
@@ -313,6 +360,13 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
         out.append(f"#define {F}_POSTSHIFT_Q15 {q.post_shift}")
         out.append(f"static const int16_t {F}_CMSIS_Q15[{6 * n}] = {{\n" + _rows([_c_int(v, 15) for v in c15], 6) + "\n};")
     return "\n".join(out) + "\n"
+
+
+def advanced_sos(sos: np.ndarray) -> np.ndarray:
+    """``z H`` of strictly proper sections in scipy layout (see :func:`advanced_sections`)."""
+    s = np.asarray(sos, dtype=float)
+    c = advanced_sections(np.column_stack([s[:, :3], -s[:, 4:]]).ravel()).reshape(-1, 5)
+    return np.column_stack([c[:, :3], np.ones(len(c)), -c[:, 3:]])
 
 
 def advanced_sections(cmsis: np.ndarray) -> np.ndarray:
@@ -370,6 +424,10 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
         f"#define {P}_TOOL_VERSION \"dualdob {__version__}\"",
         f"#define {P}_FAST_HZ {_c_double(platform.rates.fast_hz)}",
         f"#define {P}_CCD_HZ {_c_double(platform.rates.ccd_hz)}\n",
+        f"/* arithmetic type of the C reference ({prefix.lower()}_sos_ref, the DOB steps): float as on a Cortex-M4F;\n"
+        f" * define {P}_REAL to double before including this header for a double-precision build. */\n"
+        f"#ifndef {P}_REAL\n#define {P}_REAL float\n#endif\n"
+        f"#define {P}_R(x) (({P}_REAL)(x))  /* _REF literals: rounded once, at compile time */\n",
     ]
     parts += [_filter_block(ef, P, exp.formats) for ef in exp.filters]
     parts.append(render_reference(prefix))
@@ -390,7 +448,8 @@ def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | 
     Layout: ``{"schema", "version", "tool_version", "design": {name, Cfa, Cfp, Ga_model,
     Gp_model}, "rates": {fast_hz, ccd_hz, ccd_latency_frames}, "sign_convention",
     "filters": {KEY: {"name", "fs_hz", "method", "num_stages", "delay_samples", "state_df1",
-    "state_df2t", "l1_gains", "sos" (f64, scipy order, rows), "formats": {fmt: {"cmsis"
+    "state_df2t", "l1_gains", "sos" (f64, scipy order, rows), "reference" {"layout",
+    "state_per_stage", "coefs"} (the C reference's realisation), "formats": {fmt: {"cmsis"
     (the CMSIS array: f32 values or integers), "post_shift", "coef_lsb", "worst_pole_radius",
     "response_error", "rounding_bound"}}}}}``. q15 ``cmsis`` is in the 6-per-stage layout.
     """
@@ -423,6 +482,9 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
             "state_df1": 4 * ef.num_stages, "state_df2t": 2 * ef.num_stages,
             "l1_gains": [float(v) for v in ef.l1_gains],
             "sos": [[float(v) for v in row] for row in ef.formats["f64"].filter.sos],
+            "reference": {"layout": "d c1 c2 g1 g2 f11 f12 f21 f22 per stage (delta-form state space, "
+                                    "dualdob.firmware.realization)", "state_per_stage": REF_STATE_PER_STAGE,
+                          "coefs": [float(v) for v in reference_coefficients(ef.filter.sos).ravel()]},
             "formats": fm,
         }
     return {

@@ -21,11 +21,12 @@ from dualdob.platform import Design, Rates
 from dualdob.firmware import (CoefficientOverflowError, SectionStabilityError, UnsupportedFormatError,
                               check_poles, export_header, export_json, fixed_point_error_bound,
                               float32_error_bound, quantize_filter, quantized_design)
+from dualdob.firmware.realization import reference_coefficients, reference_error_bound, reference_filter
 
 GCC = shutil.which("gcc")
 needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
 KEYS = {"CFA": "Cfa", "CFA_GA": "CfaGa", "CFP": "Cfp", "CFP_GP": "CfpGp", "CA": "Ca", "CV": "Cv", "CP": "Cp"}
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O1"]
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-O1"]
 
 
 def _other_design() -> Design:
@@ -90,7 +91,11 @@ int main(int argc, char **argv)
     fclose(fp);
     if (!strcmp(argv[1], "acc")) {
         pfx_acc_dob_t s; pfx_acc_dob_init(&s);
-        for (i = 0; i < n; ++i) printf("%.17g\n", (double)pfx_acc_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]));
+        for (i = 0; i < n; ++i) {   /* in1 = Ca output, in2 = a_m; u applied unclipped */
+            PFX_REAL u = pfx_acc_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]);
+            pfx_acc_dob_update(&s, u);
+            printf("%.17g\n", (double)u);
+        }
     } else if (!strcmp(argv[1], "pos")) {
         pfx_pos_dob_t s; pfx_pos_dob_init(&s);
         for (i = 0; i < n; ++i) printf("%.17g\n", (double)pfx_pos_dob_step(&s, (PFX_REAL)in1[i], (PFX_REAL)in2[i]));
@@ -105,6 +110,10 @@ int main(int argc, char **argv)
 def _filter_cases(P: str, p: str, keys: list[str], fixed: list[str]) -> str:
     out = []
     for k in keys:
+        out.append(f"""else if (!strcmp(argv[1], "REF:{k}")) {{
+        PFX_REAL st[{P}_{k}_STATE_REF] = {{0}};
+        for (i = 0; i < n; ++i) printf("%.17g\\n", (double){p}_sos_ref({P}_{k}_REF, {P}_{k}_NUM_STAGES, st, (PFX_REAL)in1[i]));
+    }}""")
         out.append(f"""else if (!strcmp(argv[1], "F32:{k}")) {{
         PFX_REAL st[{P}_{k}_STATE_DF2T] = {{0}};
         for (i = 0; i < n; ++i) printf("%.17g\\n", (double){p}_sos_df2t({P}_{k}_CMSIS_F32, {P}_{k}_NUM_STAGES, st, (PFX_REAL)in1[i]));
@@ -149,8 +158,8 @@ class Driver:
 def test_header_compiles_in_two_translation_units(tmp_path, paper_export):
     (tmp_path / "dualdob_coeffs.h").write_text(paper_export.header_text)
     (tmp_path / "a.c").write_text('#include "dualdob_coeffs.h"\n'
-                                  'float run_acc(float a, float u) { dualdob_acc_dob_t s; dualdob_acc_dob_init(&s);\n'
-                                  '  return dualdob_acc_dob_step(&s, a, u); }\n')
+                                  'float run_acc(float a, float ca) { dualdob_acc_dob_t s; float u; dualdob_acc_dob_init(&s);\n'
+                                  '  u = dualdob_acc_dob_step(&s, ca, a); dualdob_acc_dob_update(&s, u); return u; }\n')
     (tmp_path / "b.c").write_text('#include <stdio.h>\n#include "dualdob_coeffs.h"\n#include "dualdob_coeffs.h"\n'
                                   'float run_acc(float a, float u);\n'
                                   'int main(void) { dualdob_pos_dob_t p; dualdob_pos_dob_init(&p);\n'
@@ -165,8 +174,9 @@ def test_header_compiles_in_two_translation_units(tmp_path, paper_export):
     dd = paper_export.discrete
     assert int(out[0]) == dd.CfaGa.sos.shape[0]
     assert int(out[1]) == dd.CfpGp.delay_samples == 2
-    # first output sample of each DOB = b0 of Cfa (resp. Cfp) for a unit input
-    assert float(out[2]) == pytest.approx(dd.Cfa.sos[0, 0], rel=1e-6)
+    # first sample: u = -b0(Cfa) / (1 - g), g = prod b0(Cfa Ga~); Cfp d_p = b0(Cfp) for a unit input
+    g = float(np.prod(dd.CfaGa.sos[:, 0]))
+    assert float(out[2]) == pytest.approx(-dd.Cfa.sos[0, 0] / (1 - g), rel=1e-6)
     assert float(out[3]) == pytest.approx(dd.Cfp.sos[0, 0], rel=1e-6)
 
 
@@ -191,52 +201,101 @@ def test_header_arrays_are_the_exported_values(paper_export):
         assert word in h
 
 
+def _f32(x: np.ndarray) -> np.ndarray:
+    """A test signal of float32 samples (what the firmware's DOB steps receive)."""
+    return np.asarray(x, dtype=np.float32).astype(float)
+
+
 @needs_gcc
 @pytest.mark.parametrize("case", list(CASES))
 def test_c_reference_matches_sosfilt(tmp_path, platform, case):
+    """The float (default) build of the C reference is within 1e-5 of the peak of sosfilt of
+    the exported f64 sections, for both DOB steps and every filter, and within the derived
+    bound; the double build within 1e-10 (sosfilt itself rounds in double: ~1e-13). The CMSIS-order DF2T in float stays within its
+    (looser) bound against sosfilt of the f32-rounded sections."""
     plat, design = CASES[case](platform)
     exp = export_header(plat, design, formats="f32,q31", prefix="LOS", include_controllers=True)
     keys = [ef.key for ef in exp.filters]
     drv32 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "float")
     drv64 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "double")
-    q32 = quantized_design(exp.discrete, "f32")
+    dd, q32 = exp.discrete, quantized_design(exp.discrete, "f32")
     rng = np.random.default_rng(7)
     n_fast, n_ccd = 3000, 400
     t = np.arange(n_fast) / plat.rates.fast_hz
-    a = np.sin(2 * np.pi * 5.0 * t) + 0.3 * rng.standard_normal(n_fast)
-    u = 0.5 * np.sin(2 * np.pi * 7.0 * t + 1.0) + 0.1 * rng.standard_normal(n_fast)
-    th = rng.standard_normal(n_ccd) * 1e-3
-    v = rng.standard_normal(n_ccd) * 0.2
-    acc_ref = q32.Cfa.lfilter(a) - q32.CfaGa.lfilter(u)
-    pos_ref = q32.Cfp.lfilter(th) - q32.CfpGp.lfilter(v)
+    a = _f32(np.sin(2 * np.pi * 5.0 * t) + 0.3 * rng.standard_normal(n_fast))
+    u = _f32(0.5 * np.sin(2 * np.pi * 7.0 * t + 1.0) + 0.1 * rng.standard_normal(n_fast))
+    th = _f32(rng.standard_normal(n_ccd) * 1e-3)
+    v = _f32(rng.standard_normal(n_ccd) * 0.2)
+    ca = u  # any Ca output sequence [V]
+    pos_ref = dd.Cfp.lfilter(th) - dd.CfpGp.lfilter(v)
     # the delay line of the position DOB: D~ frames of v
-    pos_nodelay = q32.Cfp.lfilter(th) - scipy.signal.sosfilt(q32.CfpGp.sos, v)
+    pos_nodelay = dd.Cfp.lfilter(th) - scipy.signal.sosfilt(dd.CfpGp.sos, v)
     assert np.max(np.abs(pos_ref - pos_nodelay)) > 1e-3 * np.max(np.abs(pos_ref))
-    # default build (PFX_REAL = double): exactly the exported f32 sections
-    y = drv64.run("acc", a, u)
-    assert np.max(np.abs(y - acc_ref)) <= 1e-12 * np.max(np.abs(acc_ref))
     v_prev = np.r_[0.0, v[:-1]]  # the step is given the previous frame's command
-    y = drv64.run("pos", th, v_prev)
-    assert np.max(np.abs(y - pos_ref)) <= 1e-12 * np.max(np.abs(pos_ref))
-    # float32 arithmetic: within the derived first-order bound (and 1e-5 of the peak where
-    # the poles allow it, see docs/firmware.md)
-    vd = np.r_[np.zeros(q32.CfpGp.delay_samples), v][: v.size]
-    acc_b = float32_error_bound(exp.get("CFA").formats["f32"], a) + float32_error_bound(exp.get("CFA_GA").formats["f32"], u)
-    pos_b = float32_error_bound(exp.get("CFP").formats["f32"], th) + float32_error_bound(exp.get("CFP_GP").formats["f32"], vd)
-    y = drv32.run("acc", a, u)
-    assert 0 < np.max(np.abs(y - acc_ref)) <= acc_b
-    y = drv32.run("pos", th, v_prev)
-    assert np.max(np.abs(y - pos_ref)) <= max(pos_b, 1e-5 * np.max(np.abs(pos_ref)))
-    assert np.max(np.abs(y - pos_ref)) <= 1e-5 * np.max(np.abs(pos_ref))
+    vd = np.r_[np.zeros(dd.CfpGp.delay_samples), v][: v.size]
+    pos_b = reference_error_bound(dd.Cfp.sos, th) + reference_error_bound(dd.CfpGp.sos, vd)
+    for drv, tol in ((drv64, 1e-10), (drv32, 1e-5)):
+        err = np.max(np.abs(drv.run("pos", th, v_prev) - pos_ref))
+        assert err <= tol * np.max(np.abs(pos_ref)), (drv.exe.name, err / np.max(np.abs(pos_ref)))
+        if drv is drv32:
+            assert 0 < err <= pos_b, (err, pos_b)
+        # acceleration DOB: the returned u satisfies the loop equation of the simulation,
+        # u = ca - [Cfa a_m - (Cfa Ga~) u], checked with scipy on the C output
+        uc = drv.run("acc", ca, a)
+        resid = uc - (ca - dd.Cfa.lfilter(a) + dd.CfaGa.lfilter(uc))
+        assert np.max(np.abs(resid)) <= tol * np.max(np.abs(uc)), (drv.exe.name, np.max(np.abs(resid)))
     for key in keys:
-        f = getattr(q32, KEYS[key])
+        f = getattr(dd, KEYS[key])
         x = a if f.fs_hz == plat.rates.fast_hz else v
         ref = scipy.signal.sosfilt(f.sos, x)
-        err = np.max(np.abs(drv32.run(f"F32:{key}", x) - ref))
-        assert err <= float32_error_bound(exp.get(key).formats["f32"], x), key
-        if f.pole_radius() < 0.9:
-            assert err <= 1e-5 * np.max(np.abs(ref)), key
-        assert np.max(np.abs(drv64.run(f"F32:{key}", x) - ref)) <= 1e-12 * np.max(np.abs(ref)), key
+        peak = np.max(np.abs(ref))
+        err = np.max(np.abs(drv32.run(f"REF:{key}", x) - ref))
+        assert err <= 1e-5 * peak, (key, err / peak)
+        bound = reference_error_bound(f.sos, x)
+        assert err <= bound, key
+        assert bound <= 1e-5 * peak, (key, bound / peak)  # the worst case meets the issue too
+        assert np.max(np.abs(drv64.run(f"REF:{key}", x) - ref)) <= 1e-10 * peak, key
+        # the CMSIS-order DF2T on the f32 arrays: only within its first-order bound
+        f_32 = getattr(q32, KEYS[key])
+        ref32 = scipy.signal.sosfilt(f_32.sos, x)
+        assert np.max(np.abs(drv32.run(f"F32:{key}", x) - ref32)) <= float32_error_bound(exp.get(key).formats["f32"], x), key
+
+
+@needs_gcc
+def test_c_reference_is_the_documented_algorithm(tmp_path, platform):
+    """The compiled float reference equals, bit for bit, the Python model of the realisation
+    (reference_filter in float32), and the float32 DF2T of the same sections is >= 10x worse
+    for CFA_GA (the 0.9971 pole pair) -- the reason for the realisation."""
+    exp = export_header(platform, platform.design("paper"), formats="f32", prefix="LOS")
+    drv = Driver(tmp_path, exp.header_text, "LOS", ["CFA_GA"], [], "float")
+    rng = np.random.default_rng(3)
+    t = np.arange(2000) / platform.rates.fast_hz
+    x = _f32(np.sin(2 * np.pi * 6.6 * t) + 0.3 * rng.standard_normal(t.size))
+    sos = exp.discrete.CfaGa.sos
+    y_c = drv.run("REF:CFA_GA", x)
+    np.testing.assert_array_equal(y_c, reference_filter(reference_coefficients(sos), x, np.float32))
+    ref = scipy.signal.sosfilt(sos, x)
+    peak = np.max(np.abs(ref))
+    e_ref = np.max(np.abs(y_c - ref)) / peak
+    e_df2t = np.max(np.abs(drv.run("F32:CFA_GA", x) - scipy.signal.sosfilt(quantized_design(exp.discrete, "f32").CfaGa.sos, x))) / peak
+    assert e_ref < 2e-6 and e_df2t > 10 * e_ref, (e_ref, e_df2t)
+
+
+def test_reference_realization_is_the_same_transfer_function(platform):
+    """Each realised section has the section's transfer function (python-control / scipy ss2tf)."""
+    from dualdob.firmware.realization import section_realization
+
+    dd = discretize_design(platform, platform.design("paper"))
+    f = np.linspace(0.0, 2400.0, 97)
+    for key in ("Cfa", "CfaGa", "Cfp", "CfpGp", "Ca", "Cv", "Cp"):
+        for sec in getattr(dd, key).sos:
+            A, B, C, d = section_realization(sec)
+            num, den = scipy.signal.ss2tf(A, B[:, None], C[None, :], np.array([[d]]))
+            fs = getattr(dd, key).fs_hz
+            w = f[f < fs / 2]
+            _, h_ss = scipy.signal.freqz(num[0], den, worN=w, fs=fs)
+            _, h = scipy.signal.sosfreqz(sec[None, :], worN=w, fs=fs)
+            np.testing.assert_allclose(h_ss, h, rtol=1e-9, atol=1e-10 * np.max(np.abs(h)), err_msg=key)
 
 
 # ------------------------------------------------------------------------------- fixed point
@@ -383,6 +442,7 @@ def test_json_target_matches_header(platform, paper_export):
         assert j["formats"]["q31"]["cmsis"] == [int(v) for v in ef.formats["q31"].cmsis]
         assert j["formats"]["q31"]["post_shift"] == ef.formats["q31"].post_shift
         assert j["num_stages"] == ef.num_stages
+        np.testing.assert_array_equal(np.array(j["reference"]["coefs"]), reference_coefficients(ef.filter.sos).ravel())
     assert doc["filters"]["CFP_GP"]["delay_samples"] == 2
 
 
@@ -472,13 +532,15 @@ def test_pos_dob_step_for_other_model_delays(tmp_path, platform, delay_s, frames
     exp = export_header(platform, d, formats="f32")
     assert f"DUALDOB_CFP_GP_DELAY_FRAMES {frames}" in exp.header_text
     assert ("float DUALDOB_CFP_GP_ADV_CMSIS_F32[" in exp.header_text) == (frames == 0)
-    drv = Driver(tmp_path, exp.header_text, "DUALDOB", [], [], "double")
-    q = quantized_design(exp.discrete, "f32")
+    assert ("DUALDOB_CFP_GP_ADV_REF[" in exp.header_text) == (frames == 0)
+    q = exp.discrete
     rng = np.random.default_rng(frames)
-    th, v = rng.standard_normal(300) * 1e-3, rng.standard_normal(300)
+    th, v = _f32(rng.standard_normal(300) * 1e-3), _f32(rng.standard_normal(300))
     want = q.Cfp.lfilter(th) - q.CfpGp.lfilter(v)
-    got = drv.run("pos", th, np.r_[0.0, v[:-1]])
-    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
+    for real, tol in (("double", 1e-10), ("float", 1e-5)):
+        drv = Driver(tmp_path, exp.header_text, "DUALDOB", [], [], real)
+        got = drv.run("pos", th, np.r_[0.0, v[:-1]])
+        assert np.max(np.abs(got - want)) <= tol * np.max(np.abs(want)), real
 
 
 def test_uncancelled_integrator_in_observer_is_an_error(tmp_path):
@@ -546,3 +608,81 @@ def test_zoh_sections_keep_the_relative_degree(platform):
     f = np.geomspace(0.1, 45.0, 60)
     want = dd.Cfp.response(f) * discretize_zoh(g, fs).response(f) * np.exp(-2j * np.pi * f / fs * dd.CfpGp.delay_samples)
     np.testing.assert_allclose(dd.CfpGp.response(f), want, rtol=1e-9)
+
+
+# ------------------------------------------------------------------------------- verify --discrete
+
+def _verify_cli(args, capsys):
+    from dualdob.cli.main import main
+
+    code = 0
+    try:
+        main(["verify", *args])
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_verify_discrete_runs_the_exported_coefficients(capsys, platform):
+    """`dualdob verify --paper --discrete --format f32|q31` runs end to end with the coefficients
+    exactly as exported; its Table-1 numbers agree with the f64 run (f32 = CMSIS arrays within
+    0.5 %, measured <= 0.1 %, the f32 rounding of CFA_GA near its 6.6 Hz poles; ref32 = the C
+    reference in float within 1e-5, measured 1e-7; q31 within 1e-4, measured 1e-5) but are not
+    identical (the quantised filters really ran)."""
+    common = ["--paper", "--discrete", "--freqs", "3,10", "--duration", "1", "--quiet", "--json"]
+    res = {}
+    for fmt in ("f64", "f32", "ref32", "q31"):
+        code, out, err = _verify_cli([*common, "--format", fmt], capsys)
+        assert code == 0, err
+        res[fmt] = json.loads(out)
+        assert res[fmt]["settings"]["format"] == fmt
+    for fmt, tol in (("f32", 5e-3), ("ref32", 1e-5), ("q31", 1e-4)):
+        diffs = []
+        for r0, r1 in zip(res["f64"]["rows"], res[fmt]["rows"]):
+            assert r1["rms"]["no_dob"] == r0["rms"]["no_dob"]  # no DOB filters: identical
+            for k in ("acc_dob", "dual_dob"):
+                diffs.append(abs(r1["rms"][k] / r0["rms"][k] - 1))
+        assert max(diffs) <= tol, (fmt, diffs)
+        assert max(diffs) > 0, fmt
+    # the simulated filters are the exported ones
+    dd = quantized_design(discretize_design(platform, platform.design("paper")), "q31")
+    exp = export_header(platform, platform.design("paper"), formats="q31")
+    c = _c_array(exp.header_text, "DUALDOB_CFA_GA_CMSIS_Q31").reshape(-1, 5) * 2.0 ** (
+        int(_macro(exp.header_text, "DUALDOB_CFA_GA_POSTSHIFT_Q31")) - 31)
+    np.testing.assert_array_equal(c, np.column_stack([dd.CfaGa.sos[:, :3], -dd.CfaGa.sos[:, 4:]]))
+
+
+def test_verify_discrete_refuses_a_filter_quantised_past_stability(capsys):
+    code, out, err = _verify_cli(["--paper", "--discrete", "--format", "q15", "--freqs", "3", "--duration", "0.1",
+                                  "--quiet"], capsys)
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    # the first filter checked that q15 cannot hold: Cv (leaky integrator, post-shift 8); CfaGa fails too
+    assert len(lines) == 1 and "too close to the unit circle for q15" in lines[0] and "Cv" in lines[0]
+
+
+@needs_gcc
+def test_c_dob_steps_reproduce_the_simulated_firmware(tmp_path, platform):
+    """The header's DOB steps, fed the sensor readings of a closed-loop simulation (the one
+    behind `dualdob verify --discrete`), return the commands the simulation applied: same
+    timing (u[k] solved through CFA_GA's feedthrough, v[k-1] and the D~ ring for CFP_GP)."""
+    from dualdob.sim.disturbance import SineDisturbance
+    from dualdob.sim.loop import simulate
+
+    design = platform.design("paper")
+    res = simulate(platform, design, structure="dual_dob", duration_s=0.3,
+                   disturbance=SineDisturbance(1e-3, 3.0), noise=True, seed=4)
+    dd = discretize_design(platform, design)
+    R = platform.rates.ratio
+    ra = scipy.signal.sosfilt(dd.Cv.sos, res.v - res.w_m)
+    ca = scipy.signal.sosfilt(dd.Ca.sos, ra - res.a_m)
+    th_m, v_frames = np.asarray(res.th_m), res.v[::R][: len(res.th_m)]
+    cp = scipy.signal.sosfilt(dd.Cp.sos, -th_m)
+    exp = export_header(platform, design, formats="f32")
+    for real, tol in (("double", 1e-9), ("float", 1e-5)):
+        drv = Driver(tmp_path, exp.header_text, "DUALDOB", [], [], real)
+        u = drv.run("acc", ca, res.a_m)
+        assert np.max(np.abs(u - res.u)) <= tol * np.max(np.abs(res.u)), real
+        dp = drv.run("pos", th_m, np.r_[0.0, v_frames[:-1]])
+        assert np.max(np.abs(cp - dp - v_frames)) <= tol * np.max(np.abs(v_frames)), real
