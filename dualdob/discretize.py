@@ -160,13 +160,29 @@ def restore_relative_degree(sos: np.ndarray, r: int) -> np.ndarray:
     return sos
 
 
+def _conjugate_pairs(r: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Roots of a real polynomial with exact conjugate symmetry.
+
+    Products of discretised factors (``Tustin(Cfp) x ZOH(Gp~)``) give roots whose conjugates
+    agree only to rounding; older scipy ``zpk2sos`` (1.11) then refuses them ("complex value
+    with no matching conjugate"). Imaginary parts below ``tol`` (relative) become 0; each root
+    of positive imaginary part is paired with its exact conjugate.
+    """
+    r = np.asarray(r, dtype=complex)
+    if r.size == 0:
+        return r
+    small = np.abs(r.imag) <= tol * np.maximum(1.0, np.abs(r))
+    upper = r[~small & (r.imag > 0)]
+    return np.concatenate([r[small].real.astype(complex), upper, upper.conj()])
+
+
 def _zpk_to_filter(z: np.ndarray, p: np.ndarray, k: float, fs: float, name: str, method: str,
                    g: Rational | None, delay: int = 0) -> DiscreteFilter:
     if k == 0.0:
         sos = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
     else:
         # 'keep_odd': an odd order gets one first-order section [b0, b1, 0, 1, a1, 0]
-        sos = scipy.signal.zpk2sos(z, p, k, pairing="keep_odd")
+        sos = scipy.signal.zpk2sos(_conjugate_pairs(z), _conjugate_pairs(p), k, pairing="keep_odd")
         sos = balance_section_gains(restore_relative_degree(sos, max(0, len(p) - len(z))))
     return DiscreteFilter(name=name, sos=sos, fs_hz=fs, method=method, delay_samples=delay, continuous=g)
 
