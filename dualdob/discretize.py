@@ -160,19 +160,24 @@ def restore_relative_degree(sos: np.ndarray, r: int) -> np.ndarray:
     return sos
 
 
-def _conjugate_pairs(r: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+def _conjugate_pairs(r: np.ndarray, tol: float = 1e-7) -> np.ndarray:
     """Roots of a real polynomial with exact conjugate symmetry.
 
-    Products of discretised factors (``Tustin(Cfp) x ZOH(Gp~)``) give roots whose conjugates
-    agree only to rounding; older scipy ``zpk2sos`` (1.11) then refuses them ("complex value
-    with no matching conjugate"). Imaginary parts below ``tol`` (relative) become 0; each root
-    of positive imaginary part is paired with its exact conjugate.
+    Root finding splits a double real root by about sqrt(eps) (1e-8) along the real or the
+    imaginary axis, depending on the numpy version, and products of discretised factors give
+    conjugates that agree only to rounding; scipy 1.11's ``zpk2sos`` then refuses them. Roots
+    with ``|imag| <= tol max(1, |r|)`` become real; each root of positive imaginary part is
+    paired with its exact conjugate. If the roots are not conjugate-symmetric to begin with
+    they are returned unchanged (nothing is dropped).
     """
     r = np.asarray(r, dtype=complex)
     if r.size == 0:
         return r
     small = np.abs(r.imag) <= tol * np.maximum(1.0, np.abs(r))
     upper = r[~small & (r.imag > 0)]
+    lower = r[~small & (r.imag < 0)]
+    if upper.size != lower.size:
+        return r
     return np.concatenate([r[small].real.astype(complex), upper, upper.conj()])
 
 
@@ -229,7 +234,7 @@ def discretize_zoh(g: Rational, fs_hz: float, *, name: str = "") -> DiscreteFilt
 
 def _cancel_unit(z: np.ndarray, p: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Cancel pole/zero pairs at z = 1 (an integrator against a differentiating zero)."""
-    z, p = list(z), list(p)
+    z, p = list(_conjugate_pairs(z)), list(_conjugate_pairs(p))
     while True:
         zi = [i for i, v in enumerate(z) if abs(v - 1) < tol]
         pi = [i for i, v in enumerate(p) if abs(v - 1) < tol]
