@@ -50,11 +50,14 @@ def _db_or_none(x: float) -> float:
 @platform_option
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default="design.json", show_default=True,
               help="Output design file.")
-@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default="paper", show_default=True,
-              help="Compensator family: the paper's forms or fixed denominators with free numerators.")
+@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default="fixed-order", show_default=True,
+              help="Compensator family: fixed denominators with free numerators (the default: it does best), or "
+                   "the paper's forms (Eqs. 39-40).")
 @click.option("--order", type=int, default=None, help="Order N of the fixed-order family (default 3).")
 @click.option("--max-inband-excess-db", type=float, default=0.5, show_default=True,
               help="In band, 20log10|E_dual/E_0| <= this [dB].")
+@click.option("--max-inband-depth-db", type=float, default=20.0, show_default=True,
+              help="In band, 20log10|E_dual/E_0| >= -this [dB] (no frequency credited with more; 'inf' drops it).")
 @click.option("--out-band-tol-db", type=float, default=3.0, show_default=True,
               help="Outside the band, 20log10|E_dual/E_0| <= this [dB].")
 @click.option("--peak-db", type=float, default=6.0, show_default=True, help="20log10|E_dual| <= this everywhere [dB].")
@@ -73,7 +76,7 @@ def _db_or_none(x: float) -> float:
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
-            max_inband_excess_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
+            max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
             acc_dob_limit: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
             budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
@@ -101,6 +104,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
         raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
     platform = load_platform(platform_path)
     spec = TuneSpec(band_hz=(lo, hi), family=family, order=order, max_inband_excess_db=max_inband_excess_db,
+                    max_inband_depth_db=_db_or_none(max_inband_depth_db),
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
                     robust_xi=robust_xi, robust_latency_frames=robust_latency)

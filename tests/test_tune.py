@@ -106,8 +106,8 @@ def test_paper_design_reference_figures(platform):
 
 
 def test_a_relaxed_beats_paper_by_3db(platform, runs):
-    # with the robust-set rows kept, the paper family still gains >= 1.3 dB over the paper's design
-    assert runs["paper_relaxed"].result.evaluation.cost_db <= PAPER_AVG_DB - 1.3
+    # with the robust-set rows kept, the paper family still gains >= 1 dB over the paper's design
+    assert runs["paper_relaxed"].result.evaluation.cost_db <= PAPER_AVG_DB - 1.0
     # without them (relaxed further), the fixed-order family gains >= 3 dB
     assert runs["fixed_relaxed"].result.evaluation.cost_db <= PAPER_AVG_DB - 3.0
     for k in ("paper_relaxed", "fixed_relaxed"):

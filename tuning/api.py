@@ -52,9 +52,9 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
     model : str, ModelFile or None
         ``model.json`` path, a loaded :class:`ModelFile`, or ``None``/``"platform"``.
     budget_s : float
-        Wall-clock budget of the outer pattern search [s].
+        Wall-clock budget of the multi-start local search [s] (no new start after it).
     max_inner : int, optional
-        Cap on the inner solves of the pattern search (makes a run independent of machine load).
+        Cap on the number of local refinements (makes a run independent of machine load).
 
     Raises
     ------
@@ -63,7 +63,17 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
     spec.validate(platform)
     inputs = resolve_models(platform, model)
     ctx = _context(inputs, spec)
-    res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner,
+    starts = []
+    if "paper" in platform.designs:
+        # the platform's own design (in the paper family's coordinates) is one start of the local search
+        try:
+            d = platform.design("paper")
+            th, x, y = PaperFamily(ctx.family.ga_model).from_paper(d.Cfa, d.Cfp)
+            if np.all(np.isfinite([th.f_fa_hz, th.xi_fa, th.T2_s, *x, *y])) and th.T2_s > 0 and th.xi_fa > 0:
+                starts.append(("platform design 'paper'", th, x, y))
+        except (ValueError, IndexError, ZeroDivisionError):
+            pass
+    res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner, starts_extra=starts,
                design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
                               "model_delay_s": inputs.model_delay_s})
     return TuneRun(res, ctx, inputs)

@@ -216,6 +216,16 @@ class PaperFamily(Family):
     def cfp_basis(self, th: Theta) -> list[np.ndarray]:
         return [np.array([1.0, 0.0])]
 
+    def cfa_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
+        w = th.w_fa
+        k = w ** 2 * self.c_ref
+        Ta = self.form["Ta"]
+        num = k * (Ta * s + 1) if Ta > 0 else k * np.ones_like(s)
+        return (num / (s * s + 2 * th.xi_fa * w * s + w * w))[:, None]
+
+    def cfp_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
+        return (s / (th.T2_s * s + 1))[:, None]
+
     def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(1), 20.0 * np.ones(1)   # Kfa >= 0 (positive DC gain, as the paper's)
 
@@ -253,6 +263,18 @@ class FixedOrderFamily(Family):
         for _ in range(self.order - 2):
             d = np.polymul(d, [1.0 / self.pa, 1.0])
         return d
+
+    def cfa_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
+        # direct evaluation (same as the polynomial form, without polyval overhead)
+        w = th.w_fa
+        den = (s * s + 2 * th.xi_fa * w * s + w * w) * (s / self.pa + 1) ** (self.order - 2)
+        k = w ** 2 * self.c_ref
+        return (k / den)[:, None] * (s[:, None] / w) ** np.arange(self.nx)[None, :]
+
+    def cfp_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
+        T2 = th.T2_s
+        den = (T2 * s + 1) ** self.ny
+        return (s / den)[:, None] * (T2 * s[:, None]) ** np.arange(self.ny)[None, :]
 
     def cfa_basis(self, th: Theta) -> list[np.ndarray]:
         k = th.w_fa ** 2 * self.c_ref

@@ -43,22 +43,34 @@ __all__ = ["BlockSolver", "InnerResult", "TuneResult", "solve_inner", "tune", "c
 
 
 # --------------------------------------------------------------------------- stability seam
-def check_stability(platform: Platform, design: Design) -> tuple[bool, dict[str, Any]]:
-    """Nominal closed-loop stability of ``design`` on ``platform`` (the single seam).
+def check_stability(platform: Platform, design: Design, *, continuous: bool = True) -> tuple[bool, dict[str, Any]]:
+    """Nominal stability of ``design`` on ``platform``: the exact multi-rate discrete loop (the seam).
 
-    For now the continuous-time loop with Padé delays
-    (:func:`dualdob.tuning.closedloop.continuous_stability`); to be switched to the exact
-    multi-rate discrete loop (``dualdob.sim.multirate_stability``) when it lands.
+    The verdict is :func:`dualdob.sim.multirate_stability` (spectral radius of the one-frame
+    monodromy matrix of the loop the simulator and the firmware run: 5 kHz fast loops, 100 Hz
+    CCD with its latency, discrete filters). The continuous-time check with Padé delays
+    (:func:`dualdob.tuning.closedloop.continuous_stability`) is kept in ``detail["continuous"]``
+    for comparison (``continuous=False`` skips it, e.g. in Monte-Carlo loops).
 
     Returns
     -------
     (stable, detail)
-        ``detail`` holds ``method`` and ``max_real_part`` [rad/s].
+        ``stable`` is the multi-rate verdict; ``detail`` holds ``method``, ``spectral_radius``
+        [1 per CCD frame], ``n_states`` and, if computed, ``continuous`` =
+        ``{stable, method, max_real_part [rad/s]}``.
     """
-    from .closedloop import continuous_stability
+    from dualdob.sim import multirate_stability
 
-    rep = continuous_stability(LoopBlocks.from_platform(platform, design))
-    return rep.stable, {"method": rep.method, "max_real_part": float(rep.max_real_part)}
+    mr = multirate_stability(platform, design)
+    detail: dict[str, Any] = {"stable": bool(mr.stable), "method": "multirate: " + mr.method,
+                              "spectral_radius": float(mr.spectral_radius), "n_states": int(mr.n_states)}
+    if continuous:
+        from .closedloop import continuous_stability
+
+        rep = continuous_stability(LoopBlocks.from_platform(platform, design))
+        detail["continuous"] = {"stable": bool(rep.stable), "method": rep.method,
+                                "max_real_part": float(rep.max_real_part)}
+    return bool(mr.stable), detail
 
 
 # --------------------------------------------------------------------------- cone program
@@ -345,6 +357,9 @@ def screen_paper_family(ctx: TuneContext, n_f: int = 14, n_xi: int = 7, n_T2: in
     for i0 in range(0, len(LA_), 64):
         blk = LA_[i0:i0 + 64]
         viol = np.max(blk[:, None, :] + LH_[None, :, :] - lim_dual[None, None, :], axis=2)  # (a, h)
+        if np.isfinite(sp.max_inband_depth_db):
+            tot = blk[:, None, :nb] + LH_[None, :, :nb]
+            viol = np.maximum(viol, np.max(-sp.max_inband_depth_db - tot, axis=2))
         cost = CA_[i0:i0 + 64, None] + CH_[None, :]
         cost = np.where(viol <= 0, cost, np.inf)
         flat = np.argsort(cost, axis=None)[:keep * 8]
@@ -432,6 +447,7 @@ def _diagnose(ctx: TuneContext) -> str:
     ev = evaluate(ctx, th, *z)
     hints = {
         "in-band excess [dB]": "--max-inband-excess-db",
+        "in-band depth [dB]": "--max-inband-depth-db",
         "out-of-band tolerance [dB]": "--out-band-tol-db",
         "peak |E_dual| [dB]": "--peak-db",
         "|1 - Ga~ Cfa| where attainable": "--acc-dob-limit",
@@ -452,7 +468,8 @@ def _diagnose(ctx: TuneContext) -> str:
 
 def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float = 2.0,
          max_inner: int | None = None,
-         check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None) -> TuneResult:
+         check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None,
+         starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None = None) -> TuneResult:
     """Screen, solve and refine; check the solution; return it.
 
     Parameters
@@ -463,11 +480,14 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     design_models : dict
         ``Ga_model``, ``Gp_model``, ``model_delay_s`` put into the returned :class:`Design`.
     budget_s : float
-        Wall-clock budget of the pattern search [s] (the search also stops when converged).
+        Wall-clock budget [s]: no new local refinement is started after it (at least one runs).
     max_inner : int, optional
-        Also stop the pattern search after this many inner solves (deterministic runs).
+        At most this many local refinements (multi-start; deterministic runs).
     check : callable, optional
         Stability check (default :func:`check_stability`).
+    starts_extra : list of (name, Theta, x, y), optional
+        Further starts of the local refinement (paper-family or family coordinates), tried
+        right after the best screened point.
 
     Raises
     ------
@@ -484,71 +504,74 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     if not ev0.feasible:
         raise SpecificationError(_diagnose(ctx))
     cands = screen_paper_family(ctx)
-    # candidates: best distinct screening points (feasible first), plus the zero start
-    best: InnerResult | None = None
-    n_eval = 0
-    tried = 0
-    for score, th, xa, ya in cands:
-        if tried >= 2:
-            break
-        tried += 1
-        xs, ys = _embed(fam, th, xa, ya)
-        evs = evaluate(ctx, th, xs, ys)
-        if not evs.feasible:
-            xs, ys = z0
-        r = _inner_safe(ctx, th, xs, ys, max_iter=6, joint=False)
-        n_eval += 1
-        if r is not None:
-            log.append({"theta": th.to_dict(), "cost_db": r.cost_db, "stage": "screen", "screen_cost_db": score})
-            if best is None or r.cost_db < best.cost_db:
-                best = r
-    if best is None:
-        r = _inner_safe(ctx, Theta(40.0, 1.0, 0.02), *z0)
-        n_eval += 1
-        if r is None:
-            raise SpecificationError(_diagnose(ctx))
-        best = r
-    # compass search on log theta
-    step = np.log(2.0)
-    keys = ("f_fa_hz", "xi_fa", "T2_s")
-    def more() -> bool:
-        return time.perf_counter() - t0 < budget_s and (max_inner is None or n_eval < max_inner)
+    from .search import Stacked, refine
 
-    while step > np.log(1.04) and more():
-        improved = False
-        for k in keys:
-            for sgn in (+1, -1):
-                d = best.theta.to_dict()
-                d[k] = d[k] * np.exp(sgn * step)
-                th = Theta(**d).clipped(ctx.bounds or None)
-                if th == best.theta:
-                    continue
-                r = _inner_safe(ctx, th, best.x, best.y, max_iter=4, joint=False)
-                if r is None or not r.evaluation.feasible:
-                    r = _inner_safe(ctx, th, *z0, max_iter=6, joint=False)
-                n_eval += 1
-                if r is not None and r.evaluation.feasible and r.cost_db < best.cost_db - 1e-4:
-                    best = r
-                    improved = True
-                    log.append({"theta": th.to_dict(), "cost_db": r.cost_db, "stage": f"compass {np.exp(step):.3f}"})
-                    break
-            if not more():
-                break
-        if not improved:
-            step /= 2
-    # polish the final point
-    final = _inner_safe(ctx, best.theta, best.x, best.y, max_iter=8, tol_db=1e-5)
-    n_eval += 1
-    if final is None or final.cost_db > best.cost_db:
-        final = best
-    if not final.evaluation.feasible:
-        raise SpecificationError(_diagnose(ctx))
-    design = Design(name=f"tuned-{fam.name}", Cfa=fam.cfa(final.theta, final.x), Cfp=fam.cfp(final.theta, final.y),
-                    **design_models)
-    stable, detail = (check or check_stability)(platform, design)
-    if not stable:
-        raise UnstableDesignError(f"the optimised design is nominally unstable ({detail.get('method')}: max Re(pole) = "
-                                  f"{detail.get('max_real_part'):.3g} rad/s); increase --small-gain-margin")
+    st = Stacked.build(ctx)
+    # starts of the local refinement: the best screened points, with the given starts
+    # (e.g. the platform's own design) second
+    starts: list[tuple[str, Theta, np.ndarray, np.ndarray]] = [
+        (f"screen #{i + 1}", th, xa, ya) for i, (_, th, xa, ya) in enumerate(cands)]
+    extra = [(name, th, xa, ya) for name, th, xa, ya in (starts_extra or [])]
+    starts = starts[:1] + extra + starts[1:]
+    found: list[tuple[float, int, Theta, np.ndarray, np.ndarray]] = []
+    n_ref = 0
+
+    def more() -> bool:
+        return time.perf_counter() - t0 < budget_s and (max_inner is None or n_ref < max_inner)
+
+    for name, th, xa, ya in starts:
+        if n_ref and not more():
+            break
+        th = th.clipped(ctx.bounds or None)
+        xs, ys = _embed(fam, th, xa, ya)
+        r = refine(ctx, st, th, xs, ys)
+        n_ref += 1
+        ev = evaluate(ctx, r.theta, r.x, r.y)
+        log.append({"stage": "refine", "start": name, "theta": r.theta.to_dict(), "cost_db": ev.cost_db,
+                    "feasible": ev.feasible, "slsqp_iterations": r.nit, "evaluations": r.nfev})
+        if ev.feasible:
+            found.append((ev.cost_db, len(found), r.theta, r.x, r.y))
+        else:
+            # the start itself may be feasible and better than nothing
+            evs = evaluate(ctx, th, xs, ys)
+            if evs.feasible:
+                found.append((evs.cost_db, len(found), th, xs, ys))
+    found.append((ev0.cost_db, len(found), Theta(40.0, 1.0, 0.02), *z0))   # three loops: always feasible
+    found.sort(key=lambda t: (t[0], t[1]))
+    # best first: cone programs (compiled once, warm-started) polish the linear part at the
+    # refined theta and certify it (duals, MM fixed point, joint trust-region steps); then the
+    # exact multi-rate stability check -- an unstable candidate is refused and the next is tried
+    n_eval = n_ref
+    refused: list[dict[str, Any]] = []
+    final = design = None
+    stable, detail = False, {}
+    for cost, _, th, xs, ys in found[:4]:
+        cand = _inner_safe(ctx, th, xs, ys, max_iter=6, tol_db=1e-5)
+        n_eval += 1
+        if cand is None:
+            # the cone program failed at this point (numerics at rows tight to 1e-6): keep the
+            # refined point, verified on the exact algebra, without the cone certificate
+            evc = evaluate(ctx, th, xs, ys)
+            cand = InnerResult(th, np.array(xs, float), np.array(ys, float), evc, "not polished: cone program failed",
+                               0, 0, 0.0, [evc.cost_db], {})
+        if not cand.evaluation.feasible:
+            continue
+        dsg = Design(name=f"tuned-{fam.name}", Cfa=fam.cfa(cand.theta, cand.x), Cfp=fam.cfp(cand.theta, cand.y),
+                     **design_models)
+        stable, detail = (check or check_stability)(platform, dsg)
+        if stable:
+            final, design = cand, dsg
+            break
+        refused.append({"theta": cand.theta.to_dict(), "cost_db": cand.cost_db,
+                        "spectral_radius": detail.get("spectral_radius")})
+    if final is None or design is None:
+        if not refused:
+            raise SpecificationError(_diagnose(ctx))
+        raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral radius "
+                                  f"{refused[0].get('spectral_radius') or float('nan'):.4g} per CCD frame); increase "
+                                  "--small-gain-margin or the --robust-* set")
+    if refused:
+        log.append({"stage": "refused as unstable", "candidates": refused})
     active = _active_rows(final)
     kkt = kkt_report(ctx, final)
     return TuneResult(final.theta, final.x, final.y, fam, design, final.evaluation, final, n_eval, active, kkt,

@@ -7,6 +7,11 @@ Cost (the one metric the tuner reports and minimises)
 Constraints (``ratio`` below means ``|E_dual| / |E_0|``), each with a CLI option:
 
 * in band: ``ratio <= 10^(max_inband_excess_db/20)`` (``--max-inband-excess-db``, 0.5 dB);
+* in band: ``ratio >= 10^(-max_inband_depth_db/20)`` (``--max-inband-depth-db``, 20 dB): no band
+  frequency is credited with more than this rejection. Without it the log-average can be
+  gamed: a free numerator can put a zero of ``1 - Ga~ Cfa`` exactly on a grid frequency
+  (``log 0 = -inf``), a notch that is not there between the grid points. The paper's design
+  reaches -15 dB at 11 Hz, inside the default;
 * outside the band: ``ratio <= 10^(out_band_tol_db/20)`` (``--out-band-tol-db``, 3 dB);
 * everywhere: ``|E_dual| <= 10^(peak_db/20)`` (``--peak-db``, 6 dB, a modulus margin of 0.5);
 * small gain (DESIGN.md §2): ``|Cfp| |D B - Gp~ D~ A| / |P0| <= 1 - margin`` and
@@ -57,11 +62,14 @@ class TuneSpec:
     band_hz : (float, float)
         Design band [Hz].
     family : str
-        ``"paper"`` or ``"fixed-order"``.
+        ``"fixed-order"`` (default: it meets target (b) with the identified model, where the
+        paper family ends 0.03 dB short of the paper's design) or ``"paper"``.
     order : int or None
         Order of the fixed-order family (default 3).
     max_inband_excess_db : float
         In-band bound on ``20 log10 |E_dual/E_0|`` [dB].
+    max_inband_depth_db : float
+        In band, ``20 log10 |E_dual/E_0| >= -max_inband_depth_db`` [dB] (``inf`` drops it).
     out_band_tol_db : float
         Out-of-band bound on ``20 log10 |E_dual/E_0|`` [dB].
     peak_db : float
@@ -73,9 +81,10 @@ class TuneSpec:
     """
 
     band_hz: tuple[float, float] = (1.0, 20.0)
-    family: str = "paper"
+    family: str = "fixed-order"
     order: int | None = None
     max_inband_excess_db: float = 0.5
+    max_inband_depth_db: float = 20.0
     out_band_tol_db: float = 3.0
     peak_db: float = 6.0
     small_gain_margin: float = 0.5
@@ -127,6 +136,8 @@ class TuneSpec:
                 raise SpecificationError(f"{name}: relative half-width {v:g} must lie in [0, 0.9)")
         if not (0 <= self.robust_latency_frames <= 5):
             raise SpecificationError(f"--robust-latency: {self.robust_latency_frames} frames must lie in 0..5")
+        if not self.max_inband_depth_db > 0:
+            raise SpecificationError(f"--max-inband-depth-db: {self.max_inband_depth_db:g} must be > 0 dB")
         for name, v in (("--max-inband-excess-db", self.max_inband_excess_db), ("--out-band-tol-db", self.out_band_tol_db),
                         ("--peak-db", self.peak_db)):
             if not np.isfinite(v):
@@ -134,7 +145,9 @@ class TuneSpec:
 
     def to_dict(self) -> dict[str, Any]:
         return {"band_hz": list(self.band_hz), "family": self.family, "order": self.order,
-                "max_inband_excess_db": self.max_inband_excess_db, "out_band_tol_db": self.out_band_tol_db,
+                "max_inband_excess_db": self.max_inband_excess_db,
+                "max_inband_depth_db": None if not np.isfinite(self.max_inband_depth_db) else self.max_inband_depth_db,
+                "out_band_tol_db": self.out_band_tol_db,
                 "peak_db": self.peak_db, "small_gain_margin": self.small_gain_margin,
                 "acc_dob_limit": None if not np.isfinite(self.acc_dob_limit) else self.acc_dob_limit,
                 "robust_set": {"Ka": self.robust_ka, "wn": self.robust_wn, "xi": self.robust_xi,
@@ -398,6 +411,9 @@ def block_rows(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
         if gname == "band":
             obj = (T["Num"][0], T["Num"][1], T["Den"][0], T["Den"][1])
             add_rows(g, "in-band excess / peak", T["Num"], T["Den"], _ratio_bound(ctx, g, True))
+            if np.isfinite(sp.max_inband_depth_db):
+                # |E_dual/E_0| >= c  <=>  |Den| <= |P3| / c |Num|  (the roles of N and M swapped)
+                add_rows(g, "in-band depth", T["Den"], T["Num"], np.abs(g.P3) * 10 ** (sp.max_inband_depth_db / 20))
             if np.isfinite(sp.acc_dob_limit):
                 add_rows(g, "|1 - Ga~ Cfa|", T["Da"], one, sp.acc_dob_limit, _attainable(g, sp))
         elif gname == "wide":
@@ -457,6 +473,8 @@ def evaluate_batch(ctx: TuneContext, th: Theta, X: np.ndarray, Y: np.ndarray) ->
         inb = (f >= lo * (1 - 1e-12)) & (f <= hi * (1 + 1e-12))
         if name == "band":
             cost = imp.mean(axis=0)
+            if np.isfinite(sp.max_inband_depth_db):
+                viol = np.maximum(viol, np.max(-sp.max_inband_depth_db - imp, axis=0) / 20)
         lim = np.where(inb, sp.max_inband_excess_db, sp.out_band_tol_db)
         viol = np.maximum(viol, np.max(imp - c(lim), axis=0) / 20)
         viol = np.maximum(viol, np.max(20 * np.log10(np.abs(Ed)) - sp.peak_db, axis=0) / 20)
@@ -513,6 +531,8 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
     impw = 20 * np.log10(np.abs(rw["Ed"] / rw["E0"]))
     put("in-band excess [dB]", np.concatenate([imp, impw[~out]]), np.concatenate([ctx.f_band, fw[~out]]),
         sp.max_inband_excess_db)
+    if np.isfinite(sp.max_inband_depth_db):
+        put("in-band depth [dB]", -imp, ctx.f_band, sp.max_inband_depth_db)
     put("out-of-band tolerance [dB]", impw[out], fw[out], sp.out_band_tol_db)
     put("peak |E_dual| [dB]", np.concatenate([20 * np.log10(np.abs(rw["Ed"])), 20 * np.log10(np.abs(rb["Ed"]))]),
         np.concatenate([fw, ctx.f_band]), sp.peak_db)
