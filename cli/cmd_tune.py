@@ -91,6 +91,23 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
       dualdob tune --band 1-20Hz --model model.json -o design.json --plot rejection.png
       dualdob tune --band 1-20Hz --family fixed-order --order 3 --json
     """
+    lo, hi = parse_band(band)
+    if budget_s <= 0 or not math.isfinite(budget_s):
+        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
+    from dualdob.tuning.stabproc import StabilityHelper
+
+    # the stability check's imports (numba, python-control) run in a child meanwhile
+    with StabilityHelper() as helper:
+        _tune(band, lo, hi, model, platform_path, out_path, family, order, max_inband_excess_db, max_inband_depth_db,
+              out_band_tol_db, peak_db, small_gain_margin, acc_dob_limit, robust_ka, robust_wn, robust_xi,
+              robust_latency, budget_s, as_json, plot_path, helper)
+
+
+def _tune(band: str, lo: float, hi: float, model: str | None, platform_path: str | None, out_path: str, family: str,
+          order: int | None, max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float,
+          peak_db: float, small_gain_margin: float, acc_dob_limit: float, robust_ka: float, robust_wn: float,
+          robust_xi: float, robust_latency: int, budget_s: float, as_json: bool, plot_path: str | None,
+          helper: object) -> None:
     import numpy as np
 
     from dualdob.designfile import write_design
@@ -99,16 +116,13 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     from dualdob.tuning.designio import design_document
     from dualdob.tuning.problem import TuneSpec
 
-    lo, hi = parse_band(band)
-    if budget_s <= 0 or not math.isfinite(budget_s):
-        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
     platform = load_platform(platform_path)
     spec = TuneSpec(band_hz=(lo, hi), family=family, order=order, max_inband_excess_db=max_inband_excess_db,
                     max_inband_depth_db=_db_or_none(max_inband_depth_db),
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
                     robust_xi=robust_xi, robust_latency_frames=robust_latency)
-    run = tune_platform(platform, spec, model, budget_s=budget_s)
+    run = tune_platform(platform, spec, model, budget_s=budget_s, check=helper)
     paper = paper_metrics(run, platform)
     options = {**spec.to_dict(), "band": band, "budget_s": budget_s}
     doc = design_document(run.result, run.ctx, run.inputs, platform, options, paper)
@@ -138,8 +152,13 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
         else:
             click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g}  at {v['freq_hz']:.3g} Hz")
     click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
+    st = r.stability
+    cont = st.get("continuous")
     click.echo(f"optimality: first-order check {'passed' if r.kkt['first_order_ok'] else 'FAILED'}; "
-               f"stable ({r.stability['method']})")
+               f"stable: multi-rate discrete loop, spectral radius {st.get('spectral_radius', float('nan')):.6f} per CCD "
+               f"frame ({st.get('n_states')} states)"
+               + (f"; continuous Pade check: {'stable' if cont['stable'] else 'UNSTABLE'}, max Re(pole) "
+                  f"{cont['max_real_part']:.3g} rad/s" if cont else ""))
     click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
 
 

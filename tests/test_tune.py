@@ -275,3 +275,79 @@ def test_cli_model_of_other_version(platform, tmp_path, capsys):
     out = tmp_path / "design.json"
     code, err = _main(["tune", "--model", str(mp), "-o", str(out)], capsys)
     assert code == 2 and "version" in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+# ----------------------------------------------------------------------------- stability seam and search
+@pytest.mark.parametrize("kfa,kp,stable", [(1, 1, True), (-1, -3, True), (1, 30, False), (300, 1, False)])
+def test_multirate_verdict_agrees_with_continuous(platform, kfa, kp, stable):
+    """The seam's verdict (exact multi-rate loop) vs the continuous Pade check on scaled paper designs."""
+    from dualdob.lti import Rational
+
+    d = platform.design("paper")
+    d2 = Design("scaled", Rational(d.Cfa.num * kfa, d.Cfa.den), Rational(d.Cfp.num * kp, d.Cfp.den))
+    ok, det = check_stability(platform, d2)
+    assert ok is stable and det["continuous"]["stable"] is stable
+    assert (det["spectral_radius"] < 1) is stable
+    # a frame-rate eigenvalue of the discrete loop vs the continuous pole: rho ~ exp(max Re * T_ccd)
+    if stable:
+        assert det["spectral_radius"] == pytest.approx(np.exp(det["continuous"]["max_real_part"] / platform.rates.ccd_hz),
+                                                       rel=1e-3)
+
+
+def test_unstable_design_refused(platform):
+    """A check that sees the real multi-rate loop of an over-gained Cfa refuses every candidate."""
+    from dualdob.errors import UnstableDesignError
+    from dualdob.lti import Rational
+
+    def check(p, d):
+        return check_stability(p, Design(d.name, Rational(d.Cfa.num * 300, d.Cfa.den), d.Cfp), continuous=False)
+
+    with pytest.raises(UnstableDesignError, match="spectral radius"):
+        from dualdob.tuning.api import _context
+        from dualdob.tuning.designio import resolve_models
+        from dualdob.tuning.optimize import tune
+
+        inp = resolve_models(platform, None)
+        ctx = _context(inp, TuneSpec(family="paper"))
+        tune(ctx, platform=platform, design_models={}, budget_s=60, max_inner=1, check=check, polish_iter=1)
+
+
+def test_stability_helper_process_same_verdict(platform, runs):
+    from dualdob.tuning.stabproc import StabilityHelper
+
+    d = runs["paper"].result.design
+    with StabilityHelper() as h:
+        ok, det = h(platform, d)
+        assert h.used_helper
+    ok2, det2 = check_stability(platform, d)
+    assert ok == ok2 and det["spectral_radius"] == pytest.approx(det2["spectral_radius"], rel=1e-12)
+
+
+@pytest.mark.parametrize("fam_name", ["paper", "fixed-order"])
+def test_stacked_rows_gradient_and_values(platform, fam_name):
+    """The refinement's rows: exact linear-variable gradient vs central differences, and the
+    worst row vs evaluate()'s margins (same constraints, second implementation)."""
+    from dualdob.tuning.api import _context
+    from dualdob.tuning.designio import resolve_models
+    from dualdob.tuning.search import Stacked
+
+    ctx = _context(resolve_models(platform, None), TuneSpec(family=fam_name))
+    st = Stacked.build(ctx)
+    fam = ctx.family
+    rng = np.random.default_rng(2)
+    th = Theta(17.0, 0.9, 0.015)
+    x, y = rng.uniform(0.05, 0.5, fam.nx), rng.uniform(0.05, 0.4, fam.ny)
+    J, g, dJ, G = st.rows(fam, th, x, y, grad=True)
+    z = np.concatenate([x, y])
+    for i in range(len(z)):
+        h = 1e-6
+        zp, zm = z.copy(), z.copy()
+        zp[i] += h
+        zm[i] -= h
+        Jp, gp = st.rows(fam, th, zp[:fam.nx], zp[fam.nx:])
+        Jm, gm = st.rows(fam, th, zm[:fam.nx], zm[fam.nx:])
+        assert dJ[i] == pytest.approx((Jp - Jm) / (2 * h), rel=1e-5, abs=1e-7)
+        np.testing.assert_allclose(G[:, i], (gp - gm) / (2 * h), atol=1e-5)
+    ev = evaluate(ctx, th, x, y)
+    assert J == pytest.approx(ev.cost_db, abs=1e-9)
+    assert (np.min(g) >= -1e-9) == ev.feasible

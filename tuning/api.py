@@ -41,7 +41,7 @@ def _context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
 
 
 def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None, *,
-                  budget_s: float = 1.0, max_inner: int | None = None) -> TuneRun:
+                  budget_s: float = 1.0, max_inner: int | None = None, check: Any = None) -> TuneRun:
     """Tune the dual-DOB compensators of ``platform`` for ``spec``.
 
     Parameters
@@ -55,6 +55,9 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
         Wall-clock budget of the multi-start local search [s] (no new start after it).
     max_inner : int, optional
         Cap on the number of local refinements (makes a run independent of machine load).
+    check : callable, optional
+        Stability check with the signature of :func:`dualdob.tuning.optimize.check_stability`
+        (e.g. a :class:`dualdob.tuning.stabproc.StabilityHelper`); default in-process.
 
     Raises
     ------
@@ -73,7 +76,7 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
                 starts.append(("platform design 'paper'", th, x, y))
         except (ValueError, IndexError, ZeroDivisionError):
             pass
-    res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner, starts_extra=starts,
+    res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner, starts_extra=starts, check=check,
                design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
                               "model_delay_s": inputs.model_delay_s})
     return TuneRun(res, ctx, inputs)

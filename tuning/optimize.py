@@ -469,7 +469,8 @@ def _diagnose(ctx: TuneContext) -> str:
 def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float = 2.0,
          max_inner: int | None = None,
          check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None,
-         starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None = None) -> TuneResult:
+         starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None = None,
+         polish_iter: int = 3) -> TuneResult:
     """Screen, solve and refine; check the solution; return it.
 
     Parameters
@@ -488,6 +489,8 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     starts_extra : list of (name, Theta, x, y), optional
         Further starts of the local refinement (paper-family or family coordinates), tried
         right after the best screened point.
+    polish_iter : int
+        MM iterations (x block, y block, joint step) of the final cone-program polish.
 
     Raises
     ------
@@ -536,7 +539,8 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
             evs = evaluate(ctx, th, xs, ys)
             if evs.feasible:
                 found.append((evs.cost_db, len(found), th, xs, ys))
-    found.append((ev0.cost_db, len(found), Theta(40.0, 1.0, 0.02), *z0))   # three loops: always feasible
+    if not found:   # the cone programs start from three loops (no observers, always feasible)
+        found.append((ev0.cost_db, 0, Theta(40.0, 1.0, 0.02), *z0))
     found.sort(key=lambda t: (t[0], t[1]))
     # best first: cone programs (compiled once, warm-started) polish the linear part at the
     # refined theta and certify it (duals, MM fixed point, joint trust-region steps); then the
@@ -546,7 +550,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     final = design = None
     stable, detail = False, {}
     for cost, _, th, xs, ys in found[:4]:
-        cand = _inner_safe(ctx, th, xs, ys, max_iter=6, tol_db=1e-5)
+        cand = _inner_safe(ctx, th, xs, ys, max_iter=polish_iter, tol_db=1e-5)
         n_eval += 1
         if cand is None:
             # the cone program failed at this point (numerics at rows tight to 1e-6): keep the

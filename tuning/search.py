@@ -189,7 +189,7 @@ def _unpack(v: np.ndarray, nx: int) -> tuple[Theta, np.ndarray, np.ndarray]:
 
 
 def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndarray, *, maxiter: int = 50,
-           safety: float = 1e-6, tau: float = 0.3) -> RefineResult:
+           safety: float = 1e-6, tau: float = 0.15) -> RefineResult:
     """SLSQP on ``v = (log theta, x, y)`` from ``(th, x0, y0)`` (see the module docstring).
 
     Returns the end point whether or not it is feasible; the caller checks it with
