@@ -10,8 +10,10 @@ Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json]``.
 * quality: band average and worst in-band 20log10|E_dual/E_0| for defaults and for the relaxed
   spec under which the paper's design is feasible, for both families;
 * Monte Carlo: Ka +-20 %, wn +-10 %, xi +-30 %, CCD latency +-1 frame (uniform, seeded):
-  nominal stability of each tuned design on every perturbed plant, and the worst-case
-  band-average improvement.
+  stability of each tuned design on every perturbed plant (exact multi-rate loop, and the
+  continuous Pade check beside it), and the worst-case band-average improvement;
+* the identified-model path: ``dualdob simulate sweep`` -> ``dualdob identify`` -> tune on the
+  fitted model, then the design judged on the true reference plant.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ from dualdob.tuning import (PaperFamily, Theta, TuneSpec, check_stability, evalu
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
+# exactly the two constraints the paper's design violates, relaxed just enough (5.19 dB, 1.31)
+RELAXED_TIGHT = dict(max_inband_excess_db=5.2, acc_dob_limit=1.32)
 NO_ROBUST = dict(robust_ka=0.0, robust_wn=0.0, robust_xi=0.0, robust_latency_frames=0)
 
 
@@ -41,13 +45,13 @@ def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
     return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
 
 
-def cli_wall(n: int = 3) -> list[float]:
+def cli_wall(n: int = 3, extra: tuple[str, ...] = ()) -> list[float]:
     out = []
     with tempfile.TemporaryDirectory() as d:
         for _ in range(n):
             t = time.perf_counter()
-            r = subprocess.run([sys.executable, "-m", "dualdob", "tune", "--band", "1-20Hz", "-o", f"{d}/design.json"],
-                               capture_output=True, text=True)
+            r = subprocess.run([sys.executable, "-m", "dualdob", "tune", "--band", "1-20Hz", "-o", f"{d}/design.json",
+                                *extra], capture_output=True, text=True)
             out.append(time.perf_counter() - t)
             if r.returncode != 0:
                 raise RuntimeError(r.stderr)
@@ -103,11 +107,47 @@ def scipy_baselines(platform, spec: TuneSpec, seed: int = 0) -> dict:
     return res
 
 
+def identified_model(d: str) -> str:
+    """``dualdob simulate sweep`` + ``dualdob identify`` into ``d``; returns the model.json path."""
+    for args in (["simulate", "sweep", "-o", f"{d}/sweep.h5"], ["identify", f"{d}/sweep.h5", "-o", f"{d}/model.json"]):
+        r = subprocess.run([sys.executable, "-m", "dualdob", *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(r.stderr)
+    return f"{d}/model.json"
+
+
+def on_true_plant(platform, design) -> dict:
+    """A design (e.g. tuned on an identified model) on the true reference plant."""
+    ok, det = check_stability(platform, design)
+    r = loop_response(LoopBlocks.from_platform(platform, design), hz_to_rad(np.geomspace(1, 20, 200)))
+    imp = 20 * np.log10(np.abs(r.Edual / r.E0))
+    return {"stable": ok, "spectral_radius": det["spectral_radius"], "continuous_stable": det["continuous"]["stable"],
+            "band_average_db": float(np.mean(imp)), "worst_inband_db": float(np.max(imp))}
+
+
+def brute_force_paper(ctx) -> float:
+    """Dense grid of the paper family (theta 12 x 8 x 10, Kfa 61, 1-Kp 41) on the exact batch evaluator."""
+    from dualdob.tuning.problem import evaluate_batch
+
+    X, Y = np.meshgrid(np.linspace(0.0, 4.0, 61), np.linspace(0.0, 1.0, 41))
+    Xc, Yc = X.ravel()[:, None], Y.ravel()[:, None]
+    best = np.inf
+    bd = ctx.bounds
+    for f in np.geomspace(2.0, 150.0, 12):
+        for xi in np.geomspace(0.1, 3.0, 8):
+            for T2 in np.geomspace(bd["T2_s"][0], 0.1, 10):
+                c, v = evaluate_batch(ctx, Theta(f, xi, T2), Xc, Yc)
+                ok = v <= 1e-9
+                if ok.any():
+                    best = min(best, float(c[ok].min()))
+    return best
+
+
 def monte_carlo(platform, design, n: int, seed: int = 1) -> dict:
     rng = np.random.default_rng(seed)
     f0 = ga_form_params(platform.Ga)
     w = hz_to_rad(np.geomspace(1, 20, 200))
-    n_unstable, imps = 0, []
+    n_unstable, n_unstable_c, imps = 0, 0, []
     t = time.perf_counter()
     for _ in range(n):
         Ka = f0["Ka"] * rng.uniform(0.8, 1.2)
@@ -115,11 +155,12 @@ def monte_carlo(platform, design, n: int, seed: int = 1) -> dict:
         xi = f0["xi"] * rng.uniform(0.7, 1.3)
         lat = platform.rates.ccd_latency_frames + int(rng.integers(-1, 2))
         p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]), rates=replace(platform.rates, ccd_latency_frames=lat))
-        ok, _ = check_stability(p2, design)
+        ok, det = check_stability(p2, design)
         n_unstable += (not ok)
+        n_unstable_c += (not det["continuous"]["stable"])
         r = loop_response(LoopBlocks.from_platform(p2, design), w)
         imps.append(float(np.mean(20 * np.log10(np.abs(r.Edual / r.E0)))))
-    return {"samples": n, "unstable": n_unstable, "worst_band_average_db": max(imps), "mean_band_average_db": float(np.mean(imps)),
+    return {"samples": n, "unstable": n_unstable, "unstable_continuous": n_unstable_c, "worst_band_average_db": max(imps), "mean_band_average_db": float(np.mean(imps)),
             "best_band_average_db": min(imps), "time_s": time.perf_counter() - t}
 
 
@@ -130,47 +171,67 @@ def main() -> None:
     a = ap.parse_args()
     platform = load_platform()
     out: dict = {}
-    walls = cli_wall()
-    out["cli_wall_s"] = walls
-    print(f"dualdob tune --band 1-20Hz: wall {min(walls):.2f} s (min of {len(walls)}; {', '.join(f'{w:.2f}' for w in walls)})")
-    t = time.perf_counter()
-    import cvxpy  # noqa: F401  (imports counted apart)
-    import control  # noqa: F401
-    out["import_cvxpy_control_s"] = time.perf_counter() - t
+    tmp = tempfile.mkdtemp()
+    model = identified_model(tmp)
+    for lab, extra in (("platform models", ()), ("identified model", ("--model", model))):
+        walls = cli_wall(extra=extra)
+        out[f"cli_wall_s/{lab}"] = walls
+        print(f"dualdob tune --band 1-20Hz ({lab}): wall {min(walls):.2f} s (min of {len(walls)}; "
+              f"{', '.join(f'{w:.2f}' for w in walls)})")
     designs = {}
-    for label, spec, budget in [
-        ("paper/default", TuneSpec(family="paper"), 1.0),
-        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 1.0),
-        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 1.0),
-        ("paper/relaxed, budget 5 s", TuneSpec(family="paper", **RELAXED), 5.0),
-        ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 1.2),
-        ("paper/relaxed, no robust rows", TuneSpec(family="paper", **RELAXED, **NO_ROBUST), 1.2),
-        ("fixed-order-3/relaxed, no robust rows", TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 1.2),
+    runs = {}
+    for label, spec, budget, mdl in [
+        ("paper/default", TuneSpec(family="paper"), 1.0, None),
+        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 1.0, None),
+        ("paper/default, identified model", TuneSpec(family="paper"), 1.0, model),
+        ("fixed-order-3/default, identified model", TuneSpec(family="fixed-order", order=3), 1.0, model),
+        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 1.0, None),
+        ("paper/relaxed, budget 5 s", TuneSpec(family="paper", **RELAXED), 5.0, None),
+        ("paper/relaxed-tight, budget 5 s", TuneSpec(family="paper", **RELAXED_TIGHT), 5.0, None),
+        ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 1.0, None),
+        ("fixed-order-3/relaxed, budget 5 s", TuneSpec(family="fixed-order", order=3, **RELAXED), 5.0, None),
+        ("fixed-order-3/relaxed-tight, budget 5 s", TuneSpec(family="fixed-order", order=3, **RELAXED_TIGHT), 5.0, None),
+        ("fixed-order-4/relaxed, budget 5 s", TuneSpec(family="fixed-order", order=4, **RELAXED), 5.0, None),
+        ("fixed-order-3/relaxed, no robust rows", TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 1.0, None),
     ]:
         t = time.perf_counter()
-        run = tune_platform(platform, spec, budget_s=budget)
+        run = tune_platform(platform, spec, mdl, budget_s=budget)
         dt = time.perf_counter() - t
         pm = paper_metrics(run, platform)
         ev = run.result.evaluation
         designs[label] = run.result.design
+        runs[label] = run
         out[label] = {"band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db, "time_s": dt,
                       "paper_band_average_db": pm["band_average_db"], "paper_feasible": pm["feasible_under_spec"],
-                      "gain_over_paper_db": pm["band_average_db"] - ev.cost_db, "inner_solves": run.result.outer_evaluations,
+                      "gain_over_paper_db": pm["band_average_db"] - ev.cost_db, "refinements": run.result.outer_evaluations,
+                      "status": run.result.inner.status, "mm_iterations": run.result.inner.iterations,
                       "first_order_ok": run.result.kkt["first_order_ok"], "active": [x["constraint"] for x in run.result.active]}
-        print(f"{label:40s} avg {ev.cost_db:+.2f} dB worst {ev.worst_inband_db:+.2f} dB | paper {pm['band_average_db']:+.2f} dB "
+        extra = ""
+        if mdl is not None:
+            tp = on_true_plant(platform, run.result.design)
+            out[label]["true_plant"] = tp
+            extra = (f" | on the true plant: avg {tp['band_average_db']:+.2f} dB, worst {tp['worst_inband_db']:+.2f} dB, "
+                     f"{'stable' if tp['stable'] else 'UNSTABLE'}")
+        print(f"{label:42s} avg {ev.cost_db:+.2f} dB worst {ev.worst_inband_db:+.2f} dB | paper {pm['band_average_db']:+.2f} dB "
               f"({'feasible' if pm['feasible_under_spec'] else 'infeasible'}) | gain {pm['band_average_db'] - ev.cost_db:+.2f} dB"
-              f" | {dt:.2f} s in-process, {run.result.outer_evaluations} inner solves")
-    for label, spec in [("default", TuneSpec(family="paper")), ("relaxed", TuneSpec(family="paper", **RELAXED))]:
+              f" | {dt:.2f} s, {run.result.outer_evaluations} solves, {run.result.inner.status[:30]}{extra}")
+    bf = brute_force_paper(runs["paper/default"].ctx)
+    out["brute_force/paper/default"] = bf
+    print(f"brute force, paper family, defaults: {bf:+.3f} dB; tuner {runs['paper/default'].result.evaluation.cost_db:+.3f} dB")
+    for label, spec, tl in [("default", TuneSpec(family="paper"), "paper/default"),
+                            ("relaxed", TuneSpec(family="paper", **RELAXED), "paper/relaxed")]:
         b = scipy_baselines(platform, spec)
         out[f"scipy/{label}"] = b
+        print(f"dualdob tune (paper family, {label}): avg {out[tl]['band_average_db']:+.2f} dB, {out[tl]['time_s']:.2f} s")
         for k, v in b.items():
             print(f"scipy {k:24s} ({label}): avg {v['cost_db']:+.2f} dB, feasible {v['feasible']}, {v['time_s']:.2f} s, "
                   f"{v['nfev']} evaluations")
-    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/relaxed",
-                  "fixed-order-3/relaxed, no robust rows"):
+    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/relaxed, budget 5 s",
+                  "fixed-order-3/relaxed, no robust rows", "fixed-order-3/default, identified model"):
         mc = monte_carlo(platform, designs[label], a.mc)
         out[f"monte_carlo/{label}"] = mc
-        print(f"Monte Carlo {label:24s}: {mc['samples']} plants, {mc['unstable']} unstable, worst band average "
+        print(f"Monte Carlo {label:40s}: {mc['samples']} plants, {mc['unstable']} unstable (multi-rate), "
+              f"{mc['unstable_continuous']} (continuous), worst band average "
               f"{mc['worst_band_average_db']:+.2f} dB (mean {mc['mean_band_average_db']:+.2f}, best {mc['best_band_average_db']:+.2f})"
               f", {mc['time_s']:.1f} s")
     if a.json:

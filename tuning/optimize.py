@@ -516,6 +516,23 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
         (f"screen #{i + 1}", th, xa, ya) for i, (_, th, xa, ya) in enumerate(cands)]
     extra = [(name, th, xa, ya) for name, th, xa, ya in (starts_extra or [])]
     starts = starts[:1] + extra + starts[1:]
+    if isinstance(fam, FixedOrderFamily) and starts:
+        # the fixed-order family contains the paper family: refine the paper family first (5
+        # variables, cheap) and start the fixed-order search from that optimum, embedded
+        pf = PaperFamily(fam.ga_model)
+        pctx = TuneContext(ctx.blocks, ctx.spec, pf, ctx.band, ctx.wide, ctx.frf, ctx.nyquist_hz, ctx.frf_freq_hz,
+                           ctx.bounds, ctx.robust)
+        pst = Stacked.build(pctx)
+        pbest = None
+        for name, th, xa, ya in starts[:1 + len(extra)]:
+            r = refine(pctx, pst, th.clipped(ctx.bounds or None), xa, ya)
+            evp = evaluate(pctx, r.theta, r.x, r.y)
+            log.append({"stage": "refine (paper family)", "start": name, "theta": r.theta.to_dict(),
+                        "cost_db": evp.cost_db, "feasible": evp.feasible})
+            if evp.feasible and (pbest is None or evp.cost_db < pbest[0]):
+                pbest = (evp.cost_db, r.theta, r.x, r.y)
+        if pbest is not None:
+            starts = [("paper-family optimum", pbest[1], pbest[2], pbest[3])] + starts
     found: list[tuple[float, int, Theta, np.ndarray, np.ndarray]] = []
     n_ref = 0
 
