@@ -97,6 +97,13 @@ class Stacked:
                    depth_db=sp.max_inband_depth_db, sgb=1.0 - sp.small_gain_margin,
                    acc_limit=sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf)
 
+    def guard_rows(self) -> np.ndarray:
+        """Indices (into ``g``) of the depth-floor rows: always in SLSQP's working set, since
+        without them the cost has a ``-inf`` singularity at a zero of ``E_dual`` on the grid."""
+        if not np.isfinite(self.depth_db):
+            return np.zeros(0, int)
+        return 2 * len(self.rej) + 2 * len(self.sg) + np.arange(self.nb)
+
     def rows(self, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *, grad: bool = False
              ) -> tuple[float, np.ndarray] | tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """``(J [dB], g)``: the cost and every constraint row (``g >= 0`` is feasible).
@@ -241,7 +248,7 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
     # working set: rows with little slack at the start; rows left out are re-checked at the end
     # and added (then SLSQP is re-run from there) -- SLSQP's cost grows with the number of rows
     v = v0
-    W = np.flatnonzero(val(v0)[1] < tau)
+    W = np.union1d(np.flatnonzero(val(v0)[1] < tau), st.guard_rows())
     nit, msg = 0, ""
     for _ in range(4):
         Wc = W.copy()
