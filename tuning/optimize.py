@@ -57,11 +57,18 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     (stable, detail)
         ``stable`` is the multi-rate verdict; ``detail`` holds ``method``, ``spectral_radius``
         [1 per CCD frame], ``n_states`` and, if computed, ``continuous`` =
-        ``{stable, method, max_real_part [rad/s]}``.
+        ``{stable, method, max_real_part [rad/s]}``. A design whose discrete loop cannot be
+        built (discretisation error) is reported unstable, with the reason in ``method``.
     """
     from dualdob.sim import multirate_stability
 
-    mr = multirate_stability(platform, design)
+    try:
+        mr = multirate_stability(platform, design)
+    except (IndexError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
+        # the discrete loop cannot be built (e.g. the discretisation's section pairing fails):
+        # the firmware could not run this design either, so it is refused, saying why
+        return False, {"stable": False, "method": f"multirate: the discrete loop could not be built ({type(exc).__name__}: "
+                       f"{exc})", "spectral_radius": float("nan"), "n_states": 0}
     detail: dict[str, Any] = {"stable": bool(mr.stable), "method": "multirate: " + mr.method,
                               "spectral_radius": float(mr.spectral_radius), "n_states": int(mr.n_states)}
     if continuous:
