@@ -34,11 +34,11 @@ def _ctx(platform, spec, fam):
 def runs(platform):
     """Tuned designs shared by several tests (small budgets keep the suite fast)."""
     return {
-        "paper": tune_platform(platform, TuneSpec(family="paper"), budget_s=60.0, max_inner=6),
-        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3), budget_s=60.0, max_inner=6),
-        "paper_relaxed": tune_platform(platform, TuneSpec(family="paper", **RELAXED), budget_s=60.0, max_inner=6),
+        "paper": tune_platform(platform, TuneSpec(family="paper"), budget_s=60.0, max_inner=4),
+        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3), budget_s=60.0, max_inner=4),
+        "paper_relaxed": tune_platform(platform, TuneSpec(family="paper", **RELAXED), budget_s=60.0, max_inner=4),
         "fixed_relaxed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST),
-                                       budget_s=60.0, max_inner=6),
+                                       budget_s=60.0, max_inner=4),
     }
 
 

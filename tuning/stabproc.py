@@ -102,6 +102,8 @@ class StabilityHelper:
             try:
                 if self.proc.stdin:
                     self.proc.stdin.close()
+                if not self.used_helper and self.proc.poll() is None:
+                    self.proc.kill()      # never asked (e.g. bad input): do not wait for its warm-up
                 self.proc.wait(timeout=2)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
