@@ -477,7 +477,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
          max_inner: int | None = None,
          check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None,
          starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None = None,
-         polish_iter: int = 3) -> TuneResult:
+         polish_iter: int = 2) -> TuneResult:
     """Screen, solve and refine; check the solution; return it.
 
     Parameters
@@ -506,6 +506,8 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     UnstableDesignError
         The optimised design is nominally unstable.
     """
+    import scipy.optimize  # noqa: F401  (imported before the clock starts: the budget is search time)
+
     t0 = time.perf_counter()
     fam = ctx.family
     log: list[dict[str, Any]] = []

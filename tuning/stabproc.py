@@ -102,8 +102,10 @@ class StabilityHelper:
             try:
                 if self.proc.stdin:
                     self.proc.stdin.close()
-                if not self.used_helper and self.proc.poll() is None:
-                    self.proc.kill()      # never asked (e.g. bad input): do not wait for its warm-up
+                if self.proc.poll() is None:
+                    # its answer is in (or it was never asked, e.g. bad input): no need to wait
+                    # for the interpreter's teardown (~0.4 s with numba loaded)
+                    self.proc.kill()
                 self.proc.wait(timeout=2)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
