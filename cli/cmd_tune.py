@@ -71,14 +71,18 @@ def _db_or_none(x: float) -> float:
 @click.option("--robust-xi", type=float, default=0.3, show_default=True, help="... and xi x (1 +- this).")
 @click.option("--robust-latency", type=int, default=1, show_default=True,
               help="... and the CCD latency +- this many frames.")
-@click.option("--budget-s", type=float, default=1.0, show_default=True, help="Time budget of the outer search [s].")
+@click.option("--starts", type=int, default=4, show_default=True,
+              help="Local refinements of the multi-start search (a count, so that the result does not depend on "
+                   "the machine's speed or load).")
+@click.option("--budget-s", type=float, default=60.0, show_default=True,
+              help="Safety cap on the search's wall time [s]: no new refinement starts after it.")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
             acc_dob_limit: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
-            budget_s: float, as_json: bool, plot_path: str | None) -> None:
+            starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Cone programs (cvxpy + Clarabel) for the numerator coefficients inside a search over the
@@ -94,20 +98,8 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     lo, hi = parse_band(band)
     if budget_s <= 0 or not math.isfinite(budget_s):
         raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
-    from dualdob.tuning.stabproc import StabilityHelper
-
-    # the stability check's imports (numba, python-control) run in a child meanwhile
-    with StabilityHelper() as helper:
-        _tune(band, lo, hi, model, platform_path, out_path, family, order, max_inband_excess_db, max_inband_depth_db,
-              out_band_tol_db, peak_db, small_gain_margin, acc_dob_limit, robust_ka, robust_wn, robust_xi,
-              robust_latency, budget_s, as_json, plot_path, helper)
-
-
-def _tune(band: str, lo: float, hi: float, model: str | None, platform_path: str | None, out_path: str, family: str,
-          order: int | None, max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float,
-          peak_db: float, small_gain_margin: float, acc_dob_limit: float, robust_ka: float, robust_wn: float,
-          robust_xi: float, robust_latency: int, budget_s: float, as_json: bool, plot_path: str | None,
-          helper: object) -> None:
+    if starts < 1:
+        raise SpecificationError(f"--starts: {starts} must be at least 1")
     import numpy as np
 
     from dualdob.designfile import write_design
@@ -122,9 +114,9 @@ def _tune(band: str, lo: float, hi: float, model: str | None, platform_path: str
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
                     robust_xi=robust_xi, robust_latency_frames=robust_latency)
-    run = tune_platform(platform, spec, model, budget_s=budget_s, check=helper)
+    run = tune_platform(platform, spec, model, budget_s=budget_s, max_inner=starts)
     paper = paper_metrics(run, platform)
-    options = {**spec.to_dict(), "band": band, "budget_s": budget_s}
+    options = {**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s}
     doc = design_document(run.result, run.ctx, run.inputs, platform, options, paper)
     write_design(out_path, doc)
     if plot_path:

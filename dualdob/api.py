@@ -157,8 +157,8 @@ class TuneOutcome:
 
 
 def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | str | None = None,
-         band_hz: tuple[float, float] = (1.0, 20.0), path: str | Path | None = None, budget_s: float = 1.0,
-         **spec: Any) -> TuneOutcome:
+         band_hz: tuple[float, float] = (1.0, 20.0), path: str | Path | None = None, starts: int = 4,
+         budget_s: float = 60.0, **spec: Any) -> TuneOutcome:
     """Tune Cfa and Cfp (``dualdob tune``).
 
     Parameters
@@ -169,6 +169,10 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
         Design band [Hz].
     path : path-like, optional
         Also write ``design.json`` (atomically).
+    starts : int
+        Local refinements of the multi-start search (a count: reproducible results).
+    budget_s : float
+        Safety cap on the search's wall time [s].
     **spec
         Fields of :class:`dualdob.tuning.TuneSpec` (family, order, constraint limits).
     """
@@ -177,8 +181,8 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
 
     p = _platform(platform)
     ts = TuneSpec(band_hz=tuple(band_hz), **spec)
-    run = tune_platform(p, ts, str(model) if isinstance(model, Path) else model, budget_s=budget_s)
-    doc = design_document(run.result, run.ctx, run.inputs, p, {**ts.to_dict(), "budget_s": budget_s},
+    run = tune_platform(p, ts, str(model) if isinstance(model, Path) else model, budget_s=budget_s, max_inner=starts)
+    doc = design_document(run.result, run.ctx, run.inputs, p, {**ts.to_dict(), "starts": starts, "budget_s": budget_s},
                           paper_metrics(run, p))
     if path is not None:
         write_design(path, doc)

@@ -217,7 +217,7 @@ def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
     write_model(mp, synthetic_model_file(platform, seed=1))
     out = tmp_path / "design.json"
     png = tmp_path / "rej.png"
-    res = _run(["tune", "--band", "1-20Hz", "--model", str(mp), "-o", str(out), "--budget-s", "0.3",
+    res = _run(["tune", "--band", "1-20Hz", "--model", str(mp), "-o", str(out), "--starts", "1",
                 "--plot", str(png), "--json"], tmp_path)
     assert res.exit_code == 0, res.output
     doc = json.loads(out.read_text())
@@ -250,7 +250,7 @@ def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
 ])
 def test_cli_bad_input(tmp_path, capsys, args, needle):
     out = tmp_path / "design.json"
-    code, err = _main(["tune", "-o", str(out), "--budget-s", "0.2", *args], capsys)
+    code, err = _main(["tune", "-o", str(out), "--starts", "1", *args], capsys)
     assert code == 2, err
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], err
@@ -310,17 +310,6 @@ def test_unstable_design_refused(platform):
         inp = resolve_models(platform, None)
         ctx = _context(inp, TuneSpec(family="paper"))
         tune(ctx, platform=platform, design_models={}, budget_s=60, max_inner=1, check=check, polish_iter=1)
-
-
-def test_stability_helper_process_same_verdict(platform, runs):
-    from dualdob.tuning.stabproc import StabilityHelper
-
-    d = runs["paper"].result.design
-    with StabilityHelper() as h:
-        ok, det = h(platform, d)
-        assert h.used_helper
-    ok2, det2 = check_stability(platform, d)
-    assert ok == ok2 and det["spectral_radius"] == pytest.approx(det2["spectral_radius"], rel=1e-12)
 
 
 @pytest.mark.parametrize("fam_name", ["paper", "fixed-order"])

@@ -41,7 +41,7 @@ def _context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
 
 
 def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None, *,
-                  budget_s: float = 1.0, max_inner: int | None = None, check: Any = None) -> TuneRun:
+                  budget_s: float = 60.0, max_inner: int | None = 4, check: Any = None) -> TuneRun:
     """Tune the dual-DOB compensators of ``platform`` for ``spec``.
 
     Parameters
@@ -57,7 +57,7 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
         Cap on the number of local refinements (makes a run independent of machine load).
     check : callable, optional
         Stability check with the signature of :func:`dualdob.tuning.optimize.check_stability`
-        (e.g. a :class:`dualdob.tuning.stabproc.StabilityHelper`); default in-process.
+        default :func:`dualdob.tuning.optimize.check_stability`.
 
     Raises
     ------

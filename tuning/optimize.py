@@ -80,6 +80,12 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     return bool(mr.stable), detail
 
 
+def _exact_check(platform: Platform, design: Design) -> tuple[bool, dict[str, Any]]:
+    """The tuner's default check: the exact multi-rate verdict only. The continuous Padé
+    verdict (python-control, about 1.3 s of imports) is left to ``dualdob analyze``."""
+    return check_stability(platform, design, continuous=False)
+
+
 # --------------------------------------------------------------------------- cone program
 class BlockSolver:
     """One compiled block problem (``n`` variables, ``K`` cost rows, ``R`` constraint rows).
@@ -588,7 +594,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
             continue
         dsg = Design(name=f"tuned-{fam.name}", Cfa=fam.cfa(cand.theta, cand.x), Cfp=fam.cfp(cand.theta, cand.y),
                      **design_models)
-        stable, detail = (check or check_stability)(platform, dsg)
+        stable, detail = (check or _exact_check)(platform, dsg)
         if stable:
             final, design = cand, dsg
             break
