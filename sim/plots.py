@@ -27,6 +27,7 @@ def errors_figure(res: Any) -> Any:
         ax.legend(fontsize=7, loc="upper right")
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
     return fig
 
 
