@@ -141,3 +141,32 @@ def test_api_transfer_functions(demo_dir, platform):
         np.testing.assert_allclose(np.asarray(g(s)).ravel(), getattr(blocks, name)(s), rtol=1e-10, err_msg=name)
     a = dd.analyze(design, platform=platform, freqs_hz=[1, 10])
     assert a.stability.stable
+
+
+def test_demo_on_another_platform(tmp_path):
+    """Nothing may hold only for the bundled reference: another plant (Ka x1.3, wn 8 Hz,
+    xi 0.2, Ta 0.5 ms), other rates (4 kHz / 200 Hz) and latency (1 frame) run end to end; the
+    identification covers the truth and the tuned design meets the in-band bound."""
+    from dualdob.platform import reference_platform_path
+
+    Ka, wn, xi, Ta = 3.439 / 1720 * 1.3, 2 * np.pi * 8, 0.2, 5e-4
+    den = np.polymul([1 / wn**2, 2 * xi / wn, 1.0], [Ta, 1.0])
+    text = reference_platform_path().read_text()
+    old = "num = [3.439, 0.0, 0.0]\nden = [0.00035, 1.01, 29.63, 1720.0]"
+    assert text.count(old) == 2
+    text = text.replace(old, f"num = [{Ka!r}, 0.0, 0.0]\nden = [{', '.join(repr(float(v)) for v in den)}]")
+    for a, b in (("fast_hz = 5000.0", "fast_hz = 4000.0"), ("ccd_hz = 100.0", "ccd_hz = 200.0"),
+                 ("ccd_latency_frames = 2", "ccd_latency_frames = 1"), ("delay_frames = 2", "delay_frames = 1")):
+        assert a in text
+        text = text.replace(a, b, 1)
+    plat = tmp_path / "other.toml"
+    plat.write_text(text)
+    r = run_cli_inprocess("demo", "--platform", str(plat), "-o", str(tmp_path / "out"), "--quiet", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for k, truth in (("Ka", Ka), ("wn", wn), ("xi", xi), ("Ta", Ta)):
+        lo, hi = out["identified"][k]["ci95"]
+        assert lo <= truth <= hi or abs(out["identified"][k]["value"] / truth - 1) < 2e-3, k
+    imp = out["improvement_db"]
+    assert imp["tuned_worst_in_band"] <= 0.5 + 0.05 and imp["tuned_band_average"] < imp["paper_band_average"]
+    assert out["verify"]["settings"]["fast_hz"] == 4000.0
