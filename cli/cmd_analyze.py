@@ -31,6 +31,10 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
     """
     from dualdob.tuning.analysis import analyze, db
 
+    if plot_path:
+        from dualdob.plotting import check_image_path
+
+        check_image_path(plot_path)
     platform = load_platform(platform_path)
     design = resolve_design(design_spec, platform)
     res = analyze(platform, design, parse_freqs(freqs))

@@ -35,7 +35,7 @@ class _Steps:
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default="out", show_default=True,
               help="Folder for every file the pipeline writes (created if missing).")
 @platform_option
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulated sweep and the verify runs.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the simulated sweep and the verify runs.")
 @click.option("--band", default="1-20Hz", show_default=True, help="Tuning band.")
 @click.option("--quiet", is_flag=True, help="No progress lines on stderr.")
 @json_option

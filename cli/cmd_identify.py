@@ -93,6 +93,10 @@ def command(input_path: str, output: str, plot_path: str | None, as_json: bool, 
     from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
     from dualdob.sysid import identify, read_csv_timeseries, read_frf_text
 
+    if plot_path:
+        from dualdob.plotting import check_image_path
+
+        check_image_path(plot_path)
     bga = parse_band(band_ga, "--band-ga")
     bgp = parse_band(band_gp, "--band-gp")
     if not (0 <= coherence_min < 1):

@@ -10,7 +10,7 @@ __all__ = ["command"]
 
 
 @click.command("report")
-@click.option("-d", "--dir", "folder", type=click.Path(file_okay=False), default=".", show_default=True,
+@click.option("-d", "--dir", "folder", type=click.Path(exists=True, file_okay=False), default=".", show_default=True,
               help="Working folder holding model.json, design.json, verify.json, sweep.h5 (each optional).")
 @click.option("--model", "model_path", default=None, help="model.json (default: FOLDER/model.json if present).")
 @click.option("--design", "design_path", default=None, help="design.json (default: FOLDER/design.json if present).")

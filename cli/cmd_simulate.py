@@ -25,7 +25,7 @@ def command() -> None:
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default="sweep.h5", show_default=True,
               help="Sweep file to write (HDF5, schema dualdob.sweep v1).")
 @platform_option
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sensor noise.")
 @click.option("--excitation", default="stepped-sine", show_default=True,
               help="stepped-sine, chirp or multisine.")
 @click.option("--accel-range", default="1-1000", show_default=True, help="Acceleration sweep range [Hz], LOW-HIGH.")

@@ -100,6 +100,10 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
         raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
     if starts < 1:
         raise SpecificationError(f"--starts: {starts} must be at least 1")
+    if plot_path:
+        from dualdob.plotting import check_image_path
+
+        check_image_path(plot_path)
     import numpy as np
 
     from dualdob.designfile import write_design

@@ -17,17 +17,11 @@ _FORMATS = ("f64", "f32", "ref32", "q31", "q15")
 
 def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
     from dualdob.discretize import discretize_design
-    from dualdob.errors import DualdobInputError
-
     dd = discretize_design(platform, design)
     if fmt == "f64":
         return dd
-    try:
-        from dualdob.firmware import quantized_design
-    except ImportError:
-        raise DualdobInputError(
-            f"--format {fmt}: quantised coefficients need dualdob.firmware.quantized_design, which this "
-            "installation lacks; use --format f64 or install the firmware package") from None
+    from dualdob.firmware import quantized_design
+
     return quantized_design(dd, fmt)
 
 
@@ -39,13 +33,14 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
 @click.option("--amplitude", type=float, default=1e-2, show_default=True, help="Disturbance amplitude [rad].")
 @click.option("--duration", type=float, default=20.0, show_default=True,
               help="Simulated time per run [s]; the first half is discarded as transient.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Noise seed.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Noise seed.")
 @click.option("--no-noise", is_flag=True, help="Noise-free sensors.")
 @click.option("--saturate", is_flag=True, help="Clip u at the platform's saturation_v and apply its DAC/ADC bits.")
 @click.option("--discrete", is_flag=True,
-              help="State that the firmware's discrete filters run (always true; with --format, quantised ones).")
-@click.option("--format", "fmt", type=click.Choice(_FORMATS), default="f64", show_default=True,
-              help="Coefficient format of the discrete filters via dualdob.firmware: f32 = the CMSIS f32 arrays, "
+              help="Run the exported firmware coefficients, quantised as exported (default format f32: the CMSIS "
+                   "f32 arrays). Without it the loop runs the f64 discretisation.")
+@click.option("--format", "fmt", type=click.Choice(_FORMATS), default=None,
+              help="[default: f64, or f32 with --discrete] Coefficient format of the discrete filters via dualdob.firmware: f32 = the CMSIS f32 arrays, "
                    "ref32 = the header's C reference in float, q31/q15 = the CMSIS fixed-point arrays.")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
@@ -83,10 +78,12 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
         design = load_design(path)
     f = parse_freqs(freqs)
     if plot_path:
-        folder = Path(plot_path).parent
-        if not folder.is_dir():
-            raise SpecificationError(f"--plot {plot_path}: folder {folder} does not exist; create it or choose another path")
-    dd = _discrete(platform, design, fmt) if (discrete or fmt != "f64") else None
+        from dualdob.plotting import check_image_path
+
+        check_image_path(plot_path)
+    if fmt is None:
+        fmt = "f32" if discrete else "f64"
+    dd = _discrete(platform, design, fmt) if fmt != "f64" else None
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     with progress_reporter(3 * len(f) * n_fast, "verifying", quiet=quiet) as advance:
         res = verify(platform, design, f, amplitude=amplitude, duration_s=duration, seed=seed, noise=not no_noise,

@@ -93,9 +93,13 @@ def main(argv: list[str] | None = None) -> Any:
     except click.Abort:
         click.echo("dualdob: aborted", err=True)
         sys.exit(1)
+    except click.UsageError as exc:
+        hint = f" (see 'dualdob {exc.ctx.command_path.split(' ', 1)[1]} --help')" if exc.ctx and " " in exc.ctx.command_path else ""
+        click.echo(f"dualdob: error: {exc.format_message()}{hint}", err=True)
+        sys.exit(2)
     except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
+        click.echo(f"dualdob: error: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code if exc.exit_code else 1)
     except DualdobInputError as exc:
         click.echo(f"dualdob: error: {exc}", err=True)
         sys.exit(2)

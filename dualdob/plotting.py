@@ -9,7 +9,30 @@ import numpy as np
 
 from .atomic import atomic_path
 
-__all__ = ["new_figure", "save_figure", "plot_rejection"]
+__all__ = ["IMAGE_FORMATS", "check_image_path", "new_figure", "save_figure", "plot_rejection"]
+
+#: File suffixes matplotlib writes.
+IMAGE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+
+
+def check_image_path(path: str | Path, *, option: str = "--plot") -> None:
+    """Refuse, before any work is done, an image path whose folder is missing or whose suffix
+    matplotlib cannot write.
+
+    Raises
+    ------
+    DualdobInputError
+    """
+    from .errors import DualdobInputError
+
+    p = Path(path)
+    folder = p.parent if str(p.parent) else Path(".")
+    if not folder.is_dir():
+        raise DualdobInputError(f"{option} {path}: folder {folder} does not exist; create it or choose another path")
+    suffix = p.suffix.lower().lstrip(".")
+    if suffix not in IMAGE_FORMATS:
+        raise DualdobInputError(f"{option} {path}: unsupported image format {suffix or '(none)'!r}; "
+                                f"use one of {', '.join(IMAGE_FORMATS)}, e.g. {p.with_suffix('.png').name}")
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] = (8.0, 6.0)) -> tuple[Any, Any]:
@@ -26,6 +49,8 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] =
 def save_figure(fig: Any, path: str | Path) -> None:
     """Save ``fig`` to ``path`` atomically (format from the suffix) and close it."""
     import matplotlib.pyplot as plt
+
+    check_image_path(path)
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")

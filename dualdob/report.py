@@ -262,11 +262,17 @@ def load_report_inputs(platform: Platform, folder: str | Path | None = None, *, 
     vset = None
     if vp:
         try:
-            vdoc = json.loads(vp.read_text())
+            vdoc = json.loads(vp.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DualdobInputError(f"{vp}: cannot read the verify file ({exc})") from None
         except json.JSONDecodeError as exc:
             raise DualdobInputError(f"{vp}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+        rows = vdoc.get("rows") if isinstance(vdoc, dict) else None
         vset = vdoc.get("settings") if isinstance(vdoc, dict) else None
-        if isinstance(vdoc, dict) and "rows" in vdoc and vset is not None:
-            vset = {**vset, "freqs_hz": [r["freq_hz"] for r in vdoc["rows"]]}
+        if (not isinstance(vset, dict) or not isinstance(rows, list)
+                or not all(isinstance(r, dict) and isinstance(r.get("freq_hz"), (int, float)) for r in rows)):
+            raise DualdobInputError(f"{vp}: not a 'dualdob verify --json' result (expected 'rows' with 'freq_hz' "
+                                    "and a 'settings' object); rerun dualdob verify --json > verify.json")
+        vset = {**vset, "freqs_hz": [float(r["freq_hz"]) for r in rows]}
     truth = read_sweep(sp).truth if sp else None
     return ReportInputs(platform=platform, model=model, truth=truth, design=design, design_doc=doc, verify_settings=vset)

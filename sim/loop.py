@@ -196,7 +196,7 @@ class SimResult:
     ccd_hz: float
 
 
-def noise_sequences(platform: Platform, n_fast: int, seed: int, *, enabled: bool = True
+def noise_sequences(platform: Platform, n_fast: int, seed: "int | np.random.SeedSequence", *, enabled: bool = True
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Accelerometer [rad/s^2] and gyro [rad/s] noise per fast step, CCD noise [rad] per frame.
 

@@ -162,9 +162,12 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
     t = np.arange(N) / fs
     rows: list[VerifyRow] = []
     traces: dict[float, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    # one independent noise stream per frequency, spawned from the seed (seed + i would let
+    # seed 0's second frequency reuse seed 1's first)
+    streams = np.random.SeedSequence(int(seed)).spawn(len(freqs))
     for i, f in enumerate(freqs):
         thd, wd, ad = SineDisturbance(amplitude, float(f)).signals(t)
-        na, nw, nth = noise_sequences(platform, N, int(seed) + i, enabled=noise)
+        na, nw, nth = noise_sequences(platform, N, streams[i], enabled=noise)
         win = analysis_window(t, float(f), tr)
         rms, peak = {}, {}
         for st in STRUCTURES:

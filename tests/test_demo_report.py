@@ -103,20 +103,36 @@ def test_report_numbers_match_design_json(demo_dir):
         assert float(row[0]) == pytest.approx(f)
         assert float(row[1]) == pytest.approx(e0, abs=0.006)
         assert float(row[3]) == pytest.approx(ed, abs=0.006)
-    # the exported coefficients table is the header's SOS
+    # the exported coefficients table is the header's SOS, stage by stage, for every filter
+    import re
+
     hdr = (demo_dir / "dualdob_coeffs.h").read_text()
-    coeffs = parser.tables["tab-coefficients"][1:]
-    b0 = float(coeffs[0][3])
-    assert any(abs(float(tok.rstrip(",f")) - b0) <= 1e-8 * max(1, abs(b0))
-               for tok in hdr.replace("{", " ").replace("}", " ").split() if tok.rstrip(",f").replace(".", "", 1)
-               .replace("e-", "", 1).replace("e+", "", 1).lstrip("-").isdigit())
+    table: dict[str, list[list[float]]] = {}
+    key = ""
+    for row in parser.tables["tab-coefficients"][1:]:
+        key = row[0] or key
+        table.setdefault(key, []).append([float(v) for v in row[3:9]])
+    assert set(table) >= {"CFA", "CFA_GA", "CFP", "CFP_GP"}
+    for key, stages in table.items():
+        m = re.search(rf"DUALDOB_{key}_SOS\[\d+\] = \{{([^}}]*)\}}", hdr)
+        assert m, key
+        sos = np.array([float(v) for v in m.group(1).replace("\n", " ").split(",") if v.strip()]).reshape(-1, 6)
+        np.testing.assert_allclose(np.array(stages), sos, rtol=1e-8, atol=1e-12, err_msg=key)
 
 
 def test_report_command_from_folder(demo_dir, tmp_path):
     out = tmp_path / "r.html"
     r = run_cli_inprocess("report", "--dir", str(demo_dir), "-o", str(out))
     assert r.returncode == 0, r.stderr
-    assert out.stat().st_size > 100_000
+    parser = _Collect()
+    parser.feed(out.read_text())
+    assert {"fig-fit", "fig-rejection", "fig-acc_dob", "fig-errors"} <= set(parser.figures)
+    # the time-domain table is rebuilt from verify.json's settings: same seed, same numbers
+    ver = json.loads((demo_dir / "verify.json").read_text())
+    rows = parser.tables["tab-table1"][1:]
+    for row, vr in zip(rows, ver["rows"]):
+        assert float(row[0]) == pytest.approx(vr["freq_hz"])
+        assert float(row[3]) == pytest.approx(vr["rms"]["dual_dob"] * 1e6, rel=1e-3)
 
 
 def test_report_missing_explicit_file(tmp_path):

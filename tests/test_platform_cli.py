@@ -160,3 +160,21 @@ def test_free_integrator_in_observer_is_unstable(platform):
     b = LoopBlocks.from_platform(platform, platform.design("paper")).with_(
         Cfp=Rational(np.array([0.6]), np.array([0.0193, 1.0])))
     assert not continuous_stability(b).stable
+
+
+@pytest.mark.parametrize("args", [
+    ["tune", "--plot", "x.txt"],
+    ["tune", "--plot", "nofolder/x.png"],
+    ["analyze", "--plot", "x.txt"],
+    ["verify", "--paper", "--plot", "x.txt"],
+    ["simulate", "sweep", "--seed", "-1"],
+    ["verify", "--paper", "--seed", "-1"],
+    ["export", "--paper", "--target", "xml"],
+    ["analyze", "--no-such-option"],
+])
+def test_bad_options_one_line_exit_2_nothing_written(tmp_path, monkeypatch, args):
+    monkeypatch.chdir(tmp_path)
+    r = run_cli(*args)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("dualdob: error:"), r.stderr
+    assert list(tmp_path.iterdir()) == []   # no design.json, sweep.h5, image or temporary left

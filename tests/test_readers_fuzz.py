@@ -118,7 +118,7 @@ def test_csv_reader(tmp_path, rows, sep, header, comment, fs, ic, oc):
 @given(text=st.text(max_size=400))
 def test_csv_reader_random_text(tmp_path, text):
     p = tmp_path / "t.csv"
-    p.write_text(text, encoding="utf-8", errors="surrogatepass") if False else p.write_bytes(text.encode("utf-8", "replace"))
+    p.write_bytes(text.encode("utf-8", "replace"))
     _must_be_input_error(read_csv_timeseries, p, 100.0, 0, 1, "velocity")
     _must_be_input_error(read_frf_text, p)
 

@@ -395,10 +395,6 @@ def screen_paper_family(ctx: TuneContext, n_f: int = 14, n_xi: int = 7, n_T2: in
     return out
 
 
-def _penalised(ev: Evaluation) -> float:
-    return ev.cost_db + 100.0 * ev.violation
-
-
 # --------------------------------------------------------------------------- outer search
 @dataclass
 class TuneResult:
@@ -479,8 +475,8 @@ def _diagnose(ctx: TuneContext) -> str:
            "--max-inband-excess-db or --acc-dob-limit"
 
 
-def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float = 2.0,
-         max_inner: int | None = None,
+def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float = 60.0,
+         max_inner: int | None = 4,
          check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None,
          starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None = None,
          polish_iter: int = 2) -> TuneResult:
