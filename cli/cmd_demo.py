@@ -172,7 +172,7 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
         echo(f"  note: {wmsg}")
     echo("")
     echo("rejection improvement over three loops, 20log10|E_dual/E_0| [dB], true plant (negative is better):")
-    echo(f"  {'design':8s} " + " ".join(f"{v:>7g} Hz" for v in fr) + f"   band average   worst in band")
+    echo(f"  {'design':8s} " + " ".join(f"{v:>7g} Hz" for v in fr) + "   band average   worst in band")
     echo(f"  {'tuned':8s} " + " ".join(f"{v:10.2f}" for v in ti) + f"   {tavg:12.2f}   {tmax:13.2f}")
     if has_paper:
         echo(f"  {'paper':8s} " + " ".join(f"{v:10.2f}" for v in pi) + f"   {pavg:12.2f}   {pmax:13.2f}")

@@ -93,12 +93,12 @@ def _rejection_figures(inp: ReportInputs) -> list[Figure]:
         designs.append(("paper", p.design("paper"), "--"))
     if inp.design is not None:
         designs.append((inp.design.name or "tuned", inp.design, "-"))
+    resp = [(label, loop_response(LoopBlocks.from_platform(p, d), w), ls) for label, d, ls in designs]
     fig, ax = new_figure(1, 1, figsize=(8.0, 4.8))
     a = ax[0, 0]
     e0 = loop_response(LoopBlocks.from_platform(p, None), w).E0
     a.semilogx(f, 20 * np.log10(np.abs(e0)), color="k", label="three loops (NO-DOB)")
-    for label, d, ls in designs:
-        r = loop_response(LoopBlocks.from_platform(p, d), w)
+    for label, r, ls in resp:
         a.semilogx(f, 20 * np.log10(np.abs(r.Eacc)), color="tab:blue", ls=ls, label=f"ACC-DOB ({label})")
         a.semilogx(f, 20 * np.log10(np.abs(r.Edual)), color="tab:red", ls=ls, label=f"Dual-DOB ({label})")
     band = (inp.design_doc or {}).get("inputs", {}).get("options", {}).get("band_hz") if inp.design_doc else None
@@ -113,8 +113,7 @@ def _rejection_figures(inp: ReportInputs) -> list[Figure]:
                   "rejection")]
     fig, ax = new_figure(1, 1, figsize=(8.0, 3.6))
     a = ax[0, 0]
-    for label, d, ls in designs:
-        r = loop_response(LoopBlocks.from_platform(p, d), w)
+    for label, r, ls in resp:
         a.semilogx(f, 20 * np.log10(np.abs(r.Da)), ls=ls, label=label)
     a.axhline(0.0, color="k", lw=0.8, ls=":")
     a.set_xlabel("frequency [Hz]")
