@@ -71,6 +71,9 @@ def _db_or_none(x: float) -> float:
 @click.option("--robust-xi", type=float, default=0.3, show_default=True, help="... and xi x (1 +- this).")
 @click.option("--robust-latency", type=int, default=1, show_default=True,
               help="... and the CCD latency +- this many frames.")
+@click.option("--robust-margin", type=float, default=0.2, show_default=True,
+              help="On the robustness set both small-gain ratios <= 1 - this (a stability certificate for the "
+                   "perturbed plants, with less margin than the nominal model's).")
 @click.option("--starts", type=int, default=4, show_default=True,
               help="Local refinements of the multi-start search (a count, so that the result does not depend on "
                    "the machine's speed or load).")
@@ -82,7 +85,7 @@ def _db_or_none(x: float) -> float:
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
             acc_dob_limit: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
-            starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
+            robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Cone programs (cvxpy + Clarabel) for the numerator coefficients inside a search over the
@@ -117,7 +120,8 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                     max_inband_depth_db=_db_or_none(max_inband_depth_db),
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
-                    robust_xi=robust_xi, robust_latency_frames=robust_latency)
+                    robust_xi=robust_xi, robust_latency_frames=robust_latency,
+                    robust_margin=robust_margin)
     run = tune_platform(platform, spec, model, budget_s=budget_s, max_inner=starts)
     paper = paper_metrics(run, platform)
     options = {**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s}

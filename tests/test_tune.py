@@ -123,8 +123,51 @@ def test_b_defaults_at_least_as_good_as_paper(runs):
         assert ev.feasible
         assert ev.worst_inband_db <= 0.5 + 1e-6
         assert ev.values["|1 - Ga~ Cfa| where attainable"]["value"] <= 1.0 + 1e-6
-    # the paper family alone is within 0.1 dB of the (infeasible) paper design
-    assert runs["paper"].result.evaluation.cost_db <= PAPER_AVG_DB + 0.1
+    # the paper family alone does at least as well as the (infeasible) paper design
+    assert runs["paper"].result.evaluation.cost_db <= PAPER_AVG_DB
+
+
+def test_b_paper_family_on_identified_model(platform):
+    """(b) for the paper family on a model identified from noisy data (model + measured FRF):
+    at least as good as the paper's design on the same model and grids."""
+    run = tune_platform(platform, TuneSpec(family="paper"), synthetic_model_file(platform, seed=1), max_inner=4)
+    ev = run.result.evaluation
+    assert ev.feasible and ev.worst_inband_db <= 0.5 + 1e-6
+    pm = paper_metrics(run, platform)
+    assert ev.cost_db <= pm["band_average_db"], (ev.cost_db, pm["band_average_db"])
+    # the robust set carries its own (smaller) margin: its rows are bounded by 1 - 0.2
+    assert ev.values["small gain Cfp (robust set)"]["limit"] == pytest.approx(0.8)
+    assert ev.values["small gain Cfp (model)"]["limit"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("which", ["x", "y", "xy"])
+def test_working_set_cone_step_equals_full_program(platform, which):
+    """A cone program on the working set (rows near their bounds, the rest re-checked) gives
+    the step of the program with every row."""
+    import dualdob.tuning.optimize as opt
+    from dualdob.tuning.api import _context
+    from dualdob.tuning.designio import resolve_models
+
+    ctx = _context(resolve_models(platform, None), TuneSpec(family="fixed-order"))
+    _, th, xa, ya = opt.screen_paper_family(ctx)[0]       # a feasible point
+    x, y = ctx.family.from_paper_coeffs(th, xa, ya)
+    assert evaluate(ctx, th, x, y).feasible
+    ws = opt._block_step(ctx, th, which, x, y, radius=0.3 if which == "xy" else None)
+    assert ws["working_set"] < ws["rows_total"]
+    cap, ratio = opt.ROW_CAP, opt.WS_RATIO
+    try:
+        opt.ROW_CAP, opt.WS_RATIO = 10 ** 6, 0.0
+        full = opt._block_step(ctx, th, which, x, y, radius=0.3 if which == "xy" else None)
+    finally:
+        opt.ROW_CAP, opt.WS_RATIO = cap, ratio
+    assert full["working_set"] == full["rows_total"]
+    assert ws["status"] in ("optimal", "optimal_inaccurate") and full["status"] in ("optimal", "optimal_inaccurate")
+    # the same optimal value (the joint program's minimiser need not be unique), and the
+    # working-set answer satisfies every row of the full program
+    assert ws["objective"] == pytest.approx(full["objective"], rel=1e-6)
+    assert np.all(opt._row_ratio(full["rows"], ws["z"]) <= 1 + 1e-7)
+    if which != "xy":
+        np.testing.assert_allclose(ws["z"], full["z"], rtol=1e-4, atol=1e-6)
 
 
 def test_c_close_to_brute_force(platform, runs):
@@ -246,6 +289,7 @@ def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
     (["--family", "paper", "--order", "3"], "--order"),
     (["--peak-db", "-1"], "--peak-db"),
     (["--small-gain-margin", "1.5"], "--small-gain-margin"),
+    (["--robust-margin", "-0.1"], "--robust-margin"),
     (["--peak-db", "0.5", "--out-band-tol-db", "0"], "relax"),
 ])
 def test_cli_bad_input(tmp_path, capsys, args, needle):
@@ -314,11 +358,12 @@ def test_unstable_design_refused(platform):
 
 @pytest.mark.parametrize("fam_name", ["paper", "fixed-order"])
 def test_stacked_rows_gradient_and_values(platform, fam_name):
-    """The refinement's rows: exact linear-variable gradient vs central differences, and the
-    worst row vs evaluate()'s margins (same constraints, second implementation)."""
+    """The refinement's rows: exact gradient in every coordinate (log theta and the linear
+    variables) vs central differences, the worst row vs evaluate()'s margins (same
+    constraints, second implementation), and a restricted stack equal to the full one's rows."""
     from dualdob.tuning.api import _context
     from dualdob.tuning.designio import resolve_models
-    from dualdob.tuning.search import Stacked
+    from dualdob.tuning.search import Stacked, _unpack
 
     ctx = _context(resolve_models(platform, None), TuneSpec(family=fam_name))
     st = Stacked.build(ctx)
@@ -327,16 +372,38 @@ def test_stacked_rows_gradient_and_values(platform, fam_name):
     th = Theta(17.0, 0.9, 0.015)
     x, y = rng.uniform(0.05, 0.5, fam.nx), rng.uniform(0.05, 0.4, fam.ny)
     J, g, dJ, G = st.rows(fam, th, x, y, grad=True)
-    z = np.concatenate([x, y])
-    for i in range(len(z)):
+    v = np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x, y])
+    assert dJ.shape == (len(v),) and G.shape == (len(g), len(v))
+    for i in range(len(v)):
         h = 1e-6
-        zp, zm = z.copy(), z.copy()
-        zp[i] += h
-        zm[i] -= h
-        Jp, gp = st.rows(fam, th, zp[:fam.nx], zp[fam.nx:])
-        Jm, gm = st.rows(fam, th, zm[:fam.nx], zm[fam.nx:])
+        vp, vm = v.copy(), v.copy()
+        vp[i] += h
+        vm[i] -= h
+        Jp, gp = st.rows(fam, *_unpack(vp, fam.nx))
+        Jm, gm = st.rows(fam, *_unpack(vm, fam.nx))
         assert dJ[i] == pytest.approx((Jp - Jm) / (2 * h), rel=1e-5, abs=1e-7)
         np.testing.assert_allclose(G[:, i], (gp - gm) / (2 * h), atol=1e-5)
     ev = evaluate(ctx, th, x, y)
     assert J == pytest.approx(ev.cost_db, abs=1e-9)
     assert (np.min(g) >= -1e-9) == ev.feasible
+    # restriction: a random subset of rows (every kind), on fewer points, gives the same rows
+    W = np.sort(rng.choice(len(g), size=len(g) // 5, replace=False))
+    sub = st.restrict(W)
+    assert len(sub.s) < len(st.s)
+    Js, gs, dJs, Gs = sub.rows(fam, th, x, y, grad=True)
+    assert Js == J
+    np.testing.assert_allclose(gs, g[W], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(Gs, G[W], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dJs, dJ, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("fam_name,order", [("paper", None), ("fixed-order", 3), ("fixed-order", 5)])
+def test_family_resp_dlog_exact_vs_differences(platform, fam_name, order):
+    """The families' exact d(basis)/d(log theta) against the base class's central differences."""
+    from dualdob.tuning.families import Family, make_family
+
+    fam = make_family(fam_name, platform.Ga_model, order)
+    s = 1j * 2 * np.pi * np.geomspace(0.05, 2500, 200)
+    th = Theta(7.3, 0.4, 0.012)
+    for exact, diff in zip(fam.resp_dlog(th, s), Family.resp_dlog(fam, th, s)):
+        assert np.max(np.abs(exact - diff)) <= 1e-8 * np.max(np.abs(diff))

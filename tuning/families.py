@@ -150,6 +150,23 @@ class Family:
         den = np.polyval(self.cfp_den(th), s)
         return np.stack([np.polyval(b, s) / den for b in self.cfp_basis(th)], axis=1)
 
+    def resp_dlog(self, th: Theta, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Derivatives of the bases with respect to ``log theta = (log f_fa, log xi_fa, log T2)``.
+
+        Returns ``(dphi, dpsi)`` of shapes ``(3, len(s), nx)`` and ``(3, len(s), ny)``. This
+        default takes central differences; the families below override it with the exact
+        derivatives (tested against these differences).
+        """
+        v = np.log([th.f_fa_hz, th.xi_fa, th.T2_s])
+        dphi = np.empty((3, len(s), self.nx), complex)
+        dpsi = np.empty((3, len(s), self.ny), complex)
+        for i in range(3):
+            h = 1e-6
+            tp, tm = (Theta(*np.exp(v + sg * h * np.eye(3)[i])) for sg in (1, -1))
+            dphi[i] = (self.cfa_resp(tp, s) - self.cfa_resp(tm, s)) / (2 * h)
+            dpsi[i] = (self.cfp_resp(tp, s) - self.cfp_resp(tm, s)) / (2 * h)
+        return dphi, dpsi
+
     def cfa(self, th: Theta, x: np.ndarray) -> Rational:
         num = sum(xi * np.asarray(b, float) for xi, b in zip(x, _pad(self.cfa_basis(th))))
         return Rational(np.atleast_1d(num), self.cfa_den(th))
@@ -226,6 +243,19 @@ class PaperFamily(Family):
     def cfp_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
         return (s / (th.T2_s * s + 1))[:, None]
 
+    def resp_dlog(self, th: Theta, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact: with ``q = s^2 + 2 xi w s + w^2`` and ``phi ~ w^2 / q``,
+        ``d phi / d log w = phi (2 - (2 xi w s + 2 w^2) / q)``,
+        ``d phi / d log xi = -phi 2 xi w s / q``; ``d psi / d log T2 = -psi T2 s / (T2 s + 1)``."""
+        w, xi, T2 = th.w_fa, th.xi_fa, th.T2_s
+        q = s * s + 2 * xi * w * s + w * w
+        phi, psi = self.cfa_resp(th, s), self.cfp_resp(th, s)
+        z = np.zeros_like(phi)
+        dphi = np.stack([phi * (2 - (2 * xi * w * s + 2 * w * w) / q)[:, None], -phi * (2 * xi * w * s / q)[:, None], z])
+        zp = np.zeros_like(psi)
+        dpsi = np.stack([zp, zp, -psi * (T2 * s / (T2 * s + 1))[:, None]])
+        return dphi, dpsi
+
     def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(1), 20.0 * np.ones(1)   # Kfa >= 0 (positive DC gain, as the paper's)
 
@@ -275,6 +305,22 @@ class FixedOrderFamily(Family):
         T2 = th.T2_s
         den = (T2 * s + 1) ** self.ny
         return (s / den)[:, None] * (T2 * s[:, None]) ** np.arange(self.ny)[None, :]
+
+    def resp_dlog(self, th: Theta, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact: ``phi_i ~ w^(2-i) s^i / (q (s/p_a + 1)^(N-2))`` with ``q = s^2 + 2 xi w s + w^2``
+        and ``psi_j = s (T2 s)^j / (T2 s + 1)^M``, so ``d phi_i / d log w = phi_i (2 - i -
+        (2 xi w s + 2 w^2) / q)``, ``d phi_i / d log xi = -phi_i 2 xi w s / q`` and
+        ``d psi_j / d log T2 = psi_j (j - M T2 s / (T2 s + 1))``."""
+        w, xi, T2 = th.w_fa, th.xi_fa, th.T2_s
+        q = s * s + 2 * xi * w * s + w * w
+        phi, psi = self.cfa_resp(th, s), self.cfp_resp(th, s)
+        i = np.arange(self.nx)[None, :]
+        j = np.arange(self.ny)[None, :]
+        dphi = np.stack([phi * (2 - i - ((2 * xi * w * s + 2 * w * w) / q)[:, None]),
+                         -phi * (2 * xi * w * s / q)[:, None], np.zeros_like(phi)])
+        zp = np.zeros_like(psi)
+        dpsi = np.stack([zp, zp, psi * (j - (self.ny * T2 * s / (T2 * s + 1))[:, None])])
+        return dphi, dpsi
 
     def cfa_basis(self, th: Theta) -> list[np.ndarray]:
         k = th.w_fa ** 2 * self.c_ref

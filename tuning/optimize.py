@@ -133,12 +133,15 @@ class BlockSolver:
         status = "unsolved"
         retried = False
         # an inaccurate or failed solve is not hidden: its status is returned and checked by the
-        # caller; a Clarabel failure is retried once with looser tolerances and more iterations
-        for opts in ({}, {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7, "max_iter": 400}):
+        # caller. Near an MM fixed point (optimal value 1: no step improves the majoriser) Clarabel
+        # can stop with InsufficientProgress at a gap of ~1e-4; a larger static regularisation, no
+        # equilibration, or looser tolerances with more iterations are tried in turn
+        for opts in ({}, {"static_regularization_constant": 1e-7}, {"equilibrate_enable": False},
+                     {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7, "max_iter": 400}):
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)
-                    self.problem.solve(solver=cp.CLARABEL, warm_start=True, **opts)
+                    self.problem.solve(solver=cp.CLARABEL, **opts)
                 status = self.problem.status
                 break
             except cp.error.SolverError as exc:
@@ -218,8 +221,65 @@ class InfeasibleBlock(Exception):
         self.status, self.which = status, which
 
 
+#: Rows of every compiled block problem: the working set is the ``ROW_CAP`` rows nearest their
+#: bounds (a power-of-two multiple of it if more rows are within :data:`WS_RATIO`).
+ROW_CAP = 320
+#: Every row with ``|N| / (b |M|)`` at least this at the linearisation point (within 12 dB of
+#: its bound) is in the working set, and so is every row the step would violate.
+WS_RATIO = 10 ** (-12 / 20)
+
+
+def _row_ratio(rows: AffineRows, z: np.ndarray) -> np.ndarray:
+    """``|N(z)| / (b |M(z)|)`` of every row (``<= 1`` is feasible)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.abs(rows.N0 + rows.Nz @ z) / (rows.b * np.abs(rows.M0 + rows.Mz @ z))
+    return np.where(np.isfinite(q), q, np.inf)
+
+
+def _take(rows: AffineRows, idx: np.ndarray) -> AffineRows:
+    return AffineRows(rows.N0[idx], rows.Nz[idx], rows.M0[idx], rows.Mz[idx], rows.b[idx], rows.group[idx],
+                      rows.f_hz[idx])
+
+
+def _padded(vals: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+    """Parameter values padded to ``n`` variables: a padded variable appears in no row and no
+    cost term (its box is ``[-1, 1]``). (Rows are never padded: a constant cone row such as
+    ``|0| <= 1`` made Clarabel stop with InsufficientProgress.)"""
+    out = {}
+    for k, v in vals.items():
+        if k in ("zlo", "zhi"):
+            v = np.concatenate([v, np.full(n - len(v), -1.0 if k == "zlo" else 1.0)])
+        elif v.ndim == 2 and v.shape[1] < n:
+            v = np.concatenate([v, np.zeros((v.shape[0], n - v.shape[1]))], axis=1)
+        out[k] = v
+    return out
+
+
+def _working_set(q: np.ndarray, must: np.ndarray | None = None) -> np.ndarray:
+    """The rows nearest their bounds (largest ``q``): all with ``q >= WS_RATIO`` and those in
+    ``must``, topped up to ``ROW_CAP`` (or a power-of-two multiple of it), sorted."""
+    near = q >= WS_RATIO
+    if must is not None:
+        near[must] = True
+    cap = min(ROW_CAP, len(q))
+    while cap < near.sum():
+        cap = min(2 * cap, len(q))
+    order = np.argsort(-np.where(near, np.inf, q), kind="stable")
+    return np.sort(order[:cap])
+
+
 def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray,
                 radius: float | None = None) -> dict[str, Any]:
+    """One cone program of block ``which`` ("x", "y" or the joint "xy") linearised at ``(x, y)``.
+
+    Working set: only the rows within :data:`WS_RATIO` of their bound at the linearisation point
+    enter the cone program (every row is affine in the block variable, so its exact value at the
+    step is cheap); a row outside the set that the step would violate is added and the program
+    re-solved. Rows left out are strictly inside their bounds at the answer, so their
+    multipliers are zero and the KKT conditions of the reduced program are those of the full
+    one. All blocks share one compiled shape (``nx + ny`` variables, :data:`ROW_CAP` rows):
+    cvxpy canonicalises once per run.
+    """
     fam = ctx.family
     obj, rows = block_rows(ctx, th, which, x, y)
     if which == "xy":
@@ -232,10 +292,28 @@ def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nd
     if radius is not None:  # trust region of the joint (linearised) step
         r = radius * np.maximum(np.abs(zp), 0.05)
         lo, hi = np.maximum(lo, zp - r), np.minimum(hi, zp + r)
-    solver = _solver(len(zp), len(obj[0]), len(rows.b))
-    out = solver.solve(_params(obj, rows, zp, lo, hi))
-    out["rows"] = rows
+    q0 = _row_ratio(rows, zp)
+    ws = _working_set(q0)
+    n = fam.nx + fam.ny
+    out: dict[str, Any] = {}
+    for _ in range(4):
+        sub = _take(rows, ws)
+        solver = _solver(n, len(obj[0]), len(ws))
+        out = solver.solve(_padded(_params(obj, sub, zp, lo, hi), n))
+        out["rows"] = sub
+        if out["z"] is not None:
+            out["z"] = out["z"][: len(zp)]
+        if out["status"] not in ("optimal", "optimal_inaccurate") or out["z"] is None:
+            break
+        # a row outside the working set that the step violates (1e-9 relative slack) joins it
+        q = _row_ratio(rows, out["z"])
+        new = np.setdiff1d(np.flatnonzero(q > 1.0 + 1e-9), ws)
+        if not new.size:
+            break
+        ws = _working_set(np.maximum(q0, q), np.union1d(ws, new))
     out["which"] = which
+    out["working_set"] = int(len(ws))
+    out["rows_total"] = int(len(rows.b))
     return out
 
 
@@ -462,8 +540,8 @@ def _diagnose(ctx: TuneContext) -> str:
         "|1 - Ga~ Cfa| where attainable": "--acc-dob-limit",
         "small gain Cfp (model)": "--small-gain-margin", "small gain Cfa (model)": "--small-gain-margin",
         "small gain Cfp (FRF)": "--small-gain-margin", "small gain Cfa (FRF)": "--small-gain-margin",
-        "small gain Cfp (robust set)": "--small-gain-margin or --robust-*",
-        "small gain Cfa (robust set)": "--small-gain-margin or --robust-*",
+        "small gain Cfp (robust set)": "--robust-margin or the --robust-* set",
+        "small gain Cfa (robust set)": "--robust-margin or the --robust-* set",
     }
     worst = min(((k, v) for k, v in ev.values.items() if v.get("margin") is not None), key=lambda kv: kv[1]["margin"])
     k, v = worst
@@ -481,6 +559,11 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
          starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None = None,
          polish_iter: int = 2) -> TuneResult:
     """Screen, solve and refine; check the solution; return it.
+
+    BLAS runs single-threaded meanwhile (``threadpoolctl``): every matrix here is small, so
+    threads only cost time (3x on a 2-core machine with one core busy), and a threaded dot
+    product sums in a machine-dependent order, which made runs switch local optimum. With one
+    thread the same inputs give the same design.
 
     Parameters
     ----------
@@ -508,8 +591,20 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     UnstableDesignError
         The optimised design is nominally unstable.
     """
-    import scipy.optimize  # noqa: F401  (imported before the clock starts: the budget is search time)
+    # every library whose BLAS the tuner calls is loaded first: threadpoolctl limits only the
+    # BLAS libraries already loaded (numpy's, scipy's (SLSQP) and cvxpy's solvers' are three)
+    import cvxpy  # noqa: F401
+    import scipy.optimize  # noqa: F401
+    from threadpoolctl import threadpool_limits
 
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _tune(ctx, platform=platform, design_models=design_models, budget_s=budget_s, max_inner=max_inner,
+                     check=check, starts_extra=starts_extra, polish_iter=polish_iter)
+
+
+def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float,
+          max_inner: int | None, check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None,
+          starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None, polish_iter: int) -> TuneResult:
     t0 = time.perf_counter()
     fam = ctx.family
     log: list[dict[str, Any]] = []

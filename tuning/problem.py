@@ -78,6 +78,16 @@ class TuneSpec:
         Both small-gain ratios are kept ``<= 1 - margin``.
     acc_dob_limit : float
         Bound on ``|1 - Ga~ Cfa|`` where attainable (``inf`` to drop it).
+    robust_ka, robust_wn, robust_xi : float
+        Relative half-widths of the robustness set (its vertices carry small-gain rows).
+    robust_latency_frames : int
+        CCD latency deviation of the robustness set [frames].
+    robust_margin : float
+        On the robustness set both small-gain ratios are kept ``<= 1 - robust_margin``. The
+        set's plants are already perturbed, so they need only a certificate of stability
+        (ratio ``< 1``, DESIGN.md §2) with a smaller margin than the nominal model; with the
+        nominal margin there as well, the latency vertices alone kept the paper family 0.03 dB
+        short of the paper's design on an identified model.
     """
 
     band_hz: tuple[float, float] = (1.0, 20.0)
@@ -93,6 +103,7 @@ class TuneSpec:
     robust_wn: float = 0.1
     robust_xi: float = 0.3
     robust_latency_frames: int = 1
+    robust_margin: float = 0.2
 
     def relaxed(self, **kw: Any) -> "TuneSpec":
         from dataclasses import replace
@@ -123,6 +134,9 @@ class TuneSpec:
         if not (0.0 <= self.small_gain_margin < 1.0):
             raise SpecificationError(f"--small-gain-margin: {self.small_gain_margin:g} must lie in [0, 1) "
                                      "(the ratios are kept <= 1 - margin)")
+        if not (0.0 <= self.robust_margin < 1.0):
+            raise SpecificationError(f"--robust-margin: {self.robust_margin:g} must lie in [0, 1) "
+                                     "(the robust-set ratios are kept <= 1 - margin)")
         if not self.acc_dob_limit > 0:
             raise SpecificationError(f"--acc-dob-limit: {self.acc_dob_limit:g} must be > 0")
         if self.peak_db < 0.0:
@@ -151,7 +165,8 @@ class TuneSpec:
                 "peak_db": self.peak_db, "small_gain_margin": self.small_gain_margin,
                 "acc_dob_limit": None if not np.isfinite(self.acc_dob_limit) else self.acc_dob_limit,
                 "robust_set": {"Ka": self.robust_ka, "wn": self.robust_wn, "xi": self.robust_xi,
-                               "ccd_latency_frames": self.robust_latency_frames}}
+                               "ccd_latency_frames": self.robust_latency_frames,
+                               "small_gain_margin": self.robust_margin}}
 
 
 @dataclass
@@ -427,8 +442,9 @@ def block_rows(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
             if np.isfinite(sp.acc_dob_limit):
                 add_rows(g, "|1 - Ga~ Cfa|", T["Da"], one, sp.acc_dob_limit, _attainable(g, sp))
         else:
-            add_rows(g, f"small gain Cfp ({gname_label(gname)})", T["Q"], T["P0"], sgb)
-            add_rows(g, f"small gain Cfa ({gname_label(gname)})", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), sgb)
+            b = 1.0 - sp.robust_margin if gname == "robust" else sgb
+            add_rows(g, f"small gain Cfp ({gname_label(gname)})", T["Q"], T["P0"], b)
+            add_rows(g, f"small gain Cfa ({gname_label(gname)})", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), b)
     cat = [np.concatenate([r[i] for r in rows]) for i in range(7)]
     assert obj is not None
     return obj, AffineRows(*cat)
@@ -547,8 +563,9 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
     if ctx.robust:
         rr = [resp(g) for g in ctx.robust]
         fr = ctx.robust[0].w / (2 * np.pi)
-        put("small gain Cfp (robust set)", np.concatenate([r["sgp"] for r in rr]), np.tile(fr, len(rr)), sgb)
-        put("small gain Cfa (robust set)", np.concatenate([r["sga"] for r in rr]), np.tile(fr, len(rr)), sgb)
+        rlim = 1.0 - sp.robust_margin
+        put("small gain Cfp (robust set)", np.concatenate([r["sgp"] for r in rr]), np.tile(fr, len(rr)), rlim)
+        put("small gain Cfa (robust set)", np.concatenate([r["sga"] for r in rr]), np.tile(fr, len(rr)), rlim)
     da_w, da_b = np.abs(rw["Da"]), np.abs(rb["Da"])
     att_w, att_b = _attainable(ctx.wide, sp), _attainable(ctx.band, sp)
     lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else float("inf")

@@ -14,13 +14,14 @@ is not smooth, the rows are):
   in-band excess or out-of-band tolerance);
 * ``(peak - 20 log10 |E_dual|_k) / 20`` on the band and wide grids;
 * ``(1 - m) - |Cfp| |D B - Gp~ D~ A| / |P0|`` and ``(1 - m) - |(Ga - Ga~) Cfa| / |P3|`` on
-  the wide, FRF and robust-set grids;
+  the wide, FRF and robust-set grids (``m`` the small-gain margin, the robust margin on the
+  robust set);
 * ``(depth + 20 log10 |E_dual/E_0|_k) / 20`` on the band grid (the in-band depth floor);
 * ``limit - |1 - Ga~ Cfa|`` where attainable.
 
 All grids are stacked once into flat arrays (:class:`Stacked`), so one evaluation is a few
-vector operations on ~1000 complex points (~0.1 ms) and the Jacobian is taken by forward
-differences (``n + 1`` evaluations, shared between ``J`` and ``g`` by a one-point cache).
+vector operations on ~1000 complex points (~0.3 ms) and the Jacobian is exact (chain rule
+through ``Cfa`` and ``Cfp``, one pass, shared between ``J`` and ``g`` by a one-point cache).
 The rows are imposed with a small safety margin (``1e-6``) so that the exact check of
 :func:`evaluate` accepts the answer. The cone programs then polish the linear coefficients at
 the refined ``theta`` and certify them (duals, fixed point).
@@ -41,9 +42,19 @@ __all__ = ["Stacked", "refine", "RefineResult"]
 _LN10 = np.log(10.0)
 
 
+#: Row kinds, in the order of ``g``: in-band excess / out-of-band tolerance, peak, small gain
+#: of Cfp, small gain of Cfa, in-band depth floor, ``|1 - Ga~ Cfa|`` where attainable.
+ROW_KINDS = ("ratio", "peak", "small gain Cfp", "small gain Cfa", "depth", "acc-dob")
+
+
 @dataclass
 class Stacked:
-    """All grids of a context stacked into flat arrays, with the row masks."""
+    """All grids of a context stacked into flat arrays, with the rows of each kind.
+
+    ``pts[k]`` are the point indices of the rows of kind ``ROW_KINDS[k]`` (``g`` is their
+    concatenation in kind order); the first ``nb`` points are the band grid (the cost).
+    :meth:`restrict` keeps a subset of the rows and only the points they (and the cost) need.
+    """
 
     s: np.ndarray
     Ga: np.ndarray
@@ -55,13 +66,12 @@ class Stacked:
     logP3: np.ndarray
     absP3: np.ndarray
     nb: int
-    rej: np.ndarray          # indices of the rejection/peak rows (band + wide)
-    rej_lim: np.ndarray      # their ratio limits [dB]
-    sg: np.ndarray           # indices of the small-gain rows (wide, FRF, robust set)
-    att: np.ndarray          # indices of the |1 - Ga~ Cfa| rows
+    pts: tuple[np.ndarray, ...]   # point indices of the rows of each kind
+    ratio_lim: np.ndarray         # limits of the "ratio" rows [dB]
+    sgb_p: np.ndarray             # bounds of the small-gain rows (model/FRF: 1 - margin; robust set: 1 - robust margin)
+    sgb_a: np.ndarray
     peak_db: float
     depth_db: float
-    sgb: float
     acc_limit: float
 
     @classmethod
@@ -73,7 +83,7 @@ class Stacked:
             grids.append(("frf", ctx.frf))
         grids += [("robust", g) for g in ctx.robust]
         cat = lambda f: np.concatenate([f(g) for _, g in grids])  # noqa: E731
-        rej, lim, sg, att = [], [], [], []
+        rej, lim, sg, sgb, att = [], [], [], [], []
         off = 0
         for name, g in grids:
             n = len(g.w)
@@ -87,31 +97,59 @@ class Stacked:
                     att.append(idx[_attainable(g, sp)])
             if name != "band":
                 sg.append(idx)
+                sgb.append(np.full(n, 1.0 - (sp.robust_margin if name == "robust" else sp.small_gain_margin)))
             off += n
+        nb = len(ctx.band.w)
+        none = np.zeros(0, int)
+        rej_, sg_ = np.concatenate(rej), np.concatenate(sg)
+        pts = (rej_, rej_, sg_, sg_, np.arange(nb) if np.isfinite(sp.max_inband_depth_db) else none,
+               np.concatenate(att) if att else none)
         return cls(s=cat(lambda g: 1j * g.w), Ga=cat(lambda g: g.Ga), Gam=cat(lambda g: g.Gam),
                    GpmDm=cat(lambda g: g.Gpm * g.Dm), Cp=cat(lambda g: g.Cp), DB=cat(lambda g: g.D * g.B),
                    A0=cat(lambda g: g.A0), logP3=cat(lambda g: 20 * np.log10(np.abs(g.P3))),
-                   absP3=cat(lambda g: np.abs(g.P3)), nb=len(ctx.band.w),
-                   rej=np.concatenate(rej), rej_lim=np.concatenate(lim), sg=np.concatenate(sg),
-                   att=np.concatenate(att) if att else np.zeros(0, int), peak_db=sp.peak_db,
-                   depth_db=sp.max_inband_depth_db, sgb=1.0 - sp.small_gain_margin,
+                   absP3=cat(lambda g: np.abs(g.P3)), nb=nb, pts=pts, ratio_lim=np.concatenate(lim),
+                   sgb_p=np.concatenate(sgb), sgb_a=np.concatenate(sgb),
+                   peak_db=sp.peak_db, depth_db=sp.max_inband_depth_db,
                    acc_limit=sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf)
+
+    @property
+    def n_rows(self) -> int:
+        return int(sum(len(p) for p in self.pts))
 
     def guard_rows(self) -> np.ndarray:
         """Indices (into ``g``) of the depth-floor rows: always in SLSQP's working set, since
         without them the cost has a ``-inf`` singularity at a zero of ``E_dual`` on the grid."""
-        if not np.isfinite(self.depth_db):
-            return np.zeros(0, int)
-        return 2 * len(self.rej) + 2 * len(self.sg) + np.arange(self.nb)
+        start = sum(len(p) for p in self.pts[:4])
+        return start + np.arange(len(self.pts[4]))
+
+    def restrict(self, rows: np.ndarray) -> "Stacked":
+        """The rows ``rows`` (indices into ``g``, in ``g``'s order) on only the points they
+        and the cost need: ``restrict(W).rows(...)[1]`` equals ``rows(...)[1][W]``."""
+        rows = np.unique(rows)
+        bounds = np.cumsum([0] + [len(p) for p in self.pts])
+        sel = [rows[(rows >= bounds[k]) & (rows < bounds[k + 1])] - bounds[k] for k in range(len(self.pts))]
+        used = np.union1d(np.arange(self.nb), np.concatenate([self.pts[k][j] for k, j in enumerate(sel)]))
+        local = np.full(len(self.s), -1)
+        local[used] = np.arange(len(used))
+        take = lambda a: a[used]  # noqa: E731
+        return Stacked(s=take(self.s), Ga=take(self.Ga), Gam=take(self.Gam), GpmDm=take(self.GpmDm), Cp=take(self.Cp),
+                       DB=take(self.DB), A0=take(self.A0), logP3=take(self.logP3), absP3=take(self.absP3), nb=self.nb,
+                       pts=tuple(local[self.pts[k][j]] for k, j in enumerate(sel)), ratio_lim=self.ratio_lim[sel[0]],
+                       sgb_p=self.sgb_p[sel[2]], sgb_a=self.sgb_a[sel[3]], peak_db=self.peak_db,
+                       depth_db=self.depth_db, acc_limit=self.acc_limit)
 
     def rows(self, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *, grad: bool = False
              ) -> tuple[float, np.ndarray] | tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """``(J [dB], g)``: the cost and every constraint row (``g >= 0`` is feasible).
 
-        With ``grad=True`` also the exact derivatives with respect to the linear variables
-        ``(x, y)``: ``(J, g, dJ, dG)`` with ``dJ`` of shape ``(nx+ny,)`` and ``dG`` of shape
-        ``(len(g), nx+ny)``. With ``E = Da Dp / Den``,
-        ``d ln E = dDa/Da + dDp/Dp - dDen/Den`` and ``d|u| = Re(conj(u) du)/|u|``.
+        With ``grad=True`` also the exact derivatives with respect to
+        ``v = (log f_fa, log xi_fa, log T2, x, y)``: ``(J, g, dJ, dG)`` with ``dJ`` of shape
+        ``(3+nx+ny,)`` and ``dG`` of shape ``(len(g), 3+nx+ny)``. Every row depends on ``v``
+        only through ``Cfa = phi(theta) x`` and ``Cfp = psi(theta) y``, so each column is the
+        same chain rule with ``(dCfa, dCfp)`` = ``(dphi/dlog theta x, dpsi/dlog theta y)``
+        (:meth:`Family.resp_dlog`), ``(phi_i, 0)`` or ``(0, psi_j)``. With
+        ``E = Da Dp / Den``, ``d ln E = dDa/Da + dDp/Dp - dDen/Den`` and
+        ``d|u| = Re(conj(u) du)/|u|``.
         """
         phi = fam.cfa_resp(th, self.s)
         psi = fam.cfp_resp(th, self.s)
@@ -122,22 +160,16 @@ class Stacked:
         Da = 1 - self.Gam * cfa
         Dp = 1 - self.GpmDm * cfp
         Den = A * Dp + (self.Cp + cfp) * self.DB
-        r, sg = self.rej, self.sg
+        pr, pk, pp, pa, pd, pt = self.pts
         with np.errstate(divide="ignore", invalid="ignore"):
             led = 20 * np.log10(np.abs(Da * Dp / Den))
             imp = led + self.logP3
             P0 = A + self.Cp * self.DB
             Q = self.DB - self.GpmDm * A
-            u_p = cfp[sg] * Q[sg] / P0[sg]
-            u_a = dG[sg] * cfa[sg] / self.absP3[sg]
-        use_att = bool(self.att.size) and np.isfinite(self.acc_limit)
-        parts = [(self.rej_lim - imp[r]) / 20, (self.peak_db - led[r]) / 20, self.sgb - np.abs(u_p),
-                 self.sgb - np.abs(u_a)]
-        use_depth = bool(np.isfinite(self.depth_db))
-        if use_depth:
-            parts.append((self.depth_db + imp[: self.nb]) / 20)
-        if use_att:
-            parts.append(self.acc_limit - np.abs(Da[self.att]))
+            u_p = cfp * Q / P0
+            u_a = dG * cfa / self.absP3
+        parts = [(self.ratio_lim - imp[pr]) / 20, (self.peak_db - led[pk]) / 20, self.sgb_p - np.abs(u_p[pp]),
+                 self.sgb_a - np.abs(u_a[pa]), (self.depth_db + imp[pd]) / 20, self.acc_limit - np.abs(Da[pt])]
         g = np.concatenate(parts)
         J = float(np.mean(imp[: self.nb]))
         if not np.isfinite(J):
@@ -147,8 +179,9 @@ class Stacked:
             return J, g
         nx, ny = phi.shape[1], psi.shape[1]
         K = len(self.s)
-        dCfa = np.concatenate([phi, np.zeros((K, ny), complex)], axis=1)
-        dCfp = np.concatenate([np.zeros((K, nx), complex), psi], axis=1)
+        dphi, dpsi = fam.resp_dlog(th, self.s)
+        dCfa = np.concatenate([(dphi @ x).T, phi, np.zeros((K, ny), complex)], axis=1)
+        dCfp = np.concatenate([(dpsi @ y).T, np.zeros((K, nx), complex), psi], axis=1)
         dA = dG[:, None] * dCfa
         dDa = -self.Gam[:, None] * dCfa
         dDp = -self.GpmDm[:, None] * dCfp
@@ -163,14 +196,11 @@ class Stacked:
                 return np.real(c[:, None] * du)
 
             dQ = -self.GpmDm[:, None] * dA
-            du_p = (dCfp[sg] * (Q[sg] / P0[sg])[:, None]
-                    + cfp[sg, None] * (dQ[sg] / P0[sg, None] - (Q[sg] / P0[sg] ** 2)[:, None] * dA[sg]))
-            du_a = (dG[sg] / self.absP3[sg])[:, None] * dCfa[sg]
-        dparts = [-dled[r] / 20, -dled[r] / 20, -dabs(u_p, du_p), -dabs(u_a, du_a)]
-        if use_depth:
-            dparts.append(dled[: self.nb] / 20)
-        if use_att:
-            dparts.append(-dabs(Da[self.att], dDa[self.att]))
+            du_p = dCfp[pp] * (Q[pp] / P0[pp])[:, None] + cfp[pp, None] * (
+                dQ[pp] / P0[pp, None] - (Q[pp] / P0[pp] ** 2)[:, None] * dA[pp])
+            du_a = (dG[pa] / self.absP3[pa])[:, None] * dCfa[pa]
+        dparts = [-dled[pr] / 20, -dled[pk] / 20, -dabs(u_p[pp], du_p), -dabs(u_a[pa], du_a), dled[pd] / 20,
+                  -dabs(Da[pt], dDa[pt])]
         Gm = np.concatenate(dparts)
         Gm = np.where(np.isfinite(Gm), Gm, 0.0)
         dJ = np.mean(dled[: self.nb], axis=0)
@@ -213,67 +243,78 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
     lo = np.concatenate([[np.log(bd[k][0]) for k in keys], xlo, ylo])
     hi = np.concatenate([[np.log(bd[k][1]) for k in keys], xhi, yhi])
     v0 = np.clip(np.concatenate([[np.log(th.f_fa_hz), np.log(th.xi_fa), np.log(th.T2_s)], x0, y0]), lo, hi)
-    vcache: dict[str, Any] = {"v": None}
-    jcache: dict[str, Any] = {"v": None}
-    bestf: list[Any] = [np.inf, None]
     nfev = [0]
 
-    def val(v: np.ndarray) -> tuple[float, np.ndarray]:
-        if vcache["v"] is None or not np.array_equal(vcache["v"], v):
-            J, g = st.rows(fam, *_unpack(v, nx))
-            nfev[0] += 1
-            vcache["v"], vcache["out"] = v.copy(), (J, g - safety)
-            if np.all(g >= safety / 2) and J < bestf[0]:   # best feasible iterate (line searches included)
-                bestf[0], bestf[1] = J, np.clip(v, lo, hi)
-        return vcache["out"]
+    def full(v: np.ndarray) -> tuple[float, np.ndarray]:
+        nfev[0] += 1
+        return st.rows(fam, *_unpack(v, nx))
 
-    def jac(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # exact in the linear variables, forward differences in log theta
-        if jcache["v"] is None or not np.array_equal(jcache["v"], v):
-            J, g, dJl, dGl = st.rows(fam, *_unpack(v, nx), grad=True)
-            Jg = np.empty(len(v))
-            G = np.empty((len(g), len(v)))
-            Jg[3:], G[:, 3:] = dJl, dGl
-            for i in range(3):
-                h = 1e-7
-                vi = v.copy()
-                vi[i] += h
-                Ji, gi = st.rows(fam, *_unpack(vi, nx))
-                Jg[i] = (Ji - J) / h
-                G[:, i] = (gi - g) / h
-            nfev[0] += 4
-            jcache["v"], jcache["out"] = v.copy(), (Jg, G)
-        return jcache["out"]
+    def slsqp(sub: Stacked, v: np.ndarray) -> tuple[Any, tuple[float, np.ndarray | None]]:
+        """SLSQP on the rows of ``sub``; also returns the best iterate feasible on them
+        (line-search points included)."""
+        vcache: dict[str, Any] = {"v": None}
+        jcache: dict[str, Any] = {"v": None}
+        best: list[Any] = [np.inf, None]
 
-    # working set: rows with little slack at the start; rows left out are re-checked at the end
-    # and added (then SLSQP is re-run from there) -- SLSQP's cost grows with the number of rows
+        def val(v: np.ndarray) -> tuple[float, np.ndarray]:
+            if vcache["v"] is None or not np.array_equal(vcache["v"], v):
+                J, g = sub.rows(fam, *_unpack(v, nx))
+                nfev[0] += 1
+                vcache["v"], vcache["out"] = v.copy(), (J, g - safety)
+                if np.all(g >= safety / 2) and J < best[0]:
+                    best[0], best[1] = J, np.clip(v, lo, hi)
+            return vcache["out"]
+
+        def jac(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            # exact (analytic) in every coordinate, see Stacked.rows
+            if jcache["v"] is None or not np.array_equal(jcache["v"], v):
+                _, _, Jg, G = sub.rows(fam, *_unpack(v, nx), grad=True)
+                nfev[0] += 1
+                jcache["v"], jcache["out"] = v.copy(), (Jg, G)
+            return jcache["out"]
+
+        res = minimize(lambda v: val(v)[0], v, jac=lambda v: jac(v)[0], method="SLSQP", bounds=list(zip(lo, hi)),
+                       constraints=[{"type": "ineq", "fun": lambda v: val(v)[1], "jac": lambda v: jac(v)[1]}],
+                       options={"maxiter": maxiter, "ftol": 1e-9})
+        return res, (best[0], best[1])
+
+    # working set: rows with little slack at the start (and the depth guards); SLSQP sees only
+    # them, evaluated on only the points they need (Stacked.restrict). Every round ends with all
+    # rows checked; a violated row outside the set joins it and SLSQP is re-run from there.
     v = v0
-    W = np.union1d(np.flatnonzero(val(v0)[1] < tau), st.guard_rows())
+    W = np.union1d(np.flatnonzero(full(v0)[1] < tau), st.guard_rows())
+    feasible: list[tuple[float, np.ndarray]] = []     # fully feasible points found
+
+    def keep(v: np.ndarray | None) -> tuple[float, np.ndarray] | None:
+        if v is None:
+            return None
+        J, g = full(v)
+        if np.all(g >= safety / 2):
+            feasible.append((J, v))
+        return J, g
+
     nit, msg = 0, ""
     for _ in range(4):
-        Wc = W.copy()
-        res = minimize(lambda v: val(v)[0], v, jac=lambda v: jac(v)[0], method="SLSQP", bounds=list(zip(lo, hi)),
-                       constraints=[{"type": "ineq", "fun": lambda v: val(v)[1][Wc], "jac": lambda v: jac(v)[1][Wc]}],
-                       options={"maxiter": maxiter, "ftol": 1e-9})
+        res, (_, vb) = slsqp(st.restrict(W), v)
         nit += int(getattr(res, "nit", 0))
         msg = str(res.message)
         v = np.clip(res.x, lo, hi)
-        g = val(v)[1]
+        keep(vb)
+        _, g = keep(v)
         new = np.setdiff1d(np.flatnonzero(g < tau / 3), W)
         if not np.any(g[new] < 0):
             break
         W = np.union1d(W, new)
-    if np.min(val(v)[1]) < 0 and bestf[1] is None:
-        # still infeasible and no feasible iterate: one restoration pass on every row
-        res = minimize(lambda v: val(v)[0], v, jac=lambda v: jac(v)[0], method="SLSQP", bounds=list(zip(lo, hi)),
-                       constraints=[{"type": "ineq", "fun": lambda v: val(v)[1], "jac": lambda v: jac(v)[1]}],
-                       options={"maxiter": maxiter, "ftol": 1e-9})
+    if not feasible:
+        # no feasible point yet: one restoration pass on every row
+        res, (_, vb) = slsqp(st, v)
         nit += int(getattr(res, "nit", 0))
         msg = str(res.message)
         v = np.clip(res.x, lo, hi)
-    J, g = st.rows(fam, *_unpack(v, nx))
-    if bestf[1] is not None and (np.min(g) < 0 or bestf[0] < J):
-        v = bestf[1]
-        J, g = st.rows(fam, *_unpack(v, nx))
+        keep(vb)
+        keep(v)
+    if feasible:
+        v = min(feasible, key=lambda t: t[0])[1]
+    J, g = full(v)
     thv, x, y = _unpack(v, nx)
     return RefineResult(thv, np.array(x, float), np.array(y, float), J, float(np.min(g)), nfev[0], nit, msg)
