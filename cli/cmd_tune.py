@@ -142,6 +142,11 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     if paper:
         click.echo(f"paper's design on the same metric: {paper['band_average_db']:+.2f} dB, worst {paper['worst_inband_db']:+.2f} dB"
                    f" ({'feasible' if paper['feasible_under_spec'] else 'violates: ' + ', '.join(paper['violated'])})")
+    pn = doc["predicted_noise"]
+    click.echo(f"predicted LOS RMS from sensor white noise ({pn['record_s']:g} s record): {pn['tuned']['rms_urad']:.2f} urad "
+               f"(three loops {pn['three_loops']['rms_urad']:.2f}"
+               + (f", paper's design {pn['paper_design']['rms_urad']:.2f}" if "paper_design" in pn else "")
+               + f"; {pn['increase_db']:+.2f} dB over three loops)")
     inner = r.inner
     click.echo(f"solver: cvxpy + CLARABEL, status {inner.status}, {inner.iterations} MM iterations, "
                f"{inner.solver_iterations} interior-point iterations, {r.outer_evaluations} inner solves, {r.time_s:.2f} s")

@@ -2,6 +2,7 @@
 
 from .api import TuneRun, paper_metrics, tune_platform
 from .designio import ModelInputs, design_document, resolve_models, synthetic_model_file
+from .noise import NoiseBudget, noise_budget
 from .families import FixedOrderFamily, PaperFamily, Theta, ga_form_params, make_family
 from .optimize import TuneResult, check_stability, kkt_report, solve_inner, tune
 from .problem import TuneContext, TuneSpec, evaluate
@@ -10,4 +11,5 @@ __all__ = [
     "TuneSpec", "TuneContext", "TuneResult", "TuneRun", "Theta", "PaperFamily", "FixedOrderFamily", "make_family",
     "ga_form_params", "tune", "tune_platform", "solve_inner", "evaluate", "check_stability", "kkt_report",
     "resolve_models", "synthetic_model_file", "design_document", "paper_metrics", "ModelInputs",
+    "noise_budget", "NoiseBudget",
 ]

@@ -24,7 +24,7 @@ from .families import ga_form_params
 from .loops import LoopBlocks, hz_to_rad, loop_response
 from .problem import REPORT_FREQS_HZ
 
-__all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document"]
+__all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document", "predicted_noise"]
 
 
 @dataclass(frozen=True)
@@ -127,6 +127,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
 
     ev = result.evaluation
     inner = result.inner
+    noise = predicted_noise(inputs.platform, d, platform.design("paper") if "paper" in platform.designs else None)
     return {
         "schema": DESIGN_SCHEMA, "version": DESIGN_VERSION,
         "name": d.name,
@@ -144,6 +145,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         "objective": {"definition": "mean over 200 log-spaced in-band frequencies of 20 log10 |E_dual/E_0| [dB]",
                       "band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
                       "worst_inband_freq_hz": ev.worst_inband_hz, **({"paper_design": paper} if paper else {})},
+        "predicted_noise": noise,
         "constraints": ev.values,
         "active_constraints": result.active,
         "solver": {"name": "cvxpy + CLARABEL", "status": inner.status, "mm_iterations": inner.iterations,
@@ -154,3 +156,22 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         "stability": result.stability,
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},
     }
+
+
+def predicted_noise(platform: Platform, design: Any, paper: Any = None, *, record_s: float = 10.0) -> dict[str, Any]:
+    """Noise-only line-of-sight RMS predicted by :func:`dualdob.tuning.noise.noise_budget` for
+    three loops, ``design`` and (optionally) the paper's design, on ``platform``'s models."""
+    from .noise import noise_budget
+
+    three = noise_budget(platform, None, record_s=record_s)
+    tuned = noise_budget(platform, design, record_s=record_s)
+    out: dict[str, Any] = {
+        "definition": "RMS line-of-sight error from the sensors' white noise (accelerometer, gyro, CCD) over a "
+                      "record of record_s: integral of |T_noise|^2 times the noise PSDs from 1/record_s to the fast "
+                      "Nyquist frequency; sensor drift (bias random walks) not included",
+        "record_s": record_s, "three_loops": three.to_dict(), "tuned": tuned.to_dict(),
+        "increase_db": float(20 * np.log10(tuned.rms_rad / three.rms_rad)) if three.rms_rad > 0 else None}
+    if paper is not None:
+        out["paper_design"] = noise_budget(platform, paper, record_s=record_s).to_dict()
+    return out
+
