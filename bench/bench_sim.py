@@ -1,7 +1,9 @@
-"""Simulator benchmark: speed of the Dual-DOB loop at 5 kHz against python-control, and the
-peak memory of a 60 s two-experiment sweep.
+"""Simulator benchmark: speed of the Dual-DOB loop at 5 kHz against python-control, the
+peak memory of a 60 s two-experiment sweep, and the two engines of the exact stability test
+(interpreted vs compiled kernel, fresh processes: the crossover behind ``engine="auto"``).
 
-Run: ``.venv/bin/python bench/bench_sim.py [--seconds 60]`` (prints a table and one JSON line).
+Run: ``.venv/bin/python bench/bench_sim.py [--seconds 60] [--stability-only]`` (prints a table
+and one JSON line).
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ import argparse
 import json
 import platform as _pf
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 import tracemalloc
@@ -27,11 +31,66 @@ def best_of(fn, n: int = 3) -> float:
     return min(ts)
 
 
+# One fresh process per measurement: numpy/scipy imported first (as in `dualdob tune`), then
+# the monodromy matrix of one platform with one engine: the first call, then the best of 3 warm calls.
+# The crossover uses the slowest interpreted rate per step (conservative for "auto").
+_ENGINE_PROBE = """
+import json, sys, time
+import numpy, scipy.optimize, scipy.signal
+from dualdob.platform import Rates, load_platform
+from dualdob.sim.loop import build_loop
+from dualdob.sim.stability import active_states, monodromy_matrix
+fast, ccd, engine = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+p = load_platform()
+p = p.with_changes(rates=Rates(fast_hz=fast, ccd_hz=ccd, ccd_latency_frames=2))
+setup = build_loop(p, p.design("paper"))
+t0 = time.perf_counter(); monodromy_matrix(setup, engine=engine); t1 = time.perf_counter()
+warm = []
+for _ in range(3):
+    t2 = time.perf_counter(); monodromy_matrix(setup, engine=engine); warm.append(time.perf_counter() - t2)
+print(json.dumps({"work_steps": int(active_states(setup).size * setup.ratio), "first_s": t1 - t0,
+                  "warm_s": min(warm), "numba_loaded": "numba" in sys.modules}))
+"""
+
+
+def engine_crossover(repeats: int = 3) -> dict:
+    """Fresh-process cost of the monodromy matrix per engine (best of ``repeats`` processes)."""
+    res = {}
+    for fast, ccd in ((5000.0, 100.0), (4000.0, 200.0), (20000.0, 40.0)):
+        for engine in ("interpreted", "compiled"):
+            runs = [json.loads(subprocess.run([sys.executable, "-c", _ENGINE_PROBE, str(fast), str(ccd), engine],
+                                              capture_output=True, text=True, check=True).stdout)
+                    for _ in range(repeats)]
+            best = min(runs, key=lambda r: r["first_s"])
+            res[f"{fast:g} Hz / {ccd:g} Hz, {engine}"] = best
+    per_step = max(v["warm_s"] / v["work_steps"] for k, v in res.items() if k.endswith("interpreted"))
+    load = min(v["first_s"] - v["warm_s"] for k, v in res.items() if k.endswith("compiled"))
+    return {"runs": res, "interpreted_s_per_step": per_step, "compiled_load_s": load,
+            "crossover_steps": load / per_step}
+
+
+def print_crossover(cr: dict) -> None:
+    print("exact stability, monodromy matrix in a fresh process (best of 3 processes):")
+    for k, v in cr["runs"].items():
+        print(f"  {k:38s} work {v['work_steps']:6d} steps: first call {v['first_s']:.3f} s, "
+              f"warm {v['warm_s']:.4f} s, numba loaded: {v['numba_loaded']}")
+    print(f"  interpreted {cr['interpreted_s_per_step'] * 1e6:.1f} us/step; compiled kernel load "
+          f"(import numba + cached code) {cr['compiled_load_s']:.3f} s -> crossover {cr['crossover_steps']:.0f} steps")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per timing run")
     ap.add_argument("--control-seconds", type=float, default=5.0, help="simulated seconds for python-control")
+    ap.add_argument("--stability-only", action="store_true", help="only the stability engines' crossover")
     args = ap.parse_args()
+
+    cr = engine_crossover()
+    if args.stability_only:
+        print(f"machine: {_pf.machine()}, {__import__('os').cpu_count()} cores, Python {_pf.python_version()}")
+        print_crossover(cr)
+        print(json.dumps({"stability_engines": cr}))
+        return
 
     import control
 
@@ -97,7 +156,8 @@ def main() -> None:
     for k, v in mem.items():
         print(f"sweep {k}: {v['simulated_s']:.1f} s simulated in {v['wall_s']:.2f} s, peak traced memory {v['peak_traced_MB']:.1f} MB")
     print(f"process max RSS: {rss:.0f} MB")
-    print(json.dumps({"sim_s_per_s": res, "python_control_s_per_s": pc, "ratio_vs_forced_response": ours / pc[
+    print_crossover(cr)
+    print(json.dumps({"stability_engines": cr, "sim_s_per_s": res, "python_control_s_per_s": pc, "ratio_vs_forced_response": ours / pc[
         "forced_response, continuous closed loop"], "sweep_memory": mem, "max_rss_MB": rss, "first_call_s": first_call}))
 
 

@@ -1,9 +1,23 @@
-r"""The numba inner loop of the multi-rate platform simulation (one compiled signature).
+r"""The inner loop of the multi-rate platform simulation, as plain Python (no numba here).
 
 Everything the loop remembers lives in one flat float64 state vector ``xs`` (layout:
-:class:`dualdob.sim.loop.StateLayout`), so the same kernel serves the time-domain runs
+:class:`dualdob.sim.loop.LoopSetup`), so the same kernel serves the time-domain runs
 (in chunks, for a progress bar) and the exact stability test (the monodromy matrix is
 built column by column by running one CCD frame from each unit state).
+
+**One source, two engines.** This module is the only source of the kernel. It imports
+nothing but numpy, so it can be *interpreted* as it stands (``run_loop(...)`` here is plain
+Python: about 30 us per fast step, fine for the ~1500 steps of a monodromy matrix).
+:mod:`dualdob.sim.compiled` builds the numba versions (``njit(cache=True)``) from these very
+functions: it re-creates each function of :data:`KERNEL_FUNCTIONS` from its code object
+with a new globals mapping in which those names are the jitted dispatchers, and jits it. The simulation (:func:`dualdob.sim.loop.run_setup`) always runs
+the compiled kernel; :func:`dualdob.sim.stability.monodromy_matrix` chooses. The source
+must therefore stay in the numba subset (scalars, numpy arrays, ``range`` loops), and it
+touches its array arguments only by indexing and ``.shape[0]``, so the interpreted engine
+may pass them as ``memoryview`` objects (elements come out as Python floats, twice as fast
+as numpy scalars). Interpreting it gives bit-identical floating-point results (the same
+IEEE double operations in the same order; numba does not contract to FMA or reassociate
+without ``fastmath``).
 
 Timing of fast step ``k`` (``t_k = k / fast_hz``), in this order:
 
@@ -27,9 +41,8 @@ Filters are cascades of second-order sections in transposed direct form II.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-__all__ = ["run_loop", "MODE_CLOSED", "MODE_VELOCITY", "MODE_OPEN", "N_OUT"]
+__all__ = ["run_loop", "MODE_CLOSED", "MODE_VELOCITY", "MODE_OPEN", "N_OUT", "KERNEL_FUNCTIONS"]
 
 #: Position, velocity and acceleration loops closed (the disturbance test).
 MODE_CLOSED = 0
@@ -39,9 +52,10 @@ MODE_VELOCITY = 1
 MODE_OPEN = 2
 #: Columns of the output array: th, u, a_m, w_m, v, th_m.
 N_OUT = 6
+#: The functions :mod:`dualdob.sim.compiled` compiles (every function of this module).
+KERNEL_FUNCTIONS = ("_sos_affine", "_sos_step", "_quant", "run_loop")
 
 
-@njit(cache=True)
 def _sos_affine(sos, xs, zoff, s0, s1):
     """Output of sections ``s0:s1`` as ``g * x + f``: returns (f, g); state unchanged."""
     f = 0.0
@@ -53,7 +67,6 @@ def _sos_affine(sos, xs, zoff, s0, s1):
     return f, g
 
 
-@njit(cache=True)
 def _sos_step(sos, xs, zoff, s0, s1, x):
     """Filter one sample ``x`` through sections ``s0:s1`` (DF2T), updating the state."""
     y = x
@@ -66,14 +79,12 @@ def _sos_step(sos, xs, zoff, s0, s1, x):
     return y
 
 
-@njit(cache=True)
 def _quant(x, lsb):
     if lsb > 0.0:
         return lsb * np.floor(x / lsb + 0.5)
     return x
 
 
-@njit(cache=True)
 def run_loop(Ad, Bd, cvec, iparams, fparams, sos, fsec, foff, xs, k0,
              thd, wd, ad, na, nw, nth, u_ext, v_ext, out):
     """Run ``thd.size`` fast steps from global step ``k0``; ``xs`` is updated in place.
@@ -117,7 +128,7 @@ def run_loop(Ad, Bd, cvec, iparams, fparams, sos, fsec, foff, xs, k0,
     lsb_a = fparams[3]
     lsb_w = fparams[4]
     lsb_th = fparams[5]
-    N = thd.size
+    N = thd.shape[0]
     xn = np.empty(n)
     frame0 = k0 // R
     for kk in range(N):

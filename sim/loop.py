@@ -5,7 +5,8 @@ Structures (DESIGN.md §2): ``"no_dob"`` (three loops), ``"acc_dob"`` (``Cfa`` o
 from :func:`dualdob.discretize.discretize_design` (Tustin, prewarped at the notch of
 ``Cfa`` and the pole of ``Cfp``; ``Cfp Gp~`` = Tustin(``Cfp``) x ZOH(``Gp~``) with the model
 delay in whole frames) unless a :class:`~dualdob.discretize.DiscreteDesign` is passed.
-The timing of one fast step is in :mod:`dualdob.sim.kernel`.
+The timing of one fast step is in :mod:`dualdob.sim.kernel` (plain source; the compiled
+version that :func:`run_setup` runs is :mod:`dualdob.sim.compiled`).
 
 Sensor noise (seeded, ``numpy.random.default_rng(seed)``, drawn in a fixed order):
 
@@ -30,7 +31,7 @@ from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
 
 from .disturbance import as_disturbance
-from .kernel import MODE_CLOSED, MODE_OPEN, MODE_VELOCITY, N_OUT, run_loop
+from .kernel import MODE_CLOSED, MODE_OPEN, MODE_VELOCITY, N_OUT
 from .plant import SampledPlant, sampled_plant
 
 __all__ = ["STRUCTURES", "LoopSetup", "SimResult", "build_loop", "simulate", "noise_sequences", "run_setup"]
@@ -225,8 +226,11 @@ def run_setup(setup: LoopSetup, *, thd: np.ndarray, wd: np.ndarray, ad: np.ndarr
               chunk: int = 50_000) -> np.ndarray:
     """Run the kernel over all samples (in chunks, calling ``progress(n_done_samples)``).
 
-    Returns the ``(N, 6)`` output array (th, u, a_m, w_m, v, th_m).
+    Returns the ``(N, 6)`` output array (th, u, a_m, w_m, v, th_m). Runs the numba-compiled
+    kernel (:mod:`dualdob.sim.compiled`, imported here, not at module import).
     """
+    from .compiled import run_loop
+
     N = thd.size
     R = setup.ratio
     chunk = max(R, (chunk // R) * R)

@@ -11,21 +11,52 @@ lifted system). The loop is asymptotically stable iff the spectral radius ``rho(
 (:func:`dualdob.sim.kernel.run_loop`) for one frame from each unit state vector, so the
 verdict is about exactly the loop the simulator runs (same timing, same discrete filters),
 not about a second model of it.
+
+Engines. The kernel's one source (:mod:`dualdob.sim.kernel`) runs either interpreted (plain
+Python, no numba import) or compiled (:mod:`dualdob.sim.compiled`, numba); both give the
+same matrix bit for bit (same floating-point operations in the same order; tested). The
+work is ``W = n_active x ratio`` fast steps (1500 on the reference platform). Interpreting
+costs about :data:`INTERPRETED_S_PER_STEP` per step; the compiled kernel costs, once per
+process, importing numba and loading its cached machine code (:data:`COMPILED_LOAD_S`), then
+about 0.2 us per step. ``engine="auto"`` therefore runs compiled if the compiled kernel is
+already loaded in this process, and otherwise interprets while the interpreted work of the
+whole process, this call included, stays within :data:`AUTO_INTERPRET_BUDGET` steps (the
+crossover ``COMPILED_LOAD_S / INTERPRETED_S_PER_STEP``; measured by ``bench/bench_sim.py``
+on the 2-core reference machine); beyond it, it loads the compiled kernel. That is the
+ski-rental rule: a single small check (the tuner's) never pays for numba, a Monte-Carlo
+loop of checks pays at most about twice the better of the two, and a large platform
+(e.g. 20 kHz / 40 Hz, 500 steps a frame, ~15000 steps) goes straight to the compiled kernel.
 """
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from dualdob.discretize import DiscreteDesign
+from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
 
-from .kernel import N_OUT, run_loop
+from . import kernel as _kernel
+from .kernel import N_OUT
 from .loop import LoopSetup, build_loop
 
-__all__ = ["MultirateStability", "multirate_stability", "monodromy_matrix", "active_states"]
+__all__ = ["MultirateStability", "multirate_stability", "monodromy_matrix", "active_states", "choose_engine",
+           "ENGINES", "AUTO_INTERPRET_BUDGET"]
+
+#: Accepted ``engine`` values.
+ENGINES = ("auto", "compiled", "interpreted")
+#: Interpreted kernel, wall time per fast step of one column [s] (2-core x86_64, Python 3.11).
+INTERPRETED_S_PER_STEP = 35e-6
+#: Fresh-process cost of the compiled kernel: ``import numba`` + loading the cached machine code [s].
+COMPILED_LOAD_S = 0.45
+#: ``engine="auto"`` interprets while the process's interpreted work stays within this many
+#: fast steps (``COMPILED_LOAD_S / INTERPRETED_S_PER_STEP``, rounded).
+AUTO_INTERPRET_BUDGET = 12_000
+_interpreted_steps = 0
 
 
 @dataclass(frozen=True)
@@ -42,6 +73,8 @@ class MultirateStability:
     n_states : int
         Dimension of the lifted state.
     structure : str
+    engine : str
+        ``"compiled"`` or ``"interpreted"``: the kernel that built the matrix.
     """
 
     stable: bool
@@ -49,6 +82,7 @@ class MultirateStability:
     method: str
     n_states: int
     structure: str
+    engine: str = "compiled"
 
     @property
     def log_rate_per_frame(self) -> float:
@@ -70,9 +104,65 @@ def active_states(setup: LoopSetup) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
-def monodromy_matrix(setup: LoopSetup) -> np.ndarray:
+def _compiled_loaded() -> bool:
+    mod = sys.modules.get(f"{__package__}.compiled")
+    return mod is not None and mod.is_loaded()
+
+
+def choose_engine(setup: LoopSetup, engine: str = "auto") -> str:
+    """The engine :func:`monodromy_matrix` runs for ``engine`` (``"compiled"`` or ``"interpreted"``).
+
+    ``"auto"``: compiled if the compiled kernel is already loaded in this process; else
+    interpreted while the process's interpreted work (this call's ``n_active x ratio`` fast
+    steps included) is within :data:`AUTO_INTERPRET_BUDGET`; else compiled (module docstring).
+
+    Raises
+    ------
+    SpecificationError
+        ``engine`` not one of :data:`ENGINES`.
+    """
+    if engine not in ENGINES:
+        raise SpecificationError(f"engine {engine!r} is unknown; use one of {', '.join(ENGINES)}")
+    if engine != "auto":
+        return engine
+    if _compiled_loaded():
+        return "compiled"
+    work = active_states(setup).size * setup.ratio
+    return "interpreted" if _interpreted_steps + work <= AUTO_INTERPRET_BUDGET else "compiled"
+
+
+def _run_interpreted(*args: object) -> None:
+    """The plain kernel with every array argument passed as a ``memoryview``: indexing one
+    yields Python floats/ints, whose arithmetic is ~2x faster than numpy scalars' and the
+    same IEEE double operations (the matrix is unchanged bit for bit)."""
+    _kernel.run_loop(*(memoryview(a) if isinstance(a, np.ndarray) else a for a in args))
+
+
+def _kernel_for(engine: str) -> Callable[..., None]:
+    if engine == "compiled":
+        from .compiled import run_loop
+
+        return run_loop
+    return _run_interpreted
+
+
+def monodromy_matrix(setup: LoopSetup, engine: str = "auto") -> np.ndarray:
     """The one-frame state-transition matrix of ``setup`` (closed loop, inputs zero),
-    restricted to :func:`active_states`."""
+    restricted to :func:`active_states`.
+
+    Parameters
+    ----------
+    setup : LoopSetup
+    engine : {"auto", "compiled", "interpreted"}
+        Kernel to run (:func:`choose_engine`; the result is the same bit for bit).
+
+    Returns
+    -------
+    ndarray, shape (n_active, n_active)
+    """
+    global _interpreted_steps
+    engine = choose_engine(setup, engine)
+    run_loop = _kernel_for(engine)
     R = setup.ratio
     idx = active_states(setup)
     n = idx.size
@@ -87,11 +177,14 @@ def monodromy_matrix(setup: LoopSetup) -> np.ndarray:
         run_loop(p.Ad, p.Bd, p.cvec, setup.iparams, setup.fparams, setup.sos, setup.fsec, setup.foff, xs, 0,
                  z, z, z, z, z, nth, z, z, out)
         M[:, c] = xs[idx]
+    if engine == "interpreted":
+        _interpreted_steps += n * R
     return M
 
 
 def multirate_stability(platform: Platform, design: Design | None, *, structure: str | None = None,
-                        discrete: DiscreteDesign | None = None, tol: float = 1e-9) -> MultirateStability:
+                        discrete: DiscreteDesign | None = None, tol: float = 1e-9,
+                        engine: str = "auto") -> MultirateStability:
     """Exact stability of the discrete multi-rate loop of ``platform`` with ``design``.
 
     Parameters
@@ -105,6 +198,9 @@ def multirate_stability(platform: Platform, design: Design | None, *, structure:
         Discrete filters (default :func:`dualdob.discretize.discretize_design`).
     tol : float
         Stability needs ``rho < 1 - tol``.
+    engine : {"auto", "compiled", "interpreted"}
+        Kernel that builds the monodromy matrix (:func:`choose_engine`); the one that ran is
+        in ``engine`` and ``method`` of the result.
 
     Returns
     -------
@@ -113,7 +209,8 @@ def multirate_stability(platform: Platform, design: Design | None, *, structure:
     if structure is None:
         structure = "no_dob" if design is None and discrete is None else "dual_dob"
     setup = build_loop(platform, design, structure=structure, discrete=discrete)
-    M = monodromy_matrix(setup)
+    ran = choose_engine(setup, engine)
+    M = monodromy_matrix(setup, engine=ran)
     nst = M.shape[0]
     if not np.all(np.isfinite(M)):
         rho = np.inf
@@ -123,6 +220,6 @@ def multirate_stability(platform: Platform, design: Design | None, *, structure:
         stable=bool(rho < 1.0 - tol), spectral_radius=rho,
         method=(f"spectral radius of the one-frame monodromy matrix ({nst} states: plant ZOH at "
                 f"{platform.rates.fast_hz:g} Hz, {setup.ratio} fast steps per CCD frame, CCD latency and "
-                f"model delay as shift registers), built by running the simulation kernel from each unit state"),
-        n_states=nst, structure=structure,
+                f"model delay as shift registers), built by running the simulation kernel ({ran}) from each unit state"),
+        n_states=nst, structure=structure, engine=ran,
     )
