@@ -100,14 +100,14 @@ def test_auto_engine_rule(platform, monkeypatch):
     monkeypatch.setattr(stab, "_compiled_loaded", lambda: False)
     monkeypatch.setattr(stab, "_interpreted_steps", 0)
     assert stab.choose_engine(setup) == "interpreted"
-    # 20 kHz / 40 Hz: 500 fast steps a frame, ~15000 steps of work -> over the budget
-    big = build_loop(platform.with_changes(rates=Rates(fast_hz=20000.0, ccd_hz=40.0, ccd_latency_frames=2)),
+    # 20 kHz / 20 Hz: 1000 fast steps a frame, ~30000 steps of work -> over the budget
+    big = build_loop(platform.with_changes(rates=Rates(fast_hz=20000.0, ccd_hz=20.0, ccd_latency_frames=2)),
                      platform.design("paper"))
     assert stab.active_states(big).size * big.ratio > stab.AUTO_INTERPRET_BUDGET
     assert stab.choose_engine(big) == "compiled"
     # the budget is per process: repeated small checks switch to the compiled kernel
     used = []
-    for _ in range(12):
+    for _ in range(14):
         used.append(stab.multirate_stability(platform, platform.design("paper")).engine)
     n_interp = stab.AUTO_INTERPRET_BUDGET // work
     assert used[:n_interp] == ["interpreted"] * n_interp and set(used[n_interp:]) == {"compiled"}
