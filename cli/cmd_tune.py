@@ -65,6 +65,9 @@ def _db_or_none(x: float) -> float:
               help="Both small-gain ratios (model and measured FRF) <= 1 - margin.")
 @click.option("--acc-dob-limit", type=float, default=1.0, show_default=True,
               help="|1 - Ga~ Cfa| <= this where attainable (Re Ga~ >= 0, up to the band top); 'inf' drops it.")
+@click.option("--max-noise-increase-db", type=float, default=float("inf"), show_default=True,
+              help="White-noise LOS RMS (accelerometer, gyro, CCD; 10 s record) at most this many dB above the "
+                   "three loops' ('inf': off; the prediction is always reported).")
 @click.option("--robust-ka", type=float, default=0.2, show_default=True,
               help="Small-gain rows also on plants with Ka x (1 +- this) (vertices of the robustness set; 0 drops).")
 @click.option("--robust-wn", type=float, default=0.1, show_default=True, help="... and wn x (1 +- this).")
@@ -84,7 +87,7 @@ def _db_or_none(x: float) -> float:
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
-            acc_dob_limit: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
+            acc_dob_limit: float, max_noise_increase_db: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
             robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
@@ -121,7 +124,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
                     robust_xi=robust_xi, robust_latency_frames=robust_latency,
-                    robust_margin=robust_margin)
+                    robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db)
     run = tune_platform(platform, spec, model, budget_s=budget_s, max_inner=starts)
     paper = paper_metrics(run, platform)
     options = {**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s}
@@ -155,7 +158,8 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
         if v.get("margin") is None:
             click.echo(f"  {k:48s} {v['value']:9.4g} at {v['freq_hz']:.3g} Hz (cannot be bounded there)")
         else:
-            click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g}  at {v['freq_hz']:.3g} Hz")
+            where = f"  at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
+            click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g}{where}")
     click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
     st = r.stability
     cont = st.get("continuous")

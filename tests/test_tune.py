@@ -15,6 +15,7 @@ from dualdob.platform import Design
 from dualdob.tuning import (FixedOrderFamily, PaperFamily, Theta, TuneSpec, check_stability, evaluate, ga_form_params,
                             paper_metrics, synthetic_model_file, tune_platform)
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+from dualdob.tuning.noise import noise_budget
 from dualdob.tuning.problem import TuneContext, evaluate_batch
 
 from .conftest import ga_form
@@ -125,6 +126,20 @@ def test_b_defaults_at_least_as_good_as_paper(runs):
         assert ev.values["|1 - Ga~ Cfa| where attainable"]["value"] <= 1.0 + 1e-6
     # the paper family alone does at least as well as the (infeasible) paper design
     assert runs["paper"].result.evaluation.cost_db <= PAPER_AVG_DB
+
+
+def test_noise_bound_holds_and_costs_rejection(platform):
+    """--max-noise-increase-db: the tuned design's white-noise LOS RMS (4000-point budget) is
+    within the bound, and bounding it costs some rejection."""
+    free = tune_platform(platform, TuneSpec(), max_inner=2).result
+    run = tune_platform(platform, TuneSpec(max_noise_increase_db=0.0), max_inner=2)
+    ev = run.result.evaluation
+    assert ev.feasible and ev.values["LOS noise increase [dB]"]["margin"] >= -1e-6
+    ratio = noise_budget(platform, run.result.design).rms_rad / noise_budget(platform, None).rms_rad
+    assert 20 * np.log10(ratio) <= 0.01
+    free_ratio = noise_budget(platform, free.design).rms_rad / noise_budget(platform, None).rms_rad
+    assert 20 * np.log10(free_ratio) > 0.5            # unbounded, the tuner buys rejection with noise
+    assert free.evaluation.cost_db < ev.cost_db < PAPER_AVG_DB - 3.0
 
 
 def test_b_paper_family_on_identified_model(platform):
@@ -290,6 +305,7 @@ def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
     (["--peak-db", "-1"], "--peak-db"),
     (["--small-gain-margin", "1.5"], "--small-gain-margin"),
     (["--robust-margin", "-0.1"], "--robust-margin"),
+    (["--max-noise-increase-db", "nan"], "--max-noise-increase-db"),
     (["--peak-db", "0.5", "--out-band-tol-db", "0"], "relax"),
 ])
 def test_cli_bad_input(tmp_path, capsys, args, needle):
@@ -356,8 +372,8 @@ def test_unstable_design_refused(platform):
         tune(ctx, platform=platform, design_models={}, budget_s=60, max_inner=1, check=check, polish_iter=1)
 
 
-@pytest.mark.parametrize("fam_name", ["paper", "fixed-order"])
-def test_stacked_rows_gradient_and_values(platform, fam_name):
+@pytest.mark.parametrize("fam_name,noise", [("paper", False), ("fixed-order", False), ("fixed-order", True)])
+def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
     """The refinement's rows: exact gradient in every coordinate (log theta and the linear
     variables) vs central differences, the worst row vs evaluate()'s margins (same
     constraints, second implementation), and a restricted stack equal to the full one's rows."""
@@ -365,8 +381,12 @@ def test_stacked_rows_gradient_and_values(platform, fam_name):
     from dualdob.tuning.designio import resolve_models
     from dualdob.tuning.search import Stacked, _unpack
 
-    ctx = _context(resolve_models(platform, None), TuneSpec(family=fam_name))
+    spec = TuneSpec(family=fam_name, max_noise_increase_db=0.5 if noise else float("inf"))
+    ctx = _context(resolve_models(platform, None), spec)
     st = Stacked.build(ctx)
+    assert (ctx.noise is not None) == noise and st.n_rows == len(st.rows(ctx.family, Theta(9, 0.5, 0.01),
+                                                                          np.zeros(ctx.family.nx),
+                                                                          np.zeros(ctx.family.ny))[1])
     fam = ctx.family
     rng = np.random.default_rng(2)
     th = Theta(17.0, 0.9, 0.015)
@@ -386,8 +406,15 @@ def test_stacked_rows_gradient_and_values(platform, fam_name):
     ev = evaluate(ctx, th, x, y)
     assert J == pytest.approx(ev.cost_db, abs=1e-9)
     assert (np.min(g) >= -1e-9) == ev.feasible
+    if noise:
+        # the noise row against evaluate() and against the 4000-point budget of tuning.noise
+        nv = ev.values["LOS noise increase [dB]"]
+        assert g[-1] == pytest.approx(1 - 10 ** ((nv["value"] - 0.5) / 10), abs=1e-12)
+        d = Design("t", fam.cfa(th, x), fam.cfp(th, y))
+        r = noise_budget(platform, d).rms_rad / noise_budget(platform, None).rms_rad
+        assert nv["value"] == pytest.approx(20 * np.log10(r), abs=5e-3)
     # restriction: a random subset of rows (every kind), on fewer points, gives the same rows
-    W = np.sort(rng.choice(len(g), size=len(g) // 5, replace=False))
+    W = np.sort(np.union1d(rng.choice(len(g), size=len(g) // 5, replace=False), [len(g) - 1]))
     sub = st.restrict(W)
     assert len(sub.s) < len(st.s)
     Js, gs, dJs, Gs = sub.rows(fam, th, x, y, grad=True)

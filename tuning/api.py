@@ -36,8 +36,13 @@ def _context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
         fam = make_family(spec.family, p.Ga_model, spec.order)
     except ValueError as exc:
         raise SpecificationError(f"--family: {exc}") from None
+    ng = None
+    if np.isfinite(spec.max_noise_increase_db):
+        from .noise import noise_grid
+
+        ng = noise_grid(p, n=160)    # 0.04 % from the 4000-point budget on the reference
     return TuneContext.build(blocks, spec, fam, p.rates.fast_hz / 2, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
-                              ccd_hz=p.rates.ccd_hz)
+                              ccd_hz=p.rates.ccd_hz, noise_grid=ng)
 
 
 def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None, *,
@@ -93,7 +98,7 @@ def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
     except (ValueError, IndexError, ZeroDivisionError):
         return None
     sub = TuneContext(run.ctx.blocks, run.ctx.spec, pf, run.ctx.band, run.ctx.wide, run.ctx.frf, run.ctx.nyquist_hz,
-                      run.ctx.frf_freq_hz, run.ctx.bounds, run.ctx.robust)
+                      run.ctx.frf_freq_hz, run.ctx.bounds, run.ctx.robust, run.ctx.noise)
     ev = evaluate(sub, th, x, y)
     return {"band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
             "worst_inband_freq_hz": ev.worst_inband_hz, "feasible_under_spec": ev.feasible,

@@ -37,7 +37,7 @@ from dualdob.platform import Design, Platform
 
 from .loops import LoopBlocks, loop_response
 
-__all__ = ["NoiseBudget", "noise_budget", "SOURCES"]
+__all__ = ["NoiseBudget", "noise_budget", "noise_grid", "SOURCES"]
 
 #: Noise sources of the budget, in the order of :attr:`NoiseBudget.by_source_rad`.
 SOURCES = ("accel white", "gyro white", "ccd")
@@ -71,6 +71,24 @@ class NoiseBudget:
                 "band_hz": [self.f_lo_hz, self.f_hi_hz], "structure": self.structure}
 
 
+def noise_grid(platform: Platform, record_s: float = 10.0, n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Integration grid of the budget: ``(f [Hz], W)`` with ``W`` of shape ``(3, n)`` the
+    trapezoidal weights times each source's one-sided PSD (rows in :data:`SOURCES` order), so
+    that the variance of source ``i`` is ``sum_k W[i, k] |T_i(j 2 pi f_k)|^2``."""
+    if not record_s > 0:
+        raise ValueError("record_s must be > 0 s")
+    nz = platform.noise
+    fs, fc = platform.rates.fast_hz, platform.rates.ccd_hz
+    f = np.geomspace(1.0 / record_s, fs / 2 * (1 - 1e-9), n)
+    df = np.diff(f)
+    tw = np.zeros(n)
+    tw[:-1] += df / 2
+    tw[1:] += df / 2
+    W = np.stack([tw * nz.accel_noise_density ** 2, tw * 2 * nz.gyro_arw ** 2,
+                  np.where(f <= fc / 2, tw * 2 * nz.ccd_noise_rms ** 2 / fc, 0.0)])
+    return f, W
+
+
 def noise_budget(platform: Platform, design: Design | None, *, record_s: float = 10.0, n: int = 4000,
                  blocks: LoopBlocks | None = None) -> NoiseBudget:
     """Predicted white-noise line-of-sight RMS of ``platform`` with ``design`` (``None``: three loops).
@@ -84,7 +102,8 @@ def noise_budget(platform: Platform, design: Design | None, *, record_s: float =
     record_s : float
         Length of the record the RMS stands for [s]; ``f_lo = 1 / record_s``.
     n : int
-        Log-spaced integration points per decade-spanning grid (trapezoidal rule in ``f``).
+        Log-spaced integration points from ``f_lo`` to the fast Nyquist frequency
+        (trapezoidal rule in ``f``, :func:`noise_grid`).
     blocks : LoopBlocks, optional
         Blocks to use instead of ``LoopBlocks.from_platform(platform, design)`` (e.g. the
         identified model as the plant).
@@ -93,28 +112,11 @@ def noise_budget(platform: Platform, design: Design | None, *, record_s: float =
     -------
     NoiseBudget
     """
-    if not record_s > 0:
-        raise ValueError("record_s must be > 0 s")
-    nz = platform.noise
-    fs, fc = platform.rates.fast_hz, platform.rates.ccd_hz
-    f_lo, f_hi = 1.0 / record_s, fs / 2
+    f, W = noise_grid(platform, record_s, n)
     b = blocks if blocks is not None else LoopBlocks.from_platform(platform, design)
-    f = np.geomspace(f_lo, f_hi * (1 - 1e-9), n)
     r = loop_response(b, 2 * np.pi * f)
-    Ta, Tw, Tc = (np.abs(x) ** 2 for x in (r.noise_acc, r.noise_gyro, r.noise_ccd))
-    ccd = f <= fc / 2
-
-    trapezoid = getattr(np, "trapezoid", None) or np.trapz   # numpy < 2 has only trapz
-
-    def integ(y: np.ndarray, mask: np.ndarray | None = None) -> float:
-        if mask is not None:
-            y = np.where(mask, y, 0.0)
-        return float(np.sqrt(max(trapezoid(y, f), 0.0)))
-
-    parts = {
-        "accel white": integ(Ta * nz.accel_noise_density ** 2),
-        "gyro white": integ(Tw * 2 * nz.gyro_arw ** 2),
-        "ccd": integ(Tc * 2 * nz.ccd_noise_rms ** 2 / fc, ccd),
-    }
+    T2 = np.stack([np.abs(x) ** 2 for x in (r.noise_acc, r.noise_gyro, r.noise_ccd)])
+    var = np.sum(W * T2, axis=1)
+    parts = {k: float(np.sqrt(max(v, 0.0))) for k, v in zip(SOURCES, var)}
     total = float(np.sqrt(sum(v ** 2 for v in parts.values())))
-    return NoiseBudget(total, parts, f_lo, f_hi, "no_dob" if design is None else "dual_dob")
+    return NoiseBudget(total, parts, float(f[0]), float(f[-1]), "no_dob" if design is None else "dual_dob")

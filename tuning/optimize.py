@@ -226,7 +226,7 @@ class InfeasibleBlock(Exception):
 ROW_CAP = 320
 #: Every row with ``|N| / (b |M|)`` at least this at the linearisation point (within 12 dB of
 #: its bound) is in the working set, and so is every row the step would violate.
-WS_RATIO = 10 ** (-12 / 20)
+WS_RATIO = 10 ** (-6 / 20)
 
 
 def _row_ratio(rows: AffineRows, z: np.ndarray) -> np.ndarray:
@@ -359,7 +359,7 @@ def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, 
             # joint (x, y) trust-region step: escapes the corners where a constraint couples
             # the blocks and neither block alone can move
             rad = 0.3
-            for _ in range(4):
+            for _ in range(2):
                 out = _block_step(ctx, th, "xy", x, y, radius=rad)
                 ttot += out["time_s"]
                 nsolv += out["iterations"] or 0
@@ -371,7 +371,7 @@ def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, 
                         x, y, ev = xn, yn, evn
                         last["xy"] = out
                         break
-                rad /= 3
+                rad /= 6
         hist.append(ev.cost_db)
         if status.startswith("stopped") or hist[-2] - hist[-1] < tol_db:
             break
@@ -443,14 +443,25 @@ def screen_paper_family(ctx: TuneContext, n_f: int = 14, n_xi: int = 7, n_T2: in
             LH.append(h[j]); CH.append(float(h[j][:nb].mean())); TH.append((float(T2), yl[j]))
     LA_, LH_ = np.array(LA), np.array(LH)
     CA_, CH_ = np.array(CA), np.array(CH)
+    TA_idx, TH_idx = np.arange(len(LA_)), np.arange(len(LH_))
+    if len(LA_) and len(LH_):
+        # exact pruning: a Cfa candidate with LA + min_h LH above the bound somewhere has no
+        # feasible partner (and likewise for Cfp); the in-band depth floor prunes the other way
+        lim_depth = -sp.max_inband_depth_db if np.isfinite(sp.max_inband_depth_db) else -np.inf
+        okA = np.all(LA_ + LH_.min(axis=0) <= lim_dual, axis=1) & np.all(LA_[:, :nb] + LH_[:, :nb].max(axis=0) >= lim_depth, axis=1)
+        okH = np.all(LH_ + LA_.min(axis=0) <= lim_dual, axis=1) & np.all(LH_[:, :nb] + LA_[:, :nb].max(axis=0) >= lim_depth, axis=1)
+        TA_idx, TH_idx = np.flatnonzero(okA), np.flatnonzero(okH)
+        LA_, CA_, LH_, CH_ = LA_[okA], CA_[okA], LH_[okH], CH_[okH]
     # pair feasibility by broadcasting, in chunks of Cfa candidates
+    # (float32: a screening; the survivors are re-evaluated exactly)
     best: list[tuple[float, int, int]] = []
+    LA32, LHs32, LHb32 = LA_.astype(np.float32), (LH_ - lim_dual).astype(np.float32), LH_[:, :nb].astype(np.float32)
     for i0 in range(0, len(LA_), 64):
-        blk = LA_[i0:i0 + 64]
-        viol = np.max(blk[:, None, :] + LH_[None, :, :] - lim_dual[None, None, :], axis=2)  # (a, h)
+        blk = LA32[i0:i0 + 64]
+        viol = np.max(blk[:, None, :] + LHs32[None, :, :], axis=2)  # (a, h)
         if np.isfinite(sp.max_inband_depth_db):
-            tot = blk[:, None, :nb] + LH_[None, :, :nb]
-            viol = np.maximum(viol, np.max(-sp.max_inband_depth_db - tot, axis=2))
+            tot = np.min(blk[:, None, :nb] + LHb32[None, :, :], axis=2)
+            viol = np.maximum(viol, -sp.max_inband_depth_db - tot)
         cost = CA_[i0:i0 + 64, None] + CH_[None, :]
         cost = np.where(viol <= 0, cost, np.inf)
         flat = np.argsort(cost, axis=None)[:keep * 8]
@@ -461,8 +472,8 @@ def screen_paper_family(ctx: TuneContext, n_f: int = 14, n_xi: int = 7, n_T2: in
     best.sort()
     out, seen = [], set()
     for c, ia, ih in best:
-        f, xi, xa = TA[ia]
-        T2, ya = TH[ih]
+        f, xi, xa = TA[TA_idx[ia]]
+        T2, ya = TH[TH_idx[ih]]
         key = (f, xi, T2)
         if key in seen:
             continue
@@ -540,6 +551,7 @@ def _diagnose(ctx: TuneContext) -> str:
         "|1 - Ga~ Cfa| where attainable": "--acc-dob-limit",
         "small gain Cfp (model)": "--small-gain-margin", "small gain Cfa (model)": "--small-gain-margin",
         "small gain Cfp (FRF)": "--small-gain-margin", "small gain Cfa (FRF)": "--small-gain-margin",
+        "LOS noise increase [dB]": "--max-noise-increase-db",
         "small gain Cfp (robust set)": "--robust-margin or the --robust-* set",
         "small gain Cfa (robust set)": "--robust-margin or the --robust-* set",
     }
@@ -627,7 +639,7 @@ def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any]
         # variables, cheap) and start the fixed-order search from that optimum, embedded
         pf = PaperFamily(fam.ga_model)
         pctx = TuneContext(ctx.blocks, ctx.spec, pf, ctx.band, ctx.wide, ctx.frf, ctx.nyquist_hz, ctx.frf_freq_hz,
-                           ctx.bounds, ctx.robust)
+                           ctx.bounds, ctx.robust, ctx.noise)
         pst = Stacked.build(pctx)
         pbest = None
         for name, th, xa, ya in starts[:1 + len(extra)]:

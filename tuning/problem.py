@@ -22,6 +22,10 @@ Constraints (``ratio`` below means ``|E_dual| / |E_0|``), each with a CLI option
   negative real, and any ``Cfa`` whose phase there lies within +-90 deg (every member of the
   paper family below its notch) gives ``|1 - Ga~ Cfa| > 1`` (DESIGN.md §4); the maximum in that
   region is reported, not bounded;
+* optionally the white-noise line-of-sight RMS (:mod:`dualdob.tuning.noise`, 10 s record) no
+  more than ``--max-noise-increase-db`` above the three loops' (off by default; the value is
+  always reported). It is imposed in the SLSQP refinement and in every exact check (an MM
+  step that breaks it is refused), not inside the cone programs;
 * nominal stability, checked after solving (:func:`dualdob.tuning.optimize.check_stability`).
 
 Every constraint is a *ratio row* ``|N(z)| <= b |M(z)|`` with ``N``, ``M`` affine in the block
@@ -45,7 +49,7 @@ from .families import Family, Theta, theta_bounds
 from .loops import LoopBlocks
 
 __all__ = ["TuneSpec", "TuneContext", "AffineRows", "block_rows", "evaluate", "Evaluation",
-           "REPORT_FREQS_HZ", "N_BAND"]
+           "REPORT_FREQS_HZ", "N_BAND", "NoiseGrid", "noise_terms"]
 
 #: Frequencies of the predicted-rejection table of design.json [Hz].
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
@@ -82,6 +86,8 @@ class TuneSpec:
         Relative half-widths of the robustness set (its vertices carry small-gain rows).
     robust_latency_frames : int
         CCD latency deviation of the robustness set [frames].
+    max_noise_increase_db : float
+        Bound on ``20 log10`` of the white-noise LOS RMS over the three loops' (``inf``: off).
     robust_margin : float
         On the robustness set both small-gain ratios are kept ``<= 1 - robust_margin``. The
         set's plants are already perturbed, so they need only a certificate of stability
@@ -104,6 +110,7 @@ class TuneSpec:
     robust_xi: float = 0.3
     robust_latency_frames: int = 1
     robust_margin: float = 0.2
+    max_noise_increase_db: float = float("inf")
 
     def relaxed(self, **kw: Any) -> "TuneSpec":
         from dataclasses import replace
@@ -134,6 +141,14 @@ class TuneSpec:
         if not (0.0 <= self.small_gain_margin < 1.0):
             raise SpecificationError(f"--small-gain-margin: {self.small_gain_margin:g} must lie in [0, 1) "
                                      "(the ratios are kept <= 1 - margin)")
+        if np.isnan(self.max_noise_increase_db) or self.max_noise_increase_db == -np.inf:
+            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be a number of dB "
+                                     "or 'inf' (off)")
+        if np.isfinite(self.max_noise_increase_db):
+            nz = platform.noise
+            if nz.accel_noise_density == 0 and nz.gyro_arw == 0 and nz.ccd_noise_rms == 0:
+                raise SpecificationError("--max-noise-increase-db: the platform's sensors have no white noise "
+                                         "(noise levels all zero); drop the option or set [noise] in the platform file")
         if not (0.0 <= self.robust_margin < 1.0):
             raise SpecificationError(f"--robust-margin: {self.robust_margin:g} must lie in [0, 1) "
                                      "(the robust-set ratios are kept <= 1 - margin)")
@@ -166,7 +181,9 @@ class TuneSpec:
                 "acc_dob_limit": None if not np.isfinite(self.acc_dob_limit) else self.acc_dob_limit,
                 "robust_set": {"Ka": self.robust_ka, "wn": self.robust_wn, "xi": self.robust_xi,
                                "ccd_latency_frames": self.robust_latency_frames,
-                               "small_gain_margin": self.robust_margin}}
+                               "small_gain_margin": self.robust_margin},
+                "max_noise_increase_db": None if not np.isfinite(self.max_noise_increase_db)
+                else self.max_noise_increase_db}
 
 
 @dataclass
@@ -183,6 +200,7 @@ class _Grid:
     A0: np.ndarray
     B: np.ndarray
     P3: np.ndarray
+    Ca: np.ndarray
 
     @classmethod
     def build(cls, blocks: LoopBlocks, w: np.ndarray, Ga_frf: np.ndarray | None = None) -> "_Grid":
@@ -194,7 +212,43 @@ class _Grid:
         A0 = 1.0 + GaCa + GaCa * Cv / s
         B = GaCa * Cv / s ** 2
         return cls(w=w, Ga=Ga, Gam=blocks.Ga_model(s), Gpm=blocks.Gp_model(s), Cp=Cp, D=D,
-                   Dm=np.exp(-s * blocks.model_delay_s), A0=A0, B=B, P3=A0 + Cp * D * B)
+                   Dm=np.exp(-s * blocks.model_delay_s), A0=A0, B=B, P3=A0 + Cp * D * B, Ca=Ca)
+
+
+@dataclass
+class NoiseGrid:
+    """The white-noise budget on the tuner's grid (:func:`dualdob.tuning.noise.noise_grid`).
+
+    ``W`` (3, n): trapezoidal weights times the accelerometer, gyro and CCD PSDs, so that
+    ``var = sum_k W[0,k] |T_a|^2 + W[1,k] |T_w|^2 + W[2,k] |T_c|^2``; ``var0`` the three
+    loops' variance [rad^2] and ``var_max`` the bound [rad^2].
+    """
+
+    grid: _Grid
+    W: np.ndarray
+    var0: float
+    var_max: float
+
+    @classmethod
+    def build(cls, blocks: LoopBlocks, f: np.ndarray, W: np.ndarray, increase_db: float) -> "NoiseGrid":
+        g = _Grid.build(blocks, 2 * np.pi * f)
+        var0 = float(np.sum(W * noise_terms(g, 0.0, 0.0)))
+        return cls(g, W, var0, var0 * 10 ** (increase_db / 10))
+
+    def variance(self, cfa: np.ndarray, cfp: np.ndarray) -> float:
+        return float(np.sum(self.W * noise_terms(self.grid, cfa, cfp)))
+
+
+def noise_terms(g: _Grid, cfa: Any, cfp: Any) -> np.ndarray:
+    """``|T_a|^2, |T_w|^2, |T_c|^2`` on grid ``g`` for the compensator responses ``cfa, cfp``
+    (the loop algebra's noise transfers, :func:`dualdob.tuning.loops.loop_response`)."""
+    s = 1j * g.w
+    A = g.A0 + (g.Ga - g.Gam) * cfa
+    Dp = 1 - g.Gpm * cfp * g.Dm
+    DB = g.D * g.B
+    Den = A * Dp + (g.Cp + cfp) * DB
+    return np.stack([np.abs(g.Ga * (g.Ca + cfa) * Dp / (s ** 2 * Den)) ** 2, np.abs(g.B * Dp / Den) ** 2,
+                     np.abs((g.Cp + cfp) * g.B / Den) ** 2])
 
 
 @dataclass
@@ -222,11 +276,15 @@ class TuneContext:
     frf_freq_hz: np.ndarray | None = None
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     robust: list[_Grid] = field(default_factory=list)
+    noise: NoiseGrid | None = None
 
     @classmethod
     def build(cls, blocks: LoopBlocks, spec: TuneSpec, family: Family, nyquist_hz: float, *,
               frf_freq_hz: np.ndarray | None = None, frf_H: np.ndarray | None = None,
-              n_wide: int = 120, ccd_hz: float = 100.0) -> "TuneContext":
+              n_wide: int = 120, ccd_hz: float = 100.0,
+              noise_grid: tuple[np.ndarray, np.ndarray] | None = None) -> "TuneContext":
+        """The grids of a run; ``noise_grid`` = ``(f, W)`` of :func:`dualdob.tuning.noise.noise_grid`
+        (needed when ``spec.max_noise_increase_db`` is finite)."""
         lo, hi = spec.band_hz
         wb = 2 * np.pi * np.logspace(np.log10(lo), np.log10(hi), N_BAND)
         fw = np.logspace(np.log10(0.05), np.log10(0.999 * nyquist_hz), n_wide)
@@ -239,7 +297,9 @@ class TuneContext:
         robust = _robust_grids(blocks, spec, ccd_hz)
         return cls(blocks=blocks, spec=spec, family=family, band=_Grid.build(blocks, wb), robust=robust,
                    wide=_Grid.build(blocks, ww), frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz,
-                   bounds=theta_bounds(2 * nyquist_hz, ccd_hz))
+                   bounds=theta_bounds(2 * nyquist_hz, ccd_hz),
+                   noise=NoiseGrid.build(blocks, *noise_grid, spec.max_noise_increase_db)
+                   if noise_grid is not None and np.isfinite(spec.max_noise_increase_db) else None)
 
     @property
     def f_band(self) -> np.ndarray:
@@ -578,6 +638,14 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
         res["|1 - Ga~ Cfa| where not attainable (reported)"] = {
             "value": float(na_vals[i]), "limit": None, "margin": None, "freq_hz": float(na_f[i]),
             "region_hz": [float(na_f.min()), float(na_f.max())]}  # type: ignore[dict-item]
+    if ctx.noise is not None:
+        ng = ctx.noise
+        sn = 1j * ng.grid.w
+        var = ng.variance(fam.cfa_resp(th, sn) @ x, fam.cfp_resp(th, sn) @ y)
+        val = float(10 * np.log10(var / ng.var0)) if var > 0 else -np.inf
+        res["LOS noise increase [dB]"] = {"value": val, "limit": sp.max_noise_increase_db,
+                                          "margin": float(sp.max_noise_increase_db - val), "freq_hz": None,
+                                          "rms_urad": float(np.sqrt(var) * 1e6)}  # type: ignore[dict-item]
     viol = max([0.0] + [-(v["margin"]) for v in res.values() if v.get("margin") is not None
                         and np.isfinite(v["margin"])])
     return Evaluation(cost_db=cost, worst_inband_db=float(imp[iw]), worst_inband_hz=float(ctx.f_band[iw]),

@@ -17,7 +17,9 @@ is not smooth, the rows are):
   the wide, FRF and robust-set grids (``m`` the small-gain margin, the robust margin on the
   robust set);
 * ``(depth + 20 log10 |E_dual/E_0|_k) / 20`` on the band grid (the in-band depth floor);
-* ``limit - |1 - Ga~ Cfa|`` where attainable.
+* ``limit - |1 - Ga~ Cfa|`` where attainable;
+* with ``--max-noise-increase-db``, one row ``1 - var / var_max``: the white-noise LOS
+  variance (:class:`dualdob.tuning.problem.NoiseGrid`) against its bound.
 
 All grids are stacked once into flat arrays (:class:`Stacked`), so one evaluation is a few
 vector operations on ~1000 complex points (~0.3 ms) and the Jacobian is exact (chain rule
@@ -52,8 +54,9 @@ class Stacked:
     """All grids of a context stacked into flat arrays, with the rows of each kind.
 
     ``pts[k]`` are the point indices of the rows of kind ``ROW_KINDS[k]`` (``g`` is their
-    concatenation in kind order); the first ``nb`` points are the band grid (the cost).
-    :meth:`restrict` keeps a subset of the rows and only the points they (and the cost) need.
+    concatenation in kind order, then the noise row if ``noise_vmax`` is set); the first
+    ``nb`` points are the band grid (the cost). :meth:`restrict` keeps a subset of the rows
+    and only the points they (and the cost) need.
     """
 
     s: np.ndarray
@@ -73,6 +76,11 @@ class Stacked:
     peak_db: float
     depth_db: float
     acc_limit: float
+    Ca: np.ndarray | None = None           # noise row: Ca and Ga/s^2 at every point
+    Gas2: np.ndarray | None = None
+    noise_pts: np.ndarray | None = None    # its points and weights (3, n), bound [rad^2]
+    noise_W: np.ndarray | None = None
+    noise_vmax: float | None = None
 
     @classmethod
     def build(cls, ctx: TuneContext) -> "Stacked":
@@ -82,6 +90,8 @@ class Stacked:
         if ctx.frf is not None:
             grids.append(("frf", ctx.frf))
         grids += [("robust", g) for g in ctx.robust]
+        if ctx.noise is not None:
+            grids.append(("noise", ctx.noise.grid))
         cat = lambda f: np.concatenate([f(g) for _, g in grids])  # noqa: E731
         rej, lim, sg, sgb, att = [], [], [], [], []
         off = 0
@@ -95,11 +105,17 @@ class Stacked:
                 lim.append(np.where(inb, sp.max_inband_excess_db, sp.out_band_tol_db))
                 if np.isfinite(sp.acc_dob_limit):
                     att.append(idx[_attainable(g, sp)])
-            if name != "band":
+            if name not in ("band", "noise"):
                 sg.append(idx)
                 sgb.append(np.full(n, 1.0 - (sp.robust_margin if name == "robust" else sp.small_gain_margin)))
             off += n
         nb = len(ctx.band.w)
+        noise: dict[str, Any] = {}
+        if ctx.noise is not None:
+            n_noise = len(ctx.noise.grid.w)
+            noise = {"Ca": cat(lambda g: g.Ca), "Gas2": cat(lambda g: g.Ga / (1j * g.w) ** 2),
+                     "noise_pts": np.arange(off - n_noise, off), "noise_W": ctx.noise.W,
+                     "noise_vmax": ctx.noise.var_max}
         none = np.zeros(0, int)
         rej_, sg_ = np.concatenate(rej), np.concatenate(sg)
         pts = (rej_, rej_, sg_, sg_, np.arange(nb) if np.isfinite(sp.max_inband_depth_db) else none,
@@ -110,11 +126,11 @@ class Stacked:
                    absP3=cat(lambda g: np.abs(g.P3)), nb=nb, pts=pts, ratio_lim=np.concatenate(lim),
                    sgb_p=np.concatenate(sgb), sgb_a=np.concatenate(sgb),
                    peak_db=sp.peak_db, depth_db=sp.max_inband_depth_db,
-                   acc_limit=sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf)
+                   acc_limit=sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf, **noise)
 
     @property
     def n_rows(self) -> int:
-        return int(sum(len(p) for p in self.pts))
+        return int(sum(len(p) for p in self.pts)) + (self.noise_vmax is not None)
 
     def guard_rows(self) -> np.ndarray:
         """Indices (into ``g``) of the depth-floor rows: always in SLSQP's working set, since
@@ -128,15 +144,21 @@ class Stacked:
         rows = np.unique(rows)
         bounds = np.cumsum([0] + [len(p) for p in self.pts])
         sel = [rows[(rows >= bounds[k]) & (rows < bounds[k + 1])] - bounds[k] for k in range(len(self.pts))]
-        used = np.union1d(np.arange(self.nb), np.concatenate([self.pts[k][j] for k, j in enumerate(sel)]))
+        keep_noise = self.noise_vmax is not None and bool(np.any(rows == bounds[-1]))
+        used = np.union1d(np.arange(self.nb), np.concatenate([self.pts[k][j] for k, j in enumerate(sel)]
+                                                             + ([self.noise_pts] if keep_noise else [])))
         local = np.full(len(self.s), -1)
         local[used] = np.arange(len(used))
         take = lambda a: a[used]  # noqa: E731
+        noise: dict[str, Any] = {}
+        if keep_noise:
+            noise = {"Ca": take(self.Ca), "Gas2": take(self.Gas2), "noise_pts": local[self.noise_pts],
+                     "noise_W": self.noise_W, "noise_vmax": self.noise_vmax}
         return Stacked(s=take(self.s), Ga=take(self.Ga), Gam=take(self.Gam), GpmDm=take(self.GpmDm), Cp=take(self.Cp),
                        DB=take(self.DB), A0=take(self.A0), logP3=take(self.logP3), absP3=take(self.absP3), nb=self.nb,
                        pts=tuple(local[self.pts[k][j]] for k, j in enumerate(sel)), ratio_lim=self.ratio_lim[sel[0]],
                        sgb_p=self.sgb_p[sel[2]], sgb_a=self.sgb_a[sel[3]], peak_db=self.peak_db,
-                       depth_db=self.depth_db, acc_limit=self.acc_limit)
+                       depth_db=self.depth_db, acc_limit=self.acc_limit, **noise)
 
     def rows(self, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *, grad: bool = False
              ) -> tuple[float, np.ndarray] | tuple[float, np.ndarray, np.ndarray, np.ndarray]:
@@ -170,6 +192,13 @@ class Stacked:
             u_a = dG * cfa / self.absP3
         parts = [(self.ratio_lim - imp[pr]) / 20, (self.peak_db - led[pk]) / 20, self.sgb_p - np.abs(u_p[pp]),
                  self.sgb_a - np.abs(u_a[pa]), (self.depth_db + imp[pd]) / 20, self.acc_limit - np.abs(Da[pt])]
+        if self.noise_vmax is not None:
+            q = self.noise_pts
+            Na, Nw, Nc = self.Gas2[q] * (self.Ca[q] + cfa[q]) * Dp[q], self.DB[q] * Dp[q], (self.Cp[q] + cfp[q]) * self.DB[q]
+            aD2 = np.abs(Den[q]) ** 2
+            Wn = self.noise_W
+            var = float(np.sum((Wn[0] * np.abs(Na) ** 2 + Wn[1] * np.abs(Nw) ** 2 + Wn[2] * np.abs(Nc) ** 2) / aD2))
+            parts.append(np.array([1.0 - var / self.noise_vmax]))
         g = np.concatenate(parts)
         J = float(np.mean(imp[: self.nb]))
         if not np.isfinite(J):
@@ -201,10 +230,36 @@ class Stacked:
             du_a = (dG[pa] / self.absP3[pa])[:, None] * dCfa[pa]
         dparts = [-dled[pr] / 20, -dled[pk] / 20, -dabs(u_p[pp], du_p), -dabs(u_a[pa], du_a), dled[pd] / 20,
                   -dabs(Da[pt], dDa[pt])]
+        if self.noise_vmax is not None:
+            # d var = sum_k [sum_i W_i 2 Re(conj(N_i) dN_i) - var_k 2 Re(conj(Den) dDen)] / |Den|^2
+            def dsq(u: np.ndarray, du: np.ndarray) -> np.ndarray:
+                return 2 * np.real(np.conj(u)[:, None] * du)
+
+            dNa = self.Gas2[q, None] * (dCfa[q] * Dp[q, None] + (self.Ca[q] + cfa[q])[:, None] * dDp[q])
+            dNw = self.DB[q, None] * dDp[q]
+            dNc = dCfp[q] * self.DB[q, None]
+            vk = (Wn[0] * np.abs(Na) ** 2 + Wn[1] * np.abs(Nw) ** 2 + Wn[2] * np.abs(Nc) ** 2) / aD2
+            dnum = Wn[0][:, None] * dsq(Na, dNa) + Wn[1][:, None] * dsq(Nw, dNw) + Wn[2][:, None] * dsq(Nc, dNc)
+            dvar = np.sum((dnum - vk[:, None] * dsq(Den[q], dDen[q])) / aD2[:, None], axis=0)
+            dparts.append(-dvar[None, :] / self.noise_vmax)
         Gm = np.concatenate(dparts)
         Gm = np.where(np.isfinite(Gm), Gm, 0.0)
         dJ = np.mean(dled[: self.nb], axis=0)
         return J, g, np.where(np.isfinite(dJ), dJ, 0.0), Gm
+
+
+class _Halt(Exception):
+    """Stops an SLSQP run from its callback."""
+
+
+@dataclass
+class _Stopped:
+    """What :func:`refine` keeps of an SLSQP run stopped from its callback."""
+
+    x: np.ndarray           # the iterate that violated a row outside the working set
+    restart: np.ndarray     # the last iterate before it (where the next round starts)
+    nit: int
+    message: str
 
 
 @dataclass
@@ -249,9 +304,13 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
         nfev[0] += 1
         return st.rows(fam, *_unpack(v, nx))
 
-    def slsqp(sub: Stacked, v: np.ndarray) -> tuple[Any, tuple[float, np.ndarray | None]]:
+    def slsqp(sub: Stacked, v: np.ndarray, outside: np.ndarray | None = None
+              ) -> tuple[Any, tuple[float, np.ndarray | None]]:
         """SLSQP on the rows of ``sub``; also returns the best iterate feasible on them
-        (line-search points included)."""
+        (line-search points included). With ``outside`` (rows of ``st`` not in ``sub``),
+        every iterate is checked on them too, and the run stops at the first iterate that
+        violates one (iterating further on a working set that misses a violated row only
+        wanders through infeasible points)."""
         vcache: dict[str, Any] = {"v": None}
         jcache: dict[str, Any] = {"v": None}
         best: list[Any] = [np.inf, None]
@@ -273,9 +332,22 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
                 jcache["v"], jcache["out"] = v.copy(), (Jg, G)
             return jcache["out"]
 
-        res = minimize(lambda v: val(v)[0], v, jac=lambda v: jac(v)[0], method="SLSQP", bounds=list(zip(lo, hi)),
-                       constraints=[{"type": "ineq", "fun": lambda v: val(v)[1], "jac": lambda v: jac(v)[1]}],
-                       options={"maxiter": maxiter, "ftol": 1e-9})
+        state: dict[str, Any] = {"nit": 0, "x": None, "last_ok": v}
+
+        def callback(xk: np.ndarray) -> None:
+            state["nit"] += 1
+            if outside is not None and outside.size:
+                if np.any(full(xk)[1][outside] < 0):
+                    state["x"] = np.array(xk, float)
+                    raise _Halt
+                state["last_ok"] = np.array(xk, float)
+
+        try:
+            res = minimize(lambda v: val(v)[0], v, jac=lambda v: jac(v)[0], method="SLSQP", bounds=list(zip(lo, hi)),
+                           constraints=[{"type": "ineq", "fun": lambda v: val(v)[1], "jac": lambda v: jac(v)[1]}],
+                           callback=callback, options={"maxiter": maxiter, "ftol": 1e-9})
+        except _Halt:   # (raised through scipy, whatever its callback protocol)
+            res = _Stopped(state["x"], state["last_ok"], state["nit"], "stopped: a row outside the working set is violated")
         return res, (best[0], best[1])
 
     # working set: rows with little slack at the start (and the depth guards); SLSQP sees only
@@ -294,12 +366,19 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
         return J, g
 
     nit, msg = 0, ""
-    for _ in range(4):
-        res, (_, vb) = slsqp(st.restrict(W), v)
+    for _ in range(8):
+        res, (_, vb) = slsqp(st.restrict(W), v, np.setdiff1d(np.arange(st.n_rows), W))
         nit += int(getattr(res, "nit", 0))
         msg = str(res.message)
-        v = np.clip(res.x, lo, hi)
         keep(vb)
+        if isinstance(res, _Stopped):
+            # the rows near their bounds at the violating iterate join; restart before it
+            g = full(np.clip(res.x, lo, hi))[1]
+            W = np.union1d(W, np.flatnonzero(g < tau))
+            v = np.clip(res.restart, lo, hi)
+            keep(v)
+            continue
+        v = np.clip(res.x, lo, hi)
         _, g = keep(v)
         new = np.setdiff1d(np.flatnonzero(g < tau / 3), W)
         if not np.any(g[new] < 0):
