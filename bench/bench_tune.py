@@ -8,7 +8,8 @@ Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json]``.
   (constraints = the exact margins) from the paper's design, and by differential evolution
   (penalty), with the objective reached and the time;
 * quality: band average and worst in-band 20log10|E_dual/E_0| for defaults and for the relaxed
-  spec under which the paper's design is feasible, for both families;
+  spec under which the paper's design is feasible, for both families, with the predicted
+  white-noise LOS RMS over three loops (and with it bounded);
 * Monte Carlo: Ka +-20 %, wn +-10 %, xi +-30 %, CCD latency +-1 frame (uniform, seeded):
   stability of each tuned design on every perturbed plant (exact multi-rate loop, and the
   continuous Pade check beside it), and the worst-case band-average improvement;
@@ -33,6 +34,7 @@ from dualdob.lti import Rational
 from dualdob.platform import load_platform
 from dualdob.tuning import (PaperFamily, Theta, TuneSpec, check_stability, evaluate, ga_form_params, paper_metrics,
                             tune_platform)
+from dualdob.tuning.designio import predicted_noise
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
@@ -180,22 +182,22 @@ def main() -> None:
               f"{', '.join(f'{w:.2f}' for w in walls)})")
     designs = {}
     runs = {}
-    for label, spec, budget, mdl in [
-        ("paper/default", TuneSpec(family="paper"), 1.0, None),
-        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 1.0, None),
-        ("paper/default, identified model", TuneSpec(family="paper"), 1.0, model),
-        ("fixed-order-3/default, identified model", TuneSpec(family="fixed-order", order=3), 1.0, model),
-        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 1.0, None),
-        ("paper/relaxed, budget 5 s", TuneSpec(family="paper", **RELAXED), 5.0, None),
-        ("paper/relaxed-tight, budget 5 s", TuneSpec(family="paper", **RELAXED_TIGHT), 5.0, None),
-        ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 1.0, None),
-        ("fixed-order-3/relaxed, budget 5 s", TuneSpec(family="fixed-order", order=3, **RELAXED), 5.0, None),
-        ("fixed-order-3/relaxed-tight, budget 5 s", TuneSpec(family="fixed-order", order=3, **RELAXED_TIGHT), 5.0, None),
-        ("fixed-order-4/relaxed, budget 5 s", TuneSpec(family="fixed-order", order=4, **RELAXED), 5.0, None),
-        ("fixed-order-3/relaxed, no robust rows", TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 1.0, None),
+    for label, spec, starts, mdl in [
+        ("paper/default", TuneSpec(family="paper"), 4, None),
+        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 4, None),
+        ("fixed-order-3/default, 8 starts", TuneSpec(family="fixed-order", order=3), 8, None),
+        ("fixed-order-3/noise <= three loops", TuneSpec(family="fixed-order", order=3, max_noise_increase_db=0.0), 4, None),
+        ("paper/default, identified model", TuneSpec(family="paper"), 4, model),
+        ("fixed-order-3/default, identified model", TuneSpec(family="fixed-order", order=3), 4, model),
+        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 4, None),
+        ("paper/relaxed-tight", TuneSpec(family="paper", **RELAXED_TIGHT), 4, None),
+        ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 4, None),
+        ("fixed-order-3/relaxed-tight", TuneSpec(family="fixed-order", order=3, **RELAXED_TIGHT), 4, None),
+        ("fixed-order-4/relaxed", TuneSpec(family="fixed-order", order=4, **RELAXED), 4, None),
+        ("fixed-order-3/relaxed, no robust rows", TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 4, None),
     ]:
         t = time.perf_counter()
-        run = tune_platform(platform, spec, mdl, budget_s=budget)
+        run = tune_platform(platform, spec, mdl, max_inner=starts)
         dt = time.perf_counter() - t
         pm = paper_metrics(run, platform)
         ev = run.result.evaluation
@@ -205,7 +207,8 @@ def main() -> None:
                       "paper_band_average_db": pm["band_average_db"], "paper_feasible": pm["feasible_under_spec"],
                       "gain_over_paper_db": pm["band_average_db"] - ev.cost_db, "refinements": run.result.outer_evaluations,
                       "status": run.result.inner.status, "mm_iterations": run.result.inner.iterations,
-                      "first_order_ok": run.result.kkt["first_order_ok"], "active": [x["constraint"] for x in run.result.active]}
+                      "first_order_ok": run.result.kkt["first_order_ok"], "active": [x["constraint"] for x in run.result.active],
+                      "noise": predicted_noise(run.inputs.platform, run.result.design)}
         extra = ""
         if mdl is not None:
             tp = on_true_plant(platform, run.result.design)
@@ -214,6 +217,7 @@ def main() -> None:
                      f"{'stable' if tp['stable'] else 'UNSTABLE'}")
         print(f"{label:42s} avg {ev.cost_db:+.2f} dB worst {ev.worst_inband_db:+.2f} dB | paper {pm['band_average_db']:+.2f} dB "
               f"({'feasible' if pm['feasible_under_spec'] else 'infeasible'}) | gain {pm['band_average_db'] - ev.cost_db:+.2f} dB"
+              f" | noise {out[label]['noise']['increase_db']:+.2f} dB"
               f" | {dt:.2f} s, {run.result.outer_evaluations} solves, {run.result.inner.status[:30]}{extra}")
     bf = brute_force_paper(runs["paper/default"].ctx)
     out["brute_force/paper/default"] = bf
@@ -226,7 +230,7 @@ def main() -> None:
         for k, v in b.items():
             print(f"scipy {k:24s} ({label}): avg {v['cost_db']:+.2f} dB, feasible {v['feasible']}, {v['time_s']:.2f} s, "
                   f"{v['nfev']} evaluations")
-    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/relaxed, budget 5 s",
+    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/noise <= three loops", "fixed-order-3/relaxed",
                   "fixed-order-3/relaxed, no robust rows", "fixed-order-3/default, identified model"):
         mc = monte_carlo(platform, designs[label], a.mc)
         out[f"monte_carlo/{label}"] = mc

@@ -77,6 +77,22 @@ def test_fixed_order_contains_paper_family(platform):
     np.testing.assert_allclose(ff.cfp(th, yf)(s), pf.cfp(th, y)(s), rtol=1e-8)
 
 
+@pytest.mark.parametrize("order", [3, 4, 5])
+def test_raise_order_is_the_same_design(platform, order):
+    """Order N embeds exactly in order N + 1 (the tuner chains its searches that way)."""
+    ff = FixedOrderFamily(platform.Ga_model, order)
+    rng = np.random.default_rng(order)
+    th = Theta(12.0, 0.3, 0.015)
+    x, y = rng.uniform(-1, 1, ff.nx), rng.uniform(-1, 1, ff.ny)
+    fr = ff.raised()
+    xr, yr = ff.raise_order(th, x, y)
+    assert (fr.order, len(xr), len(yr)) == (order + 1, fr.nx, fr.ny)
+    s = 2j * np.pi * np.geomspace(0.1, 1000, 50)
+    np.testing.assert_allclose(fr.cfa(th, xr)(s), ff.cfa(th, x)(s), rtol=1e-9)
+    np.testing.assert_allclose(fr.cfp(th, yr)(s), ff.cfp(th, y)(s), rtol=1e-9)
+    np.testing.assert_allclose(fr.cfa_resp(th, s) @ xr, ff.cfa_resp(th, s) @ x, rtol=1e-9)
+
+
 @pytest.mark.parametrize("which", ["paper", "fixed"])
 def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
     """The tuner's own evaluation == tuning.loops.loop_response on the returned Design."""

@@ -345,6 +345,21 @@ class FixedOrderFamily(Family):
             out.append(p)
         return out
 
+    def raised(self) -> "FixedOrderFamily":
+        """The family of order ``N + 1`` (same extra pole); it contains this one (:meth:`raise_order`)."""
+        return FixedOrderFamily(self.ga_model, self.order + 1, extra_pole_hz=self.pa / (2 * np.pi))
+
+    def raise_order(self, th: Theta, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, y)`` of the same design in :meth:`raised` (exact containment).
+
+        Numerator and denominator of ``Cfa`` gain the factor ``(s/p_a + 1)``, those of ``Cfp``
+        the factor ``(T2 s + 1)``: with ``phi_i ~ (s/w)^i`` and ``psi_j ~ (T2 s)^j`` this is
+        ``x'_i = x_i + (w/p_a) x_{i-1}`` and ``y'_j = y_j + y_{j-1}``.
+        """
+        xr = np.concatenate([x, [0.0]]) + th.w_fa / self.pa * np.concatenate([[0.0], x])
+        yr = np.concatenate([y, [0.0]]) + np.concatenate([[0.0], y])
+        return xr, yr
+
     def from_paper_coeffs(self, th: Theta, x_paper: np.ndarray, y_paper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Embed a paper-family point at the same ``theta`` (exact containment)."""
         k = th.w_fa ** 2 * self.c_ref

@@ -651,6 +651,23 @@ def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any]
                 pbest = (evp.cost_db, r.theta, r.x, r.y)
         if pbest is not None:
             starts = [("paper-family optimum", pbest[1], pbest[2], pbest[3])] + starts
+    if isinstance(fam, FixedOrderFamily) and fam.order > 3:
+        # order N contains order N - 1 exactly (FixedOrderFamily.raise_order): the whole search
+        # at order N - 1 (recursively down to 3) gives the first start. A search in the larger
+        # space alone ended far worse (-5.3 dB at N = 4, relaxed, against -14.1 dB from order 3).
+        lower = FixedOrderFamily(fam.ga_model, fam.order - 1, extra_pole_hz=fam.pa / (2 * np.pi))
+        lctx = TuneContext(ctx.blocks, ctx.spec, lower, ctx.band, ctx.wide, ctx.frf, ctx.nyquist_hz, ctx.frf_freq_hz,
+                           ctx.bounds, ctx.robust, ctx.noise)
+        try:
+            lres = _tune(lctx, platform=platform, design_models=design_models, budget_s=budget_s, max_inner=max_inner,
+                         check=check, starts_extra=starts_extra, polish_iter=polish_iter)
+        except (SpecificationError, UnstableDesignError):
+            lres = None
+        if lres is not None:
+            log.append({"stage": f"search at order {lower.order}", "theta": lres.theta.to_dict(),
+                        "cost_db": lres.evaluation.cost_db, "feasible": lres.evaluation.feasible})
+            xk, yk = lower.raise_order(lres.theta, lres.x, lres.y)
+            starts = [(f"order-{lower.order} optimum", lres.theta, xk, yk)] + starts
     found: list[tuple[float, int, Theta, np.ndarray, np.ndarray]] = []
     n_ref = 0
 
