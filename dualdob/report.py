@@ -139,6 +139,14 @@ def _design_section(inp: ReportInputs) -> Section:
         if isinstance(pap, Mapping):
             paras.append(f"paper design on the same metric: {_g(pap.get('band_average_db'), '.3f')} dB "
                          f"(worst {_g(pap.get('worst_inband_db'), '.3f')} dB)")
+    pn = doc.get("predicted_noise")
+    if isinstance(pn, Mapping) and isinstance(pn.get("tuned"), Mapping) and isinstance(pn.get("three_loops"), Mapping):
+        pd = pn.get("paper_design")
+        paras.append(f"predicted line-of-sight RMS from the sensors' white noise ({_g(pn.get('record_s'), 'g')} s record; "
+                     f"drift not included): {_g(pn['tuned'].get('rms_urad'), '.3g')} urad, three loops "
+                     f"{_g(pn['three_loops'].get('rms_urad'), '.3g')} urad"
+                     + (f", paper's design {_g(pd.get('rms_urad'), '.3g')} urad" if isinstance(pd, Mapping) else "")
+                     + f" ({_g(pn.get('increase_db'), '+.2f')} dB over three loops)")
     phys = []
     for blk in ("Cfa", "Cfp"):
         for k, v in (doc.get(blk) or {}).items():

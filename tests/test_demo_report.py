@@ -103,6 +103,10 @@ def test_report_numbers_match_design_json(demo_dir):
         assert float(row[0]) == pytest.approx(f)
         assert float(row[1]) == pytest.approx(e0, abs=0.006)
         assert float(row[3]) == pytest.approx(ed, abs=0.006)
+    # the predicted noise line carries design.json's figures
+    pn = doc["predicted_noise"]
+    html = (demo_dir / "report.html").read_text()
+    assert f"{pn['tuned']['rms_urad']:.3g} urad, three loops {pn['three_loops']['rms_urad']:.3g} urad" in html
     # the exported coefficients table is the header's SOS, stage by stage, for every filter
     import re
 

@@ -763,8 +763,9 @@ def kkt_report(ctx: TuneContext, r: InnerResult, *, rel_step: float = 1e-3) -> d
     * the final cone programs are optimal, with their dual values (stationarity of the
       convex subproblem, whose gradient equals the true problem's at a fixed point);
     * fixed point: one more MM step changes the cost by less than a tolerance;
-    * perturbation: no feasible small step along +-each linear coordinate (and along each
-      nonlinear parameter, re-optimising the linear part) lowers the exact cost.
+    * perturbation: no feasible relative step of ``rel_step`` along +-each coordinate of
+      ``(theta, x, y)`` (the nonlinear parameters with the linear part fixed, and each linear
+      coefficient) lowers the exact cost by more than 1e-6 dB.
     """
     ev = r.evaluation
     fam = ctx.family
@@ -781,6 +782,16 @@ def kkt_report(ctx: TuneContext, r: InnerResult, *, rel_step: float = 1e-3) -> d
                 e = evaluate(ctx, r.theta, z, r.y) if name == "x" else evaluate(ctx, r.theta, r.x, z)
                 if e.feasible and e.cost_db < ev.cost_db - 1e-6:
                     improving.append({"coord": f"{name}[{i}]", "sign": sgn, "gain_db": ev.cost_db - e.cost_db})
+    bd = ctx.bounds or {}
+    for key in ("f_fa_hz", "xi_fa", "T2_s"):
+        for sgn in (1, -1):
+            d = r.theta.to_dict()
+            d[key] *= 1 + sgn * rel_step
+            if key in bd and not (bd[key][0] <= d[key] <= bd[key][1]):
+                continue
+            e = evaluate(ctx, Theta(**d), r.x, r.y)
+            if e.feasible and e.cost_db < ev.cost_db - 1e-6:
+                improving.append({"coord": key, "sign": sgn, "gain_db": ev.cost_db - e.cost_db})
     duals = {w: {"status": o["status"], "iterations": o["iterations"],
                  "max_row_dual": float(np.max(o["row_duals"])) if o.get("row_duals") is not None else None}
              for w, o in r.last.items()}
