@@ -68,6 +68,9 @@ def _db_or_none(x: float) -> float:
 @click.option("--max-noise-increase-db", type=float, default=float("inf"), show_default=True,
               help="White-noise LOS RMS (accelerometer, gyro, CCD; 10 s record) at most this many dB above the "
                    "three loops' ('inf': off; the prediction is always reported).")
+@click.option("--coef-bound", type=float, default=20.0, show_default=True,
+              help="Box on the scaled linear coefficients |x_i| of Cfa (reported when reached; wider finds deeper "
+                   "designs for more search time).")
 @click.option("--robust-ka", type=float, default=0.2, show_default=True,
               help="Small-gain rows also on plants with Ka x (1 +- this) (vertices of the robustness set; 0 drops).")
 @click.option("--robust-wn", type=float, default=0.1, show_default=True, help="... and wn x (1 +- this).")
@@ -87,7 +90,7 @@ def _db_or_none(x: float) -> float:
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
-            acc_dob_limit: float, max_noise_increase_db: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
+            acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
             robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
@@ -124,7 +127,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
                     robust_xi=robust_xi, robust_latency_frames=robust_latency,
-                    robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db)
+                    robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound)
     run = tune_platform(platform, spec, model, budget_s=budget_s, max_inner=starts)
     paper = paper_metrics(run, platform)
     options = {**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s}
@@ -149,7 +152,8 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     click.echo(f"predicted LOS RMS from sensor white noise ({pn['record_s']:g} s record): {pn['tuned']['rms_urad']:.2f} urad "
                f"(three loops {pn['three_loops']['rms_urad']:.2f}"
                + (f", paper's design {pn['paper_design']['rms_urad']:.2f}" if "paper_design" in pn else "")
-               + f"; {pn['increase_db']:+.2f} dB over three loops)")
+               + (f"; {pn['increase_db']:+.2f} dB over three loops)" if pn["increase_db"] is not None
+                  else "; the platform's sensors have no white noise)"))
     inner = r.inner
     click.echo(f"solver: cvxpy + CLARABEL, status {inner.status}, {inner.iterations} MM iterations, "
                f"{inner.solver_iterations} interior-point iterations, {r.outer_evaluations} inner solves, {r.time_s:.2f} s")
@@ -161,6 +165,10 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             where = f"  at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
             click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g}{where}")
     click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
+    if r.kkt.get("at_bounds"):
+        click.echo("on the search box: " + "; ".join(
+            f"{b['coord']} = {b['value']:g} ({b['bound']}{', ' + b['option'] if b['option'] else ''})"
+            for b in r.kkt["at_bounds"]))
     st = r.stability
     cont = st.get("continuous")
     click.echo(f"optimality: first-order check {'passed' if r.kkt['first_order_ok'] else 'FAILED'}; "

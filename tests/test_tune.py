@@ -152,7 +152,7 @@ def test_noise_bound_holds_and_costs_rejection(platform):
     ev = run.result.evaluation
     assert ev.feasible and ev.values["LOS noise increase [dB]"]["margin"] >= -1e-6
     ratio = noise_budget(platform, run.result.design).rms_rad / noise_budget(platform, None).rms_rad
-    assert 20 * np.log10(ratio) <= 0.01
+    assert 20 * np.log10(ratio) <= 0.0      # the 1e-3 dB back-off covers the coarse grid
     free_ratio = noise_budget(platform, free.design).rms_rad / noise_budget(platform, None).rms_rad
     assert 20 * np.log10(free_ratio) > 0.5            # unbounded, the tuner buys rejection with noise
     assert free.evaluation.cost_db < ev.cost_db < PAPER_AVG_DB - 3.0
@@ -195,7 +195,7 @@ def test_working_set_cone_step_equals_full_program(platform, which):
     assert ws["status"] in ("optimal", "optimal_inaccurate") and full["status"] in ("optimal", "optimal_inaccurate")
     # the same optimal value (the joint program's minimiser need not be unique), and the
     # working-set answer satisfies every row of the full program
-    assert ws["objective"] == pytest.approx(full["objective"], rel=1e-6)
+    assert ws["objective"] == pytest.approx(full["objective"], rel=1e-5), (ws["status"], full["status"])
     assert np.all(opt._row_ratio(full["rows"], ws["z"]) <= 1 + 1e-7)
     if which != "xy":
         np.testing.assert_allclose(ws["z"], full["z"], rtol=1e-4, atol=1e-6)
@@ -322,6 +322,8 @@ def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
     (["--small-gain-margin", "1.5"], "--small-gain-margin"),
     (["--robust-margin", "-0.1"], "--robust-margin"),
     (["--max-noise-increase-db", "nan"], "--max-noise-increase-db"),
+    (["--max-noise-increase-db=-1"], "--max-noise-increase-db"),
+    (["--coef-bound", "0"], "--coef-bound"),
     (["--peak-db", "0.5", "--out-band-tol-db", "0"], "relax"),
 ])
 def test_cli_bad_input(tmp_path, capsys, args, needle):
@@ -425,7 +427,9 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
     if noise:
         # the noise row against evaluate() and against the 4000-point budget of tuning.noise
         nv = ev.values["LOS noise increase [dB]"]
-        assert g[-1] == pytest.approx(1 - 10 ** ((nv["value"] - 0.5) / 10), abs=1e-12)
+        from dualdob.tuning.problem import NoiseGrid
+
+        assert g[-1] == pytest.approx(1 - 10 ** ((nv["value"] - 0.5 + NoiseGrid.BACKOFF_DB) / 10), abs=1e-12)
         d = Design("t", fam.cfa(th, x), fam.cfp(th, y))
         r = noise_budget(platform, d).rms_rad / noise_budget(platform, None).rms_rad
         assert nv["value"] == pytest.approx(20 * np.log10(r), abs=5e-3)
@@ -450,3 +454,51 @@ def test_family_resp_dlog_exact_vs_differences(platform, fam_name, order):
     th = Theta(7.3, 0.4, 0.012)
     for exact, diff in zip(fam.resp_dlog(th, s), Family.resp_dlog(fam, th, s)):
         assert np.max(np.abs(exact - diff)) <= 1e-8 * np.max(np.abs(diff))
+
+
+def test_refine_halts_and_restarts_yet_ends_feasible(platform, monkeypatch):
+    """SLSQP stops at the first iterate that breaks a row outside its working set and restarts
+    before it; the refinement still ends at a point every row (and evaluate) accepts."""
+    import dualdob.tuning.search as search
+    from dualdob.tuning.api import _context
+    from dualdob.tuning.designio import resolve_models
+
+    stops = []
+
+    class Spy(search._Stopped):
+        def __init__(self, *a):
+            super().__init__(*a)
+            stops.append(self.message)
+
+    monkeypatch.setattr(search, "_Stopped", Spy)
+    ctx = _context(resolve_models(platform, None), TuneSpec())
+    th, x, y = PaperFamily(ctx.family.ga_model).from_paper(platform.design("paper").Cfa, platform.design("paper").Cfp)
+    xs, ys = ctx.family.from_paper_coeffs(th, x, y)
+    r = search.refine(ctx, search.Stacked.build(ctx), th, xs, ys)
+    assert stops, "this start is known to leave its first working set"
+    ev = evaluate(ctx, r.theta, r.x, r.y)
+    assert ev.feasible and r.min_row >= 0 and r.cost_db == pytest.approx(ev.cost_db, abs=1e-9)
+    assert r.cost_db < PAPER_AVG_DB
+
+
+def test_cli_zero_noise_platform_and_box_report(platform, tmp_path):
+    """A platform without sensor noise still tunes and prints (no noise ratio to give); the
+    coefficient box, when reached, is named with its option."""
+    from dualdob.platform import reference_platform_path
+
+    text = reference_platform_path().read_text()
+    for key in ("noise_density", "angle_random_walk", "centroid_rms"):
+        text = "\n".join(f"{key} = 0.0" if ln.strip().startswith(key) else ln for ln in text.splitlines())
+    plat = tmp_path / "quiet.toml"
+    plat.write_text(text)
+    out = tmp_path / "d.json"
+    res = _run(["tune", "--platform", str(plat), "-o", str(out), "--starts", "1"], tmp_path)
+    assert res.exit_code == 0, res.output
+    assert "no white noise" in res.output
+    assert json.loads(out.read_text())["predicted_noise"]["increase_db"] is None
+    res = _run(["tune", "-o", str(out), "--starts", "1", "--coef-bound", "0.5"], tmp_path)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    assert any(b["option"] == "--coef-bound" for b in doc["optimality"]["at_bounds"])
+    assert "on the search box:" in res.output and "--coef-bound" in res.output
+

@@ -33,7 +33,7 @@ def _context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
     p = inputs.platform
     blocks = LoopBlocks.from_platform(p, None).with_(model_delay_s=inputs.model_delay_s)
     try:
-        fam = make_family(spec.family, p.Ga_model, spec.order)
+        fam = make_family(spec.family, p.Ga_model, spec.order, spec.coef_bound)
     except ValueError as exc:
         raise SpecificationError(f"--family: {exc}") from None
     ng = None

@@ -119,8 +119,9 @@ class Family:
     nx: int = 1
     ny: int = 1
 
-    def __init__(self, ga_model: Rational) -> None:
+    def __init__(self, ga_model: Rational, coef_bound: float = 20.0) -> None:
         self.ga_model = ga_model
+        self.coef_bound = float(coef_bound)
         self.form = ga_form_params(ga_model)
         # |Ga~(j wn)| = Ka wn^2/(2 xi) sets the scale of x: x = 1 makes |Ga~ Cfa(0)| ~ 1 at resonance
         self.c_ref = 1.0 / abs(complex(ga_model(1j * self.form["wn"])))
@@ -176,8 +177,12 @@ class Family:
         return Rational(np.atleast_1d(num), self.cfp_den(th))
 
     def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Box on ``x`` (keeps every cone program bounded)."""
-        return -20.0 * np.ones(self.nx), 20.0 * np.ones(self.nx)
+        """Box ``|x_i| <= coef_bound`` (``--coef-bound``; keeps every cone program bounded).
+        ``x`` is scaled by ``w_fa^(2-i)``, so at a low notch frequency a moderate ``Cfa``
+        needs a large ``x_0``: on the reference the default design reaches the default bound
+        of 20 (reported by ``kkt_report``), and a bound of 100 gives -18.85 instead of
+        -15.34 dB for about 0.4 s more search."""
+        return -self.coef_bound * np.ones(self.nx), self.coef_bound * np.ones(self.nx)
 
     def y_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return -5.0 * np.ones(self.ny), 5.0 * np.ones(self.ny)
@@ -257,7 +262,7 @@ class PaperFamily(Family):
         return dphi, dpsi
 
     def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.zeros(1), 20.0 * np.ones(1)   # Kfa >= 0 (positive DC gain, as the paper's)
+        return np.zeros(1), self.coef_bound * np.ones(1)   # Kfa >= 0 (positive DC gain, as the paper's)
 
     def y_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(1), np.ones(1)          # 0 <= Kp <= 1
@@ -279,10 +284,11 @@ class FixedOrderFamily(Family):
 
     name = "fixed-order"
 
-    def __init__(self, ga_model: Rational, order: int = 3, extra_pole_hz: float = 250.0) -> None:
+    def __init__(self, ga_model: Rational, order: int = 3, extra_pole_hz: float = 250.0,
+                 coef_bound: float = 20.0) -> None:
         if order < 2:
             raise ValueError("fixed-order family needs --order >= 2")
-        super().__init__(ga_model)
+        super().__init__(ga_model, coef_bound)
         self.order = int(order)
         self.nx = self.order
         self.ny = self.order - 1
@@ -347,7 +353,8 @@ class FixedOrderFamily(Family):
 
     def raised(self) -> "FixedOrderFamily":
         """The family of order ``N + 1`` (same extra pole); it contains this one (:meth:`raise_order`)."""
-        return FixedOrderFamily(self.ga_model, self.order + 1, extra_pole_hz=self.pa / (2 * np.pi))
+        return FixedOrderFamily(self.ga_model, self.order + 1, extra_pole_hz=self.pa / (2 * np.pi),
+                                coef_bound=self.coef_bound)
 
     def raise_order(self, th: Theta, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(x, y)`` of the same design in :meth:`raised` (exact containment).
@@ -377,10 +384,10 @@ class FixedOrderFamily(Family):
         return x, y
 
 
-def make_family(name: str, ga_model: Rational, order: int | None = None) -> Family:
-    """``"paper"`` or ``"fixed-order"`` (``order`` default 3)."""
+def make_family(name: str, ga_model: Rational, order: int | None = None, coef_bound: float = 20.0) -> Family:
+    """``"paper"`` or ``"fixed-order"`` (``order`` default 3), linear coefficients in ``+-coef_bound``."""
     if name == "paper":
-        return PaperFamily(ga_model)
+        return PaperFamily(ga_model, coef_bound)
     if name == "fixed-order":
-        return FixedOrderFamily(ga_model, 3 if order is None else order)
+        return FixedOrderFamily(ga_model, 3 if order is None else order, coef_bound=coef_bound)
     raise ValueError(f"unknown family {name!r}; choose paper or fixed-order")

@@ -131,7 +131,6 @@ class BlockSolver:
         import warnings
 
         status = "unsolved"
-        retried = False
         # an inaccurate or failed solve is not hidden: its status is returned and checked by the
         # caller. Near an MM fixed point (optimal value 1: no step improves the majoriser) Clarabel
         # can stop with InsufficientProgress at a gap of ~1e-4; a larger static regularisation, no
@@ -146,10 +145,9 @@ class BlockSolver:
                 break
             except cp.error.SolverError as exc:
                 status = f"solver_error: {exc}"
-                retried = True
         dt = time.perf_counter() - t0
         st = self.problem.solver_stats
-        out = {"status": status, "time_s": dt, "retried": retried, "iterations": getattr(st, "num_iters", None),
+        out = {"status": status, "time_s": dt, "iterations": getattr(st, "num_iters", None),
                "z": None if self.z.value is None else np.array(self.z.value, float),
                "objective": self.problem.value}
         if status in ("optimal", "optimal_inaccurate") and self.cone_rows.dual_value is not None:
@@ -224,7 +222,7 @@ class InfeasibleBlock(Exception):
 #: Rows of every compiled block problem: the working set is the ``ROW_CAP`` rows nearest their
 #: bounds (a power-of-two multiple of it if more rows are within :data:`WS_RATIO`).
 ROW_CAP = 320
-#: Every row with ``|N| / (b |M|)`` at least this at the linearisation point (within 12 dB of
+#: Every row with ``|N| / (b |M|)`` at least this at the linearisation point (within 6 dB of
 #: its bound) is in the working set, and so is every row the step would violate.
 WS_RATIO = 10 ** (-6 / 20)
 
@@ -234,6 +232,16 @@ def _row_ratio(rows: AffineRows, z: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.abs(rows.N0 + rows.Nz @ z) / (rows.b * np.abs(rows.M0 + rows.Mz @ z))
     return np.where(np.isfinite(q), q, np.inf)
+
+
+def _row_ratio_convex(rows: AffineRows, z: np.ndarray, zp: np.ndarray) -> np.ndarray:
+    """The same ratio for the rows' convex restriction at ``zp`` (what a cone program
+    imposes): ``|N(z)| / (b Re(M(z) conj M(zp)) / |M(zp)|)``, ``inf`` where that bound is <= 0."""
+    Mp = rows.M0 + rows.Mz @ zp
+    lin = np.real((rows.M0 + rows.Mz @ z) * np.conj(Mp)) / np.abs(Mp)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.abs(rows.N0 + rows.Nz @ z) / (rows.b * lin)
+    return np.where(np.isfinite(q) & (lin > 0), q, np.inf)
 
 
 def _take(rows: AffineRows, idx: np.ndarray) -> AffineRows:
@@ -275,9 +283,8 @@ def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nd
     Working set: only the rows within :data:`WS_RATIO` of their bound at the linearisation point
     enter the cone program (every row is affine in the block variable, so its exact value at the
     step is cheap); a row outside the set that the step would violate is added and the program
-    re-solved. Rows left out are strictly inside their bounds at the answer, so their
-    multipliers are zero and the KKT conditions of the reduced program are those of the full
-    one. All blocks share one compiled shape (``nx + ny`` variables, :data:`ROW_CAP` rows):
+    re-solved. Left-out rows satisfy their convex restriction at the answer (that is what is
+    checked), inactive ones with zero multipliers, so the answer solves the full program. All blocks share one compiled shape (``nx + ny`` variables, :data:`ROW_CAP` rows):
     cvxpy canonicalises once per run.
     """
     fam = ctx.family
@@ -305,8 +312,9 @@ def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nd
             out["z"] = out["z"][: len(zp)]
         if out["status"] not in ("optimal", "optimal_inaccurate") or out["z"] is None:
             break
-        # a row outside the working set that the step violates (1e-9 relative slack) joins it
-        q = _row_ratio(rows, out["z"])
+        # a row outside the working set whose convex restriction the step violates (1e-9
+        # relative slack) joins it: then the reduced program is the full one at the answer
+        q = _row_ratio_convex(rows, out["z"], zp)
         new = np.setdiff1d(np.flatnonzero(q > 1.0 + 1e-9), ws)
         if not new.size:
             break
@@ -558,8 +566,9 @@ def _diagnose(ctx: TuneContext) -> str:
     worst = min(((k, v) for k, v in ev.values.items() if v.get("margin") is not None), key=lambda kv: kv[1]["margin"])
     k, v = worst
     if v["margin"] < 0:
+        where = f" at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
         return (f"infeasible specification: even without observers (three loops) the constraint '{k}' is "
-                f"{v['value']:.3g} > {v['limit']:.3g} at {v['freq_hz']:.3g} Hz; relax {hints.get(k, 'it')}")
+                f"{v['value']:.3g} > {v['limit']:.3g}{where}; relax {hints.get(k, 'it')}")
     del sp
     return "infeasible specification: no member of the family satisfies every constraint; relax " \
            "--max-inband-excess-db or --acc-dob-limit"
@@ -609,14 +618,25 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     import scipy.optimize  # noqa: F401
     from threadpoolctl import threadpool_limits
 
+    # compiled cone programs are not reused across calls: reusing those of an earlier call
+    # changed the answer in the last bits (measured: -15.5575121797 vs -15.5575121785 dB at
+    # order 5), which a multi-modal search can amplify; a fresh cache makes a call's result
+    # independent of what ran before it (about 0.1 s of compiling per call)
+    _SOLVERS.clear()
     with threadpool_limits(limits=1, user_api="blas"):
-        return _tune(ctx, platform=platform, design_models=design_models, budget_s=budget_s, max_inner=max_inner,
-                     check=check, starts_extra=starts_extra, polish_iter=polish_iter)
+        res = _tune(ctx, platform=platform, design_models=design_models, deadline=time.perf_counter() + budget_s,
+                    max_inner=max_inner, check=check, starts_extra=starts_extra, polish_iter=polish_iter)
+    assert isinstance(res, TuneResult)
+    return res
 
 
-def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], budget_s: float,
+def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any], deadline: float,
           max_inner: int | None, check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None,
-          starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None, polish_iter: int) -> TuneResult:
+          starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None, polish_iter: int,
+          search_only: bool = False) -> TuneResult | tuple[float, Theta, np.ndarray, np.ndarray]:
+    """The search (one family); ``search_only`` returns the best refined ``(cost, theta, x, y)``
+    without the polish and the checks (a start for the next order up). ``deadline``: no new
+    refinement starts after this ``time.perf_counter()`` value (one budget for all orders)."""
     t0 = time.perf_counter()
     fam = ctx.family
     log: list[dict[str, Any]] = []
@@ -637,7 +657,7 @@ def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any]
     if isinstance(fam, FixedOrderFamily) and starts:
         # the fixed-order family contains the paper family: refine the paper family first (5
         # variables, cheap) and start the fixed-order search from that optimum, embedded
-        pf = PaperFamily(fam.ga_model)
+        pf = PaperFamily(fam.ga_model, fam.coef_bound)
         pctx = TuneContext(ctx.blocks, ctx.spec, pf, ctx.band, ctx.wide, ctx.frf, ctx.nyquist_hz, ctx.frf_freq_hz,
                            ctx.bounds, ctx.robust, ctx.noise)
         pst = Stacked.build(pctx)
@@ -655,24 +675,25 @@ def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any]
         # order N contains order N - 1 exactly (FixedOrderFamily.raise_order): the whole search
         # at order N - 1 (recursively down to 3) gives the first start. A search in the larger
         # space alone ended far worse (-5.3 dB at N = 4, relaxed, against -14.1 dB from order 3).
-        lower = FixedOrderFamily(fam.ga_model, fam.order - 1, extra_pole_hz=fam.pa / (2 * np.pi))
+        lower = FixedOrderFamily(fam.ga_model, fam.order - 1, extra_pole_hz=fam.pa / (2 * np.pi),
+                                 coef_bound=fam.coef_bound)
         lctx = TuneContext(ctx.blocks, ctx.spec, lower, ctx.band, ctx.wide, ctx.frf, ctx.nyquist_hz, ctx.frf_freq_hz,
                            ctx.bounds, ctx.robust, ctx.noise)
         try:
-            lres = _tune(lctx, platform=platform, design_models=design_models, budget_s=budget_s, max_inner=max_inner,
-                         check=check, starts_extra=starts_extra, polish_iter=polish_iter)
-        except (SpecificationError, UnstableDesignError):
+            lres = _tune(lctx, platform=platform, design_models=design_models, deadline=deadline, max_inner=max_inner,
+                         check=check, starts_extra=starts_extra, polish_iter=polish_iter, search_only=True)
+        except SpecificationError:
             lres = None
-        if lres is not None:
-            log.append({"stage": f"search at order {lower.order}", "theta": lres.theta.to_dict(),
-                        "cost_db": lres.evaluation.cost_db, "feasible": lres.evaluation.feasible})
-            xk, yk = lower.raise_order(lres.theta, lres.x, lres.y)
-            starts = [(f"order-{lower.order} optimum", lres.theta, xk, yk)] + starts
+        if isinstance(lres, tuple):
+            lcost, lth, lx, ly = lres
+            log.append({"stage": f"search at order {lower.order}", "theta": lth.to_dict(), "cost_db": lcost})
+            xk, yk = lower.raise_order(lth, lx, ly)
+            starts = [(f"order-{lower.order} optimum", lth, xk, yk)] + starts
     found: list[tuple[float, int, Theta, np.ndarray, np.ndarray]] = []
     n_ref = 0
 
     def more() -> bool:
-        return time.perf_counter() - t0 < budget_s and (max_inner is None or n_ref < max_inner)
+        return time.perf_counter() < deadline and (max_inner is None or n_ref < max_inner)
 
     for name, th, xa, ya in starts:
         if n_ref and not more():
@@ -694,7 +715,9 @@ def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any]
     if not found:   # the cone programs start from three loops (no observers, always feasible)
         found.append((ev0.cost_db, 0, Theta(40.0, 1.0, 0.02), *z0))
     found.sort(key=lambda t: (t[0], t[1]))
-    # best first: cone programs (compiled once, warm-started) polish the linear part at the
+    if search_only:
+        return found[0][0], found[0][2], found[0][3], found[0][4]
+    # best first: cone programs (compiled once per run) polish the linear part at the
     # refined theta and certify it (duals, MM fixed point, joint trust-region steps); then the
     # exact multi-rate stability check -- an unstable candidate is refused and the next is tried
     n_eval = n_ref
@@ -765,7 +788,9 @@ def kkt_report(ctx: TuneContext, r: InnerResult, *, rel_step: float = 1e-3) -> d
     * fixed point: one more MM step changes the cost by less than a tolerance;
     * perturbation: no feasible relative step of ``rel_step`` along +-each coordinate of
       ``(theta, x, y)`` (the nonlinear parameters with the linear part fixed, and each linear
-      coefficient) lowers the exact cost by more than 1e-6 dB.
+      coefficient) lowers the exact cost by more than 1e-6 dB;
+    * ``at_bounds``: the coordinates that sit on their search box (a step outside it is not
+      tried, so such a bound is active and named here, with the option that moves it).
     """
     ev = r.evaluation
     fam = ctx.family
@@ -792,11 +817,24 @@ def kkt_report(ctx: TuneContext, r: InnerResult, *, rel_step: float = 1e-3) -> d
             e = evaluate(ctx, Theta(**d), r.x, r.y)
             if e.feasible and e.cost_db < ev.cost_db - 1e-6:
                 improving.append({"coord": key, "sign": sgn, "gain_db": ev.cost_db - e.cost_db})
+    at_bounds = []
+    for name, vec, (lo, hi) in (("x", r.x, fam.x_bounds()), ("y", r.y, fam.y_bounds())):
+        for i, v in enumerate(vec):
+            for side, b in (("lower", lo[i]), ("upper", hi[i])):
+                if abs(v - b) <= 1e-6 * max(1.0, abs(b)):
+                    at_bounds.append({"coord": f"{name}[{i}]", "bound": side, "value": float(b),
+                                      "option": "--coef-bound" if name == "x" else None})
+    for key in ("f_fa_hz", "xi_fa", "T2_s"):
+        if key in bd:
+            v = getattr(r.theta, key)
+            for side, b in (("lower", bd[key][0]), ("upper", bd[key][1])):
+                if abs(v - b) <= 1e-6 * abs(b):
+                    at_bounds.append({"coord": key, "bound": side, "value": float(b), "option": None})
     duals = {w: {"status": o["status"], "iterations": o["iterations"],
                  "max_row_dual": float(np.max(o["row_duals"])) if o.get("row_duals") is not None else None}
              for w, o in r.last.items()}
     fixed_point_change = float(r.history_db[-2] - r.history_db[-1]) if len(r.history_db) > 1 else 0.0
     return {"primal_feasible": bool(ev.feasible), "worst_margin": float(worst),
             "subproblems": duals, "mm_last_change_db": fixed_point_change,
-            "improving_feasible_perturbations": improving,
+            "improving_feasible_perturbations": improving, "at_bounds": at_bounds,
             "first_order_ok": bool(ev.feasible and not improving)}

@@ -87,7 +87,11 @@ class TuneSpec:
     robust_latency_frames : int
         CCD latency deviation of the robustness set [frames].
     max_noise_increase_db : float
-        Bound on ``20 log10`` of the white-noise LOS RMS over the three loops' (``inf``: off).
+        Bound on ``20 log10`` of the white-noise LOS RMS over the three loops' (``inf``: off;
+        at least 0: the search starts from three loops).
+    coef_bound : float
+        Box on the (scaled) linear coefficients, ``|x_i| <= coef_bound``
+        (:meth:`dualdob.tuning.families.Family.x_bounds`).
     robust_margin : float
         On the robustness set both small-gain ratios are kept ``<= 1 - robust_margin``. The
         set's plants are already perturbed, so they need only a certificate of stability
@@ -111,6 +115,7 @@ class TuneSpec:
     robust_latency_frames: int = 1
     robust_margin: float = 0.2
     max_noise_increase_db: float = float("inf")
+    coef_bound: float = 20.0
 
     def relaxed(self, **kw: Any) -> "TuneSpec":
         from dataclasses import replace
@@ -141,9 +146,11 @@ class TuneSpec:
         if not (0.0 <= self.small_gain_margin < 1.0):
             raise SpecificationError(f"--small-gain-margin: {self.small_gain_margin:g} must lie in [0, 1) "
                                      "(the ratios are kept <= 1 - margin)")
-        if np.isnan(self.max_noise_increase_db) or self.max_noise_increase_db == -np.inf:
-            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be a number of dB "
-                                     "or 'inf' (off)")
+        if np.isnan(self.max_noise_increase_db) or self.max_noise_increase_db < 0:
+            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be >= 0 dB or 'inf' "
+                                     "(off): the search starts from three loops, which sit at 0 dB")
+        if not (np.isfinite(self.coef_bound) and self.coef_bound > 0):
+            raise SpecificationError(f"--coef-bound: {self.coef_bound:g} must be a positive number")
         if np.isfinite(self.max_noise_increase_db):
             nz = platform.noise
             if nz.accel_noise_density == 0 and nz.gyro_arw == 0 and nz.ccd_noise_rms == 0:
@@ -183,7 +190,7 @@ class TuneSpec:
                                "ccd_latency_frames": self.robust_latency_frames,
                                "small_gain_margin": self.robust_margin},
                 "max_noise_increase_db": None if not np.isfinite(self.max_noise_increase_db)
-                else self.max_noise_increase_db}
+                else self.max_noise_increase_db, "coef_bound": self.coef_bound}
 
 
 @dataclass
@@ -228,12 +235,18 @@ class NoiseGrid:
     W: np.ndarray
     var0: float
     var_max: float
+    var_target: float
+
+    #: The search (SLSQP) aims this much below the bound [dB]: the tuner's 160-point grid
+    #: differs from the 4000-point budget reported in design.json by <= 2e-4 dB (measured).
+    #: The exact check (:func:`evaluate`) holds the bound itself, so three loops stay feasible.
+    BACKOFF_DB = 1e-3
 
     @classmethod
     def build(cls, blocks: LoopBlocks, f: np.ndarray, W: np.ndarray, increase_db: float) -> "NoiseGrid":
         g = _Grid.build(blocks, 2 * np.pi * f)
         var0 = float(np.sum(W * noise_terms(g, 0.0, 0.0)))
-        return cls(g, W, var0, var0 * 10 ** (increase_db / 10))
+        return cls(g, W, var0, var0 * 10 ** (increase_db / 10), var0 * 10 ** ((increase_db - cls.BACKOFF_DB) / 10))
 
     def variance(self, cfa: np.ndarray, cfp: np.ndarray) -> float:
         return float(np.sum(self.W * noise_terms(self.grid, cfa, cfp)))
@@ -643,8 +656,8 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
         sn = 1j * ng.grid.w
         var = ng.variance(fam.cfa_resp(th, sn) @ x, fam.cfp_resp(th, sn) @ y)
         val = float(10 * np.log10(var / ng.var0)) if var > 0 else -np.inf
-        res["LOS noise increase [dB]"] = {"value": val, "limit": sp.max_noise_increase_db,
-                                          "margin": float(sp.max_noise_increase_db - val), "freq_hz": None,
+        lim = sp.max_noise_increase_db
+        res["LOS noise increase [dB]"] = {"value": val, "limit": lim, "margin": float(lim - val), "freq_hz": None,
                                           "rms_urad": float(np.sqrt(var) * 1e6)}  # type: ignore[dict-item]
     viol = max([0.0] + [-(v["margin"]) for v in res.values() if v.get("margin") is not None
                         and np.isfinite(v["margin"])])

@@ -44,16 +44,13 @@ __all__ = ["Stacked", "refine", "RefineResult"]
 _LN10 = np.log(10.0)
 
 
-#: Row kinds, in the order of ``g``: in-band excess / out-of-band tolerance, peak, small gain
-#: of Cfp, small gain of Cfa, in-band depth floor, ``|1 - Ga~ Cfa|`` where attainable.
-ROW_KINDS = ("ratio", "peak", "small gain Cfp", "small gain Cfa", "depth", "acc-dob")
-
-
 @dataclass
 class Stacked:
     """All grids of a context stacked into flat arrays, with the rows of each kind.
 
-    ``pts[k]`` are the point indices of the rows of kind ``ROW_KINDS[k]`` (``g`` is their
+    ``pts[k]`` are the point indices of the rows of kind ``k`` (in-band excess / out-of-band
+    tolerance, peak, small gain of Cfp, small gain of Cfa, in-band depth floor,
+    ``|1 - Ga~ Cfa|`` where attainable; ``g`` is their
     concatenation in kind order, then the noise row if ``noise_vmax`` is set); the first
     ``nb`` points are the band grid (the cost). :meth:`restrict` keeps a subset of the rows
     and only the points they (and the cost) need.
@@ -115,7 +112,7 @@ class Stacked:
             n_noise = len(ctx.noise.grid.w)
             noise = {"Ca": cat(lambda g: g.Ca), "Gas2": cat(lambda g: g.Ga / (1j * g.w) ** 2),
                      "noise_pts": np.arange(off - n_noise, off), "noise_W": ctx.noise.W,
-                     "noise_vmax": ctx.noise.var_max}
+                     "noise_vmax": ctx.noise.var_target}
         none = np.zeros(0, int)
         rej_, sg_ = np.concatenate(rej), np.concatenate(sg)
         pts = (rej_, rej_, sg_, sg_, np.arange(nb) if np.isfinite(sp.max_inband_depth_db) else none,
@@ -281,8 +278,11 @@ def _unpack(v: np.ndarray, nx: int) -> tuple[Theta, np.ndarray, np.ndarray]:
 
 
 def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndarray, *, maxiter: int = 50,
-           safety: float = 1e-6, tau: float = 0.15) -> RefineResult:
+           total_iter: int = 80, safety: float = 1e-6, tau: float = 0.15) -> RefineResult:
     """SLSQP on ``v = (log theta, x, y)`` from ``(th, x0, y0)`` (see the module docstring).
+
+    At most ``maxiter`` SLSQP iterations per round and ``total_iter`` over all rounds (a
+    count, so the work per start is bounded the same way on every machine).
 
     Returns the end point whether or not it is feasible; the caller checks it with
     :func:`dualdob.tuning.problem.evaluate`.
@@ -304,7 +304,7 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
         nfev[0] += 1
         return st.rows(fam, *_unpack(v, nx))
 
-    def slsqp(sub: Stacked, v: np.ndarray, outside: np.ndarray | None = None
+    def slsqp(sub: Stacked, v: np.ndarray, outside: np.ndarray | None = None, iters: int = maxiter
               ) -> tuple[Any, tuple[float, np.ndarray | None]]:
         """SLSQP on the rows of ``sub``; also returns the best iterate feasible on them
         (line-search points included). With ``outside`` (rows of ``st`` not in ``sub``),
@@ -345,7 +345,7 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
         try:
             res = minimize(lambda v: val(v)[0], v, jac=lambda v: jac(v)[0], method="SLSQP", bounds=list(zip(lo, hi)),
                            constraints=[{"type": "ineq", "fun": lambda v: val(v)[1], "jac": lambda v: jac(v)[1]}],
-                           callback=callback, options={"maxiter": maxiter, "ftol": 1e-9})
+                           callback=callback, options={"maxiter": iters, "ftol": 1e-9})
         except _Halt:   # (raised through scipy, whatever its callback protocol)
             res = _Stopped(state["x"], state["last_ok"], state["nit"], "stopped: a row outside the working set is violated")
         return res, (best[0], best[1])
@@ -367,7 +367,9 @@ def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndar
 
     nit, msg = 0, ""
     for _ in range(8):
-        res, (_, vb) = slsqp(st.restrict(W), v, np.setdiff1d(np.arange(st.n_rows), W))
+        if nit >= total_iter:
+            break
+        res, (_, vb) = slsqp(st.restrict(W), v, np.setdiff1d(np.arange(st.n_rows), W), min(maxiter, total_iter - nit))
         nit += int(getattr(res, "nit", 0))
         msg = str(res.message)
         keep(vb)
