@@ -194,6 +194,8 @@ def main() -> None:
         ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 4, None),
         ("fixed-order-3/relaxed-tight", TuneSpec(family="fixed-order", order=3, **RELAXED_TIGHT), 4, None),
         ("fixed-order-4/relaxed", TuneSpec(family="fixed-order", order=4, **RELAXED), 4, None),
+        ("fixed-order-5/default", TuneSpec(family="fixed-order", order=5), 4, None),
+        ("fixed-order-3/default, --coef-bound 100", TuneSpec(family="fixed-order", order=3, coef_bound=100.0), 4, None),
         ("fixed-order-3/relaxed, no robust rows", TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 4, None),
     ]:
         t = time.perf_counter()

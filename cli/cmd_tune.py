@@ -164,6 +164,14 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
         else:
             where = f"  at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
             click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g}{where}")
+    dc = doc["dense_check"]
+    if dc["exceeded"]:
+        click.echo(f"dense check ({dc['points']} points): between the tuning grid's points " + "; ".join(
+            f"{k} reaches {dc['values'][k]['value']:.4g} (limit {dc['values'][k]['limit']:.4g})"
+            + (f" at {dc['values'][k]['freq_hz']:.4g} Hz" if dc["values"][k].get("freq_hz") is not None else "")
+            for k in dc["exceeded"]))
+    else:
+        click.echo(f"dense check ({dc['points']} points): every constraint holds between the tuning grid's points too")
     click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
     if r.kkt.get("at_bounds"):
         click.echo("on the search box: " + "; ".join(

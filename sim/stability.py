@@ -224,6 +224,6 @@ def multirate_stability(platform: Platform, design: Design | None, *, structure:
         stable=bool(rho < 1.0 - tol), spectral_radius=rho,
         method=(f"spectral radius of the one-frame monodromy matrix ({nst} states: plant ZOH at "
                 f"{platform.rates.fast_hz:g} Hz, {setup.ratio} fast steps per CCD frame, CCD latency and "
-                f"model delay as shift registers), built by running the simulation kernel ({ran}) from each unit state"),
+                f"model delay as shift registers), built by running the simulation kernel from each unit state"),
         n_states=nst, structure=structure, engine=ran,
     )

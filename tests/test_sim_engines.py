@@ -66,7 +66,9 @@ def test_interpreted_monodromy_equals_compiled(platform, case):
     rc = stab.multirate_stability(plat, design, structure=structure, engine="compiled")
     assert ri.spectral_radius == rc.spectral_radius and ri.stable == rc.stable
     assert (ri.engine, rc.engine) == ("interpreted", "compiled")
-    assert "(interpreted)" in ri.method and "(compiled)" in rc.method
+    # the verdict's description does not depend on the engine (design.json stays the same
+    # whatever ran before in the process)
+    assert ri.method == rc.method
 
 
 def test_interpreted_kernel_equals_compiled_nonlinear(platform):

@@ -502,3 +502,24 @@ def test_cli_zero_noise_platform_and_box_report(platform, tmp_path):
     assert any(b["option"] == "--coef-bound" for b in doc["optimality"]["at_bounds"])
     assert "on the search box:" in res.output and "--coef-bound" in res.output
 
+
+
+def test_dense_check_against_loop_algebra(platform, runs):
+    """The dense re-check of the returned design: its in-band excess is the maximum of the
+    loop algebra's 20log10|E_dual/E_0| on the dense points in the band, at least the tuning
+    grid's value; design.json carries it."""
+    from dualdob.tuning.problem import dense_check
+
+    for k in ("paper", "fixed"):
+        r, ctx = runs[k].result, runs[k].ctx
+        dc = dense_check(ctx, r.theta, r.x, r.y, n=20000)
+        fw = np.logspace(np.log10(0.05), np.log10(0.999 * ctx.nyquist_hz), 20000)
+        lo, hi = ctx.spec.band_hz
+        f = np.concatenate([fw[(fw >= lo) & (fw <= hi)], ctx.f_band])
+        resp = loop_response(LoopBlocks.from_platform(platform, r.design), hz_to_rad(f))
+        oracle = float(np.max(20 * np.log10(np.abs(resp.Edual / resp.E0))))
+        v = dc["values"]["in-band excess [dB]"]["value"]
+        assert v == pytest.approx(oracle, abs=1e-9)
+        assert v >= r.evaluation.values["in-band excess [dB]"]["value"] - 1e-12
+        assert set(dc["exceeded"]) == {n for n, e in dc["values"].items() if e.get("margin") is not None
+                                       and e["margin"] < -1e-6}

@@ -22,7 +22,7 @@ from dualdob.sweepfile import FRFData
 
 from .families import ga_form_params
 from .loops import LoopBlocks, hz_to_rad, loop_response
-from .problem import REPORT_FREQS_HZ
+from .problem import REPORT_FREQS_HZ, dense_check
 
 __all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document", "predicted_noise"]
 
@@ -128,6 +128,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
     ev = result.evaluation
     inner = result.inner
     noise = predicted_noise(inputs.platform, d, platform.design("paper") if "paper" in platform.designs else None)
+    dense = dense_check(ctx, result.theta, result.x, result.y)
     return {
         "schema": DESIGN_SCHEMA, "version": DESIGN_VERSION,
         "name": d.name,
@@ -147,6 +148,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                       "worst_inband_freq_hz": ev.worst_inband_hz, **({"paper_design": paper} if paper else {})},
         "predicted_noise": noise,
         "constraints": ev.values,
+        "dense_check": dense,
         "active_constraints": result.active,
         "solver": {"name": "cvxpy + CLARABEL", "status": inner.status, "mm_iterations": inner.iterations,
                    "solver_iterations": inner.solver_iterations, "cone_solve_time_s": inner.solve_time_s,

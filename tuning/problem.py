@@ -49,7 +49,7 @@ from .families import Family, Theta, theta_bounds
 from .loops import LoopBlocks
 
 __all__ = ["TuneSpec", "TuneContext", "AffineRows", "block_rows", "evaluate", "Evaluation",
-           "REPORT_FREQS_HZ", "N_BAND", "NoiseGrid", "noise_terms"]
+           "REPORT_FREQS_HZ", "N_BAND", "NoiseGrid", "noise_terms", "dense_check"]
 
 #: Frequencies of the predicted-rejection table of design.json [Hz].
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
@@ -663,3 +663,26 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
                         and np.isfinite(v["margin"])])
     return Evaluation(cost_db=cost, worst_inband_db=float(imp[iw]), worst_inband_hz=float(ctx.f_band[iw]),
                       values=res, feasible=bool(viol <= slack), violation=float(viol))
+
+
+def dense_check(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, n: int = 20000) -> dict[str, Any]:
+    """Every constraint of ``(theta, x, y)`` re-evaluated with the wide grid replaced by ``n``
+    log-spaced points (0.05 Hz to the fast Nyquist frequency; the band is covered by them too).
+
+    The tuner imposes the pointwise bounds on its grids (200 band + 120 wide points); between
+    them a bound can be exceeded slightly. This says by how much.
+
+    Returns
+    -------
+    dict
+        ``{"points": n, "values": {name: {value, limit, margin, freq_hz}}, "exceeded": [name, ...]}``
+        (``exceeded``: margin below -1e-6).
+    """
+    from dataclasses import replace
+
+    fw = np.logspace(np.log10(0.05), np.log10(0.999 * ctx.nyquist_hz), n)
+    dctx = replace(ctx, wide=_Grid.build(ctx.blocks, 2 * np.pi * fw))
+    ev = evaluate(dctx, th, x, y)
+    exceeded = [k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -1e-6]
+    return {"points": int(n), "values": ev.values, "exceeded": exceeded}
+
