@@ -141,7 +141,7 @@ def test_stability_check_imports_no_numba():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["loaded"] == [], out["loaded"]
-    assert out["engine"] == "interpreted" and out["ok"] and "interpreted" in out["method"]
+    assert out["engine"] == "interpreted" and out["ok"] and "simulation kernel" in out["method"]
     assert out["rho"] == pytest.approx(0.997470, abs=1e-6)
 
 
