@@ -177,11 +177,8 @@ class Family:
         return Rational(np.atleast_1d(num), self.cfp_den(th))
 
     def x_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Box ``|x_i| <= coef_bound`` (``--coef-bound``; keeps every cone program bounded).
-        ``x`` is scaled by ``w_fa^(2-i)``, so at a low notch frequency a moderate ``Cfa``
-        needs a large ``x_0``: on the reference the default design reaches the default bound
-        of 20 (reported by ``kkt_report``), and a bound of 100 gives -18.85 instead of
-        -15.34 dB for about 0.4 s more search."""
+        """Box ``|x_i| <= coef_bound`` (``--coef-bound``; keeps every cone program bounded;
+        a bound that is reached is reported by ``kkt_report``)."""
         return -self.coef_bound * np.ones(self.nx), self.coef_bound * np.ones(self.nx)
 
     def y_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -300,12 +297,21 @@ class FixedOrderFamily(Family):
             d = np.polymul(d, [1.0 / self.pa, 1.0])
         return d
 
+    def w_scale(self, th: Theta) -> float:
+        """Scale frequency of the numerator basis, ``sqrt(w_fa wn)`` [rad/s] (``wn`` the model's
+        resonance): ``phi_i = c_ref w_s^2 (s/w_s)^i / den``. Scaling by ``w_fa`` alone made
+        the coefficient of a low notch huge (``x_0 = 57`` at 1 Hz, on the box of 20); by ``wn``
+        alone, that of the paper's 37 Hz notch (``x_0 = 45``). The geometric mean keeps both
+        below 10."""
+        return float(np.sqrt(th.w_fa * self.form["wn"]))
+
     def cfa_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
         # direct evaluation (same as the polynomial form, without polyval overhead)
         w = th.w_fa
+        ws = self.w_scale(th)
         den = (s * s + 2 * th.xi_fa * w * s + w * w) * (s / self.pa + 1) ** (self.order - 2)
-        k = w ** 2 * self.c_ref
-        return (k / den)[:, None] * (s[:, None] / w) ** np.arange(self.nx)[None, :]
+        k = ws ** 2 * self.c_ref
+        return (k / den)[:, None] * (s[:, None] / ws) ** np.arange(self.nx)[None, :]
 
     def cfp_resp(self, th: Theta, s: np.ndarray) -> np.ndarray:
         T2 = th.T2_s
@@ -313,27 +319,29 @@ class FixedOrderFamily(Family):
         return (s / den)[:, None] * (T2 * s[:, None]) ** np.arange(self.ny)[None, :]
 
     def resp_dlog(self, th: Theta, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Exact: ``phi_i ~ w^(2-i) s^i / (q (s/p_a + 1)^(N-2))`` with ``q = s^2 + 2 xi w s + w^2``
-        and ``psi_j = s (T2 s)^j / (T2 s + 1)^M``, so ``d phi_i / d log w = phi_i (2 - i -
-        (2 xi w s + 2 w^2) / q)``, ``d phi_i / d log xi = -phi_i 2 xi w s / q`` and
+        """Exact: ``phi_i ~ w_s^(2-i) s^i / (q (s/p_a + 1)^(N-2))`` with ``w_s^2 = w wn`` and
+        ``q = s^2 + 2 xi w s + w^2``, and ``psi_j = s (T2 s)^j / (T2 s + 1)^M``, so
+        ``d phi_i / d log w = phi_i (1 - i/2 - (2 xi w s + 2 w^2) / q)``,
+        ``d phi_i / d log xi = -phi_i 2 xi w s / q`` and
         ``d psi_j / d log T2 = psi_j (j - M T2 s / (T2 s + 1))``."""
         w, xi, T2 = th.w_fa, th.xi_fa, th.T2_s
         q = s * s + 2 * xi * w * s + w * w
         phi, psi = self.cfa_resp(th, s), self.cfp_resp(th, s)
         i = np.arange(self.nx)[None, :]
         j = np.arange(self.ny)[None, :]
-        dphi = np.stack([phi * (2 - i - ((2 * xi * w * s + 2 * w * w) / q)[:, None]),
+        dphi = np.stack([phi * (1 - i / 2 - ((2 * xi * w * s + 2 * w * w) / q)[:, None]),
                          -phi * (2 * xi * w * s / q)[:, None], np.zeros_like(phi)])
         zp = np.zeros_like(psi)
         dpsi = np.stack([zp, zp, psi * (j - (self.ny * T2 * s / (T2 * s + 1))[:, None])])
         return dphi, dpsi
 
     def cfa_basis(self, th: Theta) -> list[np.ndarray]:
-        k = th.w_fa ** 2 * self.c_ref
+        ws = self.w_scale(th)
+        k = ws ** 2 * self.c_ref
         out = []
         for i in range(self.nx):
             p = np.zeros(i + 1)
-            p[0] = k / th.w_fa ** i
+            p[0] = k / ws ** i
             out.append(p)
         return out
 
@@ -360,22 +368,23 @@ class FixedOrderFamily(Family):
         """``(x, y)`` of the same design in :meth:`raised` (exact containment).
 
         Numerator and denominator of ``Cfa`` gain the factor ``(s/p_a + 1)``, those of ``Cfp``
-        the factor ``(T2 s + 1)``: with ``phi_i ~ (s/w)^i`` and ``psi_j ~ (T2 s)^j`` this is
-        ``x'_i = x_i + (w/p_a) x_{i-1}`` and ``y'_j = y_j + y_{j-1}``.
+        the factor ``(T2 s + 1)``: with ``phi_i ~ (s/w_s)^i`` and ``psi_j ~ (T2 s)^j`` this is
+        ``x'_i = x_i + (w_s/p_a) x_{i-1}`` and ``y'_j = y_j + y_{j-1}``.
         """
-        xr = np.concatenate([x, [0.0]]) + th.w_fa / self.pa * np.concatenate([[0.0], x])
+        xr = np.concatenate([x, [0.0]]) + self.w_scale(th) / self.pa * np.concatenate([[0.0], x])
         yr = np.concatenate([y, [0.0]]) + np.concatenate([[0.0], y])
         return xr, yr
 
     def from_paper_coeffs(self, th: Theta, x_paper: np.ndarray, y_paper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Embed a paper-family point at the same ``theta`` (exact containment)."""
-        k = th.w_fa ** 2 * self.c_ref
         Ta = self.form["Ta"]
-        num = x_paper[0] * k * (np.array([Ta, 1.0]) if Ta > 0 else np.array([1.0]))
+        num = x_paper[0] * th.w_fa ** 2 * self.c_ref * (np.array([Ta, 1.0]) if Ta > 0 else np.array([1.0]))
         for _ in range(self.order - 2):
             num = np.polymul(num, [1.0 / self.pa, 1.0])
         num = np.concatenate([np.zeros(self.nx - len(num)), num])[-self.nx:]
-        x = np.array([num[self.nx - 1 - i] / (k / th.w_fa ** i) for i in range(self.nx)])
+        ws = self.w_scale(th)
+        k = ws ** 2 * self.c_ref
+        x = np.array([num[self.nx - 1 - i] / (k / ws ** i) for i in range(self.nx)])
         c = y_paper[0] * np.array([1.0])
         for _ in range(self.ny - 1):
             c = np.polymul(c, [th.T2_s, 1.0])

@@ -222,9 +222,9 @@ class InfeasibleBlock(Exception):
 #: Rows of every compiled block problem: the working set is the ``ROW_CAP`` rows nearest their
 #: bounds (a power-of-two multiple of it if more rows are within :data:`WS_RATIO`).
 ROW_CAP = 320
-#: Every row with ``|N| / (b |M|)`` at least this at the linearisation point (within 6 dB of
+#: Every row with ``|N| / (b |M|)`` at least this at the linearisation point (within 3 dB of
 #: its bound) is in the working set, and so is every row the step would violate.
-WS_RATIO = 10 ** (-6 / 20)
+WS_RATIO = 10 ** (-3 / 20)
 
 
 def _row_ratio(rows: AffineRows, z: np.ndarray) -> np.ndarray:
@@ -578,7 +578,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
          max_inner: int | None = 4,
          check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None,
          starts_extra: list[tuple[str, Theta, np.ndarray, np.ndarray]] | None = None,
-         polish_iter: int = 2) -> TuneResult:
+         polish_iter: int = 1) -> TuneResult:
     """Screen, solve and refine; check the solution; return it.
 
     BLAS runs single-threaded meanwhile (``threadpoolctl``): every matrix here is small, so

@@ -278,7 +278,7 @@ def _unpack(v: np.ndarray, nx: int) -> tuple[Theta, np.ndarray, np.ndarray]:
 
 
 def refine(ctx: TuneContext, st: Stacked, th: Theta, x0: np.ndarray, y0: np.ndarray, *, maxiter: int = 50,
-           total_iter: int = 80, safety: float = 1e-6, tau: float = 0.15) -> RefineResult:
+           total_iter: int = 60, safety: float = 1e-6, tau: float = 0.15) -> RefineResult:
     """SLSQP on ``v = (log theta, x, y)`` from ``(th, x0, y0)`` (see the module docstring).
 
     At most ``maxiter`` SLSQP iterations per round and ``total_iter`` over all rounds (a
