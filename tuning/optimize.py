@@ -26,7 +26,7 @@ compass (pattern) search on ``log theta`` with step halving.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -36,7 +36,7 @@ from dualdob.platform import Design, Platform
 
 from .families import Family, FixedOrderFamily, PaperFamily, Theta, THETA_BOUNDS
 from .loops import LoopBlocks
-from .problem import AffineRows, Evaluation, TuneContext, block_rows, evaluate
+from .problem import AffineRows, Evaluation, TuneContext, TuneSpec, block_rows, evaluate
 
 __all__ = ["BlockSolver", "InnerResult", "TuneResult", "solve_inner", "tune", "check_stability",
            "screen_paper_family", "kkt_report"]
@@ -653,6 +653,16 @@ def _tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any]
     starts: list[tuple[str, Theta, np.ndarray, np.ndarray]] = [
         (f"screen #{i + 1}", th, xa, ya) for i, (_, th, xa, ya) in enumerate(cands)]
     extra = [(name, th, xa, ya) for name, th, xa, ya in (starts_extra or [])]
+    sp, dflt = ctx.spec, TuneSpec()
+    if sp.max_inband_excess_db > dflt.max_inband_excess_db or sp.acc_dob_limit > dflt.acc_dob_limit:
+        # a looser spec than the defaults: its best screened points exploit the allowance and
+        # sit in a poor basin (-5.3 dB at excess 6 dB against -18.6 dB at the default 0.5 dB,
+        # though every default-feasible design stays feasible); the best screened point under
+        # the default bounds is a start too (continuation)
+        tight = replace(sp, max_inband_excess_db=min(sp.max_inband_excess_db, dflt.max_inband_excess_db),
+                        acc_dob_limit=min(sp.acc_dob_limit, dflt.acc_dob_limit))
+        tc = screen_paper_family(replace(ctx, spec=tight), keep=1)
+        extra = [("screen #1 under the default bounds", th, xa, ya) for _, th, xa, ya in tc] + extra
     starts = starts[:1] + extra + starts[1:]
     if isinstance(fam, FixedOrderFamily) and starts:
         # the fixed-order family contains the paper family: refine the paper family first (5
