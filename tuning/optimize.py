@@ -284,8 +284,9 @@ def _block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nd
     enter the cone program (every row is affine in the block variable, so its exact value at the
     step is cheap); a row outside the set that the step would violate is added and the program
     re-solved. Left-out rows satisfy their convex restriction at the answer (that is what is
-    checked), inactive ones with zero multipliers, so the answer solves the full program. All blocks share one compiled shape (``nx + ny`` variables, :data:`ROW_CAP` rows):
-    cvxpy canonicalises once per run.
+    checked), inactive ones with zero multipliers, so the answer solves the full program.
+    All blocks share one compiled shape per working-set size (``nx + ny`` variables,
+    :data:`ROW_CAP` rows or a power-of-two multiple): cvxpy canonicalises once per run.
     """
     fam = ctx.family
     obj, rows = block_rows(ctx, th, which, x, y)
