@@ -94,9 +94,11 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
-    Cone programs (cvxpy + Clarabel) for the numerator coefficients inside a search over the
-    notch frequency, notch damping and lag corner; every constraint is checked on the exact
-    loop algebra and the nominal closed loop must be stable. Writes design.json.
+    A screening and a multi-start SLSQP search over the notch frequency, notch damping, lag
+    corner and numerator coefficients; cone programs (cvxpy + Clarabel) polish the
+    coefficients and certify the answer. Every constraint is checked on the exact loop
+    algebra (and re-checked on 20 000 points), the white-noise LOS RMS is predicted, and
+    the nominal multi-rate loop must be stable. Writes design.json.
 
     \b
     Example:
