@@ -15,12 +15,14 @@ Inner problem (fixed ``theta``): block-coordinate majorisation-minimisation.
   decreases monotonically; a fixed point satisfies the first-order (KKT) conditions of the
   true block problem because the majorisers match values and gradients there.
 
-Each block problem is compiled once per shape (cvxpy ``Parameter`` s, DPP) and re-solved with
-new parameter values across iterations and across the outer search.
+Each block problem is compiled once per run and working-set size (cvxpy ``Parameter`` s,
+DPP; :func:`_block_step`) and re-solved with new parameter values across the MM iterations
+and the candidate points.
 
-Outer search over ``theta = (f_fa, xi_fa, T2)``: a vectorised screening of the exact cost on a
-coarse grid (numpy), then the cone-program inner solve at the best candidates and a
-compass (pattern) search on ``log theta`` with step halving.
+Outer search over ``theta = (f_fa, xi_fa, T2)``: a vectorised screening of the paper family
+on a coarse grid (numpy, :func:`screen_paper_family`), then a multi-start SLSQP refinement
+of the whole parametric problem (:mod:`dualdob.tuning.search`); the cone programs polish and
+certify the best refined point (:func:`tune`).
 """
 
 from __future__ import annotations
