@@ -228,13 +228,13 @@ class NoiseGrid:
 
     ``W`` (3, n): trapezoidal weights times the accelerometer, gyro and CCD PSDs, so that
     ``var = sum_k W[0,k] |T_a|^2 + W[1,k] |T_w|^2 + W[2,k] |T_c|^2``; ``var0`` the three
-    loops' variance [rad^2] and ``var_max`` the bound [rad^2].
+    loops' variance [rad^2] and ``var_target`` the variance the search aims at [rad^2] (the
+    bound less :attr:`BACKOFF_DB`; :func:`evaluate` checks the bound itself in dB).
     """
 
     grid: _Grid
     W: np.ndarray
     var0: float
-    var_max: float
     var_target: float
 
     #: The search (SLSQP) aims this much below the bound [dB]: the tuner's 160-point grid
@@ -246,7 +246,7 @@ class NoiseGrid:
     def build(cls, blocks: LoopBlocks, f: np.ndarray, W: np.ndarray, increase_db: float) -> "NoiseGrid":
         g = _Grid.build(blocks, 2 * np.pi * f)
         var0 = float(np.sum(W * noise_terms(g, 0.0, 0.0)))
-        return cls(g, W, var0, var0 * 10 ** (increase_db / 10), var0 * 10 ** ((increase_db - cls.BACKOFF_DB) / 10))
+        return cls(g, W, var0, var0 * 10 ** ((increase_db - cls.BACKOFF_DB) / 10))
 
     def variance(self, cfa: np.ndarray, cfp: np.ndarray) -> float:
         return float(np.sum(self.W * noise_terms(self.grid, cfa, cfp)))

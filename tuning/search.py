@@ -18,7 +18,7 @@ is not smooth, the rows are):
   robust set);
 * ``(depth + 20 log10 |E_dual/E_0|_k) / 20`` on the band grid (the in-band depth floor);
 * ``limit - |1 - Ga~ Cfa|`` where attainable;
-* with ``--max-noise-increase-db``, one row ``1 - var / var_max``: the white-noise LOS
+* with ``--max-noise-increase-db``, one row ``1 - var / var_target``: the white-noise LOS
   variance (:class:`dualdob.tuning.problem.NoiseGrid`) against its bound.
 
 All grids are stacked once into flat arrays (:class:`Stacked`), so one evaluation is a few
