@@ -8,7 +8,8 @@ import numpy as np
 from dualdob.designfile import resolve_design
 from dualdob.platform import load_platform
 
-from .options import echo_json, json_option, parse_freqs, platform_option
+from .options import echo_json, json_option, platform_option
+from .quantities import parse_freqs
 
 __all__ = ["command"]
 

@@ -59,9 +59,9 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
     from dualdob.sysid.plot import plot_fit
     from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
-    from .cmd_tune import parse_band
+    from .quantities import parse_band
 
-    band_hz = parse_band(band)
+    band_hz = parse_band(band, "--band")
     platform = load_platform(platform_path)
     out = Path(out_dir)
     try:

@@ -11,27 +11,11 @@ import numpy as np
 from dualdob.errors import SpecificationError
 
 from .options import echo_json, json_option, platform_option
+from .quantities import parse_band, parse_quantity
 
-__all__ = ["command", "parse_band"]
+__all__ = ["command"]
 
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-
-
-def parse_band(text: str | None, option: str) -> tuple[float, float] | None:
-    """``"1-200"`` or ``"1-200Hz"`` -> (1.0, 200.0) [Hz]; errors name the option."""
-    if text is None:
-        return None
-    t = text.strip().lower().removesuffix("hz").strip()
-    parts = t.split("-")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        lo, hi = float(parts[0].removesuffix("hz")), float(parts[1])
-    except ValueError:
-        raise SpecificationError(f"{option}: {text!r} is not a band like 1-200Hz (low-high, in Hz)") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
-        raise SpecificationError(f"{option}: band {text!r} must satisfy 0 < low < high (Hz)")
-    return lo, hi
 
 
 def _is_hdf5(path: str) -> bool:
@@ -63,7 +47,7 @@ def _is_hdf5(path: str) -> bool:
               help="Period of a periodic excitation [samples]: periodic DFT estimator instead of H1.")
 @click.option("--band-ga", default=None, help="Fit band of Ga~, e.g. 1-200Hz (default: all usable lines).")
 @click.option("--band-gp", default=None, help="Fit band of Gp~, e.g. 1-100Hz (default: all usable lines).")
-@click.option("--fix-ta", "fix_ta_ms", type=float, default=None, help="Fix Ta [ms] instead of fitting it.")
+@click.option("--fix-ta", "fix_ta", default=None, help="Fix Ta instead of fitting it: a time, e.g. 0.35ms (bare number: s).")
 @click.option("--fit-gain", is_flag=True, help="Fit a gain K in Gp~.")
 @click.option("--fit-delay", is_flag=True, help="Fit a dead time in Gp~.")
 @click.option("--coherence-min", type=float, default=0.5, show_default=True, help="Exclude H1 lines with lower coherence.")
@@ -74,7 +58,7 @@ def _is_hdf5(path: str) -> bool:
               help="Relative disagreement of the velocity cross-check that triggers a warning.")
 def command(input_path: str, output: str, plot_path: str | None, as_json: bool, platform_path: str | None, is_frf: bool,
             fs_hz: float | None, input_col: str, output_col: str, experiment: str, excitation: str,
-            period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta_ms: float | None,
+            period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
             fit_gain: bool, fit_delay: bool, coherence_min: float, sampling: str, crosscheck_tol: float) -> None:
     """Estimate FRFs and fit Ga~ and Gp~ in the paper's forms, with 95 % intervals.
 
@@ -97,14 +81,13 @@ def command(input_path: str, output: str, plot_path: str | None, as_json: bool, 
         from dualdob.plotting import check_image_path
 
         check_image_path(plot_path)
-    bga = parse_band(band_ga, "--band-ga")
-    bgp = parse_band(band_gp, "--band-gp")
+    bga = None if band_ga is None else parse_band(band_ga, "--band-ga")
+    bgp = None if band_gp is None else parse_band(band_gp, "--band-gp")
     if not (0 <= coherence_min < 1):
         raise SpecificationError(f"--coherence-min: {coherence_min!r} must lie in [0, 1)")
     if not (crosscheck_tol > 0):
         raise SpecificationError(f"--crosscheck-tol: {crosscheck_tol!r} must be positive")
-    if fix_ta_ms is not None and not (np.isfinite(fix_ta_ms) and fix_ta_ms >= 0):
-        raise SpecificationError(f"--fix-ta: {fix_ta_ms!r} must be a non-negative number of ms")
+    fix_ta_s = None if fix_ta is None else parse_quantity(fix_ta, "time", "--fix-ta", allow_zero=True)
     if period_samples is not None and period_samples < 4:
         raise SpecificationError(f"--period: {period_samples} samples is too short (at least 4)")
     assumptions: dict[str, Any] = {}
@@ -127,7 +110,7 @@ def command(input_path: str, output: str, plot_path: str | None, as_json: bool, 
             sampling = "none"
     platform = load_platform(platform_path)
     res = identify(sweep, platform=platform, band_ga_hz=bga, band_gp_hz=bgp, fit_gain=fit_gain, fit_delay=fit_delay,
-                   fix_ta_s=None if fix_ta_ms is None else fix_ta_ms * 1e-3, sampling=sampling,
+                   fix_ta_s=fix_ta_s, sampling=sampling,
                    coherence_min=coherence_min, period_samples=period_samples, crosscheck_tol=crosscheck_tol,
                    assumptions=assumptions)
     if plot_path:

@@ -28,8 +28,8 @@ def command() -> None:
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sensor noise.")
 @click.option("--excitation", default="stepped-sine", show_default=True,
               help="stepped-sine, chirp or multisine.")
-@click.option("--accel-range", default="1-1000", show_default=True, help="Acceleration sweep range [Hz], LOW-HIGH.")
-@click.option("--velocity-range", default="1-100", show_default=True, help="Velocity sweep range [Hz], LOW-HIGH.")
+@click.option("--accel-range", default="1-1000", show_default=True, help="Acceleration sweep band, e.g. 1-1000Hz.")
+@click.option("--velocity-range", default="1-100", show_default=True, help="Velocity sweep band, e.g. 1-100Hz.")
 @click.option("--accel-amplitude", type=float, default=1.0, show_default=True, help="Amplitude of u [V].")
 @click.option("--velocity-amplitude", type=float, default=0.02, show_default=True, help="Amplitude of v [rad/s].")
 @click.option("--duration", type=float, default=20.0, show_default=True,
@@ -51,12 +51,7 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
     from dualdob.sim.progress import progress_reporter
     from dualdob.sweepfile import write_sweep
 
-    def rng(text: str, opt: str) -> tuple[float, float]:
-        try:
-            lo, hi = (float(x.strip().lower().removesuffix("hz")) for x in text.split("-"))
-        except ValueError:
-            raise SpecificationError(f"{opt}: {text!r} is not a range LOW-HIGH in Hz, e.g. 1-1000") from None
-        return lo, hi
+    from .quantities import parse_band
 
     if excitation not in SWEEP_EXCITATIONS:
         raise SpecificationError(f"--excitation: {excitation!r} is unknown; use one of {', '.join(SWEEP_EXCITATIONS)}")
@@ -67,7 +62,7 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
     if not folder.is_dir() or not os.access(folder, os.W_OK):
         raise SpecificationError(f"-o {output}: folder {folder} does not exist or is not writable; choose another path")
     platform = load_platform(platform_path)
-    ra, rv = rng(accel_range, "--accel-range"), rng(velocity_range, "--velocity-range")
+    ra, rv = parse_band(accel_range, "--accel-range"), parse_band(velocity_range, "--velocity-range")
     state = {"last": 0}
     with progress_reporter(1000, "simulating sweep", quiet=quiet) as advance:
         def prog(done: int, total: int) -> None:

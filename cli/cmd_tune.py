@@ -3,40 +3,15 @@
 from __future__ import annotations
 
 import math
-import re
 
 import click
 
 from dualdob.errors import SpecificationError
 
 from .options import echo_json, json_option, platform_option
+from .quantities import parse_band
 
-__all__ = ["command", "parse_band"]
-
-_UNITS = {"hz": 1.0, "khz": 1e3, "mhz": 1e-3}
-
-
-def parse_band(text: str) -> tuple[float, float]:
-    """``"1-20Hz"`` -> ``(1.0, 20.0)`` [Hz]; units Hz (default), kHz, mHz.
-
-    Raises
-    ------
-    SpecificationError
-    """
-    m = re.fullmatch(r"\s*([0-9.eE+]+)\s*(?:-|\.\.|:|to)\s*([0-9.eE+]+)\s*([A-Za-z]*)\s*", text)
-    if not m:
-        raise SpecificationError(f"--band: {text!r} is not LOW-HIGH with a unit, e.g. 1-20Hz")
-    unit = m.group(3).lower() or "hz"
-    if unit not in _UNITS:
-        raise SpecificationError(f"--band: unknown unit {m.group(3)!r}; use Hz (e.g. 1-20Hz) or kHz")
-    try:
-        lo, hi = float(m.group(1)) * _UNITS[unit], float(m.group(2)) * _UNITS[unit]
-    except ValueError:
-        raise SpecificationError(f"--band: {text!r} is not LOW-HIGH with numbers, e.g. 1-20Hz") from None
-    if hi <= lo:
-        raise SpecificationError(f"--band: {text!r} is reversed or empty; give LOW-HIGH, e.g. 1-20Hz")
-    return lo, hi
-
+__all__ = ["command"]
 
 def _db_or_none(x: float) -> float:
     return x if math.isfinite(x) else float("inf")
@@ -106,7 +81,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
       dualdob tune --band 1-20Hz --model model.json -o design.json --plot rejection.png
       dualdob tune --band 1-20Hz --family fixed-order --order 3 --json
     """
-    lo, hi = parse_band(band)
+    lo, hi = parse_band(band, "--band")
     if budget_s <= 0 or not math.isfinite(budget_s):
         raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
     if starts < 1:

@@ -8,7 +8,8 @@ import click
 
 from dualdob.sim.plots import STRUCTURE_LABELS as _LABELS
 
-from .options import echo_json, json_option, parse_freqs, platform_option
+from .options import echo_json, json_option, platform_option
+from .quantities import parse_freqs
 
 __all__ = ["command"]
 

@@ -8,28 +8,8 @@ from typing import Any
 import click
 import numpy as np
 
-from dualdob.errors import SpecificationError
 
-__all__ = ["parse_freqs", "platform_option", "json_option", "echo_json"]
-
-
-def parse_freqs(text: str, *, option: str = "--freqs") -> np.ndarray:
-    """Parse ``"1,2,3,10"`` [Hz] into an array; errors name the option.
-
-    Raises
-    ------
-    SpecificationError
-    """
-    parts = [p.strip() for p in text.split(",") if p.strip()]
-    if not parts:
-        raise SpecificationError(f"{option}: empty list; pass comma-separated frequencies in Hz, e.g. 1,2,3,10")
-    try:
-        vals = np.array([float(p.lower().removesuffix("hz")) for p in parts])
-    except ValueError:
-        raise SpecificationError(f"{option}: {text!r} is not a comma-separated list of numbers (Hz)") from None
-    if not np.all(np.isfinite(vals)) or np.any(vals <= 0):
-        raise SpecificationError(f"{option}: frequencies must be positive and finite (Hz), got {text!r}")
-    return vals
+__all__ = ["platform_option", "json_option", "echo_json"]
 
 
 platform_option = click.option(

@@ -320,7 +320,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         reason = None
         if p[3] <= 0 or sd_ta > max_rel_sd * p[3]:
             reason = (f"Ta not identifiable from {f[0]:g}-{f[-1]:g} Hz (estimate {p[3]:.3g} +- {sd_ta:.2g} s); "
-                      f"fixed at 0 s: measure up to 1/(2 pi Ta) or pass fixed={{'Ta': ...}} / --fix-ta")
+                      f"fixed at 0 s: measure up to 1/(2 pi Ta) or pass --fix-ta (e.g. --fix-ta 0.35ms)")
         elif 2 * np.pi * f[-1] * p[3] < ta_band_ratio:
             reason = (f"Ta fixed at 0 s: the band stops at {f[-1]:g} Hz, far below the corner 1/(2 pi Ta) = "
                       f"{1 / (2 * np.pi * p[3]):.4g} Hz of the estimate {p[3]:.3g} s")
