@@ -1,0 +1,54 @@
+"""dualdob/sniff.py: a wrong file is named as what it is, with the command that takes it."""
+
+import doctest
+
+import h5py
+import numpy as np
+import pytest
+import scipy.io
+
+import dualdob.sniff
+from dualdob.errors import DualdobInputError
+from dualdob.sniff import expect, sniff
+
+
+def test_doctests():
+    assert doctest.testmod(dualdob.sniff, optionflags=doctest.ELLIPSIS).failed == 0
+
+
+@pytest.fixture
+def files(tmp_path):
+    out = {}
+    scipy.io.savemat(tmp_path / "a.mat", {"x": np.arange(3.0)})
+    out["mat5"] = tmp_path / "a.mat"
+    with h5py.File(tmp_path / "o.h5", "w") as f:
+        f.attrs["schema"] = "acme.frf"
+    out["hdf5"] = tmp_path / "o.h5"
+    (tmp_path / "e.csv").write_text("# exported by nothing\nfreq,H\n")
+    out["empty"] = tmp_path / "e.csv"
+    (tmp_path / "t.csv").write_text("1,2\n3,4\n")
+    out["table"] = tmp_path / "t.csv"
+    (tmp_path / "u.unv").write_text("    -1\n    58\nNONE\n")
+    out["uff"] = tmp_path / "u.unv"
+    (tmp_path / "m.json").write_text('{"schema": "dualdob.model", "version": 1}')
+    out["model"] = tmp_path / "m.json"
+    (tmp_path / "f.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(20))
+    out["image"] = tmp_path / "f.png"
+    (tmp_path / "z.csv").write_bytes(b"")
+    out["zero"] = tmp_path / "z.csv"
+    return out
+
+
+def test_kinds(files):
+    got = {name: sniff(p).kind for name, p in files.items()}
+    assert got == {"mat5": "mat5", "hdf5": "hdf5", "empty": "empty", "table": "table", "uff": "uff",
+                   "model": "model", "image": "image", "zero": "empty"}
+    assert sniff(files["hdf5"]).detail == "schema 'acme.frf'"
+
+
+def test_expect_names_the_file_and_the_command(files):
+    with pytest.raises(DualdobInputError, match=r"dualdob model .*not an input of identify; `dualdob tune --model`"):
+        expect(files["model"], {"sweep", "table"}, "identify")
+    with pytest.raises(DualdobInputError, match=r"no such file"):
+        expect(files["model"].parent / "nope.h5", {"sweep"}, "identify")
+    assert expect(files["table"], {"table"}, "identify").kind == "table"
