@@ -29,13 +29,21 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from dualdob.tuning import (
+    PaperFamily,
+    Theta,
+    TuneSpec,
+    check_stability,
+    evaluate,
+    ga_form_params,
+    paper_metrics,
+    tune_platform,
+)
+from dualdob.tuning.designio import predicted_noise
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 from dualdob.lti import Rational
 from dualdob.platform import load_platform
-from dualdob.tuning import (PaperFamily, Theta, TuneSpec, check_stability, evaluate, ga_form_params, paper_metrics,
-                            tune_platform)
-from dualdob.tuning.designio import predicted_noise
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
 # exactly the two constraints the paper's design violates, relaxed just enough (5.19 dB, 1.31)
@@ -128,8 +136,16 @@ def on_true_plant(platform, design) -> dict:
 
 
 def brute_force_paper(ctx) -> float:
-    """Dense grid of the paper family (theta 12 x 8 x 10, Kfa 61, 1-Kp 41) on the exact batch evaluator."""
-    from dualdob.tuning.problem import evaluate_batch
+    """Dense grid of the paper family (theta 12 x 8 x 10, Kfa 61, 1-Kp 41): the kernel's loop
+    quantities of all (Kfa, 1-Kp) pairs at once, judged by the goal rows."""
+    gs = ctx.goals
+
+    def evaluate_batch(ctx, th, X, Y):
+        t = gs.terms(ctx.family, th, X, Y)
+        viol = np.zeros(len(X))
+        for r in gs.imposed_rows:
+            viol = np.maximum(viol, np.max(r.value(t) - r.limit[:, None], axis=0))
+        return gs.objective.values_db(t).mean(axis=0), viol
 
     X, Y = np.meshgrid(np.linspace(0.0, 4.0, 61), np.linspace(0.0, 1.0, 41))
     Xc, Yc = X.ravel()[:, None], Y.ravel()[:, None]

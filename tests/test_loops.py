@@ -14,12 +14,12 @@ import warnings
 
 import numpy as np
 import pytest
+from dualdob.tuning.closedloop import closed_loop_ss
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dualdob.lti import Rational
-from dualdob.tuning.closedloop import closed_loop_ss
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 from .conftest import ga_form
 
@@ -180,3 +180,50 @@ def test_paper_acc_dob_peak(platform):
     assert f[da.argmax()] == pytest.approx(5.4, abs=0.2)
     # below the resonance it cannot be < 1 for positive DC gain of Cfa
     assert np.all(da[f < 5] > 1)
+
+
+# ----------------------------------------------------------------------------- the kernel
+def test_kernel_gradients_and_batch(mismatched):
+    """LoopTerms.grad against central differences for every quantity, and the (K, m) batch
+    path against m single evaluations."""
+    from dualdob.tuning.loops import QUANTITIES, Grid, loop_terms
+
+    p = mismatched
+    g = Grid.build(LoopBlocks.from_platform(p), hz_to_rad(np.logspace(-1, 3, 60)))
+    rng = np.random.default_rng(5)
+    n = 3
+    dCfa = rng.standard_normal((60, n)) + 1j * rng.standard_normal((60, n))
+    dCfp = rng.standard_normal((60, n)) + 1j * rng.standard_normal((60, n))
+    d = p.design("paper")
+    cfa, cfp = d.Cfa(g.s), d.Cfp(g.s)
+    t = loop_terms(g, cfa, cfp)
+    dt = t.grad(dCfa, dCfp)
+    h = 1e-7
+    for j in range(n):
+        tp = loop_terms(g, cfa + h * dCfa[:, j], cfp + h * dCfp[:, j])
+        tm = loop_terms(g, cfa - h * dCfa[:, j], cfp - h * dCfp[:, j])
+        for q in QUANTITIES:
+            fd = (tp.get(q) - tm.get(q)) / (2 * h)
+            np.testing.assert_allclose(dt.get(q)[:, j], fd, rtol=1e-6, atol=1e-6 * (1 + np.max(np.abs(fd))), err_msg=q)
+    m = 4
+    A = cfa[:, None] * rng.uniform(0, 2, m)
+    P = cfp[:, None] * rng.uniform(0, 1, m)
+    tb = loop_terms(g, A, P)
+    for k in range(m):
+        tk = loop_terms(g, A[:, k], P[:, k])
+        for q in QUANTITIES:
+            np.testing.assert_allclose(tb.get(q)[:, k], tk.get(q), rtol=1e-13, atol=1e-300, err_msg=q)
+
+
+def test_kernel_is_loop_response(mismatched):
+    """loop_response is the kernel: the same numbers as loop_terms on the same grid."""
+    from dualdob.tuning.loops import Grid, loop_terms
+
+    p = mismatched
+    b = LoopBlocks.from_platform(p, p.design("paper"))
+    r = loop_response(b, W)
+    g = Grid.build(b, W)
+    t = loop_terms(g, b.Cfa(g.s), b.Cfp(g.s))
+    np.testing.assert_allclose(t.Edual, r.Edual, rtol=1e-9)
+    np.testing.assert_allclose(t.noise_ccd / t.Den, r.noise_ccd, rtol=1e-9)
+    np.testing.assert_allclose(np.abs(t.sg_p) / np.abs(t.P0), r.small_gain_p, rtol=1e-9)

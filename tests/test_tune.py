@@ -7,16 +7,27 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from dualdob.cli.main import cli
+from dualdob.tuning import (
+    FixedOrderFamily,
+    PaperFamily,
+    Theta,
+    TuneSpec,
+    check_stability,
+    evaluate,
+    ga_form_params,
+    paper_metrics,
+    synthetic_model_file,
+    tune_platform,
+)
+from dualdob.tuning.api import context_for
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+from dualdob.tuning.noise import noise_budget
+from dualdob.tuning.problem import TuneContext
+
 from dualdob.designfile import load_design
 from dualdob.modelfile import write_model
 from dualdob.platform import Design
-from dualdob.tuning import (FixedOrderFamily, PaperFamily, Theta, TuneSpec, check_stability, evaluate, ga_form_params,
-                            paper_metrics, synthetic_model_file, tune_platform)
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
-from dualdob.tuning.noise import noise_budget
-from dualdob.tuning.problem import TuneContext, evaluate_batch
 
 from .conftest import ga_form
 
@@ -24,6 +35,18 @@ PAPER_AVG_DB = -2.689  # reference-platform figure of the paper's design (PREAMB
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
 # the paper's design is also feasible with the robust-set rows; (a) is met only without them (see docs/tuning.md)
 NO_ROBUST = dict(robust_ka=0.0, robust_wn=0.0, robust_xi=0.0, robust_latency_frames=0)
+
+
+def _batch(ctx, th, X, Y):
+    """Cost [dB] and worst violation (each goal in its unit) of many candidates at once, straight
+    from the kernel's (K, m) loop quantities and the goal rows (a second path to evaluate())."""
+    gs = ctx.goals
+    t = gs.terms(ctx.family, th, X, Y)
+    cost = gs.objective.values_db(t).mean(axis=0)
+    viol = np.zeros(len(X))
+    for r in gs.imposed_rows:
+        viol = np.maximum(viol, np.max(r.value(t) - r.limit[:, None], axis=0))
+    return cost, viol
 
 
 def _ctx(platform, spec, fam):
@@ -104,8 +127,8 @@ def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
     assert r.evaluation.worst_inband_db == pytest.approx(float(np.max(imp)), abs=1e-5)
     wide = loop_response(LoopBlocks.from_platform(platform, r.design), ctx.wide.w)
     assert r.evaluation.values["small gain Cfp (model)"]["value"] == pytest.approx(float(np.max(wide.small_gain_p)), rel=1e-5)
-    # and the batch evaluator agrees with the scalar one
-    c, v = evaluate_batch(ctx, r.theta, r.x[None, :], r.y[None, :])
+    # and the batch path (kernel on (K, m) arrays) agrees with the scalar one
+    c, v = _batch(ctx, r.theta, r.x[None, :], r.y[None, :])
     assert c[0] == pytest.approx(r.evaluation.cost_db, abs=1e-9)
     assert v[0] <= 1e-6
 
@@ -175,30 +198,30 @@ def test_b_paper_family_on_identified_model(platform):
 def test_working_set_cone_step_equals_full_program(platform, which):
     """A cone program on the working set (rows near their bounds, the rest re-checked) gives
     the step of the program with every row."""
-    import dualdob.tuning.optimize as opt
-    from dualdob.tuning.api import _context
-    from dualdob.tuning.designio import resolve_models
+    import dualdob.tuning.cone as cone
+    from dualdob.tuning.screen import screen_paper_family
 
-    ctx = _context(resolve_models(platform, None), TuneSpec(family="fixed-order"))
-    _, th, xa, ya = opt.screen_paper_family(ctx)[0]       # a feasible point
-    x, y = ctx.family.from_paper_coeffs(th, xa, ya)
+    ctx = context_for(platform, TuneSpec(family="fixed-order"))
+    st = screen_paper_family(ctx)[0]       # a feasible point
+    th = st.theta
+    x, y = ctx.family.from_paper_coeffs(th, st.x, st.y)
     assert evaluate(ctx, th, x, y).feasible
-    ws = opt._block_step(ctx, th, which, x, y, radius=0.3 if which == "xy" else None)
-    assert ws["working_set"] < ws["rows_total"]
-    cap, ratio = opt.ROW_CAP, opt.WS_RATIO
+    ws = cone.block_step(ctx, th, which, x, y, radius=0.3 if which == "xy" else None)
+    assert ws.working_set < ws.rows_total
+    cap, ratio = cone.ROW_CAP, cone.WS_RATIO
     try:
-        opt.ROW_CAP, opt.WS_RATIO = 10 ** 6, 0.0
-        full = opt._block_step(ctx, th, which, x, y, radius=0.3 if which == "xy" else None)
+        cone.ROW_CAP, cone.WS_RATIO = 10 ** 6, 0.0
+        full = cone.block_step(ctx, th, which, x, y, radius=0.3 if which == "xy" else None)
     finally:
-        opt.ROW_CAP, opt.WS_RATIO = cap, ratio
-    assert full["working_set"] == full["rows_total"]
-    assert ws["status"] in ("optimal", "optimal_inaccurate") and full["status"] in ("optimal", "optimal_inaccurate")
+        cone.ROW_CAP, cone.WS_RATIO = cap, ratio
+    assert full.working_set == full.rows_total
+    assert ws.ok and full.ok
     # the same optimal value (the joint program's minimiser need not be unique), and the
     # working-set answer satisfies every row of the full program
-    assert ws["objective"] == pytest.approx(full["objective"], rel=1e-5), (ws["status"], full["status"])
-    assert np.all(opt._row_ratio(full["rows"], ws["z"]) <= 1 + 1e-7)
+    assert ws.objective == pytest.approx(full.objective, rel=1e-5), (ws.status, full.status)
+    assert np.all(cone.row_ratio(full.rows, ws.z) <= 1 + 1e-7)
     if which != "xy":
-        np.testing.assert_allclose(ws["z"], full["z"], rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(ws.z, full.z, rtol=1e-4, atol=1e-6)
 
 
 def test_c_close_to_brute_force(platform, runs):
@@ -211,7 +234,7 @@ def test_c_close_to_brute_force(platform, runs):
     for f in np.geomspace(5.0, 80.0, 7):
         for xi in (0.5, 1.0, 2.0, 3.0):
             for T2 in np.geomspace(0.005, 0.05, 5):
-                c, v = evaluate_batch(ctx, Theta(f, xi, T2), Xc, Yc)
+                c, v = _batch(ctx, Theta(f, xi, T2), Xc, Yc)
                 ok = v <= 1e-9
                 if ok.any():
                     best = min(best, float(c[ok].min()))
@@ -381,13 +404,10 @@ def test_unstable_design_refused(platform):
         return check_stability(p, Design(d.name, Rational(d.Cfa.num * 300, d.Cfa.den), d.Cfp), continuous=False)
 
     with pytest.raises(UnstableDesignError, match="spectral radius"):
-        from dualdob.tuning.api import _context
-        from dualdob.tuning.designio import resolve_models
         from dualdob.tuning.optimize import tune
 
-        inp = resolve_models(platform, None)
-        ctx = _context(inp, TuneSpec(family="paper"))
-        tune(ctx, platform=platform, design_models={}, budget_s=60, max_inner=1, check=check, polish_iter=1)
+        ctx = context_for(platform, TuneSpec(family="paper"))
+        tune(ctx, platform=platform, design_models={}, budget_s=60, max_inner=1, check=check)
 
 
 @pytest.mark.parametrize("fam_name,noise", [("paper", False), ("fixed-order", False), ("fixed-order", True)])
@@ -395,21 +415,19 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
     """The refinement's rows: exact gradient in every coordinate (log theta and the linear
     variables) vs central differences, the worst row vs evaluate()'s margins (same
     constraints, second implementation), and a restricted stack equal to the full one's rows."""
-    from dualdob.tuning.api import _context
-    from dualdob.tuning.designio import resolve_models
-    from dualdob.tuning.search import Stacked, _unpack
+    from dualdob.tuning.search import unpack
 
     spec = TuneSpec(family=fam_name, max_noise_increase_db=0.5 if noise else float("inf"))
-    ctx = _context(resolve_models(platform, None), spec)
-    st = Stacked.build(ctx)
-    assert (ctx.noise is not None) == noise and st.n_rows == len(st.rows(ctx.family, Theta(9, 0.5, 0.01),
+    ctx = context_for(platform, spec)
+    st = ctx.goals
+    assert (ctx.noise is not None) == noise and st.n_rows == len(st.slsqp(ctx.family, Theta(9, 0.5, 0.01),
                                                                           np.zeros(ctx.family.nx),
                                                                           np.zeros(ctx.family.ny))[1])
     fam = ctx.family
     rng = np.random.default_rng(2)
     th = Theta(17.0, 0.9, 0.015)
     x, y = rng.uniform(0.05, 0.5, fam.nx), rng.uniform(0.05, 0.4, fam.ny)
-    J, g, dJ, G = st.rows(fam, th, x, y, grad=True)
+    J, g, dJ, G = st.slsqp(fam, th, x, y, grad=True)
     v = np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x, y])
     assert dJ.shape == (len(v),) and G.shape == (len(g), len(v))
     for i in range(len(v)):
@@ -417,8 +435,8 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
         vp, vm = v.copy(), v.copy()
         vp[i] += h
         vm[i] -= h
-        Jp, gp = st.rows(fam, *_unpack(vp, fam.nx))
-        Jm, gm = st.rows(fam, *_unpack(vm, fam.nx))
+        Jp, gp = st.slsqp(fam, *unpack(vp, fam.nx))
+        Jm, gm = st.slsqp(fam, *unpack(vm, fam.nx))
         assert dJ[i] == pytest.approx((Jp - Jm) / (2 * h), rel=1e-5, abs=1e-7)
         np.testing.assert_allclose(G[:, i], (gp - gm) / (2 * h), atol=1e-5)
     ev = evaluate(ctx, th, x, y)
@@ -436,8 +454,8 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
     # restriction: a random subset of rows (every kind), on fewer points, gives the same rows
     W = np.sort(np.union1d(rng.choice(len(g), size=len(g) // 5, replace=False), [len(g) - 1]))
     sub = st.restrict(W)
-    assert len(sub.s) < len(st.s)
-    Js, gs, dJs, Gs = sub.rows(fam, th, x, y, grad=True)
+    assert len(sub.grid.w) < len(st.grid.w)
+    Js, gs, dJs, Gs = sub.slsqp(fam, th, x, y, grad=True)
     assert Js == J
     np.testing.assert_allclose(gs, g[W], rtol=0, atol=1e-14)
     np.testing.assert_allclose(Gs, G[W], rtol=0, atol=1e-12)
@@ -460,9 +478,6 @@ def test_refine_halts_and_restarts_yet_ends_feasible(platform, monkeypatch):
     """SLSQP stops at the first iterate that breaks a row outside its working set and restarts
     before it; the refinement still ends at a point every row (and evaluate) accepts."""
     import dualdob.tuning.search as search
-    from dualdob.tuning.api import _context
-    from dualdob.tuning.designio import resolve_models
-
     stops = []
 
     class Spy(search._Stopped):
@@ -471,10 +486,10 @@ def test_refine_halts_and_restarts_yet_ends_feasible(platform, monkeypatch):
             stops.append(self.message)
 
     monkeypatch.setattr(search, "_Stopped", Spy)
-    ctx = _context(resolve_models(platform, None), TuneSpec())
+    ctx = context_for(platform, TuneSpec())
     th, x, y = PaperFamily(ctx.family.ga_model).from_paper(platform.design("paper").Cfa, platform.design("paper").Cfp)
     xs, ys = ctx.family.from_paper_coeffs(th, x, y)
-    r = search.refine(ctx, search.Stacked.build(ctx), th, xs, ys)
+    r = search.refine(ctx, ctx.goals, th, xs, ys)
     assert stops, "this start is known to leave its first working set"
     ev = evaluate(ctx, r.theta, r.x, r.y)
     assert ev.feasible and r.min_row >= 0 and r.cost_db == pytest.approx(ev.cost_db, abs=1e-9)

@@ -2,14 +2,29 @@
 
 from .api import TuneRun, paper_metrics, tune_platform
 from .designio import ModelInputs, design_document, resolve_models, synthetic_model_file
-from .noise import NoiseBudget, noise_budget
 from .families import FixedOrderFamily, PaperFamily, Theta, ga_form_params, make_family
-from .optimize import TuneResult, check_stability, kkt_report, solve_inner, tune
+from .goals import BandAverage, GoalSet, IntegralGoal, RowFamily
+from .loops import (
+    Grid,
+    LoopBlocks,
+    LoopResponse,
+    LoopTerms,
+    frequency_grid,
+    hz_to_rad,
+    in_band,
+    loop_response,
+    loop_terms,
+)
+from .noise import NoiseBudget, noise_budget
+from .optimize import Candidate, Certificate, Stages, TuneResult, check_stability, kkt_report, solve_inner, tune
 from .problem import TuneContext, TuneSpec, evaluate
+from .screen import Start
 
 __all__ = [
     "TuneSpec", "TuneContext", "TuneResult", "TuneRun", "Theta", "PaperFamily", "FixedOrderFamily", "make_family",
     "ga_form_params", "tune", "tune_platform", "solve_inner", "evaluate", "check_stability", "kkt_report",
     "resolve_models", "synthetic_model_file", "design_document", "paper_metrics", "ModelInputs",
-    "noise_budget", "NoiseBudget",
+    "noise_budget", "NoiseBudget", "Stages", "Start", "Candidate", "Certificate", "GoalSet", "RowFamily",
+    "IntegralGoal", "BandAverage", "Grid", "LoopBlocks", "LoopResponse", "LoopTerms", "loop_terms", "loop_response",
+    "frequency_grid", "in_band", "hz_to_rad",
 ]

@@ -2,34 +2,42 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from dualdob.errors import SpecificationError
+from dualdob.errors import DualdobWarning, SpecificationError
 from dualdob.modelfile import ModelFile
 from dualdob.platform import Platform
 
 from .designio import ModelInputs, resolve_models
 from .families import PaperFamily, make_family
 from .loops import LoopBlocks
-from .optimize import TuneResult, tune
+from .optimize import Stages, TuneResult, tune
 from .problem import TuneContext, TuneSpec, evaluate
+from .screen import Start
 
-__all__ = ["TuneRun", "tune_platform", "paper_metrics"]
+__all__ = ["TuneRun", "tune_platform", "paper_metrics", "context", "context_for"]
 
 
 @dataclass
 class TuneRun:
-    """A finished tuning run: the result, its context and the models used."""
+    """A finished tuning run: the result, its context, the models used and the warnings raised.
+
+    ``warnings`` holds the messages of the :class:`DualdobWarning` s raised while tuning (they
+    are also re-emitted, so a caller's own filters see them).
+    """
 
     result: TuneResult
     ctx: TuneContext
     inputs: ModelInputs
+    warnings: list[str] = field(default_factory=list)
 
 
-def _context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
+def context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
+    """The tuning context (grids, goals, family) of resolved model inputs and a specification."""
     p = inputs.platform
     blocks = LoopBlocks.from_platform(p, None).with_(model_delay_s=inputs.model_delay_s)
     try:
@@ -40,13 +48,27 @@ def _context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
     if np.isfinite(spec.max_noise_increase_db):
         from .noise import noise_grid
 
-        ng = noise_grid(p, n=160)    # 0.04 % from the 4000-point budget on the reference
+        ng = noise_grid(p, n=160)    # docs/tuning.md: within 2e-4 dB of the 4000-point budget
     return TuneContext.build(blocks, spec, fam, p.rates.fast_hz / 2, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
-                              ccd_hz=p.rates.ccd_hz, noise_grid=ng)
+                             ccd_hz=p.rates.ccd_hz, noise_grid=ng)
+
+
+def context_for(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None) -> TuneContext:
+    """:func:`context` of ``platform`` (and ``model``, as :func:`tune_platform` takes it).
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> ctx = context_for(load_platform(), TuneSpec())
+    >>> len(ctx.band.w), ctx.family.name
+    (200, 'fixed-order')
+    """
+    return context(resolve_models(platform, model), spec)
 
 
 def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None, *,
-                  budget_s: float = 60.0, max_inner: int | None = 4, check: Any = None) -> TuneRun:
+                  budget_s: float = 60.0, max_inner: int | None = 4, check: Any = None,
+                  stages: Stages = Stages()) -> TuneRun:
     """Tune the dual-DOB compensators of ``platform`` for ``spec``.
 
     Parameters
@@ -62,15 +84,24 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
         Cap on the number of local refinements (makes a run independent of machine load).
     check : callable, optional
         Stability check with the signature of :func:`dualdob.tuning.optimize.check_stability`
-        default :func:`dualdob.tuning.optimize.check_stability`.
+        (default: its multi-rate verdict).
+    stages : Stages
+        Stage switches of the tuner (:class:`dualdob.tuning.optimize.Stages`).
 
     Raises
     ------
     SpecificationError, ModelFileError, UnstableDesignError
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> run = tune_platform(load_platform(), TuneSpec(family="paper"), max_inner=1)
+    >>> run.result.evaluation.cost_db < -2.0, run.result.stability["stable"]
+    (True, True)
     """
     spec.validate(platform)
     inputs = resolve_models(platform, model)
-    ctx = _context(inputs, spec)
+    ctx = context(inputs, spec)
     starts = []
     if "paper" in platform.designs:
         # the platform's own design (in the paper family's coordinates) is one start of the local search
@@ -78,13 +109,21 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
             d = platform.design("paper")
             th, x, y = PaperFamily(ctx.family.ga_model).from_paper(d.Cfa, d.Cfp)
             if np.all(np.isfinite([th.f_fa_hz, th.xi_fa, th.T2_s, *x, *y])) and th.T2_s > 0 and th.xi_fa > 0:
-                starts.append(("platform design 'paper'", th, x, y))
+                starts.append(Start("platform design 'paper'", th, x, y))
         except (ValueError, IndexError, ZeroDivisionError):
             pass
-    res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner, starts_extra=starts, check=check,
-               design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
-                              "model_delay_s": inputs.model_delay_s})
-    return TuneRun(res, ctx, inputs)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DualdobWarning)
+        res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner, starts_extra=starts,
+                   check=check, stages=stages,
+                   design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
+                                  "model_delay_s": inputs.model_delay_s})
+    msgs = []
+    for w in caught:
+        if issubclass(w.category, DualdobWarning):
+            msgs.append(str(w.message))
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return TuneRun(res, ctx, inputs, msgs)
 
 
 def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
@@ -97,9 +136,7 @@ def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
         th, x, y = pf.from_paper(d.Cfa, d.Cfp)
     except (ValueError, IndexError, ZeroDivisionError):
         return None
-    sub = TuneContext(run.ctx.blocks, run.ctx.spec, pf, run.ctx.band, run.ctx.wide, run.ctx.frf, run.ctx.nyquist_hz,
-                      run.ctx.frf_freq_hz, run.ctx.bounds, run.ctx.robust, run.ctx.noise)
-    ev = evaluate(sub, th, x, y)
+    ev = evaluate(run.ctx.with_family(pf), th, x, y)
     return {"band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
             "worst_inband_freq_hz": ev.worst_inband_hz, "feasible_under_spec": ev.feasible,
             "violated": sorted(k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -1e-6),

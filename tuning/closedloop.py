@@ -20,20 +20,12 @@ import numpy as np
 
 from dualdob.lti import Rational, balanced_ss
 
-from .loops import LoopBlocks
+from .loops import LoopBlocks, pade_rational
 
 __all__ = ["DEFAULT_PADE_ORDER", "closed_loop_ss", "StabilityReport", "continuous_stability", "pade_rational"]
 
 #: Padé order of each delay in the continuous-time stability check.
 DEFAULT_PADE_ORDER = 6
-
-
-def pade_rational(delay_s: float, order: int) -> Rational:
-    """Padé approximant of ``exp(-s delay_s)`` as a :class:`Rational` (1 when no delay)."""
-    if delay_s <= 0.0 or order <= 0:
-        return Rational.constant(1.0)
-    num, den = control.pade(delay_s, order)
-    return Rational(np.asarray(num, float), np.asarray(den, float))
 
 
 def _ss(g: Rational, name: str, inp: str, out: str) -> control.StateSpace:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .loops import LoopBlocks, hz_to_rad
+from .loops import Grid, LoopBlocks, frequency_grid, hz_to_rad, loop_terms
 
 __all__ = ["LoopMargins", "margins_from_response", "loop_margins"]
 
@@ -124,20 +124,13 @@ def loop_margins(blocks: LoopBlocks, *, f_min_hz: float = 0.01, f_max_hz: float 
     """
     if f_max_hz is None:
         f_max_hz = 1.0 / (4.0 * blocks.plant_delay_s) if blocks.plant_delay_s > 0 else 5000.0
-    f = np.logspace(np.log10(f_min_hz), np.log10(f_max_hz), n)
-    w = hz_to_rad(f)
-    s = 1j * w
-    Ga = blocks.Ga(s) * np.exp(-s * blocks.plant_delay_s)
-    Gam = blocks.Ga_model(s)
-    Ca, Cv, Cp, Cfa, Cfp = (blocks.Ca(s), blocks.Cv(s), blocks.Cp(s), blocks.Cfa(s), blocks.Cfp(s))
-    Da = 1.0 - Gam * Cfa
-    A_a = 1.0 + Ga * Ca + (Ga - Gam) * Cfa
-    A = A_a + Ga * Ca * Cv / s
-    B = Ga * Ca * Cv / s**2
-    Dp = 1.0 - (blocks.Gp_model * blocks.Cfp)(s) * np.exp(-s * blocks.model_delay_s)
-    D = np.exp(-s * blocks.delay_s)
+    f = frequency_grid(f_min_hz, f_max_hz, n)
+    g = Grid.build(blocks, hz_to_rad(f))
+    s = g.s
+    t = loop_terms(g, blocks.Cfa(s), blocks.Cfp(s), GpmCfp=(blocks.Gp_model * blocks.Cfp)(s))
+    GaCaCv_s = g.Ga * g.Ca * g.Cv / s
     return {
-        "acceleration": margins_from_response(f, Ga * (Ca + Cfa) / Da),
-        "velocity": margins_from_response(f, Ga * Ca * Cv / (s * A_a)),
-        "position": margins_from_response(f, (Cp + Cfp) * D * B / (A * Dp)),
+        "acceleration": margins_from_response(f, g.Ga * (g.Ca + t.Cfa) / t.Da),
+        "velocity": margins_from_response(f, GaCaCv_s / (t.A - GaCaCv_s)),
+        "position": margins_from_response(f, (g.Cp + t.Cfp) * g.D * g.B / (t.A * t.Dp)),
     }

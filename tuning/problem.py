@@ -28,16 +28,14 @@ Constraints (``ratio`` below means ``|E_dual| / |E_0|``), each with a CLI option
   step that breaks it is refused), not inside the cone programs;
 * nominal stability, checked after solving (:func:`dualdob.tuning.optimize.check_stability`).
 
-Every constraint is a *ratio row* ``|N(z)| <= b |M(z)|`` with ``N``, ``M`` affine in the block
-of linear variables ``z`` being optimised (``x`` of Cfa with Cfp fixed, or ``y`` of Cfp with
-Cfa fixed; a plain magnitude bound has a constant ``M``). The inner convex approximation
-``|M| >= Re(M conj(M_k)) / |M_k|`` (tight at the current point ``M_k``) makes each row a
-second-order cone whose feasible set lies inside the true one.
+Every constraint is a row family of :mod:`dualdob.tuning.goals` (``c |N| <= L |M|`` with
+``N``, ``M`` kernel quantities), built here from the specification (:func:`build_goals`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -45,16 +43,21 @@ import numpy as np
 from dualdob.errors import SpecificationError
 from dualdob.platform import Platform
 
-from .families import Family, Theta, theta_bounds
-from .loops import LoopBlocks
+from .families import Family, Theta, ga_form_params, theta_bounds
+from .goals import BandAverage, GoalSet, IntegralGoal, RowFamily
+from .loops import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
 
-__all__ = ["TuneSpec", "TuneContext", "AffineRows", "block_rows", "evaluate", "Evaluation",
-           "REPORT_FREQS_HZ", "N_BAND", "NoiseGrid", "noise_terms", "dense_check"]
+__all__ = ["TuneSpec", "TuneContext", "build_goals", "evaluate", "Evaluation", "REPORT_FREQS_HZ", "N_BAND", "N_WIDE",
+           "NoiseGrid", "dense_check", "OPTION_OF"]
 
 #: Frequencies of the predicted-rejection table of design.json [Hz].
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
 #: Number of log-spaced in-band frequencies of the cost.
 N_BAND = 200
+#: Number of log-spaced frequencies of the wide grid (0.05 Hz to the fast Nyquist frequency).
+N_WIDE = 120
+#: Lowest frequency of the wide grid [Hz].
+F_WIDE_LO = 0.05
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,13 @@ class TuneSpec:
     coef_bound: float = 20.0
 
     def relaxed(self, **kw: Any) -> "TuneSpec":
-        from dataclasses import replace
+        """A copy with some options changed.
+
+        Examples
+        --------
+        >>> TuneSpec().relaxed(max_inband_excess_db=6.0).max_inband_excess_db
+        6.0
+        """
         return replace(self, **kw)
 
     def validate(self, platform: Platform) -> None:
@@ -194,35 +203,6 @@ class TuneSpec:
 
 
 @dataclass
-class _Grid:
-    """Block responses at one frequency grid."""
-
-    w: np.ndarray
-    Ga: np.ndarray
-    Gam: np.ndarray
-    Gpm: np.ndarray
-    Cp: np.ndarray
-    D: np.ndarray
-    Dm: np.ndarray
-    A0: np.ndarray
-    B: np.ndarray
-    P3: np.ndarray
-    Ca: np.ndarray
-
-    @classmethod
-    def build(cls, blocks: LoopBlocks, w: np.ndarray, Ga_frf: np.ndarray | None = None) -> "_Grid":
-        s = 1j * w
-        Ga = blocks.Ga(s) * np.exp(-s * blocks.plant_delay_s) if Ga_frf is None else np.asarray(Ga_frf, complex)
-        Ca, Cv, Cp = blocks.Ca(s), blocks.Cv(s), blocks.Cp(s)
-        D = np.exp(-s * blocks.delay_s)
-        GaCa = Ga * Ca
-        A0 = 1.0 + GaCa + GaCa * Cv / s
-        B = GaCa * Cv / s ** 2
-        return cls(w=w, Ga=Ga, Gam=blocks.Ga_model(s), Gpm=blocks.Gp_model(s), Cp=Cp, D=D,
-                   Dm=np.exp(-s * blocks.model_delay_s), A0=A0, B=B, P3=A0 + Cp * D * B, Ca=Ca)
-
-
-@dataclass
 class NoiseGrid:
     """The white-noise budget on the tuner's grid (:func:`dualdob.tuning.noise.noise_grid`).
 
@@ -232,36 +212,29 @@ class NoiseGrid:
     bound less :attr:`BACKOFF_DB`; :func:`evaluate` checks the bound itself in dB).
     """
 
-    grid: _Grid
+    grid: Grid
     W: np.ndarray
     var0: float
     var_target: float
 
     #: The search (SLSQP) aims this much below the bound [dB]: the tuner's 160-point grid
-    #: differs from the 4000-point budget reported in design.json by <= 2e-4 dB (measured).
+    #: differs from the 4000-point budget reported in design.json by <= 2e-4 dB (docs/tuning.md).
     #: The exact check (:func:`evaluate`) holds the bound itself, so three loops stay feasible.
     BACKOFF_DB = 1e-3
+    #: The kernel quantities of the three noise transfers (over ``Den``), in the rows of ``W``.
+    NUMS = ("noise_acc", "noise_gyro", "noise_ccd")
 
     @classmethod
     def build(cls, blocks: LoopBlocks, f: np.ndarray, W: np.ndarray, increase_db: float) -> "NoiseGrid":
-        g = _Grid.build(blocks, 2 * np.pi * f)
-        var0 = float(np.sum(W * noise_terms(g, 0.0, 0.0)))
+        g = Grid.build(blocks, 2 * np.pi * f)
+        ng = cls(g, W, 1.0, 1.0)
+        var0 = ng.variance(0.0, 0.0)
         return cls(g, W, var0, var0 * 10 ** ((increase_db - cls.BACKOFF_DB) / 10))
 
-    def variance(self, cfa: np.ndarray, cfp: np.ndarray) -> float:
-        return float(np.sum(self.W * noise_terms(self.grid, cfa, cfp)))
-
-
-def noise_terms(g: _Grid, cfa: Any, cfp: Any) -> np.ndarray:
-    """``|T_a|^2, |T_w|^2, |T_c|^2`` on grid ``g`` for the compensator responses ``cfa, cfp``
-    (the loop algebra's noise transfers, :func:`dualdob.tuning.loops.loop_response`)."""
-    s = 1j * g.w
-    A = g.A0 + (g.Ga - g.Gam) * cfa
-    Dp = 1 - g.Gpm * cfp * g.Dm
-    DB = g.D * g.B
-    Den = A * Dp + (g.Cp + cfp) * DB
-    return np.stack([np.abs(g.Ga * (g.Ca + cfa) * Dp / (s ** 2 * Den)) ** 2, np.abs(g.B * Dp / Den) ** 2,
-                     np.abs((g.Cp + cfp) * g.B / Den) ** 2])
+    def variance(self, cfa: Any, cfp: Any) -> float:
+        """White-noise LOS variance [rad^2] of compensator responses ``cfa``, ``cfp`` on the grid."""
+        t = loop_terms(self.grid, cfa, cfp)
+        return float(sum(np.sum(self.W[i] * np.abs(t.get(n) / t.Den) ** 2) for i, n in enumerate(self.NUMS)))
 
 
 @dataclass
@@ -274,56 +247,76 @@ class TuneContext:
         Nominal blocks (compensators zero); ``Ga`` is the nominal plant (the model).
     spec : TuneSpec
     family : Family
-    band, wide, frf : _Grid
-        Responses on the 200 in-band frequencies, on a wide log grid (0.05 Hz to the fast
+    band, wide, frf : Grid
+        Blocks on the :data:`N_BAND` in-band frequencies, on a wide log grid (0.05 Hz to the fast
         Nyquist frequency) and at the measured FRF's lines (``None`` without data).
+    robust : list of Grid
+        The robustness set's plants (:func:`robust_grids`).
+    noise : NoiseGrid or None
+        With a finite ``--max-noise-increase-db``.
     """
 
     blocks: LoopBlocks
     spec: TuneSpec
     family: Family
-    band: _Grid
-    wide: _Grid
-    frf: _Grid | None
+    band: Grid
+    wide: Grid
+    frf: Grid | None
     nyquist_hz: float
     frf_freq_hz: np.ndarray | None = None
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
-    robust: list[_Grid] = field(default_factory=list)
+    robust: list[Grid] = field(default_factory=list)
     noise: NoiseGrid | None = None
 
     @classmethod
     def build(cls, blocks: LoopBlocks, spec: TuneSpec, family: Family, nyquist_hz: float, *,
               frf_freq_hz: np.ndarray | None = None, frf_H: np.ndarray | None = None,
-              n_wide: int = 120, ccd_hz: float = 100.0,
+              n_wide: int = N_WIDE, ccd_hz: float = 100.0,
               noise_grid: tuple[np.ndarray, np.ndarray] | None = None) -> "TuneContext":
         """The grids of a run; ``noise_grid`` = ``(f, W)`` of :func:`dualdob.tuning.noise.noise_grid`
         (needed when ``spec.max_noise_increase_db`` is finite)."""
         lo, hi = spec.band_hz
-        wb = 2 * np.pi * np.logspace(np.log10(lo), np.log10(hi), N_BAND)
-        fw = np.logspace(np.log10(0.05), np.log10(0.999 * nyquist_hz), n_wide)
-        ww = 2 * np.pi * fw
         frf = None
         if frf_freq_hz is not None and frf_H is not None and len(frf_freq_hz):
             keep = np.asarray(frf_freq_hz) > 0
             frf_freq_hz = np.asarray(frf_freq_hz, float)[keep]
-            frf = _Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
-        robust = _robust_grids(blocks, spec, ccd_hz)
-        return cls(blocks=blocks, spec=spec, family=family, band=_Grid.build(blocks, wb), robust=robust,
-                   wide=_Grid.build(blocks, ww), frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz,
-                   bounds=theta_bounds(2 * nyquist_hz, ccd_hz),
+            frf = Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
+        return cls(blocks=blocks, spec=spec, family=family,
+                   band=Grid.build(blocks, 2 * np.pi * frequency_grid(lo, hi, N_BAND)),
+                   wide=Grid.build(blocks, 2 * np.pi * wide_frequencies(nyquist_hz, n_wide)),
+                   frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz,
+                   bounds=theta_bounds(2 * nyquist_hz, ccd_hz), robust=robust_grids(blocks, spec, ccd_hz),
                    noise=NoiseGrid.build(blocks, *noise_grid, spec.max_noise_increase_db)
                    if noise_grid is not None and np.isfinite(spec.max_noise_increase_db) else None)
 
+    def with_family(self, family: Family) -> "TuneContext":
+        """The same grids and specification for another family."""
+        return replace(self, family=family)
+
+    def with_spec(self, spec: TuneSpec) -> "TuneContext":
+        """The same grids for another specification (its band must be the same)."""
+        return replace(self, spec=spec)
+
+    @cached_property
+    def goals(self) -> GoalSet:
+        """Every goal of the run on one stacked grid (:func:`build_goals`)."""
+        return build_goals(self)
+
     @property
     def f_band(self) -> np.ndarray:
-        return self.band.w / (2 * np.pi)
+        return self.band.f_hz
 
     @property
     def f_wide(self) -> np.ndarray:
-        return self.wide.w / (2 * np.pi)
+        return self.wide.f_hz
 
 
-def _robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32) -> list[_Grid]:
+def wide_frequencies(nyquist_hz: float, n: int = N_WIDE) -> np.ndarray:
+    """The wide grid [Hz]: ``n`` log-spaced points from 0.05 Hz to just below the fast Nyquist frequency."""
+    return frequency_grid(F_WIDE_LO, 0.999 * nyquist_hz, n)
+
+
+def robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32) -> list[Grid]:
     """Plants of the robustness set on which the small-gain rows are also imposed.
 
     The 8 vertices of ``Ka (1 +- robust_ka)``, ``wn (1 +- robust_wn)``, ``xi (1 +- robust_xi)``
@@ -333,15 +326,13 @@ def _robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32
     plant stable, the two small-gain bounds certify its stability with the observers
     (DESIGN.md §2); this is what keeps the Monte-Carlo set stable.
     """
-    from .families import ga_form_params
-
     if spec.robust_ka == spec.robust_wn == spec.robust_xi == 0 and spec.robust_latency_frames == 0:
         return []
     try:
         f0 = ga_form_params(blocks.Ga_model)
     except ValueError:
         return []
-    w = 2 * np.pi * np.geomspace(0.5, 200.0, n)
+    w = 2 * np.pi * frequency_grid(0.5, 200.0, n)
     s = 1j * w
     dT = spec.robust_latency_frames / ccd_hz
     out = []
@@ -355,177 +346,101 @@ def _robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32
             for c in (-1, 1):
                 H = ga(f0["Ka"] * (1 + a * spec.robust_ka), f0["wn"] * (1 + b * spec.robust_wn),
                        f0["xi"] * (1 + c * spec.robust_xi))
-                out.append(_Grid.build(blocks.with_(delay_s=blocks.delay_s + dT), w, H))
+                out.append(Grid.build(blocks.with_(delay_s=blocks.delay_s + dT), w, H))
     H0 = ga(f0["Ka"], f0["wn"], f0["xi"])
     for sgn in (-1, 1):
         if dT > 0:
-            out.append(_Grid.build(blocks.with_(delay_s=max(blocks.delay_s + sgn * dT, 0.0)), w, H0))
+            out.append(Grid.build(blocks.with_(delay_s=max(blocks.delay_s + sgn * dT, 0.0)), w, H0))
     return out
 
 
-@dataclass
-class AffineRows:
-    """Rows ``|N0 + Nz z| <= b |M0 + Mz z|`` of one block problem (complex arrays).
+#: The CLI option that moves each goal (named when a specification is infeasible).
+OPTION_OF = {
+    "in-band excess [dB]": "--max-inband-excess-db",
+    "in-band depth [dB]": "--max-inband-depth-db",
+    "out-of-band tolerance [dB]": "--out-band-tol-db",
+    "peak |E_dual| [dB]": "--peak-db",
+    "|1 - Ga~ Cfa| where attainable": "--acc-dob-limit",
+    "small gain Cfp (model)": "--small-gain-margin", "small gain Cfa (model)": "--small-gain-margin",
+    "small gain Cfp (FRF)": "--small-gain-margin", "small gain Cfa (FRF)": "--small-gain-margin",
+    "small gain Cfp (robust set)": "--robust-margin or the --robust-* set",
+    "small gain Cfa (robust set)": "--robust-margin or the --robust-* set",
+    "LOS noise increase [dB]": "--max-noise-increase-db",
+}
 
-    ``group`` names each row's constraint and ``f_hz`` its frequency.
+
+def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
+    """The goal set of ``ctx`` (``wide`` replaces the wide grid, e.g. for :func:`dense_check`).
+
+    Rows (see the module docstring for what each means):
+
+    * rejection ``|E_dual/E_0|`` (``Num/Den`` scaled by ``|P3|``): the in-band excess on the
+      band and the wide grid's in-band points, the out-of-band tolerance on the rest, and the
+      depth floor on the band (``Den/Num`` scaled by ``1/|P3|``);
+    * the peak of ``|E_dual|`` on the wide and band grids;
+    * the small-gain ratios ``|Cfp Q| / |P0|`` and ``|(Ga - Ga~) Cfa| / |P3|`` on the wide
+      grid (model), the FRF lines and the robust set;
+    * ``|1 - Ga~ Cfa|`` where attainable (``Re Ga~ >= 0`` and at most the band top, DESIGN.md
+      §4; far above the band ``|1 - Ga~ Cfa|`` tends to 1 from above for any strictly proper
+      ``Cfa`` and the out-of-band tolerance governs), reported elsewhere;
+    * with ``--max-noise-increase-db``, the white-noise LOS variance (an integral goal).
     """
-
-    N0: np.ndarray
-    Nz: np.ndarray
-    M0: np.ndarray
-    Mz: np.ndarray
-    b: np.ndarray
-    group: np.ndarray
-    f_hz: np.ndarray
-
-
-def _ratio_bound(ctx: TuneContext, g: _Grid, inband: bool) -> np.ndarray:
     sp = ctx.spec
-    rho = 10 ** ((sp.max_inband_excess_db if inband else sp.out_band_tol_db) / 20)
-    return np.minimum(rho / np.abs(g.P3), 10 ** (sp.peak_db / 20))
-
-
-def _attainable(g: _Grid, spec: "TuneSpec | None" = None, f_res_hz: float | None = None) -> np.ndarray:
-    """Where ``|1 - Ga~ Cfa| <= limit`` is enforced: ``Re Ga~(jw) >= 0`` and ``f <= band top``.
-
-    Below the resonance ``Re Ga~ < 0`` (cannot hold, DESIGN.md §4). Far above the band any
-    strictly proper ``Cfa`` times the rolling-off ``Ga~`` has a phase past -90 deg, so
-    ``|1 - Ga~ Cfa|`` tends to 1 from above; there it is reported and the out-of-band
-    tolerance on ``E_dual/E_0`` governs.
-    """
-    m = g.Gam.real >= 0
-    if spec is not None:
-        m &= g.w / (2 * np.pi) <= spec.band_hz[1] * (1 + 1e-12)
-    return m
-
-
-def _block_terms(g: _Grid, which: str, phi: np.ndarray, psi: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict[str, tuple]:
-    """Affine forms (c0, C) of every loop quantity in the block variable at grid ``g``.
-
-    ``which`` is ``"x"``, ``"y"`` (exact affine forms) or ``"xy"`` (both, products linearised).
-    """
-    zp = np.zeros(0)
-    s = 1j * g.w
-    cfa = phi @ x
-    cfp = psi @ y
-    dG = g.Ga - g.Gam
-    if which == "xy":
-        nx, ny = phi.shape[1], psi.shape[1]
-        Phi = np.concatenate([phi, np.zeros((len(g.w), ny), complex)], axis=1)
-        Psi = np.concatenate([np.zeros((len(g.w), nx), complex), psi], axis=1)
-        zp = np.concatenate([x, y])
-        zero = np.zeros((len(g.w), nx + ny), complex)
-        Da = (np.ones_like(cfa), -g.Gam[:, None] * Phi)
-        A = (g.A0, dG[:, None] * Phi)
-        Dp = (np.ones_like(cfp), -(g.Dm * g.Gpm)[:, None] * Psi)
-        Cfp = (np.zeros_like(cfp), Psi)
-        Cfa = (np.zeros_like(cfa), Phi)
-    elif which == "x":
-        n = phi.shape[1]
-        zero = np.zeros((len(g.w), n), complex)
-        Da = (np.ones_like(cfa), -g.Gam[:, None] * phi)
-        A = (g.A0, dG[:, None] * phi)
-        Dp_v = 1.0 - g.Gpm * cfp * g.Dm
-        Dp = (Dp_v, zero)
-        Cfp = (cfp, zero)
-        Cfa = (np.zeros_like(cfa), phi)
-    else:
-        n = psi.shape[1]
-        zero = np.zeros((len(g.w), n), complex)
-        Da = (1.0 - g.Gam * cfa, zero)
-        A = (g.A0 + dG * cfa, zero)
-        Dp = (np.ones_like(cfp), -(g.Dm * g.Gpm)[:, None] * psi)
-        Cfp = (np.zeros_like(cfp), psi)
-        Cfa = (cfa, zero)
-    del s
-
-    def mul(p: tuple, q: tuple) -> tuple:
-        # product of two affine forms, one of which is constant in z
-        if not np.any(p[1]):
-            return p[0] * q[0], p[0][:, None] * q[1]
-        if not np.any(q[1]):
-            return p[0] * q[0], q[0][:, None] * p[1]
-        # joint block: first-order expansion of the bilinear product at zp (not a bound;
-        # the joint step is a trust-region step verified on the exact algebra)
-        pv, qv = p[0] + p[1] @ zp, q[0] + q[1] @ zp
-        C = qv[:, None] * p[1] + pv[:, None] * q[1]
-        return pv * qv - C @ zp, C
-
-    def add(p: tuple, q: tuple, a: float = 1.0) -> tuple:
-        return p[0] + a * q[0], p[1] + a * q[1]
-
-    DB = g.D * g.B
-    Num = mul(Da, Dp)
-    Den = add(mul(A, Dp), mul((g.Cp + Cfp[0], Cfp[1]), (DB, np.zeros_like(Cfp[1]))))
-    P0 = (A[0] + g.Cp * DB, A[1])
-    Q = mul(Cfp, (DB - g.Gpm * g.Dm * A[0], -(g.Gpm * g.Dm)[:, None] * A[1]))
-    SA = mul((dG, np.zeros_like(Cfa[1])), Cfa)
-    return {"Num": Num, "Den": Den, "P0": P0, "Q": Q, "SA": SA, "Da": Da}
-
-
-def gname_label(gname: str) -> str:
-    return {"frf": "FRF", "robust": "robust set"}.get(gname, gname)
-
-
-def block_rows(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray
-               ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], AffineRows]:
-    """Objective forms and constraint rows of the ``which`` (``"x"`` or ``"y"``) block problem.
-
-    Returns
-    -------
-    (Num0, Numz, Den0, Denz)
-        ``E_dual = Num/Den`` on the band grid, affine in the block variable.
-    AffineRows
-    """
-    fam = ctx.family
-    sp = ctx.spec
-    rows: list[tuple] = []
-
-    def add_rows(g: _Grid, name: str, N: tuple, M: tuple, b: np.ndarray, mask: np.ndarray | None = None) -> None:
-        m = np.ones(len(g.w), bool) if mask is None else mask
-        rows.append((N[0][m], N[1][m], M[0][m], M[1][m], np.broadcast_to(b, g.w.shape)[m],
-                     np.full(int(m.sum()), name, dtype=object), g.w[m] / (2 * np.pi)))
-
+    wide = ctx.wide if wide is None else wide
+    parts: list[tuple[str, Grid]] = [("band", ctx.band), ("wide", wide)]
+    if ctx.frf is not None:
+        parts.append(("frf", ctx.frf))
+    parts += [("robust", g) for g in ctx.robust]
+    if ctx.noise is not None:
+        parts.append(("noise", ctx.noise.grid))
+    G, seg = GoalSet.stack(parts)
+    f = G.f_hz
+    idx = np.arange(len(f))
+    band, wid = idx[seg["band"]], idx[seg["wide"]]
+    inb = in_band(f[wid], sp.band_hz)
+    aP3 = np.abs(G.P3)
     sgb = 1.0 - sp.small_gain_margin
-    grids = [("band", ctx.band), ("wide", ctx.wide)] + ([("frf", ctx.frf)] if ctx.frf is not None else []) \
-        + [("robust", g) for g in ctx.robust]
-    obj = None
-    lo, hi = sp.band_hz
-    for gname, g in grids:
-        s = 1j * g.w
-        phi, psi = fam.cfa_resp(th, s), fam.cfp_resp(th, s)
-        T = _block_terms(g, which, phi, psi, x, y)
-        one = (np.ones(len(g.w), complex), np.zeros_like(T["Da"][1]))
-        if gname == "band":
-            obj = (T["Num"][0], T["Num"][1], T["Den"][0], T["Den"][1])
-            add_rows(g, "in-band excess / peak", T["Num"], T["Den"], _ratio_bound(ctx, g, True))
-            if np.isfinite(sp.max_inband_depth_db):
-                # |E_dual/E_0| >= c  <=>  |Den| <= |P3| / c |Num|  (the roles of N and M swapped)
-                add_rows(g, "in-band depth", T["Den"], T["Num"], np.abs(g.P3) * 10 ** (sp.max_inband_depth_db / 20))
-            if np.isfinite(sp.acc_dob_limit):
-                add_rows(g, "|1 - Ga~ Cfa|", T["Da"], one, sp.acc_dob_limit, _attainable(g, sp))
-        elif gname == "wide":
-            f = g.w / (2 * np.pi)
-            out = (f < lo) | (f > hi)
-            add_rows(g, "out-of-band tolerance / peak", T["Num"], T["Den"], _ratio_bound(ctx, g, False), out)
-            inb = ~out
-            add_rows(g, "in-band excess / peak", T["Num"], T["Den"], _ratio_bound(ctx, g, True), inb)
-            add_rows(g, "small gain Cfp (model)", T["Q"], T["P0"], sgb)
-            add_rows(g, "small gain Cfa (model)", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), sgb)
-            if np.isfinite(sp.acc_dob_limit):
-                add_rows(g, "|1 - Ga~ Cfa|", T["Da"], one, sp.acc_dob_limit, _attainable(g, sp))
-        else:
-            b = 1.0 - sp.robust_margin if gname == "robust" else sgb
-            add_rows(g, f"small gain Cfp ({gname_label(gname)})", T["Q"], T["P0"], b)
-            add_rows(g, f"small gain Cfa ({gname_label(gname)})", T["SA"], (g.P3, np.zeros_like(T["SA"][1])), b)
-    cat = [np.concatenate([r[i] for r in rows]) for i in range(7)]
-    assert obj is not None
-    return obj, AffineRows(*cat)
+    att = (G.Gam.real >= 0) & in_band(f, (0.0, sp.band_hz[1]))
+    bw = np.concatenate([band, wid])
+    wb = np.concatenate([wid, band])
+    R = RowFamily.make
+    rows = [R("in-band excess [dB]", "Num", "Den", np.concatenate([band, wid[inb]]),
+              aP3[np.concatenate([band, wid[inb]])], sp.max_inband_excess_db)]
+    if np.isfinite(sp.max_inband_depth_db):
+        rows.append(R("in-band depth [dB]", "Den", "Num", band, 1 / aP3[band], sp.max_inband_depth_db))
+    rows.append(R("out-of-band tolerance [dB]", "Num", "Den", wid[~inb], aP3[wid[~inb]], sp.out_band_tol_db))
+    rows.append(R("peak |E_dual| [dB]", "Num", "Den", wb, 1.0, sp.peak_db))
+    sg_sets = [("model", wid, sgb)]
+    if "frf" in seg:
+        sg_sets.append(("FRF", idx[seg["frf"]], sgb))
+    if "robust" in seg:
+        sg_sets.append(("robust set", idx[seg["robust"]], 1.0 - sp.robust_margin))
+    for label, pts, b in sg_sets:
+        rows.append(R(f"small gain Cfp ({label})", "sg_p", "P0", pts, 1.0, b, unit="1"))
+        rows.append(R(f"small gain Cfa ({label})", "sg_a", "one", pts, 1 / aP3[pts], b, unit="1"))
+    acc_lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf
+    rows.append(R("|1 - Ga~ Cfa| where attainable", "Da", "one", wb[att[wb]], 1.0, acc_lim, unit="1"))
+    rows.append(R("|1 - Ga~ Cfa| where not attainable (reported)", "Da", "one", wb[~att[wb]], 1.0, np.inf, unit="1",
+                  imposed=False))
+    for r in rows:
+        object.__setattr__(r, "option", OPTION_OF.get(r.name, ""))
+    integrals = []
+    if ctx.noise is not None:
+        ng = ctx.noise
+        integrals.append(IntegralGoal("LOS noise increase [dB]", NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W,
+                                      ng.var0, sp.max_noise_increase_db, ng.var_target, OPTION_OF["LOS noise increase [dB]"]))
+    del bw
+    return GoalSet(G, seg, rows, integrals, BandAverage(band, aP3[band]), f)
 
 
 @dataclass
 class Evaluation:
-    """Exact values of the cost and of every constraint for one design (from the loop algebra)."""
+    """Exact values of the cost and of every constraint for one design (from the loop algebra).
+
+    ``values[name] = {"value", "limit", "margin", "freq_hz"}``: the worst value of each
+    constraint in its own unit (dB for the rejection bounds, ratios otherwise) and
+    ``margin = limit - value`` (>= 0 when satisfied).
+    """
 
     cost_db: float
     worst_inband_db: float
@@ -535,134 +450,53 @@ class Evaluation:
     violation: float
 
 
-def evaluate_batch(ctx: TuneContext, th: Theta, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact cost [dB] and worst constraint violation of many candidates at once.
-
-    ``X`` has shape ``(m, nx)`` and ``Y`` ``(m, ny)``; model grids only (no FRF rows), for the
-    screening stage of the outer search.
-    """
-    fam, sp = ctx.family, ctx.spec
-    lo, hi = sp.band_hz
-    sgb = 1.0 - sp.small_gain_margin
-    viol = np.zeros(len(X))
-    cost = None
-    for name, g in (("band", ctx.band), ("wide", ctx.wide)):
-        s = 1j * g.w
-        cfa = fam.cfa_resp(th, s) @ X.T          # (K, m)
-        cfp = fam.cfp_resp(th, s) @ Y.T
-        c = lambda v: v[:, None]  # noqa: E731
-        A = c(g.A0) + c(g.Ga - g.Gam) * cfa
-        Da = 1 - c(g.Gam) * cfa
-        Dp = 1 - c(g.Gpm * g.Dm) * cfp
-        DB = c(g.D * g.B)
-        Den = A * Dp + (c(g.Cp) + cfp) * DB
-        Ed = Da * Dp / Den
-        imp = 20 * np.log10(np.abs(Ed) * c(np.abs(g.P3)))
-        f = g.w / (2 * np.pi)
-        inb = (f >= lo * (1 - 1e-12)) & (f <= hi * (1 + 1e-12))
-        if name == "band":
-            cost = imp.mean(axis=0)
-            if np.isfinite(sp.max_inband_depth_db):
-                viol = np.maximum(viol, np.max(-sp.max_inband_depth_db - imp, axis=0) / 20)
-        lim = np.where(inb, sp.max_inband_excess_db, sp.out_band_tol_db)
-        viol = np.maximum(viol, np.max(imp - c(lim), axis=0) / 20)
-        viol = np.maximum(viol, np.max(20 * np.log10(np.abs(Ed)) - sp.peak_db, axis=0) / 20)
-        P0 = A + c(g.Cp) * DB
-        sgp = np.abs(cfp) * np.abs(DB - c(g.Gpm * g.Dm) * A) / np.abs(P0)
-        viol = np.maximum(viol, np.max(sgp - sgb, axis=0))
-        if np.isfinite(sp.acc_dob_limit):
-            att = _attainable(g, sp)
-            if att.any():
-                viol = np.maximum(viol, np.max(np.abs(Da[att]) - sp.acc_dob_limit, axis=0))
-    assert cost is not None
-    return cost, viol
+def evaluate_goals(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *,
+                   slack: float = 1e-6) -> Evaluation:
+    """Exact cost and goal values of ``(theta, x, y)`` on ``goals``."""
+    t = goals.point(fam, th, x, y).terms
+    imp = goals.band.values_db(t)
+    fb = goals.f_hz[goals.band.pts]
+    iw = int(np.argmax(imp))
+    res: dict[str, dict[str, Any]] = {}
+    for r in goals.rows:
+        if not r.pts.size:
+            continue
+        v = r.value(t)
+        i = int(np.argmax(v))
+        f = float(goals.f_hz[r.pts[i]])
+        if not r.imposed:
+            fr = goals.f_hz[r.pts]
+            res[r.name] = {"value": float(v[i]), "limit": None, "margin": None, "freq_hz": f,
+                           "region_hz": [float(fr.min()), float(fr.max())]}
+            continue
+        lim = float(r.limit[i])
+        res[r.name] = {"value": float(v[i]), "limit": lim, "margin": float(lim - v[i]), "freq_hz": f}
+    for q in goals.integrals:
+        var = q.variance(t)
+        val = float(10 * np.log10(var / q.reference)) if var > 0 else -np.inf
+        res[q.name] = {"value": val, "limit": q.limit_db, "margin": float(q.limit_db - val), "freq_hz": None,
+                       "rms_urad": float(np.sqrt(var) * 1e6)}
+    viol = max([0.0] + [-(v["margin"]) for v in res.values() if v.get("margin") is not None
+                        and np.isfinite(v["margin"])])
+    cost = float(np.mean(imp)) if goals.objective is goals.band else goals.objective.value(t)
+    return Evaluation(cost_db=cost, worst_inband_db=float(imp[iw]), worst_inband_hz=float(fb[iw]),
+                      values=res, feasible=bool(viol <= slack), violation=float(viol))
 
 
 def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack: float = 1e-6) -> Evaluation:
     """Exact cost and constraint values of ``(theta, x, y)`` on the context's grids.
 
-    ``values[name] = {"value", "limit", "margin", "freq_hz"}``: the worst value of each
-    constraint (in its own units: dB for the rejection bounds, ratios otherwise) and
-    ``margin = limit - value`` (>= 0 when satisfied).
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from dualdob.platform import load_platform
+    >>> from dualdob.tuning.api import context_for
+    >>> ctx = context_for(load_platform(), TuneSpec(family="paper"))
+    >>> ev = evaluate(ctx, Theta(40.0, 1.0, 0.02), np.zeros(1), np.zeros(1))   # three loops
+    >>> round(ev.cost_db, 12), ev.feasible
+    (0.0, True)
     """
-    fam, sp = ctx.family, ctx.spec
-    res: dict[str, dict[str, float]] = {}
-    lo, hi = sp.band_hz
-
-    def resp(g: _Grid) -> dict[str, np.ndarray]:
-        s = 1j * g.w
-        cfa = fam.cfa_resp(th, s) @ x
-        cfp = fam.cfp_resp(th, s) @ y
-        A = g.A0 + (g.Ga - g.Gam) * cfa
-        Da = 1 - g.Gam * cfa
-        Dp = 1 - g.Gpm * cfp * g.Dm
-        DB = g.D * g.B
-        Den = A * Dp + (g.Cp + cfp) * DB
-        P0 = A + g.Cp * DB
-        return {"Ed": Da * Dp / Den, "E0": 1 / g.P3, "Da": Da,
-                "sgp": np.abs(cfp) * np.abs(DB - g.Gpm * g.Dm * A) / np.abs(P0),
-                "sga": np.abs((g.Ga - g.Gam) * cfa) / np.abs(g.P3)}
-
-    rb = resp(ctx.band)
-    imp = 20 * np.log10(np.abs(rb["Ed"] / rb["E0"]))
-    cost = float(np.mean(imp))
-    iw = int(np.argmax(imp))
-    rw = resp(ctx.wide)
-    fw = ctx.f_wide
-    out = (fw < lo) | (fw > hi)
-
-    def put(name: str, vals: np.ndarray, f: np.ndarray, limit: float) -> None:
-        if vals.size == 0:
-            return
-        i = int(np.argmax(vals))
-        res[name] = {"value": float(vals[i]), "limit": float(limit), "margin": float(limit - vals[i]), "freq_hz": float(f[i])}
-
-    impw = 20 * np.log10(np.abs(rw["Ed"] / rw["E0"]))
-    put("in-band excess [dB]", np.concatenate([imp, impw[~out]]), np.concatenate([ctx.f_band, fw[~out]]),
-        sp.max_inband_excess_db)
-    if np.isfinite(sp.max_inband_depth_db):
-        put("in-band depth [dB]", -imp, ctx.f_band, sp.max_inband_depth_db)
-    put("out-of-band tolerance [dB]", impw[out], fw[out], sp.out_band_tol_db)
-    put("peak |E_dual| [dB]", np.concatenate([20 * np.log10(np.abs(rw["Ed"])), 20 * np.log10(np.abs(rb["Ed"]))]),
-        np.concatenate([fw, ctx.f_band]), sp.peak_db)
-    sgb = 1.0 - sp.small_gain_margin
-    put("small gain Cfp (model)", rw["sgp"], fw, sgb)
-    put("small gain Cfa (model)", rw["sga"], fw, sgb)
-    if ctx.frf is not None:
-        rf = resp(ctx.frf)
-        ff = ctx.frf.w / (2 * np.pi)
-        put("small gain Cfp (FRF)", rf["sgp"], ff, sgb)
-        put("small gain Cfa (FRF)", rf["sga"], ff, sgb)
-    if ctx.robust:
-        rr = [resp(g) for g in ctx.robust]
-        fr = ctx.robust[0].w / (2 * np.pi)
-        rlim = 1.0 - sp.robust_margin
-        put("small gain Cfp (robust set)", np.concatenate([r["sgp"] for r in rr]), np.tile(fr, len(rr)), rlim)
-        put("small gain Cfa (robust set)", np.concatenate([r["sga"] for r in rr]), np.tile(fr, len(rr)), rlim)
-    da_w, da_b = np.abs(rw["Da"]), np.abs(rb["Da"])
-    att_w, att_b = _attainable(ctx.wide, sp), _attainable(ctx.band, sp)
-    lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else float("inf")
-    put("|1 - Ga~ Cfa| where attainable", np.concatenate([da_w[att_w], da_b[att_b]]),
-        np.concatenate([fw[att_w], ctx.f_band[att_b]]), lim)
-    na_vals = np.concatenate([da_w[~att_w], da_b[~att_b]])
-    na_f = np.concatenate([fw[~att_w], ctx.f_band[~att_b]])
-    if na_vals.size:
-        i = int(np.argmax(na_vals))
-        res["|1 - Ga~ Cfa| where not attainable (reported)"] = {
-            "value": float(na_vals[i]), "limit": None, "margin": None, "freq_hz": float(na_f[i]),
-            "region_hz": [float(na_f.min()), float(na_f.max())]}  # type: ignore[dict-item]
-    if ctx.noise is not None:
-        ng = ctx.noise
-        sn = 1j * ng.grid.w
-        var = ng.variance(fam.cfa_resp(th, sn) @ x, fam.cfp_resp(th, sn) @ y)
-        val = float(10 * np.log10(var / ng.var0)) if var > 0 else -np.inf
-        lim = sp.max_noise_increase_db
-        res["LOS noise increase [dB]"] = {"value": val, "limit": lim, "margin": float(lim - val), "freq_hz": None,
-                                          "rms_urad": float(np.sqrt(var) * 1e6)}  # type: ignore[dict-item]
-    viol = max([0.0] + [-(v["margin"]) for v in res.values() if v.get("margin") is not None
-                        and np.isfinite(v["margin"])])
-    return Evaluation(cost_db=cost, worst_inband_db=float(imp[iw]), worst_inband_hz=float(ctx.f_band[iw]),
-                      values=res, feasible=bool(viol <= slack), violation=float(viol))
+    return evaluate_goals(ctx.goals, ctx.family, th, x, y, slack=slack)
 
 
 def dense_check(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, n: int = 20000) -> dict[str, Any]:
@@ -678,11 +512,7 @@ def dense_check(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, n: in
         ``{"points": n, "values": {name: {value, limit, margin, freq_hz}}, "exceeded": [name, ...]}``
         (``exceeded``: margin below -1e-6).
     """
-    from dataclasses import replace
-
-    fw = np.logspace(np.log10(0.05), np.log10(0.999 * ctx.nyquist_hz), n)
-    dctx = replace(ctx, wide=_Grid.build(ctx.blocks, 2 * np.pi * fw))
-    ev = evaluate(dctx, th, x, y)
+    dense = Grid.build(ctx.blocks, 2 * np.pi * wide_frequencies(ctx.nyquist_hz, n))
+    ev = evaluate_goals(build_goals(ctx, wide=dense), ctx.family, th, x, y)
     exceeded = [k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -1e-6]
     return {"points": int(n), "values": ev.values, "exceeded": exceeded}
-
