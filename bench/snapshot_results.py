@@ -66,7 +66,8 @@ def snapshot() -> dict:
     p = load_platform()
     out["sos/paper"] = sos_of(p, p.design("paper"))
     with tempfile.TemporaryDirectory() as d:
-        for args in (["simulate", "sweep", "-o", f"{d}/sweep.h5"], ["identify", f"{d}/sweep.h5", "-o", f"{d}/model.json"]):
+        for args in (["simulate", "sweep", "-o", f"{d}/sweep.h5"],
+                     ["identify", f"{d}/sweep.h5", "-o", f"{d}/model.json"]):
             subprocess.run([sys.executable, "-m", "dualdob", *args], check=True, capture_output=True)
         doc = json.loads(Path(f"{d}/model.json").read_text())
         out["identified"] = {k: doc[k]["params"] if isinstance(doc.get(k), dict) and "params" in doc[k] else doc.get(k)

@@ -132,7 +132,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                + (f"; {pn['increase_db']:+.2f} dB over three loops)" if pn["increase_db"] is not None
                   else "; the platform's sensors have no white noise)"))
     inner = r.inner
-    click.echo(f"solver: cvxpy + CLARABEL, status {inner.status}, {inner.iterations} MM iterations, "
+    click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, {inner.iterations} MM iterations, "
                f"{inner.solver_iterations} interior-point iterations, {r.outer_evaluations} inner solves, {r.time_s:.2f} s")
     click.echo("constraints (value / limit / margin):")
     for k, v in ev.values.items():

@@ -249,13 +249,9 @@ def test_e_feasibility_and_first_order(runs, which):
     k = r.kkt
     assert k["primal_feasible"] and k["worst_margin"] >= -1e-6
     assert k["first_order_ok"], k["improving_feasible_perturbations"]
-    # every final cone program is optimal, or its failure is surfaced in the run's status
-    # (Clarabel can stop with InsufficientProgress at a point where rows are tight to 1e-12)
-    subs = k["subproblems"]
-    assert any(v["status"] == "optimal" and v["max_row_dual"] is not None for v in subs.values())
-    for name, sub in subs.items():
-        if sub["status"] not in ("optimal", "optimal_inaccurate"):
-            assert r.inner.status.startswith("stopped") and name in r.inner.status
+    # the exact problem's KKT multipliers: stationarity holds on the active rows and bounds
+    assert r.inner.kkt is not None and k["stationarity_residual"] <= 1e-3
+    assert r.active and all(a["max_dual"] > 0 for a in r.active)
     # independent perturbation of the nonlinear parameters with the linear part fixed
     ctx = runs[which].ctx
     for key in ("f_fa_hz", "xi_fa", "T2_s"):
@@ -393,6 +389,23 @@ def test_multirate_verdict_agrees_with_continuous(platform, kfa, kp, stable):
     if stable:
         assert det["spectral_radius"] == pytest.approx(np.exp(det["continuous"]["max_real_part"] / platform.rates.ccd_hz),
                                                        rel=1e-3)
+
+
+def test_cone_certification_duals(platform, runs):
+    """The optional cone certification (cvxpy + Clarabel): its programs are optimal with dual
+    values, it moves the default design by less than 1e-3 dB (docs/tuning.md), and its active
+    rows include those of the KKT certificate."""
+    from dualdob.tuning import Stages
+
+    run = tune_platform(platform, TuneSpec(family="paper"), max_inner=4, stages=Stages(certify="cone"))
+    r = run.result
+    subs = r.kkt["subproblems"]
+    assert any(v["status"] == "optimal" and v["max_row_dual"] is not None for v in subs.values())
+    for name, sub in subs.items():
+        if sub["status"] not in ("optimal", "optimal_inaccurate"):
+            assert r.inner.status.startswith("stopped") and name in r.inner.status
+    assert abs(r.evaluation.cost_db - runs["paper"].result.evaluation.cost_db) < 1e-3
+    assert {a["constraint"] for a in runs["paper"].result.active} <= {a["constraint"] for a in r.active}
 
 
 def test_unstable_design_refused(platform):

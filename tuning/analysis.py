@@ -45,7 +45,8 @@ def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -
         raise SpecificationError(f"{option}: frequencies must be positive numbers in Hz, got {f.tolist()}")
     if np.any(f >= nyq):
         raise SpecificationError(
-            f"{option}: {f.max():g} Hz is at or above the fast loop's Nyquist frequency {nyq:g} Hz; use lower frequencies"
+            f"{option}: {f.max():g} Hz is at or above the fast loop's Nyquist frequency {nyq:g} Hz; "
+            "use lower frequencies"
         )
     return f
 

@@ -78,7 +78,8 @@ class ConeData:
         return cls(on_r=np.real(N0 * sc), on_i=np.imag(N0 * sc), oN_r=np.real(Nz * sc[:, None]),
                    oN_i=np.imag(Nz * sc[:, None]), ol0=2 * np.real(M0 * cm) - 1.0, olz=2 * np.real(Mz * cm[:, None]),
                    cn_r=np.real(rows.N0 * nsc), cn_i=np.imag(rows.N0 * nsc), cN_r=np.real(rows.Nz * nsc[:, None]),
-                   cN_i=np.imag(rows.Nz * nsc[:, None]), cl0=np.real(rows.M0 * cmr), clz=np.real(rows.Mz * cmr[:, None]),
+                   cN_i=np.imag(rows.Nz * nsc[:, None]), cl0=np.real(rows.M0 * cmr),
+                   clz=np.real(rows.Mz * cmr[:, None]),
                    zlo=lo, zhi=hi)
 
     def padded(self, n: int) -> "ConeData":

@@ -94,7 +94,8 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
     wn = f0["wn"] if wn is None else wn
     xi = f0["xi"] if xi is None else xi
     Ta = f0["Ta"] if Ta is None else Ta
-    den = np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]) if Ta > 0 else np.array([1 / wn ** 2, 2 * xi / wn, 1.0])
+    quad = np.array([1 / wn ** 2, 2 * xi / wn, 1.0])
+    den = np.polymul(quad, [Ta, 1.0]) if Ta > 0 else quad
     ga = Rational(np.array([Ka, 0.0, 0.0]), den)
     fr = np.geomspace(0.5, 400.0, 120) if freqs_hz is None else np.asarray(freqs_hz, float)
     rng = np.random.default_rng(seed)
@@ -150,7 +151,8 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         "constraints": ev.values,
         "dense_check": dense,
         "active_constraints": result.active,
-        "solver": {"name": "cvxpy + CLARABEL", "status": inner.status, "mm_iterations": inner.iterations,
+        "solver": {"name": "scipy SLSQP (refine); certificate: " + inner.method, "status": inner.status,
+                   "mm_iterations": inner.iterations, "certificate": inner.method,
                    "solver_iterations": inner.solver_iterations, "cone_solve_time_s": inner.solve_time_s,
                    "outer_evaluations": result.outer_evaluations, "history_db": inner.history_db,
                    "time_s": result.time_s},

@@ -33,7 +33,8 @@ import numpy as np
 
 from dualdob.lti import Rational
 
-__all__ = ["Theta", "Family", "PaperFamily", "FixedOrderFamily", "make_family", "THETA_BOUNDS", "theta_bounds", "ga_form_params"]
+__all__ = ["Theta", "Family", "PaperFamily", "FixedOrderFamily", "make_family", "THETA_BOUNDS", "theta_bounds",
+           "ga_form_params"]
 
 #: Search box of the nonlinear parameters: notch frequency [Hz], notch damping [1], lag time constant [s].
 #: :func:`theta_bounds` narrows it to the platform's rates.
@@ -253,7 +254,8 @@ class PaperFamily(Family):
         q = s * s + 2 * xi * w * s + w * w
         phi, psi = self.cfa_resp(th, s), self.cfp_resp(th, s)
         z = np.zeros_like(phi)
-        dphi = np.stack([phi * (2 - (2 * xi * w * s + 2 * w * w) / q)[:, None], -phi * (2 * xi * w * s / q)[:, None], z])
+        dphi = np.stack([phi * (2 - (2 * xi * w * s + 2 * w * w) / q)[:, None], -phi * (2 * xi * w * s / q)[:, None],
+                         z])
         zp = np.zeros_like(psi)
         dpsi = np.stack([zp, zp, -psi * (T2 * s / (T2 * s + 1))[:, None]])
         return dphi, dpsi

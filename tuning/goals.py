@@ -31,6 +31,7 @@ objective over it. Adding a goal is one function that returns a :class:`RowFamil
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -147,10 +148,11 @@ class RowFamily:
             if d is None:
                 return g, None
             dN, dM = d.get(self.num)[self.pts], d.get(self.den)[self.pts]
-            daN, daM = _dabs(N, dN), _dabs(M, dM)
             if self.unit == "dB":
-                dg = -(daN / aN[:, None] - daM / aM[:, None]) / _LN10
+                # d log|u| = Re(du / u)
+                dg = -np.real(dN / N[:, None] - dM / M[:, None]) / _LN10
             else:
+                daN, daM = _dabs(N, dN), _dabs(M, dM)
                 dg = -(self.scale / aM)[:, None] * daN + (self.scale * aN / aM ** 2)[:, None] * daM
         return g, dg
 
@@ -351,13 +353,30 @@ class GoalSet:
         s = self.grid.s
         return loop_terms(self.grid, fam.cfa_resp(th, s) @ X.T, fam.cfp_resp(th, s) @ Y.T)
 
-    @property
+    @cached_property
     def imposed_rows(self) -> list[RowFamily]:
         return [r for r in self.rows if r.active]
 
-    @property
+    @cached_property
     def imposed_integrals(self) -> list[IntegralGoal]:
         return [q for q in self.integrals if np.isfinite(q.limit_db)]
+
+    @cached_property
+    def _kinds(self) -> list[RowFamily]:
+        """The imposed rows merged by ``(num, den, unit)``, each with the positions of its rows in
+        ``g``: one vectorised pass per kind instead of one per goal."""
+        groups: dict[tuple[str, str, str], list[tuple[RowFamily, int]]] = {}
+        off = 0
+        for r in self.imposed_rows:
+            groups.setdefault((r.num, r.den, r.unit), []).append((r, off))
+            off += len(r.pts)
+        out = []
+        for (num, den, unit), fams in groups.items():
+            pts = np.concatenate([r.pts for r, _ in fams])
+            pos = np.concatenate([o + np.arange(len(r.pts)) for r, o in fams])
+            out.append((RowFamily(f"{num}/{den}", num, den, pts, np.concatenate([r.scale for r, _ in fams]),
+                                  np.concatenate([r.limit for r, _ in fams]), unit), pos))
+        return out
 
     # -- SLSQP -------------------------------------------------------------------------------------
     def slsqp(self, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *, grad: bool = False
@@ -381,26 +400,29 @@ class GoalSet:
             dCfa = np.concatenate([(dphi @ x).T, pt.phi, np.zeros((K, ny), complex)], axis=1)
             dCfp = np.concatenate([(dpsi @ y).T, np.zeros((K, nx), complex), pt.psi], axis=1)
             d = t.grad(dCfa, dCfp)
-        gs, dgs = [], []
-        for r in self.imposed_rows:
-            g, dg = r.slack(t, d)
-            gs.append(g)
-            dgs.append(dg)
-        for q in self.imposed_integrals:
+        nr = sum(len(r.pts) for r in self.imposed_rows)
+        nq = len(self.imposed_integrals)
+        nv = 3 + len(x) + len(y)
+        g = np.empty(nr + nq)
+        dG = np.empty((nr + nq, nv)) if d is not None else None
+        for kind, pos in self._kinds:
+            gk, dgk = kind.slack(t, d)
+            g[pos] = gk
+            if dG is not None:
+                dG[pos] = dgk
+        for i, q in enumerate(self.imposed_integrals):
             if d is None:
-                V, dV = q.variance(t), None
+                V = q.variance(t)
             else:
                 V, dV = q.variance_grad(t, d)
-                dgs.append(-dV[None, :] / q.target)
-            gs.append(np.array([1.0 - V / q.target]))
-        g = np.concatenate(gs) if gs else np.zeros(0)
+                dG[nr + i] = -dV / q.target
+            g[nr + i] = 1.0 - V / q.target
         g = np.where(np.isfinite(g), g, -1e3)
         J = self.objective.value(t)
         if not np.isfinite(J):
             J = 1e3
         if d is None:
             return J, g
-        dG = np.concatenate(dgs) if dgs else np.zeros((0, 3 + len(x) + len(y)))
         dJ = self.objective.grad(t, d)
         return J, g, np.where(np.isfinite(dJ), dJ, 0.0), np.where(np.isfinite(dG), dG, 0.0)
 

@@ -58,6 +58,7 @@ cone programs need (:meth:`LoopTerms.affine`).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -265,8 +266,9 @@ class Grid:
         """Frequencies [Hz]."""
         return self.w / (2 * np.pi)
 
-    @property
+    @cached_property
     def s(self) -> np.ndarray:
+        """``j w`` [rad/s]."""
         return 1j * self.w
 
     def take(self, idx: Any) -> "Grid":
@@ -312,50 +314,50 @@ class LoopTerms:
     def _c(self, a: np.ndarray) -> np.ndarray:
         return _col(a, self.Den)
 
-    @property
+    @cached_property
     def Num(self) -> np.ndarray:
         return self.Da * self.Dp
 
-    @property
+    @cached_property
     def P3(self) -> np.ndarray:
         return self._c(self.grid.P3) * np.ones_like(self.Den)
 
-    @property
+    @cached_property
     def one(self) -> np.ndarray:
         return np.ones_like(self.Den)
 
-    @property
+    @cached_property
     def Q(self) -> np.ndarray:
         g = self.grid
         return self._c(g.D * g.B) - self._c(g.Gpm * g.Dm) * self.A
 
-    @property
+    @cached_property
     def sg_p(self) -> np.ndarray:
         return self.Cfp * self.Q
 
-    @property
+    @cached_property
     def sg_a(self) -> np.ndarray:
         g = self.grid
         return self._c(g.Ga - g.Gam) * self.Cfa
 
-    @property
+    @cached_property
     def noise_acc(self) -> np.ndarray:
         g = self.grid
         return -self._c(g.Ga / g.s ** 2) * (self._c(g.Ca) + self.Cfa) * self.Dp
 
-    @property
+    @cached_property
     def noise_gyro(self) -> np.ndarray:
         return -self._c(self.grid.B) * self.Dp
 
-    @property
+    @cached_property
     def noise_ccd(self) -> np.ndarray:
         return -(self._c(self.grid.Cp) + self.Cfp) * self._c(self.grid.B)
 
-    @property
+    @cached_property
     def Edual(self) -> np.ndarray:
         return self.Num / self.Den
 
-    @property
+    @cached_property
     def improvement_db(self) -> np.ndarray:
         """``20 log10 |E_dual / E_0|`` [dB]."""
         with np.errstate(divide="ignore"):
@@ -388,63 +390,65 @@ class LoopGrad:
     def _c(self, a: np.ndarray) -> np.ndarray:
         return a[:, None]
 
-    @property
+    @cached_property
     def Da(self) -> np.ndarray:
         return -self._c(self.t.grid.Gam) * self.Cfa
 
-    @property
+    @cached_property
     def A(self) -> np.ndarray:
         g = self.t.grid
         return self._c(g.Ga - g.Gam) * self.Cfa
 
-    @property
+    @cached_property
     def Dp(self) -> np.ndarray:
         g = self.t.grid
         return -self._c(g.Gpm * g.Dm) * self.Cfp
 
-    @property
+    @cached_property
     def Den(self) -> np.ndarray:
         t, g = self.t, self.t.grid
         return self.A * t.Dp[:, None] + t.A[:, None] * self.Dp + self._c(g.D * g.B) * self.Cfp
 
-    @property
+    @cached_property
     def Num(self) -> np.ndarray:
         return self.Da * self.t.Dp[:, None] + self.t.Da[:, None] * self.Dp
 
-    @property
+    @cached_property
     def P0(self) -> np.ndarray:
         return self.A
 
-    @property
+    @cached_property
     def P3(self) -> np.ndarray:
         return np.zeros_like(self.Cfa)
 
-    one = P3
+    @cached_property
+    def one(self) -> np.ndarray:
+        return np.zeros_like(self.Cfa)
 
-    @property
+    @cached_property
     def Q(self) -> np.ndarray:
         g = self.t.grid
         return -self._c(g.Gpm * g.Dm) * self.A
 
-    @property
+    @cached_property
     def sg_p(self) -> np.ndarray:
         return self.Cfp * self.t.Q[:, None] + self.t.Cfp[:, None] * self.Q
 
-    @property
+    @cached_property
     def sg_a(self) -> np.ndarray:
         g = self.t.grid
         return self._c(g.Ga - g.Gam) * self.Cfa
 
-    @property
+    @cached_property
     def noise_acc(self) -> np.ndarray:
         t, g = self.t, self.t.grid
         return -self._c(g.Ga / g.s ** 2) * (self.Cfa * t.Dp[:, None] + (g.Ca + t.Cfa)[:, None] * self.Dp)
 
-    @property
+    @cached_property
     def noise_gyro(self) -> np.ndarray:
         return -self._c(self.t.grid.B) * self.Dp
 
-    @property
+    @cached_property
     def noise_ccd(self) -> np.ndarray:
         return -self.Cfp * self._c(self.t.grid.B)
 

@@ -35,11 +35,12 @@ from dualdob.errors import DualdobWarning, SpecificationError, UnstableDesignErr
 from dualdob.platform import Design, Platform
 
 from .cone import ConeSolution, block_step, clear_solvers, duals_summary
+from .kkt import KKTCertificate, kkt_certificate
 from .families import Family, FixedOrderFamily, PaperFamily, Theta
 from .loops import LoopBlocks
 from .problem import OPTION_OF, Evaluation, TuneContext, TuneSpec, evaluate
 from .screen import Start, screen_paper_family
-from .search import refine
+from .search import box, refine
 
 __all__ = ["Stages", "Candidate", "Certificate", "TuneResult", "tune", "check_stability", "kkt_report",
            "stage_starts", "stage_refine", "stage_certify", "stage_check", "solve_inner", "THREE_LOOPS_THETA"]
@@ -72,7 +73,7 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     >>> p = load_platform()
     >>> ok, detail = check_stability(p, p.design("paper"), continuous=False)
     >>> ok, round(detail["spectral_radius"], 3)
-    (True, 0.904)
+    (True, 0.997)
     """
     from dualdob.sim import multirate_stability
 
@@ -81,8 +82,8 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     except (IndexError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
         # the discrete loop cannot be built (e.g. the discretisation's section pairing fails):
         # the firmware could not run this design either, so it is refused, saying why
-        return False, {"stable": False, "method": f"multirate: the discrete loop could not be built ({type(exc).__name__}: "
-                       f"{exc})", "spectral_radius": float("nan"), "n_states": 0}
+        return False, {"stable": False, "spectral_radius": float("nan"), "n_states": 0,
+                       "method": f"multirate: the discrete loop could not be built ({type(exc).__name__}: {exc})"}
     detail: dict[str, Any] = {"stable": bool(mr.stable), "method": "multirate: " + mr.method,
                               "spectral_radius": float(mr.spectral_radius), "n_states": int(mr.n_states)}
     if continuous:
@@ -109,26 +110,31 @@ class Stages:
     ----------
     screen : bool
         Screened paper-family starts (off: only the platform's design and three loops).
+    refine : bool
+        SLSQP from each start (off: the starts themselves go to the certification).
     continuation : bool
         For a looser specification, the best screened point under the default bounds as a start.
     paper_prerefine : bool
         Fixed-order family: refine in the paper family first and start from that optimum.
     lower_order : bool
         Order ``N > 3``: start from the whole search at order ``N - 1``.
+    certify : str
+        ``"kkt"``: multipliers of the exact problem's active rows (:mod:`dualdob.tuning.kkt`,
+        no cone program); ``"cone"``: the cone programs (cvxpy + Clarabel), which may also move
+        the point; ``"none"``.
     certify_iter : int
-        Block-coordinate iterations of the cone programs (0: no cone program, no certificate).
-    joint_step : bool
-        The joint (x, y) trust-region cone step inside each certification iteration.
+        Block-coordinate iterations of the cone programs (``certify="cone"``).
     max_checked : int
         Refined candidates that may be certified and checked for stability, best first.
     """
 
     screen: bool = True
+    refine: bool = True
     continuation: bool = True
     paper_prerefine: bool = True
     lower_order: bool = True
+    certify: str = "kkt"
     certify_iter: int = 1
-    joint_step: bool = True
     max_checked: int = 4
 
 
@@ -180,6 +186,10 @@ class Certificate:
         Exact cost after each iteration (the first entry: the refined point).
     solutions : dict of str to ConeSolution
         The last program of each block (``"x"``, ``"y"``, ``"xy"``), with its dual values.
+    method : str
+        How the point was certified.
+    kkt : KKTCertificate or None
+        The exact problem's multipliers (``Stages.certify = "kkt"``).
     """
 
     theta: Theta
@@ -192,6 +202,13 @@ class Certificate:
     solve_time_s: float
     history_db: list[float]
     solutions: dict[str, ConeSolution] = field(default_factory=dict)
+    method: str = "cone programs (cvxpy + CLARABEL)"
+    kkt: KKTCertificate | None = None
+
+    @property
+    def active(self) -> list[dict[str, Any]]:
+        """Active goal rows: positive multipliers (KKT) or dual values (cone programs)."""
+        return self.kkt.active if self.kkt is not None else duals_summary(self.solutions)
 
     @property
     def cost_db(self) -> float:
@@ -280,7 +297,8 @@ def stage_starts(ctx: TuneContext, extra: list[Start], stages: Stages, budget: B
         # cheap) and start from that optimum, embedded
         pctx = ctx.with_family(PaperFamily(fam.ga_model, fam.coef_bound))
         best = None
-        for c in stage_refine(pctx, starts[:1 + len(extra)], Budget(np.inf, None), log, label="refine (paper family)"):
+        for c in stage_refine(pctx, starts[:1 + len(extra)], Budget(np.inf, None), log, label="refine (paper family)",
+                              slsqp=stages.refine):
             if c.evaluation.feasible and (best is None or c.cost_db < best.cost_db):
                 best = c
         if best is not None:
@@ -307,9 +325,10 @@ def stage_starts(ctx: TuneContext, extra: list[Start], stages: Stages, budget: B
 
 # --------------------------------------------------------------------------- stage: refine
 def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: list[dict[str, Any]], *,
-                 label: str = "refine") -> list[Candidate]:
+                 label: str = "refine", slsqp: bool = True) -> list[Candidate]:
     """SLSQP from each start (the first always; the next while ``budget`` allows), best
-    feasible first. An infeasible end point is replaced by its start when that is feasible."""
+    feasible first. An infeasible end point is replaced by its start when that is feasible.
+    ``slsqp=False``: the feasible starts themselves (the ablation without this stage)."""
     fam = ctx.family
     out: list[Candidate] = []
     n = 0
@@ -318,6 +337,14 @@ def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: lis
             break
         th = st.theta.clipped(ctx.bounds or None)
         xs, ys = _embed(fam, th, st.x, st.y)
+        if not slsqp:
+            n += 1
+            evs = evaluate(ctx, th, xs, ys)
+            log.append({"stage": label, "start": st.name, "theta": th.to_dict(), "cost_db": evs.cost_db,
+                        "feasible": evs.feasible, "slsqp_iterations": 0, "evaluations": 0})
+            if evs.feasible:
+                out.append(Candidate(st.name, th, np.asarray(xs, float), np.asarray(ys, float), evs))
+            continue
         r = refine(ctx, ctx.goals, th, xs, ys)
         n += 1
         ev = evaluate(ctx, r.theta, r.x, r.y)
@@ -340,7 +367,7 @@ def search(ctx: TuneContext, extra: list[Start], stages: Stages, budget: Budget,
     ev0 = evaluate(ctx, THREE_LOOPS_THETA, *_zero(fam))
     if not ev0.feasible:
         raise SpecificationError(_diagnose(ctx))
-    found = stage_refine(ctx, stage_starts(ctx, extra, stages, budget, log), budget, log)
+    found = stage_refine(ctx, stage_starts(ctx, extra, stages, budget, log), budget, log, slsqp=stages.refine)
     if not found:   # three loops (no observers) satisfy every goal
         found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(fam), ev0)]
     return found
@@ -348,12 +375,12 @@ def search(ctx: TuneContext, extra: list[Start], stages: Stages, budget: Budget,
 
 # --------------------------------------------------------------------------- stage: certify
 def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, max_iter: int = 12,
-                tol_db: float = 1e-4, joint: bool = True) -> Certificate:
+                tol_db: float = 1e-4) -> Certificate:
     """Block-coordinate cone programs from a feasible ``(x0, y0)`` at fixed ``theta``.
 
-    Each iteration solves the x block, the y block and (``joint``) a joint trust-region step;
-    a step is kept only if the exact algebra says it is feasible and no worse (which guards
-    the solver's tolerance: the majorisers make every exact step monotone).
+    Each iteration solves the x block and the y block; a step is kept only if the exact
+    algebra says it is feasible and no worse (which guards the solver's tolerance: the
+    majorisers make every exact step monotone).
 
     Raises
     ------
@@ -386,23 +413,6 @@ def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, 
             if evn.cost_db <= ev.cost_db + 1e-9 and evn.violation <= max(ev.violation, 1e-6):
                 x, y, ev = xn, yn, evn
             last[which] = out
-        if not status.startswith("stopped") and joint:
-            # the joint step escapes corners where a constraint couples the blocks and neither
-            # block alone can move
-            rad = 0.3
-            for _ in range(2):
-                out = block_step(ctx, th, "xy", x, y, radius=rad)
-                ttot += out.time_s
-                nsolv += out.iterations or 0
-                if out.ok:
-                    assert out.z is not None
-                    xn, yn = out.z[:len(x)], out.z[len(x):]
-                    evn = evaluate(ctx, th, xn, yn)
-                    if evn.feasible and evn.cost_db < ev.cost_db - 1e-7:
-                        x, y, ev = xn, yn, evn
-                        last["xy"] = out
-                        break
-                rad /= 6
         hist.append(ev.cost_db)
         if status.startswith("stopped") or hist[-2] - hist[-1] < tol_db:
             break
@@ -410,18 +420,24 @@ def solve_inner(ctx: TuneContext, th: Theta, x0: np.ndarray, y0: np.ndarray, *, 
 
 
 def stage_certify(ctx: TuneContext, cand: Candidate, stages: Stages) -> Certificate:
-    """The cone programs at a refined point (``stages.certify_iter`` iterations). When a cone
-    program fails there, the refined point is kept, verified on the exact algebra, without a
-    certificate, and a :class:`DualdobWarning` says so."""
-    if stages.certify_iter <= 0:
-        return Certificate(cand.theta, cand.x, cand.y, cand.evaluation, "not certified: no cone program run", 0, 0,
-                           0.0, [cand.cost_db])
+    """Certify a refined point: the exact problem's KKT multipliers (default), or the cone
+    programs (``stages.certify_iter`` iterations). When a cone program fails there, the refined
+    point is kept, verified on the exact algebra, without a certificate, and a
+    :class:`DualdobWarning` says so."""
+    if stages.certify == "kkt":
+        t0 = time.perf_counter()
+        k = kkt_certificate(ctx.goals, ctx.family, cand.theta, cand.x, cand.y, *box(ctx))
+        return Certificate(cand.theta, cand.x, cand.y, cand.evaluation,
+                           f"KKT: stationarity residual {k.residual:.2g}", 0, 0, time.perf_counter() - t0,
+                           [cand.cost_db], method="KKT multipliers of the exact problem (scipy nnls)", kkt=k)
+    if stages.certify == "none" or stages.certify_iter <= 0:
+        return Certificate(cand.theta, cand.x, cand.y, cand.evaluation, "not certified", 0, 0,
+                           0.0, [cand.cost_db], method="none")
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):   # libraries cvxpy loads now included
         try:
-            return solve_inner(ctx, cand.theta, cand.x, cand.y, max_iter=stages.certify_iter, tol_db=1e-5,
-                               joint=stages.joint_step)
+            return solve_inner(ctx, cand.theta, cand.x, cand.y, max_iter=stages.certify_iter, tol_db=1e-5)
         except InfeasibleBlock as exc:
             warnings.warn(f"tune: the cone program failed at the refined point ({exc.which} block: {exc.status}); "
                           "the design is verified on the exact loop algebra but carries no dual certificate",
@@ -491,7 +507,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
             raise SpecificationError(_diagnose(ctx))
         starts = stage_starts(ctx, starts_extra or [], stages, budget, log)
         n_log = len(log)
-        found = stage_refine(ctx, starts, budget, log)
+        found = stage_refine(ctx, starts, budget, log, slsqp=stages.refine)
         n_eval = len(log) - n_log
         if not found:   # three loops (no observers) satisfy every goal
             found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(ctx.family), ev0)]
@@ -513,13 +529,14 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     if final is None or design is None:
         if not refused:
             raise SpecificationError(_diagnose(ctx))
-        raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral radius "
-                                  f"{refused[0].get('spectral_radius') or float('nan'):.4g} per CCD frame); increase "
-                                  "--small-gain-margin or the --robust-* set")
+        rho = refused[0].get("spectral_radius") or float("nan")
+        raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral "
+                                  f"radius {rho:.4g} per CCD frame); increase --small-gain-margin or the "
+                                  "--robust-* set")
     if refused:
         log.append({"stage": "refused as unstable", "candidates": refused})
     return TuneResult(final.theta, final.x, final.y, ctx.family, design, final.evaluation, final, n_eval,
-                      duals_summary(final.solutions), kkt_report(ctx, final), {"stable": stable, **detail},
+                      final.active, kkt_report(ctx, final), {"stable": stable, **detail},
                       time.perf_counter() - t0, log)
 
 
@@ -590,7 +607,8 @@ def kkt_report(ctx: TuneContext, r: Certificate, *, rel_step: float = 1e-3) -> d
                  "max_row_dual": float(np.max(o.row_duals)) if o.row_duals is not None else None}
              for w, o in r.solutions.items()}
     fixed_point_change = float(r.history_db[-2] - r.history_db[-1]) if len(r.history_db) > 1 else 0.0
-    return {"primal_feasible": bool(ev.feasible), "worst_margin": float(worst),
+    return {"primal_feasible": bool(ev.feasible), "worst_margin": float(worst), "certificate": r.method,
+            "stationarity_residual": r.kkt.residual if r.kkt is not None else None,
             "subproblems": duals, "mm_last_change_db": fixed_point_change,
             "improving_feasible_perturbations": improving, "at_bounds": at_bounds,
             "first_order_ok": bool(ev.feasible and not improving)}

@@ -156,8 +156,8 @@ class TuneSpec:
             raise SpecificationError(f"--small-gain-margin: {self.small_gain_margin:g} must lie in [0, 1) "
                                      "(the ratios are kept <= 1 - margin)")
         if np.isnan(self.max_noise_increase_db) or self.max_noise_increase_db < 0:
-            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be >= 0 dB or 'inf' "
-                                     "(off): the search starts from three loops, which sit at 0 dB")
+            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be >= 0 dB or "
+                                     "'inf' (off): the search starts from three loops, which sit at 0 dB")
         if not (np.isfinite(self.coef_bound) and self.coef_bound > 0):
             raise SpecificationError(f"--coef-bound: {self.coef_bound:g} must be a positive number")
         if np.isfinite(self.max_noise_increase_db):
@@ -176,15 +176,16 @@ class TuneSpec:
         if self.max_inband_excess_db < -60 or self.out_band_tol_db < 0.0:
             raise SpecificationError("--out-band-tol-db: must be >= 0 dB (E_dual = E_0 far outside the band); "
                                      "--max-inband-excess-db must be > -60 dB")
-        for name, v in (("--robust-ka", self.robust_ka), ("--robust-wn", self.robust_wn), ("--robust-xi", self.robust_xi)):
+        for name, v in (("--robust-ka", self.robust_ka), ("--robust-wn", self.robust_wn),
+                        ("--robust-xi", self.robust_xi)):
             if not (0.0 <= v < 0.9):
                 raise SpecificationError(f"{name}: relative half-width {v:g} must lie in [0, 0.9)")
         if not (0 <= self.robust_latency_frames <= 5):
             raise SpecificationError(f"--robust-latency: {self.robust_latency_frames} frames must lie in 0..5")
         if not self.max_inband_depth_db > 0:
             raise SpecificationError(f"--max-inband-depth-db: {self.max_inband_depth_db:g} must be > 0 dB")
-        for name, v in (("--max-inband-excess-db", self.max_inband_excess_db), ("--out-band-tol-db", self.out_band_tol_db),
-                        ("--peak-db", self.peak_db)):
+        for name, v in (("--max-inband-excess-db", self.max_inband_excess_db),
+                        ("--out-band-tol-db", self.out_band_tol_db), ("--peak-db", self.peak_db)):
             if not np.isfinite(v):
                 raise SpecificationError(f"{name}: must be a finite number of dB")
 
@@ -427,8 +428,9 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     integrals = []
     if ctx.noise is not None:
         ng = ctx.noise
-        integrals.append(IntegralGoal("LOS noise increase [dB]", NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W,
-                                      ng.var0, sp.max_noise_increase_db, ng.var_target, OPTION_OF["LOS noise increase [dB]"]))
+        name = "LOS noise increase [dB]"
+        integrals.append(IntegralGoal(name, NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W, ng.var0,
+                                      sp.max_noise_increase_db, ng.var_target, OPTION_OF[name]))
     del bw
     return GoalSet(G, seg, rows, integrals, BandAverage(band, aP3[band]), f)
 

@@ -39,7 +39,7 @@ from .families import Theta
 from .goals import GoalSet
 from .problem import TuneContext
 
-__all__ = ["refine", "RefineResult", "unpack"]
+__all__ = ["refine", "RefineResult", "unpack", "box"]
 
 
 class _Halt(Exception):
@@ -75,6 +75,16 @@ def unpack(v: np.ndarray, nx: int) -> tuple[Theta, np.ndarray, np.ndarray]:
     return Theta(float(np.exp(v[0])), float(np.exp(v[1])), float(np.exp(v[2]))), v[3:3 + nx], v[3 + nx:]
 
 
+def box(ctx: TuneContext) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds ``(lo, hi)`` of the search vector ``v = (log f_fa, log xi_fa, log T2, x, y)``."""
+    fam, bd = ctx.family, ctx.bounds
+    keys = ("f_fa_hz", "xi_fa", "T2_s")
+    xlo, xhi = fam.x_bounds()
+    ylo, yhi = fam.y_bounds()
+    return (np.concatenate([[np.log(bd[k][0]) for k in keys], xlo, ylo]),
+            np.concatenate([[np.log(bd[k][1]) for k in keys], xhi, yhi]))
+
+
 def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndarray, *, maxiter: int = 50,
            total_iter: int = 60, safety: float = 1e-6, tau: float = 0.15) -> RefineResult:
     """SLSQP on ``v = (log theta, x, y)`` from ``(th, x0, y0)`` (see the module docstring).
@@ -89,12 +99,7 @@ def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndar
 
     fam = ctx.family
     nx = fam.nx
-    bd = ctx.bounds
-    keys = ("f_fa_hz", "xi_fa", "T2_s")
-    xlo, xhi = fam.x_bounds()
-    ylo, yhi = fam.y_bounds()
-    lo = np.concatenate([[np.log(bd[k][0]) for k in keys], xlo, ylo])
-    hi = np.concatenate([[np.log(bd[k][1]) for k in keys], xhi, yhi])
+    lo, hi = box(ctx)
     v0 = np.clip(np.concatenate([[np.log(th.f_fa_hz), np.log(th.xi_fa), np.log(th.T2_s)], x0, y0]), lo, hi)
     nfev = [0]
 
@@ -145,7 +150,8 @@ def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndar
                            constraints=[{"type": "ineq", "fun": lambda v: val(v)[1], "jac": lambda v: jac(v)[1]}],
                            callback=callback, options={"maxiter": iters, "ftol": 1e-9})
         except _Halt:   # (raised through scipy, whatever its callback protocol)
-            res = _Stopped(state["x"], state["last_ok"], state["nit"], "stopped: a row outside the working set is violated")
+            res = _Stopped(state["x"], state["last_ok"], state["nit"],
+                           "stopped: a row outside the working set is violated")
         return res, (best[0], best[1])
 
     # working set: rows with little slack at the start and the depth-floor rows (without them the

@@ -1,0 +1,129 @@
+"""Ablation of the tuner's stages: what the returned design loses without each (docs/tuning.md).
+
+Run: ``.venv/bin/python bench/ablation.py [--json out.json] [--docs docs/tuning.md]``.
+
+Each stage switch of :class:`dualdob.tuning.optimize.Stages` is turned off alone, on the
+reference platform, the perturbed platform of tests/conftest.py (true plant Ka +10 %, wn -5 %,
+xi +20 %) and the reference at 4 kHz / 200 Hz, for the default fixed-order and paper families
+(and, for the stages that act only there, a relaxed specification and order 5). The table
+gives the band average [dB] with every stage on, the change without each stage (positive:
+worse), and the tuner's in-process time. With ``--docs`` the table replaces the block between
+the ``<!-- ablation:begin -->`` and ``<!-- ablation:end -->`` markers of that file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from pathlib import Path
+
+import numpy as np
+
+from dualdob.errors import SpecificationError, UnstableDesignError
+from dualdob.lti import Rational
+from dualdob.platform import Rates, load_platform
+from dualdob.tuning import Stages, TuneSpec, tune_platform
+
+RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
+ABLATIONS = {
+    "screen": Stages(screen=False),
+    "refine (SLSQP)": Stages(refine=False, certify_iter=12),
+    "continuation start": Stages(continuation=False),
+    "paper-family pre-refine": Stages(paper_prerefine=False),
+    "lower-order start": Stages(lower_order=False),
+    "certify (cone programs)": Stages(certify_iter=0),
+    "joint cone step": Stages(joint_step=False),
+    "stability fall-back": Stages(max_checked=1),
+}
+
+
+def _ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
+    return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
+
+
+def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
+    """``(label, platform, spec, ablations that act there)``."""
+    p = load_platform()
+    plats = {"reference": p,
+             "perturbed": p.with_changes(Ga=_ga_form(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
+             "4 kHz / 200 Hz": p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))}
+    common = ("screen", "refine (SLSQP)", "certify (cone programs)", "joint cone step", "stability fall-back")
+    out = []
+    for name, plat in plats.items():
+        out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common + ("paper-family pre-refine",)))
+        out.append((f"{name}, paper", plat, TuneSpec(family="paper"), common))
+    out.append(("reference, fixed-order 3, relaxed", p, TuneSpec(**RELAXED),
+                common + ("paper-family pre-refine", "continuation start")))
+    out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED), common + ("continuation start",)))
+    out.append(("reference, fixed-order 5", p, TuneSpec(order=5), ("lower-order start", "certify (cone programs)")))
+    return out
+
+
+def run_one(platform, spec: TuneSpec, stages: Stages) -> dict:
+    t = time.perf_counter()
+    try:
+        run = tune_platform(platform, spec, stages=stages)
+    except (SpecificationError, UnstableDesignError) as exc:
+        return {"cost_db": float("nan"), "time_s": time.perf_counter() - t, "error": str(exc)}
+    r = run.result
+    return {"cost_db": r.evaluation.cost_db, "time_s": time.perf_counter() - t, "stable": r.stability["stable"],
+            "refused": sum(len(e.get("candidates", [])) for e in r.search_log if e.get("stage") == "refused as unstable"),
+            "certify_gain_db": r.inner.history_db[0] - r.inner.history_db[-1], "cone_time_s": r.inner.solve_time_s,
+            "first_order_ok": r.kkt["first_order_ok"], "status": r.inner.status}
+
+
+def table(res: dict) -> str:
+    names = list(ABLATIONS)
+    head = "| case | all stages [dB] | time [s] | " + " | ".join(f"without {n}" for n in names) + " |"
+    lines = [head, "|" + "---|" * (3 + len(names))]
+    for label, row in res.items():
+        base = row["all"]
+        cells = []
+        for n in names:
+            v = row.get(n)
+            if v is None:
+                cells.append("n/a")
+            elif not np.isfinite(v["cost_db"]):
+                cells.append("fails")
+            else:
+                cells.append(f"{v['cost_db'] - base['cost_db']:+.2g} dB, {v['time_s']:.1f} s")
+        lines.append(f"| {label} | {base['cost_db']:.3f} | {base['time_s']:.1f} | " + " | ".join(cells) + " |")
+    cert = [(label, row["all"]["certify_gain_db"], row["all"]["cone_time_s"]) for label, row in res.items()]
+    lines.append("")
+    lines.append("Certification stage with every stage on: cost gained by the cone programs over the refined point "
+                 "(dB) and their solve time (s): "
+                 + "; ".join(f"{lab}: {g:.1e} dB, {t:.2f} s" for lab, g, t in cert) + ".")
+    ref = [(label, row["all"]["refused"]) for label, row in res.items()]
+    lines.append("Candidates refused as unstable by the check stage: "
+                 + "; ".join(f"{lab}: {n}" for lab, n in ref) + ".")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--docs", default=None)
+    a = ap.parse_args()
+    res: dict = {}
+    for label, plat, spec, acts in cases():
+        row = {"all": run_one(plat, spec, Stages())}
+        for n in acts:
+            row[n] = run_one(plat, spec, ABLATIONS[n])
+        res[label] = row
+        print(label, json.dumps({k: round(v["cost_db"], 5) for k, v in row.items()}), flush=True)
+    md = table(res)
+    print(md)
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1, default=float))
+    if a.docs:
+        doc = Path(a.docs).read_text()
+        b, e = "<!-- ablation:begin -->", "<!-- ablation:end -->"
+        i, j = doc.index(b) + len(b), doc.index(e)
+        Path(a.docs).write_text(doc[:i] + "\n" + md + "\n" + doc[j:])
+
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,18 @@
+"""The numpydoc Examples of the tuning modules run as doctests (they are cheap by design)."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = ["dualdob.tuning.loops", "dualdob.tuning.problem", "dualdob.tuning.screen", "dualdob.tuning.optimize",
+           "dualdob.tuning.api", "dualdob.tuning.goals", "dualdob.tuning.noise", "dualdob.discretize"]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_examples(name):
+    mod = importlib.import_module(name)
+    res = doctest.testmod(mod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
+    assert res.failed == 0, f"{res.failed} of {res.attempted} examples failed in {name}"
