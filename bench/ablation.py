@@ -27,15 +27,16 @@ from dualdob.platform import Rates, load_platform
 from dualdob.tuning import Stages, TuneSpec, tune_platform
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
+#: Column -> stages. "without ...": that stage off; the cone certification is off by default and
+#: the column adds it; "refine off" lets the cone programs (12 MM iterations) do the refining.
 ABLATIONS = {
-    "screen": Stages(screen=False),
-    "refine (SLSQP)": Stages(refine=False, certify_iter=12),
-    "continuation start": Stages(continuation=False),
-    "paper-family pre-refine": Stages(paper_prerefine=False),
-    "lower-order start": Stages(lower_order=False),
-    "certify (cone programs)": Stages(certify_iter=0),
-    "joint cone step": Stages(joint_step=False),
-    "stability fall-back": Stages(max_checked=1),
+    "without screen": Stages(screen=False),
+    "without SLSQP refine (cone MM instead)": Stages(refine=False, certify="cone", certify_iter=12),
+    "without continuation start": Stages(continuation=False),
+    "without paper-family pre-refine": Stages(paper_prerefine=False),
+    "without lower-order start": Stages(lower_order=False),
+    "with cone certification": Stages(certify="cone"),
+    "without stability fall-back": Stages(max_checked=1),
 }
 
 
@@ -49,15 +50,16 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     plats = {"reference": p,
              "perturbed": p.with_changes(Ga=_ga_form(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
              "4 kHz / 200 Hz": p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))}
-    common = ("screen", "refine (SLSQP)", "certify (cone programs)", "joint cone step", "stability fall-back")
+    common = ("without screen", "without SLSQP refine (cone MM instead)", "with cone certification",
+              "without stability fall-back")
     out = []
     for name, plat in plats.items():
-        out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common + ("paper-family pre-refine",)))
+        out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common + ("without paper-family pre-refine",)))
         out.append((f"{name}, paper", plat, TuneSpec(family="paper"), common))
     out.append(("reference, fixed-order 3, relaxed", p, TuneSpec(**RELAXED),
-                common + ("paper-family pre-refine", "continuation start")))
-    out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED), common + ("continuation start",)))
-    out.append(("reference, fixed-order 5", p, TuneSpec(order=5), ("lower-order start", "certify (cone programs)")))
+                common + ("without paper-family pre-refine", "without continuation start")))
+    out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED), common + ("without continuation start",)))
+    out.append(("reference, fixed-order 5", p, TuneSpec(order=5), ("without lower-order start", "with cone certification")))
     return out
 
 
@@ -76,7 +78,7 @@ def run_one(platform, spec: TuneSpec, stages: Stages) -> dict:
 
 def table(res: dict) -> str:
     names = list(ABLATIONS)
-    head = "| case | all stages [dB] | time [s] | " + " | ".join(f"without {n}" for n in names) + " |"
+    head = "| case | default [dB] | time [s] | " + " | ".join(names) + " |"
     lines = [head, "|" + "---|" * (3 + len(names))]
     for label, row in res.items():
         base = row["all"]
@@ -90,13 +92,14 @@ def table(res: dict) -> str:
             else:
                 cells.append(f"{v['cost_db'] - base['cost_db']:+.2g} dB, {v['time_s']:.1f} s")
         lines.append(f"| {label} | {base['cost_db']:.3f} | {base['time_s']:.1f} | " + " | ".join(cells) + " |")
-    cert = [(label, row["all"]["certify_gain_db"], row["all"]["cone_time_s"]) for label, row in res.items()]
+    cert = [(label, row[c]["certify_gain_db"], row[c]["cone_time_s"]) for label, row in res.items()
+            for c in ("with cone certification",) if c in row and np.isfinite(row[c]["cost_db"])]
     lines.append("")
-    lines.append("Certification stage with every stage on: cost gained by the cone programs over the refined point "
-                 "(dB) and their solve time (s): "
+    lines.append("Cone certification (cvxpy + Clarabel, one x-block and one y-block program at the refined point): "
+                 "cost it gains over the refined point [dB] and its solve time [s]: "
                  + "; ".join(f"{lab}: {g:.1e} dB, {t:.2f} s" for lab, g, t in cert) + ".")
     ref = [(label, row["all"]["refused"]) for label, row in res.items()]
-    lines.append("Candidates refused as unstable by the check stage: "
+    lines.append("Candidates refused as unstable by the check stage (default stages): "
                  + "; ".join(f"{lab}: {n}" for lab, n in ref) + ".")
     return "\n".join(lines)
 

@@ -5,8 +5,23 @@ Methods (stated per filter in :class:`DiscreteFilter`):
 * **Tustin with prewarping** for the compensators and controllers: ``s -> c (z - 1)/(z + 1)``
   with ``c = w0 / tan(w0 T / 2)``, so the discrete response equals the continuous one exactly
   at ``w0`` (``c = 2/T`` without prewarping). Zeros at infinity map to ``z = -1``.
-* **Zero-order-hold equivalent** for a plant *model* driven by a held command and read by a
-  sampler (``Gp~`` in the position observer): exact at the sampling instants.
+* **Zero-order-hold equivalent** for a plant driven by a held command and read by a sampler
+  (``Gp~`` in the position observer, the simulator's mirror, the synthetic sweeps): exact at
+  the sampling instants, computed on the state space (:func:`zoh_state_space`: a balanced
+  realisation, :func:`dualdob.lti.balanced_ss`, and the matrix exponential of
+  ``[[A, B], [0, 0]] T``), and its zeros, poles and gain (:func:`zoh_zpk`, for the
+  sections) come from it: the eigenvalues of ``Ad`` and the zeros and gain of
+  ``scipy.signal.ss2zpk``. (The invariant zeros as generalised eigenvalues of the Rosenbrock
+  pencil were tried: for the velocity object of the reference, a denominator spanning 12
+  decades, they are wrong by 20 % in the response; ``ss2zpk`` is right there. Against the
+  step-invariant partial fractions the sections agree to 1e-7 at the CCD rates and to 1e-5 at 0.1 Hz and 5 kHz, where ``ss2zpk``'s numerator
+  polynomial places a zero at 0.99993: tests/test_discretize_unchanged.py.)
+
+This module is the one discretisation of filters and plants: the exporter, the simulator's
+mirror (:mod:`dualdob.sim.plant`) and the synthetic sweeps (:mod:`dualdob.sysid.synthetic`)
+call it. The sampled-response *fits* keep their own closed form
+(:func:`dualdob.sysid.forms.zoh_response`, partial fractions, smooth in the parameters for
+their finite-difference Jacobians; it is the test oracle of this module).
 
 The observer filter pairs (DESIGN.md §2) are formed in the discrete domain:
 
@@ -25,16 +40,21 @@ over the sections (:func:`balance_section_gains`) so that fixed-point exports ke
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 import scipy.signal
 
-from .lti import Rational
+from .lti import Rational, balanced_ss
 from .platform import Design, Platform
 
 __all__ = [
+    "ZOHStateSpace",
+    "zoh_state_space",
+    "zoh_zpk",
     "DiscreteFilter",
     "DiscreteDesign",
     "discretize",
@@ -219,17 +239,76 @@ def discretize(g: Rational, fs_hz: float, *, prewarp_hz: float | None = None, na
     return _zpk_to_filter(zd, pd, kd, fs_hz, name, method, g)
 
 
-def _zoh_zpk(g: Rational, fs_hz: float) -> tuple[np.ndarray, np.ndarray, float]:
-    num, den, _ = scipy.signal.cont2discrete((g.num, g.den), 1.0 / fs_hz, method="zoh")
-    num = np.trim_zeros(np.atleast_1d(np.squeeze(num)), "f")
-    z, p, k = scipy.signal.tf2zpk(num, den)
-    return np.asarray(z), np.asarray(p), float(k)
+@dataclass(frozen=True)
+class ZOHStateSpace:
+    """Exact zero-order-hold discretisation of a proper ``g`` at ``fs_hz``.
+
+    Attributes
+    ----------
+    A, B, C, D : ndarray
+        The continuous balanced realisation (``B`` of shape ``(n, 1)``, ``C`` ``(1, n)``).
+    Ad, Bd : ndarray
+        ``x_{k+1} = Ad x_k + Bd u_k`` with ``u`` held over one period; ``y_k = C x_k + D u_k``.
+    fs_hz : float
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    fs_hz: float
+
+
+def zoh_state_space(g: Rational, fs_hz: float) -> ZOHStateSpace:
+    """Zero-order-hold equivalent of ``g`` at ``fs_hz`` [Hz] on its balanced state space.
+
+    ``expm([[A, B], [0, 0]] T) = [[Ad, Bd], [0, 1]]`` (what ``scipy.signal.cont2discrete(...,
+    method="zoh")`` computes, without expanding a polynomial).
+
+    Examples
+    --------
+    >>> z = zoh_state_space(Rational(np.array([1.0]), np.array([1.0, 0.0])), 10.0)   # 1/s
+    >>> float(z.Ad[0, 0]), round(float((z.C @ z.Bd)[0, 0]), 12)
+    (1.0, 0.1)
+    """
+    A, B, C, D = balanced_ss(g)
+    n = A.shape[0]
+    T = 1.0 / fs_hz
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A * T
+    M[:n, n:] = B * T
+    E = scipy.linalg.expm(M)
+    return ZOHStateSpace(A=A, B=B, C=C, D=D, Ad=E[:n, :n], Bd=E[:n, n:], fs_hz=float(fs_hz))
+
+
+def zoh_zpk(g: Rational, fs_hz: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Zeros, poles and gain of the ZOH equivalent of ``g`` at ``fs_hz`` (module docstring).
+
+    Examples
+    --------
+    >>> z, p, k = zoh_zpk(Rational(np.array([1.0]), np.array([1.0, 1.0])), 10.0)   # 1/(s + 1)
+    >>> z.size, round(float(p[0].real), 12), round(k, 12)
+    (0, 0.904837418036, 0.095162581964)
+    """
+    ss = zoh_state_space(g, fs_hz)
+    if not ss.Ad.size:
+        return np.zeros(0, complex), np.zeros(0, complex), float(ss.D[0, 0]) if ss.D.size else 0.0
+    with warnings.catch_warnings():
+        # a high relative degree makes the numerator's leading coefficients tiny (sampling
+        # zeros); they are trimmed, as the warning suggests
+        warnings.simplefilter("ignore", scipy.signal.BadCoefficients)
+        z, _, k = scipy.signal.ss2zpk(ss.Ad, ss.Bd, ss.C, ss.D)
+    z = z[np.isfinite(z)]
+    p = np.linalg.eigvals(ss.Ad)          # the poles themselves, not roots of their polynomial
+    return _conjugate_pairs(np.asarray(z, complex)), _conjugate_pairs(np.asarray(p, complex)), float(np.real(k))
 
 
 def discretize_zoh(g: Rational, fs_hz: float, *, name: str = "") -> DiscreteFilter:
     """Zero-order-hold equivalent of ``g`` at ``fs_hz`` [Hz] (exact at the samples)."""
-    z, p, k = _zoh_zpk(g, fs_hz)
-    return _zpk_to_filter(z, p, k, fs_hz, name, "zero-order-hold equivalent", g)
+    z, p, k = zoh_zpk(g, fs_hz)
+    return _zpk_to_filter(z, p, k, fs_hz, name, "zero-order-hold equivalent (state space)", g)
 
 
 def _cancel_unit(z: np.ndarray, p: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -267,7 +346,7 @@ def discretize_design(platform: Platform, design: Design) -> DiscreteDesign:
     cfp_pw = pw(design.Cfp, ccd)
     cfp = discretize(design.Cfp, ccd, prewarp_hz=cfp_pw, name="Cfp")
     zc, pc, kc = _tustin_zpk(design.Cfp, ccd, cfp_pw)
-    zg, pg, kg = _zoh_zpk(gpm, ccd)
+    zg, pg, kg = zoh_zpk(gpm, ccd)
     z, p = _cancel_unit(np.concatenate([zc, zg]), np.concatenate([pc, pg]))
     cfpgp = _zpk_to_filter(z, p, kc * kg, ccd, "CfpGp",
                            f"tustin(Cfp{', prewarp %.6g Hz' % cfp_pw if cfp_pw else ''}) x zoh(Gp~), "

@@ -5,9 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
-from dualdob.lti import Rational, balanced_ss
+from dualdob.discretize import zoh_state_space
+from dualdob.lti import Rational
 
 __all__ = ["SampledPlant", "sampled_plant"]
 
@@ -40,7 +40,7 @@ class SampledPlant:
 
 
 def sampled_plant(Ga: Rational, fs_hz: float) -> SampledPlant:
-    """Exact ZOH discretisation of ``Ga / s^2`` at ``fs_hz`` [Hz] (matrix exponential).
+    """Exact ZOH discretisation of ``Ga / s^2`` at ``fs_hz`` [Hz] (:func:`dualdob.discretize.zoh_state_space`).
 
     ``Ga / s^2`` is formed with the zeros of ``Ga`` at the origin cancelled (a
     spring-restrained mirror has them), so the realisation is minimal.
@@ -48,14 +48,9 @@ def sampled_plant(Ga: Rational, fs_hz: float) -> SampledPlant:
     g_th = Ga * Rational(np.array([1.0]), np.array([1.0, 0.0, 0.0]))
     if g_th.relative_degree < 2:
         raise ValueError("Ga / s^2 must have relative degree >= 2 (Ga proper)")
-    A, B, C, _ = balanced_ss(g_th)
-    n = A.shape[0]
-    T = 1.0 / fs_hz
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n] = A * T
-    M[:n, n] = B[:, 0] * T
-    E = scipy.linalg.expm(M)
+    z = zoh_state_space(g_th, fs_hz)
+    A, B, C = z.A, z.B, z.C
     cvec = np.vstack([C, C @ A, C @ A @ A])
     cab = float((C @ A @ B)[0, 0])
-    return SampledPlant(A=A, B=B[:, 0], Ad=E[:n, :n], Bd=E[:n, n].copy(), cvec=np.ascontiguousarray(cvec),
+    return SampledPlant(A=A, B=B[:, 0], Ad=z.Ad, Bd=z.Bd[:, 0].copy(), cvec=np.ascontiguousarray(cvec),
                         cab=cab, fs_hz=fs_hz)

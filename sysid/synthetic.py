@@ -7,7 +7,7 @@ Two ways of producing a response:
     ``G`` (stepped sine only): the FRF truth is exactly ``G(j w)``.
 ``method="zoh"``
     The input is held (zero-order hold) and the output sampled: ``G`` discretised with
-    ``scipy.signal.cont2discrete(..., "zoh")`` and filtered in second-order sections, with
+    :func:`dualdob.discretize.discretize_zoh` (state space) and filtered in second-order sections, with
     the transients of every step. The FRF truth is the discrete response ``G_d(e^{j w T})``,
     close to ``G(j w) e^{-j w T/2}`` below ``fs/10`` (see :func:`discrete_truth`).
 
@@ -16,13 +16,13 @@ White Gaussian noise of standard deviation ``noise_sd`` is added to the output.
 
 from __future__ import annotations
 
-import warnings
 from typing import Any, Sequence
 
 import numpy as np
 import scipy.signal
 
-from dualdob.lti import Rational, balanced_ss
+from dualdob.discretize import discretize_zoh
+from dualdob.lti import Rational
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile
 
 __all__ = ["velocity_object", "stepped_sine", "broadband", "discrete_truth", "synthetic_sweep", "zoh_sos", "zoh_filter"]
@@ -45,18 +45,11 @@ def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
 def zoh_sos(g: Rational, fs_hz: float) -> tuple[np.ndarray, int]:
     """Second-order sections of the ZOH discretisation of ``g`` at ``fs_hz``, and a delay [samples].
 
-    Through the balanced state space of ``g`` (``dualdob.lti.balanced_ss``), discretised exactly
-    (matrix exponential), then zeros/poles/gain and sections, never an expanded polynomial.
-    ``zpk2sos`` pads missing zeros at ``z = 0`` (an advance of one sample each); the returned
-    delay undoes it: filter with the sections, then delay by that many samples.
+    The sections are those of :func:`dualdob.discretize.discretize_zoh` (state space, matrix
+    exponential, never an expanded polynomial); they carry the relative degree themselves, so
+    the extra delay is 0 (kept in the signature for the callers that apply one).
     """
-    A, B, C, D = balanced_ss(g)
-    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B, C, D), 1.0 / fs_hz, method="zoh")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", scipy.signal.BadCoefficients)
-        z, p, k = scipy.signal.ss2zpk(Ad, Bd, Cd, Dd)
-    z = z[np.isfinite(z)]
-    return scipy.signal.zpk2sos(z, p, k), int(p.size - z.size)
+    return discretize_zoh(g, fs_hz).sos, 0
 
 
 def zoh_filter(g: Rational, fs_hz: float, u: np.ndarray) -> np.ndarray:
@@ -69,8 +62,8 @@ def zoh_filter(g: Rational, fs_hz: float, u: np.ndarray) -> np.ndarray:
 def discrete_truth(g: Rational, fs_hz: float, f_hz: np.ndarray) -> np.ndarray:
     """The ZOH-discrete response of ``g`` at ``f_hz`` (the truth of ``method="zoh"`` data).
 
-    Evaluated from the sections (``scipy.signal.sosfreqz``) and the delay of :func:`zoh_sos`;
-    :func:`dualdob.sysid.forms.zoh_response` computes the same by partial fractions.
+    Evaluated from the sections (``scipy.signal.sosfreqz``) of :func:`zoh_sos`;
+    :func:`dualdob.sysid.forms.zoh_response` computes the same from the state space.
     """
     sos, d = zoh_sos(g, fs_hz)
     f = np.asarray(f_hz, float)
