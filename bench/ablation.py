@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-
 from pathlib import Path
 
 import numpy as np
@@ -58,8 +57,10 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
         out.append((f"{name}, paper", plat, TuneSpec(family="paper"), common))
     out.append(("reference, fixed-order 3, relaxed", p, TuneSpec(**RELAXED),
                 common + ("without paper-family pre-refine", "without continuation start")))
-    out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED), common + ("without continuation start",)))
-    out.append(("reference, fixed-order 5", p, TuneSpec(order=5), ("without lower-order start", "with cone certification")))
+    out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED),
+                common + ("without continuation start",)))
+    out.append(("reference, fixed-order 5", p, TuneSpec(order=5),
+                ("without lower-order start", "with cone certification")))
     return out
 
 
@@ -71,7 +72,8 @@ def run_one(platform, spec: TuneSpec, stages: Stages) -> dict:
         return {"cost_db": float("nan"), "time_s": time.perf_counter() - t, "error": str(exc)}
     r = run.result
     return {"cost_db": r.evaluation.cost_db, "time_s": time.perf_counter() - t, "stable": r.stability["stable"],
-            "refused": sum(len(e.get("candidates", [])) for e in r.search_log if e.get("stage") == "refused as unstable"),
+            "refused": sum(len(e.get("candidates", [])) for e in r.search_log
+                           if e.get("stage") == "refused as unstable"),
             "certify_gain_db": r.inner.history_db[0] - r.inner.history_db[-1], "cone_time_s": r.inner.solve_time_s,
             "first_order_ok": r.kkt["first_order_ok"], "status": r.inner.status}
 

@@ -29,6 +29,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from dualdob.lti import Rational
+from dualdob.platform import load_platform
 from dualdob.tuning import (
     PaperFamily,
     Theta,
@@ -41,9 +44,6 @@ from dualdob.tuning import (
 )
 from dualdob.tuning.designio import predicted_noise
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
-
-from dualdob.lti import Rational
-from dualdob.platform import load_platform
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
 # exactly the two constraints the paper's design violates, relaxed just enough (5.19 dB, 1.31)
@@ -117,6 +117,36 @@ def scipy_baselines(platform, spec: TuneSpec, seed: int = 0) -> dict:
     return res
 
 
+def slsqp_alone(platform, spec: TuneSpec = TuneSpec()) -> dict:
+    """scipy SLSQP alone on the problem ``dualdob tune`` solves (every goal row of the default
+    fixed-order family, the kernel's exact gradients), from the platform's paper design, with no
+    screening, working set, multi-start or certification: the baseline beside the CLI time."""
+    from scipy.optimize import minimize
+
+    from dualdob.tuning.api import context_for
+    from dualdob.tuning.search import box, unpack
+
+    t = time.perf_counter()
+    ctx = context_for(platform, spec)
+    fam, gs = ctx.family, ctx.goals
+    th, xa, ya = PaperFamily(fam.ga_model).from_paper(platform.design("paper").Cfa, platform.design("paper").Cfp)
+    x0, y0 = fam.from_paper_coeffs(th, xa, ya) if fam.name != "paper" else (xa, ya)
+    lo, hi = box(ctx)
+    v0 = np.clip(np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x0, y0]), lo, hi)
+    nfev = [0]
+
+    def fg(v):
+        nfev[0] += 1
+        return gs.slsqp(fam, *unpack(v, fam.nx), grad=True)
+
+    r = minimize(lambda v: fg(v)[0], v0, jac=lambda v: fg(v)[2], method="SLSQP", bounds=list(zip(lo, hi)),
+                 constraints=[{"type": "ineq", "fun": lambda v: fg(v)[1] - 1e-6, "jac": lambda v: fg(v)[3]}],
+                 options={"maxiter": 200, "ftol": 1e-9})
+    ev = evaluate(ctx, *unpack(r.x, fam.nx))
+    return {"cost_db": ev.cost_db, "feasible": ev.feasible, "violation": ev.violation, "time_s": time.perf_counter() - t,
+            "nfev": nfev[0], "nit": int(r.nit), "message": str(r.message), "start": "paper design", "rows": gs.n_rows}
+
+
 def identified_model(d: str) -> str:
     """``dualdob simulate sweep`` + ``dualdob identify`` into ``d``; returns the model.json path."""
     for args in (["simulate", "sweep", "-o", f"{d}/sweep.h5"], ["identify", f"{d}/sweep.h5", "-o", f"{d}/model.json"]):
@@ -186,9 +216,21 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--mc", type=int, default=200)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--quick", action="store_true", help="only the CLI wall times and the SLSQP-alone baseline")
     a = ap.parse_args()
     platform = load_platform()
     out: dict = {}
+    walls = cli_wall()
+    out["cli_wall_s/platform models (first)"] = walls
+    sa = slsqp_alone(platform)
+    out["scipy/SLSQP alone, fixed-order-3/default"] = sa
+    print(f"dualdob tune --band 1-20Hz: wall {min(walls):.2f} s (min of {len(walls)}) | scipy SLSQP alone on the same "
+          f"problem ({sa['rows']} rows, from the paper design): {sa['cost_db']:+.2f} dB, feasible {sa['feasible']}, "
+          f"{sa['time_s']:.2f} s in-process, {sa['nit']} iterations ({sa['message']})")
+    if a.quick:
+        if a.json:
+            Path(a.json).write_text(json.dumps(out, indent=2, default=float))
+        return
     tmp = tempfile.mkdtemp()
     model = identified_model(tmp)
     for lab, extra in (("platform models", ()), ("identified model", ("--model", model))):

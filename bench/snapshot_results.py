@@ -21,12 +21,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from dualdob.tuning import TuneSpec, tune_platform
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 from dualdob.discretize import discretize_design
 from dualdob.lti import Rational
 from dualdob.platform import Rates, load_platform
+from dualdob.tuning import TuneSpec, tune_platform
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 FAMILIES = {"fixed-order": TuneSpec(), "paper": TuneSpec(family="paper")}
 

@@ -14,8 +14,9 @@ Methods (stated per filter in :class:`DiscreteFilter`):
   ``scipy.signal.ss2zpk``. (The invariant zeros as generalised eigenvalues of the Rosenbrock
   pencil were tried: for the velocity object of the reference, a denominator spanning 12
   decades, they are wrong by 20 % in the response; ``ss2zpk`` is right there. Against the
-  step-invariant partial fractions the sections agree to 1e-7 at the CCD rates and to 1e-5 at 0.1 Hz and 5 kHz, where ``ss2zpk``'s numerator
-  polynomial places a zero at 0.99993: tests/test_discretize_unchanged.py.)
+  step-invariant partial fractions the sections agree to 1e-7 at the CCD rates and to 1e-5 at
+  0.1 Hz and 5 kHz, where ``ss2zpk``'s numerator polynomial places a zero at 0.99993:
+  tests/test_discretize_unchanged.py.)
 
 This module is the one discretisation of filters and plants: the exporter, the simulator's
 mirror (:mod:`dualdob.sim.plant`) and the synthetic sweeps (:mod:`dualdob.sysid.synthetic`)

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from dualdob.tuning import Theta, TuneSpec, evaluate
 from dualdob.tuning.api import context_for
 from dualdob.tuning.goals import IntegralObjective, RowFamily

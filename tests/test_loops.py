@@ -14,12 +14,12 @@ import warnings
 
 import numpy as np
 import pytest
-from dualdob.tuning.closedloop import closed_loop_ss
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dualdob.lti import Rational
+from dualdob.tuning.closedloop import closed_loop_ss
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 from .conftest import ga_form
 

@@ -7,7 +7,11 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+
 from dualdob.cli.main import cli
+from dualdob.designfile import load_design
+from dualdob.modelfile import write_model
+from dualdob.platform import Design
 from dualdob.tuning import (
     FixedOrderFamily,
     PaperFamily,
@@ -24,10 +28,6 @@ from dualdob.tuning.api import context_for
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 from dualdob.tuning.noise import noise_budget
 from dualdob.tuning.problem import TuneContext
-
-from dualdob.designfile import load_design
-from dualdob.modelfile import write_model
-from dualdob.platform import Design
 
 from .conftest import ga_form
 
@@ -126,7 +126,8 @@ def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
     assert r.evaluation.cost_db == pytest.approx(float(np.mean(imp)), abs=1e-5)  # polynomial round-off
     assert r.evaluation.worst_inband_db == pytest.approx(float(np.max(imp)), abs=1e-5)
     wide = loop_response(LoopBlocks.from_platform(platform, r.design), ctx.wide.w)
-    assert r.evaluation.values["small gain Cfp (model)"]["value"] == pytest.approx(float(np.max(wide.small_gain_p)), rel=1e-5)
+    sg = r.evaluation.values["small gain Cfp (model)"]["value"]
+    assert sg == pytest.approx(float(np.max(wide.small_gain_p)), rel=1e-5)
     # and the batch path (kernel on (K, m) arrays) agrees with the scalar one
     c, v = _batch(ctx, r.theta, r.x[None, :], r.y[None, :])
     assert c[0] == pytest.approx(r.evaluation.cost_db, abs=1e-9)
@@ -227,7 +228,6 @@ def test_working_set_cone_step_equals_full_program(platform, which):
 def test_c_close_to_brute_force(platform, runs):
     """Dense brute force of the paper family (coarse theta grid, dense linear grid) vs the tuner."""
     ctx = runs["paper"].ctx
-    fam = ctx.family
     X, Y = np.meshgrid(np.linspace(0.0, 4.0, 41), np.linspace(0.0, 1.0, 26))
     Xc, Yc = X.ravel()[:, None], Y.ravel()[:, None]
     best = np.inf
@@ -279,7 +279,8 @@ def test_d_monte_carlo_stability(platform, runs):
         xi = f0["xi"] * rng.uniform(0.7, 1.3)
         lat = platform.rates.ccd_latency_frames + int(rng.integers(-1, 2))
         from dataclasses import replace
-        p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]), rates=replace(platform.rates, ccd_latency_frames=lat))
+        p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]),
+                                   rates=replace(platform.rates, ccd_latency_frames=lat))
         ok, detail = check_stability(p2, r.design)
         assert ok, detail
         resp = loop_response(LoopBlocks.from_platform(p2, r.design), hz_to_rad(np.geomspace(1, 20, 200)))
@@ -387,8 +388,8 @@ def test_multirate_verdict_agrees_with_continuous(platform, kfa, kp, stable):
     assert (det["spectral_radius"] < 1) is stable
     # a frame-rate eigenvalue of the discrete loop vs the continuous pole: rho ~ exp(max Re * T_ccd)
     if stable:
-        assert det["spectral_radius"] == pytest.approx(np.exp(det["continuous"]["max_real_part"] / platform.rates.ccd_hz),
-                                                       rel=1e-3)
+        rho_c = np.exp(det["continuous"]["max_real_part"] / platform.rates.ccd_hz)
+        assert det["spectral_radius"] == pytest.approx(rho_c, rel=1e-3)
 
 
 def test_cone_certification_duals(platform, runs):

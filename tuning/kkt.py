@@ -73,7 +73,8 @@ def kkt_certificate(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np
         lam, res = np.zeros(0), nrm
     resid = float(res / nrm) if nrm > 0 else float("nan")
     lam_rows = lam[:len(act)]
-    names = ["log f_fa", "log xi_fa", "log T2"] + [f"x[{i}]" for i in range(len(x))] + [f"y[{j}]" for j in range(len(y))]
+    names = (["log f_fa", "log xi_fa", "log T2"] + [f"x[{i}]" for i in range(len(x))]
+             + [f"y[{j}]" for j in range(len(y))])
     mu = lam[len(act):]
     bnd = [names[i] for i, m in zip(np.concatenate([lo_b, hi_b]), mu) if m > 0]
     thr = rel * max(1.0, float(np.max(lam_rows))) if lam_rows.size else 0.0
