@@ -175,7 +175,7 @@ def main() -> None:
     out: dict = {}
     tmp = tempfile.mkdtemp()
     model = identified_model(tmp)
-    for lab, extra in (("platform models", ()), ("identified model", ("--model", model))):
+    for lab, extra in (("platform models", ("--model", "platform")), ("identified model", ("--model", model))):
         walls = cli_wall(extra=extra)
         out[f"cli_wall_s/{lab}"] = walls
         print(f"dualdob tune --band 1-20Hz ({lab}): wall {min(walls):.2f} s (min of {len(walls)}; "

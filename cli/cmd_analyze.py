@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import logging
+
 import click
 import numpy as np
 
-from dualdob.designfile import resolve_design
 from dualdob.platform import load_platform
+from dualdob.stages import stage
 
-from .options import echo_json, json_option, platform_option
+from .options import design_from_cli, echo_json, json_option, platform_option
 from .quantities import parse_freqs
 
 __all__ = ["command"]
+
+_log = logging.getLogger("dualdob.analyze")
 
 
 @click.command("analyze")
@@ -30,27 +34,25 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
       dualdob analyze --design paper --freqs 1,2,3,10
       dualdob analyze --design design.json --json
     """
-    from dualdob.tuning.analysis import analyze, db
+    from dualdob.app import api
+    from dualdob.tuning.analysis import db
 
     if plot_path:
         from dualdob.plotting import check_image_path
 
         check_image_path(plot_path)
+    f = parse_freqs(freqs)
     platform = load_platform(platform_path)
-    design = resolve_design(design_spec, platform)
-    res = analyze(platform, design, parse_freqs(freqs))
+    design = design_from_cli(design_spec, platform, "analyze --design")
+    with stage(_log, "loop algebra, small-gain ratios, margins, continuous and multi-rate stability") as st:
+        res = api.analyze(design, platform=platform, freqs_hz=f)
+        st.note = "stable" if res.stability.stable and res.multirate.stable else "UNSTABLE"
     if plot_path:
-        from dualdob.plotting import plot_rejection
+        from dualdob.app.figures import plot_rejection, shown_designs
 
-        d = res.dense
-        plot_rejection(
-            plot_path, d.f_hz,
-            [("three loops (NO-DOB)", d.E0, {"color": "k"}),
-             ("ACC-DOB", d.Eacc, {"color": "tab:blue"}),
-             ("Dual-DOB", d.Edual, {"color": "tab:red"})],
-            [(f"{res.design_name}", d.Da)],
-            title=f"Disturbance rejection, design '{res.design_name}'",
-        )
+        with stage(_log, f"plot {plot_path}"):
+            plot_rejection(plot_path, platform, shown_designs(platform, design, with_paper=False),
+                           title=f"Disturbance rejection, design '{res.design_name}'")
     if as_json:
         echo_json(res.to_json())
         return

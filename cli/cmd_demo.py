@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import sys
-import time
-from pathlib import Path
 
 import click
+import numpy as np
 
 from .options import echo_json, json_option, platform_option
 
@@ -14,21 +13,18 @@ __all__ = ["command"]
 
 
 class _Steps:
-    """One progress line per step on stderr ("[2/7] identify ... 0.4 s")."""
+    """One progress line per stage on stderr ("[2/7] identify Ga and Gp ... 0.4 s")."""
 
-    def __init__(self, n: int, quiet: bool) -> None:
-        self.n, self.i, self.quiet, self.t0 = n, 0, quiet, time.perf_counter()
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
 
-    def start(self, what: str) -> None:
-        self.i += 1
-        self.t = time.perf_counter()
-        if not self.quiet:
-            click.echo(f"[{self.i}/{self.n}] {what} ...", err=True, nl=not sys.stderr.isatty())
-
-    def done(self) -> None:
-        if not self.quiet:
-            msg = f" {time.perf_counter() - self.t:.1f} s"
-            click.echo(msg if sys.stderr.isatty() else f"      done in{msg}", err=True)
+    def __call__(self, i: int, n: int, what: str, seconds: float | None) -> None:
+        if self.quiet:
+            return
+        if seconds is None:
+            click.echo(f"[{i}/{n}] {what} ...", err=True, nl=not sys.stderr.isatty())
+        else:
+            click.echo(f" {seconds:.1f} s" if sys.stderr.isatty() else f"      done in {seconds:.1f} s", err=True)
 
 
 @click.command("demo")
@@ -36,7 +32,7 @@ class _Steps:
               help="Folder for every file the pipeline writes (created if missing).")
 @platform_option
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the simulated sweep and the verify runs.")
-@click.option("--band", default="1-20Hz", show_default=True, help="Tuning band.")
+@click.option("--band", default="1-20Hz", show_default=True, help="Tuning band LOW-HIGH with unit (e.g. 1-20Hz, 0.5-2kHz).")
 @click.option("--quiet", is_flag=True, help="No progress lines on stderr.")
 @json_option
 def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet: bool, as_json: bool) -> None:
@@ -47,101 +43,24 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
       dualdob demo -o out
       dualdob demo --platform my_platform.toml -o out_mine
     """
-    import numpy as np
-
-    import dualdob.api as dd
-    from dualdob.atomic import write_json_atomic, write_text_atomic
-    from dualdob.modelfile import write_model
+    from dualdob.app.demo import DEMO_FREQS_HZ, improvement_db, run_demo
     from dualdob.platform import load_platform
-    from dualdob.plotting import plot_rejection
-    from dualdob.report import ReportInputs, build_report
-    from dualdob.sim.plots import STRUCTURE_LABELS, plot_errors
-    from dualdob.sysid.plot import plot_fit
-    from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+    from dualdob.sim.plots import STRUCTURE_LABELS
 
     from .quantities import parse_band
 
     band_hz = parse_band(band, "--band")
     platform = load_platform(platform_path)
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        from dualdob.errors import DualdobInputError
-
-        raise DualdobInputError(f"-o {out_dir}: cannot create the folder ({exc.strerror})") from None
-    steps = _Steps(7, quiet)
-    paths: list[Path] = []
-
-    steps.start("simulate the swept-sine experiments (acceleration 1-1000 Hz, velocity 1-100 Hz)")
-    sweep = dd.simulate_sweep(platform, seed=seed, path=out / "sweep.h5")
-    paths.append(out / "sweep.h5")
-    steps.done()
-
-    steps.start("identify Ga and Gp")
-    ident = dd.identify(sweep, platform=platform)
-    write_model(out / "model.json", ident.model)
-    plot_fit(out / "fit.png", ident.identification)
-    paths += [out / "model.json", out / "fit.png"]
-    steps.done()
-
-    steps.start(f"tune Cfa and Cfp over {band_hz[0]:g}-{band_hz[1]:g} Hz")
-    tuned = dd.tune(ident.model, platform=platform, band_hz=band_hz, path=out / "design.json")
-    paths.append(out / "design.json")
-    steps.done()
-
-    steps.start("verify in the multi-rate time-domain simulation")
-    freqs = [1.0, 2.0, 3.0, 10.0]
-    from dualdob.sim import verify
-
-    ver = verify(platform, tuned.design, freqs, amplitude=1e-2, duration_s=20.0, seed=seed, keep_traces=True)
-    ver_paper = verify(platform, platform.design("paper"), freqs, amplitude=1e-2, duration_s=20.0, seed=seed) \
-        if "paper" in platform.designs else None
-    write_json_atomic(out / "verify.json", ver.to_json())
-    plot_errors(out / "errors.png", ver)
-    paths += [out / "verify.json", out / "errors.png"]
-    steps.done()
-
-    steps.start("export the observers to a C header")
-    exp = dd.export(tuned.design, platform=platform, path=out / "dualdob_coeffs.h")
-    paths.append(out / "dualdob_coeffs.h")
-    steps.done()
-
-    steps.start("rejection figure")
-    f = np.geomspace(0.1, min(500.0, platform.rates.fast_hz / 2 * 0.9), 600)
-    w = hz_to_rad(f)
-    rt = loop_response(LoopBlocks.from_platform(platform, tuned.design), w)
-    curves = [("three loops (NO-DOB)", rt.E0, {"color": "k"}),
-              ("ACC-DOB (tuned)", rt.Eacc, {"color": "tab:blue"}), ("Dual-DOB (tuned)", rt.Edual, {"color": "tab:red"})]
-    accs = [("tuned", rt.Da)]
-    if "paper" in platform.designs:
-        rp = loop_response(LoopBlocks.from_platform(platform, platform.design("paper")), w)
-        curves.append(("Dual-DOB (paper)", rp.Edual, {"color": "tab:red", "ls": "--"}))
-        accs.append(("paper", rp.Da))
-    plot_rejection(out / "rejection.png", f, curves, accs, band_hz=band_hz, title="Disturbance rejection, tuned vs paper")
-    paths.append(out / "rejection.png")
-    steps.done()
-
-    steps.start("HTML report")
-    vset = {**ver.settings, "freqs_hz": freqs}
-    html = build_report(ReportInputs(platform=platform, model=ident.model, truth=sweep.truth, design=tuned.design,
-                                     design_doc=tuned.document, verify_settings=vset))
-    write_text_atomic(out / "report.html", html)
-    paths.append(out / "report.html")
-    steps.done()
+    steps = _Steps(quiet)
+    run = run_demo(platform, out_dir, seed=seed, band_hz=band_hz, on_stage=steps)
+    ident, tuned, ver, ver_paper, exp, sweep = run.ident, run.tuned, run.verified, run.verified_paper, run.export, run.sweep
+    paths = run.files
 
     # ------------------------------------------------------------------ summary
-    fb = np.geomspace(band_hz[0], band_hz[1], 200)
-    fr = np.array([1.0, 2.0, 3.0, 10.0])
-
-    def improvement(d):  # noqa: ANN001, ANN202
-        r = loop_response(LoopBlocks.from_platform(platform, d), hz_to_rad(np.concatenate([fr, fb])))
-        x = 20 * np.log10(np.abs(r.Edual / r.E0))
-        return x[: fr.size], float(x[fr.size:].mean()), float(x[fr.size:].max())
-
-    ti, tavg, tmax = improvement(tuned.design)
+    fr = np.array(DEMO_FREQS_HZ)
+    ti, tavg, tmax = improvement_db(platform, tuned.design, fr, band_hz)
     has_paper = "paper" in platform.designs
-    pi, pavg, pmax = improvement(platform.design("paper")) if has_paper else (None, None, None)
+    pi, pavg, pmax = improvement_db(platform, platform.design("paper"), fr, band_hz) if has_paper else (None, None, None)
     if as_json:
         echo_json({
             "platform": platform.source, "seed": seed, "band_hz": list(band_hz),
@@ -152,11 +71,11 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
                                **({"paper": pi.tolist(), "paper_band_average": pavg, "paper_worst_in_band": pmax}
                                   if has_paper else {})},
             "verify": ver.to_json(), "verify_paper": ver_paper.to_json() if ver_paper else None,
-            "files": [str(p) for p in paths], "wall_s": time.perf_counter() - steps.t0,
+            "files": [str(p) for p in paths], "wall_s": run.wall_s, "stage_s": run.stage_s,
         })
         return
     echo = click.echo
-    echo(f"dualdob demo on platform '{platform.name}' (seed {seed}), {time.perf_counter() - steps.t0:.1f} s")
+    echo(f"dualdob demo on platform '{platform.name}' (seed {seed}), {run.wall_s:.1f} s")
     echo("")
     echo("identified Ga~ (95 % interval) beside the simulation's truth:")
     truth = sweep.truth

@@ -6,14 +6,18 @@ from pathlib import Path
 
 import click
 
+import logging
+
 from dualdob.atomic import write_json_atomic, write_text_atomic
-from dualdob.designfile import resolve_design
 from dualdob.errors import DesignFileError
 from dualdob.platform import load_platform
+from dualdob.stages import stage
 
-from .options import platform_option
+from .options import design_from_cli, platform_option
 
 __all__ = ["command"]
+
+_log = logging.getLogger("dualdob.export")
 
 
 @click.command("export")
@@ -73,16 +77,22 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
         spec = "design.json"
     else:
         raise DesignFileError("no design given and no ./design.json; run 'dualdob tune', pass a design.json, or use --paper")
-    design = resolve_design(spec, platform)
+    with stage(_log, f"read design {spec}"):
+        design = design_from_cli(spec, platform, "export")
     out = output or ("dualdob_coeffs.h" if target == "c" else "dualdob_coeffs.json")
-    if target == "c":
-        res = export_header(platform, design, formats=fmts, prefix=prefix, include_controllers=controllers)
-        write_text_atomic(out, res.header_text)
-        filters, written = res.filters, res.formats
-    else:
-        b = build_export(platform, design, formats=fmts, include_controllers=controllers)
-        write_json_atomic(out, export_to_json(b))
-        filters, written = b.filters, b.formats
+    with stage(_log, f"discretise, quantise ({','.join(fmts)}) and check the filters") as st:
+        if target == "c":
+            res = export_header(platform, design, formats=fmts, prefix=prefix, include_controllers=controllers)
+            filters, written = res.filters, res.formats
+        else:
+            b = build_export(platform, design, formats=fmts, include_controllers=controllers)
+            filters, written = b.filters, b.formats
+        st.note = f"{len(filters)} filters, {sum(ef.num_stages for ef in filters)} biquad stages"
+    with stage(_log, f"write {out}"):
+        if target == "c":
+            write_text_atomic(out, res.header_text)
+        else:
+            write_json_atomic(out, export_to_json(b))
     click.echo(f"design '{design.name}' on platform '{platform.name}': formats {','.join(written)}")
     for ef in filters:
         shifts = ", ".join(f"{f} postShift {ef.formats[f].post_shift}" for f in written if f in ("q31", "q15"))

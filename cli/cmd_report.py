@@ -22,21 +22,30 @@ __all__ = ["command"]
               help="HTML file to write (atomically).")
 def command(folder: str, model_path: str | None, design_path: str | None, verify_path: str | None,
             sweep_path: str | None, platform_path: str | None, out_path: str) -> None:
-    """Write a self-contained HTML report: fits, rejection curves, |1 - Ga~ Cfa|, time-domain
-    errors, the Table-1 comparison, constraint margins and the exported coefficients.
+    """Write a self-contained HTML report: a verdict first (stable, constraints met, band figures,
+    margins, predicted jitter), then the fits with their warnings, rejection curves, |1 - Ga~ Cfa|,
+    time-domain errors, the Table-1 comparison, constraint margins and the exported coefficients.
 
     \b
     Example:
       dualdob report --dir out -o out/report.html
     """
+    import logging
+
+    from dualdob.app.report import build_report, load_report_inputs
     from dualdob.atomic import write_text_atomic
     from dualdob.platform import load_platform
-    from dualdob.report import build_report, load_report_inputs
+    from dualdob.stages import stage
 
+    log = logging.getLogger("dualdob.report")
     platform = load_platform(platform_path)
-    inp = load_report_inputs(platform, folder, model_path=model_path, design_path=design_path,
-                             verify_path=verify_path, sweep_path=sweep_path)
-    html = build_report(inp)
-    write_text_atomic(out_path, html)
+    with stage(log, f"read the inputs in {folder}"):
+        inp = load_report_inputs(platform, folder, model_path=model_path, design_path=design_path,
+                                 verify_path=verify_path, sweep_path=sweep_path)
+    with stage(log, "verdict, figures, time-domain runs and coefficients") as st:
+        html = build_report(inp)
+        st.note = f"{len(html) / 1e3:.0f} kB"
+    with stage(log, f"write {out_path}"):
+        write_text_atomic(out_path, html)
     parts = [n for n, v in (("model", inp.model), ("design", inp.design), ("verify", inp.verify_settings)) if v is not None]
     click.echo(f"wrote {out_path} ({len(html) / 1e3:.0f} kB; from {', '.join(parts) or 'the platform only'})")

@@ -63,8 +63,13 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
         raise SpecificationError(f"-o {output}: folder {folder} does not exist or is not writable; choose another path")
     platform = load_platform(platform_path)
     ra, rv = parse_band(accel_range, "--accel-range"), parse_band(velocity_range, "--velocity-range")
+    import logging
+
+    from dualdob.stages import stage
+
     state = {"last": 0}
-    with progress_reporter(1000, "simulating sweep", quiet=quiet) as advance:
+    with stage(logging.getLogger("dualdob.simulate"), f"simulate the two experiments ({excitation}, seed {seed})"), \
+            progress_reporter(1000, "simulating sweep", quiet=quiet) as advance:
         def prog(done: int, total: int) -> None:
             now = int(1000 * done / total)
             advance(now - state["last"])

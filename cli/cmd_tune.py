@@ -1,58 +1,101 @@
-"""``dualdob tune``: place the notch and lead-lag of the dual DOB by constrained convex optimisation."""
+"""``dualdob tune``: place the notch and lead-lag of the dual DOB by constrained optimisation.
+
+The option defaults are :class:`dualdob.tuning.TuneSpec`'s (read from its fields, not repeated),
+and the command calls :func:`dualdob.app.api.tune`; this module parses, prints and plots.
+"""
 
 from __future__ import annotations
 
+import logging
 import math
+from dataclasses import fields
+from pathlib import Path
 
 import click
 
-from dualdob.errors import SpecificationError
+from dualdob.errors import ModelFileError, SpecificationError
+from dualdob.tuning.problem import TuneSpec
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band
 
-__all__ = ["command"]
+__all__ = ["command", "NO_MODEL_MESSAGE"]
+
+_log = logging.getLogger("dualdob.tune")
+
+#: TuneSpec's defaults: the one place the option defaults come from.
+_D = {f.name: f.default for f in fields(TuneSpec)}
+
+#: What ``dualdob tune`` says (exit 2) in a folder without model.json and without --model.
+NO_MODEL_MESSAGE = ("no model.json here: run `dualdob identify sweep.h5` first, or pass --model platform to tune on "
+                    "the platform file's own models")
+
 
 def _db_or_none(x: float) -> float:
     return x if math.isfinite(x) else float("inf")
 
 
+def _resolve_model(model: str | None) -> tuple[str, str]:
+    """The ``--model`` value to tune on and the first line that says which models those are."""
+    from dualdob.sniff import expect
+
+    if model == "platform":
+        return "platform", "models: the platform file's own (--model platform)"
+    if model is None:
+        if not Path("model.json").is_file():
+            raise ModelFileError(NO_MODEL_MESSAGE)
+        model = "model.json"
+        expect(model, {"model"}, "tune (./model.json, the default --model)")
+        return model, "models: ./model.json (identified; the default --model; --model platform for the platform's own)"
+    if not Path(model).exists():
+        raise ModelFileError(f"{model}: model file not found; run `dualdob identify sweep.h5` to write one, or pass "
+                             "--model platform")
+    expect(model, {"model"}, "tune --model")
+    return model, f"models: {model} (identified)"
+
+
+def _band_text(band: tuple[float, float]) -> str:
+    return f"{band[0]:g}-{band[1]:g}Hz"
+
+
 @click.command("tune")
-@click.option("--band", default="1-20Hz", show_default=True, help="Design band LOW-HIGH with unit (Hz or kHz).")
+@click.option("--band", default=_band_text(_D["band_hz"]), show_default=True,
+              help="Design band LOW-HIGH with unit (1-20Hz, 1Hz-20Hz, 0.5-2kHz).")
 @click.option("--model", "model", default=None,
-              help="model.json from 'dualdob identify', or 'platform' for the platform's own models "
-                   "(the default when omitted).")
+              help="model.json from 'dualdob identify' [default: ./model.json], or 'platform' for the platform "
+                   "file's own models.")
 @platform_option
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default="design.json", show_default=True,
               help="Output design file.")
-@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default="fixed-order", show_default=True,
+@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default=_D["family"], show_default=True,
               help="Compensator family: fixed denominators with free numerators (the default: it does best), or "
                    "the paper's forms (Eqs. 39-40).")
-@click.option("--order", type=int, default=None, help="Order N of the fixed-order family (default 3).")
-@click.option("--max-inband-excess-db", type=float, default=0.5, show_default=True,
+@click.option("--order", type=int, default=_D["order"], help="Order N of the fixed-order family (default 3).")
+@click.option("--max-inband-excess-db", type=float, default=_D["max_inband_excess_db"], show_default=True,
               help="In band, 20log10|E_dual/E_0| <= this [dB].")
-@click.option("--max-inband-depth-db", type=float, default=20.0, show_default=True,
+@click.option("--max-inband-depth-db", type=float, default=_D["max_inband_depth_db"], show_default=True,
               help="In band, 20log10|E_dual/E_0| >= -this [dB] (no frequency credited with more; 'inf' drops it).")
-@click.option("--out-band-tol-db", type=float, default=3.0, show_default=True,
+@click.option("--out-band-tol-db", type=float, default=_D["out_band_tol_db"], show_default=True,
               help="Outside the band, 20log10|E_dual/E_0| <= this [dB].")
-@click.option("--peak-db", type=float, default=6.0, show_default=True, help="20log10|E_dual| <= this everywhere [dB].")
-@click.option("--small-gain-margin", type=float, default=0.5, show_default=True,
+@click.option("--peak-db", type=float, default=_D["peak_db"], show_default=True,
+              help="20log10|E_dual| <= this everywhere [dB].")
+@click.option("--small-gain-margin", type=float, default=_D["small_gain_margin"], show_default=True,
               help="Both small-gain ratios (model and measured FRF) <= 1 - margin.")
-@click.option("--acc-dob-limit", type=float, default=1.0, show_default=True,
+@click.option("--acc-dob-limit", type=float, default=_D["acc_dob_limit"], show_default=True,
               help="|1 - Ga~ Cfa| <= this where attainable (Re Ga~ >= 0, up to the band top); 'inf' drops it.")
-@click.option("--max-noise-increase-db", type=float, default=float("inf"), show_default=True,
+@click.option("--max-noise-increase-db", type=float, default=_D["max_noise_increase_db"], show_default=True,
               help="White-noise LOS RMS (accelerometer, gyro, CCD; 10 s record) at most this many dB above the "
                    "three loops' ('inf': off; the prediction is always reported).")
-@click.option("--coef-bound", type=float, default=20.0, show_default=True,
+@click.option("--coef-bound", type=float, default=_D["coef_bound"], show_default=True,
               help="Box on the scaled linear coefficients |x_i| of Cfa (reported when reached; wider finds deeper "
                    "designs for more search time).")
-@click.option("--robust-ka", type=float, default=0.2, show_default=True,
+@click.option("--robust-ka", type=float, default=_D["robust_ka"], show_default=True,
               help="Small-gain rows also on plants with Ka x (1 +- this) (vertices of the robustness set; 0 drops).")
-@click.option("--robust-wn", type=float, default=0.1, show_default=True, help="... and wn x (1 +- this).")
-@click.option("--robust-xi", type=float, default=0.3, show_default=True, help="... and xi x (1 +- this).")
-@click.option("--robust-latency", type=int, default=1, show_default=True,
+@click.option("--robust-wn", type=float, default=_D["robust_wn"], show_default=True, help="... and wn x (1 +- this).")
+@click.option("--robust-xi", type=float, default=_D["robust_xi"], show_default=True, help="... and xi x (1 +- this).")
+@click.option("--robust-latency", type=int, default=_D["robust_latency_frames"], show_default=True,
               help="... and the CCD latency +- this many frames.")
-@click.option("--robust-margin", type=float, default=0.2, show_default=True,
+@click.option("--robust-margin", type=float, default=_D["robust_margin"], show_default=True,
               help="On the robustness set both small-gain ratios <= 1 - this (a stability certificate for the "
                    "perturbed plants, with less margin than the nominal model's).")
 @click.option("--starts", type=int, default=4, show_default=True,
@@ -69,17 +112,19 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
-    A screening and a multi-start SLSQP search over the notch frequency, notch damping, lag
-    corner and numerator coefficients; cone programs (cvxpy + Clarabel) polish the
-    coefficients and certify the answer. Every constraint is checked on the exact loop
-    algebra (and re-checked on 20 000 points), the white-noise LOS RMS is predicted, and
-    the nominal multi-rate loop must be stable. Writes design.json.
+    Reads ./model.json (what 'dualdob identify' writes) unless --model says otherwise;
+    '--model platform' tunes on the platform file's own models. A screening and a
+    multi-start SLSQP search over the notch frequency, notch damping, lag corner and
+    numerator coefficients; cone programs (cvxpy + Clarabel) polish the coefficients and
+    certify the answer. Every constraint is checked on the exact loop algebra (and
+    re-checked on 20 000 points), the white-noise LOS RMS is predicted, and the nominal
+    multi-rate loop must be stable. Writes design.json.
 
     \b
     Example:
-      dualdob tune --band 1-20Hz
-      dualdob tune --band 1-20Hz --model model.json -o design.json --plot rejection.png
-      dualdob tune --band 1-20Hz --family fixed-order --order 3 --json
+      dualdob identify sweep.h5 && dualdob tune --band 1-20Hz
+      dualdob tune --band 1-20Hz --model platform -o design.json --plot rejection.png
+      dualdob tune --band 1Hz-20Hz --family fixed-order --order 3 --json
     """
     lo, hi = parse_band(band, "--band")
     if budget_s <= 0 or not math.isfinite(budget_s):
@@ -90,34 +135,36 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
         from dualdob.plotting import check_image_path
 
         check_image_path(plot_path)
+    model_arg, first_line = _resolve_model(model)
+    click.echo(first_line, err=as_json)
     import numpy as np
 
-    from dualdob.designfile import write_design
+    from dualdob.app import api
     from dualdob.platform import load_platform
-    from dualdob.tuning.api import paper_metrics, tune_platform
-    from dualdob.tuning.designio import design_document
-    from dualdob.tuning.problem import TuneSpec
 
     platform = load_platform(platform_path)
-    spec = TuneSpec(band_hz=(lo, hi), family=family, order=order, max_inband_excess_db=max_inband_excess_db,
-                    max_inband_depth_db=_db_or_none(max_inband_depth_db),
-                    out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
-                    acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
-                    robust_xi=robust_xi, robust_latency_frames=robust_latency,
-                    robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound)
-    run = tune_platform(platform, spec, model, budget_s=budget_s, max_inner=starts)
-    paper = paper_metrics(run, platform)
-    options = {**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s}
-    doc = design_document(run.result, run.ctx, run.inputs, platform, options, paper)
-    write_design(out_path, doc)
+    spec = dict(family=family, order=order, max_inband_excess_db=max_inband_excess_db,
+                max_inband_depth_db=_db_or_none(max_inband_depth_db), out_band_tol_db=out_band_tol_db, peak_db=peak_db,
+                small_gain_margin=small_gain_margin, acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka,
+                robust_wn=robust_wn, robust_xi=robust_xi, robust_latency_frames=robust_latency,
+                robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound)
+    tuned = api.tune(model_arg, platform=platform, band_hz=(lo, hi), path=out_path, starts=starts, budget_s=budget_s,
+                     record={"band": band}, **spec)
+    run, doc = tuned.run, tuned.document
+    paper = doc["objective"].get("paper_design")
     if plot_path:
-        _plot(plot_path, run, platform, spec)
+        from dualdob.app.figures import plot_rejection, shown_designs
+        from dualdob.stages import stage
+
+        with stage(_log, f"plot {plot_path}"):
+            plot_rejection(plot_path, run.inputs.platform, shown_designs(run.inputs.platform, run.result.design),
+                           band_hz=(lo, hi), title="dualdob tune: disturbance rejection (models tuned on)")
     if as_json:
         echo_json(doc)
         return
     r = run.result
     ev = r.evaluation
-    click.echo(f"platform {platform.name}; models: {run.inputs.source}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
+    click.echo(f"platform {platform.name}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
     click.echo(f"Cfa = {np.array2string(r.design.Cfa.num, precision=5)} / {np.array2string(r.design.Cfa.den, precision=5)}")
     click.echo(f"Cfp = {np.array2string(r.design.Cfp.num, precision=5)} / {np.array2string(r.design.Cfp.den, precision=5)}")
     click.echo(f"band-average 20log10|E_dual/E_0| = {ev.cost_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
@@ -163,23 +210,3 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                   f"{cont['max_real_part']:.3g} rad/s" if cont else ""))
     click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
 
-
-def _plot(path: str, run, platform, spec) -> None:  # type: ignore[no-untyped-def]
-    import numpy as np
-
-    from dualdob.plotting import plot_rejection
-    from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
-
-    f = np.geomspace(0.1, min(500.0, platform.rates.fast_hz / 2 * 0.99), 600)
-    w = hz_to_rad(f)
-    tuned = loop_response(LoopBlocks.from_platform(run.inputs.platform, run.result.design), w)
-    curves = [("three loops (NO-DOB)", tuned.E0, {"color": "k"}),
-              ("ACC-DOB tuned", tuned.Eacc, {"color": "tab:blue"}),
-              ("Dual-DOB tuned", tuned.Edual, {"color": "tab:red"})]
-    acc = [("tuned", tuned.Da)]
-    if "paper" in platform.designs:
-        pap = loop_response(LoopBlocks.from_platform(run.inputs.platform, platform.design("paper")), w)
-        curves += [("ACC-DOB paper", pap.Eacc, {"color": "tab:blue", "ls": "--"}),
-                   ("Dual-DOB paper", pap.Edual, {"color": "tab:red", "ls": "--"})]
-        acc.append(("paper", pap.Da))
-    plot_rejection(path, f, curves, acc, band_hz=spec.band_hz, title="dualdob tune: disturbance rejection")

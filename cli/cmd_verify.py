@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import click
@@ -12,6 +13,8 @@ from .options import echo_json, json_option, platform_option
 from .quantities import parse_freqs
 
 __all__ = ["command"]
+
+_log = logging.getLogger("dualdob.verify")
 
 _FORMATS = ("f64", "f32", "ref32", "q31", "q15")
 
@@ -61,11 +64,12 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
       dualdob verify design.json --freqs 1,2,3,10 --json
       dualdob verify --paper --discrete --format f64 --plot errors.png
     """
-    from dualdob.designfile import load_design
     from dualdob.errors import DesignFileError, SpecificationError
+    from dualdob.sniff import expect
     from dualdob.platform import load_platform
     from dualdob.sim.progress import progress_reporter
-    from dualdob.sim.verify import verify
+    from dualdob.app import api
+    from dualdob.stages import stage
 
     if paper and design_path:
         raise SpecificationError("give either a design.json path or --paper, not both")
@@ -74,8 +78,12 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
         design = platform.design("paper")
     else:
         path = design_path or "design.json"
-        if not Path(path).is_file():
-            raise DesignFileError(f"{path}: design file not found; pass a design.json path or --paper")
+        if not Path(path).exists():
+            raise DesignFileError(f"{path}: design file not found; pass a design.json path or --paper"
+                                  + ("" if design_path else " (or run `dualdob tune` here first)"))
+        expect(path, {"design"}, "verify")
+        from dualdob.designfile import load_design
+
         design = load_design(path)
     f = parse_freqs(freqs)
     if plot_path:
@@ -86,15 +94,17 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
         fmt = "f32" if discrete else "f64"
     dd = _discrete(platform, design, fmt) if fmt != "f64" else None
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
-    with progress_reporter(3 * len(f) * n_fast, "verifying", quiet=quiet) as advance:
-        res = verify(platform, design, f, amplitude=amplitude, duration_s=duration, seed=seed, noise=not no_noise,
-                     discrete=dd, keep_traces=bool(plot_path), saturation=saturate, quantization=saturate,
-                     progress=advance)
+    with stage(_log, f"simulate {len(f)} disturbance frequencies x 3 structures, {duration:g} s each ({fmt} filters)"), \
+            progress_reporter(3 * len(f) * n_fast, "verifying", quiet=quiet) as advance:
+        res = api.verify(design, platform=platform, freqs_hz=f, amplitude=amplitude, duration_s=duration, seed=seed,
+                         noise=not no_noise, discrete=dd, keep_traces=bool(plot_path), saturation=saturate,
+                         quantization=saturate, progress=advance)
     res.settings["format"] = fmt
     if plot_path:
         from dualdob.sim.plots import plot_errors
 
-        plot_errors(plot_path, res)
+        with stage(_log, f"plot {plot_path}"):
+            plot_errors(plot_path, res)
     if as_json:
         echo_json(res.to_json())
         return

@@ -33,9 +33,45 @@ def _command_modules() -> dict[str, str]:
     return names
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to the ``sys.stderr`` of the moment (not the one at set-up: tests redirect it)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stderr
+        super().emit(record)
+
+
+class _Formatter(logging.Formatter):
+    """``dualdob: [  1.23 s] tune: search ...`` for progress and debug lines (the time since the
+    process started), ``dualdob: warning: name: ...`` for warnings."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        name = record.name[len("dualdob."):] if record.name.startswith("dualdob.") else record.name
+        msg = record.getMessage()
+        if record.exc_info:
+            msg += "\n" + self.formatException(record.exc_info)
+        if record.levelno >= logging.WARNING:
+            return f"dualdob: {record.levelname.lower()}: {name}: {msg}"
+        return f"dualdob: [{record.relativeCreated / 1e3:7.2f} s] {name}: {msg}"
+
+
+def _setup_logging() -> None:
+    """One handler on the root logger (warnings of any library); the ``dualdob`` tree alone is
+    raised by ``-v`` (INFO: stages and timings) and ``-vv`` (DEBUG), so third-party debug
+    output (h5py, matplotlib's font manager) never floods stderr."""
+    root = logging.getLogger()
+    if not any(isinstance(h, _StderrHandler) for h in root.handlers):
+        h = _StderrHandler(sys.stderr)
+        h.setFormatter(_Formatter())
+        root.addHandler(h)
+    if root.level == logging.NOTSET or root.level < logging.WARNING:
+        root.setLevel(logging.WARNING)
+    logging.getLogger("dualdob").setLevel(logging.NOTSET)
+
+
 def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> None:
     if value:
-        logging.getLogger().setLevel(logging.INFO if value == 1 else logging.DEBUG)
+        logging.getLogger("dualdob").setLevel(logging.INFO if value == 1 else logging.DEBUG)
 
 
 def _add_common_options(cmd: click.Command) -> click.Command:
@@ -78,14 +114,14 @@ def cli(ctx: click.Context, verbose: int) -> None:
       dualdob analyze --design paper --freqs 1,2,3,10
     """
     if verbose:
-        logging.getLogger().setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
+        logging.getLogger("dualdob").setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
     ctx.ensure_object(dict)["verbose"] = verbose
 
 
 def main(argv: list[str] | None = None) -> Any:
     """Console entry point."""
     verbose = any(a in ("-v", "-vv", "--verbose") for a in (argv if argv is not None else sys.argv[1:]))
-    logging.basicConfig(level=logging.WARNING, format="dualdob: %(levelname)s: %(name)s: %(message)s", stream=sys.stderr)
+    _setup_logging()
     try:
         return cli.main(args=argv, prog_name="dualdob", standalone_mode=False)
     except click.exceptions.Exit as exc:

@@ -9,7 +9,7 @@ import click
 import numpy as np
 
 
-__all__ = ["platform_option", "json_option", "echo_json"]
+__all__ = ["platform_option", "json_option", "echo_json", "design_from_cli"]
 
 
 platform_option = click.option(
@@ -17,6 +17,23 @@ platform_option = click.option(
     help="Platform TOML file (default: the bundled reference platform).",
 )
 json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
+
+
+def design_from_cli(spec: str, platform: Any, command: str) -> Any:
+    """The design a command is given: a name of the platform's designs (``paper``) or a file,
+    which must be a design.json (a model, sweep or image is named as what it is, with the
+    command that takes it)."""
+    from pathlib import Path
+
+    from dualdob.designfile import load_design, resolve_design
+    from dualdob.sniff import expect
+
+    if spec in platform.designs:
+        return platform.design(spec)
+    if Path(spec).exists():
+        expect(spec, {"design"}, command)
+        return load_design(spec)
+    return resolve_design(spec, platform)
 
 
 def echo_json(obj: Any) -> None:

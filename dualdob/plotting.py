@@ -1,4 +1,10 @@
-"""Figures (matplotlib, Agg backend, written atomically)."""
+"""Figures (matplotlib, Agg backend, written atomically), and the one palette of every figure.
+
+The palette lives here, in the core, because the domain packages' figures (``sysid/plot.py``,
+``sim/plots.py``) and the application's (``dualdob.app.figures``, the report) must draw the same
+structure and the same design the same way: NO-DOB black, ACC-DOB blue, Dual-DOB red; the
+tuned design solid and green where designs are compared on one curve, the paper's dashed and purple.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +15,15 @@ import numpy as np
 
 from .atomic import atomic_path
 
-__all__ = ["IMAGE_FORMATS", "check_image_path", "new_figure", "save_figure", "plot_rejection"]
+__all__ = ["IMAGE_FORMATS", "STRUCTURE_COLORS", "DESIGN_STYLES", "design_style", "check_image_path", "new_figure",
+           "save_figure", "phase_deg"]
+
+#: Colour of each loop structure in every figure.
+STRUCTURE_COLORS = {"no_dob": "k", "acc_dob": "tab:blue", "dual_dob": "tab:red"}
+
+#: Line style and colour of each design role in every figure (the colour is used where one
+#: curve per design is drawn, e.g. ``|1 - Ga~ Cfa|``; structure curves keep the structure colour).
+DESIGN_STYLES = {"tuned": {"ls": "-", "color": "tab:green"}, "paper": {"ls": "--", "color": "tab:purple"}}
 
 #: File suffixes matplotlib writes.
 IMAGE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
@@ -57,39 +71,46 @@ def save_figure(fig: Any, path: str | Path) -> None:
     plt.close(fig)
 
 
-def plot_rejection(path: str | Path, f_hz: np.ndarray, curves: Sequence[tuple[str, np.ndarray, dict]],
-                   acc_dob: Sequence[tuple[str, np.ndarray]], *, band_hz: tuple[float, float] | None = None,
-                   title: str = "") -> None:
-    """Rejection curves (paper Fig. 12 style) above ``|1 - Ga~ Cfa|``.
+def design_style(role: str) -> dict[str, str]:
+    """Style of a design role: ``"paper"`` for the platform's paper design, anything else is tuned.
+
+    Examples
+    --------
+    >>> design_style("paper")["ls"], design_style("tuned")["ls"]
+    ('--', '-')
+    """
+    return dict(DESIGN_STYLES["paper" if role == "paper" else "tuned"])
+
+
+def phase_deg(H: Any, *, reference: Any = None) -> np.ndarray:
+    """Unwrapped phase [deg] of a frequency response ordered by frequency.
 
     Parameters
     ----------
-    path : path-like
-        Output image.
-    f_hz : ndarray
-        Frequencies [Hz].
-    curves : sequence of (label, complex response, matplotlib style dict)
-        Drawn as ``20 log10 |E|`` [dB].
-    acc_dob : sequence of (label, complex ``1 - Ga~ Cfa``)
-    band_hz : (lo, hi), optional
-        Shaded design band [Hz].
+    H : array_like of complex
+        Response on an increasing frequency grid.
+    reference : array_like of float, optional
+        Unwrapped phase [deg] of a model at the same frequencies (e.g. a fit interpolated at
+        the measured lines). Each value of ``H`` is then put on the branch (a multiple of 360
+        deg) nearest the reference, which keeps sparse or noisy data beside its model where a
+        sample-to-sample unwrap could jump.
+
+    Returns
+    -------
+    ndarray
+        Phase [deg], continuous across -180/+180.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> H = np.exp(-1j * np.linspace(0, 3 * np.pi, 7))
+    >>> phase_deg(H)[-1]
+    -540.0
+    >>> phase_deg(np.array([1j]), reference=np.array([-270.0]))
+    array([-270.])
     """
-    fig, ax = new_figure(2, 1, figsize=(8.0, 7.0))
-    a0, a1 = ax[0, 0], ax[1, 0]
-    for label, resp, style in curves:
-        a0.semilogx(f_hz, 20 * np.log10(np.abs(resp)), label=label, **style)
-    a0.set_ylabel("|theta / theta_d| [dB]")
-    a0.set_title(title or "Disturbance rejection")
-    a0.grid(True, which="both", alpha=0.3)
-    a0.legend(loc="lower right")
-    for label, resp in acc_dob:
-        a1.semilogx(f_hz, 20 * np.log10(np.abs(resp)), label=label)
-    a1.axhline(0.0, color="k", lw=0.8, ls=":")
-    a1.set_ylabel("|1 - Ga~ Cfa| [dB]")
-    a1.set_xlabel("frequency [Hz]")
-    a1.grid(True, which="both", alpha=0.3)
-    a1.legend(loc="lower right")
-    if band_hz is not None:
-        for a in (a0, a1):
-            a.axvspan(band_hz[0], band_hz[1], color="0.9", zorder=0)
-    save_figure(fig, path)
+    ph = np.degrees(np.angle(np.asarray(H)))
+    if reference is None:
+        return np.degrees(np.unwrap(np.radians(ph)))
+    ref = np.asarray(reference, dtype=float)
+    return ph + 360.0 * np.round((ref - ph) / 360.0)

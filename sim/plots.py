@@ -5,12 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from dualdob.plotting import STRUCTURE_COLORS as _COLORS
 from dualdob.plotting import new_figure, save_figure
 
 __all__ = ["STRUCTURE_LABELS", "errors_figure", "plot_errors"]
 
 STRUCTURE_LABELS = {"no_dob": "NO-DOB", "acc_dob": "ACC-DOB", "dual_dob": "Dual-DOB"}
-_COLORS = {"no_dob": "k", "acc_dob": "tab:blue", "dual_dob": "tab:red"}
 
 
 def errors_figure(res: Any) -> Any:

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from dualdob.plotting import new_figure, save_figure
+from dualdob.plotting import new_figure, phase_deg, save_figure
 
 from .forms import zoh_response
 
@@ -52,8 +52,9 @@ def fit_figure(model: Any) -> Any:
         ax.legend(fontsize=8)
         ax = axes[1, j]
         ph_err = np.degrees(np.minimum(sd / np.maximum(mag, 1e-300), 1.0)) * 2
-        ax.errorbar(f, np.degrees(np.angle(H)), yerr=ph_err, fmt=".", ms=3, color="k")
-        ax.semilogx(fd, np.degrees(np.angle(G)), color="tab:red")
+        ph_fit = phase_deg(G)      # unwrapped: no -180/+180 jump where the delay's phase passes it
+        ax.errorbar(f, phase_deg(H, reference=np.interp(f, fd, ph_fit)), yerr=ph_err, fmt=".", ms=3, color="k")
+        ax.semilogx(fd, ph_fit, color="tab:red")
         ax.set_ylabel("phase [deg]")
         ax = axes[2, j]
         ax.semilogx(f, np.abs(H - Gl) / np.abs(Gl), ".", color="tab:blue", label="|H - G| / |G|")

@@ -29,7 +29,7 @@ class _Collect(HTMLParser):
 
     def handle_starttag(self, tag, attrs):  # noqa: ANN001
         a = dict(attrs)
-        if tag not in ("img", "meta", "br"):
+        if tag not in ("img", "meta", "br", "link"):
             self.stack.append(tag)
         if tag == "figure":
             self._fig = a.get("id", "")
@@ -141,13 +141,13 @@ def test_report_command_from_folder(demo_dir, tmp_path):
 
 def test_report_missing_explicit_file(tmp_path):
     r = run_cli_inprocess("report", "--design", str(tmp_path / "nope.json"), "-o", str(tmp_path / "r.html"))
-    assert r.returncode == 2 and "not found" in r.stderr
+    assert r.returncode == 2 and "no such file" in r.stderr
     assert not (tmp_path / "r.html").exists()
 
 
 def test_api_transfer_functions(demo_dir, platform):
     """Every block as a python-control TransferFunction, equal to the design's own rationals."""
-    import dualdob.api as dd
+    import dualdob.app.api as dd
     from dualdob.designfile import load_design
     from dualdob.tuning.loops import LoopBlocks
 

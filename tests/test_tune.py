@@ -328,7 +328,7 @@ def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
 ])
 def test_cli_bad_input(tmp_path, capsys, args, needle):
     out = tmp_path / "design.json"
-    code, err = _main(["tune", "-o", str(out), "--starts", "1", *args], capsys)
+    code, err = _main(["tune", "-o", str(out), "--starts", "1", *(args if "--model" in args else [*args, "--model", "platform"])], capsys)
     assert code == 2, err
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], err
@@ -492,11 +492,11 @@ def test_cli_zero_noise_platform_and_box_report(platform, tmp_path):
     plat = tmp_path / "quiet.toml"
     plat.write_text(text)
     out = tmp_path / "d.json"
-    res = _run(["tune", "--platform", str(plat), "-o", str(out), "--starts", "1"], tmp_path)
+    res = _run(["tune", "--platform", str(plat), "--model", "platform", "-o", str(out), "--starts", "1"], tmp_path)
     assert res.exit_code == 0, res.output
     assert "no white noise" in res.output
     assert json.loads(out.read_text())["predicted_noise"]["increase_db"] is None
-    res = _run(["tune", "-o", str(out), "--starts", "1", "--coef-bound", "0.5"], tmp_path)
+    res = _run(["tune", "--model", "platform", "-o", str(out), "--starts", "1", "--coef-bound", "0.5"], tmp_path)
     assert res.exit_code == 0, res.output
     doc = json.loads(out.read_text())
     assert any(b["option"] == "--coef-bound" for b in doc["optimality"]["at_bounds"])

@@ -2,7 +2,8 @@
 
 Figures are embedded as ``data:image/png;base64`` URIs, so the single file can be mailed or
 archived without its images. :func:`render` only formats; the content is assembled by
-``dualdob.report`` from the pipeline's files.
+``dualdob.app.report`` from the pipeline's files. It is presentation only, so it lives in
+the application layer beside the report (its one user).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import io
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-__all__ = ["Figure", "Table", "Section", "figure_png", "render"]
+__all__ = ["Callout", "Figure", "Table", "Section", "figure_png", "render"]
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,18 @@ class Table:
     rows: Sequence[Sequence[str]]
     name: str
     caption: str = ""
+    text_columns: Sequence[int] = (0,)
+    """Columns of text (left-aligned); the others are numbers (right-aligned)."""
+
+
+@dataclass(frozen=True)
+class Callout:
+    """A highlighted box: a headline, an optional list of lines, and a kind (``ok``, ``fail``, ``warn``)."""
+
+    headline: str
+    kind: str = "ok"
+    lines: Sequence[str] = ()
+    name: str = "callout"
 
 
 @dataclass(frozen=True)
@@ -41,7 +54,7 @@ class Section:
 
     title: str
     paragraphs: Sequence[str] = ()
-    items: Sequence[Figure | Table] = field(default_factory=tuple)
+    items: Sequence[Figure | Table | Callout] = field(default_factory=tuple)
     preformatted: str = ""
 
 
@@ -59,14 +72,16 @@ _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}
 h1{border-bottom:2px solid #444}h2{margin-top:2em;border-bottom:1px solid #bbb}
 table{border-collapse:collapse;margin:1em 0;font-size:0.92em}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}
-th{background:#eee}td:first-child,th:first-child{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}
-img{max-width:100%}pre{background:#f6f6f6;padding:0.8em;overflow-x:auto;font-size:0.8em}
+th{background:#eee}td:first-child,th:first-child,td.t{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}
+img{max-width:100%;display:block}.callout{border-left:6px solid;padding:0.5em 1em;margin:1em 0}
+.callout p{margin:0.2em 0;font-weight:600}.callout ul{margin:0.3em 0}.ok{border-color:#2a7;background:#eefaf2}
+.fail{border-color:#c33;background:#fdeeee}.warn{border-color:#d90;background:#fff7e6}pre{background:#f6f6f6;padding:0.8em;overflow-x:auto;font-size:0.8em}
 """
 
 
 def render(title: str, sections: Sequence[Section], *, subtitle: str = "") -> str:
     """The whole HTML document as a string."""
-    out = ["<!DOCTYPE html>", "<html lang=\"en\"><head><meta charset=\"utf-8\">",
+    out = ["<!DOCTYPE html>", "<html lang=\"en\"><head><meta charset=\"utf-8\"><link rel=\"icon\" href=\"data:,\">",
            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
            f"<h1>{html.escape(title)}</h1>"]
     if subtitle:
@@ -76,7 +91,14 @@ def render(title: str, sections: Sequence[Section], *, subtitle: str = "") -> st
         for p in sec.paragraphs:
             out.append(f"<p>{html.escape(p)}</p>")
         for item in sec.items:
-            if isinstance(item, Figure):
+            if isinstance(item, Callout):
+                kind = item.kind if item.kind in ("ok", "fail", "warn") else "warn"
+                out.append(f"<div class=\"callout {kind}\" id=\"note-{html.escape(item.name)}\">"
+                           f"<p>{html.escape(item.headline)}</p>")
+                if item.lines:
+                    out.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in item.lines) + "</ul>")
+                out.append("</div>")
+            elif isinstance(item, Figure):
                 b64 = base64.b64encode(item.png).decode("ascii")
                 out.append(f"<figure id=\"fig-{html.escape(item.name)}\"><img alt=\"{html.escape(item.caption)}\" "
                            f"src=\"data:image/png;base64,{b64}\"><figcaption>{html.escape(item.caption)}</figcaption></figure>")
@@ -86,7 +108,9 @@ def render(title: str, sections: Sequence[Section], *, subtitle: str = "") -> st
                     out.append(f"<caption>{html.escape(item.caption)}</caption>")
                 out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in item.header) + "</tr>")
                 for row in item.rows:
-                    out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>")
+                    out.append("<tr>" + "".join(
+                        (f"<td class=\"t\">{html.escape(c)}</td>" if j in item.text_columns else f"<td>{html.escape(c)}</td>")
+                        for j, c in enumerate(row)) + "</tr>")
                 out.append("</table>")
         if sec.preformatted:
             out.append(f"<pre>{html.escape(sec.preformatted)}</pre>")

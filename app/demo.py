@@ -1,0 +1,178 @@
+"""The demo pipeline of ``dualdob demo``: simulate -> identify -> tune -> verify -> export -> report.
+
+Every step is a call of :mod:`dualdob.app.api` (or of the report); this module only orders them,
+names the files and times the stages. The command (``cli/cmd_demo.py``) prints the summary.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from dualdob.platform import Platform
+from dualdob.stages import stage
+
+from . import api
+
+__all__ = ["DEMO_FREQS_HZ", "DEMO_FILES", "DemoRun", "run_demo", "improvement_db"]
+
+_log = logging.getLogger("dualdob.demo")
+
+#: Disturbance frequencies of the verification table [Hz] (the paper's Table 1).
+DEMO_FREQS_HZ = (1.0, 2.0, 3.0, 10.0)
+#: The files the demo writes, in the order it writes them.
+DEMO_FILES = ("sweep.h5", "model.json", "fit.png", "design.json", "verify.json", "errors.png", "dualdob_coeffs.h",
+              "rejection.png", "report.html")
+_N_STAGES = 7
+
+
+@dataclass
+class DemoRun:
+    """What the demo made.
+
+    Attributes
+    ----------
+    platform : Platform
+    seed : int
+    band_hz : (float, float)
+        Tuning band [Hz].
+    sweep : SweepFile
+    ident : IdentifyResult
+    tuned : TuneOutcome
+    verified, verified_paper : VerifyResult (and None without a paper design)
+    export : FirmwareExport
+    files : list of Path
+        Every file written.
+    stage_s : dict of str to float
+        Wall time of each stage [s].
+    wall_s : float
+    """
+
+    platform: Platform
+    seed: int
+    band_hz: tuple[float, float]
+    sweep: Any = None
+    ident: Any = None
+    tuned: Any = None
+    verified: Any = None
+    verified_paper: Any = None
+    export: Any = None
+    files: list[Path] = field(default_factory=list)
+    stage_s: dict[str, float] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def improvement_db(platform: Platform, design: Any, freqs_hz: Any, band_hz: tuple[float, float],
+                   n_band: int = 200) -> tuple[np.ndarray, float, float]:
+    """``20 log10 |E_dual/E_0|`` [dB] of ``design`` on the platform's true plant at ``freqs_hz``, and
+    its mean and maximum over ``n_band`` log-spaced frequencies of the band (the tuning metric)."""
+    from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+
+    fr = np.asarray(freqs_hz, dtype=float)
+    fb = np.geomspace(band_hz[0], band_hz[1], n_band)
+    r = loop_response(LoopBlocks.from_platform(platform, design), hz_to_rad(np.concatenate([fr, fb])))
+    x = 20 * np.log10(np.abs(r.Edual / r.E0))
+    return x[: fr.size], float(x[fr.size:].mean()), float(x[fr.size:].max())
+
+
+def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz: tuple[float, float] = (1.0, 20.0),
+             on_stage: Callable[[int, int, str, float | None], None] | None = None) -> DemoRun:
+    """Run the pipeline into ``out_dir`` (created if missing) and return what it made.
+
+    Parameters
+    ----------
+    platform : Platform
+    out_dir : path-like
+    seed : int
+        Seed of the simulated sweep and of the verification runs.
+    band_hz : (float, float)
+        Tuning band [Hz].
+    on_stage : callable, optional
+        ``on_stage(i, n, what, seconds)``: called with ``seconds=None`` when stage ``i`` of ``n``
+        starts and with its wall time [s] when it ends (the command's progress lines).
+
+    Returns
+    -------
+    DemoRun
+    """
+    from dualdob.atomic import write_json_atomic, write_text_atomic
+    from dualdob.errors import DualdobInputError
+    from dualdob.modelfile import write_model
+    from dualdob.sim.plots import plot_errors
+    from dualdob.sysid.plot import plot_fit
+
+    from .figures import plot_rejection, shown_designs
+    from .report import ReportInputs, build_report
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DualdobInputError(f"-o {out_dir}: cannot create the folder ({exc.strerror}); choose another path") from None
+    t0 = time.perf_counter()
+    run = DemoRun(platform, seed, band_hz)
+    counter = [0]
+
+    class _Stage:
+        def __init__(self, what: str) -> None:
+            self.what = what
+
+        def __enter__(self) -> None:
+            counter[0] += 1
+            if on_stage:
+                on_stage(counter[0], _N_STAGES, self.what, None)
+            self._cm = stage(_log, self.what)
+            self._st = self._cm.__enter__()
+
+        def __exit__(self, *exc: Any) -> None:
+            self._cm.__exit__(*exc)
+            run.stage_s[self.what] = self._st.seconds
+            if on_stage and exc[0] is None:
+                on_stage(counter[0], _N_STAGES, self.what, self._st.seconds)
+
+    has_paper = "paper" in platform.designs
+    with _Stage("simulate the swept-sine experiments (acceleration 1-1000 Hz, velocity 1-100 Hz)"):
+        run.sweep = api.simulate_sweep(platform, seed=seed, path=out / "sweep.h5")
+        run.files.append(out / "sweep.h5")
+    with _Stage("identify Ga and Gp"):
+        run.ident = api.identify(run.sweep, platform=platform)
+        # the model records where it comes from (the report's "identified from" line)
+        model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {seed})")
+        run.ident = replace(run.ident, model=model)
+        write_model(out / "model.json", model)
+        plot_fit(out / "fit.png", run.ident.identification)
+        run.files += [out / "model.json", out / "fit.png"]
+    with _Stage(f"tune Cfa and Cfp over {band_hz[0]:g}-{band_hz[1]:g} Hz"):
+        run.tuned = api.tune(run.ident.model, platform=platform, band_hz=band_hz, path=out / "design.json",
+                             record={"band": f"{band_hz[0]:g}-{band_hz[1]:g}Hz"})
+        run.files.append(out / "design.json")
+    with _Stage("verify in the multi-rate time-domain simulation"):
+        run.verified = api.verify(run.tuned.design, platform=platform, freqs_hz=DEMO_FREQS_HZ, amplitude=1e-2,
+                                  duration_s=20.0, seed=seed, keep_traces=True)
+        if has_paper:
+            run.verified_paper = api.verify("paper", platform=platform, freqs_hz=DEMO_FREQS_HZ, amplitude=1e-2,
+                                            duration_s=20.0, seed=seed)
+        write_json_atomic(out / "verify.json", run.verified.to_json())
+        plot_errors(out / "errors.png", run.verified)
+        run.files += [out / "verify.json", out / "errors.png"]
+    with _Stage("export the observers to a C header"):
+        run.export = api.export(run.tuned.design, platform=platform, path=out / "dualdob_coeffs.h")
+        run.files.append(out / "dualdob_coeffs.h")
+    with _Stage("rejection figure"):
+        plot_rejection(out / "rejection.png", platform, shown_designs(platform, run.tuned.design), band_hz=band_hz,
+                       title="Disturbance rejection, tuned vs paper")
+        run.files.append(out / "rejection.png")
+    with _Stage("HTML report"):
+        vset = {**run.verified.settings, "freqs_hz": list(DEMO_FREQS_HZ)}
+        html = build_report(ReportInputs(platform=platform, model=run.ident.model, truth=run.sweep.truth,
+                                         design=run.tuned.design, design_doc=run.tuned.document, verify_settings=vset,
+                                         verified=run.verified))
+        write_text_atomic(out / "report.html", html)
+        run.files.append(out / "report.html")
+    run.wall_s = time.perf_counter() - t0
+    return run
