@@ -73,8 +73,8 @@ def transfer_functions(design: Design | str, platform: Platform | str | None = N
     >>> tfs = dd.transfer_functions("paper")
     >>> sorted(tfs)
     ['Ca', 'Cfa', 'Cfp', 'Cp', 'Cv', 'Ga', 'Ga_model', 'Gp_model']
-    >>> float(abs(tfs["Ga"](2j * 3.14159 * 1000)))       # doctest: +ELLIPSIS
-    0.0...
+    >>> float(tfs["Ga"].dcgain())                    # the spring-restrained mirror: a double zero at s = 0
+    0.0
     """
     from dualdob.tuning.loops import LoopBlocks
 
@@ -167,7 +167,7 @@ def identify(sweep: SweepFile | str | Path, *, platform: Platform | str | None =
     Examples
     --------
     >>> import dualdob.app.api as dd
-    >>> ident = dd.identify(dd.simulate_sweep(excitation="chirp", duration_s=4.0, seed=1))
+    >>> ident = dd.identify(dd.simulate_sweep(seed=1))           # the stepped sine of ``dualdob simulate sweep``
     >>> abs(ident.params["wn"] / 41.48 - 1) < 0.01   # within 1 % of the simulated plant's 41.48 rad/s
     True
     >>> ident.model.Gp is not None

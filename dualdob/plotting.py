@@ -104,7 +104,7 @@ def phase_deg(H: Any, *, reference: Any = None) -> np.ndarray:
     --------
     >>> import numpy as np
     >>> H = np.exp(-1j * np.linspace(0, 3 * np.pi, 7))
-    >>> phase_deg(H)[-1]
+    >>> float(phase_deg(H)[-1])
     -540.0
     >>> phase_deg(np.array([1j]), reference=np.array([-270.0]))
     array([-270.])

@@ -297,7 +297,10 @@ def _comment_block(exp: FirmwareExport) -> str:
         f"              residual carry, 9 per stage, state 4/stage: {pl}_sos_ref; float32 within ~1e-6 of exact)",
         "  _CMSIS_F32  {b0, b1, b2, -a1, -a2} per stage: arm_biquad_cascade_df2T_init_f32 (state 2/stage)",
         "              or arm_biquad_cascade_df1_init_f32 (state 4/stage); in float32 these direct forms",
-        "              lose ~1e-4 of the peak on CFA_GA (pole radius 0.997): prefer the reference code there",
+        "              lose accuracy on poles near the unit circle (here pole radius "
+        + ", ".join(f"{ef.key} {ef.worst_radius['f64']:.5f}" for ef in sorted(
+            exp.filters, key=lambda ef: -ef.worst_radius["f64"])[:2])
+        + "): prefer the reference code there",
     ]
     if "q31" in exp.formats:
         lines.append("  _CMSIS_Q31  {b0, b1, b2, -a1, -a2} in Q31 scaled by 2^-_POSTSHIFT_Q31: "
