@@ -190,3 +190,152 @@ def test_demo_on_another_platform(tmp_path):
     imp = out["improvement_db"]
     assert imp["tuned_worst_in_band"] <= 0.5 + 0.05 and imp["tuned_band_average"] < imp["paper_band_average"]
     assert out["verify"]["settings"]["fast_hz"] == 4000.0
+
+
+def test_report_renders_in_headless_chromium(demo_dir, tmp_path_factory):
+    """The report as a browser shows it: it loads with no console error or exception, and every
+    figure is decoded and laid out visibly (non-zero size, displayed, inside the page). The
+    full-page screenshot is kept at <pytest basetemp>/report_screenshot.png (printed below)."""
+    from .browser import chromium_path, load_page
+
+    if chromium_path() is None:
+        pytest.skip("chromium not installed (.ci/run installs Debian's chromium package)")
+    shot = tmp_path_factory.getbasetemp() / "report_screenshot.png"
+    page = load_page(demo_dir / "report.html", shot)
+    print(f"screenshot: {shot}")
+    assert page.errors == [], page.errors
+    assert page.title == "dualdob report"
+    figs = {im["id"]: im for im in page.images}
+    assert set(figs) >= {"fig-fit", "fig-rejection", "fig-acc_dob", "fig-errors"}
+    for name, im in figs.items():
+        assert im["complete"] and im["naturalWidth"] > 300 and im["naturalHeight"] > 200, (name, im)
+        assert im["width"] > 300 and im["height"] > 200, (name, im)
+        assert im["display"] != "none" and im["visibility"] == "visible" and im["opacity"] > 0.9, (name, im)
+        assert 0 <= im["left"] and im["left"] + im["width"] <= page.width + 1 and im["top"] + im["height"] <= page.height + 1
+    # the screenshot holds the whole page and is not blank where the figures are
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(shot)
+    assert abs(img.shape[0] - page.height) <= 2 and img.shape[1] >= 900
+    for name, im in figs.items():
+        top, left = int(im["top"]), int(im["left"])
+        region = img[top: top + int(im["height"]), left: left + int(im["width"]), :3]
+        assert region.std() > 0.05, f"{name} looks blank in the screenshot"
+
+
+def _section(html: str, title: str) -> str:
+    start = html.index(f"<h2>{title}</h2>")
+    end = html.find("<h2>", start + 4)
+    return html[start: end if end > 0 else None]
+
+
+def test_report_opens_with_a_verdict(demo_dir):
+    html = (demo_dir / "report.html").read_text()
+    first = html.index("<h2>")
+    assert html[first:].startswith("<h2>Verdict</h2>")
+    parser = _Collect()
+    parser.feed(html)
+    rows = {r[0]: r for r in parser.tables["tab-verdict"][1:]}
+    doc = json.loads((demo_dir / "design.json").read_text())
+    assert rows["closed loop stable (true plant of the platform file)"][1] == "yes"
+    n = sum(1 for v in doc["constraints"].values() if v["margin"] is not None)
+    assert rows["every constraint met (tuning grid)"][1] == "yes" and f"{n} of {n} met" in rows["every constraint met (tuning grid)"][2]
+    band = next(v for k, v in rows.items() if k.startswith("band figures"))
+    assert f"band average {doc['objective']['band_average_db']:+.2f} dB" in band[2]
+    jit = next(v for k, v in rows.items() if k.startswith("predicted jitter"))
+    assert f"{doc['predicted_noise']['tuned']['rms_urad']:.2f} urad" in jit[2]
+    assert any(k.startswith("classical margins") and "GM" in v[2] for k, v in rows.items())
+    assert "every constraint met" in _section(html, "Verdict") and 'class="callout ok"' in _section(html, "Verdict")
+    # the identified Gp carries two fit warnings: the verdict says so, the fit section lists them beside the figure
+    assert rows["identified models without fit warnings"][1] == "NO"
+    models = _section(html, "Identified models")
+    assert models.index('id="note-fit_warnings"') < models.index('id="fig-fit"')
+    assert "chi2/dof = 22" in models and "T1 = T2" in models
+    assert "simulated on platform" in models and "identified from: -" not in models
+
+
+def test_report_verdict_fails_on_a_violated_constraint(demo_dir, platform):
+    """The same design with one constraint's recorded margin negative: the headline says so."""
+    from dualdob.app.report import ReportInputs, verdict, _analysis
+    from dualdob.designfile import load_design
+
+    doc = json.loads((demo_dir / "design.json").read_text())
+    key = next(iter(doc["constraints"]))
+    doc["constraints"][key]["margin"] = -0.5
+    inp = ReportInputs(platform=platform, design=load_design(demo_dir / "design.json"), design_doc=doc)
+    headline, ok, checks = verdict(inp, _analysis(inp))
+    assert not ok and "constraints NOT met" in headline
+    assert any(c.ok is False and key in c.figure for c in checks)
+
+
+def test_report_text_brackets_settings_table(demo_dir):
+    html = (demo_dir / "report.html").read_text()
+    design = _section(html, "Design")
+    assert "Cfa = (" in design and ") / (" in design
+    ver = _section(html, "Time-domain verification (Table 1, Fig. 11 style)")
+    assert "settings {" not in ver and 'id="tab-settings"' in ver
+    parser = _Collect()
+    parser.feed(html)
+    settings = {r[0]: r[1] for r in parser.tables["tab-settings"][1:]}
+    v = json.loads((demo_dir / "verify.json").read_text())["settings"]
+    assert settings["seed"] == str(v["seed"]) and float(settings["duration_s"]) == v["duration_s"]
+
+
+def test_fit_phase_is_unwrapped(demo_dir):
+    """Gp's phase passes -180 deg near 60 Hz: fit.png and the report draw it continuous."""
+    from dualdob.modelfile import load_model
+    from dualdob.sysid.plot import fit_figure
+
+    fig = fit_figure(load_model(demo_dir / "model.json"))
+    phase_axes = [a for a in fig.axes if a.get_ylabel() == "phase [deg]"]
+    assert len(phase_axes) == 2
+    gp = phase_axes[1]
+    fit_line = gp.get_lines()[-1]
+    y = fit_line.get_ydata()
+    assert y.min() < -180 and np.abs(np.diff(y)).max() < 30    # past -180 deg without a 360 deg jump
+    # the measured points sit on the fit's branch
+    pts = [ln for ln in gp.get_lines() if ln.get_linestyle() == "None" or ln.get_marker() == "."]
+    data_y = np.concatenate([ln.get_ydata() for ln in pts]) if pts else np.array([])
+    assert data_y.size and data_y.min() < -180 and data_y.max() < 0
+
+
+def test_same_colours_for_paper_and_tuned_everywhere(platform, demo_dir):
+    """tune --plot, demo, analyze --plot and the report draw a design with one style, whatever
+    the order the designs come in."""
+    from dualdob.app.figures import ShownDesign, rejection_figure
+    from dualdob.designfile import load_design
+    from dualdob.plotting import DESIGN_STYLES, STRUCTURE_COLORS
+
+    tuned = load_design(demo_dir / "design.json")
+    for order in ((("tuned", tuned), ("paper", platform.design("paper"))),
+                  (("paper", platform.design("paper")), ("tuned", tuned))):
+        fig = rejection_figure(platform, [ShownDesign(r, r, d) for r, d in order])
+        top, bottom = fig.axes
+        for ln in bottom.get_lines():
+            if ln.get_label() in DESIGN_STYLES:
+                from matplotlib.colors import to_hex
+
+                assert to_hex(ln.get_color()) == to_hex(DESIGN_STYLES[ln.get_label()]["color"])
+                assert ln.get_linestyle() == DESIGN_STYLES[ln.get_label()]["ls"]
+        for ln in top.get_lines():
+            lab = ln.get_label()
+            if lab.startswith("Dual-DOB"):
+                from matplotlib.colors import to_hex
+
+                assert to_hex(ln.get_color()) == to_hex(STRUCTURE_COLORS["dual_dob"])
+                assert ln.get_linestyle() == DESIGN_STYLES["paper" if "paper" in lab else "tuned"]["ls"]
+
+
+def test_header_comment_pole_radius_is_computed(demo_dir):
+    import re
+
+    hdr = (demo_dir / "dualdob_coeffs.h").read_text()
+    m = re.search(r"near the unit circle \(here pole radius (\w+) ([0-9.]+)", hdr)
+    assert m, "comment missing"
+    from dualdob.app import api
+    from dualdob.designfile import load_design
+
+    exp = api.export(load_design(demo_dir / "design.json"))
+    worst = max(exp.filters, key=lambda ef: ef.worst_radius["f64"])
+    assert m.group(1) == worst.key and float(m.group(2)) == pytest.approx(worst.worst_radius["f64"], abs=6e-6)
+    assert worst.worst_radius["f64"] > 0.999    # the tuned Cfa's 0.99975, not the paper's 0.997
