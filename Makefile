@@ -1,12 +1,13 @@
 # dualdob: two commands do all the set-up on a fresh machine with python3.
 #   make demo   create .venv, install, run the pipeline on the bundled reference platform
 #   make test   create .venv, install, run the test suite
+#   make readme regenerate the README's transcripts and quoted figures from real runs
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench readme clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +22,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+readme: $(STAMP)
+	$(BIN)/python scripts/readme.py
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py

@@ -10,7 +10,7 @@ import numpy as np
 from dualdob.platform import load_platform
 from dualdob.stages import stage
 
-from .options import design_from_cli, echo_json, json_option, platform_option
+from .options import design_from_cli, echo_json, json_option, platform_option, shown_path
 from .quantities import parse_freqs
 
 __all__ = ["command"]
@@ -58,7 +58,7 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
         return
     r = res.response
     e0, ea, ed = db(r.E0), db(r.Eacc), db(r.Edual)
-    click.echo(f"platform {platform.name} ({platform.source}); design '{res.design_name}'")
+    click.echo(f"platform {platform.name} ({shown_path(platform.source)}); design '{res.design_name}'")
     click.echo(f"delays: CCD {res.blocks.delay_s * 1e3:.2f} ms, observer model {res.blocks.model_delay_s * 1e3:.2f} ms, "
                f"actuator hold {res.blocks.plant_delay_s * 1e3:.2f} ms")
     click.echo("")

@@ -9,7 +9,7 @@ import click
 import numpy as np
 
 
-__all__ = ["platform_option", "json_option", "echo_json", "design_from_cli"]
+__all__ = ["platform_option", "json_option", "echo_json", "design_from_cli", "shown_path"]
 
 
 platform_option = click.option(
@@ -17,6 +17,24 @@ platform_option = click.option(
     help="Platform TOML file (default: the bundled reference platform).",
 )
 json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
+
+
+def shown_path(path: Any) -> str:
+    """A path as a user should read it: the bundled reference platform by its place in the
+    package, a file below the working folder relative to it, anything else as given."""
+    import os
+    from pathlib import Path
+
+    from dualdob.platform import reference_platform_path
+
+    p = Path(str(path))
+    try:
+        if p.resolve() == reference_platform_path().resolve():
+            return "bundled data/reference_platform.toml"
+        rel = os.path.relpath(p.resolve(), Path.cwd())
+    except (OSError, ValueError):
+        return str(path)
+    return rel if not rel.startswith("..") else str(path)
 
 
 def design_from_cli(spec: str, platform: Any, command: str) -> Any:

@@ -2,7 +2,8 @@
 
 DaISy, Database for the Identification of Systems (B. De Moor, ed., KU Leuven), "flexible
 robot arm" (W. Favoreel; data from H. Van Brussel and J. Swevers). The record is read from
-``/work/shared/data/real/`` (not copied into the repository: the data carry no licence text
+the shared data folder (``tests/realdata.py``: ``$DUALDOB_REAL_DATA`` or ``shared/data/real``
+beside a parent of the checkout; not copied into the repository: the data carry no licence text
 beyond "cite DaISy"). The sample rate is not given; we assume fs = 100 Hz (the 0.01 s other
 toolkits use), so frequencies below scale with the true fs; normalised frequencies
 (f / fs) do not depend on it.
@@ -18,7 +19,9 @@ import pytest
 
 from dualdob.sysid import estimate_frf, fit_ga, read_csv_timeseries
 
-DAT = Path("/work/shared/data/real/daisy_robot_arm/robot_arm.dat")
+from .realdata import real_data_dir
+
+DAT = real_data_dir() / "daisy_robot_arm" / "robot_arm.dat"
 SHA256 = "4ee167a8a28ce0da868d1b42f6a2fe0c456ea0e56b60c70915bf6d4a2a933635"
 FS = 100.0        # assumption (module docstring)
 
