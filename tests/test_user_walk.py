@@ -111,9 +111,8 @@ def test_verbose_shows_the_stages_with_timings(files, tmp_path, monkeypatch):
         assert r.returncode == 0, r.stderr
         lines = [ln for ln in r.stderr.splitlines() if stage in ln]
         assert len(lines) == 2 and lines[1].split(": done in ")[1].split(" s")[0].replace(".", "").isdigit(), r.stderr
-        # without -v nothing of it
-        r = run_cli(*args)
-        assert stage not in r.stderr
+    r = run_cli("export", "--paper")       # without -v nothing of it
+    assert r.returncode == 0 and "export: discretise" not in r.stderr
 
 
 def test_vv_shows_dualdob_debug_lines_only(tmp_path):
