@@ -1,8 +1,8 @@
-"""``dualdob identify``: FRFs and fits of Ga~ and Gp~ from a sweep file, CSV time series or FRF text."""
+"""``dualdob identify``: FRFs and fits of Ga~ and Gp~ from a sweep file, UFF 58, a MAT-file, CSV time
+series or an FRF table; validation on a second data set; several experiments merged."""
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import click
@@ -15,34 +15,40 @@ from .quantities import parse_band, parse_quantity
 
 __all__ = ["command"]
 
-_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-
-
-def _is_hdf5(path: str) -> bool:
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(8) == _HDF5_MAGIC
-    except OSError:
-        return False
-
 
 @click.command("identify")
-@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
+@click.argument("input_paths", metavar="INPUT...", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("-o", "--output", "output", default="model.json", show_default=True, type=click.Path(dir_okay=False),
               help="Where to write model.json.")
 @click.option("--plot", "plot_path", default=None, type=click.Path(dir_okay=False),
               help="Write Bode plots of data (2-sigma bars) and fits, with residuals, to this image.")
 @json_option
 @platform_option
+@click.option("--list", "list_only", is_flag=True, help="Print what each INPUT holds (records, variables, columns) and exit.")
+@click.option("--record", default=None, help="UFF: the FRF record index N, or IN,OUT indices of the input and output time records.")
+@click.option("--rsp", default=None, help="UFF: response DOF NODE:DIR of the record to read, e.g. 1:3.")
+@click.option("--ref", default=None, help="UFF: reference DOF NODE:DIR of the record to read, e.g. 1:3.")
+@click.option("--var", "var_items", multiple=True, metavar="KEY=NAME",
+              help="MAT: variable names, e.g. --var input=u_V --var output=acc --var fs=Fs (keys: input, output, fs, "
+                   "freq, frf, coherence, variance, steps).")
+@click.option("--steps", "steps_path", default=None, type=click.Path(dir_okay=False),
+              help="Stepped sine outside a sweep file: table of freq_hz, start, stop (settled window of each step, samples).")
+@click.option("--validate", "validate_path", default=None, type=click.Path(dir_okay=False),
+              help="Validation data (read with the same options): fit %, residual per band, whiteness and independence into model.json.")
+@click.option("--merge", "merge", is_flag=True, help="Fit one model to all INPUTs (each experiment with its own variance).")
+@click.option("--gp-form", type=click.Choice(["lag2", "resonant", "auto"]), default="lag2", show_default=True,
+              help="Gp~ form: lag2 K/(s(T1 s+1)(T2 s+1)), resonant K/(s(s^2/wv^2+2 xv s/wv+1)), auto (by AIC, says why).")
+@click.option("--force", is_flag=True, help="Write a fit that is refused as implausible (chi2/dof > 100 or parameters "
+                                             "outside their domain), with the warning.")
 @click.option("--frf", "is_frf", is_flag=True,
               help="INPUT is an FRF table: freq_hz, re, im[, coherence[, variance]].")
-@click.option("--fs", "fs_hz", type=float, default=None, help="Sampling rate of a CSV/ASCII time series [Hz] (required there); with --frf, for --sampling zoh.")
+@click.option("--fs", "fs_hz", default=None, help="Sampling rate of time series that carry none (CSV, MAT without fs), e.g. 5000 or 5kHz; with --frf, for --sampling zoh.")
 @click.option("--input-col", default="0", show_default=True, help="CSV: input column (0-based index or header name).")
 @click.option("--output-col", default="1", show_default=True, help="CSV: output column (0-based index or header name).")
 @click.option("--experiment", type=click.Choice(["acceleration", "velocity"]), default="acceleration", show_default=True,
               help="CSV/FRF: which object the data measure (acceleration: u -> a; velocity: v -> w).")
-@click.option("--excitation", type=click.Choice(["chirp", "multisine", "noise"]), default="noise", show_default=True,
-              help="CSV: how the input was generated.")
+@click.option("--excitation", type=click.Choice(["chirp", "multisine", "noise", "stepped-sine"]), default="noise",
+              show_default=True, help="Time series outside a sweep file: how the input was generated (stepped-sine needs --steps).")
 @click.option("--period", "period_samples", type=int, default=None,
               help="Period of a periodic excitation [samples]: periodic DFT estimator instead of H1.")
 @click.option("--band-ga", default=None, help="Fit band of Ga~, e.g. 1-200Hz (default: all usable lines).")
@@ -56,27 +62,44 @@ def _is_hdf5(path: str) -> bool:
                    "auto: zoh for sweep-file time series, none for CSV and FRF input.")
 @click.option("--crosscheck-tol", type=float, default=0.10, show_default=True,
               help="Relative disagreement of the velocity cross-check that triggers a warning.")
-def command(input_path: str, output: str, plot_path: str | None, as_json: bool, platform_path: str | None, is_frf: bool,
-            fs_hz: float | None, input_col: str, output_col: str, experiment: str, excitation: str,
+def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as_json: bool, platform_path: str | None,
+            list_only: bool, record: str | None, rsp: str | None, ref: str | None, var_items: tuple[str, ...],
+            steps_path: str | None, validate_path: str | None, merge: bool, gp_form: str, force: bool, is_frf: bool,
+            fs_hz: str | None, input_col: str, output_col: str, experiment: str, excitation: str,
             period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
             fit_gain: bool, fit_delay: bool, coherence_min: float, sampling: str, crosscheck_tol: float) -> None:
     """Estimate FRFs and fit Ga~ and Gp~ in the paper's forms, with 95 % intervals.
 
-    INPUT is a dualdob.sweep HDF5 file (sweep.h5), a CSV/ASCII time series (with --fs),
-    or an FRF table (with --frf). Writes model.json (schema dualdob.model v1).
+    INPUT is a dualdob.sweep HDF5 file (sweep.h5), a UFF 58 file (FRF or time records, ASCII or
+    binary), a MATLAB .mat file (v5 or v7.3; --var names the variables), a CSV/ASCII time series
+    (with --fs; --steps for stepped sine) or an FRF table (with --frf). Writes model.json
+    (schema dualdob.model v1). Several INPUTs need --merge (one model from all of them).
 
     \b
     Example:
       dualdob identify sweep.h5 -o model.json --plot fit.png
-      dualdob identify data.csv --fs 5000 --input-col 0 --output-col 1 --experiment acceleration
-      dualdob identify frf.csv --frf --experiment acceleration --band-ga 1-200Hz
+      dualdob identify --list rig.uff
+      dualdob identify rig.uff --record 0 --experiment acceleration
+      dualdob identify rig.mat --var input=u --var output=acc --var fs=Fs
+      dualdob identify data.csv --fs 5000 --excitation stepped-sine --steps steps.csv
+      dualdob identify sweep.h5 --gp-form auto --validate sweep2.h5
+      dualdob identify --merge sweep.h5 rig.uff
       dualdob identify robot_arm.dat --fs 100 --excitation multisine --period 1024 --band-ga 5-7
     """
     from dualdob.modelfile import write_model
     from dualdob.platform import load_platform
-    from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
-    from dualdob.sysid import identify, read_csv_timeseries, read_frf_text
+    from dualdob.sysid import identify
+    from dualdob.sysid.matfile import parse_var_options
+    from dualdob.sysid.sources import InputOptions, describe_input, read_input
 
+    if list_only:
+        for p in input_paths:
+            for line in describe_input(p):
+                click.echo(line)
+        return
+    if len(input_paths) > 1 and not merge:
+        raise SpecificationError(f"{len(input_paths)} inputs given; pass --merge to fit one model to all of them, "
+                                 "or give one file")
     if plot_path:
         from dualdob.plotting import check_image_path
 
@@ -88,50 +111,113 @@ def command(input_path: str, output: str, plot_path: str | None, as_json: bool, 
     if not (crosscheck_tol > 0):
         raise SpecificationError(f"--crosscheck-tol: {crosscheck_tol!r} must be positive")
     fix_ta_s = None if fix_ta is None else parse_quantity(fix_ta, "time", "--fix-ta", allow_zero=True)
+    fs = None if fs_hz is None else parse_quantity(fs_hz, "frequency", "--fs")
     if period_samples is not None and period_samples < 4:
         raise SpecificationError(f"--period: {period_samples} samples is too short (at least 4)")
-    assumptions: dict[str, Any] = {}
-    if is_frf:
-        frf = read_frf_text(input_path)
-        _, iu, _, ou = EXPERIMENTS[experiment]
-        if sampling == "zoh" and fs_hz is None:
-            raise SpecificationError("--sampling zoh with --frf needs --fs (the sample rate the FRF was measured at, Hz)")
-        sweep = SweepFile({experiment: Experiment(experiment, fs_hz, "", frf=frf, input_units=iu, output_units=ou)},
-                          source=input_path)
-    elif _is_hdf5(input_path) or Path(input_path).suffix.lower() in (".h5", ".hdf5", ".hdf"):
-        sweep = read_sweep(input_path)
-    else:
-        def col(c: str) -> int | str:
-            return int(c) if c.lstrip("-").isdigit() else c
-        e = read_csv_timeseries(input_path, fs_hz, col(input_col), col(output_col), experiment, excitation=excitation)
-        sweep = SweepFile({experiment: e}, source=input_path)
-        assumptions["fs_hz"] = f"{fs_hz:g} Hz, given with --fs (a text file carries no sample rate)"
-        if sampling == "auto":
-            sampling = "none"
+    if is_frf and sampling == "zoh" and fs is None:
+        raise SpecificationError("--sampling zoh with --frf needs --fs (the sample rate the FRF was measured at, Hz)")
+
+    def col(c: str) -> int | str:
+        return int(c) if c.lstrip("-").isdigit() else c
+
+    opt = InputOptions(experiment=experiment, is_frf=is_frf, fs_hz=fs, input_col=col(input_col),
+                       output_col=col(output_col), excitation=excitation, steps=steps_path, record=record, rsp=rsp,
+                       ref=ref, var=parse_var_options(var_items))
+    sources = [read_input(p, opt) for p in input_paths]
+    val_src = read_input(validate_path, opt) if validate_path else None
+    if not all(s.hold_known for s in sources) and sampling == "auto":
+        sampling = "none"          # the hold of a UFF/MAT/text record is unknown
     platform = load_platform(platform_path)
-    res = identify(sweep, platform=platform, band_ga_hz=bga, band_gp_hz=bgp, fit_gain=fit_gain, fit_delay=fit_delay,
-                   fix_ta_s=fix_ta_s, sampling=sampling,
-                   coherence_min=coherence_min, period_samples=period_samples, crosscheck_tol=crosscheck_tol,
-                   assumptions=assumptions)
+    kw: dict[str, Any] = dict(coherence_min=coherence_min, period_samples=period_samples)
+    fitkw: dict[str, Any] = dict(platform=platform, band_ga_hz=bga, band_gp_hz=bgp, fit_gain=fit_gain,
+                                 fit_delay=fit_delay, fix_ta_s=fix_ta_s, sampling=sampling, crosscheck_tol=crosscheck_tol,
+                                 gp_form=gp_form, force=force, **kw)
+    assumptions = {f"input {i}" if len(sources) > 1 else "input": s.info for i, s in enumerate(sources)}
+    if len(sources) == 1:
+        res = identify(sources[0].sweep, assumptions=assumptions, **fitkw)
+        merge_doc = None
+    else:
+        res, merge_doc = _merged(sources, fitkw, assumptions)
+    model = res.model
+    diag = dict(model.diagnostics)
+    if merge_doc is not None:
+        diag["merge"] = merge_doc
+    if val_src is not None:
+        from dualdob.sysid.frf import estimate_frf
+        from dualdob.sysid.validate import validate
+
+        vfrf = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
+        diag["validation"] = validate(model, val_src.sweep, vfrf, source=str(validate_path))
+    from dataclasses import replace
+
+    model = replace(model, diagnostics=diag)
+    res = replace(res, model=model)
     if plot_path:
         from dualdob.sysid.plot import plot_fit
 
         plot_fit(plot_path, res)
-    write_model(output, res.model)
+    write_model(output, model)
     if as_json:
         from dualdob.modelfile import MODEL_SCHEMA
         doc = {"schema": MODEL_SCHEMA, "output": output, "warnings": res.warnings}
         for n in ("Ga", "Gp"):
-            m = getattr(res.model, n)
+            m = getattr(model, n)
             if m is not None:
                 j = m.to_json()
                 j.pop("frf", None)
                 j.pop("lines_used", None)
                 doc[n] = j
-        doc["diagnostics"] = dict(res.model.diagnostics)
+        doc["diagnostics"] = diag
         echo_json(doc)
         return
-    click.echo(f"source {sweep.source}; platform {platform.name}")
+    _print_text(res, input_paths, platform.name, output, plot_path, diag)
+
+
+def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """Identify on the pooled FRFs of every source (:mod:`dualdob.sysid.merge`)."""
+    from dataclasses import replace
+
+    from dualdob.sweepfile import SweepFile
+    from dualdob.sysid import identify
+    from dualdob.sysid.fit import fit_ga
+    from dualdob.sysid.frf import estimate_frf
+    from dualdob.sysid.gpform import fit_gp_form
+    from dualdob.sysid.merge import merge_frfs, merge_report
+
+    kw = {k: fitkw[k] for k in ("coherence_min", "period_samples")}
+    per: dict[str, list[tuple[str, Any]]] = {}
+    for s in sources:
+        for n, e in s.sweep.experiments.items():
+            per.setdefault(n, []).append((s.sweep.source, estimate_frf(e, **kw)))
+
+    def alone(name: str) -> Any:
+        if name == "acceleration":
+            return lambda E: fit_ga(E, band_hz=fitkw["band_ga_hz"], warnings=[])
+        return lambda E: fit_gp_form(E, form=fitkw["gp_form"], band_hz=fitkw["band_gp_hz"], warnings=[])
+
+    frfs, parts, infos = {}, {}, {}
+    for n, lst in per.items():
+        frfs[n], parts[n], infos[n] = merge_frfs(lst, alone(n))
+    fss = {e.fs_hz for s in sources for e in s.sweep.experiments.values()}
+    first = sources[0].sweep
+    exps = {n: replace(first.experiments[n]) if n in first.experiments else
+            next(s.sweep.experiments[n] for s in sources if n in s.sweep.experiments) for n in frfs}
+    if len(fss) != 1 and fitkw["sampling"] == "zoh":
+        raise SpecificationError("--sampling zoh with --merge needs every experiment at the same sample rate")
+    sweep = SweepFile(exps, truth=first.truth, source=" + ".join(s.sweep.source for s in sources))
+    res = identify(sweep, frfs=frfs, assumptions=assumptions, **fitkw)
+    doc: dict[str, Any] = {}
+    for name, exp in (("Ga", "acceleration"), ("Gp", "velocity")):
+        m = getattr(res.model, name)
+        if m is not None and exp in parts:
+            doc[name] = merge_report(name, m, parts[exp], infos[exp])
+    return res, doc
+
+
+def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, output: str, plot_path: str | None,
+                diag: dict[str, Any]) -> None:
+    model = res.model
+    click.echo(f"source {' + '.join(input_paths)}; platform {platform_name}")
     for name, E in res.frf.items():
         click.echo(f"{name}: {E.method}, {E.freq_hz.size} lines, {len(E.excluded)} excluded")
         for ex in list(E.excluded)[:5]:
@@ -139,7 +225,7 @@ def command(input_path: str, output: str, plot_path: str | None, as_json: bool, 
         if len(E.excluded) > 5:
             click.echo(f"    ... {len(E.excluded) - 5} more in {output}")
     for n in ("Ga", "Gp"):
-        m = getattr(res.model, n)
+        m = getattr(model, n)
         if m is None:
             continue
         q = m.quality
@@ -149,8 +235,34 @@ def command(input_path: str, output: str, plot_path: str | None, as_json: bool, 
             ci = "fixed" if p.ci95 is None else f"95% [{p.ci95[0]:.5g}, {p.ci95[1]:.5g}]"
             extra = "  (see note)" if p.note else ""
             click.echo(f"    {k:5s} = {p.value:<12.6g} {p.unit:10s} {ci}{extra}")
-            if n == "Ga" and k == "wn":
+            if (n, k) in (("Ga", "wn"), ("Gp", "wv")):
                 click.echo(f"            ({p.value / (2 * np.pi):.5g} Hz)")
+        if "form_choice" in q:
+            click.echo(f"    form chosen by --gp-form auto: {q['form_choice']['why']}")
+    for n, parts in diag.get("merge", {}).items():
+        for p in parts:
+            c = p.get("chi2_per_line")
+            click.echo(f"merge {n}: {p['source']}: {p['n_lines_in_band']} lines, variance {p['variance']}, "
+                       f"chi2/line vs merged model {c:.3g}" if c is not None else f"merge {n}: {p['source']}: no line in band")
+    val = diag.get("validation")
+    if val:
+        for n in ("Ga", "Gp"):
+            v = val.get(n)
+            if not v:
+                continue
+            bands = ", ".join(f"{b['f_lo_hz']:.3g}-{b['f_hi_hz']:.3g} Hz {next(x for k, x in b.items() if 'rms' in k):.3g}"
+                              for b in v["bands"])
+            click.echo(f"validation {n} on {val['source']} ({v['n_lines']} lines): fit {v['fit_percent']:.2f} % (FRF); "
+                       f"residual rms per band ({'relative' if 'relative' in v['residual'] else 'normalised'}): {bands}")
+            t = v.get("time")
+            src = t if t else v
+            what = "time series" if t else "FRF lines"
+            if t:
+                click.echo(f"    time series: fit {t['fit_percent']:.2f} % ({t['n_samples']} samples)")
+            for test in ("whiteness", "independence"):
+                r = src[test]
+                click.echo(f"    {test} ({what}, lags {r['lags']}): max |r| {r['max_abs_r']:.3g} vs 99 % bound "
+                           f"{r['bound_99']:.3g} -> {'passed' if r['passed'] else 'FAILED'} ({r['n_outside']} outside)")
     if res.cross_check is not None:
         cc = res.cross_check
         click.echo(f"cross-check (velocity object from Ga~, Ca, Cv vs measured): max {100 * cc.max_rel_error:.2f} % "

@@ -272,6 +272,9 @@ def _periodic(e: Experiment, period: int, min_input_db: float, n_noise: int = 6)
 
 def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
     fr = e.frf
+    if fr.H.size and not np.any(np.abs(fr.H) > 0):
+        raise IdentificationError(f"{e.name}: the FRF is zero at every line; check the columns (re, im) or the "
+                                  "record, and the units")
     keep = np.ones(fr.freq_hz.size, bool)
     ex = []
     if fr.coherence is not None:
@@ -331,6 +334,11 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         raise IdentificationError(f"{e.name}: input has {e.input.size} samples but output has {e.output.size}")
     if not (np.all(np.isfinite(e.input)) and np.all(np.isfinite(e.output))):
         raise IdentificationError(f"{e.name}: NaN or Inf samples in the time series; remove or repair them")
+    for what, x, opt in (("input", e.input, "--input-col, --var input or --record"),
+                         ("output", e.output, "--output-col, --var output or --record")):
+        if x.size and np.ptp(x) == 0:
+            raise IdentificationError(f"{e.name}: the {what} is constant ({x[0]:g} in every sample): nothing to "
+                                      f"estimate a response from; check which signal is the {what} ({opt})")
     if e.excitation == "stepped-sine":
         if e.step_freq is None or e.step_start is None or e.step_stop is None:
             raise IdentificationError(f"{e.name}: stepped-sine data without step_freq/step_start/step_stop")

@@ -23,8 +23,10 @@ from dualdob.modelfile import FittedModel, ModelFile
 from dualdob.sweepfile import SweepFile
 
 from .errors import IdentificationError
-from .fit import clean_json, fit_ga, fit_gp
+from .fit import clean_json, fit_ga
 from .frf import FRFEstimate, estimate_frf
+from .gpform import fit_gp_form
+from .plausibility import LIKELY_CAUSE, implausibility
 from .synthetic import velocity_object
 
 _log = logging.getLogger(__name__)
@@ -109,7 +111,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
              band_gp_hz: tuple[float, float] | None = None, fit_gain: bool = False, fit_delay: bool = False,
              fix_ta_s: float | None = None, sampling: str = "auto", coherence_min: float = 0.5,
              period_samples: int | None = None, crosscheck_tol: float = 0.10, nperseg: int | None = None,
-             assumptions: Mapping[str, Any] | None = None) -> Identification:
+             assumptions: Mapping[str, Any] | None = None, gp_form: str = "lag2", force: bool = False,
+             frfs: Mapping[str, FRFEstimate] | None = None) -> Identification:
     """Identify ``Ga~`` (from ``/acceleration``) and ``Gp~`` (from ``/velocity``) of a sweep.
 
     Parameters
@@ -135,20 +138,32 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         Largest relative disagreement of the cross-check before a warning.
     assumptions : mapping, optional
         Recorded in ``diagnostics`` (e.g. an assumed sample rate).
+    gp_form : {"lag2", "resonant", "auto"}
+        Form of ``Gp~`` (:mod:`dualdob.sysid.gpform`).
+    force : bool
+        Keep a fit that :func:`~dualdob.sysid.plausibility.implausibility` refuses, with its
+        reasons as warnings (``diagnostics["forced"]``).
+    frfs : mapping, optional
+        FRF estimates to fit instead of estimating them from ``sweep`` (e.g. merged experiments,
+        :func:`dualdob.sysid.merge.merge_frfs`); ``sweep`` then only gives the sampling rate,
+        truth and source.
 
     Raises
     ------
     IdentificationError
-        No experiment to fit, or a fit that the data cannot support.
+        No experiment to fit, a fit that the data cannot support, or (without ``force``) an
+        implausible fit, with the likely cause.
     """
     if sampling not in ("auto", "zoh", "none"):
         raise IdentificationError(f"sampling must be auto, zoh or none, not {sampling!r}")
     warns: list[str] = []
-    frfs: dict[str, FRFEstimate] = {}
-    for name, e in sweep.experiments.items():
-        frfs[name] = estimate_frf(e, coherence_min=coherence_min, period_samples=period_samples, nperseg=nperseg)
-        _log.info("%s: %s FRF, %d lines, %d excluded", name, frfs[name].method, frfs[name].freq_hz.size,
-                  len(frfs[name].excluded))
+    if frfs is None:
+        frfs = {}
+        for name, e in sweep.experiments.items():
+            frfs[name] = estimate_frf(e, coherence_min=coherence_min, period_samples=period_samples, nperseg=nperseg)
+            _log.info("%s: %s FRF, %d lines, %d excluded", name, frfs[name].method, frfs[name].freq_hz.size,
+                      len(frfs[name].excluded))
+    frfs = dict(frfs)
     if not frfs:
         raise IdentificationError(f"{sweep.source}: no experiment to identify")
     ga = gp = None
@@ -158,7 +173,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                              "notes": list(E.notes)}
     if "acceleration" in frfs:
         e = sweep.experiments["acceleration"]
-        from_ts = e.input is not None and e.fs_hz is not None and frfs["acceleration"].method != "file"
+        from_ts = e.input is not None and e.fs_hz is not None and frfs["acceleration"].method not in ("file", "merged")
         use_zoh = sampling == "zoh" or (sampling == "auto" and from_ts)
         if use_zoh and not e.fs_hz:
             raise IdentificationError("sampling=zoh needs the acceleration experiment's fs")
@@ -167,7 +182,19 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     if ga is not None:
         _log.info("Ga fit: %s", ", ".join(f"{k}={p.value:.6g}" for k, p in ga.params.items()))
     if "velocity" in frfs:
-        gp = fit_gp(frfs["velocity"], fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz, warnings=warns)
+        gp = fit_gp_form(frfs["velocity"], form=gp_form, fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz,
+                         warnings=warns)
+    forced: list[str] = []
+    for nm, m, exp in (("Ga", ga, "acceleration"), ("Gp", gp, "velocity")):
+        if m is None:
+            continue
+        why = implausibility(nm, m, exp)
+        if why and not force:
+            raise IdentificationError(f"{'; '.join(why)}; {LIKELY_CAUSE}; --force writes the model anyway")
+        forced += why
+    if forced:
+        warns.extend(f"{w} (written because of --force; {LIKELY_CAUSE})" for w in forced)
+        diag["forced"] = forced
     cc = None
     if platform is not None and ga is not None and "velocity" in frfs:
         cc = cross_check(ga.tf, platform.Ca, platform.Cv, frfs["velocity"], tol=crosscheck_tol)

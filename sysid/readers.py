@@ -119,7 +119,8 @@ def _column(t: TextTable, col: int | str, option: str) -> np.ndarray:
 
 
 def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | str = 0, output_col: int | str = 1,
-                        experiment: str = "acceleration", *, excitation: str = "noise") -> Experiment:
+                        experiment: str = "acceleration", *, excitation: str = "noise",
+                        steps: str | Path | None = None) -> Experiment:
     """Read input/output time series from a CSV/ASCII table.
 
     Parameters
@@ -130,8 +131,10 @@ def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | 
     input_col, output_col : int or str
         Column index (0-based) or header name.
     experiment : {"acceleration", "velocity"}
-    excitation : {"chirp", "multisine", "noise"}
-        How the input was generated (stepped sine needs step windows: use the HDF5 file).
+    excitation : {"chirp", "multisine", "noise", "stepped-sine"}
+        How the input was generated.
+    steps : path, optional
+        Stepped sine: the step table (:func:`dualdob.sysid.steps.read_step_table`), required.
 
     Raises
     ------
@@ -148,9 +151,11 @@ def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | 
         raise SweepFileError(f"{src}: sampling rate must be a positive number of Hz, got {fs_hz!r}")
     if experiment not in EXPERIMENTS:
         raise SweepFileError(f"{src}: experiment {experiment!r} unknown; expected one of {', '.join(EXPERIMENTS)}")
-    if excitation not in EXCITATIONS or excitation == "stepped-sine":
-        raise SweepFileError(f"{src}: excitation {excitation!r} not supported for text time series; use chirp, "
-                             "multisine or noise (stepped sine needs the step windows of an HDF5 sweep file)")
+    if excitation not in EXCITATIONS:
+        raise SweepFileError(f"{src}: excitation {excitation!r} unknown; use {', '.join(EXCITATIONS)}")
+    if excitation == "stepped-sine" and steps is None:
+        raise SweepFileError(f"{src}: --excitation stepped-sine needs the step table: pass --steps steps.csv "
+                             "(columns freq_hz, start, stop: the settled window of each step, in samples)")
     t = read_table(path, min_columns=2)
     u = _column(t, input_col, "--input-col")
     y = _column(t, output_col, "--output-col")
@@ -159,7 +164,13 @@ def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | 
     if u.size < 16:
         raise SweepFileError(f"{src}: only {u.size} samples; at least 16 are needed")
     _, iu, _, ou = EXPERIMENTS[experiment]
-    return Experiment(name=experiment, fs_hz=fs, excitation=excitation, input=u, output=y, input_units=iu, output_units=ou)
+    kw = {}
+    if excitation == "stepped-sine":
+        from .steps import read_step_table
+
+        kw = dict(zip(("step_freq", "step_start", "step_stop"), read_step_table(steps, fs, u.size)))
+    return Experiment(name=experiment, fs_hz=fs, excitation=excitation, input=u, output=y, input_units=iu,
+                      output_units=ou, **kw)
 
 
 def read_frf_text(path: str | Path) -> FRFData:

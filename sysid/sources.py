@@ -1,0 +1,142 @@
+"""Every input ``dualdob identify`` takes, told apart by :func:`dualdob.sniff.sniff` and read into a
+:class:`~dualdob.sweepfile.SweepFile`.
+
+==================  ==========================================================================
+what the file is    reader
+==================  ==========================================================================
+dualdob sweep HDF5  :func:`dualdob.sweepfile.read_sweep` (both experiments, step windows, fs)
+UFF 58              :func:`dualdob.sysid.uff.uff_experiment` (FRF or time records)
+MAT v5 / v7.3       :func:`dualdob.sysid.matfile.mat_experiment` (variables named by ``--var``)
+text table          ``--frf``: :func:`~dualdob.sysid.readers.read_frf_text`; otherwise time
+                    series, :func:`~dualdob.sysid.readers.read_csv_timeseries` (``--fs``,
+                    ``--steps`` for stepped sine)
+==================  ==========================================================================
+
+Anything else (a dualdob model or design, an image, an HDF5 of another schema, an empty table)
+is refused before reading, naming what it is and which command takes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
+
+__all__ = ["InputOptions", "Source", "read_input", "describe_input", "IDENTIFY_KINDS"]
+
+IDENTIFY_KINDS = {"sweep", "table", "uff", "mat5", "mat73"}
+
+
+@dataclass(frozen=True)
+class InputOptions:
+    """How to read a file that does not say everything itself (command-line options)."""
+
+    experiment: str = "acceleration"
+    is_frf: bool = False
+    fs_hz: float | None = None
+    input_col: int | str = 0
+    output_col: int | str = 1
+    excitation: str = "noise"
+    steps: str | None = None
+    record: str | None = None
+    rsp: str | None = None
+    ref: str | None = None
+    var: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Source:
+    """A file read: the sweep, its kind, what was read (for ``diagnostics``), and whether its hold is known."""
+
+    sweep: SweepFile
+    kind: str
+    info: dict[str, Any]
+    hold_known: bool
+
+
+def read_input(path: str, opt: InputOptions) -> Source:
+    """Sniff ``path`` and read it with the reader of its kind (module docstring).
+
+    Raises
+    ------
+    DualdobInputError
+        A file of a kind identify does not take (one line naming it), or a reader's error.
+    """
+    from dualdob.sniff import expect
+
+    k = expect(path, IDENTIFY_KINDS, "identify").kind
+    _, iu, _, ou = EXPERIMENTS[opt.experiment]
+    if k == "sweep":
+        return Source(read_sweep(path), k, {"format": "dualdob sweep (HDF5)"}, True)
+    if k == "uff":
+        from .uff import uff_experiment
+
+        e, info = uff_experiment(path, opt.experiment, record=opt.record, rsp=opt.rsp, ref=opt.ref,
+                                 excitation=opt.excitation, steps=opt.steps)
+        return Source(SweepFile({opt.experiment: e}, source=path), k, info, False)
+    if k in ("mat5", "mat73"):
+        from .matfile import mat_experiment
+
+        e, info = mat_experiment(path, opt.experiment, var=opt.var, fs_hz=opt.fs_hz, excitation=opt.excitation,
+                                 steps=opt.steps)
+        return Source(SweepFile({opt.experiment: e}, source=path), k, {**info, "mat_version": k}, False)
+    from .readers import read_csv_timeseries, read_frf_text
+
+    if opt.is_frf:
+        frf = read_frf_text(path)
+        e = Experiment(opt.experiment, opt.fs_hz, "", frf=frf, input_units=iu, output_units=ou)
+        return Source(SweepFile({opt.experiment: e}, source=path), k, {"format": "FRF table"}, False)
+    e = read_csv_timeseries(path, opt.fs_hz, opt.input_col, opt.output_col, opt.experiment,
+                            excitation=opt.excitation, steps=opt.steps)
+    return Source(SweepFile({opt.experiment: e}, source=path), k,
+                  {"format": "text time series", "fs_hz": f"{opt.fs_hz:g} Hz, given with --fs (a text file carries "
+                                                         "no sample rate)",
+                   **({"steps": opt.steps} if opt.steps else {})}, False)
+
+
+def describe_input(path: str) -> list[str]:
+    """Lines saying what ``path`` holds (``dualdob identify --list``)."""
+    from dualdob.sniff import sniff
+
+    k = sniff(path)
+    if k.kind == "uff":
+        from .uff import describe_uff
+
+        return describe_uff(path)
+    if k.kind in ("mat5", "mat73"):
+        from .matfile import describe_mat
+
+        return describe_mat(path)
+    if k.kind == "sweep":
+        sw = read_sweep(path)
+        lines = [f"{path}: dualdob sweep file (HDF5), {len(sw.experiments)} experiment(s)"]
+        for n, e in sw.experiments.items():
+            ts = (f"{e.excitation}, {e.input.size} samples at {e.fs_hz:g} Hz ({e.input.size / e.fs_hz:.3g} s)"
+                  if e.input is not None else "no time series")
+            steps = f", {e.step_freq.size} steps {e.step_freq.min():.4g}-{e.step_freq.max():.4g} Hz" \
+                if e.step_freq is not None else ""
+            frf = f"; FRF of {e.frf.freq_hz.size} lines" if e.frf is not None else ""
+            lines.append(f"  /{n}: {e.input_units or '?'} -> {e.output_units or '?'}; {ts}{steps}{frf}")
+        if sw.truth:
+            lines.append("  /truth: simulation truth present")
+        return lines
+    if k.kind == "table":
+        from .readers import read_table
+
+        t = read_table(path)
+        d = t.data
+        hdr = ", ".join(t.header) if t.header else "none"
+        lines = [f"{path}: text table, {d.shape[0]} rows x {d.shape[1]} columns; header: {hdr}"]
+        for j in range(d.shape[1]):
+            name = t.header[j] if t.header and j < len(t.header) else ""
+            lines.append(f"  column {j} {name:12s} min {np.min(d[:, j]):.6g}  max {np.max(d[:, j]):.6g}")
+        return lines
+    from dualdob.errors import DualdobInputError
+
+    extra = f" ({k.detail})" if k.detail else ""
+    if k.kind == "missing":
+        raise DualdobInputError(f"{path}: no such file; check the path")
+    raise DualdobInputError(f"{path} is {k.description}{extra}, not an input of identify; {k.hint}")
