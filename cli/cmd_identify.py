@@ -28,6 +28,8 @@ __all__ = ["command"]
 @click.option("--record", default=None, help="UFF: the FRF record index N, or IN,OUT indices of the input and output time records.")
 @click.option("--rsp", default=None, help="UFF: response DOF NODE:DIR of the record to read, e.g. 1:3.")
 @click.option("--ref", default=None, help="UFF: reference DOF NODE:DIR of the record to read, e.g. 1:3.")
+@click.option("--averages", type=click.IntRange(min=1), default=None,
+              help="UFF FRF with a coherence record: number of averages, for the line variance |H|^2 (1 - coh)/(coh n).")
 @click.option("--var", "var_items", multiple=True, metavar="KEY=NAME",
               help="MAT: variable names, e.g. --var input=u_V --var output=acc --var fs=Fs (keys: input, output, fs, "
                    "freq, frf, coherence, variance, steps).")
@@ -63,7 +65,8 @@ __all__ = ["command"]
 @click.option("--crosscheck-tol", type=float, default=0.10, show_default=True,
               help="Relative disagreement of the velocity cross-check that triggers a warning.")
 def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as_json: bool, platform_path: str | None,
-            list_only: bool, record: str | None, rsp: str | None, ref: str | None, var_items: tuple[str, ...],
+            list_only: bool, record: str | None, rsp: str | None, ref: str | None, averages: int | None,
+            var_items: tuple[str, ...],
             steps_path: str | None, validate_path: str | None, merge: bool, gp_form: str, force: bool, is_frf: bool,
             fs_hz: str | None, input_col: str, output_col: str, experiment: str, excitation: str,
             period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
@@ -122,7 +125,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
 
     opt = InputOptions(experiment=experiment, is_frf=is_frf, fs_hz=fs, input_col=col(input_col),
                        output_col=col(output_col), excitation=excitation, steps=steps_path, record=record, rsp=rsp,
-                       ref=ref, var=parse_var_options(var_items))
+                       ref=ref, var=parse_var_options(var_items), averages=averages)
     sources = [read_input(p, opt) for p in input_paths]
     val_src = read_input(validate_path, opt) if validate_path else None
     if not all(s.hold_known for s in sources) and sampling == "auto":

@@ -176,7 +176,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         from_ts = e.input is not None and e.fs_hz is not None and frfs["acceleration"].method not in ("file", "merged")
         use_zoh = sampling == "zoh" or (sampling == "auto" and from_ts)
         if use_zoh and not e.fs_hz:
-            raise IdentificationError("sampling=zoh needs the acceleration experiment's fs")
+            raise IdentificationError("--sampling zoh needs the rate the acceleration data were sampled at; pass --fs HZ")
         ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
                     sampling_hz=float(e.fs_hz) if use_zoh else None, warnings=warns)
     if ga is not None:

@@ -18,7 +18,7 @@ is refused before reading, naming what it is and which command takes it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -45,6 +45,7 @@ class InputOptions:
     rsp: str | None = None
     ref: str | None = None
     var: dict[str, str] = field(default_factory=dict)
+    averages: int | None = None
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,9 @@ def read_input(path: str, opt: InputOptions) -> Source:
         from .uff import uff_experiment
 
         e, info = uff_experiment(path, opt.experiment, record=opt.record, rsp=opt.rsp, ref=opt.ref,
-                                 excitation=opt.excitation, steps=opt.steps)
+                                 excitation=opt.excitation, steps=opt.steps, averages=opt.averages)
+        if e.fs_hz is None and opt.fs_hz is not None:
+            e = replace(e, fs_hz=opt.fs_hz)     # the rate an FRF was measured at (--sampling zoh)
         return Source(SweepFile({opt.experiment: e}, source=path), k, info, False)
     if k in ("mat5", "mat73"):
         from .matfile import mat_experiment

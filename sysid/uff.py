@@ -210,7 +210,7 @@ def _pick(src: str, recs: list[UFFRecord], types: Sequence[int], index: int | No
 
 def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record: str | None = None,
                    rsp: str | None = None, ref: str | None = None, excitation: str = "noise",
-                   steps: Any = None) -> tuple[Experiment, dict[str, Any]]:
+                   steps: Any = None, averages: int | None = None) -> tuple[Experiment, dict[str, Any]]:
     """Read one experiment from a UFF file: an FRF record, or an input and an output time record.
 
     Parameters
@@ -225,6 +225,9 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
         For time records: how the input was generated (``stepped-sine`` needs ``steps``).
     steps : path, optional
         The step table of stepped-sine time records (:func:`dualdob.sysid.steps.read_step_table`).
+    averages : int, optional
+        Number of averages ``n`` behind an FRF record with a coherence record: the line
+        variance is then ``|H|^2 (1 - gamma^2) / (gamma^2 n)`` (H1 estimate, Bendat & Piersol).
 
     Returns
     -------
@@ -306,11 +309,21 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
             coh = np.clip(np.real(np.asarray(c.data))[keep].astype(float), 0.0, 1.0)
             break
     _check_units(src, r, experiment)
-    e = Experiment(experiment, None, "", frf=FRFData(f, H, coh, None), input_units=r.denominator_unit or iu,
+    var = None
+    if averages is not None:
+        if coh is None:
+            raise SweepFileError(f"{src}: --averages needs a coherence record (function type 6) of the same DOFs as "
+                                 f"record {r.index}; there is none")
+        if np.any(coh <= 0):
+            raise SweepFileError(f"{src}: coherence of record {r.index} is 0 at some lines; their variance is unbounded")
+        var = np.abs(H) ** 2 * (1 - coh) / (coh * int(averages))
+    e = Experiment(experiment, None, "", frf=FRFData(f, H, coh, var), input_units=r.denominator_unit or iu,
                    output_units=r.ordinate_unit or ou)
     info = {"format": "UFF 58 FRF", "record": r.index, "rsp": list(r.rsp), "ref": list(r.ref),
             "ordinate_units": r.ordinate_unit, "denominator_units": r.denominator_unit,
-            "coherence_record": coh is not None, "binary": r.binary, "dc_line_dropped": bool((~keep).any())}
+            "coherence_record": coh is not None, "binary": r.binary,
+            "variance": (f"|H|^2 (1 - coherence) / (coherence x {averages} averages)" if var is not None
+                         else "none: lines weighted relatively, intervals from the residual"), "dc_line_dropped": bool((~keep).any())}
     return e, info
 
 
@@ -333,7 +346,8 @@ def write_uff_frf(path: str | Path, freq_hz: np.ndarray, H: np.ndarray, *, binar
 
     common = dict(binary=int(binary), rsp_node=rsp[0], rsp_dir=rsp[1], ref_node=ref[0], ref_dir=ref[1],
                   x=np.asarray(freq_hz, float), abscissa_spacing=0, abscissa_spec_data_type=18,
-                  abscissa_axis_units_lab="Hz", rsp_ent_name="rsp", ref_ent_name="ref")
+                  abscissa_axis_units_lab="Hz", rsp_ent_name="rsp", ref_ent_name="ref", ordinate_spec_data_type=0,
+                  orddenom_spec_data_type=0, z_axis_spec_data_type=0)
     ds = [pyuff.prepare_58(func_type=4, data=np.asarray(H, complex), id1=label, ordinate_axis_units_lab=output_units,
                            orddenom_axis_units_lab=input_units, **common)]
     if coherence is not None:
@@ -353,5 +367,6 @@ def write_uff_time(path: str | Path, fs_hz: float, u: np.ndarray, y: np.ndarray,
         ds.append(pyuff.prepare_58(binary=int(binary), func_type=1, rsp_node=node, rsp_dir=3, ref_node=1, ref_dir=3,
                                    data=np.asarray(x, float), x=t, abscissa_spacing=1, abscissa_spec_data_type=17,
                                    abscissa_axis_units_lab="s", ordinate_axis_units_lab=unit, id1=f"node {node}",
+                                   ordinate_spec_data_type=0, orddenom_spec_data_type=0, z_axis_spec_data_type=0,
                                    rsp_ent_name="rsp", ref_ent_name="ref"))
     _write(path, ds)
