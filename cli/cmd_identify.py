@@ -264,8 +264,9 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
                 click.echo(f"    time series: fit {t['fit_percent']:.2f} % ({t['n_samples']} samples)")
             for test in ("whiteness", "independence"):
                 r = src[test]
-                click.echo(f"    {test} ({what}, lags {r['lags']}): max |r| {r['max_abs_r']:.3g} vs 99 % bound "
-                           f"{r['bound_99']:.3g} -> {'passed' if r['passed'] else 'FAILED'} ({r['n_outside']} outside)")
+                click.echo(f"    {test} ({what}, {r['lags']} lags): Q = {r['Q']:.3g} on {r['dof']} dof, p = "
+                           f"{r['p_value']:.2g} -> {'passed' if r['passed'] else 'FAILED'}; max |r| {r['max_abs_r']:.3g}, "
+                           f"{r['n_outside']} lag(s) outside the 99 % band {r['bound_99']:.3g}")
     if res.cross_check is not None:
         cc = res.cross_check
         click.echo(f"cross-check (velocity object from Ga~, Ca, Cv vs measured): max {100 * cc.max_rel_error:.2f} % "

@@ -189,8 +189,10 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         if m is None:
             continue
         why = implausibility(nm, m, exp)
+        hint = ("; if the data are right, the lag form (real poles only) may be what fails: try --gp-form auto"
+                if nm == "Gp" and gp_form == "lag2" else "")
         if why and not force:
-            raise IdentificationError(f"{'; '.join(why)}; {LIKELY_CAUSE}; --force writes the model anyway")
+            raise IdentificationError(f"{'; '.join(why)}; {LIKELY_CAUSE}{hint}; --force writes the model anyway")
         forced += why
     if forced:
         warns.extend(f"{w} (written because of --force; {LIKELY_CAUSE})" for w in forced)

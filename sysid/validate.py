@@ -19,8 +19,11 @@ Whiteness and independence (``resid``)
     the hypothesis "white residual, independent of the input" each is asymptotically normal
     with sd ``1/sqrt(N)`` (autocorrelation) and ``sqrt(P/N)``, ``P = sum_k rho_e(k) rho_u(k)``
     (Bartlett's formula; ``rho`` normalised autocorrelations, ``|k| <= 10 M``) for the
-    cross-correlation; a test passes when every lag lies inside the 99 % band ``2.576 sd``
-    (what ``resid`` draws). FRF lines only: the same statistics over the line index of the
+    cross-correlation. Reported: the 99 % band ``2.576 sd`` that ``resid`` draws and how many
+    lags leave it; the test's verdict is the portmanteau statistic over all lags,
+    ``Q = sum_tau (r(tau)/sd)^2 ~ chi2(n_lags)`` (Ljung-Box form; ``2 |r|^2/sd^2`` per lag and
+    twice the degrees of freedom for complex residuals), passed when ``p >= 0.01`` (per-lag
+    bands alone would fail a white residual one time in five over 25 lags). FRF lines only: the same statistics over the line index of the
     normalised residual ``z`` (adjacent lines should be independent) and of ``z`` against the
     model's unit phasor ``G_k/|G_k|`` (a residual in phase with the model is a gain error).
 """
@@ -30,6 +33,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 import numpy as np
+import scipy.stats
 
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile
@@ -68,31 +72,41 @@ def _xcorr(a: np.ndarray, b: np.ndarray, maxlag: int) -> np.ndarray:
     return out / np.sqrt(np.sum(np.abs(a) ** 2) * np.sum(np.abs(b) ** 2))
 
 
+def _portmanteau(r: np.ndarray, sd: float, complex_: bool) -> dict[str, Any]:
+    k = 2.0 if complex_ else 1.0
+    Q = float(k * np.sum(np.abs(r) ** 2) / sd**2)
+    dof = int(k * r.size)
+    p = float(scipy.stats.chi2.sf(Q, dof))
+    return {"Q": Q, "dof": dof, "p_value": p, "passed": bool(p >= 0.01)}
+
+
 def whiteness(e: np.ndarray, maxlag: int) -> dict[str, Any]:
     """Autocorrelation test of ``e`` at lags 1..maxlag (module docstring)."""
-    e = np.asarray(e) - (np.mean(e) if np.isrealobj(e) else 0)
+    cx = np.iscomplexobj(e)
+    e = np.asarray(e) - (0 if cx else np.mean(e))
     r = _xcorr(e, e, maxlag)[maxlag + 1:]
-    bound = Z99 / np.sqrt(e.size)
+    sd = 1 / np.sqrt(e.size)
     worst = int(np.argmax(np.abs(r)))
-    return {"lags": int(maxlag), "n": int(e.size), "bound_99": float(bound), "max_abs_r": float(np.abs(r[worst])),
-            "worst_lag": worst + 1, "n_outside": int(np.sum(np.abs(r) > bound)), "passed": bool(np.all(np.abs(r) <= bound)),
+    return {"lags": int(maxlag), "n": int(e.size), "bound_99": float(Z99 * sd), "max_abs_r": float(np.abs(r[worst])),
+            "worst_lag": worst + 1, "n_outside": int(np.sum(np.abs(r) > Z99 * sd)), **_portmanteau(r, sd, cx),
             "r": [float(v) for v in np.abs(r)]}
 
 
 def cross_independence(u: np.ndarray, e: np.ndarray, maxlag: int) -> dict[str, Any]:
     """Cross-correlation test of input ``u`` and residual ``e`` at lags -maxlag..maxlag (module docstring)."""
-    u = np.asarray(u) - (np.mean(u) if np.isrealobj(u) else 0)
-    e = np.asarray(e) - (np.mean(e) if np.isrealobj(e) else 0)
+    cx = np.iscomplexobj(e) or np.iscomplexobj(u)
+    u = np.asarray(u) - (0 if cx else np.mean(u))
+    e = np.asarray(e) - (0 if cx else np.mean(e))
     r = _xcorr(u, e, maxlag)
     K = min(10 * maxlag, e.size - 1)
     re = _xcorr(e, e, K)
     ru = _xcorr(u, u, K)
     P = float(max(np.real(np.sum(re * np.conj(ru))), 1e-12))
-    bound = Z99 * np.sqrt(P / e.size)
+    sd = float(np.sqrt(P / e.size))
     worst = int(np.argmax(np.abs(r)))
-    return {"lags": int(maxlag), "n": int(e.size), "bound_99": float(bound), "bartlett_P": P,
+    return {"lags": int(maxlag), "n": int(e.size), "bound_99": float(Z99 * sd), "bartlett_P": P,
             "max_abs_r": float(np.abs(r[worst])), "worst_lag": worst - maxlag,
-            "n_outside": int(np.sum(np.abs(r) > bound)), "passed": bool(np.all(np.abs(r) <= bound)),
+            "n_outside": int(np.sum(np.abs(r) > Z99 * sd)), **_portmanteau(r, sd, cx),
             "r": [float(v) for v in np.abs(r)]}
 
 
