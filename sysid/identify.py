@@ -189,8 +189,12 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         if m is None:
             continue
         why = implausibility(nm, m, exp)
-        hint = ("; if the data are right, the lag form (real poles only) may be what fails: try --gp-form auto"
-                if nm == "Gp" and gp_form == "lag2" else "")
+        hint = ""
+        if nm == "Gp" and gp_form == "lag2":
+            hint = "; if the data are right, the lag form (real poles only) may be what fails: try --gp-form auto"
+        elif nm == "Ga" and not m.quality.get("sampling_hz") and sweep.experiments["acceleration"].fs_hz:
+            hint = ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
+                    "--sampling zoh")
         if why and not force:
             raise IdentificationError(f"{'; '.join(why)}; {LIKELY_CAUSE}{hint}; --force writes the model anyway")
         forced += why
