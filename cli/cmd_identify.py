@@ -135,7 +135,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
     fitkw: dict[str, Any] = dict(platform=platform, band_ga_hz=bga, band_gp_hz=bgp, fit_gain=fit_gain,
                                  fit_delay=fit_delay, fix_ta_s=fix_ta_s, sampling=sampling, crosscheck_tol=crosscheck_tol,
                                  gp_form=gp_form, force=force, **kw)
-    assumptions = {f"input {i}" if len(sources) > 1 else "input": s.info for i, s in enumerate(sources)}
+    assumptions = dict(sources[0].info) if len(sources) == 1 else {f"input {i}": s.info for i, s in enumerate(sources)}
     if len(sources) == 1:
         res = identify(sources[0].sweep, assumptions=assumptions, **fitkw)
         merge_doc = None

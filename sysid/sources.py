@@ -66,8 +66,15 @@ def read_input(path: str, opt: InputOptions) -> Source:
     DualdobInputError
         A file of a kind identify does not take (one line naming it), or a reader's error.
     """
-    from dualdob.sniff import expect
+    from pathlib import Path
 
+    from dualdob.errors import SweepFileError
+    from dualdob.sniff import expect, sniff
+
+    if Path(path).suffix.lower() in (".h5", ".hdf5", ".hdf") and sniff(path).kind not in ("sweep", "hdf5", "missing",
+                                                                                           "directory"):
+        raise SweepFileError(f"{path}: not an HDF5 file despite its suffix (no HDF5 signature: truncated, or another "
+                             "format renamed); pass the sweep file that `dualdob simulate sweep` or the rig wrote")
     k = expect(path, IDENTIFY_KINDS, "identify").kind
     _, iu, _, ou = EXPERIMENTS[opt.experiment]
     if k == "sweep":

@@ -123,7 +123,7 @@ def test_every_reader_gives_the_sweep_files_parameters_at_the_crb(rig):
 def test_uff_frf_without_variance_weights_relatively(rig):
     m = fit(rig, "@frf_bin.uff", "--sampling", "zoh", "--fs", "2000")
     assert m["Ga"]["quality"]["variance_known"] is False and m["Ga"]["quality"]["covariance_scaled"] is True
-    assert "none" in m["diagnostics"]["assumptions"]["input"]["variance"]
+    assert "none" in m["diagnostics"]["assumptions"]["variance"]
     assert abs(m["Ga"]["params"]["wn"]["value"] / WN - 1) < 0.01
 
 

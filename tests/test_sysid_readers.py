@@ -37,7 +37,7 @@ def test_csv_errors_name_line_and_column(tmp_path):
         read_csv_timeseries(p, 10.0, 0, 5, "acceleration")
     with pytest.raises(SweepFileError, match="--fs"):
         read_csv_timeseries(p, None, 0, 1, "acceleration")
-    with pytest.raises(SweepFileError, match="stepped sine"):
+    with pytest.raises(SweepFileError, match="stepped-sine needs the step table"):
         read_csv_timeseries(p, 10.0, 0, 1, "acceleration", excitation="stepped-sine")
 
 
