@@ -12,6 +12,11 @@ Run: ``.venv/bin/python bench/bench_identify.py [--seeds 60]``
 3. Time-domain Monte Carlo: stepped-sine time series (steady-state sinusoids through Eq. 34 plus
    white output noise), ``estimate_frf`` + ``fit_ga`` per seed; coverage of the 95 % intervals and
    the sample standard deviation over sqrt(CRB) of the true per-line variance ``4 s^2/(N |U|^2)``.
+4. The same Monte Carlo through every reader (``--reader-seeds``): each seed's record written as
+   a sweep file, a stepped-sine CSV with its step table, a MAT v5 file, UFF 58 binary time
+   records, a UFF 58 ASCII FRF record with its coherence record (``--averages 16``) and a MAT
+   v7.3 FRF with its variance, each read back by :func:`dualdob.sysid.sources.read_input`
+   and identified: coverage and sd/sqrt(CRB) per reader.
 """
 
 from __future__ import annotations
@@ -113,9 +118,68 @@ def bench_mc(seeds: int) -> None:
         print(f"   {k:5s} {cov[:, i].mean():9.2f} {s / crb[i]:13.3f} {(est[:, i].mean() - truth[i]) / s:8.3f}")
 
 
+def _write_all(d: str, e, E) -> dict:
+    """The record ``e`` (and its FRF estimate ``E``) in every format; the read options of each."""
+    import scipy.io
+
+    from dualdob.sweepfile import SweepFile
+    from dualdob.sysid.matfile import write_mat73
+    from dualdob.sysid.sources import InputOptions
+    from dualdob.sysid.uff import write_uff_frf, write_uff_time
+
+    j = lambda n: os.path.join(d, n)  # noqa: E731
+    steps = np.column_stack([e.step_freq, e.step_start, e.step_stop])
+    write_sweep(j("s.h5"), SweepFile({"acceleration": e}))
+    np.savetxt(j("s.csv"), np.column_stack([e.input, e.output]), delimiter=",", fmt="%.17g")
+    np.savetxt(j("steps.csv"), steps, delimiter=",", fmt="%.17g")
+    scipy.io.savemat(j("s5.mat"), {"u": e.input[:, None], "y": e.output[:, None], "fs": e.fs_hz, "steps": steps})
+    write_uff_time(j("t.uff"), e.fs_hz, e.input, e.output, binary=True)
+    coh = np.abs(E.H) ** 2 / (np.abs(E.H) ** 2 + 16 * E.variance)
+    write_uff_frf(j("f.uff"), E.freq_hz, E.H, coherence=coh)
+    write_mat73(j("f73.mat"), {"f": E.freq_hz, "H": E.H, "Hvar": E.variance})
+    st = dict(excitation="stepped-sine", steps=j("steps.csv"))
+    return {"sweep file": (j("s.h5"), InputOptions()),
+            "CSV + step table": (j("s.csv"), InputOptions(fs_hz=e.fs_hz, **st)),
+            "MAT v5": (j("s5.mat"), InputOptions(excitation="stepped-sine")),
+            "UFF 58 time (binary)": (j("t.uff"), InputOptions(**st)),
+            "UFF 58 FRF + coherence": (j("f.uff"), InputOptions(averages=16)),
+            "MAT v7.3 FRF + variance": (j("f73.mat"), InputOptions())}
+
+
+def bench_readers(seeds: int) -> None:
+    from dualdob.sysid.sources import read_input
+
+    f = np.geomspace(1, 300, 30)
+    sd = 0.05
+    truth = ga_from_rational(EQ34)
+    est: dict[str, list] = {}
+    cov: dict[str, list] = {}
+    t0 = time.perf_counter()
+    n = None
+    with tempfile.TemporaryDirectory() as d:
+        for seed in range(seeds):
+            e = stepped_sine(EQ34, "acceleration", f, fs_hz=5000.0, method="steady", settle_s=0.0, min_window_s=0.2,
+                             min_periods=16, noise_sd=sd, seed=seed)
+            n = (e.step_stop - e.step_start).astype(float)
+            for name, (path, opt) in _write_all(d, e, estimate_frf(e)).items():
+                m = identify(read_input(path, opt).sweep, sampling="none").model.Ga
+                est.setdefault(name, []).append([m.params[k].value for k in NAMES])
+                cov.setdefault(name, []).append([m.params[k].ci95[0] <= t <= m.params[k].ci95[1]
+                                                 for k, t in zip(NAMES, truth)])
+    dt = time.perf_counter() - t0
+    crb = np.sqrt(np.diag(crb_ga(truth, f, 4 * sd**2 / n)))
+    print(f"\n4. the same Monte Carlo through every reader: {seeds} seeds, {dt:.1f} s")
+    print(f"   {'reader':26s} " + " ".join(f"{k + ' cov':>8s} {k + ' sd/CRB':>10s}" for k in NAMES))
+    for name in est:
+        E_, C_ = np.array(est[name]), np.array(cov[name])
+        cells = " ".join(f"{C_[:, i].mean():8.2f} {E_[:, i].std(ddof=1) / crb[i]:10.3f}" for i in range(4))
+        print(f"   {name:26s} {cells}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=100)
+    ap.add_argument("--reader-seeds", type=int, default=12)
     a = ap.parse_args()
     print(f"machine: {_pf.machine()}, {os.cpu_count()} cores, Python {_pf.python_version()}")
     with tempfile.TemporaryDirectory() as d:
@@ -130,6 +194,7 @@ def main() -> None:
         print(f"   Ga: {', '.join(f'{k}={p.value:.6g}' for k, p in r.model.Ga.params.items())}")
         bench_generic(r)
     bench_mc(a.seeds)
+    bench_readers(a.reader_seeds)
 
 
 if __name__ == "__main__":

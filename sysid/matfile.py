@@ -35,7 +35,7 @@ from dualdob.sweepfile import EXPERIMENTS, Experiment, FRFData
 
 from .steps import check_steps
 
-__all__ = ["DEFAULT_VARS", "read_mat_variables", "describe_mat", "mat_experiment", "parse_var_options"]
+__all__ = ["DEFAULT_VARS", "read_mat_variables", "describe_mat", "mat_experiment", "parse_var_options", "write_mat73"]
 
 DEFAULT_VARS = {"input": "u", "output": "y", "fs": "fs", "freq": "f", "frf": "H", "coherence": "coh",
                 "variance": "Hvar", "steps": "steps"}
@@ -236,3 +236,22 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
     e = Experiment(experiment, fs, excitation, input=u, output=y, input_units=iu, output_units=ou, **kw)
     return e, {"format": "MAT time series", "fs_from": fs_from,
                "variables": {k: names[k] for k in ("input", "output", "fs", "steps") if names[k] in v}}
+
+
+def write_mat73(path: str | Path, variables: dict[str, np.ndarray]) -> None:
+    """Write ``variables`` as a MAT v7.3 file the way MATLAB does (tests, docs): HDF5 with a 512-byte
+    header block, arrays stored transposed, complex as a ``real``/``imag`` compound."""
+    import h5py
+
+    with h5py.File(path, "w", userblock_size=512) as f:
+        for k, v in variables.items():
+            a = np.atleast_2d(np.asarray(v))
+            if np.iscomplexobj(a):
+                dt = np.dtype([("real", "f8"), ("imag", "f8")])
+                c = np.empty(a.T.shape, dt)
+                c["real"], c["imag"] = a.T.real, a.T.imag
+                f[k] = c
+            else:
+                f[k] = a.T
+    with open(path, "r+b") as fh:
+        fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Tue Dec 15 2026 HDF5 schema 1.00 .".ljust(116))

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 import scipy.io
@@ -20,6 +19,7 @@ from dualdob.sweepfile import SweepFile, write_sweep
 from dualdob.sysid import crb_ga
 from dualdob.sysid.frf import estimate_frf
 from dualdob.sysid.synthetic import stepped_sine
+from dualdob.sysid.matfile import write_mat73
 from dualdob.sysid.uff import write_uff_frf, write_uff_time
 
 from .test_sysid_cli import run
@@ -29,22 +29,6 @@ FS = 2000.0
 NOISE = 20.0
 NPER_AVG = 16
 PARAMS = ("Ka", "wn", "xi", "Ta")
-
-
-def write_mat73(path: Path, variables: dict[str, np.ndarray]) -> None:
-    """A MAT v7.3 file as MATLAB writes it: HDF5 with a 512-byte header block, arrays transposed."""
-    with h5py.File(path, "w", userblock_size=512) as f:
-        for k, v in variables.items():
-            a = np.atleast_2d(np.asarray(v))
-            if np.iscomplexobj(a):
-                dt = np.dtype([("real", "f8"), ("imag", "f8")])
-                c = np.empty(a.T.shape, dt)
-                c["real"], c["imag"] = a.T.real, a.T.imag
-                f[k] = c
-            else:
-                f[k] = a.T
-    with open(path, "r+b") as fh:
-        fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Tue Dec 15 2026 HDF5 schema 1.00 .".ljust(116))
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,113 @@
+"""Regenerate the worked examples of ``docs/identification.md`` from real runs.
+
+Run: ``.venv/bin/python docs/identification_examples.py`` (about a minute). It writes, in a
+temporary folder, the files a rig would hand over (a dualdob sweep of the reference platform from
+``dualdob simulate sweep``, its acceleration experiment exported as UFF 58 FRF and time records
+with pyuff, as MATLAB v5 and v7.3 files and as a stepped-sine CSV with its step table), runs each
+``dualdob identify`` command on them and replaces the text between the markers
+``<!-- examples:begin -->`` and ``<!-- examples:end -->`` of ``docs/identification.md`` with the
+commands and their output. Nothing in that section is typed by hand.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "identification.md"
+BEGIN, END = "<!-- examples:begin -->", "<!-- examples:end -->"
+DUALDOB = [sys.executable, "-m", "dualdob"]
+
+
+def make_files(d: Path) -> None:
+    """The rig's files: every format holds the acceleration experiment of the same sweep."""
+    import scipy.io
+
+    from dualdob.sweepfile import read_sweep
+    from dualdob.sysid.frf import estimate_frf
+    from dualdob.sysid.matfile import write_mat73
+    from dualdob.sysid.uff import write_uff_frf, write_uff_time
+
+    for seed, name in ((0, "sweep.h5"), (1, "sweep2.h5")):
+        subprocess.run([*DUALDOB, "simulate", "sweep", "--seed", str(seed), "-o", name], cwd=d, check=True,
+                       capture_output=True)
+    from dualdob.sweepfile import SweepFile, write_sweep
+
+    write_sweep(d / "velocity2.h5", SweepFile({"velocity": read_sweep(d / "sweep2.h5").experiments["velocity"]}))
+    e = read_sweep(d / "sweep.h5").experiments["acceleration"]
+    steps = np.column_stack([e.step_freq, e.step_start, e.step_stop])
+    np.savetxt(d / "accel.csv", np.column_stack([e.input, e.output]), delimiter=",", header="u_V,a_rad_s2",
+               comments="", fmt="%.12g")
+    np.savetxt(d / "steps.csv", steps, delimiter=",", header="freq_hz,start,stop", comments="", fmt="%.12g")
+    scipy.io.savemat(d / "rig_v5.mat", {"u": e.input[:, None], "acc": e.output[:, None], "Fs": e.fs_hz, "steps": steps})
+    E = estimate_frf(e)
+    write_mat73(d / "rig_v73.mat", {"f": E.freq_hz, "H": E.H, "Hvar": E.variance})
+    n = 16
+    coh = np.abs(E.H) ** 2 / (np.abs(E.H) ** 2 + n * E.variance)
+    write_uff_frf(d / "rig_frf.uff", E.freq_hz, E.H, binary=False, coherence=coh, label="a/u stepped sine")
+    write_uff_time(d / "rig_time.uff", e.fs_hz, e.input, e.output, binary=True)
+
+
+COMMANDS = [
+    ("Sweep file (HDF5), the paper's Gp form", "dualdob identify sweep.h5"),
+    ("Sweep file, Gp form chosen by the data", "dualdob identify sweep.h5 --gp-form auto"),
+    ("Resonant Gp form with gain and dead time, from 2 Hz", "dualdob identify sweep.h5 --gp-form resonant --fit-gain "
+                                                           "--fit-delay --band-gp 2-100Hz"),
+    ("Validation on a second sweep (MATLAB compare / resid)", "dualdob identify sweep.h5 --gp-form auto --validate sweep2.h5"),
+    ("Two experiments merged", "dualdob identify --merge sweep.h5 sweep2.h5 --gp-form auto"),
+    ("UFF 58: what the file holds", "dualdob identify --list rig_frf.uff rig_time.uff"),
+    ("UFF 58 FRF record (ASCII) with its coherence record", "dualdob identify rig_frf.uff --record 0 --averages 16 "
+                                                            "--sampling zoh --fs 5kHz"),
+    ("UFF 58 time records (binary), stepped sine", "dualdob identify rig_time.uff --record 0,1 --excitation stepped-sine "
+                                                   "--steps steps.csv --sampling zoh"),
+    ("MATLAB v5: what the file holds", "dualdob identify --list rig_v5.mat rig_v73.mat"),
+    ("MATLAB v5 time series, variables named", "dualdob identify rig_v5.mat --var output=acc --var fs=Fs "
+                                               "--excitation stepped-sine --sampling zoh"),
+    ("MATLAB v7.3 FRF (complex H and its variance)", "dualdob identify rig_v73.mat --sampling zoh --fs 5kHz"),
+    ("Stepped-sine CSV read as broadband noise (H1): the wrong estimator", "dualdob identify accel.csv --fs 5kHz "
+                                                                           "--sampling zoh"),
+    ("Stepped-sine CSV with its step table", "dualdob identify accel.csv --fs 5kHz --excitation stepped-sine "
+                                             "--steps steps.csv --sampling zoh"),
+    ("Bad input: record index out of range", "dualdob identify rig_frf.uff --record 4"),
+    ("Bad input: the other experiment", "dualdob identify rig_frf.uff --experiment velocity"),
+    ("Bad input: a missing MAT variable", "dualdob identify rig_v5.mat"),
+    ("Bad input: validation data of another experiment", "dualdob identify accel.csv --fs 5kHz --excitation stepped-sine "
+                                                         "--steps steps.csv --sampling zoh --validate velocity2.h5"),
+    ("Bad input: the acceleration record fitted as the velocity object", "dualdob identify accel.csv --fs 5kHz "
+                                                                         "--experiment velocity"),
+    ("Bad input: a model file", "dualdob identify model.json"),
+]
+
+
+def run_all(d: Path) -> str:
+    out = []
+    env = {**os.environ, "COLUMNS": "200"}
+    for title, cmd in COMMANDS:
+        args = shlex.split(cmd)
+        p = subprocess.run([*DUALDOB, *args[1:]], cwd=d, capture_output=True, text=True, env=env)
+        text = (p.stdout + p.stderr).rstrip()
+        status = "" if p.returncode == 0 else f"\n[exit status {p.returncode}]"
+        out.append(f"**{title}**\n\n```\n$ {cmd}\n{text}{status}\n```\n")
+    return "\n".join(out)
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        make_files(d)
+        body = run_all(d)
+    doc = DOC.read_text()
+    a, b = doc.index(BEGIN) + len(BEGIN), doc.index(END)
+    DOC.write_text(doc[:a] + "\n\n" + body + "\n" + doc[b:])
+    print(f"wrote {DOC.relative_to(ROOT)}: {len(COMMANDS)} examples")
+
+
+if __name__ == "__main__":
+    main()
