@@ -67,11 +67,11 @@ COMMANDS = [
                                                             "--sampling zoh --fs 5kHz"),
     ("UFF 58 time records (binary), stepped sine", "dualdob identify rig_time.uff --record 0,1 --excitation stepped-sine "
                                                    "--steps steps.csv --sampling zoh"),
-    ("MATLAB v5: what the file holds", "dualdob identify --list rig_v5.mat rig_v73.mat"),
+    ("MATLAB v5 and v7.3: what the files hold", "dualdob identify --list rig_v5.mat rig_v73.mat"),
     ("MATLAB v5 time series, variables named", "dualdob identify rig_v5.mat --var output=acc --var fs=Fs "
                                                "--excitation stepped-sine --sampling zoh"),
     ("MATLAB v7.3 FRF (complex H and its variance)", "dualdob identify rig_v73.mat --sampling zoh --fs 5kHz"),
-    ("Stepped-sine CSV read as broadband noise (H1): the wrong estimator", "dualdob identify accel.csv --fs 5kHz "
+    ("Stepped-sine CSV read as broadband noise (H1 over the whole record, no step table)", "dualdob identify accel.csv --fs 5kHz "
                                                                            "--sampling zoh"),
     ("Stepped-sine CSV with its step table", "dualdob identify accel.csv --fs 5kHz --excitation stepped-sine "
                                              "--steps steps.csv --sampling zoh"),
