@@ -52,8 +52,12 @@ def fit_figure(model: Any) -> Any:
         ax.legend(fontsize=8)
         ax = axes[1, j]
         ph_err = np.degrees(np.minimum(sd / np.maximum(mag, 1e-300), 1.0)) * 2
-        ax.errorbar(f, np.degrees(np.angle(H)), yerr=ph_err, fmt=".", ms=3, color="k")
-        ax.semilogx(fd, np.degrees(np.angle(G)), color="tab:red")
+        # unwrapped: the fit's phase along the dense grid, each line's as the fit's there plus
+        # its angle to the fit (no +-180 deg jumps where the phase passes -180)
+        ph_fit = np.unwrap(np.angle(G))
+        ph_line = np.interp(np.log(f), np.log(fd), ph_fit) + np.angle(H / Gl)
+        ax.errorbar(f, np.degrees(ph_line), yerr=ph_err, fmt=".", ms=3, color="k")
+        ax.semilogx(fd, np.degrees(ph_fit), color="tab:red")
         ax.set_ylabel("phase [deg]")
         ax = axes[2, j]
         ax.semilogx(f, np.abs(H - Gl) / np.abs(Gl), ".", color="tab:blue", label="|H - G| / |G|")
