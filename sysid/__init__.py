@@ -9,6 +9,10 @@ Public API::
     read_csv_timeseries(path, fs_hz, input_col, output_col, experiment, *, excitation="noise") -> Experiment
     read_frf_text(path) -> FRFData
     crb_ga(p, freq_hz, variance) / crb_gp(...)  Cramér–Rao bounds of the same noise model
+    fit_gp_form(frf, *, form="lag2"|"resonant"|"auto", ...) -> FittedModel   (sysid.gpform)
+    read_input(path, InputOptions) -> Source     any file identify takes (sysid.sources: sweep, UFF 58, MAT, CSV)
+    validate(model, data, frfs) -> dict          compare / resid figures on a second data set (sysid.validate)
+    merge_frfs(parts, fit_alone) -> ...          several experiments pooled (sysid.merge)
 
 See ``docs/identification.md``.
 """
@@ -17,8 +21,13 @@ from .errors import IdentificationError
 from .fit import crb_ga, crb_gp, fit_ga, fit_gp, velocity_to_position
 from .frf import FRFEstimate, estimate_frf
 from .identify import CrossCheck, Identification, cross_check, identify
+from .gpform import fit_gp_form, fit_gp_resonant
+from .merge import merge_frfs
 from .readers import read_csv_timeseries, read_frf_text
+from .sources import InputOptions, read_input
+from .validate import validate
 
 __all__ = ["IdentificationError", "FRFEstimate", "estimate_frf", "fit_ga", "fit_gp", "crb_ga", "crb_gp",
            "velocity_to_position", "identify", "Identification", "CrossCheck", "cross_check",
-           "read_csv_timeseries", "read_frf_text"]
+           "read_csv_timeseries", "read_frf_text", "fit_gp_form", "fit_gp_resonant", "merge_frfs", "InputOptions",
+           "read_input", "validate"]

@@ -130,3 +130,35 @@ def test_csv_missing_file_and_binary(tmp_path):
     p.write_bytes(_valid_bytes(tmp_path))
     with pytest.raises(DualdobInputError, match="binary"):
         read_frf_text(p)
+
+
+def _rig_files(tmp_path) -> dict[str, bytes]:
+    """Valid UFF 58 (ASCII FRF + coherence, binary time records) and MAT v5 / v7.3 files, as bytes."""
+    import scipy.io
+
+    from dualdob.sysid.matfile import write_mat73
+    from dualdob.sysid.uff import write_uff_frf, write_uff_time
+
+    f = np.geomspace(1, 100, 12)
+    write_uff_frf(tmp_path / "a.uff", f, 1 / (1 + 1j * f), coherence=np.full(f.size, 0.9))
+    write_uff_time(tmp_path / "b.uff", 100.0, np.sin(np.arange(64.0)), np.cos(np.arange(64.0)), binary=True)
+    scipy.io.savemat(tmp_path / "c.mat", {"u": np.sin(np.arange(64.0)), "y": np.cos(np.arange(64.0)), "fs": 100.0})
+    write_mat73(tmp_path / "d.mat", {"f": f, "H": 1 / (1 + 1j * f)})
+    return {n: (tmp_path / n).read_bytes() for n in ("a.uff", "b.uff", "c.mat", "d.mat")}
+
+
+@SETTINGS
+@given(which=st.sampled_from(["a.uff", "b.uff", "c.mat", "d.mat"]), cut=st.floats(0.0, 1.0),
+       flips=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 255)), max_size=6))
+def test_truncated_or_corrupted_rig_files(tmp_path, which, cut, flips):
+    """UFF 58 and MAT files cut or with bytes changed: read_input raises DualdobInputError or reads."""
+    from dualdob.sysid.sources import InputOptions, read_input
+
+    raw = bytearray(_rig_files(tmp_path)[which])
+    for pos, val in flips:
+        raw[int(pos * (len(raw) - 1))] = val
+    raw = raw[: max(0, int(cut * len(raw)))] if cut < 0.999 else raw
+    p = tmp_path / ("x" + which[1:])
+    p.write_bytes(bytes(raw))
+    with np.errstate(all="ignore"):
+        _must_be_input_error(read_input, str(p), InputOptions(fs_hz=100.0))

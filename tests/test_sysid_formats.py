@@ -111,6 +111,16 @@ def test_uff_frf_without_variance_weights_relatively(rig):
     assert abs(m["Ga"]["params"]["wn"]["value"] / WN - 1) < 0.01
 
 
+def test_sniff_tells_every_rig_format(rig):
+    from dualdob.sniff import sniff
+
+    d = Path(rig["dir"])
+    kinds = {n: sniff(d / n).kind for n in ("ts_bin.uff", "ts_ascii.uff", "frf_coh.uff", "frf_bin.uff", "ts5.mat",
+                                             "ts73.mat", "ts.csv", "sweep.h5")}
+    assert kinds == {"ts_bin.uff": "uff", "ts_ascii.uff": "uff", "frf_coh.uff": "uff", "frf_bin.uff": "uff",
+                     "ts5.mat": "mat5", "ts73.mat": "mat73", "ts.csv": "table", "sweep.h5": "sweep"}
+
+
 def test_list_says_what_each_file_holds(rig):
     d = str(rig["dir"])
     p = run("--list", f"{d}/ts_bin.uff", f"{d}/frf_coh.uff", f"{d}/ts73.mat", f"{d}/ts5.mat", f"{d}/steps.csv",
