@@ -178,8 +178,6 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
 
 def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     """Identify on the pooled FRFs of every source (:mod:`dualdob.sysid.merge`)."""
-    from dataclasses import replace
-
     from dualdob.sweepfile import SweepFile
     from dualdob.sysid import identify
     from dualdob.sysid.fit import fit_ga
@@ -203,8 +201,8 @@ def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, An
         frfs[n], parts[n], infos[n] = merge_frfs(lst, alone(n))
     fss = {e.fs_hz for s in sources for e in s.sweep.experiments.values()}
     first = sources[0].sweep
-    exps = {n: replace(first.experiments[n]) if n in first.experiments else
-            next(s.sweep.experiments[n] for s in sources if n in s.sweep.experiments) for n in frfs}
+    # the experiment records give identify the sample rate (for --sampling zoh) and the truth
+    exps = {n: next(s.sweep.experiments[n] for s in sources if n in s.sweep.experiments) for n in frfs}
     if len(fss) != 1 and fitkw["sampling"] == "zoh":
         raise SpecificationError("--sampling zoh with --merge needs every experiment at the same sample rate")
     sweep = SweepFile(exps, truth=first.truth, source=" + ".join(s.sweep.source for s in sources))

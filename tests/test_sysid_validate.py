@@ -262,3 +262,23 @@ def test_tune_takes_a_resonant_gp_and_gives_a_stable_design(sweeps, tmp_path):
     assert np.allclose(dj["models"]["Gp"]["den"], doc["Gp"]["den"])
     st = dj["stability"]
     assert st.get("stable", st.get("multirate", {}).get("stable")) is True, st
+
+
+def test_plausibility_rules():
+    from dualdob.lti import Rational
+    from dualdob.modelfile import FittedModel, Param
+    from dualdob.sysid.plausibility import implausibility
+
+    tf = Rational(np.ones(1), np.array([1.0, 0.0]))
+
+    def m(params, chi=1.0):
+        return FittedModel("f", params, tf, quality={"chi2_per_dof": chi})
+
+    assert implausibility("Gp", m({"T1": Param(2e-3, "s", (1e-3, 3e-3))}), "velocity") == []
+    r = implausibility("Gp", m({"T1": Param(1e-3, "s", (-1e-3, 3e-3))}), "velocity")
+    assert len(r) == 1 and "T1" in r[0] and "time constant must be positive" in r[0]
+    r = implausibility("Gp", m({"xv": Param(0.1, "1", (-0.05, 0.25))}), "velocity")
+    assert len(r) == 1 and "damping" in r[0]
+    assert len(implausibility("Ga", m({"wn": Param(40.0, "rad/s", (39.0, 41.0))}, chi=150.0), "acceleration")) == 1
+    # a parameter the fit already fixed or bounded one-sidedly (with a note saying why) is not counted again
+    assert implausibility("Ga", m({"xi": Param(1e-3, "1", (0.0, 5e-3), "not resolved")}), "acceleration") == []
