@@ -3,6 +3,7 @@ series or an FRF table; validation on a second data set; several experiments mer
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import click
@@ -33,8 +34,11 @@ __all__ = ["command"]
 @click.option("--var", "var_items", multiple=True, metavar="KEY=NAME",
               help="MAT: variable names, e.g. --var input=u_V --var output=acc --var fs=Fs (keys: input, output, fs, "
                    "freq, frf, coherence, variance, steps).")
-@click.option("--steps", "steps_path", default=None, type=click.Path(dir_okay=False),
-              help="Stepped sine outside a sweep file: table of freq_hz, start, stop (settled window of each step, samples).")
+@click.option("--steps", "steps_paths", multiple=True, type=click.Path(dir_okay=False),
+              help="Stepped sine outside a sweep file: table of freq_hz, start, stop (settled window of each step, "
+                   "samples); with --merge, once for all INPUTs or once per INPUT in order.")
+@click.option("--validate-steps", "validate_steps", default=None, type=click.Path(dir_okay=False),
+              help="Step table of the --validate data when it is not that of INPUT (default: --steps).")
 @click.option("--validate", "validate_path", default=None, type=click.Path(dir_okay=False),
               help="Validation data (read with the same options): fit %, residual per band, whiteness and independence into model.json.")
 @click.option("--merge", "merge", is_flag=True, help="Fit one model to all INPUTs (each experiment with its own variance).")
@@ -67,7 +71,7 @@ __all__ = ["command"]
 def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as_json: bool, platform_path: str | None,
             list_only: bool, record: str | None, rsp: str | None, ref: str | None, averages: int | None,
             var_items: tuple[str, ...],
-            steps_path: str | None, validate_path: str | None, merge: bool, gp_form: str, force: bool, is_frf: bool,
+            steps_paths: tuple[str, ...], validate_steps: str | None, validate_path: str | None, merge: bool, gp_form: str, force: bool, is_frf: bool,
             fs_hz: str | None, input_col: str, output_col: str, experiment: str, excitation: str,
             period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
             fit_gain: bool, fit_delay: bool, coherence_min: float, sampling: str, crosscheck_tol: float) -> None:
@@ -123,11 +127,15 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
     def col(c: str) -> int | str:
         return int(c) if c.lstrip("-").isdigit() else c
 
+    if len(steps_paths) not in (0, 1, len(input_paths)):
+        raise SpecificationError(f"--steps given {len(steps_paths)} times for {len(input_paths)} inputs; give it once "
+                                 "for all of them or once per input, in order")
+    steps = list(steps_paths) * len(input_paths) if len(steps_paths) == 1 else list(steps_paths) or [None] * len(input_paths)
     opt = InputOptions(experiment=experiment, is_frf=is_frf, fs_hz=fs, input_col=col(input_col),
-                       output_col=col(output_col), excitation=excitation, steps=steps_path, record=record, rsp=rsp,
+                       output_col=col(output_col), excitation=excitation, steps=steps[0], record=record, rsp=rsp,
                        ref=ref, var=parse_var_options(var_items), averages=averages)
-    sources = [read_input(p, opt) for p in input_paths]
-    val_src = read_input(validate_path, opt) if validate_path else None
+    sources = [read_input(p, replace(opt, steps=st)) for p, st in zip(input_paths, steps)]
+    val_src = read_input(validate_path, replace(opt, steps=validate_steps or steps[0])) if validate_path else None
     if not all(s.hold_known for s in sources) and sampling == "auto":
         sampling = "none"          # the hold of a UFF/MAT/text record is unknown
     platform = load_platform(platform_path)
@@ -151,8 +159,6 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
 
         vfrf = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
         diag["validation"] = validate(model, val_src.sweep, vfrf, source=str(validate_path))
-    from dataclasses import replace
-
     model = replace(model, diagnostics=diag)
     res = replace(res, model=model)
     if plot_path:
