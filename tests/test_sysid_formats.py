@@ -15,7 +15,7 @@ import pytest
 import scipy.io
 
 from dualdob.lti import Rational
-from dualdob.sweepfile import SweepFile, write_sweep
+from dualdob.sweepfile import SweepFile, read_sweep, write_sweep
 from dualdob.sysid import crb_ga
 from dualdob.sysid.frf import estimate_frf
 from dualdob.sysid.synthetic import stepped_sine
@@ -171,3 +171,29 @@ def test_bad_rig_files(rig):
     bad(rig, "@ts.csv", "--fs", "2kHz", "--excitation", "stepped-sine", expect="needs the step table: pass --steps")
     bad(rig, "@ts.csv", "--fs", "2kHz", "--input-col", "u", "--output-col", "a", "--excitation", "stepped-sine",
         "--steps", "@ts.csv", expect="step table has 2 columns")
+
+
+def test_uff_record_chosen_by_dof(rig):
+    """Two FRF records (two response points): refused without a choice, read by --rsp/--ref or --record;
+    time records by the reference (input) and response (output) DOFs."""
+    import pyuff
+
+    d = Path(rig["dir"])
+    E = estimate_frf(read_sweep(d / "sweep.h5").experiments["acceleration"])
+    sets = []
+    for node, scale in ((1, 1.0), (7, 2.0)):
+        sets.append(pyuff.prepare_58(func_type=4, rsp_node=node, rsp_dir=3, ref_node=1, ref_dir=3, data=scale * E.H,
+                                     x=E.freq_hz, abscissa_spacing=0, abscissa_spec_data_type=18,
+                                     abscissa_axis_units_lab="Hz", ordinate_spec_data_type=0, orddenom_spec_data_type=0,
+                                     z_axis_spec_data_type=0, id1=f"point {node}"))
+    two = d / "two.uff"
+    two.unlink(missing_ok=True)
+    pyuff.UFF(str(two)).write_sets(sets, mode="add")
+    bad(rig, "@two.uff", expect="2 FRF records (indices 0, 1); choose one with --record N or --rsp NODE:DIR")
+    bad(rig, "@two.uff", "--rsp", "3:3", expect="no FRF record with rsp 3:3")
+    bad(rig, "@two.uff", "--rsp", "1-3", expect="--rsp: '1-3' is not NODE:DIR")
+    ka1 = fit(rig, "@two.uff", "--rsp", "1:3", "--ref", "1:3", "--sampling", "zoh", "--fs", "2kHz")["Ga"]["params"]["Ka"]
+    ka7 = fit(rig, "@two.uff", "--record", "1", "--sampling", "zoh", "--fs", "2kHz")["Ga"]["params"]["Ka"]
+    assert ka7["value"] == pytest.approx(2 * ka1["value"], rel=1e-4)
+    m = fit(rig, "@ts_bin.uff", "--ref", "1:3", "--rsp", "2:3", *STEP[:2], "--steps", "@steps.csv", *STEP[2:])
+    assert m["diagnostics"]["assumptions"]["input_record"] == 0 and m["diagnostics"]["assumptions"]["output_record"] == 1
