@@ -15,7 +15,8 @@ Jacobian of that map (delta method)::
     d xv/d a1 = a2^{-1/2} / 2,  d xv/d a2 = -a1 a2^{-3/2} / 4
 
 ``auto`` fits both and keeps the one with the smaller Akaike criterion ``AIC = chi2 + 2 n_p``
-(for Gaussian errors of known variance, ``-2 log L = chi2`` + const). When the lag fit had to
+(for Gaussian errors of known variance, ``-2 log L = chi2`` + const; with relative weights only,
+``AIC = N log(chi2/N) + 2 n_p`` over the ``N`` real residuals). When the lag fit had to
 fall back to a double pole (``T1 = T2``, one parameter fewer, a special case of the resonant
 form at ``xv = 1``) the two are nested and the F-test on the two residuals,
 ``F = (chi2_lag - chi2_res) / (chi2_res / dof_res)`` with ``(1, dof_res)`` degrees of freedom,
@@ -199,8 +200,15 @@ def fit_gp_form(frf: Any, *, form: str = "lag2", warnings: list[str] | None = No
     # chi2 of the unscaled fits (the AIC needs the likelihood, not the widened intervals)
     c_l, c_r = float(lag.quality["chi2"]), float(res.quality["chi2"])
     n_l, n_r = _n_params(lag), _n_params(res)
-    aic_l, aic_r = c_l + 2 * n_l, c_r + 2 * n_r
-    choice: dict[str, Any] = {"criterion": "AIC = chi2 + 2 n_params (Gaussian line errors of the stated variance)",
+    if res.quality.get("variance_known", True):
+        aic_l, aic_r = c_l + 2 * n_l, c_r + 2 * n_r
+        crit = "AIC = chi2 + 2 n_params (Gaussian line errors of the stated variance)"
+    else:
+        # relative weights only: the noise level is a parameter too, -2 log L = N log(chi2/N) + const
+        N = 2 * len(res.lines_used)
+        aic_l, aic_r = N * math.log(c_l / N) + 2 * n_l, N * math.log(c_r / N) + 2 * n_r
+        crit = "AIC = N log(chi2/N) + 2 n_params (lines weighted relatively; noise level estimated, N = 2 x lines)"
+    choice: dict[str, Any] = {"criterion": crit,
                               "lag2": {"chi2": c_l, "n_params": n_l, "aic": aic_l,
                                        "chi2_per_dof": lag.quality["chi2_per_dof"],
                                        "parametrisation": lag.quality.get("parametrisation")},

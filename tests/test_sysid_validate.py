@@ -282,3 +282,16 @@ def test_plausibility_rules():
     assert len(implausibility("Ga", m({"wn": Param(40.0, "rad/s", (39.0, 41.0))}, chi=150.0), "acceleration")) == 1
     # a parameter the fit already fixed or bounded one-sidedly (with a note saying why) is not counted again
     assert implausibility("Ga", m({"xi": Param(1e-3, "1", (0.0, 5e-3), "not resolved")}), "acceleration") == []
+
+
+def test_auto_without_variances_uses_the_estimated_noise_aic():
+    f = np.geomspace(1, 300, 40)
+    w = 2 * np.pi * f
+    wv, xv = 2 * np.pi * 50, 0.5
+    rng = np.random.default_rng(4)
+    H = gp_response(1.0, 2 * xv / wv, 1 / wv**2, w) * (1 + 0.01 * (rng.standard_normal(f.size)
+                                                                    + 1j * rng.standard_normal(f.size)))
+    m = fit_gp_form(FRFData(f, H, None, None), form="auto", from_velocity=False)
+    ch = m.quality["form_choice"]
+    assert ch["chosen"] == "resonant" and "N log(chi2/N)" in ch["criterion"]
+    assert m.params["xv"].ci95[0] < xv < m.params["xv"].ci95[1]
