@@ -32,7 +32,7 @@ import scipy.optimize
 
 from dualdob.lti import Rational
 from dualdob.platform import load_platform
-from dualdob.sweepfile import FRFData, read_sweep, write_sweep
+from dualdob.sweepfile import read_sweep, write_sweep
 from dualdob.sysid import crb_ga, estimate_frf, fit_ga, identify
 from dualdob.sysid.forms import ga_from_rational, ga_response, ga_response_zoh
 from dualdob.sysid.synthetic import stepped_sine, synthetic_sweep
@@ -65,7 +65,7 @@ def bench_speed(path: str) -> dict:
 
 def bench_generic(r) -> None:
     frf = r.frf["acceleration"]
-    f, H, v = frf.freq_hz, frf.H, frf.variance
+    f, H = frf.freq_hz, frf.H
     w = 2 * np.pi * f
     truth = ga_from_rational(EQ34)
 

@@ -12,14 +12,12 @@ against the hardware.
 from __future__ import annotations
 
 import logging
-
-import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
 
-from dualdob.modelfile import FittedModel, ModelFile
+from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
 
 from .errors import IdentificationError

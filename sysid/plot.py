@@ -29,7 +29,6 @@ def fit_figure(model: Any) -> Any:
         f = np.asarray(m.frf.freq_hz)
         H = np.asarray(m.frf.H)
         fd = np.geomspace(f[0], f[-1], 400)
-        wd = 2 * np.pi * fd
         fs = m.quality.get("sampling_hz") if isinstance(m.quality, dict) else None
 
         def resp(ff: np.ndarray) -> np.ndarray:
