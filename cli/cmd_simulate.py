@@ -77,3 +77,55 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
         ea, ev = sw.experiments["acceleration"], sw.experiments["velocity"]
         click.echo(f"wrote {output}: acceleration {ea.input.size / ea.fs_hz:.1f} s, velocity "
                    f"{ev.input.size / ev.fs_hz:.1f} s at {ea.fs_hz:g} Hz ({excitation}, seed {seed})")
+
+
+@command.command("fleet")
+@click.option("--units", "n_units", type=click.IntRange(min=1), required=True, help="Units in the lot.")
+@click.option("-o", "--output", "output", type=click.Path(file_okay=False), default="sweeps", show_default=True,
+              help="Folder for <unit>.h5 and manifest.json (created; must not hold a lot already).")
+@platform_option
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Lot seed; each unit's seeds are spawned from it and recorded in the manifest.")
+@click.option("--outlier", "outliers", multiple=True,
+              help="Plant a defect: cracked-flexure (wn -30 %, xi x3) or loose-mirror (Ka -40 %), optionally "
+                   "on unit INDEX (cracked-flexure:3); repeatable.")
+@click.option("--spread-ka", type=float, default=0.03, show_default=True, help="Relative (log-normal) spread of Ka.")
+@click.option("--spread-wn", type=float, default=0.02, show_default=True, help="... of wn.")
+@click.option("--spread-xi", type=float, default=0.05, show_default=True, help="... of xi.")
+@click.option("--spread-ta", type=float, default=0.05, show_default=True, help="... of Ta.")
+@click.option("--late-probability", type=float, default=0.1, show_default=True,
+              help="Probability of one more CCD latency frame.")
+@click.option("--quiet", is_flag=True, help="No progress bar and no summary line.")
+def fleet(n_units: int, output: str, platform_path: str | None, seed: int, outliers: tuple[str, ...], spread_ka: float,
+          spread_wn: float, spread_xi: float, spread_ta: float, late_probability: float, quiet: bool) -> None:
+    """A synthetic production lot: one sweep per unit, each unit's Ka, wn, xi, Ta and latency drawn
+    from the stated spreads, ground truth and seeds in manifest.json.
+
+    \b
+    Example:
+      dualdob simulate fleet --units 20 -o sweeps
+      dualdob simulate fleet --units 20 --outlier cracked-flexure:7 --outlier loose-mirror -o sweeps
+    """
+    from pathlib import Path
+
+    from dualdob.errors import SpecificationError
+    from dualdob.fleet.lot import LotSpreads, parse_outliers, simulate_lot
+    from dualdob.sim.progress import progress_reporter
+
+    spreads = LotSpreads(spread_ka, spread_wn, spread_xi, spread_ta, late_probability)
+    spreads.validate()
+    planted = parse_outliers(outliers, n_units, seed)
+    platform = load_platform(platform_path)
+    out = Path(output)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise SpecificationError(f"-o {output}: {'is a file' if not out.is_dir() else 'the folder is not empty'}; "
+                                 "choose a new folder for the lot")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SpecificationError(f"-o {output}: cannot create the folder ({exc.strerror}); choose a writable path") from None
+    with progress_reporter(n_units, "simulating lot", quiet=quiet) as advance:
+        man = simulate_lot(platform, out, n_units, seed=seed, spreads=spreads, outliers=planted, progress=advance)
+    if not quiet:
+        kinds = ", ".join(f"{u.name} {u.outlier}" for u in man.units if u.outlier) or "none"
+        click.echo(f"wrote {n_units} sweeps and {out / 'manifest.json'} (seed {seed}; outliers: {kinds})")

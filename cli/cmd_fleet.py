@@ -1,0 +1,145 @@
+"""``dualdob fleet``: a production lot through identify -> tune -> verify -> export on Dask (``fleet run``)."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import click
+
+from dualdob.errors import SpecificationError
+
+from .options import platform_option
+
+__all__ = ["command"]
+
+
+@click.group("fleet")
+def command() -> None:
+    """Calibrate a production lot: every unit's sweep identified, tuned, verified and exported, in parallel.
+
+    \b
+    Example:
+      dualdob simulate fleet --units 20 --outlier cracked-flexure -o sweeps
+      dualdob fleet run sweeps -o fleet
+    """
+
+
+def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
+    """``progress(done, failed, remaining)``: a bar on a terminal, else nothing (the summary line says it all)."""
+    if quiet or not sys.stderr.isatty():
+        return lambda done, failed, remaining: None, lambda: None
+    bar = click.progressbar(length=total, label="units", file=sys.stderr,
+                            show_pos=True, item_show_func=lambda s: s).__enter__()
+    state = {"n": 0}
+
+    def update(done: int, failed: int, remaining: int) -> None:
+        n = done + failed
+        bar.update(n - state["n"], f"done {done}, failed {failed}, remaining {remaining}")
+        state["n"] = n
+
+    return update, lambda: bar.__exit__(None, None, None)
+
+
+@command.command("run")
+@click.argument("input_dir", type=click.Path(file_okay=True, dir_okay=True))
+@click.option("-o", "--output", "output", type=click.Path(), default="fleet", show_default=True,
+              help="Output folder: <unit>/model.json, design.json, dualdob_coeffs.h, unit.json; fleet.csv, fleet.html.")
+@platform_option
+@click.option("--band", default="1-20Hz", show_default=True, help="Design band of every unit's tune.")
+@click.option("--starts", type=int, default=4, show_default=True, help="Local refinements of each unit's tune.")
+@click.option("--budget-s", type=float, default=60.0, show_default=True, help="Safety cap on each unit's tune [s].")
+@click.option("--verify/--no-verify", "do_verify", default=False, show_default=True,
+              help="Also run each unit's time-domain verification (verify.json).")
+@click.option("--verify-freqs", default="1,2,3,10", show_default=True, help="Verification frequencies [Hz].")
+@click.option("--verify-duration", default="20s", show_default=True, help="Verification run length per frequency.")
+@click.option("--format", "formats", default="f32,q31", show_default=True, help="Header formats (f32, q31, q15).")
+@click.option("--identify-only", is_flag=True, help="Identify every unit and find the outliers; no tune or export.")
+@click.option("--workers", type=int, default=None, help="Worker processes of the local cluster [default: one per core].")
+@click.option("--scheduler", default=None, help="Address of an existing Dask scheduler (tcp://HOST:PORT) instead "
+                                                "of a local cluster.")
+@click.option("--connect-timeout", default="10s", show_default=True, help="Give up on --scheduler after this long.")
+@click.option("--alpha", type=float, default=0.01, show_default=True,
+              help="Outliers: probability that a lot without a defect shows a false outlier.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def run(input_dir: str, output: str, platform_path: str | None, band: str, starts: int, budget_s: float,
+        do_verify: bool, verify_freqs: str, verify_duration: str, formats: str, identify_only: bool,
+        workers: int | None, scheduler: str | None, connect_timeout: str, alpha: float, quiet: bool) -> None:
+    """Identify, tune, (verify) and export every unit of INPUT_DIR (one <unit>.h5 sweep each) on Dask.
+
+    A rerun skips the units whose outputs are complete and whose sweep, platform and
+    options are unchanged (content hash), so a killed run resumes. A unit whose file or
+    fit fails is reported with its reason and the others go on. Exit status: 0 every unit
+    passed, 1 some failed, 2 bad options or input folder.
+
+    \b
+    Example:
+      dualdob fleet run sweeps -o fleet
+      dualdob fleet run sweeps -o fleet --workers 2 --verify
+      dualdob fleet run sweeps -o fleet --scheduler tcp://10.0.0.5:8786
+    """
+    from dualdob.fleet.inputs import check_output_folder, discover_units
+    from dualdob.platform import load_platform
+
+    from .quantities import parse_band, parse_freqs, parse_quantity
+
+    lo, hi = parse_band(band, "--band")
+    if starts < 1:
+        raise SpecificationError(f"--starts: {starts} must be at least 1")
+    if not (budget_s > 0 and budget_s < float("inf")):
+        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
+    if workers is not None and workers < 1:
+        raise SpecificationError(f"--workers: {workers} must be at least 1")
+    if not (0 < alpha < 1):
+        raise SpecificationError(f"--alpha: {alpha:g} must lie in (0, 1), e.g. 0.01")
+    timeout = parse_quantity(connect_timeout, "time", "--connect-timeout")
+    vf = [float(f) for f in parse_freqs(verify_freqs, "--verify-freqs")]
+    vd = parse_quantity(verify_duration, "time", "--verify-duration")
+    fmts = tuple(f.strip() for f in formats.split(",") if f.strip())
+    bad = [f for f in fmts if f not in ("f32", "q31", "q15")]
+    if bad or not fmts:
+        raise SpecificationError(f"--format: {','.join(bad) or formats!r} unknown; use f32, q31 and/or q15")
+    platform = load_platform(platform_path)          # a bad platform file is refused before any work
+    if vf and max(vf) >= platform.rates.fast_hz / 2:
+        raise SpecificationError(f"--verify-freqs: {max(vf):g} Hz is at or above the fast Nyquist frequency")
+    units = discover_units(input_dir, output)
+    out = check_output_folder(output)
+    options = {"band_hz": [lo, hi], "starts": starts, "budget_s": budget_s, "verify": do_verify,
+               "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "identify_only": identify_only,
+               "seed": 0}
+    from dualdob.fleet.runner import run_fleet
+    from dualdob.fleet.summary import lot_outlier_report, write_csv, write_html
+
+    n_workers = workers or os.cpu_count() or 1
+    update, close = _progress(quiet, len(units))
+    try:
+        res = run_fleet(units, out, platform_path=platform_path, options=options, workers=n_workers,
+                        scheduler=scheduler, connect_timeout_s=timeout, progress=update)
+    finally:
+        close()
+    report = lot_outlier_report(res.records, alpha=alpha)
+    from dualdob.atomic import write_json_atomic
+
+    write_csv(out / "fleet.csv", res.records, report)
+    facts = [f"Input {input_dir}; platform {platform.name}; band {lo:g}-{hi:g} Hz; "
+             f"{'identify only' if identify_only else 'identify, tune' + (', verify' if do_verify else '') + ', export'}.",
+             f"This run: {len(res.ran)} unit(s) run, {len(res.skipped)} already complete, on "
+             f"{'scheduler ' + scheduler if scheduler else f'a local cluster of {res.workers or n_workers} worker process(es)'}"
+             f", {res.wall_s:.1f} s."]
+    write_html(out / "fleet.html", res.records, report, title=f"dualdob fleet: {len(units)} units", facts=facts)
+    write_json_atomic(out / "outliers.json", report.to_dict())
+    failed = res.failed
+    click.echo(f"{len(units)} units: {len(units) - len(failed)} passed, {len(failed)} failed "
+               f"({len(res.ran)} run, {len(res.skipped)} already complete) in {res.wall_s:.1f} s")
+    for name in sorted(failed):
+        click.echo(f"  failed {name}: {res.records[name].get('reason', '')}")
+    import math
+
+    if math.isfinite(report.threshold_d2):
+        click.echo(f"outliers (d^2 > {report.threshold_d2:.3g}, alpha {alpha:g}): "
+                   + (", ".join(report.outliers) if report.outliers else "none"))
+    else:
+        click.echo(f"outliers: {report.note}")
+    click.echo(f"wrote {out / 'fleet.csv'}, {out / 'fleet.html'}, {out / 'outliers.json'}")
+    if failed:
+        raise click.exceptions.Exit(1)

@@ -1,0 +1,313 @@
+"""``dualdob fleet run`` on Dask: submit the units, write their results as they arrive, resume.
+
+Cluster. By default a :class:`distributed.LocalCluster` of ``workers`` processes (one thread
+each: the per-unit work is numpy/numba code that holds the GIL part of the time, and BLAS is
+pinned to one thread per worker) is started and stopped by the run; ``scheduler`` connects
+to an existing cluster instead (``Client(address, timeout=connect_timeout_s)``).
+
+Flow. At most ``2 x workers + 2`` units are in flight: the client reads a unit's sweep file
+only when it submits it, so the memory of the client and the scheduler stays flat however
+large the lot. Each finished unit's files are written at once, atomically, into
+``<out>/<unit>/``, and ``unit.json`` last: it records the input hash and the SHA-256 of every
+output, so a killed run loses at most the units in flight.
+
+Resume. A unit is skipped when ``<out>/<unit>/unit.json`` says ``passed`` for the same input
+hash (:func:`dualdob.fleet.inputs.unit_hash`: sweep bytes, platform bytes, options, dualdob
+version) and every output it lists is there with the recorded SHA-256. Failed units are
+run again.
+
+Dask is imported here only, inside the functions, so no other command pays for it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+from dualdob.errors import DualdobInputError
+
+from .inputs import UnitInput, unit_hash
+from .unit import UnitOutcome, UnitTask, run_unit
+
+_log = logging.getLogger(__name__)
+
+__all__ = ["FleetRun", "run_fleet", "unit_is_complete", "read_unit_record", "connect", "UNIT_RECORD"]
+
+UNIT_RECORD = "unit.json"
+
+
+@dataclass
+class FleetRun:
+    """What a run did.
+
+    Attributes
+    ----------
+    records : dict of str to dict
+        Every unit's record (``unit.json``), finished now or earlier.
+    skipped, ran : list of str
+        Units found complete / run now.
+    wall_s : float
+    workers : int
+    peak_rss_mb : dict of str to float
+        Peak resident memory of each worker process [MB].
+    """
+
+    records: dict[str, dict[str, Any]] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+    ran: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+    workers: int = 0
+    peak_rss_mb: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def failed(self) -> list[str]:
+        return [n for n, r in self.records.items() if r.get("status") != "passed"]
+
+
+def _sha(text: str | bytes) -> str:
+    return hashlib.sha256(text.encode("utf-8") if isinstance(text, str) else text).hexdigest()
+
+
+def read_unit_record(folder: Path) -> dict[str, Any] | None:
+    """``unit.json`` of a unit folder, or ``None`` when missing or unreadable."""
+    try:
+        rec = json.loads((folder / UNIT_RECORD).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return rec if isinstance(rec, dict) else None
+
+
+def unit_is_complete(folder: Path, input_hash: str) -> dict[str, Any] | None:
+    """The unit's record when it passed for ``input_hash`` and its outputs are intact, else ``None``."""
+    rec = read_unit_record(folder)
+    if rec is None or rec.get("status") != "passed" or rec.get("input_hash") != input_hash:
+        return None
+    outputs = rec.get("outputs")
+    if not isinstance(outputs, dict) or not outputs:
+        return None
+    for name, digest in outputs.items():
+        try:
+            if _sha((folder / name).read_bytes()) != digest:
+                return None
+        except OSError:
+            return None
+    return rec
+
+
+def write_outcome(out_dir: Path, outcome: UnitOutcome) -> dict[str, Any]:
+    """Write a unit's files, then its ``unit.json`` (all atomic); return the record."""
+    from dualdob.atomic import write_json_atomic, write_text_atomic
+
+    folder = out_dir / outcome.name
+    folder.mkdir(parents=True, exist_ok=True)
+    rec = dict(outcome.record)
+    digests = {}
+    for name, text in outcome.files.items():
+        write_text_atomic(folder / name, text)
+        digests[name] = _sha(text)
+    rec["outputs"] = digests
+    write_json_atomic(folder / UNIT_RECORD, _clean(rec))
+    return rec
+
+
+def _clean(x: Any) -> Any:
+    import math
+
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, (str, bytes)):
+        return _clean(x.item())
+    return x
+
+
+@contextlib.contextmanager
+def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> Iterator[Any]:
+    """A ``distributed.Client``: to ``scheduler`` if given, else to a LocalCluster of ``workers`` processes.
+
+    Raises
+    ------
+    DualdobInputError
+        The scheduler cannot be reached within ``connect_timeout_s``, or the address is malformed.
+    """
+    import dask
+    from distributed import Client, LocalCluster
+
+    if logging.getLogger().getEffectiveLevel() > logging.INFO:
+        # distributed sets its loggers to INFO on import; the run prints its own progress and summary
+        for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core",
+                     "distributed.worker", "distributed.http.proxy"):
+            logging.getLogger(name).setLevel(logging.ERROR)
+
+    # Worker processes inherit these; the lot's per-unit work is single-threaded by design.
+    with dask.config.set({"distributed.comm.timeouts.connect": f"{connect_timeout_s}s",
+                          "distributed.admin.tick.limit": "60s"}):
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout=f"{connect_timeout_s}s", set_as_default=False)
+            except (OSError, TimeoutError) as exc:
+                raise DualdobInputError(f"--scheduler {scheduler}: no Dask scheduler answered within "
+                                        f"{connect_timeout_s:g} s ({type(exc).__name__}); check the address "
+                                        "(tcp://HOST:PORT) or start one with `dask scheduler`") from None
+            except ValueError as exc:
+                raise DualdobInputError(f"--scheduler {scheduler}: not a scheduler address ({exc}); use tcp://HOST:PORT") from None
+            try:
+                yield client
+            finally:
+                client.close()
+            return
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, scheduler_port=0, host="127.0.0.1",
+                               env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
+        try:
+            client = Client(cluster, set_as_default=False)
+            try:
+                yield client
+            finally:
+                client.close()
+        finally:
+            cluster.close()
+
+
+def _peak_rss() -> tuple[int, float]:
+    import resource
+
+    return os.getpid(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _failed_outcome(name: str, task: UnitTask, reason: str) -> UnitOutcome:
+    from .unit import UNIT_SCHEMA
+
+    return UnitOutcome(name, "failed", reason, {}, {"schema": UNIT_SCHEMA, "version": 1, "unit": name,
+                                                     "source": task.sweep_source, "input_hash": task.input_hash,
+                                                     "options": dict(task.options), "status": "failed",
+                                                     "reason": reason, "stage": "worker", "timings_s": {}})
+
+
+def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str | None, options: Mapping[str, Any],
+              workers: int = 2, scheduler: str | None = None, connect_timeout_s: float = 10.0,
+              progress: Callable[[int, int, int], Any] | None = None, serial: bool = False) -> FleetRun:
+    """Run every unit not already complete (module docstring).
+
+    Parameters
+    ----------
+    units : sequence of UnitInput
+        From :func:`dualdob.fleet.inputs.discover_units`.
+    out_dir : Path
+        Existing, writable output folder.
+    platform_path : str or None
+        Platform TOML (``None``: the bundled reference).
+    options : mapping
+        Per-unit options (:class:`dualdob.fleet.unit.UnitTask`).
+    workers : int
+        LocalCluster size (ignored with ``scheduler``).
+    scheduler : str, optional
+        Address of an existing Dask scheduler.
+    connect_timeout_s : float
+    progress : callable, optional
+        ``progress(done, failed, remaining)`` after each unit (and once at the start).
+    serial : bool
+        Run the units in this process, one after the other, without Dask (benchmark baseline).
+
+    Returns
+    -------
+    FleetRun
+    """
+    t0 = time.perf_counter()
+    platform_bytes = Path(platform_path).read_bytes() if platform_path else b""
+    run = FleetRun()
+    todo: deque[tuple[UnitInput, str]] = deque()
+    for u in units:
+        try:
+            data = u.path.read_bytes()
+        except OSError as exc:
+            data = b""
+            _log.info("%s: cannot read (%s)", u.path, exc)
+        h = unit_hash(data, platform_bytes, options)
+        rec = unit_is_complete(out_dir / u.name, h)
+        if rec is not None:
+            run.records[u.name] = rec
+            run.skipped.append(u.name)
+        else:
+            todo.append((u, h))
+    counts = {"done": len(run.skipped), "failed": 0}
+
+    def report() -> None:
+        if progress is not None:
+            progress(counts["done"], counts["failed"], len(units) - counts["done"] - counts["failed"])
+
+    report()
+
+    def task_of(u: UnitInput, h: str) -> UnitTask:
+        try:
+            data = u.path.read_bytes()
+        except OSError:
+            data = b""
+        return UnitTask(name=u.name, sweep_name=u.path.name, sweep_source=str(u.path), sweep_bytes=data,
+                        platform_bytes=platform_bytes, platform_name=platform_path or "", options=dict(options),
+                        input_hash=h)
+
+    def finish(outcome: UnitOutcome) -> None:
+        try:
+            rec = write_outcome(out_dir, outcome)
+        except (OSError, DualdobInputError) as exc:
+            rec = {**outcome.record, "status": "failed", "reason": f"write: {exc}"}
+        run.records[outcome.name] = rec
+        run.ran.append(outcome.name)
+        counts["done" if rec.get("status") == "passed" else "failed"] += 1
+        report()
+
+    if not todo:
+        run.wall_s = time.perf_counter() - t0
+        return run
+    if serial:
+        while todo:
+            finish(run_unit(task_of(*todo.popleft())))
+        pid, rss = _peak_rss()
+        run.workers, run.peak_rss_mb = 1, {f"serial-{pid}": rss}
+        run.wall_s = time.perf_counter() - t0
+        return run
+
+    from distributed import as_completed
+
+    with connect(workers, scheduler, connect_timeout_s) as client:
+        n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})) or workers)
+        window = 2 * n_workers + 2
+        in_flight: dict[Any, UnitTask] = {}
+
+        def submit() -> Any:
+            u, h = todo.popleft()
+            task = task_of(u, h)
+            fut = client.submit(run_unit, task, key=f"dualdob-unit-{u.name}-{h[:16]}", pure=False, retries=0)
+            in_flight[fut] = task
+            return fut
+
+        ac = as_completed([submit() for _ in range(min(window, len(todo)))], loop=client.loop)
+        for fut in ac:
+            task = in_flight.pop(fut)
+            try:
+                outcome = fut.result()
+            except Exception as exc:  # the worker died under the unit (KilledWorker) or could not run it
+                outcome = _failed_outcome(task.name, task, f"worker: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+            finish(outcome)
+            if todo:
+                ac.add(submit())
+        try:
+            info = client.run(_peak_rss)
+            run.peak_rss_mb = {str(addr): float(v[1]) for addr, v in info.items()}
+        except Exception:  # noqa: BLE001 - a report item only
+            run.peak_rss_mb = {}
+        run.workers = n_workers
+    run.wall_s = time.perf_counter() - t0
+    return run

@@ -1,0 +1,200 @@
+"""One unit of a fleet: identify -> tune -> verify (optional) -> export, as a pure function.
+
+:func:`run_unit` is what a Dask worker runs. It takes a :class:`UnitTask` holding the bytes of
+the unit's sweep file and of the platform file (so a remote worker needs no shared file
+system) and returns a :class:`UnitOutcome`: the texts of the unit's output files and its
+record. It never raises for a unit's own problem: a bad file or a failed fit becomes
+``status = "failed"`` with a one-line reason naming the stage. The client writes the files.
+
+Determinism: the identification and the tuner are deterministic (the tuner's search is a
+count of starts, not a time budget, unless the budget cap is reached), the verification is
+seeded, and BLAS runs one thread per worker (threadpoolctl).
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = ["UnitTask", "UnitOutcome", "run_unit", "UNIT_SCHEMA", "CURVE_FREQS_HZ", "OUTPUT_FILES"]
+
+UNIT_SCHEMA = "dualdob.fleet-unit"
+#: Frequencies of each unit's rejection curve in its record [Hz].
+CURVE_FREQS_HZ = tuple(float(f) for f in np.geomspace(0.1, 500.0, 80))
+#: Output files of a passed unit (identify-only runs write the first).
+OUTPUT_FILES = ("model.json", "design.json", "dualdob_coeffs.h", "verify.json")
+
+
+@dataclass(frozen=True)
+class UnitTask:
+    """What a worker needs for one unit.
+
+    Attributes
+    ----------
+    name : str
+    sweep_name : str
+        File name of the sweep (kept in messages).
+    sweep_source : str
+        Path of the sweep on the client (replaces the worker's temporary path in messages).
+    sweep_bytes, platform_bytes : bytes
+        The sweep file and the platform TOML (``b""``: the bundled reference platform).
+    platform_name : str
+    options : mapping
+        ``band_hz``, ``starts``, ``budget_s``, ``verify`` (bool), ``verify_freqs_hz``,
+        ``verify_duration_s``, ``formats``, ``identify_only``, ``seed``.
+    input_hash : str
+    """
+
+    name: str
+    sweep_name: str
+    sweep_source: str
+    sweep_bytes: bytes
+    platform_bytes: bytes
+    platform_name: str
+    options: Mapping[str, Any]
+    input_hash: str
+
+
+@dataclass
+class UnitOutcome:
+    """A unit's result: ``files`` (name -> text) to write, and the ``record`` (``unit.json``)."""
+
+    name: str
+    status: str
+    reason: str
+    files: dict[str, str] = field(default_factory=dict)
+    record: dict[str, Any] = field(default_factory=dict)
+
+
+def _one_line(exc: BaseException, tmp: str, source_dir: str) -> str:
+    msg = " ".join(str(exc).split()) or type(exc).__name__
+    msg = msg.replace(tmp + os.sep, source_dir + os.sep if source_dir else "").replace(tmp, source_dir or ".")
+    from dualdob.errors import DualdobInputError
+
+    return msg if isinstance(exc, DualdobInputError) else f"{type(exc).__name__}: {msg}"
+
+
+def _param_record(fm: Any) -> dict[str, Any]:
+    return {k: {"value": float(p.value), "unit": p.unit, "ci95": None if p.ci95 is None else [float(p.ci95[0]), float(p.ci95[1])]}
+            for k, p in fm.params.items()}
+
+
+def _db(x: Any) -> list[float]:
+    return [float(v) for v in 20 * np.log10(np.abs(np.asarray(x)))]
+
+
+def run_unit(task: UnitTask) -> UnitOutcome:
+    """Run one unit (module docstring). Never raises for the unit's own data or fit."""
+    from threadpoolctl import threadpool_limits
+
+    t_start = time.perf_counter()
+    rec: dict[str, Any] = {"schema": UNIT_SCHEMA, "version": 1, "unit": task.name, "source": task.sweep_source,
+                           "input_hash": task.input_hash, "options": dict(task.options), "timings_s": {}}
+    out = UnitOutcome(task.name, "failed", "", {}, rec)
+    stage = "read"
+    with tempfile.TemporaryDirectory(prefix="dualdob-fleet-") as tmp, threadpool_limits(1):
+        src_dir = str(Path(task.sweep_source).parent)
+        try:
+            from dualdob.modelfile import write_model
+            from dualdob.platform import load_platform
+            from dualdob.sweepfile import read_sweep
+
+            from .app import api
+
+            t0 = time.perf_counter()
+            if task.platform_bytes:
+                pp = Path(tmp) / (Path(task.platform_name).name or "platform.toml")
+                pp.write_bytes(task.platform_bytes)
+                platform = load_platform(pp)
+            else:
+                platform = load_platform(None)
+            sp = Path(tmp) / task.sweep_name
+            sp.write_bytes(task.sweep_bytes)
+            sweep = read_sweep(sp)
+            if "acceleration" not in sweep.experiments or "velocity" not in sweep.experiments:
+                from dualdob.errors import SweepFileError
+
+                raise SweepFileError(f"{sp}: needs both experiments (/acceleration and /velocity) for a unit; "
+                                     f"has {', '.join(sweep.experiments)}")
+            stage = "identify"
+            ident = api.identify(sweep, platform=platform)
+            model = ident.model
+            mp = Path(tmp) / "model.json"
+            write_model(mp, model)
+            out.files["model.json"] = mp.read_text(encoding="utf-8")
+            ga = model.Ga
+            rec["identified"] = {
+                "Ga": _param_record(ga),
+                "covariance": None if ga.covariance is None else {"params": list(ga.covariance_params),
+                                                                  "matrix": np.asarray(ga.covariance).tolist()},
+                "Gp": _param_record(model.Gp) if model.Gp is not None else None,
+                "warnings": list(ident.identification.warnings),
+                "truth_check": dict(ident.identification.truth_check),
+            }
+            rec["timings_s"]["identify"] = time.perf_counter() - t0
+            opts = task.options
+            if not opts.get("identify_only"):
+                stage = "tune"
+                t0 = time.perf_counter()
+                dp = Path(tmp) / "design.json"
+                tuned = api.tune(model, platform=platform, band_hz=tuple(opts["band_hz"]), path=dp,
+                                 starts=int(opts["starts"]), budget_s=float(opts["budget_s"]))
+                out.files["design.json"] = dp.read_text(encoding="utf-8")
+                doc = tuned.document
+                noise = doc.get("predicted_noise", {})
+                rec["tuned"] = {"band_average_db": float(tuned.band_average_db), "worst_inband_db": float(tuned.worst_inband_db),
+                                "predicted_rejection": doc.get("predicted_rejection"),
+                                "noise_rms_urad": noise.get("tuned", {}).get("rms_urad"),
+                                "noise_three_loops_urad": noise.get("three_loops", {}).get("rms_urad"),
+                                "noise_increase_db": noise.get("increase_db"),
+                                "active_constraints": [a.get("constraint") for a in doc.get("active_constraints", [])],
+                                "disk_margins": doc.get("disk_margins"),
+                                "design": {"Cfa": {k: doc["Cfa"][k] for k in ("num", "den")},
+                                           "Cfp": {k: doc["Cfp"][k] for k in ("num", "den")}}}
+                rec["timings_s"]["tune"] = time.perf_counter() - t0
+                stage = "analyze"
+                t0 = time.perf_counter()
+                plant = tuned.run.inputs.platform
+                an = api.analyze(tuned.design, platform=plant, freqs_hz=[f for f in CURVE_FREQS_HZ
+                                                                          if f < plant.rates.fast_hz / 2])
+                r = an.response
+                rec["analysis"] = {"stable": bool(an.stability.stable and an.multirate.stable),
+                                   "spectral_radius": float(an.multirate.spectral_radius),
+                                   "margins": {k: v.to_dict() for k, v in an.margins.items()},
+                                   "curve": {"freq_hz": [float(f) for f in an.freqs_hz],
+                                             "improvement_dual_db": [a - b for a, b in zip(_db(r.Edual), _db(r.E0))],
+                                             "E0_db": _db(r.E0)}}
+                rec["timings_s"]["analyze"] = time.perf_counter() - t0
+                if opts.get("verify"):
+                    stage = "verify"
+                    t0 = time.perf_counter()
+                    v = api.verify(tuned.design, platform=plant, freqs_hz=list(opts["verify_freqs_hz"]),
+                                   duration_s=float(opts["verify_duration_s"]), seed=int(opts.get("seed", 0)))
+                    vj = v.to_json()
+                    import json
+
+                    out.files["verify.json"] = json.dumps(vj, indent=2, default=float) + "\n"
+                    rec["verify"] = {"freq_hz": [row["freq_hz"] for row in vj["rows"]],
+                                     "rms_urad": {s: [1e6 * row["rms"][s] for row in vj["rows"]]
+                                                  for s in vj["rows"][0]["rms"]} if vj["rows"] else {}}
+                    rec["timings_s"]["verify"] = time.perf_counter() - t0
+                stage = "export"
+                t0 = time.perf_counter()
+                exp = api.export(tuned.design, platform=platform, formats=tuple(opts["formats"]))
+                out.files["dualdob_coeffs.h"] = exp.header_text
+                rec["timings_s"]["export"] = time.perf_counter() - t0
+            out.status, out.reason = "passed", ""
+        except Exception as exc:  # the unit fails with its reason; the lot goes on
+            out.status = "failed"
+            out.reason = f"{stage}: {_one_line(exc, tmp, src_dir)}"[:400]
+    rec["status"], rec["reason"], rec["stage"] = out.status, out.reason, stage if out.status == "failed" else "done"
+    rec["timings_s"]["total"] = time.perf_counter() - t_start
+    rec["worker"] = {"pid": os.getpid(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+    return out
