@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from dualdob.errors import SpecificationError
+from dualdob.errors import DualdobInputError, SpecificationError
 
 from .options import platform_option
 
@@ -103,6 +103,9 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     if vf and max(vf) >= platform.rates.fast_hz / 2:
         raise SpecificationError(f"--verify-freqs: {max(vf):g} Hz is at or above the fast Nyquist frequency")
     units = discover_units(input_dir, output)
+    from pathlib import Path
+
+    created = not Path(output).exists()
     out = check_output_folder(output)
     options = {"band_hz": [lo, hi], "starts": starts, "budget_s": budget_s, "verify": do_verify,
                "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "identify_only": identify_only,
@@ -115,6 +118,10 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     try:
         res = run_fleet(units, out, platform_path=platform_path, options=options, workers=n_workers,
                         scheduler=scheduler, connect_timeout_s=timeout, progress=update)
+    except DualdobInputError:
+        if created and not any(out.iterdir()):   # refused before any unit ran: leave nothing behind
+            out.rmdir()
+        raise
     finally:
         close()
     report = lot_outlier_report(res.records, alpha=alpha)
@@ -142,4 +149,4 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
         click.echo(f"outliers: {report.note}")
     click.echo(f"wrote {out / 'fleet.csv'}, {out / 'fleet.html'}, {out / 'outliers.json'}")
     if failed:
-        raise click.exceptions.Exit(1)
+        sys.exit(1)   # some units failed (each with its reason above); 2 is kept for bad input
