@@ -87,8 +87,9 @@ class UnitTruth:
     name : str
         Unit name (``unit-0007``), also the sweep file's stem.
     index : int
-    seed_entropy : list of int
-        ``SeedSequence`` of the unit (``entropy``, ``spawn_key``): redraws the unit alone.
+    seed_entropy : int
+    seed_spawn_key : tuple of int
+        The unit's ``SeedSequence(entropy, spawn_key=...)``: redraws the unit alone.
     noise_seed : int
         Seed of the unit's sensor noise (passed to ``sweep_experiments``).
     Ka, wn, xi, Ta : float

@@ -126,26 +126,27 @@ def _param_figure(records: Mapping[str, Mapping[str, Any]], report: OutlierRepor
     from .app import htmlreport, plotting
 
     fig, ax = plotting.new_figure(2, 2, figsize=(9.0, 6.5))
-    units = {"Ka": "rad/s^2/V", "wn": "rad/s", "xi": "1", "Ta": "s"}
     for a, k in zip(ax.ravel(), PARAMS):
-        vals, flagged = [], []
-        for name, r in sorted(records.items()):
-            p = ((r.get("identified") or {}).get("Ga") or {}).get(k)
-            if p:
-                (flagged if name in report.outliers else vals).append(p["value"])
-        if vals:
-            a.hist(vals, bins=max(5, min(40, int(np.sqrt(len(vals)) * 2))), color="tab:blue", alpha=0.8, label="lot")
-        for v in flagged:
-            a.axvline(v, color="tab:red", lw=1.5)
-        if flagged:
-            a.plot([], [], color="tab:red", label="outlier")
-        a.set_xlabel(f"{k} [{units[k]}]")
+        vals = {name: ((r.get("identified") or {}).get("Ga") or {}).get(k) for name, r in sorted(records.items())}
+        vals = {n: p["value"] for n, p in vals.items() if p}
+        if not vals:
+            a.axis("off")
+            continue
+        med = float(np.median(list(vals.values())))
+        rel = {n: 100.0 * (v / med - 1.0) for n, v in vals.items()}
+        lot = [v for n, v in rel.items() if n not in report.outliers]
+        out = [v for n, v in rel.items() if n in report.outliers]
+        bins = np.linspace(min(rel.values()) - 0.5, max(rel.values()) + 0.5, max(8, min(60, 4 * int(np.sqrt(len(rel))))))
+        a.hist([lot, out] if out else [lot], bins=bins, stacked=True, color=["tab:blue", "tab:red"][:2 if out else 1],
+               label=["lot", "outliers"][:2 if out else 1])
+        a.set_xlabel(f"{k}: deviation from the lot median [%] (median {med:.4g})")
         a.set_ylabel("units")
         a.legend(loc="best", fontsize=8)
         a.grid(True, alpha=0.3)
-    fig.suptitle("identified parameters of the lot")
-    return htmlreport.Figure(htmlreport.figure_png(fig), "Identified Ga parameters: histogram of the lot, "
-                             "outliers as red lines.", "parameters")
+    fig.suptitle("identified Ga parameters of the lot")
+    fig.tight_layout()
+    return htmlreport.Figure(htmlreport.figure_png(fig), "Identified Ga parameters, as deviations from the lot's median "
+                             "[%]; the outliers found (red) stacked on the lot (blue).", "parameters")
 
 
 def _curve_figures(records: Mapping[str, Mapping[str, Any]], report: OutlierReport, per_figure: int = 30
@@ -192,6 +193,7 @@ def _curve_figures(records: Mapping[str, Mapping[str, Any]], report: OutlierRepo
             a.tick_params(labelsize=6)
             a.set_ylim(min(-30.0, float(np.min(Y)) - 2), max(10.0, float(np.max(Y)) + 2))
             a.grid(True, which="both", alpha=0.2)
+        fig.tight_layout()
         figs.append(htmlreport.Figure(htmlreport.figure_png(fig), f"Units {chunk[0]} to {chunk[-1]}: the unit's "
                                       "20 log10 |E_dual/E_0| [dB] over 0.1-500 Hz (black; red for an outlier) on the "
                                       "lot's 5-95 % band (shaded) and median.", f"rejection-{start}"))

@@ -229,3 +229,29 @@ def test_other_commands_do_not_import_dask():
             "assert not bad, bad\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_a_unit_is_deterministic_and_equals_the_single_unit_commands(tmp_path):
+    """run_unit twice gives the same model and design; both are what `identify` + `tune --model` write."""
+    from dualdob.fleet.lot import simulate_lot
+    from dualdob.fleet.unit import UnitTask, run_unit
+    from dualdob.platform import load_platform
+
+    (tmp_path / "sw").mkdir()
+    simulate_lot(load_platform(), tmp_path / "sw", 1, seed=4)
+    f = tmp_path / "sw" / "unit-0000.h5"
+    opts = {"band_hz": [1.0, 20.0], "starts": 1, "budget_s": 60.0, "verify": False, "verify_freqs_hz": [1.0],
+            "verify_duration_s": 5.0, "formats": ["f32"], "identify_only": False, "seed": 0}
+    task = UnitTask("unit-0000", f.name, str(f), f.read_bytes(), b"", "", opts, "h")
+    a, b = run_unit(task), run_unit(task)
+    assert a.status == b.status == "passed", a.reason
+    assert a.record["identified"] == b.record["identified"] and a.record["tuned"]["design"] == b.record["tuned"]["design"]
+    assert a.files["dualdob_coeffs.h"] == b.files["dualdob_coeffs.h"]
+    assert cli("identify", str(f), "-o", str(tmp_path / "model.json")).returncode == 0
+    assert cli("tune", "--model", str(tmp_path / "model.json"), "--starts", "1", "-o",
+               str(tmp_path / "design.json")).returncode == 0
+    m1, m2 = json.loads((tmp_path / "model.json").read_text()), json.loads(a.files["model.json"])
+    assert m1["Ga"]["params"] == m2["Ga"]["params"] and m1["Gp"]["params"] == m2["Gp"]["params"]
+    d1, d2 = json.loads((tmp_path / "design.json").read_text()), json.loads(a.files["design.json"])
+    for k in ("Cfa", "Cfp"):
+        assert d1[k]["num"] == d2[k]["num"] and d1[k]["den"] == d2[k]["den"]
