@@ -63,10 +63,12 @@ def _db_or_none(x: float) -> float:
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
+@click.option("--fleet", "fleet", default=None, help="One design for the lot of a `dualdob fleet run` folder: every "
+              "identified unit (outliers excluded) in the robust set, its cost against each unit's own design reported.")
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
             acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
-            robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
+            robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     A screening and a multi-start SLSQP search over the notch frequency, notch damping, lag
@@ -105,6 +107,12 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
                     robust_xi=robust_xi, robust_latency_frames=robust_latency,
                     robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound)
+    if fleet:  # one design for a lot: dualdob.fleet.shared puts every unit's plant in the robust set
+        from dualdob.fleet.shared import run_tune_fleet
+
+        run_tune_fleet(fleet, platform, spec, out_path, starts=starts, budget_s=budget_s, model=model,
+                       options={**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s})
+        return
     run = tune_platform(platform, spec, model, budget_s=budget_s, max_inner=starts)
     paper = paper_metrics(run, platform)
     options = {**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s}

@@ -144,6 +144,7 @@ def test_killed_run_resumes_and_a_corrupt_unit_fails_alone(tmp_path, scheduler):
     assert html.count("data:image/png;base64,") >= 3 and "unit-bad" in html
     # the atomic writes left no temporary file behind, even in the killed run
     assert not [p for p in out.rglob(".*") if p.is_file()]
+    _shared_design_checks(out, tmp_path)
 
 
 @pytest.mark.parametrize("case", ["missing", "file", "empty", "no-sweeps", "mixed", "duplicate", "inside",
@@ -255,3 +256,31 @@ def test_a_unit_is_deterministic_and_equals_the_single_unit_commands(tmp_path):
     d1, d2 = json.loads((tmp_path / "design.json").read_text()), json.loads(a.files["design.json"])
     for k in ("Cfa", "Cfp"):
         assert d1[k]["num"] == d2[k]["num"] and d1[k]["den"] == d2[k]["den"]
+
+
+def _shared_design_checks(out: Path, tmp_path: Path) -> None:
+    """`tune --fleet` on a finished fleet folder: every unit in the robust set, stable on each (independent check)."""
+    import dualdob.api as dd
+    from dualdob.designfile import load_design
+    from dualdob.modelfile import load_model
+    from dualdob.tuning.designio import resolve_models
+    from dualdob.platform import load_platform
+
+    r = cli("tune", "--fleet", str(out), "-o", str(tmp_path / "shared.json"), "--starts", "1")
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads((tmp_path / "shared.json").read_text())
+    fl = doc["fleet"]
+    names = sorted([fl["nominal_unit"], *fl["robust_set_units"]])
+    assert names == [f"unit-{i:04d}" for i in range(4)]
+    assert [e["unit"] for e in fl["excluded"]] == ["unit-bad"] and "not identified" in fl["excluded"][0]["reason"]
+    assert doc["constraints"]["small gain Cfp (robust set)"]["value"] <= 0.8 + 1e-6
+    assert "the shared design costs" in r.stdout and (out / "shared_design.csv").is_file()
+    shared = load_design(tmp_path / "shared.json")
+    P = load_platform()
+    for row in fl["units"]:
+        m = load_model(out / row["unit"] / "model.json")
+        an = dd.analyze(shared, platform=resolve_models(P, m).platform, freqs_hz=[1.0, 10.0])
+        # exact multi-rate verdict and the small-gain certificate, on the unit's own identified plant
+        assert an.multirate.stable and row["shared"]["stable"]
+        assert an.small_gain_max < 1.0 and an.small_gain_acc_max < 1.0
+        assert row["cost_band_db"] == pytest.approx(row["shared"]["band_average_db"] - row["own"]["band_average_db"])
