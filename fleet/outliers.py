@@ -15,19 +15,19 @@ Coordinates: ``x = ln |theta|`` of the ``Ga`` parameters (Ka, wn, xi, Ta), so th
 relative and a defect is a shift (wn -30 % is ``ln 0.7``); ``C_i`` is mapped with the
 Jacobian ``diag(1/theta)``. A parameter that is fixed (no covariance) in any unit is left out.
 
-Robust location and scatter (so outliers do not mask themselves). A heteroscedastic version of
-the reweighted minimum covariance determinant (Rousseeuw & Van Driessen's C-steps):
+Robust location and scatter (so outliers do not mask themselves):
 
-1. starts: the coordinate-wise median with ``S0`` = diag(1.4826 MAD)^2, and the median with
-   ``S0`` from the Spearman rank correlation scaled by the MADs (the first two starts of
-   Hubert, Rousseeuw & Verdonck's deterministic MCD);
-2. C-steps: keep the ``h = floor((n + p + 1)/2)`` units of smallest ``d_i^2``; re-estimate
-   ``mu`` (generalised least squares, weights ``(S + C_i)^-1``) and
-   ``S = cov(x_h) - mean(C_h)`` (eigenvalues floored at 0) from them; repeat until the subset
-   stops changing. Of the starts, the subset of smaller ``det(cov(x_h))`` is kept;
-3. consistency: ``S`` is scaled by the ``c`` that makes ``median d_i^2 = chi2_p(0.5)``;
-4. reweighting: the units with ``d_i^2 <= chi2_p(0.975)`` give the final ``mu``, ``S``
-   (``n_used`` units).
+1. start: the coordinate-wise median, and ``S0 = D R D - mean(C)`` with ``D`` the MADs
+   (times 1.4826) and ``R`` the Spearman rank correlation mapped to a Pearson one
+   (``2 sin(pi rho / 6)``), eigenvalues floored at 0;
+2. iterate: keep the units with ``d_i^2 <= chi2_p(Q_KEEP)`` (0.999) and re-estimate ``mu``
+   (generalised least squares, weights ``(S + C_i)^-1``) and ``S = cov(x_kept) / k - mean(C_kept)``
+   from them, ``k = F_{chi2_{p+2}}(q) / F_{chi2_p}(q)`` the factor by which truncating a normal
+   sample at ``d^2 <= q`` shrinks its covariance; until the kept set stops changing.
+
+A defect far from the lot never enters the estimate (the median and MAD ignore up to half
+the lot). The rejection quantile is high on purpose: at 0.975 the iteration shrinks ``S``
+onto a too-tight core in lots of 20, and false alarms come at several times ``alpha``.
 
 Threshold. ``mu`` and ``S`` are estimated from ``n_used`` units, so the distance of a unit is
 compared with the predictive (Hotelling) quantile rather than ``chi2``:
@@ -85,7 +85,8 @@ class OutlierReport:
     scatter: np.ndarray
     n_used: int
     alpha: float
-    statistic: str = ("d^2 = (x - mu)' (S + C_i)^-1 (x - mu), x = ln|Ka, wn, xi, Ta|, robust (reweighted MCD) mu, S; "
+    statistic: str = ("d^2 = (x - mu)' (S + C_i)^-1 (x - mu), x = ln|Ka, wn, xi, Ta|, C_i the unit's covariance, "
+                      "mu, S the lot's robust location and scatter (median/MAD start, hard rejection at chi2_p(0.999)); "
                       "flag d^2 > p (m+1)(m-1)/(m(m-p)) F_{p,m-p}(1 - alpha/n)")
     note: str = ""
     per_unit: Mapping[str, float] = field(default_factory=dict)
