@@ -66,6 +66,7 @@ def one_run(units, out: Path, options: dict, *, workers: int | None) -> dict:
             "stage_s_mean": {k: statistics.fmean(v) for k, v in stages.items()},
             "worker_seconds_per_unit": wall * (workers or 1) / len(units),
             "peak_rss_mb_per_worker": sorted(res.peak_rss_mb.values()),
+            "startup_s": res.startup_s, "client_s_per_unit": res.client_s / len(units),
             "output_mb_per_unit": _dir_mb(out) / len(units), "identification_vs_truth": acc}
 
 
@@ -119,20 +120,28 @@ def render(res: dict) -> str:
     big = max(res["lots"], key=lambda l: l["n"])
     d2 = [r for r in big["runs"] if r["mode"].startswith("dask")]
     best = max(d2, key=lambda r: r["workers"]) if d2 else big["runs"][0]
-    c = best["worker_seconds_per_unit"]
+    c = best["unit_s_mean"]
     st = best["stage_s_mean"]
     rss = max(best["peak_rss_mb_per_worker"] or [0])
+    cl = best["client_s_per_unit"]
     n = 10_000
+    if len(res["lots"]) > 1:
+        small = min(res["lots"], key=lambda l: l["n"])
+        flat = [(r["mode"], s["unit_s_mean"], r["unit_s_mean"]) for s, r in zip(small["runs"], big["runs"])]
+        lines += ["", f"Time per unit as the lot grows from N = {small['n']} to N = {big['n']} (mean worker-side "
+                  "time per unit [s]): " + "; ".join(f"{m} {a:.2f} -> {b_:.2f} ({b_ / a:.2f}x)" for m, a, b_ in flat) + "."]
     lines += ["", f"Per-unit stages (N = {big['n']}, {best['mode']}, mean [s]): " + ", ".join(
-        f"{k} {v:.2f}" for k, v in st.items()) + ".", "",
+        f"{k} {v:.2f}" for k, v in st.items()) + f"; the client spent {1e3 * cl:.1f} ms per unit reading the sweep "
+        f"and writing the results, and {best['startup_s']:.1f} s starting the cluster.", "",
         f"**A 10,000-unit lot**, from the measured cost of N = {big['n']} on {best['mode']} "
-        f"({c:.2f} worker-seconds per unit, cluster start-up included):", "",
-        f"- compute: {n * c / 3600:.1f} worker-hours; on 64 workers {n * c / 64 / 60:.0f} min, on 256 workers "
-        f"{n * c / 256 / 60:.0f} min (the units are independent: the time scales as 1/workers until the client, which "
-        f"writes every unit's files, becomes the limit; it spends milliseconds per unit);",
-        f"- memory: {rss:.0f} MB peak per worker process (one thread each): a 64-core node with 2 GB per core holds "
-        f"one worker per core; the client and the scheduler hold at most 2 x workers + 2 units in flight, so "
-        f"their memory does not grow with the lot;",
+        f"({c:.2f} s per unit on a worker of this machine):", "",
+        f"- compute: {n * c / 3600:.1f} worker-hours; on W workers about {best['startup_s']:.0f} s + {n * c:.0f} s / W: "
+        f"{n * c / 64 / 60:.0f} min on 64 workers, {n * c / 256 / 60:.1f} min on 256. The units are independent, so "
+        f"this holds until the client, which reads and writes every unit's files ({1e3 * cl:.1f} ms per unit here, "
+        f"{n * cl / 60:.1f} min for the lot in all), is the bottleneck: past about {c / max(cl, 1e-9):.0f} workers;",
+        f"- memory: {rss:.0f} MB peak per worker process (one thread each), so a node needs about "
+        f"{rss / 1024:.2f} GB per worker; the client and the scheduler hold at most 2 x workers + 2 units in flight, "
+        f"so their memory does not grow with the lot;",
         f"- storage: {big['sweep_mb_per_unit']:.2f} MB of sweep per unit ({n * big['sweep_mb_per_unit'] / 1024:.1f} GB "
         f"for the lot) read by the client and shipped to the workers (no shared file system needed), "
         f"{best['output_mb_per_unit']:.3f} MB of results per unit ({n * best['output_mb_per_unit'] / 1024:.2f} GB);",

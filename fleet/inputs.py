@@ -3,7 +3,8 @@
 Every ``*.h5`` / ``*.hdf5`` file under the folder (recursively, hidden entries skipped) is a
 unit, named by its file stem. :func:`discover_units` refuses, with one line and before
 anything is written: a missing or empty folder, a folder without such files, a folder whose
-HDF5 files are of several schemas (a dualdob sweep beside an HDF5 file of another schema),
+HDF5 files are of several schemas (a dualdob sweep beside an HDF5 file of another schema, or
+sweeps of two versions of the schema),
 two files of one unit name (names compare case-insensitively: they are output folder names),
 a unit name that cannot be a folder name, and an output folder inside the input folder. A
 file that *claims* to be a unit but cannot be read (truncated, corrupt) is not refused here:
@@ -99,6 +100,14 @@ def discover_units(input_dir: str | os.PathLike[str], output_dir: str | os.PathL
         if k.kind == "hdf5" and k.detail.startswith("schema"):
             foreign.append((f, k.detail))
         units.append(UnitInput(f.stem, f, k.kind))
+    versions: dict[str, Path] = {}
+    for u in units:
+        if u.kind == "sweep":
+            versions.setdefault(_sweep_version(u.path), u.path)
+    if len(versions) > 1:
+        (va, fa), (vb, fb) = list(versions.items())[:2]
+        raise DualdobInputError(f"{src}: mixed schemas: {fa.relative_to(root)} is dualdob.sweep version {va} but "
+                                f"{fb.relative_to(root)} is version {vb}; convert the lot to one version")
     if foreign:
         n_sweep = sum(u.kind == "sweep" for u in units)
         f, detail = foreign[0]
@@ -115,6 +124,17 @@ def discover_units(input_dir: str | os.PathLike[str], output_dir: str | os.PathL
                                     f"{u.path.relative_to(root)}; rename one of them")
         seen[key] = u.path
     return sorted(units, key=lambda u: u.name)
+
+
+def _sweep_version(path: Path) -> str:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            v = f.attrs.get("version")
+    except (OSError, ValueError):
+        return "unreadable"
+    return str(v.item() if hasattr(v, "item") else v)
 
 
 def check_output_folder(path: str | os.PathLike[str]) -> Path:

@@ -58,6 +58,10 @@ class FleetRun:
     workers : int
     peak_rss_mb : dict of str to float
         Peak resident memory of each worker process [MB].
+    startup_s : float
+        Time to start (or reach) the cluster [s].
+    client_s : float
+        Time the client spent reading sweeps and writing results [s].
     """
 
     records: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -66,6 +70,8 @@ class FleetRun:
     wall_s: float = 0.0
     workers: int = 0
     peak_rss_mb: dict[str, float] = field(default_factory=dict)
+    startup_s: float = 0.0
+    client_s: float = 0.0
 
     @property
     def failed(self) -> list[str]:
@@ -250,19 +256,23 @@ def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str |
     report()
 
     def task_of(u: UnitInput, h: str) -> UnitTask:
+        t = time.perf_counter()
         try:
             data = u.path.read_bytes()
         except OSError:
             data = b""
+        run.client_s += time.perf_counter() - t
         return UnitTask(name=u.name, sweep_name=u.path.name, sweep_source=str(u.path), sweep_bytes=data,
                         platform_bytes=platform_bytes, platform_name=platform_path or "", options=dict(options),
                         input_hash=h)
 
     def finish(outcome: UnitOutcome) -> None:
+        t = time.perf_counter()
         try:
             rec = write_outcome(out_dir, outcome)
         except (OSError, DualdobInputError) as exc:
             rec = {**outcome.record, "status": "failed", "reason": f"write: {exc}"}
+        run.client_s += time.perf_counter() - t
         run.records[outcome.name] = rec
         run.ran.append(outcome.name)
         counts["done" if rec.get("status") == "passed" else "failed"] += 1
@@ -281,7 +291,9 @@ def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str |
 
     from distributed import as_completed
 
+    t_up = time.perf_counter()
     with connect(workers, scheduler, connect_timeout_s) as client:
+        run.startup_s = time.perf_counter() - t_up
         n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})) or workers)
         window = 2 * n_workers + 2
         in_flight: dict[Any, UnitTask] = {}

@@ -147,7 +147,7 @@ def test_killed_run_resumes_and_a_corrupt_unit_fails_alone(tmp_path, scheduler):
     _shared_design_checks(out, tmp_path)
 
 
-@pytest.mark.parametrize("case", ["missing", "file", "empty", "no-sweeps", "mixed", "duplicate", "inside",
+@pytest.mark.parametrize("case", ["missing", "file", "empty", "no-sweeps", "mixed", "mixed-version", "duplicate", "inside",
                                   "unwritable", "workers", "band"])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
     from dualdob.sweepfile import read_sweep, write_sweep
@@ -162,7 +162,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
         src.write_text("x")
     elif case == "no-sweeps":
         (src / "unit-1.csv").write_text("1,2\n3,4\n")
-    elif case in ("mixed", "duplicate", "inside", "unwritable", "workers", "band"):
+    elif case in ("mixed", "mixed-version", "duplicate", "inside", "unwritable", "workers", "band"):
         from dualdob.fleet.lot import simulate_lot
         from dualdob.platform import load_platform
 
@@ -170,6 +170,10 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
         if case == "mixed":
             with h5py.File(src / "unit-9.h5", "w") as f:
                 f.attrs["schema"] = "acme.rig"
+        if case == "mixed-version":
+            write_sweep(src / "unit-0001.h5", read_sweep(src / "unit-0000.h5"))
+            with h5py.File(src / "unit-0001.h5", "r+") as f:
+                f.attrs["version"] = 2
         if case == "duplicate":
             (src / "line-b").mkdir()
             write_sweep(src / "line-b" / "UNIT-0000.h5", read_sweep(src / "unit-0000.h5"))
@@ -189,7 +193,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
     assert len(lines) == 1 and lines[0].startswith("dualdob: error: ") and "Traceback" not in r.stderr
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before, "something was written"
     expect = {"missing": "no such folder", "file": "not a folder", "empty": "empty", "no-sweeps": "no sweep files",
-              "mixed": "mixed schemas", "duplicate": "duplicate unit name", "inside": "inside the input folder",
+              "mixed": "mixed schemas", "mixed-version": "mixed schemas", "duplicate": "duplicate unit name", "inside": "inside the input folder",
               "unwritable": "cannot write", "workers": "--workers", "band": "--band"}[case]
     assert expect in lines[0]
 
