@@ -135,7 +135,7 @@ def render(res: dict) -> str:
         f"and writing the results, and {best['startup_s']:.1f} s starting the cluster.", "",
         f"**A 10,000-unit lot**, from the measured cost of N = {big['n']} on {best['mode']} "
         f"({c:.2f} s per unit on a worker of this machine):", "",
-        f"- compute: {n * c / 3600:.1f} worker-hours; on W workers about {best['startup_s']:.0f} s + {n * c:.0f} s / W: "
+        f"- compute: {n * c / 3600:.1f} worker-hours; on W workers about {best['startup_s']:.1f} s + {n * c:.0f} s / W: "
         f"{n * c / 64 / 60:.0f} min on 64 workers, {n * c / 256 / 60:.1f} min on 256. The units are independent, so "
         f"this holds until the client, which reads and writes every unit's files ({1e3 * cl:.1f} ms per unit here, "
         f"{n * cl / 60:.1f} min for the lot in all), is the bottleneck: past about {c / max(cl, 1e-9):.0f} workers;",

@@ -247,6 +247,7 @@ def simulate_lot(platform: Platform, folder: str | Path, n_units: int, *, seed: 
     """
     from dualdob.atomic import write_json_atomic
     from dualdob.sweepfile import SweepFile, write_sweep
+    from dualdob.tuning.families import ga_form_params
 
     from .app import api
 
@@ -260,8 +261,6 @@ def simulate_lot(platform: Platform, folder: str | Path, n_units: int, *, seed: 
         write_sweep(folder / u.file, SweepFile(experiments=sw.experiments, truth=truth))
         if progress is not None:
             progress(1)
-    from dualdob.tuning.families import ga_form_params
-
     man = LotManifest(seed=int(seed), spreads=spreads, nominal={**ga_form_params(platform.Ga),
                                                                 "ccd_latency_frames": platform.rates.ccd_latency_frames},
                       platform=platform.source, sweep_options=opts, units=tuple(units))
