@@ -160,6 +160,7 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
     with dask.config.set({"distributed.comm.timeouts.connect": f"{connect_timeout_s}s",
                           "distributed.admin.tick.limit": "60s"}):
         if scheduler:
+            _check_address(scheduler)
             try:
                 client = Client(scheduler, timeout=f"{connect_timeout_s}s", set_as_default=False)
             except (OSError, TimeoutError) as exc:
@@ -184,6 +185,22 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
                 client.close()
         finally:
             cluster.close()
+
+
+def _check_address(address: str) -> None:
+    """Refuse a malformed scheduler address before a Client exists (a half-built one complains at exit)."""
+    from distributed.comm import get_address_host_port, parse_address
+    from distributed.comm.registry import get_backend
+
+    try:
+        scheme, _ = parse_address(address)    # "HOST:PORT" means tcp://HOST:PORT, as for dask itself
+        get_backend(scheme)
+        host, port = get_address_host_port(address)
+        if not host or not port:
+            raise ValueError("no host or port")
+    except (ValueError, TypeError) as exc:
+        raise DualdobInputError(f"--scheduler {address}: not a scheduler address ({' '.join(str(exc).split())}); "
+                                "use tcp://HOST:PORT") from None
 
 
 def _peak_rss() -> tuple[int, float]:

@@ -288,3 +288,16 @@ def _shared_design_checks(out: Path, tmp_path: Path) -> None:
         assert an.multirate.stable and row["shared"]["stable"]
         assert an.small_gain_max < 1.0 and an.small_gain_acc_max < 1.0
         assert row["cost_band_db"] == pytest.approx(row["shared"]["band_average_db"] - row["own"]["band_average_db"])
+
+
+@pytest.mark.parametrize("address", ["foo", "http://127.0.0.1:8786", "tcp://"])
+def test_malformed_scheduler_address_one_line(tmp_path, address):
+    from dualdob.fleet.lot import simulate_lot
+    from dualdob.platform import load_platform
+
+    (tmp_path / "sw").mkdir()
+    simulate_lot(load_platform(), tmp_path / "sw", 1, seed=2)
+    r = cli("fleet", "run", str(tmp_path / "sw"), "-o", str(tmp_path / "out"), "--scheduler", address)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "not a scheduler address" in lines[0] and not (tmp_path / "out").exists()
