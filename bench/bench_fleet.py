@@ -85,8 +85,9 @@ def bench(ns: list[int], worker_counts: list[int], starts: int) -> dict:
     for n in ns:
         tmp = Path(tempfile.mkdtemp(prefix=f"dualdob-bench-fleet-{n}-"))
         try:
+            (tmp / "sweeps").mkdir()
             t0 = time.perf_counter()
-            simulate_lot(p, tmp / "sweeps", n, seed=0) if (tmp / "sweeps").mkdir() is None else None
+            simulate_lot(p, tmp / "sweeps", n, seed=0)
             sim_s = time.perf_counter() - t0
             units = discover_units(tmp / "sweeps", tmp / "o")
             lot = {"n": n, "simulate_s_per_unit": sim_s / n, "sweep_mb_per_unit": _dir_mb(tmp / "sweeps") / n, "runs": []}

@@ -202,7 +202,8 @@ def test_unreachable_scheduler_one_line_within_the_timeout(tmp_path):
     from dualdob.fleet.lot import simulate_lot
     from dualdob.platform import load_platform
 
-    simulate_lot(load_platform(), tmp_path / "sw", 1, seed=2) if (tmp_path / "sw").mkdir() is None else None
+    (tmp_path / "sw").mkdir()
+    simulate_lot(load_platform(), tmp_path / "sw", 1, seed=2)
     # a port on this machine where nothing listens (bound, then closed)
     import socket
 
