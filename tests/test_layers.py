@@ -29,10 +29,13 @@ ROOT = Path(__file__).resolve().parents[1]
 #: folder -> (package, layer)
 FOLDERS = {"dualdob": ("dualdob", "core"), "sysid": ("dualdob.sysid", "domain"), "sim": ("dualdob.sim", "domain"),
            "firmware": ("dualdob.firmware", "domain"), "tuning": ("dualdob.tuning", "domain"),
-           "app": ("dualdob.app", "app"), "cli": ("dualdob.cli", "cli"), "data": ("dualdob.data", "core")}
+           "app": ("dualdob.app", "app"), "fleet": ("dualdob.fleet", "app"), "cli": ("dualdob.cli", "cli"),
+           "data": ("dualdob.data", "core")}
 RANK = {"core": 0, "domain": 1, "app": 2, "cli": 3}
 #: Allowed imports between domain packages (importer -> imported).
 DOMAIN_EDGES = {("tuning", "sim")}
+#: Allowed imports between application packages: the fleet runs the single-unit pipeline of the API.
+APP_EDGES = {("fleet", "app")}
 #: The entry point ``python -m dualdob`` starts the CLI: the one sanctioned upward import.
 ENTRY_POINTS = {"dualdob/__main__.py"}
 
@@ -91,6 +94,8 @@ def _edge_allowed(src_folder: str, dst_folder: str) -> bool:
         return True
     if s == "domain" and d == "domain":
         return (src_folder, dst_folder) in DOMAIN_EDGES
+    if s == "app" and d == "app":
+        return (src_folder, dst_folder) in APP_EDGES
     return RANK[d] < RANK[s]
 
 
