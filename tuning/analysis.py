@@ -14,7 +14,7 @@ from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
 
 from .closedloop import DEFAULT_PADE_ORDER, StabilityReport, continuous_stability
-from .loops import LoopBlocks, LoopResponse, hz_to_rad, loop_response
+from .loops import LoopBlocks, LoopResponse, frequency_grid, hz_to_rad, loop_response
 from .margins import LoopMargins, loop_margins
 
 __all__ = ["Analysis", "analyze", "check_freqs", "db", "dense_grid_hz"]
@@ -27,7 +27,7 @@ def db(x: Any) -> np.ndarray:
 
 def dense_grid_hz(platform: Platform, n: int = 4000, f_min_hz: float = 0.01) -> np.ndarray:
     """Log-spaced grid from ``f_min_hz`` to the fast loop's Nyquist frequency [Hz]."""
-    return np.logspace(np.log10(f_min_hz), np.log10(platform.rates.fast_hz / 2), n)
+    return frequency_grid(f_min_hz, platform.rates.fast_hz / 2, n)
 
 
 def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -> np.ndarray:

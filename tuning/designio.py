@@ -21,7 +21,7 @@ from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
 
 from .families import ga_form_params
-from .loops import LoopBlocks, hz_to_rad, loop_response
+from .loops import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from .problem import REPORT_FREQS_HZ, dense_check
 
 __all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document", "predicted_noise"]
@@ -97,7 +97,7 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
     quad = np.array([1 / wn ** 2, 2 * xi / wn, 1.0])
     den = np.polymul(quad, [Ta, 1.0]) if Ta > 0 else quad
     ga = Rational(np.array([Ka, 0.0, 0.0]), den)
-    fr = np.geomspace(0.5, 400.0, 120) if freqs_hz is None else np.asarray(freqs_hz, float)
+    fr = frequency_grid(0.5, 400.0, 120) if freqs_hz is None else np.asarray(freqs_hz, float)
     rng = np.random.default_rng(seed)
     H0 = ga(2j * np.pi * fr)
     H = H0 * (1 + noise * (rng.standard_normal(fr.size) + 1j * rng.standard_normal(fr.size)))

@@ -35,7 +35,7 @@ import numpy as np
 
 from dualdob.platform import Design, Platform
 
-from .loops import LoopBlocks, loop_response
+from .loops import LoopBlocks, frequency_grid, loop_response
 
 __all__ = ["NoiseBudget", "noise_budget", "noise_grid", "SOURCES"]
 
@@ -79,7 +79,7 @@ def noise_grid(platform: Platform, record_s: float = 10.0, n: int = 4000) -> tup
         raise ValueError("record_s must be > 0 s")
     nz = platform.noise
     fs, fc = platform.rates.fast_hz, platform.rates.ccd_hz
-    f = np.geomspace(1.0 / record_s, fs / 2 * (1 - 1e-9), n)
+    f = frequency_grid(1.0 / record_s, fs / 2 * (1 - 1e-9), n)
     df = np.diff(f)
     tw = np.zeros(n)
     tw[:-1] += df / 2

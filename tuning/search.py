@@ -1,6 +1,6 @@
 r"""Local refinement of the full parametric problem (the outer search's second stage).
 
-After the screening (:func:`dualdob.tuning.optimize.screen_paper_family`), the tuner refines
+After the screening (:func:`dualdob.tuning.screen.screen_paper_family`), the tuner refines
 the best screened points on the *whole* parametric problem
 
     v = (log f_fa, log xi_fa, log T2, x, y),    minimise J(v)  s.t.  g(v) >= 0,
