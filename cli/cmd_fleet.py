@@ -54,6 +54,8 @@ def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
 @click.option("--verify-freqs", default="1,2,3,10", show_default=True, help="Verification frequencies [Hz].")
 @click.option("--verify-duration", default="20s", show_default=True, help="Verification run length per frequency.")
 @click.option("--format", "formats", default="f32,q31", show_default=True, help="Header formats (f32, q31, q15).")
+@click.option("--gp-form", type=click.Choice(["lag2", "resonant", "auto"]), default="auto", show_default=True,
+              help="Form of each unit's Gp~ (auto: the better of lag2 and resonant by AIC, as 'identify --gp-form').")
 @click.option("--identify-only", is_flag=True, help="Identify every unit and find the outliers; no tune or export.")
 @click.option("--workers", type=int, default=None, help="Worker processes of the local cluster [default: one per core].")
 @click.option("--scheduler", default=None, help="Address of an existing Dask scheduler (tcp://HOST:PORT) instead "
@@ -63,7 +65,7 @@ def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
               help="Outliers: probability that a lot without a defect shows a false outlier.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def run(input_dir: str, output: str, platform_path: str | None, band: str, starts: int, budget_s: float,
-        do_verify: bool, verify_freqs: str, verify_duration: str, formats: str, identify_only: bool,
+        do_verify: bool, verify_freqs: str, verify_duration: str, formats: str, gp_form: str, identify_only: bool,
         workers: int | None, scheduler: str | None, connect_timeout: str, alpha: float, quiet: bool) -> None:
     """Identify, tune, (verify) and export every unit of INPUT_DIR (one <unit>.h5 sweep each) on Dask.
 
@@ -108,7 +110,7 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     created = not Path(output).exists()
     out = check_output_folder(output)
     options = {"band_hz": [lo, hi], "starts": starts, "budget_s": budget_s, "verify": do_verify,
-               "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "identify_only": identify_only,
+               "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "gp_form": gp_form, "identify_only": identify_only,
                "seed": 0}
     from dualdob.fleet.runner import run_fleet
     from dualdob.fleet.summary import lot_outlier_report, write_csv, write_html

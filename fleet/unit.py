@@ -48,7 +48,7 @@ class UnitTask:
     platform_name : str
     options : mapping
         ``band_hz``, ``starts``, ``budget_s``, ``verify`` (bool), ``verify_freqs_hz``,
-        ``verify_duration_s``, ``formats``, ``identify_only``, ``seed``.
+        ``verify_duration_s``, ``formats``, ``gp_form``, ``identify_only``, ``seed``.
     input_hash : str
     """
 
@@ -124,7 +124,7 @@ def run_unit(task: UnitTask) -> UnitOutcome:
                 raise SweepFileError(f"{sp}: needs both experiments (/acceleration and /velocity) for a unit; "
                                      f"has {', '.join(sweep.experiments)}")
             stage = "identify"
-            ident = api.identify(sweep, platform=platform)
+            ident = api.identify(sweep, platform=platform, gp_form=task.options.get("gp_form", "auto"))
             model = ident.model
             mp = Path(tmp) / "model.json"
             write_model(mp, model)

@@ -247,13 +247,13 @@ def test_a_unit_is_deterministic_and_equals_the_single_unit_commands(tmp_path):
     simulate_lot(load_platform(), tmp_path / "sw", 1, seed=4)
     f = tmp_path / "sw" / "unit-0000.h5"
     opts = {"band_hz": [1.0, 20.0], "starts": 1, "budget_s": 60.0, "verify": False, "verify_freqs_hz": [1.0],
-            "verify_duration_s": 5.0, "formats": ["f32"], "identify_only": False, "seed": 0}
+            "verify_duration_s": 5.0, "formats": ["f32"], "gp_form": "auto", "identify_only": False, "seed": 0}
     task = UnitTask("unit-0000", f.name, str(f), f.read_bytes(), b"", "", opts, "h")
     a, b = run_unit(task), run_unit(task)
     assert a.status == b.status == "passed", a.reason
     assert a.record["identified"] == b.record["identified"] and a.record["tuned"]["design"] == b.record["tuned"]["design"]
     assert a.files["dualdob_coeffs.h"] == b.files["dualdob_coeffs.h"]
-    assert cli("identify", str(f), "-o", str(tmp_path / "model.json")).returncode == 0
+    assert cli("identify", str(f), "--gp-form", "auto", "-o", str(tmp_path / "model.json")).returncode == 0
     assert cli("tune", "--model", str(tmp_path / "model.json"), "--starts", "1", "-o",
                str(tmp_path / "design.json")).returncode == 0
     m1, m2 = json.loads((tmp_path / "model.json").read_text()), json.loads(a.files["model.json"])
