@@ -32,6 +32,7 @@ ABLATIONS = {
     "without screen": Stages(screen=False),
     "without SLSQP refine (cone MM instead)": Stages(refine=False, certify="cone", certify_iter=12),
     "without continuation start": Stages(continuation=False),
+    "without paper-family pre-refine": Stages(paper_prerefine=False),
     "without lower-order start": Stages(lower_order=False),
     "with cone certification": Stages(certify="cone"),
     "without stability fall-back": Stages(max_checked=1),
@@ -52,10 +53,12 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
               "without stability fall-back")
     out = []
     for name, plat in plats.items():
-        out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common))
+        out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common + ("without paper-family pre-refine",)))
         out.append((f"{name}, paper", plat, TuneSpec(family="paper"), common))
     out.append(("reference, fixed-order 3, relaxed", p, TuneSpec(**RELAXED),
-                common + ("without continuation start",)))
+                common + ("without paper-family pre-refine", "without continuation start")))
+    out.append(("reference, fixed-order 3, noise <= three loops", p, TuneSpec(max_noise_increase_db=0.0),
+                common + ("without paper-family pre-refine",)))
     out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED),
                 common + ("without continuation start",)))
     out.append(("reference, fixed-order 5", p, TuneSpec(order=5),

@@ -1,7 +1,11 @@
 """Benchmark of ``dualdob tune`` (issue 5): speed, quality, scipy baselines, Monte-Carlo robustness.
 
-Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json]``.
+Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json] [--quick]``.
 
+* first (and alone with ``--quick``): ``dualdob tune --band 1-20Hz --model platform`` as a
+  subprocess (min of 3) beside scipy SLSQP alone on the same problem in the same run (every
+  goal row of the default fixed-order family with the kernel's exact gradients, from the
+  paper's design, no screening, working set, multi-start or certification);
 * wall time of ``dualdob tune --band 1-20Hz`` as a subprocess (interpreter start and imports
   included), and the in-process time of the tuning itself;
 * the same parametric problem (paper family: f_fa, xi_fa, T2, Kfa, Kp) solved by scipy SLSQP
@@ -220,11 +224,11 @@ def main() -> None:
     a = ap.parse_args()
     platform = load_platform()
     out: dict = {}
-    walls = cli_wall()
+    walls = cli_wall(extra=("--model", "platform"))
     out["cli_wall_s/platform models (first)"] = walls
     sa = slsqp_alone(platform)
     out["scipy/SLSQP alone, fixed-order-3/default"] = sa
-    print(f"dualdob tune --band 1-20Hz: wall {min(walls):.2f} s (min of {len(walls)}) | scipy SLSQP alone on the same "
+    print(f"dualdob tune --band 1-20Hz --model platform: wall {min(walls):.2f} s (min of {len(walls)}) | scipy SLSQP alone on the same "
           f"problem ({sa['rows']} rows, from the paper design): {sa['cost_db']:+.2f} dB, feasible {sa['feasible']}, "
           f"{sa['time_s']:.2f} s in-process, {sa['nit']} iterations ({sa['message']})")
     if a.quick:

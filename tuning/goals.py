@@ -148,11 +148,10 @@ class RowFamily:
             if d is None:
                 return g, None
             dN, dM = d.get(self.num)[self.pts], d.get(self.den)[self.pts]
+            daN, daM = _dabs(N, dN), _dabs(M, dM)
             if self.unit == "dB":
-                # d log|u| = Re(du / u)
-                dg = -np.real(dN / N[:, None] - dM / M[:, None]) / _LN10
+                dg = -(daN / aN[:, None] - daM / aM[:, None]) / _LN10
             else:
-                daN, daM = _dabs(N, dN), _dabs(M, dM)
                 dg = -(self.scale / aM)[:, None] * daN + (self.scale * aN / aM ** 2)[:, None] * daM
         return g, dg
 
