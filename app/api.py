@@ -198,6 +198,8 @@ class TuneOutcome:
     document : dict
         The ``design.json`` object (predicted rejection, constraints, solver report).
     Cfa, Cfp : control.TransferFunction
+        The compensators as python-control objects (made on first access: python-control and
+        the matplotlib it imports cost about 0.4 s, which ``dualdob tune`` does not need).
     band_average_db, worst_inband_db : float
         The metric: mean over 200 log-spaced in-band frequencies of 20 log10|E_dual/E_0|, and its maximum [dB].
     run : dualdob.tuning.TuneRun
@@ -208,12 +210,18 @@ class TuneOutcome:
 
     design: Design
     document: Mapping[str, Any]
-    Cfa: Any
-    Cfp: Any
     band_average_db: float
     worst_inband_db: float
     run: Any
     platform: Any = None
+
+    @property
+    def Cfa(self) -> Any:
+        return self.design.Cfa.to_control()
+
+    @property
+    def Cfp(self) -> Any:
+        return self.design.Cfp.to_control()
 
 
 def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | str | None = None,
@@ -280,9 +288,8 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
     else:
         design = run.result.design
     ev = run.result.evaluation
-    return TuneOutcome(design=design, document=doc, Cfa=design.Cfa.to_control(), Cfp=design.Cfp.to_control(),
-                       band_average_db=float(ev.cost_db), worst_inband_db=float(ev.worst_inband_db), run=run,
-                       platform=p)
+    return TuneOutcome(design=design, document=doc, band_average_db=float(ev.cost_db),
+                       worst_inband_db=float(ev.worst_inband_db), run=run, platform=p)
 
 
 def analyze(design: Design | str = "paper", *, platform: Platform | str | None = None,

@@ -118,8 +118,8 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     '--model platform' tunes on the platform file's own models. A screening and a
     multi-start SLSQP search over the notch frequency, notch damping, lag corner and
     numerator coefficients, certified by the KKT multipliers of the exact problem (the
-    cone programs, cvxpy + Clarabel, are an optional certification in the API: they move the
-    design by less than 2e-5 dB). Every constraint is checked on the exact loop algebra (and
+    cone programs, cvxpy + Clarabel, are an optional certification in the API; see
+    docs/tuning.md). Every constraint is checked on the exact loop algebra (and
     re-checked on 20 000 points), the white-noise LOS RMS is predicted, and the nominal
     multi-rate loop must be stable. Writes design.json.
 

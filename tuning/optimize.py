@@ -15,7 +15,7 @@ r"""The tuner as named stages with typed values between them: starts -> refine -
     algebra says it is feasible and no worse; the dual values of the final programs are the
     certificate of design.json (active rows, multipliers). By default the certificate is the
     KKT multipliers of the exact problem instead (:mod:`dualdob.tuning.kkt`), since the cone
-    programs move the design by less than 2e-5 dB (docs/tuning.md).
+    programs do not move the design measurably (the ablation of docs/tuning.md).
 ``check`` (:func:`stage_check`)
     The exact multi-rate stability verdict (:func:`check_stability`); an unstable candidate is
     refused and the next is certified and checked.
