@@ -283,7 +283,7 @@ def main() -> None:
               f"({'feasible' if pm['feasible_under_spec'] else 'infeasible'}) | gain {pm['band_average_db'] - ev.cost_db:+.2f} dB"
               f" | noise {out[label]['noise']['increase_db']:+.2f} dB ({out[label]['noise']['tuned']['rms_urad']:.1f} vs "
               f"{out[label]['noise']['three_loops']['rms_urad']:.1f} urad)"
-              f" | {dt:.2f} s, {run.result.outer_evaluations} solves, {run.result.inner.status[:30]}{extra}")
+              f" | {dt:.2f} s, {run.result.outer_evaluations} solves, {run.result.inner.status}{extra}")
     bf = brute_force_paper(runs["paper/default"].ctx)
     out["brute_force/paper/default"] = bf
     print(f"brute force, paper family, defaults: {bf:+.3f} dB; tuner {runs['paper/default'].result.evaluation.cost_db:+.3f} dB")
