@@ -79,5 +79,15 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
         m, m3 = res.margins[k], res.margins_three_loop[k]
         click.echo(f"  {k:12s} GM {m.gain_margin_db:7.2f} dB @ {m.phase_crossover_hz:7.3g} Hz, PM {m.phase_margin_deg:7.2f} deg @ "
                    f"{m.gain_crossover_hz:7.3g} Hz | GM {m3.gain_margin_db:7.2f} dB, PM {m3.phase_margin_deg:7.2f} deg")
+    click.echo("  (the classical acceleration-loop margins are meaningless: Ga's double zero at s = 0 makes")
+    click.echo("   L_a = Ga (Ca + Cfa)/(1 - Ga~ Cfa) vanish at DC with a phase near +180 deg, so its low-frequency")
+    click.echo("   crossings say nothing about robustness of the closed loop; read the disk margins below)")
+    click.echo("disk margins, balanced (alpha = 1/max|S - 1/2|; gain and phase varied together), loop broken at")
+    click.echo("  u = acceleration command, r_a = acceleration reference (Cv output), v = velocity command (Cp + Cfp output):")
+    click.echo(f"  {'point':5s} {'alpha':>6} {'GM dB':>6} {'PM deg':>7} {'@ Hz':>7} | three loops: {'alpha':>6} {'GM dB':>6} {'PM deg':>7}")
+    for k in ("u", "r_a", "v"):
+        d, d3 = res.disk[k], res.disk_three_loop[k]
+        click.echo(f"  {k:5s} {d.alpha:6.3f} {d.gain_margin_db:6.2f} {d.phase_margin_deg:7.2f} {d.freq_hz:7.3g} | "
+                   f"             {d3.alpha:6.3f} {d3.gain_margin_db:6.2f} {d3.phase_margin_deg:7.2f}")
     if plot_path:
         click.echo(f"wrote {plot_path}")

@@ -14,6 +14,7 @@ from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
 
 from .closedloop import DEFAULT_PADE_ORDER, StabilityReport, continuous_stability
+from .diskmargin import DiskMargins, disk_margins
 from .loops import LoopBlocks, LoopResponse, hz_to_rad, loop_response
 from .margins import LoopMargins, loop_margins
 
@@ -77,6 +78,10 @@ class Analysis:
     margins_three_loop : dict of str to LoopMargins
         The same without observers.
     blocks : LoopBlocks
+    disk : DiskMargins
+        Balanced disk margins at the loop-breaking points u, r_a, v (:mod:`.diskmargin`).
+    disk_three_loop : DiskMargins
+        The same without observers.
     """
 
     freqs_hz: np.ndarray
@@ -93,6 +98,8 @@ class Analysis:
     margins: dict[str, LoopMargins]
     margins_three_loop: dict[str, LoopMargins]
     blocks: LoopBlocks
+    disk: DiskMargins | None = None
+    disk_three_loop: DiskMargins | None = None
     design_name: str = ""
     platform_source: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -125,6 +132,8 @@ class Analysis:
             "acc_dob_max": {"value": self.acc_dob_max, "freq_hz": self.acc_dob_freq_hz},
             "margins": {k: v.to_dict() for k, v in self.margins.items()},
             "margins_three_loop": {k: v.to_dict() for k, v in self.margins_three_loop.items()},
+            "disk_margins": self.disk.to_dict() if self.disk is not None else None,
+            "disk_margins_three_loop": self.disk_three_loop.to_dict() if self.disk_three_loop is not None else None,
             "blocks": self.blocks.blocks_dict(),
         }
 
@@ -174,6 +183,8 @@ def analyze(platform: Platform, design: Design | None, freqs_hz: Any, *,
         margins=loop_margins(blocks),
         margins_three_loop=loop_margins(three),
         blocks=blocks,
+        disk=disk_margins(blocks, fd, resp=dense),
+        disk_three_loop=disk_margins(three, fd),
         design_name=design.name if design is not None else "three-loop",
         platform_source=platform.source,
     )
