@@ -103,7 +103,10 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
     steps.done()
 
     steps.start("export the observers to a C header")
-    exp = dd.export(tuned.design, platform=platform, path=out / "dualdob_coeffs.h")
+    # "warn": the demo shows the figures of every realisation even where export would refuse
+    exp = dd.export(tuned.design, platform=platform, path=out / "dualdob_coeffs.h", on_inexact="warn")
+    for w_line in exp.warnings:
+        click.echo(f"dualdob: warning: {w_line}", err=True)
     paths.append(out / "dualdob_coeffs.h")
     steps.done()
 

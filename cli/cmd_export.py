@@ -29,8 +29,12 @@ __all__ = ["command"]
 @click.option("--prefix", default="DUALDOB", show_default=True,
               help="C identifier prefix of macros (upper case) and functions (lower case).")
 @click.option("--controllers", is_flag=True, help="Also export the loop controllers Ca, Cv, Cp.")
+@click.option("--allow-inexact", is_flag=True,
+              help="Write the header even when a realisation differs from float64 by more than its refusal bound "
+                   "(10x the warning bound: 1e-4 of the output peak for f32/q31 and the C reference, 1e-2 for q15); "
+                   "the figures are printed as warnings and kept in the header comment.")
 def command(design_spec: str | None, paper: bool, platform_path: str | None, target: str, output: str | None,
-            formats: str, prefix: str, controllers: bool) -> None:
+            formats: str, prefix: str, controllers: bool, allow_inexact: bool) -> None:
     """Discretise the design at the loop rates and write firmware coefficients.
 
     DESIGN_JSON is a design.json file (from 'dualdob tune') or a design named in the
@@ -39,7 +43,10 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
     rate (Tustin prewarped at Cfa's notch), Cfp (Tustin prewarped at its corner) and
     Cfp*Gp~ (Tustin x zero-order hold) at the CCD rate, with the model delay as a ring
     buffer of whole frames. Every written format is checked for coefficient overflow and
-    pole radius; on error nothing is written.
+    pole radius, and every realisation (CMSIS f32 DF2T and DF1, the C reference in float,
+    CMSIS q31/q15 when written) is run on 4000 samples of seeded white noise against float64:
+    above its bound (1e-4 of the output peak; q15 1e-2) export warns, above 10x the bound it
+    refuses (unless --allow-inexact); on error nothing is written.
 
     The header carries, per filter, its input/output signals and units (CFA: a_m
     [rad/s^2] -> V; CFA_GA: u [V] -> V; CFP: th_m [rad] -> rad/s; CFP_GP: v [rad/s] ->
@@ -75,18 +82,25 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
         raise DesignFileError("no design given and no ./design.json; run 'dualdob tune', pass a design.json, or use --paper")
     design = resolve_design(spec, platform)
     out = output or ("dualdob_coeffs.h" if target == "c" else "dualdob_coeffs.json")
+    policy = "warn" if allow_inexact else "refuse"
     if target == "c":
-        res = export_header(platform, design, formats=fmts, prefix=prefix, include_controllers=controllers)
+        res = export_header(platform, design, formats=fmts, prefix=prefix, include_controllers=controllers,
+                            on_inexact=policy)
         write_text_atomic(out, res.header_text)
-        filters, written = res.filters, res.formats
+        filters, written, warns = res.filters, res.formats, res.warnings
     else:
-        b = build_export(platform, design, formats=fmts, include_controllers=controllers)
+        b = build_export(platform, design, formats=fmts, include_controllers=controllers, on_inexact=policy)
         write_json_atomic(out, export_to_json(b))
-        filters, written = b.filters, b.formats
+        filters, written, warns = b.filters, b.formats, b.warnings
+    for w in warns:
+        click.echo(f"dualdob: warning: {w}", err=True)
     click.echo(f"design '{design.name}' on platform '{platform.name}': formats {','.join(written)}")
     for ef in filters:
         shifts = ", ".join(f"{f} postShift {ef.formats[f].post_shift}" for f in written if f in ("q31", "q15"))
         click.echo(f"  {ef.key:7s} {ef.filter.fs_hz:6g} Hz  {ef.num_stages} stage(s)  pole radius {ef.worst_radius['f64']:.6f}"
                    + (f"  {shifts}" if shifts else "")
                    + (f"  delay {ef.filter.delay_samples} frames" if ef.filter.delay_samples else ""))
+        click.echo("          measured vs float64: " + ", ".join(
+            f"{r} {c.error:.1e}" + ("" if c.ok else "!") for r, c in ef.measured.items()))
+    click.echo("          ('!': above the bound; test signal: 4000 samples of seeded white noise)")
     click.echo(f"wrote {out}")

@@ -216,14 +216,18 @@ def verify(design: Design | str = "paper", *, platform: Platform | str | None = 
 
 def export(design: Design | str = "paper", *, platform: Platform | str | None = None,
            formats: Sequence[str] = ("f32", "q31"), prefix: str = "DUALDOB", include_controllers: bool = False,
-           path: str | Path | None = None) -> Any:
-    """Firmware export (``dualdob export``): a :class:`dualdob.firmware.FirmwareExport` with ``header_text``."""
+           path: str | Path | None = None, on_inexact: str = "refuse") -> Any:
+    """Firmware export (``dualdob export``): a :class:`dualdob.firmware.FirmwareExport` with ``header_text``.
+
+    ``on_inexact="warn"`` writes the header even when a realisation is above its refusal bound
+    (the lines are in ``.warnings``), like ``dualdob export --allow-inexact``.
+    """
     from .atomic import write_text_atomic
     from .firmware import export_header
 
     p = _platform(platform)
     exp = export_header(p, _design(design, p), formats=tuple(formats), prefix=prefix,
-                        include_controllers=include_controllers)
+                        include_controllers=include_controllers, on_inexact=on_inexact)
     if path is not None:
         write_text_atomic(path, exp.header_text)
     return exp

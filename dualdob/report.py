@@ -212,7 +212,7 @@ def _verify_section(inp: ReportInputs) -> tuple[Section, Any]:
 def _firmware_section(inp: ReportInputs) -> Section:
     from dualdob.firmware import build_export
 
-    exp = build_export(inp.platform, inp.design, formats=("f32", "q31"))
+    exp = build_export(inp.platform, inp.design, formats=("f32", "q31"), on_inexact="warn")
     rows = []
     for ef in exp.filters:
         for i, s in enumerate(ef.filter.sos):
@@ -220,7 +220,8 @@ def _firmware_section(inp: ReportInputs) -> Section:
                         + [f"{v:.9g}" for v in s] + [str(ef.filter.delay_samples) if i == 0 else ""])
     return Section("Exported firmware coefficients", [
         "Second-order sections in scipy order (b0 b1 b2 a0 a1 a2); CMSIS-DSP arrays negate a1, a2 and drop a0. "
-        "Filters as discretised for the firmware (dualdob export)."],
+        "Filters as discretised for the firmware (dualdob export)."]
+        + [f"Export warning: {w}" for w in exp.warnings],
         [Table(["filter", "fs [Hz]", "stage", "b0", "b1", "b2", "a0", "a1", "a2", "delay [samples]"], rows,
                name="coefficients")])
 

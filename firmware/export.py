@@ -14,7 +14,7 @@ pole radius, so a header is only produced when every array in it is usable.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -26,6 +26,8 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .creference import render_reference
+from .realisability import (REFUSE_FACTOR, TEST_SIGNAL, InexactRealisationError, RealisationCheck,
+                            measure_filter, realisations_for, refusal_line, test_signal)
 from .realization import REF_COEFS_PER_STAGE, REF_STATE_PER_STAGE, reference_coefficients, reference_sos
 from .quantize import (QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats,
                        quantize_filter, stage_l1_gains)
@@ -106,6 +108,9 @@ class ExportedFilter:
         [output units, for the format's unit-range signals].
     l1_gains : ndarray
         l1 gain from the input to each stage's output (f64 sections).
+    measured : dict of str -> RealisationCheck
+        Each written realisation run on the test signal against float64
+        (:mod:`dualdob.firmware.realisability`), keyed by realisation.
     """
 
     key: str
@@ -115,6 +120,7 @@ class ExportedFilter:
     response_error: dict[str, float]
     error_bound: dict[str, float]
     l1_gains: np.ndarray
+    measured: dict[str, RealisationCheck] = field(default_factory=dict)
 
     @property
     def num_stages(self) -> int:
@@ -136,6 +142,9 @@ class FirmwareExport:
     prefix : str
     header_text : str
         The C header (empty until rendered by :func:`export_header`).
+    warnings : tuple of str
+        One line per realisation above its bound (and, with ``on_inexact="warn"``, above the
+        refusal bound).
     """
 
     platform: Platform
@@ -145,6 +154,7 @@ class FirmwareExport:
     formats: tuple[str, ...]
     prefix: str = "DUALDOB"
     header_text: str = ""
+    warnings: tuple[str, ...] = ()
 
     @property
     def source_text(self) -> str:
@@ -168,17 +178,30 @@ def _relative_response_error(ref: DiscreteFilter, q: DiscreteFilter) -> float:
 
 def build_export(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
                  include_controllers: bool = False, prefix: str = "DUALDOB",
-                 discrete: DiscreteDesign | None = None) -> FirmwareExport:
-    """Discretise, quantise and check every exported filter.
+                 discrete: DiscreteDesign | None = None, on_inexact: str = "refuse") -> FirmwareExport:
+    """Discretise, quantise and check every exported filter, and measure every realisation.
+
+    Each written realisation (f32 CMSIS DF2T and DF1, the ``_REF`` reference in float, and
+    the requested q31/q15 CMSIS kernels) is run on the test signal of
+    :mod:`dualdob.firmware.realisability` against float64 ``sosfilt``.
+
+    Parameters
+    ----------
+    on_inexact : {"refuse", "warn"}
+        Above the refusal bound: raise (default), or only add the line to ``warnings``.
 
     Raises
     ------
-    UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError
+    UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError,
+    InexactRealisationError
     """
+    if on_inexact not in ("refuse", "warn"):
+        raise DualdobInputError(f"on_inexact must be 'refuse' or 'warn', got {on_inexact!r}")
     check_prefix(prefix)
     fmts = parse_formats(formats)
     allf = tuple(["f64", "f32"] + [f for f in fmts if f not in ("f64", "f32")])
     dd = discrete if discrete is not None else discretize_design(platform, design)
+    x = test_signal()
     names = list(DOB_FILTERS) + (list(CONTROLLER_FILTERS) if include_controllers else [])
     out: list[ExportedFilter] = []
     for key, attr in names:
@@ -195,8 +218,22 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
             eb[fmt] = fixed_point_error_bound(q)
         ref32 = reference_coefficients(f.sos).astype(np.float32).astype(float)
         re_["ref32"] = _relative_response_error(f, replace(f, sos=reference_sos(ref32)))
-        out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos)))
-    return FirmwareExport(platform, design, dd, out, allf, prefix)
+        meas = {r: measure_filter(key, f, r, x=x, allow_integrator=(key, attr) in CONTROLLER_FILTERS)
+                for r in realisations_for(allf)}
+        out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos), meas))
+    warn: list[str] = []
+    for ef in out:
+        for c in ef.measured.values():
+            if c.refused:
+                fmt = "f32" if c.realisation.startswith("f32") or c.realisation == "ref32" else c.realisation
+                line = refusal_line(c, fmt=fmt, alternatives=list(ef.measured.values()))
+                if on_inexact == "refuse":
+                    raise InexactRealisationError(line)
+                warn.append(line)
+            elif not c.ok:
+                warn.append(f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of the output peak "
+                            f"(above {c.bound:g}, below the refusal bound {REFUSE_FACTOR * c.bound:g}; {c.reason})")
+    return FirmwareExport(platform, design, dd, out, allf, prefix, warnings=tuple(warn))
 
 
 # ---------------------------------------------------------------------------------------
@@ -307,7 +344,9 @@ def _comment_block(exp: FirmwareExport) -> str:
                      "arm_biquad_cascade_df1_init_q15 (state 4/stage)")
     lines += ["  (older CMSIS versions take non-const coefficient pointers: cast the const away.)", "",
               "Filters (method; stages; worst pole radius under a 1-LSB change; relative response error "
-              "of the rounded coefficients; fixed point: post-shift, arithmetic error bound, l1 gain to the worst stage):"]
+              "of the rounded coefficients; fixed point: post-shift, arithmetic error bound, l1 gain to the worst stage;",
+              f"measured: max|y - y64|/max|y64| of each realisation's kernel against float64 sosfilt on {TEST_SIGNAL}",
+              "(fixed point: scaled to half of full scale at the worst stage), bounds in dualdob.firmware.realisability):"]
     for ef in exp.filters:
         lines.append(f"  {ef.key:7s} {ef.filter.fs_hz:g} Hz, {ef.num_stages} stage(s), {ef.filter.method}")
         for fmt in exp.formats:
@@ -318,6 +357,9 @@ def _comment_block(exp: FirmwareExport) -> str:
                       f"max l1 gain {float(np.max(ef.l1_gains)):.4g}")
             lines.append(s)
         lines.append(f"    _REF in float: response error {ef.response_error['ref32']:.2e}")
+        meas = ", ".join(f"{r} {c.error:.2e}{'' if c.ok else ' (ABOVE ' + format(c.bound, 'g') + ')'}"
+                         for r, c in ef.measured.items())
+        lines.append(f"    measured vs float64: {meas}")
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
 
@@ -387,7 +429,7 @@ def advanced_sections(cmsis: np.ndarray) -> np.ndarray:
 
 def export_header(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
                   prefix: str = "DUALDOB", include_controllers: bool = False,
-                  discrete: DiscreteDesign | None = None) -> FirmwareExport:
+                  discrete: DiscreteDesign | None = None, on_inexact: str = "refuse") -> FirmwareExport:
     """Render the C header of ``design`` on ``platform``.
 
     Parameters
@@ -402,6 +444,8 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
         Also export ``CA``, ``CV``, ``CP``.
     discrete : DiscreteDesign, optional
         Pre-computed discretisation (default :func:`discretize_design`).
+    on_inexact : {"refuse", "warn"}
+        What to do when a realisation is above its refusal bound (:func:`build_export`).
 
     Returns
     -------
@@ -410,10 +454,11 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
 
     Raises
     ------
-    UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError
+    UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError,
+    InexactRealisationError
     """
     exp = build_export(platform, design, formats=formats, include_controllers=include_controllers,
-                       prefix=prefix, discrete=discrete)
+                       prefix=prefix, discrete=discrete, on_inexact=on_inexact)
     P = prefix.upper()
     guard = f"{P}_COEFFS_H"
     parts = [
@@ -434,7 +479,8 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
     parts.append("#ifdef __cplusplus\n}\n#endif\n")
     parts.append(f"#endif /* {guard} */\n")
     text = "\n".join(parts)
-    return FirmwareExport(exp.platform, exp.design, exp.discrete, exp.filters, exp.formats, exp.prefix, text)
+    return FirmwareExport(exp.platform, exp.design, exp.discrete, exp.filters, exp.formats, exp.prefix, text,
+                          exp.warnings)
 
 
 def _tf_json(g: Rational | None) -> dict[str, Any] | None:
@@ -442,7 +488,8 @@ def _tf_json(g: Rational | None) -> dict[str, Any] | None:
 
 
 def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
-                include_controllers: bool = False, discrete: DiscreteDesign | None = None) -> dict[str, Any]:
+                include_controllers: bool = False, discrete: DiscreteDesign | None = None,
+                on_inexact: str = "refuse") -> dict[str, Any]:
     """The same sections as :func:`export_header`, as a JSON-ready dict (schema ``dualdob.firmware`` v1).
 
     Layout: ``{"schema", "version", "tool_version", "design": {name, Cfa, Cfp, Ga_model,
@@ -451,10 +498,12 @@ def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | 
     "state_df2t", "l1_gains", "sos" (f64, scipy order, rows), "reference" {"layout",
     "state_per_stage", "coefs"} (the C reference's realisation), "formats": {fmt: {"cmsis"
     (the CMSIS array: f32 values or integers), "post_shift", "coef_lsb", "worst_pole_radius",
-    "response_error", "rounding_bound"}}}}}``. q15 ``cmsis`` is in the 6-per-stage layout.
+    "response_error", "rounding_bound"}}, "measured": {realisation: {"filter", "realisation",
+    "error", "bound", "refuse_above", "ok", "refused", "reason"}}}}, "test_signal", "warnings"}``.
+    q15 ``cmsis`` is in the 6-per-stage layout.
     """
     exp = build_export(platform, design, formats=formats, include_controllers=include_controllers,
-                       discrete=discrete)
+                       discrete=discrete, on_inexact=on_inexact)
     return export_to_json(exp)
 
 
@@ -486,6 +535,7 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
                                     "dualdob.firmware.realization)", "state_per_stage": REF_STATE_PER_STAGE,
                           "coefs": [float(v) for v in reference_coefficients(ef.filter.sos).ravel()]},
             "formats": fm,
+            "measured": {r: c.to_dict() for r, c in ef.measured.items()},
         }
     return {
         "schema": FIRMWARE_SCHEMA, "version": FIRMWARE_VERSION, "tool_version": __version__,
@@ -497,5 +547,7 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
                   "ccd_latency_frames": platform.rates.ccd_latency_frames},
         "sign_convention": SIGN_CONVENTION,
         "formats": list(exp.formats),
+        "test_signal": TEST_SIGNAL,
+        "warnings": list(exp.warnings),
         "filters": filters,
     }

@@ -342,7 +342,10 @@ def test_q15_cmsis_kernel_and_c_mirror(tmp_path, platform):
 
     p = platform.with_changes(rates=Rates(fast_hz=2000.0, ccd_hz=100.0, ccd_latency_frames=2))
     design = _other_design()
-    exp = export_header(p, design, formats="f32,q15", include_controllers=False)
+    # q15 holds this Cfa's numerator in 4 bits ({17, 2, -15}): 0.68 of the output peak from float64, so
+    # export refuses it by default (test_realisability); here the kernel mirror is under test
+    exp = export_header(p, design, formats="f32,q15", include_controllers=False, on_inexact="warn")
+    assert any(w.startswith("CFA (q15)") for w in exp.warnings)
     assert "DUALDOB_CFA_CMSIS_Q15" in exp.header_text
     drv = Driver(tmp_path, exp.header_text, "DUALDOB", [ef.key for ef in exp.filters], ["q15"], "float")
     for ef in exp.filters:

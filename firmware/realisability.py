@@ -1,0 +1,314 @@
+r"""Measured accuracy of every exported realisation against float64, and the verdict on it.
+
+The pole check of :mod:`dualdob.firmware.quantize` says whether a format can hold a filter's
+poles at all; it does not say how far the firmware's output is from the design. A notch at
+1 Hz at 5 kHz (pole radius 0.99987) passes the float32 pole check, yet CMSIS
+``arm_biquad_cascade_df2T_f32`` with its float32-rounded coefficients is 1.8 % of the output
+peak away from float64. So every realisation the header offers is *run* on a stated test
+signal and compared with ``scipy.signal.sosfilt`` of the designed (f64) sections:
+
+============  ==========================================================  ==========
+realisation   kernel                                                      bound
+============  ==========================================================  ==========
+``f32-df2T``  CMSIS ``arm_biquad_cascade_df2T_f32`` on ``_CMSIS_F32``     1e-4
+``f32-df1``   CMSIS ``arm_biquad_cascade_df1_f32`` on ``_CMSIS_F32``      1e-4
+``ref32``     the header's ``{p}_sos_ref`` on ``_REF`` in float           1e-4
+              (:func:`~dualdob.firmware.realization.reference_filter`,
+              the Python model of the C code, tested bit-exact against gcc)
+``q31``       CMSIS ``arm_biquad_cascade_df1_q31`` on ``_CMSIS_Q31``      1e-4
+``q15``       CMSIS ``arm_biquad_cascade_df1_q15`` on ``_CMSIS_Q15``      1e-2
+============  ==========================================================  ==========
+
+The error is ``max |y - y64| / max |y64|`` (relative to the output peak). Above the bound
+``dualdob export`` warns; above ``REFUSE_FACTOR = 10`` times the bound it refuses (one line:
+filter, realisation, figure, reason, fix) unless ``--allow-inexact``. Two levels because the
+bound cannot always hold: ``CFA_GA`` contains the plant model's own pole pair (6.6 Hz at
+5 kHz, radius 0.9971 on the reference), which no choice of ``Cfa`` removes, and the CMSIS f32
+direct forms put it 2e-4 from float64 with the paper's design (the ``_REF`` realisation:
+2e-7). The tuner's firmware goal is the refusal level, so a design it returns exports. Test signal: 4000
+samples of white Gaussian noise, ``numpy.random.default_rng(0)``. Floating formats take it as
+is (rounded to float32); fixed-point formats take it scaled so that the largest of the input
+and the stage outputs (float64) peaks at half of full scale (a signal that uses the word
+without overflowing any stage) and rounded to the word, and the float64 reference runs on that
+same rounded input: the figure is the kernel's (coefficient rounding and arithmetic), not the
+input quantisation's. The bounds: 1e-4 for the single-precision and 32-bit formats (issue 15;
+four decimal digits), 1e-2 for q15 (a 16-bit word holds 4.5 decimal digits of full scale, and
+a filter's output rarely uses all of it).
+
+The CMSIS kernels are those of the ``cmsisdsp`` package (the real CMSIS-DSP C sources, a
+runtime dependency of dualdob), so the figure is what the target computes, up to the target's
+own float rounding mode (round to nearest on Cortex-M4F and x86-64 SSE alike).
+
+:func:`check_realisable` is the same check on a design and a format, for the tuner's goal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.signal
+
+from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize_design
+from dualdob.errors import DualdobInputError
+from dualdob.platform import Design, Platform
+
+from .quantize import QuantizedFilter, check_poles, quantize_filter
+from .realization import reference_coefficients, reference_filter
+
+__all__ = ["TEST_SIGNAL", "BOUNDS", "REFUSE_FACTOR", "REALISATIONS", "InexactRealisationError", "refusal_line", "RealisationCheck", "RealisabilityReport", "test_signal",
+           "measure_filter", "check_realisable", "realisations_for"]
+
+#: The stated test signal.
+TEST_SIGNAL = "4000 samples of white Gaussian noise, numpy.random.default_rng(0)"
+#: Relative error bound (of the output peak) per realisation.
+BOUNDS = {"f32-df2T": 1e-4, "f32-df1": 1e-4, "ref32": 1e-4, "q31": 1e-4, "q15": 1e-2}
+#: Export warns above ``BOUNDS`` and refuses above ``REFUSE_FACTOR * BOUNDS`` (module docstring).
+REFUSE_FACTOR = 10.0
+#: Realisations measured for each export format (f32 and the reference are always written).
+REALISATIONS = {"f64": (), "f32": ("f32-df2T", "f32-df1", "ref32"), "q31": ("q31",), "q15": ("q15",)}
+_DOB = (("CFA", "Cfa"), ("CFA_GA", "CfaGa"), ("CFP", "Cfp"), ("CFP_GP", "CfpGp"))
+_BITS = {"q31": 31, "q15": 15}
+
+
+def test_signal(n: int = 4000, seed: int = 0) -> np.ndarray:
+    """The stated test signal: ``n`` samples of ``default_rng(seed).standard_normal``."""
+    return np.random.default_rng(seed).standard_normal(n)
+
+
+def realisations_for(formats: Sequence[str]) -> tuple[str, ...]:
+    """Realisations written with export ``formats`` (f32 and ``_REF`` always)."""
+    out: list[str] = list(REALISATIONS["f32"])
+    for f in formats:
+        out += [r for r in REALISATIONS.get(f, ()) if r not in out]
+    return tuple(out)
+
+
+class InexactRealisationError(DualdobInputError):
+    """An exported realisation is further from float64 than the refusal bound."""
+
+
+@dataclass(frozen=True)
+class RealisationCheck:
+    """One filter in one realisation, measured.
+
+    Attributes
+    ----------
+    key : str
+        Header name of the filter (``CFA``, ``CFA_GA``, ``CFP``, ``CFP_GP``, ...).
+    realisation : str
+        One of :data:`BOUNDS`.
+    error : float
+        ``max |y - y64| / max |y64|`` on the test signal (``inf`` when the format cannot hold it).
+    bound : float
+    ok : bool
+    reason : str
+        Why (pole radius of the worst section against the format's coefficient resolution,
+        or the quantiser's refusal).
+    """
+
+    key: str
+    realisation: str
+    error: float
+    bound: float
+    ok: bool
+    reason: str
+
+    @property
+    def refused(self) -> bool:
+        """Above ``REFUSE_FACTOR * bound`` (export refuses; the tuner's goal)."""
+        return not (np.isfinite(self.error) and self.error <= REFUSE_FACTOR * self.bound)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"filter": self.key, "realisation": self.realisation,
+                "error": float(self.error) if np.isfinite(self.error) else None,
+                "bound": self.bound, "refuse_above": REFUSE_FACTOR * self.bound, "ok": self.ok,
+                "refused": self.refused, "reason": self.reason}
+
+
+def _cmsis_f32(q: QuantizedFilter, x: np.ndarray, form: str) -> np.ndarray:
+    import cmsisdsp as dsp
+
+    c = np.asarray(q.cmsis, dtype=np.float32)
+    n = q.num_stages
+    if form == "df2T":
+        inst = dsp.arm_biquad_cascade_df2T_instance_f32()
+        dsp.arm_biquad_cascade_df2T_init_f32(inst, n, c, np.zeros(2 * n, dtype=np.float32))
+        return np.asarray(dsp.arm_biquad_cascade_df2T_f32(inst, x.astype(np.float32)), dtype=float)
+    inst = dsp.arm_biquad_casd_df1_inst_f32()
+    dsp.arm_biquad_cascade_df1_init_f32(inst, n, c, np.zeros(4 * n, dtype=np.float32))
+    return np.asarray(dsp.arm_biquad_cascade_df1_f32(inst, x.astype(np.float32)), dtype=float)
+
+
+def _cmsis_fixed(q: QuantizedFilter, xi: np.ndarray) -> np.ndarray:
+    import cmsisdsp as dsp
+
+    n = q.num_stages
+    if q.fmt == "q31":
+        inst = dsp.arm_biquad_casd_df1_inst_q31()
+        dsp.arm_biquad_cascade_df1_init_q31(inst, n, np.asarray(q.cmsis).astype(np.int32),
+                                            np.zeros(4 * n, dtype=np.int32), q.post_shift)
+        return np.asarray(dsp.arm_biquad_cascade_df1_q31(inst, xi.astype(np.int32)), dtype=float) * 2.0 ** -31
+    c = np.asarray(q.cmsis).reshape(-1, 5)
+    c15 = np.column_stack([c[:, 0], np.zeros(len(c), dtype=np.int64), c[:, 1:]]).ravel()
+    inst = dsp.arm_biquad_casd_df1_inst_q15()
+    dsp.arm_biquad_cascade_df1_init_q15(inst, n, c15.astype(np.int16), np.zeros(4 * n, dtype=np.int16), q.post_shift)
+    return np.asarray(dsp.arm_biquad_cascade_df1_q15(inst, xi.astype(np.int16)), dtype=float) * 2.0 ** -15
+
+
+def _fixed_scale(sos: np.ndarray, x: np.ndarray) -> float:
+    """Input scale that puts the largest stage output (and the input) at half of full scale."""
+    peak, v = float(np.max(np.abs(x))), x
+    for sec in sos:
+        v = scipy.signal.sosfilt(sec[None, :], v)
+        peak = max(peak, float(np.max(np.abs(v))))
+    return 0.5 / peak
+
+
+def _worst_section(f: DiscreteFilter, lsb: float) -> str:
+    radii = [float(np.max(np.abs(np.roots(s[3:])))) if np.any(s[4:] != 0) else 0.0 for s in f.sos]
+    k = int(np.argmax(radii))
+    r = radii[k]
+    return (f"stage {k} pole radius {r:.6f} (1 - r = {1 - r:.2g}) against a coefficient resolution of "
+            f"{lsb:.2g}")
+
+
+def measure_filter(key: str, f: DiscreteFilter, realisation: str, *, x: np.ndarray | None = None,
+                   allow_integrator: bool = False) -> RealisationCheck:
+    """Run ``f`` in ``realisation`` on the test signal and compare with float64 ``sosfilt``.
+
+    Parameters
+    ----------
+    key : str
+        Name used in the result and messages (``CFA``...).
+    f : DiscreteFilter
+        The designed (f64) filter.
+    realisation : str
+        One of :data:`BOUNDS`.
+    x : ndarray, optional
+        Test signal (default :func:`test_signal`).
+    allow_integrator : bool
+        Accept a pole at ``z = 1`` (controllers only).
+
+    Returns
+    -------
+    RealisationCheck
+    """
+    if realisation not in BOUNDS:
+        raise DualdobInputError(f"unknown realisation {realisation!r}; choose from {', '.join(BOUNDS)}")
+    x = test_signal() if x is None else np.asarray(x, dtype=float)
+    bound = BOUNDS[realisation]
+    sos = np.asarray(f.sos, dtype=float)
+    fmt = "f32" if realisation.startswith("f32") else realisation
+    try:
+        if realisation == "ref32":
+            y64 = scipy.signal.sosfilt(sos, x)
+            y = reference_filter(reference_coefficients(sos), x, np.float32)
+            lsb = 2.0 ** -24
+        else:
+            q = quantize_filter(f, fmt)
+            check_poles(q, f, allow_integrator=allow_integrator)
+            lsb = q.coef_lsb
+            if fmt == "f32":
+                y64 = scipy.signal.sosfilt(sos, x)
+                y = _cmsis_f32(q, x, realisation.split("-")[1])
+            else:
+                bits = _BITS[fmt]
+                xi = np.round(x * _fixed_scale(sos, x) * 2.0 ** bits)
+                y64 = scipy.signal.sosfilt(sos, xi * 2.0 ** -bits)
+                y = _cmsis_fixed(q, xi)
+    except DualdobInputError as exc:
+        return RealisationCheck(key, realisation, float("inf"), bound, False, str(exc))
+    peak = float(np.max(np.abs(y64)))
+    err = float(np.max(np.abs(y - y64)) / peak) if peak > 0 else float(np.max(np.abs(y)))
+    ok = bool(np.isfinite(err) and err <= bound)
+    return RealisationCheck(key, realisation, err, bound, ok, _worst_section(f, lsb))
+
+
+@dataclass(frozen=True)
+class RealisabilityReport:
+    """Verdict of :func:`check_realisable`.
+
+    Attributes
+    ----------
+    fmt : str
+        The firmware format asked for.
+    ok : bool
+        No measured realisation above its refusal bound (export would write the header;
+        realisations between ``bound`` and the refusal bound are warnings, see ``warnings``).
+    checks : list of RealisationCheck
+    test_signal : str
+    """
+
+    fmt: str
+    ok: bool
+    checks: list[RealisationCheck]
+    test_signal: str = TEST_SIGNAL
+
+    @property
+    def failures(self) -> list[RealisationCheck]:
+        """The checks above their refusal bound."""
+        return [c for c in self.checks if c.refused]
+
+    @property
+    def warnings(self) -> list[RealisationCheck]:
+        """The checks above their bound but within the refusal bound."""
+        return [c for c in self.checks if not c.ok and not c.refused]
+
+    @property
+    def worst(self) -> RealisationCheck:
+        """The check with the largest error relative to its bound."""
+        return max(self.checks, key=lambda c: c.error / c.bound)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"format": self.fmt, "ok": self.ok, "test_signal": self.test_signal,
+                "checks": [c.to_dict() for c in self.checks]}
+
+
+def check_realisable(platform: Platform, design: Design, fmt: str = "f32", *,
+                     discrete: DiscreteDesign | None = None, x: np.ndarray | None = None) -> RealisabilityReport:
+    """Would ``dualdob export --format fmt`` accept ``design``? (the tuner's firmware goal)
+
+    Measures the four observer filters (Cfa, Cfa Ga~, Cfp, Cfp Gp~ D~) in every realisation
+    that export writes with ``fmt`` (:func:`realisations_for`: the f32 CMSIS arrays and the
+    ``_REF`` arrays always, plus ``fmt``'s CMSIS kernel).
+
+    Parameters
+    ----------
+    platform : Platform
+    design : Design
+    fmt : {"f32", "q31", "q15"}
+    discrete : DiscreteDesign, optional
+        Discretisation to use (default :func:`dualdob.discretize.discretize_design`).
+    x : ndarray, optional
+        Test signal (default :func:`test_signal`).
+
+    Returns
+    -------
+    RealisabilityReport
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> p = load_platform()
+    >>> rep = check_realisable(p, p.design("paper"), "f32")
+    >>> rep.ok, rep.worst.key, rep.worst.realisation, len(rep.warnings)
+    (True, 'CFA_GA', 'f32-df1', 2)
+    """
+    if fmt not in ("f32", "q31", "q15"):
+        raise DualdobInputError(f"--firmware-format: unsupported format {fmt!r}; choose from f32, q31, q15")
+    dd = discrete if discrete is not None else discretize_design(platform, design)
+    x = test_signal() if x is None else x
+    checks = [measure_filter(key, getattr(dd, attr), r, x=x) for key, attr in _DOB for r in realisations_for((fmt,))]
+    return RealisabilityReport(fmt, not any(c.refused for c in checks), checks)
+
+
+def refusal_line(c: RealisationCheck, *, fmt: str, alternatives: Sequence[RealisationCheck] = ()) -> str:
+    """One line naming the filter, the realisation, the figure, the reason and the fix."""
+    fig = f"{c.error:.2g} of the output peak" if np.isfinite(c.error) else "not representable"
+    alt = [a for a in alternatives if a.ok and a.key == c.key and a.realisation != c.realisation]
+    hint = (f"; the header's {alt[0].realisation} realisation is within {alt[0].error:.1g}" if alt else "")
+    return (f"{c.key} ({c.realisation}) differs from float64 by {fig} on {TEST_SIGNAL} "
+            f"(warn above {c.bound:g}, refuse above {REFUSE_FACTOR * c.bound:g}; {c.reason}){hint}; "
+            f"retune with 'dualdob tune --firmware-format {fmt}', or pass --allow-inexact to write it anyway")
