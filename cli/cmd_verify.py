@@ -47,9 +47,15 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Draw the error traces (paper Fig. 11) to this image.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--disturbance-psd", "psd_path", type=click.Path(dir_okay=False), default=None,
+              help="Random base motion with this spectrum (CSV freq_hz, psd with a '# dualdob-psd: quantity = "
+                   "base_angle|base_rate, unit = ...' header; docs/jitter.md) instead of sinusoids: prints the "
+                   "simulated line-of-sight RMS beside the predicted jitter budget.")
+@click.option("--runs", type=click.IntRange(min=1), default=4, show_default=True,
+              help="With --disturbance-psd: seeds SEED, SEED+1, ... (independent base motion and noise).")
 def command(design_path: str | None, paper: bool, platform_path: str | None, freqs: str, amplitude: float,
             duration: float, seed: int, no_noise: bool, saturate: bool, discrete: bool, fmt: str, as_json: bool,
-            plot_path: str | None, quiet: bool) -> None:
+            plot_path: str | None, quiet: bool, psd_path: str | None, runs: int) -> None:
     """Residual line-of-sight error under sinusoidal base motion for NO-DOB, ACC-DOB and
     Dual-DOB (RMS and peak after transients), printed like the paper's Table 1.
 
@@ -60,6 +66,7 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
       dualdob verify --paper
       dualdob verify design.json --freqs 1,2,3,10 --json
       dualdob verify --paper --discrete --format f64 --plot errors.png
+      dualdob verify design.json --disturbance-psd base_rate.csv --runs 4
     """
     from dualdob.designfile import load_design
     from dualdob.errors import DesignFileError, SpecificationError
@@ -84,7 +91,19 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
         check_image_path(plot_path)
     if fmt is None:
         fmt = "f32" if discrete else "f64"
+    psd = None
+    if psd_path:
+        from dualdob.psdfile import read_psd
+        from dualdob.sniff import expect
+
+        expect(psd_path, {"table"}, "verify --disturbance-psd")
+        psd = read_psd(psd_path)
+        if plot_path or saturate:
+            raise SpecificationError("--disturbance-psd runs the linear loop without traces; drop --plot/--saturate")
     dd = _discrete(platform, design, fmt) if fmt != "f64" else None
+    if psd is not None:
+        _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_json, quiet)
+        return
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     with progress_reporter(3 * len(f) * n_fast, "verifying", quiet=quiet) as advance:
         res = verify(platform, design, f, amplitude=amplitude, duration_s=duration, seed=seed, noise=not no_noise,
@@ -111,3 +130,37 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
         click.echo(f"{row.freq_hz:7.3g} | {r} | {p}")
     if plot_path:
         click.echo(f"wrote {plot_path}")
+
+
+def _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_json, quiet):  # noqa: ANN001, ANN202, PLR0913
+    """``verify --disturbance-psd``: simulated RMS beside the predicted budget."""
+    import numpy as np
+
+    from dualdob.sim.progress import progress_reporter
+    from dualdob.sim.verify import verify_jitter
+
+    n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
+    seeds = list(range(seed, seed + runs))
+    with progress_reporter(6 * runs * n_fast, "verifying (random base motion)", quiet=quiet) as advance:
+        res = verify_jitter(platform, design, psd, seeds=seeds, duration_s=duration, noise=not no_noise,
+                            discrete=dd, progress=advance)
+    res.settings["format"] = fmt
+    if as_json:
+        echo_json(res.to_json())
+        return
+    s = res.settings
+    lo, hi = psd.range_hz
+    click.echo(f"platform {platform.name}; design '{design.name}'; base motion {psd.quantity} PSD {psd.source} "
+               f"({lo:g}-{hi:g} Hz), random-phase multisine; {duration:g} s per run, analysed over the last "
+               f"{s['window_s']:g} s; seeds {seeds[0]}..{seeds[-1]}; sensor white noise {'on' if not no_noise else 'off'}, "
+               f"drifts off; filters {fmt}")
+    click.echo(f"{'structure':<28} | {'predicted LOS RMS [urad]':^44} | {'simulated [urad]':^23} | {'disturbance only':^17}")
+    click.echo(f"{'':<28} | {'total':>7} {'dist':>7} {'accel':>7} {'gyro':>7} {'ccd':>7}  | {'mean':>7} {'min-max':>15} |"
+               f" {'pred':>7} {'sim':>8}")
+    for row in res.rows:
+        p = row.predicted
+        m = np.array(row.measured_rad) * 1e6
+        md = float(np.mean(row.measured_disturbance_rad)) * 1e6
+        parts = " ".join(f"{p.parts_rad[k] * 1e6:7.3g}" for k in ("disturbance", "accel white", "gyro white", "ccd"))
+        click.echo(f"{p.label:<28} | {p.total_rad * 1e6:7.3g} {parts}  | {m.mean():7.3g} {m.min():7.3g}-{m.max():<7.3g} |"
+                   f" {p.parts_rad['disturbance'] * 1e6:7.3g} {md:8.3g}")

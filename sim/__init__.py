@@ -19,11 +19,11 @@ import types
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
-    from .disturbance import MultiSineDisturbance, SineDisturbance
+    from .disturbance import MultiSineDisturbance, RandomPhaseMultisine, SineDisturbance
     from .experiments import SWEEP_EXCITATIONS, ga_paper_form, sweep_experiments, velocity_object
     from .loop import STRUCTURES, LoopSetup, SimResult, build_loop, noise_sequences, simulate
     from .stability import MultirateStability, monodromy_matrix, multirate_stability
-    from .verify import VerifyResult, VerifyRow, verify
+    from .verify import JitterRow, JitterVerifyResult, VerifyResult, VerifyRow, verify, verify_jitter
 
 #: Public name -> submodule that defines it.
 _EXPORTS = {
@@ -36,12 +36,16 @@ _EXPORTS = {
     "noise_sequences": "loop",
     "SineDisturbance": "disturbance",
     "MultiSineDisturbance": "disturbance",
+    "RandomPhaseMultisine": "disturbance",
     "sweep_experiments": "experiments",
     "ga_paper_form": "experiments",
     "velocity_object": "experiments",
     "verify": "verify",
     "VerifyResult": "verify",
     "VerifyRow": "verify",
+    "verify_jitter": "verify",
+    "JitterRow": "verify",
+    "JitterVerifyResult": "verify",
     "multirate_stability": "stability",
     "MultirateStability": "stability",
     "monodromy_matrix": "stability",

@@ -9,7 +9,7 @@ import numpy as np
 
 from dualdob.errors import SpecificationError
 
-__all__ = ["SineDisturbance", "MultiSineDisturbance", "as_disturbance"]
+__all__ = ["SineDisturbance", "MultiSineDisturbance", "RandomPhaseMultisine", "as_disturbance"]
 
 
 @dataclass(frozen=True)
@@ -61,9 +61,68 @@ class MultiSineDisturbance:
         return th, w, a
 
 
+@dataclass(frozen=True)
+class RandomPhaseMultisine:
+    r"""Random base motion with a given one-sided angle PSD: a random-phase multisine.
+
+    Lines at ``f_k = k / period_s`` inside the spectrum's range, amplitudes
+    ``A_k = sqrt(2 S_theta(f_k) w_k)`` and phases uniform in ``[0, 2 pi)`` from
+    ``numpy.random.default_rng(seed)``: ``th_d(t) = sum_k A_k sin(2 pi f_k t + phi_k)``.
+    Each line carries the power ``S_theta(f_k) w_k`` of its slice (``w_k = df = 1/period_s``,
+    half of it for a line on an edge of the range: the trapezoidal rule), so the signal has
+    the PSD (as a quadrature), is periodic with ``period_s`` and, over any whole
+    period, its RMS through a linear system ``E`` is ``sqrt(sum_k |E(f_k)|^2 A_k^2 / 2)``
+    whatever the phases; the phases make it a random process (Schoukens, Pintelon and
+    Rolain, "Mastering System Identification in 100 Exercises", 2012, Sec. 2.2).
+
+    Attributes
+    ----------
+    freq_hz, amplitude_rad, phase_rad : ndarray
+        The lines [Hz], [rad], [rad].
+    """
+
+    freq_hz: np.ndarray
+    amplitude_rad: np.ndarray
+    phase_rad: np.ndarray
+
+    @classmethod
+    def from_psd(cls, psd, period_s: float, seed: "int | np.random.SeedSequence") -> "RandomPhaseMultisine":  # noqa: ANN001
+        """Lines of ``psd`` (:class:`dualdob.psdfile.DisturbancePSD`) at multiples of ``1/period_s``."""
+        if not (np.isfinite(period_s) and period_s > 0):
+            raise SpecificationError(f"multisine period must be a positive number of seconds, got {period_s!r}")
+        lo, hi = psd.range_hz
+        k = np.arange(int(np.ceil(lo * period_s - 1e-9)), int(np.floor(hi * period_s + 1e-9)) + 1)
+        k = k[k > 0]
+        if k.size == 0:
+            raise SpecificationError(f"{psd.source}: its range {lo:g}-{hi:g} Hz holds no multiple of 1/{period_s:g} s; "
+                                     f"use a longer duration")
+        f = k / period_s
+        w = np.full(f.size, 1.0 / period_s)
+        # lines on the range's own edges carry half a slice (trapezoidal rule): a line at the
+        # band edge of a spectrum that is zero beyond it stands for the inner half only
+        w[0] *= 0.5 if abs(f[0] - lo) <= 1e-9 * lo else 1.0
+        w[-1] *= 0.5 if abs(f[-1] - hi) <= 1e-9 * hi else 1.0
+        amp = np.sqrt(2.0 * psd.angle_psd(f) * w)
+        ph = np.random.default_rng(seed).uniform(0.0, 2 * np.pi, f.size)
+        return cls(f, amp, ph)
+
+    def signals(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Angle [rad], rate [rad/s] and acceleration [rad/s^2] at times ``t`` [s]."""
+        th, w, a = np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)
+        for i in range(0, self.freq_hz.size, 64):  # blocks of lines: memory (64 x len(t))
+            wk = 2 * np.pi * self.freq_hz[i:i + 64, None]
+            ph = wk * t[None, :] + self.phase_rad[i:i + 64, None]
+            A = self.amplitude_rad[i:i + 64, None]
+            s, c = np.sin(ph), np.cos(ph)
+            th += np.sum(A * s, axis=0)
+            w += np.sum(A * wk * c, axis=0)
+            a -= np.sum(A * wk * wk * s, axis=0)
+        return th, w, a
+
+
 def as_disturbance(d: "SineDisturbance | MultiSineDisturbance | Sequence[SineDisturbance] | None"):
     """Normalise the ``disturbance`` argument (``None`` means no base motion)."""
-    if d is None or isinstance(d, (SineDisturbance, MultiSineDisturbance)):
+    if d is None or isinstance(d, (SineDisturbance, MultiSineDisturbance, RandomPhaseMultisine)):
         return d
     if isinstance(d, (list, tuple)) and all(isinstance(c, SineDisturbance) for c in d):
         return MultiSineDisturbance(tuple(d))
