@@ -55,6 +55,24 @@ def _db_or_none(x: float) -> float:
 @click.option("--robust-margin", type=float, default=0.2, show_default=True,
               help="On the robustness set both small-gain ratios <= 1 - this (a stability certificate for the "
                    "perturbed plants, with less margin than the nominal model's).")
+@click.option("--min-disk-gm-db", type=float, default=None,
+              help="Disk gain margin at each break point u, r_a, v >= this [dB] (balanced disk margin). "
+                   "[default: 6 dB, or the three loops' own disk margin at a point when lower]")
+@click.option("--min-disk-pm-deg", type=float, default=None,
+              help="Disk phase margin at each break point >= this [deg]. [default: 30 deg, or the three "
+                   "loops' own when lower]")
+@click.option("--acc-only-excess-db", type=float, default=3.0, show_default=True,
+              help="Fallback with the position observer off (Cfp = 0): in band 20log10|E_acc/E_0| <= this [dB] "
+                   "('inf': reported only). The design must also stay stable with Cfa = 0.")
+@click.option("--firmware-format", type=click.Choice(["f32", "q31", "q15", "none"]), default="f32", show_default=True,
+              help="The design must pass 'dualdob export's measured-accuracy check in this format (and sets the "
+                   "notch search box's lower edge); none skips it.")
+@click.option("--objective", type=click.Choice(["band", "jitter"]), default="band", show_default=True,
+              help="band: band average of 20log10|E_dual/E_0|; jitter: predicted LOS RMS under "
+                   "--disturbance-psd plus the sensors' white noise.")
+@click.option("--disturbance-psd", "psd_path", type=click.Path(dir_okay=False), default=None,
+              help="Base-motion spectrum, CSV freq_hz, psd with a '# dualdob-psd: quantity = ..., unit = ...' "
+                   "header (docs/jitter.md); the jitter budget is reported when given.")
 @click.option("--starts", type=int, default=4, show_default=True,
               help="Local refinements of the multi-start search (a count, so that the result does not depend on "
                    "the machine's speed or load).")
@@ -66,7 +84,9 @@ def _db_or_none(x: float) -> float:
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
             acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
-            robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
+            robust_margin: float, min_disk_gm_db: float | None, min_disk_pm_deg: float | None,
+            acc_only_excess_db: float, firmware_format: str, objective: str, psd_path: str | None,
+            starts: int, budget_s: float, as_json: bool, plot_path: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     A screening and a multi-start SLSQP search over the notch frequency, notch damping, lag
@@ -104,7 +124,10 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                     out_band_tol_db=out_band_tol_db, peak_db=peak_db, small_gain_margin=small_gain_margin,
                     acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka, robust_wn=robust_wn,
                     robust_xi=robust_xi, robust_latency_frames=robust_latency,
-                    robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound)
+                    robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound,
+                    min_disk_gm_db=min_disk_gm_db, min_disk_pm_deg=min_disk_pm_deg,
+                    acc_only_excess_db=acc_only_excess_db, firmware_format=firmware_format, objective=objective,
+                    disturbance_psd=_read_psd(psd_path))
     run = tune_platform(platform, spec, model, budget_s=budget_s, max_inner=starts)
     paper = paper_metrics(run, platform)
     options = {**spec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s}
@@ -183,3 +206,14 @@ def _plot(path: str, run, platform, spec) -> None:  # type: ignore[no-untyped-de
                    ("Dual-DOB paper", pap.Edual, {"color": "tab:red", "ls": "--"})]
         acc.append(("paper", pap.Da))
     plot_rejection(path, f, curves, acc, band_hz=spec.band_hz, title="dualdob tune: disturbance rejection")
+
+
+def _read_psd(path: str | None):  # noqa: ANN202
+    """``--disturbance-psd``: the spectrum, or None."""
+    if path is None:
+        return None
+    from dualdob.psdfile import read_psd
+    from dualdob.sniff import expect
+
+    expect(path, {"table"}, "tune --disturbance-psd")
+    return read_psd(path)

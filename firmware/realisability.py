@@ -44,6 +44,7 @@ own float rounding mode (round to nearest on Cortex-M4F and x86-64 SSE alike).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -57,7 +58,7 @@ from dualdob.platform import Design, Platform
 from .quantize import QuantizedFilter, check_poles, quantize_filter
 from .realization import reference_coefficients, reference_filter
 
-__all__ = ["TEST_SIGNAL", "BOUNDS", "REFUSE_FACTOR", "REALISATIONS", "InexactRealisationError", "refusal_line", "RealisationCheck", "RealisabilityReport", "test_signal",
+__all__ = ["min_notch_hz", "TEST_SIGNAL", "BOUNDS", "REFUSE_FACTOR", "REALISATIONS", "InexactRealisationError", "refusal_line", "RealisationCheck", "RealisabilityReport", "test_signal",
            "measure_filter", "check_realisable", "realisations_for"]
 
 #: The stated test signal.
@@ -312,3 +313,51 @@ def refusal_line(c: RealisationCheck, *, fmt: str, alternatives: Sequence[Realis
     return (f"{c.key} ({c.realisation}) differs from float64 by {fig} on {TEST_SIGNAL} "
             f"(warn above {c.bound:g}, refuse above {REFUSE_FACTOR * c.bound:g}; {c.reason}){hint}; "
             f"retune with 'dualdob tune --firmware-format {fmt}', or pass --allow-inexact to write it anyway")
+
+
+#: Dampings at which :func:`min_notch_hz` tries the reference notch.
+NOTCH_DAMPINGS = (0.1, 0.3, 0.7, 1.5)
+
+
+@functools.lru_cache(maxsize=32)
+def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, points_per_decade: int = 8) -> float:
+    """Lowest notch frequency [Hz] whose discretised pole pair the format realises (the tuner's box edge).
+
+    The unit second-order section ``w^2 / (s^2 + 2 xi w s + w^2)`` (Tustin at ``fs_hz``,
+    prewarped at ``w``) is measured (:func:`measure_filter`) at each damping of
+    :data:`NOTCH_DAMPINGS` on a log lattice of ``points_per_decade`` from ``f_lo_hz`` to
+    ``f_hi_hz``; the result is the lowest lattice frequency from which three consecutive
+    frequencies pass the refusal bound at every damping (the error is not monotonic in ``f``:
+    it depends on how the coefficients round). A notch below it puts the CMSIS direct forms of
+    ``CFA`` past the refusal level of export; the final check of the design still measures
+    the real filters. ``f_lo_hz`` when every lattice point passes (or ``fmt`` is ``"none"``).
+
+    Examples
+    --------
+    >>> 3.0 < min_notch_hz(5000.0, "f32", 0.5, 500.0) < 12.0
+    True
+    """
+    from dualdob.discretize import discretize
+    from dualdob.lti import Rational
+
+    if fmt == "none":
+        return float(f_lo_hz)
+    n = max(2, int(np.ceil(np.log10(f_hi_hz / f_lo_hz) * points_per_decade)) + 1)
+    f = np.geomspace(f_lo_hz, f_hi_hz, n)
+    real = {"f32": ("f32-df2T", "f32-df1")}.get(fmt, (fmt,))
+    x = test_signal()
+    ok = np.zeros(n, bool)
+    for i, fi in enumerate(f):
+        w = 2 * np.pi * fi
+        good = True
+        for xi in NOTCH_DAMPINGS:
+            d = discretize(Rational(np.array([w * w]), np.array([1.0, 2 * xi * w, w * w])), fs_hz, prewarp_hz=fi,
+                           name="notch")
+            if any(measure_filter("notch", d, r, x=x).refused for r in real):
+                good = False
+                break
+        ok[i] = good
+    for i in range(n):
+        if ok[i:i + 3].all():
+            return float(f[i])
+    return float(f_hi_hz)

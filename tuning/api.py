@@ -49,8 +49,13 @@ def context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
         from .noise import noise_grid
 
         ng = noise_grid(p, n=160)    # docs/tuning.md: within 2e-4 dB of the 4000-point budget
+    jg = None
+    if spec.disturbance_psd is not None:
+        from .jitter import jitter_grid
+
+        jg = jitter_grid(p, spec.disturbance_psd)
     return TuneContext.build(blocks, spec, fam, p.rates.fast_hz / 2, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
-                             ccd_hz=p.rates.ccd_hz, noise_grid=ng)
+                             ccd_hz=p.rates.ccd_hz, noise_grid=ng, jitter_grid=jg)
 
 
 def context_for(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None) -> TuneContext:

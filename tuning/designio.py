@@ -114,6 +114,8 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
     from dualdob import __version__
     from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
 
+    from .goalsreport import goals_report
+
     fam = result.family
     phys = fam.physical(result.theta, result.x, result.y)
     d = result.design
@@ -156,6 +158,8 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                    "time_s": result.time_s},
         "optimality": result.kkt,
         "stability": result.stability,
+        "goals_report": goals_report(inputs.platform, d, ctx.spec, result.stability,
+                                     platform.design("paper") if "paper" in platform.designs else None, ctx),
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},
     }
 

@@ -30,9 +30,9 @@ from dualdob.platform import Design, Platform
 from dualdob.psdfile import DisturbancePSD
 
 from .loops import LoopBlocks, loop_response
-from .noise import SOURCES, noise_budget
+from .noise import SOURCES, noise_budget, noise_grid
 
-__all__ = ["CONTRIBUTIONS", "JitterBudget", "disturbance_variance", "jitter_budget", "jitter_budgets"]
+__all__ = ["jitter_grid", "CONTRIBUTIONS", "JitterBudget", "disturbance_variance", "jitter_budget", "jitter_budgets"]
 
 #: Keys of :attr:`JitterBudget.parts_rad`, in order.
 CONTRIBUTIONS = ("disturbance",) + SOURCES
@@ -145,3 +145,22 @@ def jitter_budgets(platform: Platform, designs: Mapping[str, Design | None], psd
                    record_s: float = 10.0) -> dict[str, JitterBudget]:
     """:func:`jitter_budget` of several designs (``None`` for the three loops), keyed as given."""
     return {k: jitter_budget(platform, d, psd, label=k, record_s=record_s) for k, d in designs.items()}
+
+
+def jitter_grid(platform: Platform, psd: DisturbancePSD, *, record_s: float = 10.0, n: int = 400
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The tuner's integration grid of the budget: ``(f [Hz], W)``, ``W`` of shape ``(4, n)``.
+
+    Rows: the base motion (trapezoidal weights times ``S_theta_d``, zero outside the PSD's
+    range) and the accelerometer, gyro and CCD white noise
+    (:func:`dualdob.tuning.noise.noise_grid` on the same points), so that the variance is
+    ``sum_k W[0,k] |E_dual|^2 + sum_i sum_k W[i,k] |T_i|^2``. 400 log-spaced points from
+    ``1/record_s`` to the fast Nyquist frequency (~100 in a 1-20 Hz spectrum); the reported
+    budget (:func:`jitter_budget`, 4000 points per part) is the reference.
+    """
+    f, W = noise_grid(platform, record_s, n)
+    df = np.diff(f)
+    tw = np.zeros(f.size)
+    tw[:-1] += df / 2
+    tw[1:] += df / 2
+    return f, np.vstack([tw * psd.angle_psd(f), W])

@@ -282,7 +282,7 @@ class Grid:
 #: Loop quantities of :class:`LoopTerms` and :class:`LoopGrad`, by name (what a goal's rows
 #: name as their numerator and denominator, :mod:`dualdob.tuning.goals`).
 QUANTITIES = ("Cfa", "Cfp", "Da", "Dp", "A", "Den", "Num", "P0", "P3", "Q", "sg_p", "sg_a", "one",
-              "noise_acc", "noise_gyro", "noise_ccd")
+              "noise_acc", "noise_gyro", "noise_ccd", "dm_u", "dm_r_a", "dm_v", "sg_p0")
 
 
 def _col(a: np.ndarray, like: np.ndarray) -> np.ndarray:
@@ -350,6 +350,28 @@ class LoopTerms:
     @property
     def noise_ccd(self) -> np.ndarray:
         return -(self._c(self.grid.Cp) + self.Cfp) * self._c(self.grid.B)
+
+    # Disk margins (tuning.diskmargin): S - 1/2 = dm_p / Den at the break points u, r_a, v,
+    # with S_u = Da Dp / Den, S_r_a = A1 Dp / Den (A1 = A - s B), S_v = A Dp / Den.
+    @property
+    def dm_u(self) -> np.ndarray:
+        return self.Num - 0.5 * self.Den
+
+    @property
+    def dm_r_a(self) -> np.ndarray:
+        g = self.grid
+        return (self.A - self._c(g.s * g.B)) * self.Dp - 0.5 * self.Den
+
+    @property
+    def dm_v(self) -> np.ndarray:
+        return self.A * self.Dp - 0.5 * self.Den
+
+    @property
+    def sg_p0(self) -> np.ndarray:
+        """``Cfp (D B - Gp~ D~ A0)``: the small-gain numerator of the position observer with
+        ``Cfa = 0`` (the acceleration observer off), over ``P3``."""
+        g = self.grid
+        return self.Cfp * self._c(g.D * g.B - g.Gpm * g.Dm * g.A0)
 
     @property
     def Edual(self) -> np.ndarray:
@@ -447,6 +469,25 @@ class LoopGrad:
     @property
     def noise_ccd(self) -> np.ndarray:
         return -self.Cfp * self._c(self.t.grid.B)
+
+    @property
+    def dm_u(self) -> np.ndarray:
+        return self.Num - 0.5 * self.Den
+
+    @property
+    def dm_r_a(self) -> np.ndarray:
+        t, g = self.t, self.t.grid
+        return self.A * t.Dp[:, None] + (t.A - g.s * g.B)[:, None] * self.Dp - 0.5 * self.Den
+
+    @property
+    def dm_v(self) -> np.ndarray:
+        t = self.t
+        return self.A * t.Dp[:, None] + t.A[:, None] * self.Dp - 0.5 * self.Den
+
+    @property
+    def sg_p0(self) -> np.ndarray:
+        g = self.t.grid
+        return self.Cfp * self._c(g.D * g.B - g.Gpm * g.Dm * g.A0)
 
     def get(self, name: str) -> np.ndarray:
         return getattr(self, name)

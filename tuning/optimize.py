@@ -94,6 +94,46 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     return bool(mr.stable), detail
 
 
+def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool, dict[str, Any]]]:
+    """The tuner's exact check of a certified design (issue 15): the multi-rate verdict of the
+    dual loop, of the fallback with the acceleration observer off (``Cfa = 0``, ``Cfp`` on:
+    the discrete loop with the CFA and CFA_GA filters zeroed) and the exporter's measured
+    accuracy in ``firmware_format`` (:func:`dualdob.firmware.check_realisable`; ``"none"``
+    skips it). ``detail["refused_because"]`` names the first check that failed.
+    """
+    def chk(platform: Platform, design: Design) -> tuple[bool, dict[str, Any]]:
+        from dataclasses import replace as _replace
+
+        from dualdob.discretize import discretize_design
+        from dualdob.sim import multirate_stability
+        from dualdob.sim.loop import _zero_filter
+
+        ok, detail = _exact_check(platform, design)
+        if not ok:
+            detail["refused_because"] = "unstable"
+            return False, detail
+        dd = discretize_design(platform, design)
+        fs = platform.rates.fast_hz
+        off = _replace(dd, Cfa=_zero_filter("Cfa", fs), CfaGa=_zero_filter("CfaGa", fs))
+        ms = multirate_stability(platform, design, discrete=off)
+        detail["cfa_off"] = {"stable": bool(ms.stable), "spectral_radius": float(ms.spectral_radius)}
+        if not ms.stable:
+            detail["refused_because"] = (f"unstable with the acceleration observer off (Cfa = 0; spectral radius "
+                                         f"{ms.spectral_radius:.6f})")
+            return False, detail
+        if firmware_format != "none":
+            from dualdob.firmware import check_realisable
+            from dualdob.firmware.realisability import refusal_line
+
+            rep = check_realisable(platform, design, firmware_format, discrete=dd)
+            detail["firmware"] = rep.to_dict()
+            if not rep.ok:
+                detail["refused_because"] = refusal_line(rep.failures[0], fmt=firmware_format, alternatives=rep.checks)
+                return False, detail
+        return True, detail
+    return chk
+
+
 def _exact_check(platform: Platform, design: Design) -> tuple[bool, dict[str, Any]]:
     """The tuner's default check: the exact multi-rate verdict only (the continuous Padé verdict
     needs python-control's imports and is left to ``dualdob analyze``)."""
@@ -482,6 +522,8 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     from threadpoolctl import threadpool_limits
 
     clear_solvers()
+    if check is None:
+        check = goal_check(ctx.spec.firmware_format)
     t0 = time.perf_counter()
     log: list[dict[str, Any]] = []
     budget = Budget(time.perf_counter() + budget_s, max_inner)
@@ -509,15 +551,19 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
                 final, design = cert, dsg
                 break
             refused.append({"theta": cert.theta.to_dict(), "cost_db": cert.cost_db,
-                            "spectral_radius": detail.get("spectral_radius")})
+                            "spectral_radius": detail.get("spectral_radius"),
+                            "refused_because": detail.get("refused_because", "unstable")})
     if final is None or design is None:
         if not refused:
             raise SpecificationError(_diagnose(ctx))
+        other = [r["refused_because"] for r in refused if r["refused_because"] != "unstable"]
+        if other:
+            raise SpecificationError(f"every optimised design was refused; the best: {other[0]}")
         raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral radius "
                                   f"{refused[0].get('spectral_radius') or float('nan'):.4g} per CCD frame); increase "
                                   "--small-gain-margin or the --robust-* set")
     if refused:
-        log.append({"stage": "refused as unstable", "candidates": refused})
+        log.append({"stage": "refused by the exact check", "candidates": refused})
     return TuneResult(final.theta, final.x, final.y, ctx.family, design, final.evaluation, final, n_eval,
                       duals_summary(final.solutions), kkt_report(ctx, final), {"stable": stable, **detail},
                       time.perf_counter() - t0, log)

@@ -41,10 +41,11 @@ from typing import Any
 import numpy as np
 
 from dualdob.errors import SpecificationError
+from dualdob.lti import Rational
 from dualdob.platform import Platform
 
 from .families import Family, Theta, ga_form_params, theta_bounds
-from .goals import BandAverage, GoalSet, IntegralGoal, RowFamily
+from .goals import BandAverage, GoalSet, IntegralGoal, IntegralObjective, RowFamily
 from .loops import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
 
 __all__ = ["TuneSpec", "TuneContext", "build_goals", "evaluate", "Evaluation", "REPORT_FREQS_HZ", "N_BAND", "N_WIDE",
@@ -58,6 +59,15 @@ N_BAND = 200
 N_WIDE = 120
 #: Lowest frequency of the wide grid [Hz].
 F_WIDE_LO = 0.05
+#: Points and lowest frequency [Hz] of the disk-margin grid (up to the fast Nyquist frequency):
+#: the peaks of |S - 1/2| sit between ~2 Hz and a few hundred Hz, 4 % apart in frequency here;
+#: the dense check (20000 points) re-evaluates them between the points.
+N_DISK = 240
+F_DISK_LO = 0.1
+#: Kernel quantities of the jitter goal's rows: base motion (E_dual = Num/Den), then the noises.
+JITTER_NUMS = ("Num", "noise_acc", "noise_gyro", "noise_ccd")
+#: Relative backoff of the disk-margin rows on the tuning grid (see :func:`build_goals`).
+DISK_BACKOFF = 2e-3
 
 
 @dataclass(frozen=True)
@@ -95,6 +105,26 @@ class TuneSpec:
     coef_bound : float
         Box on the (scaled) linear coefficients, ``|x_i| <= coef_bound``
         (:meth:`dualdob.tuning.families.Family.x_bounds`).
+    min_disk_gm_db, min_disk_pm_deg : float or None
+        Balanced disk margin goals at the break points u, r_a, v (:mod:`dualdob.tuning.diskmargin`):
+        ``alpha_p >= alpha(gm, pm)`` at each point. ``None`` (the defaults) means 6 dB and 30 deg,
+        relaxed at a point to the three loops' own disk margin there when that is lower (a
+        design need not be more robust than the loops it is added to); an explicit value is
+        imposed as given and refused when even three loops miss it.
+    acc_only_excess_db : float
+        Fallback goal, acceleration observer alone (``Cfp = 0``): in band
+        ``20 log10 |E_acc / E_0| <= this`` [dB] (``inf``: reported only).
+    firmware_format : str
+        ``"f32"``, ``"q31"`` or ``"q15"``: the returned design must pass the exporter's
+        measured-accuracy check for that format (:func:`dualdob.firmware.check_realisable`);
+        ``"none"`` skips it.
+    objective : str
+        ``"band"`` (the band average of ``20 log10 |E_dual/E_0|``) or ``"jitter"`` (the predicted
+        line-of-sight variance under ``disturbance_psd`` plus the sensors' white noise,
+        :mod:`dualdob.tuning.jitter`, as ``10 log10 (V / V_three_loops)`` [dB]).
+    disturbance_psd : dualdob.psdfile.DisturbancePSD or None
+        Base-motion spectrum (``--disturbance-psd``); needed by ``objective="jitter"``, and when
+        given the jitter budget is reported.
     robust_margin : float
         On the robustness set both small-gain ratios are kept ``<= 1 - robust_margin``. The
         set's plants are already perturbed, so they need only a certificate of stability
@@ -119,6 +149,12 @@ class TuneSpec:
     robust_margin: float = 0.2
     max_noise_increase_db: float = float("inf")
     coef_bound: float = 20.0
+    min_disk_gm_db: float | None = None
+    min_disk_pm_deg: float | None = None
+    acc_only_excess_db: float = 3.0
+    firmware_format: str = "f32"
+    objective: str = "band"
+    disturbance_psd: Any = None
 
     def relaxed(self, **kw: Any) -> "TuneSpec":
         """A copy with some options changed.
@@ -187,6 +223,24 @@ class TuneSpec:
                         ("--peak-db", self.peak_db)):
             if not np.isfinite(v):
                 raise SpecificationError(f"{name}: must be a finite number of dB")
+        if self.min_disk_gm_db is not None and not (np.isfinite(self.min_disk_gm_db) and self.min_disk_gm_db >= 0):
+            raise SpecificationError(f"--min-disk-gm-db: {self.min_disk_gm_db:g} must be a finite number >= 0 dB")
+        if self.min_disk_pm_deg is not None and not (0 <= self.min_disk_pm_deg < 90):
+            raise SpecificationError(f"--min-disk-pm-deg: {self.min_disk_pm_deg:g} must lie in [0, 90) deg "
+                                     "(a balanced disk margin gives at most 90 deg)")
+        if np.isnan(self.acc_only_excess_db) or self.acc_only_excess_db < 0:
+            raise SpecificationError(f"--acc-only-excess-db: {self.acc_only_excess_db:g} must be >= 0 dB or 'inf' "
+                                     "(three loops, which the search starts from, sit at 0 dB)")
+        if self.objective not in ("band", "jitter"):
+            raise SpecificationError(f"--objective: unknown objective {self.objective!r}; choose band or jitter")
+        if self.objective == "jitter" and self.disturbance_psd is None:
+            raise SpecificationError("--objective jitter needs --disturbance-psd FILE (the base-motion spectrum); "
+                                     "e.g. the bundled base_rate_flat_1-20Hz.csv")
+        if self.disturbance_psd is not None:
+            self.disturbance_psd.check_covers(self.band_hz, "--band")
+        if self.firmware_format not in ("f32", "q31", "q15", "none"):
+            raise SpecificationError(f"--firmware-format: unknown format {self.firmware_format!r}; "
+                                     "choose f32, q31, q15 or none")
 
     def to_dict(self) -> dict[str, Any]:
         return {"band_hz": list(self.band_hz), "family": self.family, "order": self.order,
@@ -199,7 +253,41 @@ class TuneSpec:
                                "ccd_latency_frames": self.robust_latency_frames,
                                "small_gain_margin": self.robust_margin},
                 "max_noise_increase_db": None if not np.isfinite(self.max_noise_increase_db)
-                else self.max_noise_increase_db, "coef_bound": self.coef_bound}
+                else self.max_noise_increase_db, "coef_bound": self.coef_bound,
+                "min_disk_gm_db": self.min_disk_gm_db, "min_disk_pm_deg": self.min_disk_pm_deg,
+                "acc_only_excess_db": None if not np.isfinite(self.acc_only_excess_db) else self.acc_only_excess_db,
+                "firmware_format": self.firmware_format, "objective": self.objective,
+                "disturbance_psd": None if self.disturbance_psd is None else self.disturbance_psd.to_dict()}
+
+    def disk_alpha(self, alpha_three: dict[str, float]) -> dict[str, float]:
+        """The disk-margin goal ``alpha_p`` at each break point (rule in the class docstring).
+
+        Parameters
+        ----------
+        alpha_three : dict of str to float
+            The three loops' own disk margin at ``u``, ``r_a``, ``v``.
+
+        Raises
+        ------
+        SpecificationError
+            An explicit goal that even three loops miss (names the goal and what they reach).
+        """
+        from .diskmargin import alpha_for_margins, disk_gm_pm
+
+        explicit = self.min_disk_gm_db is not None or self.min_disk_pm_deg is not None
+        gm = 6.0 if self.min_disk_gm_db is None and not explicit else self.min_disk_gm_db
+        pm = 30.0 if self.min_disk_pm_deg is None and not explicit else self.min_disk_pm_deg
+        req = alpha_for_margins(gm, pm)
+        out = {}
+        for p, a3 in alpha_three.items():
+            if explicit and a3 < req:
+                g3, p3 = disk_gm_pm(a3)
+                opt = "--min-disk-gm-db" if gm is not None and alpha_for_margins(gm_db=gm) > a3 else "--min-disk-pm-deg"
+                raise SpecificationError(
+                    f"{opt}: even three loops (no observers) reach only a disk margin of {float(g3):.2f} dB / "
+                    f"{float(p3):.1f} deg at {p}; ask for at most that, or drop the option for the default rule")
+            out[p] = float(min(req, a3)) if not explicit else float(req)
+        return out
 
 
 @dataclass
@@ -224,17 +312,23 @@ class NoiseGrid:
     #: The kernel quantities of the three noise transfers (over ``Den``), in the rows of ``W``.
     NUMS = ("noise_acc", "noise_gyro", "noise_ccd")
 
+    nums: tuple[str, ...] = ("noise_acc", "noise_gyro", "noise_ccd")
+
     @classmethod
-    def build(cls, blocks: LoopBlocks, f: np.ndarray, W: np.ndarray, increase_db: float) -> "NoiseGrid":
+    def build(cls, blocks: LoopBlocks, f: np.ndarray, W: np.ndarray, increase_db: float,
+              nums: tuple[str, ...] | None = None) -> "NoiseGrid":
+        """``nums`` (default :attr:`NUMS`): the kernel quantities of the rows of ``W`` (the
+        jitter goal adds ``Num``, the base motion's transfer ``E_dual = Num / Den``)."""
+        nums = cls.NUMS if nums is None else nums
         g = Grid.build(blocks, 2 * np.pi * f)
-        ng = cls(g, W, 1.0, 1.0)
+        ng = cls(g, W, 1.0, 1.0, nums)
         var0 = ng.variance(0.0, 0.0)
-        return cls(g, W, var0, var0 * 10 ** ((increase_db - cls.BACKOFF_DB) / 10))
+        return cls(g, W, var0, var0 * 10 ** ((increase_db - cls.BACKOFF_DB) / 10), nums)
 
     def variance(self, cfa: Any, cfp: Any) -> float:
-        """White-noise LOS variance [rad^2] of compensator responses ``cfa``, ``cfp`` on the grid."""
+        """LOS variance [rad^2] of compensator responses ``cfa``, ``cfp`` on the grid."""
         t = loop_terms(self.grid, cfa, cfp)
-        return float(sum(np.sum(self.W[i] * np.abs(t.get(n) / t.Den) ** 2) for i, n in enumerate(self.NUMS)))
+        return float(sum(np.sum(self.W[i] * np.abs(t.get(n) / t.Den) ** 2) for i, n in enumerate(self.nums)))
 
 
 @dataclass
@@ -267,12 +361,16 @@ class TuneContext:
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     robust: list[Grid] = field(default_factory=list)
     noise: NoiseGrid | None = None
+    disk: Grid | None = None
+    alpha_three: dict[str, float] = field(default_factory=dict)
+    jitter: NoiseGrid | None = None
 
     @classmethod
     def build(cls, blocks: LoopBlocks, spec: TuneSpec, family: Family, nyquist_hz: float, *,
               frf_freq_hz: np.ndarray | None = None, frf_H: np.ndarray | None = None,
               n_wide: int = N_WIDE, ccd_hz: float = 100.0,
-              noise_grid: tuple[np.ndarray, np.ndarray] | None = None) -> "TuneContext":
+              noise_grid: tuple[np.ndarray, np.ndarray] | None = None,
+              jitter_grid: tuple[np.ndarray, np.ndarray] | None = None) -> "TuneContext":
         """The grids of a run; ``noise_grid`` = ``(f, W)`` of :func:`dualdob.tuning.noise.noise_grid`
         (needed when ``spec.max_noise_increase_db`` is finite)."""
         lo, hi = spec.band_hz
@@ -281,13 +379,24 @@ class TuneContext:
             keep = np.asarray(frf_freq_hz) > 0
             frf_freq_hz = np.asarray(frf_freq_hz, float)[keep]
             frf = Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
+        from .diskmargin import disk_margins
+
+        fd = frequency_grid(F_WIDE_LO, 0.999 * nyquist_hz, 4000)
+        alpha3 = {p: m.alpha for p, m in disk_margins(blocks.with_(Cfa=Rational.constant(0.0),
+                                                                   Cfp=Rational.constant(0.0)), fd).points.items()}
+        spec.disk_alpha(alpha3)  # refuses an explicit goal that three loops miss
+        bounds = notch_box(theta_bounds(2 * nyquist_hz, ccd_hz), spec, 2 * nyquist_hz)
         return cls(blocks=blocks, spec=spec, family=family,
+                   disk=Grid.build(blocks, 2 * np.pi * frequency_grid(F_DISK_LO, 0.999 * nyquist_hz, N_DISK)),
+                   alpha_three=alpha3,
                    band=Grid.build(blocks, 2 * np.pi * frequency_grid(lo, hi, N_BAND)),
                    wide=Grid.build(blocks, 2 * np.pi * wide_frequencies(nyquist_hz, n_wide)),
                    frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz,
-                   bounds=theta_bounds(2 * nyquist_hz, ccd_hz), robust=robust_grids(blocks, spec, ccd_hz),
+                   bounds=bounds, robust=robust_grids(blocks, spec, ccd_hz),
                    noise=NoiseGrid.build(blocks, *noise_grid, spec.max_noise_increase_db)
-                   if noise_grid is not None and np.isfinite(spec.max_noise_increase_db) else None)
+                   if noise_grid is not None and np.isfinite(spec.max_noise_increase_db) else None,
+                   jitter=NoiseGrid.build(blocks, *jitter_grid, np.inf, nums=JITTER_NUMS)
+                   if jitter_grid is not None else None)
 
     def with_family(self, family: Family) -> "TuneContext":
         """The same grids and specification for another family."""
@@ -309,6 +418,28 @@ class TuneContext:
     @property
     def f_wide(self) -> np.ndarray:
         return self.wide.f_hz
+
+
+def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: float) -> dict[str, tuple[float, float]]:
+    """The search box with the notch frequency's lower edge from the band and the rates.
+
+    ``f_fa >= max(band_lo / 2, f_fmt)``: half the band's lower edge (a notch further below the
+    band only widens the region where ``|1 - Ga~ Cfa| > 1``, DESIGN.md §4), and ``f_fmt`` the
+    lowest notch whose pole pair the firmware format realises at the fast rate
+    (:func:`dualdob.firmware.realisability.min_notch_hz`: 6.7 Hz for f32 at 5 kHz, 5.0 Hz for
+    q31, 67 Hz for q15; ``--firmware-format none`` drops it).
+    """
+    from dualdob.firmware.realisability import min_notch_hz
+
+    lo, hi = bounds["f_fa_hz"]
+    edge = spec.band_hz[0] / 2
+    edge = max(edge, min_notch_hz(float(fast_hz), spec.firmware_format, edge, float(hi)))
+    if edge >= hi:
+        raise SpecificationError(f"--firmware-format {spec.firmware_format}: no notch frequency up to the search box's "
+                                 f"top {hi:g} Hz is realisable at {fast_hz:g} Hz; choose a wider format (f32 or q31)")
+    out = dict(bounds)
+    out["f_fa_hz"] = (float(edge), float(hi))
+    return out
 
 
 def wide_frequencies(nyquist_hz: float, n: int = N_WIDE) -> np.ndarray:
@@ -366,6 +497,11 @@ OPTION_OF = {
     "small gain Cfp (robust set)": "--robust-margin or the --robust-* set",
     "small gain Cfa (robust set)": "--robust-margin or the --robust-* set",
     "LOS noise increase [dB]": "--max-noise-increase-db",
+    "disk margin u": "--min-disk-gm-db / --min-disk-pm-deg",
+    "disk margin r_a": "--min-disk-gm-db / --min-disk-pm-deg",
+    "disk margin v": "--min-disk-gm-db / --min-disk-pm-deg",
+    "ACC-only excess [dB]": "--acc-only-excess-db",
+    "small gain Cfp with Cfa = 0 (model)": "--small-gain-margin",
 }
 
 
@@ -393,6 +529,10 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     parts += [("robust", g) for g in ctx.robust]
     if ctx.noise is not None:
         parts.append(("noise", ctx.noise.grid))
+    if ctx.disk is not None:
+        parts.append(("disk", ctx.disk))
+    if ctx.jitter is not None:
+        parts.append(("jitter", ctx.jitter.grid))
     G, seg = GoalSet.stack(parts)
     f = G.f_hz
     idx = np.arange(len(f))
@@ -422,6 +562,22 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     rows.append(R("|1 - Ga~ Cfa| where attainable", "Da", "one", wb[att[wb]], 1.0, acc_lim, unit="1"))
     rows.append(R("|1 - Ga~ Cfa| where not attainable (reported)", "Da", "one", wb[~att[wb]], 1.0, np.inf, unit="1",
                   imposed=False))
+    # fallback modes (issue 15): the acceleration observer alone (Cfp = 0) no worse than three
+    # loops in band by more than --acc-only-excess-db: |E_acc / E_0| = |Da| |P3| / |P0|; and the
+    # position observer alone (Cfa = 0) certified stable by its small-gain ratio over P3
+    inb_pts = np.concatenate([band, wid[inb]])
+    acc_only = sp.acc_only_excess_db
+    rows.append(R("ACC-only excess [dB]", "Da", "P0", inb_pts, aP3[inb_pts], acc_only if np.isfinite(acc_only) else np.inf,
+                  imposed=bool(np.isfinite(acc_only))))
+    rows.append(R("small gain Cfp with Cfa = 0 (model)", "sg_p0", "P3", wid, 1.0, sgb, unit="1"))
+    # disk margins at the three break points: |S - 1/2| = |dm_p| / |Den| <= 1 / alpha_p; on the
+    # tuning grid the search aims DISK_BACKOFF below the bound (a peak between the grid's points
+    # rose 2.8e-4 above it on the reference), the dense check holds the bound itself
+    if "disk" in seg and ctx.alpha_three:
+        dpts = np.concatenate([idx[seg["disk"]], wid])
+        back = 1.0 - DISK_BACKOFF if wide is ctx.wide else 1.0
+        for p_, a in sp.disk_alpha(ctx.alpha_three).items():
+            rows.append(R(f"disk margin {p_}", f"dm_{p_}", "Den", dpts, 1.0, back / a, unit="1"))
     for r in rows:
         object.__setattr__(r, "option", OPTION_OF.get(r.name, ""))
     integrals = []
@@ -429,7 +585,17 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
         ng = ctx.noise
         integrals.append(IntegralGoal("LOS noise increase [dB]", NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W,
                                       ng.var0, sp.max_noise_increase_db, ng.var_target, OPTION_OF["LOS noise increase [dB]"]))
+    objective = None
+    if ctx.jitter is not None:
+        jg = ctx.jitter
+        jit = IntegralGoal("LOS jitter [dB]", jg.nums, "Den", idx[seg["jitter"]], jg.W, jg.var0, np.inf, jg.var0,
+                           "--objective jitter --disturbance-psd")
+        integrals.append(jit)
+        if sp.objective == "jitter":
+            objective = IntegralObjective(jit)
     del bw
+    if objective is not None:
+        return GoalSet(G, seg, rows, integrals, BandAverage(band, aP3[band]), f, objective)
     return GoalSet(G, seg, rows, integrals, BandAverage(band, aP3[band]), f)
 
 
@@ -474,7 +640,8 @@ def evaluate_goals(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.
     for q in goals.integrals:
         var = q.variance(t)
         val = float(10 * np.log10(var / q.reference)) if var > 0 else -np.inf
-        res[q.name] = {"value": val, "limit": q.limit_db, "margin": float(q.limit_db - val), "freq_hz": None,
+        lim = q.limit_db if np.isfinite(q.limit_db) else None   # an unimposed integral (the jitter) is reported only
+        res[q.name] = {"value": val, "limit": lim, "margin": None if lim is None else float(lim - val), "freq_hz": None,
                        "rms_urad": float(np.sqrt(var) * 1e6)}
     viol = max([0.0] + [-(v["margin"]) for v in res.values() if v.get("margin") is not None
                         and np.isfinite(v["margin"])])
