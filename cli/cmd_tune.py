@@ -143,8 +143,9 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     click.echo(f"platform {platform.name}; models: {run.inputs.source}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
     click.echo(f"Cfa = {np.array2string(r.design.Cfa.num, precision=5)} / {np.array2string(r.design.Cfa.den, precision=5)}")
     click.echo(f"Cfp = {np.array2string(r.design.Cfp.num, precision=5)} / {np.array2string(r.design.Cfp.den, precision=5)}")
-    click.echo(f"band-average 20log10|E_dual/E_0| = {ev.cost_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
-               f"at {ev.worst_inband_hz:.3g} Hz")
+    click.echo(f"band-average 20log10|E_dual/E_0| = {ev.band_average_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
+               f"at {ev.worst_inband_hz:.3g} Hz" + (f"; minimised: LOS jitter {ev.cost_db:+.2f} dB over three loops"
+                                                    if spec.objective == "jitter" else ""))
     if paper:
         click.echo(f"paper's design on the same metric: {paper['band_average_db']:+.2f} dB, worst {paper['worst_inband_db']:+.2f} dB"
                    f" ({'feasible' if paper['feasible_under_spec'] else 'violates: ' + ', '.join(paper['violated'])})")
@@ -154,6 +155,27 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                + (f", paper's design {pn['paper_design']['rms_urad']:.2f}" if "paper_design" in pn else "")
                + (f"; {pn['increase_db']:+.2f} dB over three loops)" if pn["increase_db"] is not None
                   else "; the platform's sensors have no white noise)"))
+    gr = doc
+    dmg, dmd = gr["disk_margins"]["goal"], gr["disk_margins"]["design"]
+    click.echo("disk margins u / r_a / v: " + " / ".join(f"{dmd[p]['gain_margin_db']:.2f} dB {dmd[p]['phase_margin_deg']:.1f} deg"
+                                                        for p in ("u", "r_a", "v"))
+               + " (goal " + " / ".join(f"{dmg[p]['gain_margin_db']:.2f} dB {dmg[p]['phase_margin_deg']:.1f} deg"
+                                        for p in ("u", "r_a", "v")) + ")")
+    ao = gr["fallback"]["acc_only"]
+    click.echo(f"fallbacks: ACC-DOB alone (Cfp = 0) worst in band {ao['design']['worst_db']:+.2f} dB over three loops at "
+               f"{ao['design']['freq_hz']:.3g} Hz" + (f" (paper {ao['paper']['worst_db']:+.2f} dB)" if "paper" in ao else "")
+               + (f"; Cfa = 0: {'stable' if gr['fallback']['cfa_off']['stable'] else 'UNSTABLE'}" if "cfa_off" in gr["fallback"] else ""))
+    fw = gr["firmware"]
+    if fw.get("checks"):
+        worst = max(fw["checks"], key=lambda c: (c["error"] or float("inf")) / c["bound"])
+        click.echo(f"firmware {fw['format']}: passes export's check (worst {worst['filter']} {worst['realisation']} "
+                   f"{worst['error']:.2g} of the output peak); notch box {gr['notch_box_hz'][0]:.3g}-{gr['notch_box_hz'][1]:.3g} Hz")
+    if "jitter" in gr:
+        click.echo("jitter budget [urad RMS] (total = disturbance + accel + gyro + ccd):")
+        for k, b in gr["jitter"]["budgets"].items():
+            pu = b["parts_urad"]
+            click.echo(f"  {k:24s} {b['total_urad']:7.2f} = " + " + ".join(f"{pu[c]:.2f}" for c in
+                                                                          ("disturbance", "accel white", "gyro white", "ccd")))
     inner = r.inner
     click.echo(f"solver: cvxpy + CLARABEL, status {inner.status}, {inner.iterations} MM iterations, "
                f"{inner.solver_iterations} interior-point iterations, {r.outer_evaluations} inner solves, {r.time_s:.2f} s")

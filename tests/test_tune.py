@@ -32,7 +32,9 @@ from dualdob.platform import Design
 from .conftest import ga_form
 
 PAPER_AVG_DB = -2.689  # reference-platform figure of the paper's design (PREAMBLE, test_loops)
-RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
+# the goals of issue 15 off: the tuner's figures before them (tests/test_goals_defaults.py tests the new defaults)
+PRE15 = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
+RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6, **PRE15)
 # the paper's design is also feasible with the robust-set rows; (a) is met only without them (see docs/tuning.md)
 NO_ROBUST = dict(robust_ka=0.0, robust_wn=0.0, robust_xi=0.0, robust_latency_frames=0)
 
@@ -58,8 +60,8 @@ def _ctx(platform, spec, fam):
 def runs(platform):
     """Tuned designs shared by several tests (small budgets keep the suite fast)."""
     return {
-        "paper": tune_platform(platform, TuneSpec(family="paper"), budget_s=60.0, max_inner=4),
-        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3), budget_s=60.0, max_inner=4),
+        "paper": tune_platform(platform, TuneSpec(family="paper", **PRE15), budget_s=60.0, max_inner=4),
+        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **PRE15), budget_s=60.0, max_inner=4),
         "paper_relaxed": tune_platform(platform, TuneSpec(family="paper", **RELAXED), budget_s=60.0, max_inner=4),
         "fixed_relaxed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST),
                                        budget_s=60.0, max_inner=4),
@@ -170,8 +172,8 @@ def test_b_defaults_at_least_as_good_as_paper(runs):
 def test_noise_bound_holds_and_costs_rejection(platform):
     """--max-noise-increase-db: the tuned design's white-noise LOS RMS (4000-point budget) is
     within the bound, and bounding it costs some rejection."""
-    free = tune_platform(platform, TuneSpec(), max_inner=2).result
-    run = tune_platform(platform, TuneSpec(max_noise_increase_db=0.0), max_inner=2)
+    free = tune_platform(platform, TuneSpec(**PRE15), max_inner=2).result
+    run = tune_platform(platform, TuneSpec(max_noise_increase_db=0.0, **PRE15), max_inner=2)
     ev = run.result.evaluation
     assert ev.feasible and ev.values["LOS noise increase [dB]"]["margin"] >= -1e-6
     ratio = noise_budget(platform, run.result.design).rms_rad / noise_budget(platform, None).rms_rad
@@ -201,7 +203,7 @@ def test_working_set_cone_step_equals_full_program(platform, which):
     import dualdob.tuning.cone as cone
     from dualdob.tuning.screen import screen_paper_family
 
-    ctx = context_for(platform, TuneSpec(family="fixed-order"))
+    ctx = context_for(platform, TuneSpec(family="fixed-order", **PRE15))
     st = screen_paper_family(ctx)[0]       # a feasible point
     th = st.theta
     x, y = ctx.family.from_paper_coeffs(th, st.x, st.y)

@@ -142,8 +142,8 @@ def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
     except (ValueError, IndexError, ZeroDivisionError):
         return None
     ev = evaluate(run.ctx.with_family(pf), th, x, y)
-    return {"band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
+    return {"band_average_db": ev.band_average_db, "worst_inband_db": ev.worst_inband_db,
             "worst_inband_freq_hz": ev.worst_inband_hz, "feasible_under_spec": ev.feasible,
             "violated": sorted(k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -1e-6),
-            "improvement_vs_paper_db": float(ev.cost_db - run.result.evaluation.cost_db)
+            "improvement_vs_paper_db": float(ev.band_average_db - run.result.evaluation.band_average_db)
             if np.isfinite(ev.cost_db) else None}

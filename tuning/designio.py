@@ -146,7 +146,8 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                                 "Edual_db": db(r.Edual),
                                 "improvement_dual_db": [a - b for a, b in zip(db(r.Edual), db(r.E0))]},
         "objective": {"definition": "mean over 200 log-spaced in-band frequencies of 20 log10 |E_dual/E_0| [dB]",
-                      "band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
+                      "band_average_db": ev.band_average_db, "worst_inband_db": ev.worst_inband_db,
+                      "minimised": ctx.spec.objective, "minimised_db": ev.cost_db,
                       "worst_inband_freq_hz": ev.worst_inband_hz, **({"paper_design": paper} if paper else {})},
         "predicted_noise": noise,
         "constraints": ev.values,
@@ -158,8 +159,9 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                    "time_s": result.time_s},
         "optimality": result.kkt,
         "stability": result.stability,
-        "goals_report": goals_report(inputs.platform, d, ctx.spec, result.stability,
-                                     platform.design("paper") if "paper" in platform.designs else None, ctx),
+        # issue 15: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter
+        **goals_report(inputs.platform, d, ctx.spec, result.stability,
+                       platform.design("paper") if "paper" in platform.designs else None, ctx),
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},
     }
 

@@ -123,12 +123,17 @@ def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool,
             return False, detail
         if firmware_format != "none":
             from dualdob.firmware import check_realisable
-            from dualdob.firmware.realisability import refusal_line
 
             rep = check_realisable(platform, design, firmware_format, discrete=dd)
             detail["firmware"] = rep.to_dict()
             if not rep.ok:
-                detail["refused_because"] = refusal_line(rep.failures[0], fmt=firmware_format, alternatives=rep.checks)
+                c = next((f for f in rep.failures if f.key == "CFA_GA"), rep.failures[0])  # structural first
+                fig = f"{c.error:.2g} of the output peak from float64" if np.isfinite(c.error) else "not representable"
+                detail["refused_because"] = (
+                    f"--firmware-format {firmware_format}: {c.key} ({c.realisation}) is {fig} (export refuses above "
+                    f"{c.bound * 10:g}; {c.reason})" + ("; CFA_GA holds the plant model's own poles, which no Cfa moves: "
+                                                        "choose a wider format" if c.key == "CFA_GA" else
+                                                        "; choose a wider format or --firmware-format none"))
                 return False, detail
         return True, detail
     return chk

@@ -426,8 +426,8 @@ def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: f
     ``f_fa >= max(band_lo / 2, f_fmt)``: half the band's lower edge (a notch further below the
     band only widens the region where ``|1 - Ga~ Cfa| > 1``, DESIGN.md §4), and ``f_fmt`` the
     lowest notch whose pole pair the firmware format realises at the fast rate
-    (:func:`dualdob.firmware.realisability.min_notch_hz`: 6.7 Hz for f32 at 5 kHz, 5.0 Hz for
-    q31, 67 Hz for q15; ``--firmware-format none`` drops it).
+    (:func:`dualdob.firmware.realisability.min_notch_hz`: 8.1 Hz for f32 at 5 kHz, 4.6 Hz for
+    q31, 57 Hz for q15 with the default band and box; ``--firmware-format none`` drops it).
     """
     from dualdob.firmware.realisability import min_notch_hz
 
@@ -577,7 +577,8 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
         dpts = np.concatenate([idx[seg["disk"]], wid])
         back = 1.0 - DISK_BACKOFF if wide is ctx.wide else 1.0
         for p_, a in sp.disk_alpha(ctx.alpha_three).items():
-            rows.append(R(f"disk margin {p_}", f"dm_{p_}", "Den", dpts, 1.0, back / a, unit="1"))
+            rows.append(R(f"disk margin {p_}", f"dm_{p_}", "Den", dpts, 1.0, back / a if a > 0 else np.inf, unit="1",
+                          imposed=bool(a > 0)))
     for r in rows:
         object.__setattr__(r, "option", OPTION_OF.get(r.name, ""))
     integrals = []
@@ -614,6 +615,7 @@ class Evaluation:
     values: dict[str, dict[str, float]]
     feasible: bool
     violation: float
+    band_average_db: float = float("nan")
 
 
 def evaluate_goals(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *,
@@ -647,7 +649,7 @@ def evaluate_goals(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.
                         and np.isfinite(v["margin"])])
     cost = float(np.mean(imp)) if goals.objective is goals.band else goals.objective.value(t)
     return Evaluation(cost_db=cost, worst_inband_db=float(imp[iw]), worst_inband_hz=float(fb[iw]),
-                      values=res, feasible=bool(viol <= slack), violation=float(viol))
+                      values=res, feasible=bool(viol <= slack), violation=float(viol), band_average_db=float(np.mean(imp)))
 
 
 def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack: float = 1e-6) -> Evaluation:

@@ -1,0 +1,113 @@
+"""Issue 15 goals in the tuner: defaults that hold, refusals, the kernel's disk-margin rows.
+
+Oracles: the disk margins of tuning.diskmargin (themselves checked against control.disk_margins
+in test_diskmargin.py), the exporter's own measured-accuracy check (export must accept the
+default design), the exact multi-rate loop for the Cfa = 0 fallback, and the 4000-point jitter
+budget of tuning.jitter for the jitter-tuned design.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dualdob.errors import SpecificationError
+from dualdob.firmware import check_realisable, export_header
+from dualdob.psdfile import example_psd_path, read_psd, write_psd
+from dualdob.tuning import TuneSpec, tune_platform
+from dualdob.tuning.analysis import dense_grid_hz
+from dualdob.tuning.api import context_for
+from dualdob.tuning.diskmargin import BREAK_POINTS, alpha_for_margins, disk_margins, point_sensitivities
+from dualdob.tuning.goalsreport import acc_only_excess
+from dualdob.tuning.jitter import jitter_budget
+from dualdob.tuning.loops import Grid, LoopBlocks, loop_response, loop_terms
+
+
+@pytest.fixture(scope="module")
+def default_run(platform):
+    return tune_platform(platform, TuneSpec(), max_inner=4)
+
+
+def test_kernel_disk_rows_are_the_disk_margin_sensitivities(platform):
+    d = platform.design("paper")
+    b = LoopBlocks.from_platform(platform, d)
+    w = 2 * np.pi * np.geomspace(0.1, 2000, 300)
+    g = Grid.build(b.with_(Cfa=d.Cfa * 0.0, Cfp=d.Cfp * 0.0), w)
+    t = loop_terms(g, d.Cfa(1j * w), d.Cfp(1j * w), GpmCfp=(b.Gp_model * d.Cfp)(1j * w))
+    S = point_sensitivities(loop_response(b, w))
+    for p in BREAK_POINTS:
+        np.testing.assert_allclose(t.get(f"dm_{p}") / t.Den + 0.5, S[p], rtol=1e-9, err_msg=p)
+
+
+def test_default_design_meets_every_default_goal(platform, default_run, tmp_path):
+    r = default_run.result
+    assert r.evaluation.feasible and r.stability["stable"]
+    # disk margins on the dense grid, refined: 6 dB / 30 deg (three loops are above it at every point)
+    dm = disk_margins(LoopBlocks.from_platform(platform, r.design), dense_grid_hz(platform))
+    for p in BREAK_POINTS:
+        assert dm[p].alpha >= alpha_for_margins(6.0, 30.0) * (1 - 1e-6), p
+        assert dm[p].gain_margin_db >= 6.0 - 1e-4 and dm[p].phase_margin_deg >= 30.0
+    # ACC-DOB alone within 3 dB of three loops over the band (2000 points); Cfa = 0 stable
+    assert acc_only_excess(platform, r.design, (1.0, 20.0))["worst_db"] <= 3.0 + 1e-3
+    assert r.stability["cfa_off"]["stable"]
+    # the exporter's own check accepts it (f32, and q31 beside), and export writes the header
+    assert check_realisable(platform, r.design, "f32").ok
+    exp = export_header(platform, r.design, formats="f32")
+    assert "measured vs float64" in exp.header_text
+    # the dense check finds none of these goals exceeded between the grid's points (the older
+    # in-band excess row reaches 0.5006 dB against 0.5 there: reported in design.json, not ours)
+    from dualdob.tuning.problem import dense_check
+
+    exceeded = dense_check(default_run.ctx, r.theta, r.x, r.y)["exceeded"]
+    assert not [k for k in exceeded if k.startswith(("disk margin", "ACC-only", "small gain Cfp with"))], exceeded
+    # the notch box follows from the band and the format, and the price is reported, not hidden
+    lo = default_run.ctx.bounds["f_fa_hz"][0]
+    assert 4.0 < lo < 12.0
+    assert r.evaluation.band_average_db < -2.689  # still better than the paper's design on its own metric
+
+
+def test_explicit_disk_goal_that_three_loops_miss_is_refused(platform, cli, tmp_path):
+    with pytest.raises(SpecificationError, match=r"--min-disk-pm-deg: even three loops .* 43\.7 deg at v"):
+        context_for(platform, TuneSpec(min_disk_pm_deg=50.0))
+    out = tmp_path / "design.json"
+    r = cli("tune", "--model", "platform", "--min-disk-gm-db", "8", "-o", str(out))
+    assert r.returncode == 2 and not out.exists() and r.stderr.count("\n") == 1
+    assert "--min-disk-gm-db" in r.stderr and "7.38 dB" in r.stderr
+
+
+def test_bad_goal_inputs(platform, cli, tmp_path):
+    out = tmp_path / "design.json"
+    r = cli("tune", "--model", "platform", "--objective", "jitter", "-o", str(out))
+    assert r.returncode == 2 and "--disturbance-psd" in r.stderr and not out.exists()
+    narrow = tmp_path / "narrow.csv"
+    write_psd(narrow, [2.0, 10.0], [1e-4, 1e-4], "base_rate", "(rad/s)^2/Hz")
+    r = cli("tune", "--model", "platform", "--disturbance-psd", str(narrow), "-o", str(out))
+    assert r.returncode == 2 and "covers 2-10 Hz but --band is 1-20 Hz" in r.stderr and not out.exists()
+    r = cli("tune", "--model", "platform", "--acc-only-excess-db", "-1", "-o", str(out))
+    assert r.returncode == 2 and "--acc-only-excess-db" in r.stderr
+
+
+def test_q15_on_the_reference_is_refused_naming_cfa_ga(platform):
+    # CFA_GA carries Ga~'s own 6.6 Hz pole pair (radius 0.9971 at 5 kHz): no Cfa makes it q15
+    with pytest.raises(SpecificationError, match=r"--firmware-format q15: CFA_GA .*choose a wider format"):
+        tune_platform(platform, TuneSpec(firmware_format="q15"), max_inner=1)
+
+
+def test_jitter_objective_beats_band_and_paper(platform, default_run):
+    psd = read_psd(example_psd_path())
+    run = tune_platform(platform, TuneSpec(objective="jitter", disturbance_psd=psd), max_inner=4)
+    jt = jitter_budget(platform, run.result.design, psd).total_rad
+    band = jitter_budget(platform, default_run.result.design, psd).total_rad
+    paper = jitter_budget(platform, platform.design("paper"), psd).total_rad
+    assert jt < band and jt < paper
+    ev = run.result.evaluation
+    assert ev.cost_db == pytest.approx(20 * np.log10(jt / jitter_budget(platform, None, psd).total_rad), abs=0.05)
+    doc_keys = {"disk_margins", "fallback", "firmware", "jitter"}
+    from dualdob.tuning.designio import design_document
+
+    doc = design_document(run.result, run.ctx, run.inputs, platform, {}, None)
+    assert doc_keys <= set(doc) and doc["objective"]["minimised"] == "jitter"
+    assert set(doc["jitter"]["budgets"]) == {"three loops", "paper", run.result.design.name}
+    json.dumps(doc)
