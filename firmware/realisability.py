@@ -346,8 +346,8 @@ def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, poin
     f = np.geomspace(f_lo_hz, f_hi_hz, n)
     real = {"f32": ("f32-df2T", "f32-df1")}.get(fmt, (fmt,))
     x = test_signal()
-    ok = np.zeros(n, bool)
-    for i, fi in enumerate(f):
+    run = 0
+    for i, fi in enumerate(f):   # upwards; stop at the third consecutive pass
         w = 2 * np.pi * fi
         good = True
         for xi in NOTCH_DAMPINGS:
@@ -356,8 +356,7 @@ def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, poin
             if any(measure_filter("notch", d, r, x=x).refused for r in real):
                 good = False
                 break
-        ok[i] = good
-    for i in range(n):
-        if ok[i:i + 3].all():
-            return float(f[i])
+        run = run + 1 if good else 0
+        if run == 3:
+            return float(f[i - 2])
     return float(f_hi_hz)
