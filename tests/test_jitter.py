@@ -11,6 +11,7 @@ give the same budget (S_theta = S_omega / (2 pi f)^2).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +104,31 @@ def test_simulated_rms_within_10_percent_over_4_seeds(platform, case):
         for m in row.measured_disturbance_rad:
             assert m == pytest.approx(pred.parts_rad["disturbance"], rel=0.05), (case, row.structure)
     json.dumps(res.to_json())
+
+
+DAISY = Path("/work/shared/data/real/daisy_robot_arm/robot_arm.dat")
+
+
+@pytest.mark.skipif(not DAISY.is_file(), reason="DaISy robot-arm record not present")
+def test_real_spectrum_shape_through_the_file_and_the_simulator(platform, tmp_path):
+    """A real, resonant spectrum: the DaISy flexible robot arm's measured acceleration (fs assumed
+    100 Hz, as in test_sysid_real), Welch PSD, scaled to 2.5 deg/s RMS and used as a base-rate PSD
+    shape. 129 rows with two sharp resonances exercise the log-log interpolation and the
+    multisine synthesis; the simulated RMS stays within 10 % of the budget (2 seeds)."""
+    import scipy.signal
+
+    y = np.loadtxt(DAISY)[:, 1]
+    f, S = scipy.signal.welch(y, fs=100.0, nperseg=256)
+    keep = f > 0
+    f, S = f[keep], S[keep]
+    S *= (0.0436 ** 2) / np.trapezoid(S, f)       # 2.5 deg/s RMS base rate over the record's band
+    p = tmp_path / "arm.csv"
+    write_psd(p, f, S, "base_rate", "(rad/s)^2/Hz", comment="DaISy robot arm acceleration, Welch, shape only")
+    psd = read_psd(p)
+    assert len(psd.freq_hz) == f.size and psd.range_hz[0] < 1.0 < 20.0 < psd.range_hz[1]
+    np.testing.assert_allclose(psd.value(f), S, rtol=1e-9)
+    res = verify_jitter(platform, platform.design("paper"), psd, seeds=(0, 1), duration_s=20.0)
+    for row in res.rows:
+        assert np.mean(row.measured_rad) == pytest.approx(row.predicted.total_rad, rel=0.10), row.structure
+        for m in row.measured_disturbance_rad:
+            assert m == pytest.approx(row.predicted.parts_rad["disturbance"], rel=0.05), row.structure
