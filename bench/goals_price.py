@@ -44,6 +44,11 @@ def _run(platform, spec, label):  # noqa: ANN001, ANN202
     r = run.result
     gr = goals_report(run.inputs.platform, r.design, spec, r.stability, platform.design("paper"), run.ctx)
     hist = list(r.inner.history_db)
+    from dualdob.firmware import check_realisable
+
+    fw = check_realisable(run.inputs.platform, r.design, "f32")
+    cm = max(c.error for c in fw.checks if c.realisation.startswith("f32"))
+    ref = max(c.error for c in fw.checks if c.realisation == "ref32")
     return {"label": label, "band_average_db": r.evaluation.band_average_db, "minimised_db": r.evaluation.cost_db,
             "worst_inband_db": r.evaluation.worst_inband_db, "theta": r.theta.to_dict(),
             "disk_pm_deg": {p: gr["disk_margins"]["design"][p]["phase_margin_deg"] for p in ("u", "r_a", "v")},
@@ -51,7 +56,7 @@ def _run(platform, spec, label):  # noqa: ANN001, ANN202
             "acc_only_db": gr["fallback"]["acc_only"]["design"]["worst_db"],
             "cfa_off_stable": gr["fallback"].get("cfa_off", {}).get("stable"),
             "firmware_ok": gr["firmware"].get("ok"), "notch_box_hz": gr.get("notch_box_hz"),
-            "jitter": gr.get("jitter"), "design": r.design,
+            "jitter": gr.get("jitter"), "design": r.design, "cmsis_f32_err": cm, "ref32_err": ref,
             "cone_start_db": hist[0] if hist else None, "cone_end_db": hist[-1] if hist else None,
             "time_s": time.perf_counter() - t0}
 
@@ -121,19 +126,24 @@ def main(argv: list[str] | None = None) -> int:
          " reported when a PSD is given) |", "",
          "## Price of each goal on the band metric", "",
          "| run | band average [dB] | worst in band [dB] | disk PM u / r_a / v [deg] | disk GM v [dB] |"
-         " ACC-only worst [dB] | notch box [Hz] | f_fa [Hz] | jitter [urad] |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         " ACC-only worst [dB] | notch box [Hz] | f_fa [Hz] | jitter [urad] | CMSIS f32 / `_REF` error |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
     for r in res:
         if "error" in r:
-            L.append(f"| {r['label']} | refused: {r['error']} | | | | | | | |")
+            L.append(f"| {r['label']} | refused: {r['error']} | | | | | | | | |")
             continue
         jt = r["jitter"]["budgets"][r["design"].name]["total_urad"] if r.get("jitter") else float("nan")
         nb = r["notch_box_hz"] or [float("nan")] * 2
         L.append(f"| {r['label']} | {r['band_average_db']:+.2f} | {r['worst_inband_db']:+.2f} | "
                  + " / ".join(f"{r['disk_pm_deg'][q]:.1f}" for q in ("u", "r_a", "v"))
                  + f" | {r['disk_gm_db']['v']:.2f} | {r['acc_only_db']:+.2f} | {nb[0]:.3g}-{nb[1]:.3g} |"
-                   f" {r['theta']['f_fa_hz']:.3g} | {jt:.2f} |")
-    L += ["", "Three loops: disk PM 61.4 / 62.6 / 43.7 deg (GM 7.38 dB at v); the paper's design: 52.0 / 56.9 /"
+                   f" {r['theta']['f_fa_hz']:.3g} | {jt:.2f} | {r['cmsis_f32_err']:.1e} / {r['ref32_err']:.1e} |")
+    L += ["", "The last column is the worst measured error (of the output peak, 4000 samples of seeded white noise) of"
+          " the four observer filters through the CMSIS f32 direct forms and through the header's own `_REF`"
+          " realisation (the one its `_acc_dob_step`/`_pos_dob_step` run). The f32 goal is the CMSIS direct forms'"
+          " limit: a firmware that runs `_REF` needs none of it (`--firmware-format none` and export"
+          " `--allow-inexact`), at the band average of the `none` row.", "",
+          "Three loops: disk PM 61.4 / 62.6 / 43.7 deg (GM 7.38 dB at v); the paper's design: 52.0 / 56.9 /"
           " 30.9 deg, ACC-only +3.65 dB at 5.5 Hz (these from `dualdob analyze`, tests/test_diskmargin.py).", ""]
     L += ["## Which solver finds the design", "",
           "Band average (or, for `--objective jitter`, the minimised jitter in dB over three loops) when the SLSQP"
