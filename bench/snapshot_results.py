@@ -21,12 +21,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from dualdob.tuning import TuneSpec, tune_platform
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 from dualdob.discretize import discretize_design
 from dualdob.lti import Rational
 from dualdob.platform import Rates, load_platform
+from dualdob.tuning import TuneSpec, tune_platform
+from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 FAMILIES = {"fixed-order": TuneSpec(), "paper": TuneSpec(family="paper")}
 
@@ -66,7 +66,8 @@ def snapshot() -> dict:
     p = load_platform()
     out["sos/paper"] = sos_of(p, p.design("paper"))
     with tempfile.TemporaryDirectory() as d:
-        for args in (["simulate", "sweep", "-o", f"{d}/sweep.h5"], ["identify", f"{d}/sweep.h5", "-o", f"{d}/model.json"]):
+        for args in (["simulate", "sweep", "-o", f"{d}/sweep.h5"],
+                     ["identify", f"{d}/sweep.h5", "-o", f"{d}/model.json"]):
             subprocess.run([sys.executable, "-m", "dualdob", *args], check=True, capture_output=True)
         doc = json.loads(Path(f"{d}/model.json").read_text())
         out["identified"] = {k: doc[k]["params"] if isinstance(doc.get(k), dict) and "params" in doc[k] else doc.get(k)

@@ -177,7 +177,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             click.echo(f"  {k:24s} {b['total_urad']:7.2f} = " + " + ".join(f"{pu[c]:.2f}" for c in
                                                                           ("disturbance", "accel white", "gyro white", "ccd")))
     inner = r.inner
-    click.echo(f"solver: cvxpy + CLARABEL, status {inner.status}, {inner.iterations} MM iterations, "
+    click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, {inner.iterations} MM iterations, "
                f"{inner.solver_iterations} interior-point iterations, {r.outer_evaluations} inner solves, {r.time_s:.2f} s")
     click.echo("constraints (value / limit / margin):")
     for k, v in ev.values.items():

@@ -7,7 +7,11 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+
 from dualdob.cli.main import cli
+from dualdob.designfile import load_design
+from dualdob.modelfile import write_model
+from dualdob.platform import Design
 from dualdob.tuning import (
     FixedOrderFamily,
     PaperFamily,
@@ -24,10 +28,6 @@ from dualdob.tuning.api import context_for
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 from dualdob.tuning.noise import noise_budget
 from dualdob.tuning.problem import TuneContext
-
-from dualdob.designfile import load_design
-from dualdob.modelfile import write_model
-from dualdob.platform import Design
 
 from .conftest import ga_form
 
@@ -128,7 +128,8 @@ def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
     assert r.evaluation.cost_db == pytest.approx(float(np.mean(imp)), abs=1e-5)  # polynomial round-off
     assert r.evaluation.worst_inband_db == pytest.approx(float(np.max(imp)), abs=1e-5)
     wide = loop_response(LoopBlocks.from_platform(platform, r.design), ctx.wide.w)
-    assert r.evaluation.values["small gain Cfp (model)"]["value"] == pytest.approx(float(np.max(wide.small_gain_p)), rel=1e-5)
+    sg = r.evaluation.values["small gain Cfp (model)"]["value"]
+    assert sg == pytest.approx(float(np.max(wide.small_gain_p)), rel=1e-5)
     # and the batch path (kernel on (K, m) arrays) agrees with the scalar one
     c, v = _batch(ctx, r.theta, r.x[None, :], r.y[None, :])
     assert c[0] == pytest.approx(r.evaluation.cost_db, abs=1e-9)
@@ -229,7 +230,6 @@ def test_working_set_cone_step_equals_full_program(platform, which):
 def test_c_close_to_brute_force(platform, runs):
     """Dense brute force of the paper family (coarse theta grid, dense linear grid) vs the tuner."""
     ctx = runs["paper"].ctx
-    fam = ctx.family
     X, Y = np.meshgrid(np.linspace(0.0, 4.0, 41), np.linspace(0.0, 1.0, 26))
     Xc, Yc = X.ravel()[:, None], Y.ravel()[:, None]
     best = np.inf
@@ -251,13 +251,9 @@ def test_e_feasibility_and_first_order(runs, which):
     k = r.kkt
     assert k["primal_feasible"] and k["worst_margin"] >= -1e-6
     assert k["first_order_ok"], k["improving_feasible_perturbations"]
-    # every final cone program is optimal, or its failure is surfaced in the run's status
-    # (Clarabel can stop with InsufficientProgress at a point where rows are tight to 1e-12)
-    subs = k["subproblems"]
-    assert any(v["status"] == "optimal" and v["max_row_dual"] is not None for v in subs.values())
-    for name, sub in subs.items():
-        if sub["status"] not in ("optimal", "optimal_inaccurate"):
-            assert r.inner.status.startswith("stopped") and name in r.inner.status
+    # the exact problem's KKT multipliers: stationarity holds on the active rows and bounds
+    assert r.inner.kkt is not None and k["stationarity_residual"] <= 1e-3
+    assert r.active and all(a["max_dual"] > 0 for a in r.active)
     # independent perturbation of the nonlinear parameters with the linear part fixed
     ctx = runs[which].ctx
     for key in ("f_fa_hz", "xi_fa", "T2_s"):
@@ -285,7 +281,8 @@ def test_d_monte_carlo_stability(platform, runs):
         xi = f0["xi"] * rng.uniform(0.7, 1.3)
         lat = platform.rates.ccd_latency_frames + int(rng.integers(-1, 2))
         from dataclasses import replace
-        p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]), rates=replace(platform.rates, ccd_latency_frames=lat))
+        p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]),
+                                   rates=replace(platform.rates, ccd_latency_frames=lat))
         ok, detail = check_stability(p2, r.design)
         assert ok, detail
         resp = loop_response(LoopBlocks.from_platform(p2, r.design), hz_to_rad(np.geomspace(1, 20, 200)))
@@ -393,8 +390,25 @@ def test_multirate_verdict_agrees_with_continuous(platform, kfa, kp, stable):
     assert (det["spectral_radius"] < 1) is stable
     # a frame-rate eigenvalue of the discrete loop vs the continuous pole: rho ~ exp(max Re * T_ccd)
     if stable:
-        assert det["spectral_radius"] == pytest.approx(np.exp(det["continuous"]["max_real_part"] / platform.rates.ccd_hz),
-                                                       rel=1e-3)
+        rho_c = np.exp(det["continuous"]["max_real_part"] / platform.rates.ccd_hz)
+        assert det["spectral_radius"] == pytest.approx(rho_c, rel=1e-3)
+
+
+def test_cone_certification_duals(platform, runs):
+    """The optional cone certification (cvxpy + Clarabel): its programs are optimal with dual
+    values, it moves the default design by less than 1e-3 dB (docs/tuning.md), and its active
+    rows include those of the KKT certificate."""
+    from dualdob.tuning import Stages
+
+    run = tune_platform(platform, TuneSpec(family="paper"), max_inner=4, stages=Stages(certify="cone"))
+    r = run.result
+    subs = r.kkt["subproblems"]
+    assert any(v["status"] == "optimal" and v["max_row_dual"] is not None for v in subs.values())
+    for name, sub in subs.items():
+        if sub["status"] not in ("optimal", "optimal_inaccurate"):
+            assert r.inner.status.startswith("stopped") and name in r.inner.status
+    assert abs(r.evaluation.cost_db - runs["paper"].result.evaluation.cost_db) < 1e-3
+    assert {a["constraint"] for a in runs["paper"].result.active} <= {a["constraint"] for a in r.active}
 
 
 def test_unstable_design_refused(platform):

@@ -192,8 +192,8 @@ class TuneSpec:
             raise SpecificationError(f"--small-gain-margin: {self.small_gain_margin:g} must lie in [0, 1) "
                                      "(the ratios are kept <= 1 - margin)")
         if np.isnan(self.max_noise_increase_db) or self.max_noise_increase_db < 0:
-            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be >= 0 dB or 'inf' "
-                                     "(off): the search starts from three loops, which sit at 0 dB")
+            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be >= 0 dB or "
+                                     "'inf' (off): the search starts from three loops, which sit at 0 dB")
         if not (np.isfinite(self.coef_bound) and self.coef_bound > 0):
             raise SpecificationError(f"--coef-bound: {self.coef_bound:g} must be a positive number")
         if np.isfinite(self.max_noise_increase_db):
@@ -212,15 +212,16 @@ class TuneSpec:
         if self.max_inband_excess_db < -60 or self.out_band_tol_db < 0.0:
             raise SpecificationError("--out-band-tol-db: must be >= 0 dB (E_dual = E_0 far outside the band); "
                                      "--max-inband-excess-db must be > -60 dB")
-        for name, v in (("--robust-ka", self.robust_ka), ("--robust-wn", self.robust_wn), ("--robust-xi", self.robust_xi)):
+        for name, v in (("--robust-ka", self.robust_ka), ("--robust-wn", self.robust_wn),
+                        ("--robust-xi", self.robust_xi)):
             if not (0.0 <= v < 0.9):
                 raise SpecificationError(f"{name}: relative half-width {v:g} must lie in [0, 0.9)")
         if not (0 <= self.robust_latency_frames <= 5):
             raise SpecificationError(f"--robust-latency: {self.robust_latency_frames} frames must lie in 0..5")
         if not self.max_inband_depth_db > 0:
             raise SpecificationError(f"--max-inband-depth-db: {self.max_inband_depth_db:g} must be > 0 dB")
-        for name, v in (("--max-inband-excess-db", self.max_inband_excess_db), ("--out-band-tol-db", self.out_band_tol_db),
-                        ("--peak-db", self.peak_db)):
+        for name, v in (("--max-inband-excess-db", self.max_inband_excess_db),
+                        ("--out-band-tol-db", self.out_band_tol_db), ("--peak-db", self.peak_db)):
             if not np.isfinite(v):
                 raise SpecificationError(f"{name}: must be a finite number of dB")
         if self.min_disk_gm_db is not None and not (np.isfinite(self.min_disk_gm_db) and self.min_disk_gm_db >= 0):
@@ -423,8 +424,8 @@ class TuneContext:
 def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: float) -> dict[str, tuple[float, float]]:
     """The search box with the notch frequency's lower edge from the band and the rates.
 
-    ``f_fa >= max(band_lo / 2, f_fmt)``: half the band's lower edge (a notch further below the
-    band only widens the region where ``|1 - Ga~ Cfa| > 1``, DESIGN.md §4), and ``f_fmt`` the
+    ``f_fa >= max(band_lo, f_fmt)``: the band's lower edge (a notch below the band only widens
+    the region where ``|1 - Ga~ Cfa| > 1`` into it, DESIGN.md §4), and ``f_fmt`` the
     lowest notch whose pole pair the firmware format realises at the fast rate
     (:func:`dualdob.firmware.realisability.min_notch_hz`: 8.1 Hz for f32 at 5 kHz, 4.6 Hz for
     q31, 57 Hz for q15 with the default band and box; ``--firmware-format none`` drops it).
@@ -432,8 +433,8 @@ def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: f
     from dualdob.firmware.realisability import min_notch_hz
 
     lo, hi = bounds["f_fa_hz"]
-    edge = spec.band_hz[0] / 2
-    edge = max(edge, min_notch_hz(float(fast_hz), spec.firmware_format, edge, float(hi)))
+    edge = spec.band_hz[0]
+    edge = max(edge, min_notch_hz(float(fast_hz), spec.firmware_format, min(edge, 0.5), float(hi)))
     if edge >= hi:
         raise SpecificationError(f"--firmware-format {spec.firmware_format}: no notch frequency up to the search box's "
                                  f"top {hi:g} Hz is realisable at {fast_hz:g} Hz; choose a wider format (f32 or q31)")
@@ -584,8 +585,9 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     integrals = []
     if ctx.noise is not None:
         ng = ctx.noise
-        integrals.append(IntegralGoal("LOS noise increase [dB]", NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W,
-                                      ng.var0, sp.max_noise_increase_db, ng.var_target, OPTION_OF["LOS noise increase [dB]"]))
+        name = "LOS noise increase [dB]"
+        integrals.append(IntegralGoal(name, NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W, ng.var0,
+                                      sp.max_noise_increase_db, ng.var_target, OPTION_OF[name]))
     objective = None
     if ctx.jitter is not None:
         jg = ctx.jitter
