@@ -31,14 +31,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(platform, spec, label):  # noqa: ANN001, ANN202
+def _run(platform, spec, label, stages=None):  # noqa: ANN001, ANN202
     from dualdob.errors import DualdobInputError
     from dualdob.tuning.api import tune_platform
     from dualdob.tuning.goalsreport import goals_report
+    from dualdob.tuning.optimize import Stages
 
     t0 = time.perf_counter()
     try:
-        run = tune_platform(platform, spec, None, max_inner=4)
+        run = tune_platform(platform, spec, None, max_inner=4, stages=stages or Stages())
     except DualdobInputError as exc:
         return {"label": label, "error": str(exc).splitlines()[0]}
     r = run.result
@@ -92,6 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     for label, spec in runs:
         print(f"tuning: {label}", file=sys.stderr)
         res.append(_run(p, spec, label))
+    from dualdob.tuning.optimize import Stages
+
+    cone_runs = []
+    for label, spec in (runs[0], runs[3], runs[-1]):
+        print(f"tuning with the cone programs: {label}", file=sys.stderr)
+        cone_runs.append(_run(p, spec, label, Stages(certify="cone", certify_iter=3)))
     band, jit = res[0], res[-1]
     sims = {}
     designs = {"three loops": None, "paper": p.design("paper")}
@@ -146,11 +153,13 @@ def main(argv: list[str] | None = None) -> int:
           "Three loops: disk PM 61.4 / 62.6 / 43.7 deg (GM 7.38 dB at v); the paper's design: 52.0 / 56.9 /"
           " 30.9 deg, ACC-only +3.65 dB at 5.5 Hz (these from `dualdob analyze`, tests/test_diskmargin.py).", ""]
     L += ["## Which solver finds the design", "",
-          "Band average (or, for `--objective jitter`, the minimised jitter in dB over three loops) when the SLSQP"
-          " refinement hands over, and after the cone programs (cvxpy + Clarabel, convex-concave steps) of the"
-          " certification:", "", "| run | after SLSQP [dB] | after the cone programs [dB] | moved by [dB] |",
-          "|---|---|---|---|"]
-    for r in res:
+          "The default certificate is the exact problem's KKT multipliers (no cone program); the SLSQP refinement"
+          " finds every design above. With the cone programs as the certificate (`Stages(certify='cone',"
+          " certify_iter=3)`: cvxpy + Clarabel, convex-concave steps on every row, including the disk-margin,"
+          " ACC-only and jitter goals), the minimised objective (band average, or the jitter in dB over three loops)"
+          " when SLSQP hands over and after the cone programs:", "",
+          "| run | after SLSQP [dB] | after the cone programs [dB] | moved by [dB] |", "|---|---|---|---|"]
+    for r in cone_runs:
         if "error" in r or r["cone_start_db"] is None:
             continue
         L.append(f"| {r['label']} | {r['cone_start_db']:+.4f} | {r['cone_end_db']:+.4f} |"
