@@ -376,7 +376,7 @@ def verify(design: Design | str = "paper", *, platform: Platform | str | None = 
 
 def export(design: Design | str = "paper", *, platform: Platform | str | None = None,
            formats: Sequence[str] = ("f32", "q31"), prefix: str = "DUALDOB", include_controllers: bool = False,
-           path: str | Path | None = None) -> Any:
+           path: str | Path | None = None, on_inexact: str = "refuse") -> Any:
     """Firmware export (``dualdob export --target c``).
 
     Parameters
@@ -391,6 +391,9 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
         Also export Ca, Cv, Cp.
     path : path-like, optional
         Also write the header (atomically).
+    on_inexact : {"refuse", "warn"}
+        A realisation measured above its refusal bound raises (``"refuse"``) or is written with a
+        line in ``.warnings`` (``"warn"``, like ``dualdob export --allow-inexact``).
 
     Returns
     -------
@@ -411,7 +414,7 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
 
     p = _platform(platform)
     exp = export_header(p, _design(design, p), formats=tuple(formats), prefix=prefix,
-                        include_controllers=include_controllers)
+                        include_controllers=include_controllers, on_inexact=on_inexact)
     if path is not None:
         write_text_atomic(path, exp.header_text)
     return exp

@@ -89,6 +89,8 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
         echo("identified Gp~: " + ", ".join(f"{k} = {p.value:.4g} {p.unit}" for k, p in gp.params.items()))
     for wmsg in ident.identification.warnings:
         echo(f"  note: {wmsg}")
+    for wmsg in exp.warnings:
+        click.echo(f"dualdob: warning: {wmsg}", err=True)
     echo("")
     echo("rejection improvement over three loops, 20log10|E_dual/E_0| [dB], true plant (negative is better):")
     echo(f"  {'design':8s} " + " ".join(f"{v:>7g} Hz" for v in fr) + "   band average   worst in band")

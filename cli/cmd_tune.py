@@ -98,6 +98,25 @@ def _band_text(band: tuple[float, float]) -> str:
 @click.option("--robust-margin", type=float, default=_D["robust_margin"], show_default=True,
               help="On the robustness set both small-gain ratios <= 1 - this (a stability certificate for the "
                    "perturbed plants, with less margin than the nominal model's).")
+@click.option("--min-disk-gm-db", type=float, default=None,
+              help="Disk gain margin at each break point u, r_a, v >= this [dB] (balanced disk margin). "
+                   "[default: 6 dB, or the three loops' own disk margin at a point when lower]")
+@click.option("--min-disk-pm-deg", type=float, default=None,
+              help="Disk phase margin at each break point >= this [deg]. [default: 30 deg, or the three "
+                   "loops' own when lower]")
+@click.option("--acc-only-excess-db", type=float, default=_D["acc_only_excess_db"], show_default=True,
+              help="Fallback with the position observer off (Cfp = 0): in band 20log10|E_acc/E_0| <= this [dB] "
+                   "('inf': reported only). The design must also stay stable with Cfa = 0.")
+@click.option("--firmware-format", type=click.Choice(["f32", "q31", "q15", "none"]), default=_D["firmware_format"],
+              show_default=True,
+              help="The design must pass 'dualdob export's measured-accuracy check in this format (and sets the "
+                   "notch search box's lower edge); none skips it.")
+@click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D["objective"], show_default=True,
+              help="band: band average of 20log10|E_dual/E_0|; jitter: predicted LOS RMS under "
+                   "--disturbance-psd plus the sensors' white noise.")
+@click.option("--disturbance-psd", "psd_path", type=click.Path(dir_okay=False), default=None,
+              help="Base-motion spectrum, CSV freq_hz, psd with a '# dualdob-psd: quantity = ..., unit = ...' "
+                   "header (docs/jitter.md); the jitter budget is reported when given.")
 @click.option("--starts", type=int, default=4, show_default=True,
               help="Local refinements of the multi-start search (a count, so that the result does not depend on "
                    "the machine's speed or load).")
@@ -111,7 +130,9 @@ def _band_text(band: tuple[float, float]) -> str:
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
             max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
             acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
-            robust_margin: float, starts: int, budget_s: float, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
+            robust_margin: float, min_disk_gm_db: float | None, min_disk_pm_deg: float | None,
+            acc_only_excess_db: float, firmware_format: str, objective: str, psd_path: str | None,
+            starts: int, budget_s: float, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Reads ./model.json (what 'dualdob identify' writes) unless --model says otherwise;
@@ -153,7 +174,9 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                 max_inband_depth_db=_db_or_none(max_inband_depth_db), out_band_tol_db=out_band_tol_db, peak_db=peak_db,
                 small_gain_margin=small_gain_margin, acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka,
                 robust_wn=robust_wn, robust_xi=robust_xi, robust_latency_frames=robust_latency,
-                robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound)
+                robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound,
+                min_disk_gm_db=min_disk_gm_db, min_disk_pm_deg=min_disk_pm_deg, acc_only_excess_db=acc_only_excess_db,
+                firmware_format=firmware_format, objective=objective, disturbance_psd=_read_psd(psd_path))
     if fleet:  # one design for a lot: dualdob.fleet.shared puts every unit's plant in the robust set
         from dualdob.fleet.shared import run_tune_fleet
         from dualdob.tuning.problem import TuneSpec
@@ -181,8 +204,9 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     click.echo(f"platform {platform.name}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
     click.echo(f"Cfa = {np.array2string(r.design.Cfa.num, precision=5)} / {np.array2string(r.design.Cfa.den, precision=5)}")
     click.echo(f"Cfp = {np.array2string(r.design.Cfp.num, precision=5)} / {np.array2string(r.design.Cfp.den, precision=5)}")
-    click.echo(f"band-average 20log10|E_dual/E_0| = {ev.cost_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
-               f"at {ev.worst_inband_hz:.3g} Hz")
+    click.echo(f"band-average 20log10|E_dual/E_0| = {ev.band_average_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
+               f"at {ev.worst_inband_hz:.3g} Hz" + (f"; minimised: LOS jitter {ev.cost_db:+.2f} dB over three loops"
+                                                    if objective == "jitter" else ""))
     if paper:
         click.echo(f"paper's design on the same metric: {paper['band_average_db']:+.2f} dB, worst {paper['worst_inband_db']:+.2f} dB"
                    f" ({'feasible' if paper['feasible_under_spec'] else 'violates: ' + ', '.join(paper['violated'])})")
@@ -192,6 +216,27 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                + (f", paper's design {pn['paper_design']['rms_urad']:.2f}" if "paper_design" in pn else "")
                + (f"; {pn['increase_db']:+.2f} dB over three loops)" if pn["increase_db"] is not None
                   else "; the platform's sensors have no white noise)"))
+    gr = doc
+    dmg, dmd = gr["disk_margins"]["goal"], gr["disk_margins"]["design"]
+    click.echo("disk margins u / r_a / v: " + " / ".join(f"{dmd[p]['gain_margin_db']:.2f} dB {dmd[p]['phase_margin_deg']:.1f} deg"
+                                                        for p in ("u", "r_a", "v"))
+               + " (goal " + " / ".join(f"{dmg[p]['gain_margin_db']:.2f} dB {dmg[p]['phase_margin_deg']:.1f} deg"
+                                        for p in ("u", "r_a", "v")) + ")")
+    ao = gr["fallback"]["acc_only"]
+    click.echo(f"fallbacks: ACC-DOB alone (Cfp = 0) worst in band {ao['design']['worst_db']:+.2f} dB over three loops at "
+               f"{ao['design']['freq_hz']:.3g} Hz" + (f" (paper {ao['paper']['worst_db']:+.2f} dB)" if "paper" in ao else "")
+               + (f"; Cfa = 0: {'stable' if gr['fallback']['cfa_off']['stable'] else 'UNSTABLE'}" if "cfa_off" in gr["fallback"] else ""))
+    fw = gr["firmware"]
+    if fw.get("checks"):
+        worst = max(fw["checks"], key=lambda c: (c["error"] or float("inf")) / c["bound"])
+        click.echo(f"firmware {fw['format']}: passes export's check (worst {worst['filter']} {worst['realisation']} "
+                   f"{worst['error']:.2g} of the output peak); notch box {gr['notch_box_hz'][0]:.3g}-{gr['notch_box_hz'][1]:.3g} Hz")
+    if "jitter" in gr:
+        click.echo("jitter budget [urad RMS] (total = disturbance + accel + gyro + ccd):")
+        for k, b in gr["jitter"]["budgets"].items():
+            pu = b["parts_urad"]
+            click.echo(f"  {k:24s} {b['total_urad']:7.2f} = " + " + ".join(f"{pu[c]:.2f}" for c in
+                                                                          ("disturbance", "accel white", "gyro white", "ccd")))
     inner = r.inner
     click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
                f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
@@ -224,3 +269,13 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                   f"{cont['max_real_part']:.3g} rad/s" if cont else ""))
     click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
 
+
+def _read_psd(path: str | None):  # noqa: ANN202
+    """``--disturbance-psd``: the spectrum, or None."""
+    if path is None:
+        return None
+    from dualdob.psdfile import read_psd
+    from dualdob.sniff import expect
+
+    expect(path, {"table"}, "tune --disturbance-psd")
+    return read_psd(path)

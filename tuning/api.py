@@ -49,8 +49,13 @@ def context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
         from .noise import noise_grid
 
         ng = noise_grid(p, n=160)    # docs/tuning.md: within 2e-4 dB of the 4000-point budget
+    jg = None
+    if spec.disturbance_psd is not None:
+        from .jitter import jitter_grid
+
+        jg = jitter_grid(p, spec.disturbance_psd)
     return TuneContext.build(blocks, spec, fam, p.rates.fast_hz / 2, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
-                             ccd_hz=p.rates.ccd_hz, noise_grid=ng)
+                             ccd_hz=p.rates.ccd_hz, noise_grid=ng, jitter_grid=jg)
 
 
 def context_for(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None) -> TuneContext:
@@ -137,8 +142,8 @@ def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
     except (ValueError, IndexError, ZeroDivisionError):
         return None
     ev = evaluate(run.ctx.with_family(pf), th, x, y)
-    return {"band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
+    return {"band_average_db": ev.band_average_db, "worst_inband_db": ev.worst_inband_db,
             "worst_inband_freq_hz": ev.worst_inband_hz, "feasible_under_spec": ev.feasible,
             "violated": sorted(k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -1e-6),
-            "improvement_vs_paper_db": float(ev.cost_db - run.result.evaluation.cost_db)
+            "improvement_vs_paper_db": float(ev.band_average_db - run.result.evaluation.band_average_db)
             if np.isfinite(ev.cost_db) else None}
