@@ -12,7 +12,7 @@ On the reference platform with its own models (``--model platform``), band 1-20 
 * band-tuned vs jitter-tuned designs (``--objective jitter``) under the bundled spectrum
   (``data/base_rate_flat_1-20Hz.csv``): predicted budget per contribution and the simulated
   line-of-sight RMS (multi-rate loop, random-phase multisine of the PSD + white sensor noise,
-  4 seeds, :func:`dualdob.sim.verify.verify_jitter`), with the paper's design and three loops;
+  4 seeds, :func:`dualdob.app.jittercheck.verify_jitter`), with the paper's design and three loops;
 * which solver stage found each design: the band average after the SLSQP refinement and
   after the cone programs (cvxpy + Clarabel) of the certification.
 """
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from dualdob.platform import load_platform
     from dualdob.psdfile import example_psd_path, read_psd
-    from dualdob.sim.verify import verify_jitter
+    from dualdob.app.jittercheck import verify_jitter
     from dualdob.tuning.jitter import jitter_budget
     from dualdob.tuning.problem import TuneSpec
 

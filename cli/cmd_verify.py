@@ -147,7 +147,7 @@ def _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_j
     import numpy as np
 
     from dualdob.sim.progress import progress_reporter
-    from dualdob.sim.verify import verify_jitter
+    from dualdob.app.jittercheck import verify_jitter
 
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     seeds = list(range(seed, seed + runs))

@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .experiments import SWEEP_EXCITATIONS, ga_paper_form, sweep_experiments, velocity_object
     from .loop import STRUCTURES, LoopSetup, SimResult, build_loop, noise_sequences, simulate
     from .stability import MultirateStability, monodromy_matrix, multirate_stability
-    from .verify import JitterRow, JitterVerifyResult, VerifyResult, VerifyRow, verify, verify_jitter
+    from .verify import VerifyResult, VerifyRow, verify
 
 #: Public name -> submodule that defines it.
 _EXPORTS = {
@@ -43,9 +43,6 @@ _EXPORTS = {
     "verify": "verify",
     "VerifyResult": "verify",
     "VerifyRow": "verify",
-    "verify_jitter": "verify",
-    "JitterRow": "verify",
-    "JitterVerifyResult": "verify",
     "multirate_stability": "stability",
     "MultirateStability": "stability",
     "monodromy_matrix": "stability",

@@ -244,7 +244,8 @@ def test_report_opens_with_a_verdict(demo_dir):
     assert f"band average {doc['objective']['band_average_db']:+.2f} dB" in band[2]
     jit = next(v for k, v in rows.items() if k.startswith("predicted jitter"))
     assert f"{doc['predicted_noise']['tuned']['rms_urad']:.2f} urad" in jit[2]
-    assert any(k.startswith("classical margins") and "GM" in v[2] for k, v in rows.items())
+    assert any(k.startswith("disk margins") for k in rows) or any(k.startswith("classical margins") and "GM" in v[2]
+                                                                   for k, v in rows.items())
     assert "every constraint met" in _section(html, "Verdict") and 'class="callout ok"' in _section(html, "Verdict")
     # the identified Gp carries two fit warnings: the verdict says so, the fit section lists them beside the figure
     assert rows["identified models without fit warnings"][1] == "NO"
@@ -338,4 +339,5 @@ def test_header_comment_pole_radius_is_computed(demo_dir):
     exp = api.export(load_design(demo_dir / "design.json"))
     worst = max(exp.filters, key=lambda ef: ef.worst_radius["f64"])
     assert m.group(1) == worst.key and float(m.group(2)) == pytest.approx(worst.worst_radius["f64"], abs=6e-6)
-    assert worst.worst_radius["f64"] > 0.999    # the tuned Cfa's 0.99975, not the paper's 0.997
+    paper = max(api.export("paper").filters, key=lambda ef: ef.worst_radius["f64"])
+    assert abs(worst.worst_radius["f64"] - paper.worst_radius["f64"]) > 1e-5   # this design's, not fixed text

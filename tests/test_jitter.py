@@ -1,6 +1,6 @@
 """Jitter budget (tuning.jitter), PSD files (dualdob.psdfile) and verify --disturbance-psd.
 
-Oracle: the multi-rate time-domain simulation (sim.verify.verify_jitter) under a random-phase
+Oracle: the multi-rate time-domain simulation (dualdob.app.jittercheck.verify_jitter) under a random-phase
 multisine of the spectrum plus the sensors' white noise: the simulated line-of-sight RMS, mean
 of 4 seeds (and each seed on the reference platform), within 10 % of the predicted total, and the noise-free runs within 5 % of the
 predicted disturbance part (issue 15; 3.2 % measured at 2 kHz / 200 Hz, where the continuous
@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dualdob.app.jittercheck import verify_jitter
 from dualdob.platform import Rates
 from dualdob.psdfile import DisturbancePSD, PSDFileError, example_psd_path, read_psd, write_psd
-from dualdob.sim.verify import verify_jitter
 from dualdob.tuning.jitter import CONTRIBUTIONS, jitter_budget
 
 from .conftest import ga_form
+from .realdata import real_data_dir
 
 HEADER = "# dualdob-psd: quantity = base_rate, unit = (rad/s)^2/Hz\nfreq_hz, psd\n"
 
@@ -106,7 +107,7 @@ def test_simulated_rms_within_10_percent_over_4_seeds(platform, case):
     json.dumps(res.to_json())
 
 
-DAISY = Path("/work/shared/data/real/daisy_robot_arm/robot_arm.dat")
+DAISY = real_data_dir() / "daisy_robot_arm" / "robot_arm.dat"
 
 
 @pytest.mark.skipif(not DAISY.is_file(), reason="DaISy robot-arm record not present")

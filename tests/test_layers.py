@@ -33,7 +33,9 @@ FOLDERS = {"dualdob": ("dualdob", "core"), "sysid": ("dualdob.sysid", "domain"),
            "data": ("dualdob.data", "core")}
 RANK = {"core": 0, "domain": 1, "app": 2, "cli": 3}
 #: Allowed imports between domain packages (importer -> imported).
-DOMAIN_EDGES = {("tuning", "sim")}
+# tuning -> sim: the exact multi-rate stability check; tuning -> firmware: the firmware-realisability goal
+# runs the exporter's own measured check on each candidate.
+DOMAIN_EDGES = {("tuning", "sim"), ("tuning", "firmware")}
 #: Allowed imports between application packages: the fleet runs the single-unit pipeline of the API.
 APP_EDGES = {("fleet", "app")}
 #: The entry point ``python -m dualdob`` starts the CLI: the one sanctioned upward import.

@@ -2,7 +2,7 @@
 
 Everything here is recomputed from the design on the exact loop algebra (dense grids), for the
 design, the three loops and the platform's paper design, so a report (``dualdob report``) can
-show the trades without re-running anything. Field layout: /work/wt/INTERFACES.md, docs/goals.md.
+show the trades without re-running anything. Field layout: docs/goals.md.
 """
 
 from __future__ import annotations

@@ -1,0 +1,153 @@
+"""Simulated against predicted line-of-sight jitter under a random base motion of a given spectrum.
+
+This joins two domain packages, the multi-rate simulator (:mod:`dualdob.sim`) and the loop-algebra
+budget (:mod:`dualdob.tuning.jitter`), so it sits in the application layer: the simulator runs the
+random base motion, the budget predicts its RMS, and this module puts them side by side
+(``dualdob verify --disturbance-psd``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from dualdob.discretize import DiscreteDesign
+from dualdob.errors import SpecificationError, UnstableDesignError
+from dualdob.platform import Design, Platform
+from dualdob.sim.disturbance import RandomPhaseMultisine
+from dualdob.sim.loop import STRUCTURES, build_loop, noise_sequences, run_setup
+from dualdob.sim.stability import multirate_stability
+
+__all__ = ["JitterRow", "JitterVerifyResult", "verify_jitter"]
+
+
+@dataclass(frozen=True)
+class JitterRow:
+    """One structure under random base motion.
+
+    Attributes
+    ----------
+    structure : str
+        ``no_dob``, ``acc_dob`` or ``dual_dob``.
+    predicted : dualdob.tuning.jitter.JitterBudget
+        The budget of :func:`dualdob.tuning.jitter.jitter_budget` (record = analysis window).
+    measured_rad : list of float
+        Simulated line-of-sight RMS over the analysis window, one per seed [rad].
+    measured_disturbance_rad : list of float
+        The same run without sensor noise, per seed [rad] (the disturbance part alone).
+    """
+
+    structure: str
+    predicted: Any
+    measured_rad: list[float]
+    measured_disturbance_rad: list[float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"structure": self.structure, "predicted": self.predicted.to_dict(),
+                "measured_urad": [v * 1e6 for v in self.measured_rad],
+                "measured_disturbance_urad": [v * 1e6 for v in self.measured_disturbance_rad]}
+
+
+@dataclass(frozen=True)
+class JitterVerifyResult:
+    """Result of :func:`verify_jitter`: rows per structure and the settings."""
+
+    rows: list[JitterRow]
+    settings: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"jitter": [r.to_dict() for r in self.rows], "settings": dict(self.settings), "units": "urad"}
+
+
+def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequence[int] = (0,),
+                  duration_s: float = 20.0, transient_s: float | None = None, noise: bool = True,
+                  discrete: DiscreteDesign | None = None,
+                  progress: Callable[[int], Any] | None = None) -> JitterVerifyResult:
+    """Simulated vs predicted line-of-sight RMS under random base motion of spectrum ``psd``.
+
+    Per seed, the base motion is a :class:`~dualdob.sim.disturbance.RandomPhaseMultisine` of
+    ``psd`` whose period is the analysis window ``duration_s - transient_s`` (so the window
+    holds whole periods of every line), and the sensors' white noise of ``platform.noise`` is
+    drawn from an independent stream of the same seed. The sensor *drifts* (bias random
+    walks) are switched off: they are not stationary and not in the budget
+    (:mod:`dualdob.tuning.noise`); ``dualdob verify`` with sinusoids simulates them. Each
+    structure (three loops, ACC-DOB = ``design`` with ``Cfp = 0``, Dual-DOB) runs twice per
+    seed: with noise (the total) and without (the disturbance part).
+
+    Parameters
+    ----------
+    platform : Platform
+    design : Design
+    psd : dualdob.psdfile.DisturbancePSD
+    seeds : sequence of int
+    duration_s, transient_s : float
+        Simulated time and start of the analysis window [s] (default half the duration).
+    noise : bool
+        Sensor white noise in the "total" runs.
+    discrete : DiscreteDesign, optional
+    progress : callable, optional
+
+    Returns
+    -------
+    JitterVerifyResult
+
+    Raises
+    ------
+    SpecificationError, UnstableDesignError
+    """
+    from dataclasses import replace as _replace
+
+    from dualdob.tuning.jitter import jitter_budget
+
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise SpecificationError(f"--duration must be a positive number of seconds, got {duration_s!r}")
+    tr = duration_s / 2 if transient_s is None else float(transient_s)
+    if not 0 <= tr < duration_s:
+        raise SpecificationError(f"transient {tr:g} s must lie in [0, duration {duration_s:g} s)")
+    if not seeds:
+        raise SpecificationError("verify_jitter needs at least one seed")
+    white = _replace(platform.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0)
+    pw = platform.with_changes(noise=white)
+    for st in ("acc_dob", "dual_dob"):
+        ms = multirate_stability(platform, design, structure=st, discrete=discrete)
+        if not ms.stable:
+            raise UnstableDesignError(f"design '{design.name}' gives an unstable {st} loop on platform "
+                                      f"'{platform.name}' (spectral radius {ms.spectral_radius:.6f} >= 1); retune it")
+    fs = platform.rates.fast_hz
+    R = platform.rates.ratio
+    N = max(R, int(round(duration_s * fs)))
+    t = np.arange(N) / fs
+    k0 = int(np.ceil(tr * fs))
+    window_s = (N - k0) / fs
+    setups = {st: build_loop(pw, None if st == "no_dob" else design, structure=st,
+                             discrete=None if st == "no_dob" else discrete) for st in STRUCTURES}
+    meas: dict[str, list[float]] = {st: [] for st in STRUCTURES}
+    meas_d: dict[str, list[float]] = {st: [] for st in STRUCTURES}
+    z = np.zeros(N)
+    zc = np.zeros(N // R + 1)
+    for seed in seeds:
+        s_dist, s_noise = np.random.SeedSequence(int(seed)).spawn(2)
+        thd, wd, ad = RandomPhaseMultisine.from_psd(psd, window_s, s_dist).signals(t)
+        na, nw, nth = noise_sequences(pw, N, s_noise, enabled=noise)
+        for st in STRUCTURES:
+            out = run_setup(setups[st], thd=thd, wd=wd, ad=ad, na=na, nw=nw, nth=nth, progress=progress)
+            meas[st].append(float(np.sqrt(np.mean(out[k0:, 0] ** 2))))
+            out = run_setup(setups[st], thd=thd, wd=wd, ad=ad, na=z, nw=z, nth=zc, progress=progress)
+            meas_d[st].append(float(np.sqrt(np.mean(out[k0:, 0] ** 2))))
+    rows = []
+    for st in STRUCTURES:
+        pred = jitter_budget(pw, None if st == "no_dob" else design, psd, structure=st, record_s=window_s,
+                             label={"no_dob": "three loops", "acc_dob": f"{design.name} (Cfp = 0)",
+                                    "dual_dob": design.name}[st])
+        if not noise:
+            pred = _replace(pred, parts_rad={k: (v if k == "disturbance" else 0.0) for k, v in pred.parts_rad.items()},
+                            total_rad=pred.parts_rad["disturbance"])
+        rows.append(JitterRow(st, pred, meas[st], meas_d[st]))
+    settings = {"platform": platform.name, "design": design.name, "psd": psd.to_dict(), "seeds": [int(s) for s in seeds],
+                "duration_s": float(duration_s), "transient_s": tr, "window_s": window_s, "noise": bool(noise),
+                "drifts": "off (not stationary; not in the budget)",
+                "disturbance": "random-phase multisine of the PSD, lines at multiples of 1/window",
+                "discrete": "given" if discrete is not None else "f64 (dualdob.discretize.discretize_design)"}
+    return JitterVerifyResult(rows, settings)
