@@ -1,7 +1,9 @@
 """Run every benchmark in bench/ (``make bench``) and print the machine it ran on.
 
 Each ``bench/bench_*.py`` is run in its own interpreter, one after the other, so that one
-benchmark's memory and JIT caches do not colour another's figures.
+benchmark's memory and JIT caches do not colour another's figures. What each prints is also
+written to ``bench/results/<script>.txt`` with the machine it ran on; ``make readme`` puts those
+files into the README's benchmark section, so no figure there is typed by hand.
 """
 
 from __future__ import annotations
@@ -37,8 +39,22 @@ def main() -> int:
             continue
         print(f"\n=== {script.name} ===", flush=True)
         t0 = time.perf_counter()
-        rc = subprocess.call([sys.executable, str(script)], cwd=here.parent)
-        print(f"--- {script.name}: exit {rc}, {time.perf_counter() - t0:.1f} s wall", flush=True)
+        proc = subprocess.Popen([sys.executable, str(script)], cwd=here.parent, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        lines = []
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            print(line, end="", flush=True)
+            lines.append(line)
+        rc = proc.wait()
+        wall = time.perf_counter() - t0
+        print(f"--- {script.name}: exit {rc}, {wall:.1f} s wall", flush=True)
+        if rc == 0:
+            results = here / "results"
+            results.mkdir(exist_ok=True)
+            tmp = results / f".{script.stem}.txt.tmp"
+            tmp.write_text(f"machine: {machine()}; {time.strftime('%Y-%m-%d')}; {wall:.0f} s wall\n" + "".join(lines))
+            tmp.replace(results / f"{script.stem}.txt")
         status = status or rc
     return status
 

@@ -12,7 +12,8 @@ Kinds
 ``mat73`` (MATLAB v5 / v7.3 MAT-files), ``uff`` (Universal File Format, ASCII or binary),
 ``model``, ``design``, ``firmware``, ``verify`` (dualdob JSON documents), ``json`` (other JSON),
 ``platform`` (TOML), ``image`` (PNG, JPEG, PDF, SVG), ``html``, ``table`` (a text table),
-``empty`` (no bytes, or no data rows), ``directory``, ``missing``.
+``empty`` (no bytes, or no data rows), ``unknown`` (a binary ``.mat`` / ``.h5`` name without its
+format's header), ``directory``, ``missing``.
 
 Examples
 --------
@@ -59,7 +60,8 @@ _DESCRIPTION = {
     "image": ("an image", "it is an output (--plot); pass the data file instead"),
     "html": ("an HTML page", "it is an output of `dualdob report`; pass the data file instead"),
     "table": ("a text table", "`dualdob identify` takes it (with --fs for time series or --frf)"),
-    "empty": ("empty (no data)", "check the export step that wrote it"),
+    "empty": ("empty", "it holds no data rows; check the step that wrote it"),
+    "unknown": ("not a file dualdob reads", "dualdob reads sweep.h5, CSV/ASCII tables, UFF 58 and MATLAB .mat files"),
     "directory": ("a folder", "pass a file inside it"),
     "missing": ("missing", "check the path"),
 }
@@ -179,6 +181,11 @@ def sniff(path: str | os.PathLike[str]) -> FileKind:
         return _kind("mat5")
     if head.startswith((b"\x89PNG", b"\xff\xd8\xff", b"%PDF", b"GIF8")):
         return _kind("image")
+    suffix = p.suffix.lower()
+    if suffix == ".mat":
+        return _kind("unknown", "a .mat name but no MATLAB header: not a MAT-file")
+    if suffix in (".h5", ".hdf5", ".hdf"):
+        return _kind("unknown", f"a {suffix} name but no HDF5 signature: not an HDF5 file")
     return _text_kind(p, head)
 
 

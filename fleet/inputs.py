@@ -89,7 +89,7 @@ def discover_units(input_dir: str | os.PathLike[str], output_dir: str | os.PathL
                 files.append(Path(dirpath) / fn)
     if not any_file:
         raise DualdobInputError(f"{src}: the folder is empty; put the lot's sweep files there "
-                                "(`dualdob simulate fleet -o {src}` writes a synthetic lot)")
+                                f"(`dualdob simulate fleet -o {src}` writes a synthetic lot)")
     if not files:
         raise DualdobInputError(f"{src}: no sweep files (*.h5, *.hdf5) in the folder; each unit needs one "
                                 "dualdob sweep file (`dualdob simulate sweep` writes the format)")

@@ -102,9 +102,10 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
                                 f"({len(excluded)} excluded); check fleet.csv")
     if all(np.isfinite(u.d2) for u in units):
         units.sort(key=lambda u: u.d2)
-    else:   # too few units for the statistic: the unit of median wn
-        wn = np.array([u.model.Ga.params["wn"].value for u in units])
-        k = int(np.argsort(wn)[len(wn) // 2])
+    else:   # too few units for the statistic: the medoid of the lot in log Ka, wn, xi (scaled by their spread)
+        X = np.log(np.abs([[u.model.Ga.params[k].value for k in ("Ka", "wn", "xi")] for u in units]))
+        X = (X - np.median(X, axis=0)) / np.maximum(X.std(axis=0), 1e-12)
+        k = int(np.argmin(np.abs(X[:, None, :] - X[None, :, :]).sum(axis=(1, 2))))
         units = [units[k]] + units[:k] + units[k + 1:]
     return units, excluded
 

@@ -1,7 +1,7 @@
 """The fleet summary: ``fleet.csv`` (one row per unit) and the self-contained ``fleet.html``.
 
 Columns of ``fleet.csv``: ``unit, status, reason, stage``; per ``Ga`` parameter ``P`` in Ka,
-wn [rad/s], xi, Ta [s]: ``P, P_lo, P_hi`` (95 % interval); ``T1_s, T2_s`` of ``Gp``;
+wn [rad/s], xi, Ta [s]: ``P, P_lo, P_hi`` (95 % interval); ``Gp_T1, Gp_T2`` [s] (lag2 form) or ``Gp_wv`` [rad/s], ``Gp_xv`` (resonant form) of ``Gp``, each with ``_lo, _hi``;
 ``band_average_db, worst_inband_db`` (20 log10 |E_dual/E_0| over the design band);
 ``improvement_<f>hz_db`` at 1, 2, 3, 5, 10, 15 and 20 Hz; classical margins of the dual-DOB
 loops ``gm_<loop>_db, pm_<loop>_deg`` (acceleration, velocity, position; identified plant);
@@ -21,6 +21,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .outliers import PARAMS, OutlierReport, lot_outliers
+
+#: Gp~ parameters of either form (sysid.gpform): a unit's row fills those of the form it was fitted in.
+GP_PARAMS = ("T1", "T2", "wv", "xv")
 
 __all__ = ["lot_outlier_report", "csv_rows", "write_csv", "write_html", "REPORT_FREQS_HZ"]
 
@@ -74,8 +77,11 @@ def csv_rows(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) ->
             row[f"{k}_lo"] = p["ci95"][0] if p and p.get("ci95") else None
             row[f"{k}_hi"] = p["ci95"][1] if p and p.get("ci95") else None
         gp = ident.get("Gp") or {}
-        for k in ("T1", "T2"):
-            row[f"{k}_s"] = gp[k]["value"] if k in gp else None
+        for k in GP_PARAMS:           # the columns of either Gp form (lag2: T1, T2; resonant: wv, xv), with intervals
+            p = gp.get(k)
+            row[f"Gp_{k}"] = p["value"] if p else None
+            row[f"Gp_{k}_lo"] = p["ci95"][0] if p and p.get("ci95") else None
+            row[f"Gp_{k}_hi"] = p["ci95"][1] if p and p.get("ci95") else None
         tu = r.get("tuned") or {}
         row["band_average_db"] = tu.get("band_average_db")
         row["worst_inband_db"] = tu.get("worst_inband_db")

@@ -5,6 +5,9 @@ Two kinds of generated text, both in place:
 * transcript blocks: a fenced block between ``<!-- readme:run CMD -->`` and ``<!-- /readme:run -->``
   is replaced by ``$ CMD`` and what the command printed (stdout and stderr, as a terminal shows
   them), run in a scratch folder with ``dualdob`` of this checkout;
+* benchmark blocks: a fenced block between ``<!-- readme:bench NAME -->`` and ``<!-- /readme:bench -->``
+  is replaced by ``bench/results/NAME.txt``, which ``make bench`` writes (the machine and every
+  figure the script printed): timings are the machine's, so they are recorded, not recomputed;
 * quoted figures: ``<!--f:NAME-->VALUE<!--/f-->`` gets the value of figure NAME from
   :func:`compute_figures` (tune and demo runs of the reference platform), in the format the
   README quotes it. ``tests/test_readme.py`` recomputes them and fails on drift.
@@ -27,6 +30,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_BLOCK = re.compile(r"(<!-- readme:run (?P<cmd>[^\n]+?) -->\n)```[^\n]*\n.*?```\n(?=<!-- /readme:run -->)", re.S)
+BENCH_BLOCK = re.compile(r"(<!-- readme:bench (?P<name>[\w.-]+) -->\n)```[^\n]*\n.*?```\n(?=<!-- /readme:bench -->)",
+                         re.S)
+BENCH_RESULTS = ROOT / "bench" / "results"
 FIGURE = re.compile(r"<!--f:(?P<name>[\w.]+)-->(?P<value>.*?)<!--/f-->")
 
 #: name -> (format, tolerance). The tolerance is what the drift test allows between the quoted
@@ -124,7 +130,14 @@ def regenerate(text: str, figures: dict[str, float] | None, scratch: Path) -> st
             return m.group(0)
         return f"{m.group(1)}```\n{body}```\n"
 
+    def bench(m: re.Match) -> str:
+        f = BENCH_RESULTS / f"{m['name']}.txt"
+        if not f.is_file():
+            return m.group(0)
+        return f"{m.group(1)}```\n{f.read_text().rstrip()}\n```\n"
+
     text = RUN_BLOCK.sub(run, text)
+    text = BENCH_BLOCK.sub(bench, text)
     if figures is not None:
         text = FIGURE.sub(lambda m: f"<!--f:{m['name']}-->{FORMATS[m['name']][0].format(figures[m['name']])}<!--/f-->",
                           text)
@@ -142,7 +155,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="dualdob-readme-") as tmp:
         for f in files:
             old = f.read_text()
-            if "readme:run" not in old and "<!--f:" not in old:
+            if "readme:run" not in old and "readme:bench" not in old and "<!--f:" not in old:
                 continue
             new = regenerate(old, figures, Path(tmp))
             if new != old:

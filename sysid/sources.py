@@ -58,6 +58,20 @@ class Source:
     hold_known: bool
 
 
+def _refuse_options_of_other_formats(path: str, kind: str, opt: InputOptions) -> None:
+    """An option of one format given with a file of another is refused: silently ignoring it would
+    fit something other than what the user asked for."""
+    from dualdob.errors import SpecificationError
+
+    given = {"--record": opt.record, "--rsp": opt.rsp, "--ref": opt.ref, "--averages": opt.averages}
+    if kind != "uff":
+        bad = [k for k, v in given.items() if v is not None]
+        if bad:
+            raise SpecificationError(f"{', '.join(bad)}: UFF options, but {path} is not a UFF file; drop them")
+    if kind not in ("mat5", "mat73") and opt.var:
+        raise SpecificationError(f"--var: a MATLAB option, but {path} is not a .mat file; drop it")
+
+
 def read_input(path: str, opt: InputOptions) -> Source:
     """Sniff ``path`` and read it with the reader of its kind (module docstring).
 
@@ -76,6 +90,7 @@ def read_input(path: str, opt: InputOptions) -> Source:
         raise SweepFileError(f"{path}: not an HDF5 file despite its suffix (no HDF5 signature: truncated, or another "
                              "format renamed); pass the sweep file that `dualdob simulate sweep` or the rig wrote")
     k = expect(path, IDENTIFY_KINDS, "identify").kind
+    _refuse_options_of_other_formats(path, k, opt)
     _, iu, _, ou = EXPERIMENTS[opt.experiment]
     if k == "sweep":
         return Source(read_sweep(path), k, {"format": "dualdob sweep (HDF5)"}, True)

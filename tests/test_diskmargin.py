@@ -171,7 +171,8 @@ def test_doctests():
 
     import dualdob.tuning.diskmargin as mod
 
-    assert doctest.testmod(mod).failed == 0
+    res = doctest.testmod(mod)
+    assert res.attempted > 0 and res.failed == 0
 
 
 def test_analyze_prints_and_serialises_disk_margins(cli):

@@ -140,6 +140,13 @@ def test_killed_run_resumes_and_a_corrupt_unit_fails_alone(tmp_path, scheduler):
     assert sorted(rows) == ["unit-0000", "unit-0001", "unit-0002", "unit-0003", "unit-bad"]
     assert rows["unit-bad"]["status"] == "failed" and rows["unit-bad"]["reason"] == bad["reason"]
     assert all(float(rows[f"unit-{i:04d}"]["band_average_db"]) < 0 for i in range(4))
+    for i in range(4):   # the Gp columns of the form each unit was fitted in (auto: resonant here), with intervals
+        gp = json.loads((out / f"unit-{i:04d}" / "model.json").read_text())["Gp"]["params"]
+        for k, p in gp.items():
+            if k in ("T1", "T2", "wv", "xv"):
+                row = rows[f"unit-{i:04d}"]
+                assert float(row[f"Gp_{k}"]) == pytest.approx(p["value"], rel=1e-5)   # the CSV keeps 6 digits
+                assert float(row[f"Gp_{k}_lo"]) < float(row[f"Gp_{k}"]) < float(row[f"Gp_{k}_hi"])
     html = (out / "fleet.html").read_text()
     assert html.count("data:image/png;base64,") >= 3 and "unit-bad" in html
     # the atomic writes left no temporary file behind, even in the killed run

@@ -20,7 +20,8 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Rates
 from dualdob.firmware import (InexactRealisationError, check_realisable, export_header, float32_error_bound,
                               fixed_point_error_bound, measure_filter, quantize_filter)
-from dualdob.firmware.realisability import _fixed_scale, test_signal
+from dualdob.firmware import realisability as rz
+from dualdob.firmware.realisability import _fixed_scale
 
 # the default `dualdob tune --band 1-20Hz --model platform` design of today (notch on the 1 Hz edge)
 EDGE = Design("edge", Rational(np.array([2.86971e-01, 8.74735e+00, 4.84318e+02]),
@@ -41,7 +42,7 @@ def test_measured_error_is_coefficient_rounding_plus_bounded_arithmetic(platform
     p = platform.with_changes(rates=Rates(4000.0, 200.0, 2)) if case == "paper@4k/200" else platform
     design = EDGE if case == "edge" else p.design("paper")
     dd = discretize_design(p, design)
-    x = test_signal()
+    x = rz.test_signal()
     for attr in ("Cfa", "CfaGa", "Cfp", "CfpGp"):
         f = getattr(dd, attr)
         y64 = scipy.signal.sosfilt(f.sos, x)

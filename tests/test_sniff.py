@@ -52,3 +52,19 @@ def test_expect_names_the_file_and_the_command(files):
     with pytest.raises(DualdobInputError, match=r"no such file"):
         expect(files["model"].parent / "nope.h5", {"sweep"}, "identify")
     assert expect(files["table"], {"table"}, "identify").kind == "table"
+
+
+def test_binary_name_without_its_header_is_named_so(tmp_path, cli):
+    bad = tmp_path / "b.mat"
+    bad.write_bytes(b"x")
+    r = cli("identify", str(bad))
+    assert r.returncode == 2 and "not a MAT-file" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_options_of_another_format_are_refused(tmp_path, cli):
+    t = tmp_path / "t.csv"
+    t.write_text("".join(f"{i},{(-1) ** i}\n" for i in range(64)))
+    for args, what in ((["--record", "5"], "--record"), (["--var", "input=u"], "--var")):
+        r = cli("identify", str(t), "--fs", "100", *args, "-o", str(tmp_path / "m.json"))
+        assert r.returncode == 2 and what in r.stderr and "drop" in r.stderr, r.stderr
+        assert not (tmp_path / "m.json").exists()

@@ -21,7 +21,7 @@ the base motion as a random-phase multisine with this spectrum.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +32,7 @@ from dualdob.psdfile import DisturbancePSD
 from .loops import LoopBlocks, loop_response
 from .noise import SOURCES, noise_budget, noise_grid
 
-__all__ = ["jitter_grid", "CONTRIBUTIONS", "JitterBudget", "disturbance_variance", "jitter_budget", "jitter_budgets"]
+__all__ = ["jitter_grid", "CONTRIBUTIONS", "JitterBudget", "disturbance_variance", "jitter_budget"]
 
 #: Keys of :attr:`JitterBudget.parts_rad`, in order.
 CONTRIBUTIONS = ("disturbance",) + SOURCES
@@ -139,12 +139,6 @@ def jitter_budget(platform: Platform, design: Design | None, psd: DisturbancePSD
     total = float(np.sqrt(sum(v ** 2 for v in parts.values())))
     name = label or ("three loops" if design is None else design.name)
     return JitterBudget(name, structure, parts, total, psd.source, float(record_s))
-
-
-def jitter_budgets(platform: Platform, designs: Mapping[str, Design | None], psd: DisturbancePSD, *,
-                   record_s: float = 10.0) -> dict[str, JitterBudget]:
-    """:func:`jitter_budget` of several designs (``None`` for the three loops), keyed as given."""
-    return {k: jitter_budget(platform, d, psd, label=k, record_s=record_s) for k, d in designs.items()}
 
 
 def jitter_grid(platform: Platform, psd: DisturbancePSD, *, record_s: float = 10.0, n: int = 400
