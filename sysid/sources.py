@@ -68,7 +68,9 @@ def _refuse_options_of_other_formats(path: str, kind: str, opt: InputOptions) ->
         bad = [k for k, v in given.items() if v is not None]
         if bad:
             raise SpecificationError(f"{', '.join(bad)}: UFF options, but {path} is not a UFF file; drop them")
-    if kind not in ("mat5", "mat73") and opt.var:
+    from .matfile import DEFAULT_VARS
+
+    if kind not in ("mat5", "mat73") and opt.var and dict(opt.var) != DEFAULT_VARS:
         raise SpecificationError(f"--var: a MATLAB option, but {path} is not a .mat file; drop it")
 
 

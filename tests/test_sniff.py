@@ -64,7 +64,7 @@ def test_binary_name_without_its_header_is_named_so(tmp_path, cli):
 def test_options_of_another_format_are_refused(tmp_path, cli):
     t = tmp_path / "t.csv"
     t.write_text("".join(f"{i},{(-1) ** i}\n" for i in range(64)))
-    for args, what in ((["--record", "5"], "--record"), (["--var", "input=u"], "--var")):
+    for args, what in ((["--record", "5"], "--record"), (["--var", "input=u_volts"], "--var")):
         r = cli("identify", str(t), "--fs", "100", *args, "-o", str(tmp_path / "m.json"))
         assert r.returncode == 2 and what in r.stderr and "drop" in r.stderr, r.stderr
         assert not (tmp_path / "m.json").exists()
