@@ -118,7 +118,7 @@ def render(res: dict) -> str:
                          f"{r['unit_s_mean']:.2f}; {r['unit_s_first_half'] or 0:.2f} / {r['unit_s_second_half'] or 0:.2f} | "
                          f"{r['worker_seconds_per_unit']:.2f} | {', '.join(f'{v:.0f}' for v in r['peak_rss_mb_per_worker'])} "
                          f"| {r['failed']} |")
-    big = max(res["lots"], key=lambda l: l["n"])
+    big = max(res["lots"], key=lambda lot: lot["n"])
     d2 = [r for r in big["runs"] if r["mode"].startswith("dask")]
     best = max(d2, key=lambda r: r["workers"]) if d2 else big["runs"][0]
     c = best["unit_s_mean"]
@@ -127,7 +127,7 @@ def render(res: dict) -> str:
     cl = best["client_s_per_unit"]
     n = 10_000
     if len(res["lots"]) > 1:
-        small = min(res["lots"], key=lambda l: l["n"])
+        small = min(res["lots"], key=lambda lot: lot["n"])
         flat = [(r["mode"], s["unit_s_mean"], r["unit_s_mean"]) for s, r in zip(small["runs"], big["runs"])]
         lines += ["", f"Time per unit as the lot grows from N = {small['n']} to N = {big['n']} (mean worker-side "
                   "time per unit [s]): " + "; ".join(f"{m} {a:.2f} -> {b_:.2f} ({b_ / a:.2f}x)" for m, a, b_ in flat) + "."]

@@ -48,7 +48,9 @@ __all__ = ["command"]
                                              "outside their domain), with the warning.")
 @click.option("--frf", "is_frf", is_flag=True,
               help="INPUT is an FRF table: freq_hz, re, im[, coherence[, variance]].")
-@click.option("--fs", "fs_hz", default=None, help="Sampling rate of time series that carry none (CSV, MAT without fs), e.g. 5000 or 5kHz; with --frf, for --sampling zoh.")
+@click.option("--fs", "fs_hz", default=None,
+              help="Sampling rate of time series that carry none (CSV, MAT without fs), e.g. 5000 or 5kHz; "
+                   "with --frf, for --sampling zoh.")
 @click.option("--input-col", default="0", show_default=True, help="CSV: input column (0-based index or header name).")
 @click.option("--output-col", default="1", show_default=True, help="CSV: output column (0-based index or header name).")
 @click.option("--experiment", type=click.Choice(["acceleration", "velocity"]), default="acceleration", show_default=True,
@@ -71,7 +73,8 @@ __all__ = ["command"]
 def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as_json: bool, platform_path: str | None,
             list_only: bool, record: str | None, rsp: str | None, ref: str | None, averages: int | None,
             var_items: tuple[str, ...],
-            steps_paths: tuple[str, ...], validate_steps: str | None, validate_path: str | None, merge: bool, gp_form: str, force: bool, is_frf: bool,
+            steps_paths: tuple[str, ...], validate_steps: str | None, validate_path: str | None, merge: bool,
+            gp_form: str, force: bool, is_frf: bool,
             fs_hz: str | None, input_col: str, output_col: str, experiment: str, excitation: str,
             period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
             fit_gain: bool, fit_delay: bool, coherence_min: float, sampling: str, crosscheck_tol: float) -> None:

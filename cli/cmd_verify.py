@@ -44,7 +44,8 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
               help="Run the exported firmware coefficients, quantised as exported (default format f32: the CMSIS "
                    "f32 arrays). Without it the loop runs the f64 discretisation.")
 @click.option("--format", "fmt", type=click.Choice(_FORMATS), default=None,
-              help="[default: f64, or f32 with --discrete] Coefficient format of the discrete filters via dualdob.firmware: f32 = the CMSIS f32 arrays, "
+              help="[default: f64, or f32 with --discrete] Coefficient format of the discrete filters via "
+                   "dualdob.firmware: f32 = the CMSIS f32 arrays, "
                    "ref32 = the header's C reference in float, q31/q15 = the CMSIS fixed-point arrays.")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
@@ -71,11 +72,11 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
       dualdob verify --paper --discrete --format f64 --plot errors.png
       dualdob verify design.json --disturbance-psd base_rate.csv --runs 4
     """
+    from dualdob.app import api
     from dualdob.errors import DesignFileError, SpecificationError
-    from dualdob.sniff import expect
     from dualdob.platform import load_platform
     from dualdob.sim.progress import progress_reporter
-    from dualdob.app import api
+    from dualdob.sniff import expect
     from dualdob.stages import stage
 
     if paper and design_path:
@@ -146,8 +147,8 @@ def _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_j
     """``verify --disturbance-psd``: simulated RMS beside the predicted budget."""
     import numpy as np
 
-    from dualdob.sim.progress import progress_reporter
     from dualdob.app.jittercheck import verify_jitter
+    from dualdob.sim.progress import progress_reporter
 
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     seeds = list(range(seed, seed + runs))

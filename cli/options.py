@@ -8,7 +8,6 @@ from typing import Any
 import click
 import numpy as np
 
-
 __all__ = ["platform_option", "json_option", "echo_json", "design_from_cli", "shown_path"]
 
 

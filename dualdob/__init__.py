@@ -7,6 +7,7 @@ firmware headers (``dualdob.firmware``).
 
 __version__ = "0.1.0"
 
+from .designfile import load_design, resolve_design  # noqa: E402
 from .errors import (  # noqa: E402
     DesignFileError,
     DualdobInputError,
@@ -19,7 +20,6 @@ from .errors import (  # noqa: E402
 )
 from .lti import Rational  # noqa: E402
 from .platform import Design, Platform, load_platform, reference_platform_path  # noqa: E402
-from .designfile import load_design, resolve_design  # noqa: E402
 
 __all__ = [
     "__version__",

@@ -9,7 +9,7 @@ tuned design solid and green where designs are compared on one curve, the paper'
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -25,7 +25,7 @@ Examples
 >>> expect(p, {"sweep", "table", "uff", "mat5", "mat73"}, "identify")  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-dualdob.errors.DualdobInputError: ...design.json is a dualdob design (design.json), not an input of identify; `dualdob verify`, `dualdob export` or `dualdob analyze --design` take it
+dualdob.errors.DualdobInputError: ...design.json is a dualdob design (design.json), not an input of identify; ...
 """
 
 from __future__ import annotations

@@ -153,7 +153,8 @@ def write_sweep(path: str | Path, sweep: SweepFile) -> None:
                     if e.frf.coherence is not None:
                         fr.create_dataset("coherence", data=np.asarray(e.frf.coherence, float)).attrs["units"] = "1"
                     if e.frf.variance is not None:
-                        fr.create_dataset("variance", data=np.asarray(e.frf.variance, float)).attrs["units"] = f"({ou}/{iu})^2" if ou else ""
+                        ds = fr.create_dataset("variance", data=np.asarray(e.frf.variance, float))
+                        ds.attrs["units"] = f"({ou}/{iu})^2" if ou else ""
             if sweep.truth:
                 put_truth(f.create_group("truth"), sweep.truth)
 

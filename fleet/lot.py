@@ -24,7 +24,6 @@ identification accuracy this keeps.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path

@@ -93,7 +93,8 @@ class OutlierReport:
 
     def to_dict(self) -> dict:
         return {"params": list(self.params), "statistic": self.statistic, "alpha": self.alpha,
-                "threshold_d2": self.threshold_d2 if np.isfinite(self.threshold_d2) else None, "n_units": len(self.names), "n_used": self.n_used,
+                "threshold_d2": self.threshold_d2 if np.isfinite(self.threshold_d2) else None,
+                "n_units": len(self.names), "n_used": self.n_used,
                 "outliers": list(self.outliers), "note": self.note,
                 "location_ln": self.location.tolist(), "scatter_ln": self.scatter.tolist(),
                 "relative_spread": np.sqrt(np.clip(np.diag(self.scatter), 0, None)).tolist() if self.scatter.size else [],

@@ -23,7 +23,6 @@ multi-rate stability on each unit is checked exactly (:func:`dualdob.sim.multira
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence

@@ -1,7 +1,8 @@
 """The fleet summary: ``fleet.csv`` (one row per unit) and the self-contained ``fleet.html``.
 
 Columns of ``fleet.csv``: ``unit, status, reason, stage``; per ``Ga`` parameter ``P`` in Ka,
-wn [rad/s], xi, Ta [s]: ``P, P_lo, P_hi`` (95 % interval); ``Gp_T1, Gp_T2`` [s] (lag2 form) or ``Gp_wv`` [rad/s], ``Gp_xv`` (resonant form) of ``Gp``, each with ``_lo, _hi``;
+wn [rad/s], xi, Ta [s]: ``P, P_lo, P_hi`` (95 % interval); ``Gp_T1, Gp_T2`` [s] (lag2 form) or
+``Gp_wv`` [rad/s], ``Gp_xv`` (resonant form) of ``Gp``, each with ``_lo, _hi``;
 ``band_average_db, worst_inband_db`` (20 log10 |E_dual/E_0| over the design band);
 ``improvement_<f>hz_db`` at 1, 2, 3, 5, 10, 15 and 20 Hz; classical margins of the dual-DOB
 loops ``gm_<loop>_db, pm_<loop>_deg`` (acceleration, velocity, position; identified plant);

@@ -22,7 +22,6 @@ periods; windows in ``step_start``/``step_stop``), ``chirp`` (logarithmic sweep)
 from __future__ import annotations
 
 import logging
-
 import math
 from dataclasses import dataclass
 from typing import Any, Callable

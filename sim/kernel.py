@@ -10,7 +10,8 @@ nothing but numpy, so it can be *interpreted* as it stands (``run_loop(...)`` he
 Python: about 30 us per fast step, fine for the ~1500 steps of a monodromy matrix).
 :mod:`dualdob.sim.compiled` builds the numba versions (``njit(cache=True)``) from these very
 functions: it re-creates each function of :data:`KERNEL_FUNCTIONS` from its code object
-with a new globals mapping in which those names are the jitted dispatchers, and jits it. The simulation (:func:`dualdob.sim.loop.run_setup`) always runs
+with a new globals mapping in which those names are the jitted dispatchers, and jits it. The
+simulation (:func:`dualdob.sim.loop.run_setup`) always runs
 the compiled kernel; :func:`dualdob.sim.stability.monodromy_matrix` chooses. The source
 must therefore stay in the numba subset (scalars, numpy arrays, ``range`` loops), and it
 touches its array arguments only by indexing and ``.shape[0]``, so the interpreted engine

@@ -14,7 +14,6 @@ Before simulating, the exact multi-rate stability of each structure is checked
 from __future__ import annotations
 
 import logging
-
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
@@ -183,7 +182,8 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
         "platform": platform.name, "design": design.name, "amplitude_rad": float(amplitude),
         "duration_s": float(duration_s), "transient_s": tr, "seed": int(seed), "noise": bool(noise),
         "discrete": "given" if discrete is not None else "f64 (dualdob.discretize.discretize_design)",
-        "spectral_radius": verdicts, "saturation": bool(saturation), "quantization": bool(quantization), "fast_hz": fs, "ccd_hz": platform.rates.ccd_hz,
+        "spectral_radius": verdicts, "saturation": bool(saturation), "quantization": bool(quantization),
+        "fast_hz": fs, "ccd_hz": platform.rates.ccd_hz,
     }
     return VerifyResult(rows=rows, settings=settings, traces=traces)
 

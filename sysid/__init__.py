@@ -20,8 +20,8 @@ See ``docs/identification.md``.
 from .errors import IdentificationError
 from .fit import crb_ga, crb_gp, fit_ga, fit_gp, velocity_to_position
 from .frf import FRFEstimate, estimate_frf
-from .identify import CrossCheck, Identification, cross_check, identify
 from .gpform import fit_gp_form, fit_gp_resonant
+from .identify import CrossCheck, Identification, cross_check, identify
 from .merge import merge_frfs
 from .readers import read_csv_timeseries, read_frf_text
 from .sources import InputOptions, read_input

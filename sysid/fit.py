@@ -34,8 +34,20 @@ from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
 
 from .errors import IdentificationError
-from .forms import (GA_FORM, GA_PARAMS, GA_UNITS, GP_FORM, _cubic_to_params, ga_jacobian, ga_rational,
-                    ga_response, ga_response_zoh, gp_jacobian, gp_rational, gp_response)
+from .forms import (
+    GA_FORM,
+    GA_PARAMS,
+    GA_UNITS,
+    GP_FORM,
+    _cubic_to_params,
+    ga_jacobian,
+    ga_rational,
+    ga_response,
+    ga_response_zoh,
+    gp_jacobian,
+    gp_rational,
+    gp_response,
+)
 from .wls import WLSResult, fisher_covariance, stacked, weighted_fit
 
 __all__ = ["fit_ga", "fit_gp", "crb_ga", "crb_gp", "FitLines", "select_lines", "velocity_to_position"]

@@ -282,7 +282,9 @@ def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
         ex = [{"freq_hz": float(x), "reason": f"low coherence {c:.2f} < {coherence_min:g}"}
               for x, c in zip(fr.freq_hz[low], fr.coherence[low])]
         keep = ~low
-    pick = (lambda a: None if a is None else np.asarray(a)[keep])
+    def pick(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else np.asarray(a)[keep]
+
     notes = () if fr.variance is not None else ("the FRF carries no variance: lines weighted relatively, "
                                                 "intervals from the fit residual",)
     return FRFEstimate(e.name, "file", fr.freq_hz[keep], fr.H[keep], pick(fr.variance), pick(fr.coherence),

@@ -24,8 +24,7 @@ from dualdob.lti import Rational, balanced_ss
 from dualdob.platform import Rates
 from dualdob.tuning.analysis import dense_grid_hz
 from dualdob.tuning.closedloop import pade_rational
-from dualdob.tuning.diskmargin import (BREAK_POINTS, alpha_for_margins, disk_gm_pm, disk_margins,
-                                       point_sensitivities)
+from dualdob.tuning.diskmargin import BREAK_POINTS, alpha_for_margins, disk_gm_pm, disk_margins, point_sensitivities
 from dualdob.tuning.loops import LoopBlocks, loop_response
 
 from .conftest import ga_form

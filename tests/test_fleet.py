@@ -10,7 +10,6 @@ bad input folders and options (one line, exit 2, nothing written); an unreachabl
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -200,7 +199,8 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, case):
     assert len(lines) == 1 and lines[0].startswith("dualdob: error: ") and "Traceback" not in r.stderr
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before, "something was written"
     expect = {"missing": "no such folder", "file": "not a folder", "empty": "empty", "no-sweeps": "no sweep files",
-              "mixed": "mixed schemas", "mixed-version": "mixed schemas", "duplicate": "duplicate unit name", "inside": "inside the input folder",
+              "mixed": "mixed schemas", "mixed-version": "mixed schemas", "duplicate": "duplicate unit name",
+              "inside": "inside the input folder",
               "unwritable": "cannot write", "workers": "--workers", "band": "--band"}[case]
     assert expect in lines[0]
 
@@ -275,8 +275,8 @@ def _shared_design_checks(out: Path, tmp_path: Path) -> None:
     import dualdob.app.api as dd
     from dualdob.designfile import load_design
     from dualdob.modelfile import load_model
-    from dualdob.tuning.designio import resolve_models
     from dualdob.platform import load_platform
+    from dualdob.tuning.designio import resolve_models
 
     r = cli("tune", "--fleet", str(out), "-o", str(tmp_path / "shared.json"), "--starts", "1")
     assert r.returncode == 0, r.stdout + r.stderr

@@ -11,7 +11,6 @@ give the same budget (S_theta = S_omega / (2 pi f)^2).
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import control
 import numpy as np
@@ -18,7 +17,6 @@ from dualdob.platform import load_platform, reference_platform_path
 from dualdob.tuning.closedloop import continuous_stability
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 from dualdob.tuning.margins import margins_from_response
-
 
 from .conftest import run_cli_inprocess as run_cli
 

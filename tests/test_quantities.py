@@ -1,6 +1,7 @@
 """The one band/quantity parser of the command line (cli/quantities.py)."""
 
 import pytest
+
 from dualdob.cli.quantities import parse_band, parse_freqs, parse_quantity
 from dualdob.errors import SpecificationError
 

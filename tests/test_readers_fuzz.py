@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import io
-
 import h5py
 import numpy as np
 import pytest
@@ -90,7 +88,10 @@ def _mutate(p, schema, version, fs, exc, shape, dtype, drop, group_is_ds) -> Non
         if drop:
             del f["acceleration/" + drop]
             if drop in ("input", "step_freq"):
-                data = np.zeros(shape, dtype=dtype) if dtype != "S3" else np.array([b"a"] * int(np.prod(shape) or 0)).reshape(shape) if shape else np.bytes_(b"a")
+                if dtype != "S3":
+                    data = np.zeros(shape, dtype=dtype)
+                else:
+                    data = np.array([b"a"] * int(np.prod(shape) or 0)).reshape(shape) if shape else np.bytes_(b"a")
                 g.create_dataset(drop, data=data)
         if group_is_ds:
             del f["acceleration"]

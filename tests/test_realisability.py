@@ -16,12 +16,19 @@ import pytest
 import scipy.signal
 
 from dualdob.discretize import discretize_design
-from dualdob.lti import Rational
-from dualdob.platform import Design, Rates
-from dualdob.firmware import (InexactRealisationError, check_realisable, export_header, float32_error_bound,
-                              fixed_point_error_bound, measure_filter, quantize_filter)
+from dualdob.firmware import (
+    InexactRealisationError,
+    check_realisable,
+    export_header,
+    fixed_point_error_bound,
+    float32_error_bound,
+    measure_filter,
+    quantize_filter,
+)
 from dualdob.firmware import realisability as rz
 from dualdob.firmware.realisability import _fixed_scale
+from dualdob.lti import Rational
+from dualdob.platform import Design, Rates
 
 # the default `dualdob tune --band 1-20Hz --model platform` design of today (notch on the 1 Hz edge)
 EDGE = Design("edge", Rational(np.array([2.86971e-01, 8.74735e+00, 4.84318e+02]),

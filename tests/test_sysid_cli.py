@@ -124,7 +124,8 @@ def _bad_cases(tmp_path: Path, sweep_path: Path) -> list[tuple[list[str], str]]:
     cases.append(([str(ok)], "--fs"))
     # mismatched lengths / wrong schema / version / missing fs in HDF5
     for name, edit, needle in (
-        ("len.h5", lambda f: (f["acceleration"].__delitem__("output"), f["acceleration"].create_dataset("output", data=np.zeros(10))), "samples"),
+        ("len.h5", lambda f: (f["acceleration"].__delitem__("output"),
+                              f["acceleration"].create_dataset("output", data=np.zeros(10))), "samples"),
         ("schema.h5", lambda f: f.attrs.__setitem__("schema", "other"), "schema"),
         ("version.h5", lambda f: f.attrs.__setitem__("version", 7), "version"),
         ("fs.h5", lambda f: f["acceleration"].attrs.__delitem__("fs"), "fs"),

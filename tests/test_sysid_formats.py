@@ -18,8 +18,8 @@ from dualdob.lti import Rational
 from dualdob.sweepfile import SweepFile, read_sweep, write_sweep
 from dualdob.sysid import crb_ga
 from dualdob.sysid.frf import estimate_frf
-from dualdob.sysid.synthetic import stepped_sine
 from dualdob.sysid.matfile import write_mat73
+from dualdob.sysid.synthetic import stepped_sine
 from dualdob.sysid.uff import write_uff_frf, write_uff_time
 
 from .test_sysid_cli import run
@@ -165,7 +165,8 @@ def test_bad_rig_files(rig):
     pyuff.UFF(str(d / "rads.uff")).write_sets(dset, mode="add")
     bad(rig, "@rads.uff", expect="abscissa is 'rad/s', not Hz")
     bad(rig, "@ts_bin.uff", "--record", "0,1", "--excitation", "stepped-sine", expect="needs the step table (--steps")
-    bad(rig, "@ts5.mat", "--var", "fs=Fs", expect="no variable 'u' (input); the file holds: u_V, acc, Fs, steps; name it with --var input=NAME")
+    bad(rig, "@ts5.mat", "--var", "fs=Fs",
+        expect="no variable 'u' (input); the file holds: u_V, acc, Fs, steps; name it with --var input=NAME")
     scipy.io.savemat(d / "cplx.mat", {"u": np.ones(100) * (1 + 1j), "y": np.ones(100), "fs": 100.0})
     bad(rig, "@cplx.mat", expect="variable 'u' (input) is complex where a real one is needed")
     bad(rig, "@ts.csv", "--fs", "2kHz", "--excitation", "stepped-sine", expect="needs the step table: pass --steps")

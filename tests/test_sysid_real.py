@@ -12,7 +12,6 @@ toolkits use), so frequencies below scale with the true fs; normalised frequenci
 from __future__ import annotations
 
 import hashlib
-from pathlib import Path
 
 import numpy as np
 import pytest
