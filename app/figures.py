@@ -15,10 +15,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from dualdob.platform import Design, Platform
-from dualdob.plotting import STRUCTURE_COLORS, design_style, new_figure, save_figure
+from dualdob.plotting import CONTRIBUTION_COLORS, LIMIT_COLOR, STRUCTURE_COLORS, design_style, new_figure, save_figure
 
 __all__ = ["ShownDesign", "figure_grid_hz", "shown_designs", "draw_rejection", "draw_acc_dob", "rejection_figure",
-           "plot_rejection"]
+           "plot_rejection", "fallback_grid_hz", "fallback_figure", "Budget", "budget_segments", "jitter_figure"]
 
 
 @dataclass(frozen=True)
@@ -129,3 +129,124 @@ def plot_rejection(path: str | Path, platform: Platform, shown: Sequence[ShownDe
                    band_hz: tuple[float, float] | None = None, title: str = "") -> None:
     """Write :func:`rejection_figure` to ``path`` (atomically; format from the suffix)."""
     save_figure(rejection_figure(platform, shown, band_hz=band_hz, title=title), path)
+
+
+# ------------------------------------------------------------------------------------ fallback modes
+def fallback_grid_hz(platform: Platform, band_hz: tuple[float, float], n: int = 600) -> np.ndarray:
+    """The band and a decade either side of it [Hz] (at most 0.9 x the fast Nyquist frequency)."""
+    hi = min(band_hz[1] * 10.0, platform.rates.fast_hz / 2 * 0.9)
+    return np.geomspace(band_hz[0] / 10.0, hi, n)
+
+
+def fallback_figure(platform: Platform, shown: Sequence[ShownDesign], band_hz: tuple[float, float], *,
+                    limit_db: float | None = None, f_hz: np.ndarray | None = None) -> Any:
+    """ACC-DOB alone (``Cfp = 0``): ``20 log10 |E_acc / E_0|`` [dB] of each design.
+
+    The fallback when the position observer is switched off (CCD lost): above 0 dB the
+    acceleration observer alone does worse than the three loops; the tuner bounds it in band by
+    ``limit_db`` (``--acc-only-excess-db``). One curve per design in its role's colour and style
+    (the exact loop algebra, :func:`dualdob.tuning.loops.loop_response`), 0 dB dotted, the limit
+    over the band in :data:`dualdob.plotting.LIMIT_COLOR`, the band shaded.
+
+    Parameters
+    ----------
+    platform : Platform
+    shown : sequence of ShownDesign
+    band_hz : (low, high)
+        Design band [Hz]; the figure spans a decade either side (:func:`fallback_grid_hz`).
+    limit_db : float, optional
+        The goal's limit [dB] (None or inf: not drawn).
+    f_hz : ndarray, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> p = load_platform()
+    >>> fig = fallback_figure(p, shown_designs(p, p.design("paper")), (1.0, 20.0), limit_db=3.0)
+    >>> [ln.get_label() for ln in fig.axes[0].get_lines()]
+    ['paper', '0 dB (three loops)', 'limit +3 dB']
+    """
+    f = fallback_grid_hz(platform, band_hz) if f_hz is None else np.asarray(f_hz, dtype=float)
+    e0, resp = _responses(platform, shown, f)
+    fig, ax = new_figure(1, 1, figsize=(8.0, 4.2))
+    a = ax[0, 0]
+    for s, r in resp:
+        a.semilogx(f, _db(r.Eacc / e0), label=s.label, **design_style(s.role))
+    a.axhline(0.0, color=STRUCTURE_COLORS["no_dob"], lw=0.8, ls=":", label="0 dB (three loops)")
+    if limit_db is not None and np.isfinite(limit_db):
+        a.plot(band_hz, [limit_db, limit_db], color=LIMIT_COLOR, lw=1.5, ls="-.", label=f"limit {limit_db:+g} dB")
+    a.axvspan(band_hz[0], band_hz[1], color="0.92", zorder=0, label="design band")
+    a.set_xlabel("frequency [Hz]")
+    a.set_ylabel("|E_acc / E_0| [dB]")
+    a.set_title("Fallback: ACC-DOB alone (Cfp = 0) against the three loops")
+    a.grid(True, which="both", alpha=0.3)
+    a.legend(fontsize=8, loc="best")
+    return fig
+
+
+# ------------------------------------------------------------------------------------ jitter budget
+@dataclass(frozen=True)
+class Budget:
+    """One design's jitter budget as drawn: label, role (``three_loops``, ``paper``, ``tuned``),
+    total and parts [urad RMS] (independent sources: the parts' variances add to the total's)."""
+
+    label: str
+    role: str
+    total_urad: float
+    parts_urad: dict[str, float]
+
+
+def budget_segments(b: Budget) -> dict[str, float]:
+    """Heights of the stacked segments [urad]: each part's share of the variance times the total.
+
+    RMS parts add in quadrature, not linearly, so stacking the RMS values would overstate the
+    total. A segment ``p_i^2 / total`` makes the bar exactly the total RMS with each part
+    occupying its share of the variance.
+
+    Examples
+    --------
+    >>> b = Budget("x", "tuned", 5.0, {"gyro white": 4.0, "ccd": 3.0})
+    >>> {k: round(v, 6) for k, v in budget_segments(b).items()}
+    {'gyro white': 3.2, 'ccd': 1.8}
+    """
+    return {k: v ** 2 / b.total_urad if b.total_urad > 0 else 0.0 for k, v in b.parts_urad.items()}
+
+
+def jitter_figure(budgets: Sequence[Budget], *, title: str = "") -> Any:
+    """Stacked bar per design of the line-of-sight jitter budget [urad RMS].
+
+    Each bar's height is the design's total RMS; its segments are the contributions' shares of
+    the variance (:func:`budget_segments`), coloured by
+    :data:`dualdob.plotting.CONTRIBUTION_COLORS`; the total is written above the bar.
+
+    Examples
+    --------
+    >>> fig = jitter_figure([Budget("three loops", "three_loops", 5.0, {"gyro white": 4.0, "ccd": 3.0})])
+    >>> round(sum(p.get_height() for p in fig.axes[0].patches), 6)
+    5.0
+    """
+    fig, ax = new_figure(1, 1, figsize=(5.0, 4.6))
+    a = ax[0, 0]
+    x = np.arange(len(budgets))
+    keys: list[str] = []
+    for b in budgets:
+        keys += [k for k in b.parts_urad if k not in keys]
+    bottom = np.zeros(len(budgets))
+    for k in keys:
+        h = np.array([budget_segments(b).get(k, 0.0) for b in budgets])
+        a.bar(x, h, 0.6, bottom=bottom, color=CONTRIBUTION_COLORS.get(k, "0.7"), edgecolor="white", lw=0.6, label=k)
+        bottom += h
+    top = max((b.total_urad for b in budgets), default=1.0)
+    for xi, b in zip(x, budgets):
+        a.text(xi, b.total_urad + 0.015 * top, f"{b.total_urad:.2f}", ha="center", va="bottom", fontsize=9)
+    a.set_xticks(x, [b.label for b in budgets])
+    a.set_ylim(0, top * 1.12)
+    a.set_ylabel("line-of-sight jitter [urad RMS]")
+    a.set_title(title or "Jitter budget (segments: share of the variance)")
+    a.grid(True, axis="y", alpha=0.3)
+    a.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=len(keys), frameon=False)
+    return fig

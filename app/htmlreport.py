@@ -14,7 +14,7 @@ import io
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-__all__ = ["Callout", "Figure", "Table", "Section", "figure_png", "render"]
+__all__ = ["Callout", "Figure", "Table", "Beside", "Section", "figure_png", "render"]
 
 
 @dataclass(frozen=True)
@@ -49,12 +49,20 @@ class Callout:
 
 
 @dataclass(frozen=True)
+class Beside:
+    """Items laid out side by side (wrapping below each other on a narrow page), e.g. a figure
+    and the table of its numbers."""
+
+    items: Sequence[Figure | Table | Callout]
+
+
+@dataclass(frozen=True)
 class Section:
     """A report section: a title, paragraphs, then figures and tables in order."""
 
     title: str
     paragraphs: Sequence[str] = ()
-    items: Sequence[Figure | Table | Callout] = field(default_factory=tuple)
+    items: Sequence[Figure | Table | Callout | Beside] = field(default_factory=tuple)
     preformatted: str = ""
 
 
@@ -75,8 +83,40 @@ table{border-collapse:collapse;margin:1em 0;font-size:0.92em}td,th{border:1px so
 th{background:#eee}td:first-child,th:first-child,td.t{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}
 img{max-width:100%;display:block}.callout{border-left:6px solid;padding:0.5em 1em;margin:1em 0}
 .callout p{margin:0.2em 0;font-weight:600}.callout ul{margin:0.3em 0}.ok{border-color:#2a7;background:#eefaf2}
+.beside{display:flex;flex-wrap:wrap;gap:1.5em;align-items:flex-start}.beside>figure{flex:1 1 380px;min-width:0;max-width:620px}
+.beside>table{flex:0 1 auto}
 .fail{border-color:#c33;background:#fdeeee}.warn{border-color:#d90;background:#fff7e6}pre{background:#f6f6f6;padding:0.8em;overflow-x:auto;font-size:0.8em}
 """
+
+
+def _item(out: list[str], item: Any) -> None:
+    if isinstance(item, Beside):
+        out.append("<div class=\"beside\">")
+        for it in item.items:
+            _item(out, it)
+        out.append("</div>")
+        return
+    if isinstance(item, Callout):
+        kind = item.kind if item.kind in ("ok", "fail", "warn") else "warn"
+        out.append(f"<div class=\"callout {kind}\" id=\"note-{html.escape(item.name)}\">"
+                   f"<p>{html.escape(item.headline)}</p>")
+        if item.lines:
+            out.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in item.lines) + "</ul>")
+        out.append("</div>")
+    elif isinstance(item, Figure):
+        b64 = base64.b64encode(item.png).decode("ascii")
+        out.append(f"<figure id=\"fig-{html.escape(item.name)}\"><img alt=\"{html.escape(item.caption)}\" "
+                   f"src=\"data:image/png;base64,{b64}\"><figcaption>{html.escape(item.caption)}</figcaption></figure>")
+    else:
+        out.append(f"<table id=\"tab-{html.escape(item.name)}\">")
+        if item.caption:
+            out.append(f"<caption>{html.escape(item.caption)}</caption>")
+        out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in item.header) + "</tr>")
+        for row in item.rows:
+            out.append("<tr>" + "".join(
+                (f"<td class=\"t\">{html.escape(c)}</td>" if j in item.text_columns else f"<td>{html.escape(c)}</td>")
+                for j, c in enumerate(row)) + "</tr>")
+        out.append("</table>")
 
 
 def render(title: str, sections: Sequence[Section], *, subtitle: str = "") -> str:
@@ -91,27 +131,7 @@ def render(title: str, sections: Sequence[Section], *, subtitle: str = "") -> st
         for p in sec.paragraphs:
             out.append(f"<p>{html.escape(p)}</p>")
         for item in sec.items:
-            if isinstance(item, Callout):
-                kind = item.kind if item.kind in ("ok", "fail", "warn") else "warn"
-                out.append(f"<div class=\"callout {kind}\" id=\"note-{html.escape(item.name)}\">"
-                           f"<p>{html.escape(item.headline)}</p>")
-                if item.lines:
-                    out.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in item.lines) + "</ul>")
-                out.append("</div>")
-            elif isinstance(item, Figure):
-                b64 = base64.b64encode(item.png).decode("ascii")
-                out.append(f"<figure id=\"fig-{html.escape(item.name)}\"><img alt=\"{html.escape(item.caption)}\" "
-                           f"src=\"data:image/png;base64,{b64}\"><figcaption>{html.escape(item.caption)}</figcaption></figure>")
-            else:
-                out.append(f"<table id=\"tab-{html.escape(item.name)}\">")
-                if item.caption:
-                    out.append(f"<caption>{html.escape(item.caption)}</caption>")
-                out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in item.header) + "</tr>")
-                for row in item.rows:
-                    out.append("<tr>" + "".join(
-                        (f"<td class=\"t\">{html.escape(c)}</td>" if j in item.text_columns else f"<td>{html.escape(c)}</td>")
-                        for j, c in enumerate(row)) + "</tr>")
-                out.append("</table>")
+            _item(out, item)
         if sec.preformatted:
             out.append(f"<pre>{html.escape(sec.preformatted)}</pre>")
         out.append("</section>")

@@ -18,11 +18,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .htmlreport import Callout, Figure, Section, Table, figure_png, render
+from .htmlreport import Beside, Callout, Figure, Section, Table, figure_png, render
 from dualdob.platform import Design, Platform
 from dualdob.plotting import new_figure
 
-__all__ = ["ReportInputs", "build_report", "load_report_inputs", "tf_text", "verdict"]
+__all__ = ["ReportInputs", "build_report", "load_report_inputs", "tf_text", "verdict", "goal_verdicts",
+           "disk_margin_rows"]
 
 #: A constraint counts as met when its margin is at least this (the tuner stops on the boundary of
 #: an active constraint, where rounding leaves margins of -1e-9).
@@ -122,7 +123,8 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
     -------
     headline : str
     ok : bool
-        Stable (both checks) and every constraint met.
+        Stable (both checks), every constraint met and every issue-15 goal recorded in
+        design.json met (disk margins, ACC-only fallback, Cfa = 0 stable, firmware format).
     checks : list of Check
     """
     doc = inp.design_doc or {}
@@ -162,32 +164,152 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
                             f"{_g(obj.get('worst_inband_db'), '+.2f')} dB at {_g(obj.get('worst_inband_freq_hz'), '.3g')} Hz"
                             + (f"; paper's design {_g(pap.get('band_average_db'), '+.2f')} dB (worst "
                                f"{_g(pap.get('worst_inband_db'), '+.2f')} dB)" if pap else "")))
-    dm = doc.get("disk_margins")
-    if isinstance(dm, Mapping) and dm:
-        checks.append(Check("disk margins (design.json)", None, _flat_text(dm)))
-    else:
+    goal_checks = goal_verdicts(doc)
+    if not any(c.what.startswith("disk margins") for c in goal_checks):
         m = analysis.margins
         checks.append(Check("classical margins, dual-DOB loops (disk margins: not in this design.json)", None, "; ".join(
             f"{k} GM {m[k].gain_margin_db:.2f} dB, PM {m[k].phase_margin_deg:.1f} deg" for k in m)))
-    for key in ("fallback", "jitter", "predicted_jitter"):
-        if key in doc and doc[key] is not None:
-            checks.append(Check(f"{key.replace('_', ' ')} (design.json)", None, _flat_text(doc[key])))
+    checks.extend(goal_checks)
+    goals_ok = all(c.ok is not False for c in goal_checks)
+    missed = [c.what.split(" (")[0] for c in goal_checks if c.ok is False]
     pn = doc.get("predicted_noise")
-    if isinstance(pn, Mapping) and isinstance(pn.get("tuned"), Mapping) and isinstance(pn.get("three_loops"), Mapping):
+    if (not isinstance(doc.get("jitter"), Mapping) and isinstance(pn, Mapping) and isinstance(pn.get("tuned"), Mapping)
+            and isinstance(pn.get("three_loops"), Mapping)):
+        pd = pn.get("paper_design")
         checks.append(Check("predicted jitter: LOS RMS from the sensors' white noise", None,
                             f"{_g(pn['tuned'].get('rms_urad'), '.2f')} urad against {_g(pn['three_loops'].get('rms_urad'), '.2f')}"
-                            f" urad for three loops ({_g(pn.get('increase_db'), '+.2f')} dB; {_g(pn.get('record_s'), 'g')} s "
-                            "record, drift not included)"))
+                            " urad for three loops"
+                            + (f", {_g(pd.get('rms_urad'), '.2f')} urad for the paper's design" if isinstance(pd, Mapping) else "")
+                            + f" ({_g(pn.get('increase_db'), '+.2f')} dB; {_g(pn.get('record_s'), 'g')} s "
+                            "record, drift not included; no disturbance PSD given)"))
     if inp.model is not None:
         warns = _fit_warnings(inp.model)
         checks.append(Check("identified models without fit warnings", not warns,
                             "none" if not warns else f"{len(warns)} warning(s): see 'Identified models'"))
-    ok = stable and cons_ok
+    ok = stable and cons_ok and goals_ok
     name = inp.design.name if inp.design is not None else "-"
     headline = (f"Design '{name}': {'stable' if stable else 'NOT STABLE'}; "
                 + ("every constraint met" if cons_ok and (bounded or dc) else
-                   ("no constraint record (not a design.json from dualdob tune)" if not bounded else "constraints NOT met")))
+                   ("no constraint record (not a design.json from dualdob tune)" if not bounded else "constraints NOT met"))
+                + ("" if not goal_checks else ("; every goal met" if goals_ok else "; goal NOT met: " + ", ".join(missed))))
     return headline, ok, checks
+
+
+_POINT_NAMES = {"u": "u (acceleration loop input)", "r_a": "r_a (acceleration reference)",
+                "v": "v (velocity reference)"}
+
+
+def _pt(dm: Mapping[str, Any], point: str) -> Mapping[str, Any]:
+    v = dm.get(point) if isinstance(dm, Mapping) else None
+    return v if isinstance(v, Mapping) else {}
+
+
+def _worst_disk_point(dm: Mapping[str, Any]) -> str | None:
+    """The break point whose alpha is smallest relative to its goal (the tightest one)."""
+    goal, des = dm.get("goal") or {}, dm.get("design") or {}
+    pts = [p for p in des if isinstance(des.get(p), Mapping) and des[p].get("alpha") is not None]
+    if not pts:
+        return None
+    return min(pts, key=lambda p: float(des[p]["alpha"]) / float(_pt(goal, p).get("alpha") or 1.0))
+
+
+def _gm_pm(x: Mapping[str, Any]) -> str:
+    return f"GM {_g(x.get('gain_margin_db'), '.2f')} dB / PM {_g(x.get('phase_margin_deg'), '.1f')} deg"
+
+
+def _budgets(doc: Mapping[str, Any]) -> tuple[str, list[Any]]:
+    """The jitter budgets to show: ``(source, [Budget, ...])`` from ``jitter`` (disturbance PSD +
+    white noise) when design.json has it, else from ``predicted_noise`` (white noise only)."""
+    from .figures import Budget
+
+    j = doc.get("jitter")
+    if isinstance(j, Mapping) and isinstance(j.get("budgets"), Mapping) and j["budgets"]:
+        out = []
+        for k, b in j["budgets"].items():
+            role = "three_loops" if b.get("structure") == "no_dob" else ("paper" if k == "paper" else "tuned")
+            out.append(Budget(str(k), role, float(b["total_urad"]), {kk: float(v) for kk, v in b["parts_urad"].items()}))
+        psd = j.get("psd") if isinstance(j.get("psd"), Mapping) else {}
+        src = (f"jitter (design.json): base disturbance PSD {Path(str(psd.get('source', '?'))).name} "
+               f"({psd.get('quantity', '?')}, {_g((psd.get('range_hz') or [None])[0], 'g')}-"
+               f"{_g((psd.get('range_hz') or [None, None])[-1], 'g')} Hz) through the loop plus the sensors' white noise")
+        return src, out
+    pn = doc.get("predicted_noise")
+    if isinstance(pn, Mapping):
+        out = []
+        for k, label, role in (("three_loops", "three loops", "three_loops"), ("paper_design", "paper", "paper"),
+                               ("tuned", str(doc.get("name") or "tuned"), "tuned")):
+            b = pn.get(k)
+            if isinstance(b, Mapping) and isinstance(b.get("by_source_urad"), Mapping):
+                out.append(Budget(label, role, float(b["rms_urad"]), {kk: float(v) for kk, v in b["by_source_urad"].items()}))
+        src = (f"predicted_noise (design.json): the sensors' white noise only ({_g(pn.get('record_s'), 'g')} s record, "
+               "drift not included); no disturbance PSD was given to dualdob tune (--disturbance-psd)")
+        return src, out
+    return "", []
+
+
+def goal_verdicts(doc: Mapping[str, Any]) -> list[Check]:
+    """Verdict lines of the issue-15 goals recorded in design.json (none for an older file).
+
+    One line each: disk margins (the tightest break point's GM/PM against its goal), the
+    ACC-only fallback (worst in-band excess over three loops against the limit), stability with
+    ``Cfa = 0``, the firmware format check (worst realisation error against its bound) and the
+    predicted jitter (total, and the three loops' and paper's for comparison).
+    """
+    out: list[Check] = []
+    dm = doc.get("disk_margins")
+    if isinstance(dm, Mapping) and isinstance(dm.get("design"), Mapping):
+        p = _worst_disk_point(dm)
+        if p is not None:
+            d, gl, t3 = _pt(dm["design"], p), _pt(dm.get("goal") or {}, p), _pt(dm.get("three_loops") or {}, p)
+            fig = (f"tightest at {p}: {_gm_pm(d)} at {_g(d.get('freq_hz'), '.3g')} Hz against the goal {_gm_pm(gl)}"
+                   f" (alpha {_g(d.get('alpha'), '.3f')} >= {_g(gl.get('alpha'), '.3f')})" if gl else
+                   f"tightest at {p}: {_gm_pm(d)} at {_g(d.get('freq_hz'), '.3g')} Hz")
+            if t3:
+                fig += f"; three loops {_gm_pm(t3)}"
+            met = dm.get("met")
+            out.append(Check("disk margins met at u, r_a, v (balanced disks)", None if met is None else bool(met), fig))
+    fb = doc.get("fallback") if isinstance(doc.get("fallback"), Mapping) else {}
+    ao = fb.get("acc_only")
+    if isinstance(ao, Mapping) and isinstance(ao.get("design"), Mapping):
+        d, lim, pap = ao["design"], ao.get("limit_db"), ao.get("paper")
+        fig = (f"worst in band {_g(d.get('worst_db'), '+.2f')} dB over three loops at {_g(d.get('freq_hz'), '.3g')} Hz"
+               + (f" against the limit {lim:+.2f} dB" if lim is not None else " (no limit set)")
+               + (f"; paper's design {_g(pap.get('worst_db'), '+.2f')} dB at {_g(pap.get('freq_hz'), '.3g')} Hz"
+                  if isinstance(pap, Mapping) else ""))
+        ok = None if lim is None else float(d["worst_db"]) <= float(lim) + MARGIN_TOL
+        out.append(Check("fallback ACC-DOB alone (Cfp = 0) within its limit", ok, fig))
+    co = fb.get("cfa_off")
+    if isinstance(co, Mapping) and "stable" in co:
+        out.append(Check("fallback Cfa = 0 (Cfp on) stable", bool(co["stable"]),
+                         f"multi-rate loop with CFA, CFA_GA zeroed: spectral radius {_g(co.get('spectral_radius'), '.6f')} "
+                         "per CCD frame"))
+    fw = doc.get("firmware")
+    if isinstance(fw, Mapping) and fw.get("format"):
+        checks = [c for c in fw.get("checks") or [] if isinstance(c, Mapping) and c.get("bound")]
+        if checks:
+            worst = max(checks, key=lambda c: (float("inf") if c.get("error") is None else float(c["error"])) / float(c["bound"]))
+            within = sum(1 for c in checks if c.get("ok"))
+            err = worst.get("error")
+            fig = (f"{fw['format']}: worst {worst.get('filter')} ({worst.get('realisation')}) "
+                   + (f"{float(err):.3g} of the output peak, {float(err) / float(worst['bound']):.2f} x the bound "
+                      if err is not None else "not representable, against the bound ")
+                   + f"{_g(worst.get('bound'), '.2g')} (export refuses above {_g(worst.get('refuse_above'), '.2g')}); "
+                   f"{within} of {len(checks)} realisations within the bound")
+        else:
+            fig = f"{fw['format']}: " + ("no check recorded" if fw.get("ok") is None else "checked")
+        if fw.get("format") == "none":
+            fig = "none: no format asked for (--firmware-format none); export checks its own format"
+        ok = None if fw.get("ok") is None else bool(fw["ok"])
+        out.append(Check(f"firmware format check ({fw['format']}) passed", ok, fig))
+    src, budgets = _budgets(doc)
+    j = doc.get("jitter")
+    if budgets and isinstance(j, Mapping):
+        tuned = [b for b in budgets if b.role == "tuned"]
+        others = [b for b in budgets if b.role != "tuned"]
+        fig = (f"{tuned[-1].total_urad:.2f} urad RMS" if tuned else "-") + " against " + ", ".join(
+            f"{b.total_urad:.2f} urad for {b.label}" for b in others) + " (disturbance PSD + sensors' white noise)"
+        out.append(Check("predicted jitter: LOS RMS, disturbance PSD and white noise", None, fig))
+    return out
 
 
 def _flat_text(obj: Any, prefix: str = "") -> str:
@@ -327,20 +449,101 @@ def _design_section(inp: ReportInputs, analysis: Any) -> Section:
                             "three loops PM [deg]"], rows, name="margins",
                            caption="Classical margins of each loop broken at its actuator input, dual-DOB and three loops "
                                    "(exact loop algebra on the platform's true plant)"))
-        dm = doc.get("disk_margins")
-        if isinstance(dm, Mapping) and dm:
-            items.append(Table(["disk margins (design.json)", "value"], _flat_rows(dm), name="disk_margins"))
     items.extend(_rejection_figures(inp))
     return Section("Design", paras, items)
 
 
-def _flat_rows(obj: Any, prefix: str = "") -> list[list[str]]:
-    if isinstance(obj, Mapping):
-        out: list[list[str]] = []
-        for k, v in obj.items():
-            out += _flat_rows(v, f"{prefix}{k}." if isinstance(v, Mapping) else f"{prefix}{k}")
-        return out
-    return [[prefix.rstrip("."), _g(obj) if not isinstance(obj, (list, tuple)) else ", ".join(_g(v) for v in obj)]]
+# ------------------------------------------------------------------------------- robustness, jitter
+def _band(doc: Mapping[str, Any]) -> tuple[float, float] | None:
+    band = doc.get("inputs", {}).get("options", {}).get("band_hz") if isinstance(doc.get("inputs"), Mapping) else None
+    return (float(band[0]), float(band[1])) if band else None
+
+
+def disk_margin_rows(dm: Mapping[str, Any]) -> list[list[str]]:
+    """Rows u, r_a, v of the disk-margin table: GM [dB] / PM [deg] of the three loops, the
+    paper's design, the tuned design and the goal, then whether the tuned design meets it."""
+    rows = []
+    cols = ("three_loops", "paper", "design", "goal")
+    for p in ("u", "r_a", "v"):
+        d, gl = _pt(dm.get("design") or {}, p), _pt(dm.get("goal") or {}, p)
+        if not d:
+            continue
+        row = [_POINT_NAMES[p]]
+        for c in cols:
+            x = _pt(dm.get(c) or {}, p)
+            row += [_g(x.get("gain_margin_db"), ".2f"), _g(x.get("phase_margin_deg"), ".1f")] if x else ["-", "-"]
+        met = "-" if not gl or d.get("alpha") is None else (
+            "yes" if float(d["alpha"]) >= float(gl["alpha"]) * (1 - 1e-6) else "NO")
+        rows.append(row + [_g(d.get("freq_hz"), ".3g"), met])
+    return rows
+
+
+def _robustness_section(inp: ReportInputs) -> Section | None:
+    from .figures import fallback_figure, shown_designs
+
+    doc = inp.design_doc or {}
+    dm = doc.get("disk_margins") if isinstance(doc.get("disk_margins"), Mapping) else None
+    fb = doc.get("fallback") if isinstance(doc.get("fallback"), Mapping) else None
+    if not dm and not fb:
+        return None
+    items: list[Any] = []
+    paras = []
+    if dm:
+        paras.append("Balanced disk margins (alpha = 1/max|S - 1/2|) with the loop broken at each point "
+                     "(DESIGN.md §9): the gain and phase a loop tolerates together. "
+                     + (f"Goal: {dm['rule']}." if dm.get("rule") else ""))
+        hdr = ["break point"] + [f"{c} {q}" for c in ("three loops", "paper's design", "tuned design", "goal")
+                                 for q in ("GM [dB]", "PM [deg]")] + ["tuned: at [Hz]", "tuned meets goal"]
+        items.append(Table(hdr, disk_margin_rows(dm), name="disk_margins", text_columns=(0, 10),
+                           caption="Disk margins at each loop-breaking point (design.json; exact loop algebra, dense grid)"))
+    ao = (fb or {}).get("acc_only") if isinstance((fb or {}).get("acc_only"), Mapping) else None
+    rows = []
+    if ao:
+        lim = ao.get("limit_db")
+        for k, label in (("design", "tuned design"), ("paper", "paper's design")):
+            x = ao.get(k)
+            if isinstance(x, Mapping):
+                met = "-" if lim is None else ("yes" if float(x["worst_db"]) <= float(lim) + MARGIN_TOL else "NO")
+                rows.append([f"ACC-DOB alone (Cfp = 0), {label}", f"worst in band {_g(x.get('worst_db'), '+.2f')} dB at "
+                             f"{_g(x.get('freq_hz'), '.3g')} Hz", "-" if lim is None else f"<= {lim:+.2f} dB", met])
+    co = (fb or {}).get("cfa_off")
+    if isinstance(co, Mapping) and "stable" in co:
+        rows.append(["Cfa = 0 (Cfp on), tuned design", f"spectral radius {_g(co.get('spectral_radius'), '.6f')} per CCD frame",
+                     "< 1", "yes" if co["stable"] else "NO"])
+    if rows:
+        items.append(Table(["fallback mode", "value", "goal", "met"], rows, name="fallback", text_columns=(0, 1, 2, 3),
+                           caption="Fallback modes: one observer switched off (sensor lost)"))
+    band = _band(doc)
+    if ao and band is not None and inp.design is not None:
+        lim = ao.get("limit_db")
+        fig = fallback_figure(inp.platform, shown_designs(inp.platform, inp.design), band,
+                              limit_db=None if lim is None else float(lim))
+        items.append(Figure(figure_png(fig), "ACC-DOB alone (position observer off): |E_acc/E_0| of the tuned design "
+                            "(solid) and the paper's (dashed) against the three loops (0 dB) and the goal's limit over "
+                            "the band (shaded), a decade either side", "fallback"))
+    return Section("Robustness and fallback modes", paras, items)
+
+
+_PART_ORDER = ("disturbance", "accel white", "gyro white", "ccd")
+
+
+def _jitter_section(inp: ReportInputs) -> Section | None:
+    from .figures import jitter_figure
+
+    src, budgets = _budgets(inp.design_doc or {})
+    if not budgets:
+        return None
+    parts = [k for k in _PART_ORDER if any(k in b.parts_urad for b in budgets)]
+    parts += [k for b in budgets for k in b.parts_urad if k not in parts]
+    rows = [[b.label, f"{b.total_urad:.2f}"] + [f"{b.parts_urad[k]:.2f}" if k in b.parts_urad else "-" for k in parts]
+            for b in budgets]
+    table = Table(["design", "total"] + parts, rows, name="jitter",
+                  caption="Line-of-sight jitter [urad RMS] per contribution; independent sources, so "
+                          "total = sqrt(sum of squares)")
+    fig = Figure(figure_png(jitter_figure(budgets)),
+                 "Jitter budget per design: bar height = total RMS, each segment the contribution's share of the variance",
+                 "jitter")
+    return Section("Jitter budget", [f"Source: {src}."], [Beside([fig, table])])
 
 
 # ------------------------------------------------------------------------------------------- verify
@@ -418,6 +621,8 @@ def build_report(inp: ReportInputs, *, title: str = "dualdob report") -> str:
         secs.append(_model_section(inp))
     if inp.design is not None or "paper" in inp.platform.designs:
         secs.append(_design_section(inp, analysis))
+    if inp.design is not None:
+        secs += [sec for sec in (_robustness_section(inp), _jitter_section(inp)) if sec is not None]
     if inp.design is not None:
         secs.append(_verify_section(inp)[0])
         secs.append(_firmware_section(inp))

@@ -15,7 +15,7 @@ import numpy as np
 
 from .atomic import atomic_path
 
-__all__ = ["IMAGE_FORMATS", "STRUCTURE_COLORS", "DESIGN_STYLES", "design_style", "check_image_path", "new_figure",
+__all__ = ["IMAGE_FORMATS", "STRUCTURE_COLORS", "DESIGN_STYLES", "CONTRIBUTION_COLORS", "LIMIT_COLOR", "design_style", "check_image_path", "new_figure",
            "save_figure", "phase_deg"]
 
 #: Colour of each loop structure in every figure.
@@ -24,6 +24,14 @@ STRUCTURE_COLORS = {"no_dob": "k", "acc_dob": "tab:blue", "dual_dob": "tab:red"}
 #: Line style and colour of each design role in every figure (the colour is used where one
 #: curve per design is drawn, e.g. ``|1 - Ga~ Cfa|``; structure curves keep the structure colour).
 DESIGN_STYLES = {"tuned": {"ls": "-", "color": "tab:green"}, "paper": {"ls": "--", "color": "tab:purple"}}
+
+#: Colour of each contribution of a jitter budget (stacked bars): none of the structure or design
+#: colours, so a budget segment is never read as a loop or a design.
+CONTRIBUTION_COLORS = {"disturbance": "tab:gray", "accel white": "tab:cyan", "gyro white": "tab:orange",
+                       "ccd": "tab:olive"}
+
+#: Colour of a goal's limit line (a bound the curves must stay under).
+LIMIT_COLOR = "tab:brown"
 
 #: File suffixes matplotlib writes.
 IMAGE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
