@@ -85,10 +85,11 @@ def test_report_parses_and_holds_every_figure(demo_dir):
     parser = _Collect()
     parser.feed(html)
     parser.close()
-    for fig in ("fig-fit", "fig-rejection", "fig-acc_dob", "fig-errors"):
+    for fig in ("fig-fit", "fig-rejection", "fig-acc_dob", "fig-fallback", "fig-jitter", "fig-errors"):
         png = parser.figures[fig]
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000, fig
-    for tab in ("tab-params", "tab-predicted_rejection", "tab-constraints", "tab-table1", "tab-coefficients"):
+    for tab in ("tab-params", "tab-predicted_rejection", "tab-constraints", "tab-disk_margins", "tab-fallback",
+                "tab-jitter", "tab-table1", "tab-coefficients"):
         assert len(parser.tables[tab]) >= 3, tab
 
 
@@ -206,7 +207,7 @@ def test_report_renders_in_headless_chromium(demo_dir, tmp_path_factory):
     assert page.errors == [], page.errors
     assert page.title == "dualdob report"
     figs = {im["id"]: im for im in page.images}
-    assert set(figs) >= {"fig-fit", "fig-rejection", "fig-acc_dob", "fig-errors"}
+    assert set(figs) >= {"fig-fit", "fig-rejection", "fig-acc_dob", "fig-fallback", "fig-jitter", "fig-errors"}
     for name, im in figs.items():
         assert im["complete"] and im["naturalWidth"] > 300 and im["naturalHeight"] > 200, (name, im)
         assert im["width"] > 300 and im["height"] > 200, (name, im)
@@ -341,3 +342,185 @@ def test_header_comment_pole_radius_is_computed(demo_dir):
     assert m.group(1) == worst.key and float(m.group(2)) == pytest.approx(worst.worst_radius["f64"], abs=6e-6)
     paper = max(api.export("paper").filters, key=lambda ef: ef.worst_radius["f64"])
     assert abs(worst.worst_radius["f64"] - paper.worst_radius["f64"]) > 1e-5   # this design's, not fixed text
+
+
+# ------------------------------------------------------------------ issue 15 goals in the report
+def _tables(html: str) -> dict[str, list[list[str]]]:
+    parser = _Collect()
+    parser.feed(html)
+    return parser.tables
+
+
+def test_report_goal_verdicts_match_design_json(demo_dir):
+    """One verdict line per goal, its figures design.json's: the tightest disk-margin point
+    (smallest alpha over its goal), the ACC-only worst excess against the limit, Cfa = 0, the
+    firmware check's worst realisation (largest error over bound)."""
+    doc = json.loads((demo_dir / "design.json").read_text())
+    rows = {r[0]: r for r in _tables((demo_dir / "report.html").read_text())["tab-verdict"][1:]}
+    dm = doc["disk_margins"]
+    tight = min(("u", "r_a", "v"), key=lambda p: dm["design"][p]["alpha"] / dm["goal"][p]["alpha"])
+    d, g = dm["design"][tight], dm["goal"][tight]
+    row = rows["disk margins met at u, r_a, v (balanced disks)"]
+    assert row[1] == ("yes" if dm["met"] else "NO")
+    assert (f"tightest at {tight}: GM {d['gain_margin_db']:.2f} dB / PM {d['phase_margin_deg']:.1f} deg at "
+            f"{d['freq_hz']:.3g} Hz against the goal GM {g['gain_margin_db']:.2f} dB / PM {g['phase_margin_deg']:.1f} deg") in row[2]
+    assert not any(k.startswith("classical margins") for k in rows)      # disk margins replace them
+    ao = doc["fallback"]["acc_only"]
+    row = rows["fallback ACC-DOB alone (Cfp = 0) within its limit"]
+    assert row[1] == ("yes" if ao["design"]["worst_db"] <= ao["limit_db"] else "NO")
+    assert (f"worst in band {ao['design']['worst_db']:+.2f} dB over three loops at {ao['design']['freq_hz']:.3g} Hz "
+            f"against the limit {ao['limit_db']:+.2f} dB; paper's design {ao['paper']['worst_db']:+.2f} dB") in row[2]
+    co = doc["fallback"]["cfa_off"]
+    row = rows["fallback Cfa = 0 (Cfp on) stable"]
+    assert row[1] == ("yes" if co["stable"] else "NO") and f"{co['spectral_radius']:.6f}" in row[2]
+    fw = doc["firmware"]
+    worst = max(fw["checks"], key=lambda c: c["error"] / c["bound"])
+    row = rows[f"firmware format check ({fw['format']}) passed"]
+    assert row[1] == ("yes" if fw["ok"] else "NO")
+    assert f"worst {worst['filter']} ({worst['realisation']}) {worst['error']:.3g} of the output peak" in row[2]
+    n_ok = sum(c["ok"] for c in fw["checks"])
+    assert f"{n_ok} of {len(fw['checks'])} realisations within the bound" in row[2]
+
+
+def test_report_goal_verdict_fails_when_a_goal_is_missed(demo_dir, platform):
+    """The recorded ACC-only excess above its limit, and Cfa = 0 unstable: both lines say NO,
+    the headline names them, the verdict is not ok."""
+    from dualdob.app.report import ReportInputs, _analysis, verdict
+    from dualdob.designfile import load_design
+
+    doc = json.loads((demo_dir / "design.json").read_text())
+    doc["fallback"]["acc_only"]["design"]["worst_db"] = doc["fallback"]["acc_only"]["limit_db"] + 0.4
+    doc["fallback"]["cfa_off"]["stable"] = False
+    inp = ReportInputs(platform=platform, design=load_design(demo_dir / "design.json"), design_doc=doc)
+    headline, ok, checks = verdict(inp, _analysis(inp))
+    assert not ok and "goal NOT met: fallback ACC-DOB alone, fallback Cfa = 0" in headline
+    assert [c.ok for c in checks if c.what.startswith("fallback")] == [False, False]
+
+
+def test_report_disk_margin_table_matches_design_json(demo_dir):
+    doc = json.loads((demo_dir / "design.json").read_text())
+    dm = doc["disk_margins"]
+    tab = _tables((demo_dir / "report.html").read_text())["tab-disk_margins"]
+    assert [r[0].split(" ")[0] for r in tab[1:]] == ["u", "r_a", "v"]
+    for row, p in zip(tab[1:], ("u", "r_a", "v")):
+        for j, col in enumerate(("three_loops", "paper", "design", "goal")):
+            assert float(row[1 + 2 * j]) == pytest.approx(dm[col][p]["gain_margin_db"], abs=0.006), (p, col)
+            assert float(row[2 + 2 * j]) == pytest.approx(dm[col][p]["phase_margin_deg"], abs=0.06), (p, col)
+        assert float(row[9]) == pytest.approx(dm["design"][p]["freq_hz"], rel=6e-3)
+        assert row[10] == ("yes" if dm["design"][p]["alpha"] >= dm["goal"][p]["alpha"] * (1 - 1e-6) else "NO")
+
+
+def test_fallback_figure_is_design_json_acc_only(demo_dir, platform):
+    """The fallback figure's curves, in band, peak at design.json's ACC-only worst excess (the
+    tuned and the paper's design), the limit line is the goal's; the figure spans a decade either
+    side of the band."""
+    from dualdob.app.figures import fallback_figure, shown_designs
+    from dualdob.designfile import load_design
+
+    doc = json.loads((demo_dir / "design.json").read_text())
+    ao = doc["fallback"]["acc_only"]
+    band = tuple(doc["inputs"]["options"]["band_hz"])
+    fig = fallback_figure(platform, shown_designs(platform, load_design(demo_dir / "design.json")), band,
+                          limit_db=ao["limit_db"])
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    for label, key in ((doc["name"], "design"), ("paper", "paper")):
+        f, y = lines[label].get_xdata(), lines[label].get_ydata()
+        assert f[0] == pytest.approx(band[0] / 10) and f[-1] == pytest.approx(band[1] * 10)
+        inband = (f >= band[0]) & (f <= band[1])
+        assert y[inband].max() == pytest.approx(ao[key]["worst_db"], abs=0.02), label
+    lim = lines[f"limit {ao['limit_db']:+g} dB"]
+    assert list(lim.get_ydata()) == [ao["limit_db"]] * 2 and list(lim.get_xdata()) == list(band)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def _jitter_rows(tab: list[list[str]]) -> dict[str, dict[str, float]]:
+    hdr = tab[0]
+    return {r[0]: {h: float(v) for h, v in zip(hdr[1:], r[1:]) if v != "-"} for r in tab[1:]}
+
+
+def test_report_jitter_budget_from_predicted_noise(demo_dir):
+    """Without a disturbance PSD the budget is design.json's predicted_noise (white noise),
+    and the section says so; each row's parts add in quadrature to its total."""
+    html = (demo_dir / "report.html").read_text()
+    sec = _section(html, "Jitter budget")
+    assert "Source: predicted_noise" in sec and 'id="fig-jitter"' in sec
+    rows = _jitter_rows(_tables(html)["tab-jitter"])
+    pn = json.loads((demo_dir / "design.json").read_text())["predicted_noise"]
+    name = json.loads((demo_dir / "design.json").read_text())["name"]
+    for label, key in (("three loops", "three_loops"), ("paper", "paper_design"), (name, "tuned")):
+        r = rows[label]
+        assert r["total"] == pytest.approx(pn[key]["rms_urad"], abs=0.006)
+        for part, v in pn[key]["by_source_urad"].items():
+            assert r[part] == pytest.approx(v, abs=0.006)
+        assert np.sqrt(sum(v ** 2 for k, v in r.items() if k != "total")) == pytest.approx(r["total"], abs=0.02)
+
+
+def test_report_jitter_budget_with_a_disturbance_psd(demo_dir, platform):
+    """With design.json's ``jitter`` (what tune --disturbance-psd writes; here made by
+    jitter_budget on the bundled PSD file) the section shows its budgets, disturbance first;
+    the stacked bars reach each total and each segment is the part's share of the variance."""
+    from dualdob.app.figures import Budget, budget_segments, jitter_figure
+    from dualdob.app.htmlreport import render
+    from dualdob.app.report import ReportInputs, _jitter_section, goal_verdicts
+    from dualdob.designfile import load_design
+    from dualdob.psdfile import read_psd
+    from dualdob.tuning.jitter import jitter_budget
+
+    from pathlib import Path as _P
+
+    psd = read_psd(_P(__file__).resolve().parents[1] / "data" / "base_rate_flat_1-20Hz.csv")
+    design = load_design(demo_dir / "design.json")
+    doc = json.loads((demo_dir / "design.json").read_text())
+    doc["jitter"] = {"psd": psd.to_dict(), "objective": "band", "budgets": {
+        k: jitter_budget(platform, d, psd, label=k).to_dict()
+        for k, d in (("three loops", None), ("paper", platform.design("paper")), (design.name, design))}}
+    sec = _jitter_section(ReportInputs(platform=platform, design=design, design_doc=doc))
+    html = render("t", [sec])
+    assert "Source: jitter (design.json): base disturbance PSD base_rate_flat_1-20Hz.csv" in html
+    tab = _tables(html)["tab-jitter"]
+    assert tab[0] == ["design", "total", "disturbance", "accel white", "gyro white", "ccd"]
+    rows = _jitter_rows(tab)
+    for k, b in doc["jitter"]["budgets"].items():
+        assert rows[k]["total"] == pytest.approx(b["total_urad"], abs=0.006)
+        assert rows[k]["disturbance"] == pytest.approx(b["parts_urad"]["disturbance"], abs=0.006)
+        assert np.sqrt(sum(v ** 2 for kk, v in rows[k].items() if kk != "total")) == pytest.approx(rows[k]["total"], abs=0.02)
+    # the verdict's jitter line: the tuned total against the others
+    jit = next(c for c in goal_verdicts(doc) if c.what.startswith("predicted jitter"))
+    tot = {k: b["total_urad"] for k, b in doc["jitter"]["budgets"].items()}
+    assert jit.figure.startswith(f"{tot[design.name]:.2f} urad RMS against {tot['three loops']:.2f} urad for three loops")
+    # the bars: one stack per design reaching its total, segments the shares of the variance
+    budgets = [Budget(k, "tuned", b["total_urad"], b["parts_urad"]) for k, b in doc["jitter"]["budgets"].items()]
+    fig = jitter_figure(budgets)
+    ax = fig.axes[0]
+    heights: dict[float, float] = {}
+    for patch in ax.patches:
+        heights[round(patch.get_x(), 6)] = heights.get(round(patch.get_x(), 6), 0.0) + patch.get_height()
+    assert sorted(heights.values()) == pytest.approx(sorted(tot.values()), rel=1e-9)
+    seg = budget_segments(budgets[0])
+    share = {k: v ** 2 / budgets[0].total_urad ** 2 for k, v in budgets[0].parts_urad.items()}
+    assert {k: v / budgets[0].total_urad for k, v in seg.items()} == pytest.approx(share)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def test_report_renders_an_older_design_json(demo_dir, platform):
+    """A design.json from before issue 15 (no disk_margins, fallback, firmware, jitter,
+    predicted_noise): the report renders with the classical margins in the verdict and neither
+    the robustness nor the jitter section."""
+    from dualdob.app.report import ReportInputs, build_report
+    from dualdob.designfile import load_design
+
+    doc = json.loads((demo_dir / "design.json").read_text())
+    for k in ("disk_margins", "fallback", "firmware", "notch_box_hz", "jitter", "predicted_noise"):
+        doc.pop(k, None)
+    html = build_report(ReportInputs(platform=platform, design=load_design(demo_dir / "design.json"), design_doc=doc,
+                                     verify_settings={"duration_s": 2.0, "transient_s": 1.0, "freqs_hz": [2.0]}))
+    rows = {r[0]: r for r in _tables(html)["tab-verdict"][1:]}
+    classical = rows["classical margins, dual-DOB loops (disk margins: not in this design.json)"]
+    assert "GM" in classical[2] and "PM" in classical[2]
+    assert not any(k.startswith(("disk margins", "fallback", "firmware", "predicted jitter")) for k in rows)
+    assert "<h2>Robustness and fallback modes</h2>" not in html and "<h2>Jitter budget</h2>" not in html
+    assert "every constraint met" in _section(html, "Verdict") and "goal" not in rows
