@@ -1,12 +1,20 @@
 """The pipeline report: one self-contained HTML file of a working folder's results.
 
-It opens with a verdict (stable or not, every constraint met or not, the band figures, the
-margins, the predicted jitter, the fit warnings). Then, each present when its input is: identified models (parameters, confidence
-intervals, the truth of a simulated sweep, Bode fit and residuals), the design (Cfa, Cfp
-parameters, predicted rejection, constraint values and margins, rejection curves of the paper's
-and the tuned design in the paper's Fig. 12 style, |1 - Ga~ Cfa|), the time-domain test (paper
-Table 1 comparison and Fig. 11-style error traces, simulated here with the verify settings)
-and the exported firmware coefficients (second-order sections per filter).
+It opens with a verdict (stable or not, every constraint met or not, the band figures, and,
+when design.json records the tuning goals of issue 15, one line per goal: disk margins at the
+tightest break point against the goal, the ACC-only fallback's worst excess against its limit,
+stability with Cfa = 0, the firmware format check's worst realisation against its bound, the
+predicted jitter beside the three loops' and the paper's; an older design.json gets the
+classical margins instead; then the fit warnings). Then, each present when its input is:
+identified models (parameters, confidence intervals, the truth of a simulated sweep, Bode fit
+and residuals), the design (Cfa, Cfp parameters, predicted rejection, constraint values and
+margins, rejection curves of the paper's and the tuned design in the paper's Fig. 12 style,
+|1 - Ga~ Cfa|), robustness and fallback modes (disk-margin table of the three loops, the
+paper's and the tuned design against the goal; |E_acc/E_0| with the position observer off),
+the jitter budget (stacked bars and their table: design.json's ``jitter`` when tuned with a
+disturbance PSD, else the white-noise ``predicted_noise``), the time-domain test (paper Table 1
+comparison and Fig. 11-style error traces, simulated here with the verify settings) and the
+exported firmware coefficients (second-order sections per filter).
 """
 
 from __future__ import annotations
