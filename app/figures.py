@@ -226,7 +226,7 @@ def jitter_figure(budgets: Sequence[Budget], *, title: str = "") -> Any:
     Examples
     --------
     >>> fig = jitter_figure([Budget("three loops", "three_loops", 5.0, {"gyro white": 4.0, "ccd": 3.0})])
-    >>> round(sum(p.get_height() for p in fig.axes[0].patches), 6)
+    >>> round(float(sum(p.get_height() for p in fig.axes[0].patches)), 6)
     5.0
     """
     fig, ax = new_figure(1, 1, figsize=(5.0, 4.6))

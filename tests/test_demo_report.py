@@ -524,3 +524,13 @@ def test_report_renders_an_older_design_json(demo_dir, platform):
     assert not any(k.startswith(("disk margins", "fallback", "firmware", "predicted jitter")) for k in rows)
     assert "<h2>Robustness and fallback modes</h2>" not in html and "<h2>Jitter budget</h2>" not in html
     assert "every constraint met" in _section(html, "Verdict") and "goal" not in rows
+
+
+def test_figure_examples():
+    """The Examples of the report's figures (fallback, jitter bars, segment heights) run."""
+    import doctest
+    import importlib
+
+    mod = importlib.import_module("dualdob.app.figures")
+    res = doctest.testmod(mod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
+    assert res.attempted >= 5 and res.failed == 0
