@@ -146,7 +146,8 @@ def fallback_figure(platform: Platform, shown: Sequence[ShownDesign], band_hz: t
     acceleration observer alone does worse than the three loops; the tuner bounds it in band by
     ``limit_db`` (``--acc-only-excess-db``). One curve per design in its role's colour and style
     (the exact loop algebra, :func:`dualdob.tuning.loops.loop_response`), 0 dB dotted, the limit
-    over the band in :data:`dualdob.plotting.LIMIT_COLOR`, the band shaded.
+    over the band in :data:`dualdob.plotting.LIMIT_COLOR`, the band shaded, each design's worst
+    in-band point marked and labelled.
 
     Parameters
     ----------
@@ -174,8 +175,16 @@ def fallback_figure(platform: Platform, shown: Sequence[ShownDesign], band_hz: t
     e0, resp = _responses(platform, shown, f)
     fig, ax = new_figure(1, 1, figsize=(8.0, 4.2))
     a = ax[0, 0]
+    inband = (f >= band_hz[0]) & (f <= band_hz[1])
     for s, r in resp:
-        a.semilogx(f, _db(r.Eacc / e0), label=s.label, **design_style(s.role))
+        y = _db(r.Eacc / e0)
+        st = design_style(s.role)
+        a.semilogx(f, y, label=s.label, **st)
+        if inband.any():      # the worst in-band point, the figure the goal bounds
+            i = np.flatnonzero(inband)[np.argmax(y[inband])]
+            a.scatter([f[i]], [y[i]], color=st["color"], s=28, zorder=5)
+            a.annotate(f"{y[i]:+.2f} dB at {f[i]:.3g} Hz", (f[i], y[i]), textcoords="offset points", xytext=(6, 6),
+                       fontsize=8, color=st["color"])
     a.axhline(0.0, color=STRUCTURE_COLORS["no_dob"], lw=0.8, ls=":", label="0 dB (three loops)")
     if limit_db is not None and np.isfinite(limit_db):
         a.plot(band_hz, [limit_db, limit_db], color=LIMIT_COLOR, lw=1.5, ls="-.", label=f"limit {limit_db:+g} dB")

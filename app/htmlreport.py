@@ -36,6 +36,9 @@ class Table:
     caption: str = ""
     text_columns: Sequence[int] = (0,)
     """Columns of text (left-aligned); the others are numbers (right-aligned)."""
+    groups: Sequence[tuple[str, int]] = ()
+    """Optional row above the header: ``(label, number of columns spanned)``, e.g.
+    ``[("", 1), ("three loops", 2)]``; the spans add up to the header's length."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +87,7 @@ th{background:#eee}td:first-child,th:first-child,td.t{text-align:left}figure{mar
 img{max-width:100%;display:block}.callout{border-left:6px solid;padding:0.5em 1em;margin:1em 0}
 .callout p{margin:0.2em 0;font-weight:600}.callout ul{margin:0.3em 0}.ok{border-color:#2a7;background:#eefaf2}
 .beside{display:flex;flex-wrap:wrap;gap:1.5em;align-items:flex-start}.beside>figure{flex:1 1 380px;min-width:0;max-width:620px}
-.beside>table{flex:0 1 auto}
+.beside>table{flex:0 1 auto}tr.group th{text-align:center}
 .fail{border-color:#c33;background:#fdeeee}.warn{border-color:#d90;background:#fff7e6}pre{background:#f6f6f6;padding:0.8em;overflow-x:auto;font-size:0.8em}
 """
 
@@ -111,6 +114,9 @@ def _item(out: list[str], item: Any) -> None:
         out.append(f"<table id=\"tab-{html.escape(item.name)}\">")
         if item.caption:
             out.append(f"<caption>{html.escape(item.caption)}</caption>")
+        if item.groups:
+            out.append("<tr class=\"group\">" + "".join(
+                f"<th colspan=\"{n}\">{html.escape(g)}</th>" for g, n in item.groups) + "</tr>")
         out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in item.header) + "</tr>")
         for row in item.rows:
             out.append("<tr>" + "".join(

@@ -500,9 +500,9 @@ def _robustness_section(inp: ReportInputs) -> Section | None:
         paras.append("Balanced disk margins (alpha = 1/max|S - 1/2|) with the loop broken at each point "
                      "(DESIGN.md §9): the gain and phase a loop tolerates together. "
                      + (f"Goal: {dm['rule']}." if dm.get("rule") else ""))
-        hdr = ["break point"] + [f"{c} {q}" for c in ("three loops", "paper's design", "tuned design", "goal")
-                                 for q in ("GM [dB]", "PM [deg]")] + ["tuned: at [Hz]", "tuned meets goal"]
-        items.append(Table(hdr, disk_margin_rows(dm), name="disk_margins", text_columns=(0, 10),
+        hdr = ["break point"] + ["GM [dB]", "PM [deg]"] * 4 + ["at [Hz]", "meets goal"]
+        groups = [("", 1), ("three loops", 2), ("paper's design", 2), ("tuned design", 2), ("goal", 2), ("tuned design", 2)]
+        items.append(Table(hdr, disk_margin_rows(dm), name="disk_margins", text_columns=(0, 10), groups=groups,
                            caption="Disk margins at each loop-breaking point (design.json; exact loop algebra, dense grid)"))
     ao = (fb or {}).get("acc_only") if isinstance((fb or {}).get("acc_only"), Mapping) else None
     rows = []

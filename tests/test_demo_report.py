@@ -401,8 +401,10 @@ def test_report_disk_margin_table_matches_design_json(demo_dir):
     doc = json.loads((demo_dir / "design.json").read_text())
     dm = doc["disk_margins"]
     tab = _tables((demo_dir / "report.html").read_text())["tab-disk_margins"]
-    assert [r[0].split(" ")[0] for r in tab[1:]] == ["u", "r_a", "v"]
-    for row, p in zip(tab[1:], ("u", "r_a", "v")):
+    assert tab[0] == ["", "three loops", "paper's design", "tuned design", "goal", "tuned design"]   # column groups
+    assert tab[1][1:5] == ["GM [dB]", "PM [deg]"] * 2
+    assert [r[0].split(" ")[0] for r in tab[2:]] == ["u", "r_a", "v"]
+    for row, p in zip(tab[2:], ("u", "r_a", "v")):
         for j, col in enumerate(("three_loops", "paper", "design", "goal")):
             assert float(row[1 + 2 * j]) == pytest.approx(dm[col][p]["gain_margin_db"], abs=0.006), (p, col)
             assert float(row[2 + 2 * j]) == pytest.approx(dm[col][p]["phase_margin_deg"], abs=0.06), (p, col)
