@@ -176,24 +176,27 @@ def fallback_figure(platform: Platform, shown: Sequence[ShownDesign], band_hz: t
     fig, ax = new_figure(1, 1, figsize=(8.0, 4.2))
     a = ax[0, 0]
     inband = (f >= band_hz[0]) & (f <= band_hz[1])
+    top = 0.0
     for s, r in resp:
         y = _db(r.Eacc / e0)
         st = design_style(s.role)
         a.semilogx(f, y, label=s.label, **st)
         if inband.any():      # the worst in-band point, the figure the goal bounds
             i = np.flatnonzero(inband)[np.argmax(y[inband])]
-            a.scatter([f[i]], [y[i]], color=st["color"], s=28, zorder=5)
-            a.annotate(f"{y[i]:+.2f} dB at {f[i]:.3g} Hz", (f[i], y[i]), textcoords="offset points", xytext=(6, 6),
-                       fontsize=8, color=st["color"])
+            a.scatter([f[i]], [y[i]], color=st["color"], s=28, zorder=5,
+                      label=f"{s.label}: worst in band {y[i]:+.2f} dB at {f[i]:.3g} Hz")
+            top = max(top, float(y[i]))
     a.axhline(0.0, color=STRUCTURE_COLORS["no_dob"], lw=0.8, ls=":", label="0 dB (three loops)")
     if limit_db is not None and np.isfinite(limit_db):
         a.plot(band_hz, [limit_db, limit_db], color=LIMIT_COLOR, lw=1.5, ls="-.", label=f"limit {limit_db:+g} dB")
+        top = max(top, float(limit_db))
     a.axvspan(band_hz[0], band_hz[1], color="0.92", zorder=0, label="design band")
+    a.set_ylim(top=top + 3.0)
     a.set_xlabel("frequency [Hz]")
     a.set_ylabel("|E_acc / E_0| [dB]")
     a.set_title("Fallback: ACC-DOB alone (Cfp = 0) against the three loops")
     a.grid(True, which="both", alpha=0.3)
-    a.legend(fontsize=8, loc="best")
+    a.legend(fontsize=8, loc="lower left")
     return fig
 
 

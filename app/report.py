@@ -546,8 +546,7 @@ def _jitter_section(inp: ReportInputs) -> Section | None:
     rows = [[b.label, f"{b.total_urad:.2f}"] + [f"{b.parts_urad[k]:.2f}" if k in b.parts_urad else "-" for k in parts]
             for b in budgets]
     table = Table(["design", "total"] + parts, rows, name="jitter",
-                  caption="Line-of-sight jitter [urad RMS] per contribution; independent sources, so "
-                          "total = sqrt(sum of squares)")
+                  caption="Jitter [urad RMS]; total = sqrt(sum of the parts' squares)")
     fig = Figure(figure_png(jitter_figure(budgets)),
                  "Jitter budget per design: bar height = total RMS, each segment the contribution's share of the variance",
                  "jitter")

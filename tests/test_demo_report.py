@@ -430,6 +430,8 @@ def test_fallback_figure_is_design_json_acc_only(demo_dir, platform):
         assert f[0] == pytest.approx(band[0] / 10) and f[-1] == pytest.approx(band[1] * 10)
         inband = (f >= band[0]) & (f <= band[1])
         assert y[inband].max() == pytest.approx(ao[key]["worst_db"], abs=0.02), label
+        marker = next(c for c in fig.axes[0].collections if c.get_label().startswith(f"{label}: worst in band"))
+        assert marker.get_offsets()[0][1] == pytest.approx(ao[key]["worst_db"], abs=0.02)
     lim = lines[f"limit {ao['limit_db']:+g} dB"]
     assert list(lim.get_ydata()) == [ao["limit_db"]] * 2 and list(lim.get_xdata()) == list(band)
     import matplotlib.pyplot as plt
