@@ -241,7 +241,7 @@ def jitter_figure(budgets: Sequence[Budget], *, title: str = "") -> Any:
     >>> round(float(sum(p.get_height() for p in fig.axes[0].patches)), 6)
     5.0
     """
-    fig, ax = new_figure(1, 1, figsize=(5.0, 4.6))
+    fig, ax = new_figure(1, 1, figsize=(4.4, 4.2))
     a = ax[0, 0]
     x = np.arange(len(budgets))
     keys: list[str] = []
@@ -258,7 +258,7 @@ def jitter_figure(budgets: Sequence[Budget], *, title: str = "") -> Any:
     a.set_xticks(x, [b.label for b in budgets])
     a.set_ylim(0, top * 1.12)
     a.set_ylabel("line-of-sight jitter [urad RMS]")
-    a.set_title(title or "Jitter budget (segments: share of the variance)")
+    a.set_title(title or "Jitter budget (segments: share of the variance)", fontsize=10)
     a.grid(True, axis="y", alpha=0.3)
     a.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=len(keys), frameon=False)
     return fig

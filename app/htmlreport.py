@@ -86,7 +86,7 @@ table{border-collapse:collapse;margin:1em 0;font-size:0.92em}td,th{border:1px so
 th{background:#eee}td:first-child,th:first-child,td.t{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}
 img{max-width:100%;display:block}.callout{border-left:6px solid;padding:0.5em 1em;margin:1em 0}
 .callout p{margin:0.2em 0;font-weight:600}.callout ul{margin:0.3em 0}.ok{border-color:#2a7;background:#eefaf2}
-.beside{display:flex;flex-wrap:wrap;gap:1.5em;align-items:flex-start}.beside>figure{flex:1 1 430px;min-width:0;max-width:620px}
+.beside{display:flex;flex-wrap:wrap;gap:1.5em;align-items:flex-start}.beside>figure{flex:1 1 360px;min-width:0;max-width:620px}
 .beside>table{flex:0 1 auto}tr.group th{text-align:center}
 .fail{border-color:#c33;background:#fdeeee}.warn{border-color:#d90;background:#fff7e6}pre{background:#f6f6f6;padding:0.8em;overflow-x:auto;font-size:0.8em}
 """
