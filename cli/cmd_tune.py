@@ -242,11 +242,12 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
     click.echo("constraints (value / limit / margin):")
     for k, v in ev.values.items():
+        where = f" at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
         if v.get("margin") is None:
-            click.echo(f"  {k:48s} {v['value']:9.4g} at {v['freq_hz']:.3g} Hz (cannot be bounded there)")
+            why = "cannot be bounded there" if v.get("freq_hz") is not None else "reported, not bounded"
+            click.echo(f"  {k:48s} {v['value']:9.4g}{where} ({why})")
         else:
-            where = f"  at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
-            click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g}{where}")
+            click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g} {where}")
     dc = doc["dense_check"]
     if dc["exceeded"]:
         click.echo(f"dense check ({dc['points']} points): between the tuning grid's points " + "; ".join(
