@@ -47,7 +47,7 @@ def shown_designs(platform: Platform, design: Design | None, *, with_paper: bool
     return out
 
 
-def _responses(platform: Platform, shown: Sequence[ShownDesign], f_hz: np.ndarray) -> tuple[np.ndarray, list]:
+def design_responses(platform: Platform, shown: Sequence[ShownDesign], f_hz: np.ndarray) -> tuple[np.ndarray, list]:
     from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
     w = hz_to_rad(f_hz)
@@ -118,7 +118,7 @@ def rejection_figure(platform: Platform, shown: Sequence[ShownDesign], *, band_h
     [3, 2]
     """
     f = figure_grid_hz(platform) if f_hz is None else np.asarray(f_hz, dtype=float)
-    e0, resp = _responses(platform, shown, f)
+    e0, resp = design_responses(platform, shown, f)
     fig, ax = new_figure(2, 1, figsize=(8.0, 7.0))
     draw_rejection(ax[0, 0], f, e0, resp, band_hz=band_hz, title=title)
     draw_acc_dob(ax[1, 0], f, resp, band_hz=band_hz)
@@ -172,7 +172,7 @@ def fallback_figure(platform: Platform, shown: Sequence[ShownDesign], band_hz: t
     ['paper', '0 dB (three loops)', 'limit +3 dB']
     """
     f = fallback_grid_hz(platform, band_hz) if f_hz is None else np.asarray(f_hz, dtype=float)
-    e0, resp = _responses(platform, shown, f)
+    e0, resp = design_responses(platform, shown, f)
     fig, ax = new_figure(1, 1, figsize=(8.0, 4.2))
     a = ax[0, 0]
     inband = (f >= band_hz[0]) & (f <= band_hz[1])

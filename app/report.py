@@ -26,9 +26,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .htmlreport import Beside, Callout, Figure, Section, Table, figure_png, render
 from dualdob.platform import Design, Platform
 from dualdob.plotting import new_figure
+
+from .htmlreport import Beside, Callout, Figure, Section, Table, figure_png, render
 
 __all__ = ["ReportInputs", "build_report", "load_report_inputs", "tf_text", "verdict", "goal_verdicts",
            "disk_margin_rows"]
@@ -380,14 +381,14 @@ def _model_section(inp: ReportInputs) -> Section:
 
 # ------------------------------------------------------------------------------------------- design
 def _rejection_figures(inp: ReportInputs) -> list[Figure]:
-    from .figures import _responses, draw_acc_dob, draw_rejection, figure_grid_hz, shown_designs
+    from .figures import design_responses, draw_acc_dob, draw_rejection, figure_grid_hz, shown_designs
 
     p = inp.platform
     doc = inp.design_doc or {}
     band = doc.get("inputs", {}).get("options", {}).get("band_hz") if isinstance(doc.get("inputs"), Mapping) else None
     band_t = (float(band[0]), float(band[1])) if band else None
     f = figure_grid_hz(p, 800)
-    e0, resp = _responses(p, shown_designs(p, inp.design), f)
+    e0, resp = design_responses(p, shown_designs(p, inp.design), f)
     fig, ax = new_figure(1, 1, figsize=(8.0, 4.8))
     draw_rejection(ax[0, 0], f, e0, resp, band_hz=band_t)
     ax[0, 0].set_xlabel("frequency [Hz]")
@@ -645,9 +646,8 @@ def load_report_inputs(platform: Platform, folder: str | Path | None = None, *, 
     from dualdob.designfile import load_design
     from dualdob.errors import DualdobInputError
     from dualdob.modelfile import load_model
-    from dualdob.sweepfile import read_sweep
-
     from dualdob.sniff import expect
+    from dualdob.sweepfile import read_sweep
 
     base = Path(folder) if folder else Path(".")
 

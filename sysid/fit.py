@@ -50,7 +50,8 @@ from .forms import (
 )
 from .wls import WLSResult, fisher_covariance, stacked, weighted_fit
 
-__all__ = ["fit_ga", "fit_gp", "crb_ga", "crb_gp", "FitLines", "select_lines", "velocity_to_position"]
+__all__ = ["fit_ga", "fit_gp", "crb_ga", "crb_gp", "FitLines", "select_lines", "velocity_to_position", "frf_used", "make_param",
+           "fit_quality", "sk_fit", "clean_json"]
 
 Z95 = 1.959963984540054
 
@@ -140,8 +141,8 @@ class _WithExcluded:
 
 
 # ------------------------------------------------------------------------------ linear start
-def _sk(w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: Sequence[int], den_pows: Sequence[int],
-        iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
+def sk_fit(w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: Sequence[int], den_pows: Sequence[int],
+           iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
     """Sanathanan–Koerner: ``N = sum b_i s^i`` (powers ``num_pows``), ``D = 1 + sum a_j s^j``.
 
     Returns ``(b, a)`` for the given powers.
@@ -170,11 +171,11 @@ def _sk(w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: Sequence[int], d
 def _ga_start(w: np.ndarray, H: np.ndarray, sd: np.ndarray, Ta_fixed: float | None) -> np.ndarray:
     try:
         if Ta_fixed is None:
-            b, a = _sk(w, H, sd, [2], [1, 2, 3])
+            b, a = sk_fit(w, H, sd, [2], [1, 2, 3])
             p = _cubic_to_params(b[0], np.array([a[2], a[1], a[0], 1.0]))
         else:
             Hq = H * (1 + 1j * w * Ta_fixed)
-            b, a = _sk(w, Hq, sd * np.abs(1 + 1j * w * Ta_fixed), [2], [1, 2])
+            b, a = sk_fit(w, Hq, sd * np.abs(1 + 1j * w * Ta_fixed), [2], [1, 2])
             if a[1] <= 0:
                 raise ValueError
             wn = 1 / np.sqrt(a[1])
@@ -191,13 +192,15 @@ def _ga_start(w: np.ndarray, H: np.ndarray, sd: np.ndarray, Ta_fixed: float | No
 
 
 # ------------------------------------------------------------------------------ helpers
-def _param(value: float, sd: float | None, unit: str, note: str = "") -> Param:
+def make_param(value: float, sd: float | None, unit: str, note: str = "") -> Param:
+    """A fitted parameter with its 95 % interval ``value +- 1.96 sd`` (none when ``sd`` is None)."""
     ci = None if sd is None else (float(value - Z95 * sd), float(value + Z95 * sd))
     return Param(float(value), unit, ci, note)
 
 
-def _quality(f: np.ndarray, H: np.ndarray, G: np.ndarray, v: np.ndarray, nb: int = 4) -> dict[str, Any]:
-    """Fit quality in up to ``nb`` log-equal bands: rms/max relative error, dB, degrees, chi2/line."""
+def fit_quality(f: np.ndarray, H: np.ndarray, G: np.ndarray, v: np.ndarray, nb: int = 4) -> dict[str, Any]:
+    """Fit quality of ``G`` against ``H`` (line variance ``v``) at ``f`` [Hz] in up to ``nb`` log-equal bands:
+    rms/max relative error, dB, degrees, chi2/line."""
     edges = np.geomspace(f[0], f[-1] * (1 + 1e-12), nb + 1) if f[-1] > f[0] else np.array([f[0], f[0] * 1.000001])
     bands = []
     for lo, hi in zip(edges[:-1], edges[1:]):
@@ -228,7 +231,8 @@ def clean_json(x: Any) -> Any:
     return x
 
 
-def _frf_used(L: FitLines) -> FRFData:
+def frf_used(L: FitLines) -> FRFData:
+    """The lines a fit used, as the FRF stored in model.json."""
     return FRFData(L.freq_hz, L.H, L.coherence, L.variance if L.variance_known else None)
 
 
@@ -365,7 +369,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         warn.append(f"Ga fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
     sd_of = {GA_PARAMS[k]: float(sds[i]) for i, k in enumerate(free)}
-    params = {n: _param(p[i], sd_of.get(n), GA_UNITS[n], notes.get(n, "")) for i, n in enumerate(GA_PARAMS)}
+    params = {n: make_param(p[i], sd_of.get(n), GA_UNITS[n], notes.get(n, "")) for i, n in enumerate(GA_PARAMS)}
     for n, ci in one_sided.items():
         params[n] = Param(params[n].value, params[n].unit, ci, params[n].note)
     G = ga_response(p, w) if sampling_hz is None else ga_response_zoh(p, w, sampling_hz)
@@ -373,10 +377,10 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
                "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,
                "known_delay_s": float(known_delay_s), "sampling": "none" if sampling_hz is None else f"zoh at {sampling_hz:g} Hz",
                "sampling_hz": None if sampling_hz is None else float(sampling_hz),
-               "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
+               "fit_band_hz": [float(f[0]), float(f[-1])], **fit_quality(f, H, G, v)}
     return FittedModel(form=GA_FORM, params=params, tf=ga_rational(p), delay_s=0.0,
                        covariance=r.cov, covariance_params=tuple(GA_PARAMS[k] for k in free),
-                       frf=_frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f),
+                       frf=frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f),
                        lines_excluded=L.excluded)
 
 
@@ -429,10 +433,10 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
     # linear start: K - H s (a2 s^2 + a1 s) = H s  (K free) or  -H s (a2 s^2 + a1 s) = H s - 1
     s = 1j * w
     if fit_gain:
-        b, a = _sk(w, H * s, sd * w, [0], [1, 2])
+        b, a = sk_fit(w, H * s, sd * w, [0], [1, 2])
         K0 = float(b[0])
     else:
-        b, a = _sk(w, H * s - 0, sd * w, [0], [1, 2])  # K from the same fit, then rescaled
+        b, a = sk_fit(w, H * s - 0, sd * w, [0], [1, 2])  # K from the same fit, then rescaled
         K0 = 1.0
     a1_0, a2_0 = float(abs(a[0])), float(abs(a[1]))
     if not (np.isfinite(a1_0) and a1_0 > 0):
@@ -555,20 +559,20 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
     if r.scaled and L.variance_known:
         warn.append(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
-    params: dict[str, Param] = {"T1": _param(T1, sdT1, "s", notes.get("T1", "")),
-                                "T2": _param(T2, sdT2, "s", notes.get("T2", ""))}
+    params: dict[str, Param] = {"T1": make_param(T1, sdT1, "s", notes.get("T1", "")),
+                                "T2": make_param(T2, sdT2, "s", notes.get("T2", ""))}
     if fit_gain:
-        params["K"] = _param(K_, sd_of(r, names, "K"), "1")
+        params["K"] = make_param(K_, sd_of(r, names, "K"), "1")
     if fit_delay:
-        params["delay"] = _param(dl, sd_of(r, names, "delay") if delay_free else None, "s", notes.get("delay", ""))
+        params["delay"] = make_param(dl, sd_of(r, names, "delay") if delay_free else None, "s", notes.get("delay", ""))
     G = gp_response(K_, a1, a2, w, dl)
     quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
                "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,
                "parametrisation": {"a": "a1 = T1 + T2, a2 = T1 T2", "double": "T1 = T2 = T", "single": "T2 = 0"}[final_mode],
-               "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
+               "fit_band_hz": [float(f[0]), float(f[-1])], **fit_quality(f, H, G, v)}
     return FittedModel(form=GP_FORM if (fit_gain or fit_delay) else "1 / (s (T1 s + 1)(T2 s + 1))", params=params,
                        tf=gp_rational(K_, a1, a2), delay_s=float(dl), covariance=r.cov, covariance_params=tuple(names),
-                       frf=_frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
+                       frf=frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
 
 
 def crb_gp(K: float, T1: float, T2: float, freq_hz: np.ndarray, variance: np.ndarray, *, fit_gain: bool = False,

@@ -34,7 +34,7 @@ import scipy.stats
 from dualdob.modelfile import FittedModel
 
 from .errors import IdentificationError
-from .fit import _frf_used, _param, _quality, _sk, clean_json, fit_gp, select_lines, velocity_to_position
+from .fit import clean_json, fit_gp, fit_quality, frf_used, make_param, select_lines, sk_fit, velocity_to_position
 from .forms import gp_jacobian, gp_rational, gp_response
 from .wls import weighted_fit
 
@@ -85,7 +85,7 @@ def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False
     w = 2 * np.pi * f
     H, v = L.H, L.variance
     s = 1j * w
-    b, a = _sk(w, H * s, np.sqrt(v) * w, [0], [1, 2])
+    b, a = sk_fit(w, H * s, np.sqrt(v) * w, [0], [1, 2])
     K0 = float(b[0]) if fit_gain and np.isfinite(b[0]) and b[0] > 0 else 1.0
     a1_0 = float(abs(a[0])) if np.isfinite(a[0]) and a[0] != 0 else 1.0 / w[-1]
     a2_0 = float(abs(a[1])) if np.isfinite(a[1]) and a[1] != 0 else (a1_0 / 2) ** 2
@@ -147,19 +147,19 @@ def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False
         warn.append(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
     sd_of = dict(zip(out_names, sds))
-    params = {"wv": _param(wv, sd_of["wv"], "rad/s"), "xv": _param(xv, sd_of["xv"], "1")}
+    params = {"wv": make_param(wv, sd_of["wv"], "rad/s"), "xv": make_param(xv, sd_of["xv"], "1")}
     if fit_gain:
-        params["K"] = _param(K, sd_of["K"], "1")
+        params["K"] = make_param(K, sd_of["K"], "1")
     if fit_delay:
-        params["delay"] = _param(dl, sd_of.get("delay") if delay_free else None, "s", notes.get("delay", ""))
+        params["delay"] = make_param(dl, sd_of.get("delay") if delay_free else None, "s", notes.get("delay", ""))
     G = gp_response(K, a1, a2, w, dl)
     quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
                "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond, "gp_form": "resonant",
                "parametrisation": "fitted in a1 = 2 xv/wv, a2 = 1/wv^2; covariance mapped by the delta method",
-               "n_params": len(names), "fit_band_hz": [float(f[0]), float(f[-1])], **_quality(f, H, G, v)}
+               "n_params": len(names), "fit_band_hz": [float(f[0]), float(f[-1])], **fit_quality(f, H, G, v)}
     return FittedModel(form=RESONANT_FORM if (fit_gain or fit_delay) else "1 / (s (s^2/wv^2 + 2 xv s/wv + 1))",
                        params=params, tf=gp_rational(K, a1, a2), delay_s=float(dl), covariance=cov,
-                       covariance_params=tuple(out_names), frf=_frf_used(L), quality=clean_json(quality),
+                       covariance_params=tuple(out_names), frf=frf_used(L), quality=clean_json(quality),
                        lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
 
 
