@@ -185,6 +185,14 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
     _print_text(res, input_paths, platform.name, output, plot_path, diag)
 
 
+def _quiet(fit: Any, *args: Any, **kw: Any) -> Any:
+    """A fit whose warnings are not wanted (the per-experiment fits behind --merge's variances)."""
+    from dualdob.errors import collect_warnings
+
+    with collect_warnings():
+        return fit(*args, **kw)
+
+
 def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     """Identify on the pooled FRFs of every source (:mod:`dualdob.sysid.merge`)."""
     from dualdob.sweepfile import SweepFile
@@ -202,8 +210,8 @@ def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, An
 
     def alone(name: str) -> Any:
         if name == "acceleration":
-            return lambda E: fit_ga(E, band_hz=fitkw["band_ga_hz"], warnings=[])
-        return lambda E: fit_gp_form(E, form=fitkw["gp_form"], band_hz=fitkw["band_gp_hz"], warnings=[])
+            return lambda E: _quiet(fit_ga, E, band_hz=fitkw["band_ga_hz"])
+        return lambda E: _quiet(fit_gp_form, E, form=fitkw["gp_form"], band_hz=fitkw["band_gp_hz"])
 
     frfs, parts, infos = {}, {}, {}
     for n, lst in per.items():

@@ -7,6 +7,10 @@ stderr and exit status 2; anything else is an internal error (exit status 1).
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 __all__ = [
     "DualdobInputError",
     "PlatformFileError",
@@ -16,6 +20,7 @@ __all__ = [
     "SpecificationError",
     "UnstableDesignError",
     "DualdobWarning",
+    "collect_warnings",
 ]
 
 
@@ -52,3 +57,29 @@ class UnstableDesignError(DualdobInputError):
 
 class DualdobWarning(UserWarning):
     """Something the user should know about a result that is still returned."""
+
+
+@contextmanager
+def collect_warnings() -> Iterator[list[str]]:
+    """Record the :class:`DualdobWarning` messages raised inside the block, in order.
+
+    A result that carries its warnings (model.json's diagnostics, design.json) is built from the
+    list, and the command line prints them from there, so the DualdobWarnings are consumed here;
+    warnings of other kinds are re-raised on exit. The list is filled when the block ends.
+
+    Examples
+    --------
+    >>> with collect_warnings() as got:
+    ...     warnings.warn("Ta not identifiable", DualdobWarning)
+    >>> got
+    ['Ta not identifiable']
+    """
+    got: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DualdobWarning)
+        yield got
+    for w in caught:
+        if issubclass(w.category, DualdobWarning):
+            got.append(str(w.message))
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)

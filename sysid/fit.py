@@ -33,7 +33,7 @@ import numpy as np
 from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
 
-from .errors import IdentificationError
+from .errors import IdentificationError, warn_user
 from .forms import (
     GA_FORM,
     GA_PARAMS,
@@ -239,7 +239,7 @@ def frf_used(L: FitLines) -> FRFData:
 # ------------------------------------------------------------------------------ Ga
 def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mapping[str, float] | None = None,
            known_delay_s: float = 0.0, sampling_hz: float | None = None, min_lines: int = 8, max_rel_sd: float = 0.5,
-           ta_band_ratio: float = 0.05, warnings: list[str] | None = None) -> FittedModel:
+           ta_band_ratio: float = 0.05) -> FittedModel:
     """Fit ``Ga~ = Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))`` to the acceleration FRF.
 
     Parameters
@@ -265,8 +265,6 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         Largest relative standard deviation accepted for a free parameter.
     ta_band_ratio : float
         ``Ta`` is fixed when ``f_max < ta_band_ratio / (2 pi Ta)``.
-    warnings : list, optional
-        Appended with a sentence for every parameter fixed or interval scaled.
 
     Returns
     -------
@@ -279,7 +277,6 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
     IdentificationError
         Too few lines; no resonance inside the band; ``Ka``/``wn``/``xi`` not identifiable.
     """
-    warn = warnings if warnings is not None else []
     fixed = dict(fixed or {})
     bad = set(fixed) - {"Ta"}
     if bad:
@@ -341,7 +338,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
             reason = (f"Ta fixed at 0 s: the band stops at {f[-1]:g} Hz, far below the corner 1/(2 pi Ta) = "
                       f"{1 / (2 * np.pi * p[3]):.4g} Hz of the estimate {p[3]:.3g} s")
         if reason:
-            warn.append(reason)
+            warn_user(reason)
             notes["Ta"] = reason
             p, r, free = run(0.0)
     # resonance inside the band, and the remaining parameters identified
@@ -359,14 +356,14 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
             hi_b = float(p[k] + Z95 * sds[i])
             msg = (f"Ga fit: xi not resolved by these lines ({p[k]:.3g} +- {sds[i]:.2g}; the resonance is narrower "
                    f"than the line spacing near wn); only the bound xi < {hi_b:.3g} (95 %) is supported, ci95 is one-sided")
-            warn.append(msg)
+            warn_user(msg)
             notes["xi"] = msg
             one_sided["xi"] = (0.0, hi_b)
             continue
         raise IdentificationError(f"Ga fit: {name} is not identifiable from these lines ({p[k]:.4g} +- {sds[i]:.2g}); "
                                   "measure more lines around the resonance or lower the noise")
     if r.scaled and L.variance_known:
-        warn.append(f"Ga fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
+        warn_user(f"Ga fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
     sd_of = {GA_PARAMS[k]: float(sds[i]) for i, k in enumerate(free)}
     params = {n: make_param(p[i], sd_of.get(n), GA_UNITS[n], notes.get(n, "")) for i, n in enumerate(GA_PARAMS)}
@@ -399,7 +396,7 @@ def crb_ga(p: Sequence[float], freq_hz: np.ndarray, variance: np.ndarray, *, fre
 # ------------------------------------------------------------------------------ Gp
 def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz: tuple[float, float] | None = None,
            from_velocity: bool = True, min_lines: int = 6, max_rel_sd: float = 0.5,
-           warnings: list[str] | None = None) -> FittedModel:
+           ) -> FittedModel:
     """Fit ``Gp~ = K e^{-s delay} / (s (T1 s + 1)(T2 s + 1))``.
 
     Parameters
@@ -411,7 +408,6 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
         Fit ``K`` (else 1) and the dead time [s] (else 0).
     band_hz : (float, float), optional
     min_lines, max_rel_sd : see :func:`fit_ga`.
-    warnings : list, optional
 
     Returns
     -------
@@ -421,7 +417,6 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
         the fit is redone with a double pole ``T1 = T2`` and says so; when ``T2`` is not
         identifiable it is fixed at 0; an unidentifiable delay is fixed at 0.
     """
-    warn = warnings if warnings is not None else []
     src = velocity_to_position(frf) if from_velocity else frf
     L = select_lines(src, band_hz, what="Gp fit", min_lines=min_lines)
     f = L.freq_hz
@@ -506,7 +501,7 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
         if d2["delay"] <= 0 or sd_t > max_rel_sd * d2["delay"]:
             msg = (f"Gp fit: the dead time is not identifiable in {f[0]:g}-{f[-1]:g} Hz ({d2['delay']:.3g} +- "
                    f"{sd_t:.2g} s, not separable from T1 + T2); fixed at 0 s")
-            warn.append(msg)
+            warn_user(msg)
             notes["delay"] = msg
         else:
             d, r, names, delay_free = d2, r2, names2, True
@@ -535,7 +530,7 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
         msg = (f"Gp fit: T1 and T2 are not separable (a1^2 - 4 a2 = {disc:.3g} +- {sd_disc:.2g} s^2: {why}); "
                "fitted as a double pole T1 = T2")
     if final_mode != "a":
-        warn.append(msg)
+        warn_user(msg)
         key = "T2" if final_mode == "single" else "T1"
         notes[key] = msg
         if final_mode == "double":
@@ -557,7 +552,7 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
         sdT1, sdT2 = math.sqrt(max(CT[0, 0], 0)), math.sqrt(max(CT[1, 1], 0))
         K_, dl = d.get("K", 1.0), d.get("delay", 0.0)
     if r.scaled and L.variance_known:
-        warn.append(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
+        warn_user(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
     params: dict[str, Param] = {"T1": make_param(T1, sdT1, "s", notes.get("T1", "")),
                                 "T2": make_param(T2, sdT2, "s", notes.get("T2", ""))}

@@ -26,14 +26,18 @@ is reported beside it. The decision and its figures go in ``quality["form_choice
 from __future__ import annotations
 
 import math
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 import scipy.stats
 
+from dualdob.errors import DualdobWarning
 from dualdob.modelfile import FittedModel
 
-from .errors import IdentificationError
+from .errors import IdentificationError, warn_user
 from .fit import clean_json, fit_gp, fit_quality, frf_used, make_param, select_lines, sk_fit, velocity_to_position
 from .forms import gp_jacobian, gp_rational, gp_response
 from .wls import weighted_fit
@@ -52,7 +56,7 @@ def resonant_from_a(a1: float, a2: float) -> tuple[float, float, np.ndarray]:
 
 def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False,
                     band_hz: tuple[float, float] | None = None, from_velocity: bool = True, min_lines: int = 6,
-                    max_rel_sd: float = 0.5, warnings: list[str] | None = None) -> FittedModel:
+                    max_rel_sd: float = 0.5) -> FittedModel:
     """Fit ``Gp~ = K e^{-s delay} / (s (s^2/wv^2 + 2 xv s/wv + 1))`` (module docstring).
 
     Parameters are as for :func:`dualdob.sysid.fit.fit_gp`.
@@ -78,7 +82,6 @@ def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False
     >>> round(m.params["wv"].value, 6), round(m.params["xv"].value, 6)
     (300.0, 0.4)
     """
-    warn = warnings if warnings is not None else []
     src = velocity_to_position(frf) if from_velocity else frf
     L = select_lines(src, band_hz, what="Gp fit", min_lines=min_lines)
     f = L.freq_hz
@@ -124,7 +127,7 @@ def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False
         if r2.p[-1] <= 0 or sd_t > max_rel_sd * r2.p[-1]:
             msg = (f"Gp fit: the dead time is not identifiable in {f[0]:g}-{f[-1]:g} Hz ({r2.p[-1]:.3g} +- "
                    f"{sd_t:.2g} s); fixed at 0 s")
-            warn.append(msg)
+            warn_user(msg)
             notes["delay"] = msg
         else:
             r, names, delay_free = r2, names + ["delay"], True
@@ -144,7 +147,7 @@ def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False
                                       f"({val:.4g} +- {sd:.2g}); measure up to and beyond the velocity loop's "
                                       f"corner (about {wv / (2 * np.pi):.3g} Hz) or use --gp-form lag2")
     if r.scaled and L.variance_known:
-        warn.append(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
+        warn_user(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
     sd_of = dict(zip(out_names, sds))
     params = {"wv": make_param(wv, sd_of["wv"], "rad/s"), "xv": make_param(xv, sd_of["xv"], "1")}
@@ -167,33 +170,33 @@ def _n_params(m: FittedModel) -> int:
     return len(m.covariance_params)
 
 
-def fit_gp_form(frf: Any, *, form: str = "lag2", warnings: list[str] | None = None, **kw: Any) -> FittedModel:
+def fit_gp_form(frf: Any, *, form: str = "lag2", **kw: Any) -> FittedModel:
     """Fit ``Gp~`` in ``form`` (``lag2``, ``resonant`` or ``auto``; module docstring).
 
     ``auto`` returns the chosen fit with ``quality["form_choice"]``: both forms' chi2, number of
     parameters, AIC, the F-test when nested, the decision and a sentence saying why; the
-    warnings of the form not chosen are dropped (they are about a model not kept).
+    warnings (:class:`DualdobWarning`) of the form not chosen are dropped (they are about a model
+    not kept); those of the chosen one are raised.
 
     Raises
     ------
     IdentificationError
         Unknown form, or the chosen fit(s) failing.
     """
-    warn = warnings if warnings is not None else []
     if form not in GP_FORMS:
         raise IdentificationError(f"--gp-form must be one of {', '.join(GP_FORMS)}, not {form!r}")
     if form == "lag2":
-        m = fit_gp(frf, warnings=warn, **kw)
+        m = fit_gp(frf, **kw)
         return _with_quality(m, {"gp_form": "lag2", "n_params": _n_params(m)})
     if form == "resonant":
-        return fit_gp_resonant(frf, warnings=warn, **kw)
-    w_lag: list[str] = []
-    w_res: list[str] = []
-    lag = fit_gp(frf, warnings=w_lag, **kw)
+        return fit_gp_resonant(frf, **kw)
+    with _held() as w_lag:
+        lag = fit_gp(frf, **kw)
     try:
-        res = fit_gp_resonant(frf, warnings=w_res, **kw)
+        with _held() as w_res:
+            res = fit_gp_resonant(frf, **kw)
     except IdentificationError as exc:
-        warn.extend(w_lag)
+        _raise_all(w_lag)
         why = f"kept lag2: the resonant form is not identifiable here ({exc})"
         return _with_quality(lag, {"gp_form": "lag2", "n_params": _n_params(lag), "form_choice": {
             "criterion": "AIC = chi2 + 2 n_params", "chosen": "lag2", "why": why}})
@@ -229,8 +232,27 @@ def fit_gp_form(frf: Any, *, form: str = "lag2", warnings: list[str] | None = No
                      f"{lag.quality['chi2_per_dof']:.3g} (lag2, {lag.quality.get('parametrisation')}) vs "
                      f"{res.quality['chi2_per_dof']:.3g} (resonant){ftxt}")
     m = res if chosen == "resonant" else lag
-    warn.extend(w_res if chosen == "resonant" else w_lag)
+    _raise_all(w_res if chosen == "resonant" else w_lag)
     return _with_quality(m, {"gp_form": chosen, "n_params": _n_params(m), "form_choice": choice})
+
+
+@contextmanager
+def _held() -> Iterator[list[str]]:
+    """Hold back the DualdobWarnings of a fit (``auto`` raises only those of the form it keeps)."""
+    got: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DualdobWarning)
+        yield got
+    for w in caught:
+        if issubclass(w.category, DualdobWarning):
+            got.append(str(w.message))
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
+def _raise_all(messages: list[str]) -> None:
+    for msg in messages:
+        warn_user(msg)
 
 
 def _with_quality(m: FittedModel, extra: dict[str, Any]) -> FittedModel:

@@ -17,6 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from dualdob.errors import collect_warnings
 from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
 
@@ -175,13 +176,16 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         use_zoh = sampling == "zoh" or (sampling == "auto" and from_ts)
         if use_zoh and not e.fs_hz:
             raise IdentificationError("--sampling zoh needs the rate the acceleration data were sampled at; pass --fs HZ")
-        ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
-                    sampling_hz=float(e.fs_hz) if use_zoh else None, warnings=warns)
+        with collect_warnings() as got:
+            ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
+                        sampling_hz=float(e.fs_hz) if use_zoh else None)
+        warns += got
     if ga is not None:
         _log.info("Ga fit: %s", ", ".join(f"{k}={p.value:.6g}" for k, p in ga.params.items()))
     if "velocity" in frfs:
-        gp = fit_gp_form(frfs["velocity"], form=gp_form, fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz,
-                         warnings=warns)
+        with collect_warnings() as got:
+            gp = fit_gp_form(frfs["velocity"], form=gp_form, fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz)
+        warns += got
     forced: list[str] = []
     for nm, m, exp in (("Ga", ga, "acceleration"), ("Gp", gp, "velocity")):
         if m is None:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from dualdob.errors import collect_warnings
 from dualdob.lti import Rational
 from dualdob.sweepfile import FRFData
 from dualdob.sysid import IdentificationError, crb_ga, crb_gp, fit_ga, fit_gp
@@ -114,8 +115,8 @@ def test_crb_is_inverse_fisher_by_brute_force():
 def test_ta_fixed_when_band_stops_far_below_its_corner():
     f = np.geomspace(0.5, 20, 30)
     H = EQ34.freqresp(2 * np.pi * f)
-    warns: list[str] = []
-    m = fit_ga(FRFData(f, H, None, (0.002 * np.abs(H)) ** 2), warnings=warns)
+    with collect_warnings() as warns:
+        m = fit_ga(FRFData(f, H, None, (0.002 * np.abs(H)) ** 2))
     ta = m.params["Ta"]
     assert ta.value == 0.0 and ta.ci95 is None and "Ta" in ta.note and "fixed" in ta.note
     assert any("Ta" in w for w in warns)
@@ -159,11 +160,11 @@ def test_gp_double_pole_reported():
     w = 2 * np.pi * f
     T = 0.0028
     H = gp_response(1.0, 2 * T, T * T, w)
-    warns: list[str] = []
     rng = np.random.default_rng(1)
     var = (0.005 * np.abs(H)) ** 2
     Hn = H + np.sqrt(var / 2) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
-    m = fit_gp(FRFData(f, Hn, None, var), from_velocity=False, warnings=warns)
+    with collect_warnings() as warns:
+        m = fit_gp(FRFData(f, Hn, None, var), from_velocity=False)
     assert m.params["T1"].value == m.params["T2"].value
     assert abs(m.params["T1"].value / T - 1) < 0.05
     assert any("double pole" in x for x in warns) and "double pole" in m.params["T1"].note

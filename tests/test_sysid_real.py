@@ -16,6 +16,7 @@ import hashlib
 import numpy as np
 import pytest
 
+from dualdob.errors import collect_warnings
 from dualdob.sysid import estimate_frf, fit_ga, read_csv_timeseries
 
 from .realdata import real_data_dir
@@ -37,8 +38,8 @@ def test_robot_arm_first_resonance():
     E = estimate_frf(e, period_samples=1024)
     assert "odd harmonics" in E.notes[0]
     band = (0.05 * FS, 0.07 * FS)                      # around the first resonance near 0.060 fs
-    warns: list[str] = []
-    m = fit_ga(E, band_hz=band, warnings=warns)
+    with collect_warnings():            # the fit's refusals of Ta and xi are its notes, checked below
+        m = fit_ga(E, band_hz=band)
     wn_hz = m.params["wn"].value / (2 * np.pi)
     inb = (E.freq_hz >= band[0]) & (E.freq_hz <= band[1])
     f_peak = E.freq_hz[inb][np.argmax(np.abs(E.H[inb]))]
