@@ -112,6 +112,9 @@ class ConeSolution:
     which: str = ""
     working_set: int = 0
     rows_total: int = 0
+    #: indices of ``rows`` among all the block's rows (= the imposed rows of ``g`` in
+    #: :meth:`dualdob.tuning.goals.GoalSet.slsqp`, same order)
+    row_index: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -274,6 +277,7 @@ def block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
             break
         ws = _working_set(np.maximum(q0, q), np.union1d(ws, new))
     out.which = which
+    out.row_index = np.asarray(ws, int)
     out.working_set = int(len(ws))
     out.rows_total = int(len(rows.b))
     return out

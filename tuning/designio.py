@@ -158,7 +158,10 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                    "mm_iterations": inner.iterations, "certificate": inner.method,
                    "solver_iterations": inner.solver_iterations, "cone_solve_time_s": inner.solve_time_s,
                    "outer_evaluations": result.outer_evaluations, "history_db": inner.history_db,
-                   "time_s": result.time_s},
+                   "time_s": result.time_s,
+                   # the default certificate: one cone program's duals beside the KKT multipliers
+                   "cone_certificate": inner.cone.to_dict() if inner.cone is not None else None,
+                   "kkt_multipliers": inner.kkt.active if inner.kkt is not None else None},
         "optimality": result.kkt,
         "stability": result.stability,
         # issue 15: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter

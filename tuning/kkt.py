@@ -17,7 +17,7 @@ problem, not a convex restriction of it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -44,12 +44,18 @@ class KKTCertificate:
         Coordinates of ``v`` whose box bound carries a positive multiplier.
     n_active : int
         Rows within the tolerance of their bound.
+    row_index : ndarray of int
+        Indices into ``g`` (:meth:`GoalSet.slsqp`) of the rows within the tolerance of their bound.
+    row_multiplier : ndarray
+        Their multipliers ``lambda_i >= 0`` (same order).
     """
 
     residual: float
     active: list[dict[str, Any]]
     at_bounds: list[str]
     n_active: int
+    row_index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    row_multiplier: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def kkt_certificate(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, lo: np.ndarray,
@@ -87,4 +93,4 @@ def kkt_certificate(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np
         f = goals.f_hz[goal.pts[j]] if hasattr(goal, "limit") else np.zeros(0)
         out[goal.name] = {"constraint": goal.name, "freq_hz": sorted(set(round(float(v), 4) for v in f))[:20],
                           "max_dual": float(np.max(lam_rows[sel])), "blocks": ["v"]}
-    return KKTCertificate(resid, list(out.values()), bnd, int(len(act)))
+    return KKTCertificate(resid, list(out.values()), bnd, int(len(act)), act.astype(int), np.asarray(lam_rows, float))

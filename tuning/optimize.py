@@ -10,12 +10,13 @@ r"""The tuner as named stages with typed values between them: starts -> refine -
     scipy SLSQP on the whole parametric problem from each start, with a working set of rows
     (:mod:`dualdob.tuning.search`).
 ``certify`` (:func:`stage_certify`, :class:`Certificate`)
-    Optionally the cone programs (cvxpy + Clarabel, :mod:`dualdob.tuning.cone`) at the refined
-    point: the x block (Cfa's numerator with Cfp held) and the y block. A step is taken only if the exact
-    algebra says it is feasible and no worse; the dual values of the final programs are the
-    certificate of design.json (active rows, multipliers). By default the certificate is the
-    KKT multipliers of the exact problem instead (:mod:`dualdob.tuning.kkt`), since the cone
-    programs do not move the design measurably (the ablation of docs/tuning.md).
+    By default ONE cone program (cvxpy + Clarabel, :mod:`dualdob.tuning.conecert`): the joint
+    ``(x, y)`` block at the refined point, whose dual values (per active row, on the scale of
+    the exact problem's multipliers) are the certificate of design.json, with the KKT
+    multipliers of the exact problem (:mod:`dualdob.tuning.kkt`, scipy nnls) beside them as an
+    independent check. The program's step is not taken: the block-coordinate cone programs
+    (``certify="cone"``, which may move the point) move the design by <= 1.5e-4 dB
+    (docs/tuning.md). ``certify="kkt"`` skips the cone program (no cvxpy import).
 ``check`` (:func:`stage_check`)
     The exact multi-rate stability verdict (:func:`check_stability`); an unstable candidate is
     refused and the next is certified and checked.
@@ -38,6 +39,7 @@ from dualdob.platform import Design, Platform
 
 from .cone import ConeSolution, block_step, clear_solvers, duals_summary
 from .families import Family, FixedOrderFamily, PaperFamily, Theta
+from .conecert import ConeCertificate, cone_certificate
 from .kkt import KKTCertificate, kkt_certificate
 from .loops import LoopBlocks
 from .problem import OPTION_OF, Evaluation, TuneContext, TuneSpec, evaluate
@@ -166,8 +168,10 @@ class Stages:
     lower_order : bool
         Order ``N > 3``: start from the whole search at order ``N - 1``.
     certify : str
-        ``"kkt"``: multipliers of the exact problem's active rows (:mod:`dualdob.tuning.kkt`,
-        no cone program); ``"cone"``: the cone programs (cvxpy + Clarabel), which may also move
+        ``"kkt+cone"`` (default): one cone program at the refined point whose duals are the
+        certificate, with the KKT multipliers beside them (:mod:`dualdob.tuning.conecert`);
+        ``"kkt"``: multipliers of the exact problem's active rows only (:mod:`dualdob.tuning.kkt`,
+        no cone program, no cvxpy import: faster); ``"cone"``: the cone programs (cvxpy + Clarabel), which may also move
         the point; ``"none"``.
     certify_iter : int
         Block-coordinate iterations of the cone programs (``certify="cone"``).
@@ -180,7 +184,7 @@ class Stages:
     continuation: bool = True
     paper_prerefine: bool = True
     lower_order: bool = True
-    certify: str = "kkt"
+    certify: str = "kkt+cone"
     certify_iter: int = 1
     max_checked: int = 4
 
@@ -236,7 +240,9 @@ class Certificate:
     method : str
         How the point was certified.
     kkt : KKTCertificate or None
-        The exact problem's multipliers (``Stages.certify = "kkt"``).
+        The exact problem's multipliers (``Stages.certify = "kkt"`` or ``"kkt+cone"``).
+    cone : ConeCertificate or None
+        The one cone program's duals and their comparison with ``kkt`` (``"kkt+cone"``).
     """
 
     theta: Theta
@@ -251,10 +257,14 @@ class Certificate:
     solutions: dict[str, ConeSolution] = field(default_factory=dict)
     method: str = "cone programs (cvxpy + CLARABEL)"
     kkt: KKTCertificate | None = None
+    cone: ConeCertificate | None = None
 
     @property
     def active(self) -> list[dict[str, Any]]:
-        """Active goal rows: positive multipliers (KKT) or dual values (cone programs)."""
+        """Active goal rows: the cone program's duals (default), else the KKT multipliers, else
+        the block cone programs' dual values."""
+        if self.cone is not None and self.cone.active:
+            return self.cone.active
         return self.kkt.active if self.kkt is not None else duals_summary(self.solutions)
 
     @property
@@ -471,12 +481,26 @@ def stage_certify(ctx: TuneContext, cand: Candidate, stages: Stages) -> Certific
     programs (``stages.certify_iter`` iterations). When a cone program fails there, the refined
     point is kept, verified on the exact algebra, without a certificate, and a
     :class:`DualdobWarning` says so."""
-    if stages.certify == "kkt":
+    if stages.certify in ("kkt", "kkt+cone"):
         t0 = time.perf_counter()
         k = kkt_certificate(ctx.goals, ctx.family, cand.theta, cand.x, cand.y, *box(ctx))
-        return Certificate(cand.theta, cand.x, cand.y, cand.evaluation,
-                           f"KKT: stationarity residual {k.residual:.2g}", 0, 0, time.perf_counter() - t0,
-                           [cand.cost_db], method="KKT multipliers of the exact problem (scipy nnls)", kkt=k)
+        if stages.certify == "kkt":
+            return Certificate(cand.theta, cand.x, cand.y, cand.evaluation,
+                               f"KKT: stationarity residual {k.residual:.2g}", 0, 0, time.perf_counter() - t0,
+                               [cand.cost_db], method="KKT multipliers of the exact problem (scipy nnls)", kkt=k)
+        c = cone_certificate(ctx, cand.theta, cand.x, cand.y, k)
+        ag = c.agreement
+        if not ag.get("agree"):
+            warnings.warn(f"tune: the cone program's duals ({c.status}) and the KKT multipliers disagree "
+                          f"(same active rows: {ag.get('same_active')}, largest difference "
+                          f"{ag.get('max_rel_diff')} of the largest multiplier); the design is verified on the exact "
+                          "loop algebra", DualdobWarning, stacklevel=2)
+        st = (f"{c.status}; KKT residual {k.residual:.2g}; duals vs KKT: "
+              + (f"agree (largest difference {ag['max_rel_diff']:.2g} of the largest multiplier)" if ag.get("agree")
+                 else "DISAGREE"))
+        return Certificate(cand.theta, cand.x, cand.y, cand.evaluation, st, 1, c.iterations or 0, c.solve_time_s,
+                           [cand.cost_db], method="one cone program (cvxpy + CLARABEL) at the refined point, "
+                           "duals checked against the exact problem's KKT multipliers (scipy nnls)", kkt=k, cone=c)
     if stages.certify == "none" or stages.certify_iter <= 0:
         return Certificate(cand.theta, cand.x, cand.y, cand.evaluation, "not certified", 0, 0,
                            0.0, [cand.cost_db], method="none")
