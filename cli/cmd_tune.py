@@ -137,10 +137,11 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
 
     Reads ./model.json (what 'dualdob identify' writes) unless --model says otherwise;
     '--model platform' tunes on the platform file's own models. A screening and a
-    multi-start SLSQP search over the notch frequency, notch damping, lag corner and
-    numerator coefficients, certified by the KKT multipliers of the exact problem (the
-    cone programs, cvxpy + Clarabel, are an optional certification in the API; see
-    docs/tuning.md). Every constraint is checked on the exact loop algebra (and
+    multi-start SLSQP search (scipy) over the notch frequency, notch damping, lag corner and
+    numerator coefficients finds the design; one cone program (cvxpy + Clarabel) at that
+    point certifies it: its dual values, one multiplier per active constraint row, are
+    reported and checked against the KKT multipliers of the exact problem (scipy nnls),
+    see docs/tuning.md. Every constraint is checked on the exact loop algebra (and
     re-checked on 20 000 points), the white-noise LOS RMS is predicted, and the nominal
     multi-rate loop must be stable. Writes design.json.
 
@@ -238,8 +239,21 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             click.echo(f"  {k:24s} {b['total_urad']:7.2f} = " + " + ".join(f"{pu[c]:.2f}" for c in
                                                                           ("disturbance", "accel white", "gyro white", "ccd")))
     inner = r.inner
-    click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
-               f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
+    cone = inner.cone
+    if cone is not None:
+        ag = cone.agreement
+        click.echo(f"solver: scipy SLSQP finds the design ({r.outer_evaluations} refinements and certifications, "
+                   f"{r.time_s:.2f} s); certified by one cone program (cvxpy + CLARABEL, {cone.status}, "
+                   f"{cone.working_set} of {cone.rows_total} rows, solve {cone.solve_time_s:.2f} s) whose duals "
+                   + (f"agree with the KKT multipliers of the exact problem (scipy nnls; largest difference "
+                      f"{ag['max_rel_diff']:.2g} of the largest, tolerance {ag['rtol']:g})" if ag.get("agree") else
+                      "DISAGREE with the KKT multipliers of the exact problem (scipy nnls)")
+                   + f"; KKT stationarity residual {inner.kkt.residual:.2g}")
+        if cone.no_cone_form:
+            click.echo("  no cone form (KKT multiplier only): " + ", ".join(cone.no_cone_form))
+    else:
+        click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
+                   f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
     click.echo("constraints (value / limit / margin):")
     for k, v in ev.values.items():
         if v.get("margin") is None:
@@ -255,7 +269,13 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             for k in dc["exceeded"]))
     else:
         click.echo(f"dense check ({dc['points']} points): every constraint holds between the tuning grid's points too")
-    click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
+    if cone is not None:
+        click.echo("active (cone dual / KKT multiplier, per unit of the row's slack): " + ("; ".join(
+            f"{a['constraint']} @ {a['freq_hz'][:3]} Hz {a['max_dual']:.4g} / "
+            + (f"{a['kkt_multiplier']:.4g}" if a.get("kkt_multiplier") is not None else "-") for a in r.active)
+            or "none"))
+    else:
+        click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
     if r.kkt.get("at_bounds"):
         click.echo("on the search box: " + "; ".join(
             f"{b['coord']} = {b['value']:g} ({b['bound']}{', ' + b['option'] if b['option'] else ''})"

@@ -554,3 +554,84 @@ def test_dense_check_against_loop_algebra(platform, runs):
         assert v >= r.evaluation.values["in-band excess [dB]"]["value"] - 1e-12
         assert set(dc["exceeded"]) == {n for n, e in dc["values"].items() if e.get("margin") is not None
                                        and e["margin"] < -1e-6}
+
+
+# ----------------------------------------------------------------------------- the dual certificate
+@pytest.fixture(scope="module")
+def other_rates_run():
+    """The default goals on a platform with other loop rates (4 kHz fast loops, 200 Hz CCD)."""
+    from dualdob.platform import Rates, load_platform
+
+    p = load_platform().with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))
+    return tune_platform(p, TuneSpec(), max_inner=4)
+
+
+def _check_cone_vs_kkt(run):
+    from dualdob.tuning.conecert import ACTIVE_REL, AGREE_RTOL
+
+    cert = run.result.inner
+    cone, kkt = cert.cone, cert.kkt
+    assert cone is not None and kkt is not None and cone.status == "optimal"
+    # the two multiplier vectors, recomputed here from their rows (not the module's verdict)
+    ag = cone.agreement
+    assert ag["rows"], "no active row"
+    top = max(max(r["cone"], r["kkt"]) for r in ag["rows"])
+    for r in ag["rows"]:
+        # the same rows are active (above ACTIVE_REL of the largest) in both ...
+        assert (r["cone"] >= ACTIVE_REL * top * 0.5) and (r["kkt"] >= ACTIVE_REL * top * 0.5), r
+        # ... with the same magnitudes
+        assert abs(r["cone"] - r["kkt"]) <= AGREE_RTOL * top, r
+    assert ag["same_active"] and ag["agree"]
+    # every active row sits at its bound on the exact algebra (a third, independent view)
+    vals = run.result.evaluation.values
+    for a in cone.active:
+        assert abs(vals[a["constraint"]]["margin"]) <= 1e-4 * max(1.0, abs(vals[a["constraint"]]["limit"])), a
+    # the families' multipliers of design.json's list are those rows'
+    assert {a["constraint"] for a in cone.active} == {r["constraint"] for r in ag["rows"]}
+    return ag
+
+
+@pytest.mark.parametrize("which", ["paper", "fixed", "paper_relaxed", "fixed_relaxed"])
+def test_cone_duals_agree_with_kkt_reference(runs, which):
+    """The default certificate on the reference platform: one cone program (cvxpy + Clarabel)
+    whose duals, on the exact problem's multiplier scale (tuning/conecert.py), name the same
+    active rows as the KKT multipliers (scipy nnls) with magnitudes within AGREE_RTOL (5 %) of
+    the largest; measured: <= 2e-3 (docs/tuning.md)."""
+    _check_cone_vs_kkt(runs[which])
+
+
+def test_cone_duals_agree_with_kkt_other_platform(other_rates_run):
+    ag = _check_cone_vs_kkt(other_rates_run)
+    assert other_rates_run.result.inner.cone.no_cone_form == []
+
+
+def test_kkt_only_certificate_same_design(platform, runs):
+    """``Stages(certify="kkt")`` (no cvxpy) returns the very same design: the cone program's step
+    is not taken."""
+    from dualdob.tuning import Stages
+
+    r = tune_platform(platform, TuneSpec(family="paper", **PRE15), budget_s=60.0, max_inner=4,
+                      stages=Stages(certify="kkt")).result
+    d = runs["paper"].result
+    assert r.inner.cone is None and d.inner.cone is not None
+    np.testing.assert_array_equal(r.x, d.x)
+    np.testing.assert_array_equal(r.y, d.y)
+    assert r.evaluation.cost_db == d.evaluation.cost_db
+
+
+def test_design_json_reports_cone_duals_and_goals_without_cone_form(tmp_path):
+    """design.json and the text output carry the cone duals beside the KKT multipliers, and name
+    an imposed goal without a cone form (the white-noise budget) instead of dropping it."""
+    out = tmp_path / "d.json"
+    res = CliRunner().invoke(cli, ["tune", "--band", "1-20Hz", "--model", "platform", "--starts", "2",
+                                   "--max-noise-increase-db", "0", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    cc = doc["solver"]["cone_certificate"]
+    assert cc["status"] == "optimal" and cc["solver"] == "cvxpy + CLARABEL"
+    assert cc["no_cone_form"] == ["LOS noise increase [dB]"]
+    assert cc["active"] and all(a["kkt_multiplier"] is not None for a in cc["active"])
+    assert {a["constraint"] for a in doc["active_constraints"]} == {a["constraint"] for a in cc["active"]}
+    assert doc["solver"]["kkt_multipliers"]
+    assert "certified by one cone program (cvxpy + CLARABEL" in res.output
+    assert "no cone form (KKT multiplier only): LOS noise increase [dB]" in res.output

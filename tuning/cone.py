@@ -219,13 +219,17 @@ def _row_ratio_convex(rows: ConeRows, z: np.ndarray, zp: np.ndarray) -> np.ndarr
     return np.where(np.isfinite(q) & (lin > 0), q, np.inf)
 
 
-def _working_set(q: np.ndarray, must: np.ndarray | None = None) -> np.ndarray:
-    """The rows nearest their bounds (largest ``q``): all with ``q >= WS_RATIO`` and those in
-    ``must``, topped up to ``ROW_CAP`` (or a power-of-two multiple of it), sorted."""
-    near = q >= WS_RATIO
+def _working_set(q: np.ndarray, must: np.ndarray | None = None, ws_ratio: float | None = None,
+                 row_cap: int | None = None) -> np.ndarray:
+    """The rows nearest their bounds (largest ``q``): all with ``q >= ws_ratio`` and those in
+    ``must``, topped up to ``row_cap`` (or a power-of-two multiple of it), sorted (``None``: the
+    module's :data:`WS_RATIO`, :data:`ROW_CAP`, read at the call)."""
+    ws_ratio = WS_RATIO if ws_ratio is None else ws_ratio
+    row_cap = ROW_CAP if row_cap is None else row_cap
+    near = q >= ws_ratio
     if must is not None:
         near[must] = True
-    cap = min(ROW_CAP, len(q))
+    cap = min(row_cap, len(q))
     while cap < near.sum():
         cap = min(2 * cap, len(q))
     order = np.argsort(-np.where(near, np.inf, q), kind="stable")
@@ -233,8 +237,10 @@ def _working_set(q: np.ndarray, must: np.ndarray | None = None) -> np.ndarray:
 
 
 def block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.ndarray,
-               radius: float | None = None) -> ConeSolution:
-    """One cone program of block ``which`` ("x", "y" or the joint "xy") linearised at ``(x, y)``.
+               radius: float | None = None, *, ws_ratio: float | None = None, row_cap: int | None = None
+               ) -> ConeSolution:
+    """One cone program of block ``which`` ("x", "y", the joint "xy", or "v": ``(log theta, x, y)``
+    with ``theta`` first-order, the certificate's program) linearised at ``(th, x, y)``.
 
     Working set: only the rows within :data:`WS_RATIO` of their bound at the linearisation point
     enter the cone program (every row is affine in the block variable, so its exact value at the
@@ -243,10 +249,19 @@ def block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
     checked), inactive ones with zero multipliers, so the answer solves the full program.
     All blocks share one compiled shape per working-set size (``nx + ny`` variables,
     :data:`ROW_CAP` rows or a power-of-two multiple). ``radius``: relative trust region.
+    ``ws_ratio``, ``row_cap``: a smaller working set (the certificate at a refined point, where
+    no step is taken, needs only the rows at their bound; a row the step would violate still joins).
     """
     fam = ctx.family
     obj, rows = ctx.goals.cone_problem(fam, th, which, x, y)
-    if which == "xy":
+    n = fam.nx + fam.ny
+    if which == "v":
+        from .search import box
+
+        zp = np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x, y])
+        lo, hi = box(ctx)
+        n = len(zp)
+    elif which == "xy":
         zp = np.concatenate([x, y])
         lo = np.concatenate([fam.x_bounds()[0], fam.y_bounds()[0]])
         hi = np.concatenate([fam.x_bounds()[1], fam.y_bounds()[1]])
@@ -257,8 +272,7 @@ def block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
         r = radius * np.maximum(np.abs(zp), 0.05)
         lo, hi = np.maximum(lo, zp - r), np.minimum(hi, zp + r)
     q0 = row_ratio(rows, zp)
-    ws = _working_set(q0)
-    n = fam.nx + fam.ny
+    ws = _working_set(q0, None, ws_ratio, row_cap)
     out = ConeSolution("unsolved", 0.0, None, None, None)
     for _ in range(4):
         sub = rows.take(ws)
@@ -275,7 +289,7 @@ def block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
         new = np.setdiff1d(np.flatnonzero(q > 1.0 + 1e-9), ws)
         if not new.size:
             break
-        ws = _working_set(np.maximum(q0, q), np.union1d(ws, new))
+        ws = _working_set(np.maximum(q0, q), np.union1d(ws, new), ws_ratio, row_cap)
     out.which = which
     out.row_index = np.asarray(ws, int)
     out.working_set = int(len(ws))

@@ -1,15 +1,18 @@
 r"""The default certificate: one cone program (cvxpy + Clarabel) at the refined point, its duals
 checked against the KKT multipliers of the exact problem.
 
-The cone program is the joint block ``z = (x, y)`` of :func:`dualdob.tuning.cone.block_step`
-linearised at the refined point ``z_p`` (``theta`` held): minimise the majoriser ``m(z)`` of the
-objective subject to the convex restriction ``h_i(z) = |N_i(z)| / (b_i |M_i(z_p)|) -
-Re(M_i(z) conj M_i(z_p)) / |M_i(z_p)|^2 <= 0`` of every imposed row and the box. Its answer is
+The cone program is :func:`dualdob.tuning.cone.block_step` on the whole search vector
+``v = (log f_fa, log xi_fa, log T2, x, y)`` of the exact problem (block ``"v"``: every loop
+quantity first-order in ``v`` at the refined point ``v_p``; in ``x``, ``y`` alone that form is
+exact): minimise the majoriser ``m(v)`` of the objective subject to the convex restriction
+``h_i(v) = |N_i(v)| / (b_i |M_i(v_p)|) - Re(M_i(v) conj M_i(v_p)) / |M_i(v_p)|^2 <= 0`` of every
+imposed row and the search box. ``theta`` is in it because with ``(x, y)`` alone (two
+coordinates in the paper family) three active rows have no unique multipliers. Its answer is
 not taken (the design is the refined point); the program certifies it.
 
-**Why its duals are the exact problem's multipliers.** At ``z_p`` the majoriser and the
+**Why its duals are the exact problem's multipliers.** At ``v_p`` the majoriser and the
 objective touch, ``grad m = (ln 10 / 10) grad J`` (``J`` in dB; :meth:`BandAverage.cone_terms`:
-``m = sum_k |E_k(z)|^2 / (K |E_k(z_p)|^2)`` to first order, whose gradient is that of
+``m = sum_k |E_k(v)|^2 / (K |E_k(v_p)|^2)`` to first order, whose gradient is that of
 ``mean_k ln |E_k|^2``), and each row's restriction touches ``q_i - 1`` with
 ``q_i = |N_i| / (b_i |M_i|)``: ``grad h_i = grad q_i``. The SLSQP rows
 (:meth:`RowFamily.slack`) are ``g_i = -log10 q_i`` (dB rows) or ``g_i = L_i (1 - q_i)``
@@ -22,8 +25,7 @@ objective touch, ``grad m = (ln 10 / 10) grad J`` (``J`` in dB; :meth:`BandAvera
     \lambda_i = 10 \mu_i \ (\text{dB rows}), \qquad
     \lambda_i = \frac{10}{\ln 10} \frac{\mu_i}{L_i} \ (\text{ratio rows}),
 
-the KKT multipliers of :mod:`dualdob.tuning.kkt` restricted to the ``(x, y)`` coordinates
-(the KKT certificate also covers ``log theta``, which the cone program holds). Both are
+the KKT multipliers of :mod:`dualdob.tuning.kkt` (same rows, same ``v``, box terms alike). Both are
 reported on this ``lambda`` scale; ``tests/test_tune.py`` checks that they agree.
 
 Integral goals (the white-noise and jitter budgets ``V <= target``) have no cone row in
@@ -39,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from .families import Theta
 from .kkt import KKTCertificate
 from .problem import TuneContext, evaluate
 
@@ -49,6 +52,13 @@ ACTIVE_REL = 1e-3
 #: Stated agreement of the two certificates: ``|lambda_cone - lambda_kkt| <= AGREE_RTOL * max lambda``
 #: on every row active in either.
 AGREE_RTOL = 5e-2
+
+#: The program's working set: rows within this many dB of their bound (at least
+#: :data:`CERT_ROW_CAP`); every other row is checked at the answer and joins if violated. No step
+#: is taken, so the rows far from their bounds (zero multipliers) need not be in it, and the
+#: program stays small (cvxpy's compilation and unpacking grow with the row count).
+CERT_WS_DB = 0.5
+CERT_ROW_CAP = 32
 
 _LN10 = np.log(10.0)
 
@@ -73,13 +83,15 @@ class ConeCertificate:
         Per goal with an active row: ``constraint``, ``freq_hz`` (at most 20), ``max_dual``
         (largest ``lambda`` of its rows, the scale of the module docstring), ``cone_dual``
         (the largest raw SOC dual ``mu``), ``kkt_multiplier`` (the KKT certificate's largest
-        ``lambda`` on the same goal, ``None`` if it has none), ``blocks`` (``["x", "y"]``).
+        ``lambda`` on the same goal, ``None`` if it has none), ``blocks`` (``["v"]``).
     no_cone_form : list of str
         Imposed goals without a cone row (certified by the KKT multipliers only).
     agreement : dict
         ``same_active`` (both name the same rows active), ``max_rel_diff`` (largest
         ``|lambda_cone - lambda_kkt| / max lambda`` over rows active in either), ``rtol``
-        (:data:`AGREE_RTOL`), ``agree`` (both), ``rows`` (per row: goal, frequency, both values).
+        (:data:`AGREE_RTOL`), ``agree`` (both), ``rows`` (per row: goal, frequency, both values),
+        ``active_without_cone_form`` (goals of ``no_cone_form`` with a positive KKT multiplier:
+        then the two certificates cannot agree).
     step_db : float or None
         Exact cost change [dB] of the cone program's step (not taken: a measure of how far
         the refined point is from the convex restriction's optimum).
@@ -97,8 +109,8 @@ class ConeCertificate:
     step_db: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"status": self.status, "solver": "cvxpy + CLARABEL", "program": "joint (x, y) block at the refined "
-                "point, theta held", "solve_time_s": self.solve_time_s, "wall_s": self.wall_s,
+        return {"status": self.status, "solver": "cvxpy + CLARABEL", "program": "the whole search vector v = (log "
+                "theta, x, y), first-order at the refined point", "solve_time_s": self.solve_time_s, "wall_s": self.wall_s,
                 "iterations": self.iterations, "working_set": self.working_set, "rows_total": self.rows_total,
                 "active": self.active, "no_cone_form": self.no_cone_form, "agreement": self.agreement,
                 "step_not_taken_db": self.step_db}
@@ -128,7 +140,7 @@ def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
 
     t0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"):   # the libraries cvxpy loads now included
-        sol = block_step(ctx, th, "xy", x, y)
+        sol = block_step(ctx, th, "v", x, y, ws_ratio=10 ** (-CERT_WS_DB / 20), row_cap=CERT_ROW_CAP)
     goals = ctx.goals
     no_cone = [q.name for q in goals.imposed_integrals]
     n_rows = sum(len(r.pts) for r in goals.imposed_rows)
@@ -151,13 +163,19 @@ def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
     either = np.flatnonzero(act_c | act_k)
     diff = np.abs(lam_cone[either] - lam_kkt[either]) / top
     mrd = float(diff.max(initial=0.0))
-    same = bool(np.array_equal(act_c, act_k))
+    # an integral goal active in the KKT certificate has no row in the cone program: its
+    # multiplier is then missing there and the two cannot agree (said, not hidden)
+    lam_int = kkt.row_multiplier[~ki]
+    top_k = max(float(lam_kkt.max(initial=0.0)), float(lam_int.max(initial=0.0)), 1e-300)
+    uncovered = sorted({no_cone[j - n_rows] for j, v in zip(kkt.row_index[~ki], lam_int)
+                        if v >= ACTIVE_REL * top_k})
+    same = bool(np.array_equal(act_c, act_k)) and not uncovered
     rows = [{"constraint": names[i], "freq_hz": round(float(f[i]), 4), "cone": float(lam_cone[i]),
              "kkt": float(lam_kkt[i])} for i in either]
     out: dict[str, dict[str, Any]] = {}
     for i in np.flatnonzero(act_c):
         e = out.setdefault(names[i], {"constraint": names[i], "freq_hz": [], "max_dual": 0.0, "cone_dual": 0.0,
-                                      "kkt_multiplier": None, "blocks": ["x", "y"]})
+                                      "kkt_multiplier": None, "blocks": ["v"]})
         e["freq_hz"].append(round(float(f[i]), 4))
         e["max_dual"] = max(e["max_dual"], float(lam_cone[i]))
         e["cone_dual"] = max(e["cone_dual"], float(mu[i]))
@@ -170,9 +188,11 @@ def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
     step = None
     if sol.z is not None:
         nx = len(x)
-        ev0, ev1 = evaluate(ctx, th, x, y), evaluate(ctx, th, sol.z[:nx], sol.z[nx:])
+        th1 = Theta(*np.exp(sol.z[:3]))
+        ev0, ev1 = evaluate(ctx, th, x, y), evaluate(ctx, th1, sol.z[3:3 + nx], sol.z[3 + nx:])
         step = float(ev1.cost_db - ev0.cost_db) if ev1.feasible else None
     return ConeCertificate(str(sol.status), sol.time_s, time.perf_counter() - t0, sol.iterations, sol.working_set,
                            sol.rows_total, list(out.values()), no_cone,
                            {"agree": bool(same and mrd <= AGREE_RTOL), "same_active": same, "max_rel_diff": mrd,
+                            "active_without_cone_form": uncovered,
                             "rtol": AGREE_RTOL, "active_rel": ACTIVE_REL, "rows": rows}, step)

@@ -470,11 +470,18 @@ class GoalSet:
     def cone_problem(self, fam: Family, th: Theta, which: str, x: np.ndarray, y: np.ndarray
                      ) -> tuple[tuple[np.ndarray, ...], ConeRows]:
         """Objective terms and rows of the block problem ``which`` (``"x"``: Cfa's numerator with
-        Cfp held, ``"y"``, or ``"xy"`` both, products linearised) at ``(x, y)``."""
+        Cfp held, ``"y"``, ``"xy"`` both, products linearised, or ``"v"``: the whole search vector
+        ``v = (log f_fa, log xi_fa, log T2, x, y)`` of :meth:`slsqp`, first-order in ``v``) at
+        ``(th, x, y)``."""
         pt = self.point(fam, th, x, y)
         K = len(self.grid.w)
         nx, ny = pt.phi.shape[1], pt.psi.shape[1]
-        if which == "x":
+        if which == "v":
+            dphi, dpsi = fam.resp_dlog(th, self.grid.s)
+            dCfa = np.concatenate([(dphi @ x).T, pt.phi, np.zeros((K, ny), complex)], axis=1)
+            dCfp = np.concatenate([(dpsi @ y).T, np.zeros((K, nx), complex), pt.psi], axis=1)
+            zp = np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x, y])
+        elif which == "x":
             dCfa, dCfp, zp = pt.phi, np.zeros((K, nx), complex), x
         elif which == "y":
             dCfa, dCfp, zp = np.zeros((K, ny), complex), pt.psi, y
