@@ -226,7 +226,8 @@ class TuneOutcome:
 
 def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | str | None = None,
          band_hz: tuple[float, float] = (1.0, 20.0), path: str | Path | None = None, starts: int = 4,
-         budget_s: float = 60.0, record: Mapping[str, Any] | None = None, **spec: Any) -> TuneOutcome:
+         budget_s: float = 60.0, record: Mapping[str, Any] | None = None, certificate: str = "cone",
+         **spec: Any) -> TuneOutcome:
     """Tune Cfa and Cfp (``dualdob tune``).
 
     Parameters
@@ -245,6 +246,10 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
         Safety cap on the search's wall time [s].
     record : mapping, optional
         Extra entries for ``design.json``'s ``inputs.options`` (the CLI records the band as typed).
+    certificate : {"cone", "kkt"}
+        ``"cone"``: one cone program (cvxpy + Clarabel) whose duals certify the design, checked
+        against the KKT multipliers; ``"kkt"``: the KKT multipliers only (no cvxpy; faster).
+        The design is the same.
     **spec
         Fields of :class:`dualdob.tuning.TuneSpec` (family, order, constraint limits).
 
@@ -266,15 +271,15 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
     ('dualdob.design', 'TransferFunction')
     """
     from dualdob.designfile import load_design, write_design
-    from dualdob.tuning import TuneSpec, design_document, paper_metrics, tune_platform
+    from dualdob.tuning import Stages, TuneSpec, design_document, paper_metrics, tune_platform
 
     log = logging.getLogger("dualdob.tune")
     p = _platform(platform)
     ts = TuneSpec(band_hz=(float(band_hz[0]), float(band_hz[1])), **spec)
     with stage(log, f"search: {ts.family} family, band {ts.band_hz[0]:g}-{ts.band_hz[1]:g} Hz, {starts} start(s) "
-                    "(screening, multi-start SLSQP, cone programs, stability check)") as st:
+                    "(screening, multi-start SLSQP, certificate, stability check)") as st:
         run = tune_platform(p, ts, str(model) if isinstance(model, Path) else model, budget_s=budget_s,
-                            max_inner=starts)
+                            max_inner=starts, stages=Stages(certify="kkt+cone" if certificate == "cone" else "kkt"))
         st.note = f"models: {run.inputs.source}; band average {run.result.evaluation.cost_db:+.2f} dB"
     with stage(log, "paper's design on the same grids and constraints"):
         paper = paper_metrics(run, p)

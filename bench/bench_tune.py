@@ -3,7 +3,9 @@
 Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json] [--quick]``.
 
 * first (and alone with ``--quick``): ``dualdob tune --band 1-20Hz --model platform`` as a
-  subprocess (min of 3) beside scipy SLSQP alone on the same problem in the same run (every
+  subprocess (min of 3) with the default certificate (one cone program) and with
+  ``--certificate kkt``, the cone program's own time and its duals' agreement with the KKT
+  multipliers, beside scipy SLSQP alone on the same problem in the same run (every
   goal row of the default fixed-order family with the kernel's exact gradients, from the
   paper's design, no screening, working set, multi-start or certification);
 * wall time of ``dualdob tune --band 1-20Hz`` as a subprocess (interpreter start and imports
@@ -59,7 +61,8 @@ def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
     return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
 
 
-def cli_wall(n: int = 3, extra: tuple[str, ...] = ()) -> list[float]:
+def cli_wall(n: int = 3, extra: tuple[str, ...] = (), docs: list | None = None) -> list[float]:
+    """Wall times [s] of ``n`` CLI runs; their design.json documents appended to ``docs``."""
     out = []
     with tempfile.TemporaryDirectory() as d:
         for _ in range(n):
@@ -69,7 +72,27 @@ def cli_wall(n: int = 3, extra: tuple[str, ...] = ()) -> list[float]:
             out.append(time.perf_counter() - t)
             if r.returncode != 0:
                 raise RuntimeError(r.stderr)
+            if docs is not None:
+                docs.append(json.loads(Path(f"{d}/design.json").read_text()))
     return out
+
+
+def certificate_walls(n: int = 3) -> dict:
+    """The CLI wall (min of ``n``) with the default certificate (one cone program, cvxpy +
+    Clarabel, beside the KKT multipliers) and with ``--certificate kkt`` (no cvxpy), the cone
+    program's own times and its duals' agreement with the KKT multipliers."""
+    docs: list = []
+    cone = cli_wall(n, ("--model", "platform"), docs)
+    kdocs: list = []
+    kkt = cli_wall(n, ("--model", "platform", "--certificate", "kkt"), kdocs)
+    cc = [dd["solver"]["cone_certificate"] for dd in docs]
+    return {"cli_wall_s/cone": cone, "cli_wall_s/kkt": kkt,
+            "cone_solve_s": [c["solve_time_s"] for c in cc], "cone_certificate_wall_s": [c["wall_s"] for c in cc],
+            "cone_rows": f"{cc[0]['working_set']} of {cc[0]['rows_total']}",
+            "max_rel_diff": max(c["agreement"]["max_rel_diff"] for c in cc),
+            "agree": all(c["agreement"]["agree"] for c in cc),
+            "band_average_db/cone": docs[0]["objective"]["band_average_db"],
+            "band_average_db/kkt": kdocs[0]["objective"]["band_average_db"]}
 
 
 def scipy_baselines(platform, spec: TuneSpec, seed: int = 0) -> dict:
@@ -221,16 +244,40 @@ def main() -> None:
     ap.add_argument("--mc", type=int, default=200)
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="only the CLI wall times and the SLSQP-alone baseline")
+    ap.add_argument("--docs", default=None, help="write the certificate figures between the <!-- certificate:begin "
+                    "--> and <!-- certificate:end --> markers of this file (docs/tuning.md)")
     a = ap.parse_args()
     platform = load_platform()
     out: dict = {}
-    walls = cli_wall(extra=("--model", "platform"))
+    cw = certificate_walls()
+    out["certificate"] = cw
+    walls = cw["cli_wall_s/cone"]
     out["cli_wall_s/platform models (first)"] = walls
+    print(f"dualdob tune --band 1-20Hz --model platform: wall {min(cw['cli_wall_s/cone']):.2f} s with the cone "
+          f"certificate (cvxpy + Clarabel, {cw['cone_rows']} rows: solve {min(cw['cone_solve_s']):.3f} s, whole "
+          f"certificate {min(cw['cone_certificate_wall_s']):.3f} s), {min(cw['cli_wall_s/kkt']):.2f} s with "
+          f"--certificate kkt (min of 3); band average {cw['band_average_db/cone']:+.4f} / "
+          f"{cw['band_average_db/kkt']:+.4f} dB; duals vs KKT multipliers: largest difference "
+          f"{cw['max_rel_diff']:.2g} of the largest, agree {cw['agree']}")
     sa = slsqp_alone(platform)
     out["scipy/SLSQP alone, fixed-order-3/default"] = sa
     print(f"dualdob tune --band 1-20Hz --model platform: wall {min(walls):.2f} s (min of {len(walls)}) | scipy SLSQP alone on the same "
           f"problem ({sa['rows']} rows, from the paper design): {sa['cost_db']:+.2f} dB, feasible {sa['feasible']}, "
           f"{sa['time_s']:.2f} s in-process, {sa['nit']} iterations ({sa['message']})")
+    if a.docs:
+        md = (f"Measured by `bench/bench_tune.py --quick --docs docs/tuning.md`: `dualdob tune --band 1-20Hz --model "
+              f"platform` takes {min(cw['cli_wall_s/cone']):.2f} s CLI wall with the cone certificate (default) and "
+              f"{min(cw['cli_wall_s/kkt']):.2f} s with `--certificate kkt` (min of 3 each, same run). The cone "
+              f"program ({cw['cone_rows']} rows in its working set) solves in {min(cw['cone_solve_s']):.3f} s "
+              f"(cvxpy + Clarabel); the whole certificate (rows, compilation, solve, comparison) takes "
+              f"{min(cw['cone_certificate_wall_s']):.3f} s, the cvxpy import the rest. Band average "
+              f"{cw['band_average_db/cone']:+.4f} dB with either certificate; the duals and the KKT multipliers "
+              f"name the same active rows, largest difference {cw['max_rel_diff']:.2g} of the largest multiplier "
+              f"(tolerance 5e-2).")
+        doc = Path(a.docs).read_text()
+        b, e = "<!-- certificate:begin -->", "<!-- certificate:end -->"
+        i, j = doc.index(b) + len(b), doc.index(e)
+        Path(a.docs).write_text(doc[:i] + "\n" + md + "\n" + doc[j:])
     if a.quick:
         if a.json:
             Path(a.json).write_text(json.dumps(out, indent=2, default=float))

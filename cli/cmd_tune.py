@@ -122,6 +122,10 @@ def _band_text(band: tuple[float, float]) -> str:
                    "the machine's speed or load).")
 @click.option("--budget-s", type=float, default=60.0, show_default=True,
               help="Safety cap on the search's wall time [s]: no new refinement starts after it.")
+@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default="cone", show_default=True,
+              help="What certifies the design: cone = one cone program (cvxpy + Clarabel) whose duals are reported, "
+                   "checked against the KKT multipliers of the exact problem (scipy nnls); kkt = the KKT "
+                   "multipliers only (no cvxpy, faster). The design is the same.")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
@@ -132,7 +136,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
             robust_margin: float, min_disk_gm_db: float | None, min_disk_pm_deg: float | None,
             acc_only_excess_db: float, firmware_format: str, objective: str, psd_path: str | None,
-            starts: int, budget_s: float, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
+            starts: int, budget_s: float, certificate: str, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Reads ./model.json (what 'dualdob identify' writes) unless --model says otherwise;
@@ -187,7 +191,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                        options={**tspec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s})
         return
     tuned = api.tune(model_arg, platform=platform, band_hz=(lo, hi), path=out_path, starts=starts, budget_s=budget_s,
-                     record={"band": band}, **spec)
+                     record={"band": band, "certificate": certificate}, certificate=certificate, **spec)
     run, doc = tuned.run, tuned.document
     paper = doc["objective"].get("paper_design")
     if plot_path:

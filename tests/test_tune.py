@@ -591,13 +591,28 @@ def _check_cone_vs_kkt(run):
     return ag
 
 
-@pytest.mark.parametrize("which", ["paper", "fixed", "paper_relaxed", "fixed_relaxed"])
+@pytest.mark.parametrize("which", ["paper", "fixed", "paper_relaxed"])
 def test_cone_duals_agree_with_kkt_reference(runs, which):
     """The default certificate on the reference platform: one cone program (cvxpy + Clarabel)
     whose duals, on the exact problem's multiplier scale (tuning/conecert.py), name the same
     active rows as the KKT multipliers (scipy nnls) with magnitudes within AGREE_RTOL (5 %) of
-    the largest; measured: <= 2e-3 (docs/tuning.md)."""
+    the largest (measured: bench/bench_tune.py, docs/tuning.md)."""
+    assert runs[which].result.inner.kkt.residual <= 1e-3
     _check_cone_vs_kkt(runs[which])
+
+
+def test_cone_vs_kkt_disagreement_is_reported(runs):
+    """Where SLSQP stops short of a KKT point (the relaxed fixed-order spec without the robust
+    set: the binding in-band depth row keeps 1.7e-3 dB of slack, more than the KKT tolerance, so
+    the nnls certificate finds no active row and a stationarity residual of 1), the two
+    certificates cannot agree: the output says so (status, agreement, a DualdobWarning)."""
+    run = runs["fixed_relaxed"]
+    inner = run.result.inner
+    if inner.kkt.residual <= 1e-3:          # the refinement reached a KKT point: then they agree
+        _check_cone_vs_kkt(run)
+        return
+    assert not inner.cone.agreement["agree"] and "DISAGREE" in inner.status
+    assert any("disagree" in w for w in run.warnings)
 
 
 def test_cone_duals_agree_with_kkt_other_platform(other_rates_run):

@@ -491,10 +491,13 @@ def stage_certify(ctx: TuneContext, cand: Candidate, stages: Stages) -> Certific
         c = cone_certificate(ctx, cand.theta, cand.x, cand.y, k)
         ag = c.agreement
         if not ag.get("agree"):
+            mrd = ag.get("max_rel_diff")
             warnings.warn(f"tune: the cone program's duals ({c.status}) and the KKT multipliers disagree "
                           f"(same active rows: {ag.get('same_active')}, largest difference "
-                          f"{ag.get('max_rel_diff')} of the largest multiplier); the design is verified on the exact "
-                          "loop algebra", DualdobWarning, stacklevel=2)
+                          + (f"{mrd:.2g}" if mrd is not None else "n/a") + " of the largest multiplier, KKT "
+                          f"stationarity residual {k.residual:.2g}): the refined point is not a KKT point to the "
+                          "certificate's tolerance; the design is verified on the exact loop algebra",
+                          DualdobWarning, stacklevel=2)
         st = (f"{c.status}; KKT residual {k.residual:.2g}; duals vs KKT: "
               + (f"agree (largest difference {ag['max_rel_diff']:.2g} of the largest multiplier)" if ag.get("agree")
                  else "DISAGREE"))
