@@ -29,7 +29,9 @@ _log = logging.getLogger("dualdob.export")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
               help="Output file [default: dualdob_coeffs.h, or dualdob_coeffs.json with --target json].")
 @click.option("--format", "formats", default="f32,q31", show_default=True,
-              help="Coefficient formats among f64,f32,q31,q15 (f64 SOS and f32 CMSIS arrays are always written).")
+              help="Coefficient formats among f64,f32,q31,q15,ref32 (f64 SOS, the _REF realisation and f32 CMSIS "
+                   "arrays are always written; ref32 makes _REF in float32 the target: a CMSIS f32 array that fails "
+                   "its check is then left out, and said, instead of refused).")
 @click.option("--prefix", default="DUALDOB", show_default=True,
               help="C identifier prefix of macros (upper case) and functions (lower case).")
 @click.option("--controllers", is_flag=True, help="Also export the loop controllers Ca, Cv, Cp.")
@@ -92,10 +94,10 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
         if target == "c":
             res = export_header(platform, design, formats=fmts, prefix=prefix, include_controllers=controllers,
                                 on_inexact=policy)
-            filters, written, warns = res.filters, res.formats, res.warnings
+            filters, written, warns, omitted = res.filters, res.formats, res.warnings, res.omitted
         else:
             b = build_export(platform, design, formats=fmts, include_controllers=controllers, on_inexact=policy)
-            filters, written, warns = b.filters, b.formats, b.warnings
+            filters, written, warns, omitted = b.filters, b.formats, b.warnings, b.omitted
         st.note = f"{len(filters)} filters, {sum(ef.num_stages for ef in filters)} biquad stages"
     with stage(_log, f"write {out}"):
         if target == "c":
@@ -104,12 +106,14 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
             write_json_atomic(out, export_to_json(b))
     for w in warns:
         click.echo(f"dualdob: warning: {w}", err=True)
-    click.echo(f"design '{design.name}' on platform '{platform.name}': formats {','.join(written)}")
+    click.echo(f"design '{design.name}' on platform '{platform.name}': formats {','.join(written)}"
+               + (" (target: the _REF realisation in float32)" if "ref32" in fmts else ""))
     for ef in filters:
         shifts = ", ".join(f"{f} postShift {ef.formats[f].post_shift}" for f in written if f in ("q31", "q15"))
         click.echo(f"  {ef.key:7s} {ef.filter.fs_hz:6g} Hz  {ef.num_stages} stage(s)  pole radius {ef.worst_radius['f64']:.6f}"
                    + (f"  {shifts}" if shifts else "")
-                   + (f"  delay {ef.filter.delay_samples} frames" if ef.filter.delay_samples else ""))
+                   + (f"  delay {ef.filter.delay_samples} frames" if ef.filter.delay_samples else "")
+                   + ("  CMSIS f32 array left out (not usable; run _REF)" if ef.key in omitted else ""))
         click.echo("          measured vs float64: " + ", ".join(
             f"{r} {c.error:.1e}" + ("" if c.ok else "!") for r, c in ef.measured.items()))
     click.echo("          ('!': above the bound; test signal: 4000 samples of seeded white noise)")

@@ -145,6 +145,12 @@ class FirmwareExport:
     warnings : tuple of str
         One line per realisation above its bound (and, with ``on_inexact="warn"``, above the
         refusal bound).
+    target : str
+        ``"ref32"`` (``--format ref32``: the ``_REF`` realisation in float32 is the firmware
+        target) or ``"cmsis"``.
+    omitted : tuple of str
+        With ``target="ref32"``: filters whose ``_CMSIS_F32`` (and ``_ADV_CMSIS_F32``) arrays
+        failed their check and are left out of the header and the JSON.
     """
 
     platform: Platform
@@ -155,6 +161,8 @@ class FirmwareExport:
     prefix: str = "DUALDOB"
     header_text: str = ""
     warnings: tuple[str, ...] = ()
+    target: str = "cmsis"
+    omitted: tuple[str, ...] = ()
 
     @property
     def source_text(self) -> str:
@@ -199,7 +207,8 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
         raise DualdobInputError(f"on_inexact must be 'refuse' or 'warn', got {on_inexact!r}")
     check_prefix(prefix)
     fmts = parse_formats(formats)
-    allf = tuple(["f64", "f32"] + [f for f in fmts if f not in ("f64", "f32")])
+    ref_target = "ref32" in fmts
+    allf = tuple(["f64", "f32"] + [f for f in fmts if f not in ("f64", "f32", "ref32")])
     dd = discrete if discrete is not None else discretize_design(platform, design)
     x = test_signal()
     names = list(DOB_FILTERS) + (list(CONTROLLER_FILTERS) if include_controllers else [])
@@ -222,8 +231,19 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
                 for r in realisations_for(allf)}
         out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos), meas))
     warn: list[str] = []
+    omitted: list[str] = []
     for ef in out:
         for c in ef.measured.values():
+            if ref_target and c.refused and c.realisation.startswith("f32"):
+                # the target is _REF in float32: a CMSIS f32 array that cannot realise the filter
+                # is left out of the header (using it is then a compile error, not a wrong filter)
+                if ef.key not in omitted:
+                    omitted.append(ef.key)
+                    warn.append(f"{ef.key}_CMSIS_F32 left out: the CMSIS f32 direct form ({c.realisation}) differs "
+                                f"from float64 by {c.error:.2g} of the output peak (refused above "
+                                f"{REFUSE_FACTOR * c.bound:g}; {c.reason}); run {ef.key}_REF with the header's "
+                                "sos_ref (float32 target)")
+                continue
             if c.refused:
                 fmt = "f32" if c.realisation.startswith("f32") or c.realisation == "ref32" else c.realisation
                 line = refusal_line(c, fmt=fmt, alternatives=list(ef.measured.values()))
@@ -233,7 +253,8 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
             elif not c.ok:
                 warn.append(f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of the output peak "
                             f"(above {c.bound:g}, below the refusal bound {REFUSE_FACTOR * c.bound:g}; {c.reason})")
-    return FirmwareExport(platform, design, dd, out, allf, prefix, warnings=tuple(warn))
+    return FirmwareExport(platform, design, dd, out, allf, prefix, warnings=tuple(warn), target="ref32" if ref_target
+                          else "cmsis", omitted=tuple(omitted))
 
 
 # ---------------------------------------------------------------------------------------
@@ -366,7 +387,7 @@ def _comment_block(exp: FirmwareExport) -> str:
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
 
-def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
+def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...], omit_f32: bool = False) -> str:
     n = ef.num_stages
     F = f"{P}_{ef.key}"
     out = [
@@ -386,11 +407,20 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...]) -> str:
     out.append(f"static const {P}_REAL {F}_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
                + _rows([f"{P}_R({_c_double(v)})" for v in ref.ravel()], 3) + "\n};")
     c32 = ef.formats["f32"].cmsis
-    out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
+    if omit_f32:
+        worst = max((c for r, c in ef.measured.items() if r.startswith("f32")), key=lambda c: c.error)
+        out.append(f"/* {F}_CMSIS_F32 left out (--format ref32): the CMSIS f32 direct form ({worst.realisation}) "
+                   f"differs from float64 by {worst.error:.2g} of the output peak ({worst.reason}); run {F}_REF "
+                   f"with {P.lower()}_sos_ref in float32 */")
+        out.append(f"#define {F}_CMSIS_F32_OMITTED 1")
+    else:
+        out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
     if ef.key == "CFP_GP" and ef.filter.delay_samples == 0:
         adv = advanced_sections(c32)
         out.append("/* z * CFP_GP (one frame earlier, proper): fed v[k-1] when the model delay is 0 frames */")
-        out.append(f"static const float {F}_ADV_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in adv], 5) + "\n};")
+        if not omit_f32:
+            out.append(f"static const float {F}_ADV_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in adv], 5)
+                       + "\n};")
         aref = reference_coefficients(advanced_sos(sos))
         out.append(f"static const {P}_REAL {F}_ADV_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
                    + _rows([f"{P}_R({_c_double(v)})" for v in aref.ravel()], 3) + "\n};")
@@ -477,13 +507,13 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
         f"#ifndef {P}_REAL\n#define {P}_REAL float\n#endif\n"
         f"#define {P}_R(x) (({P}_REAL)(x))  /* _REF literals: rounded once, at compile time */\n",
     ]
-    parts += [_filter_block(ef, P, exp.formats) for ef in exp.filters]
+    parts += [_filter_block(ef, P, exp.formats, ef.key in exp.omitted) for ef in exp.filters]
     parts.append(render_reference(prefix))
     parts.append("#ifdef __cplusplus\n}\n#endif\n")
     parts.append(f"#endif /* {guard} */\n")
     text = "\n".join(parts)
     return FirmwareExport(exp.platform, exp.design, exp.discrete, exp.filters, exp.formats, exp.prefix, text,
-                          exp.warnings)
+                          exp.warnings, exp.target, exp.omitted)
 
 
 def _tf_json(g: Rational | None) -> dict[str, Any] | None:
@@ -518,6 +548,10 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
         fm: dict[str, Any] = {}
         for fmt in exp.formats:
             q = ef.formats[fmt]
+            if fmt == "f32" and ef.key in exp.omitted:
+                fm[fmt] = {"cmsis": None, "omitted": "the CMSIS f32 direct form fails its check (--format ref32: "
+                           "run the reference realisation in float32)"}
+                continue
             if fmt == "q15":
                 c = np.asarray(q.cmsis).reshape(-1, 5)
                 arr: list[Any] = [int(v) for v in np.column_stack([c[:, 0], np.zeros(len(c), dtype=np.int64), c[:, 1:]]).ravel()]
@@ -549,7 +583,7 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
         "rates": {"fast_hz": platform.rates.fast_hz, "ccd_hz": platform.rates.ccd_hz,
                   "ccd_latency_frames": platform.rates.ccd_latency_frames},
         "sign_convention": SIGN_CONVENTION,
-        "formats": list(exp.formats),
+        "formats": list(exp.formats), "target": exp.target, "omitted_cmsis_f32": list(exp.omitted),
         "test_signal": TEST_SIGNAL,
         "warnings": list(exp.warnings),
         "filters": filters,

@@ -143,15 +143,19 @@ class QuantizedFilter:
 
 
 def parse_formats(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
-    """``"f32,q31"`` -> ``("f32", "q31")``; raises :class:`UnsupportedFormatError`."""
+    """``"f32,q31"`` -> ``("f32", "q31")``; raises :class:`UnsupportedFormatError`.
+
+    ``"ref32"`` (export only) names the header's ``_REF`` realisation in float32 as the firmware
+    target: the CMSIS f32 arrays that fail their check are then left out instead of refused."""
     parts = [p.strip().lower() for p in (text.split(",") if isinstance(text, str) else text)]
     parts = [p for p in parts if p]
     if not parts:
         raise UnsupportedFormatError(f"--format: empty list; choose from {','.join(FORMATS)}")
     out: list[str] = []
+    allowed = FORMATS + ("ref32",)   # ref32: the _REF realisation in float32 as the target (export)
     for p in parts:
-        if p not in FORMATS:
-            raise UnsupportedFormatError(f"--format: unsupported format {p!r}; choose from {','.join(FORMATS)}")
+        if p not in allowed:
+            raise UnsupportedFormatError(f"--format: unsupported format {p!r}; choose from {','.join(allowed)}")
         if p not in out:
             out.append(p)
     return tuple(out)

@@ -279,7 +279,8 @@ def check_realisable(platform: Platform, design: Design, fmt: str = "f32", *,
     ----------
     platform : Platform
     design : Design
-    fmt : {"f32", "q31", "q15"}
+    fmt : {"f32", "q31", "q15", "ref32"}
+        ``"ref32"``: only the ``_REF`` realisation in float32 (export's ``--format ref32``).
     discrete : DiscreteDesign, optional
         Discretisation to use (default :func:`dualdob.discretize.discretize_design`).
     x : ndarray, optional
@@ -297,11 +298,14 @@ def check_realisable(platform: Platform, design: Design, fmt: str = "f32", *,
     >>> rep.ok, rep.worst.key, rep.worst.realisation, len(rep.warnings)
     (True, 'CFA_GA', 'f32-df1', 2)
     """
-    if fmt not in ("f32", "q31", "q15"):
-        raise DualdobInputError(f"--firmware-format: unsupported format {fmt!r}; choose from f32, q31, q15")
+    if fmt not in ("f32", "q31", "q15", "ref32"):
+        raise DualdobInputError(f"--firmware-format: unsupported format {fmt!r}; choose from f32, q31, q15, ref32")
     dd = discrete if discrete is not None else discretize_design(platform, design)
     x = test_signal() if x is None else x
-    checks = [measure_filter(key, getattr(dd, attr), r, x=x) for key, attr in _DOB for r in realisations_for((fmt,))]
+    # ref32: the _REF realisation in float32 is the target; export leaves out the CMSIS f32
+    # arrays that fail (dualdob export --format ref32), so only it is measured
+    real = ("ref32",) if fmt == "ref32" else realisations_for((fmt,))
+    checks = [measure_filter(key, getattr(dd, attr), r, x=x) for key, attr in _DOB for r in real]
     return RealisabilityReport(fmt, not any(c.refused for c in checks), checks)
 
 
@@ -330,7 +334,7 @@ def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, poin
     frequencies pass the refusal bound at every damping (the error is not monotonic in ``f``:
     it depends on how the coefficients round). A notch below it puts the CMSIS direct forms of
     ``CFA`` past the refusal level of export; the final check of the design still measures
-    the real filters. ``f_lo_hz`` when every lattice point passes (or ``fmt`` is ``"none"``).
+    the real filters. ``f_lo_hz`` when every lattice point passes (or ``fmt`` is ``"none"`` or ``"ref32"``).
 
     Examples
     --------
@@ -340,7 +344,7 @@ def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, poin
     from dualdob.discretize import discretize
     from dualdob.lti import Rational
 
-    if fmt == "none":
+    if fmt in ("none", "ref32"):   # the delta-form _REF holds every notch down to the band (<= 2e-6)
         return float(f_lo_hz)
     n = max(2, int(np.ceil(np.log10(f_hi_hz / f_lo_hz) * points_per_decade)) + 1)
     f = np.geomspace(f_lo_hz, f_hi_hz, n)

@@ -117,7 +117,8 @@ class TuneSpec:
     firmware_format : str
         ``"f32"``, ``"q31"`` or ``"q15"``: the returned design must pass the exporter's
         measured-accuracy check for that format (:func:`dualdob.firmware.check_realisable`);
-        ``"none"`` skips it.
+        ``"ref32"``: the header's ``_REF`` realisation in float32 (export ``--format ref32``;
+        the notch box's lower edge is then the band's); ``"none"`` skips it.
     objective : str
         ``"band"`` (the band average of ``20 log10 |E_dual/E_0|``) or ``"jitter"`` (the predicted
         line-of-sight variance under ``disturbance_psd`` plus the sensors' white noise,
@@ -239,9 +240,9 @@ class TuneSpec:
                                      "e.g. the bundled base_rate_flat_1-20Hz.csv")
         if self.disturbance_psd is not None:
             self.disturbance_psd.check_covers(self.band_hz, "--band")
-        if self.firmware_format not in ("f32", "q31", "q15", "none"):
+        if self.firmware_format not in ("f32", "q31", "q15", "ref32", "none"):
             raise SpecificationError(f"--firmware-format: unknown format {self.firmware_format!r}; "
-                                     "choose f32, q31, q15 or none")
+                                     "choose f32, q31, q15, ref32 or none")
 
     def to_dict(self) -> dict[str, Any]:
         return {"band_hz": list(self.band_hz), "family": self.family, "order": self.order,
