@@ -270,7 +270,8 @@ def main() -> None:
               f"{min(cw['cli_wall_s/kkt']):.2f} s with `--certificate kkt` (min of 3 each, same run). The cone "
               f"program ({cw['cone_rows']} rows in its working set) solves in {min(cw['cone_solve_s']):.3f} s "
               f"(cvxpy + Clarabel); the whole certificate (rows, compilation, solve, comparison) takes "
-              f"{min(cw['cone_certificate_wall_s']):.3f} s, the cvxpy import the rest. Band average "
+              f"{min(cw['cone_certificate_wall_s']):.3f} s; the rest of the difference between the two walls is the "
+              f"cvxpy import and the noise of a shared machine. Band average "
               f"{cw['band_average_db/cone']:+.4f} dB with either certificate; the duals and the KKT multipliers "
               f"name the same active rows, largest difference {cw['max_rel_diff']:.2g} of the largest multiplier "
               f"(tolerance 5e-2).")

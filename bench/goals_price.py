@@ -87,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                    firmware_format="none", **off_disk)),
         ("--firmware-format q31", replace(base, firmware_format="q31")),
         ("--firmware-format q15", replace(base, firmware_format="q15")),
+        ("--firmware-format ref32 (the `_REF` realisation in float32)", replace(base, firmware_format="ref32")),
         ("--objective jitter", replace(base, objective="jitter")),
     ]
     res = []
@@ -126,9 +127,9 @@ def main(argv: list[str] | None = None) -> int:
          " `abs(Da) abs(P3) <= 10^(3/20) abs(P0)` on the band grid |",
          "| stable with `Cfa = 0`, `Cfp` on | (`--small-gain-margin`) | small-gain ratio `abs(Cfp (D B - Gp~ D~ A0))/abs(P3) <= 0.5`"
          " | row on the wide grid; exact multi-rate check of the loop with CFA, CFA_GA zeroed |",
-         "| firmware realisability | `--firmware-format f32/q31/q15/none` | f32 | notch search box lower edge"
-         " (`min_notch_hz`); exact check: every exported realisation measured against float64, refused above 10x"
-         " the bound (export's own check) |",
+         "| firmware realisability | `--firmware-format f32/q31/q15/ref32/none` | f32 | notch search box lower edge"
+         " (`min_notch_hz`; ref32: the band's); exact check: every exported realisation measured against float64"
+         " (ref32: the `_REF` realisation in float32 only), refused above 10x the bound (export's own check) |",
          "| LOS jitter | `--objective jitter`, `--disturbance-psd FILE` | band | integral goal (minimised, or"
          " reported when a PSD is given) |", "",
          "## Price of each goal on the band metric", "",
@@ -148,13 +149,15 @@ def main(argv: list[str] | None = None) -> int:
     L += ["", "The last column is the worst measured error (of the output peak, 4000 samples of seeded white noise) of"
           " the four observer filters through the CMSIS f32 direct forms and through the header's own `_REF`"
           " realisation (the one its `_acc_dob_step`/`_pos_dob_step` run). The f32 goal is the CMSIS direct forms'"
-          " limit: a firmware that runs `_REF` needs none of it (`--firmware-format none` and export"
-          " `--allow-inexact`), at the band average of the `none` row.", "",
+          " limit: a firmware that runs `_REF` needs none of it: `--firmware-format ref32` checks only `_REF` in"
+          " float32 and `dualdob export --format ref32` writes the header with the CMSIS f32 arrays that fail"
+          " left out (docs/firmware.md), at the band average of the `ref32` row.", "",
           "Three loops: disk PM 61.4 / 62.6 / 43.7 deg (GM 7.38 dB at v); the paper's design: 52.0 / 56.9 /"
           " 30.9 deg, ACC-only +3.65 dB at 5.5 Hz (these from `dualdob analyze`, tests/test_diskmargin.py).", ""]
     L += ["## Which solver finds the design", "",
-          "The default certificate is the exact problem's KKT multipliers (no cone program); the SLSQP refinement"
-          " finds every design above. With the cone programs as the certificate (`Stages(certify='cone',"
+          "The default certificate is one cone program (cvxpy + Clarabel) at the refined point whose duals are"
+          " checked against the exact problem's KKT multipliers (docs/tuning.md); its step is not taken, so the SLSQP"
+          " refinement finds every design above. With the cone programs as the certificate (`Stages(certify='cone',"
           " certify_iter=3)`: cvxpy + Clarabel, convex-concave steps on every row, including the disk-margin,"
           " ACC-only and jitter goals), the minimised objective (band average, or the jitter in dB over three loops)"
           " when SLSQP hands over and after the cone programs:", "",

@@ -87,7 +87,8 @@ class ConeCertificate:
     no_cone_form : list of str
         Imposed goals without a cone row (certified by the KKT multipliers only).
     agreement : dict
-        ``same_active`` (both name the same rows active), ``max_rel_diff`` (largest
+        ``same_active`` (every row with a multiplier of at least :data:`AGREE_RTOL` of the largest
+        in one certificate is active in the other), ``max_rel_diff`` (largest
         ``|lambda_cone - lambda_kkt| / max lambda`` over rows active in either), ``rtol``
         (:data:`AGREE_RTOL`), ``agree`` (both), ``rows`` (per row: goal, frequency, both values),
         ``active_without_cone_form`` (goals of ``no_cone_form`` with a positive KKT multiplier:
@@ -169,7 +170,11 @@ def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
     top_k = max(float(lam_kkt.max(initial=0.0)), float(lam_int.max(initial=0.0)), 1e-300)
     uncovered = sorted({no_cone[j - n_rows] for j, v in zip(kkt.row_index[~ki], lam_int)
                         if v >= ACTIVE_REL * top_k})
-    same = bool(np.array_equal(act_c, act_k)) and not uncovered
+    # "the same active rows": every row carrying a multiplier of at least AGREE_RTOL of the
+    # largest in one certificate is active in the other (rows near the ACTIVE_REL threshold may
+    # fall either side of it; their magnitudes are compared below like every other row's)
+    big = (lam_cone >= AGREE_RTOL * top) | (lam_kkt >= AGREE_RTOL * top)
+    same = bool(np.all(act_c[big] & act_k[big])) and not uncovered
     rows = [{"constraint": names[i], "freq_hz": round(float(f[i]), 4), "cone": float(lam_cone[i]),
              "kkt": float(lam_kkt[i])} for i in either]
     out: dict[str, dict[str, Any]] = {}
