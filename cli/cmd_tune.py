@@ -252,6 +252,8 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                    f"{cone.working_set} of {cone.rows_total} rows, solve {cone.solve_time_s:.2f} s) whose duals "
                    + (f"agree with the KKT multipliers of the exact problem (scipy nnls; largest difference "
                       f"{ag['max_rel_diff']:.2g} of the largest, tolerance {ag['rtol']:g})" if ag.get("agree") else
+                      "cannot be compared with the KKT multipliers of the exact problem (scipy nnls): an active goal "
+                      "has no cone form" if ag.get("active_without_cone_form") else
                       "DISAGREE with the KKT multipliers of the exact problem (scipy nnls)")
                    + f"; KKT stationarity residual {inner.kkt.residual:.2g}")
         if cone.no_cone_form:

@@ -182,6 +182,15 @@ def test_noise_bound_holds_and_costs_rejection(platform):
     free_ratio = noise_budget(platform, free.design).rms_rad / noise_budget(platform, None).rms_rad
     assert 20 * np.log10(free_ratio) > 0.5            # unbounded, the tuner buys rejection with noise
     assert free.evaluation.cost_db < ev.cost_db < PAPER_AVG_DB - 3.0
+    # the noise budget is an integral goal without a cone form: the cone certificate names it,
+    # and where it is active (here) says that the duals cannot certify it instead of agreeing
+    cone = run.result.inner.cone
+    assert cone.no_cone_form == ["LOS noise increase [dB]"]
+    kkt_goals = {a["constraint"] for a in run.result.inner.kkt.active}
+    if "LOS noise increase [dB]" in kkt_goals:
+        assert cone.agreement["active_without_cone_form"] == ["LOS noise increase [dB]"]
+        assert not cone.agreement["agree"] and "not comparable" in run.result.inner.status
+        assert any("without a cone form" in w for w in run.warnings)
 
 
 def test_b_paper_family_on_identified_model(platform):

@@ -490,7 +490,12 @@ def stage_certify(ctx: TuneContext, cand: Candidate, stages: Stages) -> Certific
                                [cand.cost_db], method="KKT multipliers of the exact problem (scipy nnls)", kkt=k)
         c = cone_certificate(ctx, cand.theta, cand.x, cand.y, k)
         ag = c.agreement
-        if not ag.get("agree"):
+        if not ag.get("agree") and ag.get("active_without_cone_form"):
+            warnings.warn("tune: the KKT multipliers have an active goal without a cone form ("
+                          + ", ".join(ag["active_without_cone_form"]) + "): the cone program's duals cannot certify "
+                          f"it; the KKT certificate does (stationarity residual {k.residual:.2g})",
+                          DualdobWarning, stacklevel=2)
+        elif not ag.get("agree"):
             mrd = ag.get("max_rel_diff")
             warnings.warn(f"tune: the cone program's duals ({c.status}) and the KKT multipliers disagree "
                           f"(same active rows: {ag.get('same_active')}, largest difference "
@@ -500,7 +505,8 @@ def stage_certify(ctx: TuneContext, cand: Candidate, stages: Stages) -> Certific
                           DualdobWarning, stacklevel=2)
         st = (f"{c.status}; KKT residual {k.residual:.2g}; duals vs KKT: "
               + (f"agree (largest difference {ag['max_rel_diff']:.2g} of the largest multiplier)" if ag.get("agree")
-                 else "DISAGREE"))
+                 else "not comparable (active without a cone form: " + ", ".join(ag["active_without_cone_form"]) + ")"
+                 if ag.get("active_without_cone_form") else "DISAGREE"))
         return Certificate(cand.theta, cand.x, cand.y, cand.evaluation, st, 1, c.iterations or 0, c.solve_time_s,
                            [cand.cost_db], method="one cone program (cvxpy + CLARABEL) at the refined point, "
                            "duals checked against the exact problem's KKT multipliers (scipy nnls)", kkt=k, cone=c)
