@@ -107,10 +107,11 @@ def _band_text(band: tuple[float, float]) -> str:
 @click.option("--acc-only-excess-db", type=float, default=_D["acc_only_excess_db"], show_default=True,
               help="Fallback with the position observer off (Cfp = 0): in band 20log10|E_acc/E_0| <= this [dB] "
                    "('inf': reported only). The design must also stay stable with Cfa = 0.")
-@click.option("--firmware-format", type=click.Choice(["f32", "q31", "q15", "none"]), default=_D["firmware_format"],
-              show_default=True,
+@click.option("--firmware-format", type=click.Choice(["f32", "q31", "q15", "ref32", "none"]),
+              default=_D["firmware_format"], show_default=True,
               help="The design must pass 'dualdob export's measured-accuracy check in this format (and sets the "
-                   "notch search box's lower edge); none skips it.")
+                   "notch search box's lower edge); ref32: the header's delta-form _REF realisation in float32 "
+                   "(export --format ref32; the notch box then starts at the band); none skips it.")
 @click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D["objective"], show_default=True,
               help="band: band average of 20log10|E_dual/E_0|; jitter: predicted LOS RMS under "
                    "--disturbance-psd plus the sensors' white noise.")
@@ -122,6 +123,10 @@ def _band_text(band: tuple[float, float]) -> str:
                    "the machine's speed or load).")
 @click.option("--budget-s", type=float, default=60.0, show_default=True,
               help="Safety cap on the search's wall time [s]: no new refinement starts after it.")
+@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default="cone", show_default=True,
+              help="What certifies the design: cone = one cone program (cvxpy + Clarabel) whose duals are reported, "
+                   "checked against the KKT multipliers of the exact problem (scipy nnls); kkt = the KKT "
+                   "multipliers only (no cvxpy, faster). The design is the same.")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
@@ -132,15 +137,16 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
             robust_margin: float, min_disk_gm_db: float | None, min_disk_pm_deg: float | None,
             acc_only_excess_db: float, firmware_format: str, objective: str, psd_path: str | None,
-            starts: int, budget_s: float, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
+            starts: int, budget_s: float, certificate: str, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Reads ./model.json (what 'dualdob identify' writes) unless --model says otherwise;
     '--model platform' tunes on the platform file's own models. A screening and a
-    multi-start SLSQP search over the notch frequency, notch damping, lag corner and
-    numerator coefficients, certified by the KKT multipliers of the exact problem (the
-    cone programs, cvxpy + Clarabel, are an optional certification in the API; see
-    docs/tuning.md). Every constraint is checked on the exact loop algebra (and
+    multi-start SLSQP search (scipy) over the notch frequency, notch damping, lag corner and
+    numerator coefficients finds the design; one cone program (cvxpy + Clarabel) at that
+    point certifies it: its dual values, one multiplier per active constraint row, are
+    reported and checked against the KKT multipliers of the exact problem (scipy nnls),
+    see docs/tuning.md. Every constraint is checked on the exact loop algebra (and
     re-checked on 20 000 points), the white-noise LOS RMS is predicted, and the nominal
     multi-rate loop must be stable. Writes design.json.
 
@@ -186,7 +192,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                        options={**tspec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s})
         return
     tuned = api.tune(model_arg, platform=platform, band_hz=(lo, hi), path=out_path, starts=starts, budget_s=budget_s,
-                     record={"band": band}, **spec)
+                     record={"band": band, "certificate": certificate}, certificate=certificate, **spec)
     run, doc = tuned.run, tuned.document
     paper = doc["objective"].get("paper_design")
     if plot_path:
@@ -238,8 +244,23 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             click.echo(f"  {k:24s} {b['total_urad']:7.2f} = " + " + ".join(f"{pu[c]:.2f}" for c in
                                                                           ("disturbance", "accel white", "gyro white", "ccd")))
     inner = r.inner
-    click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
-               f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
+    cone = inner.cone
+    if cone is not None:
+        ag = cone.agreement
+        click.echo(f"solver: scipy SLSQP finds the design ({r.outer_evaluations} refinements and certifications, "
+                   f"{r.time_s:.2f} s); certified by one cone program (cvxpy + CLARABEL, {cone.status}, "
+                   f"{cone.working_set} of {cone.rows_total} rows, solve {cone.solve_time_s:.2f} s) whose duals "
+                   + (f"agree with the KKT multipliers of the exact problem (scipy nnls; largest difference "
+                      f"{ag['max_rel_diff']:.2g} of the largest, tolerance {ag['rtol']:g})" if ag.get("agree") else
+                      "cannot be compared with the KKT multipliers of the exact problem (scipy nnls): an active goal "
+                      "has no cone form" if ag.get("active_without_cone_form") else
+                      "DISAGREE with the KKT multipliers of the exact problem (scipy nnls)")
+                   + f"; KKT stationarity residual {inner.kkt.residual:.2g}")
+        if cone.no_cone_form:
+            click.echo("  no cone form (KKT multiplier only): " + ", ".join(cone.no_cone_form))
+    else:
+        click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
+                   f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
     click.echo("constraints (value / limit / margin):")
     for k, v in ev.values.items():
         where = f" at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
@@ -256,7 +277,13 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
             for k in dc["exceeded"]))
     else:
         click.echo(f"dense check ({dc['points']} points): every constraint holds between the tuning grid's points too")
-    click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
+    if cone is not None:
+        click.echo("active (cone dual / KKT multiplier, per unit of the row's slack): " + ("; ".join(
+            f"{a['constraint']} @ {a['freq_hz'][:3]} Hz {a['max_dual']:.4g} / "
+            + (f"{a['kkt_multiplier']:.4g}" if a.get("kkt_multiplier") is not None else "-") for a in r.active)
+            or "none"))
+    else:
+        click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
     if r.kkt.get("at_bounds"):
         click.echo("on the search box: " + "; ".join(
             f"{b['coord']} = {b['value']:g} ({b['bound']}{', ' + b['option'] if b['option'] else ''})"
