@@ -100,10 +100,11 @@ def _band_text(band: tuple[float, float]) -> str:
                    "perturbed plants, with less margin than the nominal model's).")
 @click.option("--min-disk-gm-db", type=float, default=None,
               help="Disk gain margin at each break point u, r_a, v >= this [dB] (balanced disk margin). "
-                   "[default: 6 dB, or the three loops' own disk margin at a point when lower]")
+                   "[default: 6 dB, or the three loops' own disk margin at a point when lower] One disk alpha "
+                   "holds both goals: the larger of the two alphas is enforced (6 dB alone means 36.9 deg).")
 @click.option("--min-disk-pm-deg", type=float, default=None,
               help="Disk phase margin at each break point >= this [deg]. [default: 30 deg, or the three "
-                   "loops' own when lower]")
+                   "loops' own when lower; with the 6 dB default the binding goal is alpha = 0.666, i.e. 36.9 deg]")
 @click.option("--acc-only-excess-db", type=float, default=_D["acc_only_excess_db"], show_default=True,
               help="Fallback with the position observer off (Cfp = 0): in band 20log10|E_acc/E_0| <= this [dB] "
                    "('inf': reported only). The design must also stay stable with Cfa = 0.")
@@ -235,8 +236,15 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     fw = gr["firmware"]
     if fw.get("checks"):
         worst = max(fw["checks"], key=lambda c: (c["error"] or float("inf")) / c["bound"])
-        click.echo(f"firmware {fw['format']}: passes export's check (worst {worst['filter']} {worst['realisation']} "
-                   f"{worst['error']:.2g} of the output peak); notch box {gr['notch_box_hz'][0]:.3g}-{gr['notch_box_hz'][1]:.3g} Hz")
+        from dualdob.firmware.realisability import REFUSE_FACTOR
+
+        within = worst["error"] is not None and worst["error"] <= worst["bound"]
+        verdict = ("within its bound" if within else
+                   f"above its bound {worst['bound']:.3g} but within the refusal bound {REFUSE_FACTOR * worst['bound']:.3g}: "
+                   "export writes it with a warning")
+        click.echo(f"firmware {fw['format']}: passes export's check; worst {worst['filter']} {worst['realisation']} "
+                   f"{worst['error']:.3g} of the output peak, {verdict}; notch box "
+                   f"{gr['notch_box_hz'][0]:.3g}-{gr['notch_box_hz'][1]:.3g} Hz")
     if "jitter" in gr:
         click.echo("jitter budget [urad RMS] (total = disturbance + accel + gyro + ccd):")
         for k, b in gr["jitter"]["budgets"].items():

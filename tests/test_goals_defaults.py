@@ -102,6 +102,16 @@ def test_jitter_objective_beats_band_and_paper(platform, default_run):
     band = jitter_budget(platform, default_run.result.design, psd).total_rad
     paper = jitter_budget(platform, platform.design("paper"), psd).total_rad
     assert jt < band and jt < paper
+    # and in the multi-rate simulation (the same seeds for every design): the item 5
+    from dualdob.app.jittercheck import verify_jitter
+
+    def simulated(design):  # noqa: ANN001, ANN202
+        res = verify_jitter(platform, design, psd, seeds=(0, 1, 2, 3), duration_s=20.0)
+        return float(np.mean(next(r for r in res.rows if r.structure == "dual_dob").measured_rad))
+
+    sim_jt, sim_band = simulated(run.result.design), simulated(default_run.result.design)
+    sim_paper = simulated(platform.design("paper"))
+    assert sim_jt < sim_band and sim_jt < sim_paper, (sim_jt, sim_band, sim_paper)
     ev = run.result.evaluation
     assert ev.cost_db == pytest.approx(20 * np.log10(jt / jitter_budget(platform, None, psd).total_rad), abs=0.05)
     doc_keys = {"disk_margins", "fallback", "firmware", "jitter"}
