@@ -21,6 +21,7 @@ demo: $(STAMP)
 	$(BIN)/dualdob demo -o out
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
 readme: $(STAMP)

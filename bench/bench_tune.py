@@ -235,7 +235,8 @@ def monte_carlo(platform, design, n: int, seed: int = 1) -> dict:
         n_unstable_c += (not det["continuous"]["stable"])
         r = loop_response(LoopBlocks.from_platform(p2, design), w)
         imps.append(float(np.mean(20 * np.log10(np.abs(r.Edual / r.E0)))))
-    return {"samples": n, "unstable": n_unstable, "unstable_continuous": n_unstable_c, "worst_band_average_db": max(imps), "mean_band_average_db": float(np.mean(imps)),
+    return {"samples": n, "unstable": n_unstable, "unstable_continuous": n_unstable_c,
+            "worst_band_average_db": max(imps), "mean_band_average_db": float(np.mean(imps)),
             "best_band_average_db": min(imps), "time_s": time.perf_counter() - t}
 
 

@@ -68,9 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
 
+    from dualdob.app.jittercheck import verify_jitter
     from dualdob.platform import load_platform
     from dualdob.psdfile import example_psd_path, read_psd
-    from dualdob.app.jittercheck import verify_jitter
     from dualdob.tuning.jitter import jitter_budget
     from dualdob.tuning.problem import TuneSpec
 
@@ -168,10 +168,10 @@ def main(argv: list[str] | None = None) -> int:
         L.append(f"| {r['label']} | {r['cone_start_db']:+.4f} | {r['cone_end_db']:+.4f} |"
                  f" {r['cone_start_db'] - r['cone_end_db']:+.2g} |")
     L += ["", "## Jitter budget: band-tuned vs jitter-tuned", "",
-          f"Spectrum: `data/base_rate_flat_1-20Hz.csv`, a flat base-rate PSD of 1e-4 (rad/s)^2/Hz over 1-20 Hz"
-          f" (2.5 deg/s RMS base rate; an assumed vehicle-mounted sight). Predicted (10 s record) per contribution,"
-          f" and simulated in the multi-rate loop (random-phase multisine of the PSD + the sensors' white noise,"
-          f" drifts off, 4 seeds of 20 s analysed over the last 10 s):", "",
+          "Spectrum: `data/base_rate_flat_1-20Hz.csv`, a flat base-rate PSD of 1e-4 (rad/s)^2/Hz over 1-20 Hz"
+          " (2.5 deg/s RMS base rate; an assumed vehicle-mounted sight). Predicted (10 s record) per contribution,"
+          " and simulated in the multi-rate loop (random-phase multisine of the PSD + the sensors' white noise,"
+          " drifts off, 4 seeds of 20 s analysed over the last 10 s):", "",
           "| design | predicted total | disturbance | accel | gyro | ccd | simulated mean (min-max) |",
           "|---|---|---|---|---|---|---|"]
     for k, d in designs.items():

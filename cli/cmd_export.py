@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import click
-
-import logging
 
 from dualdob.atomic import write_json_atomic, write_text_atomic
 from dualdob.errors import DesignFileError

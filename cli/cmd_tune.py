@@ -134,8 +134,9 @@ def _band_text(band: tuple[float, float]) -> str:
 @click.option("--fleet", "fleet", default=None, help="One design for the lot of a `dualdob fleet run` folder: every "
               "identified unit (outliers excluded) in the robust set, its cost against each unit's own design reported.")
 def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
-            max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float, small_gain_margin: float,
-            acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float, robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
+            max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float,
+            small_gain_margin: float, acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float,
+            robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
             robust_margin: float, min_disk_gm_db: float | None, min_disk_pm_deg: float | None,
             acc_only_excess_db: float, firmware_format: str, objective: str, psd_path: str | None,
             starts: int, budget_s: float, certificate: str, as_json: bool, plot_path: str | None, fleet: str | None) -> None:

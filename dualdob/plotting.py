@@ -15,8 +15,8 @@ import numpy as np
 
 from .atomic import atomic_path
 
-__all__ = ["IMAGE_FORMATS", "STRUCTURE_COLORS", "DESIGN_STYLES", "CONTRIBUTION_COLORS", "LIMIT_COLOR", "design_style", "check_image_path", "new_figure",
-           "save_figure", "phase_deg"]
+__all__ = ["IMAGE_FORMATS", "STRUCTURE_COLORS", "DESIGN_STYLES", "CONTRIBUTION_COLORS", "LIMIT_COLOR", "design_style",
+           "check_image_path", "new_figure", "save_figure", "phase_deg"]
 
 #: Colour of each loop structure in every figure.
 STRUCTURE_COLORS = {"no_dob": "k", "acc_dob": "tab:blue", "dual_dob": "tab:red"}

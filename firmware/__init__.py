@@ -13,16 +13,46 @@ Conventions, formats and derivations: ``docs/firmware.md`` and the module docstr
 :mod:`dualdob.firmware.quantize`, :mod:`dualdob.firmware.realization` and :mod:`dualdob.firmware.export`.
 """
 
-from .export import (CONTROLLER_FILTERS, DOB_FILTERS, FIRMWARE_SCHEMA, FIRMWARE_VERSION, SIGN_CONVENTION,
-                     ExportedFilter, FirmwareExport, PrefixError, build_export, check_prefix, export_header,
-                     export_json, export_to_json)
-from .realisability import (BOUNDS, REFUSE_FACTOR, TEST_SIGNAL, InexactRealisationError, RealisabilityReport,
-                            RealisationCheck, check_realisable, measure_filter)
-from .realization import (reference_coefficients, reference_error_bound, reference_filter, reference_sos,
-                          section_realization)
-from .quantize import (FORMATS, CoefficientOverflowError, QuantizedFilter, SectionStabilityError,
-                       UnsupportedFormatError, check_poles, fixed_point_error_bound, float32_error_bound, parse_formats,
-                       quantize_filter, quantized_design, stage_l1_gains)
+from .export import (
+                     CONTROLLER_FILTERS,
+                     DOB_FILTERS,
+                     FIRMWARE_SCHEMA,
+                     FIRMWARE_VERSION,
+                     SIGN_CONVENTION,
+                     ExportedFilter,
+                     FirmwareExport,
+                     PrefixError,
+                     build_export,
+                     check_prefix,
+                     export_header,
+                     export_json,
+                     export_to_json,
+)
+from .quantize import (
+                     FORMATS,
+                     CoefficientOverflowError,
+                     QuantizedFilter,
+                     SectionStabilityError,
+                     UnsupportedFormatError,
+                     check_poles,
+                     fixed_point_error_bound,
+                     float32_error_bound,
+                     parse_formats,
+                     quantize_filter,
+                     quantized_design,
+                     stage_l1_gains,
+)
+from .realisability import (
+                     BOUNDS,
+                     REFUSE_FACTOR,
+                     TEST_SIGNAL,
+                     InexactRealisationError,
+                     RealisabilityReport,
+                     RealisationCheck,
+                     check_realisable,
+                     measure_filter,
+)
+from .realization import reference_coefficients, reference_error_bound, reference_filter, reference_sos, section_realization
 
 __all__ = [
     "FORMATS", "FIRMWARE_SCHEMA", "FIRMWARE_VERSION", "DOB_FILTERS", "CONTROLLER_FILTERS", "SIGN_CONVENTION",

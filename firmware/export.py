@@ -26,11 +26,18 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .creference import render_reference
-from .realisability import (REFUSE_FACTOR, TEST_SIGNAL, InexactRealisationError, RealisationCheck,
-                            measure_filter, realisations_for, refusal_line, test_signal)
+from .quantize import QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats, quantize_filter, stage_l1_gains
+from .realisability import (
+    REFUSE_FACTOR,
+    TEST_SIGNAL,
+    InexactRealisationError,
+    RealisationCheck,
+    measure_filter,
+    realisations_for,
+    refusal_line,
+    test_signal,
+)
 from .realization import REF_COEFS_PER_STAGE, REF_STATE_PER_STAGE, reference_coefficients, reference_sos
-from .quantize import (QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats,
-                       quantize_filter, stage_l1_gains)
 
 __all__ = [
     "FIRMWARE_SCHEMA",

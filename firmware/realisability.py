@@ -58,8 +58,9 @@ from dualdob.platform import Design, Platform
 from .quantize import QuantizedFilter, check_poles, quantize_filter
 from .realization import reference_coefficients, reference_filter
 
-__all__ = ["min_notch_hz", "TEST_SIGNAL", "BOUNDS", "REFUSE_FACTOR", "REALISATIONS", "InexactRealisationError", "refusal_line", "RealisationCheck", "RealisabilityReport", "test_signal",
-           "measure_filter", "check_realisable", "realisations_for"]
+__all__ = ["min_notch_hz", "TEST_SIGNAL", "BOUNDS", "REFUSE_FACTOR", "REALISATIONS", "InexactRealisationError",
+           "refusal_line", "RealisationCheck", "RealisabilityReport", "test_signal", "measure_filter", "check_realisable",
+           "realisations_for"]
 
 #: The stated test signal.
 TEST_SIGNAL = "4000 samples of white Gaussian noise, numpy.random.default_rng(0)"

@@ -258,7 +258,7 @@ def test_report_opens_with_a_verdict(demo_dir):
 
 def test_report_verdict_fails_on_a_violated_constraint(demo_dir, platform):
     """The same design with one constraint's recorded margin negative: the headline says so."""
-    from dualdob.app.report import ReportInputs, verdict, _analysis
+    from dualdob.app.report import ReportInputs, _analysis, verdict
     from dualdob.designfile import load_design
 
     doc = json.loads((demo_dir / "design.json").read_text())
@@ -465,14 +465,14 @@ def test_report_jitter_budget_with_a_disturbance_psd(demo_dir, platform):
     """With design.json's ``jitter`` (what tune --disturbance-psd writes; here made by
     jitter_budget on the bundled PSD file) the section shows its budgets, disturbance first;
     the stacked bars reach each total and each segment is the part's share of the variance."""
+    from pathlib import Path as _P
+
     from dualdob.app.figures import Budget, budget_segments, jitter_figure
     from dualdob.app.htmlreport import render
     from dualdob.app.report import ReportInputs, _jitter_section, goal_verdicts
     from dualdob.designfile import load_design
     from dualdob.psdfile import read_psd
     from dualdob.tuning.jitter import jitter_budget
-
-    from pathlib import Path as _P
 
     psd = read_psd(_P(__file__).resolve().parents[1] / "data" / "base_rate_flat_1-20Hz.csv")
     design = load_design(demo_dir / "design.json")

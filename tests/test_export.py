@@ -16,12 +16,21 @@ import scipy.signal
 
 from dualdob.discretize import DiscreteFilter, discretize_design
 from dualdob.errors import DualdobInputError
+from dualdob.firmware import (
+    CoefficientOverflowError,
+    SectionStabilityError,
+    UnsupportedFormatError,
+    check_poles,
+    export_header,
+    export_json,
+    fixed_point_error_bound,
+    float32_error_bound,
+    quantize_filter,
+    quantized_design,
+)
+from dualdob.firmware.realization import reference_coefficients, reference_error_bound, reference_filter
 from dualdob.lti import Rational
 from dualdob.platform import Design, Rates
-from dualdob.firmware import (CoefficientOverflowError, SectionStabilityError, UnsupportedFormatError,
-                              check_poles, export_header, export_json, fixed_point_error_bound,
-                              float32_error_bound, quantize_filter, quantized_design)
-from dualdob.firmware.realization import reference_coefficients, reference_error_bound, reference_filter
 
 GCC = shutil.which("gcc")
 needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
@@ -121,12 +130,16 @@ def _filter_cases(P: str, p: str, keys: list[str], fixed: list[str]) -> str:
         if "q31" in fixed:
             out.append(f"""else if (!strcmp(argv[1], "Q31:{k}")) {{
         int32_t st[{P}_{k}_STATE_DF1] = {{0}};
-        for (i = 0; i < n; ++i) printf("%ld\\n", (long){p}_sos_df1_q31({P}_{k}_CMSIS_Q31, {P}_{k}_NUM_STAGES, {P}_{k}_POSTSHIFT_Q31, st, (int32_t)in1[i]));
+        for (i = 0; i < n; ++i)
+            printf("%ld\\n", (long){p}_sos_df1_q31({P}_{k}_CMSIS_Q31, {P}_{k}_NUM_STAGES, {P}_{k}_POSTSHIFT_Q31,
+                                                   st, (int32_t)in1[i]));
     }}""")
         if "q15" in fixed:
             out.append(f"""else if (!strcmp(argv[1], "Q15:{k}")) {{
         int16_t st[{P}_{k}_STATE_DF1] = {{0}};
-        for (i = 0; i < n; ++i) printf("%ld\\n", (long){p}_sos_df1_q15({P}_{k}_CMSIS_Q15, {P}_{k}_NUM_STAGES, {P}_{k}_POSTSHIFT_Q15, st, (int16_t)in1[i]));
+        for (i = 0; i < n; ++i)
+            printf("%ld\\n", (long){p}_sos_df1_q15({P}_{k}_CMSIS_Q15, {P}_{k}_NUM_STAGES, {P}_{k}_POSTSHIFT_Q15,
+                                                   st, (int16_t)in1[i]));
     }}""")
     return "\n    ".join(out)
 

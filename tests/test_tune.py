@@ -625,7 +625,7 @@ def test_cone_vs_kkt_disagreement_is_reported(runs):
 
 
 def test_cone_duals_agree_with_kkt_other_platform(other_rates_run):
-    ag = _check_cone_vs_kkt(other_rates_run)
+    _check_cone_vs_kkt(other_rates_run)
     assert other_rates_run.result.inner.cone.no_cone_form == []
 
 

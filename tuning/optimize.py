@@ -38,8 +38,8 @@ from dualdob.errors import DualdobWarning, SpecificationError, UnstableDesignErr
 from dualdob.platform import Design, Platform
 
 from .cone import ConeSolution, block_step, clear_solvers, duals_summary
-from .families import Family, FixedOrderFamily, PaperFamily, Theta
 from .conecert import ConeCertificate, cone_certificate
+from .families import Family, FixedOrderFamily, PaperFamily, Theta
 from .kkt import KKTCertificate, kkt_certificate
 from .loops import LoopBlocks
 from .problem import OPTION_OF, Evaluation, TuneContext, TuneSpec, evaluate
