@@ -43,6 +43,7 @@ NAMES = ("Ka", "wn", "xi", "Ta")
 
 def make_sweep(path: str) -> float:
     P = load_platform()
+    # the velocity object is 6th order: its high-SNR lines need the resonant Gp form (lag2 is refused, chi2/dof > 100)
     # 30 + 30 steps: 0.7 s settling + max(4 periods, 0.8 s) analysis, whole periods: ~60 s each
     sw = synthetic_sweep(P.Ga, P.Ca, P.Cv, ga_freqs_hz=np.geomspace(1, 200, 30), gv_freqs_hz=np.geomspace(1, 100, 30),
                          settle_s=0.7, min_periods=4, min_window_s=0.8, seed=1)
@@ -53,12 +54,12 @@ def make_sweep(path: str) -> float:
 def bench_speed(path: str) -> dict:
     P = load_platform()
     t0 = time.perf_counter()
-    r = identify(read_sweep(path), platform=P)
+    r = identify(read_sweep(path), platform=P, gp_form="auto")
     first = time.perf_counter() - t0
     times = []
     for _ in range(5):
         t0 = time.perf_counter()
-        r = identify(read_sweep(path), platform=P)
+        r = identify(read_sweep(path), platform=P, gp_form="auto")
         times.append(time.perf_counter() - t0)
     return {"first_s": first, "best_s": min(times), "median_s": float(np.median(times)), "result": r}
 

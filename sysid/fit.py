@@ -294,6 +294,30 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
 
     def run(Ta_fixed: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
         p0 = _ga_start(w, H, sd, Ta_fixed)
+        starts = [p0]
+        if Ta_fixed is None and p0[3] <= 0:
+            # a linear start at Ta = 0 sits on the bound, where the weighted fit can stall (few
+            # lines, or the hold's phase lag): also start from a corner at half the top line
+            p1 = p0.copy()
+            p1[3] = 1.0 / (2 * np.pi * f[-1] / 2)
+            starts.append(p1)
+        if sampling_hz is not None:
+            # through the hold the linear start can take the sign of Ka wrongly, and the sign's box
+            # then pins Ka near 0: start from both signs
+            starts += [np.concatenate([[-q[0]], q[1:]]) for q in list(starts)]
+        best = None
+        for q in starts:
+            try:
+                cand = run_signed(q, Ta_fixed)
+            except (np.linalg.LinAlgError, ValueError):
+                continue
+            if best is None or cand[1].chi2 < best[1].chi2:
+                best = cand
+        if best is None:
+            raise IdentificationError("Ga fit: the weighted fit failed from every start; check the data's units and band")
+        return best
+
+    def run_signed(p0: np.ndarray, Ta_fixed: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
         free = [0, 1, 2] if Ta_fixed is not None else [0, 1, 2, 3]
         full0 = p0.copy()
         lo = np.array([-np.inf, 1e-9, 1e-6, 0.0])[free]

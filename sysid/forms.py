@@ -135,7 +135,18 @@ def zoh_response(num: np.ndarray, den: np.ndarray, w: np.ndarray, fs_hz: float) 
     small = np.abs(p) * T < 1e-9
     ratio = np.where(small, T, (e - 1) / np.where(small, 1.0, p))
     z = np.exp(1j * np.asarray(w, float) * T)
-    return D + np.sum((r * ratio)[None, :] / (z[:, None] - e[None, :]), axis=1)
+    sep = np.abs(p[:, None] - p[None, :]) + np.diag(np.full(p.size, np.inf)) if p.size > 1 else np.array([[np.inf]])
+    out = D + np.sum((r * ratio)[None, :] / (z[:, None] - e[None, :]), axis=1)
+    if np.all(np.isfinite(out)) and np.min(sep) > 1e-6 * max(float(np.max(np.abs(p), initial=0.0)), 1.0):
+        return out
+    # repeated or nearly repeated poles (a fit passing through xi = 1): the residues are not
+    # defined there, the state space is
+    from dualdob.discretize import zoh_state_space
+
+    ss = zoh_state_space(Rational(num, den), fs_hz)
+    n = ss.Ad.shape[0]
+    resp = np.array([(ss.C @ np.linalg.solve(zk * np.eye(n) - ss.Ad, ss.Bd))[0, 0] for zk in z])
+    return resp + (float(ss.D[0, 0]) if ss.D.size else 0.0)
 
 
 def ga_response_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float) -> np.ndarray:

@@ -190,3 +190,21 @@ def test_gp_coverage_against_crb():
     ratio = np.std(a, axis=0, ddof=1) / crb
     assert np.all(ratio <= 1.2) and np.all(ratio >= 0.75), ratio
     assert 0.88 <= cov1 / 60 <= 1.0
+
+
+def test_few_lines_through_the_hold_fit_from_every_start(tmp_path):
+    """Units of a synthetic lot (12 stepped-sine lines, fitted through the hold) whose linear start
+    has Ta = 0 or the wrong sign of Ka: the fit keeps the best of its starts and lands on the truth."""
+    from dualdob.fleet.lot import simulate_lot
+    from dualdob.platform import load_platform
+    from dualdob.sweepfile import read_sweep
+    from dualdob.sysid import identify
+
+    simulate_lot(load_platform(), tmp_path, 34, seed=0)
+    for unit in ("unit-0031", "unit-0033"):
+        sw = read_sweep(tmp_path / f"{unit}.h5")
+        with collect_warnings():
+            m = identify(sw).model.Ga
+        for k in ("Ka", "wn", "xi"):
+            lo, hi = m.params[k].ci95
+            assert lo <= sw.truth[k] <= hi or abs(m.params[k].value / sw.truth[k] - 1) < 2e-3, (unit, k)
