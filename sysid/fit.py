@@ -25,10 +25,12 @@ Procedure (both forms):
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import scipy.signal
 
 from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
@@ -308,8 +310,15 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         best = None
         for q in starts:
             try:
-                cand = run_signed(q, Ta_fixed)
+                # iterates may pass through unstable or repeated poles on their way: that numerical
+                # noise is not the user's business, the chi2 of where each start ends decides
+                with np.errstate(all="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    warnings.simplefilter("ignore", scipy.signal.BadCoefficients)
+                    cand = run_signed(q, Ta_fixed)
             except (np.linalg.LinAlgError, ValueError):
+                continue
+            if not np.isfinite(cand[1].chi2):
                 continue
             if best is None or cand[1].chi2 < best[1].chi2:
                 best = cand
