@@ -142,6 +142,11 @@ class _WithExcluded:
         return self.data
 
 
+#: A Ga fit from the linear start with chi2/dof up to this describes the data; above it (a stalled
+#: start: Ta pinned at 0, the wrong sign of Ka) the other starts are tried too.
+GOOD_FIT_CHI2_PER_DOF = 10.0
+
+
 # ------------------------------------------------------------------------------ linear start
 def sk_fit(w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: Sequence[int], den_pows: Sequence[int],
            iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
@@ -309,6 +314,8 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
             starts += [np.concatenate([[-q[0]], q[1:]]) for q in list(starts)]
         best = None
         for q in starts:
+            if best is not None and best[1].chi2 <= GOOD_FIT_CHI2_PER_DOF * best[1].dof:
+                break          # the linear start led to a fit that describes the data: keep it
             try:
                 # iterates may pass through unstable or repeated poles on their way: that numerical
                 # noise is not the user's business, the chi2 of where each start ends decides

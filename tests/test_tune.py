@@ -562,7 +562,8 @@ def test_dense_check_against_loop_algebra(platform, runs):
         assert v == pytest.approx(oracle, abs=1e-9)
         assert v >= r.evaluation.values["in-band excess [dB]"]["value"] - 1e-12
         assert set(dc["exceeded"]) == {n for n, e in dc["values"].items() if e.get("margin") is not None
-                                       and e["margin"] < -1e-6}
+                                       and e["margin"] < -dc["tolerance"]}
+        assert dc["tolerance"] == 1e-4
 
 
 # ----------------------------------------------------------------------------- the dual certificate

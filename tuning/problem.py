@@ -671,6 +671,12 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
     return evaluate_goals(ctx.goals, ctx.family, th, x, y, slack=slack)
 
 
+#: A bound counts as exceeded between the grid's points when its margin is below minus this (in the
+#: row's unit: dB or a ratio): a hundredth of the 0.01 dB the reports print, so rounding of a design
+#: that sits on its bound (the search drives active rows to it) is not called a violation.
+DENSE_TOLERANCE = 1e-4
+
+
 def dense_check(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, n: int = 20000) -> dict[str, Any]:
     """Every constraint of ``(theta, x, y)`` re-evaluated with the wide grid replaced by ``n``
     log-spaced points (0.05 Hz to the fast Nyquist frequency; the band is covered by them too).
@@ -682,9 +688,9 @@ def dense_check(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, n: in
     -------
     dict
         ``{"points": n, "values": {name: {value, limit, margin, freq_hz}}, "exceeded": [name, ...]}``
-        (``exceeded``: margin below -1e-6).
+        (``exceeded``: margin below ``-DENSE_TOLERANCE``).
     """
     dense = Grid.build(ctx.blocks, 2 * np.pi * wide_frequencies(ctx.nyquist_hz, n))
     ev = evaluate_goals(build_goals(ctx, wide=dense), ctx.family, th, x, y)
-    exceeded = [k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -1e-6]
-    return {"points": int(n), "values": ev.values, "exceeded": exceeded}
+    exceeded = [k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -DENSE_TOLERANCE]
+    return {"points": int(n), "values": ev.values, "exceeded": exceeded, "tolerance": DENSE_TOLERANCE}
