@@ -29,6 +29,11 @@ def machine() -> str:
             f"Python {platform.python_version()}")
 
 
+def relative_paths(text: str, root: Path) -> str:
+    """The record without this checkout's absolute path (paths relative to the repository)."""
+    return text.replace(str(root) + os.sep, "")
+
+
 def main() -> int:
     here = Path(__file__).resolve().parent
     only = set(sys.argv[1:])
@@ -53,7 +58,8 @@ def main() -> int:
             results = here / "results"
             results.mkdir(exist_ok=True)
             tmp = results / f".{script.stem}.txt.tmp"
-            tmp.write_text(f"machine: {machine()}; {time.strftime('%Y-%m-%d')}; {wall:.0f} s wall\n" + "".join(lines))
+            tmp.write_text(f"machine: {machine()}; {time.strftime('%Y-%m-%d')}; {wall:.0f} s wall\n"
+                           + relative_paths("".join(lines), here.parent))
             tmp.replace(results / f"{script.stem}.txt")
         status = status or rc
     return status

@@ -26,15 +26,12 @@ is reported beside it. The decision and its figures go in ``quality["form_choice
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 import scipy.stats
 
-from dualdob.errors import DualdobWarning
+from dualdob.errors import collect_warnings
 from dualdob.modelfile import FittedModel
 
 from .errors import IdentificationError, warn_user
@@ -190,10 +187,10 @@ def fit_gp_form(frf: Any, *, form: str = "lag2", **kw: Any) -> FittedModel:
         return _with_quality(m, {"gp_form": "lag2", "n_params": _n_params(m)})
     if form == "resonant":
         return fit_gp_resonant(frf, **kw)
-    with _held() as w_lag:
+    with collect_warnings() as w_lag:   # held back: only the kept form's are raised
         lag = fit_gp(frf, **kw)
     try:
-        with _held() as w_res:
+        with collect_warnings() as w_res:
             res = fit_gp_resonant(frf, **kw)
     except IdentificationError as exc:
         _raise_all(w_lag)
@@ -234,20 +231,6 @@ def fit_gp_form(frf: Any, *, form: str = "lag2", **kw: Any) -> FittedModel:
     m = res if chosen == "resonant" else lag
     _raise_all(w_res if chosen == "resonant" else w_lag)
     return _with_quality(m, {"gp_form": chosen, "n_params": _n_params(m), "form_choice": choice})
-
-
-@contextmanager
-def _held() -> Iterator[list[str]]:
-    """Hold back the DualdobWarnings of a fit (``auto`` raises only those of the form it keeps)."""
-    got: list[str] = []
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", DualdobWarning)
-        yield got
-    for w in caught:
-        if issubclass(w.category, DualdobWarning):
-            got.append(str(w.message))
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def _raise_all(messages: list[str]) -> None:
