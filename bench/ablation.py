@@ -32,7 +32,6 @@ ABLATIONS = {
     "without screen": Stages(screen=False),
     "without SLSQP refine (cone MM instead)": Stages(refine=False, certify="cone", certify_iter=12),
     "without continuation start": Stages(continuation=False),
-    "without paper-family pre-refine": Stages(paper_prerefine=False),
     "without lower-order start": Stages(lower_order=False),
     "with cone certification": Stages(certify="cone"),
     "without stability fall-back": Stages(max_checked=1),
@@ -53,12 +52,12 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
               "without stability fall-back")
     out = []
     for name, plat in plats.items():
-        out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common + ("without paper-family pre-refine",)))
+        out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common))
         out.append((f"{name}, paper", plat, TuneSpec(family="paper"), common))
     out.append(("reference, fixed-order 3, relaxed", p, TuneSpec(**RELAXED),
-                common + ("without paper-family pre-refine", "without continuation start")))
+                common + ("without continuation start",)))
     out.append(("reference, fixed-order 3, noise <= three loops", p, TuneSpec(max_noise_increase_db=0.0),
-                common + ("without paper-family pre-refine",)))
+                common))
     out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED),
                 common + ("without continuation start",)))
     out.append(("reference, fixed-order 5", p, TuneSpec(order=5),
@@ -75,7 +74,7 @@ def run_one(platform, spec: TuneSpec, stages: Stages) -> dict:
     r = run.result
     return {"cost_db": r.evaluation.cost_db, "time_s": time.perf_counter() - t, "stable": r.stability["stable"],
             "refused": sum(len(e.get("candidates", [])) for e in r.search_log
-                           if e.get("stage") == "refused as unstable"),
+                           if e.get("stage") == "refused by the exact check"),
             "certify_gain_db": r.inner.history_db[0] - r.inner.history_db[-1], "cone_time_s": r.inner.solve_time_s,
             "first_order_ok": r.kkt["first_order_ok"], "status": r.inner.status}
 

@@ -124,34 +124,37 @@ def reference_coefficients(sos: np.ndarray) -> np.ndarray:
     return np.array(out, dtype=float)
 
 
-def _two_sum(a, b):  # noqa: ANN001, ANN202 - works on numpy scalars of either precision
-    s = a + b
-    z = s - a
-    return s, (a - (s - z)) + (b - z)
-
-
 def reference_filter(coefs: np.ndarray, x: np.ndarray, dtype: type = np.float64) -> np.ndarray:
     """Run :func:`reference_coefficients` sections on ``x`` exactly as ``pfx_sos_ref`` does, in ``dtype``.
 
-    A Python model of the C code (slow: ~10 us per sample and stage); the tests compare it
-    with the compiled C.
+    A Python model of the C code; the tests compare it with the compiled C bit for bit. The C
+    code runs every stage for one sample before the next sample; here each stage runs over the
+    whole record before the next stage, which performs the same operations on the same operands
+    in the same order (a stage's output at sample ``n`` depends only on its input up to ``n``),
+    so the result is identical, and the products that involve no state (``g v``) and the output
+    ``d v + c1 x1 + c2 x2`` are vectorised. The state recursion stays a Python loop (~2 us per
+    sample and stage).
     """
     c = np.asarray(coefs, dtype=float).astype(dtype)
-    st = np.zeros((len(c), 4), dtype=dtype)
-    y = np.empty(len(x))
-    for n, xv in enumerate(np.asarray(x, dtype=float)):
-        v = dtype(xv)
-        for k in range(len(c)):
-            d, c1, c2, g1, g2, f11, f12, f21, f22 = c[k]
-            x1, x2, l1, l2 = st[k]
-            out = d * v + c1 * x1 + c2 * x2
-            e1 = f11 * x1 + f12 * x2 + g1 * v + l1
-            e2 = f21 * x1 + f22 * x2 + g2 * v + l2
-            st[k, 0], st[k, 2] = _two_sum(x1, e1)
-            st[k, 1], st[k, 3] = _two_sum(x2, e2)
-            v = out
-        y[n] = float(v)
-    return y
+    v = np.asarray(x, dtype=float).astype(dtype)
+    for d, c1, c2, g1, g2, f11, f12, f21, f22 in c:
+        x1 = x2 = l1 = l2 = dtype(0.0)
+        s1, s2 = [], []
+        for a1, a2 in zip(g1 * v, g2 * v):   # scalars of dtype (a Python float would widen on numpy < 2)
+            s1.append(x1)
+            s2.append(x2)
+            e1 = f11 * x1 + f12 * x2 + a1 + l1
+            e2 = f21 * x1 + f22 * x2 + a2 + l2
+            # two-sum: x + e exactly as the rounded sum plus the carried error
+            t1 = x1 + e1
+            z1 = t1 - x1
+            l1 = (x1 - (t1 - z1)) + (e1 - z1)
+            t2 = x2 + e2
+            z2 = t2 - x2
+            l2 = (x2 - (t2 - z2)) + (e2 - z2)
+            x1, x2 = t1, t2
+        v = d * v + c1 * np.array(s1, dtype=dtype) + c2 * np.array(s2, dtype=dtype)
+    return v.astype(float)
 
 
 def _impulse_len(A: np.ndarray, rest: np.ndarray) -> int:

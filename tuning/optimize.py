@@ -3,8 +3,7 @@ r"""The tuner as named stages with typed values between them: starts -> refine -
 ``starts`` (:func:`stage_starts`, list of :class:`dualdob.tuning.screen.Start`)
     The best points of a screening of the paper family (:mod:`dualdob.tuning.screen`), the
     platform's own design, for a looser specification than the defaults the best screened point
-    under the default bounds (continuation), for the fixed-order family the refined
-    paper-family optimum embedded exactly, and for order ``N > 3`` the whole search at order
+    under the default bounds (continuation), and for order ``N > 3`` the whole search at order
     ``N - 1`` (:meth:`FixedOrderFamily.raise_order`).
 ``refine`` (:func:`stage_refine`, list of :class:`Candidate`, best first)
     scipy SLSQP on the whole parametric problem from each start, with a working set of rows
@@ -163,8 +162,6 @@ class Stages:
         SLSQP from each start (off: the starts themselves go to the certification).
     continuation : bool
         For a looser specification, the best screened point under the default bounds as a start.
-    paper_prerefine : bool
-        Fixed-order family: refine in the paper family first and start from that optimum.
     lower_order : bool
         Order ``N > 3``: start from the whole search at order ``N - 1``.
     certify : str
@@ -182,7 +179,6 @@ class Stages:
     screen: bool = True
     refine: bool = True
     continuation: bool = True
-    paper_prerefine: bool = True
     lower_order: bool = True
     certify: str = "kkt+cone"
     certify_iter: int = 1
@@ -349,17 +345,6 @@ def stage_starts(ctx: TuneContext, extra: list[Start], stages: Stages, budget: B
     if not screened and not extra:
         extra = [Start("three loops", THREE_LOOPS_THETA, *_zero(PaperFamily(fam.ga_model)))]
     starts = screened[:1] + extra + screened[1:]
-    if stages.paper_prerefine and isinstance(fam, FixedOrderFamily) and starts:
-        # the fixed-order family contains the paper family: refine there first (5 variables,
-        # cheap) and start from that optimum, embedded
-        pctx = ctx.with_family(PaperFamily(fam.ga_model, fam.coef_bound))
-        best = None
-        for c in stage_refine(pctx, starts[:1 + len(extra)], Budget(np.inf, None), log, label="refine (paper family)",
-                              slsqp=stages.refine):
-            if c.evaluation.feasible and (best is None or c.cost_db < best.cost_db):
-                best = c
-        if best is not None:
-            starts = [Start("paper-family optimum", best.theta, best.x, best.y)] + starts
     if stages.lower_order and isinstance(fam, FixedOrderFamily) and fam.order > 3:
         # order N contains order N - 1 exactly: the whole search at order N - 1 (recursively
         # down to 3) gives the first start (docs/tuning.md: a search in the larger space alone
