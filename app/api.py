@@ -398,12 +398,14 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
         Also write the header (atomically).
     on_inexact : {"refuse", "warn"}
         A realisation measured above its refusal bound raises (``"refuse"``) or is written with a
-        line in ``.warnings`` (``"warn"``, like ``dualdob export --allow-inexact``).
+        warning (``"warn"``, like ``dualdob export --allow-inexact``).
 
     Returns
     -------
     dualdob.firmware.FirmwareExport
-        ``.header_text`` and ``.filters`` (one per discretised filter).
+        ``.header_text``, ``.filters`` (one per discretised filter) and ``.warnings`` (the
+        export's :class:`~dualdob.errors.DualdobWarning` messages, recorded there rather than
+        raised to the caller).
 
     Examples
     --------

@@ -27,6 +27,7 @@ from .export import (
                      export_header,
                      export_json,
                      export_to_json,
+                     judge_realisations,
 )
 from .quantize import (
                      FORMATS,
@@ -59,7 +60,8 @@ __all__ = [
     "QuantizedFilter", "ExportedFilter", "FirmwareExport",
     "CoefficientOverflowError", "SectionStabilityError", "UnsupportedFormatError", "PrefixError",
     "quantized_design", "quantize_filter", "check_poles", "fixed_point_error_bound", "float32_error_bound", "stage_l1_gains",
-    "parse_formats", "check_prefix", "build_export", "export_header", "export_json", "export_to_json",
+    "parse_formats", "check_prefix", "build_export", "judge_realisations", "export_header", "export_json",
+    "export_to_json",
     "BOUNDS", "REFUSE_FACTOR", "TEST_SIGNAL", "InexactRealisationError", "RealisabilityReport", "RealisationCheck",
     "check_realisable", "measure_filter",
     "section_realization", "reference_coefficients", "reference_sos", "reference_filter", "reference_error_bound",

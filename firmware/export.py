@@ -14,6 +14,7 @@ pole radius, so a header is only produced when every array in it is usable.
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from dualdob import __version__
 from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize_design
-from dualdob.errors import DualdobInputError
+from dualdob.errors import DualdobInputError, DualdobWarning, collect_warnings
 from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
@@ -52,6 +53,7 @@ __all__ = [
     "advanced_sections",
     "advanced_sos",
     "build_export",
+    "judge_realisations",
     "export_header",
     "export_json",
     "export_to_json",
@@ -150,8 +152,11 @@ class FirmwareExport:
     header_text : str
         The C header (empty until rendered by :func:`export_header`).
     warnings : tuple of str
-        One line per realisation above its bound (and, with ``on_inexact="warn"``, above the
-        refusal bound).
+        The :class:`~dualdob.errors.DualdobWarning` messages of :func:`judge_realisations`, in
+        filter order: one per realisation above its bound (and, with ``on_inexact="warn"``, above
+        the refusal bound), one per filter whose CMSIS f32 arrays are left out. They are recorded
+        here, not raised to the caller (the command line prints them from here; the JSON carries
+        them).
     target : str
         ``"ref32"`` (``--format ref32``: the ``_REF`` realisation in float32 is the firmware
         target) or ``"cmsis"``.
@@ -191,6 +196,11 @@ def _relative_response_error(ref: DiscreteFilter, q: DiscreteFilter) -> float:
     return float(np.max(np.abs(h1 - h0)) / peak) if peak > 0 else 0.0
 
 
+def _check_policy(on_inexact: str) -> None:
+    if on_inexact not in ("refuse", "warn"):
+        raise DualdobInputError(f"on_inexact must be 'refuse' or 'warn', got {on_inexact!r}")
+
+
 def build_export(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
                  include_controllers: bool = False, prefix: str = "DUALDOB",
                  discrete: DiscreteDesign | None = None, on_inexact: str = "refuse") -> FirmwareExport:
@@ -203,15 +213,21 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
     Parameters
     ----------
     on_inexact : {"refuse", "warn"}
-        Above the refusal bound: raise (default), or only add the line to ``warnings``.
+        Above the refusal bound: raise (default), or only warn (:func:`judge_realisations`).
+
+    Returns
+    -------
+    FirmwareExport
+        Its ``warnings`` are the DualdobWarnings raised while judging the realisations
+        (recorded with :func:`~dualdob.errors.collect_warnings`, so they do not reach the caller
+        a second time).
 
     Raises
     ------
     UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError,
     InexactRealisationError
     """
-    if on_inexact not in ("refuse", "warn"):
-        raise DualdobInputError(f"on_inexact must be 'refuse' or 'warn', got {on_inexact!r}")
+    _check_policy(on_inexact)
     check_prefix(prefix)
     fmts = parse_formats(formats)
     ref_target = "ref32" in fmts
@@ -237,31 +253,69 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
         meas = {r: measure_filter(key, f, r, x=x, allow_integrator=(key, attr) in CONTROLLER_FILTERS)
                 for r in realisations_for(allf)}
         out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos), meas))
-    warn: list[str] = []
-    omitted: list[str] = []
-    for ef in out:
-        for c in ef.measured.values():
-            if ref_target and c.refused and c.realisation.startswith("f32"):
-                # the target is _REF in float32: a CMSIS f32 array that cannot realise the filter
-                # is left out of the header (using it is then a compile error, not a wrong filter)
-                if ef.key not in omitted:
-                    omitted.append(ef.key)
-                    warn.append(f"{ef.key}_CMSIS_F32 left out: the CMSIS f32 direct form ({c.realisation}) differs "
-                                f"from float64 by {c.error:.2g} of the output peak (refused above "
-                                f"{REFUSE_FACTOR * c.bound:g}; {c.reason}); run {ef.key}_REF with the header's "
-                                "sos_ref (float32 target)")
-                continue
-            if c.refused:
-                fmt = "f32" if c.realisation.startswith("f32") or c.realisation == "ref32" else c.realisation
-                line = refusal_line(c, fmt=fmt, alternatives=list(ef.measured.values()))
-                if on_inexact == "refuse":
-                    raise InexactRealisationError(line)
-                warn.append(line)
-            elif not c.ok:
-                warn.append(f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of the output peak "
-                            f"(above {c.bound:g}, below the refusal bound {REFUSE_FACTOR * c.bound:g}; {c.reason})")
-    return FirmwareExport(platform, design, dd, out, allf, prefix, warnings=tuple(warn), target="ref32" if ref_target
-                          else "cmsis", omitted=tuple(omitted))
+    # judged after every filter is measured, so a format that cannot hold a filter at all (the
+    # pole check above) is reported before any realisation's figure
+    with collect_warnings() as warned:
+        omitted = tuple(ef.key for ef in out if judge_realisations(ef, on_inexact=on_inexact, ref_target=ref_target))
+    return FirmwareExport(platform, design, dd, out, allf, prefix, warnings=tuple(warned),
+                          target="ref32" if ref_target else "cmsis", omitted=omitted)
+
+
+def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", ref_target: bool = False) -> bool:
+    """Warn about, or refuse, each measured realisation of ``ef`` above its bound.
+
+    Parameters
+    ----------
+    ef : ExportedFilter
+        A filter with its ``measured`` realisations.
+    on_inexact : {"refuse", "warn"}
+        Above the refusal bound: raise (default), or warn.
+    ref_target : bool
+        The ``_REF`` realisation in float32 is the target (``--format ref32``): a CMSIS f32
+        realisation above the refusal bound leaves the filter's ``_CMSIS_F32`` arrays out of the
+        header (one warning) instead of being refused.
+
+    Returns
+    -------
+    bool
+        Whether the ``_CMSIS_F32`` arrays of ``ef`` are left out.
+
+    Warns
+    -----
+    DualdobWarning
+        One per realisation above its bound and within the refusal bound; one per realisation
+        above the refusal bound with ``on_inexact="warn"``; one when the CMSIS f32 arrays are
+        left out. :func:`build_export` records them in :attr:`FirmwareExport.warnings`.
+
+    Raises
+    ------
+    InexactRealisationError
+        A realisation above its refusal bound with ``on_inexact="refuse"``.
+    """
+    _check_policy(on_inexact)
+    left_out = False
+    for c in ef.measured.values():
+        if ref_target and c.refused and c.realisation.startswith("f32"):
+            # the target is _REF in float32: a CMSIS f32 array that cannot realise the filter
+            # is left out of the header (using it is then a compile error, not a wrong filter)
+            if not left_out:
+                left_out = True
+                warnings.warn(f"{ef.key}_CMSIS_F32 left out: the CMSIS f32 direct form ({c.realisation}) differs "
+                              f"from float64 by {c.error:.2g} of the output peak (refused above "
+                              f"{REFUSE_FACTOR * c.bound:g}; {c.reason}); run {ef.key}_REF with the header's "
+                              "sos_ref (float32 target)", DualdobWarning, stacklevel=2)
+            continue
+        if c.refused:
+            fmt = "f32" if c.realisation.startswith("f32") or c.realisation == "ref32" else c.realisation
+            line = refusal_line(c, fmt=fmt, alternatives=list(ef.measured.values()))
+            if on_inexact == "refuse":
+                raise InexactRealisationError(line)
+            warnings.warn(line, DualdobWarning, stacklevel=2)
+        elif not c.ok:
+            warnings.warn(f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of the output peak "
+                          f"(above {c.bound:g}, below the refusal bound {REFUSE_FACTOR * c.bound:g}; {c.reason})",
+                          DualdobWarning, stacklevel=2)
+    return left_out
 
 
 # ---------------------------------------------------------------------------------------

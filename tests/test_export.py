@@ -8,6 +8,7 @@ import json
 import re
 import shutil
 import subprocess
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +16,11 @@ import pytest
 import scipy.signal
 
 from dualdob.discretize import DiscreteFilter, discretize_design
-from dualdob.errors import DualdobInputError
+from dualdob.errors import DualdobInputError, DualdobWarning
 from dualdob.firmware import (
+    BOUNDS,
+    DOB_FILTERS,
+    REFUSE_FACTOR,
     CoefficientOverflowError,
     SectionStabilityError,
     UnsupportedFormatError,
@@ -25,9 +29,12 @@ from dualdob.firmware import (
     export_json,
     fixed_point_error_bound,
     float32_error_bound,
+    judge_realisations,
+    measure_filter,
     quantize_filter,
     quantized_design,
 )
+from dualdob.firmware.realisability import realisations_for
 from dualdob.firmware.realization import reference_coefficients, reference_error_bound, reference_filter
 from dualdob.lti import Rational
 from dualdob.platform import Design, Rates
@@ -585,6 +592,55 @@ def test_cli_writes_header_and_json(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "MIRROR_CFA_SOS" in (tmp_path / "dualdob_coeffs.h").read_text()
     assert "mirror_acc_dob_step" in (tmp_path / "dualdob_coeffs.h").read_text()
+
+
+def test_realisation_above_its_bound_warns_once_and_is_recorded(platform):
+    """The paper design's CFA_GA holds the plant model's 0.9971 pole pair: its CMSIS f32 direct
+    forms (and q31) land between the bound (1e-4 of the output peak) and the refusal bound (1e-3).
+    Each such realisation is one DualdobWarning where it is judged; the export records them (none
+    reaches its caller) and the JSON carries the same lines."""
+    design = platform.design("paper")
+    dd = discretize_design(platform, design)
+    above = []   # (filter, realisation) between the two bounds, measured here on their own
+    for key, attr in DOB_FILTERS:
+        for r in realisations_for(("f32", "q31")):
+            if BOUNDS[r] < measure_filter(key, getattr(dd, attr), r).error <= REFUSE_FACTOR * BOUNDS[r]:
+                above.append((key, r))
+    assert ("CFA_GA", "f32-df2T") in above
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DualdobWarning)   # a warning escaping the export fails here
+        exp = export_header(platform, design, formats="f32,q31")
+        doc = export_json(platform, design, formats="f32,q31")
+    raised = []
+    for ef in exp.filters:
+        want = [r for k, r in above if k == ef.key]
+        if want:
+            with pytest.warns(DualdobWarning) as rec:
+                assert judge_realisations(ef) is False
+            got = [str(w.message) for w in rec]
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", DualdobWarning)
+                assert judge_realisations(ef) is False
+            got = []
+        # exactly one per realisation above its bound, naming it and its figure
+        assert [m.split(" ", 2)[1].strip("()") for m in got] == want, got
+        for m, r in zip(got, want):
+            assert m.startswith(f"{ef.key} ({r}) differs from float64 by {ef.measured[r].error:.2g} of the output peak")
+        raised += got
+    assert list(exp.warnings) == raised == doc["warnings"]
+
+
+def test_cli_prints_each_export_warning_once(tmp_path, platform):
+    """``dualdob export`` shows each warning once on stderr (its own line format, not Python's
+    warning display as well) and the JSON file records the same lines."""
+    exp = export_header(platform, platform.design("paper"), formats="f32,q31")
+    assert len(exp.warnings) >= 1
+    for target in ("c", "json"):
+        r = _run(["--paper", "--target", target, "-o", f"out.{target}"], tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert r.stderr.splitlines() == [f"dualdob: warning: {w}" for w in exp.warnings], r.stderr
+    assert json.loads((tmp_path / "out.json").read_text())["warnings"] == list(exp.warnings)
 
 
 @pytest.mark.parametrize("args,needle", [
