@@ -6,7 +6,8 @@ delays as Padé approximants; ``control.disk_margins`` (python-control >= 0.10.2
 ``L = -x_out/x_in`` on the same grid as ours. Tolerance 1e-6 relative on alpha.
 
 Oracle 2: the diagram's signal equations with the loop broken, solved as a linear system at
-each frequency with exact delays; checks ``1 + L = 1/S`` to 1e-9 relative.
+each frequency with exact delays (the blocks and the plant and sensor equations:
+``tests/oracles.py``); checks ``1 + L = 1/S`` to 1e-9 relative.
 
 Published: DESIGN.md §9 quotes the disk phase margins of the reference (three loops 61/63/44
 deg, the paper's design 52/57/31 deg at u/r_a/v), to the degree.
@@ -28,6 +29,7 @@ from dualdob.tuning.diskmargin import BREAK_POINTS, alpha_for_margins, disk_gm_p
 from dualdob.tuning.loops import LoopBlocks, loop_response
 
 from .conftest import ga_form
+from .oracles import diagram_at, plant_equations
 
 
 def _ss(g: Rational, inp: str, out: str) -> control.StateSpace:
@@ -69,33 +71,26 @@ def _broken_equations(b: LoopBlocks, point: str, w: np.ndarray) -> np.ndarray:
     """L = -x_out/x_in at each w from the broken diagram's signal equations (exact delays)."""
     out = np.empty(w.size, complex)
     for k, wk in enumerate(w):
-        s = 1j * wk
-        Ga = b.Ga(s) * np.exp(-s * b.plant_delay_s)
-        Gam, Gpm = b.Ga_model(s), b.Gp_model(s)
-        Ca, Cv, Cp, Cfa, Cfp = b.Ca(s), b.Cv(s), b.Cp(s), b.Cfa(s), b.Cfp(s)
-        D, Dm = np.exp(-s * b.delay_s), np.exp(-s * b.model_delay_s)
+        x = diagram_at(b, 1j * wk)
         # unknowns: th, a_m, w_m, th_m, v_c, v_p, r_c, r_p, u_c, u_p (controller / plant side)
         th, am, wm, thm, vc, vp, rc, rp, uc, up = range(10)
         M = np.zeros((10, 10), complex)
         r = np.zeros(10, complex)
-        M[0, th] = 1; M[0, up] = -Ga / s**2
-        M[1, am] = 1; M[1, th] = -s**2
-        M[2, wm] = 1; M[2, th] = -s
-        M[3, thm] = 1; M[3, th] = -D
+        plant_equations(M, r, x, up)
         # v_c = -Cp th_m - Cfp (th_m - Gp~ D~ v_c)
-        M[4, vc] = 1 - Cfp * Gpm * Dm; M[4, thm] = Cp + Cfp
+        M[4, vc] = 1 - x.Cfp * x.Gp_model * x.Dm; M[4, thm] = x.Cp + x.Cfp
         # r_c = Cv (v_p - w_m)
-        M[5, rc] = 1; M[5, vp] = -Cv; M[5, wm] = Cv
+        M[5, rc] = 1; M[5, vp] = -x.Cv; M[5, wm] = x.Cv
         # u_c = Ca (r_p - a_m) - Cfa (a_m - Ga~ u_c)
-        M[6, uc] = 1 - Cfa * Gam; M[6, rp] = -Ca; M[6, am] = Ca + Cfa
+        M[6, uc] = 1 - x.Cfa * x.Ga_model; M[6, rp] = -x.Ca; M[6, am] = x.Ca + x.Cfa
         # closed points: plant side = controller side; the broken one is driven by x_in = 1
         for row, (c_, p_, name) in zip((7, 8, 9), ((vc, vp, "v"), (rc, rp, "r_a"), (uc, up, "u"))):
             if name == point:
                 M[row, p_] = 1; r[row] = 1.0
             else:
                 M[row, p_] = 1; M[row, c_] = -1
-        x = np.linalg.solve(M, r)
-        out[k] = -x[{"v": vc, "r_a": rc, "u": uc}[point]]
+        z = np.linalg.solve(M, r)
+        out[k] = -z[{"v": vc, "r_a": rc, "u": uc}[point]]
     return out
 
 

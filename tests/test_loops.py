@@ -5,7 +5,8 @@ Oracle 1: python-control ``interconnect`` of balanced block realisations
 same Padé delays. Tolerance 1e-8 relative at 200 log-spaced frequencies (issue 2).
 
 Oracle 2: the block diagram's signal equations of DESIGN.md §2 solved as a linear system
-at each frequency, exact delays, written here from the diagram and nothing else.
+at each frequency, exact delays, written from the diagram and nothing else (the blocks and
+the plant and sensor equations: ``tests/oracles.py``; the controller side here).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from dualdob.tuning.closedloop import closed_loop_ss
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 from .conftest import ga_form
+from .oracles import diagram_at, plant_equations
 
 W = hz_to_rad(np.logspace(-1, np.log10(2000), 200))
 
@@ -45,11 +47,7 @@ def _signal_equations(b: LoopBlocks, w: np.ndarray, inp: str) -> np.ndarray:
     """th per unit of input ``inp`` by solving the diagram's equations at each w."""
     out = np.empty(w.size, complex)
     for k, wk in enumerate(w):
-        s = 1j * wk
-        Ga = b.Ga(s) * np.exp(-s * b.plant_delay_s)
-        Gam, Gpm = b.Ga_model(s), b.Gp_model(s)
-        Ca, Cv, Cp, Cfa, Cfp = b.Ca(s), b.Cv(s), b.Cp(s), b.Cfa(s), b.Cfp(s)
-        D, Dm = np.exp(-s * b.delay_s), np.exp(-s * b.model_delay_s)
+        x = diagram_at(b, 1j * wk)
         # unknowns: th, a_m, w_m, th_m, v, d_p, r_a, u, d_a
         n = 9
         M = np.zeros((n, n), complex)
@@ -57,20 +55,15 @@ def _signal_equations(b: LoopBlocks, w: np.ndarray, inp: str) -> np.ndarray:
         th, am, wm, thm, v, dp, ra, u, da = range(n)
         src = {"th_d": 0.0, "th_ref": 0.0, "n_a": 0.0, "n_w": 0.0, "n_th": 0.0}
         src[inp] = 1.0
-        # th = Ga u / s^2 + th_d
-        M[0, th] = 1; M[0, u] = -Ga / s**2; r[0] = src["th_d"]
-        # a_m = s^2 th + n_a ; w_m = s th + n_w ; th_m = D th + n_th
-        M[1, am] = 1; M[1, th] = -s**2; r[1] = src["n_a"]
-        M[2, wm] = 1; M[2, th] = -s; r[2] = src["n_w"]
-        M[3, thm] = 1; M[3, th] = -D; r[3] = src["n_th"]
+        plant_equations(M, r, x, u, th_d=src["th_d"], n_a=src["n_a"], n_w=src["n_w"], n_th=src["n_th"])
         # d_p = th_m - Gp~ D~ v ; v = Cp (th_ref - th_m) - Cfp d_p
-        M[4, dp] = 1; M[4, thm] = -1; M[4, v] = Gpm * Dm
-        M[5, v] = 1; M[5, thm] = Cp; M[5, dp] = Cfp; r[5] = Cp * src["th_ref"]
+        M[4, dp] = 1; M[4, thm] = -1; M[4, v] = x.Gp_model * x.Dm
+        M[5, v] = 1; M[5, thm] = x.Cp; M[5, dp] = x.Cfp; r[5] = x.Cp * src["th_ref"]
         # r_a = Cv (v - w_m)
-        M[6, ra] = 1; M[6, v] = -Cv; M[6, wm] = Cv
+        M[6, ra] = 1; M[6, v] = -x.Cv; M[6, wm] = x.Cv
         # d_a = a_m - Ga~ u ; u = Ca (r_a - a_m) - Cfa d_a
-        M[7, da] = 1; M[7, am] = -1; M[7, u] = Gam
-        M[8, u] = 1; M[8, ra] = -Ca; M[8, am] = Ca; M[8, da] = Cfa
+        M[7, da] = 1; M[7, am] = -1; M[7, u] = x.Ga_model
+        M[8, u] = 1; M[8, ra] = -x.Ca; M[8, am] = x.Ca; M[8, da] = x.Cfa
         out[k] = np.linalg.solve(M, r)[th]
     return out
 
