@@ -12,12 +12,13 @@ import importlib
 import logging
 import pkgutil
 import sys
+import warnings
 from typing import Any
 
 import click
 
 from dualdob import __version__
-from dualdob.errors import DualdobInputError
+from dualdob.errors import DualdobInputError, DualdobWarning
 
 __all__ = ["main", "cli"]
 
@@ -67,6 +68,15 @@ def _setup_logging() -> None:
     if root.level == logging.NOTSET or root.level < logging.WARNING:
         root.setLevel(logging.WARNING)
     logging.getLogger("dualdob").setLevel(logging.NOTSET)
+
+
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: Any = None, line: str | None = None) -> None:
+    """Warnings as one line on stderr, the way the commands print their own: ``dualdob:
+    warning: <message>`` (a library's warnings name their category). Python's default form
+    (the raising module's path and source line) says nothing to the user of a command."""
+    kind = "" if issubclass(category, DualdobWarning) else f"{category.__name__}: "
+    click.echo(f"dualdob: warning: {kind}{message}", err=True)
 
 
 def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> None:
@@ -122,6 +132,7 @@ def main(argv: list[str] | None = None) -> Any:
     """Console entry point."""
     verbose = any(a in ("-v", "-vv", "--verbose") for a in (argv if argv is not None else sys.argv[1:]))
     _setup_logging()
+    shown, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         return cli.main(args=argv, prog_name="dualdob", standalone_mode=False)
     except click.exceptions.Exit as exc:
@@ -147,3 +158,5 @@ def main(argv: list[str] | None = None) -> Any:
             raise
         click.echo(f"dualdob: internal error: {type(exc).__name__}: {exc} (rerun with -v for a traceback)", err=True)
         sys.exit(1)
+    finally:
+        warnings.showwarning = shown

@@ -131,3 +131,27 @@ def test_vv_shows_dualdob_debug_lines_only(tmp_path):
     assert lines and all(ln.startswith("dualdob: ") for ln in lines), err
     assert not any(k in err for k in ("matplotlib", "font_manager", "h5py", "findfont", "PIL")), err
     assert "simulate: simulate the two experiments" in err and "analyze: loop algebra" in err
+
+
+def test_warnings_are_one_line_without_paths(tmp_path):
+    """A DualdobWarning raised inside a command reaches stderr as ``dualdob: warning: ...``, one
+    line, without the raising module's path and source line (Python's default form)."""
+    import contextlib
+    import io
+    import warnings
+
+    from dualdob.cli.main import _show_warning
+    from dualdob.errors import DualdobWarning
+
+    # on the coefficient box the cone duals and the KKT multipliers disagree: a DualdobWarning
+    r = run_cli("tune", "--model", "platform", "-o", str(tmp_path / "d.json"), "--starts", "1", "--coef-bound", "0.5")
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("dualdob: warning: tune: ") for ln in lines), r.stderr
+    assert ".py:" not in r.stderr and "stage_certify" not in r.stderr
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        _show_warning(DualdobWarning("Ta not identifiable"), DualdobWarning, "/x/fit.py", 3)
+        _show_warning(RuntimeWarning("overflow"), RuntimeWarning, "/x/fit.py", 3)
+    assert err.getvalue() == "dualdob: warning: Ta not identifiable\ndualdob: warning: RuntimeWarning: overflow\n"
+    assert warnings.showwarning is not _show_warning   # main() restores Python's own on return
