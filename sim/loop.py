@@ -34,7 +34,7 @@ from .disturbance import as_disturbance
 from .kernel import MODE_CLOSED, MODE_OPEN, MODE_VELOCITY, N_OUT
 from .plant import SampledPlant, sampled_plant
 
-__all__ = ["STRUCTURES", "LoopSetup", "SimResult", "build_loop", "simulate", "noise_sequences", "run_setup"]
+__all__ = ["STRUCTURES", "LoopSetup", "SimResult", "build_loop", "simulate", "noise_sequences", "run_setup", "zero_filter"]
 
 STRUCTURES = ("no_dob", "acc_dob", "dual_dob")
 _MODES = {"closed": MODE_CLOSED, "velocity": MODE_VELOCITY, "open": MODE_OPEN}
@@ -70,7 +70,8 @@ class LoopSetup:
         return np.zeros(self.n_state)
 
 
-def _zero_filter(name: str, fs: float) -> DiscreteFilter:
+def zero_filter(name: str, fs: float) -> DiscreteFilter:
+    """A filter whose output is 0 at ``fs`` [Hz]: an observer switched off (its fallback mode)."""
     return DiscreteFilter(name=name, sos=_ZERO_SOS.copy(), fs_hz=fs, method="zero")
 
 
@@ -83,8 +84,8 @@ def discrete_for(platform: Platform, design: Design | None, discrete: DiscreteDe
     fast, ccd = platform.rates.fast_hz, platform.rates.ccd_hz
     return DiscreteDesign(
         Ca=discretize(platform.Ca, fast, name="Ca"), Cv=discretize(platform.Cv, fast, name="Cv"),
-        Cfa=_zero_filter("Cfa", fast), CfaGa=_zero_filter("CfaGa", fast),
-        Cp=discretize(platform.Cp, ccd, name="Cp"), Cfp=_zero_filter("Cfp", ccd),
+        Cfa=zero_filter("Cfa", fast), CfaGa=zero_filter("CfaGa", fast),
+        Cp=discretize(platform.Cp, ccd, name="Cp"), Cfp=zero_filter("Cfp", ccd),
         CfpGp=DiscreteFilter(name="CfpGp", sos=_ZERO_SOS.copy(), fs_hz=ccd, method="zero",
                              delay_samples=platform.model_delay_frames),
     )

@@ -124,8 +124,10 @@ class ConeSolution:
 class BlockSolver:
     """One compiled block problem (``n`` variables, ``K`` cost terms, ``R`` rows).
 
-    ``solve`` sets the Parameters and re-solves with Clarabel; the problem is DPP, so cvxpy
-    reuses its canonicalisation.
+    ``solve`` sets the Parameters and re-solves with Clarabel; the problem is DPP, so from its
+    second solve on cvxpy reuses its canonicalisation. The first solve is compiled without DPP:
+    a program solved once (the certificate) compiles faster so (0.042 s against 0.059 s for the
+    reference's certificate), and the DPP compilation is paid only by a program solved again.
     """
 
     def __init__(self, n: int, K: int, R: int) -> None:
@@ -152,6 +154,7 @@ class BlockSolver:
         self.box_hi = z <= p["zhi"]
         self.problem = cp.Problem(cp.Minimize(cp.sum(r) / K), [cone_obj, self.cone_rows, self.box_lo, self.box_hi])
         self.z, self.r = z, r
+        self.solves = 0
         assert self.problem.is_dpp(), "block problem must be DPP"
 
     def solve(self, data: ConeData) -> ConeSolution:
@@ -169,11 +172,12 @@ class BlockSolver:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)
-                    self.problem.solve(solver=cp.CLARABEL, **opts)
+                    self.problem.solve(solver=cp.CLARABEL, ignore_dpp=self.solves == 0, **opts)
                 status = self.problem.status
                 break
             except cp.error.SolverError as exc:
                 status = f"solver_error: {exc}"
+        self.solves += 1
         st = self.problem.solver_stats
         out = ConeSolution(status=status, time_s=time.perf_counter() - t0, iterations=getattr(st, "num_iters", None),
                            z=None if self.z.value is None else np.array(self.z.value, float),

@@ -378,8 +378,8 @@ class GoalSet:
         return out
 
     # -- SLSQP -------------------------------------------------------------------------------------
-    def slsqp(self, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *, grad: bool = False
-              ) -> tuple[float, np.ndarray] | tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    def slsqp(self, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, *, grad: bool = False,
+              pt: Point | None = None) -> tuple[float, np.ndarray] | tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """``(J [dB], g)``: cost and every imposed row (``g >= 0`` feasible), in family order, then
         one row ``1 - V / target`` per imposed integral goal.
 
@@ -388,8 +388,9 @@ class GoalSet:
         on ``v`` only through ``Cfa = phi(theta) x`` and ``Cfp = psi(theta) y``, so the kernel's
         chain rule (:meth:`LoopTerms.grad`) takes ``(dCfa, dCfp)`` = ``(dphi/dlog theta x,
         dpsi/dlog theta y)`` (:meth:`Family.resp_dlog`), ``(phi_i, 0)`` or ``(0, psi_j)``.
+        ``pt``: :meth:`point` of the same design, when the caller has it already.
         """
-        pt = self.point(fam, th, x, y)
+        pt = self.point(fam, th, x, y) if pt is None else pt
         t = pt.terms
         d = None
         if grad:

@@ -106,11 +106,9 @@ def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool,
     skips it). ``detail["refused_because"]`` names the first check that failed.
     """
     def chk(platform: Platform, design: Design) -> tuple[bool, dict[str, Any]]:
-        from dataclasses import replace as _replace
-
         from dualdob.discretize import discretize_design
         from dualdob.sim import multirate_stability
-        from dualdob.sim.loop import _zero_filter
+        from dualdob.sim.loop import zero_filter
 
         ok, detail = _exact_check(platform, design)
         if not ok:
@@ -118,7 +116,7 @@ def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool,
             return False, detail
         dd = discretize_design(platform, design)
         fs = platform.rates.fast_hz
-        off = _replace(dd, Cfa=_zero_filter("Cfa", fs), CfaGa=_zero_filter("CfaGa", fs))
+        off = replace(dd, Cfa=zero_filter("Cfa", fs), CfaGa=zero_filter("CfaGa", fs))
         ms = multirate_stability(platform, design, discrete=off)
         detail["cfa_off"] = {"stable": bool(ms.stable), "spectral_radius": float(ms.spectral_radius)}
         if not ms.stable:

@@ -103,9 +103,15 @@ def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndar
     v0 = np.clip(np.concatenate([[np.log(th.f_fa_hz), np.log(th.xi_fa), np.log(th.T2_s)], x0, y0]), lo, hi)
     nfev = [0]
 
+    last: dict[str, Any] = {"v": None}
+
     def full(v: np.ndarray) -> tuple[float, np.ndarray]:
-        nfev[0] += 1
-        return st.slsqp(fam, *unpack(v, nx))
+        """Every row at ``v`` (the last point kept: the callback's iterate is evaluated again
+        when it ends the round)."""
+        if last["v"] is None or not np.array_equal(last["v"], v):
+            nfev[0] += 1
+            last["v"], last["out"] = np.array(v, float), st.slsqp(fam, *unpack(v, nx))
+        return last["out"]
 
     def slsqp(sub: GoalSet, v: np.ndarray, outside: np.ndarray | None = None, iters: int = maxiter
               ) -> tuple[Any, tuple[float, np.ndarray | None]]:
@@ -114,26 +120,33 @@ def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndar
         every iterate is checked on them too, and the run stops at the first iterate that
         violates one (iterating further on a working set that misses a violated row only
         wanders through infeasible points)."""
-        vcache: dict[str, Any] = {"v": None}
-        jcache: dict[str, Any] = {"v": None}
+        at: dict[str, Any] = {"v": None}    # one point: its loop quantities, value and Jacobian
         best: list[Any] = [np.inf, None]
 
+        def point(v: np.ndarray) -> dict[str, Any]:
+            if at["v"] is None or not np.array_equal(at["v"], v):
+                at.clear()
+                at["v"], at["pt"] = v.copy(), sub.point(fam, *unpack(v, nx))
+            return at
+
         def val(v: np.ndarray) -> tuple[float, np.ndarray]:
-            if vcache["v"] is None or not np.array_equal(vcache["v"], v):
-                J, g = sub.slsqp(fam, *unpack(v, nx))
+            c = point(v)
+            if "val" not in c:
+                J, g = sub.slsqp(fam, *unpack(v, nx), pt=c["pt"])
                 nfev[0] += 1
-                vcache["v"], vcache["out"] = v.copy(), (J, g - safety)
+                c["val"] = (J, g - safety)
                 if np.all(g >= safety / 2) and J < best[0]:
                     best[0], best[1] = J, np.clip(v, lo, hi)
-            return vcache["out"]
+            return c["val"]
 
         def jac(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             # exact (analytic) in every coordinate, see GoalSet.slsqp
-            if jcache["v"] is None or not np.array_equal(jcache["v"], v):
-                _, _, Jg, G = sub.slsqp(fam, *unpack(v, nx), grad=True)
+            c = point(v)
+            if "jac" not in c:
+                _, _, Jg, G = sub.slsqp(fam, *unpack(v, nx), grad=True, pt=c["pt"])
                 nfev[0] += 1
-                jcache["v"], jcache["out"] = v.copy(), (Jg, G)
-            return jcache["out"]
+                c["jac"] = (Jg, G)
+            return c["jac"]
 
         state: dict[str, Any] = {"nit": 0, "x": None, "last_ok": v}
 
