@@ -26,14 +26,19 @@ from dualdob.platform import Rates, load_platform
 from dualdob.tuning import Stages, TuneSpec, tune_platform
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
-#: Column -> stages. "without ...": that stage off; the cone certification is off by default and
-#: the column adds it; "refine off" lets the cone programs (12 MM iterations) do the refining.
+#: The goals of issue 15 off (disk margins, ACC-only fallback, firmware realisability): the
+#: tuner's problem before them, where the search runs longest.
+PRE15 = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
+#: Column -> stages. "without ...": that stage off; "refine off" lets the cone programs (12 MM
+#: iterations) do the refining; "cone programs as a solver": the block-coordinate cone programs
+#: after SLSQP, whose step is kept when the exact algebra confirms it (the default takes no step).
 ABLATIONS = {
     "without screen": Stages(screen=False),
     "without SLSQP refine (cone MM instead)": Stages(refine=False, certify="cone", certify_iter=12),
     "without continuation start": Stages(continuation=False),
     "without lower-order start": Stages(lower_order=False),
-    "with cone certification": Stages(certify="cone"),
+    "SLSQP capped at 60 iterations per start": Stages(refine_iter=60),
+    "cone programs as a solver (may move the point)": Stages(certify="cone"),
     "without stability fall-back": Stages(max_checked=1),
 }
 
@@ -48,8 +53,8 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     plats = {"reference": p,
              "perturbed": p.with_changes(Ga=_ga_form(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
              "4 kHz / 200 Hz": p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))}
-    common = ("without screen", "without SLSQP refine (cone MM instead)", "with cone certification",
-              "without stability fall-back")
+    common = ("without screen", "without SLSQP refine (cone MM instead)", "SLSQP capped at 60 iterations per start",
+              "cone programs as a solver (may move the point)", "without stability fall-back")
     out = []
     for name, plat in plats.items():
         out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common))
@@ -60,8 +65,9 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
                 common))
     out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED),
                 common + ("without continuation start",)))
+    out.append(("reference, fixed-order 3, issue-15 goals off", p, TuneSpec(**PRE15), common))
     out.append(("reference, fixed-order 5", p, TuneSpec(order=5),
-                ("without lower-order start", "with cone certification")))
+                ("without lower-order start", "cone programs as a solver (may move the point)")))
     return out
 
 
@@ -96,11 +102,23 @@ def table(res: dict) -> str:
                 cells.append(f"{v['cost_db'] - base['cost_db']:+.2g} dB, {v['time_s']:.1f} s")
         lines.append(f"| {label} | {base['cost_db']:.3f} | {base['time_s']:.1f} | " + " | ".join(cells) + " |")
     cert = [(label, row[c]["certify_gain_db"], row[c]["cone_time_s"]) for label, row in res.items()
-            for c in ("with cone certification",) if c in row and np.isfinite(row[c]["cost_db"])]
+            for c in ("cone programs as a solver (may move the point)",) if c in row and np.isfinite(row[c]["cost_db"])]
     lines.append("")
-    lines.append("Cone certification (cvxpy + Clarabel, one x-block and one y-block program at the refined point): "
-                 "cost it gains over the refined point [dB] and its solve time [s]: "
+    lines.append("Cone programs as a solver (cvxpy + Clarabel, one x-block and one y-block program per iteration "
+                 "from the refined point): cost they gain over the refined point [dB] and their solve time [s]: "
                  + "; ".join(f"{lab}: {g:.1e} dB, {t:.2f} s" for lab, g, t in cert) + ".")
+    lines.append("")
+    lines.append("Range over the cases where each switch acts (change of the band average, positive: worse):")
+    lines.append("")
+    for n in names:
+        d = [row[n]["cost_db"] - row["all"]["cost_db"] for row in res.values()
+             if n in row and np.isfinite(row[n]["cost_db"])]
+        nf = sum(1 for row in res.values() if n in row and not np.isfinite(row[n]["cost_db"]))
+        if d:
+            lines.append(f"* {n}: {min(d):+.3g} to {max(d):+.3g} dB over {len(d)} cases"
+                         + (f", fails in {nf}" if nf else "")
+                         + f"; worse by more than 0.01 dB in {sum(x > 0.01 for x in d)}, "
+                         f"better by more than 0.01 dB in {sum(x < -0.01 for x in d)}")
     ref = [(label, row["all"]["refused"]) for label, row in res.items()]
     lines.append("Candidates refused as unstable by the check stage (default stages): "
                  + "; ".join(f"{lab}: {n}" for lab, n in ref) + ".")
@@ -113,6 +131,7 @@ def main() -> None:
     ap.add_argument("--docs", default=None)
     a = ap.parse_args()
     res: dict = {}
+    run_one(load_platform(), TuneSpec(), Stages())   # warm: imports and caches out of the first case's time
     for label, plat, spec, acts in cases():
         row = {"all": run_one(plat, spec, Stages())}
         for n in acts:

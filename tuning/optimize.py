@@ -158,6 +158,9 @@ class Stages:
         Screened paper-family starts (off: only the platform's design and three loops).
     refine : bool
         SLSQP from each start (off: the starts themselves go to the certification).
+    refine_iter : int
+        SLSQP iterations per start, over all working-set rounds (a count: the same work on
+        every machine).
     continuation : bool
         For a looser specification, the best screened point under the default bounds as a start.
     lower_order : bool
@@ -176,6 +179,7 @@ class Stages:
 
     screen: bool = True
     refine: bool = True
+    refine_iter: int = 200
     continuation: bool = True
     lower_order: bool = True
     certify: str = "kkt+cone"
@@ -365,10 +369,11 @@ def stage_starts(ctx: TuneContext, extra: list[Start], stages: Stages, budget: B
 
 # --------------------------------------------------------------------------- stage: refine
 def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: list[dict[str, Any]], *,
-                 label: str = "refine", slsqp: bool = True) -> list[Candidate]:
-    """SLSQP from each start (the first always; the next while ``budget`` allows), best
-    feasible first. An infeasible end point is replaced by its start when that is feasible.
-    ``slsqp=False``: the feasible starts themselves (the ablation without this stage)."""
+                 slsqp: bool = True, iters: int = Stages.refine_iter) -> list[Candidate]:
+    """SLSQP from each start (the first always; the next while ``budget`` allows; at most
+    ``iters`` iterations each), best feasible first. An infeasible end point is replaced by its
+    start when that is feasible. ``slsqp=False``: the feasible starts themselves (the ablation
+    without this stage)."""
     fam = ctx.family
     out: list[Candidate] = []
     n = 0
@@ -380,15 +385,15 @@ def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: lis
         if not slsqp:
             n += 1
             evs = evaluate(ctx, th, xs, ys)
-            log.append({"stage": label, "start": st.name, "theta": th.to_dict(), "cost_db": evs.cost_db,
+            log.append({"stage": "refine", "start": st.name, "theta": th.to_dict(), "cost_db": evs.cost_db,
                         "feasible": evs.feasible, "slsqp_iterations": 0, "evaluations": 0})
             if evs.feasible:
                 out.append(Candidate(st.name, th, np.asarray(xs, float), np.asarray(ys, float), evs))
             continue
-        r = refine(ctx, ctx.goals, th, xs, ys)
+        r = refine(ctx, ctx.goals, th, xs, ys, total_iter=iters)
         n += 1
         ev = evaluate(ctx, r.theta, r.x, r.y)
-        log.append({"stage": label, "start": st.name, "theta": r.theta.to_dict(), "cost_db": ev.cost_db,
+        log.append({"stage": "refine", "start": st.name, "theta": r.theta.to_dict(), "cost_db": ev.cost_db,
                     "feasible": ev.feasible, "slsqp_iterations": r.nit, "evaluations": r.nfev})
         if ev.feasible:
             out.append(Candidate(st.name, r.theta, r.x, r.y, ev, r.nit, r.nfev))
@@ -407,7 +412,8 @@ def search(ctx: TuneContext, extra: list[Start], stages: Stages, budget: Budget,
     ev0 = evaluate(ctx, THREE_LOOPS_THETA, *_zero(fam))
     if not ev0.feasible:
         raise SpecificationError(_diagnose(ctx))
-    found = stage_refine(ctx, stage_starts(ctx, extra, stages, budget, log), budget, log, slsqp=stages.refine)
+    found = stage_refine(ctx, stage_starts(ctx, extra, stages, budget, log), budget, log, slsqp=stages.refine,
+                         iters=stages.refine_iter)
     if not found:   # three loops (no observers) satisfy every goal
         found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(fam), ev0)]
     return found
@@ -572,7 +578,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
             raise SpecificationError(_diagnose(ctx))
         starts = stage_starts(ctx, starts_extra or [], stages, budget, log)
         n_log = len(log)
-        found = stage_refine(ctx, starts, budget, log, slsqp=stages.refine)
+        found = stage_refine(ctx, starts, budget, log, slsqp=stages.refine, iters=stages.refine_iter)
         n_eval = len(log) - n_log
         if not found:   # three loops (no observers) satisfy every goal
             found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(ctx.family), ev0)]
