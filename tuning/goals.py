@@ -25,7 +25,7 @@ budget), bounded by a target or used as an objective. The objective of the band 
 A :class:`GoalSet` stacks every grid of a run (band, wide, FRF, robust set, noise) into one
 :class:`dualdob.tuning.loops.Grid` and holds the families, the integral goals and the
 objective over it. Adding a goal is one function that returns a :class:`RowFamily` (or an
-:class:`IntegralGoal`) and one line in :meth:`GoalSet.build` (see KERNEL.md).
+:class:`IntegralGoal`) and one line in :func:`dualdob.tuning.problem.build_goals`.
 """
 
 from __future__ import annotations
