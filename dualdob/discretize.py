@@ -18,11 +18,15 @@ Methods (stated per filter in :class:`DiscreteFilter`):
   0.1 Hz and 5 kHz, where ``ss2zpk``'s numerator polynomial places a zero at 0.99993:
   tests/test_discretize_unchanged.py.)
 
+The ZOH frequency response (:func:`zoh_frequency_response`, ``C (zI - Ad)^{-1} Bd + D`` at
+``z = e^{j w T}``, one batched solve) is what the identification fits through the hold
+(:mod:`dualdob.sysid.forms`, whose exact Jacobian columns are the same function of the
+rational derivatives), plots, validates and merges.
+
 This module is the one discretisation of filters and plants: the exporter, the simulator's
-mirror (:mod:`dualdob.sim.plant`) and the synthetic sweeps (:mod:`dualdob.sysid.synthetic`)
-call it. The sampled-response *fits* keep their own closed form
-(:func:`dualdob.sysid.forms.zoh_response`, partial fractions, smooth in the parameters for
-their finite-difference Jacobians; it is the test oracle of this module).
+mirror (:mod:`dualdob.sim.plant`), the synthetic sweeps (:mod:`dualdob.sysid.synthetic`) and
+the identification call it. The step-invariant partial fractions are its test oracle
+(tests/zoh_oracle.py).
 
 The observer filter pairs (DESIGN.md §2) are formed in the discrete domain:
 
@@ -56,6 +60,7 @@ __all__ = [
     "ZOHStateSpace",
     "zoh_state_space",
     "zoh_zpk",
+    "zoh_frequency_response",
     "DiscreteFilter",
     "DiscreteDesign",
     "discretize",
@@ -282,6 +287,47 @@ def zoh_state_space(g: Rational, fs_hz: float) -> ZOHStateSpace:
     M[:n, n:] = B * T
     E = scipy.linalg.expm(M)
     return ZOHStateSpace(A=A, B=B, C=C, D=D, Ad=E[:n, :n], Bd=E[:n, n:], fs_hz=float(fs_hz))
+
+
+def zoh_frequency_response(g: Rational, w_rad_s: Any, fs_hz: float) -> np.ndarray:
+    """Response at ``w_rad_s`` [rad/s] of the zero-order-hold equivalent of ``g`` at ``fs_hz`` [Hz].
+
+    ``G_d(z) = C (z I - Ad)^{-1} Bd + D`` at ``z = e^{j w T}`` on :func:`zoh_state_space`,
+    one batched linear solve over all frequencies. The resolvent needs no eigenvectors, so it
+    holds at repeated poles (a fit passing through ``xi = 1``, or the squared denominators of
+    the Jacobians in :mod:`dualdob.sysid.forms`) as anywhere else. This is what a sampled
+    sensor sees when the input is held by a DAC: the continuous response plus its aliases,
+    about ``G(j w) e^{-j w T/2}`` only when ``G`` rolls off fast above ``fs/2``.
+
+    Parameters
+    ----------
+    g : Rational
+        Proper continuous transfer function.
+    w_rad_s : array_like
+        Angular frequencies [rad/s].
+    fs_hz : float
+        Sampling (and hold) rate [Hz].
+
+    Returns
+    -------
+    ndarray of complex, shape of ``w_rad_s``
+
+    Examples
+    --------
+    >>> h = zoh_frequency_response(Rational(np.array([1.0]), np.array([1.0, 0.0])), [2 * np.pi], 10.0)  # 1/s
+    >>> complex(np.round(h[0], 9))          # T / (e^{j w T} - 1)
+    (-0.05-0.153884177j)
+    """
+    w = np.asarray(w_rad_s, dtype=float)
+    ss = zoh_state_space(g, fs_hz)
+    d = float(ss.D[0, 0]) if ss.D.size else 0.0
+    n = ss.Ad.shape[0]
+    if n == 0:
+        return np.full(w.shape, d, dtype=complex)
+    z = np.exp(1j * w.ravel() / fs_hz)
+    M = z[:, None, None] * np.eye(n) - ss.Ad               # (m, n, n): z_k I - Ad
+    x = np.linalg.solve(M, np.broadcast_to(ss.Bd.astype(complex), (z.size, n, 1)))
+    return (np.einsum("j,kj->k", ss.C[0], x[:, :, 0]) + d).reshape(w.shape)
 
 
 def zoh_zpk(g: Rational, fs_hz: float) -> tuple[np.ndarray, np.ndarray, float]:

@@ -43,6 +43,7 @@ from .forms import (
     GP_FORM,
     _cubic_to_params,
     ga_jacobian,
+    ga_jacobian_zoh,
     ga_rational,
     ga_response,
     ga_response_zoh,
@@ -263,7 +264,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         fitting; it is not part of ``Ga~``.
     sampling_hz : float, optional
         When the data are sampled time series driven through a zero-order hold at this rate
-        [Hz], fit the exactly sampled response of ``Ga~`` (:func:`~dualdob.sysid.forms.zoh_response`)
+        [Hz], fit the exactly sampled response of ``Ga~`` (:func:`~dualdob.sysid.forms.ga_response_zoh`)
         instead of ``Ga~(j w)``: with ``Ga~`` of relative degree 1 the aliases shift the phase
         by about ``w T / 12`` near 100 Hz at 5 kHz, which would otherwise bias ``Ta``.
     min_lines : int
@@ -351,16 +352,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         def jac(q: np.ndarray) -> np.ndarray:
             pf = full0.copy()
             pf[free] = q
-            if sampling_hz is None:
-                return ga_jacobian(pf, w)[:, free]
-            cols = []
-            for i in range(q.size):
-                h = 1e-6 * max(abs(q[i]), 1e-12)
-                qp, qm = q.copy(), q.copy()
-                qp[i] += h
-                qm[i] -= h
-                cols.append((model(qp) - model(qm)) / (2 * h))
-            return np.column_stack(cols)
+            return ga_jacobian(pf, w)[:, free] if sampling_hz is None else ga_jacobian_zoh(pf, w, sampling_hz, free)
 
         r = weighted_fit(model, jac, H, v, full0[free], lower=lo, upper=hi, variance_known=L.variance_known)
         pf = full0.copy()

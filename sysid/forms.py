@@ -13,6 +13,13 @@ Derivatives, with ``Q = s^2/wn^2 + 2 xi s/wn + 1`` and ``P = Ta s + 1``::
     dGa/dTa = -Ga s / P
     d(G e^{-s tau})/dtau = -s G e^{-s tau}
 
+Data sampled through a zero-order hold (a DAC drives the plant, a sampler reads it) see the
+sampled response of ``Ga~`` (:func:`ga_response_zoh`, the state-space ZOH of
+:func:`dualdob.discretize.zoh_frequency_response`). Hold-and-sample is linear in the transfer
+function, so its Jacobian (:func:`ga_jacobian_zoh`) is the sampled response of the rational
+derivatives above: ``-(Ka s^2 / (Q^2 P)) dQ/dwn``, ``-(Ka s^2 / (Q^2 P)) 2 s/wn``, ``-Ka s^3 /
+(Q P^2)`` and ``s^2 / (Q P)``.
+
 ``Gp~`` is fitted in ``(a1, a2)`` rather than ``(T1, T2)``: the map ``(T1, T2) -> (T1 + T2,
 T1 T2)`` has Jacobian determinant ``T1 - T2``, so equal time constants (the reference velocity
 loop is close to a double pole) would make a ``(T1, T2)`` fit singular.
@@ -20,12 +27,16 @@ loop is close to a double pole) would make a ``(T1, T2)`` fit singular.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
+from dualdob.discretize import zoh_frequency_response
 from dualdob.lti import Rational
 
 __all__ = ["GA_FORM", "GP_FORM", "GA_PARAMS", "GA_UNITS", "ga_response", "ga_jacobian", "ga_rational",
-           "gp_response", "gp_jacobian", "gp_rational", "ga_from_rational", "zoh_response", "ga_response_zoh"]
+           "gp_response", "gp_jacobian", "gp_rational", "ga_from_rational", "ga_response_zoh", "ga_jacobian_zoh",
+           "TA_JACOBIAN_FLOOR_S"]
 
 GA_FORM = "Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))"
 GP_FORM = "K exp(-s delay) / (s (T1 s + 1)(T2 s + 1))"
@@ -108,48 +119,43 @@ def gp_rational(K: float, a1: float, a2: float) -> Rational:
     return Rational(np.array([float(K)]), np.array([a2, a1, 1.0, 0.0]))
 
 
-def zoh_response(num: np.ndarray, den: np.ndarray, w: np.ndarray, fs_hz: float) -> np.ndarray:
-    """Response at ``w`` [rad/s] of the zero-order-hold sampling of the continuous ``num/den``.
-
-    Step invariance with simple poles ``p_i`` and residues ``r_i`` of the strictly proper part
-    and direct term ``D``:
-
-        G_d(z) = D + sum_i (r_i / p_i) (e^{p_i T} - 1) / (z - e^{p_i T}),   z = e^{j w T}
-
-    (``(e^{p T} - 1)/p -> T`` for a pole at the origin). This is what a sampled sensor sees
-    when the input is held by a DAC: the continuous response plus its aliases, about
-    ``G(j w) e^{-j w T/2}`` only when ``G`` rolls off fast above ``fs/2``.
-    """
-    num = np.atleast_1d(np.asarray(num, float))
-    den = np.atleast_1d(np.asarray(den, float))
-    T = 1.0 / fs_hz
-    if num.size >= den.size:
-        q, rem = np.polydiv(num, den)
-        D = float(q[-1]) if q.size else 0.0
-    else:
-        D, rem = 0.0, num
-    p = np.roots(den)
-    dden = np.polyder(den)
-    r = np.polyval(rem, p) / np.polyval(dden, p)
-    e = np.exp(p * T)
-    small = np.abs(p) * T < 1e-9
-    ratio = np.where(small, T, (e - 1) / np.where(small, 1.0, p))
-    z = np.exp(1j * np.asarray(w, float) * T)
-    sep = np.abs(p[:, None] - p[None, :]) + np.diag(np.full(p.size, np.inf)) if p.size > 1 else np.array([[np.inf]])
-    out = D + np.sum((r * ratio)[None, :] / (z[:, None] - e[None, :]), axis=1)
-    if np.all(np.isfinite(out)) and np.min(sep) > 1e-6 * max(float(np.max(np.abs(p), initial=0.0)), 1.0):
-        return out
-    # repeated or nearly repeated poles (a fit passing through xi = 1): the residues are not
-    # defined there, the state space is
-    from dualdob.discretize import zoh_state_space
-
-    ss = zoh_state_space(Rational(num, den), fs_hz)
-    n = ss.Ad.shape[0]
-    resp = np.array([(ss.C @ np.linalg.solve(zk * np.eye(n) - ss.Ad, ss.Bd))[0, 0] for zk in z])
-    return resp + (float(ss.D[0, 0]) if ss.D.size else 0.0)
-
-
 def ga_response_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float) -> np.ndarray:
-    """``Ga~`` seen through a zero-order hold and sampling at ``fs_hz`` (:func:`zoh_response`)."""
-    g = ga_rational(p)
-    return zoh_response(g.num, g.den, w, fs_hz)
+    """``Ga~`` seen through a zero-order hold and sampling at ``fs_hz`` [Hz], at ``w`` [rad/s]
+    (:func:`dualdob.discretize.zoh_frequency_response` of :func:`ga_rational`)."""
+    return zoh_frequency_response(ga_rational(p), w, fs_hz)
+
+
+#: Smallest ``Ta`` [s] at which the ``Ta`` column of :func:`ga_jacobian_zoh` is evaluated.
+TA_JACOBIAN_FLOOR_S = 1e-9
+
+
+def ga_jacobian_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float, free: Sequence[int] = (0, 1, 2, 3)) -> np.ndarray:
+    """``d/dp`` of :func:`ga_response_zoh` at ``w`` [rad/s]: complex array ``(len(w), len(free))``.
+
+    The hold-and-sample map is linear in the continuous transfer function, so the derivative
+    of the sampled response is the sampled response of the derivative: column ``i`` is
+    :func:`~dualdob.discretize.zoh_frequency_response` of the rational ``dGa~/dp_i`` of the
+    module docstring (denominators ``Q^2 P`` and ``Q P^2``: repeated poles, which the state
+    space takes as they come). ``free`` selects the columns (indices into ``(Ka, wn, xi, Ta)``).
+
+    The ``Ta`` column is evaluated at ``max(Ta, TA_JACOBIAN_FLOOR_S)`` (1e-9 s). At ``Ta = 0``
+    ``dGa/dTa`` is improper and the sampled response is not differentiable (a fast pole
+    delays the direct term ``Ka wn^2`` by one sample, ``Ta = 0`` passes it at once). Below
+    the floor the double pole at ``-1/Ta`` costs the column its digits (for the reference
+    ``wn`` 1e-6 relative at 1e-9 s, 1e-5 at 1e-10 s, 3 % at 1e-15 s), while the exact slope there differs from its
+    value at the floor by a relative ``O(TA_JACOBIAN_FLOOR_S wn)`` (``e^{-T/Ta}`` is 0 and the
+    sampled response is analytic in ``Ta``). A fit reaches such ``Ta`` only on its way to the
+    bound ``Ta = 0``.
+    """
+    Ka, wn, xi, Ta = (float(v) for v in p)
+    Q = np.array([1 / wn**2, 2 * xi / wn, 1.0])
+    P = np.array([Ta, 1.0])
+    Pf = np.array([max(Ta, TA_JACOBIAN_FLOOR_S), 1.0])
+    QQP = np.polymul(np.polymul(Q, Q), P)
+    dG = {
+        0: lambda: Rational(np.array([1.0, 0.0, 0.0]), np.polymul(Q, P)),                # s^2 / (Q P)
+        1: lambda: Rational(Ka * np.array([2 / wn**3, 2 * xi / wn**2, 0.0, 0.0, 0.0]), QQP),  # -Ka s^2 dQ/dwn / (Q^2 P)
+        2: lambda: Rational(-Ka * np.array([2 / wn, 0.0, 0.0, 0.0]), QQP),               # -Ka s^2 (2 s/wn) / (Q^2 P)
+        3: lambda: Rational(-Ka * np.array([1.0, 0.0, 0.0, 0.0]), np.polymul(Q, np.polymul(Pf, Pf))),  # -Ka s^3 / (Q P^2)
+    }
+    return np.column_stack([zoh_frequency_response(dG[int(i)](), w, fs_hz) for i in free])

@@ -16,6 +16,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from dualdob.discretize import zoh_frequency_response
 from dualdob.modelfile import FittedModel
 
 from .fit import clean_json, velocity_to_position
@@ -88,9 +89,7 @@ def merge_report(name: str, m: FittedModel, parts: Sequence[FRFEstimate],
         w = 2 * np.pi * f
         G = m.tf.freqresp(w) * np.exp(-1j * w * m.delay_s)
         if m.quality.get("sampling_hz"):
-            from .forms import zoh_response
-
-            G = zoh_response(m.tf.num, m.tf.den, w, float(m.quality["sampling_hz"]))
+            G = zoh_frequency_response(m.tf, w, float(m.quality["sampling_hz"]))
         v = np.asarray(fr.variance, float)
         lo, hi = m.quality.get("fit_band_hz", [f[0], f[-1]])
         inb = (f >= lo) & (f <= hi)

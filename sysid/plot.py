@@ -7,9 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from dualdob.discretize import zoh_frequency_response
 from dualdob.plotting import new_figure, phase_deg, save_figure
-
-from .forms import zoh_response
 
 __all__ = ["fit_figure", "plot_fit"]
 
@@ -34,7 +33,7 @@ def fit_figure(model: Any) -> Any:
         def resp(ff: np.ndarray) -> np.ndarray:
             w = 2 * np.pi * ff
             if fs:   # the fit was to the zero-order-hold sampled response: compare like with like
-                return zoh_response(m.tf.num, m.tf.den, w, fs)
+                return zoh_frequency_response(m.tf, w, fs)
             return m.tf.freqresp(w) * np.exp(-1j * w * m.delay_s)
 
         G, Gl = resp(fd), resp(f)

@@ -63,7 +63,8 @@ def discrete_truth(g: Rational, fs_hz: float, f_hz: np.ndarray) -> np.ndarray:
     """The ZOH-discrete response of ``g`` at ``f_hz`` (the truth of ``method="zoh"`` data).
 
     Evaluated from the sections (``scipy.signal.sosfreqz``) of :func:`zoh_sos`;
-    :func:`dualdob.sysid.forms.zoh_response` computes the same from the state space.
+    :func:`dualdob.discretize.zoh_frequency_response` computes the same from the state space
+    without the sections (``C (zI - Ad)^{-1} Bd + D``).
     """
     sos, d = zoh_sos(g, fs_hz)
     f = np.asarray(f_hz, float)

@@ -35,13 +35,13 @@ from typing import Any, Mapping
 import numpy as np
 import scipy.stats
 
+from dualdob.discretize import zoh_frequency_response
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile
 from dualdob.sweepfile import Experiment, SweepFile
 
 from .errors import IdentificationError
 from .fit import clean_json, velocity_to_position
-from .forms import zoh_response
 from .frf import FRFEstimate
 
 __all__ = ["validate", "fit_percent", "whiteness", "cross_independence", "Z99"]
@@ -124,7 +124,7 @@ def _bands(f: np.ndarray, z: np.ndarray, rel: bool, nb: int = 4) -> list[dict[st
 def _model_at(name: str, m: FittedModel, w: np.ndarray, fs: float | None) -> np.ndarray:
     """Model response at the validation lines, through the fit's sampling when it had one."""
     if name == "Ga" and m.quality.get("sampling_hz") and fs:
-        return zoh_response(m.tf.num, m.tf.den, w, float(fs))
+        return zoh_frequency_response(m.tf, w, float(fs))
     return m.tf.freqresp(w) * np.exp(-1j * w * m.delay_s)
 
 

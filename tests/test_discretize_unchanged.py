@@ -14,6 +14,8 @@ from dualdob.discretize import discretize_design, discretize_zoh, zoh_zpk
 from dualdob.lti import Rational
 from dualdob.platform import Design
 
+from .zoh_oracle import zoh_partial_fractions
+
 BEFORE = json.loads((Path(__file__).parent / "data" / "results_before_i14.json").read_text())
 
 
@@ -32,20 +34,6 @@ def test_exported_sections_unchanged(platform, which):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.max(np.abs(want)), err_msg=name)
 
 
-def _partial_fractions(num, den, w, fs):
-    """Step invariance by partial fractions (simple poles): an independent ZOH oracle."""
-    T = 1.0 / fs
-    q, rem = np.polydiv(num, den) if len(num) >= len(den) else (np.zeros(1), num)
-    D = float(q[-1]) if len(num) >= len(den) else 0.0
-    p = np.roots(den)
-    r = np.polyval(rem, p) / np.polyval(np.polyder(den), p)
-    e = np.exp(p * T)
-    small = np.abs(p) * T < 1e-9
-    ratio = np.where(small, T, (e - 1) / np.where(small, 1.0, p))
-    z = np.exp(1j * np.asarray(w) * T)
-    return D + np.sum((r * ratio)[None, :] / (z[:, None] - e[None, :]), axis=1)
-
-
 @pytest.mark.parametrize("fs", [100.0, 200.0, 5000.0])
 def test_zoh_against_partial_fractions_and_cont2discrete(platform, fs):
     import scipy.signal
@@ -55,7 +43,7 @@ def test_zoh_against_partial_fractions_and_cont2discrete(platform, fs):
         h = discretize_zoh(g, fs).response(f)
         # the zeros come from ss2zpk's numerator polynomial: near z = 1 at a fast rate (a zero at
         # 0.99993 for 5 kHz) they keep 5 digits of the distance to the unit circle, as before
-        pf = _partial_fractions(g.num, g.den, 2 * np.pi * f, fs)
+        pf = zoh_partial_fractions(g.num, g.den, 2 * np.pi * f, fs)
         np.testing.assert_allclose(h, pf, rtol=1e-7 if fs < 1e3 else 2e-5)
         # scipy's cont2discrete on the transfer function, evaluated on the expanded polynomial:
         # the same to 1e-5 only (its polynomial loses digits near z = 1 at a fast rate)

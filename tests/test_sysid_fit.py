@@ -6,11 +6,24 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from dualdob.discretize import zoh_frequency_response
 from dualdob.errors import collect_warnings
 from dualdob.lti import Rational
 from dualdob.sweepfile import FRFData
 from dualdob.sysid import IdentificationError, crb_ga, crb_gp, fit_ga, fit_gp
-from dualdob.sysid.forms import ga_from_rational, ga_jacobian, ga_response, gp_jacobian, gp_response, zoh_response
+from dualdob.sysid.forms import (
+    TA_JACOBIAN_FLOOR_S,
+    ga_from_rational,
+    ga_jacobian,
+    ga_jacobian_zoh,
+    ga_rational,
+    ga_response,
+    ga_response_zoh,
+    gp_jacobian,
+    gp_response,
+)
+
+from .zoh_oracle import zoh_partial_fractions
 
 EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
 P34 = ga_from_rational(EQ34)
@@ -53,16 +66,139 @@ def test_jacobians_match_finite_differences():
 
 
 def test_zoh_response_matches_scipy_cont2discrete():
-    # oracle: scipy's exact ZOH discretisation evaluated with freqz
+    # oracle: scipy's exact ZOH discretisation of the polynomials, evaluated with freqz
     f = np.array([0.5, 5, 50, 500, 2000])
     num, den, _ = scipy.signal.cont2discrete((EQ34.num, EQ34.den), 1 / 5000, method="zoh")
     ref = scipy.signal.freqz(np.squeeze(num), den, worN=f, fs=5000)[1]
-    assert np.allclose(zoh_response(EQ34.num, EQ34.den, 2 * np.pi * f, 5000), ref, rtol=1e-7)
+    assert np.allclose(zoh_frequency_response(EQ34, 2 * np.pi * f, 5000), ref, rtol=1e-7)
+
+
+@pytest.mark.parametrize("p", [P34, P34 * [1, 1, 1, 1e-3], np.array([-2e-3, 2 * np.pi * 900, 0.02, 1e-4]),
+                               np.array([2e-3, 30.0, 3.0, 2e-3])])
+def test_zoh_response_matches_partial_fractions(p):
+    # resonance inside and near the top of the band, a fast Ta (the state space keeps 9 digits at
+    # 0.1 Hz there, the residues 11), real poles (xi > 1), negative Ka
+    w = 2 * np.pi * np.geomspace(0.1, 2400, 60)
+    g = ga_rational(p)
+    np.testing.assert_allclose(ga_response_zoh(p, w, 5000), zoh_partial_fractions(g.num, g.den, w, 5000), rtol=1e-8)
+
+
+def test_zoh_response_at_repeated_poles():
+    """xi = 1 (a double pole), and the squared denominators of the Jacobian columns (a fourfold
+    pole at xi = 1, a double pair below): the resolvent holds where the residues are not
+    defined. Oracles: partial fractions with the poles split, ``(G(xi - d) + G(xi + d)) / 2``
+    for ``Q`` and ``Q(xi - d) Q(xi + d)`` for ``Q^2`` (both O(d^2) from the repeated case, the
+    response being smooth in the coefficients; for the fourfold pole, whose split roots
+    numpy.roots finds only to about eps^(1/4), d = 1e-2 and 5e-3 extrapolated to d = 0), and
+    scipy's cont2discrete + freqz on the expanded polynomials (which lose digits near z = 1 at
+    5 kHz: 4e-5 at 0.5 Hz for the double pair)."""
+    Ka, wn, _, Ta = P34
+
+    def Q(x):
+        return np.array([1 / wn**2, 2 * x / wn, 1.0])
+
+    def pf(den, w, fs):
+        return zoh_partial_fractions([Ka, 0.0, 0.0], np.polymul(den, [Ta, 1.0]), w, fs)
+
+    for fs in (5000.0, 400.0):
+        w = 2 * np.pi * np.geomspace(0.5, 0.48 * fs, 40)
+        for xi, power in ((1.0, 1), (1.0, 2), (0.35, 2)):
+            den = np.polymul(Q(xi), [Ta, 1.0]) if power == 1 else np.polymul(np.polymul(Q(xi), Q(xi)), [Ta, 1.0])
+            got = zoh_frequency_response(Rational(np.array([Ka, 0.0, 0.0]), den), w, fs)
+            if power == 1:
+                split, rtol = (pf(Q(xi - 1e-4), w, fs) + pf(Q(xi + 1e-4), w, fs)) / 2, 1e-7
+            else:
+                def pair(d):
+                    return pf(np.polymul(Q(xi - d), Q(xi + d)), w, fs)
+                split, rtol = (4 * pair(5e-3) - pair(1e-2)) / 3, 1e-6      # Richardson: O(d^4)
+            np.testing.assert_allclose(got, split, rtol=rtol, err_msg=f"xi={xi}, power {power}, fs {fs}")
+            num, dend, _ = scipy.signal.cont2discrete(([Ka, 0.0, 0.0], den), 1 / fs, method="zoh")
+            ref = scipy.signal.freqz(np.squeeze(num), dend, worN=w / (2 * np.pi), fs=fs)[1]
+            np.testing.assert_allclose(got, ref, rtol=1e-4 if fs > 1e3 else 1e-6, err_msg=f"xi={xi}, power {power}, fs {fs}")
+
+
+def test_zoh_response_as_ta_goes_to_zero():
+    """A fast pole -1/Ta maps to e^{-T/Ta} -> 0: the sampled response tends to that of the
+    second-order Ka s^2/Q with its direct term Ka wn^2 delayed by one sample (a strictly proper
+    plant reads the held input one period late), while Ta = 0 itself passes the direct term at
+    once (partial fractions and cont2discrete agree on both)."""
+    w = 2 * np.pi * np.geomspace(0.5, 2400, 40)
+    fs = 5000.0
+    Ka, wn, xi, _ = P34
+    q = ga_rational([Ka, wn, xi, 0.0])                 # Ka s^2 / Q, biproper
+    at0 = zoh_frequency_response(q, w, fs)
+    num, den, _ = scipy.signal.cont2discrete((q.num, q.den), 1 / fs, method="zoh")
+    np.testing.assert_allclose(at0, scipy.signal.freqz(np.squeeze(num), den, worN=w / (2 * np.pi), fs=fs)[1], rtol=1e-7)
+    np.testing.assert_allclose(at0, zoh_partial_fractions(q.num, q.den, w, fs), rtol=1e-9)
+    limit = at0 + Ka * wn**2 * (np.exp(-1j * w / fs) - 1)
+    dist = []
+    for Ta in (1e-5, 1e-7, 1e-9):
+        got = ga_response_zoh([Ka, wn, xi, Ta], w, fs)
+        g = ga_rational([Ka, wn, xi, Ta])
+        np.testing.assert_allclose(got, zoh_partial_fractions(g.num, g.den, w, fs), rtol=1e-7, err_msg=f"Ta={Ta}")
+        dist.append(np.max(np.abs(got - limit)) / (Ka * wn**2))
+    # the distance to the limit, on the scale of the direct term, shrinks like Ta (the residues
+    # move by O(wn Ta); e^{-T/Ta} is 2e-9 already at 1e-5 s)
+    assert dist[0] < 4 * wn * 1e-5
+    assert 50 < dist[0] / dist[1] < 200 and 50 < dist[1] / dist[2] < 200, dist
+
+
+@pytest.mark.parametrize("p", [P34, P34 * [1, 1, 1, 1e-3], np.array([P34[0], P34[1], 0.99, P34[3]]),
+                               np.array([-2e-3, 2 * np.pi * 900, 0.02, 1e-4])])
+def test_zoh_jacobian_matches_finite_differences_of_partial_fractions(p):
+    w = 2 * np.pi * np.geomspace(0.5, 2400, 30)
+    J = ga_jacobian_zoh(p, w, 5000)
+    for i in range(4):
+        # Ta: an absolute step, as the response varies in Ta on the scale 1/wn and keeps few digits
+        # of its (small) change when Ta is small
+        h = 1e-6 * abs(p[i]) if i < 3 else 3e-8
+        dp = np.zeros(4)
+        dp[i] = h
+        gp, gm = ga_rational(p + dp), ga_rational(p - dp)
+        fd = (zoh_partial_fractions(gp.num, gp.den, w, 5000) - zoh_partial_fractions(gm.num, gm.den, w, 5000)) / (2 * h)
+        np.testing.assert_allclose(J[:, i], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max(), err_msg=f"column {i}")
+    # columns are selected by index, in the order asked for
+    np.testing.assert_array_equal(ga_jacobian_zoh(p, w, 5000, (3, 0)), J[:, [3, 0]])
+
+
+def test_zoh_jacobian_at_a_double_pole():
+    """At xi = 1 the columns (denominators with a fourfold and a triple pole) are the slopes of
+    the sampled response, whose values there the partial fractions checked from both sides."""
+    w = 2 * np.pi * np.geomspace(0.5, 2400, 30)
+    p = np.array([P34[0], P34[1], 1.0, P34[3]])
+    J = ga_jacobian_zoh(p, w, 5000)
+    for i in range(4):
+        h = 1e-6 * p[i] if i < 3 else 3e-8
+        dp = np.zeros(4)
+        dp[i] = h
+        fd = (ga_response_zoh(p + dp, w, 5000) - ga_response_zoh(p - dp, w, 5000)) / (2 * h)
+        np.testing.assert_allclose(J[:, i], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max(), err_msg=f"column {i}")
+
+
+def test_zoh_jacobian_ta_column_at_the_bound():
+    """At Ta = 0 (a fit with Ta fixed there) the other columns are those of the second-order
+    model; the Ta column, not defined there, is its value at the floor, which is the slope of
+    the Ta -> 0+ branch (finite differences of the partial fractions at 1e-7 s and 1e-8 s)."""
+    w = 2 * np.pi * np.geomspace(0.5, 2400, 30)
+    p0 = np.array([P34[0], P34[1], P34[2], 0.0])
+    J0 = ga_jacobian_zoh(p0, w, 5000)
+    assert np.all(np.isfinite(J0))
+    np.testing.assert_allclose(J0[:, 3], ga_jacobian_zoh(p0 + [0, 0, 0, TA_JACOBIAN_FLOOR_S], w, 5000)[:, 3])
+    np.testing.assert_allclose(J0[:, 3], ga_jacobian_zoh(p0 + [0, 0, 0, 1e-300], w, 5000, (3,))[:, 0])
+    a, b = ga_rational(p0 + [0, 0, 0, 1e-8]), ga_rational(p0 + [0, 0, 0, 1e-7])
+    slope = (zoh_partial_fractions(b.num, b.den, w, 5000) - zoh_partial_fractions(a.num, a.den, w, 5000)) / 9e-8
+    np.testing.assert_allclose(J0[:, 3], slope, rtol=1e-4, atol=1e-5 * np.abs(slope).max())
+    q = ga_rational(p0)                                  # Ka s^2 / Q
+    h = 1e-6 * P34[1]
+    qp, qm = ga_rational(p0 + [0, h, 0, 0]), ga_rational(p0 - [0, h, 0, 0])
+    fd = (zoh_partial_fractions(qp.num, qp.den, w, 5000) - zoh_partial_fractions(qm.num, qm.den, w, 5000)) / (2 * h)
+    np.testing.assert_allclose(J0[:, 1], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+    np.testing.assert_allclose(J0[:, 0] * P34[0], zoh_partial_fractions(q.num, q.den, w, 5000), rtol=1e-9)
 
 
 def test_zoh_fit_recovers_continuous_parameters():
     f = np.geomspace(0.5, 400, 40)
-    H = zoh_response(EQ34.num, EQ34.den, 2 * np.pi * f, 5000)
+    H = zoh_partial_fractions(EQ34.num, EQ34.den, 2 * np.pi * f, 5000)
     m = fit_ga(FRFData(f, H, None, np.full(f.size, 1e-24)), sampling_hz=5000)
     got = np.array([m.params[k].value for k in NAMES])
     assert np.max(np.abs(got / P34 - 1)) < 1e-6

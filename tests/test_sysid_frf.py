@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from dualdob.discretize import zoh_frequency_response
 from dualdob.lti import Rational
 from dualdob.platform import load_platform
 from dualdob.sweepfile import Experiment
 from dualdob.sysid import IdentificationError, estimate_frf, fit_ga
-from dualdob.sysid.forms import ga_from_rational, zoh_response
+from dualdob.sysid.forms import ga_from_rational
 from dualdob.sysid.synthetic import broadband, discrete_truth, stepped_sine, velocity_object
+
+from .zoh_oracle import zoh_partial_fractions
 
 EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
 FS = 5000.0
@@ -22,7 +25,8 @@ FS = 5000.0
 
 def test_discrete_truth_two_ways():
     f = np.geomspace(0.5, 2000, 30)
-    assert np.allclose(discrete_truth(EQ34, FS, f), zoh_response(EQ34.num, EQ34.den, 2 * np.pi * f, FS), rtol=1e-6)
+    assert np.allclose(discrete_truth(EQ34, FS, f), zoh_partial_fractions(EQ34.num, EQ34.den, 2 * np.pi * f, FS), rtol=1e-6)
+    assert np.allclose(discrete_truth(EQ34, FS, f), zoh_frequency_response(EQ34, 2 * np.pi * f, FS), rtol=1e-6)
 
 
 def test_velocity_object_matches_python_control_feedback():
