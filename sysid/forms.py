@@ -142,20 +142,20 @@ def ga_jacobian_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float, free: Sequence[i
     ``dGa/dTa`` is improper and the sampled response is not differentiable (a fast pole
     delays the direct term ``Ka wn^2`` by one sample, ``Ta = 0`` passes it at once). Below
     the floor the double pole at ``-1/Ta`` costs the column its digits (for the reference
-    ``wn`` 1e-6 relative at 1e-9 s, 1e-5 at 1e-10 s, 3 % at 1e-15 s), while the exact slope there differs from its
-    value at the floor by a relative ``O(TA_JACOBIAN_FLOOR_S wn)`` (``e^{-T/Ta}`` is 0 and the
-    sampled response is analytic in ``Ta``). A fit reaches such ``Ta`` only on its way to the
-    bound ``Ta = 0``.
+    ``wn``: 1e-6 relative at 1e-9 s, 1e-5 at 1e-10 s, 3 % at 1e-15 s), while the exact slope
+    there differs from its value at the floor by a relative ``O(TA_JACOBIAN_FLOOR_S wn)``
+    (``e^{-T/Ta}`` is 0 and the sampled response is analytic in ``Ta``). A fit reaches such
+    ``Ta`` only on its way to the bound ``Ta = 0``.
     """
     Ka, wn, xi, Ta = (float(v) for v in p)
     Q = np.array([1 / wn**2, 2 * xi / wn, 1.0])
     P = np.array([Ta, 1.0])
     Pf = np.array([max(Ta, TA_JACOBIAN_FLOOR_S), 1.0])
     QQP = np.polymul(np.polymul(Q, Q), P)
-    dG = {
-        0: lambda: Rational(np.array([1.0, 0.0, 0.0]), np.polymul(Q, P)),                # s^2 / (Q P)
-        1: lambda: Rational(Ka * np.array([2 / wn**3, 2 * xi / wn**2, 0.0, 0.0, 0.0]), QQP),  # -Ka s^2 dQ/dwn / (Q^2 P)
-        2: lambda: Rational(-Ka * np.array([2 / wn, 0.0, 0.0, 0.0]), QQP),               # -Ka s^2 (2 s/wn) / (Q^2 P)
-        3: lambda: Rational(-Ka * np.array([1.0, 0.0, 0.0, 0.0]), np.polymul(Q, np.polymul(Pf, Pf))),  # -Ka s^3 / (Q P^2)
-    }
-    return np.column_stack([zoh_frequency_response(dG[int(i)](), w, fs_hz) for i in free])
+    dG = (                                                                      # (num, den) of dGa~/dp_i
+        (np.array([1.0, 0.0, 0.0]), np.polymul(Q, P)),                          # s^2 / (Q P)
+        (Ka * np.array([2 / wn**3, 2 * xi / wn**2, 0.0, 0.0, 0.0]), QQP),       # -Ka s^2 dQ/dwn / (Q^2 P)
+        (-Ka * np.array([2 / wn, 0.0, 0.0, 0.0]), QQP),                         # -Ka s^2 (2 s/wn) / (Q^2 P)
+        (-Ka * np.array([1.0, 0.0, 0.0, 0.0]), np.polymul(Q, np.polymul(Pf, Pf))),  # -Ka s^3 / (Q P^2)
+    )
+    return np.column_stack([zoh_frequency_response(Rational(*dG[int(i)]), w, fs_hz) for i in free])
