@@ -45,6 +45,7 @@ over the sections (:func:`balance_section_gains`) so that fixed-point exports ke
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass, field
 from typing import Any
@@ -267,6 +268,19 @@ class ZOHStateSpace:
     fs_hz: float
 
 
+@functools.lru_cache(maxsize=1)
+def _blas_controller() -> Any:
+    """The BLAS libraries loaded with scipy.linalg (a ``threadpoolctl.ThreadpoolController``).
+
+    ``expm`` of these 2x2 to 8x8 matrices runs on one BLAS thread: with a second OpenBLAS
+    thread and the other core busy, one call took 10 ms instead of 10 us (the Ga fit calls it
+    ~50 times). The controller is built once; entering its limit costs ~20 us.
+    """
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
 def zoh_state_space(g: Rational, fs_hz: float) -> ZOHStateSpace:
     """Zero-order-hold equivalent of ``g`` at ``fs_hz`` [Hz] on its balanced state space.
 
@@ -285,7 +299,8 @@ def zoh_state_space(g: Rational, fs_hz: float) -> ZOHStateSpace:
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = A * T
     M[:n, n:] = B * T
-    E = scipy.linalg.expm(M)
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        E = scipy.linalg.expm(M)
     return ZOHStateSpace(A=A, B=B, C=C, D=D, Ad=E[:n, :n], Bd=E[:n, n:], fs_hz=float(fs_hz))
 
 

@@ -31,7 +31,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import scipy.signal
-from threadpoolctl import threadpool_limits
 
 from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
@@ -302,12 +301,6 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         notes["Ta"] = f"fixed at {Ta_fix:g} s by the caller"
 
     def run(Ta_fixed: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
-        # one BLAS thread: the sampled model's matrix exponentials are 4x4 to 7x7, and a second
-        # OpenBLAS thread waiting for a busy core made each one 1000x slower (10 ms, not 10 us)
-        with threadpool_limits(limits=1, user_api="blas"):
-            return run_starts(Ta_fixed)
-
-    def run_starts(Ta_fixed: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
         p0 = _ga_start(w, H, sd, Ta_fixed)
         starts = [p0]
         if Ta_fixed is None and p0[3] <= 0:
