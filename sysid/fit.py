@@ -344,15 +344,22 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
         else:
             lo[0] = 0.0
 
+        last: list[tuple[np.ndarray, np.ndarray]] = []     # the latest (q, model(q)): jac reuses it
+
         def model(q: np.ndarray) -> np.ndarray:
             pf = full0.copy()
             pf[free] = q
-            return ga_response(pf, w) if sampling_hz is None else ga_response_zoh(pf, w, sampling_hz)
+            G = ga_response(pf, w) if sampling_hz is None else ga_response_zoh(pf, w, sampling_hz)
+            last[:] = [(q.copy(), G)]
+            return G
 
         def jac(q: np.ndarray) -> np.ndarray:
             pf = full0.copy()
             pf[free] = q
-            return ga_jacobian(pf, w)[:, free] if sampling_hz is None else ga_jacobian_zoh(pf, w, sampling_hz, free)
+            if sampling_hz is None:
+                return ga_jacobian(pf, w)[:, free]
+            G = last[0][1] if last and np.array_equal(last[0][0], q) else None
+            return ga_jacobian_zoh(pf, w, sampling_hz, free, response=G)
 
         r = weighted_fit(model, jac, H, v, full0[free], lower=lo, upper=hi, variance_known=L.variance_known)
         pf = full0.copy()

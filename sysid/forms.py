@@ -129,7 +129,8 @@ def ga_response_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float) -> np.ndarray:
 TA_JACOBIAN_FLOOR_S = 1e-9
 
 
-def ga_jacobian_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float, free: Sequence[int] = (0, 1, 2, 3)) -> np.ndarray:
+def ga_jacobian_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float, free: Sequence[int] = (0, 1, 2, 3),
+                    response: np.ndarray | None = None) -> np.ndarray:
     """``d/dp`` of :func:`ga_response_zoh` at ``w`` [rad/s]: complex array ``(len(w), len(free))``.
 
     The hold-and-sample map is linear in the continuous transfer function, so the derivative
@@ -137,6 +138,8 @@ def ga_jacobian_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float, free: Sequence[i
     :func:`~dualdob.discretize.zoh_frequency_response` of the rational ``dGa~/dp_i`` of the
     module docstring (denominators ``Q^2 P`` and ``Q P^2``: repeated poles, which the state
     space takes as they come). ``free`` selects the columns (indices into ``(Ka, wn, xi, Ta)``).
+    ``response``, :func:`ga_response_zoh` at the same ``p``, ``w`` and ``fs_hz`` when the caller
+    has it, gives the ``Ka`` column as ``response / Ka`` (for ``Ka != 0``) without a realisation.
 
     The ``Ta`` column is evaluated at ``max(Ta, TA_JACOBIAN_FLOOR_S)`` (1e-9 s). At ``Ta = 0``
     ``dGa/dTa`` is improper and the sampled response is not differentiable (a fast pole
@@ -158,4 +161,9 @@ def ga_jacobian_zoh(p: np.ndarray, w: np.ndarray, fs_hz: float, free: Sequence[i
         (-Ka * np.array([2 / wn, 0.0, 0.0, 0.0]), QQP),                         # -Ka s^2 (2 s/wn) / (Q^2 P)
         (-Ka * np.array([1.0, 0.0, 0.0, 0.0]), np.polymul(Q, np.polymul(Pf, Pf))),  # -Ka s^3 / (Q P^2)
     )
-    return np.column_stack([zoh_frequency_response(Rational(*dG[int(i)]), w, fs_hz) for i in free])
+    def column(i: int) -> np.ndarray:
+        if i == 0 and response is not None and Ka != 0:
+            return np.asarray(response) / Ka
+        return zoh_frequency_response(Rational(*dG[i]), w, fs_hz)
+
+    return np.column_stack([column(int(i)) for i in free])
