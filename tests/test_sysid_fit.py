@@ -157,8 +157,9 @@ def test_zoh_jacobian_matches_finite_differences_of_partial_fractions(p):
         gp, gm = ga_rational(p + dp), ga_rational(p - dp)
         fd = (zoh_partial_fractions(gp.num, gp.den, w, 5000) - zoh_partial_fractions(gm.num, gm.den, w, 5000)) / (2 * h)
         np.testing.assert_allclose(J[:, i], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max(), err_msg=f"column {i}")
-    # columns are selected by index, in the order asked for
+    # columns are selected by index, in the order asked for; the caller's response gives the Ka column
     np.testing.assert_array_equal(ga_jacobian_zoh(p, w, 5000, (3, 0)), J[:, [3, 0]])
+    np.testing.assert_allclose(ga_jacobian_zoh(p, w, 5000, response=ga_response_zoh(p, w, 5000)), J, rtol=1e-9)
 
 
 def test_zoh_jacobian_at_a_double_pole():
