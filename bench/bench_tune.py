@@ -1,6 +1,12 @@
 """Benchmark of ``dualdob tune`` (issue 5): speed, quality, scipy baselines, Monte-Carlo robustness.
 
-Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json] [--quick]``.
+Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json] [--quick] [--docs docs/tuning.md]``.
+
+With ``--docs`` the figures are written into that file between ``<!-- NAME:begin -->`` and
+``<!-- NAME:end -->`` markers: ``certificate`` always, and with the full run (not ``--quick``)
+the ``figures-*`` blocks (:func:`figures_md`), so that no figure of docs/tuning.md is typed.
+``--render out.json --docs docs/tuning.md`` writes the ``figures-*`` blocks again from the
+``--json`` record of an earlier full run, without running anything.
 
 * first (and alone with ``--quick``): ``dualdob tune --band 1-20Hz --model platform`` as a
   subprocess (min of 3) with the default certificate (one cone program) and with
@@ -20,7 +26,10 @@ Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json] [--quic
   stability of each tuned design on every perturbed plant (exact multi-rate loop, and the
   continuous Pade check beside it), and the worst-case band-average improvement;
 * the identified-model path: ``dualdob simulate sweep`` -> ``dualdob identify`` -> tune on the
-  fitted model, then the design judged on the true reference plant.
+  fitted model, then the design judged on the true reference plant;
+* the cross-check in simulation: ``dualdob.sim.verify`` (the discrete multi-rate simulator that
+  ``dualdob verify`` runs) of the default design and of the paper's, beside the predicted
+  rejection.
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ import numpy as np
 
 from dualdob.lti import Rational
 from dualdob.platform import load_platform
+from dualdob.sim import verify
 from dualdob.tuning import (
     PaperFamily,
     Theta,
@@ -50,11 +60,54 @@ from dualdob.tuning import (
 )
 from dualdob.tuning.designio import predicted_noise
 from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+from dualdob.tuning.problem import dense_check
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run import machine  # noqa: E402 - bench/run.py, the machine line of every record
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
-# exactly the two constraints the paper's design violates, relaxed just enough (5.19 dB, 1.31)
+# the in-band excess and the ACC-DOB limit relaxed to just above the paper's design's own values
+# of those two rows; whether that makes it feasible is in the table (paper_feasible, paper_violated)
 RELAXED_TIGHT = dict(max_inband_excess_db=5.2, acc_dob_limit=1.32)
 NO_ROBUST = dict(robust_ka=0.0, robust_wn=0.0, robust_xi=0.0, robust_latency_frames=0)
+# the verify cross-check: dualdob verify's default frequencies, 10 s per run, 0.01 rad base motion
+VERIFY = dict(freqs_hz=(1.0, 2.0, 3.0, 10.0), amplitude=1e-2, duration_s=10.0, seed=0)
+
+# (label in ``out``, row name in docs/tuning.md, spec, starts, on the identified model)
+RUNS = [
+    ("paper/default", "paper family, defaults", TuneSpec(family="paper"), 4, False),
+    ("fixed-order-3/default", "**fixed-order N=3, defaults (the default)**", TuneSpec(family="fixed-order", order=3), 4,
+     False),
+    ("fixed-order-3/default, 8 starts", "fixed-order N=3, defaults, 8 starts", TuneSpec(family="fixed-order", order=3), 8,
+     False),
+    ("fixed-order-3/noise <= three loops", "fixed-order N=3, `--max-noise-increase-db 0`",
+     TuneSpec(family="fixed-order", order=3, max_noise_increase_db=0.0), 4, False),
+    ("paper/default, identified model", "paper family, defaults, identified model", TuneSpec(family="paper"), 4, True),
+    ("fixed-order-3/default, identified model", "fixed-order N=3, defaults, identified model",
+     TuneSpec(family="fixed-order", order=3), 4, True),
+    ("paper/relaxed", "paper family, relaxed", TuneSpec(family="paper", **RELAXED), 4, False),
+    ("paper/relaxed-tight", "paper family, relaxed just enough", TuneSpec(family="paper", **RELAXED_TIGHT), 4, False),
+    ("fixed-order-3/relaxed", "fixed-order N=3, relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 4, False),
+    ("fixed-order-3/relaxed-tight", "fixed-order N=3, relaxed just enough",
+     TuneSpec(family="fixed-order", order=3, **RELAXED_TIGHT), 4, False),
+    ("fixed-order-4/relaxed", "fixed-order N=4, relaxed", TuneSpec(family="fixed-order", order=4, **RELAXED), 4, False),
+    ("fixed-order-5/default", "fixed-order N=5, defaults", TuneSpec(family="fixed-order", order=5), 4, False),
+    ("fixed-order-3/default, --coef-bound 100", "fixed-order N=3, defaults, `--coef-bound 100`",
+     TuneSpec(family="fixed-order", order=3, coef_bound=100.0), 4, False),
+    ("fixed-order-3/relaxed, no robust rows", "fixed-order N=3, relaxed, no robust-set rows",
+     TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 4, False),
+]
+ROW_NAME = {lab: name for lab, name, *_ in RUNS}
+
+
+def prose_name(lab: str) -> str:
+    """A run's row name without the table's bold."""
+    return ROW_NAME[lab].strip("*")
+MC_RUNS = ("paper/default", "fixed-order-3/default", "fixed-order-3/noise <= three loops", "fixed-order-3/relaxed",
+           "fixed-order-3/relaxed, no robust rows", "fixed-order-3/default, identified model")
+DENSE_RUNS = ("paper/default", "fixed-order-3/default")
+# CLI wall targets [s]: issue 14's, and the README's benchmark table's (with every default goal)
+CLI_TARGETS_S = {"issue 14": 1.5, "README": 2.0}
 
 
 def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
@@ -222,7 +275,7 @@ def monte_carlo(platform, design, n: int, seed: int = 1) -> dict:
     rng = np.random.default_rng(seed)
     f0 = ga_form_params(platform.Ga)
     w = hz_to_rad(np.geomspace(1, 20, 200))
-    n_unstable, n_unstable_c, imps = 0, 0, []
+    n_unstable, n_unstable_c, n_disagree, imps = 0, 0, 0, []
     t = time.perf_counter()
     for _ in range(n):
         Ka = f0["Ka"] * rng.uniform(0.8, 1.2)
@@ -233,11 +286,192 @@ def monte_carlo(platform, design, n: int, seed: int = 1) -> dict:
         ok, det = check_stability(p2, design)
         n_unstable += (not ok)
         n_unstable_c += (not det["continuous"]["stable"])
+        n_disagree += (ok != det["continuous"]["stable"])
         r = loop_response(LoopBlocks.from_platform(p2, design), w)
         imps.append(float(np.mean(20 * np.log10(np.abs(r.Edual / r.E0)))))
-    return {"samples": n, "unstable": n_unstable, "unstable_continuous": n_unstable_c,
+    return {"samples": n, "unstable": n_unstable, "unstable_continuous": n_unstable_c, "verdicts_differ": n_disagree,
             "worst_band_average_db": max(imps), "mean_band_average_db": float(np.mean(imps)),
             "best_band_average_db": min(imps), "time_s": time.perf_counter() - t}
+
+
+
+def cross_check(platform, design) -> dict:
+    """``dualdob verify`` of ``design`` (noise off, and noise on with the same seed) beside the
+    predicted rejection 20log10|E_dual/E_0| at the same frequencies [dB]."""
+    f = list(VERIFY["freqs_hz"])
+    kw = {k: v for k, v in VERIFY.items() if k != "freqs_hz"}
+    quiet = verify(platform, design, f, noise=False, **kw)
+    noisy = verify(platform, design, f, noise=True, **kw)
+    r = loop_response(LoopBlocks.from_platform(platform, design), hz_to_rad(np.array(f)))
+    return {"freq_hz": f, "simulated_db": [float(20 * np.log10(x.rms["dual_dob"] / x.rms["no_dob"])) for x in quiet.rows],
+            "predicted_db": [float(v) for v in 20 * np.log10(np.abs(r.Edual / r.E0))],
+            "noisy_dual_rms_urad": [x.rms["dual_dob"] * 1e6 for x in noisy.rows],
+            "predicted_noise_urad": predicted_noise(platform, design)["tuned"]["rms_urad"]}
+
+
+def md_table(header: list[str], rows: list[list[str]]) -> str:
+    """A markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def met(ok: bool) -> str:
+    return "**met**" if ok else "**not met**"
+
+
+def spec_text(d: dict) -> str:
+    names = {"max_inband_excess_db": "in-band excess {} dB", "acc_dob_limit": "`|1 - Ga~ Cfa|` <= {}"}
+    return ", ".join(names[k].format(f"{v:g}") for k, v in d.items())
+
+
+def figures_md(out: dict, record: str) -> dict[str, str]:
+    """The ``figures-*`` blocks of docs/tuning.md from one full run's ``out`` (``record``: the
+    machine and command line)."""
+    R = out
+    d, p, fo = R["fixed-order-3/default"], R["paper/default"], "fixed-order-3/default"
+    pid, fid = R["paper/default, identified model"], R["fixed-order-3/default, identified model"]
+    blocks = {}
+    blocks["figures-intro"] = (
+        f"On the reference platform (figures generated by `bench/bench_tune.py --docs docs/tuning.md`, "
+        f"section Figures): J = {d['band_average_db']:+.2f} dB for the default family, "
+        f"{p['band_average_db']:+.2f} dB for the paper family and {p['paper_band_average_db']:+.2f} dB for the "
+        f"paper's own design; on an identified model {fid['band_average_db']:+.2f}, {pid['band_average_db']:+.2f} "
+        f"and {pid['paper_band_average_db']:+.2f} dB.")
+
+    def row(lab):
+        v = R[lab]
+        paper = f"{v['paper_band_average_db']:+.2f}, {'feasible' if v['paper_feasible'] else 'infeasible'}"
+        return [ROW_NAME[lab], f"{v['band_average_db']:+.2f}", f"{v['worst_inband_db']:+.2f}", paper,
+                f"{v['gain_over_paper_db']:+.2f}", f"{v['noise']['increase_db']:+.2f}", f"{v['time_s']:.2f} s"]
+
+    tight = R["paper/relaxed-tight"]
+    bounds = "; ".join(f"{prose_name(lab)}: " + (", ".join(f"`{b['coord']}` at its {b['bound']} bound {b['value']:g}"
+                                                        for b in R[lab]["at_bounds"]) or "none")
+                       for lab in (fo, "fixed-order-3/default, --coef-bound 100"))
+    fr, ft = R["fixed-order-3/relaxed"], R["fixed-order-3/relaxed-tight"]
+    tps = [(prose_name(lab), R[lab]) for lab in ("paper/default, identified model", "fixed-order-3/default, identified model")]
+    blocks["figures-runs"] = "\n\n".join([
+        record,
+        f"The paper's design scores J = {p['paper_band_average_db']:+.2f} dB (platform models) and "
+        f"{pid['paper_band_average_db']:+.2f} dB (identified model), worst in band "
+        f"{p['paper_worst_inband_db']:+.2f} dB at {p['paper_worst_inband_freq_hz']:.2f} Hz. Under the default "
+        f"specification it violates: {', '.join(p['paper_violated']) or 'nothing'}. \"Relaxed\": "
+        f"{spec_text(RELAXED)}. \"Relaxed just enough\": {spec_text(RELAXED_TIGHT)}; under it the paper's design "
+        f"violates: {', '.join(tight['paper_violated']) or 'nothing (feasible)'}.",
+        md_table(["run", "J [dB]", "worst in band [dB]", "paper's design under the same spec", "gain [dB]", "noise [dB]",
+                  "in-process time"], [row(lab) for lab, *_ in RUNS]),
+        "The designs tuned on the identified model, judged on the true reference plant: " + "; ".join(
+            f"{n}: J {v['true_plant']['band_average_db']:+.2f} dB (on the model {v['band_average_db']:+.2f}), worst "
+            f"{v['true_plant']['worst_inband_db']:+.2f} dB, multi-rate {'stable' if v['true_plant']['stable'] else 'UNSTABLE'}"
+            f" (spectral radius {v['true_plant']['spectral_radius']:.4f})" for n, v in tps) + ".",
+        f"Fixed-order N=3: relaxed {fr['band_average_db']:+.2f} dB, relaxed just enough {ft['band_average_db']:+.2f} dB, "
+        f"defaults {d['band_average_db']:+.2f} dB "
+        f"(relaxed minus defaults: {fr['band_average_db'] - d['band_average_db']:+.2f} dB). Coordinates on their "
+        f"search box: {bounds}.",
+    ])
+
+    sa = R["scipy/SLSQP alone, fixed-order-3/default"]
+    bf = R["brute_force/paper/default"]
+    sc = {k: R[f"scipy/{k}"] for k in ("default", "relaxed")}
+
+    def cell(v, n=None):
+        return f"{v['band_average_db'] if 'band_average_db' in v else v['cost_db']:+.2f} dB, {v['time_s']:.2f} s" + \
+            (f" ({v['nfev']} evaluations{'' if v['feasible'] else ', infeasible'})" if n else "")
+    blocks["figures-brute"] = (
+        f"Best on the grid: {bf:+.3f} dB; the tuner: {p['band_average_db']:+.3f} dB "
+        f"({bf - p['band_average_db']:+.3f} dB in the tuner's favour).")
+    blocks["figures-scipy"] = "\n\n".join([
+        md_table(["method", "defaults: J, time", "relaxed: J, time"], [
+            ["`dualdob tune --family paper`", cell(p), cell(R["paper/relaxed"])],
+            ["`dualdob tune` (fixed-order, the default)", cell(d), cell(fr)],
+            ["scipy SLSQP", cell(sc["default"]["SLSQP"], 1), cell(sc["relaxed"]["SLSQP"], 1)],
+            ["scipy differential_evolution", cell(sc["default"]["differential_evolution"], 1),
+             cell(sc["relaxed"]["differential_evolution"], 1)]]),
+        f"scipy SLSQP alone on the whole default problem ({sa['rows']} goal rows, exact gradients, from the paper's "
+        f"design, no screening, working set or multi-start): {sa['cost_db']:+.2f} dB "
+        f"({'feasible' if sa['feasible'] else 'infeasible'}), {sa['time_s']:.2f} s in-process, {sa['nit']} iterations "
+        f"(\"{sa['message']}\"); `dualdob tune`: {d['band_average_db']:+.2f} dB.",
+    ])
+
+    mcs = {lab: R[f"monte_carlo/{lab}"] for lab in MC_RUNS}
+    n = mcs[fo]["samples"]
+    differ = sum(m["verdicts_differ"] for m in mcs.values())
+    blocks["figures-mc"] = "\n\n".join([
+        f"{n} plants per design, seed 1. The multi-rate and the continuous verdicts differ on {differ} of the "
+        f"{n * len(mcs)} (design, plant) pairs.",
+        md_table(["design", "unstable (multi-rate / continuous)", "worst / mean / best J [dB]"], [
+            [ROW_NAME[lab], f"{m['unstable']} / {m['unstable_continuous']}",
+             f"{m['worst_band_average_db']:+.2f} / {m['mean_band_average_db']:+.2f} / {m['best_band_average_db']:+.2f}"]
+            for lab, m in mcs.items()]),
+    ])
+
+    cw = min(R["cli_wall_s/platform models"])
+    targets = ", ".join(f"<= {t:g} s ({k}) {met(cw <= t)}" for k, t in CLI_TARGETS_S.items())
+    blocks["figures-cli"] = (
+        f"`dualdob tune --band 1-20Hz` CLI wall (min of 3): {cw:.2f} s with the platform models, "
+        f"{min(R['cli_wall_s/identified model']):.2f} s with the identified model; the tuning itself takes "
+        f"{d['time_s']:.2f} s in-process (table above). Targets: {targets}.")
+
+    cc = R["cross_check"]
+    blocks["figures-sim"] = "\n\n".join([
+        md_table(["f [Hz]", *[f"{f:g}" for f in cc["tuned"]["freq_hz"]]], [
+            [lab, *[f"{v:+.2f}" for v in cc[k][key]]]
+            for lab, k, key in (("tuned, simulated [dB]", "tuned", "simulated_db"),
+                                ("tuned, predicted [dB]", "tuned", "predicted_db"),
+                                ("paper's design, simulated [dB]", "paper", "simulated_db"),
+                                ("paper's design, predicted [dB]", "paper", "predicted_db"))]),
+        "With noise on (same seed), the Dual-DOB residual of the tuned design is "
+        f"{min(cc['tuned']['noisy_dual_rms_urad']):.1f}-{max(cc['tuned']['noisy_dual_rms_urad']):.1f} urad RMS over "
+        f"these frequencies; the predicted white-noise LOS RMS (`predicted_noise`) is "
+        f"{cc['tuned']['predicted_noise_urad']:.1f} urad.",
+    ])
+
+    ta = [(lab, R[lab]) for lab in ("fixed-order-3/relaxed-tight", "fixed-order-3/relaxed", "paper/relaxed-tight",
+                                    "paper/relaxed")]
+    b_ok = [(prose_name(lab), R[lab]["gain_over_paper_db"]) for lab in
+            ("paper/default", fo, "paper/default, identified model", "fixed-order-3/default, identified model")]
+    robust = [m for lab, m in mcs.items() if "no robust" not in lab]
+    free = mcs["fixed-order-3/relaxed, no robust rows"]
+    blocks["figures-targets"] = "\n".join([
+        "* (a) +3 dB over the paper's design with the constraints relaxed until it is feasible: " + "; ".join(
+            f"{prose_name(lab)}: gain {v['gain_over_paper_db']:+.2f} dB ({met(v['gain_over_paper_db'] >= 3.0)}; the "
+            f"paper's design is {'feasible' if v['paper_feasible'] else 'infeasible'} under this spec)" for lab, v in ta)
+        + f". scipy on the paper family, relaxed: SLSQP {sc['relaxed']['SLSQP']['cost_db']:+.2f} dB, differential "
+        f"evolution {sc['relaxed']['differential_evolution']['cost_db']:+.2f} dB.",
+        "* (b) better than the paper's design under the default constraints: " + "; ".join(
+            f"{n}: gain {g:+.2f} dB ({met(g > 0)})" for n, g in b_ok) + ".",
+        f"* (c) the tuner against the dense brute force of the paper family: {bf - p['band_average_db']:+.3f} dB in "
+        f"the tuner's favour ({met(p['band_average_db'] <= bf)}).",
+        f"* (d) Monte Carlo: {sum(m['unstable'] for m in robust)} unstable of {n * len(robust)} (design, plant) pairs "
+        f"for the designs with the robust-set rows ({met(all(m['unstable'] == 0 for m in robust))}); without them "
+        f"{free['unstable']} / {free['samples']}.",
+        f"* Speed: {cw:.2f} s CLI wall; targets {targets}.",
+    ])
+
+    dense = "; ".join(
+        f"{prose_name(lab)}: smallest margin {v['margin']:+.2g} ({v['name']}"
+        + ("" if v["freq_hz"] is None else f", {v['freq_hz']:.2f} Hz") + "), "
+        f"exceeded beyond the tolerance: {', '.join(v['exceeded']) or 'none'}"
+        for lab, v in ((lab, R[lab]["dense"]) for lab in DENSE_RUNS))
+    e8 = R["fixed-order-3/default, 8 starts"]
+    blocks["figures-limits"] = (
+        f"In the same run: fixed-order N=3 with 4 starts {d['band_average_db']:+.2f} dB, with 8 starts "
+        f"{e8['band_average_db']:+.2f} dB; relaxed {fr['band_average_db']:+.2f} dB against relaxed just enough "
+        f"{ft['band_average_db']:+.2f} dB. Dense check on 20 000 points: {dense}.")
+    return blocks
+
+
+def write_blocks(path: str, blocks: dict[str, str]) -> None:
+    """Replace the text between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` of ``path`` for
+    every ``NAME`` of ``blocks`` (each pair must be there once)."""
+    doc = Path(path).read_text()
+    for name, md in blocks.items():
+        b, e = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+        if doc.count(b) != 1 or doc.count(e) != 1:
+            raise ValueError(f"{path}: expected one {b} ... {e} pair")
+        i, j = doc.index(b) + len(b), doc.index(e)
+        doc = doc[:i] + "\n" + md + "\n" + doc[j:]
+    Path(path).write_text(doc)
 
 
 def main() -> None:
@@ -245,9 +479,17 @@ def main() -> None:
     ap.add_argument("--mc", type=int, default=200)
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="only the CLI wall times and the SLSQP-alone baseline")
-    ap.add_argument("--docs", default=None, help="write the certificate figures between the <!-- certificate:begin "
-                    "--> and <!-- certificate:end --> markers of this file (docs/tuning.md)")
+    ap.add_argument("--docs", default=None, help="write the figures between the <!-- NAME:begin --> and <!-- NAME:end "
+                    "--> markers of this file (docs/tuning.md): the certificate block, and without --quick the "
+                    "figures-* blocks")
+    ap.add_argument("--render", default=None, metavar="JSON", help="only write the figures-* blocks of --docs from the "
+                    "--json file of an earlier full run (no run)")
     a = ap.parse_args()
+    if a.render:
+        out = json.loads(Path(a.render).read_text())
+        write_blocks(a.docs, figures_md(out, out["record"]))
+        return
+    t_start = time.perf_counter()
     platform = load_platform()
     out: dict = {}
     cw = certificate_walls()
@@ -276,10 +518,7 @@ def main() -> None:
               f"{cw['band_average_db/cone']:+.4f} dB with either certificate; the duals and the KKT multipliers "
               f"name the same active rows, largest difference {cw['max_rel_diff']:.2g} of the largest multiplier "
               f"(tolerance 5e-2).")
-        doc = Path(a.docs).read_text()
-        b, e = "<!-- certificate:begin -->", "<!-- certificate:end -->"
-        i, j = doc.index(b) + len(b), doc.index(e)
-        Path(a.docs).write_text(doc[:i] + "\n" + md + "\n" + doc[j:])
+        write_blocks(a.docs, {"certificate": md})
     if a.quick:
         if a.json:
             Path(a.json).write_text(json.dumps(out, indent=2, default=float))
@@ -293,22 +532,8 @@ def main() -> None:
               f"{', '.join(f'{w:.2f}' for w in walls)})")
     designs = {}
     runs = {}
-    for label, spec, starts, mdl in [
-        ("paper/default", TuneSpec(family="paper"), 4, None),
-        ("fixed-order-3/default", TuneSpec(family="fixed-order", order=3), 4, None),
-        ("fixed-order-3/default, 8 starts", TuneSpec(family="fixed-order", order=3), 8, None),
-        ("fixed-order-3/noise <= three loops", TuneSpec(family="fixed-order", order=3, max_noise_increase_db=0.0), 4, None),
-        ("paper/default, identified model", TuneSpec(family="paper"), 4, model),
-        ("fixed-order-3/default, identified model", TuneSpec(family="fixed-order", order=3), 4, model),
-        ("paper/relaxed", TuneSpec(family="paper", **RELAXED), 4, None),
-        ("paper/relaxed-tight", TuneSpec(family="paper", **RELAXED_TIGHT), 4, None),
-        ("fixed-order-3/relaxed", TuneSpec(family="fixed-order", order=3, **RELAXED), 4, None),
-        ("fixed-order-3/relaxed-tight", TuneSpec(family="fixed-order", order=3, **RELAXED_TIGHT), 4, None),
-        ("fixed-order-4/relaxed", TuneSpec(family="fixed-order", order=4, **RELAXED), 4, None),
-        ("fixed-order-5/default", TuneSpec(family="fixed-order", order=5), 4, None),
-        ("fixed-order-3/default, --coef-bound 100", TuneSpec(family="fixed-order", order=3, coef_bound=100.0), 4, None),
-        ("fixed-order-3/relaxed, no robust rows", TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST), 4, None),
-    ]:
+    for label, _, spec, starts, identified in RUNS:
+        mdl = model if identified else None
         t = time.perf_counter()
         run = tune_platform(platform, spec, mdl, max_inner=starts)
         dt = time.perf_counter() - t
@@ -320,8 +545,19 @@ def main() -> None:
                       "paper_band_average_db": pm["band_average_db"], "paper_feasible": pm["feasible_under_spec"],
                       "gain_over_paper_db": pm["band_average_db"] - ev.cost_db, "refinements": run.result.outer_evaluations,
                       "status": run.result.inner.status, "mm_iterations": run.result.inner.iterations,
+                      "paper_worst_inband_db": pm["worst_inband_db"], "paper_worst_inband_freq_hz": pm["worst_inband_freq_hz"],
+                      "paper_violated": pm["violated"],
                       "first_order_ok": run.result.kkt["first_order_ok"], "active": [x["constraint"] for x in run.result.active],
+                      "at_bounds": run.result.kkt["at_bounds"],
                       "noise": predicted_noise(run.inputs.platform, run.result.design)}
+        if label in DENSE_RUNS:
+            r = run.result
+            dc = dense_check(run.ctx, r.theta, r.x, r.y)
+            name, v = min(((k, v) for k, v in dc["values"].items()
+                           if v.get("margin") is not None and np.isfinite(v["margin"])), key=lambda kv: kv[1]["margin"])
+            f = v.get("freq_hz")
+            out[label]["dense"] = {"name": name, "margin": v["margin"], "exceeded": dc["exceeded"],
+                                   "freq_hz": float(np.ravel(f)[0]) if f is not None and np.size(f) else None}
         extra = ""
         if mdl is not None:
             tp = on_true_plant(platform, run.result.design)
@@ -344,16 +580,26 @@ def main() -> None:
         for k, v in b.items():
             print(f"scipy {k:24s} ({label}): avg {v['cost_db']:+.2f} dB, feasible {v['feasible']}, {v['time_s']:.2f} s, "
                   f"{v['nfev']} evaluations")
-    for label in ("paper/default", "fixed-order-3/default", "fixed-order-3/noise <= three loops", "fixed-order-3/relaxed",
-                  "fixed-order-3/relaxed, no robust rows", "fixed-order-3/default, identified model"):
+    for label in MC_RUNS:
         mc = monte_carlo(platform, designs[label], a.mc)
         out[f"monte_carlo/{label}"] = mc
         print(f"Monte Carlo {label:40s}: {mc['samples']} plants, {mc['unstable']} unstable (multi-rate), "
               f"{mc['unstable_continuous']} (continuous), worst band average "
               f"{mc['worst_band_average_db']:+.2f} dB (mean {mc['mean_band_average_db']:+.2f}, best {mc['best_band_average_db']:+.2f})"
               f", {mc['time_s']:.1f} s")
+    cc = {"tuned": cross_check(platform, designs["fixed-order-3/default"]),
+          "paper": cross_check(platform, platform.design("paper"))}
+    out["cross_check"] = cc
+    for k, v in cc.items():
+        print(f"verify ({k}, noise off): simulated " + ", ".join(f"{f:g} Hz {x:+.2f}" for f, x in zip(v["freq_hz"], v["simulated_db"]))
+              + " dB | predicted " + ", ".join(f"{x:+.2f}" for x in v["predicted_db"]) + " dB | noise on: Dual-DOB "
+              + ", ".join(f"{x:.1f}" for x in v["noisy_dual_rms_urad"]) + f" urad RMS (predicted {v['predicted_noise_urad']:.1f})")
+    out["record"] = (f"Generated by `bench/bench_tune.py --mc {a.mc} --docs docs/tuning.md` on {machine()}, "
+                     f"{time.strftime('%Y-%m-%d')}, {time.perf_counter() - t_start:.0f} s wall. Times are of that run.")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=float))
+    if a.docs:
+        write_blocks(a.docs, figures_md(out, out["record"]))
 
 
 if __name__ == "__main__":
