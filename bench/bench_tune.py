@@ -148,6 +148,45 @@ def certificate_walls(n: int = 3) -> dict:
             "band_average_db/kkt": kdocs[0]["objective"]["band_average_db"]}
 
 
+#: Packages whose import time is reported apart (first matching prefix wins).
+IMPORT_GROUPS = (
+    ("scipy.stats (imported by scipy.signal)", ("scipy.stats",)),
+    ("scipy.signal", ("scipy.signal",)),
+    ("scipy, the rest", ("scipy",)),
+    ("cvxpy and its solver packages", ("cvxpy", "osqp", "jinja2", "markupsafe", "highspy", "scs", "clarabel", "ecos")),
+    ("numpy", ("numpy",)),
+    ("dualdob", ("dualdob",)),
+)
+
+
+def import_shares(n: int = 3) -> dict:
+    """Where the CLI's wall time goes: the bare interpreter (``python -c pass``, min of ``n``)
+    and the self time of every module ``dualdob tune --band 1-20Hz --model platform`` imports
+    (``python -X importtime``, min over ``n`` runs of each group's sum), grouped by package."""
+    def wall(cmd: list[str]) -> float:
+        t = time.perf_counter()
+        subprocess.run(cmd, capture_output=True, check=True)
+        return time.perf_counter() - t
+
+    bare = min(wall([sys.executable, "-c", "pass"]) for _ in range(n))
+    groups: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as d:
+        for _ in range(n):
+            r = subprocess.run([sys.executable, "-X", "importtime", "-m", "dualdob", "tune", "--band", "1-20Hz",
+                                "--model", "platform", "-o", f"{d}/design.json"], capture_output=True, text=True)
+            got: dict[str, float] = {}
+            for line in r.stderr.splitlines():
+                parts = line.split("|")
+                if not line.startswith("import time:") or len(parts) != 3 or not parts[0].split(":")[1].strip().isdigit():
+                    continue
+                name = parts[2].strip()
+                g = next((lab for lab, pre in IMPORT_GROUPS if any(name == q or name.startswith(q + ".") for q in pre)),
+                         "other")
+                got[g] = got.get(g, 0.0) + int(parts[0].split(":")[1]) * 1e-6
+            groups = got if not groups else {k: min(v, groups.get(k, v)) for k, v in got.items()}
+    return {"interpreter_s": bare, "imports_s": sum(groups.values()), "import_groups_s": groups}
+
+
 def scipy_baselines(platform, spec: TuneSpec, seed: int = 0) -> dict:
     from scipy.optimize import differential_evolution, minimize
 
@@ -519,6 +558,12 @@ def main() -> None:
           f"--certificate kkt (min of 3); band average {cw['band_average_db/cone']:+.4f} / "
           f"{cw['band_average_db/kkt']:+.4f} dB; duals vs KKT multipliers: largest difference "
           f"{cw['max_rel_diff']:.2g} of the largest, agree {cw['agree']}")
+    imp = import_shares()
+    out["cli_import_shares"] = imp
+    print(f"of which (separate runs): interpreter {imp['interpreter_s']:.2f} s, imports {imp['imports_s']:.2f} s "
+          "(self times under python -X importtime: "
+          + ", ".join(f"{k} {v:.2f} s" for k, v in sorted(imp["import_groups_s"].items(), key=lambda kv: -kv[1]))
+          + f"); the rest, {min(walls) - imp['interpreter_s'] - imp['imports_s']:.2f} s, is the command's own work")
     sa = slsqp_alone(platform)
     out["scipy/SLSQP alone, fixed-order-3/default"] = sa
     print(f"dualdob tune --band 1-20Hz --model platform: wall {min(walls):.2f} s (min of {len(walls)}) | scipy SLSQP alone on the same "

@@ -183,7 +183,7 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         # states with an all-zero row in A (integrators) still get a finite scaling.
         n = A.shape[0]
         M = np.block([[A, B], [C, np.zeros((1, 1))]])
-        _, (perm, scale) = scipy.linalg.matrix_balance(M, permute=False, separate=True)
+        _, (scale, _perm) = scipy.linalg.matrix_balance(M, permute=False, separate=True)
         scale = scale[:n] / scale[n]
         if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             return A, B, C, D

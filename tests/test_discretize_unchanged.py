@@ -42,13 +42,14 @@ def test_zoh_against_partial_fractions_and_cont2discrete(platform, fs):
     for g in (platform.Gp_model, platform.Ga, Rational(np.array([3.0, 1.0]), np.array([1.0, 4.0, 40.0, 0.0]))):
         h = discretize_zoh(g, fs).response(f)
         # the zeros come from ss2zpk's numerator polynomial: near z = 1 at a fast rate (a zero at
-        # 0.99993 for 5 kHz) they keep 5 digits of the distance to the unit circle, as before
+        # 0.99993 for 5 kHz) they keep 5 digits of the distance to the unit circle (the balanced
+        # realisation's: 2.1e-5 at 0.1 Hz against the partial fractions, 1.3e-5 against cont2discrete)
         pf = zoh_partial_fractions(g.num, g.den, 2 * np.pi * f, fs)
-        np.testing.assert_allclose(h, pf, rtol=1e-7 if fs < 1e3 else 2e-5)
+        np.testing.assert_allclose(h, pf, rtol=1e-7 if fs < 1e3 else 3e-5)
         # scipy's cont2discrete on the transfer function, evaluated on the expanded polynomial:
         # the same to 1e-5 only (its polynomial loses digits near z = 1 at a fast rate)
         num, den, _ = scipy.signal.cont2discrete((g.num, g.den), 1 / fs, method="zoh")
         _, hc = scipy.signal.freqz(np.squeeze(num), den, worN=f, fs=fs)
-        np.testing.assert_allclose(h, hc, rtol=1e-5)
+        np.testing.assert_allclose(h, hc, rtol=1e-7 if fs < 1e3 else 2e-5)
         z, p, k = zoh_zpk(g, fs)
         np.testing.assert_allclose(np.sort(np.abs(p)), np.sort(np.abs(np.exp(g.poles() / fs))), rtol=1e-12, atol=1e-15)

@@ -122,7 +122,7 @@ def test_monodromy_matches_simulated_growth(platform, k):
     rng = np.random.default_rng(1)
     xs = rng.standard_normal(setup.n_state) * 1e-6
     R = setup.ratio
-    frames = 3000 if k == 1.0 else 120
+    frames = 3000 if k == 1.0 else 240   # a second mode near the dominant one needs the longer window
     N = frames * R
     z = np.zeros(N)
     out = run_setup(setup, thd=z, wd=z, ad=z, na=z, nw=z, nth=np.zeros(frames + 1), xs=xs)
