@@ -133,19 +133,27 @@ def test_vv_shows_dualdob_debug_lines_only(tmp_path):
     assert "simulate: simulate the two experiments" in err and "analyze: loop algebra" in err
 
 
-def test_warnings_are_one_line_without_paths(tmp_path):
+def test_warnings_are_one_line_without_paths(tmp_path, monkeypatch):
     """A DualdobWarning raised inside a command reaches stderr as ``dualdob: warning: ...``, one
     line, without the raising module's path and source line (Python's default form)."""
     import contextlib
     import io
     import warnings
 
+    import dualdob.tuning.optimize as optimize
     from dualdob.cli.main import _show_warning
     from dualdob.errors import DualdobWarning
 
-    # on the coefficient box the cone duals and the KKT multipliers disagree: a DualdobWarning
-    r = run_cli("tune", "--model", "platform", "-o", str(tmp_path / "d.json"), "--starts", "1", "--coef-bound", "0.5")
+    check = optimize.stage_check
+
+    def warning_check(*a, **k):   # a warning from inside the tuner, as the certificate stage raises its own
+        warnings.warn("tune: a warning from inside the search", DualdobWarning, stacklevel=2)
+        return check(*a, **k)
+
+    monkeypatch.setattr(optimize, "stage_check", warning_check)
+    r = run_cli("tune", "--model", "platform", "-o", str(tmp_path / "d.json"), "--starts", "1")
     assert r.returncode == 0, r.stderr
+    assert "dualdob: warning: tune: a warning from inside the search" in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert lines and all(ln.startswith("dualdob: warning: tune: ") for ln in lines), r.stderr
     assert ".py:" not in r.stderr and "stage_certify" not in r.stderr

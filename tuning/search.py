@@ -86,7 +86,7 @@ def box(ctx: TuneContext) -> tuple[np.ndarray, np.ndarray]:
 
 
 def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndarray, *, maxiter: int = 100,
-           total_iter: int = 200, safety: float = 1e-6, tau: float = 0.15) -> RefineResult:
+           total_iter: int = 200, safety: float = 1e-6, tau: float = 0.1) -> RefineResult:
     """SLSQP on ``v = (log theta, x, y)`` from ``(th, x0, y0)`` (see the module docstring).
 
     At most ``maxiter`` SLSQP iterations per round and ``total_iter`` over all rounds (a
