@@ -8,6 +8,7 @@ else is an internal error, exit status 1 (traceback with ``-v``).
 
 from __future__ import annotations
 
+import gc
 import importlib
 import logging
 import pkgutil
@@ -160,3 +161,9 @@ def main(argv: list[str] | None = None) -> Any:
         sys.exit(1)
     finally:
         warnings.showwarning = shown
+        if argv is None:
+            # the process's own command line: the process ends when this returns. Frozen, the
+            # objects of the imports (scipy, cvxpy: ~80 000) are left out of the collector's
+            # passes at interpreter shutdown, which took 0.17 s of a 1.5 s tune (0.05 s frozen;
+            # they are still released by reference count). In-process callers pass argv.
+            gc.freeze()
