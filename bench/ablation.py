@@ -38,6 +38,7 @@ ABLATIONS = {
     "without continuation start": Stages(continuation=False),
     "without lower-order start": Stages(lower_order=False),
     "SLSQP capped at 60 iterations per start": Stages(refine_iter=60),
+    "working set at 0.15 slack": Stages(working_set_slack=0.15),
     "cone programs as a solver (may move the point)": Stages(certify="cone"),
     "without stability fall-back": Stages(max_checked=1),
 }
@@ -54,7 +55,7 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
              "perturbed": p.with_changes(Ga=_ga_form(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
              "4 kHz / 200 Hz": p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))}
     common = ("without screen", "without SLSQP refine (cone MM instead)", "SLSQP capped at 60 iterations per start",
-              "cone programs as a solver (may move the point)", "without stability fall-back")
+              "working set at 0.15 slack", "cone programs as a solver (may move the point)", "without stability fall-back")
     out = []
     for name, plat in plats.items():
         out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common))

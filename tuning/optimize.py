@@ -161,6 +161,8 @@ class Stages:
     refine_iter : int
         SLSQP iterations per start, over all working-set rounds (a count: the same work on
         every machine).
+    working_set_slack : float
+        A row with less slack joins SLSQP's working set (0.1: 2 dB for a dB row).
     continuation : bool
         For a looser specification, the best screened point under the default bounds as a start.
     lower_order : bool
@@ -180,6 +182,7 @@ class Stages:
     screen: bool = True
     refine: bool = True
     refine_iter: int = 200
+    working_set_slack: float = 0.1
     continuation: bool = True
     lower_order: bool = True
     certify: str = "kkt+cone"
@@ -369,9 +372,10 @@ def stage_starts(ctx: TuneContext, extra: list[Start], stages: Stages, budget: B
 
 # --------------------------------------------------------------------------- stage: refine
 def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: list[dict[str, Any]], *,
-                 slsqp: bool = True, iters: int = Stages.refine_iter) -> list[Candidate]:
+                 slsqp: bool = True, iters: int = Stages.refine_iter, tau: float = Stages.working_set_slack
+                 ) -> list[Candidate]:
     """SLSQP from each start (the first always; the next while ``budget`` allows; at most
-    ``iters`` iterations each), best feasible first. An infeasible end point is replaced by its
+    ``iters`` iterations each, working set at slack ``tau``), best feasible first. An infeasible end point is replaced by its
     start when that is feasible. ``slsqp=False``: the feasible starts themselves (the ablation
     without this stage)."""
     fam = ctx.family
@@ -390,7 +394,7 @@ def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: lis
             if evs.feasible:
                 out.append(Candidate(st.name, th, np.asarray(xs, float), np.asarray(ys, float), evs))
             continue
-        r = refine(ctx, ctx.goals, th, xs, ys, total_iter=iters)
+        r = refine(ctx, ctx.goals, th, xs, ys, total_iter=iters, tau=tau)
         n += 1
         ev = evaluate(ctx, r.theta, r.x, r.y)
         log.append({"stage": "refine", "start": st.name, "theta": r.theta.to_dict(), "cost_db": ev.cost_db,
@@ -413,7 +417,7 @@ def search(ctx: TuneContext, extra: list[Start], stages: Stages, budget: Budget,
     if not ev0.feasible:
         raise SpecificationError(_diagnose(ctx))
     found = stage_refine(ctx, stage_starts(ctx, extra, stages, budget, log), budget, log, slsqp=stages.refine,
-                         iters=stages.refine_iter)
+                         iters=stages.refine_iter, tau=stages.working_set_slack)
     if not found:   # three loops (no observers) satisfy every goal
         found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(fam), ev0)]
     return found
@@ -578,7 +582,8 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
             raise SpecificationError(_diagnose(ctx))
         starts = stage_starts(ctx, starts_extra or [], stages, budget, log)
         n_log = len(log)
-        found = stage_refine(ctx, starts, budget, log, slsqp=stages.refine, iters=stages.refine_iter)
+        found = stage_refine(ctx, starts, budget, log, slsqp=stages.refine, iters=stages.refine_iter,
+                             tau=stages.working_set_slack)
         n_eval = len(log) - n_log
         if not found:   # three loops (no observers) satisfy every goal
             found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(ctx.family), ev0)]

@@ -90,7 +90,9 @@ def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndar
     """SLSQP on ``v = (log theta, x, y)`` from ``(th, x0, y0)`` (see the module docstring).
 
     At most ``maxiter`` SLSQP iterations per round and ``total_iter`` over all rounds (a
-    count, so the work per start is bounded the same way on every machine).
+    count, so the work per start is bounded the same way on every machine). A row with less
+    slack than ``tau`` joins the working set (the choice is measured in docs/tuning.md's
+    ablation).
 
     Returns the end point whether or not it is feasible; the caller checks it with
     :func:`dualdob.tuning.problem.evaluate`.
