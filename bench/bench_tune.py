@@ -115,16 +115,20 @@ def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
 
 
 def cli_wall(n: int = 3, extra: tuple[str, ...] = (), docs: list | None = None) -> list[float]:
-    """Wall times [s] of ``n`` CLI runs; their design.json documents appended to ``docs``."""
+    """Wall times [s] of ``n`` CLI runs, after one untimed run (the first run after the other
+    benchmarks reads the interpreter's and the libraries' files back from disk: 1.8-2.5 s
+    against 1.4-1.5 s); their design.json documents appended to ``docs``."""
     out = []
     with tempfile.TemporaryDirectory() as d:
-        for _ in range(n):
+        for i in range(n + 1):
             t = time.perf_counter()
             r = subprocess.run([sys.executable, "-m", "dualdob", "tune", "--band", "1-20Hz", "-o", f"{d}/design.json",
                                 *extra], capture_output=True, text=True)
-            out.append(time.perf_counter() - t)
             if r.returncode != 0:
                 raise RuntimeError(r.stderr)
+            if i == 0:
+                continue
+            out.append(time.perf_counter() - t)
             if docs is not None:
                 docs.append(json.loads(Path(f"{d}/design.json").read_text()))
     return out
