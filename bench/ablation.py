@@ -35,7 +35,6 @@ PRE15 = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("
 ABLATIONS = {
     "without screen": Stages(screen=False),
     "without SLSQP refine (cone MM instead)": Stages(refine=False, certify="cone", certify_iter=12),
-    "without continuation start": Stages(continuation=False),
     "without lower-order start": Stages(lower_order=False),
     "SLSQP capped at 60 iterations per start": Stages(refine_iter=60),
     "working set at 0.15 slack": Stages(working_set_slack=0.15),
@@ -60,15 +59,14 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     for name, plat in plats.items():
         out.append((f"{name}, fixed-order 3", plat, TuneSpec(), common))
         out.append((f"{name}, paper", plat, TuneSpec(family="paper"), common))
-    out.append(("reference, fixed-order 3, relaxed", p, TuneSpec(**RELAXED),
-                common + ("without continuation start",)))
+    out.append(("reference, fixed-order 3, relaxed", p, TuneSpec(**RELAXED), common))
     out.append(("reference, fixed-order 3, noise <= three loops", p, TuneSpec(max_noise_increase_db=0.0),
                 common))
-    out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED),
-                common + ("without continuation start",)))
+    out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED), common))
     out.append(("reference, fixed-order 3, issue-15 goals off", p, TuneSpec(**PRE15), common))
-    out.append(("reference, fixed-order 5", p, TuneSpec(order=5),
-                ("without lower-order start", "cone programs as a solver (may move the point)")))
+    for label, spec in (("reference, fixed-order 5", TuneSpec(order=5)),
+                        ("reference, fixed-order 5, issue-15 goals off", TuneSpec(order=5, **PRE15))):
+        out.append((label, p, spec, ("without lower-order start", "cone programs as a solver (may move the point)")))
     return out
 
 

@@ -2,9 +2,8 @@ r"""The tuner as named stages with typed values between them: starts -> refine -
 
 ``starts`` (:func:`stage_starts`, list of :class:`dualdob.tuning.screen.Start`)
     The best points of a screening of the paper family (:mod:`dualdob.tuning.screen`), the
-    platform's own design, for a looser specification than the defaults the best screened point
-    under the default bounds (continuation), and for order ``N > 3`` the whole search at order
-    ``N - 1`` (:meth:`FixedOrderFamily.raise_order`).
+    platform's own design, and for order ``N > 3`` the whole search at order ``N - 1``
+    (:meth:`FixedOrderFamily.raise_order`).
 ``refine`` (:func:`stage_refine`, list of :class:`Candidate`, best first)
     scipy SLSQP on the whole parametric problem from each start, with a working set of rows
     (:mod:`dualdob.tuning.search`).
@@ -41,7 +40,7 @@ from .conecert import ConeCertificate, cone_certificate
 from .families import Family, FixedOrderFamily, PaperFamily, Theta
 from .kkt import KKTCertificate, kkt_certificate
 from .loops import LoopBlocks
-from .problem import OPTION_OF, Evaluation, TuneContext, TuneSpec, evaluate
+from .problem import OPTION_OF, Evaluation, TuneContext, evaluate
 from .screen import Start, screen_paper_family
 from .search import box, refine
 
@@ -163,8 +162,6 @@ class Stages:
         every machine).
     working_set_slack : float
         A row with less slack joins SLSQP's working set (0.1: 2 dB for a dB row).
-    continuation : bool
-        For a looser specification, the best screened point under the default bounds as a start.
     lower_order : bool
         Order ``N > 3``: start from the whole search at order ``N - 1``.
     certify : str
@@ -183,7 +180,6 @@ class Stages:
     refine: bool = True
     refine_iter: int = 200
     working_set_slack: float = 0.1
-    continuation: bool = True
     lower_order: bool = True
     certify: str = "kkt+cone"
     certify_iter: int = 1
@@ -336,17 +332,7 @@ def stage_starts(ctx: TuneContext, extra: list[Start], stages: Stages, budget: B
     """The starts of the local refinement, in the order they are tried."""
     fam = ctx.family
     screened = screen_paper_family(ctx) if stages.screen else []
-    sp, dflt = ctx.spec, TuneSpec()
     given, extra = list(extra), list(extra)
-    loose = sp.max_inband_excess_db > dflt.max_inband_excess_db or sp.acc_dob_limit > dflt.acc_dob_limit
-    if stages.continuation and stages.screen and loose:
-        # the best screened points of a looser specification exploit the allowance and sit in a
-        # poor basin (docs/tuning.md); the best screened point under the default bounds, where
-        # every default-feasible design stays feasible, is a start too
-        tight = replace(sp, max_inband_excess_db=min(sp.max_inband_excess_db, dflt.max_inband_excess_db),
-                        acc_dob_limit=min(sp.acc_dob_limit, dflt.acc_dob_limit))
-        extra = [replace(s, name="screen #1 under the default bounds")
-                 for s in screen_paper_family(ctx.with_spec(tight), keep=1)] + extra
     if not screened and not extra:
         extra = [Start("three loops", THREE_LOOPS_THETA, *_zero(PaperFamily(fam.ga_model)))]
     starts = screened[:1] + extra + screened[1:]
