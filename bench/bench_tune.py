@@ -465,12 +465,17 @@ def figures_md(out: dict, record: str) -> dict[str, str]:
             for lab, m in mcs.items()]),
     ])
 
-    cw = min(R["cli_wall_s/platform models"])
-    targets = ", ".join(f"<= {t:g} s ({k}) {met(cw <= t)}" for k, t in CLI_TARGETS_S.items())
+    # every min-of-3 measurement of the run: the machine's run-to-run spread is of the order of the
+    # margin to the target, so one verdict from one of them would say more than the run does
+    walls = {"platform models, first set": min(R["certificate"]["cli_wall_s/cone"]),
+             "platform models, second set": min(R["cli_wall_s/platform models"]),
+             "identified model": min(R["cli_wall_s/identified model"])}
+    targets = "; ".join(f"<= {t:g} s ({k}): met by {sum(w <= t for w in walls.values())} of {len(walls)}"
+                        for k, t in CLI_TARGETS_S.items())
     blocks["figures-cli"] = (
-        f"`dualdob tune --band 1-20Hz` CLI wall (min of 3): {cw:.2f} s with the platform models, "
-        f"{min(R['cli_wall_s/identified model']):.2f} s with the identified model; the tuning itself takes "
-        f"{d['time_s']:.2f} s in-process (table above). Targets: {targets}.")
+        "`dualdob tune --band 1-20Hz` CLI wall, min of 3 after one untimed run, three sets in this run: "
+        + ", ".join(f"{w:.2f} s ({k})" for k, w in walls.items())
+        + f"; the tuning itself takes {d['time_s']:.2f} s in-process (table above). Targets: {targets}.")
 
     cc = R["cross_check"]
     blocks["figures-sim"] = "\n\n".join([
@@ -505,7 +510,7 @@ def figures_md(out: dict, record: str) -> dict[str, str]:
         f"* (d) Monte Carlo: {sum(m['unstable'] for m in robust)} unstable of {n * len(robust)} (design, plant) pairs "
         f"for the designs with the robust-set rows ({met(all(m['unstable'] == 0 for m in robust))}); without them "
         f"{free['unstable']} / {free['samples']}.",
-        f"* Speed: {cw:.2f} s CLI wall; targets {targets}.",
+        "* Speed: CLI wall " + ", ".join(f"{w:.2f} s" for w in walls.values()) + f" (min of 3 each); {targets}.",
     ])
 
     dense = "; ".join(
