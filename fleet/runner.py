@@ -114,6 +114,10 @@ def write_outcome(out_dir: Path, outcome: UnitOutcome) -> dict[str, Any]:
 
     folder = out_dir / outcome.name
     folder.mkdir(parents=True, exist_ok=True)
+    # a run killed while it wrote this unit left the atomic writer's temporary (".<name>.*")
+    for name in (*outcome.files, UNIT_RECORD):
+        for stale in folder.glob(f".{name}.*"):
+            stale.unlink(missing_ok=True)
     rec = dict(outcome.record)
     digests = {}
     for name, text in outcome.files.items():

@@ -309,3 +309,18 @@ def test_malformed_scheduler_address_one_line(tmp_path, address):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "not a scheduler address" in lines[0] and not (tmp_path / "out").exists()
+
+
+def test_rewriting_a_unit_removes_a_killed_runs_temporaries(tmp_path):
+    """A run killed inside an atomic write leaves ``.<name>.<random>`` in the unit's folder; the
+    run that writes the unit again removes it, and only it."""
+    from dualdob.fleet.runner import write_outcome
+    from dualdob.fleet.unit import UnitOutcome
+
+    folder = tmp_path / "unit-0000"
+    folder.mkdir()
+    (folder / ".model.json.1z_i9kre.json").write_text("{")     # what SIGKILL left
+    (folder / ".unit.json.abc.json").write_text("{")
+    (folder / "notes.txt").write_text("the user's")
+    write_outcome(tmp_path, UnitOutcome("unit-0000", "passed", "", {"model.json": "{}"}, {"status": "passed"}))
+    assert sorted(p.name for p in folder.iterdir()) == ["model.json", "notes.txt", "unit.json"]
