@@ -116,8 +116,8 @@ def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
 
 def cli_wall(n: int = 3, extra: tuple[str, ...] = (), docs: list | None = None) -> list[float]:
     """Wall times [s] of ``n`` CLI runs, after one untimed run (the first run after the other
-    benchmarks reads the interpreter's and the libraries' files back from disk: 1.8-2.5 s
-    against 1.4-1.5 s); their design.json documents appended to ``docs``."""
+    benchmarks reads the interpreter's and the libraries' files back from disk); their
+    design.json documents appended to ``docs``."""
     out = []
     with tempfile.TemporaryDirectory() as d:
         for i in range(n + 1):

@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> Any:
         warnings.showwarning = shown
         if argv is None:
             # the process's own command line: the process ends when this returns. Frozen, the
-            # objects of the imports (scipy, cvxpy: ~80 000) are left out of the collector's
-            # passes at interpreter shutdown, which took 0.17 s of a 1.5 s tune (0.05 s frozen;
-            # they are still released by reference count). In-process callers pass argv.
+            # objects of the imports (scipy, cvxpy: tens of thousands) are left out of the
+            # collector's passes at interpreter shutdown, a large part of a short command's wall
+            # time; they are still released by reference count. In-process callers pass argv.
             gc.freeze()

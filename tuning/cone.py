@@ -125,9 +125,9 @@ class BlockSolver:
     """One compiled block problem (``n`` variables, ``K`` cost terms, ``R`` rows).
 
     ``solve`` sets the Parameters and re-solves with Clarabel; the problem is DPP, so from its
-    second solve on cvxpy reuses its canonicalisation. The first solve is compiled without DPP:
-    a program solved once (the certificate) compiles faster so (0.042 s against 0.059 s for the
-    reference's certificate), and the DPP compilation is paid only by a program solved again.
+    second solve on cvxpy reuses its canonicalisation. The first solve is compiled without DPP,
+    which is faster for a program solved once (the certificate); the DPP compilation is paid
+    only by a program that is solved again.
     """
 
     def __init__(self, n: int, K: int, R: int) -> None:
