@@ -94,11 +94,11 @@ def main() -> None:
 
     import control
 
+    from dualdob.loops.algebra import LoopBlocks
+    from dualdob.loops.closedloop import closed_loop_ss
     from dualdob.platform import load_platform
     from dualdob.sim import SineDisturbance, simulate, sweep_experiments
     from dualdob.sweepfile import write_sweep
-    from dualdob.tuning.closedloop import closed_loop_ss
-    from dualdob.tuning.loops import LoopBlocks
 
     p = load_platform()
     d = p.design("paper")
@@ -116,7 +116,7 @@ def main() -> None:
         res[label] = T / el
 
     # python-control on the same closed loop: the continuous interconnection of the same blocks
-    # (tuning.closedloop, Pade(6) delays, the loop algebra's model of the sampled loop), driven
+    # (loops.closedloop, Pade(6) delays, the loop algebra's model of the sampled loop), driven
     # on the same 5 kHz time grid by forced_response; and its 5 kHz ZOH discretisation.
     sys_c = closed_loop_ss(LoopBlocks.from_platform(p, d))
     Tc = args.control_seconds

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.lti import Rational
 from dualdob.platform import load_platform
 from dualdob.sim import verify
@@ -59,7 +60,6 @@ from dualdob.tuning import (
     tune_platform,
 )
 from dualdob.tuning.designio import predicted_noise
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 from dualdob.tuning.problem import dense_check
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -69,9 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
 
     from dualdob.app.jittercheck import verify_jitter
+    from dualdob.loops.jitter import jitter_budget
     from dualdob.platform import load_platform
     from dualdob.psdfile import example_psd_path, read_psd
-    from dualdob.tuning.jitter import jitter_budget
     from dualdob.tuning.problem import TuneSpec
 
     p = load_platform()

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from dualdob.discretize import discretize_design
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.lti import Rational
 from dualdob.platform import Rates, load_platform
 from dualdob.tuning import TuneSpec, tune_platform
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 FAMILIES = {"fixed-order": TuneSpec(), "paper": TuneSpec(family="paper")}
 

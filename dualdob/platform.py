@@ -1,7 +1,7 @@
 """The platform description: true plant, models, loop controllers, rates, sensor noise.
 
 A platform file is TOML (human-editable; the bundled reference is
-``data/reference_platform.toml``, documented in the README). :func:`load_platform` reads
+``dualdob/data/reference_platform.toml``, documented in the README). :func:`load_platform` reads
 and validates it into a frozen :class:`Platform`; every error names the file and key.
 
 Transfer functions are tables ``{num = [...], den = [...]}`` in descending powers of s,

@@ -1,7 +1,7 @@
 """Figures (matplotlib, Agg backend, written atomically), and the one palette of every figure.
 
-The palette lives here, in the core, because the domain packages' figures (``sysid/plot.py``,
-``sim/plots.py``) and the application's (``dualdob.app.figures``, the report) must draw the same
+The palette lives here, in the core, because the domain packages' figures (``dualdob/sysid/plot.py``,
+``dualdob/sim/plots.py``) and the application's (``dualdob.app.figures``, the report) must draw the same
 structure and the same design the same way: NO-DOB black, ACC-DOB blue, Dual-DOB red; the
 tuned design solid and green where designs are compared on one curve, the paper's dashed and purple.
 """

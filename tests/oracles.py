@@ -2,7 +2,7 @@
 
 ``tests/test_loops.py`` solves the closed diagram and ``tests/test_diskmargin.py`` the diagram
 broken at u, r_a or v; both evaluate the blocks here and take the plant and sensor equations
-from here, written from the diagram and nothing else (not from :mod:`dualdob.tuning.loops`).
+from here, written from the diagram and nothing else (not from :mod:`dualdob.loops.algebra`).
 Delays are exact (``exp(-s T)``). No name here starts with ``test``: pytest collects none of it.
 """
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dualdob.tuning.loops import LoopBlocks
+from dualdob.loops.algebra import LoopBlocks
 
 __all__ = ["DiagramAt", "diagram_at", "plant_equations"]
 

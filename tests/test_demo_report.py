@@ -150,7 +150,7 @@ def test_api_transfer_functions(demo_dir, platform):
     """Every block as a python-control TransferFunction, equal to the design's own rationals."""
     import dualdob.app.api as dd
     from dualdob.designfile import load_design
-    from dualdob.tuning.loops import LoopBlocks
+    from dualdob.loops.algebra import LoopBlocks
 
     design = load_design(demo_dir / "design.json")
     tfs = dd.transfer_functions(design, platform)
@@ -471,10 +471,10 @@ def test_report_jitter_budget_with_a_disturbance_psd(demo_dir, platform):
     from dualdob.app.htmlreport import render
     from dualdob.app.report import ReportInputs, _jitter_section, goal_verdicts
     from dualdob.designfile import load_design
+    from dualdob.loops.jitter import jitter_budget
     from dualdob.psdfile import read_psd
-    from dualdob.tuning.jitter import jitter_budget
 
-    psd = read_psd(_P(__file__).resolve().parents[1] / "data" / "base_rate_flat_1-20Hz.csv")
+    psd = read_psd(_P(__file__).resolve().parents[1] / "dualdob" / "data" / "base_rate_flat_1-20Hz.csv")
     design = load_design(demo_dir / "design.json")
     doc = json.loads((demo_dir / "design.json").read_text())
     doc["jitter"] = {"psd": psd.to_dict(), "objective": "band", "budgets": {

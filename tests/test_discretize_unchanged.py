@@ -41,15 +41,24 @@ def test_zoh_against_partial_fractions_and_cont2discrete(platform, fs):
     f = np.geomspace(0.1, 0.45 * fs, 50)
     for g in (platform.Gp_model, platform.Ga, Rational(np.array([3.0, 1.0]), np.array([1.0, 4.0, 40.0, 0.0]))):
         h = discretize_zoh(g, fs).response(f)
-        # the zeros come from ss2zpk's numerator polynomial: near z = 1 at a fast rate (a zero at
-        # 0.99993 for 5 kHz) they keep 5 digits of the distance to the unit circle (the balanced
-        # realisation's: 2.1e-5 at 0.1 Hz against the partial fractions, 1.3e-5 against cont2discrete)
+        z, p, k = zoh_zpk(g, fs)
+        # Error bounds (first-order root perturbation), not measured values. The response is
+        # k prod(x - z_i) / prod(x - p_i) at x = exp(j w T); a root r computed with an absolute error
+        # d |r| changes it by a relative d |r| / |x - r|. At a fast rate the roots cluster near
+        # z = 1 (the integrator, a zero at 0.99993 and a pair at 0.9992 for 5 kHz), and a root of a
+        # cluster of m moves by up to ~eps^(1/m) under a rounding of its polynomial's coefficients.
+        # Ours: the poles are eigenvalues, the zeros come from ss2zpk's numerator polynomial, whose
+        # clusters hold two roots (d = sqrt(eps)). cont2discrete expands both polynomials, where a
+        # cluster holds up to three (d = eps^(1/3)). Largest share of the bound measured over the
+        # three plants and three rates: 0.24 ours, 0.006 cont2discrete.
+        x = np.exp(2j * np.pi * f / fs)
+        closeness = sum(np.abs(r) / np.abs(x - r) for r in np.r_[z, p])
+        eps = np.finfo(float).eps
         pf = zoh_partial_fractions(g.num, g.den, 2 * np.pi * f, fs)
-        np.testing.assert_allclose(h, pf, rtol=1e-7 if fs < 1e3 else 3e-5)
-        # scipy's cont2discrete on the transfer function, evaluated on the expanded polynomial:
-        # the same to 1e-5 only (its polynomial loses digits near z = 1 at a fast rate)
+        err = np.abs(h - pf) / np.abs(pf)
+        assert np.all(err <= np.sqrt(eps) * closeness + 1e-12), np.max(err / (np.sqrt(eps) * closeness))
         num, den, _ = scipy.signal.cont2discrete((g.num, g.den), 1 / fs, method="zoh")
         _, hc = scipy.signal.freqz(np.squeeze(num), den, worN=f, fs=fs)
-        np.testing.assert_allclose(h, hc, rtol=1e-7 if fs < 1e3 else 2e-5)
-        z, p, k = zoh_zpk(g, fs)
+        err = np.abs(h - hc) / np.abs(hc)
+        assert np.all(err <= eps ** (1 / 3) * closeness + 1e-12), np.max(err / (eps ** (1 / 3) * closeness))
         np.testing.assert_allclose(np.sort(np.abs(p)), np.sort(np.abs(np.exp(g.poles() / fs))), rtol=1e-12, atol=1e-15)

@@ -1,4 +1,4 @@
-"""Disk margins at u / r_a / v (tuning.diskmargin) against two independent constructions.
+"""Disk margins at u / r_a / v (loops.diskmargin) against two independent constructions.
 
 Oracle 1: python-control ``interconnect`` of the blocks, written here from the block diagram
 with the loop broken at the point (the observers' model paths stay on the controller side),
@@ -21,12 +21,12 @@ import control
 import numpy as np
 import pytest
 
+from dualdob.loops.algebra import LoopBlocks, loop_response
+from dualdob.loops.analysis import dense_grid_hz
+from dualdob.loops.closedloop import pade_rational
+from dualdob.loops.diskmargin import BREAK_POINTS, alpha_for_margins, disk_gm_pm, disk_margins, point_sensitivities
 from dualdob.lti import Rational, balanced_ss
 from dualdob.platform import Rates
-from dualdob.tuning.analysis import dense_grid_hz
-from dualdob.tuning.closedloop import pade_rational
-from dualdob.tuning.diskmargin import BREAK_POINTS, alpha_for_margins, disk_gm_pm, disk_margins, point_sensitivities
-from dualdob.tuning.loops import LoopBlocks, loop_response
 
 from .conftest import ga_form
 from .oracles import diagram_at, plant_equations
@@ -163,7 +163,7 @@ def test_gm_pm_formulas():
 def test_doctests():
     import doctest
 
-    import dualdob.tuning.diskmargin as mod
+    import dualdob.loops.diskmargin as mod
 
     res = doctest.testmod(mod)
     assert res.attempted > 0 and res.failed == 0

@@ -1,9 +1,9 @@
 """Issue 15 goals in the tuner: defaults that hold, refusals, the kernel's disk-margin rows.
 
-Oracles: the disk margins of tuning.diskmargin (themselves checked against control.disk_margins
+Oracles: the disk margins of loops.diskmargin (themselves checked against control.disk_margins
 in test_diskmargin.py), the exporter's own measured-accuracy check (export must accept the
 default design), the exact multi-rate loop for the Cfa = 0 fallback, and the 4000-point jitter
-budget of tuning.jitter for the jitter-tuned design.
+budget of loops.jitter for the jitter-tuned design.
 """
 
 from __future__ import annotations
@@ -15,14 +15,14 @@ import pytest
 
 from dualdob.errors import SpecificationError
 from dualdob.firmware import check_realisable, export_header
+from dualdob.loops.algebra import Grid, LoopBlocks, loop_response, loop_terms
+from dualdob.loops.analysis import dense_grid_hz
+from dualdob.loops.diskmargin import BREAK_POINTS, alpha_for_margins, disk_margins, point_sensitivities
+from dualdob.loops.jitter import jitter_budget
 from dualdob.psdfile import example_psd_path, read_psd, write_psd
 from dualdob.tuning import TuneSpec, tune_platform
-from dualdob.tuning.analysis import dense_grid_hz
 from dualdob.tuning.api import context_for
-from dualdob.tuning.diskmargin import BREAK_POINTS, alpha_for_margins, disk_margins, point_sensitivities
 from dualdob.tuning.goalsreport import acc_only_excess
-from dualdob.tuning.jitter import jitter_budget
-from dualdob.tuning.loops import Grid, LoopBlocks, loop_response, loop_terms
 
 
 @pytest.fixture(scope="module")

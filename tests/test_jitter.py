@@ -1,4 +1,4 @@
-"""Jitter budget (tuning.jitter), PSD files (dualdob.psdfile) and verify --disturbance-psd.
+"""Jitter budget (loops.jitter), PSD files (dualdob.psdfile) and verify --disturbance-psd.
 
 Oracle: the multi-rate time-domain simulation (dualdob.app.jittercheck.verify_jitter) under a random-phase
 multisine of the spectrum plus the sensors' white noise: the simulated line-of-sight RMS, mean
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from dualdob.app.jittercheck import verify_jitter
+from dualdob.loops.jitter import CONTRIBUTIONS, jitter_budget
 from dualdob.platform import Rates
 from dualdob.psdfile import DisturbancePSD, PSDFileError, example_psd_path, read_psd, write_psd
-from dualdob.tuning.jitter import CONTRIBUTIONS, jitter_budget
 
 from .conftest import ga_form
 from .realdata import real_data_dir

@@ -1,7 +1,7 @@
-"""Loop algebra (tuning.loops) against two independent constructions.
+"""Loop algebra (loops.algebra) against two independent constructions.
 
 Oracle 1: python-control ``interconnect`` of balanced block realisations
-(tuning.closedloop), delays as Padé approximants; the closed forms are evaluated with the
+(loops.closedloop), delays as Padé approximants; the closed forms are evaluated with the
 same Padé delays. Tolerance 1e-8 relative at 200 log-spaced frequencies (issue 2).
 
 Oracle 2: the block diagram's signal equations of DESIGN.md §2 solved as a linear system
@@ -18,9 +18,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
+from dualdob.loops.closedloop import closed_loop_ss
 from dualdob.lti import Rational
-from dualdob.tuning.closedloop import closed_loop_ss
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
 
 from .conftest import ga_form
 from .oracles import diagram_at, plant_equations
@@ -179,7 +179,7 @@ def test_paper_acc_dob_peak(platform):
 def test_kernel_gradients_and_batch(mismatched):
     """LoopTerms.grad against central differences for every quantity, and the (K, m) batch
     path against m single evaluations."""
-    from dualdob.tuning.loops import QUANTITIES, Grid, loop_terms
+    from dualdob.loops.algebra import QUANTITIES, Grid, loop_terms
 
     p = mismatched
     g = Grid.build(LoopBlocks.from_platform(p), hz_to_rad(np.logspace(-1, 3, 60)))
@@ -210,7 +210,7 @@ def test_kernel_gradients_and_batch(mismatched):
 
 def test_kernel_is_loop_response(mismatched):
     """loop_response is the kernel: the same numbers as loop_terms on the same grid."""
-    from dualdob.tuning.loops import Grid, loop_terms
+    from dualdob.loops.algebra import Grid, loop_terms
 
     p = mismatched
     b = LoopBlocks.from_platform(p, p.design("paper"))

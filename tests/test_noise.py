@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dualdob.loops.noise import SOURCES, noise_budget
 from dualdob.platform import Rates, SensorNoise
 from dualdob.sim import simulate
-from dualdob.tuning.noise import SOURCES, noise_budget
 
 ZERO = dict(accel_noise_density=0.0, accel_bias_instability=0.0, gyro_arw=0.0, gyro_bias_instability=0.0,
             ccd_noise_rms=0.0)
@@ -40,7 +40,7 @@ def test_noise_budget_matches_simulation(platform, source, which):
     sim = _simulated_rms(p, design)
     assert pred.by_source_rad[source] == pytest.approx(pred.rms_rad)
     # 4 seeds of 10 s: a few per cent of sampling error; the three loops' gyro term is the
-    # documented exception (its slow wander below 1/T_record, see tuning/noise.py)
+    # documented exception (its slow wander below 1/T_record, see dualdob/loops/noise.py)
     tol = 0.15 if (which == "three loops" and source == "gyro white") else 0.06
     assert sim == pytest.approx(pred.rms_rad, rel=tol), (source, which, sim, pred.rms_rad)
 

@@ -12,11 +12,11 @@ import pytest
 import scipy.signal
 
 from dualdob.errors import PlatformFileError
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
+from dualdob.loops.closedloop import continuous_stability
+from dualdob.loops.margins import margins_from_response
 from dualdob.lti import Rational
 from dualdob.platform import load_platform, reference_platform_path
-from dualdob.tuning.closedloop import continuous_stability
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
-from dualdob.tuning.margins import margins_from_response
 
 from .conftest import run_cli_inprocess as run_cli
 

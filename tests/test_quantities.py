@@ -1,4 +1,4 @@
-"""The one band/quantity parser of the command line (cli/quantities.py)."""
+"""The one band/quantity parser of the command line (dualdob/cli/quantities.py)."""
 
 import pytest
 

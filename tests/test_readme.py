@@ -104,4 +104,4 @@ def test_no_absolute_machine_paths_in_the_repository():
 
 def test_machine_path_pattern_catches_one():
     assert _MACHINE.search("see " + "/" + "work/shared/data/real/x.dat")
-    assert not _MACHINE.search("data/reference_platform.toml and https://example.org" + "/" + "work/x")
+    assert not _MACHINE.search("dualdob/data/reference_platform.toml and https://example.org" + "/" + "work/x")

@@ -8,14 +8,14 @@ import pytest
 import scipy.signal
 
 from dualdob.discretize import discretize_design
+from dualdob.loops.algebra import LoopBlocks, loop_response
+from dualdob.loops.closedloop import continuous_stability
 from dualdob.lti import Rational
 from dualdob.platform import Design
 from dualdob.sim import SineDisturbance, simulate
 from dualdob.sim.loop import build_loop, noise_sequences, run_setup
 from dualdob.sim.plant import sampled_plant
 from dualdob.sim.stability import multirate_stability
-from dualdob.tuning.closedloop import continuous_stability
-from dualdob.tuning.loops import LoopBlocks, loop_response
 
 KEYS = {"no_dob": "E0", "acc_dob": "Eacc", "dual_dob": "Edual"}
 
@@ -27,7 +27,7 @@ def fundamental(t: np.ndarray, x: np.ndarray, f: float) -> complex:
 
 @pytest.mark.parametrize("structure", ["no_dob", "acc_dob", "dual_dob"])
 def test_steady_state_ratio_matches_loop_algebra(platform, structure):
-    """Noise off: |th|/|th_d| at 1, 2, 3, 10 Hz within 0.5 dB of |E| (tuning.loops, which models
+    """Noise off: |th|/|th_d| at 1, 2, 3, 10 Hz within 0.5 dB of |E| (loops.algebra, which models
     the CCD by (latency + 0.5)/ccd_hz and the hold by 0.5/fast_hz). Measured: <= 0.15 dB, <= 1.3 deg."""
     design = platform.design("paper")
     d = None if structure == "no_dob" else design

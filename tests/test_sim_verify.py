@@ -46,7 +46,7 @@ def test_paper_table1_orderings(paper_json):
 
 def test_noise_free_rms_is_amplitude_times_gain(platform):
     """Noise off, the RMS of a settled sinusoidal error is |E| A / sqrt(2) (loop algebra), 0.5 dB."""
-    from dualdob.tuning.loops import LoopBlocks, loop_response
+    from dualdob.loops.algebra import LoopBlocks, loop_response
 
     d = platform.design("paper")
     res = verify(platform, d, [3.0], amplitude=1e-3, duration_s=10.0, noise=False, seed=0)

@@ -10,6 +10,8 @@ from click.testing import CliRunner
 
 from dualdob.cli.main import cli
 from dualdob.designfile import load_design
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
+from dualdob.loops.noise import noise_budget
 from dualdob.modelfile import write_model
 from dualdob.platform import Design
 from dualdob.tuning import (
@@ -25,8 +27,6 @@ from dualdob.tuning import (
     tune_platform,
 )
 from dualdob.tuning.api import context_for
-from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
-from dualdob.tuning.noise import noise_budget
 from dualdob.tuning.problem import TuneContext
 
 from .conftest import ga_form
@@ -120,7 +120,7 @@ def test_raise_order_is_the_same_design(platform, order):
 
 @pytest.mark.parametrize("which", ["paper", "fixed"])
 def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
-    """The tuner's own evaluation == tuning.loops.loop_response on the returned Design."""
+    """The tuner's own evaluation == loops.algebra.loop_response on the returned Design."""
     r = runs[which].result
     ctx = runs[which].ctx
     resp = loop_response(LoopBlocks.from_platform(platform, r.design), ctx.band.w)
@@ -468,7 +468,7 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
     assert J == pytest.approx(ev.cost_db, abs=1e-9)
     assert (np.min(g) >= -1e-9) == ev.feasible
     if noise:
-        # the noise row against evaluate() and against the 4000-point budget of tuning.noise
+        # the noise row against evaluate() and against the 4000-point budget of loops.noise
         nv = ev.values["LOS noise increase [dB]"]
         from dualdob.tuning.problem import NoiseGrid
 
@@ -604,7 +604,7 @@ def _check_cone_vs_kkt(run):
 @pytest.mark.parametrize("which", ["paper", "fixed", "paper_relaxed"])
 def test_cone_duals_agree_with_kkt_reference(runs, which):
     """The default certificate on the reference platform: one cone program (cvxpy + Clarabel)
-    whose duals, on the exact problem's multiplier scale (tuning/conecert.py), name the same
+    whose duals, on the exact problem's multiplier scale (dualdob/tuning/conecert.py), name the same
     active rows as the KKT multipliers (scipy nnls) with magnitudes within AGREE_RTOL (5 %) of
     the largest (measured: bench/bench_tune.py, docs/tuning.md)."""
     assert runs[which].result.inner.kkt.residual <= 1e-3

@@ -7,8 +7,8 @@ import importlib
 
 import pytest
 
-MODULES = ["dualdob.tuning.loops", "dualdob.tuning.problem", "dualdob.tuning.screen", "dualdob.tuning.optimize",
-           "dualdob.tuning.api", "dualdob.tuning.goals", "dualdob.tuning.noise", "dualdob.discretize"]
+MODULES = ["dualdob.loops.algebra", "dualdob.tuning.problem", "dualdob.tuning.screen", "dualdob.tuning.optimize",
+           "dualdob.tuning.api", "dualdob.tuning.goals", "dualdob.loops.noise", "dualdob.discretize"]
 
 
 @pytest.mark.parametrize("name", MODULES)

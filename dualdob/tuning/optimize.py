@@ -33,13 +33,13 @@ from typing import Any, Callable
 import numpy as np
 
 from dualdob.errors import DualdobWarning, SpecificationError, UnstableDesignError
+from dualdob.loops.algebra import LoopBlocks
 from dualdob.platform import Design, Platform
 
 from .cone import ConeSolution, block_step, clear_solvers, duals_summary
 from .conecert import ConeCertificate, cone_certificate
 from .families import Family, FixedOrderFamily, PaperFamily, Theta
 from .kkt import KKTCertificate, kkt_certificate
-from .loops import LoopBlocks
 from .problem import OPTION_OF, Evaluation, TuneContext, evaluate
 from .screen import Start, screen_paper_family
 from .search import box, refine
@@ -58,7 +58,7 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     The verdict is :func:`dualdob.sim.multirate_stability` (spectral radius of the one-frame
     monodromy matrix of the loop the simulator and the firmware run: 5 kHz fast loops, 100 Hz
     CCD with its latency, discrete filters). The continuous-time check with Padé delays
-    (:func:`dualdob.tuning.closedloop.continuous_stability`) is kept in ``detail["continuous"]``
+    (:func:`dualdob.loops.closedloop.continuous_stability`) is kept in ``detail["continuous"]``
     for comparison (``continuous=False`` skips it, e.g. in Monte-Carlo loops).
 
     Returns
@@ -89,7 +89,7 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     detail: dict[str, Any] = {"stable": bool(mr.stable), "method": "multirate: " + mr.method,
                               "spectral_radius": float(mr.spectral_radius), "n_states": int(mr.n_states)}
     if continuous:
-        from .closedloop import continuous_stability
+        from dualdob.loops.closedloop import continuous_stability
 
         rep = continuous_stability(LoopBlocks.from_platform(platform, design))
         detail["continuous"] = {"stable": bool(rep.stable), "method": rep.method,

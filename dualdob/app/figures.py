@@ -48,7 +48,7 @@ def shown_designs(platform: Platform, design: Design | None, *, with_paper: bool
 
 
 def design_responses(platform: Platform, shown: Sequence[ShownDesign], f_hz: np.ndarray) -> tuple[np.ndarray, list]:
-    from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+    from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 
     w = hz_to_rad(f_hz)
     e0 = loop_response(LoopBlocks.from_platform(platform, None), w).E0
@@ -145,7 +145,7 @@ def fallback_figure(platform: Platform, shown: Sequence[ShownDesign], band_hz: t
     The fallback when the position observer is switched off (CCD lost): above 0 dB the
     acceleration observer alone does worse than the three loops; the tuner bounds it in band by
     ``limit_db`` (``--acc-only-excess-db``). One curve per design in its role's colour and style
-    (the exact loop algebra, :func:`dualdob.tuning.loops.loop_response`), 0 dB dotted, the limit
+    (the exact loop algebra, :func:`dualdob.loops.algebra.loop_response`), 0 dB dotted, the limit
     over the band in :data:`dualdob.plotting.LIMIT_COLOR`, the band shaded, each design's worst
     in-band point marked and labelled.
 

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dualdob.loops.algebra import Grid, in_band, loop_terms
+
 from .families import THETA_BOUNDS, PaperFamily, Theta
-from .loops import Grid, in_band, loop_terms
 from .problem import TuneContext
 
 __all__ = ["Start", "screen_paper_family"]

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .loops import Grid, LoopBlocks, frequency_grid, hz_to_rad, loop_terms
+from .algebra import Grid, LoopBlocks, frequency_grid, hz_to_rad, loop_terms
 
 __all__ = ["LoopMargins", "margins_from_response", "loop_margins"]
 

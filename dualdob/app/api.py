@@ -76,7 +76,7 @@ def transfer_functions(design: Design | str, platform: Platform | str | None = N
     >>> float(tfs["Ga"].dcgain())                    # the spring-restrained mirror: a double zero at s = 0
     0.0
     """
-    from dualdob.tuning.loops import LoopBlocks
+    from dualdob.loops.algebra import LoopBlocks
 
     p = _platform(platform)
     b = LoopBlocks.from_platform(p, _design(design, p))
@@ -311,7 +311,7 @@ def analyze(design: Design | str = "paper", *, platform: Platform | str | None =
 
     Returns
     -------
-    dualdob.tuning.analysis.Analysis
+    dualdob.loops.analysis.Analysis
         Rejection, small-gain ratios, ``max |1 - Ga~ Cfa|``, stability (continuous and
         multi-rate) and margins.
 
@@ -324,7 +324,7 @@ def analyze(design: Design | str = "paper", *, platform: Platform | str | None =
     >>> round(float(an.acc_dob_max), 3)              # the paper's |1 - Ga~ Cfa| peak (README errata)
     1.522
     """
-    from dualdob.tuning.analysis import analyze as _analyze
+    from dualdob.loops.analysis import analyze as _analyze
 
     p = _platform(platform)
     return _analyze(p, _design(design, p), list(freqs_hz))

@@ -29,7 +29,7 @@ def shown_path(path: Any) -> str:
     p = Path(str(path))
     try:
         if p.resolve() == reference_platform_path().resolve():
-            return "bundled data/reference_platform.toml"
+            return "bundled dualdob/data/reference_platform.toml"
         rel = os.path.relpath(p.resolve(), Path.cwd())
     except (OSError, ValueError):
         return str(path)

@@ -17,7 +17,7 @@ designed for) unless ``include_outliers``; units that failed identification are 
 Cost per unit. Each unit's own design (``fleet/<unit>/design.json``) and the shared design are
 evaluated on the unit's identified plant with the tuner's metric (mean of
 ``20 log10 |E_dual/E_0|`` over the 200 in-band frequencies, :data:`dualdob.tuning.problem.N_BAND`)
-and the white-noise LOS RMS (:func:`dualdob.tuning.noise.noise_budget`); the shared design's
+and the white-noise LOS RMS (:func:`dualdob.loops.noise.noise_budget`); the shared design's
 multi-rate stability on each unit is checked exactly (:func:`dualdob.sim.multirate_stability`).
 """
 
@@ -111,7 +111,7 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
 
 def _unit_grid(ctx: Any, model: Any) -> Any:
     """The robust-set grid of one unit: its identified ``Ga`` (with hold delay) on the robust set's frequencies."""
-    from dualdob.tuning.loops import Grid, frequency_grid
+    from dualdob.loops.algebra import Grid, frequency_grid
 
     # the frequencies of the tuner's own robust set (robust_grids), so every robust row is alike
     w = ctx.robust[0].w if ctx.robust else 2 * np.pi * frequency_grid(0.5, 200.0, 32)
@@ -122,10 +122,10 @@ def _unit_grid(ctx: Any, model: Any) -> Any:
 
 def unit_cost(platform: Any, model: Any, design: Any, band_hz: tuple[float, float]) -> dict[str, Any]:
     """``design`` on a unit's identified plant: band average and worst in-band [dB], noise RMS [urad], stability."""
+    from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
+    from dualdob.loops.noise import noise_budget
     from dualdob.sim import multirate_stability
     from dualdob.tuning.designio import resolve_models
-    from dualdob.tuning.loops import LoopBlocks, frequency_grid, hz_to_rad, loop_response
-    from dualdob.tuning.noise import noise_budget
     from dualdob.tuning.problem import N_BAND
 
     p = resolve_models(platform, model).platform

@@ -10,7 +10,7 @@ loops; DESIGN.md §2, §9), so with its one-sided PSD ``S_theta_d`` [rad^2/Hz]
     \sigma_d^2 = \int_{f_{min}}^{f_{max}} |E(j 2\pi f)|^2 \, S_{\theta_d}(f)\, df ,
 
 evaluated by the trapezoidal rule in ``f`` on a log grid of the file's range. The sensors'
-white noise adds its parts from :func:`dualdob.tuning.noise.noise_budget` (accelerometer,
+white noise adds its parts from :func:`dualdob.loops.noise.noise_budget` (accelerometer,
 gyro, CCD; drifts are not in the budget, see that module). The sources are independent, so
 their variances add: ``sigma^2 = sigma_d^2 + sum_i sigma_i^2``.
 
@@ -29,7 +29,7 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 from dualdob.psdfile import DisturbancePSD
 
-from .loops import LoopBlocks, loop_response
+from .algebra import LoopBlocks, loop_response
 from .noise import SOURCES, noise_budget, noise_grid
 
 __all__ = ["jitter_grid", "CONTRIBUTIONS", "JitterBudget", "disturbance_variance", "jitter_budget"]
@@ -147,7 +147,7 @@ def jitter_grid(platform: Platform, psd: DisturbancePSD, *, record_s: float = 10
 
     Rows: the base motion (trapezoidal weights times ``S_theta_d``, zero outside the PSD's
     range) and the accelerometer, gyro and CCD white noise
-    (:func:`dualdob.tuning.noise.noise_grid` on the same points), so that the variance is
+    (:func:`dualdob.loops.noise.noise_grid` on the same points), so that the variance is
     ``sum_k W[0,k] |E_dual|^2 + sum_i sum_k W[i,k] |T_i|^2``. 400 log-spaced points from
     ``1/record_s`` to the fast Nyquist frequency (~100 in a 1-20 Hz spectrum); the reported
     budget (:func:`jitter_budget`, 4000 points per part) is the reference.

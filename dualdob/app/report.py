@@ -120,7 +120,7 @@ class Check:
 
 
 def _analysis(inp: ReportInputs) -> Any:
-    from dualdob.tuning.analysis import analyze
+    from dualdob.loops.analysis import analyze
 
     return analyze(inp.platform, inp.design, [1.0, 2.0, 3.0, 10.0])
 

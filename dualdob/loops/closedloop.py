@@ -8,7 +8,7 @@ as proper filter pairs, ``Cfa d_a = Cfa a_m - (Cfa Ga~) u`` and
 ``Cfp d_p = Cfp th_m - (Cfp Gp~ D~) v``, never with a free integrator.
 
 This is both the realisation used for the continuous-time stability verdict and an
-independent oracle for the closed forms of :mod:`dualdob.tuning.loops`.
+independent oracle for the closed forms of :mod:`dualdob.loops.algebra`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from dualdob.lti import Rational, balanced_ss
 
-from .loops import LoopBlocks, pade_rational
+from .algebra import LoopBlocks, pade_rational
 
 __all__ = ["DEFAULT_PADE_ORDER", "closed_loop_ss", "StabilityReport", "continuous_stability", "pade_rational"]
 

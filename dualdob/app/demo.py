@@ -1,7 +1,7 @@
 """The demo pipeline of ``dualdob demo``: simulate -> identify -> tune -> verify -> export -> report.
 
 Every step is a call of :mod:`dualdob.app.api` (or of the report); this module only orders them,
-names the files and times the stages. The command (``cli/cmd_demo.py``) prints the summary.
+names the files and times the stages. The command (``dualdob/cli/cmd_demo.py``) prints the summary.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def improvement_db(platform: Platform, design: Any, freqs_hz: Any, band_hz: tupl
                    n_band: int = 200) -> tuple[np.ndarray, float, float]:
     """``20 log10 |E_dual/E_0|`` [dB] of ``design`` on the platform's true plant at ``freqs_hz``, and
     its mean and maximum over ``n_band`` log-spaced frequencies of the band (the tuning metric)."""
-    from dualdob.tuning.loops import LoopBlocks, hz_to_rad, loop_response
+    from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 
     fr = np.asarray(freqs_hz, dtype=float)
     fb = np.geomspace(band_hz[0], band_hz[1], n_band)

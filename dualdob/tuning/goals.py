@@ -6,7 +6,7 @@ Every frequency-wise goal of the tuner is a *row family*
 
     r_k = c_k \, |N(j w_k)| / |M(j w_k)| \le L_k, \qquad k \in \text{pts},
 
-with ``N`` and ``M`` loop quantities of the kernel (:data:`dualdob.tuning.loops.QUANTITIES`),
+with ``N`` and ``M`` loop quantities of the kernel (:data:`dualdob.loops.algebra.QUANTITIES`),
 ``c_k`` a fixed positive scale (e.g. ``|P3|`` turns ``E_dual`` into ``E_dual / E_0``) and the
 limit ``L`` in dB (``unit="dB"``: ``20 log10 r <= L``) or as a plain ratio (``unit="1"``).
 From that one description come
@@ -23,7 +23,7 @@ budget), bounded by a target or used as an objective. The objective of the band 
 :class:`BandAverage`, ``J = mean_k 20 log10 (c_k |N_k| / |M_k|)``.
 
 A :class:`GoalSet` stacks every grid of a run (band, wide, FRF, robust set, noise) into one
-:class:`dualdob.tuning.loops.Grid` and holds the families, the integral goals and the
+:class:`dualdob.loops.algebra.Grid` and holds the families, the integral goals and the
 objective over it. Adding a goal is one function that returns a :class:`RowFamily` (or an
 :class:`IntegralGoal`) and one line in :func:`dualdob.tuning.problem.build_goals`.
 """
@@ -36,8 +36,9 @@ from typing import Any
 
 import numpy as np
 
+from dualdob.loops.algebra import Grid, LoopGrad, LoopTerms, loop_terms
+
 from .families import Family, Theta
-from .loops import Grid, LoopGrad, LoopTerms, loop_terms
 
 __all__ = ["RowFamily", "IntegralGoal", "BandAverage", "IntegralObjective", "GoalSet", "ConeRows", "Point"]
 
@@ -84,7 +85,7 @@ class RowFamily:
     name : str
         The goal as reported (key of :attr:`dualdob.tuning.problem.Evaluation.values`).
     num, den : str
-        Kernel quantities ``N`` and ``M`` (:data:`dualdob.tuning.loops.QUANTITIES`).
+        Kernel quantities ``N`` and ``M`` (:data:`dualdob.loops.algebra.QUANTITIES`).
     pts : ndarray of int
         Points of the stacked grid.
     scale : ndarray

@@ -1,7 +1,7 @@
 """Simulated against predicted line-of-sight jitter under a random base motion of a given spectrum.
 
 This joins two domain packages, the multi-rate simulator (:mod:`dualdob.sim`) and the loop-algebra
-budget (:mod:`dualdob.tuning.jitter`), so it sits in the application layer: the simulator runs the
+budget (:mod:`dualdob.loops.jitter`), so it sits in the application layer: the simulator runs the
 random base motion, the budget predicts its RMS, and this module puts them side by side
 (``dualdob verify --disturbance-psd``).
 """
@@ -31,8 +31,8 @@ class JitterRow:
     ----------
     structure : str
         ``no_dob``, ``acc_dob`` or ``dual_dob``.
-    predicted : dualdob.tuning.jitter.JitterBudget
-        The budget of :func:`dualdob.tuning.jitter.jitter_budget` (record = analysis window).
+    predicted : dualdob.loops.jitter.JitterBudget
+        The budget of :func:`dualdob.loops.jitter.jitter_budget` (record = analysis window).
     measured_rad : list of float
         Simulated line-of-sight RMS over the analysis window, one per seed [rad].
     measured_disturbance_rad : list of float
@@ -72,7 +72,7 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
     holds whole periods of every line), and the sensors' white noise of ``platform.noise`` is
     drawn from an independent stream of the same seed. The sensor *drifts* (bias random
     walks) are switched off: they are not stationary and not in the budget
-    (:mod:`dualdob.tuning.noise`); ``dualdob verify`` with sinusoids simulates them. Each
+    (:mod:`dualdob.loops.noise`); ``dualdob verify`` with sinusoids simulates them. Each
     structure (three loops, ACC-DOB = ``design`` with ``Cfp = 0``, Dual-DOB) runs twice per
     seed: with noise (the total) and without (the disturbance part).
 
@@ -99,7 +99,7 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
     """
     from dataclasses import replace as _replace
 
-    from dualdob.tuning.jitter import jitter_budget
+    from dualdob.loops.jitter import jitter_budget
 
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise SpecificationError(f"--duration must be a positive number of seconds, got {duration_s!r}")

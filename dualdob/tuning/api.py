@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 
 from dualdob.errors import DualdobWarning, SpecificationError
+from dualdob.loops.algebra import LoopBlocks
 from dualdob.modelfile import ModelFile
 from dualdob.platform import Platform
 
 from .designio import ModelInputs, resolve_models
 from .families import PaperFamily, make_family
-from .loops import LoopBlocks
 from .optimize import Stages, TuneResult, tune
 from .problem import TuneContext, TuneSpec, evaluate
 from .screen import Start
@@ -46,12 +46,12 @@ def context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
         raise SpecificationError(f"--family: {exc}") from None
     ng = None
     if np.isfinite(spec.max_noise_increase_db):
-        from .noise import noise_grid
+        from dualdob.loops.noise import noise_grid
 
         ng = noise_grid(p, n=160)    # docs/tuning.md: within 2e-4 dB of the 4000-point budget
     jg = None
     if spec.disturbance_psd is not None:
-        from .jitter import jitter_grid
+        from dualdob.loops.jitter import jitter_grid
 
         jg = jitter_grid(p, spec.disturbance_psd)
     return TuneContext.build(blocks, spec, fam, p.rates.fast_hz / 2, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,

@@ -2,7 +2,7 @@ r"""Predicted line-of-sight jitter from the sensors' white noise (the price of t
 
 The observers re-inject the sensors they use: ``Cfa`` the accelerometer, ``Cfp`` the CCD
 (through ``Cp + Cfp``), so a design that rejects base motion better can amplify noise. The
-loop algebra (:mod:`dualdob.tuning.loops`) gives the transfers from the sensor noises to the
+loop algebra (:mod:`dualdob.loops.algebra`) gives the transfers from the sensor noises to the
 line of sight, ``T_a = th/n_a``, ``T_w = th/n_w`` and ``T_c = th/n_th``, and with the
 one-sided power spectral densities ``S`` of the noise model the simulator draws
 (docs/simulator.md, :func:`dualdob.sim.loop.noise_sequences`)
@@ -35,7 +35,7 @@ import numpy as np
 
 from dualdob.platform import Design, Platform
 
-from .loops import LoopBlocks, frequency_grid, loop_response
+from .algebra import LoopBlocks, frequency_grid, loop_response
 
 __all__ = ["NoiseBudget", "noise_budget", "noise_grid", "SOURCES"]
 

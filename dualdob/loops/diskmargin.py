@@ -3,7 +3,7 @@ r"""Balanced disk margins at the three loop-breaking points of the dual-DOB stru
 Break the loop at a controller's output, inject ``x_in`` on the plant side and read the
 controller's output ``x_out``: ``L = -x_out / x_in`` and ``S = 1 / (1 + L)`` (DESIGN.md §9).
 The observers' model paths (``Ga~ u``, ``Gp~ D~ v``) belong to the controller, so they stay
-closed. From the closed forms of :mod:`dualdob.tuning.loops`, with
+closed. From the closed forms of :mod:`dualdob.loops.algebra`, with
 ``A1 = 1 + Ga Ca + (Ga - Ga~) Cfa = A - s B`` (because ``B = Ga Ca Cv / s^2``):
 
 ============  =====================================================  ================
@@ -34,11 +34,11 @@ and phase changes ``+-2 atan(alpha/2)``: the disk gain margin is
 ``20 log10((2 + alpha)/(2 - alpha))`` dB (infinite for ``alpha >= 2``) and the disk phase margin
 ``2 atan(alpha/2)`` (capped at 90 deg for ``alpha >= 2``, as ``control.disk_margins`` does). A
 disk margin says something only about a loop that is nominally stable: check that first
-(:func:`dualdob.tuning.closedloop.continuous_stability`, :func:`dualdob.sim.multirate_stability`).
+(:func:`dualdob.loops.closedloop.continuous_stability`, :func:`dualdob.sim.multirate_stability`).
 
 Grid. The CCD delay turns the phase of ``D`` once every ``1/tau = 40 Hz`` and the peaks of
 ``|S - 1/2|`` sit between a few Hz and the CCD Nyquist frequency, so the maximum is taken on a
-log grid up to the fast Nyquist frequency (:func:`dualdob.tuning.analysis.dense_grid_hz`) and
+log grid up to the fast Nyquist frequency (:func:`dualdob.loops.analysis.dense_grid_hz`) and
 then refined by a bounded scalar search on the exact closed form between the neighbours of the
 grid maximum (scipy ``minimize_scalar``), so the figure does not depend on the grid density.
 """
@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 import scipy.optimize
 
-from .loops import LoopBlocks, LoopResponse, loop_response
+from .algebra import LoopBlocks, LoopResponse, loop_response
 
 __all__ = ["BREAK_POINTS", "DiskMargin", "DiskMargins", "point_sensitivities", "disk_gm_pm",
            "alpha_for_margins", "disk_margins"]
@@ -215,7 +215,7 @@ def disk_margins(blocks: LoopBlocks, f_hz: Any, *, resp: LoopResponse | None = N
     Examples
     --------
     >>> from dualdob.platform import load_platform
-    >>> from dualdob.tuning.analysis import dense_grid_hz
+    >>> from dualdob.loops.analysis import dense_grid_hz
     >>> p = load_platform()
     >>> dm = disk_margins(LoopBlocks.from_platform(p, None), dense_grid_hz(p))
     >>> round(dm["v"].phase_margin_deg)

@@ -13,9 +13,9 @@ import numpy as np
 from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
 
+from .algebra import LoopBlocks, LoopResponse, frequency_grid, hz_to_rad, loop_response
 from .closedloop import DEFAULT_PADE_ORDER, StabilityReport, continuous_stability
 from .diskmargin import DiskMargins, disk_margins
-from .loops import LoopBlocks, LoopResponse, frequency_grid, hz_to_rad, loop_response
 from .margins import LoopMargins, loop_margins
 
 __all__ = ["Analysis", "analyze", "check_freqs", "db", "dense_grid_hz"]

@@ -15,13 +15,13 @@ from typing import Any
 import numpy as np
 
 from dualdob.errors import ModelFileError
+from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
 
 from .families import ga_form_params
-from .loops import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from .problem import REPORT_FREQS_HZ, dense_check
 
 __all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document", "predicted_noise"]
@@ -172,9 +172,9 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
 
 
 def predicted_noise(platform: Platform, design: Any, paper: Any = None, *, record_s: float = 10.0) -> dict[str, Any]:
-    """Noise-only line-of-sight RMS predicted by :func:`dualdob.tuning.noise.noise_budget` for
+    """Noise-only line-of-sight RMS predicted by :func:`dualdob.loops.noise.noise_budget` for
     three loops, ``design`` and (optionally) the paper's design, on ``platform``'s models."""
-    from .noise import noise_budget
+    from dualdob.loops.noise import noise_budget
 
     three = noise_budget(platform, None, record_s=record_s)
     tuned = noise_budget(platform, design, record_s=record_s)

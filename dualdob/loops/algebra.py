@@ -353,7 +353,7 @@ class LoopTerms:
     def noise_ccd(self) -> np.ndarray:
         return -(self._c(self.grid.Cp) + self.Cfp) * self._c(self.grid.B)
 
-    # Disk margins (tuning.diskmargin): S - 1/2 = dm_p / Den at the break points u, r_a, v,
+    # Disk margins (loops.diskmargin): S - 1/2 = dm_p / Den at the break points u, r_a, v,
     # with S_u = Da Dp / Den, S_r_a = A1 Dp / Den (A1 = A - s B), S_v = A Dp / Den.
     @cached_property
     def dm_u(self) -> np.ndarray:

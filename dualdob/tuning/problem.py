@@ -22,7 +22,7 @@ Constraints (``ratio`` below means ``|E_dual| / |E_0|``), each with a CLI option
   negative real, and any ``Cfa`` whose phase there lies within +-90 deg (every member of the
   paper family below its notch) gives ``|1 - Ga~ Cfa| > 1`` (DESIGN.md §4); the maximum in that
   region is reported, not bounded;
-* optionally the white-noise line-of-sight RMS (:mod:`dualdob.tuning.noise`, 10 s record) no
+* optionally the white-noise line-of-sight RMS (:mod:`dualdob.loops.noise`, 10 s record) no
   more than ``--max-noise-increase-db`` above the three loops' (off by default; the value is
   always reported). It is imposed in the SLSQP refinement and in every exact check (an MM
   step that breaks it is refused), not inside the cone programs;
@@ -41,12 +41,12 @@ from typing import Any
 import numpy as np
 
 from dualdob.errors import SpecificationError
+from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
 from dualdob.lti import Rational
 from dualdob.platform import Platform
 
 from .families import Family, Theta, ga_form_params, theta_bounds
 from .goals import BandAverage, GoalSet, IntegralGoal, IntegralObjective, RowFamily
-from .loops import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
 
 __all__ = ["TuneSpec", "TuneContext", "build_goals", "evaluate", "Evaluation", "REPORT_FREQS_HZ", "N_BAND", "N_WIDE",
            "NoiseGrid", "dense_check", "OPTION_OF"]
@@ -106,7 +106,7 @@ class TuneSpec:
         Box on the (scaled) linear coefficients, ``|x_i| <= coef_bound``
         (:meth:`dualdob.tuning.families.Family.x_bounds`).
     min_disk_gm_db, min_disk_pm_deg : float or None
-        Balanced disk margin goals at the break points u, r_a, v (:mod:`dualdob.tuning.diskmargin`):
+        Balanced disk margin goals at the break points u, r_a, v (:mod:`dualdob.loops.diskmargin`):
         ``alpha_p >= alpha(gm, pm)`` at each point. ``None`` (the defaults) means 6 dB and 30 deg,
         relaxed at a point to the three loops' own disk margin there when that is lower (a
         design need not be more robust than the loops it is added to); an explicit value is
@@ -122,7 +122,7 @@ class TuneSpec:
     objective : str
         ``"band"`` (the band average of ``20 log10 |E_dual/E_0|``) or ``"jitter"`` (the predicted
         line-of-sight variance under ``disturbance_psd`` plus the sensors' white noise,
-        :mod:`dualdob.tuning.jitter`, as ``10 log10 (V / V_three_loops)`` [dB]).
+        :mod:`dualdob.loops.jitter`, as ``10 log10 (V / V_three_loops)`` [dB]).
     disturbance_psd : dualdob.psdfile.DisturbancePSD or None
         Base-motion spectrum (``--disturbance-psd``); needed by ``objective="jitter"``, and when
         given the jitter budget is reported.
@@ -274,7 +274,7 @@ class TuneSpec:
         SpecificationError
             An explicit goal that even three loops miss (names the goal and what they reach).
         """
-        from .diskmargin import alpha_for_margins, disk_gm_pm
+        from dualdob.loops.diskmargin import alpha_for_margins, disk_gm_pm
 
         explicit = self.min_disk_gm_db is not None or self.min_disk_pm_deg is not None
         gm = 6.0 if self.min_disk_gm_db is None and not explicit else self.min_disk_gm_db
@@ -294,7 +294,7 @@ class TuneSpec:
 
 @dataclass
 class NoiseGrid:
-    """The white-noise budget on the tuner's grid (:func:`dualdob.tuning.noise.noise_grid`).
+    """The white-noise budget on the tuner's grid (:func:`dualdob.loops.noise.noise_grid`).
 
     ``W`` (3, n): trapezoidal weights times the accelerometer, gyro and CCD PSDs, so that
     ``var = sum_k W[0,k] |T_a|^2 + W[1,k] |T_w|^2 + W[2,k] |T_c|^2``; ``var0`` the three
@@ -373,7 +373,7 @@ class TuneContext:
               n_wide: int = N_WIDE, ccd_hz: float = 100.0,
               noise_grid: tuple[np.ndarray, np.ndarray] | None = None,
               jitter_grid: tuple[np.ndarray, np.ndarray] | None = None) -> "TuneContext":
-        """The grids of a run; ``noise_grid`` = ``(f, W)`` of :func:`dualdob.tuning.noise.noise_grid`
+        """The grids of a run; ``noise_grid`` = ``(f, W)`` of :func:`dualdob.loops.noise.noise_grid`
         (needed when ``spec.max_noise_increase_db`` is finite)."""
         lo, hi = spec.band_hz
         frf = None
@@ -381,7 +381,7 @@ class TuneContext:
             keep = np.asarray(frf_freq_hz) > 0
             frf_freq_hz = np.asarray(frf_freq_hz, float)[keep]
             frf = Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
-        from .diskmargin import disk_margins
+        from dualdob.loops.diskmargin import disk_margins
 
         fd = frequency_grid(F_WIDE_LO, 0.999 * nyquist_hz, 4000)
         alpha3 = {p: m.alpha for p, m in disk_margins(blocks.with_(Cfa=Rational.constant(0.0),

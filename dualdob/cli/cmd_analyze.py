@@ -35,7 +35,7 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
       dualdob analyze --design design.json --json
     """
     from dualdob.app import api
-    from dualdob.tuning.analysis import db
+    from dualdob.loops.analysis import db
 
     if plot_path:
         from dualdob.plotting import check_image_path
