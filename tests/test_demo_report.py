@@ -465,16 +465,15 @@ def test_report_jitter_budget_with_a_disturbance_psd(demo_dir, platform):
     """With design.json's ``jitter`` (what tune --disturbance-psd writes; here made by
     jitter_budget on the bundled PSD file) the section shows its budgets, disturbance first;
     the stacked bars reach each total and each segment is the part's share of the variance."""
-    from pathlib import Path as _P
 
     from dualdob.app.figures import Budget, budget_segments, jitter_figure
     from dualdob.app.htmlreport import render
     from dualdob.app.report import ReportInputs, _jitter_section, goal_verdicts
     from dualdob.designfile import load_design
     from dualdob.loops.jitter import jitter_budget
-    from dualdob.psdfile import read_psd
+    from dualdob.psdfile import example_psd_path, read_psd
 
-    psd = read_psd(_P(__file__).resolve().parents[1] / "dualdob" / "data" / "base_rate_flat_1-20Hz.csv")
+    psd = read_psd(example_psd_path())
     design = load_design(demo_dir / "design.json")
     doc = json.loads((demo_dir / "design.json").read_text())
     doc["jitter"] = {"psd": psd.to_dict(), "objective": "band", "budgets": {
