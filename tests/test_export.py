@@ -19,6 +19,7 @@ from dualdob.discretize import DiscreteFilter, discretize_design
 from dualdob.errors import DualdobInputError, DualdobWarning
 from dualdob.firmware import (
     BOUNDS,
+    TARGETS,
     DOB_FILTERS,
     REFUSE_FACTOR,
     CoefficientOverflowError,
@@ -34,7 +35,7 @@ from dualdob.firmware import (
     quantize_filter,
     quantized_design,
 )
-from dualdob.firmware.realisability import realisations_for
+from dualdob.firmware.export import _realisations
 from dualdob.firmware.realization import reference_coefficients, reference_error_bound, reference_filter
 from dualdob.lti import Rational
 from dualdob.platform import Design, Rates
@@ -85,7 +86,7 @@ def _macro(text: str, name: str) -> float:
 
 @pytest.fixture(scope="module")
 def paper_export(platform):
-    return export_header(platform, platform.design("paper"), formats="f32,q31", include_controllers=True)
+    return export_header(platform, platform.design("paper"), formats="f32,q31", include_controllers=True, on_inexact="warn")
 
 
 # ------------------------------------------------------------------------------- C side
@@ -234,7 +235,7 @@ def test_c_reference_matches_sosfilt(tmp_path, platform, case):
     bound; the double build within 1e-10 (sosfilt itself rounds in double: ~1e-13). The CMSIS-order DF2T in float stays within its
     (looser) bound against sosfilt of the f32-rounded sections."""
     plat, design = CASES[case](platform)
-    exp = export_header(plat, design, formats="f32,q31", prefix="LOS", include_controllers=True)
+    exp = export_header(plat, design, formats="f32,q31", prefix="LOS", include_controllers=True, on_inexact="warn")
     keys = [ef.key for ef in exp.filters]
     drv32 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "float")
     drv64 = Driver(tmp_path, exp.header_text, "LOS", keys, ["q31"], "double")
@@ -286,7 +287,7 @@ def test_c_reference_is_the_documented_algorithm(tmp_path, platform):
     """The compiled float reference equals, bit for bit, the Python model of the realisation
     (reference_filter in float32), and the float32 DF2T of the same sections is >= 10x worse
     for CFA_GA (the 0.9971 pole pair) -- the reason for the realisation."""
-    exp = export_header(platform, platform.design("paper"), formats="f32", prefix="LOS")
+    exp = export_header(platform, platform.design("paper"), formats="f32", prefix="LOS", on_inexact="warn")
     drv = Driver(tmp_path, exp.header_text, "LOS", ["CFA_GA"], [], "float")
     rng = np.random.default_rng(3)
     t = np.arange(2000) / platform.rates.fast_hz
@@ -337,7 +338,7 @@ def test_q31_cmsis_kernel_and_c_mirror(tmp_path, platform, case):
     import cmsisdsp as dsp
 
     plat, design = CASES[case](platform)
-    exp = export_header(plat, design, formats="f32,q31", include_controllers=True)
+    exp = export_header(plat, design, formats="f32,q31", include_controllers=True, on_inexact="warn")
     drv = Driver(tmp_path, exp.header_text, "DUALDOB", [ef.key for ef in exp.filters], ["q31"], "float")
     for ef in exp.filters:
         q = ef.formats["q31"]
@@ -389,7 +390,7 @@ def test_f32_cmsis_kernels(platform, case):
     import cmsisdsp as dsp
 
     plat, design = CASES[case](platform)
-    exp = export_header(plat, design, formats="f32", include_controllers=True)
+    exp = export_header(plat, design, formats="f32", include_controllers=True, on_inexact="warn")
     rng = np.random.default_rng(11)
     for ef in exp.filters:
         q = ef.formats["f32"]
@@ -432,7 +433,7 @@ def test_discrete_acc_dob_reproduces_continuous(platform, case, fmt):
 
 def test_integrating_controllers_export(platform):
     p2 = platform.with_changes(Cp=Rational(np.array([19.0, 5.0]), np.array([1.0, 0.0])))
-    exp = export_header(p2, p2.design("paper"), formats="f32,q31", include_controllers=True)
+    exp = export_header(p2, p2.design("paper"), formats="f32,q31", include_controllers=True, on_inexact="warn")
     cp = exp.get("CP")
     assert cp.worst_radius["q31"] == 1.0
     c = _c_array(exp.header_text, "DUALDOB_CP_CMSIS_Q31")
@@ -456,7 +457,7 @@ def test_quantized_design_equals_header(paper_export):
 
 
 def test_json_target_matches_header(platform, paper_export):
-    doc = export_json(platform, platform.design("paper"), formats="f32,q31", include_controllers=True)
+    doc = export_json(platform, platform.design("paper"), formats="f32,q31", include_controllers=True, on_inexact="warn")
     json.dumps(doc, allow_nan=False)
     assert doc["schema"] == "dualdob.firmware" and doc["version"] == 1
     for ef in paper_export.filters:
@@ -597,38 +598,50 @@ def test_cli_writes_header_and_json(tmp_path):
 def test_realisation_above_its_bound_warns_once_and_is_recorded(platform):
     """The paper design's CFA_GA holds the plant model's 0.9971 pole pair: its CMSIS f32 direct
     forms (and q31) land between the bound (1e-4 of the output peak) and the refusal bound (1e-3).
-    Each such realisation is one DualdobWarning where it is judged; the export records them (none
-    reaches its caller) and the JSON carries the same lines."""
+    With the CMSIS f32 target each f32 realisation there is one DualdobWarning; the q31 array
+    (not the target) is left out, one warning naming it. The export records them (none reaches
+    its caller) and the JSON carries the same lines."""
     design = platform.design("paper")
     dd = discretize_design(platform, design)
-    above = []   # (filter, realisation) between the two bounds, measured here on their own
+    tgt = TARGETS["cmsis-f32"]
+    above = []   # (filter, realisation) above the bound, measured here on their own
     for key, attr in DOB_FILTERS:
-        for r in realisations_for(("f32", "q31")):
-            if BOUNDS[r] < measure_filter(key, getattr(dd, attr), r).error <= REFUSE_FACTOR * BOUNDS[r]:
+        for r in _realisations(("f32", "q31"), tgt):
+            err = measure_filter(key, getattr(dd, attr), r).error
+            assert err <= REFUSE_FACTOR * BOUNDS[r], (key, r, err)
+            if BOUNDS[r] < err:
                 above.append((key, r))
-    assert ("CFA_GA", "f32-df2T") in above
+    assert ("CFA_GA", "f32-df2T") in above and ("CFA_GA", "q31") in above
     with warnings.catch_warnings():
         warnings.simplefilter("error", DualdobWarning)   # a warning escaping the export fails here
-        exp = export_header(platform, design, formats="f32,q31")
-        doc = export_json(platform, design, formats="f32,q31")
+        exp = export_header(platform, design, formats="f32,q31", target="cmsis-f32")
+        doc = export_json(platform, design, formats="f32,q31", target="cmsis-f32")
     raised = []
     for ef in exp.filters:
         want = [r for k, r in above if k == ef.key]
+        gone = tuple(r for r in want if r not in tgt.realisations)
         if want:
             with pytest.warns(DualdobWarning) as rec:
-                assert judge_realisations(ef) is False
+                assert judge_realisations(ef, target="cmsis-f32") == gone
             got = [str(w.message) for w in rec]
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("error", DualdobWarning)
-                assert judge_realisations(ef) is False
+                assert judge_realisations(ef, target="cmsis-f32") == ()
             got = []
-        # exactly one per realisation above its bound, naming it and its figure
-        assert [m.split(" ", 2)[1].strip("()") for m in got] == want, got
-        for m, r in zip(got, want):
-            assert m.startswith(f"{ef.key} ({r}) differs from float64 by {ef.measured[r].error:.2g} of the output peak")
+        assert len(got) == len(want), got
+        for m, r in zip(got, want):   # exactly one per realisation above its bound, naming it and its figure
+            fig = f"{ef.measured[r].error:.2g} of the output peak"
+            if r in tgt.realisations:
+                assert m.startswith(f"{ef.key} ({r}) differs from float64 by {fig}"), m
+            else:
+                assert m.startswith(f"{ef.key}_CMSIS_{r.upper()} left out: {r} differs from float64 by {fig}"), m
         raised += got
     assert list(exp.warnings) == raised == doc["warnings"]
+    assert exp.omitted == {"CFA_GA": ("q31",)} and doc["omitted"] == {"CFA_GA": ["q31"]}
+    assert "#define DUALDOB_CFA_GA_CMSIS_Q31_OMITTED 1" in exp.header_text
+    assert "DUALDOB_CFA_GA_CMSIS_Q31[" not in exp.header_text and "DUALDOB_CFA_CMSIS_Q31[" in exp.header_text
+    assert doc["filters"]["CFA_GA"]["formats"]["q31"]["cmsis"] is None
 
 
 def test_cli_prints_each_export_warning_once(tmp_path, platform):
@@ -649,8 +662,8 @@ def test_cli_prints_each_export_warning_once(tmp_path, platform):
     (["--paper", "--format", "f16"], "unsupported format"),
     (["--paper", "--prefix", "2fast"], "not a C identifier"),
     (["--paper", "--prefix", "my-prefix"], "not a C identifier"),
-    (["huge.json", "--format", "f32,q15"], "overflows q15"),
-    (["--paper", "--format", "q31,q15"], "too close to the unit circle for q15"),
+    (["--paper", "--firmware-format", "q15"], "CFA_GA = Cfa Ga~ holds Ga~'s pole pair at 6.6 Hz, pole radius 0.997101"),
+    (["--paper", "--firmware-format", "q16"], "Invalid value for '--firmware-format'"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     (tmp_path / "bad.json").write_text('{"schema": "dualdob.design", "version": 1, "Cfa": ')
@@ -661,6 +674,17 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
     assert not (tmp_path / "out.h").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.h")]
+
+
+def test_cli_leaves_out_an_array_that_overflows(tmp_path):
+    """A q15 array that cannot hold a coefficient is not the target's: left out and named, the
+    header written without it."""
+    _design_json(tmp_path / "huge.json", cfa_num=(6.3e8, 1.8e12))
+    r = _run(["huge.json", "--format", "f32,q15", "-o", "out.h"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "dualdob: warning: CFA_CMSIS_Q15 left out: Cfa: coefficient 76388.3 (stage 0) overflows q15" in r.stderr
+    h = (tmp_path / "out.h").read_text()
+    assert "#define DUALDOB_CFA_CMSIS_Q15_OMITTED 1" in h and "DUALDOB_CFA_CMSIS_Q15[" not in h
 
 
 def test_zoh_sections_keep_the_relative_degree(platform):
@@ -704,12 +728,12 @@ def test_verify_discrete_runs_the_exported_coefficients(capsys, platform):
     identical (the quantised filters really ran)."""
     common = ["--paper", "--discrete", "--freqs", "3,10", "--duration", "1", "--quiet", "--json"]
     res = {}
-    for fmt in ("f64", "f32", "ref32", "q31"):
+    for fmt in ("f64", "cmsis-f32", "delta-f32", "q31", "cmsis-f64"):
         code, out, err = _verify_cli([*common, "--format", fmt], capsys)
         assert code == 0, err
         res[fmt] = json.loads(out)
         assert res[fmt]["settings"]["format"] == fmt
-    for fmt, tol in (("f32", 5e-3), ("ref32", 1e-5), ("q31", 1e-4)):
+    for fmt, tol in (("cmsis-f32", 5e-3), ("delta-f32", 1e-5), ("q31", 1e-4)):
         diffs = []
         for r0, r1 in zip(res["f64"]["rows"], res[fmt]["rows"]):
             assert r1["rms"]["no_dob"] == r0["rms"]["no_dob"]  # no DOB filters: identical
@@ -717,9 +741,10 @@ def test_verify_discrete_runs_the_exported_coefficients(capsys, platform):
                 diffs.append(abs(r1["rms"][k] / r0["rms"][k] - 1))
         assert max(diffs) <= tol, (fmt, diffs)
         assert max(diffs) > 0, fmt
+    assert res["cmsis-f64"]["rows"] == res["f64"]["rows"]   # the CMSIS f64 arrays are the f64 sections
     # the simulated filters are the exported ones
     dd = quantized_design(discretize_design(platform, platform.design("paper")), "q31")
-    exp = export_header(platform, platform.design("paper"), formats="q31")
+    exp = export_header(platform, platform.design("paper"), formats="q31", on_inexact="warn")
     c = _c_array(exp.header_text, "DUALDOB_CFA_GA_CMSIS_Q31").reshape(-1, 5) * 2.0 ** (
         int(_macro(exp.header_text, "DUALDOB_CFA_GA_POSTSHIFT_Q31")) - 31)
     np.testing.assert_array_equal(c, np.column_stack([dd.CfaGa.sos[:, :3], -dd.CfaGa.sos[:, 4:]]))

@@ -52,20 +52,22 @@ def test_default_design_meets_every_default_goal(platform, default_run, tmp_path
     # ACC-DOB alone within 3 dB of three loops over the band (2000 points); Cfa = 0 stable
     assert acc_only_excess(platform, r.design, (1.0, 20.0))["worst_db"] <= 3.0 + 1e-3
     assert r.stability["cfa_off"]["stable"]
-    # the exporter's own check accepts it (f32, and q31 beside), and export writes the header
-    assert check_realisable(platform, r.design, "f32").ok
+    # the exporter's own check of the default target accepts it, and export writes the header
+    assert check_realisable(platform, r.design).ok
     exp = export_header(platform, r.design, formats="f32")
-    assert "measured vs float64" in exp.header_text
+    assert "measured vs float64" in exp.header_text and exp.target == "delta-f32"
     # the dense check finds none of these goals exceeded between the grid's points (the older
     # in-band excess row reaches 0.5006 dB against 0.5 there: reported in design.json, not ours)
     from dualdob.tuning.problem import dense_check
 
     exceeded = dense_check(default_run.ctx, r.theta, r.x, r.y)["exceeded"]
     assert not [k for k in exceeded if k.startswith(("disk margin", "ACC-only", "small gain Cfp with"))], exceeded
-    # the notch box follows from the band and the format, and the price is reported, not hidden
-    lo = default_run.ctx.bounds["f_fa_hz"][0]
-    assert 4.0 < lo < 12.0
-    assert r.evaluation.band_average_db < -2.689  # still better than the paper's design on its own metric
+    # the notch box follows from the band and the target: delta-f32 holds every notch, so it is
+    # the band's; the cmsis-f32 target clips it where the direct forms stop holding the notch
+    assert default_run.ctx.bounds["f_fa_hz"][0] == pytest.approx(1.0)
+    assert 4.0 < context_for(platform, TuneSpec(firmware_format="cmsis-f32")).bounds["f_fa_hz"][0] < 12.0
+    # near the band average without a firmware goal (-14.85 dB, docs/goals.md)
+    assert r.evaluation.band_average_db < -14.0
 
 
 def test_explicit_disk_goal_that_three_loops_miss_is_refused(platform, cli, tmp_path):
@@ -91,7 +93,7 @@ def test_bad_goal_inputs(platform, cli, tmp_path):
 
 def test_q15_on_the_reference_is_refused_naming_cfa_ga(platform):
     # CFA_GA carries Ga~'s own 6.6 Hz pole pair (radius 0.9971 at 5 kHz): no Cfa makes it q15
-    with pytest.raises(SpecificationError, match=r"--firmware-format q15: CFA_GA .*choose a wider format"):
+    with pytest.raises(SpecificationError, match=r"--firmware-format q15: CFA_GA .*pole radius 0\.997101.*q31"):
         tune_platform(platform, TuneSpec(firmware_format="q15"), max_inner=1)
 
 
@@ -111,7 +113,11 @@ def test_jitter_objective_beats_band_and_paper(platform, default_run):
 
     sim_jt, sim_band = simulated(run.result.design), simulated(default_run.result.design)
     sim_paper = simulated(platform.design("paper"))
-    assert sim_jt < sim_band and sim_jt < sim_paper, (sim_jt, sim_band, sim_paper)
+    assert sim_jt < sim_paper and sim_band < sim_paper, (sim_jt, sim_band, sim_paper)
+    # with the notch box free (the delta-f32 target) the band design is within 1 % of the jitter
+    # optimum in prediction; the simulation's paired per-seed difference of the two measured up
+    # to 0.9 %, so the simulated ranking of the two is not resolved: 10x that spread
+    assert abs(sim_jt / sim_band - 1) <= 0.09, (sim_jt, sim_band)
     ev = run.result.evaluation
     assert ev.cost_db == pytest.approx(20 * np.log10(jt / jitter_budget(platform, None, psd).total_rad), abs=0.05)
     doc_keys = {"disk_margins", "fallback", "firmware", "jitter"}

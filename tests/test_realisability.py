@@ -70,16 +70,18 @@ def test_measured_error_is_coefficient_rounding_plus_bounded_arithmetic(platform
 
 
 def test_check_realisable_for_the_tuner(platform):
-    rep = check_realisable(platform, platform.design("paper"), "f32")
+    rep = check_realisable(platform, platform.design("paper"), "cmsis-f32")
     assert rep.ok and {(c.key, c.realisation) for c in rep.warnings} == {("CFA_GA", "f32-df2T"), ("CFA_GA", "f32-df1")}
-    rep = check_realisable(platform, EDGE, "f32")
+    assert check_realisable(platform, EDGE, "f32").to_dict() == check_realisable(platform, EDGE, "cmsis-f32").to_dict()
+    assert check_realisable(platform, EDGE).ok   # the default target, delta-f32, holds it
+    rep = check_realisable(platform, EDGE, "cmsis-f32")
     assert not rep.ok and ("CFA", "f32-df2T") in {(c.key, c.realisation) for c in rep.failures}
     rep = check_realisable(platform, EDGE, "q15")
     assert not rep.ok and any("too close to the unit circle for q15" in c.reason for c in rep.failures)
     json.dumps(rep.to_dict())
     with pytest.raises(InexactRealisationError, match=r"^CFA \(f32-df2T\) differs from float64 by 0.018"):
-        export_header(platform, EDGE)
-    exp = export_header(platform, EDGE, on_inexact="warn")
+        export_header(platform, EDGE, target="cmsis-f32")
+    exp = export_header(platform, EDGE, on_inexact="warn", target="cmsis-f32")
     assert any(w.startswith("CFA (f32-df2T)") for w in exp.warnings) and "measured vs float64" in exp.header_text
 
 
@@ -92,11 +94,15 @@ def test_export_cli_refuses_in_one_line_and_writes_nothing(tmp_path, platform, c
                       "Cfp": tf(EDGE.Cfp), "models": {"Ga": tf(platform.Ga_model), "Gp": tf(platform.Gp_model),
                                                       "delay_s": platform.model_delay_s}})
     out = tmp_path / "c.h"
-    r = cli("export", str(dj), "-o", str(out))
+    r = cli("export", str(dj), "-o", str(out), "--firmware-format", "cmsis-f32")
     assert r.returncode == 2 and not out.exists()
     line = r.stderr.strip()
-    assert "\n" not in line and "CFA (f32-df2T)" in line and "0.018" in line and "--firmware-format f32" in line
-    r = cli("export", str(dj), "-o", str(out), "--allow-inexact")
+    assert "\n" not in line and "CFA (f32-df2T)" in line and "0.018" in line and "--firmware-format cmsis-f32" in line
+    assert "export with --firmware-format delta-f32" in line
+    r = cli("export", str(dj), "-o", str(out), "--allow-inexact", "--firmware-format", "cmsis-f32")
     assert r.returncode == 0 and out.exists() and "warning: CFA (f32-df2T)" in r.stderr
-    r = cli("export", "--paper", "-o", str(tmp_path / "p.h"))
+    r = cli("export", "--paper", "-o", str(tmp_path / "p.h"), "--firmware-format", "cmsis-f32")
     assert r.returncode == 0 and "CFA_GA (f32-df2T) differs" in r.stderr and "measured vs float64" in r.stdout
+    # the default target writes the same design, its CMSIS f32 CFA array left out and named
+    r = cli("export", str(dj), "-o", str(out))
+    assert r.returncode == 0 and "CFA_CMSIS_F32 left out: f32-df2T differs from float64 by 0.018" in r.stderr

@@ -381,7 +381,7 @@ def verify(design: Design | str = "paper", *, platform: Platform | str | None = 
 
 def export(design: Design | str = "paper", *, platform: Platform | str | None = None,
            formats: Sequence[str] = ("f32", "q31"), prefix: str = "DUALDOB", include_controllers: bool = False,
-           path: str | Path | None = None, on_inexact: str = "refuse") -> Any:
+           path: str | Path | None = None, on_inexact: str = "refuse", target: str = "delta-f32") -> Any:
     """Firmware export (``dualdob export --target c``).
 
     Parameters
@@ -389,7 +389,8 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
     design : Design or str
     platform : Platform or path, optional
     formats : sequence of {"f64", "f32", "q31", "q15"}
-        Coefficient formats written beside the f64 SOS and the f32 CMSIS arrays.
+        CMSIS coefficient arrays written beside the f64 SOS and the ``_REF`` arrays (each where it
+        passes its check).
     prefix : str
         C identifier prefix.
     include_controllers : bool
@@ -399,6 +400,8 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
     on_inexact : {"refuse", "warn"}
         A realisation measured above its refusal bound raises (``"refuse"``) or is written with a
         warning (``"warn"``, like ``dualdob export --allow-inexact``).
+    target : str
+        The firmware target (``dualdob export --firmware-format``, :mod:`dualdob.firmware.targets`).
 
     Returns
     -------
@@ -421,7 +424,7 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
 
     p = _platform(platform)
     exp = export_header(p, _design(design, p), formats=tuple(formats), prefix=prefix,
-                        include_controllers=include_controllers, on_inexact=on_inexact)
+                        include_controllers=include_controllers, on_inexact=on_inexact, target=target)
     if path is not None:
         write_text_atomic(path, exp.header_text)
     return exp

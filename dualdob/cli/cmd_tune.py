@@ -14,6 +14,7 @@ from pathlib import Path
 import click
 
 from dualdob.errors import ModelFileError, SpecificationError
+from dualdob.firmware.targets import TUNE_TARGETS, target_help
 from dualdob.tuning.problem import TuneSpec
 
 from .options import echo_json, json_option, platform_option
@@ -108,11 +109,11 @@ def _band_text(band: tuple[float, float]) -> str:
 @click.option("--acc-only-excess-db", type=float, default=_D["acc_only_excess_db"], show_default=True,
               help="Fallback with the position observer off (Cfp = 0): in band 20log10|E_acc/E_0| <= this [dB] "
                    "('inf': reported only). The design must also stay stable with Cfa = 0.")
-@click.option("--firmware-format", type=click.Choice(["f32", "q31", "q15", "ref32", "none"]),
+@click.option("--firmware-format", type=click.Choice(list(TUNE_TARGETS)),
               default=_D["firmware_format"], show_default=True,
-              help="The design must pass 'dualdob export's measured-accuracy check in this format (and sets the "
-                   "notch search box's lower edge); ref32: the header's delta-form _REF realisation in float32 "
-                   "(export --format ref32; the notch box then starts at the band); none skips it.")
+              help="Firmware target: the design must pass 'dualdob export's measured-accuracy check of the "
+                   "realisation this target runs (it also sets the notch search box's lower edge). "
+                   + target_help(with_none=True))
 @click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D["objective"], show_default=True,
               help="band: band average of 20log10|E_dual/E_0|; jitter: predicted LOS RMS under "
                    "--disturbance-psd plus the sensors' white noise.")

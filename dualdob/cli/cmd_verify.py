@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from dualdob.firmware.targets import DEFAULT_TARGET, TARGETS
 from dualdob.sim.plots import STRUCTURE_LABELS as _LABELS
 
 from .options import echo_json, json_option, platform_option
@@ -16,7 +17,9 @@ __all__ = ["command"]
 
 _log = logging.getLogger("dualdob.verify")
 
-_FORMATS = ("f64", "f32", "ref32", "q31", "q15")
+_FORMATS = ("f64",) + tuple(TARGETS)
+#: Coefficients of each firmware target as dualdob.firmware.quantized_design names them.
+_COEFS = {"delta-f32": "ref32", "cmsis-f32": "f32", "cmsis-f64": "f64", "q31": "q31", "q15": "q15"}
 
 
 def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
@@ -26,7 +29,7 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
         return dd
     from dualdob.firmware import quantized_design
 
-    return quantized_design(dd, fmt)
+    return quantized_design(dd, _COEFS[fmt])
 
 
 @click.command("verify")
@@ -41,12 +44,14 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
 @click.option("--no-noise", is_flag=True, help="Noise-free sensors.")
 @click.option("--saturate", is_flag=True, help="Clip u at the platform's saturation_v and apply its DAC/ADC bits.")
 @click.option("--discrete", is_flag=True,
-              help="Run the exported firmware coefficients, quantised as exported (default format f32: the CMSIS "
-                   "f32 arrays). Without it the loop runs the f64 discretisation.")
+              help=f"Run the exported firmware coefficients, quantised as exported (default: the {DEFAULT_TARGET} "
+                   "target, the header's C reference in float). Without it the loop runs the f64 discretisation.")
 @click.option("--format", "fmt", type=click.Choice(_FORMATS), default=None,
-              help="[default: f64, or f32 with --discrete] Coefficient format of the discrete filters via "
-                   "dualdob.firmware: f32 = the CMSIS f32 arrays, "
-                   "ref32 = the header's C reference in float, q31/q15 = the CMSIS fixed-point arrays.")
+              help=f"[default: f64, or {DEFAULT_TARGET} with --discrete] Coefficients of the discrete filters: f64 = "
+                   "the f64 discretisation; a firmware target (as 'dualdob export --firmware-format') = its "
+                   "coefficients as exported: delta-f32 the _REF arrays rounded to float, cmsis-f32 the CMSIS f32 "
+                   "arrays, cmsis-f64 the CMSIS f64 arrays (the f64 sections), q31/q15 the CMSIS fixed-point arrays "
+                   "(coefficient rounding; arithmetic rounding is bounded in docs/firmware.md).")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Draw the error traces (paper Fig. 11) to this image.")
@@ -99,7 +104,7 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
 
         check_image_path(plot_path)
     if fmt is None:
-        fmt = "f32" if discrete else "f64"
+        fmt = DEFAULT_TARGET if discrete else "f64"
     psd = None
     if psd_path:
         from dualdob.psdfile import read_psd

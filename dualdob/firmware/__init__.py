@@ -7,62 +7,82 @@ Public API::
     export_json(platform, design, *, formats, include_controllers) -> dict
     reference_coefficients(sos) -> (n, 9)  # the C reference's low-roundoff realisation
     reference_error_bound(sos, x) -> float # its float32 roundoff bound on input x
-    check_realisable(platform, design, fmt) -> RealisabilityReport  # would export accept it? (tuner goal)
+    check_realisable(platform, design, target) -> RealisabilityReport  # would export accept it? (tuner goal)
+    TARGETS, DEFAULT_TARGET, resolve_target(name)   # the firmware targets (--firmware-format)
 
 Conventions, formats and derivations: ``docs/firmware.md`` and the module docstrings of
 :mod:`dualdob.firmware.quantize`, :mod:`dualdob.firmware.realization` and :mod:`dualdob.firmware.export`.
+
+The public names are imported lazily (PEP 562 module ``__getattr__``, as in :mod:`dualdob.sim`):
+``from dualdob.firmware.targets import TARGETS`` (the command line's option choices) imports no
+scipy, and each name loads only its submodule.
 """
 
-from .export import (
-                     CONTROLLER_FILTERS,
-                     DOB_FILTERS,
-                     FIRMWARE_SCHEMA,
-                     FIRMWARE_VERSION,
-                     SIGN_CONVENTION,
-                     ExportedFilter,
-                     FirmwareExport,
-                     PrefixError,
-                     build_export,
-                     check_prefix,
-                     export_header,
-                     export_json,
-                     export_to_json,
-                     judge_realisations,
-)
-from .quantize import (
-                     FORMATS,
-                     CoefficientOverflowError,
-                     QuantizedFilter,
-                     SectionStabilityError,
-                     UnsupportedFormatError,
-                     check_poles,
-                     fixed_point_error_bound,
-                     float32_error_bound,
-                     parse_formats,
-                     quantize_filter,
-                     quantized_design,
-                     stage_l1_gains,
-)
-from .realisability import (
-                     BOUNDS,
-                     REFUSE_FACTOR,
-                     TEST_SIGNAL,
-                     InexactRealisationError,
-                     RealisabilityReport,
-                     RealisationCheck,
-                     check_realisable,
-                     measure_filter,
-)
-from .realization import reference_coefficients, reference_error_bound, reference_filter, reference_sos, section_realization
+from __future__ import annotations
 
-__all__ = [
-    "FORMATS", "FIRMWARE_SCHEMA", "FIRMWARE_VERSION", "DOB_FILTERS", "CONTROLLER_FILTERS", "SIGN_CONVENTION",
-    "QuantizedFilter", "ExportedFilter", "FirmwareExport",
-    "CoefficientOverflowError", "SectionStabilityError", "UnsupportedFormatError", "PrefixError",
-    "quantized_design", "quantize_filter", "check_poles", "fixed_point_error_bound", "float32_error_bound", "stage_l1_gains",
-    "parse_formats", "check_prefix", "build_export", "judge_realisations", "export_header", "export_json",
-    "export_to_json",
-    "BOUNDS", "REFUSE_FACTOR", "TEST_SIGNAL", "InexactRealisationError", "RealisabilityReport", "RealisationCheck",
-    "check_realisable", "measure_filter",
-    "section_realization", "reference_coefficients", "reference_sos", "reference_filter", "reference_error_bound",
-]
+import importlib
+from typing import Any
+
+#: Public name -> submodule that defines it.
+_EXPORTS = {
+    "FORMATS": "quantize",
+    "FIRMWARE_SCHEMA": "export",
+    "FIRMWARE_VERSION": "export",
+    "DOB_FILTERS": "export",
+    "CONTROLLER_FILTERS": "export",
+    "SIGN_CONVENTION": "export",
+    "QuantizedFilter": "quantize",
+    "ExportedFilter": "export",
+    "FirmwareExport": "export",
+    "CoefficientOverflowError": "quantize",
+    "SectionStabilityError": "quantize",
+    "UnsupportedFormatError": "quantize",
+    "PrefixError": "export",
+    "quantized_design": "quantize",
+    "quantize_filter": "quantize",
+    "check_poles": "quantize",
+    "fixed_point_error_bound": "quantize",
+    "float32_error_bound": "quantize",
+    "stage_l1_gains": "quantize",
+    "parse_formats": "quantize",
+    "check_prefix": "export",
+    "build_export": "export",
+    "judge_realisations": "export",
+    "export_header": "export",
+    "export_json": "export",
+    "export_to_json": "export",
+    "BOUNDS": "realisability",
+    "REFUSE_FACTOR": "realisability",
+    "TEST_SIGNAL": "realisability",
+    "InexactRealisationError": "realisability",
+    "RealisabilityReport": "realisability",
+    "RealisationCheck": "realisability",
+    "check_realisable": "realisability",
+    "measure_filter": "realisability",
+    "FirmwareTarget": "targets",
+    "TARGETS": "targets",
+    "DEFAULT_TARGET": "targets",
+    "TUNE_TARGETS": "targets",
+    "resolve_target": "targets",
+    "target_help": "targets",
+    "section_realization": "realization",
+    "reference_coefficients": "realization",
+    "reference_sos": "realization",
+    "reference_filter": "realization",
+    "reference_error_bound": "realization",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    sub = _EXPORTS.get(name)
+    if sub is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{sub}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

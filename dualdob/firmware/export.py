@@ -5,10 +5,13 @@ Filters exported (name in the header -> :class:`~dualdob.discretize.DiscreteDesi
 ``CfpGp`` (CCD rate; the model delay ``D~`` is ``{PREFIX}_CFP_GP_DELAY_FRAMES``); with
 ``include_controllers`` also ``CA``, ``CV`` (fast) and ``CP`` (CCD).
 
-The f64 sections (``_SOS``) and the f32 CMSIS arrays (``_CMSIS_F32``, used by the C
-reference code) are always written; ``formats`` adds ``q31`` and/or ``q15``. Every
-format written is checked (:mod:`dualdob.firmware.quantize`): coefficient overflow and
-pole radius, so a header is only produced when every array in it is usable.
+The f64 sections (``_SOS``) and the C reference's ``_REF`` arrays are always written, the
+f32 CMSIS arrays (``_CMSIS_F32``) by default; ``formats`` adds ``q31`` and/or ``q15``, and the
+target (:mod:`dualdob.firmware.targets`, default ``delta-f32``: the ``_REF`` arrays in float)
+adds its own array (``_CMSIS_F64`` for ``cmsis-f64``). The target's realisation is measured
+and refused above its bound (:mod:`dualdob.firmware.realisability`); every other CMSIS array
+is emitted where it passes its checks (coefficient overflow, pole radius, measured accuracy)
+and left out, named, where it does not, so every array in a header is usable.
 """
 
 from __future__ import annotations
@@ -27,18 +30,19 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .creference import render_reference
-from .quantize import QuantizedFilter, check_poles, fixed_point_error_bound, parse_formats, quantize_filter, stage_l1_gains
+from .quantize import QuantizedFilter, SectionStabilityError, check_poles, fixed_point_error_bound, parse_formats, quantize_filter, stage_l1_gains
 from .realisability import (
     REFUSE_FACTOR,
     TEST_SIGNAL,
     InexactRealisationError,
     RealisationCheck,
     measure_filter,
-    realisations_for,
+    model_pole_refusal,
     refusal_line,
     test_signal,
 )
 from .realization import REF_COEFS_PER_STAGE, REF_STATE_PER_STAGE, reference_coefficients, reference_sos
+from .targets import DEFAULT_TARGET, TARGETS, FirmwareTarget, resolve_target
 
 __all__ = [
     "FIRMWARE_SCHEMA",
@@ -106,7 +110,8 @@ class ExportedFilter:
     filter : DiscreteFilter
         The designed (f64) filter.
     formats : dict of str -> QuantizedFilter
-        ``"f64"``, ``"f32"`` and the requested fixed-point formats.
+        ``"f64"``, ``"f32"`` and the requested fixed-point formats (those the filter's
+        coefficients or poles do not fit are in ``left_out`` instead).
     worst_radius : dict of str -> float
         Worst pole radius found by the 1-LSB check, per format.
     response_error : dict of str -> float
@@ -120,6 +125,8 @@ class ExportedFilter:
     measured : dict of str -> RealisationCheck
         Each written realisation run on the test signal against float64
         (:mod:`dualdob.firmware.realisability`), keyed by realisation.
+    left_out : dict of str -> str
+        Formats whose CMSIS array is not written for this filter, with the reason (one line).
     """
 
     key: str
@@ -130,6 +137,7 @@ class ExportedFilter:
     error_bound: dict[str, float]
     l1_gains: np.ndarray
     measured: dict[str, RealisationCheck] = field(default_factory=dict)
+    left_out: dict[str, str] = field(default_factory=dict)
 
     @property
     def num_stages(self) -> int:
@@ -158,11 +166,11 @@ class FirmwareExport:
         here, not raised to the caller (the command line prints them from here; the JSON carries
         them).
     target : str
-        ``"ref32"`` (``--format ref32``: the ``_REF`` realisation in float32 is the firmware
-        target) or ``"cmsis"``.
-    omitted : tuple of str
-        With ``target="ref32"``: filters whose ``_CMSIS_F32`` (and ``_ADV_CMSIS_F32``) arrays
-        failed their check and are left out of the header and the JSON.
+        The firmware target (:data:`dualdob.firmware.targets.TARGETS`), whose realisation decides.
+    omitted : dict of str -> tuple of str
+        Filters some of whose CMSIS arrays (``f32``: ``_CMSIS_F32`` and ``_ADV_CMSIS_F32``;
+        ``q31``, ``q15``) failed their check and are left out of the header and the JSON: filter
+        key -> formats left out.
     """
 
     platform: Platform
@@ -173,8 +181,8 @@ class FirmwareExport:
     prefix: str = "DUALDOB"
     header_text: str = ""
     warnings: tuple[str, ...] = ()
-    target: str = "cmsis"
-    omitted: tuple[str, ...] = ()
+    target: str = DEFAULT_TARGET
+    omitted: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     @property
     def source_text(self) -> str:
@@ -201,19 +209,31 @@ def _check_policy(on_inexact: str) -> None:
         raise DualdobInputError(f"on_inexact must be 'refuse' or 'warn', got {on_inexact!r}")
 
 
+def _realisations(allf: Sequence[str], target: FirmwareTarget) -> tuple[str, ...]:
+    """Realisations measured for the written formats: the f32 kernels and ``_REF`` always."""
+    out = ["f32-df2T", "f32-df1", "ref32"] + [f for f in ("q31", "q15") if f in allf]
+    return tuple(out + [r for r in target.realisations if r not in out])
+
+
 def build_export(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
                  include_controllers: bool = False, prefix: str = "DUALDOB",
-                 discrete: DiscreteDesign | None = None, on_inexact: str = "refuse") -> FirmwareExport:
+                 discrete: DiscreteDesign | None = None, on_inexact: str = "refuse",
+                 target: str = DEFAULT_TARGET) -> FirmwareExport:
     """Discretise, quantise and check every exported filter, and measure every realisation.
 
-    Each written realisation (f32 CMSIS DF2T and DF1, the ``_REF`` reference in float, and
-    the requested q31/q15 CMSIS kernels) is run on the test signal of
+    Each written realisation (f32 CMSIS DF2T and DF1, the ``_REF`` reference in float, the
+    requested q31/q15 CMSIS kernels and the target's own) is run on the test signal of
     :mod:`dualdob.firmware.realisability` against float64 ``sosfilt``.
 
     Parameters
     ----------
     on_inexact : {"refuse", "warn"}
-        Above the refusal bound: raise (default), or only warn (:func:`judge_realisations`).
+        The target's realisation above the refusal bound: raise (default), or only warn
+        (:func:`judge_realisations`).
+    target : str
+        The firmware target (:data:`dualdob.firmware.targets.TARGETS`, default ``delta-f32``).
+        Its format is added to ``formats``; ``"ref32"`` in ``formats`` (the older spelling)
+        means ``target="delta-f32"``.
 
     Returns
     -------
@@ -226,88 +246,122 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
     ------
     UnsupportedFormatError, CoefficientOverflowError, SectionStabilityError, PrefixError,
     InexactRealisationError
+        The target's array (or the f64 sections) cannot hold a filter, or its realisation is
+        above the refusal bound.
     """
     _check_policy(on_inexact)
     check_prefix(prefix)
     fmts = parse_formats(formats)
-    ref_target = "ref32" in fmts
-    allf = tuple(["f64", "f32"] + [f for f in fmts if f not in ("f64", "f32", "ref32")])
+    tgt = TARGETS[resolve_target("delta-f32" if "ref32" in fmts else target)]
+    extra = [f for f in fmts if f not in ("f64", "f32", "ref32")] + ([tgt.fmt] if tgt.fmt in ("q31", "q15") else [])
+    allf = tuple(["f64", "f32"] + list(dict.fromkeys(extra)))
+    why = model_pole_refusal(design.Ga_model if design.Ga_model is not None else platform.Ga_model,
+                             platform.rates.fast_hz, tgt.name)
+    if why is not None:   # CFA_GA holds Ga~'s poles: no design fixes it, so say that rather than a stage
+        raise SectionStabilityError(why)
     dd = discrete if discrete is not None else discretize_design(platform, design)
     x = test_signal()
     names = list(DOB_FILTERS) + (list(CONTROLLER_FILTERS) if include_controllers else [])
     out: list[ExportedFilter] = []
     for key, attr in names:
         f = getattr(dd, attr)
-        qs, wr, re_, eb = {}, {}, {}, {}
+        ctrl = (key, attr) in CONTROLLER_FILTERS
+        qs, wr, re_, eb, left = {}, {}, {}, {}, {}
         for fmt in allf:
-            q = quantize_filter(f, fmt)
             try:
-                wr[fmt] = check_poles(q, f, allow_integrator=(key, attr) in CONTROLLER_FILTERS)
+                q = quantize_filter(f, fmt)
+                wr[fmt] = check_poles(q, f, allow_integrator=ctrl)
             except DualdobInputError as exc:
-                raise type(exc)(f"{key} ({fmt}): {exc}") from None
+                if fmt == "f64" or fmt == tgt.fmt:
+                    fix = (f"; export with --firmware-format q31 or {DEFAULT_TARGET}" if fmt == tgt.fmt else "")
+                    raise type(exc)(f"{key} ({fmt}): {exc}{fix}") from None
+                left[fmt] = str(exc)
+                continue
             qs[fmt] = q
             re_[fmt] = _relative_response_error(f, q.filter)
             eb[fmt] = fixed_point_error_bound(q)
         ref32 = reference_coefficients(f.sos).astype(np.float32).astype(float)
         re_["ref32"] = _relative_response_error(f, replace(f, sos=reference_sos(ref32)))
-        meas = {r: measure_filter(key, f, r, x=x, allow_integrator=(key, attr) in CONTROLLER_FILTERS)
-                for r in realisations_for(allf)}
-        out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos), meas))
+        meas = {r: measure_filter(key, f, r, x=x, allow_integrator=ctrl) for r in _realisations(allf, tgt)
+                if _format_of(r) not in left}
+        out.append(ExportedFilter(key, f, qs, wr, re_, eb, stage_l1_gains(f.sos), meas, left))
     # judged after every filter is measured, so a format that cannot hold a filter at all (the
     # pole check above) is reported before any realisation's figure
     with collect_warnings() as warned:
-        omitted = tuple(ef.key for ef in out if judge_realisations(ef, on_inexact=on_inexact, ref_target=ref_target))
-    return FirmwareExport(platform, design, dd, out, allf, prefix, warnings=tuple(warned),
-                          target="ref32" if ref_target else "cmsis", omitted=omitted)
+        omitted = {}
+        for ef in out:
+            gone = judge_realisations(ef, on_inexact=on_inexact, target=tgt.name)
+            if gone:
+                omitted[ef.key] = gone
+    return FirmwareExport(platform, design, dd, out, allf, prefix, warnings=tuple(warned), target=tgt.name,
+                          omitted=omitted)
 
 
-def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", ref_target: bool = False) -> bool:
-    """Warn about, or refuse, each measured realisation of ``ef`` above its bound.
+def _format_of(realisation: str) -> str:
+    """The coefficient format a realisation runs (``"ref32"``: the ``_REF`` arrays)."""
+    return realisation.split("-")[0]
+
+
+def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", target: str = DEFAULT_TARGET
+                       ) -> tuple[str, ...]:
+    """Refuse or warn about the target's realisations of ``ef``; leave out the other failing arrays.
+
+    The target's realisations (:data:`dualdob.firmware.targets.TARGETS`) and the ``_REF``
+    realisation (which the header's DOB steps run) warn above their bound and are refused
+    above the refusal bound. Every other CMSIS array (f32 when the target is not
+    ``cmsis-f32``, q31, q15) is left out of the header when its measured realisation is above
+    its bound, or when the format could not hold the filter at all (``ef.left_out``): code
+    that uses such an array then fails to compile instead of running a wrong filter. With
+    ``on_inexact="warn"`` (``--allow-inexact``) a measured one is kept, with a warning.
 
     Parameters
     ----------
     ef : ExportedFilter
         A filter with its ``measured`` realisations.
     on_inexact : {"refuse", "warn"}
-        Above the refusal bound: raise (default), or warn.
-    ref_target : bool
-        The ``_REF`` realisation in float32 is the target (``--format ref32``): a CMSIS f32
-        realisation above the refusal bound leaves the filter's ``_CMSIS_F32`` arrays out of the
-        header (one warning) instead of being refused.
+        The target above the refusal bound: raise (default), or warn.
+    target : str
+        The firmware target.
 
     Returns
     -------
-    bool
-        Whether the ``_CMSIS_F32`` arrays of ``ef`` are left out.
+    tuple of str
+        The formats whose CMSIS arrays of ``ef`` are left out.
 
     Warns
     -----
     DualdobWarning
-        One per realisation above its bound and within the refusal bound; one per realisation
-        above the refusal bound with ``on_inexact="warn"``; one when the CMSIS f32 arrays are
+        One per judged realisation above its bound and within the refusal bound; one per
+        judged realisation above the refusal bound with ``on_inexact="warn"``; one per array
         left out. :func:`build_export` records them in :attr:`FirmwareExport.warnings`.
 
     Raises
     ------
     InexactRealisationError
-        A realisation above its refusal bound with ``on_inexact="refuse"``.
+        A judged realisation above its refusal bound with ``on_inexact="refuse"``.
     """
     _check_policy(on_inexact)
-    left_out = False
+    tgt = TARGETS[resolve_target(target)]
+    gone: dict[str, None] = {}
+    for fmt, why in ef.left_out.items():
+        gone[fmt] = None
+        warnings.warn(f"{ef.key}_CMSIS_{fmt.upper()} left out: {why}; the target {tgt.name} runs "
+                      f"{ef.key}{tgt.array}", DualdobWarning, stacklevel=2)
     for c in ef.measured.values():
-        if ref_target and c.refused and c.realisation.startswith("f32"):
-            # the target is _REF in float32: a CMSIS f32 array that cannot realise the filter
-            # is left out of the header (using it is then a compile error, not a wrong filter)
-            if not left_out:
-                left_out = True
-                warnings.warn(f"{ef.key}_CMSIS_F32 left out: the CMSIS f32 direct form ({c.realisation}) differs "
-                              f"from float64 by {c.error:.2g} of the output peak (refused above "
-                              f"{REFUSE_FACTOR * c.bound:g}; {c.reason}); run {ef.key}_REF with the header's "
-                              "sos_ref (float32 target)", DualdobWarning, stacklevel=2)
+        fmt = _format_of(c.realisation)
+        if c.realisation not in tgt.realisations and c.realisation != "ref32":
+            if not c.ok and on_inexact == "warn":   # --allow-inexact: kept, said
+                warnings.warn(f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of the output peak "
+                              f"(above {c.bound:g}; {c.reason}); its CMSIS array is kept (--allow-inexact)",
+                              DualdobWarning, stacklevel=2)
+            elif not c.ok and fmt not in gone:
+                gone[fmt] = None
+                warnings.warn(f"{ef.key}_CMSIS_{fmt.upper()} left out: {c.realisation} differs from float64 by "
+                              f"{c.error:.2g} of the output peak (above {c.bound:g}; {c.reason}); the target "
+                              f"{tgt.name} runs {ef.key}{tgt.array}", DualdobWarning, stacklevel=2)
             continue
         if c.refused:
-            fmt = "f32" if c.realisation.startswith("f32") or c.realisation == "ref32" else c.realisation
-            line = refusal_line(c, fmt=fmt, alternatives=list(ef.measured.values()))
+            line = refusal_line(c, fmt=tgt.name, alternatives=list(ef.measured.values()))
             if on_inexact == "refuse":
                 raise InexactRealisationError(line)
             warnings.warn(line, DualdobWarning, stacklevel=2)
@@ -315,7 +369,7 @@ def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", ref_ta
             warnings.warn(f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of the output peak "
                           f"(above {c.bound:g}, below the refusal bound {REFUSE_FACTOR * c.bound:g}; {c.reason})",
                           DualdobWarning, stacklevel=2)
-    return left_out
+    return tuple(gone)
 
 
 # ---------------------------------------------------------------------------------------
@@ -410,6 +464,12 @@ def _comment_block(exp: FirmwareExport) -> str:
         f"      {pl}_acc_dob_update(&acc, u);                  // the APPLIED u[k] enters CFA_GA",
         f"  {P}_REAL (default float) is the arithmetic type; -D{P}_REAL=double for a double build.",
         "",
+        f"Firmware target: {exp.target} ({TARGETS[exp.target].cores}); it runs the {TARGETS[exp.target].array} "
+        "arrays, whose measured",
+        "accuracy decided this export. Other CMSIS arrays are written where they pass their check and left out",
+        "(a comment and a _OMITTED macro in their place) where they do not"
+        + (": " + "; ".join(f"{k} {', '.join(v)}" for k, v in exp.omitted.items()) + "." if exp.omitted else "."),
+        "",
         "Layouts (CMSIS-DSP: y = b0 x0 + b1 x1 + b2 x2 + a1' y1 + a2' y2 with a1' = -a1, a2' = -a2):",
         "  _SOS        double, scipy order {b0, b1, b2, a0 = 1, a1, a2} per stage",
         "  _REF        the same sections for the plain-C reference (delta-form state space with",
@@ -421,6 +481,9 @@ def _comment_block(exp: FirmwareExport) -> str:
             exp.filters, key=lambda ef: -ef.worst_radius["f64"])[:2])
         + "): prefer the reference code there",
     ]
+    if exp.target == "cmsis-f64":
+        lines.append("  _CMSIS_F64  {b0, b1, b2, -a1, -a2} per stage in double: arm_biquad_cascade_df2T_init_f64 "
+                     "(state 2/stage; cores with a double-precision FPU)")
     if "q31" in exp.formats:
         lines.append("  _CMSIS_Q31  {b0, b1, b2, -a1, -a2} in Q31 scaled by 2^-_POSTSHIFT_Q31: "
                      "arm_biquad_cascade_df1_init_q31 (state 4/stage); input headroom: one guard bit")
@@ -435,6 +498,9 @@ def _comment_block(exp: FirmwareExport) -> str:
     for ef in exp.filters:
         lines.append(f"  {ef.key:7s} {ef.filter.fs_hz:g} Hz, {ef.num_stages} stage(s), {ef.filter.method}")
         for fmt in exp.formats:
+            if fmt not in ef.formats:
+                lines.append(f"    {fmt}: left out ({ef.left_out[fmt][:120]})")
+                continue
             q = ef.formats[fmt]
             s = f"    {fmt}: radius {ef.worst_radius[fmt]:.6f}, response error {ef.response_error[fmt]:.2e}"
             if fmt in ("q31", "q15"):
@@ -448,7 +514,17 @@ def _comment_block(exp: FirmwareExport) -> str:
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
 
-def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...], omit_f32: bool = False) -> str:
+def _omitted_note(ef: ExportedFilter, F: str, fmt: str, target: str) -> list[str]:
+    why = ef.left_out.get(fmt)
+    if why is None:
+        worst = max((c for r, c in ef.measured.items() if _format_of(r) == fmt), key=lambda c: c.error)
+        why = f"{worst.realisation} differs from float64 by {worst.error:.2g} of the output peak ({worst.reason})"
+    return [f"/* {F}_CMSIS_{fmt.upper()} left out: {why}; the target {target} runs {F}{TARGETS[target].array} */",
+            f"#define {F}_CMSIS_{fmt.upper()}_OMITTED 1"]
+
+
+def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...], omitted: tuple[str, ...] = (),
+                  target: str = DEFAULT_TARGET) -> str:
     n = ef.num_stages
     F = f"{P}_{ef.key}"
     out = [
@@ -467,29 +543,32 @@ def _filter_block(ef: ExportedFilter, P: str, formats: tuple[str, ...], omit_f32
     out.append(f"/* {P.lower()}_sos_ref realisation of the same sections: {{d, c1, c2, g1, g2, f11, f12, f21, f22}} per stage */")
     out.append(f"static const {P}_REAL {F}_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
                + _rows([f"{P}_R({_c_double(v)})" for v in ref.ravel()], 3) + "\n};")
-    c32 = ef.formats["f32"].cmsis
+    omit_f32 = "f32" in omitted
+    if target == "cmsis-f64":
+        out.append(f"static const double {F}_CMSIS_F64[{5 * n}] = {{\n"
+                   + _rows([_c_double(v) for v in ef.formats["f64"].cmsis], 5) + "\n};")
     if omit_f32:
-        worst = max((c for r, c in ef.measured.items() if r.startswith("f32")), key=lambda c: c.error)
-        out.append(f"/* {F}_CMSIS_F32 left out (--format ref32): the CMSIS f32 direct form ({worst.realisation}) "
-                   f"differs from float64 by {worst.error:.2g} of the output peak ({worst.reason}); run {F}_REF "
-                   f"with {P.lower()}_sos_ref in float32 */")
-        out.append(f"#define {F}_CMSIS_F32_OMITTED 1")
+        out += _omitted_note(ef, F, "f32", target)
     else:
-        out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in c32], 5) + "\n};")
+        out.append(f"static const float {F}_CMSIS_F32[{5 * n}] = {{\n"
+                   + _rows([_c_float(v) for v in ef.formats["f32"].cmsis], 5) + "\n};")
     if ef.key == "CFP_GP" and ef.filter.delay_samples == 0:
-        adv = advanced_sections(c32)
         out.append("/* z * CFP_GP (one frame earlier, proper): fed v[k-1] when the model delay is 0 frames */")
         if not omit_f32:
+            adv = advanced_sections(ef.formats["f32"].cmsis)
             out.append(f"static const float {F}_ADV_CMSIS_F32[{5 * n}] = {{\n" + _rows([_c_float(v) for v in adv], 5)
                        + "\n};")
         aref = reference_coefficients(advanced_sos(sos))
         out.append(f"static const {P}_REAL {F}_ADV_REF[{REF_COEFS_PER_STAGE * n}] = {{\n"
                    + _rows([f"{P}_R({_c_double(v)})" for v in aref.ravel()], 3) + "\n};")
-    if "q31" in formats:
+    for fmt in ("q31", "q15"):
+        if fmt in formats and fmt in omitted:
+            out += _omitted_note(ef, F, fmt, target)
+    if "q31" in formats and "q31" not in omitted:
         q = ef.formats["q31"]
         out.append(f"#define {F}_POSTSHIFT_Q31 {q.post_shift}")
         out.append(f"static const int32_t {F}_CMSIS_Q31[{5 * n}] = {{\n" + _rows([_c_int(v, 31) for v in q.cmsis], 5) + "\n};")
-    if "q15" in formats:
+    if "q15" in formats and "q15" not in omitted:
         q = ef.formats["q15"]
         c = np.asarray(q.cmsis).reshape(-1, 5)
         c15 = np.column_stack([c[:, 0], np.zeros(len(c), dtype=np.int64), c[:, 1:]]).ravel()
@@ -523,7 +602,8 @@ def advanced_sections(cmsis: np.ndarray) -> np.ndarray:
 
 def export_header(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
                   prefix: str = "DUALDOB", include_controllers: bool = False,
-                  discrete: DiscreteDesign | None = None, on_inexact: str = "refuse") -> FirmwareExport:
+                  discrete: DiscreteDesign | None = None, on_inexact: str = "refuse",
+                  target: str = DEFAULT_TARGET) -> FirmwareExport:
     """Render the C header of ``design`` on ``platform``.
 
     Parameters
@@ -540,6 +620,8 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
         Pre-computed discretisation (default :func:`discretize_design`).
     on_inexact : {"refuse", "warn"}
         What to do when a realisation is above its refusal bound (:func:`build_export`).
+    target : str
+        The firmware target (:mod:`dualdob.firmware.targets`, default ``delta-f32``).
 
     Returns
     -------
@@ -552,7 +634,7 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
     InexactRealisationError
     """
     exp = build_export(platform, design, formats=formats, include_controllers=include_controllers,
-                       prefix=prefix, discrete=discrete, on_inexact=on_inexact)
+                       prefix=prefix, discrete=discrete, on_inexact=on_inexact, target=target)
     P = prefix.upper()
     guard = f"{P}_COEFFS_H"
     parts = [
@@ -568,7 +650,7 @@ def export_header(platform: Platform, design: Design, *, formats: Sequence[str] 
         f"#ifndef {P}_REAL\n#define {P}_REAL float\n#endif\n"
         f"#define {P}_R(x) (({P}_REAL)(x))  /* _REF literals: rounded once, at compile time */\n",
     ]
-    parts += [_filter_block(ef, P, exp.formats, ef.key in exp.omitted) for ef in exp.filters]
+    parts += [_filter_block(ef, P, exp.formats, exp.omitted.get(ef.key, ()), exp.target) for ef in exp.filters]
     parts.append(render_reference(prefix))
     parts.append("#ifdef __cplusplus\n}\n#endif\n")
     parts.append(f"#endif /* {guard} */\n")
@@ -583,7 +665,7 @@ def _tf_json(g: Rational | None) -> dict[str, Any] | None:
 
 def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | str = ("f32", "q31"),
                 include_controllers: bool = False, discrete: DiscreteDesign | None = None,
-                on_inexact: str = "refuse") -> dict[str, Any]:
+                on_inexact: str = "refuse", target: str = DEFAULT_TARGET) -> dict[str, Any]:
     """The same sections as :func:`export_header`, as a JSON-ready dict (schema ``dualdob.firmware`` v1).
 
     Layout: ``{"schema", "version", "tool_version", "design": {name, Cfa, Cfp, Ga_model,
@@ -597,7 +679,7 @@ def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | 
     q15 ``cmsis`` is in the 6-per-stage layout.
     """
     exp = build_export(platform, design, formats=formats, include_controllers=include_controllers,
-                       discrete=discrete, on_inexact=on_inexact)
+                       discrete=discrete, on_inexact=on_inexact, target=target)
     return export_to_json(exp)
 
 
@@ -608,11 +690,14 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
     for ef in exp.filters:
         fm: dict[str, Any] = {}
         for fmt in exp.formats:
-            q = ef.formats[fmt]
-            if fmt == "f32" and ef.key in exp.omitted:
-                fm[fmt] = {"cmsis": None, "omitted": "the CMSIS f32 direct form fails its check (--format ref32: "
-                           "run the reference realisation in float32)"}
+            if fmt in exp.omitted.get(ef.key, ()):
+                why = ef.left_out.get(fmt) or "; ".join(
+                    f"{c.realisation} {c.error:.2g} of the output peak (above {c.bound:g})"
+                    for r, c in ef.measured.items() if _format_of(r) == fmt and not c.ok)
+                fm[fmt] = {"cmsis": None, "omitted": f"fails its check: {why}; the target {exp.target} runs "
+                                                     f"{ef.key}{TARGETS[exp.target].array}"}
                 continue
+            q = ef.formats[fmt]
             if fmt == "q15":
                 c = np.asarray(q.cmsis).reshape(-1, 5)
                 arr: list[Any] = [int(v) for v in np.column_stack([c[:, 0], np.zeros(len(c), dtype=np.int64), c[:, 1:]]).ravel()]
@@ -644,7 +729,9 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
         "rates": {"fast_hz": platform.rates.fast_hz, "ccd_hz": platform.rates.ccd_hz,
                   "ccd_latency_frames": platform.rates.ccd_latency_frames},
         "sign_convention": SIGN_CONVENTION,
-        "formats": list(exp.formats), "target": exp.target, "omitted_cmsis_f32": list(exp.omitted),
+        "formats": list(exp.formats), "target": exp.target,
+        "omitted_cmsis_f32": [k for k, v in exp.omitted.items() if "f32" in v],
+        "omitted": {k: list(v) for k, v in exp.omitted.items()},
         "test_signal": TEST_SIGNAL,
         "warnings": list(exp.warnings),
         "filters": filters,

@@ -17,6 +17,7 @@ realisation   kernel                                                      bound
               the Python model of the C code, tested bit-exact against gcc)
 ``q31``       CMSIS ``arm_biquad_cascade_df1_q31`` on ``_CMSIS_Q31``      1e-4
 ``q15``       CMSIS ``arm_biquad_cascade_df1_q15`` on ``_CMSIS_Q15``      1e-2
+``f64-df2T``  CMSIS ``arm_biquad_cascade_df2T_f64`` on ``_CMSIS_F64``     1e-4
 ============  ==========================================================  ==========
 
 The error is ``max |y - y64| / max |y64|`` (relative to the output peak). Above the bound
@@ -57,19 +58,18 @@ from dualdob.platform import Design, Platform
 
 from .quantize import QuantizedFilter, check_poles, quantize_filter
 from .realization import reference_coefficients, reference_filter
+from .targets import DEFAULT_TARGET, TARGETS, resolve_target
 
-__all__ = ["min_notch_hz", "TEST_SIGNAL", "BOUNDS", "REFUSE_FACTOR", "REALISATIONS", "InexactRealisationError",
+__all__ = ["min_notch_hz", "TEST_SIGNAL", "BOUNDS", "REFUSE_FACTOR", "InexactRealisationError",
            "refusal_line", "RealisationCheck", "RealisabilityReport", "test_signal", "measure_filter", "check_realisable",
-           "realisations_for"]
+           "model_pole_refusal"]
 
 #: The stated test signal.
 TEST_SIGNAL = "4000 samples of white Gaussian noise, numpy.random.default_rng(0)"
 #: Relative error bound (of the output peak) per realisation.
-BOUNDS = {"f32-df2T": 1e-4, "f32-df1": 1e-4, "ref32": 1e-4, "q31": 1e-4, "q15": 1e-2}
+BOUNDS = {"f32-df2T": 1e-4, "f32-df1": 1e-4, "ref32": 1e-4, "q31": 1e-4, "q15": 1e-2, "f64-df2T": 1e-4}
 #: Export warns above ``BOUNDS`` and refuses above ``REFUSE_FACTOR * BOUNDS`` (module docstring).
 REFUSE_FACTOR = 10.0
-#: Realisations measured for each export format (f32 and the reference are always written).
-REALISATIONS = {"f64": (), "f32": ("f32-df2T", "f32-df1", "ref32"), "q31": ("q31",), "q15": ("q15",)}
 _DOB = (("CFA", "Cfa"), ("CFA_GA", "CfaGa"), ("CFP", "Cfp"), ("CFP_GP", "CfpGp"))
 _BITS = {"q31": 31, "q15": 15}
 
@@ -77,14 +77,6 @@ _BITS = {"q31": 31, "q15": 15}
 def test_signal(n: int = 4000, seed: int = 0) -> np.ndarray:
     """The stated test signal: ``n`` samples of ``default_rng(seed).standard_normal``."""
     return np.random.default_rng(seed).standard_normal(n)
-
-
-def realisations_for(formats: Sequence[str]) -> tuple[str, ...]:
-    """Realisations written with export ``formats`` (f32 and ``_REF`` always)."""
-    out: list[str] = list(REALISATIONS["f32"])
-    for f in formats:
-        out += [r for r in REALISATIONS.get(f, ()) if r not in out]
-    return tuple(out)
 
 
 class InexactRealisationError(DualdobInputError):
@@ -129,7 +121,7 @@ class RealisationCheck:
                 "refused": self.refused, "reason": self.reason}
 
 
-def _cmsis_f32(q: QuantizedFilter, x: np.ndarray, form: str) -> np.ndarray:
+def _cmsis_float(q: QuantizedFilter, x: np.ndarray, form: str) -> np.ndarray:
     import cmsisdsp as dsp
 
     c = np.asarray(q.cmsis, dtype=np.float32)
@@ -138,6 +130,10 @@ def _cmsis_f32(q: QuantizedFilter, x: np.ndarray, form: str) -> np.ndarray:
         inst = dsp.arm_biquad_cascade_df2T_instance_f32()
         dsp.arm_biquad_cascade_df2T_init_f32(inst, n, c, np.zeros(2 * n, dtype=np.float32))
         return np.asarray(dsp.arm_biquad_cascade_df2T_f32(inst, x.astype(np.float32)), dtype=float)
+    if form == "f64":
+        inst64 = dsp.arm_biquad_cascade_df2T_instance_f64()
+        dsp.arm_biquad_cascade_df2T_init_f64(inst64, n, np.asarray(q.cmsis, dtype=np.float64), np.zeros(2 * n))
+        return np.asarray(dsp.arm_biquad_cascade_df2T_f64(inst64, x.astype(np.float64)), dtype=float)
     inst = dsp.arm_biquad_casd_df1_inst_f32()
     dsp.arm_biquad_cascade_df1_init_f32(inst, n, c, np.zeros(4 * n, dtype=np.float32))
     return np.asarray(dsp.arm_biquad_cascade_df1_f32(inst, x.astype(np.float32)), dtype=float)
@@ -202,7 +198,7 @@ def measure_filter(key: str, f: DiscreteFilter, realisation: str, *, x: np.ndarr
     x = test_signal() if x is None else np.asarray(x, dtype=float)
     bound = BOUNDS[realisation]
     sos = np.asarray(f.sos, dtype=float)
-    fmt = "f32" if realisation.startswith("f32") else realisation
+    fmt = realisation.split("-")[0]
     try:
         if realisation == "ref32":
             y64 = scipy.signal.sosfilt(sos, x)
@@ -212,9 +208,9 @@ def measure_filter(key: str, f: DiscreteFilter, realisation: str, *, x: np.ndarr
             q = quantize_filter(f, fmt)
             check_poles(q, f, allow_integrator=allow_integrator)
             lsb = q.coef_lsb
-            if fmt == "f32":
+            if fmt in ("f32", "f64"):
                 y64 = scipy.signal.sosfilt(sos, x)
-                y = _cmsis_f32(q, x, realisation.split("-")[1])
+                y = _cmsis_float(q, x, "f64" if fmt == "f64" else realisation.split("-")[1])
             else:
                 bits = _BITS[fmt]
                 xi = np.round(x * _fixed_scale(sos, x) * 2.0 ** bits)
@@ -268,20 +264,23 @@ class RealisabilityReport:
                 "checks": [c.to_dict() for c in self.checks]}
 
 
-def check_realisable(platform: Platform, design: Design, fmt: str = "f32", *,
+def check_realisable(platform: Platform, design: Design, fmt: str = DEFAULT_TARGET, *,
                      discrete: DiscreteDesign | None = None, x: np.ndarray | None = None) -> RealisabilityReport:
-    """Would ``dualdob export --format fmt`` accept ``design``? (the tuner's firmware goal)
+    """Would ``dualdob export --firmware-format fmt`` accept ``design``? (the tuner's firmware goal)
 
-    Measures the four observer filters (Cfa, Cfa Ga~, Cfp, Cfp Gp~ D~) in every realisation
-    that export writes with ``fmt`` (:func:`realisations_for`: the f32 CMSIS arrays and the
-    ``_REF`` arrays always, plus ``fmt``'s CMSIS kernel).
+    Measures the four observer filters (Cfa, Cfa Ga~, Cfp, Cfp Gp~ D~) in the realisations the
+    target runs (:data:`dualdob.firmware.targets.TARGETS`): ``delta-f32`` the header's ``_REF``
+    arrays in float32, ``cmsis-f32`` the CMSIS f32 DF2T and DF1 kernels, ``cmsis-f64`` the CMSIS
+    f64 DF2T kernel, ``q31``/``q15`` the CMSIS DF1 fixed-point kernels. The other arrays of the
+    header are emitted only where they pass, so they do not decide.
 
     Parameters
     ----------
     platform : Platform
     design : Design
-    fmt : {"f32", "q31", "q15", "ref32"}
-        ``"ref32"``: only the ``_REF`` realisation in float32 (export's ``--format ref32``).
+    fmt : str
+        A target name (:func:`dualdob.firmware.targets.resolve_target`; ``f32`` and ``ref32``
+        are the older names of ``cmsis-f32`` and ``delta-f32``).
     discrete : DiscreteDesign, optional
         Discretisation to use (default :func:`dualdob.discretize.discretize_design`).
     x : ndarray, optional
@@ -295,29 +294,72 @@ def check_realisable(platform: Platform, design: Design, fmt: str = "f32", *,
     --------
     >>> from dualdob.platform import load_platform
     >>> p = load_platform()
-    >>> rep = check_realisable(p, p.design("paper"), "f32")
+    >>> rep = check_realisable(p, p.design("paper"), "cmsis-f32")
     >>> rep.ok, rep.worst.key, rep.worst.realisation, len(rep.warnings)
     (True, 'CFA_GA', 'f32-df1', 2)
     """
-    if fmt not in ("f32", "q31", "q15", "ref32"):
-        raise DualdobInputError(f"--firmware-format: unsupported format {fmt!r}; choose from f32, q31, q15, ref32")
+    target = TARGETS[resolve_target(fmt)]
     dd = discrete if discrete is not None else discretize_design(platform, design)
     x = test_signal() if x is None else x
-    # ref32: the _REF realisation in float32 is the target; export leaves out the CMSIS f32
-    # arrays that fail (dualdob export --format ref32), so only it is measured
-    real = ("ref32",) if fmt == "ref32" else realisations_for((fmt,))
-    checks = [measure_filter(key, getattr(dd, attr), r, x=x) for key, attr in _DOB for r in real]
-    return RealisabilityReport(fmt, not any(c.refused for c in checks), checks)
+    checks = [measure_filter(key, getattr(dd, attr), r, x=x) for key, attr in _DOB for r in target.realisations]
+    return RealisabilityReport(target.name, not any(c.refused for c in checks), checks)
 
 
 def refusal_line(c: RealisationCheck, *, fmt: str, alternatives: Sequence[RealisationCheck] = ()) -> str:
-    """One line naming the filter, the realisation, the figure, the reason and the fix."""
+    """One line naming the filter, the realisation, the figure, the reason and the fix (``fmt``: the target)."""
     fig = f"{c.error:.2g} of the output peak" if np.isfinite(c.error) else "not representable"
     alt = [a for a in alternatives if a.ok and a.key == c.key and a.realisation != c.realisation]
     hint = (f"; the header's {alt[0].realisation} realisation is within {alt[0].error:.1g}" if alt else "")
+    other = "q31" if fmt == "q15" else ("cmsis-f64" if fmt == DEFAULT_TARGET else DEFAULT_TARGET)
     return (f"{c.key} ({c.realisation}) differs from float64 by {fig} on {TEST_SIGNAL} "
             f"(warn above {c.bound:g}, refuse above {REFUSE_FACTOR * c.bound:g}; {c.reason}){hint}; "
-            f"retune with 'dualdob tune --firmware-format {fmt}', or pass --allow-inexact to write it anyway")
+            f"retune with 'dualdob tune --firmware-format {fmt}', export with --firmware-format {other}, "
+            "or pass --allow-inexact to write it anyway")
+
+
+def model_pole_refusal(Ga_model: Any, fs_hz: float, fmt: str) -> str | None:
+    """Why the target cannot hold ``Cfa Ga~`` whatever ``Cfa`` is, or ``None`` when it can.
+
+    ``CFA_GA`` holds the observer model's own poles, which no ``Cfa`` moves. Each pole pair
+    of ``Ga~`` is mapped by Tustin at ``fs_hz`` (the prewarp of the exported filter moves it
+    by far less than the margins here) and its denominator ``z^2 + a1 z + a2`` is checked as
+    :func:`dualdob.firmware.quantize.check_poles` does, with the smallest post-shift that holds
+    ``a1, a2`` (the most favourable coefficient LSB): when a 1-LSB change of ``a1``/``a2`` can
+    reach radius 1 there, no section order or numerator scaling of any design fixes it. Only
+    the fixed-point targets can fail this (float32 holds such a pole pair; its accuracy is
+    measured on the design itself).
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> p = load_platform()
+    >>> print(model_pole_refusal(p.Ga_model, 5000.0, "q31"))
+    None
+    >>> model_pole_refusal(p.Ga_model, 5000.0, "q15").split(":")[0]
+    '--firmware-format q15'
+    """
+    target = TARGETS[resolve_target(fmt, allow_none=True)] if fmt != "none" else None
+    if target is None or target.fmt not in _BITS:
+        return None
+    bits = _BITS[target.fmt]
+    T = 1.0 / fs_hz
+    for p in np.roots(np.asarray(Ga_model.den, dtype=float)):
+        if p.imag < 0 or abs(p) == 0:
+            continue
+        z = (1 + p * T / 2) / (1 - p * T / 2)
+        a1, a2 = (-2 * z.real, abs(z) ** 2) if p.imag > 0 else (-z.real, 0.0)
+        s = 0
+        while max(abs(a1), abs(a2)) * 2.0 ** (bits - s) > 2.0 ** bits - 1:
+            s += 1
+        q = 2.0 ** (s - bits)
+        corners = [(a1 + d1, a2 + d2) for d1 in (-q, q) for d2 in ((-q, q) if a2 != 0.0 else (0.0,))]
+        reach = max(float(np.max(np.abs(np.roots([1.0, u, v] if v != 0.0 else [1.0, u])))) for u, v in corners)
+        if reach >= 1.0:
+            f0 = abs(p) / (2 * np.pi)
+            return (f"--firmware-format {target.name}: CFA_GA = Cfa Ga~ holds Ga~'s pole pair at {f0:.3g} Hz, "
+                    f"pole radius {abs(z):.6f} at {fs_hz:g} Hz, which no Cfa moves; one {target.name} coefficient LSB "
+                    f"({q:.2g}) moves it to radius {reach:.5f}: choose --firmware-format q31 or {DEFAULT_TARGET}")
+    return None
 
 
 #: Dampings at which :func:`min_notch_hz` tries the reference notch.
@@ -333,23 +375,25 @@ def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, poin
     :data:`NOTCH_DAMPINGS` on a log lattice of ``points_per_decade`` from ``f_lo_hz`` to
     ``f_hi_hz``; the result is the lowest lattice frequency from which three consecutive
     frequencies pass the refusal bound at every damping (the error is not monotonic in ``f``:
-    it depends on how the coefficients round). A notch below it puts the CMSIS direct forms of
+    it depends on how the coefficients round). A notch below it puts the target's kernels of
     ``CFA`` past the refusal level of export; the final check of the design still measures
-    the real filters. ``f_lo_hz`` when every lattice point passes (or ``fmt`` is ``"none"`` or ``"ref32"``).
+    the real filters. ``fmt`` is a target (:mod:`dualdob.firmware.targets`); ``f_lo_hz`` when
+    every lattice point passes (or ``fmt`` is ``"none"`` or ``"delta-f32"``).
 
     Examples
     --------
-    >>> 3.0 < min_notch_hz(5000.0, "f32", 0.5, 500.0) < 12.0
+    >>> 3.0 < min_notch_hz(5000.0, "cmsis-f32", 0.5, 500.0) < 12.0
     True
     """
     from dualdob.discretize import discretize
     from dualdob.lti import Rational
 
-    if fmt in ("none", "ref32"):   # the delta-form _REF holds every notch down to the band (<= 2e-6)
+    name = resolve_target(fmt, allow_none=True)
+    if name in ("none", "delta-f32"):   # the delta-form _REF holds every notch down to the band (<= 2e-6)
         return float(f_lo_hz)
     n = max(2, int(np.ceil(np.log10(f_hi_hz / f_lo_hz) * points_per_decade)) + 1)
     f = np.geomspace(f_lo_hz, f_hi_hz, n)
-    real = {"f32": ("f32-df2T", "f32-df1")}.get(fmt, (fmt,))
+    real = TARGETS[name].realisations
     x = test_signal()
     run = 0
     for i, fi in enumerate(f):   # upwards; stop at the third consecutive pass

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from dualdob.errors import SpecificationError
+from dualdob.errors import DualdobInputError, SpecificationError
 from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
 from dualdob.lti import Rational
 from dualdob.platform import Platform
@@ -115,10 +115,11 @@ class TuneSpec:
         Fallback goal, acceleration observer alone (``Cfp = 0``): in band
         ``20 log10 |E_acc / E_0| <= this`` [dB] (``inf``: reported only).
     firmware_format : str
-        ``"f32"``, ``"q31"`` or ``"q15"``: the returned design must pass the exporter's
-        measured-accuracy check for that format (:func:`dualdob.firmware.check_realisable`);
-        ``"ref32"``: the header's ``_REF`` realisation in float32 (export ``--format ref32``;
-        the notch box's lower edge is then the band's); ``"none"`` skips it.
+        The firmware target (:mod:`dualdob.firmware.targets`): the returned design must pass the
+        exporter's measured-accuracy check of the realisation that target runs
+        (:func:`dualdob.firmware.check_realisable`). ``"delta-f32"`` (default, the header's
+        ``_REF`` arrays in float32: the notch box's lower edge is the band's), ``"cmsis-f32"``,
+        ``"cmsis-f64"``, ``"q31"``, ``"q15"``; ``"none"`` skips it.
     objective : str
         ``"band"`` (the band average of ``20 log10 |E_dual/E_0|``) or ``"jitter"`` (the predicted
         line-of-sight variance under ``disturbance_psd`` plus the sensors' white noise,
@@ -153,7 +154,7 @@ class TuneSpec:
     min_disk_gm_db: float | None = None
     min_disk_pm_deg: float | None = None
     acc_only_excess_db: float = 3.0
-    firmware_format: str = "f32"
+    firmware_format: str = "delta-f32"
     objective: str = "band"
     disturbance_psd: Any = None
 
@@ -240,9 +241,13 @@ class TuneSpec:
                                      "e.g. the bundled base_rate_flat_1-20Hz.csv")
         if self.disturbance_psd is not None:
             self.disturbance_psd.check_covers(self.band_hz, "--band")
-        if self.firmware_format not in ("f32", "q31", "q15", "ref32", "none"):
-            raise SpecificationError(f"--firmware-format: unknown format {self.firmware_format!r}; "
-                                     "choose f32, q31, q15, ref32 or none")
+        from dualdob.firmware.targets import TUNE_TARGETS, resolve_target
+
+        try:
+            resolve_target(self.firmware_format, allow_none=True)
+        except DualdobInputError:
+            raise SpecificationError(f"--firmware-format: unknown target {self.firmware_format!r}; "
+                                     f"choose from {', '.join(TUNE_TARGETS)}") from None
 
     def to_dict(self) -> dict[str, Any]:
         return {"band_hz": list(self.band_hz), "family": self.family, "order": self.order,
@@ -388,6 +393,11 @@ class TuneContext:
                                                                    Cfp=Rational.constant(0.0)), fd).points.items()}
         spec.disk_alpha(alpha3)  # refuses an explicit goal that three loops miss
         bounds = notch_box(theta_bounds(2 * nyquist_hz, ccd_hz), spec, 2 * nyquist_hz)
+        from dualdob.firmware.realisability import model_pole_refusal
+
+        why = model_pole_refusal(blocks.Ga_model, 2 * nyquist_hz, spec.firmware_format)
+        if why is not None:   # before the search: no Cfa changes the poles of Ga~ inside CFA_GA
+            raise SpecificationError(why)
         return cls(blocks=blocks, spec=spec, family=family,
                    disk=Grid.build(blocks, 2 * np.pi * frequency_grid(F_DISK_LO, 0.999 * nyquist_hz, N_DISK)),
                    alpha_three=alpha3,
@@ -428,8 +438,8 @@ def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: f
     ``f_fa >= max(band_lo, f_fmt)``: the band's lower edge (a notch below the band only widens
     the region where ``|1 - Ga~ Cfa| > 1`` into it, DESIGN.md §4), and ``f_fmt`` the
     lowest notch whose pole pair the firmware format realises at the fast rate
-    (:func:`dualdob.firmware.realisability.min_notch_hz`: 8.1 Hz for f32 at 5 kHz, 4.6 Hz for
-    q31, 57 Hz for q15 with the default band and box; ``--firmware-format none`` drops it).
+    (:func:`dualdob.firmware.realisability.min_notch_hz`: 8.1 Hz for cmsis-f32 at 5 kHz, 4.6 Hz
+    for q31, 57 Hz for q15 with the default band and box; ``delta-f32`` and ``none`` drop it).
     """
     from dualdob.firmware.realisability import min_notch_hz
 
@@ -438,7 +448,7 @@ def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: f
     edge = max(edge, min_notch_hz(float(fast_hz), spec.firmware_format, min(edge, 0.5), float(hi)))
     if edge >= hi:
         raise SpecificationError(f"--firmware-format {spec.firmware_format}: no notch frequency up to the search box's "
-                                 f"top {hi:g} Hz is realisable at {fast_hz:g} Hz; choose a wider format (f32 or q31)")
+                                 f"top {hi:g} Hz is realisable at {fast_hz:g} Hz; choose --firmware-format delta-f32 or q31")
     out = dict(bounds)
     out["f_fa_hz"] = (float(edge), float(hi))
     return out
