@@ -1,4 +1,4 @@
-"""The price of each tuning goal of issue 15, and the jitter budget: writes docs/goals.md.
+"""The price of each tuning goal, and the jitter budget: writes docs/goals.md.
 
 Run: ``.venv/bin/python bench/goals_price.py [--out docs/goals.md] [--json out.json]``
 (~1-2 min: eight tuning runs and the simulated jitter of three designs, 4 seeds each).
@@ -6,9 +6,14 @@ Run: ``.venv/bin/python bench/goals_price.py [--out docs/goals.md] [--json out.j
 On the reference platform with its own models (``--model platform``), band 1-20 Hz:
 
 * the default run (every default goal) and the same run with each new goal dropped in turn
-  (disk margins, ACC-only fallback, firmware format) and with all of them dropped (the tuner
-  before issue 15), each with its band average, disk margins at u / r_a / v, ACC-only worst
-  excess, firmware check and jitter budget; also the q31 and q15 firmware formats;
+  (disk margins, ACC-only fallback, firmware target) and with all of them dropped (the tuner
+  without them), each with its band average, disk margins at u / r_a / v, ACC-only worst
+  excess, white-noise LOS RMS, Cfa = 0 stability, firmware check and jitter budget; also every
+  other firmware target (``--firmware-format cmsis-f32``, the default before the delta-form
+  target, ``cmsis-f64``, ``q31``, ``q15``);
+* the trades of the default target against ``cmsis-f32`` on an identified model (the demo's:
+  stepped-sine sweep of the simulated platform, seed 0), on that model and on the simulated
+  platform's true plant;
 * band-tuned vs jitter-tuned designs (``--objective jitter``) under the bundled spectrum
   (``data/base_rate_flat_1-20Hz.csv``): predicted budget per contribution and the simulated
   line-of-sight RMS (multi-rate loop, random-phase multisine of the PSD + white sensor noise,
@@ -47,9 +52,8 @@ def _run(platform, spec, label, stages=None):  # noqa: ANN001, ANN202
     hist = list(r.inner.history_db)
     from dualdob.firmware import check_realisable
 
-    fw = check_realisable(run.inputs.platform, r.design, "f32")
-    cm = max(c.error for c in fw.checks if c.realisation.startswith("f32"))
-    ref = max(c.error for c in fw.checks if c.realisation == "ref32")
+    cm = max(c.error for c in check_realisable(run.inputs.platform, r.design, "cmsis-f32").checks)
+    ref = max(c.error for c in check_realisable(run.inputs.platform, r.design, "delta-f32").checks)
     return {"label": label, "band_average_db": r.evaluation.band_average_db, "minimised_db": r.evaluation.cost_db,
             "worst_inband_db": r.evaluation.worst_inband_db, "theta": r.theta.to_dict(),
             "disk_pm_deg": {p: gr["disk_margins"]["design"][p]["phase_margin_deg"] for p in ("u", "r_a", "v")},
@@ -57,9 +61,58 @@ def _run(platform, spec, label, stages=None):  # noqa: ANN001, ANN202
             "acc_only_db": gr["fallback"]["acc_only"]["design"]["worst_db"],
             "cfa_off_stable": gr["fallback"].get("cfa_off", {}).get("stable"),
             "firmware_ok": gr["firmware"].get("ok"), "notch_box_hz": gr.get("notch_box_hz"),
+            "noise_db": _noise_db(run.inputs.platform, r.design),
             "jitter": gr.get("jitter"), "design": r.design, "cmsis_f32_err": cm, "ref32_err": ref,
             "cone_start_db": hist[0] if hist else None, "cone_end_db": hist[-1] if hist else None,
             "time_s": time.perf_counter() - t0}
+
+
+def _noise_db(platform, design):  # noqa: ANN001, ANN202
+    from dualdob.loops.noise import noise_budget
+
+    return float(20 * np.log10(noise_budget(platform, design).rms_rad / noise_budget(platform, None).rms_rad))
+
+
+def trades(platform, design, band_hz):  # noqa: ANN001, ANN202
+    """Every goal's figure of ``design`` with ``platform``'s plant (a model, or the true plant)."""
+    from dataclasses import replace as dc_replace
+
+    from dualdob.app.demo import improvement_db
+    from dualdob.discretize import discretize_design
+    from dualdob.loops.algebra import LoopBlocks
+    from dualdob.loops.analysis import dense_grid_hz
+    from dualdob.loops.diskmargin import disk_margins
+    from dualdob.sim import multirate_stability
+    from dualdob.sim.loop import zero_filter
+    from dualdob.tuning.goalsreport import acc_only_excess
+
+    _, avg, worst = improvement_db(platform, design, [], band_hz, n_band=2000)
+    dm = disk_margins(LoopBlocks.from_platform(platform, design), dense_grid_hz(platform))
+    dd = discretize_design(platform, design)
+    fs = platform.rates.fast_hz
+    off = dc_replace(dd, Cfa=zero_filter("Cfa", fs), CfaGa=zero_filter("CfaGa", fs))
+    return {"band_average_db": avg, "worst_inband_db": worst,
+            "disk_pm_deg": {p: dm[p].phase_margin_deg for p in ("u", "r_a", "v")},
+            "disk_gm_db": {p: dm[p].gain_margin_db for p in ("u", "r_a", "v")},
+            "noise_db": _noise_db(platform, design), "acc_only_db": acc_only_excess(platform, design, band_hz)["worst_db"],
+            "stable": bool(multirate_stability(platform, design).stable),
+            "cfa_off_stable": bool(multirate_stability(platform, design, discrete=off).stable)}
+
+
+def identified_trades(p, base):  # noqa: ANN001, ANN202
+    """The default target against cmsis-f32 on the demo's identified model: model and true plant."""
+    from dualdob.app import api
+
+    model = api.identify(api.simulate_sweep(p, seed=0), platform=p).model
+    out = []
+    for target in ("cmsis-f32", "delta-f32"):
+        print(f"tuning on the identified model: --firmware-format {target}", file=sys.stderr)
+        tuned = api.tune(model, platform=p, band_hz=base.band_hz, firmware_format=target)
+        nominal = tuned.run.inputs.platform
+        d = tuned.design
+        out.append({"target": target, "theta": tuned.run.result.theta.to_dict(),
+                    "model": trades(nominal, d, base.band_hz), "true plant": trades(p, d, base.band_hz)})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,11 +136,12 @@ def main(argv: list[str] | None = None) -> int:
         ("without the disk-margin goals", replace(base, **off_disk)),
         ("without the ACC-only fallback goal", replace(base, acc_only_excess_db=float("inf"))),
         ("without the firmware goal (--firmware-format none)", replace(base, firmware_format="none")),
-        ("without all three (the tuner before issue 15)", replace(base, acc_only_excess_db=float("inf"),
+        ("without all three (the tuner without these goals)", replace(base, acc_only_excess_db=float("inf"),
                                                                    firmware_format="none", **off_disk)),
+        ("--firmware-format cmsis-f32 (the default before)", replace(base, firmware_format="cmsis-f32")),
+        ("--firmware-format cmsis-f64", replace(base, firmware_format="cmsis-f64")),
         ("--firmware-format q31", replace(base, firmware_format="q31")),
         ("--firmware-format q15", replace(base, firmware_format="q15")),
-        ("--firmware-format ref32 (the `_REF` realisation in float32)", replace(base, firmware_format="ref32")),
         ("--objective jitter", replace(base, objective="jitter")),
     ]
     res = []
@@ -100,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     for label, spec in (runs[0], runs[3], runs[-1]):
         print(f"tuning with the cone programs: {label}", file=sys.stderr)
         cone_runs.append(_run(p, spec, label, Stages(certify="cone", certify_iter=3)))
+    ident = identified_trades(p, base)
     band, jit = res[0], res[-1]
     sims = {}
     designs = {"three loops": None, "paper": p.design("paper")}
@@ -114,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         v = verify_jitter(p, d, psd, seeds=(0, 1, 2, 3), duration_s=20.0)
         sims[k] = {row.structure: row for row in v.rows}
 
-    L = ["# Tuning goals: disk margins, fallback modes, firmware, jitter (issue 15)", "",
+    L = ["# Tuning goals: disk margins, fallback modes, firmware, jitter", "",
          "Generated by `bench/goals_price.py` (do not edit by hand; rerun it). Reference platform, its own models",
          "(`dualdob tune --band 1-20Hz --model platform`), 4 local refinements per run. The goals, their options",
          "and defaults:", "",
@@ -127,31 +182,54 @@ def main(argv: list[str] | None = None) -> int:
          " `abs(Da) abs(P3) <= 10^(3/20) abs(P0)` on the band grid |",
          "| stable with `Cfa = 0`, `Cfp` on | (`--small-gain-margin`) | small-gain ratio `abs(Cfp (D B - Gp~ D~ A0))/abs(P3) <= 0.5`"
          " | row on the wide grid; exact multi-rate check of the loop with CFA, CFA_GA zeroed |",
-         "| firmware realisability | `--firmware-format f32/q31/q15/ref32/none` | f32 | notch search box lower edge"
-         " (`min_notch_hz`; ref32: the band's); exact check: every exported realisation measured against float64"
-         " (ref32: the `_REF` realisation in float32 only), refused above 10x the bound (export's own check) |",
+         "| firmware realisability | `--firmware-format delta-f32/cmsis-f32/cmsis-f64/q31/q15/none` | delta-f32 (the"
+         " header's `_REF` arrays in float32) | notch search box lower edge (`min_notch_hz`; delta-f32: the band's);"
+         " exact check: the target's realisation measured against float64, refused above 10x the bound (export's own"
+         " check); q15: refused before the search when `Ga~`'s poles are beyond it |",
          "| LOS jitter | `--objective jitter`, `--disturbance-psd FILE` | band | integral goal (minimised, or"
          " reported when a PSD is given) |", "",
          "## Price of each goal on the band metric", "",
          "| run | band average [dB] | worst in band [dB] | disk PM u / r_a / v [deg] | disk GM v [dB] |"
-         " ACC-only worst [dB] | notch box [Hz] | f_fa [Hz] | jitter [urad] | CMSIS f32 / `_REF` error |",
-         "|---|---|---|---|---|---|---|---|---|---|"]
+         " noise [dB] | ACC-only worst [dB] | Cfa = 0 | notch box [Hz] | f_fa [Hz] | jitter [urad] |"
+         " CMSIS f32 / `_REF` error |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in res:
         if "error" in r:
-            L.append(f"| {r['label']} | refused: {r['error']} | | | | | | | | |")
+            L.append(f"| {r['label']} | refused: {r['error']} | | | | | | | | | | |")
             continue
         jt = r["jitter"]["budgets"][r["design"].name]["total_urad"] if r.get("jitter") else float("nan")
         nb = r["notch_box_hz"] or [float("nan")] * 2
         L.append(f"| {r['label']} | {r['band_average_db']:+.2f} | {r['worst_inband_db']:+.2f} | "
                  + " / ".join(f"{r['disk_pm_deg'][q]:.1f}" for q in ("u", "r_a", "v"))
-                 + f" | {r['disk_gm_db']['v']:.2f} | {r['acc_only_db']:+.2f} | {nb[0]:.3g}-{nb[1]:.3g} |"
+                 + f" | {r['disk_gm_db']['v']:.2f} | {r['noise_db']:+.2f} | {r['acc_only_db']:+.2f} |"
+                   f" {'stable' if r['cfa_off_stable'] else 'UNSTABLE'} | {nb[0]:.3g}-{nb[1]:.3g} |"
                    f" {r['theta']['f_fa_hz']:.3g} | {jt:.2f} | {r['cmsis_f32_err']:.1e} / {r['ref32_err']:.1e} |")
-    L += ["", "The last column is the worst measured error (of the output peak, 4000 samples of seeded white noise) of"
-          " the four observer filters through the CMSIS f32 direct forms and through the header's own `_REF`"
-          " realisation (the one its `_acc_dob_step`/`_pos_dob_step` run). The f32 goal is the CMSIS direct forms'"
-          " limit: a firmware that runs `_REF` needs none of it: `--firmware-format ref32` checks only `_REF` in"
-          " float32 and `dualdob export --format ref32` writes the header with the CMSIS f32 arrays that fail"
-          " left out (docs/firmware.md), at the band average of the `ref32` row.", "",
+    L += ["", "Noise: the white-noise line-of-sight RMS over three loops' (`dualdob.loops.noise`). The last column is"
+          " the worst measured error (of the output peak, 4000 samples of seeded white noise) of the four observer"
+          " filters through the CMSIS f32 direct forms and through the header's own `_REF` realisation (the one its"
+          " `_acc_dob_step`/`_pos_dob_step` run, the default target). The CMSIS f32 direct forms cannot hold a notch"
+          " below about 8 Hz at 5 kHz: as the target (`--firmware-format cmsis-f32`, the default before) they clip"
+          " the notch box; the default `delta-f32` target costs nothing against `--firmware-format none`, and"
+          " `dualdob export` writes its header with the CMSIS arrays that fail their check left out, named"
+          " (docs/firmware.md).", ""]
+    L += ["## The default target against cmsis-f32, on an identified model and on the true plant", "",
+          "Tuned on the demo's identified model (stepped-sine sweep of the simulated reference platform, seed 0;"
+          " `dualdob demo`), every default goal but the firmware target; each design evaluated on that model and on"
+          " the simulated platform's true plant (its Ga, and the velocity loop it closes), 2000 band points, 4000"
+          " dense points for the disk margins, the exact multi-rate loop for stability:", "",
+          "| target | plant | f_fa [Hz] | band average [dB] | worst in band [dB] | disk PM u / r_a / v [deg] |"
+          " disk GM u / r_a / v [dB] | noise [dB] | ACC-only worst [dB] | stable | Cfa = 0 |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for it in ident:
+        for plant in ("model", "true plant"):
+            t = it[plant]
+            L.append(f"| {it['target']} | {plant} | {it['theta']['f_fa_hz']:.3g} | {t['band_average_db']:+.2f} |"
+                     f" {t['worst_inband_db']:+.2f} | "
+                     + " / ".join(f"{t['disk_pm_deg'][q]:.1f}" for q in ("u", "r_a", "v")) + " | "
+                     + " / ".join(f"{t['disk_gm_db'][q]:.2f}" for q in ("u", "r_a", "v"))
+                     + f" | {t['noise_db']:+.2f} | {t['acc_only_db']:+.2f} | {'yes' if t['stable'] else 'NO'} |"
+                       f" {'stable' if t['cfa_off_stable'] else 'UNSTABLE'} |")
+    L += ["",
           "Three loops: disk PM 61.4 / 62.6 / 43.7 deg (GM 7.38 dB at v); the paper's design: 52.0 / 56.9 /"
           " 30.9 deg, ACC-only +3.65 dB at 5.5 Hz (these from `dualdob analyze`, tests/test_diskmargin.py).", ""]
     L += ["## Which solver finds the design", "",
@@ -187,8 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.out).write_text("\n".join(L))
     print(f"wrote {a.out}", file=sys.stderr)
     if a.json:
-        Path(a.json).write_text(json.dumps([{k: v for k, v in r.items() if k != "design"} for r in res], indent=1,
-                                           default=str))
+        Path(a.json).write_text(json.dumps({"runs": [{k: v for k, v in r.items() if k != "design"} for r in res],
+                                            "identified": ident}, indent=1, default=str))
     return 0
 
 
