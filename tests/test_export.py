@@ -19,9 +19,9 @@ from dualdob.discretize import DiscreteFilter, discretize_design
 from dualdob.errors import DualdobInputError, DualdobWarning
 from dualdob.firmware import (
     BOUNDS,
-    TARGETS,
     DOB_FILTERS,
     REFUSE_FACTOR,
+    TARGETS,
     CoefficientOverflowError,
     SectionStabilityError,
     UnsupportedFormatError,

@@ -161,8 +161,9 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
         plot_errors(out / "errors.png", run.verified)
         run.files += [out / "verify.json", out / "errors.png"]
     with _Stage("export the observers to a C header"):
-        # "warn": the demo shows the figures of every realisation even where export would refuse
-        run.export = api.export(run.tuned.design, platform=platform, path=out / "dualdob_coeffs.h", on_inexact="warn")
+        # the header `dualdob export` writes: the default target's realisation checked, every other
+        # CMSIS array that fails its check left out and named (the tuner's goal is that target)
+        run.export = api.export(run.tuned.design, platform=platform, path=out / "dualdob_coeffs.h")
         run.files.append(out / "dualdob_coeffs.h")
     with _Stage("rejection figure"):
         plot_rejection(out / "rejection.png", platform, shown_designs(platform, run.tuned.design), band_hz=band_hz,

@@ -133,9 +133,11 @@ def plot_rejection(path: str | Path, platform: Platform, shown: Sequence[ShownDe
 
 # ------------------------------------------------------------------------------------ fallback modes
 def fallback_grid_hz(platform: Platform, band_hz: tuple[float, float], n: int = 600) -> np.ndarray:
-    """The band and a decade either side of it [Hz] (at most 0.9 x the fast Nyquist frequency)."""
+    """The band and a decade either side of it [Hz] (at most 0.9 x the fast Nyquist frequency),
+    with the band's edges on the grid (a design's worst in-band point may sit on an edge)."""
     hi = min(band_hz[1] * 10.0, platform.rates.fast_hz / 2 * 0.9)
-    return np.geomspace(band_hz[0] / 10.0, hi, n)
+    f = np.geomspace(band_hz[0] / 10.0, hi, n)
+    return np.unique(np.concatenate([f, [b for b in band_hz if f[0] <= b <= f[-1]]]))
 
 
 def fallback_figure(platform: Platform, shown: Sequence[ShownDesign], band_hz: tuple[float, float], *,

@@ -30,7 +30,15 @@ from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .creference import render_reference
-from .quantize import QuantizedFilter, SectionStabilityError, check_poles, fixed_point_error_bound, parse_formats, quantize_filter, stage_l1_gains
+from .quantize import (
+    QuantizedFilter,
+    SectionStabilityError,
+    check_poles,
+    fixed_point_error_bound,
+    parse_formats,
+    quantize_filter,
+    stage_l1_gains,
+)
 from .realisability import (
     REFUSE_FACTOR,
     TEST_SIGNAL,
@@ -499,7 +507,7 @@ def _comment_block(exp: FirmwareExport) -> str:
         lines.append(f"  {ef.key:7s} {ef.filter.fs_hz:g} Hz, {ef.num_stages} stage(s), {ef.filter.method}")
         for fmt in exp.formats:
             if fmt not in ef.formats:
-                lines.append(f"    {fmt}: left out ({ef.left_out[fmt][:120]})")
+                lines.append(f"    {fmt}: left out ({ef.left_out[fmt]})")
                 continue
             q = ef.formats[fmt]
             s = f"    {fmt}: radius {ef.worst_radius[fmt]:.6f}, response error {ef.response_error[fmt]:.2e}"
