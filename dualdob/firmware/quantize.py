@@ -341,7 +341,7 @@ def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None, *,
             if rw >= 1.0:
                 raise SectionStabilityError(
                     f"{name}: stage {k}: the pole beside the integrator (radius {abs(a2):.6g}) is too close to the "
-                    f"unit circle for {fmt} (1 LSB = {q:.3g}); use a wider format (q31 or f32) for this filter")
+                    f"unit circle for {fmt} (1 LSB = {q:.3g}); use a wider format (q31, cmsis-f32 or delta-f32) for this filter")
             continue
         r0 = _max_root_radius(a1, a2)
         da1, da2 = (a1, a2) if designed is None else (float(designed[k, 4]), float(designed[k, 5]))
@@ -353,7 +353,7 @@ def check_poles(qf: QuantizedFilter, original: DiscreteFilter | None = None, *,
             raise SectionStabilityError(
                 f"{name}: stage {k} pole radius {rd:.6g} is too close to the unit circle for {fmt} "
                 f"(1 - r = {1 - rd:.2g}; a 1-LSB change of a1/a2, {q:.3g}, reaches radius {rw:.6g}; "
-                f"{_why_not(qf, da1, da2)}); use a wider format (q31 or f32) for this filter")
+                f"{_why_not(qf, da1, da2)}); use a wider format (q31, cmsis-f32 or delta-f32) for this filter")
     return worst
 
 
