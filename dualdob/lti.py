@@ -13,12 +13,13 @@ what makes ``Cfp * Gp~`` proper and free of the integrator of ``Gp~`` (DESIGN.md
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["Rational", "balanced_ss", "parse_rational"]
+__all__ = ["Rational", "balanced_ss", "parse_rational", "parse_expression"]
 
 
 def _trim(c: np.ndarray) -> np.ndarray:
@@ -194,25 +195,45 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
 
 
 def parse_rational(obj: Any, *, where: str) -> Rational:
-    """Build a :class:`Rational` from ``{"num": [...], "den": [...]}`` (file format).
+    """Build a proper :class:`Rational` from a table or an expression in ``s``.
 
-    An optional key ``scale`` multiplies the numerator (the sensor scale factor of a
-    normalised controller, DESIGN.md §3).
+    Two spellings, one parser (files and command line alike):
+
+    * a table ``{"num": [...], "den": [...]}`` (file format), coefficients in descending
+      powers of s; an optional key ``scale`` multiplies the numerator (the sensor scale factor
+      of a normalised controller, DESIGN.md §3);
+    * a string: an expression in the Laplace variable ``s`` with numbers, ``+ - * /``,
+      ``^`` (whole powers), parentheses and implicit products, e.g.
+      ``"107 (0.0003 s + 1) / ((0.67 s + 1)(0.00019 s + 1))"``; a bracketed list is a
+      polynomial in descending powers of s, so ``"[0.1, 0.5] / [1, 1]"`` is num/den lists.
 
     Parameters
     ----------
-    obj : mapping
-        The parsed table.
+    obj : mapping or str
+        The parsed table, or the expression.
     where : str
-        Location used in error messages (e.g. ``"platform.toml: controllers.Cv"``).
+        Location used in error messages (e.g. ``"platform.toml: controllers.Cv"``, ``"--ca"``).
 
     Raises
     ------
     ValueError
         With a message naming ``where`` and the expected form.
+
+    Examples
+    --------
+    >>> g = parse_rational("5 (3.8 s + 1)/(s + 1)", where="--cp")
+    >>> g.num.tolist(), g.den.tolist()
+    ([19.0, 5.0], [1.0, 1.0])
+    >>> parse_rational("[0.1, 0.5] / [1, 1]", where="--cv").num.tolist()
+    [0.1, 0.5]
     """
+    if isinstance(obj, str):
+        g = parse_expression(obj, where=where)
+        _check_proper(g, where)
+        return g
     if not isinstance(obj, Mapping):
-        raise ValueError(f"{where}: expected a table with 'num' and 'den' lists, got {type(obj).__name__}")
+        raise ValueError(f"{where}: expected a table with 'num' and 'den' lists or an expression in s "
+                         f"such as {_EXPR_EXAMPLE!r}, got {type(obj).__name__}")
     missing = [k for k in ("num", "den") if k not in obj]
     if missing:
         raise ValueError(f"{where}: missing key '{missing[0]}' (expected 'num' and 'den' lists, descending powers of s)")
@@ -234,9 +255,175 @@ def parse_rational(obj: Any, *, where: str) -> Rational:
     if not np.any(coeffs["den"]):
         raise ValueError(f"{where}.den: the denominator is identically zero")
     g = Rational(coeffs["num"] * float(scale), coeffs["den"])
+    _check_proper(g, where)
+    return g
+
+
+def _check_proper(g: Rational, where: str) -> None:
     if not g.is_proper:
         raise ValueError(
             f"{where}: improper transfer function (numerator degree {g.num.size - 1} > denominator degree "
             f"{g.den.size - 1}); add poles so that it is proper"
         )
+
+
+# ---------------------------------------------------------------------------- expressions
+_EXPR_EXAMPLE = "107 (0.0003 s + 1) / ((0.67 s + 1)(0.00019 s + 1))"
+_TOKEN = re.compile(r"\s*(?:(?P<num>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)|(?P<op>[-+*/^()\[\],])|(?P<s>s)(?![A-Za-z_]))")
+
+
+def _tokens(text: str, where: str) -> list[tuple[str, str, int]]:
+    out, i = [], 0
+    while i < len(text):
+        if text[i:].strip() == "":
+            break
+        m = _TOKEN.match(text, i)
+        if m is None:
+            j = len(text) - len(text[i:].lstrip())
+            raise ValueError(f"{where}: cannot read {text[j:j + 12]!r} at character {j + 1} of {text!r}; write an "
+                             f"expression in s such as {_EXPR_EXAMPLE!r} or num/den lists '[0.1, 0.5] / [1, 1]'")
+        kind = m.lastgroup or ""
+        out.append((kind, m.group(kind), m.start(kind)))
+        i = m.end()
+    out.append(("end", "", len(text)))
+    return out
+
+
+class _Parser:
+    """Recursive descent over ``expr := term (('+'|'-') term)*``, ``term := unary (('*'|'/'|
+    juxtaposition) unary)*``, ``unary := ('+'|'-') unary | power``, ``power := atom ('^' int)?``,
+    ``atom := number | s | '(' expr ')' | '[' number (',' number)* ']'``."""
+
+    def __init__(self, text: str, where: str) -> None:
+        self.text, self.where = text, where
+        self.toks = _tokens(text, where)
+        self.i = 0
+
+    def fail(self, expected: str) -> ValueError:
+        kind, val, pos = self.toks[self.i]
+        got = "the end" if kind == "end" else repr(val)
+        return ValueError(f"{self.where}: expected {expected} at character {pos + 1} of {self.text!r}, found {got}; "
+                          f"write e.g. {_EXPR_EXAMPLE!r} or '[0.1, 0.5] / [1, 1]'")
+
+    def peek(self) -> tuple[str, str]:
+        return self.toks[self.i][0], self.toks[self.i][1]
+
+    def take(self, val: str) -> bool:
+        if self.toks[self.i][1] == val and self.toks[self.i][0] == "op":
+            self.i += 1
+            return True
+        return False
+
+    def parse(self) -> Rational:
+        if self.peek()[0] == "end":
+            raise self.fail("a transfer function")
+        g = self.expr()
+        if self.peek()[0] != "end":
+            raise self.fail("an operator or the end")
+        return g
+
+    def expr(self) -> Rational:
+        g = self.term()
+        while True:
+            if self.take("+"):
+                g = g + self.term()
+            elif self.take("-"):
+                g = g - self.term()
+            else:
+                return g
+
+    def term(self) -> Rational:
+        g = self.unary()
+        while True:
+            kind, val = self.peek()
+            if self.take("*"):
+                g = g * self.unary()
+            elif self.take("/"):
+                pos = self.toks[self.i][2]
+                h = self.unary()
+                if h.is_zero:
+                    raise ValueError(f"{self.where}: division by zero at character {pos + 1} of {self.text!r}")
+                g = Rational(np.polymul(g.num, h.den), np.polymul(g.den, h.num))._cancel_origin()
+            elif kind in ("num", "s") or (kind == "op" and val in "(["):
+                g = g * self.unary()       # juxtaposition: "107 (0.0003 s + 1)"
+            else:
+                return g
+
+    def unary(self) -> Rational:
+        if self.take("-"):
+            return -self.unary()
+        if self.take("+"):
+            return self.unary()
+        return self.power()
+
+    def power(self) -> Rational:
+        g = self.atom()
+        if self.take("^"):
+            kind, val = self.peek()
+            if kind != "num" or not val.isdigit():
+                raise self.fail("a whole power such as 2")
+            self.i += 1
+            out = Rational.constant(1.0)
+            for _ in range(int(val)):
+                out = out * g
+            return out
+        return g
+
+    def atom(self) -> Rational:
+        kind, val = self.peek()
+        if kind == "num":
+            self.i += 1
+            return Rational.constant(float(val))
+        if kind == "s":
+            self.i += 1
+            return Rational.s()
+        if self.take("("):
+            g = self.expr()
+            if not self.take(")"):
+                raise self.fail("')'")
+            return g
+        if self.take("["):
+            coeffs = [self.signed_number()]
+            while self.take(","):
+                coeffs.append(self.signed_number())
+            if not self.take("]"):
+                raise self.fail("',' or ']'")
+            return Rational(np.array(coeffs), np.ones(1))
+        raise self.fail("a number, s, '(' or '['")
+
+    def signed_number(self) -> float:
+        sign = -1.0 if self.take("-") else 1.0
+        if sign > 0:
+            self.take("+")
+        kind, val = self.peek()
+        if kind != "num":
+            raise self.fail("a number")
+        self.i += 1
+        return sign * float(val)
+
+
+def parse_expression(text: str, *, where: str) -> Rational:
+    """A :class:`Rational` from an expression in ``s`` (see :func:`parse_rational`), proper or not.
+
+    Raises
+    ------
+    ValueError
+        Unreadable text (naming the character), division by zero, an identically zero
+        denominator, or non-finite coefficients.
+
+    Examples
+    --------
+    >>> parse_expression("2000 * 0.5 (0.2 s + 1)/(s + 1)", where="--cv").num.tolist()
+    [200.0, 1000.0]
+    >>> parse_expression("1/(s (0.0006 s + 1)(0.003 s + 1))", where="Gp").den.tolist()
+    [1.8e-06, 0.0036, 1.0, 0.0]
+    """
+    try:
+        g = _Parser(str(text), where).parse()
+    except (FloatingPointError, OverflowError):
+        raise ValueError(f"{where}: coefficients of {text!r} are not finite") from None
+    except ValueError as exc:
+        if str(exc).startswith(where):
+            raise
+        raise ValueError(f"{where}: {exc} in {text!r}") from None
     return g
