@@ -16,9 +16,14 @@ Written by ``dualdob identify``, read by ``dualdob tune``. Layout::
             "frf": {"freq_hz": [...], "re": [...], "im": [...], "variance": [...] | null,
                     "coherence": [...] | null}},
      "Gp": {... same, params T1, T2 [s] (+ K, delay) ...},
+     "platform": {"name": "reference", "controllers_hash": "b686c890fc43e8aa", "file": "..."},
      "diagnostics": {...}}                                # free-form (warnings, cross-checks)
 
-Either of ``Ga`` and ``Gp`` may be absent (a file from one experiment only).
+Either of ``Ga`` and ``Gp`` may be absent (a file from one experiment only). ``platform`` names
+the platform the rig ran with when it was measured and a hash of its controllers Ca, Cv, Cp
+(:func:`dualdob.platform.controllers_hash`): the velocity experiment runs through them, so a
+model is only valid with the same controllers. Files written before it was recorded have no
+``platform`` and still load (``ModelFile.platform`` is then ``None``).
 """
 
 from __future__ import annotations
@@ -36,7 +41,8 @@ from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
 from .sweepfile import FRFData
 
-__all__ = ["MODEL_SCHEMA", "MODEL_VERSION", "Param", "FittedModel", "ModelFile", "load_model", "write_model"]
+__all__ = ["MODEL_SCHEMA", "MODEL_VERSION", "Param", "FittedModel", "ModelFile", "load_model", "write_model",
+           "platform_stamp"]
 
 MODEL_SCHEMA = "dualdob.model"
 MODEL_VERSION = 1
@@ -115,13 +121,30 @@ class FittedModel:
 
 @dataclass(frozen=True)
 class ModelFile:
-    """A ``model.json``: the fitted ``Ga`` and/or ``Gp`` and free-form diagnostics."""
+    """A ``model.json``: the fitted ``Ga`` and/or ``Gp``, free-form diagnostics, and the platform
+    the rig was measured with (:func:`platform_stamp`; ``None`` in files written without it)."""
 
     Ga: FittedModel | None
     Gp: FittedModel | None
     source: str = ""
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
     path: str = ""
+    platform: Mapping[str, str] | None = None
+
+
+def platform_stamp(platform: Any) -> dict[str, str]:
+    """``{"name", "controllers_hash", "file"}`` of a :class:`~dualdob.platform.Platform`, the
+    ``platform`` entry of a model file.
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> sorted(platform_stamp(load_platform()))
+    ['controllers_hash', 'file', 'name']
+    """
+    from .platform import controllers_hash
+
+    return {"name": str(platform.name), "controllers_hash": controllers_hash(platform), "file": str(platform.source)}
 
 
 def write_model(path: str | Path, model: ModelFile) -> None:
@@ -134,6 +157,8 @@ def write_model(path: str | Path, model: ModelFile) -> None:
         m = getattr(model, name)
         if m is not None:
             doc[name] = m.to_json()
+    if model.platform is not None:
+        doc["platform"] = dict(model.platform)
     doc["diagnostics"] = dict(model.diagnostics)
     write_json_atomic(path, doc)
 
@@ -225,4 +250,9 @@ def load_model(path: str | Path) -> ModelFile:
     if ga is None and gp is None:
         raise ModelFileError(f"{src}: holds neither a Ga nor a Gp model")
     diag = doc.get("diagnostics", {})
-    return ModelFile(Ga=ga, Gp=gp, source=str(doc.get("source", "")), diagnostics=diag if isinstance(diag, dict) else {}, path=src)
+    stamp = doc.get("platform")
+    if stamp is not None and not (isinstance(stamp, dict) and all(isinstance(stamp.get(k), str) for k in ("name", "controllers_hash"))):
+        raise ModelFileError(f"{src}: platform: expected {{'name': ..., 'controllers_hash': ...}} (strings); "
+                             "re-run 'dualdob identify' or remove the entry")
+    return ModelFile(Ga=ga, Gp=gp, source=str(doc.get("source", "")), diagnostics=diag if isinstance(diag, dict) else {},
+                     path=src, platform=None if stamp is None else {k: str(v) for k, v in stamp.items()})

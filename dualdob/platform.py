@@ -34,6 +34,9 @@ __all__ = [
     "Platform",
     "load_platform",
     "reference_platform_path",
+    "controllers_hash",
+    "check_block",
+    "check_rates",
 ]
 
 
@@ -216,6 +219,29 @@ class Platform:
         return replace(self, **changes)
 
 
+def controllers_hash(platform: Platform) -> str:
+    """A short hash of the platform's controllers Ca, Cv, Cp (16 hex digits of a sha256).
+
+    What a model identified on the rig depends on (the velocity experiment runs through Ca and
+    Cv; the position loop through Cp). Each block is normalised to a monic denominator and its
+    coefficients rounded to 12 significant digits, so the same controller written in another
+    way (scaled num and den, a ``scale`` key, an expression) hashes the same.
+
+    Examples
+    --------
+    >>> controllers_hash(load_platform()) == controllers_hash(load_platform())
+    True
+    """
+    import hashlib
+    import json
+
+    doc = {}
+    for name in ("Ca", "Cv", "Cp"):
+        g = getattr(platform, name).normalized()
+        doc[name] = [[float(f"{x:.12g}") for x in g.num], [float(f"{x:.12g}") for x in g.den]]
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def reference_platform_path() -> Path:
     """Path of the bundled reference platform file (DESIGN.md §3)."""
     return Path(str(resources.files("dualdob.data").joinpath("reference_platform.toml")))
@@ -256,6 +282,42 @@ def _integer(tab: Mapping[str, Any], key: str, where: str, *, minimum: int = 0, 
     return int(val)
 
 
+def check_block(g: Rational, where: str, *, allow_origin: bool = False) -> Rational:
+    """Refuse an unstable block (a single pole at s = 0 allowed with ``allow_origin``).
+
+    Raises
+    ------
+    PlatformFileError
+        Naming ``where`` and the offending pole.
+    """
+    p = g.poles()
+    bad = p[p.real >= 0] if not allow_origin else p[(p.real >= 0) & (abs(p) > 1e-12)]
+    if bad.size:
+        raise PlatformFileError(
+            f"{where}: unstable transfer function (pole at {bad[0]:.4g} rad/s); "
+            "every block must have poles with negative real part"
+            + (" (a single integrator at s = 0 is allowed here)" if allow_origin else "")
+        )
+    if allow_origin and int(sum(abs(p) <= 1e-12)) > 1:
+        raise PlatformFileError(f"{where}: more than one pole at s = 0")
+    return g
+
+
+def check_rates(fast: float, ccd: float, latency_frames: int, where: str) -> Rates:
+    """Rates of a multi-rate loop: ``ccd <= fast`` and ``fast / ccd`` a whole number.
+
+    Raises
+    ------
+    PlatformFileError
+    """
+    if ccd > fast:
+        raise PlatformFileError(f"{where}: ccd_hz ({ccd:g}) must not exceed fast_hz ({fast:g})")
+    ratio = fast / ccd
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise PlatformFileError(f"{where}: fast_hz / ccd_hz = {ratio:g} must be a whole number (multi-rate loop)")
+    return Rates(fast, ccd, latency_frames)
+
+
 def _tf(tab: Mapping[str, Any], key: str, where: str, *, stable: bool, allow_origin: bool = False,
         allow_zero: bool = False) -> Rational:
     if key not in tab:
@@ -267,16 +329,7 @@ def _tf(tab: Mapping[str, Any], key: str, where: str, *, stable: bool, allow_ori
     if g.is_zero and not allow_zero:
         raise PlatformFileError(f"{where}.{key}: the numerator is identically zero")
     if stable:
-        p = g.poles()
-        bad = p[p.real >= 0] if not allow_origin else p[(p.real >= 0) & (abs(p) > 1e-12)]
-        if bad.size:
-            raise PlatformFileError(
-                f"{where}.{key}: unstable transfer function (pole at {bad[0]:.4g} rad/s); "
-                "every block must have poles with negative real part"
-                + (" (a single integrator at s = 0 is allowed here)" if allow_origin else "")
-            )
-        if allow_origin and int(sum(abs(p) <= 1e-12)) > 1:
-            raise PlatformFileError(f"{where}.{key}: more than one pole at s = 0")
+        check_block(g, f"{where}.{key}", allow_origin=allow_origin)
     return g
 
 
@@ -327,12 +380,7 @@ def load_platform(path: str | Path | None = None) -> Platform:
     fast = _number(rates_t, "fast_hz", w)
     ccd = _number(rates_t, "ccd_hz", w)
     lat = _integer(rates_t, "ccd_latency_frames", w)
-    if ccd > fast:
-        raise PlatformFileError(f"{w}: ccd_hz ({ccd:g}) must not exceed fast_hz ({fast:g})")
-    ratio = fast / ccd
-    if abs(ratio - round(ratio)) > 1e-9:
-        raise PlatformFileError(f"{w}: fast_hz / ccd_hz = {ratio:g} must be a whole number (multi-rate loop)")
-    rates = Rates(fast, ccd, lat)
+    rates = check_rates(fast, ccd, lat, w)
 
     plant_t = _table(doc, "plant", src)
     Ga = _tf(plant_t, "Ga", f"{src}: plant", stable=True)

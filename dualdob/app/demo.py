@@ -102,7 +102,7 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
     """
     from dualdob.atomic import write_json_atomic, write_text_atomic
     from dualdob.errors import DualdobInputError
-    from dualdob.modelfile import write_model
+    from dualdob.modelfile import platform_stamp, write_model
     from dualdob.sim.plots import plot_errors
     from dualdob.sysid.plot import plot_fit
 
@@ -142,7 +142,8 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
     with _Stage("identify Ga and Gp"):
         run.ident = api.identify(run.sweep, platform=platform)
         # the model records where it comes from (the report's "identified from" line)
-        model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {seed})")
+        model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {seed})",
+                        platform=platform_stamp(platform))
         run.ident = replace(run.ident, model=model)
         write_model(out / "model.json", model)
         plot_fit(out / "fit.png", run.ident.identification)

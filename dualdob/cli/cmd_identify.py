@@ -96,7 +96,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
       dualdob identify --merge sweep.h5 rig.uff
       dualdob identify robot_arm.dat --fs 100 --excitation multisine --period 1024 --band-ga 5-7
     """
-    from dualdob.modelfile import write_model
+    from dualdob.modelfile import platform_stamp, write_model
     from dualdob.platform import load_platform
     from dualdob.sysid import identify
     from dualdob.sysid.matfile import parse_var_options
@@ -162,7 +162,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
 
         vfrf = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
         diag["validation"] = validate(model, val_src.sweep, vfrf, source=str(validate_path))
-    model = replace(model, diagnostics=diag)
+    model = replace(model, diagnostics=diag, platform=platform_stamp(platform))
     res = replace(res, model=model)
     if plot_path:
         from dualdob.sysid.plot import plot_fit

@@ -12,6 +12,10 @@ band       ``1-20Hz``, ``1Hz-20Hz``, ``0.5-2kHz``,      (low, high) in Hz
            ``500Hz-2kHz``, ``1..20``, ``1 to 20 Hz``
 ========== ============================================ ======================
 
+Transfer functions (``--ca``, ``--ga``, ...) are read by the one rational parser of the files,
+:func:`dualdob.lti.parse_rational`, through :func:`parse_transfer`: an expression in ``s``
+(``"107 (0.0003 s + 1) / ((0.67 s + 1)(0.00019 s + 1))"``) or num/den lists (``"[0.1, 0.5] / [1, 1]"``).
+
 A unit written once after the band applies to both ends (``0.5-2kHz`` is 500-2000 Hz); a unit
 on each end applies to that end. Units are SI: ``Hz``, ``kHz``, ``mHz`` (millihertz), ``MHz``;
 ``s``, ``ms``, ``us`` (or ``µs``), ``ns``. Letter case is ignored except for ``mHz``/``MHz``.
@@ -34,12 +38,13 @@ from __future__ import annotations
 import math
 import re
 from decimal import Decimal
+from typing import Any
 
 import numpy as np
 
 from dualdob.errors import SpecificationError
 
-__all__ = ["parse_quantity", "parse_band", "parse_freqs"]
+__all__ = ["parse_quantity", "parse_band", "parse_freqs", "parse_transfer"]
 
 # Units as powers of ten, applied in decimal so that "0.35ms" is exactly the float 0.00035.
 _FREQ_UNITS = {"hz": 0, "khz": 3}
@@ -189,3 +194,24 @@ def parse_freqs(text: str, option: str = "--freqs") -> np.ndarray:
         q = p if (m is None or m.group(2) or not unit) else p + unit
         vals.append(parse_quantity(q, "frequency", option))
     return np.array(vals)
+
+
+def parse_transfer(text: str, option: str) -> Any:
+    """A proper transfer function given on the command line (:func:`dualdob.lti.parse_rational`).
+
+    Raises
+    ------
+    SpecificationError
+        Naming the option, where the text stops making sense, and an example.
+
+    Examples
+    --------
+    >>> parse_transfer("5 (3.8 s + 1)/(s + 1)", "--cp").num.tolist()
+    [19.0, 5.0]
+    """
+    from dualdob.lti import parse_rational
+
+    try:
+        return parse_rational(str(text), where=option)
+    except ValueError as exc:
+        raise SpecificationError(str(exc)) from None

@@ -17,7 +17,7 @@ import os
 import resource
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -102,7 +102,7 @@ def run_unit(task: UnitTask) -> UnitOutcome:
     with tempfile.TemporaryDirectory(prefix="dualdob-fleet-") as tmp, threadpool_limits(1):
         src_dir = str(Path(task.sweep_source).parent)
         try:
-            from dualdob.modelfile import write_model
+            from dualdob.modelfile import platform_stamp, write_model
             from dualdob.platform import load_platform
             from dualdob.sweepfile import read_sweep
 
@@ -125,7 +125,7 @@ def run_unit(task: UnitTask) -> UnitOutcome:
                                      f"has {', '.join(sweep.experiments)}")
             stage = "identify"
             ident = api.identify(sweep, platform=platform, gp_form=task.options.get("gp_form", "auto"))
-            model = ident.model
+            model = replace(ident.model, platform={**platform_stamp(platform), "file": task.platform_name or "bundled"})
             mp = Path(tmp) / "model.json"
             write_model(mp, model)
             out.files["model.json"] = mp.read_text(encoding="utf-8")

@@ -24,7 +24,8 @@ from dualdob.sweepfile import FRFData
 from .families import ga_form_params
 from .problem import REPORT_FREQS_HZ, dense_check
 
-__all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document", "predicted_noise"]
+__all__ = ["ModelInputs", "resolve_models", "check_model_platform", "synthetic_model_file", "design_document",
+           "predicted_noise"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         return ModelInputs(platform, platform.model_delay_s, None, None, "platform")
     mf = load_model(model) if isinstance(model, str) else model
     src = mf.path or "model"
+    check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
     if mf.Ga is None or mf.Gp is None:
         missing = "Ga" if mf.Ga is None else "Gp"
         raise ModelFileError(f"{src}: holds no {missing} model; tuning needs both (run 'dualdob identify' on a sweep "
@@ -77,6 +79,40 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
     return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src)
+
+
+def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: bool = True) -> None:
+    """Refuse a model identified with other controllers than ``platform``'s.
+
+    The velocity experiment runs through the rig's Ca and Cv, so ``Gp~`` (and the cross-check of
+    ``Ga~``) hold only with them; the model file records the platform's name and
+    :func:`~dualdob.platform.controllers_hash`. A file without that record (written before it
+    existed) is accepted with one warning line, since nothing can be checked.
+
+    Raises
+    ------
+    ModelFileError
+        Naming both platforms and the fix.
+    """
+    import warnings
+
+    from dualdob.errors import DualdobWarning
+    from dualdob.platform import controllers_hash
+
+    src = mf.path or "model"
+    if mf.platform is None:
+        if warn_unrecorded:
+            warnings.warn(DualdobWarning(f"{src} does not record the platform it was identified on; it is taken to match "
+                                         f"platform '{platform.name}' (re-run 'dualdob identify --platform FILE' to record it)"),
+                          stacklevel=3)
+        return
+    here = controllers_hash(platform)
+    if mf.platform.get("controllers_hash") != here:
+        theirs = mf.platform.get("file") or "its platform file"
+        raise ModelFileError(f"{src}: identified on platform '{mf.platform.get('name')}' (controllers "
+                             f"{mf.platform.get('controllers_hash')}), not on platform '{platform.name}' (controllers {here}): "
+                             f"the model holds only with the controllers it was measured through; pass --platform {theirs}, "
+                             f"or re-identify the rig's sweep with this --platform")
 
 
 def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: float | None = None,

@@ -565,7 +565,7 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
     with threadpool_limits(limits=1, user_api="blas"):
         ev0 = evaluate(ctx, THREE_LOOPS_THETA, *_zero(ctx.family))
         if not ev0.feasible:
-            raise SpecificationError(_diagnose(ctx))
+            raise SpecificationError(_diagnose(ctx, platform))
         starts = stage_starts(ctx, starts_extra or [], stages, budget, log)
         n_log = len(log)
         found = stage_refine(ctx, starts, budget, log, slsqp=stages.refine, iters=stages.refine_iter,
@@ -591,11 +591,15 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
                             "refused_because": detail.get("refused_because", "unstable")})
     if final is None or design is None:
         if not refused:
-            raise SpecificationError(_diagnose(ctx))
+            raise SpecificationError(_diagnose(ctx, platform))
         other = [r["refused_because"] for r in refused if r["refused_because"] != "unstable"]
         if other:
             raise SpecificationError(f"every optimised design was refused; the best: {other[0]}")
         rho = refused[0].get("spectral_radius") or float("nan")
+        three = three_loops_unstable(platform)
+        if three:
+            raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral "
+                                      f"radius {rho:.4g} per CCD frame), {three}")
         raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral "
                                   f"radius {rho:.4g} per CCD frame); increase --small-gain-margin or the "
                                   "--robust-* set")
@@ -606,14 +610,33 @@ def tune(ctx: TuneContext, *, platform: Platform, design_models: dict[str, Any],
                       time.perf_counter() - t0, log)
 
 
-def _diagnose(ctx: TuneContext) -> str:
-    """Name the binding constraint of an infeasible specification and what to relax."""
+def three_loops_unstable(platform: Platform) -> str:
+    """A clause naming the platform's controllers when its three loops alone (no observers) are
+    unstable in the multi-rate loop with the nominal plant; empty when they are stable."""
+    from dualdob.sim import multirate_stability
+
+    ms = multirate_stability(platform, None)
+    if ms.stable:
+        return ""
+    return (f"and so are the three loops without observers (spectral radius {ms.spectral_radius:.4g}): the platform's "
+            f"controllers Ca, Cv, Cp ({platform.source or platform.name}) do not stabilise this plant, the likely cause; "
+            "design them for it with 'dualdob platform init --from MODEL --design-loops' and pass --platform")
+
+
+def _diagnose(ctx: TuneContext, platform: Platform | None = None) -> str:
+    """Name the binding constraint of an infeasible specification and what to relax; when the three
+    loops alone miss it, name the platform's controllers as the likely cause."""
     ev = evaluate(ctx, THREE_LOOPS_THETA, *_zero(ctx.family))
     k, v = min(((k, v) for k, v in ev.values.items() if v.get("margin") is not None), key=lambda kv: kv[1]["margin"])
     if v["margin"] < 0:
         where = f" at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
+        cause = ""
+        if platform is not None:
+            cause = (f"; the three loops alone miss it, so the platform's controllers Ca, Cv, Cp "
+                     f"({platform.source or platform.name}) are the likely cause: check them with 'dualdob platform check' "
+                     "or design them for this plant with 'dualdob platform init --design-loops'")
         return (f"infeasible specification: even without observers (three loops) the constraint '{k}' is "
-                f"{v['value']:.3g} > {v['limit']:.3g}{where}; relax {OPTION_OF.get(k, 'it')}")
+                f"{v['value']:.3g} > {v['limit']:.3g}{where}; relax {OPTION_OF.get(k, 'it')}{cause}")
     return "infeasible specification: no member of the family satisfies every constraint; relax " \
            "--max-inband-excess-db or --acc-dob-limit"
 

@@ -1,0 +1,220 @@
+"""A platform file from what the rig's engineer has (``dualdob platform init``).
+
+Inputs, as a :class:`InitRequest`: the plant (``Ga~`` and, where identified, ``Gp~`` from a
+``model.json``, or transfer functions), the loop and CCD rates and latency, and either the rig's
+own controllers Ca, Cv, Cp or stated crossovers to design them for
+(:func:`dualdob.loops.loopdesign.design_loops`). Sensor noise the engineer does not give is
+the reference platform's, marked DEFAULT in the file.
+
+The plant in the written file is the model (``plant.Ga = model.Ga = Ga~``): the tools know
+nothing better about the rig than its identified model. Without an identified ``Gp~``, the file's
+``Gp~`` is derived from ``Ga~`` and the controllers, ``Gp~ = (1/s) w/v`` with the velocity object
+``w/v`` of :func:`dualdob.sysid.synthetic.velocity_object`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Mapping
+
+from dualdob.errors import PlatformFileError, SpecificationError
+from dualdob.loops.loopdesign import LoopDesign, LoopSummary, check_crossovers, design_loops, loop_summary
+from dualdob.lti import Rational
+from dualdob.platform import Actuator, Platform, check_block, check_rates, load_platform
+from dualdob.platformtoml import NOISE_UNITS, PlatformNotes, format_rational, platform_toml
+
+__all__ = ["InitRequest", "InitResult", "build_platform"]
+
+
+@dataclass(frozen=True)
+class InitRequest:
+    """What ``platform init`` is given.
+
+    Attributes
+    ----------
+    name : str
+        Platform name (``[platform] name``).
+    fast_hz, ccd_hz : float
+        Fast loop and CCD rates [Hz].
+    ccd_latency_frames : int
+        CCD latency [frames].
+    Ga, Gp : Rational or None
+        ``Ga~`` [rad/s^2 per V] and ``Gp~`` [rad per rad/s]; ``Gp`` ``None``: derived.
+    plant_source : str
+        Where ``Ga``/``Gp`` come from (for the file's comments), e.g. ``"model.json"``.
+    Gp_delay_s : float
+        Fitted dead time of ``Gp~`` [s] (model file); added to the observer delay in whole frames.
+    controllers : dict of str to Rational
+        ``Ca``, ``Cv``, ``Cp`` given by the user (all three, or none with ``design``).
+    controller_text : dict of str to str
+        The expressions they were given as (comments).
+    design : bool
+        Design the controllers (``--design-loops``).
+    crossovers_hz : dict of str to float
+        Stated crossovers of the loops to design (missing ones: the defaults from the rates).
+    noise : dict of str to float
+        :class:`~dualdob.platform.SensorNoise` fields given; the others are defaults.
+    description : str
+    """
+
+    name: str
+    fast_hz: float
+    ccd_hz: float
+    ccd_latency_frames: int
+    Ga: Rational | None
+    Gp: Rational | None = None
+    plant_source: str = ""
+    Gp_delay_s: float = 0.0
+    controllers: Mapping[str, Rational] = field(default_factory=dict)
+    controller_text: Mapping[str, str] = field(default_factory=dict)
+    design: bool = False
+    crossovers_hz: Mapping[str, float] = field(default_factory=dict)
+    noise: Mapping[str, float] = field(default_factory=dict)
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class InitResult:
+    """The platform, its file's text, and what its loops achieve.
+
+    Attributes
+    ----------
+    platform : Platform
+    text : str
+        The TOML file.
+    summary : LoopSummary
+        Crossovers, disk margins and multi-rate stability of the three loops.
+    design : LoopDesign or None
+        With ``--design-loops``.
+    notes : list of str
+        What the file took as default or derived (printed by the command).
+    """
+
+    platform: Platform
+    text: str
+    summary: LoopSummary
+    design: LoopDesign | None
+    notes: list[str]
+
+
+def _derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
+    from dualdob.sysid.synthetic import velocity_object
+
+    return velocity_object(Ga, Ca, Cv) * Rational([1.0], [1.0, 0.0])
+
+
+def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0) -> InitResult:
+    """Assemble, check and render the platform of ``req``.
+
+    Raises
+    ------
+    SpecificationError, PlatformFileError
+        An item that cannot make a platform (named, with the fix): no plant, an improper or
+        unstable block, rates that are not whole multiples, a latency or crossovers the loops
+        cannot reach, a loop design that misses the margins, given controllers whose three loops
+        are unstable in the multi-rate loop.
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> ref = load_platform()
+    >>> r = build_platform(InitRequest("copy", 5000.0, 100.0, 2, ref.Ga_model, ref.Gp_model,
+    ...                    controllers={"Ca": ref.Ca, "Cv": ref.Cv, "Cp": ref.Cp}))
+    >>> r.summary.stable, r.platform.rates.ratio
+    (True, 50)
+    """
+    for opt, v in (("--fast-hz", req.fast_hz), ("--ccd-hz", req.ccd_hz)):
+        if not (math.isfinite(v) and v > 0):
+            raise SpecificationError(f"{opt}: {v!r} must be a positive rate in Hz")
+    if req.ccd_latency_frames < 0:
+        raise SpecificationError(f"--ccd-latency-frames: {req.ccd_latency_frames} must be a whole number >= 0")
+    try:
+        rates = check_rates(req.fast_hz, req.ccd_hz, int(req.ccd_latency_frames), "--fast-hz / --ccd-hz")
+    except PlatformFileError as exc:
+        raise SpecificationError(f"{exc}; choose rates whose ratio is a whole number (e.g. 2000 and 50)") from None
+    if req.Ga is None:
+        raise SpecificationError("platform init needs the plant: --from model.json (an identified Ga~) or --ga EXPR")
+    src = req.plant_source or "the plant"
+    if req.Ga.is_zero or not req.Ga.is_proper:
+        raise SpecificationError(f"{src}: Ga~ must be proper and non-zero")
+    check_block(req.Ga, f"{src}: Ga~")
+    if req.Gp is not None:
+        check_block(req.Gp, f"{src}: Gp~", allow_origin=True)
+    given = {k: v for k, v in req.controllers.items() if v is not None}
+    if req.design and given:
+        raise SpecificationError(f"--design-loops designs Ca, Cv and Cp; do not also give {', '.join('--' + k.lower() for k in given)}")
+    if not req.design and set(given) != {"Ca", "Cv", "Cp"}:
+        missing = [f"--{k.lower()}" for k in ("Ca", "Cv", "Cp") if k not in given]
+        raise SpecificationError(f"missing {', '.join(missing)}: give the rig's three controllers (--ca, --cv, --cp) "
+                                 "or --design-loops to design them")
+    for k, g in given.items():
+        check_block(g, f"--{k.lower()}", allow_origin=(k != "Ca"))
+        if g.is_zero:
+            raise SpecificationError(f"--{k.lower()}: the controller is identically zero")
+    unknown = set(req.noise) - set(NOISE_UNITS)
+    if unknown:
+        raise SpecificationError(f"unknown noise entries {sorted(unknown)}")
+    ref = load_platform()
+    noise = replace(ref.noise, **dict(req.noise)) if req.noise else ref.noise
+    lat = int(req.ccd_latency_frames)
+    extra = req.Gp_delay_s * req.ccd_hz
+    model_delay = lat + int(round(extra))
+    notes: list[str] = []
+    if extra > 0:
+        notes.append(f"Gp~ dead time {1e3 * req.Gp_delay_s:.3g} ms from {src}: the position observer's delay is "
+                     f"{model_delay} frames (latency {lat} + {int(round(extra))})")
+    placeholder = ref.Ca, ref.Cv, ref.Cp
+    base = Platform(
+        name=req.name, Ga=req.Ga, Ga_model=req.Ga, Gp_model=req.Gp if req.Gp is not None else Rational([1.0], [1.0, 0.0]),
+        model_delay_frames=model_delay, Ca=given.get("Ca", placeholder[0]), Cv=given.get("Cv", placeholder[1]),
+        Cp=given.get("Cp", placeholder[2]), rates=rates, noise=noise, actuator=Actuator(), designs={}, source=req.name,
+    )
+    block_notes: dict[str, str] = {}
+    design = None
+    if req.design:
+        from dualdob.loops.loopdesign import default_crossovers_hz
+
+        targets = {**default_crossovers_hz(rates.fast_hz, rates.ccd_hz), **dict(req.crossovers_hz)}
+        check_crossovers(targets, rates.fast_hz, rates.ccd_hz, base.delay_s)
+        design = design_loops(base, targets, gm_db=gm_db, pm_deg=pm_deg)
+        base = base.with_changes(Ca=design.Ca, Cv=design.Cv, Cp=design.Cp)
+        if not design.summary.meets(gm_db, pm_deg):
+            s = design.summary
+            worst = min(s.margins.points.values(), key=lambda m: m.alpha)
+            raise SpecificationError(
+                f"--design-loops: no controller of the searched shapes reaches {gm_db:g} dB / {pm_deg:g} deg at every break "
+                f"point with crossovers {targets['acceleration']:g} / {targets['velocity']:g} / {targets['position']:g} Hz "
+                f"(best: {worst.gain_margin_db:.2f} dB / {worst.phase_margin_deg:.1f} deg at {worst.point}"
+                f"{'' if s.stable else ', unstable in the multi-rate loop'}); lower --crossover-a/-v/-p")
+        for k, loop in (("Ca", "acceleration"), ("Cv", "velocity"), ("Cp", "position")):
+            block_notes[f"controllers.{k}"] = (f"designed for a {targets[loop]:g} Hz {loop} crossover "
+                                               f"(platform init --design-loops): {format_rational(getattr(base, k), 5)}")
+    else:
+        for k in ("Ca", "Cv", "Cp"):
+            block_notes[f"controllers.{k}"] = f"given: {req.controller_text.get(k) or format_rational(given[k], 6)}"
+    if req.Gp is None:
+        base = base.with_changes(Gp_model=_derived_gp(req.Ga, base.Ca, base.Cv))
+        block_notes["model.Gp"] = "Gp~ = (1/s) w/v, derived from Ga~ and Ca, Cv (no identified Gp~), v [rad/s] -> angle [rad]"
+        notes.append("Gp~ derived from Ga~ and the controllers Ca, Cv (no identified Gp~ given)")
+    else:
+        block_notes["model.Gp"] = f"Gp~ from {src}, v [rad/s] -> angle [rad]"
+    block_notes["plant.Ga"] = f"true plant = the model Ga~ from {src} (the best knowledge of the rig), u [V] -> a [rad/s^2]"
+    block_notes["model.Ga"] = f"Ga~ from {src}, u [V] -> a [rad/s^2]"
+    defaults = frozenset(f for f in NOISE_UNITS if f not in req.noise)
+    if defaults:
+        notes.append(f"sensor noise: {len(defaults)} of {len(NOISE_UNITS)} entries are the reference platform's defaults "
+                     "(marked DEFAULT in the file; replace them with the sensors' datasheet figures)")
+    summary = loop_summary(base) if design is None else design.summary
+    if not summary.stable:
+        raise SpecificationError(
+            f"the three loops with the given controllers are unstable in the multi-rate loop (spectral radius "
+            f"{summary.spectral_radius:.4g} per CCD frame): check --ca, --cv, --cp against the plant, or use --design-loops")
+    header = (f"dualdob platform '{req.name}', written by 'dualdob platform init'.",
+              f"Plant from {src}; rates {rates.fast_hz:g} Hz / {rates.ccd_hz:g} Hz, CCD latency {lat} frame(s).",
+              "Controllers: " + ("designed by --design-loops for the crossovers below." if req.design
+                                 else "the rig's own (--ca, --cv, --cp)."))
+    text = platform_toml(base, PlatformNotes(header=header, blocks=block_notes, noise_defaults=defaults,
+                                             description=req.description or f"platform '{req.name}' from {src}"))
+    return InitResult(base, text, summary, design, notes)
+

@@ -1,0 +1,227 @@
+"""``dualdob platform``: write a platform file for a rig (``init``) and check one (``check``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import click
+
+from dualdob.errors import SpecificationError
+
+from .options import echo_json, json_option, shown_path
+from .quantities import parse_quantity, parse_transfer
+
+__all__ = ["command"]
+
+#: Noise options -> SensorNoise field.
+_NOISE_OPTIONS = {
+    "accel_noise_density": "--accel-noise-density",
+    "accel_bias_instability": "--accel-bias-random-walk",
+    "gyro_arw": "--gyro-arw",
+    "gyro_bias_instability": "--gyro-bias-random-walk",
+    "ccd_noise_rms": "--ccd-noise-rms",
+}
+
+
+@click.group("platform")
+def command() -> None:
+    """Describe a rig once: write a platform file (init), check one (check).
+
+    \b
+    Examples:
+      dualdob platform init --from model.json --fast-hz 2000 --ccd-hz 50 --ccd-latency-frames 1 --design-loops -o rig.toml
+      dualdob platform init --from model.json --fast-hz 5000 --ccd-hz 100 --ccd-latency-frames 2 \\
+          --ca "107 (0.0003 s + 1) / ((0.67 s + 1)(0.00019 s + 1))" --cv "[200, 1000] / [1, 1]" --cp "5 (3.8 s + 1)/(s + 1)"
+      dualdob platform check rig.toml
+    """
+
+
+def _summary_lines(summary: Any, targets: dict[str, float] | None, gm_db: float, pm_deg: float) -> list[str]:
+    from dualdob.loops.diskmargin import BREAK_POINTS
+    from dualdob.loops.loopdesign import LOOPS
+
+    out = ["three loops (no observers), nominal plant:",
+           "  loop           target [Hz]   crossover [Hz]"]
+    for k in LOOPS:
+        t = "" if targets is None else f"{targets[k]:.4g}"
+        x = summary.crossovers_hz[k]
+        out.append(f"  {k:<14} {t:>11}   {x:>14.4g}" if math.isfinite(x) else f"  {k:<14} {t:>11}   {'none':>14}")
+    out.append(f"  balanced disk margins (goal {gm_db:g} dB / {pm_deg:g} deg at each break point):")
+    for p in BREAK_POINTS:
+        m = summary.margins[p]
+        ok = m.gain_margin_db >= gm_db and m.phase_margin_deg >= pm_deg
+        out.append(f"    {p:<4} {m.gain_margin_db:6.2f} dB  {m.phase_margin_deg:5.1f} deg  at {m.freq_hz:8.4g} Hz"
+                   f"  {'ok' if ok else 'BELOW GOAL'}")
+    verdict = "stable" if summary.stable else "UNSTABLE"
+    out.append(f"  multi-rate loop: {verdict} (spectral radius {summary.spectral_radius:.6g} per CCD frame)")
+    return out
+
+
+def _positive(value: float | None, option: str) -> float | None:
+    if value is None:
+        return None
+    if not (math.isfinite(value) and value >= 0):
+        raise SpecificationError(f"{option}: {value!r} must be a finite number >= 0")
+    return float(value)
+
+
+@command.command("init")
+@click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default="platform.toml", show_default=True,
+              help="Platform file to write.")
+@click.option("--name", default=None, help="Platform name (default: the output file's stem).")
+@click.option("--from", "model_path", type=click.Path(dir_okay=False), default=None,
+              help="model.json from 'dualdob identify': its Ga~ (and Gp~ where identified) describe the plant.")
+@click.option("--ga", "ga_text", default=None, help="Ga~ as a transfer function instead of --from, e.g. \"2 s^2/(s^2 + 30 s + 1700)\".")
+@click.option("--gp", "gp_text", default=None, help="Gp~ with --ga (default: derived from Ga~, Ca, Cv).")
+@click.option("--fast-hz", "fast_hz", required=True, help="Rate of the accelerometer, gyro and fast loops, e.g. 2kHz.")
+@click.option("--ccd-hz", "ccd_hz", required=True, help="CCD frame rate (fast-hz / ccd-hz a whole number), e.g. 50Hz.")
+@click.option("--ccd-latency-frames", "latency", type=int, required=True, help="CCD latency [whole frames].")
+@click.option("--ca", "ca_text", default=None,
+              help="Acceleration-loop controller, e.g. \"107 (0.0003 s + 1) / ((0.67 s + 1)(0.00019 s + 1))\".")
+@click.option("--cv", "cv_text", default=None,
+              help="Velocity-loop controller (with its sensor scale factor), e.g. \"[200, 1000] / [1, 1]\".")
+@click.option("--cp", "cp_text", default=None, help="Position-loop controller, e.g. \"5 (3.8 s + 1)/(s + 1)\".")
+@click.option("--design-loops", is_flag=True, help="Design Ca, Cv, Cp for the crossovers below (disk margins >= 6 dB / 30 deg).")
+@click.option("--crossover-a", default=None, help="Acceleration-loop crossover (default fast-hz/50).")
+@click.option("--crossover-v", default=None, help="Velocity-loop crossover (default fast-hz/125, at least 4x the position one).")
+@click.option("--crossover-p", default=None, help="Position-loop crossover (default ccd-hz/40).")
+@click.option("--accel-noise-density", type=float, default=None, help="Accelerometer white noise [(rad/s^2)/sqrt(Hz)].")
+@click.option("--accel-bias-random-walk", type=float, default=None, help="Accelerometer bias random walk [(rad/s^2)/sqrt(s)].")
+@click.option("--gyro-arw", type=float, default=None, help="Gyro angle random walk [(rad/s)/sqrt(Hz)].")
+@click.option("--gyro-bias-random-walk", type=float, default=None, help="Gyro bias random walk [(rad/s)/sqrt(s)].")
+@click.option("--ccd-noise-rms", type=float, default=None, help="CCD centroid noise per frame [rad rms].")
+@json_option
+def init(output: str, name: str | None, model_path: str | None, ga_text: str | None, gp_text: str | None, fast_hz: str,
+         ccd_hz: str, latency: int, ca_text: str | None, cv_text: str | None, cp_text: str | None, design_loops: bool,
+         crossover_a: str | None, crossover_v: str | None, crossover_p: str | None, accel_noise_density: float | None,
+         accel_bias_random_walk: float | None, gyro_arw: float | None, gyro_bias_random_walk: float | None,
+         ccd_noise_rms: float | None, as_json: bool) -> None:
+    """Write a commented platform file (TOML, with units) for a rig.
+
+    The plant comes from an identified model (--from model.json) or transfer functions (--ga,
+    --gp); the controllers are the rig's own (--ca, --cv, --cp, in the syntax of the examples or
+    num/den lists "[b1, b0] / [a1, a0]") or designed for stated crossovers (--design-loops).
+    Sensor noise not given is the reference platform's, marked DEFAULT in the file. The three
+    loops are checked in the exact multi-rate loop before anything is written.
+
+    \b
+    Example:
+      dualdob platform init --from model.json --fast-hz 2kHz --ccd-hz 50 --ccd-latency-frames 1 --design-loops -o rig.toml
+    """
+    from dualdob.app.platforminit import InitRequest, build_platform
+    from dualdob.atomic import write_text_atomic
+    from dualdob.platform import controllers_hash, load_platform
+
+    fast = parse_quantity(fast_hz, "frequency", "--fast-hz")
+    ccd = parse_quantity(ccd_hz, "frequency", "--ccd-hz")
+    if model_path and (ga_text or gp_text):
+        raise SpecificationError("give the plant once: --from model.json or --ga/--gp, not both")
+    if gp_text and not ga_text:
+        raise SpecificationError("--gp needs --ga (or --from model.json for both)")
+    Ga = Gp = None
+    gp_delay = 0.0
+    source = "--ga"
+    notes: list[str] = []
+    if model_path:
+        from dualdob.modelfile import load_model
+        from dualdob.sniff import expect
+
+        expect(model_path, {"model"}, "platform init --from")
+        mf = load_model(model_path)
+        if mf.Ga is None:
+            raise SpecificationError(f"{model_path}: holds no Ga model; identify the acceleration experiment "
+                                     "('dualdob identify') or give --ga")
+        Ga, source = mf.Ga.tf, model_path
+        if mf.Gp is not None:
+            Gp, gp_delay = mf.Gp.tf, float(mf.Gp.delay_s)
+        stamp = mf.platform
+    else:
+        stamp = None
+        if ga_text:
+            Ga = parse_transfer(ga_text, "--ga")
+            Gp = parse_transfer(gp_text, "--gp") if gp_text else None
+    ctl_text = {"Ca": ca_text, "Cv": cv_text, "Cp": cp_text}
+    ctl = {k: parse_transfer(v, f"--{k.lower()}") for k, v in ctl_text.items() if v is not None}
+    xo: dict[str, float] = {}
+    for loop, text, opt in (("acceleration", crossover_a, "--crossover-a"), ("velocity", crossover_v, "--crossover-v"),
+                            ("position", crossover_p, "--crossover-p")):
+        if text is not None:
+            if not design_loops:
+                raise SpecificationError(f"{opt} states a crossover to design for; add --design-loops")
+            xo[loop] = parse_quantity(text, "frequency", opt)
+    given = {"accel_noise_density": accel_noise_density, "accel_bias_instability": accel_bias_random_walk,
+             "gyro_arw": gyro_arw, "gyro_bias_instability": gyro_bias_random_walk, "ccd_noise_rms": ccd_noise_rms}
+    noise = {k: v for k, v in ((k, _positive(v, _NOISE_OPTIONS[k])) for k, v in given.items()) if v is not None}
+    pname = name or Path(output).stem
+    req = InitRequest(name=pname, fast_hz=fast, ccd_hz=ccd, ccd_latency_frames=latency, Ga=Ga, Gp=Gp,
+                      plant_source=source, Gp_delay_s=gp_delay, controllers=ctl,
+                      controller_text={k: v for k, v in ctl_text.items() if v}, design=design_loops, crossovers_hz=xo,
+                      noise=noise)
+    res = build_platform(req)
+    if Gp is not None and stamp is not None:
+        if stamp.get("controllers_hash") != controllers_hash(res.platform):
+            # the identified Gp~ ran through the controllers of the rig's old platform: with other
+            # controllers it no longer describes the velocity loop; derive it from Ga~ instead
+            res = build_platform(replace(req, Gp=None, Gp_delay_s=0.0))
+            notes.append(f"the identified Gp~ of {model_path} was measured through platform '{stamp.get('name')}''s "
+                         "controllers; with these controllers it is derived from Ga~ and Ca, Cv instead")
+    write_text_atomic(output, res.text)
+    load_platform(output)           # what was written reads back (the loader's own checks)
+    if stamp is not None and stamp.get("controllers_hash") != controllers_hash(res.platform):
+        notes.append(f"{model_path} was identified with other controllers: tune on this platform's own models with "
+                     f"'dualdob tune --model platform --platform {output}'")
+    if as_json:
+        echo_json({"output": output, "name": pname, "summary": res.summary.to_dict(),
+                   "targets_hz": None if res.design is None else res.design.targets_hz,
+                   "controllers_hash": controllers_hash(res.platform), "notes": res.notes + notes})
+        return
+    r = res.platform.rates
+    click.echo(f"wrote {output}: platform '{pname}', {r.fast_hz:g} Hz / {r.ccd_hz:g} Hz, CCD latency "
+               f"{r.ccd_latency_frames} frame(s); plant from {source}")
+    from dualdob.platformtoml import format_rational
+
+    for k in ("Ca", "Cv", "Cp"):
+        click.echo(f"  {k} = {format_rational(getattr(res.platform, k), 5)}")
+    for line in _summary_lines(res.summary, None if res.design is None else res.design.targets_hz, 6.0, 30.0):
+        click.echo(line)
+    for n in res.notes + notes:
+        click.echo(f"note: {n}")
+
+
+@command.command("check")
+@click.argument("platform_file", type=click.Path(dir_okay=False))
+@json_option
+def check(platform_file: str, as_json: bool) -> None:
+    """Validate a platform file and print its three loops' crossovers and margins.
+
+    Checks what the loader checks (every block proper and stable, units, rates a whole
+    multiple), then the three loops without observers in the exact multi-rate loop: an unstable
+    loop is an error (exit 2). Margins below 6 dB / 30 deg are reported, not refused.
+
+    \b
+    Example:
+      dualdob platform check dualdob/data/gimbal_platform.toml
+    """
+    from dualdob.loops.loopdesign import loop_summary
+    from dualdob.platform import controllers_hash, load_platform
+    from dualdob.sniff import expect
+
+    expect(platform_file, {"platform"}, "platform check")
+    p = load_platform(platform_file)
+    s = loop_summary(p)
+    if not s.stable:
+        raise SpecificationError(f"{platform_file}: the three loops (no observers) are unstable in the multi-rate loop "
+                                 f"(spectral radius {s.spectral_radius:.4g} per CCD frame); change controllers Ca, Cv, Cp "
+                                 "or design them with 'dualdob platform init --design-loops'")
+    if as_json:
+        echo_json({"platform": p.name, "file": platform_file, "controllers_hash": controllers_hash(p), **s.to_dict()})
+        return
+    r = p.rates
+    click.echo(f"{shown_path(platform_file)}: platform '{p.name}', {r.fast_hz:g} Hz / {r.ccd_hz:g} Hz "
+               f"({r.ratio} fast steps per frame), CCD latency {r.ccd_latency_frames} frame(s) "
+               f"(loop delay {1e3 * p.delay_s:.4g} ms); every block proper and stable; controllers {controllers_hash(p)}")
+    for line in _summary_lines(s, None, 6.0, 30.0):
+        click.echo(line)
