@@ -210,10 +210,18 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
         raise SpecificationError(
             f"the three loops with the given controllers are unstable in the multi-rate loop (spectral radius "
             f"{summary.spectral_radius:.4g} per CCD frame): check --ca, --cv, --cp against the plant, or use --design-loops")
+    dm = summary.margins
+    margins = " / ".join(f"{dm[p].gain_margin_db:.1f} dB {dm[p].phase_margin_deg:.0f} deg" for p in ("u", "r_a", "v"))
+    if design is not None:
+        t = design.targets_hz
+        how = (f"Controllers: designed by --design-loops for crossovers {t['acceleration']:g} / {t['velocity']:g} / "
+               f"{t['position']:g} Hz (acceleration / velocity / position).")
+    else:
+        how = "Controllers: the rig's own (--ca, --cv, --cp)."
     header = (f"dualdob platform '{req.name}', written by 'dualdob platform init'.",
-              f"Plant from {src}; rates {rates.fast_hz:g} Hz / {rates.ccd_hz:g} Hz, CCD latency {lat} frame(s).",
-              "Controllers: " + ("designed by --design-loops for the crossovers below." if req.design
-                                 else "the rig's own (--ca, --cv, --cp)."))
+              f"Plant from {src}; rates {rates.fast_hz:g} Hz / {rates.ccd_hz:g} Hz, CCD latency {lat} frame(s).", how,
+              f"Three loops: balanced disk margins {margins} at u / r_a / v; multi-rate spectral radius "
+              f"{summary.spectral_radius:.6g} per CCD frame.")
     text = platform_toml(base, PlatformNotes(header=header, blocks=block_notes, noise_defaults=defaults,
                                              description=req.description or f"platform '{req.name}' from {src}"))
     return InitResult(base, text, summary, design, notes)

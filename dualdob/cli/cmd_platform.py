@@ -44,11 +44,11 @@ def _summary_lines(summary: Any, targets: dict[str, float] | None, gm_db: float,
     from dualdob.loops.loopdesign import LOOPS
 
     out = ["three loops (no observers), nominal plant:",
-           "  loop           target [Hz]   crossover [Hz]"]
+           "  loop           target [Hz]   crossover [Hz]" if targets else "  loop           crossover [Hz]"]
     for k in LOOPS:
-        t = "" if targets is None else f"{targets[k]:.4g}"
+        t = f"{targets[k]:>11.4g}   " if targets else ""
         x = summary.crossovers_hz[k]
-        out.append(f"  {k:<14} {t:>11}   {x:>14.4g}" if math.isfinite(x) else f"  {k:<14} {t:>11}   {'none':>14}")
+        out.append(f"  {k:<14} {t}{x:>14.4g}" if math.isfinite(x) else f"  {k:<14} {t}{'none':>14}")
     out.append(f"  balanced disk margins (goal {gm_db:g} dB / {pm_deg:g} deg at each break point):")
     for p in BREAK_POINTS:
         m = summary.margins[p]
@@ -72,6 +72,7 @@ def _positive(value: float | None, option: str) -> float | None:
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default="platform.toml", show_default=True,
               help="Platform file to write.")
 @click.option("--name", default=None, help="Platform name (default: the output file's stem).")
+@click.option("--description", default=None, help="One line on the rig and where its plant comes from.")
 @click.option("--from", "model_path", type=click.Path(dir_okay=False), default=None,
               help="model.json from 'dualdob identify': its Ga~ (and Gp~ where identified) describe the plant.")
 @click.option("--ga", "ga_text", default=None, help="Ga~ as a transfer function instead of --from, e.g. \"2 s^2/(s^2 + 30 s + 1700)\".")
@@ -94,11 +95,12 @@ def _positive(value: float | None, option: str) -> float | None:
 @click.option("--gyro-bias-random-walk", type=float, default=None, help="Gyro bias random walk [(rad/s)/sqrt(s)].")
 @click.option("--ccd-noise-rms", type=float, default=None, help="CCD centroid noise per frame [rad rms].")
 @json_option
-def init(output: str, name: str | None, model_path: str | None, ga_text: str | None, gp_text: str | None, fast_hz: str,
-         ccd_hz: str, latency: int, ca_text: str | None, cv_text: str | None, cp_text: str | None, design_loops: bool,
-         crossover_a: str | None, crossover_v: str | None, crossover_p: str | None, accel_noise_density: float | None,
-         accel_bias_random_walk: float | None, gyro_arw: float | None, gyro_bias_random_walk: float | None,
-         ccd_noise_rms: float | None, as_json: bool) -> None:
+def init(output: str, name: str | None, description: str | None, model_path: str | None, ga_text: str | None,
+         gp_text: str | None, fast_hz: str, ccd_hz: str, latency: int, ca_text: str | None, cv_text: str | None,
+         cp_text: str | None, design_loops: bool, crossover_a: str | None, crossover_v: str | None,
+         crossover_p: str | None, accel_noise_density: float | None, accel_bias_random_walk: float | None,
+         gyro_arw: float | None, gyro_bias_random_walk: float | None, ccd_noise_rms: float | None,
+         as_json: bool) -> None:
     """Write a commented platform file (TOML, with units) for a rig.
 
     The plant comes from an identified model (--from model.json) or transfer functions (--ga,
@@ -159,7 +161,7 @@ def init(output: str, name: str | None, model_path: str | None, ga_text: str | N
     req = InitRequest(name=pname, fast_hz=fast, ccd_hz=ccd, ccd_latency_frames=latency, Ga=Ga, Gp=Gp,
                       plant_source=source, Gp_delay_s=gp_delay, controllers=ctl,
                       controller_text={k: v for k, v in ctl_text.items() if v}, design=design_loops, crossovers_hz=xo,
-                      noise=noise)
+                      noise=noise, description=description or "")
     res = build_platform(req)
     if Gp is not None and stamp is not None:
         if stamp.get("controllers_hash") != controllers_hash(res.platform):

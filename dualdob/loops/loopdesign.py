@@ -272,7 +272,7 @@ def _min_alpha(blocks: LoopBlocks, f: np.ndarray) -> float:
 
 
 def design_loops(platform: Platform, targets_hz: dict[str, float] | None = None, *, gm_db: float = 6.0,
-                 pm_deg: float = 30.0, max_iter: int = 200) -> LoopDesign:
+                 pm_deg: float = 30.0, max_iter: int = 150) -> LoopDesign:
     """Design Ca, Cv, Cp of ``platform``'s plant model for stated crossovers (module docstring).
 
     Parameters

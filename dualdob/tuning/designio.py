@@ -108,10 +108,19 @@ def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: 
         return
     here = controllers_hash(platform)
     if mf.platform.get("controllers_hash") != here:
-        theirs = mf.platform.get("file") or "its platform file"
+        theirs = f"--platform {mf.platform.get('file')}" if mf.platform.get("file") else "--platform with its platform file"
+        try:
+            from pathlib import Path
+
+            from dualdob.platform import reference_platform_path
+
+            if mf.platform.get("file") and Path(mf.platform["file"]).resolve() == reference_platform_path().resolve():
+                theirs = "no --platform (the bundled reference platform)"
+        except OSError:
+            pass
         raise ModelFileError(f"{src}: identified on platform '{mf.platform.get('name')}' (controllers "
                              f"{mf.platform.get('controllers_hash')}), not on platform '{platform.name}' (controllers {here}): "
-                             f"the model holds only with the controllers it was measured through; pass --platform {theirs}, "
+                             f"the model holds only with the controllers it was measured through; pass {theirs}, "
                              f"or re-identify the rig's sweep with this --platform")
 
 
