@@ -306,8 +306,11 @@ def design_loops(platform: Platform, targets_hz: dict[str, float] | None = None,
     wc = {k: float(hz_to_rad(v)) for k, v in targets.items()}
     nominal = platform.with_changes(Ga=platform.Ga_model)
     blocks = LoopBlocks.from_platform(nominal, None)
-    ga_wa = blocks.Ga(1j * wc["acceleration"])
-    sigma = 1.0 if ga_wa.real >= 0 else -1.0
+    # the sign of the plant's gain: that of Re Ga over the decade either side of the acceleration
+    # crossover, by majority (a resonance pair flips the sign between its anti-resonance and
+    # resonance, a narrow band a crossover may fall in)
+    around = hz_to_rad(frequency_grid(targets["acceleration"] / 10, min(targets["acceleration"] * 10, r.fast_hz / 2), 200))
+    sigma = 1.0 if np.mean(blocks.Ga(1j * around).real >= 0) >= 0.5 else -1.0
     f = frequency_grid(min(0.01, targets["position"] / 100), r.fast_hz / 2, 400)
     keys = list(_SHAPE0)
     lo = np.log([_SHAPE_BOUNDS[k][0] for k in keys])

@@ -287,7 +287,9 @@ class TuneSpec:
                 opt = "--min-disk-gm-db" if gm is not None and alpha_for_margins(gm_db=gm) > a3 else "--min-disk-pm-deg"
                 raise SpecificationError(
                     f"{opt}: even three loops (no observers) reach only a disk margin of {float(g3):.2f} dB / "
-                    f"{float(p3):.1f} deg at {p}; ask for at most that, or drop the option for the default rule")
+                    f"{float(p3):.1f} deg at {p}; ask for at most that, or drop the option for the default rule; the "
+                    "platform's controllers Ca, Cv, Cp are the likely cause (see 'dualdob platform check', "
+                    "'dualdob platform init --design-loops')")
             out[p] = float(min(req, a3)) if not explicit else float(req)
         return out
 
