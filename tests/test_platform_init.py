@@ -286,3 +286,30 @@ def test_infeasible_start_names_the_controllers(tmp_path):
     r = run_cli("tune", "--model", "platform", "--peak-db", "1", "-o", str(tmp_path / "d.json"))
     assert r.returncode == 2 and not (tmp_path / "d.json").exists()
     assert "three loops alone miss it" in r.stderr and "platform's controllers Ca, Cv, Cp" in r.stderr
+
+
+@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")   # the oracle's realisation of the blocks
+def test_gimbal_tune_beats_its_three_loops_and_exports(tmp_path):
+    from dualdob.designfile import load_design
+
+    design, header = tmp_path / "d.json", tmp_path / "c.h"
+    r = run_cli("tune", "--model", "platform", "--platform", str(GIMBAL), "--starts", "1", "-o", str(design))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(design.read_text())
+    assert doc["stability"]["stable"]
+    g = load_platform(GIMBAL)
+    d = load_design(design)
+    # E_dual and E_0 are the sensitivities at u (DESIGN.md §9): from the interconnected diagram
+    # (python-control, Pade-6 delays), 1 / (1 + L_u), on the design's own band grid
+    f = np.logspace(0, np.log10(20), 200)
+    s = 1j * hz_to_rad(f)
+    S_dual = 1 / (1 + _broken_loop(LoopBlocks.from_platform(g, d), "u", 6)(s))
+    S_0 = 1 / (1 + _broken_loop(LoopBlocks.from_platform(g, None), "u", 6)(s))
+    imp = 20 * np.log10(np.abs(S_dual / S_0))
+    assert imp.mean() < -10.0 and imp.max() < 0.0           # better than the three loops at every in-band line
+    # the tuner's figure on the same grid: the Pade error at 20 Hz (30 ms) is below 1e-4 dB
+    assert imp.mean() == pytest.approx(doc["objective"]["band_average_db"], abs=1e-3)
+    r = run_cli("export", str(design), "--platform", str(GIMBAL), "-o", str(header))
+    assert r.returncode == 0, r.stderr
+    text = header.read_text()
+    assert "DUALDOB_FAST_HZ" in text and "2000" in text and "CFP_GP" in text

@@ -11,7 +11,7 @@ import click
 
 from dualdob.errors import SpecificationError
 
-from .options import echo_json, json_option, shown_path
+from .options import echo_json, json_option, platform_option, shown_path
 from .quantities import parse_quantity, parse_transfer
 
 __all__ = ["command"]
@@ -194,10 +194,12 @@ def init(output: str, name: str | None, description: str | None, model_path: str
 
 
 @command.command("check")
-@click.argument("platform_file", type=click.Path(dir_okay=False))
+@click.argument("platform_file", type=click.Path(dir_okay=False), required=False)
+@platform_option
 @json_option
-def check(platform_file: str, as_json: bool) -> None:
-    """Validate a platform file and print its three loops' crossovers and margins.
+def check(platform_file: str | None, platform_path: str | None, as_json: bool) -> None:
+    """Validate a platform file (FILE or --platform FILE; default the bundled reference) and print
+    its three loops' crossovers and margins.
 
     Checks what the loader checks (every block proper and stable, units, rates a whole
     multiple), then the three loops without observers in the exact multi-rate loop: an unstable
@@ -208,9 +210,12 @@ def check(platform_file: str, as_json: bool) -> None:
       dualdob platform check dualdob/data/gimbal_platform.toml
     """
     from dualdob.loops.loopdesign import loop_summary
-    from dualdob.platform import controllers_hash, load_platform
+    from dualdob.platform import controllers_hash, load_platform, reference_platform_path
     from dualdob.sniff import expect
 
+    if platform_file and platform_path and platform_file != platform_path:
+        raise SpecificationError(f"two platform files given ({platform_file} and --platform {platform_path}); give one")
+    platform_file = platform_file or platform_path or str(reference_platform_path())
     expect(platform_file, {"platform"}, "platform check")
     p = load_platform(platform_file)
     s = loop_summary(p)
