@@ -313,3 +313,12 @@ def test_gimbal_tune_beats_its_three_loops_and_exports(tmp_path):
     assert r.returncode == 0, r.stderr
     text = header.read_text()
     assert "DUALDOB_FAST_HZ" in text and "2000" in text and "CFP_GP" in text
+
+
+@pytest.mark.parametrize("name", ["dualdob.lti", "dualdob.platformtoml", "dualdob.platform", "dualdob.modelfile"])
+def test_doctests_of_the_parser_writer_and_records(name):
+    import doctest
+    import importlib
+
+    res = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert res.attempted > 0 and res.failed == 0
