@@ -47,7 +47,6 @@ from dualdob.lti import Rational
 from dualdob.platform import Platform
 
 from .algebra import LoopBlocks, frequency_grid, hz_to_rad
-from .analysis import dense_grid_hz
 from .diskmargin import BREAK_POINTS, DiskMargins, alpha_for_margins, disk_margins
 
 __all__ = ["LOOPS", "LoopSummary", "LoopDesign", "loop_transfers", "crossover_hz", "loop_summary",
@@ -177,7 +176,9 @@ def loop_summary(platform: Platform, *, n_grid: int = 4000) -> LoopSummary:
     from dualdob.sim import multirate_stability
 
     blocks = LoopBlocks.from_platform(platform, None)
-    f = dense_grid_hz(platform, n=n_grid)
+    # the grid of loops.analysis.dense_grid_hz (0.01 Hz to the fast Nyquist frequency), built
+    # here because that module imports python-control, a second of start-up this needs nowhere
+    f = frequency_grid(0.01, platform.rates.fast_hz / 2, n_grid)
     L = loop_transfers(blocks, hz_to_rad(f))
     xo = {k: crossover_hz(f, L[k]) for k in LOOPS}
     dm = disk_margins(blocks, f)
