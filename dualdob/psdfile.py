@@ -157,7 +157,8 @@ def read_psd(path: str | Path) -> DisturbancePSD:
     """
     src = str(path)
     try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
+        # utf-8-sig: a byte-order mark (spreadsheets on Windows write one) is not part of the header
+        lines = Path(path).read_text(encoding="utf-8-sig").splitlines()
     except FileNotFoundError:
         raise PSDFileError(f"{src}: no such file; pass an existing CSV to --disturbance-psd") from None
     except (OSError, UnicodeDecodeError) as exc:

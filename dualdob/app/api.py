@@ -407,6 +407,12 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
         export's :class:`~dualdob.errors.DualdobWarning` messages, recorded there rather than
         raised to the caller).
 
+    Raises
+    ------
+    UnstableDesignError
+        The design's multi-rate loop on ``platform`` is unstable (the check of ``verify``,
+        :func:`dualdob.sim.stability.require_stable`).
+
     Examples
     --------
     >>> import dualdob.app.api as dd
@@ -418,9 +424,12 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
     """
     from dualdob.atomic import write_text_atomic
     from dualdob.firmware import export_header
+    from dualdob.sim.stability import require_stable
 
     p = _platform(platform)
-    exp = export_header(p, _design(design, p), formats=tuple(formats), prefix=prefix,
+    d = _design(design, p)
+    require_stable(p, d)
+    exp = export_header(p, d, formats=tuple(formats), prefix=prefix,
                         include_controllers=include_controllers, on_inexact=on_inexact)
     if path is not None:
         write_text_atomic(path, exp.header_text)

@@ -14,11 +14,11 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from dualdob.discretize import DiscreteDesign
-from dualdob.errors import SpecificationError, UnstableDesignError
+from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
 from dualdob.sim.disturbance import RandomPhaseMultisine
 from dualdob.sim.loop import STRUCTURES, build_loop, noise_sequences, run_setup
-from dualdob.sim.stability import multirate_stability
+from dualdob.sim.stability import require_stable
 
 __all__ = ["JitterRow", "JitterVerifyResult", "verify_jitter"]
 
@@ -110,11 +110,7 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
         raise SpecificationError("verify_jitter needs at least one seed")
     white = _replace(platform.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0)
     pw = platform.with_changes(noise=white)
-    for st in ("acc_dob", "dual_dob"):
-        ms = multirate_stability(platform, design, structure=st, discrete=discrete)
-        if not ms.stable:
-            raise UnstableDesignError(f"design '{design.name}' gives an unstable {st} loop on platform "
-                                      f"'{platform.name}' (spectral radius {ms.spectral_radius:.6f} >= 1); retune it")
+    require_stable(platform, design, discrete=discrete, structures=("acc_dob", "dual_dob"))
     fs = platform.rates.fast_hz
     R = platform.rates.ratio
     N = max(R, int(round(duration_s * fs)))

@@ -87,6 +87,10 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
         raise DesignFileError("no design given and no ./design.json; run 'dualdob tune', pass a design.json, or use --paper")
     with stage(_log, f"read design {spec}"):
         design = design_from_cli(spec, platform, "export")
+    from dualdob.sim.stability import require_stable
+
+    with stage(_log, "check the closed loop (multi-rate, as verify)"):
+        require_stable(platform, design)     # the file's own stability field is not evidence
     out = output or ("dualdob_coeffs.h" if target == "c" else "dualdob_coeffs.json")
     policy = "warn" if allow_inexact else "refuse"
     with stage(_log, f"discretise, quantise ({','.join(fmts)}) and check the filters") as st:

@@ -39,7 +39,8 @@ from .unit import UnitOutcome, UnitTask, run_unit
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["FleetRun", "run_fleet", "unit_is_complete", "read_unit_record", "connect", "UNIT_RECORD"]
+__all__ = ["FleetRun", "run_fleet", "unit_is_complete", "read_unit_record", "connect", "probe_handshake",
+           "UNIT_RECORD"]
 
 UNIT_RECORD = "unit.json"
 
@@ -165,6 +166,7 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
                           "distributed.admin.tick.limit": "60s"}):
         if scheduler:
             _check_address(scheduler)
+            probe_handshake(scheduler, connect_timeout_s)
             try:
                 client = Client(scheduler, timeout=f"{connect_timeout_s}s", set_as_default=False)
             except (OSError, TimeoutError) as exc:
@@ -173,6 +175,9 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
                                         "(tcp://HOST:PORT) or start one with `dask scheduler`") from None
             except ValueError as exc:
                 raise DualdobInputError(f"--scheduler {scheduler}: not a scheduler address ({exc}); use tcp://HOST:PORT") from None
+            except Exception as exc:  # noqa: BLE001 - a peer that passed the handshake and then broke the protocol
+                raise DualdobInputError(f"--scheduler {scheduler}: the peer broke Dask's protocol after the handshake "
+                                        f"({type(exc).__name__}); check that the address is a Dask scheduler's") from None
             try:
                 yield client
             finally:
@@ -189,6 +194,69 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
                 client.close()
         finally:
             cluster.close()
+
+
+def probe_handshake(address: str, timeout_s: float) -> None:
+    """Open a connection to ``address`` and complete Dask's handshake, all within ``timeout_s`` [s].
+
+    ``distributed.Client`` bounds the TCP connect by its timeout but not the read of the peer's
+    handshake: a peer that accepts the connection and stays silent (an HTTP server waiting for
+    a request) holds it forever, and one that answers in another protocol has its first bytes
+    read as a frame length (an allocation of exabytes). The whole exchange is therefore run
+    here first under one deadline, and whatever a non-Dask peer provokes is reported as that.
+
+    Raises
+    ------
+    DualdobInputError
+        Nothing listens there, the peer is silent, or it does not speak Dask's protocol.
+
+    Examples
+    --------
+    >>> import socket
+    >>> s = socket.socket(); s.bind(("127.0.0.1", 0)); port = s.getsockname()[1]; s.close()
+    >>> try:                                 # nothing listens on that port any more
+    ...     probe_handshake(f"tcp://127.0.0.1:{port}", 0.5)
+    ... except DualdobInputError as exc:
+    ...     print("no Dask scheduler answered within 0.5 s" in str(exc))
+    True
+    """
+    import asyncio
+
+    from distributed.comm import connect as comm_connect
+
+    async def exchange() -> None:
+        comm = await comm_connect(address, timeout=timeout_s)   # TCP connect, then the handshake
+        await comm.close()
+
+    async def bounded() -> None:
+        await asyncio.wait_for(exchange(), timeout_s)
+
+    try:
+        asyncio.run(bounded())
+    except asyncio.TimeoutError:
+        raise DualdobInputError(f"--scheduler {address}: something accepted the connection but gave no Dask handshake "
+                                f"within {timeout_s:g} s (another service on that port?); check the address "
+                                "(tcp://HOST:PORT of `dask scheduler`) or raise --connect-timeout") from None
+    except OSError as exc:
+        if not _is_protocol_error(exc):
+            raise DualdobInputError(f"--scheduler {address}: no Dask scheduler answered within {timeout_s:g} s "
+                                    f"({type(exc).__name__}); check the address (tcp://HOST:PORT) or start one "
+                                    "with `dask scheduler`") from None
+        raise DualdobInputError(_not_dask(address, exc)) from None
+    except Exception as exc:  # noqa: BLE001 - anything a peer of another protocol makes the decoder do
+        raise DualdobInputError(_not_dask(address, exc)) from None
+
+
+def _is_protocol_error(exc: OSError) -> bool:
+    """A closed comm after the TCP connection opened (the peer hung up on the handshake)."""
+    from distributed.comm.core import CommClosedError
+
+    return isinstance(exc, CommClosedError)
+
+
+def _not_dask(address: str, exc: BaseException) -> str:
+    return (f"--scheduler {address}: the peer answered, but not with Dask's protocol ({type(exc).__name__}); "
+            "it is another service: check the host and port of the Dask scheduler (tcp://HOST:PORT)")
 
 
 def _check_address(address: str) -> None:

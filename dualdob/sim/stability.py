@@ -41,14 +41,14 @@ from typing import Callable
 import numpy as np
 
 from dualdob.discretize import DiscreteDesign
-from dualdob.errors import SpecificationError
+from dualdob.errors import SpecificationError, UnstableDesignError
 from dualdob.platform import Design, Platform
 
 from . import kernel as _kernel
 from .kernel import N_OUT
-from .loop import LoopSetup, build_loop
+from .loop import STRUCTURES, LoopSetup, build_loop
 
-__all__ = ["MultirateStability", "multirate_stability", "monodromy_matrix", "active_states", "choose_engine",
+__all__ = ["MultirateStability", "multirate_stability", "require_stable", "monodromy_matrix", "active_states", "choose_engine",
            "ENGINES", "AUTO_INTERPRET_BUDGET"]
 
 #: Accepted ``engine`` values.
@@ -227,3 +227,52 @@ def multirate_stability(platform: Platform, design: Design | None, *, structure:
                 f"model delay as shift registers), built by running the simulation kernel from each unit state"),
         n_states=nst, structure=structure, engine=ran,
     )
+
+
+def require_stable(platform: Platform, design: Design, *, discrete: DiscreteDesign | None = None,
+                   structures: tuple[str, ...] = STRUCTURES) -> dict[str, float]:
+    """Refuse a design whose multi-rate loop is unstable in any of ``structures``.
+
+    The one closed-loop check of every command that runs or ships a design (``verify``,
+    ``export``): computed here from the compensators and the platform, never read from a
+    stability field a design file may carry.
+
+    Parameters
+    ----------
+    platform : Platform
+    design : Design
+    discrete : DiscreteDesign, optional
+        Discrete filters of the observers (default: the f64 discretisation).
+    structures : tuple of str
+        Among ``"no_dob"`` (the three loops, without the design), ``"acc_dob"``, ``"dual_dob"``.
+
+    Returns
+    -------
+    dict of str to float
+        Spectral radius over one CCD frame of each structure.
+
+    Raises
+    ------
+    UnstableDesignError
+        A structure's spectral radius is at or above 1.
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> p = load_platform()
+    >>> rho = require_stable(p, p.design("paper"))
+    >>> sorted(rho), all(r < 1 for r in rho.values())
+    (['acc_dob', 'dual_dob', 'no_dob'], True)
+    """
+    radii = {}
+    for st in structures:
+        ms = multirate_stability(platform, None if st == "no_dob" else design, structure=st,
+                                 discrete=None if st == "no_dob" else discrete)
+        radii[st] = ms.spectral_radius
+        if not ms.stable:
+            raise UnstableDesignError(
+                f"design '{design.name}' gives an unstable {st} loop on platform '{platform.name}' "
+                f"(spectral radius {ms.spectral_radius:.6g} >= 1 over one CCD frame); retune it, e.g. lower the gain of "
+                f"{'Cfp' if st == 'dual_dob' else 'Cfa'}"
+            )
+    return radii

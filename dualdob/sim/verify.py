@@ -7,7 +7,7 @@ analysed after the transient: over the last whole periods of the disturbance ins
 ``[transient_s, duration_s)``, its RMS and peak (max |th|) [rad].
 
 Before simulating, the exact multi-rate stability of each structure is checked
-(:func:`dualdob.sim.stability.multirate_stability`); an unstable design is refused with
+(:func:`dualdob.sim.stability.require_stable`); an unstable design is refused with
 :class:`~dualdob.errors.UnstableDesignError`.
 """
 
@@ -21,12 +21,12 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from dualdob.discretize import DiscreteDesign
-from dualdob.errors import SpecificationError, UnstableDesignError
+from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
 
 from .disturbance import SineDisturbance
 from .loop import STRUCTURES, build_loop, noise_sequences, run_setup
-from .stability import multirate_stability
+from .stability import require_stable
 
 _log = logging.getLogger(__name__)
 
@@ -142,17 +142,7 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
     tr = duration_s / 2 if transient_s is None else float(transient_s)
     if not 0 <= tr < duration_s:
         raise SpecificationError(f"transient {tr:g} s must lie in [0, duration {duration_s:g} s)")
-    verdicts = {}
-    for st in STRUCTURES:
-        ms = multirate_stability(platform, None if st == "no_dob" else design, structure=st,
-                                 discrete=None if st == "no_dob" else discrete)
-        verdicts[st] = ms.spectral_radius
-        if not ms.stable:
-            raise UnstableDesignError(
-                f"design '{design.name}' gives an unstable {st} loop on platform '{platform.name}' "
-                f"(spectral radius {ms.spectral_radius:.6f} >= 1 over one CCD frame); retune it, e.g. lower the gain of "
-                f"{'Cfp' if st == 'dual_dob' else 'Cfa'}"
-            )
+    verdicts = require_stable(platform, design, discrete=discrete)
     setups = {st: build_loop(platform, None if st == "no_dob" else design, structure=st,
                              discrete=None if st == "no_dob" else discrete, saturation=saturation,
                              quantization=quantization) for st in STRUCTURES}
