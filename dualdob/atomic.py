@@ -6,6 +6,7 @@ A failed or interrupted command therefore never leaves a partial output file.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import tempfile
@@ -14,7 +15,8 @@ from typing import Any, Iterator
 
 from .errors import DualdobInputError
 
-__all__ = ["atomic_path", "write_text_atomic", "write_json_atomic"]
+__all__ = ["atomic_path", "write_text_atomic", "write_json_atomic", "storage_error_message",
+           "STORAGE_ERRNOS"]
 
 
 @contextlib.contextmanager
@@ -31,7 +33,9 @@ def atomic_path(target: str | os.PathLike[str], *, suffix: str = "") -> Iterator
     Raises
     ------
     DualdobInputError
-        If the target folder does not exist or is not writable.
+        If the target folder does not exist or is not writable, or the storage fails while the
+        file is written or renamed (disk full, quota, read-only, I/O error): the temporary file
+        is removed and the message names the target.
     """
     target = Path(target)
     folder = target.parent if str(target.parent) else Path(".")
@@ -52,10 +56,42 @@ def atomic_path(target: str | os.PathLike[str], *, suffix: str = "") -> Iterator
     try:
         yield tmp_path
         os.replace(tmp_path, target)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp_path.unlink()
+        if exc.errno in STORAGE_ERRNOS:
+            raise DualdobInputError(storage_error_message(target, exc)) from None
+        raise
     except BaseException:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         raise
+
+
+#: Errors of the storage under the output (not of the program): the user's to fix.
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
+
+
+def storage_error_message(target: str | os.PathLike[str], exc: OSError) -> str:
+    """One line naming the output and the storage fault, with the way out.
+
+    ``exc.strerror`` alone: a library's message (HDF5's holds its write buffer's address and
+    several lines) says no more than the error number does.
+
+    Examples
+    --------
+    >>> storage_error_message("out/model.json", OSError(errno.ENOSPC, "No space left on device"))
+    "cannot write out/model.json: no space left on device (ENOSPC) on 'out'; free space there or write elsewhere (-o)"
+    """
+    code = exc.errno if exc.errno is not None else 0
+    name = errno.errorcode.get(code, str(code))
+    folder = Path(target).parent if str(Path(target).parent) else Path(".")
+    what = os.strerror(code)[:1].lower() + os.strerror(code)[1:] if code else str(exc)
+    fix = {errno.EROFS: "the file system is read-only: write elsewhere (-o)",
+           errno.EDQUOT: "free space within your quota or write elsewhere (-o)",
+           errno.EFBIG: "the file system cannot hold a file this large: write elsewhere (-o)"}.get(
+        code, "free space there or write elsewhere (-o)")
+    return f"cannot write {target}: {what} ({name}) on '{folder}'; {fix}"
 
 
 def write_text_atomic(target: str | os.PathLike[str], text: str) -> None:

@@ -36,7 +36,8 @@ from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
 from .sweepfile import FRFData
 
-__all__ = ["MODEL_SCHEMA", "MODEL_VERSION", "Param", "FittedModel", "ModelFile", "load_model", "write_model"]
+__all__ = ["MODEL_SCHEMA", "MODEL_VERSION", "Param", "FittedModel", "ModelFile", "load_model", "write_model",
+           "check_params", "PARAM_POLE_RTOL", "PARAM_GAIN_RTOL"]
 
 MODEL_SCHEMA = "dualdob.model"
 MODEL_VERSION = 1
@@ -151,6 +152,78 @@ def _floats(obj: Any, where: str, n: int | None = None, *, allow_none: bool = Fa
     return arr
 
 
+#: Relative distance within which a pole named by ``params`` counts as a pole of num/den. Both
+#: are written from the same floats, so they agree to rounding (1e-15) except where poles
+#: coincide: a double pole (T1 = T2, the reference velocity loop) moves by sqrt(eps) ~ 1.5e-8
+#: relative under rounding of the coefficients; 1e-6 is 60x that.
+PARAM_POLE_RTOL = 1e-6
+#: Relative tolerance of the gains ``Ka``, ``K`` against num/den (computed exactly from the
+#: same coefficients; 1e-9 leaves six orders of magnitude over rounding).
+PARAM_GAIN_RTOL = 1e-9
+
+
+def check_params(tf: Rational, values: Mapping[str, float], delay_s: float, where: str) -> None:
+    """Refuse ``params`` that describe another model than ``tf``.
+
+    ``params`` are what a reader of the file sees (and what the fleet's statistics use); ``num``
+    and ``den`` are what the tuner designs on. The parameters of the documented forms name poles
+    and gains of the transfer function: a resonance ``wn, xi`` (or ``wv, xv``) the roots of
+    ``s^2/wn^2 + 2 xi s/wn + 1``, a time constant ``Ta``, ``T1``, ``T2`` the pole ``-1/T``, ``Ka``
+    the low-frequency asymptote ``Ka s^2`` of ``Ga~``, ``K`` that of ``K/s`` of ``Gp~``, ``delay``
+    the ``delay_s`` field. Parameters of other names are not checked.
+
+    Raises
+    ------
+    ModelFileError
+        A named pole that num/den does not have, or a gain or delay that differs.
+
+    Examples
+    --------
+    >>> g = Rational([0.002, 0, 0], np.polymul([1 / 41.5**2, 2 * 0.35 / 41.5, 1], [0.00035, 1]))
+    >>> check_params(g, {"Ka": 0.002, "wn": 41.5, "xi": 0.35, "Ta": 0.00035}, 0.0, "Ga")
+    >>> try:
+    ...     check_params(g, {"wn": 41.5, "xi": -0.35}, 0.0, "Ga")
+    ... except ModelFileError as exc:
+    ...     print(str(exc)[:67])
+    Ga.params: wn = 41.5 rad/s, xi = -0.35 give a pole at 14.53+-38.88j
+    """
+    poles = tf.poles()
+    named: list[tuple[str, complex]] = []
+    for wk, xk in (("wn", "xi"), ("wv", "xv")):
+        if wk in values and xk in values:
+            w, x = values[wk], values[xk]
+            if not w > 0:
+                raise ModelFileError(f"{where}.params.{wk} = {w:g}: a natural frequency must be > 0 rad/s; "
+                                     "run 'dualdob identify' again or correct it")
+            what = f"{wk} = {w:.6g} rad/s, {xk} = {x:.6g}"
+            named += [(what, complex(r)) for r in np.roots([1 / w**2, 2 * x / w, 1.0])]
+    for k in ("Ta", "T1", "T2"):
+        if values.get(k, 0.0) != 0.0:
+            named.append((f"{k} = {values[k]:.6g} s", complex(-1.0 / values[k])))
+    for what, r in named:
+        gap = float(np.min(np.abs(poles - r))) if poles.size else math.inf
+        if gap > PARAM_POLE_RTOL * abs(r):
+            have = ", ".join(f"{z:.4g}" for z in poles) or "none"
+            at = f"{r.real:.4g}+-{abs(r.imag):.4g}j" if r.imag else f"{r.real:.4g}"
+            raise ModelFileError(
+                f"{where}.params: {what} give a pole at {at} rad/s, which num/den does not "
+                f"have (its poles: {have} rad/s); params and num/den describe different models: run "
+                "'dualdob identify' again, or make params and num/den agree")
+    num, den = np.asarray(tf.num, float), np.asarray(tf.den, float)
+    gains = []
+    if "Ka" in values and num.size >= 3 and not np.any(num[-2:]) and den[-1] != 0:
+        gains.append(("Ka", num[-3] / den[-1], "rad/s^2/V"))
+    if "K" in values and den.size >= 2 and den[-1] == 0 and den[-2] != 0:
+        gains.append(("K", num[-1] / den[-2], "1"))
+    for k, g, unit in gains:
+        if abs(values[k] - g) > PARAM_GAIN_RTOL * max(abs(g), abs(values[k])):
+            raise ModelFileError(f"{where}.params.{k} = {values[k]:.6g} {unit}, but num/den has {k} = {g:.6g}; params "
+                                 "and num/den describe different models: run 'dualdob identify' again, or make them agree")
+    if "delay" in values and abs(values["delay"] - delay_s) > 1e-12 + PARAM_GAIN_RTOL * abs(delay_s):
+        raise ModelFileError(f"{where}.params.delay = {values['delay']:.6g} s, but delay_s = {delay_s:.6g} s; "
+                             "make them agree (delay_s is the dead time the tuner uses)")
+
+
 def _parse_model(obj: Any, where: str) -> FittedModel:
     if not isinstance(obj, dict):
         raise ModelFileError(f"{where}: expected an object")
@@ -177,6 +250,7 @@ def _parse_model(obj: Any, where: str) -> FittedModel:
     delay = obj.get("delay_s", 0.0) or 0.0
     if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not math.isfinite(delay) or delay < 0:
         raise ModelFileError(f"{where}.delay_s: expected a non-negative number of seconds")
+    check_params(tf, {k: p.value for k, p in params.items()}, float(delay), where)
     frf = None
     fj = obj.get("frf")
     if fj is not None:

@@ -129,6 +129,15 @@ def cli(ctx: click.Context, verbose: int) -> None:
     ctx.ensure_object(dict)["verbose"] = verbose
 
 
+def _internal_error(exc: BaseException, verbose: bool) -> None:
+    """Exit 1 with one line (a library's message may span lines), or re-raise with ``-v``."""
+    if verbose:
+        raise exc
+    msg = " ".join(str(exc).split())
+    click.echo(f"dualdob: internal error: {type(exc).__name__}: {msg} (rerun with -v for a traceback)", err=True)
+    sys.exit(1)
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Console entry point."""
     verbose = any(a in ("-v", "-vv", "--verbose") for a in (argv if argv is not None else sys.argv[1:]))
@@ -154,11 +163,16 @@ def main(argv: list[str] | None = None) -> Any:
     except KeyboardInterrupt:
         click.echo("dualdob: interrupted", err=True)
         sys.exit(130)
+    except OSError as exc:
+        from dualdob.atomic import STORAGE_ERRNOS, storage_error_message
+
+        if exc.errno not in STORAGE_ERRNOS or verbose:
+            _internal_error(exc, verbose)
+        # a write outside the atomic writer (a library's own file): the same one line
+        click.echo(f"dualdob: error: {storage_error_message(exc.filename or 'the output', exc)}", err=True)
+        sys.exit(2)
     except Exception as exc:  # internal error
-        if verbose:
-            raise
-        click.echo(f"dualdob: internal error: {type(exc).__name__}: {exc} (rerun with -v for a traceback)", err=True)
-        sys.exit(1)
+        _internal_error(exc, verbose)
     finally:
         warnings.showwarning = shown
         if argv is None:

@@ -24,7 +24,8 @@ from dualdob.sweepfile import FRFData
 from .families import ga_form_params
 from .problem import REPORT_FREQS_HZ, dense_check
 
-__all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document", "predicted_noise"]
+__all__ = ["ModelInputs", "resolve_models", "check_model_numbers", "MODEL_MAGNITUDE_RANGE",
+           "synthetic_model_file", "design_document", "predicted_noise"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,7 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         ga_form_params(mf.Ga.tf)
     except ValueError as exc:
         raise ModelFileError(f"{src}: Ga: {exc}") from None
+    check_model_numbers(mf, src, platform.rates.fast_hz / 2)
     p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
     fr = H = None
     if mf.Ga.frf is not None:
@@ -77,6 +79,56 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
     return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src)
+
+
+#: Largest and smallest magnitude of a model's response the tuner accepts. Its cone programs
+#: square these responses and multiply them with the controllers' and each other (``Ga Ca Cv /
+#: s^2``): each factor within 1e+-100 keeps three of them inside double precision (1e+-308).
+#: SI models of a mirror actuator lie within 1e+-20 of 1.
+MODEL_MAGNITUDE_RANGE = (1e-100, 1e100)
+
+
+def check_model_numbers(mf: ModelFile, src: str, nyquist_hz: float) -> None:
+    """Refuse models the tuner cannot design on: unstable, or with responses beyond double range.
+
+    ``Ga~`` must be stable and ``Gp~`` stable apart from its integrator (the closed loops they
+    model are); a model with negative damping is the fit's fault, not the tuner's. The responses
+    over 0.01 Hz to ``nyquist_hz`` (``Gp~`` times ``s``, without the integrator) must be finite
+    and inside :data:`MODEL_MAGNITUDE_RANGE`.
+
+    Raises
+    ------
+    ModelFileError
+    """
+    lo, hi = MODEL_MAGNITUDE_RANGE
+    w = hz_to_rad(frequency_grid(0.01, nyquist_hz, 400))
+    for name, fm in (("Ga", mf.Ga), ("Gp", mf.Gp)):
+        if fm is None:
+            continue
+        poles = fm.tf.poles()
+        bad = poles[(poles.real > 0) & (np.abs(poles) > 1e-9)]
+        if bad.size:
+            xi = {k: p.value for k, p in fm.params.items() if k in ("xi", "xv") and p.value < 0}
+            cause = "".join(f" ({k} = {v:.4g} < 0: negative damping)" for k, v in xi.items())
+            raise ModelFileError(f"{src}: {name} is unstable: pole at {bad[0]:.4g} rad/s in the right half-plane{cause}; "
+                                 f"a model of the platform's {'plant' if name == 'Ga' else 'velocity loop'} must be "
+                                 "stable: identify it again (dualdob identify) or correct the file")
+        with np.errstate(all="ignore"):
+            mag = np.abs(fm.tf(1j * w) * (1j * w if name == "Gp" else 1.0))
+        if np.all(np.isfinite(mag)) and lo <= mag.min() and mag.max() <= hi:
+            continue
+        fin = mag[np.isfinite(mag)]
+        if fin.size and fin.max() > hi:
+            reach = f"|{name}| = {fin.max():.3g}"
+        elif fin.size and fin.min() < lo:
+            reach = f"|{name}| = {fin.min():.3g}"
+        else:
+            reach = "a non-finite value"
+        gains = ", ".join(f"{k} = {p.value:.4g}" for k, p in fm.params.items() if k in ("Ka", "K"))
+        raise ModelFileError(f"{src}: {name}'s response reaches {reach} between 0.01 and {nyquist_hz:g} Hz"
+                             f"{' (' + gains + ')' if gains else ''}, outside the {lo:g}-{hi:g} a physical model "
+                             "gives and the tuner can compute with; check the units and the gain of num/den, or "
+                             "identify again")
 
 
 def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: float | None = None,
