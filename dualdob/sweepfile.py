@@ -207,6 +207,17 @@ def _read_truth(g: Any) -> dict[str, Any]:
     return out
 
 
+def _check_units(where: str, name: str, iu: str, ou: str) -> None:
+    """Refuse a group whose units are those of the other experiment (the groups are swapped)."""
+    other = next((k for k in EXPERIMENTS if k != name), None)
+    own, theirs = EXPERIMENTS.get(name), EXPERIMENTS.get(other or "")
+    if own is None or theirs is None or (iu, ou) != (theirs[1], theirs[3]) or (iu, ou) == (own[1], own[3]):
+        return
+    raise SweepFileError(f"{where}: holds {iu} -> {ou} data, the units of the {other} experiment "
+                         f"({theirs[0]} -> {theirs[2]}), not {own[1]} -> {own[3]}; the groups /{name} and /{other} "
+                         "look swapped: rename them (or correct the units attributes if only those are wrong)")
+
+
 def read_sweep(path: str | Path) -> SweepFile:
     """Read and validate a ``dualdob.sweep`` v1 HDF5 file.
 
@@ -289,6 +300,7 @@ def _read_open(f: Any, src: str) -> SweepFile:
                     raise SweepFileError(f"{where}: input has {inp.size} samples but output has {out.size}; they must match")
                 iu = str(g["input"].attrs.get("units", ""))
                 ou = str(g["output"].attrs.get("units", ""))
+                _check_units(where, name, iu, ou)
                 if exc_ == "stepped-sine":
                     sf = _vector(g, "step_freq", where)
                     s0 = _vector(g, "step_start", where, dtype=int)

@@ -384,7 +384,8 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
     wn_hz = p[1] / (2 * np.pi)
     if not (f[0] <= wn_hz <= f[-1]):
         raise IdentificationError(f"Ga fit: no resonance inside the band {f[0]:g}-{f[-1]:g} Hz (the fit puts wn at "
-                                  f"{wn_hz:.4g} Hz); widen --band-ga to include the resonance peak")
+                                  f"{wn_hz:.4g} Hz); data of the velocity experiment (swapped experiments) look "
+                                  "like this; else widen the fit band (identify --band-ga) to include the resonance peak")
     sds = np.sqrt(np.maximum(np.diag(r.cov), 0.0))
     one_sided: dict[str, tuple[float, float]] = {}
     for i, k in enumerate(free):

@@ -153,6 +153,13 @@ def _stepped_sine(e: Experiment, max_blocks: int, clip_run: int, detect_clipping
         Hl.append(H)
         vl.append(float(np.sum(np.abs(Hk - H) ** 2) / (K * (K - 1))))
         nl.append(K)
+    short = [x for x in ex if x["reason"].startswith("fewer than 2 whole periods")]
+    if not fl and ex and len(short) == len(ex):
+        f0, s0, s1 = float(e.step_freq[0]), int(e.step_start[0]), int(e.step_stop[0])
+        raise IdentificationError(
+            f"{e.name}: at fs = {fs:g} Hz no step window holds 2 whole periods (the {f0:g} Hz step: {s1 - s0} samples "
+            f"= {(s1 - s0) * f0 / fs:.3g} periods); the sampling rate is likely wrong: check the group's fs attribute "
+            "(or --fs) against the rate the samples were taken at")
     order = np.argsort(fl)
     return FRFEstimate(e.name, "stepped-sine", np.asarray(fl, float)[order], np.asarray(Hl, complex)[order],
                        np.asarray(vl, float)[order], None, np.asarray(nl)[order], tuple(ex))
@@ -282,6 +289,14 @@ def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
         ex = [{"freq_hz": float(x), "reason": f"low coherence {c:.2f} < {coherence_min:g}"}
               for x, c in zip(fr.freq_hz[low], fr.coherence[low])]
         keep = ~low
+    zero = keep & (fr.H == 0)
+    if zero.any():
+        fz = fr.freq_hz[zero]
+        raise IdentificationError(
+            f"{e.name}: the FRF is 0+0j at {fz[0]:g} Hz" + (f" and {fz.size - 1} more line(s)" if fz.size > 1 else "")
+            + ": an exact zero is a missing measurement, not a response (the fit weighs lines relative to |H|); "
+            "remove those lines, or give them coherence 0 so that they are excluded")
+
     def pick(a: np.ndarray | None) -> np.ndarray | None:
         return None if a is None else np.asarray(a)[keep]
 

@@ -95,6 +95,10 @@ def read_table(path: str | Path, *, min_columns: int = 1, max_bytes: int = 2_000
         vals = []
         for j, c in enumerate(cells):
             if not _NUM.match(c):
+                if _NUM.match(c.replace(",", ".", 1)):
+                    raise SweepFileError(f"{src}: line {lineno}, column {j}: {c[:30]!r} has a decimal comma; write "
+                                         f"decimal points ({c.replace(',', '.', 1)[:30]!r}), e.g. export the CSV with "
+                                         "'.' as the decimal separator (fields may stay separated by ';')")
                 raise SweepFileError(f"{src}: line {lineno}, column {j}: {c[:30]!r} is not a number")
             v = float(c.replace("d", "e").replace("D", "e"))
             if not math.isfinite(v):

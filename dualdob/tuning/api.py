@@ -119,6 +119,9 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
             pass
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DualdobWarning)
+        outside = inputs.band_outside_data(tuple(spec.band_hz))
+        if outside:
+            warnings.warn(outside, DualdobWarning, stacklevel=2)
         res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner, starts_extra=starts,
                    check=check, stages=stages,
                    design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,

@@ -9,8 +9,8 @@ platform's CCD latency model plus the fitted dead time of ``Gp`` (if any).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -42,6 +42,9 @@ class ModelInputs:
         Measured FRF of ``Ga`` (for the data small-gain rows).
     source : str
         ``"platform"`` or the model file path.
+    data_range_hz : dict of str to (float, float)
+        Frequency span [Hz] of the measured lines each model was fitted to (``Ga``, ``Gp``;
+        empty with the platform's models).
     """
 
     platform: Platform
@@ -49,6 +52,29 @@ class ModelInputs:
     frf_freq_hz: np.ndarray | None
     frf_H: np.ndarray | None
     source: str
+    data_range_hz: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+
+    def band_outside_data(self, band_hz: tuple[float, float], option: str = "--band") -> str | None:
+        """A warning when ``band_hz`` reaches outside the data of a model, else None.
+
+        There the design rests on the fitted form alone, extrapolated beyond what was measured.
+
+        Examples
+        --------
+        >>> from dualdob.platform import load_platform
+        >>> mi = ModelInputs(load_platform(), 0.025, None, None, "model.json", {"Ga": (1.0, 1000.0)})
+        >>> print(mi.band_outside_data((0.001, 1.0))[:77])
+        --band 0.001-1 Hz reaches outside the data of model.json: Ga was measured over
+        >>> mi.band_outside_data((1.0, 20.0)) is None
+        True
+        """
+        out = [f"{k} was measured over {lo:g}-{hi:g} Hz" for k, (lo, hi) in self.data_range_hz.items()
+               if band_hz[0] < lo * (1 - 1e-9) or band_hz[1] > hi * (1 + 1e-9)]
+        if not out:
+            return None
+        return (f"{option} {band_hz[0]:g}-{band_hz[1]:g} Hz reaches outside the data of {self.source}: "
+                f"{', '.join(out)} only; there the design rests on the fitted model alone: measure over the band "
+                f"or narrow {option}")
 
 
 def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelInputs:
@@ -78,7 +104,9 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         nyq = platform.rates.fast_hz / 2
         keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
-    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src)
+    span = {k: (float(fm.frf.freq_hz.min()), float(fm.frf.freq_hz.max())) for k, fm in (("Ga", mf.Ga), ("Gp", mf.Gp))
+            if fm.frf is not None and fm.frf.freq_hz.size}
+    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src, span)
 
 
 #: Largest and smallest magnitude of a model's response the tuner accepts. Its cone programs
