@@ -63,7 +63,7 @@ class ModelInputs:
         --------
         >>> from dualdob.platform import load_platform
         >>> mi = ModelInputs(load_platform(), 0.025, None, None, "model.json", {"Ga": (1.0, 1000.0)})
-        >>> print(mi.band_outside_data((0.001, 1.0))[:77])
+        >>> print(mi.band_outside_data((0.001, 1.0))[:78])
         --band 0.001-1 Hz reaches outside the data of model.json: Ga was measured over
         >>> mi.band_outside_data((1.0, 20.0)) is None
         True
