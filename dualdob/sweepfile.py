@@ -17,6 +17,7 @@ Layout::
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -128,35 +129,40 @@ def write_sweep(path: str | Path, sweep: SweepFile) -> None:
             else:
                 g.create_dataset(k, data=np.asarray(v))
 
+    # Built in memory, then written as plain bytes: HDF5 meeting a full disk half-way through its
+    # own writes prints to stderr from destructors and can crash the process; a plain write
+    # fails with ENOSPC, which the atomic writer reports (and cleans up).
+    buf = io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        f.attrs["schema"] = SWEEP_SCHEMA
+        f.attrs["version"] = SWEEP_VERSION
+        for name, e in sweep.experiments.items():
+            g = f.create_group(name)
+            if e.fs_hz is not None:
+                g.attrs["fs"] = float(e.fs_hz)
+            g.attrs["excitation"] = e.excitation
+            _, iu, _, ou = EXPERIMENTS.get(name, ("", "", "", ""))
+            for key, data, units in (("input", e.input, e.input_units or iu), ("output", e.output, e.output_units or ou)):
+                if data is not None:
+                    d = g.create_dataset(key, data=np.asarray(data, dtype=float))
+                    d.attrs["units"] = units
+            for key, data, units, dt in (("step_freq", e.step_freq, "Hz", float), ("step_start", e.step_start, "sample", np.int64),
+                                         ("step_stop", e.step_stop, "sample", np.int64)):
+                if data is not None:
+                    g.create_dataset(key, data=np.asarray(data, dtype=dt)).attrs["units"] = units
+            if e.frf is not None:
+                fr = g.create_group("frf")
+                fr.create_dataset("freq", data=np.asarray(e.frf.freq_hz, float)).attrs["units"] = "Hz"
+                fr.create_dataset("H", data=np.asarray(e.frf.H, complex)).attrs["units"] = f"{ou}/{iu}" if ou else ""
+                if e.frf.coherence is not None:
+                    fr.create_dataset("coherence", data=np.asarray(e.frf.coherence, float)).attrs["units"] = "1"
+                if e.frf.variance is not None:
+                    ds = fr.create_dataset("variance", data=np.asarray(e.frf.variance, float))
+                    ds.attrs["units"] = f"({ou}/{iu})^2" if ou else ""
+        if sweep.truth:
+            put_truth(f.create_group("truth"), sweep.truth)
     with atomic_path(path, suffix=".h5") as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["schema"] = SWEEP_SCHEMA
-            f.attrs["version"] = SWEEP_VERSION
-            for name, e in sweep.experiments.items():
-                g = f.create_group(name)
-                if e.fs_hz is not None:
-                    g.attrs["fs"] = float(e.fs_hz)
-                g.attrs["excitation"] = e.excitation
-                _, iu, _, ou = EXPERIMENTS.get(name, ("", "", "", ""))
-                for key, data, units in (("input", e.input, e.input_units or iu), ("output", e.output, e.output_units or ou)):
-                    if data is not None:
-                        d = g.create_dataset(key, data=np.asarray(data, dtype=float))
-                        d.attrs["units"] = units
-                for key, data, units, dt in (("step_freq", e.step_freq, "Hz", float), ("step_start", e.step_start, "sample", np.int64),
-                                             ("step_stop", e.step_stop, "sample", np.int64)):
-                    if data is not None:
-                        g.create_dataset(key, data=np.asarray(data, dtype=dt)).attrs["units"] = units
-                if e.frf is not None:
-                    fr = g.create_group("frf")
-                    fr.create_dataset("freq", data=np.asarray(e.frf.freq_hz, float)).attrs["units"] = "Hz"
-                    fr.create_dataset("H", data=np.asarray(e.frf.H, complex)).attrs["units"] = f"{ou}/{iu}" if ou else ""
-                    if e.frf.coherence is not None:
-                        fr.create_dataset("coherence", data=np.asarray(e.frf.coherence, float)).attrs["units"] = "1"
-                    if e.frf.variance is not None:
-                        ds = fr.create_dataset("variance", data=np.asarray(e.frf.variance, float))
-                        ds.attrs["units"] = f"({ou}/{iu})^2" if ou else ""
-            if sweep.truth:
-                put_truth(f.create_group("truth"), sweep.truth)
+        tmp.write_bytes(buf.getvalue())
 
 
 # ------------------------------------------------------------------------------ reading
