@@ -649,7 +649,9 @@ def test_cli_prints_each_export_warning_once(tmp_path, platform):
     (["--paper", "--format", "f16"], "unsupported format"),
     (["--paper", "--prefix", "2fast"], "not a C identifier"),
     (["--paper", "--prefix", "my-prefix"], "not a C identifier"),
-    (["huge.json", "--format", "f32,q15"], "overflows q15"),
+    # Cfa x 1e8: the closed-loop check (verify's) refuses it before the quantiser would find
+    # its q15 overflow (that refusal is tested on the quantiser itself above)
+    (["huge.json", "--format", "f32,q15"], "unstable acc_dob loop"),
     (["--paper", "--format", "q31,q15"], "too close to the unit circle for q15"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):

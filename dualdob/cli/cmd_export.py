@@ -44,7 +44,9 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
 
     DESIGN_JSON is a design.json file (from 'dualdob tune') or a design named in the
     platform file (e.g. 'paper'). Without it, ./design.json is used if present; pass
-    --paper to export the paper's design. Cfa and Cfa*Ga~ are discretised at the fast
+    --paper to export the paper's design. The closed loop is checked first, as 'verify'
+    checks it (multi-rate, on the platform's plant; a stability field in the file is not
+    trusted): an unstable design is refused. Cfa and Cfa*Ga~ are discretised at the fast
     rate (Tustin prewarped at Cfa's notch), Cfp (Tustin prewarped at its corner) and
     Cfp*Gp~ (Tustin x zero-order hold) at the CCD rate, with the model delay as a ring
     buffer of whole frames. Every written format is checked for coefficient overflow and

@@ -60,7 +60,8 @@ def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
 @click.option("--workers", type=int, default=None, help="Worker processes of the local cluster [default: one per core].")
 @click.option("--scheduler", default=None, help="Address of an existing Dask scheduler (tcp://HOST:PORT) instead "
                                                 "of a local cluster.")
-@click.option("--connect-timeout", default="10s", show_default=True, help="Give up on --scheduler after this long.")
+@click.option("--connect-timeout", default="10s", show_default=True,
+              help="Give up on --scheduler after this long (connection and Dask's handshake).")
 @click.option("--alpha", type=float, default=0.01, show_default=True,
               help="Outliers: probability that a lot without a defect shows a false outlier.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
