@@ -89,7 +89,8 @@ def storage_error_message(target: str | os.PathLike[str], exc: OSError) -> str:
     what = os.strerror(code)[:1].lower() + os.strerror(code)[1:] if code else str(exc)
     fix = {errno.EROFS: "the file system is read-only: write elsewhere (-o)",
            errno.EDQUOT: "free space within your quota or write elsewhere (-o)",
-           errno.EFBIG: "the file system cannot hold a file this large: write elsewhere (-o)"}.get(
+           errno.EFBIG: "the file system cannot hold a file this large: write elsewhere (-o)",
+           errno.EIO: "the device failed: check it or write elsewhere (-o)"}.get(
         code, "free space there or write elsewhere (-o)")
     return f"cannot write {target}: {what} ({name}) on '{folder}'; {fix}"
 

@@ -221,6 +221,7 @@ def probe_handshake(address: str, timeout_s: float) -> None:
     True
     """
     import asyncio
+    import concurrent.futures
 
     from distributed.comm import connect as comm_connect
 
@@ -232,7 +233,9 @@ def probe_handshake(address: str, timeout_s: float) -> None:
         await asyncio.wait_for(exchange(), timeout_s)
 
     try:
-        asyncio.run(bounded())
+        # a thread of its own: a caller inside a running event loop (a notebook) may probe too
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            pool.submit(asyncio.run, bounded()).result()
     except asyncio.TimeoutError:
         raise DualdobInputError(f"--scheduler {address}: something accepted the connection but gave no Dask handshake "
                                 f"within {timeout_s:g} s (another service on that port?); check the address "
