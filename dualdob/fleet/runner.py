@@ -224,27 +224,45 @@ def probe_handshake(address: str, timeout_s: float) -> None:
     import concurrent.futures
 
     from distributed.comm import connect as comm_connect
+    from distributed.comm import get_address_host_port
+
+    phase = {"listening": False}
 
     async def exchange() -> None:
-        comm = await comm_connect(address, timeout=timeout_s)   # TCP connect, then the handshake
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        host, port = get_address_host_port(address)
+        while True:        # something listening there? (retried: a scheduler may be starting up)
+            try:
+                _, writer = await asyncio.wait_for(asyncio.open_connection(host, port),
+                                                   max(deadline - loop.time(), 1e-3))
+                writer.close()
+                break
+            except (OSError, asyncio.TimeoutError):
+                if loop.time() + 0.1 >= deadline:
+                    raise OSError(f"nothing accepted a connection within {timeout_s:g} s") from None
+                await asyncio.sleep(0.1)
+        phase["listening"] = True
+        # then Dask's own connection: TCP again, and the handshake whose read distributed leaves unbounded
+        left = max(deadline - loop.time(), 1e-3)
+        comm = await asyncio.wait_for(comm_connect(address, timeout=left), left)
         await comm.close()
 
-    async def bounded() -> None:
-        await asyncio.wait_for(exchange(), timeout_s)
-
+    unreachable = (f"--scheduler {address}: no Dask scheduler answered within {timeout_s:g} s; check the address "
+                   "(tcp://HOST:PORT) or start one with `dask scheduler`")
     try:
         # a thread of its own: a caller inside a running event loop (a notebook) may probe too
         with concurrent.futures.ThreadPoolExecutor(1) as pool:
-            pool.submit(asyncio.run, bounded()).result()
+            pool.submit(asyncio.run, exchange()).result()
     except asyncio.TimeoutError:
+        if not phase["listening"]:
+            raise DualdobInputError(unreachable) from None
         raise DualdobInputError(f"--scheduler {address}: something accepted the connection but gave no Dask handshake "
                                 f"within {timeout_s:g} s (another service on that port?); check the address "
                                 "(tcp://HOST:PORT of `dask scheduler`) or raise --connect-timeout") from None
     except OSError as exc:
-        if not _is_protocol_error(exc):
-            raise DualdobInputError(f"--scheduler {address}: no Dask scheduler answered within {timeout_s:g} s "
-                                    f"({type(exc).__name__}); check the address (tcp://HOST:PORT) or start one "
-                                    "with `dask scheduler`") from None
+        if not (phase["listening"] and _is_protocol_error(exc)):
+            raise DualdobInputError(unreachable) from None
         raise DualdobInputError(_not_dask(address, exc)) from None
     except Exception as exc:  # noqa: BLE001 - anything a peer of another protocol makes the decoder do
         raise DualdobInputError(_not_dask(address, exc)) from None
