@@ -75,8 +75,8 @@ STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS
 def storage_error_message(target: str | os.PathLike[str], exc: OSError) -> str:
     """One line naming the output and the storage fault, with the way out.
 
-    ``exc.strerror`` alone: a library's message (HDF5's holds its write buffer's address and
-    several lines) says no more than the error number does.
+    The fault is said in the error number's own words (``os.strerror``): a library's message
+    (HDF5's holds its write buffer's address, over several lines) says no more than that.
 
     Examples
     --------

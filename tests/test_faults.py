@@ -278,6 +278,31 @@ def test_disk_full_simulated(tmp_path, model_doc, monkeypatch):
         _refusals_leave_nothing(r, out, target, [])
 
 
+def test_storage_fault_outside_the_atomic_writer_and_internal_errors_are_one_line(tmp_path, monkeypatch):
+    """The CLI's handler: a library's own write that meets a full disk is the same one line (exit
+    2); an internal error whose message spans lines is one line too (exit 1)."""
+    import dualdob.sweepfile
+
+    @contextlib.contextmanager
+    def library_write(target, **kw):
+        raise OSError(errno.ENOSPC, "Can't close file (file write failed: time = now\n, errno = 28)", str(target))
+        yield
+
+    monkeypatch.setattr(dualdob.sweepfile, "atomic_path", library_write)
+    target = str(tmp_path / "sweep.h5")
+    r = cli("simulate", "sweep", "--excitation", "chirp", "--duration", "1", "--quiet", "-o", target)
+    _one_line(r, 2, f"cannot write {target}: no space left on device (ENOSPC)")
+
+    def broken(*a, **k):
+        raise RuntimeError("first line\nsecond line")
+
+    monkeypatch.setattr(dualdob.sweepfile, "atomic_path", broken)
+    r = cli("simulate", "sweep", "--excitation", "chirp", "--duration", "1", "--quiet", "-o", target)
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert "internal error: RuntimeError: first line second line" in r.stderr
+    assert _files(tmp_path) == []
+
+
 # -- 5. a PSD file with a UTF-8 byte-order mark -------------------------------------------------
 
 def test_psd_file_with_a_byte_order_mark_is_read(tmp_path):

@@ -202,8 +202,11 @@ def probe_handshake(address: str, timeout_s: float) -> None:
     ``distributed.Client`` bounds the TCP connect by its timeout but not the read of the peer's
     handshake: a peer that accepts the connection and stays silent (an HTTP server waiting for
     a request) holds it forever, and one that answers in another protocol has its first bytes
-    read as a frame length (an allocation of exabytes). The whole exchange is therefore run
-    here first under one deadline, and whatever a non-Dask peer provokes is reported as that.
+    read as a frame length (an allocation of exabytes). So, under one deadline: first whether
+    anything accepts a connection there (retried: a scheduler may be starting up), then, for a
+    ``tcp://`` address, Dask's own connection and handshake in the time left; whatever a non-Dask
+    peer provokes is reported as that. (A ``tls://`` handshake needs the security settings the
+    Client is given, so there only the connection is probed.)
 
     Raises
     ------
@@ -224,7 +227,7 @@ def probe_handshake(address: str, timeout_s: float) -> None:
     import concurrent.futures
 
     from distributed.comm import connect as comm_connect
-    from distributed.comm import get_address_host_port
+    from distributed.comm import get_address_host_port, parse_address
 
     phase = {"listening": False}
 
@@ -237,12 +240,16 @@ def probe_handshake(address: str, timeout_s: float) -> None:
                 _, writer = await asyncio.wait_for(asyncio.open_connection(host, port),
                                                    max(deadline - loop.time(), 1e-3))
                 writer.close()
+                with contextlib.suppress(OSError):
+                    await writer.wait_closed()
                 break
             except (OSError, asyncio.TimeoutError):
                 if loop.time() + 0.1 >= deadline:
                     raise OSError(f"nothing accepted a connection within {timeout_s:g} s") from None
                 await asyncio.sleep(0.1)
         phase["listening"] = True
+        if parse_address(address)[0] != "tcp":
+            return
         # then Dask's own connection: TCP again, and the handshake whose read distributed leaves unbounded
         left = max(deadline - loop.time(), 1e-3)
         comm = await asyncio.wait_for(comm_connect(address, timeout=left), left)
