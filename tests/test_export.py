@@ -664,6 +664,9 @@ def test_cli_prints_each_export_warning_once(tmp_path, platform):
     (["--paper", "--prefix", "my-prefix"], "not a C identifier"),
     (["--paper", "--firmware-format", "q15"], "CFA_GA = Cfa Ga~ holds Ga~'s pole pair at 6.6 Hz, pole radius 0.997101"),
     (["--paper", "--firmware-format", "q16"], "Invalid value for '--firmware-format'"),
+    # Cfa x 1e8: the closed-loop check (verify's) refuses it before the quantiser would find
+    # its q15 overflow (that refusal is tested on the quantiser itself above)
+    (["huge.json", "--format", "f32,q15"], "unstable acc_dob loop"),
 ])
 def test_cli_bad_input(tmp_path, args, needle):
     (tmp_path / "bad.json").write_text('{"schema": "dualdob.design", "version": 1, "Cfa": ')
@@ -676,14 +679,18 @@ def test_cli_bad_input(tmp_path, args, needle):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.h")]
 
 
-def test_cli_leaves_out_an_array_that_overflows(tmp_path):
+def test_an_array_that_overflows_is_left_out(tmp_path, platform):
     """A q15 array that cannot hold a coefficient is not the target's: left out and named, the
-    header written without it."""
-    _design_json(tmp_path / "huge.json", cfa_num=(6.3e8, 1.8e12))
-    r = _run(["huge.json", "--format", "f32,q15", "-o", "out.h"], tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert "dualdob: warning: CFA_CMSIS_Q15 left out: Cfa: coefficient 76388.3 (stage 0) overflows q15" in r.stderr
-    h = (tmp_path / "out.h").read_text()
+    header written without it. (Cfa x 1e8 gives an unstable loop, which the CLI's closed-loop
+    check refuses first, so the exporter is called directly.)"""
+    from dualdob.designfile import load_design
+    from dualdob.firmware.export import export_header
+
+    design = load_design(_design_json(tmp_path / "huge.json", cfa_num=(6.3e8, 1.8e12)))
+    exp = export_header(platform, design, formats=("f32", "q15"))
+    assert any("CFA_CMSIS_Q15 left out: Cfa: coefficient 76388.3 (stage 0) overflows q15" in w for w in exp.warnings)
+    assert "q15" in exp.omitted["CFA"]
+    h = exp.header_text
     assert "#define DUALDOB_CFA_CMSIS_Q15_OMITTED 1" in h and "DUALDOB_CFA_CMSIS_Q15[" not in h
 
 

@@ -11,6 +11,7 @@ from dualdob.atomic import write_json_atomic, write_text_atomic
 from dualdob.errors import DesignFileError
 from dualdob.firmware.targets import DEFAULT_TARGET, TARGETS, target_help
 from dualdob.platform import load_platform
+from dualdob.sim.stability import require_stable
 from dualdob.stages import stage
 
 from .options import design_from_cli, platform_option
@@ -50,7 +51,9 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, out
 
     DESIGN_JSON is a design.json file (from 'dualdob tune') or a design named in the
     platform file (e.g. 'paper'). Without it, ./design.json is used if present; pass
-    --paper to export the paper's design. Cfa and Cfa*Ga~ are discretised at the fast
+    --paper to export the paper's design. The closed loop is checked first, as 'verify'
+    checks it (multi-rate, on the platform's plant; a stability field in the file is not
+    trusted): an unstable design is refused. Cfa and Cfa*Ga~ are discretised at the fast
     rate (Tustin prewarped at Cfa's notch), Cfp (Tustin prewarped at its corner) and
     Cfp*Gp~ (Tustin x zero-order hold) at the CCD rate, with the model delay as a ring
     buffer of whole frames. Every written format is checked for coefficient overflow and
@@ -95,6 +98,8 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, out
         raise DesignFileError("no design given and no ./design.json; run 'dualdob tune', pass a design.json, or use --paper")
     with stage(_log, f"read design {spec}"):
         design = design_from_cli(spec, platform, "export")
+    with stage(_log, "check the closed loop (multi-rate, as verify)"):
+        require_stable(platform, design)     # the file's own stability field is not evidence
     out = output or ("dualdob_coeffs.h" if out_target == "c" else "dualdob_coeffs.json")
     policy = "warn" if allow_inexact else "refuse"
     with stage(_log, f"discretise, quantise ({','.join(fmts)}; target {target}) and check the filters") as st:

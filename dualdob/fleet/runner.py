@@ -39,7 +39,8 @@ from .unit import UnitOutcome, UnitTask, run_unit
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["FleetRun", "run_fleet", "unit_is_complete", "read_unit_record", "connect", "UNIT_RECORD"]
+__all__ = ["FleetRun", "run_fleet", "unit_is_complete", "read_unit_record", "connect", "probe_handshake",
+           "UNIT_RECORD"]
 
 UNIT_RECORD = "unit.json"
 
@@ -165,6 +166,7 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
                           "distributed.admin.tick.limit": "60s"}):
         if scheduler:
             _check_address(scheduler)
+            probe_handshake(scheduler, connect_timeout_s)
             try:
                 client = Client(scheduler, timeout=f"{connect_timeout_s}s", set_as_default=False)
             except (OSError, TimeoutError) as exc:
@@ -173,6 +175,9 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
                                         "(tcp://HOST:PORT) or start one with `dask scheduler`") from None
             except ValueError as exc:
                 raise DualdobInputError(f"--scheduler {scheduler}: not a scheduler address ({exc}); use tcp://HOST:PORT") from None
+            except Exception as exc:  # noqa: BLE001 - a peer that passed the handshake and then broke the protocol
+                raise DualdobInputError(f"--scheduler {scheduler}: the peer broke Dask's protocol after the handshake "
+                                        f"({type(exc).__name__}); check that the address is a Dask scheduler's") from None
             try:
                 yield client
             finally:
@@ -189,6 +194,97 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
                 client.close()
         finally:
             cluster.close()
+
+
+def probe_handshake(address: str, timeout_s: float) -> None:
+    """Open a connection to ``address`` and complete Dask's handshake, all within ``timeout_s`` [s].
+
+    ``distributed.Client`` bounds the TCP connect by its timeout but not the read of the peer's
+    handshake: a peer that accepts the connection and stays silent (an HTTP server waiting for
+    a request) holds it forever, and one that answers in another protocol has its first bytes
+    read as a frame length (an allocation of exabytes). So, under one deadline: first whether
+    anything accepts a connection there (retried: a scheduler may be starting up), then, for a
+    ``tcp://`` address, Dask's own connection and handshake in the time left; whatever a non-Dask
+    peer provokes is reported as that. (A ``tls://`` handshake needs the security settings the
+    Client is given, so there only the connection is probed.)
+
+    Raises
+    ------
+    DualdobInputError
+        Nothing listens there, the peer is silent, or it does not speak Dask's protocol.
+
+    Examples
+    --------
+    >>> import socket
+    >>> s = socket.socket(); s.bind(("127.0.0.1", 0)); port = s.getsockname()[1]; s.close()
+    >>> try:                                 # nothing listens on that port any more
+    ...     probe_handshake(f"tcp://127.0.0.1:{port}", 0.5)
+    ... except DualdobInputError as exc:
+    ...     print("no Dask scheduler answered within 0.5 s" in str(exc))
+    True
+    """
+    import asyncio
+    import concurrent.futures
+
+    from distributed.comm import connect as comm_connect
+    from distributed.comm import get_address_host_port, parse_address
+
+    phase = {"listening": False}
+
+    async def exchange() -> None:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        host, port = get_address_host_port(address)
+        while True:        # something listening there? (retried: a scheduler may be starting up)
+            try:
+                _, writer = await asyncio.wait_for(asyncio.open_connection(host, port),
+                                                   max(deadline - loop.time(), 1e-3))
+                writer.close()
+                with contextlib.suppress(OSError):
+                    await writer.wait_closed()
+                break
+            except (OSError, asyncio.TimeoutError):
+                if loop.time() + 0.1 >= deadline:
+                    raise OSError(f"nothing accepted a connection within {timeout_s:g} s") from None
+                await asyncio.sleep(0.1)
+        phase["listening"] = True
+        if parse_address(address)[0] != "tcp":
+            return
+        # then Dask's own connection: TCP again, and the handshake whose read distributed leaves unbounded
+        left = max(deadline - loop.time(), 1e-3)
+        comm = await asyncio.wait_for(comm_connect(address, timeout=left), left)
+        await comm.close()
+
+    unreachable = (f"--scheduler {address}: no Dask scheduler answered within {timeout_s:g} s; check the address "
+                   "(tcp://HOST:PORT) or start one with `dask scheduler`")
+    try:
+        # a thread of its own: a caller inside a running event loop (a notebook) may probe too
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            pool.submit(asyncio.run, exchange()).result()
+    except asyncio.TimeoutError:
+        if not phase["listening"]:
+            raise DualdobInputError(unreachable) from None
+        raise DualdobInputError(f"--scheduler {address}: something accepted the connection but gave no Dask handshake "
+                                f"within {timeout_s:g} s (another service on that port?); check the address "
+                                "(tcp://HOST:PORT of `dask scheduler`) or raise --connect-timeout") from None
+    except OSError as exc:
+        if not (phase["listening"] and _is_protocol_error(exc)):
+            raise DualdobInputError(unreachable) from None
+        raise DualdobInputError(_not_dask(address, exc)) from None
+    except Exception as exc:  # noqa: BLE001 - anything a peer of another protocol makes the decoder do
+        raise DualdobInputError(_not_dask(address, exc)) from None
+
+
+def _is_protocol_error(exc: OSError) -> bool:
+    """A closed comm after the TCP connection opened (the peer hung up on the handshake)."""
+    from distributed.comm.core import CommClosedError
+
+    return isinstance(exc, CommClosedError)
+
+
+def _not_dask(address: str, exc: BaseException) -> str:
+    return (f"--scheduler {address}: the peer answered, but not with Dask's protocol ({type(exc).__name__}); "
+            "it is another service: check the host and port of the Dask scheduler (tcp://HOST:PORT)")
 
 
 def _check_address(address: str) -> None:

@@ -9,23 +9,23 @@ platform's CCD latency model plus the fitted dead time of ``Gp`` (if any).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Mapping
 
 import numpy as np
 
 from dualdob.errors import ModelFileError
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.lti import Rational
-from dualdob.modelfile import FittedModel, ModelFile, Param, load_model
+from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, platform_stamp
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
 
 from .families import ga_form_params
 from .problem import REPORT_FREQS_HZ, dense_check
 
-__all__ = ["ModelInputs", "resolve_models", "check_model_platform", "synthetic_model_file", "design_document",
-           "predicted_noise"]
+__all__ = ["ModelInputs", "resolve_models", "check_model_platform", "check_model_numbers", "MODEL_MAGNITUDE_RANGE",
+           "synthetic_model_file", "design_document", "predicted_noise"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,9 @@ class ModelInputs:
         Measured FRF of ``Ga`` (for the data small-gain rows).
     source : str
         ``"platform"`` or the model file path.
+    data_range_hz : dict of str to (float, float)
+        Frequency span [Hz] of the measured lines each model was fitted to (``Ga``, ``Gp``;
+        empty with the platform's models).
     """
 
     platform: Platform
@@ -49,6 +52,29 @@ class ModelInputs:
     frf_freq_hz: np.ndarray | None
     frf_H: np.ndarray | None
     source: str
+    data_range_hz: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+
+    def band_outside_data(self, band_hz: tuple[float, float], option: str = "--band") -> str | None:
+        """A warning when ``band_hz`` reaches outside the data of a model, else None.
+
+        There the design rests on the fitted form alone, extrapolated beyond what was measured.
+
+        Examples
+        --------
+        >>> from dualdob.platform import load_platform
+        >>> mi = ModelInputs(load_platform(), 0.025, None, None, "model.json", {"Ga": (1.0, 1000.0)})
+        >>> print(mi.band_outside_data((0.001, 1.0))[:78])
+        --band 0.001-1 Hz reaches outside the data of model.json: Ga was measured over
+        >>> mi.band_outside_data((1.0, 20.0)) is None
+        True
+        """
+        out = [f"{k} was measured over {lo:g}-{hi:g} Hz" for k, (lo, hi) in self.data_range_hz.items()
+               if band_hz[0] < lo * (1 - 1e-9) or band_hz[1] > hi * (1 + 1e-9)]
+        if not out:
+            return None
+        return (f"{option} {band_hz[0]:g}-{band_hz[1]:g} Hz reaches outside the data of {self.source}: "
+                f"{', '.join(out)} only; there the design rests on the fitted model alone: measure over the band "
+                f"or narrow {option}")
 
 
 def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelInputs:
@@ -63,7 +89,6 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         return ModelInputs(platform, platform.model_delay_s, None, None, "platform")
     mf = load_model(model) if isinstance(model, str) else model
     src = mf.path or "model"
-    check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
     if mf.Ga is None or mf.Gp is None:
         missing = "Ga" if mf.Ga is None else "Gp"
         raise ModelFileError(f"{src}: holds no {missing} model; tuning needs both (run 'dualdob identify' on a sweep "
@@ -72,13 +97,68 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         ga_form_params(mf.Ga.tf)
     except ValueError as exc:
         raise ModelFileError(f"{src}: Ga: {exc}") from None
+    check_model_numbers(mf, src, platform.rates.fast_hz / 2)
+    # after the model's own checks: a model that cannot be tuned is refused without a warning first
+    check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
     p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
     fr = H = None
     if mf.Ga.frf is not None:
         nyq = platform.rates.fast_hz / 2
         keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
-    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src)
+    span = {k: (float(fm.frf.freq_hz.min()), float(fm.frf.freq_hz.max())) for k, fm in (("Ga", mf.Ga), ("Gp", mf.Gp))
+            if fm.frf is not None and fm.frf.freq_hz.size}
+    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src, span)
+
+
+#: Largest and smallest magnitude of a model's response the tuner accepts. Its cone programs
+#: square these responses and multiply them with the controllers' and each other (``Ga Ca Cv /
+#: s^2``): each factor within 1e+-100 keeps three of them inside double precision (1e+-308).
+#: SI models of a mirror actuator lie within 1e+-20 of 1.
+MODEL_MAGNITUDE_RANGE = (1e-100, 1e100)
+
+
+def check_model_numbers(mf: ModelFile, src: str, nyquist_hz: float) -> None:
+    """Refuse models the tuner cannot design on: unstable, or with responses beyond double range.
+
+    ``Ga~`` must be stable and ``Gp~`` stable apart from its integrator (the closed loops they
+    model are); a model with negative damping is the fit's fault, not the tuner's. The responses
+    over 0.01 Hz to ``nyquist_hz`` (``Gp~`` times ``s``, without the integrator) must be finite
+    and inside :data:`MODEL_MAGNITUDE_RANGE`.
+
+    Raises
+    ------
+    ModelFileError
+    """
+    lo, hi = MODEL_MAGNITUDE_RANGE
+    w = hz_to_rad(frequency_grid(0.01, nyquist_hz, 400))
+    for name, fm in (("Ga", mf.Ga), ("Gp", mf.Gp)):
+        if fm is None:
+            continue
+        poles = fm.tf.poles()
+        bad = poles[(poles.real > 0) & (np.abs(poles) > 1e-9)]
+        if bad.size:
+            xi = {k: p.value for k, p in fm.params.items() if k in ("xi", "xv") and p.value < 0}
+            cause = "".join(f" ({k} = {v:.4g} < 0: negative damping)" for k, v in xi.items())
+            raise ModelFileError(f"{src}: {name} is unstable: pole at {bad[0]:.4g} rad/s in the right half-plane{cause}; "
+                                 f"a model of the platform's {'plant' if name == 'Ga' else 'velocity loop'} must be "
+                                 "stable: identify it again (dualdob identify) or correct the file")
+        with np.errstate(all="ignore"):
+            mag = np.abs(fm.tf(1j * w) * (1j * w if name == "Gp" else 1.0))
+        if np.all(np.isfinite(mag)) and lo <= mag.min() and mag.max() <= hi:
+            continue
+        fin = mag[np.isfinite(mag)]
+        if fin.size and fin.max() > hi:
+            reach = f"|{name}| = {fin.max():.3g}"
+        elif fin.size and fin.min() < lo:
+            reach = f"|{name}| = {fin.min():.3g}"
+        else:
+            reach = "a non-finite value"
+        gains = ", ".join(f"{k} = {p.value:.4g}" for k, p in fm.params.items() if k in ("Ka", "K"))
+        raise ModelFileError(f"{src}: {name}'s response reaches {reach} between 0.01 and {nyquist_hz:g} Hz"
+                             f"{' (' + gains + ')' if gains else ''}, outside the {lo:g}-{hi:g} a physical model "
+                             "gives and the tuner can compute with; check the units and the gain of num/den, or "
+                             "identify again")
 
 
 def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: bool = True) -> None:
@@ -151,7 +231,8 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
     ga_m = FittedModel(form="Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))", params=params, tf=ga,
                        frf=FRFData(fr, H, np.ones(fr.size), var))
     gp_m = FittedModel(form="1/(s (T1 s + 1)(T2 s + 1))", params={}, tf=platform.Gp_model)
-    return ModelFile(Ga=ga_m, Gp=gp_m, source="synthetic", diagnostics={"seed": seed, "noise": noise}, path="synthetic")
+    return ModelFile(Ga=ga_m, Gp=gp_m, source="synthetic", diagnostics={"seed": seed, "noise": noise}, path="synthetic",
+                     platform=platform_stamp(platform))
 
 
 def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platform, options: dict[str, Any],
