@@ -23,7 +23,7 @@ import numpy as np
 from dualdob.errors import SpecificationError, UnstableDesignError
 from dualdob.lti import Rational
 from dualdob.platform import Rates, load_platform
-from dualdob.tuning import Stages, TuneSpec, tune_platform
+from dualdob.tuning import RunOptions, Stages, TuneSpec, tune_compensators
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
 #: The goals of issue 15 off (disk margins, ACC-only fallback, firmware realisability): the
@@ -33,13 +33,13 @@ PRE15 = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("
 #: iterations) do the refining; "cone programs as a solver": the block-coordinate cone programs
 #: after SLSQP, whose step is kept when the exact algebra confirms it (the default takes no step).
 ABLATIONS = {
-    "without screen": Stages(screen=False),
-    "without SLSQP refine (cone MM instead)": Stages(refine=False, certify="cone", certify_iter=12),
-    "without lower-order start": Stages(lower_order=False),
-    "SLSQP capped at 60 iterations per start": Stages(refine_iter=60),
-    "working set at 0.15 slack": Stages(working_set_slack=0.15),
-    "cone programs as a solver (may move the point)": Stages(certify="cone"),
-    "without stability fall-back": Stages(max_checked=1),
+    "without screen": RunOptions(stages=Stages(screen=False)),
+    "without SLSQP refine (cone MM instead)": RunOptions(certificate="cone-programs", stages=Stages(refine=False, certify_iter=12)),
+    "without lower-order start": RunOptions(stages=Stages(lower_order=False)),
+    "SLSQP capped at 60 iterations per start": RunOptions(stages=Stages(refine_iter=60)),
+    "working set at 0.15 slack": RunOptions(stages=Stages(working_set_slack=0.15)),
+    "cone programs as a solver (may move the point)": RunOptions(certificate="cone-programs"),
+    "without stability fall-back": RunOptions(stages=Stages(max_checked=1)),
 }
 
 
@@ -70,10 +70,10 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     return out
 
 
-def run_one(platform, spec: TuneSpec, stages: Stages) -> dict:
+def run_one(platform, spec: TuneSpec, options: RunOptions) -> dict:
     t = time.perf_counter()
     try:
-        run = tune_platform(platform, spec, stages=stages)
+        run = tune_compensators(platform, spec, options=options)
     except (SpecificationError, UnstableDesignError) as exc:
         return {"cost_db": float("nan"), "time_s": time.perf_counter() - t, "error": str(exc)}
     r = run.result
@@ -130,9 +130,9 @@ def main() -> None:
     ap.add_argument("--docs", default=None)
     a = ap.parse_args()
     res: dict = {}
-    run_one(load_platform(), TuneSpec(), Stages())   # warm: imports and caches out of the first case's time
+    run_one(load_platform(), TuneSpec(), RunOptions())   # warm: imports and caches out of the first case's time
     for label, plat, spec, acts in cases():
-        row = {"all": run_one(plat, spec, Stages())}
+        row = {"all": run_one(plat, spec, RunOptions())}
         for n in acts:
             row[n] = run_one(plat, spec, ABLATIONS[n])
         res[label] = row

@@ -51,13 +51,14 @@ from dualdob.platform import load_platform
 from dualdob.sim import verify
 from dualdob.tuning import (
     PaperFamily,
+    RunOptions,
     Theta,
     TuneSpec,
     check_stability,
     evaluate,
     ga_form_params,
     paper_metrics,
-    tune_platform,
+    tune_compensators,
 )
 from dualdob.tuning.designio import predicted_noise
 from dualdob.tuning.problem import dense_check
@@ -194,7 +195,7 @@ def import_shares(n: int = 3) -> dict:
 def scipy_baselines(platform, spec: TuneSpec, seed: int = 0) -> dict:
     from scipy.optimize import differential_evolution, minimize
 
-    run = tune_platform(platform, spec, budget_s=0.05)  # only for the context (grids)
+    run = tune_compensators(platform, spec, options=RunOptions(budget_s=0.05))  # only for the context (grids)
     ctx = run.ctx
     fam = ctx.family
     assert isinstance(fam, PaperFamily)
@@ -246,7 +247,7 @@ def slsqp_alone(platform, spec: TuneSpec = TuneSpec()) -> dict:
     screening, working set, multi-start or certification: the baseline beside the CLI time."""
     from scipy.optimize import minimize
 
-    from dualdob.tuning.api import context_for
+    from dualdob.tuning.run import context_for
     from dualdob.tuning.search import box, unpack
 
     t = time.perf_counter()
@@ -606,7 +607,7 @@ def main() -> None:
     for label, _, spec, starts, identified in RUNS:
         mdl = model if identified else None
         t = time.perf_counter()
-        run = tune_platform(platform, spec, mdl, max_inner=starts)
+        run = tune_compensators(platform, spec, mdl, options=RunOptions(starts=starts))
         dt = time.perf_counter() - t
         pm = paper_metrics(run, platform)
         ev = run.result.evaluation

@@ -31,15 +31,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(platform, spec, label, stages=None):  # noqa: ANN001, ANN202
+def _run(platform, spec, label, options=None):  # noqa: ANN001, ANN202
     from dualdob.errors import DualdobInputError
-    from dualdob.tuning.api import tune_platform
     from dualdob.tuning.goalsreport import goals_report
-    from dualdob.tuning.optimize import Stages
+    from dualdob.tuning.run import tune_compensators
+    from dualdob.tuning.runoptions import RunOptions
 
     t0 = time.perf_counter()
     try:
-        run = tune_platform(platform, spec, None, max_inner=4, stages=stages or Stages())
+        run = tune_compensators(platform, spec, None, options=options or RunOptions(starts=4))
     except DualdobInputError as exc:
         return {"label": label, "error": str(exc).splitlines()[0]}
     r = run.result
@@ -94,12 +94,12 @@ def main(argv: list[str] | None = None) -> int:
     for label, spec in runs:
         print(f"tuning: {label}", file=sys.stderr)
         res.append(_run(p, spec, label))
-    from dualdob.tuning.optimize import Stages
+    from dualdob.tuning.runoptions import RunOptions, Stages
 
     cone_runs = []
     for label, spec in (runs[0], runs[3], runs[-1]):
         print(f"tuning with the cone programs: {label}", file=sys.stderr)
-        cone_runs.append(_run(p, spec, label, Stages(certify="cone", certify_iter=3)))
+        cone_runs.append(_run(p, spec, label, RunOptions(starts=4, certificate="cone-programs", stages=Stages(certify_iter=3))))
     band, jit = res[0], res[-1]
     sims = {}
     designs = {"three loops": None, "paper": p.design("paper")}
@@ -157,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     L += ["## Which solver finds the design", "",
           "The default certificate is one cone program (cvxpy + Clarabel) at the refined point whose duals are"
           " checked against the exact problem's KKT multipliers (docs/tuning.md); its step is not taken, so the SLSQP"
-          " refinement finds every design above. With the cone programs as the certificate (`Stages(certify='cone',"
-          " certify_iter=3)`: cvxpy + Clarabel, convex-concave steps on every row, including the disk-margin,"
+          " refinement finds every design above. With the cone programs as the certificate (`RunOptions(certificate='cone-programs',"
+          " stages=Stages(certify_iter=3))`: cvxpy + Clarabel, convex-concave steps on every row, including the disk-margin,"
           " ACC-only and jitter goals), the minimised objective (band average, or the jitter in dB over three loops)"
           " when SLSQP hands over and after the cone programs:", "",
           "| run | after SLSQP [dB] | after the cone programs [dB] | moved by [dB] |", "|---|---|---|---|"]

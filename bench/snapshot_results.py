@@ -26,7 +26,7 @@ from dualdob.discretize import discretize_design
 from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.lti import Rational
 from dualdob.platform import Rates, load_platform
-from dualdob.tuning import TuneSpec, tune_platform
+from dualdob.tuning import TuneSpec, tune_compensators
 
 FAMILIES = {"fixed-order": TuneSpec(), "paper": TuneSpec(family="paper")}
 
@@ -56,7 +56,7 @@ def snapshot() -> dict:
     out: dict = {"tuned": {}}
     for pname, p in platforms().items():
         for fname, spec in FAMILIES.items():
-            run = tune_platform(p, spec)
+            run = tune_compensators(p, spec)
             r = run.result
             out["tuned"][f"{pname}/{fname}"] = {"band_average_db": r.evaluation.cost_db, "theta": r.theta.to_dict(),
                                                 "x": r.x.tolist(), "y": r.y.tolist()}
@@ -72,7 +72,7 @@ def snapshot() -> dict:
         doc = json.loads(Path(f"{d}/model.json").read_text())
         out["identified"] = {k: doc[k]["params"] if isinstance(doc.get(k), dict) and "params" in doc[k] else doc.get(k)
                              for k in ("Ga", "Gp")}
-        run = tune_platform(p, TuneSpec(), f"{d}/model.json")
+        run = tune_compensators(p, TuneSpec(), f"{d}/model.json")
         out["tuned"]["identified/fixed-order"] = {"band_average_db": run.result.evaluation.cost_db,
                                                   "on_true_plant_db": band_on_true(p, run.result.design),
                                                   "theta": run.result.theta.to_dict()}

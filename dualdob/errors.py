@@ -7,8 +7,9 @@ stderr and exit status 2; anything else is an internal error (exit status 1).
 
 from __future__ import annotations
 
+import re
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "ModelFileError",
     "SweepFileError",
     "SpecificationError",
+    "OptionError",
     "UnstableDesignError",
     "DualdobWarning",
     "collect_warnings",
@@ -49,6 +51,35 @@ class SweepFileError(DualdobInputError):
 
 class SpecificationError(DualdobInputError):
     """An option or a specification cannot be met or makes no sense (band, rates, limits)."""
+
+
+class OptionError(SpecificationError):
+    """A specification refused for its options, which the message names by field.
+
+    ``detail`` names options as ``{field}``; :meth:`render` puts a name for each (the command
+    line its flags), ``str()`` the field names themselves. With ``field`` the message starts
+    with that option.
+
+    Examples
+    --------
+    >>> e = OptionError("order", "{order} is outside 2..6 for {family} paper")
+    >>> str(e)
+    'order: order is outside 2..6 for family paper'
+    >>> e.render({"order": "--order", "family": "--family"}.get)
+    '--order: --order is outside 2..6 for --family paper'
+    """
+
+    def __init__(self, field: str | None, detail: str) -> None:
+        self.field, self.detail = field, detail
+        super().__init__(self.render(lambda f: f))
+
+    def render(self, name: Callable[[str], str | None]) -> str:
+        """The message with each option called ``name(field)`` (the field itself where that is None)."""
+        def nm(f: str) -> str:
+            return name(f) or f
+
+        body = re.sub(r"\{([a-z_][a-z0-9_]*)\}", lambda m: nm(m.group(1)), self.detail)
+        return body if self.field is None else f"{nm(self.field)}: {body}"
 
 
 class UnstableDesignError(DualdobInputError):

@@ -20,7 +20,7 @@ import scipy.signal
 
 from dualdob.firmware import export_header
 from dualdob.firmware.realisability import InexactRealisationError, check_realisable
-from dualdob.tuning import TuneSpec, tune_platform
+from dualdob.tuning import RunOptions, TuneSpec, tune_compensators
 
 GCC = shutil.which("gcc")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-O1"]
@@ -58,7 +58,7 @@ int main(int argc, char **argv) {
 
 @pytest.fixture(scope="module")
 def ref32_design(platform):
-    run = tune_platform(platform, TuneSpec(firmware_format="ref32"), max_inner=2)
+    run = tune_compensators(platform, TuneSpec(firmware_format="ref32"), options=RunOptions(starts=2))
     return run
 
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from dualdob.tuning import Theta, TuneSpec, evaluate
-from dualdob.tuning.api import context_for
 from dualdob.tuning.goals import IntegralObjective, RowFamily
+from dualdob.tuning.run import context_for
 from dualdob.tuning.search import unpack
 
 
@@ -44,7 +44,7 @@ def test_integral_objective_gradient_restrict_and_cone(noisy_ctx):
     x, y = rng.uniform(0.05, 0.5, fam.nx), rng.uniform(0.05, 0.4, fam.ny)
     J, g = _fd_check(gs, fam, th, x, y)
     ev = evaluate(ctx, th, x, y)
-    assert J == pytest.approx(ev.values["LOS noise increase [dB]"]["value"], abs=1e-9)
+    assert J == pytest.approx(ev.values["noise_increase"]["value"], abs=1e-9)
     W = np.sort(rng.choice(len(g), size=len(g) // 4, replace=False))
     sub = gs.restrict(W)
     Js, gsub = sub.slsqp(fam, th, x, y)

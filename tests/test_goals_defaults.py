@@ -20,14 +20,14 @@ from dualdob.loops.analysis import dense_grid_hz
 from dualdob.loops.diskmargin import BREAK_POINTS, alpha_for_margins, disk_margins, point_sensitivities
 from dualdob.loops.jitter import jitter_budget
 from dualdob.psdfile import example_psd_path, read_psd, write_psd
-from dualdob.tuning import TuneSpec, tune_platform
-from dualdob.tuning.api import context_for
+from dualdob.tuning import RunOptions, TuneSpec, tune_compensators
 from dualdob.tuning.goalsreport import acc_only_excess
+from dualdob.tuning.run import context_for
 
 
 @pytest.fixture(scope="module")
 def default_run(platform):
-    return tune_platform(platform, TuneSpec(), max_inner=4)
+    return tune_compensators(platform, TuneSpec(), options=RunOptions(starts=4))
 
 
 def test_kernel_disk_rows_are_the_disk_margin_sensitivities(platform):
@@ -61,7 +61,7 @@ def test_default_design_meets_every_default_goal(platform, default_run, tmp_path
     from dualdob.tuning.problem import dense_check
 
     exceeded = dense_check(default_run.ctx, r.theta, r.x, r.y)["exceeded"]
-    assert not [k for k in exceeded if k.startswith(("disk margin", "ACC-only", "small gain Cfp with"))], exceeded
+    assert not [k for k in exceeded if k.startswith(("disk_margin", "acc_only", "small_gain_cfp_cfa_off"))], exceeded
     # the notch box follows from the band and the format, and the price is reported, not hidden
     lo = default_run.ctx.bounds["f_fa_hz"][0]
     assert 4.0 < lo < 12.0
@@ -92,12 +92,12 @@ def test_bad_goal_inputs(platform, cli, tmp_path):
 def test_q15_on_the_reference_is_refused_naming_cfa_ga(platform):
     # CFA_GA carries Ga~'s own 6.6 Hz pole pair (radius 0.9971 at 5 kHz): no Cfa makes it q15
     with pytest.raises(SpecificationError, match=r"--firmware-format q15: CFA_GA .*choose a wider format"):
-        tune_platform(platform, TuneSpec(firmware_format="q15"), max_inner=1)
+        tune_compensators(platform, TuneSpec(firmware_format="q15"), options=RunOptions(starts=1))
 
 
 def test_jitter_objective_beats_band_and_paper(platform, default_run):
     psd = read_psd(example_psd_path())
-    run = tune_platform(platform, TuneSpec(objective="jitter", disturbance_psd=psd), max_inner=4)
+    run = tune_compensators(platform, TuneSpec(objective="jitter", disturbance_psd=psd), options=RunOptions(starts=4))
     jt = jitter_budget(platform, run.result.design, psd).total_rad
     band = jitter_budget(platform, default_run.result.design, psd).total_rad
     paper = jitter_budget(platform, platform.design("paper"), psd).total_rad

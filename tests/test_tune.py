@@ -17,6 +17,7 @@ from dualdob.platform import Design
 from dualdob.tuning import (
     FixedOrderFamily,
     PaperFamily,
+    RunOptions,
     Theta,
     TuneSpec,
     check_stability,
@@ -24,10 +25,11 @@ from dualdob.tuning import (
     ga_form_params,
     paper_metrics,
     synthetic_model_file,
-    tune_platform,
+    tune_compensators,
 )
-from dualdob.tuning.api import context_for
+from dualdob.tuning.constraints import by_label
 from dualdob.tuning.problem import TuneContext
+from dualdob.tuning.run import context_for
 
 from .conftest import ga_form
 
@@ -60,11 +62,11 @@ def _ctx(platform, spec, fam):
 def runs(platform):
     """Tuned designs shared by several tests (small budgets keep the suite fast)."""
     return {
-        "paper": tune_platform(platform, TuneSpec(family="paper", **PRE15), budget_s=60.0, max_inner=4),
-        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **PRE15), budget_s=60.0, max_inner=4),
-        "paper_relaxed": tune_platform(platform, TuneSpec(family="paper", **RELAXED), budget_s=60.0, max_inner=4),
-        "fixed_relaxed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST),
-                                       budget_s=60.0, max_inner=4),
+        "paper": tune_compensators(platform, TuneSpec(family="paper", **PRE15), options=RunOptions(starts=4)),
+        "fixed": tune_compensators(platform, TuneSpec(family="fixed-order", order=3, **PRE15), options=RunOptions(starts=4)),
+        "paper_relaxed": tune_compensators(platform, TuneSpec(family="paper", **RELAXED), options=RunOptions(starts=4)),
+        "fixed_relaxed": tune_compensators(platform, TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST),
+                                       options=RunOptions(starts=4)),
     }
 
 
@@ -128,7 +130,7 @@ def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
     assert r.evaluation.cost_db == pytest.approx(float(np.mean(imp)), abs=1e-5)  # polynomial round-off
     assert r.evaluation.worst_inband_db == pytest.approx(float(np.max(imp)), abs=1e-5)
     wide = loop_response(LoopBlocks.from_platform(platform, r.design), ctx.wide.w)
-    sg = r.evaluation.values["small gain Cfp (model)"]["value"]
+    sg = r.evaluation.values["small_gain_cfp_model"]["value"]
     assert sg == pytest.approx(float(np.max(wide.small_gain_p)), rel=1e-5)
     # and the batch path (kernel on (K, m) arrays) agrees with the scalar one
     c, v = _batch(ctx, r.theta, r.x[None, :], r.y[None, :])
@@ -165,7 +167,7 @@ def test_b_defaults_at_least_as_good_as_paper(runs):
         ev = runs[k].result.evaluation
         assert ev.feasible
         assert ev.worst_inband_db <= 0.5 + 1e-6
-        assert ev.values["|1 - Ga~ Cfa| where attainable"]["value"] <= 1.0 + 1e-6
+        assert ev.values["acc_dob_attainable"]["value"] <= 1.0 + 1e-6
     # the paper family alone does at least as well as the (infeasible) paper design
     assert runs["paper"].result.evaluation.cost_db <= PAPER_AVG_DB
 
@@ -173,10 +175,10 @@ def test_b_defaults_at_least_as_good_as_paper(runs):
 def test_noise_bound_holds_and_costs_rejection(platform):
     """--max-noise-increase-db: the tuned design's white-noise LOS RMS (4000-point budget) is
     within the bound, and bounding it costs some rejection."""
-    free = tune_platform(platform, TuneSpec(**PRE15), max_inner=2).result
-    run = tune_platform(platform, TuneSpec(max_noise_increase_db=0.0, **PRE15), max_inner=2)
+    free = tune_compensators(platform, TuneSpec(**PRE15), options=RunOptions(starts=2)).result
+    run = tune_compensators(platform, TuneSpec(max_noise_increase_db=0.0, **PRE15), options=RunOptions(starts=2))
     ev = run.result.evaluation
-    assert ev.feasible and ev.values["LOS noise increase [dB]"]["margin"] >= -1e-6
+    assert ev.feasible and ev.values["noise_increase"]["margin"] >= -1e-6
     ratio = noise_budget(platform, run.result.design).rms_rad / noise_budget(platform, None).rms_rad
     assert 20 * np.log10(ratio) <= 0.0      # the 1e-3 dB back-off covers the coarse grid
     free_ratio = noise_budget(platform, free.design).rms_rad / noise_budget(platform, None).rms_rad
@@ -196,14 +198,14 @@ def test_noise_bound_holds_and_costs_rejection(platform):
 def test_b_paper_family_on_identified_model(platform):
     """(b) for the paper family on a model identified from noisy data (model + measured FRF):
     at least as good as the paper's design on the same model and grids."""
-    run = tune_platform(platform, TuneSpec(family="paper"), synthetic_model_file(platform, seed=1), max_inner=4)
+    run = tune_compensators(platform, TuneSpec(family="paper"), synthetic_model_file(platform, seed=1), options=RunOptions(starts=4))
     ev = run.result.evaluation
     assert ev.feasible and ev.worst_inband_db <= 0.5 + 1e-6
     pm = paper_metrics(run, platform)
     assert ev.cost_db <= pm["band_average_db"], (ev.cost_db, pm["band_average_db"])
     # the robust set carries its own (smaller) margin: its rows are bounded by 1 - 0.2
-    assert ev.values["small gain Cfp (robust set)"]["limit"] == pytest.approx(0.8)
-    assert ev.values["small gain Cfp (model)"]["limit"] == pytest.approx(0.5)
+    assert ev.values["small_gain_cfp_robust"]["limit"] == pytest.approx(0.8)
+    assert ev.values["small_gain_cfp_model"]["limit"] == pytest.approx(0.5)
 
 
 @pytest.mark.parametrize("which", ["x", "y", "xy"])
@@ -303,10 +305,10 @@ def test_d_monte_carlo_stability(platform, runs):
 def test_other_plants(platform, Ka, wn, xi, Ta):
     """Tune on other plants via a synthetic model.json (model + noisy measured FRF)."""
     mf = synthetic_model_file(platform, Ka=Ka, wn=wn, xi=xi, Ta=Ta, seed=3)
-    run = tune_platform(platform, TuneSpec(family="paper"), mf, budget_s=60.0, max_inner=3)
+    run = tune_compensators(platform, TuneSpec(family="paper"), mf, options=RunOptions(starts=3))
     ev = run.result.evaluation
     assert ev.feasible and ev.cost_db < -0.5
-    assert "small gain Cfa (FRF)" in ev.values and ev.values["small gain Cfa (FRF)"]["margin"] >= 0
+    assert "small_gain_cfa_frf" in ev.values and ev.values["small_gain_cfa_frf"]["margin"] >= 0
     assert run.result.stability["stable"]
     ok, _ = check_stability(run.inputs.platform, run.result.design)
     assert ok
@@ -407,9 +409,7 @@ def test_cone_certification_duals(platform, runs):
     """The optional cone certification (cvxpy + Clarabel): its programs are optimal with dual
     values, it moves the default design by less than 1e-3 dB (docs/tuning.md), and its active
     rows include those of the KKT certificate."""
-    from dualdob.tuning import Stages
-
-    run = tune_platform(platform, TuneSpec(family="paper"), max_inner=4, stages=Stages(certify="cone"))
+    run = tune_compensators(platform, TuneSpec(family="paper"), options=RunOptions(starts=4, certificate="cone-programs"))
     r = run.result
     subs = r.kkt["subproblems"]
     assert any(v["status"] == "optimal" and v["max_row_dual"] is not None for v in subs.values())
@@ -429,10 +429,10 @@ def test_unstable_design_refused(platform):
         return check_stability(p, Design(d.name, Rational(d.Cfa.num * 300, d.Cfa.den), d.Cfp), continuous=False)
 
     with pytest.raises(UnstableDesignError, match="spectral radius"):
-        from dualdob.tuning.optimize import tune
+        from dualdob.tuning.optimize import find_certified_design
 
         ctx = context_for(platform, TuneSpec(family="paper"))
-        tune(ctx, platform=platform, design_models={}, budget_s=60, max_inner=1, check=check)
+        find_certified_design(ctx, platform=platform, design_models={}, options=RunOptions(starts=1), check=check)
 
 
 @pytest.mark.parametrize("fam_name,noise", [("paper", False), ("fixed-order", False), ("fixed-order", True)])
@@ -469,7 +469,7 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
     assert (np.min(g) >= -1e-9) == ev.feasible
     if noise:
         # the noise row against evaluate() and against the 4000-point budget of loops.noise
-        nv = ev.values["LOS noise increase [dB]"]
+        nv = ev.values["noise_increase"]
         from dualdob.tuning.problem import NoiseGrid
 
         assert g[-1] == pytest.approx(1 - 10 ** ((nv["value"] - 0.5 + NoiseGrid.BACKOFF_DB) / 10), abs=1e-12)
@@ -558,9 +558,9 @@ def test_dense_check_against_loop_algebra(platform, runs):
         f = np.concatenate([fw[(fw >= lo) & (fw <= hi)], ctx.f_band])
         resp = loop_response(LoopBlocks.from_platform(platform, r.design), hz_to_rad(f))
         oracle = float(np.max(20 * np.log10(np.abs(resp.Edual / resp.E0))))
-        v = dc["values"]["in-band excess [dB]"]["value"]
+        v = dc["values"]["inband_excess"]["value"]
         assert v == pytest.approx(oracle, abs=1e-9)
-        assert v >= r.evaluation.values["in-band excess [dB]"]["value"] - 1e-12
+        assert v >= r.evaluation.values["inband_excess"]["value"] - 1e-12
         assert set(dc["exceeded"]) == {n for n, e in dc["values"].items() if e.get("margin") is not None
                                        and e["margin"] < -dc["tolerance"]}
         assert dc["tolerance"] == 1e-4
@@ -573,7 +573,7 @@ def other_rates_run():
     from dualdob.platform import Rates, load_platform
 
     p = load_platform().with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))
-    return tune_platform(p, TuneSpec(), max_inner=4)
+    return tune_compensators(p, TuneSpec(), options=RunOptions(starts=4))
 
 
 def _check_cone_vs_kkt(run):
@@ -595,7 +595,8 @@ def _check_cone_vs_kkt(run):
     # every active row sits at its bound on the exact algebra (a third, independent view)
     vals = run.result.evaluation.values
     for a in cone.active:
-        assert abs(vals[a["constraint"]]["margin"]) <= 1e-4 * max(1.0, abs(vals[a["constraint"]]["limit"])), a
+        v = vals[by_label(a["constraint"]).id]   # the certificate's rows print the constraint's label
+        assert abs(v["margin"]) <= 1e-4 * max(1.0, abs(v["limit"])), a
     # the families' multipliers of design.json's list are those rows'
     assert {a["constraint"] for a in cone.active} == {r["constraint"] for r in ag["rows"]}
     return ag
@@ -631,12 +632,9 @@ def test_cone_duals_agree_with_kkt_other_platform(other_rates_run):
 
 
 def test_kkt_only_certificate_same_design(platform, runs):
-    """``Stages(certify="kkt")`` (no cvxpy) returns the very same design: the cone program's step
-    is not taken."""
-    from dualdob.tuning import Stages
-
-    r = tune_platform(platform, TuneSpec(family="paper", **PRE15), budget_s=60.0, max_inner=4,
-                      stages=Stages(certify="kkt")).result
+    """``RunOptions(certificate="kkt")`` (no cvxpy) returns the very same design: the cone
+    program's step is not taken."""
+    r = tune_compensators(platform, TuneSpec(family="paper", **PRE15), options=RunOptions(starts=4, certificate="kkt")).result
     d = runs["paper"].result
     assert r.inner.cone is None and d.inner.cone is not None
     np.testing.assert_array_equal(r.x, d.x)

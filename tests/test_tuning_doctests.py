@@ -8,7 +8,7 @@ import importlib
 import pytest
 
 MODULES = ["dualdob.loops.algebra", "dualdob.tuning.problem", "dualdob.tuning.screen", "dualdob.tuning.optimize",
-           "dualdob.tuning.api", "dualdob.tuning.goals", "dualdob.loops.noise", "dualdob.discretize"]
+           "dualdob.tuning.run", "dualdob.tuning.goals", "dualdob.loops.noise", "dualdob.discretize"]
 
 
 @pytest.mark.parametrize("name", MODULES)

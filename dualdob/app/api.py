@@ -24,11 +24,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from dualdob.designfile import resolve_design
+from dualdob.atomic import write_text_atomic
+from dualdob.designfile import load_design, resolve_design, write_design
+from dualdob.firmware import export_header
+from dualdob.loops.algebra import LoopBlocks
 from dualdob.modelfile import ModelFile
 from dualdob.platform import Design, Platform, load_platform
+from dualdob.sim import sweep_experiments
+from dualdob.sim import verify as _verify
 from dualdob.stages import stage
 from dualdob.sweepfile import SweepFile, read_sweep, write_sweep
+from dualdob.sysid import identify as _identify
+from dualdob.tuning import RunOptions, TuneSpec, design_document, paper_metrics, tune_compensators
 
 __all__ = [
     "IdentifyResult",
@@ -76,8 +83,6 @@ def transfer_functions(design: Design | str, platform: Platform | str | None = N
     >>> float(tfs["Ga"].dcgain())                    # the spring-restrained mirror: a double zero at s = 0
     0.0
     """
-    from dualdob.loops.algebra import LoopBlocks
-
     p = _platform(platform)
     b = LoopBlocks.from_platform(p, _design(design, p))
     return {k: getattr(b, k).to_control() for k in ("Ga", "Ga_model", "Gp_model", "Ca", "Cv", "Cp", "Cfa", "Cfp")}
@@ -115,8 +120,6 @@ def simulate_sweep(platform: Platform | str | None = None, *, excitation: str = 
     >>> round(sw.truth["wn"], 2)                     # the simulated plant's natural frequency [rad/s]
     41.48
     """
-    from dualdob.sim import sweep_experiments
-
     sw = sweep_experiments(_platform(platform), excitation=excitation, seed=seed, noise=noise, **options)
     if path is not None:
         write_sweep(path, sw)
@@ -173,8 +176,6 @@ def identify(sweep: SweepFile | str | Path, *, platform: Platform | str | None =
     >>> ident.model.Gp is not None
     True
     """
-    from dualdob.sysid import identify as _identify
-
     sw = sweep if isinstance(sweep, SweepFile) else read_sweep(sweep)
     res = _identify(sw, platform=_platform(platform), **options)
     m = res.model
@@ -225,9 +226,8 @@ class TuneOutcome:
 
 
 def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | str | None = None,
-         band_hz: tuple[float, float] = (1.0, 20.0), path: str | Path | None = None, starts: int = 4,
-         budget_s: float = 60.0, record: Mapping[str, Any] | None = None, certificate: str = "cone",
-         **spec: Any) -> TuneOutcome:
+         band_hz: tuple[float, float] = (1.0, 20.0), path: str | Path | None = None,
+         options: RunOptions = RunOptions(), record: Mapping[str, Any] | None = None, **spec: Any) -> TuneOutcome:
     """Tune Cfa and Cfp (``dualdob tune``).
 
     Parameters
@@ -240,16 +240,13 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
         Design band [Hz].
     path : path-like, optional
         Also write ``design.json`` (atomically).
-    starts : int
-        Local refinements of the multi-start search (a count: reproducible results).
-    budget_s : float
-        Safety cap on the search's wall time [s].
+    options : RunOptions
+        How the search runs: ``starts`` (local refinements, a count: reproducible results),
+        ``budget_s`` (safety cap on its wall time [s]) and ``certificate`` (``"cone"``: one cone
+        program whose duals certify the design, checked against the KKT multipliers; ``"kkt"``:
+        the multipliers only, no cvxpy, faster; the design is the same).
     record : mapping, optional
         Extra entries for ``design.json``'s ``inputs.options`` (the CLI records the band as typed).
-    certificate : {"cone", "kkt"}
-        ``"cone"``: one cone program (cvxpy + Clarabel) whose duals certify the design, checked
-        against the KKT multipliers; ``"kkt"``: the KKT multipliers only (no cvxpy; faster).
-        The design is the same.
     **spec
         Fields of :class:`dualdob.tuning.TuneSpec` (family, order, constraint limits).
 
@@ -264,28 +261,25 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
     Examples
     --------
     >>> import dualdob.app.api as dd
-    >>> tuned = dd.tune(band_hz=(1.0, 20.0), family="paper", starts=1)
+    >>> from dualdob.tuning import RunOptions
+    >>> tuned = dd.tune(band_hz=(1.0, 20.0), family="paper", options=RunOptions(starts=1))
     >>> tuned.band_average_db < -2.0                 # better than three loops over 1-20 Hz [dB]
     True
     >>> tuned.document["schema"], type(tuned.Cfa).__name__
     ('dualdob.design', 'TransferFunction')
     """
-    from dualdob.designfile import load_design, write_design
-    from dualdob.tuning import Stages, TuneSpec, design_document, paper_metrics, tune_platform
-
     log = logging.getLogger("dualdob.tune")
     p = _platform(platform)
     ts = TuneSpec(band_hz=(float(band_hz[0]), float(band_hz[1])), **spec)
-    with stage(log, f"search: {ts.family} family, band {ts.band_hz[0]:g}-{ts.band_hz[1]:g} Hz, {starts} start(s) "
-                    "(screening, multi-start SLSQP, certificate, stability check)") as st:
-        run = tune_platform(p, ts, str(model) if isinstance(model, Path) else model, budget_s=budget_s,
-                            max_inner=starts, stages=Stages(certify="kkt+cone" if certificate == "cone" else "kkt"))
+    with stage(log, f"search: {ts.family} family, band {ts.band_hz[0]:g}-{ts.band_hz[1]:g} Hz, {options.starts} "
+                    "start(s) (screening, multi-start SLSQP, certificate, stability check)") as st:
+        run = tune_compensators(p, ts, str(model) if isinstance(model, Path) else model, options)
         st.note = f"models: {run.inputs.source}; band average {run.result.evaluation.cost_db:+.2f} dB"
     with stage(log, "paper's design on the same grids and constraints"):
         paper = paper_metrics(run, p)
     with stage(log, "design document (dense re-check on 20000 points, white-noise prediction)"):
-        options = {**ts.to_dict(), **dict(record or {}), "starts": starts, "budget_s": budget_s}
-        doc = design_document(run.result, run.ctx, run.inputs, p, options, paper)
+        doc = design_document(run.result, run.ctx, run.inputs, p,
+                              {**ts.to_dict(), **dict(record or {}), **options.to_dict()}, paper)
     if path is not None:
         with stage(log, f"write {path}"):
             write_design(path, doc)
@@ -324,6 +318,8 @@ def analyze(design: Design | str = "paper", *, platform: Platform | str | None =
     >>> round(float(an.acc_dob_max), 3)              # the paper's |1 - Ga~ Cfa| peak (README errata)
     1.522
     """
+    # deferred: the analysis imports python-control, and with it matplotlib (about 1 s), which
+    # the other calls here (tune above all) do not need
     from dualdob.loops.analysis import analyze as _analyze
 
     p = _platform(platform)
@@ -371,8 +367,6 @@ def verify(design: Design | str = "paper", *, platform: Platform | str | None = 
     >>> r.rms["dual_dob"] < r.rms["no_dob"]          # the observers reject a 10 Hz base motion
     True
     """
-    from dualdob.sim import verify as _verify
-
     p = _platform(platform)
     return _verify(p, _design(design, p), list(freqs_hz), amplitude=amplitude, duration_s=duration_s, seed=seed,
                    noise=noise, discrete=discrete, keep_traces=keep_traces, saturation=saturation,
@@ -416,9 +410,6 @@ def export(design: Design | str = "paper", *, platform: Platform | str | None = 
     >>> "DUALDOB_CFA_SOS" in exp.header_text
     True
     """
-    from dualdob.atomic import write_text_atomic
-    from dualdob.firmware import export_header
-
     p = _platform(platform)
     exp = export_header(p, _design(design, p), formats=tuple(formats), prefix=prefix,
                         include_controllers=include_controllers, on_inexact=on_inexact)

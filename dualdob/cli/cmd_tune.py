@@ -8,13 +8,23 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import fields
+from dataclasses import fields as fields_of
 from pathlib import Path
+from typing import Any
 
 import click
+import numpy as np
 
-from dualdob.errors import ModelFileError, SpecificationError
-from dualdob.tuning.problem import TuneSpec
+from dualdob.app import api
+from dualdob.errors import ModelFileError, OptionError, SpecificationError
+from dualdob.firmware.realisability import REFUSE_FACTOR
+from dualdob.fleet.shared import run_tune_fleet
+from dualdob.platform import load_platform
+from dualdob.plotting import check_image_path
+from dualdob.psdfile import read_psd
+from dualdob.sniff import expect
+from dualdob.stages import stage
+from dualdob.tuning import RunOptions, TuneSpec
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band
@@ -24,7 +34,9 @@ __all__ = ["command", "NO_MODEL_MESSAGE"]
 _log = logging.getLogger("dualdob.tune")
 
 #: TuneSpec's defaults: the one place the option defaults come from.
-_D = {f.name: f.default for f in fields(TuneSpec)}
+_D = {f.name: f.default for f in fields_of(TuneSpec)}
+#: RunOptions' defaults (the search's starts, budget and certificate).
+_R = {f.name: f.default for f in fields_of(RunOptions) if f.name != "stages"}
 
 #: What ``dualdob tune`` says (exit 2) in a folder without model.json and without --model.
 NO_MODEL_MESSAGE = ("no model.json here: run `dualdob identify sweep.h5` first, or pass --model platform to tune on "
@@ -37,8 +49,6 @@ def _db_or_none(x: float) -> float:
 
 def _resolve_model(model: str | None) -> tuple[str, str]:
     """The ``--model`` value to tune on and the first line that says which models those are."""
-    from dualdob.sniff import expect
-
     if model == "platform":
         return "platform", "models: the platform file's own (--model platform)"
     if model is None:
@@ -59,7 +69,7 @@ def _band_text(band: tuple[float, float]) -> str:
 
 
 @click.command("tune")
-@click.option("--band", default=_band_text(_D["band_hz"]), show_default=True,
+@click.option("--band", "band_hz", default=_band_text(_D["band_hz"]), show_default=True,
               help="Design band LOW-HIGH with unit (1-20Hz, 1Hz-20Hz, 0.5-2kHz).")
 @click.option("--model", "model", default=None,
               help="model.json from 'dualdob identify' [default: ./model.json], or 'platform' for the platform "
@@ -93,7 +103,7 @@ def _band_text(band: tuple[float, float]) -> str:
               help="Small-gain rows also on plants with Ka x (1 +- this) (vertices of the robustness set; 0 drops).")
 @click.option("--robust-wn", type=float, default=_D["robust_wn"], show_default=True, help="... and wn x (1 +- this).")
 @click.option("--robust-xi", type=float, default=_D["robust_xi"], show_default=True, help="... and xi x (1 +- this).")
-@click.option("--robust-latency", type=int, default=_D["robust_latency_frames"], show_default=True,
+@click.option("--robust-latency", "robust_latency_frames", type=int, default=_D["robust_latency_frames"], show_default=True,
               help="... and the CCD latency +- this many frames.")
 @click.option("--robust-margin", type=float, default=_D["robust_margin"], show_default=True,
               help="On the robustness set both small-gain ratios <= 1 - this (a stability certificate for the "
@@ -116,15 +126,15 @@ def _band_text(band: tuple[float, float]) -> str:
 @click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D["objective"], show_default=True,
               help="band: band average of 20log10|E_dual/E_0|; jitter: predicted LOS RMS under "
                    "--disturbance-psd plus the sensors' white noise.")
-@click.option("--disturbance-psd", "psd_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--disturbance-psd", "disturbance_psd", type=click.Path(dir_okay=False), default=None,
               help="Base-motion spectrum, CSV freq_hz, psd with a '# dualdob-psd: quantity = ..., unit = ...' "
                    "header (docs/jitter.md); the jitter budget is reported when given.")
-@click.option("--starts", type=int, default=4, show_default=True,
+@click.option("--starts", type=int, default=_R["starts"], show_default=True,
               help="Local refinements of the multi-start search (a count, so that the result does not depend on "
                    "the machine's speed or load).")
-@click.option("--budget-s", type=float, default=60.0, show_default=True,
+@click.option("--budget-s", type=float, default=_R["budget_s"], show_default=True,
               help="Safety cap on the search's wall time [s]: no new refinement starts after it.")
-@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default="cone", show_default=True,
+@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default=_R["certificate"], show_default=True,
               help="What certifies the design: cone = one cone program (cvxpy + Clarabel) whose duals are reported, "
                    "checked against the KKT multipliers of the exact problem (scipy nnls); kkt = the KKT "
                    "multipliers only (no cvxpy, faster). The design is the same.")
@@ -133,13 +143,8 @@ def _band_text(band: tuple[float, float]) -> str:
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
 @click.option("--fleet", "fleet", default=None, help="One design for the lot of a `dualdob fleet run` folder: every "
               "identified unit (outliers excluded) in the robust set, its cost against each unit's own design reported.")
-def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
-            max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float,
-            small_gain_margin: float, acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float,
-            robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
-            robust_margin: float, min_disk_gm_db: float | None, min_disk_pm_deg: float | None,
-            acc_only_excess_db: float, firmware_format: str, objective: str, psd_path: str | None,
-            starts: int, budget_s: float, certificate: str, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
+def command(model: str | None, platform_path: str | None, out_path: str, as_json: bool, plot_path: str | None,
+            fleet: str | None, **fields: Any) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Reads ./model.json (what 'dualdob identify' writes) unless --model says otherwise;
@@ -158,48 +163,56 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
       dualdob tune --band 1-20Hz --model platform -o design.json --plot rejection.png
       dualdob tune --band 1Hz-20Hz --family fixed-order --order 3 --json
     """
-    lo, hi = parse_band(band, "--band")
-    if budget_s <= 0 or not math.isfinite(budget_s):
-        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
-    if starts < 1:
-        raise SpecificationError(f"--starts: {starts} must be at least 1")
-    if plot_path:
-        from dualdob.plotting import check_image_path
+    try:
+        _tune(model, platform_path, out_path, as_json, plot_path, fleet, fields)
+    except OptionError as exc:   # the domain names options by field: say which flag
+        raise SpecificationError(exc.render(flag_of)) from None
 
+
+def flag_of(field: str) -> str | None:
+    """The ``dualdob tune`` flag of a :class:`TuneSpec` or :class:`RunOptions` field (None: none)."""
+    for p in command.params:
+        if p.name == field and isinstance(p, click.Option):
+            return max(p.opts, key=len)
+    return None
+
+
+def _spec_and_options(fields: dict[str, Any]) -> tuple[TuneSpec, RunOptions, str]:
+    """The specification and run options of the command's option values, and the band as typed."""
+    band = fields["band_hz"]
+    spec = {k: v for k, v in fields.items() if k in _D}
+    for k in ("max_inband_depth_db", "acc_dob_limit"):   # NaN, like 'inf', drops the bound
+        spec[k] = _db_or_none(spec[k])
+    spec["band_hz"] = parse_band(band, "--band")
+    spec["disturbance_psd"] = _read_psd(fields["disturbance_psd"])
+    run = RunOptions(**{k: v for k, v in fields.items() if k in _R})
+    return TuneSpec(**spec), run, band
+
+
+def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: bool, plot_path: str | None,
+          fleet: str | None, fields: dict[str, Any]) -> None:
+    spec, run_options, band = _spec_and_options(fields)
+    run_options.validate()
+    if plot_path:
         check_image_path(plot_path)
     if fleet:
         model_arg, first_line = model, f"models: every identified unit of {fleet} (--fleet)"
     else:
         model_arg, first_line = _resolve_model(model)
     click.echo(first_line, err=as_json)
-    import numpy as np
-
-    from dualdob.app import api
-    from dualdob.platform import load_platform
-
     platform = load_platform(platform_path)
-    spec = dict(family=family, order=order, max_inband_excess_db=max_inband_excess_db,
-                max_inband_depth_db=_db_or_none(max_inband_depth_db), out_band_tol_db=out_band_tol_db, peak_db=peak_db,
-                small_gain_margin=small_gain_margin, acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka,
-                robust_wn=robust_wn, robust_xi=robust_xi, robust_latency_frames=robust_latency,
-                robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound,
-                min_disk_gm_db=min_disk_gm_db, min_disk_pm_deg=min_disk_pm_deg, acc_only_excess_db=acc_only_excess_db,
-                firmware_format=firmware_format, objective=objective, disturbance_psd=_read_psd(psd_path))
     if fleet:  # one design for a lot: dualdob.fleet.shared puts every unit's plant in the robust set
-        from dualdob.fleet.shared import run_tune_fleet
-        from dualdob.tuning.problem import TuneSpec
-
-        tspec = TuneSpec(band_hz=(lo, hi), **spec)
-        run_tune_fleet(fleet, platform, tspec, out_path, starts=starts, budget_s=budget_s, model=model,
-                       options={**tspec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s})
+        run_tune_fleet(fleet, platform, spec, out_path, run_options=run_options, model=model,
+                       options={**spec.to_dict(), "band": band, **run_options.to_dict()})
         return
-    tuned = api.tune(model_arg, platform=platform, band_hz=(lo, hi), path=out_path, starts=starts, budget_s=budget_s,
-                     record={"band": band, "certificate": certificate}, certificate=certificate, **spec)
+    spec_fields = {f.name: getattr(spec, f.name) for f in fields_of(TuneSpec) if f.name != "band_hz"}
+    tuned = api.tune(model_arg, platform=platform, band_hz=spec.band_hz, path=out_path, options=run_options,
+                     record={"band": band, "certificate": run_options.certificate}, **spec_fields)
     run, doc = tuned.run, tuned.document
-    paper = doc["objective"].get("paper_design")
+    lo, hi = spec.band_hz
     if plot_path:
+        # deferred: the figure needs matplotlib (about 0.5 s), which a tune without --plot does not
         from dualdob.app.figures import plot_rejection, shown_designs
-        from dualdob.stages import stage
 
         with stage(_log, f"plot {plot_path}"):
             plot_rejection(plot_path, run.inputs.platform, shown_designs(run.inputs.platform, run.result.design),
@@ -207,6 +220,15 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     if as_json:
         echo_json(doc)
         return
+    _print_summary(platform, doc, run, spec)
+    click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
+
+
+def _print_summary(platform: Any, doc: Any, run: Any, spec: TuneSpec) -> None:
+    """What ``dualdob tune`` prints of the design it wrote."""
+    lo, hi = spec.band_hz
+    objective = spec.objective
+    paper = doc["objective"].get("paper_design")
     r = run.result
     ev = r.evaluation
     click.echo(f"platform {platform.name}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
@@ -237,8 +259,6 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
     fw = gr["firmware"]
     if fw.get("checks"):
         worst = max(fw["checks"], key=lambda c: (c["error"] or float("inf")) / c["bound"])
-        from dualdob.firmware.realisability import REFUSE_FACTOR
-
         within = worst["error"] is not None and worst["error"] <= worst["bound"]
         verdict = ("within its bound" if within else
                    f"above its bound {worst['bound']:.3g} but within the refusal bound {REFUSE_FACTOR * worst['bound']:.3g}: "
@@ -271,7 +291,7 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
         click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
                    f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
     click.echo("constraints (value / limit / margin):")
-    for k, v in ev.values.items():
+    for k, v in doc["constraints"].items():
         where = f" at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
         if v.get("margin") is None:
             why = "cannot be bounded there" if v.get("freq_hz") is not None else "reported, not bounded"
@@ -304,15 +324,11 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
                f"frame ({st.get('n_states')} states)"
                + (f"; continuous Pade check: {'stable' if cont['stable'] else 'UNSTABLE'}, max Re(pole) "
                   f"{cont['max_real_part']:.3g} rad/s" if cont else ""))
-    click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
 
 
 def _read_psd(path: str | None):  # noqa: ANN202
     """``--disturbance-psd``: the spectrum, or None."""
     if path is None:
         return None
-    from dualdob.psdfile import read_psd
-    from dualdob.sniff import expect
-
     expect(path, {"table"}, "tune --disturbance-psd")
     return read_psd(path)

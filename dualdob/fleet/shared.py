@@ -136,26 +136,29 @@ def unit_cost(platform: Any, model: Any, design: Any, band_hz: tuple[float, floa
             "stable": bool(multirate_stability(p, design).stable)}
 
 
-def tune_shared(platform: Any, spec: Any, units: Sequence[LotUnit], *, budget_s: float = 60.0, starts: int = 4) -> Any:
-    """Tune one design on the medoid unit's model with every other unit in the robust set; a TuneRun."""
-    from dualdob.tuning import optimize
-    from dualdob.tuning.api import TuneRun, context
+def tune_shared(platform: Any, spec: Any, units: Sequence[LotUnit], options: Any = None) -> Any:
+    """Tune one design on the medoid unit's model with every other unit in the robust set; a TuneRun
+    (``options``: a :class:`dualdob.tuning.RunOptions`, default its defaults)."""
+    from dualdob.tuning import RunOptions, optimize
     from dualdob.tuning.designio import resolve_models
+    from dualdob.tuning.run import TuneRun, context
 
     spec.validate(platform)
     inputs = resolve_models(platform, units[0].model)
     ctx = context(inputs, spec)
     ctx = replace(ctx, robust=[*ctx.robust, *(_unit_grid(ctx, u.model) for u in units[1:])])
-    res = optimize.tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=starts,
-                        design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
-                                       "model_delay_s": inputs.model_delay_s})
+    res = optimize.find_certified_design(ctx, platform=inputs.platform, options=options or RunOptions(),
+                                         design_models={"Ga_model": inputs.platform.Ga_model,
+                                                        "Gp_model": inputs.platform.Gp_model,
+                                                        "model_delay_s": inputs.model_delay_s})
     return TuneRun(res, ctx, inputs)
 
 
-def run_tune_fleet(fleet_dir: str, platform: Any, spec: Any, out_path: str, *, starts: int, budget_s: float,
+def run_tune_fleet(fleet_dir: str, platform: Any, spec: Any, out_path: str, *, run_options: Any,
                    options: dict[str, Any], include_outliers: bool = False, model: str | None = None) -> SharedDesign:
     """``dualdob tune --fleet``: the shared design to ``out_path`` (design.json with a ``fleet`` entry),
-    ``<fleet>/shared_design.csv`` beside it, the comparison printed.
+    ``<fleet>/shared_design.csv`` beside it, the comparison printed (``run_options``: a
+    :class:`dualdob.tuning.RunOptions`; ``options``: what design.json records as its inputs).
 
     Raises
     ------
@@ -166,14 +169,14 @@ def run_tune_fleet(fleet_dir: str, platform: Any, spec: Any, out_path: str, *, s
 
     from dualdob.atomic import write_text_atomic
     from dualdob.designfile import load_design, write_design
-    from dualdob.tuning.api import paper_metrics
     from dualdob.tuning.designio import design_document
+    from dualdob.tuning.run import paper_metrics
 
     if model is not None:
         raise DualdobInputError("--fleet and --model exclude each other: with --fleet the nominal model is the lot's "
                                 "medoid unit; drop --model")
     units, excluded = lot_units(fleet_dir, include_outliers=include_outliers)
-    run = tune_shared(platform, spec, units, budget_s=budget_s, starts=starts)
+    run = tune_shared(platform, spec, units, run_options)
     shared = run.result.design
     rows = []
     for u in units:

@@ -21,6 +21,7 @@ from dualdob.modelfile import FittedModel, ModelFile, Param, load_model
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
 
+from .constraints import CONSTRAINTS, labelled
 from .families import ga_form_params
 from .problem import REPORT_FREQS_HZ, dense_check
 
@@ -151,8 +152,9 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                       "minimised": ctx.spec.objective, "minimised_db": ev.cost_db,
                       "worst_inband_freq_hz": ev.worst_inband_hz, **({"paper_design": paper} if paper else {})},
         "predicted_noise": noise,
-        "constraints": ev.values,
-        "dense_check": dense,
+        "constraints": labelled(ev.values),
+        "dense_check": {**dense, "values": labelled(dense["values"]),
+                        "exceeded": [CONSTRAINTS[k].label for k in dense["exceeded"]]},
         "active_constraints": result.active,
         "solver": {"name": "scipy SLSQP (refine); certificate: " + inner.method, "status": inner.status,
                    "mm_iterations": inner.iterations, "certificate": inner.method,
@@ -164,7 +166,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                    "kkt_multipliers": inner.kkt.active if inner.kkt is not None else None},
         "optimality": result.kkt,
         "stability": result.stability,
-        # issue 15: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter
+        # the goals' own sections: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter
         **goals_report(inputs.platform, d, ctx.spec, result.stability,
                        platform.design("paper") if "paper" in platform.designs else None, ctx),
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},

@@ -38,6 +38,7 @@ import numpy as np
 
 from dualdob.loops.algebra import Grid, LoopGrad, LoopTerms, loop_terms
 
+from .constraints import Constraint
 from .families import Family, Theta
 
 __all__ = ["RowFamily", "IntegralGoal", "BandAverage", "IntegralObjective", "GoalSet", "ConeRows", "Point"]
@@ -82,8 +83,8 @@ class RowFamily:
 
     Attributes
     ----------
-    name : str
-        The goal as reported (key of :attr:`dualdob.tuning.problem.Evaluation.values`).
+    constraint : Constraint
+        What the rows bound (its id keys :attr:`dualdob.tuning.problem.Evaluation.values`).
     num, den : str
         Kernel quantities ``N`` and ``M`` (:data:`dualdob.loops.algebra.QUANTITIES`).
     pts : ndarray of int
@@ -94,28 +95,37 @@ class RowFamily:
         ``L_k`` (dB for ``unit="dB"``), one per point; ``inf`` rows are reported but imposed nowhere.
     unit : str
         ``"dB"`` or ``"1"``.
-    option : str
-        The CLI option that moves the limit (named when the goal is infeasible).
     imposed : bool
         ``False``: reported only (no limit, e.g. ``|1 - Ga~ Cfa|`` where it cannot hold).
     """
 
-    name: str
+    constraint: Constraint
     num: str
     den: str
     pts: np.ndarray
     scale: np.ndarray
     limit: np.ndarray
     unit: str = "dB"
-    option: str = ""
     imposed: bool = True
 
     @classmethod
-    def make(cls, name: str, num: str, den: str, pts: np.ndarray, scale: Any, limit: Any, unit: str = "dB",
-             option: str = "", imposed: bool = True) -> "RowFamily":
+    def make(cls, constraint: Constraint | str, num: str, den: str, pts: np.ndarray, scale: Any, limit: Any,
+             unit: str | None = None, imposed: bool = True) -> "RowFamily":
+        """Rows of ``constraint`` (a name makes a constraint of its own, in ``unit``, default dB)."""
+        if isinstance(constraint, str):
+            constraint = Constraint(constraint, constraint, unit or "dB")
         pts = np.asarray(pts, int)
-        return cls(name, num, den, pts, np.broadcast_to(np.asarray(scale, float), pts.shape).copy(),
-                   np.broadcast_to(np.asarray(limit, float), pts.shape).copy(), unit, option, imposed)
+        return cls(constraint, num, den, pts, np.broadcast_to(np.asarray(scale, float), pts.shape).copy(),
+                   np.broadcast_to(np.asarray(limit, float), pts.shape).copy(), unit or constraint.unit, imposed)
+
+    @property
+    def id(self) -> str:
+        return self.constraint.id
+
+    @property
+    def name(self) -> str:
+        """The printed label."""
+        return self.constraint.label
 
     @property
     def active(self) -> bool:
@@ -176,7 +186,8 @@ class IntegralGoal:
 
     Attributes
     ----------
-    name : str
+    constraint : Constraint
+        What the goal bounds or reports.
     nums : tuple of str
         Kernel quantities ``N_i``; ``den`` the common ``M``.
     pts : ndarray of int
@@ -188,10 +199,9 @@ class IntegralGoal:
         Reported limit [dB] on ``10 log10 (V / reference)`` (``inf``: not imposed).
     target : float
         What the search holds ``V`` below (the limit less a back-off).
-    option : str
     """
 
-    name: str
+    constraint: Constraint
     nums: tuple[str, ...]
     den: str
     pts: np.ndarray
@@ -199,7 +209,15 @@ class IntegralGoal:
     reference: float
     limit_db: float
     target: float
-    option: str = ""
+
+    @property
+    def id(self) -> str:
+        return self.constraint.id
+
+    @property
+    def name(self) -> str:
+        """The printed label."""
+        return self.constraint.label
 
     def variance(self, t: LoopTerms) -> float:
         M2 = np.abs(t.get(self.den)[self.pts]) ** 2
@@ -374,7 +392,8 @@ class GoalSet:
         for (num, den, unit), fams in groups.items():
             pts = np.concatenate([r.pts for r, _ in fams])
             pos = np.concatenate([o + np.arange(len(r.pts)) for r, o in fams])
-            out.append((RowFamily(f"{num}/{den}", num, den, pts, np.concatenate([r.scale for r, _ in fams]),
+            kind = Constraint(f"{num}/{den}", f"{num}/{den}", unit)
+            out.append((RowFamily(kind, num, den, pts, np.concatenate([r.scale for r, _ in fams]),
                                   np.concatenate([r.limit for r, _ in fams]), unit), pos))
         return out
 

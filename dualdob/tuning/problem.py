@@ -40,16 +40,18 @@ from typing import Any
 
 import numpy as np
 
-from dualdob.errors import SpecificationError
+from dualdob.errors import OptionError
 from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
 from dualdob.lti import Rational
 from dualdob.platform import Platform
 
+from .constraints import CONSTRAINTS as C
+from .constraints import disk_margin, small_gain
 from .families import Family, Theta, ga_form_params, theta_bounds
 from .goals import BandAverage, GoalSet, IntegralGoal, IntegralObjective, RowFamily
 
 __all__ = ["TuneSpec", "TuneContext", "build_goals", "evaluate", "Evaluation", "REPORT_FREQS_HZ", "N_BAND", "N_WIDE",
-           "NoiseGrid", "dense_check", "OPTION_OF"]
+           "NoiseGrid", "dense_check"]
 
 #: Frequencies of the predicted-rejection table of design.json [Hz].
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
@@ -168,81 +170,84 @@ class TuneSpec:
         return replace(self, **kw)
 
     def validate(self, platform: Platform) -> None:
-        """Refuse contradictory or meaningless options (one line naming the option).
+        """Refuse contradictory or meaningless options (one line naming the option by field name).
 
         Raises
         ------
-        SpecificationError
+        OptionError
+            Its ``field`` names the option; the command line shows its flag instead.
+        PSDFileError
+            The disturbance spectrum does not cover the band.
         """
+        E = OptionError
         lo, hi = self.band_hz
         nyq = platform.rates.fast_hz / 2
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0:
-            raise SpecificationError(f"--band: frequencies must be positive and finite, got {lo:g}-{hi:g} Hz")
+            raise E("band_hz", f"frequencies must be positive and finite, got {lo:g}-{hi:g} Hz")
         if hi <= lo:
-            raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz is reversed or empty; give LOW-HIGH, e.g. 1-20Hz")
+            raise E("band_hz", f"{lo:g}-{hi:g} Hz is reversed or empty; give LOW-HIGH, e.g. 1-20Hz")
         if hi >= nyq:
-            raise SpecificationError(f"--band: upper edge {hi:g} Hz is beyond the fast loop's Nyquist frequency "
-                                     f"{nyq:g} Hz; choose a band below it")
+            raise E("band_hz", f"upper edge {hi:g} Hz is beyond the fast loop's Nyquist frequency {nyq:g} Hz; "
+                    "choose a band below it")
         if self.family not in ("paper", "fixed-order"):
-            raise SpecificationError(f"--family: unknown family {self.family!r}; choose paper or fixed-order")
+            raise E("family", f"unknown family {self.family!r}; choose paper or fixed-order")
         if self.family == "paper" and self.order is not None:
-            raise SpecificationError("--order: the paper family has a fixed order; use --family fixed-order --order N")
+            raise E("order", "the paper family has a fixed order; use {family} fixed-order {order} N")
         if self.order is not None and not (2 <= self.order <= 6):
-            raise SpecificationError(f"--order: {self.order} is outside 2..6")
+            raise E("order", f"{self.order} is outside 2..6")
         if not (0.0 <= self.small_gain_margin < 1.0):
-            raise SpecificationError(f"--small-gain-margin: {self.small_gain_margin:g} must lie in [0, 1) "
-                                     "(the ratios are kept <= 1 - margin)")
+            raise E("small_gain_margin", f"{self.small_gain_margin:g} must lie in [0, 1) "
+                    "(the ratios are kept <= 1 - margin)")
         if np.isnan(self.max_noise_increase_db) or self.max_noise_increase_db < 0:
-            raise SpecificationError(f"--max-noise-increase-db: {self.max_noise_increase_db:g} must be >= 0 dB or "
-                                     "'inf' (off): the search starts from three loops, which sit at 0 dB")
+            raise E("max_noise_increase_db", f"{self.max_noise_increase_db:g} must be >= 0 dB or "
+                    "'inf' (off): the search starts from three loops, which sit at 0 dB")
         if not (np.isfinite(self.coef_bound) and self.coef_bound > 0):
-            raise SpecificationError(f"--coef-bound: {self.coef_bound:g} must be a positive number")
+            raise E("coef_bound", f"{self.coef_bound:g} must be a positive number")
         if np.isfinite(self.max_noise_increase_db):
             nz = platform.noise
             if nz.accel_noise_density == 0 and nz.gyro_arw == 0 and nz.ccd_noise_rms == 0:
-                raise SpecificationError("--max-noise-increase-db: the platform's sensors have no white noise "
-                                         "(noise levels all zero); drop the option or set [noise] in the platform file")
+                raise E("max_noise_increase_db", "the platform's sensors have no white noise "
+                        "(noise levels all zero); drop the option or set [noise] in the platform file")
         if not (0.0 <= self.robust_margin < 1.0):
-            raise SpecificationError(f"--robust-margin: {self.robust_margin:g} must lie in [0, 1) "
-                                     "(the robust-set ratios are kept <= 1 - margin)")
+            raise E("robust_margin", f"{self.robust_margin:g} must lie in [0, 1) "
+                    "(the robust-set ratios are kept <= 1 - margin)")
         if not self.acc_dob_limit > 0:
-            raise SpecificationError(f"--acc-dob-limit: {self.acc_dob_limit:g} must be > 0")
+            raise E("acc_dob_limit", f"{self.acc_dob_limit:g} must be > 0")
         if self.peak_db < 0.0:
-            raise SpecificationError(f"--peak-db: {self.peak_db:g} dB contradicts the physics: |E_dual| -> 1 (0 dB) "
-                                     "at high frequency, so the peak bound must be >= 0 dB")
+            raise E("peak_db", f"{self.peak_db:g} dB contradicts the physics: |E_dual| -> 1 (0 dB) "
+                    "at high frequency, so the peak bound must be >= 0 dB")
         if self.max_inband_excess_db < -60 or self.out_band_tol_db < 0.0:
-            raise SpecificationError("--out-band-tol-db: must be >= 0 dB (E_dual = E_0 far outside the band); "
-                                     "--max-inband-excess-db must be > -60 dB")
-        for name, v in (("--robust-ka", self.robust_ka), ("--robust-wn", self.robust_wn),
-                        ("--robust-xi", self.robust_xi)):
+            raise E("out_band_tol_db", "must be >= 0 dB (E_dual = E_0 far outside the band); "
+                    "{max_inband_excess_db} must be > -60 dB")
+        for name, v in (("robust_ka", self.robust_ka), ("robust_wn", self.robust_wn), ("robust_xi", self.robust_xi)):
             if not (0.0 <= v < 0.9):
-                raise SpecificationError(f"{name}: relative half-width {v:g} must lie in [0, 0.9)")
+                raise E(name, f"relative half-width {v:g} must lie in [0, 0.9)")
         if not (0 <= self.robust_latency_frames <= 5):
-            raise SpecificationError(f"--robust-latency: {self.robust_latency_frames} frames must lie in 0..5")
+            raise E("robust_latency_frames", f"{self.robust_latency_frames} frames must lie in 0..5")
         if not self.max_inband_depth_db > 0:
-            raise SpecificationError(f"--max-inband-depth-db: {self.max_inband_depth_db:g} must be > 0 dB")
-        for name, v in (("--max-inband-excess-db", self.max_inband_excess_db),
-                        ("--out-band-tol-db", self.out_band_tol_db), ("--peak-db", self.peak_db)):
+            raise E("max_inband_depth_db", f"{self.max_inband_depth_db:g} must be > 0 dB")
+        for name, v in (("max_inband_excess_db", self.max_inband_excess_db),
+                        ("out_band_tol_db", self.out_band_tol_db), ("peak_db", self.peak_db)):
             if not np.isfinite(v):
-                raise SpecificationError(f"{name}: must be a finite number of dB")
+                raise E(name, "must be a finite number of dB")
         if self.min_disk_gm_db is not None and not (np.isfinite(self.min_disk_gm_db) and self.min_disk_gm_db >= 0):
-            raise SpecificationError(f"--min-disk-gm-db: {self.min_disk_gm_db:g} must be a finite number >= 0 dB")
+            raise E("min_disk_gm_db", f"{self.min_disk_gm_db:g} must be a finite number >= 0 dB")
         if self.min_disk_pm_deg is not None and not (0 <= self.min_disk_pm_deg < 90):
-            raise SpecificationError(f"--min-disk-pm-deg: {self.min_disk_pm_deg:g} must lie in [0, 90) deg "
-                                     "(a balanced disk margin gives at most 90 deg)")
+            raise E("min_disk_pm_deg", f"{self.min_disk_pm_deg:g} must lie in [0, 90) deg "
+                    "(a balanced disk margin gives at most 90 deg)")
         if np.isnan(self.acc_only_excess_db) or self.acc_only_excess_db < 0:
-            raise SpecificationError(f"--acc-only-excess-db: {self.acc_only_excess_db:g} must be >= 0 dB or 'inf' "
-                                     "(three loops, which the search starts from, sit at 0 dB)")
+            raise E("acc_only_excess_db", f"{self.acc_only_excess_db:g} must be >= 0 dB or 'inf' "
+                    "(three loops, which the search starts from, sit at 0 dB)")
         if self.objective not in ("band", "jitter"):
-            raise SpecificationError(f"--objective: unknown objective {self.objective!r}; choose band or jitter")
+            raise E("objective", f"unknown objective {self.objective!r}; choose band or jitter")
         if self.objective == "jitter" and self.disturbance_psd is None:
-            raise SpecificationError("--objective jitter needs --disturbance-psd FILE (the base-motion spectrum); "
-                                     "e.g. the bundled base_rate_flat_1-20Hz.csv")
+            raise E(None, "{objective} jitter needs {disturbance_psd} FILE (the base-motion spectrum); "
+                    "e.g. the bundled base_rate_flat_1-20Hz.csv")
         if self.disturbance_psd is not None:
-            self.disturbance_psd.check_covers(self.band_hz, "--band")
+            self.disturbance_psd.check_covers(self.band_hz, "{band_hz}")
         if self.firmware_format not in ("f32", "q31", "q15", "ref32", "none"):
-            raise SpecificationError(f"--firmware-format: unknown format {self.firmware_format!r}; "
-                                     "choose f32, q31, q15, ref32 or none")
+            raise E("firmware_format", f"unknown format {self.firmware_format!r}; "
+                    "choose f32, q31, q15, ref32 or none")
 
     def to_dict(self) -> dict[str, Any]:
         return {"band_hz": list(self.band_hz), "family": self.family, "order": self.order,
@@ -271,7 +276,7 @@ class TuneSpec:
 
         Raises
         ------
-        SpecificationError
+        OptionError
             An explicit goal that even three loops miss (names the goal and what they reach).
         """
         from dualdob.loops.diskmargin import alpha_for_margins, disk_gm_pm
@@ -284,9 +289,9 @@ class TuneSpec:
         for p, a3 in alpha_three.items():
             if explicit and a3 < req:
                 g3, p3 = disk_gm_pm(a3)
-                opt = "--min-disk-gm-db" if gm is not None and alpha_for_margins(gm_db=gm) > a3 else "--min-disk-pm-deg"
-                raise SpecificationError(
-                    f"{opt}: even three loops (no observers) reach only a disk margin of {float(g3):.2f} dB / "
+                opt = "min_disk_gm_db" if gm is not None and alpha_for_margins(gm_db=gm) > a3 else "min_disk_pm_deg"
+                raise OptionError(
+                    opt, f"even three loops (no observers) reach only a disk margin of {float(g3):.2f} dB / "
                     f"{float(p3):.1f} deg at {p}; ask for at most that, or drop the option for the default rule")
             out[p] = float(min(req, a3)) if not explicit else float(req)
         return out
@@ -437,8 +442,8 @@ def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: f
     edge = spec.band_hz[0]
     edge = max(edge, min_notch_hz(float(fast_hz), spec.firmware_format, min(edge, 0.5), float(hi)))
     if edge >= hi:
-        raise SpecificationError(f"--firmware-format {spec.firmware_format}: no notch frequency up to the search box's "
-                                 f"top {hi:g} Hz is realisable at {fast_hz:g} Hz; choose a wider format (f32 or q31)")
+        raise OptionError(None, f"{{firmware_format}} {spec.firmware_format}: no notch frequency up to the search box's "
+                          f"top {hi:g} Hz is realisable at {fast_hz:g} Hz; choose a wider format (f32 or q31)")
     out = dict(bounds)
     out["f_fa_hz"] = (float(edge), float(hi))
     return out
@@ -487,26 +492,6 @@ def robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32)
     return out
 
 
-#: The CLI option that moves each goal (named when a specification is infeasible).
-OPTION_OF = {
-    "in-band excess [dB]": "--max-inband-excess-db",
-    "in-band depth [dB]": "--max-inband-depth-db",
-    "out-of-band tolerance [dB]": "--out-band-tol-db",
-    "peak |E_dual| [dB]": "--peak-db",
-    "|1 - Ga~ Cfa| where attainable": "--acc-dob-limit",
-    "small gain Cfp (model)": "--small-gain-margin", "small gain Cfa (model)": "--small-gain-margin",
-    "small gain Cfp (FRF)": "--small-gain-margin", "small gain Cfa (FRF)": "--small-gain-margin",
-    "small gain Cfp (robust set)": "--robust-margin or the --robust-* set",
-    "small gain Cfa (robust set)": "--robust-margin or the --robust-* set",
-    "LOS noise increase [dB]": "--max-noise-increase-db",
-    "disk margin u": "--min-disk-gm-db / --min-disk-pm-deg",
-    "disk margin r_a": "--min-disk-gm-db / --min-disk-pm-deg",
-    "disk margin v": "--min-disk-gm-db / --min-disk-pm-deg",
-    "ACC-only excess [dB]": "--acc-only-excess-db",
-    "small gain Cfp with Cfa = 0 (model)": "--small-gain-margin",
-}
-
-
 def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     """The goal set of ``ctx`` (``wide`` replaces the wide grid, e.g. for :func:`dense_check`).
 
@@ -546,32 +531,31 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     bw = np.concatenate([band, wid])
     wb = np.concatenate([wid, band])
     R = RowFamily.make
-    rows = [R("in-band excess [dB]", "Num", "Den", np.concatenate([band, wid[inb]]),
+    rows = [R(C["inband_excess"], "Num", "Den", np.concatenate([band, wid[inb]]),
               aP3[np.concatenate([band, wid[inb]])], sp.max_inband_excess_db)]
     if np.isfinite(sp.max_inband_depth_db):
-        rows.append(R("in-band depth [dB]", "Den", "Num", band, 1 / aP3[band], sp.max_inband_depth_db))
-    rows.append(R("out-of-band tolerance [dB]", "Num", "Den", wid[~inb], aP3[wid[~inb]], sp.out_band_tol_db))
-    rows.append(R("peak |E_dual| [dB]", "Num", "Den", wb, 1.0, sp.peak_db))
+        rows.append(R(C["inband_depth"], "Den", "Num", band, 1 / aP3[band], sp.max_inband_depth_db))
+    rows.append(R(C["out_band_tol"], "Num", "Den", wid[~inb], aP3[wid[~inb]], sp.out_band_tol_db))
+    rows.append(R(C["peak"], "Num", "Den", wb, 1.0, sp.peak_db))
     sg_sets = [("model", wid, sgb)]
     if "frf" in seg:
-        sg_sets.append(("FRF", idx[seg["frf"]], sgb))
+        sg_sets.append(("frf", idx[seg["frf"]], sgb))
     if "robust" in seg:
-        sg_sets.append(("robust set", idx[seg["robust"]], 1.0 - sp.robust_margin))
-    for label, pts, b in sg_sets:
-        rows.append(R(f"small gain Cfp ({label})", "sg_p", "P0", pts, 1.0, b, unit="1"))
-        rows.append(R(f"small gain Cfa ({label})", "sg_a", "one", pts, 1 / aP3[pts], b, unit="1"))
+        sg_sets.append(("robust", idx[seg["robust"]], 1.0 - sp.robust_margin))
+    for where, pts, b in sg_sets:
+        rows.append(R(small_gain("cfp", where), "sg_p", "P0", pts, 1.0, b))
+        rows.append(R(small_gain("cfa", where), "sg_a", "one", pts, 1 / aP3[pts], b))
     acc_lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf
-    rows.append(R("|1 - Ga~ Cfa| where attainable", "Da", "one", wb[att[wb]], 1.0, acc_lim, unit="1"))
-    rows.append(R("|1 - Ga~ Cfa| where not attainable (reported)", "Da", "one", wb[~att[wb]], 1.0, np.inf, unit="1",
-                  imposed=False))
+    rows.append(R(C["acc_dob_attainable"], "Da", "one", wb[att[wb]], 1.0, acc_lim))
+    rows.append(R(C["acc_dob_unattainable"], "Da", "one", wb[~att[wb]], 1.0, np.inf, imposed=False))
     # fallback modes (issue 15): the acceleration observer alone (Cfp = 0) no worse than three
     # loops in band by more than --acc-only-excess-db: |E_acc / E_0| = |Da| |P3| / |P0|; and the
     # position observer alone (Cfa = 0) certified stable by its small-gain ratio over P3
     inb_pts = np.concatenate([band, wid[inb]])
     acc_only = sp.acc_only_excess_db
-    rows.append(R("ACC-only excess [dB]", "Da", "P0", inb_pts, aP3[inb_pts], acc_only if np.isfinite(acc_only) else np.inf,
+    rows.append(R(C["acc_only_excess"], "Da", "P0", inb_pts, aP3[inb_pts], acc_only if np.isfinite(acc_only) else np.inf,
                   imposed=bool(np.isfinite(acc_only))))
-    rows.append(R("small gain Cfp with Cfa = 0 (model)", "sg_p0", "P3", wid, 1.0, sgb, unit="1"))
+    rows.append(R(C["small_gain_cfp_cfa_off"], "sg_p0", "P3", wid, 1.0, sgb))
     # disk margins at the three break points: |S - 1/2| = |dm_p| / |Den| <= 1 / alpha_p; on the
     # tuning grid the search aims DISK_BACKOFF below the bound (a peak between the grid's points
     # rose 2.8e-4 above it on the reference), the dense check holds the bound itself
@@ -579,21 +563,17 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
         dpts = np.concatenate([idx[seg["disk"]], wid])
         back = 1.0 - DISK_BACKOFF if wide is ctx.wide else 1.0
         for p_, a in sp.disk_alpha(ctx.alpha_three).items():
-            rows.append(R(f"disk margin {p_}", f"dm_{p_}", "Den", dpts, 1.0, back / a if a > 0 else np.inf, unit="1",
+            rows.append(R(disk_margin(p_), f"dm_{p_}", "Den", dpts, 1.0, back / a if a > 0 else np.inf,
                           imposed=bool(a > 0)))
-    for r in rows:
-        object.__setattr__(r, "option", OPTION_OF.get(r.name, ""))
     integrals = []
     if ctx.noise is not None:
         ng = ctx.noise
-        name = "LOS noise increase [dB]"
-        integrals.append(IntegralGoal(name, NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W, ng.var0,
-                                      sp.max_noise_increase_db, ng.var_target, OPTION_OF[name]))
+        integrals.append(IntegralGoal(C["noise_increase"], NoiseGrid.NUMS, "Den", idx[seg["noise"]], ng.W, ng.var0,
+                                      sp.max_noise_increase_db, ng.var_target))
     objective = None
     if ctx.jitter is not None:
         jg = ctx.jitter
-        jit = IntegralGoal("LOS jitter [dB]", jg.nums, "Den", idx[seg["jitter"]], jg.W, jg.var0, np.inf, jg.var0,
-                           "--objective jitter --disturbance-psd")
+        jit = IntegralGoal(C["jitter"], jg.nums, "Den", idx[seg["jitter"]], jg.W, jg.var0, np.inf, jg.var0)
         integrals.append(jit)
         if sp.objective == "jitter":
             objective = IntegralObjective(jit)
@@ -637,16 +617,16 @@ def evaluate_goals(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.
         f = float(goals.f_hz[r.pts[i]])
         if not r.imposed:
             fr = goals.f_hz[r.pts]
-            res[r.name] = {"value": float(v[i]), "limit": None, "margin": None, "freq_hz": f,
+            res[r.id] = {"value": float(v[i]), "limit": None, "margin": None, "freq_hz": f,
                            "region_hz": [float(fr.min()), float(fr.max())]}
             continue
         lim = float(r.limit[i])
-        res[r.name] = {"value": float(v[i]), "limit": lim, "margin": float(lim - v[i]), "freq_hz": f}
+        res[r.id] = {"value": float(v[i]), "limit": lim, "margin": float(lim - v[i]), "freq_hz": f}
     for q in goals.integrals:
         var = q.variance(t)
         val = float(10 * np.log10(var / q.reference)) if var > 0 else -np.inf
         lim = q.limit_db if np.isfinite(q.limit_db) else None   # an unimposed integral (the jitter) is reported only
-        res[q.name] = {"value": val, "limit": lim, "margin": None if lim is None else float(lim - val), "freq_hz": None,
+        res[q.id] = {"value": val, "limit": lim, "margin": None if lim is None else float(lim - val), "freq_hz": None,
                        "rms_urad": float(np.sqrt(var) * 1e6)}
     viol = max([0.0] + [-(v["margin"]) for v in res.values() if v.get("margin") is not None
                         and np.isfinite(v["margin"])])

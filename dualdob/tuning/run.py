@@ -1,4 +1,9 @@
-"""One call from a platform and a specification to a checked design (what the CLI runs)."""
+"""A tuning run: from a platform, its models and a specification to a certified, checked design.
+
+:func:`tune_compensators` resolves the models, builds the tuning context (grids, goals,
+family), runs :func:`dualdob.tuning.optimize.find_certified_design` and collects its warnings;
+:func:`paper_metrics` puts the platform's own design on the same grids.
+"""
 
 from __future__ import annotations
 
@@ -8,18 +13,22 @@ from typing import Any
 
 import numpy as np
 
-from dualdob.errors import DualdobWarning, SpecificationError
+from dualdob.errors import DualdobWarning, OptionError
 from dualdob.loops.algebra import LoopBlocks
+from dualdob.loops.jitter import jitter_grid
+from dualdob.loops.noise import noise_grid
 from dualdob.modelfile import ModelFile
 from dualdob.platform import Platform
 
+from .constraints import CONSTRAINTS
 from .designio import ModelInputs, resolve_models
 from .families import PaperFamily, make_family
-from .optimize import Stages, TuneResult, tune
+from .optimize import TuneResult, find_certified_design
 from .problem import TuneContext, TuneSpec, evaluate
+from .runoptions import RunOptions
 from .screen import Start
 
-__all__ = ["TuneRun", "tune_platform", "paper_metrics", "context", "context_for"]
+__all__ = ["TuneRun", "tune_compensators", "paper_metrics", "context", "context_for"]
 
 
 @dataclass
@@ -43,23 +52,19 @@ def context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
     try:
         fam = make_family(spec.family, p.Ga_model, spec.order, spec.coef_bound)
     except ValueError as exc:
-        raise SpecificationError(f"--family: {exc}") from None
+        raise OptionError("family", str(exc)) from None
     ng = None
     if np.isfinite(spec.max_noise_increase_db):
-        from dualdob.loops.noise import noise_grid
-
         ng = noise_grid(p, n=160)    # docs/tuning.md: within 2e-4 dB of the 4000-point budget
     jg = None
     if spec.disturbance_psd is not None:
-        from dualdob.loops.jitter import jitter_grid
-
         jg = jitter_grid(p, spec.disturbance_psd)
     return TuneContext.build(blocks, spec, fam, p.rates.fast_hz / 2, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
                              ccd_hz=p.rates.ccd_hz, noise_grid=ng, jitter_grid=jg)
 
 
 def context_for(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None) -> TuneContext:
-    """:func:`context` of ``platform`` (and ``model``, as :func:`tune_platform` takes it).
+    """:func:`context` of ``platform`` (and ``model``, as :func:`tune_compensators` takes it).
 
     Examples
     --------
@@ -71,9 +76,8 @@ def context_for(platform: Platform, spec: TuneSpec, model: str | ModelFile | Non
     return context(resolve_models(platform, model), spec)
 
 
-def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None, *,
-                  budget_s: float = 60.0, max_inner: int | None = 4, check: Any = None,
-                  stages: Stages = Stages()) -> TuneRun:
+def tune_compensators(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None,
+                      options: RunOptions = RunOptions(), *, check: Any = None) -> TuneRun:
     """Tune the dual-DOB compensators of ``platform`` for ``spec``.
 
     Parameters
@@ -83,15 +87,11 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
     spec : TuneSpec
     model : str, ModelFile or None
         ``model.json`` path, a loaded :class:`ModelFile`, or ``None``/``"platform"``.
-    budget_s : float
-        Wall-clock budget of the multi-start local search [s] (no new start after it).
-    max_inner : int, optional
-        Cap on the number of local refinements (makes a run independent of machine load).
+    options : RunOptions
+        Starts, wall-clock budget, certificate and stage switches.
     check : callable, optional
         Stability check with the signature of :func:`dualdob.tuning.optimize.check_stability`
         (default: its multi-rate verdict).
-    stages : Stages
-        Stage switches of the tuner (:class:`dualdob.tuning.optimize.Stages`).
 
     Raises
     ------
@@ -100,11 +100,12 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
     Examples
     --------
     >>> from dualdob.platform import load_platform
-    >>> run = tune_platform(load_platform(), TuneSpec(family="paper"), max_inner=1)
+    >>> run = tune_compensators(load_platform(), TuneSpec(family="paper"), options=RunOptions(starts=1))
     >>> run.result.evaluation.cost_db < -2.0, run.result.stability["stable"]
     (True, True)
     """
     spec.validate(platform)
+    options.validate()
     inputs = resolve_models(platform, model)
     ctx = context(inputs, spec)
     starts = []
@@ -119,10 +120,10 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
             pass
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DualdobWarning)
-        res = tune(ctx, platform=inputs.platform, budget_s=budget_s, max_inner=max_inner, starts_extra=starts,
-                   check=check, stages=stages,
-                   design_models={"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
-                                  "model_delay_s": inputs.model_delay_s})
+        models = {"Ga_model": inputs.platform.Ga_model, "Gp_model": inputs.platform.Gp_model,
+                  "model_delay_s": inputs.model_delay_s}
+        res = find_certified_design(ctx, platform=inputs.platform, design_models=models, options=options,
+                                    starts_extra=starts, check=check)
     msgs = []
     for w in caught:
         if issubclass(w.category, DualdobWarning):
@@ -132,7 +133,8 @@ def tune_platform(platform: Platform, spec: TuneSpec, model: str | ModelFile | N
 
 
 def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
-    """The paper's design (platform ``[designs.paper]``) on the same grids and constraints."""
+    """The paper's design (platform ``[designs.paper]``) on the same grids and constraints
+    (``violated``: the labels of the constraints it violates, sorted)."""
     if "paper" not in platform.designs:
         return None
     d = platform.design("paper")
@@ -144,6 +146,7 @@ def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
     ev = evaluate(run.ctx.with_family(pf), th, x, y)
     return {"band_average_db": ev.band_average_db, "worst_inband_db": ev.worst_inband_db,
             "worst_inband_freq_hz": ev.worst_inband_hz, "feasible_under_spec": ev.feasible,
-            "violated": sorted(k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -1e-6),
+            "violated": sorted(CONSTRAINTS[k].label for k, v in ev.values.items()
+                               if v.get("margin") is not None and v["margin"] < -1e-6),
             "improvement_vs_paper_db": float(ev.band_average_db - run.result.evaluation.band_average_db)
             if np.isfinite(ev.cost_db) else None}
