@@ -69,7 +69,7 @@ def test_default_design_meets_every_default_goal(platform, default_run, tmp_path
 
 
 def test_explicit_disk_goal_that_three_loops_miss_is_refused(platform, cli, tmp_path):
-    with pytest.raises(SpecificationError, match=r"--min-disk-pm-deg: even three loops .* 43\.7 deg at v"):
+    with pytest.raises(SpecificationError, match=r"min_disk_pm_deg: even three loops .* 43\.7 deg at v"):
         context_for(platform, TuneSpec(min_disk_pm_deg=50.0))
     out = tmp_path / "design.json"
     r = cli("tune", "--model", "platform", "--min-disk-gm-db", "8", "-o", str(out))
@@ -91,7 +91,7 @@ def test_bad_goal_inputs(platform, cli, tmp_path):
 
 def test_q15_on_the_reference_is_refused_naming_cfa_ga(platform):
     # CFA_GA carries Ga~'s own 6.6 Hz pole pair (radius 0.9971 at 5 kHz): no Cfa makes it q15
-    with pytest.raises(SpecificationError, match=r"--firmware-format q15: CFA_GA .*choose a wider format"):
+    with pytest.raises(SpecificationError, match=r"firmware_format q15: CFA_GA .*choose a wider format"):
         tune_compensators(platform, TuneSpec(firmware_format="q15"), options=RunOptions(starts=1))
 
 
@@ -117,7 +117,7 @@ def test_jitter_objective_beats_band_and_paper(platform, default_run):
     doc_keys = {"disk_margins", "fallback", "firmware", "jitter"}
     from dualdob.tuning.designio import design_document
 
-    doc = design_document(run.result, run.ctx, run.inputs, platform, {}, None)
+    doc = design_document(run.result, run.ctx, run.inputs, platform, {}, None).to_json()
     assert doc_keys <= set(doc) and doc["objective"]["minimised"] == "jitter"
     assert set(doc["jitter"]["budgets"]) == {"three loops", "paper", run.result.design.name}
     json.dumps(doc)

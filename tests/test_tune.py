@@ -9,6 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from dualdob.cli.main import cli
+from dualdob.constraints import by_label
 from dualdob.designfile import load_design
 from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.loops.noise import noise_budget
@@ -27,7 +28,6 @@ from dualdob.tuning import (
     synthetic_model_file,
     tune_compensators,
 )
-from dualdob.tuning.constraints import by_label
 from dualdob.tuning.problem import TuneContext
 from dualdob.tuning.run import context_for
 
@@ -539,7 +539,7 @@ def test_cli_zero_noise_platform_and_box_report(platform, tmp_path):
     res = _run(["tune", "--model", "platform", "-o", str(out), "--starts", "1", "--coef-bound", "0.5"], tmp_path)
     assert res.exit_code == 0, res.output
     doc = json.loads(out.read_text())
-    assert any(b["option"] == "--coef-bound" for b in doc["optimality"]["at_bounds"])
+    assert any(b["option"] == "coef_bound" for b in doc["optimality"]["at_bounds"])   # the TuneSpec field
     assert "on the search box:" in res.output and "--coef-bound" in res.output
 
 

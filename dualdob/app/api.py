@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from dualdob.atomic import write_text_atomic
+from dualdob.designdoc import DesignRecord
 from dualdob.designfile import load_design, resolve_design, write_design
 from dualdob.firmware import export_header
 from dualdob.loops.algebra import LoopBlocks
@@ -207,6 +208,8 @@ class TuneOutcome:
         The tuner's own result (evaluation, solver report, stability) and the models used.
     platform : Platform
         The platform the design was tuned on.
+    record : dualdob.designdoc.DesignRecord
+        ``document`` as a typed record.
     """
 
     design: Design
@@ -215,6 +218,7 @@ class TuneOutcome:
     worst_inband_db: float
     run: Any
     platform: Any = None
+    record: DesignRecord | None = None
 
     @property
     def Cfa(self) -> Any:
@@ -278,8 +282,9 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
     with stage(log, "paper's design on the same grids and constraints"):
         paper = paper_metrics(run, p)
     with stage(log, "design document (dense re-check on 20000 points, white-noise prediction)"):
-        doc = design_document(run.result, run.ctx, run.inputs, p,
+        rec = design_document(run.result, run.ctx, run.inputs, p,
                               {**ts.to_dict(), **dict(record or {}), **options.to_dict()}, paper)
+        doc = rec.to_json()
     if path is not None:
         with stage(log, f"write {path}"):
             write_design(path, doc)
@@ -288,7 +293,7 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
         design = run.result.design
     ev = run.result.evaluation
     return TuneOutcome(design=design, document=doc, band_average_db=float(ev.cost_db),
-                       worst_inband_db=float(ev.worst_inband_db), run=run, platform=p)
+                       worst_inband_db=float(ev.worst_inband_db), run=run, platform=p, record=rec)
 
 
 def analyze(design: Design | str = "paper", *, platform: Platform | str | None = None,

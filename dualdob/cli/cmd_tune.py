@@ -13,11 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import click
-import numpy as np
 
 from dualdob.app import api
 from dualdob.errors import ModelFileError, OptionError, SpecificationError
-from dualdob.firmware.realisability import REFUSE_FACTOR
 from dualdob.fleet.shared import run_tune_fleet
 from dualdob.platform import load_platform
 from dualdob.plotting import check_image_path
@@ -28,6 +26,7 @@ from dualdob.tuning import RunOptions, TuneSpec
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band
+from .tune_summary import summary_lines
 
 __all__ = ["command", "NO_MODEL_MESSAGE"]
 
@@ -208,122 +207,20 @@ def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: 
     spec_fields = {f.name: getattr(spec, f.name) for f in fields_of(TuneSpec) if f.name != "band_hz"}
     tuned = api.tune(model_arg, platform=platform, band_hz=spec.band_hz, path=out_path, options=run_options,
                      record={"band": band, "certificate": run_options.certificate}, **spec_fields)
-    run, doc = tuned.run, tuned.document
-    lo, hi = spec.band_hz
+    run = tuned.run
     if plot_path:
         # deferred: the figure needs matplotlib (about 0.5 s), which a tune without --plot does not
         from dualdob.app.figures import plot_rejection, shown_designs
 
         with stage(_log, f"plot {plot_path}"):
             plot_rejection(plot_path, run.inputs.platform, shown_designs(run.inputs.platform, run.result.design),
-                           band_hz=(lo, hi), title="dualdob tune: disturbance rejection (models tuned on)")
+                           band_hz=spec.band_hz, title="dualdob tune: disturbance rejection (models tuned on)")
     if as_json:
-        echo_json(doc)
+        echo_json(tuned.document)
         return
-    _print_summary(platform, doc, run, spec)
+    for line in summary_lines(tuned.record, run, platform.name, flag_of):
+        click.echo(line)
     click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
-
-
-def _print_summary(platform: Any, doc: Any, run: Any, spec: TuneSpec) -> None:
-    """What ``dualdob tune`` prints of the design it wrote."""
-    lo, hi = spec.band_hz
-    objective = spec.objective
-    paper = doc["objective"].get("paper_design")
-    r = run.result
-    ev = r.evaluation
-    click.echo(f"platform {platform.name}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
-    click.echo(f"Cfa = {np.array2string(r.design.Cfa.num, precision=5)} / {np.array2string(r.design.Cfa.den, precision=5)}")
-    click.echo(f"Cfp = {np.array2string(r.design.Cfp.num, precision=5)} / {np.array2string(r.design.Cfp.den, precision=5)}")
-    click.echo(f"band-average 20log10|E_dual/E_0| = {ev.band_average_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
-               f"at {ev.worst_inband_hz:.3g} Hz" + (f"; minimised: LOS jitter {ev.cost_db:+.2f} dB over three loops"
-                                                    if objective == "jitter" else ""))
-    if paper:
-        click.echo(f"paper's design on the same metric: {paper['band_average_db']:+.2f} dB, worst {paper['worst_inband_db']:+.2f} dB"
-                   f" ({'feasible' if paper['feasible_under_spec'] else 'violates: ' + ', '.join(paper['violated'])})")
-    pn = doc["predicted_noise"]
-    click.echo(f"predicted LOS RMS from sensor white noise ({pn['record_s']:g} s record): {pn['tuned']['rms_urad']:.2f} urad "
-               f"(three loops {pn['three_loops']['rms_urad']:.2f}"
-               + (f", paper's design {pn['paper_design']['rms_urad']:.2f}" if "paper_design" in pn else "")
-               + (f"; {pn['increase_db']:+.2f} dB over three loops)" if pn["increase_db"] is not None
-                  else "; the platform's sensors have no white noise)"))
-    gr = doc
-    dmg, dmd = gr["disk_margins"]["goal"], gr["disk_margins"]["design"]
-    click.echo("disk margins u / r_a / v: " + " / ".join(f"{dmd[p]['gain_margin_db']:.2f} dB {dmd[p]['phase_margin_deg']:.1f} deg"
-                                                        for p in ("u", "r_a", "v"))
-               + " (goal " + " / ".join(f"{dmg[p]['gain_margin_db']:.2f} dB {dmg[p]['phase_margin_deg']:.1f} deg"
-                                        for p in ("u", "r_a", "v")) + ")")
-    ao = gr["fallback"]["acc_only"]
-    click.echo(f"fallbacks: ACC-DOB alone (Cfp = 0) worst in band {ao['design']['worst_db']:+.2f} dB over three loops at "
-               f"{ao['design']['freq_hz']:.3g} Hz" + (f" (paper {ao['paper']['worst_db']:+.2f} dB)" if "paper" in ao else "")
-               + (f"; Cfa = 0: {'stable' if gr['fallback']['cfa_off']['stable'] else 'UNSTABLE'}" if "cfa_off" in gr["fallback"] else ""))
-    fw = gr["firmware"]
-    if fw.get("checks"):
-        worst = max(fw["checks"], key=lambda c: (c["error"] or float("inf")) / c["bound"])
-        within = worst["error"] is not None and worst["error"] <= worst["bound"]
-        verdict = ("within its bound" if within else
-                   f"above its bound {worst['bound']:.3g} but within the refusal bound {REFUSE_FACTOR * worst['bound']:.3g}: "
-                   "export writes it with a warning")
-        click.echo(f"firmware {fw['format']}: passes export's check; worst {worst['filter']} {worst['realisation']} "
-                   f"{worst['error']:.3g} of the output peak, {verdict}; notch box "
-                   f"{gr['notch_box_hz'][0]:.3g}-{gr['notch_box_hz'][1]:.3g} Hz")
-    if "jitter" in gr:
-        click.echo("jitter budget [urad RMS] (total = disturbance + accel + gyro + ccd):")
-        for k, b in gr["jitter"]["budgets"].items():
-            pu = b["parts_urad"]
-            click.echo(f"  {k:24s} {b['total_urad']:7.2f} = " + " + ".join(f"{pu[c]:.2f}" for c in
-                                                                          ("disturbance", "accel white", "gyro white", "ccd")))
-    inner = r.inner
-    cone = inner.cone
-    if cone is not None:
-        ag = cone.agreement
-        click.echo(f"solver: scipy SLSQP finds the design ({r.outer_evaluations} refinements and certifications, "
-                   f"{r.time_s:.2f} s); certified by one cone program (cvxpy + CLARABEL, {cone.status}, "
-                   f"{cone.working_set} of {cone.rows_total} rows, solve {cone.solve_time_s:.2f} s) whose duals "
-                   + (f"agree with the KKT multipliers of the exact problem (scipy nnls; largest difference "
-                      f"{ag['max_rel_diff']:.2g} of the largest, tolerance {ag['rtol']:g})" if ag.get("agree") else
-                      "cannot be compared with the KKT multipliers of the exact problem (scipy nnls): an active goal "
-                      "has no cone form" if ag.get("active_without_cone_form") else
-                      "DISAGREE with the KKT multipliers of the exact problem (scipy nnls)")
-                   + f"; KKT stationarity residual {inner.kkt.residual:.2g}")
-        if cone.no_cone_form:
-            click.echo("  no cone form (KKT multiplier only): " + ", ".join(cone.no_cone_form))
-    else:
-        click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
-                   f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
-    click.echo("constraints (value / limit / margin):")
-    for k, v in doc["constraints"].items():
-        where = f" at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
-        if v.get("margin") is None:
-            why = "cannot be bounded there" if v.get("freq_hz") is not None else "reported, not bounded"
-            click.echo(f"  {k:48s} {v['value']:9.4g}{where} ({why})")
-        else:
-            click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g} {where}")
-    dc = doc["dense_check"]
-    if dc["exceeded"]:
-        click.echo(f"dense check ({dc['points']} points): between the tuning grid's points " + "; ".join(
-            f"{k} reaches {dc['values'][k]['value']:.4g} (limit {dc['values'][k]['limit']:.4g})"
-            + (f" at {dc['values'][k]['freq_hz']:.4g} Hz" if dc["values"][k].get("freq_hz") is not None else "")
-            for k in dc["exceeded"]))
-    else:
-        click.echo(f"dense check ({dc['points']} points): every constraint holds between the tuning grid's points too")
-    if cone is not None:
-        click.echo("active (cone dual / KKT multiplier, per unit of the row's slack): " + ("; ".join(
-            f"{a['constraint']} @ {a['freq_hz'][:3]} Hz {a['max_dual']:.4g} / "
-            + (f"{a['kkt_multiplier']:.4g}" if a.get("kkt_multiplier") is not None else "-") for a in r.active)
-            or "none"))
-    else:
-        click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
-    if r.kkt.get("at_bounds"):
-        click.echo("on the search box: " + "; ".join(
-            f"{b['coord']} = {b['value']:g} ({b['bound']}{', ' + b['option'] if b['option'] else ''})"
-            for b in r.kkt["at_bounds"]))
-    st = r.stability
-    cont = st.get("continuous")
-    click.echo(f"optimality: first-order check {'passed' if r.kkt['first_order_ok'] else 'FAILED'}; "
-               f"stable: multi-rate discrete loop, spectral radius {st.get('spectral_radius', float('nan')):.6f} per CCD "
-               f"frame ({st.get('n_states')} states)"
-               + (f"; continuous Pade check: {'stable' if cont['stable'] else 'UNSTABLE'}, max Re(pole) "
-                  f"{cont['max_real_part']:.3g} rad/s" if cont else ""))
 
 
 def _read_psd(path: str | None):  # noqa: ANN202

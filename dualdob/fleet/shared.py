@@ -186,7 +186,7 @@ def run_tune_fleet(fleet_dir: str, platform: Any, spec: Any, out_path: str, *, r
                      "cost_band_db": None if own is None else sh["band_average_db"] - own["band_average_db"],
                      "cost_noise_db": None if own is None else 20 * np.log10(sh["noise_rms_urad"] / own["noise_rms_urad"])})
     doc = design_document(run.result, run.ctx, run.inputs, platform, {**options, "fleet": str(fleet_dir)},
-                          paper_metrics(run, platform))
+                          paper_metrics(run, platform)).to_json()
     costs = [r["cost_band_db"] for r in rows if r["cost_band_db"] is not None]
     doc["fleet"] = {"folder": str(fleet_dir), "nominal_unit": units[0].name,
                     "robust_set_units": [u.name for u in units[1:]], "excluded": excluded,

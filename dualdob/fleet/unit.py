@@ -105,6 +105,7 @@ def run_unit(task: UnitTask) -> UnitOutcome:
             from dualdob.modelfile import write_model
             from dualdob.platform import load_platform
             from dualdob.sweepfile import read_sweep
+            from dualdob.tuning import RunOptions
 
             from .app import api
 
@@ -144,20 +145,19 @@ def run_unit(task: UnitTask) -> UnitOutcome:
                 stage = "tune"
                 t0 = time.perf_counter()
                 dp = Path(tmp) / "design.json"
-                tuned = api.tune(model, platform=platform, band_hz=tuple(opts["band_hz"]), path=dp,
-                                 starts=int(opts["starts"]), budget_s=float(opts["budget_s"]))
+                run_options = RunOptions(starts=int(opts["starts"]), budget_s=float(opts["budget_s"]))
+                tuned = api.tune(model, platform=platform, band_hz=tuple(opts["band_hz"]), path=dp, options=run_options)
                 out.files["design.json"] = dp.read_text(encoding="utf-8")
-                doc = tuned.document
-                noise = doc.get("predicted_noise", {})
+                dr, noise = tuned.record, tuned.record.predicted_noise
                 rec["tuned"] = {"band_average_db": float(tuned.band_average_db), "worst_inband_db": float(tuned.worst_inband_db),
-                                "predicted_rejection": doc.get("predicted_rejection"),
-                                "noise_rms_urad": noise.get("tuned", {}).get("rms_urad"),
-                                "noise_three_loops_urad": noise.get("three_loops", {}).get("rms_urad"),
-                                "noise_increase_db": noise.get("increase_db"),
-                                "active_constraints": [a.get("constraint") for a in doc.get("active_constraints", [])],
-                                "disk_margins": doc.get("disk_margins"),
-                                "design": {"Cfa": {k: doc["Cfa"][k] for k in ("num", "den")},
-                                           "Cfp": {k: doc["Cfp"][k] for k in ("num", "den")}}}
+                                "predicted_rejection": dr.predicted_rejection.to_json(),
+                                "noise_rms_urad": noise.tuned.rms_urad,
+                                "noise_three_loops_urad": noise.three_loops.rms_urad,
+                                "noise_increase_db": noise.increase_db,
+                                "active_constraints": [a.constraint for a in dr.active_constraints],
+                                "disk_margins": dr.disk_margins.to_json(),
+                                "design": {"Cfa": {"num": dr.Cfa.num, "den": dr.Cfa.den},
+                                           "Cfp": {"num": dr.Cfp.num, "den": dr.Cfp.den}}}
                 rec["timings_s"]["tune"] = time.perf_counter() - t0
                 stage = "analyze"
                 t0 = time.perf_counter()

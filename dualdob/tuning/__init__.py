@@ -3,7 +3,8 @@
 The loop algebra and analysis it optimises over live in :mod:`dualdob.loops`.
 """
 
-from .constraints import CONSTRAINTS, Constraint
+from dualdob.constraints import CONSTRAINTS, Constraint
+
 from .designio import ModelInputs, design_document, resolve_models, synthetic_model_file
 from .families import FixedOrderFamily, PaperFamily, Theta, ga_form_params, make_family
 from .goals import BandAverage, GoalSet, IntegralGoal, RowFamily

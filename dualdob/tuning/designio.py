@@ -14,15 +14,20 @@ from typing import Any
 
 import numpy as np
 
+from dualdob import __version__
+from dualdob.constraints import CONSTRAINTS, labelled
+from dualdob.designdoc import DesignRecord
+from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
 from dualdob.errors import ModelFileError
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
+from dualdob.loops.noise import noise_budget
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
 
-from .constraints import CONSTRAINTS, labelled
 from .families import ga_form_params
+from .goalsreport import goals_report
 from .problem import REPORT_FREQS_HZ, dense_check
 
 __all__ = ["ModelInputs", "resolve_models", "synthetic_model_file", "design_document", "predicted_noise"]
@@ -111,13 +116,9 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
 
 
 def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platform, options: dict[str, Any],
-                    paper: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The ``design.json`` object (schema ``dualdob.design`` v1) of a :class:`TuneResult`."""
-    from dualdob import __version__
-    from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
-
-    from .goalsreport import goals_report
-
+                    paper: dict[str, Any] | None = None) -> DesignRecord:
+    """The ``design.json`` record (schema ``dualdob.design`` v1) of a :class:`TuneResult`
+    (``.to_json()`` is the file's object)."""
     fam = result.family
     phys = fam.physical(result.theta, result.x, result.y)
     d = result.design
@@ -133,7 +134,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
     inner = result.inner
     noise = predicted_noise(inputs.platform, d, platform.design("paper") if "paper" in platform.designs else None)
     dense = dense_check(ctx, result.theta, result.x, result.y)
-    return {
+    return DesignRecord.from_json({
         "schema": DESIGN_SCHEMA, "version": DESIGN_VERSION,
         "name": d.name,
         "created_by": f"dualdob {__version__} tune",
@@ -170,14 +171,12 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         **goals_report(inputs.platform, d, ctx.spec, result.stability,
                        platform.design("paper") if "paper" in platform.designs else None, ctx),
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},
-    }
+    })
 
 
 def predicted_noise(platform: Platform, design: Any, paper: Any = None, *, record_s: float = 10.0) -> dict[str, Any]:
     """Noise-only line-of-sight RMS predicted by :func:`dualdob.loops.noise.noise_budget` for
     three loops, ``design`` and (optionally) the paper's design, on ``platform``'s models."""
-    from dualdob.loops.noise import noise_budget
-
     three = noise_budget(platform, None, record_s=record_s)
     tuned = noise_budget(platform, design, record_s=record_s)
     out: dict[str, Any] = {

@@ -286,7 +286,7 @@ class FixedOrderFamily(Family):
     def __init__(self, ga_model: Rational, order: int = 3, extra_pole_hz: float = 250.0,
                  coef_bound: float = 20.0) -> None:
         if order < 2:
-            raise ValueError("fixed-order family needs --order >= 2")
+            raise ValueError("fixed-order family needs {order} >= 2")
         super().__init__(ga_model, coef_bound)
         self.order = int(order)
         self.nx = self.order

@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
+from dualdob.constraints import Constraint
 from dualdob.loops.algebra import Grid, LoopGrad, LoopTerms, loop_terms
 
-from .constraints import Constraint
 from .families import Family, Theta
 
 __all__ = ["RowFamily", "IntegralGoal", "BandAverage", "IntegralObjective", "GoalSet", "ConeRows", "Point"]

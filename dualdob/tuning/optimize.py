@@ -33,13 +33,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from dualdob.constraints import CONSTRAINTS
 from dualdob.errors import DualdobWarning, OptionError, SpecificationError, UnstableDesignError
 from dualdob.loops.algebra import LoopBlocks
 from dualdob.platform import Design, Platform
 
 from .cone import ConeSolution, block_step, clear_solvers, duals_summary
 from .conecert import ConeCertificate, cone_certificate
-from .constraints import CONSTRAINTS
 from .families import Family, FixedOrderFamily, PaperFamily, Theta
 from .kkt import KKTCertificate, kkt_certificate
 from .problem import Evaluation, TuneContext, evaluate
@@ -134,10 +134,10 @@ def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool,
                 c = next((f for f in rep.failures if f.key == "CFA_GA"), rep.failures[0])  # structural first
                 fig = f"{c.error:.2g} of the output peak from float64" if np.isfinite(c.error) else "not representable"
                 detail["refused_because"] = (
-                    f"--firmware-format {firmware_format}: {c.key} ({c.realisation}) is {fig} (export refuses above "
+                    f"{{firmware_format}} {firmware_format}: {c.key} ({c.realisation}) is {fig} (export refuses above "
                     f"{c.bound * 10:g}; {c.reason})" + ("; CFA_GA holds the plant model's own poles, which no Cfa moves: "
                                                         "choose a wider format" if c.key == "CFA_GA" else
-                                                        "; choose a wider format or --firmware-format none"))
+                                                        "; choose a wider format or {firmware_format} none"))
                 return False, detail
         return True, detail
     return chk
@@ -557,7 +557,7 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
             raise _diagnose(ctx)
         other = [r["refused_because"] for r in refused if r["refused_because"] != "unstable"]
         if other:
-            raise SpecificationError(f"every optimised design was refused; the best: {other[0]}")
+            raise OptionError(None, f"every optimised design was refused; the best: {other[0]}")
         rho = refused[0].get("spectral_radius") or float("nan")
         raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral "
                                   f"radius {rho:.4g} per CCD frame); increase --small-gain-margin or the "
@@ -628,7 +628,7 @@ def kkt_report(ctx: TuneContext, r: Certificate, *, rel_step: float = 1e-3) -> d
             for side, b in (("lower", lo[i]), ("upper", hi[i])):
                 if abs(v - b) <= 1e-6 * max(1.0, abs(b)):
                     at_bounds.append({"coord": f"{name}[{i}]", "bound": side, "value": float(b),
-                                      "option": "--coef-bound" if name == "x" else None})
+                                      "option": "coef_bound" if name == "x" else None})
     for key in ("f_fa_hz", "xi_fa", "T2_s"):
         if key in bd:
             v = getattr(r.theta, key)

@@ -40,13 +40,14 @@ from typing import Any
 
 import numpy as np
 
+from dualdob.constraints import CONSTRAINTS as C
+from dualdob.constraints import disk_margin, small_gain
 from dualdob.errors import OptionError
 from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
 from dualdob.lti import Rational
 from dualdob.platform import Platform
+from dualdob.psdfile import PSDFileError
 
-from .constraints import CONSTRAINTS as C
-from .constraints import disk_margin, small_gain
 from .families import Family, Theta, ga_form_params, theta_bounds
 from .goals import BandAverage, GoalSet, IntegralGoal, IntegralObjective, RowFamily
 
@@ -244,7 +245,10 @@ class TuneSpec:
             raise E(None, "{objective} jitter needs {disturbance_psd} FILE (the base-motion spectrum); "
                     "e.g. the bundled base_rate_flat_1-20Hz.csv")
         if self.disturbance_psd is not None:
-            self.disturbance_psd.check_covers(self.band_hz, "{band_hz}")
+            try:
+                self.disturbance_psd.check_covers(self.band_hz, "{band_hz}")
+            except PSDFileError as exc:   # its message names the band option: as a field, for the caller to name
+                raise OptionError(None, str(exc)) from None
         if self.firmware_format not in ("f32", "q31", "q15", "ref32", "none"):
             raise E("firmware_format", f"unknown format {self.firmware_format!r}; "
                     "choose f32, q31, q15, ref32 or none")
@@ -642,7 +646,7 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
     --------
     >>> import numpy as np
     >>> from dualdob.platform import load_platform
-    >>> from dualdob.tuning.api import context_for
+    >>> from dualdob.tuning.run import context_for
     >>> ctx = context_for(load_platform(), TuneSpec(family="paper"))
     >>> ev = evaluate(ctx, Theta(40.0, 1.0, 0.02), np.zeros(1), np.zeros(1))   # three loops
     >>> round(ev.cost_db, 12), ev.feasible

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from dualdob.constraints import CONSTRAINTS
 from dualdob.errors import DualdobWarning, OptionError
 from dualdob.loops.algebra import LoopBlocks
 from dualdob.loops.jitter import jitter_grid
@@ -20,7 +21,6 @@ from dualdob.loops.noise import noise_grid
 from dualdob.modelfile import ModelFile
 from dualdob.platform import Platform
 
-from .constraints import CONSTRAINTS
 from .designio import ModelInputs, resolve_models
 from .families import PaperFamily, make_family
 from .optimize import TuneResult, find_certified_design

@@ -42,7 +42,7 @@ def screen_paper_family(ctx: TuneContext, n_f: int = 14, n_xi: int = 7, n_T2: in
     Examples
     --------
     >>> from dualdob.platform import load_platform
-    >>> from dualdob.tuning.api import context_for
+    >>> from dualdob.tuning.run import context_for
     >>> from dualdob.tuning.problem import TuneSpec
     >>> starts = screen_paper_family(context_for(load_platform(), TuneSpec(family="paper")), keep=2)
     >>> len(starts), starts[0].name

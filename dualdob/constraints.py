@@ -4,7 +4,7 @@ Code keys a constraint by its :attr:`Constraint.id` (``ev.values["acc_dob_attain
 label is what reports print and what ``design.json`` files carry (their ``constraints`` and
 ``dense_check`` sections are keyed by label, so files written before ids existed still read).
 The options are :class:`dualdob.tuning.TuneSpec` field names; the command line maps them to its
-flags (``dualdob/cli/tuneflags.py``).
+flags (:func:`dualdob.cli.cmd_tune.flag_of`).
 
 Examples
 --------

@@ -1,0 +1,396 @@
+"""``design.json`` as a typed record: :class:`DesignRecord` with ``to_json`` / ``from_json``.
+
+``dualdob tune`` writes the file from a :class:`DesignRecord`; the printout reads the record,
+not the dict. ``from_json(doc).to_json() == doc`` for every file (schema ``dualdob.design``
+v1): each section keeps its keys, in their order, including keys this module does not name
+(kept in ``extra``) and keys an older file lacks (left out again). The ``constraints`` and
+``dense_check`` sections are keyed by constraint label in the file and by constraint id in
+the record (:mod:`dualdob.constraints` holds both).
+
+Examples
+--------
+>>> doc = {"schema": "dualdob.design", "version": 1, "name": "d", "Cfa": {"num": [1.0], "den": [1.0]},
+...        "constraints": {"peak |E_dual| [dB]": {"value": 2.0, "limit": 6.0, "margin": 4.0, "freq_hz": 30.0}}}
+>>> rec = DesignRecord.from_json(doc)
+>>> rec.constraints["peak"].margin, rec.objective is None
+(4.0, True)
+>>> rec.to_json() == doc
+True
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar, Mapping, Union
+
+from .constraints import CONSTRAINTS, by_label
+from .errors import DesignFileError
+
+__all__ = ["DesignRecord", "ConstraintValue", "PaperMetrics", "Objective", "NoiseBudget", "PredictedNoise",
+           "DenseCheck", "ActiveConstraint", "BoundHit", "Optimality", "Stability", "ContinuousCheck",
+           "DiskMarginPoint", "DiskMarginSet", "DiskMargins", "WorstInBand", "AccOnly", "CfaOff", "Fallback",
+           "FirmwareCheck", "Firmware", "JitterBudget", "Jitter", "Inputs", "PredictedRejection", "Compensator", "BREAK_POINTS"]
+
+
+def _label_of(cid: str) -> str:
+    return CONSTRAINTS[cid].label if cid in CONSTRAINTS else cid
+
+
+def _id_of(label: str) -> str:
+    return by_label(label).id
+
+
+@dataclass
+class _Record:
+    """A JSON object with named, typed fields; keys it does not name go to ``extra``."""
+
+    extra: dict[str, Any] = field(default_factory=dict, repr=False, compare=False, kw_only=True)
+    keys: tuple[str, ...] | None = field(default=None, repr=False, compare=False, kw_only=True)
+    #: Fields whose JSON object (or list) is keyed by constraint label.
+    BY_LABEL: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def _names(cls) -> list[str]:
+        return [f.name for f in fields(cls) if f.name not in ("extra", "keys")]
+
+    @classmethod
+    def from_json(cls, obj: Any, where: str = "design.json") -> Any:
+        """The record of the JSON object ``obj`` (``where`` names it in errors).
+
+        Raises
+        ------
+        DesignFileError
+            A section of the wrong kind (an object expected and something else found).
+        """
+        if not isinstance(obj, Mapping):
+            raise DesignFileError(f"{where}: expected an object, got {type(obj).__name__}")
+        hints = typing.get_type_hints(cls)
+        names = set(cls._names())
+        kw = {k: _parse(hints[k], v, f"{where}.{k}", k in cls.BY_LABEL) for k, v in obj.items() if k in names}
+        return cls(**kw, extra={k: v for k, v in obj.items() if k not in names}, keys=tuple(obj))
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object: the keys it was read with, in their order (all fields when built in code)."""
+        out: dict[str, Any] = {}
+        for k in self.keys if self.keys is not None else [*self._names(), *self.extra]:
+            if k in self.extra:
+                out[k] = self.extra[k]
+            else:
+                out[k] = _dump(getattr(self, k), k in self.BY_LABEL)
+        return out
+
+
+def _parse(tp: Any, v: Any, where: str, by_label: bool) -> Any:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Union or origin is types.UnionType:
+        if v is None:
+            return None
+        tp = next(a for a in args if a is not type(None))
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if isinstance(tp, type) and issubclass(tp, _Record):
+        return tp.from_json(v, where)
+    if origin is dict and isinstance(args[1], type) and issubclass(args[1], _Record):
+        if not isinstance(v, Mapping):
+            raise DesignFileError(f"{where}: expected an object, got {type(v).__name__}")
+        return {(_id_of(k) if by_label else k): args[1].from_json(x, f"{where}.{k}") for k, x in v.items()}
+    if origin is list and isinstance(args[0], type) and issubclass(args[0], _Record):
+        if not isinstance(v, list):
+            raise DesignFileError(f"{where}: expected a list, got {type(v).__name__}")
+        return [args[0].from_json(x, f"{where}[{i}]") for i, x in enumerate(v)]
+    if by_label and isinstance(v, list):
+        return [_id_of(x) for x in v]
+    return v
+
+
+def _dump(v: Any, by_label: bool) -> Any:
+    if isinstance(v, _Record):
+        return v.to_json()
+    if isinstance(v, dict):
+        return {(_label_of(k) if by_label else k): _dump(x, False) for k, x in v.items()}
+    if isinstance(v, list):
+        return [(_label_of(x) if by_label and isinstance(x, str) else _dump(x, False)) for x in v]
+    return v
+
+
+@dataclass
+class ConstraintValue(_Record):
+    """The worst value of one constraint, its limit and margin (``limit - value``), where [Hz]."""
+
+    value: float | None = None
+    limit: float | None = None
+    margin: float | None = None
+    freq_hz: float | None = None
+
+
+@dataclass
+class PaperMetrics(_Record):
+    """The platform's paper design on the tuned design's grids and constraints."""
+
+    band_average_db: float | None = None
+    worst_inband_db: float | None = None
+    worst_inband_freq_hz: float | None = None
+    feasible_under_spec: bool | None = None
+    violated: list[str] = field(default_factory=list)
+    BY_LABEL: ClassVar[tuple[str, ...]] = ("violated",)
+
+
+@dataclass
+class Objective(_Record):
+    """The metric [dB]: band average and worst of ``20 log10 |E_dual/E_0|``, and what was minimised."""
+
+    band_average_db: float | None = None
+    worst_inband_db: float | None = None
+    minimised: str | None = None
+    minimised_db: float | None = None
+    worst_inband_freq_hz: float | None = None
+    paper_design: PaperMetrics | None = None
+
+
+@dataclass
+class NoiseBudget(_Record):
+    """White-noise LOS RMS of one design [urad], by source."""
+
+    rms_urad: float | None = None
+    by_source_urad: dict[str, float] | None = None
+
+
+@dataclass
+class PredictedNoise(_Record):
+    """Predicted white-noise LOS RMS of three loops, the tuned and the paper's design."""
+
+    record_s: float | None = None
+    three_loops: NoiseBudget | None = None
+    tuned: NoiseBudget | None = None
+    increase_db: float | None = None
+    paper_design: NoiseBudget | None = None
+
+
+@dataclass
+class DenseCheck(_Record):
+    """Every constraint re-evaluated on ``points`` dense frequencies; ``exceeded``: ids beyond ``tolerance``."""
+
+    points: int | None = None
+    values: dict[str, ConstraintValue] = field(default_factory=dict)
+    exceeded: list[str] = field(default_factory=list)
+    tolerance: float | None = None
+    BY_LABEL: ClassVar[tuple[str, ...]] = ("values", "exceeded")
+
+
+@dataclass
+class ActiveConstraint(_Record):
+    """A constraint active at the design (its label), where [Hz], its cone dual and KKT multiplier."""
+
+    constraint: str = ""
+    freq_hz: list[float] = field(default_factory=list)
+    max_dual: float | None = None
+    kkt_multiplier: float | None = None
+
+
+@dataclass
+class BoundHit(_Record):
+    """A search coordinate on its box: ``bound`` ``"lower"``/``"upper"``, the option that moves it."""
+
+    coord: str = ""
+    bound: str = ""
+    value: float | None = None
+    option: str | None = None
+
+
+@dataclass
+class Optimality(_Record):
+    """The first-order check of the returned point."""
+
+    first_order_ok: bool | None = None
+    at_bounds: list[BoundHit] = field(default_factory=list)
+
+
+@dataclass
+class ContinuousCheck(_Record):
+    """The continuous-time Pade check: stable, and the largest real part of a pole [rad/s]."""
+
+    stable: bool | None = None
+    max_real_part: float | None = None
+
+
+@dataclass
+class Stability(_Record):
+    """The nominal multi-rate loop's verdict (and the continuous Pade check when run)."""
+
+    stable: bool | None = None
+    spectral_radius: float | None = None
+    n_states: int | None = None
+    continuous: ContinuousCheck | None = None
+
+
+@dataclass
+class DiskMarginPoint(_Record):
+    """Balanced disk margin at one break point: ``alpha``, gain [dB] and phase [deg] margins, where [Hz]."""
+
+    alpha: float | None = None
+    gain_margin_db: float | None = None
+    phase_margin_deg: float | None = None
+    freq_hz: float | None = None
+
+
+#: The loop-breaking points of the disk margins, in the order reports list them.
+BREAK_POINTS = ("u", "r_a", "v")
+
+
+@dataclass
+class DiskMarginSet(_Record):
+    """Disk margins of one structure (or the goal) at the break points ``u``, ``r_a``, ``v``."""
+
+    structure: str | None = None
+    u: DiskMarginPoint | None = None
+    r_a: DiskMarginPoint | None = None
+    v: DiskMarginPoint | None = None
+
+    def point(self, p: str) -> DiskMarginPoint:
+        """The margins at ``p`` (an empty point where the file has none)."""
+        got = getattr(self, p, None) if p in BREAK_POINTS else None
+        return got if got is not None else DiskMarginPoint()
+
+    def points(self) -> list[str]:
+        """The break points this set holds."""
+        return [p for p in BREAK_POINTS if getattr(self, p) is not None]
+
+
+@dataclass
+class DiskMargins(_Record):
+    """Disk margins at u, r_a, v of three loops, the paper's and the tuned design, and the goal."""
+
+    rule: str | None = None
+    goal: DiskMarginSet | None = None
+    design: DiskMarginSet | None = None
+    three_loops: DiskMarginSet | None = None
+    met: bool | None = None
+    paper: DiskMarginSet | None = None
+
+
+@dataclass
+class WorstInBand(_Record):
+    """The worst in-band value [dB] and where [Hz]."""
+
+    worst_db: float | None = None
+    freq_hz: float | None = None
+
+
+@dataclass
+class AccOnly(_Record):
+    """The fallback with the position observer off: worst in-band ``20 log10 |E_acc/E_0|``."""
+
+    limit_db: float | None = None
+    design: WorstInBand | None = None
+    paper: WorstInBand | None = None
+
+
+@dataclass
+class CfaOff(_Record):
+    """The fallback with the acceleration observer off: its stability."""
+
+    stable: bool | None = None
+    spectral_radius: float | None = None
+
+
+@dataclass
+class Fallback(_Record):
+    acc_only: AccOnly | None = None
+    cfa_off: CfaOff | None = None
+
+
+@dataclass
+class FirmwareCheck(_Record):
+    """One realisation's measured error against its bound (of the output peak)."""
+
+    filter: str = ""
+    realisation: str = ""
+    error: float | None = None
+    bound: float | None = None
+    ok: bool | None = None
+
+
+@dataclass
+class Firmware(_Record):
+    format: str | None = None
+    ok: bool | None = None
+    checks: list[FirmwareCheck] = field(default_factory=list)
+
+
+@dataclass
+class JitterBudget(_Record):
+    """Predicted LOS jitter [urad RMS] of one design and its parts."""
+
+    structure: str | None = None
+    total_urad: float | None = None
+    parts_urad: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class Jitter(_Record):
+    budgets: dict[str, JitterBudget] = field(default_factory=dict)
+    psd: dict[str, Any] | None = None
+
+
+@dataclass
+class Inputs(_Record):
+    platform: str | None = None
+    model: str | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def band_hz(self) -> tuple[float, float] | None:
+        """The design band [Hz] the file records (None: not recorded)."""
+        b = self.options.get("band_hz")
+        return (float(b[0]), float(b[1])) if isinstance(b, (list, tuple)) and len(b) == 2 else None
+
+
+@dataclass
+class PredictedRejection(_Record):
+    """``E_0``, ``E_acc``, ``E_dual`` [dB] at a few frequencies, and ``E_dual - E_0``."""
+
+    freq_hz: list[float] = field(default_factory=list)
+    E0_db: list[float] = field(default_factory=list)
+    Eacc_db: list[float] = field(default_factory=list)
+    Edual_db: list[float] = field(default_factory=list)
+    improvement_dual_db: list[float] = field(default_factory=list)
+
+
+@dataclass
+class Compensator(_Record):
+    """A compensator's coefficients (descending powers of s); its physical parameters in ``extra``."""
+
+    num: list[float] = field(default_factory=list)
+    den: list[float] = field(default_factory=list)
+
+
+@dataclass
+class DesignRecord(_Record):
+    """A ``design.json`` document (schema ``dualdob.design`` v1); every section optional."""
+
+    schema: str | None = None
+    version: int | None = None
+    name: str | None = None
+    created_by: str | None = None
+    family: str | None = None
+    Cfa: Compensator | None = None
+    Cfp: Compensator | None = None
+    models: dict[str, Any] | None = None
+    parameters: dict[str, Any] | None = None
+    predicted_rejection: PredictedRejection | None = None
+    objective: Objective | None = None
+    predicted_noise: PredictedNoise | None = None
+    constraints: dict[str, ConstraintValue] = field(default_factory=dict)
+    dense_check: DenseCheck | None = None
+    active_constraints: list[ActiveConstraint] = field(default_factory=list)
+    solver: dict[str, Any] | None = None
+    optimality: Optimality | None = None
+    stability: Stability | None = None
+    disk_margins: DiskMargins | None = None
+    fallback: Fallback | None = None
+    firmware: Firmware | None = None
+    notch_box_hz: list[float] | None = None
+    jitter: Jitter | None = None
+    inputs: Inputs | None = None
+    BY_LABEL: ClassVar[tuple[str, ...]] = ("constraints",)
