@@ -28,10 +28,11 @@ from typing import Any, ClassVar, Mapping, Union
 from .constraints import CONSTRAINTS, by_label
 from .errors import DesignFileError
 
-__all__ = ["DesignRecord", "ConstraintValue", "PaperMetrics", "Objective", "NoiseBudget", "PredictedNoise",
+__all__ = ["JsonRecord", "DesignRecord", "ConstraintValue", "PaperMetrics", "Objective", "NoiseBudget", "PredictedNoise",
            "DenseCheck", "ActiveConstraint", "BoundHit", "Optimality", "Stability", "ContinuousCheck",
            "DiskMarginPoint", "DiskMarginSet", "DiskMargins", "WorstInBand", "AccOnly", "CfaOff", "Fallback",
-           "FirmwareCheck", "Firmware", "JitterBudget", "Jitter", "Inputs", "PredictedRejection", "Compensator", "BREAK_POINTS"]
+           "FirmwareCheck", "Firmware", "JitterBudget", "JitterPSD", "Jitter", "Inputs", "PredictedRejection",
+           "Compensator", "BREAK_POINTS"]
 
 
 def _label_of(cid: str) -> str:
@@ -43,7 +44,7 @@ def _id_of(label: str) -> str:
 
 
 @dataclass
-class _Record:
+class JsonRecord:
     """A JSON object with named, typed fields; keys it does not name go to ``extra``."""
 
     extra: dict[str, Any] = field(default_factory=dict, repr=False, compare=False, kw_only=True)
@@ -71,6 +72,10 @@ class _Record:
         kw = {k: _parse(hints[k], v, f"{where}.{k}", k in cls.BY_LABEL) for k, v in obj.items() if k in names}
         return cls(**kw, extra={k: v for k, v in obj.items() if k not in names}, keys=tuple(obj))
 
+    def has(self, name: str) -> bool:
+        """Whether the object this record was read from had the key ``name`` (always, when built in code)."""
+        return self.keys is None or name in self.keys
+
     def to_json(self) -> dict[str, Any]:
         """The JSON object: the keys it was read with, in their order (all fields when built in code)."""
         out: dict[str, Any] = {}
@@ -89,13 +94,13 @@ def _parse(tp: Any, v: Any, where: str, by_label: bool) -> Any:
             return None
         tp = next(a for a in args if a is not type(None))
         origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if isinstance(tp, type) and issubclass(tp, _Record):
+    if isinstance(tp, type) and issubclass(tp, JsonRecord):
         return tp.from_json(v, where)
-    if origin is dict and isinstance(args[1], type) and issubclass(args[1], _Record):
+    if origin is dict and isinstance(args[1], type) and issubclass(args[1], JsonRecord):
         if not isinstance(v, Mapping):
             raise DesignFileError(f"{where}: expected an object, got {type(v).__name__}")
         return {(_id_of(k) if by_label else k): args[1].from_json(x, f"{where}.{k}") for k, x in v.items()}
-    if origin is list and isinstance(args[0], type) and issubclass(args[0], _Record):
+    if origin is list and isinstance(args[0], type) and issubclass(args[0], JsonRecord):
         if not isinstance(v, list):
             raise DesignFileError(f"{where}: expected a list, got {type(v).__name__}")
         return [args[0].from_json(x, f"{where}[{i}]") for i, x in enumerate(v)]
@@ -105,7 +110,7 @@ def _parse(tp: Any, v: Any, where: str, by_label: bool) -> Any:
 
 
 def _dump(v: Any, by_label: bool) -> Any:
-    if isinstance(v, _Record):
+    if isinstance(v, JsonRecord):
         return v.to_json()
     if isinstance(v, dict):
         return {(_label_of(k) if by_label else k): _dump(x, False) for k, x in v.items()}
@@ -115,7 +120,7 @@ def _dump(v: Any, by_label: bool) -> Any:
 
 
 @dataclass
-class ConstraintValue(_Record):
+class ConstraintValue(JsonRecord):
     """The worst value of one constraint, its limit and margin (``limit - value``), where [Hz]."""
 
     value: float | None = None
@@ -125,7 +130,7 @@ class ConstraintValue(_Record):
 
 
 @dataclass
-class PaperMetrics(_Record):
+class PaperMetrics(JsonRecord):
     """The platform's paper design on the tuned design's grids and constraints."""
 
     band_average_db: float | None = None
@@ -137,9 +142,10 @@ class PaperMetrics(_Record):
 
 
 @dataclass
-class Objective(_Record):
+class Objective(JsonRecord):
     """The metric [dB]: band average and worst of ``20 log10 |E_dual/E_0|``, and what was minimised."""
 
+    definition: str | None = None
     band_average_db: float | None = None
     worst_inband_db: float | None = None
     minimised: str | None = None
@@ -149,7 +155,7 @@ class Objective(_Record):
 
 
 @dataclass
-class NoiseBudget(_Record):
+class NoiseBudget(JsonRecord):
     """White-noise LOS RMS of one design [urad], by source."""
 
     rms_urad: float | None = None
@@ -157,7 +163,7 @@ class NoiseBudget(_Record):
 
 
 @dataclass
-class PredictedNoise(_Record):
+class PredictedNoise(JsonRecord):
     """Predicted white-noise LOS RMS of three loops, the tuned and the paper's design."""
 
     record_s: float | None = None
@@ -168,7 +174,7 @@ class PredictedNoise(_Record):
 
 
 @dataclass
-class DenseCheck(_Record):
+class DenseCheck(JsonRecord):
     """Every constraint re-evaluated on ``points`` dense frequencies; ``exceeded``: ids beyond ``tolerance``."""
 
     points: int | None = None
@@ -179,7 +185,7 @@ class DenseCheck(_Record):
 
 
 @dataclass
-class ActiveConstraint(_Record):
+class ActiveConstraint(JsonRecord):
     """A constraint active at the design (its label), where [Hz], its cone dual and KKT multiplier."""
 
     constraint: str = ""
@@ -189,7 +195,7 @@ class ActiveConstraint(_Record):
 
 
 @dataclass
-class BoundHit(_Record):
+class BoundHit(JsonRecord):
     """A search coordinate on its box: ``bound`` ``"lower"``/``"upper"``, the option that moves it."""
 
     coord: str = ""
@@ -199,7 +205,7 @@ class BoundHit(_Record):
 
 
 @dataclass
-class Optimality(_Record):
+class Optimality(JsonRecord):
     """The first-order check of the returned point."""
 
     first_order_ok: bool | None = None
@@ -207,7 +213,7 @@ class Optimality(_Record):
 
 
 @dataclass
-class ContinuousCheck(_Record):
+class ContinuousCheck(JsonRecord):
     """The continuous-time Pade check: stable, and the largest real part of a pole [rad/s]."""
 
     stable: bool | None = None
@@ -215,7 +221,7 @@ class ContinuousCheck(_Record):
 
 
 @dataclass
-class Stability(_Record):
+class Stability(JsonRecord):
     """The nominal multi-rate loop's verdict (and the continuous Pade check when run)."""
 
     stable: bool | None = None
@@ -225,7 +231,7 @@ class Stability(_Record):
 
 
 @dataclass
-class DiskMarginPoint(_Record):
+class DiskMarginPoint(JsonRecord):
     """Balanced disk margin at one break point: ``alpha``, gain [dB] and phase [deg] margins, where [Hz]."""
 
     alpha: float | None = None
@@ -239,7 +245,7 @@ BREAK_POINTS = ("u", "r_a", "v")
 
 
 @dataclass
-class DiskMarginSet(_Record):
+class DiskMarginSet(JsonRecord):
     """Disk margins of one structure (or the goal) at the break points ``u``, ``r_a``, ``v``."""
 
     structure: str | None = None
@@ -248,9 +254,9 @@ class DiskMarginSet(_Record):
     v: DiskMarginPoint | None = None
 
     def point(self, p: str) -> DiskMarginPoint:
-        """The margins at ``p`` (an empty point where the file has none)."""
+        """The margins at ``p`` (an empty point, read from ``{}``, where the file has none)."""
         got = getattr(self, p, None) if p in BREAK_POINTS else None
-        return got if got is not None else DiskMarginPoint()
+        return got if got is not None else DiskMarginPoint(keys=())
 
     def points(self) -> list[str]:
         """The break points this set holds."""
@@ -258,7 +264,7 @@ class DiskMarginSet(_Record):
 
 
 @dataclass
-class DiskMargins(_Record):
+class DiskMargins(JsonRecord):
     """Disk margins at u, r_a, v of three loops, the paper's and the tuned design, and the goal."""
 
     rule: str | None = None
@@ -270,7 +276,7 @@ class DiskMargins(_Record):
 
 
 @dataclass
-class WorstInBand(_Record):
+class WorstInBand(JsonRecord):
     """The worst in-band value [dB] and where [Hz]."""
 
     worst_db: float | None = None
@@ -278,7 +284,7 @@ class WorstInBand(_Record):
 
 
 @dataclass
-class AccOnly(_Record):
+class AccOnly(JsonRecord):
     """The fallback with the position observer off: worst in-band ``20 log10 |E_acc/E_0|``."""
 
     limit_db: float | None = None
@@ -287,7 +293,7 @@ class AccOnly(_Record):
 
 
 @dataclass
-class CfaOff(_Record):
+class CfaOff(JsonRecord):
     """The fallback with the acceleration observer off: its stability."""
 
     stable: bool | None = None
@@ -295,31 +301,32 @@ class CfaOff(_Record):
 
 
 @dataclass
-class Fallback(_Record):
+class Fallback(JsonRecord):
     acc_only: AccOnly | None = None
     cfa_off: CfaOff | None = None
 
 
 @dataclass
-class FirmwareCheck(_Record):
+class FirmwareCheck(JsonRecord):
     """One realisation's measured error against its bound (of the output peak)."""
 
     filter: str = ""
     realisation: str = ""
     error: float | None = None
     bound: float | None = None
+    refuse_above: float | None = None
     ok: bool | None = None
 
 
 @dataclass
-class Firmware(_Record):
+class Firmware(JsonRecord):
     format: str | None = None
     ok: bool | None = None
     checks: list[FirmwareCheck] = field(default_factory=list)
 
 
 @dataclass
-class JitterBudget(_Record):
+class JitterBudget(JsonRecord):
     """Predicted LOS jitter [urad RMS] of one design and its parts."""
 
     structure: str | None = None
@@ -328,13 +335,23 @@ class JitterBudget(_Record):
 
 
 @dataclass
-class Jitter(_Record):
-    budgets: dict[str, JitterBudget] = field(default_factory=dict)
-    psd: dict[str, Any] | None = None
+class JitterPSD(JsonRecord):
+    """The base-motion spectrum the jitter was predicted under: its file, quantity, range [Hz]."""
+
+    source: str | None = None
+    quantity: str | None = None
+    range_hz: list[float] | None = None
 
 
 @dataclass
-class Inputs(_Record):
+class Jitter(JsonRecord):
+    psd: JitterPSD | None = None
+    objective: str | None = None
+    budgets: dict[str, JitterBudget] = field(default_factory=dict)
+
+
+@dataclass
+class Inputs(JsonRecord):
     platform: str | None = None
     model: str | None = None
     options: dict[str, Any] = field(default_factory=dict)
@@ -347,7 +364,7 @@ class Inputs(_Record):
 
 
 @dataclass
-class PredictedRejection(_Record):
+class PredictedRejection(JsonRecord):
     """``E_0``, ``E_acc``, ``E_dual`` [dB] at a few frequencies, and ``E_dual - E_0``."""
 
     freq_hz: list[float] = field(default_factory=list)
@@ -358,15 +375,19 @@ class PredictedRejection(_Record):
 
 
 @dataclass
-class Compensator(_Record):
+class Compensator(JsonRecord):
     """A compensator's coefficients (descending powers of s); its physical parameters in ``extra``."""
 
     num: list[float] = field(default_factory=list)
     den: list[float] = field(default_factory=list)
 
+    def parameters(self) -> dict[str, float]:
+        """Its physical parameters (the numbers design.json carries beside ``num`` and ``den``)."""
+        return {k: v for k, v in self.extra.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
 
 @dataclass
-class DesignRecord(_Record):
+class DesignRecord(JsonRecord):
     """A ``design.json`` document (schema ``dualdob.design`` v1); every section optional."""
 
     schema: str | None = None

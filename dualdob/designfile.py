@@ -18,6 +18,7 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
+from .atomic import write_json_atomic
 from .errors import DesignFileError
 from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
@@ -102,8 +103,6 @@ def write_design(path: str | Path, doc: Mapping[str, Any]) -> None:
     DesignFileError
         If ``doc`` lacks a required part.
     """
-    from .atomic import write_json_atomic
-
     if doc.get("schema") != DESIGN_SCHEMA or doc.get("version") != DESIGN_VERSION:
         raise DesignFileError(f"{path}: refusing to write a design without schema {DESIGN_SCHEMA} v{DESIGN_VERSION}")
     models = doc.get("models")

@@ -1,7 +1,7 @@
 """The pipeline report: one self-contained HTML file of a working folder's results.
 
 It opens with a verdict (stable or not, every constraint met or not, the band figures, and,
-when design.json records the tuning goals of issue 15, one line per goal: disk margins at the
+when design.json records the tuning goals, one line per goal: disk margins at the
 tightest break point against the goal, the ACC-only fallback's worst excess against its limit,
 stability with Cfa = 0, the firmware format check's worst realisation against its bound, the
 predicted jitter beside the three loops' and the paper's; an older design.json gets the
@@ -21,18 +21,51 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
+from dualdob import __version__
+from dualdob.constraints import CONSTRAINTS
+from dualdob.designdoc import (
+    BREAK_POINTS,
+    DesignRecord,
+    DiskMarginPoint,
+    DiskMargins,
+    DiskMarginSet,
+    Fallback,
+    Firmware,
+    JitterPSD,
+)
+from dualdob.designfile import load_design
+from dualdob.errors import DualdobInputError
+from dualdob.firmware import build_export
+from dualdob.loops.analysis import analyze
+from dualdob.modelfile import load_model
 from dualdob.platform import Design, Platform
 from dualdob.plotting import new_figure
+from dualdob.sim import verify
+from dualdob.sim.plots import STRUCTURE_LABELS, errors_figure
+from dualdob.sniff import expect
+from dualdob.sweepfile import read_sweep
+from dualdob.sysid.plot import fit_figure
 
+from .figures import (
+    Budget,
+    design_responses,
+    draw_acc_dob,
+    draw_rejection,
+    fallback_figure,
+    figure_grid_hz,
+    jitter_figure,
+    shown_designs,
+)
 from .htmlreport import Beside, Callout, Figure, Section, Table, figure_png, render
 
 __all__ = ["ReportInputs", "build_report", "load_report_inputs", "tf_text", "verdict", "goal_verdicts",
-           "disk_margin_rows"]
+           "disk_margin_rows", "as_record"]
 
 #: A constraint counts as met when its margin is at least this (the tuner stops on the boundary of
 #: an active constraint, where rounding leaves margins of -1e-9).
@@ -51,8 +84,9 @@ class ReportInputs:
         ``/truth`` of a simulated sweep (true Ga parameters).
     design : Design or None
         The tuned (or given) design.
-    design_doc : mapping or None
-        The raw ``design.json`` object (predicted rejection, constraints, solver).
+    design_doc : DesignRecord, mapping or None
+        The ``design.json`` document (predicted rejection, constraints, solver); the report
+        reads it as :attr:`record`.
     verify_settings : mapping or None
         ``settings`` of a ``dualdob verify --json`` result (amplitude, duration, seed...).
     verified : VerifyResult or None
@@ -67,6 +101,28 @@ class ReportInputs:
     design_doc: Mapping[str, Any] | None = None
     verify_settings: Mapping[str, Any] | None = None
     verified: Any = None
+
+    @cached_property
+    def record(self) -> DesignRecord:
+        """``design_doc`` as a typed record (an empty one without a design.json)."""
+        return as_record(self.design_doc)
+
+
+def as_record(doc: DesignRecord | Mapping[str, Any] | None) -> DesignRecord:
+    """A design document as a :class:`DesignRecord` (read from ``{}`` when there is none).
+
+    Raises
+    ------
+    DesignFileError
+        A section of the wrong kind.
+    """
+    if isinstance(doc, DesignRecord):
+        return doc
+    return DesignRecord.from_json(doc or {})
+
+
+def _label(cid: str) -> str:
+    return CONSTRAINTS[cid].label if cid in CONSTRAINTS else cid
 
 
 def _g(x: Any, fmt: str = ".5g") -> str:
@@ -120,8 +176,6 @@ class Check:
 
 
 def _analysis(inp: ReportInputs) -> Any:
-    from dualdob.loops.analysis import analyze
-
     return analyze(inp.platform, inp.design, [1.0, 2.0, 3.0, 10.0])
 
 
@@ -132,47 +186,46 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
     -------
     headline : str
     ok : bool
-        Stable (both checks), every constraint met and every issue-15 goal recorded in
-        design.json met (disk margins, ACC-only fallback, Cfa = 0 stable, firmware format).
+        Stable (both checks), every constraint met and every goal recorded in design.json met
+        (disk margins, ACC-only fallback, Cfa = 0 stable, firmware format).
     checks : list of Check
     """
-    doc = inp.design_doc or {}
+    doc = inp.record
     checks: list[Check] = []
     mr, ct = analysis.multirate, analysis.stability
     stable = bool(mr.stable) and bool(ct.stable)
     checks.append(Check("closed loop stable (true plant of the platform file)", stable,
                         f"multi-rate discrete loop: spectral radius {mr.spectral_radius:.6f} per CCD frame; continuous "
                         f"loop with Pade delays: max Re(pole) {ct.max_real_part:.4g} rad/s"))
-    st = doc.get("stability")
-    if isinstance(st, Mapping) and "stable" in st:
-        checks.append(Check("closed loop stable (models the design was tuned on)", bool(st["stable"]),
-                            f"spectral radius {_g(st.get('spectral_radius'), '.6f')} per CCD frame"))
-    cons = doc.get("constraints") if isinstance(doc.get("constraints"), Mapping) else {}
-    bounded = {k: v for k, v in cons.items() if isinstance(v, Mapping) and v.get("margin") is not None}
-    violated = sorted(k for k, v in bounded.items() if float(v["margin"]) < -MARGIN_TOL)
+    st = doc.stability
+    if st is not None and st.has("stable"):
+        checks.append(Check("closed loop stable (models the design was tuned on)", bool(st.stable),
+                            f"spectral radius {_g(st.spectral_radius, '.6f')} per CCD frame"))
+    bounded = {_label(k): v for k, v in doc.constraints.items() if v.margin is not None}
+    violated = sorted(k for k, v in bounded.items() if float(v.margin) < -MARGIN_TOL)
     cons_ok = not violated
     if bounded:
-        worst = min(bounded, key=lambda k: float(bounded[k]["margin"]))
-        fig = (f"{len(bounded) - len(violated)} of {len(bounded)} met; smallest margin {float(bounded[worst]['margin']):+.3g} "
+        worst = min(bounded, key=lambda k: float(bounded[k].margin))
+        fig = (f"{len(bounded) - len(violated)} of {len(bounded)} met; smallest margin {float(bounded[worst].margin):+.3g} "
                f"({worst})")
         if violated:
             fig += "; violated: " + ", ".join(violated)
         checks.append(Check("every constraint met (tuning grid)", cons_ok, fig))
-    dc = doc.get("dense_check")
-    if isinstance(dc, Mapping) and "exceeded" in dc:
-        exceeded = list(dc.get("exceeded") or [])
+    dc = doc.dense_check
+    if dc is not None and dc.has("exceeded"):
+        exceeded = [_label(k) for k in dc.exceeded]
         cons_ok = cons_ok and not exceeded
-        checks.append(Check(f"every constraint met between the grid's points ({_g(dc.get('points'), 'g')} points)",
+        checks.append(Check(f"every constraint met between the grid's points ({_g(dc.points, 'g')} points)",
                             not exceeded, "yes" if not exceeded else "exceeded: " + ", ".join(exceeded)))
-    obj = doc.get("objective") if isinstance(doc.get("objective"), Mapping) else {}
-    band = (doc.get("inputs") or {}).get("options", {}).get("band_hz") if isinstance(doc.get("inputs"), Mapping) else None
-    if obj:
-        pap = obj.get("paper_design") if isinstance(obj.get("paper_design"), Mapping) else None
+    obj = doc.objective
+    band = _band(doc)
+    if obj is not None and obj.keys != ():
+        pap = obj.paper_design
         checks.append(Check(f"band figures{f' ({band[0]:g}-{band[1]:g} Hz)' if band else ''}, 20log10|E_dual/E_0|", None,
-                            f"band average {_g(obj.get('band_average_db'), '+.2f')} dB, worst in band "
-                            f"{_g(obj.get('worst_inband_db'), '+.2f')} dB at {_g(obj.get('worst_inband_freq_hz'), '.3g')} Hz"
-                            + (f"; paper's design {_g(pap.get('band_average_db'), '+.2f')} dB (worst "
-                               f"{_g(pap.get('worst_inband_db'), '+.2f')} dB)" if pap else "")))
+                            f"band average {_g(obj.band_average_db, '+.2f')} dB, worst in band "
+                            f"{_g(obj.worst_inband_db, '+.2f')} dB at {_g(obj.worst_inband_freq_hz, '.3g')} Hz"
+                            + (f"; paper's design {_g(pap.band_average_db, '+.2f')} dB (worst "
+                               f"{_g(pap.worst_inband_db, '+.2f')} dB)" if pap is not None and pap.keys != () else "")))
     goal_checks = goal_verdicts(doc)
     if not any(c.what.startswith("disk margins") for c in goal_checks):
         m = analysis.margins
@@ -181,15 +234,14 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
     checks.extend(goal_checks)
     goals_ok = all(c.ok is not False for c in goal_checks)
     missed = [c.what.split(" (")[0] for c in goal_checks if c.ok is False]
-    pn = doc.get("predicted_noise")
-    if (not isinstance(doc.get("jitter"), Mapping) and isinstance(pn, Mapping) and isinstance(pn.get("tuned"), Mapping)
-            and isinstance(pn.get("three_loops"), Mapping)):
-        pd = pn.get("paper_design")
+    pn = doc.predicted_noise
+    if doc.jitter is None and pn is not None and pn.tuned is not None and pn.three_loops is not None:
+        pd = pn.paper_design
         checks.append(Check("predicted jitter: LOS RMS from the sensors' white noise", None,
-                            f"{_g(pn['tuned'].get('rms_urad'), '.2f')} urad against {_g(pn['three_loops'].get('rms_urad'), '.2f')}"
+                            f"{_g(pn.tuned.rms_urad, '.2f')} urad against {_g(pn.three_loops.rms_urad, '.2f')}"
                             " urad for three loops"
-                            + (f", {_g(pd.get('rms_urad'), '.2f')} urad for the paper's design" if isinstance(pd, Mapping) else "")
-                            + f" ({_g(pn.get('increase_db'), '+.2f')} dB; {_g(pn.get('record_s'), 'g')} s "
+                            + (f", {_g(pd.rms_urad, '.2f')} urad for the paper's design" if pd is not None else "")
+                            + f" ({_g(pn.increase_db, '+.2f')} dB; {_g(pn.record_s, 'g')} s "
                             "record, drift not included; no disturbance PSD given)"))
     if inp.model is not None:
         warns = _fit_warnings(inp.model)
@@ -198,7 +250,7 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
     ok = stable and cons_ok and goals_ok
     name = inp.design.name if inp.design is not None else "-"
     headline = (f"Design '{name}': {'stable' if stable else 'NOT STABLE'}; "
-                + ("every constraint met" if cons_ok and (bounded or dc) else
+                + ("every constraint met" if cons_ok and (bounded or (dc is not None and dc.keys != ())) else
                    ("no constraint record (not a design.json from dualdob tune)" if not bounded else "constraints NOT met"))
                 + ("" if not goal_checks else ("; every goal met" if goals_ok else "; goal NOT met: " + ", ".join(missed))))
     return headline, ok, checks
@@ -208,117 +260,120 @@ _POINT_NAMES = {"u": "u (acceleration loop input)", "r_a": "r_a (acceleration re
                 "v": "v (velocity reference)"}
 
 
-def _pt(dm: Mapping[str, Any], point: str) -> Mapping[str, Any]:
-    v = dm.get(point) if isinstance(dm, Mapping) else None
-    return v if isinstance(v, Mapping) else {}
-
-
-def _worst_disk_point(dm: Mapping[str, Any]) -> str | None:
+def _worst_disk_point(dm: DiskMargins) -> str | None:
     """The break point whose alpha is smallest relative to its goal (the tightest one)."""
-    goal, des = dm.get("goal") or {}, dm.get("design") or {}
-    pts = [p for p in des if isinstance(des.get(p), Mapping) and des[p].get("alpha") is not None]
+    des = dm.design
+    pts = [p for p in des.points() if des.point(p).alpha is not None]
     if not pts:
         return None
-    return min(pts, key=lambda p: float(des[p]["alpha"]) / float(_pt(goal, p).get("alpha") or 1.0))
+    goal = dm.goal if dm.goal is not None else DiskMarginSet()
+    return min(pts, key=lambda p: float(des.point(p).alpha) / float(goal.point(p).alpha or 1.0))
 
 
-def _gm_pm(x: Mapping[str, Any]) -> str:
-    return f"GM {_g(x.get('gain_margin_db'), '.2f')} dB / PM {_g(x.get('phase_margin_deg'), '.1f')} deg"
+def _gm_pm(x: DiskMarginPoint) -> str:
+    return f"GM {_g(x.gain_margin_db, '.2f')} dB / PM {_g(x.phase_margin_deg, '.1f')} deg"
 
 
-def _budgets(doc: Mapping[str, Any]) -> tuple[str, list[Any]]:
+def _empty(r: Any) -> bool:
+    """No record, or one read from an empty object."""
+    return r is None or r.keys == ()
+
+
+def _budgets(doc: DesignRecord | Mapping[str, Any]) -> tuple[str, list[Budget]]:
     """The jitter budgets to show: ``(source, [Budget, ...])`` from ``jitter`` (disturbance PSD +
     white noise) when design.json has it, else from ``predicted_noise`` (white noise only)."""
-    from .figures import Budget
-
-    j = doc.get("jitter")
-    if isinstance(j, Mapping) and isinstance(j.get("budgets"), Mapping) and j["budgets"]:
-        out = []
-        for k, b in j["budgets"].items():
-            role = "three_loops" if b.get("structure") == "no_dob" else ("paper" if k == "paper" else "tuned")
-            out.append(Budget(str(k), role, float(b["total_urad"]), {kk: float(v) for kk, v in b["parts_urad"].items()}))
-        psd = j.get("psd") if isinstance(j.get("psd"), Mapping) else {}
-        src = (f"jitter (design.json): base disturbance PSD {Path(str(psd.get('source', '?'))).name} "
-               f"({psd.get('quantity', '?')}, {_g((psd.get('range_hz') or [None])[0], 'g')}-"
-               f"{_g((psd.get('range_hz') or [None, None])[-1], 'g')} Hz) through the loop plus the sensors' white noise")
+    doc = as_record(doc)
+    j = doc.jitter
+    if j is not None and j.budgets:
+        out = [Budget(str(k), "three_loops" if b.structure == "no_dob" else ("paper" if k == "paper" else "tuned"),
+                      float(b.total_urad), {kk: float(v) for kk, v in b.parts_urad.items()}) for k, b in j.budgets.items()]
+        psd = j.psd if j.psd is not None else JitterPSD()
+        rng = psd.range_hz or [None]
+        src = (f"jitter (design.json): base disturbance PSD {Path(str(psd.source if psd.has('source') else '?')).name} "
+               f"({psd.quantity if psd.has('quantity') else '?'}, {_g(rng[0], 'g')}-"
+               f"{_g((psd.range_hz or [None, None])[-1], 'g')} Hz) through the loop plus the sensors' white noise")
         return src, out
-    pn = doc.get("predicted_noise")
-    if isinstance(pn, Mapping):
+    pn = doc.predicted_noise
+    if pn is not None:
         out = []
-        for k, label, role in (("three_loops", "three loops", "three_loops"), ("paper_design", "paper", "paper"),
-                               ("tuned", str(doc.get("name") or "tuned"), "tuned")):
-            b = pn.get(k)
-            if isinstance(b, Mapping) and isinstance(b.get("by_source_urad"), Mapping):
-                out.append(Budget(label, role, float(b["rms_urad"]), {kk: float(v) for kk, v in b["by_source_urad"].items()}))
-        src = (f"predicted_noise (design.json): the sensors' white noise only ({_g(pn.get('record_s'), 'g')} s record, "
+        for b, label, role in ((pn.three_loops, "three loops", "three_loops"), (pn.paper_design, "paper", "paper"),
+                               (pn.tuned, str(doc.name or "tuned"), "tuned")):
+            if b is not None and isinstance(b.by_source_urad, Mapping):
+                out.append(Budget(label, role, float(b.rms_urad), {kk: float(v) for kk, v in b.by_source_urad.items()}))
+        src = (f"predicted_noise (design.json): the sensors' white noise only ({_g(pn.record_s, 'g')} s record, "
                "drift not included); no disturbance PSD was given to dualdob tune (--disturbance-psd)")
         return src, out
     return "", []
 
 
-def goal_verdicts(doc: Mapping[str, Any]) -> list[Check]:
-    """Verdict lines of the issue-15 goals recorded in design.json (none for an older file).
+def goal_verdicts(doc: DesignRecord | Mapping[str, Any]) -> list[Check]:
+    """Verdict lines of the tuning goals recorded in design.json (none for an older file).
 
     One line each: disk margins (the tightest break point's GM/PM against its goal), the
     ACC-only fallback (worst in-band excess over three loops against the limit), stability with
     ``Cfa = 0``, the firmware format check (worst realisation error against its bound) and the
     predicted jitter (total, and the three loops' and paper's for comparison).
     """
+    doc = as_record(doc)
     out: list[Check] = []
-    dm = doc.get("disk_margins")
-    if isinstance(dm, Mapping) and isinstance(dm.get("design"), Mapping):
+    dm = doc.disk_margins
+    if dm is not None and dm.design is not None:
         p = _worst_disk_point(dm)
         if p is not None:
-            d, gl, t3 = _pt(dm["design"], p), _pt(dm.get("goal") or {}, p), _pt(dm.get("three_loops") or {}, p)
-            fig = (f"tightest at {p}: {_gm_pm(d)} at {_g(d.get('freq_hz'), '.3g')} Hz against the goal {_gm_pm(gl)}"
-                   f" (alpha {_g(d.get('alpha'), '.3f')} >= {_g(gl.get('alpha'), '.3f')})" if gl else
-                   f"tightest at {p}: {_gm_pm(d)} at {_g(d.get('freq_hz'), '.3g')} Hz")
-            if t3:
+            d = dm.design.point(p)
+            gl = dm.goal.point(p) if dm.goal is not None else DiskMarginPoint(keys=())
+            t3 = dm.three_loops.point(p) if dm.three_loops is not None else DiskMarginPoint(keys=())
+            fig = (f"tightest at {p}: {_gm_pm(d)} at {_g(d.freq_hz, '.3g')} Hz against the goal {_gm_pm(gl)}"
+                   f" (alpha {_g(d.alpha, '.3f')} >= {_g(gl.alpha, '.3f')})" if not _empty(gl) else
+                   f"tightest at {p}: {_gm_pm(d)} at {_g(d.freq_hz, '.3g')} Hz")
+            if not _empty(t3):
                 fig += f"; three loops {_gm_pm(t3)}"
-            met = dm.get("met")
-            out.append(Check("disk margins met at u, r_a, v (balanced disks)", None if met is None else bool(met), fig))
-    fb = doc.get("fallback") if isinstance(doc.get("fallback"), Mapping) else {}
-    ao = fb.get("acc_only")
-    if isinstance(ao, Mapping) and isinstance(ao.get("design"), Mapping):
-        d, lim, pap = ao["design"], ao.get("limit_db"), ao.get("paper")
-        fig = (f"worst in band {_g(d.get('worst_db'), '+.2f')} dB over three loops at {_g(d.get('freq_hz'), '.3g')} Hz"
+            out.append(Check("disk margins met at u, r_a, v (balanced disks)", None if dm.met is None else bool(dm.met), fig))
+    fb = doc.fallback if doc.fallback is not None else Fallback()
+    ao = fb.acc_only
+    if ao is not None and ao.design is not None:
+        d, lim, pap = ao.design, ao.limit_db, ao.paper
+        fig = (f"worst in band {_g(d.worst_db, '+.2f')} dB over three loops at {_g(d.freq_hz, '.3g')} Hz"
                + (f" against the limit {lim:+.2f} dB" if lim is not None else " (no limit set)")
-               + (f"; paper's design {_g(pap.get('worst_db'), '+.2f')} dB at {_g(pap.get('freq_hz'), '.3g')} Hz"
-                  if isinstance(pap, Mapping) else ""))
-        ok = None if lim is None else float(d["worst_db"]) <= float(lim) + MARGIN_TOL
+               + (f"; paper's design {_g(pap.worst_db, '+.2f')} dB at {_g(pap.freq_hz, '.3g')} Hz" if pap is not None else ""))
+        ok = None if lim is None else float(d.worst_db) <= float(lim) + MARGIN_TOL
         out.append(Check("fallback ACC-DOB alone (Cfp = 0) within its limit", ok, fig))
-    co = fb.get("cfa_off")
-    if isinstance(co, Mapping) and "stable" in co:
-        out.append(Check("fallback Cfa = 0 (Cfp on) stable", bool(co["stable"]),
-                         f"multi-rate loop with CFA, CFA_GA zeroed: spectral radius {_g(co.get('spectral_radius'), '.6f')} "
+    co = fb.cfa_off
+    if co is not None and co.has("stable"):
+        out.append(Check("fallback Cfa = 0 (Cfp on) stable", bool(co.stable),
+                         f"multi-rate loop with CFA, CFA_GA zeroed: spectral radius {_g(co.spectral_radius, '.6f')} "
                          "per CCD frame"))
-    fw = doc.get("firmware")
-    if isinstance(fw, Mapping) and fw.get("format"):
-        checks = [c for c in fw.get("checks") or [] if isinstance(c, Mapping) and c.get("bound")]
-        if checks:
-            worst = max(checks, key=lambda c: (float("inf") if c.get("error") is None else float(c["error"])) / float(c["bound"]))
-            within = sum(1 for c in checks if c.get("ok"))
-            err = worst.get("error")
-            fig = (f"{fw['format']}: worst {worst.get('filter')} ({worst.get('realisation')}) "
-                   + (f"{float(err):.3g} of the output peak, {float(err) / float(worst['bound']):.2f} x the bound "
-                      if err is not None else "not representable, against the bound ")
-                   + f"{_g(worst.get('bound'), '.2g')} (export refuses above {_g(worst.get('refuse_above'), '.2g')}); "
-                   f"{within} of {len(checks)} realisations within the bound")
-        else:
-            fig = f"{fw['format']}: " + ("no check recorded" if fw.get("ok") is None else "checked")
-        if fw.get("format") == "none":
-            fig = "none: no format asked for (--firmware-format none); export checks its own format"
-        ok = None if fw.get("ok") is None else bool(fw["ok"])
-        out.append(Check(f"firmware format check ({fw['format']}) passed", ok, fig))
+    fw = doc.firmware
+    if fw is not None and fw.format:
+        out.append(_firmware_verdict(fw))
     src, budgets = _budgets(doc)
-    j = doc.get("jitter")
-    if budgets and isinstance(j, Mapping):
+    if budgets and doc.jitter is not None:
         tuned = [b for b in budgets if b.role == "tuned"]
         others = [b for b in budgets if b.role != "tuned"]
         fig = (f"{tuned[-1].total_urad:.2f} urad RMS" if tuned else "-") + " against " + ", ".join(
             f"{b.total_urad:.2f} urad for {b.label}" for b in others) + " (disturbance PSD + sensors' white noise)"
         out.append(Check("predicted jitter: LOS RMS, disturbance PSD and white noise", None, fig))
     return out
+
+
+def _firmware_verdict(fw: Firmware) -> Check:
+    """The verdict line of the firmware format check: the worst realisation against its bound."""
+    checks = [c for c in fw.checks if c.bound]
+    if checks:
+        worst = max(checks, key=lambda c: (float("inf") if c.error is None else float(c.error)) / float(c.bound))
+        within = sum(1 for c in checks if c.ok)
+        err = worst.error
+        fig = (f"{fw.format}: worst {worst.filter if worst.has('filter') else None} "
+               f"({worst.realisation if worst.has('realisation') else None}) "
+               + (f"{float(err):.3g} of the output peak, {float(err) / float(worst.bound):.2f} x the bound "
+                  if err is not None else "not representable, against the bound ")
+               + f"{_g(worst.bound, '.2g')} (export refuses above {_g(worst.refuse_above, '.2g')}); "
+               f"{within} of {len(checks)} realisations within the bound")
+    else:
+        fig = f"{fw.format}: " + ("no check recorded" if fw.ok is None else "checked")
+    if fw.format == "none":
+        fig = "none: no format asked for (--firmware-format none); export checks its own format"
+    return Check(f"firmware format check ({fw.format}) passed", None if fw.ok is None else bool(fw.ok), fig)
 
 
 def _flat_text(obj: Any, prefix: str = "") -> str:
@@ -345,8 +400,6 @@ def _fit_warnings(m: Any) -> list[str]:
 
 
 def _model_section(inp: ReportInputs) -> Section:
-    from dualdob.sysid.plot import fit_figure
-
     m = inp.model
     truth = inp.truth or {}
     rows, quality = [], []
@@ -381,12 +434,8 @@ def _model_section(inp: ReportInputs) -> Section:
 
 # ------------------------------------------------------------------------------------------- design
 def _rejection_figures(inp: ReportInputs) -> list[Figure]:
-    from .figures import design_responses, draw_acc_dob, draw_rejection, figure_grid_hz, shown_designs
-
     p = inp.platform
-    doc = inp.design_doc or {}
-    band = doc.get("inputs", {}).get("options", {}).get("band_hz") if isinstance(doc.get("inputs"), Mapping) else None
-    band_t = (float(band[0]), float(band[1])) if band else None
+    band_t = _band(inp.record)
     f = figure_grid_hz(p, 800)
     e0, resp = design_responses(p, shown_designs(p, inp.design), f)
     fig, ax = new_figure(1, 1, figsize=(8.0, 4.8))
@@ -402,51 +451,45 @@ def _rejection_figures(inp: ReportInputs) -> list[Figure]:
 
 
 def _design_section(inp: ReportInputs, analysis: Any) -> Section:
-    doc = inp.design_doc or {}
+    doc = inp.record
     items: list[Any] = []
     paras = []
     d = inp.design
     if d is not None:
         paras.append(f"Cfa = {tf_text(d.Cfa.num, d.Cfa.den)};  Cfp = {tf_text(d.Cfp.num, d.Cfp.den)}")
-    obj = doc.get("objective", {})
-    if obj:
-        paras.append(f"objective: {obj.get('definition', '')} = {_g(obj.get('band_average_db'), '.3f')} dB; worst in band "
-                     f"{_g(obj.get('worst_inband_db'), '.3f')} dB at {_g(obj.get('worst_inband_freq_hz'), '.3g')} Hz")
-        pap = obj.get("paper_design")
-        if isinstance(pap, Mapping):
-            paras.append(f"paper design on the same metric: {_g(pap.get('band_average_db'), '.3f')} dB "
-                         f"(worst {_g(pap.get('worst_inband_db'), '.3f')} dB)")
-    pn = doc.get("predicted_noise")
-    if isinstance(pn, Mapping) and isinstance(pn.get("tuned"), Mapping) and isinstance(pn.get("three_loops"), Mapping):
-        pd = pn.get("paper_design")
-        paras.append(f"predicted line-of-sight RMS from the sensors' white noise ({_g(pn.get('record_s'), 'g')} s record; "
-                     f"drift not included): {_g(pn['tuned'].get('rms_urad'), '.3g')} urad, three loops "
-                     f"{_g(pn['three_loops'].get('rms_urad'), '.3g')} urad"
-                     + (f", paper's design {_g(pd.get('rms_urad'), '.3g')} urad" if isinstance(pd, Mapping) else "")
-                     + f" ({_g(pn.get('increase_db'), '+.2f')} dB over three loops)")
-    phys = []
-    for blk in ("Cfa", "Cfp"):
-        for k, v in (doc.get(blk) or {}).items():
-            if k not in ("num", "den") and isinstance(v, (int, float)) and not isinstance(v, bool):
-                phys.append([f"{blk}.{k}", _g(v)])
+    obj = doc.objective
+    if not _empty(obj):
+        paras.append(f"objective: {obj.definition or ''} = {_g(obj.band_average_db, '.3f')} dB; worst in band "
+                     f"{_g(obj.worst_inband_db, '.3f')} dB at {_g(obj.worst_inband_freq_hz, '.3g')} Hz")
+        pap = obj.paper_design
+        if pap is not None:
+            paras.append(f"paper design on the same metric: {_g(pap.band_average_db, '.3f')} dB "
+                         f"(worst {_g(pap.worst_inband_db, '.3f')} dB)")
+    pn = doc.predicted_noise
+    if pn is not None and pn.tuned is not None and pn.three_loops is not None:
+        pd = pn.paper_design
+        paras.append(f"predicted line-of-sight RMS from the sensors' white noise ({_g(pn.record_s, 'g')} s record; "
+                     f"drift not included): {_g(pn.tuned.rms_urad, '.3g')} urad, three loops "
+                     f"{_g(pn.three_loops.rms_urad, '.3g')} urad"
+                     + (f", paper's design {_g(pd.rms_urad, '.3g')} urad" if pd is not None else "")
+                     + f" ({_g(pn.increase_db, '+.2f')} dB over three loops)")
+    phys = [[f"{blk}.{k}", _g(v)] for blk, c in (("Cfa", doc.Cfa), ("Cfp", doc.Cfp)) if c is not None
+            for k, v in c.parameters().items()]
     if phys:
         items.append(Table(["parameter", "value"], phys, name="design_params", caption="Compensator parameters"))
-    pr = doc.get("predicted_rejection")
-    if pr:
+    pr = doc.predicted_rejection
+    if not _empty(pr):
         rows = [[_g(f, "g"), _g(a, ".2f"), _g(b, ".2f"), _g(c, ".2f"), _g(c - a, ".2f")]
-                for f, a, b, c in zip(pr["freq_hz"], pr["E0_db"], pr["Eacc_db"], pr["Edual_db"])]
+                for f, a, b, c in zip(pr.freq_hz, pr.E0_db, pr.Eacc_db, pr.Edual_db)]
         items.append(Table(["f [Hz]", "E0 [dB]", "Eacc [dB]", "Edual [dB]", "Edual - E0 [dB]"], rows,
                            name="predicted_rejection", caption="Predicted rejection (exact loop algebra)"))
-    cons = doc.get("constraints")
-    if isinstance(cons, Mapping) and cons:
-        act = doc.get("active_constraints") if isinstance(doc.get("active_constraints"), list) else []
-        active = {a.get("constraint") if isinstance(a, Mapping) else str(a) for a in act}
+    if doc.constraints:
+        active = {a.constraint for a in doc.active_constraints}
         rows = []
-        for k, v in cons.items():
-            if isinstance(v, Mapping):
-                met = "-" if v.get("margin") is None else ("yes" if float(v["margin"]) >= -MARGIN_TOL else "NO")
-                rows.append([k, _g(v.get("value")), _g(v.get("limit")), _g(v.get("margin")), _g(v.get("freq_hz"), ".4g"),
-                             met, "active" if k in active else ""])
+        for k, v in doc.constraints.items():
+            met = "-" if v.margin is None else ("yes" if float(v.margin) >= -MARGIN_TOL else "NO")
+            rows.append([_label(k), _g(v.value), _g(v.limit), _g(v.margin), _g(v.freq_hz, ".4g"),
+                         met, "active" if _label(k) in active else ""])
         items.append(Table(["constraint", "value", "limit", "margin", "at [Hz]", "met", ""], rows, name="constraints",
                            caption="Constraint values and margins (margin >= 0: satisfied; '-': cannot be bounded there)"))
     if analysis is not None:
@@ -463,68 +506,65 @@ def _design_section(inp: ReportInputs, analysis: Any) -> Section:
 
 
 # ------------------------------------------------------------------------------- robustness, jitter
-def _band(doc: Mapping[str, Any]) -> tuple[float, float] | None:
-    band = doc.get("inputs", {}).get("options", {}).get("band_hz") if isinstance(doc.get("inputs"), Mapping) else None
-    return (float(band[0]), float(band[1])) if band else None
+def _band(doc: DesignRecord) -> tuple[float, float] | None:
+    return doc.inputs.band_hz if doc.inputs is not None else None
 
 
-def disk_margin_rows(dm: Mapping[str, Any]) -> list[list[str]]:
+def disk_margin_rows(dm: DiskMargins | Mapping[str, Any]) -> list[list[str]]:
     """Rows u, r_a, v of the disk-margin table: GM [dB] / PM [deg] of the three loops, the
     paper's design, the tuned design and the goal, then whether the tuned design meets it."""
+    if not isinstance(dm, DiskMargins):
+        dm = DiskMargins.from_json(dm, "disk_margins")
+    none = DiskMarginSet(keys=())
     rows = []
-    cols = ("three_loops", "paper", "design", "goal")
-    for p in ("u", "r_a", "v"):
-        d, gl = _pt(dm.get("design") or {}, p), _pt(dm.get("goal") or {}, p)
-        if not d:
+    for p in BREAK_POINTS:
+        d, gl = (dm.design or none).point(p), (dm.goal or none).point(p)
+        if _empty(d):
             continue
         row = [_POINT_NAMES[p]]
-        for c in cols:
-            x = _pt(dm.get(c) or {}, p)
-            row += [_g(x.get("gain_margin_db"), ".2f"), _g(x.get("phase_margin_deg"), ".1f")] if x else ["-", "-"]
-        met = "-" if not gl or d.get("alpha") is None else (
-            "yes" if float(d["alpha"]) >= float(gl["alpha"]) * (1 - 1e-6) else "NO")
-        rows.append(row + [_g(d.get("freq_hz"), ".3g"), met])
+        for c in (dm.three_loops, dm.paper, dm.design, dm.goal):
+            x = (c or none).point(p)
+            row += [_g(x.gain_margin_db, ".2f"), _g(x.phase_margin_deg, ".1f")] if not _empty(x) else ["-", "-"]
+        met = "-" if _empty(gl) or d.alpha is None else ("yes" if float(d.alpha) >= float(gl.alpha) * (1 - 1e-6) else "NO")
+        rows.append(row + [_g(d.freq_hz, ".3g"), met])
     return rows
 
 
 def _robustness_section(inp: ReportInputs) -> Section | None:
-    from .figures import fallback_figure, shown_designs
-
-    doc = inp.design_doc or {}
-    dm = doc.get("disk_margins") if isinstance(doc.get("disk_margins"), Mapping) else None
-    fb = doc.get("fallback") if isinstance(doc.get("fallback"), Mapping) else None
-    if not dm and not fb:
+    doc = inp.record
+    dm = doc.disk_margins if not _empty(doc.disk_margins) else None
+    fb = doc.fallback if not _empty(doc.fallback) else None
+    if dm is None and fb is None:
         return None
     items: list[Any] = []
     paras = []
-    if dm:
+    if dm is not None:
         paras.append("Balanced disk margins (alpha = 1/max|S - 1/2|) with the loop broken at each point "
                      "(DESIGN.md §9): the gain and phase a loop tolerates together. "
-                     + (f"Goal: {dm['rule']}." if dm.get("rule") else ""))
+                     + (f"Goal: {dm.rule}." if dm.rule else ""))
         hdr = ["break point"] + ["GM [dB]", "PM [deg]"] * 4 + ["at [Hz]", "meets goal"]
         groups = [("", 1), ("three loops", 2), ("paper's design", 2), ("tuned design", 2), ("goal", 2), ("tuned design", 2)]
         items.append(Table(hdr, disk_margin_rows(dm), name="disk_margins", text_columns=(0, 10), groups=groups,
                            caption="Disk margins at each loop-breaking point (design.json; exact loop algebra, dense grid)"))
-    ao = (fb or {}).get("acc_only") if isinstance((fb or {}).get("acc_only"), Mapping) else None
+    ao = fb.acc_only if fb is not None and not _empty(fb.acc_only) else None
     rows = []
-    if ao:
-        lim = ao.get("limit_db")
-        for k, label in (("design", "tuned design"), ("paper", "paper's design")):
-            x = ao.get(k)
-            if isinstance(x, Mapping):
-                met = "-" if lim is None else ("yes" if float(x["worst_db"]) <= float(lim) + MARGIN_TOL else "NO")
-                rows.append([f"ACC-DOB alone (Cfp = 0), {label}", f"worst in band {_g(x.get('worst_db'), '+.2f')} dB at "
-                             f"{_g(x.get('freq_hz'), '.3g')} Hz", "-" if lim is None else f"<= {lim:+.2f} dB", met])
-    co = (fb or {}).get("cfa_off")
-    if isinstance(co, Mapping) and "stable" in co:
-        rows.append(["Cfa = 0 (Cfp on), tuned design", f"spectral radius {_g(co.get('spectral_radius'), '.6f')} per CCD frame",
-                     "< 1", "yes" if co["stable"] else "NO"])
+    if ao is not None:
+        lim = ao.limit_db
+        for x, label in ((ao.design, "tuned design"), (ao.paper, "paper's design")):
+            if x is not None:
+                met = "-" if lim is None else ("yes" if float(x.worst_db) <= float(lim) + MARGIN_TOL else "NO")
+                rows.append([f"ACC-DOB alone (Cfp = 0), {label}", f"worst in band {_g(x.worst_db, '+.2f')} dB at "
+                             f"{_g(x.freq_hz, '.3g')} Hz", "-" if lim is None else f"<= {lim:+.2f} dB", met])
+    co = fb.cfa_off if fb is not None else None
+    if co is not None and co.has("stable"):
+        rows.append(["Cfa = 0 (Cfp on), tuned design", f"spectral radius {_g(co.spectral_radius, '.6f')} per CCD frame",
+                     "< 1", "yes" if co.stable else "NO"])
     if rows:
         items.append(Table(["fallback mode", "value", "goal", "met"], rows, name="fallback", text_columns=(0, 1, 2, 3),
                            caption="Fallback modes: one observer switched off (sensor lost)"))
     band = _band(doc)
-    if ao and band is not None and inp.design is not None:
-        lim = ao.get("limit_db")
+    if ao is not None and band is not None and inp.design is not None:
+        lim = ao.limit_db
         fig = fallback_figure(inp.platform, shown_designs(inp.platform, inp.design), band,
                               limit_db=None if lim is None else float(lim))
         items.append(Figure(figure_png(fig), "ACC-DOB alone (position observer off): |E_acc/E_0| of the tuned design "
@@ -537,9 +577,7 @@ _PART_ORDER = ("disturbance", "accel white", "gyro white", "ccd")
 
 
 def _jitter_section(inp: ReportInputs) -> Section | None:
-    from .figures import jitter_figure
-
-    src, budgets = _budgets(inp.design_doc or {})
+    src, budgets = _budgets(inp.record)
     if not budgets:
         return None
     parts = [k for k in _PART_ORDER if any(k in b.parts_urad for b in budgets)]
@@ -573,9 +611,6 @@ def _settings_rows(s: Mapping[str, Any]) -> list[list[str]]:
 
 
 def _verify_section(inp: ReportInputs) -> tuple[Section, Any]:
-    from dualdob.sim import verify
-    from dualdob.sim.plots import STRUCTURE_LABELS, errors_figure
-
     s = dict(inp.verify_settings or {})
     freqs = s.get("freqs_hz") or [1.0, 2.0, 3.0, 10.0]
     amp = float(s.get("amplitude_rad", s.get("amplitude", 1e-2)))
@@ -599,8 +634,6 @@ def _verify_section(inp: ReportInputs) -> tuple[Section, Any]:
 
 
 def _firmware_section(inp: ReportInputs) -> Section:
-    from dualdob.firmware import build_export
-
     exp = build_export(inp.platform, inp.design, formats=("f32", "q31"), on_inexact="warn")
     rows = []
     for ef in exp.filters:
@@ -619,8 +652,6 @@ def _firmware_section(inp: ReportInputs) -> Section:
 def build_report(inp: ReportInputs, *, title: str = "dualdob report") -> str:
     """Assemble the HTML report (a string) from ``inp``: the verdict first, then the models, the
     design, the time-domain verification and the firmware coefficients (each when its input is)."""
-    from dualdob import __version__
-
     secs: list[Section] = []
     analysis = _analysis(inp) if inp.design is not None else None
     if analysis is not None:
@@ -643,12 +674,6 @@ def load_report_inputs(platform: Platform, folder: str | Path | None = None, *, 
     """Read the report's inputs from explicit paths or the conventional names in ``folder``
     (``model.json``, ``design.json``, ``verify.json``, ``sweep.h5``); missing files are skipped,
     explicit paths must exist."""
-    from dualdob.designfile import load_design
-    from dualdob.errors import DualdobInputError
-    from dualdob.modelfile import load_model
-    from dualdob.sniff import expect
-    from dualdob.sweepfile import read_sweep
-
     base = Path(folder) if folder else Path(".")
 
     def pick(explicit: str | None, name: str, kinds: set[str], option: str) -> Path | None:

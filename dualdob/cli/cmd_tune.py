@@ -33,9 +33,11 @@ __all__ = ["command", "NO_MODEL_MESSAGE"]
 _log = logging.getLogger("dualdob.tune")
 
 #: TuneSpec's defaults: the one place the option defaults come from.
-_D = {f.name: f.default for f in fields_of(TuneSpec)}
+_D = TuneSpec()
 #: RunOptions' defaults (the search's starts, budget and certificate).
-_R = {f.name: f.default for f in fields_of(RunOptions) if f.name != "stages"}
+_R = RunOptions()
+_SPEC_FIELDS = {f.name for f in fields_of(TuneSpec)}
+_RUN_FIELDS = {f.name for f in fields_of(RunOptions)} - {"stages"}
 
 #: What ``dualdob tune`` says (exit 2) in a folder without model.json and without --model.
 NO_MODEL_MESSAGE = ("no model.json here: run `dualdob identify sweep.h5` first, or pass --model platform to tune on "
@@ -68,7 +70,7 @@ def _band_text(band: tuple[float, float]) -> str:
 
 
 @click.command("tune")
-@click.option("--band", "band_hz", default=_band_text(_D["band_hz"]), show_default=True,
+@click.option("--band", "band_hz", default=_band_text(_D.band_hz), show_default=True,
               help="Design band LOW-HIGH with unit (1-20Hz, 1Hz-20Hz, 0.5-2kHz).")
 @click.option("--model", "model", default=None,
               help="model.json from 'dualdob identify' [default: ./model.json], or 'platform' for the platform "
@@ -76,35 +78,35 @@ def _band_text(band: tuple[float, float]) -> str:
 @platform_option
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default="design.json", show_default=True,
               help="Output design file.")
-@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default=_D["family"], show_default=True,
+@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default=_D.family, show_default=True,
               help="Compensator family: fixed denominators with free numerators (the default: it does best), or "
                    "the paper's forms (Eqs. 39-40).")
-@click.option("--order", type=int, default=_D["order"], help="Order N of the fixed-order family (default 3).")
-@click.option("--max-inband-excess-db", type=float, default=_D["max_inband_excess_db"], show_default=True,
+@click.option("--order", type=int, default=_D.order, help="Order N of the fixed-order family (default 3).")
+@click.option("--max-inband-excess-db", type=float, default=_D.max_inband_excess_db, show_default=True,
               help="In band, 20log10|E_dual/E_0| <= this [dB].")
-@click.option("--max-inband-depth-db", type=float, default=_D["max_inband_depth_db"], show_default=True,
+@click.option("--max-inband-depth-db", type=float, default=_D.max_inband_depth_db, show_default=True,
               help="In band, 20log10|E_dual/E_0| >= -this [dB] (no frequency credited with more; 'inf' drops it).")
-@click.option("--out-band-tol-db", type=float, default=_D["out_band_tol_db"], show_default=True,
+@click.option("--out-band-tol-db", type=float, default=_D.out_band_tol_db, show_default=True,
               help="Outside the band, 20log10|E_dual/E_0| <= this [dB].")
-@click.option("--peak-db", type=float, default=_D["peak_db"], show_default=True,
+@click.option("--peak-db", type=float, default=_D.peak_db, show_default=True,
               help="20log10|E_dual| <= this everywhere [dB].")
-@click.option("--small-gain-margin", type=float, default=_D["small_gain_margin"], show_default=True,
+@click.option("--small-gain-margin", type=float, default=_D.small_gain_margin, show_default=True,
               help="Both small-gain ratios (model and measured FRF) <= 1 - margin.")
-@click.option("--acc-dob-limit", type=float, default=_D["acc_dob_limit"], show_default=True,
+@click.option("--acc-dob-limit", type=float, default=_D.acc_dob_limit, show_default=True,
               help="|1 - Ga~ Cfa| <= this where attainable (Re Ga~ >= 0, up to the band top); 'inf' drops it.")
-@click.option("--max-noise-increase-db", type=float, default=_D["max_noise_increase_db"], show_default=True,
+@click.option("--max-noise-increase-db", type=float, default=_D.max_noise_increase_db, show_default=True,
               help="White-noise LOS RMS (accelerometer, gyro, CCD; 10 s record) at most this many dB above the "
                    "three loops' ('inf': off; the prediction is always reported).")
-@click.option("--coef-bound", type=float, default=_D["coef_bound"], show_default=True,
+@click.option("--coef-bound", type=float, default=_D.coef_bound, show_default=True,
               help="Box on the scaled linear coefficients |x_i| of Cfa (reported when reached; wider finds deeper "
                    "designs for more search time).")
-@click.option("--robust-ka", type=float, default=_D["robust_ka"], show_default=True,
+@click.option("--robust-ka", type=float, default=_D.robust_ka, show_default=True,
               help="Small-gain rows also on plants with Ka x (1 +- this) (vertices of the robustness set; 0 drops).")
-@click.option("--robust-wn", type=float, default=_D["robust_wn"], show_default=True, help="... and wn x (1 +- this).")
-@click.option("--robust-xi", type=float, default=_D["robust_xi"], show_default=True, help="... and xi x (1 +- this).")
-@click.option("--robust-latency", "robust_latency_frames", type=int, default=_D["robust_latency_frames"], show_default=True,
+@click.option("--robust-wn", type=float, default=_D.robust_wn, show_default=True, help="... and wn x (1 +- this).")
+@click.option("--robust-xi", type=float, default=_D.robust_xi, show_default=True, help="... and xi x (1 +- this).")
+@click.option("--robust-latency", "robust_latency_frames", type=int, default=_D.robust_latency_frames, show_default=True,
               help="... and the CCD latency +- this many frames.")
-@click.option("--robust-margin", type=float, default=_D["robust_margin"], show_default=True,
+@click.option("--robust-margin", type=float, default=_D.robust_margin, show_default=True,
               help="On the robustness set both small-gain ratios <= 1 - this (a stability certificate for the "
                    "perturbed plants, with less margin than the nominal model's).")
 @click.option("--min-disk-gm-db", type=float, default=None,
@@ -114,26 +116,26 @@ def _band_text(band: tuple[float, float]) -> str:
 @click.option("--min-disk-pm-deg", type=float, default=None,
               help="Disk phase margin at each break point >= this [deg]. [default: 30 deg, or the three "
                    "loops' own when lower; with the 6 dB default the binding goal is alpha = 0.666, i.e. 36.9 deg]")
-@click.option("--acc-only-excess-db", type=float, default=_D["acc_only_excess_db"], show_default=True,
+@click.option("--acc-only-excess-db", type=float, default=_D.acc_only_excess_db, show_default=True,
               help="Fallback with the position observer off (Cfp = 0): in band 20log10|E_acc/E_0| <= this [dB] "
                    "('inf': reported only). The design must also stay stable with Cfa = 0.")
 @click.option("--firmware-format", type=click.Choice(["f32", "q31", "q15", "ref32", "none"]),
-              default=_D["firmware_format"], show_default=True,
+              default=_D.firmware_format, show_default=True,
               help="The design must pass 'dualdob export's measured-accuracy check in this format (and sets the "
                    "notch search box's lower edge); ref32: the header's delta-form _REF realisation in float32 "
                    "(export --format ref32; the notch box then starts at the band); none skips it.")
-@click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D["objective"], show_default=True,
+@click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D.objective, show_default=True,
               help="band: band average of 20log10|E_dual/E_0|; jitter: predicted LOS RMS under "
                    "--disturbance-psd plus the sensors' white noise.")
 @click.option("--disturbance-psd", "disturbance_psd", type=click.Path(dir_okay=False), default=None,
               help="Base-motion spectrum, CSV freq_hz, psd with a '# dualdob-psd: quantity = ..., unit = ...' "
                    "header (docs/jitter.md); the jitter budget is reported when given.")
-@click.option("--starts", type=int, default=_R["starts"], show_default=True,
+@click.option("--starts", type=int, default=_R.starts, show_default=True,
               help="Local refinements of the multi-start search (a count, so that the result does not depend on "
                    "the machine's speed or load).")
-@click.option("--budget-s", type=float, default=_R["budget_s"], show_default=True,
+@click.option("--budget-s", type=float, default=_R.budget_s, show_default=True,
               help="Safety cap on the search's wall time [s]: no new refinement starts after it.")
-@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default=_R["certificate"], show_default=True,
+@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default=_R.certificate, show_default=True,
               help="What certifies the design: cone = one cone program (cvxpy + Clarabel) whose duals are reported, "
                    "checked against the KKT multipliers of the exact problem (scipy nnls); kkt = the KKT "
                    "multipliers only (no cvxpy, faster). The design is the same.")
@@ -179,12 +181,12 @@ def flag_of(field: str) -> str | None:
 def _spec_and_options(fields: dict[str, Any]) -> tuple[TuneSpec, RunOptions, str]:
     """The specification and run options of the command's option values, and the band as typed."""
     band = fields["band_hz"]
-    spec = {k: v for k, v in fields.items() if k in _D}
+    spec = {k: v for k, v in fields.items() if k in _SPEC_FIELDS}
     for k in ("max_inband_depth_db", "acc_dob_limit"):   # NaN, like 'inf', drops the bound
         spec[k] = _db_or_none(spec[k])
     spec["band_hz"] = parse_band(band, "--band")
     spec["disturbance_psd"] = _read_psd(fields["disturbance_psd"])
-    run = RunOptions(**{k: v for k, v in fields.items() if k in _R})
+    run = RunOptions(**{k: v for k, v in fields.items() if k in _RUN_FIELDS})
     return TuneSpec(**spec), run, band
 
 

@@ -16,19 +16,40 @@ from __future__ import annotations
 import csv
 import io
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from dualdob.atomic import write_text_atomic
+from dualdob.designdoc import DiskMargins, JsonRecord, PredictedRejection
+
+from .app import htmlreport, plotting
 from .outliers import PARAMS, OutlierReport, lot_outliers
 
 #: Gp~ parameters of either form (sysid.gpform): a unit's row fills those of the form it was fitted in.
 GP_PARAMS = ("T1", "T2", "wv", "xv")
 
-__all__ = ["lot_outlier_report", "csv_rows", "write_csv", "write_html", "REPORT_FREQS_HZ"]
+__all__ = ["UnitTuned", "lot_outlier_report", "csv_rows", "write_csv", "write_html", "REPORT_FREQS_HZ"]
 
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
+
+
+@dataclass
+class UnitTuned(JsonRecord):
+    """The ``tuned`` part of a unit's record (``unit.json``): what the fleet summary shows of the
+    unit's design.json, in that file's records (:mod:`dualdob.designdoc`)."""
+
+    band_average_db: float | None = None
+    worst_inband_db: float | None = None
+    predicted_rejection: PredictedRejection | None = None
+    noise_rms_urad: float | None = None
+    noise_three_loops_urad: float | None = None
+    noise_increase_db: float | None = None
+    active_constraints: list[str] = field(default_factory=list)
+    disk_margins: DiskMargins | None = None
+    design: dict[str, Any] | None = None
 
 
 def lot_outlier_report(records: Mapping[str, Mapping[str, Any]], *, alpha: float = 0.01) -> OutlierReport:
@@ -83,11 +104,11 @@ def csv_rows(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) ->
             row[f"Gp_{k}"] = p["value"] if p else None
             row[f"Gp_{k}_lo"] = p["ci95"][0] if p and p.get("ci95") else None
             row[f"Gp_{k}_hi"] = p["ci95"][1] if p and p.get("ci95") else None
-        tu = r.get("tuned") or {}
-        row["band_average_db"] = tu.get("band_average_db")
-        row["worst_inband_db"] = tu.get("worst_inband_db")
-        pr = tu.get("predicted_rejection") or {}
-        imp = dict(zip(pr.get("freq_hz", []), pr.get("improvement_dual_db", [])))
+        tu = UnitTuned.from_json(r.get("tuned") or {}, f"{name}: tuned")
+        row["band_average_db"] = tu.band_average_db
+        row["worst_inband_db"] = tu.worst_inband_db
+        pr = tu.predicted_rejection or PredictedRejection()
+        imp = dict(zip(pr.freq_hz, pr.improvement_dual_db))
         for f in REPORT_FREQS_HZ:
             row[f"improvement_{f:g}hz_db"] = imp.get(f)
         an = r.get("analysis") or {}
@@ -95,10 +116,10 @@ def csv_rows(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) ->
             m = (an.get("margins") or {}).get(loop) or {}
             row[f"gm_{loop}_db"] = m.get("gain_margin_db")
             row[f"pm_{loop}_deg"] = m.get("phase_margin_deg")
-        if tu.get("disk_margins"):
-            _flat_numbers("disk_margin", tu["disk_margins"], row)
-        row["noise_rms_urad"] = tu.get("noise_rms_urad")
-        row["noise_increase_db"] = tu.get("noise_increase_db")
+        if tu.disk_margins is not None and tu.disk_margins.keys != ():
+            _flat_numbers("disk_margin", tu.disk_margins.to_json(), row)
+        row["noise_rms_urad"] = tu.noise_rms_urad
+        row["noise_increase_db"] = tu.noise_increase_db
         ver = r.get("verify") or {}
         for f, v in zip(ver.get("freq_hz", []), (ver.get("rms_urad") or {}).get("dual_dob", [])):
             row[f"dual_dob_rms_{f:g}hz_urad"] = v
@@ -118,8 +139,6 @@ def csv_rows(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) ->
 
 def write_csv(path: Path, records: Mapping[str, Mapping[str, Any]], report: OutlierReport) -> None:
     """Write ``fleet.csv`` atomically."""
-    from dualdob.atomic import write_text_atomic
-
     header, rows = csv_rows(records, report)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -130,8 +149,6 @@ def write_csv(path: Path, records: Mapping[str, Mapping[str, Any]], report: Outl
 
 
 def _param_figure(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) -> Any:
-    from .app import htmlreport, plotting
-
     fig, ax = plotting.new_figure(2, 2, figsize=(9.0, 6.5))
     for a, k in zip(ax.ravel(), PARAMS):
         vals = {name: ((r.get("identified") or {}).get("Ga") or {}).get(k) for name, r in sorted(records.items())}
@@ -158,8 +175,6 @@ def _param_figure(records: Mapping[str, Mapping[str, Any]], report: OutlierRepor
 
 def _curve_figures(records: Mapping[str, Mapping[str, Any]], report: OutlierReport, per_figure: int = 30
                    ) -> list[Any]:
-    from .app import htmlreport, plotting
-
     curves = {n: r["analysis"]["curve"] for n, r in sorted(records.items()) if (r.get("analysis") or {}).get("curve")}
     if not curves:
         return []
@@ -210,10 +225,6 @@ def _curve_figures(records: Mapping[str, Mapping[str, Any]], report: OutlierRepo
 def write_html(path: Path, records: Mapping[str, Mapping[str, Any]], report: OutlierReport, *, title: str,
                facts: Sequence[str] = ()) -> None:
     """Write the self-contained ``fleet.html`` atomically."""
-    from dualdob.atomic import write_text_atomic
-
-    from .app import htmlreport
-
     H = htmlreport
     n = len(records)
     failed = [k for k, r in records.items() if r.get("status") != "passed"]

@@ -32,11 +32,17 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
+import scipy.optimize  # noqa: F401  (loaded before threadpoolctl limits the BLAS it uses)
+from threadpoolctl import threadpool_limits
 
 from dualdob.constraints import CONSTRAINTS
+from dualdob.discretize import discretize_design
 from dualdob.errors import DualdobWarning, OptionError, SpecificationError, UnstableDesignError
+from dualdob.firmware import check_realisable
 from dualdob.loops.algebra import LoopBlocks
 from dualdob.platform import Design, Platform
+from dualdob.sim import multirate_stability
+from dualdob.sim.loop import zero_filter
 
 from .cone import ConeSolution, block_step, clear_solvers, duals_summary
 from .conecert import ConeCertificate, cone_certificate
@@ -80,8 +86,6 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     >>> ok, round(detail["spectral_radius"], 3)
     (True, 0.997)
     """
-    from dualdob.sim import multirate_stability
-
     try:
         mr = multirate_stability(platform, design)
     except (IndexError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
@@ -92,6 +96,8 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     detail: dict[str, Any] = {"stable": bool(mr.stable), "method": "multirate: " + mr.method,
                               "spectral_radius": float(mr.spectral_radius), "n_states": int(mr.n_states)}
     if continuous:
+        # deferred: the continuous check needs python-control (and the matplotlib it imports,
+        # about 1 s), which the tuner's own check (continuous=False) does not
         from dualdob.loops.closedloop import continuous_stability
 
         rep = continuous_stability(LoopBlocks.from_platform(platform, design))
@@ -108,10 +114,6 @@ def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool,
     skips it). ``detail["refused_because"]`` names the first check that failed.
     """
     def chk(platform: Platform, design: Design) -> tuple[bool, dict[str, Any]]:
-        from dualdob.discretize import discretize_design
-        from dualdob.sim import multirate_stability
-        from dualdob.sim.loop import zero_filter
-
         ok, detail = _exact_check(platform, design)
         if not ok:
             detail["refused_because"] = "unstable"
@@ -126,8 +128,6 @@ def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool,
                                          f"{ms.spectral_radius:.6f})")
             return False, detail
         if firmware_format != "none":
-            from dualdob.firmware import check_realisable
-
             rep = check_realisable(platform, design, firmware_format, discrete=dd)
             detail["firmware"] = rep.to_dict()
             if not rep.ok:
@@ -458,8 +458,6 @@ def stage_certify(ctx: TuneContext, cand: Candidate, options: RunOptions) -> Cer
     if options.certificate == "none" or stages.certify_iter <= 0:
         return Certificate(cand.theta, cand.x, cand.y, cand.evaluation, "not certified", 0, 0,
                            0.0, [cand.cost_db], method="none")
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=1, user_api="blas"):   # libraries cvxpy loads now included
         try:
             return solve_inner(ctx, cand.theta, cand.x, cand.y, max_iter=stages.certify_iter, tol_db=1e-5)
@@ -515,9 +513,6 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
     UnstableDesignError
         Every optimised design is nominally unstable.
     """
-    import scipy.optimize  # noqa: F401  (loaded before threadpoolctl limits the BLAS it uses)
-    from threadpoolctl import threadpool_limits
-
     clear_solvers()
     if check is None:
         check = goal_check(ctx.spec.firmware_format)

@@ -43,7 +43,9 @@ import numpy as np
 from dualdob.constraints import CONSTRAINTS as C
 from dualdob.constraints import disk_margin, small_gain
 from dualdob.errors import OptionError
+from dualdob.firmware.realisability import min_notch_hz
 from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, in_band, loop_terms
+from dualdob.loops.diskmargin import alpha_for_margins, disk_gm_pm, disk_margins
 from dualdob.lti import Rational
 from dualdob.platform import Platform
 from dualdob.psdfile import PSDFileError
@@ -283,8 +285,6 @@ class TuneSpec:
         OptionError
             An explicit goal that even three loops miss (names the goal and what they reach).
         """
-        from dualdob.loops.diskmargin import alpha_for_margins, disk_gm_pm
-
         explicit = self.min_disk_gm_db is not None or self.min_disk_pm_deg is not None
         gm = 6.0 if self.min_disk_gm_db is None and not explicit else self.min_disk_gm_db
         pm = 30.0 if self.min_disk_pm_deg is None and not explicit else self.min_disk_pm_deg
@@ -390,8 +390,6 @@ class TuneContext:
             keep = np.asarray(frf_freq_hz) > 0
             frf_freq_hz = np.asarray(frf_freq_hz, float)[keep]
             frf = Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
-        from dualdob.loops.diskmargin import disk_margins
-
         fd = frequency_grid(F_WIDE_LO, 0.999 * nyquist_hz, 4000)
         alpha3 = {p: m.alpha for p, m in disk_margins(blocks.with_(Cfa=Rational.constant(0.0),
                                                                    Cfp=Rational.constant(0.0)), fd).points.items()}
@@ -440,8 +438,6 @@ def notch_box(bounds: dict[str, tuple[float, float]], spec: TuneSpec, fast_hz: f
     (:func:`dualdob.firmware.realisability.min_notch_hz`: 8.1 Hz for f32 at 5 kHz, 4.6 Hz for
     q31, 57 Hz for q15 with the default band and box; ``--firmware-format none`` drops it).
     """
-    from dualdob.firmware.realisability import min_notch_hz
-
     lo, hi = bounds["f_fa_hz"]
     edge = spec.band_hz[0]
     edge = max(edge, min_notch_hz(float(fast_hz), spec.firmware_format, min(edge, 0.5), float(hi)))
