@@ -19,12 +19,13 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .atomic import write_json_atomic
+from .designdoc import DesignRecord
 from .errors import DesignFileError
 from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
 from .platform import Design, Platform
 
-__all__ = ["DESIGN_SCHEMA", "DESIGN_VERSION", "load_design", "resolve_design", "write_design"]
+__all__ = ["DESIGN_SCHEMA", "DESIGN_VERSION", "load_design", "read_design_record", "resolve_design", "write_design"]
 
 DESIGN_SCHEMA = "dualdob.design"
 DESIGN_VERSION = 1
@@ -43,6 +44,23 @@ def _tf(obj: Mapping[str, Any], key: str, src: str) -> Rational:
     return g
 
 
+def _read(path: str | Path) -> Any:
+    return read_versioned_json(path, schema=DESIGN_SCHEMA, version=DESIGN_VERSION, error=DesignFileError,
+                               what="design file", missing_hint="run 'dualdob tune' or pass --design paper")
+
+
+def read_design_record(path: str | Path) -> DesignRecord:
+    """Read a ``design.json`` file into its typed record (every section; :func:`load_design`
+    reads the compensators and models a command runs).
+
+    Raises
+    ------
+    DesignFileError
+        Missing file, invalid JSON, wrong schema or version, a section of the wrong kind.
+    """
+    return DesignRecord.from_json(_read(path), str(path))
+
+
 def load_design(path: str | Path) -> Design:
     """Read a ``design.json`` file.
 
@@ -52,8 +70,7 @@ def load_design(path: str | Path) -> Design:
         Missing file, invalid JSON, wrong schema or version, missing or malformed key.
     """
     src = str(path)
-    doc = read_versioned_json(path, schema=DESIGN_SCHEMA, version=DESIGN_VERSION, error=DesignFileError,
-                              what="design file", missing_hint="run 'dualdob tune' or pass --design paper")
+    doc = _read(path)
     cfa = _tf(doc, "Cfa", src)
     cfp = _tf(doc, "Cfp", src)
     gam = gpm = None
@@ -92,8 +109,9 @@ def resolve_design(spec: str, platform: Platform) -> Design:
     return platform.design(spec)  # raises with the list of known names
 
 
-def write_design(path: str | Path, doc: Mapping[str, Any]) -> None:
-    """Write a ``design.json`` object atomically, after checking it reads back with :func:`load_design`.
+def write_design(path: str | Path, doc: DesignRecord | Mapping[str, Any]) -> None:
+    """Write a ``design.json`` record (or its JSON object) atomically, after checking it reads back
+    with :func:`load_design`.
 
     ``doc`` must hold ``schema``, ``version``, ``Cfa``, ``Cfp`` and ``models``
     (``Ga``, ``Gp``, ``delay_s``); extra keys are kept.
@@ -103,6 +121,8 @@ def write_design(path: str | Path, doc: Mapping[str, Any]) -> None:
     DesignFileError
         If ``doc`` lacks a required part.
     """
+    if isinstance(doc, DesignRecord):
+        doc = doc.to_json()
     if doc.get("schema") != DESIGN_SCHEMA or doc.get("version") != DESIGN_VERSION:
         raise DesignFileError(f"{path}: refusing to write a design without schema {DESIGN_SCHEMA} v{DESIGN_VERSION}")
     models = doc.get("models")

@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         for fn in functions(ast.parse(p.read_text())):
             if fn.name == "command":
                 cmds.append((fn.end_lineno - fn.lineno + 1, n_params(fn), p.name))
-    for lines, params, name in sorted(cmds, reverse=True)[:4]:
+    for lines, params, name in sorted(cmds, reverse=True)[:4] + [c for c in cmds if c[2] == "cmd_tune.py"]:
         print(f"  {name:32s} {lines:4d} lines {params:3d} parameters")
     long_fns = []
     for p in sorted((root / "dualdob").rglob("*.py")):

@@ -8,7 +8,8 @@ import importlib
 import pytest
 
 MODULES = ["dualdob.loops.algebra", "dualdob.tuning.problem", "dualdob.tuning.screen", "dualdob.tuning.optimize",
-           "dualdob.tuning.run", "dualdob.tuning.goals", "dualdob.loops.noise", "dualdob.discretize"]
+           "dualdob.tuning.run", "dualdob.tuning.runoptions", "dualdob.tuning.goals", "dualdob.loops.noise",
+           "dualdob.discretize", "dualdob.constraints", "dualdob.designdoc", "dualdob.errors"]
 
 
 @pytest.mark.parametrize("name", MODULES)

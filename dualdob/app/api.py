@@ -284,15 +284,14 @@ def tune(model: ModelFile | str | Path | None = None, *, platform: Platform | st
     with stage(log, "design document (dense re-check on 20000 points, white-noise prediction)"):
         rec = design_document(run.result, run.ctx, run.inputs, p,
                               {**ts.to_dict(), **dict(record or {}), **options.to_dict()}, paper)
-        doc = rec.to_json()
     if path is not None:
         with stage(log, f"write {path}"):
-            write_design(path, doc)
+            write_design(path, rec)
             design = load_design(path)
     else:
         design = run.result.design
     ev = run.result.evaluation
-    return TuneOutcome(design=design, document=doc, band_average_db=float(ev.cost_db),
+    return TuneOutcome(design=design, document=rec.to_json(), band_average_db=float(ev.cost_db),
                        worst_inband_db=float(ev.worst_inband_db), run=run, platform=p, record=rec)
 
 

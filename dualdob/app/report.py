@@ -39,7 +39,7 @@ from dualdob.designdoc import (
     Firmware,
     JitterPSD,
 )
-from dualdob.designfile import load_design
+from dualdob.designfile import load_design, read_design_record
 from dualdob.errors import DualdobInputError
 from dualdob.firmware import build_export
 from dualdob.loops.analysis import analyze
@@ -692,7 +692,7 @@ def load_report_inputs(platform: Platform, folder: str | Path | None = None, *, 
     sp = pick(sweep_path, "sweep.h5", {"sweep"}, "--sweep")
     model = load_model(mp) if mp else None
     design = load_design(dp) if dp else None
-    doc = json.loads(dp.read_text()) if dp else None
+    doc = read_design_record(dp) if dp else None
     vset = None
     if vp:
         try:
