@@ -22,7 +22,7 @@ from typing import Mapping, TypeVar
 
 T = TypeVar("T")
 
-__all__ = ["Constraint", "CONSTRAINTS", "by_label", "labelled", "small_gain", "disk_margin"]
+__all__ = ["Constraint", "CONSTRAINTS", "by_label", "label_of", "labelled", "small_gain", "disk_margin"]
 
 
 @dataclass(frozen=True)
@@ -90,6 +90,17 @@ def by_label(label: str) -> Constraint:
     return c if c is not None else Constraint(label, label, "")
 
 
+def label_of(cid: str) -> str:
+    """The printed label of the constraint ``cid`` (an unregistered id is its own label).
+
+    Examples
+    --------
+    >>> label_of("acc_only_excess")
+    'ACC-only excess [dB]'
+    """
+    return CONSTRAINTS[cid].label if cid in CONSTRAINTS else cid
+
+
 def labelled(by_id: Mapping[str, T]) -> dict[str, T]:
     """``by_id`` keyed by the constraints' labels instead (as design.json and reports print them).
 
@@ -98,7 +109,7 @@ def labelled(by_id: Mapping[str, T]) -> dict[str, T]:
     >>> labelled({"peak": 1.0})
     {'peak |E_dual| [dB]': 1.0}
     """
-    return {(CONSTRAINTS[k].label if k in CONSTRAINTS else k): v for k, v in by_id.items()}
+    return {label_of(k): v for k, v in by_id.items()}
 
 
 def small_gain(compensator: str, where: str) -> Constraint:

@@ -25,7 +25,7 @@ import typing
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, Mapping, Union
 
-from .constraints import CONSTRAINTS, by_label
+from .constraints import by_label, label_of
 from .errors import DesignFileError
 
 __all__ = ["JsonRecord", "DesignRecord", "ConstraintValue", "PaperMetrics", "Objective", "NoiseBudget", "PredictedNoise",
@@ -33,14 +33,6 @@ __all__ = ["JsonRecord", "DesignRecord", "ConstraintValue", "PaperMetrics", "Obj
            "DiskMarginPoint", "DiskMarginSet", "DiskMargins", "WorstInBand", "AccOnly", "CfaOff", "Fallback",
            "FirmwareCheck", "Firmware", "JitterBudget", "JitterPSD", "Jitter", "Inputs", "PredictedRejection",
            "Compensator", "BREAK_POINTS"]
-
-
-def _label_of(cid: str) -> str:
-    return CONSTRAINTS[cid].label if cid in CONSTRAINTS else cid
-
-
-def _id_of(label: str) -> str:
-    return by_label(label).id
 
 
 @dataclass
@@ -87,7 +79,7 @@ class JsonRecord:
         return out
 
 
-def _parse(tp: Any, v: Any, where: str, by_label: bool) -> Any:
+def _parse(tp: Any, v: Any, where: str, labels: bool) -> Any:
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin is Union or origin is types.UnionType:
         if v is None:
@@ -99,23 +91,23 @@ def _parse(tp: Any, v: Any, where: str, by_label: bool) -> Any:
     if origin is dict and isinstance(args[1], type) and issubclass(args[1], JsonRecord):
         if not isinstance(v, Mapping):
             raise DesignFileError(f"{where}: expected an object, got {type(v).__name__}")
-        return {(_id_of(k) if by_label else k): args[1].from_json(x, f"{where}.{k}") for k, x in v.items()}
+        return {(by_label(k).id if labels else k): args[1].from_json(x, f"{where}.{k}") for k, x in v.items()}
     if origin is list and isinstance(args[0], type) and issubclass(args[0], JsonRecord):
         if not isinstance(v, list):
             raise DesignFileError(f"{where}: expected a list, got {type(v).__name__}")
         return [args[0].from_json(x, f"{where}[{i}]") for i, x in enumerate(v)]
-    if by_label and isinstance(v, list):
-        return [_id_of(x) for x in v]
+    if labels and isinstance(v, list):
+        return [by_label(x).id for x in v]
     return v
 
 
-def _dump(v: Any, by_label: bool) -> Any:
+def _dump(v: Any, labels: bool) -> Any:
     if isinstance(v, JsonRecord):
         return v.to_json()
     if isinstance(v, dict):
-        return {(_label_of(k) if by_label else k): _dump(x, False) for k, x in v.items()}
+        return {(label_of(k) if labels else k): _dump(x, False) for k, x in v.items()}
     if isinstance(v, list):
-        return [(_label_of(x) if by_label and isinstance(x, str) else _dump(x, False)) for x in v]
+        return [(label_of(x) if labels and isinstance(x, str) else _dump(x, False)) for x in v]
     return v
 
 

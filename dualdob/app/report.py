@@ -28,7 +28,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from dualdob import __version__
-from dualdob.constraints import CONSTRAINTS
+from dualdob.constraints import label_of
 from dualdob.designdoc import (
     BREAK_POINTS,
     DesignRecord,
@@ -121,8 +121,6 @@ def as_record(doc: DesignRecord | Mapping[str, Any] | None) -> DesignRecord:
     return DesignRecord.from_json(doc or {})
 
 
-def _label(cid: str) -> str:
-    return CONSTRAINTS[cid].label if cid in CONSTRAINTS else cid
 
 
 def _g(x: Any, fmt: str = ".5g") -> str:
@@ -201,7 +199,7 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
     if st is not None and st.has("stable"):
         checks.append(Check("closed loop stable (models the design was tuned on)", bool(st.stable),
                             f"spectral radius {_g(st.spectral_radius, '.6f')} per CCD frame"))
-    bounded = {_label(k): v for k, v in doc.constraints.items() if v.margin is not None}
+    bounded = {label_of(k): v for k, v in doc.constraints.items() if v.margin is not None}
     violated = sorted(k for k, v in bounded.items() if float(v.margin) < -MARGIN_TOL)
     cons_ok = not violated
     if bounded:
@@ -213,7 +211,7 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
         checks.append(Check("every constraint met (tuning grid)", cons_ok, fig))
     dc = doc.dense_check
     if dc is not None and dc.has("exceeded"):
-        exceeded = [_label(k) for k in dc.exceeded]
+        exceeded = [label_of(k) for k in dc.exceeded]
         cons_ok = cons_ok and not exceeded
         checks.append(Check(f"every constraint met between the grid's points ({_g(dc.points, 'g')} points)",
                             not exceeded, "yes" if not exceeded else "exceeded: " + ", ".join(exceeded)))
@@ -488,8 +486,8 @@ def _design_section(inp: ReportInputs, analysis: Any) -> Section:
         rows = []
         for k, v in doc.constraints.items():
             met = "-" if v.margin is None else ("yes" if float(v.margin) >= -MARGIN_TOL else "NO")
-            rows.append([_label(k), _g(v.value), _g(v.limit), _g(v.margin), _g(v.freq_hz, ".4g"),
-                         met, "active" if _label(k) in active else ""])
+            rows.append([label_of(k), _g(v.value), _g(v.limit), _g(v.margin), _g(v.freq_hz, ".4g"),
+                         met, "active" if label_of(k) in active else ""])
         items.append(Table(["constraint", "value", "limit", "margin", "at [Hz]", "met", ""], rows, name="constraints",
                            caption="Constraint values and margins (margin >= 0: satisfied; '-': cannot be bounded there)"))
     if analysis is not None:

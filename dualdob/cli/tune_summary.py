@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from dualdob.constraints import CONSTRAINTS
+from dualdob.constraints import label_of
 from dualdob.designdoc import BREAK_POINTS, DesignRecord
 from dualdob.firmware.realisability import REFUSE_FACTOR
 
@@ -45,7 +45,7 @@ def summary_lines(rec: DesignRecord, run: Any, platform_name: str, flag_of: Any)
     if pap is not None:
         out.append(f"paper's design on the same metric: {pap.band_average_db:+.2f} dB, worst {pap.worst_inband_db:+.2f} dB ("
                    + ("feasible" if pap.feasible_under_spec else
-                      "violates: " + ", ".join(sorted(CONSTRAINTS[k].label if k in CONSTRAINTS else k for k in pap.violated)))
+                      "violates: " + ", ".join(sorted(label_of(k) for k in pap.violated)))
                    + ")")
     out += _noise_and_goals(rec)
     out += _solver(r)
@@ -111,23 +111,19 @@ def _solver(r: Any) -> list[str]:
     return out
 
 
-def _label(cid: str) -> str:
-    return CONSTRAINTS[cid].label if cid in CONSTRAINTS else cid
-
-
 def _constraints(rec: DesignRecord) -> list[str]:
     out = ["constraints (value / limit / margin):"]
     for k, v in rec.constraints.items():
         where = f" at {v.freq_hz:.3g} Hz" if v.freq_hz is not None else ""
         if v.margin is None:
             why = "cannot be bounded there" if v.freq_hz is not None else "reported, not bounded"
-            out.append(f"  {_label(k):48s} {v.value:9.4g}{where} ({why})")
+            out.append(f"  {label_of(k):48s} {v.value:9.4g}{where} ({why})")
         else:
-            out.append(f"  {_label(k):48s} {v.value:9.4g} / {v.limit:8.4g} / {v.margin:+9.3g} {where}")
+            out.append(f"  {label_of(k):48s} {v.value:9.4g} / {v.limit:8.4g} / {v.margin:+9.3g} {where}")
     dc = rec.dense_check
     if dc.exceeded:
         out.append(f"dense check ({dc.points} points): between the tuning grid's points " + "; ".join(
-            f"{_label(k)} reaches {dc.values[k].value:.4g} (limit {dc.values[k].limit:.4g})"
+            f"{label_of(k)} reaches {dc.values[k].value:.4g} (limit {dc.values[k].limit:.4g})"
             + (f" at {dc.values[k].freq_hz:.4g} Hz" if dc.values[k].freq_hz is not None else "")
             for k in dc.exceeded))
     else:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from dualdob import __version__
-from dualdob.constraints import CONSTRAINTS, labelled
+from dualdob.constraints import label_of, labelled
 from dualdob.designdoc import DesignRecord
 from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
 from dualdob.errors import ModelFileError
@@ -155,7 +155,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         "predicted_noise": noise,
         "constraints": labelled(ev.values),
         "dense_check": {**dense, "values": labelled(dense["values"]),
-                        "exceeded": [CONSTRAINTS[k].label for k in dense["exceeded"]]},
+                        "exceeded": [label_of(k) for k in dense["exceeded"]]},
         "active_constraints": result.active,
         "solver": {"name": "scipy SLSQP (refine); certificate: " + inner.method, "status": inner.status,
                    "mm_iterations": inner.iterations, "certificate": inner.method,

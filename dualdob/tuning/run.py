@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from dualdob.constraints import CONSTRAINTS
+from dualdob.constraints import label_of
 from dualdob.errors import DualdobWarning, OptionError
 from dualdob.loops.algebra import LoopBlocks
 from dualdob.loops.jitter import jitter_grid
@@ -146,7 +146,7 @@ def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:
     ev = evaluate(run.ctx.with_family(pf), th, x, y)
     return {"band_average_db": ev.band_average_db, "worst_inband_db": ev.worst_inband_db,
             "worst_inband_freq_hz": ev.worst_inband_hz, "feasible_under_spec": ev.feasible,
-            "violated": sorted(CONSTRAINTS[k].label for k, v in ev.values.items()
+            "violated": sorted(label_of(k) for k, v in ev.values.items()
                                if v.get("margin") is not None and v["margin"] < -1e-6),
             "improvement_vs_paper_db": float(ev.band_average_db - run.result.evaluation.band_average_db)
             if np.isfinite(ev.cost_db) else None}
