@@ -107,7 +107,7 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
 
 
 def goal_check(firmware_format: str) -> Callable[[Platform, Design], tuple[bool, dict[str, Any]]]:
-    """The tuner's exact check of a certified design (issue 15): the multi-rate verdict of the
+    """The tuner's exact check of a certified design: the multi-rate verdict of the
     dual loop, of the fallback with the acceleration observer off (``Cfa = 0``, ``Cfp`` on:
     the discrete loop with the CFA and CFA_GA filters zeroed) and the exporter's measured
     accuracy in ``firmware_format`` (:func:`dualdob.firmware.check_realisable`; ``"none"``

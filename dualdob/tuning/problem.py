@@ -548,7 +548,7 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     acc_lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf
     rows.append(R(C["acc_dob_attainable"], "Da", "one", wb[att[wb]], 1.0, acc_lim))
     rows.append(R(C["acc_dob_unattainable"], "Da", "one", wb[~att[wb]], 1.0, np.inf, imposed=False))
-    # fallback modes (issue 15): the acceleration observer alone (Cfp = 0) no worse than three
+    # fallback modes: the acceleration observer alone (Cfp = 0) no worse than three
     # loops in band by more than --acc-only-excess-db: |E_acc / E_0| = |Da| |P3| / |P0|; and the
     # position observer alone (Cfa = 0) certified stable by its small-gain ratio over P3
     inb_pts = np.concatenate([band, wid[inb]])
