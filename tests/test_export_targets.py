@@ -21,7 +21,7 @@ import scipy.signal
 
 from dualdob.firmware import export_header
 from dualdob.firmware.realisability import InexactRealisationError, check_realisable
-from dualdob.tuning import TuneSpec, tune_platform
+from dualdob.tuning import RunOptions, TuneSpec, tune_compensators
 
 GCC = shutil.which("gcc")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-O1"]
@@ -59,7 +59,7 @@ int main(int argc, char **argv) {
 
 @pytest.fixture(scope="module")
 def ref32_design(platform):
-    run = tune_platform(platform, TuneSpec(), max_inner=2)   # the default target: delta-f32
+    run = tune_compensators(platform, TuneSpec(), options=RunOptions(starts=2))   # the default target: delta-f32
     return run
 
 
@@ -186,7 +186,7 @@ def test_q15_target_is_refused_in_one_line_before_the_search(platform, cli, tmp_
     one q15 LSB (6.1e-5) pushes out of the unit circle: tune says so at once, in one line naming
     the filter, the pole radius and the fix; so does export."""
     from dualdob.errors import SpecificationError
-    from dualdob.tuning.api import context_for
+    from dualdob.tuning.run import context_for
 
     with pytest.raises(SpecificationError, match=r"^--firmware-format q15: CFA_GA = Cfa Ga~ holds Ga~'s pole pair at "
                                                  r"6\.6 Hz, pole radius 0\.997101 at 5000 Hz.*q31 or delta-f32$"):

@@ -20,14 +20,14 @@ from dualdob.loops.analysis import dense_grid_hz
 from dualdob.loops.diskmargin import BREAK_POINTS, alpha_for_margins, disk_margins, point_sensitivities
 from dualdob.loops.jitter import jitter_budget
 from dualdob.psdfile import example_psd_path, read_psd, write_psd
-from dualdob.tuning import TuneSpec, tune_platform
-from dualdob.tuning.api import context_for
+from dualdob.tuning import RunOptions, TuneSpec, tune_compensators
 from dualdob.tuning.goalsreport import acc_only_excess
+from dualdob.tuning.run import context_for
 
 
 @pytest.fixture(scope="module")
 def default_run(platform):
-    return tune_platform(platform, TuneSpec(), max_inner=4)
+    return tune_compensators(platform, TuneSpec(), options=RunOptions(starts=4))
 
 
 def test_kernel_disk_rows_are_the_disk_margin_sensitivities(platform):
@@ -61,7 +61,7 @@ def test_default_design_meets_every_default_goal(platform, default_run, tmp_path
     from dualdob.tuning.problem import dense_check
 
     exceeded = dense_check(default_run.ctx, r.theta, r.x, r.y)["exceeded"]
-    assert not [k for k in exceeded if k.startswith(("disk margin", "ACC-only", "small gain Cfp with"))], exceeded
+    assert not [k for k in exceeded if k.startswith(("disk_margin", "acc_only", "small_gain_cfp_cfa_off"))], exceeded
     # the notch box follows from the band and the target: delta-f32 holds every notch, so it is
     # the band's; the cmsis-f32 target clips it where the direct forms stop holding the notch
     assert default_run.ctx.bounds["f_fa_hz"][0] == pytest.approx(1.0)
@@ -71,7 +71,7 @@ def test_default_design_meets_every_default_goal(platform, default_run, tmp_path
 
 
 def test_explicit_disk_goal_that_three_loops_miss_is_refused(platform, cli, tmp_path):
-    with pytest.raises(SpecificationError, match=r"--min-disk-pm-deg: even three loops .* 43\.7 deg at v"):
+    with pytest.raises(SpecificationError, match=r"min_disk_pm_deg: even three loops .* 43\.7 deg at v"):
         context_for(platform, TuneSpec(min_disk_pm_deg=50.0))
     out = tmp_path / "design.json"
     r = cli("tune", "--model", "platform", "--min-disk-gm-db", "8", "-o", str(out))
@@ -94,12 +94,12 @@ def test_bad_goal_inputs(platform, cli, tmp_path):
 def test_q15_on_the_reference_is_refused_naming_cfa_ga(platform):
     # CFA_GA carries Ga~'s own 6.6 Hz pole pair (radius 0.9971 at 5 kHz): no Cfa makes it q15
     with pytest.raises(SpecificationError, match=r"--firmware-format q15: CFA_GA .*pole radius 0\.997101.*q31"):
-        tune_platform(platform, TuneSpec(firmware_format="q15"), max_inner=1)
+        tune_compensators(platform, TuneSpec(firmware_format="q15"), options=RunOptions(starts=1))
 
 
 def test_jitter_objective_beats_band_and_paper(platform, default_run):
     psd = read_psd(example_psd_path())
-    run = tune_platform(platform, TuneSpec(objective="jitter", disturbance_psd=psd), max_inner=4)
+    run = tune_compensators(platform, TuneSpec(objective="jitter", disturbance_psd=psd), options=RunOptions(starts=4))
     jt = jitter_budget(platform, run.result.design, psd).total_rad
     band = jitter_budget(platform, default_run.result.design, psd).total_rad
     paper = jitter_budget(platform, platform.design("paper"), psd).total_rad
@@ -123,7 +123,7 @@ def test_jitter_objective_beats_band_and_paper(platform, default_run):
     doc_keys = {"disk_margins", "fallback", "firmware", "jitter"}
     from dualdob.tuning.designio import design_document
 
-    doc = design_document(run.result, run.ctx, run.inputs, platform, {}, None)
+    doc = design_document(run.result, run.ctx, run.inputs, platform, {}, None).to_json()
     assert doc_keys <= set(doc) and doc["objective"]["minimised"] == "jitter"
     assert set(doc["jitter"]["budgets"]) == {"three loops", "paper", run.result.design.name}
     json.dumps(doc)

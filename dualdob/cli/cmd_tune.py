@@ -8,24 +8,37 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import fields
+from dataclasses import fields as fields_of
 from pathlib import Path
+from typing import Any
 
 import click
 
-from dualdob.errors import ModelFileError, SpecificationError
+from dualdob.app import api
+from dualdob.errors import ModelFileError, OptionError, SpecificationError
 from dualdob.firmware.targets import TUNE_TARGETS, target_help
-from dualdob.tuning.problem import TuneSpec
+from dualdob.fleet.shared import run_tune_fleet
+from dualdob.platform import load_platform
+from dualdob.plotting import check_image_path
+from dualdob.psdfile import read_psd
+from dualdob.sniff import expect
+from dualdob.stages import stage
+from dualdob.tuning import RunOptions, TuneSpec
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band
+from .tune_summary import summary_lines
 
 __all__ = ["command", "NO_MODEL_MESSAGE"]
 
 _log = logging.getLogger("dualdob.tune")
 
 #: TuneSpec's defaults: the one place the option defaults come from.
-_D = {f.name: f.default for f in fields(TuneSpec)}
+_D = TuneSpec()
+#: RunOptions' defaults (the search's starts, budget and certificate).
+_R = RunOptions()
+_SPEC_FIELDS = {f.name for f in fields_of(TuneSpec)}
+_RUN_FIELDS = {f.name for f in fields_of(RunOptions)} - {"stages"}
 
 #: What ``dualdob tune`` says (exit 2) in a folder without model.json and without --model.
 NO_MODEL_MESSAGE = ("no model.json here: run `dualdob identify sweep.h5` first, or pass --model platform to tune on "
@@ -38,8 +51,6 @@ def _db_or_none(x: float) -> float:
 
 def _resolve_model(model: str | None) -> tuple[str, str]:
     """The ``--model`` value to tune on and the first line that says which models those are."""
-    from dualdob.sniff import expect
-
     if model == "platform":
         return "platform", "models: the platform file's own (--model platform)"
     if model is None:
@@ -60,7 +71,7 @@ def _band_text(band: tuple[float, float]) -> str:
 
 
 @click.command("tune")
-@click.option("--band", default=_band_text(_D["band_hz"]), show_default=True,
+@click.option("--band", "band_hz", default=_band_text(_D.band_hz), show_default=True,
               help="Design band LOW-HIGH with unit (1-20Hz, 1Hz-20Hz, 0.5-2kHz).")
 @click.option("--model", "model", default=None,
               help="model.json from 'dualdob identify' [default: ./model.json], or 'platform' for the platform "
@@ -68,35 +79,35 @@ def _band_text(band: tuple[float, float]) -> str:
 @platform_option
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default="design.json", show_default=True,
               help="Output design file.")
-@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default=_D["family"], show_default=True,
+@click.option("--family", type=click.Choice(["paper", "fixed-order"]), default=_D.family, show_default=True,
               help="Compensator family: fixed denominators with free numerators (the default: it does best), or "
                    "the paper's forms (Eqs. 39-40).")
-@click.option("--order", type=int, default=_D["order"], help="Order N of the fixed-order family (default 3).")
-@click.option("--max-inband-excess-db", type=float, default=_D["max_inband_excess_db"], show_default=True,
+@click.option("--order", type=int, default=_D.order, help="Order N of the fixed-order family (default 3).")
+@click.option("--max-inband-excess-db", type=float, default=_D.max_inband_excess_db, show_default=True,
               help="In band, 20log10|E_dual/E_0| <= this [dB].")
-@click.option("--max-inband-depth-db", type=float, default=_D["max_inband_depth_db"], show_default=True,
+@click.option("--max-inband-depth-db", type=float, default=_D.max_inband_depth_db, show_default=True,
               help="In band, 20log10|E_dual/E_0| >= -this [dB] (no frequency credited with more; 'inf' drops it).")
-@click.option("--out-band-tol-db", type=float, default=_D["out_band_tol_db"], show_default=True,
+@click.option("--out-band-tol-db", type=float, default=_D.out_band_tol_db, show_default=True,
               help="Outside the band, 20log10|E_dual/E_0| <= this [dB].")
-@click.option("--peak-db", type=float, default=_D["peak_db"], show_default=True,
+@click.option("--peak-db", type=float, default=_D.peak_db, show_default=True,
               help="20log10|E_dual| <= this everywhere [dB].")
-@click.option("--small-gain-margin", type=float, default=_D["small_gain_margin"], show_default=True,
+@click.option("--small-gain-margin", type=float, default=_D.small_gain_margin, show_default=True,
               help="Both small-gain ratios (model and measured FRF) <= 1 - margin.")
-@click.option("--acc-dob-limit", type=float, default=_D["acc_dob_limit"], show_default=True,
+@click.option("--acc-dob-limit", type=float, default=_D.acc_dob_limit, show_default=True,
               help="|1 - Ga~ Cfa| <= this where attainable (Re Ga~ >= 0, up to the band top); 'inf' drops it.")
-@click.option("--max-noise-increase-db", type=float, default=_D["max_noise_increase_db"], show_default=True,
+@click.option("--max-noise-increase-db", type=float, default=_D.max_noise_increase_db, show_default=True,
               help="White-noise LOS RMS (accelerometer, gyro, CCD; 10 s record) at most this many dB above the "
                    "three loops' ('inf': off; the prediction is always reported).")
-@click.option("--coef-bound", type=float, default=_D["coef_bound"], show_default=True,
+@click.option("--coef-bound", type=float, default=_D.coef_bound, show_default=True,
               help="Box on the scaled linear coefficients |x_i| of Cfa (reported when reached; wider finds deeper "
                    "designs for more search time).")
-@click.option("--robust-ka", type=float, default=_D["robust_ka"], show_default=True,
+@click.option("--robust-ka", type=float, default=_D.robust_ka, show_default=True,
               help="Small-gain rows also on plants with Ka x (1 +- this) (vertices of the robustness set; 0 drops).")
-@click.option("--robust-wn", type=float, default=_D["robust_wn"], show_default=True, help="... and wn x (1 +- this).")
-@click.option("--robust-xi", type=float, default=_D["robust_xi"], show_default=True, help="... and xi x (1 +- this).")
-@click.option("--robust-latency", type=int, default=_D["robust_latency_frames"], show_default=True,
+@click.option("--robust-wn", type=float, default=_D.robust_wn, show_default=True, help="... and wn x (1 +- this).")
+@click.option("--robust-xi", type=float, default=_D.robust_xi, show_default=True, help="... and xi x (1 +- this).")
+@click.option("--robust-latency", "robust_latency_frames", type=int, default=_D.robust_latency_frames, show_default=True,
               help="... and the CCD latency +- this many frames.")
-@click.option("--robust-margin", type=float, default=_D["robust_margin"], show_default=True,
+@click.option("--robust-margin", type=float, default=_D.robust_margin, show_default=True,
               help="On the robustness set both small-gain ratios <= 1 - this (a stability certificate for the "
                    "perturbed plants, with less margin than the nominal model's).")
 @click.option("--min-disk-gm-db", type=float, default=None,
@@ -106,26 +117,26 @@ def _band_text(band: tuple[float, float]) -> str:
 @click.option("--min-disk-pm-deg", type=float, default=None,
               help="Disk phase margin at each break point >= this [deg]. [default: 30 deg, or the three "
                    "loops' own when lower; with the 6 dB default the binding goal is alpha = 0.666, i.e. 36.9 deg]")
-@click.option("--acc-only-excess-db", type=float, default=_D["acc_only_excess_db"], show_default=True,
+@click.option("--acc-only-excess-db", type=float, default=_D.acc_only_excess_db, show_default=True,
               help="Fallback with the position observer off (Cfp = 0): in band 20log10|E_acc/E_0| <= this [dB] "
                    "('inf': reported only). The design must also stay stable with Cfa = 0.")
 @click.option("--firmware-format", type=click.Choice(list(TUNE_TARGETS)),
-              default=_D["firmware_format"], show_default=True,
+              default=_D.firmware_format, show_default=True,
               help="Firmware target: the design must pass 'dualdob export's measured-accuracy check of the "
                    "realisation this target runs (it also sets the notch search box's lower edge). "
                    + target_help(with_none=True))
-@click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D["objective"], show_default=True,
+@click.option("--objective", type=click.Choice(["band", "jitter"]), default=_D.objective, show_default=True,
               help="band: band average of 20log10|E_dual/E_0|; jitter: predicted LOS RMS under "
                    "--disturbance-psd plus the sensors' white noise.")
-@click.option("--disturbance-psd", "psd_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--disturbance-psd", "disturbance_psd", type=click.Path(dir_okay=False), default=None,
               help="Base-motion spectrum, CSV freq_hz, psd with a '# dualdob-psd: quantity = ..., unit = ...' "
                    "header (docs/jitter.md); the jitter budget is reported when given.")
-@click.option("--starts", type=int, default=4, show_default=True,
+@click.option("--starts", type=int, default=_R.starts, show_default=True,
               help="Local refinements of the multi-start search (a count, so that the result does not depend on "
                    "the machine's speed or load).")
-@click.option("--budget-s", type=float, default=60.0, show_default=True,
+@click.option("--budget-s", type=float, default=_R.budget_s, show_default=True,
               help="Safety cap on the search's wall time [s]: no new refinement starts after it.")
-@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default="cone", show_default=True,
+@click.option("--certificate", type=click.Choice(["cone", "kkt"]), default=_R.certificate, show_default=True,
               help="What certifies the design: cone = one cone program (cvxpy + Clarabel) whose duals are reported, "
                    "checked against the KKT multipliers of the exact problem (scipy nnls); kkt = the KKT "
                    "multipliers only (no cvxpy, faster). The design is the same.")
@@ -134,13 +145,8 @@ def _band_text(band: tuple[float, float]) -> str:
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
 @click.option("--fleet", "fleet", default=None, help="One design for the lot of a `dualdob fleet run` folder: every "
               "identified unit (outliers excluded) in the robust set, its cost against each unit's own design reported.")
-def command(band: str, model: str | None, platform_path: str | None, out_path: str, family: str, order: int | None,
-            max_inband_excess_db: float, max_inband_depth_db: float, out_band_tol_db: float, peak_db: float,
-            small_gain_margin: float, acc_dob_limit: float, max_noise_increase_db: float, coef_bound: float,
-            robust_ka: float, robust_wn: float, robust_xi: float, robust_latency: int,
-            robust_margin: float, min_disk_gm_db: float | None, min_disk_pm_deg: float | None,
-            acc_only_excess_db: float, firmware_format: str, objective: str, psd_path: str | None,
-            starts: int, budget_s: float, certificate: str, as_json: bool, plot_path: str | None, fleet: str | None) -> None:
+def command(model: str | None, platform_path: str | None, out_path: str, as_json: bool, plot_path: str | None,
+            fleet: str | None, **fields: Any) -> None:
     """Tune Cfa (notch) and Cfp (lead-lag) to minimise the band-average of 20log10|E_dual/E_0|.
 
     Reads ./model.json (what 'dualdob identify' writes) unless --model says otherwise;
@@ -159,152 +165,64 @@ def command(band: str, model: str | None, platform_path: str | None, out_path: s
       dualdob tune --band 1-20Hz --model platform -o design.json --plot rejection.png
       dualdob tune --band 1Hz-20Hz --family fixed-order --order 3 --json
     """
-    lo, hi = parse_band(band, "--band")
-    if budget_s <= 0 or not math.isfinite(budget_s):
-        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
-    if starts < 1:
-        raise SpecificationError(f"--starts: {starts} must be at least 1")
-    if plot_path:
-        from dualdob.plotting import check_image_path
+    try:
+        _tune(model, platform_path, out_path, as_json, plot_path, fleet, fields)
+    except OptionError as exc:   # the domain names options by field: say which flag
+        raise SpecificationError(exc.render(flag_of)) from None
 
+
+def flag_of(field: str) -> str | None:
+    """The ``dualdob tune`` flag of a :class:`TuneSpec` or :class:`RunOptions` field (None: none)."""
+    for p in command.params:
+        if p.name == field and isinstance(p, click.Option):
+            return max(p.opts, key=len)
+    return None
+
+
+def _spec_and_options(fields: dict[str, Any]) -> tuple[TuneSpec, RunOptions, str]:
+    """The specification and run options of the command's option values, and the band as typed."""
+    band = fields["band_hz"]
+    spec = {k: v for k, v in fields.items() if k in _SPEC_FIELDS}
+    for k in ("max_inband_depth_db", "acc_dob_limit"):   # NaN, like 'inf', drops the bound
+        spec[k] = _db_or_none(spec[k])
+    spec["band_hz"] = parse_band(band, "--band")
+    spec["disturbance_psd"] = _read_psd(fields["disturbance_psd"])
+    run = RunOptions(**{k: v for k, v in fields.items() if k in _RUN_FIELDS})
+    return TuneSpec(**spec), run, band
+
+
+def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: bool, plot_path: str | None,
+          fleet: str | None, fields: dict[str, Any]) -> None:
+    spec, run_options, band = _spec_and_options(fields)
+    run_options.validate()
+    if plot_path:
         check_image_path(plot_path)
     if fleet:
         model_arg, first_line = model, f"models: every identified unit of {fleet} (--fleet)"
     else:
         model_arg, first_line = _resolve_model(model)
     click.echo(first_line, err=as_json)
-    import numpy as np
-
-    from dualdob.app import api
-    from dualdob.platform import load_platform
-
     platform = load_platform(platform_path)
-    spec = dict(family=family, order=order, max_inband_excess_db=max_inband_excess_db,
-                max_inband_depth_db=_db_or_none(max_inband_depth_db), out_band_tol_db=out_band_tol_db, peak_db=peak_db,
-                small_gain_margin=small_gain_margin, acc_dob_limit=_db_or_none(acc_dob_limit), robust_ka=robust_ka,
-                robust_wn=robust_wn, robust_xi=robust_xi, robust_latency_frames=robust_latency,
-                robust_margin=robust_margin, max_noise_increase_db=max_noise_increase_db, coef_bound=coef_bound,
-                min_disk_gm_db=min_disk_gm_db, min_disk_pm_deg=min_disk_pm_deg, acc_only_excess_db=acc_only_excess_db,
-                firmware_format=firmware_format, objective=objective, disturbance_psd=_read_psd(psd_path))
     if fleet:  # one design for a lot: dualdob.fleet.shared puts every unit's plant in the robust set
-        from dualdob.fleet.shared import run_tune_fleet
-        from dualdob.tuning.problem import TuneSpec
-
-        tspec = TuneSpec(band_hz=(lo, hi), **spec)
-        run_tune_fleet(fleet, platform, tspec, out_path, starts=starts, budget_s=budget_s, model=model,
-                       options={**tspec.to_dict(), "band": band, "starts": starts, "budget_s": budget_s})
+        run_tune_fleet(fleet, platform, spec, out_path, run_options=run_options, model=model,
+                       options={**spec.to_dict(), "band": band, **run_options.to_dict()})
         return
-    tuned = api.tune(model_arg, platform=platform, band_hz=(lo, hi), path=out_path, starts=starts, budget_s=budget_s,
-                     record={"band": band, "certificate": certificate}, certificate=certificate, **spec)
-    run, doc = tuned.run, tuned.document
-    paper = doc["objective"].get("paper_design")
+    spec_fields = {f.name: getattr(spec, f.name) for f in fields_of(TuneSpec) if f.name != "band_hz"}
+    tuned = api.tune(model_arg, platform=platform, band_hz=spec.band_hz, path=out_path, options=run_options,
+                     record={"band": band, "certificate": run_options.certificate}, **spec_fields)
+    run = tuned.run
     if plot_path:
+        # deferred: the figure needs matplotlib (about 0.5 s), which a tune without --plot does not
         from dualdob.app.figures import plot_rejection, shown_designs
-        from dualdob.stages import stage
 
         with stage(_log, f"plot {plot_path}"):
             plot_rejection(plot_path, run.inputs.platform, shown_designs(run.inputs.platform, run.result.design),
-                           band_hz=(lo, hi), title="dualdob tune: disturbance rejection (models tuned on)")
+                           band_hz=spec.band_hz, title="dualdob tune: disturbance rejection (models tuned on)")
     if as_json:
-        echo_json(doc)
+        echo_json(tuned.document)
         return
-    r = run.result
-    ev = r.evaluation
-    click.echo(f"platform {platform.name}; family {doc['family']}; band {lo:g}-{hi:g} Hz")
-    click.echo(f"Cfa = {np.array2string(r.design.Cfa.num, precision=5)} / {np.array2string(r.design.Cfa.den, precision=5)}")
-    click.echo(f"Cfp = {np.array2string(r.design.Cfp.num, precision=5)} / {np.array2string(r.design.Cfp.den, precision=5)}")
-    click.echo(f"band-average 20log10|E_dual/E_0| = {ev.band_average_db:+.2f} dB, worst in band {ev.worst_inband_db:+.2f} dB "
-               f"at {ev.worst_inband_hz:.3g} Hz" + (f"; minimised: LOS jitter {ev.cost_db:+.2f} dB over three loops"
-                                                    if objective == "jitter" else ""))
-    if paper:
-        click.echo(f"paper's design on the same metric: {paper['band_average_db']:+.2f} dB, worst {paper['worst_inband_db']:+.2f} dB"
-                   f" ({'feasible' if paper['feasible_under_spec'] else 'violates: ' + ', '.join(paper['violated'])})")
-    pn = doc["predicted_noise"]
-    click.echo(f"predicted LOS RMS from sensor white noise ({pn['record_s']:g} s record): {pn['tuned']['rms_urad']:.2f} urad "
-               f"(three loops {pn['three_loops']['rms_urad']:.2f}"
-               + (f", paper's design {pn['paper_design']['rms_urad']:.2f}" if "paper_design" in pn else "")
-               + (f"; {pn['increase_db']:+.2f} dB over three loops)" if pn["increase_db"] is not None
-                  else "; the platform's sensors have no white noise)"))
-    gr = doc
-    dmg, dmd = gr["disk_margins"]["goal"], gr["disk_margins"]["design"]
-    click.echo("disk margins u / r_a / v: " + " / ".join(f"{dmd[p]['gain_margin_db']:.2f} dB {dmd[p]['phase_margin_deg']:.1f} deg"
-                                                        for p in ("u", "r_a", "v"))
-               + " (goal " + " / ".join(f"{dmg[p]['gain_margin_db']:.2f} dB {dmg[p]['phase_margin_deg']:.1f} deg"
-                                        for p in ("u", "r_a", "v")) + ")")
-    ao = gr["fallback"]["acc_only"]
-    click.echo(f"fallbacks: ACC-DOB alone (Cfp = 0) worst in band {ao['design']['worst_db']:+.2f} dB over three loops at "
-               f"{ao['design']['freq_hz']:.3g} Hz" + (f" (paper {ao['paper']['worst_db']:+.2f} dB)" if "paper" in ao else "")
-               + (f"; Cfa = 0: {'stable' if gr['fallback']['cfa_off']['stable'] else 'UNSTABLE'}" if "cfa_off" in gr["fallback"] else ""))
-    fw = gr["firmware"]
-    if fw.get("checks"):
-        worst = max(fw["checks"], key=lambda c: (c["error"] or float("inf")) / c["bound"])
-        from dualdob.firmware.realisability import REFUSE_FACTOR
-
-        within = worst["error"] is not None and worst["error"] <= worst["bound"]
-        verdict = ("within its bound" if within else
-                   f"above its bound {worst['bound']:.3g} but within the refusal bound {REFUSE_FACTOR * worst['bound']:.3g}: "
-                   "export writes it with a warning")
-        click.echo(f"firmware {fw['format']}: passes export's check; worst {worst['filter']} {worst['realisation']} "
-                   f"{worst['error']:.3g} of the output peak, {verdict}; notch box "
-                   f"{gr['notch_box_hz'][0]:.3g}-{gr['notch_box_hz'][1]:.3g} Hz")
-    if "jitter" in gr:
-        click.echo("jitter budget [urad RMS] (total = disturbance + accel + gyro + ccd):")
-        for k, b in gr["jitter"]["budgets"].items():
-            pu = b["parts_urad"]
-            click.echo(f"  {k:24s} {b['total_urad']:7.2f} = " + " + ".join(f"{pu[c]:.2f}" for c in
-                                                                          ("disturbance", "accel white", "gyro white", "ccd")))
-    inner = r.inner
-    cone = inner.cone
-    if cone is not None:
-        ag = cone.agreement
-        click.echo(f"solver: scipy SLSQP finds the design ({r.outer_evaluations} refinements and certifications, "
-                   f"{r.time_s:.2f} s); certified by one cone program (cvxpy + CLARABEL, {cone.status}, "
-                   f"{cone.working_set} of {cone.rows_total} rows, solve {cone.solve_time_s:.2f} s) whose duals "
-                   + (f"agree with the KKT multipliers of the exact problem (scipy nnls; largest difference "
-                      f"{ag['max_rel_diff']:.2g} of the largest, tolerance {ag['rtol']:g})" if ag.get("agree") else
-                      "cannot be compared with the KKT multipliers of the exact problem (scipy nnls): an active goal "
-                      "has no cone form" if ag.get("active_without_cone_form") else
-                      "DISAGREE with the KKT multipliers of the exact problem (scipy nnls)")
-                   + f"; KKT stationarity residual {inner.kkt.residual:.2g}")
-        if cone.no_cone_form:
-            click.echo("  no cone form (KKT multiplier only): " + ", ".join(cone.no_cone_form))
-    else:
-        click.echo(f"solver: scipy SLSQP; certificate: {inner.method}, status {inner.status}, "
-                   f"{r.outer_evaluations} refinements and certifications, {r.time_s:.2f} s")
-    click.echo("constraints (value / limit / margin):")
-    for k, v in ev.values.items():
-        where = f" at {v['freq_hz']:.3g} Hz" if v.get("freq_hz") is not None else ""
-        if v.get("margin") is None:
-            why = "cannot be bounded there" if v.get("freq_hz") is not None else "reported, not bounded"
-            click.echo(f"  {k:48s} {v['value']:9.4g}{where} ({why})")
-        else:
-            click.echo(f"  {k:48s} {v['value']:9.4g} / {v['limit']:8.4g} / {v['margin']:+9.3g} {where}")
-    dc = doc["dense_check"]
-    if dc["exceeded"]:
-        click.echo(f"dense check ({dc['points']} points): between the tuning grid's points " + "; ".join(
-            f"{k} reaches {dc['values'][k]['value']:.4g} (limit {dc['values'][k]['limit']:.4g})"
-            + (f" at {dc['values'][k]['freq_hz']:.4g} Hz" if dc["values"][k].get("freq_hz") is not None else "")
-            for k in dc["exceeded"]))
-    else:
-        click.echo(f"dense check ({dc['points']} points): every constraint holds between the tuning grid's points too")
-    if cone is not None:
-        click.echo("active (cone dual / KKT multiplier, per unit of the row's slack): " + ("; ".join(
-            f"{a['constraint']} @ {a['freq_hz'][:3]} Hz {a['max_dual']:.4g} / "
-            + (f"{a['kkt_multiplier']:.4g}" if a.get("kkt_multiplier") is not None else "-") for a in r.active)
-            or "none"))
-    else:
-        click.echo("active: " + ("; ".join(f"{a['constraint']} @ {a['freq_hz'][:3]} Hz" for a in r.active) or "none"))
-    if r.kkt.get("at_bounds"):
-        click.echo("on the search box: " + "; ".join(
-            f"{b['coord']} = {b['value']:g} ({b['bound']}{', ' + b['option'] if b['option'] else ''})"
-            for b in r.kkt["at_bounds"]))
-    st = r.stability
-    cont = st.get("continuous")
-    click.echo(f"optimality: first-order check {'passed' if r.kkt['first_order_ok'] else 'FAILED'}; "
-               f"stable: multi-rate discrete loop, spectral radius {st.get('spectral_radius', float('nan')):.6f} per CCD "
-               f"frame ({st.get('n_states')} states)"
-               + (f"; continuous Pade check: {'stable' if cont['stable'] else 'UNSTABLE'}, max Re(pole) "
-                  f"{cont['max_real_part']:.3g} rad/s" if cont else ""))
+    for line in summary_lines(tuned.record, run, platform.name, flag_of):
+        click.echo(line)
     click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
 
 
@@ -312,8 +230,5 @@ def _read_psd(path: str | None):  # noqa: ANN202
     """``--disturbance-psd``: the spectrum, or None."""
     if path is None:
         return None
-    from dualdob.psdfile import read_psd
-    from dualdob.sniff import expect
-
     expect(path, {"table"}, "tune --disturbance-psd")
     return read_psd(path)

@@ -14,14 +14,20 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from dualdob import __version__
+from dualdob.constraints import label_of, labelled
+from dualdob.designdoc import DesignRecord
+from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
 from dualdob.errors import ModelFileError
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
+from dualdob.loops.noise import noise_budget
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, platform_stamp
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
 
 from .families import ga_form_params
+from .goalsreport import goals_report
 from .problem import REPORT_FREQS_HZ, dense_check
 
 __all__ = ["ModelInputs", "resolve_models", "check_model_platform", "check_model_numbers", "MODEL_MAGNITUDE_RANGE",
@@ -236,13 +242,9 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
 
 
 def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platform, options: dict[str, Any],
-                    paper: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The ``design.json`` object (schema ``dualdob.design`` v1) of a :class:`TuneResult`."""
-    from dualdob import __version__
-    from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
-
-    from .goalsreport import goals_report
-
+                    paper: dict[str, Any] | None = None) -> DesignRecord:
+    """The ``design.json`` record (schema ``dualdob.design`` v1) of a :class:`TuneResult`
+    (``.to_json()`` is the file's object)."""
     fam = result.family
     phys = fam.physical(result.theta, result.x, result.y)
     d = result.design
@@ -258,7 +260,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
     inner = result.inner
     noise = predicted_noise(inputs.platform, d, platform.design("paper") if "paper" in platform.designs else None)
     dense = dense_check(ctx, result.theta, result.x, result.y)
-    return {
+    return DesignRecord.from_json({
         "schema": DESIGN_SCHEMA, "version": DESIGN_VERSION,
         "name": d.name,
         "created_by": f"dualdob {__version__} tune",
@@ -277,8 +279,9 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                       "minimised": ctx.spec.objective, "minimised_db": ev.cost_db,
                       "worst_inband_freq_hz": ev.worst_inband_hz, **({"paper_design": paper} if paper else {})},
         "predicted_noise": noise,
-        "constraints": ev.values,
-        "dense_check": dense,
+        "constraints": labelled(ev.values),
+        "dense_check": {**dense, "values": labelled(dense["values"]),
+                        "exceeded": [label_of(k) for k in dense["exceeded"]]},
         "active_constraints": result.active,
         "solver": {"name": "scipy SLSQP (refine); certificate: " + inner.method, "status": inner.status,
                    "mm_iterations": inner.iterations, "certificate": inner.method,
@@ -290,18 +293,16 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                    "kkt_multipliers": inner.kkt.active if inner.kkt is not None else None},
         "optimality": result.kkt,
         "stability": result.stability,
-        # issue 15: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter
+        # the goals' own sections: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter
         **goals_report(inputs.platform, d, ctx.spec, result.stability,
                        platform.design("paper") if "paper" in platform.designs else None, ctx),
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},
-    }
+    })
 
 
 def predicted_noise(platform: Platform, design: Any, paper: Any = None, *, record_s: float = 10.0) -> dict[str, Any]:
     """Noise-only line-of-sight RMS predicted by :func:`dualdob.loops.noise.noise_budget` for
     three loops, ``design`` and (optionally) the paper's design, on ``platform``'s models."""
-    from dualdob.loops.noise import noise_budget
-
     three = noise_budget(platform, None, record_s=record_s)
     tuned = noise_budget(platform, design, record_s=record_s)
     out: dict[str, Any] = {
