@@ -5,10 +5,10 @@ imports resolved), and each edge between dualdob's packages must go down:
 
 * core (the modules directly in ``dualdob/``: lti, platform, files, discretisation, errors, atomic,
   sniff, plotting's primitives and palette, stages; and ``dualdob/data/``) imports no other package;
-* domain: ``dualdob/loops``, ``sysid``, ``sim``, ``firmware``, ``tuning`` import the core, and among
-  themselves only the edges of ``DOMAIN_EDGES`` (the loop analysis and the tuner check the exact
-  multi-rate stability with ``dualdob.sim``; the tuner optimises over ``dualdob.loops``; ``sysid``,
-  ``sim`` and ``firmware`` import no other domain package);
+* domain: ``dualdob/loops``, ``sysid``, ``sim``, ``firmware``, ``tuning``, ``excite`` import the core, and
+  among themselves only the edges of ``DOMAIN_EDGES`` (the loop analysis and the tuner check the exact
+  multi-rate stability with ``dualdob.sim``; the tuner optimises over ``dualdob.loops``; ``sim`` plays
+  the signals of ``dualdob.excite``; ``sysid``, ``firmware`` and ``excite`` import no other domain package);
 * app (``dualdob/app``: API, report, figures, demo; ``dualdob/fleet``) imports core and domain;
 * cli (``dualdob/cli``) imports everything below it.
 
@@ -28,14 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: package -> layer; every package is the folder of the same dotted path (``dualdob.loops`` is ``dualdob/loops/``)
 PACKAGES = {"dualdob": "core", "dualdob.data": "core", "dualdob.loops": "domain", "dualdob.sysid": "domain",
-            "dualdob.sim": "domain", "dualdob.firmware": "domain", "dualdob.tuning": "domain",
+            "dualdob.sim": "domain", "dualdob.firmware": "domain", "dualdob.tuning": "domain", "dualdob.excite": "domain",
             "dualdob.app": "app", "dualdob.fleet": "app", "dualdob.cli": "cli"}
 RANK = {"core": 0, "domain": 1, "app": 2, "cli": 3}
 #: Allowed imports between domain packages (importer -> imported).
 # loops -> sim: the analysis checks the exact multi-rate stability of a design; tuning -> loops: the tuner
 # optimises over the loop algebra; tuning -> sim: the same stability check on each candidate;
-# tuning -> firmware: the firmware-realisability goal runs the exporter's own measured check on each candidate.
-DOMAIN_EDGES = {("dualdob.loops", "dualdob.sim"), ("dualdob.tuning", "dualdob.loops"),
+# tuning -> firmware: the firmware-realisability goal runs the exporter's own measured check on each candidate;
+# sim -> excite: the simulated experiments play the signals the excitation designer makes.
+DOMAIN_EDGES = {("dualdob.loops", "dualdob.sim"), ("dualdob.sim", "dualdob.excite"), ("dualdob.tuning", "dualdob.loops"),
                 ("dualdob.tuning", "dualdob.sim"), ("dualdob.tuning", "dualdob.firmware")}
 #: Allowed imports between application packages: the fleet runs the single-unit pipeline of the API.
 APP_EDGES = {("dualdob.fleet", "dualdob.app")}

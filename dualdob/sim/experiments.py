@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
-import scipy.signal
 
 from dualdob.errors import SpecificationError
 from dualdob.lti import Rational
@@ -65,47 +64,40 @@ def _check_range(rng: tuple[float, float], fs: float, what: str) -> None:
                                  f"{fs / 2:g} Hz; lower the upper limit")
 
 
+def _signal(e: Any) -> ExcitationSignal:
+    st = e.steps
+    return ExcitationSignal(e.signal, e.fs_hz, e.kind, None if st is None else st.freq_hz,
+                            None if st is None else st.start, None if st is None else st.stop)
+
+
 def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float, *,
                  settle_periods: float = 1.0, settle_s: float = 0.25, measure_periods: int = 4,
                  measure_s: float = 0.4) -> ExcitationSignal:
-    """Log-spaced stepped sine: each step settles ``max(settle_periods/f, settle_s)`` then is
-    analysed over the fewest whole periods lasting ``>= measure_periods/f`` and ``>= measure_s``.
+    """Log-spaced stepped sine (:func:`dualdob.excite.design.stepped_sine`)."""
+    from dualdob.excite.design import stepped_sine as design
 
-    Each step starts at phase 0 at its own first sample.
-    """
-    freqs = np.geomspace(f0, f1, n_steps)
-    parts, starts, stops = [], [], []
-    n = 0
-    for f in freqs:
-        ns = int(math.ceil(max(settle_periods / f, settle_s) * fs))
-        periods = max(measure_periods, int(math.ceil(measure_s * f)))
-        nm = int(math.ceil(periods * fs / f - 1e-9))  # whole periods: never a sample short
-        k = np.arange(ns + nm)
-        parts.append(amplitude * np.sin(2 * np.pi * f * k / fs))
-        starts.append(n + ns)
-        stops.append(n + ns + nm)
-        n += ns + nm
-    return ExcitationSignal(np.concatenate(parts), fs, "stepped-sine", freqs,
-                            np.array(starts, np.int64), np.array(stops, np.int64))
+    return _signal(design(f0, f1, n_steps, amplitude, fs, settle_periods=settle_periods, settle_s=settle_s,
+                          measure_periods=measure_periods, measure_s=measure_s))
 
 
 def chirp(f0: float, f1: float, duration_s: float, amplitude: float, fs: float) -> ExcitationSignal:
-    """Logarithmic chirp from ``f0`` to ``f1`` [Hz] over ``duration_s`` [s]."""
-    t = np.arange(int(round(duration_s * fs))) / fs
-    return ExcitationSignal(amplitude * scipy.signal.chirp(t, f0, duration_s, f1, method="logarithmic"), fs, "chirp")
+    """Logarithmic chirp from ``f0`` to ``f1`` [Hz] over ``duration_s`` [s] (:func:`dualdob.excite.design.chirp`)."""
+    from dualdob.excite.design import chirp as design
+
+    return _signal(design(f0, f1, duration_s, amplitude, fs))
 
 
 def multisine(f0: float, f1: float, period_s: float, n_periods: int, amplitude: float, fs: float,
               *, n_lines: int = 60) -> ExcitationSignal:
     """Schroeder-phased multisine, lines log-spaced on the ``1/period_s`` grid in ``[f0, f1]``,
     scaled so its peak is ``amplitude``, repeated ``n_periods`` times (periodic)."""
+    from dualdob.excite.crest import schroeder_phases, synthesize
+
     df = 1.0 / period_s
     k = np.unique(np.clip(np.round(np.geomspace(f0, f1, n_lines) / df), max(1, math.ceil(f0 / df)), math.floor(f1 / df)))
     N = int(round(period_s * fs))
-    t = np.arange(N) / fs
-    m = np.arange(1, k.size + 1)
-    ph = -np.pi * m * (m - 1) / k.size
-    x = np.sum(np.sin(2 * np.pi * np.outer(k * df, t) + ph[:, None]), axis=0)
+    # sin(w t + ph) = cos(w t + ph - pi/2)
+    x = synthesize(N, k.astype(np.int64), np.ones(k.size), schroeder_phases(np.ones(k.size)) - np.pi / 2)
     x *= amplitude / np.max(np.abs(x))
     return ExcitationSignal(np.tile(x, n_periods), fs, "multisine")
 

@@ -1,0 +1,222 @@
+"""Phases of a multisine and the minimisation of its crest factor.
+
+The signal of one period is ``x[n] = sum_k A_k cos(2 pi k n / N + phi_k)`` (bins ``k``, amplitudes
+``A_k`` in the input's unit, phases ``phi_k`` [rad]), synthesised by one inverse real FFT. Its crest
+factor is ``max |x| / rms(x)``: for a given peak (the rig's limit) the power per line, hence the SNR
+per line, goes as ``1 / crest^2``.
+
+Crest-factor minimisation (the phases change, the amplitudes do not):
+
+1. **Clipping and projection** (Van der Ouderaa, Schoukens and Renneboog, IEEE Trans. Instrum.
+   Meas. 37(2), 1988): clip the period at a fraction of its peak, take the DFT phases of the
+   clipped signal at the excited bins, keep the amplitudes; a cheap start that removes the worst
+   peaks of a random or Schroeder start.
+2. **L_p-norm minimisation towards L-infinity** (Guillaume, Schoukens, Pintelon and Kollar, IEEE
+   Trans. Instrum. Meas. 40(6), 1991): minimise ``||x||_p`` over the phases for ``p = 4, 16, 64,
+   256`` in turn, each from the previous optimum; as ``p`` grows ``||x||_p`` tends to the peak
+   ``||x||_inf``. Guillaume et al. take Gauss-Newton steps; here each stage is solved by L-BFGS
+   (scipy) with the exact gradient, which costs one more FFT: with ``z = x / max|x|``,
+   ``d log ||x||_p / d phi_k = -A_k Im(e^{j phi_k} conj(G_k)) / (max|x| sum z^p)`` where ``G`` is the
+   DFT of ``z^(p-1)``.
+
+The result is the phases with the smallest crest factor seen (the last stage's is not always the
+smallest: ``p`` is finite).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+import scipy.optimize
+
+__all__ = ["crest_factor", "synthesize", "schroeder_phases", "random_phases", "clip_and_project",
+           "CrestResult", "minimise_crest", "LP_SCHEDULE"]
+
+#: Exponents of the L_p stages (powers of 2, so ``z^p`` is computed by squaring).
+LP_SCHEDULE = (4, 16, 64, 256)
+
+
+def crest_factor(x: np.ndarray) -> float:
+    """``max |x| / rms(x)`` [1].
+
+    Examples
+    --------
+    >>> round(crest_factor(np.sin(2 * np.pi * np.arange(1000) / 100)), 4)
+    1.4142
+    """
+    x = np.asarray(x, float)
+    rms = math.sqrt(float(np.mean(x * x)))
+    return float(np.max(np.abs(x)) / rms) if rms > 0 else math.inf
+
+
+def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray) -> np.ndarray:
+    """One period ``sum_k A_k cos(2 pi k n / N + phi_k)``, ``n = 0 .. N-1``.
+
+    Examples
+    --------
+    >>> x = synthesize(8, np.array([1]), np.array([2.0]), np.array([0.0]))
+    >>> np.allclose(x, 2 * np.cos(2 * np.pi * np.arange(8) / 8))
+    True
+    """
+    X = np.zeros(n_samples // 2 + 1, complex)
+    X[np.asarray(bins)] = np.asarray(amplitudes, float) * np.exp(1j * np.asarray(phases, float)) * (n_samples / 2)
+    return scipy.fft.irfft(X, n_samples)
+
+
+def schroeder_phases(amplitudes: np.ndarray) -> np.ndarray:
+    """Schroeder's phases for lines of powers ``A_k^2`` taken in order (Schroeder, IEEE Trans.
+    Inf. Theory 16(1), 1970): ``phi_k = -2 pi sum_{l<k} (k - l) p_l``, ``p_l = A_l^2 / sum A^2``.
+
+    For ``K`` equal lines this is ``-pi k (k - 1) / K`` (``k = 1 .. K``); on lines that are not
+    consecutive harmonics it is the generalised formula, applied by line index.
+
+    Examples
+    --------
+    >>> np.allclose(schroeder_phases(np.ones(4)), -np.pi * np.arange(4) * np.arange(1, 5) / 4)
+    True
+    """
+    p = np.asarray(amplitudes, float) ** 2
+    p = p / p.sum()
+    K = p.size
+    k = np.arange(K)
+    # sum_{l<k} (k - l) p_l = k * cumsum(p)[k-1] - cumsum(l p_l)[k-1]
+    c0 = np.concatenate([[0.0], np.cumsum(p)[:-1]])
+    c1 = np.concatenate([[0.0], np.cumsum(k * p)[:-1]])
+    return -2 * np.pi * (k * c0 - c1)
+
+
+def random_phases(n_lines: int, rng: np.random.Generator) -> np.ndarray:
+    """Independent phases uniform on ``[0, 2 pi)`` from ``rng`` (seeded by the caller)."""
+    return rng.uniform(0.0, 2 * np.pi, int(n_lines))
+
+
+def clip_and_project(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, *,
+                     iterations: int = 30, level: float = 0.9) -> np.ndarray:
+    """Clipping-and-projection iterations (module docstring, step 1); returns the best phases seen."""
+    ph = np.asarray(phases, float).copy()
+    best, best_cf = ph.copy(), math.inf
+    for _ in range(int(iterations)):
+        x = synthesize(n_samples, bins, amplitudes, ph)
+        c = crest_factor(x)
+        if c < best_cf:
+            best, best_cf = ph.copy(), c
+        m = float(np.max(np.abs(x)))
+        ph = np.angle(scipy.fft.rfft(np.clip(x, -level * m, level * m))[bins])
+    return best
+
+
+def _power_of_two(z: np.ndarray, p: int) -> np.ndarray:
+    out = z * z
+    for _ in range(int(math.log2(p)) - 1):
+        out = out * out
+    return out
+
+
+def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: int):  # noqa: ANN202
+    # single precision FFTs: 2-3x faster than double, and the phases only need to move the peak
+    # to about 1e-4 (the crest factor is re-evaluated in double precision)
+    A = np.asarray(amplitudes, float)
+    X = np.zeros(n_samples // 2 + 1, np.complex64)
+    scale = A * (n_samples / 2)
+
+    def f(phi: np.ndarray) -> tuple[float, np.ndarray]:
+        e = np.exp(1j * phi)
+        X[bins] = scale * e
+        x = scipy.fft.irfft(X, n_samples)
+        m = float(np.max(np.abs(x)))
+        z = x / np.float32(m)
+        zp = _power_of_two(z, p)
+        S = float(zp.sum(dtype=np.float64))
+        # z^(p-1) = z^p / z; where z == 0, z^(p-1) = 0 too
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.where(z != 0, zp / z, np.float32(0.0))
+        G = scipy.fft.rfft(g)[bins].astype(complex)
+        grad = -A * np.imag(e * np.conj(G)) / (m * S)
+        return math.log(m) + math.log(S) / p, grad
+
+    return f
+
+
+@dataclass(frozen=True)
+class CrestResult:
+    """Phases after crest-factor minimisation.
+
+    Attributes
+    ----------
+    phases : ndarray
+        [rad], one per bin.
+    crest_start, crest_clip, crest : float
+        Crest factor of the starting phases, after clipping and projection, and of the result.
+    evaluations : int
+        Objective evaluations of the L_p stages (each one inverse and one forward FFT).
+    method : str
+        What was done, for the description file.
+    """
+
+    phases: np.ndarray
+    crest_start: float
+    crest_clip: float
+    crest: float
+    evaluations: int
+    method: str
+
+
+def minimise_crest(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, *,
+                   iterations: int = 25, schedule: tuple[int, ...] = LP_SCHEDULE,
+                   clip_iterations: int = 30) -> CrestResult:
+    """Minimise the crest factor of a multisine over its phases (module docstring).
+
+    Parameters
+    ----------
+    n_samples : int
+        Samples in one period ``N``.
+    bins : ndarray of int
+        Excited bins.
+    amplitudes : ndarray
+        Line amplitudes (kept).
+    phases : ndarray
+        Starting phases [rad] (Schroeder or random).
+    iterations : int
+        L-BFGS iterations per L_p stage (the cost is about ``2 len(schedule) iterations`` FFTs of
+        ``N`` samples).
+    schedule : tuple of int
+        The exponents ``p`` (powers of 2), in increasing order.
+    clip_iterations : int
+        Clipping-and-projection iterations before the L_p stages.
+
+    Returns
+    -------
+    CrestResult
+
+    Examples
+    --------
+    >>> k = np.arange(1, 41)
+    >>> ph0 = schroeder_phases(np.ones(40))
+    >>> r = minimise_crest(400, k, np.ones(40), ph0)
+    >>> r.crest < r.crest_start
+    True
+    """
+    bins = np.asarray(bins, np.int64)
+    A = np.asarray(amplitudes, float)
+    ph = np.asarray(phases, float)
+    c0 = crest_factor(synthesize(n_samples, bins, A, ph))
+    ph = clip_and_project(n_samples, bins, A, ph, iterations=clip_iterations)
+    c1 = crest_factor(synthesize(n_samples, bins, A, ph))
+    best, best_cf, nev = ph, c1, 0
+    for p in schedule:
+        if p < 2 or p & (p - 1):
+            raise ValueError(f"L_p exponents must be powers of 2 >= 2, got {p}")
+        r = scipy.optimize.minimize(_lp_objective(n_samples, bins, A, p), ph, jac=True, method="L-BFGS-B",
+                                    options={"maxiter": int(iterations)})
+        nev += int(r.nfev)
+        ph = np.mod(r.x, 2 * np.pi)
+        c = crest_factor(synthesize(n_samples, bins, A, ph))
+        if c < best_cf:
+            best, best_cf = ph, c
+    method = (f"clipping and projection ({clip_iterations} iterations), then L_p-norm minimisation towards "
+              f"L-infinity (Guillaume et al. 1991; p = {', '.join(map(str, schedule))}; L-BFGS, {iterations} "
+              "iterations per stage)")
+    return CrestResult(np.asarray(best, float), c0, c1, best_cf, nev, method)
