@@ -8,8 +8,14 @@ Layout::
         step_freq [Hz], step_start, step_stop   (stepped sine: analysis window of each step,
                                                  sample indices, stop exclusive)
         frf/freq [Hz], frf/H (complex), frf/coherence, frf/variance   (optional FRF)
+        period_samples (attr), excited_bins   (periodic excitation: samples per period and the
+                                               excited DFT bins of one period, as designed)
     /velocity              same; input v [rad/s] -> output w [rad/s]
     /truth                 optional: attrs and datasets a simulation used
+
+A group written by ``dualdob excite`` holds the designed ``input`` with its ``period_samples`` and
+``excited_bins`` and no ``output`` yet (a skeleton): the measured response goes into ``output``
+(and the measured input into ``input``) before ``identify`` reads it.
 
 :func:`read_sweep` validates strictly and names the file and dataset in every error;
 :func:`write_sweep` writes atomically (temporary file, then rename).
@@ -86,6 +92,10 @@ class Experiment:
     step_freq, step_start, step_stop : ndarray or None
         Stepped sine: frequency [Hz] and analysis window [start, stop) of each step.
     frf : FRFData or None
+    period_samples : int or None
+        Periodic excitation: samples in one period.
+    excited_bins : ndarray of int or None
+        Periodic excitation: the DFT bins of one period the design excites (``f = k fs / N``).
     """
 
     name: str
@@ -99,6 +109,8 @@ class Experiment:
     step_start: np.ndarray | None = None
     step_stop: np.ndarray | None = None
     frf: FRFData | None = None
+    period_samples: int | None = None
+    excited_bins: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -146,6 +158,10 @@ def write_sweep(path: str | Path, sweep: SweepFile) -> None:
                                              ("step_stop", e.step_stop, "sample", np.int64)):
                     if data is not None:
                         g.create_dataset(key, data=np.asarray(data, dtype=dt)).attrs["units"] = units
+                if e.period_samples is not None:
+                    g.attrs["period_samples"] = int(e.period_samples)
+                if e.excited_bins is not None:
+                    g.create_dataset("excited_bins", data=np.asarray(e.excited_bins, np.int64)).attrs["units"] = "bin"
                 if e.frf is not None:
                     fr = g.create_group("frf")
                     fr.create_dataset("freq", data=np.asarray(e.frf.freq_hz, float)).attrs["units"] = "Hz"
@@ -194,6 +210,30 @@ def _vector(g: Any, key: str, where: str, *, dtype: Any = float, required: bool 
         bad = int(np.flatnonzero(~np.isfinite(arr))[0])
         raise SweepFileError(f"{where}/{key}: non-finite value (NaN or Inf) at index {bad}; remove or repair those samples")
     return arr
+
+
+def _periodic(g: Any, where: str) -> tuple[int | None, np.ndarray | None]:
+    """``period_samples`` and ``excited_bins`` of a group, validated (both or neither)."""
+    has_p, has_b = "period_samples" in g.attrs, "excited_bins" in g
+    if not has_p and not has_b:
+        return None, None
+    if has_p != has_b:
+        missing = "dataset excited_bins" if has_p else "attribute period_samples"
+        raise SweepFileError(f"{where}: a periodic excitation needs both period_samples and excited_bins; {missing} "
+                             "is missing")
+    raw = g.attrs["period_samples"]
+    try:
+        per = int(raw)
+        ok = float(raw) == per and per >= 4
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise SweepFileError(f"{where}: attribute period_samples must be a whole number of samples >= 4, got {raw!r}")
+    bins = _vector(g, "excited_bins", where, dtype=int)
+    if np.any(bins < 1) or np.any(2 * bins >= per) or np.any(np.diff(bins) <= 0):
+        raise SweepFileError(f"{where}/excited_bins: bins must increase strictly and lie in 1 .. {(per - 1) // 2} "
+                             f"(below Nyquist of a {per}-sample period)")
+    return per, bins
 
 
 def _read_truth(g: Any) -> dict[str, Any]:
@@ -271,6 +311,7 @@ def _read_open(f: Any, src: str) -> SweepFile:
                 raise SweepFileError(f"{where}: holds neither time series (input/output) nor an FRF (frf/)")
             fs = None
             inp = out = sf = s0 = s1 = None
+            per, bins = None, None
             iu = ou = ""
             if has_ts:
                 if exc_ not in EXCITATIONS:
@@ -284,11 +325,15 @@ def _read_open(f: Any, src: str) -> SweepFile:
                 if not np.isfinite(fs) or fs <= 0:
                     raise SweepFileError(f"{where}: attribute fs must be a positive number of Hz, got {fs!r}")
                 inp = _vector(g, "input", where)
-                out = _vector(g, "output", where)
-                if inp.size != out.size:
+                if "output" not in g and "excited_bins" in g:
+                    out = None          # a skeleton: the designed excitation, no response yet
+                else:
+                    out = _vector(g, "output", where)
+                if out is not None and inp.size != out.size:
                     raise SweepFileError(f"{where}: input has {inp.size} samples but output has {out.size}; they must match")
                 iu = str(g["input"].attrs.get("units", ""))
-                ou = str(g["output"].attrs.get("units", ""))
+                ou = str(g["output"].attrs.get("units", "")) if out is not None else ""
+                per, bins = _periodic(g, where)
                 if exc_ == "stepped-sine":
                     sf = _vector(g, "step_freq", where)
                     s0 = _vector(g, "step_start", where, dtype=int)
@@ -320,7 +365,8 @@ def _read_open(f: Any, src: str) -> SweepFile:
                     raise SweepFileError(f"{fw}/variance: values must be non-negative")
                 frf = FRFData(fr, H, coh, var)
             exps[name] = Experiment(name=name, fs_hz=fs, excitation=str(exc_ or ""), input=inp, output=out,
-                                    input_units=iu, output_units=ou, step_freq=sf, step_start=s0, step_stop=s1, frf=frf)
+                                    input_units=iu, output_units=ou, step_freq=sf, step_start=s0, step_stop=s1, frf=frf,
+                                    period_samples=per, excited_bins=bins)
         if not exps:
             raise SweepFileError(f"{src}: no experiment group; expected /acceleration and/or /velocity")
         truth = _read_truth(f["truth"]) if "truth" in f and isinstance(f["truth"], h5py.Group) else {}

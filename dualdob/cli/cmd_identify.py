@@ -242,6 +242,13 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
             click.echo(f"    excluded {ex['freq_hz']:.4g} Hz: {ex['reason']}")
         if len(E.excluded) > 5:
             click.echo(f"    ... {len(E.excluded) - 5} more in {output}")
+        dist = diag.get("frf", {}).get(name, {}).get("distortion")
+        if dist:
+            kinds = ", ".join(f"{k} {v['ratio_db']:+.1f} dB ({v['n_lines']} lines)" for k, v in dist["kinds"].items()
+                              if v["ratio_db"] is not None)
+            click.echo(f"    empty lines vs noise in {dist['band_hz'][0]:.4g}-{dist['band_hz'][1]:.4g} Hz "
+                       f"({dist['periods']} periods): {kinds} -> "
+                       f"{'distortion dominates' if dist['dominates'] else 'noise dominates'}")
     for n in ("Ga", "Gp"):
         m = getattr(model, n)
         if m is None:

@@ -23,7 +23,11 @@ Chirp, multisine, noise (H1, Welch)
 Periodic (multisine with a known period ``period_samples``)
     The record is cut into ``P`` whole periods (a trailing partial period is dropped); each
     period's DFT (no window: a whole period has no leakage) gives ``U_p, Y_p`` on the excited
-    bins (input power within ``min_input_db`` of its peak and 20 dB above the median bin). ``H = mean_p Y_p / mean_p U_p``.
+    bins: the designed ones when the experiment carries ``excited_bins`` (a file from
+    ``dualdob excite``), else those whose input power is within ``min_input_db`` of its peak and
+    above the largest gap of more than 20 dB in the sorted bin powers (so a multisine on every bin
+    of the band is found whole, and the empty bins of a sparse one are left out).
+    ``H = mean_p Y_p / mean_p U_p``.
     With ``P >= 2`` the variance comes from the spread of the per-period ``H_p`` as for stepped
     sine. With one period it comes from the non-excited bins next to each excited one
     (nonparametric noise estimate, Pintelon & Schoukens): with noise powers ``s_y^2``,
@@ -47,6 +51,7 @@ import numpy as np
 
 from dualdob.sweepfile import Experiment, FRFData
 
+from .distortion import DistortionLines, distortion_lines
 from .errors import IdentificationError
 
 __all__ = ["FRFEstimate", "estimate_frf", "rails", "H1_OVERLAP_FACTOR"]
@@ -71,6 +76,9 @@ class FRFEstimate:
     excluded : tuple of dict
         ``{"freq_hz": f, "reason": text}``.
     notes : tuple of str
+    distortion : DistortionLines or None
+        Periodic estimates over >= 2 periods with empty bins inside the band: the levels there
+        (:mod:`dualdob.sysid.distortion`).
     """
 
     experiment: str
@@ -82,6 +90,7 @@ class FRFEstimate:
     n_averages: np.ndarray | None = None
     excluded: tuple[dict[str, Any], ...] = ()
     notes: tuple[str, ...] = field(default_factory=tuple)
+    distortion: DistortionLines | None = None
 
     def to_frfdata(self) -> FRFData:
         """The kept lines as :class:`~dualdob.sweepfile.FRFData`."""
@@ -219,7 +228,25 @@ def _h1(e: Experiment, nperseg: int | None, coherence_min: float, max_lines: int
     return FRFEstimate(e.name, "h1", f[idx], H[idx], var[idx], coh[idx], np.full(idx.size, n), tuple(ex), tuple(notes))
 
 
-def _periodic(e: Experiment, period: int, min_input_db: float, n_noise: int = 6) -> FRFEstimate:
+def _excited_bins(pw: np.ndarray, min_input_db: float) -> np.ndarray:
+    """Bins holding the input's power: within ``min_input_db`` of the peak and above the largest
+    gap of more than 20 dB in the sorted powers (below such a gap lie the noise and leakage of
+    the empty bins; without one, every candidate is excited, as in a multisine on every bin)."""
+    cand = (pw >= pw.max() * 10 ** (min_input_db / 10)) & (pw > 0)
+    cand[0] = False
+    idx = np.flatnonzero(cand)
+    if idx.size < 2:
+        return cand
+    p = np.sort(pw[idx])[::-1]
+    drop = p[:-1] / p[1:]
+    gaps = np.flatnonzero(drop > 100.0)
+    if gaps.size:
+        cand &= pw >= p[gaps[0]]
+    return cand
+
+
+def _periodic(e: Experiment, period: int, min_input_db: float, n_noise: int = 6,
+              bins: np.ndarray | None = None) -> FRFEstimate:
     fs = float(e.fs_hz)
     u, y = e.input, e.output
     P = u.size // period
@@ -231,22 +258,30 @@ def _periodic(e: Experiment, period: int, min_input_db: float, n_noise: int = 6)
     Um, Ym = U.mean(axis=0), Y.mean(axis=0)
     pw = np.abs(Um) ** 2
     pw[0] = 0.0
-    # excited: within min_input_db of the peak and 20 dB above the median bin (the floor when,
-    # as usual, fewer than half the bins are excited); an odd-harmonic excitation (odd bins
-    # hold > 100x the power of the even ones, e.g. a record whose second half is minus its
-    # first) excites only the odd bins and leaves the even ones to measure the noise
-    exc = (pw >= pw.max() * 10 ** (min_input_db / 10)) & (pw >= 100 * np.median(pw[1:]))
-    odd = np.arange(pw.size) % 2 == 1
-    odd_only = pw[odd].sum() > 100 * pw[~odd][1:].sum()
-    if odd_only:
-        exc &= odd
-    exc[0] = False
-    if not exc.any() or pw.max() == 0:
-        raise IdentificationError(f"{e.name}: the input carries no power; nothing to estimate")
+    if bins is not None:
+        exc = np.zeros(pw.size, bool)
+        exc[bins] = True
+        odd_only = bool(np.all(bins % 2 == 1))
+        if not np.any(pw[bins] > 0):
+            raise IdentificationError(f"{e.name}: the input carries no power at the designed lines; check that the "
+                                      "input is the designed excitation and the period is the designed one")
+    else:
+        exc = _excited_bins(pw, min_input_db)
+        # an odd-harmonic excitation (odd bins hold > 100x the power of the even ones, e.g. a record
+        # whose second half is minus its first) excites only the odd bins and leaves the even ones
+        # to measure the noise
+        odd = np.arange(pw.size) % 2 == 1
+        odd_only = bool(pw[odd].sum() > 100 * pw[~odd][1:].sum())
+        if odd_only:
+            exc &= odd
+        exc[0] = False
+        if not exc.any() or pw.max() == 0:
+            raise IdentificationError(f"{e.name}: the input carries no power; nothing to estimate")
     k = np.flatnonzero(exc)
     H = Ym[k] / Um[k]
     notes = [f"periodic DFT over {P} period(s) of {period} samples ({fs / period:.4g} Hz line spacing); "
-             f"{k.size} excited lines" + (" (odd harmonics only; even lines measure the noise)" if odd_only else "")]
+             f"{k.size} excited lines" + (" (as designed)" if bins is not None else "")
+             + (" (odd harmonics only; even lines measure the noise)" if odd_only else "")]
     if P >= 2:
         Hp = Y[:, k] / U[:, k]
         var = np.sum(np.abs(Hp - Hp.mean(axis=0)) ** 2, axis=0) / (P * (P - 1))
@@ -267,7 +302,8 @@ def _periodic(e: Experiment, period: int, min_input_db: float, n_noise: int = 6)
             var[i] = max(float(sy + abs(H[i]) ** 2 * su - 2 * np.real(np.conj(H[i]) * syu)), 0.0) / pw[kk]
         notes.append(f"variance from the {n_noise} nearest non-excited lines (one period)")
         nav = np.ones(k.size, int)
-    return FRFEstimate(e.name, "periodic", f[k], H, var, None, nav, (), tuple(notes))
+    dist = distortion_lines(Y, k, fs, period)
+    return FRFEstimate(e.name, "periodic", f[k], H, var, None, nav, (), tuple(notes), dist)
 
 
 def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
@@ -318,7 +354,8 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         Use the group's stored FRF even when time series are present.
     period_samples : int, optional
         Period of a periodic (multisine, periodic sweep) excitation [samples]: use the periodic
-        DFT estimator instead of H1.
+        DFT estimator instead of H1. Default: the experiment's own ``period_samples`` (with its
+        designed ``excited_bins``), if it carries one.
 
     Raises
     ------
@@ -326,6 +363,10 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         Nothing usable (all segments clipped, record too short, no input power).
     """
     e = experiment
+    if e.output is None and e.excited_bins is not None and e.frf is None:
+        raise IdentificationError(f"{e.name}: holds the designed excitation only (a skeleton written by dualdob "
+                                  "excite); put the measured response in dataset output (and the measured input in "
+                                  "input), or play it on the simulated platform: dualdob simulate sweep --excitation FILE")
     if e.input is None or e.output is None or (prefer_file_frf and e.frf is not None):
         if e.frf is None:
             raise IdentificationError(f"{e.name}: neither time series nor an FRF to estimate from")
@@ -345,8 +386,11 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         if e.step_freq is None or e.step_start is None or e.step_stop is None:
             raise IdentificationError(f"{e.name}: stepped-sine data without step_freq/step_start/step_stop")
         return _stepped_sine(e, max_blocks, clip_run, detect_clipping)
+    bins = None
+    if e.period_samples is not None and (period_samples is None or int(period_samples) == e.period_samples):
+        period_samples, bins = e.period_samples, e.excited_bins
     if period_samples is not None:
         if int(period_samples) < 4:
             raise IdentificationError(f"{e.name}: period of {period_samples} samples is too short")
-        return _periodic(e, int(period_samples), min_input_db)
+        return _periodic(e, int(period_samples), min_input_db, bins=bins)
     return _h1(e, nperseg, coherence_min, max_lines, clip_run, detect_clipping, min_input_db)

@@ -7,6 +7,11 @@ tolerance. The statistic is the largest relative difference ``|pred - meas| / |m
 ``crosscheck_tol`` (default 0.10: about 0.8 dB or 5.7 degrees) a warning says so. It tests
 the acceleration fit against an independent experiment, and the platform file's controllers
 against the hardware.
+
+Nonlinear distortion: a periodic experiment over two or more periods whose design leaves bins of
+its band empty (odd, odd-odd or sparse multisines) gets the levels at those bins against the noise
+(:mod:`dualdob.sysid.distortion`) in ``diagnostics["frf"][name]["distortion"]``, over the fit's
+band, and a warning when the distortion dominates the noise.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from dualdob.errors import collect_warnings
 from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
 
+from .distortion import distortion_warning, summarise_distortion
 from .errors import IdentificationError
 from .fit import clean_json, fit_ga
 from .frf import FRFEstimate, estimate_frf
@@ -222,6 +228,14 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                             "covered": None if p.ci95 is None else bool(p.ci95[0] <= t <= p.ci95[1])}
         if truth:
             diag["truth_check"] = truth
+    for name, E in frfs.items():
+        if getattr(E, "distortion", None) is not None:
+            fit = ga if name == "acceleration" else gp
+            band = None if fit is None else tuple(fit.quality["fit_band_hz"])
+            diag["frf"][name]["distortion"] = summarise_distortion(E.distortion, band)
+            w = distortion_warning(name, diag["frf"][name]["distortion"])
+            if w:
+                warns.append(w)
     diag["warnings"] = list(warns)
     model = ModelFile(Ga=ga, Gp=gp, source=sweep.source, diagnostics=clean_json(diag))
     return Identification(model=model, frf=frfs, warnings=warns, cross_check=cc, truth_check=truth)
