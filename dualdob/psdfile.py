@@ -40,13 +40,18 @@ import numpy as np
 
 from .errors import DualdobInputError
 
-__all__ = ["UNITS", "PSDFileError", "DisturbancePSD", "read_psd", "write_psd", "example_psd_path"]
+__all__ = ["UNITS", "DISTURBANCES", "PSDFileError", "DisturbancePSD", "read_psd", "write_psd", "example_psd_path"]
 
 #: ``quantity -> {unit: factor to rad^2/Hz or (rad/s)^2/Hz}``.
 UNITS = {
     "base_angle": {"rad^2/Hz": 1.0, "urad^2/Hz": 1e-12},
     "base_rate": {"(rad/s)^2/Hz": 1.0, "(urad/s)^2/Hz": 1e-12, "(deg/s)^2/Hz": (math.pi / 180.0) ** 2},
+    # sensor noise of an identification experiment's output (``dualdob excite --noise FILE``)
+    "acceleration_noise": {"(rad/s^2)^2/Hz": 1.0},
+    "velocity_noise": {"(rad/s)^2/Hz": 1.0, "(urad/s)^2/Hz": 1e-12},
 }
+#: The quantities a disturbance spectrum may be.
+DISTURBANCES = ("base_angle", "base_rate")
 _HEADER = re.compile(r"^#\s*dualdob-psd\s*:\s*(.*)$", re.I)
 
 
@@ -112,28 +117,38 @@ class DisturbancePSD:
                 "rows": len(self.freq_hz)}
 
 
-def _parse_header(text: str, src: str, lineno: int) -> str:
+def _example(quantities: tuple[str, ...]) -> str:
+    q = quantities[-1]
+    return f"'# dualdob-psd: quantity = {q}, unit = {next(iter(UNITS[q]))}'"
+
+
+def _parse_header(text: str, src: str, lineno: int, quantities: tuple[str, ...] = DISTURBANCES) -> str:
     items = {}
     for part in text.split(","):
         if "=" not in part:
             raise PSDFileError(f"{src}:{lineno}: header item {part.strip()!r} is not 'key = value'; write "
-                               f"'# dualdob-psd: quantity = base_rate, unit = (rad/s)^2/Hz'")
+                               f"{_example(quantities)}")
         k, v = part.split("=", 1)
         items[k.strip().lower()] = v.strip()
     q, u = items.get("quantity"), items.get("unit")
-    if q not in UNITS:
-        raise PSDFileError(f"{src}:{lineno}: unknown quantity {q!r}; use base_angle or base_rate")
+    if q not in quantities:
+        raise PSDFileError(f"{src}:{lineno}: unknown quantity {q!r}; use {' or '.join(quantities)}")
     if u not in UNITS[q]:
         raise PSDFileError(f"{src}:{lineno}: unknown unit {u!r} for {q}; use one of {', '.join(UNITS[q])}")
     return f"{q}|{u}"
 
 
-def read_psd(path: str | Path) -> DisturbancePSD:
+def read_psd(path: str | Path, *, option: str = "--disturbance-psd",
+             quantities: tuple[str, ...] = DISTURBANCES) -> DisturbancePSD:
     """Read a ``--disturbance-psd`` CSV file (format in the module docstring).
 
     Parameters
     ----------
     path : path-like
+    option : str
+        The option that named the file (for messages).
+    quantities : tuple of str
+        The quantities accepted (keys of :data:`UNITS`; default the base motion).
 
     Returns
     -------
@@ -159,9 +174,9 @@ def read_psd(path: str | Path) -> DisturbancePSD:
     try:
         lines = Path(path).read_text(encoding="utf-8").splitlines()
     except FileNotFoundError:
-        raise PSDFileError(f"{src}: no such file; pass an existing CSV to --disturbance-psd") from None
+        raise PSDFileError(f"{src}: no such file; pass an existing CSV to {option}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise PSDFileError(f"{src}: cannot read it as a text CSV ({exc}); --disturbance-psd takes a CSV of freq_hz, psd") from None
+        raise PSDFileError(f"{src}: cannot read it as a text CSV ({exc}); {option} takes a CSV of freq_hz, psd") from None
     spec = None
     columns_seen = False
     f: list[float] = []
@@ -172,13 +187,13 @@ def read_psd(path: str | Path) -> DisturbancePSD:
             continue
         m = _HEADER.match(line)
         if m:
-            spec = _parse_header(m.group(1), src, i)
+            spec = _parse_header(m.group(1), src, i, quantities)
             continue
         if line.startswith("#"):
             continue
         if spec is None:
-            raise PSDFileError(f"{src}:{i}: missing header; start the file with "
-                               f"'# dualdob-psd: quantity = base_rate, unit = (rad/s)^2/Hz' (or base_angle, rad^2/Hz)")
+            raise PSDFileError(f"{src}:{i}: missing header; start the file with {_example(quantities)}"
+                               + (" (or base_angle, rad^2/Hz)" if quantities == DISTURBANCES else ""))
         cells = [c.strip() for c in line.split(",")]
         if not columns_seen:
             if [c.lower() for c in cells] != ["freq_hz", "psd"]:
@@ -203,8 +218,7 @@ def read_psd(path: str | Path) -> DisturbancePSD:
         f.append(fi)
         s.append(si)
     if spec is None:
-        raise PSDFileError(f"{src}: empty or no header; start the file with "
-                           f"'# dualdob-psd: quantity = base_rate, unit = (rad/s)^2/Hz'")
+        raise PSDFileError(f"{src}: empty or no header; start the file with {_example(quantities)}")
     if len(f) < 2:
         raise PSDFileError(f"{src}: {len(f)} data row(s); a spectrum needs at least two (freq_hz, psd) rows")
     q, u = spec.split("|")

@@ -13,8 +13,9 @@ Layout::
     /velocity              same; input v [rad/s] -> output w [rad/s]
     /truth                 optional: attrs and datasets a simulation used
 
-A group written by ``dualdob excite`` holds the designed ``input`` with its ``period_samples`` and
-``excited_bins`` and no ``output`` yet (a skeleton): the measured response goes into ``output``
+A group written by ``dualdob excite`` holds the designed ``input`` (with ``period_samples`` and
+``excited_bins`` for a multisine, the step windows for a stepped sine), attribute ``skeleton = 1``
+and no ``output`` yet: the measured response goes into ``output``
 (and the measured input into ``input``) before ``identify`` reads it.
 
 :func:`read_sweep` validates strictly and names the file and dataset in every error;
@@ -158,6 +159,8 @@ def write_sweep(path: str | Path, sweep: SweepFile) -> None:
                                              ("step_stop", e.step_stop, "sample", np.int64)):
                     if data is not None:
                         g.create_dataset(key, data=np.asarray(data, dtype=dt)).attrs["units"] = units
+                if e.output is None and e.input is not None:
+                    g.attrs["skeleton"] = 1
                 if e.period_samples is not None:
                     g.attrs["period_samples"] = int(e.period_samples)
                 if e.excited_bins is not None:
@@ -325,7 +328,7 @@ def _read_open(f: Any, src: str) -> SweepFile:
                 if not np.isfinite(fs) or fs <= 0:
                     raise SweepFileError(f"{where}: attribute fs must be a positive number of Hz, got {fs!r}")
                 inp = _vector(g, "input", where)
-                if "output" not in g and "excited_bins" in g:
+                if "output" not in g and int(g.attrs.get("skeleton", 0)) == 1:
                     out = None          # a skeleton: the designed excitation, no response yet
                 else:
                     out = _vector(g, "output", where)

@@ -363,7 +363,7 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         Nothing usable (all segments clipped, record too short, no input power).
     """
     e = experiment
-    if e.output is None and e.excited_bins is not None and e.frf is None:
+    if e.output is None and e.input is not None and e.frf is None:
         raise IdentificationError(f"{e.name}: holds the designed excitation only (a skeleton written by dualdob "
                                   "excite); put the measured response in dataset output (and the measured input in "
                                   "input), or play it on the simulated platform: dualdob simulate sweep --excitation FILE")

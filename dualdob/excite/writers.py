@@ -1,0 +1,143 @@
+"""The files an excitation travels in: CSV and MAT for a rig's player, a C header for firmware,
+and a sweep-file skeleton that ``dualdob identify`` reads back with the response.
+
+Every writer writes atomically (:mod:`dualdob.atomic`): an interrupted run leaves no partial file.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from dualdob.atomic import atomic_path, write_text_atomic
+from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, write_sweep
+
+from .design import MULTISINE_KINDS, Excitation
+
+__all__ = ["write_csv", "write_mat", "c_header", "write_header", "skeleton", "write_skeleton", "int16_codes"]
+
+
+def write_csv(path: str | Path, e: Excitation, unit: str) -> None:
+    """Columns ``t_s`` [s] and ``x_<unit>`` of the whole signal (all periods), one row per sample."""
+    x = e.signal
+    t = np.arange(x.size) / e.fs_hz
+    name = re.sub(r"[^A-Za-z0-9]+", "_", unit).strip("_") or "1"
+    rows = "\n".join(f"{a:.9g},{b:.12g}" for a, b in zip(t, x))
+    write_text_atomic(path, f"t_s,x_{name}\n{rows}\n")
+
+
+def write_mat(path: str | Path, e: Excitation, unit: str) -> None:
+    """MATLAB v5 file: ``x`` (one period or the whole signal), ``signal`` (what to play), ``fs``,
+    ``periods``, and for multisines ``period_samples``, ``excited_bins``, ``freq_hz``,
+    ``amplitudes``, ``phases`` (of ``A cos(2 pi f t + phi)``); ``unit``, ``kind``, ``description``."""
+    import scipy.io
+
+    d: dict[str, object] = {"x": e.x, "signal": e.signal, "fs": e.fs_hz, "periods": float(e.periods), "unit": unit,
+                            "kind": e.kind, "description": json.dumps(e.to_json())}
+    if e.grid is not None:
+        d.update(period_samples=float(e.grid.period_samples), excited_bins=e.grid.bins.astype(float),
+                 freq_hz=e.grid.freq_hz, amplitudes=e.amplitudes, phases=e.phases)
+    if e.steps is not None:
+        d.update(step_freq=e.steps.freq_hz, step_start=e.steps.start.astype(float), step_stop=e.steps.stop.astype(float))
+    with atomic_path(path, suffix=".mat") as tmp:
+        scipy.io.savemat(tmp, d, do_compression=True)
+
+
+def int16_codes(x: np.ndarray, full_scale: float) -> np.ndarray:
+    """``round(32767 x / full_scale)`` as int16 (the peak maps to +-32767, symmetric).
+
+    Examples
+    --------
+    >>> int16_codes(np.array([1.0, -0.5, 0.0]), 1.0).tolist()
+    [32767, -16384, 0]
+    """
+    q = np.round(np.asarray(x, float) / full_scale * 32767.0)
+    return np.clip(q, -32767, 32767).astype(np.int16)
+
+
+def _c_name(name: str) -> str:
+    n = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return n if re.match(r"[A-Za-z_]", n) else f"x_{n}"
+
+
+def c_header(e: Excitation, unit: str, *, name: str = "dualdob_excitation", version: str = "") -> str:
+    """A C99 header with the samples the firmware plays (one period of a multisine, the whole
+    stepped sine or chirp) as ``float`` and as ``int16_t`` codes of full scale ``PEAK``.
+
+    Declares ``static const`` arrays, so several ``.c`` files may include it; macros
+    ``<NAME>_LENGTH`` [samples], ``<NAME>_FS_HZ``, ``<NAME>_PERIODS`` (repeats to play),
+    ``<NAME>_PEAK`` (the input unit per full-scale int16 code 32767).
+    """
+    n = _c_name(name)
+    N = n.upper()
+    x = np.asarray(e.x, float)
+    q = int16_codes(x, e.peak)
+
+    def rows(vals: list[str]) -> str:
+        return "\n".join("    " + ", ".join(vals[i:i + 8]) + "," for i in range(0, len(vals), 8))
+
+    f32 = [f"{float(np.float32(v))!r}f".replace("inf", "INFINITY") for v in x]
+    f32 = [s if ("." in s or "e" in s) else s.replace("f", ".0f") for s in f32]
+    i16 = [str(int(v)) for v in q]
+    desc = e.to_json()
+    lines = "\n".join(f" *   {k}: {v}" for k, v in desc.items() if k not in ("notes",) and not isinstance(v, list))
+    return f"""/* {n}.h: excitation written by dualdob {version} (dualdob excite).
+ *
+{lines}
+ *   unit: {unit}
+ *
+ * {N}_F32[i] is sample i in {unit}; {N}_I16[i] = round(32767 x / {N}_PEAK), so a DAC of full scale
+ * +-{N}_PEAK {unit} plays it. Play the {N}_LENGTH samples at {N}_FS_HZ, {N}_PERIODS times
+ * ({"periodic: start again at sample 0" if e.kind in MULTISINE_KINDS else "once"}).
+ */
+#ifndef {N}_H
+#define {N}_H
+
+#include <stdint.h>
+
+#define {N}_LENGTH {x.size}u
+#define {N}_FS_HZ {e.fs_hz!r}f
+#define {N}_PERIODS {e.periods}u
+#define {N}_PEAK {float(np.float32(e.peak))!r}f
+
+static const float {N}_F32[{N}_LENGTH] = {{
+{rows(f32)}
+}};
+
+static const int16_t {N}_I16[{N}_LENGTH] = {{
+{rows(i16)}
+}};
+
+#endif /* {N}_H */
+"""
+
+
+def write_header(path: str | Path, e: Excitation, unit: str, *, version: str = "") -> None:
+    """:func:`c_header` named after the file's stem, written atomically."""
+    write_text_atomic(path, c_header(e, unit, name=Path(path).stem, version=version))
+
+
+def skeleton(e: Excitation, experiment: str) -> SweepFile:
+    """The sweep file of the designed experiment: input, fs, period and excited bins (multisine)
+    or step windows (stepped sine), no output."""
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment must be one of {', '.join(EXPERIMENTS)}")
+    kind = "multisine" if e.kind in MULTISINE_KINDS else e.kind
+    st = e.steps
+    ex = Experiment(name=experiment, fs_hz=e.fs_hz, excitation=kind, input=e.signal, output=None,
+                    input_units=EXPERIMENTS[experiment][1], output_units=EXPERIMENTS[experiment][3],
+                    step_freq=None if st is None else st.freq_hz, step_start=None if st is None else st.start,
+                    step_stop=None if st is None else st.stop,
+                    period_samples=None if e.grid is None else e.grid.period_samples,
+                    excited_bins=None if e.grid is None else e.grid.bins)
+    return SweepFile({experiment: ex})
+
+
+def write_skeleton(path: str | Path, e: Excitation, experiment: str) -> None:
+    """:func:`skeleton` written as a ``dualdob.sweep`` HDF5 file."""
+    write_sweep(path, skeleton(e, experiment))
+
+
