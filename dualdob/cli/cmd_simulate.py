@@ -27,7 +27,8 @@ def command() -> None:
 @platform_option
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sensor noise.")
 @click.option("--excitation", default="stepped-sine", show_default=True,
-              help="stepped-sine, chirp or multisine.")
+              help="stepped-sine, chirp or multisine, or FILE: a sweep-file skeleton from dualdob excite to play.")
+@click.option("--saturation", is_flag=True, help="Clip the actuator command at the platform's saturation_v.")
 @click.option("--accel-range", default="1-1000", show_default=True, help="Acceleration sweep band, e.g. 1-1000Hz.")
 @click.option("--velocity-range", default="1-100", show_default=True, help="Velocity sweep band, e.g. 1-100Hz.")
 @click.option("--accel-amplitude", type=float, default=1.0, show_default=True, help="Amplitude of u [V].")
@@ -36,8 +37,9 @@ def command() -> None:
               help="Chirp/multisine: length of each experiment [s].")
 @click.option("--no-noise", is_flag=True, help="Noise-free sensors.")
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary line.")
-def sweep(output: str, platform_path: str | None, seed: int, excitation: str, accel_range: str, velocity_range: str,
-          accel_amplitude: float, velocity_amplitude: float, duration: float, no_noise: bool, quiet: bool) -> None:
+def sweep(output: str, platform_path: str | None, seed: int, excitation: str, saturation: bool, accel_range: str,
+          velocity_range: str, accel_amplitude: float, velocity_amplitude: float, duration: float, no_noise: bool,
+          quiet: bool) -> None:
     """The paper's two experiments: u -> accelerometer (open loop, 1-1000 Hz) and v -> gyro
     (acceleration and velocity loops closed, 1-100 Hz), with the simulation truth in /truth.
 
@@ -45,6 +47,7 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
     Example:
       dualdob simulate sweep -o sweep.h5
       dualdob simulate sweep -o chirp.h5 --excitation chirp --duration 30 --seed 7
+      dualdob simulate sweep -o rig.h5 --excitation ms.h5      (ms.h5 from dualdob excite -o ms)
     """
     from dualdob.errors import SpecificationError
     from dualdob.sim.experiments import SWEEP_EXCITATIONS, sweep_experiments
@@ -53,10 +56,20 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
 
     from .quantities import parse_band
 
-    if excitation not in SWEEP_EXCITATIONS:
-        raise SpecificationError(f"--excitation: {excitation!r} is unknown; use one of {', '.join(SWEEP_EXCITATIONS)}")
     import os
     from pathlib import Path
+
+    skeleton = None
+    if excitation not in SWEEP_EXCITATIONS:
+        if not Path(excitation).is_file():
+            raise SpecificationError(f"--excitation: {excitation!r} is neither one of {', '.join(SWEEP_EXCITATIONS)} nor "
+                                     "a file; pass a kind or the .h5 skeleton written by dualdob excite")
+        from dualdob.sweepfile import read_sweep
+
+        skeleton = read_sweep(excitation)
+    elif saturation:
+        raise SpecificationError("--saturation applies to a designed excitation: pass --excitation FILE (from dualdob "
+                                 "excite)")
 
     folder = Path(output).parent
     if not folder.is_dir() or not os.access(folder, os.W_OK):
@@ -74,11 +87,20 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
             now = int(1000 * done / total)
             advance(now - state["last"])
             state["last"] = now
-        sw = sweep_experiments(platform, excitation=excitation, seed=seed, noise=not no_noise,
-                               accel_range_hz=ra, velocity_range_hz=rv, accel_amplitude_v=accel_amplitude,
-                               velocity_amplitude=velocity_amplitude, duration_s=duration, progress=prog)
+        if skeleton is not None:
+            from dualdob.sim.experiments import play_sweep
+
+            sw = play_sweep(platform, skeleton, seed=seed, noise=not no_noise, saturation=saturation, progress=prog)
+        else:
+            sw = sweep_experiments(platform, excitation=excitation, seed=seed, noise=not no_noise,
+                                   accel_range_hz=ra, velocity_range_hz=rv, accel_amplitude_v=accel_amplitude,
+                                   velocity_amplitude=velocity_amplitude, duration_s=duration, progress=prog)
     write_sweep(output, sw)
-    if not quiet:
+    if not quiet and skeleton is not None:
+        click.echo(f"wrote {output}: " + ", ".join(f"{n} {e.input.size / e.fs_hz:.1f} s" for n, e in sw.experiments.items())
+                   + f" of {excitation} at {platform.rates.fast_hz:g} Hz (seed {seed}"
+                   + (", actuator saturating" if saturation else "") + ")")
+    elif not quiet:
         ea, ev = sw.experiments["acceleration"], sw.experiments["velocity"]
         click.echo(f"wrote {output}: acceleration {ea.input.size / ea.fs_hz:.1f} s, velocity "
                    f"{ev.input.size / ev.fs_hz:.1f} s at {ea.fs_hz:g} Hz ({excitation}, seed {seed})")

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -38,7 +38,7 @@ from .loop import build_loop, noise_sequences, run_setup
 _log = logging.getLogger(__name__)
 
 __all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "stepped_sine", "chirp", "multisine",
-           "ga_paper_form", "velocity_object", "sweep_experiments"]
+           "ga_paper_form", "velocity_object", "sweep_experiments", "play_sweep"]
 
 SWEEP_EXCITATIONS = ("stepped-sine", "chirp", "multisine")
 
@@ -237,6 +237,68 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
               ", ".join(f"{k} {e.input.size / e.fs_hz:.1f} s" for k, e in exps.items()))
     return SweepFile(experiments=exps, truth=_truth(platform, seed, noise, excitation, accel_amplitude_v,
                                                     velocity_amplitude, accel_range_hz, velocity_range_hz))
+
+
+def play_sweep(platform: Platform, skeleton: SweepFile, *, seed: int = 0, noise: bool = True,
+               saturation: bool = False, progress: Callable[[int, int], Any] | None = None) -> SweepFile:
+    """Play the designed inputs of a sweep-file skeleton (``dualdob excite``) on the simulated
+    platform: each experiment as in :func:`sweep_experiments` (acceleration open loop, velocity
+    with the inner loops closed), its ``output`` filled in, the design's period, lines and step
+    windows kept.
+
+    Parameters
+    ----------
+    platform : Platform
+    skeleton : SweepFile
+        Experiments with ``input`` (and no ``output``) at the platform's fast rate.
+    seed, noise :
+        As :func:`sweep_experiments` (experiment ``i`` gets the ``i``-th seed of one ``SeedSequence``).
+    saturation : bool
+        Clip the actuator command at ``platform.actuator.saturation_v`` (the recorded input stays
+        the designed command): a rig whose amplifier saturates.
+    progress : callable, optional
+
+    Raises
+    ------
+    SpecificationError
+        An experiment without an input, or at a rate other than the platform's fast rate.
+    """
+    fs = platform.rates.fast_hz
+    exps = {}
+    total = sum(e.input.size for e in skeleton.experiments.values() if e.input is not None)
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if progress is not None:
+            progress(done[0], total)
+
+    seeds = np.random.SeedSequence(int(seed)).generate_state(max(2, len(skeleton.experiments)))
+    for i, (name, e) in enumerate(skeleton.experiments.items()):
+        if e.input is None:
+            raise SpecificationError(f"{skeleton.source}: /{name} holds no input to play; write one with dualdob excite")
+        if e.fs_hz is None or abs(e.fs_hz - fs) > 1e-9 * fs:
+            raise SpecificationError(f"{skeleton.source}: /{name} is sampled at {e.fs_hz} Hz but the platform's fast "
+                                     f"loop runs at {fs:g} Hz; design the excitation with --fs {fs:g}")
+        mode = "open" if name == "acceleration" else "velocity"
+        setup = build_loop(platform, None, structure="no_dob", mode=mode, saturation=saturation)
+        N = e.input.size
+        na, nw, nth = noise_sequences(platform, N, int(seeds[i]), enabled=noise)
+        z = np.zeros(N)
+        out = run_setup(setup, thd=z, wd=z, ad=z, na=na, nw=nw, nth=nth,
+                        u_ext=e.input if mode == "open" else None, v_ext=e.input if mode == "velocity" else None,
+                        progress=tick)
+        y = out[:, 2] if name == "acceleration" else out[:, 3]
+        exps[name] = replace(e, output=y.copy())
+    first = next(iter(exps.values()))
+    amp = {n: float(np.max(np.abs(e.input))) for n, e in exps.items()}
+    rng = {n: (float(e.excited_bins[0] * e.fs_hz / e.period_samples), float(e.excited_bins[-1] * e.fs_hz / e.period_samples))
+           if e.excited_bins is not None else (math.nan, math.nan) for n, e in exps.items()}
+    truth = _truth(platform, seed, noise, first.excitation, amp.get("acceleration", 0.0), amp.get("velocity", 0.0),
+                   rng.get("acceleration", (math.nan, math.nan)), rng.get("velocity", (math.nan, math.nan)))
+    truth["excitation_file"] = skeleton.source
+    truth["saturation_v"] = float(platform.actuator.saturation_v) if saturation else math.inf
+    return SweepFile(experiments=exps, truth=truth)
 
 
 def _truth(platform: Platform, seed: int, noise: bool, excitation: str, amp_a: float, amp_v: float,

@@ -192,6 +192,14 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         with collect_warnings() as got:
             gp = fit_gp_form(frfs["velocity"], form=gp_form, fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz)
         warns += got
+    for name, E in frfs.items():
+        if getattr(E, "distortion", None) is not None:
+            fit = ga if name == "acceleration" else gp
+            band = None if fit is None else tuple(fit.quality["fit_band_hz"])
+            diag["frf"][name]["distortion"] = summarise_distortion(E.distortion, band)
+            w = distortion_warning(name, diag["frf"][name]["distortion"])
+            if w:
+                warns.append(w)
     forced: list[str] = []
     for nm, m, exp in (("Ga", ga, "acceleration"), ("Gp", gp, "velocity")):
         if m is None:
@@ -203,6 +211,9 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         elif nm == "Ga" and not m.quality.get("sampling_hz") and sweep.experiments["acceleration"].fs_hz:
             hint = ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
                     "--sampling zoh")
+        dist = diag["frf"].get(exp, {}).get("distortion")
+        if why and dist and dist["dominates"]:
+            hint = (f"; or nonlinear distortion: {distortion_warning(exp, dist)}")
         if why and not force:
             raise IdentificationError(f"{'; '.join(why)}; {LIKELY_CAUSE}{hint}; --force writes the model anyway")
         forced += why
@@ -228,14 +239,6 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                             "covered": None if p.ci95 is None else bool(p.ci95[0] <= t <= p.ci95[1])}
         if truth:
             diag["truth_check"] = truth
-    for name, E in frfs.items():
-        if getattr(E, "distortion", None) is not None:
-            fit = ga if name == "acceleration" else gp
-            band = None if fit is None else tuple(fit.quality["fit_band_hz"])
-            diag["frf"][name]["distortion"] = summarise_distortion(E.distortion, band)
-            w = distortion_warning(name, diag["frf"][name]["distortion"])
-            if w:
-                warns.append(w)
     diag["warnings"] = list(warns)
     model = ModelFile(Ga=ga, Gp=gp, source=sweep.source, diagnostics=clean_json(diag))
     return Identification(model=model, frf=frfs, warnings=warns, cross_check=cc, truth_check=truth)
