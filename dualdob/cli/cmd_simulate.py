@@ -49,15 +49,15 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, sa
       dualdob simulate sweep -o chirp.h5 --excitation chirp --duration 30 --seed 7
       dualdob simulate sweep -o rig.h5 --excitation ms.h5      (ms.h5 from dualdob excite -o ms)
     """
+    import os
+    from pathlib import Path
+
     from dualdob.errors import SpecificationError
     from dualdob.sim.experiments import SWEEP_EXCITATIONS, sweep_experiments
     from dualdob.sim.progress import progress_reporter
     from dualdob.sweepfile import write_sweep
 
     from .quantities import parse_band
-
-    import os
-    from pathlib import Path
 
     skeleton = None
     if excitation not in SWEEP_EXCITATIONS:
