@@ -25,8 +25,9 @@ Periodic (multisine with a known period ``period_samples``)
     period's DFT (no window: a whole period has no leakage) gives ``U_p, Y_p`` on the excited
     bins: the designed ones when the experiment carries ``excited_bins`` (a file from
     ``dualdob excite``), else those whose input power is within ``min_input_db`` of its peak and
-    above the largest gap of more than 20 dB in the sorted bin powers (so a multisine on every bin
-    of the band is found whole, and the empty bins of a sparse one are left out).
+    20 dB above the floor: the median bin, or, when most bins are excited (a multisine on every
+    bin of a wide band, whose median bin is itself excited), the level below the first 20 dB gap
+    in the sorted bin powers.
     ``H = mean_p Y_p / mean_p U_p``.
     With ``P >= 2`` the variance comes from the spread of the per-period ``H_p`` as for stepped
     sine. With one period it comes from the non-excited bins next to each excited one
@@ -229,17 +230,21 @@ def _h1(e: Experiment, nperseg: int | None, coherence_min: float, max_lines: int
 
 
 def _excited_bins(pw: np.ndarray, min_input_db: float) -> np.ndarray:
-    """Bins holding the input's power: within ``min_input_db`` of the peak and above the largest
-    gap of more than 20 dB in the sorted powers (below such a gap lie the noise and leakage of
-    the empty bins; without one, every candidate is excited, as in a multisine on every bin)."""
+    """Bins holding the input's power: within ``min_input_db`` of the peak and 20 dB above the
+    floor. The floor is the median bin when that lies more than 20 dB below the peak (as usual,
+    fewer than half the bins are excited); otherwise most bins are excited (a multisine on every
+    bin of a wide band) and the floor is the level below the first gap of more than 20 dB in the
+    sorted powers, if any."""
     cand = (pw >= pw.max() * 10 ** (min_input_db / 10)) & (pw > 0)
     cand[0] = False
+    med = float(np.median(pw[1:]))
+    if med < 0.01 * pw.max():
+        return cand & (pw >= 100 * med)
     idx = np.flatnonzero(cand)
     if idx.size < 2:
         return cand
     p = np.sort(pw[idx])[::-1]
-    drop = p[:-1] / p[1:]
-    gaps = np.flatnonzero(drop > 100.0)
+    gaps = np.flatnonzero(p[:-1] > 100.0 * p[1:])
     if gaps.size:
         cand &= pw >= p[gaps[0]]
     return cand
