@@ -1,0 +1,108 @@
+"""``dualdob excite`` end to end: files, bad input, the designed lines read back by ``identify``
+after ``simulate sweep --excitation``, and the nonlinear-distortion report on a saturating rig."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, write_model
+from dualdob.sweepfile import read_sweep
+
+from .conftest import ga_form
+
+
+def _ga_model(path, Ka: float = 3.439 / 1720) -> None:  # noqa: ANN001
+    tf = ga_form(Ka, 41.47, 0.35, 0.00035)
+    params = {"Ka": Param(Ka, "rad/s^2/V", (0.9 * Ka, 1.1 * Ka)), "wn": Param(41.47, "rad/s", (41.0, 42.0)),
+              "xi": Param(0.35, "1", (0.34, 0.36)), "Ta": Param(0.00035, "s", (0.00034, 0.00036))}
+    write_model(path, ModelFile(Ga=FittedModel("Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))", params, tf,
+                                               quality={"fit_band_hz": [1.0, 1000.0], "sampling_hz": 5000.0}), Gp=None))
+
+
+def test_writes_the_four_files_and_reports(cli, tmp_path) -> None:  # noqa: ANN001
+    r = cli("excite", "--band", "5-1000Hz", "--period", "0.2s", "--lines", "lin", "--amplitude", "2",
+            "-o", str(tmp_path / "ms"), "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["excitation"]["n_lines"] == 200 and doc["excitation"]["crest_factor"] <= 1.40
+    assert sorted(os.listdir(tmp_path)) == ["ms.csv", "ms.h", "ms.h5", "ms.mat"]
+    assert read_sweep(tmp_path / "ms.h5").experiments["acceleration"].excited_bins.size == 200
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--band", "1-3000Hz"], "Nyquist"),
+    (["--band", "1-10Hz", "--period", "1s", "--lines", "log:20"], "holds only 10"),
+    (["--band", "0.5-100Hz", "--period", "1s"], "does not hold the lowest line"),
+    (["--amplitude", "0"], "--amplitude"),
+    (["--shape", "{other}"], "another platform"),
+    (["stepped-sine", "--lines", "lin"], "applies to multisines"),
+])
+def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, args, needle) -> None:  # noqa: ANN001
+    other = tmp_path / "m" / "other.json"
+    other.parent.mkdir()
+    _ga_model(other, Ka=1.0)                 # 500x the platform's gain: a model of another rig
+    out = tmp_path / "o"
+    out.mkdir()
+    r = cli("excite", *[a.format(other=other) for a in args], "-o", str(out / "x"))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dualdob: error: ") and needle in lines[0], r.stderr
+    assert os.listdir(out) == []
+
+
+def test_designed_lines_come_back_from_identify(cli, tmp_path) -> None:  # noqa: ANN001
+    p = str(tmp_path / "ms")
+    assert cli("excite", "--band", "2-400Hz", "--df", "1Hz", "--lines", "log:60", "--periods", "4", "-o", p,
+               "--formats", "h5").returncode == 0
+    bins = read_sweep(p + ".h5").experiments["acceleration"].excited_bins
+    r = cli("identify", p + ".h5", "-o", str(tmp_path / "bare.json"))
+    assert r.returncode == 2 and "skeleton" in r.stderr and "simulate sweep --excitation" in r.stderr
+    assert cli("simulate", "sweep", "--excitation", p + ".h5", "-o", str(tmp_path / "rig.h5"), "--quiet",
+               "--seed", "3").returncode == 0
+    r = cli("identify", str(tmp_path / "rig.h5"), "-o", str(tmp_path / "model.json"))
+    assert r.returncode == 0, r.stderr
+    m = load_model(tmp_path / "model.json")
+    assert np.allclose(m.Ga.lines_used, bins * 1.0)            # df = 1 Hz: the designed lines, no other
+    assert "as designed" in " ".join(m.diagnostics["frf"]["acceleration"]["notes"])
+    wn = m.Ga.params["wn"]
+    assert wn.ci95[0] <= 41.47 <= wn.ci95[1] or abs(wn.value / 41.47 - 1) < 0.01
+
+
+def test_saturating_actuator_shows_odd_distortion_only(cli, tmp_path) -> None:  # noqa: ANN001
+    # a symmetric clip is an odd nonlinearity: with an odd-odd design it lifts the empty odd lines,
+    # not the even ones; the linear rig leaves both at the noise
+    p = str(tmp_path / "oo")
+    assert cli("excite", "odd-odd", "--band", "2-400Hz", "--df", "1Hz", "--periods", "6", "--amplitude", "12",
+               "-o", p, "--formats", "h5").returncode == 0
+    got = {}
+    for name, extra in (("lin", []), ("sat", ["--saturation"])):
+        assert cli("simulate", "sweep", "--excitation", p + ".h5", "-o", str(tmp_path / f"{name}.h5"), "--quiet",
+                   *extra).returncode == 0
+        r = cli("identify", str(tmp_path / f"{name}.h5"), "-o", str(tmp_path / f"{name}.json"), "--json")
+        assert r.returncode == 0, r.stderr
+        doc = json.loads(r.stdout)
+        got[name] = (doc["diagnostics"]["frf"]["acceleration"]["distortion"], doc["warnings"])
+    lin, sat = got["lin"][0]["kinds"], got["sat"][0]["kinds"]
+    # no distortion: the ratio is 1 (0 dB) within ~1/sqrt(lines) = 0.5 dB for 98 odd lines
+    assert abs(lin["odd"]["ratio_db"]) < 1.5 and abs(lin["even"]["ratio_db"]) < 1.5
+    assert not got["lin"][0]["dominates"] and not any("distortion" in w for w in got["lin"][1])
+    assert sat["odd"]["dominates"] and sat["odd"]["ratio_db"] > 5 and abs(sat["even"]["ratio_db"]) < 1.5
+    assert any("nonlinear distortion dominates" in w for w in got["sat"][1])
+
+
+def test_plan_periods_for_target(cli, tmp_path) -> None:  # noqa: ANN001
+    _ga_model(tmp_path / "prior.json")
+    r = cli("excite", "--band", "1-1000Hz", "--df", "1Hz", "--plan", str(tmp_path / "prior.json"), "--noise", "2e-3",
+            "--target", "wn=0.01%", "--target", "xi=1%", "--formats", "h5", "-o", str(tmp_path / "p"), "--json")
+    assert r.returncode == 0, r.stderr
+    plan = json.loads(r.stdout)["plan"]
+    for name, target in (("wn", 1e-4), ("xi", 1e-2)):
+        q = plan["params"][name]
+        need = q["periods_for_target"]
+        # sd scales as 1/sqrt(periods): the answer is the smallest whole number reaching the target
+        sd_at = q["rel_sd"] * np.sqrt(plan["periods"] / np.array([need, need - 1]) if need > 1 else [1.0, np.inf])
+        assert sd_at[0] <= target * (1 + 1e-12) and (need == 1 or sd_at[1] > target)
