@@ -7,6 +7,12 @@ model's parameters, with the per-line FRF variance of the design under the state
 the standard deviation after ``P`` periods is ``sd_1 / sqrt(P)`` and a relative target ``r`` on
 parameter ``q`` needs ``P = ceil((sd_1 / (r |q|))^2)`` periods.
 
+:func:`d_optimal_weights` spreads the power of a multisine over candidate lines so as to maximise
+the determinant of the Fisher information of the relative parameters (D-optimal design), by the
+multiplicative algorithm of Silvey, Titterington and Torsney (1978): ``w_k <- w_k d_k / n`` with
+``d_k = trace(J_k F^{-1} J_k^T)`` the sensitivity of line ``k`` and ``n`` the number of parameters; at the
+optimum ``max_k d_k = n`` (Kiefer-Wolfowitz), which the iteration approaches monotonically.
+
 The bound is that of the continuous ``Ga~`` form; the fit of a sampled record goes through the
 zero-order hold, whose sensitivities differ from the continuous ones by the hold's ``sinc`` (under
 2 % at 1 kHz at 5 kHz), within the spread of any Monte Carlo check.
@@ -25,7 +31,7 @@ from dualdob.excite.design import Excitation
 from dualdob.excite.noise import line_variance
 from dualdob.modelfile import ModelFile
 
-__all__ = ["ParameterPrediction", "ExperimentPlan", "plan_experiment"]
+__all__ = ["ParameterPrediction", "ExperimentPlan", "plan_experiment", "d_optimal_weights"]
 
 
 @dataclass(frozen=True)
@@ -157,3 +163,45 @@ def plan_experiment(e: Excitation, model: ModelFile, psd: Callable[[np.ndarray],
     if e.grid is None:
         notes.append("stepped sine: one pass is one 'period'; repeat the whole sweep to average")
     return ExperimentPlan(experiment, e.periods, period_s, params, int(keep.sum()), noise, tuple(notes))
+
+
+def d_optimal_weights(model: ModelFile, freq_hz: np.ndarray, psd: Callable[[np.ndarray], np.ndarray] | None = None, *,
+                      iterations: int = 3000, drop: float = 1e-2) -> np.ndarray:
+    """Power weights (summing to 1) of candidate lines ``freq_hz`` [Hz] for the D-optimal design of
+    the prior ``Ga``'s free parameters; weights below ``drop`` times the largest are set to 0.
+
+    With an output-noise PSD, line ``k``'s information is divided by ``S(f_k)``.
+
+    Examples
+    --------
+    >>> from dualdob.lti import Rational
+    >>> from dualdob.modelfile import FittedModel, Param
+    >>> p = {"Ka": Param(0.002, "", (0.0019, 0.0021)), "wn": Param(41.5, "", (41, 42)),
+    ...      "xi": Param(0.35, "", (0.34, 0.36)), "Ta": Param(3.5e-4, "", (3.4e-4, 3.6e-4))}
+    >>> m = ModelFile(Ga=FittedModel("", p, Rational(np.array([1.0]), np.array([1.0]))), Gp=None)
+    >>> w = d_optimal_weights(m, np.geomspace(1, 1000, 100))
+    >>> bool(abs(w.sum() - 1) < 1e-12), int((w > 0).sum()) <= 10
+    (True, True)
+    """
+    from dualdob.sysid.forms import GA_PARAMS, ga_jacobian
+
+    if model.Ga is None:
+        raise SpecificationError("--shape-rule d-optimal: the model holds no Ga fit; identify the acceleration "
+                                 "experiment first")
+    ga = model.Ga
+    free = [GA_PARAMS.index(n) for n in GA_PARAMS if ga.params[n].ci95 is not None]
+    th = np.array([ga.params[n].value for n in GA_PARAMS], float)
+    f = np.asarray(freq_hz, float)
+    J = (ga_jacobian(th, 2 * np.pi * f) * th)[:, free]          # relative sensitivities, lines x params
+    if psd is not None:
+        J = J / np.sqrt(np.asarray(psd(f), float))[:, None]
+    Jr = np.stack([J.real, J.imag], axis=1)                       # lines x 2 x params
+    n = len(free)
+    w = np.full(f.size, 1.0 / f.size)
+    for _ in range(int(iterations)):
+        F = np.einsum("k,kij,kil->jl", w, Jr, Jr)
+        d = np.einsum("kij,jl,kil->k", Jr, np.linalg.inv(F), Jr)
+        w = w * d / n
+        w /= w.sum()
+    w = np.where(w >= drop * w.max(), w, 0.0)
+    return w / w.sum()

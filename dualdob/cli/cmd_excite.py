@@ -90,6 +90,20 @@ def _shape(path: str, platform: Any, experiment: str, freq_hz: np.ndarray, fs: f
     return shaped_amplitudes(G)
 
 
+def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
+    """The grid's lines that carry D-optimal power, and their relative amplitudes."""
+    from dataclasses import replace
+
+    from dualdob.app.plan import d_optimal_weights
+    from dualdob.modelfile import load_model
+
+    if experiment != "acceleration":
+        raise SpecificationError("--shape-rule d-optimal: only the acceleration experiment (Ga) is supported")
+    w = d_optimal_weights(load_model(path), grid.freq_hz)
+    keep = w > 0
+    return replace(grid, bins=grid.bins[keep]), np.sqrt(w[keep] / w[keep].max())
+
+
 @click.command("excite")
 @click.argument("kind", required=False, default="multisine",
                 type=click.Choice(["multisine", "odd", "odd-odd", "stepped-sine", "chirp"]))
@@ -118,7 +132,10 @@ def _shape(path: str, platform: Any, experiment: str, freq_hz: np.ndarray, fs: f
               help="L-BFGS iterations per L_p stage of the crest-factor minimisation.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the random phases.")
 @click.option("--shape", "shape_path", default=None, type=click.Path(dir_okay=False),
-              help="model.json: line amplitudes 1/|G| so that every output line has the same SNR.")
+              help="model.json: shape the line amplitudes by this prior model (--shape-rule).")
+@click.option("--shape-rule", type=click.Choice(["snr", "d-optimal"]), default="snr", show_default=True,
+              help="snr: amplitudes 1/|G|, every output line at the same SNR; d-optimal: power on the few lines "
+                   "that maximise the Fisher information of Ga's parameters (acceleration experiment).")
 @click.option("--steps", "n_steps", type=int, default=None, help="Stepped sine: number of log-spaced steps.")
 @click.option("--settle", "settle_text", default="0.5s", show_default=True, help="Stepped sine: settling time per step.")
 @click.option("--duration", "duration_text", default="20s", show_default=True, help="Chirp: length.")
@@ -131,7 +148,7 @@ def _shape(path: str, platform: Any, experiment: str, freq_hz: np.ndarray, fs: f
 def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_json: bool, experiment: str,
             band: str | None, fs_text: str | None, period_text: str | None, df_text: str | None, lines: str | None,
             amplitude: float, periods: int, phases: str | None, optimise: bool | None, crest_iterations: int,
-            seed: int, shape_path: str | None, n_steps: int | None, settle_text: str, duration_text: str,
+            seed: int, shape_path: str | None, shape_rule: str, n_steps: int | None, settle_text: str, duration_text: str,
             plan_path: str | None, noise_spec: str | None, target_items: tuple[str, ...]) -> None:
     """Design an excitation: multisine (crest factor minimised), odd or odd-odd random-phase
     multisine (nonlinear-distortion detection), stepped sine or chirp; write it as CSV and MAT (for
@@ -189,6 +206,8 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
         rule = lines or ("log:200" if kind == "multisine" else "lin")
         grid = line_grid((lo, hi), fs, period_s=period_s, df_hz=df_hz, lines=rule, family=family)
         rel = None if shape_path is None else _shape(shape_path, platform, experiment, grid.freq_hz, fs)
+        if shape_path is not None and shape_rule == "d-optimal":
+            grid, rel = _d_optimal(shape_path, grid, experiment)
         e = dz.design_multisine(grid, amplitude, kind=kind, phases=phases, optimise=optimise, relative_amplitudes=rel,
                                 periods=periods, seed=seed, iterations=crest_iterations)
     elif kind == "stepped-sine":

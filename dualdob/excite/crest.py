@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft
 import scipy.optimize
+from threadpoolctl import threadpool_limits
 
 __all__ = ["crest_factor", "synthesize", "schroeder_phases", "random_phases", "clip_and_project",
            "CrestResult", "minimise_crest", "LP_SCHEDULE"]
@@ -206,16 +207,19 @@ def minimise_crest(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, pha
     ph = clip_and_project(n_samples, bins, A, ph, iterations=clip_iterations)
     c1 = crest_factor(synthesize(n_samples, bins, A, ph))
     best, best_cf, nev = ph, c1, 0
-    for p in schedule:
-        if p < 2 or p & (p - 1):
-            raise ValueError(f"L_p exponents must be powers of 2 >= 2, got {p}")
-        r = scipy.optimize.minimize(_lp_objective(n_samples, bins, A, p), ph, jac=True, method="L-BFGS-B",
-                                    options={"maxiter": int(iterations)})
-        nev += int(r.nfev)
-        ph = np.mod(r.x, 2 * np.pi)
-        c = crest_factor(synthesize(n_samples, bins, A, ph))
-        if c < best_cf:
-            best, best_cf = ph, c
+    if any(p < 2 or p & (p - 1) for p in schedule):
+        raise ValueError(f"L_p exponents must be powers of 2 >= 2, got {schedule}")
+    # L-BFGS-B's small matrix products on one BLAS thread: with a second OpenBLAS thread and the
+    # other core busy, each of its steps took 8 ms instead of microseconds
+    with threadpool_limits(limits=1, user_api="blas"):
+        for p in schedule:
+            r = scipy.optimize.minimize(_lp_objective(n_samples, bins, A, p), ph, jac=True, method="L-BFGS-B",
+                                        options={"maxiter": int(iterations)})
+            nev += int(r.nfev)
+            ph = np.mod(r.x, 2 * np.pi)
+            c = crest_factor(synthesize(n_samples, bins, A, ph))
+            if c < best_cf:
+                best, best_cf = ph, c
     method = (f"clipping and projection ({clip_iterations} iterations), then L_p-norm minimisation towards "
               f"L-infinity (Guillaume et al. 1991; p = {', '.join(map(str, schedule))}; L-BFGS, {iterations} "
               "iterations per stage)")
