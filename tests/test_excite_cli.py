@@ -106,3 +106,27 @@ def test_plan_periods_for_target(cli, tmp_path) -> None:  # noqa: ANN001
         # sd scales as 1/sqrt(periods): the answer is the smallest whole number reaching the target
         sd_at = q["rel_sd"] * np.sqrt(plan["periods"] / np.array([need, need - 1]) if need > 1 else [1.0, np.inf])
         assert sd_at[0] <= target * (1 + 1e-12) and (need == 1 or sd_at[1] > target)
+
+
+def test_d_optimal_weights_meet_the_equivalence_theorem(tmp_path) -> None:  # noqa: ANN001
+    # Kiefer-Wolfowitz: a design is D-optimal iff max_k trace(J_k F^-1 J_k^T) equals the number of
+    # parameters over every candidate line; and its det F beats the flat design's
+    from dualdob.app.plan import d_optimal_weights
+    from dualdob.sysid.forms import GA_PARAMS, ga_jacobian
+
+    _ga_model(tmp_path / "prior.json")
+    m = load_model(tmp_path / "prior.json")
+    f = np.geomspace(1.0, 1000.0, 200)
+    w = d_optimal_weights(m, f)
+    th = np.array([m.Ga.params[n].value for n in GA_PARAMS])
+    J = ga_jacobian(th, 2 * np.pi * f) * th
+    Jr = np.stack([J.real, J.imag], axis=1)
+
+    def info(wt: np.ndarray) -> np.ndarray:
+        return np.einsum("k,kij,kil->jl", wt, Jr, Jr)
+
+    d = np.einsum("kij,jl,kil->k", Jr, np.linalg.inv(info(w)), Jr)
+    # the multiplicative algorithm converges to max d = 4 from above; after 3000 steps and the
+    # 1 % drop it sits within a few per cent (measured 4.02)
+    assert 4.0 - 1e-9 <= d.max() < 4.2
+    assert np.linalg.det(info(w)) > 10 * np.linalg.det(info(np.full(f.size, 1 / f.size)))

@@ -269,7 +269,7 @@ def _print(e: Any, unit: str, plan: Any, written: list[str]) -> None:
         for p in plan.params.values():
             extra = ""
             if p.periods_for_target is not None:
-                extra = (f"; {100 * p.target_rel:g} % needs {p.periods_for_target} periods "
+                extra = (f"; {100 * p.target_rel:g} % needs {p.periods_for_target} period(s) "
                          f"({p.periods_for_target * plan.period_s:.4g} s)")
             click.echo(f"    {p.name:3s} = {p.value:<10.5g} {p.unit:10s} sd {p.sd:.3g} ({100 * p.rel_sd:.3g} %) after "
                        f"{plan.periods} period(s){extra}")

@@ -25,7 +25,8 @@ def write_csv(path: str | Path, e: Excitation, unit: str) -> None:
     x = e.signal
     t = np.arange(x.size) / e.fs_hz
     name = re.sub(r"[^A-Za-z0-9]+", "_", unit).strip("_") or "1"
-    rows = "\n".join(f"{a:.9g},{b:.12g}" for a, b in zip(t, x))
+    # repr: the shortest text that reads back as the same double, and the fastest to make
+    rows = "\n".join(map("{!r},{!r}".format, t.tolist(), x.tolist()))
     write_text_atomic(path, f"t_s,x_{name}\n{rows}\n")
 
 
@@ -43,7 +44,7 @@ def write_mat(path: str | Path, e: Excitation, unit: str) -> None:
     if e.steps is not None:
         d.update(step_freq=e.steps.freq_hz, step_start=e.steps.start.astype(float), step_stop=e.steps.stop.astype(float))
     with atomic_path(path, suffix=".mat") as tmp:
-        scipy.io.savemat(tmp, d, do_compression=True)
+        scipy.io.savemat(tmp, d)
 
 
 def int16_codes(x: np.ndarray, full_scale: float) -> np.ndarray:
@@ -79,9 +80,9 @@ def c_header(e: Excitation, unit: str, *, name: str = "dualdob_excitation", vers
     def rows(vals: list[str]) -> str:
         return "\n".join("    " + ", ".join(vals[i:i + 8]) + "," for i in range(0, len(vals), 8))
 
-    f32 = [f"{float(np.float32(v))!r}f".replace("inf", "INFINITY") for v in x]
-    f32 = [s if ("." in s or "e" in s) else s.replace("f", ".0f") for s in f32]
-    i16 = [str(int(v)) for v in q]
+    # the double nearest each float32 value, printed exactly enough to read back as that float
+    f32 = [f"{v!r}f" for v in x.astype(np.float32).astype(float).tolist()]
+    i16 = list(map(str, q.tolist()))
     desc = e.to_json()
     lines = "\n".join(f" *   {k}: {v}" for k, v in desc.items() if k not in ("notes",) and not isinstance(v, list))
     return f"""/* {n}.h: excitation written by dualdob {version} (dualdob excite).
