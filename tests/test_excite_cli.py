@@ -130,3 +130,20 @@ def test_d_optimal_weights_meet_the_equivalence_theorem(tmp_path) -> None:  # no
     # 1 % drop it sits within a few per cent (measured 4.02)
     assert 4.0 - 1e-9 <= d.max() < 4.2
     assert np.linalg.det(info(w)) > 10 * np.linalg.det(info(np.full(f.size, 1 / f.size)))
+
+
+def test_a_rigs_csv_with_the_skeletons_lines(cli, tmp_path) -> None:  # noqa: ANN001
+    # a rig logs u and a to CSV; identify takes the period and the designed lines from the skeleton
+    p = str(tmp_path / "ms")
+    assert cli("excite", "--band", "2-400Hz", "--df", "2Hz", "--lines", "log:40", "--periods", "4", "-o", p,
+               "--formats", "h5").returncode == 0
+    assert cli("simulate", "sweep", "--excitation", p + ".h5", "-o", str(tmp_path / "rig.h5"), "--quiet").returncode == 0
+    e = read_sweep(tmp_path / "rig.h5").experiments["acceleration"]
+    np.savetxt(tmp_path / "rig.csv", np.column_stack([e.input, e.output]), delimiter=",", header="u,a", comments="")
+    r = cli("identify", str(tmp_path / "rig.csv"), "--fs", "5000", "--lines-from", p + ".h5", "-o",
+            str(tmp_path / "m.json"))
+    assert r.returncode == 0, r.stderr
+    assert np.allclose(load_model(tmp_path / "m.json").Ga.lines_used, e.excited_bins * 2.0)
+    r = cli("identify", str(tmp_path / "rig.csv"), "--fs", "4000", "--lines-from", p + ".h5", "-o",
+            str(tmp_path / "m2.json"))
+    assert r.returncode == 2 and "designed at 5000 Hz" in r.stderr and not (tmp_path / "m2.json").exists()

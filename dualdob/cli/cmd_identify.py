@@ -59,6 +59,9 @@ __all__ = ["command"]
               show_default=True, help="Time series outside a sweep file: how the input was generated (stepped-sine needs --steps).")
 @click.option("--period", "period_samples", type=int, default=None,
               help="Period of a periodic excitation [samples]: periodic DFT estimator instead of H1.")
+@click.option("--lines-from", "lines_from", default=None, type=click.Path(dir_okay=False),
+              help="Sweep-file skeleton from dualdob excite: take the period and the designed lines from it "
+                   "(for a time series recorded outside a sweep file, e.g. a rig's CSV).")
 @click.option("--band-ga", default=None, help="Fit band of Ga~, e.g. 1-200Hz (default: all usable lines).")
 @click.option("--band-gp", default=None, help="Fit band of Gp~, e.g. 1-100Hz (default: all usable lines).")
 @click.option("--fix-ta", "fix_ta", default=None, help="Fix Ta instead of fitting it: a time, e.g. 0.35ms (bare number: s).")
@@ -76,7 +79,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
             steps_paths: tuple[str, ...], validate_steps: str | None, validate_path: str | None, merge: bool,
             gp_form: str, force: bool, is_frf: bool,
             fs_hz: str | None, input_col: str, output_col: str, experiment: str, excitation: str,
-            period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
+            period_samples: int | None, lines_from: str | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
             fit_gain: bool, fit_delay: bool, coherence_min: float, sampling: str, crosscheck_tol: float) -> None:
     """Estimate FRFs and fit Ga~ and Gp~ in the paper's forms, with 95 % intervals.
 
@@ -95,6 +98,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
       dualdob identify sweep.h5 --gp-form auto --validate sweep2.h5
       dualdob identify --merge sweep.h5 rig.uff
       dualdob identify robot_arm.dat --fs 100 --excitation multisine --period 1024 --band-ga 5-7
+      dualdob identify rig.csv --fs 5000 --lines-from ms.h5      (ms.h5 from dualdob excite -o ms)
     """
     from dualdob.modelfile import write_model
     from dualdob.platform import load_platform
@@ -138,6 +142,8 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
                        output_col=col(output_col), excitation=excitation, steps=steps[0], record=record, rsp=rsp,
                        ref=ref, var=parse_var_options(var_items), averages=averages)
     sources = [read_input(p, replace(opt, steps=st)) for p, st in zip(input_paths, steps)]
+    if lines_from is not None:
+        sources = [_with_design_lines(s, lines_from) for s in sources]
     val_src = read_input(validate_path, replace(opt, steps=validate_steps or steps[0])) if validate_path else None
     if not all(s.hold_known for s in sources) and sampling == "auto":
         sampling = "none"          # the hold of a UFF/MAT/text record is unknown
@@ -183,6 +189,24 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
         echo_json(doc)
         return
     _print_text(res, input_paths, platform.name, output, plot_path, diag)
+
+
+def _with_design_lines(source: Any, skeleton_path: str) -> Any:
+    """``source`` with the period and excited bins of the skeleton's experiment of the same name."""
+    from dualdob.sweepfile import read_sweep
+
+    sk = read_sweep(skeleton_path)
+    exps = {}
+    for name, e in source.sweep.experiments.items():
+        d = sk.experiments.get(name)
+        if d is None or d.period_samples is None:
+            raise SpecificationError(f"--lines-from {skeleton_path}: no designed multisine for the {name} experiment; "
+                                     f"design one with dualdob excite --experiment {name}")
+        if e.fs_hz is not None and abs(e.fs_hz - d.fs_hz) > 1e-9 * d.fs_hz:
+            raise SpecificationError(f"--lines-from {skeleton_path}: designed at {d.fs_hz:g} Hz but the record is at "
+                                     f"{e.fs_hz:g} Hz; pass the record's true rate (--fs) or design at it")
+        exps[name] = replace(e, excitation="multisine", period_samples=d.period_samples, excited_bins=d.excited_bins)
+    return replace(source, sweep=replace(source.sweep, experiments=exps))
 
 
 def _quiet(fit: Any, *args: Any, **kw: Any) -> Any:
