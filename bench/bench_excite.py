@@ -15,7 +15,8 @@ Run: ``.venv/bin/python bench/bench_excite.py [--seeds 400]``
    (30 steps 1-1000 Hz, 0.5 s settling) against two multisines, each crest-optimised and played for
    as many periods as fit, the first dropped as the transient: flat (1-1000 Hz, log:200, 2 s period)
    and D-optimal for the prior model (``--shape-rule d-optimal``: the power on the few 1 Hz-grid
-   lines that maximise the Fisher information, :func:`dualdob.app.plan.d_optimal_weights`). Each seed: the
+   lines that maximise the Fisher information, :func:`dualdob.app.plan.d_optimal_weights`, and 10 %
+   on 8 log-spaced check lines). Each seed: the
    ZOH-sampled response of Eq. 34 (:func:`dualdob.sysid.synthetic.zoh_filter`) plus noise,
    ``estimate_frf`` + ``fit_ga`` through the hold. Sample standard deviation of each parameter
    against the plan's prediction (``excite --plan``: Cramer-Rao bound from the per-line variance
@@ -119,7 +120,7 @@ def bench_mc(seeds: int) -> None:
     P = int(T // g.period_s) - 1                   # one more period is the transient
     ms = design_multisine(g, 1.0, periods=P)
     g1 = line_grid((1.0, 1000.0), FS, period_s=1.0, lines="log:200")
-    w = d_optimal_weights(_prior(), g1.freq_hz)
+    w = d_optimal_weights(_prior(), g1.freq_hz, check_lines=8)     # as excite --shape-rule d-optimal
     gd = replace(g1, bins=g1.bins[w > 0])
     dopt = design_multisine(gd, 1.0, periods=int(T // 1.0) - 1, relative_amplitudes=np.sqrt(w[w > 0] / w.max()))
     truth = ga_from_rational(EQ34)

@@ -166,11 +166,15 @@ def plan_experiment(e: Excitation, model: ModelFile, psd: Callable[[np.ndarray],
 
 
 def d_optimal_weights(model: ModelFile, freq_hz: np.ndarray, psd: Callable[[np.ndarray], np.ndarray] | None = None, *,
-                      iterations: int = 3000, drop: float = 1e-2) -> np.ndarray:
+                      iterations: int = 3000, drop: float = 1e-2, check_lines: int = 0,
+                      check_fraction: float = 0.1) -> np.ndarray:
     """Power weights (summing to 1) of candidate lines ``freq_hz`` [Hz] for the D-optimal design of
     the prior ``Ga``'s free parameters; weights below ``drop`` times the largest are set to 0.
 
-    With an output-noise PSD, line ``k``'s information is divided by ``S(f_k)``.
+    With an output-noise PSD, line ``k``'s information is divided by ``S(f_k)``. With
+    ``check_lines``, a fraction ``check_fraction`` of the power goes, evenly, to that many
+    log-spaced candidate lines: a D-optimal design has only a few lines (about as many as the
+    parameters), too few for the fit's minimum and for checking the model across the band.
 
     Examples
     --------
@@ -204,4 +208,10 @@ def d_optimal_weights(model: ModelFile, freq_hz: np.ndarray, psd: Callable[[np.n
         w = w * d / n
         w /= w.sum()
     w = np.where(w >= drop * w.max(), w, 0.0)
-    return w / w.sum()
+    w = w / w.sum()
+    if check_lines:
+        pick = np.unique(np.searchsorted(f, np.geomspace(f[0], f[-1], int(check_lines))).clip(0, f.size - 1))
+        flat = np.zeros(f.size)
+        flat[pick] = 1.0 / pick.size
+        w = (1 - check_fraction) * w + check_fraction * flat
+    return w

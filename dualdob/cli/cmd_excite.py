@@ -99,7 +99,9 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
 
     if experiment != "acceleration":
         raise SpecificationError("--shape-rule d-optimal: only the acceleration experiment (Ga) is supported")
-    w = d_optimal_weights(load_model(path), grid.freq_hz)
+    # 10 % of the power on 8 log-spaced check lines: the fit needs 8 lines, and the model is checked
+    # across the band
+    w = d_optimal_weights(load_model(path), grid.freq_hz, check_lines=8)
     keep = w > 0
     return replace(grid, bins=grid.bins[keep]), np.sqrt(w[keep] / w[keep].max())
 
@@ -134,8 +136,9 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
 @click.option("--shape", "shape_path", default=None, type=click.Path(dir_okay=False),
               help="model.json: shape the line amplitudes by this prior model (--shape-rule).")
 @click.option("--shape-rule", type=click.Choice(["snr", "d-optimal"]), default="snr", show_default=True,
-              help="snr: amplitudes 1/|G|, every output line at the same SNR; d-optimal: power on the few lines "
-                   "that maximise the Fisher information of Ga's parameters (acceleration experiment).")
+              help="snr: amplitudes 1/|G|, every output line at the same SNR; d-optimal: 90 % of the power on the "
+                   "few lines that maximise the Fisher information of Ga's parameters, 10 % on 8 log-spaced check "
+                   "lines (acceleration experiment).")
 @click.option("--steps", "n_steps", type=int, default=None, help="Stepped sine: number of log-spaced steps.")
 @click.option("--settle", "settle_text", default="0.5s", show_default=True, help="Stepped sine: settling time per step.")
 @click.option("--duration", "duration_text", default="20s", show_default=True, help="Chirp: length.")
