@@ -78,8 +78,9 @@ def bench_speed() -> None:
     from dualdob.cli.main import main
 
     period = 2 ** 16 / FS
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"\n2. dualdob excite, 2^16 = 65536 samples per period ({period:g} s at 5 kHz), 1-1000 Hz log:200, "
-          "4 periods, in-process after import")
+          f"4 periods, in-process after import (load average {load} on {os.cpu_count()} cores: wall times scale with it)")
     with tempfile.TemporaryDirectory() as d:
         for fmts in ("h5", "csv,mat,h,h5"):
             times = []
