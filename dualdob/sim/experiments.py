@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
-import scipy.signal
 
 from dualdob.errors import SpecificationError
 from dualdob.lti import Rational
@@ -39,7 +38,7 @@ from .loop import build_loop, noise_sequences, run_setup
 _log = logging.getLogger(__name__)
 
 __all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "stepped_sine", "chirp", "multisine",
-           "ga_paper_form", "velocity_object", "sweep_experiments"]
+           "ga_paper_form", "velocity_object", "sweep_experiments", "play_sweep"]
 
 SWEEP_EXCITATIONS = ("stepped-sine", "chirp", "multisine")
 
@@ -65,47 +64,40 @@ def _check_range(rng: tuple[float, float], fs: float, what: str) -> None:
                                  f"{fs / 2:g} Hz; lower the upper limit")
 
 
+def _signal(e: Any) -> ExcitationSignal:
+    st = e.steps
+    return ExcitationSignal(e.signal, e.fs_hz, e.kind, None if st is None else st.freq_hz,
+                            None if st is None else st.start, None if st is None else st.stop)
+
+
 def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float, *,
                  settle_periods: float = 1.0, settle_s: float = 0.25, measure_periods: int = 4,
                  measure_s: float = 0.4) -> ExcitationSignal:
-    """Log-spaced stepped sine: each step settles ``max(settle_periods/f, settle_s)`` then is
-    analysed over the fewest whole periods lasting ``>= measure_periods/f`` and ``>= measure_s``.
+    """Log-spaced stepped sine (:func:`dualdob.excite.design.stepped_sine`)."""
+    from dualdob.excite.design import stepped_sine as design
 
-    Each step starts at phase 0 at its own first sample.
-    """
-    freqs = np.geomspace(f0, f1, n_steps)
-    parts, starts, stops = [], [], []
-    n = 0
-    for f in freqs:
-        ns = int(math.ceil(max(settle_periods / f, settle_s) * fs))
-        periods = max(measure_periods, int(math.ceil(measure_s * f)))
-        nm = int(math.ceil(periods * fs / f - 1e-9))  # whole periods: never a sample short
-        k = np.arange(ns + nm)
-        parts.append(amplitude * np.sin(2 * np.pi * f * k / fs))
-        starts.append(n + ns)
-        stops.append(n + ns + nm)
-        n += ns + nm
-    return ExcitationSignal(np.concatenate(parts), fs, "stepped-sine", freqs,
-                            np.array(starts, np.int64), np.array(stops, np.int64))
+    return _signal(design(f0, f1, n_steps, amplitude, fs, settle_periods=settle_periods, settle_s=settle_s,
+                          measure_periods=measure_periods, measure_s=measure_s))
 
 
 def chirp(f0: float, f1: float, duration_s: float, amplitude: float, fs: float) -> ExcitationSignal:
-    """Logarithmic chirp from ``f0`` to ``f1`` [Hz] over ``duration_s`` [s]."""
-    t = np.arange(int(round(duration_s * fs))) / fs
-    return ExcitationSignal(amplitude * scipy.signal.chirp(t, f0, duration_s, f1, method="logarithmic"), fs, "chirp")
+    """Logarithmic chirp from ``f0`` to ``f1`` [Hz] over ``duration_s`` [s] (:func:`dualdob.excite.design.chirp`)."""
+    from dualdob.excite.design import chirp as design
+
+    return _signal(design(f0, f1, duration_s, amplitude, fs))
 
 
 def multisine(f0: float, f1: float, period_s: float, n_periods: int, amplitude: float, fs: float,
               *, n_lines: int = 60) -> ExcitationSignal:
     """Schroeder-phased multisine, lines log-spaced on the ``1/period_s`` grid in ``[f0, f1]``,
     scaled so its peak is ``amplitude``, repeated ``n_periods`` times (periodic)."""
+    from dualdob.excite.crest import schroeder_phases, synthesize
+
     df = 1.0 / period_s
     k = np.unique(np.clip(np.round(np.geomspace(f0, f1, n_lines) / df), max(1, math.ceil(f0 / df)), math.floor(f1 / df)))
     N = int(round(period_s * fs))
-    t = np.arange(N) / fs
-    m = np.arange(1, k.size + 1)
-    ph = -np.pi * m * (m - 1) / k.size
-    x = np.sum(np.sin(2 * np.pi * np.outer(k * df, t) + ph[:, None]), axis=0)
+    # sin(w t + ph) = cos(w t + ph - pi/2)
+    x = synthesize(N, k.astype(np.int64), np.ones(k.size), schroeder_phases(np.ones(k.size)) - np.pi / 2)
     x *= amplitude / np.max(np.abs(x))
     return ExcitationSignal(np.tile(x, n_periods), fs, "multisine")
 
@@ -245,6 +237,68 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
               ", ".join(f"{k} {e.input.size / e.fs_hz:.1f} s" for k, e in exps.items()))
     return SweepFile(experiments=exps, truth=_truth(platform, seed, noise, excitation, accel_amplitude_v,
                                                     velocity_amplitude, accel_range_hz, velocity_range_hz))
+
+
+def play_sweep(platform: Platform, skeleton: SweepFile, *, seed: int = 0, noise: bool = True,
+               saturation: bool = False, progress: Callable[[int, int], Any] | None = None) -> SweepFile:
+    """Play the designed inputs of a sweep-file skeleton (``dualdob excite``) on the simulated
+    platform: each experiment as in :func:`sweep_experiments` (acceleration open loop, velocity
+    with the inner loops closed), its ``output`` filled in, the design's period, lines and step
+    windows kept.
+
+    Parameters
+    ----------
+    platform : Platform
+    skeleton : SweepFile
+        Experiments with ``input`` (and no ``output``) at the platform's fast rate.
+    seed, noise :
+        As :func:`sweep_experiments` (experiment ``i`` gets the ``i``-th seed of one ``SeedSequence``).
+    saturation : bool
+        Clip the actuator command at ``platform.actuator.saturation_v`` (the recorded input stays
+        the designed command): a rig whose amplifier saturates.
+    progress : callable, optional
+
+    Raises
+    ------
+    SpecificationError
+        An experiment without an input, or at a rate other than the platform's fast rate.
+    """
+    fs = platform.rates.fast_hz
+    exps = {}
+    total = sum(e.input.size for e in skeleton.experiments.values() if e.input is not None)
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if progress is not None:
+            progress(done[0], total)
+
+    seeds = np.random.SeedSequence(int(seed)).generate_state(max(2, len(skeleton.experiments)))
+    for i, (name, e) in enumerate(skeleton.experiments.items()):
+        if e.input is None:
+            raise SpecificationError(f"{skeleton.source}: /{name} holds no input to play; write one with dualdob excite")
+        if e.fs_hz is None or abs(e.fs_hz - fs) > 1e-9 * fs:
+            raise SpecificationError(f"{skeleton.source}: /{name} is sampled at {e.fs_hz} Hz but the platform's fast "
+                                     f"loop runs at {fs:g} Hz; design the excitation with --fs {fs:g}")
+        mode = "open" if name == "acceleration" else "velocity"
+        setup = build_loop(platform, None, structure="no_dob", mode=mode, saturation=saturation)
+        N = e.input.size
+        na, nw, nth = noise_sequences(platform, N, int(seeds[i]), enabled=noise)
+        z = np.zeros(N)
+        out = run_setup(setup, thd=z, wd=z, ad=z, na=na, nw=nw, nth=nth,
+                        u_ext=e.input if mode == "open" else None, v_ext=e.input if mode == "velocity" else None,
+                        progress=tick)
+        y = out[:, 2] if name == "acceleration" else out[:, 3]
+        exps[name] = replace(e, output=y.copy())
+    first = next(iter(exps.values()))
+    amp = {n: float(np.max(np.abs(e.input))) for n, e in exps.items()}
+    rng = {n: (float(e.excited_bins[0] * e.fs_hz / e.period_samples), float(e.excited_bins[-1] * e.fs_hz / e.period_samples))
+           if e.excited_bins is not None else (math.nan, math.nan) for n, e in exps.items()}
+    truth = _truth(platform, seed, noise, first.excitation, amp.get("acceleration", 0.0), amp.get("velocity", 0.0),
+                   rng.get("acceleration", (math.nan, math.nan)), rng.get("velocity", (math.nan, math.nan)))
+    truth["excitation_file"] = skeleton.source
+    truth["saturation_v"] = float(platform.actuator.saturation_v) if saturation else math.inf
+    return SweepFile(experiments=exps, truth=truth)
 
 
 def _truth(platform: Platform, seed: int, noise: bool, excitation: str, amp_a: float, amp_v: float,
