@@ -5,6 +5,8 @@ Layout::
     /                      attrs: schema="dualdob.sweep", version=1
     /acceleration          attrs: fs [Hz], excitation; input u [V] -> output a [rad/s^2]
         input, output      1-D float datasets, attr units
+        reference          optional 1-D float: the excitation added inside a closed loop
+                           (the plant is then estimated as S_yr/S_ur, sysid.closedloop)
         step_freq [Hz], step_start, step_stop   (stepped sine: analysis window of each step,
                                                  sample indices, stop exclusive)
         frf/freq [Hz], frf/H (complex), frf/coherence, frf/variance   (optional FRF)
@@ -86,6 +88,8 @@ class Experiment:
     step_freq, step_start, step_stop : ndarray or None
         Stepped sine: frequency [Hz] and analysis window [start, stop) of each step.
     frf : FRFData or None
+    reference : ndarray or None
+        Closed-loop record: the reference (excitation) signal, same length as ``input``.
     """
 
     name: str
@@ -99,6 +103,7 @@ class Experiment:
     step_start: np.ndarray | None = None
     step_stop: np.ndarray | None = None
     frf: FRFData | None = None
+    reference: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -138,7 +143,8 @@ def write_sweep(path: str | Path, sweep: SweepFile) -> None:
                     g.attrs["fs"] = float(e.fs_hz)
                 g.attrs["excitation"] = e.excitation
                 _, iu, _, ou = EXPERIMENTS.get(name, ("", "", "", ""))
-                for key, data, units in (("input", e.input, e.input_units or iu), ("output", e.output, e.output_units or ou)):
+                for key, data, units in (("input", e.input, e.input_units or iu), ("output", e.output, e.output_units or ou),
+                                         ("reference", e.reference, e.input_units or iu)):
                     if data is not None:
                         d = g.create_dataset(key, data=np.asarray(data, dtype=float))
                         d.attrs["units"] = units
@@ -270,7 +276,7 @@ def _read_open(f: Any, src: str) -> SweepFile:
             if not has_ts and not has_frf:
                 raise SweepFileError(f"{where}: holds neither time series (input/output) nor an FRF (frf/)")
             fs = None
-            inp = out = sf = s0 = s1 = None
+            inp = out = sf = s0 = s1 = ref = None
             iu = ou = ""
             if has_ts:
                 if exc_ not in EXCITATIONS:
@@ -287,6 +293,9 @@ def _read_open(f: Any, src: str) -> SweepFile:
                 out = _vector(g, "output", where)
                 if inp.size != out.size:
                     raise SweepFileError(f"{where}: input has {inp.size} samples but output has {out.size}; they must match")
+                ref = _vector(g, "reference", where, required=False)
+                if ref is not None and ref.size != inp.size:
+                    raise SweepFileError(f"{where}/reference: {ref.size} samples but input has {inp.size}; they must match")
                 iu = str(g["input"].attrs.get("units", ""))
                 ou = str(g["output"].attrs.get("units", ""))
                 if exc_ == "stepped-sine":
@@ -320,7 +329,8 @@ def _read_open(f: Any, src: str) -> SweepFile:
                     raise SweepFileError(f"{fw}/variance: values must be non-negative")
                 frf = FRFData(fr, H, coh, var)
             exps[name] = Experiment(name=name, fs_hz=fs, excitation=str(exc_ or ""), input=inp, output=out,
-                                    input_units=iu, output_units=ou, step_freq=sf, step_start=s0, step_stop=s1, frf=frf)
+                                    input_units=iu, output_units=ou, step_freq=sf, step_start=s0, step_stop=s1, frf=frf,
+                                    reference=ref)
         if not exps:
             raise SweepFileError(f"{src}: no experiment group; expected /acceleration and/or /velocity")
         truth = _read_truth(f["truth"]) if "truth" in f and isinstance(f["truth"], h5py.Group) else {}

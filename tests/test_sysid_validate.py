@@ -186,7 +186,9 @@ def test_implausible_fit_refused_with_cause_and_force_writes_it(accel_csv, tmp_p
     out = tmp_path / "m.json"
     p = run(str(accel_csv), "--fs", "5000", "--experiment", "velocity", "-o", str(out))
     assert p.returncode == 2 and not out.exists()
-    assert p.stderr.count("\n") == 1 and "chi2/dof" in p.stderr and "--experiment" in p.stderr and "--force" in p.stderr
+    # the slope test sees the acceleration object's +40 dB/decade where a velocity loop is flat
+    assert p.stderr.count("\n") == 1 and "behaves like an acceleration" in p.stderr and "--experiment" in p.stderr \
+        and "--force" in p.stderr
     p = run(str(accel_csv), "--fs", "5000", "--experiment", "velocity", "--force", "-o", str(out))
     assert p.returncode == 0 and out.exists()
     doc = json.loads(out.read_text())

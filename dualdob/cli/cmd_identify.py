@@ -11,8 +11,8 @@ import numpy as np
 
 from dualdob.errors import SpecificationError
 
+from .identify_options import IdentifyOptions, parse_options
 from .options import echo_json, json_option, platform_option
-from .quantities import parse_band, parse_quantity
 
 __all__ = ["command"]
 
@@ -51,8 +51,23 @@ __all__ = ["command"]
 @click.option("--fs", "fs_hz", default=None,
               help="Sampling rate of time series that carry none (CSV, MAT without fs), e.g. 5000 or 5kHz; "
                    "with --frf, for --sampling zoh.")
-@click.option("--input-col", default="0", show_default=True, help="CSV: input column (0-based index or header name).")
-@click.option("--output-col", default="1", show_default=True, help="CSV: output column (0-based index or header name).")
+@click.option("--input-col", default="0", show_default=True,
+              help="CSV: input column (0-based index or header name); with --mimo, a comma-separated list.")
+@click.option("--output-col", default="1", show_default=True,
+              help="CSV: output column (0-based index or header name); with --mimo, a comma-separated list.")
+@click.option("--reference-col", default=None,
+              help="CSV of a closed-loop record: the reference (excitation) column; G is estimated as S_yr/S_ur.")
+@click.option("--output-quantity", type=click.Choice(["acceleration", "velocity", "angle"]), default=None,
+              help="What the output sensor measures (default: the experiment's own, or that of --output-unit); the "
+                   "FRF is multiplied by (j w)^n on the lines to the experiment's object.")
+@click.option("--output-unit", default=None,
+              help="Unit of the output samples: rad, mrad, urad, deg, arcsec, m, mm, um, rad/s, deg/s, m/s, mm/s, "
+                   "rad/s^2, deg/s^2, m/s^2, g, or mV/V with --output-sensitivity.")
+@click.option("--output-sensitivity", default=None, help="A sensor read in volts: its sensitivity, e.g. 100mV/g.")
+@click.option("--mimo", is_flag=True, help="The INPUTs are experiments of one square MIMO system (--input-col and "
+                                            "--output-col list its channels): H = Y U^-1 per line, then --channel.")
+@click.option("--channel", default=None, help="--mimo: OUT,IN (0-based positions in --output-col, --input-col) of the "
+                                              "channel to identify.")
 @click.option("--experiment", type=click.Choice(["acceleration", "velocity"]), default="acceleration", show_default=True,
               help="CSV/FRF: which object the data measure (acceleration: u -> a; velocity: v -> w).")
 @click.option("--excitation", type=click.Choice(["chirp", "multisine", "noise", "stepped-sine"]), default="noise",
@@ -70,14 +85,7 @@ __all__ = ["command"]
                    "auto: zoh for sweep-file time series, none for CSV and FRF input.")
 @click.option("--crosscheck-tol", type=float, default=0.10, show_default=True,
               help="Relative disagreement of the velocity cross-check that triggers a warning.")
-def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as_json: bool, platform_path: str | None,
-            list_only: bool, record: str | None, rsp: str | None, ref: str | None, averages: int | None,
-            var_items: tuple[str, ...],
-            steps_paths: tuple[str, ...], validate_steps: str | None, validate_path: str | None, merge: bool,
-            gp_form: str, force: bool, is_frf: bool,
-            fs_hz: str | None, input_col: str, output_col: str, experiment: str, excitation: str,
-            period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
-            fit_gain: bool, fit_delay: bool, coherence_min: float, sampling: str, crosscheck_tol: float) -> None:
+def command(input_paths: tuple[str, ...], **kw: Any) -> None:
     """Estimate FRFs and fit Ga~ and Gp~ in the paper's forms, with 95 % intervals.
 
     INPUT is a dualdob.sweep HDF5 file (sweep.h5), a UFF 58 file (FRF or time records, ASCII or
@@ -96,82 +104,87 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
       dualdob identify --merge sweep.h5 rig.uff
       dualdob identify robot_arm.dat --fs 100 --excitation multisine --period 1024 --band-ga 5-7
     """
-    from dualdob.modelfile import write_model
-    from dualdob.platform import load_platform
-    from dualdob.sysid import identify
-    from dualdob.sysid.matfile import parse_var_options
-    from dualdob.sysid.sources import InputOptions, describe_input, read_input
+    if kw["list_only"]:
+        from dualdob.sysid.sources import describe_input
 
-    if list_only:
         for p in input_paths:
             for line in describe_input(p):
                 click.echo(line)
         return
-    if len(input_paths) > 1 and not merge:
-        raise SpecificationError(f"{len(input_paths)} inputs given; pass --merge to fit one model to all of them, "
-                                 "or give one file")
-    if plot_path:
-        from dualdob.plotting import check_image_path
+    o = parse_options(input_paths, kw)
+    from dualdob.platform import load_platform
 
-        check_image_path(plot_path)
-    bga = None if band_ga is None else parse_band(band_ga, "--band-ga")
-    bgp = None if band_gp is None else parse_band(band_gp, "--band-gp")
-    if not (0 <= coherence_min < 1):
-        raise SpecificationError(f"--coherence-min: {coherence_min!r} must lie in [0, 1)")
-    if not (crosscheck_tol > 0):
-        raise SpecificationError(f"--crosscheck-tol: {crosscheck_tol!r} must be positive")
-    fix_ta_s = None if fix_ta is None else parse_quantity(fix_ta, "time", "--fix-ta", allow_zero=True)
-    fs = None if fs_hz is None else parse_quantity(fs_hz, "frequency", "--fs")
-    if period_samples is not None and period_samples < 4:
-        raise SpecificationError(f"--period: {period_samples} samples is too short (at least 4)")
-    if is_frf and sampling == "zoh" and fs is None:
-        raise SpecificationError("--sampling zoh with --frf needs --fs (the sample rate the FRF was measured at, Hz)")
+    platform = load_platform(o.platform_path)
+    fitkw = o.fit.identify_kwargs(platform)
+    if o.output is not None:
+        fitkw["outputs"] = {o.read.experiment: o.output}
+    val_src = None
+    if o.validate_path:
+        from dualdob.sysid.sources import read_input
 
-    def col(c: str) -> int | str:
-        return int(c) if c.lstrip("-").isdigit() else c
-
-    if len(steps_paths) not in (0, 1, len(input_paths)):
-        raise SpecificationError(f"--steps given {len(steps_paths)} times for {len(input_paths)} inputs; give it once "
-                                 "for all of them or once per input, in order")
-    steps = list(steps_paths) * len(input_paths) if len(steps_paths) == 1 else list(steps_paths) or [None] * len(input_paths)
-    opt = InputOptions(experiment=experiment, is_frf=is_frf, fs_hz=fs, input_col=col(input_col),
-                       output_col=col(output_col), excitation=excitation, steps=steps[0], record=record, rsp=rsp,
-                       ref=ref, var=parse_var_options(var_items), averages=averages)
-    sources = [read_input(p, replace(opt, steps=st)) for p, st in zip(input_paths, steps)]
-    val_src = read_input(validate_path, replace(opt, steps=validate_steps or steps[0])) if validate_path else None
-    if not all(s.hold_known for s in sources) and sampling == "auto":
-        sampling = "none"          # the hold of a UFF/MAT/text record is unknown
-    platform = load_platform(platform_path)
-    kw: dict[str, Any] = dict(coherence_min=coherence_min, period_samples=period_samples)
-    fitkw: dict[str, Any] = dict(platform=platform, band_ga_hz=bga, band_gp_hz=bgp, fit_gain=fit_gain,
-                                 fit_delay=fit_delay, fix_ta_s=fix_ta_s, sampling=sampling, crosscheck_tol=crosscheck_tol,
-                                 gp_form=gp_form, force=force, **kw)
-    assumptions = dict(sources[0].info) if len(sources) == 1 else {f"input {i}": s.info for i, s in enumerate(sources)}
-    if len(sources) == 1:
-        res = identify(sources[0].sweep, assumptions=assumptions, **fitkw)
-        merge_doc = None
-    else:
-        res, merge_doc = _merged(sources, fitkw, assumptions)
-    model = res.model
-    diag = dict(model.diagnostics)
-    if merge_doc is not None:
-        diag["merge"] = merge_doc
+        val_src = read_input(o.validate_path, replace(o.read, steps=o.validate_steps or o.steps[0]))
+    res, diag = _identified(o, fitkw)
     if val_src is not None:
         from dualdob.sysid.frf import estimate_frf
         from dualdob.sysid.validate import validate
 
+        kw = {k: fitkw[k] for k in ("coherence_min", "period_samples")}
         vfrf = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
-        diag["validation"] = validate(model, val_src.sweep, vfrf, source=str(validate_path))
-    model = replace(model, diagnostics=diag)
+        diag["validation"] = validate(res.model, val_src.sweep, vfrf, source=str(o.validate_path))
+    model = replace(res.model, diagnostics=diag)
     res = replace(res, model=model)
-    if plot_path:
+    _write(o, res, model, diag, platform.name)
+
+
+def _identified(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """Read the INPUTs and identify: one record, several merged, or a MIMO channel."""
+    from dualdob.sysid import identify
+    from dualdob.sysid.sources import read_input
+
+    if o.mimo is not None:
+        return _mimo(o, fitkw)
+    sources = [read_input(p, replace(o.read, steps=st)) for p, st in zip(o.input_paths, o.steps)]
+    hold = all(s.hold_known for s in sources)
+    assumptions = dict(sources[0].info) if len(sources) == 1 else {f"input {i}": s.info for i, s in enumerate(sources)}
+    if len(sources) == 1:
+        res = identify(sources[0].sweep, assumptions=assumptions, hold_known=hold, **fitkw)
+        return res, dict(res.model.diagnostics)
+    res, merge_doc = _merged(sources, {**fitkw, "hold_known": hold}, assumptions)
+    return res, {**res.model.diagnostics, "merge": merge_doc}
+
+
+def _mimo(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """``--mimo``: ``H = Y U^-1`` per line over the INPUTs, then the chosen channel is identified."""
+    from dualdob.sweepfile import Experiment, SweepFile
+    from dualdob.sysid import identify
+    from dualdob.sysid.mimo import mimo_channel, mimo_frf
+    from dualdob.sysid.sources import read_mimo_record
+
+    m = o.mimo
+    assert m is not None
+    recs = [read_mimo_record(p, o.read, m.input_cols, m.output_cols) for p in o.input_paths]
+    M = mimo_frf(recs, period_samples=o.fit.period_samples)
+    exp = o.read.experiment
+    E = mimo_channel(M, m.channel[0], m.channel[1], exp)
+    sweep = SweepFile({exp: Experiment(exp, recs[0].fs_hz, o.read.excitation)}, source=" + ".join(o.input_paths))
+    info = {"format": "MIMO experiments", "channel": {"output": m.channel[0], "input": m.channel[1]},
+            "condition_number_of_U": [float(M.cond.min()), float(M.cond.max())], "n_snapshots": M.n_snapshots}
+    res = identify(sweep, frfs={exp: E}, assumptions=info, hold_known=False, **fitkw)
+    return res, dict(res.model.diagnostics)
+
+
+def _write(o: IdentifyOptions, res: Any, model: Any, diag: dict[str, Any], platform_name: str) -> None:
+    """model.json, the plot, and the text or JSON summary."""
+    from dualdob.modelfile import write_model
+
+    if o.dest.plot_path:
         from dualdob.sysid.plot import plot_fit
 
-        plot_fit(plot_path, res)
-    write_model(output, model)
-    if as_json:
+        plot_fit(o.dest.plot_path, res)
+    write_model(o.dest.output, model)
+    if o.dest.as_json:
         from dualdob.modelfile import MODEL_SCHEMA
-        doc = {"schema": MODEL_SCHEMA, "output": output, "warnings": res.warnings}
+        doc = {"schema": MODEL_SCHEMA, "output": o.dest.output, "warnings": res.warnings}
         for n in ("Ga", "Gp"):
             m = getattr(model, n)
             if m is not None:
@@ -182,7 +195,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
         doc["diagnostics"] = diag
         echo_json(doc)
         return
-    _print_text(res, input_paths, platform.name, output, plot_path, diag)
+    _print_text(res, o.input_paths, platform_name, o.dest.output, o.dest.plot_path, diag)
 
 
 def _quiet(fit: Any, *args: Any, **kw: Any) -> Any:
@@ -242,6 +255,16 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
             click.echo(f"    excluded {ex['freq_hz']:.4g} Hz: {ex['reason']}")
         if len(E.excluded) > 5:
             click.echo(f"    ... {len(E.excluded) - 5} more in {output}")
+    for name, oq in diag.get("output_quantity", {}).items():
+        st = oq.get("slope_test")
+        if oq.get("quantity") != name or oq.get("scale_to_si") != 1.0:
+            click.echo(f"{name}: output {oq['quantity']} in {oq['unit']}, converted to the {name} object on the lines")
+        if st:
+            click.echo(f"    slope test: {st['slope_decades_per_decade']:+.2f} decades/decade over {st['band_hz'][0]:.3g}-"
+                       f"{st['band_hz'][1]:.3g} Hz: behaves like {st['likely']}")
+    smp = diag.get("sampling")
+    if smp and smp.get("requested") == "auto" and not smp.get("hold_known"):
+        click.echo(f"sampling: {smp['why']}")
     for n in ("Ga", "Gp"):
         m = getattr(model, n)
         if m is None:

@@ -49,7 +49,7 @@ from dualdob.sweepfile import Experiment, FRFData
 
 from .errors import IdentificationError
 
-__all__ = ["FRFEstimate", "estimate_frf", "rails", "H1_OVERLAP_FACTOR"]
+__all__ = ["FRFEstimate", "estimate_frf", "rails", "H1_OVERLAP_FACTOR", "default_nperseg", "log_thin"]
 
 H1_OVERLAP_FACTOR = 1.056
 
@@ -62,7 +62,8 @@ class FRFEstimate:
     ----------
     experiment : str
     method : str
-        ``"stepped-sine"``, ``"h1"`` or ``"file"`` (taken from the file's FRF group).
+        ``"stepped-sine"``, ``"h1"``, ``"periodic"``, ``"indirect"`` (closed loop), ``"mimo"`` (a
+        channel of :mod:`dualdob.sysid.mimo`) or ``"file"`` (taken from the file's FRF group).
     freq_hz, H, variance, coherence : ndarray
         Lines kept [Hz]; response; variance of ``H`` (``E|H - E H|^2``, None if unknown);
         coherence (None for stepped sine).
@@ -102,6 +103,25 @@ def rails(x: np.ndarray, clip_run: int = 3) -> tuple[float | None, float | None]
         runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
         out.append(v if runs.max() >= clip_run else None)
     return out[0], out[1]
+
+
+def default_nperseg(n_samples: int) -> int:
+    """Welch segment length [samples] for a record of ``n_samples``: the largest power of 2 <= N/8
+    (at least 15 half-overlapped segments), between 16 and 65536.
+
+    Examples
+    --------
+    >>> default_nperseg(100_000)
+    8192
+    """
+    return min(1 << max(4, int(math.floor(math.log2(max(n_samples // 8, 16))))), 1 << 16)
+
+
+def log_thin(freq_hz: np.ndarray, max_lines: int) -> np.ndarray:
+    """Indices of at most ``max_lines`` of the increasing ``freq_hz``, nearest to log-spaced targets."""
+    f = np.asarray(freq_hz, float)
+    targets = np.geomspace(f[0], f[-1], max_lines)
+    return np.unique(np.searchsorted(f, targets).clip(0, f.size - 1))
 
 
 def _sine_fit(x: np.ndarray, n0: int, w_per_sample: float) -> tuple[complex, float]:
@@ -164,8 +184,7 @@ def _h1(e: Experiment, nperseg: int | None, coherence_min: float, max_lines: int
     u, y = e.input, e.output
     N = u.size
     if nperseg is None:
-        nperseg = 1 << max(4, int(math.floor(math.log2(max(N // 8, 16)))))
-        nperseg = min(nperseg, 1 << 16)
+        nperseg = default_nperseg(N)
     if nperseg > N:
         raise IdentificationError(f"{e.name}: record of {N} samples is shorter than one Welch segment ({nperseg}); "
                                   "record longer or lower nperseg")
@@ -212,8 +231,7 @@ def _h1(e: Experiment, nperseg: int | None, coherence_min: float, max_lines: int
     ex = [{"freq_hz": float(f[i]), "reason": f"low coherence {coh[i]:.2f} < {coherence_min:g}"} for i in idx[low]]
     idx = idx[~low]
     if idx.size > max_lines:
-        targets = np.geomspace(f[idx[0]], f[idx[-1]], max_lines)
-        pick = np.unique(np.searchsorted(f[idx], targets).clip(0, idx.size - 1))
+        pick = log_thin(f[idx], max_lines)
         notes.append(f"{idx.size} good lines thinned to {pick.size} log-spaced lines (max_lines)")
         idx = idx[pick]
     return FRFEstimate(e.name, "h1", f[idx], H[idx], var[idx], coh[idx], np.full(idx.size, n), tuple(ex), tuple(notes))
@@ -320,6 +338,10 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         Period of a periodic (multisine, periodic sweep) excitation [samples]: use the periodic
         DFT estimator instead of H1.
 
+    An experiment with a ``reference`` (a closed-loop record) is estimated by
+    :func:`dualdob.sysid.closedloop.indirect_frf` (``S_yr / S_ur``) instead of H1 or the periodic
+    estimator; a stepped sine keeps its sine correlation, which the noise does not bias.
+
     Raises
     ------
     IdentificationError
@@ -345,6 +367,11 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
         if e.step_freq is None or e.step_start is None or e.step_stop is None:
             raise IdentificationError(f"{e.name}: stepped-sine data without step_freq/step_start/step_stop")
         return _stepped_sine(e, max_blocks, clip_run, detect_clipping)
+    if e.reference is not None:
+        from .closedloop import indirect_frf  # closedloop builds on this module's records
+
+        return indirect_frf(e, nperseg=nperseg, period_samples=period_samples, coherence_min=coherence_min,
+                            min_input_db=min_input_db, max_lines=max_lines)
     if period_samples is not None:
         if int(period_samples) < 4:
             raise IdentificationError(f"{e.name}: period of {period_samples} samples is too short")

@@ -26,6 +26,17 @@ from .fit import clean_json, fit_ga
 from .frf import FRFEstimate, estimate_frf
 from .gpform import fit_gp_form
 from .plausibility import LIKELY_CAUSE, implausibility
+from .quantity import (
+    EXPERIMENT_QUANTITY,
+    OutputQuantity,
+    accel_slopes,
+    check_quantity,
+    conversion_order,
+    output_quantity,
+    to_object,
+    velocity_slopes,
+)
+from .sampling import resolve_sampling
 from .synthetic import velocity_object
 
 _log = logging.getLogger(__name__)
@@ -111,7 +122,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
              fix_ta_s: float | None = None, sampling: str = "auto", coherence_min: float = 0.5,
              period_samples: int | None = None, crosscheck_tol: float = 0.10, nperseg: int | None = None,
              assumptions: Mapping[str, Any] | None = None, gp_form: str = "lag2", force: bool = False,
-             frfs: Mapping[str, FRFEstimate] | None = None) -> Identification:
+             frfs: Mapping[str, FRFEstimate] | None = None, outputs: Mapping[str, OutputQuantity] | None = None,
+             hold_known: bool = True) -> Identification:
     """Identify ``Ga~`` (from ``/acceleration``) and ``Gp~`` (from ``/velocity``) of a sweep.
 
     Parameters
@@ -129,9 +141,9 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     sampling : {"auto", "zoh", "none"}
         ``zoh``: fit the zero-order-hold sampled response of ``Ga~`` at the experiment's ``fs``
         (DAC-driven plant, sampled accelerometer); ``none``: the continuous ``Ga~(j w)``;
-        ``auto``: ``zoh`` when the FRF comes from time series, ``none`` for FRF input (the
-        command line passes ``none`` for text time series unless ``--sampling zoh``: their hold
-        is unknown).
+        ``auto``: :func:`~dualdob.sysid.sampling.resolve_sampling` (``zoh`` for time series whose
+        hold is known, and whenever the fit band reaches a tenth of the Nyquist rate; the choice
+        and its reason go to ``diagnostics["sampling"]``).
     coherence_min, period_samples, nperseg : see :func:`estimate_frf`.
     crosscheck_tol : float
         Largest relative disagreement of the cross-check before a warning.
@@ -146,6 +158,15 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         FRF estimates to fit instead of estimating them from ``sweep`` (e.g. merged experiments,
         :func:`dualdob.sysid.merge.merge_frfs`); ``sweep`` then only gives the sampling rate,
         truth and source.
+    outputs : mapping of str to OutputQuantity, optional
+        What the output of an experiment measures when it is not the experiment's own quantity
+        (``--output-quantity``, ``--output-unit``): its lines are converted to the object's
+        (:func:`dualdob.sysid.quantity.to_object`; through a zero-order hold the hold is divided
+        out and ``Ga~`` fitted as continuous). Every experiment's lines pass the slope test
+        (:func:`~dualdob.sysid.quantity.check_quantity`) first.
+    hold_known : bool
+        The time series were recorded with a DAC-held input (a sweep file); False for files
+        that do not say (UFF, MAT, text).
 
     Raises
     ------
@@ -170,23 +191,59 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     for name, E in frfs.items():
         diag["frf"][name] = {"method": E.method, "n_lines": int(E.freq_hz.size), "n_excluded": len(E.excluded),
                              "notes": list(E.notes)}
+    bands = {"acceleration": band_ga_hz, "velocity": band_gp_hz}
+    quantity_forced: list[str] = []
+    for name, E in frfs.items():
+        target = EXPERIMENT_QUANTITY.get(name, name)
+        oq = (outputs or {}).get(name) or output_quantity(target)
+        f, H = np.asarray(E.freq_hz, float), np.asarray(E.H)
+        if bands.get(name) is not None:
+            m = (f >= bands[name][0]) & (f <= bands[name][1])
+            f, H = f[m], H[m]
+        slopes = (lambda below: accel_slopes("paper", below_resonance=below)) if name == "acceleration" \
+            else (lambda below: velocity_slopes(below_resonance=below))
+        try:
+            st = check_quantity(f, H, oq.quantity, slopes, target=target,
+                                structure="the paper's form" if name == "acceleration" else "a closed velocity loop")
+        except IdentificationError as exc:
+            if not force:
+                raise IdentificationError(f"{exc}; --force fits it anyway") from None
+            quantity_forced.append(str(exc))
+            st = None
+        diag.setdefault("output_quantity", {})[name] = {**oq.to_json(), "slope_test": None if st is None else st.to_json()}
+    zoh_why = ""
     if "acceleration" in frfs:
         e = sweep.experiments["acceleration"]
         from_ts = e.input is not None and e.fs_hz is not None and frfs["acceleration"].method not in ("file", "merged")
-        use_zoh = sampling == "zoh" or (sampling == "auto" and from_ts)
-        if use_zoh and not e.fs_hz:
-            raise IdentificationError("--sampling zoh needs the rate the acceleration data were sampled at; pass --fs HZ")
+        fa = np.asarray(frfs["acceleration"].freq_hz, float)
+        top = float(band_ga_hz[1]) if band_ga_hz is not None else (float(fa.max()) if fa.size else 0.0)
+        use_zoh, zoh_why = resolve_sampling(sampling, from_ts=from_ts, hold_known=hold_known, fs_hz=e.fs_hz,
+                                            band_top_hz=top)
+        diag["sampling"] = {"zoh": use_zoh, "requested": sampling, "hold_known": bool(hold_known and from_ts),
+                            "why": zoh_why}
+        oq = (outputs or {}).get("acceleration")
+        if oq is not None:
+            # through a hold, a converted output leaves the continuous object (sysid.quantity)
+            dehold = use_zoh and conversion_order("acceleration", oq.quantity) != 0
+            frfs["acceleration"] = to_object(frfs["acceleration"], oq, "acceleration",
+                                             hold_fs_hz=float(e.fs_hz) if dehold else None)
+            if dehold:
+                use_zoh = False
+                diag["sampling"]["why"] = zoh_why = (f"{zoh_why}; the {oq.quantity} lines, converted, were divided by the "
+                                                     f"hold kernel and fitted as continuous")
         with collect_warnings() as got:
             ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
                         sampling_hz=float(e.fs_hz) if use_zoh else None)
         warns += got
     if ga is not None:
         _log.info("Ga fit: %s", ", ".join(f"{k}={p.value:.6g}" for k, p in ga.params.items()))
+    if "velocity" in frfs and (outputs or {}).get("velocity") is not None:
+        frfs["velocity"] = to_object(frfs["velocity"], outputs["velocity"], "velocity")
     if "velocity" in frfs:
         with collect_warnings() as got:
             gp = fit_gp_form(frfs["velocity"], form=gp_form, fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz)
         warns += got
-    forced: list[str] = []
+    forced: list[str] = list(quantity_forced)
     for nm, m, exp in (("Ga", ga, "acceleration"), ("Gp", gp, "velocity")):
         if m is None:
             continue

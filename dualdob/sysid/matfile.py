@@ -16,6 +16,9 @@ key             default name        meaning
                                     (0-based sample indices, stop exclusive)
 ==============  ==================  ===============================================================
 
+``NAME:COL`` takes column ``COL`` (0-based) of a matrix variable (``--var input=data:0 --var
+output=data:3``); a column out of range is an error naming the variable's shape.
+
 A file holding ``freq`` and ``frf`` is read as an FRF, otherwise as time series. v7.3 stores
 MATLAB arrays transposed and complex numbers as a compound of ``real``/``imag``; both are
 undone. A missing variable, a complex one where a real one is needed, a non-vector or a
@@ -35,7 +38,7 @@ from dualdob.sweepfile import EXPERIMENTS, Experiment, FRFData
 
 from .steps import check_steps
 
-__all__ = ["DEFAULT_VARS", "read_mat_variables", "describe_mat", "mat_experiment", "parse_var_options", "write_mat73"]
+__all__ = ["DEFAULT_VARS", "split_column", "read_mat_variables", "describe_mat", "mat_experiment", "parse_var_options", "write_mat73"]
 
 DEFAULT_VARS = {"input": "u", "output": "y", "fs": "fs", "freq": "f", "frf": "H", "coherence": "coh",
                 "variance": "Hvar", "steps": "steps"}
@@ -59,6 +62,33 @@ def parse_var_options(items: Sequence[str]) -> dict[str, str]:
             raise SweepFileError(f"--var: unknown key {key!r}; keys are {', '.join(DEFAULT_VARS)}")
         out[key] = name
     return out
+
+
+def split_column(spec: str) -> tuple[str, int | None]:
+    """``"U:2"`` -> ``("U", 2)`` (column 2, 0-based, of the matrix ``U``); ``"u"`` -> ``("u", None)``.
+
+    MATLAB names cannot hold a colon, so a trailing ``:N`` always means a column.
+
+    Raises
+    ------
+    SweepFileError
+        A suffix that is not a non-negative integer.
+
+    Examples
+    --------
+    >>> split_column("omega:1"), split_column("u")
+    (('omega', 1), ('u', None))
+    """
+    name, sep, col = str(spec).rpartition(":")
+    if not sep:
+        return str(spec), None
+    if not col.strip().isdigit():
+        raise SweepFileError(f"--var: {spec!r}: the part after ':' must be a column number (0-based), e.g. {name}:0")
+    return name, int(col)
+
+
+def _has(v: Mapping[str, np.ndarray], names: Mapping[str, str], key: str) -> bool:
+    return split_column(names[key])[0] in v
 
 
 def _is_v73(path: Path) -> bool:
@@ -123,7 +153,7 @@ def describe_mat(path: str | Path) -> list[str]:
 
 def _get(src: str, v: Mapping[str, np.ndarray], names: Mapping[str, str], key: str, *, real: bool = True,
          scalar: bool = False, required: bool = True, matrix: bool = False) -> np.ndarray | None:
-    name = names[key]
+    name, col = split_column(names[key])
     if name not in v:
         if not required:
             return None
@@ -131,6 +161,14 @@ def _get(src: str, v: Mapping[str, np.ndarray], names: Mapping[str, str], key: s
         raise SweepFileError(f"{src}: no variable {name!r} ({key}); the file holds: {have}; "
                              f"name it with --var {key}=NAME")
     a = np.asarray(v[name])
+    if col is not None:
+        if a.ndim != 2:
+            raise SweepFileError(f"{src}: --var {key}={name}:{col}: {name!r} has shape {a.shape}, not a matrix; "
+                                 f"drop :{col}")
+        if not (0 <= col < a.shape[1]):
+            raise SweepFileError(f"{src}: --var {key}={name}:{col}: column out of range; {name!r} is "
+                                 f"{a.shape[0]}x{a.shape[1]} (columns 0-{a.shape[1] - 1})")
+        a = a[:, col]
     if real and np.iscomplexobj(a):
         if np.any(np.imag(a) != 0):
             raise SweepFileError(f"{src}: variable {name!r} ({key}) is complex where a real one is needed; "
@@ -188,7 +226,7 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
     names = {**DEFAULT_VARS, **dict(var or {})}
     v = read_mat_variables(path)
     _, iu, _, ou = EXPERIMENTS[experiment]
-    if names["freq"] in v or names["frf"] in v:
+    if _has(v, names, "freq") or _has(v, names, "frf"):
         f = _get(src, v, names, "freq")
         H = _get(src, v, names, "frf", real=False)
         if H.size != f.size:
@@ -206,12 +244,12 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
             raise SweepFileError(f"{src}: {names['variance']!r} (variance) must be non-negative")
         e = Experiment(experiment, fs_hz, "", frf=FRFData(f, H, coh, var_), input_units=iu, output_units=ou)
         return e, {"format": "MAT FRF", "variables": {k: names[k] for k in ("freq", "frf", "coherence", "variance")
-                                                      if names[k] in v}}
+                                                      if _has(v, names, k)}}
     u = _get(src, v, names, "input")
     y = _get(src, v, names, "output")
     if u.size != y.size:
         raise SweepFileError(f"{src}: {names['input']!r} has {u.size} samples but {names['output']!r} has {y.size}")
-    if names["fs"] in v:
+    if _has(v, names, "fs"):
         fs = float(_get(src, v, names, "fs", scalar=True))
         fs_from = f"variable {names['fs']!r}"
     elif fs_hz is not None:
@@ -226,7 +264,7 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
             from .steps import read_step_table
 
             table = read_step_table(steps, fs, u.size)
-        elif names["steps"] in v:
+        elif _has(v, names, "steps"):
             t = _get(src, v, names, "steps", matrix=True)
             table = check_steps(src, (t[:, 0], t[:, 1], t[:, 2]), fs, u.size)
         else:
@@ -235,7 +273,7 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
         kw = dict(zip(("step_freq", "step_start", "step_stop"), table))
     e = Experiment(experiment, fs, excitation, input=u, output=y, input_units=iu, output_units=ou, **kw)
     return e, {"format": "MAT time series", "fs_from": fs_from,
-               "variables": {k: names[k] for k in ("input", "output", "fs", "steps") if names[k] in v}}
+               "variables": {k: names[k] for k in ("input", "output", "fs", "steps") if _has(v, names, k)}}
 
 
 def write_mat73(path: str | Path, variables: dict[str, np.ndarray]) -> None:

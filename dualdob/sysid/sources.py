@@ -19,13 +19,16 @@ is refused before reading, naming what it is and which command takes it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
 
-__all__ = ["InputOptions", "Source", "read_input", "describe_input", "IDENTIFY_KINDS"]
+if TYPE_CHECKING:
+    from .mimo import MimoRecord
+
+__all__ = ["InputOptions", "Source", "read_input", "read_mimo_record", "describe_input", "IDENTIFY_KINDS"]
 
 IDENTIFY_KINDS = {"sweep", "table", "uff", "mat5", "mat73"}
 
@@ -46,6 +49,7 @@ class InputOptions:
     ref: str | None = None
     var: dict[str, str] = field(default_factory=dict)
     averages: int | None = None
+    reference_col: int | str | None = None
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,9 @@ def _refuse_options_of_other_formats(path: str, kind: str, opt: InputOptions) ->
 
     if kind not in ("mat5", "mat73") and opt.var and dict(opt.var) != DEFAULT_VARS:
         raise SpecificationError(f"--var: a MATLAB option, but {path} is not a .mat file; drop it")
+    if opt.reference_col is not None and (kind != "table" or opt.is_frf):
+        raise SpecificationError(f"--reference-col: a column of a text time series, but {path} is not one; a sweep file "
+                                 "carries its reference as the dataset 'reference' of the experiment's group")
 
 
 def read_input(path: str, opt: InputOptions) -> Source:
@@ -117,11 +124,57 @@ def read_input(path: str, opt: InputOptions) -> Source:
         e = Experiment(opt.experiment, opt.fs_hz, "", frf=frf, input_units=iu, output_units=ou)
         return Source(SweepFile({opt.experiment: e}, source=path), k, {"format": "FRF table"}, False)
     e = read_csv_timeseries(path, opt.fs_hz, opt.input_col, opt.output_col, opt.experiment,
-                            excitation=opt.excitation, steps=opt.steps)
+                            excitation=opt.excitation, steps=opt.steps, reference_col=opt.reference_col)
     return Source(SweepFile({opt.experiment: e}, source=path), k,
                   {"format": "text time series", "fs_hz": f"{opt.fs_hz:g} Hz, given with --fs (a text file carries "
                                                          "no sample rate)",
                    **({"steps": opt.steps} if opt.steps else {})}, False)
+
+
+def read_mimo_record(path: str, opt: InputOptions, input_cols: Sequence[int | str],
+                     output_cols: Sequence[int | str]) -> MimoRecord:
+    """One experiment of a MIMO system: the input and output channels of a text table (columns by
+    index or header name) or of a MAT-file (``--var input=U --var output=Y``: matrices with one
+    column per channel).
+
+    Raises
+    ------
+    DualdobInputError
+        Another kind of file, a missing column or variable, no sample rate.
+    """
+    from dualdob.errors import SpecificationError
+    from dualdob.sniff import expect
+
+    from .mimo import MimoRecord
+
+    k = expect(path, {"table", "mat5", "mat73"}, "identify --mimo").kind
+    if k == "table":
+        from .readers import read_table, table_column
+
+        if opt.fs_hz is None:
+            raise SpecificationError(f"{path}: --mimo with a text table needs --fs (a text file carries no sample rate)")
+        t = read_table(path, min_columns=2)
+        u = np.column_stack([table_column(t, c, "--input-col") for c in input_cols])
+        y = np.column_stack([table_column(t, c, "--output-col") for c in output_cols])
+        return MimoRecord(float(opt.fs_hz), u, y, path)
+    from .matfile import DEFAULT_VARS, read_mat_variables
+
+    v = read_mat_variables(path)
+    names = {**DEFAULT_VARS, **dict(opt.var)}
+
+    def matrix(key: str) -> np.ndarray:
+        if names[key] not in v:
+            raise SpecificationError(f"{path}: no variable {names[key]!r} ({key}); the file holds {', '.join(v)}; name "
+                                     f"it with --var {key}=NAME (a matrix, one column per channel)")
+        a = np.real_if_close(np.asarray(v[names[key]], float))
+        a = np.atleast_2d(a)
+        return a if a.shape[0] >= a.shape[1] else a.T       # channels are fewer than samples
+    fs = opt.fs_hz
+    if names["fs"] in v:
+        fs = float(np.asarray(v[names["fs"]]).ravel()[0])
+    if fs is None:
+        raise SpecificationError(f"{path}: no sampling-rate variable {names['fs']!r}; name it with --var fs=NAME or pass --fs")
+    return MimoRecord(float(fs), matrix("input"), matrix("output"), path)
 
 
 def describe_input(path: str) -> list[str]:
