@@ -117,6 +117,40 @@ def cross_check(Ga: Any, Ca: Any, Cv: Any, velocity: FRFEstimate, *, tol: float 
                       float(tol), bool(rel[k] <= tol))
 
 
+def _quantity_tests(frfs: Mapping[str, FRFEstimate], outputs: Mapping[str, OutputQuantity],
+                    band_ga_hz: tuple[float, float] | None, band_gp_hz: tuple[float, float] | None, sampled: bool,
+                    force: bool) -> tuple[dict[str, Any], list[str]]:
+    """The slope test of every experiment's lines in its band (:func:`~dualdob.sysid.quantity.check_quantity`):
+    its record per experiment, and the refusals that ``force`` turned into warnings."""
+    bands = {"acceleration": band_ga_hz, "velocity": band_gp_hz}
+    doc: dict[str, Any] = {}
+    forced: list[str] = []
+    for name, E in frfs.items():
+        target = EXPERIMENT_QUANTITY.get(name, name)
+        oq = outputs.get(name) or output_quantity(target)
+        f, H = np.asarray(E.freq_hz, float), np.asarray(E.H)
+        band = bands.get(name)
+        if band is not None:
+            m = (f >= band[0]) & (f <= band[1])
+            f, H = f[m], H[m]
+        if name == "acceleration":
+            def slopes(below: bool) -> tuple[float, ...]:
+                return accel_slopes("paper", below_resonance=below, sampled=sampled)
+        else:
+            def slopes(below: bool) -> tuple[float, ...]:
+                return velocity_slopes(below_resonance=below)
+        try:
+            st = check_quantity(f, H, oq.quantity, slopes, target=target,
+                                structure="the paper's form" if name == "acceleration" else "a closed velocity loop")
+        except IdentificationError as exc:
+            if not force:
+                raise IdentificationError(f"{exc}; --force fits it anyway") from None
+            forced.append(str(exc))
+            st = None
+        doc[name] = {**oq.to_json(), "slope_test": None if st is None else st.to_json()}
+    return doc, forced
+
+
 def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float, float] | None = None,
              band_gp_hz: tuple[float, float] | None = None, fit_gain: bool = False, fit_delay: bool = False,
              fix_ta_s: float | None = None, sampling: str = "auto", coherence_min: float = 0.5,
@@ -191,27 +225,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     for name, E in frfs.items():
         diag["frf"][name] = {"method": E.method, "n_lines": int(E.freq_hz.size), "n_excluded": len(E.excluded),
                              "notes": list(E.notes)}
-    bands = {"acceleration": band_ga_hz, "velocity": band_gp_hz}
-    quantity_forced: list[str] = []
-    for name, E in frfs.items():
-        target = EXPERIMENT_QUANTITY.get(name, name)
-        oq = (outputs or {}).get(name) or output_quantity(target)
-        f, H = np.asarray(E.freq_hz, float), np.asarray(E.H)
-        if bands.get(name) is not None:
-            m = (f >= bands[name][0]) & (f <= bands[name][1])
-            f, H = f[m], H[m]
-        slopes = (lambda below: accel_slopes("paper", below_resonance=below)) if name == "acceleration" \
-            else (lambda below: velocity_slopes(below_resonance=below))
-        try:
-            st = check_quantity(f, H, oq.quantity, slopes, target=target,
-                                structure="the paper's form" if name == "acceleration" else "a closed velocity loop")
-        except IdentificationError as exc:
-            if not force:
-                raise IdentificationError(f"{exc}; --force fits it anyway") from None
-            quantity_forced.append(str(exc))
-            st = None
-        diag.setdefault("output_quantity", {})[name] = {**oq.to_json(), "slope_test": None if st is None else st.to_json()}
-    zoh_why = ""
+    use_zoh, e = False, None
     if "acceleration" in frfs:
         e = sweep.experiments["acceleration"]
         from_ts = e.input is not None and e.fs_hz is not None and frfs["acceleration"].method not in ("file", "merged")
@@ -221,6 +235,12 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                                             band_top_hz=top)
         diag["sampling"] = {"zoh": use_zoh, "requested": sampling, "hold_known": bool(hold_known and from_ts),
                             "why": zoh_why}
+    # data with a rate may be held and sampled: their aliases count in the slope test
+    sampled = bool(e is not None and e.fs_hz)
+    diag["output_quantity"], quantity_forced = _quantity_tests(frfs, outputs or {}, band_ga_hz, band_gp_hz, sampled,
+                                                               force)
+    if "acceleration" in frfs:
+        assert e is not None
         oq = (outputs or {}).get("acceleration")
         if oq is not None:
             # through a hold, a converted output leaves the continuous object (sysid.quantity)
@@ -229,8 +249,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                                              hold_fs_hz=float(e.fs_hz) if dehold else None)
             if dehold:
                 use_zoh = False
-                diag["sampling"]["why"] = zoh_why = (f"{zoh_why}; the {oq.quantity} lines, converted, were divided by the "
-                                                     f"hold kernel and fitted as continuous")
+                diag["sampling"]["why"] += (f"; the {oq.quantity} lines, converted, were divided by the hold kernel and "
+                                            "fitted as continuous")
         with collect_warnings() as got:
             ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
                         sampling_hz=float(e.fs_hz) if use_zoh else None)

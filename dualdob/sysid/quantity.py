@@ -57,7 +57,7 @@ from .frf import FRFEstimate
 
 __all__ = ["QUANTITIES", "UNITS", "OutputQuantity", "output_quantity", "conversion_order", "hold_kernel",
            "to_object", "alias_bound", "SlopeTest", "low_frequency_slope", "accel_slopes", "velocity_slopes", "check_quantity",
-           "EXPERIMENT_QUANTITY", "STRAIGHT_RMS_DECADES"]
+           "EXPERIMENT_QUANTITY", "STRAIGHT_SLOPE_CHANGE"]
 
 #: Order of each quantity (the power of ``s`` from angle).
 QUANTITIES = {"angle": 0, "velocity": 1, "acceleration": 2}
@@ -78,8 +78,9 @@ UNITS: dict[str, tuple[str, float, str]] = {
     "g": ("acceleration", _G0, "m/s^2"),
 }
 _VOLTS = {"V": 1.0, "mV": 1e-3}
-#: The lowest lines count as one asymptote while a line in log-log fits them to this rms (1 dB).
-STRAIGHT_RMS_DECADES = 0.05
+#: The lowest lines count as one asymptote while the slope of their lower half differs from
+#: theirs by at most this [decades per decade] (a quarter of the spacing between quantities).
+STRAIGHT_SLOPE_CHANGE = 0.25
 
 
 @dataclass(frozen=True)
@@ -283,15 +284,15 @@ class SlopeTest:
 
 
 def low_frequency_slope(freq_hz: np.ndarray, H: np.ndarray, *, min_span: float = 1.5,
-                        max_rms_decades: float = STRAIGHT_RMS_DECADES) -> tuple[float, float, float, int, bool] | None:
+                        max_change: float = STRAIGHT_SLOPE_CHANGE) -> tuple[float, float, float, int, bool] | None:
     """Slope of ``log10 |H|`` over the straight part of the lowest decade: ``(slope, f_lo, f_hi, n, bent)``.
 
-    The lines of ``[f_lo, 10 f_lo]`` are fitted by a line in log-log; while its rms residual
-    exceeds ``max_rms_decades`` (a resonance inside bends it), the highest line is dropped.
-    ``bent`` says that happened: the response bends above the straight part, which is then the
-    asymptote below the first resonance; when it does not, the decade may as well lie above a
-    resonance. None when fewer than 2 lines or a span below ``min_span`` (a factor of
-    frequency) remain.
+    The lines of ``[f_lo, f_hi]``, first ``f_hi = 10 f_lo``, are fitted by a line in log-log and
+    so is their lower half (up to ``sqrt(f_lo f_hi)``); while the two slopes differ by more than
+    ``max_change`` (a resonance bends the response), ``f_hi`` moves down to that midpoint.
+    ``bent`` says that happened: the straight part is then the asymptote below the first
+    resonance; when it does not, the decade may as well lie above a resonance. None when fewer
+    than 2 lines or a span below ``min_span`` (a factor of frequency) remain.
 
     Examples
     --------
@@ -307,27 +308,41 @@ def low_frequency_slope(freq_hz: np.ndarray, H: np.ndarray, *, min_span: float =
         return None
     order = np.argsort(f)
     f, a = f[order], a[order]
-    lo = float(f[0])
-    n0 = n = int(np.sum(f <= 10 * lo))
     x, y = np.log10(f), np.log10(a)
-    while n >= 2 and f[n - 1] >= min_span * lo:
-        c = np.polyfit(x[:n], y[:n], 1)
-        rms = float(np.sqrt(np.mean((np.polyval(c, x[:n]) - y[:n]) ** 2)))
-        if rms <= max_rms_decades or n == 2:
-            return float(c[0]), lo, float(f[n - 1]), n, n < n0
-        n -= 1
-    return None
+    lo = float(f[0])
+    hi = 10 * lo
+    bent = False
+
+    def slope(m: np.ndarray) -> float:
+        return float(np.polyfit(x[m], y[m], 1)[0])
+
+    while True:
+        m = f <= hi * (1 + 1e-12)
+        n = int(m.sum())
+        if n < 2 or f[m].max() < min_span * lo:
+            return None
+        full = slope(m)
+        mid = math.sqrt(lo * float(f[m].max()))
+        half = f <= mid
+        if int(half.sum()) < 2 or mid < min_span * lo or abs(full - slope(half)) <= max_change:
+            return full, lo, float(f[m].max()), n, bent
+        hi, bent = mid, True
 
 
-def accel_slopes(ga_form: str = "paper", *, below_resonance: bool = True) -> tuple[float, ...]:
+def accel_slopes(ga_form: str = "paper", *, below_resonance: bool = True, sampled: bool = False) -> tuple[float, ...]:
     """Slopes the acceleration object of a ``Ga`` structure may have over its lowest lines.
 
     Below its first resonance the paper's form ``Ka s^2/(...)`` rises at +2 (a spring-restrained
     mirror); a structure that may hold a rigid body (flat acceleration) or a spring gives
     ``(0, 2)``. When the lines may lie above a resonance (``below_resonance=False``), the
     asymptotes there count too: flat between the resonance and the lag, -1 above the lag.
+    A record sampled through a hold (``sampled``) of an object of relative degree 1 holds
+    aliases ``sum_k G(j w_k) w/w_k`` that rise at +1 (the hold's weighting) and outgrow the
+    ``s^2`` part at low frequency when the object's high-frequency gain is large: +1 counts then.
     """
     low = (2.0,) if ga_form == "paper" else (0.0, 2.0)
+    if sampled:
+        low = low + (1.0,)
     return low if below_resonance else tuple(sorted(set(low) | {0.0, -1.0}, reverse=True))
 
 
