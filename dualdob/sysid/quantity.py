@@ -23,14 +23,17 @@ left for a given ``G_t``; the tests check the conversion against it.
 
 Slope test. Over the lowest decade of the lines, ``log10 |H|`` against ``log10 f`` has a slope
 (decades per decade; 1 = 20 dB/decade), taken on the part of the decade that a straight line
-fits (below the first resonance: :func:`low_frequency_slope`). A mechanical object driven by a force or torque has an
+fits (:func:`low_frequency_slope`). A mechanical object driven by a force or torque has an
 angle that is flat (spring-restrained, the paper's mirror) or falls as ``1/w^2`` (rigid body) at
 low frequency; its acceleration rises as ``w^2`` or is flat. A structure states the slopes of its
 acceleration object (:func:`accel_slopes`: the paper's form rises at +2 below its resonance); each
 output quantity of order ``q`` then expects those slopes minus ``2 - q``. Only a response that
-bends above its straight part shows that the part lies below the first resonance; otherwise the
-asymptotes above a resonance are admitted too (a band that starts above the resonance is then
-not mistaken for another quantity, and the fit says what is wrong with it). The quantity whose expected slope is
+rises above the extrapolation of its straight part (a resonance) shows that the part lies below
+the first resonance; otherwise the asymptotes above a resonance are admitted too (a band that
+starts above the resonance is then not mistaken for another quantity, and the fit says what is
+wrong with it). So a heavily damped plant (damping above about 0.4, no peak) is tested only
+against the asymptotes of every band, which tell an angle from an acceleration only when they
+differ by a whole slope. The quantity whose expected slope is
 nearest the measured one is the likely quantity; when it is not the declared one (a tie is not
 a contradiction) the data are refused, naming it.
 
@@ -57,7 +60,7 @@ from .frf import FRFEstimate
 
 __all__ = ["QUANTITIES", "UNITS", "OutputQuantity", "output_quantity", "conversion_order", "hold_kernel",
            "to_object", "alias_bound", "SlopeTest", "low_frequency_slope", "accel_slopes", "velocity_slopes", "check_quantity",
-           "EXPERIMENT_QUANTITY", "STRAIGHT_SLOPE_CHANGE"]
+           "EXPERIMENT_QUANTITY", "STRAIGHT_SLOPE_CHANGE", "RESONANCE_RISE_DECADES"]
 
 #: Order of each quantity (the power of ``s`` from angle).
 QUANTITIES = {"angle": 0, "velocity": 1, "acceleration": 2}
@@ -81,6 +84,9 @@ _VOLTS = {"V": 1.0, "mV": 1e-3}
 #: The lowest lines count as one asymptote while the slope of their lower half differs from
 #: theirs by at most this [decades per decade] (a quarter of the spacing between quantities).
 STRAIGHT_SLOPE_CHANGE = 0.25
+#: A resonance above the straight part shows as the response rising this far above its
+#: extrapolation [decades] (2 dB; a mode with damping below about 0.4 rises further).
+RESONANCE_RISE_DECADES = 0.1
 
 
 @dataclass(frozen=True)
@@ -284,15 +290,20 @@ class SlopeTest:
 
 
 def low_frequency_slope(freq_hz: np.ndarray, H: np.ndarray, *, min_span: float = 1.5,
-                        max_change: float = STRAIGHT_SLOPE_CHANGE) -> tuple[float, float, float, int, bool] | None:
-    """Slope of ``log10 |H|`` over the straight part of the lowest decade: ``(slope, f_lo, f_hi, n, bent)``.
+                        max_change: float = STRAIGHT_SLOPE_CHANGE,
+                        rise: float = RESONANCE_RISE_DECADES) -> tuple[float, float, float, int, bool] | None:
+    """Slope of ``log10 |H|`` over the straight part of the lowest decade: ``(slope, f_lo, f_hi, n, peak)``.
 
     The lines of ``[f_lo, f_hi]``, first ``f_hi = 10 f_lo``, are fitted by a line in log-log and
     so is their lower half (up to ``sqrt(f_lo f_hi)``); while the two slopes differ by more than
-    ``max_change`` (a resonance bends the response), ``f_hi`` moves down to that midpoint.
-    ``bent`` says that happened: the straight part is then the asymptote below the first
-    resonance; when it does not, the decade may as well lie above a resonance. None when fewer
-    than 2 lines or a span below ``min_span`` (a factor of frequency) remain.
+    ``max_change`` (the response bends), ``f_hi`` moves down to that midpoint. ``peak`` says that
+    the lines, divided by ``f^k`` (``k`` the whole slope nearest the straight part's: asymptotes
+    have whole slopes), rise more than ``rise`` decades above the lowest: a resonance lies above
+    the lowest lines, so the straight part is the asymptote below the first resonance. (A mode
+    may be one line wide on a coarse grid, so the lines are not smoothed; a line 26 % off by
+    noise can fake a peak, which only makes the test stricter.)
+    Without a peak (a plateau, a lag, a heavily damped mode) the lines may as well lie above a
+    resonance. None when fewer than 2 lines or a span below ``min_span`` remain.
 
     Examples
     --------
@@ -311,22 +322,27 @@ def low_frequency_slope(freq_hz: np.ndarray, H: np.ndarray, *, min_span: float =
     x, y = np.log10(f), np.log10(a)
     lo = float(f[0])
     hi = 10 * lo
-    bent = False
 
-    def slope(m: np.ndarray) -> float:
-        return float(np.polyfit(x[m], y[m], 1)[0])
+    def line(m: np.ndarray) -> np.ndarray:
+        return np.polyfit(x[m], y[m], 1)
 
     while True:
         m = f <= hi * (1 + 1e-12)
         n = int(m.sum())
         if n < 2 or f[m].max() < min_span * lo:
             return None
-        full = slope(m)
+        c = line(m)
         mid = math.sqrt(lo * float(f[m].max()))
         half = f <= mid
-        if int(half.sum()) < 2 or mid < min_span * lo or abs(full - slope(half)) <= max_change:
-            return full, lo, float(f[m].max()), n, bent
-        hi, bent = mid, True
+        if int(half.sum()) < 2 or mid < min_span * lo or abs(c[0] - line(half)[0]) <= max_change:
+            break
+        hi = mid
+    # asymptotes have whole slopes: the lines, divided by f^k for the nearest whole k and by the
+    # straight part's level, show a resonance as a rise
+    k = round(float(c[0]))
+    z = y - k * x
+    peak = bool(z.max() - z[0] > rise)
+    return float(c[0]), lo, float(f[m].max()), n, peak
 
 
 def accel_slopes(ga_form: str = "paper", *, below_resonance: bool = True, sampled: bool = False) -> tuple[float, ...]:
@@ -387,8 +403,8 @@ def check_quantity(freq_hz: np.ndarray, H: np.ndarray, declared: str,
     got = low_frequency_slope(freq_hz, H) if np.size(freq_hz) >= min_lines else None
     if got is None:
         return None
-    slope, lo, hi, n, bent = got
-    expected = {q: tuple(e - QUANTITIES[target] + o for e in object_slopes(bent)) for q, o in QUANTITIES.items()}
+    slope, lo, hi, n, peak = got
+    expected = {q: tuple(e - QUANTITIES[target] + o for e in object_slopes(peak)) for q, o in QUANTITIES.items()}
     dist = {q: min(abs(slope - e) for e in v) for q, v in expected.items()}
     best = min(dist.values())
     likely = declared if dist[declared] <= best + 1e-12 else min(dist, key=dist.__getitem__)
