@@ -21,8 +21,7 @@ from dualdob.sysid.forms import ga_from_rational, ga_rational
 from dualdob.sysid.frf import estimate_frf
 from dualdob.sysid.loopsim import closed_loop_record, h1_closed_loop_bias
 from dualdob.sysid.mimo import MimoRecord, mimo_channel, mimo_frf
-from dualdob.sysid.quantity import (accel_slopes, alias_bound, check_quantity, hold_kernel, output_quantity,
-                                    to_object)
+from dualdob.sysid.quantity import accel_slopes, alias_bound, check_quantity, hold_kernel, output_quantity, to_object
 from dualdob.sysid.readers import read_frf_text
 from dualdob.sysid.synthetic import broadband, discrete_truth, zoh_filter
 
