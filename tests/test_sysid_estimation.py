@@ -128,12 +128,14 @@ def test_slope_test_names_the_likely_quantity():
 
 @pytest.fixture(scope="module")
 def angle_csv(plant, tmp_path_factory):
+    """An encoder's angle in degrees: a sweep file (quick to read) and a short CSV (bad options)."""
     _, _, theta = plant
     e = broadband(theta, "acceleration", kind="noise", duration_s=8, noise_sd=2e-5, seed=1, f_lo_hz=0.5, f_hi_hz=400)
-    p = tmp_path_factory.mktemp("ang") / "angle.csv"
-    np.savetxt(p, np.column_stack([e.input, np.degrees(e.output)]), delimiter=",", header="u,theta_deg",
-               comments="", fmt="%.12g")
-    return p
+    d = tmp_path_factory.mktemp("ang")
+    write_sweep(d / "angle.h5", SweepFile({"acceleration": replace(e, output=np.degrees(e.output), output_units="deg")}))
+    np.savetxt(d / "angle.csv", np.column_stack([e.input, np.degrees(e.output)])[:4000], delimiter=",",
+               header="u,theta_deg", comments="", fmt="%.12g")
+    return d / "angle.h5"
 
 
 def test_angle_record_declared_in_degrees_is_identified_and_undeclared_is_refused(angle_csv, plant, tmp_path):
@@ -143,8 +145,7 @@ def test_angle_record_declared_in_degrees_is_identified_and_undeclared_is_refuse
     out = tmp_path / "m.json"
     got = {}
     for smp in ("zoh", "none"):
-        p = run(str(angle_csv), "--fs", "5000", "--input-col", "u", "--output-col", "theta_deg", "--output-unit", "deg",
-                "--sampling", smp, "--json", "-o", str(out))
+        p = run(str(angle_csv), "--output-unit", "deg", "--sampling", smp, "--json", "-o", str(out))
         assert p.returncode == 0, p.stderr
         got[smp] = {k: v["value"] for k, v in json.loads(p.stdout)["Ga"]["params"].items()}
         ci = json.loads(p.stdout)["Ga"]["params"]
@@ -161,12 +162,12 @@ def test_angle_record_declared_in_degrees_is_identified_and_undeclared_is_refuse
     assert doc["diagnostics"]["output_quantity"]["acceleration"]["unit"] == "deg"
     # read as acceleration (the default), the flat angle is refused, naming the quantity
     out2 = tmp_path / "never.json"
-    line = _bad(run(str(angle_csv), "--fs", "5000", "--input-col", "u", "--output-col", "theta_deg", "-o", str(out2)),
-                out2)
+    line = _bad(run(str(angle_csv), "-o", str(out2)), out2)
     assert "behaves like an angle" in line and "--output-quantity angle" in line
 
 
 def test_bad_quantity_options_one_line(angle_csv, tmp_path):
+    angle_csv = angle_csv.with_suffix(".csv")
     out = tmp_path / "never.json"
     for args, needle in ((("--output-unit", "mV"), "--output-sensitivity"),
                          (("--output-quantity", "angle", "--output-unit", "g"), "a unit of acceleration"),
@@ -300,13 +301,12 @@ def test_mimo_noise_variance_calibrated_and_channel_identified(plant, tmp_path):
     # the CLI: two CSV experiments, channel 1,1 identified as 2 Ga
     paths = []
     for i, r in enumerate(recs):
-        p = tmp_path / f"exp{i}.csv"
-        np.savetxt(p, np.column_stack([r.inputs, r.outputs]), delimiter=",", header="u1,u2,y1,y2", comments="",
-                   fmt="%.12g")
+        p = tmp_path / f"exp{i}.mat"
+        scipy.io.savemat(p, {"U": r.inputs, "Y": r.outputs, "fs": FS})
         paths.append(str(p))
     out = tmp_path / "m.json"
-    res = run(*paths, "--mimo", "--fs", "5000", "--input-col", "u1,u2", "--output-col", "y1,y2", "--channel", "1,1",
-              "--sampling", "zoh", "-o", str(out))
+    res = run(*paths, "--mimo", "--var", "input=U", "--var", "output=Y", "--channel", "1,1", "--sampling", "zoh",
+              "-o", str(out))
     assert res.returncode == 0, res.stderr
     from dualdob.modelfile import load_model
 
@@ -315,13 +315,9 @@ def test_mimo_noise_variance_calibrated_and_channel_identified(plant, tmp_path):
     for k, t in (("Ka", 2 * Ka), ("wn", wn), ("xi", xi)):
         lo, hi = got[k].ci95
         assert abs(t - (lo + hi) / 2) <= (hi - lo), (k, t, lo, hi)
-    # the same input pattern in both experiments: not independent, refused with the condition number
-    same = tmp_path / "same.csv"
-    np.savetxt(same, np.column_stack([recs[0].inputs, recs[0].outputs + 0.01]), delimiter=",",
-               header="u1,u2,y1,y2", comments="")
+    # the same inputs in both experiments, one snapshot each (one period per record): not
+    # independent, refused with the condition number (CSV columns by header name)
     never = tmp_path / "never.json"
-    # one experiment of two segments-worth of random noise is independent by itself, so give the
-    # same deterministic inputs twice with one snapshot each: periodic, one period per record
     n = 1000
     for i in (0, 1):
         np.savetxt(tmp_path / f"dup{i}.csv", np.column_stack([recs[0].inputs[:n], recs[0].outputs[:n]]), delimiter=",",
@@ -329,8 +325,7 @@ def test_mimo_noise_variance_calibrated_and_channel_identified(plant, tmp_path):
     line = _bad(run(str(tmp_path / "dup0.csv"), str(tmp_path / "dup1.csv"), "--mimo", "--fs", "5000", "--input-col",
                     "u1,u2", "--output-col", "y1,y2", "--channel", "0,0", "--period", str(n), "-o", str(never)), never)
     assert "not independent" in line and "condition number of U" in line
-    line = _bad(run(*paths, "--mimo", "--fs", "5000", "--input-col", "u1,u2", "--output-col", "y1,y2", "-o", str(never)),
-                never)
+    line = _bad(run(*paths, "--mimo", "--var", "input=U", "--var", "output=Y", "-o", str(never)), never)
     assert "--channel" in line
 
 
@@ -370,12 +365,10 @@ def test_closed_loop_cli_with_reference_column_and_sweep_dataset(plant, tmp_path
 
     P = plant[0]
     e = closed_loop_record(P.Ga, P.Ca, fs_hz=FS, duration_s=14, reference_sd=1.0, noise_sd=0.3, seed=5)
-    csv = tmp_path / "cl.csv"
-    np.savetxt(csv, np.column_stack([e.input, e.output, e.reference]), delimiter=",", header="u,a,r", comments="",
-               fmt="%.12g")
+    sw = tmp_path / "cl.h5"
+    write_sweep(sw, SweepFile({"acceleration": e}))
     out = tmp_path / "m.json"
-    p = run(str(csv), "--fs", "5000", "--input-col", "u", "--output-col", "a", "--reference-col", "r", "--sampling", "zoh",
-            "--band-ga", "1-300Hz", "--json", "-o", str(out))
+    p = run(str(sw), "--band-ga", "1-300Hz", "--json", "-o", str(out))
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout)
     assert doc["diagnostics"]["frf"]["acceleration"]["method"] == "indirect"
@@ -383,15 +376,19 @@ def test_closed_loop_cli_with_reference_column_and_sweep_dataset(plant, tmp_path
     for k, t in (("Ka", Ka), ("wn", wn), ("xi", xi)):
         lo, hi = doc["Ga"]["params"][k]["ci95"]
         assert abs(t - (lo + hi) / 2) <= (hi - lo), (k, t, lo, hi)
-    # the sweep file carries it as the dataset 'reference', read back the same
-    sw = tmp_path / "cl.h5"
-    write_sweep(sw, SweepFile({"acceleration": e}))
-    back = read_sweep(sw).experiments["acceleration"]
-    assert np.array_equal(back.reference, e.reference)
-    assert estimate_frf(back).method == "indirect"
+    # the sweep file carries it as the dataset 'reference', read back the same; a CSV as a column
+    assert np.array_equal(read_sweep(sw).experiments["acceleration"].reference, e.reference)
+    csv = tmp_path / "cl.csv"
+    np.savetxt(csv, np.column_stack([e.input, e.output, e.reference])[:20000], delimiter=",", header="u,a,r",
+               comments="", fmt="%.12g")
+    from dualdob.sysid import read_csv_timeseries
+
+    c = read_csv_timeseries(csv, FS, "u", "a", reference_col="r")
+    assert np.allclose(c.reference, e.reference[:20000], rtol=1e-11) and estimate_frf(c).method == "indirect"
     # a reference of zeros is refused, naming it
     z = tmp_path / "zero.csv"
-    np.savetxt(z, np.column_stack([e.input, e.output, 0 * e.reference]), delimiter=",", header="u,a,r", comments="")
+    np.savetxt(z, np.column_stack([e.input, e.output, 0 * e.reference])[:4000], delimiter=",", header="u,a,r",
+               comments="")
     never = tmp_path / "never.json"
     line = _bad(run(str(z), "--fs", "5000", "--input-col", "u", "--output-col", "a", "--reference-col", "r",
                     "-o", str(never)), never)

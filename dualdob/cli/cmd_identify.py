@@ -102,7 +102,7 @@ def command(input_paths: tuple[str, ...], **kw: Any) -> None:
       dualdob identify data.csv --fs 5000 --excitation stepped-sine --steps steps.csv
       dualdob identify sweep.h5 --gp-form auto --validate sweep2.h5
       dualdob identify --merge sweep.h5 rig.uff
-      dualdob identify robot_arm.dat --fs 100 --excitation multisine --period 1024 --band-ga 5-7
+      dualdob identify robot_arm.dat --fs 100 --excitation multisine --period 1024 --band-ga 5-7 --sampling none
     """
     if kw["list_only"]:
         from dualdob.sysid.sources import describe_input
