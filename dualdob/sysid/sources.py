@@ -199,7 +199,8 @@ def describe_input(path: str) -> list[str]:
             steps = f", {e.step_freq.size} steps {e.step_freq.min():.4g}-{e.step_freq.max():.4g} Hz" \
                 if e.step_freq is not None else ""
             frf = f"; FRF of {e.frf.freq_hz.size} lines" if e.frf is not None else ""
-            lines.append(f"  /{n}: {e.input_units or '?'} -> {e.output_units or '?'}; {ts}{steps}{frf}")
+            ref = "; reference recorded (closed loop: S_yr/S_ur)" if e.reference is not None else ""
+            lines.append(f"  /{n}: {e.input_units or '?'} -> {e.output_units or '?'}; {ts}{steps}{frf}{ref}")
         if sw.truth:
             lines.append("  /truth: simulation truth present")
         return lines
