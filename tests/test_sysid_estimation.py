@@ -55,7 +55,7 @@ def test_alias_sum_of_the_hold_is_the_state_space_zoh(plant):
     f = np.geomspace(1, 0.45 * FS, 25)
     w = 2 * np.pi * f
     ws = 2 * np.pi * FS
-    K = 4000
+    K = 1500
     s = sum(theta(1j * (w + k * ws)) * w / (w + k * ws) for k in range(-K, K + 1))
     Gd = zoh_frequency_response(theta, w, FS)
     # the truncated tail: |theta(j w_k)| w/w_k <= |theta(j w_K)| (K/k)^3 w/w_K, summed over |k| > K

@@ -257,8 +257,9 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
             click.echo(f"    ... {len(E.excluded) - 5} more in {output}")
     for name, oq in diag.get("output_quantity", {}).items():
         st = oq.get("slope_test")
-        if oq.get("quantity") != name or oq.get("scale_to_si") != 1.0:
-            click.echo(f"{name}: output {oq['quantity']} in {oq['unit']}, converted to the {name} object on the lines")
+        if oq.get("quantity") == name and oq.get("scale_to_si") == 1.0:
+            continue
+        click.echo(f"{name}: output {oq['quantity']} in {oq['unit']}, converted to the {name} object on the lines")
         if st:
             click.echo(f"    slope test: {st['slope_decades_per_decade']:+.2f} decades/decade over {st['band_hz'][0]:.3g}-"
                        f"{st['band_hz'][1]:.3g} Hz: behaves like {st['likely']}")
