@@ -13,6 +13,11 @@ Public API::
     read_input(path, InputOptions) -> Source     any file identify takes (sysid.sources: sweep, UFF 58, MAT, CSV)
     validate(model, data, frfs) -> dict          compare / resid figures on a second data set (sysid.validate)
     merge_frfs(parts, fit_alone) -> ...          several experiments pooled (sysid.merge)
+    output_quantity(q, unit, sensitivity), to_object(frf, oq, target, hold_fs_hz=None)
+                                                 what the output measures, and the object's FRF (sysid.quantity)
+    mimo_frf(records, period_samples=None), mimo_channel(M, out, inp, experiment)
+                                                 H = Y U^-1 per line of a square MIMO system (sysid.mimo)
+    indirect_frf(experiment)                     closed-loop record: G = S_yr / S_ur (sysid.closedloop)
 
 See ``docs/identification.md``.
 """
