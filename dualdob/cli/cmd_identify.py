@@ -42,10 +42,17 @@ __all__ = ["command"]
 @click.option("--validate", "validate_path", default=None, type=click.Path(dir_okay=False),
               help="Validation data (read with the same options): fit %, residual per band, whiteness and independence into model.json.")
 @click.option("--merge", "merge", is_flag=True, help="Fit one model to all INPUTs (each experiment with its own variance).")
-@click.option("--gp-form", type=click.Choice(["lag2", "resonant", "auto"]), default="lag2", show_default=True,
-              help="Gp~ form: lag2 K/(s(T1 s+1)(T2 s+1)), resonant K/(s(s^2/wv^2+2 xv s/wv+1)), auto (by AIC, says why).")
-@click.option("--force", is_flag=True, help="Write a fit that is refused as implausible (chi2/dof > 100 or parameters "
-                                             "outside their domain), with the warning.")
+# model structures (dualdob.sysid.structures, gaform, gpform, acceptance)
+@click.option("--ga-form", default="paper", show_default=True, metavar="FORM",
+              help="Ga~ structure: paper Ka s^2/((s^2/wn^2+2 xi s/wn+1)(Ta s+1)); modes:N[+spring][+lag][+delay] "
+                   "(rigid body or spring with N anti-resonance/resonance pairs; two-mass: modes:1); "
+                   "rational:NP/NZ[+delay] (as tfest); auto (by BIC, or the --validate residual; says why).")
+@click.option("--gp-form", default="auto", show_default=True, metavar="FORM",
+              help="Gp~ structure: lag2 K/(s(T1 s+1)(T2 s+1)), resonant K/(s(s^2/wv^2+2 xv s/wv+1)), rational:NP/NZ "
+                   "(of w/v, Gp~ = R/s), derived (from Ga~ and the platform's Ca, Cv; used without velocity data "
+                   "when --platform is given), auto (by BIC, says why).")
+@click.option("--force", is_flag=True, help="Write a fit that is refused (relative residual, systematic residuals "
+                                             "or parameters outside their domain), with the warning.")
 @click.option("--frf", "is_frf", is_flag=True,
               help="INPUT is an FRF table: freq_hz, re, im[, coherence[, variance]].")
 @click.option("--fs", "fs_hz", default=None,
@@ -74,7 +81,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
             list_only: bool, record: str | None, rsp: str | None, ref: str | None, averages: int | None,
             var_items: tuple[str, ...],
             steps_paths: tuple[str, ...], validate_steps: str | None, validate_path: str | None, merge: bool,
-            gp_form: str, force: bool, is_frf: bool,
+            ga_form: str, gp_form: str, force: bool, is_frf: bool,
             fs_hz: str | None, input_col: str, output_col: str, experiment: str, excitation: str,
             period_samples: int | None, band_ga: str | None, band_gp: str | None, fix_ta: str | None,
             fit_gain: bool, fit_delay: bool, coherence_min: float, sampling: str, crosscheck_tol: float) -> None:
@@ -146,6 +153,7 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
     fitkw: dict[str, Any] = dict(platform=platform, band_ga_hz=bga, band_gp_hz=bgp, fit_gain=fit_gain,
                                  fit_delay=fit_delay, fix_ta_s=fix_ta_s, sampling=sampling, crosscheck_tol=crosscheck_tol,
                                  gp_form=gp_form, force=force, **kw)
+    fitkw.update(_structure_options(ga_form, gp_form, platform_path, val_src, kw))
     assumptions = dict(sources[0].info) if len(sources) == 1 else {f"input {i}": s.info for i, s in enumerate(sources)}
     if len(sources) == 1:
         res = identify(sources[0].sweep, assumptions=assumptions, **fitkw)
@@ -185,6 +193,25 @@ def command(input_paths: tuple[str, ...], output: str, plot_path: str | None, as
     _print_text(res, input_paths, platform.name, output, plot_path, diag)
 
 
+def _structure_options(ga_form: str, gp_form: str, platform_path: str | None, val_src: Any,
+                       kw: dict[str, Any]) -> dict[str, Any]:
+    """identify's structure options: the forms checked, the validation FRFs for ``auto``, and whether
+    a Gp~ may be derived without velocity data (only from a platform file the user named)."""
+    from dualdob.sysid.gpform import GP_FORMS
+    from dualdob.sysid.structures import parse_structure
+
+    if ga_form not in ("paper", "auto"):
+        parse_structure(ga_form, option="--ga-form")
+    if gp_form not in GP_FORMS:
+        parse_structure(gp_form, option="--gp-form")
+    out: dict[str, Any] = {"ga_form": ga_form, "derive_gp": platform_path is not None}
+    if val_src is not None and "auto" in (ga_form, gp_form):
+        from dualdob.sysid.frf import estimate_frf
+
+        out["validation_frfs"] = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
+    return out
+
+
 def _quiet(fit: Any, *args: Any, **kw: Any) -> Any:
     """A fit whose warnings are not wanted (the per-experiment fits behind --merge's variances)."""
     from dualdob.errors import collect_warnings
@@ -197,8 +224,8 @@ def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, An
     """Identify on the pooled FRFs of every source (:mod:`dualdob.sysid.merge`)."""
     from dualdob.sweepfile import SweepFile
     from dualdob.sysid import identify
-    from dualdob.sysid.fit import fit_ga
     from dualdob.sysid.frf import estimate_frf
+    from dualdob.sysid.gaform import fit_ga_form
     from dualdob.sysid.gpform import fit_gp_form
     from dualdob.sysid.merge import merge_frfs, merge_report
 
@@ -210,7 +237,7 @@ def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, An
 
     def alone(name: str) -> Any:
         if name == "acceleration":
-            return lambda E: _quiet(fit_ga, E, band_hz=fitkw["band_ga_hz"])
+            return lambda E: _quiet(fit_ga_form, E, form=fitkw["ga_form"], band_hz=fitkw["band_ga_hz"])
         return lambda E: _quiet(fit_gp_form, E, form=fitkw["gp_form"], band_hz=fitkw["band_gp_hz"])
 
     frfs, parts, infos = {}, {}, {}
@@ -255,8 +282,13 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
             click.echo(f"    {k:5s} = {p.value:<12.6g} {p.unit:10s} {ci}{extra}")
             if (n, k) in (("Ga", "wn"), ("Gp", "wv")):
                 click.echo(f"            ({p.value / (2 * np.pi):.5g} Hz)")
+        acc = q.get("acceptance")
+        if acc and acc.get("fit_percent") is not None:
+            click.echo(f"    fit {acc['fit_percent']:.4g} %, median relative residual {100 * acc['median_rel_error']:.3g} %, "
+                       f"runs test p = {acc['runs_p_value']:.2g}")
         if "form_choice" in q:
-            click.echo(f"    form chosen by --gp-form auto: {q['form_choice']['why']}")
+            click.echo(f"    structure chosen by --{n.lower()}-form auto: "
+                       f"{q['form_choice']['why']}")
     for n, parts in diag.get("merge", {}).items():
         for p in parts:
             c = p.get("chi2_per_line")

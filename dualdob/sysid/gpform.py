@@ -14,34 +14,43 @@ Jacobian of that map (delta method)::
     d wv/d a1 = 0,              d wv/d a2 = -a2^{-3/2} / 2
     d xv/d a1 = a2^{-1/2} / 2,  d xv/d a2 = -a1 a2^{-3/2} / 4
 
-``auto`` fits both and keeps the one with the smaller Akaike criterion ``AIC = chi2 + 2 n_p``
-(for Gaussian errors of known variance, ``-2 log L = chi2`` + const; with relative weights only,
-``AIC = N log(chi2/N) + 2 n_p`` over the ``N`` real residuals). When the lag fit had to
-fall back to a double pole (``T1 = T2``, one parameter fewer, a special case of the resonant
-form at ``xv = 1``) the two are nested and the F-test on the two residuals,
-``F = (chi2_lag - chi2_res) / (chi2_res / dof_res)`` with ``(1, dof_res)`` degrees of freedom,
-is reported beside it. The decision and its figures go in ``quality["form_choice"]``.
+Further structures: ``rational:NP/NZ`` of the velocity object ``w/v`` (``Gp~ = R(s)/s``,
+:mod:`dualdob.sysid.structures`), and ``derived``: ``Gp~`` computed from the fitted ``Ga~`` and the
+platform's ``Ca``, ``Cv`` by the exact velocity-loop algebra (:func:`derived_gp`), no free
+parameter, checked against the velocity lines when there are any and used when there are none.
+
+``auto`` (the default) tries :data:`GP_AUTO_CANDIDATES` in order of size by the rule and the
+criterion (BIC, or the validation residual) of :mod:`dualdob.sysid.criterion`; the decision, the
+figures of every structure tried and the reason go in ``quality["form_choice"]``.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import replace
+from typing import Any, Mapping, Sequence
 
 import numpy as np
-import scipy.stats
 
 from dualdob.errors import collect_warnings
+from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel
 
 from .errors import IdentificationError, warn_user
 from .fit import clean_json, fit_gp, fit_quality, frf_used, make_param, select_lines, sk_fit, velocity_to_position
 from .forms import gp_jacobian, gp_rational, gp_response
+from .gaform import accept, adequate, choose
+from .structfit import fit_structure
+from .structures import parse_structure
+from .synthetic import velocity_object
 from .wls import weighted_fit
 
-__all__ = ["GP_FORMS", "RESONANT_FORM", "fit_gp_resonant", "fit_gp_form", "resonant_from_a"]
+__all__ = ["GP_FORMS", "GP_AUTO_CANDIDATES", "RESONANT_FORM", "fit_gp_resonant", "fit_gp_form", "resonant_from_a",
+           "derived_gp", "fit_gp_derived"]
 
-GP_FORMS = ("lag2", "resonant", "auto")
+GP_FORMS = ("lag2", "resonant", "derived", "auto")
+#: Structures ``--gp-form auto`` tries, in order of their number of parameters (``rational`` of ``w/v``).
+GP_AUTO_CANDIDATES = ("derived", "lag2", "resonant", "rational:3/1", "rational:4/2", "rational:5/3")
 RESONANT_FORM = "K exp(-s delay) / (s (s^2/wv^2 + 2 xv s/wv + 1))"
 
 
@@ -167,70 +176,120 @@ def _n_params(m: FittedModel) -> int:
     return len(m.covariance_params)
 
 
-def fit_gp_form(frf: Any, *, form: str = "lag2", **kw: Any) -> FittedModel:
-    """Fit ``Gp~`` in ``form`` (``lag2``, ``resonant`` or ``auto``; module docstring).
+def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
+    """``Gp~ = (w/v)/s`` with ``w/v`` the velocity object of ``Ga``, ``Ca``, ``Cv``
+    (:func:`dualdob.sysid.synthetic.velocity_object`, exact structure)."""
+    g = velocity_object(Ga, Ca, Cv)
+    return Rational(g.num, np.polymul(g.den, [1.0, 0.0]))
 
-    ``auto`` returns the chosen fit with ``quality["form_choice"]``: both forms' chi2, number of
-    parameters, AIC, the F-test when nested, the decision and a sentence saying why; the
-    warnings (:class:`DualdobWarning`) of the form not chosen are dropped (they are about a model
-    not kept); those of the chosen one are raised.
 
-    Raises
-    ------
-    IdentificationError
-        Unknown form, or the chosen fit(s) failing.
-    """
-    if form not in GP_FORMS:
-        raise IdentificationError(f"--gp-form must be one of {', '.join(GP_FORMS)}, not {form!r}")
+def fit_gp_derived(frf: Any, Ga: Rational, Ca: Rational, Cv: Rational, *, band_hz: tuple[float, float] | None = None,
+                   from_velocity: bool = True, min_lines: int = 6) -> FittedModel:
+    """The derived ``Gp~`` (:func:`derived_gp`), with its residual on the velocity lines when ``frf``
+    is given (no free parameter: ``chi2`` has ``2 K`` degrees of freedom) and without when it is None."""
+    tf = derived_gp(Ga, Ca, Cv)
+    form = "velocity_object(Ga~, Ca, Cv) / s  (w/v = (Ga~ Ca Cv/s) / (1 + Ga~ Ca + Ga~ Ca Cv/s))"
+    q: dict[str, Any] = {"gp_form": "derived", "n_params": 0}
+    if frf is None:
+        q["note"] = "no velocity data: Gp~ derived from the fitted Ga~ and the platform's Ca, Cv, unchecked"
+        return FittedModel(form=form, params={}, tf=tf, quality=clean_json(q))
+    src = velocity_to_position(frf) if from_velocity else frf
+    L = select_lines(src, band_hz, what="Gp fit", min_lines=min_lines)
+    f = L.freq_hz
+    G = tf.freqresp(2 * np.pi * f)
+    chi2 = float(np.sum(np.abs(L.H - G) ** 2 / L.variance))
+    dof = 2 * f.size
+    q.update({"chi2": chi2, "dof": dof, "chi2_per_dof": chi2 / dof, "covariance_scaled": False,
+              "variance_known": L.variance_known, "fit_band_hz": [float(f[0]), float(f[-1])],
+              **fit_quality(f, L.H, G, L.variance)})
+    return FittedModel(form=form, params={}, tf=tf, quality=clean_json(q), frf=frf_used(L),
+                       lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
+
+
+def _fit_gp_one(frf: Any, form: str, derived: tuple[Rational, Rational, Rational] | None, kw: Mapping[str, Any]) -> FittedModel:
     if form == "lag2":
         m = fit_gp(frf, **kw)
         return _with_quality(m, {"gp_form": "lag2", "n_params": _n_params(m)})
     if form == "resonant":
-        return fit_gp_resonant(frf, **kw)
-    with collect_warnings() as w_lag:   # held back: only the kept form's are raised
-        lag = fit_gp(frf, **kw)
-    try:
-        with collect_warnings() as w_res:
-            res = fit_gp_resonant(frf, **kw)
-    except IdentificationError as exc:
-        _raise_all(w_lag)
-        why = f"kept lag2: the resonant form is not identifiable here ({exc})"
-        return _with_quality(lag, {"gp_form": "lag2", "n_params": _n_params(lag), "form_choice": {
-            "criterion": "AIC = chi2 + 2 n_params", "chosen": "lag2", "why": why}})
-    # chi2 of the unscaled fits (the AIC needs the likelihood, not the widened intervals)
-    c_l, c_r = float(lag.quality["chi2"]), float(res.quality["chi2"])
-    n_l, n_r = _n_params(lag), _n_params(res)
-    if res.quality.get("variance_known", True):
-        aic_l, aic_r = c_l + 2 * n_l, c_r + 2 * n_r
-        crit = "AIC = chi2 + 2 n_params (Gaussian line errors of the stated variance)"
-    else:
-        # relative weights only: the noise level is a parameter too, -2 log L = N log(chi2/N) + const
-        N = 2 * len(res.lines_used)
-        aic_l, aic_r = N * math.log(c_l / N) + 2 * n_l, N * math.log(c_r / N) + 2 * n_r
-        crit = "AIC = N log(chi2/N) + 2 n_params (lines weighted relatively; noise level estimated, N = 2 x lines)"
-    choice: dict[str, Any] = {"criterion": crit,
-                              "lag2": {"chi2": c_l, "n_params": n_l, "aic": aic_l,
-                                       "chi2_per_dof": lag.quality["chi2_per_dof"],
-                                       "parametrisation": lag.quality.get("parametrisation")},
-                              "resonant": {"chi2": c_r, "n_params": n_r, "aic": aic_r,
-                                           "chi2_per_dof": res.quality["chi2_per_dof"]}}
-    ftxt = ""
-    if n_r > n_l:
-        dof = int(res.quality["dof"])
-        F = max(c_l - c_r, 0.0) / (n_r - n_l) / (c_r / dof)
-        p = float(scipy.stats.f.sf(F, n_r - n_l, dof))
-        choice["f_test"] = {"F": F, "dof": [n_r - n_l, dof], "p_value": p,
-                            "definition": "F = ((chi2_lag2 - chi2_resonant)/(n_res - n_lag)) / (chi2_resonant/dof_resonant)"}
-        ftxt = f"; F-test of the nested forms F = {F:.3g}, p = {p:.2g}"
-    chosen = "resonant" if aic_r < aic_l else "lag2"
-    choice["chosen"] = chosen
-    choice["why"] = (f"{chosen}: AIC {min(aic_l, aic_r):.4g} against {max(aic_l, aic_r):.4g} "
-                     f"({'lag2' if chosen == 'resonant' else 'resonant'}); chi2/dof "
-                     f"{lag.quality['chi2_per_dof']:.3g} (lag2, {lag.quality.get('parametrisation')}) vs "
-                     f"{res.quality['chi2_per_dof']:.3g} (resonant){ftxt}")
-    m = res if chosen == "resonant" else lag
-    _raise_all(w_res if chosen == "resonant" else w_lag)
-    return _with_quality(m, {"gp_form": chosen, "n_params": _n_params(m), "form_choice": choice})
+        m = fit_gp_resonant(frf, **kw)
+        return _with_quality(m, {"n_params": _n_params(m)})
+    if form == "derived":
+        if derived is None:
+            raise IdentificationError("--gp-form derived needs a Ga~ fit and the platform's Ca, Cv (an acceleration "
+                                      "experiment and --platform)")
+        return fit_gp_derived(frf, *derived, **{k: kw[k] for k in ("band_hz", "from_velocity") if k in kw})
+    st = parse_structure(form, option="--gp-form")          # its gain is free: --fit-gain changes nothing
+    st = replace(st, integrator=True, delay=st.delay or bool(kw.get("fit_delay")))
+    return fit_structure(frf, st, band_hz=kw.get("band_hz"), what="Gp fit", gain_unit="1",
+                         from_velocity=kw.get("from_velocity", True), min_lines=kw.get("min_lines", 6))
+
+
+def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Rational, Rational, Rational] | None = None,
+                validation: Any = None, candidates: Sequence[str] = GP_AUTO_CANDIDATES, **kw: Any) -> FittedModel:
+    """Fit ``Gp~`` in ``form``: ``lag2``, ``resonant``, ``rational:NP/NZ`` (of the velocity object ``w/v``,
+    ``Gp~ = R/s``), ``derived`` or ``auto``.
+
+    Parameters
+    ----------
+    frf : FRFEstimate or FRFData or None
+        The velocity experiment (None: only ``derived`` is possible, and ``auto`` gives it).
+    form : str
+    derived : (Ga, Ca, Cv), optional
+        The fitted ``Ga~`` and the platform's controllers, for ``derived`` (:func:`derived_gp`).
+    validation : FRFData, optional
+        A second velocity measurement: ``auto`` then chooses by its residual.
+    candidates : sequence of str
+        What ``auto`` tries (``derived`` only when ``derived`` is given), in this order.
+    **kw
+        ``fit_gain``, ``fit_delay``, ``band_hz``, ``from_velocity``, ``min_lines``, ``max_rel_sd``
+        (:func:`dualdob.sysid.fit.fit_gp`).
+
+    Returns
+    -------
+    FittedModel
+        With ``quality["gp_form"]``, ``quality["acceptance"]`` and (``auto``) ``quality["form_choice"]``:
+        every structure tried with its chi2, BIC, fit % and acceptance, the choice and why
+        (the rule of :mod:`dualdob.sysid.criterion`). Warnings of the structures not chosen are dropped.
+
+    Raises
+    ------
+    IdentificationError
+        Unknown form, or the fit(s) failing.
+    """
+    if form not in GP_FORMS and not form.startswith("rational:"):
+        raise IdentificationError(f"--gp-form must be one of {', '.join(GP_FORMS)} or rational:NP/NZ, not {form!r}")
+    if frf is None:
+        if form not in ("auto", "derived") or derived is None:
+            raise IdentificationError(f"--gp-form {form}: no velocity data; without them only --gp-form derived (from "
+                                      "Ga~ and the platform's Ca, Cv) gives Gp~")
+        return _fit_gp_one(None, "derived", derived, kw)
+    if form != "auto":
+        return accept(_fit_gp_one(frf, form, derived, kw), "Gp")[0]
+    fits: list[tuple[str, FittedModel, Any]] = []
+    held: list[list[str]] = []
+    errors: list[str] = []
+    stopped = False
+    for spec in candidates:
+        if spec == "derived" and derived is None:
+            continue
+        try:
+            with collect_warnings() as got:
+                m, a = accept(_fit_gp_one(frf, spec, derived, kw), "Gp")
+        except IdentificationError as exc:
+            errors.append(f"{spec}: {exc}")
+            continue
+        fits.append((spec, m, a))
+        held.append(list(got))
+        if a.accepted and adequate(m) and validation is None:
+            stopped = True
+            break
+    if not fits:
+        raise IdentificationError("Gp fit (--gp-form auto): no structure could be fitted: " + "; ".join(errors))
+    k, choice = choose(fits, validation, "Gp", stopped)
+    if errors:
+        choice["not_fitted"] = errors
+    _raise_all(held[k])
+    return _with_quality(fits[k][1], {"form_choice": choice})
 
 
 def _raise_all(messages: list[str]) -> None:
@@ -239,6 +298,4 @@ def _raise_all(messages: list[str]) -> None:
 
 
 def _with_quality(m: FittedModel, extra: dict[str, Any]) -> FittedModel:
-    from dataclasses import replace
-
     return replace(m, quality=clean_json({**dict(m.quality), **extra}))

@@ -22,9 +22,10 @@ from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
 
 from .errors import IdentificationError
-from .fit import clean_json, fit_ga
+from .fit import clean_json
 from .frf import FRFEstimate, estimate_frf
-from .gpform import fit_gp_form
+from .gaform import AUTO_CANDIDATES, alternatives_hint, fit_ga_form
+from .gpform import GP_AUTO_CANDIDATES, fit_gp_form
 from .plausibility import LIKELY_CAUSE, implausibility
 from .synthetic import velocity_object
 
@@ -110,8 +111,9 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
              band_gp_hz: tuple[float, float] | None = None, fit_gain: bool = False, fit_delay: bool = False,
              fix_ta_s: float | None = None, sampling: str = "auto", coherence_min: float = 0.5,
              period_samples: int | None = None, crosscheck_tol: float = 0.10, nperseg: int | None = None,
-             assumptions: Mapping[str, Any] | None = None, gp_form: str = "lag2", force: bool = False,
-             frfs: Mapping[str, FRFEstimate] | None = None) -> Identification:
+             assumptions: Mapping[str, Any] | None = None, gp_form: str = "auto", force: bool = False,
+             frfs: Mapping[str, FRFEstimate] | None = None, ga_form: str = "paper",
+             validation_frfs: Mapping[str, Any] | None = None, derive_gp: bool = False) -> Identification:
     """Identify ``Ga~`` (from ``/acceleration``) and ``Gp~`` (from ``/velocity``) of a sweep.
 
     Parameters
@@ -137,15 +139,26 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         Largest relative disagreement of the cross-check before a warning.
     assumptions : mapping, optional
         Recorded in ``diagnostics`` (e.g. an assumed sample rate).
-    gp_form : {"lag2", "resonant", "auto"}
-        Form of ``Gp~`` (:mod:`dualdob.sysid.gpform`).
+    gp_form : str
+        Structure of ``Gp~``: ``auto`` (default), ``lag2``, ``resonant``, ``rational:NP/NZ``,
+        ``derived`` (:mod:`dualdob.sysid.gpform`).
     force : bool
-        Keep a fit that :func:`~dualdob.sysid.plausibility.implausibility` refuses, with its
-        reasons as warnings (``diagnostics["forced"]``).
+        Keep a fit that the acceptance test (:mod:`dualdob.sysid.acceptance`) or
+        :func:`~dualdob.sysid.plausibility.implausibility` refuses, with its reasons as warnings
+        (``diagnostics["forced"]``).
     frfs : mapping, optional
         FRF estimates to fit instead of estimating them from ``sweep`` (e.g. merged experiments,
         :func:`dualdob.sysid.merge.merge_frfs`); ``sweep`` then only gives the sampling rate,
         truth and source.
+    ga_form : str
+        Structure of ``Ga~``: ``paper`` (default), ``modes:N[+spring][+lag][+delay]``,
+        ``rational:NP/NZ[+delay]`` or ``auto`` (:mod:`dualdob.sysid.gaform`).
+    validation_frfs : mapping, optional
+        FRFs of a second data set by experiment: ``auto`` structures are chosen by their
+        residual on it (:mod:`dualdob.sysid.criterion`).
+    derive_gp : bool
+        Without velocity data, give ``Gp~`` derived from ``Ga~`` and ``platform``'s ``Ca``, ``Cv``
+        (``gp_form`` ``auto`` or ``derived``); the caller says whether the platform is the rig's.
 
     Raises
     ------
@@ -176,29 +189,44 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         use_zoh = sampling == "zoh" or (sampling == "auto" and from_ts)
         if use_zoh and not e.fs_hz:
             raise IdentificationError("--sampling zoh needs the rate the acceleration data were sampled at; pass --fs HZ")
-        with collect_warnings() as got:
-            ga = fit_ga(frfs["acceleration"], band_hz=band_ga_hz, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
-                        sampling_hz=float(e.fs_hz) if use_zoh else None)
+        vfa = (validation_frfs or {}).get("acceleration")
+        ga_kw: dict[str, Any] = dict(band_hz=band_ga_hz, sampling_hz=float(e.fs_hz) if use_zoh else None)
+        try:
+            with collect_warnings() as got:
+                ga = fit_ga_form(frfs["acceleration"], form=ga_form, fixed=None if fix_ta_s is None else {"Ta": fix_ta_s},
+                                 validation=None if vfa is None else _frfdata(vfa), **ga_kw)
+        except IdentificationError as exc:
+            if ga_form == "auto":
+                raise
+            hint = alternatives_hint(frfs["acceleration"], ga_form, "Ga",
+                                     lambda sp: fit_ga_form(frfs["acceleration"], form=sp, **ga_kw), AUTO_CANDIDATES)
+            raise IdentificationError(f"{exc}{hint}") from None
         warns += got
     if ga is not None:
         _log.info("Ga fit: %s", ", ".join(f"{k}={p.value:.6g}" for k, p in ga.params.items()))
+    derived = None if (ga is None or platform is None) else (ga.tf, platform.Ca, platform.Cv)
+    gpkw: dict[str, Any] = dict(fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz)
     if "velocity" in frfs:
+        vfv = (validation_frfs or {}).get("velocity")
         with collect_warnings() as got:
-            gp = fit_gp_form(frfs["velocity"], form=gp_form, fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz)
+            gp = fit_gp_form(frfs["velocity"], form=gp_form, derived=derived,
+                             validation=None if vfv is None else _frfdata(vfv), **gpkw)
         warns += got
+    elif derived is not None and (gp_form == "derived" or (gp_form == "auto" and derive_gp)):
+        gp = fit_gp_form(None, form="derived", derived=derived)
+        warns.append("Gp~ derived from the fitted Ga~ and the platform's Ca, Cv (no velocity data to check it)")
     forced: list[str] = []
     for nm, m, exp in (("Ga", ga, "acceleration"), ("Gp", gp, "velocity")):
         if m is None:
             continue
-        why = implausibility(nm, m, exp)
-        hint = ""
-        if nm == "Gp" and gp_form == "lag2":
-            hint = "; if the data are right, the lag form (real poles only) may be what fails: try --gp-form auto"
-        elif nm == "Ga" and not m.quality.get("sampling_hz") and sweep.experiments["acceleration"].fs_hz:
-            hint = ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
-                    "--sampling zoh")
+        why = list(m.quality.get("acceptance", {}).get("reasons", [])) + implausibility(nm, m, exp)
         if why and not force:
-            raise IdentificationError(f"{'; '.join(why)}; {LIKELY_CAUSE}{hint}; --force writes the model anyway")
+            hint = _structure_hint(nm, m, frfs, ga_form if nm == "Ga" else gp_form, derived, ga_kw=dict(
+                band_hz=band_ga_hz, sampling_hz=m.quality.get("sampling_hz")), gp_kw=gpkw)
+            if nm == "Ga" and not hint and not m.quality.get("sampling_hz") and sweep.experiments["acceleration"].fs_hz:
+                hint = ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
+                        "--sampling zoh")
+            raise IdentificationError(f"{'; '.join(why)}{hint}; else {LIKELY_CAUSE}; --force writes the model anyway")
         forced += why
     if forced:
         warns.extend(f"{w} (written because of --force; {LIKELY_CAUSE})" for w in forced)
@@ -215,7 +243,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     truth: dict[str, Any] = {}
     if ga is not None and sweep.truth:
         for k in ("Ka", "wn", "xi", "Ta"):
-            if k in sweep.truth and isinstance(sweep.truth[k], (int, float)):
+            if k in sweep.truth and k in ga.params and isinstance(sweep.truth[k], (int, float)):
                 t = float(sweep.truth[k])
                 p = ga.params[k]
                 truth[k] = {"truth": t, "estimate": p.value, "rel_error": (p.value - t) / t if t else None,
@@ -225,3 +253,19 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     diag["warnings"] = list(warns)
     model = ModelFile(Ga=ga, Gp=gp, source=sweep.source, diagnostics=clean_json(diag))
     return Identification(model=model, frf=frfs, warnings=warns, cross_check=cc, truth_check=truth)
+
+
+def _frfdata(E: Any) -> Any:
+    return E.to_frfdata() if hasattr(E, "to_frfdata") else E
+
+
+def _structure_hint(name: str, m: Any, frfs: Mapping[str, Any], form: str, derived: Any, *, ga_kw: Mapping[str, Any],
+                    gp_kw: Mapping[str, Any]) -> str:
+    """``"; the structure may be the cause: --ga-form modes:1 fits with 99.2 %"`` when another structure is accepted."""
+    spec = str(m.quality.get("ga_form" if name == "Ga" else "gp_form", form))
+    if name == "Ga":
+        return alternatives_hint(frfs["acceleration"], spec, "Ga",
+                                 lambda sp: fit_ga_form(frfs["acceleration"], form=sp, **ga_kw), AUTO_CANDIDATES)
+    return alternatives_hint(frfs["velocity"], spec, "Gp",
+                             lambda sp: fit_gp_form(frfs["velocity"], form=sp, derived=derived, **gp_kw),
+                             GP_AUTO_CANDIDATES)

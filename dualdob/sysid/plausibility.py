@@ -1,16 +1,13 @@
 """Refuse a fit that cannot describe the object it claims to be, with the likely cause.
 
-A fit is implausible when
-
-* its residual is far beyond the noise: ``chi2/dof > CHI2_MAX`` (100; a right model with a right
-  variance gives about 1, model error of a usable fit a few, the reference velocity loop in the
-  lag form 22), or
-* a physical parameter leaves its domain: a time constant (``Ta``, ``T1``, ``T2``) or a natural
+A fit is implausible when a physical parameter leaves its domain: a time constant (``Ta``, ``T1``, ``T2``) or a natural
   frequency (``wn``, ``wv``) whose 95 % interval reaches below zero, a damping (``xi``, ``xv``)
   below zero, or a two-sided damping interval reaching below zero. Parameters already fixed or
   bounded one-sidedly by the fit (they carry a ``note`` that says why) are not counted again.
 
-Such a fit almost always means the data are not what the options say: the other experiment
+(How well a fit describes its data is judged by :mod:`dualdob.sysid.acceptance`, on figures that do
+not scale with the noise; ``chi2/dof`` is no criterion.) Such a fit almost always means the data
+are not what the options say: the other experiment
 (``--experiment``), swapped or wrong columns (``--input-col``/``--output-col``), or other units
 (mV, deg/s, g). :func:`implausibility` lists the reasons; the caller refuses or, with ``--force``,
 writes the model with them as warnings.
@@ -20,9 +17,8 @@ from __future__ import annotations
 
 from dualdob.modelfile import FittedModel
 
-__all__ = ["CHI2_MAX", "implausibility", "LIKELY_CAUSE"]
+__all__ = ["implausibility", "LIKELY_CAUSE"]
 
-CHI2_MAX = 100.0
 _POSITIVE = ("Ta", "T1", "T2", "wn", "wv")
 _DAMPING = ("xi", "xv")
 LIKELY_CAUSE = ("likely cause: data of the other experiment (--experiment), wrong or swapped columns "
@@ -50,15 +46,11 @@ def implausibility(name: str, m: FittedModel, experiment: str) -> list[str]:
     >>> import numpy as np
     >>> from dualdob.lti import Rational
     >>> from dualdob.modelfile import Param
-    >>> m = FittedModel("f", {"T1": Param(1e-3, "s", (-1e-3, 3e-3))}, Rational(np.ones(1), np.ones(1)),
-    ...                 quality={"chi2_per_dof": 4.5e4})
+    >>> m = FittedModel("f", {"T1": Param(1e-3, "s", (-1e-3, 3e-3))}, Rational(np.ones(1), np.ones(1)))
     >>> [r.split(":")[0] for r in implausibility("Gp", m, "velocity")]
-    ['Gp fit', 'Gp fit']
+    ['Gp fit']
     """
     out: list[str] = []
-    c = m.quality.get("chi2_per_dof")
-    if isinstance(c, (int, float)) and c > CHI2_MAX:
-        out.append(f"{name} fit: chi2/dof = {c:.3g} (> {CHI2_MAX:g}): the {experiment} form does not describe these data")
     for k, p in m.params.items():
         if p.note:
             continue

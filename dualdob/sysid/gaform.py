@@ -1,0 +1,197 @@
+"""``--ga-form``: the structure of ``Ga~`` (paper, ``modes:N``, ``rational:NP/NZ``, ``auto``), its fit,
+and the acceptance figures of that fit.
+
+``paper`` is :func:`dualdob.sysid.fit.fit_ga`; the others are
+:func:`dualdob.sysid.structfit.fit_structure` (:mod:`dualdob.sysid.structures`). Every fit gets
+``quality["ga_form"]`` and ``quality["acceptance"]`` (:mod:`dualdob.sysid.acceptance`), computed
+on the fitted lines with the response the fit used (through the hold when it was fitted so).
+``auto`` tries :data:`AUTO_CANDIDATES` by the rule of :mod:`dualdob.sysid.criterion` and writes
+its choice, the figures of every structure tried and the reason in ``quality["form_choice"]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from dualdob.discretize import zoh_frequency_response
+from dualdob.errors import collect_warnings
+from dualdob.modelfile import FittedModel
+from dualdob.sweepfile import FRFData
+
+from .acceptance import Acceptance, assess
+from .criterion import bic, consistent_with_noise, validation_chi2
+from .errors import IdentificationError, warn_user
+from .fit import clean_json, fit_ga
+from .structfit import fit_structure
+from .structures import parse_structure
+
+__all__ = ["fit_ga_form", "AUTO_CANDIDATES", "model_response", "accept", "alternatives_hint", "choose", "adequate"]
+
+#: Structures ``--ga-form auto`` tries, in order of their number of parameters.
+AUTO_CANDIDATES = ("paper", "modes:1", "modes:1+lag", "modes:1+delay", "modes:1+spring+lag", "modes:2",
+                   "modes:2+lag")
+
+
+def model_response(m: FittedModel, freq_hz: np.ndarray) -> np.ndarray:
+    """The response of a fitted model at ``freq_hz`` [Hz] as its fit saw it: through the zero-order
+    hold when ``quality["sampling_hz"]`` is set, times the fitted and the known dead time."""
+    w = 2 * np.pi * np.asarray(freq_hz, float)
+    fs = m.quality.get("sampling_hz")
+    G = m.tf.freqresp(w) if not fs else zoh_frequency_response(m.tf, w, float(fs))
+    delay = float(m.delay_s) + float(m.quality.get("known_delay_s", 0.0) or 0.0)
+    return G * np.exp(-1j * w * delay) if delay else G
+
+
+def accept(m: FittedModel, name: str) -> tuple[FittedModel, Acceptance]:
+    """``m`` with ``quality["acceptance"]`` (:func:`~dualdob.sysid.acceptance.assess` on its lines)."""
+    spec = str(m.quality.get("ga_form" if name == "Ga" else "gp_form", ""))
+    if m.frf is None:
+        a = Acceptance(float("nan"), float("nan"), float("nan"), True, ())
+    else:
+        a = assess(m.frf.H, model_response(m, m.frf.freq_hz), name=name, structure=spec)
+    return replace(m, quality=clean_json({**dict(m.quality), "acceptance": a.to_json()})), a
+
+
+def _fit_one(frf: Any, spec: str, kw: Mapping[str, Any]) -> FittedModel:
+    if spec == "paper":
+        m = fit_ga(frf, **kw)
+        return replace(m, quality={**dict(m.quality), "ga_form": "paper", "n_params": len(m.covariance_params)})
+    kw2 = {k: v for k, v in kw.items() if k in ("band_hz", "sampling_hz", "known_delay_s", "min_lines", "max_rel_sd")}
+    return fit_structure(frf, parse_structure(spec), **kw2)
+
+
+def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFData | None,
+           name: str, stopped: bool = False) -> tuple[int, dict[str, Any]]:
+    """Index of the chosen fit among ``fits`` and the ``form_choice`` record (criterion module).
+
+    ``stopped``: the search stopped at the last of ``fits``, accepted and within the noise.
+    """
+    rows = []
+    for spec, m, a in fits:
+        q = m.quality
+        n_real = 2 * len(m.lines_used)
+        crit = bic(float(q["chi2"]), int(q.get("n_params", len(m.covariance_params))), n_real,
+                   bool(q.get("variance_known", True)))
+        row = {"structure": spec, "chi2": q["chi2"], "chi2_per_dof": q["chi2_per_dof"],
+               "n_params": q.get("n_params"), "bic": crit, "fit_percent": a.fit_percent,
+               "median_rel_error": a.median_rel_error, "runs_p_value": a.runs_p_value, "accepted": a.accepted}
+        if validation is not None and m.frf is not None:
+            f = np.asarray(validation.freq_hz, float)
+            lo, hi = m.quality["fit_band_hz"]
+            keep = (f >= lo) & (f <= hi)
+            if keep.any():
+                Hv = np.asarray(validation.H)[keep] / ((2j * np.pi * f[keep]) if name == "Gp" else 1.0)
+                vv = None if validation.variance is None else np.asarray(validation.variance)[keep] / (
+                    (2 * np.pi * f[keep]) ** 2 if name == "Gp" else 1.0)
+                row["validation_chi2"] = validation_chi2(Hv, model_response(m, f[keep]), vv)
+        rows.append(row)
+    key = "validation_chi2" if rows and all("validation_chi2" in r for r in rows) else "bic"
+    ok = [i for i, r in enumerate(rows) if r["accepted"]]
+    pool = ok or list(range(len(rows)))
+    k = len(rows) - 1 if (stopped and key == "bic") else min(pool, key=lambda i: rows[i][key])
+    crit = ("validation chi2 = sum |H_val - G|^2 / v_val on the --validate lines in the band" if key == "validation_chi2"
+            else "BIC = chi2 + n_params log(2 x lines) (relative weights: 2L log(chi2/2L) + n_params log(2L))")
+    last = rows[-1]
+    if stopped and key == "bic":
+        why = (f"{last['structure']}: the first structure, in order of size, that is accepted (fit "
+               f"{last['fit_percent']:.4g} %) with a residual within the noise (chi2/dof {last['chi2_per_dof']:.3g})")
+    else:
+        others = ", ".join(f"{r['structure']} {r[key]:.5g}" for i, r in enumerate(rows) if i != k)
+        why = (f"{rows[k]['structure']}: smallest {key.replace('_', ' ')} {rows[k][key]:.5g} among the "
+               f"{'accepted ' if ok else ''}structures tried (others: {others or 'none'})")
+    return k, {"criterion": crit, "rule": "in order of size; stop at the first accepted fit within the noise "
+               "(P(chi2) >= 0.001), else the smallest criterion among the accepted", "tried": rows,
+               "chosen": rows[k]["structure"], "why": why}
+
+
+def adequate(m: FittedModel) -> bool:
+    """Whether the fit's residual is within the stated noise (:func:`~dualdob.sysid.criterion.consistent_with_noise`)."""
+    q = m.quality
+    return consistent_with_noise(float(q["chi2"]), int(q["dof"]), bool(q.get("variance_known", True)))
+
+
+def fit_ga_form(frf: Any, *, form: str = "paper", validation: FRFData | None = None,
+                candidates: Sequence[str] = AUTO_CANDIDATES, **kw: Any) -> FittedModel:
+    """Fit ``Ga~`` in ``form`` (``paper``, ``modes:...``, ``rational:...`` or ``auto``).
+
+    Parameters
+    ----------
+    frf : FRFEstimate or FRFData
+        Measured ``a/u`` [rad/s^2/V].
+    form : str
+        The structure (module docstring of :mod:`dualdob.sysid.structures`).
+    validation : FRFData, optional
+        A second measurement of the same object: ``auto`` then chooses by its residual.
+    candidates : sequence of str
+        What ``auto`` tries, in this order.
+    **kw
+        ``band_hz``, ``fixed``, ``known_delay_s``, ``sampling_hz``, ``min_lines``, ``max_rel_sd``
+        as for :func:`dualdob.sysid.fit.fit_ga` (``fixed`` applies to ``paper`` only).
+
+    Returns
+    -------
+    FittedModel
+        With ``quality["ga_form"]``, ``quality["acceptance"]`` and, for ``auto``,
+        ``quality["form_choice"]``.
+
+    Raises
+    ------
+    IdentificationError
+        An unknown structure, or the fit failing (for ``auto``: every structure failing).
+    """
+    if form != "auto":
+        if form != "paper":
+            parse_structure(form)
+        m, _ = accept(_fit_one(frf, form, kw), "Ga")
+        return m
+    fits: list[tuple[str, FittedModel, Acceptance]] = []
+    held: list[list[str]] = []
+    errors: list[str] = []
+    stopped = False
+    for spec in candidates:
+        try:
+            with collect_warnings() as got:
+                m, a = accept(_fit_one(frf, spec, kw), "Ga")
+        except IdentificationError as exc:
+            errors.append(f"{spec}: {exc}")
+            continue
+        fits.append((spec, m, a))
+        held.append(list(got))
+        if a.accepted and adequate(m) and validation is None:
+            stopped = True
+            break
+    if not fits:
+        raise IdentificationError("Ga fit (--ga-form auto): no structure could be fitted: " + "; ".join(errors))
+    k, choice = choose(fits, validation, "Ga", stopped)
+    if errors:
+        choice["not_fitted"] = errors
+    for msg in held[k]:
+        warn_user(msg)
+    spec, m, _ = fits[k]
+    return replace(m, quality=clean_json({**dict(m.quality), "form_choice": choice}))
+
+
+def alternatives_hint(frf: Any, refused: str, name: str, fit_other: Any, candidates: Sequence[str]) -> str:
+    """``"; --ga-form modes:1 fits with 99.2 %"`` when another structure is accepted, else ``""``.
+
+    ``fit_other(spec)`` fits one structure (warnings are dropped: the hint is a suggestion).
+    """
+    best: tuple[float, str] | None = None
+    for spec in candidates:
+        if spec == refused:
+            continue
+        try:
+            with collect_warnings():
+                m = fit_other(spec)
+        except IdentificationError:
+            continue
+        a = m.quality.get("acceptance", {})
+        if a.get("accepted") and (best is None or a["fit_percent"] > best[0]):
+            best = (float(a["fit_percent"]), spec)
+    if best is None:
+        return ""
+    opt = "--ga-form" if name == "Ga" else "--gp-form"
+    return f"; the structure may be the cause: {opt} {best[1]} fits with {best[0]:.1f} %"
