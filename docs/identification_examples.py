@@ -23,6 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "identification.md"
 BEGIN, END = "<!-- examples:begin -->", "<!-- examples:end -->"
+TM_BEGIN, TM_END = "<!-- twomass:begin -->", "<!-- twomass:end -->"
 DUALDOB = [sys.executable, "-m", "dualdob"]
 
 
@@ -56,11 +57,13 @@ def make_files(d: Path) -> None:
 
 
 COMMANDS = [
-    ("Sweep file (HDF5), the paper's Gp form", "dualdob identify sweep.h5"),
-    ("Sweep file, Gp form chosen by the data", "dualdob identify sweep.h5 --gp-form auto"),
+    ("Sweep file (HDF5), default structures (Ga paper, Gp auto)", "dualdob identify sweep.h5"),
+    ("Sweep file, the paper's Gp form", "dualdob identify sweep.h5 --gp-form lag2"),
+    ("Sweep file, both structures chosen by the data", "dualdob identify sweep.h5 --ga-form auto"),
     ("Resonant Gp form with gain and dead time, from 2 Hz", "dualdob identify sweep.h5 --gp-form resonant --fit-gain "
                                                            "--fit-delay --band-gp 2-100Hz"),
-    ("Validation on a second sweep (MATLAB compare / resid)", "dualdob identify sweep.h5 --gp-form auto --validate sweep2.h5"),
+    ("Validation on a second sweep (MATLAB compare / resid); structures chosen by its residual",
+     "dualdob identify sweep.h5 --ga-form auto --validate sweep2.h5"),
     ("Two experiments merged", "dualdob identify --merge sweep.h5 sweep2.h5 --gp-form auto"),
     ("UFF 58: what the file holds", "dualdob identify --list rig_frf.uff rig_time.uff"),
     ("UFF 58 FRF record (ASCII) with its coherence record", "dualdob identify rig_frf.uff --record 0 --averages 16 "
@@ -81,7 +84,7 @@ COMMANDS = [
     ("Bad input: validation data of another experiment", "dualdob identify accel.csv --fs 5kHz --excitation stepped-sine "
                                                          "--steps steps.csv --sampling zoh --validate velocity2.h5"),
     ("Bad input: the acceleration record fitted as the velocity object", "dualdob identify accel.csv --fs 5kHz "
-                                                                         "--experiment velocity"),
+                                                                         "--experiment velocity --gp-form lag2"),
     ("Bad input: a model file", "dualdob identify model.json"),
 ]
 
@@ -98,15 +101,53 @@ def run_all(d: Path) -> str:
     return "\n".join(out)
 
 
+TWOMASS = [
+    ("Type A (every line 11-250 Hz), two-mass structure", "dualdob identify motor_A.csv --frf --ga-form modes:1"),
+    ("Type A, written anyway", "dualdob identify motor_A.csv --frf --ga-form modes:1 --force"),
+    ("Type B (odd-odd, 60 lines), structure chosen by the data", "dualdob identify motor_B.csv --frf --ga-form auto"),
+]
+
+
+def run_twomass(d: Path) -> str:
+    """The motor bench of ``shared/data/real/fditools_twomass``: its acceleration FRF as an FRF table
+    (:func:`tests.realdata.motor_bench_frf`), the nonparametric anti-resonance and resonance, and
+    identify's structures on it."""
+    sys.path.insert(0, str(ROOT))
+    from tests.realdata import motor_bench_frf, real_data_dir
+
+    src = real_data_dir() / "fditools_twomass"
+    lines = ["Nonparametric estimate (period-averaged DFT at the excited lines, first period dropped; the "
+             "angle FRF times (j w)^2):", ""]
+    for tag in ("A", "B"):
+        f, H, v = motor_bench_frf(src / f"MultisineType{tag}.mat")
+        np.savetxt(d / f"motor_{tag}.csv", np.column_stack([f, H.real, H.imag, np.ones(f.size), v]), delimiter=",",
+                   header="freq_hz,re,im,coherence,variance", fmt="%.12g")
+        below = f < 70
+        lines.append(f"- type {tag}: {f.size} lines {f[0]:g}-{f[-1]:g} Hz; |H| dips at {f[below][np.argmin(np.abs(H[below]))]:g} Hz "
+                     f"(anti-resonance) and peaks at {f[np.argmax(np.abs(H))]:g} Hz (resonance)")
+    out = ["\n".join(lines) + "\n"]
+    env = {**os.environ, "COLUMNS": "200"}
+    for title, cmd in TWOMASS:
+        p = subprocess.run([*DUALDOB, *shlex.split(cmd)[1:]], cwd=d, capture_output=True, text=True, env=env)
+        status = "" if p.returncode == 0 else f"\n[exit status {p.returncode}]"
+        out.append(f"**{title}**\n\n```\n$ {cmd}\n{(p.stdout + p.stderr).rstrip()}{status}\n```\n")
+    return "\n".join(out)
+
+
+def _replace(doc: str, begin: str, end: str, body: str) -> str:
+    a, b = doc.index(begin) + len(begin), doc.index(end)
+    return doc[:a] + "\n\n" + body + "\n" + doc[b:]
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         make_files(d)
         body = run_all(d)
-    doc = DOC.read_text()
-    a, b = doc.index(BEGIN) + len(BEGIN), doc.index(END)
-    DOC.write_text(doc[:a] + "\n\n" + body + "\n" + doc[b:])
-    print(f"wrote {DOC.relative_to(ROOT)}: {len(COMMANDS)} examples")
+        tm = run_twomass(d)
+    doc = _replace(DOC.read_text(), BEGIN, END, body)
+    DOC.write_text(_replace(doc, TM_BEGIN, TM_END, tm))
+    print(f"wrote {DOC.relative_to(ROOT)}: {len(COMMANDS)} examples and {len(TWOMASS)} on the motor bench")
 
 
 if __name__ == "__main__":

@@ -69,7 +69,7 @@ def test_identify_api_truth_and_crosscheck(sweep_path):
 
 def test_cli_sweep_model_json_plot_and_json(sweep_path, tmp_path):
     out, png = tmp_path / "model.json", tmp_path / "fit.png"
-    p = run(str(sweep_path), "-o", str(out), "--plot", str(png), "--fit-delay")
+    p = run(str(sweep_path), "-o", str(out), "--plot", str(png), "--fit-delay", "--gp-form", "lag2")
     assert p.returncode == 0, p.stderr
     assert "Ga~" in p.stdout and "wn" in p.stdout and png.stat().st_size > 10_000
     m = load_model(out)

@@ -140,7 +140,8 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
         run.sweep = api.simulate_sweep(platform, seed=seed, path=out / "sweep.h5")
         run.files.append(out / "sweep.h5")
     with _Stage("identify Ga and Gp"):
-        run.ident = api.identify(run.sweep, platform=platform)
+        # the paper's lag form of Gp~, which the tuner's Cfp family is built around
+        run.ident = api.identify(run.sweep, platform=platform, gp_form="lag2")
         # the model records where it comes from (the report's "identified from" line)
         model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {seed})")
         run.ident = replace(run.ident, model=model)

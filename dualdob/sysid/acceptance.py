@@ -1,7 +1,8 @@
 r"""Acceptance of a fit by figures that do not scale with the noise level: the relative residual over
 the fitted band and a runs test for systematic residuals.
 
-``fit_percent`` (MATLAB ``compare``'s normalised root-mean-square fit, on the complex lines)::
+``fit %`` (:func:`dualdob.sysid.validate.fit_percent`, MATLAB ``compare``'s normalised
+root-mean-square fit, here on the complex lines)::
 
     fit = 100 (1 - ||H - G|| / ||H - mean(H)||)
 
@@ -33,27 +34,15 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
-__all__ = ["Acceptance", "assess", "fit_percent", "median_rel_error", "runs_test", "MEDIAN_REL_MAX", "FIT_MIN",
+from .validate import fit_percent
+
+__all__ = ["Acceptance", "assess", "median_rel_error", "runs_test", "MEDIAN_REL_MAX", "FIT_MIN",
            "RUNS_P_MIN", "SYSTEMATIC_REL_MIN"]
 
 MEDIAN_REL_MAX = 0.25
 FIT_MIN = 50.0
 RUNS_P_MIN = 1e-3
 SYSTEMATIC_REL_MIN = 0.03
-
-
-def fit_percent(H: np.ndarray, G: np.ndarray) -> float:
-    """MATLAB ``compare``'s fit [%] of ``G`` to ``H`` (module docstring).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> round(fit_percent(np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0])), 6)
-    100.0
-    """
-    H, G = np.asarray(H, complex), np.asarray(G, complex)
-    den = np.linalg.norm(H - H.mean())
-    return float(100.0 * (1.0 - np.linalg.norm(H - G) / den)) if den > 0 else float("nan")
 
 
 def median_rel_error(H: np.ndarray, G: np.ndarray) -> float:

@@ -175,12 +175,13 @@ def fit_ga_form(frf: Any, *, form: str = "paper", validation: FRFData | None = N
 
 
 def alternatives_hint(frf: Any, refused: str, name: str, fit_other: Any, candidates: Sequence[str]) -> str:
-    """``"; --ga-form modes:1 fits with 99.2 %"`` when another structure is accepted, else ``""``.
+    """``"; ... --ga-form modes:1 fits with 99.2 %"`` naming the first of ``candidates`` (in order of
+    size) that is accepted, else ``""``.
 
     ``fit_other(spec)`` fits one structure (warnings are dropped: the hint is a suggestion).
     """
     best: tuple[float, str] | None = None
-    for spec in candidates:
+    for spec in candidates:                   # in order of size: the smallest structure that is accepted
         if spec == refused:
             continue
         try:
@@ -189,8 +190,9 @@ def alternatives_hint(frf: Any, refused: str, name: str, fit_other: Any, candida
         except IdentificationError:
             continue
         a = m.quality.get("acceptance", {})
-        if a.get("accepted") and (best is None or a["fit_percent"] > best[0]):
+        if a.get("accepted"):
             best = (float(a["fit_percent"]), spec)
+            break
     if best is None:
         return ""
     opt = "--ga-form" if name == "Ga" else "--gp-form"

@@ -45,11 +45,11 @@ from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, in_band, loo
 from dualdob.lti import Rational
 from dualdob.platform import Platform
 
-from .families import Family, Theta, ga_form_params, theta_bounds
+from .families import Family, Theta, theta_bounds
 from .goals import BandAverage, GoalSet, IntegralGoal, IntegralObjective, RowFamily
 
 __all__ = ["TuneSpec", "TuneContext", "build_goals", "evaluate", "Evaluation", "REPORT_FREQS_HZ", "N_BAND", "N_WIDE",
-           "NoiseGrid", "dense_check", "OPTION_OF"]
+           "NoiseGrid", "dense_check", "OPTION_OF", "robust_grids", "perturbed_ga"]
 
 #: Frequencies of the predicted-rejection table of design.json [Hz].
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
@@ -452,39 +452,66 @@ def wide_frequencies(nyquist_hz: float, n: int = N_WIDE) -> np.ndarray:
 def robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32) -> list[Grid]:
     """Plants of the robustness set on which the small-gain rows are also imposed.
 
-    The 8 vertices of ``Ka (1 +- robust_ka)``, ``wn (1 +- robust_wn)``, ``xi (1 +- robust_xi)``
-    (the model in the paper's form, :func:`ga_form_params`), each with the CCD latency
-    ``+robust_latency_frames``, plus the nominal plant with ``-+robust_latency_frames``;
-    32 log-spaced frequencies from 0.5 Hz to 200 Hz. With the three-loop system of each such
-    plant stable, the two small-gain bounds certify its stability with the observers
-    (DESIGN.md §2); this is what keeps the Monte-Carlo set stable.
+    The 8 vertices of ``Ka (1 +- robust_ka)``, ``wn (1 +- robust_wn)``, ``xi (1 +- robust_xi)``,
+    each with the CCD latency ``+robust_latency_frames``, plus the nominal plant with
+    ``-+robust_latency_frames``; 32 log-spaced frequencies from 0.5 Hz to 200 Hz. ``Ka`` scales
+    the model's gain and every resonant pole pair of the model moves by ``wn``, ``xi`` in its
+    unit-DC factor ``s^2/wn^2 + 2 xi s/wn + 1`` (:func:`perturbed_ga`): for the paper's form
+    that is ``Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))`` at the moved values; for a
+    ``modes`` structure its resonances move and its anti-resonances stay. With the three-loop
+    system of each such plant stable, the two small-gain bounds certify its stability with the
+    observers (DESIGN.md §2); this is what keeps the Monte-Carlo set stable.
     """
     if spec.robust_ka == spec.robust_wn == spec.robust_xi == 0 and spec.robust_latency_frames == 0:
-        return []
-    try:
-        f0 = ga_form_params(blocks.Ga_model)
-    except ValueError:
         return []
     w = 2 * np.pi * frequency_grid(0.5, 200.0, n)
     s = 1j * w
     dT = spec.robust_latency_frames / ccd_hz
     out = []
+    G0 = blocks.Ga_model.freqresp(w)
+    if not _resonant_pairs(blocks.Ga_model):
+        return []
 
     def ga(Ka: float, wn: float, xi: float) -> np.ndarray:
-        den = np.polyval([1 / wn ** 2, 2 * xi / wn, 1.0], s) * (f0["Ta"] * s + 1)
-        return Ka * s ** 2 / den * np.exp(-s * blocks.plant_delay_s)
+        return perturbed_ga(blocks.Ga_model, G0, s, Ka, wn, xi) * np.exp(-s * blocks.plant_delay_s)
 
     for a in (-1, 1):
         for b in (-1, 1):
             for c in (-1, 1):
-                H = ga(f0["Ka"] * (1 + a * spec.robust_ka), f0["wn"] * (1 + b * spec.robust_wn),
-                       f0["xi"] * (1 + c * spec.robust_xi))
+                H = ga(a * spec.robust_ka, b * spec.robust_wn, c * spec.robust_xi)
                 out.append(Grid.build(blocks.with_(delay_s=blocks.delay_s + dT), w, H))
-    H0 = ga(f0["Ka"], f0["wn"], f0["xi"])
+    H0 = ga(0.0, 0.0, 0.0)
     for sgn in (-1, 1):
         if dT > 0:
             out.append(Grid.build(blocks.with_(delay_s=max(blocks.delay_s + sgn * dT, 0.0)), w, H0))
     return out
+
+
+def _resonant_pairs(g: Rational) -> list[complex]:
+    """The poles of ``g`` in the upper half plane (one of each complex pair)."""
+    return [z for z in g.poles() if z.imag > 1e-9 * max(1.0, abs(z))]
+
+
+def perturbed_ga(g: Rational, G0: np.ndarray, s: np.ndarray, dk: float, dwn: float, dxi: float) -> np.ndarray:
+    """``(1 + dk) G0`` with every resonant pole pair of ``g`` moved to ``wn (1 + dwn)``, ``xi (1 + dxi)``.
+
+    ``G0`` is ``g`` at ``s``; each pair's unit-DC factor ``Q = s^2/wn^2 + 2 xi s/wn + 1`` is
+    replaced: ``G = (1 + dk) G0 Q_old / Q_new``.
+
+    Examples
+    --------
+    >>> g = Rational(np.array([2.0, 0.0, 0.0]), np.polymul([1 / 40.0**2, 2 * 0.3 / 40, 1.0], [1e-3, 1.0]))
+    >>> s = np.array([5j]); G = perturbed_ga(g, g(s), s, 0.1, 0.05, -0.1)
+    >>> w2, x2 = 40 * 1.05, 0.3 * 0.9
+    >>> bool(np.allclose(G, 2.2 * s**2 / ((s**2 / w2**2 + 2 * x2 * s / w2 + 1) * (1e-3 * s + 1))))
+    True
+    """
+    G = (1.0 + dk) * np.asarray(G0, complex)
+    for z in _resonant_pairs(g):
+        wn, xi = abs(z), -z.real / abs(z)
+        w2, x2 = wn * (1 + dwn), xi * (1 + dxi)
+        G = G * (s**2 / wn**2 + 2 * xi * s / wn + 1) / (s**2 / w2**2 + 2 * x2 * s / w2 + 1)
+    return G
 
 
 #: The CLI option that moves each goal (named when a specification is infeasible).

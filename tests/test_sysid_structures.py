@@ -1,0 +1,183 @@
+"""Model structures (modes:N, rational:NP/NZ), the acceptance test, the auto choices, and the motor bench
+with a flexible coupling (real data)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from dualdob.errors import DualdobWarning
+from dualdob.lti import Rational
+from dualdob.sweepfile import FRFData
+from dualdob.sysid.acceptance import assess, runs_test
+from dualdob.sysid.errors import IdentificationError
+from dualdob.sysid.gaform import fit_ga_form
+from dualdob.sysid.gpform import fit_gp_form
+from dualdob.sysid.structfit import crb_structure, fit_structure
+from dualdob.sysid.structures import jacobian, parse_structure, rational_from_params, response
+from dualdob.sysid.synthetic import velocity_object
+
+from .realdata import motor_bench_frf, real_data_dir
+
+EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
+CASES = {
+    "modes:1": [50.0, 2 * np.pi * 20, 0.05, 2 * np.pi * 35, 0.04],
+    "modes:1+lag+delay": [50.0, 2 * np.pi * 20, 0.05, 2 * np.pi * 35, 0.04, 3e-4, 2e-4],
+    "modes:1+spring+lag": [0.002, 41.5, 0.35, 2 * np.pi * 60, 0.02, 2 * np.pi * 80, 0.03, 3.5e-4],
+    "rational:3/2": [0.5, -0.2, 1.5, 2.0, 3.0, 2.5],
+}
+
+
+def _noisy(G: np.ndarray, rel: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    v = (rel * np.abs(G)) ** 2
+    return G + np.sqrt(v / 2) * (rng.standard_normal(G.size) + 1j * rng.standard_normal(G.size)), v
+
+
+@pytest.mark.parametrize("spec", list(CASES))
+@pytest.mark.parametrize("fs", [None, 5000.0])
+def test_jacobian_matches_central_differences(spec, fs):
+    st = parse_structure(spec)
+    if st.kind == "rational":
+        st = type(st)(**{**st.__dict__, "w_ref": 2 * np.pi * 17.0})
+    p = np.array(CASES[spec], float)
+    w = 2 * np.pi * np.geomspace(1, 300, 25)
+    J = jacobian(st, p, w, fs)
+    for i in range(p.size):
+        h = 1e-6 * max(abs(p[i]), 1e-3)
+        dp = np.zeros(p.size)
+        dp[i] = h
+        num = (response(st, p + dp, w, fs) - response(st, p - dp, w, fs)) / (2 * h)
+        # central differences: error O(h^2 G''') ~ 1e-9 relative; 1e-5 of the column's size leaves 10^4 margin
+        assert np.max(np.abs(J[:, i] - num)) <= 1e-5 * np.max(np.abs(num)) + 1e-12, (spec, i)
+
+
+def test_zoh_response_matches_scipy_discretisation():
+    st = parse_structure("modes:1+lag")
+    p = np.array([3.4, 2 * np.pi * 20, 0.05, 2 * np.pi * 35, 0.04, 3.5e-4])
+    g = rational_from_params(st, p)
+    f = np.geomspace(1, 1000, 30)
+    bd, ad, _ = scipy.signal.cont2discrete((g.num, g.den), 1 / 5000.0, method="zoh")
+    ref = scipy.signal.freqz(np.ravel(bd), ad, worN=f, fs=5000.0)[1]
+    # both exact ZOH; the companion realisation of scipy loses ~1e-9 relative at this order
+    assert np.allclose(response(st, p, 2 * np.pi * f, 5000.0), ref, rtol=1e-7, atol=0)
+
+
+@pytest.mark.parametrize("spec", ["modes:1", "modes:1+lag+delay", "modes:1+spring+lag"])
+def test_fit_recovers_the_truth_within_its_crb(spec):
+    st = parse_structure(spec)
+    p = np.array(CASES[spec], float)
+    f = np.geomspace(1, 300, 80)
+    G = response(st, p, 2 * np.pi * f)
+    H, v = _noisy(G, 0.01, seed=3)
+    m = fit_structure(FRFData(f, H, None, v), st)
+    sd_crb = np.sqrt(np.diag(crb_structure(st, p, f, v)))
+    est = np.array([q.value for q in m.params.values()])
+    # a single seeded draw: |error| <= 4.5 sd has probability > 0.9999 per parameter under the CRB
+    assert np.all(np.abs(est - p) <= 4.5 * sd_crb), (est - p) / sd_crb
+    assert m.quality["acceptance"]["accepted"] if "acceptance" in m.quality else True
+
+
+def test_rational_fit_reproduces_a_paper_plant():
+    f = np.geomspace(1, 300, 80)
+    G = EQ34.freqresp(2 * np.pi * f)
+    H, v = _noisy(G, 0.01, seed=4)
+    m = fit_ga_form(FRFData(f, H, None, v), form="rational:3/2")
+    true = EQ34.den[1:] / EQ34.den[0]                       # monic a2, a1, a0
+    a = np.array([m.params[k].value for k in ("a2", "a1", "a0")])
+    sd = np.array([(m.params[k].ci95[1] - m.params[k].ci95[0]) / 3.92 for k in ("a2", "a1", "a0")])
+    assert np.all(np.abs(a - true) <= 4.5 * sd)
+    assert m.quality["acceptance"]["accepted"] and m.quality["chi2_per_dof"] < 1.5
+
+
+def test_runs_test_is_uniform_under_independence():
+    rng = np.random.default_rng(7)
+    p = np.array([runs_test(1 + 0.01 * (rng.standard_normal(60) + 1j * rng.standard_normal(60)), np.ones(60))["p_value"]
+                  for _ in range(1500)])
+    # P(p < 0.05) for the Bonferroni pair is at most 0.05; the normal approximation of R is close at n = 60:
+    # over 1500 draws the fraction's sd is 0.0056, so [0.02, 0.08] is more than 5 sd each way
+    assert 0.02 <= np.mean(p < 0.05) <= 0.08
+
+
+def test_wrong_fits_refused_whatever_the_variance():
+    f = np.geomspace(1, 300, 60)
+    w = 2 * np.pi * f
+    G = EQ34.freqresp(w)
+    # an angle (or displacement) read as acceleration: Ga / s^2
+    H, v = _noisy(G / (1j * w) ** 2, 0.01, seed=5)
+    try:
+        with pytest.warns(DualdobWarning):
+            m = fit_ga_form(FRFData(f, H, None, v), form="paper")
+        assert not m.quality["acceptance"]["accepted"]
+    except IdentificationError:
+        pass                                                  # refused by the fit itself: also exit 2
+    # data 20 dB off the model over half the band: refused whatever the variance (chi2/dof 0.5 here)
+    H2 = G * np.where(f < 20, 10.0, 1.0)
+    assert np.mean(np.abs(H2 - G) ** 2 / np.abs(10 * H2) ** 2) < 1 and not assess(H2, G).accepted
+
+
+def test_cli_refusal_names_the_structure_that_fits(tmp_path):
+    st = parse_structure("modes:1+lag")
+    p = np.array([3.4, 2 * np.pi * 20, 0.05, 2 * np.pi * 35, 0.04, 3.5e-4])
+    f = np.geomspace(1, 300, 60)
+    H, v = _noisy(response(st, p, 2 * np.pi * f), 0.005, seed=6)
+    path = tmp_path / "frf.csv"
+    np.savetxt(path, np.column_stack([f, H.real, H.imag, np.ones(f.size), v]), delimiter=",",
+               header="freq_hz,re,im,coherence,variance")
+    out = tmp_path / "model.json"
+    r = subprocess.run([sys.executable, "-m", "dualdob", "identify", str(path), "--frf", "-o", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and not out.exists()
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("dualdob: error: ") and "--ga-form modes:1" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "dualdob", "identify", str(path), "--frf", "--ga-form", "auto",
+                        "-o", str(out), "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert doc["Ga"]["quality"]["form_choice"]["chosen"].startswith("modes:1")
+    r = subprocess.run([sys.executable, "-m", "dualdob", "identify", str(path), "--frf", "--ga-form", "modes:x",
+                        "-o", str(tmp_path / "m2.json")], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "modes:N" in r.stderr
+
+
+@pytest.mark.filterwarnings("ignore::dualdob.errors.DualdobWarning")     # the lag form's misfit, expected
+def test_gp_auto_fits_an_unseen_higher_order_velocity_loop():
+    # a velocity loop the forms have not seen: the paper plant with a slower, second-order Cv
+    Ca = Rational(np.array([107 * 0.0003, 107.0]), np.polymul([0.67, 1.0], [0.00019, 1.0]))
+    Cv = Rational(np.array([1000 * 0.2, 1000.0]), np.polymul([1.0, 1.0], [1 / 400.0, 1.0]))
+    gv = velocity_object(EQ34, Ca, Cv)
+    f = np.geomspace(1, 100, 25)
+    H, v = _noisy(gv.freqresp(2 * np.pi * f), 1e-3, seed=8)
+    m = fit_gp_form(FRFData(f, H, None, v), form="auto")
+    assert m.quality["acceptance"]["accepted"], m.quality["form_choice"]
+    lag = fit_gp_form(FRFData(f, H, None, v), form="lag2")
+    assert m.quality["chi2_per_dof"] < lag.quality["chi2_per_dof"]
+    d = fit_gp_form(FRFData(f, H, None, v), form="derived", derived=(EQ34, Ca, Cv))
+    assert d.quality["chi2_per_dof"] < 2 and d.quality["acceptance"]["accepted"]
+
+
+# ------------------------------------------------------------------------------ real data
+def _motor_frf(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    path = real_data_dir() / "fditools_twomass" / f"Multisine{name}.mat"
+    if not path.exists():
+        pytest.skip(f"real data not found at {path}")
+    return motor_bench_frf(path)
+
+
+@pytest.mark.filterwarnings("ignore::dualdob.errors.DualdobWarning")     # chi2/dof far above 1 on a real rig
+@pytest.mark.parametrize("name", ["TypeA", "TypeB"])
+def test_motor_bench_modes_at_the_nonparametric_peaks(name):
+    f, H, v = _motor_frf(name)
+    m = fit_ga_form(FRFData(f, H, None, v), form="modes:1")
+    below = f < 70                                           # the anti-resonance lies below the resonance
+    dip, peak = f[below][np.argmin(np.abs(H[below]))], f[np.argmax(np.abs(H))]
+    grid = np.arange(f[0], f[-1] + 0.5, 1.0)                 # the records' 1 Hz line spacing
+    G = np.abs(m.tf.freqresp(2 * np.pi * grid))
+    g_below = grid < 70
+    m_dip, m_peak = grid[g_below][np.argmin(G[g_below])], grid[np.argmax(G)]
+    spacing = 1.0 if name == "TypeA" else float(np.min(np.diff(f)))
+    assert abs(m_dip - dip) <= spacing and abs(m_peak - peak) <= spacing, (dip, m_dip, peak, m_peak)
