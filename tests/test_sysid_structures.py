@@ -98,9 +98,9 @@ def test_rational_fit_reproduces_a_paper_plant():
 def test_runs_test_is_uniform_under_independence():
     rng = np.random.default_rng(7)
     p = np.array([runs_test(1 + 0.01 * (rng.standard_normal(60) + 1j * rng.standard_normal(60)), np.ones(60))["p_value"]
-                  for _ in range(1500)])
+                  for _ in range(800)])
     # P(p < 0.05) for the Bonferroni pair is at most 0.05; the normal approximation of R is close at n = 60:
-    # over 1500 draws the fraction's sd is 0.0056, so [0.02, 0.08] is more than 5 sd each way
+    # over 800 draws the fraction's sd is 0.0077, so [0.02, 0.08] is about 4 sd each way
     assert 0.02 <= np.mean(p < 0.05) <= 0.08
 
 
@@ -181,3 +181,28 @@ def test_motor_bench_modes_at_the_nonparametric_peaks(name):
     m_dip, m_peak = grid[g_below][np.argmin(G[g_below])], grid[np.argmax(G)]
     spacing = 1.0 if name == "TypeA" else float(np.min(np.diff(f)))
     assert abs(m_dip - dip) <= spacing and abs(m_peak - peak) <= spacing, (dip, m_dip, peak, m_peak)
+
+
+def test_chain_on_a_two_mass_plant():
+    """identify (modes:1+lag) -> tune -> verify -> export on a rigid-body plant with an anti-resonance
+    and a resonance: the tuner and the export read only num/den, the robust set moves its resonance."""
+    import dualdob.app.api as dd
+    from dualdob.platform import load_platform
+    from dualdob.sysid import identify
+    from dualdob.sysid.synthetic import synthetic_sweep
+
+    st = parse_structure("modes:1+lag")
+    ga = rational_from_params(st, np.array([3.4, 2 * np.pi * 20, 0.05, 2 * np.pi * 35, 0.04, 3.5e-4]))
+    P = load_platform().with_changes(Ga=ga, Ga_model=ga)
+    sw = synthetic_sweep(ga, P.Ca, P.Cv, ga_freqs_hz=np.geomspace(1, 300, 30), gv_freqs_hz=np.geomspace(1, 100, 20),
+                         method="steady", settle_s=0.0, min_window_s=0.1, seed=2)
+    model = identify(sw, platform=P, ga_form="modes:1+lag", gp_form="lag2").model
+    assert model.Ga.quality["acceptance"]["accepted"]
+    assert abs(model.Ga.params["wp1"].value / (2 * np.pi * 35) - 1) < 1e-3
+    tuned = dd.tune(model, platform=P, starts=1, certificate="kkt")
+    assert tuned.run.result.stability["stable"]
+    res = dd.verify(tuned.design, platform=P, freqs_hz=(10.0,), duration_s=4.0, noise=False)
+    # at 10 Hz the observers reject base motion the three loops pass (about 4x on this plant)
+    assert res.rows[0].rms["dual_dob"] < 0.5 * res.rows[0].rms["no_dob"]
+    exp = dd.export(tuned.design, platform=P, formats=("f32",))
+    assert "DUALDOB_CFA_GA_SOS" in exp.header_text

@@ -280,7 +280,7 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
             ci = "fixed" if p.ci95 is None else f"95% [{p.ci95[0]:.5g}, {p.ci95[1]:.5g}]"
             extra = "  (see note)" if p.note else ""
             click.echo(f"    {k:5s} = {p.value:<12.6g} {p.unit:10s} {ci}{extra}")
-            if (n, k) in (("Ga", "wn"), ("Gp", "wv")):
+            if p.unit == "rad/s":
                 click.echo(f"            ({p.value / (2 * np.pi):.5g} Hz)")
         acc = q.get("acceptance")
         if acc and acc.get("fit_percent") is not None:

@@ -226,7 +226,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
             if nm == "Ga" and not hint and not m.quality.get("sampling_hz") and sweep.experiments["acceleration"].fs_hz:
                 hint = ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
                         "--sampling zoh")
-            raise IdentificationError(f"{'; '.join(why)}{hint}; else {LIKELY_CAUSE}; --force writes the model anyway")
+            cause = f"{hint}; else {LIKELY_CAUSE}" if hint.startswith("; the structure") else f"{hint}; {LIKELY_CAUSE}"
+            raise IdentificationError(f"{'; '.join(why)}{cause}; --force writes the model anyway")
         forced += why
     if forced:
         warns.extend(f"{w} (written because of --force; {LIKELY_CAUSE})" for w in forced)

@@ -151,7 +151,7 @@ def synthetic_sweep(Ga: Rational, Ca: Rational, Cv: Rational, *, fs_hz: float = 
                     **step_kw: Any) -> SweepFile:
     """A two-experiment stepped-sine sweep file of the plant ``Ga`` and velocity loop ``Ca, Cv``.
 
-    ``/truth`` carries ``Ka, wn, xi, Ta, seed`` and ``Ga_num/den``, ``Gv_num/den`` like the simulator's.
+    ``/truth`` carries ``Ka, wn, xi, Ta`` (a plant of the paper's form), ``seed`` and ``Ga_num/den``, ``Gv_num/den`` like the simulator's.
     """
     from .forms import ga_from_rational
 
@@ -161,7 +161,11 @@ def synthetic_sweep(Ga: Rational, Ca: Rational, Cv: Rational, *, fs_hz: float = 
     acc = stepped_sine(Ga, "acceleration", ga_f, fs_hz=fs_hz, noise_sd=accel_noise_sd, seed=seed, method=method, **step_kw)
     vel = stepped_sine(Gv, "velocity", gv_f, fs_hz=fs_hz, amplitude=0.01, noise_sd=gyro_noise_sd, seed=seed + 1,
                        method=method, **step_kw)
-    Ka, wn, xi, Ta = ga_from_rational(Ga)
-    truth = {"Ka": float(Ka), "wn": float(wn), "xi": float(xi), "Ta": float(Ta), "seed": int(seed),
-             "Ga_num": Ga.num, "Ga_den": Ga.den, "Gv_num": Gv.num, "Gv_den": Gv.den, "generator": f"dualdob.sysid.synthetic ({method})"}
+    truth: dict[str, Any] = {}
+    try:
+        truth.update(zip(("Ka", "wn", "xi", "Ta"), (float(x) for x in ga_from_rational(Ga))))
+    except ValueError:
+        pass                       # a plant of another structure: its num/den are the truth
+    truth = {**truth, "seed": int(seed), "Ga_num": Ga.num, "Ga_den": Ga.den, "Gv_num": Gv.num, "Gv_den": Gv.den,
+             "generator": f"dualdob.sysid.synthetic ({method})"}
     return SweepFile(experiments={"acceleration": acc, "velocity": vel}, truth=truth, source="synthetic")
