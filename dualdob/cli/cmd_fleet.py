@@ -55,7 +55,7 @@ def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
 @click.option("--verify-duration", default="20s", show_default=True, help="Verification run length per frequency.")
 @click.option("--format", "formats", default="f32,q31", show_default=True, help="Header formats (f32, q31, q15).")
 @click.option("--gp-form", type=click.Choice(["lag2", "resonant", "auto"]), default="auto", show_default=True,
-              help="Form of each unit's Gp~ (auto: the better of lag2 and resonant by AIC, as 'identify --gp-form').")
+              help="Form of each unit's Gp~ (auto: chosen by BIC as by 'identify --gp-form auto').")
 @click.option("--identify-only", is_flag=True, help="Identify every unit and find the outliers; no tune or export.")
 @click.option("--workers", type=int, default=None, help="Worker processes of the local cluster [default: one per core].")
 @click.option("--scheduler", default=None, help="Address of an existing Dask scheduler (tcp://HOST:PORT) instead "
