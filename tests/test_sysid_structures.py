@@ -206,3 +206,28 @@ def test_chain_on_a_two_mass_plant():
     assert res.rows[0].rms["dual_dob"] < 0.5 * res.rows[0].rms["no_dob"]
     exp = dd.export(tuned.design, platform=P, formats=("f32",))
     assert "DUALDOB_CFA_GA_SOS" in exp.header_text
+
+
+def test_derived_gp_is_the_velocity_loop_algebra_and_used_without_velocity_data():
+    from dualdob.platform import load_platform
+    from dualdob.sweepfile import SweepFile
+    from dualdob.sysid import identify
+    from dualdob.sysid.synthetic import stepped_sine
+
+    P = load_platform()
+    acc = stepped_sine(EQ34, "acceleration", np.geomspace(1, 300, 25), method="steady", settle_s=0.0,
+                       min_window_s=0.1, noise_sd=0.01, seed=3)
+    res = identify(SweepFile({"acceleration": acc}), platform=P, derive_gp=True)
+    gp = res.model.Gp
+    assert gp is not None and gp.quality["gp_form"] == "derived" and any("derived" in w for w in res.warnings)
+    # the oracle: python-control's feedback of the same blocks, w/v = (Ga Ca Cv/s) / (1 + Ga Ca + Ga Ca Cv/s)
+    import control
+
+    ga, ca, cv = (control.tf(g.num, g.den) for g in (res.model.Ga.tf, P.Ca, P.Cv))
+    s = control.tf("s")
+    inner = control.feedback(ga * ca, 1)                      # a/r_a with the acceleration loop closed
+    wv = control.feedback(inner * cv / s, 1)                  # w/v with the velocity loop closed
+    w = 2 * np.pi * np.geomspace(0.5, 200, 30)
+    ref = np.asarray(wv(1j * w)).ravel() / (1j * w)
+    assert np.allclose(gp.tf.freqresp(w), ref, rtol=1e-8)
+    assert identify(SweepFile({"acceleration": acc}), platform=P).model.Gp is None

@@ -274,6 +274,9 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
         if m is None:
             continue
         q = m.quality
+        if "fit_band_hz" not in q:              # a derived Gp~ without velocity data
+            click.echo(f"{n}~ = {m.form}   ({q.get('note', 'not fitted')})")
+            continue
         click.echo(f"{n}~ = {m.form}   (band {q['fit_band_hz'][0]:.4g}-{q['fit_band_hz'][1]:.4g} Hz, "
                    f"{len(m.lines_used)} lines, chi2/dof {q['chi2_per_dof']:.3g})")
         for k, p in m.params.items():
