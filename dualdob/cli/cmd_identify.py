@@ -43,10 +43,17 @@ __all__ = ["command"]
 @click.option("--validate", "validate_path", default=None, type=click.Path(dir_okay=False),
               help="Validation data (read with the same options): fit %, residual per band, whiteness and independence into model.json.")
 @click.option("--merge", "merge", is_flag=True, help="Fit one model to all INPUTs (each experiment with its own variance).")
-@click.option("--gp-form", type=click.Choice(["lag2", "resonant", "auto"]), default="lag2", show_default=True,
-              help="Gp~ form: lag2 K/(s(T1 s+1)(T2 s+1)), resonant K/(s(s^2/wv^2+2 xv s/wv+1)), auto (by AIC, says why).")
-@click.option("--force", is_flag=True, help="Write a fit that is refused as implausible (chi2/dof > 100 or parameters "
-                                             "outside their domain), with the warning.")
+# model structures (dualdob.sysid.structures, gaform, gpform, acceptance)
+@click.option("--ga-form", default="paper", show_default=True, metavar="FORM",
+              help="Ga~ structure: paper Ka s^2/((s^2/wn^2+2 xi s/wn+1)(Ta s+1)); modes:N[+spring][+lag][+delay] "
+                   "(rigid body or spring with N anti-resonance/resonance pairs; two-mass: modes:1); "
+                   "rational:NP/NZ[+delay] (as tfest); auto (by BIC, or the --validate residual; says why).")
+@click.option("--gp-form", default="auto", show_default=True, metavar="FORM",
+              help="Gp~ structure: lag2 K/(s(T1 s+1)(T2 s+1)), resonant K/(s(s^2/wv^2+2 xv s/wv+1)), rational:NP/NZ "
+                   "(of w/v, Gp~ = R/s), derived (from Ga~ and the platform's Ca, Cv; used without velocity data "
+                   "when --platform is given), auto (by BIC, says why).")
+@click.option("--force", is_flag=True, help="Write a fit that is refused (relative residual, systematic residuals "
+                                             "or parameters outside their domain), with the warning.")
 @click.option("--frf", "is_frf", is_flag=True,
               help="INPUT is an FRF table: freq_hz, re, im[, coherence[, variance]].")
 @click.option("--fs", "fs_hz", default=None,
@@ -128,6 +135,8 @@ def command(input_paths: tuple[str, ...], **kw: Any) -> None:
         from dualdob.sysid.sources import read_input
 
         val_src = read_input(o.validate_path, replace(o.read, steps=o.validate_steps or o.steps[0]))
+    fitkw.update(_structure_options(kw["ga_form"], kw["gp_form"], o.platform_path, val_src,
+                                    {k: fitkw[k] for k in ("coherence_min", "period_samples")}))
     res, diag = _identified(o, fitkw)
     if val_src is not None:
         from dualdob.sysid.frf import estimate_frf
@@ -223,6 +232,25 @@ def _with_design_lines(source: Any, skeleton_path: str) -> Any:
     return replace(source, sweep=replace(source.sweep, experiments=exps))
 
 
+def _structure_options(ga_form: str, gp_form: str, platform_path: str | None, val_src: Any,
+                       kw: dict[str, Any]) -> dict[str, Any]:
+    """identify's structure options: the forms checked, the validation FRFs for ``auto``, and whether
+    a Gp~ may be derived without velocity data (only from a platform file the user named)."""
+    from dualdob.sysid.gpform import GP_FORMS
+    from dualdob.sysid.structures import parse_structure
+
+    if ga_form not in ("paper", "auto"):
+        parse_structure(ga_form, option="--ga-form")
+    if gp_form not in GP_FORMS:
+        parse_structure(gp_form, option="--gp-form")
+    out: dict[str, Any] = {"ga_form": ga_form, "derive_gp": platform_path is not None}
+    if val_src is not None and "auto" in (ga_form, gp_form):
+        from dualdob.sysid.frf import estimate_frf
+
+        out["validation_frfs"] = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
+    return out
+
+
 def _quiet(fit: Any, *args: Any, **kw: Any) -> Any:
     """A fit whose warnings are not wanted (the per-experiment fits behind --merge's variances)."""
     from dualdob.errors import collect_warnings
@@ -235,8 +263,8 @@ def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, An
     """Identify on the pooled FRFs of every source (:mod:`dualdob.sysid.merge`)."""
     from dualdob.sweepfile import SweepFile
     from dualdob.sysid import identify
-    from dualdob.sysid.fit import fit_ga
     from dualdob.sysid.frf import estimate_frf
+    from dualdob.sysid.gaform import fit_ga_form
     from dualdob.sysid.gpform import fit_gp_form
     from dualdob.sysid.merge import merge_frfs, merge_report
 
@@ -248,7 +276,7 @@ def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, An
 
     def alone(name: str) -> Any:
         if name == "acceleration":
-            return lambda E: _quiet(fit_ga, E, band_hz=fitkw["band_ga_hz"])
+            return lambda E: _quiet(fit_ga_form, E, form=fitkw["ga_form"], band_hz=fitkw["band_ga_hz"])
         return lambda E: _quiet(fit_gp_form, E, form=fitkw["gp_form"], band_hz=fitkw["band_gp_hz"])
 
     frfs, parts, infos = {}, {}, {}
@@ -296,16 +324,24 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
         if m is None:
             continue
         q = m.quality
+        if "fit_band_hz" not in q:              # a derived Gp~ without velocity data
+            click.echo(f"{n}~ = {m.form}   ({q.get('note', 'not fitted')})")
+            continue
         click.echo(f"{n}~ = {m.form}   (band {q['fit_band_hz'][0]:.4g}-{q['fit_band_hz'][1]:.4g} Hz, "
                    f"{len(m.lines_used)} lines, chi2/dof {q['chi2_per_dof']:.3g})")
         for k, p in m.params.items():
             ci = "fixed" if p.ci95 is None else f"95% [{p.ci95[0]:.5g}, {p.ci95[1]:.5g}]"
             extra = "  (see note)" if p.note else ""
             click.echo(f"    {k:5s} = {p.value:<12.6g} {p.unit:10s} {ci}{extra}")
-            if (n, k) in (("Ga", "wn"), ("Gp", "wv")):
+            if p.unit == "rad/s":
                 click.echo(f"            ({p.value / (2 * np.pi):.5g} Hz)")
+        acc = q.get("acceptance")
+        if acc and acc.get("fit_percent") is not None:
+            click.echo(f"    fit {acc['fit_percent']:.4g} %, median relative residual {100 * acc['median_rel_error']:.3g} %, "
+                       f"runs test p = {acc['runs_p_value']:.2g}")
         if "form_choice" in q:
-            click.echo(f"    form chosen by --gp-form auto: {q['form_choice']['why']}")
+            click.echo(f"    structure chosen by --{n.lower()}-form auto: "
+                       f"{q['form_choice']['why']}")
     for n, parts in diag.get("merge", {}).items():
         for p in parts:
             c = p.get("chi2_per_line")
