@@ -361,8 +361,9 @@ def _read_open(f: Any, src: str) -> SweepFile:
                 if ref is not None and ref.size != inp.size:
                     raise SweepFileError(f"{where}/reference: {ref.size} samples but input has {inp.size}; they must match")
                 iu = str(g["input"].attrs.get("units", ""))
-                ou = str(g["output"].attrs.get("units", ""))
+                ou = str(g["output"].attrs.get("units", "")) if out is not None else ""
                 _check_units(where, name, iu, ou)
+                per, bins = _periodic(g, where)
                 if exc_ == "stepped-sine":
                     sf = _vector(g, "step_freq", where)
                     s0 = _vector(g, "step_start", where, dtype=int)

@@ -303,7 +303,8 @@ def low_frequency_slope(freq_hz: np.ndarray, H: np.ndarray, *, min_span: float =
     may be one line wide on a coarse grid, so the lines are not smoothed; a line 26 % off by
     noise can fake a peak, which only makes the test stricter.)
     Without a peak (a plateau, a lag, a heavily damped mode) the lines may as well lie above a
-    resonance. None when fewer than 2 lines or a span below ``min_span`` remain.
+    resonance. None when the window can no longer be halved into two parts of 2 lines and
+    ``min_span`` each before it is straight.
 
     Examples
     --------
@@ -334,7 +335,11 @@ def low_frequency_slope(freq_hz: np.ndarray, H: np.ndarray, *, min_span: float =
         c = line(m)
         mid = math.sqrt(lo * float(f[m].max()))
         half = f <= mid
-        if int(half.sum()) < 2 or mid < min_span * lo or abs(c[0] - line(half)[0]) <= max_change:
+        if int(half.sum()) < 2 or mid < min_span * lo:
+            # too few lines to check the straightness (e.g. 3 lines across a resonance just above
+            # the lowest one): no asymptote to measure
+            return None
+        if abs(c[0] - line(half)[0]) <= max_change:
             break
         hi = mid
     # asymptotes have whole slopes: the lines, divided by f^k for the nearest whole k and by the
@@ -410,8 +415,8 @@ def check_quantity(freq_hz: np.ndarray, H: np.ndarray, declared: str,
     likely = declared if dist[declared] <= best + 1e-12 else min(dist, key=dist.__getitem__)
     res = SlopeTest(slope, lo, hi, n, expected, likely, declared, likely == declared)
     if not res.ok:
-        rigid = "; or the plant has no spring and needs a structure with a rigid body" \
-            if declared == "acceleration" and likely == "angle" else ""
+        rigid = ("; or the plant has no spring and needs a structure with a rigid body: --ga-form modes:1 or auto"
+                 if declared == "acceleration" and likely == "angle" else "")
         exp = " or ".join(f"{e:+.0f}" for e in expected[declared])
         raise IdentificationError(
             f"output quantity: the data contradict the declared {declared}: over the lowest decade "
