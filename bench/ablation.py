@@ -26,9 +26,9 @@ from dualdob.platform import Rates, load_platform
 from dualdob.tuning import Stages, TuneSpec, tune_platform
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
-#: The goals of issue 15 off (disk margins, ACC-only fallback, firmware realisability): the
-#: tuner's problem before them, where the search runs longest.
-PRE15 = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
+#: The disk-margin, ACC-only fallback and firmware-realisability goals off: the problem without
+#: those rows, where the search runs longest.
+GOALS_OFF = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
 #: Column -> stages. "without ...": that stage off; "refine off" lets the cone programs (12 MM
 #: iterations) do the refining; "cone programs as a solver": the block-coordinate cone programs
 #: after SLSQP, whose step is kept when the exact algebra confirms it (the default takes no step).
@@ -63,9 +63,9 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     out.append(("reference, fixed-order 3, noise <= three loops", p, TuneSpec(max_noise_increase_db=0.0),
                 common))
     out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED), common))
-    out.append(("reference, fixed-order 3, issue-15 goals off", p, TuneSpec(**PRE15), common))
+    out.append(("reference, fixed-order 3, margin/fallback/firmware goals off", p, TuneSpec(**GOALS_OFF), common))
     for label, spec in (("reference, fixed-order 5", TuneSpec(order=5)),
-                        ("reference, fixed-order 5, issue-15 goals off", TuneSpec(order=5, **PRE15))):
+                        ("reference, fixed-order 5, margin/fallback/firmware goals off", TuneSpec(order=5, **GOALS_OFF))):
         out.append((label, p, spec, ("without lower-order start", "cone programs as a solver (may move the point)")))
     return out
 

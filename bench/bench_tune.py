@@ -1,4 +1,4 @@
-"""Benchmark of ``dualdob tune`` (issue 5): speed, quality, scipy baselines, Monte-Carlo robustness.
+"""Benchmark of ``dualdob tune``: speed, quality, scipy baselines, Monte-Carlo robustness.
 
 Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json] [--quick] [--docs docs/tuning.md]``.
 
@@ -106,8 +106,8 @@ def prose_name(lab: str) -> str:
 MC_RUNS = ("paper/default", "fixed-order-3/default", "fixed-order-3/noise <= three loops", "fixed-order-3/relaxed",
            "fixed-order-3/relaxed, no robust rows", "fixed-order-3/default, identified model")
 DENSE_RUNS = ("paper/default", "fixed-order-3/default")
-# CLI wall targets [s]: issue 14's, and the README's benchmark table's (with every default goal)
-CLI_TARGETS_S = {"issue 14": 1.5, "README": 2.0}
+# CLI wall targets [s]: the tuner's speed target, and the README's benchmark table's (with every default goal)
+CLI_TARGETS_S = {"speed target": 1.5, "README": 2.0}
 
 
 def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:

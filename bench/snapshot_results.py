@@ -1,4 +1,4 @@
-"""Snapshot of what the tuner returns, to compare before/after a refactor (issue 14 item 5).
+"""Snapshot of what the tuner returns, to compare before/after a refactor.
 
 Run: ``.venv/bin/python bench/snapshot_results.py -o snapshot.json [--compare before.json]``.
 

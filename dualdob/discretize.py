@@ -272,9 +272,9 @@ class ZOHStateSpace:
 def _blas_controller() -> Any:
     """The BLAS libraries loaded with scipy.linalg (a ``threadpoolctl.ThreadpoolController``).
 
-    ``expm`` of these 2x2 to 8x8 matrices runs on one BLAS thread: with a second OpenBLAS
-    thread and the other core busy, one call took 10 ms instead of 10 us (the Ga fit calls it
-    ~50 times). The controller is built once; entering its limit costs ~20 us.
+    ``expm`` of these 2x2 to 8x8 matrices runs on one BLAS thread: a second OpenBLAS thread
+    only waits for a core on a busy machine, and a fit calls it many times. The controller is
+    built once, since building it inspects every loaded library.
     """
     from threadpoolctl import ThreadpoolController
 

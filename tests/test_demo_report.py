@@ -344,7 +344,7 @@ def test_header_comment_pole_radius_is_computed(demo_dir):
     assert abs(worst.worst_radius["f64"] - paper.worst_radius["f64"]) > 1e-5   # this design's, not fixed text
 
 
-# ------------------------------------------------------------------ issue 15 goals in the report
+# ------------------------------------------------------------------ margin, fallback, firmware, jitter goals in the report
 def _tables(html: str) -> dict[str, list[list[str]]]:
     parser = _Collect()
     parser.feed(html)
@@ -511,7 +511,7 @@ def test_report_jitter_budget_with_a_disturbance_psd(demo_dir, platform):
 
 
 def test_report_renders_an_older_design_json(demo_dir, platform):
-    """A design.json from before issue 15 (no disk_margins, fallback, firmware, jitter,
+    """A design.json without the goal fields (no disk_margins, fallback, firmware, jitter,
     predicted_noise): the report renders with the classical margins in the verdict and neither
     the robustness nor the jitter section."""
     from dualdob.app.report import ReportInputs, build_report

@@ -1,6 +1,6 @@
 """The exported filters (what ``dualdob export`` writes) of the paper design and of the default
-tuned design are those of main before the discretisation moved onto the state space
-(tests/data/results_before_i14.json, written by bench/snapshot_results.py on main)."""
+tuned design are those the polynomial discretisation gave before it moved onto the state space
+(tests/data/exported_sections_reference.json, written by bench/snapshot_results.py)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from dualdob.platform import Design
 
 from .zoh_oracle import zoh_partial_fractions
 
-BEFORE = json.loads((Path(__file__).parent / "data" / "results_before_i14.json").read_text())
+BEFORE = json.loads((Path(__file__).parent / "data" / "exported_sections_reference.json").read_text())
 
 
 @pytest.mark.parametrize("which", ["paper", "default tuned"])

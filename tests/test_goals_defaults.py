@@ -1,4 +1,4 @@
-"""Issue 15 goals in the tuner: defaults that hold, refusals, the kernel's disk-margin rows.
+"""The disk-margin, fallback and firmware goals in the tuner: defaults that hold, refusals, the kernel's disk-margin rows.
 
 Oracles: the disk margins of loops.diskmargin (themselves checked against control.disk_margins
 in test_diskmargin.py), the exporter's own measured-accuracy check (export must accept the

@@ -3,7 +3,7 @@
 Oracle: the multi-rate time-domain simulation (dualdob.app.jittercheck.verify_jitter) under a random-phase
 multisine of the spectrum plus the sensors' white noise: the simulated line-of-sight RMS, mean
 of 4 seeds (and each seed on the reference platform), within 10 % of the predicted total, and the noise-free runs within 5 % of the
-predicted disturbance part (issue 15; 3.2 % measured at 2 kHz / 200 Hz, where the continuous
+predicted disturbance part (3.2 % measured at 2 kHz / 200 Hz, where the continuous
 equivalents of the holds differ most from the multi-rate loop). The base-angle and base-rate forms of one spectrum
 give the same budget (S_theta = S_omega / (2 pi f)^2).
 """

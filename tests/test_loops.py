@@ -2,7 +2,7 @@
 
 Oracle 1: python-control ``interconnect`` of balanced block realisations
 (loops.closedloop), delays as Padé approximants; the closed forms are evaluated with the
-same Padé delays. Tolerance 1e-8 relative at 200 log-spaced frequencies (issue 2).
+same Padé delays. Tolerance 1e-8 relative at 200 log-spaced frequencies.
 
 Oracle 2: the block diagram's signal equations of DESIGN.md §2 solved as a linear system
 at each frequency, exact delays, written from the diagram and nothing else (the blocks and

@@ -83,7 +83,7 @@ def test_unknown_design():
 
 
 def test_analyze_json_matches_independent_computation():
-    """Done-when of issue 2: analyze --json agrees with a computation from its own blocks and
+    """analyze --json agrees with a computation from its own blocks and
     delay_s to 0.01 dB (scipy.signal.freqs per block, the formulas of DESIGN.md §2)."""
     r = run_cli("analyze", "--json", "--freqs", "1,2,3,5,10,20")
     assert r.returncode == 0, r.stderr

@@ -3,7 +3,7 @@
 Oracles: the cmsisdsp kernels are the real CMSIS-DSP C code; their measured error is checked
 against an independent decomposition, coefficient rounding (scipy sosfilt of the rounded
 sections) plus the arithmetic bounds of firmware.quantize (float32_error_bound,
-fixed_point_error_bound). Published figure: issue 15 quotes 1.8 % of the output peak for the
+fixed_point_error_bound). Reference figure: 1.8 % of the output peak (docs/firmware.md) for the
 default tuned Cfa (notch at the 1 Hz box edge) through arm_biquad_cascade_df2T_f32.
 """
 
@@ -39,7 +39,7 @@ EDGE = Design("edge", Rational(np.array([2.86971e-01, 8.74735e+00, 4.84318e+02])
 def test_reproduces_the_issue_figure(platform):
     dd = discretize_design(platform, EDGE)
     c = measure_filter("CFA", dd.Cfa, "f32-df2T")
-    assert 0.012 < c.error < 0.025 and c.refused  # issue 15: 1.8 %
+    assert 0.012 < c.error < 0.025 and c.refused  # reference figure: 1.8 %
     assert "pole radius 0.9998" in c.reason
     assert measure_filter("CFA", dd.Cfa, "ref32").error < 1e-6  # the low-roundoff reference holds it
 

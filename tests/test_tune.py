@@ -1,4 +1,4 @@
-"""Tests of the tuner (issue 5): algebra oracles, quality, optimality, robustness, CLI errors."""
+"""Tests of the tuner: algebra oracles, quality, optimality, robustness, CLI errors."""
 
 from __future__ import annotations
 
@@ -32,9 +32,10 @@ from dualdob.tuning.problem import TuneContext
 from .conftest import ga_form
 
 PAPER_AVG_DB = -2.689  # reference-platform figure of the paper's design (PREAMBLE, test_loops)
-# the goals of issue 15 off: the tuner's figures before them (tests/test_goals_defaults.py tests the new defaults)
-PRE15 = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
-RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6, **PRE15)
+# the disk-margin, fallback and firmware goals off: the tuner's figures without those rows
+# (tests/test_goals_defaults.py tests the defaults)
+GOALS_OFF = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
+RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6, **GOALS_OFF)
 # the paper's design is also feasible with the robust-set rows; (a) is met only without them (see docs/tuning.md)
 NO_ROBUST = dict(robust_ka=0.0, robust_wn=0.0, robust_xi=0.0, robust_latency_frames=0)
 
@@ -60,8 +61,8 @@ def _ctx(platform, spec, fam):
 def runs(platform):
     """Tuned designs shared by several tests (small budgets keep the suite fast)."""
     return {
-        "paper": tune_platform(platform, TuneSpec(family="paper", **PRE15), budget_s=60.0, max_inner=4),
-        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **PRE15), budget_s=60.0, max_inner=4),
+        "paper": tune_platform(platform, TuneSpec(family="paper", **GOALS_OFF), budget_s=60.0, max_inner=4),
+        "fixed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **GOALS_OFF), budget_s=60.0, max_inner=4),
         "paper_relaxed": tune_platform(platform, TuneSpec(family="paper", **RELAXED), budget_s=60.0, max_inner=4),
         "fixed_relaxed": tune_platform(platform, TuneSpec(family="fixed-order", order=3, **RELAXED, **NO_ROBUST),
                                        budget_s=60.0, max_inner=4),
@@ -148,7 +149,7 @@ def test_paper_design_reference_figures(platform):
     assert ev2.feasible
 
 
-def test_a_relaxed_beats_paper_by_3db(platform, runs):
+def test_relaxed_beats_paper_by_3db(platform, runs):
     # with the robust-set rows kept, the paper family still gains >= 1 dB over the paper's design
     assert runs["paper_relaxed"].result.evaluation.cost_db <= PAPER_AVG_DB - 1.0
     # without them (relaxed further), the fixed-order family gains >= 3 dB
@@ -158,7 +159,7 @@ def test_a_relaxed_beats_paper_by_3db(platform, runs):
         assert paper_metrics(runs[k], platform)["feasible_under_spec"]
 
 
-def test_b_defaults_at_least_as_good_as_paper(runs):
+def test_defaults_at_least_as_good_as_paper(runs):
     f = runs["fixed"].result.evaluation
     assert f.cost_db <= PAPER_AVG_DB
     for k in ("paper", "fixed"):
@@ -173,8 +174,8 @@ def test_b_defaults_at_least_as_good_as_paper(runs):
 def test_noise_bound_holds_and_costs_rejection(platform):
     """--max-noise-increase-db: the tuned design's white-noise LOS RMS (4000-point budget) is
     within the bound, and bounding it costs some rejection."""
-    free = tune_platform(platform, TuneSpec(**PRE15), max_inner=2).result
-    run = tune_platform(platform, TuneSpec(max_noise_increase_db=0.0, **PRE15), max_inner=2)
+    free = tune_platform(platform, TuneSpec(**GOALS_OFF), max_inner=2).result
+    run = tune_platform(platform, TuneSpec(max_noise_increase_db=0.0, **GOALS_OFF), max_inner=2)
     ev = run.result.evaluation
     assert ev.feasible and ev.values["LOS noise increase [dB]"]["margin"] >= -1e-6
     ratio = noise_budget(platform, run.result.design).rms_rad / noise_budget(platform, None).rms_rad
@@ -193,7 +194,7 @@ def test_noise_bound_holds_and_costs_rejection(platform):
         assert any("without a cone form" in w for w in run.warnings)
 
 
-def test_b_paper_family_on_identified_model(platform):
+def test_paper_family_on_identified_model(platform):
     """(b) for the paper family on a model identified from noisy data (model + measured FRF):
     at least as good as the paper's design on the same model and grids."""
     run = tune_platform(platform, TuneSpec(family="paper"), synthetic_model_file(platform, seed=1), max_inner=4)
@@ -213,7 +214,7 @@ def test_working_set_cone_step_equals_full_program(platform, which):
     import dualdob.tuning.cone as cone
     from dualdob.tuning.screen import screen_paper_family
 
-    ctx = context_for(platform, TuneSpec(family="fixed-order", **PRE15))
+    ctx = context_for(platform, TuneSpec(family="fixed-order", **GOALS_OFF))
     st = screen_paper_family(ctx)[0]       # a feasible point
     th = st.theta
     x, y = ctx.family.from_paper_coeffs(th, st.x, st.y)
@@ -236,7 +237,7 @@ def test_working_set_cone_step_equals_full_program(platform, which):
         np.testing.assert_allclose(ws.z, full.z, rtol=1e-4, atol=1e-6)
 
 
-def test_c_close_to_brute_force(platform, runs):
+def test_close_to_brute_force(platform, runs):
     """Dense brute force of the paper family (coarse theta grid, dense linear grid) vs the tuner."""
     ctx = runs["paper"].ctx
     X, Y = np.meshgrid(np.linspace(0.0, 4.0, 41), np.linspace(0.0, 1.0, 26))
@@ -255,7 +256,7 @@ def test_c_close_to_brute_force(platform, runs):
 
 # ----------------------------------------------------------------------------- (e) optimality
 @pytest.mark.parametrize("which", ["paper", "fixed"])
-def test_e_feasibility_and_first_order(runs, which):
+def test_feasibility_and_first_order(runs, which):
     r = runs[which].result
     k = r.kkt
     assert k["primal_feasible"] and k["worst_margin"] >= -1e-6
@@ -278,7 +279,7 @@ def test_e_feasibility_and_first_order(runs, which):
 
 
 # ----------------------------------------------------------------------------- (d) robustness
-def test_d_monte_carlo_stability(platform, runs):
+def test_monte_carlo_stability(platform, runs):
     """Tuned on the nominal model; stable for every perturbed plant (small set here, 200+ in the bench)."""
     r = runs["fixed"].result
     rng = np.random.default_rng(5)
@@ -635,7 +636,7 @@ def test_kkt_only_certificate_same_design(platform, runs):
     is not taken."""
     from dualdob.tuning import Stages
 
-    r = tune_platform(platform, TuneSpec(family="paper", **PRE15), budget_s=60.0, max_inner=4,
+    r = tune_platform(platform, TuneSpec(family="paper", **GOALS_OFF), budget_s=60.0, max_inner=4,
                       stages=Stages(certify="kkt")).result
     d = runs["paper"].result
     assert r.inner.cone is None and d.inner.cone is not None

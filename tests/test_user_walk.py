@@ -1,4 +1,4 @@
-"""The walk a new user takes (issue 12): tune reads the model just identified, a wrong file is
+"""The walk a new user takes: tune reads the model just identified, a wrong file is
 named as what it is, -v shows the stages with timings, -vv shows dualdob's own lines only.
 
 Each bad input: one line on stderr naming the item and the fix, exit status 2, no output file.
@@ -72,7 +72,7 @@ def test_tune_reads_model_json_by_default_and_says_so(files, tmp_path, monkeypat
 
 
 @pytest.mark.parametrize("args,needles", [
-    # issue 12: "tune --model sweep.h5" answered "'utf-8' codec can't decode byte 0x89"
+    # a sweep passed as a model is named as a sweep, not decoded as text ("'utf-8' codec can't decode ...")
     (["tune", "--model", "{d}/sweep.h5"], ["sweep.h5 is a dualdob sweep file (HDF5)", "`dualdob identify` takes it"]),
     (["tune", "--model", "{d}/design.json"], ["is a dualdob design", "`dualdob verify`"]),
     (["tune", "--model", "{d}/fit.png"], ["is an image", "--plot"]),

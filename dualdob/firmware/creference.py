@@ -46,7 +46,7 @@ REFERENCE_C = r"""
 /* One sample through a cascade in the low-roundoff realisation (_REF arrays, 9 per stage
  * {d, c1, c2, g1, g2, f11, f12, f21, f22}; state 4 per stage {x1, x2, lo1, lo2},
  * zero-initialised; _STATE_REF words):
- *   y = d v + c1 x1 + c2 x2;   x_i += f_i1 x1 + f_i2 x2 + g_i v   (x = x1, x2 before the update)
+ *   y = d v + c1 x1 + c2 x2;   x_i += f_i,1 x1 + f_i,2 x2 + g_i v (x = x1, x2 before the update)
  * with each sum x_i + dx_i split exactly into x_i + lo_i (TwoSum) and lo_i added to the
  * next dx_i. */
 static inline PFX_REAL pfx_sos_ref(const PFX_REAL *coeffs, int num_stages, PFX_REAL *state, PFX_REAL x)

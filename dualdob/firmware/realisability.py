@@ -31,7 +31,7 @@ is (rounded to float32); fixed-point formats take it scaled so that the largest 
 and the stage outputs (float64) peaks at half of full scale (a signal that uses the word
 without overflowing any stage) and rounded to the word, and the float64 reference runs on that
 same rounded input: the figure is the kernel's (coefficient rounding and arithmetic), not the
-input quantisation's. The bounds: 1e-4 for the single-precision and 32-bit formats (issue 15;
+input quantisation's. The bounds: 1e-4 for the single-precision and 32-bit formats (the goal:
 four decimal digits), 1e-2 for q15 (a 16-bit word holds 4.5 decimal digits of full scale, and
 a filter's output rarely uses all of it).
 

@@ -200,7 +200,7 @@ def reference_error_bound(sos: np.ndarray, x: np.ndarray) -> float:
         F = coefs[k, 5:].reshape(2, 2)
         n = _impulse_len(A, rest)
         for i in range(2):
-            # terms of e_i = f_i1 x1 + f_i2 x2 + g_i v + lo_i that are not exactly zero: each
+            # terms of e_i = f_i,1 x1 + f_i,2 x2 + g_i v + lo_i that are not exactly zero: each
             # carries at most m roundings (its product and the m - 1 additions)
             terms = [abs(F[i, 0]) * M[0], abs(F[i, 1]) * M[1], abs(B[i]) * V, u * M[i]]
             m = sum(1 for w in (F[i, 0], F[i, 1], B[i]) if w != 0.0) + (M[i] > 0)

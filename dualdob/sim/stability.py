@@ -23,13 +23,10 @@ already loaded in this process, and otherwise interprets while the interpreted w
 whole process, this call included, stays within :data:`AUTO_INTERPRET_BUDGET` steps (the
 crossover ``COMPILED_LOAD_S / INTERPRETED_S_PER_STEP``; measured by ``bench/bench_sim.py``
 on the 2-core reference machine); beyond it, it loads the compiled kernel. That is the
-ski-rental rule: a single small check (the tuner's: 1500 steps, ~0.035 s) never pays for
-numba, a Monte-Carlo loop of checks pays at most about twice the better of the two, and a
-large platform goes straight to the compiled kernel (20 kHz / 40 Hz: 15000 steps, interpreted
-in ~0.33 s against ~0.46 s for loading numba; 20 kHz / 30 Hz or 20 kHz / 20 Hz: 20000 or
-30000 steps, compiled, ~0.46 s). Measured (``bench/bench_sim.py --stability-only``, fresh
-processes): interpreted 23-43 us per step (the machine is shared; the higher figure on busy
-runs), compiled load 0.455-0.46 s, so the crossover is 11000-20000 steps.
+ski-rental rule: a single small check (the tuner's) never pays for numba, a Monte-Carlo loop
+of checks pays at most about twice the better of the two, and a large platform (work above the
+budget) goes straight to the compiled kernel. The per-step and load figures, and the crossover
+they give, are in the record of ``bench/bench_sim.py --stability-only`` (fresh processes).
 """
 
 from __future__ import annotations

@@ -164,7 +164,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                    "kkt_multipliers": inner.kkt.active if inner.kkt is not None else None},
         "optimality": result.kkt,
         "stability": result.stability,
-        # issue 15: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter
+        # the goal fields: disk_margins, fallback, firmware, notch_box_hz and (with a PSD) jitter
         **goals_report(inputs.platform, d, ctx.spec, result.stability,
                        platform.design("paper") if "paper" in platform.designs else None, ctx),
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},

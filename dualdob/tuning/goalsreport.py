@@ -1,4 +1,4 @@
-"""The issue-15 fields of design.json: disk margins, fallback modes, firmware, jitter.
+"""The goal fields of design.json: disk margins, fallback modes, firmware, jitter.
 
 Everything here is recomputed from the design on the exact loop algebra (dense grids), for the
 design, the three loops and the platform's paper design, so a report (``dualdob report``) can
@@ -38,7 +38,7 @@ def _jitter(platform: Platform, designs: dict[str, Design | None], psd: Any) -> 
 
 def goals_report(platform: Platform, design: Design, spec: Any, stability: dict[str, Any] | None = None,
                  paper: Design | None = None, ctx: Any = None) -> dict[str, Any]:
-    """The issue-15 fields of design.json (top-level keys of the document).
+    """The goal fields of design.json (top-level keys of the document).
 
     Parameters
     ----------
