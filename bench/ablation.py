@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from dualdob.errors import SpecificationError, UnstableDesignError
-from dualdob.lti import Rational
+from dualdob.gaform import ga_rational
 from dualdob.platform import Rates, load_platform
 from dualdob.tuning import Stages, TuneSpec, tune_platform
 
@@ -43,15 +43,12 @@ ABLATIONS = {
 }
 
 
-def _ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
-    return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
-
 
 def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     """``(label, platform, spec, ablations that act there)``."""
     p = load_platform()
     plats = {"reference": p,
-             "perturbed": p.with_changes(Ga=_ga_form(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
+             "perturbed": p.with_changes(Ga=ga_rational(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
              "4 kHz / 200 Hz": p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))}
     common = ("without screen", "without SLSQP refine (cone MM instead)", "SLSQP capped at 60 iterations per start",
               "working set at 0.15 slack", "cone programs as a solver (may move the point)", "without stability fall-back")

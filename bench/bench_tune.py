@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
-from dualdob.lti import Rational
 from dualdob.platform import load_platform
 from dualdob.sim import verify
 from dualdob.tuning import (
@@ -109,9 +109,6 @@ DENSE_RUNS = ("paper/default", "fixed-order-3/default")
 # CLI wall targets [s]: the tuner's speed target, and the README's benchmark table's (with every default goal)
 CLI_TARGETS_S = {"speed target": 1.5, "README": 2.0}
 
-
-def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
-    return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
 
 
 def cli_wall(n: int = 3, extra: tuple[str, ...] = (), docs: list | None = None) -> list[float]:
@@ -333,7 +330,7 @@ def monte_carlo(platform, design, n: int, seed: int = 1) -> dict:
         wn = f0["wn"] * rng.uniform(0.9, 1.1)
         xi = f0["xi"] * rng.uniform(0.7, 1.3)
         lat = platform.rates.ccd_latency_frames + int(rng.integers(-1, 2))
-        p2 = platform.with_changes(Ga=ga_form(Ka, wn, xi, f0["Ta"]), rates=replace(platform.rates, ccd_latency_frames=lat))
+        p2 = platform.with_changes(Ga=ga_rational(Ka, wn, xi, f0["Ta"]), rates=replace(platform.rates, ccd_latency_frames=lat))
         ok, det = check_stability(p2, design)
         n_unstable += (not ok)
         n_unstable_c += (not det["continuous"]["stable"])

@@ -23,22 +23,19 @@ from pathlib import Path
 import numpy as np
 
 from dualdob.discretize import discretize_design
+from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
-from dualdob.lti import Rational
 from dualdob.platform import Rates, load_platform
 from dualdob.tuning import TuneSpec, tune_platform
 
 FAMILIES = {"fixed-order": TuneSpec(), "paper": TuneSpec(family="paper")}
 
 
-def _ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
-    return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
-
 
 def platforms() -> dict:
     p = load_platform()
     return {"reference": p,
-            "perturbed": p.with_changes(Ga=_ga_form(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
+            "perturbed": p.with_changes(Ga=ga_rational(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
             "4kHz/200Hz": p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))}
 
 

@@ -60,6 +60,11 @@ class Rates:
         """Fast samples per CCD frame."""
         return int(round(self.fast_hz / self.ccd_hz))
 
+    @property
+    def nyquist_hz(self) -> float:
+        """Nyquist frequency of the fast rate [Hz]: the highest frequency the fast loops see."""
+        return self.fast_hz / 2
+
 
 @dataclass(frozen=True)
 class SensorNoise:

@@ -13,8 +13,10 @@ import pytest
 import scipy.signal
 
 from dualdob.cli.main import main
-from dualdob.sim.experiments import ga_paper_form, sweep_experiments, velocity_object
+from dualdob.gaform import factor_ga
+from dualdob.sim.experiments import sweep_experiments
 from dualdob.sweepfile import read_sweep, write_sweep
+from dualdob.velocity import velocity_object
 
 from .conftest import ga_form
 
@@ -79,7 +81,8 @@ def test_truth_contents(platform, clean_sweep):
     gv = np.polyval(t["Gv_num"], s) / np.polyval(t["Gv_den"], s)
     np.testing.assert_allclose(gv, ref, rtol=1e-9)
     assert t["wn"] == pytest.approx(41.476, rel=1e-4) and t["xi"] == pytest.approx(0.35, rel=1e-3)
-    assert ga_paper_form(velocity_object(platform)) is None
+    with pytest.raises(ValueError):     # the velocity object is not of Ga's form: no parameters for it
+        factor_ga(velocity_object(platform.Ga, platform.Ca, platform.Cv), strict=True)
     for key in ("seed", "Ga_num", "Ga_den", "hold_delay_s", "accel_noise_density", "gyro_arw", "ccd_noise_rms"):
         assert key in t
 

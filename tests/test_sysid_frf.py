@@ -15,7 +15,8 @@ from dualdob.platform import load_platform
 from dualdob.sweepfile import Experiment
 from dualdob.sysid import IdentificationError, estimate_frf, fit_ga
 from dualdob.sysid.forms import ga_from_rational
-from dualdob.sysid.synthetic import broadband, discrete_truth, stepped_sine, velocity_object
+from dualdob.sysid.synthetic import broadband, discrete_truth, stepped_sine
+from dualdob.velocity import velocity_object
 
 from .zoh_oracle import zoh_partial_fractions
 

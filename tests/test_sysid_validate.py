@@ -82,7 +82,7 @@ def test_reference_velocity_object_resonant_reaches_chi2_2_and_auto_says_why(swe
     assert "AIC" in ch["why"] and "F-test" in ch["why"]
     # the true velocity loop's dominant complex pair (6th-order object), from the platform
     P = load_platform()
-    from dualdob.sysid.synthetic import velocity_object
+    from dualdob.velocity import velocity_object
 
     poles = velocity_object(P.Ga, P.Ca, P.Cv).poles()
     pair = poles[np.argmax(np.abs(poles.imag) > 0)]

@@ -32,7 +32,7 @@ class ShownDesign:
 
 def figure_grid_hz(platform: Platform, n: int = 600) -> np.ndarray:
     """Frequencies of the rejection figures [Hz]: 0.1 Hz to 0.9 x the fast Nyquist frequency (at most 500 Hz)."""
-    return np.geomspace(0.1, min(500.0, platform.rates.fast_hz / 2 * 0.9), n)
+    return np.geomspace(0.1, min(500.0, platform.rates.nyquist_hz * 0.9), n)
 
 
 def shown_designs(platform: Platform, design: Design | None, *, with_paper: bool = True) -> list[ShownDesign]:
@@ -134,7 +134,7 @@ def plot_rejection(path: str | Path, platform: Platform, shown: Sequence[ShownDe
 # ------------------------------------------------------------------------------------ fallback modes
 def fallback_grid_hz(platform: Platform, band_hz: tuple[float, float], n: int = 600) -> np.ndarray:
     """The band and a decade either side of it [Hz] (at most 0.9 x the fast Nyquist frequency)."""
-    hi = min(band_hz[1] * 10.0, platform.rates.fast_hz / 2 * 0.9)
+    hi = min(band_hz[1] * 10.0, platform.rates.nyquist_hz * 0.9)
     return np.geomspace(band_hz[0] / 10.0, hi, n)
 
 

@@ -102,7 +102,7 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     if bad or not fmts:
         raise SpecificationError(f"--format: {','.join(bad) or formats!r} unknown; use f32, q31 and/or q15")
     platform = load_platform(platform_path)          # a bad platform file is refused before any work
-    if vf and max(vf) >= platform.rates.fast_hz / 2:
+    if vf and max(vf) >= platform.rates.nyquist_hz:
         raise SpecificationError(f"--verify-freqs: {max(vf):g} Hz is at or above the fast Nyquist frequency")
     units = discover_units(input_dir, output)
     from pathlib import Path

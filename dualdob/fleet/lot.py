@@ -32,8 +32,9 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from dualdob.errors import SpecificationError
-from dualdob.lti import Rational
+from dualdob.gaform import ga_rational
 from dualdob.platform import Platform, Rates
+from dualdob.tuning.families import ga_form_params
 
 __all__ = ["LotSpreads", "OUTLIER_KINDS", "UnitTruth", "LotManifest", "MANIFEST_SCHEMA", "draw_lot", "unit_platform",
            "simulate_lot", "parse_outliers", "FLEET_SWEEP_OPTIONS"]
@@ -175,21 +176,15 @@ def parse_outliers(specs: Sequence[str], n_units: int, seed: int) -> dict[int, s
     return out
 
 
-def _ga(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
-    den = np.polymul([1.0 / wn ** 2, 2.0 * xi / wn, 1.0], [Ta, 1.0]) if Ta > 0 else np.array([1.0 / wn ** 2, 2.0 * xi / wn, 1.0])
-    return Rational(np.array([Ka, 0.0, 0.0]), den)
-
-
 def unit_platform(platform: Platform, unit: UnitTruth) -> Platform:
     """The platform with the unit's true ``Ga`` and CCD latency (observer models unchanged)."""
     rates = Rates(platform.rates.fast_hz, platform.rates.ccd_hz, int(unit.ccd_latency_frames))
-    return platform.with_changes(Ga=_ga(unit.Ka, unit.wn, unit.xi, unit.Ta), rates=rates)
+    return platform.with_changes(Ga=ga_rational(unit.Ka, unit.wn, unit.xi, unit.Ta), rates=rates)
 
 
 def draw_lot(platform: Platform, n_units: int, *, seed: int = 0, spreads: LotSpreads = LotSpreads(),
              outliers: Mapping[int, str] | None = None, prefix: str = "unit") -> list[UnitTruth]:
     """Draw ``n_units`` units (module docstring); ``outliers`` maps unit index -> defect."""
-    from dualdob.tuning.families import ga_form_params
 
     if n_units < 1:
         raise SpecificationError(f"--units: {n_units} must be at least 1")
@@ -246,7 +241,6 @@ def simulate_lot(platform: Platform, folder: str | Path, n_units: int, *, seed: 
     """
     from dualdob.atomic import write_json_atomic
     from dualdob.sweepfile import SweepFile, write_sweep
-    from dualdob.tuning.families import ga_form_params
 
     from .app import api
 

@@ -163,7 +163,7 @@ def run_unit(task: UnitTask) -> UnitOutcome:
                 t0 = time.perf_counter()
                 plant = tuned.run.inputs.platform
                 an = api.analyze(tuned.design, platform=plant, freqs_hz=[f for f in CURVE_FREQS_HZ
-                                                                          if f < plant.rates.fast_hz / 2])
+                                                                          if f < plant.rates.nyquist_hz])
                 r = an.response
                 rec["analysis"] = {"stable": bool(an.stability.stable and an.multirate.stable),
                                    "spectral_radius": float(an.multirate.spectral_radius),

@@ -28,7 +28,7 @@ def db(x: Any) -> np.ndarray:
 
 def dense_grid_hz(platform: Platform, n: int = 4000, f_min_hz: float = 0.01) -> np.ndarray:
     """Log-spaced grid from ``f_min_hz`` to the fast loop's Nyquist frequency [Hz]."""
-    return frequency_grid(f_min_hz, platform.rates.fast_hz / 2, n)
+    return frequency_grid(f_min_hz, platform.rates.nyquist_hz, n)
 
 
 def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -> np.ndarray:
@@ -39,7 +39,7 @@ def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -
     SpecificationError
     """
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
-    nyq = platform.rates.fast_hz / 2
+    nyq = platform.rates.nyquist_hz
     if f.size == 0:
         raise SpecificationError(f"{option}: no frequencies given; pass e.g. {option} 1,2,3,10")
     if not np.all(np.isfinite(f)) or np.any(f <= 0):

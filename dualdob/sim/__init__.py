@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .disturbance import MultiSineDisturbance, RandomPhaseMultisine, SineDisturbance
-    from .experiments import SWEEP_EXCITATIONS, ga_paper_form, sweep_experiments, velocity_object
+    from .experiments import SWEEP_EXCITATIONS, sweep_experiments
     from .loop import STRUCTURES, LoopSetup, SimResult, build_loop, noise_sequences, simulate
     from .stability import MultirateStability, monodromy_matrix, multirate_stability
     from .verify import VerifyResult, VerifyRow, verify
@@ -38,8 +38,6 @@ _EXPORTS = {
     "MultiSineDisturbance": "disturbance",
     "RandomPhaseMultisine": "disturbance",
     "sweep_experiments": "experiments",
-    "ga_paper_form": "experiments",
-    "velocity_object": "experiments",
     "verify": "verify",
     "VerifyResult": "verify",
     "VerifyRow": "verify",

@@ -30,16 +30,16 @@ import numpy as np
 import scipy.signal
 
 from dualdob.errors import SpecificationError
-from dualdob.lti import Rational
+from dualdob.gaform import factor_ga
 from dualdob.platform import Platform
 from dualdob.sweepfile import Experiment, SweepFile
+from dualdob.velocity import velocity_object
 
 from .loop import build_loop, noise_sequences, run_setup
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "stepped_sine", "chirp", "multisine",
-           "ga_paper_form", "velocity_object", "sweep_experiments"]
+__all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "stepped_sine", "chirp", "multisine", "sweep_experiments"]
 
 SWEEP_EXCITATIONS = ("stepped-sine", "chirp", "multisine")
 
@@ -108,51 +108,6 @@ def multisine(f0: float, f1: float, period_s: float, n_periods: int, amplitude: 
     x = np.sum(np.sin(2 * np.pi * np.outer(k * df, t) + ph[:, None]), axis=0)
     x *= amplitude / np.max(np.abs(x))
     return ExcitationSignal(np.tile(x, n_periods), fs, "multisine")
-
-
-def ga_paper_form(Ga: Rational) -> dict[str, float] | None:
-    """``Ka, wn [rad/s], xi, Ta [s]`` of ``Ga = Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))``.
-
-    Factors the denominator (one real pole ``-1/Ta`` and a complex or real pair); ``None``
-    when ``Ga`` is not of that form.
-    """
-    num, den = Ga.num, Ga.den
-    if num.size != 3 or num[1] != 0 or num[2] != 0 or den.size != 4 or den[-1] == 0:
-        return None
-    p = np.roots(den)
-    real = p[np.abs(p.imag) < 1e-9 * np.abs(p)]
-    if real.size == 3:
-        pr = np.sort(real.real)
-        pole_t = pr[0]  # fastest real pole as the actuator lag
-        pair = pr[1:]
-        wn = float(np.sqrt(pair[0] * pair[1]))
-        xi = float(-(pair[0] + pair[1]) / (2 * wn))
-    elif real.size == 1:
-        pole_t = float(real[0].real)
-        pc = p[np.abs(p.imag) >= 1e-9 * np.abs(p)][0]
-        wn = float(abs(pc))
-        xi = float(-pc.real / wn)
-    else:
-        return None
-    if pole_t >= 0 or wn <= 0:
-        return None
-    return {"Ka": float(num[0] / den[-1]), "wn": wn, "xi": xi, "Ta": float(-1.0 / pole_t)}
-
-
-def velocity_object(platform: Platform) -> Rational:
-    """True ``Gv = w/v = (Ga Ca Cv / s) / (1 + Ga Ca + Ga Ca Cv / s)`` (no hold delay).
-
-    Built as ``Ga Ca Cv / (s (1 + Ga Ca) + Ga Ca Cv)`` from the numerators and
-    denominators, common zeros at ``s = 0`` cancelled.
-    """
-    L1 = platform.Ga * platform.Ca  # n1/d1
-    n1, d1 = L1.num, L1.den
-    nv, dv = platform.Cv.num, platform.Cv.den
-    num = np.polymul(n1, nv)
-    den = np.polyadd(np.polymul(np.polymul([1.0, 0.0], np.polyadd(d1, n1)), dv), np.polymul(n1, nv))
-    while num.size > 1 and den.size > 1 and num[-1] == 0 and abs(den[-1]) <= 1e-300:
-        num, den = num[:-1], den[:-1]
-    return Rational(num, den)
 
 
 def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", seed: int = 0, noise: bool = True,
@@ -249,7 +204,7 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
 
 def _truth(platform: Platform, seed: int, noise: bool, excitation: str, amp_a: float, amp_v: float,
            ra: tuple[float, float], rv: tuple[float, float]) -> dict[str, Any]:
-    gv = velocity_object(platform)
+    gv = velocity_object(platform.Ga, platform.Ca, platform.Cv)
     nz = platform.noise
     t: dict[str, Any] = {
         "seed": int(seed),
@@ -269,10 +224,11 @@ def _truth(platform: Platform, seed: int, noise: bool, excitation: str, amp_a: f
         "gyro_arw": float(nz.gyro_arw) if noise else 0.0,
         "gyro_bias_random_walk": float(nz.gyro_bias_instability) if noise else 0.0,
         "ccd_noise_rms": float(nz.ccd_noise_rms) if noise else 0.0,
-        "accel_noise_std_per_sample": float(nz.accel_noise_density * math.sqrt(platform.rates.fast_hz / 2)) if noise else 0.0,
+        "accel_noise_std_per_sample": float(nz.accel_noise_density * math.sqrt(platform.rates.nyquist_hz)) if noise else 0.0,
         "gyro_noise_std_per_sample": float(nz.gyro_arw * math.sqrt(platform.rates.fast_hz)) if noise else 0.0,
     }
-    form = ga_paper_form(platform.Ga)
-    if form is not None:
-        t.update(form)
+    try:
+        t.update(factor_ga(platform.Ga, strict=True).as_dict())
+    except ValueError:
+        pass                    # a Ga not of the paper's form has no (Ka, wn, xi, Ta) to record
     return t

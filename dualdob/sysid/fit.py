@@ -32,6 +32,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import scipy.signal
 
+from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
 
@@ -41,7 +42,7 @@ from .forms import (
     GA_PARAMS,
     GA_UNITS,
     GP_FORM,
-    _cubic_to_params,
+    ga_from_rational,
     ga_jacobian,
     ga_jacobian_zoh,
     ga_rational,
@@ -180,7 +181,7 @@ def _ga_start(w: np.ndarray, H: np.ndarray, sd: np.ndarray, Ta_fixed: float | No
     try:
         if Ta_fixed is None:
             b, a = sk_fit(w, H, sd, [2], [1, 2, 3])
-            p = _cubic_to_params(b[0], np.array([a[2], a[1], a[0], 1.0]))
+            p = ga_from_rational(Rational(np.array([b[0], 0.0, 0.0]), np.array([a[2], a[1], a[0], 1.0])))
         else:
             Hq = H * (1 + 1j * w * Ta_fixed)
             b, a = sk_fit(w, Hq, sd * np.abs(1 + 1j * w * Ta_fixed), [2], [1, 2])

@@ -31,6 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
+from dualdob import gaform
 from dualdob.discretize import zoh_frequency_response
 from dualdob.lti import Rational
 
@@ -38,7 +39,7 @@ __all__ = ["GA_FORM", "GP_FORM", "GA_PARAMS", "GA_UNITS", "ga_response", "ga_jac
            "gp_response", "gp_jacobian", "gp_rational", "ga_from_rational", "ga_response_zoh", "ga_jacobian_zoh",
            "TA_JACOBIAN_FLOOR_S"]
 
-GA_FORM = "Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))"
+GA_FORM = gaform.GA_FORM
 GP_FORM = "K exp(-s delay) / (s (T1 s + 1)(T2 s + 1))"
 GA_PARAMS = ("Ka", "wn", "xi", "Ta")
 GA_UNITS = {"Ka": "rad/s^2/V", "wn": "rad/s", "xi": "1", "Ta": "s"}
@@ -64,40 +65,16 @@ def ga_jacobian(p: np.ndarray, w: np.ndarray, delay_s: float = 0.0) -> np.ndarra
 
 
 def ga_rational(p: np.ndarray) -> Rational:
-    """The ``Rational`` of ``Ga~`` (descending powers of s)."""
-    Ka, wn, xi, Ta = (float(v) for v in p)
-    return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn**2, 2 * xi / wn, 1.0], [Ta, 1.0]))
+    """The ``Rational`` of ``Ga~`` for ``p = (Ka, wn, xi, Ta)`` (:func:`dualdob.gaform.ga_rational`)."""
+    return gaform.ga_rational(*(float(v) for v in p))
 
 
 def ga_from_rational(g: Rational) -> np.ndarray:
-    """``(Ka, wn, xi, Ta)`` of a ``Rational`` ``b s^2 / (cubic)`` (exact factorisation).
+    """``(Ka, wn, xi, Ta)`` of a ``Rational`` ``b s^2 / (cubic)`` (:func:`dualdob.gaform.factor_ga`, strict).
 
-    The real pole farthest from the origin (or the only real pole) becomes ``-1/Ta``; the
-    remaining pair gives ``wn``, ``xi``. Raises ``ValueError`` when it is not of the form.
+    Raises ``ValueError`` when it is not of the form.
     """
-    num = np.trim_zeros(np.asarray(g.num, float), "b")
-    den = np.asarray(g.den, float)
-    if den.size != 4 or den[-1] == 0 or np.count_nonzero(g.num) != 1 or len(g.num) - len(num) != 2:
-        raise ValueError("not of the form b s^2 / (a3 s^3 + a2 s^2 + a1 s + a0)")
-    Ka = num[0] / den[-1]
-    return _cubic_to_params(Ka, den / den[-1])
-
-
-def _cubic_to_params(Ka: float, den: np.ndarray) -> np.ndarray:
-    """Split ``a3 s^3 + a2 s^2 + a1 s + 1`` into ``(s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1)``."""
-    r = np.roots(den)
-    real = r[np.abs(r.imag) <= 1e-9 * np.maximum(1.0, np.abs(r))].real
-    if real.size == 0:
-        raise ValueError("cubic denominator without a real root")
-    pr = real[np.argmax(np.abs(real))]
-    Ta = -1.0 / pr
-    quad = np.polydiv(den, [Ta, 1.0])[0]           # c2 s^2 + c1 s + 1
-    c2, c1 = quad[0], quad[1]
-    if c2 <= 0:
-        raise ValueError("quadratic factor without a positive s^2 coefficient")
-    wn = 1.0 / np.sqrt(c2)
-    xi = c1 * wn / 2.0
-    return np.array([Ka, wn, xi, Ta])
+    return gaform.factor_ga(g, strict=True).as_array()
 
 
 def gp_response(K: float, a1: float, a2: float, w: np.ndarray, delay_s: float = 0.0) -> np.ndarray:

@@ -20,13 +20,13 @@ import numpy as np
 from dualdob.errors import collect_warnings
 from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
+from dualdob.velocity import velocity_object
 
 from .errors import IdentificationError
 from .fit import clean_json, fit_ga
 from .frf import FRFEstimate, estimate_frf
 from .gpform import fit_gp_form
 from .plausibility import LIKELY_CAUSE, implausibility
-from .synthetic import velocity_object
 
 _log = logging.getLogger(__name__)
 

@@ -22,24 +22,12 @@ import numpy as np
 import scipy.signal
 
 from dualdob.discretize import discretize_zoh
+from dualdob.gaform import factor_ga
 from dualdob.lti import Rational
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile
+from dualdob.velocity import velocity_object
 
-__all__ = ["velocity_object", "stepped_sine", "broadband", "discrete_truth", "synthetic_sweep", "zoh_sos", "zoh_filter"]
-
-
-def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
-    """``w/v = (Ga Ca Cv / s) / (1 + Ga Ca + Ga Ca Cv / s)`` (DESIGN.md §2 with no DOB).
-
-    With ``Ga = Ng/Dg`` etc.: ``w/v = Ng Nc Nv / (s (Dg Dc Dv + Ng Nc Dv) + Ng Nc Nv)``; the common
-    factor ``s`` (``Ga`` has a double zero at the origin) is cancelled exactly.
-    """
-    pm = np.polymul
-    num = pm(pm(Ga.num, Ca.num), Cv.num)
-    den = np.polyadd(pm([1.0, 0.0], np.polyadd(pm(pm(Ga.den, Ca.den), Cv.den), pm(pm(Ga.num, Ca.num), Cv.den))), num)
-    while num.size > 1 and num[-1] == 0 and den[-1] == 0:
-        num, den = num[:-1], den[:-1]
-    return Rational(num, den)
+__all__ = ["stepped_sine", "broadband", "discrete_truth", "synthetic_sweep", "zoh_sos", "zoh_filter"]
 
 
 def zoh_sos(g: Rational, fs_hz: float) -> tuple[np.ndarray, int]:
@@ -153,15 +141,13 @@ def synthetic_sweep(Ga: Rational, Ca: Rational, Cv: Rational, *, fs_hz: float = 
 
     ``/truth`` carries ``Ka, wn, xi, Ta, seed`` and ``Ga_num/den``, ``Gv_num/den`` like the simulator's.
     """
-    from .forms import ga_from_rational
-
     ga_f = np.geomspace(0.5, 200, 40) if ga_freqs_hz is None else np.asarray(ga_freqs_hz, float)
     gv_f = np.geomspace(1, 100, 25) if gv_freqs_hz is None else np.asarray(gv_freqs_hz, float)
     Gv = velocity_object(Ga, Ca, Cv)
     acc = stepped_sine(Ga, "acceleration", ga_f, fs_hz=fs_hz, noise_sd=accel_noise_sd, seed=seed, method=method, **step_kw)
     vel = stepped_sine(Gv, "velocity", gv_f, fs_hz=fs_hz, amplitude=0.01, noise_sd=gyro_noise_sd, seed=seed + 1,
                        method=method, **step_kw)
-    Ka, wn, xi, Ta = ga_from_rational(Ga)
+    Ka, wn, xi, Ta = factor_ga(Ga, strict=True).as_array()
     truth = {"Ka": float(Ka), "wn": float(wn), "xi": float(xi), "Ta": float(Ta), "seed": int(seed),
              "Ga_num": Ga.num, "Ga_den": Ga.den, "Gv_num": Gv.num, "Gv_den": Gv.den, "generator": f"dualdob.sysid.synthetic ({method})"}
     return SweepFile(experiments={"acceleration": acc, "velocity": vel}, truth=truth, source="synthetic")

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from dualdob.errors import ModelFileError
+from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
-from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
@@ -73,7 +73,7 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
     p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
     fr = H = None
     if mf.Ga.frf is not None:
-        nyq = platform.rates.fast_hz / 2
+        nyq = platform.rates.nyquist_hz
         keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
     return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src)
@@ -94,9 +94,7 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
     wn = f0["wn"] if wn is None else wn
     xi = f0["xi"] if xi is None else xi
     Ta = f0["Ta"] if Ta is None else Ta
-    quad = np.array([1 / wn ** 2, 2 * xi / wn, 1.0])
-    den = np.polymul(quad, [Ta, 1.0]) if Ta > 0 else quad
-    ga = Rational(np.array([Ka, 0.0, 0.0]), den)
+    ga = ga_rational(Ka, wn, xi, Ta if Ta > 0 else 0.0)
     fr = frequency_grid(0.5, 400.0, 120) if freqs_hz is None else np.asarray(freqs_hz, float)
     rng = np.random.default_rng(seed)
     H0 = ga(2j * np.pi * fr)
@@ -122,7 +120,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
     d = result.design
     blocks = LoopBlocks.from_platform(inputs.platform, d)
     f = np.array(REPORT_FREQS_HZ)
-    f = f[f < platform.rates.fast_hz / 2]
+    f = f[f < platform.rates.nyquist_hz]
     r = loop_response(blocks, hz_to_rad(f))
 
     def db(x: np.ndarray) -> list[float]:

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from dualdob.gaform import factor_ga
 from dualdob.lti import Rational
 
 __all__ = ["Theta", "Family", "PaperFamily", "FixedOrderFamily", "make_family", "THETA_BOUNDS", "theta_bounds",
@@ -72,38 +73,30 @@ class Theta:
         return {"f_fa_hz": self.f_fa_hz, "xi_fa": self.xi_fa, "T2_s": self.T2_s}
 
 
-def ga_form_params(ga: Rational) -> dict[str, float]:
-    """Factor ``Ga~`` into the paper's form ``Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))``.
+#: The tuner reads ``Ka`` off the response at this fraction of ``wn`` (:func:`ga_form_params`).
+KA_READ_AT_WN = 1e-3
 
-    Returns ``{"Ka": [rad/s^2/V], "wn": [rad/s], "xi": [1], "Ta": [s]}``; ``Ta = 0`` when the
-    denominator has no real pole besides the resonant pair.
+
+def ga_form_params(ga: Rational) -> dict[str, float]:
+    """``{"Ka": [rad/s^2/V], "wn": [rad/s], "xi": [1], "Ta": [s]}`` of ``Ga~`` in the paper's form,
+    as the tuner uses them.
+
+    ``wn``, ``xi`` and ``Ta`` are those of :func:`dualdob.gaform.factor_ga` (``Ta = 0`` when the
+    denominator has no real pole besides the resonant pair). ``Ka`` is the in-band gain read off
+    the response, ``Re Ga~(j w) / (j w)^2`` at ``w = KA_READ_AT_WN * wn``: it is below the exact
+    gain of ``factor_ga`` by about ``(2 xi KA_READ_AT_WN)^2`` relative (5e-7 on the reference
+    platform). The robustness set and the lots are centred on this reading, so the tuned designs
+    stay those of the benchmark records; centring them on the exact gain moves the default
+    tuned ``Cfa`` by 8e-6 relative.
 
     Raises
     ------
     ValueError
-        If ``Ga~`` has no complex (or double real) resonant pole pair.
+        If ``Ga~`` has no complex (or double real) resonant pole pair, or no double zero at ``s = 0``.
     """
-    p = ga.poles()
-    cplx = [z for z in p if z.imag > 1e-9 * max(1.0, abs(z))]
-    real = sorted([z.real for z in p if abs(z.imag) <= 1e-9 * max(1.0, abs(z))])
-    if cplx:
-        z = cplx[0]
-        wn = abs(z)
-        xi = -z.real / wn
-        rest = real
-    elif len(real) >= 2:
-        # overdamped: the two slowest real poles form the "resonance"
-        r1, r2 = real[-1], real[-2]
-        wn = float(np.sqrt(r1 * r2))
-        xi = float(-(r1 + r2) / (2 * wn))
-        rest = real[:-2]
-    else:
-        raise ValueError("Ga~ has no resonant pole pair; expected Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))")
-    Ta = float(-1.0 / rest[0]) if rest else 0.0
-    # DC-normalised gain: Ga~ ~ Ka s^2 at low frequency
-    w = 1e-3 * wn
-    Ka = float(np.real(ga(1j * w) / (1j * w) ** 2))
-    return {"Ka": Ka, "wn": float(wn), "xi": float(xi), "Ta": Ta}
+    f = factor_ga(ga).as_dict()
+    w = KA_READ_AT_WN * f["wn"]
+    return {**f, "Ka": float(np.real(ga(1j * w) / (1j * w) ** 2))}
 
 
 class Family:

@@ -59,7 +59,7 @@ def goals_report(platform: Platform, design: Design, spec: Any, stability: dict[
         ``{"disk_margins", "fallback", "firmware", "notch_box_hz", "jitter"}`` (layout in
         INTERFACES.md).
     """
-    f = frequency_grid(0.01, platform.rates.fast_hz / 2, 4000)   # the dense grid of `analyze`
+    f = frequency_grid(0.01, platform.rates.nyquist_hz, 4000)   # the dense grid of `analyze`
     three = disk_margins(LoopBlocks.from_platform(platform, None), f)
     alpha3 = {p: three[p].alpha for p in BREAK_POINTS}
     goal = spec.disk_alpha(alpha3)

@@ -1,0 +1,47 @@
+r"""The velocity object ``Gv = w/v``: the object the velocity experiment measures.
+
+With the acceleration and velocity loops closed and no observer (DESIGN.md §2),
+``Gv = (Ga Ca Cv / s) / (1 + Ga Ca + Ga Ca Cv / s)``. Written with ``Ga = Ng/Dg`` etc.:
+``Gv = Ng Nc Nv / (s (Dg Dc Dv + Ng Nc Dv) + Ng Nc Nv)``; the constant terms of numerator and
+denominator are then the same number, so a zero of ``Ga`` at the origin (it has two) cancels
+exactly against the denominator's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dualdob.lti import Rational
+
+__all__ = ["velocity_object"]
+
+
+def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
+    """``w/v`` [1] of the three-loop inner loops (module docstring), common zeros at ``s = 0`` cancelled.
+
+    Parameters
+    ----------
+    Ga : Rational
+        Acceleration object ``u -> a`` [rad/s^2/V] (no hold delay).
+    Ca : Rational
+        Acceleration controller [V/(rad/s^2)].
+    Cv : Rational
+        Velocity controller [(rad/s^2)/(rad/s)].
+
+    Returns
+    -------
+    Rational
+
+    Examples
+    --------
+    >>> one = Rational([1.0], [1.0])
+    >>> g = velocity_object(Rational([1.0, 0.0, 0.0], [1.0]), one, one)   # Ga = s^2
+    >>> g.num.tolist(), g.den.tolist()
+    ([1.0], [2.0, 1.0])
+    """
+    pm = np.polymul
+    num = pm(pm(Ga.num, Ca.num), Cv.num)
+    den = np.polyadd(pm([1.0, 0.0], np.polyadd(pm(pm(Ga.den, Ca.den), Cv.den), pm(pm(Ga.num, Ca.num), Cv.den))), num)
+    while num.size > 1 and den.size > 1 and num[-1] == 0 and den[-1] == 0:
+        num, den = num[:-1], den[:-1]
+    return Rational(num, den)
