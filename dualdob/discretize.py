@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 import scipy.signal
+from threadpoolctl import ThreadpoolController
 
 from .lti import Rational, balanced_ss
 from .platform import Design, Platform
@@ -276,7 +277,6 @@ def _blas_controller() -> Any:
     only waits for a core on a busy machine, and a fit calls it many times. The controller is
     built once, since building it inspects every loaded library.
     """
-    from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
 

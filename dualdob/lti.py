@@ -172,6 +172,7 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     ValueError
         If ``g`` is improper.
     """
+    # deferred: `import dualdob` (every command's start-up, --help too) must not load scipy
     import scipy.linalg
     import scipy.signal
 

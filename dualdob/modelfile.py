@@ -30,6 +30,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from . import __version__
 from .atomic import write_json_atomic
 from .errors import ModelFileError
 from .jsondoc import read_versioned_json
@@ -126,7 +127,6 @@ class ModelFile:
 
 def write_model(path: str | Path, model: ModelFile) -> None:
     """Write ``model`` as ``model.json`` atomically."""
-    from . import __version__
 
     doc: dict[str, Any] = {"schema": MODEL_SCHEMA, "version": MODEL_VERSION, "source": model.source,
                            "created_by": f"dualdob {__version__}"}

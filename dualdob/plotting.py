@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .atomic import atomic_path
+from .errors import DualdobInputError
 
 __all__ = ["IMAGE_FORMATS", "STRUCTURE_COLORS", "DESIGN_STYLES", "CONTRIBUTION_COLORS", "LIMIT_COLOR", "design_style",
            "check_image_path", "new_figure", "save_figure", "phase_deg"]
@@ -45,7 +46,6 @@ def check_image_path(path: str | Path, *, option: str = "--plot") -> None:
     ------
     DualdobInputError
     """
-    from .errors import DualdobInputError
 
     p = Path(path)
     folder = p.parent if str(p.parent) else Path(".")

@@ -33,11 +33,13 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .atomic import write_text_atomic
 from .errors import DualdobInputError
 
 __all__ = ["UNITS", "PSDFileError", "DisturbancePSD", "read_psd", "write_psd", "example_psd_path"]
@@ -213,7 +215,6 @@ def read_psd(path: str | Path) -> DisturbancePSD:
 
 def write_psd(path: str | Path, freq_hz: Any, psd: Any, quantity: str, unit: str, *, comment: str = "") -> None:
     """Write a PSD file that :func:`read_psd` reads (atomically)."""
-    from .atomic import write_text_atomic
 
     if quantity not in UNITS or unit not in UNITS[quantity]:
         raise PSDFileError(f"unknown quantity/unit {quantity!r}/{unit!r}")
@@ -228,6 +229,5 @@ def example_psd_path() -> Path:
     A flat base-rate PSD of 1e-4 (rad/s)^2/Hz over 1-20 Hz (2.5 deg/s RMS base rate, 1.6 mrad
     RMS base angle): the order of a vehicle-mounted sight on rough ground; an assumption.
     """
-    from importlib import resources
 
     return Path(str(resources.files("dualdob.data").joinpath("base_rate_flat_1-20Hz.csv")))

@@ -17,19 +17,29 @@ The doctests of the application layer's public functions run here too (numpydoc 
 
 from __future__ import annotations
 
-import ast
 import doctest
 import importlib
+import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: package -> layer; every package is the folder of the same dotted path (``dualdob.loops`` is ``dualdob/loops/``)
-PACKAGES = {"dualdob": "core", "dualdob.data": "core", "dualdob.loops": "domain", "dualdob.sysid": "domain",
-            "dualdob.sim": "domain", "dualdob.firmware": "domain", "dualdob.tuning": "domain",
-            "dualdob.app": "app", "dualdob.fleet": "app", "dualdob.cli": "cli"}
+
+def _load_scanner():
+    spec = importlib.util.spec_from_file_location("dualdob_structure", ROOT / "scripts" / "structure.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod            # dataclasses resolve their module through sys.modules
+    spec.loader.exec_module(mod)
+    return mod
+
+
+#: The import scanner is scripts/structure.py's (the figures in docs/DESIGN.md come from it).
+structure = _load_scanner()
+PACKAGES = structure.PACKAGES
+ENTRY_POINTS = structure.ENTRY_POINTS
 RANK = {"core": 0, "domain": 1, "app": 2, "cli": 3}
 #: Allowed imports between domain packages (importer -> imported).
 # loops -> sim: the analysis checks the exact multi-rate stability of a design; tuning -> loops: the tuner
@@ -39,58 +49,36 @@ DOMAIN_EDGES = {("dualdob.loops", "dualdob.sim"), ("dualdob.tuning", "dualdob.lo
                 ("dualdob.tuning", "dualdob.sim"), ("dualdob.tuning", "dualdob.firmware")}
 #: Allowed imports between application packages: the fleet runs the single-unit pipeline of the API.
 APP_EDGES = {("dualdob.fleet", "dualdob.app")}
-#: The entry point ``python -m dualdob`` starts the CLI: the one sanctioned upward import.
-ENTRY_POINTS = {"dualdob/__main__.py"}
+
+#: Modules a function may import without saying why: optional or heavy third-party packages that
+#: only some runs need (the fleet's dask cluster, the compiled simulation kernel, figures, HDF5 and
+#: UFF files, MATLAB files, the CMSIS-DSP kernels, the cone programs, python-control's
+#: interconnections), and dualdob's own numba module. Every other function-level import carries a
+#: ``# deferred:`` comment giving its reason.
+HEAVY_IMPORTS = ("dask", "distributed", "numba", "dualdob.sim.compiled", "matplotlib", "h5py", "pyuff", "scipy.io",
+                 "cmsisdsp", "cvxpy", "control")
+#: Modules under rework by their owners, who hoist their imports with the same rule; each leaves
+#: this set when its rework lands (the test fails on any other module's undeclared import).
+NOT_YET_HOISTED = {"dualdob/cli/cmd_tune.py", "dualdob/cli/cmd_identify.py", "dualdob/app/report.py",
+                   "dualdob/app/api.py", "dualdob/fleet/summary.py", "dualdob/tuning/api.py",
+                   "dualdob/tuning/problem.py", "dualdob/tuning/optimize.py", "dualdob/designfile.py"}
 
 
 def package_of(module: str) -> str:
-    """The package (a key of ``PACKAGES``) a ``dualdob.*`` module belongs to
-    (``dualdob.loops.algebra`` -> ``dualdob.loops``, ``dualdob.lti`` -> ``dualdob``)."""
-    head = ".".join(module.split(".")[:2])
-    return head if head in PACKAGES else "dualdob"
+    return structure.package_of(module)
 
 
 def module_name(path: Path) -> str:
-    """The dotted module name of a source file, from its path under ``ROOT``."""
-    parts = [p for p in path.relative_to(ROOT).with_suffix("").parts if p != "__init__"]
-    return ".".join(parts)
-
-
-def _function_spans(tree: ast.AST) -> list[tuple[int, int]]:
-    return [(n.lineno, n.end_lineno or n.lineno) for n in ast.walk(tree)
-            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))]
+    return structure.module_name(path, ROOT)
 
 
 def imports_of(path: Path) -> list[tuple[str, int, bool]]:
     """Absolute ``dualdob`` module names imported anywhere in ``path``: (name, line, inside a function)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    spans = _function_spans(tree)
-    me = module_name(path)
-    is_pkg = path.name == "__init__.py"
-    base = me.split(".") if is_pkg else me.split(".")[:-1]
-    out = []
-    for node in ast.walk(tree):
-        local = any(a <= getattr(node, "lineno", 0) <= b for a, b in spans)
-        if isinstance(node, ast.Import):
-            out += [(a.name, node.lineno, local) for a in node.names if a.name.split(".")[0] == "dualdob"]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                anchor = base[: len(base) - (node.level - 1)] if node.level > 1 else base
-                mod = ".".join(anchor + ([node.module] if node.module else []))
-            else:
-                mod = node.module or ""
-            if mod.split(".")[0] != "dualdob":
-                continue
-            if mod == "dualdob" or (not node.module and node.level):
-                # "from dualdob import sim" / "from . import api": the names may be subpackages
-                out += [(f"{mod}.{a.name}", node.lineno, local) for a in node.names]
-            else:
-                out.append((mod, node.lineno, local))
-    return out
+    return [(i.module, i.line, i.local) for i in structure.dualdob_imports(path, ROOT)]
 
 
 def _sources() -> list[Path]:
-    return sorted(p for p in (ROOT / "dualdob").rglob("*.py"))
+    return structure.sources(ROOT)
 
 
 def _edge_allowed(src: str, dst: str) -> bool:
@@ -128,6 +116,56 @@ def edges() -> dict[tuple[str, str], bool]:
             if dst != src:
                 out[(src, dst)] = out.get((src, dst), True) and local
     return out
+
+
+def undeclared_function_level_imports() -> list[str]:
+    """Function-level imports that are neither of ``HEAVY_IMPORTS`` nor declared ``# deferred:``."""
+    bad = []
+    for path in _sources():
+        rel = path.relative_to(ROOT).as_posix()
+        if rel in NOT_YET_HOISTED:
+            continue
+        for i in structure.imports_in(path, ROOT):
+            heavy = any(i.module == h or i.module.startswith(h + ".") for h in HEAVY_IMPORTS)
+            if i.local and not heavy and not i.deferred:
+                bad.append(f"{rel}:{i.line}: {i.module} imported inside a function: import it at module level, "
+                           "or say why it must wait with a '# deferred: <reason>' comment")
+    return bad
+
+
+def test_function_level_imports_are_heavy_or_declared():
+    bad = undeclared_function_level_imports()
+    assert not bad, "\n".join(bad)
+
+
+def test_function_level_rule_fails_on_a_new_undeclared_import(tmp_path, monkeypatch):
+    """The rule itself: an undeclared import in a function is reported; a heavy one, a declared one
+    (comment on the line or above its block) and a module-level one are not."""
+    (tmp_path / "dualdob").mkdir()
+    (tmp_path / "dualdob" / "__init__.py").write_text("")
+    (tmp_path / "dualdob" / "x.py").write_text(
+        "import json\n\n\ndef f():\n    from dualdob import lti\n    import h5py\n"
+        "    # deferred: --help must not load scipy\n    import scipy.signal\n    import scipy.linalg\n"
+        "    import numpy as np  # deferred: a reason\n    return lti, h5py, np, json\n")
+    monkeypatch.setattr(__import__(__name__, fromlist=["ROOT"]), "ROOT", tmp_path)
+    bad = undeclared_function_level_imports()
+    assert [b.split(":")[:3] for b in bad] == [["dualdob/x.py", "5", " dualdob.lti imported inside a function"]], bad
+
+
+def test_no_import_cycle():
+    """No cycle of module-level imports between modules, none between packages (the entry point
+    ``python -m dualdob`` aside); the check finds one when there is one."""
+    assert structure.module_cycles(ROOT) == []
+    assert structure.measure(ROOT)["package_cycles"] == []
+
+
+def test_cycle_finder_sees_a_cycle(tmp_path):
+    (tmp_path / "dualdob").mkdir()
+    (tmp_path / "dualdob" / "__init__.py").write_text("")
+    (tmp_path / "dualdob" / "a.py").write_text("from dualdob.b import g\n")
+    (tmp_path / "dualdob" / "b.py").write_text("from .a import f\n\n\ndef h():\n    from dualdob import c\n")
+    (tmp_path / "dualdob" / "c.py").write_text("import dualdob.b\n")
+    assert structure.module_cycles(tmp_path) == [["dualdob.a", "dualdob.b"]]   # b -> c is function-level
 
 
 def test_no_back_edge():

@@ -14,10 +14,18 @@ from typing import Any, Callable
 
 import numpy as np
 
+from dualdob.atomic import write_json_atomic, write_text_atomic
+from dualdob.errors import DualdobInputError
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
+from dualdob.modelfile import write_model
 from dualdob.platform import Platform
+from dualdob.sim.plots import plot_errors
 from dualdob.stages import stage
+from dualdob.sysid.plot import plot_fit
 
 from . import api
+from .figures import plot_rejection, shown_designs
+from .report import ReportInputs, build_report
 
 __all__ = ["DEMO_FREQS_HZ", "DEMO_FILES", "DemoRun", "run_demo", "improvement_db"]
 
@@ -71,7 +79,6 @@ def improvement_db(platform: Platform, design: Any, freqs_hz: Any, band_hz: tupl
                    n_band: int = 200) -> tuple[np.ndarray, float, float]:
     """``20 log10 |E_dual/E_0|`` [dB] of ``design`` on the platform's true plant at ``freqs_hz``, and
     its mean and maximum over ``n_band`` log-spaced frequencies of the band (the tuning metric)."""
-    from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 
     fr = np.asarray(freqs_hz, dtype=float)
     fb = np.geomspace(band_hz[0], band_hz[1], n_band)
@@ -100,14 +107,6 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
     -------
     DemoRun
     """
-    from dualdob.atomic import write_json_atomic, write_text_atomic
-    from dualdob.errors import DualdobInputError
-    from dualdob.modelfile import write_model
-    from dualdob.sim.plots import plot_errors
-    from dualdob.sysid.plot import plot_fit
-
-    from .figures import plot_rejection, shown_designs
-    from .report import ReportInputs, build_report
 
     out = Path(out_dir)
     try:

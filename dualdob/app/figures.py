@@ -14,6 +14,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.platform import Design, Platform
 from dualdob.plotting import CONTRIBUTION_COLORS, LIMIT_COLOR, STRUCTURE_COLORS, design_style, new_figure, save_figure
 
@@ -48,7 +49,6 @@ def shown_designs(platform: Platform, design: Design | None, *, with_paper: bool
 
 
 def design_responses(platform: Platform, shown: Sequence[ShownDesign], f_hz: np.ndarray) -> tuple[np.ndarray, list]:
-    from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 
     w = hz_to_rad(f_hz)
     e0 = loop_response(LoopBlocks.from_platform(platform, None), w).E0

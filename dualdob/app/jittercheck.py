@@ -9,12 +9,14 @@ random base motion, the budget predicts its RMS, and this module puts them side 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import replace as _replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from dualdob.discretize import DiscreteDesign
 from dualdob.errors import SpecificationError, UnstableDesignError
+from dualdob.loops.jitter import jitter_budget
 from dualdob.platform import Design, Platform
 from dualdob.sim.disturbance import RandomPhaseMultisine
 from dualdob.sim.loop import STRUCTURES, build_loop, noise_sequences, run_setup
@@ -97,9 +99,6 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
     ------
     SpecificationError, UnstableDesignError
     """
-    from dataclasses import replace as _replace
-
-    from dualdob.loops.jitter import jitter_budget
 
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise SpecificationError(f"--duration must be a positive number of seconds, got {duration_s!r}")

@@ -8,6 +8,7 @@ import click
 import numpy as np
 
 from dualdob.platform import load_platform
+from dualdob.plotting import check_image_path
 from dualdob.stages import stage
 
 from .options import design_from_cli, echo_json, json_option, platform_option, shown_path
@@ -34,12 +35,11 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
       dualdob analyze --design paper --freqs 1,2,3,10
       dualdob analyze --design design.json --json
     """
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.app import api
     from dualdob.loops.analysis import db
 
     if plot_path:
-        from dualdob.plotting import check_image_path
-
         check_image_path(plot_path)
     f = parse_freqs(freqs)
     platform = load_platform(platform_path)
@@ -48,6 +48,7 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
         res = api.analyze(design, platform=platform, freqs_hz=f)
         st.note = "stable" if res.stability.stable and res.multirate.stable else "UNSTABLE"
     if plot_path:
+        # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
         from dualdob.app.figures import plot_rejection, shown_designs
 
         with stage(_log, f"plot {plot_path}"):

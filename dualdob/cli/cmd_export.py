@@ -70,6 +70,7 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, tar
       dualdob export design.json --format f32,q31,q15 --prefix MIRROR --controllers
       dualdob export design.json --target json -o dualdob_coeffs.json
     """
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.firmware import build_export, check_prefix, export_header, export_to_json, parse_formats
 
     check_prefix(prefix)

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
+from pathlib import Path
 
 import click
 
+from dualdob.atomic import write_json_atomic
 from dualdob.errors import DualdobInputError, SpecificationError
+from dualdob.platform import load_platform
 
 from .options import platform_option
+from .quantities import parse_band, parse_freqs, parse_quantity
 
 __all__ = ["command"]
 
@@ -80,10 +85,8 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
       dualdob fleet run sweeps -o fleet --workers 2 --verify
       dualdob fleet run sweeps -o fleet --scheduler tcp://10.0.0.5:8786
     """
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.fleet.inputs import check_output_folder, discover_units
-    from dualdob.platform import load_platform
-
-    from .quantities import parse_band, parse_freqs, parse_quantity
 
     lo, hi = parse_band(band, "--band")
     if starts < 1:
@@ -105,13 +108,13 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     if vf and max(vf) >= platform.rates.nyquist_hz:
         raise SpecificationError(f"--verify-freqs: {max(vf):g} Hz is at or above the fast Nyquist frequency")
     units = discover_units(input_dir, output)
-    from pathlib import Path
 
     created = not Path(output).exists()
     out = check_output_folder(output)
     options = {"band_hz": [lo, hi], "starts": starts, "budget_s": budget_s, "verify": do_verify,
                "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "gp_form": gp_form, "identify_only": identify_only,
                "seed": 0}
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.fleet.runner import run_fleet
     from dualdob.fleet.summary import lot_outlier_report, write_csv, write_html
 
@@ -127,7 +130,6 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     finally:
         close()
     report = lot_outlier_report(res.records, alpha=alpha)
-    from dualdob.atomic import write_json_atomic
 
     write_csv(out / "fleet.csv", res.records, report)
     facts = [f"Input {input_dir}; platform {platform.name}; band {lo:g}-{hi:g} Hz; "
@@ -142,7 +144,6 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
                f"({len(res.ran)} run, {len(res.skipped)} already complete) in {res.wall_s:.1f} s")
     for name in sorted(failed):
         click.echo(f"  failed {name}: {res.records[name].get('reason', '')}")
-    import math
 
     if math.isfinite(report.threshold_d2):
         click.echo(f"outliers (d^2 > {report.threshold_d2:.3g}, alpha {alpha:g}): "

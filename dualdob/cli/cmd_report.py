@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import logging
+
 import click
+
+from dualdob.atomic import write_text_atomic
+from dualdob.platform import load_platform
+from dualdob.stages import stage
 
 from .options import platform_option
 
@@ -30,12 +36,9 @@ def command(folder: str, model_path: str | None, design_path: str | None, verify
     Example:
       dualdob report --dir out -o out/report.html
     """
-    import logging
 
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.app.report import build_report, load_report_inputs
-    from dualdob.atomic import write_text_atomic
-    from dualdob.platform import load_platform
-    from dualdob.stages import stage
 
     log = logging.getLogger("dualdob.report")
     platform = load_platform(platform_path)

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import logging
+import os
+from pathlib import Path
+
 import click
 
+from dualdob.errors import SpecificationError
 from dualdob.platform import load_platform
+from dualdob.sim.progress import progress_reporter
+from dualdob.stages import stage
+from dualdob.sweepfile import write_sweep
 
 from .options import platform_option
+from .quantities import parse_band
 
 __all__ = ["command"]
 
@@ -46,26 +55,17 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, ac
       dualdob simulate sweep -o sweep.h5
       dualdob simulate sweep -o chirp.h5 --excitation chirp --duration 30 --seed 7
     """
-    from dualdob.errors import SpecificationError
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.sim.experiments import SWEEP_EXCITATIONS, sweep_experiments
-    from dualdob.sim.progress import progress_reporter
-    from dualdob.sweepfile import write_sweep
-
-    from .quantities import parse_band
 
     if excitation not in SWEEP_EXCITATIONS:
         raise SpecificationError(f"--excitation: {excitation!r} is unknown; use one of {', '.join(SWEEP_EXCITATIONS)}")
-    import os
-    from pathlib import Path
 
     folder = Path(output).parent
     if not folder.is_dir() or not os.access(folder, os.W_OK):
         raise SpecificationError(f"-o {output}: folder {folder} does not exist or is not writable; choose another path")
     platform = load_platform(platform_path)
     ra, rv = parse_band(accel_range, "--accel-range"), parse_band(velocity_range, "--velocity-range")
-    import logging
-
-    from dualdob.stages import stage
 
     state = {"last": 0}
     with stage(logging.getLogger("dualdob.simulate"), f"simulate the two experiments ({excitation}, seed {seed})"), \
@@ -111,11 +111,9 @@ def fleet(n_units: int, output: str, platform_path: str | None, seed: int, outli
       dualdob simulate fleet --units 20 -o sweeps
       dualdob simulate fleet --units 20 --outlier cracked-flexure:7 --outlier loose-mirror -o sweeps
     """
-    from pathlib import Path
 
-    from dualdob.errors import SpecificationError
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.fleet.lot import LotSpreads, parse_outliers, simulate_lot
-    from dualdob.sim.progress import progress_reporter
 
     spreads = LotSpreads(spread_ka, spread_wn, spread_xi, spread_ta, late_probability)
     spreads.validate()

@@ -6,8 +6,18 @@ import logging
 from pathlib import Path
 
 import click
+import numpy as np
 
+from dualdob.designfile import load_design
+from dualdob.errors import DesignFileError, SpecificationError
+from dualdob.platform import load_platform
+from dualdob.plotting import check_image_path
+from dualdob.psdfile import read_psd
 from dualdob.sim.plots import STRUCTURE_LABELS as _LABELS
+from dualdob.sim.plots import plot_errors
+from dualdob.sim.progress import progress_reporter
+from dualdob.sniff import expect
+from dualdob.stages import stage
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_freqs
@@ -20,10 +30,12 @@ _FORMATS = ("f64", "f32", "ref32", "q31", "q15")
 
 
 def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.discretize import discretize_design
     dd = discretize_design(platform, design)
     if fmt == "f64":
         return dd
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.firmware import quantized_design
 
     return quantized_design(dd, fmt)
@@ -72,12 +84,8 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
       dualdob verify --paper --discrete --format f64 --plot errors.png
       dualdob verify design.json --disturbance-psd base_rate.csv --runs 4
     """
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.app import api
-    from dualdob.errors import DesignFileError, SpecificationError
-    from dualdob.platform import load_platform
-    from dualdob.sim.progress import progress_reporter
-    from dualdob.sniff import expect
-    from dualdob.stages import stage
 
     if paper and design_path:
         raise SpecificationError("give either a design.json path or --paper, not both")
@@ -90,21 +98,15 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
             raise DesignFileError(f"{path}: design file not found; pass a design.json path or --paper"
                                   + ("" if design_path else " (or run `dualdob tune` here first)"))
         expect(path, {"design"}, "verify")
-        from dualdob.designfile import load_design
 
         design = load_design(path)
     f = parse_freqs(freqs)
     if plot_path:
-        from dualdob.plotting import check_image_path
-
         check_image_path(plot_path)
     if fmt is None:
         fmt = "f32" if discrete else "f64"
     psd = None
     if psd_path:
-        from dualdob.psdfile import read_psd
-        from dualdob.sniff import expect
-
         expect(psd_path, {"table"}, "verify --disturbance-psd")
         psd = read_psd(psd_path)
         if plot_path or saturate:
@@ -121,8 +123,6 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
                          quantization=saturate, progress=advance)
     res.settings["format"] = fmt
     if plot_path:
-        from dualdob.sim.plots import plot_errors
-
         with stage(_log, f"plot {plot_path}"):
             plot_errors(plot_path, res)
     if as_json:
@@ -145,10 +145,9 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
 
 def _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_json, quiet):  # noqa: ANN001, ANN202, PLR0913
     """``verify --disturbance-psd``: simulated RMS beside the predicted budget."""
-    import numpy as np
 
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.app.jittercheck import verify_jitter
-    from dualdob.sim.progress import progress_reporter
 
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     seeds = list(range(seed, seed + runs))

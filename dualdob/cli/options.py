@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 from typing import Any
 
 import click
 import numpy as np
+
+from dualdob.designfile import load_design, resolve_design
+from dualdob.platform import reference_platform_path
+from dualdob.sniff import expect
 
 __all__ = ["platform_option", "json_option", "echo_json", "design_from_cli", "shown_path"]
 
@@ -21,10 +27,6 @@ json_option = click.option("--json", "as_json", is_flag=True, help="Print one JS
 def shown_path(path: Any) -> str:
     """A path as a user should read it: the bundled reference platform by its place in the
     package, a file below the working folder relative to it, anything else as given."""
-    import os
-    from pathlib import Path
-
-    from dualdob.platform import reference_platform_path
 
     p = Path(str(path))
     try:
@@ -40,10 +42,6 @@ def design_from_cli(spec: str, platform: Any, command: str) -> Any:
     """The design a command is given: a name of the platform's designs (``paper``) or a file,
     which must be a design.json (a model, sweep or image is named as what it is, with the
     command that takes it)."""
-    from pathlib import Path
-
-    from dualdob.designfile import load_design, resolve_design
-    from dualdob.sniff import expect
 
     if spec in platform.designs:
         return platform.design(spec)

@@ -23,6 +23,8 @@ prefix, for functions and types); :func:`render_reference` substitutes them.
 
 from __future__ import annotations
 
+import re
+
 __all__ = ["REFERENCE_C", "render_reference"]
 
 REFERENCE_C = r"""
@@ -243,7 +245,6 @@ static inline PFX_REAL pfx_pos_dob_step(pfx_pos_dob_t *s, PFX_REAL th_m, PFX_REA
 
 def render_reference(prefix: str) -> str:
     """The reference code with ``PFX``/``pfx`` replaced by ``prefix`` upper/lower case."""
-    import re
 
     text = re.sub(r"\bPFX_", prefix.upper() + "_", REFERENCE_C)
     return re.sub(r"\bpfx_", prefix.lower() + "_", text)

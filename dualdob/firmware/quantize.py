@@ -54,6 +54,8 @@ import scipy.signal
 from dualdob.discretize import DiscreteDesign, DiscreteFilter
 from dualdob.errors import DualdobInputError, UnstableDesignError
 
+from .realization import reference_coefficients, reference_sos
+
 __all__ = [
     "FORMATS",
     "FixedPointFormat",
@@ -400,7 +402,6 @@ def quantized_design(dd: DiscreteDesign, fmt: str, *, only: "tuple[str, ...] | l
 
 def _reference_float_filter(f: DiscreteFilter, *, allow_integrator: bool) -> DiscreteFilter:
     """``f`` as the C reference runs it in float: its ``_REF`` coefficients rounded to float32."""
-    from .realization import reference_coefficients, reference_sos
 
     sos = _check_normalised(f)
     for k, sec in enumerate(sos):

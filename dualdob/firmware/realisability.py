@@ -51,8 +51,9 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.signal
 
-from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize_design
+from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize, discretize_design
 from dualdob.errors import DualdobInputError
+from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .quantize import QuantizedFilter, check_poles, quantize_filter
@@ -342,8 +343,6 @@ def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, poin
     >>> 3.0 < min_notch_hz(5000.0, "f32", 0.5, 500.0) < 12.0
     True
     """
-    from dualdob.discretize import discretize
-    from dualdob.lti import Rational
 
     if fmt in ("none", "ref32"):   # the delta-form _REF holds every notch down to the band (<= 2e-6)
         return float(f_lo_hz)

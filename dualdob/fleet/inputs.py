@@ -17,11 +17,14 @@ import hashlib
 import json
 import os
 import re
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from dualdob import __version__
 from dualdob.errors import DualdobInputError
+from dualdob.sniff import sniff
 
 __all__ = ["UnitInput", "discover_units", "check_output_folder", "unit_hash", "SWEEP_SUFFIXES"]
 
@@ -63,7 +66,6 @@ def discover_units(input_dir: str | os.PathLike[str], output_dir: str | os.PathL
     ------
     DualdobInputError
     """
-    from dualdob.sniff import sniff
 
     src = Path(input_dir)
     if not src.exists():
@@ -145,7 +147,6 @@ def check_output_folder(path: str | os.PathLike[str]) -> Path:
     DualdobInputError
         The path is a file, lies under a file, or cannot be written.
     """
-    import tempfile
 
     out = Path(path)
     if out.exists() and not out.is_dir():
@@ -163,7 +164,6 @@ def check_output_folder(path: str | os.PathLike[str]) -> Path:
 def unit_hash(sweep_bytes: bytes, platform_bytes: bytes, options: Mapping[str, Any]) -> str:
     """SHA-256 of what a unit's results depend on: its sweep file, the platform file, the
     options and the dualdob version."""
-    from dualdob import __version__
 
     h = hashlib.sha256()
     for part in (sweep_bytes, platform_bytes, json.dumps(dict(options), sort_keys=True).encode(), __version__.encode()):

@@ -31,10 +31,15 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from dualdob import __version__
+from dualdob.atomic import write_json_atomic
 from dualdob.errors import SpecificationError
 from dualdob.gaform import ga_rational
 from dualdob.platform import Platform, Rates
+from dualdob.sweepfile import SweepFile, write_sweep
 from dualdob.tuning.families import ga_form_params
+
+from .app import api
 
 __all__ = ["LotSpreads", "OUTLIER_KINDS", "UnitTruth", "LotManifest", "MANIFEST_SCHEMA", "draw_lot", "unit_platform",
            "simulate_lot", "parse_outliers", "FLEET_SWEEP_OPTIONS"]
@@ -127,7 +132,6 @@ class LotManifest:
     units: Sequence[UnitTruth] = field(default_factory=tuple)
 
     def to_json(self) -> dict[str, Any]:
-        from dualdob import __version__
 
         return {"schema": MANIFEST_SCHEMA, "version": 1, "created_by": f"dualdob {__version__} simulate fleet",
                 "seed": self.seed, "spreads": asdict(self.spreads),
@@ -239,10 +243,6 @@ def simulate_lot(platform: Platform, folder: str | Path, n_units: int, *, seed: 
     >>> [u.outlier for u in m.units]
     [None, 'loose-mirror']
     """
-    from dualdob.atomic import write_json_atomic
-    from dualdob.sweepfile import SweepFile, write_sweep
-
-    from .app import api
 
     folder = Path(folder)
     opts = dict(FLEET_SWEEP_OPTIONS if sweep_options is None else sweep_options)

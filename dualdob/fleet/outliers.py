@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
+from scipy import stats
 
 __all__ = ["OutlierReport", "robust_lot", "lot_outliers", "PARAMS", "MIN_UNITS"]
 
@@ -132,7 +133,6 @@ def _fit(X: np.ndarray, C: np.ndarray, S: np.ndarray, iters: int = 20, shrink: f
 
 def robust_lot(X: np.ndarray, C: np.ndarray, *, max_iter: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Robust ``mu``, ``S`` (module docstring, steps 1-2) and the mask of the units they rest on."""
-    from scipy import stats
 
     n, p = X.shape
     med = np.median(X, axis=0)
@@ -192,7 +192,6 @@ def lot_outliers(names: Sequence[str], values: Sequence[Mapping[str, float]],
     >>> lot_outliers([f"u{i}" for i in range(20)], vals, [cov] * 20).outliers
     ['u3']
     """
-    from scipy import stats
 
     names = list(names)
     usable = [i for i, c in enumerate(covariances) if c is not None and values[i]]

@@ -25,17 +25,20 @@ import contextlib
 import hashlib
 import json
 import logging
+import math
 import os
+import resource
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
+from dualdob.atomic import write_json_atomic, write_text_atomic
 from dualdob.errors import DualdobInputError
 
 from .inputs import UnitInput, unit_hash
-from .unit import UnitOutcome, UnitTask, run_unit
+from .unit import UNIT_SCHEMA, UnitOutcome, UnitTask, run_unit
 
 _log = logging.getLogger(__name__)
 
@@ -110,7 +113,6 @@ def unit_is_complete(folder: Path, input_hash: str) -> dict[str, Any] | None:
 
 def write_outcome(out_dir: Path, outcome: UnitOutcome) -> dict[str, Any]:
     """Write a unit's files, then its ``unit.json`` (all atomic); return the record."""
-    from dualdob.atomic import write_json_atomic, write_text_atomic
 
     folder = out_dir / outcome.name
     folder.mkdir(parents=True, exist_ok=True)
@@ -129,7 +131,6 @@ def write_outcome(out_dir: Path, outcome: UnitOutcome) -> dict[str, Any]:
 
 
 def _clean(x: Any) -> Any:
-    import math
 
     if isinstance(x, float):
         return x if math.isfinite(x) else None
@@ -208,13 +209,11 @@ def _check_address(address: str) -> None:
 
 
 def _peak_rss() -> tuple[int, float]:
-    import resource
 
     return os.getpid(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _failed_outcome(name: str, task: UnitTask, reason: str) -> UnitOutcome:
-    from .unit import UNIT_SCHEMA
 
     return UnitOutcome(name, "failed", reason, {}, {"schema": UNIT_SCHEMA, "version": 1, "unit": name,
                                                      "source": task.sweep_source, "input_hash": task.input_hash,

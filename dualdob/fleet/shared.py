@@ -27,9 +27,23 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
 
+import click
 import numpy as np
 
+from dualdob.atomic import write_text_atomic
+from dualdob.designfile import load_design, write_design
 from dualdob.errors import DualdobInputError
+from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, hz_to_rad, loop_response
+from dualdob.loops.noise import noise_budget
+from dualdob.modelfile import load_model
+from dualdob.sim import multirate_stability
+from dualdob.tuning import optimize
+from dualdob.tuning.api import TuneRun, context, paper_metrics
+from dualdob.tuning.designio import design_document, resolve_models
+from dualdob.tuning.problem import N_BAND
+
+from .runner import read_unit_record
+from .summary import lot_outlier_report
 
 __all__ = ["LotUnit", "SharedDesign", "lot_units", "tune_shared", "unit_cost", "run_tune_fleet"]
 
@@ -71,10 +85,6 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
     DualdobInputError
         Not a fleet folder, or no identified unit in it.
     """
-    from dualdob.modelfile import load_model
-
-    from .runner import read_unit_record
-    from .summary import lot_outlier_report
 
     root = Path(fleet_dir)
     if not root.is_dir():
@@ -111,7 +121,6 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
 
 def _unit_grid(ctx: Any, model: Any) -> Any:
     """The robust-set grid of one unit: its identified ``Ga`` (with hold delay) on the robust set's frequencies."""
-    from dualdob.loops.algebra import Grid, frequency_grid
 
     # the frequencies of the tuner's own robust set (robust_grids), so every robust row is alike
     w = ctx.robust[0].w if ctx.robust else 2 * np.pi * frequency_grid(0.5, 200.0, 32)
@@ -122,11 +131,6 @@ def _unit_grid(ctx: Any, model: Any) -> Any:
 
 def unit_cost(platform: Any, model: Any, design: Any, band_hz: tuple[float, float]) -> dict[str, Any]:
     """``design`` on a unit's identified plant: band average and worst in-band [dB], noise RMS [urad], stability."""
-    from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
-    from dualdob.loops.noise import noise_budget
-    from dualdob.sim import multirate_stability
-    from dualdob.tuning.designio import resolve_models
-    from dualdob.tuning.problem import N_BAND
 
     p = resolve_models(platform, model).platform
     r = loop_response(LoopBlocks.from_platform(p, design), hz_to_rad(frequency_grid(band_hz[0], band_hz[1], N_BAND)))
@@ -138,9 +142,6 @@ def unit_cost(platform: Any, model: Any, design: Any, band_hz: tuple[float, floa
 
 def tune_shared(platform: Any, spec: Any, units: Sequence[LotUnit], *, budget_s: float = 60.0, starts: int = 4) -> Any:
     """Tune one design on the medoid unit's model with every other unit in the robust set; a TuneRun."""
-    from dualdob.tuning import optimize
-    from dualdob.tuning.api import TuneRun, context
-    from dualdob.tuning.designio import resolve_models
 
     spec.validate(platform)
     inputs = resolve_models(platform, units[0].model)
@@ -162,12 +163,6 @@ def run_tune_fleet(fleet_dir: str, platform: Any, spec: Any, out_path: str, *, s
     DualdobInputError
         ``model`` given (the lot's medoid unit is the nominal model), or :func:`lot_units`'s errors.
     """
-    import click
-
-    from dualdob.atomic import write_text_atomic
-    from dualdob.designfile import load_design, write_design
-    from dualdob.tuning.api import paper_metrics
-    from dualdob.tuning.designio import design_document
 
     if model is not None:
         raise DualdobInputError("--fleet and --model exclude each other: with --fleet the nominal model is the lot's "

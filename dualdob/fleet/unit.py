@@ -13,6 +13,7 @@ seeded, and BLAS runs one thread per worker (threadpoolctl).
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import tempfile
@@ -22,6 +23,14 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+from threadpoolctl import threadpool_limits
+
+from dualdob.errors import DualdobInputError, SweepFileError
+from dualdob.modelfile import write_model
+from dualdob.platform import load_platform
+from dualdob.sweepfile import read_sweep
+
+from .app import api
 
 __all__ = ["UnitTask", "UnitOutcome", "run_unit", "UNIT_SCHEMA", "CURVE_FREQS_HZ", "OUTPUT_FILES"]
 
@@ -76,7 +85,6 @@ class UnitOutcome:
 def _one_line(exc: BaseException, tmp: str, source_dir: str) -> str:
     msg = " ".join(str(exc).split()) or type(exc).__name__
     msg = msg.replace(tmp + os.sep, source_dir + os.sep if source_dir else "").replace(tmp, source_dir or ".")
-    from dualdob.errors import DualdobInputError
 
     return msg if isinstance(exc, DualdobInputError) else f"{type(exc).__name__}: {msg}"
 
@@ -92,7 +100,6 @@ def _db(x: Any) -> list[float]:
 
 def run_unit(task: UnitTask) -> UnitOutcome:
     """Run one unit (module docstring). Never raises for the unit's own data or fit."""
-    from threadpoolctl import threadpool_limits
 
     t_start = time.perf_counter()
     rec: dict[str, Any] = {"schema": UNIT_SCHEMA, "version": 1, "unit": task.name, "source": task.sweep_source,
@@ -102,12 +109,6 @@ def run_unit(task: UnitTask) -> UnitOutcome:
     with tempfile.TemporaryDirectory(prefix="dualdob-fleet-") as tmp, threadpool_limits(1):
         src_dir = str(Path(task.sweep_source).parent)
         try:
-            from dualdob.modelfile import write_model
-            from dualdob.platform import load_platform
-            from dualdob.sweepfile import read_sweep
-
-            from .app import api
-
             t0 = time.perf_counter()
             if task.platform_bytes:
                 pp = Path(tmp) / (Path(task.platform_name).name or "platform.toml")
@@ -119,8 +120,6 @@ def run_unit(task: UnitTask) -> UnitOutcome:
             sp.write_bytes(task.sweep_bytes)
             sweep = read_sweep(sp)
             if "acceleration" not in sweep.experiments or "velocity" not in sweep.experiments:
-                from dualdob.errors import SweepFileError
-
                 raise SweepFileError(f"{sp}: needs both experiments (/acceleration and /velocity) for a unit; "
                                      f"has {', '.join(sweep.experiments)}")
             stage = "identify"
@@ -178,8 +177,6 @@ def run_unit(task: UnitTask) -> UnitOutcome:
                     v = api.verify(tuned.design, platform=plant, freqs_hz=list(opts["verify_freqs_hz"]),
                                    duration_s=float(opts["verify_duration_s"]), seed=int(opts.get("seed", 0)))
                     vj = v.to_json()
-                    import json
-
                     out.files["verify.json"] = json.dumps(vj, indent=2, default=float) + "\n"
                     rec["verify"] = {"freq_hz": [row["freq_hz"] for row in vj["rows"]],
                                      "rms_urad": {s: [1e6 * row["rms"][s] for row in vj["rows"]]

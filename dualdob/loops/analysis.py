@@ -12,6 +12,7 @@ import numpy as np
 
 from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
+from dualdob.sim import multirate_stability
 
 from .algebra import LoopBlocks, LoopResponse, frequency_grid, hz_to_rad, loop_response
 from .closedloop import DEFAULT_PADE_ORDER, StabilityReport, continuous_stability
@@ -157,7 +158,6 @@ def analyze(platform: Platform, design: Design | None, freqs_hz: Any, *,
     -------
     Analysis
     """
-    from dualdob.sim import multirate_stability
 
     f = check_freqs(freqs_hz, platform)
     blocks = LoopBlocks.from_platform(platform, design)

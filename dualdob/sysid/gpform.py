@@ -26,6 +26,7 @@ is reported beside it. The decision and its figures go in ``quality["form_choice
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -239,6 +240,5 @@ def _raise_all(messages: list[str]) -> None:
 
 
 def _with_quality(m: FittedModel, extra: dict[str, Any]) -> FittedModel:
-    from dataclasses import replace
 
     return replace(m, quality=clean_json({**dict(m.quality), **extra}))

@@ -33,7 +33,7 @@ import numpy as np
 from dualdob.errors import SweepFileError
 from dualdob.sweepfile import EXPERIMENTS, Experiment, FRFData
 
-from .steps import check_steps
+from .steps import check_steps, read_step_table
 
 __all__ = ["DEFAULT_VARS", "read_mat_variables", "describe_mat", "mat_experiment", "parse_var_options", "write_mat73"]
 
@@ -223,8 +223,6 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
     kw: dict[str, Any] = {}
     if excitation == "stepped-sine":
         if steps is not None:
-            from .steps import read_step_table
-
             table = read_step_table(steps, fs, u.size)
         elif names["steps"] in v:
             t = _get(src, v, names, "steps", matrix=True)

@@ -12,6 +12,7 @@ experiment far above the others disagrees with them: another plant state or set-
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -43,7 +44,6 @@ def merge_frfs(parts: Sequence[tuple[str, FRFEstimate]],
         ``"merged"``), each part with the variance it was pooled with, and per experiment its
         source, lines and where its variance comes from.
     """
-    from dataclasses import replace
 
     f, H, v, coh, nav, ex, info, with_var = [], [], [], [], [], [], [], []
     for src, E in parts:

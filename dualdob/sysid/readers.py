@@ -1,10 +1,9 @@
 """Readers for CSV/ASCII time series and FRF text files (the HDF5 sweep file is
 :func:`dualdob.sweepfile.read_sweep`).
 
-Text format (both readers): one record per line; fields separated by commas, semicolons,
-tabs or runs of blanks (detected from the first data line); lines starting with ``#`` or ``%``
-and blank lines are ignored; one optional header line of column names. Every error names the
-file and, where it applies, the line and column, and raises :class:`SweepFileError`.
+Text format (both readers): the delimited numeric table of :mod:`dualdob.sysid.texttable`.
+Every error names the file and, where it applies, the line and column, and raises
+:class:`SweepFileError`.
 
 FRF text: columns ``freq_hz, re, im`` and optionally ``coherence`` and ``variance``
 (of the complex value, ``E|H - E H|^2``), in this order.
@@ -13,7 +12,6 @@ FRF text: columns ``freq_hz, re, im`` and optionally ``coherence`` and ``varianc
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -21,88 +19,10 @@ import numpy as np
 from dualdob.errors import SweepFileError
 from dualdob.sweepfile import EXCITATIONS, EXPERIMENTS, Experiment, FRFData
 
+from .steps import read_step_table
+from .texttable import TextTable, read_table
+
 __all__ = ["read_table", "read_csv_timeseries", "read_frf_text", "TextTable"]
-
-_NUM = re.compile(r"^[+-]?(\d+\.?\d*([eEdD][+-]?\d+)?|\.\d+([eEdD][+-]?\d+)?|nan|inf|infinity)$", re.I)
-
-
-class TextTable:
-    """A parsed numeric table: ``data`` (rows x columns) and the optional ``header``."""
-
-    def __init__(self, data: np.ndarray, header: list[str] | None, source: str) -> None:
-        self.data = data
-        self.header = header
-        self.source = source
-
-
-def _split(line: str, delim: str | None) -> list[str]:
-    parts = line.split(delim) if delim else line.split()
-    parts = [p.strip() for p in parts]
-    if delim and parts and parts[-1] == "":
-        parts = parts[:-1]          # trailing delimiter
-    return parts
-
-
-def read_table(path: str | Path, *, min_columns: int = 1, max_bytes: int = 2_000_000_000) -> TextTable:
-    """Read a delimited numeric text table (module docstring).
-
-    Raises
-    ------
-    SweepFileError
-        Missing or unreadable file, not text, ragged rows, non-numeric or non-finite fields,
-        no data rows, fewer than ``min_columns`` columns.
-    """
-    src = str(path)
-    p = Path(path)
-    if not p.is_file():
-        raise SweepFileError(f"{src}: file not found")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise SweepFileError(f"{src}: cannot read file ({exc.strerror or exc})") from None
-    if b"\x00" in raw[:4096] or raw[:8] == b"\x89HDF\r\n\x1a\n":
-        raise SweepFileError(f"{src}: binary file, not a text table (an HDF5 sweep file needs the .h5 suffix)")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        try:
-            text = raw.decode("latin-1")
-        except UnicodeDecodeError:  # pragma: no cover - latin-1 decodes everything
-            raise SweepFileError(f"{src}: not a text file") from None
-    lines = [(i + 1, ln.strip()) for i, ln in enumerate(text.splitlines())]
-    lines = [(i, ln) for i, ln in lines if ln and not ln.startswith(("#", "%"))]
-    if not lines:
-        raise SweepFileError(f"{src}: no data rows (only blank or comment lines)")
-    first = lines[0][1]
-    delim = "," if "," in first else (";" if ";" in first else ("\t" if "\t" in first.strip("\t") else None))
-    header = None
-    if not all(_NUM.match(c) for c in _split(first, delim) if c != ""):
-        header = _split(first, delim)
-        lines = lines[1:]
-        if not lines:
-            raise SweepFileError(f"{src}: a header line but no data rows")
-    ncol = None
-    rows: list[list[float]] = []
-    for lineno, ln in lines:
-        cells = _split(ln, delim)
-        if ncol is None:
-            ncol = len(cells)
-            if ncol < min_columns:
-                raise SweepFileError(f"{src}: line {lineno}: {ncol} column(s), expected at least {min_columns}")
-        elif len(cells) != ncol:
-            raise SweepFileError(f"{src}: line {lineno}: {len(cells)} fields, but the first data row has {ncol}; "
-                                 "every row must have the same columns")
-        vals = []
-        for j, c in enumerate(cells):
-            if not _NUM.match(c):
-                raise SweepFileError(f"{src}: line {lineno}, column {j}: {c[:30]!r} is not a number")
-            v = float(c.replace("d", "e").replace("D", "e"))
-            if not math.isfinite(v):
-                raise SweepFileError(f"{src}: line {lineno}, column {j}: non-finite value {c!r} (NaN or Inf); "
-                                     "remove or repair that sample")
-            vals.append(v)
-        rows.append(vals)
-    return TextTable(np.array(rows, dtype=float), header, src)
 
 
 def _column(t: TextTable, col: int | str, option: str) -> np.ndarray:
@@ -166,8 +86,6 @@ def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | 
     _, iu, _, ou = EXPERIMENTS[experiment]
     kw = {}
     if excitation == "stepped-sine":
-        from .steps import read_step_table
-
         kw = dict(zip(("step_freq", "step_start", "step_stop"), read_step_table(steps, fs, u.size)))
     return Experiment(name=experiment, fs_hz=fs, excitation=excitation, input=u, output=y, input_units=iu,
                       output_units=ou, **kw)

@@ -19,11 +19,19 @@ is refused before reading, naming what it is and which command takes it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dualdob.errors import DualdobInputError, SpecificationError, SweepFileError
+from dualdob.sniff import expect, sniff
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
+
+from .matfile import DEFAULT_VARS, describe_mat, mat_experiment
+from .readers import read_csv_timeseries, read_frf_text
+from .texttable import read_table
+from .uff import describe_uff, uff_experiment
 
 __all__ = ["InputOptions", "Source", "read_input", "describe_input", "IDENTIFY_KINDS"]
 
@@ -61,14 +69,12 @@ class Source:
 def _refuse_options_of_other_formats(path: str, kind: str, opt: InputOptions) -> None:
     """An option of one format given with a file of another is refused: silently ignoring it would
     fit something other than what the user asked for."""
-    from dualdob.errors import SpecificationError
 
     given = {"--record": opt.record, "--rsp": opt.rsp, "--ref": opt.ref, "--averages": opt.averages}
     if kind != "uff":
         bad = [k for k, v in given.items() if v is not None]
         if bad:
             raise SpecificationError(f"{', '.join(bad)}: UFF options, but {path} is not a UFF file; drop them")
-    from .matfile import DEFAULT_VARS
 
     if kind not in ("mat5", "mat73") and opt.var and dict(opt.var) != DEFAULT_VARS:
         raise SpecificationError(f"--var: a MATLAB option, but {path} is not a .mat file; drop it")
@@ -82,10 +88,6 @@ def read_input(path: str, opt: InputOptions) -> Source:
     DualdobInputError
         A file of a kind identify does not take (one line naming it), or a reader's error.
     """
-    from pathlib import Path
-
-    from dualdob.errors import SweepFileError
-    from dualdob.sniff import expect, sniff
 
     if Path(path).suffix.lower() in (".h5", ".hdf5", ".hdf") and sniff(path).kind not in ("sweep", "hdf5", "missing",
                                                                                            "directory"):
@@ -97,20 +99,15 @@ def read_input(path: str, opt: InputOptions) -> Source:
     if k == "sweep":
         return Source(read_sweep(path), k, {"format": "dualdob sweep (HDF5)"}, True)
     if k == "uff":
-        from .uff import uff_experiment
-
         e, info = uff_experiment(path, opt.experiment, record=opt.record, rsp=opt.rsp, ref=opt.ref,
                                  excitation=opt.excitation, steps=opt.steps, averages=opt.averages)
         if e.fs_hz is None and opt.fs_hz is not None:
             e = replace(e, fs_hz=opt.fs_hz)     # the rate an FRF was measured at (--sampling zoh)
         return Source(SweepFile({opt.experiment: e}, source=path), k, info, False)
     if k in ("mat5", "mat73"):
-        from .matfile import mat_experiment
-
         e, info = mat_experiment(path, opt.experiment, var=opt.var, fs_hz=opt.fs_hz, excitation=opt.excitation,
                                  steps=opt.steps)
         return Source(SweepFile({opt.experiment: e}, source=path), k, {**info, "mat_version": k}, False)
-    from .readers import read_csv_timeseries, read_frf_text
 
     if opt.is_frf:
         frf = read_frf_text(path)
@@ -126,16 +123,11 @@ def read_input(path: str, opt: InputOptions) -> Source:
 
 def describe_input(path: str) -> list[str]:
     """Lines saying what ``path`` holds (``dualdob identify --list``)."""
-    from dualdob.sniff import sniff
 
     k = sniff(path)
     if k.kind == "uff":
-        from .uff import describe_uff
-
         return describe_uff(path)
     if k.kind in ("mat5", "mat73"):
-        from .matfile import describe_mat
-
         return describe_mat(path)
     if k.kind == "sweep":
         sw = read_sweep(path)
@@ -151,8 +143,6 @@ def describe_input(path: str) -> list[str]:
             lines.append("  /truth: simulation truth present")
         return lines
     if k.kind == "table":
-        from .readers import read_table
-
         t = read_table(path)
         d = t.data
         hdr = ", ".join(t.header) if t.header else "none"
@@ -161,7 +151,6 @@ def describe_input(path: str) -> list[str]:
             name = t.header[j] if t.header and j < len(t.header) else ""
             lines.append(f"  column {j} {name:12s} min {np.min(d[:, j]):.6g}  max {np.max(d[:, j]):.6g}")
         return lines
-    from dualdob.errors import DualdobInputError
 
     extra = f" ({k.detail})" if k.detail else ""
     if k.kind == "missing":

@@ -22,6 +22,8 @@ import numpy as np
 
 from dualdob.errors import SweepFileError
 
+from .texttable import read_table
+
 __all__ = ["read_step_table", "check_steps"]
 
 
@@ -55,7 +57,6 @@ def read_step_table(path: str | Path, fs_hz: float, n_samples: int) -> tuple[np.
     SweepFileError
         Not a 3-column numeric table, or windows outside the record.
     """
-    from .readers import read_table
 
     t = read_table(path, min_columns=1)
     if t.data.shape[1] != 3:

@@ -39,6 +39,8 @@ import numpy as np
 from dualdob.errors import SweepFileError
 from dualdob.sweepfile import EXPERIMENTS, Experiment, FRFData
 
+from .steps import read_step_table
+
 __all__ = ["UFFRecord", "read_uff_records", "describe_uff", "uff_experiment", "write_uff_frf", "write_uff_time",
            "FUNC_TYPES"]
 
@@ -279,7 +281,6 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
         if excitation == "stepped-sine":
             if steps is None:
                 raise SweepFileError(f"{src}: --excitation stepped-sine needs the step table (--steps steps.csv)")
-            from .steps import read_step_table
 
             kw = dict(zip(("step_freq", "step_start", "step_stop"), read_step_table(steps, fs, ri.data.size)))
         e = Experiment(experiment, fs, excitation, input=np.real(ri.data).astype(float),

@@ -43,6 +43,7 @@ from dualdob.sweepfile import Experiment, SweepFile
 from .errors import IdentificationError
 from .fit import clean_json, velocity_to_position
 from .frf import FRFEstimate
+from .synthetic import zoh_filter
 
 __all__ = ["validate", "fit_percent", "whiteness", "cross_independence", "Z99"]
 
@@ -139,7 +140,6 @@ def _time_model(name: str, m: FittedModel) -> Rational:
 
 
 def _time_domain(name: str, m: FittedModel, e: Experiment, maxlag: int) -> dict[str, Any]:
-    from .synthetic import zoh_filter
 
     g = _time_model(name, m)
     with np.errstate(all="ignore"):

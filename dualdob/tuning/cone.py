@@ -29,6 +29,7 @@ import numpy as np
 from .families import Theta
 from .goals import ConeRows
 from .problem import TuneContext
+from .search import box
 
 __all__ = ["ConeData", "ConeSolution", "BlockSolver", "block_step", "row_ratio", "ROW_CAP", "WS_RATIO",
            "clear_solvers", "duals_summary"]
@@ -260,8 +261,6 @@ def block_step(ctx: TuneContext, th: Theta, which: str, x: np.ndarray, y: np.nda
     obj, rows = ctx.goals.cone_problem(fam, th, which, x, y)
     n = fam.nx + fam.ny
     if which == "v":
-        from .search import box
-
         zp = np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x, y])
         lo, hi = box(ctx)
         n = len(zp)

@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from .cone import block_step
 from .families import Theta
 from .kkt import KKTCertificate
 from .problem import TuneContext, evaluate
@@ -135,11 +136,11 @@ def _lambda_scale(ctx: TuneContext) -> tuple[np.ndarray, list[str], np.ndarray]:
 def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
                      kkt: KKTCertificate) -> ConeCertificate:
     """One cone program at ``(th, x, y)`` and its comparison with ``kkt`` (module docstring)."""
-    from threadpoolctl import threadpool_limits
-
-    from .cone import block_step
 
     t0 = time.perf_counter()
+    # deferred: `dualdob --help` imports cmd_tune, which imports the tuner's records
+    from threadpoolctl import threadpool_limits
+
     with threadpool_limits(limits=1, user_api="blas"):   # the libraries cvxpy loads now included
         sol = block_step(ctx, th, "v", x, y, ws_ratio=10 ** (-CERT_WS_DB / 20), row_cap=CERT_ROW_CAP)
     goals = ctx.goals

@@ -14,9 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from dualdob import __version__
+from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
 from dualdob.errors import ModelFileError
 from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
+from dualdob.loops.noise import noise_budget
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
@@ -110,9 +113,8 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
 def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platform, options: dict[str, Any],
                     paper: dict[str, Any] | None = None) -> dict[str, Any]:
     """The ``design.json`` object (schema ``dualdob.design`` v1) of a :class:`TuneResult`."""
-    from dualdob import __version__
-    from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
-
+    # deferred: the goal fields need the disk margins (scipy.optimize), and `dualdob --help` imports cmd_tune,
+    # which imports this package
     from .goalsreport import goals_report
 
     fam = result.family
@@ -172,7 +174,6 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
 def predicted_noise(platform: Platform, design: Any, paper: Any = None, *, record_s: float = 10.0) -> dict[str, Any]:
     """Noise-only line-of-sight RMS predicted by :func:`dualdob.loops.noise.noise_budget` for
     three loops, ``design`` and (optionally) the paper's design, on ``platform``'s models."""
-    from dualdob.loops.noise import noise_budget
 
     three = noise_budget(platform, None, record_s=record_s)
     tuned = noise_budget(platform, design, record_s=record_s)

@@ -13,6 +13,7 @@ import numpy as np
 
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.diskmargin import BREAK_POINTS, alpha_for_margins, disk_gm_pm, disk_margins
+from dualdob.loops.jitter import jitter_budget
 from dualdob.platform import Design, Platform
 
 __all__ = ["goals_report", "acc_only_excess"]
@@ -28,7 +29,6 @@ def acc_only_excess(platform: Platform, design: Design, band_hz: tuple[float, fl
 
 
 def _jitter(platform: Platform, designs: dict[str, Design | None], psd: Any) -> dict[str, Any]:
-    from dualdob.loops.jitter import jitter_budget
 
     out = {}
     for k, d in designs.items():

@@ -97,6 +97,7 @@ def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndar
     Returns the end point whether or not it is feasible; the caller checks it with
     :func:`dualdob.tuning.problem.evaluate`.
     """
+    # deferred: `dualdob --help` imports cmd_tune, which imports the tuner's records; scipy.optimize loads on use
     from scipy.optimize import minimize
 
     fam = ctx.family

@@ -1,0 +1,429 @@
+"""The structure of the source tree, measured from its imports and its syntax tree.
+
+Run: ``.venv/bin/python scripts/structure.py [--root DIR]`` prints, for the ``dualdob/`` tree
+under ``DIR`` (default: this checkout):
+
+* the arrows between packages (every ``dualdob.*`` import, function-level ones counted, relative
+  imports resolved), and how many are carried by function-level imports only;
+* the function-level imports: how many, of dualdob modules and of others, and how many are
+  declared deferred (a ``# deferred:`` comment on the import or directly above it);
+* the cycles: between packages (the arrows above) and between modules (module-level imports,
+  the ones that run at import time);
+* the functions over 80 lines;
+* the CLI command functions (``cli/cmd_*.py``, decorated by click) with the most lines and with
+  the most parameters;
+* string subscripts and ``.get("...")`` calls on design documents outside the record's own
+  modules: a subscript whose key is a top-level key of ``design.json`` (the keys of the dict
+  literals that ``design_document`` and ``goals_report`` return), and any subscript chained on
+  one of those, in a module other than ``tuning/designio.py``, ``tuning/goalsreport.py`` and
+  ``designfile.py``. The key set is read from the same tree, so a renamed key is followed.
+
+``--docs docs/DESIGN.md --before REV`` writes the figures of ``git archive REV`` and of this
+checkout between the ``<!-- structure:begin -->`` and ``<!-- structure:end -->`` markers.
+
+The scanner (:func:`imports_in`, :func:`module_name`, :func:`package_of`) is the one
+``tests/test_layers.py`` checks the layers with.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import subprocess
+import sys
+import tarfile
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: package -> layer; every package is the folder of the same dotted path (``dualdob.loops`` is ``dualdob/loops/``)
+PACKAGES = {"dualdob": "core", "dualdob.data": "core", "dualdob.loops": "domain", "dualdob.sysid": "domain",
+            "dualdob.sim": "domain", "dualdob.firmware": "domain", "dualdob.tuning": "domain",
+            "dualdob.app": "app", "dualdob.fleet": "app", "dualdob.cli": "cli"}
+#: The modules that write and read design.json: indexing the document there is the record's own business.
+RECORD_MODULES = {"dualdob/tuning/designio.py", "dualdob/tuning/goalsreport.py", "dualdob/designfile.py"}
+#: ``python -m dualdob`` starts the CLI: the one sanctioned upward import, left out of the cycles.
+ENTRY_POINTS = {"dualdob/__main__.py"}
+LONG_FUNCTION_LINES = 80
+DEFERRED = "# deferred:"
+
+
+@dataclass(frozen=True)
+class Import:
+    """One imported module of one import statement.
+
+    Attributes
+    ----------
+    module : str
+        Absolute dotted name (relative imports resolved; ``from dualdob import sim`` is ``dualdob.sim``).
+    line, end_line : int
+        Lines of the statement [1-based].
+    local : bool
+        Inside a function (runs when the function is called, not when the module is imported).
+    deferred : bool
+        Declared deferred: ``# deferred:`` on the statement's lines or on the comment lines directly
+        above the block of import statements it belongs to.
+    """
+
+    module: str
+    line: int
+    end_line: int
+    local: bool
+    deferred: bool
+
+
+def package_of(module: str) -> str:
+    """The package (a key of ``PACKAGES``) a ``dualdob.*`` module belongs to
+    (``dualdob.loops.algebra`` -> ``dualdob.loops``, ``dualdob.lti`` -> ``dualdob``)."""
+    head = ".".join(module.split(".")[:2])
+    return head if head in PACKAGES else "dualdob"
+
+
+def module_name(path: Path, root: Path = ROOT) -> str:
+    """The dotted module name of a source file, from its path under ``root``."""
+    parts = [p for p in path.relative_to(root).with_suffix("").parts if p != "__init__"]
+    return ".".join(parts)
+
+
+def sources(root: Path = ROOT) -> list[Path]:
+    """The source files of the package tree ``root/dualdob``."""
+    return sorted((root / "dualdob").rglob("*.py"))
+
+
+def _function_spans(tree: ast.AST) -> list[tuple[int, int]]:
+    return [(n.lineno, n.end_lineno or n.lineno) for n in ast.walk(tree)
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))]
+
+
+def _declared(lines: list[str], node: ast.stmt) -> bool:
+    if any(DEFERRED in ln for ln in lines[node.lineno - 1:node.end_lineno]):
+        return True
+    i = node.lineno - 2                     # walk up over the import block, then its comment lines
+    while i >= 0 and lines[i].lstrip().startswith(("from ", "import ", ")")):
+        i -= 1
+    while i >= 0 and lines[i].lstrip().startswith("#"):
+        if DEFERRED in lines[i]:
+            return True
+        i -= 1
+    return False
+
+
+def imports_in(path: Path, root: Path = ROOT) -> list[Import]:
+    """Every module imported anywhere in ``path`` (dualdob's and others)."""
+    text = path.read_text(encoding="utf-8")
+    tree = ast.parse(text, filename=str(path))
+    lines = text.splitlines()
+    spans = _function_spans(tree)
+    me = module_name(path, root)
+    base = me.split(".") if path.name == "__init__.py" else me.split(".")[:-1]
+    out = []
+    for node in ast.walk(tree):
+        if not isinstance(node, (ast.Import, ast.ImportFrom)):
+            continue
+        local = any(a <= node.lineno <= b for a, b in spans)
+        dec = _declared(lines, node)
+        end = node.end_lineno or node.lineno
+        if isinstance(node, ast.Import):
+            out += [Import(a.name, node.lineno, end, local, dec) for a in node.names]
+            continue
+        if node.level:
+            anchor = base[: len(base) - (node.level - 1)] if node.level > 1 else base
+            mod = ".".join(anchor + ([node.module] if node.module else []))
+        else:
+            mod = node.module or ""
+        if mod.split(".")[0] == "dualdob" and (mod == "dualdob" or (not node.module and node.level)):
+            # "from dualdob import sim" / "from . import api": the names may be subpackages
+            out += [Import(f"{mod}.{a.name}", node.lineno, end, local, dec) for a in node.names]
+        else:
+            out.append(Import(mod, node.lineno, end, local, dec))
+    return out
+
+
+def dualdob_imports(path: Path, root: Path = ROOT) -> list[Import]:
+    """The ``dualdob.*`` imports of ``path``."""
+    return [i for i in imports_in(path, root) if i.module.split(".")[0] == "dualdob"]
+
+
+def arrows(root: Path = ROOT, *, entry_points: bool = True) -> dict[tuple[str, str], tuple[int, int]]:
+    """(importer package, imported package) -> (imports, of which function-level); without
+    ``ENTRY_POINTS`` (``python -m dualdob`` starting the CLI) when ``entry_points`` is false."""
+    out: dict[tuple[str, str], tuple[int, int]] = {}
+    for path in sources(root):
+        if not entry_points and path.relative_to(root).as_posix() in ENTRY_POINTS:
+            continue
+        src = package_of(module_name(path, root))
+        for imp in dualdob_imports(path, root):
+            dst = package_of(imp.module)
+            if dst != src:
+                n, k = out.get((src, dst), (0, 0))
+                out[(src, dst)] = (n + 1, k + int(imp.local))
+    return out
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one node (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    sys.setrecursionlimit(max(10000, sys.getrecursionlimit()))
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def module_cycles(root: Path = ROOT) -> list[list[str]]:
+    """Cycles of module-level imports between dualdob modules (a package's ``__init__`` included)."""
+    names = {module_name(p, root) for p in sources(root)}
+    graph: dict[str, set[str]] = {}
+    for path in sources(root):
+        me = module_name(path, root)
+        for imp in dualdob_imports(path, root):
+            if imp.local:
+                continue
+            dst = imp.module
+            while dst not in names and "." in dst:      # "from dualdob.x import name": the module x
+                dst = dst.rsplit(".", 1)[0]
+            if dst != me and dst in names and not (me.startswith(dst + ".")):
+                graph.setdefault(me, set()).add(dst)
+    return _cycles(graph)
+
+
+def long_functions(root: Path = ROOT, limit: int = LONG_FUNCTION_LINES) -> list[tuple[str, int]]:
+    """``("path:qualified name", lines)`` of the functions longer than ``limit`` lines, longest first."""
+    out = []
+    for path in sources(root):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        rel = path.relative_to(root).as_posix()
+
+        def walk(node: ast.AST, prefix: str) -> None:
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    n = (child.end_lineno or child.lineno) - child.lineno + 1
+                    if n > limit:
+                        out.append((f"{rel}:{prefix}{child.name}", n))
+                    walk(child, f"{prefix}{child.name}.")
+                elif isinstance(child, ast.ClassDef):
+                    walk(child, f"{prefix}{child.name}.")
+                else:
+                    walk(child, prefix)
+
+        walk(tree, "")
+    return sorted(out, key=lambda t: (-t[1], t[0]))
+
+
+def cli_commands(root: Path = ROOT) -> list[tuple[str, int, int]]:
+    """``(path:name, lines, parameters)`` of the click command functions of ``cli/cmd_*.py``."""
+    out = []
+    for path in sorted((root / "dualdob" / "cli").glob("cmd_*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef) and any(
+                    "command" in ast.unparse(d) or "group" in ast.unparse(d) for d in node.decorator_list):
+                a = node.args
+                n = len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs) + bool(a.vararg) + bool(a.kwarg)
+                out.append((f"{path.relative_to(root).as_posix()}:{node.name}",
+                            (node.end_lineno or node.lineno) - node.lineno + 1, n))
+    return out
+
+
+def design_keys(root: Path = ROOT) -> set[str]:
+    """Top-level keys of design.json: those of the dict literals that ``design_document``
+    (tuning/designio.py) returns, and those ``goals_report`` (tuning/goalsreport.py) puts in its ``out``."""
+    keys: set[str] = set()
+    for rel, fn in (("dualdob/tuning/designio.py", "design_document"), ("dualdob/tuning/goalsreport.py", "goals_report")):
+        path = root / rel
+        if not path.exists():
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.FunctionDef) and node.name == fn:
+                for r in ast.walk(node):
+                    if isinstance(r, ast.Return) and isinstance(r.value, ast.Dict):
+                        keys |= {k.value for k in r.value.keys if isinstance(k, ast.Constant) and isinstance(k.value, str)}
+                    named = [t for t in getattr(r, "targets", [getattr(r, "target", None)]) if t is not None]
+                    if isinstance(r, (ast.Assign, ast.AnnAssign)) and isinstance(r.value, ast.Dict) and any(
+                            isinstance(t, ast.Name) and t.id == "out" for t in named):
+                        keys |= {k.value for k in r.value.keys if isinstance(k, ast.Constant) and isinstance(k.value, str)}
+                    if isinstance(r, ast.Assign):        # out["jitter"] = ...
+                        keys |= {t.slice.value for t in r.targets if isinstance(t, ast.Subscript)
+                                 and isinstance(t.value, ast.Name) and t.value.id == "out"
+                                 and isinstance(t.slice, ast.Constant) and isinstance(t.slice.value, str)}
+    # "schema"/"version" are every versioned file's; "name" is too common a key to say "design document"
+    return keys - {"schema", "version", "name"}
+
+
+def _key_access(n: ast.AST) -> tuple[ast.AST, str] | None:
+    """``(receiver, key)`` of ``x["key"]`` or ``x.get("key", ...)``; ``None`` otherwise."""
+    if isinstance(n, ast.Subscript) and isinstance(n.slice, ast.Constant) and isinstance(n.slice.value, str):
+        return n.value, n.slice.value
+    if (isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute) and n.func.attr == "get" and n.args
+            and isinstance(n.args[0], ast.Constant) and isinstance(n.args[0].value, str)):
+        return n.func.value, n.args[0].value
+    return None
+
+
+def _scope_hits(scope: ast.AST, keys: set[str]) -> int:
+    """Accesses on design documents in one function (or module body): a key of ``keys``, or any
+    string key on such an access or on a name bound from one (``gr = doc["fallback"]``,
+    ``for k, b in doc["jitter"]["budgets"].items()``)."""
+    accesses = [(n, a) for n in ast.walk(scope) if (a := _key_access(n)) is not None]
+    hits: set[ast.AST] = set()
+    aliases: set[str] = set()
+
+    def tainted(expr: ast.AST) -> bool:
+        return any(x in hits or (isinstance(x, ast.Name) and x.id in aliases) for x in ast.walk(expr))
+
+    def bind(target: ast.AST) -> bool:
+        new = {x.id for x in ast.walk(target) if isinstance(x, ast.Name)} - aliases
+        aliases.update(new)
+        return bool(new)
+
+    changed = True
+    while changed:
+        changed = False
+        for n, (recv, key) in accesses:
+            if n not in hits and (key in keys or recv in hits or (isinstance(recv, ast.Name) and recv.id in aliases)):
+                hits.add(n)
+                changed = True
+        for n in ast.walk(scope):
+            if isinstance(n, ast.Assign) and tainted(n.value):
+                changed |= any(bind(t) for t in n.targets)
+            elif isinstance(n, (ast.For, ast.comprehension)) and tainted(n.iter):
+                changed |= bind(n.target)
+    return len(hits)
+
+
+def design_subscripts(root: Path = ROOT) -> dict[str, int]:
+    """Per module outside ``RECORD_MODULES``: string subscripts and ``.get`` calls on design
+    documents (module docstring), names bound from them followed within each function."""
+    keys = design_keys(root)
+    out: dict[str, int] = {}
+    for path in sources(root):
+        rel = path.relative_to(root).as_posix()
+        if rel in RECORD_MODULES:
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        funcs = [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+        outer = [f for f in funcs if not any(g is not f and f in ast.walk(g) for g in funcs)]
+        body = ast.Module(body=[s for s in tree.body if not isinstance(s, (ast.FunctionDef, ast.AsyncFunctionDef,
+                                                                              ast.ClassDef))], type_ignores=[])
+        n = sum(_scope_hits(f, keys) for f in outer) + _scope_hits(body, keys)
+        if n:
+            out[rel] = n
+    return out
+
+
+def measure(root: Path = ROOT) -> dict:
+    """Every figure of the module docstring, as plain data."""
+    fl = [i for p in sources(root) for i in imports_in(p, root) if i.local]
+    graph: dict[str, set[str]] = {}
+    arr = arrows(root)
+    for (a, b) in arrows(root, entry_points=False):
+        graph.setdefault(a, set()).add(b)
+    cmds = cli_commands(root)
+    return {"arrows": arr, "function_level": len(fl),
+            "function_level_dualdob": sum(i.module.split(".")[0] == "dualdob" for i in fl),
+            "function_level_deferred": sum(i.deferred for i in fl),
+            "package_cycles": _cycles(graph), "module_cycles": module_cycles(root),
+            "long_functions": long_functions(root),
+            "longest_command": max(cmds, key=lambda c: c[1]) if cmds else None,
+            "most_parameters": max(cmds, key=lambda c: c[2]) if cmds else None,
+            "design_subscripts": design_subscripts(root)}
+
+
+def render(m: dict) -> list[str]:
+    """The figures as text lines."""
+    arr = m["arrows"]
+    only_local = sum(1 for n, k in arr.values() if n == k)
+    L = [f"arrows between packages: {len(arr)}, {only_local} of them carried only by function-level imports"]
+    L += [f"  {a} -> {b}: {n} import(s)" + (f", {k} function-level" if k else "") for (a, b), (n, k) in sorted(arr.items())]
+    L.append(f"function-level imports: {m['function_level']} ({m['function_level_dualdob']} of dualdob modules), "
+             f"{m['function_level_deferred']} declared '# deferred:'")
+    pc, mc = m["package_cycles"], m["module_cycles"]
+    L.append("cycles between packages (without the entry point dualdob/__main__.py): "
+             + ("; ".join(" <-> ".join(c) for c in pc) if pc else "0"))
+    L.append("import cycles between modules (module-level imports): "
+             + ("; ".join(" <-> ".join(c) for c in mc) if mc else "0"))
+    lf = m["long_functions"]
+    L.append(f"functions over {LONG_FUNCTION_LINES} lines: {len(lf)}"
+             + (": " + ", ".join(f"{n} ({k})" for n, k in lf[:5]) + (", ..." if len(lf) > 5 else "") if lf else ""))
+    if m["longest_command"]:
+        (n1, l1, p1), (n2, _, p2) = m["longest_command"], m["most_parameters"]
+        L.append(f"longest CLI command: {n1}, {l1} lines, {p1} parameters; most parameters: {n2}, {p2}")
+    ds = m["design_subscripts"]
+    L.append(f"string subscripts on design documents outside the record's modules: {sum(ds.values())}"
+             + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(ds.items(), key=lambda t: -t[1])) + ")" if ds else ""))
+    return L
+
+
+def _archive(rev: str, dest: Path) -> Path:
+    data = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "dualdob"], check=True, capture_output=True).stdout
+    tar = dest / "src.tar"
+    tar.write_bytes(data)
+    with tarfile.open(tar) as t:
+        t.extractall(dest, filter="data")
+    return dest
+
+
+def write_docs(path: Path, rev: str) -> None:
+    """Write the before (``rev``) and after (this checkout) figures into ``path``'s markers."""
+    with tempfile.TemporaryDirectory() as tmp:
+        before = render(measure(_archive(rev, Path(tmp))))
+    after = render(measure(ROOT))
+    short = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", rev], check=True, capture_output=True,
+                           text=True).stdout.strip()
+    block = ["<!-- structure:begin -->",
+             f"Generated by `.venv/bin/python scripts/structure.py --docs docs/DESIGN.md --before {short}` "
+             "(do not edit by hand; rerun it).", "",
+             f"Before (commit {short}):", "", "```", *before, "```", "", "After (this tree):", "", "```", *after, "```",
+             "<!-- structure:end -->"]
+    text = path.read_text(encoding="utf-8")
+    b, e = "<!-- structure:begin -->", "<!-- structure:end -->"
+    if b in text and e in text:
+        text = text[:text.index(b)] + "\n".join(block) + text[text.index(e) + len(e):]
+    else:
+        text = text.rstrip("\n") + "\n\n## Structure, measured\n\n" + "\n".join(block) + "\n"
+    path.write_text(text, encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--root", type=Path, default=ROOT, help="tree holding dualdob/ (default: this checkout)")
+    ap.add_argument("--docs", type=Path, default=None, help="write before/after into this Markdown file's markers")
+    ap.add_argument("--before", default="HEAD", help="with --docs: the revision measured as 'before'")
+    a = ap.parse_args(argv)
+    if a.docs:
+        write_docs(a.docs, a.before)
+        return 0
+    print("\n".join(render(measure(a.root.resolve()))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
