@@ -18,7 +18,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["Rational", "balanced_ss", "parse_rational"]
+__all__ = ["Rational", "balanced_ss", "parse_rational", "unstable_poles", "ORIGIN_TOL"]
 
 
 def _trim(c: np.ndarray) -> np.ndarray:
@@ -192,6 +192,33 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         Ti = np.diag(1.0 / scale)
         A, B, C = Ti @ A @ T, Ti @ B, C @ T
     return A, B, C, D
+
+
+#: A pole this close to ``s = 0`` [rad/s] is an integrator, not a slow unstable pole.
+ORIGIN_TOL = 1e-12
+
+
+def unstable_poles(g: Rational, *, allow_origin: bool = False) -> np.ndarray:
+    """The poles of ``g`` with a non-negative real part [rad/s].
+
+    Parameters
+    ----------
+    g : Rational
+    allow_origin : bool
+        Leave out the poles at ``s = 0`` (within :data:`ORIGIN_TOL`): integrators.
+
+    Examples
+    --------
+    >>> unstable_poles(Rational([1.0], [1.0, 0.0]), allow_origin=True).size
+    0
+    >>> unstable_poles(Rational([1.0], [1.0, -2.0])).real.tolist()
+    [2.0]
+    """
+    p = g.poles()
+    bad = p.real >= 0
+    if allow_origin:
+        bad &= np.abs(p) > ORIGIN_TOL
+    return p[bad]
 
 
 def parse_rational(obj: Any, *, where: str) -> Rational:

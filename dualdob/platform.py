@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import PlatformFileError
-from .lti import Rational, parse_rational
+from .lti import ORIGIN_TOL, Rational, parse_rational, unstable_poles
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -272,15 +272,14 @@ def _tf(tab: Mapping[str, Any], key: str, where: str, *, stable: bool, allow_ori
     if g.is_zero and not allow_zero:
         raise PlatformFileError(f"{where}.{key}: the numerator is identically zero")
     if stable:
-        p = g.poles()
-        bad = p[p.real >= 0] if not allow_origin else p[(p.real >= 0) & (abs(p) > 1e-12)]
+        bad = unstable_poles(g, allow_origin=allow_origin)
         if bad.size:
             raise PlatformFileError(
                 f"{where}.{key}: unstable transfer function (pole at {bad[0]:.4g} rad/s); "
                 "every block must have poles with negative real part"
                 + (" (a single integrator at s = 0 is allowed here)" if allow_origin else "")
             )
-        if allow_origin and int(sum(abs(p) <= 1e-12)) > 1:
+        if allow_origin and sum(abs(p) <= ORIGIN_TOL for p in g.poles()) > 1:
             raise PlatformFileError(f"{where}.{key}: more than one pole at s = 0")
     return g
 

@@ -2,9 +2,10 @@ r"""The velocity object ``Gv = w/v``: the object the velocity experiment measure
 
 With the acceleration and velocity loops closed and no observer (DESIGN.md §2),
 ``Gv = (Ga Ca Cv / s) / (1 + Ga Ca + Ga Ca Cv / s)``. Written with ``Ga = Ng/Dg`` etc.:
-``Gv = Ng Nc Nv / (s (Dg Dc Dv + Ng Nc Dv) + Ng Nc Nv)``; the constant terms of numerator and
-denominator are then the same number, so a zero of ``Ga`` at the origin (it has two) cancels
-exactly against the denominator's.
+``Gv = Ng Nc Nv / (s (Dg Dc Dv + Ng Nc Dv) + Ng Nc Nv)``. The constant terms of numerator and
+denominator are then the same number, so while both are zero (``Ga`` has two zeros at the
+origin) a common factor ``s`` is cancelled exactly: the paper's ``Ga`` leaves ``Gv`` one zero at
+``s = 0`` and no pole there.
 """
 
 from __future__ import annotations
@@ -35,9 +36,9 @@ def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
     Examples
     --------
     >>> one = Rational([1.0], [1.0])
-    >>> g = velocity_object(Rational([1.0, 0.0, 0.0], [1.0]), one, one)   # Ga = s^2
+    >>> g = velocity_object(Rational([1.0, 0.0, 0.0], [1.0]), one, one)   # Ga = s^2: s / (s^2 + s + 1)
     >>> g.num.tolist(), g.den.tolist()
-    ([1.0], [2.0, 1.0])
+    ([1.0, 0.0], [1.0, 1.0, 1.0])
     """
     pm = np.polymul
     num = pm(pm(Ga.num, Ca.num), Cv.num)

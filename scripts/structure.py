@@ -48,6 +48,18 @@ RECORD_MODULES = {"dualdob/tuning/designio.py", "dualdob/tuning/goalsreport.py",
 ENTRY_POINTS = {"dualdob/__main__.py"}
 LONG_FUNCTION_LINES = 80
 DEFERRED = "# deferred:"
+#: Modules a function may import without saying why: optional or heavy third-party packages that
+#: only some runs need (the fleet's dask cluster, the compiled simulation kernel, figures, HDF5 and
+#: UFF files, MATLAB files, the CMSIS-DSP kernels, the cone programs, python-control's
+#: interconnections), and dualdob's own numba module. Every other function-level import carries a
+#: ``# deferred:`` comment giving its reason (tests/test_layers.py).
+HEAVY_IMPORTS = ("dask", "distributed", "numba", "dualdob.sim.compiled", "matplotlib", "h5py", "pyuff", "scipy.io",
+                 "cmsisdsp", "cvxpy", "control")
+
+
+def is_heavy(module: str) -> bool:
+    """``module`` is one of :data:`HEAVY_IMPORTS` or inside one."""
+    return any(module == h or module.startswith(h + ".") for h in HEAVY_IMPORTS)
 
 
 @dataclass(frozen=True)
@@ -341,15 +353,21 @@ def design_subscripts(root: Path = ROOT) -> dict[str, int]:
 
 def measure(root: Path = ROOT) -> dict:
     """Every figure of the module docstring, as plain data."""
-    fl = [i for p in sources(root) for i in imports_in(p, root) if i.local]
+    fl = [(p.relative_to(root).as_posix(), i) for p in sources(root) for i in imports_in(p, root) if i.local]
+    undeclared: dict[str, int] = {}
+    for rel, i in fl:
+        if not (i.deferred or is_heavy(i.module)):
+            undeclared[rel] = undeclared.get(rel, 0) + 1
     graph: dict[str, set[str]] = {}
     arr = arrows(root)
     for (a, b) in arrows(root, entry_points=False):
         graph.setdefault(a, set()).add(b)
     cmds = cli_commands(root)
     return {"arrows": arr, "function_level": len(fl),
-            "function_level_dualdob": sum(i.module.split(".")[0] == "dualdob" for i in fl),
-            "function_level_deferred": sum(i.deferred for i in fl),
+            "function_level_dualdob": sum(i.module.split(".")[0] == "dualdob" for _, i in fl),
+            "function_level_deferred": sum(i.deferred for _, i in fl),
+            "function_level_heavy": sum(is_heavy(i.module) and not i.deferred for _, i in fl),
+            "function_level_undeclared": undeclared,
             "package_cycles": _cycles(graph), "module_cycles": module_cycles(root),
             "long_functions": long_functions(root),
             "longest_command": max(cmds, key=lambda c: c[1]) if cmds else None,
@@ -363,8 +381,12 @@ def render(m: dict) -> list[str]:
     only_local = sum(1 for n, k in arr.values() if n == k)
     L = [f"arrows between packages: {len(arr)}, {only_local} of them carried only by function-level imports"]
     L += [f"  {a} -> {b}: {n} import(s)" + (f", {k} function-level" if k else "") for (a, b), (n, k) in sorted(arr.items())]
-    L.append(f"function-level imports: {m['function_level']} ({m['function_level_dualdob']} of dualdob modules), "
-             f"{m['function_level_deferred']} declared '# deferred:'")
+    und = m["function_level_undeclared"]
+    L.append(f"function-level imports: {m['function_level']} ({m['function_level_dualdob']} of dualdob modules): "
+             f"{m['function_level_deferred']} declared '# deferred:', {m['function_level_heavy']} of heavy optional "
+             f"packages, {sum(und.values())} undeclared"
+             + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(und.items(), key=lambda t: (-t[1], t[0]))[:9])
+                + (f", ... {len(und)} modules" if len(und) > 9 else "") + ")" if und else ""))
     pc, mc = m["package_cycles"], m["module_cycles"]
     L.append("cycles between packages (without the entry point dualdob/__main__.py): "
              + ("; ".join(" <-> ".join(c) for c in pc) if pc else "0"))

@@ -50,13 +50,6 @@ DOMAIN_EDGES = {("dualdob.loops", "dualdob.sim"), ("dualdob.tuning", "dualdob.lo
 #: Allowed imports between application packages: the fleet runs the single-unit pipeline of the API.
 APP_EDGES = {("dualdob.fleet", "dualdob.app")}
 
-#: Modules a function may import without saying why: optional or heavy third-party packages that
-#: only some runs need (the fleet's dask cluster, the compiled simulation kernel, figures, HDF5 and
-#: UFF files, MATLAB files, the CMSIS-DSP kernels, the cone programs, python-control's
-#: interconnections), and dualdob's own numba module. Every other function-level import carries a
-#: ``# deferred:`` comment giving its reason.
-HEAVY_IMPORTS = ("dask", "distributed", "numba", "dualdob.sim.compiled", "matplotlib", "h5py", "pyuff", "scipy.io",
-                 "cmsisdsp", "cvxpy", "control")
 #: Modules under rework by their owners, who hoist their imports with the same rule; each leaves
 #: this set when its rework lands (the test fails on any other module's undeclared import).
 NOT_YET_HOISTED = {"dualdob/cli/cmd_tune.py", "dualdob/cli/cmd_identify.py", "dualdob/app/report.py",
@@ -119,15 +112,15 @@ def edges() -> dict[tuple[str, str], bool]:
 
 
 def undeclared_function_level_imports() -> list[str]:
-    """Function-level imports that are neither of ``HEAVY_IMPORTS`` nor declared ``# deferred:``."""
+    """Function-level imports that are neither of the heavy optional packages (``structure.HEAVY_IMPORTS``)
+    nor declared ``# deferred:``."""
     bad = []
     for path in _sources():
         rel = path.relative_to(ROOT).as_posix()
         if rel in NOT_YET_HOISTED:
             continue
         for i in structure.imports_in(path, ROOT):
-            heavy = any(i.module == h or i.module.startswith(h + ".") for h in HEAVY_IMPORTS)
-            if i.local and not heavy and not i.deferred:
+            if i.local and not structure.is_heavy(i.module) and not i.deferred:
                 bad.append(f"{rel}:{i.line}: {i.module} imported inside a function: import it at module level, "
                            "or say why it must wait with a '# deferred: <reason>' comment")
     return bad
@@ -201,7 +194,7 @@ def test_layer_of_every_package_is_declared():
 
 #: Modules whose numpydoc Examples are run (the application layer's public API and its helpers).
 DOCTEST_MODULES = ["dualdob.app.api", "dualdob.app.report", "dualdob.app.figures", "dualdob.plotting",
-                   "dualdob.stages", "dualdob.sniff"]
+                   "dualdob.stages", "dualdob.sniff", "dualdob.gaform", "dualdob.velocity", "dualdob.lti"]
 
 
 @pytest.mark.parametrize("name", DOCTEST_MODULES)
