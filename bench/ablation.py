@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from dualdob.errors import SpecificationError, UnstableDesignError
-from dualdob.lti import Rational
+from dualdob.gaform import ga_rational
 from dualdob.platform import Rates, load_platform
 from dualdob.tuning import RunOptions, Stages, TuneSpec, tune_compensators
 
 RELAXED = dict(max_inband_excess_db=6.0, acc_dob_limit=1.6)
-#: The goals of issue 15 off (disk margins, ACC-only fallback, firmware realisability): the
-#: tuner's problem before them, where the search runs longest.
-PRE15 = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
+#: The disk-margin, ACC-only fallback and firmware-realisability goals off: the problem without
+#: those rows, where the search runs longest.
+GOALS_OFF = dict(min_disk_gm_db=0.0, min_disk_pm_deg=0.0, acc_only_excess_db=float("inf"), firmware_format="none")
 #: Column -> stages. "without ...": that stage off; "refine off" lets the cone programs (12 MM
 #: iterations) do the refining; "cone programs as a solver": the block-coordinate cone programs
 #: after SLSQP, whose step is kept when the exact algebra confirms it (the default takes no step).
@@ -43,15 +43,12 @@ ABLATIONS = {
 }
 
 
-def _ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
-    return Rational(np.array([Ka, 0.0, 0.0]), np.polymul([1 / wn ** 2, 2 * xi / wn, 1.0], [Ta, 1.0]))
-
 
 def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     """``(label, platform, spec, ablations that act there)``."""
     p = load_platform()
     plats = {"reference": p,
-             "perturbed": p.with_changes(Ga=_ga_form(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
+             "perturbed": p.with_changes(Ga=ga_rational(3.439 / 1720 * 1.1, 41.5 * 0.95, 0.35 * 1.2, 0.00035)),
              "4 kHz / 200 Hz": p.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))}
     common = ("without screen", "without SLSQP refine (cone MM instead)", "SLSQP capped at 60 iterations per start",
               "working set at 0.15 slack", "cone programs as a solver (may move the point)", "without stability fall-back")
@@ -63,9 +60,9 @@ def cases() -> list[tuple[str, object, TuneSpec, tuple[str, ...]]]:
     out.append(("reference, fixed-order 3, noise <= three loops", p, TuneSpec(max_noise_increase_db=0.0),
                 common))
     out.append(("reference, paper, relaxed", p, TuneSpec(family="paper", **RELAXED), common))
-    out.append(("reference, fixed-order 3, issue-15 goals off", p, TuneSpec(**PRE15), common))
+    out.append(("reference, fixed-order 3, margin/fallback/firmware goals off", p, TuneSpec(**GOALS_OFF), common))
     for label, spec in (("reference, fixed-order 5", TuneSpec(order=5)),
-                        ("reference, fixed-order 5, issue-15 goals off", TuneSpec(order=5, **PRE15))):
+                        ("reference, fixed-order 5, margin/fallback/firmware goals off", TuneSpec(order=5, **GOALS_OFF))):
         out.append((label, p, spec, ("without lower-order start", "cone programs as a solver (may move the point)")))
     return out
 

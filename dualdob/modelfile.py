@@ -35,6 +35,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from . import __version__
 from .atomic import write_json_atomic
 from .errors import ModelFileError
 from .jsondoc import read_versioned_json
@@ -149,7 +150,6 @@ def platform_stamp(platform: Any) -> dict[str, str]:
 
 def write_model(path: str | Path, model: ModelFile) -> None:
     """Write ``model`` as ``model.json`` atomically."""
-    from . import __version__
 
     doc: dict[str, Any] = {"schema": MODEL_SCHEMA, "version": MODEL_VERSION, "source": model.source,
                            "created_by": f"dualdob {__version__}"}

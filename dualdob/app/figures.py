@@ -14,6 +14,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.platform import Design, Platform
 from dualdob.plotting import CONTRIBUTION_COLORS, LIMIT_COLOR, STRUCTURE_COLORS, design_style, new_figure, save_figure
 
@@ -32,7 +33,7 @@ class ShownDesign:
 
 def figure_grid_hz(platform: Platform, n: int = 600) -> np.ndarray:
     """Frequencies of the rejection figures [Hz]: 0.1 Hz to 0.9 x the fast Nyquist frequency (at most 500 Hz)."""
-    return np.geomspace(0.1, min(500.0, platform.rates.fast_hz / 2 * 0.9), n)
+    return np.geomspace(0.1, min(500.0, platform.rates.nyquist_hz * 0.9), n)
 
 
 def shown_designs(platform: Platform, design: Design | None, *, with_paper: bool = True) -> list[ShownDesign]:
@@ -48,7 +49,6 @@ def shown_designs(platform: Platform, design: Design | None, *, with_paper: bool
 
 
 def design_responses(platform: Platform, shown: Sequence[ShownDesign], f_hz: np.ndarray) -> tuple[np.ndarray, list]:
-    from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 
     w = hz_to_rad(f_hz)
     e0 = loop_response(LoopBlocks.from_platform(platform, None), w).E0
@@ -135,7 +135,7 @@ def plot_rejection(path: str | Path, platform: Platform, shown: Sequence[ShownDe
 def fallback_grid_hz(platform: Platform, band_hz: tuple[float, float], n: int = 600) -> np.ndarray:
     """The band and a decade either side of it [Hz] (at most 0.9 x the fast Nyquist frequency),
     with the band's edges on the grid (a design's worst in-band point may sit on an edge)."""
-    hi = min(band_hz[1] * 10.0, platform.rates.fast_hz / 2 * 0.9)
+    hi = min(band_hz[1] * 10.0, platform.rates.nyquist_hz * 0.9)
     f = np.geomspace(band_hz[0] / 10.0, hi, n)
     return np.unique(np.concatenate([f, [b for b in band_hz if f[0] <= b <= f[-1]]]))
 

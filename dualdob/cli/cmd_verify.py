@@ -6,9 +6,19 @@ import logging
 from pathlib import Path
 
 import click
+import numpy as np
 
+from dualdob.designfile import load_design
+from dualdob.errors import DesignFileError, SpecificationError
 from dualdob.firmware.targets import DEFAULT_TARGET, TARGETS
+from dualdob.platform import load_platform
+from dualdob.plotting import check_image_path
+from dualdob.psdfile import read_psd
 from dualdob.sim.plots import STRUCTURE_LABELS as _LABELS
+from dualdob.sim.plots import plot_errors
+from dualdob.sim.progress import progress_reporter
+from dualdob.sniff import expect
+from dualdob.stages import stage
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_freqs
@@ -23,10 +33,12 @@ _COEFS = {"delta-f32": "ref32", "cmsis-f32": "f32", "cmsis-f64": "f64", "q31": "
 
 
 def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.discretize import discretize_design
     dd = discretize_design(platform, design)
     if fmt == "f64":
         return dd
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.firmware import quantized_design
 
     return quantized_design(dd, _COEFS[fmt])
@@ -77,12 +89,8 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
       dualdob verify --paper --discrete --format f64 --plot errors.png
       dualdob verify design.json --disturbance-psd base_rate.csv --runs 4
     """
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.app import api
-    from dualdob.errors import DesignFileError, SpecificationError
-    from dualdob.platform import load_platform
-    from dualdob.sim.progress import progress_reporter
-    from dualdob.sniff import expect
-    from dualdob.stages import stage
 
     if paper and design_path:
         raise SpecificationError("give either a design.json path or --paper, not both")
@@ -95,21 +103,15 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
             raise DesignFileError(f"{path}: design file not found; pass a design.json path or --paper"
                                   + ("" if design_path else " (or run `dualdob tune` here first)"))
         expect(path, {"design"}, "verify")
-        from dualdob.designfile import load_design
 
         design = load_design(path)
     f = parse_freqs(freqs)
     if plot_path:
-        from dualdob.plotting import check_image_path
-
         check_image_path(plot_path)
     if fmt is None:
         fmt = DEFAULT_TARGET if discrete else "f64"
     psd = None
     if psd_path:
-        from dualdob.psdfile import read_psd
-        from dualdob.sniff import expect
-
         expect(psd_path, {"table"}, "verify --disturbance-psd")
         psd = read_psd(psd_path)
         if plot_path or saturate:
@@ -126,8 +128,6 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
                          quantization=saturate, progress=advance)
     res.settings["format"] = fmt
     if plot_path:
-        from dualdob.sim.plots import plot_errors
-
         with stage(_log, f"plot {plot_path}"):
             plot_errors(plot_path, res)
     if as_json:
@@ -150,10 +150,9 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
 
 def _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_json, quiet):  # noqa: ANN001, ANN202, PLR0913
     """``verify --disturbance-psd``: simulated RMS beside the predicted budget."""
-    import numpy as np
 
+    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.app.jittercheck import verify_jitter
-    from dualdob.sim.progress import progress_reporter
 
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     seeds = list(range(seed, seed + runs))

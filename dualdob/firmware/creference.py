@@ -23,6 +23,8 @@ prefix, for functions and types); :func:`render_reference` substitutes them.
 
 from __future__ import annotations
 
+import re
+
 __all__ = ["REFERENCE_C", "render_reference"]
 
 REFERENCE_C = r"""
@@ -46,7 +48,7 @@ REFERENCE_C = r"""
 /* One sample through a cascade in the low-roundoff realisation (_REF arrays, 9 per stage
  * {d, c1, c2, g1, g2, f11, f12, f21, f22}; state 4 per stage {x1, x2, lo1, lo2},
  * zero-initialised; _STATE_REF words):
- *   y = d v + c1 x1 + c2 x2;   x_i += f_i1 x1 + f_i2 x2 + g_i v   (x = x1, x2 before the update)
+ *   y = d v + c1 x1 + c2 x2;   x_i += f_i,1 x1 + f_i,2 x2 + g_i v (x = x1, x2 before the update)
  * with each sum x_i + dx_i split exactly into x_i + lo_i (TwoSum) and lo_i added to the
  * next dx_i. */
 static inline PFX_REAL pfx_sos_ref(const PFX_REAL *coeffs, int num_stages, PFX_REAL *state, PFX_REAL x)
@@ -243,7 +245,6 @@ static inline PFX_REAL pfx_pos_dob_step(pfx_pos_dob_t *s, PFX_REAL th_m, PFX_REA
 
 def render_reference(prefix: str) -> str:
     """The reference code with ``PFX``/``pfx`` replaced by ``prefix`` upper/lower case."""
-    import re
 
     text = re.sub(r"\bPFX_", prefix.upper() + "_", REFERENCE_C)
     return re.sub(r"\bpfx_", prefix.lower() + "_", text)

@@ -32,8 +32,8 @@ is (rounded to float32); fixed-point formats take it scaled so that the largest 
 and the stage outputs (float64) peaks at half of full scale (a signal that uses the word
 without overflowing any stage) and rounded to the word, and the float64 reference runs on that
 same rounded input: the figure is the kernel's (coefficient rounding and arithmetic), not the
-input quantisation's. The bounds: 1e-4 for the single-precision and 32-bit formats (four
-decimal digits), 1e-2 for q15 (a 16-bit word holds 4.5 decimal digits of full scale, and
+input quantisation's. The bounds: 1e-4 for the single-precision and 32-bit formats (the goal:
+four decimal digits), 1e-2 for q15 (a 16-bit word holds 4.5 decimal digits of full scale, and
 a filter's output rarely uses all of it).
 
 The CMSIS kernels are those of the ``cmsisdsp`` package (the real CMSIS-DSP C sources, a
@@ -52,8 +52,9 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.signal
 
-from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize_design
+from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize, discretize_design
 from dualdob.errors import DualdobInputError
+from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
 from .quantize import QuantizedFilter, check_poles, quantize_filter
@@ -385,8 +386,6 @@ def min_notch_hz(fs_hz: float, fmt: str, f_lo_hz: float, f_hi_hz: float, *, poin
     >>> 3.0 < min_notch_hz(5000.0, "cmsis-f32", 0.5, 500.0) < 12.0
     True
     """
-    from dualdob.discretize import discretize
-    from dualdob.lti import Rational
 
     name = resolve_target(fmt, allow_none=True)
     if name in ("none", "delta-f32"):   # the delta-form _REF holds every notch down to the band (<= 2e-6)

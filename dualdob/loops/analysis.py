@@ -12,6 +12,7 @@ import numpy as np
 
 from dualdob.errors import SpecificationError
 from dualdob.platform import Design, Platform
+from dualdob.sim import multirate_stability
 
 from .algebra import LoopBlocks, LoopResponse, frequency_grid, hz_to_rad, loop_response
 from .closedloop import DEFAULT_PADE_ORDER, StabilityReport, continuous_stability
@@ -28,7 +29,7 @@ def db(x: Any) -> np.ndarray:
 
 def dense_grid_hz(platform: Platform, n: int = 4000, f_min_hz: float = 0.01) -> np.ndarray:
     """Log-spaced grid from ``f_min_hz`` to the fast loop's Nyquist frequency [Hz]."""
-    return frequency_grid(f_min_hz, platform.rates.fast_hz / 2, n)
+    return frequency_grid(f_min_hz, platform.rates.nyquist_hz, n)
 
 
 def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -> np.ndarray:
@@ -39,7 +40,7 @@ def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -
     SpecificationError
     """
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
-    nyq = platform.rates.fast_hz / 2
+    nyq = platform.rates.nyquist_hz
     if f.size == 0:
         raise SpecificationError(f"{option}: no frequencies given; pass e.g. {option} 1,2,3,10")
     if not np.all(np.isfinite(f)) or np.any(f <= 0):
@@ -157,7 +158,6 @@ def analyze(platform: Platform, design: Design | None, freqs_hz: Any, *,
     -------
     Analysis
     """
-    from dualdob.sim import multirate_stability
 
     f = check_freqs(freqs_hz, platform)
     blocks = LoopBlocks.from_platform(platform, design)

@@ -35,6 +35,7 @@ import numpy as np
 from dualdob.errors import collect_warnings
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel
+from dualdob.velocity import velocity_object
 
 from .errors import IdentificationError, warn_user
 from .fit import clean_json, fit_gp, fit_quality, frf_used, make_param, select_lines, sk_fit, velocity_to_position
@@ -42,7 +43,6 @@ from .forms import gp_jacobian, gp_rational, gp_response
 from .gaform import accept, adequate, choose
 from .structfit import fit_structure
 from .structures import parse_structure
-from .synthetic import velocity_object
 from .wls import weighted_fit
 
 __all__ = ["GP_FORMS", "GP_AUTO_CANDIDATES", "RESONANT_FORM", "fit_gp_resonant", "fit_gp_form", "resonant_from_a",
@@ -298,4 +298,5 @@ def _raise_all(messages: list[str]) -> None:
 
 
 def _with_quality(m: FittedModel, extra: dict[str, Any]) -> FittedModel:
+
     return replace(m, quality=clean_json({**dict(m.quality), **extra}))

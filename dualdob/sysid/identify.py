@@ -25,6 +25,7 @@ import numpy as np
 from dualdob.errors import collect_warnings
 from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
+from dualdob.velocity import velocity_object
 
 from .distortion import distortion_warning, summarise_distortion
 from .errors import IdentificationError
@@ -44,7 +45,6 @@ from .quantity import (
     velocity_slopes,
 )
 from .sampling import resolve_sampling
-from .synthetic import velocity_object
 
 _log = logging.getLogger(__name__)
 

@@ -22,24 +22,12 @@ import numpy as np
 import scipy.signal
 
 from dualdob.discretize import discretize_zoh
+from dualdob.gaform import factor_ga
 from dualdob.lti import Rational
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile
+from dualdob.velocity import velocity_object
 
-__all__ = ["velocity_object", "stepped_sine", "broadband", "discrete_truth", "synthetic_sweep", "zoh_sos", "zoh_filter"]
-
-
-def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
-    """``w/v = (Ga Ca Cv / s) / (1 + Ga Ca + Ga Ca Cv / s)`` (DESIGN.md §2 with no DOB).
-
-    With ``Ga = Ng/Dg`` etc.: ``w/v = Ng Nc Nv / (s (Dg Dc Dv + Ng Nc Dv) + Ng Nc Nv)``; the common
-    factor ``s`` (``Ga`` has a double zero at the origin) is cancelled exactly.
-    """
-    pm = np.polymul
-    num = pm(pm(Ga.num, Ca.num), Cv.num)
-    den = np.polyadd(pm([1.0, 0.0], np.polyadd(pm(pm(Ga.den, Ca.den), Cv.den), pm(pm(Ga.num, Ca.num), Cv.den))), num)
-    while num.size > 1 and num[-1] == 0 and den[-1] == 0:
-        num, den = num[:-1], den[:-1]
-    return Rational(num, den)
+__all__ = ["stepped_sine", "broadband", "discrete_truth", "synthetic_sweep", "zoh_sos", "zoh_filter"]
 
 
 def zoh_sos(g: Rational, fs_hz: float) -> tuple[np.ndarray, int]:
@@ -153,8 +141,6 @@ def synthetic_sweep(Ga: Rational, Ca: Rational, Cv: Rational, *, fs_hz: float = 
 
     ``/truth`` carries ``Ka, wn, xi, Ta`` (a plant of the paper's form), ``seed`` and ``Ga_num/den``, ``Gv_num/den`` like the simulator's.
     """
-    from .forms import ga_from_rational
-
     ga_f = np.geomspace(0.5, 200, 40) if ga_freqs_hz is None else np.asarray(ga_freqs_hz, float)
     gv_f = np.geomspace(1, 100, 25) if gv_freqs_hz is None else np.asarray(gv_freqs_hz, float)
     Gv = velocity_object(Ga, Ca, Cv)
@@ -163,7 +149,7 @@ def synthetic_sweep(Ga: Rational, Ca: Rational, Cv: Rational, *, fs_hz: float = 
                        method=method, **step_kw)
     truth: dict[str, Any] = {}
     try:
-        truth.update(zip(("Ka", "wn", "xi", "Ta"), (float(x) for x in ga_from_rational(Ga))))
+        truth.update(zip(("Ka", "wn", "xi", "Ta"), (float(x) for x in factor_ga(Ga, strict=True).as_array())))
     except ValueError:
         pass                       # a plant of another structure: its num/den are the truth
     truth = {**truth, "seed": int(seed), "Ga_num": Ga.num, "Ga_den": Ga.den, "Gv_num": Gv.num, "Gv_den": Gv.den,

@@ -19,9 +19,9 @@ from dualdob.constraints import label_of, labelled
 from dualdob.designdoc import DesignRecord
 from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
 from dualdob.errors import ModelFileError
+from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.noise import noise_budget
-from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, platform_stamp
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
@@ -109,7 +109,7 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
     p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
     fr = H = None
     if mf.Ga.frf is not None:
-        nyq = platform.rates.fast_hz / 2
+        nyq = platform.rates.nyquist_hz
         keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
     span = {k: (float(fm.frf.freq_hz.min()), float(fm.frf.freq_hz.max())) for k, fm in (("Ga", mf.Ga), ("Gp", mf.Gp))
@@ -225,9 +225,7 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
     wn = f0["wn"] if wn is None else wn
     xi = f0["xi"] if xi is None else xi
     Ta = f0["Ta"] if Ta is None else Ta
-    quad = np.array([1 / wn ** 2, 2 * xi / wn, 1.0])
-    den = np.polymul(quad, [Ta, 1.0]) if Ta > 0 else quad
-    ga = Rational(np.array([Ka, 0.0, 0.0]), den)
+    ga = ga_rational(Ka, wn, xi, Ta if Ta > 0 else 0.0)
     fr = frequency_grid(0.5, 400.0, 120) if freqs_hz is None else np.asarray(freqs_hz, float)
     rng = np.random.default_rng(seed)
     H0 = ga(2j * np.pi * fr)
@@ -245,12 +243,15 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                     paper: dict[str, Any] | None = None) -> DesignRecord:
     """The ``design.json`` record (schema ``dualdob.design`` v1) of a :class:`TuneResult`
     (``.to_json()`` is the file's object)."""
+    # deferred: the goal fields need the disk margins (scipy.optimize), and `dualdob --help` imports cmd_tune,
+    # which imports this package
+
     fam = result.family
     phys = fam.physical(result.theta, result.x, result.y)
     d = result.design
     blocks = LoopBlocks.from_platform(inputs.platform, d)
     f = np.array(REPORT_FREQS_HZ)
-    f = f[f < platform.rates.fast_hz / 2]
+    f = f[f < platform.rates.nyquist_hz]
     r = loop_response(blocks, hz_to_rad(f))
 
     def db(x: np.ndarray) -> list[float]:
@@ -303,6 +304,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
 def predicted_noise(platform: Platform, design: Any, paper: Any = None, *, record_s: float = 10.0) -> dict[str, Any]:
     """Noise-only line-of-sight RMS predicted by :func:`dualdob.loops.noise.noise_budget` for
     three loops, ``design`` and (optionally) the paper's design, on ``platform``'s models."""
+
     three = noise_budget(platform, None, record_s=record_s)
     tuned = noise_budget(platform, design, record_s=record_s)
     out: dict[str, Any] = {

@@ -1,4 +1,4 @@
-"""The issue-15 fields of design.json: disk margins, fallback modes, firmware, jitter.
+"""The goal fields of design.json: disk margins, fallback modes, firmware, jitter.
 
 Everything here is recomputed from the design on the exact loop algebra (dense grids), for the
 design, the three loops and the platform's paper design, so a report (``dualdob report``) can
@@ -13,6 +13,7 @@ import numpy as np
 
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.diskmargin import BREAK_POINTS, alpha_for_margins, disk_gm_pm, disk_margins
+from dualdob.loops.jitter import jitter_budget
 from dualdob.platform import Design, Platform
 
 __all__ = ["goals_report", "acc_only_excess"]
@@ -28,7 +29,6 @@ def acc_only_excess(platform: Platform, design: Design, band_hz: tuple[float, fl
 
 
 def _jitter(platform: Platform, designs: dict[str, Design | None], psd: Any) -> dict[str, Any]:
-    from dualdob.loops.jitter import jitter_budget
 
     out = {}
     for k, d in designs.items():
@@ -38,7 +38,7 @@ def _jitter(platform: Platform, designs: dict[str, Design | None], psd: Any) -> 
 
 def goals_report(platform: Platform, design: Design, spec: Any, stability: dict[str, Any] | None = None,
                  paper: Design | None = None, ctx: Any = None) -> dict[str, Any]:
-    """The issue-15 fields of design.json (top-level keys of the document).
+    """The goal fields of design.json (top-level keys of the document).
 
     Parameters
     ----------
@@ -59,7 +59,7 @@ def goals_report(platform: Platform, design: Design, spec: Any, stability: dict[
         ``{"disk_margins", "fallback", "firmware", "notch_box_hz", "jitter"}`` (layout in
         INTERFACES.md).
     """
-    f = frequency_grid(0.01, platform.rates.fast_hz / 2, 4000)   # the dense grid of `analyze`
+    f = frequency_grid(0.01, platform.rates.nyquist_hz, 4000)   # the dense grid of `analyze`
     three = disk_margins(LoopBlocks.from_platform(platform, None), f)
     alpha3 = {p: three[p].alpha for p in BREAK_POINTS}
     goal = spec.disk_alpha(alpha3)
