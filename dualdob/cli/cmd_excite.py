@@ -47,6 +47,7 @@ def _noise(spec: str | None, platform: Any, experiment: str) -> tuple[Any, str]:
         unit = "rad/s^2" if experiment == "acceleration" else "rad/s"
         return (lambda f: np.full(np.shape(f), d * d)), f"white, {d:g} {unit}/sqrt(Hz) (the platform's sensor)"
     if Path(spec).is_file():
+        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
         from dualdob.psdfile import read_psd
 
         psd = read_psd(spec, option="--noise", quantities=(f"{experiment}_noise",))
@@ -63,6 +64,7 @@ def _noise(spec: str | None, platform: Any, experiment: str) -> tuple[Any, str]:
 
 def _shape(path: str, platform: Any, experiment: str, freq_hz: np.ndarray, fs: float) -> np.ndarray:
     """Relative line amplitudes ``1/|G|`` from a prior model, refused for another platform."""
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.excite.design import shaped_amplitudes
     from dualdob.modelfile import load_model
 
@@ -92,8 +94,10 @@ def _shape(path: str, platform: Any, experiment: str, freq_hz: np.ndarray, fs: f
 
 def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
     """The grid's lines that carry D-optimal power, and their relative amplitudes."""
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dataclasses import replace
 
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.app.plan import d_optimal_weights
     from dualdob.modelfile import load_model
 
@@ -164,6 +168,7 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
       dualdob excite odd-odd --band 2-400Hz --df 1Hz --periods 8 --amplitude 5 -o oo
       dualdob excite --shape model.json --plan model.json --noise 2e-3 --target wn=0.1%
     """
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob import __version__
     from dualdob.excite import design as dz
     from dualdob.excite.lines import line_grid
@@ -222,6 +227,7 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
         e = dz.chirp(lo, hi, parse_quantity(duration_text, "time", "--duration"), amplitude, fs)
     plan = None
     if plan_path is not None:
+        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
         from dualdob.app.plan import plan_experiment
         from dualdob.modelfile import load_model
 
@@ -237,6 +243,7 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
 
 
 def _write(e: Any, prefix: str, fmts: list[str], unit: str, experiment: str, version: str) -> list[str]:
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.excite import writers
 
     out = []

@@ -40,6 +40,7 @@ def command() -> None:
 
 
 def _summary_lines(summary: Any, targets: dict[str, float] | None, gm_db: float, pm_deg: float) -> list[str]:
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.loops.diskmargin import BREAK_POINTS
     from dualdob.loops.loopdesign import LOOPS
 
@@ -113,6 +114,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     Example:
       dualdob platform init --from model.json --fast-hz 2kHz --ccd-hz 50 --ccd-latency-frames 1 --design-loops -o rig.toml
     """
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.app.platforminit import InitRequest, build_platform
     from dualdob.atomic import write_text_atomic
     from dualdob.platform import controllers_hash, load_platform
@@ -128,6 +130,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     source = "--ga"
     notes: list[str] = []
     if model_path:
+        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
         from dualdob.modelfile import load_model
         from dualdob.sniff import expect
 
@@ -183,6 +186,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     r = res.platform.rates
     click.echo(f"wrote {output}: platform '{pname}', {r.fast_hz:g} Hz / {r.ccd_hz:g} Hz, CCD latency "
                f"{r.ccd_latency_frames} frame(s); plant from {source}")
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.platformtoml import format_rational
 
     for k in ("Ca", "Cv", "Cp"):
@@ -209,6 +213,7 @@ def check(platform_file: str | None, platform_path: str | None, as_json: bool) -
     Example:
       dualdob platform check dualdob/data/gimbal_platform.toml
     """
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.loops.loopdesign import loop_summary
     from dualdob.platform import controllers_hash, load_platform, reference_platform_path
     from dualdob.sniff import expect

@@ -61,6 +61,7 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, sa
     # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from pathlib import Path
 
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.errors import SpecificationError
     from dualdob.sim.experiments import SWEEP_EXCITATIONS, sweep_experiments
 
@@ -69,6 +70,7 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, sa
         if not Path(excitation).is_file():
             raise SpecificationError(f"--excitation: {excitation!r} is neither one of {', '.join(SWEEP_EXCITATIONS)} nor "
                                      "a file; pass a kind or the .h5 skeleton written by dualdob excite")
+        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
         from dualdob.sweepfile import read_sweep
 
         skeleton = read_sweep(excitation)
@@ -90,6 +92,7 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, sa
             advance(now - state["last"])
             state["last"] = now
         if skeleton is not None:
+            # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
             from dualdob.sim.experiments import play_sweep
 
             sw = play_sweep(platform, skeleton, seed=seed, noise=not no_noise, saturation=saturation, progress=prog)

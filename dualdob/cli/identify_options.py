@@ -127,6 +127,7 @@ def _fit_options(kw: dict[str, Any]) -> FitOptions:
 
 
 def _output_quantity(kw: dict[str, Any]) -> OutputQuantity | None:
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.sysid.errors import IdentificationError
     from dualdob.sysid.quantity import EXPERIMENT_QUANTITY, output_quantity
 
@@ -147,6 +148,7 @@ def parse_options(input_paths: tuple[str, ...], kw: dict[str, Any]) -> IdentifyO
     SpecificationError
         Options that contradict each other or a value out of its range.
     """
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.sysid.matfile import parse_var_options
 
     mimo = kw["mimo"]
@@ -157,6 +159,7 @@ def parse_options(input_paths: tuple[str, ...], kw: dict[str, Any]) -> IdentifyO
         raise SpecificationError("--mimo and --merge: the INPUTs of --mimo are the experiments of one MIMO system; "
                                  "drop --merge")
     if kw["plot_path"]:
+        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
         from dualdob.plotting import check_image_path
 
         check_image_path(kw["plot_path"])
@@ -170,6 +173,7 @@ def parse_options(input_paths: tuple[str, ...], kw: dict[str, Any]) -> IdentifyO
                                  "for all of them or once per input, in order")
     steps = list(steps_paths) * len(input_paths) if len(steps_paths) == 1 else list(steps_paths) or [None] * len(input_paths)
     oq = _output_quantity(kw)
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.sysid.quantity import EXPERIMENT_QUANTITY
 
     if oq is not None and oq.quantity != EXPERIMENT_QUANTITY[kw["experiment"]] and (kw["merge"] or kw["validate_path"]):

@@ -19,6 +19,7 @@ from typing import Any
 import click
 
 from dualdob import __version__
+from dualdob.atomic import STORAGE_ERRNOS, storage_error_message
 from dualdob.errors import DualdobInputError, DualdobWarning
 
 __all__ = ["main", "cli"]
@@ -164,8 +165,6 @@ def main(argv: list[str] | None = None) -> Any:
         click.echo("dualdob: interrupted", err=True)
         sys.exit(130)
     except OSError as exc:
-        from dualdob.atomic import STORAGE_ERRNOS, storage_error_message
-
         if exc.errno not in STORAGE_ERRNOS or verbose:
             _internal_error(exc, verbose)
         # a write outside the atomic writer (a library's own file): the same one line

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from dualdob.errors import SpecificationError
+from dualdob.lti import parse_rational
 
 __all__ = ["parse_quantity", "parse_band", "parse_freqs", "parse_transfer"]
 
@@ -209,8 +210,6 @@ def parse_transfer(text: str, option: str) -> Any:
     >>> parse_transfer("5 (3.8 s + 1)/(s + 1)", "--cp").num.tolist()
     [19.0, 5.0]
     """
-    from dualdob.lti import parse_rational
-
     try:
         return parse_rational(str(text), where=option)
     except ValueError as exc:
