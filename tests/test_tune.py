@@ -55,7 +55,7 @@ def _batch(ctx, th, X, Y):
 
 def _ctx(platform, spec, fam):
     blocks = LoopBlocks.from_platform(platform, None)
-    return TuneContext.build(blocks, spec, fam, platform.rates.fast_hz / 2)
+    return TuneContext.build(blocks, spec, fam, platform.rates.nyquist_hz)
 
 
 @pytest.fixture(scope="module")

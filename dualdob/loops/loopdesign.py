@@ -178,7 +178,7 @@ def loop_summary(platform: Platform, *, n_grid: int = 4000) -> LoopSummary:
     blocks = LoopBlocks.from_platform(platform, None)
     # the grid of loops.analysis.dense_grid_hz (0.01 Hz to the fast Nyquist frequency), built
     # here because that module imports python-control, a second of start-up this needs nowhere
-    f = frequency_grid(0.01, platform.rates.fast_hz / 2, n_grid)
+    f = frequency_grid(0.01, platform.rates.nyquist_hz, n_grid)
     L = loop_transfers(blocks, hz_to_rad(f))
     xo = {k: crossover_hz(f, L[k]) for k in LOOPS}
     dm = disk_margins(blocks, f)
@@ -310,9 +310,9 @@ def design_loops(platform: Platform, targets_hz: dict[str, float] | None = None,
     # the sign of the plant's gain: that of Re Ga over the decade either side of the acceleration
     # crossover, by majority (a resonance pair flips the sign between its anti-resonance and
     # resonance, a narrow band a crossover may fall in)
-    around = hz_to_rad(frequency_grid(targets["acceleration"] / 10, min(targets["acceleration"] * 10, r.fast_hz / 2), 200))
+    around = hz_to_rad(frequency_grid(targets["acceleration"] / 10, min(targets["acceleration"] * 10, r.nyquist_hz), 200))
     sigma = 1.0 if np.mean(blocks.Ga(1j * around).real >= 0) >= 0.5 else -1.0
-    f = frequency_grid(min(0.01, targets["position"] / 100), r.fast_hz / 2, 400)
+    f = frequency_grid(min(0.01, targets["position"] / 100), r.nyquist_hz, 400)
     keys = list(_SHAPE0)
     lo = np.log([_SHAPE_BOUNDS[k][0] for k in keys])
     hi = np.log([_SHAPE_BOUNDS[k][1] for k in keys])

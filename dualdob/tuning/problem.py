@@ -186,7 +186,7 @@ class TuneSpec:
         """
         E = OptionError
         lo, hi = self.band_hz
-        nyq = platform.rates.fast_hz / 2
+        nyq = platform.rates.nyquist_hz
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0:
             raise E("band_hz", f"frequencies must be positive and finite, got {lo:g}-{hi:g} Hz")
         if hi <= lo:

@@ -59,7 +59,7 @@ def context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
     jg = None
     if spec.disturbance_psd is not None:
         jg = jitter_grid(p, spec.disturbance_psd)
-    return TuneContext.build(blocks, spec, fam, p.rates.fast_hz / 2, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
+    return TuneContext.build(blocks, spec, fam, p.rates.nyquist_hz, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
                              ccd_hz=p.rates.ccd_hz, noise_grid=ng, jitter_grid=jg)
 
 
