@@ -99,11 +99,11 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         missing = "Ga" if mf.Ga is None else "Gp"
         raise ModelFileError(f"{src}: holds no {missing} model; tuning needs both (run 'dualdob identify' on a sweep "
                              "with both experiments, or pass --model platform)")
+    check_model_numbers(mf, src, platform.rates.nyquist_hz)
     try:
         ga_form_params(mf.Ga.tf)
     except ValueError as exc:
         raise ModelFileError(f"{src}: Ga: {exc}") from None
-    check_model_numbers(mf, src, platform.rates.nyquist_hz)
     # after the model's own checks: a model that cannot be tuned is refused without a warning first
     check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
     p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)

@@ -89,14 +89,36 @@ def ga_form_params(ga: Rational) -> dict[str, float]:
     stay those of the benchmark records; centring them on the exact gain moves the default
     tuned ``Cfa`` by 8e-6 relative.
 
+    A ``Ga~`` of another structure (``modes:N``, ``rational``: no double zero at ``s = 0``) is
+    read the same way from its poles: ``wn``, ``xi`` of its first resonant pair (the one the notch
+    of ``Cfa`` is placed against), ``Ta`` of its slowest real pole; the families only need these
+    scales, and every loop quantity uses ``Ga~`` itself.
+
     Raises
     ------
     ValueError
-        If ``Ga~`` has no complex (or double real) resonant pole pair, or no double zero at ``s = 0``.
+        If ``Ga~`` has no complex (or double real) resonant pole pair, or an unstable one.
     """
-    f = factor_ga(ga).as_dict()
+    try:
+        f = factor_ga(ga).as_dict()
+    except ValueError:
+        f = _pole_scales(ga)
     w = KA_READ_AT_WN * f["wn"]
     return {**f, "Ka": float(np.real(ga(1j * w) / (1j * w) ** 2))}
+
+
+def _pole_scales(ga: Rational) -> dict[str, float]:
+    """``wn``, ``xi`` of the first resonant pole pair and ``Ta`` of the slowest real pole of ``ga``."""
+    p = ga.poles()
+    cplx = sorted((z for z in p if z.imag > 1e-9 * max(1.0, abs(z))), key=abs)
+    real = sorted(z.real for z in p if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and abs(z) > 1e-12)
+    if not cplx:
+        raise ValueError("Ga~ has no resonant pole pair, which the notch of Cfa is placed against")
+    wn = float(abs(cplx[0]))
+    xi = float(-cplx[0].real / wn)
+    if xi <= 0:
+        raise ValueError(f"Ga~'s resonant pole pair is not stable (wn {wn:.4g} rad/s, xi {xi:.3g})")
+    return {"wn": wn, "xi": xi, "Ta": float(-1.0 / real[-1]) if real else 0.0}
 
 
 class Family:
