@@ -93,7 +93,7 @@ def ga_rational(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
     return Rational(np.array([float(Ka), 0.0, 0.0]), den)
 
 
-def factor_ga(ga: Rational, *, strict: bool = False) -> GaForm:
+def factor_ga(ga: Rational, *, strict: bool = False, any_zeros: bool = False) -> GaForm:
     """Factor ``ga`` into the paper's form (module docstring).
 
     Parameters
@@ -103,6 +103,10 @@ def factor_ga(ga: Rational, *, strict: bool = False) -> GaForm:
     strict : bool
         Also require exactly that form: numerator ``b s^2``, cubic denominator with a real
         pole (so that ``ga_rational(*factor_ga(ga).as_array())`` is ``ga``).
+    any_zeros : bool
+        Read the poles only, whatever the numerator: a ``Ga~`` of another structure (the
+        ``modes`` of a motor with a flexible load has no zero at the origin) still has a
+        resonant pair and a lag. ``Ka``, the paper's gain, is then NaN.
 
     Returns
     -------
@@ -123,7 +127,7 @@ def factor_ga(ga: Rational, *, strict: bool = False) -> GaForm:
     num = np.asarray(ga.num, float)
     den = np.asarray(ga.den, float)
     k = num.size - np.trim_zeros(num, "b").size      # zeros at the origin
-    if k != 2 or num.size < 3:
+    if not any_zeros and (k != 2 or num.size < 3):
         raise ValueError(f"Ga~ has {k} zero(s) at s = 0, not 2; expected {GA_FORM}")
     if den[-1] == 0:
         raise ValueError(f"Ga~ has a pole at s = 0; expected {GA_FORM}")
@@ -152,4 +156,5 @@ def factor_ga(ga: Rational, *, strict: bool = False) -> GaForm:
     if strict and rest.size != 1:
         raise ValueError(f"the cubic denominator has no real pole besides the pair: {GA_FORM}")
     Ta = float(-1.0 / rest[0]) if rest.size else 0.0
-    return GaForm(Ka=float(num[-3] / den[-1]), wn=wn, xi=xi, Ta=Ta)
+    Ka = float(num[-3] / den[-1]) if k == 2 and num.size >= 3 else float("nan")
+    return GaForm(Ka=Ka, wn=wn, xi=xi, Ta=Ta)

@@ -87,14 +87,16 @@ def ga_form_params(ga: Rational) -> dict[str, float]:
     gain of ``factor_ga`` by about ``(2 xi KA_READ_AT_WN)^2`` relative (5e-7 on the reference
     platform). The robustness set and the lots are centred on this reading, so the tuned designs
     stay those of the benchmark records; centring them on the exact gain moves the default
-    tuned ``Cfa`` by 8e-6 relative.
+    tuned ``Cfa`` by 8e-6 relative. A ``Ga~`` of another structure (``modes``: a motor's, with
+    no zero at the origin) is read from its poles the same way: the families need only ``wn``
+    and ``Ta``, and the robustness set moves the model's own pole pairs.
 
     Raises
     ------
     ValueError
-        If ``Ga~`` has no complex (or double real) resonant pole pair, or no double zero at ``s = 0``.
+        If ``Ga~`` has no complex (or double real) resonant pole pair, or a pole at ``s = 0``.
     """
-    f = factor_ga(ga).as_dict()
+    f = factor_ga(ga, any_zeros=True).as_dict()
     w = KA_READ_AT_WN * f["wn"]
     return {**f, "Ka": float(np.real(ga(1j * w) / (1j * w) ** 2))}
 
