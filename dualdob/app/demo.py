@@ -19,6 +19,7 @@ from dualdob.errors import DualdobInputError
 from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.modelfile import platform_stamp, write_model
 from dualdob.platform import Platform
+from dualdob.sim.experiments import default_sweep_ranges_hz
 from dualdob.sim.plots import plot_errors
 from dualdob.stages import stage
 from dualdob.sysid.plot import plot_fit
@@ -135,7 +136,8 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
                 on_stage(counter[0], _N_STAGES, self.what, self._st.seconds)
 
     has_paper = "paper" in platform.designs
-    with _Stage("simulate the swept-sine experiments (acceleration 1-1000 Hz, velocity 1-100 Hz)"):
+    (a0, a1), (v0, v1) = default_sweep_ranges_hz(platform)
+    with _Stage(f"simulate the swept-sine experiments (acceleration {a0:g}-{a1:g} Hz, velocity {v0:g}-{v1:g} Hz)"):
         run.sweep = api.simulate_sweep(platform, seed=seed, path=out / "sweep.h5")
         run.files.append(out / "sweep.h5")
     with _Stage("identify Ga and Gp"):

@@ -38,18 +38,22 @@ def command() -> None:
 @click.option("--excitation", default="stepped-sine", show_default=True,
               help="stepped-sine, chirp or multisine, or FILE: a sweep-file skeleton from dualdob excite to play.")
 @click.option("--saturation", is_flag=True, help="Clip the actuator command at the platform's saturation_v.")
-@click.option("--accel-range", default="1-1000", show_default=True, help="Acceleration sweep band, e.g. 1-1000Hz.")
-@click.option("--velocity-range", default="1-100", show_default=True, help="Velocity sweep band, e.g. 1-100Hz.")
+@click.option("--accel-range", default=None,
+              help="Acceleration sweep band, e.g. 1-1000Hz. [default: 1 Hz to 0.4 of the fast Nyquist frequency, "
+                   "1-1000 Hz at 5 kHz]")
+@click.option("--velocity-range", default=None,
+              help="Velocity sweep band, e.g. 1-100Hz. [default: 1 Hz to a tenth of the acceleration default's top, "
+                   "1-100 Hz at 5 kHz]")
 @click.option("--accel-amplitude", type=float, default=1.0, show_default=True, help="Amplitude of u [V].")
 @click.option("--velocity-amplitude", type=float, default=0.02, show_default=True, help="Amplitude of v [rad/s].")
 @click.option("--duration", type=float, default=20.0, show_default=True,
               help="Chirp/multisine: length of each experiment [s].")
 @click.option("--no-noise", is_flag=True, help="Noise-free sensors.")
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary line.")
-def sweep(output: str, platform_path: str | None, seed: int, excitation: str, saturation: bool, accel_range: str,
-          velocity_range: str, accel_amplitude: float, velocity_amplitude: float, duration: float, no_noise: bool,
+def sweep(output: str, platform_path: str | None, seed: int, excitation: str, saturation: bool, accel_range: str | None,
+          velocity_range: str | None, accel_amplitude: float, velocity_amplitude: float, duration: float, no_noise: bool,
           quiet: bool) -> None:
-    """The paper's two experiments: u -> accelerometer (open loop, 1-1000 Hz) and v -> gyro
+    """The paper's two experiments: u -> accelerometer (open loop, 1-1000 Hz at 5 kHz) and v -> gyro
     (acceleration and velocity loops closed, 1-100 Hz), with the simulation truth in /truth.
 
     \b
@@ -82,7 +86,8 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, sa
     if not folder.is_dir() or not os.access(folder, os.W_OK):
         raise SpecificationError(f"-o {output}: folder {folder} does not exist or is not writable; choose another path")
     platform = load_platform(platform_path)
-    ra, rv = parse_band(accel_range, "--accel-range"), parse_band(velocity_range, "--velocity-range")
+    ra = None if accel_range is None else parse_band(accel_range, "--accel-range")
+    rv = None if velocity_range is None else parse_band(velocity_range, "--velocity-range")
 
     state = {"last": 0}
     with stage(logging.getLogger("dualdob.simulate"), f"simulate the two experiments ({excitation}, seed {seed})"), \

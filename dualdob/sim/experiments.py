@@ -38,7 +38,7 @@ from .loop import build_loop, noise_sequences, run_setup
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "stepped_sine", "chirp", "multisine", "sweep_experiments",
+__all__ = ["SWEEP_EXCITATIONS", "ExcitationSignal", "default_sweep_ranges_hz", "stepped_sine", "chirp", "multisine", "sweep_experiments",
            "play_sweep"]
 
 SWEEP_EXCITATIONS = ("stepped-sine", "chirp", "multisine")
@@ -54,6 +54,24 @@ class ExcitationSignal:
     step_freq: np.ndarray | None = None
     step_start: np.ndarray | None = None
     step_stop: np.ndarray | None = None
+
+
+def default_sweep_ranges_hz(platform: Platform) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The default sweep ranges [Hz] of the acceleration and the velocity experiment.
+
+    From 1 Hz to 0.4 of the fast Nyquist frequency (acceleration) and to a tenth of that
+    (velocity): the paper's 1-1000 Hz and 1-100 Hz at 5 kHz, and ranges that follow the rate
+    of any other platform, so that the acceleration sweep stays clear of the Nyquist frequency,
+    where the hold and the aliases dominate the sampled response.
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> default_sweep_ranges_hz(load_platform())
+    ((1.0, 1000.0), (1.0, 100.0))
+    """
+    top = 0.4 * platform.rates.nyquist_hz
+    return (1.0, top), (1.0, top / 10)
 
 
 def _check_range(rng: tuple[float, float], fs: float, what: str) -> None:
@@ -104,8 +122,8 @@ def multisine(f0: float, f1: float, period_s: float, n_periods: int, amplitude: 
 
 
 def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", seed: int = 0, noise: bool = True,
-                      accel_range_hz: tuple[float, float] = (1.0, 1000.0),
-                      velocity_range_hz: tuple[float, float] = (1.0, 100.0),
+                      accel_range_hz: tuple[float, float] | None = None,
+                      velocity_range_hz: tuple[float, float] | None = None,
                       accel_amplitude_v: float = 1.0, velocity_amplitude: float = 0.02,
                       accel_steps: int = 30, velocity_steps: int = 20, duration_s: float = 20.0,
                       progress: Callable[[int, int], Any] | None = None) -> SweepFile:
@@ -120,8 +138,8 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
         drawn from one ``SeedSequence``); same seed, identical datasets.
     noise : bool
         Sensor noise on or off.
-    accel_range_hz, velocity_range_hz : (float, float)
-        Sweep ranges [Hz]; must stay below ``fast_hz / 2``.
+    accel_range_hz, velocity_range_hz : (float, float), optional
+        Sweep ranges [Hz]; must stay below ``fast_hz / 2`` (default: :func:`default_sweep_ranges_hz`).
     accel_amplitude_v : float
         Amplitude of ``u`` [V].
     velocity_amplitude : float
@@ -146,6 +164,9 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
     if excitation not in SWEEP_EXCITATIONS:
         raise SpecificationError(f"excitation {excitation!r} is unknown; use one of {', '.join(SWEEP_EXCITATIONS)}")
     fs = platform.rates.fast_hz
+    dflt_a, dflt_v = default_sweep_ranges_hz(platform)
+    accel_range_hz = dflt_a if accel_range_hz is None else accel_range_hz
+    velocity_range_hz = dflt_v if velocity_range_hz is None else velocity_range_hz
     _check_range(accel_range_hz, fs, "acceleration sweep")
     _check_range(velocity_range_hz, fs, "velocity sweep")
     for name, val in (("acceleration amplitude", accel_amplitude_v), ("velocity amplitude", velocity_amplitude),
