@@ -14,7 +14,10 @@ import numpy as np
 
 from dualdob.lti import Rational
 
-__all__ = ["velocity_object"]
+__all__ = ["velocity_object", "derived_gp", "DERIVED_GP_FORM"]
+
+#: The ``form`` a model file records for :func:`derived_gp`.
+DERIVED_GP_FORM = "velocity_object(Ga~, Ca, Cv) / s  (w/v = (Ga~ Ca Cv/s) / (1 + Ga~ Ca + Ga~ Ca Cv/s))"
 
 
 def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
@@ -46,3 +49,20 @@ def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
     while num.size > 1 and den.size > 1 and num[-1] == 0 and den[-1] == 0:
         num, den = num[:-1], den[:-1]
     return Rational(num, den)
+
+
+def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
+    """``Gp~ = (w/v)/s`` [rad per rad/s] with ``w/v`` the :func:`velocity_object` of ``Ga``, ``Ca``, ``Cv``.
+
+    The velocity loop's model when no velocity experiment measured it: exact loop algebra, no
+    free parameter (the ``derived`` form of ``Gp~``, DESIGN.md §2).
+
+    Examples
+    --------
+    >>> one = Rational([1.0], [1.0])
+    >>> g = derived_gp(Rational([1.0, 0.0, 0.0], [1.0]), one, one)   # s / (s (s^2 + s + 1))
+    >>> g.num.tolist(), g.den.tolist()
+    ([1.0, 0.0], [1.0, 1.0, 1.0, 0.0])
+    """
+    g = velocity_object(Ga, Ca, Cv)
+    return Rational(g.num, np.polymul(g.den, [1.0, 0.0]))

@@ -23,6 +23,7 @@ from dualdob.loops.loopdesign import LoopDesign, LoopSummary, check_crossovers, 
 from dualdob.lti import Rational
 from dualdob.platform import Actuator, Platform, check_block, check_rates, load_platform
 from dualdob.platformtoml import NOISE_UNITS, PlatformNotes, format_rational, platform_toml
+from dualdob.velocity import derived_gp
 
 __all__ = ["InitRequest", "InitResult", "build_platform"]
 
@@ -96,12 +97,6 @@ class InitResult:
     summary: LoopSummary
     design: LoopDesign | None
     notes: list[str]
-
-
-def _derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
-    from dualdob.sysid.synthetic import velocity_object
-
-    return velocity_object(Ga, Ca, Cv) * Rational([1.0], [1.0, 0.0])
 
 
 def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0) -> InitResult:
@@ -194,7 +189,7 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
         for k in ("Ca", "Cv", "Cp"):
             block_notes[f"controllers.{k}"] = f"given: {req.controller_text.get(k) or format_rational(given[k], 6)}"
     if req.Gp is None:
-        base = base.with_changes(Gp_model=_derived_gp(req.Ga, base.Ca, base.Cv))
+        base = base.with_changes(Gp_model=derived_gp(req.Ga, base.Ca, base.Cv))
         block_notes["model.Gp"] = "Gp~ = (1/s) w/v, derived from Ga~ and Ca, Cv (no identified Gp~), v [rad/s] -> angle [rad]"
         notes.append("Gp~ derived from Ga~ and the controllers Ca, Cv (no identified Gp~ given)")
     else:

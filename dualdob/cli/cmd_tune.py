@@ -211,6 +211,8 @@ def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: 
     tuned = api.tune(model_arg, platform=platform, band_hz=spec.band_hz, path=out_path, options=run_options,
                      record={"band": band, "certificate": run_options.certificate}, **spec_fields)
     run = tuned.run
+    for note in run.inputs.notes:   # what the tuner supplied that the model file did not hold
+        click.echo(note, err=as_json)
     if plot_path:
         # deferred: the figure needs matplotlib (about 0.5 s), which a tune without --plot does not
         from dualdob.app.figures import plot_rejection, shown_designs

@@ -35,7 +35,7 @@ import numpy as np
 from dualdob.errors import collect_warnings
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel
-from dualdob.velocity import velocity_object
+from dualdob.velocity import DERIVED_GP_FORM, derived_gp
 
 from .errors import IdentificationError, warn_user
 from .fit import clean_json, fit_gp, fit_quality, frf_used, make_param, select_lines, sk_fit, velocity_to_position
@@ -176,19 +176,12 @@ def _n_params(m: FittedModel) -> int:
     return len(m.covariance_params)
 
 
-def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
-    """``Gp~ = (w/v)/s`` with ``w/v`` the velocity object of ``Ga``, ``Ca``, ``Cv``
-    (:func:`dualdob.sysid.synthetic.velocity_object`, exact structure)."""
-    g = velocity_object(Ga, Ca, Cv)
-    return Rational(g.num, np.polymul(g.den, [1.0, 0.0]))
-
-
 def fit_gp_derived(frf: Any, Ga: Rational, Ca: Rational, Cv: Rational, *, band_hz: tuple[float, float] | None = None,
                    from_velocity: bool = True, min_lines: int = 6) -> FittedModel:
     """The derived ``Gp~`` (:func:`derived_gp`), with its residual on the velocity lines when ``frf``
     is given (no free parameter: ``chi2`` has ``2 K`` degrees of freedom) and without when it is None."""
     tf = derived_gp(Ga, Ca, Cv)
-    form = "velocity_object(Ga~, Ca, Cv) / s  (w/v = (Ga~ Ca Cv/s) / (1 + Ga~ Ca + Ga~ Ca Cv/s))"
+    form = DERIVED_GP_FORM
     q: dict[str, Any] = {"gp_form": "derived", "n_params": 0}
     if frf is None:
         q["note"] = "no velocity data: Gp~ derived from the fitted Ga~ and the platform's Ca, Cv, unchecked"

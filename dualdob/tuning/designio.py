@@ -4,12 +4,14 @@ Models: ``--model model.json`` (``dualdob identify``) or ``--model platform`` (t
 own ``Ga_model``/``Gp_model``; also what happens without ``--model``). With a model file the
 nominal plant *is* the fitted ``Ga~`` (the tuner knows nothing better) and the measured FRF
 under ``Ga.frf`` is used for the data-based small-gain rows. The observer delay ``D~`` is the
-platform's CCD latency model plus the fitted dead time of ``Gp`` (if any).
+platform's CCD latency model plus the fitted dead time of ``Gp`` (if any). A model file with
+``Ga`` only (a rig with one experiment) gets the ``derived`` ``Gp~`` of the platform's ``Ca``,
+``Cv`` (:func:`dualdob.velocity.derived_gp`), and the inputs say so in ``notes``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -25,6 +27,7 @@ from dualdob.loops.noise import noise_budget
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, platform_stamp
 from dualdob.platform import Platform
 from dualdob.sweepfile import FRFData
+from dualdob.velocity import DERIVED_GP_FORM, derived_gp
 
 from .families import ga_form_params
 from .goalsreport import goals_report
@@ -51,6 +54,9 @@ class ModelInputs:
     data_range_hz : dict of str to (float, float)
         Frequency span [Hz] of the measured lines each model was fitted to (``Ga``, ``Gp``;
         empty with the platform's models).
+    notes : tuple of str
+        What the tuner supplied that the model file did not hold (one line each, printed by
+        ``dualdob tune``): the derived ``Gp~``.
     """
 
     platform: Platform
@@ -59,6 +65,7 @@ class ModelInputs:
     frf_H: np.ndarray | None
     source: str
     data_range_hz: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
     def band_outside_data(self, band_hz: tuple[float, float], option: str = "--band") -> str | None:
         """A warning when ``band_hz`` reaches outside the data of a model, else None.
@@ -89,16 +96,21 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
     Raises
     ------
     ModelFileError
-        Missing or invalid file, or one without a ``Ga`` / ``Gp`` model.
+        Missing or invalid file, or one without a ``Ga`` model.
     """
     if model is None or (isinstance(model, str) and model == "platform"):
         return ModelInputs(platform, platform.model_delay_s, None, None, "platform")
     mf = load_model(model) if isinstance(model, str) else model
     src = mf.path or "model"
-    if mf.Ga is None or mf.Gp is None:
-        missing = "Ga" if mf.Ga is None else "Gp"
-        raise ModelFileError(f"{src}: holds no {missing} model; tuning needs both (run 'dualdob identify' on a sweep "
-                             "with both experiments, or pass --model platform)")
+    if mf.Ga is None:
+        raise ModelFileError(f"{src}: holds no Ga model; tuning needs one (run 'dualdob identify' on a sweep with the "
+                             "acceleration experiment, or pass --model platform)")
+    notes: tuple[str, ...] = ()
+    if mf.Gp is None:
+        # one experiment: the velocity loop is the platform's Ca, Cv closed around Ga~ (exact algebra)
+        mf = replace(mf, Gp=FittedModel(form=DERIVED_GP_FORM, params={}, tf=derived_gp(mf.Ga.tf, platform.Ca, platform.Cv),
+                                        quality={"gp_form": "derived", "n_params": 0}))
+        notes = (f"Gp~ derived from {src}'s Ga~ and platform '{platform.name}''s Ca, Cv ({src} holds no Gp model)",)
     try:
         ga_form_params(mf.Ga.tf)
     except ValueError as exc:
@@ -114,7 +126,7 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
     span = {k: (float(fm.frf.freq_hz.min()), float(fm.frf.freq_hz.max())) for k, fm in (("Ga", mf.Ga), ("Gp", mf.Gp))
             if fm.frf is not None and fm.frf.freq_hz.size}
-    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src, span)
+    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src, span, notes)
 
 
 #: Largest and smallest magnitude of a model's response the tuner accepts. Its cone programs
@@ -269,7 +281,8 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         "Cfa": {**d.Cfa.to_dict(), **phys["Cfa"]},
         "Cfp": {**d.Cfp.to_dict(), **phys["Cfp"]},
         "models": {"Ga": inputs.platform.Ga_model.to_dict(), "Gp": inputs.platform.Gp_model.to_dict(),
-                   "delay_s": float(inputs.model_delay_s), "source": inputs.source},
+                   "delay_s": float(inputs.model_delay_s), "source": inputs.source,
+                   **({"notes": list(inputs.notes)} if inputs.notes else {})},
         "parameters": {"theta": result.theta.to_dict(), "x": [float(v) for v in result.x],
                        "y": [float(v) for v in result.y]},
         "predicted_rejection": {"freq_hz": [float(v) for v in f], "E0_db": db(r.E0), "Eacc_db": db(r.Eacc),
