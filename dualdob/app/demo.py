@@ -16,6 +16,7 @@ import numpy as np
 
 from dualdob.atomic import write_json_atomic, write_text_atomic
 from dualdob.errors import DualdobInputError
+from dualdob.gaform import factor_ga
 from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.modelfile import platform_stamp, write_model
 from dualdob.platform import Platform
@@ -28,7 +29,7 @@ from . import api
 from .figures import plot_rejection, shown_designs
 from .report import ReportInputs, build_report
 
-__all__ = ["DEMO_FREQS_HZ", "DEMO_FILES", "DemoRun", "run_demo", "improvement_db"]
+__all__ = ["DEMO_FREQS_HZ", "DEMO_FILES", "DemoRun", "run_demo", "improvement_db", "demo_forms"]
 
 _log = logging.getLogger("dualdob.demo")
 
@@ -88,6 +89,27 @@ def improvement_db(platform: Platform, design: Any, freqs_hz: Any, band_hz: tupl
     return x[: fr.size], float(x[fr.size:].mean()), float(x[fr.size:].max())
 
 
+def demo_forms(platform: Platform) -> tuple[str, str]:
+    """The structures ``(ga_form, gp_form)`` the demo identifies on ``platform``.
+
+    The paper's ``Ga~`` and the lag form of ``Gp~`` (which the tuner's ``Cfp`` family is built
+    around) when the platform's true ``Ga`` is of the paper's form; else ``auto`` for both (a
+    motor with a flexible load: its ``Ga`` has no zero at the origin, and its velocity loop
+    is not the paper's second-order lag).
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform, reference_platform_path
+    >>> demo_forms(load_platform()), demo_forms(load_platform(reference_platform_path().with_name("gimbal_platform.toml")))
+    (('paper', 'lag2'), ('auto', 'auto'))
+    """
+    try:
+        factor_ga(platform.Ga, strict=True)
+    except ValueError:
+        return "auto", "auto"
+    return "paper", "lag2"
+
+
 def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz: tuple[float, float] = (1.0, 20.0),
              on_stage: Callable[[int, int, str, float | None], None] | None = None) -> DemoRun:
     """Run the pipeline into ``out_dir`` (created if missing) and return what it made.
@@ -141,8 +163,8 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
         run.sweep = api.simulate_sweep(platform, seed=seed, path=out / "sweep.h5")
         run.files.append(out / "sweep.h5")
     with _Stage("identify Ga and Gp"):
-        # the paper's lag form of Gp~, which the tuner's Cfp family is built around
-        run.ident = api.identify(run.sweep, platform=platform, gp_form="lag2")
+        ga_form, gp_form = demo_forms(platform)
+        run.ident = api.identify(run.sweep, platform=platform, ga_form=ga_form, gp_form=gp_form)
         # the model records where it comes from (the report's "identified from" line)
         model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {seed})",
                         platform=platform_stamp(platform))
