@@ -111,11 +111,13 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         mf = replace(mf, Gp=FittedModel(form=DERIVED_GP_FORM, params={}, tf=derived_gp(mf.Ga.tf, platform.Ca, platform.Cv),
                                         quality={"gp_form": "derived", "n_params": 0}))
         notes = (f"Gp~ derived from {src}'s Ga~ and platform '{platform.name}''s Ca, Cv ({src} holds no Gp model)",)
+    # stability and range first: an unstable Ga~ is named as such (with its negative damping),
+    # not as a pole pair the tuner's families cannot read
+    check_model_numbers(mf, src, platform.rates.nyquist_hz)
     try:
         ga_form_params(mf.Ga.tf)
     except ValueError as exc:
         raise ModelFileError(f"{src}: Ga: {exc}") from None
-    check_model_numbers(mf, src, platform.rates.nyquist_hz)
     # after the model's own checks: a model that cannot be tuned is refused without a warning first
     check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
     p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
