@@ -9,10 +9,9 @@ folder it
 2. estimates the FRF of the FdiTools motor bench (a real record: q-axis current -> motor
    angle, a motor driving a load through a flexible coupling) with dualdob's periodic estimator,
    fits the two-mass form ``K (s^2/wz^2 + 2 xz s/wz + 1) / ((s^2/wp^2 + 2 xp s/wp + 1)(Ta s + 1))``
-   to the acceleration FRF by weighted least squares (here, in this script: the identification
-   of that form in ``dualdob identify`` is not in this version), and writes the gimbal platform
+   to the acceleration FRF by weighted least squares, and writes the gimbal platform
    ``dualdob/data/gimbal_platform.toml`` with ``platform init --ga ... --design-loops``;
-3. runs the chain on it (check, tune, verify, export; identify, which stops) and the bad inputs.
+3. runs the chain on it (check; simulate sweep, identify, tune, verify, export) and the bad inputs.
 
 The text between ``<!-- examples:begin -->`` and ``<!-- examples:end -->`` of
 ``docs/platform.md`` is replaced by the commands and their output; nothing there is typed by hand.
@@ -130,13 +129,13 @@ def main() -> None:
         shutil.copy(d / "gimbal_platform.toml", GIMBAL)
         for cmd, title in [
             ("dualdob platform check gimbal_platform.toml", "Check it"),
-            ("dualdob tune --model platform --platform gimbal_platform.toml -o gimbal_design.json", "Tune"),
+            ("dualdob simulate sweep --platform gimbal_platform.toml -o gimbal_sweep.h5",
+             "Simulate the two experiments on it (the default ranges follow the rate: 1-400 Hz and 1-40 Hz at 2 kHz)"),
+            ("dualdob identify gimbal_sweep.h5 --platform gimbal_platform.toml --ga-form auto -o gimbal_model.json",
+             "Identify (the two-mass structure with its lag: --ga-form auto chooses it)"),
+            ("dualdob tune --model gimbal_model.json --platform gimbal_platform.toml -o gimbal_design.json", "Tune"),
             ("dualdob verify gimbal_design.json --platform gimbal_platform.toml", "Verify in the multi-rate simulation"),
             ("dualdob export gimbal_design.json --platform gimbal_platform.toml -o gimbal_coeffs.h", "Export"),
-            ("dualdob simulate sweep --platform gimbal_platform.toml --accel-range 1-900Hz -o gimbal_sweep.h5",
-             "Simulate the two experiments on it"),
-            ("dualdob identify gimbal_sweep.h5 --platform gimbal_platform.toml -o gimbal_model.json",
-             "Identify: where the chain stops in this version (the paper's Ga form cannot describe a two-mass plant)"),
         ]:
             out.append(run(d, cmd, title))
 
