@@ -110,7 +110,9 @@ def main() -> None:
         shutil.copy(real / "daisy_robot_arm" / "robot_arm.dat", d)
         out.append("### A. A rig with a model and no controllers yet: the DaISy flexible robot arm\n")
         out.append(run(d, "dualdob identify robot_arm.dat --fs 100 --excitation multisine --period 1024 --band-ga 5-7Hz "
-                          "-o arm.json", "Identify Ga~ from the real record (fs assumed 100 Hz, as in the README)"))
+                          "--sampling none -o arm.json",
+                       "Identify Ga~ from the real record (fs assumed 100 Hz, as in the README; its input is a measured "
+                       "torque, not a held command, so no hold: --sampling none)"))
         out.append(run(d, "dualdob platform init --from arm.json --fast-hz 1kHz --ccd-hz 50 --ccd-latency-frames 1 "
                           "--design-loops -o arm.toml", "Write the platform, designing Ca, Cv, Cp"))
         out.append(run(d, "dualdob platform check arm.toml", "Check it"))
