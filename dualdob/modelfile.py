@@ -40,6 +40,7 @@ from .atomic import write_json_atomic
 from .errors import ModelFileError
 from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
+from .platform import controllers_hash
 from .sweepfile import FRFData
 
 __all__ = ["MODEL_SCHEMA", "MODEL_VERSION", "Param", "FittedModel", "ModelFile", "load_model", "write_model",
@@ -143,8 +144,6 @@ def platform_stamp(platform: Any) -> dict[str, str]:
     >>> sorted(platform_stamp(load_platform()))
     ['controllers_hash', 'file', 'name']
     """
-    from .platform import controllers_hash
-
     return {"name": str(platform.name), "controllers_hash": controllers_hash(platform), "file": str(platform.source)}
 
 

@@ -11,6 +11,8 @@ of the velocity controller, DESIGN.md §3).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import sys
 from dataclasses import dataclass, field, replace
@@ -237,9 +239,6 @@ def controllers_hash(platform: Platform) -> str:
     >>> controllers_hash(load_platform()) == controllers_hash(load_platform())
     True
     """
-    import hashlib
-    import json
-
     doc = {}
     for name in ("Ca", "Cv", "Cp"):
         g = getattr(platform, name).normalized()

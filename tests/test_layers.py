@@ -56,11 +56,8 @@ APP_EDGES = {("dualdob.fleet", "dualdob.app")}
 NOT_YET_HOISTED = {
     # modules whose function-level imports are not hoisted yet (nor declared deferred); the rule
     # holds everywhere else, and a module leaves this set when its imports are sorted out
-    "dualdob/cli/cmd_tune.py", "dualdob/cli/cmd_identify.py", "dualdob/app/report.py", "dualdob/app/api.py",
-    "dualdob/fleet/summary.py", "dualdob/tuning/problem.py", "dualdob/tuning/optimize.py", "dualdob/designfile.py",
-    "dualdob/app/plan.py", "dualdob/app/platforminit.py", "dualdob/fleet/runner.py", "dualdob/loops/loopdesign.py",
-    "dualdob/modelfile.py", "dualdob/platform.py", "dualdob/sim/experiments.py", "dualdob/sysid/frf.py",
-    "dualdob/sysid/sources.py", "dualdob/sysid/structfit.py", "dualdob/sysid/structures.py", "dualdob/tuning/designio.py",
+    "dualdob/cli/cmd_identify.py", "dualdob/app/plan.py", "dualdob/app/platforminit.py", "dualdob/fleet/runner.py",
+    "dualdob/loops/loopdesign.py", "dualdob/sim/experiments.py",
 }
 
 

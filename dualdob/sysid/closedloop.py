@@ -14,7 +14,7 @@ This is an instrumental-variable estimate with the reference as instrument: its 
 
     ``var(G) = [sum_s |v_s|^2 / (S - 1)] sum_s |R_s|^2 / |sum_s conj(R_s) U_s|^2``
 
-(times :data:`~dualdob.sysid.frf.H1_OVERLAP_FACTOR` for overlapped Hann segments). Lines where
+(times :data:`~dualdob.sysid.frfrecord.H1_OVERLAP_FACTOR` for overlapped Hann segments). Lines where
 the reference carries no power, or explains little of ``u`` (coherence of ``r`` and ``u`` below
 ``coherence_min``), are excluded with the reason.
 
@@ -35,7 +35,7 @@ import numpy as np
 from dualdob.sweepfile import Experiment
 
 from .errors import IdentificationError
-from .frf import H1_OVERLAP_FACTOR, FRFEstimate, default_nperseg, log_thin
+from .frfrecord import H1_OVERLAP_FACTOR, FRFEstimate, default_nperseg, log_thin
 
 __all__ = ["indirect_frf", "check_reference"]
 
@@ -71,7 +71,7 @@ def indirect_frf(e: Experiment, *, nperseg: int | None = None, period_samples: i
     e : Experiment
         Time series with ``reference``.
     nperseg : int, optional
-        Welch segment length [samples] (default :func:`~dualdob.sysid.frf.default_nperseg`).
+        Welch segment length [samples] (default :func:`~dualdob.sysid.frfrecord.default_nperseg`).
     period_samples : int, optional
         Period of a periodic reference: snapshots are whole periods, unwindowed.
     coherence_min : float

@@ -45,58 +45,18 @@ than 1 % of its amplitude (a quantised but unclipped sine does not).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from dualdob.sweepfile import Experiment, FRFData
+from dualdob.sweepfile import Experiment
 
-from .distortion import DistortionLines, distortion_lines
+from .closedloop import indirect_frf
+from .distortion import distortion_lines
 from .errors import IdentificationError
+from .frfrecord import H1_OVERLAP_FACTOR, FRFEstimate, default_nperseg, log_thin
 
+# the record and the shared primitives are re-exported: this is where callers of estimate_frf find them
 __all__ = ["FRFEstimate", "estimate_frf", "rails", "H1_OVERLAP_FACTOR", "default_nperseg", "log_thin"]
-
-H1_OVERLAP_FACTOR = 1.056
-
-
-@dataclass(frozen=True)
-class FRFEstimate:
-    """An FRF estimate.
-
-    Attributes
-    ----------
-    experiment : str
-    method : str
-        ``"stepped-sine"``, ``"h1"``, ``"periodic"``, ``"indirect"`` (closed loop), ``"mimo"`` (a
-        channel of :mod:`dualdob.sysid.mimo`) or ``"file"`` (taken from the file's FRF group).
-    freq_hz, H, variance, coherence : ndarray
-        Lines kept [Hz]; response; variance of ``H`` (``E|H - E H|^2``, None if unknown);
-        coherence (None for stepped sine).
-    n_averages : ndarray or None
-        Blocks (stepped sine) or segments (H1) averaged per line.
-    excluded : tuple of dict
-        ``{"freq_hz": f, "reason": text}``.
-    notes : tuple of str
-    distortion : DistortionLines or None
-        Periodic estimates over >= 2 periods with empty bins inside the band: the levels there
-        (:mod:`dualdob.sysid.distortion`).
-    """
-
-    experiment: str
-    method: str
-    freq_hz: np.ndarray
-    H: np.ndarray
-    variance: np.ndarray | None
-    coherence: np.ndarray | None
-    n_averages: np.ndarray | None = None
-    excluded: tuple[dict[str, Any], ...] = ()
-    notes: tuple[str, ...] = field(default_factory=tuple)
-    distortion: DistortionLines | None = None
-
-    def to_frfdata(self) -> FRFData:
-        """The kept lines as :class:`~dualdob.sweepfile.FRFData`."""
-        return FRFData(self.freq_hz, self.H, self.coherence, self.variance)
 
 
 def rails(x: np.ndarray, clip_run: int = 3) -> tuple[float | None, float | None]:
@@ -113,25 +73,6 @@ def rails(x: np.ndarray, clip_run: int = 3) -> tuple[float | None, float | None]
         runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
         out.append(v if runs.max() >= clip_run else None)
     return out[0], out[1]
-
-
-def default_nperseg(n_samples: int) -> int:
-    """Welch segment length [samples] for a record of ``n_samples``: the largest power of 2 <= N/8
-    (at least 15 half-overlapped segments), between 16 and 65536.
-
-    Examples
-    --------
-    >>> default_nperseg(100_000)
-    8192
-    """
-    return min(1 << max(4, int(math.floor(math.log2(max(n_samples // 8, 16))))), 1 << 16)
-
-
-def log_thin(freq_hz: np.ndarray, max_lines: int) -> np.ndarray:
-    """Indices of at most ``max_lines`` of the increasing ``freq_hz``, nearest to log-spaced targets."""
-    f = np.asarray(freq_hz, float)
-    targets = np.geomspace(f[0], f[-1], max_lines)
-    return np.unique(np.searchsorted(f, targets).clip(0, f.size - 1))
 
 
 def _sine_fit(x: np.ndarray, n0: int, w_per_sample: float) -> tuple[complex, float]:
@@ -429,8 +370,6 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
             raise IdentificationError(f"{e.name}: stepped-sine data without step_freq/step_start/step_stop")
         return _stepped_sine(e, max_blocks, clip_run, detect_clipping)
     if e.reference is not None:
-        from .closedloop import indirect_frf  # closedloop builds on this module's records
-
         return indirect_frf(e, nperseg=nperseg, period_samples=period_samples, coherence_min=coherence_min,
                             min_input_db=min_input_db, max_lines=max_lines)
     bins = None

@@ -3,7 +3,7 @@
 An ``n x n`` system (``n`` actuators, ``n`` sensors) is excited in one or more experiments, each
 recording all ``n`` inputs and ``n`` outputs. Every record is cut into snapshots (whole periods
 of a periodic excitation, unwindowed; otherwise Hann segments of
-:func:`~dualdob.sysid.frf.default_nperseg` samples with 50 % overlap), each giving per line the
+:func:`~dualdob.sysid.frfrecord.default_nperseg` samples with 50 % overlap), each giving per line the
 input vector ``u_s`` and the output vector ``y_s`` (DFT coefficients). Stacking the snapshots
 of every experiment as columns of ``U`` (``n x S``) and ``Y``, the least-squares estimate per line
 is
@@ -18,7 +18,7 @@ naming the line and the number.
 
 Variance: the snapshots satisfy ``y_s = H u_s + e_s``, a linear regression per output row, so
 ``var(H_ij) = sigma_i^2 [(U U^H)^-1]_jj`` with ``sigma_i^2 = sum_s |e_is|^2 / (S - n)`` (times
-:data:`~dualdob.sysid.frf.H1_OVERLAP_FACTOR` for overlapped Hann segments, whose noise is
+:data:`~dualdob.sysid.frfrecord.H1_OVERLAP_FACTOR` for overlapped Hann segments, whose noise is
 correlated). With ``S = n`` nothing is left to estimate the noise from: the variance is unknown.
 
 Examples
@@ -40,7 +40,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import IdentificationError
-from .frf import H1_OVERLAP_FACTOR, FRFEstimate, default_nperseg, log_thin
+from .frfrecord import H1_OVERLAP_FACTOR, FRFEstimate, default_nperseg, log_thin
 
 __all__ = ["MimoRecord", "MimoFRF", "mimo_frf", "mimo_channel", "COND_MAX"]
 
@@ -117,7 +117,7 @@ def mimo_frf(records: Sequence[MimoRecord], *, period_samples: int | None = None
     period_samples : int, optional
         Period of a periodic excitation [samples]: snapshots are whole periods.
     nperseg : int, optional
-        Welch segment length otherwise (default :func:`~dualdob.sysid.frf.default_nperseg` of
+        Welch segment length otherwise (default :func:`~dualdob.sysid.frfrecord.default_nperseg` of
         the shortest record).
     min_input_db : float
         Lines whose summed input power is more than this below its peak [dB] are not excited.

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -28,13 +28,11 @@ from dualdob.errors import DualdobInputError, SpecificationError, SweepFileError
 from dualdob.sniff import expect, sniff
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
 
-from .matfile import DEFAULT_VARS, describe_mat, mat_experiment
-from .readers import read_csv_timeseries, read_frf_text
+from .matfile import DEFAULT_VARS, describe_mat, mat_experiment, read_mat_variables
+from .mimo import MimoRecord
+from .readers import read_csv_timeseries, read_frf_text, table_column
 from .texttable import read_table
 from .uff import describe_uff, uff_experiment
-
-if TYPE_CHECKING:
-    from .mimo import MimoRecord
 
 __all__ = ["InputOptions", "Source", "read_input", "read_mimo_record", "describe_input", "IDENTIFY_KINDS"]
 
@@ -139,23 +137,14 @@ def read_mimo_record(path: str, opt: InputOptions, input_cols: Sequence[int | st
     DualdobInputError
         Another kind of file, a missing column or variable, no sample rate.
     """
-    from dualdob.errors import SpecificationError
-    from dualdob.sniff import expect
-
-    from .mimo import MimoRecord
-
     k = expect(path, {"table", "mat5", "mat73"}, "identify --mimo").kind
     if k == "table":
-        from .readers import read_table, table_column
-
         if opt.fs_hz is None:
             raise SpecificationError(f"{path}: --mimo with a text table needs --fs (a text file carries no sample rate)")
         t = read_table(path, min_columns=2)
         u = np.column_stack([table_column(t, c, "--input-col") for c in input_cols])
         y = np.column_stack([table_column(t, c, "--output-col") for c in output_cols])
         return MimoRecord(float(opt.fs_hz), u, y, path)
-    from .matfile import DEFAULT_VARS, read_mat_variables
-
     v = read_mat_variables(path)
     names = {**DEFAULT_VARS, **dict(opt.var)}
 

@@ -22,7 +22,7 @@ import numpy as np
 from dualdob.modelfile import FittedModel
 
 from .errors import IdentificationError, warn_user
-from .fit import clean_json, fit_quality, frf_used, make_param, select_lines
+from .fit import clean_json, fit_quality, frf_used, make_param, select_lines, velocity_to_position
 from .structures import (
     Structure,
     bounds,
@@ -102,8 +102,6 @@ def fit_structure(frf: Any, st: Structure, *, band_hz: tuple[float, float] | Non
     >>> round(m.params["wz1"].value / (2 * np.pi), 6), round(m.params["wp1"].value / (2 * np.pi), 6)
     (20.0, 35.0)
     """
-    from .fit import velocity_to_position
-
     src = velocity_to_position(frf) if from_velocity else frf
     L = select_lines(src, band_hz, what=what, min_lines=min_lines)
     f = L.freq_hz

@@ -51,6 +51,7 @@ from dualdob.discretize import zoh_frequency_response
 from dualdob.lti import Rational
 
 from .errors import IdentificationError
+from .fit import sk_fit
 
 __all__ = ["Structure", "parse_structure", "structure_names", "structure_form", "rational_from_params",
            "response", "jacobian", "derivative_rationals", "start_points", "bounds", "pair_from_quadratic",
@@ -349,8 +350,6 @@ def mode_frequencies(st: Structure, p: np.ndarray) -> dict[str, float]:
 def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) -> list[np.ndarray]:
     """Starts for the weighted fit: a Sanathanan–Koerner fit of the same orders factored into the
     structure's parameters, and (``modes``) one from the peaks and dips of ``|H|``."""
-    from .fit import sk_fit
-
     s_ref = w / st.w_ref if st.kind == "rational" else w
     starts: list[np.ndarray] = []
     if st.kind == "rational":
@@ -383,8 +382,6 @@ def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) ->
 
 def _modes_from_sk(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: list[int],
                    npo: int) -> np.ndarray | None:
-    from .fit import sk_fit
-
     try:
         wr = float(np.sqrt(w[0] * w[-1]))
         b, a = sk_fit(w / wr, H, sd, num_pows, list(range(1, npo + 1)))

@@ -9,7 +9,9 @@ platform's CCD latency model plus the fitted dead time of ``Gp`` (if any).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -18,12 +20,12 @@ from dualdob import __version__
 from dualdob.constraints import label_of, labelled
 from dualdob.designdoc import DesignRecord
 from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
-from dualdob.errors import ModelFileError
+from dualdob.errors import DualdobWarning, ModelFileError
 from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.noise import noise_budget
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, platform_stamp
-from dualdob.platform import Platform
+from dualdob.platform import Platform, controllers_hash, reference_platform_path
 from dualdob.sweepfile import FRFData
 
 from .families import ga_form_params
@@ -180,11 +182,6 @@ def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: 
     ModelFileError
         Naming both platforms and the fix.
     """
-    import warnings
-
-    from dualdob.errors import DualdobWarning
-    from dualdob.platform import controllers_hash
-
     src = mf.path or "model"
     if mf.platform is None:
         if warn_unrecorded:
@@ -196,10 +193,6 @@ def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: 
     if mf.platform.get("controllers_hash") != here:
         theirs = f"--platform {mf.platform.get('file')}" if mf.platform.get("file") else "--platform with its platform file"
         try:
-            from pathlib import Path
-
-            from dualdob.platform import reference_platform_path
-
             if mf.platform.get("file") and Path(mf.platform["file"]).resolve() == reference_platform_path().resolve():
                 theirs = "no --platform (the bundled reference platform)"
         except OSError:
