@@ -53,12 +53,7 @@ APP_EDGES = {("dualdob.fleet", "dualdob.app")}
 
 #: Modules under rework by their owners, who hoist their imports with the same rule; each leaves
 #: this set when its rework lands (the test fails on any other module's undeclared import).
-NOT_YET_HOISTED = {
-    # modules whose function-level imports are not hoisted yet (nor declared deferred); the rule
-    # holds everywhere else, and a module leaves this set when its imports are sorted out
-    "dualdob/cli/cmd_identify.py", "dualdob/app/plan.py", "dualdob/app/platforminit.py", "dualdob/fleet/runner.py",
-    "dualdob/loops/loopdesign.py", "dualdob/sim/experiments.py",
-}
+NOT_YET_HOISTED: set[str] = set()
 
 
 def package_of(module: str) -> str:

@@ -30,6 +30,8 @@ from dualdob.errors import SpecificationError
 from dualdob.excite.design import Excitation
 from dualdob.excite.noise import line_variance
 from dualdob.modelfile import ModelFile
+from dualdob.sysid.fit import crb_ga
+from dualdob.sysid.forms import GA_PARAMS, ga_jacobian
 
 __all__ = ["ParameterPrediction", "ExperimentPlan", "plan_experiment", "d_optimal_weights"]
 
@@ -126,9 +128,6 @@ def plan_experiment(e: Excitation, model: ModelFile, psd: Callable[[np.ndarray],
     SpecificationError
         No ``Ga`` in the model, an unknown target, no design line in the band, a chirp.
     """
-    from dualdob.sysid.fit import crb_ga
-    from dualdob.sysid.forms import GA_PARAMS
-
     if experiment != "acceleration":
         raise SpecificationError(f"--plan: planning the {experiment} experiment is not supported yet; plan the "
                                  "acceleration experiment (--experiment acceleration)")
@@ -187,8 +186,6 @@ def d_optimal_weights(model: ModelFile, freq_hz: np.ndarray, psd: Callable[[np.n
     >>> bool(abs(w.sum() - 1) < 1e-12), int((w > 0).sum()) <= 10
     (True, True)
     """
-    from dualdob.sysid.forms import GA_PARAMS, ga_jacobian
-
     if model.Ga is None:
         raise SpecificationError("--shape-rule d-optimal: the model holds no Ga fit; identify the acceleration "
                                  "experiment first")

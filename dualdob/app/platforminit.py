@@ -9,7 +9,7 @@ the reference platform's, marked DEFAULT in the file.
 The plant in the written file is the model (``plant.Ga = model.Ga = Ga~``): the tools know
 nothing better about the rig than its identified model. Without an identified ``Gp~``, the file's
 ``Gp~`` is derived from ``Ga~`` and the controllers, ``Gp~ = (1/s) w/v`` with the velocity object
-``w/v`` of :func:`dualdob.sysid.synthetic.velocity_object`.
+``w/v`` of :func:`dualdob.velocity.velocity_object`.
 """
 
 from __future__ import annotations
@@ -19,10 +19,18 @@ from dataclasses import dataclass, field, replace
 from typing import Mapping
 
 from dualdob.errors import PlatformFileError, SpecificationError
-from dualdob.loops.loopdesign import LoopDesign, LoopSummary, check_crossovers, design_loops, loop_summary
+from dualdob.loops.loopdesign import (
+    LoopDesign,
+    LoopSummary,
+    check_crossovers,
+    default_crossovers_hz,
+    design_loops,
+    loop_summary,
+)
 from dualdob.lti import Rational
 from dualdob.platform import Actuator, Platform, check_block, check_rates, load_platform
 from dualdob.platformtoml import NOISE_UNITS, PlatformNotes, format_rational, platform_toml
+from dualdob.velocity import velocity_object
 
 __all__ = ["InitRequest", "InitResult", "build_platform"]
 
@@ -99,8 +107,6 @@ class InitResult:
 
 
 def _derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
-    from dualdob.sysid.synthetic import velocity_object
-
     return velocity_object(Ga, Ca, Cv) * Rational([1.0], [1.0, 0.0])
 
 
@@ -173,8 +179,6 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
     block_notes: dict[str, str] = {}
     design = None
     if req.design:
-        from dualdob.loops.loopdesign import default_crossovers_hz
-
         targets = {**default_crossovers_hz(rates.fast_hz, rates.ccd_hz), **dict(req.crossovers_hz)}
         check_crossovers(targets, rates.fast_hz, rates.ccd_hz, base.delay_s)
         design = design_loops(base, targets, gm_db=gm_db, pm_deg=pm_deg)

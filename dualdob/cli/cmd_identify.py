@@ -9,8 +9,20 @@ from typing import Any
 import click
 import numpy as np
 
-from dualdob.errors import SpecificationError
-from dualdob.modelfile import platform_stamp
+from dualdob.errors import SpecificationError, collect_warnings
+from dualdob.modelfile import MODEL_SCHEMA, platform_stamp, write_model
+from dualdob.platform import load_platform
+from dualdob.sweepfile import Experiment, SweepFile, read_sweep
+from dualdob.sysid import identify
+from dualdob.sysid.frf import estimate_frf
+from dualdob.sysid.gaform import fit_ga_form
+from dualdob.sysid.gpform import GP_FORMS, fit_gp_form
+from dualdob.sysid.merge import merge_frfs, merge_report
+from dualdob.sysid.mimo import mimo_channel, mimo_frf
+from dualdob.sysid.plot import plot_fit
+from dualdob.sysid.sources import describe_input, read_input, read_mimo_record
+from dualdob.sysid.structures import parse_structure
+from dualdob.sysid.validate import validate
 
 from .identify_options import IdentifyOptions, parse_options
 from .options import echo_json, json_option, platform_option
@@ -117,31 +129,22 @@ def command(input_paths: tuple[str, ...], **kw: Any) -> None:
       dualdob identify rig.csv --fs 5000 --lines-from ms.h5      (ms.h5 from dualdob excite -o ms)
     """
     if kw["list_only"]:
-        from dualdob.sysid.sources import describe_input
-
         for p in input_paths:
             for line in describe_input(p):
                 click.echo(line)
         return
     o = parse_options(input_paths, kw)
-    from dualdob.platform import load_platform
-
     platform = load_platform(o.platform_path)
     fitkw = o.fit.identify_kwargs(platform)
     if o.output is not None:
         fitkw["outputs"] = {o.read.experiment: o.output}
     val_src = None
     if o.validate_path:
-        from dualdob.sysid.sources import read_input
-
         val_src = read_input(o.validate_path, replace(o.read, steps=o.validate_steps or o.steps[0]))
     fitkw.update(_structure_options(kw["ga_form"], kw["gp_form"], o.platform_path, val_src,
                                     {k: fitkw[k] for k in ("coherence_min", "period_samples")}))
     res, diag = _identified(o, fitkw)
     if val_src is not None:
-        from dualdob.sysid.frf import estimate_frf
-        from dualdob.sysid.validate import validate
-
         kw = {k: fitkw[k] for k in ("coherence_min", "period_samples")}
         vfrf = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
         diag["validation"] = validate(res.model, val_src.sweep, vfrf, source=str(o.validate_path))
@@ -152,9 +155,6 @@ def command(input_paths: tuple[str, ...], **kw: Any) -> None:
 
 def _identified(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     """Read the INPUTs and identify: one record, several merged, or a MIMO channel."""
-    from dualdob.sysid import identify
-    from dualdob.sysid.sources import read_input
-
     if o.mimo is not None:
         return _mimo(o, fitkw)
     sources = [read_input(p, replace(o.read, steps=st)) for p, st in zip(o.input_paths, o.steps)]
@@ -171,11 +171,6 @@ def _identified(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[st
 
 def _mimo(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     """``--mimo``: ``H = Y U^-1`` per line over the INPUTs, then the chosen channel is identified."""
-    from dualdob.sweepfile import Experiment, SweepFile
-    from dualdob.sysid import identify
-    from dualdob.sysid.mimo import mimo_channel, mimo_frf
-    from dualdob.sysid.sources import read_mimo_record
-
     m = o.mimo
     assert m is not None
     recs = [read_mimo_record(p, o.read, m.input_cols, m.output_cols) for p in o.input_paths]
@@ -191,15 +186,10 @@ def _mimo(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[str, Any
 
 def _write(o: IdentifyOptions, res: Any, model: Any, diag: dict[str, Any], platform_name: str) -> None:
     """model.json, the plot, and the text or JSON summary."""
-    from dualdob.modelfile import write_model
-
     if o.dest.plot_path:
-        from dualdob.sysid.plot import plot_fit
-
         plot_fit(o.dest.plot_path, res)
     write_model(o.dest.output, model)
     if o.dest.as_json:
-        from dualdob.modelfile import MODEL_SCHEMA
         doc = {"schema": MODEL_SCHEMA, "output": o.dest.output, "warnings": res.warnings}
         for n in ("Ga", "Gp"):
             m = getattr(model, n)
@@ -216,8 +206,6 @@ def _write(o: IdentifyOptions, res: Any, model: Any, diag: dict[str, Any], platf
 
 def _with_design_lines(source: Any, skeleton_path: str) -> Any:
     """``source`` with the period and excited bins of the skeleton's experiment of the same name."""
-    from dualdob.sweepfile import read_sweep
-
     sk = read_sweep(skeleton_path)
     exps = {}
     for name, e in source.sweep.experiments.items():
@@ -236,38 +224,24 @@ def _structure_options(ga_form: str, gp_form: str, platform_path: str | None, va
                        kw: dict[str, Any]) -> dict[str, Any]:
     """identify's structure options: the forms checked, the validation FRFs for ``auto``, and whether
     a Gp~ may be derived without velocity data (only from a platform file the user named)."""
-    from dualdob.sysid.gpform import GP_FORMS
-    from dualdob.sysid.structures import parse_structure
-
     if ga_form not in ("paper", "auto"):
         parse_structure(ga_form, option="--ga-form")
     if gp_form not in GP_FORMS:
         parse_structure(gp_form, option="--gp-form")
     out: dict[str, Any] = {"ga_form": ga_form, "derive_gp": platform_path is not None}
     if val_src is not None and "auto" in (ga_form, gp_form):
-        from dualdob.sysid.frf import estimate_frf
-
         out["validation_frfs"] = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}
     return out
 
 
 def _quiet(fit: Any, *args: Any, **kw: Any) -> Any:
     """A fit whose warnings are not wanted (the per-experiment fits behind --merge's variances)."""
-    from dualdob.errors import collect_warnings
-
     with collect_warnings():
         return fit(*args, **kw)
 
 
 def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     """Identify on the pooled FRFs of every source (:mod:`dualdob.sysid.merge`)."""
-    from dualdob.sweepfile import SweepFile
-    from dualdob.sysid import identify
-    from dualdob.sysid.frf import estimate_frf
-    from dualdob.sysid.gaform import fit_ga_form
-    from dualdob.sysid.gpform import fit_gp_form
-    from dualdob.sysid.merge import merge_frfs, merge_report
-
     kw = {k: fitkw[k] for k in ("coherence_min", "period_samples")}
     per: dict[str, list[tuple[str, Any]]] = {}
     for s in sources:

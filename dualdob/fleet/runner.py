@@ -21,6 +21,7 @@ Dask is imported here only, inside the functions, so no other command pays for i
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import hashlib
 import json
@@ -224,8 +225,8 @@ def probe_handshake(address: str, timeout_s: float) -> None:
     ...     print("no Dask scheduler answered within 0.5 s" in str(exc))
     True
     """
+    # deferred: asyncio (about 15 ms) serves only this probe, and `dualdob --help` imports this module
     import asyncio
-    import concurrent.futures
 
     from distributed.comm import connect as comm_connect
     from distributed.comm import get_address_host_port, parse_address

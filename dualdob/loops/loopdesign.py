@@ -45,6 +45,7 @@ import scipy.optimize
 from dualdob.errors import SpecificationError
 from dualdob.lti import Rational
 from dualdob.platform import Platform
+from dualdob.sim import multirate_stability
 
 from .algebra import LoopBlocks, frequency_grid, hz_to_rad
 from .diskmargin import BREAK_POINTS, DiskMargins, alpha_for_margins, disk_margins
@@ -173,8 +174,6 @@ def loop_summary(platform: Platform, *, n_grid: int = 4000) -> LoopSummary:
     >>> s.stable, round(s.margins["v"].phase_margin_deg)
     (True, 44)
     """
-    from dualdob.sim import multirate_stability
-
     blocks = LoopBlocks.from_platform(platform, None)
     # the grid of loops.analysis.dense_grid_hz (0.01 Hz to the fast Nyquist frequency), built
     # here because that module imports python-control, a second of start-up this needs nowhere
