@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -29,10 +29,12 @@ from dualdob.sniff import expect, sniff
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
 
 from .matfile import DEFAULT_VARS, describe_mat, mat_experiment, read_mat_variables
-from .mimo import MimoRecord
 from .readers import read_csv_timeseries, read_frf_text, table_column
 from .texttable import read_table
 from .uff import describe_uff, uff_experiment
+
+if TYPE_CHECKING:
+    from .mimo import MimoRecord
 
 __all__ = ["InputOptions", "Source", "read_input", "read_mimo_record", "describe_input", "IDENTIFY_KINDS"]
 
@@ -137,6 +139,9 @@ def read_mimo_record(path: str, opt: InputOptions, input_cols: Sequence[int | st
     DualdobInputError
         Another kind of file, a missing column or variable, no sample rate.
     """
+    # deferred: `dualdob --help` loads this module (through cli.identify_options); the MIMO records serve only --mimo
+    from .mimo import MimoRecord
+
     k = expect(path, {"table", "mat5", "mat73"}, "identify --mimo").kind
     if k == "table":
         if opt.fs_hz is None:
