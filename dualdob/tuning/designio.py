@@ -11,7 +11,9 @@ platform's CCD latency model plus the fitted dead time of ``Gp`` (if any). A mod
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -20,12 +22,12 @@ from dualdob import __version__
 from dualdob.constraints import label_of, labelled
 from dualdob.designdoc import DesignRecord
 from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
-from dualdob.errors import ModelFileError
+from dualdob.errors import DualdobWarning, ModelFileError
 from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.noise import noise_budget
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, platform_stamp
-from dualdob.platform import Platform
+from dualdob.platform import Platform, controllers_hash, reference_platform_path
 from dualdob.sweepfile import FRFData
 from dualdob.velocity import DERIVED_GP_FORM, derived_gp
 
@@ -194,11 +196,6 @@ def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: 
     ModelFileError
         Naming both platforms and the fix.
     """
-    import warnings
-
-    from dualdob.errors import DualdobWarning
-    from dualdob.platform import controllers_hash
-
     src = mf.path or "model"
     if mf.platform is None:
         if warn_unrecorded:
@@ -210,10 +207,6 @@ def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: 
     if mf.platform.get("controllers_hash") != here:
         theirs = f"--platform {mf.platform.get('file')}" if mf.platform.get("file") else "--platform with its platform file"
         try:
-            from pathlib import Path
-
-            from dualdob.platform import reference_platform_path
-
             if mf.platform.get("file") and Path(mf.platform["file"]).resolve() == reference_platform_path().resolve():
                 theirs = "no --platform (the bundled reference platform)"
         except OSError:
@@ -257,9 +250,6 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
                     paper: dict[str, Any] | None = None) -> DesignRecord:
     """The ``design.json`` record (schema ``dualdob.design`` v1) of a :class:`TuneResult`
     (``.to_json()`` is the file's object)."""
-    # deferred: the goal fields need the disk margins (scipy.optimize), and `dualdob --help` imports cmd_tune,
-    # which imports this package
-
     fam = result.family
     phys = fam.physical(result.theta, result.x, result.y)
     d = result.design
