@@ -12,7 +12,7 @@ its choice, the figures of every structure tried and the reason in ``quality["fo
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -112,6 +112,45 @@ def adequate(m: FittedModel) -> bool:
     q = m.quality
     return consistent_with_noise(float(q["chi2"]), int(q["dof"]), bool(q.get("variance_known", True)))
 
+def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedModel], name: str,
+                     validation: FRFData | None) -> FittedModel:
+    """``auto``: fit the candidate structures in order, stop at the first accepted one that is
+    within the noise (without a validation set), and keep the one :func:`choose` picks, with its
+    record in ``quality["form_choice"]``; only the chosen fit's warnings are raised.
+
+    Raises
+    ------
+    IdentificationError
+        No candidate could be fitted.
+    """
+    fits: list[tuple[str, FittedModel, Acceptance]] = []
+    held: list[list[str]] = []
+    errors: list[str] = []
+    stopped = False
+    for spec in candidates:
+        try:
+            with collect_warnings() as got:
+                m, a = accept(fit_one(spec), name)
+        except IdentificationError as exc:
+            errors.append(f"{spec}: {exc}")
+            continue
+        fits.append((spec, m, a))
+        held.append(list(got))
+        if a.accepted and adequate(m) and validation is None:
+            stopped = True
+            break
+    if not fits:
+        raise IdentificationError(f"{name} fit (--{name.lower()}-form auto): no structure could be fitted: "
+                                  + "; ".join(errors))
+    k, choice = choose(fits, validation, name, stopped)
+    if errors:
+        choice["not_fitted"] = errors
+    for msg in held[k]:
+        warn_user(msg)
+    m = fits[k][1]
+    return replace(m, quality=clean_json({**dict(m.quality), "form_choice": choice}))
+
+
 
 def fit_ga_form(frf: Any, *, form: str = "paper", validation: FRFData | None = None,
                 candidates: Sequence[str] = AUTO_CANDIDATES, **kw: Any) -> FittedModel:
@@ -147,31 +186,7 @@ def fit_ga_form(frf: Any, *, form: str = "paper", validation: FRFData | None = N
             parse_structure(form)
         m, _ = accept(_fit_one(frf, form, kw), "Ga")
         return m
-    fits: list[tuple[str, FittedModel, Acceptance]] = []
-    held: list[list[str]] = []
-    errors: list[str] = []
-    stopped = False
-    for spec in candidates:
-        try:
-            with collect_warnings() as got:
-                m, a = accept(_fit_one(frf, spec, kw), "Ga")
-        except IdentificationError as exc:
-            errors.append(f"{spec}: {exc}")
-            continue
-        fits.append((spec, m, a))
-        held.append(list(got))
-        if a.accepted and adequate(m) and validation is None:
-            stopped = True
-            break
-    if not fits:
-        raise IdentificationError("Ga fit (--ga-form auto): no structure could be fitted: " + "; ".join(errors))
-    k, choice = choose(fits, validation, "Ga", stopped)
-    if errors:
-        choice["not_fitted"] = errors
-    for msg in held[k]:
-        warn_user(msg)
-    spec, m, _ = fits[k]
-    return replace(m, quality=clean_json({**dict(m.quality), "form_choice": choice}))
+    return choose_structure(candidates, lambda spec: _fit_one(frf, spec, kw), "Ga", validation)
 
 
 def alternatives_hint(frf: Any, refused: str, name: str, fit_other: Any, candidates: Sequence[str]) -> str:

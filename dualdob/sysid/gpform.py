@@ -32,7 +32,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from dualdob.errors import collect_warnings
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel
 from dualdob.velocity import DERIVED_GP_FORM, derived_gp
@@ -40,7 +39,7 @@ from dualdob.velocity import DERIVED_GP_FORM, derived_gp
 from .errors import IdentificationError, warn_user
 from .fit import clean_json, fit_gp, fit_quality, frf_used, make_param, select_lines, sk_fit, velocity_to_position
 from .forms import gp_jacobian, gp_rational, gp_response
-from .gaform import accept, adequate, choose
+from .gaform import accept, choose_structure
 from .structfit import fit_structure
 from .structures import parse_structure
 from .wls import weighted_fit
@@ -258,38 +257,9 @@ def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Rational, Ration
         return _fit_gp_one(None, "derived", derived, kw)
     if form != "auto":
         return accept(_fit_gp_one(frf, form, derived, kw), "Gp")[0]
-    fits: list[tuple[str, FittedModel, Any]] = []
-    held: list[list[str]] = []
-    errors: list[str] = []
-    stopped = False
-    for spec in candidates:
-        if spec == "derived" and derived is None:
-            continue
-        try:
-            with collect_warnings() as got:
-                m, a = accept(_fit_gp_one(frf, spec, derived, kw), "Gp")
-        except IdentificationError as exc:
-            errors.append(f"{spec}: {exc}")
-            continue
-        fits.append((spec, m, a))
-        held.append(list(got))
-        if a.accepted and adequate(m) and validation is None:
-            stopped = True
-            break
-    if not fits:
-        raise IdentificationError("Gp fit (--gp-form auto): no structure could be fitted: " + "; ".join(errors))
-    k, choice = choose(fits, validation, "Gp", stopped)
-    if errors:
-        choice["not_fitted"] = errors
-    _raise_all(held[k])
-    return _with_quality(fits[k][1], {"form_choice": choice})
-
-
-def _raise_all(messages: list[str]) -> None:
-    for msg in messages:
-        warn_user(msg)
+    usable = [c for c in candidates if c != "derived" or derived is not None]
+    return choose_structure(usable, lambda spec: _fit_gp_one(frf, spec, derived, kw), "Gp", validation)
 
 
 def _with_quality(m: FittedModel, extra: dict[str, Any]) -> FittedModel:
-
     return replace(m, quality=clean_json({**dict(m.quality), **extra}))
