@@ -32,7 +32,7 @@ __all__ = ["JsonRecord", "DesignRecord", "ConstraintValue", "PaperMetrics", "Obj
            "DenseCheck", "ActiveConstraint", "BoundHit", "Optimality", "Stability", "ContinuousCheck",
            "DiskMarginPoint", "DiskMarginSet", "DiskMargins", "WorstInBand", "AccOnly", "CfaOff", "Fallback",
            "FirmwareCheck", "Firmware", "JitterBudget", "JitterPSD", "Jitter", "Inputs", "PredictedRejection",
-           "Compensator", "BREAK_POINTS"]
+           "Compensator", "PromiseCell", "Promise", "BREAK_POINTS"]
 
 
 @dataclass
@@ -379,6 +379,39 @@ class Compensator(JsonRecord):
 
 
 @dataclass
+class PromiseCell(JsonRecord):
+    """One constraint's worst value on one plant set: its value (the row's unit), where [Hz], and whether it holds.
+
+    ``plant`` names the plant set (``model``: the nominal model on the tuning grid; ``dense``: the
+    nominal model on the dense grid; ``measured``: the measured FRF lines of model.json;
+    ``region``: the plants of the model's confidence region). ``share`` is, for a sampled set, the
+    fraction of its plants on which the row holds (None for a single plant).
+    """
+
+    plant: str = ""
+    value: float | None = None
+    freq_hz: float | None = None
+    holds: bool | None = None
+    share: float | None = None
+    n_plants: int | None = None
+
+
+@dataclass
+class Promise(JsonRecord):
+    """One constraint (by id) with its limit and its worst value on every plant set it was checked on."""
+
+    constraint: str = ""
+    label: str | None = None
+    unit: str | None = None
+    limit: float | None = None
+    cells: list[PromiseCell] = field(default_factory=list)
+
+    def on(self, plant: str) -> PromiseCell | None:
+        """The cell of plant set ``plant`` (None: not checked there)."""
+        return next((c for c in self.cells if c.plant == plant), None)
+
+
+@dataclass
 class DesignRecord(JsonRecord):
     """A ``design.json`` document (schema ``dualdob.design`` v1); every section optional."""
 
@@ -406,4 +439,5 @@ class DesignRecord(JsonRecord):
     notch_box_hz: list[float] | None = None
     jitter: Jitter | None = None
     inputs: Inputs | None = None
+    promises: list[Promise] = field(default_factory=list)
     BY_LABEL: ClassVar[tuple[str, ...]] = ("constraints",)
