@@ -29,9 +29,9 @@ from typing import Any, Callable
 import numpy as np
 
 from dualdob.errors import SpecificationError
-from dualdob.gaform import factor_ga
 from dualdob.platform import Platform
 from dualdob.sweepfile import Experiment, SweepFile
+from dualdob.synthetic import plant_truth
 from dualdob.velocity import velocity_object
 
 from .loop import build_loop, noise_sequences, run_setup
@@ -283,14 +283,12 @@ def play_sweep(platform: Platform, skeleton: SweepFile, *, seed: int = 0, noise:
 
 def _truth(platform: Platform, seed: int, noise: bool, excitation: str, amp_a: float, amp_v: float,
            ra: tuple[float, float], rv: tuple[float, float]) -> dict[str, Any]:
-    gv = velocity_object(platform.Ga, platform.Ca, platform.Cv)
     nz = platform.noise
     t: dict[str, Any] = {
         "seed": int(seed),
         "noise": int(bool(noise)),
         "excitation": excitation,
-        "Ga_num": np.asarray(platform.Ga.num, float), "Ga_den": np.asarray(platform.Ga.den, float),
-        "Gv_num": np.asarray(gv.num, float), "Gv_den": np.asarray(gv.den, float),
+        **plant_truth(platform.Ga, velocity_object(platform.Ga, platform.Ca, platform.Cv)),
         "Gv_includes_hold": 0,
         "hold_delay_s": float(platform.hold_delay_s),
         "fast_hz": float(platform.rates.fast_hz),
@@ -306,8 +304,4 @@ def _truth(platform: Platform, seed: int, noise: bool, excitation: str, amp_a: f
         "accel_noise_std_per_sample": float(nz.accel_noise_density * math.sqrt(platform.rates.nyquist_hz)) if noise else 0.0,
         "gyro_noise_std_per_sample": float(nz.gyro_arw * math.sqrt(platform.rates.fast_hz)) if noise else 0.0,
     }
-    try:
-        t.update(factor_ga(platform.Ga, strict=True).as_dict())
-    except ValueError:
-        pass                    # a Ga not of the paper's form has no (Ka, wn, xi, Ta) to record
     return t

@@ -22,9 +22,9 @@ import numpy as np
 import scipy.signal
 
 from dualdob.discretize import discretize_zoh
-from dualdob.gaform import factor_ga
 from dualdob.lti import Rational
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile
+from dualdob.synthetic import plant_truth
 from dualdob.velocity import velocity_object
 
 __all__ = ["stepped_sine", "broadband", "discrete_truth", "synthetic_sweep", "zoh_sos", "zoh_filter"]
@@ -139,7 +139,7 @@ def synthetic_sweep(Ga: Rational, Ca: Rational, Cv: Rational, *, fs_hz: float = 
                     **step_kw: Any) -> SweepFile:
     """A two-experiment stepped-sine sweep file of the plant ``Ga`` and velocity loop ``Ca, Cv``.
 
-    ``/truth`` carries ``Ka, wn, xi, Ta`` (a plant of the paper's form), ``seed`` and ``Ga_num/den``, ``Gv_num/den`` like the simulator's.
+    ``/truth`` is :func:`dualdob.synthetic.plant_truth` (the simulator's too) with ``seed`` and ``generator``.
     """
     ga_f = np.geomspace(0.5, 200, 40) if ga_freqs_hz is None else np.asarray(ga_freqs_hz, float)
     gv_f = np.geomspace(1, 100, 25) if gv_freqs_hz is None else np.asarray(gv_freqs_hz, float)
@@ -147,11 +147,5 @@ def synthetic_sweep(Ga: Rational, Ca: Rational, Cv: Rational, *, fs_hz: float = 
     acc = stepped_sine(Ga, "acceleration", ga_f, fs_hz=fs_hz, noise_sd=accel_noise_sd, seed=seed, method=method, **step_kw)
     vel = stepped_sine(Gv, "velocity", gv_f, fs_hz=fs_hz, amplitude=0.01, noise_sd=gyro_noise_sd, seed=seed + 1,
                        method=method, **step_kw)
-    truth: dict[str, Any] = {}
-    try:
-        truth.update(zip(("Ka", "wn", "xi", "Ta"), (float(x) for x in factor_ga(Ga, strict=True).as_array())))
-    except ValueError:
-        pass                       # a plant of another structure: its num/den are the truth
-    truth = {**truth, "seed": int(seed), "Ga_num": Ga.num, "Ga_den": Ga.den, "Gv_num": Gv.num, "Gv_den": Gv.den,
-             "generator": f"dualdob.sysid.synthetic ({method})"}
+    truth = {**plant_truth(Ga, Gv), "seed": int(seed), "generator": f"dualdob.sysid.synthetic ({method})"}
     return SweepFile(experiments={"acceleration": acc, "velocity": vel}, truth=truth, source="synthetic")

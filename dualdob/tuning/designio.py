@@ -23,12 +23,11 @@ from dualdob.constraints import label_of, labelled
 from dualdob.designdoc import DesignRecord
 from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
 from dualdob.errors import DualdobWarning, ModelFileError
-from dualdob.gaform import ga_rational
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.noise import noise_budget
-from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, platform_stamp
+from dualdob.modelfile import FittedModel, ModelFile, load_model, platform_stamp
 from dualdob.platform import Platform, controllers_hash, reference_platform_path
-from dualdob.sweepfile import FRFData
+from dualdob.synthetic import noisy_frf, paper_ga_model
 from dualdob.velocity import DERIVED_GP_FORM, derived_gp
 
 from .families import ga_form_params
@@ -223,24 +222,16 @@ def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: flo
     """A ``ModelFile`` built from the platform's ``Ga`` (optionally with changed parameters).
 
     The platform's Ga is factored into the paper's form (Ka, wn, xi, Ta); given values
-    replace the factored ones. The "measured" FRF is the true response times
-    ``(1 + noise * (e1 + j e2))`` with seeded standard normal ``e1, e2`` (a relative error of
-    ``noise`` rms per component). ``Gp`` is the platform's ``Gp_model``.
+    replace the factored ones (:func:`dualdob.synthetic.paper_ga_model`). The "measured" FRF is
+    :func:`dualdob.synthetic.noisy_frf` of that ``Ga`` with ``relative_sd=noise``: the true
+    response times ``(1 + noise * (e1 + j e2))``. ``Gp`` is the platform's ``Gp_model``.
     """
     f0 = ga_form_params(platform.Ga)
-    Ka = f0["Ka"] if Ka is None else Ka
-    wn = f0["wn"] if wn is None else wn
-    xi = f0["xi"] if xi is None else xi
-    Ta = f0["Ta"] if Ta is None else Ta
-    ga = ga_rational(Ka, wn, xi, Ta if Ta > 0 else 0.0)
+    given = {"Ka": Ka, "wn": wn, "xi": xi, "Ta": Ta}
+    p = {k: f0[k] if v is None else v for k, v in given.items()}
     fr = frequency_grid(0.5, 400.0, 120) if freqs_hz is None else np.asarray(freqs_hz, float)
-    rng = np.random.default_rng(seed)
-    H0 = ga(2j * np.pi * fr)
-    H = H0 * (1 + noise * (rng.standard_normal(fr.size) + 1j * rng.standard_normal(fr.size)))
-    var = (noise * np.abs(H0)) ** 2 * 2
-    params = {"Ka": Param(Ka, "rad/s^2/V"), "wn": Param(wn, "rad/s"), "xi": Param(xi, "1"), "Ta": Param(Ta, "s")}
-    ga_m = FittedModel(form="Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))", params=params, tf=ga,
-                       frf=FRFData(fr, H, np.ones(fr.size), var))
+    ga_m = paper_ga_model(**p)
+    ga_m = replace(ga_m, frf=noisy_frf(ga_m.tf, fr, relative_sd=noise, seed=seed))
     gp_m = FittedModel(form="1/(s (T1 s + 1)(T2 s + 1))", params={}, tf=platform.Gp_model)
     return ModelFile(Ga=ga_m, Gp=gp_m, source="synthetic", diagnostics={"seed": seed, "noise": noise}, path="synthetic",
                      platform=platform_stamp(platform))
