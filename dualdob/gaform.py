@@ -19,9 +19,11 @@ import numpy as np
 
 from dualdob.lti import Rational
 
-__all__ = ["GA_FORM", "GaForm", "ga_rational", "factor_ga"]
+__all__ = ["GA_FORM", "GA_UNITS", "GaForm", "ga_rational", "factor_ga"]
 
 GA_FORM = "Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))"
+#: Units of the form's parameters.
+GA_UNITS = {"Ka": "rad/s^2/V", "wn": "rad/s", "xi": "1", "Ta": "s"}
 
 #: A pole counts as real when its imaginary part is below this fraction of ``max(1, |p|)``
 #: (the roots of a real cubic come back from ``np.roots`` with imaginary parts of order

@@ -15,19 +15,16 @@ The time series themselves are made where their physics is: the analytic or ZOH 
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
-from dualdob.gaform import GA_FORM, factor_ga, ga_rational
+from dualdob.gaform import GA_FORM, GA_UNITS, factor_ga, ga_rational
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
 
-__all__ = ["GA_UNITS", "noisy_frf", "paper_ga_model", "plant_truth"]
-
-#: Units of the parameters of ``Ga~`` in the paper's form.
-GA_UNITS: Mapping[str, str] = {"Ka": "rad/s^2/V", "wn": "rad/s", "xi": "1", "Ta": "s"}
+__all__ = ["noisy_frf", "paper_ga_model", "plant_truth"]
 
 
 def noisy_frf(g: Rational, freq_hz: np.ndarray, *, relative_sd: float, seed: int = 0) -> FRFData:

@@ -42,7 +42,7 @@ __all__ = ["GA_FORM", "GP_FORM", "GA_PARAMS", "GA_UNITS", "ga_response", "ga_jac
 GA_FORM = gaform.GA_FORM
 GP_FORM = "K exp(-s delay) / (s (T1 s + 1)(T2 s + 1))"
 GA_PARAMS = ("Ka", "wn", "xi", "Ta")
-GA_UNITS = {"Ka": "rad/s^2/V", "wn": "rad/s", "xi": "1", "Ta": "s"}
+GA_UNITS = gaform.GA_UNITS
 
 
 def ga_response(p: np.ndarray, w: np.ndarray, delay_s: float = 0.0) -> np.ndarray:
