@@ -245,7 +245,168 @@ def frf_used(L: FitLines) -> FRFData:
     return FRFData(L.freq_hz, L.H, L.coherence, L.variance if L.variance_known else None)
 
 
+# ------------------------------------------------------------------------------ both fits
+@dataclass(frozen=True)
+class _Lines:
+    """The data a weighted fit works on: lines ``f`` [Hz], ``w`` [rad/s], values ``H``, variance ``v``."""
+
+    f: np.ndarray
+    w: np.ndarray
+    H: np.ndarray
+    v: np.ndarray
+    variance_known: bool
+
+    @property
+    def sd(self) -> np.ndarray:
+        return np.sqrt(self.v)
+
+
+def _lines(L: FitLines, H: np.ndarray | None = None) -> _Lines:
+    return _Lines(L.freq_hz, 2 * np.pi * L.freq_hz, L.H if H is None else H, L.variance, L.variance_known)
+
+
+def _warn_if_scaled(what: str, r: WLSResult, known: bool) -> None:
+    """Say so when the residual exceeds the stated noise and the intervals were widened for it."""
+    if r.scaled and known:
+        warn_user(f"{what}: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
+                  f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
+
+
+def _quality(r: WLSResult, d: _Lines, G: np.ndarray, extra: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``quality`` of a fitted model: the weighted fit's figures, ``extra``, the band and :func:`fit_quality`."""
+    return {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
+            "variance_known": d.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond, **extra,
+            "fit_band_hz": [float(d.f[0]), float(d.f[-1])], **fit_quality(d.f, d.H, G, d.v)}
+
+
 # ------------------------------------------------------------------------------ Ga
+def _ga_model(p: np.ndarray, w: np.ndarray, sampling_hz: float | None) -> np.ndarray:
+    return ga_response(p, w) if sampling_hz is None else ga_response_zoh(p, w, sampling_hz)
+
+
+def _ga_starts(d: _Lines, Ta_fixed: float | None, sampling_hz: float | None) -> list[np.ndarray]:
+    """The starts of the weighted Ga fit: the linear start, and the ones that get past its known stalls."""
+    p0 = _ga_start(d.w, d.H, d.sd, Ta_fixed)
+    starts = [p0]
+    if Ta_fixed is None and p0[3] <= 0:
+        # a linear start at Ta = 0 sits on the bound, where the weighted fit can stall (few
+        # lines, or the hold's phase lag): also start from a corner at half the top line
+        p1 = p0.copy()
+        p1[3] = 1.0 / (2 * np.pi * d.f[-1] / 2)
+        starts.append(p1)
+    if sampling_hz is not None:
+        # through the hold the linear start can take the sign of Ka wrongly, and the sign's box
+        # then pins Ka near 0: start from both signs
+        starts += [np.concatenate([[-q[0]], q[1:]]) for q in list(starts)]
+    return starts
+
+
+def _ga_fit_from(d: _Lines, p0: np.ndarray, Ta_fixed: float | None,
+                 sampling_hz: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
+    """The weighted Ga fit from ``p0``, with ``Ka`` kept on the sign of its start."""
+    free = [0, 1, 2] if Ta_fixed is not None else [0, 1, 2, 3]
+    full0 = p0.copy()
+    lo = np.array([-np.inf, 1e-9, 1e-6, 0.0])[free]
+    hi = np.array([np.inf, np.inf, 50.0, np.inf])[free]
+    if full0[0] < 0:
+        lo[0], hi[0] = -np.inf, 0.0
+    else:
+        lo[0] = 0.0
+
+    last: list[tuple[np.ndarray, np.ndarray]] = []     # the latest (q, model(q)): jac reuses it
+
+    def model(q: np.ndarray) -> np.ndarray:
+        pf = full0.copy()
+        pf[free] = q
+        G = _ga_model(pf, d.w, sampling_hz)
+        last[:] = [(q.copy(), G)]
+        return G
+
+    def jac(q: np.ndarray) -> np.ndarray:
+        pf = full0.copy()
+        pf[free] = q
+        if sampling_hz is None:
+            return ga_jacobian(pf, d.w)[:, free]
+        G = last[0][1] if last and np.array_equal(last[0][0], q) else None
+        return ga_jacobian_zoh(pf, d.w, sampling_hz, free, response=G)
+
+    r = weighted_fit(model, jac, d.H, d.v, full0[free], lower=lo, upper=hi, variance_known=d.variance_known)
+    pf = full0.copy()
+    pf[free] = r.p
+    return pf, r, free
+
+
+def _ga_best_fit(d: _Lines, Ta_fixed: float | None, sampling_hz: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
+    """The fit of least chi2 over :func:`_ga_starts` (stopping at the first that describes the data)."""
+    best = None
+    for q in _ga_starts(d, Ta_fixed, sampling_hz):
+        if best is not None and best[1].chi2 <= GOOD_FIT_CHI2_PER_DOF * best[1].dof:
+            break          # the linear start led to a fit that describes the data: keep it
+        try:
+            # iterates may pass through unstable or repeated poles on their way: that numerical
+            # noise is not the user's business, the chi2 of where each start ends decides
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                warnings.simplefilter("ignore", scipy.signal.BadCoefficients)
+                cand = _ga_fit_from(d, q, Ta_fixed, sampling_hz)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        if not np.isfinite(cand[1].chi2):
+            continue
+        if best is None or cand[1].chi2 < best[1].chi2:
+            best = cand
+    if best is None:
+        raise IdentificationError("Ga fit: the weighted fit failed from every start; check the data's units and band")
+    return best
+
+
+def _ta_refusal(p: np.ndarray, r: WLSResult, f: np.ndarray, max_rel_sd: float, ta_band_ratio: float) -> str | None:
+    """Why a free ``Ta`` is to be fixed at 0 (not identifiable, or its corner far above the band); None to keep it."""
+    sd_ta = math.sqrt(max(r.cov[3, 3], 0.0))
+    if p[3] <= 0 or sd_ta > max_rel_sd * p[3]:
+        return (f"Ta not identifiable from {f[0]:g}-{f[-1]:g} Hz (estimate {p[3]:.3g} +- {sd_ta:.2g} s); "
+                f"fixed at 0 s: measure up to 1/(2 pi Ta) or pass --fix-ta (e.g. --fix-ta 0.35ms)")
+    if 2 * np.pi * f[-1] * p[3] < ta_band_ratio:
+        return (f"Ta fixed at 0 s: the band stops at {f[-1]:g} Hz, far below the corner 1/(2 pi Ta) = "
+                f"{1 / (2 * np.pi * p[3]):.4g} Hz of the estimate {p[3]:.3g} s")
+    return None
+
+
+def _ga_intervals(p: np.ndarray, r: WLSResult, free: list[int], f: np.ndarray, max_rel_sd: float,
+                  notes: dict[str, str]) -> tuple[np.ndarray, dict[str, tuple[float, float]]]:
+    """Standard deviations of the free parameters, after checking the resonance and ``Ka, wn, xi``.
+
+    An unresolved ``xi`` gets a one-sided interval (returned, with a note added to ``notes``).
+
+    Raises
+    ------
+    IdentificationError
+        ``wn`` outside the band, or ``Ka`` / ``wn`` / ``xi`` not identifiable.
+    """
+    wn_hz = p[1] / (2 * np.pi)
+    if not (f[0] <= wn_hz <= f[-1]):
+        raise IdentificationError(f"Ga fit: no resonance inside the band {f[0]:g}-{f[-1]:g} Hz (the fit puts wn at "
+                                  f"{wn_hz:.4g} Hz); data of the velocity experiment (swapped experiments) look "
+                                  "like this; else widen the fit band (identify --band-ga) to include the resonance peak")
+    sds = np.sqrt(np.maximum(np.diag(r.cov), 0.0))
+    one_sided: dict[str, tuple[float, float]] = {}
+    for i, k in enumerate(free):
+        name = GA_PARAMS[k]
+        if name == "Ta" or (np.isfinite(sds[i]) and sds[i] <= max_rel_sd * abs(p[k])):
+            continue
+        if name == "xi" and np.isfinite(sds[i]):
+            hi_b = float(p[k] + Z95 * sds[i])
+            msg = (f"Ga fit: xi not resolved by these lines ({p[k]:.3g} +- {sds[i]:.2g}; the resonance is narrower "
+                   f"than the line spacing near wn); only the bound xi < {hi_b:.3g} (95 %) is supported, ci95 is one-sided")
+            warn_user(msg)
+            notes["xi"] = msg
+            one_sided["xi"] = (0.0, hi_b)
+            continue
+        raise IdentificationError(f"Ga fit: {name} is not identifiable from these lines ({p[k]:.4g} +- {sds[i]:.2g}); "
+                                  "measure more lines around the resonance or lower the noise")
+    return sds, one_sided
+
+
 def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mapping[str, float] | None = None,
            known_delay_s: float = 0.0, sampling_hz: float | None = None, min_lines: int = 8, max_rel_sd: float = 0.5,
            ta_band_ratio: float = 0.05) -> FittedModel:
@@ -285,140 +446,46 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
     ------
     IdentificationError
         Too few lines; no resonance inside the band; ``Ka``/``wn``/``xi`` not identifiable.
+
+    Examples
+    --------
+    >>> from dualdob.gaform import ga_rational
+    >>> from dualdob.synthetic import noisy_frf
+    >>> frf = noisy_frf(ga_rational(2e-3, 41.5, 0.35, 3.5e-4), np.geomspace(1, 300, 30), relative_sd=0.01, seed=1)
+    >>> m = fit_ga(frf)
+    >>> lo, hi = m.params["wn"].ci95                 # the 95 % interval holds the true wn [rad/s]
+    >>> bool(lo < 41.5 < hi), m.params["Ta"].unit
+    (True, 's')
     """
     fixed = dict(fixed or {})
     bad = set(fixed) - {"Ta"}
     if bad:
         raise IdentificationError(f"fit_ga: only Ta may be fixed, not {', '.join(sorted(bad))}")
     L = select_lines(frf, band_hz, what="Ga fit", min_lines=min_lines)
-    f = L.freq_hz
-    w = 2 * np.pi * f
-    H = L.H * np.exp(1j * w * known_delay_s) if known_delay_s else L.H
-    v = L.variance
-    sd = np.sqrt(v)
+    w = 2 * np.pi * L.freq_hz
+    d = _lines(L, L.H * np.exp(1j * w * known_delay_s) if known_delay_s else L.H)
     notes: dict[str, str] = {}
     Ta_fix = fixed.get("Ta")
     if Ta_fix is not None:
         notes["Ta"] = f"fixed at {Ta_fix:g} s by the caller"
-
-    def run(Ta_fixed: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
-        p0 = _ga_start(w, H, sd, Ta_fixed)
-        starts = [p0]
-        if Ta_fixed is None and p0[3] <= 0:
-            # a linear start at Ta = 0 sits on the bound, where the weighted fit can stall (few
-            # lines, or the hold's phase lag): also start from a corner at half the top line
-            p1 = p0.copy()
-            p1[3] = 1.0 / (2 * np.pi * f[-1] / 2)
-            starts.append(p1)
-        if sampling_hz is not None:
-            # through the hold the linear start can take the sign of Ka wrongly, and the sign's box
-            # then pins Ka near 0: start from both signs
-            starts += [np.concatenate([[-q[0]], q[1:]]) for q in list(starts)]
-        best = None
-        for q in starts:
-            if best is not None and best[1].chi2 <= GOOD_FIT_CHI2_PER_DOF * best[1].dof:
-                break          # the linear start led to a fit that describes the data: keep it
-            try:
-                # iterates may pass through unstable or repeated poles on their way: that numerical
-                # noise is not the user's business, the chi2 of where each start ends decides
-                with np.errstate(all="ignore"), warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    warnings.simplefilter("ignore", scipy.signal.BadCoefficients)
-                    cand = run_signed(q, Ta_fixed)
-            except (np.linalg.LinAlgError, ValueError):
-                continue
-            if not np.isfinite(cand[1].chi2):
-                continue
-            if best is None or cand[1].chi2 < best[1].chi2:
-                best = cand
-        if best is None:
-            raise IdentificationError("Ga fit: the weighted fit failed from every start; check the data's units and band")
-        return best
-
-    def run_signed(p0: np.ndarray, Ta_fixed: float | None) -> tuple[np.ndarray, WLSResult, list[int]]:
-        free = [0, 1, 2] if Ta_fixed is not None else [0, 1, 2, 3]
-        full0 = p0.copy()
-        lo = np.array([-np.inf, 1e-9, 1e-6, 0.0])[free]
-        hi = np.array([np.inf, np.inf, 50.0, np.inf])[free]
-        if full0[0] < 0:
-            lo[0], hi[0] = -np.inf, 0.0
-        else:
-            lo[0] = 0.0
-
-        last: list[tuple[np.ndarray, np.ndarray]] = []     # the latest (q, model(q)): jac reuses it
-
-        def model(q: np.ndarray) -> np.ndarray:
-            pf = full0.copy()
-            pf[free] = q
-            G = ga_response(pf, w) if sampling_hz is None else ga_response_zoh(pf, w, sampling_hz)
-            last[:] = [(q.copy(), G)]
-            return G
-
-        def jac(q: np.ndarray) -> np.ndarray:
-            pf = full0.copy()
-            pf[free] = q
-            if sampling_hz is None:
-                return ga_jacobian(pf, w)[:, free]
-            G = last[0][1] if last and np.array_equal(last[0][0], q) else None
-            return ga_jacobian_zoh(pf, w, sampling_hz, free, response=G)
-
-        r = weighted_fit(model, jac, H, v, full0[free], lower=lo, upper=hi, variance_known=L.variance_known)
-        pf = full0.copy()
-        pf[free] = r.p
-        return pf, r, free
-
-    p, r, free = run(Ta_fix)
-    if Ta_fix is None:
-        sd_ta = math.sqrt(max(r.cov[3, 3], 0.0))
-        reason = None
-        if p[3] <= 0 or sd_ta > max_rel_sd * p[3]:
-            reason = (f"Ta not identifiable from {f[0]:g}-{f[-1]:g} Hz (estimate {p[3]:.3g} +- {sd_ta:.2g} s); "
-                      f"fixed at 0 s: measure up to 1/(2 pi Ta) or pass --fix-ta (e.g. --fix-ta 0.35ms)")
-        elif 2 * np.pi * f[-1] * p[3] < ta_band_ratio:
-            reason = (f"Ta fixed at 0 s: the band stops at {f[-1]:g} Hz, far below the corner 1/(2 pi Ta) = "
-                      f"{1 / (2 * np.pi * p[3]):.4g} Hz of the estimate {p[3]:.3g} s")
-        if reason:
-            warn_user(reason)
-            notes["Ta"] = reason
-            p, r, free = run(0.0)
-    # resonance inside the band, and the remaining parameters identified
-    wn_hz = p[1] / (2 * np.pi)
-    if not (f[0] <= wn_hz <= f[-1]):
-        raise IdentificationError(f"Ga fit: no resonance inside the band {f[0]:g}-{f[-1]:g} Hz (the fit puts wn at "
-                                  f"{wn_hz:.4g} Hz); data of the velocity experiment (swapped experiments) look "
-                                  "like this; else widen the fit band (identify --band-ga) to include the resonance peak")
-    sds = np.sqrt(np.maximum(np.diag(r.cov), 0.0))
-    one_sided: dict[str, tuple[float, float]] = {}
-    for i, k in enumerate(free):
-        name = GA_PARAMS[k]
-        if name == "Ta" or (np.isfinite(sds[i]) and sds[i] <= max_rel_sd * abs(p[k])):
-            continue
-        if name == "xi" and np.isfinite(sds[i]):
-            hi_b = float(p[k] + Z95 * sds[i])
-            msg = (f"Ga fit: xi not resolved by these lines ({p[k]:.3g} +- {sds[i]:.2g}; the resonance is narrower "
-                   f"than the line spacing near wn); only the bound xi < {hi_b:.3g} (95 %) is supported, ci95 is one-sided")
-            warn_user(msg)
-            notes["xi"] = msg
-            one_sided["xi"] = (0.0, hi_b)
-            continue
-        raise IdentificationError(f"Ga fit: {name} is not identifiable from these lines ({p[k]:.4g} +- {sds[i]:.2g}); "
-                                  "measure more lines around the resonance or lower the noise")
-    if r.scaled and L.variance_known:
-        warn_user(f"Ga fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
-                    f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
+    p, r, free = _ga_best_fit(d, Ta_fix, sampling_hz)
+    reason = None if Ta_fix is not None else _ta_refusal(p, r, d.f, max_rel_sd, ta_band_ratio)
+    if reason:
+        warn_user(reason)
+        notes["Ta"] = reason
+        p, r, free = _ga_best_fit(d, 0.0, sampling_hz)
+    sds, one_sided = _ga_intervals(p, r, free, d.f, max_rel_sd, notes)
+    _warn_if_scaled("Ga fit", r, d.variance_known)
     sd_of = {GA_PARAMS[k]: float(sds[i]) for i, k in enumerate(free)}
     params = {n: make_param(p[i], sd_of.get(n), GA_UNITS[n], notes.get(n, "")) for i, n in enumerate(GA_PARAMS)}
     for n, ci in one_sided.items():
         params[n] = Param(params[n].value, params[n].unit, ci, params[n].note)
-    G = ga_response(p, w) if sampling_hz is None else ga_response_zoh(p, w, sampling_hz)
-    quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
-               "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,
-               "known_delay_s": float(known_delay_s), "sampling": "none" if sampling_hz is None else f"zoh at {sampling_hz:g} Hz",
-               "sampling_hz": None if sampling_hz is None else float(sampling_hz),
-               "fit_band_hz": [float(f[0]), float(f[-1])], **fit_quality(f, H, G, v)}
+    quality = _quality(r, d, _ga_model(p, d.w, sampling_hz), {
+        "known_delay_s": float(known_delay_s), "sampling": "none" if sampling_hz is None else f"zoh at {sampling_hz:g} Hz",
+        "sampling_hz": None if sampling_hz is None else float(sampling_hz)})
     return FittedModel(form=GA_FORM, params=params, tf=ga_rational(p), delay_s=0.0,
                        covariance=r.cov, covariance_params=tuple(GA_PARAMS[k] for k in free),
-                       frf=frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f),
+                       frf=frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in d.f),
                        lines_excluded=L.excluded)
 
 
@@ -435,6 +502,136 @@ def crb_ga(p: Sequence[float], freq_hz: np.ndarray, variance: np.ndarray, *, fre
 
 
 # ------------------------------------------------------------------------------ Gp
+#: Parametrisations of the Gp fit's lags: the two coefficients, a double pole, a single lag.
+_GP_LAGS = {"a": ["a1", "a2"], "double": ["T"], "single": ["T1"]}
+_GP_PARAMETRISATION = {"a": "a1 = T1 + T2, a2 = T1 T2", "double": "T1 = T2 = T", "single": "T2 = 0"}
+
+
+@dataclass(frozen=True)
+class _GpFit:
+    """One weighted Gp fit: the parametrisation ``mode``, values by name, the fit."""
+
+    mode: str
+    values: dict[str, float]
+    r: WLSResult
+    names: list[str]
+
+    def sd(self, key: str) -> float:
+        i = self.names.index(key)
+        return math.sqrt(max(self.r.cov[i, i], 0.0))
+
+
+def _gp_names(mode: str, fit_gain: bool, delay_free: bool) -> list[str]:
+    return (["K"] if fit_gain else []) + _GP_LAGS[mode] + (["delay"] if delay_free else [])
+
+
+def _gp_unpack(mode: str, d: Mapping[str, float]) -> tuple[float, float, float, float]:
+    """``(K, a1, a2, delay)`` of the values ``d`` of parametrisation ``mode``."""
+    if mode == "a":
+        a1, a2 = d["a1"], d["a2"]
+    elif mode == "double":
+        a1, a2 = 2 * d["T"], d["T"] ** 2
+    else:
+        a1, a2 = d["T1"], 0.0
+    return d.get("K", 1.0), a1, a2, d.get("delay", 0.0)
+
+
+def _gp_run(data: _Lines, mode: str, fit_gain: bool, delay_free: bool, start: np.ndarray) -> _GpFit:
+    """The weighted Gp fit in parametrisation ``mode`` from ``start``."""
+    names = _gp_names(mode, fit_gain, delay_free)
+    w = data.w
+
+    def model(q: np.ndarray) -> np.ndarray:
+        K, a1, a2, dl = _gp_unpack(mode, dict(zip(names, q)))
+        return gp_response(K, a1, a2, w, dl)
+
+    def jac(q: np.ndarray) -> np.ndarray:
+        d = dict(zip(names, q))
+        Jf = gp_jacobian(*_gp_unpack(mode, d)[:3], w, d.get("delay", 0.0))
+        column = {"K": lambda: Jf[:, 0], "a1": lambda: Jf[:, 1], "a2": lambda: Jf[:, 2],
+                  "T": lambda: Jf[:, 1] * 2 + Jf[:, 2] * 2 * d["T"], "T1": lambda: Jf[:, 1], "delay": lambda: Jf[:, 3]}
+        return np.column_stack([column[n]() for n in names])
+
+    lo = np.array([-np.inf if n == "K" else 0.0 for n in names])
+    hi = np.full(len(names), np.inf)
+    r = weighted_fit(model, jac, data.H, data.v, start[:len(names)], lower=lo, upper=hi,
+                     variance_known=data.variance_known)
+    return _GpFit(mode, dict(zip(names, r.p)), r, names)
+
+
+def _gp_linear_start(data: _Lines, fit_gain: bool) -> tuple[float, float, float]:
+    """``(K0, a1_0, a2_0)`` from the linear fit ``K - H s (a2 s^2 + a1 s) = H s``."""
+    s = 1j * data.w
+    b, a = sk_fit(data.w, data.H * s, data.sd * data.w, [0], [1, 2])
+    K0 = float(b[0]) if fit_gain else 1.0
+    a1_0, a2_0 = float(abs(a[0])), float(abs(a[1]))
+    if not (np.isfinite(a1_0) and a1_0 > 0):
+        a1_0 = 1.0 / data.w[-1]
+    a2_0 = a2_0 if np.isfinite(a2_0) and a2_0 > 0 else (a1_0 / 2) ** 2
+    return K0, a1_0, a2_0
+
+
+def _gp_start(start0: tuple[float, float, float], mode: str, fit_gain: bool, delay0: float | None) -> np.ndarray:
+    K0, a1_0, a2_0 = start0
+    st = [K0] if fit_gain else []
+    st += {"a": [a1_0, a2_0], "double": [a1_0 / 2], "single": [a1_0]}[mode]
+    if delay0 is not None:
+        st.append(delay0)
+    return np.array(st, float)
+
+
+def _gp_with_delay(data: _Lines, fit: _GpFit, fit_gain: bool, max_rel_sd: float,
+                   notes: dict[str, str]) -> tuple[_GpFit, bool]:
+    """The fit with a free dead time (started from the phase slope), or ``fit`` when the delay is not identifiable."""
+    K, a1, a2, _ = _gp_unpack("a", fit.values)
+    w = data.w
+    ph = np.unwrap(np.angle(data.H / gp_response(K, a1, a2, w)))
+    tau0 = max(float(-(w @ ph) / (w @ w)), 1e-6 / w[-1])
+    fit2 = _gp_run(data, "a", fit_gain, True, np.array(list(fit.values.values()) + [tau0]))
+    sd_t = fit2.sd("delay")
+    if fit2.values["delay"] <= 0 or sd_t > max_rel_sd * fit2.values["delay"]:
+        f = data.f
+        msg = (f"Gp fit: the dead time is not identifiable in {f[0]:g}-{f[-1]:g} Hz ({fit2.values['delay']:.3g} +- "
+               f"{sd_t:.2g} s, not separable from T1 + T2); fixed at 0 s")
+        warn_user(msg)
+        notes["delay"] = msg
+        return fit, False
+    return fit2, True
+
+
+def _gp_lag_mode(fit: _GpFit, f: np.ndarray, max_rel_sd: float) -> tuple[str, str, np.ndarray]:
+    """The parametrisation the data support (``a``, ``double`` or ``single``), why, and the cov of ``(a1, a2)``."""
+    a1, a2 = fit.values["a1"], fit.values["a2"]
+    ia1, ia2 = fit.names.index("a1"), fit.names.index("a2")
+    C = fit.r.cov[np.ix_([ia1, ia2], [ia1, ia2])]
+    disc = a1**2 - 4 * a2
+    gdisc = np.array([2 * a1, -4.0])
+    sd_disc = math.sqrt(max(gdisc @ C @ gdisc, 0.0))
+    sd_a2 = math.sqrt(max(C[1, 1], 0.0))
+    if a2 <= 0 or sd_a2 > max_rel_sd * a2:
+        return "single", (f"Gp fit: T2 not identifiable in {f[0]:g}-{f[-1]:g} Hz (T1 T2 = {a2:.3g} +- {sd_a2:.2g} s^2); "
+                          "fixed at 0 s (single lag): measure to higher frequency to resolve it"), C
+    if disc <= 2 * sd_disc:
+        why = ("the data prefer complex poles, which the form's real T1, T2 cannot give" if disc < 0
+               else "the data cannot tell them apart")
+        return "double", (f"Gp fit: T1 and T2 are not separable (a1^2 - 4 a2 = {disc:.3g} +- {sd_disc:.2g} s^2: {why}); "
+                          "fitted as a double pole T1 = T2"), C
+    return "a", "", C
+
+
+def _gp_time_constants(fit: _GpFit, C: np.ndarray) -> tuple[float, float, float | None, float | None]:
+    """``T1, T2`` and their standard deviations from the fit (``C``: the covariance of ``(a1, a2)`` in mode ``a``)."""
+    if fit.mode == "double":
+        return fit.values["T"], fit.values["T"], fit.sd("T"), fit.sd("T")
+    if fit.mode == "single":
+        return fit.values["T1"], 0.0, fit.sd("T1"), None
+    a1, a2 = fit.values["a1"], fit.values["a2"]
+    sq = math.sqrt(a1**2 - 4 * a2)
+    Jt = np.array([[(1 + a1 / sq) / 2, -1 / sq], [(1 - a1 / sq) / 2, 1 / sq]])
+    CT = Jt @ C @ Jt.T
+    return (a1 + sq) / 2, (a1 - sq) / 2, math.sqrt(max(CT[0, 0], 0)), math.sqrt(max(CT[1, 1], 0))
+
+
 def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz: tuple[float, float] | None = None,
            from_velocity: bool = True, min_lines: int = 6, max_rel_sd: float = 0.5,
            ) -> FittedModel:
@@ -457,158 +654,46 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
         When ``T1`` and ``T2`` cannot be separated (``a1^2 - 4 a2`` within 2 sd of 0, or complex)
         the fit is redone with a double pole ``T1 = T2`` and says so; when ``T2`` is not
         identifiable it is fixed at 0; an unidentifiable delay is fixed at 0.
+
+    Examples
+    --------
+    >>> from dualdob.sysid.forms import gp_rational
+    >>> from dualdob.synthetic import noisy_frf
+    >>> frf = noisy_frf(gp_rational(1.0, 0.0066, 0.006 * 0.0006), np.geomspace(1, 200, 30), relative_sd=0.005, seed=2)
+    >>> m = fit_gp(frf, from_velocity=False)
+    >>> [bool(m.params[k].ci95[0] < t < m.params[k].ci95[1]) for k, t in (("T1", 0.006), ("T2", 0.0006))]
+    [True, True]
     """
-    src = velocity_to_position(frf) if from_velocity else frf
-    L = select_lines(src, band_hz, what="Gp fit", min_lines=min_lines)
-    f = L.freq_hz
-    w = 2 * np.pi * f
-    H, v = L.H, L.variance
-    sd = np.sqrt(v)
+    L = select_lines(velocity_to_position(frf) if from_velocity else frf, band_hz, what="Gp fit", min_lines=min_lines)
+    data = _lines(L)
     notes: dict[str, str] = {}
-
-    # linear start: K - H s (a2 s^2 + a1 s) = H s  (K free) or  -H s (a2 s^2 + a1 s) = H s - 1
-    s = 1j * w
-    if fit_gain:
-        b, a = sk_fit(w, H * s, sd * w, [0], [1, 2])
-        K0 = float(b[0])
-    else:
-        b, a = sk_fit(w, H * s - 0, sd * w, [0], [1, 2])  # K from the same fit, then rescaled
-        K0 = 1.0
-    a1_0, a2_0 = float(abs(a[0])), float(abs(a[1]))
-    if not (np.isfinite(a1_0) and a1_0 > 0):
-        a1_0 = 1.0 / w[-1]
-    a2_0 = a2_0 if np.isfinite(a2_0) and a2_0 > 0 else (a1_0 / 2) ** 2
-
-    def run(mode: str, delay_free: bool, start: np.ndarray) -> tuple[dict[str, float], WLSResult, list[str]]:
-        # parameter vector by mode: "a" (a1, a2), "double" (T), "single" (T1); plus K, delay
-        names = (["K"] if fit_gain else []) + {"a": ["a1", "a2"], "double": ["T"], "single": ["T1"]}[mode] + \
-                (["delay"] if delay_free else [])
-
-        def unpack(q: np.ndarray) -> tuple[float, float, float, float]:
-            d = dict(zip(names, q))
-            K = d.get("K", 1.0)
-            if mode == "a":
-                a1, a2 = d["a1"], d["a2"]
-            elif mode == "double":
-                a1, a2 = 2 * d["T"], d["T"] ** 2
-            else:
-                a1, a2 = d["T1"], 0.0
-            return K, a1, a2, d.get("delay", 0.0)
-
-        def model(q: np.ndarray) -> np.ndarray:
-            return gp_response(*unpack(q)[:3], w, unpack(q)[3])
-
-        def jac(q: np.ndarray) -> np.ndarray:
-            K, a1, a2, dl = unpack(q)
-            Jf = gp_jacobian(K, a1, a2, w, dl)
-            d = dict(zip(names, q))
-            cols = []
-            for n in names:
-                if n == "K":
-                    cols.append(Jf[:, 0])
-                elif n == "a1":
-                    cols.append(Jf[:, 1])
-                elif n == "a2":
-                    cols.append(Jf[:, 2])
-                elif n == "T":
-                    cols.append(Jf[:, 1] * 2 + Jf[:, 2] * 2 * d["T"])
-                elif n == "T1":
-                    cols.append(Jf[:, 1])
-                else:
-                    cols.append(Jf[:, 3])
-            return np.column_stack(cols)
-
-        lo = np.array([-np.inf if n == "K" else 0.0 for n in names])
-        hi = np.full(len(names), np.inf)
-        r = weighted_fit(model, jac, H, v, start[:len(names)], lower=lo, upper=hi, variance_known=L.variance_known)
-        return dict(zip(names, r.p)), r, names
-
-    def start_for(mode: str, delay0: float | None) -> np.ndarray:
-        st = [K0] if fit_gain else []
-        st += {"a": [a1_0, a2_0], "double": [a1_0 / 2], "single": [a1_0]}[mode]
-        if delay0 is not None:
-            st.append(delay0)
-        return np.array(st, float)
-
-    mode = "a"
-    d, r, names = run(mode, False, start_for(mode, None))
+    start0 = _gp_linear_start(data, fit_gain)
+    fit = _gp_run(data, "a", fit_gain, False, _gp_start(start0, "a", fit_gain, None))
     delay_free = False
     if fit_delay:
-        K, a1, a2 = d.get("K", 1.0), d["a1"], d["a2"]
-        ph = np.unwrap(np.angle(H / gp_response(K, a1, a2, w)))
-        tau0 = max(float(-(w @ ph) / (w @ w)), 1e-6 / w[-1])
-        d2, r2, names2 = run(mode, True, np.array(list(d.values()) + [tau0]))
-        sd_t = math.sqrt(max(r2.cov[-1, -1], 0.0))
-        if d2["delay"] <= 0 or sd_t > max_rel_sd * d2["delay"]:
-            msg = (f"Gp fit: the dead time is not identifiable in {f[0]:g}-{f[-1]:g} Hz ({d2['delay']:.3g} +- "
-                   f"{sd_t:.2g} s, not separable from T1 + T2); fixed at 0 s")
-            warn_user(msg)
-            notes["delay"] = msg
-        else:
-            d, r, names, delay_free = d2, r2, names2, True
-
-    def sd_of(rr: WLSResult, nm: list[str], key: str) -> float:
-        return math.sqrt(max(rr.cov[nm.index(key), nm.index(key)], 0.0))
-
-    a1, a2 = d["a1"], d["a2"]
-    ia1, ia2 = names.index("a1"), names.index("a2")
-    C = r.cov[np.ix_([ia1, ia2], [ia1, ia2])]
-    disc = a1**2 - 4 * a2
-    gdisc = np.array([2 * a1, -4.0])
-    sd_disc = math.sqrt(max(gdisc @ C @ gdisc, 0.0))
-    sd_a2 = math.sqrt(max(C[1, 1], 0.0))
-    T1 = T2 = None
-    sdT1 = sdT2 = None
-    final_mode = "a"
-    if a2 <= 0 or sd_a2 > max_rel_sd * a2:
-        final_mode = "single"
-        msg = (f"Gp fit: T2 not identifiable in {f[0]:g}-{f[-1]:g} Hz (T1 T2 = {a2:.3g} +- {sd_a2:.2g} s^2); "
-               "fixed at 0 s (single lag): measure to higher frequency to resolve it")
-    elif disc <= 2 * sd_disc:
-        final_mode = "double"
-        why = ("the data prefer complex poles, which the form's real T1, T2 cannot give" if disc < 0
-               else "the data cannot tell them apart")
-        msg = (f"Gp fit: T1 and T2 are not separable (a1^2 - 4 a2 = {disc:.3g} +- {sd_disc:.2g} s^2: {why}); "
-               "fitted as a double pole T1 = T2")
-    if final_mode != "a":
+        fit, delay_free = _gp_with_delay(data, fit, fit_gain, max_rel_sd, notes)
+    mode, msg, C = _gp_lag_mode(fit, data.f, max_rel_sd)
+    if mode != "a":
         warn_user(msg)
-        key = "T2" if final_mode == "single" else "T1"
-        notes[key] = msg
-        if final_mode == "double":
+        notes["T2" if mode == "single" else "T1"] = msg
+        if mode == "double":
             notes["T2"] = msg
-        st = start_for(final_mode, d.get("delay") if delay_free else None)
-        d, r, names = run(final_mode, delay_free, st)
-        if final_mode == "double":
-            T1 = T2 = d["T"]
-            sdT1 = sdT2 = sd_of(r, names, "T")
-        else:
-            T1, T2 = d["T1"], 0.0
-            sdT1, sdT2 = sd_of(r, names, "T1"), None
-        K_, a1, a2, dl = d.get("K", 1.0), (2 * T1 if final_mode == "double" else T1), (T1 * T2), d.get("delay", 0.0)
-    else:
-        sq = math.sqrt(disc)
-        T1, T2 = (a1 + sq) / 2, (a1 - sq) / 2
-        Jt = np.array([[(1 + a1 / sq) / 2, -1 / sq], [(1 - a1 / sq) / 2, 1 / sq]])
-        CT = Jt @ C @ Jt.T
-        sdT1, sdT2 = math.sqrt(max(CT[0, 0], 0)), math.sqrt(max(CT[1, 1], 0))
-        K_, dl = d.get("K", 1.0), d.get("delay", 0.0)
-    if r.scaled and L.variance_known:
-        warn_user(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
-                    f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
+        fit = _gp_run(data, mode, fit_gain, delay_free,
+                      _gp_start(start0, mode, fit_gain, fit.values.get("delay") if delay_free else None))
+    T1, T2, sdT1, sdT2 = _gp_time_constants(fit, C)
+    K_, a1, a2, dl = _gp_unpack(fit.mode, fit.values)
+    _warn_if_scaled("Gp fit", fit.r, data.variance_known)
     params: dict[str, Param] = {"T1": make_param(T1, sdT1, "s", notes.get("T1", "")),
                                 "T2": make_param(T2, sdT2, "s", notes.get("T2", ""))}
     if fit_gain:
-        params["K"] = make_param(K_, sd_of(r, names, "K"), "1")
+        params["K"] = make_param(K_, fit.sd("K"), "1")
     if fit_delay:
-        params["delay"] = make_param(dl, sd_of(r, names, "delay") if delay_free else None, "s", notes.get("delay", ""))
-    G = gp_response(K_, a1, a2, w, dl)
-    quality = {"chi2": r.chi2, "dof": r.dof, "chi2_per_dof": r.chi2 / r.dof, "covariance_scaled": r.scaled,
-               "variance_known": L.variance_known, "nfev": r.nfev, "jacobian_condition": r.cond,
-               "parametrisation": {"a": "a1 = T1 + T2, a2 = T1 T2", "double": "T1 = T2 = T", "single": "T2 = 0"}[final_mode],
-               "fit_band_hz": [float(f[0]), float(f[-1])], **fit_quality(f, H, G, v)}
+        params["delay"] = make_param(dl, fit.sd("delay") if delay_free else None, "s", notes.get("delay", ""))
+    quality = _quality(fit.r, data, gp_response(K_, a1, a2, data.w, dl), {"parametrisation": _GP_PARAMETRISATION[mode]})
     return FittedModel(form=GP_FORM if (fit_gain or fit_delay) else "1 / (s (T1 s + 1)(T2 s + 1))", params=params,
-                       tf=gp_rational(K_, a1, a2), delay_s=float(dl), covariance=r.cov, covariance_params=tuple(names),
-                       frf=frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
+                       tf=gp_rational(K_, a1, a2), delay_s=float(dl), covariance=fit.r.cov,
+                       covariance_params=tuple(fit.names), frf=frf_used(L), quality=clean_json(quality),
+                       lines_used=tuple(float(x) for x in data.f), lines_excluded=L.excluded)
 
 
 def crb_gp(K: float, T1: float, T2: float, freq_hz: np.ndarray, variance: np.ndarray, *, fit_gain: bool = False,
