@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import logging
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -110,6 +111,74 @@ def demo_forms(platform: Platform) -> tuple[str, str]:
     return "paper", "lag2"
 
 
+class _StageClock:
+    """Times the demo's stages into ``run.stage_s`` and reports them to ``on_stage`` (start and end)."""
+
+    def __init__(self, run: DemoRun, on_stage: Callable[[int, int, str, float | None], None] | None) -> None:
+        self.run = run
+        self.on_stage = on_stage
+        self.count = 0
+
+    @contextmanager
+    def __call__(self, what: str) -> Iterator[None]:
+        self.count += 1
+        if self.on_stage:
+            self.on_stage(self.count, _N_STAGES, what, None)
+        try:
+            with stage(_log, what) as st:
+                yield
+        finally:
+            self.run.stage_s[what] = st.seconds       # a failed stage's time too (the log shows where it stopped)
+        if self.on_stage:
+            self.on_stage(self.count, _N_STAGES, what, st.seconds)
+
+
+def _identify(run: DemoRun, out: Path) -> None:
+    """Identify the simulated sweep, record where the model comes from, write ``model.json`` and ``fit.png``."""
+    platform = run.platform
+    ga_form, gp_form = demo_forms(platform)
+    run.ident = api.identify(run.sweep, platform=platform, ga_form=ga_form, gp_form=gp_form)
+    # the model records where it comes from (the report's "identified from" line)
+    model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {run.seed})",
+                    platform=platform_stamp(platform))
+    run.ident = replace(run.ident, model=model)
+    write_model(out / "model.json", model)
+    plot_fit(out / "fit.png", run.ident.identification)
+    run.files += [out / "model.json", out / "fit.png"]
+
+
+def _verify(run: DemoRun, out: Path) -> None:
+    """Verify the tuned design (and the paper's, when the platform has one); write ``verify.json`` and ``errors.png``."""
+    platform = run.platform
+    run.verified = api.verify(run.tuned.design, platform=platform, freqs_hz=DEMO_FREQS_HZ, amplitude=1e-2,
+                              duration_s=20.0, seed=run.seed, keep_traces=True)
+    if "paper" in platform.designs:
+        run.verified_paper = api.verify("paper", platform=platform, freqs_hz=DEMO_FREQS_HZ, amplitude=1e-2,
+                                        duration_s=20.0, seed=run.seed)
+    write_json_atomic(out / "verify.json", run.verified.to_json())
+    plot_errors(out / "errors.png", run.verified)
+    run.files += [out / "verify.json", out / "errors.png"]
+
+
+def _report(run: DemoRun, out: Path) -> None:
+    """Write ``report.html`` of the run."""
+    vset = {**run.verified.settings, "freqs_hz": list(DEMO_FREQS_HZ)}
+    html = build_report(ReportInputs(platform=run.platform, model=run.ident.model, truth=run.sweep.truth,
+                                     design=run.tuned.design, design_doc=run.tuned.document, verify_settings=vset,
+                                     verified=run.verified))
+    write_text_atomic(out / "report.html", html)
+    run.files.append(out / "report.html")
+
+
+def _output_folder(out_dir: str | Path) -> Path:
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DualdobInputError(f"-o {out_dir}: cannot create the folder ({exc.strerror}); choose another path") from None
+    return out
+
+
 def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz: tuple[float, float] = (1.0, 20.0),
              on_stage: Callable[[int, int, str, float | None], None] | None = None) -> DemoRun:
     """Run the pipeline into ``out_dir`` (created if missing) and return what it made.
@@ -131,75 +200,32 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
     DemoRun
     """
 
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise DualdobInputError(f"-o {out_dir}: cannot create the folder ({exc.strerror}); choose another path") from None
+    out = _output_folder(out_dir)
     t0 = time.perf_counter()
     run = DemoRun(platform, seed, band_hz)
-    counter = [0]
-
-    class _Stage:
-        def __init__(self, what: str) -> None:
-            self.what = what
-
-        def __enter__(self) -> None:
-            counter[0] += 1
-            if on_stage:
-                on_stage(counter[0], _N_STAGES, self.what, None)
-            self._cm = stage(_log, self.what)
-            self._st = self._cm.__enter__()
-
-        def __exit__(self, *exc: Any) -> None:
-            self._cm.__exit__(*exc)
-            run.stage_s[self.what] = self._st.seconds
-            if on_stage and exc[0] is None:
-                on_stage(counter[0], _N_STAGES, self.what, self._st.seconds)
-
-    has_paper = "paper" in platform.designs
+    clock = _StageClock(run, on_stage)
     (a0, a1), (v0, v1) = default_sweep_ranges_hz(platform)
-    with _Stage(f"simulate the swept-sine experiments (acceleration {a0:g}-{a1:g} Hz, velocity {v0:g}-{v1:g} Hz)"):
+    with clock(f"simulate the swept-sine experiments (acceleration {a0:g}-{a1:g} Hz, velocity {v0:g}-{v1:g} Hz)"):
         run.sweep = api.simulate_sweep(platform, seed=seed, path=out / "sweep.h5")
         run.files.append(out / "sweep.h5")
-    with _Stage("identify Ga and Gp"):
-        ga_form, gp_form = demo_forms(platform)
-        run.ident = api.identify(run.sweep, platform=platform, ga_form=ga_form, gp_form=gp_form)
-        # the model records where it comes from (the report's "identified from" line)
-        model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {seed})",
-                        platform=platform_stamp(platform))
-        run.ident = replace(run.ident, model=model)
-        write_model(out / "model.json", model)
-        plot_fit(out / "fit.png", run.ident.identification)
-        run.files += [out / "model.json", out / "fit.png"]
-    with _Stage(f"tune Cfa and Cfp over {band_hz[0]:g}-{band_hz[1]:g} Hz"):
+    with clock("identify Ga and Gp"):
+        _identify(run, out)
+    with clock(f"tune Cfa and Cfp over {band_hz[0]:g}-{band_hz[1]:g} Hz"):
         run.tuned = api.tune(run.ident.model, platform=platform, band_hz=band_hz, path=out / "design.json",
                              record={"band": f"{band_hz[0]:g}-{band_hz[1]:g}Hz"})
         run.files.append(out / "design.json")
-    with _Stage("verify in the multi-rate time-domain simulation"):
-        run.verified = api.verify(run.tuned.design, platform=platform, freqs_hz=DEMO_FREQS_HZ, amplitude=1e-2,
-                                  duration_s=20.0, seed=seed, keep_traces=True)
-        if has_paper:
-            run.verified_paper = api.verify("paper", platform=platform, freqs_hz=DEMO_FREQS_HZ, amplitude=1e-2,
-                                            duration_s=20.0, seed=seed)
-        write_json_atomic(out / "verify.json", run.verified.to_json())
-        plot_errors(out / "errors.png", run.verified)
-        run.files += [out / "verify.json", out / "errors.png"]
-    with _Stage("export the observers to a C header"):
+    with clock("verify in the multi-rate time-domain simulation"):
+        _verify(run, out)
+    with clock("export the observers to a C header"):
         # the header `dualdob export` writes: the default target's realisation checked, every other
         # CMSIS array that fails its check left out and named (the tuner's goal is that target)
         run.export = api.export(run.tuned.design, platform=platform, path=out / "dualdob_coeffs.h")
         run.files.append(out / "dualdob_coeffs.h")
-    with _Stage("rejection figure"):
+    with clock("rejection figure"):
         plot_rejection(out / "rejection.png", platform, shown_designs(platform, run.tuned.design), band_hz=band_hz,
                        title="Disturbance rejection, tuned vs paper")
         run.files.append(out / "rejection.png")
-    with _Stage("HTML report"):
-        vset = {**run.verified.settings, "freqs_hz": list(DEMO_FREQS_HZ)}
-        html = build_report(ReportInputs(platform=platform, model=run.ident.model, truth=run.sweep.truth,
-                                         design=run.tuned.design, design_doc=run.tuned.document, verify_settings=vset,
-                                         verified=run.verified))
-        write_text_atomic(out / "report.html", html)
-        run.files.append(out / "report.html")
+    with clock("HTML report"):
+        _report(run, out)
     run.wall_s = time.perf_counter() - t0
     return run
