@@ -100,6 +100,26 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
     SpecificationError, UnstableDesignError
     """
 
+    tr = _analysis_start(duration_s, transient_s, seeds)
+    white = _replace(platform.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0)
+    pw = platform.with_changes(noise=white)
+    require_stable(platform, design, discrete=discrete, structures=("acc_dob", "dual_dob"))
+    fs = platform.rates.fast_hz
+    N = max(platform.rates.ratio, int(round(duration_s * fs)))
+    k0 = int(np.ceil(tr * fs))
+    window_s = (N - k0) / fs
+    meas, meas_d = _simulated_rms(pw, design, discrete, psd, seeds, N, k0, noise, progress)
+    rows = [JitterRow(st, _predicted(pw, design, psd, st, window_s, noise), meas[st], meas_d[st]) for st in STRUCTURES]
+    settings = {"platform": platform.name, "design": design.name, "psd": psd.to_dict(), "seeds": [int(s) for s in seeds],
+                "duration_s": float(duration_s), "transient_s": tr, "window_s": window_s, "noise": bool(noise),
+                "drifts": "off (not stationary; not in the budget)",
+                "disturbance": "random-phase multisine of the PSD, lines at multiples of 1/window",
+                "discrete": "given" if discrete is not None else "f64 (dualdob.discretize.discretize_design)"}
+    return JitterVerifyResult(rows, settings)
+
+
+def _analysis_start(duration_s: float, transient_s: float | None, seeds: Sequence[int]) -> float:
+    """The start of the analysis window [s] (default half the duration), the run's settings checked."""
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise SpecificationError(f"--duration must be a positive number of seconds, got {duration_s!r}")
     tr = duration_s / 2 if transient_s is None else float(transient_s)
@@ -107,21 +127,22 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
         raise SpecificationError(f"transient {tr:g} s must lie in [0, duration {duration_s:g} s)")
     if not seeds:
         raise SpecificationError("verify_jitter needs at least one seed")
-    white = _replace(platform.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0)
-    pw = platform.with_changes(noise=white)
-    require_stable(platform, design, discrete=discrete, structures=("acc_dob", "dual_dob"))
-    fs = platform.rates.fast_hz
-    R = platform.rates.ratio
-    N = max(R, int(round(duration_s * fs)))
+    return tr
+
+
+def _simulated_rms(pw: Platform, design: Design, discrete: DiscreteDesign | None, psd: Any, seeds: Sequence[int],
+                   N: int, k0: int, noise: bool,
+                   progress: Callable[[int], Any] | None) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Per structure, the simulated LOS RMS [rad] from sample ``k0`` of ``N`` for each seed: total, and disturbance part."""
+    fs = pw.rates.fast_hz
     t = np.arange(N) / fs
-    k0 = int(np.ceil(tr * fs))
     window_s = (N - k0) / fs
     setups = {st: build_loop(pw, None if st == "no_dob" else design, structure=st,
                              discrete=None if st == "no_dob" else discrete) for st in STRUCTURES}
     meas: dict[str, list[float]] = {st: [] for st in STRUCTURES}
     meas_d: dict[str, list[float]] = {st: [] for st in STRUCTURES}
     z = np.zeros(N)
-    zc = np.zeros(N // R + 1)
+    zc = np.zeros(N // pw.rates.ratio + 1)
     for seed in seeds:
         s_dist, s_noise = np.random.SeedSequence(int(seed)).spawn(2)
         thd, wd, ad = RandomPhaseMultisine.from_psd(psd, window_s, s_dist).signals(t)
@@ -131,18 +152,15 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
             meas[st].append(float(np.sqrt(np.mean(out[k0:, 0] ** 2))))
             out = run_setup(setups[st], thd=thd, wd=wd, ad=ad, na=z, nw=z, nth=zc, progress=progress)
             meas_d[st].append(float(np.sqrt(np.mean(out[k0:, 0] ** 2))))
-    rows = []
-    for st in STRUCTURES:
-        pred = jitter_budget(pw, None if st == "no_dob" else design, psd, structure=st, record_s=window_s,
-                             label={"no_dob": "three loops", "acc_dob": f"{design.name} (Cfp = 0)",
-                                    "dual_dob": design.name}[st])
-        if not noise:
-            pred = _replace(pred, parts_rad={k: (v if k == "disturbance" else 0.0) for k, v in pred.parts_rad.items()},
-                            total_rad=pred.parts_rad["disturbance"])
-        rows.append(JitterRow(st, pred, meas[st], meas_d[st]))
-    settings = {"platform": platform.name, "design": design.name, "psd": psd.to_dict(), "seeds": [int(s) for s in seeds],
-                "duration_s": float(duration_s), "transient_s": tr, "window_s": window_s, "noise": bool(noise),
-                "drifts": "off (not stationary; not in the budget)",
-                "disturbance": "random-phase multisine of the PSD, lines at multiples of 1/window",
-                "discrete": "given" if discrete is not None else "f64 (dualdob.discretize.discretize_design)"}
-    return JitterVerifyResult(rows, settings)
+    return meas, meas_d
+
+
+def _predicted(pw: Platform, design: Design, psd: Any, st: str, window_s: float, noise: bool) -> Any:
+    """The budget of structure ``st`` over the window (its disturbance part alone without noise)."""
+    pred = jitter_budget(pw, None if st == "no_dob" else design, psd, structure=st, record_s=window_s,
+                         label={"no_dob": "three loops", "acc_dob": f"{design.name} (Cfp = 0)",
+                                "dual_dob": design.name}[st])
+    if not noise:
+        pred = _replace(pred, parts_rad={k: (v if k == "disturbance" else 0.0) for k, v in pred.parts_rad.items()},
+                        total_rad=pred.parts_rad["disturbance"])
+    return pred

@@ -28,7 +28,7 @@ from dualdob.loops.loopdesign import (
     loop_summary,
 )
 from dualdob.lti import Rational
-from dualdob.platform import Actuator, Platform, check_block, check_rates, load_platform
+from dualdob.platform import Actuator, Platform, Rates, check_block, check_rates, load_platform
 from dualdob.platformtoml import NOISE_UNITS, PlatformNotes, format_rational, platform_toml
 from dualdob.velocity import derived_gp
 
@@ -106,6 +106,122 @@ class InitResult:
     notes: list[str]
 
 
+def _checked_rates(req: InitRequest) -> Rates:
+    """The request's rates and latency, checked (whole ratio, positive, latency >= 0)."""
+    for opt, v in (("--fast-hz", req.fast_hz), ("--ccd-hz", req.ccd_hz)):
+        if not (math.isfinite(v) and v > 0):
+            raise SpecificationError(f"{opt}: {v!r} must be a positive rate in Hz")
+    if req.ccd_latency_frames < 0:
+        raise SpecificationError(f"--ccd-latency-frames: {req.ccd_latency_frames} must be a whole number >= 0")
+    try:
+        return check_rates(req.fast_hz, req.ccd_hz, int(req.ccd_latency_frames), "--fast-hz / --ccd-hz")
+    except PlatformFileError as exc:
+        raise SpecificationError(f"{exc}; choose rates whose ratio is a whole number (e.g. 2000 and 50)") from None
+
+
+def _checked_blocks(req: InitRequest, src: str) -> dict[str, Rational]:
+    """The plant, the models and the given controllers checked; the given controllers by name."""
+    if req.Ga is None:
+        raise SpecificationError("platform init needs the plant: --from model.json (an identified Ga~) or --ga EXPR")
+    if req.Ga.is_zero or not req.Ga.is_proper:
+        raise SpecificationError(f"{src}: Ga~ must be proper and non-zero")
+    check_block(req.Ga, f"{src}: Ga~")
+    if req.Gp is not None:
+        check_block(req.Gp, f"{src}: Gp~", allow_origin=True)
+    given = {k: v for k, v in req.controllers.items() if v is not None}
+    if req.design and given:
+        raise SpecificationError(f"--design-loops designs Ca, Cv and Cp; do not also give {', '.join('--' + k.lower() for k in given)}")
+    if not req.design and set(given) != {"Ca", "Cv", "Cp"}:
+        missing = [f"--{k.lower()}" for k in ("Ca", "Cv", "Cp") if k not in given]
+        raise SpecificationError(f"missing {', '.join(missing)}: give the rig's three controllers (--ca, --cv, --cp) "
+                                 "or --design-loops to design them")
+    for k, g in given.items():
+        check_block(g, f"--{k.lower()}", allow_origin=(k != "Ca"))
+        if g.is_zero:
+            raise SpecificationError(f"--{k.lower()}: the controller is identically zero")
+    unknown = set(req.noise) - set(NOISE_UNITS)
+    if unknown:
+        raise SpecificationError(f"unknown noise entries {sorted(unknown)}")
+    return given
+
+
+def _first_platform(req: InitRequest, rates: Rates, given: Mapping[str, Rational], src: str,
+                    notes: list[str]) -> Platform:
+    """The platform of the request before its loops are designed (the reference's controllers stand in)."""
+    ref = load_platform()
+    noise = replace(ref.noise, **dict(req.noise)) if req.noise else ref.noise
+    lat = int(req.ccd_latency_frames)
+    extra = req.Gp_delay_s * req.ccd_hz
+    model_delay = lat + int(round(extra))
+    if extra > 0:
+        notes.append(f"Gp~ dead time {1e3 * req.Gp_delay_s:.3g} ms from {src}: the position observer's delay is "
+                     f"{model_delay} frames (latency {lat} + {int(round(extra))})")
+    return Platform(
+        name=req.name, Ga=req.Ga, Ga_model=req.Ga, Gp_model=req.Gp if req.Gp is not None else Rational([1.0], [1.0, 0.0]),
+        model_delay_frames=model_delay, Ca=given.get("Ca", ref.Ca), Cv=given.get("Cv", ref.Cv),
+        Cp=given.get("Cp", ref.Cp), rates=rates, noise=noise, actuator=Actuator(), designs={}, source=req.name,
+    )
+
+
+def _designed(base: Platform, req: InitRequest, gm_db: float, pm_deg: float,
+              block_notes: dict[str, str]) -> tuple[Platform, LoopDesign]:
+    """``base`` with the three loops designed for the request's crossovers (``--design-loops``), and the design.
+
+    Raises
+    ------
+    SpecificationError
+        The design misses the margins at a break point.
+    """
+    rates = base.rates
+    targets = {**default_crossovers_hz(rates.fast_hz, rates.ccd_hz), **dict(req.crossovers_hz)}
+    check_crossovers(targets, rates.fast_hz, rates.ccd_hz, base.delay_s)
+    design = design_loops(base, targets, gm_db=gm_db, pm_deg=pm_deg)
+    base = base.with_changes(Ca=design.Ca, Cv=design.Cv, Cp=design.Cp)
+    if not design.summary.meets(gm_db, pm_deg):
+        s = design.summary
+        worst = min(s.margins.points.values(), key=lambda m: m.alpha)
+        raise SpecificationError(
+            f"--design-loops: no controller of the searched shapes reaches {gm_db:g} dB / {pm_deg:g} deg at every break "
+            f"point with crossovers {targets['acceleration']:g} / {targets['velocity']:g} / {targets['position']:g} Hz "
+            f"(best: {worst.gain_margin_db:.2f} dB / {worst.phase_margin_deg:.1f} deg at {worst.point}"
+            f"{'' if s.stable else ', unstable in the multi-rate loop'}); lower --crossover-a/-v/-p")
+    for k, loop in (("Ca", "acceleration"), ("Cv", "velocity"), ("Cp", "position")):
+        block_notes[f"controllers.{k}"] = (f"designed for a {targets[loop]:g} Hz {loop} crossover "
+                                           f"(platform init --design-loops): {format_rational(getattr(base, k), 5)}")
+    return base, design
+
+
+def _with_models(base: Platform, req: InitRequest, src: str, block_notes: dict[str, str], notes: list[str]) -> Platform:
+    """``base`` with its ``Gp~`` (given, or derived from ``Ga~`` and the controllers), the models' notes written."""
+    if req.Gp is None:
+        base = base.with_changes(Gp_model=derived_gp(req.Ga, base.Ca, base.Cv))
+        block_notes["model.Gp"] = "Gp~ = (1/s) w/v, derived from Ga~ and Ca, Cv (no identified Gp~), v [rad/s] -> angle [rad]"
+        notes.append("Gp~ derived from Ga~ and the controllers Ca, Cv (no identified Gp~ given)")
+    else:
+        block_notes["model.Gp"] = f"Gp~ from {src}, v [rad/s] -> angle [rad]"
+    block_notes["plant.Ga"] = f"true plant = the model Ga~ from {src} (the best knowledge of the rig), u [V] -> a [rad/s^2]"
+    block_notes["model.Ga"] = f"Ga~ from {src}, u [V] -> a [rad/s^2]"
+    return base
+
+
+def _file_header(req: InitRequest, base: Platform, summary: LoopSummary, design: LoopDesign | None, src: str) -> tuple[str, ...]:
+    """The comment lines at the top of the platform file: where it comes from and its loops' margins."""
+    rates = base.rates
+    dm = summary.margins
+    margins = " / ".join(f"{dm[p].gain_margin_db:.1f} dB {dm[p].phase_margin_deg:.0f} deg" for p in ("u", "r_a", "v"))
+    if design is not None:
+        t = design.targets_hz
+        how = (f"Controllers: designed by --design-loops for crossovers {t['acceleration']:g} / {t['velocity']:g} / "
+               f"{t['position']:g} Hz (acceleration / velocity / position).")
+    else:
+        how = "Controllers: the rig's own (--ca, --cv, --cp)."
+    return (f"dualdob platform '{req.name}', written by 'dualdob platform init'.",
+            f"Plant from {src}; rates {rates.fast_hz:g} Hz / {rates.ccd_hz:g} Hz, CCD latency "
+            f"{int(req.ccd_latency_frames)} frame(s).", how,
+            f"Three loops: balanced disk margins {margins} at u / r_a / v; multi-rate spectral radius "
+            f"{summary.spectral_radius:.6g} per CCD frame.")
+
+
 def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0) -> InitResult:
     """Assemble, check and render the platform of ``req``.
 
@@ -126,81 +242,19 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
     >>> r.summary.stable, r.platform.rates.ratio
     (True, 50)
     """
-    for opt, v in (("--fast-hz", req.fast_hz), ("--ccd-hz", req.ccd_hz)):
-        if not (math.isfinite(v) and v > 0):
-            raise SpecificationError(f"{opt}: {v!r} must be a positive rate in Hz")
-    if req.ccd_latency_frames < 0:
-        raise SpecificationError(f"--ccd-latency-frames: {req.ccd_latency_frames} must be a whole number >= 0")
-    try:
-        rates = check_rates(req.fast_hz, req.ccd_hz, int(req.ccd_latency_frames), "--fast-hz / --ccd-hz")
-    except PlatformFileError as exc:
-        raise SpecificationError(f"{exc}; choose rates whose ratio is a whole number (e.g. 2000 and 50)") from None
-    if req.Ga is None:
-        raise SpecificationError("platform init needs the plant: --from model.json (an identified Ga~) or --ga EXPR")
+    rates = _checked_rates(req)
     src = req.plant_source or "the plant"
-    if req.Ga.is_zero or not req.Ga.is_proper:
-        raise SpecificationError(f"{src}: Ga~ must be proper and non-zero")
-    check_block(req.Ga, f"{src}: Ga~")
-    if req.Gp is not None:
-        check_block(req.Gp, f"{src}: Gp~", allow_origin=True)
-    given = {k: v for k, v in req.controllers.items() if v is not None}
-    if req.design and given:
-        raise SpecificationError(f"--design-loops designs Ca, Cv and Cp; do not also give {', '.join('--' + k.lower() for k in given)}")
-    if not req.design and set(given) != {"Ca", "Cv", "Cp"}:
-        missing = [f"--{k.lower()}" for k in ("Ca", "Cv", "Cp") if k not in given]
-        raise SpecificationError(f"missing {', '.join(missing)}: give the rig's three controllers (--ca, --cv, --cp) "
-                                 "or --design-loops to design them")
-    for k, g in given.items():
-        check_block(g, f"--{k.lower()}", allow_origin=(k != "Ca"))
-        if g.is_zero:
-            raise SpecificationError(f"--{k.lower()}: the controller is identically zero")
-    unknown = set(req.noise) - set(NOISE_UNITS)
-    if unknown:
-        raise SpecificationError(f"unknown noise entries {sorted(unknown)}")
-    ref = load_platform()
-    noise = replace(ref.noise, **dict(req.noise)) if req.noise else ref.noise
-    lat = int(req.ccd_latency_frames)
-    extra = req.Gp_delay_s * req.ccd_hz
-    model_delay = lat + int(round(extra))
+    given = _checked_blocks(req, src)
     notes: list[str] = []
-    if extra > 0:
-        notes.append(f"Gp~ dead time {1e3 * req.Gp_delay_s:.3g} ms from {src}: the position observer's delay is "
-                     f"{model_delay} frames (latency {lat} + {int(round(extra))})")
-    placeholder = ref.Ca, ref.Cv, ref.Cp
-    base = Platform(
-        name=req.name, Ga=req.Ga, Ga_model=req.Ga, Gp_model=req.Gp if req.Gp is not None else Rational([1.0], [1.0, 0.0]),
-        model_delay_frames=model_delay, Ca=given.get("Ca", placeholder[0]), Cv=given.get("Cv", placeholder[1]),
-        Cp=given.get("Cp", placeholder[2]), rates=rates, noise=noise, actuator=Actuator(), designs={}, source=req.name,
-    )
+    base = _first_platform(req, rates, given, src, notes)
     block_notes: dict[str, str] = {}
     design = None
     if req.design:
-        targets = {**default_crossovers_hz(rates.fast_hz, rates.ccd_hz), **dict(req.crossovers_hz)}
-        check_crossovers(targets, rates.fast_hz, rates.ccd_hz, base.delay_s)
-        design = design_loops(base, targets, gm_db=gm_db, pm_deg=pm_deg)
-        base = base.with_changes(Ca=design.Ca, Cv=design.Cv, Cp=design.Cp)
-        if not design.summary.meets(gm_db, pm_deg):
-            s = design.summary
-            worst = min(s.margins.points.values(), key=lambda m: m.alpha)
-            raise SpecificationError(
-                f"--design-loops: no controller of the searched shapes reaches {gm_db:g} dB / {pm_deg:g} deg at every break "
-                f"point with crossovers {targets['acceleration']:g} / {targets['velocity']:g} / {targets['position']:g} Hz "
-                f"(best: {worst.gain_margin_db:.2f} dB / {worst.phase_margin_deg:.1f} deg at {worst.point}"
-                f"{'' if s.stable else ', unstable in the multi-rate loop'}); lower --crossover-a/-v/-p")
-        for k, loop in (("Ca", "acceleration"), ("Cv", "velocity"), ("Cp", "position")):
-            block_notes[f"controllers.{k}"] = (f"designed for a {targets[loop]:g} Hz {loop} crossover "
-                                               f"(platform init --design-loops): {format_rational(getattr(base, k), 5)}")
+        base, design = _designed(base, req, gm_db, pm_deg, block_notes)
     else:
         for k in ("Ca", "Cv", "Cp"):
             block_notes[f"controllers.{k}"] = f"given: {req.controller_text.get(k) or format_rational(given[k], 6)}"
-    if req.Gp is None:
-        base = base.with_changes(Gp_model=derived_gp(req.Ga, base.Ca, base.Cv))
-        block_notes["model.Gp"] = "Gp~ = (1/s) w/v, derived from Ga~ and Ca, Cv (no identified Gp~), v [rad/s] -> angle [rad]"
-        notes.append("Gp~ derived from Ga~ and the controllers Ca, Cv (no identified Gp~ given)")
-    else:
-        block_notes["model.Gp"] = f"Gp~ from {src}, v [rad/s] -> angle [rad]"
-    block_notes["plant.Ga"] = f"true plant = the model Ga~ from {src} (the best knowledge of the rig), u [V] -> a [rad/s^2]"
-    block_notes["model.Ga"] = f"Ga~ from {src}, u [V] -> a [rad/s^2]"
+    base = _with_models(base, req, src, block_notes, notes)
     defaults = frozenset(f for f in NOISE_UNITS if f not in req.noise)
     if defaults:
         notes.append(f"sensor noise: {len(defaults)} of {len(NOISE_UNITS)} entries are the reference platform's defaults "
@@ -210,18 +264,7 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
         raise SpecificationError(
             f"the three loops with the given controllers are unstable in the multi-rate loop (spectral radius "
             f"{summary.spectral_radius:.4g} per CCD frame): check --ca, --cv, --cp against the plant, or use --design-loops")
-    dm = summary.margins
-    margins = " / ".join(f"{dm[p].gain_margin_db:.1f} dB {dm[p].phase_margin_deg:.0f} deg" for p in ("u", "r_a", "v"))
-    if design is not None:
-        t = design.targets_hz
-        how = (f"Controllers: designed by --design-loops for crossovers {t['acceleration']:g} / {t['velocity']:g} / "
-               f"{t['position']:g} Hz (acceleration / velocity / position).")
-    else:
-        how = "Controllers: the rig's own (--ca, --cv, --cp)."
-    header = (f"dualdob platform '{req.name}', written by 'dualdob platform init'.",
-              f"Plant from {src}; rates {rates.fast_hz:g} Hz / {rates.ccd_hz:g} Hz, CCD latency {lat} frame(s).", how,
-              f"Three loops: balanced disk margins {margins} at u / r_a / v; multi-rate spectral radius "
-              f"{summary.spectral_radius:.6g} per CCD frame.")
+    header = _file_header(req, base, summary, design, src)
     text = platform_toml(base, PlatformNotes(header=header, blocks=block_notes, noise_defaults=defaults,
                                              description=req.description or f"platform '{req.name}' from {src}"))
     return InitResult(base, text, summary, design, notes)

@@ -69,6 +69,62 @@ def _positive(value: float | None, option: str) -> float | None:
     return float(value)
 
 
+def _plant(model_path: str | None, ga_text: str | None,
+           gp_text: str | None) -> tuple[Any, Any, float, str, dict[str, Any] | None]:
+    """``(Ga, Gp, Gp dead time [s], where they come from, the model file's platform stamp)`` of the options."""
+    if model_path and (ga_text or gp_text):
+        raise SpecificationError("give the plant once: --from model.json or --ga/--gp, not both")
+    if gp_text and not ga_text:
+        raise SpecificationError("--gp needs --ga (or --from model.json for both)")
+    if not model_path:
+        if not ga_text:
+            return None, None, 0.0, "--ga", None
+        return parse_transfer(ga_text, "--ga"), parse_transfer(gp_text, "--gp") if gp_text else None, 0.0, "--ga", None
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
+    from dualdob.modelfile import load_model
+    from dualdob.sniff import expect
+
+    expect(model_path, {"model"}, "platform init --from")
+    mf = load_model(model_path)
+    if mf.Ga is None:
+        raise SpecificationError(f"{model_path}: holds no Ga model; identify the acceleration experiment "
+                                 "('dualdob identify') or give --ga")
+    if mf.Gp is None:
+        return mf.Ga.tf, None, 0.0, model_path, mf.platform
+    return mf.Ga.tf, mf.Gp.tf, float(mf.Gp.delay_s), model_path, mf.platform
+
+
+_CROSSOVER_OPTIONS = {"acceleration": "--crossover-a", "velocity": "--crossover-v", "position": "--crossover-p"}
+
+
+def _crossovers(design_loops: bool, texts: dict[str, str | None]) -> dict[str, float]:
+    """The stated crossovers [Hz] by loop (only with --design-loops)."""
+    xo: dict[str, float] = {}
+    for loop, text in texts.items():
+        opt = _CROSSOVER_OPTIONS[loop]
+        if text is not None:
+            if not design_loops:
+                raise SpecificationError(f"{opt} states a crossover to design for; add --design-loops")
+            xo[loop] = parse_quantity(text, "frequency", opt)
+    return xo
+
+
+def _echo_init(res: Any, output: str, pname: str, source: str, notes: list[str]) -> None:
+    """The printout of ``platform init``: the file, the controllers, the loops' summary and the notes."""
+    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
+    from dualdob.platformtoml import format_rational
+
+    r = res.platform.rates
+    click.echo(f"wrote {output}: platform '{pname}', {r.fast_hz:g} Hz / {r.ccd_hz:g} Hz, CCD latency "
+               f"{r.ccd_latency_frames} frame(s); plant from {source}")
+    for k in ("Ca", "Cv", "Cp"):
+        click.echo(f"  {k} = {format_rational(getattr(res.platform, k), 5)}")
+    for line in _summary_lines(res.summary, None if res.design is None else res.design.targets_hz, 6.0, 30.0):
+        click.echo(line)
+    for n in res.notes + notes:
+        click.echo(f"note: {n}")
+
+
 @command.command("init")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default="platform.toml", show_default=True,
               help="Platform file to write.")
@@ -121,42 +177,11 @@ def init(output: str, name: str | None, description: str | None, model_path: str
 
     fast = parse_quantity(fast_hz, "frequency", "--fast-hz")
     ccd = parse_quantity(ccd_hz, "frequency", "--ccd-hz")
-    if model_path and (ga_text or gp_text):
-        raise SpecificationError("give the plant once: --from model.json or --ga/--gp, not both")
-    if gp_text and not ga_text:
-        raise SpecificationError("--gp needs --ga (or --from model.json for both)")
-    Ga = Gp = None
-    gp_delay = 0.0
-    source = "--ga"
+    Ga, Gp, gp_delay, source, stamp = _plant(model_path, ga_text, gp_text)
     notes: list[str] = []
-    if model_path:
-        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-        from dualdob.modelfile import load_model
-        from dualdob.sniff import expect
-
-        expect(model_path, {"model"}, "platform init --from")
-        mf = load_model(model_path)
-        if mf.Ga is None:
-            raise SpecificationError(f"{model_path}: holds no Ga model; identify the acceleration experiment "
-                                     "('dualdob identify') or give --ga")
-        Ga, source = mf.Ga.tf, model_path
-        if mf.Gp is not None:
-            Gp, gp_delay = mf.Gp.tf, float(mf.Gp.delay_s)
-        stamp = mf.platform
-    else:
-        stamp = None
-        if ga_text:
-            Ga = parse_transfer(ga_text, "--ga")
-            Gp = parse_transfer(gp_text, "--gp") if gp_text else None
     ctl_text = {"Ca": ca_text, "Cv": cv_text, "Cp": cp_text}
     ctl = {k: parse_transfer(v, f"--{k.lower()}") for k, v in ctl_text.items() if v is not None}
-    xo: dict[str, float] = {}
-    for loop, text, opt in (("acceleration", crossover_a, "--crossover-a"), ("velocity", crossover_v, "--crossover-v"),
-                            ("position", crossover_p, "--crossover-p")):
-        if text is not None:
-            if not design_loops:
-                raise SpecificationError(f"{opt} states a crossover to design for; add --design-loops")
-            xo[loop] = parse_quantity(text, "frequency", opt)
+    xo = _crossovers(design_loops, {"acceleration": crossover_a, "velocity": crossover_v, "position": crossover_p})
     given = {"accel_noise_density": accel_noise_density, "accel_bias_instability": accel_bias_random_walk,
              "gyro_arw": gyro_arw, "gyro_bias_instability": gyro_bias_random_walk, "ccd_noise_rms": ccd_noise_rms}
     noise = {k: v for k, v in ((k, _positive(v, _NOISE_OPTIONS[k])) for k, v in given.items()) if v is not None}
@@ -183,18 +208,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
                    "targets_hz": None if res.design is None else res.design.targets_hz,
                    "controllers_hash": controllers_hash(res.platform), "notes": res.notes + notes})
         return
-    r = res.platform.rates
-    click.echo(f"wrote {output}: platform '{pname}', {r.fast_hz:g} Hz / {r.ccd_hz:g} Hz, CCD latency "
-               f"{r.ccd_latency_frames} frame(s); plant from {source}")
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.platformtoml import format_rational
-
-    for k in ("Ca", "Cv", "Cp"):
-        click.echo(f"  {k} = {format_rational(getattr(res.platform, k), 5)}")
-    for line in _summary_lines(res.summary, None if res.design is None else res.design.targets_hz, 6.0, 30.0):
-        click.echo(line)
-    for n in res.notes + notes:
-        click.echo(f"note: {n}")
+    _echo_init(res, output, pname, source, notes)
 
 
 @command.command("check")
