@@ -6,6 +6,7 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -44,6 +45,46 @@ def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
         state["n"] = n
 
     return update, lambda: bar.__exit__(None, None, None)
+
+
+def _unit_options(band: str, starts: int, budget_s: float, do_verify: bool, verify_freqs: str, verify_duration: str,
+                  formats: str, gp_form: str, identify_only: bool, workers: int | None, alpha: float,
+                  connect_timeout: str) -> tuple[dict[str, Any], float]:
+    """Every unit's options (:class:`dualdob.fleet.unit.UnitTask`) and the connect timeout [s], the options checked."""
+    lo, hi = parse_band(band, "--band")
+    if starts < 1:
+        raise SpecificationError(f"--starts: {starts} must be at least 1")
+    if not (budget_s > 0 and budget_s < float("inf")):
+        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
+    if workers is not None and workers < 1:
+        raise SpecificationError(f"--workers: {workers} must be at least 1")
+    if not (0 < alpha < 1):
+        raise SpecificationError(f"--alpha: {alpha:g} must lie in (0, 1), e.g. 0.01")
+    timeout = parse_quantity(connect_timeout, "time", "--connect-timeout")
+    vf = [float(f) for f in parse_freqs(verify_freqs, "--verify-freqs")]
+    vd = parse_quantity(verify_duration, "time", "--verify-duration")
+    fmts = tuple(f.strip() for f in formats.split(",") if f.strip())
+    bad = [f for f in fmts if f not in ("f32", "q31", "q15")]
+    if bad or not fmts:
+        raise SpecificationError(f"--format: {','.join(bad) or formats!r} unknown; use f32, q31 and/or q15")
+    return ({"band_hz": [lo, hi], "starts": starts, "budget_s": budget_s, "verify": do_verify,
+             "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "gp_form": gp_form,
+             "identify_only": identify_only, "seed": 0}, timeout)
+
+
+def _echo_run(n_units: int, res: Any, report: Any, alpha: float, out: Path) -> None:
+    """The printout of ``fleet run``: passed and failed units, the outliers, the files written."""
+    failed = res.failed
+    click.echo(f"{n_units} units: {n_units - len(failed)} passed, {len(failed)} failed "
+               f"({len(res.ran)} run, {len(res.skipped)} already complete) in {res.wall_s:.1f} s")
+    for name in sorted(failed):
+        click.echo(f"  failed {name}: {res.records[name].get('reason', '')}")
+    if math.isfinite(report.threshold_d2):
+        click.echo(f"outliers (d^2 > {report.threshold_d2:.3g}, alpha {alpha:g}): "
+                   + (", ".join(report.outliers) if report.outliers else "none"))
+    else:
+        click.echo(f"outliers: {report.note}")
+    click.echo(f"wrote {out / 'fleet.csv'}, {out / 'fleet.html'}, {out / 'outliers.json'}")
 
 
 @command.command("run")
@@ -89,22 +130,10 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.fleet.inputs import check_output_folder, discover_units
 
-    lo, hi = parse_band(band, "--band")
-    if starts < 1:
-        raise SpecificationError(f"--starts: {starts} must be at least 1")
-    if not (budget_s > 0 and budget_s < float("inf")):
-        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
-    if workers is not None and workers < 1:
-        raise SpecificationError(f"--workers: {workers} must be at least 1")
-    if not (0 < alpha < 1):
-        raise SpecificationError(f"--alpha: {alpha:g} must lie in (0, 1), e.g. 0.01")
-    timeout = parse_quantity(connect_timeout, "time", "--connect-timeout")
-    vf = [float(f) for f in parse_freqs(verify_freqs, "--verify-freqs")]
-    vd = parse_quantity(verify_duration, "time", "--verify-duration")
-    fmts = tuple(f.strip() for f in formats.split(",") if f.strip())
-    bad = [f for f in fmts if f not in ("f32", "q31", "q15")]
-    if bad or not fmts:
-        raise SpecificationError(f"--format: {','.join(bad) or formats!r} unknown; use f32, q31 and/or q15")
+    options, timeout = _unit_options(band, starts, budget_s, do_verify, verify_freqs, verify_duration, formats, gp_form,
+                                     identify_only, workers, alpha, connect_timeout)
+    lo, hi = options["band_hz"]
+    vf = options["verify_freqs_hz"]
     platform = load_platform(platform_path)          # a bad platform file is refused before any work
     if vf and max(vf) >= platform.rates.nyquist_hz:
         raise SpecificationError(f"--verify-freqs: {max(vf):g} Hz is at or above the fast Nyquist frequency")
@@ -112,9 +141,6 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
 
     created = not Path(output).exists()
     out = check_output_folder(output)
-    options = {"band_hz": [lo, hi], "starts": starts, "budget_s": budget_s, "verify": do_verify,
-               "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "gp_form": gp_form, "identify_only": identify_only,
-               "seed": 0}
     # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.fleet.runner import run_fleet
     from dualdob.fleet.summary import lot_outlier_report, write_csv, write_html
@@ -132,25 +158,14 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
         close()
     report = lot_outlier_report(res.records, alpha=alpha)
 
-    write_csv(out / "fleet.csv", res.records, report)
     facts = [f"Input {input_dir}; platform {platform.name}; band {lo:g}-{hi:g} Hz; "
              f"{'identify only' if identify_only else 'identify, tune' + (', verify' if do_verify else '') + ', export'}.",
              f"This run: {len(res.ran)} unit(s) run, {len(res.skipped)} already complete, on "
              f"{'scheduler ' + scheduler if scheduler else f'a local cluster of {res.workers or n_workers} worker process(es)'}"
              f", {res.wall_s:.1f} s."]
+    write_csv(out / "fleet.csv", res.records, report)
     write_html(out / "fleet.html", res.records, report, title=f"dualdob fleet: {len(units)} units", facts=facts)
     write_json_atomic(out / "outliers.json", report.to_dict())
-    failed = res.failed
-    click.echo(f"{len(units)} units: {len(units) - len(failed)} passed, {len(failed)} failed "
-               f"({len(res.ran)} run, {len(res.skipped)} already complete) in {res.wall_s:.1f} s")
-    for name in sorted(failed):
-        click.echo(f"  failed {name}: {res.records[name].get('reason', '')}")
-
-    if math.isfinite(report.threshold_d2):
-        click.echo(f"outliers (d^2 > {report.threshold_d2:.3g}, alpha {alpha:g}): "
-                   + (", ".join(report.outliers) if report.outliers else "none"))
-    else:
-        click.echo(f"outliers: {report.note}")
-    click.echo(f"wrote {out / 'fleet.csv'}, {out / 'fleet.html'}, {out / 'outliers.json'}")
-    if failed:
+    _echo_run(len(units), res, report, alpha, out)
+    if res.failed:
         sys.exit(1)   # some units failed (each with its reason above); 2 is kept for bad input

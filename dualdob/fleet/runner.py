@@ -318,6 +318,110 @@ def _failed_outcome(name: str, task: UnitTask, reason: str) -> UnitOutcome:
                                                      "reason": reason, "stage": "worker", "timings_s": {}})
 
 
+@dataclass
+class _Ledger:
+    """The client's side of a fleet run: builds each unit's task, writes each outcome, counts and reports."""
+
+    run: FleetRun
+    out_dir: Path
+    platform_path: str | None
+    platform_bytes: bytes
+    options: Mapping[str, Any]
+    n_units: int
+    progress: Callable[[int, int, int], Any] | None
+    done: int = 0
+    failed: int = 0
+
+    def report(self) -> None:
+        if self.progress is not None:
+            self.progress(self.done, self.failed, self.n_units - self.done - self.failed)
+
+    def task_of(self, u: UnitInput, h: str) -> UnitTask:
+        t = time.perf_counter()
+        try:
+            data = u.path.read_bytes()
+        except OSError:
+            data = b""
+        self.run.client_s += time.perf_counter() - t
+        return UnitTask(name=u.name, sweep_name=u.path.name, sweep_source=str(u.path), sweep_bytes=data,
+                        platform_bytes=self.platform_bytes, platform_name=self.platform_path or "",
+                        options=dict(self.options), input_hash=h)
+
+    def finish(self, outcome: UnitOutcome) -> None:
+        t = time.perf_counter()
+        try:
+            rec = write_outcome(self.out_dir, outcome)
+        except (OSError, DualdobInputError) as exc:
+            rec = {**outcome.record, "status": "failed", "reason": f"write: {exc}"}
+        self.run.client_s += time.perf_counter() - t
+        self.run.records[outcome.name] = rec
+        self.run.ran.append(outcome.name)
+        if rec.get("status") == "passed":
+            self.done += 1
+        else:
+            self.failed += 1
+        self.report()
+
+
+def _units_to_run(units: Sequence[UnitInput], out_dir: Path, platform_bytes: bytes, options: Mapping[str, Any],
+                  run: FleetRun) -> deque[tuple[UnitInput, str]]:
+    """The units whose complete record is not already in ``out_dir`` (with their input hash); the others are
+    recorded in ``run`` as skipped."""
+    todo: deque[tuple[UnitInput, str]] = deque()
+    for u in units:
+        try:
+            data = u.path.read_bytes()
+        except OSError as exc:
+            data = b""
+            _log.info("%s: cannot read (%s)", u.path, exc)
+        h = unit_hash(data, platform_bytes, options)
+        rec = unit_is_complete(out_dir / u.name, h)
+        if rec is not None:
+            run.records[u.name] = rec
+            run.skipped.append(u.name)
+        else:
+            todo.append((u, h))
+    return todo
+
+
+def _run_on_cluster(ledger: _Ledger, todo: deque[tuple[UnitInput, str]], workers: int, scheduler: str | None,
+                    connect_timeout_s: float) -> None:
+    """Run ``todo`` on a Dask cluster, a window of ``2 n + 2`` units in flight for ``n`` workers."""
+    from distributed import as_completed
+
+    run = ledger.run
+    t_up = time.perf_counter()
+    with connect(workers, scheduler, connect_timeout_s) as client:
+        run.startup_s = time.perf_counter() - t_up
+        n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})) or workers)
+        window = 2 * n_workers + 2
+        in_flight: dict[Any, UnitTask] = {}
+
+        def submit() -> Any:
+            u, h = todo.popleft()
+            task = ledger.task_of(u, h)
+            fut = client.submit(run_unit, task, key=f"dualdob-unit-{u.name}-{h[:16]}", pure=False, retries=0)
+            in_flight[fut] = task
+            return fut
+
+        ac = as_completed([submit() for _ in range(min(window, len(todo)))], loop=client.loop)
+        for fut in ac:
+            task = in_flight.pop(fut)
+            try:
+                outcome = fut.result()
+            except Exception as exc:  # the worker died under the unit (KilledWorker) or could not run it
+                outcome = _failed_outcome(task.name, task, f"worker: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+            ledger.finish(outcome)
+            if todo:
+                ac.add(submit())
+        try:
+            info = client.run(_peak_rss)
+            run.peak_rss_mb = {str(addr): float(v[1]) for addr, v in info.items()}
+        except Exception:  # noqa: BLE001 - a report item only
+            run.peak_rss_mb = {}
+        run.workers = n_workers
+
+
 def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str | None, options: Mapping[str, Any],
               workers: int = 2, scheduler: str | None = None, connect_timeout_s: float = 10.0,
               progress: Callable[[int, int, int], Any] | None = None, serial: bool = False) -> FleetRun:
@@ -350,93 +454,15 @@ def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str |
     t0 = time.perf_counter()
     platform_bytes = Path(platform_path).read_bytes() if platform_path else b""
     run = FleetRun()
-    todo: deque[tuple[UnitInput, str]] = deque()
-    for u in units:
-        try:
-            data = u.path.read_bytes()
-        except OSError as exc:
-            data = b""
-            _log.info("%s: cannot read (%s)", u.path, exc)
-        h = unit_hash(data, platform_bytes, options)
-        rec = unit_is_complete(out_dir / u.name, h)
-        if rec is not None:
-            run.records[u.name] = rec
-            run.skipped.append(u.name)
-        else:
-            todo.append((u, h))
-    counts = {"done": len(run.skipped), "failed": 0}
-
-    def report() -> None:
-        if progress is not None:
-            progress(counts["done"], counts["failed"], len(units) - counts["done"] - counts["failed"])
-
-    report()
-
-    def task_of(u: UnitInput, h: str) -> UnitTask:
-        t = time.perf_counter()
-        try:
-            data = u.path.read_bytes()
-        except OSError:
-            data = b""
-        run.client_s += time.perf_counter() - t
-        return UnitTask(name=u.name, sweep_name=u.path.name, sweep_source=str(u.path), sweep_bytes=data,
-                        platform_bytes=platform_bytes, platform_name=platform_path or "", options=dict(options),
-                        input_hash=h)
-
-    def finish(outcome: UnitOutcome) -> None:
-        t = time.perf_counter()
-        try:
-            rec = write_outcome(out_dir, outcome)
-        except (OSError, DualdobInputError) as exc:
-            rec = {**outcome.record, "status": "failed", "reason": f"write: {exc}"}
-        run.client_s += time.perf_counter() - t
-        run.records[outcome.name] = rec
-        run.ran.append(outcome.name)
-        counts["done" if rec.get("status") == "passed" else "failed"] += 1
-        report()
-
-    if not todo:
-        run.wall_s = time.perf_counter() - t0
-        return run
-    if serial:
+    todo = _units_to_run(units, out_dir, platform_bytes, options, run)
+    ledger = _Ledger(run, out_dir, platform_path, platform_bytes, options, len(units), progress, done=len(run.skipped))
+    ledger.report()
+    if todo and serial:
         while todo:
-            finish(run_unit(task_of(*todo.popleft())))
+            ledger.finish(run_unit(ledger.task_of(*todo.popleft())))
         pid, rss = _peak_rss()
         run.workers, run.peak_rss_mb = 1, {f"serial-{pid}": rss}
-        run.wall_s = time.perf_counter() - t0
-        return run
-
-    from distributed import as_completed
-
-    t_up = time.perf_counter()
-    with connect(workers, scheduler, connect_timeout_s) as client:
-        run.startup_s = time.perf_counter() - t_up
-        n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})) or workers)
-        window = 2 * n_workers + 2
-        in_flight: dict[Any, UnitTask] = {}
-
-        def submit() -> Any:
-            u, h = todo.popleft()
-            task = task_of(u, h)
-            fut = client.submit(run_unit, task, key=f"dualdob-unit-{u.name}-{h[:16]}", pure=False, retries=0)
-            in_flight[fut] = task
-            return fut
-
-        ac = as_completed([submit() for _ in range(min(window, len(todo)))], loop=client.loop)
-        for fut in ac:
-            task = in_flight.pop(fut)
-            try:
-                outcome = fut.result()
-            except Exception as exc:  # the worker died under the unit (KilledWorker) or could not run it
-                outcome = _failed_outcome(task.name, task, f"worker: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
-            finish(outcome)
-            if todo:
-                ac.add(submit())
-        try:
-            info = client.run(_peak_rss)
-            run.peak_rss_mb = {str(addr): float(v[1]) for addr, v in info.items()}
-        except Exception:  # noqa: BLE001 - a report item only
-            run.peak_rss_mb = {}
-        run.workers = n_workers
+    elif todo:
+        _run_on_cluster(ledger, todo, workers, scheduler, connect_timeout_s)
     run.wall_s = time.perf_counter() - t0
     return run

@@ -18,17 +18,18 @@ import os
 import resource
 import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from dualdob.errors import DualdobInputError, SweepFileError
-from dualdob.modelfile import platform_stamp, write_model
-from dualdob.platform import load_platform
-from dualdob.sweepfile import read_sweep
+from dualdob.modelfile import ModelFile, platform_stamp, write_model
+from dualdob.platform import Platform, load_platform
+from dualdob.sweepfile import SweepFile, read_sweep
 from dualdob.tuning import RunOptions
 
 from .app import api
@@ -99,6 +100,124 @@ def _db(x: Any) -> list[float]:
     return [float(v) for v in 20 * np.log10(np.abs(np.asarray(x)))]
 
 
+class _Stages:
+    """The stage a unit is in (named in its failure) and the wall time of each finished one."""
+
+    def __init__(self, timings: dict[str, float]) -> None:
+        self.name = "read"
+        self.timings = timings
+
+    @contextmanager
+    def timed(self, key: str, stage: str | None = None) -> Iterator[None]:
+        """Run the body as stage ``stage`` (unchanged if None); its time [s] goes to ``timings[key]`` when it ends."""
+        if stage is not None:
+            self.name = stage
+        t0 = time.perf_counter()
+        yield
+        self.timings[key] = time.perf_counter() - t0
+
+
+def _read_inputs(task: UnitTask, tmp: Path) -> tuple[Platform, SweepFile]:
+    """The unit's platform and sweep, from the task's bytes (written to ``tmp`` and read by the loaders)."""
+    if task.platform_bytes:
+        pp = tmp / (Path(task.platform_name).name or "platform.toml")
+        pp.write_bytes(task.platform_bytes)
+        platform = load_platform(pp)
+    else:
+        platform = load_platform(None)
+    sp = tmp / task.sweep_name
+    sp.write_bytes(task.sweep_bytes)
+    sweep = read_sweep(sp)
+    if "acceleration" not in sweep.experiments or "velocity" not in sweep.experiments:
+        raise SweepFileError(f"{sp}: needs both experiments (/acceleration and /velocity) for a unit; "
+                             f"has {', '.join(sweep.experiments)}")
+    return platform, sweep
+
+
+def _identify(task: UnitTask, tmp: Path, platform: Platform, sweep: SweepFile, out: UnitOutcome) -> ModelFile:
+    """Identify the unit: ``model.json`` into ``out.files``, the parameters into the record."""
+    ident = api.identify(sweep, platform=platform, gp_form=task.options.get("gp_form", "auto"))
+    model = replace(ident.model, platform={**platform_stamp(platform), "file": task.platform_name or "bundled"})
+    mp = tmp / "model.json"
+    write_model(mp, model)
+    out.files["model.json"] = mp.read_text(encoding="utf-8")
+    ga = model.Ga
+    out.record["identified"] = {
+        "Ga": _param_record(ga),
+        "covariance": None if ga.covariance is None else {"params": list(ga.covariance_params),
+                                                          "matrix": np.asarray(ga.covariance).tolist()},
+        "Gp": _param_record(model.Gp) if model.Gp is not None else None,
+        "warnings": list(ident.identification.warnings),
+        "truth_check": dict(ident.identification.truth_check),
+    }
+    return model
+
+
+def _tune(task: UnitTask, tmp: Path, platform: Platform, model: ModelFile, out: UnitOutcome) -> Any:
+    """Tune the unit's observers: ``design.json`` into ``out.files``, the design's figures into the record."""
+    opts = task.options
+    dp = tmp / "design.json"
+    run_options = RunOptions(starts=int(opts["starts"]), budget_s=float(opts["budget_s"]))
+    tuned = api.tune(model, platform=platform, band_hz=tuple(opts["band_hz"]), path=dp, options=run_options)
+    out.files["design.json"] = dp.read_text(encoding="utf-8")
+    dr, noise = tuned.record, tuned.record.predicted_noise
+    out.record["tuned"] = {"band_average_db": float(tuned.band_average_db), "worst_inband_db": float(tuned.worst_inband_db),
+                           "predicted_rejection": dr.predicted_rejection.to_json(),
+                           "noise_rms_urad": noise.tuned.rms_urad,
+                           "noise_three_loops_urad": noise.three_loops.rms_urad,
+                           "noise_increase_db": noise.increase_db,
+                           "active_constraints": [a.constraint for a in dr.active_constraints],
+                           "disk_margins": dr.disk_margins.to_json(),
+                           "design": {"Cfa": {"num": dr.Cfa.num, "den": dr.Cfa.den},
+                                      "Cfp": {"num": dr.Cfp.num, "den": dr.Cfp.den}}}
+    return tuned
+
+
+def _analysis(design: Any, plant: Platform) -> dict[str, Any]:
+    """The record's analysis of the tuned design on the unit's plant: stability, margins, improvement curve."""
+    an = api.analyze(design, platform=plant, freqs_hz=[f for f in CURVE_FREQS_HZ if f < plant.rates.nyquist_hz])
+    r = an.response
+    return {"stable": bool(an.stability.stable and an.multirate.stable),
+            "spectral_radius": float(an.multirate.spectral_radius),
+            "margins": {k: v.to_dict() for k, v in an.margins.items()},
+            "curve": {"freq_hz": [float(f) for f in an.freqs_hz],
+                      "improvement_dual_db": [a - b for a, b in zip(_db(r.Edual), _db(r.E0))],
+                      "E0_db": _db(r.E0)}}
+
+
+def _verify(design: Any, plant: Platform, opts: Mapping[str, Any], out: UnitOutcome) -> None:
+    """Verify the design in the time domain: ``verify.json`` into ``out.files``, the RMS per structure into the record."""
+    v = api.verify(design, platform=plant, freqs_hz=list(opts["verify_freqs_hz"]),
+                   duration_s=float(opts["verify_duration_s"]), seed=int(opts.get("seed", 0)))
+    vj = v.to_json()
+    out.files["verify.json"] = json.dumps(vj, indent=2, default=float) + "\n"
+    out.record["verify"] = {"freq_hz": [row["freq_hz"] for row in vj["rows"]],
+                            "rms_urad": {s: [1e6 * row["rms"][s] for row in vj["rows"]]
+                                         for s in vj["rows"][0]["rms"]} if vj["rows"] else {}}
+
+
+def _run_stages(task: UnitTask, tmp: Path, out: UnitOutcome, stages: _Stages) -> None:
+    """Read, identify and (unless ``identify_only``) tune, analyse, verify (if asked) and export the unit."""
+    with stages.timed("identify"):
+        platform, sweep = _read_inputs(task, tmp)
+        stages.name = "identify"
+        model = _identify(task, tmp, platform, sweep, out)
+    opts = task.options
+    if opts.get("identify_only"):
+        return
+    with stages.timed("tune", "tune"):
+        tuned = _tune(task, tmp, platform, model, out)
+    with stages.timed("analyze", "analyze"):
+        plant = tuned.run.inputs.platform
+        out.record["analysis"] = _analysis(tuned.design, plant)
+    if opts.get("verify"):
+        with stages.timed("verify", "verify"):
+            _verify(tuned.design, plant, opts, out)
+    with stages.timed("export", "export"):
+        exp = api.export(tuned.design, platform=platform, formats=tuple(opts["formats"]))
+        out.files["dualdob_coeffs.h"] = exp.header_text
+
+
 def run_unit(task: UnitTask) -> UnitOutcome:
     """Run one unit (module docstring). Never raises for the unit's own data or fit."""
 
@@ -106,92 +225,16 @@ def run_unit(task: UnitTask) -> UnitOutcome:
     rec: dict[str, Any] = {"schema": UNIT_SCHEMA, "version": 1, "unit": task.name, "source": task.sweep_source,
                            "input_hash": task.input_hash, "options": dict(task.options), "timings_s": {}}
     out = UnitOutcome(task.name, "failed", "", {}, rec)
-    stage = "read"
+    stages = _Stages(rec["timings_s"])
     with tempfile.TemporaryDirectory(prefix="dualdob-fleet-") as tmp, threadpool_limits(1):
         src_dir = str(Path(task.sweep_source).parent)
         try:
-            t0 = time.perf_counter()
-            if task.platform_bytes:
-                pp = Path(tmp) / (Path(task.platform_name).name or "platform.toml")
-                pp.write_bytes(task.platform_bytes)
-                platform = load_platform(pp)
-            else:
-                platform = load_platform(None)
-            sp = Path(tmp) / task.sweep_name
-            sp.write_bytes(task.sweep_bytes)
-            sweep = read_sweep(sp)
-            if "acceleration" not in sweep.experiments or "velocity" not in sweep.experiments:
-                raise SweepFileError(f"{sp}: needs both experiments (/acceleration and /velocity) for a unit; "
-                                     f"has {', '.join(sweep.experiments)}")
-            stage = "identify"
-            ident = api.identify(sweep, platform=platform, gp_form=task.options.get("gp_form", "auto"))
-            model = replace(ident.model, platform={**platform_stamp(platform), "file": task.platform_name or "bundled"})
-            mp = Path(tmp) / "model.json"
-            write_model(mp, model)
-            out.files["model.json"] = mp.read_text(encoding="utf-8")
-            ga = model.Ga
-            rec["identified"] = {
-                "Ga": _param_record(ga),
-                "covariance": None if ga.covariance is None else {"params": list(ga.covariance_params),
-                                                                  "matrix": np.asarray(ga.covariance).tolist()},
-                "Gp": _param_record(model.Gp) if model.Gp is not None else None,
-                "warnings": list(ident.identification.warnings),
-                "truth_check": dict(ident.identification.truth_check),
-            }
-            rec["timings_s"]["identify"] = time.perf_counter() - t0
-            opts = task.options
-            if not opts.get("identify_only"):
-                stage = "tune"
-                t0 = time.perf_counter()
-                dp = Path(tmp) / "design.json"
-                run_options = RunOptions(starts=int(opts["starts"]), budget_s=float(opts["budget_s"]))
-                tuned = api.tune(model, platform=platform, band_hz=tuple(opts["band_hz"]), path=dp, options=run_options)
-                out.files["design.json"] = dp.read_text(encoding="utf-8")
-                dr, noise = tuned.record, tuned.record.predicted_noise
-                rec["tuned"] = {"band_average_db": float(tuned.band_average_db), "worst_inband_db": float(tuned.worst_inband_db),
-                                "predicted_rejection": dr.predicted_rejection.to_json(),
-                                "noise_rms_urad": noise.tuned.rms_urad,
-                                "noise_three_loops_urad": noise.three_loops.rms_urad,
-                                "noise_increase_db": noise.increase_db,
-                                "active_constraints": [a.constraint for a in dr.active_constraints],
-                                "disk_margins": dr.disk_margins.to_json(),
-                                "design": {"Cfa": {"num": dr.Cfa.num, "den": dr.Cfa.den},
-                                           "Cfp": {"num": dr.Cfp.num, "den": dr.Cfp.den}}}
-                rec["timings_s"]["tune"] = time.perf_counter() - t0
-                stage = "analyze"
-                t0 = time.perf_counter()
-                plant = tuned.run.inputs.platform
-                an = api.analyze(tuned.design, platform=plant, freqs_hz=[f for f in CURVE_FREQS_HZ
-                                                                          if f < plant.rates.nyquist_hz])
-                r = an.response
-                rec["analysis"] = {"stable": bool(an.stability.stable and an.multirate.stable),
-                                   "spectral_radius": float(an.multirate.spectral_radius),
-                                   "margins": {k: v.to_dict() for k, v in an.margins.items()},
-                                   "curve": {"freq_hz": [float(f) for f in an.freqs_hz],
-                                             "improvement_dual_db": [a - b for a, b in zip(_db(r.Edual), _db(r.E0))],
-                                             "E0_db": _db(r.E0)}}
-                rec["timings_s"]["analyze"] = time.perf_counter() - t0
-                if opts.get("verify"):
-                    stage = "verify"
-                    t0 = time.perf_counter()
-                    v = api.verify(tuned.design, platform=plant, freqs_hz=list(opts["verify_freqs_hz"]),
-                                   duration_s=float(opts["verify_duration_s"]), seed=int(opts.get("seed", 0)))
-                    vj = v.to_json()
-                    out.files["verify.json"] = json.dumps(vj, indent=2, default=float) + "\n"
-                    rec["verify"] = {"freq_hz": [row["freq_hz"] for row in vj["rows"]],
-                                     "rms_urad": {s: [1e6 * row["rms"][s] for row in vj["rows"]]
-                                                  for s in vj["rows"][0]["rms"]} if vj["rows"] else {}}
-                    rec["timings_s"]["verify"] = time.perf_counter() - t0
-                stage = "export"
-                t0 = time.perf_counter()
-                exp = api.export(tuned.design, platform=platform, formats=tuple(opts["formats"]))
-                out.files["dualdob_coeffs.h"] = exp.header_text
-                rec["timings_s"]["export"] = time.perf_counter() - t0
+            _run_stages(task, Path(tmp), out, stages)
             out.status, out.reason = "passed", ""
         except Exception as exc:  # the unit fails with its reason; the lot goes on
             out.status = "failed"
-            out.reason = f"{stage}: {_one_line(exc, tmp, src_dir)}"[:400]
-    rec["status"], rec["reason"], rec["stage"] = out.status, out.reason, stage if out.status == "failed" else "done"
+            out.reason = f"{stages.name}: {_one_line(exc, tmp, src_dir)}"[:400]
+    rec["status"], rec["reason"], rec["stage"] = out.status, out.reason, stages.name if out.status == "failed" else "done"
     rec["timings_s"]["total"] = time.perf_counter() - t_start
     rec["worker"] = {"pid": os.getpid(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
     return out
