@@ -417,11 +417,11 @@ def _tf_text(g: Rational | None) -> str:
     return f"num {fmt(g.num)} / den {fmt(g.den)} (descending powers of s)"
 
 
-def _comment_block(exp: FirmwareExport) -> str:
+def _design_lines(exp: FirmwareExport) -> list[str]:
+    """The header's opening: the design, the rates and the sign convention."""
     p, d, P = exp.platform, exp.design, exp.prefix.upper()
     gam = d.Ga_model if d.Ga_model is not None else p.Ga_model
     gpm = d.Gp_model if d.Gp_model is not None else p.Gp_model
-    cfpgp = exp.get("CFP_GP")
     lines = [
         f"dualdob {__version__}: firmware coefficients of design '{d.name}' on platform '{p.name}'.",
         "Generated file; do not edit. Regenerate with 'dualdob export'.",
@@ -431,17 +431,20 @@ def _comment_block(exp: FirmwareExport) -> str:
         f"  Cfp  = {_tf_text(d.Cfp)}",
         f"  Ga~  = {_tf_text(gam)}",
         f"  Gp~  = {_tf_text(gpm)}",
-        f"  D~   = {cfpgp.filter.delay_samples} CCD frames (ring buffer, {P}_CFP_GP_DELAY_FRAMES)",
+        f"  D~   = {exp.get('CFP_GP').filter.delay_samples} CCD frames (ring buffer, {P}_CFP_GP_DELAY_FRAMES)",
         "",
         f"Sample rates: fast loops {p.rates.fast_hz:g} Hz (CFA, CFA_GA, CA, CV); "
         f"CCD {p.rates.ccd_hz:g} Hz (CFP, CFP_GP, CP), CCD latency {p.rates.ccd_latency_frames} frames.",
         "",
         "Sign convention:",
     ]
-    lines += ["  " + s.strip() + ("." if not s.strip().endswith(".") else "") for s in SIGN_CONVENTION.split(".  ") if s.strip()]
-    pl = exp.prefix.lower()
-    D = cfpgp.filter.delay_samples
-    lines += [
+    return lines + ["  " + s.strip() + ("." if not s.strip().endswith(".") else "")
+                    for s in SIGN_CONVENTION.split(".  ") if s.strip()]
+
+
+def _io_lines(exp: FirmwareExport) -> list[str]:
+    """Each filter's input and output, with units and rate."""
+    lines = [
         "",
         "Filters, inputs -> outputs (SI units, no hidden scaling: the float arrays take and give these",
         "units; a fixed-point filter applies the same H to integer words, so its output word carries",
@@ -457,7 +460,14 @@ def _comment_block(exp: FirmwareExport) -> str:
             "  CV      v - w_m [rad/s]                -> rad/s^2    (fast rate)",
             "  CP      th_ref - th_m [rad]            -> rad/s      (CCD rate)",
         ]
-    lines += [
+    return lines
+
+
+def _calling_lines(exp: FirmwareExport) -> list[str]:
+    """The calling sequence of the reference code at both rates, and the firmware target."""
+    p, P, pl = exp.platform, exp.prefix.upper(), exp.prefix.lower()
+    D = exp.get("CFP_GP").filter.delay_samples
+    return [
         "",
         "Calling sequence (plain-C reference below; this is the timing 'dualdob verify --discrete' simulates):",
         f"  every CCD frame k ({p.rates.ccd_hz:g} Hz), when the frame's centroid th_m arrives (it already carries",
@@ -477,6 +487,13 @@ def _comment_block(exp: FirmwareExport) -> str:
         "accuracy decided this export. Other CMSIS arrays are written where they pass their check and left out",
         "(a comment and a _OMITTED macro in their place) where they do not"
         + (": " + "; ".join(f"{k} {', '.join(v)}" for k, v in exp.omitted.items()) + "." if exp.omitted else "."),
+    ]
+
+
+def _layout_lines(exp: FirmwareExport) -> list[str]:
+    """The layout of each array kind the header holds."""
+    pl = exp.prefix.lower()
+    lines = [
         "",
         "Layouts (CMSIS-DSP: y = b0 x0 + b1 x1 + b2 x2 + a1' y1 + a2' y2 with a1' = -a1, a2' = -a2):",
         "  _SOS        double, scipy order {b0, b1, b2, a0 = 1, a1, a2} per stage",
@@ -498,11 +515,16 @@ def _comment_block(exp: FirmwareExport) -> str:
     if "q15" in exp.formats:
         lines.append("  _CMSIS_Q15  {b0, 0, b1, b2, -a1, -a2} in Q15 scaled by 2^-_POSTSHIFT_Q15: "
                      "arm_biquad_cascade_df1_init_q15 (state 4/stage)")
-    lines += ["  (older CMSIS versions take non-const coefficient pointers: cast the const away.)", "",
-              "Filters (method; stages; worst pole radius under a 1-LSB change; relative response error "
-              "of the rounded coefficients; fixed point: post-shift, arithmetic error bound, l1 gain to the worst stage;",
-              f"measured: max|y - y64|/max|y64| of each realisation's kernel against float64 sosfilt on {TEST_SIGNAL}",
-              "(fixed point: scaled to half of full scale at the worst stage), bounds in dualdob.firmware.realisability):"]
+    return lines + ["  (older CMSIS versions take non-const coefficient pointers: cast the const away.)"]
+
+
+def _filter_check_lines(exp: FirmwareExport) -> list[str]:
+    """Per filter and format: pole radius, response error, fixed-point bounds and the measured error."""
+    lines = ["",
+             "Filters (method; stages; worst pole radius under a 1-LSB change; relative response error "
+             "of the rounded coefficients; fixed point: post-shift, arithmetic error bound, l1 gain to the worst stage;",
+             f"measured: max|y - y64|/max|y64| of each realisation's kernel against float64 sosfilt on {TEST_SIGNAL}",
+             "(fixed point: scaled to half of full scale at the worst stage), bounds in dualdob.firmware.realisability):"]
     for ef in exp.filters:
         lines.append(f"  {ef.key:7s} {ef.filter.fs_hz:g} Hz, {ef.num_stages} stage(s), {ef.filter.method}")
         for fmt in exp.formats:
@@ -519,6 +541,12 @@ def _comment_block(exp: FirmwareExport) -> str:
         meas = ", ".join(f"{r} {c.error:.2e}{'' if c.ok else ' (ABOVE ' + format(c.bound, 'g') + ')'}"
                          for r, c in ef.measured.items())
         lines.append(f"    measured vs float64: {meas}")
+    return lines
+
+
+def _comment_block(exp: FirmwareExport) -> str:
+    """The header's opening comment: what the export holds, how to call it and how each array was checked."""
+    lines = _design_lines(exp) + _io_lines(exp) + _calling_lines(exp) + _layout_lines(exp) + _filter_check_lines(exp)
     return "/*\n" + "\n".join((" * " + ln).rstrip() for ln in lines) + "\n */\n"
 
 
