@@ -16,7 +16,7 @@ from dualdob.excite import crest
 from dualdob.excite.design import design_multisine, shaped_amplitudes, stepped_sine
 from dualdob.excite.lines import line_grid
 from dualdob.excite.noise import line_variance
-from dualdob.excite.writers import c_header, int16_codes, skeleton, write_csv, write_mat
+from dualdob.excite.writers import c_header, csv_decimals, int16_codes, skeleton, write_csv, write_mat
 from dualdob.sweepfile import read_sweep, write_sweep
 
 GCC = shutil.which("gcc")
@@ -136,7 +136,11 @@ def test_files_read_back(tmp_path) -> None:  # noqa: ANN001
     e = design_multisine(g, 3.0, kind="odd-odd", periods=3, seed=4)
     write_csv(tmp_path / "e.csv", e, "V")
     t, x = np.loadtxt(tmp_path / "e.csv", delimiter=",", skiprows=1, unpack=True)
-    assert np.allclose(x, e.signal, rtol=1e-11, atol=1e-12) and np.allclose(np.diff(t), 1 / 2000.0)
+    # the stated resolution: csv_decimals(3 V) = 9 decimals, each value correctly rounded, so within
+    # half the last decimal (plus the parse's half ulp, < 1e-15 at 3 V)
+    d = csv_decimals(e.peak)
+    assert d == 9 and np.max(np.abs(x - e.signal)) <= 0.5 * 10.0 ** -d + 1e-15
+    assert np.array_equal(np.round(t * 2000.0), np.arange(e.signal.size))
     write_mat(tmp_path / "e.mat", e, "V")
     m = scipy.io.loadmat(tmp_path / "e.mat", squeeze_me=True)
     assert np.array_equal(m["x"], e.x) and np.array_equal(m["excited_bins"].astype(int), g.bins) and m["fs"] == 2000.0

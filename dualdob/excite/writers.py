@@ -7,6 +7,7 @@ Every writer writes atomically (:mod:`dualdob.atomic`): an interrupted run leave
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -17,17 +18,49 @@ from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, write_sweep
 
 from .design import MULTISINE_KINDS, Excitation
 
-__all__ = ["write_csv", "write_mat", "c_header", "write_header", "skeleton", "write_skeleton", "int16_codes"]
+__all__ = ["CSV_PEAK_DIGITS", "CSV_TIME_DECIMALS", "csv_decimals", "write_csv",
+           "write_mat", "c_header", "write_header", "skeleton", "write_skeleton", "int16_codes"]
+
+
+#: Significant digits of the CSV's samples relative to the peak: ``x`` is written with a fixed
+#: number of decimals, so that its resolution is ``10^-CSV_PEAK_DIGITS`` of the peak or finer
+#: (1e-9: 100x below the step of a 24-bit DAC, 2^-23 = 1.2e-7 of full scale).
+CSV_PEAK_DIGITS = 9
+#: Decimals of the CSV's time column [s]: 1 ns, so ``round(t fs)`` gives the sample index back
+#: exactly for any rate up to far above a rig's (an error of 5e-10 s is 5e-4 of a sample at 1 MHz).
+CSV_TIME_DECIMALS = 9
+_CSV_BLOCK = 1 << 16
+
+
+def csv_decimals(peak: float) -> int:
+    """Decimals of the CSV's ``x`` column for a signal of peak ``peak``: the fewest that resolve
+    ``10^-CSV_PEAK_DIGITS`` of the peak (at least 0).
+
+    Examples
+    --------
+    >>> csv_decimals(1.0), csv_decimals(12.0), csv_decimals(0.05)
+    (9, 8, 11)
+    """
+    return max(0, CSV_PEAK_DIGITS - math.floor(math.log10(peak)))
 
 
 def write_csv(path: str | Path, e: Excitation, unit: str) -> None:
-    """Columns ``t_s`` [s] and ``x_<unit>`` of the whole signal (all periods), one row per sample."""
+    """Columns ``t_s`` [s] and ``x_<unit>`` of the whole signal (all periods), one row per sample.
+
+    ``t`` with :data:`CSV_TIME_DECIMALS` decimals, ``x`` with :func:`csv_decimals` of the peak
+    (each value is the correctly rounded decimal of the sample: a reader gets it back to within
+    half the last decimal). The rows are formatted by blocks with one ``%`` template, about 5x
+    faster than ``repr`` per value and 20x faster than ``numpy.savetxt``.
+    """
     x = e.signal
-    t = np.arange(x.size) / e.fs_hz
     name = re.sub(r"[^A-Za-z0-9]+", "_", unit).strip("_") or "1"
-    # repr: the shortest text that reads back as the same double, and the fastest to make
-    rows = "\n".join(map("{!r},{!r}".format, t.tolist(), x.tolist()))
-    write_text_atomic(path, f"t_s,x_{name}\n{rows}\n")
+    row = f"%.{CSV_TIME_DECIMALS}f,%.{csv_decimals(e.peak)}f\n"
+    with atomic_path(path, suffix=".csv") as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
+        fh.write(f"t_s,x_{name}\n")
+        for i in range(0, x.size, _CSV_BLOCK):
+            xb = x[i:i + _CSV_BLOCK]
+            tb = np.arange(i, i + xb.size) / e.fs_hz
+            fh.write((row * xb.size) % tuple(np.column_stack([tb, xb]).ravel().tolist()))
 
 
 def write_mat(path: str | Path, e: Excitation, unit: str) -> None:
