@@ -134,7 +134,7 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
               help="Starting phases (default schroeder for multisine, random for odd kinds).")
 @click.option("--optimise/--no-optimise", "optimise", default=None,
               help="Minimise the crest factor (default on for multisine, off for the odd kinds).")
-@click.option("--crest-iterations", type=click.IntRange(min=1), default=25, show_default=True,
+@click.option("--crest-iterations", type=click.IntRange(min=1), default=40, show_default=True,
               help="L-BFGS iterations per L_p stage of the crest-factor minimisation.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the random phases.")
 @click.option("--shape", "shape_path", default=None, type=click.Path(dir_okay=False),

@@ -13,14 +13,15 @@ Crest-factor minimisation (the phases change, the amplitudes do not):
    peaks of a random or Schroeder start.
 2. **L_p-norm minimisation towards L-infinity** (Guillaume, Schoukens, Pintelon and Kollar, IEEE
    Trans. Instrum. Meas. 40(6), 1991): minimise ``||x||_p`` over the phases for ``p = 4, 16, 64,
-   256`` in turn, each from the previous optimum; as ``p`` grows ``||x||_p`` tends to the peak
+   256, 1024`` in turn, each from the previous optimum; as ``p`` grows ``||x||_p`` tends to the peak
    ``||x||_inf``. Guillaume et al. take Gauss-Newton steps; here each stage is solved by L-BFGS
    (scipy) with the exact gradient, which costs one more FFT: with ``z = x / max|x|``,
    ``d log ||x||_p / d phi_k = -A_k Im(e^{j phi_k} conj(G_k)) / (max|x| sum z^p)`` where ``G`` is the
    DFT of ``z^(p-1)``.
 
-The result is the phases with the smallest crest factor seen (the last stage's is not always the
-smallest: ``p`` is finite).
+The result is the phases with the smallest crest factor seen by any evaluation of any stage (the
+last stage's end is not always the smallest: ``p`` is finite); the rms is fixed by the amplitudes,
+so the smallest peak is the smallest crest factor and tracking it costs nothing.
 """
 
 from __future__ import annotations
@@ -34,10 +35,16 @@ import scipy.optimize
 from threadpoolctl import threadpool_limits
 
 __all__ = ["crest_factor", "synthesize", "schroeder_phases", "random_phases", "clip_and_project",
-           "CrestResult", "minimise_crest", "LP_SCHEDULE"]
+           "CrestResult", "minimise_crest", "LP_SCHEDULE",
+           "DEFAULT_ITERATIONS"]
 
-#: Exponents of the L_p stages (powers of 2, so ``z^p`` is computed by squaring).
-LP_SCHEDULE = (4, 16, 64, 256)
+#: Exponents of the L_p stages (powers of 2, so ``z^p`` is computed by squaring). The stage at
+#: 1024 matters for long periods: ``||x||_p / max|x|`` is at most ``N^(1/p)``, 1.043 for
+#: ``N = 50000`` at ``p = 256`` but 1.011 at 1024, so only the last stage ranks the peaks as L-inf does.
+LP_SCHEDULE = (4, 16, 64, 256, 1024)
+#: L-BFGS iterations per stage by default: 40 brings the issue's 188 log-spaced lines over 1-1000 Hz
+#: (10 s at 5 kHz) to a crest factor of 2.295 in about 0.2 s (25 gave 2.325; bench_excite).
+DEFAULT_ITERATIONS = 40
 
 
 def crest_factor(x: np.ndarray) -> float:
@@ -116,18 +123,35 @@ def _power_of_two(z: np.ndarray, p: int) -> np.ndarray:
     return out
 
 
-def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: int):  # noqa: ANN202
+class _Smallest:
+    """The phases of the smallest peak seen by any evaluation (the rms is fixed by the amplitudes,
+    so the smallest peak is the smallest crest factor): the L_p optimum of a finite ``p`` is not
+    the L-infinity one, and an iterate on the way often has a lower peak than the stage's end."""
+
+    def __init__(self) -> None:
+        self.peak = math.inf
+        self.phases: np.ndarray | None = None
+
+    def see(self, peak: float, phases: np.ndarray) -> None:
+        if peak < self.peak:
+            self.peak, self.phases = peak, phases.copy()
+
+
+def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: int,  # noqa: ANN202
+                  seen: _Smallest | None = None):
     # single precision FFTs: 2-3x faster than double, and the phases only need to move the peak
     # to about 1e-4 (the crest factor is re-evaluated in double precision)
     A = np.asarray(amplitudes, float)
     X = np.zeros(n_samples // 2 + 1, np.complex64)
     scale = A * (n_samples / 2)
+    seen = _Smallest() if seen is None else seen
 
     def f(phi: np.ndarray) -> tuple[float, np.ndarray]:
         e = np.exp(1j * phi)
         X[bins] = scale * e
         x = scipy.fft.irfft(X, n_samples)
         m = float(np.max(np.abs(x)))
+        seen.see(m, phi)
         z = x / np.float32(m)
         zp = _power_of_two(z, p)
         S = float(zp.sum(dtype=np.float64))
@@ -166,7 +190,7 @@ class CrestResult:
 
 
 def minimise_crest(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, *,
-                   iterations: int = 25, schedule: tuple[int, ...] = LP_SCHEDULE,
+                   iterations: int = DEFAULT_ITERATIONS, schedule: tuple[int, ...] = LP_SCHEDULE,
                    clip_iterations: int = 30) -> CrestResult:
     """Minimise the crest factor of a multisine over its phases (module docstring).
 
@@ -211,15 +235,20 @@ def minimise_crest(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, pha
         raise ValueError(f"L_p exponents must be powers of 2 >= 2, got {schedule}")
     # L-BFGS-B's small matrix products on one BLAS thread: with a second OpenBLAS thread and the
     # other core busy, each of its steps took 8 ms instead of microseconds
+    seen = _Smallest()
     with threadpool_limits(limits=1, user_api="blas"):
         for p in schedule:
-            r = scipy.optimize.minimize(_lp_objective(n_samples, bins, A, p), ph, jac=True, method="L-BFGS-B",
+            r = scipy.optimize.minimize(_lp_objective(n_samples, bins, A, p, seen), ph, jac=True, method="L-BFGS-B",
                                         options={"maxiter": int(iterations)})
             nev += int(r.nfev)
             ph = np.mod(r.x, 2 * np.pi)
-            c = crest_factor(synthesize(n_samples, bins, A, ph))
-            if c < best_cf:
-                best, best_cf = ph, c
+    for cand in (ph, seen.phases):
+        if cand is None:
+            continue
+        cand = np.mod(cand, 2 * np.pi)
+        c = crest_factor(synthesize(n_samples, bins, A, cand))
+        if c < best_cf:
+            best, best_cf = cand, c
     method = (f"clipping and projection ({clip_iterations} iterations), then L_p-norm minimisation towards "
               f"L-infinity (Guillaume et al. 1991; p = {', '.join(map(str, schedule))}; L-BFGS, {iterations} "
               "iterations per stage)")

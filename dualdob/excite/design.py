@@ -23,7 +23,7 @@ import numpy as np
 
 from dualdob.errors import SpecificationError
 
-from .crest import crest_factor, minimise_crest, random_phases, schroeder_phases, synthesize
+from .crest import DEFAULT_ITERATIONS, crest_factor, minimise_crest, random_phases, schroeder_phases, synthesize
 from .lines import LineGrid
 
 __all__ = ["KINDS", "MULTISINE_KINDS", "StepTable", "Excitation", "design_multisine", "stepped_sine", "chirp",
@@ -142,7 +142,7 @@ def shaped_amplitudes(gain: np.ndarray) -> np.ndarray:
 
 def design_multisine(grid: LineGrid, amplitude: float, *, kind: str = "multisine", phases: str | None = None,
                      optimise: bool | None = None, relative_amplitudes: np.ndarray | None = None,
-                     periods: int = 1, seed: int = 0, iterations: int = 25) -> Excitation:
+                     periods: int = 1, seed: int = 0, iterations: int = DEFAULT_ITERATIONS) -> Excitation:
     """A multisine on ``grid`` with peak ``amplitude``.
 
     Parameters
