@@ -96,16 +96,23 @@ def test_saturating_actuator_shows_odd_distortion_only(cli, tmp_path) -> None:  
 
 def test_plan_periods_for_target(cli, tmp_path) -> None:  # noqa: ANN001
     _ga_model(tmp_path / "prior.json")
-    r = cli("excite", "--band", "1-1000Hz", "--df", "1Hz", "--plan", str(tmp_path / "prior.json"), "--noise", "2e-3",
-            "--target", "wn=0.01%", "--target", "xi=1%", "--formats", "h5", "-o", str(tmp_path / "p"), "--json")
-    assert r.returncode == 0, r.stderr
-    plan = json.loads(r.stdout)["plan"]
+
+    def plan(*extra: str) -> dict:
+        r = cli("excite", "--band", "1-1000Hz", "--df", "1Hz", "--plan", str(tmp_path / "prior.json"), "--noise", "2e-3",
+                "--formats", "h5", "-o", str(tmp_path / "p"), "--json", *extra)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)["plan"]
+
+    p = plan("--target", "wn=0.01%", "--target", "xi=1%")
     for name, target in (("wn", 1e-4), ("xi", 1e-2)):
-        q = plan["params"][name]
-        need = q["periods_for_target"]
-        # sd scales as 1/sqrt(periods): the answer is the smallest whole number reaching the target
-        sd_at = q["rel_sd"] * np.sqrt(plan["periods"] / np.array([need, need - 1]) if need > 1 else [1.0, np.inf])
-        assert sd_at[0] <= target * (1 + 1e-12) and (need == 1 or sd_at[1] > target)
+        need = p["params"][name]["periods_for_target"]
+        # the answer is the fewest periods whose predicted sd (its weights' degrees of freedom grow
+        # with the periods too) reaches the target: the plan of that many periods says so, one fewer does not
+        assert plan("--periods", str(need))["params"][name]["rel_sd"] <= target * (1 + 1e-9)
+        if need > 2:
+            assert plan("--periods", str(need - 1))["params"][name]["rel_sd"] > target
+        q = p["params"][name]
+        assert q["crb_sd"] <= q["sd"]             # noisy weights never beat the bound
 
 
 def test_d_optimal_weights_meet_the_equivalence_theorem(tmp_path) -> None:  # noqa: ANN001

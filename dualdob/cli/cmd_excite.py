@@ -147,11 +147,13 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
 @click.option("--settle", "settle_text", default="0.5s", show_default=True, help="Stepped sine: settling time per step.")
 @click.option("--duration", "duration_text", default="20s", show_default=True, help="Chirp: length.")
 @click.option("--plan", "plan_path", default=None, type=click.Path(dir_okay=False),
-              help="model.json: predict the parameter standard deviations (Cramer-Rao bound) for this design.")
+              help="model.json: predict the parameter standard deviations of the fit (and the Cramer-Rao bound) "
+                   "for this design: Ga's (acceleration) or Gp's (velocity experiment).")
 @click.option("--noise", "noise_spec", default=None,
               help="With --plan: output noise, a density (output unit/sqrt(Hz)) or a dualdob-psd file "
-                   "(quantity acceleration_noise); default the platform's sensor.")
-@click.option("--target", "target_items", multiple=True, help="With --plan: NAME=REL, e.g. wn=0.1% (default wn=0.1%).")
+                   "(quantity acceleration_noise or velocity_noise); default the platform's sensor.")
+@click.option("--target", "target_items", multiple=True, help="With --plan: NAME=REL, e.g. wn=0.1% (default wn=0.1% for Ga; T1=0.1%, "
+                   "or wv=0.1% for a resonant Gp).")
 def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_json: bool, experiment: str,
             band: str | None, fs_text: str | None, period_text: str | None, df_text: str | None, lines: str | None,
             amplitude: float, periods: int, phases: str | None, optimise: bool | None, crest_iterations: int,
@@ -201,7 +203,7 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
     if hi >= fs / 2:
         raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz reaches the Nyquist frequency {fs / 2:g} Hz of --fs "
                                  f"{fs:g} Hz; lower the band's top or raise --fs")
-    targets = _targets(target_items) if target_items else {"wn": 1e-3}
+    targets = _targets(target_items) if target_items else None
     if (noise_spec is not None or target_items) and plan_path is None:
         raise SpecificationError("--noise and --target go with --plan model.json")
     unit = EXPERIMENTS[experiment][1]
@@ -232,7 +234,13 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
         from dualdob.modelfile import load_model
 
         psd, noise_txt = _noise(noise_spec, platform, experiment)
-        plan = plan_experiment(e, load_model(plan_path), psd, noise_txt, experiment=experiment, targets=targets)
+        prior = load_model(plan_path)
+        if targets is None:
+            # "how many periods for 0.1 %" of the mode's frequency (Ga's wn, a resonant Gp's wv) or the lag T1
+            gp = prior.Gp
+            targets = {"wn" if experiment == "acceleration" else ("wv" if gp is not None and "wv" in gp.params
+                                                                  else "T1"): 1e-3}
+        plan = plan_experiment(e, prior, psd, noise_txt, experiment=experiment, targets=targets)
     written = _write(e, prefix, fmts, unit, experiment, __version__)
     doc = {"excitation": e.to_json(), "unit": unit, "experiment": experiment, "files": written,
            "plan": None if plan is None else plan.to_json()}
@@ -275,12 +283,16 @@ def _print(e: Any, unit: str, plan: Any, written: list[str]) -> None:
         click.echo(f"{e.kind}: {n}{e.duration_s:.4g} s at {e.fs_hz:g} Hz, peak {e.peak:.4g} {unit}, rms {rms:.4g} "
                    f"{unit}; {e.method}")
     if plan is not None:
-        click.echo(f"plan ({plan.experiment}, {plan.n_lines} lines in the model's band, noise {plan.noise}):")
+        click.echo(f"plan ({plan.experiment}: {plan.model}, {plan.n_lines} lines in the model's band, noise {plan.noise}; "
+                   f"sd of the fit, whose line variances rest on >= {plan.min_dof} degrees of freedom, and the "
+                   "Cramer-Rao bound):")
         for p in plan.params.values():
             extra = ""
             if p.periods_for_target is not None:
                 extra = (f"; {100 * p.target_rel:g} % needs {p.periods_for_target} period(s) "
                          f"({p.periods_for_target * plan.period_s:.4g} s)")
-            click.echo(f"    {p.name:3s} = {p.value:<10.5g} {p.unit:10s} sd {p.sd:.3g} ({100 * p.rel_sd:.3g} %) after "
-                       f"{plan.periods} period(s){extra}")
+            click.echo(f"    {p.name:5s} = {p.value:<10.5g} {p.unit:10s} sd {p.sd:.3g} ({100 * p.rel_sd:.3g} %, bound "
+                       f"{p.crb_sd:.3g}) after {plan.periods} period(s){extra}")
+        for n in plan.notes:
+            click.echo(f"    note: {n}")
     click.echo("wrote " + ", ".join(written))

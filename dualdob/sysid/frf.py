@@ -2,7 +2,7 @@
 
 Stepped sine (per-step sine correlation)
     Each step's analysis window ``[step_start, step_stop)`` (the settled part of the step) is cut
-    into ``K`` blocks of ``m`` whole periods (``K <= max_blocks``; block edges at rounded
+    into ``K`` blocks of ``m`` whole periods (``K`` near ``max_blocks``, :func:`step_blocks`; block edges at rounded
     multiples of ``m fs/f``). In each block the three-parameter least-squares sine fit
     ``x ~ a cos(w t) + b sin(w t) + c`` (``t`` = absolute sample time, so phases agree between
     blocks) gives the complex amplitude ``X = a - j b`` of input and output, and
@@ -56,7 +56,8 @@ from .errors import IdentificationError
 from .frfrecord import H1_OVERLAP_FACTOR, FRFEstimate, default_nperseg, log_thin
 
 # the record and the shared primitives are re-exported: this is where callers of estimate_frf find them
-__all__ = ["FRFEstimate", "estimate_frf", "rails", "H1_OVERLAP_FACTOR", "default_nperseg", "log_thin"]
+__all__ = ["FRFEstimate", "estimate_frf", "step_blocks", "whole_periods", "MAX_BLOCKS", "rails",
+           "H1_OVERLAP_FACTOR", "default_nperseg", "log_thin"]
 
 
 def rails(x: np.ndarray, clip_run: int = 3) -> tuple[float | None, float | None]:
@@ -73,6 +74,36 @@ def rails(x: np.ndarray, clip_run: int = 3) -> tuple[float | None, float | None]
         runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
         out.append(v if runs.max() >= clip_run else None)
     return out[0], out[1]
+
+
+def whole_periods(window_samples: int, period_samples: float) -> int:
+    """Whole periods of ``period_samples`` (not an integer in general) in a window, allowing for
+    the rounding of the window to whole samples.
+
+    Examples
+    --------
+    >>> whole_periods(1000, 250.0), whole_periods(999, 250.0)
+    (4, 3)
+    """
+    return int(math.floor(window_samples / period_samples + 1e-6))
+
+
+#: Most blocks per stepped-sine step by default (the variance of a line rests on ``2 (K - 1)`` degrees of freedom).
+MAX_BLOCKS = 16
+
+
+def step_blocks(n_periods: int, max_blocks: int = MAX_BLOCKS) -> tuple[int, int]:
+    """Blocks ``K`` of ``m`` whole periods that a stepped-sine step of ``n_periods`` whole periods
+    is cut into (module docstring): ``m = n // min(n, max_blocks)``, ``K = n // m``, so ``K`` may
+    exceed ``max_blocks`` by less than a factor 2 (31 periods: 31 blocks of 1).
+
+    Examples
+    --------
+    >>> step_blocks(4), step_blocks(31), step_blocks(40)
+    ((4, 1), (31, 1), (20, 2))
+    """
+    m = n_periods // min(n_periods, max_blocks)
+    return n_periods // m, m
 
 
 def _sine_fit(x: np.ndarray, n0: int, w_per_sample: float) -> tuple[complex, float]:
@@ -93,13 +124,11 @@ def _stepped_sine(e: Experiment, max_blocks: int, clip_run: int, detect_clipping
     for f, s0, s1 in zip(e.step_freq, e.step_start, e.step_stop):
         f, s0, s1 = float(f), int(s0), int(s1)
         P = fs / f
-        n_per = int(math.floor((s1 - s0) / P + 1e-6))  # rounding of the window to whole samples
+        n_per = whole_periods(s1 - s0, P)
         if n_per < 2:
             ex.append({"freq_hz": f, "reason": f"fewer than 2 whole periods in the analysis window ({(s1 - s0) / P:.2f})"})
             continue
-        K = min(n_per, max_blocks)
-        m = n_per // K
-        K = n_per // m
+        K, m = step_blocks(n_per, max_blocks)
         wps = 2 * np.pi * f / fs
         Hk = np.empty(K, complex)
         clipped = ""
@@ -307,7 +336,7 @@ def _from_file(e: Experiment, coherence_min: float) -> FRFEstimate:
 
 
 def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg: int | None = None,
-                 max_lines: int = 400, max_blocks: int = 16, clip_run: int = 3, detect_clipping: bool = True,
+                 max_lines: int = 400, max_blocks: int = MAX_BLOCKS, clip_run: int = 3, detect_clipping: bool = True,
                  min_input_db: float = -40.0, prefer_file_frf: bool = False,
                  period_samples: int | None = None) -> FRFEstimate:
     """Estimate the FRF of one experiment (module docstring for the methods).
