@@ -109,3 +109,25 @@ def test_velocity_plan_agrees_with_a_monte_carlo_of_the_estimator_and_the_fit() 
     # with 4 periods (nu = 6) the estimated weights cost precision: the prediction sits well above the bound
     # (1.27x measured), and the Monte Carlo with it (1.12 is 3 standard errors above 1)
     assert np.all(pred / crb > 1.15) and np.all(mc / crb > 1.12)
+
+
+def test_rational_gp_plan_bound_is_the_fits_own_covariance_on_exact_lines() -> None:
+    # oracle: sysid's rational fit of w/v (Gp~ = R/s) on noise-free lines carrying the design's variances reports
+    # (J^T J)^-1 at its estimate (chi2 = 0, so unscaled): the plan's bound for the same lines must be that
+    from dualdob.excite.noise import line_variance
+    from dualdob.sweepfile import FRFData
+
+    g = line_grid((1.0, 300.0), FS, period_s=1.0, lines="log:40")
+    e = design_multisine(g, 1.0, periods=4, optimise=False)
+    psd = lambda f: np.full(np.shape(f), 4e-6)  # noqa: E731
+    f, v = line_variance(e, psd)
+    w = 2 * np.pi * f
+    H = gp_response(1.0, A1, A2, w) * 1j * w
+    m = fit_gp_form(FRFData(f, H, None, v), form="rational:2/0")
+    prior = ModelFile(Ga=None, Gp=m)
+    plan = plan_experiment(e, prior, psd, "white", experiment="velocity")
+    sd_fit = np.sqrt(np.diag(m.covariance))
+    bound = np.array([plan.params[n].crb_sd for n in m.covariance_params])
+    # the same bound by two paths (sysid's fit at its estimate, the plan at the prior's values = the estimate):
+    # they differ only by the estimate's rounding in the model file and the SVD's rounding, < 1e-6 relative
+    assert np.allclose(bound, sd_fit, rtol=1e-6)

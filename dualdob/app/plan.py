@@ -21,10 +21,12 @@ The bound scales as ``1/P`` with the periods ``P``; the fit's figure does too on
 and for a multisine the periods for a relative target ``r`` on parameter ``q`` are the fewest ``P``
 whose expected standard deviation (with ``nu = 2 (P - 1)``) is at most ``r |q|``.
 
-Experiments: ``acceleration`` plans the paper's ``Ga~`` (``Ka, wn, xi, Ta``; through the zero-order
-hold when the prior was fitted so, as the fit does); ``velocity`` plans ``Gp~`` of the lag form
+Experiments: ``acceleration`` plans the paper's ``Ga~`` (``Ka, wn, xi, Ta``) or a ``modes`` /
+``rational`` structure, through the zero-order hold when the prior was fitted so, as the fit does;
+``velocity`` plans ``Gp~`` of the lag form
 (``T1, T2``, a double pole ``T``, or a single lag) or the resonant form (``wv, xv``), with ``K`` and
-the dead time when the prior fitted them, from the velocity object's lines ``w/v`` turned into
+the dead time when the prior fitted them, or a ``rational`` structure of ``w/v``, from the velocity
+object's lines ``w/v`` turned into
 ``theta/v`` as the fit does (:func:`dualdob.sysid.fit.velocity_to_position`: ``H / (j w)``,
 variance ``/ w^2``).
 
@@ -38,7 +40,7 @@ optimum ``max_k d_k = n`` (Kiefer-Wolfowitz), which the iteration approaches mon
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -49,6 +51,9 @@ from dualdob.excite.noise import line_variance
 from dualdob.modelfile import FittedModel, ModelFile
 from dualdob.sysid.forms import GA_PARAMS, ga_jacobian, ga_jacobian_zoh, gp_jacobian
 from dualdob.sysid.frf import step_blocks, whole_periods
+from dualdob.sysid.structfit import physical_params
+from dualdob.sysid.structures import jacobian as structure_jacobian
+from dualdob.sysid.structures import parse_structure, structure_names
 from dualdob.sysid.wls import fisher_covariance, stacked
 
 __all__ = ["ParameterPrediction", "ExperimentPlan", "plan_experiment", "line_dof", "fit_covariance",
@@ -210,10 +215,44 @@ class _Sensitivity:
     to_lines: Callable[[np.ndarray, np.ndarray], np.ndarray]   # (f, var of the measured lines) -> fitted lines' var
 
 
+def _structure_sensitivity(m: FittedModel, obj: str) -> _Sensitivity | None:
+    """Sensitivities of a fit of a ``modes`` or ``rational`` structure (:mod:`dualdob.sysid.structures`),
+    or None when ``m`` is not one."""
+    spec = str(m.quality.get("ga_form" if obj == "Ga" else "gp_form", ""))
+    if not spec.startswith(("modes:", "rational:")):
+        return None
+    st = parse_structure(spec)
+    if obj == "Gp":                                 # as the Gp fit builds it: Gp~ = R / s, a dead time when fitted
+        st = replace(st, integrator=True, delay=st.delay or "delay" in m.params)
+    if st.kind == "rational":                       # the fit's coefficient scale: the band's geometric mean
+        lo, hi = m.quality.get("fit_band_hz", (None, None))
+        if lo is None:
+            raise SpecificationError(f"--plan: the {obj} fit ({spec}) records no fit band; re-identify it")
+        st = replace(st, w_ref=2 * math.pi * math.sqrt(float(lo) * float(hi)))
+    names = structure_names(st)
+    if set(names) != set(m.params):
+        raise SpecificationError(f"--plan: the {obj} fit's parameters ({', '.join(m.params)}) are not those of its "
+                                 f"structure {spec} ({', '.join(names)}); re-identify it")
+    phys = np.array([m.params[n].value for n in names], float)
+    _, d = physical_params(st, np.ones(len(names)))
+    q = phys / d
+    fs = m.quality.get("sampling_hz")
+
+    def jac(w: np.ndarray) -> np.ndarray:
+        # dG/dp_physical = dG/dq / d  (p = q d, :func:`physical_params`)
+        return structure_jacobian(st, q, w, float(fs) if fs else None) / d
+
+    to_lines = (lambda f, v: v) if obj == "Ga" else (lambda f, v: v / (2 * np.pi * f) ** 2)
+    return _Sensitivity(tuple(names), phys, tuple(m.params[n].unit for n in names), jac, to_lines)
+
+
 def _ga_sensitivity(ga: FittedModel) -> _Sensitivity:
+    st = _structure_sensitivity(ga, "Ga")
+    if st is not None:
+        return st
     if not set(GA_PARAMS) <= set(ga.params):
         raise SpecificationError(f"--plan: the Ga fit is of the form {ga.form!r}; planning supports the paper's form "
-                                 f"({', '.join(GA_PARAMS)}): identify with --ga-form paper")
+                                 f"({', '.join(GA_PARAMS)}) and the modes and rational structures: identify with --ga-form paper")
     free = [n for n in GA_PARAMS if ga.params[n].ci95 is not None]
     idx = [GA_PARAMS.index(n) for n in free]
     p = np.array([ga.params[n].value for n in GA_PARAMS], float)
@@ -227,6 +266,9 @@ def _ga_sensitivity(ga: FittedModel) -> _Sensitivity:
 
 
 def _gp_sensitivity(gp: FittedModel) -> _Sensitivity:
+    st = _structure_sensitivity(gp, "Gp")
+    if st is not None:
+        return st
     par = gp.params
     den = np.asarray(gp.tf.den, float)
     if {"wv", "xv"} <= set(par):
@@ -235,8 +277,8 @@ def _gp_sensitivity(gp: FittedModel) -> _Sensitivity:
         form = "lag2"
     else:
         raise SpecificationError(f"--plan: the Gp fit is of the form {gp.form!r} ({', '.join(par) or 'no parameter'}); "
-                                 "planning supports the lag form (T1, T2) and the resonant form (wv, xv): identify with "
-                                 "--gp-form lag2 or resonant")
+                                 "planning supports the lag form (T1, T2), the resonant form (wv, xv) and the rational "
+                                 "structures: identify with --gp-form lag2, resonant or rational:NP/NZ")
     if den.size != 4 or den[-1] != 0 or den[-2] == 0:
         raise SpecificationError(f"--plan: the Gp fit's denominator {den.tolist()} is not s (a2 s^2 + a1 s + 1)")
     a2, a1 = den[0] / den[2], den[1] / den[2]
