@@ -153,7 +153,7 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
               help="With --plan: output noise, a density (output unit/sqrt(Hz)) or a dualdob-psd file "
                    "(quantity acceleration_noise or velocity_noise); default the platform's sensor.")
 @click.option("--target", "target_items", multiple=True, help="With --plan: NAME=REL, e.g. wn=0.1% (default wn=0.1% for Ga; T1=0.1%, "
-                   "or wv=0.1% for a resonant Gp).")
+                   "or wv=0.1% for a resonant Gp; none for a structure's coefficients).")
 def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_json: bool, experiment: str,
             band: str | None, fs_text: str | None, period_text: str | None, df_text: str | None, lines: str | None,
             amplitude: float, periods: int, phases: str | None, optimise: bool | None, crest_iterations: int,
@@ -236,10 +236,12 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
         psd, noise_txt = _noise(noise_spec, platform, experiment)
         prior = load_model(plan_path)
         if targets is None:
-            # "how many periods for 0.1 %" of the mode's frequency (Ga's wn, a resonant Gp's wv) or the lag T1
-            gp = prior.Gp
-            targets = {"wn" if experiment == "acceleration" else ("wv" if gp is not None and "wv" in gp.params
-                                                                  else "T1"): 1e-3}
+            # "how many periods for 0.1 %" of the mode's frequency (Ga's wn, a resonant Gp's wv) or the lag T1;
+            # a structure's coefficients get no default target
+            fit = prior.Ga if experiment == "acceleration" else prior.Gp
+            have = () if fit is None else tuple(fit.params)
+            name = next((n for n in ("wn", "wv", "T1") if n in have), None)
+            targets = {} if name is None else {name: 1e-3}
         plan = plan_experiment(e, prior, psd, noise_txt, experiment=experiment, targets=targets)
     written = _write(e, prefix, fmts, unit, experiment, __version__)
     doc = {"excitation": e.to_json(), "unit": unit, "experiment": experiment, "files": written,
