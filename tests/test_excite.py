@@ -151,9 +151,10 @@ def test_files_read_back(tmp_path) -> None:  # noqa: ANN001
 
 
 @pytest.mark.skipif(GCC is None, reason="gcc not installed")
-def test_c_header_compiles_and_holds_the_samples(tmp_path) -> None:  # noqa: ANN001
+@pytest.mark.parametrize("peak", [2.5, 1.0])      # 1.0: the peak sample is a whole number, still a C float literal
+def test_c_header_compiles_and_holds_the_samples(tmp_path, peak: float) -> None:  # noqa: ANN001
     g = line_grid((5.0, 200.0), 1000.0, period_s=0.25)
-    e = design_multisine(g, 2.5, periods=2)
+    e = design_multisine(g, peak, periods=2)
     (tmp_path / "exc.h").write_text(c_header(e, "V", name="exc"))
     (tmp_path / "main.c").write_text('#include <stdio.h>\n#include "exc.h"\nint main(void){unsigned i;'
                                      'printf("%u %.9g %u %.9g\\n", EXC_LENGTH, (double)EXC_FS_HZ, EXC_PERIODS, (double)EXC_PEAK);'
@@ -161,8 +162,8 @@ def test_c_header_compiles_and_holds_the_samples(tmp_path) -> None:  # noqa: ANN
                                      'return 0;}\n')
     subprocess.run([GCC, "-std=c99", "-Wall", "-Werror", "-o", str(tmp_path / "m"), str(tmp_path / "main.c")], check=True)
     out = subprocess.run([str(tmp_path / "m")], check=True, capture_output=True, text=True).stdout.split("\n")
-    n, fs, per, peak = out[0].split()
-    assert (int(n), float(fs), int(per), float(peak)) == (e.x.size, 1000.0, 2, 2.5)
+    n, fs, per, peak_c = out[0].split()
+    assert (int(n), float(fs), int(per), float(peak_c)) == (e.x.size, 1000.0, 2, peak)
     vals = np.array([list(map(float, r.split())) for r in out[1:] if r])
     assert np.array_equal(vals[:, 0].astype(np.float32), e.x.astype(np.float32))   # %.9g round-trips a float
     assert np.array_equal(vals[:, 1], int16_codes(e.x, e.peak)) and np.abs(vals[:, 1]).max() == 32767

@@ -110,12 +110,19 @@ def c_header(e: Excitation, unit: str, *, name: str = "dualdob_excitation", vers
     x = np.asarray(e.x, float)
     q = int16_codes(x, e.peak)
 
-    def rows(vals: list[str]) -> str:
-        return "\n".join("    " + ", ".join(vals[i:i + 8]) + "," for i in range(0, len(vals), 8))
+    def rows(vals: list[float] | list[int], fmt: str) -> str:
+        # one % template per block of whole rows of 8: several times faster than a format call per value
+        n = len(vals)
+        full = n - n % 8
+        row = "    " + ", ".join([fmt] * 8) + ",\n"
+        text = (row * (full // 8)) % tuple(vals[:full])
+        if n > full:
+            text += "    " + ", ".join([fmt] * (n - full)) % tuple(vals[full:]) + ",\n"
+        return text.rstrip("\n")
 
-    # the double nearest each float32 value, printed exactly enough to read back as that float
-    f32 = [f"{v!r}f" for v in x.astype(np.float32).astype(float).tolist()]
-    i16 = list(map(str, q.tolist()))
+    # 9 significant digits read back as the same float32 (IEEE 754: 9 digits round-trip any binary32)
+    f32 = rows(x.astype(np.float32).astype(float).tolist(), "%#.9gf")   # "#": a point even in 1.00000000f
+    i16 = rows(q.tolist(), "%d")
     desc = e.to_json()
     lines = "\n".join(f" *   {k}: {v}" for k, v in desc.items() if k not in ("notes",) and not isinstance(v, list))
     return f"""/* {n}.h: excitation written by dualdob {version} (dualdob excite).
@@ -138,11 +145,11 @@ def c_header(e: Excitation, unit: str, *, name: str = "dualdob_excitation", vers
 #define {N}_PEAK {float(np.float32(e.peak))!r}f
 
 static const float {N}_F32[{N}_LENGTH] = {{
-{rows(f32)}
+{f32}
 }};
 
 static const int16_t {N}_I16[{N}_LENGTH] = {{
-{rows(i16)}
+{i16}
 }};
 
 #endif /* {N}_H */
