@@ -16,7 +16,7 @@ from dualdob.excite import crest
 from dualdob.excite.design import design_multisine, shaped_amplitudes, stepped_sine
 from dualdob.excite.lines import line_grid
 from dualdob.excite.noise import line_variance
-from dualdob.excite.writers import c_header, int16_codes, skeleton, write_csv, write_mat
+from dualdob.excite.writers import c_header, csv_decimals, int16_codes, skeleton, write_csv, write_mat
 from dualdob.sweepfile import read_sweep, write_sweep
 
 GCC = shutil.which("gcc")
@@ -136,7 +136,11 @@ def test_files_read_back(tmp_path) -> None:  # noqa: ANN001
     e = design_multisine(g, 3.0, kind="odd-odd", periods=3, seed=4)
     write_csv(tmp_path / "e.csv", e, "V")
     t, x = np.loadtxt(tmp_path / "e.csv", delimiter=",", skiprows=1, unpack=True)
-    assert np.allclose(x, e.signal, rtol=1e-11, atol=1e-12) and np.allclose(np.diff(t), 1 / 2000.0)
+    # the stated resolution: csv_decimals(3 V) = 9 decimals, each value correctly rounded, so within
+    # half the last decimal (plus the parse's half ulp, < 1e-15 at 3 V)
+    d = csv_decimals(e.peak)
+    assert d == 9 and np.max(np.abs(x - e.signal)) <= 0.5 * 10.0 ** -d + 1e-15
+    assert np.array_equal(np.round(t * 2000.0), np.arange(e.signal.size))
     write_mat(tmp_path / "e.mat", e, "V")
     m = scipy.io.loadmat(tmp_path / "e.mat", squeeze_me=True)
     assert np.array_equal(m["x"], e.x) and np.array_equal(m["excited_bins"].astype(int), g.bins) and m["fs"] == 2000.0
@@ -147,9 +151,10 @@ def test_files_read_back(tmp_path) -> None:  # noqa: ANN001
 
 
 @pytest.mark.skipif(GCC is None, reason="gcc not installed")
-def test_c_header_compiles_and_holds_the_samples(tmp_path) -> None:  # noqa: ANN001
+@pytest.mark.parametrize("peak", [2.5, 1.0])      # 1.0: the peak sample is a whole number, still a C float literal
+def test_c_header_compiles_and_holds_the_samples(tmp_path, peak: float) -> None:  # noqa: ANN001
     g = line_grid((5.0, 200.0), 1000.0, period_s=0.25)
-    e = design_multisine(g, 2.5, periods=2)
+    e = design_multisine(g, peak, periods=2)
     (tmp_path / "exc.h").write_text(c_header(e, "V", name="exc"))
     (tmp_path / "main.c").write_text('#include <stdio.h>\n#include "exc.h"\nint main(void){unsigned i;'
                                      'printf("%u %.9g %u %.9g\\n", EXC_LENGTH, (double)EXC_FS_HZ, EXC_PERIODS, (double)EXC_PEAK);'
@@ -157,8 +162,8 @@ def test_c_header_compiles_and_holds_the_samples(tmp_path) -> None:  # noqa: ANN
                                      'return 0;}\n')
     subprocess.run([GCC, "-std=c99", "-Wall", "-Werror", "-o", str(tmp_path / "m"), str(tmp_path / "main.c")], check=True)
     out = subprocess.run([str(tmp_path / "m")], check=True, capture_output=True, text=True).stdout.split("\n")
-    n, fs, per, peak = out[0].split()
-    assert (int(n), float(fs), int(per), float(peak)) == (e.x.size, 1000.0, 2, 2.5)
+    n, fs, per, peak_c = out[0].split()
+    assert (int(n), float(fs), int(per), float(peak_c)) == (e.x.size, 1000.0, 2, peak)
     vals = np.array([list(map(float, r.split())) for r in out[1:] if r])
     assert np.array_equal(vals[:, 0].astype(np.float32), e.x.astype(np.float32))   # %.9g round-trips a float
     assert np.array_equal(vals[:, 1], int16_codes(e.x, e.peak)) and np.abs(vals[:, 1]).max() == 32767

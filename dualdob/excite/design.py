@@ -20,11 +20,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 from dualdob.errors import SpecificationError
 
-from .crest import crest_factor, minimise_crest, random_phases, schroeder_phases, synthesize
+from .crest import DEFAULT_ITERATIONS, crest_factor, minimise_crest, random_phases, schroeder_phases, synthesize
 from .lines import LineGrid
 
 __all__ = ["KINDS", "MULTISINE_KINDS", "StepTable", "Excitation", "design_multisine", "stepped_sine", "chirp",
@@ -143,7 +142,7 @@ def shaped_amplitudes(gain: np.ndarray) -> np.ndarray:
 
 def design_multisine(grid: LineGrid, amplitude: float, *, kind: str = "multisine", phases: str | None = None,
                      optimise: bool | None = None, relative_amplitudes: np.ndarray | None = None,
-                     periods: int = 1, seed: int = 0, iterations: int = 25) -> Excitation:
+                     periods: int = 1, seed: int = 0, iterations: int = DEFAULT_ITERATIONS) -> Excitation:
     """A multisine on ``grid`` with peak ``amplitude``.
 
     Parameters
@@ -256,6 +255,9 @@ def chirp(f0: float, f1: float, duration_s: float, amplitude: float, fs: float) 
     >>> chirp(1.0, 100.0, 2.0, 0.3, 1000.0).x.size
     2000
     """
+    # deferred: scipy.signal takes 0.3-0.4 s to import (a third of a multisine's whole run) and only the chirp uses it
+    import scipy.signal
+
     t = np.arange(int(round(duration_s * fs))) / fs
     x = amplitude * scipy.signal.chirp(t, f0, duration_s, f1, method="logarithmic")
     return Excitation("chirp", float(fs), x, 1, float(np.max(np.abs(x))),

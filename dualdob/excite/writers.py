@@ -7,6 +7,7 @@ Every writer writes atomically (:mod:`dualdob.atomic`): an interrupted run leave
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -17,17 +18,49 @@ from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, write_sweep
 
 from .design import MULTISINE_KINDS, Excitation
 
-__all__ = ["write_csv", "write_mat", "c_header", "write_header", "skeleton", "write_skeleton", "int16_codes"]
+__all__ = ["CSV_PEAK_DIGITS", "CSV_TIME_DECIMALS", "csv_decimals", "write_csv",
+           "write_mat", "c_header", "write_header", "skeleton", "write_skeleton", "int16_codes"]
+
+
+#: Significant digits of the CSV's samples relative to the peak: ``x`` is written with a fixed
+#: number of decimals, so that its resolution is ``10^-CSV_PEAK_DIGITS`` of the peak or finer
+#: (1e-9: 100x below the step of a 24-bit DAC, 2^-23 = 1.2e-7 of full scale).
+CSV_PEAK_DIGITS = 9
+#: Decimals of the CSV's time column [s]: 1 ns, so ``round(t fs)`` gives the sample index back
+#: exactly for any rate up to far above a rig's (an error of 5e-10 s is 5e-4 of a sample at 1 MHz).
+CSV_TIME_DECIMALS = 9
+_CSV_BLOCK = 1 << 16
+
+
+def csv_decimals(peak: float) -> int:
+    """Decimals of the CSV's ``x`` column for a signal of peak ``peak``: the fewest that resolve
+    ``10^-CSV_PEAK_DIGITS`` of the peak (at least 0).
+
+    Examples
+    --------
+    >>> csv_decimals(1.0), csv_decimals(12.0), csv_decimals(0.05)
+    (9, 8, 11)
+    """
+    return max(0, CSV_PEAK_DIGITS - math.floor(math.log10(peak)))
 
 
 def write_csv(path: str | Path, e: Excitation, unit: str) -> None:
-    """Columns ``t_s`` [s] and ``x_<unit>`` of the whole signal (all periods), one row per sample."""
+    """Columns ``t_s`` [s] and ``x_<unit>`` of the whole signal (all periods), one row per sample.
+
+    ``t`` with :data:`CSV_TIME_DECIMALS` decimals, ``x`` with :func:`csv_decimals` of the peak
+    (each value is the correctly rounded decimal of the sample: a reader gets it back to within
+    half the last decimal). The rows are formatted by blocks with one ``%`` template, about 5x
+    faster than ``repr`` per value and 20x faster than ``numpy.savetxt``.
+    """
     x = e.signal
-    t = np.arange(x.size) / e.fs_hz
     name = re.sub(r"[^A-Za-z0-9]+", "_", unit).strip("_") or "1"
-    # repr: the shortest text that reads back as the same double, and the fastest to make
-    rows = "\n".join(map("{!r},{!r}".format, t.tolist(), x.tolist()))
-    write_text_atomic(path, f"t_s,x_{name}\n{rows}\n")
+    row = f"%.{CSV_TIME_DECIMALS}f,%.{csv_decimals(e.peak)}f\n"
+    with atomic_path(path, suffix=".csv") as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
+        fh.write(f"t_s,x_{name}\n")
+        for i in range(0, x.size, _CSV_BLOCK):
+            xb = x[i:i + _CSV_BLOCK]
+            tb = np.arange(i, i + xb.size) / e.fs_hz
+            fh.write((row * xb.size) % tuple(np.column_stack([tb, xb]).ravel().tolist()))
 
 
 def write_mat(path: str | Path, e: Excitation, unit: str) -> None:
@@ -77,12 +110,19 @@ def c_header(e: Excitation, unit: str, *, name: str = "dualdob_excitation", vers
     x = np.asarray(e.x, float)
     q = int16_codes(x, e.peak)
 
-    def rows(vals: list[str]) -> str:
-        return "\n".join("    " + ", ".join(vals[i:i + 8]) + "," for i in range(0, len(vals), 8))
+    def rows(vals: list[float] | list[int], fmt: str) -> str:
+        # one % template per block of whole rows of 8: several times faster than a format call per value
+        n = len(vals)
+        full = n - n % 8
+        row = "    " + ", ".join([fmt] * 8) + ",\n"
+        text = (row * (full // 8)) % tuple(vals[:full])
+        if n > full:
+            text += "    " + ", ".join([fmt] * (n - full)) % tuple(vals[full:]) + ",\n"
+        return text.rstrip("\n")
 
-    # the double nearest each float32 value, printed exactly enough to read back as that float
-    f32 = [f"{v!r}f" for v in x.astype(np.float32).astype(float).tolist()]
-    i16 = list(map(str, q.tolist()))
+    # 9 significant digits read back as the same float32 (IEEE 754: 9 digits round-trip any binary32)
+    f32 = rows(x.astype(np.float32).astype(float).tolist(), "%#.9gf")   # "#": a point even in 1.00000000f
+    i16 = rows(q.tolist(), "%d")
     desc = e.to_json()
     lines = "\n".join(f" *   {k}: {v}" for k, v in desc.items() if k not in ("notes",) and not isinstance(v, list))
     return f"""/* {n}.h: excitation written by dualdob {version} (dualdob excite).
@@ -105,11 +145,11 @@ def c_header(e: Excitation, unit: str, *, name: str = "dualdob_excitation", vers
 #define {N}_PEAK {float(np.float32(e.peak))!r}f
 
 static const float {N}_F32[{N}_LENGTH] = {{
-{rows(f32)}
+{f32}
 }};
 
 static const int16_t {N}_I16[{N}_LENGTH] = {{
-{rows(i16)}
+{i16}
 }};
 
 #endif /* {N}_H */
