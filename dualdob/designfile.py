@@ -6,10 +6,13 @@ written by ``dualdob tune``). The part every command needs is::
     {"schema": "dualdob.design", "version": 1,
      "Cfa": {"num": [...], "den": [...], ...},
      "Cfp": {"num": [...], "den": [...], ...},
-     "models": {"Ga": {"num": ..., "den": ...}, "Gp": {...}, "delay_s": 0.025}}   # optional
+     "models": {"Ga": {"num": ..., "den": ...}, "Gp": {...}, "delay_s": 0.025,
+                "Ga_delay_s": 0.0003}}                                           # optional
 
 ``models`` holds the observer models the compensators were designed on; without it the
-platform's models are used.
+platform's models are used. ``Ga_delay_s`` (optional) is the dead time of the plant the design
+was tuned on (an identified ``Ga~ e^{-s tau}``): a plant property, recorded for the reader and
+the firmware header, not used by the observers.
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ def load_design(path: str | Path) -> Design:
     cfa = _tf(doc, "Cfa", src)
     cfp = _tf(doc, "Cfp", src)
     gam = gpm = None
-    mdelay = None
+    mdelay = gadelay = None
     models = doc.get("models")
     if models is not None:
         if not isinstance(models, dict):
@@ -86,13 +89,17 @@ def load_design(path: str | Path) -> Design:
                 gpm = parse_rational(models["Gp"], where=f"{src}: models.Gp")
             except ValueError as exc:
                 raise DesignFileError(str(exc)) from None
-        if "delay_s" in models:
-            d = models["delay_s"]
-            if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
-                raise DesignFileError(f"{src}: models.delay_s must be a non-negative number of seconds, got {d!r}")
-            mdelay = float(d)
+        delays = {}
+        for key in ("delay_s", "Ga_delay_s"):
+            if key in models:
+                d = models[key]
+                if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
+                    raise DesignFileError(f"{src}: models.{key} must be a non-negative number of seconds, got {d!r}")
+                delays[key] = float(d)
+        mdelay = delays.get("delay_s")
+        gadelay = delays.get("Ga_delay_s")
     return Design(name=str(doc.get("name", Path(path).stem)), Cfa=cfa, Cfp=cfp,
-                  Ga_model=gam, Gp_model=gpm, model_delay_s=mdelay)
+                  Ga_model=gam, Gp_model=gpm, model_delay_s=mdelay, Ga_delay_s=gadelay)
 
 
 def resolve_design(spec: str, platform: Platform) -> Design:

@@ -8,7 +8,7 @@ Written by ``dualdob identify``, read by ``dualdob tune``. Layout::
             "params": {"Ka": {"value": 0.002, "unit": "rad/s^2/V", "ci95": [lo, hi]},
                        "wn": {..., "unit": "rad/s"}, "xi": {..., "unit": "1"}, "Ta": {..., "unit": "s"}},
             "num": [...], "den": [...],                  # descending powers of s
-            "delay_s": 0.0,                               # fitted dead time (Gp only, when fitted)
+            "delay_s": 0.0,                               # fitted dead time [s] (0 unless fitted)
             "covariance": {"params": ["Ka", "wn", "xi", "Ta"], "matrix": [[...], ...]},
             "quality": {...},                             # fit quality per band, free-form
             "lines_used": [f_hz, ...],
@@ -96,6 +96,20 @@ class FittedModel:
     quality: Mapping[str, Any] = field(default_factory=dict)
     lines_used: tuple[float, ...] = ()
     lines_excluded: tuple[Mapping[str, Any], ...] = ()
+
+    @property
+    def dead_time_s(self) -> float:
+        """The object's whole dead time [s]: the fitted ``delay_s`` plus a known delay the fit divided
+        out of the data first (``quality["known_delay_s"]``); what the plant has beyond ``tf``.
+
+        Examples
+        --------
+        >>> from dualdob.lti import Rational
+        >>> FittedModel("k", {}, Rational([1.0], [1.0]), delay_s=0.25, quality={"known_delay_s": 0.5}).dead_time_s
+        0.75
+        """
+        known = self.quality.get("known_delay_s", 0.0) if isinstance(self.quality, Mapping) else 0.0
+        return float(self.delay_s) + float(known or 0.0)
 
     def to_json(self) -> dict[str, Any]:
         def fl(x: Any) -> Any:

@@ -131,6 +131,9 @@ class Design:
         Models ``Ga~`` and ``Gp~`` in the observers; ``None`` means the platform's.
     model_delay_s : float or None
         Model delay ``D~`` of the position observer [s]; ``None`` means the platform's.
+    Ga_delay_s : float or None
+        Dead time of the plant the design was tuned on [s] (``models.Ga_delay_s`` of a
+        ``design.json``; a property of that plant, not of the observers); ``None``: not recorded.
     """
 
     name: str
@@ -139,6 +142,7 @@ class Design:
     Ga_model: Rational | None = None
     Gp_model: Rational | None = None
     model_delay_s: float | None = None
+    Ga_delay_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -165,6 +169,11 @@ class Platform:
         Named designs shipped with the platform (``"paper"``).
     source : str
         File the platform was read from.
+    Ga_delay_s : float
+        Dead time of the true plant itself [s], in series with ``Ga`` and the fast loop's hold
+        (``[plant] Ga_delay_s``; the fitted delay of an identified ``Ga~``). The observer model
+        ``Ga_model`` stays rational: the dead time is a plant property, seen by the loop algebra,
+        the simulation and the stability test, and bounded by the small-gain rows.
     """
 
     name: str
@@ -180,6 +189,7 @@ class Platform:
     actuator: Actuator = field(default_factory=Actuator)
     designs: Mapping[str, Design] = field(default_factory=dict)
     source: str = ""
+    Ga_delay_s: float = 0.0
 
     @property
     def delay_s(self) -> float:
@@ -388,6 +398,9 @@ def load_platform(path: str | Path | None = None) -> Platform:
 
     plant_t = _table(doc, "plant", src)
     Ga = _tf(plant_t, "Ga", f"{src}: plant", stable=True)
+    ga_delay = _number(plant_t, "Ga_delay_s", f"{src}: plant", allow_zero=True, default=0.0)
+    if not math.isfinite(ga_delay):
+        raise PlatformFileError(f"{src}: plant.Ga_delay_s: expected a finite number of seconds, got {ga_delay!r}")
     model_t = _table(doc, "model", src)
     Ga_m = _tf(model_t, "Ga", f"{src}: model", stable=True)
     Gp_m = _tf(model_t, "Gp", f"{src}: model", stable=True, allow_origin=True)
@@ -428,5 +441,5 @@ def load_platform(path: str | Path | None = None) -> Platform:
     return Platform(
         name=name, Ga=Ga, Ga_model=Ga_m, Gp_model=Gp_m, model_delay_frames=mdelay,
         Ca=Ca, Cv=Cv, Cp=Cp, rates=rates, noise=noise, actuator=actuator,
-        designs=designs, source=src,
+        designs=designs, source=src, Ga_delay_s=ga_delay,
     )

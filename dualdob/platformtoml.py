@@ -158,6 +158,9 @@ def platform_toml(platform: Platform, notes: PlatformNotes | None = None) -> str
         "",
     ]
     b = n.blocks
+    if platform.Ga_delay_s:
+        out += ["[plant]", f"{'Ga_delay_s = ' + _num(platform.Ga_delay_s):<26}# dead time of the true plant, in series "
+                "with Ga and the fast hold [s]", ""]
     out += _tf_table("plant.Ga", platform.Ga, b.get("plant.Ga", "true acceleration object u [V] -> a [rad/s^2]"))
     out += ["[model]", f"{'delay_frames = ' + str(platform.model_delay_frames):<26}# D~: delay the position observer "
             "assumes [CCD frames]", ""]

@@ -53,6 +53,8 @@ class InitRequest:
         Where ``Ga``/``Gp`` come from (for the file's comments), e.g. ``"model.json"``.
     Gp_delay_s : float
         Fitted dead time of ``Gp~`` [s] (model file); added to the observer delay in whole frames.
+    Ga_delay_s : float
+        Fitted dead time of ``Ga~`` [s] (model file): the plant's (``[plant] Ga_delay_s``).
     controllers : dict of str to Rational
         ``Ca``, ``Cv``, ``Cp`` given by the user (all three, or none with ``design``).
     controller_text : dict of str to str
@@ -74,6 +76,7 @@ class InitRequest:
     Gp: Rational | None = None
     plant_source: str = ""
     Gp_delay_s: float = 0.0
+    Ga_delay_s: float = 0.0
     controllers: Mapping[str, Rational] = field(default_factory=dict)
     controller_text: Mapping[str, str] = field(default_factory=dict)
     design: bool = False
@@ -171,6 +174,7 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
         name=req.name, Ga=req.Ga, Ga_model=req.Ga, Gp_model=req.Gp if req.Gp is not None else Rational([1.0], [1.0, 0.0]),
         model_delay_frames=model_delay, Ca=given.get("Ca", placeholder[0]), Cv=given.get("Cv", placeholder[1]),
         Cp=given.get("Cp", placeholder[2]), rates=rates, noise=noise, actuator=Actuator(), designs={}, source=req.name,
+        Ga_delay_s=float(req.Ga_delay_s),
     )
     block_notes: dict[str, str] = {}
     design = None
@@ -200,6 +204,8 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
     else:
         block_notes["model.Gp"] = f"Gp~ from {src}, v [rad/s] -> angle [rad]"
     block_notes["plant.Ga"] = f"true plant = the model Ga~ from {src} (the best knowledge of the rig), u [V] -> a [rad/s^2]"
+    if req.Ga_delay_s:
+        notes.append(f"Ga~ dead time {1e3 * req.Ga_delay_s:.3g} ms from {src}: the plant's ([plant] Ga_delay_s)")
     block_notes["model.Ga"] = f"Ga~ from {src}, u [V] -> a [rad/s^2]"
     defaults = frozenset(f for f in NOISE_UNITS if f not in req.noise)
     if defaults:

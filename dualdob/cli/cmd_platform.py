@@ -126,7 +126,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     if gp_text and not ga_text:
         raise SpecificationError("--gp needs --ga (or --from model.json for both)")
     Ga = Gp = None
-    gp_delay = 0.0
+    gp_delay = ga_delay = 0.0
     source = "--ga"
     notes: list[str] = []
     if model_path:
@@ -139,7 +139,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
         if mf.Ga is None:
             raise SpecificationError(f"{model_path}: holds no Ga model; identify the acceleration experiment "
                                      "('dualdob identify') or give --ga")
-        Ga, source = mf.Ga.tf, model_path
+        Ga, source, ga_delay = mf.Ga.tf, model_path, mf.Ga.dead_time_s
         if mf.Gp is not None:
             Gp, gp_delay = mf.Gp.tf, float(mf.Gp.delay_s)
         stamp = mf.platform
@@ -162,7 +162,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     noise = {k: v for k, v in ((k, _positive(v, _NOISE_OPTIONS[k])) for k, v in given.items()) if v is not None}
     pname = name or Path(output).stem
     req = InitRequest(name=pname, fast_hz=fast, ccd_hz=ccd, ccd_latency_frames=latency, Ga=Ga, Gp=Gp,
-                      plant_source=source, Gp_delay_s=gp_delay, controllers=ctl,
+                      plant_source=source, Gp_delay_s=gp_delay, Ga_delay_s=ga_delay, controllers=ctl,
                       controller_text={k: v for k, v in ctl_text.items() if v}, design=design_loops, crossovers_hz=xo,
                       noise=noise, description=description or "")
     res = build_platform(req)

@@ -417,6 +417,21 @@ def _tf_text(g: Rational | None) -> str:
     return f"num {fmt(g.num)} / den {fmt(g.den)} (descending powers of s)"
 
 
+def _tuned_dead_time_s(exp: FirmwareExport) -> float:
+    """The plant dead time the design was tuned on [s]: the design's record, else the platform's."""
+    d = exp.design.Ga_delay_s
+    return float(exp.platform.Ga_delay_s if d is None else d)
+
+
+def _plant_delay_lines(exp: FirmwareExport) -> list[str]:
+    """Comment lines naming the plant's dead time, when the design was tuned on one."""
+    tau = _tuned_dead_time_s(exp)
+    if not tau:
+        return []
+    return [f"  plant = Ga~ e^(-s {tau:.6g}) (dead time {1e3 * tau:.4g} ms, identified with Ga~): the design was tuned",
+            "         on this plant; the dead time is the plant's, no filter below realises it"]
+
+
 def _comment_block(exp: FirmwareExport) -> str:
     p, d, P = exp.platform, exp.design, exp.prefix.upper()
     gam = d.Ga_model if d.Ga_model is not None else p.Ga_model
@@ -432,6 +447,7 @@ def _comment_block(exp: FirmwareExport) -> str:
         f"  Ga~  = {_tf_text(gam)}",
         f"  Gp~  = {_tf_text(gpm)}",
         f"  D~   = {cfpgp.filter.delay_samples} CCD frames (ring buffer, {P}_CFP_GP_DELAY_FRAMES)",
+        *_plant_delay_lines(exp),
         "",
         f"Sample rates: fast loops {p.rates.fast_hz:g} Hz (CFA, CFA_GA, CA, CV); "
         f"CCD {p.rates.ccd_hz:g} Hz (CFP, CFP_GP, CP), CCD latency {p.rates.ccd_latency_frames} frames.",
@@ -677,7 +693,7 @@ def export_json(platform: Platform, design: Design, *, formats: Sequence[str] | 
     """The same sections as :func:`export_header`, as a JSON-ready dict (schema ``dualdob.firmware`` v1).
 
     Layout: ``{"schema", "version", "tool_version", "design": {name, Cfa, Cfp, Ga_model,
-    Gp_model}, "rates": {fast_hz, ccd_hz, ccd_latency_frames}, "sign_convention",
+    Gp_model, plant_dead_time_s}, "rates": {fast_hz, ccd_hz, ccd_latency_frames}, "sign_convention",
     "filters": {KEY: {"name", "fs_hz", "method", "num_stages", "delay_samples", "state_df1",
     "state_df2t", "l1_gains", "sos" (f64, scipy order, rows), "reference" {"layout",
     "state_per_stage", "coefs"} (the C reference's realisation), "formats": {fmt: {"cmsis"
@@ -732,7 +748,8 @@ def export_to_json(exp: FirmwareExport) -> dict[str, Any]:
         "schema": FIRMWARE_SCHEMA, "version": FIRMWARE_VERSION, "tool_version": __version__,
         "design": {"name": d.name, "Cfa": _tf_json(d.Cfa), "Cfp": _tf_json(d.Cfp),
                    "Ga_model": _tf_json(d.Ga_model if d.Ga_model is not None else platform.Ga_model),
-                   "Gp_model": _tf_json(d.Gp_model if d.Gp_model is not None else platform.Gp_model)},
+                   "Gp_model": _tf_json(d.Gp_model if d.Gp_model is not None else platform.Gp_model),
+                   "plant_dead_time_s": _tuned_dead_time_s(exp)},
         "platform": platform.name,
         "rates": {"fast_hz": platform.rates.fast_hz, "ccd_hz": platform.rates.ccd_hz,
                   "ccd_latency_frames": platform.rates.ccd_latency_frames},

@@ -149,6 +149,10 @@ class LoopBlocks:
         Delay of the fast loop's command hold, applied to the true plant only:
         the loop sees ``Ga exp(-s plant_delay_s)`` [s]. Half a fast sample for a
         zero-order hold; 0 for the ideal continuous loop.
+    Ga_delay_s : float
+        Dead time of the true plant itself [s] (``Platform.Ga_delay_s``, the fitted delay of an
+        identified ``Ga~``), in series with the hold: the loop sees
+        ``Ga exp(-s plant_dead_time_s)``; the observer model ``Ga_model`` does not carry it.
     """
 
     Ga: Rational
@@ -162,6 +166,12 @@ class LoopBlocks:
     delay_s: float
     model_delay_s: float
     plant_delay_s: float = 0.0
+    Ga_delay_s: float = 0.0
+
+    @property
+    def plant_dead_time_s(self) -> float:
+        """``plant_delay_s + Ga_delay_s``: the whole dead time between the command and the true plant [s]."""
+        return self.plant_delay_s + self.Ga_delay_s
 
     @classmethod
     def from_platform(cls, platform: Platform, design: Design | None = None) -> "LoopBlocks":
@@ -191,6 +201,7 @@ class LoopBlocks:
             delay_s=platform.delay_s,
             model_delay_s=md if md is not None else platform.model_delay_s,
             plant_delay_s=platform.hold_delay_s,
+            Ga_delay_s=platform.Ga_delay_s,
         )
 
     def with_(self, **changes: Any) -> "LoopBlocks":
@@ -248,7 +259,7 @@ class Grid:
             def delay(tau: float) -> np.ndarray:
                 return pade_rational(tau, pade_order)(s)
         if Ga_frf is None:
-            Ga = blocks.Ga(s) * delay(blocks.plant_delay_s)
+            Ga = blocks.Ga(s) * delay(blocks.plant_dead_time_s)
         else:
             Ga = np.asarray(Ga_frf, dtype=complex)
             if Ga.shape != w.shape:

@@ -121,7 +121,7 @@ class Analysis:
             "improvement_dual_db": (ed - e0).tolist(),
             "delay_s": self.blocks.delay_s,
             "model_delay_s": self.blocks.model_delay_s,
-            "plant_delay_s": self.blocks.plant_delay_s,
+            "plant_delay_s": self.blocks.plant_delay_s, "Ga_delay_s": self.blocks.Ga_delay_s,
             "stable": bool(self.stability.stable and self.multirate.stable),
             "stability": {"method": self.stability.method, "max_real_part": self.stability.max_real_part,
                           "stable": self.stability.stable},

@@ -70,7 +70,7 @@ def closed_loop_ss(blocks: LoopBlocks, *, pade_order: int = DEFAULT_PADE_ORDER) 
     plant = _plant_ss(blocks.Ga)
     D = pade_rational(blocks.delay_s, pade_order)
     Dm = pade_rational(blocks.model_delay_s, pade_order)
-    Dh = pade_rational(blocks.plant_delay_s, pade_order)
+    Dh = pade_rational(blocks.plant_dead_time_s, pade_order)
     parts = [
         _ss(Dh, "hold", "u", "u_h"),
         plant,

@@ -136,7 +136,7 @@ def loop_transfers(blocks: LoopBlocks, w: Any) -> dict[str, np.ndarray]:
     """
     w = np.asarray(w, dtype=float)
     s = 1j * w
-    La = blocks.Ga(s) * np.exp(-s * blocks.plant_delay_s) * blocks.Ca(s)
+    La = blocks.Ga(s) * np.exp(-s * blocks.plant_dead_time_s) * blocks.Ca(s)
     Ta = La / (1 + La)
     Lw = blocks.Cv(s) * Ta / s
     Tw = Lw / (1 + Lw)

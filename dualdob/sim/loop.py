@@ -130,7 +130,7 @@ def build_loop(platform: Platform, design: Design | None, *, structure: str = "d
     for f in filters[:6]:
         if f.delay_samples:
             raise SpecificationError(f"discrete filter {f.name} carries a delay of {f.delay_samples} samples; only CfpGp may")
-    plant = sampled_plant(platform.Ga, rates.fast_hz)
+    plant = sampled_plant(platform.Ga, rates.fast_hz, platform.Ga_delay_s)
     n = plant.Ad.shape[0]
     sos = np.ascontiguousarray(np.vstack([np.asarray(f.sos, float) for f in filters]))
     if np.any(np.abs(sos[:, 3] - 1.0) > 1e-12):

@@ -41,7 +41,7 @@ def model_response(m: FittedModel, freq_hz: np.ndarray) -> np.ndarray:
     w = 2 * np.pi * np.asarray(freq_hz, float)
     fs = m.quality.get("sampling_hz")
     G = m.tf.freqresp(w) if not fs else zoh_frequency_response(m.tf, w, float(fs))
-    delay = float(m.delay_s) + float(m.quality.get("known_delay_s", 0.0) or 0.0)
+    delay = m.dead_time_s
     return G * np.exp(-1j * w * delay) if delay else G
 
 

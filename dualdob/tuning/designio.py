@@ -122,7 +122,8 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         raise ModelFileError(f"{src}: Ga: {exc}") from None
     # after the model's own checks: a model that cannot be tuned is refused without a warning first
     check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
-    p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
+    # the fitted dead time is the plant's: the loop sees Ga~ e^{-s tau}, the observer the rational Ga~
+    p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf, Ga_delay_s=mf.Ga.dead_time_s)
     fr = H = None
     if mf.Ga.frf is not None:
         nyq = platform.rates.nyquist_hz
@@ -274,6 +275,8 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         "Cfp": {**d.Cfp.to_dict(), **phys["Cfp"]},
         "models": {"Ga": inputs.platform.Ga_model.to_dict(), "Gp": inputs.platform.Gp_model.to_dict(),
                    "delay_s": float(inputs.model_delay_s), "source": inputs.source,
+                   # the plant's own dead time the design was tuned on (not part of the observers)
+                   **({"Ga_delay_s": float(inputs.platform.Ga_delay_s)} if inputs.platform.Ga_delay_s else {}),
                    **({"notes": list(inputs.notes)} if inputs.notes else {})},
         "parameters": {"theta": result.theta.to_dict(), "x": [float(v) for v in result.x],
                        "y": [float(v) for v in result.y]},

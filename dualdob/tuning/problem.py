@@ -487,7 +487,7 @@ def robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32)
         return []
 
     def ga(Ka: float, wn: float, xi: float) -> np.ndarray:
-        return perturbed_ga(blocks.Ga_model, G0, s, Ka, wn, xi) * np.exp(-s * blocks.plant_delay_s)
+        return perturbed_ga(blocks.Ga_model, G0, s, Ka, wn, xi) * np.exp(-s * blocks.plant_dead_time_s)
 
     for a in (-1, 1):
         for b in (-1, 1):
