@@ -175,15 +175,21 @@ def bench_wall():
 
     today = best(ga_form="paper", gp_form="lag2")
     auto = best(ga_form="auto")
+    chosen = identify(sw, platform=P, ga_form="auto").model.Ga.quality["form_choice"]["chosen"]
     print(f"\n2. identify on the demo's sweep (best of 5, one run): today's options {today:.3f} s, "
-          f"--ga-form auto {auto:.3f} s: ratio {auto / today:.2f} (target <= 2)")
+          f"--ga-form auto {auto:.3f} s (chose {chosen}): ratio {auto / today:.2f} (target <= 2); "
+          f"load average {os.getloadavg()[0]:.2f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=100)
+    ap.add_argument("--wall-only", action="store_true", help="only part 2 (the auto wall time)")
     a = ap.parse_args()
     print(f"machine: {_pf.machine()}, {os.cpu_count()} cores, Python {_pf.python_version()}")
+    if a.wall_only:
+        bench_wall()
+        return
     f = np.geomspace(1, 300, 30)
     sd = 0.05
     print(f"\n1. time-domain Monte Carlo, {a.seeds} seeds per structure, stepped-sine lines 1-300 Hz (Gp: 1-100 Hz), "

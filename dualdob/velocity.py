@@ -14,7 +14,7 @@ import numpy as np
 
 from dualdob.lti import Rational
 
-__all__ = ["velocity_object", "derived_gp", "DERIVED_GP_FORM"]
+__all__ = ["velocity_object", "velocity_response", "derived_gp", "DERIVED_GP_FORM"]
 
 #: The ``form`` a model file records for :func:`derived_gp`.
 DERIVED_GP_FORM = "velocity_object(Ga~, Ca, Cv) / s  (w/v = (Ga~ Ca Cv/s) / (1 + Ga~ Ca + Ga~ Ca Cv/s))"
@@ -49,6 +49,30 @@ def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
     while num.size > 1 and den.size > 1 and num[-1] == 0 and den[-1] == 0:
         num, den = num[:-1], den[:-1]
     return Rational(num, den)
+
+
+def velocity_response(Ga: Rational, Ca: Rational, Cv: Rational, w_rad_s: np.ndarray, delay_s: float = 0.0) -> np.ndarray:
+    """``w/v`` at ``w_rad_s`` [rad/s] of :func:`velocity_object`, with an exact dead time ``delay_s`` [s]
+    of the plant (``Ga e^{-s delay_s}``, which no rational gives).
+
+    ``w/v = L / (1 + Ga Ca e^{-s tau} + L)``, ``L = Ga Ca Cv e^{-s tau} / s``; without a delay the
+    response of :func:`velocity_object` itself.
+
+    Examples
+    --------
+    >>> one = Rational([1.0], [1.0])
+    >>> ga = Rational([1.0, 0.0, 0.0], [1.0])
+    >>> w = np.array([0.5, 2.0])
+    >>> bool(np.allclose(velocity_response(ga, one, one, w), velocity_object(ga, one, one).freqresp(w)))
+    True
+    """
+    w = np.asarray(w_rad_s, float)
+    if not delay_s:
+        return velocity_object(Ga, Ca, Cv).freqresp(w)
+    s = 1j * w
+    gc = Ga.freqresp(w) * Ca.freqresp(w) * np.exp(-s * delay_s)
+    L = gc * Cv.freqresp(w) / s
+    return L / (1.0 + gc + L)
 
 
 def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:

@@ -87,7 +87,10 @@ def test_rational_fit_reproduces_a_paper_plant():
     f = np.geomspace(1, 300, 80)
     G = EQ34.freqresp(2 * np.pi * f)
     H, v = _noisy(G, 0.01, seed=4)
-    m = fit_ga_form(FRFData(f, H, None, v), form="rational:3/2")
+    # the paper plant's b1 = b0 = 0: the fit says their intervals hold 0
+    with pytest.warns(DualdobWarning, match="intervals of b0, b1 hold 0"):
+        m = fit_ga_form(FRFData(f, H, None, v), form="rational:3/2")
+    assert m.quality["spanning_zero"] == ["b0", "b1"]
     true = EQ34.den[1:] / EQ34.den[0]                       # monic a2, a1, a0
     a = np.array([m.params[k].value for k in ("a2", "a1", "a0")])
     sd = np.array([(m.params[k].ci95[1] - m.params[k].ci95[0]) / 3.92 for k in ("a2", "a1", "a0")])

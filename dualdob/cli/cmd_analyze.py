@@ -61,7 +61,8 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
     e0, ea, ed = db(r.E0), db(r.Eacc), db(r.Edual)
     click.echo(f"platform {platform.name} ({shown_path(platform.source)}); design '{res.design_name}'")
     click.echo(f"delays: CCD {res.blocks.delay_s * 1e3:.2f} ms, observer model {res.blocks.model_delay_s * 1e3:.2f} ms, "
-               f"actuator hold {res.blocks.plant_delay_s * 1e3:.2f} ms")
+               f"actuator hold {res.blocks.plant_delay_s * 1e3:.2f} ms"
+               + (f", plant dead time {res.blocks.Ga_delay_s * 1e3:.3g} ms" if res.blocks.Ga_delay_s else ""))
     click.echo("")
     click.echo(f"{'f [Hz]':>8} {'|E0| dB':>9} {'|Eacc| dB':>10} {'|Edual| dB':>11} {'acc-E0':>8} {'dual-E0':>8}")
     for fi, a, b, c in zip(res.freqs_hz, e0, ea, ed):

@@ -28,11 +28,18 @@ from .fit import clean_json, fit_ga
 from .structfit import fit_structure
 from .structures import parse_structure
 
-__all__ = ["fit_ga_form", "AUTO_CANDIDATES", "model_response", "accept", "alternatives_hint", "choose", "adequate"]
+__all__ = ["fit_ga_form", "AUTO_CANDIDATES", "DERIVED_AS_WELL", "model_response", "accept", "alternatives_hint", "choose",
+           "adequate", "spanning_zero"]
 
-#: Structures ``--ga-form auto`` tries, in order of their number of parameters.
-AUTO_CANDIDATES = ("paper", "modes:1", "modes:1+lag", "modes:1+delay", "modes:1+spring+lag", "modes:2",
-                   "modes:2+lag")
+#: Structures ``--ga-form auto`` tries, in order of their number of parameters (4, 5, 5, 6, 6, 6, 8, 9,
+#: 9, 10); at equal size the physical structure first. ``rational:2/2`` holds the rigid body with one
+#: pair (``modes:1``), ``rational:3/2`` the paper's form and ``modes:1+lag``, ``rational:4/4`` two pairs.
+AUTO_CANDIDATES = ("paper", "modes:1", "rational:2/2", "modes:1+lag", "modes:1+delay", "rational:3/2",
+                   "modes:1+spring+lag", "modes:2", "rational:4/4", "modes:2+lag")
+#: ``derived`` (the velocity loop from ``Ga~`` and the platform's ``Ca``, ``Cv``: no free parameter)
+#: fits the velocity data as well as a fitted structure when it is accepted and its median relative
+#: residual is at most this many times the smallest of the accepted fitted structures'.
+DERIVED_AS_WELL = 2.0
 
 
 def model_response(m: FittedModel, freq_hz: np.ndarray) -> np.ndarray:
@@ -63,11 +70,30 @@ def _fit_one(frf: Any, spec: str, kw: Mapping[str, Any]) -> FittedModel:
     return fit_structure(frf, parse_structure(spec), **kw2)
 
 
+def spanning_zero(m: FittedModel) -> list[str]:
+    """The fitted parameters of ``m`` whose 95 % interval holds 0: the data do not tell them from
+    zero (an over-parameterised structure, e.g. a ``rational`` fit with a near pole-zero cancellation).
+    Parameters carrying a note (fixed, one-sided, already warned about) are not counted.
+
+    Examples
+    --------
+    >>> from dualdob.lti import Rational
+    >>> from dualdob.modelfile import Param
+    >>> m = FittedModel("f", {"b0": Param(1.0, "1", (-0.5, 2.5)), "a0": Param(2.0, "1", (1.0, 3.0))}, Rational([1.0], [1.0]))
+    >>> spanning_zero(m)
+    ['b0']
+    """
+    return [k for k, p in m.params.items() if not p.note and p.ci95 is not None and p.ci95[0] < 0 < p.ci95[1]]
+
+
 def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFData | None,
            name: str, stopped: bool = False) -> tuple[int, dict[str, Any]]:
     """Index of the chosen fit among ``fits`` and the ``form_choice`` record (criterion module).
 
     ``stopped``: the search stopped at the last of ``fits``, accepted and within the noise.
+    Among the accepted structures those with parameters whose intervals hold 0
+    (:func:`spanning_zero`) are passed over while another is accepted; by BIC, ``derived`` is kept
+    when it fits as well (:data:`DERIVED_AS_WELL`).
     """
     rows = []
     for spec, m, a in fits:
@@ -77,7 +103,8 @@ def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFD
                    bool(q.get("variance_known", True)))
         row = {"structure": spec, "chi2": q["chi2"], "chi2_per_dof": q["chi2_per_dof"],
                "n_params": q.get("n_params"), "bic": crit, "fit_percent": a.fit_percent,
-               "median_rel_error": a.median_rel_error, "runs_p_value": a.runs_p_value, "accepted": a.accepted}
+               "median_rel_error": a.median_rel_error, "runs_p_value": a.runs_p_value, "accepted": a.accepted,
+               "spanning_zero": spanning_zero(m)}
         if validation is not None and m.frf is not None:
             f = np.asarray(validation.freq_hz, float)
             lo, hi = m.quality["fit_band_hz"]
@@ -90,12 +117,25 @@ def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFD
         rows.append(row)
     key = "validation_chi2" if rows and all("validation_chi2" in r for r in rows) else "bic"
     ok = [i for i, r in enumerate(rows) if r["accepted"]]
-    pool = ok or list(range(len(rows)))
+    firm = [i for i in ok if not rows[i]["spanning_zero"]]
+    pool = firm or ok or list(range(len(rows)))
     k = len(rows) - 1 if (stopped and key == "bic") else min(pool, key=lambda i: rows[i][key])
+    as_well = _derived_as_well(rows, pool) if key == "bic" else None
     crit = ("validation chi2 = sum |H_val - G|^2 / v_val on the --validate lines in the band" if key == "validation_chi2"
             else "BIC = chi2 + n_params log(2 x lines) (relative weights: 2L log(chi2/2L) + n_params log(2L))")
     last = rows[-1]
-    if stopped and key == "bic":
+    passed = [r["structure"] for i, r in enumerate(rows) if i in ok and i not in pool]
+    over = ("; passed over for parameters whose 95 % intervals hold 0: "
+            + ", ".join(f"{r['structure']} ({', '.join(r['spanning_zero'])})" for r in rows if r["structure"] in passed)
+            if passed else "")
+    if as_well is not None:
+        d, best = as_well
+        k = d
+        why = (f"derived: accepted (fit {rows[d]['fit_percent']:.4g} %), no free parameter, and it fits the velocity data "
+               f"as well as the fitted structures: median relative residual {rows[d]['median_rel_error']:.3g} <= "
+               f"{DERIVED_AS_WELL:g} x {rows[best]['median_rel_error']:.3g} ({rows[best]['structure']}, the smallest among "
+               f"the accepted fitted structures)")
+    elif stopped and key == "bic":
         why = (f"{last['structure']}: the first structure, in order of size, that is accepted (fit "
                f"{last['fit_percent']:.4g} %) with a residual within the noise (chi2/dof {last['chi2_per_dof']:.3g})")
     else:
@@ -103,8 +143,25 @@ def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFD
         why = (f"{rows[k]['structure']}: smallest {key.replace('_', ' ')} {rows[k][key]:.5g} among the "
                f"{'accepted ' if ok else ''}structures tried (others: {others or 'none'})")
     return k, {"criterion": crit, "rule": "in order of size; stop at the first accepted fit within the noise "
-               "(P(chi2) >= 0.001), else the smallest criterion among the accepted", "tried": rows,
-               "chosen": rows[k]["structure"], "why": why}
+               "(P(chi2) >= 0.001) whose parameters' 95 % intervals exclude 0, else the smallest criterion among the "
+               "accepted (those with parameters whose intervals hold 0 only when no other is accepted); by BIC, derived "
+               f"(Gp) when accepted with a median relative residual <= {DERIVED_AS_WELL:g}x the best accepted fitted one",
+               "tried": rows, "chosen": rows[k]["structure"], "why": why + over}
+
+
+def _derived_as_well(rows: Sequence[Mapping[str, Any]], pool: Sequence[int]) -> tuple[int, int] | None:
+    """``(index of derived, index of the best fitted)`` when ``derived`` fits as well
+    (:data:`DERIVED_AS_WELL`), else None."""
+    d = next((i for i, r in enumerate(rows) if r["structure"] == "derived"), None)
+    if d is None or not rows[d]["accepted"]:
+        return None
+    fitted = [i for i in pool if i != d]
+    if not fitted:
+        return None
+    best = min(fitted, key=lambda i: rows[i]["median_rel_error"])
+    if rows[d]["median_rel_error"] <= DERIVED_AS_WELL * rows[best]["median_rel_error"]:
+        return d, best
+    return None
 
 
 def adequate(m: FittedModel) -> bool:
@@ -136,7 +193,7 @@ def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedM
             continue
         fits.append((spec, m, a))
         held.append(list(got))
-        if a.accepted and adequate(m) and validation is None:
+        if a.accepted and adequate(m) and validation is None and not spanning_zero(m):
             stopped = True
             break
     if not fits:

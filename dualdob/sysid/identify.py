@@ -25,7 +25,7 @@ import numpy as np
 from dualdob.errors import collect_warnings
 from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
-from dualdob.velocity import velocity_object
+from dualdob.velocity import velocity_response
 
 from .distortion import distortion_warning, summarise_distortion
 from .errors import IdentificationError
@@ -107,8 +107,10 @@ class Identification:
     truth_check: Mapping[str, Any] = field(default_factory=dict)
 
 
-def cross_check(Ga: Any, Ca: Any, Cv: Any, velocity: FRFEstimate, *, tol: float = 0.10) -> CrossCheck | None:
-    """Compare the velocity object predicted from ``Ga`` (a Rational) with the measured one."""
+def cross_check(Ga: Any, Ca: Any, Cv: Any, velocity: FRFEstimate, *, tol: float = 0.10,
+                delay_s: float = 0.0) -> CrossCheck | None:
+    """Compare the velocity object predicted from ``Ga`` (a Rational, with its dead time ``delay_s`` [s])
+    with the measured one."""
     f = np.asarray(velocity.freq_hz, float)
     H = np.asarray(velocity.H, complex)
     if velocity.variance is not None:
@@ -117,7 +119,7 @@ def cross_check(Ga: Any, Ca: Any, Cv: Any, velocity: FRFEstimate, *, tol: float 
         good = np.ones(f.size, bool)
     if not good.any():
         return None
-    pred = velocity_object(Ga, Ca, Cv).freqresp(2 * np.pi * f[good])
+    pred = velocity_response(Ga, Ca, Cv, 2 * np.pi * f[good], delay_s)
     rel = np.abs(pred - H[good]) / np.abs(H[good])
     k = int(np.argmax(rel))
     return CrossCheck(f[good], pred, H[good], float(rel[k]), float(np.sqrt(np.mean(rel**2))), float(f[good][k]),
@@ -329,7 +331,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         diag["forced"] = forced
     cc = None
     if platform is not None and ga is not None and "velocity" in frfs:
-        cc = cross_check(ga.tf, platform.Ca, platform.Cv, frfs["velocity"], tol=crosscheck_tol)
+        cc = cross_check(ga.tf, platform.Ca, platform.Cv, frfs["velocity"], tol=crosscheck_tol, delay_s=ga.dead_time_s)
         if cc is not None and not cc.ok:
             warns.append(f"cross-check: the velocity object predicted from Ga~ and the platform's Ca, Cv differs from the "
                          f"measured one by {100 * cc.max_rel_error:.1f} % at {cc.worst_freq_hz:.3g} Hz "

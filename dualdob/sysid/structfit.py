@@ -170,6 +170,12 @@ def fit_structure(frf: Any, st: Structure, *, band_hz: tuple[float, float] | Non
                "fit_band_hz": [float(f[0]), float(f[-1])], **fit_quality(f, H, G, v)}
     if st.kind == "rational":
         quality["max_rel_sd"] = float(np.max(sds / np.maximum(np.abs(p), 1e-300)))
+        span = [n for i, n in enumerate(names) if abs(p[i]) < 1.96 * sds[i]]
+        if span:
+            quality["spanning_zero"] = span
+            warn_user(f"{what}: {st.spec}: the 95 % intervals of {', '.join(span)} hold 0: the data do not tell them "
+                      "from zero (more poles and zeros than the data show, e.g. a near pole-zero cancellation); "
+                      "a lower order describes the same response")
     return FittedModel(form=structure_form(st), params=params, tf=rational_from_params(st, r.p),
                        delay_s=float(r.p[-1]) if st.delay else 0.0, covariance=cov, covariance_params=names,
                        frf=frf_used(L), quality=clean_json(quality), lines_used=tuple(float(x) for x in f),

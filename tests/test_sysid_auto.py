@@ -1,0 +1,99 @@
+"""``--ga-form auto`` and ``--gp-form auto``: the rational structures among the candidates, parameters
+whose intervals hold 0 passed over, and ``derived`` kept when it fits the velocity data as well."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dualdob.lti import Rational
+from dualdob.platform import load_platform, reference_platform_path
+from dualdob.sweepfile import FRFData
+from dualdob.sysid.gaform import DERIVED_AS_WELL, fit_ga_form
+
+from .conftest import run_cli_inprocess as run_cli
+
+GIMBAL = reference_platform_path().with_name("gimbal_platform.toml")
+
+
+def _noisy(G, rel, seed):
+    rng = np.random.default_rng(seed)
+    v = (rel * np.abs(G)) ** 2
+    return G + np.sqrt(v / 2) * (rng.standard_normal(G.size) + 1j * rng.standard_normal(G.size)), v
+
+
+def test_auto_reaches_rational_for_a_plant_no_modes_structure_has():
+    """A two-mass plant with a right-half-plane zero (a non-collocated sensor): its numerator
+    ``(1 - s/z1)(1 + s/z2)`` has a negative s^2 coefficient, which no unit-DC ``Z_i`` of ``modes``
+    gives; ``rational:2/2`` does, and auto says why."""
+    wp, zp, z1, z2 = 2 * np.pi * 35, 0.04, 2 * np.pi * 80, 2 * np.pi * 15
+    g = Rational(50.0 * np.polymul([-1 / z1, 1.0], [1 / z2, 1.0]), np.array([1 / wp**2, 2 * zp / wp, 1.0]))
+    f = np.geomspace(2, 200, 60)
+    H, v = _noisy(g.freqresp(2 * np.pi * f), 0.005, seed=3)
+    m = fit_ga_form(FRFData(f, H, None, v), form="auto")
+    ch = m.quality["form_choice"]
+    assert ch["chosen"] == "rational:2/2" and m.quality["ga_form"] == "rational:2/2", ch
+    rows = {r["structure"]: r for r in ch["tried"]}
+    # modes:1 (same size, tried first) is either not fitted or refused
+    failed = " ".join(ch.get("not_fitted", []))
+    assert ("modes:1:" in failed) or not rows["modes:1"]["accepted"]
+    assert "rational:2/2" in ch["why"]
+    # the zeros the fit finds: the RHP one at z1 and the LHP one at -z2; 5 sd of the 0.5 % noise's
+    # effect on a zero (measured spread over seeds 0.1-0.3 %) is 2 %
+    zeros = np.sort_complex(m.tf.zeros())
+    assert zeros[0].real == pytest.approx(-z2, rel=0.02) and zeros[1].real == pytest.approx(z1, rel=0.02)
+
+
+def test_auto_stops_at_paper_on_a_paper_plant_and_the_rational_is_not_preferred():
+    EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
+    f = np.geomspace(1, 300, 40)
+    H, v = _noisy(EQ34.freqresp(2 * np.pi * f), 0.01, seed=5)
+    m = fit_ga_form(FRFData(f, H, None, v), form="auto")
+    assert m.quality["form_choice"]["chosen"] == "paper"
+
+
+def test_spanning_zero_passes_over_an_over_parameterised_rational():
+    """rational:3/2 on a paper plant (b1 = b0 = 0 in truth), tried before the paper's form written as
+    modes:0+spring+lag, is accepted and within the noise, but its b0, b1 intervals hold 0: the search
+    goes on and keeps the paper form, saying which structure it passed over and why."""
+    EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
+    f = np.geomspace(1, 300, 40)
+    H, v = _noisy(EQ34.freqresp(2 * np.pi * f), 0.01, seed=5)
+    m = fit_ga_form(FRFData(f, H, None, v), form="auto", candidates=("rational:3/2", "modes:0+spring+lag"))
+    ch = m.quality["form_choice"]
+    rows = {r["structure"]: r for r in ch["tried"]}
+    assert rows["rational:3/2"]["accepted"] and rows["rational:3/2"]["spanning_zero"] == ["b0", "b1"]
+    assert ch["chosen"] == "modes:0+spring+lag" and "intervals hold 0: rational:3/2 (b0, b1)" in ch["why"]
+
+
+@pytest.fixture(scope="module")
+def gimbal_sweep(tmp_path_factory):
+    d = tmp_path_factory.mktemp("gimbal")
+    r = run_cli("simulate", "sweep", "--platform", str(GIMBAL), "--quiet", "-o", str(d / "sweep.h5"))
+    assert r.returncode == 0, r.stderr
+    return d / "sweep.h5"
+
+
+def test_gimbal_gp_auto_prefers_derived_when_it_fits_as_well(gimbal_sweep, tmp_path):
+    out = tmp_path / "model.json"
+    r = run_cli("identify", str(gimbal_sweep), "--platform", str(GIMBAL), "--ga-form", "auto", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    gp = json.loads(out.read_text())["Gp"]
+    ch = gp["quality"]["form_choice"]
+    rows = {row["structure"]: row for row in ch["tried"]}
+    assert ch["chosen"] == "derived" and gp["quality"]["gp_form"] == "derived"
+    best = min((row for s, row in rows.items() if s != "derived" and row["accepted"]), key=lambda x: x["median_rel_error"])
+    assert rows["derived"]["median_rel_error"] <= DERIVED_AS_WELL * best["median_rel_error"]
+    assert "fits the velocity data as well" in ch["why"] and "derived" in r.stdout
+    # the rational fits with coefficients whose intervals hold 0 are named as passed over
+    assert rows["rational:5/3"]["spanning_zero"] and "rational:5/3" in ch["why"]
+    # the derived Gp~ is the velocity-loop algebra of the fitted Ga~ and the platform's Ca, Cv
+    from dualdob.modelfile import load_model
+    from dualdob.velocity import derived_gp
+
+    P = load_platform(GIMBAL)
+    mf = load_model(out)
+    w = 2 * np.pi * np.geomspace(1, 40, 20)
+    assert np.allclose(mf.Gp.tf.freqresp(w), derived_gp(mf.Ga.tf, P.Ca, P.Cv).freqresp(w), rtol=1e-9)
