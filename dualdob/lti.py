@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from math import factorial
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["Rational", "balanced_ss", "parse_rational", "parse_expression", "unstable_poles", "ORIGIN_TOL"]
+__all__ = ["Rational", "balanced_ss", "parse_rational", "parse_expression", "unstable_poles", "ORIGIN_TOL", "pade_delay"]
 
 
 def _trim(c: np.ndarray) -> np.ndarray:
@@ -193,6 +194,29 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         Ti = np.diag(1.0 / scale)
         A, B, C = Ti @ A @ T, Ti @ B, C @ T
     return A, B, C, D
+
+
+def pade_delay(delay_s: float, order: int) -> Rational:
+    """The ``(order, order)`` Padé approximant of ``exp(-s delay_s)`` (1 when no delay).
+
+    ``N(s) = sum_k c_k (-s tau)^k``, ``D(s) = sum_k c_k (s tau)^k`` with
+    ``c_k = (2n - k)! n! / ((2n)! k! (n - k)!)`` (what ``control.pade`` gives, tested).
+
+    Examples
+    --------
+    >>> g = pade_delay(1e-3, 4)
+    >>> bool(abs(g(1j * 100.0) - np.exp(-1j * 0.1)) < 1e-12)
+    True
+    """
+    if delay_s <= 0.0 or order <= 0:
+        return Rational.constant(1.0)
+    n = int(order)
+    c = np.array([factorial(2 * n - k) * factorial(n) / (factorial(2 * n) * factorial(k) * factorial(n - k))
+                  for k in range(n + 1)])
+    k = np.arange(n + 1)
+    num = (c * (-delay_s) ** k)[::-1]
+    den = (c * delay_s ** k)[::-1]
+    return Rational(num / den[0], den / den[0])
 
 
 #: A pole this close to ``s = 0`` [rad/s] is an integrator, not a slow unstable pole.

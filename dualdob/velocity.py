@@ -12,9 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualdob.lti import Rational
+from dualdob.lti import Rational, pade_delay
 
-__all__ = ["velocity_object", "velocity_response", "derived_gp", "DERIVED_GP_FORM"]
+__all__ = ["velocity_object", "velocity_response", "derived_gp", "DERIVED_GP_FORM", "DERIVED_PADE_ORDER"]
+
+#: Padé order of a plant dead time inside the derived ``Gp~`` (a model must stay rational): its
+#: error ``|e^{-j w tau} - P_3(j w tau)|`` is 1e-12 at ``w tau = 0.1`` and 1e-5 at ``w tau = 1``
+#: (measured), so over the velocity loop's band (``w tau`` ~ 0.1 for a 0.4 ms dead time at 40 Hz)
+#: the rational model and the exact algebra agree to far below any measurement.
+DERIVED_PADE_ORDER = 3
 
 #: The ``form`` a model file records for :func:`derived_gp`.
 DERIVED_GP_FORM = "velocity_object(Ga~, Ca, Cv) / s  (w/v = (Ga~ Ca Cv/s) / (1 + Ga~ Ca + Ga~ Ca Cv/s))"
@@ -75,11 +81,12 @@ def velocity_response(Ga: Rational, Ca: Rational, Cv: Rational, w_rad_s: np.ndar
     return L / (1.0 + gc + L)
 
 
-def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
+def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational, delay_s: float = 0.0) -> Rational:
     """``Gp~ = (w/v)/s`` [rad per rad/s] with ``w/v`` the :func:`velocity_object` of ``Ga``, ``Ca``, ``Cv``.
 
     The velocity loop's model when no velocity experiment measured it: exact loop algebra, no
-    free parameter (the ``derived`` form of ``Gp~``, DESIGN.md §2).
+    free parameter (the ``derived`` form of ``Gp~``, DESIGN.md §2). A plant dead time ``delay_s``
+    [s] enters as its Padé approximant of order :data:`DERIVED_PADE_ORDER` on ``Ga``.
 
     Examples
     --------
@@ -88,5 +95,5 @@ def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
     >>> g.num.tolist(), g.den.tolist()
     ([1.0, 0.0], [1.0, 1.0, 1.0, 0.0])
     """
-    g = velocity_object(Ga, Ca, Cv)
+    g = velocity_object(Ga * pade_delay(delay_s, DERIVED_PADE_ORDER) if delay_s else Ga, Ca, Cv)
     return Rational(g.num, np.polymul(g.den, [1.0, 0.0]))

@@ -157,3 +157,38 @@ def test_delay_reaches_platform_init_verify_and_export(tmp_path):
         alg[key] = 20 * np.log10(abs(loop_response(LoopBlocks.from_platform(plat, tuned.design), hz_to_rad(f)).Edual[0]))
     assert abs((sims["delayed"] - sims["plain"]) - (alg["delayed"] - alg["plain"])) < 1.5
     assert tuned.run.result.stability["stable"]
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 5])
+def test_pade_delay_is_control_pade(order):
+    import control
+
+    from dualdob.lti import pade_delay
+
+    num, den = control.pade(TAU, order)
+    w = np.geomspace(1.0, 1e5, 60)
+    ref = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
+    # the same closed form; 1e-13 is 30x the 4e-15 measured at order 6
+    assert np.max(np.abs(pade_delay(TAU, order)(1j * w) - ref)) < 1e-13
+
+
+def test_derived_gp_with_a_dead_time_against_python_control_feedback():
+    """Oracle: python-control's feedback of frequency-response data of Ga e^{-j w tau} (exact delay)."""
+    import control
+
+    from dualdob.velocity import derived_gp, velocity_response
+
+    P = load_platform()
+    f = np.geomspace(0.5, 50.0, 40)
+    w = 2 * np.pi * f
+    ga = control.frd(EQ34.freqresp(w) * np.exp(-1j * w * TAU), w)
+    ca, cv = (control.frd(g.freqresp(w), w) for g in (P.Ca, P.Cv))
+    integ = control.frd(1.0 / (1j * w), w)
+    inner = control.feedback(ga * ca, 1)
+    wv = control.feedback(inner * cv * integ, 1)
+    ref = np.asarray(wv.frdata).ravel()
+    assert np.allclose(velocity_response(EQ34, P.Ca, P.Cv, w, TAU), ref, rtol=1e-10)
+    # the rational Gp~ with the dead time as its Padé(3): error ~1e-11 at w tau <= 0.13; 1e-8 allows rounding
+    assert np.allclose(derived_gp(EQ34, P.Ca, P.Cv, TAU).freqresp(w), ref / (1j * w), rtol=1e-8)
+    # without the dead time the derived Gp~ misses it by more than 1 % over this band
+    assert np.max(np.abs(derived_gp(EQ34, P.Ca, P.Cv).freqresp(w) / (ref / (1j * w)) - 1)) > 0.01

@@ -198,7 +198,7 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
         for k in ("Ca", "Cv", "Cp"):
             block_notes[f"controllers.{k}"] = f"given: {req.controller_text.get(k) or format_rational(given[k], 6)}"
     if req.Gp is None:
-        base = base.with_changes(Gp_model=derived_gp(req.Ga, base.Ca, base.Cv))
+        base = base.with_changes(Gp_model=derived_gp(req.Ga, base.Ca, base.Cv, req.Ga_delay_s))
         block_notes["model.Gp"] = "Gp~ = (1/s) w/v, derived from Ga~ and Ca, Cv (no identified Gp~), v [rad/s] -> angle [rad]"
         notes.append("Gp~ derived from Ga~ and the controllers Ca, Cv (no identified Gp~ given)")
     else:

@@ -63,7 +63,7 @@ from typing import Any
 
 import numpy as np
 
-from dualdob.lti import Rational
+from dualdob.lti import Rational, pade_delay
 from dualdob.platform import Design, Platform
 
 __all__ = ["LoopBlocks", "LoopResponse", "loop_response", "hz_to_rad", "pade_rational", "frequency_grid", "in_band",
@@ -119,12 +119,7 @@ def pade_rational(delay_s: float, order: int) -> Rational:
     >>> bool(abs(g(1j * 100.0) - np.exp(-1j * 0.1)) < 1e-12)
     True
     """
-    if delay_s <= 0.0 or order <= 0:
-        return Rational.constant(1.0)
-    import control
-
-    num, den = control.pade(delay_s, order)
-    return Rational(np.asarray(num, float), np.asarray(den, float))
+    return pade_delay(delay_s, order)
 
 
 @dataclass(frozen=True)

@@ -175,13 +175,14 @@ def _n_params(m: FittedModel) -> int:
     return len(m.covariance_params)
 
 
-def fit_gp_derived(frf: Any, Ga: Rational, Ca: Rational, Cv: Rational, *, band_hz: tuple[float, float] | None = None,
-                   from_velocity: bool = True, min_lines: int = 6) -> FittedModel:
-    """The derived ``Gp~`` (:func:`derived_gp`), with its residual on the velocity lines when ``frf``
-    is given (no free parameter: ``chi2`` has ``2 K`` degrees of freedom) and without when it is None."""
-    tf = derived_gp(Ga, Ca, Cv)
+def fit_gp_derived(frf: Any, Ga: Rational, Ca: Rational, Cv: Rational, delay_s: float = 0.0, *,
+                   band_hz: tuple[float, float] | None = None, from_velocity: bool = True, min_lines: int = 6) -> FittedModel:
+    """The derived ``Gp~`` (:func:`derived_gp`, ``Ga~`` with its dead time ``delay_s`` [s]), with its
+    residual on the velocity lines when ``frf`` is given (no free parameter: ``chi2`` has ``2 K``
+    degrees of freedom) and without when it is None."""
+    tf = derived_gp(Ga, Ca, Cv, delay_s)
     form = DERIVED_GP_FORM
-    q: dict[str, Any] = {"gp_form": "derived", "n_params": 0}
+    q: dict[str, Any] = {"gp_form": "derived", "n_params": 0, **({"Ga_delay_s": float(delay_s)} if delay_s else {})}
     if frf is None:
         q["note"] = "no velocity data: Gp~ derived from the fitted Ga~ and the platform's Ca, Cv, unchecked"
         return FittedModel(form=form, params={}, tf=tf, quality=clean_json(q))
@@ -198,7 +199,7 @@ def fit_gp_derived(frf: Any, Ga: Rational, Ca: Rational, Cv: Rational, *, band_h
                        lines_used=tuple(float(x) for x in f), lines_excluded=L.excluded)
 
 
-def _fit_gp_one(frf: Any, form: str, derived: tuple[Rational, Rational, Rational] | None, kw: Mapping[str, Any]) -> FittedModel:
+def _fit_gp_one(frf: Any, form: str, derived: tuple[Any, ...] | None, kw: Mapping[str, Any]) -> FittedModel:
     if form == "lag2":
         m = fit_gp(frf, **kw)
         return _with_quality(m, {"gp_form": "lag2", "n_params": _n_params(m)})
@@ -216,7 +217,7 @@ def _fit_gp_one(frf: Any, form: str, derived: tuple[Rational, Rational, Rational
                          from_velocity=kw.get("from_velocity", True), min_lines=kw.get("min_lines", 6))
 
 
-def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Rational, Rational, Rational] | None = None,
+def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Any, ...] | None = None,
                 validation: Any = None, candidates: Sequence[str] = GP_AUTO_CANDIDATES, **kw: Any) -> FittedModel:
     """Fit ``Gp~`` in ``form``: ``lag2``, ``resonant``, ``rational:NP/NZ`` (of the velocity object ``w/v``,
     ``Gp~ = R/s``), ``derived`` or ``auto``.
@@ -226,8 +227,9 @@ def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Rational, Ration
     frf : FRFEstimate or FRFData or None
         The velocity experiment (None: only ``derived`` is possible, and ``auto`` gives it).
     form : str
-    derived : (Ga, Ca, Cv), optional
-        The fitted ``Ga~`` and the platform's controllers, for ``derived`` (:func:`derived_gp`).
+    derived : (Ga, Ca, Cv) or (Ga, Ca, Cv, delay_s), optional
+        The fitted ``Ga~`` (with its dead time [s]) and the platform's controllers, for ``derived``
+        (:func:`derived_gp`).
     validation : FRFData, optional
         A second velocity measurement: ``auto`` then chooses by its residual.
     candidates : sequence of str

@@ -290,7 +290,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         _log.info("Ga fit: %s", ", ".join(f"{k}={p.value:.6g}" for k, p in ga.params.items()))
     if "velocity" in frfs and (outputs or {}).get("velocity") is not None:
         frfs["velocity"] = to_object(frfs["velocity"], outputs["velocity"], "velocity")
-    derived = None if (ga is None or platform is None) else (ga.tf, platform.Ca, platform.Cv)
+    derived = None if (ga is None or platform is None) else (ga.tf, platform.Ca, platform.Cv, ga.dead_time_s)
     gpkw: dict[str, Any] = dict(fit_gain=fit_gain, fit_delay=fit_delay, band_hz=band_gp_hz)
     if "velocity" in frfs:
         vfv = (validation_frfs or {}).get("velocity")

@@ -110,8 +110,8 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
     notes: tuple[str, ...] = ()
     if mf.Gp is None:
         # one experiment: the velocity loop is the platform's Ca, Cv closed around Ga~ (exact algebra)
-        mf = replace(mf, Gp=FittedModel(form=DERIVED_GP_FORM, params={}, tf=derived_gp(mf.Ga.tf, platform.Ca, platform.Cv),
-                                        quality={"gp_form": "derived", "n_params": 0}))
+        gp = derived_gp(mf.Ga.tf, platform.Ca, platform.Cv, mf.Ga.dead_time_s)
+        mf = replace(mf, Gp=FittedModel(form=DERIVED_GP_FORM, params={}, tf=gp, quality={"gp_form": "derived", "n_params": 0}))
         notes = (f"Gp~ derived from {src}'s Ga~ and platform '{platform.name}''s Ca, Cv ({src} holds no Gp model)",)
     # stability and range first: an unstable Ga~ is named as such (with its negative damping),
     # not as a pole pair the tuner's families cannot read
