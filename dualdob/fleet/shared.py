@@ -120,12 +120,13 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
 
 
 def _unit_grid(ctx: Any, model: Any) -> Any:
-    """The robust-set grid of one unit: its identified ``Ga`` (with hold delay) on the robust set's frequencies."""
+    """The robust-set grid of one unit: its identified ``Ga`` (with the hold delay and its own dead time) on the
+    robust set's frequencies."""
 
     # the frequencies of the tuner's own robust set (robust_grids), so every robust row is alike
     w = ctx.robust[0].w if ctx.robust else 2 * np.pi * frequency_grid(0.5, 200.0, 32)
     s = 1j * w
-    H = model.Ga.tf(s) * np.exp(-s * ctx.blocks.plant_delay_s)
+    H = model.Ga.tf(s) * np.exp(-s * (ctx.blocks.plant_delay_s + model.Ga.dead_time_s))
     return Grid.build(ctx.blocks, w, Ga_frf=H)
 
 

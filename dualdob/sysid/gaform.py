@@ -18,6 +18,7 @@ import numpy as np
 
 from dualdob.discretize import zoh_frequency_response
 from dualdob.errors import collect_warnings
+from dualdob.lti import unstable_poles
 from dualdob.modelfile import FittedModel
 from dualdob.sweepfile import FRFData
 
@@ -59,6 +60,14 @@ def accept(m: FittedModel, name: str) -> tuple[FittedModel, Acceptance]:
         a = Acceptance(float("nan"), float("nan"), float("nan"), True, ())
     else:
         a = assess(m.frf.H, model_response(m, m.frf.freq_hz), name=name, structure=spec)
+    # the objects are stable closed loops or plants (Gp~ with its integrator): a free rational can
+    # place a pole in the right half-plane and then describes no such object (the other structures
+    # are stable by their bounds; their roots are not recomputed from expanded coefficients)
+    bad = unstable_poles(m.tf, allow_origin=(name == "Gp")) if spec.startswith("rational") else np.zeros(0)
+    if bad.size:
+        why = (f"{name} fit ({spec}): unstable, a pole at {complex(bad[0]):.4g} rad/s in the right half-plane; "
+               f"the {'plant' if name == 'Ga' else 'velocity loop'} is stable: choose another structure")
+        a = replace(a, accepted=False, reasons=a.reasons + (why,))
     return replace(m, quality=clean_json({**dict(m.quality), "acceptance": a.to_json()})), a
 
 
