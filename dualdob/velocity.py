@@ -12,9 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualdob.lti import Rational
+from dualdob.lti import Rational, pade_delay
 
-__all__ = ["velocity_object", "derived_gp", "DERIVED_GP_FORM"]
+__all__ = ["velocity_object", "velocity_response", "derived_gp", "DERIVED_GP_FORM", "DERIVED_PADE_ORDER"]
+
+#: Padé order of a plant dead time inside the derived ``Gp~`` (a model must stay rational): its
+#: error ``|e^{-j w tau} - P_3(j w tau)|`` is 1e-12 at ``w tau = 0.1`` and 1e-5 at ``w tau = 1``
+#: (measured), so over the velocity loop's band (``w tau`` ~ 0.1 for a 0.4 ms dead time at 40 Hz)
+#: the rational model and the exact algebra agree to far below any measurement.
+DERIVED_PADE_ORDER = 3
 
 #: The ``form`` a model file records for :func:`derived_gp`.
 DERIVED_GP_FORM = "velocity_object(Ga~, Ca, Cv) / s  (w/v = (Ga~ Ca Cv/s) / (1 + Ga~ Ca + Ga~ Ca Cv/s))"
@@ -51,11 +57,36 @@ def velocity_object(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
     return Rational(num, den)
 
 
-def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
+def velocity_response(Ga: Rational, Ca: Rational, Cv: Rational, w_rad_s: np.ndarray, delay_s: float = 0.0) -> np.ndarray:
+    """``w/v`` at ``w_rad_s`` [rad/s] of :func:`velocity_object`, with an exact dead time ``delay_s`` [s]
+    of the plant (``Ga e^{-s delay_s}``, which no rational gives).
+
+    ``w/v = L / (1 + Ga Ca e^{-s tau} + L)``, ``L = Ga Ca Cv e^{-s tau} / s``; without a delay the
+    response of :func:`velocity_object` itself.
+
+    Examples
+    --------
+    >>> one = Rational([1.0], [1.0])
+    >>> ga = Rational([1.0, 0.0, 0.0], [1.0])
+    >>> w = np.array([0.5, 2.0])
+    >>> bool(np.allclose(velocity_response(ga, one, one, w), velocity_object(ga, one, one).freqresp(w)))
+    True
+    """
+    w = np.asarray(w_rad_s, float)
+    if not delay_s:
+        return velocity_object(Ga, Ca, Cv).freqresp(w)
+    s = 1j * w
+    gc = Ga.freqresp(w) * Ca.freqresp(w) * np.exp(-s * delay_s)
+    L = gc * Cv.freqresp(w) / s
+    return L / (1.0 + gc + L)
+
+
+def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational, delay_s: float = 0.0) -> Rational:
     """``Gp~ = (w/v)/s`` [rad per rad/s] with ``w/v`` the :func:`velocity_object` of ``Ga``, ``Ca``, ``Cv``.
 
     The velocity loop's model when no velocity experiment measured it: exact loop algebra, no
-    free parameter (the ``derived`` form of ``Gp~``, DESIGN.md §2).
+    free parameter (the ``derived`` form of ``Gp~``, DESIGN.md §2). A plant dead time ``delay_s``
+    [s] enters as its Padé approximant of order :data:`DERIVED_PADE_ORDER` on ``Ga``.
 
     Examples
     --------
@@ -64,5 +95,5 @@ def derived_gp(Ga: Rational, Ca: Rational, Cv: Rational) -> Rational:
     >>> g.num.tolist(), g.den.tolist()
     ([1.0, 0.0], [1.0, 1.0, 1.0, 0.0])
     """
-    g = velocity_object(Ga, Ca, Cv)
+    g = velocity_object(Ga * pade_delay(delay_s, DERIVED_PADE_ORDER) if delay_s else Ga, Ca, Cv)
     return Rational(g.num, np.polymul(g.den, [1.0, 0.0]))

@@ -70,16 +70,17 @@ def _positive(value: float | None, option: str) -> float | None:
 
 
 def _plant(model_path: str | None, ga_text: str | None,
-           gp_text: str | None) -> tuple[Any, Any, float, str, dict[str, Any] | None]:
-    """``(Ga, Gp, Gp dead time [s], where they come from, the model file's platform stamp)`` of the options."""
+           gp_text: str | None) -> tuple[Any, Any, float, float, str, dict[str, Any] | None]:
+    """``(Ga, Gp, Ga dead time [s], Gp dead time [s], where they come from, the model file's platform stamp)``."""
     if model_path and (ga_text or gp_text):
         raise SpecificationError("give the plant once: --from model.json or --ga/--gp, not both")
     if gp_text and not ga_text:
         raise SpecificationError("--gp needs --ga (or --from model.json for both)")
     if not model_path:
         if not ga_text:
-            return None, None, 0.0, "--ga", None
-        return parse_transfer(ga_text, "--ga"), parse_transfer(gp_text, "--gp") if gp_text else None, 0.0, "--ga", None
+            return None, None, 0.0, 0.0, "--ga", None
+        return (parse_transfer(ga_text, "--ga"), parse_transfer(gp_text, "--gp") if gp_text else None, 0.0, 0.0,
+                "--ga", None)
     # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob.modelfile import load_model
     from dualdob.sniff import expect
@@ -89,9 +90,10 @@ def _plant(model_path: str | None, ga_text: str | None,
     if mf.Ga is None:
         raise SpecificationError(f"{model_path}: holds no Ga model; identify the acceleration experiment "
                                  "('dualdob identify') or give --ga")
+    ga_delay = float(mf.Ga.dead_time_s)
     if mf.Gp is None:
-        return mf.Ga.tf, None, 0.0, model_path, mf.platform
-    return mf.Ga.tf, mf.Gp.tf, float(mf.Gp.delay_s), model_path, mf.platform
+        return mf.Ga.tf, None, ga_delay, 0.0, model_path, mf.platform
+    return mf.Ga.tf, mf.Gp.tf, ga_delay, float(mf.Gp.delay_s), model_path, mf.platform
 
 
 _CROSSOVER_OPTIONS = {"acceleration": "--crossover-a", "velocity": "--crossover-v", "position": "--crossover-p"}
@@ -177,7 +179,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
 
     fast = parse_quantity(fast_hz, "frequency", "--fast-hz")
     ccd = parse_quantity(ccd_hz, "frequency", "--ccd-hz")
-    Ga, Gp, gp_delay, source, stamp = _plant(model_path, ga_text, gp_text)
+    Ga, Gp, ga_delay, gp_delay, source, stamp = _plant(model_path, ga_text, gp_text)
     notes: list[str] = []
     ctl_text = {"Ca": ca_text, "Cv": cv_text, "Cp": cp_text}
     ctl = {k: parse_transfer(v, f"--{k.lower()}") for k, v in ctl_text.items() if v is not None}
@@ -187,7 +189,7 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     noise = {k: v for k, v in ((k, _positive(v, _NOISE_OPTIONS[k])) for k, v in given.items()) if v is not None}
     pname = name or Path(output).stem
     req = InitRequest(name=pname, fast_hz=fast, ccd_hz=ccd, ccd_latency_frames=latency, Ga=Ga, Gp=Gp,
-                      plant_source=source, Gp_delay_s=gp_delay, controllers=ctl,
+                      plant_source=source, Gp_delay_s=gp_delay, Ga_delay_s=ga_delay, controllers=ctl,
                       controller_text={k: v for k, v in ctl_text.items() if v}, design=design_loops, crossovers_hz=xo,
                       noise=noise, description=description or "")
     res = build_platform(req)

@@ -109,8 +109,8 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
     notes: tuple[str, ...] = ()
     if mf.Gp is None:
         # one experiment: the velocity loop is the platform's Ca, Cv closed around Ga~ (exact algebra)
-        mf = replace(mf, Gp=FittedModel(form=DERIVED_GP_FORM, params={}, tf=derived_gp(mf.Ga.tf, platform.Ca, platform.Cv),
-                                        quality={"gp_form": "derived", "n_params": 0}))
+        gp = derived_gp(mf.Ga.tf, platform.Ca, platform.Cv, mf.Ga.dead_time_s)
+        mf = replace(mf, Gp=FittedModel(form=DERIVED_GP_FORM, params={}, tf=gp, quality={"gp_form": "derived", "n_params": 0}))
         notes = (f"Gp~ derived from {src}'s Ga~ and platform '{platform.name}''s Ca, Cv ({src} holds no Gp model)",)
     # stability and range first: an unstable Ga~ is named as such (with its negative damping),
     # not as a pole pair the tuner's families cannot read
@@ -121,7 +121,8 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
         raise ModelFileError(f"{src}: Ga: {exc}") from None
     # after the model's own checks: a model that cannot be tuned is refused without a warning first
     check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
-    p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
+    # the fitted dead time is the plant's: the loop sees Ga~ e^{-s tau}, the observer the rational Ga~
+    p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf, Ga_delay_s=mf.Ga.dead_time_s)
     fr = H = None
     if mf.Ga.frf is not None:
         nyq = platform.rates.nyquist_hz
@@ -265,6 +266,8 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         "Cfp": {**d.Cfp.to_dict(), **phys["Cfp"]},
         "models": {"Ga": inputs.platform.Ga_model.to_dict(), "Gp": inputs.platform.Gp_model.to_dict(),
                    "delay_s": float(inputs.model_delay_s), "source": inputs.source,
+                   # the plant's own dead time the design was tuned on (not part of the observers)
+                   **({"Ga_delay_s": float(inputs.platform.Ga_delay_s)} if inputs.platform.Ga_delay_s else {}),
                    **({"notes": list(inputs.notes)} if inputs.notes else {})},
         "parameters": {"theta": result.theta.to_dict(), "x": [float(v) for v in result.x],
                        "y": [float(v) for v in result.y]},
