@@ -17,7 +17,6 @@ import numpy as np
 from dualdob.atomic import write_json_atomic, write_text_atomic
 from dualdob.errors import DualdobInputError
 from dualdob.gaform import factor_ga
-from dualdob.loops.algebra import LoopBlocks, hz_to_rad, loop_response
 from dualdob.modelfile import platform_stamp, write_model
 from dualdob.platform import Platform
 from dualdob.sim.experiments import default_sweep_ranges_hz
@@ -26,6 +25,7 @@ from dualdob.stages import stage
 from dualdob.sysid.plot import plot_fit
 
 from . import api
+from .bandfigures import band_figures
 from .figures import plot_rejection, shown_designs
 from .report import ReportInputs, build_report
 
@@ -80,13 +80,10 @@ class DemoRun:
 def improvement_db(platform: Platform, design: Any, freqs_hz: Any, band_hz: tuple[float, float],
                    n_band: int = 200) -> tuple[np.ndarray, float, float]:
     """``20 log10 |E_dual/E_0|`` [dB] of ``design`` on the platform's true plant at ``freqs_hz``, and
-    its mean and maximum over ``n_band`` log-spaced frequencies of the band (the tuning metric)."""
-
-    fr = np.asarray(freqs_hz, dtype=float)
-    fb = np.geomspace(band_hz[0], band_hz[1], n_band)
-    r = loop_response(LoopBlocks.from_platform(platform, design), hz_to_rad(np.concatenate([fr, fb])))
-    x = 20 * np.log10(np.abs(r.Edual / r.E0))
-    return x[: fr.size], float(x[fr.size:].mean()), float(x[fr.size:].max())
+    its mean and maximum over ``n_band`` log-spaced frequencies of the band (the tuning metric;
+    :func:`dualdob.app.bandfigures.band_figures`)."""
+    b = band_figures(platform, design, band_hz, freqs_hz, n_band)
+    return b.at_db, b.band_average_db, b.worst_db
 
 
 def demo_forms(platform: Platform) -> tuple[str, str]:

@@ -38,10 +38,11 @@ from dualdob.designdoc import (
     Fallback,
     Firmware,
     JitterPSD,
+    Promise,
 )
 from dualdob.designfile import load_design, read_design_record
 from dualdob.errors import DualdobInputError
-from dualdob.firmware import build_export
+from dualdob.firmware import build_export, export_notes
 from dualdob.loops.analysis import analyze
 from dualdob.modelfile import load_model
 from dualdob.platform import Design, Platform
@@ -51,7 +52,9 @@ from dualdob.sim.plots import STRUCTURE_LABELS, errors_figure
 from dualdob.sniff import expect
 from dualdob.sweepfile import read_sweep
 from dualdob.sysid.plot import fit_figure
+from dualdob.tuning.problem import N_BAND
 
+from .bandfigures import band_figures
 from .figures import (
     Budget,
     design_responses,
@@ -64,8 +67,9 @@ from .figures import (
 )
 from .htmlreport import Beside, Callout, Figure, Section, Table, figure_png, render
 
-__all__ = ["ReportInputs", "build_report", "load_report_inputs", "tf_text", "verdict", "goal_verdicts",
-           "disk_margin_rows", "as_record"]
+__all__ = ["ReportInputs", "build_report", "load_report_inputs", "tf_text", "verdict", "goal_verdicts", "band_verdicts",
+           "promise_verdict", "promise_rows", "disk_margin_rows", "as_record", "Check", "NO_DESIGN", "PROMISE_PLANTS",
+           "PLANT_MODEL", "PLANT_DENSE", "PLANT_MEASURED", "PLANT_REGION", "PLANT_TRUE", "PLANT_NONE"]
 
 #: A constraint counts as met when its margin is at least this (the tuner stops on the boundary of
 #: an active constraint, where rounding leaves margins of -1e-9).
@@ -164,13 +168,29 @@ def tf_text(num: Any, den: Any) -> str:
 
 
 # ------------------------------------------------------------------------------------------- verdict
+#: The plants a figure or verdict row is on, as the report names them.
+PLANT_MODEL = "model"
+PLANT_DENSE = "model, dense grid"
+PLANT_MEASURED = "measured FRF"
+PLANT_REGION = "confidence region"
+PLANT_TRUE = "true plant"
+PLANT_NONE = "-"
+#: The promise table's plant sets (design.json ``promises[].cells[].plant``) and their column titles.
+PROMISE_PLANTS = (("model", "model (tuning grid)"), ("dense", "model (dense grid)"), ("measured", "measured FRF"),
+                  ("region", "confidence region"))
+#: The verdict's line when there is no design (and what to run).
+NO_DESIGN = "no design: run dualdob tune (dualdob tune --model model.json -o design.json), then dualdob report again"
+
+
 @dataclass(frozen=True)
 class Check:
-    """One line of the verdict: what, whether it holds (None: information only), the figure."""
+    """One line of the verdict: what, whether it holds (None: information only), the figure, and
+    the plant it is on (:data:`PLANT_MODEL`, :data:`PLANT_TRUE`...; :data:`PLANT_NONE`: no plant)."""
 
     what: str
     ok: bool | None
     figure: str
+    plant: str = PLANT_NONE
 
 
 def _analysis(inp: ReportInputs) -> Any:
@@ -184,8 +204,8 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
     -------
     headline : str
     ok : bool
-        Stable (both checks), every constraint met and every goal recorded in design.json met
-        (disk margins, ACC-only fallback, Cfa = 0 stable, firmware format).
+        Every check that holds or fails holds: stable (both checks), every constraint met,
+        every goal recorded in design.json met, every promise held, no fit warning.
     checks : list of Check
     """
     doc = inp.record
@@ -194,41 +214,30 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
     stable = bool(mr.stable) and bool(ct.stable)
     checks.append(Check("closed loop stable (true plant of the platform file)", stable,
                         f"multi-rate discrete loop: spectral radius {mr.spectral_radius:.6f} per CCD frame; continuous "
-                        f"loop with Pade delays: max Re(pole) {ct.max_real_part:.4g} rad/s"))
+                        f"loop with Pade delays: max Re(pole) {ct.max_real_part:.4g} rad/s", PLANT_TRUE))
     st = doc.stability
     if st is not None and st.has("stable"):
         checks.append(Check("closed loop stable (models the design was tuned on)", bool(st.stable),
-                            f"spectral radius {_g(st.spectral_radius, '.6f')} per CCD frame"))
+                            f"spectral radius {_g(st.spectral_radius, '.6f')} per CCD frame", PLANT_MODEL))
     bounded = {label_of(k): v for k, v in doc.constraints.items() if v.margin is not None}
     violated = sorted(k for k, v in bounded.items() if float(v.margin) < -MARGIN_TOL)
     cons_ok = not violated
     if bounded:
-        worst = min(bounded, key=lambda k: float(bounded[k].margin))
-        fig = (f"{len(bounded) - len(violated)} of {len(bounded)} met; smallest margin {float(bounded[worst].margin):+.3g} "
-               f"({worst})")
-        if violated:
-            fig += "; violated: " + ", ".join(violated)
-        checks.append(Check("every constraint met (tuning grid)", cons_ok, fig))
+        checks.append(Check("every constraint met (tuning grid)", cons_ok, _margin_text(bounded, violated), PLANT_MODEL))
     dc = doc.dense_check
     if dc is not None and dc.has("exceeded"):
         exceeded = [label_of(k) for k in dc.exceeded]
         cons_ok = cons_ok and not exceeded
+        dense = {label_of(k): v for k, v in dc.values.items() if v.margin is not None}
+        fig = _margin_text(dense, exceeded) if dense else ("yes" if not exceeded else "exceeded: " + ", ".join(exceeded))
         checks.append(Check(f"every constraint met between the grid's points ({_g(dc.points, 'g')} points)",
-                            not exceeded, "yes" if not exceeded else "exceeded: " + ", ".join(exceeded)))
-    obj = doc.objective
-    band = _band(doc)
-    if obj is not None and obj.keys != ():
-        pap = obj.paper_design
-        checks.append(Check(f"band figures{f' ({band[0]:g}-{band[1]:g} Hz)' if band else ''}, 20log10|E_dual/E_0|", None,
-                            f"band average {_g(obj.band_average_db, '+.2f')} dB, worst in band "
-                            f"{_g(obj.worst_inband_db, '+.2f')} dB at {_g(obj.worst_inband_freq_hz, '.3g')} Hz"
-                            + (f"; paper's design {_g(pap.band_average_db, '+.2f')} dB (worst "
-                               f"{_g(pap.worst_inband_db, '+.2f')} dB)" if pap is not None and pap.keys != () else "")))
+                            not exceeded, fig, PLANT_DENSE))
+    checks.extend(band_verdicts(inp))
     goal_checks = goal_verdicts(doc)
     if not any(c.what.startswith("disk margins") for c in goal_checks):
         m = analysis.margins
         checks.append(Check("classical margins, dual-DOB loops (disk margins: not in this design.json)", None, "; ".join(
-            f"{k} GM {m[k].gain_margin_db:.2f} dB, PM {m[k].phase_margin_deg:.1f} deg" for k in m)))
+            f"{k} GM {m[k].gain_margin_db:.2f} dB, PM {m[k].phase_margin_deg:.1f} deg" for k in m), PLANT_TRUE))
     checks.extend(goal_checks)
     goals_ok = all(c.ok is not False for c in goal_checks)
     missed = [c.what.split(" (")[0] for c in goal_checks if c.ok is False]
@@ -240,18 +249,89 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
                             " urad for three loops"
                             + (f", {_g(pd.rms_urad, '.2f')} urad for the paper's design" if pd is not None else "")
                             + f" ({_g(pn.increase_db, '+.2f')} dB; {_g(pn.record_s, 'g')} s "
-                            "record, drift not included; no disturbance PSD given)"))
+                            "record, drift not included; no disturbance PSD given)", PLANT_MODEL))
+    prom = promise_verdict(doc)
+    if prom is not None:
+        checks.append(prom)
     if inp.model is not None:
-        warns = _fit_warnings(inp.model)
-        checks.append(Check("identified models without fit warnings", not warns,
-                            "none" if not warns else f"{len(warns)} warning(s): see 'Identified models'"))
-    ok = stable and cons_ok and goals_ok
+        checks.append(_fit_check(inp.model))
+    ok = all(c.ok is not False for c in checks)
     name = inp.design.name if inp.design is not None else "-"
     headline = (f"Design '{name}': {'stable' if stable else 'NOT STABLE'}; "
                 + ("every constraint met" if cons_ok and (bounded or (dc is not None and dc.keys != ())) else
                    ("no constraint record (not a design.json from dualdob tune)" if not bounded else "constraints NOT met"))
                 + ("" if not goal_checks else ("; every goal met" if goals_ok else "; goal NOT met: " + ", ".join(missed))))
+    if prom is not None:
+        headline += "; every promise held" if prom.ok is not False else "; a promise NOT held (see 'Promises')"
+    fit = [c for c in checks if c.what == _FIT_WHAT and c.ok is False]
+    if fit:
+        headline += f"; fit warnings: {fit[0].figure}"
     return headline, ok, checks
+
+
+def _margin_text(values: Mapping[str, Any], violated: list[str]) -> str:
+    """``"15 of 16 met; smallest margin -0.02 (label); violated: ..."``."""
+    worst = min(values, key=lambda k: float(values[k].margin))
+    met = sum(1 for k in values if k not in violated)
+    fig = (f"{met} of {len(values)} met; smallest margin {float(values[worst].margin):+.3g} ({worst}"
+           + (f", at {float(values[worst].freq_hz):.4g} Hz" if values[worst].freq_hz is not None else "") + ")")
+    return fig + ("; violated: " + ", ".join(violated) if violated else "")
+
+
+def band_verdicts(inp: ReportInputs) -> list[Check]:
+    """The band figures, each on its plant: design.json's on the model, then the same figures on
+    the platform file's true plant (each design with its own ``Ga~``, ``Gp~``; the paper's: the
+    platform file's), both over the tuner's in-band grid.
+
+    The two differ for the paper's design because design.json evaluates the paper's ``Cfa``,
+    ``Cfp`` with the identified ``Ga~``, ``Gp~`` in the observers (as the tuned design runs),
+    while the platform file's paper design runs with the file's own models.
+    """
+    doc = inp.record
+    obj = doc.objective
+    band = _band(doc)
+    out = []
+    span = f"{band[0]:g}-{band[1]:g} Hz, {N_BAND} log-spaced points" if band else f"{N_BAND} log-spaced in-band points"
+    if obj is not None and obj.keys != ():
+        pap = obj.paper_design
+        out.append(Check(f"band figures on the model ({span}), 20log10|E_dual/E_0|", None,
+                         f"band average {_g(obj.band_average_db, '+.2f')} dB, worst in band "
+                         f"{_g(obj.worst_inband_db, '+.2f')} dB at {_g(obj.worst_inband_freq_hz, '.3g')} Hz"
+                         + (f"; paper's design with this model's Ga~, Gp~ in its observers "
+                            f"{_g(pap.band_average_db, '+.2f')} dB (worst {_g(pap.worst_inband_db, '+.2f')} dB)"
+                            if pap is not None and pap.keys != () else ""), PLANT_MODEL))
+    if band is not None and inp.design is not None:
+        b = band_figures(inp.platform, inp.design, band)
+        fig = (f"band average {b.band_average_db:+.2f} dB, worst in band {b.worst_db:+.2f} dB at {b.worst_freq_hz:.3g} Hz")
+        if "paper" in inp.platform.designs and inp.design.name != "paper":
+            bp = band_figures(inp.platform, inp.platform.design("paper"), band)
+            fig += (f"; paper's design as the platform file defines it (its own Ga~, Gp~) {bp.band_average_db:+.2f} dB "
+                    f"(worst {bp.worst_db:+.2f} dB)")
+        out.append(Check(f"band figures on the true plant of the platform file ({span})", None, fig, PLANT_TRUE))
+    return out
+
+
+def promise_verdict(doc: DesignRecord | Mapping[str, Any]) -> Check | None:
+    """The verdict line of design.json's promise table (None without one): how many rows hold on
+    every plant set they were checked on, and the first that does not, with its plant and value."""
+    doc = as_record(doc)
+    if not doc.promises:
+        return None
+    plants = [t for k, t in PROMISE_PLANTS if any(p.on(k) is not None for p in doc.promises)]
+    failed = [(p, c) for p in doc.promises for c in p.cells if c.holds is False]
+    rows_ok = sum(1 for p in doc.promises if all(c.holds is not False for c in p.cells))
+    fig = f"{rows_ok} of {len(doc.promises)} constraints hold on every plant set"
+    if failed:
+        p, c = failed[0]
+        fig += (f"; not held: {p.label or label_of(p.constraint)} on {_plant_title(c.plant)} {_g(c.value, '.4g')}"
+                f" (limit {_g(p.limit, '.4g')}) at {_g(c.freq_hz, '.4g')} Hz"
+                + (f", on {c.share:.0%} of its plants" if c.share is not None else "")
+                + (f" and {len(failed) - 1} more cell(s)" if len(failed) > 1 else ""))
+    return Check("every promise held (design.json promise table)", not failed, fig, ", ".join(plants))
+
+
+def _plant_title(plant: str) -> str:
+    return dict(PROMISE_PLANTS).get(plant, plant)
 
 
 _POINT_NAMES = {"u": "u (acceleration loop input)", "r_a": "r_a (acceleration reference)",
@@ -326,7 +406,8 @@ def goal_verdicts(doc: DesignRecord | Mapping[str, Any]) -> list[Check]:
                    f"tightest at {p}: {_gm_pm(d)} at {_g(d.freq_hz, '.3g')} Hz")
             if not _empty(t3):
                 fig += f"; three loops {_gm_pm(t3)}"
-            out.append(Check("disk margins met at u, r_a, v (balanced disks)", None if dm.met is None else bool(dm.met), fig))
+            out.append(Check("disk margins met at u, r_a, v (balanced disks)", None if dm.met is None else bool(dm.met), fig,
+                             PLANT_MODEL))
     fb = doc.fallback if doc.fallback is not None else Fallback()
     ao = fb.acc_only
     if ao is not None and ao.design is not None:
@@ -335,12 +416,12 @@ def goal_verdicts(doc: DesignRecord | Mapping[str, Any]) -> list[Check]:
                + (f" against the limit {lim:+.2f} dB" if lim is not None else " (no limit set)")
                + (f"; paper's design {_g(pap.worst_db, '+.2f')} dB at {_g(pap.freq_hz, '.3g')} Hz" if pap is not None else ""))
         ok = None if lim is None else float(d.worst_db) <= float(lim) + MARGIN_TOL
-        out.append(Check("fallback ACC-DOB alone (Cfp = 0) within its limit", ok, fig))
+        out.append(Check("fallback ACC-DOB alone (Cfp = 0) within its limit", ok, fig, PLANT_MODEL))
     co = fb.cfa_off
     if co is not None and co.has("stable"):
         out.append(Check("fallback Cfa = 0 (Cfp on) stable", bool(co.stable),
                          f"multi-rate loop with CFA, CFA_GA zeroed: spectral radius {_g(co.spectral_radius, '.6f')} "
-                         "per CCD frame"))
+                         "per CCD frame", PLANT_MODEL))
     fw = doc.firmware
     if fw is not None and fw.format:
         out.append(_firmware_verdict(fw))
@@ -350,7 +431,7 @@ def goal_verdicts(doc: DesignRecord | Mapping[str, Any]) -> list[Check]:
         others = [b for b in budgets if b.role != "tuned"]
         fig = (f"{tuned[-1].total_urad:.2f} urad RMS" if tuned else "-") + " against " + ", ".join(
             f"{b.total_urad:.2f} urad for {b.label}" for b in others) + " (disturbance PSD + sensors' white noise)"
-        out.append(Check("predicted jitter: LOS RMS, disturbance PSD and white noise", None, fig))
+        out.append(Check("predicted jitter: LOS RMS, disturbance PSD and white noise", None, fig, PLANT_MODEL))
     return out
 
 
@@ -371,7 +452,8 @@ def _firmware_verdict(fw: Firmware) -> Check:
         fig = f"{fw.format}: " + ("no check recorded" if fw.ok is None else "checked")
     if fw.format == "none":
         fig = "none: no format asked for (--firmware-format none); export checks its own format"
-    return Check(f"firmware format check ({fw.format}) passed", None if fw.ok is None else bool(fw.ok), fig)
+    return Check(f"firmware format check ({fw.format}) passed", None if fw.ok is None else bool(fw.ok), fig,
+                 "- (the filters against float64)")
 
 
 def _flat_text(obj: Any, prefix: str = "") -> str:
@@ -385,10 +467,80 @@ def _flat_text(obj: Any, prefix: str = "") -> str:
 
 
 def _verdict_section(inp: ReportInputs, analysis: Any) -> Section:
+    """The verdict: its banner green only when every row that can fail holds; amber when only the
+    fit warns or there is no design; red when a stability, constraint, goal or promise row fails."""
+    if inp.design is None:
+        checks = [_fit_check(inp.model)] if inp.model is not None else []
+        return Section("Verdict", (), [Callout(NO_DESIGN[0].upper() + NO_DESIGN[1:], "warn", name="verdict"),
+                                       _verdict_table(checks)])
     headline, ok, checks = verdict(inp, analysis)
-    rows = [[c.what, "-" if c.ok is None else ("yes" if c.ok else "NO"), c.figure] for c in checks]
-    return Section("Verdict", (), [Callout(headline, "ok" if ok else "fail", name="verdict"),
-                                   Table(["check", "holds", "figures"], rows, name="verdict", text_columns=(0, 1, 2))])
+    failed = [c for c in checks if c.ok is False]
+    kind = "ok" if ok else ("warn" if all(c.what == _FIT_WHAT for c in failed) else "fail")
+    return Section("Verdict", (), [Callout(headline, kind, name="verdict"), _verdict_table(checks)])
+
+
+def _verdict_table(checks: list[Check]) -> Table:
+    rows = [[c.what, "-" if c.ok is None else ("yes" if c.ok else "NO"), c.figure, c.plant] for c in checks]
+    return Table(["check", "holds", "figures", "on"], rows, name="verdict", text_columns=(0, 1, 2, 3),
+                 caption="on: the plant the row is evaluated on (model: the models the design was tuned on; true "
+                         "plant: the platform file's plant, the simulation's truth for a simulated platform)")
+
+
+_FIT_WHAT = "identified models without fit warnings"
+
+
+def _fit_check(model: Any) -> Check:
+    warns = _fit_warnings(model)
+    return Check(_FIT_WHAT, not warns, "none" if not warns else f"{len(warns)} warning(s): see 'Identified models'",
+                 PLANT_MEASURED)
+
+
+# ------------------------------------------------------------------------------------------ promises
+def promise_rows(promises: list[Promise]) -> list[list[str]]:
+    """Rows of the promise table: the constraint, its limit, one cell per plant set of
+    :data:`PROMISE_PLANTS` (worst value, where, and ``NO`` where it does not hold; the region's
+    share of plants on which it holds), and whether it holds on every set it was checked on.
+
+    Examples
+    --------
+    >>> from dualdob.designdoc import Promise, PromiseCell
+    >>> p = Promise("peak", "peak |E_dual| [dB]", "dB", 6.0, [PromiseCell("model", 5.2, 30.0, True),
+    ...     PromiseCell("region", 6.3, 31.0, False, 0.93, 200)])
+    >>> promise_rows([p])[0]
+    ['peak |E_dual| [dB]', '6', '5.2 at 30 Hz', '-', '-', '6.3 at 31 Hz NO (holds on 93 % of 200)', 'NO']
+    """
+    rows = []
+    for p in promises:
+        row = [p.label or label_of(p.constraint), _g(p.limit, ".4g")]
+        for key, _ in PROMISE_PLANTS:
+            c = p.on(key)
+            if c is None:
+                row.append("-")
+                continue
+            text = _g(c.value, ".4g") + (f" at {c.freq_hz:.4g} Hz" if c.freq_hz is not None else "")
+            if c.holds is False:
+                text += " NO"
+            if c.share is not None:
+                text += f" (holds on {100 * c.share:.0f} %" + (f" of {c.n_plants})" if c.n_plants else ")")
+            row.append(text)
+        held = [c.holds for c in p.cells if c.holds is not None]
+        row.append("-" if not held else ("yes" if all(held) else "NO"))
+        rows.append(row)
+    return rows
+
+
+def _promise_section(inp: ReportInputs) -> Section | None:
+    doc = inp.record
+    if not doc.promises:
+        return None
+    table = Table(["constraint", "limit"] + [t for _, t in PROMISE_PLANTS] + ["holds everywhere"],
+                  promise_rows(doc.promises), name="promises", text_columns=tuple(range(0, 7)),
+                  caption="Each constraint's worst value and where [Hz] on every plant set it was checked on "
+                          "(design.json promises; '-': not checked there)")
+    return Section("Promises: each constraint on every plant set", [
+        "model: the nominal model on the tuning grid; model (dense grid): the same between the grid's points; "
+        "measured FRF: the measured lines of model.json; confidence region: plants drawn from the model's "
+        "covariance (the share of them on which the row holds)."], [table])
 
 
 # ------------------------------------------------------------------------------------------- models
@@ -439,12 +591,13 @@ def _rejection_figures(inp: ReportInputs) -> list[Figure]:
     fig, ax = new_figure(1, 1, figsize=(8.0, 4.8))
     draw_rejection(ax[0, 0], f, e0, resp, band_hz=band_t)
     ax[0, 0].set_xlabel("frequency [Hz]")
-    out = [Figure(figure_png(fig), "Rejection of three loops, ACC-DOB and Dual-DOB: tuned design solid, paper's dashed",
+    out = [Figure(figure_png(fig), "Rejection of three loops, ACC-DOB and Dual-DOB on the true plant of the platform "
+                  "file: tuned design solid (with its own Ga~, Gp~), paper's dashed (with the platform file's)",
                   "rejection")]
     fig, ax = new_figure(1, 1, figsize=(8.0, 3.6))
     draw_acc_dob(ax[0, 0], f, resp, band_hz=band_t)
-    out.append(Figure(figure_png(fig), "|1 - Ga~ Cfa|: where it exceeds 0 dB the acceleration observer amplifies",
-                      "acc_dob"))
+    out.append(Figure(figure_png(fig), "|1 - Ga~ Cfa| (each design's own Ga~): where it exceeds 0 dB the "
+                      "acceleration observer amplifies", "acc_dob"))
     return out
 
 
@@ -457,16 +610,17 @@ def _design_section(inp: ReportInputs, analysis: Any) -> Section:
         paras.append(f"Cfa = {tf_text(d.Cfa.num, d.Cfa.den)};  Cfp = {tf_text(d.Cfp.num, d.Cfp.den)}")
     obj = doc.objective
     if not _empty(obj):
-        paras.append(f"objective: {obj.definition or ''} = {_g(obj.band_average_db, '.3f')} dB; worst in band "
+        paras.append(f"objective on the model: {obj.definition or ''} = {_g(obj.band_average_db, '.3f')} dB; worst in band "
                      f"{_g(obj.worst_inband_db, '.3f')} dB at {_g(obj.worst_inband_freq_hz, '.3g')} Hz")
         pap = obj.paper_design
         if pap is not None:
-            paras.append(f"paper design on the same metric: {_g(pap.band_average_db, '.3f')} dB "
+            paras.append(f"paper's design on the same metric and model, with the model's Ga~, Gp~ in its observers: "
+                         f"{_g(pap.band_average_db, '.3f')} dB "
                          f"(worst {_g(pap.worst_inband_db, '.3f')} dB)")
     pn = doc.predicted_noise
     if pn is not None and pn.tuned is not None and pn.three_loops is not None:
         pd = pn.paper_design
-        paras.append(f"predicted line-of-sight RMS from the sensors' white noise ({_g(pn.record_s, 'g')} s record; "
+        paras.append(f"predicted line-of-sight RMS on the model from the sensors' white noise ({_g(pn.record_s, 'g')} s record; "
                      f"drift not included): {_g(pn.tuned.rms_urad, '.3g')} urad, three loops "
                      f"{_g(pn.three_loops.rms_urad, '.3g')} urad"
                      + (f", paper's design {_g(pd.rms_urad, '.3g')} urad" if pd is not None else "")
@@ -480,7 +634,7 @@ def _design_section(inp: ReportInputs, analysis: Any) -> Section:
         rows = [[_g(f, "g"), _g(a, ".2f"), _g(b, ".2f"), _g(c, ".2f"), _g(c - a, ".2f")]
                 for f, a, b, c in zip(pr.freq_hz, pr.E0_db, pr.Eacc_db, pr.Edual_db)]
         items.append(Table(["f [Hz]", "E0 [dB]", "Eacc [dB]", "Edual [dB]", "Edual - E0 [dB]"], rows,
-                           name="predicted_rejection", caption="Predicted rejection (exact loop algebra)"))
+                           name="predicted_rejection", caption="Predicted rejection on the model (exact loop algebra)"))
     if doc.constraints:
         active = {a.constraint for a in doc.active_constraints}
         rows = []
@@ -489,7 +643,8 @@ def _design_section(inp: ReportInputs, analysis: Any) -> Section:
             rows.append([label_of(k), _g(v.value), _g(v.limit), _g(v.margin), _g(v.freq_hz, ".4g"),
                          met, "active" if label_of(k) in active else ""])
         items.append(Table(["constraint", "value", "limit", "margin", "at [Hz]", "met", ""], rows, name="constraints",
-                           caption="Constraint values and margins (margin >= 0: satisfied; '-': cannot be bounded there)"))
+                           caption="Constraint values and margins on the model, tuning grid (margin >= 0: satisfied; '-': "
+                                   "cannot be bounded there)"))
     if analysis is not None:
         m, m3 = analysis.margins, analysis.margins_three_loop
         rows = [[k, _g(m[k].gain_margin_db, ".2f"), _g(m[k].phase_crossover_hz, ".3g"), _g(m[k].phase_margin_deg, ".2f"),
@@ -543,7 +698,8 @@ def _robustness_section(inp: ReportInputs) -> Section | None:
         hdr = ["break point"] + ["GM [dB]", "PM [deg]"] * 4 + ["at [Hz]", "meets goal"]
         groups = [("", 1), ("three loops", 2), ("paper's design", 2), ("tuned design", 2), ("goal", 2), ("tuned design", 2)]
         items.append(Table(hdr, disk_margin_rows(dm), name="disk_margins", text_columns=(0, 10), groups=groups,
-                           caption="Disk margins at each loop-breaking point (design.json; exact loop algebra, dense grid)"))
+                           caption="Disk margins at each loop-breaking point on the model (design.json; exact loop "
+                                   "algebra, dense grid)"))
     ao = fb.acc_only if fb is not None and not _empty(fb.acc_only) else None
     rows = []
     if ao is not None:
@@ -559,13 +715,14 @@ def _robustness_section(inp: ReportInputs) -> Section | None:
                      "< 1", "yes" if co.stable else "NO"])
     if rows:
         items.append(Table(["fallback mode", "value", "goal", "met"], rows, name="fallback", text_columns=(0, 1, 2, 3),
-                           caption="Fallback modes: one observer switched off (sensor lost)"))
+                           caption="Fallback modes on the model: one observer switched off (sensor lost; design.json)"))
     band = _band(doc)
     if ao is not None and band is not None and inp.design is not None:
         lim = ao.limit_db
         fig = fallback_figure(inp.platform, shown_designs(inp.platform, inp.design), band,
                               limit_db=None if lim is None else float(lim))
-        items.append(Figure(figure_png(fig), "ACC-DOB alone (position observer off): |E_acc/E_0| of the tuned design "
+        items.append(Figure(figure_png(fig), "ACC-DOB alone (position observer off) on the true plant of the platform "
+                            "file: |E_acc/E_0| of the tuned design "
                             "(solid) and the paper's (dashed) against the three loops (0 dB) and the goal's limit over "
                             "the band (shaded), a decade either side", "fallback"))
     return Section("Robustness and fallback modes", paras, items)
@@ -587,7 +744,7 @@ def _jitter_section(inp: ReportInputs) -> Section | None:
     fig = Figure(figure_png(jitter_figure(budgets)),
                  "Jitter budget per design: bar height = total RMS, each segment the contribution's share of the variance",
                  "jitter")
-    return Section("Jitter budget", [f"Source: {src}."], [Beside([fig, table])])
+    return Section("Jitter budget", [f"Source: {src}; on the model."], [Beside([fig, table])])
 
 
 # ------------------------------------------------------------------------------------------- verify
@@ -622,7 +779,8 @@ def _verify_section(inp: ReportInputs) -> tuple[Section, Any]:
             for r in res.rows]
     hdr = ["f [Hz]"] + [f"RMS {STRUCTURE_LABELS[k]}" for k in keys] + [f"peak {STRUCTURE_LABELS[k]}" for k in keys]
     st = {**dict(res.settings), "freqs_hz": [r.freq_hz for r in res.rows]}
-    paras = [f"sinusoidal base disturbance, amplitude {_g(amp)} rad; errors in urad after the transient"]
+    paras = [f"simulated on the true plant of the platform file (multi-rate time-domain loop); sinusoidal base "
+             f"disturbance, amplitude {_g(amp)} rad; errors in urad after the transient"]
     sec = Section("Time-domain verification (Table 1, Fig. 11 style)", paras,
                   [Table(hdr, rows, name="table1", caption="Line-of-sight error, urad (paper Table 1 layout)"),
                    Table(["setting", "value", "unit"], _settings_rows(st), name="settings", text_columns=(0, 1, 2),
@@ -642,25 +800,26 @@ def _firmware_section(inp: ReportInputs) -> Section:
     return Section("Exported firmware coefficients", [
         "Second-order sections in scipy order (b0 b1 b2 a0 a1 a2); CMSIS-DSP arrays negate a1, a2 and drop a0. "
         "Filters as discretised for the firmware (dualdob export)."]
-        + [f"Export warning: {w}" for w in exp.warnings],
+        + [f"Export warning: {w}" for w in export_notes(exp)],
         [Table(["filter", "fs [Hz]", "stage", "b0", "b1", "b2", "a0", "a1", "a2", "delay [samples]", "pole radius"], rows,
                name="coefficients")])
 
 
 def build_report(inp: ReportInputs, *, title: str = "dualdob report") -> str:
     """Assemble the HTML report (a string) from ``inp``: the verdict first, then the models, the
-    design, the time-domain verification and the firmware coefficients (each when its input is)."""
+    design and its promises, the time-domain verification and the firmware coefficients (each
+    when its input is). Without a design the verdict says so and no design is drawn."""
     secs: list[Section] = []
     analysis = _analysis(inp) if inp.design is not None else None
-    if analysis is not None:
-        secs.append(_verdict_section(inp, analysis))
+    secs.append(_verdict_section(inp, analysis))
     if inp.model is not None:
         secs.append(_model_section(inp))
-    if inp.design is not None or "paper" in inp.platform.designs:
+    if inp.design is None:
+        secs.append(Section("Design", (NO_DESIGN + ".",)))
+    else:
         secs.append(_design_section(inp, analysis))
-    if inp.design is not None:
-        secs += [sec for sec in (_robustness_section(inp), _jitter_section(inp)) if sec is not None]
-    if inp.design is not None:
+        secs += [sec for sec in (_promise_section(inp), _robustness_section(inp), _jitter_section(inp))
+                 if sec is not None]
         secs.append(_verify_section(inp)[0])
         secs.append(_firmware_section(inp))
     return render(title, secs, subtitle=f"dualdob {__version__}; platform {inp.platform.name} ({inp.platform.source})")

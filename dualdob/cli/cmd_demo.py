@@ -49,6 +49,8 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
     """
     # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
     from dualdob.app.demo import DEMO_FREQS_HZ, improvement_db, run_demo
+    from dualdob.firmware.export import export_notes  # deferred: as above (the exporter loads scipy)
+    from dualdob.tuning.problem import N_BAND  # deferred: as above
 
     band_hz = parse_band(band, "--band")
     platform = load_platform(platform_path)
@@ -90,10 +92,12 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
         echo("identified Gp~: " + ", ".join(f"{k} = {p.value:.4g} {p.unit}" for k, p in gp.params.items()))
     for wmsg in ident.identification.warnings:
         echo(f"  note: {wmsg}")
-    for wmsg in exp.warnings:
+    for wmsg in export_notes(exp):     # the CMSIS arrays left out: one line, not one per array
         click.echo(f"dualdob: warning: {wmsg}", err=True)
     echo("")
-    echo("rejection improvement over three loops, 20log10|E_dual/E_0| [dB], true plant (negative is better):")
+    echo("rejection improvement over three loops, 20log10|E_dual/E_0| [dB] (negative is better), on the simulated")
+    echo(f"platform's true plant, each design with its own Ga~, Gp~ (the paper's: the platform file's); band: {N_BAND} "
+         "log-spaced points:")
     echo(f"  {'design':8s} " + " ".join(f"{v:>7g} Hz" for v in fr) + "   band average   worst in band")
     echo(f"  {'tuned':8s} " + " ".join(f"{v:10.2f}" for v in ti) + f"   {tavg:12.2f}   {tmax:13.2f}")
     if has_paper:

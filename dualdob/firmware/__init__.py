@@ -47,6 +47,7 @@ _EXPORTS = {
     "check_prefix": "export",
     "build_export": "export",
     "judge_realisations": "export",
+    "export_notes": "export",
     "export_header": "export",
     "export_json": "export",
     "export_to_json": "export",

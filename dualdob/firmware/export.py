@@ -66,6 +66,7 @@ __all__ = [
     "advanced_sos",
     "build_export",
     "judge_realisations",
+    "export_notes",
     "export_header",
     "export_json",
     "export_to_json",
@@ -310,6 +311,66 @@ def _format_of(realisation: str) -> str:
     return realisation.split("-")[0]
 
 
+def _left_out_head(key: str, fmt: str) -> str:
+    """The start of the warning that names a CMSIS array left out (:func:`export_notes` reads it)."""
+    return f"{key}_CMSIS_{fmt.upper()} left out: "
+
+
+def export_notes(exp: FirmwareExport) -> list[str]:
+    """The export's warnings as a summary prints them: the CMSIS arrays left out in one line.
+
+    Every warning of ``exp`` but the per-array "left out" ones, in order, then (when an array
+    is left out) one line naming each left-out array with its measured error, the bound it
+    fails and the target that runs instead. The per-array warnings stay in
+    :attr:`FirmwareExport.warnings`, the header's comments and the JSON.
+
+    Parameters
+    ----------
+    exp : FirmwareExport
+
+    Returns
+    -------
+    list of str
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> p = load_platform()
+    >>> exp = build_export(p, p.design("paper"), formats=("f32", "q31"), target="cmsis-f32")
+    >>> len([w for w in exp.warnings if "left out" in w]), export_notes(exp)[-1][:66]
+    (1, 'CMSIS arrays left out of the header (each marked by a _OMITTED mac')
+    """
+    heads = {_left_out_head(k, f) for k, fmts in exp.omitted.items() for f in fmts}
+    out = [w for w in exp.warnings if not any(w.startswith(h) for h in heads)]
+    if not exp.omitted:
+        return out
+    items, bounds = [], set()
+    for ef in exp.filters:
+        parts = []
+        for fmt in exp.omitted.get(ef.key, ()):
+            if fmt in ef.left_out:
+                parts.append(f"{fmt} (cannot hold it: {ef.left_out[fmt]})")
+                continue
+            bad = [c for c in ef.measured.values() if _format_of(c.realisation) == fmt and not c.ok]
+            if not bad:
+                parts.append(fmt)
+                continue
+            c = max(bad, key=lambda c: c.error / c.bound)
+            bounds.add(c.bound)
+            parts.append(f"{fmt} {c.error:.2g}")
+        if parts:
+            items.append(f"{ef.key} " + ", ".join(parts) + f" (pole radius {ef.worst_radius['f64']:.6f})")
+    tgt = TARGETS[exp.target]
+    held = all(c.ok for ef in exp.filters for c in ef.measured.values() if c.realisation in tgt.realisations)
+    bound = (f"{next(iter(bounds)):g}" if len(bounds) == 1 else "their bound") + " of the output peak"
+    out.append(f"CMSIS arrays left out of the header (each marked by a _OMITTED macro), as their measured error "
+               f"against float64 exceeds {bound}: " + "; ".join(items)
+               + f". The target {tgt.name} runs the {tgt.array} arrays"
+               + (", which pass" if held else " (see the warnings above)")
+               + " ('dualdob export --allow-inexact' keeps the others, with their errors)")
+    return out
+
+
 def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", target: str = DEFAULT_TARGET
                        ) -> tuple[str, ...]:
     """Refuse or warn about the target's realisations of ``ef``; leave out the other failing arrays.
@@ -353,7 +414,7 @@ def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", target
     gone: dict[str, None] = {}
     for fmt, why in ef.left_out.items():
         gone[fmt] = None
-        warnings.warn(f"{ef.key}_CMSIS_{fmt.upper()} left out: {why}; the target {tgt.name} runs "
+        warnings.warn(f"{_left_out_head(ef.key, fmt)}{why}; the target {tgt.name} runs "
                       f"{ef.key}{tgt.array}", DualdobWarning, stacklevel=2)
     for c in ef.measured.values():
         fmt = _format_of(c.realisation)
@@ -364,7 +425,7 @@ def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", target
                               DualdobWarning, stacklevel=2)
             elif not c.ok and fmt not in gone:
                 gone[fmt] = None
-                warnings.warn(f"{ef.key}_CMSIS_{fmt.upper()} left out: {c.realisation} differs from float64 by "
+                warnings.warn(f"{_left_out_head(ef.key, fmt)}{c.realisation} differs from float64 by "
                               f"{c.error:.2g} of the output peak (above {c.bound:g}; {c.reason}); the target "
                               f"{tgt.name} runs {ef.key}{tgt.array}", DualdobWarning, stacklevel=2)
             continue
