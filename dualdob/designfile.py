@@ -46,7 +46,8 @@ def _tf(obj: Mapping[str, Any], key: str, src: str) -> Rational:
 
 def _read(path: str | Path) -> Any:
     return read_versioned_json(path, schema=DESIGN_SCHEMA, version=DESIGN_VERSION, error=DesignFileError,
-                               what="design file", missing_hint="run 'dualdob tune' or pass --design paper")
+                               what="design file", missing_hint="run 'dualdob tune' to write one, or name a design of the platform file "
+                               "(e.g. paper)")
 
 
 def read_design_record(path: str | Path) -> DesignRecord:

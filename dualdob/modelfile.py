@@ -316,7 +316,8 @@ def load_model(path: str | Path) -> ModelFile:
     """
     src = str(path)
     doc = read_versioned_json(path, schema=MODEL_SCHEMA, version=MODEL_VERSION, error=ModelFileError,
-                              what="model file", missing_hint="run 'dualdob identify sweep.h5' first or pass --model")
+                              what="model file", missing_hint="run 'dualdob identify sweep.h5' to write one, or give the "
+                              "path of an existing model.json")
     ga = _parse_model(doc["Ga"], f"{src}: Ga") if doc.get("Ga") is not None else None
     gp = _parse_model(doc["Gp"], f"{src}: Gp") if doc.get("Gp") is not None else None
     if ga is None and gp is None:

@@ -83,7 +83,7 @@ _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1000px;margin:2em auto;padding:0 1em;color:#222}
 h1{border-bottom:2px solid #444}h2{margin-top:2em;border-bottom:1px solid #bbb}
 table{border-collapse:collapse;margin:1em 0;font-size:0.92em}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}
-th{background:#eee}td:first-child,th:first-child,td.t{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}
+th{background:#eee}td:first-child,th:first-child,td.t,th.t{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}
 img{max-width:100%;display:block}.callout{border-left:6px solid;padding:0.5em 1em;margin:1em 0}
 .callout p{margin:0.2em 0;font-weight:600}.callout ul{margin:0.3em 0}.ok{border-color:#2a7;background:#eefaf2}
 .beside{display:flex;flex-wrap:wrap;gap:1.5em;align-items:flex-start}.beside>figure{flex:1 1 360px;min-width:0;max-width:620px}
@@ -117,7 +117,9 @@ def _item(out: list[str], item: Any) -> None:
         if item.groups:
             out.append("<tr class=\"group\">" + "".join(
                 f"<th colspan=\"{n}\">{html.escape(g)}</th>" for g, n in item.groups) + "</tr>")
-        out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in item.header) + "</tr>")
+        # a text column's header sits over its left-aligned cells, a number column's over its right-aligned ones
+        out.append("<tr>" + "".join(f"<th class=\"t\">{html.escape(h)}</th>" if j in item.text_columns else
+                                    f"<th>{html.escape(h)}</th>" for j, h in enumerate(item.header)) + "</tr>")
         for row in item.rows:
             out.append("<tr>" + "".join(
                 (f"<td class=\"t\">{html.escape(c)}</td>" if j in item.text_columns else f"<td>{html.escape(c)}</td>")

@@ -42,7 +42,7 @@ from dualdob.designdoc import (
 )
 from dualdob.designfile import load_design, read_design_record
 from dualdob.errors import DualdobInputError
-from dualdob.firmware import build_export, export_notes
+from dualdob.firmware import InexactRealisationError, build_export, export_notes
 from dualdob.loops.analysis import analyze
 from dualdob.modelfile import load_model
 from dualdob.platform import Design, Platform
@@ -265,7 +265,7 @@ def verdict(inp: ReportInputs, analysis: Any) -> tuple[str, bool, list[Check]]:
         headline += "; every promise held" if prom.ok is not False else "; a promise NOT held (see 'Promises')"
     fit = [c for c in checks if c.what == _FIT_WHAT and c.ok is False]
     if fit:
-        headline += f"; fit warnings: {fit[0].figure}"
+        headline += f"; {len(_fit_warnings(inp.model))} fit warning(s) (see 'Identified models')"
     return headline, ok, checks
 
 
@@ -482,8 +482,8 @@ def _verdict_section(inp: ReportInputs, analysis: Any) -> Section:
 def _verdict_table(checks: list[Check]) -> Table:
     rows = [[c.what, "-" if c.ok is None else ("yes" if c.ok else "NO"), c.figure, c.plant] for c in checks]
     return Table(["check", "holds", "figures", "on"], rows, name="verdict", text_columns=(0, 1, 2, 3),
-                 caption="on: the plant the row is evaluated on (model: the models the design was tuned on; true "
-                         "plant: the platform file's plant, the simulation's truth for a simulated platform)")
+                 caption="on: the plant each row is evaluated on (model: the models the design was tuned on; "
+                         "true plant: the platform file's plant, the truth of a simulated platform)")
 
 
 _FIT_WHAT = "identified models without fit warnings"
@@ -744,7 +744,7 @@ def _jitter_section(inp: ReportInputs) -> Section | None:
     fig = Figure(figure_png(jitter_figure(budgets)),
                  "Jitter budget per design: bar height = total RMS, each segment the contribution's share of the variance",
                  "jitter")
-    return Section("Jitter budget", [f"Source: {src}; on the model."], [Beside([fig, table])])
+    return Section("Jitter budget", [f"On the model. Source: {src}."], [Beside([fig, table])])
 
 
 # ------------------------------------------------------------------------------------------- verify
@@ -790,19 +790,28 @@ def _verify_section(inp: ReportInputs) -> tuple[Section, Any]:
 
 
 def _firmware_section(inp: ReportInputs) -> Section:
-    exp = build_export(inp.platform, inp.design, formats=("f32", "q31"), on_inexact="warn")
+    """The coefficients as ``dualdob export`` writes them by default (its target, its checks, the
+    CMSIS arrays it leaves out); a design it refuses is said, and shown as ``--allow-inexact`` writes it."""
+    intro = ("Second-order sections in scipy order (b0 b1 b2 a0 a1 a2); CMSIS-DSP arrays negate a1, a2 and drop a0. "
+             "Filters as discretised for the firmware (dualdob export, default target).")
+    paras = [intro]
+    try:
+        exp = build_export(inp.platform, inp.design, formats=("f32", "q31"))
+    except InexactRealisationError as exc:
+        paras.append(f"dualdob export refuses this design: {exc}. Shown as 'dualdob export --allow-inexact' writes it.")
+        exp = build_export(inp.platform, inp.design, formats=("f32", "q31"), on_inexact="warn")
+    except DualdobInputError as exc:
+        return Section("Exported firmware coefficients", [intro, f"dualdob export refuses this design: {exc}"])
     rows = []
     for ef in exp.filters:
         for i, s in enumerate(ef.filter.sos):
             rows.append([ef.key if i == 0 else "", _g(ef.filter.fs_hz, "g") if i == 0 else "", str(i)]
                         + [f"{v:.9g}" for v in s] + [str(ef.filter.delay_samples) if i == 0 else "",
                                                      f"{ef.worst_radius['f64']:.6f}" if i == 0 else ""])
-    return Section("Exported firmware coefficients", [
-        "Second-order sections in scipy order (b0 b1 b2 a0 a1 a2); CMSIS-DSP arrays negate a1, a2 and drop a0. "
-        "Filters as discretised for the firmware (dualdob export)."]
-        + [f"Export warning: {w}" for w in export_notes(exp)],
-        [Table(["filter", "fs [Hz]", "stage", "b0", "b1", "b2", "a0", "a1", "a2", "delay [samples]", "pole radius"], rows,
-               name="coefficients")])
+    paras += [f"Export warning: {w}" for w in export_notes(exp)]
+    return Section("Exported firmware coefficients", paras,
+                   [Table(["filter", "fs [Hz]", "stage", "b0", "b1", "b2", "a0", "a1", "a2", "delay [samples]",
+                           "pole radius"], rows, name="coefficients")])
 
 
 def build_report(inp: ReportInputs, *, title: str = "dualdob report") -> str:

@@ -103,7 +103,7 @@ def parse_quantity(text: str, kind: str, option: str, *, allow_zero: bool = Fals
 
     Examples
     --------
-    >>> parse_quantity("0.5kHz", "frequency", "--f")
+    >>> parse_quantity("0.5kHz", "frequency", "--freqs")
     500.0
     >>> parse_quantity("350us", "time", "--fix-ta")
     0.00035
