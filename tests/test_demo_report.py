@@ -63,11 +63,16 @@ class _Collect(HTMLParser):
             self._cell.append(data)
 
 
+#: The demo run of :func:`demo_dir` (its streams).
+_DEMO_RUN: dict[str, object] = {}
+
+
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("demo")
     r = run_cli_inprocess("demo", "-o", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
+    _DEMO_RUN["result"] = r
     assert "identified Ga~" in r.stdout and "band average" in r.stdout and "wrote:" in r.stdout
     return out
 
@@ -247,13 +252,30 @@ def test_report_opens_with_a_verdict(demo_dir):
     assert f"{doc['predicted_noise']['tuned']['rms_urad']:.2f} urad" in jit[2]
     assert any(k.startswith("disk margins") for k in rows) or any(k.startswith("classical margins") and "GM" in v[2]
                                                                    for k, v in rows.items())
-    assert "every constraint met" in _section(html, "Verdict") and 'class="callout ok"' in _section(html, "Verdict")
-    # the identified Gp carries two fit warnings: the verdict says so, the fit section lists them beside the figure
+    # the identified Gp carries two fit warnings: the verdict says so, its banner is not green (a row reads
+    # NO), and the fit section lists them beside the figure
     assert rows["identified models without fit warnings"][1] == "NO"
+    verdict = _section(html, "Verdict")
+    assert "every constraint met" in verdict and 'class="callout ok"' not in verdict and 'class="callout warn"' in verdict
+    assert "2 fit warning(s)" in verdict
     models = _section(html, "Identified models")
     assert models.index('id="note-fit_warnings"') < models.index('id="fig-fit"')
     assert "chi2/dof = 22" in models and "T1 = T2" in models
     assert "simulated on platform" in models and "identified from: -" not in models
+
+
+def test_demo_says_the_cmsis_arrays_left_out_in_one_line(demo_dir):
+    """The demo's header leaves CMSIS arrays out (the default target runs the _REF arrays): one
+    stderr line names them all, each as the header marks it (_OMITTED)."""
+    r = _DEMO_RUN["result"]
+    lines = [ln for ln in r.stderr.splitlines() if "left out" in ln]
+    hdr = (demo_dir / "dualdob_coeffs.h").read_text()
+    import re
+
+    omitted = re.findall(r"#define DUALDOB_(\w+)_CMSIS_(F32|Q31|Q15)_OMITTED 1", hdr)
+    assert omitted and len(lines) == 1, r.stderr
+    for key, fmt in omitted:
+        assert re.search(rf"\b{key} [^;]*\b{fmt.lower()} ", lines[0]), (key, fmt, lines[0])
 
 
 def test_report_verdict_fails_on_a_violated_constraint(demo_dir, platform):
