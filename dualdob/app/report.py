@@ -576,7 +576,7 @@ def _model_section(inp: ReportInputs) -> Section:
         items.append(Callout("Fit warnings", "warn", lines=warns, name="fit_warnings"))
     if any(getattr(m, n) is not None and getattr(m, n).frf is not None for n in ("Ga", "Gp")):
         items.append(Figure(figure_png(fit_figure(m)),
-                            "Measured FRF (2-sigma bars), fit, unwrapped phase, and relative residuals", "fit"))
+                            "Measured FRF (2-sigma bars) and the fitted model, unwrapped phase, and relative residuals", "fit"))
     src = m.source or m.path or ""
     return Section("Identified models", (f"identified from: {src}" if src else
                                          "identified from: not recorded in the model file",), items)
@@ -742,7 +742,8 @@ def _jitter_section(inp: ReportInputs) -> Section | None:
     table = Table(["design", "total"] + parts, rows, name="jitter",
                   caption="Jitter [urad RMS]; total = sqrt(sum of the parts' squares)")
     fig = Figure(figure_png(jitter_figure(budgets)),
-                 "Jitter budget per design: bar height = total RMS, each segment the contribution's share of the variance",
+                 "Jitter budget per design on the model: bar height = total RMS, each segment the contribution's "
+                 "share of the variance",
                  "jitter")
     return Section("Jitter budget", [f"On the model. Source: {src}."], [Beside([fig, table])])
 
@@ -785,7 +786,8 @@ def _verify_section(inp: ReportInputs) -> tuple[Section, Any]:
                   [Table(hdr, rows, name="table1", caption="Line-of-sight error, urad (paper Table 1 layout)"),
                    Table(["setting", "value", "unit"], _settings_rows(st), name="settings", text_columns=(0, 1, 2),
                          caption="Simulation settings"),
-                   Figure(figure_png(errors_figure(res)), "Error traces after the transient", "errors")])
+                   Figure(figure_png(errors_figure(res)), "Error traces after the transient (simulated on the true plant "
+                          "of the platform file)", "errors")])
     return sec, res
 
 
