@@ -167,12 +167,31 @@ class PredictedNoise(JsonRecord):
 
 @dataclass
 class DenseCheck(JsonRecord):
-    """Every constraint re-evaluated on ``points`` dense frequencies; ``exceeded``: ids beyond ``tolerance``."""
+    """Every constraint re-evaluated on ``points`` dense frequencies; ``exceeded``: ids beyond ``tolerance``
+    (dB for a dB row, a fraction of the limit for a ratio row).
+
+    The exchange loop of the tuner (:mod:`dualdob.tuning.exchange`) ran ``exchange_rounds``
+    re-solves (at most ``exchange_round_limit``) and added ``exchange_points_hz`` to the grid;
+    ``exchange_history`` is the worst excess over every row before the first round and after
+    each, ``worst_before`` / ``worst_after`` the row it was on (``{constraint, value, limit,
+    freq_hz, excess, unit}``), ``converged`` whether every row ends within ``tolerance``.
+    ``forced``: a design beyond it, written because ``--force`` asked for it.
+    """
 
     points: int | None = None
     values: dict[str, ConstraintValue] = field(default_factory=dict)
     exceeded: list[str] = field(default_factory=list)
     tolerance: float | None = None
+    exchange_rounds: int | None = None
+    exchange_round_limit: int | None = None
+    exchange_points_hz: list[float] = field(default_factory=list)
+    exchange_history: list[float] = field(default_factory=list)
+    exchange_stopped: str | None = None
+    converged: bool | None = None
+    worst_before: dict[str, Any] | None = None
+    worst_after: dict[str, Any] | None = None
+    cost_change_db: float | None = None
+    forced: bool | None = None
     BY_LABEL: ClassVar[tuple[str, ...]] = ("values", "exceeded")
 
 

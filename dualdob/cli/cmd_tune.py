@@ -29,7 +29,7 @@ from .options import echo_json, json_option, platform_option
 from .quantities import parse_band
 from .tune_summary import summary_lines
 
-__all__ = ["command", "NO_MODEL_MESSAGE"]
+__all__ = ["command", "NO_MODEL_MESSAGE", "forced_line"]
 
 _log = logging.getLogger("dualdob.tune")
 
@@ -140,6 +140,11 @@ def _band_text(band: tuple[float, float]) -> str:
               help="What certifies the design: cone = one cone program (cvxpy + Clarabel) whose duals are reported, "
                    "checked against the KKT multipliers of the exact problem (scipy nnls); kkt = the KKT "
                    "multipliers only (no cvxpy, faster). The design is the same.")
+@click.option("--force", is_flag=True, default=_R.force,
+              help="Write the design even when, after the exchange loop, it still exceeds a bound between the tuning "
+                   "grid's points by more than the dense check's tolerance (1e-3 dB, or 1e-3 of a ratio's limit); "
+                   "design.json marks it (dense_check.forced) and the printout says FORCED. Without it such a design "
+                   "is refused (exit 2).")
 @json_option
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write E_0, E_acc, E_dual (paper and tuned) and |1 - Ga~ Cfa| to this image.")
@@ -225,7 +230,16 @@ def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: 
         return
     for line in summary_lines(tuned.record, run, platform.name, flag_of):
         click.echo(line)
+    if run.result.forced:
+        click.echo(forced_line(run.result.exchange))
     click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
+
+
+def forced_line(rec: Any) -> str:
+    """The printout's line of a design written by ``--force`` beyond the dense check's tolerance."""
+    w = rec.after
+    return (f"FORCED (--force): the design exceeds a bound between the tuning grid's points: {w.describe()} after "
+            f"{rec.rounds} exchange round(s); design.json marks it (dense_check.forced)")
 
 
 def _read_psd(path: str | None):  # noqa: ANN202

@@ -127,7 +127,13 @@ def _constraints(rec: DesignRecord) -> list[str]:
             + (f" at {dc.values[k].freq_hz:.4g} Hz" if dc.values[k].freq_hz is not None else "")
             for k in dc.exceeded))
     else:
-        out.append(f"dense check ({dc.points} points): every constraint holds between the tuning grid's points too")
+        out.append(f"dense check ({dc.points} points): every constraint holds between the tuning grid's points too"
+                   + (f" (within {dc.tolerance:g} dB, or {dc.tolerance:g} of a ratio's limit)" if dc.tolerance else ""))
+    if dc.exchange_rounds is not None:
+        out.append(f"exchange loop: {dc.exchange_rounds} round(s) of at most {dc.exchange_round_limit}, "
+                   f"{len(dc.exchange_points_hz)} point(s) added"
+                   + (f" at {', '.join(f'{f:.4g}' for f in dc.exchange_points_hz[:6])} Hz" if dc.exchange_points_hz else "")
+                   + (" (FORCED: beyond the tolerance)" if dc.forced else ""))
     return out
 
 

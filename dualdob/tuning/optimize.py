@@ -1,4 +1,4 @@
-r"""The tuner as named stages with typed values between them: starts -> refine -> certify -> check.
+r"""The tuner as named stages with typed values between them: starts -> refine -> exchange -> certify -> check.
 
 ``starts`` (:func:`stage_starts`, list of :class:`dualdob.tuning.screen.Start`)
     The best points of a screening of the paper family (:mod:`dualdob.tuning.screen`), the
@@ -7,6 +7,11 @@ r"""The tuner as named stages with typed values between them: starts -> refine -
 ``refine`` (:func:`stage_refine`, list of :class:`Candidate`, best first)
     scipy SLSQP on the whole parametric problem from each start, with a working set of rows
     (:mod:`dualdob.tuning.search`).
+``exchange`` (:func:`stage_exchange`, :class:`dualdob.tuning.exchange.Exchanged`)
+    The exchange loop (:mod:`dualdob.tuning.exchange`): the dense check's peaks above their
+    limits join the grid and the candidate is solved again, warm-started, until no bound is
+    exceeded between the grid's points by more than the tolerance; a candidate the loop leaves
+    beyond it is refused (``RunOptions(force=True)`` keeps it, marked).
 ``certify`` (:func:`stage_certify`, :class:`Certificate`)
     By default ONE cone program (cvxpy + Clarabel, :mod:`dualdob.tuning.conecert`): the joint
     ``(x, y)`` block at the refined point, whose dual values (per active row, on the scale of
@@ -46,6 +51,7 @@ from dualdob.sim.loop import zero_filter
 
 from .cone import ConeSolution, block_step, clear_solvers, duals_summary
 from .conecert import ConeCertificate, cone_certificate
+from .exchange import Exchanged, ExchangeRecord, hold_between_points
 from .families import Family, FixedOrderFamily, PaperFamily, Theta
 from .kkt import KKTCertificate, kkt_certificate
 from .problem import Evaluation, TuneContext, evaluate
@@ -54,7 +60,8 @@ from .screen import Start, screen_paper_family
 from .search import box, refine
 
 __all__ = ["Candidate", "Certificate", "TuneResult", "find_certified_design", "check_stability", "kkt_report",
-           "stage_starts", "stage_refine", "stage_certify", "stage_check", "solve_inner", "THREE_LOOPS_THETA"]
+           "stage_starts", "stage_refine", "stage_exchange", "stage_certify", "stage_check", "solve_inner",
+           "dense_refusal", "THREE_LOOPS_THETA"]
 
 #: A placeholder ``theta`` of the three-loop point ``x = y = 0`` (any value: the compensators are zero).
 THREE_LOOPS_THETA = Theta(40.0, 1.0, 0.02)
@@ -254,6 +261,13 @@ class TuneResult:
     time_s : float
     search_log : list of dict
         One entry per stage step (start, refined cost, refused candidates).
+    ctx : TuneContext or None
+        The context the design was certified on (the run's, with the exchange points).
+    exchange : ExchangeRecord or None
+        What the exchange loop did for the returned design.
+    forced : bool
+        The design exceeds a bound between the grid's points beyond the tolerance and was
+        returned because ``RunOptions(force=True)`` asked for it.
     """
 
     theta: Theta
@@ -269,6 +283,9 @@ class TuneResult:
     stability: dict[str, Any]
     time_s: float
     search_log: list[dict[str, Any]] = field(default_factory=list)
+    ctx: TuneContext | None = None
+    exchange: ExchangeRecord | None = None
+    forced: bool = False
 
 
 class InfeasibleBlock(Exception):
@@ -371,6 +388,31 @@ def search(ctx: TuneContext, extra: list[Start], stages: Stages, budget: Budget,
     if not found:   # three loops (no observers) satisfy every goal
         found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(fam), ev0)]
     return found
+
+
+# --------------------------------------------------------------------------- stage: exchange
+def stage_exchange(ctx: TuneContext, cand: Candidate, stages: Stages) -> tuple[Exchanged, Candidate]:
+    """The exchange loop from a refined candidate (:func:`dualdob.tuning.exchange.hold_between_points`,
+    at most ``stages.exchange_rounds`` warm-started re-solves); the candidate it ends at."""
+    ex = hold_between_points(ctx, cand.theta, cand.x, cand.y, rounds=stages.exchange_rounds,
+                             iters=stages.refine_iter, tau=stages.working_set_slack)
+    if ex.record.rounds == 0:
+        return ex, cand
+    name = f"{cand.start} (exchange, {ex.record.rounds} round{'s' if ex.record.rounds != 1 else ''})"
+    return ex, Candidate(name, ex.theta, ex.x, ex.y, ex.evaluation, cand.slsqp_iterations + ex.slsqp_iterations,
+                         cand.evaluations + ex.evaluations)
+
+
+def dense_refusal(rec: ExchangeRecord) -> OptionError:
+    """The one-line refusal of a design the exchange loop leaves beyond the dense check's
+    tolerance: the row, its value, its limit, where, and the option that relaxes it."""
+    w = rec.after
+    assert w is not None
+    c = CONSTRAINTS.get(w.constraint)
+    relax = " or ".join("{" + o + "}" for o in c.option) if c is not None and c.option else "the specification"
+    return OptionError(None, f"the design exceeds a bound between the tuning grid's points: {w.describe()} on the dense "
+                       f"check ({rec.rounds} of {rec.round_limit} exchange rounds run, {rec.stopped}); relax {relax}, "
+                       "or pass {force} to write it anyway, marked")
 
 
 # --------------------------------------------------------------------------- stage: certify
@@ -485,7 +527,12 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
                           options: RunOptions = RunOptions(),
                           check: Callable[[Platform, Design], tuple[bool, dict[str, Any]]] | None = None,
                           starts_extra: list[Start] | None = None) -> TuneResult:
-    """``starts -> refine -> certify -> check`` (module docstring); the best stable design.
+    """``starts -> refine -> exchange -> certify -> check`` (module docstring); the best stable
+    design that holds its bounds between the grid's points.
+
+    The candidates go through the exchange loop, the certificate and the stability check best
+    first; one that the loop leaves beyond the dense check's tolerance is refused like an
+    unstable one (``options.force``: kept, and marked ``forced``), and the next is tried.
 
     BLAS runs single-threaded meanwhile (``threadpoolctl``): every matrix here is small, so
     threads only cost time (3x on a 2-core machine with one core busy), and a threaded dot
@@ -509,7 +556,9 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
     Raises
     ------
     SpecificationError
-        No feasible design (message names the binding constraint and what to relax).
+        No feasible design (message names the binding constraint and what to relax), or every
+        candidate exceeds a bound between the grid's points after the exchange loop
+        (:func:`dense_refusal`: the row, value, limit, frequency and option).
     UnstableDesignError
         Every optimised design is nominally unstable.
     """
@@ -534,9 +583,18 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
         refused: list[dict[str, Any]] = []
         final: Certificate | None = None
         design: Design | None = None
+        ex: Exchanged | None = None
         stable, detail = False, {}
+        dense_refused: list[OptionError] = []
         for cand in found[:max(1, stages.max_checked)]:
-            cert = stage_certify(ctx, cand, options)
+            ex, cand = stage_exchange(ctx, cand, stages)
+            log.append({"stage": "exchange", "start": cand.start, **ex.record.to_dict()})
+            if not ex.record.converged and not options.force:
+                dense_refused.append(dense_refusal(ex.record))
+                refused.append({"theta": cand.theta.to_dict(), "cost_db": cand.cost_db,
+                                "refused_because": str(dense_refused[-1])})
+                continue
+            cert = stage_certify(ex.ctx, cand, options)
             n_eval += 1
             if not cert.evaluation.feasible:
                 continue
@@ -547,9 +605,11 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
             refused.append({"theta": cert.theta.to_dict(), "cost_db": cert.cost_db,
                             "spectral_radius": detail.get("spectral_radius"),
                             "refused_because": detail.get("refused_because", "unstable")})
-    if final is None or design is None:
+    if final is None or design is None or ex is None:
         if not refused:
             raise _diagnose(ctx, platform)
+        if dense_refused and str(dense_refused[0]) == refused[0]["refused_because"]:
+            raise dense_refused[0]   # the best candidate's own reason, with the option to relax
         other = [r["refused_because"] for r in refused if r["refused_because"] != "unstable"]
         if other:
             raise OptionError(None, f"every optimised design was refused; the best: {other[0]}")
@@ -564,8 +624,9 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
     if refused:
         log.append({"stage": "refused by the exact check", "candidates": refused})
     return TuneResult(final.theta, final.x, final.y, ctx.family, design, final.evaluation, final, n_eval,
-                      final.active, kkt_report(ctx, final), {"stable": stable, **detail},
-                      time.perf_counter() - t0, log)
+                      final.active, kkt_report(ex.ctx, final), {"stable": stable, **detail},
+                      time.perf_counter() - t0, log, ctx=ex.ctx, exchange=ex.record,
+                      forced=not ex.record.converged)
 
 
 def three_loops_unstable(platform: Platform) -> str:

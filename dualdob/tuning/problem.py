@@ -55,7 +55,7 @@ from .families import Family, Theta, theta_bounds
 from .goals import BandAverage, GoalSet, IntegralGoal, IntegralObjective, RowFamily
 
 __all__ = ["TuneSpec", "TuneContext", "build_goals", "evaluate", "Evaluation", "REPORT_FREQS_HZ", "N_BAND", "N_WIDE",
-           "NoiseGrid", "dense_check", "robust_grids", "perturbed_ga"]
+           "NoiseGrid", "dense_check", "dense_goals", "excess", "DENSE_TOLERANCE", "N_DENSE", "robust_grids", "perturbed_ga"]
 
 #: Frequencies of the predicted-rejection table of design.json [Hz].
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
@@ -364,6 +364,9 @@ class TuneContext:
         The robustness set's plants (:func:`robust_grids`).
     noise : NoiseGrid or None
         With a finite ``--max-noise-increase-db``.
+    exchange : Grid or None
+        The exchange points (:mod:`dualdob.tuning.exchange`): frequencies where a dense check
+        found a bound exceeded between the grid's points. They carry every row of the wide grid.
     """
 
     blocks: LoopBlocks
@@ -380,6 +383,7 @@ class TuneContext:
     disk: Grid | None = None
     alpha_three: dict[str, float] = field(default_factory=dict)
     jitter: NoiseGrid | None = None
+    exchange: Grid | None = None
 
     @classmethod
     def build(cls, blocks: LoopBlocks, spec: TuneSpec, family: Family, nyquist_hz: float, *,
@@ -419,6 +423,25 @@ class TuneContext:
     def with_family(self, family: Family) -> "TuneContext":
         """The same grids and specification for another family."""
         return replace(self, family=family)
+
+    def with_exchange(self, f_hz: np.ndarray) -> "TuneContext":
+        """The same context with the exchange points ``f_hz`` [Hz] (they replace any earlier set).
+
+        Examples
+        --------
+        >>> from dualdob.platform import load_platform
+        >>> from dualdob.tuning.run import context_for
+        >>> ctx = context_for(load_platform(), TuneSpec(family="paper"))
+        >>> len(ctx.with_exchange(np.array([5.4, 6.6])).goals.f_hz) - len(ctx.goals.f_hz)
+        2
+        """
+        f = np.unique(np.asarray(f_hz, float))
+        return replace(self, exchange=Grid.build(self.blocks, 2 * np.pi * f) if f.size else None)
+
+    @property
+    def exchange_hz(self) -> np.ndarray:
+        """The exchange points [Hz] (empty without them)."""
+        return np.zeros(0) if self.exchange is None else self.exchange.f_hz
 
     def with_spec(self, spec: TuneSpec) -> "TuneContext":
         """The same grids for another specification (its band must be the same)."""
@@ -529,7 +552,8 @@ def perturbed_ga(g: Rational, G0: np.ndarray, s: np.ndarray, dk: float, dwn: flo
 
 
 def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
-    """The goal set of ``ctx`` (``wide`` replaces the wide grid, e.g. for :func:`dense_check`).
+    """The goal set of ``ctx`` (``wide`` replaces the wide grid and the exchange points, e.g. for
+    :func:`dense_check`; the exchange points carry the wide grid's rows).
 
     Rows (see the module docstring for what each means):
 
@@ -547,6 +571,8 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     sp = ctx.spec
     wide = ctx.wide if wide is None else wide
     parts: list[tuple[str, Grid]] = [("band", ctx.band), ("wide", wide)]
+    if ctx.exchange is not None and wide is ctx.wide:   # the dense check replaces the wide grid and these
+        parts.append(("exchange", ctx.exchange))
     if ctx.frf is not None:
         parts.append(("frf", ctx.frf))
     parts += [("robust", g) for g in ctx.robust]
@@ -559,7 +585,8 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     G, seg = GoalSet.stack(parts)
     f = G.f_hz
     idx = np.arange(len(f))
-    band, wid = idx[seg["band"]], idx[seg["wide"]]
+    band = idx[seg["band"]]
+    wid = np.concatenate([idx[seg[k]] for k in ("wide", "exchange") if k in seg])
     inb = in_band(f[wid], sp.band_hz)
     aP3 = np.abs(G.P3)
     sgb = 1.0 - sp.small_gain_margin
@@ -687,26 +714,67 @@ def evaluate(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, slack
     return evaluate_goals(ctx.goals, ctx.family, th, x, y, slack=slack)
 
 
-#: A bound counts as exceeded between the grid's points when its margin is below minus this (in the
-#: row's unit: dB or a ratio): a hundredth of the 0.01 dB the reports print, so rounding of a design
-#: that sits on its bound (the search drives active rows to it) is not called a violation.
-DENSE_TOLERANCE = 1e-4
+#: A bound counts as exceeded between the grid's points when a dense check finds it beyond its limit
+#: by more than this: in dB for a dB row, as a fraction of the limit for a ratio row (1e-3 dB is
+#: 1.2e-4 in amplitude, a tenth of what the reports print at 0.01 dB). It is the one tolerance of
+#: the dense check's ``exceeded`` list (design.json, the printout, the report), of the exchange
+#: loop's stop (:mod:`dualdob.tuning.exchange`) and of its refusal: what is reported as held is
+#: what the loop achieved, and a design the loop leaves beyond it is refused.
+DENSE_TOLERANCE = 1e-3
+#: Points of the dense check (log-spaced, 0.05 Hz to the fast Nyquist frequency).
+N_DENSE = 20000
 
 
-def dense_check(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, n: int = 20000) -> dict[str, Any]:
+def excess(value: np.ndarray, limit: np.ndarray, unit: str) -> np.ndarray:
+    """How far ``value`` is beyond ``limit``, in the units of :data:`DENSE_TOLERANCE`: ``value - limit``
+    for a dB row, ``(value - limit) / limit`` for a ratio row (negative: within the limit).
+
+    Examples
+    --------
+    >>> round(float(excess(np.array(0.5016), np.array(0.5), "dB")), 6), round(float(excess(np.array(0.84), np.array(0.8), "1")), 6)
+    (0.0016, 0.05)
+    """
+    value, limit = np.asarray(value, float), np.asarray(limit, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = value - limit if unit == "dB" else (value - limit) / np.abs(limit)
+    return np.where(np.isfinite(limit), out, -np.inf)
+
+
+def dense_goals(ctx: TuneContext, f_hz: np.ndarray) -> GoalSet:
+    """The goal set of ``ctx`` with the wide grid (and the exchange points) replaced by ``f_hz`` [Hz]."""
+    return build_goals(ctx, wide=Grid.build(ctx.blocks, 2 * np.pi * np.asarray(f_hz, float)))
+
+
+def dense_check(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, n: int = N_DENSE) -> dict[str, Any]:
     """Every constraint of ``(theta, x, y)`` re-evaluated with the wide grid replaced by ``n``
     log-spaced points (0.05 Hz to the fast Nyquist frequency; the band is covered by them too).
 
-    The tuner imposes the pointwise bounds on its grids (200 band + 120 wide points); between
-    them a bound can be exceeded slightly. This says by how much.
+    The tuner imposes the pointwise bounds on its grids (200 band + 120 wide points, and the
+    exchange points its exchange loop adds); this says what they reach between them.
 
     Returns
     -------
     dict
-        ``{"points": n, "values": {name: {value, limit, margin, freq_hz}}, "exceeded": [name, ...]}``
-        (``exceeded``: margin below ``-DENSE_TOLERANCE``).
+        ``{"points": n, "values": {name: {value, limit, margin, freq_hz}}, "exceeded": [name, ...],
+        "tolerance": DENSE_TOLERANCE}`` (``exceeded``: beyond the limit by more than
+        :data:`DENSE_TOLERANCE`, in the row's unit as :func:`excess` defines it).
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> from dualdob.tuning.run import context_for
+    >>> ctx = context_for(load_platform(), TuneSpec(family="paper"))
+    >>> dc = dense_check(ctx, Theta(40.0, 1.0, 0.02), np.zeros(1), np.zeros(1), n=2000)   # three loops
+    >>> dc["exceeded"], dc["tolerance"]
+    ([], 0.001)
     """
-    dense = Grid.build(ctx.blocks, 2 * np.pi * wide_frequencies(ctx.nyquist_hz, n))
-    ev = evaluate_goals(build_goals(ctx, wide=dense), ctx.family, th, x, y)
-    exceeded = [k for k, v in ev.values.items() if v.get("margin") is not None and v["margin"] < -DENSE_TOLERANCE]
+    goals = dense_goals(ctx, wide_frequencies(ctx.nyquist_hz, n))
+    ev = evaluate_goals(goals, ctx.family, th, x, y)
+    t = goals.point(ctx.family, th, x, y).terms
+    worst: dict[str, float] = {}
+    for r in goals.rows:
+        if r.active and r.pts.size:
+            e = float(np.max(excess(r.value(t), r.limit, r.unit)))
+            worst[r.id] = max(worst.get(r.id, -np.inf), e)
+    exceeded = [k for k in ev.values if worst.get(k, -np.inf) > DENSE_TOLERANCE]
     return {"points": int(n), "values": ev.values, "exceeded": exceeded, "tolerance": DENSE_TOLERANCE}

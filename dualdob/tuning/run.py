@@ -35,6 +35,9 @@ __all__ = ["TuneRun", "tune_compensators", "paper_metrics", "context", "context_
 class TuneRun:
     """A finished tuning run: the result, its context, the models used and the warnings raised.
 
+    ``ctx`` is the context the design was certified on: the run's grids with the exchange
+    points of :mod:`dualdob.tuning.exchange`.
+
     ``warnings`` holds the messages of the :class:`DualdobWarning` s raised while tuning (they
     are also re-emitted, so a caller's own filters see them).
     """
@@ -132,7 +135,7 @@ def tune_compensators(platform: Platform, spec: TuneSpec, model: str | ModelFile
         if issubclass(w.category, DualdobWarning):
             msgs.append(str(w.message))
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return TuneRun(res, ctx, inputs, msgs)
+    return TuneRun(res, res.ctx if res.ctx is not None else ctx, inputs, msgs)
 
 
 def paper_metrics(run: TuneRun, platform: Platform) -> dict[str, Any] | None:

@@ -15,10 +15,13 @@ from typing import Any
 
 from dualdob.errors import OptionError
 
-__all__ = ["Stages", "RunOptions", "CERTIFICATES"]
+__all__ = ["Stages", "RunOptions", "CERTIFICATES", "EXCHANGE_ROUNDS"]
 
 #: What may certify the design (:attr:`RunOptions.certificate`).
 CERTIFICATES = ("cone", "kkt", "cone-programs", "none")
+#: Re-solves of the exchange loop at most (:mod:`dualdob.tuning.exchange`; each a dense check, the
+#: peaks added and one warm-started SLSQP run).
+EXCHANGE_ROUNDS = 6
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,9 @@ class Stages:
         Block-coordinate iterations of the cone programs (``certificate="cone-programs"``).
     max_checked : int
         Refined candidates that may be certified and checked for stability, best first.
+    exchange_rounds : int
+        Re-solves of the exchange loop at most (:mod:`dualdob.tuning.exchange`; 0: the dense
+        check only, so a design it finds beyond the tolerance is refused unless forced).
     """
 
     screen: bool = True
@@ -51,6 +57,7 @@ class Stages:
     lower_order: bool = True
     certify_iter: int = 1
     max_checked: int = 4
+    exchange_rounds: int = EXCHANGE_ROUNDS
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,9 @@ class RunOptions:
         ``"none"``.
     stages : Stages
         Stage switches (the ablation).
+    force : bool
+        Return a design that the exchange loop leaves beyond the dense check's tolerance (it is
+        refused otherwise); design.json marks it (``dense_check.forced``).
 
     Examples
     --------
@@ -89,6 +99,7 @@ class RunOptions:
     budget_s: float = 60.0
     certificate: str = "cone"
     stages: Stages = field(default_factory=Stages)
+    force: bool = False
 
     def validate(self) -> None:
         """Refuse meaningless options (named by field, as :meth:`TuneSpec.validate` does).
@@ -107,4 +118,4 @@ class RunOptions:
 
     def to_dict(self) -> dict[str, Any]:
         """What design.json's ``inputs.options`` records of the run (the search's own effort)."""
-        return {"starts": self.starts, "budget_s": self.budget_s}
+        return {"starts": self.starts, "budget_s": self.budget_s, **({"force": True} if self.force else {})}
