@@ -150,6 +150,95 @@ def certificate_walls(n: int = 3) -> dict:
             "band_average_db/kkt": kdocs[0]["objective"]["band_average_db"]}
 
 
+def _platform_4k_200(platform):
+    """The reference platform at 4 kHz fast loops and a 200 Hz CCD (latency 1 frame), as tests/test_tune.py."""
+    from dualdob.platform import Rates
+
+    return platform.with_changes(rates=Rates(fast_hz=4000.0, ccd_hz=200.0, ccd_latency_frames=1))
+
+
+def exchange_cases(platform) -> list[tuple[str, object, TuneSpec]]:
+    """The exchange-loop table's cases: the reference (``dualdob tune --band 1-20Hz``), the jitter
+    objective with the bundled PSD and the 4 kHz / 200 Hz platform, each with the defaults, with
+    ``--firmware-format cmsis-f32`` and with ``--family paper``, and two specifications whose
+    designs exceeded bounds between the points before the loop (relaxed, order 5)."""
+    from dualdob.psdfile import example_psd_path, read_psd
+
+    psd = read_psd(str(example_psd_path()))
+    p4 = _platform_4k_200(platform)
+    out = []
+    for opt, kw in (("defaults", {}), ("`--firmware-format cmsis-f32`", {"firmware_format": "cmsis-f32"}),
+                    ("`--family paper`", {"family": "paper"})):
+        out += [(f"reference, {opt}", platform, TuneSpec(**kw)),
+                (f"jitter objective, {opt}", platform, TuneSpec(objective="jitter", disturbance_psd=psd, **kw)),
+                (f"4 kHz / 200 Hz, {opt}", p4, TuneSpec(**kw))]
+    out += [("reference, relaxed", platform, TuneSpec(**RELAXED)),
+            ("reference, `--order 5`", platform, TuneSpec(order=5))]
+    return out
+
+
+def exchange_table(platform) -> list[dict]:
+    """Per case of :func:`exchange_cases`: the exchange loop's rounds, the points it added, the
+    worst row of the dense check (20 000 points) before and after it, and the cost it took."""
+    rows = []
+    for name, p, spec in exchange_cases(platform):
+        t = time.perf_counter()
+        run = tune_compensators(p, spec, options=RunOptions(starts=4))
+        dt = time.perf_counter() - t
+        x = run.result.exchange
+        r = run.result
+        dc = dense_check(run.ctx, r.theta, r.x, r.y)
+        rows.append({"case": name, "rounds": x.rounds, "points": len(x.points_hz), "before": x.before.to_dict(),
+                     "after": x.after.to_dict(), "exceeded_after": dc["exceeded"], "cost_change_db": x.cost_after_db
+                     - x.cost_before_db, "objective": spec.objective, "time_s": dt, "stopped": x.stopped})
+        print(f"exchange: {name:45s} {x.rounds} round(s), {len(x.points_hz)} point(s); worst before "
+              f"{x.before.describe()} (excess {x.before.excess:+.2g}), after {x.after.describe()} (excess "
+              f"{x.after.excess:+.2g}); cost {x.cost_after_db - x.cost_before_db:+.3g} dB; {dt:.2f} s", flush=True)
+    return rows
+
+
+def exchange_md(rows: list[dict], record: str) -> str:
+    """The docs/tuning.md block of :func:`exchange_table`."""
+    def worst(d: dict) -> str:
+        u = " dB" if d["unit"] == "dB" else ""
+        ex = f"{d['excess']:+.2g}" + (" dB" if d["unit"] == "dB" else " of the limit")
+        return f"{d['constraint']} {d['value']:.5g}{u} at {d['freq_hz']:.4g} Hz ({ex})"
+    lines = [record, "", "| case | rounds | points added | worst before the loop (excess) | worst after | cost change "
+             "[dB] | in-process time |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['case']} | {r['rounds']} | {r['points']} | {worst(r['before'])} | {worst(r['after'])} | "
+                     f"{r['cost_change_db']:+.3g}{' (jitter)' if r['objective'] == 'jitter' else ''} | "
+                     f"{r['time_s']:.2f} s |")
+    n_bad = sum(1 for r in rows if r["before"]["excess"] > 1e-3)
+    lines += ["", f"{n_bad} of {len(rows)} cases exceeded a bound by more than the tolerance before the loop; after it "
+              f"{sum(1 for r in rows if r['exceeded_after'])} do (the dense check's `exceeded`); most rounds: "
+              f"{max(r['rounds'] for r in rows)}."]
+    return "\n".join(lines)
+
+
+def baseline_speed(baseline: str, n: int = 5) -> dict:
+    """CLI wall of ``dualdob tune --band 1-20Hz --model platform`` of this checkout and of the
+    checkout ``baseline`` (its own ``.venv``), alternated run by run in one process so that both
+    see the same load: min of ``n`` each after one untimed run of each."""
+    pythons = {"this checkout": sys.executable, "baseline": str(Path(baseline) / ".venv" / "bin" / "python")}
+    walls: dict[str, list[float]] = {k: [] for k in pythons}
+    with tempfile.TemporaryDirectory() as d:     # cwd outside both checkouts: each imports its own dualdob
+        for i in range(n + 1):
+            for k, py in pythons.items():
+                t = time.perf_counter()
+                r = subprocess.run([py, "-m", "dualdob", "tune", "--band", "1-20Hz", "--model", "platform", "-o",
+                                    f"{d}/{k.replace(' ', '_')}.json"], capture_output=True, text=True, cwd=d)
+                if r.returncode != 0:
+                    raise RuntimeError(r.stderr)
+                if i:
+                    walls[k].append(time.perf_counter() - t)
+    with open("/proc/loadavg") as fh:
+        load = fh.read().split()[:3]
+    rev = subprocess.run(["git", "-C", baseline, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return {"walls_s": walls, "ratio": min(walls["this checkout"]) / min(walls["baseline"]), "baseline": baseline,
+            "baseline_commit": rev.stdout.strip() or "unknown", "loadavg": " ".join(load)}
+
+
 #: Packages whose import time is reported apart (first matching prefix wins).
 IMPORT_GROUPS = (
     ("scipy.stats (imported by scipy.signal)", ("scipy.stats",)),
@@ -545,6 +634,9 @@ def main() -> None:
     ap.add_argument("--docs", default=None, help="write the figures between the <!-- NAME:begin --> and <!-- NAME:end "
                     "--> markers of this file (docs/tuning.md): the certificate block, and without --quick the "
                     "figures-* blocks")
+    ap.add_argument("--baseline", default=None, metavar="CHECKOUT", help="also time the CLI of this checkout "
+                    "alternated with the checkout CHECKOUT (its .venv), e.g. the code before a change; the ratio goes "
+                    "into the exchange-speed block of --docs")
     ap.add_argument("--render", default=None, metavar="JSON", help="only write the figures-* blocks of --docs from the "
                     "--json file of an earlier full run (no run)")
     a = ap.parse_args()
@@ -588,6 +680,27 @@ def main() -> None:
               f"name the same active rows, largest difference {cw['max_rel_diff']:.2g} of the largest multiplier "
               f"(tolerance 5e-2).")
         write_blocks(a.docs, {"certificate": md})
+    ex_rows = exchange_table(platform)
+    out["exchange"] = ex_rows
+    ex_record = (f"Generated by `bench/bench_tune.py {'--quick ' if a.quick else ''}--docs docs/tuning.md` on "
+                 f"{machine()}, {time.strftime('%Y-%m-%d')}; every run 4 starts.")
+    if a.docs:
+        write_blocks(a.docs, {"exchange": exchange_md(ex_rows, ex_record)})
+    if a.baseline:
+        bs = baseline_speed(a.baseline)
+        out["baseline_speed"] = bs
+        w = bs["walls_s"]
+        print(f"dualdob tune --band 1-20Hz --model platform, alternated with {a.baseline}: this checkout "
+              f"{min(w['this checkout']):.2f} s, baseline {min(w['baseline']):.2f} s (min of {len(w['baseline'])} "
+              f"each), ratio {bs['ratio']:.3f}; load average {bs['loadavg']}")
+        if a.docs:
+            write_blocks(a.docs, {"exchange-speed": (
+                f"Measured by `bench/bench_tune.py --quick --baseline CHECKOUT --docs docs/tuning.md` on {machine()}, "
+                f"{time.strftime('%Y-%m-%d')}, load average {bs['loadavg']} (a machine shared with other jobs): "
+                f"`dualdob tune --band 1-20Hz --model platform` takes {min(w['this checkout']):.2f} s CLI wall with "
+                f"the exchange loop and {min(w['baseline']):.2f} s with the code before it (commit "
+                f"{bs['baseline_commit']}, which this branch starts from), min of {len(w['baseline'])} runs each, alternated run by run: ratio "
+                f"{bs['ratio']:.3f} (target <= 1.5).")})
     if a.quick:
         if a.json:
             Path(a.json).write_text(json.dumps(out, indent=2, default=float))
