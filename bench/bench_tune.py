@@ -699,8 +699,8 @@ def main() -> None:
                 f"{time.strftime('%Y-%m-%d')}, load average {bs['loadavg']} (a machine shared with other jobs): "
                 f"`dualdob tune --band 1-20Hz --model platform` takes {min(w['this checkout']):.2f} s CLI wall with "
                 f"the exchange loop and {min(w['baseline']):.2f} s with the code before it (commit "
-                f"{bs['baseline_commit']}, which this branch starts from), min of {len(w['baseline'])} runs each, alternated run by run: ratio "
-                f"{bs['ratio']:.3f} (target <= 1.5).")})
+                f"{bs['baseline_commit']}, which this branch starts from), min of {len(w['baseline'])} runs each, "
+                f"alternated run by run: ratio {bs['ratio']:.3f} (target <= 1.5).")})
     if a.quick:
         if a.json:
             Path(a.json).write_text(json.dumps(out, indent=2, default=float))

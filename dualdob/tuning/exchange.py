@@ -191,7 +191,7 @@ def _local_maxima(d: np.ndarray, e: np.ndarray, floor: float) -> np.ndarray:
     next_ok = np.ones(d.size, bool)
     adj = np.diff(d) == 1
     prev_ok[1:] = ~adj | (e[1:] >= e[:-1])
-    next_ok[:-1] = ~adj | (e[:-1] > e[1:])   # a flat top counts once, at its first point
+    next_ok[:-1] = ~adj | (e[:-1] > e[1:])   # a flat top counts once, at its last point
     return np.flatnonzero(prev_ok & next_ok & (e > floor))
 
 
@@ -287,7 +287,7 @@ def hold_between_points(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarra
             rec.stopped = "every row within the tolerance on the dense grid"
             break
         if rec.rounds >= rounds:
-            rec.stopped = f"round limit ({rounds})"
+            rec.stopped = f"round limit {rounds}"
             break
         if not viol.peaks_hz.size:    # beyond the tolerance where no dense point of the row is (cannot add a cut)
             rec.stopped = "no local maximum to add"

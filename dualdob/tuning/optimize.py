@@ -411,8 +411,8 @@ def dense_refusal(rec: ExchangeRecord) -> OptionError:
     c = CONSTRAINTS.get(w.constraint)
     relax = " or ".join("{" + o + "}" for o in c.option) if c is not None and c.option else "the specification"
     return OptionError(None, f"the design exceeds a bound between the tuning grid's points: {w.describe()} on the dense "
-                       f"check ({rec.rounds} of {rec.round_limit} exchange rounds run, {rec.stopped}); relax {relax}, "
-                       "or pass {force} to write it anyway, marked")
+                       f"check after {rec.rounds} exchange round(s) (stopped: {rec.stopped}); relax {relax}, or pass "
+                       "{force} to write it anyway, marked")
 
 
 # --------------------------------------------------------------------------- stage: certify
