@@ -561,9 +561,17 @@ def test_dense_check_against_loop_algebra(platform, runs):
         v = dc["values"]["inband_excess"]["value"]
         assert v == pytest.approx(oracle, abs=1e-9)
         assert v >= r.evaluation.values["inband_excess"]["value"] - 1e-12
+        # exceeded: beyond the limit by more than the tolerance, in dB for a dB row and as a fraction
+        # of the limit for a ratio row (the rows here have one limit each)
+        from dualdob.constraints import CONSTRAINTS
+        from dualdob.tuning.problem import DENSE_TOLERANCE
+
+        def scale(n, e):
+            return 1.0 if CONSTRAINTS[n].unit == "dB" else abs(e["limit"])
+
         assert set(dc["exceeded"]) == {n for n, e in dc["values"].items() if e.get("margin") is not None
-                                       and e["margin"] < -dc["tolerance"]}
-        assert dc["tolerance"] == 1e-4
+                                       and e["margin"] < -dc["tolerance"] * scale(n, e)}
+        assert dc["tolerance"] == DENSE_TOLERANCE == 1e-3
 
 
 # ----------------------------------------------------------------------------- the dual certificate
