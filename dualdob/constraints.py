@@ -22,7 +22,8 @@ from typing import Mapping, TypeVar
 
 T = TypeVar("T")
 
-__all__ = ["Constraint", "CONSTRAINTS", "by_label", "label_of", "labelled", "small_gain", "disk_margin"]
+__all__ = ["Constraint", "CONSTRAINTS", "by_label", "label_of", "labelled", "small_gain", "disk_margin", "on_region",
+           "PLANT_ROWS"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,22 @@ _ALL = [
     Constraint("jitter", "LOS jitter [dB]", "dB", ("objective", "disturbance_psd")),
 ]
 
+#: The performance and margin rows of one plant (imposed on the nominal model, the confidence
+#: region's plants and checked on the measured FRF lines, :mod:`dualdob.tuning.region`).
+PLANT_ROWS = ("inband_excess", "inband_depth", "out_band_tol", "peak", "small_gain_cfp_model", "small_gain_cfa_model",
+              "acc_dob_attainable", "acc_only_excess", "small_gain_cfp_cfa_off", "disk_margin_u", "disk_margin_r_a",
+              "disk_margin_v")
+_BASE = {c.id: c for c in _ALL}
+
+
+def _region_id(cid: str) -> str:
+    return cid.removesuffix("_model") + "_region"
+
+
+
+_ALL += [Constraint(_region_id(k), f"{_BASE[k].label.replace(' (model)', '')} (confidence region)", _BASE[k].unit,
+                    _BASE[k].option) for k in PLANT_ROWS]
+
 #: Every constraint by id.
 CONSTRAINTS: dict[str, Constraint] = {c.id: c for c in _ALL}
 _BY_LABEL = {c.label: c for c in _ALL}
@@ -116,6 +133,17 @@ def small_gain(compensator: str, where: str) -> Constraint:
     """The small-gain constraint of ``compensator`` (``"cfp"``, ``"cfa"``) on ``where``
     (``"model"``, ``"frf"``, ``"robust"``)."""
     return CONSTRAINTS[f"small_gain_{compensator}_{where}"]
+
+
+def on_region(cid: str) -> Constraint:
+    """The same row imposed on the plants of the model's confidence region (``cid`` of :data:`PLANT_ROWS`).
+
+    Examples
+    --------
+    >>> on_region("small_gain_cfa_model").label
+    'small gain Cfa (confidence region)'
+    """
+    return CONSTRAINTS[_region_id(cid)]
 
 
 def disk_margin(point: str) -> Constraint:

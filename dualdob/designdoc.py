@@ -385,7 +385,11 @@ class PromiseCell(JsonRecord):
     ``plant`` names the plant set (``model``: the nominal model on the tuning grid; ``dense``: the
     nominal model on the dense grid; ``measured``: the measured FRF lines of model.json;
     ``region``: the plants of the model's confidence region). ``share`` is, for a sampled set, the
-    fraction of its plants on which the row holds (None for a single plant).
+    fraction of its plants on which the row holds (None for a single plant); ``n_plants`` their
+    number. ``measured``: ``noise_sd`` is the standard deviation of the lines' noise's effect on
+    the value at ``freq_hz`` (the row's unit), and ``holds`` means within the limit up to two of
+    them at every line (:mod:`dualdob.tuning.promises`). ``dense``: ``n_points`` of its grid.
+    ``region``: ``holds`` means a share of at least the region's confidence level.
     """
 
     plant: str = ""
@@ -394,6 +398,8 @@ class PromiseCell(JsonRecord):
     holds: bool | None = None
     share: float | None = None
     n_plants: int | None = None
+    noise_sd: float | None = None
+    n_points: int | None = None
 
 
 @dataclass
@@ -440,4 +446,5 @@ class DesignRecord(JsonRecord):
     jitter: Jitter | None = None
     inputs: Inputs | None = None
     promises: list[Promise] = field(default_factory=list)
+    robust_set: dict[str, Any] | None = None
     BY_LABEL: ClassVar[tuple[str, ...]] = ("constraints",)

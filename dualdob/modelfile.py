@@ -44,7 +44,7 @@ from .platform import controllers_hash
 from .sweepfile import FRFData
 
 __all__ = ["MODEL_SCHEMA", "MODEL_VERSION", "Param", "FittedModel", "ModelFile", "load_model", "write_model",
-           "platform_stamp", "check_params", "PARAM_POLE_RTOL", "PARAM_GAIN_RTOL"]
+           "platform_stamp", "check_params", "PARAM_POLE_RTOL", "PARAM_GAIN_RTOL", "COV_RTOL"]
 
 MODEL_SCHEMA = "dualdob.model"
 MODEL_VERSION = 1
@@ -247,6 +247,68 @@ def check_params(tf: Rational, values: Mapping[str, float], delay_s: float, wher
                              "make them agree (delay_s is the dead time the tuner uses)")
 
 
+#: A covariance counts as symmetric when ``|C - C^T| <= COV_RTOL max|C|``, and as positive
+#: semi-definite when the smallest eigenvalue of its correlation matrix (unit diagonal, so
+#: scale-free across parameters from 1e-12 to 1e+4) is ``>= -COV_RTOL``. A covariance written
+#: from double-precision floats (``dualdob identify``) meets both to ~1e-15; 1e-8 leaves room
+#: for a file rounded to 9 significant digits.
+COV_RTOL = 1e-8
+
+
+def _parse_covariance(cov: Any, params: Mapping[str, Param], where: str) -> tuple[np.ndarray | None, tuple[str, ...]]:
+    """The covariance matrix and its parameter names, or ``(None, ())``; refuses a malformed one."""
+    if cov is None:
+        return None, ()
+    fix = "re-run 'dualdob identify', or remove the covariance entry to tune with the fixed robust box"
+    if not isinstance(cov, dict):
+        raise ModelFileError(f"{where}.covariance: expected {{'params': [...], 'matrix': [[...], ...]}}; {fix}")
+    raw = cov.get("params", [])
+    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+        raise ModelFileError(f"{where}.covariance.params: expected a list of parameter names; {fix}")
+    cpar = tuple(raw)
+    missing = [n for n in cpar if n not in params]
+    if missing:
+        raise ModelFileError(f"{where}.covariance.params names {missing[0]!r}, which {where}.params does not have; {fix}")
+    try:
+        cmat = np.array(cov.get("matrix"), dtype=float)
+    except (TypeError, ValueError):
+        raise ModelFileError(f"{where}.covariance.matrix: expected a square list of lists of numbers; {fix}") from None
+    if cmat.shape != (len(cpar), len(cpar)):
+        raise ModelFileError(f"{where}.covariance: matrix of shape {cmat.shape} for {len(cpar)} params "
+                             f"(expected {len(cpar)} x {len(cpar)}); {fix}")
+    if not np.all(np.isfinite(cmat)):
+        raise ModelFileError(f"{where}.covariance.matrix: non-finite value; {fix}")
+    if cmat.size == 0:
+        return None, ()
+    big = float(np.max(np.abs(cmat)))
+    if float(np.max(np.abs(cmat - cmat.T))) > COV_RTOL * big:
+        raise ModelFileError(f"{where}.covariance.matrix is not symmetric; {fix}")
+    d = np.diag(cmat)
+    if np.any(d < 0):
+        k = int(np.argmin(d))
+        raise ModelFileError(f"{where}.covariance is not positive semi-definite: the variance of {cpar[k]} is "
+                             f"{d[k]:.4g} < 0; {fix}")
+    sd = np.where(d > 0, np.sqrt(np.where(d > 0, d, 1.0)), 1.0)
+    lam = np.linalg.eigvalsh(cmat / np.outer(sd, sd))
+    if lam[0] < -COV_RTOL:
+        raise ModelFileError(f"{where}.covariance is not positive semi-definite: its correlation matrix has the "
+                             f"eigenvalue {lam[0]:.4g} < 0; {fix}")
+    return cmat, cpar
+
+
+def _check_lines_in_fit_band(frf: FRFData, quality: Mapping[str, Any], where: str) -> None:
+    """Refuse measured lines outside the band the model was fitted over (``quality.fit_band_hz``)."""
+    band = quality.get("fit_band_hz")
+    if not (isinstance(band, list) and len(band) == 2 and all(isinstance(v, (int, float)) for v in band)):
+        return
+    lo, hi = float(band[0]), float(band[1])
+    out = frf.freq_hz[(frf.freq_hz < lo * (1 - 1e-9)) | (frf.freq_hz > hi * (1 + 1e-9))]
+    if out.size:
+        raise ModelFileError(f"{where}.frf: {out.size} line(s) (first at {out[0]:g} Hz) lie outside the band of the "
+                             f"fit {lo:g}-{hi:g} Hz (quality.fit_band_hz), where the model says nothing about them; "
+                             "remove those lines, or re-run 'dualdob identify' with a band that covers them")
+
+
 def _parse_model(obj: Any, where: str) -> FittedModel:
     if not isinstance(obj, dict):
         raise ModelFileError(f"{where}: expected an object")
@@ -287,20 +349,14 @@ def _parse_model(obj: Any, where: str) -> FittedModel:
         if np.any(fr <= 0):
             raise ModelFileError(f"{where}.frf.freq_hz: frequencies must be positive (Hz)")
         frf = FRFData(fr, re + 1j * im, coh, var)
-    cov = obj.get("covariance")
-    cmat, cpar = None, ()
-    if isinstance(cov, dict):
-        cpar = tuple(str(x) for x in cov.get("params", []))
-        try:
-            cmat = np.array(cov.get("matrix"), dtype=float)
-        except (TypeError, ValueError):
-            raise ModelFileError(f"{where}.covariance.matrix: expected a square list of lists of numbers") from None
-        if cmat.shape != (len(cpar), len(cpar)):
-            raise ModelFileError(f"{where}.covariance: matrix shape {cmat.shape} does not match {len(cpar)} params")
+    cmat, cpar = _parse_covariance(obj.get("covariance"), params, where)
+    quality = obj.get("quality", {}) if isinstance(obj.get("quality", {}), dict) else {}
+    if frf is not None:
+        _check_lines_in_fit_band(frf, quality, where)
     return FittedModel(
         form=str(obj.get("form", "")), params=params, tf=tf, delay_s=float(delay),
         covariance=cmat, covariance_params=cpar, frf=frf,
-        quality=obj.get("quality", {}) if isinstance(obj.get("quality", {}), dict) else {},
+        quality=quality,
         lines_used=tuple(float(x) for x in obj.get("lines_used", []) if isinstance(x, (int, float))),
         lines_excluded=tuple(e for e in obj.get("lines_excluded", []) if isinstance(e, dict)),
     )

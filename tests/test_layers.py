@@ -45,9 +45,10 @@ RANK = {"core": 0, "domain": 1, "app": 2, "cli": 3}
 # loops -> sim: the analysis checks the exact multi-rate stability of a design; tuning -> loops: the tuner
 # optimises over the loop algebra; tuning -> sim: the same stability check on each candidate;
 # tuning -> firmware: the firmware-realisability goal runs the exporter's own measured check on each candidate;
-# sim -> excite: the simulated experiments play the signals the excitation designer makes.
+# sim -> excite: the simulated experiments play the signals the excitation designer makes; tuning -> sysid: the
+# confidence region rebuilds each plant of Ga~'s covariance by the identified structure's own parameter map.
 DOMAIN_EDGES = {("dualdob.loops", "dualdob.sim"), ("dualdob.sim", "dualdob.excite"), ("dualdob.tuning", "dualdob.loops"),
-                ("dualdob.tuning", "dualdob.sim"), ("dualdob.tuning", "dualdob.firmware")}
+                ("dualdob.tuning", "dualdob.sim"), ("dualdob.tuning", "dualdob.firmware"), ("dualdob.tuning", "dualdob.sysid")}
 #: Allowed imports between application packages: the fleet runs the single-unit pipeline of the API.
 APP_EDGES = {("dualdob.fleet", "dualdob.app")}
 

@@ -26,6 +26,7 @@ from dualdob.stages import stage
 from dualdob.tuning import RunOptions, TuneSpec
 
 from .options import echo_json, json_option, platform_option
+from .promise_table import promise_lines
 from .quantities import parse_band
 from .tune_summary import summary_lines
 
@@ -213,6 +214,8 @@ def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: 
     run = tuned.run
     for note in run.inputs.notes:   # what the tuner supplied that the model file did not hold
         click.echo(note, err=as_json)
+    if tuned.record.robust_set:     # the confidence region, or the box and why
+        click.echo(tuned.record.robust_set.get("line", ""), err=as_json)
     if plot_path:
         # deferred: the figure needs matplotlib (about 0.5 s), which a tune without --plot does not
         from dualdob.app.figures import plot_rejection, shown_designs
@@ -223,7 +226,7 @@ def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: 
     if as_json:
         echo_json(tuned.document)
         return
-    for line in summary_lines(tuned.record, run, platform.name, flag_of):
+    for line in [*summary_lines(tuned.record, run, platform.name, flag_of), *promise_lines(tuned.record)]:
         click.echo(line)
     click.echo(f"wrote {out_path}" + (f" and {plot_path}" if plot_path else ""))
 

@@ -34,9 +34,11 @@ from dualdob.velocity import DERIVED_GP_FORM, derived_gp
 from .families import ga_form_params
 from .goalsreport import goals_report
 from .problem import REPORT_FREQS_HZ, dense_check
+from .promises import promise_table
+from .region import confidence_region
 
 __all__ = ["ModelInputs", "resolve_models", "check_model_platform", "check_model_numbers", "MODEL_MAGNITUDE_RANGE",
-           "synthetic_model_file", "design_document", "predicted_noise"]
+           "synthetic_model_file", "design_document", "predicted_noise", "robust_set_record"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,13 @@ class ModelInputs:
     notes : tuple of str
         What the tuner supplied that the model file did not hold (one line each, printed by
         ``dualdob tune``): the derived ``Gp~``.
+    frf_var : ndarray or None
+        Variance ``E|dH|^2`` of each measured line (None: not recorded).
+    confidence : ConfidenceRegion or None
+        The confidence region of ``Ga~``'s covariance (:mod:`dualdob.tuning.region`); None with
+        the platform's models or a model file without a (usable) covariance.
+    covariance : str
+        ``"none"`` (no covariance in the file), ``"used"``, or why a covariance was not usable.
     """
 
     platform: Platform
@@ -68,6 +77,9 @@ class ModelInputs:
     source: str
     data_range_hz: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    frf_var: np.ndarray | None = None
+    confidence: Any = None
+    covariance: str = "none"
 
     def band_outside_data(self, band_hz: tuple[float, float], option: str = "--band") -> str | None:
         """A warning when ``band_hz`` reaches outside the data of a model, else None.
@@ -123,14 +135,23 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
     # after the model's own checks: a model that cannot be tuned is refused without a warning first
     check_model_platform(mf, platform, warn_unrecorded=isinstance(model, str))
     p2 = platform.with_changes(Ga=mf.Ga.tf, Ga_model=mf.Ga.tf, Gp_model=mf.Gp.tf)
-    fr = H = None
+    fr = H = var = None
     if mf.Ga.frf is not None:
         nyq = platform.rates.nyquist_hz
         keep = (mf.Ga.frf.freq_hz > 0) & (mf.Ga.frf.freq_hz < nyq)
         fr, H = mf.Ga.frf.freq_hz[keep], mf.Ga.frf.H[keep]
+        var = None if mf.Ga.frf.variance is None else np.asarray(mf.Ga.frf.variance, float)[keep]
     span = {k: (float(fm.frf.freq_hz.min()), float(fm.frf.freq_hz.max())) for k, fm in (("Ga", mf.Ga), ("Gp", mf.Gp))
             if fm.frf is not None and fm.frf.freq_hz.size}
-    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src, span, notes)
+    region = confidence_region(mf.Ga)
+    if region is not None:
+        why = "used"
+    elif mf.Ga.covariance is None:
+        why = "none"
+    else:
+        why = (f"not usable: the form {mf.Ga.quality.get('ga_form') or mf.Ga.form!r} has no known parameter map, or its "
+               "map does not reproduce num/den, or the covariance has rank 0")
+    return ModelInputs(p2, platform.model_delay_s + float(mf.Gp.delay_s), fr, H, src, span, notes, var, region, why)
 
 
 #: Largest and smallest magnitude of a model's response the tuner accepts. Its cone programs
@@ -265,6 +286,7 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
     inner = result.inner
     noise = predicted_noise(inputs.platform, d, platform.design("paper") if "paper" in platform.designs else None)
     dense = dense_check(ctx, result.theta, result.x, result.y)
+    promises = promise_table(ctx, result.theta, result.x, result.y, ev.values, dense)
     return DesignRecord.from_json({
         "schema": DESIGN_SCHEMA, "version": DESIGN_VERSION,
         "name": d.name,
@@ -303,7 +325,26 @@ def design_document(result: Any, ctx: Any, inputs: ModelInputs, platform: Platfo
         **goals_report(inputs.platform, d, ctx.spec, result.stability,
                        platform.design("paper") if "paper" in platform.designs else None, ctx),
         "inputs": {"platform": platform.source, "model": inputs.source, "options": options},
+        "promises": promises,
+        "robust_set": robust_set_record(ctx, inputs),
     })
+
+
+def robust_set_record(ctx: Any, inputs: ModelInputs) -> dict[str, Any]:
+    """design.json's ``robust_set``: the confidence region used, or the fixed box (and why), with one ``line``."""
+    sp = ctx.spec
+    lat = {"ccd_latency_frames": sp.robust_latency_frames, "latency_plants": len(ctx.robust) if ctx.confidence is not None
+           else None}
+    if ctx.confidence is not None:
+        return {**ctx.confidence.to_dict(), **lat, "line": ctx.confidence.describe()}
+    why = {"none": f"{inputs.source} has no covariance of Ga", "used": ""}.get(inputs.covariance,
+                                                                              f"{inputs.source}'s covariance is {inputs.covariance}")
+    if inputs.source == "platform":
+        why = "the platform's own models carry no covariance"
+    line = (f"robust set: the fixed box Ka +-{100 * sp.robust_ka:g} %, wn +-{100 * sp.robust_wn:g} %, xi "
+            f"+-{100 * sp.robust_xi:g} %, CCD latency +-{sp.robust_latency_frames} frame(s), small-gain rows only "
+            f"({why}; tuned on the nominal model)")
+    return {"kind": "box", "Ka": sp.robust_ka, "wn": sp.robust_wn, "xi": sp.robust_xi, **lat, "reason": why, "line": line}
 
 
 def predicted_noise(platform: Platform, design: Any, paper: Any = None, *, record_s: float = 10.0) -> dict[str, Any]:

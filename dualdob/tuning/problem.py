@@ -36,12 +36,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from dualdob.constraints import CONSTRAINTS as C
-from dualdob.constraints import disk_margin, small_gain
+from dualdob.constraints import Constraint, on_region, small_gain
 from dualdob.errors import DualdobInputError, OptionError, SpecificationError
 from dualdob.firmware.realisability import min_notch_hz, model_pole_refusal
 from dualdob.firmware.targets import TUNE_TARGETS, resolve_target
@@ -53,9 +53,10 @@ from dualdob.psdfile import PSDFileError
 
 from .families import Family, Theta, theta_bounds
 from .goals import BandAverage, GoalSet, IntegralGoal, IntegralObjective, RowFamily
+from .region import ConfidenceRegion, region_grids
 
 __all__ = ["TuneSpec", "TuneContext", "build_goals", "evaluate", "Evaluation", "REPORT_FREQS_HZ", "N_BAND", "N_WIDE",
-           "NoiseGrid", "dense_check", "robust_grids", "perturbed_ga"]
+           "NoiseGrid", "dense_check", "robust_grids", "perturbed_ga", "plant_rows", "REGION_BAND_STEP"]
 
 #: Frequencies of the predicted-rejection table of design.json [Hz].
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
@@ -70,6 +71,12 @@ F_WIDE_LO = 0.05
 #: the dense check (20000 points) re-evaluates them between the points.
 N_DISK = 240
 F_DISK_LO = 0.1
+#: Each confidence-region plant is on the band's points and the wide grid; its rows use every
+#: REGION_BAND_STEP-th band point, except the depth floor, which uses all: the floor binds at
+#: the sharp minima of ``|E_dual/E_0|``, which move with the plant and fall between coarser
+#: points (docs/tuning.md measures both).
+REGION_BAND_STEP = 4
+REGION_DEPTH_STEP = 1
 #: Kernel quantities of the jitter goal's rows: base motion (E_dual = Num/Den), then the noises.
 JITTER_NUMS = ("Num", "noise_acc", "noise_gyro", "noise_ccd")
 #: Relative backoff of the disk-margin rows on the tuning grid (see :func:`build_goals`).
@@ -361,9 +368,17 @@ class TuneContext:
         Blocks on the :data:`N_BAND` in-band frequencies, on a wide log grid (0.05 Hz to the fast
         Nyquist frequency) and at the measured FRF's lines (``None`` without data).
     robust : list of Grid
-        The robustness set's plants (:func:`robust_grids`).
+        The robustness set's plants (:func:`robust_grids`): the box's vertices and the latency
+        plants, or (with a confidence region) the latency plants only; they carry the small-gain rows.
     noise : NoiseGrid or None
         With a finite ``--max-noise-increase-db``.
+    region : list of Grid
+        The confidence region's plants (:func:`dualdob.tuning.region.region_grids`), each on
+        the band's points then the wide grid; every plant row is imposed on them.
+    confidence : ConfidenceRegion or None
+        The region they were sampled from (None: no covariance, the box is used).
+    frf_var : ndarray or None
+        Variance of the measured FRF lines (``E|dH|^2``), for the measured rows' noise.
     """
 
     blocks: LoopBlocks
@@ -380,21 +395,33 @@ class TuneContext:
     disk: Grid | None = None
     alpha_three: dict[str, float] = field(default_factory=dict)
     jitter: NoiseGrid | None = None
+    region: list[Grid] = field(default_factory=list)
+    confidence: Any = None
+    frf_var: np.ndarray | None = None
 
     @classmethod
     def build(cls, blocks: LoopBlocks, spec: TuneSpec, family: Family, nyquist_hz: float, *,
               frf_freq_hz: np.ndarray | None = None, frf_H: np.ndarray | None = None,
               n_wide: int = N_WIDE, ccd_hz: float = 100.0,
               noise_grid: tuple[np.ndarray, np.ndarray] | None = None,
-              jitter_grid: tuple[np.ndarray, np.ndarray] | None = None) -> "TuneContext":
+              jitter_grid: tuple[np.ndarray, np.ndarray] | None = None,
+              confidence: ConfidenceRegion | None = None, frf_var: np.ndarray | None = None) -> "TuneContext":
         """The grids of a run; ``noise_grid`` = ``(f, W)`` of :func:`dualdob.loops.noise.noise_grid`
-        (needed when ``spec.max_noise_increase_db`` is finite)."""
+        (needed when ``spec.max_noise_increase_db`` is finite); ``confidence``: the model's confidence
+        region, which replaces the box of the robust set (:mod:`dualdob.tuning.region`)."""
         lo, hi = spec.band_hz
         frf = None
         if frf_freq_hz is not None and frf_H is not None and len(frf_freq_hz):
             keep = np.asarray(frf_freq_hz) > 0
             frf_freq_hz = np.asarray(frf_freq_hz, float)[keep]
             frf = Grid.build(blocks, 2 * np.pi * frf_freq_hz, np.asarray(frf_H, complex)[keep])
+            frf_var = None if frf_var is None else np.asarray(frf_var, float)[keep]
+        if confidence is not None and not confidence.n_plants:
+            confidence = None
+        region: list[Grid] = []
+        if confidence is not None:
+            w_reg = 2 * np.pi * np.concatenate([frequency_grid(lo, hi, N_BAND), wide_frequencies(nyquist_hz, n_wide)])
+            region = region_grids(blocks, confidence, w_reg)
         fd = frequency_grid(F_WIDE_LO, 0.999 * nyquist_hz, 4000)
         alpha3 = {p: m.alpha for p, m in disk_margins(blocks.with_(Cfa=Rational.constant(0.0),
                                                                    Cfp=Rational.constant(0.0)), fd).points.items()}
@@ -410,7 +437,8 @@ class TuneContext:
                    band=Grid.build(blocks, 2 * np.pi * frequency_grid(lo, hi, N_BAND)),
                    wide=Grid.build(blocks, 2 * np.pi * wide_frequencies(nyquist_hz, n_wide)),
                    frf=frf, nyquist_hz=nyquist_hz, frf_freq_hz=frf_freq_hz,
-                   bounds=bounds, robust=robust_grids(blocks, spec, ccd_hz),
+                   bounds=bounds, robust=robust_grids(blocks, spec, ccd_hz, box=confidence is None),
+                   region=region, confidence=confidence, frf_var=frf_var,
                    noise=NoiseGrid.build(blocks, *noise_grid, spec.max_noise_increase_db)
                    if noise_grid is not None and np.isfinite(spec.max_noise_increase_db) else None,
                    jitter=NoiseGrid.build(blocks, *jitter_grid, np.inf, nums=JITTER_NUMS)
@@ -463,8 +491,11 @@ def wide_frequencies(nyquist_hz: float, n: int = N_WIDE) -> np.ndarray:
     return frequency_grid(F_WIDE_LO, 0.999 * nyquist_hz, n)
 
 
-def robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32) -> list[Grid]:
+def robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32, *, box: bool = True) -> list[Grid]:
     """Plants of the robustness set on which the small-gain rows are also imposed.
+
+    ``box=False`` (a model with a covariance, whose confidence region replaces the box,
+    :mod:`dualdob.tuning.region`): the latency plants only.
 
     The 8 vertices of ``Ka (1 +- robust_ka)``, ``wn (1 +- robust_wn)``, ``xi (1 +- robust_xi)``,
     each with the CCD latency ``+robust_latency_frames``, plus the nominal plant with
@@ -489,7 +520,7 @@ def robust_grids(blocks: LoopBlocks, spec: TuneSpec, ccd_hz: float, n: int = 32)
     def ga(Ka: float, wn: float, xi: float) -> np.ndarray:
         return perturbed_ga(blocks.Ga_model, G0, s, Ka, wn, xi) * np.exp(-s * blocks.plant_delay_s)
 
-    for a in (-1, 1):
+    for a in (-1, 1) if box else ():
         for b in (-1, 1):
             for c in (-1, 1):
                 H = ga(a * spec.robust_ka, b * spec.robust_wn, c * spec.robust_xi)
@@ -528,6 +559,84 @@ def perturbed_ga(g: Rational, G0: np.ndarray, s: np.ndarray, dk: float, dwn: flo
     return G
 
 
+def _attainable(G: Grid, sp: TuneSpec) -> np.ndarray:
+    """Where ``|1 - Ga~ Cfa| <= limit`` is attainable: ``Re Ga~ >= 0`` and at most the band top (DESIGN.md §4)."""
+    return (G.Gam.real >= 0) & in_band(G.f_hz, (0.0, sp.band_hz[1]))
+
+
+def plant_rows(ctx: TuneContext, G: Grid, band: np.ndarray, wide: np.ndarray, disk: np.ndarray,
+               constraint: Callable[[str], Constraint], *, disk_backoff: float = 1.0,
+               depth: np.ndarray | None = None) -> list[RowFamily]:
+    """The performance and margin rows (:data:`dualdob.constraints.PLANT_ROWS`) of one plant set on ``G``.
+
+    Parameters
+    ----------
+    ctx : TuneContext
+        The specification and the three loops' disk margins.
+    G : Grid
+        The (stacked) grid the points index; its ``Ga`` is the plant (model, measured lines or a
+        region plant), ``Gam`` the model the observers use.
+    band, wide, disk : ndarray of int
+        Points of ``G``: the cost's band points, the wide grid's (split into in band and out of
+        band by frequency) and the disk-margin rows' points.
+    constraint : callable
+        Base constraint id to the :class:`Constraint` the rows report as (the model's own, or the
+        confidence region's, :func:`dualdob.constraints.on_region`).
+    disk_backoff : float
+        The disk rows are held at ``disk_backoff / alpha``.
+    depth : ndarray of int, optional
+        Points of the depth floor (default ``band``).
+
+    Returns
+    -------
+    list of RowFamily
+        In the order of :data:`dualdob.constraints.PLANT_ROWS` (rows with no points left out).
+
+    Examples
+    --------
+    >>> from dualdob.platform import load_platform
+    >>> from dualdob.tuning.run import context_for
+    >>> ctx = context_for(load_platform(), TuneSpec())
+    >>> n = len(ctx.band.w)
+    >>> G = Grid.concat([ctx.band, ctx.wide])
+    >>> rows = plant_rows(ctx, G, np.arange(n), np.arange(n, len(G.w)), np.arange(n, len(G.w)), lambda k: C[k])
+    >>> [r.id for r in rows][:3]
+    ['inband_excess', 'inband_depth', 'out_band_tol']
+    """
+    sp = ctx.spec
+    R = RowFamily.make
+    c = constraint
+    f = G.f_hz
+    aP3 = np.abs(G.P3)
+    inb = in_band(f[wide], sp.band_hz)
+    inb_pts = np.concatenate([band, wide[inb]])
+    wb = np.concatenate([wide, band])
+    sgb = 1.0 - sp.small_gain_margin
+    dep = band if depth is None else depth
+    rows = [R(c("inband_excess"), "Num", "Den", inb_pts, aP3[inb_pts], sp.max_inband_excess_db)]
+    if np.isfinite(sp.max_inband_depth_db):
+        rows.append(R(c("inband_depth"), "Den", "Num", dep, 1 / aP3[dep], sp.max_inband_depth_db))
+    rows.append(R(c("out_band_tol"), "Num", "Den", wide[~inb], aP3[wide[~inb]], sp.out_band_tol_db))
+    rows.append(R(c("peak"), "Num", "Den", wb, 1.0, sp.peak_db))
+    rows.append(R(c("small_gain_cfp_model"), "sg_p", "P0", wide, 1.0, sgb))
+    rows.append(R(c("small_gain_cfa_model"), "sg_a", "one", wide, 1 / aP3[wide], sgb))
+    acc_lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf
+    rows.append(R(c("acc_dob_attainable"), "Da", "one", wb[_attainable(G, sp)[wb]], 1.0, acc_lim))
+    # fallback modes: the acceleration observer alone (Cfp = 0) no worse than three loops in band by
+    # more than --acc-only-excess-db: |E_acc / E_0| = |Da| |P3| / |P0|; and the position observer
+    # alone (Cfa = 0) certified stable by its small-gain ratio over P3
+    acc_only = sp.acc_only_excess_db
+    rows.append(R(c("acc_only_excess"), "Da", "P0", inb_pts, aP3[inb_pts], acc_only if np.isfinite(acc_only) else np.inf,
+                  imposed=bool(np.isfinite(acc_only))))
+    rows.append(R(c("small_gain_cfp_cfa_off"), "sg_p0", "P3", wide, 1.0, sgb))
+    # disk margins at the three break points: |S - 1/2| = |dm_p| / |Den| <= 1 / alpha_p
+    if ctx.alpha_three and disk.size:
+        for p_, a in sp.disk_alpha(ctx.alpha_three).items():
+            rows.append(R(c(f"disk_margin_{p_}"), f"dm_{p_}", "Den", disk, 1.0, disk_backoff / a if a > 0 else np.inf,
+                          imposed=bool(a > 0)))
+    return [r for r in rows if r.pts.size]
+
+
 def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     """The goal set of ``ctx`` (``wide`` replaces the wide grid, e.g. for :func:`dense_check`).
 
@@ -556,51 +665,38 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
         parts.append(("disk", ctx.disk))
     if ctx.jitter is not None:
         parts.append(("jitter", ctx.jitter.grid))
+    parts += [("region", g) for g in ctx.region]
     G, seg = GoalSet.stack(parts)
     f = G.f_hz
     idx = np.arange(len(f))
     band, wid = idx[seg["band"]], idx[seg["wide"]]
-    inb = in_band(f[wid], sp.band_hz)
-    aP3 = np.abs(G.P3)
-    sgb = 1.0 - sp.small_gain_margin
-    att = (G.Gam.real >= 0) & in_band(f, (0.0, sp.band_hz[1]))
-    bw = np.concatenate([band, wid])
-    wb = np.concatenate([wid, band])
     R = RowFamily.make
-    rows = [R(C["inband_excess"], "Num", "Den", np.concatenate([band, wid[inb]]),
-              aP3[np.concatenate([band, wid[inb]])], sp.max_inband_excess_db)]
-    if np.isfinite(sp.max_inband_depth_db):
-        rows.append(R(C["inband_depth"], "Den", "Num", band, 1 / aP3[band], sp.max_inband_depth_db))
-    rows.append(R(C["out_band_tol"], "Num", "Den", wid[~inb], aP3[wid[~inb]], sp.out_band_tol_db))
-    rows.append(R(C["peak"], "Num", "Den", wb, 1.0, sp.peak_db))
-    sg_sets = [("model", wid, sgb)]
+    dpts = np.concatenate([idx[seg["disk"]], wid]) if "disk" in seg else np.zeros(0, int)
+    # on the tuning grid the disk-margin rows aim DISK_BACKOFF below the bound (a peak between the
+    # grid's points rose 2.8e-4 above it on the reference); the dense check holds the bound itself
+    back = 1.0 - DISK_BACKOFF if wide is ctx.wide else 1.0
+    rows = plant_rows(ctx, G, band, wid, dpts, lambda k: C[k], disk_backoff=back)
+    # the measured FRF and the robust set carry the small-gain rows (DESIGN.md §2), after the model's
+    sg_sets = []
     if "frf" in seg:
-        sg_sets.append(("frf", idx[seg["frf"]], sgb))
+        sg_sets.append(("frf", idx[seg["frf"]], 1.0 - sp.small_gain_margin))
     if "robust" in seg:
         sg_sets.append(("robust", idx[seg["robust"]], 1.0 - sp.robust_margin))
-    for where, pts, b in sg_sets:
-        rows.append(R(small_gain("cfp", where), "sg_p", "P0", pts, 1.0, b))
-        rows.append(R(small_gain("cfa", where), "sg_a", "one", pts, 1 / aP3[pts], b))
-    acc_lim = sp.acc_dob_limit if np.isfinite(sp.acc_dob_limit) else np.inf
-    rows.append(R(C["acc_dob_attainable"], "Da", "one", wb[att[wb]], 1.0, acc_lim))
-    rows.append(R(C["acc_dob_unattainable"], "Da", "one", wb[~att[wb]], 1.0, np.inf, imposed=False))
-    # fallback modes: the acceleration observer alone (Cfp = 0) no worse than three
-    # loops in band by more than --acc-only-excess-db: |E_acc / E_0| = |Da| |P3| / |P0|; and the
-    # position observer alone (Cfa = 0) certified stable by its small-gain ratio over P3
-    inb_pts = np.concatenate([band, wid[inb]])
-    acc_only = sp.acc_only_excess_db
-    rows.append(R(C["acc_only_excess"], "Da", "P0", inb_pts, aP3[inb_pts], acc_only if np.isfinite(acc_only) else np.inf,
-                  imposed=bool(np.isfinite(acc_only))))
-    rows.append(R(C["small_gain_cfp_cfa_off"], "sg_p0", "P3", wid, 1.0, sgb))
-    # disk margins at the three break points: |S - 1/2| = |dm_p| / |Den| <= 1 / alpha_p; on the
-    # tuning grid the search aims DISK_BACKOFF below the bound (a peak between the grid's points
-    # rose 2.8e-4 above it on the reference), the dense check holds the bound itself
-    if "disk" in seg and ctx.alpha_three:
-        dpts = np.concatenate([idx[seg["disk"]], wid])
-        back = 1.0 - DISK_BACKOFF if wide is ctx.wide else 1.0
-        for p_, a in sp.disk_alpha(ctx.alpha_three).items():
-            rows.append(R(disk_margin(p_), f"dm_{p_}", "Den", dpts, 1.0, back / a if a > 0 else np.inf,
-                          imposed=bool(a > 0)))
+    aP3 = np.abs(G.P3)
+    at = 1 + [r.id for r in rows].index("small_gain_cfa_model")
+    rows[at:at] = [R(small_gain(c, where), num, den, pts, sc(pts), b) for where, pts, b in sg_sets
+                   for c, num, den, sc in (("cfp", "sg_p", "P0", lambda p: 1.0), ("cfa", "sg_a", "one", lambda p: 1 / aP3[p]))]
+    # |1 - Ga~ Cfa| where it cannot hold (reported, DESIGN.md §4), after the attainable region's row
+    wb = np.concatenate([wid, band])
+    un = wb[~_attainable(G, sp)[wb]]
+    at = 1 + [r.id for r in rows].index("acc_dob_attainable")
+    rows.insert(at, R(C["acc_dob_unattainable"], "Da", "one", un, 1.0, np.inf, imposed=False))
+    if "region" in seg:   # every row on the confidence region's plants (tuning/region.py)
+        n_per, nb = len(ctx.region[0].w), len(ctx.band.w)
+        pts = idx[seg["region"]].reshape(len(ctx.region), n_per)
+        rb, rw = pts[:, :nb:REGION_BAND_STEP].ravel(), pts[:, nb:].ravel()
+        rows += plant_rows(ctx, G, rb, rw, np.concatenate([rw, rb]), on_region, disk_backoff=back,
+                           depth=pts[:, :nb:REGION_DEPTH_STEP].ravel())
     integrals = []
     if ctx.noise is not None:
         ng = ctx.noise
@@ -613,7 +709,6 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
         integrals.append(jit)
         if sp.objective == "jitter":
             objective = IntegralObjective(jit)
-    del bw
     if objective is not None:
         return GoalSet(G, seg, rows, integrals, BandAverage(band, aP3[band]), f, objective)
     return GoalSet(G, seg, rows, integrals, BandAverage(band, aP3[band]), f)

@@ -60,7 +60,8 @@ def context(inputs: ModelInputs, spec: TuneSpec) -> TuneContext:
     if spec.disturbance_psd is not None:
         jg = jitter_grid(p, spec.disturbance_psd)
     return TuneContext.build(blocks, spec, fam, p.rates.nyquist_hz, frf_freq_hz=inputs.frf_freq_hz, frf_H=inputs.frf_H,
-                             ccd_hz=p.rates.ccd_hz, noise_grid=ng, jitter_grid=jg)
+                             ccd_hz=p.rates.ccd_hz, noise_grid=ng, jitter_grid=jg, confidence=inputs.confidence,
+                             frf_var=inputs.frf_var)
 
 
 def context_for(platform: Platform, spec: TuneSpec, model: str | ModelFile | None = None) -> TuneContext:
