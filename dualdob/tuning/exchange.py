@@ -243,10 +243,13 @@ def _refined_peaks(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, f:
     goals = dense_goals(ctx, fine)
     t = goals.point(ctx.family, th, x, y).terms
     seg = goals.segments["wide"]
+    # rows are matched by id: a row with no point on the fine grid is left out of its goal set
+    by_id = {r.id: r for r in goals.rows}
     out = [np.zeros(0)]
     for j, (k, _) in enumerate(windows):
-        r = goals.rows[k]
-        assert r.id == rows[k].id   # the same rows in the same order on any wide grid
+        r = by_id.get(rows[k].id)
+        if r is None:
+            continue
         lo = seg.start + j * N_REFINE
         on = (r.pts >= lo) & (r.pts < lo + N_REFINE)
         if np.any(on):
