@@ -202,7 +202,8 @@ def test_chain_on_a_two_mass_plant():
     model = identify(sw, platform=P, ga_form="modes:1+lag", gp_form="lag2").model
     assert model.Ga.quality["acceptance"]["accepted"]
     assert abs(model.Ga.params["wp1"].value / (2 * np.pi * 35) - 1) < 1e-3
-    tuned = dd.tune(model, platform=P, options=dd.RunOptions(starts=1, certificate="kkt"))
+    # the default starts: one start ends at a local point on this plant (-1.7 dB band average against -20 dB)
+    tuned = dd.tune(model, platform=P, options=dd.RunOptions(certificate="kkt"))
     assert tuned.run.result.stability["stable"]
     res = dd.verify(tuned.design, platform=P, freqs_hz=(10.0,), duration_s=4.0, noise=False)
     # at 10 Hz the observers reject base motion the three loops pass (about 4x on this plant)

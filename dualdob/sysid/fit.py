@@ -632,6 +632,39 @@ def _gp_time_constants(fit: _GpFit, C: np.ndarray) -> tuple[float, float, float 
     return (a1 + sq) / 2, (a1 - sq) / 2, math.sqrt(max(CT[0, 0], 0)), math.sqrt(max(CT[1, 1], 0))
 
 
+def _gp_param_covariance(fit: _GpFit) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The fit's covariance carried to the reported parameters (``T1``, ``T2``, ``K``, ``delay``).
+
+    The fit runs in ``(a1, a2)``, ``T`` (double pole) or ``T1`` (single lag); the model file's
+    covariance is named by its ``params``, so the first-order map ``J C J^T`` takes it there:
+    ``T1,2 = (a1 +- sqrt(a1^2 - 4 a2)) / 2``; a double pole gives ``T1 = T2 = T`` (a rank-one
+    block); a single lag's ``T2 = 0`` is fixed and left out.
+    """
+    names = fit.names
+    rows: list[tuple[str, np.ndarray]] = []
+
+    def unit(k: str) -> np.ndarray:
+        e = np.zeros(len(names))
+        e[names.index(k)] = 1.0
+        return e
+
+    if fit.mode == "a":
+        a1, a2 = fit.values["a1"], fit.values["a2"]
+        sq = math.sqrt(max(a1**2 - 4 * a2, 0.0)) or np.finfo(float).tiny
+        i1, i2 = names.index("a1"), names.index("a2")
+        for k, g in (("T1", ((1 + a1 / sq) / 2, -1 / sq)), ("T2", ((1 - a1 / sq) / 2, 1 / sq))):
+            e = np.zeros(len(names))
+            e[i1], e[i2] = g
+            rows.append((k, e))
+    elif fit.mode == "double":
+        rows += [("T1", unit("T")), ("T2", unit("T"))]
+    else:
+        rows.append(("T1", unit("T1")))
+    rows += [(k, unit(k)) for k in ("K", "delay") if k in names]
+    J = np.array([e for _, e in rows])
+    return J @ fit.r.cov @ J.T, tuple(k for k, _ in rows)
+
+
 def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz: tuple[float, float] | None = None,
            from_velocity: bool = True, min_lines: int = 6, max_rel_sd: float = 0.5,
            ) -> FittedModel:
@@ -682,6 +715,7 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
                       _gp_start(start0, mode, fit_gain, fit.values.get("delay") if delay_free else None))
     T1, T2, sdT1, sdT2 = _gp_time_constants(fit, C)
     K_, a1, a2, dl = _gp_unpack(fit.mode, fit.values)
+    cov, cov_names = _gp_param_covariance(fit)
     _warn_if_scaled("Gp fit", fit.r, data.variance_known)
     params: dict[str, Param] = {"T1": make_param(T1, sdT1, "s", notes.get("T1", "")),
                                 "T2": make_param(T2, sdT2, "s", notes.get("T2", ""))}
@@ -691,8 +725,8 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
         params["delay"] = make_param(dl, fit.sd("delay") if delay_free else None, "s", notes.get("delay", ""))
     quality = _quality(fit.r, data, gp_response(K_, a1, a2, data.w, dl), {"parametrisation": _GP_PARAMETRISATION[mode]})
     return FittedModel(form=GP_FORM if (fit_gain or fit_delay) else "1 / (s (T1 s + 1)(T2 s + 1))", params=params,
-                       tf=gp_rational(K_, a1, a2), delay_s=float(dl), covariance=fit.r.cov,
-                       covariance_params=tuple(fit.names), frf=frf_used(L), quality=clean_json(quality),
+                       tf=gp_rational(K_, a1, a2), delay_s=float(dl), covariance=cov, covariance_params=cov_names,
+                       frf=frf_used(L), quality=clean_json(quality),
                        lines_used=tuple(float(x) for x in data.f), lines_excluded=L.excluded)
 
 

@@ -44,7 +44,7 @@ from .quantity import (
     to_object,
     velocity_slopes,
 )
-from .sampling import resolve_sampling
+from .sampling import ZOH_BAND_FRACTION, resolve_sampling
 
 _log = logging.getLogger(__name__)
 
@@ -317,13 +317,17 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         if why and not force:
             hint = _structure_hint(nm, m, frfs, ga_form if nm == "Ga" else gp_form, derived, ga_kw=dict(
                 band_hz=band_ga_hz, sampling_hz=m.quality.get("sampling_hz")), gp_kw=gpkw)
-            if nm == "Ga" and not hint and not m.quality.get("sampling_hz") and sweep.experiments["acceleration"].fs_hz:
-                hint = ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
-                        "--sampling zoh")
+            # the hold is named beside a structure that fits when the band reaches the hold's region
+            # (sysid.sampling): there a continuous rational of higher order mimics the hold's phase
+            fs = sweep.experiments["acceleration"].fs_hz if nm == "Ga" else None
+            top = float(m.quality.get("fit_band_hz", (0.0, 0.0))[1])
+            if fs and not m.quality.get("sampling_hz") and (not hint or top >= ZOH_BAND_FRACTION * fs):
+                hint += ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
+                         "--sampling zoh")
             dist = diag["frf"].get(exp, {}).get("distortion")
             if dist and dist["dominates"]:
                 hint += f"; or nonlinear distortion: {distortion_warning(exp, dist)}"
-            cause = f"{hint}; else {LIKELY_CAUSE}" if hint.startswith("; the structure") else f"{hint}; {LIKELY_CAUSE}"
+            cause = f"{hint}; else {LIKELY_CAUSE}" if hint else f"; {LIKELY_CAUSE}"
             raise IdentificationError(f"{'; '.join(why)}{cause}; --force writes the model anyway")
         forced += why
     if forced:

@@ -661,6 +661,16 @@ def plant_rows(ctx: TuneContext, G: Grid, band: np.ndarray, wide: np.ndarray, di
     return [r for r in rows if r.pts.size]
 
 
+def _after(rows: list[RowFamily], *ids: str) -> int:
+    """The position just after the first of ``ids`` present in ``rows`` (a row with no points is left
+    out of its set, e.g. the attainable region on a grid wholly beyond it), else the end."""
+    have = [r.id for r in rows]
+    for i in ids:
+        if i in have:
+            return 1 + have.index(i)
+    return len(rows)
+
+
 def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     """The goal set of ``ctx`` (``wide`` replaces the wide grid and the exchange points, e.g. for
     :func:`dense_check`; the exchange points carry the wide grid's rows).
@@ -711,13 +721,13 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     if "robust" in seg:
         sg_sets.append(("robust", idx[seg["robust"]], 1.0 - sp.robust_margin))
     aP3 = np.abs(G.P3)
-    at = 1 + [r.id for r in rows].index("small_gain_cfa_model")
+    at = _after(rows, "small_gain_cfa_model")
     rows[at:at] = [R(small_gain(c, where), num, den, pts, sc(pts), b) for where, pts, b in sg_sets
                    for c, num, den, sc in (("cfp", "sg_p", "P0", lambda p: 1.0), ("cfa", "sg_a", "one", lambda p: 1 / aP3[p]))]
     # |1 - Ga~ Cfa| where it cannot hold (reported, DESIGN.md §4), after the attainable region's row
     wb = np.concatenate([wid, band])
     un = wb[~_attainable(G, sp)[wb]]
-    at = 1 + [r.id for r in rows].index("acc_dob_attainable")
+    at = _after(rows, "acc_dob_attainable", "small_gain_cfa_model")
     rows.insert(at, R(C["acc_dob_unattainable"], "Da", "one", un, 1.0, np.inf, imposed=False))
     if "region" in seg:   # every row on the confidence region's plants (tuning/region.py)
         n_per, nb = len(ctx.region[0].w), len(ctx.band.w)

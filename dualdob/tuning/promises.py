@@ -80,9 +80,11 @@ def measured_rows(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray) -> 
             with np.errstate(divide="ignore", invalid="ignore"):
                 L1 = np.log(t.get(r.num)[r.pts] / t.get(r.den)[r.pts])
                 L2 = np.log(t2.get(r.num)[r.pts] / t2.get(r.den)[r.pts])
-            dlog = np.abs((L2 - L1) / (_STEP * G.Ga[r.pts]))
-            sd_log = dlog * np.sqrt(var[r.pts] / 2)
+                dlog = np.abs((L2 - L1) / (_STEP * G.Ga[r.pts]))
+                sd_log = dlog * np.sqrt(var[r.pts] / 2)
             sd = sd_log * 20 / np.log(10) if r.unit == "dB" else sd_log * v
+            # a line whose term is zero (log -inf) or whose variance is zero has no first-order noise effect
+            sd = np.where(np.isfinite(sd), sd, 0.0)
         i = int(np.argmax(v))
         out[r.id] = {"value": float(v[i]), "limit": float(lim[i]), "freq_hz": float(G.f_hz[r.pts[i]]),
                      "holds": bool(np.all(v - NOISE_SIGMAS * sd <= lim + SLACK)),
