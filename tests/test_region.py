@@ -194,3 +194,26 @@ def test_bad_covariance_or_lines_refused(cli, tmp_path, identified, bad, words):
     err = [x for x in res.stderr.splitlines() if x.strip()]
     assert len(err) == 1 and words in err[0] and "Traceback" not in res.stderr, res.stderr
     assert not out.exists()
+
+
+def test_certificate_agrees_as_multiplier_sets_on_the_region(platform, identified):
+    """With the region's rows (the model's rows again on plants 0.2 % away) the active gradients are
+    nearly parallel and the multipliers not unique: the cone duals must then still satisfy the exact
+    problem's stationarity. Oracle: the same residual function reproduces the KKT certificate's own
+    nnls residual for the KKT multipliers, and is far from zero without multipliers."""
+    from dualdob.tuning.conecert import AGREE_RTOL, _cone_stationarity
+
+    run = tune_compensators(platform, TuneSpec(), identified, RunOptions())
+    r = run.result
+    cone, kkt = r.inner.cone, r.inner.kkt
+    ag = cone.agreement
+    assert ag["agree"] and ag["agree_by"] in ("rows", "stationarity")
+    assert ag["cone_stationarity_residual"] <= AGREE_RTOL
+    ctx = r.ctx
+    n_rows = sum(len(q.pts) for q in ctx.goals.imposed_rows)
+    lam = np.zeros(n_rows)
+    ki = kkt.row_index < n_rows
+    lam[kkt.row_index[ki]] = kkt.row_multiplier[ki]
+    # nnls's residual and this function's differ by float64 round-off of the same least squares
+    assert _cone_stationarity(ctx, r.theta, r.x, r.y, lam, n_rows) == pytest.approx(kkt.residual, abs=1e-9)
+    assert _cone_stationarity(ctx, r.theta, r.x, r.y, np.zeros(n_rows), n_rows) > 10 * AGREE_RTOL

@@ -100,7 +100,11 @@ def _solver(r: Any) -> list[str]:
     out = [f"solver: scipy SLSQP finds the design ({r.outer_evaluations} refinements and certifications, "
            f"{r.time_s:.2f} s); certified by one cone program (cvxpy + CLARABEL, {cone.status}, "
            f"{cone.working_set} of {cone.rows_total} rows, solve {cone.solve_time_s:.2f} s) whose duals "
-           + (f"agree with the KKT multipliers of the exact problem (scipy nnls; largest difference "
+           + (f"satisfy the exact problem's stationarity as the KKT multipliers (scipy nnls) do (residual "
+              f"{ag['cone_stationarity_residual']:.2g}, tolerance {ag['rtol']:g}); they split nearly parallel rows "
+              f"differently (largest difference {ag['max_rel_diff']:.2g} of the largest): the multipliers are not "
+              "unique" if ag.get("agree_by") == "stationarity" else
+              f"agree with the KKT multipliers of the exact problem (scipy nnls; largest difference "
               f"{ag['max_rel_diff']:.2g} of the largest, tolerance {ag['rtol']:g})" if ag.get("agree") else
               "cannot be compared with the KKT multipliers of the exact problem (scipy nnls): an active goal "
               "has no cone form" if ag.get("active_without_cone_form") else

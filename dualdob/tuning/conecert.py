@@ -28,6 +28,17 @@ objective touch, ``grad m = (ln 10 / 10) grad J`` (``J`` in dB; :meth:`BandAvera
 the KKT multipliers of :mod:`dualdob.tuning.kkt` (same rows, same ``v``, box terms alike). Both are
 reported on this ``lambda`` scale; ``tests/test_tune.py`` checks that they agree.
 
+**When the multipliers are not unique.** The comparison row by row presumes unique multipliers
+(linearly independent active gradients). Rows that are nearly the same constraint break that:
+a row on the model and the same row on a confidence-region plant 0.2 % away, or two exchange
+points a dense spacing apart, have nearly parallel gradients, and any split of one multiplier
+between them satisfies stationarity. Then the two certificates may split differently and still
+both certify the point. So the cone duals are also put into the exact problem's stationarity:
+``r_cone = |grad J - G_A^T lambda_cone - box| / |grad J|`` (the box multipliers by
+:func:`scipy.optimize.nnls` on the remainder). When the row-by-row comparison fails but both
+``r_cone`` and the KKT residual are at most :data:`AGREE_RTOL`, the certificates agree as
+multiplier *sets* (``agree_by`` ``"stationarity"``), which is what a certificate needs.
+
 Integral goals (the white-noise and jitter budgets ``V <= target``) have no cone row in
 :meth:`GoalSet.cone_problem`: they are named in ``no_cone_form`` (their KKT multiplier is
 still reported by the KKT certificate).
@@ -43,8 +54,9 @@ import numpy as np
 
 from .cone import block_step
 from .families import Theta
-from .kkt import KKTCertificate
+from .kkt import KKTCertificate, box_columns, search_vector
 from .problem import TuneContext, evaluate
+from .search import box
 
 __all__ = ["ConeCertificate", "cone_certificate", "ACTIVE_REL", "AGREE_RTOL"]
 
@@ -191,6 +203,10 @@ def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
             e["kkt_multiplier"] = max(e["kkt_multiplier"] or 0.0, float(lam_kkt[i]))
     for e in out.values():
         e["freq_hz"] = sorted(set(e["freq_hz"]))[:20]
+    r_cone = _cone_stationarity(ctx, th, x, y, lam_cone, n_rows)
+    by_rows = bool(same and mrd <= AGREE_RTOL)
+    by_stat = (not by_rows and not uncovered and r_cone <= AGREE_RTOL and np.isfinite(kkt.residual)
+               and kkt.residual <= AGREE_RTOL)
     step = None
     if sol.z is not None:
         nx = len(x)
@@ -199,6 +215,25 @@ def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
         step = float(ev1.cost_db - ev0.cost_db) if ev1.feasible else None
     return ConeCertificate(str(sol.status), sol.time_s, time.perf_counter() - t0, sol.iterations, sol.working_set,
                            sol.rows_total, list(out.values()), no_cone,
-                           {"agree": bool(same and mrd <= AGREE_RTOL), "same_active": same, "max_rel_diff": mrd,
-                            "active_without_cone_form": uncovered,
+                           {"agree": bool(by_rows or by_stat), "same_active": same, "max_rel_diff": mrd,
+                            "agree_by": "rows" if by_rows else "stationarity" if by_stat else None,
+                            "cone_stationarity_residual": r_cone, "active_without_cone_form": uncovered,
                             "rtol": AGREE_RTOL, "active_rel": ACTIVE_REL, "rows": rows}, step)
+
+
+def _cone_stationarity(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray, lam_cone: np.ndarray,
+                       n_rows: int) -> float:
+    """``|grad J - G^T lambda_cone - box| / |grad J|`` on the exact problem (module docstring), the
+    box multipliers fitted by non-negative least squares on the bounds ``v`` is on (``nan`` when
+    ``grad J = 0``)."""
+    # deferred: `dualdob --help` imports cmd_tune, which imports the tuner's records; scipy.optimize loads on use
+    from scipy.optimize import nnls
+
+    _, _, dJ, G = ctx.goals.slsqp(ctx.family, th, x, y, grad=True)
+    nrm = float(np.linalg.norm(dJ))
+    if nrm == 0:
+        return float("nan")
+    rem = dJ - G[:n_rows].T @ lam_cone
+    _, _, cols = box_columns(search_vector(th, x, y), *box(ctx))
+    res = nnls(cols, rem)[1] if cols.shape[1] else float(np.linalg.norm(rem))
+    return float(res / nrm)

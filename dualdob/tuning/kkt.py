@@ -25,7 +25,7 @@ import numpy as np
 from .families import Family, Theta
 from .goals import GoalSet
 
-__all__ = ["KKTCertificate", "kkt_certificate"]
+__all__ = ["KKTCertificate", "kkt_certificate", "search_vector", "box_columns"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,21 @@ class KKTCertificate:
     row_multiplier: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def search_vector(th: Theta, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``v = (log f_fa, log xi_fa, log T2, x, y)``, the vector the multipliers are for."""
+    return np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x, y])
+
+
+def box_columns(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The coordinates of ``v`` on their lower and upper bound (within 1e-6 of the box's widest
+    side) and the stationarity columns of their multipliers (``+e_j`` lower, ``-e_j`` upper)."""
+    scale = max(1e-9, 1e-6 * float(np.max(np.abs(hi - lo)))) if len(v) else 1e-9
+    lo_b = np.flatnonzero(np.abs(v - lo) <= scale)
+    hi_b = np.flatnonzero(np.abs(v - hi) <= scale)
+    eye = np.eye(len(v))
+    return lo_b, hi_b, np.concatenate([eye[:, lo_b], -eye[:, hi_b]], axis=1)
+
+
 def kkt_certificate(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, lo: np.ndarray,
                     hi: np.ndarray, *, active_tol: float = 1e-5, rel: float = 1e-6) -> KKTCertificate:
     """The KKT multipliers of ``(th, x, y)`` (module docstring); ``lo``, ``hi`` the box of ``v``."""
@@ -65,14 +80,11 @@ def kkt_certificate(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np
     from scipy.optimize import nnls
 
     _, g, dJ, G = goals.slsqp(fam, th, x, y, grad=True)
-    v = np.concatenate([np.log([th.f_fa_hz, th.xi_fa, th.T2_s]), x, y])
+    v = search_vector(th, x, y)
     act = np.flatnonzero(g <= active_tol)
     n = len(v)
-    eye = np.eye(n)
-    scale = max(1e-9, 1e-6 * np.max(np.abs(hi - lo)))
-    lo_b = np.flatnonzero(np.abs(v - lo) <= scale)
-    hi_b = np.flatnonzero(np.abs(v - hi) <= scale)
-    cols = np.concatenate([G[act].T, eye[:, lo_b], -eye[:, hi_b]], axis=1) if n else np.zeros((0, 0))
+    lo_b, hi_b, box_cols = box_columns(v, lo, hi)
+    cols = np.concatenate([G[act].T, box_cols], axis=1) if n else np.zeros((0, 0))
     nrm = float(np.linalg.norm(dJ))
     if cols.shape[1]:
         lam, res = nnls(cols, dJ)

@@ -491,7 +491,10 @@ def stage_certify(ctx: TuneContext, cand: Candidate, options: RunOptions) -> Cer
                           "certificate's tolerance; the design is verified on the exact loop algebra",
                           DualdobWarning, stacklevel=2)
         st = (f"{c.status}; KKT residual {k.residual:.2g}; duals vs KKT: "
-              + (f"agree (largest difference {ag['max_rel_diff']:.2g} of the largest multiplier)" if ag.get("agree")
+              + (f"agree as multiplier sets (cone duals' stationarity residual {ag['cone_stationarity_residual']:.2g}; "
+                 f"rows split differently, largest difference {ag['max_rel_diff']:.2g})"
+                 if ag.get("agree_by") == "stationarity" else
+                 f"agree (largest difference {ag['max_rel_diff']:.2g} of the largest multiplier)" if ag.get("agree")
                  else "not comparable (active without a cone form: " + ", ".join(ag["active_without_cone_form"]) + ")"
                  if ag.get("active_without_cone_form") else "DISAGREE"))
         return Certificate(cand.theta, cand.x, cand.y, cand.evaluation, st, 1, c.iterations or 0, c.solve_time_s,
