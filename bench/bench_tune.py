@@ -2,6 +2,12 @@
 
 Run: ``.venv/bin/python bench/bench_tune.py [--mc 200] [--json out.json] [--quick] [--docs docs/tuning.md]``.
 
+``--baseline REF`` (e.g. ``da834ec``) runs only the speed ratio: ``dualdob tune --band 1-20Hz``
+of this checkout alternated with commit REF (a ``git archive`` of it on ``PYTHONPATH``) on the
+platform's models and on one identified model.json, min of 3 CLI walls each, and the ablation of
+the confidence region's speed changes; it writes ``bench/results/bench_tune_baseline.txt`` and,
+with ``--docs``, the ``region-speed`` block.
+
 With ``--docs`` the figures are written into that file between ``<!-- NAME:begin -->`` and
 ``<!-- NAME:end -->`` markers: ``certificate`` always, and with the full run (not ``--quick``)
 the ``figures-*`` blocks (:func:`figures_md`), so that no figure of docs/tuning.md is typed.
@@ -36,6 +42,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -52,6 +60,7 @@ from dualdob.sim import verify
 from dualdob.tuning import (
     PaperFamily,
     RunOptions,
+    Stages,
     Theta,
     TuneSpec,
     check_stability,
@@ -60,8 +69,10 @@ from dualdob.tuning import (
     paper_metrics,
     tune_compensators,
 )
+from dualdob.tuning import problem as tuning_problem
 from dualdob.tuning.designio import predicted_noise
 from dualdob.tuning.problem import dense_check
+from dualdob.tuning.promises import region_rows
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run import machine  # noqa: E402 - bench/run.py, the machine line of every record
@@ -219,27 +230,159 @@ def exchange_md(rows: list[dict], record: str) -> str:
     return "\n".join(lines)
 
 
-def baseline_speed(baseline: str, n: int = 5) -> dict:
-    """CLI wall of ``dualdob tune --band 1-20Hz --model platform`` of this checkout and of the
-    checkout ``baseline`` (its own ``.venv``), alternated run by run in one process so that both
-    see the same load: min of ``n`` each after one untimed run of each."""
-    pythons = {"this checkout": sys.executable, "baseline": str(Path(baseline) / ".venv" / "bin" / "python")}
-    walls: dict[str, list[float]] = {k: [] for k in pythons}
-    with tempfile.TemporaryDirectory() as d:     # cwd outside both checkouts: each imports its own dualdob
-        for i in range(n + 1):
-            for k, py in pythons.items():
+#: Runs of each tuner per model in the baseline comparison (after one untimed run of each).
+BASELINE_RUNS = 3
+
+
+def baseline_checkout(ref: str, d: str) -> tuple[str, str]:
+    """``git archive`` of commit ``ref`` of this repository unpacked into ``d``: ``(d, short hash)``."""
+    root = Path(__file__).resolve().parents[1]
+    rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", ref], capture_output=True, text=True)
+    if rev.returncode != 0:
+        raise SystemExit(f"bench_tune: --baseline {ref}: not a commit of {root} ({rev.stderr.strip()}); give a "
+                         "commit, tag or branch, e.g. --baseline da834ec")
+    arc = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", ref], capture_output=True, check=True)
+    subprocess.run(["tar", "-x", "-C", d], input=arc.stdout, check=True)
+    return d, rev.stdout.strip()
+
+
+def _children_cpu() -> float:
+    """User + system CPU time [s] of this process's finished children."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+#: The ablation of the region's speed changes: (label, stages, depth backoff [dB] or None for the default).
+REGION_ABLATION = (("nominal pass first, depth backoff (the default)", Stages(), None),
+                   ("every row from the start, depth backoff", Stages(nominal_first=False), None),
+                   ("nominal pass first, no depth backoff", Stages(), 0.0),
+                   ("every row from the start, no depth backoff (the code before)", Stages(nominal_first=False), 0.0))
+
+
+def _deepest_db(platform, design, plant, n: int = 4000) -> float:
+    """The lowest 20 log10 |E_dual/E_0| [dB] on ``n`` log points of 1-20 Hz with ``plant`` as Ga."""
+    b = LoopBlocks.from_platform(platform, design).with_(Ga=plant)
+    r = loop_response(b, hz_to_rad(np.geomspace(1, 20, n)))
+    return float(np.min(20 * np.log10(np.abs(r.Edual / r.E0))))
+
+
+def region_ablation(model: str, n: int = BASELINE_RUNS) -> list[dict]:
+    """Per :data:`REGION_ABLATION` case: the in-process time of the tune on the identified
+    ``model`` (min of ``n``), its band average and worst in band on the model and on the true
+    plant, the deepest point between the band's points on the model, and the promise table's
+    region cells (smallest share over the rows, and the time of :func:`region_rows`)."""
+    platform = load_platform()
+    default = tuning_problem.DEPTH_BACKOFF_DB
+    out = []
+    for label, stages, back in REGION_ABLATION:
+        tuning_problem.DEPTH_BACKOFF_DB = default if back is None else back
+        try:
+            ts = []
+            for _ in range(n):
                 t = time.perf_counter()
-                r = subprocess.run([py, "-m", "dualdob", "tune", "--band", "1-20Hz", "--model", "platform", "-o",
-                                    f"{d}/{k.replace(' ', '_')}.json"], capture_output=True, text=True, cwd=d)
-                if r.returncode != 0:
-                    raise RuntimeError(r.stderr)
-                if i:
-                    walls[k].append(time.perf_counter() - t)
+                run = tune_compensators(platform, TuneSpec(), model, RunOptions(stages=stages))
+                ts.append(time.perf_counter() - t)
+        finally:
+            tuning_problem.DEPTH_BACKOFF_DB = default
+        r, ev = run.result, run.result.evaluation
+        t = time.perf_counter()
+        reg = region_rows(run.ctx, r.theta, r.x, r.y, tol=1e-3)
+        t_reg = time.perf_counter() - t
+        tp = on_true_plant(platform, r.design)
+        out.append({"case": label, "time_s": min(ts), "band_average_db": ev.cost_db, "worst_inband_db": ev.worst_inband_db,
+                    "true_band_average_db": tp["band_average_db"], "true_worst_inband_db": tp["worst_inband_db"],
+                    "deepest_db": _deepest_db(platform, r.design, run.inputs.platform.Ga_model),
+                    "min_region_share": min(v["share"] for v in reg.values()), "region_rows_s": t_reg})
+        print(f"ablation: {label:62s} {min(ts):.2f} s | avg {ev.cost_db:+.3f} dB, worst {ev.worst_inband_db:+.2f} dB | "
+              f"true plant {tp['band_average_db']:+.3f} / {tp['worst_inband_db']:+.2f} dB | deepest "
+              f"{out[-1]['deepest_db']:+.4f} dB | region share >= {out[-1]['min_region_share']:.3f} "
+              f"(region_rows {t_reg:.2f} s)", flush=True)
+    return out
+
+
+def baseline_speed(ref: str, n: int = BASELINE_RUNS) -> dict:
+    """CLI wall [s] of ``dualdob tune --band 1-20Hz`` of this checkout and of commit ``ref``
+    (:func:`baseline_checkout` on ``PYTHONPATH``, the same interpreter and libraries), on the
+    platform's models and on the same identified model.json (with its covariance: the
+    confidence region), alternated run by run so that both see the same load: min of ``n``
+    each after one untimed run of each, and their ratio per model."""
+    this = str(Path(__file__).resolve().parents[1])
+    out: dict = {"baseline": ref, "runs": n, "models": {}}
+    with tempfile.TemporaryDirectory() as d:     # cwd outside both trees: each imports its own dualdob
+        old, out["baseline_commit"] = baseline_checkout(ref, tempfile.mkdtemp(dir=d))
+        trees = {"this checkout": this, "baseline": old}
+        models = {"platform models": "platform", "identified model": identified_model(d)}
+        for lab, mdl in models.items():
+            walls: dict[str, list[float]] = {k: [] for k in trees}
+            cpus: dict[str, list[float]] = {k: [] for k in trees}
+            band: dict[str, float] = {}
+            for i in range(n + 1):
+                for k, tree in trees.items():
+                    dst = f"{d}/{k.replace(' ', '_')}.json"
+                    t, c = time.perf_counter(), _children_cpu()
+                    r = subprocess.run([sys.executable, "-m", "dualdob", "tune", "--band", "1-20Hz", "--model", mdl,
+                                        "-o", dst], capture_output=True, text=True, cwd=d,
+                                       env={**os.environ, "PYTHONPATH": tree})
+                    if r.returncode != 0:
+                        raise RuntimeError(f"{k}: {r.stderr}")
+                    if i:
+                        walls[k].append(time.perf_counter() - t)
+                        cpus[k].append(_children_cpu() - c)
+                    band[k] = json.loads(Path(dst).read_text())["objective"]["band_average_db"]
+            out["models"][lab] = {"walls_s": walls, "cpu_s": cpus, "band_average_db": band,
+                                  "ratio": min(walls["this checkout"]) / min(walls["baseline"]),
+                                  "cpu_ratio": min(cpus["this checkout"]) / min(cpus["baseline"])}
+        out["ablation"] = region_ablation(models["identified model"])
     with open("/proc/loadavg") as fh:
-        load = fh.read().split()[:3]
-    rev = subprocess.run(["git", "-C", baseline, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    return {"walls_s": walls, "ratio": min(walls["this checkout"]) / min(walls["baseline"]), "baseline": baseline,
-            "baseline_commit": rev.stdout.strip() or "unknown", "loadavg": " ".join(load)}
+        out["loadavg"] = " ".join(fh.read().split()[:3])
+    return out
+
+
+def baseline_lines(bs: dict) -> list[str]:
+    """What :func:`baseline_speed` prints: one line per model."""
+    out = []
+    for lab, m in bs["models"].items():
+        w, b = m["walls_s"], m["band_average_db"]
+        out.append(f"dualdob tune --band 1-20Hz ({lab}), alternated with commit {bs['baseline_commit']}: this checkout "
+                   f"{min(w['this checkout']):.2f} s ({', '.join(f'{v:.2f}' for v in w['this checkout'])}), baseline "
+                   f"{min(w['baseline']):.2f} s ({', '.join(f'{v:.2f}' for v in w['baseline'])}), min of {bs['runs']} "
+                   f"each: ratio {m['ratio']:.3f} (target <= 1.5); band average {b['this checkout']:+.3f} dB "
+                   f"(baseline {b['baseline']:+.3f} dB)")
+    for lab, m in bs["models"].items():
+        c = m["cpu_s"]
+        out.append(f"CPU time ({lab}): this checkout {min(c['this checkout']):.2f} s, baseline {min(c['baseline']):.2f} s "
+                   f"(min of {bs['runs']} each): ratio {m['cpu_ratio']:.3f}")
+    out.append(f"load average at the end {bs['loadavg']}")
+    return out
+
+
+def baseline_md(bs: dict) -> str:
+    """The ``region-speed`` block of docs/tuning.md."""
+    rows = ["| model | this checkout | commit " + bs["baseline_commit"] + " | ratio (target <= 1.5) | band average |",
+            "|---|---|---|---|---|"]
+    for lab, m in bs["models"].items():
+        w, b = m["walls_s"], m["band_average_db"]
+        rows.append(f"| {lab} | {min(w['this checkout']):.2f} s | {min(w['baseline']):.2f} s | {m['ratio']:.3f} | "
+                    f"{b['this checkout']:+.3f} dB (baseline {b['baseline']:+.3f} dB) |")
+    abl = ["| identified model | in-process time | band average (model) | worst in band (model) | band average / worst "
+           "(true plant) | deepest point, 4000 band points | region promises: smallest share |",
+           "|---|---|---|---|---|---|---|"]
+    for a in bs["ablation"]:
+        abl.append(f"| {a['case']} | {a['time_s']:.2f} s | {a['band_average_db']:+.3f} dB | {a['worst_inband_db']:+.2f} dB | "
+                   f"{a['true_band_average_db']:+.3f} / {a['true_worst_inband_db']:+.2f} dB | {a['deepest_db']:+.4f} dB | "
+                   f"{a['min_region_share']:.3f} |")
+    return "\n".join([
+        f"Measured by `bench/bench_tune.py --baseline {bs['baseline']} --docs docs/tuning.md` on {machine()}, "
+        f"{time.strftime('%Y-%m-%d')}, load average {bs['loadavg']} at the end (a machine shared with other jobs): "
+        f"`dualdob tune --band 1-20Hz` CLI wall (interpreter and imports included), this checkout and commit "
+        f"{bs['baseline_commit']} (before the exchange loop, the promise table and the confidence region; a `git "
+        f"archive` of it on `PYTHONPATH`, the same interpreter and libraries) alternated run by run on the same "
+        f"model.json (`dualdob simulate sweep` + `dualdob identify`, with its covariance), min of {bs['runs']} each.",
+        "", *rows, "", "CPU time of the same runs (user + system, less sensitive to the other jobs): "
+        + ", ".join(f"{lab} {min(m['cpu_s']['this checkout']):.2f} s vs {min(m['cpu_s']['baseline']):.2f} s (ratio "
+                    f"{m['cpu_ratio']:.3f})" for lab, m in bs["models"].items()) + ".",
+        "", f"Ablation on the same model.json, in-process (imports excluded), min of {bs['runs']} runs each; the promise "
+        "table's region cells on 200 drawn plants at the dense check's tolerance (1e-3):", "", *abl])
 
 
 #: Packages whose import time is reported apart (first matching prefix wins).
@@ -637,9 +780,10 @@ def main() -> None:
     ap.add_argument("--docs", default=None, help="write the figures between the <!-- NAME:begin --> and <!-- NAME:end "
                     "--> markers of this file (docs/tuning.md): the certificate block, and without --quick the "
                     "figures-* blocks")
-    ap.add_argument("--baseline", default=None, metavar="CHECKOUT", help="also time the CLI of this checkout "
-                    "alternated with the checkout CHECKOUT (its .venv), e.g. the code before a change; the ratio goes "
-                    "into the exchange-speed block of --docs")
+    ap.add_argument("--baseline", default=None, metavar="REF", help="only the speed ratio: time the CLI of this "
+                    "checkout alternated with commit REF of this repository (a git archive of it on PYTHONPATH), on the "
+                    "platform's models and on an identified model.json; the record goes to "
+                    "bench/results/bench_tune_baseline.txt and, with --docs, into its region-speed block")
     ap.add_argument("--render", default=None, metavar="JSON", help="only write the figures-* blocks of --docs from the "
                     "--json file of an earlier full run (no run)")
     a = ap.parse_args()
@@ -648,6 +792,18 @@ def main() -> None:
         write_blocks(a.docs, figures_md(out, out["record"]))
         if "exchange" in out:
             write_blocks(a.docs, {"exchange": exchange_md(out["exchange"], out.get("exchange_record", out["record"]))})
+        return
+    if a.baseline:
+        bs = baseline_speed(a.baseline)
+        lines = baseline_lines(bs)
+        print("\n".join(lines))
+        res = Path(__file__).resolve().parent / "results"
+        (res / "bench_tune_baseline.txt").write_text(f"machine: {machine()}; {time.strftime('%Y-%m-%d')}\n"
+                                                     + "\n".join(lines) + "\n")
+        if a.json:
+            Path(a.json).write_text(json.dumps(bs, indent=2, default=float))
+        if a.docs:
+            write_blocks(a.docs, {"region-speed": baseline_md(bs)})
         return
     t_start = time.perf_counter()
     platform = load_platform()
@@ -691,21 +847,6 @@ def main() -> None:
                  f"{machine()}, {time.strftime('%Y-%m-%d')}; every run 4 starts.")
     if a.docs:
         write_blocks(a.docs, {"exchange": exchange_md(ex_rows, ex_record)})
-    if a.baseline:
-        bs = baseline_speed(a.baseline)
-        out["baseline_speed"] = bs
-        w = bs["walls_s"]
-        print(f"dualdob tune --band 1-20Hz --model platform, alternated with {a.baseline}: this checkout "
-              f"{min(w['this checkout']):.2f} s, baseline {min(w['baseline']):.2f} s (min of {len(w['baseline'])} "
-              f"each), ratio {bs['ratio']:.3f}; load average {bs['loadavg']}")
-        if a.docs:
-            write_blocks(a.docs, {"exchange-speed": (
-                f"Measured by `bench/bench_tune.py --quick --baseline CHECKOUT --docs docs/tuning.md` on {machine()}, "
-                f"{time.strftime('%Y-%m-%d')}, load average {bs['loadavg']} (a machine shared with other jobs): "
-                f"`dualdob tune --band 1-20Hz --model platform` takes {min(w['this checkout']):.2f} s CLI wall with "
-                f"the exchange loop and {min(w['baseline']):.2f} s with the code before it (commit "
-                f"{bs['baseline_commit']}, which this branch starts from), min of {len(w['baseline'])} runs each, "
-                f"alternated run by run: ratio {bs['ratio']:.3f} (target <= 1.5).")})
     if a.quick:
         if a.json:
             Path(a.json).write_text(json.dumps(out, indent=2, default=float))

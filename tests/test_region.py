@@ -17,12 +17,12 @@ import pytest
 from scipy.stats import chi2
 
 from dualdob.app import api
-from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
+from dualdob.loops.algebra import Grid, LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.diskmargin import disk_margins
 from dualdob.lti import Rational
 from dualdob.modelfile import write_model
 from dualdob.tuning import RunOptions, TuneSpec
-from dualdob.tuning.region import confidence_region
+from dualdob.tuning.region import confidence_region, region_grid
 from dualdob.tuning.run import tune_compensators
 
 #: The issue's tolerance of a semi-infinite constraint between grid points: 1e-3 dB, or 1e-3
@@ -113,6 +113,21 @@ def test_region_vertices_on_the_ellipsoid(identified):
     assert np.allclose(R, want, rtol=1e-12)
 
 
+def test_region_grid_is_each_plant_built_alone(platform, identified):
+    """The stacked grid of the region's plants equals Grid.build of each plant with its own Ga
+    (every block evaluated again), plant after plant: exactly, the same operations on the same floats."""
+    reg = confidence_region(identified.Ga)
+    blocks = LoopBlocks.from_platform(platform)
+    w = hz_to_rad(np.geomspace(0.5, 2000.0, 37))
+    G = region_grid(blocks, reg, w)
+    G0 = Grid.build(blocks, w)
+    R = reg.response_ratio(reg.vertices, 1j * w)
+    for i, r in enumerate(R):
+        one = Grid.build(blocks, w, G0.Ga * r)
+        for k in Grid.__dataclass_fields__:
+            assert np.array_equal(getattr(G, k)[i * len(w):(i + 1) * len(w)], getattr(one, k)), k
+
+
 def test_promises_hold_on_drawn_plants_and_true_plant(platform, identified):
     """On 200 plants drawn from the identified covariance every default constraint holds on >= 95 %,
     and the design's worst in-band excess on the simulated platform's true plant is within its bound."""
@@ -154,6 +169,10 @@ def test_promise_table_in_design_json(platform, identified, tmp_path):
     r = loop_response(LoopBlocks.from_platform(tuned.run.inputs.platform, tuned.run.result.design),
                       hz_to_rad(fr.freq_hz[inb]), Ga_frf=fr.H[inb])
     assert cells["measured"]["value"] == pytest.approx(np.max(20 * np.log10(np.abs(r.Edual / r.E0))), abs=1e-9)
+    # the depth floor's measured cell: the deepest in-band line (abs=1e-9 dB as above: the same
+    # floats through two implementations of the loop algebra, ~1e5 x their rounding)
+    depth = {c["plant"]: c for c in doc["promises"][1]["cells"]}
+    assert depth["measured"]["value"] == pytest.approx(np.max(20 * np.log10(np.abs(r.E0 / r.Edual))), abs=1e-9)
     assert cells["model"]["value"] == pytest.approx(doc["constraints"]["in-band excess [dB]"]["value"], abs=0)
 
 

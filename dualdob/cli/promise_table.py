@@ -51,7 +51,8 @@ def promise_lines(rec: DesignRecord) -> list[str]:
         out.append(f"  {(p.label or p.constraint):<{width}} {lim:>7} | {cells}")
     notes = []
     if any(k == "measured" for k, _ in used):
-        notes.append("measured: the FRF lines in place of Ga~, +- one sd of the lines' noise, ok within two")
+        notes.append("measured: the FRF lines in place of Ga~ (the in-band rows on the lines inside the band), +- one "
+                     "sd of the lines' noise, ok within two")
     if any(k == "region" for k, _ in used):
         reg = next(c for p in rec.promises if (c := p.on("region")) is not None)
         notes.append(f"region: the share of {reg.n_plants} plants drawn from Ga~'s covariance that hold")

@@ -259,13 +259,30 @@ class Grid:
             Ga = np.asarray(Ga_frf, dtype=complex)
             if Ga.shape != w.shape:
                 raise ValueError(f"Ga_frf has shape {Ga.shape} but w has shape {w.shape}")
-        Ca, Cv, Cp = blocks.Ca(s), blocks.Cv(s), blocks.Cp(s)
-        D = delay(blocks.delay_s)
-        GaCa = Ga * Ca
-        A0 = 1.0 + GaCa + GaCa * Cv / s
-        B = GaCa * Cv / s ** 2
-        return cls(w=w, Ga=Ga, Gam=blocks.Ga_model(s), Gpm=blocks.Gp_model(s), Dm=delay(blocks.model_delay_s),
-                   Ca=Ca, Cv=Cv, Cp=Cp, D=D, A0=A0, B=B, P3=A0 + Cp * D * B)
+        return cls._assemble(w, Ga, Gam=blocks.Ga_model(s), Gpm=blocks.Gp_model(s), Dm=delay(blocks.model_delay_s),
+                             Ca=blocks.Ca(s), Cv=blocks.Cv(s), Cp=blocks.Cp(s), D=delay(blocks.delay_s))
+
+    @classmethod
+    def _assemble(cls, w: np.ndarray, Ga: np.ndarray, **fixed: np.ndarray) -> "Grid":
+        """The grid of the plant ``Ga`` and the plant-free blocks ``fixed`` (Gam, Gpm, Dm, Ca,
+        Cv, Cp, D) at ``w``: the three-loop terms ``A0``, ``B``, ``P3`` from them."""
+        s = 1j * w
+        GaCa = Ga * fixed["Ca"]
+        A0 = 1.0 + GaCa + GaCa * fixed["Cv"] / s
+        B = GaCa * fixed["Cv"] / s ** 2
+        return cls(w=w, Ga=Ga, A0=A0, B=B, P3=A0 + fixed["Cp"] * fixed["D"] * B, **fixed)
+
+    def with_plants(self, Ga: np.ndarray) -> "Grid":
+        """The grid at these points once per row of ``Ga`` (shape ``(m, K)``), with that row's
+        plant in place of ``Ga``, plant after plant (``m K`` points): the blocks that do not
+        depend on the plant are not evaluated again."""
+        Ga = np.atleast_2d(np.asarray(Ga, complex))
+        m, K = Ga.shape
+        if K != len(self.w):
+            raise ValueError(f"Ga has {K} columns but the grid has {len(self.w)} points")
+        idx = np.tile(np.arange(K), m)
+        fixed = {k: getattr(self, k)[idx] for k in ("Gam", "Gpm", "Dm", "Ca", "Cv", "Cp", "D")}
+        return Grid._assemble(self.w[idx], Ga.ravel(), **fixed)
 
     @property
     def f_hz(self) -> np.ndarray:

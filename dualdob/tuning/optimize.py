@@ -57,7 +57,7 @@ from .kkt import KKTCertificate, kkt_certificate
 from .problem import Evaluation, TuneContext, evaluate
 from .runoptions import RunOptions, Stages
 from .screen import Start, screen_paper_family
-from .search import box, refine
+from .search import RefineResult, box, refine
 
 __all__ = ["Candidate", "Certificate", "TuneResult", "find_certified_design", "check_stability", "kkt_report",
            "stage_starts", "stage_refine", "stage_exchange", "stage_certify", "stage_check", "solve_inner",
@@ -338,16 +338,31 @@ def stage_starts(ctx: TuneContext, extra: list[Start], stages: Stages, budget: B
 
 
 # --------------------------------------------------------------------------- stage: refine
+def refine_start(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, *, iters: int, tau: float,
+                 nominal: TuneContext | None = None) -> RefineResult:
+    """:func:`dualdob.tuning.search.refine` of one start on every row of ``ctx``; with ``nominal``
+    (``ctx`` without its confidence region's plants) first on its rows, then from that end
+    point on every row (at most ``iters`` SLSQP iterations each pass; ``nfev`` and ``nit``
+    of both)."""
+    if nominal is None:
+        return refine(ctx, ctx.goals, th, x, y, total_iter=iters, tau=tau)
+    r0 = refine(nominal, nominal.goals, th, x, y, total_iter=iters, tau=tau)
+    r = refine(ctx, ctx.goals, r0.theta, r0.x, r0.y, total_iter=iters, tau=tau)
+    return replace(r, nfev=r.nfev + r0.nfev, nit=r.nit + r0.nit)
+
+
 def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: list[dict[str, Any]], *,
-                 slsqp: bool = True, iters: int = Stages.refine_iter, tau: float = Stages.working_set_slack
-                 ) -> list[Candidate]:
+                 slsqp: bool = True, iters: int = Stages.refine_iter, tau: float = Stages.working_set_slack,
+                 nominal_first: bool = Stages.nominal_first) -> list[Candidate]:
     """SLSQP from each start (the first always; the next while ``budget`` allows; at most
     ``iters`` iterations each, working set at slack ``tau``), best feasible first. An infeasible end point is replaced by its
     start when that is feasible. ``slsqp=False``: the feasible starts themselves (the ablation
-    without this stage)."""
+    without this stage). ``nominal_first``: with a confidence region, :func:`refine_start`'s
+    nominal pass first."""
     fam = ctx.family
     out: list[Candidate] = []
     n = 0
+    nominal = ctx.without_region() if nominal_first and ctx.region else None
     for st in starts:
         if n and not budget.more(n):
             break
@@ -361,7 +376,7 @@ def stage_refine(ctx: TuneContext, starts: list[Start], budget: Budget, log: lis
             if evs.feasible:
                 out.append(Candidate(st.name, th, np.asarray(xs, float), np.asarray(ys, float), evs))
             continue
-        r = refine(ctx, ctx.goals, th, xs, ys, total_iter=iters, tau=tau)
+        r = refine_start(ctx, th, xs, ys, iters=iters, tau=tau, nominal=nominal)
         n += 1
         ev = evaluate(ctx, r.theta, r.x, r.y)
         log.append({"stage": "refine", "start": st.name, "theta": r.theta.to_dict(), "cost_db": ev.cost_db,
@@ -384,7 +399,7 @@ def search(ctx: TuneContext, extra: list[Start], stages: Stages, budget: Budget,
     if not ev0.feasible:
         raise _diagnose(ctx)
     found = stage_refine(ctx, stage_starts(ctx, extra, stages, budget, log), budget, log, slsqp=stages.refine,
-                         iters=stages.refine_iter, tau=stages.working_set_slack)
+                         iters=stages.refine_iter, tau=stages.working_set_slack, nominal_first=stages.nominal_first)
     if not found:   # three loops (no observers) satisfy every goal
         found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(fam), ev0)]
     return found
@@ -576,7 +591,7 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
         starts = stage_starts(ctx, starts_extra or [], stages, budget, log)
         n_log = len(log)
         found = stage_refine(ctx, starts, budget, log, slsqp=stages.refine, iters=stages.refine_iter,
-                             tau=stages.working_set_slack)
+                             tau=stages.working_set_slack, nominal_first=stages.nominal_first)
         n_eval = len(log) - n_log
         if not found:   # three loops (no observers) satisfy every goal
             found = [Candidate("three loops", THREE_LOOPS_THETA, *_zero(ctx.family), ev0)]

@@ -82,6 +82,11 @@ REGION_DEPTH_STEP = 1
 JITTER_NUMS = ("Num", "noise_acc", "noise_gyro", "noise_ccd")
 #: Relative backoff of the disk-margin rows on the tuning grid (see :func:`build_goals`).
 DISK_BACKOFF = 2e-3
+#: Backoff [dB] of the depth floor on the tuning grid with a confidence region: the floor binds
+#: there at sharp minima of ``|E_dual/E_0|`` on several plants at once, which dipped 2e-3 dB below
+#: it between the band's points (the identified reference model, docs/tuning.md); 0.01 dB holds it
+#: between them with 5x that to spare. Without a region the floor is held on the points as it is.
+DEPTH_BACKOFF_DB = 0.01
 
 
 @dataclass(frozen=True)
@@ -472,6 +477,11 @@ class TuneContext:
         """The exchange points [Hz] (empty without them)."""
         return np.zeros(0) if self.exchange is None else self.exchange.f_hz
 
+    def without_region(self) -> "TuneContext":
+        """The same context without the confidence region's plants (the nominal rows only; the
+        region itself is kept for the promise table)."""
+        return replace(self, region=[])
+
     def with_spec(self, spec: TuneSpec) -> "TuneContext":
         """The same grids for another specification (its band must be the same)."""
         return replace(self, spec=spec)
@@ -590,7 +600,7 @@ def _attainable(G: Grid, sp: TuneSpec) -> np.ndarray:
 
 def plant_rows(ctx: TuneContext, G: Grid, band: np.ndarray, wide: np.ndarray, disk: np.ndarray,
                constraint: Callable[[str], Constraint], *, disk_backoff: float = 1.0,
-               depth: np.ndarray | None = None) -> list[RowFamily]:
+               depth: np.ndarray | None = None, depth_backoff_db: float = 0.0) -> list[RowFamily]:
     """The performance and margin rows (:data:`dualdob.constraints.PLANT_ROWS`) of one plant set on ``G``.
 
     Parameters
@@ -610,6 +620,8 @@ def plant_rows(ctx: TuneContext, G: Grid, band: np.ndarray, wide: np.ndarray, di
         The disk rows are held at ``disk_backoff / alpha``.
     depth : ndarray of int, optional
         Points of the depth floor (default ``band``).
+    depth_backoff_db : float
+        The depth floor is held at ``max_inband_depth_db - depth_backoff_db`` [dB].
 
     Returns
     -------
@@ -639,7 +651,7 @@ def plant_rows(ctx: TuneContext, G: Grid, band: np.ndarray, wide: np.ndarray, di
     dep = band if depth is None else depth
     rows = [R(c("inband_excess"), "Num", "Den", inb_pts, aP3[inb_pts], sp.max_inband_excess_db)]
     if np.isfinite(sp.max_inband_depth_db):
-        rows.append(R(c("inband_depth"), "Den", "Num", dep, 1 / aP3[dep], sp.max_inband_depth_db))
+        rows.append(R(c("inband_depth"), "Den", "Num", dep, 1 / aP3[dep], sp.max_inband_depth_db - depth_backoff_db))
     rows.append(R(c("out_band_tol"), "Num", "Den", wide[~inb], aP3[wide[~inb]], sp.out_band_tol_db))
     rows.append(R(c("peak"), "Num", "Den", wb, 1.0, sp.peak_db))
     rows.append(R(c("small_gain_cfp_model"), "sg_p", "P0", wide, 1.0, sgb))
@@ -713,7 +725,8 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
     # on the tuning grid the disk-margin rows aim DISK_BACKOFF below the bound (a peak between the
     # grid's points rose 2.8e-4 above it on the reference); the dense check holds the bound itself
     back = 1.0 - DISK_BACKOFF if wide is ctx.wide else 1.0
-    rows = plant_rows(ctx, G, band, wid, dpts, lambda k: C[k], disk_backoff=back)
+    dback = DEPTH_BACKOFF_DB if wide is ctx.wide and ctx.region else 0.0
+    rows = plant_rows(ctx, G, band, wid, dpts, lambda k: C[k], disk_backoff=back, depth_backoff_db=dback)
     # the measured FRF and the robust set carry the small-gain rows (DESIGN.md §2), after the model's
     sg_sets = []
     if "frf" in seg:
@@ -734,7 +747,7 @@ def build_goals(ctx: TuneContext, wide: Grid | None = None) -> GoalSet:
         pts = idx[seg["region"]].reshape(len(ctx.region), n_per)
         rb, rw = pts[:, :nb:REGION_BAND_STEP].ravel(), pts[:, nb:].ravel()
         rows += plant_rows(ctx, G, rb, rw, np.concatenate([rw, rb]), on_region, disk_backoff=back,
-                           depth=pts[:, :nb:REGION_DEPTH_STEP].ravel())
+                           depth=pts[:, :nb:REGION_DEPTH_STEP].ravel(), depth_backoff_db=dback)
     integrals = []
     if ctx.noise is not None:
         ng = ctx.noise

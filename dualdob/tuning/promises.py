@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 
 from dualdob.constraints import CONSTRAINTS, PLANT_ROWS
-from dualdob.loops.algebra import Grid, frequency_grid, loop_terms
+from dualdob.loops.algebra import Grid, frequency_grid, in_band, loop_terms
 
 from .families import Theta
 from .problem import N_BAND, TuneContext, plant_rows, wide_frequencies
-from .region import region_grids
+from .region import region_grid
 
 __all__ = ["promise_table", "measured_rows", "region_rows", "N_DRAWS", "NOISE_SIGMAS", "N_WIDE_CHECK", "SLACK"]
 
@@ -45,9 +45,17 @@ SLACK = 1e-6
 _STEP = 1e-7
 
 
-def _responses(ctx: TuneContext, G: Grid, th: Theta, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    s = G.s
+def _responses(ctx: TuneContext, w: np.ndarray, th: Theta, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Cfa, Cfp)`` of the design at ``w`` [rad/s]."""
+    s = 1j * w
     return ctx.family.cfa_resp(th, s) @ x, ctx.family.cfp_resp(th, s) @ y
+
+
+def _per_plant_max(v: np.ndarray, pts: np.ndarray, m: int, n_per: int) -> np.ndarray:
+    """The largest of ``v`` over each plant's points ``pts`` (plant ``pts // n_per``), ``-inf`` where it has none."""
+    A = np.full((m, n_per), -np.inf)
+    A[pts // n_per, pts % n_per] = v
+    return A.max(axis=1)
 
 
 def measured_rows(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray) -> dict[str, dict[str, Any]]:
@@ -61,8 +69,11 @@ def measured_rows(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray) -> 
     if G is None or not len(G.w):
         return {}
     pts = np.arange(len(G.w))
-    rows = plant_rows(ctx, G, np.zeros(0, int), pts, pts, lambda k: CONSTRAINTS[k])
-    cfa, cfp = _responses(ctx, G, th, x, y)
+    # the lines are the wide points of every row; those inside the band carry the depth floor too
+    # (as band points they would count twice in the in-band excess)
+    inb = pts[in_band(G.f_hz, ctx.spec.band_hz)]
+    rows = plant_rows(ctx, G, np.zeros(0, int), pts, pts, lambda k: CONSTRAINTS[k], depth=inb)
+    cfa, cfp = _responses(ctx, G.w, th, x, y)
     t = loop_terms(G, cfa, cfp)
     var = ctx.frf_var
     t2 = None
@@ -111,26 +122,24 @@ def region_rows(ctx: TuneContext, th: Theta, x: np.ndarray, y: np.ndarray, P: np
     lo, hi = ctx.spec.band_hz
     fb = frequency_grid(lo, hi, N_BAND)
     w = 2 * np.pi * np.concatenate([fb, wide_frequencies(ctx.nyquist_hz, N_WIDE_CHECK)])
-    grids = region_grids(ctx.blocks, reg, w, P)
-    G = Grid.concat(grids)
-    n_per, nb, m = len(w), len(fb), len(grids)
+    # every drawn plant on one stacked grid: the compensators, which do not depend on the plant, once
+    G = region_grid(ctx.blocks, reg, w, P)
+    n_per, nb, m = len(w), len(fb), len(P)
     idx = np.arange(m * n_per).reshape(m, n_per)
     band, wide = idx[:, :nb].ravel(), idx[:, nb:].ravel()
     rows = plant_rows(ctx, G, band, wide, np.concatenate([wide, band]), lambda k: CONSTRAINTS[k])
-    cfa, cfp = _responses(ctx, G, th, x, y)
-    t = loop_terms(G, cfa, cfp)
+    cfa, cfp = _responses(ctx, w, th, x, y)
+    t = loop_terms(G, np.tile(cfa, m), np.tile(cfp, m))
+    f_hz = G.f_hz
     out: dict[str, dict[str, Any]] = {}
     for r in rows:
         if not r.imposed:
             continue
         v = r.value(t)
-        plant = r.pts // n_per
-        worst = np.full(m, -np.inf)
-        np.maximum.at(worst, plant, v)
-        over = np.full(m, -np.inf)
-        np.maximum.at(over, plant, v - r.limit)
+        worst = _per_plant_max(v, r.pts, m, n_per)
+        over = _per_plant_max(v - r.limit, r.pts, m, n_per)
         i = int(np.argmax(v))
-        out[r.id] = {"value": float(v[i]), "limit": float(r.limit[i]), "freq_hz": float(G.f_hz[r.pts[i]]),
+        out[r.id] = {"value": float(v[i]), "limit": float(r.limit[i]), "freq_hz": float(f_hz[r.pts[i]]),
                      "share": float(np.mean(over <= tol)), "n_plants": int(m), "n_unstable": int((~ok).sum()),
                      "values": worst}
     return out

@@ -59,7 +59,7 @@ from dualdob.modelfile import FittedModel
 from dualdob.sysid.errors import IdentificationError
 from dualdob.sysid.structures import DELAY_NAME, parse_structure, rational_from_params, structure_names
 
-__all__ = ["ConfidenceRegion", "confidence_region", "region_grids", "LEVEL", "N_RANDOM", "SEED", "REBUILD_RTOL"]
+__all__ = ["ConfidenceRegion", "confidence_region", "region_grid", "region_grids", "LEVEL", "N_RANDOM", "SEED", "REBUILD_RTOL"]
 
 #: Confidence level of the region.
 LEVEL = 0.95
@@ -248,11 +248,17 @@ def confidence_region(fm: FittedModel, *, level: float = LEVEL, n_random: int = 
                             np.array(V).reshape(len(V), len(p0)), tuple(K), len(dirs) - len(V), rebuild)
 
 
-def region_grids(blocks: LoopBlocks, region: ConfidenceRegion, w: np.ndarray, P: np.ndarray | None = None) -> list[Grid]:
-    """One :class:`Grid` per plant of ``region`` (its vertices, or the parameter vectors ``P``) at ``w`` [rad/s]:
-    the nominal blocks with ``Ga`` (and its hold delay) times the plant's :meth:`~ConfidenceRegion.response_ratio`."""
+def region_grid(blocks: LoopBlocks, region: ConfidenceRegion, w: np.ndarray, P: np.ndarray | None = None) -> Grid:
+    """The plants of ``region`` (its vertices, or the parameter vectors ``P``) at ``w`` [rad/s] on one
+    :class:`Grid`, plant after plant (``len(P) * len(w)`` points): the nominal blocks with ``Ga`` (and
+    its hold delay) times the plant's :meth:`~ConfidenceRegion.response_ratio`."""
     w = np.asarray(w, float)
-    s = 1j * w
-    G0 = Grid.build(blocks, w).Ga
-    R = region.response_ratio(region.vertices if P is None else P, s)
-    return [Grid.build(blocks, w, G0 * r) for r in R]
+    G0 = Grid.build(blocks, w)
+    return G0.with_plants(G0.Ga[None, :] * region.response_ratio(region.vertices if P is None else P, 1j * w))
+
+
+def region_grids(blocks: LoopBlocks, region: ConfidenceRegion, w: np.ndarray, P: np.ndarray | None = None) -> list[Grid]:
+    """:func:`region_grid` as one :class:`Grid` per plant."""
+    G = region_grid(blocks, region, w, P)
+    K = len(np.atleast_1d(w))
+    return [G.take(slice(i, i + K)) for i in range(0, len(G.w), K)]

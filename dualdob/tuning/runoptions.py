@@ -48,6 +48,11 @@ class Stages:
     exchange_rounds : int
         Re-solves of the exchange loop at most (:mod:`dualdob.tuning.exchange`; 0: the dense
         check only, so a design it finds beyond the tolerance is refused unless forced).
+    nominal_first : bool
+        With a confidence region, each start is refined on the nominal rows first and then,
+        from there, on every row (off: on every row from the start). The region's plants are
+        close to the nominal one, so the second pass starts near its optimum with a small
+        working set (docs/tuning.md measures the time and the cost of both).
     """
 
     screen: bool = True
@@ -58,6 +63,7 @@ class Stages:
     certify_iter: int = 1
     max_checked: int = 4
     exchange_rounds: int = EXCHANGE_ROUNDS
+    nominal_first: bool = True
 
 
 @dataclass(frozen=True)
