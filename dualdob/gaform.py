@@ -146,6 +146,11 @@ def factor_ga(ga: Rational, *, strict: bool = False, any_zeros: bool = False) ->
         rest = real
     elif real.size >= 2:
         r1, r2 = real[-1], real[-2]                  # overdamped: the two slowest real poles
+        if r1 * r2 <= 0:
+            # real poles of opposite signs (or one at 0) are the quadratic's negative
+            # discriminant side, not an overdamped pair: wn^2 = r1 r2 <= 0 has no real root, and a
+            # linear start of a fit (sysid.fit) can land there on a distorted record
+            raise ValueError(f"Ga~'s two slowest real poles {r2:.4g} and {r1:.4g} rad/s are not a stable pair")
         wn = float(np.sqrt(r1 * r2))
         xi = float(-(r1 + r2) / (2 * wn))
         rest = real[:-2]

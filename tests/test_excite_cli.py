@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import warnings
 
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ import pytest
 from dualdob.modelfile import FittedModel, ModelFile, Param, load_model, write_model
 from dualdob.sweepfile import read_sweep
 
-from .conftest import ga_form
+from .conftest import ga_form, run_cli_inprocess
 
 
 def _ga_model(path, Ka: float = 3.439 / 1720) -> None:  # noqa: ANN001
@@ -72,17 +74,25 @@ def test_designed_lines_come_back_from_identify(cli, tmp_path) -> None:  # noqa:
     assert wn.ci95[0] <= 41.47 <= wn.ci95[1] or abs(wn.value / 41.47 - 1) < 0.01
 
 
-def test_saturating_actuator_shows_odd_distortion_only(cli, tmp_path) -> None:  # noqa: ANN001
+@pytest.fixture(scope="module")
+def odd_odd(tmp_path_factory):  # noqa: ANN001, ANN201
+    """An odd-odd multisine (12 V peak, 6 periods) played on the linear and on the saturating
+    (10 V) actuator: the folder holding ``oo.h5``, ``lin.h5`` and ``sat.h5``."""
+    d = tmp_path_factory.mktemp("odd_odd")
+    assert run_cli_inprocess("excite", "odd-odd", "--band", "2-400Hz", "--df", "1Hz", "--periods", "6",
+                             "--amplitude", "12", "-o", str(d / "oo"), "--formats", "h5").returncode == 0
+    for name, extra in (("lin", []), ("sat", ["--saturation"])):
+        assert run_cli_inprocess("simulate", "sweep", "--excitation", str(d / "oo.h5"), "-o", str(d / f"{name}.h5"),
+                                 "--quiet", *extra).returncode == 0
+    return d
+
+
+def test_saturating_actuator_shows_odd_distortion_only(cli, odd_odd) -> None:  # noqa: ANN001
     # a symmetric clip is an odd nonlinearity: with an odd-odd design it lifts the empty odd lines,
     # not the even ones; the linear rig leaves both at the noise
-    p = str(tmp_path / "oo")
-    assert cli("excite", "odd-odd", "--band", "2-400Hz", "--df", "1Hz", "--periods", "6", "--amplitude", "12",
-               "-o", p, "--formats", "h5").returncode == 0
     got = {}
-    for name, extra in (("lin", []), ("sat", ["--saturation"])):
-        assert cli("simulate", "sweep", "--excitation", p + ".h5", "-o", str(tmp_path / f"{name}.h5"), "--quiet",
-                   *extra).returncode == 0
-        r = cli("identify", str(tmp_path / f"{name}.h5"), "-o", str(tmp_path / f"{name}.json"), "--json")
+    for name in ("lin", "sat"):
+        r = cli("identify", str(odd_odd / f"{name}.h5"), "-o", str(odd_odd / f"{name}.json"), "--json")
         assert r.returncode == 0, r.stderr
         doc = json.loads(r.stdout)
         got[name] = (doc["diagnostics"]["frf"]["acceleration"]["distortion"], doc["warnings"])
@@ -92,6 +102,53 @@ def test_saturating_actuator_shows_odd_distortion_only(cli, tmp_path) -> None:  
     assert not got["lin"][0]["dominates"] and not any("distortion" in w for w in got["lin"][1])
     assert sat["odd"]["dominates"] and sat["odd"]["ratio_db"] > 5 and abs(sat["even"]["ratio_db"]) < 1.5
     assert any("nonlinear distortion dominates" in w for w in got["sat"][1])
+
+
+def _empty_line_ratios_db(record, skeleton, band_hz) -> dict[str, float]:  # noqa: ANN001
+    """Oracle: odd and even empty-bin power over the noise of the period mean, straight from the
+    record's samples (numpy's DFT and sample variance, not dualdob's estimator)."""
+    e = read_sweep(record).experiments["acceleration"]
+    sk = read_sweep(skeleton).experiments["acceleration"]
+    N, k = sk.period_samples, sk.excited_bins
+    P = e.output.size // N
+    Y = np.fft.rfft(e.output[:P * N].reshape(P, N), axis=1)
+    power = np.abs(Y.mean(axis=0)) ** 2
+    noise = np.var(Y, axis=0, ddof=1) / P
+    j = np.arange(k[0], k[-1] + 1)
+    f = j * e.fs_hz / N
+    j = j[~np.isin(j, k) & (f >= band_hz[0]) & (f <= band_hz[1])]
+    return {kind: 10 * np.log10(power[j[j % 2 == r]].mean() / noise[j[j % 2 == r]].mean())
+            for kind, r in (("odd", 1), ("even", 0))}
+
+
+_DIST_LINE = re.compile(r"^    empty lines vs noise in ([\d.]+)-([\d.]+) Hz \((\d+) periods\): odd ([-+][\d.]+) dB "
+                        r"\((\d+) lines\), even ([-+][\d.]+) dB \((\d+) lines\) -> (distortion|noise) dominates$")
+
+
+@pytest.mark.parametrize("name, verdict", [("lin", "noise"), ("sat", "distortion")])
+def test_identify_prints_the_empty_line_levels(cli, odd_odd, name, verdict) -> None:  # noqa: ANN001
+    # printed saturated or not: a level at the noise is the evidence that the record is linear
+    r = cli("identify", str(odd_odd / f"{name}.h5"), "-o", str(odd_odd / f"{name}_text.json"))
+    assert r.returncode == 0, r.stderr
+    m = next((_DIST_LINE.match(ln) for ln in r.stdout.splitlines() if _DIST_LINE.match(ln)), None)
+    assert m is not None, r.stdout
+    lo, hi = float(m[1]), float(m[2])
+    assert (lo, hi, int(m[3]), m[8]) == (5.0, 397.0, 6, verdict)   # the fit's band: bins 5..397 of the design
+    assert (int(m[5]), int(m[7])) == (98, 196)                     # 4m+3 and even bins between 5 and 397
+    want = _empty_line_ratios_db(odd_odd / f"{name}.h5", odd_odd / "oo.h5", (lo, hi))
+    # printed to 0.1 dB: half a unit of the last digit, plus 0.001 dB for the float sums
+    assert abs(float(m[4]) - want["odd"]) <= 0.051 and abs(float(m[6]) - want["even"]) <= 0.051
+
+
+@pytest.mark.parametrize("name", ["lin", "sat"])
+def test_identify_of_an_odd_odd_record_emits_no_runtime_warning(cli, odd_odd, name) -> None:  # noqa: ANN001
+    # the linear start of the Ga fit can land on real poles of opposite signs on these records:
+    # that start must be refused by its test, not by a NaN from a square root
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = cli("identify", str(odd_odd / f"{name}.h5"), "-o", str(odd_odd / f"{name}_w.json"))
+    assert r.returncode == 0, r.stderr
+    assert "RuntimeWarning" not in r.stderr, r.stderr
 
 
 def test_plan_periods_for_target(cli, tmp_path) -> None:  # noqa: ANN001

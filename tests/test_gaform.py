@@ -9,6 +9,8 @@ to 1e-2), so 1e-10 relative is a bound with a margin of 100 over 1e3 * 2.2e-16.
 
 from __future__ import annotations
 
+import warnings
+
 import control
 import numpy as np
 import pytest
@@ -59,10 +61,16 @@ def test_factor_ga_without_lag_and_general_orders():
 @pytest.mark.parametrize("num,den,match", [([1.0, 0.0], [1.0, 2.0, 3.0], "zero"),                 # one zero at 0
                                            ([1.0, 0.0, 0.0], [1.0, 2.0, 3.0, 0.0], "pole at s = 0"),
                                            ([1.0, 0.0, 0.0], [1.0, 1.0], "no resonant"),
-                                           ([1.0, 0.0, 0.0], [1.0, -1.0, 100.0], "not stable")])
+                                           ([1.0, 0.0, 0.0], [1.0, -1.0, 100.0], "not stable"),
+                                           # (s - 10)(s + 20)(s + 1e3): real poles of opposite signs
+                                           ([1.0, 0.0, 0.0], np.polymul([1.0, -10.0], [1.0, 1020.0, 20e3]),
+                                            "not a stable pair")])
 def test_factor_ga_refuses_what_is_not_the_form(num, den, match):
-    with pytest.raises(ValueError, match=match):
-        factor_ga(Rational(np.array(num), np.array(den)))
+    # refused by a test, never by a NaN (wn^2 = r1 r2 < 0 for real poles of opposite signs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(ValueError, match=match):
+            factor_ga(Rational(np.array(num), np.array(den)))
 
 
 def test_velocity_object_is_python_controls_feedback_of_the_inner_loops():

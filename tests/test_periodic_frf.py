@@ -50,7 +50,7 @@ def test_odd_odd_lines_found_without_the_design_and_no_distortion_on_a_linear_sy
     E = estimate_frf(ex, period_samples=g.period_samples)
     assert np.array_equal(np.round(E.freq_hz / g.df_hz).astype(int), g.bins)
     s = summarise_distortion(E.distortion)
-    assert set(s["kinds"]) == {"odd", "even"} and not s["dominates"]
+    assert set(s.kinds) == {"odd", "even"} and not s.dominates
 
 
 def test_designed_bins_override_detection() -> None:
@@ -75,5 +75,5 @@ def test_real_fditools_lines_from_the_measured_current(name: str, lines: np.ndar
         s = summarise_distortion(E.distortion)
         # the motor bench is not linear at this level: both odd and even products stand above the
         # noise (measured 21 and 15 dB), some 40 dB below the output lines
-        assert s["kinds"]["odd"]["dominates"] and s["kinds"]["even"]["dominates"]
-        assert s["distortion_below_signal_db"] > 20
+        assert s.kinds["odd"].dominates and s.kinds["even"].dominates
+        assert s.distortion_below_signal_db > 20

@@ -13,7 +13,7 @@ from dualdob.errors import SpecificationError, collect_warnings
 from dualdob.modelfile import MODEL_SCHEMA, platform_stamp, write_model
 from dualdob.platform import load_platform
 from dualdob.sweepfile import Experiment, SweepFile, read_sweep
-from dualdob.sysid import identify
+from dualdob.sysid import DistortionSummary, identify
 from dualdob.sysid.frf import estimate_frf
 from dualdob.sysid.gaform import fit_ga_form
 from dualdob.sysid.gpform import GP_FORMS, fit_gp_form
@@ -276,6 +276,16 @@ def _merged(sources: list[Any], fitkw: dict[str, Any], assumptions: dict[str, An
     return res, doc
 
 
+def _distortion_line(d: DistortionSummary) -> str:
+    """``empty lines vs noise in 5-397 Hz (6 periods): odd +8.2 dB (98 lines), ... -> noise dominates``:
+    printed whether or not the distortion dominates, since a level at the noise is the evidence
+    that the record is linear at this amplitude."""
+    kinds = ", ".join(f"{k} {v.ratio_db:+.1f} dB ({v.n_lines} lines)" if v.ratio_db is not None
+                      else f"{k} above a zero noise ({v.n_lines} lines)" for k, v in d.kinds.items())
+    return (f"empty lines vs noise in {d.band_hz[0]:.4g}-{d.band_hz[1]:.4g} Hz ({d.periods} periods): {kinds} -> "
+            f"{'distortion dominates' if d.dominates else 'noise dominates'}")
+
+
 def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, output: str, plot_path: str | None,
                 diag: dict[str, Any]) -> None:
     model = res.model
@@ -286,6 +296,8 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
             click.echo(f"    excluded {ex['freq_hz']:.4g} Hz: {ex['reason']}")
         if len(E.excluded) > 5:
             click.echo(f"    ... {len(E.excluded) - 5} more in {output}")
+        if name in res.distortion:
+            click.echo(f"    {_distortion_line(res.distortion[name])}")
     for name, oq in diag.get("output_quantity", {}).items():
         st = oq.get("slope_test")
         if oq.get("quantity") == name and oq.get("scale_to_si") == 1.0:

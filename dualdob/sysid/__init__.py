@@ -18,10 +18,12 @@ Public API::
     mimo_frf(records, period_samples=None), mimo_channel(M, out, inp, experiment)
                                                  H = Y U^-1 per line of a square MIMO system (sysid.mimo)
     indirect_frf(experiment)                     closed-loop record: G = S_yr / S_ur (sysid.closedloop)
+    DistortionSummary                            nonlinear distortion at the empty lines (sysid.distortion)
 
 See ``docs/identification.md``.
 """
 
+from .distortion import DistortionSummary
 from .errors import IdentificationError
 from .fit import crb_ga, crb_gp, fit_ga, fit_gp, velocity_to_position
 from .frf import FRFEstimate, estimate_frf
@@ -35,4 +37,4 @@ from .validate import validate
 __all__ = ["IdentificationError", "FRFEstimate", "estimate_frf", "fit_ga", "fit_gp", "crb_ga", "crb_gp",
            "velocity_to_position", "identify", "Identification", "CrossCheck", "cross_check",
            "read_csv_timeseries", "read_frf_text", "fit_gp_form", "fit_gp_resonant", "merge_frfs", "InputOptions",
-           "read_input", "validate"]
+           "read_input", "validate", "DistortionSummary"]

@@ -23,12 +23,14 @@ for ``M >= 20``; fewer empty bins make the verdict uncertain, and the report say
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["DistortionLines", "distortion_lines", "summarise_distortion", "distortion_warning", "DOMINATES_RATIO"]
+__all__ = ["DistortionLines", "DistortionSummary", "KindLevel", "distortion_lines", "summarise_distortion",
+           "distortion_warning", "DOMINATES_RATIO"]
 
 #: Empty-bin power over noise power at which distortion counts as dominating (3 dB: D^2 >= noise).
 DOMINATES_RATIO = 2.0
@@ -88,18 +90,83 @@ def _db(x: float) -> float | None:
     return 10 * math.log10(x) if x > 0 else None
 
 
-def summarise_distortion(d: DistortionLines, band_hz: tuple[float, float] | None = None) -> dict[str, Any]:
+@dataclass(frozen=True)
+class KindLevel:
+    """Empty-bin level of one kind (``odd``, ``even`` or ``mixed``) against the noise.
+
+    Attributes
+    ----------
+    n_lines : int
+        Empty bins of this kind in the band.
+    power_db, noise_db : float or None
+        Mean ``|Y|^2`` and mean noise variance of the period mean at those bins [dB of the output
+        unit squared, unnormalised DFT]; None for a zero mean.
+    ratio_db : float or None
+        Their ratio [dB]; None when the noise is zero (no ratio to state).
+    dominates : bool
+        The ratio reaches :data:`DOMINATES_RATIO`.
+    """
+
+    n_lines: int
+    power_db: float | None
+    noise_db: float | None
+    ratio_db: float | None
+    dominates: bool
+
+
+@dataclass(frozen=True)
+class DistortionSummary:
+    """The distortion levels of a periodic record over a band (:func:`summarise_distortion`).
+
+    Attributes
+    ----------
+    band_hz : tuple of float
+        The band the levels are averaged over [Hz], clipped to the excited bins.
+    periods : int
+        Periods of the record.
+    kinds : dict of str to KindLevel
+        ``odd`` and ``even`` (odd and odd-odd designs) or ``mixed``, each with empty bins in the band.
+    signal_db, signal_noise_db : float or None
+        Mean output power and mean noise of the period mean at the excited bins [dB, as
+        :attr:`KindLevel.power_db`]; None without an excited bin in the band.
+    dominates : bool
+        Some kind dominates the noise.
+    distortion_below_signal_db : float or None
+        How far the largest distortion power (the kind's power minus its noise) lies below the
+        output at the excited bins [dB]; None when no kind stands above its noise.
+    """
+
+    band_hz: tuple[float, float]
+    periods: int
+    kinds: Mapping[str, KindLevel]
+    signal_db: float | None
+    signal_noise_db: float | None
+    dominates: bool
+    distortion_below_signal_db: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        """The summary as model.json's ``diagnostics["frf"][name]["distortion"]``."""
+        return {"band_hz": list(self.band_hz), "periods": self.periods,
+                "kinds": {k: asdict(v) for k, v in self.kinds.items()},
+                "statistic": "mean |Y|^2 at the empty bins over the mean noise variance of the period "
+                             f"mean; dominates when >= {DOMINATES_RATIO:g} (distortion power >= noise power)",
+                "signal_db": self.signal_db, "signal_noise_db": self.signal_noise_db, "dominates": self.dominates,
+                "distortion_below_signal_db": self.distortion_below_signal_db}
+
+
+def summarise_distortion(d: DistortionLines, band_hz: tuple[float, float] | None = None) -> DistortionSummary:
     """Odd, even (or mixed) distortion against the noise in ``band_hz`` [Hz] (default: all).
+
+    Parameters
+    ----------
+    d : DistortionLines
+        The record's levels (:func:`distortion_lines`).
+    band_hz : tuple of float, optional
+        ``(lo, hi)`` [Hz], e.g. the fit's band.
 
     Returns
     -------
-    dict
-        Per kind: ``n_lines``, ``power_db`` and ``noise_db`` (mean ``|Y|^2`` and mean noise of the
-        mean at the empty bins, dB of the output unit squared, unnormalised DFT), ``ratio_db``
-        (their ratio), ``dominates`` (ratio >= :data:`DOMINATES_RATIO`); ``signal_db`` and
-        ``signal_noise_db`` at the excited bins; ``band_hz``; ``dominates`` (any kind);
-        ``distortion_below_signal_db`` (the largest distortion level relative to the output at
-        the excited bins).
+    DistortionSummary
 
     Examples
     --------
@@ -108,45 +175,40 @@ def summarise_distortion(d: DistortionLines, band_hz: tuple[float, float] | None
     >>> Y[:, [1, 5, 9, 13, 17, 21, 25, 29, 33, 37, 41]] += 100
     >>> d = distortion_lines(Y, np.arange(1, 42, 4), 64.0, 64)
     >>> s = summarise_distortion(d)
-    >>> s["dominates"], sorted(s["kinds"])
+    >>> s.dominates, sorted(s.kinds)
     (False, ['even', 'odd'])
     """
     lo, hi = (-math.inf, math.inf) if band_hz is None else (float(band_hz[0]), float(band_hz[1]))
     inb = (d.freq_hz >= lo) & (d.freq_hz <= hi)
     exb = (d.excited_freq_hz >= lo) & (d.excited_freq_hz <= hi)
-    out: dict[str, Any] = {"band_hz": [float(max(lo, d.excited_freq_hz[0])), float(min(hi, d.excited_freq_hz[-1]))],
-                           "periods": d.periods, "kinds": {},
-                           "statistic": "mean |Y|^2 at the empty bins over the mean noise variance of the period "
-                                        f"mean; dominates when >= {DOMINATES_RATIO:g} (distortion power >= noise power)"}
     sig = float(np.mean(d.excited_power[exb])) if exb.any() else math.nan
-    out["signal_db"] = _db(sig) if exb.any() else None
-    out["signal_noise_db"] = _db(float(np.mean(d.excited_noise[exb]))) if exb.any() else None
+    kinds: dict[str, KindLevel] = {}
     worst = -math.inf
-    dom = False
     for kind in ("odd", "even", "mixed"):
         m = inb & (d.kind == kind)
         if not m.any():
             continue
         p, n = float(np.mean(d.power[m])), float(np.mean(d.noise[m]))
         ratio = p / n if n > 0 else math.inf
-        dk = ratio >= DOMINATES_RATIO
-        dom |= dk
-        out["kinds"][kind] = {"n_lines": int(m.sum()), "power_db": _db(p), "noise_db": _db(n),
-                              "ratio_db": _db(ratio) if math.isfinite(ratio) else None, "dominates": bool(dk)}
+        kinds[kind] = KindLevel(int(m.sum()), _db(p), _db(n), _db(ratio) if math.isfinite(ratio) else None,
+                                bool(ratio >= DOMINATES_RATIO))
         if math.isfinite(sig) and sig > 0 and p > n:
             worst = max(worst, 10 * math.log10((p - n) / sig))
-    out["dominates"] = bool(dom)
-    out["distortion_below_signal_db"] = None if not math.isfinite(worst) else -worst
-    return out
+    band = (float(max(lo, d.excited_freq_hz[0])), float(min(hi, d.excited_freq_hz[-1])))
+    return DistortionSummary(band, d.periods, kinds, _db(sig) if exb.any() else None,
+                             _db(float(np.mean(d.excited_noise[exb]))) if exb.any() else None,
+                             any(v.dominates for v in kinds.values()), None if not math.isfinite(worst) else -worst)
 
 
-def distortion_warning(name: str, s: dict[str, Any]) -> str | None:
+def distortion_warning(name: str, s: DistortionSummary) -> str | None:
     """The warning text when distortion dominates the noise, else None."""
-    if not s.get("dominates"):
+    if not s.dominates:
         return None
-    parts = [f"{k} {v['ratio_db']:.1f} dB above the noise on {v['n_lines']} lines" for k, v in s["kinds"].items()
-             if v["dominates"]]
-    lo, hi = s["band_hz"]
+    parts = [f"{k} {v.ratio_db:.1f} dB above the noise on {v.n_lines} lines" for k, v in s.kinds.items()
+             if v.dominates and v.ratio_db is not None]
+    parts += [f"{k} above a zero noise on {v.n_lines} lines" for k, v in s.kinds.items()
+              if v.dominates and v.ratio_db is None]
+    lo, hi = s.band_hz
     return (f"{name}: nonlinear distortion dominates the noise in {lo:.4g}-{hi:.4g} Hz ({'; '.join(parts)}): the FRF is "
             "a best linear approximation at this amplitude and its variance understates the error; lower the "
             "excitation amplitude (saturation, friction) or fit with that in mind")

@@ -178,6 +178,8 @@ def sk_fit(w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: Sequence[int]
 
 
 def _ga_start(w: np.ndarray, H: np.ndarray, sd: np.ndarray, Ta_fixed: float | None) -> np.ndarray:
+    """``(Ka, wn, xi, Ta)`` to start the weighted fit from: the linear (Sanathanan-Koerner) fit's,
+    or the peak of ``|H|`` [rad/s] with moderate damping when that has no stable resonant pair."""
     try:
         if Ta_fixed is None:
             b, a = sk_fit(w, H, sd, [2], [1, 2, 3])
@@ -192,6 +194,9 @@ def _ga_start(w: np.ndarray, H: np.ndarray, sd: np.ndarray, Ta_fixed: float | No
         if np.all(np.isfinite(p)) and p[1] > 0 and p[2] > 0 and p[3] >= 0 and p[0] != 0:
             return p
     except (ValueError, np.linalg.LinAlgError):
+        # a linear fit of a distorted or noisy record can have a cubic with no stable resonant
+        # pair (e.g. real poles of opposite signs, wn^2 < 0): factor_ga refuses it, so the start
+        # is not a NaN but the peak below
         pass
     # fallback: resonance at the peak of |H / w^2| ... of |H|, moderate damping
     k = int(np.argmax(np.abs(H)))

@@ -10,8 +10,9 @@ against the hardware.
 
 Nonlinear distortion: a periodic experiment over two or more periods whose design leaves bins of
 its band empty (odd, odd-odd or sparse multisines) gets the levels at those bins against the noise
-(:mod:`dualdob.sysid.distortion`) in ``diagnostics["frf"][name]["distortion"]``, over the fit's
-band, and a warning when the distortion dominates the noise.
+(:mod:`dualdob.sysid.distortion`) over the fit's band, as ``Identification.distortion`` (and in
+model.json's ``diagnostics["frf"][name]["distortion"]``), and a warning when the distortion
+dominates the noise.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
 from dualdob.velocity import velocity_response
 
-from .distortion import distortion_warning, summarise_distortion
+from .distortion import DistortionSummary, distortion_warning, summarise_distortion
 from .errors import IdentificationError
 from .fit import clean_json
 from .frf import FRFEstimate, estimate_frf
@@ -98,6 +99,9 @@ class Identification:
     truth_check : dict
         When the sweep carries ``/truth``: per ``Ga`` parameter the relative error and whether
         the 95 % interval covers the truth.
+    distortion : dict of str to DistortionSummary
+        Per periodic experiment with empty bins: the nonlinear-distortion levels against the
+        noise over the fit's band (:mod:`dualdob.sysid.distortion`).
     """
 
     model: ModelFile
@@ -105,6 +109,7 @@ class Identification:
     warnings: list[str] = field(default_factory=list)
     cross_check: CrossCheck | None = None
     truth_check: Mapping[str, Any] = field(default_factory=dict)
+    distortion: Mapping[str, DistortionSummary] = field(default_factory=dict)
 
 
 def cross_check(Ga: Any, Ca: Any, Cv: Any, velocity: FRFEstimate, *, tol: float = 0.10,
@@ -301,14 +306,12 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
     elif derived is not None and (gp_form == "derived" or (gp_form == "auto" and derive_gp)):
         gp = fit_gp_form(None, form="derived", derived=derived)
         warns.append("Gp~ derived from the fitted Ga~ and the platform's Ca, Cv (no velocity data to check it)")
-    for name, E in frfs.items():
-        if getattr(E, "distortion", None) is not None:
-            fit = ga if name == "acceleration" else gp
-            band = None if fit is None else tuple(fit.quality["fit_band_hz"])
-            diag["frf"][name]["distortion"] = summarise_distortion(E.distortion, band)
-            w = distortion_warning(name, diag["frf"][name]["distortion"])
-            if w:
-                warns.append(w)
+    dist = _distortion(frfs, ga, gp)
+    for name, ds in dist.items():
+        diag["frf"][name]["distortion"] = ds.to_json()
+        w = distortion_warning(name, ds)
+        if w:
+            warns.append(w)
     forced: list[str] = list(quantity_forced)
     for nm, m, exp in (("Ga", ga, "acceleration"), ("Gp", gp, "velocity")):
         if m is None:
@@ -324,9 +327,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
             if fs and not m.quality.get("sampling_hz") and (not hint or top >= ZOH_BAND_FRACTION * fs):
                 hint += ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
                          "--sampling zoh")
-            dist = diag["frf"].get(exp, {}).get("distortion")
-            if dist and dist["dominates"]:
-                hint += f"; or nonlinear distortion: {distortion_warning(exp, dist)}"
+            if exp in dist and dist[exp].dominates:
+                hint += f"; or nonlinear distortion: {distortion_warning(exp, dist[exp])}"
             cause = f"{hint}; else {LIKELY_CAUSE}" if hint else f"; {LIKELY_CAUSE}"
             raise IdentificationError(f"{'; '.join(why)}{cause}; --force writes the model anyway")
         forced += why
@@ -354,7 +356,19 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
             diag["truth_check"] = truth
     diag["warnings"] = list(warns)
     model = ModelFile(Ga=ga, Gp=gp, source=sweep.source, diagnostics=clean_json(diag))
-    return Identification(model=model, frf=frfs, warnings=warns, cross_check=cc, truth_check=truth)
+    return Identification(model=model, frf=frfs, warnings=warns, cross_check=cc, truth_check=truth, distortion=dist)
+
+
+def _distortion(frfs: Mapping[str, Any], ga: Any, gp: Any) -> dict[str, DistortionSummary]:
+    """The distortion summary of each periodic experiment with empty bins, over its fit's band
+    (the whole record's band when that experiment was not fitted)."""
+    out = {}
+    for name, E in frfs.items():
+        if getattr(E, "distortion", None) is not None:
+            fit = ga if name == "acceleration" else gp
+            band = None if fit is None or "fit_band_hz" not in fit.quality else tuple(fit.quality["fit_band_hz"])
+            out[name] = summarise_distortion(E.distortion, band)
+    return out
 
 
 def _frfdata(E: Any) -> Any:
