@@ -16,7 +16,15 @@ from dualdob.excite import crest
 from dualdob.excite.design import design_multisine, shaped_amplitudes, stepped_sine
 from dualdob.excite.lines import line_grid
 from dualdob.excite.noise import line_variance
-from dualdob.excite.writers import c_header, csv_decimals, int16_codes, skeleton, write_csv, write_mat
+from dualdob.excite.writers import (
+    c_header,
+    csv_decimals,
+    fixed_decimal_text,
+    int16_codes,
+    skeleton,
+    write_csv,
+    write_mat,
+)
 from dualdob.sweepfile import read_sweep, write_sweep
 
 GCC = shutil.which("gcc")
@@ -148,6 +156,31 @@ def test_files_read_back(tmp_path) -> None:  # noqa: ANN001
     ex = read_sweep(tmp_path / "e.h5").experiments["acceleration"]
     assert ex.output is None and ex.period_samples == g.period_samples and np.array_equal(ex.excited_bins, g.bins)
     assert np.array_equal(ex.input, e.signal)
+
+
+@pytest.mark.parametrize("decimals", [0, 1, 2, 5, 9, 11])
+def test_fixed_decimal_text_is_pythons_correctly_rounded_format(decimals: int) -> None:
+    # oracle: Python's "%.<d>f" (correctly rounded, half to even on exact ties); exact equality
+    rng = np.random.default_rng(decimals)
+    q = 10.0 ** -decimals
+    v = np.concatenate([rng.normal(size=4000) * 30 * q * 10 ** min(decimals, 9),
+                        (rng.integers(-4000, 4000, 2000) + 0.5) * q,          # exact or near ties
+                        rng.uniform(-1, 1, 500) * q * 1e3 + 0.5 * q,
+                        [0.0, -0.0, -1e-300, 1e-300, 0.5, 1.5, 2.5, -2.5, 9999.0, 10000.0, 99999.5 * q],
+                        np.arange(3000) / 3000.0])
+    v = v[np.abs(v) * 10.0 ** decimals < 1e10]             # the CSV's range: |x| 10^d < 10^10
+    codes, mask = fixed_decimal_text(v, decimals)
+    got = [bytes(c[m]).decode() for c, m in zip(codes, mask)]
+    assert got == [f"%.{decimals}f" % x for x in v]
+
+
+def test_csv_rows_are_the_percent_template(tmp_path) -> None:  # noqa: ANN001
+    g = line_grid((5.0, 400.0), 2000.0, period_s=0.5)
+    e = design_multisine(g, 0.7, periods=3)
+    write_csv(tmp_path / "e.csv", e, "rad/s")
+    d = csv_decimals(e.peak)
+    rows = "".join(f"%.9f,%.{d}f\n" % (i / e.fs_hz, x) for i, x in enumerate(e.signal.tolist()))
+    assert (tmp_path / "e.csv").read_text() == "t_s,x_rad_s\n" + rows
 
 
 @pytest.mark.skipif(GCC is None, reason="gcc not installed")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, write_sweep
 
 from .design import MULTISINE_KINDS, Excitation
 
-__all__ = ["CSV_PEAK_DIGITS", "CSV_TIME_DECIMALS", "csv_decimals", "write_csv",
+__all__ = ["CSV_PEAK_DIGITS", "CSV_TIME_DECIMALS", "csv_decimals", "fixed_decimal_text", "write_csv",
            "write_mat", "c_header", "write_header", "skeleton", "write_skeleton", "int16_codes"]
 
 
@@ -30,6 +31,11 @@ CSV_PEAK_DIGITS = 9
 #: exactly for any rate up to far above a rig's (an error of 5e-10 s is 5e-4 of a sample at 1 MHz).
 CSV_TIME_DECIMALS = 9
 _CSV_BLOCK = 1 << 16
+#: ASCII codes of "0000" ... "9999" (read-only), and the powers of ten up to 10^16.
+_FOUR_DIGITS = np.array([list(f"{i:04d}".encode("ascii")) for i in range(10_000)], np.uint8)
+_FOUR_DIGITS.setflags(write=False)
+_POW10 = 10 ** np.arange(17, dtype=np.int64)
+_POW10.setflags(write=False)
 
 
 def csv_decimals(peak: float) -> int:
@@ -44,23 +50,98 @@ def csv_decimals(peak: float) -> int:
     return max(0, CSV_PEAK_DIGITS - math.floor(math.log10(peak)))
 
 
+def fixed_decimal_text(v: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
+    """``"%.<decimals>f" % v`` of every value, as ASCII codes in a matrix and the mask of its
+    characters (right-aligned; ``codes[mask]`` read row by row is the text).
+
+    The rounding is Python's: the correctly rounded decimal of each double, half to even on an
+    exact tie. ``rint(v 10^d)`` gives it except within the product's rounding error of a half
+    (the product errs by at most half an ulp, 1e-6 of the last digit for ``|v 10^d| < 2^33``);
+    those few values are rounded exactly through :class:`fractions.Fraction`.
+
+    Parameters
+    ----------
+    v : ndarray of float, shape (n,)
+        Finite values with ``|v| 10^decimals < 2^52``.
+    decimals : int
+        Digits after the point (0: no point, as ``"%.0f"``).
+
+    Returns
+    -------
+    codes : ndarray of uint8, shape (n, width)
+    mask : ndarray of bool, shape (n, width)
+
+    Examples
+    --------
+    >>> c, m = fixed_decimal_text(np.array([-0.25, 12.5, 2.675]), 2)
+    >>> [bytes(r[k]).decode() for r, k in zip(c, m)]
+    ['-0.25', '12.50', '2.67']
+    """
+    v = np.asarray(v, float)
+    y = v * 10.0 ** decimals
+    if v.size and not (np.all(np.isfinite(y)) and np.max(np.abs(y)) < 2.0 ** 52):
+        raise ValueError(f"fixed_decimal_text: values must be finite with |v| 10^{decimals} < 2^52")
+    r = np.rint(y)
+    near = np.abs(np.abs(y - np.floor(y)) - 0.5) < 1e-4 * np.maximum(1.0, np.abs(y) * 2.0 ** -33)
+    for i in np.flatnonzero(near):
+        # round() of a Fraction is exact and rounds half to even, as "%.*f" does
+        r[i] = round(Fraction(float(v[i])) * 10 ** decimals)
+    a = np.abs(r).astype(np.int64)
+    # integer digits: 1 + the number of powers 10, 100, ... not above the integer part
+    nd = np.searchsorted(_POW10[1:], a // 10 ** decimals, side="right") + 1
+    wi = int(nd.max()) if v.size else 1
+    digits = _digits(a, wi + decimals)
+    neg = np.signbit(v)
+    width = 1 + wi + (1 + decimals if decimals else 0)
+    codes = np.empty((v.size, width), np.uint8)
+    mask = np.ones((v.size, width), bool)
+    codes[:, 0], mask[:, 0] = ord("-"), neg
+    codes[:, 1:1 + wi] = digits[:, :wi]
+    mask[:, 1:1 + wi] = np.arange(wi - 1, -1, -1) < nd[:, None]
+    if decimals:
+        codes[:, 1 + wi] = ord(".")
+        codes[:, 2 + wi:] = digits[:, wi:]
+    return codes, mask
+
+
+def _digits(a: np.ndarray, n: int) -> np.ndarray:
+    """The last ``n`` decimal digits of the integers ``a`` >= 0 as ASCII codes, shape ``(len(a), n)``
+    (four at a time from a table: about 8x faster than one division per digit)."""
+    groups = -(-n // 4)
+    out = np.empty((a.size, 4 * groups), np.uint8)
+    q = a
+    for g in range(groups - 1, -1, -1):
+        q, rem = np.divmod(q, 10_000)
+        out[:, 4 * g:4 * g + 4] = _FOUR_DIGITS[rem]
+    return out[:, 4 * groups - n:]
+
+
 def write_csv(path: str | Path, e: Excitation, unit: str) -> None:
     """Columns ``t_s`` [s] and ``x_<unit>`` of the whole signal (all periods), one row per sample.
 
     ``t`` with :data:`CSV_TIME_DECIMALS` decimals, ``x`` with :func:`csv_decimals` of the peak
     (each value is the correctly rounded decimal of the sample: a reader gets it back to within
-    half the last decimal). The rows are formatted by blocks with one ``%`` template, about 5x
-    faster than ``repr`` per value and 20x faster than ``numpy.savetxt``.
+    half the last decimal). The rows are built as byte matrices by :func:`fixed_decimal_text`
+    (vectorised; a ``%`` template per row costs about 0.2 s per 2^18 rows).
     """
-    x = e.signal
     name = re.sub(r"[^A-Za-z0-9]+", "_", unit).strip("_") or "1"
-    row = f"%.{CSV_TIME_DECIMALS}f,%.{csv_decimals(e.peak)}f\n"
-    with atomic_path(path, suffix=".csv") as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
-        fh.write(f"t_s,x_{name}\n")
-        for i in range(0, x.size, _CSV_BLOCK):
-            xb = x[i:i + _CSV_BLOCK]
-            tb = np.arange(i, i + xb.size) / e.fs_hz
-            fh.write((row * xb.size) % tuple(np.column_stack([tb, xb]).ravel().tolist()))
+    n = e.x.size
+    # the signal is x repeated: the text of its samples is x's, built once
+    xc, xm = fixed_decimal_text(e.x, csv_decimals(e.peak))
+    with atomic_path(path, suffix=".csv") as tmp, open(tmp, "wb") as fh:
+        fh.write(f"t_s,x_{name}\n".encode("ascii"))
+        for start in range(0, n * e.periods, _CSV_BLOCK):
+            i = np.arange(start, min(start + _CSV_BLOCK, n * e.periods))
+            tc, tm = fixed_decimal_text(i / e.fs_hz, CSV_TIME_DECIMALS)
+            k = i % n
+            wt, wx = tc.shape[1], xc.shape[1]
+            row = np.empty((i.size, wt + wx + 2), np.uint8)
+            keep = np.ones(row.shape, bool)
+            row[:, :wt], keep[:, :wt] = tc, tm
+            row[:, wt] = ord(",")
+            row[:, wt + 1:-1], keep[:, wt + 1:-1] = xc[k], xm[k]
+            row[:, -1] = ord("\n")
+            fh.write(row[keep].tobytes())
 
 
 def write_mat(path: str | Path, e: Excitation, unit: str) -> None:
