@@ -15,9 +15,10 @@ Run: ``.venv/bin/python bench/bench_excite.py [--seeds 400]``
    writer alone. Target <= 1 s.
 3. Monte Carlo, same measuring time and peak amplitude (1 V), white accelerometer noise of the
    reference platform (2e-3 rad/s^2/sqrt(Hz)): the default stepped sine of ``simulate sweep``
-   (30 steps 1-1000 Hz, 0.5 s settling) against two multisines, each crest-optimised and played for
-   as many periods as fit, the first dropped as the transient: flat (1-1000 Hz, log:200, 2 s period)
-   and D-optimal for the prior model (``--shape-rule d-optimal``: the power on the few 1 Hz-grid
+   (30 steps 1-1000 Hz, 0.5 s settling) against three multisines, each crest-optimised and played for
+   as many periods as fit, the first dropped as the transient: flat with ``excite``'s default lines
+   and period for 1-1000 Hz (``DEFAULT_LINES`` on a 1 s period), flat with 200 log lines (1-1000 Hz,
+   log:200, 2 s period) and D-optimal for the prior model (``--shape-rule d-optimal``: the power on the few 1 Hz-grid
    lines that maximise the Fisher information, :func:`dualdob.app.plan.d_optimal_weights`, and 10 %
    on 8 log-spaced check lines). Each seed: the
    ZOH-sampled response of Eq. 34 (:func:`dualdob.sysid.synthetic.zoh_filter`) plus noise,
@@ -32,7 +33,8 @@ Run: ``.venv/bin/python bench/bench_excite.py [--seeds 400]``
    (2e-3 rad/s/sqrt(Hz)), ``estimate_frf`` + ``fit_gp_form(lag2)`` per seed, against the plan.
 
 Run ``--sections 1,2`` for the quick parts; the record (``bench/results/bench_excite.txt``) is
-the output of a full run.
+the output of a full run, or of one with some sections re-run and spliced in (``--splice
+bench/results/bench_excite.txt``, which says so at its end).
 """
 
 from __future__ import annotations
@@ -43,12 +45,15 @@ import io
 import math
 import os
 import platform as _pf
+import re
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
 from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -56,7 +61,7 @@ from dualdob.app.plan import d_optimal_weights, plan_experiment
 from dualdob.errors import DualdobWarning
 from dualdob.excite import crest, writers
 from dualdob.excite.design import design_multisine, stepped_sine
-from dualdob.excite.lines import line_grid
+from dualdob.excite.lines import DEFAULT_LINES, line_grid
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, ModelFile, Param
 from dualdob.sweepfile import Experiment
@@ -100,7 +105,7 @@ def bench_speed() -> None:
     from dualdob.cli.main import main
 
     period = 2 ** 16 / FS
-    args = ["excite", "--band", "1-1000Hz", "--period", f"{period!r}s"]
+    args = ["excite", "--band", "1-1000Hz", "--period", f"{period!r}s", "--lines", "log:200"]
     print(f"\n2. dualdob excite, 2^16 = 65536 samples per period ({period:g} s at 5 kHz), 1-1000 Hz log:200, "
           f"4 periods (load average {_load()} on {os.cpu_count()} cores: wall times scale with it)")
     with tempfile.TemporaryDirectory() as d:
@@ -112,6 +117,7 @@ def bench_speed() -> None:
             times.append(time.perf_counter() - t0)
         print(f"   end to end (a fresh process, imports included), all four files: best {min(times):.3f} s, median "
               f"{np.median(times):.3f} s (target <= 1 s; load average now {_load()})")
+        _floors()
         for fmts in ("h5", "csv,mat,h,h5"):
             times = []
             for _ in range(3):
@@ -135,6 +141,25 @@ def bench_speed() -> None:
             print(f"   write {name:3s}: {time.perf_counter() - t0:.3f} s ({os.path.getsize(os.path.join(d, f'w.{name}')) / 1e6:.1f} MB)")
 
 
+def _floors() -> None:
+    """What a fresh process pays before ``excite`` computes: the interpreter with numpy and the
+    command line (``dualdob --version``), and the libraries the command needs (scipy.optimize for
+    the L-BFGS stages, with the scipy.fft it loads; h5py for the skeleton; scipy.io for the MAT-file)."""
+    probes = (("dualdob --version", [sys.executable, "-m", "dualdob", "--version"]),
+              ("python -c 'import numpy'", [sys.executable, "-c", "import numpy"]),
+              ("+ scipy.optimize", [sys.executable, "-c", "import numpy, scipy.optimize"]),
+              ("+ scipy.optimize, h5py, scipy.io", [sys.executable, "-c", "import numpy, scipy.optimize, h5py, scipy.io"]))
+    parts = []
+    for label, cmd in probes:
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            best = min(best, time.perf_counter() - t0)
+        parts.append(f"{label} {best:.3f} s")
+    print("   fresh-process floors (best of 3): " + "; ".join(parts))
+
+
 def _prior() -> ModelFile:
     p = ga_from_rational(EQ34)
     params = {n: Param(float(v), GA_UNITS[n], (0.9 * v, 1.1 * v)) for n, v in zip(GA_PARAMS, p)}
@@ -156,6 +181,8 @@ def bench_mc(seeds: int) -> None:
     g = line_grid((1.0, 1000.0), FS, period_s=2.0, lines="log:200")
     P = int(T // g.period_s) - 1                   # one more period is the transient
     ms = design_multisine(g, 1.0, periods=P)
+    gdef = line_grid((1.0, 1000.0), FS, period_s=1.0, lines=DEFAULT_LINES)     # excite's defaults for 1-1000 Hz
+    msdef = design_multisine(gdef, 1.0, periods=int(T // 1.0) - 1)
     g1 = line_grid((1.0, 1000.0), FS, period_s=1.0, lines="log:200")
     w = d_optimal_weights(_prior(), g1.freq_hz, check_lines=8)     # as excite --shape-rule d-optimal
     gd = replace(g1, bins=g1.bins[w > 0])
@@ -163,12 +190,21 @@ def bench_mc(seeds: int) -> None:
     truth = ga_from_rational(EQ34)
     print(f"\n3. Monte Carlo, {seeds} seeds: same time ({T:.1f} s) and peak (1 V); noise {density:g} rad/s^2/sqrt(Hz) "
           f"(sd {sd:.3g} per sample)")
-    print(f"   stepped sine: 30 steps 1-1000 Hz, {T:.1f} s; multisine (flat): {g.bins.size} lines 1-1000 Hz (log:200 on a "
-          f"0.5 Hz grid), crest {ms.crest:.3f}, {P} + 1 periods of 2 s; multisine (d-optimal, excite --shape "
+    def low(e: Any) -> str:
+        f = e.steps.freq_hz if e.grid is None else e.grid.freq_hz
+        return f"{int(np.sum(f <= 10.0))} of {f.size} below 10 Hz"
+
+    win = (ss.steps.stop - ss.steps.start) / FS
+    print(f"   stepped sine: 30 steps 1-1000 Hz, {T:.1f} s ({low(ss)}, {100 * win[ss.steps.freq_hz <= 10].sum() / win.sum():.0f} % "
+          f"of the measuring windows there); multisine (flat, default: excite --lines {DEFAULT_LINES}, 1 s period): "
+          f"{gdef.bins.size} lines 1-1000 Hz ({low(msdef)}), crest {msdef.crest:.3f}, {msdef.periods} + 1 periods of 1 s; "
+          f"multisine (flat, log:200): {g.bins.size} lines 1-1000 Hz (log:200 on a "
+          f"0.5 Hz grid, {low(ms)}), crest {ms.crest:.3f}, {P} + 1 periods of 2 s; multisine (d-optimal, excite --shape "
           f"model.json --shape-rule d-optimal --df 1Hz): {gd.bins.size} lines at "
           f"{', '.join(f'{x:g}' for x in gd.freq_hz)} Hz, crest {dopt.crest:.3f}, {dopt.periods} + 1 periods of 1 s")
     rows = {}
-    for name, e in (("stepped sine", ss), ("multisine (flat)", ms), ("multisine (d-optimal)", dopt)):
+    for name, e in (("stepped sine", ss), ("multisine (flat, default)", msdef), ("multisine (flat, log:200)", ms),
+                    ("multisine (d-optimal)", dopt)):
         P = e.periods
         g = e.grid
         plan = plan_experiment(e, _prior(), psd, "white")
@@ -199,7 +235,7 @@ def bench_mc(seeds: int) -> None:
             print(f"      {k:3s} {mc[i]:11.4g} ({100 * mc[i] / truth[i]:.3g} %) {pred[i]:11.4g} {mc[i] / pred[i]:8.3f} "
                   f"{crb[i]:11.4g} {mc[i] / crb[i]:8.3f} {(est[:, i].mean() - truth[i]) / mc[i]:8.2f}")
     a = rows["stepped sine"][0]
-    for name in ("multisine (flat)", "multisine (d-optimal)"):
+    for name in ("multisine (flat, default)", "multisine (flat, log:200)", "multisine (d-optimal)"):
         b = rows[name][0]
         print(f"   {name} sd / stepped-sine sd (MC): " + ", ".join(f"{k} {b[i] / a[i]:.3f}" for i, k in enumerate(GA_PARAMS)))
     worst = max(abs(mc / pr - 1).max() for mc, pr in rows.values())
@@ -248,20 +284,41 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=400)
     ap.add_argument("--sections", default="1,2,3,4", help="comma list of the sections to run")
+    ap.add_argument("--splice", type=Path, default=None,
+                    help="replace the sections run in this record (bench/results/bench_excite.txt), keep the others")
     a = ap.parse_args()
     sections = {int(x) for x in a.sections.split(",")}
     t0 = time.perf_counter()
     print(f"machine: {_pf.system()} {_pf.machine()}, {os.cpu_count()} cores, Python {_pf.python_version()}; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; load average {_load()}")
-    if 1 in sections:
-        bench_crest()
-    if 2 in sections:
-        bench_speed()
-    if 3 in sections:
-        bench_mc(a.seeds)
-    if 4 in sections:
-        bench_velocity(a.seeds)
+    runs = {1: bench_crest, 2: bench_speed, 3: lambda: bench_mc(a.seeds), 4: lambda: bench_velocity(a.seeds)}
+    out = {}
+    for n in sorted(sections):
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            runs[n]()
+        out[n] = buf.getvalue().strip("\n")
+        print(("" if n == 1 else "\n") + out[n])
     print(f"\n{time.perf_counter() - t0:.0f} s wall; load average at the end {_load()}")
+    if a.splice is not None:
+        _splice(a.splice, out)
+
+
+def _splice(path: Path, new: dict[int, str]) -> None:
+    """Rewrite the record at ``path`` with the sections in ``new`` (each from its ``N. `` line to
+    the next section or the closing wall-time line), keep the others, and say so at the end."""
+    lines = path.read_text().rstrip("\n").split("\n")
+    starts = [i for i, ln in enumerate(lines) if re.match(r"\d\. |\d+ s wall", ln)]
+    out = lines[:starts[0]]
+    for i, j in zip(starts, starts[1:] + [len(lines)]):
+        m = re.match(r"(\d)\. ", lines[i])
+        block = lines[i:j]
+        if m and int(m[1]) in new:
+            block = new[int(m[1])].split("\n") + ([""] if block[-1] == "" else [])
+        out += block
+    out.append(f"section(s) {', '.join(map(str, sorted(new)))} re-run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} "
+               f"(--sections ... --splice), load average {_load()}; the others from the run above")
+    path.write_text("\n".join(out) + "\n")
 
 
 if __name__ == "__main__":

@@ -131,3 +131,32 @@ def test_rational_gp_plan_bound_is_the_fits_own_covariance_on_exact_lines() -> N
     # the same bound by two paths (sysid's fit at its estimate, the plan at the prior's values = the estimate):
     # they differ only by the estimate's rounding in the model file and the SVD's rounding, < 1e-6 relative
     assert np.allclose(bound, sd_fit, rtol=1e-6)
+
+
+def _ga_prior() -> ModelFile:
+    """Eq. 34 of the paper, fitted through the hold at FS (as bench/bench_excite.py section 3)."""
+    from dualdob.lti import Rational
+    from dualdob.sysid.forms import GA_PARAMS, GA_UNITS, ga_from_rational
+
+    eq34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
+    p = ga_from_rational(eq34)
+    params = {n: Param(float(v), GA_UNITS[n], (0.9 * v, 1.1 * v)) for n, v in zip(GA_PARAMS, p)}
+    return ModelFile(Ga=FittedModel("Ka s^2 / ((s^2/wn^2 + 2 xi s/wn + 1)(Ta s + 1))", params, eq34,
+                                    quality={"fit_band_hz": [1.0, 1000.0], "sampling_hz": FS}), Gp=None)
+
+
+def test_default_multisine_is_no_worse_than_the_default_stepped_sine() -> None:
+    # same measuring time and peak (1 V), white noise: excite's default lines and period for
+    # 1-1000 Hz (one period dropped as the transient) against simulate's 30-step stepped sine.
+    # The plan is the oracle here; bench_excite section 3 checks it against a Monte Carlo of the
+    # fit (within 6.4 % over 400 seeds), so each ratio must hold with a 10 % margin.
+    from dualdob.excite.lines import DEFAULT_LINES
+
+    psd = lambda f: np.full(np.shape(f), 4e-6)  # noqa: E731
+    ss = stepped_sine(1.0, 1000.0, 30, 1.0, FS, settle_s=0.5)
+    g = line_grid((1.0, 1000.0), FS, period_s=1.0, lines=DEFAULT_LINES)
+    ms = design_multisine(g, 1.0, periods=int(ss.duration_s // g.period_s) - 1)
+    a, b = (plan_experiment(e, _ga_prior(), psd, "white") for e in (ss, ms))
+    ratio = {k: b.params[k].sd / a.params[k].sd for k in a.params}
+    assert set(ratio) == {"Ka", "wn", "xi", "Ta"}
+    assert all(r * 1.10 <= 1.0 for r in ratio.values()), ratio

@@ -126,7 +126,8 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
 @click.option("--period", "period_text", default=None, help="Multisine period, e.g. 10s (or --df).")
 @click.option("--df", "df_text", default=None, help="Multisine line spacing, e.g. 0.1Hz (or --period).")
 @click.option("--lines", "lines", default=None, help="lin (every bin of the band) or log:N (N log-spaced lines); "
-                                                     "default log:200 (multisine), lin (odd, odd-odd).")
+                                                     "default log:40 (multisine: near the default stepped sine's 10 steps "
+                                                     "per decade), lin (odd, odd-odd).")
 @click.option("--amplitude", type=float, default=1.0, show_default=True,
               help="Peak of the signal in the input's unit (V or rad/s): the rig's limit.")
 @click.option("--periods", type=int, default=4, show_default=True, help="Multisine: periods to play.")
@@ -173,7 +174,7 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
     # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
     from dualdob import __version__
     from dualdob.excite import design as dz
-    from dualdob.excite.lines import line_grid
+    from dualdob.excite.lines import DEFAULT_LINES, line_grid
     from dualdob.platform import load_platform
     from dualdob.sweepfile import EXPERIMENTS
 
@@ -213,7 +214,7 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
         df_hz = None if df_text is None else parse_quantity(df_text, "frequency", "--df")
         if period_s is None and df_hz is None:
             period_s = math.ceil(fs / lo) / fs          # the shortest whole-sample period holding the lowest line
-        rule = lines or ("log:200" if kind == "multisine" else "lin")
+        rule = lines or (DEFAULT_LINES if kind == "multisine" else "lin")
         grid = line_grid((lo, hi), fs, period_s=period_s, df_hz=df_hz, lines=rule, family=family)
         rel = None if shape_path is None else _shape(shape_path, platform, experiment, grid.freq_hz, fs)
         if shape_path is not None and shape_rule == "d-optimal":

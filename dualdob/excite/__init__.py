@@ -9,8 +9,8 @@ header, sweep-file skeleton).
 
 from .crest import crest_factor, minimise_crest, random_phases, schroeder_phases, synthesize
 from .design import KINDS, MULTISINE_KINDS, Excitation, StepTable, chirp, design_multisine, shaped_amplitudes, stepped_sine
-from .lines import FAMILIES, LineGrid, line_grid, period_samples
+from .lines import DEFAULT_LINES, FAMILIES, LineGrid, line_grid, period_samples
 
 __all__ = ["crest_factor", "minimise_crest", "random_phases", "schroeder_phases", "synthesize", "KINDS",
            "MULTISINE_KINDS", "Excitation", "StepTable", "chirp", "design_multisine", "shaped_amplitudes",
-           "stepped_sine", "FAMILIES", "LineGrid", "line_grid", "period_samples"]
+           "stepped_sine", "DEFAULT_LINES", "FAMILIES", "LineGrid", "line_grid", "period_samples"]

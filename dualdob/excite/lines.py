@@ -22,9 +22,16 @@ import numpy as np
 
 from dualdob.errors import SpecificationError
 
-__all__ = ["FAMILIES", "LineGrid", "line_grid", "period_samples"]
+__all__ = ["FAMILIES", "DEFAULT_LINES", "LineGrid", "line_grid", "period_samples"]
 
 FAMILIES = ("full", "odd", "odd-odd")
+#: The line rule of a multisine when none is given: about 13 lines per decade over 1-1000 Hz,
+#: near the default stepped sine's 10 steps per decade. Many more lines cost precision for the same
+#: peak and time: the peak's power is shared by every line, and on a grid coarser than the log
+#: spacing the low decades (where the resonance sits) keep only their few bins while the upper
+#: decades take the rest (log:200 on a 1 Hz grid: 10 of 131 lines below 10 Hz; docs/experiment.md,
+#: bench/bench_excite.py section 3).
+DEFAULT_LINES = "log:40"
 
 
 @dataclass(frozen=True)
