@@ -149,7 +149,7 @@ def test_default_multisine_is_no_worse_than_the_default_stepped_sine() -> None:
     # same measuring time and peak (1 V), white noise: excite's default lines and period for
     # 1-1000 Hz (one period dropped as the transient) against simulate's 30-step stepped sine.
     # The plan is the oracle here; bench_excite section 3 checks it against a Monte Carlo of the
-    # fit (within 6.4 % over 400 seeds), so each ratio must hold with a 10 % margin.
+    # fit (within 7.5 % over 400 seeds), so each ratio must hold with a 10 % margin.
     from dualdob.excite.lines import DEFAULT_LINES
 
     psd = lambda f: np.full(np.shape(f), 4e-6)  # noqa: E731

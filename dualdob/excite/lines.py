@@ -29,7 +29,7 @@ FAMILIES = ("full", "odd", "odd-odd")
 #: near the default stepped sine's 10 steps per decade. Many more lines cost precision for the same
 #: peak and time: the peak's power is shared by every line, and on a grid coarser than the log
 #: spacing the low decades (where the resonance sits) keep only their few bins while the upper
-#: decades take the rest (log:200 on a 1 Hz grid: 10 of 131 lines below 10 Hz; docs/experiment.md,
+#: decades take the rest (log:200 on a 0.5 Hz grid: 19 of 150 lines below 10 Hz; docs/experiment.md,
 #: bench/bench_excite.py section 3).
 DEFAULT_LINES = "log:40"
 
