@@ -122,24 +122,26 @@ def write_csv(path: str | Path, e: Excitation, unit: str) -> None:
     ``t`` with :data:`CSV_TIME_DECIMALS` decimals, ``x`` with :func:`csv_decimals` of the peak
     (each value is the correctly rounded decimal of the sample: a reader gets it back to within
     half the last decimal). The rows are built as byte matrices by :func:`fixed_decimal_text`
-    (vectorised; a ``%`` template per row costs about 0.2 s per 2^18 rows).
+    (vectorised, instead of formatting each row in Python).
     """
     name = re.sub(r"[^A-Za-z0-9]+", "_", unit).strip("_") or "1"
-    n = e.x.size
-    # the signal is x repeated: the text of its samples is x's, built once
-    xc, xm = fixed_decimal_text(e.x, csv_decimals(e.peak))
+    n, d = e.x.size, csv_decimals(e.peak)
+    # a periodic signal is x repeated: the text of its samples is x's, built once (one block at a
+    # time for a signal played once, which may be long)
+    xtext = fixed_decimal_text(e.x, d) if e.periods > 1 else None
     with atomic_path(path, suffix=".csv") as tmp, open(tmp, "wb") as fh:
         fh.write(f"t_s,x_{name}\n".encode("ascii"))
         for start in range(0, n * e.periods, _CSV_BLOCK):
             i = np.arange(start, min(start + _CSV_BLOCK, n * e.periods))
             tc, tm = fixed_decimal_text(i / e.fs_hz, CSV_TIME_DECIMALS)
             k = i % n
+            xc, xm = fixed_decimal_text(e.x[k], d) if xtext is None else (xtext[0][k], xtext[1][k])
             wt, wx = tc.shape[1], xc.shape[1]
             row = np.empty((i.size, wt + wx + 2), np.uint8)
             keep = np.ones(row.shape, bool)
             row[:, :wt], keep[:, :wt] = tc, tm
             row[:, wt] = ord(",")
-            row[:, wt + 1:-1], keep[:, wt + 1:-1] = xc[k], xm[k]
+            row[:, wt + 1:-1], keep[:, wt + 1:-1] = xc, xm
             row[:, -1] = ord("\n")
             fh.write(row[keep].tobytes())
 
