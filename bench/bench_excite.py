@@ -118,6 +118,16 @@ def bench_speed() -> None:
         print(f"   end to end (a fresh process, imports included), all four files: best {min(times):.3f} s, median "
               f"{np.median(times):.3f} s (target <= 1 s; load average now {_load()})")
         _floors()
+        for label, kind in (("stepped sine (30 steps; loads neither scipy.optimize nor scipy.fft)", ["stepped-sine"]),
+                            ("odd-odd, 2-400 Hz on a 1 Hz grid (random phases; no scipy.optimize)",
+                             ["odd-odd", "--band", "2-400Hz", "--df", "1Hz"])):
+            best = math.inf
+            for _ in range(3):
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "dualdob", "excite", *kind, "--formats", "h5", "-o",
+                                os.path.join(d, "k")], check=True, capture_output=True)
+                best = min(best, time.perf_counter() - t0)
+            print(f"   end to end, {label}, --formats h5: best {best:.3f} s")
         for fmts in ("h5", "csv,mat,h,h5"):
             times = []
             for _ in range(3):
@@ -316,6 +326,9 @@ def _splice(path: Path, new: dict[int, str]) -> None:
         if m and int(m[1]) in new:
             block = new[int(m[1])].split("\n") + ([""] if block[-1] == "" else [])
         out += block
+    # a note of an earlier re-run of only these sections no longer applies
+    out = [ln for ln in out if not ((m := re.match(r"section\(s\) ([\d, ]+) re-run", ln))
+                                    and {int(x) for x in m[1].split(", ")} <= set(new))]
     out.append(f"section(s) {', '.join(map(str, sorted(new)))} re-run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} "
                f"(--sections ... --splice), load average {_load()}; the others from the run above")
     path.write_text("\n".join(out) + "\n")
