@@ -1,7 +1,7 @@
 """Weighted maximum-likelihood fit of a :class:`~dualdob.sysid.structures.Structure`, with its
 intervals and Cramér–Rao bound (the noise model and the covariance of :mod:`dualdob.sysid.wls`).
 
-Procedure: the starts of :func:`~dualdob.sysid.structures.start_points` (a Sanathanan–Koerner
+Procedure: the starts of :func:`~dualdob.sysid.structures.start_points` (Sanathanan–Koerner
 fit of the same orders, factored; for ``modes`` also the peaks and dips of ``|H|``), each refined
 by :func:`~dualdob.sysid.wls.weighted_fit`; the smallest ``chi2`` is kept. Identifiability: a
 frequency of a ``modes`` fit whose relative standard deviation exceeds ``max_rel_sd`` raises
@@ -123,7 +123,7 @@ def fit_structure(frf: Any, st: Structure, *, band_hz: tuple[float, float] | Non
         return jacobian(st, q, w, sampling_hz)
 
     best: WLSResult | None = None
-    for q0 in start_points(st, w, H, sd):
+    for q0 in start_points(st, w, H, sd, sampling_hz):
         lo, hi = bounds(st, q0)
         try:
             with np.errstate(all="ignore"), warnings.catch_warnings():

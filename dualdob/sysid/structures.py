@@ -43,7 +43,7 @@ whole number of samples, and the usual approximation otherwise).
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -52,10 +52,11 @@ from dualdob.lti import Rational
 
 from .errors import IdentificationError
 from .fit import sk_fit
+from .quantity import hold_kernel
 
 __all__ = ["Structure", "parse_structure", "structure_names", "structure_form", "rational_from_params",
            "response", "jacobian", "derivative_rationals", "start_points", "bounds", "pair_from_quadratic",
-           "DELAY_NAME", "mode_frequencies"]
+           "DELAY_NAME", "mode_frequencies", "rational_starts"]
 
 DELAY_NAME = "delay"
 _RE_MODES = re.compile(r"^modes:(\d+)((?:\+(?:spring|lag|delay))*)$")
@@ -347,29 +348,16 @@ def mode_frequencies(st: Structure, p: np.ndarray) -> dict[str, float]:
     return {n: float(p[i] / (2 * np.pi)) for i, n in enumerate(names) if n[0] == "w"}
 
 
-def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) -> list[np.ndarray]:
+def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
+                 sampling_hz: float | None = None) -> list[np.ndarray]:
     """Starts for the weighted fit: a Sanathanan–Koerner fit of the same orders factored into the
-    structure's parameters, and (``modes``) one from the peaks and dips of ``|H|``."""
-    s_ref = w / st.w_ref if st.kind == "rational" else w
-    starts: list[np.ndarray] = []
+    structure's parameters, and (``modes``) one from the peaks and dips of ``|H|``.
+
+    ``rational`` gets :func:`rational_starts` (``sampling_hz`` [Hz]: the fit goes through a
+    zero-order hold at that rate)."""
     if st.kind == "rational":
-        Hn = H * 1j * w if st.integrator else H
-        sdn = sd * w if st.integrator else sd
-        try:
-            b, a = sk_fit(s_ref, Hn, sdn, list(range(st.n_zeros + 1)), list(range(1, st.n_poles + 1)))
-            if np.all(np.isfinite(b)) and np.all(np.isfinite(a)) and a[-1] != 0:
-                # D = 1 + sum a_j s'^j -> monic: divide by the leading coefficient
-                den = np.concatenate([[1.0], a]) / a[-1]          # ascending, den[-1] = 1
-                roots = np.roots(den[::-1])
-                roots = np.where(roots.real > 0, -roots.conj(), roots)   # a stable start
-                mon = np.real(np.poly(roots))[::-1]                      # ascending, monic
-                starts.append(np.concatenate([b / a[-1], mon[:-1]]))
-        except (ValueError, np.linalg.LinAlgError):
-            pass
-        if not starts:
-            starts.append(np.concatenate([np.zeros(st.n_zeros), [np.median(np.abs(Hn))],
-                                          np.real(np.poly(-np.ones(st.n_poles)))[::-1][:-1]]))
-        return [np.concatenate([q, [0.0]]) if st.delay else q for q in starts]
+        return rational_starts(st, w, H, sd, sampling_hz)
+    starts: list[np.ndarray] = []
     # modes: SK on the equivalent rational, then factored
     nz = 2 * st.n_modes + (2 if st.spring else 0)
     npo = 2 * st.n_modes + (2 if st.spring else 0) + (1 if st.lag else 0)
@@ -378,6 +366,95 @@ def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) ->
         if cand is not None and np.all(np.isfinite(cand)):
             starts.append(np.concatenate([cand, [0.0]]) if st.delay else cand)
     return starts
+
+
+#: Dead times a ``rational:...+delay`` start tries, as fractions of ``1 / f_max`` (the band's top
+#: line): a step of 1/16 leaves at most pi/16 rad of phase at the top line for the fit to refine.
+DELAY_START_FRACTIONS = np.arange(17) / 16
+
+
+def rational_starts(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
+                    sampling_hz: float | None = None) -> list[np.ndarray]:
+    """Starts of a ``rational`` fit (internal vector, ``s' = s / st.w_ref``), from linear
+    Sanathanan–Koerner fits of the same orders.
+
+    The linear fit sees a plain rational, so what the weighted fit adds around it is taken out of
+    the lines first: through a zero-order hold at ``sampling_hz`` [Hz], a start from the lines
+    divided by the hold's kernel ``(1 - e^{-j w T})/(j w T)`` (the hold's phase, up to
+    ``w T / 2`` rad, is otherwise fitted by misplaced poles and zeros: a local minimum, often
+    unstable); and a start from the lines with the dead time of :data:`DELAY_START_FRACTIONS`
+    whose linear fit leaves the smallest weighted residual divided out (with ``+delay`` that dead
+    time starts the fit's; without, the delay-free rational is a better start for the fit that
+    approximates the delay by its poles and zeros than the linear fit bent to it). Every start is
+    returned: the weighted fit keeps the one of least chi2.
+
+    Parameters
+    ----------
+    st : Structure
+        A ``rational`` structure with its ``w_ref`` [rad/s].
+    w : ndarray
+        Lines [rad/s].
+    H, sd : ndarray
+        Response and its standard deviation per line.
+    sampling_hz : float, optional
+        The fit's hold rate [Hz].
+
+    Returns
+    -------
+    list of ndarray
+        One to four starts (one when every linear fit fails), each of ``st.n_params`` values (the dead time [s] last with ``+delay``).
+    """
+    Hn = H * 1j * w if st.integrator else H
+    sdn = sd * w if st.integrator else sd
+    views = [(Hn, sdn)]
+    if sampling_hz:
+        Z = hold_kernel(w, float(sampling_hz))
+        views.append((Hn / Z, sdn / np.abs(Z)))
+    starts: list[np.ndarray] = []
+    for Hv, sdv in views:
+        for tau in sorted({0.0, _delay_start(st, w, Hv, sdv)}):
+            q = _sk_rational(st, w, Hv * np.exp(1j * w * tau), sdv)
+            if q is not None:
+                starts.append(np.concatenate([q, [tau]]) if st.delay else q)
+    if not starts:
+        q = np.concatenate([np.zeros(st.n_zeros), [np.median(np.abs(Hn))],
+                            np.real(np.poly(-np.ones(st.n_poles)))[::-1][:-1]])
+        starts.append(np.concatenate([q, [0.0]]) if st.delay else q)
+    return starts
+
+
+def _sk_rational(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) -> np.ndarray | None:
+    """The SK fit of ``st``'s orders to ``H`` (``s' = s / st.w_ref``) as the internal vector, its
+    poles reflected into the left half-plane (a stable start); None when it fails."""
+    try:
+        b, a = sk_fit(w / st.w_ref, H, sd, list(range(st.n_zeros + 1)), list(range(1, st.n_poles + 1)))
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if not (np.all(np.isfinite(b)) and np.all(np.isfinite(a))) or a[-1] == 0:
+        return None
+    # D = 1 + sum a_j s'^j -> monic: divide by the leading coefficient
+    den = np.concatenate([[1.0], a]) / a[-1]                      # ascending, den[-1] = 1
+    roots = np.roots(den[::-1])
+    roots = np.where(roots.real > 0, -roots.conj(), roots)
+    mon = np.real(np.poly(roots))[::-1]                           # ascending, monic
+    return np.concatenate([b / a[-1], mon[:-1]])
+
+
+def _delay_start(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) -> float:
+    """The dead time [s] among :data:`DELAY_START_FRACTIONS` ``/ f_max`` whose SK fit of ``H e^{j w tau}``
+    leaves the smallest weighted residual (0 when none is finite)."""
+    plain = replace(st, delay=False)
+    best = (np.inf, 0.0)
+    for tau in DELAY_START_FRACTIONS * (2 * np.pi / w[-1]):
+        Ht = H * np.exp(1j * w * tau)
+        q = _sk_rational(plain, w, Ht, sd)
+        if q is None:
+            continue
+        with np.errstate(all="ignore"):
+            cost = float(np.sum(np.abs(response(plain, q, w) - Ht) ** 2 / sd**2))
+        if np.isfinite(cost) and cost < best[0]:
+            best = (cost, float(tau))
+    return best[1]
 
 
 def _modes_from_sk(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray, num_pows: list[int],
