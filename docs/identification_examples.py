@@ -101,30 +101,41 @@ def run_all(d: Path) -> str:
     return "\n".join(out)
 
 
+MAT = "--var input=iq_adx --var output=theta_mx --fs 2500 --excitation multisine --period 2500 --output-quantity angle"
 TWOMASS = [
-    ("Type A (every line 11-250 Hz), two-mass structure", "dualdob identify motor_A.csv --frf --ga-form modes:1"),
-    ("Type A, written anyway", "dualdob identify motor_A.csv --frf --ga-form modes:1 --force"),
-    ("Type B (odd-odd, 60 lines), structure chosen by the data", "dualdob identify motor_B.csv --frf --ga-form auto"),
+    ("Type A (every line 11-250 Hz), two-mass structure", f"dualdob identify MultisineTypeA.mat {MAT} --ga-form modes:1"),
+    ("Type A, the lines not divided by a hold (the input is a measured current), structure chosen by the data",
+     f"dualdob identify MultisineTypeA.mat {MAT} --sampling none --ga-form auto"),
+    ("Type A, written anyway", f"dualdob identify MultisineTypeA.mat {MAT} --sampling none --ga-form modes:1 --force"),
+    ("Type B (odd-odd, 60 lines), structure chosen by the data",
+     f"dualdob identify MultisineTypeB.mat {MAT} --sampling none --ga-form auto"),
 ]
 
 
 def run_twomass(d: Path) -> str:
-    """The motor bench of ``shared/data/real/fditools_twomass``: its acceleration FRF as an FRF table
-    (:func:`tests.realdata.motor_bench_frf`), the nonparametric anti-resonance and resonance, and
-    identify's structures on it."""
+    """The motor bench of ``shared/data/real/fditools_twomass``: the nonparametric anti-resonance and
+    resonance of :func:`tests.realdata.motor_bench_frf` (an estimator independent of dualdob's), the
+    two records compared on their common lines, and identify's structures run on the MAT files."""
     sys.path.insert(0, str(ROOT))
     from tests.realdata import motor_bench_frf, real_data_dir
 
     src = real_data_dir() / "fditools_twomass"
     lines = ["Nonparametric estimate (period-averaged DFT at the excited lines, first period dropped; the "
              "angle FRF times (j w)^2):", ""]
+    est = {}
     for tag in ("A", "B"):
-        f, H, v = motor_bench_frf(src / f"MultisineType{tag}.mat")
-        np.savetxt(d / f"motor_{tag}.csv", np.column_stack([f, H.real, H.imag, np.ones(f.size), v]), delimiter=",",
-                   header="freq_hz,re,im,coherence,variance", fmt="%.12g")
+        (d / f"MultisineType{tag}.mat").symlink_to(src / f"MultisineType{tag}.mat")
+        f, H, v = est[tag] = motor_bench_frf(src / f"MultisineType{tag}.mat")
         below = f < 70
         lines.append(f"- type {tag}: {f.size} lines {f[0]:g}-{f[-1]:g} Hz; |H| dips at {f[below][np.argmin(np.abs(H[below]))]:g} Hz "
                      f"(anti-resonance) and peaks at {f[np.argmax(np.abs(H))]:g} Hz (resonance)")
+    (fa, Ha, va), (fb, Hb, vb) = est["A"], est["B"]
+    i = np.searchsorted(fa, fb)
+    rel = np.abs(Ha[i] - Hb) / np.abs(Hb)
+    z = np.abs(Ha[i] - Hb) / np.sqrt(va[i] + vb)
+    lines.append(f"- on their {fb.size} common lines the two records differ by a median {100 * np.median(rel):.1f} % "
+                 f"({np.median(z):.1f} times the standard deviation of the difference; each line's own relative sd: "
+                 f"median {100 * np.median(np.sqrt(va) / np.abs(Ha)):.2f} % for A)")
     out = ["\n".join(lines) + "\n"]
     env = {**os.environ, "COLUMNS": "200"}
     for title, cmd in TWOMASS:

@@ -143,7 +143,7 @@ def _bad_cases(tmp_path: Path, sweep_path: Path) -> list[tuple[list[str], str]]:
     nonh5.write_text("hello")
     cases.append(([str(nonh5)], "HDF5"))
     # too few usable lines, no resonance in band
-    cases.append(([str(sweep_path), "--band-ga", "1-1.5"], "usable FRF lines"))
+    cases.append(([str(sweep_path), "--band-ga", "1-1.5"], "paper needs >= 8 lines in the band"))
     cases.append(([str(sweep_path), "--band-ga", "30-200"], "resonance"))
     cases.append(([str(sweep_path), "--band-ga", "abc"], "--band-ga"))
     # clipped signals: every H1 segment clipped

@@ -271,7 +271,7 @@ def test_no_resonance_in_band_and_too_few_lines_refused():
     Hn = H * (1 + 0.01 * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)))
     with pytest.raises(IdentificationError, match="resonance|not identifiable"):
         fit_ga(FRFData(f, Hn, None, (0.014 * np.abs(H)) ** 2))
-    with pytest.raises(IdentificationError, match="only 3 usable"):
+    with pytest.raises(IdentificationError, match="paper needs >= 8 lines in the band; there are 3 usable"):
         fit_ga(FRFData(f[:3], H[:3], None, None))
     with pytest.raises(IdentificationError, match="only Ta"):
         fit_ga(FRFData(f, H, None, None), fixed={"wn": 1.0})

@@ -206,7 +206,7 @@ def test_degenerate_data_refused_up_front_without_numpy_warnings(accel_csv, tmp_
         "zero_in.csv": (np.column_stack([0 * d[:, 0], d[:, 1]]), ("--fs", "5000"), "the input is constant"),
         "zero_out.csv": (np.column_stack([d[:, 0], 0 * d[:, 1]]), ("--fs", "5000"), "the output is constant"),
         "zero_frf.csv": (np.column_stack([f, 0 * f, 0 * f]), ("--frf",), "the FRF is zero at every line"),
-        "few.csv": (np.column_stack([f[:4], f[:4], f[:4]]), ("--frf",), "only 4 usable FRF lines"),
+        "few.csv": (np.column_stack([f[:4], f[:4], f[:4]]), ("--frf",), "paper needs >= 8 lines in the band; there are 4 usable lines"),
     }
     for name, (data, opts, msg) in cases.items():
         p = tmp_path / name

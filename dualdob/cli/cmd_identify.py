@@ -103,7 +103,8 @@ __all__ = ["command"]
 @click.option("--coherence-min", type=float, default=0.5, show_default=True, help="Exclude H1 lines with lower coherence.")
 @click.option("--sampling", type=click.Choice(["auto", "zoh", "none"]), default="auto", show_default=True,
               help="Fit Ga~ through a zero-order hold at the data's fs (zoh) or as continuous (none); "
-                   "auto: zoh for sweep-file time series, none for CSV and FRF input.")
+                   "auto: zoh for sweep-file time series and for any data with a rate (--fs) whose band reaches "
+                   "fs/20, else none; lines converted by --output-quantity have the hold divided out instead.")
 @click.option("--crosscheck-tol", type=float, default=0.10, show_default=True,
               help="Relative disagreement of the velocity cross-check that triggers a warning.")
 def command(input_paths: tuple[str, ...], **kw: Any) -> None:

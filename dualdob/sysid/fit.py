@@ -81,8 +81,12 @@ def _as_frf(frf: Any) -> tuple[FRFData, tuple[dict[str, Any], ...]]:
     return frf, excluded
 
 
-def select_lines(frf: Any, band_hz: tuple[float, float] | None, *, what: str, min_lines: int) -> FitLines:
+def select_lines(frf: Any, band_hz: tuple[float, float] | None, *, what: str, min_lines: int,
+                 structure: str = "") -> FitLines:
     """Keep the lines inside ``band_hz`` [Hz]; list the others as excluded.
+
+    ``structure`` (e.g. ``"rational:12/12"``) is named in the refusal, with the way out (a wider
+    band, a lower order).
 
     Raises
     ------
@@ -103,6 +107,12 @@ def select_lines(frf: Any, band_hz: tuple[float, float] | None, *, what: str, mi
     n = int(keep.sum())
     if n < min_lines:
         span = f"in {band_hz[0]:g}-{band_hz[1]:g} Hz" if band_hz is not None else "in the data"
+        if structure:
+            opt = "--band-gp" if what.startswith("Gp") else "--band-ga"
+            lower = "" if structure in ("paper", "lag2", "resonant") else " or lower the order"
+            raise IdentificationError(f"{what}: {structure} needs >= {min_lines} lines in the band; there are {n} usable "
+                                      f"lines {span} ({len(excluded)} excluded for quality); "
+                                      + (f"widen {opt}{lower}" if band_hz is not None else f"measure more lines{lower}"))
         raise IdentificationError(f"{what}: only {n} usable FRF lines {span} ({len(excluded)} excluded for quality); "
                                   f"the fit needs at least {min_lines}; widen the band or measure more lines")
     H = np.asarray(data.H, complex)[keep]
@@ -461,7 +471,7 @@ def fit_ga(frf: Any, *, band_hz: tuple[float, float] | None = None, fixed: Mappi
     bad = set(fixed) - {"Ta"}
     if bad:
         raise IdentificationError(f"fit_ga: only Ta may be fixed, not {', '.join(sorted(bad))}")
-    L = select_lines(frf, band_hz, what="Ga fit", min_lines=min_lines)
+    L = select_lines(frf, band_hz, what="Ga fit", min_lines=min_lines, structure="paper")
     w = 2 * np.pi * L.freq_hz
     d = _lines(L, L.H * np.exp(1j * w * known_delay_s) if known_delay_s else L.H)
     notes: dict[str, str] = {}

@@ -29,7 +29,7 @@ from .fit import clean_json, fit_ga
 from .structfit import fit_structure
 from .structures import parse_structure
 
-__all__ = ["fit_ga_form", "AUTO_CANDIDATES", "DERIVED_AS_WELL", "model_response", "accept", "alternatives_hint", "choose",
+__all__ = ["fit_ga_form", "rhp_poles", "AUTO_CANDIDATES", "DERIVED_AS_WELL", "model_response", "accept", "alternatives_hint", "choose",
            "adequate", "spanning_zero"]
 
 #: Structures ``--ga-form auto`` tries, in order of their number of parameters (4, 5, 5, 6, 6, 6, 8, 9,
@@ -60,15 +60,23 @@ def accept(m: FittedModel, name: str) -> tuple[FittedModel, Acceptance]:
         a = Acceptance(float("nan"), float("nan"), float("nan"), True, ())
     else:
         a = assess(m.frf.H, model_response(m, m.frf.freq_hz), name=name, structure=spec)
-    # the objects are stable closed loops or plants (Gp~ with its integrator): a free rational can
-    # place a pole in the right half-plane and then describes no such object (the other structures
-    # are stable by their bounds; their roots are not recomputed from expanded coefficients)
-    bad = unstable_poles(m.tf, allow_origin=(name == "Gp")) if spec.startswith("rational") else np.zeros(0)
+    bad = rhp_poles(m, name)
     if bad.size:
         why = (f"{name} fit ({spec}): unstable, a pole at {complex(bad[0]):.4g} rad/s in the right half-plane; "
                f"the {'plant' if name == 'Ga' else 'velocity loop'} is stable: choose another structure")
         a = replace(a, accepted=False, reasons=a.reasons + (why,))
     return replace(m, quality=clean_json({**dict(m.quality), "acceptance": a.to_json()})), a
+
+
+def rhp_poles(m: FittedModel, name: str) -> np.ndarray:
+    """The poles of ``m`` [rad/s] in the right half-plane (``Gp``: the integrator at 0 allowed).
+
+    The objects are stable closed loops or plants (``Gp~`` with its integrator): a free rational can
+    place a pole in the right half-plane and then describes no such object. The other structures
+    are stable by their bounds; their roots are not recomputed from expanded coefficients.
+    """
+    spec = str(m.quality.get("ga_form" if name == "Ga" else "gp_form", ""))
+    return unstable_poles(m.tf, allow_origin=(name == "Gp")) if spec.startswith("rational") else np.zeros(0)
 
 
 def _fit_one(frf: Any, spec: str, kw: Mapping[str, Any]) -> FittedModel:
@@ -113,7 +121,7 @@ def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFD
         row = {"structure": spec, "chi2": q["chi2"], "chi2_per_dof": q["chi2_per_dof"],
                "n_params": q.get("n_params"), "bic": crit, "fit_percent": a.fit_percent,
                "median_rel_error": a.median_rel_error, "runs_p_value": a.runs_p_value, "accepted": a.accepted,
-               "spanning_zero": spanning_zero(m)}
+               "spanning_zero": spanning_zero(m), "stable": not rhp_poles(m, name).size}
         if validation is not None and m.frf is not None:
             f = np.asarray(validation.freq_hz, float)
             lo, hi = m.quality["fit_band_hz"]
@@ -127,7 +135,9 @@ def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFD
     key = "validation_chi2" if rows and all("validation_chi2" in r for r in rows) else "bic"
     ok = [i for i, r in enumerate(rows) if r["accepted"]]
     firm = [i for i in ok if not rows[i]["spanning_zero"]]
-    pool = firm or ok or list(range(len(rows)))
+    # an unstable fit describes no plant: never chosen while a stable one was fitted
+    stable = [i for i, r in enumerate(rows) if r["stable"]]
+    pool = firm or ok or stable or list(range(len(rows)))
     k = len(rows) - 1 if (stopped and key == "bic") else min(pool, key=lambda i: rows[i][key])
     as_well = _derived_as_well(rows, pool) if key == "bic" else None
     crit = ("validation chi2 = sum |H_val - G|^2 / v_val on the --validate lines in the band" if key == "validation_chi2"
@@ -149,8 +159,11 @@ def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFD
                f"{last['fit_percent']:.4g} %) with a residual within the noise (chi2/dof {last['chi2_per_dof']:.3g})")
     else:
         others = ", ".join(f"{r['structure']} {r[key]:.5g}" for i, r in enumerate(rows) if i != k)
+        among = "accepted " if ok else ("stable " if stable and len(stable) < len(rows) else "")
+        unstable = [r["structure"] for r in rows if not r["stable"]]
         why = (f"{rows[k]['structure']}: smallest {key.replace('_', ' ')} {rows[k][key]:.5g} among the "
-               f"{'accepted ' if ok else ''}structures tried (others: {others or 'none'})")
+               f"{among}structures tried (others: {others or 'none'})"
+               + (f"; unstable, passed over: {', '.join(unstable)}" if unstable else ""))
     return k, {"criterion": crit, "rule": "in order of size; stop at the first accepted fit within the noise "
                "(P(chi2) >= 0.001) whose parameters' 95 % intervals exclude 0, else the smallest criterion among the "
                "accepted (those with parameters whose intervals hold 0 only when no other is accepted); by BIC, derived "
@@ -271,7 +284,7 @@ def alternatives_hint(frf: Any, refused: str, name: str, fit_other: Any, candida
         except IdentificationError:
             continue
         a = m.quality.get("acceptance", {})
-        if a.get("accepted"):
+        if a.get("accepted") and not rhp_poles(m, name).size:
             best = (float(a["fit_percent"]), spec)
             break
     if best is None:

@@ -271,6 +271,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                                              hold_fs_hz=float(e.fs_hz) if dehold else None)
             if dehold:
                 use_zoh = False
+                diag["sampling"]["hold_divided"] = True
                 diag["sampling"]["why"] += (f"; the {oq.quantity} lines, converted, were divided by the hold kernel and "
                                             "fitted as continuous")
         vfa = (validation_frfs or {}).get("acceleration")
@@ -317,21 +318,15 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
         if why and not force:
             hint = _structure_hint(nm, m, frfs, ga_form if nm == "Ga" else gp_form, derived, ga_kw=dict(
                 band_hz=band_ga_hz, sampling_hz=m.quality.get("sampling_hz")), gp_kw=gpkw)
-            # the hold is named beside a structure that fits when the band reaches the hold's region
-            # (sysid.sampling): there a continuous rational of higher order mimics the hold's phase
-            fs = sweep.experiments["acceleration"].fs_hz if nm == "Ga" else None
-            top = float(m.quality.get("fit_band_hz", (0.0, 0.0))[1])
-            if fs and not m.quality.get("sampling_hz") and (not hint or top >= ZOH_BAND_FRACTION * fs):
-                hint += ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
-                         "--sampling zoh")
-            dist = diag["frf"].get(exp, {}).get("distortion")
-            if dist and dist["dominates"]:
-                hint += f"; or nonlinear distortion: {distortion_warning(exp, dist)}"
-            cause = f"{hint}; else {LIKELY_CAUSE}" if hint else f"; {LIKELY_CAUSE}"
+            hint += _data_hints(nm, m, exp, frfs, diag, sweep.experiments["acceleration"].fs_hz if nm == "Ga" else None,
+                                has_hint=bool(hint))
+            likely = _likely_cause(diag, exp)
+            cause = f"{hint}; else {likely}" if hint and likely else hint or (f"; {likely}" if likely else "")
             raise IdentificationError(f"{'; '.join(why)}{cause}; --force writes the model anyway")
         forced += why
     if forced:
-        warns.extend(f"{w} (written because of --force; {LIKELY_CAUSE})" for w in forced)
+        warns.extend(f"{w} (written because of --force{'; ' + LIKELY_CAUSE if _slope_unconfirmed(diag) else ''})"
+                     for w in forced)
         diag["forced"] = forced
     cc = None
     if platform is not None and ga is not None and "velocity" in frfs:
@@ -371,3 +366,51 @@ def _structure_hint(name: str, m: Any, frfs: Mapping[str, Any], form: str, deriv
     return alternatives_hint(frfs["velocity"], spec, "Gp",
                              lambda sp: fit_gp_form(frfs["velocity"], form=sp, derived=derived, **gp_kw),
                              GP_AUTO_CANDIDATES)
+
+
+def _slope_confirmed(diag: Mapping[str, Any], exp: str) -> bool:
+    """The slope test on ``exp``'s lines ran and found the declared quantity."""
+    st = diag.get("output_quantity", {}).get(exp, {}).get("slope_test")
+    return bool(st and st.get("ok"))
+
+
+def _slope_unconfirmed(diag: Mapping[str, Any]) -> bool:
+    """Some experiment's declared quantity is not confirmed by its slope test."""
+    return not all(_slope_confirmed(diag, x) for x in diag.get("output_quantity", {}))
+
+
+def _likely_cause(diag: Mapping[str, Any], exp: str) -> str:
+    """:data:`LIKELY_CAUSE` unless the slope test confirmed ``exp``'s declared quantity: other columns,
+    the other experiment or a quantity in other units change the slope, a scale alone no residual."""
+    return "" if _slope_confirmed(diag, exp) else LIKELY_CAUSE
+
+
+def _data_hints(name: str, m: Any, exp: str, frfs: Mapping[str, Any], diag: Mapping[str, Any], fs: float | None, *,
+                has_hint: bool) -> str:
+    """What the data may be telling, each only when its premise holds: the hold (not fitted through,
+    or divided out of converted lines), nonlinear distortion (measured, or unseen by a record whose
+    every line in the band is excited)."""
+    out = ""
+    samp = diag.get("sampling", {})
+    top = float(m.quality.get("fit_band_hz", (0.0, 0.0))[1])
+    if name == "Ga" and samp.get("hold_divided"):
+        # the conversion took the hold's kernel out, assuming a DAC-held input; a measured input has no hold
+        out += ("; the lines were divided by the hold's kernel (a DAC-held input assumed): if the input is a "
+                "measured signal, not held by a DAC, fit them undivided: --sampling none")
+    elif fs and not m.quality.get("sampling_hz") and (not has_hint or top >= ZOH_BAND_FRACTION * fs):
+        # the hold is named beside a structure that fits when the band reaches the hold's region
+        # (sysid.sampling): there a continuous rational of higher order mimics the hold's phase
+        out += ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
+                "--sampling zoh")
+    info = diag["frf"].get(exp, {})
+    dist = info.get("distortion")
+    if dist and dist["dominates"]:
+        out += f"; or nonlinear distortion: {distortion_warning(exp, dist)}"
+    E = frfs.get(exp)
+    systematic = any("systematic residuals" in r for r in m.quality.get("acceptance", {}).get("reasons", []))
+    if systematic and not dist and E is not None and E.method == "periodic" and E.n_averages is not None and np.min(E.n_averages) >= 2:
+        out += ("; or nonlinear distortion, which this record cannot show: the lines' variance is their spread over "
+                "the periods and leaves out distortion (the same in every period), and every line of the band is "
+                "excited: an odd-odd multisine measures it at the lines it leaves empty (dualdob excite odd-odd), and "
+                "several random-phase realisations (dualdob excite --seed) put it in the variance")
+    return out

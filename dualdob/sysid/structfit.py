@@ -88,7 +88,7 @@ def fit_structure(frf: Any, st: Structure, *, band_hz: tuple[float, float] | Non
     Raises
     ------
     IdentificationError
-        Fewer lines than the structure has parameters, every start failing, or a mode
+        Fewer lines than ``min_lines`` or than the structure needs (``2 L > n_params``), every start failing, or a mode
         frequency that the data do not identify.
 
     Examples
@@ -103,13 +103,11 @@ def fit_structure(frf: Any, st: Structure, *, band_hz: tuple[float, float] | Non
     (20.0, 35.0)
     """
     src = velocity_to_position(frf) if from_velocity else frf
-    L = select_lines(src, band_hz, what=what, min_lines=min_lines)
+    n_p = st.n_params
+    # each line gives two real values: n_p parameters need 2 L > n_p
+    L = select_lines(src, band_hz, what=what, min_lines=max(min_lines, n_p // 2 + 1), structure=st.spec)
     f = L.freq_hz
     w = 2 * np.pi * f
-    n_p = st.n_params
-    if 2 * f.size <= n_p:
-        raise IdentificationError(f"{what}: the structure {st.spec} has {n_p} parameters but the band holds only "
-                                  f"{f.size} lines ({2 * f.size} real values); choose a lower order or measure more lines")
     if st.kind == "rational":
         st = replace(st, w_ref=float(np.sqrt(w[0] * w[-1])))
     H = L.H * np.exp(1j * w * known_delay_s) if known_delay_s else L.H
