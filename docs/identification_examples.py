@@ -1,6 +1,7 @@
 """Regenerate the worked examples of ``docs/identification.md`` from real runs.
 
-Run: ``.venv/bin/python docs/identification_examples.py`` (about a minute). It writes, in a
+Run: ``.venv/bin/python docs/identification_examples.py`` (about a minute; ``--twomass``: only the
+motor bench's section). It writes, in a
 temporary folder, the files a rig would hand over (a dualdob sweep of the reference platform from
 ``dualdob simulate sweep``, its acceleration experiment exported as UFF 58 FRF and time records
 with pyuff, as MATLAB v5 and v7.3 files and as a stepped-sine CSV with its step table), runs each
@@ -106,6 +107,8 @@ TWOMASS = [
     ("Type A (every line 11-250 Hz), two-mass structure", f"dualdob identify MultisineTypeA.mat {MAT} --ga-form modes:1"),
     ("Type A, the lines not divided by a hold (the input is a measured current), structure chosen by the data",
      f"dualdob identify MultisineTypeA.mat {MAT} --sampling none --ga-form auto"),
+    ("Type A, the two-mass structure with a lag and a dead time",
+     f"dualdob identify MultisineTypeA.mat {MAT} --sampling none --ga-form modes:1+lag+delay"),
     ("Type A, written anyway", f"dualdob identify MultisineTypeA.mat {MAT} --sampling none --ga-form modes:1 --force"),
     ("Type B (odd-odd, 60 lines), structure chosen by the data",
      f"dualdob identify MultisineTypeB.mat {MAT} --sampling none --ga-form auto"),
@@ -151,14 +154,17 @@ def _replace(doc: str, begin: str, end: str, body: str) -> str:
 
 
 def main() -> None:
+    """Both sections; ``--twomass`` only the motor bench's (it needs no simulated files)."""
+    only_tm = "--twomass" in sys.argv[1:]
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        make_files(d)
-        body = run_all(d)
+        if not only_tm:
+            make_files(d)
+            body = run_all(d)
         tm = run_twomass(d)
-    doc = _replace(DOC.read_text(), BEGIN, END, body)
+    doc = DOC.read_text() if only_tm else _replace(DOC.read_text(), BEGIN, END, body)
     DOC.write_text(_replace(doc, TM_BEGIN, TM_END, tm))
-    print(f"wrote {DOC.relative_to(ROOT)}: {len(COMMANDS)} examples and {len(TWOMASS)} on the motor bench")
+    print(f"wrote {DOC.relative_to(ROOT)}: {0 if only_tm else len(COMMANDS)} examples and {len(TWOMASS)} on the motor bench")
 
 
 if __name__ == "__main__":

@@ -32,9 +32,9 @@ def motor_bench_frf(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     (2500-sample periods at 2500 Hz, 1 Hz lines; the first period dropped as a transient) at
     the lines the one-period excitation ``ref`` excites, ``H = mean Y / mean U`` of the q-axis
     current ``iq_adx`` [A] to the motor angle ``theta_mx`` [rad], the variance of the mean from
-    the per-period spread. The bench measures an angle; until identify takes the output's
-    quantity, the acceleration FRF is formed here from the angle FRF by ``(j w)^2`` (variance
-    by ``w^4``). Returns ``(freq_hz, H [rad/s^2/A], variance)``.
+    the per-period spread. The bench measures an angle: the acceleration FRF is the angle FRF
+    times ``(j w)^2`` (variance times ``w^4``), as identify forms it from the MAT file with
+    ``--output-quantity angle``. Returns ``(freq_hz, H [rad/s^2/A], variance)``.
     """
     d = scipy.io.loadmat(path, squeeze_me=True)
     u, y = np.asarray(d["iq_adx"], float), np.asarray(d["theta_mx"], float)

@@ -97,3 +97,15 @@ def test_gimbal_gp_auto_prefers_derived_when_it_fits_as_well(gimbal_sweep, tmp_p
     mf = load_model(out)
     w = 2 * np.pi * np.geomspace(1, 40, 20)
     assert np.allclose(mf.Gp.tf.freqresp(w), derived_gp(mf.Ga.tf, P.Ca, P.Cv).freqresp(w), rtol=1e-9)
+
+
+
+def test_docs_list_the_auto_candidates():
+    from pathlib import Path
+
+    from dualdob.sysid.gaform import AUTO_CANDIDATES
+    from dualdob.sysid.gpform import GP_AUTO_CANDIDATES
+
+    text = " ".join((Path(__file__).resolve().parents[1] / "docs" / "identification.md").read_text().split())
+    assert f"`gaform.AUTO_CANDIDATES`: `{', '.join(AUTO_CANDIDATES)}`" in text
+    assert f"`gpform.GP_AUTO_CANDIDATES`: `{', '.join(GP_AUTO_CANDIDATES)}`" in text

@@ -235,3 +235,24 @@ def test_derived_gp_is_the_velocity_loop_algebra_and_used_without_velocity_data(
     ref = np.asarray(wv(1j * w)).ravel() / (1j * w)
     assert np.allclose(gp.tf.freqresp(w), ref, rtol=1e-8)
     assert identify(SweepFile({"acceleration": acc}), platform=P).model.Gp is None
+
+
+MAT_OPTS = ("--var", "input=iq_adx", "--var", "output=theta_mx", "--fs", "2500", "--excitation", "multisine",
+            "--period", "2500", "--output-quantity", "angle")
+
+
+def test_motor_bench_type_a_refusal_says_what_would_support_a_fit(tmp_path):
+    """Type A from its MAT file: auto chooses among the stable structures only, and the refusal names the
+    hold divided out of a measured (not held) input and the distortion this fully excited record cannot show."""
+    from .conftest import run_cli_inprocess
+
+    path = real_data_dir() / "fditools_twomass" / "MultisineTypeA.mat"
+    if not path.exists():
+        pytest.skip(f"real data not found at {path}")
+    out = tmp_path / "m.json"
+    r = run_cli_inprocess("identify", str(path), *MAT_OPTS, "--ga-form", "auto", "-o", str(out))
+    assert r.returncode == 2 and not out.exists() and r.stderr.count("\n") == 1
+    # the structure refused (the one auto chose) is no unstable rational
+    assert "unstable" not in r.stderr and "right half-plane" not in r.stderr, r.stderr
+    assert "fit them undivided: --sampling none" in r.stderr and "--sampling zoh" not in r.stderr
+    assert "dualdob excite odd-odd" in r.stderr
