@@ -370,7 +370,7 @@ def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
 
 #: Dead times a ``rational:...+delay`` start tries, as fractions of ``1 / f_max`` (the band's top
 #: line): a step of 1/16 leaves at most pi/16 rad of phase at the top line for the fit to refine.
-DELAY_START_FRACTIONS = np.arange(17) / 16
+DELAY_START_FRACTIONS = tuple(k / 16 for k in range(17))
 
 
 def rational_starts(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
@@ -379,14 +379,14 @@ def rational_starts(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
     Sanathanan–Koerner fits of the same orders.
 
     The linear fit sees a plain rational, so what the weighted fit adds around it is taken out of
-    the lines first: through a zero-order hold at ``sampling_hz`` [Hz], a start from the lines
-    divided by the hold's kernel ``(1 - e^{-j w T})/(j w T)`` (the hold's phase, up to
-    ``w T / 2`` rad, is otherwise fitted by misplaced poles and zeros: a local minimum, often
-    unstable); and a start from the lines with the dead time of :data:`DELAY_START_FRACTIONS`
-    whose linear fit leaves the smallest weighted residual divided out (with ``+delay`` that dead
-    time starts the fit's; without, the delay-free rational is a better start for the fit that
-    approximates the delay by its poles and zeros than the linear fit bent to it). Every start is
-    returned: the weighted fit keeps the one of least chi2.
+    the lines first: through a zero-order hold at ``sampling_hz`` [Hz], the lines are divided by
+    the hold's kernel ``(1 - e^{-j w T})/(j w T)`` (the hold's phase, up to ``w T / 2`` rad, is
+    otherwise fitted by misplaced poles and zeros: a local minimum, often unstable). Two starts:
+    the linear fit of those lines, and that of the lines with the dead time of
+    :data:`DELAY_START_FRACTIONS` whose linear fit leaves the smallest weighted residual divided
+    out (with ``+delay`` that dead time starts the fit's; without, the delay-free rational is a
+    better start for the fit that approximates the delay by its poles and zeros than the linear
+    fit bent to it). The weighted fit keeps the one of least chi2.
 
     Parameters
     ----------
@@ -402,20 +402,18 @@ def rational_starts(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
     Returns
     -------
     list of ndarray
-        One to four starts (one when every linear fit fails), each of ``st.n_params`` values (the dead time [s] last with ``+delay``).
+        One or two starts (one when every linear fit fails), each of ``st.n_params`` values (the dead time [s] last with ``+delay``).
     """
     Hn = H * 1j * w if st.integrator else H
     sdn = sd * w if st.integrator else sd
-    views = [(Hn, sdn)]
     if sampling_hz:
         Z = hold_kernel(w, float(sampling_hz))
-        views.append((Hn / Z, sdn / np.abs(Z)))
+        Hn, sdn = Hn / Z, sdn / np.abs(Z)
     starts: list[np.ndarray] = []
-    for Hv, sdv in views:
-        for tau in sorted({0.0, _delay_start(st, w, Hv, sdv)}):
-            q = _sk_rational(st, w, Hv * np.exp(1j * w * tau), sdv)
-            if q is not None:
-                starts.append(np.concatenate([q, [tau]]) if st.delay else q)
+    for tau in sorted({0.0, _delay_start(st, w, Hn, sdn)}):
+        q = _sk_rational(st, w, Hn * np.exp(1j * w * tau), sdn)
+        if q is not None:
+            starts.append(np.concatenate([q, [tau]]) if st.delay else q)
     if not starts:
         q = np.concatenate([np.zeros(st.n_zeros), [np.median(np.abs(Hn))],
                             np.real(np.poly(-np.ones(st.n_poles)))[::-1][:-1]])
@@ -445,7 +443,7 @@ def _delay_start(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) ->
     leaves the smallest weighted residual (0 when none is finite)."""
     plain = replace(st, delay=False)
     best = (np.inf, 0.0)
-    for tau in DELAY_START_FRACTIONS * (2 * np.pi / w[-1]):
+    for tau in np.asarray(DELAY_START_FRACTIONS) * (2 * np.pi / w[-1]):
         Ht = H * np.exp(1j * w * tau)
         q = _sk_rational(plain, w, Ht, sd)
         if q is None:
