@@ -11,6 +11,7 @@ import re
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import TypeVar
 
 __all__ = [
     "DualdobInputError",
@@ -26,11 +27,89 @@ __all__ = [
 ]
 
 
+E = TypeVar("E", bound="DualdobInputError")
+
+
 class DualdobInputError(ValueError):
     """Bad input from the user: a file, an option or a specification.
 
-    The message names the item, what was given, what was expected, and a way out.
+    The message names the item, what was given, what was expected, and a way out. An option is
+    named by its field (a stable identifier: the keyword of the API, the dataclass field), never
+    by a command-line flag: build such a message with :meth:`on`, which writes the fields as
+    ``{field}`` in a template. ``str()`` shows the field names; the command line rewords the
+    message with its flags (:meth:`name_options`).
+
+    Attributes
+    ----------
+    field : str or None
+        The option the message starts with (``"field: ..."``); None: it starts otherwise.
+    detail : str or None
+        The message after that start, naming options as ``{field}``; None: a message of plain
+        text (braces in it are text).
+
+    Examples
+    --------
+    >>> e = DualdobInputError.on("n_units", "0 must be at least 1; or pass {model}")
+    >>> str(e), e.fields
+    ('n_units: 0 must be at least 1; or pass model', ('n_units', 'model'))
+    >>> e.render({"n_units": "--units"}.get)
+    '--units: 0 must be at least 1; or pass model'
     """
+
+    field: str | None = None
+    detail: str | None = None
+
+    @classmethod
+    def on(cls: type[E], field: str | None, detail: str) -> E:
+        """An error of this class whose message names options by field.
+
+        Parameters
+        ----------
+        field : str or None
+            The option the message starts with (rendered ``"name: detail"``); None: no such start.
+        detail : str
+            The message, each option written ``{field}`` (an identifier; another command's option
+            ``{command.field}``, e.g. ``{identify.ga_form}``). A value pasted into it must not itself
+            hold such a brace pair.
+        """
+        exc = cls(_rendered(field, detail, _itself))
+        exc.field, exc.detail = field, detail
+        return exc
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The options the message names, in order, each once (empty for a plain message)."""
+        if self.detail is None:
+            return ()
+        named = ([self.field] if self.field else []) + _FIELD.findall(self.detail)
+        return tuple(dict.fromkeys(named))
+
+    def render(self, name: Callable[[str], str | None]) -> str:
+        """The message with each option called ``name(field)`` (the field itself where that is None)."""
+        return str(self) if self.detail is None else _rendered(self.field, self.detail, name)
+
+    def name_options(self, name: Callable[[str], str | None]) -> None:
+        """Reword the message in place with each option called ``name(field)`` (the command line's flags)."""
+        if self.detail is not None:
+            self.args = (self.render(name),)
+
+
+#: A field in a message template: ``{band_hz}``, ``{Ka}``; another command's, ``{identify.ga_form}``.
+_FIELD = re.compile(r"\{([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)\}", re.ASCII)
+
+
+def _itself(field: str) -> str:
+    """What an API caller reads for ``field``: the field (of a dotted one, its last part)."""
+    return field.rsplit(".", 1)[-1]
+
+
+def _rendered(field: str | None, detail: str, name: Callable[[str], str | None]) -> str:
+    """``detail`` with each ``{field}`` called ``name(field)`` (or the field), after ``field: `` if given."""
+    def nm(f: str) -> str:
+        return name(f) or _itself(f)
+
+    body = _FIELD.sub(lambda m: nm(m.group(1)), detail)
+    return body if field is None else f"{nm(field)}: {body}"
 
 
 class PlatformFileError(DualdobInputError):
@@ -56,9 +135,8 @@ class SpecificationError(DualdobInputError):
 class OptionError(SpecificationError):
     """A specification refused for its options, which the message names by field.
 
-    ``detail`` names options as ``{field}``; :meth:`render` puts a name for each (the command
-    line its flags), ``str()`` the field names themselves. With ``field`` the message starts
-    with that option.
+    ``OptionError(field, detail)`` is ``SpecificationError.on(field, detail)`` with a class of
+    its own (:meth:`DualdobInputError.on`).
 
     Examples
     --------
@@ -70,16 +148,13 @@ class OptionError(SpecificationError):
     """
 
     def __init__(self, field: str | None, detail: str) -> None:
+        super().__init__(_rendered(field, detail, _itself))
         self.field, self.detail = field, detail
-        super().__init__(self.render(lambda f: f))
 
-    def render(self, name: Callable[[str], str | None]) -> str:
-        """The message with each option called ``name(field)`` (the field itself where that is None)."""
-        def nm(f: str) -> str:
-            return name(f) or f
-
-        body = re.sub(r"\{([a-z_][a-z0-9_]*)\}", lambda m: nm(m.group(1)), self.detail)
-        return body if self.field is None else f"{nm(self.field)}: {body}"
+    @classmethod
+    def on(cls: type[E], field: str | None, detail: str) -> E:
+        """``OptionError(field, detail)``."""
+        return cls(field, detail)  # type: ignore[call-arg]
 
 
 class UnstableDesignError(DualdobInputError):

@@ -378,7 +378,7 @@ def load_platform(path: str | Path | None = None) -> Platform:
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
-        raise PlatformFileError(f"{src}: platform file not found; pass --platform with an existing TOML file") from None
+        raise PlatformFileError.on(None, f"{src}: platform file not found; pass {{platform}} with an existing TOML file") from None
     except OSError as exc:
         raise PlatformFileError(f"{src}: cannot read platform file ({exc.strerror})") from None
     try:

@@ -16,7 +16,10 @@ under ``DIR`` (default: this checkout):
   modules: a subscript whose key is a top-level key of ``design.json`` (the keys of the dict
   literals that ``design_document`` and ``goals_report`` return), and any subscript chained on
   one of those, in a module other than ``tuning/designio.py``, ``tuning/goalsreport.py`` and
-  ``designfile.py``. The key set is read from the same tree, so a renamed key is followed.
+  ``designfile.py``. The key set is read from the same tree, so a renamed key is followed;
+* the ``raise`` statements outside ``dualdob/cli/`` whose string literals name a command-line flag
+  (``--band``, ``--crossover-a``): the domain and app name an option by its field and the CLI
+  words it with its flag (:mod:`dualdob.cli.optionnames`).
 
 ``--docs docs/DESIGN.md --before REV`` writes the figures of ``git archive REV`` and of this
 checkout between the ``<!-- structure:begin -->`` and ``<!-- structure:end -->`` markers.
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import re
 import subprocess
 import sys
 import tarfile
@@ -351,6 +355,26 @@ def design_subscripts(root: Path = ROOT) -> dict[str, int]:
     return out
 
 
+#: A command-line flag inside a string: ``--band`` (not ``x--y``, not a ``---`` rule).
+FLAG = re.compile(r"(?<![\w-])--[a-z]")
+
+
+def flag_raises(root: Path = ROOT) -> dict[str, list[int]]:
+    """Per module outside ``dualdob/cli/``: the lines of the ``raise`` statements with a string
+    literal (an f-string's text parts included) that names a flag (:data:`FLAG`)."""
+    out: dict[str, list[int]] = {}
+    for path in sources(root):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith("dualdob/cli/"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Raise) and node.exc is not None and any(
+                    isinstance(c, ast.Constant) and isinstance(c.value, str) and FLAG.search(c.value)
+                    for c in ast.walk(node.exc)):
+                out.setdefault(rel, []).append(node.lineno)
+    return out
+
+
 def measure(root: Path = ROOT) -> dict:
     """Every figure of the module docstring, as plain data."""
     fl = [(p.relative_to(root).as_posix(), i) for p in sources(root) for i in imports_in(p, root) if i.local]
@@ -372,7 +396,7 @@ def measure(root: Path = ROOT) -> dict:
             "long_functions": long_functions(root),
             "longest_command": max(cmds, key=lambda c: c[1]) if cmds else None,
             "most_parameters": max(cmds, key=lambda c: c[2]) if cmds else None,
-            "design_subscripts": design_subscripts(root)}
+            "design_subscripts": design_subscripts(root), "flag_raises": flag_raises(root)}
 
 
 def render(m: dict) -> list[str]:
@@ -401,6 +425,14 @@ def render(m: dict) -> list[str]:
     ds = m["design_subscripts"]
     L.append(f"string subscripts on design documents outside the record's modules: {sum(ds.values())}"
              + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(ds.items(), key=lambda t: -t[1])) + ")" if ds else ""))
+    fr = m.get("flag_raises", {})
+    by_pkg: dict[str, int] = {}
+    for rel, lines in fr.items():
+        pkg = package_of(module_name(Path(rel), Path(".")))
+        by_pkg[pkg] = by_pkg.get(pkg, 0) + len(lines)
+    L.append(f"raise statements outside dualdob/cli/ naming a --flag: {sum(by_pkg.values())} in {len(fr)} modules"
+             + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(by_pkg.items(), key=lambda t: (-t[1], t[0]))) + ")"
+                if by_pkg else ""))
     return L
 
 

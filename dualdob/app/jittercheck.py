@@ -121,7 +121,7 @@ def verify_jitter(platform: Platform, design: Design, psd: Any, *, seeds: Sequen
 def _analysis_start(duration_s: float, transient_s: float | None, seeds: Sequence[int]) -> float:
     """The start of the analysis window [s] (default half the duration), the run's settings checked."""
     if not (np.isfinite(duration_s) and duration_s > 0):
-        raise SpecificationError(f"--duration must be a positive number of seconds, got {duration_s!r}")
+        raise SpecificationError.on(None, f"{{duration_s}} must be a positive number of seconds, got {duration_s!r}")
     tr = duration_s / 2 if transient_s is None else float(transient_s)
     if not 0 <= tr < duration_s:
         raise SpecificationError(f"transient {tr:g} s must lie in [0, duration {duration_s:g} s)")

@@ -227,11 +227,11 @@ def _structure_sensitivity(m: FittedModel, obj: str) -> _Sensitivity | None:
     if st.kind == "rational":                       # the fit's coefficient scale: the band's geometric mean
         lo, hi = m.quality.get("fit_band_hz", (None, None))
         if lo is None:
-            raise SpecificationError(f"--plan: the {obj} fit ({spec}) records no fit band; re-identify it")
+            raise SpecificationError.on("model", f"the {obj} fit ({spec}) records no fit band; re-identify it")
         st = replace(st, w_ref=2 * math.pi * math.sqrt(float(lo) * float(hi)))
     names = structure_names(st)
     if set(names) != set(m.params):
-        raise SpecificationError(f"--plan: the {obj} fit's parameters ({', '.join(m.params)}) are not those of its "
+        raise SpecificationError.on("model", f"the {obj} fit's parameters ({', '.join(m.params)}) are not those of its "
                                  f"structure {spec} ({', '.join(names)}); re-identify it")
     phys = np.array([m.params[n].value for n in names], float)
     _, d = physical_params(st, np.ones(len(names)))
@@ -251,8 +251,9 @@ def _ga_sensitivity(ga: FittedModel) -> _Sensitivity:
     if st is not None:
         return st
     if not set(GA_PARAMS) <= set(ga.params):
-        raise SpecificationError(f"--plan: the Ga fit is of the form {ga.form!r}; planning supports the paper's form "
-                                 f"({', '.join(GA_PARAMS)}) and the modes and rational structures: identify with --ga-form paper")
+        raise SpecificationError.on("model", f"the Ga fit is of the form {ga.form!r}; planning supports the paper's "
+                                    f"form ({', '.join(GA_PARAMS)}) and the modes and rational structures: identify "
+                                    "with {identify.ga_form} paper")
     free = [n for n in GA_PARAMS if ga.params[n].ci95 is not None]
     idx = [GA_PARAMS.index(n) for n in free]
     p = np.array([ga.params[n].value for n in GA_PARAMS], float)
@@ -276,11 +277,11 @@ def _gp_sensitivity(gp: FittedModel) -> _Sensitivity:
     elif {"T1", "T2"} <= set(par):
         form = "lag2"
     else:
-        raise SpecificationError(f"--plan: the Gp fit is of the form {gp.form!r} ({', '.join(par) or 'no parameter'}); "
+        raise SpecificationError.on("model", f"the Gp fit is of the form {gp.form!r} ({', '.join(par) or 'no parameter'}); "
                                  "planning supports the lag form (T1, T2), the resonant form (wv, xv) and the rational "
-                                 "structures: identify with --gp-form lag2, resonant or rational:NP/NZ")
+                                 "structures: identify with {identify.gp_form} lag2, resonant or rational:NP/NZ")
     if den.size != 4 or den[-1] != 0 or den[-2] == 0:
-        raise SpecificationError(f"--plan: the Gp fit's denominator {den.tolist()} is not s (a2 s^2 + a1 s + 1)")
+        raise SpecificationError.on("model", f"the Gp fit's denominator {den.tolist()} is not s (a2 s^2 + a1 s + 1)")
     a2, a1 = den[0] / den[2], den[1] / den[2]
     K = float(np.asarray(gp.tf.num, float)[-1] / den[2])
     delay = float(gp.delay_s)
@@ -361,14 +362,14 @@ def plan_experiment(e: Excitation, model: ModelFile, psd: Callable[[np.ndarray],
     True
     """
     if experiment not in ("acceleration", "velocity"):
-        raise SpecificationError(f"--plan: experiment {experiment!r} is unknown; plan acceleration or velocity")
+        raise SpecificationError.on("model", f"experiment {experiment!r} is unknown; plan acceleration or velocity")
     obj = "Ga" if experiment == "acceleration" else "Gp"
     fit = model.Ga if experiment == "acceleration" else model.Gp
     if fit is None:
-        raise SpecificationError(f"--plan: {model.path or 'the model'} holds no {obj} fit; identify the {experiment} "
+        raise SpecificationError.on("model", f"{model.path or 'the model'} holds no {obj} fit; identify the {experiment} "
                                  "experiment first")
     if e.grid is None and e.steps is None:
-        raise SpecificationError("--plan: a chirp has no lines to plan from; plan a multisine or a stepped sine")
+        raise SpecificationError.on("model", "a chirp has no lines to plan from; plan a multisine or a stepped sine")
     sens = _ga_sensitivity(fit) if obj == "Ga" else _gp_sensitivity(fit)
     f, var_meas = line_variance(e, psd)
     var = sens.to_lines(f, var_meas)
@@ -377,12 +378,12 @@ def plan_experiment(e: Excitation, model: ModelFile, psd: Callable[[np.ndarray],
     keep = (f >= band[0] * (1 - 1e-9)) & (f <= band[1] * (1 + 1e-9))
     n_free = len(sens.names)
     if keep.sum() < n_free + 1:
-        raise SpecificationError(f"--plan: only {int(keep.sum())} design lines in the model's fit band "
+        raise SpecificationError.on("model", f"only {int(keep.sum())} design lines in the model's fit band "
                                  f"{band[0]:g}-{band[1]:g} Hz; widen the design's band")
     targets = dict(targets or {})
     for t in targets:
         if t not in sens.names:
-            raise SpecificationError(f"--target {t}: not a free parameter of the {obj} fit ({', '.join(sens.names)})")
+            raise SpecificationError.on(None, f"{{targets}} {t}: not a free parameter of the {obj} fit ({', '.join(sens.names)})")
     Jc = sens.jac(2 * np.pi * f[keep])
     v1 = var[keep] * e.periods                       # one period's line variance
 
@@ -446,7 +447,7 @@ def d_optimal_weights(model: ModelFile, freq_hz: np.ndarray, psd: Callable[[np.n
     (True, True)
     """
     if model.Ga is None:
-        raise SpecificationError("--shape-rule d-optimal: the model holds no Ga fit; identify the acceleration "
+        raise SpecificationError.on(None, "{shape_rule} d-optimal: the model holds no Ga fit; identify the acceleration "
                                  "experiment first")
     ga = model.Ga
     free = [GA_PARAMS.index(n) for n in GA_PARAMS if ga.params[n].ci95 is not None]

@@ -111,21 +111,22 @@ class InitResult:
 
 def _checked_rates(req: InitRequest) -> Rates:
     """The request's rates and latency, checked (whole ratio, positive, latency >= 0)."""
-    for opt, v in (("--fast-hz", req.fast_hz), ("--ccd-hz", req.ccd_hz)):
+    for name, v in (("fast_hz", req.fast_hz), ("ccd_hz", req.ccd_hz)):
         if not (math.isfinite(v) and v > 0):
-            raise SpecificationError(f"{opt}: {v!r} must be a positive rate in Hz")
+            raise SpecificationError.on(name, f"{v!r} must be a positive rate in Hz")
     if req.ccd_latency_frames < 0:
-        raise SpecificationError(f"--ccd-latency-frames: {req.ccd_latency_frames} must be a whole number >= 0")
-    try:
-        return check_rates(req.fast_hz, req.ccd_hz, int(req.ccd_latency_frames), "--fast-hz / --ccd-hz")
+        raise SpecificationError.on("ccd_latency_frames", f"{req.ccd_latency_frames} must be a whole number >= 0")
+    try:   # check_rates names the rates as given: here the request's fields, as a template
+        return check_rates(req.fast_hz, req.ccd_hz, int(req.ccd_latency_frames), "{fast_hz} / {ccd_hz}")
     except PlatformFileError as exc:
-        raise SpecificationError(f"{exc}; choose rates whose ratio is a whole number (e.g. 2000 and 50)") from None
+        raise SpecificationError.on(None, f"{exc}; choose rates whose ratio is a whole number (e.g. 2000 and 50)") from None
 
 
 def _checked_blocks(req: InitRequest, src: str) -> dict[str, Rational]:
     """The plant, the models and the given controllers checked; the given controllers by name."""
     if req.Ga is None:
-        raise SpecificationError("platform init needs the plant: --from model.json (an identified Ga~) or --ga EXPR")
+        raise SpecificationError.on(None, "platform init needs the plant: {model_path} model.json (an identified Ga~) or "
+                                    "{Ga} EXPR")
     if req.Ga.is_zero or not req.Ga.is_proper:
         raise SpecificationError(f"{src}: Ga~ must be proper and non-zero")
     check_block(req.Ga, f"{src}: Ga~")
@@ -133,19 +134,28 @@ def _checked_blocks(req: InitRequest, src: str) -> dict[str, Rational]:
         check_block(req.Gp, f"{src}: Gp~", allow_origin=True)
     given = {k: v for k, v in req.controllers.items() if v is not None}
     if req.design and given:
-        raise SpecificationError(f"--design-loops designs Ca, Cv and Cp; do not also give {', '.join('--' + k.lower() for k in given)}")
+        raise SpecificationError.on(None, f"{{design}} designs Ca, Cv and Cp; do not also give "
+                                    f"{', '.join('{' + k + '}' for k in given)}")
     if not req.design and set(given) != {"Ca", "Cv", "Cp"}:
-        missing = [f"--{k.lower()}" for k in ("Ca", "Cv", "Cp") if k not in given]
-        raise SpecificationError(f"missing {', '.join(missing)}: give the rig's three controllers (--ca, --cv, --cp) "
-                                 "or --design-loops to design them")
+        missing = ["{" + k + "}" for k in ("Ca", "Cv", "Cp") if k not in given]
+        raise SpecificationError.on(None, f"missing {', '.join(missing)}: give the rig's three controllers ({{Ca}}, "
+                                    "{Cv}, {Cp}) or {design} to design them")
     for k, g in given.items():
-        check_block(g, f"--{k.lower()}", allow_origin=(k != "Ca"))
-        if g.is_zero:
-            raise SpecificationError(f"--{k.lower()}: the controller is identically zero")
+        _check_controller(k, g)
     unknown = set(req.noise) - set(NOISE_UNITS)
     if unknown:
         raise SpecificationError(f"unknown noise entries {sorted(unknown)}")
     return given
+
+
+def _check_controller(k: str, g: Rational) -> None:
+    """Refuse a given controller ``k`` (``"Ca"``, ``"Cv"``, ``"Cp"``) that is unstable or zero, naming its field."""
+    try:   # check_block names the block as given: here the request's field, as a template
+        check_block(g, "{" + k + "}", allow_origin=(k != "Ca"))
+    except PlatformFileError as exc:
+        raise PlatformFileError.on(None, str(exc)) from None
+    if g.is_zero:
+        raise SpecificationError.on(k, "the controller is identically zero")
 
 
 def _first_platform(req: InitRequest, rates: Rates, given: Mapping[str, Rational], src: str,
@@ -184,11 +194,11 @@ def _designed(base: Platform, req: InitRequest, gm_db: float, pm_deg: float,
     if not design.summary.meets(gm_db, pm_deg):
         s = design.summary
         worst = min(s.margins.points.values(), key=lambda m: m.alpha)
-        raise SpecificationError(
-            f"--design-loops: no controller of the searched shapes reaches {gm_db:g} dB / {pm_deg:g} deg at every break "
+        raise SpecificationError.on(
+            "design", f"no controller of the searched shapes reaches {gm_db:g} dB / {pm_deg:g} deg at every break "
             f"point with crossovers {targets['acceleration']:g} / {targets['velocity']:g} / {targets['position']:g} Hz "
             f"(best: {worst.gain_margin_db:.2f} dB / {worst.phase_margin_deg:.1f} deg at {worst.point}"
-            f"{'' if s.stable else ', unstable in the multi-rate loop'}); lower --crossover-a/-v/-p")
+            f"{'' if s.stable else ', unstable in the multi-rate loop'}); lower {{crossover_a}}/-v/-p")
     for k, loop in (("Ca", "acceleration"), ("Cv", "velocity"), ("Cp", "position")):
         block_notes[f"controllers.{k}"] = (f"designed for a {targets[loop]:g} Hz {loop} crossover "
                                            f"(platform init --design-loops): {format_rational(getattr(base, k), 5)}")
@@ -267,9 +277,10 @@ def build_platform(req: InitRequest, *, gm_db: float = 6.0, pm_deg: float = 30.0
                      "(marked DEFAULT in the file; replace them with the sensors' datasheet figures)")
     summary = loop_summary(base) if design is None else design.summary
     if not summary.stable:
-        raise SpecificationError(
-            f"the three loops with the given controllers are unstable in the multi-rate loop (spectral radius "
-            f"{summary.spectral_radius:.4g} per CCD frame): check --ca, --cv, --cp against the plant, or use --design-loops")
+        raise SpecificationError.on(
+            None, f"the three loops with the given controllers are unstable in the multi-rate loop (spectral radius "
+            f"{summary.spectral_radius:.4g} per CCD frame): check {{Ca}}, {{Cv}}, {{Cp}} against the plant, or use "
+            "{design}")
     header = _file_header(req, base, summary, design, src)
     text = platform_toml(base, PlatformNotes(header=header, blocks=block_notes, noise_defaults=defaults,
                                              description=req.description or f"platform '{req.name}' from {src}"))

@@ -873,8 +873,8 @@ def load_report_inputs(platform: Platform, folder: str | Path | None = None, *, 
         vset = vdoc.get("settings") if isinstance(vdoc, dict) else None
         if (not isinstance(vset, dict) or not isinstance(rows, list)
                 or not all(isinstance(r, dict) and isinstance(r.get("freq_hz"), (int, float)) for r in rows)):
-            raise DualdobInputError(f"{vp}: not a 'dualdob verify --json' result (expected 'rows' with 'freq_hz' "
-                                    "and a 'settings' object); rerun dualdob verify --json > verify.json")
+            raise DualdobInputError.on(None, f"{vp}: not a 'dualdob verify {{verify.json}}' result (expected 'rows' with "
+                                       "'freq_hz' and a 'settings' object); rerun dualdob verify {verify.json} > verify.json")
         vset = {**vset, "freqs_hz": [float(r["freq_hz"]) for r in rows]}
     truth = read_sweep(sp).truth if sp else None
     return ReportInputs(platform=platform, model=model, truth=truth, design=design, design_doc=doc, verify_settings=vset)

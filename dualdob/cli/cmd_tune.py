@@ -15,7 +15,7 @@ from typing import Any
 import click
 
 from dualdob.app import api
-from dualdob.errors import ModelFileError, OptionError, SpecificationError
+from dualdob.errors import ModelFileError
 from dualdob.firmware.targets import TUNE_TARGETS, target_help
 from dualdob.fleet.shared import run_tune_fleet
 from dualdob.platform import load_platform
@@ -25,6 +25,7 @@ from dualdob.sniff import expect
 from dualdob.stages import stage
 from dualdob.tuning import RunOptions, TuneSpec
 
+from .optionnames import option_namer
 from .options import echo_json, json_option, platform_option
 from .promise_table import promise_lines
 from .quantities import parse_band
@@ -171,18 +172,12 @@ def command(model: str | None, platform_path: str | None, out_path: str, as_json
       dualdob tune --band 1-20Hz --model platform -o design.json --plot rejection.png
       dualdob tune --band 1Hz-20Hz --family fixed-order --order 3 --json
     """
-    try:
-        _tune(model, platform_path, out_path, as_json, plot_path, fleet, fields)
-    except OptionError as exc:   # the domain names options by field: say which flag
-        raise SpecificationError(exc.render(flag_of)) from None
+    _tune(model, platform_path, out_path, as_json, plot_path, fleet, fields)
 
 
 def flag_of(field: str) -> str | None:
     """The ``dualdob tune`` flag of a :class:`TuneSpec` or :class:`RunOptions` field (None: none)."""
-    for p in command.params:
-        if p.name == field and isinstance(p, click.Option):
-            return max(p.opts, key=len)
-    return None
+    return option_namer(("tune",), command)(field)
 
 
 def _spec_and_options(fields: dict[str, Any]) -> tuple[TuneSpec, RunOptions, str]:

@@ -20,6 +20,7 @@ import click
 
 from dualdob import __version__
 from dualdob.atomic import STORAGE_ERRNOS, storage_error_message
+from dualdob.cli.optionnames import named_errors
 from dualdob.errors import DualdobInputError, DualdobWarning
 
 __all__ = ["main", "cli"]
@@ -86,10 +87,12 @@ def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> No
         logging.getLogger("dualdob").setLevel(logging.INFO if value == 1 else logging.DEBUG)
 
 
-def _add_common_options(cmd: click.Command) -> click.Command:
-    """Give every (sub)command ``--version`` and ``-v/--verbose`` as the group has them."""
+def _add_common_options(cmd: click.Command, path: tuple[str, ...]) -> click.Command:
+    """Give every (sub)command ``--version`` and ``-v/--verbose`` as the group has them, and its
+    input errors worded with its flags (:mod:`dualdob.cli.optionnames`); ``path``: its words after ``dualdob``."""
     if getattr(cmd, "_dualdob_common", False):
         return cmd
+    named_errors(cmd, path)
     names = {o for p in cmd.params for o in getattr(p, "opts", [])}
     if "--version" not in names:
         click.version_option(__version__, "--version", prog_name="dualdob")(cmd)
@@ -97,8 +100,8 @@ def _add_common_options(cmd: click.Command) -> click.Command:
         cmd.params.append(click.Option(["-v", "--verbose"], count=True, expose_value=False, callback=_set_verbosity,
                                        help="Log progress to stderr (-vv for debug)."))
     if isinstance(cmd, click.Group):
-        for sub in cmd.commands.values():
-            _add_common_options(sub)
+        for word, sub in cmd.commands.items():
+            _add_common_options(sub, (*path, word))
     cmd._dualdob_common = True  # type: ignore[attr-defined]
     return cmd
 
@@ -111,7 +114,7 @@ class _LazyGroup(click.Group):
         mod = _command_modules().get(name)
         if mod is None:
             return None
-        return _add_common_options(importlib.import_module(mod).command)
+        return _add_common_options(importlib.import_module(mod).command, (name,))
 
 
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

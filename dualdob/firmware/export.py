@@ -101,10 +101,10 @@ def check_prefix(prefix: str) -> str:
     PrefixError
     """
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", prefix or ""):
-        raise PrefixError(f"--prefix {prefix!r} is not a C identifier; use letters, digits and '_' "
-                          f"starting with a letter, e.g. DUALDOB")
+        raise PrefixError.on(None, f"{{prefix}} {prefix!r} is not a C identifier; use letters, digits and '_' "
+                             f"starting with a letter, e.g. DUALDOB")
     if prefix.startswith("__") or re.match(r"_[A-Z]", prefix) or prefix.lower() in _C_KEYWORDS:
-        raise PrefixError(f"--prefix {prefix!r} is reserved in C; use e.g. DUALDOB")
+        raise PrefixError.on(None, f"{{prefix}} {prefix!r} is reserved in C; use e.g. DUALDOB")
     return prefix
 
 

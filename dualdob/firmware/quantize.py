@@ -152,12 +152,12 @@ def parse_formats(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     parts = [p.strip().lower() for p in (text.split(",") if isinstance(text, str) else text)]
     parts = [p for p in parts if p]
     if not parts:
-        raise UnsupportedFormatError(f"--format: empty list; choose from {','.join(FORMATS)}")
+        raise UnsupportedFormatError.on("formats", f"empty list; choose from {','.join(FORMATS)}")
     out: list[str] = []
     allowed = FORMATS + ("ref32",)   # ref32: the _REF realisation in float32 as the target (export)
     for p in parts:
         if p not in allowed:
-            raise UnsupportedFormatError(f"--format: unsupported format {p!r}; choose from {','.join(allowed)}")
+            raise UnsupportedFormatError.on("formats", f"unsupported format {p!r}; choose from {','.join(allowed)}")
         if p not in out:
             out.append(p)
     return tuple(out)

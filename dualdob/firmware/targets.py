@@ -107,7 +107,7 @@ def resolve_target(name: str, *, allow_none: bool = False) -> str:
     if n in TARGETS or (allow_none and n == "none"):
         return n
     choices = ", ".join(TUNE_TARGETS if allow_none else TARGETS)
-    raise DualdobInputError(f"--firmware-format: unknown target {name!r}; choose from {choices}")
+    raise DualdobInputError.on("firmware_format", f"unknown target {name!r}; choose from {choices}")
 
 
 def target_help(*, with_none: bool = False) -> str:

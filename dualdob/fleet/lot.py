@@ -78,9 +78,9 @@ class LotSpreads:
         for k in ("Ka", "wn", "xi", "Ta"):
             v = getattr(self, k)
             if not (math.isfinite(v) and 0 <= v <= 0.5):
-                raise SpecificationError(f"--spread-{k.lower()}: {v:g} must lie in [0, 0.5] (a relative spread)")
+                raise SpecificationError.on(k, f"{v:g} must lie in [0, 0.5] (a relative spread)")
         if not (0 <= self.late_probability <= 1):
-            raise SpecificationError(f"--late-probability: {self.late_probability:g} must lie in [0, 1]")
+            raise SpecificationError.on("late_probability", f"{self.late_probability:g} must lie in [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -156,23 +156,23 @@ def parse_outliers(specs: Sequence[str], n_units: int, seed: int) -> dict[int, s
         kind, _, idx = s.partition(":")
         kind = kind.strip()
         if kind not in OUTLIER_KINDS:
-            raise SpecificationError(f"--outlier {s}: unknown defect {kind!r}; use one of {', '.join(OUTLIER_KINDS)} "
-                                     "(optionally :UNIT_INDEX, e.g. cracked-flexure:3)")
+            raise SpecificationError.on(None, f"{{outliers}} {s}: unknown defect {kind!r}; use one of "
+                                        f"{', '.join(OUTLIER_KINDS)} (optionally :UNIT_INDEX, e.g. cracked-flexure:3)")
         if not idx:
             free_draw.append(kind)
             continue
         try:
             i = int(idx)
         except ValueError:
-            raise SpecificationError(f"--outlier {s}: {idx!r} is not a unit index (0..{n_units - 1})") from None
+            raise SpecificationError.on(None, f"{{outliers}} {s}: {idx!r} is not a unit index (0..{n_units - 1})") from None
         if not 0 <= i < n_units:
-            raise SpecificationError(f"--outlier {s}: unit index {i} is outside 0..{n_units - 1}")
+            raise SpecificationError.on(None, f"{{outliers}} {s}: unit index {i} is outside 0..{n_units - 1}")
         if i in out:
-            raise SpecificationError(f"--outlier {s}: unit {i} already has the defect {out[i]}")
+            raise SpecificationError.on(None, f"{{outliers}} {s}: unit {i} already has the defect {out[i]}")
         out[i] = kind
     free = [i for i in range(n_units) if i not in out]
     if len(free_draw) > len(free):
-        raise SpecificationError(f"--outlier: {len(out) + len(free_draw)} outliers for {n_units} units; plant fewer")
+        raise SpecificationError.on("outliers", f"{len(out) + len(free_draw)} outliers for {n_units} units; plant fewer")
     if free_draw:
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7]))  # apart from the units' own streams
         for kind, i in zip(free_draw, rng.choice(free, size=len(free_draw), replace=False)):
@@ -191,7 +191,7 @@ def draw_lot(platform: Platform, n_units: int, *, seed: int = 0, spreads: LotSpr
     """Draw ``n_units`` units (module docstring); ``outliers`` maps unit index -> defect."""
 
     if n_units < 1:
-        raise SpecificationError(f"--units: {n_units} must be at least 1")
+        raise SpecificationError.on("n_units", f"{n_units} must be at least 1")
     spreads.validate()
     nominal = ga_form_params(platform.Ga)
     outliers = dict(outliers or {})

@@ -172,14 +172,16 @@ def connect(workers: int, scheduler: str | None, connect_timeout_s: float) -> It
             try:
                 client = Client(scheduler, timeout=f"{connect_timeout_s}s", set_as_default=False)
             except (OSError, TimeoutError) as exc:
-                raise DualdobInputError(f"--scheduler {scheduler}: no Dask scheduler answered within "
-                                        f"{connect_timeout_s:g} s ({type(exc).__name__}); check the address "
-                                        "(tcp://HOST:PORT) or start one with `dask scheduler`") from None
+                raise DualdobInputError.on(None, f"{{scheduler}} {scheduler}: no Dask scheduler answered within "
+                                           f"{connect_timeout_s:g} s ({type(exc).__name__}); check the address "
+                                           "(tcp://HOST:PORT) or start one with `dask scheduler`") from None
             except ValueError as exc:
-                raise DualdobInputError(f"--scheduler {scheduler}: not a scheduler address ({exc}); use tcp://HOST:PORT") from None
+                raise DualdobInputError.on(None, f"{{scheduler}} {scheduler}: not a scheduler address ({exc}); use "
+                                           "tcp://HOST:PORT") from None
             except Exception as exc:  # noqa: BLE001 - a peer that passed the handshake and then broke the protocol
-                raise DualdobInputError(f"--scheduler {scheduler}: the peer broke Dask's protocol after the handshake "
-                                        f"({type(exc).__name__}); check that the address is a Dask scheduler's") from None
+                raise DualdobInputError.on(None, f"{{scheduler}} {scheduler}: the peer broke Dask's protocol after the "
+                                           f"handshake ({type(exc).__name__}); check that the address is a Dask "
+                                           "scheduler's") from None
             try:
                 yield client
             finally:
@@ -257,7 +259,7 @@ def probe_handshake(address: str, timeout_s: float) -> None:
         comm = await asyncio.wait_for(comm_connect(address, timeout=left), left)
         await comm.close()
 
-    unreachable = (f"--scheduler {address}: no Dask scheduler answered within {timeout_s:g} s; check the address "
+    unreachable = (f"{{scheduler}} {address}: no Dask scheduler answered within {timeout_s:g} s; check the address "
                    "(tcp://HOST:PORT) or start one with `dask scheduler`")
     try:
         # a thread of its own: a caller inside a running event loop (a notebook) may probe too
@@ -265,16 +267,16 @@ def probe_handshake(address: str, timeout_s: float) -> None:
             pool.submit(asyncio.run, exchange()).result()
     except asyncio.TimeoutError:
         if not phase["listening"]:
-            raise DualdobInputError(unreachable) from None
-        raise DualdobInputError(f"--scheduler {address}: something accepted the connection but gave no Dask handshake "
-                                f"within {timeout_s:g} s (another service on that port?); check the address "
-                                "(tcp://HOST:PORT of `dask scheduler`) or raise --connect-timeout") from None
+            raise DualdobInputError.on(None, unreachable) from None
+        raise DualdobInputError.on(None, f"{{scheduler}} {address}: something accepted the connection but gave no Dask "
+                                   f"handshake within {timeout_s:g} s (another service on that port?); check the address "
+                                   "(tcp://HOST:PORT of `dask scheduler`) or raise {connect_timeout_s}") from None
     except OSError as exc:
         if not (phase["listening"] and _is_protocol_error(exc)):
-            raise DualdobInputError(unreachable) from None
-        raise DualdobInputError(_not_dask(address, exc)) from None
+            raise DualdobInputError.on(None, unreachable) from None
+        raise DualdobInputError.on(None, _not_dask(address, exc)) from None
     except Exception as exc:  # noqa: BLE001 - anything a peer of another protocol makes the decoder do
-        raise DualdobInputError(_not_dask(address, exc)) from None
+        raise DualdobInputError.on(None, _not_dask(address, exc)) from None
 
 
 def _is_protocol_error(exc: OSError) -> bool:
@@ -285,7 +287,7 @@ def _is_protocol_error(exc: OSError) -> bool:
 
 
 def _not_dask(address: str, exc: BaseException) -> str:
-    return (f"--scheduler {address}: the peer answered, but not with Dask's protocol ({type(exc).__name__}); "
+    return (f"{{scheduler}} {address}: the peer answered, but not with Dask's protocol ({type(exc).__name__}); "
             "it is another service: check the host and port of the Dask scheduler (tcp://HOST:PORT)")
 
 
@@ -301,8 +303,8 @@ def _check_address(address: str) -> None:
         if not host or not port:
             raise ValueError("no host or port")
     except (ValueError, TypeError) as exc:
-        raise DualdobInputError(f"--scheduler {address}: not a scheduler address ({' '.join(str(exc).split())}); "
-                                "use tcp://HOST:PORT") from None
+        raise DualdobInputError.on(None, f"{{scheduler}} {address}: not a scheduler address "
+                                   f"({' '.join(str(exc).split())}); use tcp://HOST:PORT") from None
 
 
 def _peak_rss() -> tuple[int, float]:

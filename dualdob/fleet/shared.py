@@ -88,11 +88,11 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
 
     root = Path(fleet_dir)
     if not root.is_dir():
-        raise DualdobInputError(f"--fleet {fleet_dir}: no such folder; pass the -o folder of `dualdob fleet run`")
+        raise DualdobInputError.on(None, f"{{fleet_dir}} {fleet_dir}: no such folder; pass the -o folder of `dualdob fleet run`")
     records = {p.name: r for p in sorted(root.iterdir()) if p.is_dir() and (r := read_unit_record(p)) is not None}
     if not records:
-        raise DualdobInputError(f"--fleet {fleet_dir}: holds no unit results (<unit>/unit.json); run "
-                                f"`dualdob fleet run SWEEPS -o {fleet_dir}` first")
+        raise DualdobInputError.on(None, f"{{fleet_dir}} {fleet_dir}: holds no unit results (<unit>/unit.json); run "
+                                   f"`dualdob fleet run SWEEPS -o {fleet_dir}` first")
     rep = lot_outlier_report(records)
     d2 = dict(zip(rep.names, rep.d2))
     units, excluded = [], []
@@ -107,8 +107,8 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
         dp = root / name / "design.json"
         units.append(LotUnit(name, load_model(mp), dp if dp.is_file() else None, float(d2.get(name, np.nan))))
     if not units:
-        raise DualdobInputError(f"--fleet {fleet_dir}: no identified unit to design for "
-                                f"({len(excluded)} excluded); check fleet.csv")
+        raise DualdobInputError.on(None, f"{{fleet_dir}} {fleet_dir}: no identified unit to design for "
+                                   f"({len(excluded)} excluded); check fleet.csv")
     if all(np.isfinite(u.d2) for u in units):
         units.sort(key=lambda u: u.d2)
     else:   # too few units for the statistic: the medoid of the lot in log Ka, wn, xi (scaled by their spread)
@@ -169,8 +169,8 @@ def run_tune_fleet(fleet_dir: str, platform: Any, spec: Any, out_path: str, *, r
     """
 
     if model is not None:
-        raise DualdobInputError("--fleet and --model exclude each other: with --fleet the nominal model is the lot's "
-                                "medoid unit; drop --model")
+        raise DualdobInputError.on(None, "{fleet_dir} and {model} exclude each other: with {fleet_dir} the nominal model "
+                                   "is the lot's medoid unit; drop {model}")
     units, excluded = lot_units(fleet_dir, include_outliers=include_outliers)
     run = tune_shared(platform, spec, units, run_options)
     shared = run.result.design

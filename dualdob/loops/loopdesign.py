@@ -51,10 +51,12 @@ from .algebra import LoopBlocks, frequency_grid, hz_to_rad
 from .diskmargin import BREAK_POINTS, DiskMargins, alpha_for_margins, disk_margins
 
 __all__ = ["LOOPS", "LoopSummary", "LoopDesign", "loop_transfers", "crossover_hz", "loop_summary",
-           "default_crossovers_hz", "check_crossovers", "design_loops"]
+           "default_crossovers_hz", "check_crossovers", "design_loops", "CROSSOVER_FIELDS"]
 
 #: The three loops, inside out.
 LOOPS = ("acceleration", "velocity", "position")
+#: The field that states each loop's crossover [Hz] in the errors that refuse it.
+CROSSOVER_FIELDS = {"acceleration": "crossover_a", "velocity": "crossover_v", "position": "crossover_p"}
 #: Crossovers may be at most this fraction of the rate their loop runs at.
 MAX_CROSSOVER_FRACTION = 0.1
 #: Disk margin beyond which the shape search prefers integral action (10 dB, 54 deg).
@@ -201,8 +203,7 @@ def default_crossovers_hz(fast_hz: float, ccd_hz: float) -> dict[str, float]:
     return {"acceleration": acc, "velocity": vel, "position": pos}
 
 
-def check_crossovers(targets_hz: dict[str, float], fast_hz: float, ccd_hz: float, delay_s: float,
-                     options: dict[str, str] | None = None) -> None:
+def check_crossovers(targets_hz: dict[str, float], fast_hz: float, ccd_hz: float, delay_s: float) -> None:
     """Refuse crossovers the loops cannot reach: above a tenth of their loop's rate, not
     increasing inwards, or a position crossover whose CCD delay alone costs more than 60 deg
     of phase (``2 pi f_p delay_s``).
@@ -210,28 +211,29 @@ def check_crossovers(targets_hz: dict[str, float], fast_hz: float, ccd_hz: float
     Raises
     ------
     SpecificationError
-        Naming the option and the limit.
+        Naming the option (by the fields of :data:`CROSSOVER_FIELDS`) and the limit.
     """
-    opt = options or {"acceleration": "--crossover-a", "velocity": "--crossover-v", "position": "--crossover-p"}
+    opt = CROSSOVER_FIELDS
     rate = {"acceleration": fast_hz, "velocity": fast_hz, "position": ccd_hz}
     for k in LOOPS:
         f = targets_hz[k]
         if not (math.isfinite(f) and f > 0):
-            raise SpecificationError(f"{opt[k]}: {f!r} Hz must be a positive frequency")
+            raise SpecificationError.on(opt[k], f"{f!r} Hz must be a positive frequency")
         lim = MAX_CROSSOVER_FRACTION * rate[k]
         if f > lim * (1 + 1e-12):
-            raise SpecificationError(f"{opt[k]}: {f:g} Hz is above a tenth of the {rate[k]:g} Hz rate its loop runs at; "
-                                     f"give at most {lim:g} Hz")
+            raise SpecificationError.on(opt[k], f"{f:g} Hz is above a tenth of the {rate[k]:g} Hz rate its loop runs "
+                                        f"at; give at most {lim:g} Hz")
     if not targets_hz["position"] < targets_hz["velocity"] < targets_hz["acceleration"]:
-        raise SpecificationError(f"crossovers must increase inwards (position < velocity < acceleration), got "
-                                 f"{targets_hz['position']:g} / {targets_hz['velocity']:g} / {targets_hz['acceleration']:g} Hz; "
-                                 f"change {opt['position']}, {opt['velocity']} or {opt['acceleration']}")
+        raise SpecificationError.on(None, f"crossovers must increase inwards (position < velocity < acceleration), got "
+                                    f"{targets_hz['position']:g} / {targets_hz['velocity']:g} / "
+                                    f"{targets_hz['acceleration']:g} Hz; change {{{opt['position']}}}, "
+                                    f"{{{opt['velocity']}}} or {{{opt['acceleration']}}}")
     lag = math.degrees(2 * math.pi * targets_hz["position"] * delay_s)
     if lag > 60.0:
         most = math.radians(60.0) / (2 * math.pi * delay_s)
-        raise SpecificationError(f"{opt['position']}: the CCD delay of {1e3 * delay_s:.4g} ms (latency + half a frame) costs "
-                                 f"{lag:.0f} deg of phase at {targets_hz['position']:g} Hz, leaving no room for a 30 deg "
-                                 f"margin; give at most {most:.3g} Hz or lower --ccd-latency-frames")
+        raise SpecificationError.on(opt["position"], f"the CCD delay of {1e3 * delay_s:.4g} ms (latency + half a frame) "
+                                    f"costs {lag:.0f} deg of phase at {targets_hz['position']:g} Hz, leaving no room for "
+                                    f"a 30 deg margin; give at most {most:.3g} Hz or lower {{ccd_latency_frames}}")
 
 
 # ----------------------------------------------------------------------------- design

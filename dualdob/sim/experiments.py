@@ -258,8 +258,8 @@ def play_sweep(platform: Platform, skeleton: SweepFile, *, seed: int = 0, noise:
         if e.input is None:
             raise SpecificationError(f"{skeleton.source}: /{name} holds no input to play; write one with dualdob excite")
         if e.fs_hz is None or abs(e.fs_hz - fs) > 1e-9 * fs:
-            raise SpecificationError(f"{skeleton.source}: /{name} is sampled at {e.fs_hz} Hz but the platform's fast "
-                                     f"loop runs at {fs:g} Hz; design the excitation with --fs {fs:g}")
+            raise SpecificationError.on(None, f"{skeleton.source}: /{name} is sampled at {e.fs_hz} Hz but the platform's "
+                                        f"fast loop runs at {fs:g} Hz; design the excitation with {{excite.fs_hz}} {fs:g}")
         mode = "open" if name == "acceleration" else "velocity"
         setup = build_loop(platform, None, structure="no_dob", mode=mode, saturation=saturation)
         N = e.input.size

@@ -133,12 +133,12 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
     """
     freqs = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
     if not (np.isfinite(amplitude) and amplitude > 0):
-        raise SpecificationError(f"--amplitude must be a positive angle in rad, got {amplitude!r}")
+        raise SpecificationError.on(None, f"{{amplitude}} must be a positive angle in rad, got {amplitude!r}")
     if not (np.isfinite(duration_s) and duration_s > 0):
-        raise SpecificationError(f"--duration must be a positive number of seconds, got {duration_s!r}")
+        raise SpecificationError.on(None, f"{{duration_s}} must be a positive number of seconds, got {duration_s!r}")
     fs = platform.rates.fast_hz
     if freqs.size == 0 or np.any(~np.isfinite(freqs)) or np.any(freqs <= 0) or np.any(freqs >= fs / 2):
-        raise SpecificationError(f"--freqs: frequencies must lie in (0, {fs / 2:g}) Hz, got {freqs.tolist()}")
+        raise SpecificationError.on("freqs_hz", f"frequencies must lie in (0, {fs / 2:g}) Hz, got {freqs.tolist()}")
     tr = duration_s / 2 if transient_s is None else float(transient_s)
     if not 0 <= tr < duration_s:
         raise SpecificationError(f"transient {tr:g} s must lie in [0, duration {duration_s:g} s)")

@@ -116,8 +116,8 @@ def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelIn
     mf = load_model(model) if isinstance(model, str) else model
     src = mf.path or "model"
     if mf.Ga is None:
-        raise ModelFileError(f"{src}: holds no Ga model; tuning needs one (run 'dualdob identify' on a sweep with the "
-                             "acceleration experiment, or pass --model platform)")
+        raise ModelFileError.on(None, f"{src}: holds no Ga model; tuning needs one (run 'dualdob identify' on a sweep "
+                                "with the acceleration experiment, or pass {model} platform)")
     notes: tuple[str, ...] = ()
     if mf.Gp is None:
         # one experiment: the velocity loop is the platform's Ca, Cv closed around Ga~ (exact algebra)
@@ -226,16 +226,16 @@ def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: 
         return
     here = controllers_hash(platform)
     if mf.platform.get("controllers_hash") != here:
-        theirs = f"--platform {mf.platform.get('file')}" if mf.platform.get("file") else "--platform with its platform file"
+        theirs = f"{{platform}} {mf.platform.get('file')}" if mf.platform.get("file") else "{platform} with its platform file"
         try:
             if mf.platform.get("file") and Path(mf.platform["file"]).resolve() == reference_platform_path().resolve():
-                theirs = "no --platform (the bundled reference platform)"
+                theirs = "no {platform} (the bundled reference platform)"
         except OSError:
             pass
-        raise ModelFileError(f"{src}: identified on platform '{mf.platform.get('name')}' (controllers "
-                             f"{mf.platform.get('controllers_hash')}), not on platform '{platform.name}' (controllers {here}): "
-                             f"the model holds only with the controllers it was measured through; pass {theirs}, "
-                             f"or re-identify the rig's sweep with this --platform")
+        raise ModelFileError.on(None, f"{src}: identified on platform '{mf.platform.get('name')}' (controllers "
+                                f"{mf.platform.get('controllers_hash')}), not on platform '{platform.name}' (controllers "
+                                f"{here}): the model holds only with the controllers it was measured through; pass "
+                                f"{theirs}, or re-identify the rig's sweep with this {{platform}}")
 
 
 def synthetic_model_file(platform: Platform, *, Ka: float | None = None, wn: float | None = None,

@@ -618,9 +618,9 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
         if three:
             raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral "
                                       f"radius {rho:.4g} per CCD frame), {three}")
-        raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral "
-                                  f"radius {rho:.4g} per CCD frame); increase --small-gain-margin or the "
-                                  "--robust-* set")
+        raise UnstableDesignError.on(None, f"every optimised design is nominally unstable in the multi-rate loop "
+                                     f"(spectral radius {rho:.4g} per CCD frame); increase {{small_gain_margin}} or the "
+                                     "{robust} set")
     if refused:
         log.append({"stage": "refused by the exact check", "candidates": refused})
     return TuneResult(final.theta, final.x, final.y, ctx.family, design, final.evaluation, final, n_eval,

@@ -309,7 +309,7 @@ class TuneSpec:
                     opt, f"even three loops (no observers) reach only a disk margin of {float(g3):.2f} dB / "
                     f"{float(p3):.1f} deg at {p}; ask for at most that, or drop the option for the default rule; the "
                     "platform's controllers Ca, Cv, Cp are the likely cause (see 'dualdob platform check', "
-                    "'dualdob platform init --design-loops')")
+                    "'dualdob platform init {platform.init.design}')")
             out[p] = float(min(req, a3)) if not explicit else float(req)
         return out
 
