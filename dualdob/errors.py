@@ -84,6 +84,14 @@ class DualdobInputError(ValueError):
         named = ([self.field] if self.field else []) + _FIELD.findall(self.detail)
         return tuple(dict.fromkeys(named))
 
+    @property
+    def template(self) -> str:
+        """The message with its options as ``{field}``, for a message that quotes this one
+        (``SpecificationError.on(None, f"{exc.template}; ...")``); a plain message as it is."""
+        if self.detail is None:
+            return str(self)
+        return self.detail if self.field is None else f"{{{self.field}}}: {self.detail}"
+
     def render(self, name: Callable[[str], str | None]) -> str:
         """The message with each option called ``name(field)`` (the field itself where that is None)."""
         return str(self) if self.detail is None else _rendered(self.field, self.detail, name)

@@ -38,9 +38,12 @@ LIMIT_COLOR = "tab:brown"
 IMAGE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
 
 
-def check_image_path(path: str | Path, *, option: str = "--plot") -> None:
+def check_image_path(path: str | Path, *, option: str = "{plot_path}") -> None:
     """Refuse, before any work is done, an image path whose folder is missing or whose suffix
     matplotlib cannot write.
+
+    ``option`` names the path in messages: a flag, or (the default) a field written ``{field}``,
+    which the command line words with its flag (:meth:`dualdob.errors.DualdobInputError.on`).
 
     Raises
     ------
@@ -50,10 +53,10 @@ def check_image_path(path: str | Path, *, option: str = "--plot") -> None:
     p = Path(path)
     folder = p.parent if str(p.parent) else Path(".")
     if not folder.is_dir():
-        raise DualdobInputError(f"{option} {path}: folder {folder} does not exist; create it or choose another path")
+        raise DualdobInputError.on(None, f"{option} {path}: folder {folder} does not exist; create it or choose another path")
     suffix = p.suffix.lower().lstrip(".")
     if suffix not in IMAGE_FORMATS:
-        raise DualdobInputError(f"{option} {path}: unsupported image format {suffix or '(none)'!r}; "
+        raise DualdobInputError.on(None, f"{option} {path}: unsupported image format {suffix or '(none)'!r}; "
                                 f"use one of {', '.join(IMAGE_FORMATS)}, e.g. {p.with_suffix('.png').name}")
 
 

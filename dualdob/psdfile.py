@@ -101,7 +101,7 @@ class DisturbancePSD:
         s = self.value(f)
         return s / (2.0 * np.pi * f) ** 2 if self.quantity == "base_rate" else s
 
-    def check_covers(self, band_hz: tuple[float, float], option: str = "--band") -> None:
+    def check_covers(self, band_hz: tuple[float, float], option: str = "{band_hz}") -> None:
         """Refuse a band outside the file's frequency range.
 
         Raises
@@ -110,8 +110,8 @@ class DisturbancePSD:
         """
         lo, hi = self.range_hz
         if band_hz[0] < lo * (1 - 1e-12) or band_hz[1] > hi * (1 + 1e-12):
-            raise PSDFileError(
-                f"{self.source}: the spectrum covers {lo:g}-{hi:g} Hz but {option} is {band_hz[0]:g}-{band_hz[1]:g} Hz; "
+            raise PSDFileError.on(
+                None, f"{self.source}: the spectrum covers {lo:g}-{hi:g} Hz but {option} is {band_hz[0]:g}-{band_hz[1]:g} Hz; "
                 f"extend the file's rows to cover the band or narrow {option}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -140,7 +140,7 @@ def _parse_header(text: str, src: str, lineno: int, quantities: tuple[str, ...] 
     return f"{q}|{u}"
 
 
-def read_psd(path: str | Path, *, option: str = "--disturbance-psd",
+def read_psd(path: str | Path, *, option: str = "{disturbance_psd}",
              quantities: tuple[str, ...] = DISTURBANCES) -> DisturbancePSD:
     """Read a ``--disturbance-psd`` CSV file (format in the module docstring).
 
@@ -148,7 +148,8 @@ def read_psd(path: str | Path, *, option: str = "--disturbance-psd",
     ----------
     path : path-like
     option : str
-        The option that named the file (for messages).
+        The option that named the file, for messages: a flag, or (the default) a field written
+        ``{field}``, which the command line words with its flag (:meth:`dualdob.errors.DualdobInputError.on`).
     quantities : tuple of str
         The quantities accepted (keys of :data:`UNITS`; default the base motion).
 
@@ -177,9 +178,9 @@ def read_psd(path: str | Path, *, option: str = "--disturbance-psd",
         # utf-8-sig: a byte-order mark (spreadsheets on Windows write one) is not part of the header
         lines = Path(path).read_text(encoding="utf-8-sig").splitlines()
     except FileNotFoundError:
-        raise PSDFileError(f"{src}: no such file; pass an existing CSV to {option}") from None
+        raise PSDFileError.on(None, f"{src}: no such file; pass an existing CSV to {option}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise PSDFileError(f"{src}: cannot read it as a text CSV ({exc}); {option} takes a CSV of freq_hz, psd") from None
+        raise PSDFileError.on(None, f"{src}: cannot read it as a text CSV ({exc}); {option} takes a CSV of freq_hz, psd") from None
     spec = None
     columns_seen = False
     f: list[float] = []

@@ -188,13 +188,15 @@ def test_q15_target_is_refused_in_one_line_before_the_search(platform, cli, tmp_
     from dualdob.errors import SpecificationError
     from dualdob.tuning.run import context_for
 
-    with pytest.raises(SpecificationError, match=r"^--firmware-format q15: CFA_GA = Cfa Ga~ holds Ga~'s pole pair at "
+    # the API names the option by its field, the command line by its flag
+    with pytest.raises(SpecificationError, match=r"^firmware_format q15: CFA_GA = Cfa Ga~ holds Ga~'s pole pair at "
                                                  r"6\.6 Hz, pole radius 0\.997101 at 5000 Hz.*q31 or delta-f32$"):
         context_for(platform, TuneSpec(firmware_format="q15"))
     out = tmp_path / "design.json"
     r = cli("tune", "--model", "platform", "--firmware-format", "q15", "-o", str(out))
     assert r.returncode == 2 and not out.exists() and r.stderr.count("\n") == 1
     assert len(r.stderr) < 300 and "pole radius 0.997101" in r.stderr and "--firmware-format q31" in r.stderr
+    assert r.stderr.startswith("dualdob: error: --firmware-format q15: CFA_GA = Cfa Ga~")
     r = cli("export", "--paper", "--firmware-format", "q15", "-o", str(tmp_path / "q.h"))
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "pole radius 0.997101" in r.stderr
     # q15 beside the default target: the arrays it cannot hold are left out and named

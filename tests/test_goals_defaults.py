@@ -93,7 +93,7 @@ def test_bad_goal_inputs(platform, cli, tmp_path):
 
 def test_q15_on_the_reference_is_refused_naming_cfa_ga(platform):
     # CFA_GA carries Ga~'s own 6.6 Hz pole pair (radius 0.9971 at 5 kHz): no Cfa makes it q15
-    with pytest.raises(SpecificationError, match=r"--firmware-format q15: CFA_GA .*pole radius 0\.997101.*q31"):
+    with pytest.raises(SpecificationError, match=r"^firmware_format q15: CFA_GA .*pole radius 0\.997101.*q31"):
         tune_compensators(platform, TuneSpec(firmware_format="q15"), options=RunOptions(starts=1))
 
 

@@ -35,7 +35,7 @@ def test_example_file_and_loglog_interpolation(tmp_path):
     np.testing.assert_allclose(a.value([1.0, 10.0, 100.0]), [1e-12, 1e-14, 1e-16], rtol=1e-12)
     assert a.value([0.5, 200.0]).tolist() == [0.0, 0.0]
     a.check_covers((1.0, 100.0))
-    with pytest.raises(PSDFileError, match="covers 1-100 Hz but --band is 0.5-20 Hz"):
+    with pytest.raises(PSDFileError, match="covers 1-100 Hz but band_hz is 0.5-20 Hz"):   # the field: no flag in the API
         a.check_covers((0.5, 20.0))
 
 

@@ -123,3 +123,20 @@ def test_option_error_is_the_same_template():
     assert str(a) == str(b) == "order: order is outside 2..6"
     assert isinstance(OptionError.on("order", "x"), OptionError)
     assert isinstance(b, DualdobInputError) and not isinstance(b, OptionError)
+
+
+def test_a_message_quoting_another_keeps_its_fields():
+    inner = SpecificationError.on("band_hz", "{band_hz} is empty")
+    outer = SpecificationError.on(None, f"{inner.template}; widen it")
+    assert str(outer) == "band_hz: band_hz is empty; widen it"
+    assert outer.render({"band_hz": "--band"}.get) == "--band: --band is empty; widen it"
+
+
+def test_a_default_option_of_the_domain_is_its_field(platform):
+    # check_freqs is given no flag by the API: it names the field, which analyze words as --freqs
+    from dualdob.loops.analysis import check_freqs
+
+    with pytest.raises(SpecificationError) as ei:
+        check_freqs([], platform)
+    assert str(ei.value) == "freqs_hz: no frequencies given; pass e.g. freqs_hz 1,2,3,10"
+    assert ei.value.render(option_namer(("analyze",))) == "--freqs: no frequencies given; pass e.g. --freqs 1,2,3,10"

@@ -40,6 +40,7 @@ __all__ = ["RENAMED", "option_namer", "named_errors"]
 RENAMED: dict[tuple[str, ...], dict[str, str]] = {
     ("tune",): {"fleet_dir": "--fleet", "robust": "--robust-*"},
     ("verify",): {"duration_s": "--duration", "freqs_hz": "--freqs"},
+    ("analyze",): {"freqs_hz": "--freqs"},
     ("export",): {"formats": "--format"},
     ("excite",): {"model": "--plan", "targets": "--target", "fs_hz": "--fs"},
     ("simulate", "fleet"): {"Ka": "--spread-ka", "wn": "--spread-wn", "xi": "--spread-xi", "Ta": "--spread-ta"},

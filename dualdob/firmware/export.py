@@ -267,7 +267,7 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
     why = model_pole_refusal(design.Ga_model if design.Ga_model is not None else platform.Ga_model,
                              platform.rates.fast_hz, tgt.name)
     if why is not None:   # CFA_GA holds Ga~'s poles: no design fixes it, so say that rather than a stage
-        raise SectionStabilityError(why)
+        raise SectionStabilityError.on(None, why)
     dd = discrete if discrete is not None else discretize_design(platform, design)
     x = test_signal()
     names = list(DOB_FILTERS) + (list(CONTROLLER_FILTERS) if include_controllers else [])
@@ -282,8 +282,8 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
                 wr[fmt] = check_poles(q, f, allow_integrator=ctrl)
             except DualdobInputError as exc:
                 if fmt == "f64" or fmt == tgt.fmt:
-                    fix = (f"; export with --firmware-format q31 or {DEFAULT_TARGET}" if fmt == tgt.fmt else "")
-                    raise type(exc)(f"{key} ({fmt}): {exc}{fix}") from None
+                    fix = (f"; export with {{firmware_format}} q31 or {DEFAULT_TARGET}" if fmt == tgt.fmt else "")
+                    raise type(exc).on(None, f"{key} ({fmt}): {exc.template}{fix}") from None
                 left[fmt] = str(exc)
                 continue
             qs[fmt] = q

@@ -319,7 +319,9 @@ def refusal_line(c: RealisationCheck, *, fmt: str, alternatives: Sequence[Realis
 
 
 def model_pole_refusal(Ga_model: Any, fs_hz: float, fmt: str) -> str | None:
-    """Why the target cannot hold ``Cfa Ga~`` whatever ``Cfa`` is, or ``None`` when it can.
+    """Why the target cannot hold ``Cfa Ga~`` whatever ``Cfa`` is, or ``None`` when it can; the
+    reason names the target's option by field (``{firmware_format}``), a template for
+    :meth:`dualdob.errors.DualdobInputError.on`.
 
     ``CFA_GA`` holds the observer model's own poles, which no ``Cfa`` moves. Each pole pair
     of ``Ga~`` is mapped by Tustin at ``fs_hz`` (the prewarp of the exported filter moves it
@@ -337,7 +339,7 @@ def model_pole_refusal(Ga_model: Any, fs_hz: float, fmt: str) -> str | None:
     >>> print(model_pole_refusal(p.Ga_model, 5000.0, "q31"))
     None
     >>> model_pole_refusal(p.Ga_model, 5000.0, "q15").split(":")[0]
-    '--firmware-format q15'
+    '{firmware_format} q15'
     """
     target = TARGETS[resolve_target(fmt, allow_none=True)] if fmt != "none" else None
     if target is None or target.fmt not in _BITS:
@@ -357,9 +359,9 @@ def model_pole_refusal(Ga_model: Any, fs_hz: float, fmt: str) -> str | None:
         reach = max(float(np.max(np.abs(np.roots([1.0, u, v] if v != 0.0 else [1.0, u])))) for u, v in corners)
         if reach >= 1.0:
             f0 = abs(p) / (2 * np.pi)
-            return (f"--firmware-format {target.name}: CFA_GA = Cfa Ga~ holds Ga~'s pole pair at {f0:.3g} Hz, "
+            return (f"{{firmware_format}} {target.name}: CFA_GA = Cfa Ga~ holds Ga~'s pole pair at {f0:.3g} Hz, "
                     f"pole radius {abs(z):.6f} at {fs_hz:g} Hz, which no Cfa moves; one {target.name} coefficient LSB "
-                    f"({q:.2g}) moves it to radius {reach:.5f}: choose --firmware-format q31 or {DEFAULT_TARGET}")
+                    f"({q:.2g}) moves it to radius {reach:.5f}: choose {{firmware_format}} q31 or {DEFAULT_TARGET}")
     return None
 
 

@@ -32,8 +32,11 @@ def dense_grid_hz(platform: Platform, n: int = 4000, f_min_hz: float = 0.01) -> 
     return frequency_grid(f_min_hz, platform.rates.nyquist_hz, n)
 
 
-def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -> np.ndarray:
+def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "{freqs_hz}") -> np.ndarray:
     """Validate analysis frequencies [Hz]: non-empty, finite, > 0, below the fast Nyquist.
+
+    ``option`` names them in messages: a flag, or (the default) a field written ``{field}``, which
+    the command line words with its flag (:meth:`dualdob.errors.DualdobInputError.on`).
 
     Raises
     ------
@@ -42,12 +45,12 @@ def check_freqs(freqs_hz: Any, platform: Platform, *, option: str = "--freqs") -
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
     nyq = platform.rates.nyquist_hz
     if f.size == 0:
-        raise SpecificationError(f"{option}: no frequencies given; pass e.g. {option} 1,2,3,10")
+        raise SpecificationError.on(None, f"{option}: no frequencies given; pass e.g. {option} 1,2,3,10")
     if not np.all(np.isfinite(f)) or np.any(f <= 0):
-        raise SpecificationError(f"{option}: frequencies must be positive numbers in Hz, got {f.tolist()}")
+        raise SpecificationError.on(None, f"{option}: frequencies must be positive numbers in Hz, got {f.tolist()}")
     if np.any(f >= nyq):
-        raise SpecificationError(
-            f"{option}: {f.max():g} Hz is at or above the fast loop's Nyquist frequency {nyq:g} Hz; "
+        raise SpecificationError.on(
+            None, f"{option}: {f.max():g} Hz is at or above the fast loop's Nyquist frequency {nyq:g} Hz; "
             "use lower frequencies"
         )
     return f

@@ -616,8 +616,8 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
         rho = refused[0].get("spectral_radius") or float("nan")
         three = three_loops_unstable(platform)
         if three:
-            raise UnstableDesignError(f"every optimised design is nominally unstable in the multi-rate loop (spectral "
-                                      f"radius {rho:.4g} per CCD frame), {three}")
+            raise UnstableDesignError.on(None, f"every optimised design is nominally unstable in the multi-rate loop "
+                                         f"(spectral radius {rho:.4g} per CCD frame), {three}")
         raise UnstableDesignError.on(None, f"every optimised design is nominally unstable in the multi-rate loop "
                                      f"(spectral radius {rho:.4g} per CCD frame); increase {{small_gain_margin}} or the "
                                      "{robust} set")
@@ -631,13 +631,15 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
 
 def three_loops_unstable(platform: Platform) -> str:
     """A clause naming the platform's controllers when its three loops alone (no observers) are
-    unstable in the multi-rate loop with the nominal plant; empty when they are stable."""
+    unstable in the multi-rate loop with the nominal plant; empty when they are stable. The clause
+    names options by field (``{platform}``), a template for :meth:`dualdob.errors.DualdobInputError.on`."""
     ms = multirate_stability(platform, None)
     if ms.stable:
         return ""
     return (f"and so are the three loops without observers (spectral radius {ms.spectral_radius:.4g}): the platform's "
             f"controllers Ca, Cv, Cp ({platform.source or platform.name}) do not stabilise this plant, the likely cause; "
-            "design them for it with 'dualdob platform init --from MODEL --design-loops' and pass --platform")
+            "design them for it with 'dualdob platform init {platform.init.model_path} MODEL {platform.init.design}' "
+            "and pass {platform}")
 
 
 def _diagnose(ctx: TuneContext, platform: Platform | None = None) -> OptionError:
@@ -652,7 +654,7 @@ def _diagnose(ctx: TuneContext, platform: Platform | None = None) -> OptionError
         if platform is not None:
             cause = (f"; the three loops alone miss it, so the platform's controllers Ca, Cv, Cp "
                      f"({platform.source or platform.name}) are the likely cause: check them with 'dualdob platform check' "
-                     "or design them for this plant with 'dualdob platform init --design-loops'")
+                     "or design them for this plant with 'dualdob platform init {platform.init.design}'")
         relax = " or ".join("{" + o + "}" for o in c.option) if c is not None and c.option else "it"
         return OptionError(None, f"infeasible specification: even without observers (three loops) the constraint "
                            f"'{c.label if c is not None else k}' is {v['value']:.3g} > {v['limit']:.3g}{where}; "

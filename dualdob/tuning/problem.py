@@ -260,7 +260,7 @@ class TuneSpec:
             try:
                 self.disturbance_psd.check_covers(self.band_hz, "{band_hz}")
             except PSDFileError as exc:   # its message names the band option: as a field, for the caller to name
-                raise OptionError(None, str(exc)) from None
+                raise OptionError(None, exc.template) from None
         try:
             resolve_target(self.firmware_format, allow_none=True)
         except DualdobInputError:
@@ -435,7 +435,7 @@ class TuneContext:
 
         why = model_pole_refusal(blocks.Ga_model, 2 * nyquist_hz, spec.firmware_format)
         if why is not None:   # before the search: no Cfa changes the poles of Ga~ inside CFA_GA
-            raise SpecificationError(why)
+            raise SpecificationError.on(None, why)
         return cls(blocks=blocks, spec=spec, family=family,
                    disk=Grid.build(blocks, 2 * np.pi * frequency_grid(F_DISK_LO, 0.999 * nyquist_hz, N_DISK)),
                    alpha_three=alpha3,
