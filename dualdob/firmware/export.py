@@ -101,10 +101,10 @@ def check_prefix(prefix: str) -> str:
     PrefixError
     """
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", prefix or ""):
-        raise PrefixError(f"--prefix {prefix!r} is not a C identifier; use letters, digits and '_' "
-                          f"starting with a letter, e.g. DUALDOB")
+        raise PrefixError.on(None, f"{{prefix}} {prefix!r} is not a C identifier; use letters, digits and '_' "
+                             f"starting with a letter, e.g. DUALDOB")
     if prefix.startswith("__") or re.match(r"_[A-Z]", prefix) or prefix.lower() in _C_KEYWORDS:
-        raise PrefixError(f"--prefix {prefix!r} is reserved in C; use e.g. DUALDOB")
+        raise PrefixError.on(None, f"{{prefix}} {prefix!r} is reserved in C; use e.g. DUALDOB")
     return prefix
 
 
@@ -267,7 +267,7 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
     why = model_pole_refusal(design.Ga_model if design.Ga_model is not None else platform.Ga_model,
                              platform.rates.fast_hz, tgt.name)
     if why is not None:   # CFA_GA holds Ga~'s poles: no design fixes it, so say that rather than a stage
-        raise SectionStabilityError(why)
+        raise SectionStabilityError.on(None, why)
     dd = discrete if discrete is not None else discretize_design(platform, design)
     x = test_signal()
     names = list(DOB_FILTERS) + (list(CONTROLLER_FILTERS) if include_controllers else [])
@@ -282,8 +282,8 @@ def build_export(platform: Platform, design: Design, *, formats: Sequence[str] |
                 wr[fmt] = check_poles(q, f, allow_integrator=ctrl)
             except DualdobInputError as exc:
                 if fmt == "f64" or fmt == tgt.fmt:
-                    fix = (f"; export with --firmware-format q31 or {DEFAULT_TARGET}" if fmt == tgt.fmt else "")
-                    raise type(exc)(f"{key} ({fmt}): {exc}{fix}") from None
+                    fix = (f"; export with {{firmware_format}} q31 or {DEFAULT_TARGET}" if fmt == tgt.fmt else "")
+                    raise type(exc).on(None, f"{key} ({fmt}): {exc.template}{fix}") from None
                 left[fmt] = str(exc)
                 continue
             qs[fmt] = q

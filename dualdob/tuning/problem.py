@@ -265,7 +265,7 @@ class TuneSpec:
             try:
                 self.disturbance_psd.check_covers(self.band_hz, "{band_hz}")
             except PSDFileError as exc:   # its message names the band option: as a field, for the caller to name
-                raise OptionError(None, str(exc)) from None
+                raise OptionError(None, exc.template) from None
         try:
             resolve_target(self.firmware_format, allow_none=True)
         except DualdobInputError:
@@ -314,7 +314,7 @@ class TuneSpec:
                     opt, f"even three loops (no observers) reach only a disk margin of {float(g3):.2f} dB / "
                     f"{float(p3):.1f} deg at {p}; ask for at most that, or drop the option for the default rule; the "
                     "platform's controllers Ca, Cv, Cp are the likely cause (see 'dualdob platform check', "
-                    "'dualdob platform init --design-loops')")
+                    "'dualdob platform init {platform.init.design}')")
             out[p] = float(min(req, a3)) if not explicit else float(req)
         return out
 
@@ -440,7 +440,7 @@ class TuneContext:
 
         why = model_pole_refusal(blocks.Ga_model, 2 * nyquist_hz, spec.firmware_format)
         if why is not None:   # before the search: no Cfa changes the poles of Ga~ inside CFA_GA
-            raise SpecificationError(why)
+            raise SpecificationError.on(None, why)
         return cls(blocks=blocks, spec=spec, family=family,
                    disk=Grid.build(blocks, 2 * np.pi * frequency_grid(F_DISK_LO, 0.999 * nyquist_hz, N_DISK)),
                    alpha_three=alpha3,
