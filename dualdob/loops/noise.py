@@ -78,8 +78,8 @@ def noise_grid(platform: Platform, record_s: float = 10.0, n: int = 4000) -> tup
     if not record_s > 0:
         raise ValueError("record_s must be > 0 s")
     nz = platform.noise
-    fs, fc = platform.rates.fast_hz, platform.rates.ccd_hz
-    f = frequency_grid(1.0 / record_s, fs / 2 * (1 - 1e-9), n)
+    fc = platform.rates.ccd_hz
+    f = frequency_grid(1.0 / record_s, platform.rates.nyquist_hz * (1 - 1e-9), n)
     df = np.diff(f)
     tw = np.zeros(n)
     tw[:-1] += df / 2

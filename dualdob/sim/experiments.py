@@ -74,13 +74,13 @@ def default_sweep_ranges_hz(platform: Platform) -> tuple[tuple[float, float], tu
     return (1.0, top), (1.0, top / 10)
 
 
-def _check_range(rng: tuple[float, float], fs: float, what: str) -> None:
+def _check_range(rng: tuple[float, float], nyquist_hz: float, what: str) -> None:
     f0, f1 = rng
     if not (np.isfinite(f0) and np.isfinite(f1) and 0 < f0 < f1):
         raise SpecificationError(f"{what} range {f0:g}-{f1:g} Hz: need 0 < low < high")
-    if f1 >= fs / 2:
+    if f1 >= nyquist_hz:
         raise SpecificationError(f"{what} range {f0:g}-{f1:g} Hz reaches the sampling Nyquist frequency "
-                                 f"{fs / 2:g} Hz; lower the upper limit")
+                                 f"{nyquist_hz:g} Hz; lower the upper limit")
 
 
 def _signal(e: Any) -> ExcitationSignal:
@@ -142,7 +142,7 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
     noise : bool
         Sensor noise on or off.
     accel_range_hz, velocity_range_hz : (float, float), optional
-        Sweep ranges [Hz]; must stay below ``fast_hz / 2`` (default: :func:`default_sweep_ranges_hz`).
+        Sweep ranges [Hz]; must stay below ``rates.nyquist_hz`` (default: :func:`default_sweep_ranges_hz`).
     accel_amplitude_v : float
         Amplitude of ``u`` [V].
     velocity_amplitude : float
@@ -170,8 +170,8 @@ def sweep_experiments(platform: Platform, *, excitation: str = "stepped-sine", s
     dflt_a, dflt_v = default_sweep_ranges_hz(platform)
     accel_range_hz = dflt_a if accel_range_hz is None else accel_range_hz
     velocity_range_hz = dflt_v if velocity_range_hz is None else velocity_range_hz
-    _check_range(accel_range_hz, fs, "acceleration sweep")
-    _check_range(velocity_range_hz, fs, "velocity sweep")
+    _check_range(accel_range_hz, platform.rates.nyquist_hz, "acceleration sweep")
+    _check_range(velocity_range_hz, platform.rates.nyquist_hz, "velocity sweep")
     for name, val in (("acceleration amplitude", accel_amplitude_v), ("velocity amplitude", velocity_amplitude),
                       ("duration", duration_s)):
         if not (np.isfinite(val) and val > 0):

@@ -213,7 +213,7 @@ def noise_sequences(platform: Platform, n_fast: int, seed: "int | np.random.Seed
     fs = platform.rates.fast_hz
     T = 1.0 / fs
     rng = np.random.default_rng(seed)
-    na = nz.accel_noise_density * math.sqrt(fs / 2) * rng.standard_normal(n_fast)
+    na = nz.accel_noise_density * math.sqrt(platform.rates.nyquist_hz) * rng.standard_normal(n_fast)
     na += np.concatenate([[0.0], np.cumsum(nz.accel_bias_instability * math.sqrt(T) * rng.standard_normal(n_fast - 1))])
     nw = nz.gyro_arw * math.sqrt(fs) * rng.standard_normal(n_fast)
     nw += np.concatenate([[0.0], np.cumsum(nz.gyro_bias_instability * math.sqrt(T) * rng.standard_normal(n_fast - 1))])

@@ -100,7 +100,7 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
     platform : Platform
     design : Design
     freqs_hz : sequence of float
-        Disturbance frequencies [Hz], each in ``(0, fast_hz / 2)``.
+        Disturbance frequencies [Hz], each in ``(0, rates.nyquist_hz)``.
     amplitude : float
         Disturbance amplitude [rad], > 0.
     duration_s : float
@@ -127,7 +127,7 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
     Raises
     ------
     SpecificationError
-        Non-positive amplitude or duration, frequency outside ``(0, fast_hz/2)``.
+        Non-positive amplitude or duration, frequency outside ``(0, rates.nyquist_hz)``.
     UnstableDesignError
         The multi-rate loop is unstable with ACC-DOB or Dual-DOB.
     """
@@ -136,9 +136,9 @@ def verify(platform: Platform, design: Design, freqs_hz: Sequence[float], *, amp
         raise SpecificationError(f"--amplitude must be a positive angle in rad, got {amplitude!r}")
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise SpecificationError(f"--duration must be a positive number of seconds, got {duration_s!r}")
-    fs = platform.rates.fast_hz
-    if freqs.size == 0 or np.any(~np.isfinite(freqs)) or np.any(freqs <= 0) or np.any(freqs >= fs / 2):
-        raise SpecificationError(f"--freqs: frequencies must lie in (0, {fs / 2:g}) Hz, got {freqs.tolist()}")
+    fs, nyq = platform.rates.fast_hz, platform.rates.nyquist_hz
+    if freqs.size == 0 or np.any(~np.isfinite(freqs)) or np.any(freqs <= 0) or np.any(freqs >= nyq):
+        raise SpecificationError(f"--freqs: frequencies must lie in (0, {nyq:g}) Hz, got {freqs.tolist()}")
     tr = duration_s / 2 if transient_s is None else float(transient_s)
     if not 0 <= tr < duration_s:
         raise SpecificationError(f"transient {tr:g} s must lie in [0, duration {duration_s:g} s)")
