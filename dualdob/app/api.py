@@ -202,7 +202,8 @@ class TuneOutcome:
         The ``design.json`` object (predicted rejection, constraints, solver report).
     Cfa, Cfp : control.TransferFunction
         The compensators as python-control objects (made on first access: python-control and
-        the matplotlib it imports cost about 0.4 s, which ``dualdob tune`` does not need).
+        the matplotlib it imports are a large import, recorded in
+        ``bench/results/bench_imports.txt``, which ``dualdob tune`` does not need).
     band_average_db, worst_inband_db : float
         The metric: mean over 200 log-spaced in-band frequencies of 20 log10|E_dual/E_0|, and its maximum [dB].
     run : dualdob.tuning.TuneRun
@@ -323,7 +324,7 @@ def analyze(design: Design | str = "paper", *, platform: Platform | str | None =
     >>> round(float(an.acc_dob_max), 3)              # the paper's |1 - Ga~ Cfa| peak (README errata)
     1.522
     """
-    # deferred: the analysis imports python-control, and with it matplotlib (about 1 s), which
+    # deferred: the analysis imports python-control, and with it matplotlib (bench/results/bench_imports.txt), which
     # the other calls here (tune above all) do not need
     from dualdob.loops.analysis import analyze as _analyze
 

@@ -222,7 +222,7 @@ def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: 
     if tuned.record.robust_set:     # the confidence region, or the box and why
         click.echo(tuned.record.robust_set.get("line", ""), err=as_json)
     if plot_path:
-        # deferred: the figure needs matplotlib (about 0.5 s), which a tune without --plot does not
+        # deferred: only --plot draws the figure (its matplotlib is imported when it draws), a tune without it does not
         from dualdob.app.figures import plot_rejection, shown_designs
 
         with stage(_log, f"plot {plot_path}"):

@@ -132,8 +132,8 @@ def reference_filter(coefs: np.ndarray, x: np.ndarray, dtype: type = np.float64)
     whole record before the next stage, which performs the same operations on the same operands
     in the same order (a stage's output at sample ``n`` depends only on its input up to ``n``),
     so the result is identical, and the products that involve no state (``g v``) and the output
-    ``d v + c1 x1 + c2 x2`` are vectorised. The state recursion stays a Python loop (~2 us per
-    sample and stage).
+    ``d v + c1 x1 + c2 x2`` are vectorised. The state recursion stays a Python loop (a state
+    update depends on the previous one, so it cannot be vectorised over the record).
     """
     c = np.asarray(coefs, dtype=float).astype(dtype)
     v = np.asarray(x, dtype=float).astype(dtype)

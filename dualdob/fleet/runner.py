@@ -225,7 +225,7 @@ def probe_handshake(address: str, timeout_s: float) -> None:
     ...     print("no Dask scheduler answered within 0.5 s" in str(exc))
     True
     """
-    # deferred: asyncio (about 15 ms) serves only this probe, and `dualdob --help` imports this module
+    # deferred: asyncio serves only this probe, and `dualdob --help` imports this module
     import asyncio
 
     from distributed.comm import connect as comm_connect

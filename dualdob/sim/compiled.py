@@ -2,8 +2,9 @@ r"""The numba-compiled kernel, built from the plain source in :mod:`dualdob.sim.
 
 :mod:`dualdob.sim.kernel` is the one source of the inner loop; it imports no numba, so it
 can be interpreted (the stability test does that for small monodromy matrices). This module
-is where numba comes in (importing it costs about 0.25 s, loading the cached machine code
-another 0.3 s), and only the time-domain simulation and large stability tests import it.
+is where numba comes in (importing it and loading the cached machine code are a fixed cost
+per process, recorded by ``bench/bench_sim.py`` and ``bench/bench_imports.py``), and only the
+time-domain simulation and large stability tests import it.
 
 Mechanism. A jitted function resolves its global names (the helpers it calls, ``np``,
 the ``MODE_*`` constants) in its ``__globals__`` when it is compiled. The plain functions'

@@ -93,7 +93,7 @@ def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float
                  settle_periods: float = 1.0, settle_s: float = 0.25, measure_periods: int = 4,
                  measure_s: float = 0.4) -> ExcitationSignal:
     """Log-spaced stepped sine (:func:`dualdob.excite.design.stepped_sine`)."""
-    # deferred: `dualdob --help` loads this module (through app.api); the designer (about 10 ms) serves only the signals
+    # deferred: `dualdob --help` loads this module (through app.api); the designer serves only the signals
     from dualdob.excite.design import stepped_sine as design
 
     return _signal(design(f0, f1, n_steps, amplitude, fs, settle_periods=settle_periods, settle_s=settle_s,
@@ -102,7 +102,7 @@ def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float
 
 def chirp(f0: float, f1: float, duration_s: float, amplitude: float, fs: float) -> ExcitationSignal:
     """Logarithmic chirp from ``f0`` to ``f1`` [Hz] over ``duration_s`` [s] (:func:`dualdob.excite.design.chirp`)."""
-    # deferred: `dualdob --help` loads this module (through app.api); the designer (about 10 ms) serves only the signals
+    # deferred: `dualdob --help` loads this module (through app.api); the designer serves only the signals
     from dualdob.excite.design import chirp as design
 
     return _signal(design(f0, f1, duration_s, amplitude, fs))
@@ -112,7 +112,7 @@ def multisine(f0: float, f1: float, period_s: float, n_periods: int, amplitude: 
               *, n_lines: int = 60) -> ExcitationSignal:
     """Schroeder-phased multisine, lines log-spaced on the ``1/period_s`` grid in ``[f0, f1]``,
     scaled so its peak is ``amplitude``, repeated ``n_periods`` times (periodic)."""
-    # deferred: `dualdob --help` loads this module (through app.api); the designer (about 10 ms) serves only the signals
+    # deferred: `dualdob --help` loads this module (through app.api); the designer serves only the signals
     from dualdob.excite.crest import schroeder_phases, synthesize
 
     df = 1.0 / period_s

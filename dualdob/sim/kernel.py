@@ -7,7 +7,8 @@ built column by column by running one CCD frame from each unit state).
 
 **One source, two engines.** This module is the only source of the kernel. It imports
 nothing but numpy, so it can be *interpreted* as it stands (``run_loop(...)`` here is plain
-Python: about 30 us per fast step, fine for the ~1500 steps of a monodromy matrix).
+Python, fine for the ~1500 steps of a monodromy matrix; its per-step cost is in the record of
+``bench/bench_sim.py``).
 :mod:`dualdob.sim.compiled` builds the numba versions (``njit(cache=True)``) from these very
 functions: it re-creates each function of :data:`KERNEL_FUNCTIONS` from its code object
 with a new globals mapping in which those names are the jitted dispatchers, and jits it. The
@@ -15,8 +16,8 @@ simulation (:func:`dualdob.sim.loop.run_setup`) always runs
 the compiled kernel; :func:`dualdob.sim.stability.monodromy_matrix` chooses. The source
 must therefore stay in the numba subset (scalars, numpy arrays, ``range`` loops), and it
 touches its array arguments only by indexing and ``.shape[0]``, so the interpreted engine
-may pass them as ``memoryview`` objects (elements come out as Python floats, twice as fast
-as numpy scalars). Interpreting it gives bit-identical floating-point results (the same
+may pass them as ``memoryview`` objects (elements come out as Python floats, faster than
+numpy scalars). Interpreting it gives bit-identical floating-point results (the same
 IEEE double operations in the same order; numba does not contract to FMA or reassociate
 without ``fastmath``).
 

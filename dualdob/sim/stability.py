@@ -18,7 +18,7 @@ same matrix bit for bit (same floating-point operations in the same order; teste
 work is ``W = n_active x ratio`` fast steps (1500 on the reference platform). Interpreting
 costs about :data:`INTERPRETED_S_PER_STEP` per step; the compiled kernel costs, once per
 process, importing numba and loading its cached machine code (:data:`COMPILED_LOAD_S`), then
-about 0.2 us per step. ``engine="auto"`` therefore runs compiled if the compiled kernel is
+a small per-step cost. ``engine="auto"`` therefore runs compiled if the compiled kernel is
 already loaded in this process, and otherwise interprets while the interpreted work of the
 whole process, this call included, stays within :data:`AUTO_INTERPRET_BUDGET` steps (the
 crossover ``COMPILED_LOAD_S / INTERPRETED_S_PER_STEP``; measured by ``bench/bench_sim.py``
@@ -134,7 +134,7 @@ def choose_engine(setup: LoopSetup, engine: str = "auto") -> str:
 
 def _run_interpreted(*args: object) -> None:
     """The plain kernel with every array argument passed as a ``memoryview``: indexing one
-    yields Python floats/ints, whose arithmetic is ~2x faster than numpy scalars' and the
+    yields Python floats/ints, whose arithmetic is faster than numpy scalars' (docs/simulator.md) and the
     same IEEE double operations (the matrix is unchanged bit for bit)."""
     _kernel.run_loop(*(memoryview(a) if isinstance(a, np.ndarray) else a for a in args))
 

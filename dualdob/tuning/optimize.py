@@ -103,8 +103,8 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     detail: dict[str, Any] = {"stable": bool(mr.stable), "method": "multirate: " + mr.method,
                               "spectral_radius": float(mr.spectral_radius), "n_states": int(mr.n_states)}
     if continuous:
-        # deferred: the continuous check needs python-control (and the matplotlib it imports,
-        # about 1 s), which the tuner's own check (continuous=False) does not
+        # deferred: the continuous check needs python-control (and the matplotlib it imports;
+        # cost in bench/results/bench_imports.txt), which the tuner's own check (continuous=False) does not
         from dualdob.loops.closedloop import continuous_stability
 
         rep = continuous_stability(LoopBlocks.from_platform(platform, design))
@@ -535,7 +535,7 @@ def find_certified_design(ctx: TuneContext, *, platform: Platform, design_models
     unstable one (``options.force``: kept, and marked ``forced``), and the next is tried.
 
     BLAS runs single-threaded meanwhile (``threadpoolctl``): every matrix here is small, so
-    threads only cost time (3x on a 2-core machine with one core busy), and a threaded dot
+    threads only cost time (spawning and synchronising them outweighs the arithmetic), and a threaded dot
     product sums in a machine-dependent order, which made runs switch local optimum. With one
     thread the same inputs give the same design.
 
