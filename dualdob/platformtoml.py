@@ -78,6 +78,10 @@ def format_rational(g: Rational, digits: int = 6) -> str:
     --------
     >>> format_rational(Rational([19.0, 5.0], [1.0, 1.0]))
     '(19 s + 5) / (s + 1)'
+    >>> format_rational(Rational([0.27, -7.8, 463.0], [1.0, 2.0]))
+    '(0.27 s^2 - 7.8 s + 463) / (s + 2)'
+    >>> format_rational(Rational([2.0], [0.5, 1.0]))
+    '2 / (0.5 s + 1)'
     """
     def poly(c: object) -> str:
         c = list(c)  # type: ignore[call-overload]

@@ -2,7 +2,8 @@ r"""Synthetic data with a known truth: the pieces every generator of the project
 
 * :func:`noisy_frf`: a plant's FRF on given lines with seeded relative noise
   ``H = G(j w) (1 + sd (e1 + j e2))``, ``e1, e2`` standard normal, and the variance of that
-  noise, ``2 (sd |G|)^2`` per line (the model files of :func:`dualdob.tuning.synthetic_model_file`).
+  noise, ``2 (sd |G|)^2`` per line (the model files of :func:`dualdob.tuning.synthetic_model_file`);
+  :func:`relative_noise` the same noise on any response (a structure's, a sampled one's).
 * :func:`paper_ga_model`: ``Ga~`` of the paper's form with given parameters as a fitted model
   (a model file's ``Ga``).
 * :func:`plant_truth`: the ``/truth`` of a sweep file made from known ``Ga~`` and ``Gv``
@@ -24,7 +25,7 @@ from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
 
-__all__ = ["noisy_frf", "paper_ga_model", "plant_truth"]
+__all__ = ["noisy_frf", "relative_noise", "paper_ga_model", "plant_truth"]
 
 
 def noisy_frf(g: Rational, freq_hz: np.ndarray, *, relative_sd: float, seed: int = 0) -> FRFData:
@@ -56,10 +57,41 @@ def noisy_frf(g: Rational, freq_hz: np.ndarray, *, relative_sd: float, seed: int
     ([(0.717-0.45j), (0.025-0.155j)], [0.0, 0.0])
     """
     f = np.asarray(freq_hz, float)
+    H, variance = relative_noise(g(2j * np.pi * f), relative_sd=relative_sd, seed=seed)
+    return FRFData(f, H, np.ones(f.size), variance)
+
+
+def relative_noise(H0: np.ndarray, *, relative_sd: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``H0`` with seeded relative noise, and the noise's variance per line.
+
+    Parameters
+    ----------
+    H0 : complex array
+        The noise-free response on the lines (any units).
+    relative_sd : float
+        ``sd`` of each of the real and imaginary parts of the relative error [1]; the rms of
+        ``|H - H0| / |H0|`` is ``sqrt(2) sd``.
+    seed : int
+        Seed of ``numpy.random.default_rng``: ``e1`` is its first ``H0.size`` normal draws,
+        ``e2`` the next.
+
+    Returns
+    -------
+    H : complex array
+        ``H0 (1 + sd (e1 + j e2))``.
+    variance : array
+        ``2 (sd |H0|)^2``, the expected ``|H - H0|^2`` [units of ``H0`` squared].
+
+    Examples
+    --------
+    >>> H, v = relative_noise(np.array([2.0 + 0j]), relative_sd=0.0)
+    >>> H.tolist(), v.tolist()
+    ([(2+0j)], [0.0])
+    """
+    H0 = np.asarray(H0, complex)
     rng = np.random.default_rng(seed)
-    H0 = g(2j * np.pi * f)
-    H = H0 * (1 + relative_sd * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)))
-    return FRFData(f, H, np.ones(f.size), (relative_sd * np.abs(H0)) ** 2 * 2)
+    H = H0 * (1 + relative_sd * (rng.standard_normal(H0.size) + 1j * rng.standard_normal(H0.size)))
+    return H, (relative_sd * np.abs(H0)) ** 2 * 2
 
 
 def paper_ga_model(Ka: float, wn: float, xi: float, Ta: float, *, frf: FRFData | None = None) -> FittedModel:

@@ -11,17 +11,12 @@ import pytest
 from dualdob.lti import Rational
 from dualdob.platform import load_platform, reference_platform_path
 from dualdob.sweepfile import FRFData
+from dualdob.synthetic import relative_noise
 from dualdob.sysid.gaform import DERIVED_AS_WELL, fit_ga_form
 
 from .conftest import run_cli_inprocess as run_cli
 
 GIMBAL = reference_platform_path().with_name("gimbal_platform.toml")
-
-
-def _noisy(G, rel, seed):
-    rng = np.random.default_rng(seed)
-    v = (rel * np.abs(G)) ** 2
-    return G + np.sqrt(v / 2) * (rng.standard_normal(G.size) + 1j * rng.standard_normal(G.size)), v
 
 
 def test_auto_reaches_rational_for_a_plant_no_modes_structure_has():
@@ -31,7 +26,7 @@ def test_auto_reaches_rational_for_a_plant_no_modes_structure_has():
     wp, zp, z1, z2 = 2 * np.pi * 35, 0.04, 2 * np.pi * 80, 2 * np.pi * 15
     g = Rational(50.0 * np.polymul([-1 / z1, 1.0], [1 / z2, 1.0]), np.array([1 / wp**2, 2 * zp / wp, 1.0]))
     f = np.geomspace(2, 200, 60)
-    H, v = _noisy(g.freqresp(2 * np.pi * f), 0.005, seed=3)
+    H, v = relative_noise(g.freqresp(2 * np.pi * f), relative_sd=0.005 / np.sqrt(2), seed=3)
     m = fit_ga_form(FRFData(f, H, None, v), form="auto")
     ch = m.quality["form_choice"]
     assert ch["chosen"] == "rational:2/2" and m.quality["ga_form"] == "rational:2/2", ch
@@ -49,7 +44,7 @@ def test_auto_reaches_rational_for_a_plant_no_modes_structure_has():
 def test_auto_stops_at_paper_on_a_paper_plant_and_the_rational_is_not_preferred():
     EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
     f = np.geomspace(1, 300, 40)
-    H, v = _noisy(EQ34.freqresp(2 * np.pi * f), 0.01, seed=5)
+    H, v = relative_noise(EQ34.freqresp(2 * np.pi * f), relative_sd=0.01 / np.sqrt(2), seed=5)
     m = fit_ga_form(FRFData(f, H, None, v), form="auto")
     assert m.quality["form_choice"]["chosen"] == "paper"
 
@@ -60,7 +55,7 @@ def test_spanning_zero_passes_over_an_over_parameterised_rational():
     goes on and keeps the paper form, saying which structure it passed over and why."""
     EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
     f = np.geomspace(1, 300, 40)
-    H, v = _noisy(EQ34.freqresp(2 * np.pi * f), 0.01, seed=5)
+    H, v = relative_noise(EQ34.freqresp(2 * np.pi * f), relative_sd=0.01 / np.sqrt(2), seed=5)
     m = fit_ga_form(FRFData(f, H, None, v), form="auto", candidates=("rational:3/2", "modes:0+spring+lag"))
     ch = m.quality["form_choice"]
     rows = {r["structure"]: r for r in ch["tried"]}

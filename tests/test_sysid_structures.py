@@ -14,6 +14,7 @@ import scipy.signal
 from dualdob.errors import DualdobWarning
 from dualdob.lti import Rational
 from dualdob.sweepfile import FRFData
+from dualdob.synthetic import relative_noise
 from dualdob.sysid.acceptance import assess, runs_test
 from dualdob.sysid.errors import IdentificationError
 from dualdob.sysid.gaform import fit_ga_form
@@ -31,12 +32,6 @@ CASES = {
     "modes:1+spring+lag": [0.002, 41.5, 0.35, 2 * np.pi * 60, 0.02, 2 * np.pi * 80, 0.03, 3.5e-4],
     "rational:3/2": [0.5, -0.2, 1.5, 2.0, 3.0, 2.5],
 }
-
-
-def _noisy(G: np.ndarray, rel: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    v = (rel * np.abs(G)) ** 2
-    return G + np.sqrt(v / 2) * (rng.standard_normal(G.size) + 1j * rng.standard_normal(G.size)), v
 
 
 @pytest.mark.parametrize("spec", list(CASES))
@@ -74,7 +69,7 @@ def test_fit_recovers_the_truth_within_its_crb(spec):
     p = np.array(CASES[spec], float)
     f = np.geomspace(1, 300, 80)
     G = response(st, p, 2 * np.pi * f)
-    H, v = _noisy(G, 0.01, seed=3)
+    H, v = relative_noise(G, relative_sd=0.01 / np.sqrt(2), seed=3)
     m = fit_structure(FRFData(f, H, None, v), st)
     sd_crb = np.sqrt(np.diag(crb_structure(st, p, f, v)))
     est = np.array([q.value for q in m.params.values()])
@@ -86,7 +81,7 @@ def test_fit_recovers_the_truth_within_its_crb(spec):
 def test_rational_fit_reproduces_a_paper_plant():
     f = np.geomspace(1, 300, 80)
     G = EQ34.freqresp(2 * np.pi * f)
-    H, v = _noisy(G, 0.01, seed=4)
+    H, v = relative_noise(G, relative_sd=0.01 / np.sqrt(2), seed=4)
     # the paper plant's b1 = b0 = 0: the fit says their intervals hold 0
     with pytest.warns(DualdobWarning, match="intervals of b0, b1 hold 0"):
         m = fit_ga_form(FRFData(f, H, None, v), form="rational:3/2")
@@ -112,7 +107,7 @@ def test_wrong_fits_refused_whatever_the_variance():
     w = 2 * np.pi * f
     G = EQ34.freqresp(w)
     # an angle (or displacement) read as acceleration: Ga / s^2
-    H, v = _noisy(G / (1j * w) ** 2, 0.01, seed=5)
+    H, v = relative_noise(G / (1j * w) ** 2, relative_sd=0.01 / np.sqrt(2), seed=5)
     try:
         with pytest.warns(DualdobWarning):
             m = fit_ga_form(FRFData(f, H, None, v), form="paper")
@@ -128,7 +123,7 @@ def test_cli_refusal_names_the_structure_that_fits(tmp_path):
     st = parse_structure("modes:1+lag")
     p = np.array([3.4, 2 * np.pi * 20, 0.05, 2 * np.pi * 35, 0.04, 3.5e-4])
     f = np.geomspace(1, 300, 60)
-    H, v = _noisy(response(st, p, 2 * np.pi * f), 0.005, seed=6)
+    H, v = relative_noise(response(st, p, 2 * np.pi * f), relative_sd=0.005 / np.sqrt(2), seed=6)
     path = tmp_path / "frf.csv"
     np.savetxt(path, np.column_stack([f, H.real, H.imag, np.ones(f.size), v]), delimiter=",",
                header="freq_hz,re,im,coherence,variance")
@@ -154,7 +149,7 @@ def test_gp_auto_fits_an_unseen_higher_order_velocity_loop():
     Cv = Rational(np.array([1000 * 0.2, 1000.0]), np.polymul([1.0, 1.0], [1 / 400.0, 1.0]))
     gv = velocity_object(EQ34, Ca, Cv)
     f = np.geomspace(1, 100, 25)
-    H, v = _noisy(gv.freqresp(2 * np.pi * f), 1e-3, seed=8)
+    H, v = relative_noise(gv.freqresp(2 * np.pi * f), relative_sd=1e-3 / np.sqrt(2), seed=8)
     m = fit_gp_form(FRFData(f, H, None, v), form="auto")
     assert m.quality["acceptance"]["accepted"], m.quality["form_choice"]
     lag = fit_gp_form(FRFData(f, H, None, v), form="lag2")

@@ -46,6 +46,7 @@ from dualdob.firmware import InexactRealisationError, build_export, export_notes
 from dualdob.loops.analysis import analyze
 from dualdob.modelfile import load_model
 from dualdob.platform import Design, Platform
+from dualdob.platformtoml import format_rational
 from dualdob.plotting import new_figure
 from dualdob.sim import verify
 from dualdob.sim.plots import STRUCTURE_LABELS, errors_figure
@@ -67,7 +68,7 @@ from .figures import (
 )
 from .htmlreport import Beside, Callout, Figure, Section, Table, figure_png, render
 
-__all__ = ["ReportInputs", "build_report", "load_report_inputs", "tf_text", "verdict", "goal_verdicts", "band_verdicts",
+__all__ = ["ReportInputs", "build_report", "load_report_inputs", "verdict", "goal_verdicts", "band_verdicts",
            "promise_verdict", "promise_rows", "disk_margin_rows", "as_record", "Check", "NO_DESIGN", "PROMISE_PLANTS",
            "PLANT_MODEL", "PLANT_DENSE", "PLANT_MEASURED", "PLANT_REGION", "PLANT_TRUE", "PLANT_NONE"]
 
@@ -135,36 +136,6 @@ def _g(x: Any, fmt: str = ".5g") -> str:
     if isinstance(x, (int, float, np.floating, np.integer)):
         return format(float(x), fmt)
     return str(x)
-
-
-def _poly(c: Any) -> str:
-    """``0.287 s^2 + 8.75 s + 484`` (descending powers of s; zero terms left out)."""
-    c = np.asarray(c, dtype=float)
-    n = len(c) - 1
-    terms = []
-    for i, v in enumerate(c):
-        pw = n - i
-        if v == 0:
-            continue
-        terms.append(f"{v:.6g}" + ("" if pw == 0 else (" s" if pw == 1 else f" s^{pw}")))
-    text = " + ".join(terms) or "0"
-    return text.replace("+ -", "- ")
-
-
-def tf_text(num: Any, den: Any) -> str:
-    """A transfer function as text, each polynomial of more than one term in brackets.
-
-    Examples
-    --------
-    >>> tf_text([0.27, 7.8, 463.0], [1.0, 2.0])
-    '(0.27 s^2 + 7.8 s + 463) / (1 s + 2)'
-    >>> tf_text([2.0], [0.5, 1.0])
-    '2 / (0.5 s + 1)'
-    """
-    def part(c: Any) -> str:
-        text = _poly(c)
-        return f"({text})" if (" + " in text or " - " in text) else text
-    return f"{part(num)} / {part(den)}"
 
 
 # ------------------------------------------------------------------------------------------- verdict
@@ -563,7 +534,7 @@ def _model_section(inp: ReportInputs) -> Section:
             rows.append([f"{name}.{k}", _g(p.value), p.unit, ci, _g(t) if t is not None else "-"])
         q = fm.quality if isinstance(fm.quality, Mapping) else {}
         band = q.get("fit_band_hz")
-        quality.append([name, tf_text(fm.tf.num, fm.tf.den) + (f" e^(-{fm.delay_s:.4g} s)" if fm.delay_s else ""),
+        quality.append([name, format_rational(fm.tf) + (f" e^(-{fm.delay_s:.4g} s)" if fm.delay_s else ""),
                         f"{band[0]:g}-{band[1]:g}" if band else "-", _g(q.get("chi2_per_dof"), ".3g"),
                         _g(q.get("sampling", "-"))])
     items: list[Any] = [
@@ -607,7 +578,7 @@ def _design_section(inp: ReportInputs, analysis: Any) -> Section:
     paras = []
     d = inp.design
     if d is not None:
-        paras.append(f"Cfa = {tf_text(d.Cfa.num, d.Cfa.den)};  Cfp = {tf_text(d.Cfp.num, d.Cfp.den)}")
+        paras.append(f"Cfa = {format_rational(d.Cfa)};  Cfp = {format_rational(d.Cfp)}")
     obj = doc.objective
     if not _empty(obj):
         paras.append(f"objective on the model: {obj.definition or ''} = {_g(obj.band_average_db, '.3f')} dB; worst in band "

@@ -77,8 +77,24 @@ class ConeRows:
         return ConeRows(*(np.concatenate([getattr(p, k) for p in parts]) for k in ConeRows.__dataclass_fields__))
 
 
+class _NamedByConstraint:
+    """A goal is named by the constraint it bounds or reports (``id`` and the printed ``name``
+    are the constraint's), so that rows and integrals of one constraint report under one name."""
+
+    constraint: Constraint
+
+    @property
+    def id(self) -> str:
+        return self.constraint.id
+
+    @property
+    def name(self) -> str:
+        """The printed label."""
+        return self.constraint.label
+
+
 @dataclass(frozen=True)
-class RowFamily:
+class RowFamily(_NamedByConstraint):
     """Rows ``c_k |N_k| / |M_k| <= L_k`` at the points ``pts`` of a stacked grid.
 
     Attributes
@@ -117,15 +133,6 @@ class RowFamily:
         pts = np.asarray(pts, int)
         return cls(constraint, num, den, pts, np.broadcast_to(np.asarray(scale, float), pts.shape).copy(),
                    np.broadcast_to(np.asarray(limit, float), pts.shape).copy(), unit or constraint.unit, imposed)
-
-    @property
-    def id(self) -> str:
-        return self.constraint.id
-
-    @property
-    def name(self) -> str:
-        """The printed label."""
-        return self.constraint.label
 
     @property
     def active(self) -> bool:
@@ -181,7 +188,7 @@ class RowFamily:
 
 
 @dataclass(frozen=True)
-class IntegralGoal:
+class IntegralGoal(_NamedByConstraint):
     """``V = sum_i sum_k W[i, k] |N_i(j w_k)|^2 / |M(j w_k)|^2`` over ``pts``.
 
     Attributes
@@ -209,15 +216,6 @@ class IntegralGoal:
     reference: float
     limit_db: float
     target: float
-
-    @property
-    def id(self) -> str:
-        return self.constraint.id
-
-    @property
-    def name(self) -> str:
-        """The printed label."""
-        return self.constraint.label
 
     def variance(self, t: LoopTerms) -> float:
         M2 = np.abs(t.get(self.den)[self.pts]) ** 2
