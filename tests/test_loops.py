@@ -79,6 +79,8 @@ def test_closed_forms_match_interconnect(mismatched, pade):
     ic = _interconnect_frf(b, W, pade)
     r = loop_response(b, W, pade_order=pade)
     for key in ic:
+        # measured at most 4e-12 over Pade 2, 4, 6 (round-off of the realisations and the interconnection);
+        # 1e-8 is > 1000x that, and a missing or wrong term in a closed form is an O(1) error
         assert _rel(ic[key], getattr(r, key)) <= 1e-8, key
 
 
@@ -86,6 +88,7 @@ def test_acc_and_three_loop_forms_match_interconnect(mismatched):
     b = LoopBlocks.from_platform(mismatched, mismatched.design("paper"))
     b_acc = b.with_(Cfp=Rational.constant(0.0))
     b_0 = b_acc.with_(Cfa=Rational.constant(0.0))
+    # measured 1.2e-12 for both; 1e-8 as above (> 1000x the round-off, far below a modelling error)
     assert _rel(_interconnect_frf(b_acc, W, 6)["Edual"], loop_response(b, W, pade_order=6).Eacc) <= 1e-8
     assert _rel(_interconnect_frf(b_0, W, 6)["Edual"], loop_response(b, W, pade_order=6).E0) <= 1e-8
 
@@ -95,6 +98,7 @@ def test_acc_and_three_loop_forms_match_interconnect(mismatched):
 def test_closed_forms_match_signal_equations(mismatched, inp, key):
     b = LoopBlocks.from_platform(mismatched, mismatched.design("paper"))
     w = W[::5]
+    # measured at most 4.3e-12 over the five inputs (a 9 x 9 complex solve per frequency); 1e-9 is > 200x
     assert _rel(_signal_equations(b, w, inp), getattr(loop_response(b, w), key)) <= 1e-9
 
 
@@ -110,12 +114,14 @@ def test_other_plants_match_signal_equations(platform, ka, wn, xi, ta, lat, mlat
         Ga=g, delay_s=lat / 100 + 0.005, model_delay_s=mlat / 100 + 0.005,
         Cfp=platform.design("paper").Cfp * kfp)
     w = W[::10]
+    # measured at most 5.3e-11 over 60 random draws of this box (the worst-conditioned solves); 1e-9 is 19x
     assert _rel(_signal_equations(b, w, "th_d"), loop_response(b, w).Edual) <= 1e-9
 
 
 def test_no_observers_reduce_to_three_loops(platform):
     b = LoopBlocks.from_platform(platform, None)
     r = loop_response(b, W)
+    # Cfa = Cfp = 0: the same expression up to adding zeros; measured 4.2e-16, 1e-13 is 200x
     np.testing.assert_allclose(r.Edual, r.E0, rtol=1e-13)
     np.testing.assert_allclose(r.Eacc, r.E0, rtol=1e-13)
     assert np.all(r.small_gain_p == 0) and np.all(r.small_gain_a == 0)
@@ -147,9 +153,14 @@ def test_small_gain_decomposition(mismatched):
     Cfp = b.Cfp(s)
     GpmCfp = (b.Gp_model * b.Cfp)(s)
     Den = r.P0 + Cfp * D * r.B - GpmCfp * Dm * r.A
+    # measured 4.2e-16 (round-off of three products and a sum); 1e-12 is > 1000x
     np.testing.assert_allclose(Den, r.Den, rtol=1e-12)
-    ratio = np.abs(Cfp * D * r.B - GpmCfp * Dm * r.A) / np.abs(r.P0)
-    np.testing.assert_allclose(ratio, r.small_gain_p, rtol=1e-12)
+    t1, t2 = Cfp * D * r.B, GpmCfp * Dm * r.A
+    # t1 and t2 nearly cancel where the model is good: the round-off of |t1 - t2| is eps times the
+    # cancellation factor (|t1| + |t2|) / |t1 - t2| (up to 3500 here; measured error 2.8 eps times it)
+    cancel = (np.abs(t1) + np.abs(t2)) / np.abs(t1 - t2)
+    np.testing.assert_allclose(np.abs(t1 - t2) / np.abs(r.P0), r.small_gain_p,
+                               rtol=10 * np.finfo(float).eps * float(cancel.max()))
 
 
 def test_reference_paper_design_table1_orderings(platform):
@@ -169,6 +180,8 @@ def test_paper_acc_dob_peak(platform):
     b = LoopBlocks.from_platform(platform, platform.design("paper"))
     f = np.linspace(1, 20, 4000)
     da = np.abs(loop_response(b, hz_to_rad(f)).Da)
+    # the paper's printed digits: 1.52 and 5.4 Hz, within two units of the last digit (measured
+    # 1.5220, 5.457 Hz on this 4.75 mHz grid)
     assert da.max() == pytest.approx(1.52, abs=0.01)
     assert f[da.argmax()] == pytest.approx(5.4, abs=0.2)
     # below the resonance it cannot be < 1 for positive DC gain of Cfa
@@ -192,12 +205,17 @@ def test_kernel_gradients_and_batch(mismatched):
     t = loop_terms(g, cfa, cfp)
     dt = t.grad(dCfa, dCfp)
     h = 1e-7
+    # round-off of a central difference: eps |q| / h, with |q| up to the largest quantity here
+    # (|Den| ~ 2100: 4.7e-6); measured at most 0.48 of that, so 10x it is the bound (truncation,
+    # h^2 |q'''| / 6, is below 1e-10)
+    q_max = max(float(np.max(np.abs(t.get(q)))) for q in QUANTITIES)
+    fd_atol = 10 * np.finfo(float).eps * q_max / h
     for j in range(n):
         tp = loop_terms(g, cfa + h * dCfa[:, j], cfp + h * dCfp[:, j])
         tm = loop_terms(g, cfa - h * dCfa[:, j], cfp - h * dCfp[:, j])
         for q in QUANTITIES:
             fd = (tp.get(q) - tm.get(q)) / (2 * h)
-            np.testing.assert_allclose(dt.get(q)[:, j], fd, rtol=1e-6, atol=1e-6 * (1 + np.max(np.abs(fd))), err_msg=q)
+            np.testing.assert_allclose(dt.get(q)[:, j], fd, rtol=0, atol=fd_atol, err_msg=q)
     m = 4
     A = cfa[:, None] * rng.uniform(0, 2, m)
     P = cfp[:, None] * rng.uniform(0, 1, m)
@@ -205,6 +223,8 @@ def test_kernel_gradients_and_batch(mismatched):
     for k in range(m):
         tk = loop_terms(g, A[:, k], P[:, k])
         for q in QUANTITIES:
+            # the same elementwise operations batched: measured 0 (bit-identical); 1e-13 (~500 eps)
+            # would allow only a different summation order
             np.testing.assert_allclose(tb.get(q)[:, k], tk.get(q), rtol=1e-13, atol=1e-300, err_msg=q)
 
 
@@ -217,6 +237,8 @@ def test_kernel_is_loop_response(mismatched):
     r = loop_response(b, W)
     g = Grid.build(b, W)
     t = loop_terms(g, b.Cfa(g.s), b.Cfp(g.s))
+    # one kernel, two entry points: measured at most 6.9e-16 (evaluation order); 1e-9 is far above
+    # round-off and far below any formula difference (O(1))
     np.testing.assert_allclose(t.Edual, r.Edual, rtol=1e-9)
     np.testing.assert_allclose(t.noise_ccd / t.Den, r.noise_ccd, rtol=1e-9)
     np.testing.assert_allclose(np.abs(t.sg_p) / np.abs(t.P0), r.small_gain_p, rtol=1e-9)
