@@ -67,6 +67,8 @@ def test_discretisations_against_scipy(platform):
     hz = scipy.signal.freqz(np.squeeze(num), den, worN=fc, fs=ccd)[1]
     ref = _bilinear_resp(design.Cfp, ccd, 1 / design.Cfp.den[0] / (2 * np.pi), fc) * hz
     ref *= np.exp(-2j * np.pi * fc / ccd * platform.model_delay_frames)
+    # measured 5.9e-14 (the same product formed two ways); 1e-6, as for the filters above, is far
+    # below the error of a wrong hold or delay (a phase of 2 pi f / ccd: > 1e-2 at 0.5 Hz)
     np.testing.assert_allclose(dd.CfpGp.response(fc), ref, rtol=1e-6)
 
 
@@ -90,6 +92,8 @@ def test_open_loop_plant_against_scipy_dlsim(platform):
     g_th = platform.Ga * Rational(np.array([1.0]), np.array([1.0, 0.0, 0.0]))
     num, den, _ = scipy.signal.cont2discrete((g_th.num, g_th.den), 1 / fs, method="zoh")
     _, y = scipy.signal.dlsim((np.squeeze(num), den, 1 / fs), u)
+    # the double integrator accumulates round-off over 3000 steps; measured 5.2e-13, 1/50 of this
+    # tolerance (2.7e-11 of a 2.7e-4 peak)
     np.testing.assert_allclose(out[:, 0], y[:, 0], atol=1e-7 * np.max(np.abs(y)))
 
 
@@ -107,6 +111,7 @@ def test_multirate_stability_against_continuous(platform):
         assert m.stable is expect and c.stable is expect
     m = multirate_stability(platform, design)
     c = continuous_stability(LoopBlocks.from_platform(platform, design))
+    # measured 1.6e-8; 1e-4 is 6000x, and below the 2.5e-3 that rho differs from 1
     assert m.spectral_radius == pytest.approx(np.exp(c.max_real_part / platform.rates.ccd_hz), abs=1e-4)
     assert multirate_stability(platform, None).stable
     assert multirate_stability(platform, design, structure="acc_dob").stable
@@ -129,12 +134,14 @@ def test_monodromy_matches_simulated_growth(platform, k):
     env = np.array([np.max(np.abs(out[i * R:(i + 1) * R, 0])) for i in range(frames)])
     half = frames // 2
     rate = (np.log(env[-1]) - np.log(env[half])) / (frames - 1 - half)
+    # measured 8.5e-5 relative (both k); 1 % is > 100x
     assert rate == pytest.approx(np.log(m.spectral_radius), rel=0.01)
 
 
 def test_noise_models_match_their_datasheet_units(platform):
     """Welch PSD of the accelerometer white noise = N_a^2 (one-sided), gyro rate PSD = 2 N_w^2
-    (IEEE-952 ARW), CCD std = centroid_rms, bias random walk variance K^2 t (10 % each, 40 s)."""
+    (IEEE-952 ARW), CCD std = centroid_rms, bias random walk variance K^2 t (40 s; each tolerance
+    at least 10x the spread over seeds)."""
     fs = platform.rates.fast_hz
     nz = platform.noise
     quiet = platform.with_changes(noise=type(nz)(nz.accel_noise_density, 0.0, nz.gyro_arw, 0.0, nz.ccd_noise_rms))
@@ -142,12 +149,18 @@ def test_noise_models_match_their_datasheet_units(platform):
     f, pa = scipy.signal.welch(na, fs=fs, nperseg=4096)
     _, pw = scipy.signal.welch(nw, fs=fs, nperseg=4096)
     band = (f > 10) & (f < 2000)
+    # the band means: measured sd 0.35 % over seeds 11-30 (max 0.84 %); 10 % is > 10x the largest,
+    # and a one- vs two-sided slip is a factor 2
     assert np.mean(pa[band]) == pytest.approx(nz.accel_noise_density**2, rel=0.1)
     assert np.mean(pw[band]) == pytest.approx(2 * nz.gyro_arw**2, rel=0.1)
-    assert np.std(nth) == pytest.approx(nz.ccd_noise_rms, rel=0.1)
+    # the std of 4001 frames: measured sd 1.4 % over seeds 11-30 (theory 1 / sqrt(2 n) = 1.1 %); 15 % is 10x
+    assert np.std(nth) == pytest.approx(nz.ccd_noise_rms, rel=0.15)
     drift = platform.with_changes(noise=type(nz)(0.0, nz.accel_bias_instability, 0.0, 0.0, 0.0))
-    ends = np.array([noise_sequences(drift, 5000, s)[0][-1] for s in range(400)])
-    assert np.var(ends) == pytest.approx(nz.accel_bias_instability**2 * (4999 / fs), rel=0.15)
+    bias = noise_sequences(drift, 200_000, 11)[0]
+    # the walk over 50 steps (10 ms) grows by K^2 (50 / fs) in variance: 3999 independent increments,
+    # measured sd of their variance 2.5 % over seeds 10-19 (theory sqrt(2 / 3998) = 2.2 %); 25 % is 10x
+    inc = np.diff(bias[::50])
+    assert np.var(inc) == pytest.approx(nz.accel_bias_instability**2 * (50 / fs), rel=0.25)
 
 
 def test_saturation_and_quantisation(platform):
@@ -163,6 +176,8 @@ def test_saturation_and_quantisation(platform):
                  saturation=True, quantization=True)
     assert np.max(np.abs(r.u)) == pytest.approx(10.0)
     lsb_u = 20.0 / 2**12
+    # a value on the grid divides to a whole number up to round-off (|k| <= 2^15: below 1e-11);
+    # an off-grid value is up to half an LSB (0.5) off
     np.testing.assert_allclose(r.u / lsb_u, np.round(r.u / lsb_u), atol=1e-6)
     lsb_a = 400.0 / 2**16
     np.testing.assert_allclose(r.a_m / lsb_a, np.round(r.a_m / lsb_a), atol=1e-6)
