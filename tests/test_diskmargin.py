@@ -116,6 +116,8 @@ def test_matches_python_control_disk_margins(platform, mismatched, case):
     for pt in BREAK_POINTS:
         L = _broken_loop(b, pt, 6)
         dm, dgm, dpm = control.disk_margins(L, w, skew=0.0)
+        # the same grid and Pade order on both sides: measured at most 1.7e-15 relative; 1e-6 is far
+        # above round-off, far below a wrong break point (an O(1) change of alpha)
         assert ours[pt].alpha == pytest.approx(dm, rel=1e-6), pt
         assert ours[pt].gain_margin_db == pytest.approx(dgm, rel=1e-6), pt
         assert ours[pt].phase_margin_deg == pytest.approx(dpm, rel=1e-6), pt
@@ -129,6 +131,7 @@ def test_one_plus_L_is_one_over_S(platform, mismatched, case):
     S = point_sensitivities(loop_response(b, w))
     for pt in BREAK_POINTS:
         L = _broken_equations(b, pt, w)
+        # a linear solve per frequency against closed forms: measured 4.9e-12 relative; 1e-9 is 200x
         np.testing.assert_allclose(1 + L, 1 / S[pt], rtol=1e-9, err_msg=pt)
 
 

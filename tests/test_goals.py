@@ -27,6 +27,8 @@ def _fd_check(gs, fam, th, x, y, h=1e-6):
         vm[i] -= h
         Jp, gp = gs.slsqp(fam, *unpack(vp, fam.nx))
         Jm, gm = gs.slsqp(fam, *unpack(vm, fam.nx))
+        # central differences at h = 1e-6: truncation ~h^2 = 1e-12, round-off ~eps |J| / h = 1e-10;
+        # measured at most 0.3 % of these tolerances, a wrong derivative term is O(|dJ|)
         assert dJ[i] == pytest.approx((Jp - Jm) / (2 * h), rel=1e-5, abs=1e-7)
         np.testing.assert_allclose(G[:, i], (gp - gm) / (2 * h), atol=1e-5)
     return J, g
@@ -44,6 +46,8 @@ def test_integral_objective_gradient_restrict_and_cone(noisy_ctx):
     x, y = rng.uniform(0.05, 0.5, fam.nx), rng.uniform(0.05, 0.4, fam.ny)
     J, g = _fd_check(gs, fam, th, x, y)
     ev = evaluate(ctx, th, x, y)
+    # the same variance by the objective and by the evaluation: measured equal; 1e-9 dB allows a
+    # different summation order only
     assert J == pytest.approx(ev.values["noise_increase"]["value"], abs=1e-9)
     W = np.sort(rng.choice(len(g), size=len(g) // 4, replace=False))
     sub = gs.restrict(W)
@@ -74,6 +78,8 @@ def test_new_row_family_in_one_place(platform):
     J, g = _fd_check(gs, fam, th, x, y)
     assert len(g) == gs0.n_rows + len(wide)
     cfp = np.abs(fam.cfp_resp(th, gs.grid.s[wide]) @ y)
+    # the row and the cone row are |Cfp| formed from the same response: measured equal; rtol
+    # 1e-12 (~5000 eps) allows a different evaluation order only
     np.testing.assert_allclose(g[gs.rows_named("|Cfp| bound")], 2.0 - cfp, rtol=1e-12)
     _, rows = gs.cone_problem(fam, th, "y", x, y)
     sel = rows.group == "|Cfp| bound"

@@ -81,6 +81,7 @@ def test_angle_and_rate_forms_agree(platform):
     angle = DisturbancePSD(f, 1e-4 / (2 * np.pi * f) ** 2, "base_angle", "angle")
     a = jitter_budget(platform, platform.design("paper"), rate)
     b = jitter_budget(platform, platform.design("paper"), angle)
+    # measured 3e-16: the two forms interpolate the same flat rate PSD; 1e-4 allows a coarser grid
     assert a.parts_rad["disturbance"] == pytest.approx(b.parts_rad["disturbance"], rel=1e-4)
     assert set(a.to_dict()["parts_urad"]) == set(CONTRIBUTIONS)
 
@@ -96,6 +97,8 @@ def test_simulated_rms_within_10_percent_over_4_seeds(platform, case):
     res = verify_jitter(p, p.design("paper"), psd, seeds=(0, 1, 2, 3), duration_s=dur)
     for row in res.rows:
         pred = row.predicted
+        # the budget's promise (docs/jitter.md): within 10 % of the total and 5 % of the disturbance
+        # part; measured at most 6.0 % and 3.5 % with these seeds (a specification, not round-off)
         assert np.mean(row.measured_rad) == pytest.approx(pred.total_rad, rel=0.10), (case, row.structure)
         # each seed too on the reference; at 2 kHz one seed of ACC-DOB reaches +11.7 % (a 10 s window of
         # gyro noise that the weaker loop lets wander), so there only the 4-seed mean is held to 10 %
@@ -126,9 +129,12 @@ def test_real_spectrum_shape_through_the_file_and_the_simulator(platform, tmp_pa
     write_psd(p, f, S, "base_rate", "(rad/s)^2/Hz", comment="DaISy robot arm acceleration, Welch, shape only")
     psd = read_psd(p)
     assert len(psd.freq_hz) == f.size and psd.range_hz[0] < 1.0 < 20.0 < psd.range_hz[1]
+    # the file keeps 10 significant digits (relative rounding <= 5e-10) and the Welch lines
+    # k 100/256 Hz are exact in 10 digits: the bound is 5e-10 plus round-off (measured 3.9e-10)
     np.testing.assert_allclose(psd.value(f), S, rtol=1e-9)
     res = verify_jitter(platform, platform.design("paper"), psd, seeds=(0, 1), duration_s=20.0)
     for row in res.rows:
+        # the budget's promise (docs/jitter.md), as above; measured at most 5.2 % and 0.9 %
         assert np.mean(row.measured_rad) == pytest.approx(row.predicted.total_rad, rel=0.10), row.structure
         for m in row.measured_disturbance_rad:
             assert m == pytest.approx(row.predicted.parts_rad["disturbance"], rel=0.05), row.structure

@@ -102,9 +102,12 @@ def test_analyze_json_matches_independent_computation():
     E0 = 1 / (1 + Ga * H["Ca"] + Ga * H["Ca"] * H["Cv"] / s + H["Cp"] * D * Ga * H["Ca"] * H["Cv"] / s**2)
     Eacc = Da / (A + H["Cp"] * D * B)
     Ed = Da * Dp / (A * Dp + (H["Cp"] + H["Cfp"]) * D * B)
+    # measured 7e-15 dB (the same closed forms in float64 on both sides); 0.01 dB is far above that
+    # and far below the error of a missing term or delay
     for name, ref in (("E0_db", E0), ("Eacc_db", Eacc), ("Edual_db", Ed)):
         np.testing.assert_allclose(out[name], 20 * np.log10(np.abs(ref)), atol=0.01)
     assert out["stable"] is True
+    # the paper's peak to 4 digits; measured 2.0e-5 off, 0.005 is 250x that
     assert out["acc_dob_max"]["value"] == pytest.approx(1.522, abs=0.005)
 
 
@@ -131,6 +134,9 @@ def test_margins_against_python_control():
         gm, pm, _, wpc, wgc, _ = control.stability_margins(L)
         f = np.logspace(-3, 4, 20000)
         m = margins_from_response(f, np.asarray(L(2j * np.pi * f)))
+        # the grid steps by a factor 10^(7/20000) (8e-4 relative), so a crossing read off it without
+        # interpolation is within rel 1e-3; measured (interpolated) 3.5e-8 rel, 2.4e-6 deg, 5.9e-7 dB:
+        # the angle and dB tolerances are > 1e4x those
         assert m.phase_margin_deg == pytest.approx(pm, abs=0.05)
         assert m.gain_crossover_hz == pytest.approx(wgc / (2 * np.pi), rel=1e-3)
         if np.isfinite(gm):

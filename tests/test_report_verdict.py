@@ -112,6 +112,7 @@ def test_true_plant_band_figures_are_the_tuners_metric(platform):
     pf = PaperFamily(ctx.family.ga_model)
     ev = evaluate(ctx.with_family(pf), *pf.from_paper(d.Cfa, d.Cfp))
     b = band_figures(platform, d, (1.0, 20.0))
+    # 10x the measured 1.5e-5 dB (see above); the worst frequency is the same grid point (measured equal)
     assert b.band_average_db == pytest.approx(ev.band_average_db, abs=1.5e-4)
     assert b.worst_db == pytest.approx(ev.worst_inband_db, abs=1.5e-4)
     assert b.worst_freq_hz == pytest.approx(ev.worst_inband_hz, rel=1e-9)
