@@ -31,6 +31,8 @@ def test_exported_sections_unchanged(platform, which):
         got = np.asarray(getattr(dd, name).sos)
         want = np.asarray(want)
         assert got.shape == want.shape, name
+        # the snapshot keeps repr digits; the two discretisations differ by round-off: measured 3e-11
+        # relative at most (a small coefficient), 1.3e-14 absolute; 1e-9 / 1e-12 of the peak are > 30x
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.max(np.abs(want)), err_msg=name)
 
 
@@ -61,4 +63,7 @@ def test_zoh_against_partial_fractions_and_cont2discrete(platform, fs):
         _, hc = scipy.signal.freqz(np.squeeze(num), den, worN=f, fs=fs)
         err = np.abs(h - hc) / np.abs(hc)
         assert np.all(err <= eps ** (1 / 3) * closeness + 1e-12), np.max(err / (eps ** (1 / 3) * closeness))
+        # pole moduli exp(Re p T) <= 1: measured 4.4e-16 absolute, so atol 1e-15 (a few eps) holds the
+        # round-off; the largest relative error, 1.5e-5, is at a modulus near 0 (a fast pole sampled
+        # at a slow rate), inside that atol
         np.testing.assert_allclose(np.sort(np.abs(p)), np.sort(np.abs(np.exp(g.poles() / fs))), rtol=1e-12, atol=1e-15)

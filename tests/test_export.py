@@ -299,6 +299,7 @@ def test_c_reference_is_the_documented_algorithm(tmp_path, platform):
     peak = np.max(np.abs(ref))
     e_ref = np.max(np.abs(y_c - ref)) / peak
     e_df2t = np.max(np.abs(drv.run("F32:CFA_GA", x) - scipy.signal.sosfilt(quantized_design(exp.discrete, "f32").CfaGa.sos, x))) / peak
+    # float32 arithmetic: measured e_ref 2.1e-7 of the peak (e_df2t 1.2e-4); 2e-6 is 10x it
     assert e_ref < 2e-6 and e_df2t > 10 * e_ref, (e_ref, e_df2t)
 
 

@@ -31,6 +31,8 @@ def _control_ga(Ka: float, wn: float, xi: float, Ta: float) -> control.TransferF
 def test_ga_rational_is_python_controls_product_of_factors(Ka, wn, xi, Ta):
     ref = _control_ga(Ka, wn, xi, Ta)
     w = np.geomspace(0.1, 1e4, 60)
+    # expanded polynomial against the product of factors: measured 5e-16 relative; 1e-12 (~5000 eps)
+    # leaves room for the expansion's round-off, far below a wrong coefficient
     np.testing.assert_allclose(ga_rational(Ka, wn, xi, Ta).freqresp(w), ref(1j * w), rtol=1e-12)
 
 

@@ -134,6 +134,8 @@ def test_delay_reaches_platform_init_verify_and_export(tmp_path):
                                  "--ccd-hz", "100", "--ccd-latency-frames", "2", *ctl, "-o", str(out)])
     assert r.exit_code == 0, r.output
     rig = load_platform(out)
+    # the dead time goes through model.json and the TOML as a repr float: measured equal; 1e-12
+    # allows a unit conversion's rounding only
     assert rig.Ga_delay_s == pytest.approx(TAU, rel=1e-12)
     setup_plant = sampled_plant(rig.Ga, rig.rates.fast_hz, rig.Ga_delay_s)
     assert setup_plant.delay_s == pytest.approx(TAU) and setup_plant.Ad.shape[0] > sampled_plant(rig.Ga, 5000.0).Ad.shape[0]

@@ -137,6 +137,7 @@ def test_design_loops_reaches_targets_and_margins_by_python_control(tmp_path):
     ours = disk_margins(b, f, pade_order=6, refine=False)
     for pt in BREAK_POINTS:
         dm, _, _ = control.disk_margins(_broken_loop(b, pt, 6), hz_to_rad(f), skew=0.0)
+        # same grid and Pade order: measured 1.1e-15 relative; 1e-6 as in tests/test_diskmargin.py
         assert ours[pt].alpha == pytest.approx(dm, rel=1e-6), pt
         assert dm >= alpha_for_margins(6.0, 30.0), pt
 
@@ -194,6 +195,8 @@ def test_init_with_the_rigs_controllers_then_check(tmp_path, model_json, platfor
     assert c.returncode == 0, c.stderr
     doc = json.loads(c.stdout)
     ref = loop_summary(platform.with_changes(Ga=q.Ga))
+    # the command evaluates the same summary of the same plant: measured equal; 1e-9 allows JSON's
+    # shortest round-trip repr only (exact for a float64)
     assert doc["stable"] and doc["disk_margins"]["v"]["alpha"] == pytest.approx(ref.margins["v"].alpha, rel=1e-9)
 
 

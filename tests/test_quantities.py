@@ -12,6 +12,7 @@ from dualdob.errors import SpecificationError
     ("100mHz-1Hz", (0.1, 1.0)), ("1e0-2e1", (1.0, 20.0)),
 ])
 def test_band_spellings(text, expected):
+    # units applied in decimal (cli/quantities.py): measured exact; 1e-15 is ~5 eps, one rounding
     assert parse_band(text, "--band") == pytest.approx(expected, rel=1e-15)
 
 

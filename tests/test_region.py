@@ -153,6 +153,8 @@ def test_promise_table_in_design_json(platform, identified, tmp_path):
     inb = (fr.freq_hz >= 1.0) & (fr.freq_hz <= 20.0)
     r = loop_response(LoopBlocks.from_platform(tuned.run.inputs.platform, tuned.run.result.design),
                       hz_to_rad(fr.freq_hz[inb]), Ga_frf=fr.H[inb])
+    # the same closed forms on the same lines: measured 2.7e-15 dB; 1e-9 dB is far above round-off.
+    # The model cell is the constraint's own value, copied: exact
     assert cells["measured"]["value"] == pytest.approx(np.max(20 * np.log10(np.abs(r.Edual / r.E0))), abs=1e-9)
     assert cells["model"]["value"] == pytest.approx(doc["constraints"]["in-band excess [dB]"]["value"], abs=0)
 

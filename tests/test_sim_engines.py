@@ -142,6 +142,8 @@ def test_stability_check_imports_no_numba():
     out = json.loads(r.stdout)
     assert out["loaded"] == [], out["loaded"]
     assert out["engine"] == "interpreted" and out["ok"] and "simulation kernel" in out["method"]
+    # docs/simulator.md quotes rho = 0.997470 (6 decimals): 1e-6 is one unit of the last digit;
+    # measured 5.8e-9 off
     assert out["rho"] == pytest.approx(0.997470, abs=1e-6)
 
 

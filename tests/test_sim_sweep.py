@@ -74,6 +74,8 @@ def test_truth_contents(platform, clean_sweep):
     t = clean_sweep.truth
     g = ga_form(t["Ka"], t["wn"], t["xi"], t["Ta"])
     w = np.geomspace(1, 1e4, 50)
+    # Ga rebuilt from its factored parameters: measured 7.9e-16 relative; 1e-9 allows the factoring's
+    # root round-off, far below a wrong parameter (the file keeps repr digits)
     np.testing.assert_allclose(g.freqresp(w), platform.Ga.freqresp(w), rtol=1e-9)
     s = 1j * w
     L1 = platform.Ga(s) * platform.Ca(s)
