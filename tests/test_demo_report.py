@@ -105,6 +105,7 @@ def test_report_numbers_match_design_json(demo_dir):
     pr = doc["predicted_rejection"]
     rows = parser.tables["tab-predicted_rejection"][1:]
     assert len(rows) == len(pr["freq_hz"])
+    # the table prints 2 decimals: half a unit is 0.005 (0.006 for a value on the half)
     for row, f, e0, ed in zip(rows, pr["freq_hz"], pr["E0_db"], pr["Edual_db"]):
         assert float(row[0]) == pytest.approx(f)
         assert float(row[1]) == pytest.approx(e0, abs=0.006)
@@ -127,6 +128,7 @@ def test_report_numbers_match_design_json(demo_dir):
         m = re.search(rf"DUALDOB_{key}_SOS\[\d+\] = \{{([^}}]*)\}}", hdr)
         assert m, key
         sos = np.array([float(v) for v in m.group(1).replace("\n", " ").split(",") if v.strip()]).reshape(-1, 6)
+        # the table prints 9 significant digits (relative rounding <= 5e-9), the zeros exactly
         np.testing.assert_allclose(np.array(stages), sos, rtol=1e-8, atol=1e-12, err_msg=key)
 
 
@@ -142,6 +144,7 @@ def test_report_command_from_folder(demo_dir, tmp_path):
     rows = parser.tables["tab-table1"][1:]
     for row, vr in zip(rows, ver["rows"]):
         assert float(row[0]) == pytest.approx(vr["freq_hz"])
+        # the table prints 4 significant digits: relative rounding <= 5e-4 (measured 4.9e-5)
         assert float(row[3]) == pytest.approx(vr["rms"]["dual_dob"] * 1e6, rel=1e-3)
 
 
@@ -164,6 +167,7 @@ def test_api_transfer_functions(demo_dir, platform):
     assert set(tfs) == {"Ga", "Ga_model", "Gp_model", "Ca", "Cv", "Cp", "Cfa", "Cfp"}
     for name, g in tfs.items():
         assert isinstance(g, control.TransferFunction)
+        # python-control holds the same coefficients: measured equal; 1e-10 allows its evaluation order
         np.testing.assert_allclose(np.asarray(g(s)).ravel(), getattr(blocks, name)(s), rtol=1e-10, err_msg=name)
     a = dd.analyze(design, platform=platform, freqs_hz=[1, 10])
     assert a.stability.stable
@@ -427,6 +431,8 @@ def test_report_disk_margin_table_matches_design_json(demo_dir):
     assert tab[1][1:5] == ["GM [dB]", "PM [deg]"] * 2
     assert [r[0].split(" ")[0] for r in tab[2:]] == ["u", "r_a", "v"]
     for row, p in zip(tab[2:], ("u", "r_a", "v")):
+        # GM printed with 2 decimals, PM with 1 (half a unit: 0.005 dB, 0.05 deg), the frequency with
+        # 3 significant digits (relative rounding <= 5e-3); each tolerance a little above
         for j, col in enumerate(("three_loops", "paper", "design", "goal")):
             assert float(row[1 + 2 * j]) == pytest.approx(dm[col][p]["gain_margin_db"], abs=0.006), (p, col)
             assert float(row[2 + 2 * j]) == pytest.approx(dm[col][p]["phase_margin_deg"], abs=0.06), (p, col)
@@ -451,9 +457,10 @@ def test_fallback_figure_is_design_json_acc_only(demo_dir, platform):
         f, y = lines[label].get_xdata(), lines[label].get_ydata()
         assert f[0] == pytest.approx(band[0] / 10) and f[-1] == pytest.approx(band[1] * 10)
         inband = (f >= band[0]) & (f <= band[1])
-        assert y[inband].max() == pytest.approx(ao[key]["worst_db"], abs=0.02), label
+        # the figure's 600-point grid against the goal's own: measured 0.0036 dB apart; 0.04 is 10x
+        assert y[inband].max() == pytest.approx(ao[key]["worst_db"], abs=0.04), label
         marker = next(c for c in fig.axes[0].collections if c.get_label().startswith(f"{label}: worst in band"))
-        assert marker.get_offsets()[0][1] == pytest.approx(ao[key]["worst_db"], abs=0.02)
+        assert marker.get_offsets()[0][1] == pytest.approx(ao[key]["worst_db"], abs=0.04)
     lim = lines[f"limit {ao['limit_db']:+g} dB"]
     assert list(lim.get_ydata()) == [ao["limit_db"]] * 2 and list(lim.get_xdata()) == list(band)
     import matplotlib.pyplot as plt
@@ -475,6 +482,8 @@ def test_report_jitter_budget_from_predicted_noise(demo_dir):
     rows = _jitter_rows(_tables(html)["tab-jitter"])
     pn = json.loads((demo_dir / "design.json").read_text())["predicted_noise"]
     name = json.loads((demo_dir / "design.json").read_text())["name"]
+    # the table prints 2 decimals: half a unit is 0.005 (0.006 for a value on the half); the quadrature sum of
+    # parts each rounded by <= 0.005 is off by <= 0.005 sqrt(n_parts) + 0.005 < 0.02
     for label, key in (("three loops", "three_loops"), ("paper", "paper_design"), (name, "tuned")):
         r = rows[label]
         assert r["total"] == pytest.approx(pn[key]["rms_urad"], abs=0.006)
@@ -507,6 +516,7 @@ def test_report_jitter_budget_with_a_disturbance_psd(demo_dir, platform):
     tab = _tables(html)["tab-jitter"]
     assert tab[0] == ["design", "total", "disturbance", "accel white", "gyro white", "ccd"]
     rows = _jitter_rows(tab)
+    # printed digits as in test_report_jitter_budget_from_predicted_noise (0.006; 0.02 in quadrature)
     for k, b in doc["jitter"]["budgets"].items():
         assert rows[k]["total"] == pytest.approx(b["total_urad"], abs=0.006)
         assert rows[k]["disturbance"] == pytest.approx(b["parts_urad"]["disturbance"], abs=0.006)
@@ -522,6 +532,7 @@ def test_report_jitter_budget_with_a_disturbance_psd(demo_dir, platform):
     heights: dict[float, float] = {}
     for patch in ax.patches:
         heights[round(patch.get_x(), 6)] = heights.get(round(patch.get_x(), 6), 0.0) + patch.get_height()
+    # the segments' heights sum to the total: measured 2.1e-16 relative; 1e-9 allows the summation only
     assert sorted(heights.values()) == pytest.approx(sorted(tot.values()), rel=1e-9)
     seg = budget_segments(budgets[0])
     share = {k: v ** 2 / budgets[0].total_urad ** 2 for k, v in budgets[0].parts_urad.items()}
