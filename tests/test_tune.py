@@ -75,6 +75,8 @@ def runs(platform):
                                           (0.001, 20.0, 0.6, 0.0002)])
 def test_ga_form_params_roundtrip(Ka, wn, xi, Ta):
     got = ga_form_params(ga_form(Ka, wn, xi, Ta))
+    # measured over the three cases: Ka 9.4e-7 relative, wn, xi, Ta at most 1.4e-15; the
+    # tolerances are 10x and > 1e5x those
     assert got["Ka"] == pytest.approx(Ka, rel=1e-5)
     assert got["wn"] == pytest.approx(wn, rel=1e-9)
     assert got["xi"] == pytest.approx(xi, rel=1e-9)
@@ -115,6 +117,8 @@ def test_raise_order_is_the_same_design(platform, order):
     xr, yr = ff.raise_order(th, x, y)
     assert (fr.order, len(xr), len(yr)) == (order + 1, fr.nx, fr.ny)
     s = 2j * np.pi * np.geomspace(0.1, 1000, 50)
+    # an exact embedding, equal up to round-off: measured at most 1.4e-15 relative; 1e-9 is far
+    # above that and far below a design that changed
     np.testing.assert_allclose(fr.cfa(th, xr)(s), ff.cfa(th, x)(s), rtol=1e-9)
     np.testing.assert_allclose(fr.cfp(th, yr)(s), ff.cfp(th, y)(s), rtol=1e-9)
     np.testing.assert_allclose(fr.cfa_resp(th, s) @ xr, ff.cfa_resp(th, s) @ x, rtol=1e-9)
@@ -248,6 +252,8 @@ def test_close_to_brute_force(platform, runs):
         for xi in (0.5, 1.0, 2.0, 3.0):
             for T2 in np.geomspace(0.005, 0.05, 5):
                 c, v = _batch(ctx, Theta(f, xi, T2), Xc, Yc)
+                # feasible as the report counts it: an active row is left on its boundary up to
+                # rounding (margins of -1e-9, dualdob/app/report.py)
                 ok = v <= 1e-9
                 if ok.any():
                     best = min(best, float(c[ok].min()))
@@ -416,6 +422,7 @@ def test_cone_certification_duals(platform, runs):
     for name, sub in subs.items():
         if sub["status"] not in ("optimal", "optimal_inaccurate"):
             assert r.inner.status.startswith("stopped") and name in r.inner.status
+    # measured 1.5e-5 dB between the two certificates' designs; 1e-3 dB is 68x
     assert abs(r.evaluation.cost_db - runs["paper"].result.evaluation.cost_db) < 1e-3
     assert {a["constraint"] for a in runs["paper"].result.active} <= {a["constraint"] for a in r.active}
 
@@ -462,9 +469,13 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
         vm[i] -= h
         Jp, gp = st.slsqp(fam, *unpack(vp, fam.nx))
         Jm, gm = st.slsqp(fam, *unpack(vm, fam.nx))
+        # central differences at h = 1e-6 (truncation ~h^2, round-off ~eps |J| / h = 1e-10): measured
+        # at most 0.2 % of these tolerances; a wrong derivative term is O(|dJ|)
         assert dJ[i] == pytest.approx((Jp - Jm) / (2 * h), rel=1e-5, abs=1e-7)
         np.testing.assert_allclose(G[:, i], (gp - gm) / (2 * h), atol=1e-5)
     ev = evaluate(ctx, th, x, y)
+    # the same cost by two paths (measured equal; 1e-9 dB allows the summation order), and the
+    # feasibility margin of the report (-1e-9)
     assert J == pytest.approx(ev.cost_db, abs=1e-9)
     assert (np.min(g) >= -1e-9) == ev.feasible
     if noise:
@@ -482,6 +493,8 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
     assert len(sub.grid.w) < len(st.grid.w)
     Js, gs, dJs, Gs = sub.slsqp(fam, th, x, y, grad=True)
     assert Js == J
+    # the rows of a restriction are the same rows on a subset of points: measured equal; the atols
+    # allow a different evaluation order only
     np.testing.assert_allclose(gs, g[W], rtol=0, atol=1e-14)
     np.testing.assert_allclose(Gs, G[W], rtol=0, atol=1e-12)
     np.testing.assert_allclose(dJs, dJ, rtol=0, atol=1e-14)
@@ -495,6 +508,8 @@ def test_family_resp_dlog_exact_vs_differences(platform, fam_name, order):
     fam = make_family(fam_name, platform.Ga_model, order)
     s = 1j * 2 * np.pi * np.geomspace(0.05, 2500, 200)
     th = Theta(7.3, 0.4, 0.012)
+    # the base class differences with h = 1e-6: round-off eps / h = 2.2e-10, truncation ~h^2;
+    # measured at most 5.0e-10 of the peak over the three families, 1e-8 is 20x
     for exact, diff in zip(fam.resp_dlog(th, s), Family.resp_dlog(fam, th, s)):
         assert np.max(np.abs(exact - diff)) <= 1e-8 * np.max(np.abs(diff))
 
@@ -517,6 +532,7 @@ def test_refine_halts_and_restarts_yet_ends_feasible(platform, monkeypatch):
     r = search.refine(ctx, ctx.goals, th, xs, ys)
     assert stops, "this start is known to leave its first working set"
     ev = evaluate(ctx, r.theta, r.x, r.y)
+    # the search's cost and evaluate()'s: measured equal; 1e-9 dB allows the summation order
     assert ev.feasible and r.min_row >= 0 and r.cost_db == pytest.approx(ev.cost_db, abs=1e-9)
     assert r.cost_db < PAPER_AVG_DB
 
@@ -616,6 +632,8 @@ def test_cone_duals_agree_with_kkt_reference(runs, which):
     whose duals, on the exact problem's multiplier scale (dualdob/tuning/conecert.py), name the same
     active rows as the KKT multipliers (scipy nnls) with magnitudes within AGREE_RTOL (5 %) of
     the largest (measured: bench/bench_tune.py, docs/tuning.md)."""
+    # the multipliers' stationarity residual (relative): measured 0, 0 and 5.2e-11 for the three
+    # cases; 1e-3 is far above them
     assert runs[which].result.inner.kkt.residual <= 1e-3
     _check_cone_vs_kkt(runs[which])
 
