@@ -13,10 +13,16 @@ under ``DIR`` (default: this checkout):
 * the CLI command functions (``cli/cmd_*.py``, decorated by click) with the most lines and with
   the most parameters;
 * string subscripts and ``.get("...")`` calls on design documents outside the record's own
-  modules: a subscript whose key is a top-level key of ``design.json`` (the keys of the dict
-  literals that ``design_document`` and ``goals_report`` return), and any subscript chained on
-  one of those, in a module other than ``tuning/designio.py``, ``tuning/goalsreport.py`` and
-  ``designfile.py``. The key set is read from the same tree, so a renamed key is followed.
+  modules: a subscript whose key is a top-level key of ``design.json`` (the fields of the
+  ``DesignRecord`` dataclass in ``designdoc.py``; in a tree without it, the keys of the dict
+  literals that ``design_document`` and ``goals_report`` return) on a design document, and any
+  subscript chained on one of those, in a module other than ``tuning/designio.py``,
+  ``tuning/goalsreport.py`` and ``designfile.py``. A design document is a value read as JSON
+  (``json.load``/``json.loads``) or made by ``to_json``, ``design_document`` or ``goals_report``,
+  a name bound from one, or a name that says it is one (``doc``, ``document``, ``design_json``,
+  ``*_doc``); a dict that merely shares a key (a check's ``detail``, the constraint table, the
+  grid's segments) is not. The key set is read from the same tree, so a renamed key is followed.
+  ``--list`` prints each counted access with its line.
 
 ``--docs docs/DESIGN.md --before REV`` writes the figures of ``git archive REV`` and of this
 checkout between the ``<!-- structure:begin -->`` and ``<!-- structure:end -->`` markers.
@@ -265,9 +271,33 @@ def cli_commands(root: Path = ROOT) -> list[tuple[str, int, int]]:
     return out
 
 
+#: Calls whose value is a raw design document (or any JSON document that may be one).
+DOC_SOURCES = {"load", "loads", "to_json", "design_document", "goals_report"}
+#: Names that say their value is a design document (besides any name ending in ``_doc``).
+DOC_NAMES = {"doc", "document", "design_json"}
+
+
+def record_fields(root: Path = ROOT) -> set[str]:
+    """The fields of the ``DesignRecord`` dataclass (dualdob/designdoc.py): design.json's top-level keys."""
+    path = root / "dualdob" / "designdoc.py"
+    if not path.exists():
+        return set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ClassDef) and node.name == "DesignRecord":
+            return {st.target.id for st in node.body if isinstance(st, ast.AnnAssign) and isinstance(st.target, ast.Name)
+                    and "ClassVar" not in ast.unparse(st.annotation)}       # class constants are no fields
+    return set()
+
+
 def design_keys(root: Path = ROOT) -> set[str]:
-    """Top-level keys of design.json: those of the dict literals that ``design_document``
-    (tuning/designio.py) returns, and those ``goals_report`` (tuning/goalsreport.py) puts in its ``out``."""
+    """Top-level keys of design.json: the ``DesignRecord`` fields (:func:`record_fields`); in a tree
+    before that record, those of the dict literals that ``design_document`` (tuning/designio.py)
+    returns, and those ``goals_report`` (tuning/goalsreport.py) puts in its ``out``."""
+    # "schema"/"version" are every versioned file's; "name" is too common a key to say "design document"
+    common = {"schema", "version", "name"}
+    fields = record_fields(root)
+    if fields:
+        return fields - common
     keys: set[str] = set()
     for rel, fn in (("dualdob/tuning/designio.py", "design_document"), ("dualdob/tuning/goalsreport.py", "goals_report")):
         path = root / rel
@@ -286,8 +316,7 @@ def design_keys(root: Path = ROOT) -> set[str]:
                         keys |= {t.slice.value for t in r.targets if isinstance(t, ast.Subscript)
                                  and isinstance(t.value, ast.Name) and t.value.id == "out"
                                  and isinstance(t.slice, ast.Constant) and isinstance(t.slice.value, str)}
-    # "schema"/"version" are every versioned file's; "name" is too common a key to say "design document"
-    return keys - {"schema", "version", "name"}
+    return keys - common
 
 
 def _key_access(n: ast.AST) -> tuple[ast.AST, str] | None:
@@ -300,11 +329,47 @@ def _key_access(n: ast.AST) -> tuple[ast.AST, str] | None:
     return None
 
 
-def _scope_hits(scope: ast.AST, keys: set[str]) -> int:
-    """Accesses on design documents in one function (or module body): a key of ``keys``, or any
-    string key on such an access or on a name bound from one (``gr = doc["fallback"]``,
-    ``for k, b in doc["jitter"]["budgets"].items()``)."""
+def _doc_source(expr: ast.AST) -> bool:
+    """``expr`` is a call that gives a raw document (:data:`DOC_SOURCES`)."""
+    f = expr.func if isinstance(expr, ast.Call) else None
+    return (isinstance(f, ast.Name) and f.id in DOC_SOURCES) or (isinstance(f, ast.Attribute) and f.attr in DOC_SOURCES)
+
+
+def _doc_named(name: str) -> bool:
+    return name in DOC_NAMES or name.endswith("_doc")
+
+
+def _documents(scope: ast.AST) -> set[str]:
+    """Names in ``scope`` that hold a design document: named so, or bound from a document source
+    or from another such name (``doc = json.loads(...)``, ``d = doc``)."""
+    docs = {x.id for x in ast.walk(scope) if isinstance(x, ast.Name) and _doc_named(x.id)}
+    docs |= {a.arg for a in ast.walk(scope) if isinstance(a, ast.arg) and _doc_named(a.arg)}
+    changed = True
+    while changed:
+        changed = False
+        for n in ast.walk(scope):
+            if isinstance(n, ast.Assign) and (_doc_source(n.value) or (isinstance(n.value, ast.Name) and n.value.id in docs)):
+                new = {t.id for t in n.targets if isinstance(t, ast.Name)} - docs
+                docs |= new
+                changed |= bool(new)
+    return docs
+
+
+def _is_document(recv: ast.AST, docs: set[str]) -> bool:
+    """``recv`` is a design document: a name of ``docs``, an attribute named like one, or a document source."""
+    if isinstance(recv, ast.Name):
+        return recv.id in docs
+    if isinstance(recv, ast.Attribute):
+        return _doc_named(recv.attr)
+    return _doc_source(recv)
+
+
+def _scope_hits(scope: ast.AST, keys: set[str]) -> list[ast.AST]:
+    """Accesses on design documents in one function (or module body): a key of ``keys`` on a
+    document (:func:`_is_document`), or any string key on such an access or on a name bound from
+    one (``gr = doc["fallback"]``, ``for k, b in doc["jitter"]["budgets"].items()``)."""
     accesses = [(n, a) for n in ast.walk(scope) if (a := _key_access(n)) is not None]
+    docs = _documents(scope)
     hits: set[ast.AST] = set()
     aliases: set[str] = set()
 
@@ -320,7 +385,8 @@ def _scope_hits(scope: ast.AST, keys: set[str]) -> int:
     while changed:
         changed = False
         for n, (recv, key) in accesses:
-            if n not in hits and (key in keys or recv in hits or (isinstance(recv, ast.Name) and recv.id in aliases)):
+            if n not in hits and ((key in keys and _is_document(recv, docs)) or recv in hits
+                                  or (isinstance(recv, ast.Name) and recv.id in aliases)):
                 hits.add(n)
                 changed = True
         for n in ast.walk(scope):
@@ -328,14 +394,22 @@ def _scope_hits(scope: ast.AST, keys: set[str]) -> int:
                 changed |= any(bind(t) for t in n.targets)
             elif isinstance(n, (ast.For, ast.comprehension)) and tainted(n.iter):
                 changed |= bind(n.target)
-    return len(hits)
+    return sorted(hits, key=lambda n: (n.lineno, n.col_offset))
 
 
 def design_subscripts(root: Path = ROOT) -> dict[str, int]:
-    """Per module outside ``RECORD_MODULES``: string subscripts and ``.get`` calls on design
-    documents (module docstring), names bound from them followed within each function."""
-    keys = design_keys(root)
+    """Per module outside ``RECORD_MODULES``: how many string subscripts and ``.get`` calls on
+    design documents (module docstring), names bound from them followed within each function."""
     out: dict[str, int] = {}
+    for rel, _, _ in design_subscript_sites(root):
+        out[rel] = out.get(rel, 0) + 1
+    return out
+
+
+def design_subscript_sites(root: Path = ROOT) -> list[tuple[str, int, str]]:
+    """Each access :func:`design_subscripts` counts: ``(module path, line, source text)``."""
+    keys = design_keys(root)
+    out: list[tuple[str, int, str]] = []
     for path in sources(root):
         rel = path.relative_to(root).as_posix()
         if rel in RECORD_MODULES:
@@ -345,10 +419,9 @@ def design_subscripts(root: Path = ROOT) -> dict[str, int]:
         outer = [f for f in funcs if not any(g is not f and f in ast.walk(g) for g in funcs)]
         body = ast.Module(body=[s for s in tree.body if not isinstance(s, (ast.FunctionDef, ast.AsyncFunctionDef,
                                                                               ast.ClassDef))], type_ignores=[])
-        n = sum(_scope_hits(f, keys) for f in outer) + _scope_hits(body, keys)
-        if n:
-            out[rel] = n
-    return out
+        for scope in [*outer, body]:
+            out += [(rel, n.lineno, ast.unparse(n)) for n in _scope_hits(scope, keys)]
+    return sorted(out)
 
 
 def measure(root: Path = ROOT) -> dict:
@@ -439,11 +512,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--root", type=Path, default=ROOT, help="tree holding dualdob/ (default: this checkout)")
     ap.add_argument("--docs", type=Path, default=None, help="write before/after into this Markdown file's markers")
     ap.add_argument("--before", default="HEAD", help="with --docs: the revision measured as 'before'")
+    ap.add_argument("--list", action="store_true", help="also print each counted design-document access with its line")
     a = ap.parse_args(argv)
     if a.docs:
         write_docs(a.docs, a.before)
         return 0
-    print("\n".join(render(measure(a.root.resolve()))))
+    root = a.root.resolve()
+    print("\n".join(render(measure(root))))
+    if a.list:
+        print("\n".join(f"  {rel}:{line}: {text}" for rel, line, text in design_subscript_sites(root)))
     return 0
 
 

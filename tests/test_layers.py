@@ -184,6 +184,35 @@ def test_scanner_sees_function_local_and_relative_imports(tmp_path, monkeypatch)
     assert edges()[("dualdob", "dualdob.app")] is True          # carried by a function-level import only
 
 
+def test_design_document_metric_counts_documents_only(tmp_path):
+    """The house metric of scripts/structure.py: design.json's keys are the ``DesignRecord``
+    fields (read from the tree, oracle: ``dataclasses.fields``), and a design key counts on a
+    design document (read as JSON, made by ``to_json``, or named so) and on what is chained on
+    it, not on a dict that merely shares the key."""
+    import dataclasses
+
+    from dualdob.designdoc import DesignRecord
+
+    own = {f.name for f in dataclasses.fields(DesignRecord)} - {"extra", "keys"}    # JsonRecord's bookkeeping
+    assert structure.design_keys(ROOT) == own - {"schema", "version", "name"}
+    (tmp_path / "dualdob").mkdir()
+    (tmp_path / "dualdob" / "designdoc.py").write_text((ROOT / "dualdob" / "designdoc.py").read_text())
+    (tmp_path / "dualdob" / "x.py").write_text(
+        "import json\nfrom dualdob.constraints import CONSTRAINTS as C\n\n\n"
+        "def f(path, detail, seg, record_doc, obj):\n"
+        "    doc = json.loads(path.read_text())\n"
+        "    a = doc['fallback']['acc_only']\n"          # line 7: two (the key, and one chained on it)
+        "    b = a['worst_db']\n"                          # 8: on a name bound from one
+        "    detail['firmware'] = 1\n"                     # a check's detail
+        "    c = C['jitter'], seg['jitter']\n"             # the constraint table, the grid's segments
+        "    e = record_doc.get('jitter')\n"               # 11: a name that says it is one
+        "    g = obj.to_json()['stability']\n"             # 12: made by to_json
+        "    return a, b, c, e, g\n")
+    sites = structure.design_subscript_sites(tmp_path)
+    assert [(rel, line) for rel, line, _ in sites] == [("dualdob/x.py", n) for n in (7, 7, 8, 11, 12)], sites
+    assert structure.design_subscripts(tmp_path) == {"dualdob/x.py": 5}
+
+
 def test_layer_of_every_package_is_declared():
     """Every package folder under ``dualdob/`` has a layer here (a new package must say where it
     sits, or its imports would go unchecked), and pyproject maps no folder to another name."""
