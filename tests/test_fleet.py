@@ -90,7 +90,9 @@ def test_identify_only_finds_the_planted_outliers_and_no_other(tmp_path, schedul
     for u in man["units"]:
         row = rows[u["name"]]
         assert row["status"] == "passed"
-        for k, tol in (("Ka", 0.01), ("wn", 0.005), ("xi", 0.02)):
+        # 10x the rms relative error measured over these 14 units (each its own noise seed): Ka 0.26 %,
+        # wn 0.12 %, xi 0.09 % (xi kept at 2 %); the largest single errors 0.91 %, 0.46 %, 0.26 %
+        for k, tol in (("Ka", 0.03), ("wn", 0.0125), ("xi", 0.02)):
             assert float(row[k]) == pytest.approx(u[k], rel=tol), (u["name"], k)
     assert "outliers (d^2 >" in r.stdout and "unit-0003, unit-0009" in r.stdout
 

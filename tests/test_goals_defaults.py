@@ -37,6 +37,8 @@ def test_kernel_disk_rows_are_the_disk_margin_sensitivities(platform):
     g = Grid.build(b.with_(Cfa=d.Cfa * 0.0, Cfp=d.Cfp * 0.0), w)
     t = loop_terms(g, d.Cfa(1j * w), d.Cfp(1j * w), GpmCfp=(b.Gp_model * d.Cfp)(1j * w))
     S = point_sensitivities(loop_response(b, w))
+    # the kernel's rows against the closed forms' sensitivities: measured 6.1e-13 relative (the
+    # smallest S, where dm_p / Den nearly cancels the 0.5); 1e-9 is > 1000x
     for p in BREAK_POINTS:
         np.testing.assert_allclose(t.get(f"dm_{p}") / t.Den + 0.5, S[p], rtol=1e-9, err_msg=p)
 
