@@ -73,8 +73,9 @@ def test_gimbal_chain_from_sweep_to_report_beats_its_three_loops(tmp_path):
     rows = json.loads(r.stdout)["rows"]
     for row in rows:
         # time domain vs frequency domain: the RMS ratio of the multi-rate simulation against
-        # |E_dual/E_0| of the interconnection; measured within 0.2 dB (discretisation, transients),
-        # 2 dB leaves 10x that and still fails a design that does not reject
+        # |E_dual/E_0| of the interconnection; measured 0.15 dB at 10 Hz but 1.8 dB at 2 Hz (-18.2
+        # against -20.0 dB; with a 20 s run -21.4 dB: a slow transient, not round-off), so 2 dB is
+        # a bound on that transient more than an error bound; it still fails a design that does not reject
         f = row["freq_hz"]
         sf = 1j * hz_to_rad(np.array([f]))
         want = 20 * np.log10(np.abs(1 + _broken_loop(LoopBlocks.from_platform(g, None), "u", 6)(sf))
