@@ -365,6 +365,7 @@ def test_header_comment_pole_radius_is_computed(demo_dir):
 
     exp = api.export(load_design(demo_dir / "design.json"))
     worst = max(exp.filters, key=lambda ef: ef.worst_radius["f64"])
+    # the header prints the radius with 5 decimals: half a unit is 5e-6
     assert m.group(1) == worst.key and float(m.group(2)) == pytest.approx(worst.worst_radius["f64"], abs=6e-6)
     paper = max(api.export("paper").filters, key=lambda ef: ef.worst_radius["f64"])
     assert abs(worst.worst_radius["f64"] - paper.worst_radius["f64"]) > 1e-5   # this design's, not fixed text

@@ -151,6 +151,7 @@ def test_refinement_only_raises_the_peak_and_converges(platform):
     raw = disk_margins(b, dense_grid_hz(platform, 300), refine=False)
     for pt in BREAK_POINTS:
         assert coarse[pt].alpha <= raw[pt].alpha
+        # the refined 300-point peak against a 30000-point grid: measured 4.9e-8 relative; 1e-5 is 200x
         assert coarse[pt].alpha == pytest.approx(fine[pt].alpha, rel=1e-5), pt
 
 

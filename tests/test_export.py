@@ -214,6 +214,7 @@ def test_header_arrays_are_the_exported_values(paper_export):
         np.testing.assert_allclose(c32.reshape(-1, 5)[:, 3:], -ef.filter.sos[:, 4:], rtol=1e-6, atol=1e-7)
         q31 = _c_array(h, f"{F}_CMSIS_Q31")
         s = int(_macro(h, f"{F}_POSTSHIFT_Q31"))
+        # rounding to Q31 at post-shift s is at most half an LSB, 2^(s - 31) / 2 (measured 0.36 LSB)
         np.testing.assert_allclose(q31 * 2.0 ** (s - 31), np.r_[[np.r_[r[:3], -r[4:]] for r in ef.filter.sos]].ravel(),
                                    atol=2.0 ** (s - 31))
         assert np.max(np.abs(q31 * 2.0 ** -31)) < 1.0
@@ -271,6 +272,8 @@ def test_c_reference_matches_sosfilt(tmp_path, platform, case):
         ref = scipy.signal.sosfilt(f.sos, x)
         peak = np.max(np.abs(ref))
         err = np.max(np.abs(drv32.run(f"REF:{key}", x) - ref))
+        # the float32 C reference: at most 1.9e-7 of the peak over the seven filters
+        # (bench/results/bench_export.txt, ref err/peak); 1e-5 is 50x
         assert err <= 1e-5 * peak, (key, err / peak)
         bound = reference_error_bound(f.sos, x)
         assert err <= bound, key
@@ -317,7 +320,9 @@ def test_reference_realization_is_the_same_transfer_function(platform):
             w = f[f < fs / 2]
             _, h_ss = scipy.signal.freqz(num[0], den, worN=w, fs=fs)
             _, h = scipy.signal.sosfreqz(sec[None, :], worN=w, fs=fs)
-            np.testing.assert_allclose(h_ss, h, rtol=1e-9, atol=1e-10 * np.max(np.abs(h)), err_msg=key)
+            # ss2tf's polynomials of a section round to at most 2.0e-10 of its peak (measured over
+            # the seven filters); 2e-9 of the peak is 10x
+            np.testing.assert_allclose(h_ss, h, rtol=1e-9, atol=2e-9 * np.max(np.abs(h)), err_msg=key)
 
 
 # ------------------------------------------------------------------------------- fixed point
@@ -705,12 +710,14 @@ def test_zoh_sections_keep_the_relative_degree(platform):
     num, den, _ = scipy.signal.cont2discrete((g.num, g.den), 1 / fs, method="zoh")
     x = np.zeros(50)
     x[0] = 1.0
+    # measured 3.4e-14 relative (2.3e-16 absolute); rtol 1e-9 / atol 1e-15 are far above round-off
     np.testing.assert_allclose(discretize_zoh(g, fs).lfilter(x), scipy.signal.lfilter(np.squeeze(num), den, x),
                                rtol=1e-9, atol=1e-15)
     dd = discretize_design(platform, platform.design("paper"))
     assert dd.CfpGp.lfilter(x)[: dd.CfpGp.delay_samples + 1].tolist() == [0.0] * (dd.CfpGp.delay_samples + 1)
     f = np.geomspace(0.1, 45.0, 60)
     want = dd.Cfp.response(f) * discretize_zoh(g, fs).response(f) * np.exp(-2j * np.pi * f / fs * dd.CfpGp.delay_samples)
+    # measured 2.0e-14 relative; 1e-9 is far above round-off, far below a missing sample of delay
     np.testing.assert_allclose(dd.CfpGp.response(f), want, rtol=1e-9)
 
 

@@ -40,6 +40,7 @@ def test_ga_rational_is_python_controls_product_of_factors(Ka, wn, xi, Ta):
 def test_factor_ga_recovers_the_parameters(Ka, wn, xi, Ta):
     num, den = (np.asarray(c, float).ravel() for c in control.tfdata(_control_ga(Ka, wn, xi, Ta)))
     got = factor_ga(Rational(num, den), strict=True)
+    # measured at most 1.8e-15 relative (the poles 7.5e-16); 1e-10 is far above that round-off
     np.testing.assert_allclose(got.as_array(), [Ka, wn, xi, Ta], rtol=1e-10)
     # the poles scipy finds are those of the recovered factors
     _, p, _ = scipy.signal.tf2zpk(num, den)
@@ -49,6 +50,7 @@ def test_factor_ga_recovers_the_parameters(Ka, wn, xi, Ta):
 
 def test_factor_ga_without_lag_and_general_orders():
     g = ga_rational(2.0, 30.0, 0.2, 0.0)
+    # wn and xi come out of a quadratic's roots: measured 2.4e-16 relative; 1e-12 (~5000 eps) is far above
     assert factor_ga(g) == GaForm(2.0, pytest.approx(30.0, rel=1e-12), pytest.approx(0.2, rel=1e-12), 0.0)
     with pytest.raises(ValueError, match="not of the form"):
         factor_ga(g, strict=True)
@@ -73,6 +75,7 @@ def test_velocity_object_is_python_controls_feedback_of_the_inner_loops():
     ref = control.feedback(Cv.to_control() * control.feedback(Ga.to_control() * Ca.to_control(), 1) / s, 1)
     got = velocity_object(Ga, Ca, Cv)
     w = np.geomspace(0.1, 3e3, 60)
+    # measured 3.4e-16 relative; 1e-9 leaves the pole-zero cancellation's round-off room
     np.testing.assert_allclose(got.freqresp(w), ref(1j * w), rtol=1e-9)
     # the double zero of Ga at the origin cancels exactly: no pole at s = 0 is left
     assert got.den[-1] != 0 and got.num.size <= got.den.size

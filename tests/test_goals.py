@@ -52,6 +52,7 @@ def test_integral_objective_gradient_restrict_and_cone(noisy_ctx):
     W = np.sort(rng.choice(len(g), size=len(g) // 4, replace=False))
     sub = gs.restrict(W)
     Js, gsub = sub.slsqp(fam, th, x, y)
+    # the same rows on a subset of points: measured equal; these atols allow the evaluation order only
     assert Js == pytest.approx(J, abs=1e-12)
     np.testing.assert_allclose(gsub, g[W], atol=1e-14)
     for which, z in (("x", x), ("y", y)):

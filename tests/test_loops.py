@@ -137,6 +137,7 @@ def test_matched_model_without_delay_is_paper_eq3(platform):
     Gpm = (platform.Gp_model * b.Cfp)(s) / Cfp
     num = (1 - Ga * Cfa) * (1 - Gpm * Cfp)
     den = (1 - Gpm * Cfp) * (1 + Ga * Ca + Ga * Ca * Cv / s) + (Cp + Cfp) * Ga * Ca * Cv / s**2
+    # measured 5.8e-16 and 5.2e-16 (Eq. 2 below); 1e-10 and 1e-12 are far above round-off
     assert _rel(loop_response(b, W).Edual, num / den) <= 1e-10
     # Eq. 2 exact (not its product approximation)
     e2 = 1 / (1 + Ca * Ga + Cv * Ca * Ga / s + Cp * Cv * Ca * Ga / s**2)

@@ -27,6 +27,7 @@ def test_balanced_realisation_is_balanced_and_exact(which):
          if which == "notch" else getattr(p, which))
     A, B, C, D = balanced_ss(g)
     s = 1j * 2 * np.pi * np.geomspace(0.1, 2000.0, 50)
+    # measured at most 7.9e-13 relative over the four blocks (a resolvent per frequency); 1e-10 is 100x
     assert np.allclose(_resp(A, B, C, D, s), g(s), rtol=1e-10, atol=0)
 
     def spread(A, B, C):

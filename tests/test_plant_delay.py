@@ -189,6 +189,7 @@ def test_derived_gp_with_a_dead_time_against_python_control_feedback():
     inner = control.feedback(ga * ca, 1)
     wv = control.feedback(inner * cv * integ, 1)
     ref = np.asarray(wv.frdata).ravel()
+    # the same feedback algebra on the same exact-delay data: measured 4.2e-16 relative; 1e-10 is far above
     assert np.allclose(velocity_response(EQ34, P.Ca, P.Cv, w, TAU), ref, rtol=1e-10)
     # the rational Gp~ with the dead time as its Padé(3): error ~1e-11 at w tau <= 0.13; 1e-8 allows rounding
     assert np.allclose(derived_gp(EQ34, P.Ca, P.Cv, TAU).freqresp(w), ref / (1j * w), rtol=1e-8)

@@ -53,6 +53,8 @@ def test_expression_matches_python_control(text, built):
 
 def test_expression_and_table_are_one_parser(platform):
     ca = parse_rational("107 (0.0003 s + 1) / ((0.67 s + 1)(0.00019 s + 1))", where="Ca")
+    # the numerator is one product of two decimals (exact to 1 ulp: measured equal), the denominator a
+    # product of two factors (measured 1.7e-16 relative); 1e-15 and 1e-12 hold those roundings
     np.testing.assert_allclose(ca.num, platform.Ca.num, rtol=1e-15)
     np.testing.assert_allclose(ca.den, platform.Ca.den, rtol=1e-12)
     assert parse_expression("s^2", where="x").relative_degree == -2     # the expression itself may be improper

@@ -97,6 +97,7 @@ def test_region_vertices_on_the_ellipsoid(identified):
     reg = confidence_region(identified.Ga)
     C = identified.Ga.covariance
     k = C.shape[0]
+    # the same chi2 quantile: measured equal; 1e-12 allows its evaluation order only
     assert reg.radius == pytest.approx(np.sqrt(chi2.ppf(0.95, k)), rel=1e-12)
     Ci = np.linalg.inv(C)
     for p in reg.vertices:

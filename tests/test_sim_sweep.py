@@ -81,6 +81,8 @@ def test_truth_contents(platform, clean_sweep):
     L1 = platform.Ga(s) * platform.Ca(s)
     ref = (L1 * platform.Cv(s) / s) / (1 + L1 + L1 * platform.Cv(s) / s)
     gv = np.polyval(t["Gv_num"], s) / np.polyval(t["Gv_den"], s)
+    # measured 4.7e-16 relative; 1e-9 is far above round-off. wn and xi against the figures the
+    # reference platform is known by (41.476, 5 digits; 0.35, 2): measured 5.5e-6 and 2.7e-5 relative
     np.testing.assert_allclose(gv, ref, rtol=1e-9)
     assert t["wn"] == pytest.approx(41.476, rel=1e-4) and t["xi"] == pytest.approx(0.35, rel=1e-3)
     with pytest.raises(ValueError):     # the velocity object is not of Ga's form: no parameters for it

@@ -139,7 +139,7 @@ def test_evaluate_matches_loop_algebra(platform, mismatched, runs, which):
     # and the batch path (kernel on (K, m) arrays) agrees with the scalar one
     c, v = _batch(ctx, r.theta, r.x[None, :], r.y[None, :])
     assert c[0] == pytest.approx(r.evaluation.cost_db, abs=1e-9)
-    assert v[0] <= 1e-6
+    assert v[0] <= 1e-6       # within the search's safety margin (dualdob/tuning/search.py)
 
 
 # ----------------------------------------------------------------------------- quality (a)-(c)
@@ -147,6 +147,8 @@ def test_paper_design_reference_figures(platform):
     fam = PaperFamily(platform.Ga_model)
     d = platform.design("paper")
     ev = evaluate(_ctx(platform, TuneSpec(), fam), *fam.from_paper(d.Cfa, d.Cfp))
+    # the quoted figures (-2.689 dB, +5.19 dB: 3 and 2 decimals): measured 9.3e-5 and 4.4e-3 dB off,
+    # inside half a unit of their last digit; 0.01 / 0.02 dB hold that rounding with room
     assert ev.cost_db == pytest.approx(PAPER_AVG_DB, abs=0.01)
     assert ev.worst_inband_db == pytest.approx(5.19, abs=0.02)
     assert not ev.feasible  # the default spec refuses the paper's +5.19 dB excess
@@ -182,6 +184,8 @@ def test_noise_bound_holds_and_costs_rejection(platform):
     free = tune_compensators(platform, TuneSpec(**GOALS_OFF), options=RunOptions(starts=2)).result
     run = tune_compensators(platform, TuneSpec(max_noise_increase_db=0.0, **GOALS_OFF), options=RunOptions(starts=2))
     ev = run.result.evaluation
+    # -1e-6: the safety margin the search imposes its rows with (dualdob/tuning/search.py), so a
+    # design the search returns is at most that far past a bound
     assert ev.feasible and ev.values["noise_increase"]["margin"] >= -1e-6
     ratio = noise_budget(platform, run.result.design).rms_rad / noise_budget(platform, None).rms_rad
     assert 20 * np.log10(ratio) <= 0.0      # the 1e-3 dB back-off covers the coarse grid
@@ -266,6 +270,8 @@ def test_close_to_brute_force(platform, runs):
 def test_feasibility_and_first_order(runs, which):
     r = runs[which].result
     k = r.kkt
+    # -1e-6: the safety margin the search imposes its rows with (dualdob/tuning/search.py), so a
+    # design the search returns is at most that far past a bound
     assert k["primal_feasible"] and k["worst_margin"] >= -1e-6
     assert k["first_order_ok"], k["improving_feasible_perturbations"]
     # the exact problem's KKT multipliers: stationarity holds on the active rows and bounds
@@ -339,6 +345,7 @@ def test_cli_with_model_file_writes_loadable_design(platform, tmp_path):
     assert doc["predicted_rejection"]["freq_hz"] == [1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0]
     assert {"notch_freq_hz", "notch_damping", "notch_depth_db"} <= set(doc["Cfa"])
     assert {"lag_corner_hz", "low_freq_attenuation_db"} <= set(doc["Cfp"])
+    # -1e-6: the search's safety margin (dualdob/tuning/search.py)
     for v in doc["constraints"].values():
         assert v["margin"] is None or v["margin"] >= -1e-6
     d = load_design(out)
@@ -486,6 +493,7 @@ def test_stacked_rows_gradient_and_values(platform, fam_name, noise):
         assert g[-1] == pytest.approx(1 - 10 ** ((nv["value"] - 0.5 + NoiseGrid.BACKOFF_DB) / 10), abs=1e-12)
         d = Design("t", fam.cfa(th, x), fam.cfp(th, y))
         r = noise_budget(platform, d).rms_rad / noise_budget(platform, None).rms_rad
+        # the tuner's noise grid against the 4000-point budget: measured 1.7e-5 dB apart; 5e-3 dB is 300x
         assert nv["value"] == pytest.approx(20 * np.log10(r), abs=5e-3)
     # restriction: a random subset of rows (every kind), on fewer points, gives the same rows
     W = np.sort(np.union1d(rng.choice(len(g), size=len(g) // 5, replace=False), [len(g) - 1]))
@@ -575,6 +583,7 @@ def test_dense_check_against_loop_algebra(platform, runs):
         resp = loop_response(LoopBlocks.from_platform(platform, r.design), hz_to_rad(f))
         oracle = float(np.max(20 * np.log10(np.abs(resp.Edual / resp.E0))))
         v = dc["values"]["inband_excess"]["value"]
+        # the same grid and closed forms: measured 3.7e-15 dB; 1e-9 dB is far above round-off
         assert v == pytest.approx(oracle, abs=1e-9)
         assert v >= r.evaluation.values["inband_excess"]["value"] - 1e-12
         # exceeded: beyond the limit by more than the tolerance, in dB for a dB row and as a fraction
