@@ -196,6 +196,9 @@ def test_demo_on_another_platform(tmp_path):
     out = json.loads(r.stdout)
     for k, truth in (("Ka", Ka), ("wn", wn), ("xi", xi), ("Ta", Ta)):
         lo, hi = out["identified"][k]["ci95"]
+        # a 95 % interval misses the truth one time in 20; then the estimate must still be within
+        # 2e-3: measured errors at most 3.7e-4 relative, half-widths 2.7e-4 to 1.3e-3 (1.96 sd), so
+        # 2e-3 is at least 3 sd of the widest
         assert lo <= truth <= hi or abs(out["identified"][k]["value"] / truth - 1) < 2e-3, k
     imp = out["improvement_db"]
     assert imp["tuned_worst_in_band"] <= 0.5 + 0.05 and imp["tuned_band_average"] < imp["paper_band_average"]

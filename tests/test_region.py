@@ -111,6 +111,7 @@ def test_region_vertices_on_the_ellipsoid(identified):
     v = dict(zip(reg.names, reg.vertices[0]))
     v0 = dict(zip(reg.names, reg.p0))
     want = _ga(v["Ka"], v["wn"], v["xi"], v["Ta"])(s) / _ga(v0["Ka"], v0["wn"], v0["xi"], v0["Ta"])(s)
+    # the same form evaluated twice: measured equal at every vertex; 1e-12 allows the evaluation order
     assert np.allclose(R, want, rtol=1e-12)
 
 
