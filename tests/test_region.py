@@ -97,6 +97,7 @@ def test_region_vertices_on_the_ellipsoid(identified):
     reg = confidence_region(identified.Ga)
     C = identified.Ga.covariance
     k = C.shape[0]
+    # the same chi2 quantile: measured equal; 1e-12 allows its evaluation order only
     assert reg.radius == pytest.approx(np.sqrt(chi2.ppf(0.95, k)), rel=1e-12)
     Ci = np.linalg.inv(C)
     for p in reg.vertices:
@@ -110,6 +111,7 @@ def test_region_vertices_on_the_ellipsoid(identified):
     v = dict(zip(reg.names, reg.vertices[0]))
     v0 = dict(zip(reg.names, reg.p0))
     want = _ga(v["Ka"], v["wn"], v["xi"], v["Ta"])(s) / _ga(v0["Ka"], v0["wn"], v0["xi"], v0["Ta"])(s)
+    # the same form evaluated twice: measured equal at every vertex; 1e-12 allows the evaluation order
     assert np.allclose(R, want, rtol=1e-12)
 
 
@@ -168,6 +170,8 @@ def test_promise_table_in_design_json(platform, identified, tmp_path):
     inb = (fr.freq_hz >= 1.0) & (fr.freq_hz <= 20.0)
     r = loop_response(LoopBlocks.from_platform(tuned.run.inputs.platform, tuned.run.result.design),
                       hz_to_rad(fr.freq_hz[inb]), Ga_frf=fr.H[inb])
+    # the same closed forms on the same lines: measured 2.7e-15 dB; 1e-9 dB is far above round-off.
+    # The model cell is the constraint's own value, copied: exact
     assert cells["measured"]["value"] == pytest.approx(np.max(20 * np.log10(np.abs(r.Edual / r.E0))), abs=1e-9)
     # the depth floor's measured cell: the deepest in-band line (abs=1e-9 dB as above: the same
     # floats through two implementations of the loop algebra, ~1e5 x their rounding)
