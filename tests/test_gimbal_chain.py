@@ -14,15 +14,41 @@ import numpy as np
 import pytest
 
 from dualdob.designfile import load_design
+from dualdob.discretize import discretize_design
 from dualdob.loops.algebra import LoopBlocks, hz_to_rad
 from dualdob.platform import load_platform, reference_platform_path
 from dualdob.sim.experiments import default_sweep_ranges_hz
+from dualdob.sim.plant import sampled_plant
 from dualdob.sweepfile import read_sweep
 
 from .conftest import run_cli_inprocess as run_cli
 from .test_diskmargin import _broken_loop
 
 GIMBAL = reference_platform_path().with_name("gimbal_platform.toml")
+
+
+def _sampled_error(g, dd, f_hz: float, *, dual: bool) -> complex:  # noqa: ANN001
+    """Line-of-sight error per unit base angle at ``f_hz`` [Hz] with the fast loops exactly sampled.
+
+    The continuous loop algebra takes the command hold as a half-sample delay; the gimbal's
+    acceleration loop has gain beyond the 1 kHz Nyquist frequency (Ga's relative degree 1, its pole
+    at 3.3 kHz), where that misses 1.5 dB. Here the plant is its exact ZOH equivalent at the fast
+    rate (u_k to angle, rate, acceleration at t_k), every filter its discrete response (each at its
+    rate), and only the CCD path (1 frame latency + the frame hold) a continuous delay D. Solving
+    u (1 - CfaGa) = Ca (Cv (v - w_m) - a_m) - Cfa a_m and v (1 - CfpGp) = -(Cp + Cfp) D th for
+    th = th_p + th_d gives E = (alpha - Gth gamma) / (alpha + Gth Ca Cv kappa).
+    """
+    sp = sampled_plant(g.Ga, g.rates.fast_hz, g.Ga_delay_s)
+    s = 1j * float(hz_to_rad(f_hz))
+    zI_A = np.exp(s / g.rates.fast_hz) * np.eye(len(sp.Ad)) - sp.Ad
+    Gth, Gw, Gad = sp.cvec @ np.linalg.solve(zI_A, sp.Bd)
+    Ca, Cv, Cp = (complex(c.response([f_hz])[0]) for c in (dd.Ca, dd.Cv, dd.Cp))
+    Cfa, CfaGa, Cfp, CfpGp = ((complex(c.response([f_hz])[0]) for c in (dd.Cfa, dd.CfaGa, dd.Cfp, dd.CfpGp))
+                              if dual else (0.0,) * 4)
+    alpha = 1 - CfaGa + (Ca + Cfa) * Gad + Ca * Cv * Gw
+    gamma = Ca * Cv * s + (Ca + Cfa) * s ** 2
+    kappa = (Cp + Cfp) * np.exp(-s * g.delay_s) / (1 - CfpGp)
+    return (alpha - Gth * gamma) / (alpha + Gth * Ca * Cv * kappa)
 
 
 def test_default_sweep_ranges_follow_the_rate():
@@ -67,21 +93,23 @@ def test_gimbal_chain_from_sweep_to_report_beats_its_three_loops(tmp_path):
     imp = 20 * np.log10(np.abs(S_dual / S_0))
     assert imp.mean() < -15.0 and imp.max() < -10.0       # measured -19.7 dB mean, -15.8 dB worst in band
 
-    r = run_cli("verify", str(design), *P, "--no-noise", "--freqs", "2,10", "--duration", "6", "--json")
+    # settled: NO-DOB's slowest mode decays by 0.9917 per 20 ms frame (the platform header's spectral
+    # radius), so after the 20 s discarded it is 0.9917**1000 = 2e-4 of its start; measured 6e-5 dB
+    # from doubling the run
+    r = run_cli("verify", str(design), *P, "--no-noise", "--freqs", "2,10", "--duration", "40", "--json")
     assert r.returncode == 0, r.stderr
     (tmp_path / "verify.json").write_text(r.stdout)
     rows = json.loads(r.stdout)["rows"]
+    dd = discretize_design(g, d)
     for row in rows:
-        # time domain vs frequency domain: the RMS ratio of the multi-rate simulation against
-        # |E_dual/E_0| of the interconnection; measured 0.15 dB at 10 Hz but 1.8 dB at 2 Hz (-18.2
-        # against -20.0 dB; with a 20 s run -21.4 dB: a slow transient, not round-off), so 2 dB is
-        # a bound on that transient more than an error bound; it still fails a design that does not reject
         f = row["freq_hz"]
-        sf = 1j * hz_to_rad(np.array([f]))
-        want = 20 * np.log10(np.abs(1 + _broken_loop(LoopBlocks.from_platform(g, None), "u", 6)(sf))
-                             / np.abs(1 + _broken_loop(LoopBlocks.from_platform(g, d), "u", 6)(sf)))[0]
+        want = 20 * np.log10(np.abs(_sampled_error(g, dd, f, dual=True) / _sampled_error(g, dd, f, dual=False)))
         got = 20 * np.log10(row["rms"]["dual_dob"] / row["rms"]["no_dob"])
-        assert got < -15.0 and got == pytest.approx(want, abs=2.0)
+        # the oracle's one approximation is the CCD frame hold taken as its half-frame delay, leaving out
+        # its droop sinc(f T); tolerance that droop plus 0.1 dB: 40x the measured gap at 2 Hz (0.003 dB),
+        # 10x at 10 Hz (0.07 dB)
+        tol = 0.1 + abs(20 * np.log10(np.sinc(f / g.rates.ccd_hz)))
+        assert got < -15.0 and got == pytest.approx(want, abs=tol)
 
     r = run_cli("export", str(design), *P, "-o", str(tmp_path / "coeffs.h"))
     assert r.returncode == 0, r.stderr
