@@ -181,6 +181,37 @@ def test_motor_bench_modes_at_the_nonparametric_peaks(name):
     assert abs(m_dip - dip) <= spacing and abs(m_peak - peak) <= spacing, (dip, m_dip, peak, m_peak)
 
 
+
+#: Type B's modes:1+spring+lag fit (Ka, w0, z0, wz1, zz1, wp1, zp1, Ta), the transcript of
+#: docs/identification.md: the other record's answer, a start independent of type A's lines.
+TYPE_B_SPRING_LAG = [0.22678, 21.3504, 0.341522, 338.157, 0.0333565, 479.577, 0.0150753, 0.000110461]
+
+
+@pytest.mark.filterwarnings("ignore::dualdob.errors.DualdobWarning")     # chi2/dof far above 1 on a real rig
+def test_motor_bench_type_a_spring_below_the_band_from_the_default_starts(monkeypatch):
+    """Type A's suspension lies below its 11 Hz lowest line: the default starts reach the minimum that
+    type B's values reach, with the two-mass pair at the nonparametric estimate's dip and peak."""
+    import dualdob.sysid.structfit as structfit
+
+    f, H, v = _motor_frf("TypeA")
+    st = parse_structure("modes:1+spring+lag")
+    m = fit_structure(FRFData(f, H, None, v), st)
+    assert m.params["w0"].value < 2 * np.pi * f[0]                        # the suspension below the band
+    monkeypatch.setattr(structfit, "start_points", lambda *a: [np.array(TYPE_B_SPRING_LAG)])
+    ref = fit_structure(FRFData(f, H, None, v), st)
+    # the same minimum: measured equal to 1e-12 relative; 1e-6 is 1e6 times that
+    assert m.quality["chi2"] == pytest.approx(ref.quality["chi2"], rel=1e-6)
+    # median residual: measured 3.80 %; the spring-free fits stop at 7 % (modes:1+lag+delay) and 9.5 %
+    # (modes:1), and a start that misplaces the suspension fails ("wz1 not identifiable")
+    rel = np.abs(H - m.tf.freqresp(2 * np.pi * f)) / np.abs(H)
+    assert np.median(rel) < 0.05
+    below = f < 70                                           # the anti-resonance lies below the resonance
+    dip, peak = f[below][np.argmin(np.abs(H[below]))], f[np.argmax(np.abs(H))]
+    grid = np.arange(f[0], f[-1] + 0.5, 1.0)                 # the record's 1 Hz line spacing
+    G = np.abs(m.tf.freqresp(2 * np.pi * grid))
+    m_dip, m_peak = grid[grid < 70][np.argmin(G[grid < 70])], grid[np.argmax(G)]
+    assert abs(m_dip - dip) <= 1.0 and abs(m_peak - peak) <= 1.0, (dip, m_dip, peak, m_peak)
+
 def test_chain_on_a_two_mass_plant():
     """identify (modes:1+lag) -> tune -> verify -> export on a rigid-body plant with an anti-resonance
     and a resonance: the tuner and the export read only num/den, the robust set moves its resonance."""

@@ -351,7 +351,8 @@ def mode_frequencies(st: Structure, p: np.ndarray) -> dict[str, float]:
 def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
                  sampling_hz: float | None = None) -> list[np.ndarray]:
     """Starts for the weighted fit: a Sanathanan–Koerner fit of the same orders factored into the
-    structure's parameters, and (``modes``) one from the peaks and dips of ``|H|``.
+    structure's parameters, (``modes``) one from the peaks and dips of ``|H|``, and (``+spring``)
+    those of a suspension below the band (:func:`_spring_below_band_starts`).
 
     ``rational`` gets :func:`rational_starts` (``sampling_hz`` [Hz]: the fit goes through a
     zero-order hold at that rate)."""
@@ -362,10 +363,44 @@ def start_points(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray,
     nz = 2 * st.n_modes + (2 if st.spring else 0)
     npo = 2 * st.n_modes + (2 if st.spring else 0) + (1 if st.lag else 0)
     num_pows = list(range(2 if st.spring else 0, nz + 1))
-    for cand in (_modes_from_sk(st, w, H, sd, num_pows, npo), _modes_from_peaks(st, w, H)):
+    cands = [_modes_from_sk(st, w, H, sd, num_pows, npo), _modes_from_peaks(st, w, H)]
+    if st.spring:
+        cands += _spring_below_band_starts(st, w, H, sd)
+    for cand in cands:
         if cand is not None and np.all(np.isfinite(cand)):
             starts.append(np.concatenate([cand, [0.0]]) if st.delay else cand)
     return starts
+
+
+#: Suspension frequencies a spring start tries below the band, as fractions of its lowest line, and
+#: its damping. The lines above ``w0`` see ``Q0`` only through its tail ``(w0/w)^2``, so the start's
+#: ``w0`` need not be close: on the motor bench (shared/data/real/fditools_twomass, type A) every
+#: start of 1/16 to 1/2 with damping 0.1 or 0.5, and these three with 0.3, reached the same minimum
+#: (chi2 equal to 1e-12) from both spring-free starts, as the start at type B's fit does.
+SPRING_START_FRACTIONS = (1 / 8, 1 / 4, 1 / 2)
+SPRING_START_DAMPING = 0.3
+
+
+def _spring_below_band_starts(st: Structure, w: np.ndarray, H: np.ndarray, sd: np.ndarray) -> list[np.ndarray]:
+    """Spring starts for a suspension below the band: the spring-free structure's starts (its SK fit
+    and its peaks), each with ``Q0`` at :data:`SPRING_START_FRACTIONS` of the lowest line ``w[0]``
+    [rad/s] with damping :data:`SPRING_START_DAMPING`, and ``Ka = K / w0^2`` so that the spring
+    factor's in-band limit ``Ka w0^2`` is the rigid-body gain ``K``.
+
+    With ``w0`` below the band the lines see a rigid body with a small ``(w0/w)^2`` correction, so
+    the other starts misplace the suspension: the SK fit spends its spring quadratic on the in-band
+    resonance, and the largest peak of ``|H|/w^2`` is that resonance too; the fit then gives the
+    anti-resonance a frequency the lines cannot pin ("wz1 not identifiable")."""
+    plain = replace(st, spring=False, delay=False)
+    nz, npo = 2 * st.n_modes, 2 * st.n_modes + (1 if st.lag else 0)
+    out: list[np.ndarray] = []
+    for q in (_modes_from_sk(plain, w, H, sd, list(range(nz + 1)), npo), _modes_from_peaks(plain, w, H)):
+        if q is None or not np.all(np.isfinite(q)):
+            continue
+        for frac in SPRING_START_FRACTIONS:
+            w0 = frac * float(w[0])
+            out.append(np.concatenate([[q[0] / w0**2, w0, SPRING_START_DAMPING], q[1:]]))
+    return out
 
 
 #: Dead times a ``rational:...+delay`` start tries, as fractions of ``1 / f_max`` (the band's top
