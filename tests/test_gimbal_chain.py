@@ -30,13 +30,31 @@ GIMBAL = reference_platform_path().with_name("gimbal_platform.toml")
 def _sampled_error(g, dd, f_hz: float, *, dual: bool) -> complex:  # noqa: ANN001
     """Line-of-sight error per unit base angle at ``f_hz`` [Hz] with the fast loops exactly sampled.
 
-    The continuous loop algebra takes the command hold as a half-sample delay; the gimbal's
-    acceleration loop has gain beyond the 1 kHz Nyquist frequency (Ga's relative degree 1, its pole
-    at 3.3 kHz), where that misses 1.5 dB. Here the plant is its exact ZOH equivalent at the fast
+    The continuous loop algebra takes the command hold as a half-sample delay. The gimbal's Ga has
+    relative degree 1 (a pole at 3.3 kHz, above the 1 kHz Nyquist frequency), so the sampled
+    acceleration's aliases add a lag that delay leaves out: 0.40 ms at 0.5-10 Hz (measured against
+    Ga e^{-s T/2}). The base motion's own acceleration, sensed without it, no longer cancels in the
+    acceleration loop's gain (about 470), and the algebra misses the three loops' error by 1.4-1.6 dB
+    (measured 0.5-10 Hz). Here the plant is its exact ZOH equivalent at the fast
     rate (u_k to angle, rate, acceleration at t_k), every filter its discrete response (each at its
     rate), and only the CCD path (1 frame latency + the frame hold) a continuous delay D. Solving
     u (1 - CfaGa) = Ca (Cv (v - w_m) - a_m) - Cfa a_m and v (1 - CfpGp) = -(Cp + Cfp) D th for
     th = th_p + th_d gives E = (alpha - Gth gamma) / (alpha + Gth Ca Cv kappa).
+
+    Parameters
+    ----------
+    g : Platform
+    dd : DiscreteDesign
+        The design's discrete filters (:func:`dualdob.discretize.discretize_design`).
+    f_hz : float
+        Base-motion frequency [Hz].
+    dual : bool
+        Both observers on (else the three loops).
+
+    Returns
+    -------
+    complex
+        ``th / th_d`` [rad/rad] at ``f_hz``.
     """
     sp = sampled_plant(g.Ga, g.rates.fast_hz, g.Ga_delay_s)
     s = 1j * float(hz_to_rad(f_hz))
@@ -93,9 +111,9 @@ def test_gimbal_chain_from_sweep_to_report_beats_its_three_loops(tmp_path):
     imp = 20 * np.log10(np.abs(S_dual / S_0))
     assert imp.mean() < -15.0 and imp.max() < -10.0       # measured -19.7 dB mean, -15.8 dB worst in band
 
-    # settled: NO-DOB's slowest mode decays by 0.9917 per 20 ms frame (the platform header's spectral
-    # radius), so after the 20 s discarded it is 0.9917**1000 = 2e-4 of its start; measured 6e-5 dB
-    # from doubling the run
+    # settled: each structure's slowest mode (Cp's lag) decays by 0.9917 per 20 ms frame (their
+    # multi-rate spectral radius), so after the 20 s discarded it is 0.9917**1000 = 2e-4 of its start;
+    # measured 6e-5 dB from doubling the run
     r = run_cli("verify", str(design), *P, "--no-noise", "--freqs", "2,10", "--duration", "40", "--json")
     assert r.returncode == 0, r.stderr
     (tmp_path / "verify.json").write_text(r.stdout)
