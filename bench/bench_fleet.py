@@ -38,26 +38,26 @@ def _dir_mb(p: Path) -> float:
     return sum(f.stat().st_size for f in p.rglob("*") if f.is_file()) / 2 ** 20
 
 
-def one_run(units, out: Path, options: dict, *, workers: int | None) -> dict:
+def one_run(units, out: Path, options, *, workers: int | None) -> dict:
     from dualdob.fleet.runner import run_fleet
 
     t0 = time.perf_counter()
     res = run_fleet(units, out, platform_path=None, options=options, workers=workers or 1, serial=workers is None)
     wall = time.perf_counter() - t0
     recs = [res.records[u.name] for u in units]
-    per = [r["timings_s"]["total"] for r in recs]
+    per = [r.timings_s["total"] for r in recs]
     stages: dict[str, list[float]] = {}
     for r in recs:
-        for k, v in r["timings_s"].items():
+        for k, v in r.timings_s.items():
             stages.setdefault(k, []).append(v)
     half = len(per) // 2
     acc: dict[str, dict[str, float]] = {}
     for k in ("Ka", "wn", "xi", "Ta"):
-        tc = [r["identified"]["truth_check"][k] for r in recs if (r.get("identified") or {}).get("truth_check", {}).get(k)]
+        tc = [r.identified.truth_check[k] for r in recs if r.identified and r.identified.truth_check.get(k)]
         if tc:
-            err = [abs(t["rel_error"]) for t in tc if t["rel_error"] is not None]
+            err = [abs(t.rel_error) for t in tc if t.rel_error is not None]
             acc[k] = {"max_abs_rel_error": max(err), "median_abs_rel_error": statistics.median(err),
-                      "ci95_coverage": sum(bool(t["covered"]) for t in tc) / len(tc)}
+                      "ci95_coverage": sum(bool(t.covered) for t in tc) / len(tc)}
     return {"mode": "serial" if workers is None else f"dask-{workers}", "workers": workers or 1, "n": len(units),
             "failed": len(res.failed), "wall_s": wall, "units_per_min": 60 * len(units) / wall,
             "unit_s_mean": statistics.fmean(per), "unit_s_median": statistics.median(per),
@@ -73,14 +73,14 @@ def one_run(units, out: Path, options: dict, *, workers: int | None) -> dict:
 def bench(ns: list[int], worker_counts: list[int], starts: int) -> dict:
     from dualdob.fleet.inputs import discover_units
     from dualdob.fleet.lot import FLEET_SWEEP_OPTIONS, simulate_lot
+    from dualdob.fleet.record import UnitOptions
     from dualdob.platform import load_platform
+    from dualdob.tuning import RunOptions
 
-    options = {"band_hz": [1.0, 20.0], "starts": starts, "budget_s": 60.0, "verify": False,
-               "verify_freqs_hz": [1.0, 2.0, 3.0, 10.0], "verify_duration_s": 20.0, "formats": ["f32", "q31"],
-               "identify_only": False, "seed": 0}
+    options = UnitOptions(run=RunOptions(starts=starts, budget_s=60.0))
     out = {"machine": f"{_platform.system()} {_platform.machine()}, {os.cpu_count()} cores, Python "
                       f"{_platform.python_version()}", "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
-           "options": options, "sweep_options": dict(FLEET_SWEEP_OPTIONS), "lots": []}
+           "options": options.to_json(), "sweep_options": dict(FLEET_SWEEP_OPTIONS), "lots": []}
     p = load_platform()
     for n in ns:
         tmp = Path(tempfile.mkdtemp(prefix=f"dualdob-bench-fleet-{n}-"))

@@ -320,7 +320,9 @@ def test_psd_file_with_a_byte_order_mark_is_read(tmp_path):
 # -- 6. a fleet unit with swapped experiments --------------------------------------------------
 
 def test_fleet_unit_with_swapped_experiments_names_the_swap(tmp_path, sweep_path):
+    from dualdob.fleet.record import UnitOptions
     from dualdob.fleet.unit import UnitTask, run_unit
+    from dualdob.tuning import RunOptions
 
     swapped = tmp_path / "unit-0000.h5"
     swapped.write_bytes(sweep_path.read_bytes())
@@ -329,8 +331,7 @@ def test_fleet_unit_with_swapped_experiments_names_the_swap(tmp_path, sweep_path
         f.move("velocity", "acceleration")
         f.move("tmp", "velocity")
     task = UnitTask("unit-0000", swapped.name, str(swapped), swapped.read_bytes(), b"", "",
-                    {"band_hz": [1.0, 20.0], "starts": 1, "budget_s": 10.0, "formats": ["f32"], "identify_only": True},
-                    "hash")
+                    UnitOptions(run=RunOptions(starts=1, budget_s=10.0), formats=("f32",), identify_only=True), "hash")
     out = run_unit(task)
     assert out.status == "failed"
     assert "look swapped" in out.reason and str(swapped) in out.reason and "--band-ga" not in out.reason

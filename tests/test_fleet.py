@@ -45,6 +45,17 @@ def _csv(path: Path) -> dict:
         return {row["unit"]: row for row in csv.DictReader(fh)}
 
 
+def _records_round_trip(out: Path) -> None:
+    """Every unit.json of ``out`` loads as a UnitRecord and re-serialises to the same bytes (the writer's layout)."""
+    from dualdob.fleet.record import UnitRecord
+
+    paths = sorted(out.glob("*/unit.json"))
+    assert paths
+    for p in paths:
+        text = p.read_text(encoding="utf-8")
+        assert json.dumps(UnitRecord.from_json(json.loads(text)).to_json(), indent=2, allow_nan=False) + "\n" == text, p
+
+
 def _lot(folder: Path, n: int, *extra: str) -> dict:
     r = cli("simulate", "fleet", "--units", str(n), "-o", str(folder), "--seed", "11", "--quiet", *extra)
     assert r.returncode == 0, r.stderr
@@ -95,6 +106,7 @@ def test_identify_only_finds_the_planted_outliers_and_no_other(tmp_path, schedul
         for k, tol in (("Ka", 0.03), ("wn", 0.0125), ("xi", 0.02)):
             assert float(row[k]) == pytest.approx(u[k], rel=tol), (u["name"], k)
     assert "outliers (d^2 >" in r.stdout and "unit-0003, unit-0009" in r.stdout
+    _records_round_trip(tmp_path / "out")
 
 
 def test_killed_run_resumes_and_a_corrupt_unit_fails_alone(tmp_path, scheduler):
@@ -152,6 +164,7 @@ def test_killed_run_resumes_and_a_corrupt_unit_fails_alone(tmp_path, scheduler):
     assert html.count("data:image/png;base64,") >= 3 and "unit-bad" in html
     # the atomic writes left no temporary file behind, even in the killed run
     assert not [p for p in out.rglob(".*") if p.is_file()]
+    _records_round_trip(out)
     _shared_design_checks(out, tmp_path)
 
 
@@ -249,18 +262,20 @@ def test_other_commands_do_not_import_dask():
 def test_a_unit_is_deterministic_and_equals_the_single_unit_commands(tmp_path):
     """run_unit twice gives the same model and design; both are what `identify` + `tune --model` write."""
     from dualdob.fleet.lot import simulate_lot
+    from dualdob.fleet.record import UnitOptions
     from dualdob.fleet.unit import UnitTask, run_unit
     from dualdob.platform import load_platform
+    from dualdob.tuning import RunOptions
 
     (tmp_path / "sw").mkdir()
     simulate_lot(load_platform(), tmp_path / "sw", 1, seed=4)
     f = tmp_path / "sw" / "unit-0000.h5"
-    opts = {"band_hz": [1.0, 20.0], "starts": 1, "budget_s": 60.0, "verify": False, "verify_freqs_hz": [1.0],
-            "verify_duration_s": 5.0, "formats": ["f32"], "gp_form": "auto", "identify_only": False, "seed": 0}
+    opts = UnitOptions(run=RunOptions(starts=1, budget_s=60.0), verify_freqs_hz=(1.0,), verify_duration_s=5.0,
+                       formats=("f32",))
     task = UnitTask("unit-0000", f.name, str(f), f.read_bytes(), b"", "", opts, "h")
     a, b = run_unit(task), run_unit(task)
     assert a.status == b.status == "passed", a.reason
-    assert a.record["identified"] == b.record["identified"] and a.record["tuned"]["design"] == b.record["tuned"]["design"]
+    assert a.record.identified == b.record.identified and a.record.tuned.design == b.record.tuned.design
     assert a.files["dualdob_coeffs.h"] == b.files["dualdob_coeffs.h"]
     assert cli("identify", str(f), "--gp-form", "auto", "-o", str(tmp_path / "model.json")).returncode == 0
     assert cli("tune", "--model", str(tmp_path / "model.json"), "--starts", "1", "-o",
@@ -316,6 +331,7 @@ def test_malformed_scheduler_address_one_line(tmp_path, address):
 def test_rewriting_a_unit_removes_a_killed_runs_temporaries(tmp_path):
     """A run killed inside an atomic write leaves ``.<name>.<random>`` in the unit's folder; the
     run that writes the unit again removes it, and only it."""
+    from dualdob.fleet.record import UnitRecord
     from dualdob.fleet.runner import write_outcome
     from dualdob.fleet.unit import UnitOutcome
 
@@ -324,5 +340,5 @@ def test_rewriting_a_unit_removes_a_killed_runs_temporaries(tmp_path):
     (folder / ".model.json.1z_i9kre.json").write_text("{")     # what SIGKILL left
     (folder / ".unit.json.abc.json").write_text("{")
     (folder / "notes.txt").write_text("the user's")
-    write_outcome(tmp_path, UnitOutcome("unit-0000", "passed", "", {"model.json": "{}"}, {"status": "passed"}))
+    write_outcome(tmp_path, UnitOutcome("unit-0000", "passed", "", {"model.json": "{}"}, UnitRecord(status="passed")))
     assert sorted(p.name for p in folder.iterdir()) == ["model.json", "notes.txt", "unit.json"]

@@ -12,7 +12,9 @@ import click
 
 from dualdob.atomic import write_json_atomic
 from dualdob.errors import DualdobInputError, SpecificationError
+from dualdob.fleet.record import UnitOptions
 from dualdob.platform import load_platform
+from dualdob.tuning.runoptions import RunOptions
 
 from .options import platform_option
 from .quantities import parse_band, parse_freqs, parse_quantity
@@ -49,13 +51,11 @@ def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
 
 def _unit_options(band: str, starts: int, budget_s: float, do_verify: bool, verify_freqs: str, verify_duration: str,
                   formats: str, gp_form: str, identify_only: bool, workers: int | None, alpha: float,
-                  connect_timeout: str) -> tuple[dict[str, Any], float]:
-    """Every unit's options (:class:`dualdob.fleet.unit.UnitTask`) and the connect timeout [s], the options checked."""
+                  connect_timeout: str) -> tuple[UnitOptions, float]:
+    """Every unit's options and the connect timeout [s], the options checked."""
     lo, hi = parse_band(band, "--band")
-    if starts < 1:
-        raise SpecificationError(f"--starts: {starts} must be at least 1")
-    if not (budget_s > 0 and budget_s < float("inf")):
-        raise SpecificationError(f"--budget-s: {budget_s:g} must be a positive number of seconds")
+    run_options = RunOptions(starts=starts, budget_s=budget_s)
+    run_options.validate()
     if workers is not None and workers < 1:
         raise SpecificationError(f"--workers: {workers} must be at least 1")
     if not (0 < alpha < 1):
@@ -67,9 +67,9 @@ def _unit_options(band: str, starts: int, budget_s: float, do_verify: bool, veri
     bad = [f for f in fmts if f not in ("f32", "q31", "q15")]
     if bad or not fmts:
         raise SpecificationError(f"--format: {','.join(bad) or formats!r} unknown; use f32, q31 and/or q15")
-    return ({"band_hz": [lo, hi], "starts": starts, "budget_s": budget_s, "verify": do_verify,
-             "verify_freqs_hz": vf, "verify_duration_s": vd, "formats": list(fmts), "gp_form": gp_form,
-             "identify_only": identify_only, "seed": 0}, timeout)
+    return (UnitOptions(band_hz=(lo, hi), run=run_options, verify=do_verify, verify_freqs_hz=tuple(vf),
+                        verify_duration_s=vd, formats=fmts, gp_form=gp_form, identify_only=identify_only, seed=0),
+            timeout)
 
 
 def _echo_run(n_units: int, res: Any, report: Any, alpha: float, out: Path) -> None:
@@ -78,7 +78,7 @@ def _echo_run(n_units: int, res: Any, report: Any, alpha: float, out: Path) -> N
     click.echo(f"{n_units} units: {n_units - len(failed)} passed, {len(failed)} failed "
                f"({len(res.ran)} run, {len(res.skipped)} already complete) in {res.wall_s:.1f} s")
     for name in sorted(failed):
-        click.echo(f"  failed {name}: {res.records[name].get('reason', '')}")
+        click.echo(f"  failed {name}: {res.records[name].reason}")
     if math.isfinite(report.threshold_d2):
         click.echo(f"outliers (d^2 > {report.threshold_d2:.3g}, alpha {alpha:g}): "
                    + (", ".join(report.outliers) if report.outliers else "none"))
@@ -132,8 +132,8 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
 
     options, timeout = _unit_options(band, starts, budget_s, do_verify, verify_freqs, verify_duration, formats, gp_form,
                                      identify_only, workers, alpha, connect_timeout)
-    lo, hi = options["band_hz"]
-    vf = options["verify_freqs_hz"]
+    lo, hi = options.band_hz
+    vf = options.verify_freqs_hz
     platform = load_platform(platform_path)          # a bad platform file is refused before any work
     if vf and max(vf) >= platform.rates.nyquist_hz:
         raise SpecificationError(f"--verify-freqs: {max(vf):g} Hz is at or above the fast Nyquist frequency")

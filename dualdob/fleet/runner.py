@@ -31,15 +31,16 @@ import os
 import resource
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from dualdob.atomic import write_json_atomic, write_text_atomic
 from dualdob.errors import DualdobInputError
 
 from .inputs import UnitInput, unit_hash
-from .unit import UNIT_SCHEMA, UnitOutcome, UnitTask, run_unit
+from .record import UnitOptions, UnitRecord
+from .unit import UnitOutcome, UnitTask, run_unit
 
 _log = logging.getLogger(__name__)
 
@@ -55,7 +56,7 @@ class FleetRun:
 
     Attributes
     ----------
-    records : dict of str to dict
+    records : dict of str to UnitRecord
         Every unit's record (``unit.json``), finished now or earlier.
     skipped, ran : list of str
         Units found complete / run now.
@@ -69,7 +70,7 @@ class FleetRun:
         Time the client spent reading sweeps and writing results [s].
     """
 
-    records: dict[str, dict[str, Any]] = field(default_factory=dict)
+    records: dict[str, UnitRecord] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
     ran: list[str] = field(default_factory=list)
     wall_s: float = 0.0
@@ -80,28 +81,28 @@ class FleetRun:
 
     @property
     def failed(self) -> list[str]:
-        return [n for n, r in self.records.items() if r.get("status") != "passed"]
+        return [n for n, r in self.records.items() if not r.passed]
 
 
 def _sha(text: str | bytes) -> str:
     return hashlib.sha256(text.encode("utf-8") if isinstance(text, str) else text).hexdigest()
 
 
-def read_unit_record(folder: Path) -> dict[str, Any] | None:
-    """``unit.json`` of a unit folder, or ``None`` when missing or unreadable."""
+def read_unit_record(folder: Path) -> UnitRecord | None:
+    """``unit.json`` of a unit folder, or ``None`` when missing or unreadable (not JSON, or not a unit record)."""
     try:
-        rec = json.loads((folder / UNIT_RECORD).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        return UnitRecord.from_json(json.loads((folder / UNIT_RECORD).read_text(encoding="utf-8")),
+                                    str(folder / UNIT_RECORD))
+    except (OSError, ValueError, TypeError, DualdobInputError):
         return None
-    return rec if isinstance(rec, dict) else None
 
 
-def unit_is_complete(folder: Path, input_hash: str) -> dict[str, Any] | None:
+def unit_is_complete(folder: Path, input_hash: str) -> UnitRecord | None:
     """The unit's record when it passed for ``input_hash`` and its outputs are intact, else ``None``."""
     rec = read_unit_record(folder)
-    if rec is None or rec.get("status") != "passed" or rec.get("input_hash") != input_hash:
+    if rec is None or not rec.passed or rec.input_hash != input_hash:
         return None
-    outputs = rec.get("outputs")
+    outputs = rec.outputs
     if not isinstance(outputs, dict) or not outputs:
         return None
     for name, digest in outputs.items():
@@ -113,7 +114,7 @@ def unit_is_complete(folder: Path, input_hash: str) -> dict[str, Any] | None:
     return rec
 
 
-def write_outcome(out_dir: Path, outcome: UnitOutcome) -> dict[str, Any]:
+def write_outcome(out_dir: Path, outcome: UnitOutcome) -> UnitRecord:
     """Write a unit's files, then its ``unit.json`` (all atomic); return the record."""
 
     folder = out_dir / outcome.name
@@ -122,13 +123,12 @@ def write_outcome(out_dir: Path, outcome: UnitOutcome) -> dict[str, Any]:
     for name in (*outcome.files, UNIT_RECORD):
         for stale in folder.glob(f".{name}.*"):
             stale.unlink(missing_ok=True)
-    rec = dict(outcome.record)
     digests = {}
     for name, text in outcome.files.items():
         write_text_atomic(folder / name, text)
         digests[name] = _sha(text)
-    rec["outputs"] = digests
-    write_json_atomic(folder / UNIT_RECORD, _clean(rec))
+    rec = replace(outcome.record, outputs=digests)
+    write_json_atomic(folder / UNIT_RECORD, _clean(rec.to_json()))
     return rec
 
 
@@ -314,10 +314,9 @@ def _peak_rss() -> tuple[int, float]:
 
 def _failed_outcome(name: str, task: UnitTask, reason: str) -> UnitOutcome:
 
-    return UnitOutcome(name, "failed", reason, {}, {"schema": UNIT_SCHEMA, "version": 1, "unit": name,
-                                                     "source": task.sweep_source, "input_hash": task.input_hash,
-                                                     "options": dict(task.options), "status": "failed",
-                                                     "reason": reason, "stage": "worker", "timings_s": {}})
+    return UnitOutcome(name, "failed", reason, {}, UnitRecord(unit=name, source=task.sweep_source,
+                                                              input_hash=task.input_hash, options=task.options,
+                                                              status="failed", reason=reason, stage="worker"))
 
 
 @dataclass
@@ -328,7 +327,7 @@ class _Ledger:
     out_dir: Path
     platform_path: str | None
     platform_bytes: bytes
-    options: Mapping[str, Any]
+    options: UnitOptions
     n_units: int
     progress: Callable[[int, int, int], Any] | None
     done: int = 0
@@ -347,25 +346,25 @@ class _Ledger:
         self.run.client_s += time.perf_counter() - t
         return UnitTask(name=u.name, sweep_name=u.path.name, sweep_source=str(u.path), sweep_bytes=data,
                         platform_bytes=self.platform_bytes, platform_name=self.platform_path or "",
-                        options=dict(self.options), input_hash=h)
+                        options=self.options, input_hash=h)
 
     def finish(self, outcome: UnitOutcome) -> None:
         t = time.perf_counter()
         try:
             rec = write_outcome(self.out_dir, outcome)
         except (OSError, DualdobInputError) as exc:
-            rec = {**outcome.record, "status": "failed", "reason": f"write: {exc}"}
+            rec = replace(outcome.record, status="failed", reason=f"write: {exc}")
         self.run.client_s += time.perf_counter() - t
         self.run.records[outcome.name] = rec
         self.run.ran.append(outcome.name)
-        if rec.get("status") == "passed":
+        if rec.passed:
             self.done += 1
         else:
             self.failed += 1
         self.report()
 
 
-def _units_to_run(units: Sequence[UnitInput], out_dir: Path, platform_bytes: bytes, options: Mapping[str, Any],
+def _units_to_run(units: Sequence[UnitInput], out_dir: Path, platform_bytes: bytes, options: UnitOptions,
                   run: FleetRun) -> deque[tuple[UnitInput, str]]:
     """The units whose complete record is not already in ``out_dir`` (with their input hash); the others are
     recorded in ``run`` as skipped."""
@@ -376,7 +375,7 @@ def _units_to_run(units: Sequence[UnitInput], out_dir: Path, platform_bytes: byt
         except OSError as exc:
             data = b""
             _log.info("%s: cannot read (%s)", u.path, exc)
-        h = unit_hash(data, platform_bytes, options)
+        h = unit_hash(data, platform_bytes, options.to_json())
         rec = unit_is_complete(out_dir / u.name, h)
         if rec is not None:
             run.records[u.name] = rec
@@ -424,7 +423,7 @@ def _run_on_cluster(ledger: _Ledger, todo: deque[tuple[UnitInput, str]], workers
         run.workers = n_workers
 
 
-def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str | None, options: Mapping[str, Any],
+def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str | None, options: UnitOptions,
               workers: int = 2, scheduler: str | None = None, connect_timeout_s: float = 10.0,
               progress: Callable[[int, int, int], Any] | None = None, serial: bool = False) -> FleetRun:
     """Run every unit not already complete (module docstring).
@@ -437,8 +436,8 @@ def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str |
         Existing, writable output folder.
     platform_path : str or None
         Platform TOML (``None``: the bundled reference).
-    options : mapping
-        Per-unit options (:class:`dualdob.fleet.unit.UnitTask`).
+    options : UnitOptions
+        Every unit's options (the tune's :class:`dualdob.tuning.RunOptions` among them).
     workers : int
         LocalCluster size (ignored with ``scheduler``).
     scheduler : str, optional

@@ -98,8 +98,8 @@ def lot_units(fleet_dir: str | Path, *, include_outliers: bool = False) -> tuple
     units, excluded = [], []
     for name, rec in records.items():
         mp = root / name / "model.json"
-        if not rec.get("identified") or not mp.is_file():
-            excluded.append({"unit": name, "reason": f"not identified ({rec.get('reason') or rec.get('status')})"})
+        if rec.identified is None or not mp.is_file():
+            excluded.append({"unit": name, "reason": f"not identified ({rec.reason or rec.status})"})
             continue
         if name in rep.outliers and not include_outliers:
             excluded.append({"unit": name, "reason": f"outlier (d^2 = {d2[name]:.4g} > {rep.threshold_d2:.4g})"})

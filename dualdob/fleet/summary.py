@@ -16,17 +16,17 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from dualdob.atomic import write_text_atomic
-from dualdob.designdoc import DiskMargins, JsonRecord, PredictedRejection
+from dualdob.designdoc import PredictedRejection
 
 from .app import htmlreport, plotting
 from .outliers import PARAMS, OutlierReport, lot_outliers
+from .record import LoopMargins, ParamEstimate, UnitAnalysis, UnitIdentification, UnitRecord, UnitTuned, UnitVerification
 
 #: Gp~ parameters of either form (sysid.gpform): a unit's row fills those of the form it was fitted in.
 GP_PARAMS = ("T1", "T2", "wv", "xv")
@@ -36,33 +36,17 @@ __all__ = ["UnitTuned", "lot_outlier_report", "csv_rows", "write_csv", "write_ht
 REPORT_FREQS_HZ = (1.0, 2.0, 3.0, 5.0, 10.0, 15.0, 20.0)
 
 
-@dataclass
-class UnitTuned(JsonRecord):
-    """The ``tuned`` part of a unit's record (``unit.json``): what the fleet summary shows of the
-    unit's design.json, in that file's records (:mod:`dualdob.designdoc`)."""
-
-    band_average_db: float | None = None
-    worst_inband_db: float | None = None
-    predicted_rejection: PredictedRejection | None = None
-    noise_rms_urad: float | None = None
-    noise_three_loops_urad: float | None = None
-    noise_increase_db: float | None = None
-    active_constraints: list[str] = field(default_factory=list)
-    disk_margins: DiskMargins | None = None
-    design: dict[str, Any] | None = None
-
-
-def lot_outlier_report(records: Mapping[str, Mapping[str, Any]], *, alpha: float = 0.01) -> OutlierReport:
+def lot_outlier_report(records: Mapping[str, UnitRecord], *, alpha: float = 0.01) -> OutlierReport:
     """:func:`dualdob.fleet.outliers.lot_outliers` over the identified units of ``records``."""
     names, vals, covs = [], [], []
     for name in sorted(records):
-        ident = records[name].get("identified")
-        if not ident:
+        ident = records[name].identified
+        if ident is None:
             continue
         names.append(name)
-        vals.append({k: v["value"] for k, v in ident["Ga"].items()})
-        c = ident.get("covariance")
-        covs.append(None if not c else (c["params"], np.asarray(c["matrix"], float)))
+        vals.append({k: v.value for k, v in ident.Ga.items()})
+        c = ident.covariance
+        covs.append(None if c is None else (c.params, np.asarray(c.matrix, float)))
     return lot_outliers(names, vals, covs, alpha=alpha)
 
 
@@ -84,51 +68,58 @@ def _flat_numbers(prefix: str, obj: Any, out: dict[str, Any]) -> None:
         out[prefix] = float(obj)
 
 
-def csv_rows(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) -> tuple[list[str], list[dict[str, Any]]]:
+def _param_columns(prefix: str, params: Mapping[str, ParamEstimate] | None, names: Sequence[str],
+                   row: dict[str, Any]) -> None:
+    """``<prefix><k>, <prefix><k>_lo, <prefix><k>_hi`` of each parameter ``k`` in ``names`` (None: not fitted)."""
+    for k in names:
+        p = (params or {}).get(k)
+        ci = p.ci95 if p is not None else None
+        row[f"{prefix}{k}"] = p.value if p is not None else None
+        row[f"{prefix}{k}_lo"] = ci[0] if ci else None
+        row[f"{prefix}{k}_hi"] = ci[1] if ci else None
+
+
+def _tuned_columns(tu: UnitTuned, an: UnitAnalysis, row: dict[str, Any]) -> None:
+    """The design's columns: band figures, improvement at :data:`REPORT_FREQS_HZ`, margins, disk margins, noise."""
+    row["band_average_db"] = tu.band_average_db
+    row["worst_inband_db"] = tu.worst_inband_db
+    pr = tu.predicted_rejection or PredictedRejection()
+    imp = dict(zip(pr.freq_hz, pr.improvement_dual_db))
+    for f in REPORT_FREQS_HZ:
+        row[f"improvement_{f:g}hz_db"] = imp.get(f)
+    for loop in ("acceleration", "velocity", "position"):
+        m = an.margins.get(loop) or LoopMargins()
+        row[f"gm_{loop}_db"] = m.gain_margin_db
+        row[f"pm_{loop}_deg"] = m.phase_margin_deg
+    if tu.disk_margins is not None and tu.disk_margins.keys != ():
+        _flat_numbers("disk_margin", tu.disk_margins.to_json(), row)
+    row["noise_rms_urad"] = tu.noise_rms_urad
+    row["noise_increase_db"] = tu.noise_increase_db
+
+
+def _unit_row(name: str, r: UnitRecord, d2: float | None, report: OutlierReport) -> dict[str, Any]:
+    """The row of unit ``name`` in ``fleet.csv`` (module docstring); ``d2`` None: not in the statistic."""
+    row: dict[str, Any] = {"unit": name, "status": r.status, "reason": r.reason, "stage": r.stage}
+    ident = r.identified or UnitIdentification()
+    _param_columns("", ident.Ga, PARAMS, row)
+    # the columns of either Gp form (lag2: T1, T2; resonant: wv, xv), with intervals
+    _param_columns("Gp_", ident.Gp, GP_PARAMS, row)
+    an = r.analysis or UnitAnalysis()
+    _tuned_columns(r.tuned or UnitTuned(), an, row)
+    ver = r.verify or UnitVerification()
+    for f, v in zip(ver.freq_hz, ver.rms_urad.get("dual_dob", [])):
+        row[f"dual_dob_rms_{f:g}hz_urad"] = v
+    row["stable"] = an.stable
+    row["mahalanobis_d2"] = None if d2 is None or not np.isfinite(d2) else float(d2)
+    row["outlier"] = (name in report.outliers) if np.isfinite(report.threshold_d2) and d2 is not None else None
+    row["time_s"] = r.timings_s.get("total")
+    return row
+
+
+def csv_rows(records: Mapping[str, UnitRecord], report: OutlierReport) -> tuple[list[str], list[dict[str, Any]]]:
     """Header and rows of ``fleet.csv`` (module docstring)."""
     d2 = dict(zip(report.names, report.d2))
-    rows = []
-    for name in sorted(records):
-        r = records[name]
-        row: dict[str, Any] = {"unit": name, "status": r.get("status"), "reason": r.get("reason", ""),
-                               "stage": r.get("stage", "")}
-        ident = r.get("identified") or {}
-        for k in PARAMS:
-            p = (ident.get("Ga") or {}).get(k)
-            row[k] = p["value"] if p else None
-            row[f"{k}_lo"] = p["ci95"][0] if p and p.get("ci95") else None
-            row[f"{k}_hi"] = p["ci95"][1] if p and p.get("ci95") else None
-        gp = ident.get("Gp") or {}
-        for k in GP_PARAMS:           # the columns of either Gp form (lag2: T1, T2; resonant: wv, xv), with intervals
-            p = gp.get(k)
-            row[f"Gp_{k}"] = p["value"] if p else None
-            row[f"Gp_{k}_lo"] = p["ci95"][0] if p and p.get("ci95") else None
-            row[f"Gp_{k}_hi"] = p["ci95"][1] if p and p.get("ci95") else None
-        tu = UnitTuned.from_json(r.get("tuned") or {}, f"{name}: tuned")
-        row["band_average_db"] = tu.band_average_db
-        row["worst_inband_db"] = tu.worst_inband_db
-        pr = tu.predicted_rejection or PredictedRejection()
-        imp = dict(zip(pr.freq_hz, pr.improvement_dual_db))
-        for f in REPORT_FREQS_HZ:
-            row[f"improvement_{f:g}hz_db"] = imp.get(f)
-        an = r.get("analysis") or {}
-        for loop in ("acceleration", "velocity", "position"):
-            m = (an.get("margins") or {}).get(loop) or {}
-            row[f"gm_{loop}_db"] = m.get("gain_margin_db")
-            row[f"pm_{loop}_deg"] = m.get("phase_margin_deg")
-        if tu.disk_margins is not None and tu.disk_margins.keys != ():
-            _flat_numbers("disk_margin", tu.disk_margins.to_json(), row)
-        row["noise_rms_urad"] = tu.noise_rms_urad
-        row["noise_increase_db"] = tu.noise_increase_db
-        ver = r.get("verify") or {}
-        for f, v in zip(ver.get("freq_hz", []), (ver.get("rms_urad") or {}).get("dual_dob", [])):
-            row[f"dual_dob_rms_{f:g}hz_urad"] = v
-        row["stable"] = an.get("stable")
-        v = d2.get(name)
-        row["mahalanobis_d2"] = None if v is None or not np.isfinite(v) else float(v)
-        row["outlier"] = (name in report.outliers) if np.isfinite(report.threshold_d2) and name in d2 else None
-        row["time_s"] = (r.get("timings_s") or {}).get("total")
-        rows.append(row)
+    rows = [_unit_row(name, records[name], d2.get(name), report) for name in sorted(records)]
     header: list[str] = []
     for row in rows:
         for k in row:
@@ -137,7 +128,7 @@ def csv_rows(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) ->
     return header, rows
 
 
-def write_csv(path: Path, records: Mapping[str, Mapping[str, Any]], report: OutlierReport) -> None:
+def write_csv(path: Path, records: Mapping[str, UnitRecord], report: OutlierReport) -> None:
     """Write ``fleet.csv`` atomically."""
     header, rows = csv_rows(records, report)
     buf = io.StringIO()
@@ -148,11 +139,11 @@ def write_csv(path: Path, records: Mapping[str, Mapping[str, Any]], report: Outl
     write_text_atomic(path, buf.getvalue())
 
 
-def _param_figure(records: Mapping[str, Mapping[str, Any]], report: OutlierReport) -> Any:
+def _param_figure(records: Mapping[str, UnitRecord], report: OutlierReport) -> Any:
     fig, ax = plotting.new_figure(2, 2, figsize=(9.0, 6.5))
     for a, k in zip(ax.ravel(), PARAMS):
-        vals = {name: ((r.get("identified") or {}).get("Ga") or {}).get(k) for name, r in sorted(records.items())}
-        vals = {n: p["value"] for n, p in vals.items() if p}
+        vals = {name: r.identified.Ga.get(k) if r.identified else None for name, r in sorted(records.items())}
+        vals = {n: p.value for n, p in vals.items() if p is not None}
         if not vals:
             a.axis("off")
             continue
@@ -173,20 +164,20 @@ def _param_figure(records: Mapping[str, Mapping[str, Any]], report: OutlierRepor
                              "[%]; the outliers found (red) stacked on the lot (blue).", "parameters")
 
 
-def _curve_figures(records: Mapping[str, Mapping[str, Any]], report: OutlierReport, per_figure: int = 30
+def _curve_figures(records: Mapping[str, UnitRecord], report: OutlierReport, per_figure: int = 30
                    ) -> list[Any]:
-    curves = {n: r["analysis"]["curve"] for n, r in sorted(records.items()) if (r.get("analysis") or {}).get("curve")}
+    curves = {n: r.analysis.curve for n, r in sorted(records.items()) if r.analysis and r.analysis.curve}
     if not curves:
         return []
-    f = np.asarray(next(iter(curves.values()))["freq_hz"], float)
-    Y = np.array([c["improvement_dual_db"] for c in curves.values() if len(c["improvement_dual_db"]) == f.size])
+    f = np.asarray(next(iter(curves.values())).freq_hz, float)
+    Y = np.array([c.improvement_dual_db for c in curves.values() if len(c.improvement_dual_db) == f.size])
     lo, med, hi = np.percentile(Y, [5, 50, 95], axis=0)
     figs = []
     names = list(curves)
     fig, ax = plotting.new_figure(1, 1, figsize=(8.0, 4.5))
     a = ax[0, 0]
     for n in names:
-        y = curves[n]["improvement_dual_db"]
+        y = curves[n].improvement_dual_db
         a.semilogx(f, y, color="tab:red" if n in report.outliers else "0.6", lw=1.2 if n in report.outliers else 0.6)
     a.fill_between(f, lo, hi, color="tab:blue", alpha=0.2, label="lot 5-95 %")
     a.semilogx(f, med, color="tab:blue", lw=2, label="lot median")
@@ -210,7 +201,7 @@ def _curve_figures(records: Mapping[str, Mapping[str, Any]], report: OutlierRepo
             n = chunk[i]
             a.fill_between(f, lo, hi, color="tab:blue", alpha=0.2)
             a.semilogx(f, med, color="tab:blue", lw=0.8)
-            a.semilogx(f, curves[n]["improvement_dual_db"], color="tab:red" if n in report.outliers else "k", lw=1.0)
+            a.semilogx(f, curves[n].improvement_dual_db, color="tab:red" if n in report.outliers else "k", lw=1.0)
             a.set_title(n + (" (outlier)" if n in report.outliers else ""), fontsize=8)
             a.tick_params(labelsize=6)
             a.set_ylim(min(-30.0, float(np.min(Y)) - 2), max(10.0, float(np.max(Y)) + 2))
@@ -222,16 +213,16 @@ def _curve_figures(records: Mapping[str, Mapping[str, Any]], report: OutlierRepo
     return figs
 
 
-def write_html(path: Path, records: Mapping[str, Mapping[str, Any]], report: OutlierReport, *, title: str,
+def write_html(path: Path, records: Mapping[str, UnitRecord], report: OutlierReport, *, title: str,
                facts: Sequence[str] = ()) -> None:
     """Write the self-contained ``fleet.html`` atomically."""
     H = htmlreport
     n = len(records)
-    failed = [k for k, r in records.items() if r.get("status") != "passed"]
+    failed = [k for k, r in records.items() if not r.passed]
     header, rows = csv_rows(records, report)
     sections = [H.Section("Lot", [f"{n} units: {n - len(failed)} passed, {len(failed)} failed.", *facts])]
     if failed:
-        sections.append(H.Section("Failed units", items=[H.Table(["unit", "reason"], [[k, str(records[k].get("reason", ""))]
+        sections.append(H.Section("Failed units", items=[H.Table(["unit", "reason"], [[k, str(records[k].reason)]
                                                                                    for k in sorted(failed)], "failed")]))
     out_par = [f"Statistic: {report.statistic}.",
                f"False-alarm probability per lot alpha = {report.alpha:g}; threshold d^2 = {report.threshold_d2:.4g} "

@@ -21,22 +21,36 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from dualdob.designdoc import Compensator
 from dualdob.errors import DualdobInputError, SweepFileError
 from dualdob.modelfile import ModelFile, platform_stamp, write_model
 from dualdob.platform import Platform, load_platform
 from dualdob.sweepfile import SweepFile, read_sweep
-from dualdob.tuning import RunOptions
 
 from .app import api
+from .record import (
+    UNIT_SCHEMA,
+    Covariance,
+    LoopMargins,
+    ParamEstimate,
+    RejectionCurve,
+    TruthCheck,
+    UnitAnalysis,
+    UnitIdentification,
+    UnitOptions,
+    UnitRecord,
+    UnitTuned,
+    UnitVerification,
+    UnitWorker,
+)
 
 __all__ = ["UnitTask", "UnitOutcome", "run_unit", "UNIT_SCHEMA", "CURVE_FREQS_HZ", "OUTPUT_FILES"]
 
-UNIT_SCHEMA = "dualdob.fleet-unit"
 #: Frequencies of each unit's rejection curve in its record [Hz].
 CURVE_FREQS_HZ = tuple(float(f) for f in np.geomspace(0.1, 500.0, 80))
 #: Output files of a passed unit (identify-only runs write the first).
@@ -57,9 +71,8 @@ class UnitTask:
     sweep_bytes, platform_bytes : bytes
         The sweep file and the platform TOML (``b""``: the bundled reference platform).
     platform_name : str
-    options : mapping
-        ``band_hz``, ``starts``, ``budget_s``, ``verify`` (bool), ``verify_freqs_hz``,
-        ``verify_duration_s``, ``formats``, ``gp_form``, ``identify_only``, ``seed``.
+    options : UnitOptions
+        The lot's options (the tune's :class:`dualdob.tuning.RunOptions` among them).
     input_hash : str
     """
 
@@ -69,7 +82,7 @@ class UnitTask:
     sweep_bytes: bytes
     platform_bytes: bytes
     platform_name: str
-    options: Mapping[str, Any]
+    options: UnitOptions
     input_hash: str
 
 
@@ -81,7 +94,7 @@ class UnitOutcome:
     status: str
     reason: str
     files: dict[str, str] = field(default_factory=dict)
-    record: dict[str, Any] = field(default_factory=dict)
+    record: UnitRecord = field(default_factory=UnitRecord)
 
 
 def _one_line(exc: BaseException, tmp: str, source_dir: str) -> str:
@@ -91,8 +104,8 @@ def _one_line(exc: BaseException, tmp: str, source_dir: str) -> str:
     return msg if isinstance(exc, DualdobInputError) else f"{type(exc).__name__}: {msg}"
 
 
-def _param_record(fm: Any) -> dict[str, Any]:
-    return {k: {"value": float(p.value), "unit": p.unit, "ci95": None if p.ci95 is None else [float(p.ci95[0]), float(p.ci95[1])]}
+def _param_record(fm: Any) -> dict[str, ParamEstimate]:
+    return {k: ParamEstimate(float(p.value), p.unit, None if p.ci95 is None else [float(p.ci95[0]), float(p.ci95[1])])
             for k, p in fm.params.items()}
 
 
@@ -136,64 +149,60 @@ def _read_inputs(task: UnitTask, tmp: Path) -> tuple[Platform, SweepFile]:
 
 def _identify(task: UnitTask, tmp: Path, platform: Platform, sweep: SweepFile, out: UnitOutcome) -> ModelFile:
     """Identify the unit: ``model.json`` into ``out.files``, the parameters into the record."""
-    ident = api.identify(sweep, platform=platform, gp_form=task.options.get("gp_form", "auto"))
+    ident = api.identify(sweep, platform=platform, gp_form=task.options.gp_form)
     model = replace(ident.model, platform={**platform_stamp(platform), "file": task.platform_name or "bundled"})
     mp = tmp / "model.json"
     write_model(mp, model)
     out.files["model.json"] = mp.read_text(encoding="utf-8")
     ga = model.Ga
-    out.record["identified"] = {
-        "Ga": _param_record(ga),
-        "covariance": None if ga.covariance is None else {"params": list(ga.covariance_params),
-                                                          "matrix": np.asarray(ga.covariance).tolist()},
-        "Gp": _param_record(model.Gp) if model.Gp is not None else None,
-        "warnings": list(ident.identification.warnings),
-        "truth_check": dict(ident.identification.truth_check),
-    }
+    out.record.identified = UnitIdentification(
+        Ga=_param_record(ga),
+        covariance=None if ga.covariance is None else Covariance(list(ga.covariance_params),
+                                                                 np.asarray(ga.covariance).tolist()),
+        Gp=_param_record(model.Gp) if model.Gp is not None else None,
+        warnings=list(ident.identification.warnings),
+        truth_check={k: TruthCheck.from_json(v, f"truth_check.{k}") for k, v in ident.identification.truth_check.items()})
     return model
 
 
 def _tune(task: UnitTask, tmp: Path, platform: Platform, model: ModelFile, out: UnitOutcome) -> Any:
     """Tune the unit's observers: ``design.json`` into ``out.files``, the design's figures into the record."""
-    opts = task.options
     dp = tmp / "design.json"
-    run_options = RunOptions(starts=int(opts["starts"]), budget_s=float(opts["budget_s"]))
-    tuned = api.tune(model, platform=platform, band_hz=tuple(opts["band_hz"]), path=dp, options=run_options)
+    tuned = api.tune(model, platform=platform, band_hz=tuple(task.options.band_hz), path=dp, options=task.options.run)
     out.files["design.json"] = dp.read_text(encoding="utf-8")
     dr, noise = tuned.record, tuned.record.predicted_noise
-    out.record["tuned"] = {"band_average_db": float(tuned.band_average_db), "worst_inband_db": float(tuned.worst_inband_db),
-                           "predicted_rejection": dr.predicted_rejection.to_json(),
-                           "noise_rms_urad": noise.tuned.rms_urad,
-                           "noise_three_loops_urad": noise.three_loops.rms_urad,
-                           "noise_increase_db": noise.increase_db,
-                           "active_constraints": [a.constraint for a in dr.active_constraints],
-                           "disk_margins": dr.disk_margins.to_json(),
-                           "design": {"Cfa": {"num": dr.Cfa.num, "den": dr.Cfa.den},
-                                      "Cfp": {"num": dr.Cfp.num, "den": dr.Cfp.den}}}
+    out.record.tuned = UnitTuned(
+        band_average_db=float(tuned.band_average_db), worst_inband_db=float(tuned.worst_inband_db),
+        predicted_rejection=dr.predicted_rejection,
+        noise_rms_urad=noise.tuned.rms_urad, noise_three_loops_urad=noise.three_loops.rms_urad,
+        noise_increase_db=noise.increase_db, active_constraints=[a.constraint for a in dr.active_constraints],
+        disk_margins=dr.disk_margins,
+        design={"Cfa": Compensator(dr.Cfa.num, dr.Cfa.den), "Cfp": Compensator(dr.Cfp.num, dr.Cfp.den)})
     return tuned
 
 
-def _analysis(design: Any, plant: Platform) -> dict[str, Any]:
+def _analysis(design: Any, plant: Platform) -> UnitAnalysis:
     """The record's analysis of the tuned design on the unit's plant: stability, margins, improvement curve."""
     an = api.analyze(design, platform=plant, freqs_hz=[f for f in CURVE_FREQS_HZ if f < plant.rates.nyquist_hz])
     r = an.response
-    return {"stable": bool(an.stability.stable and an.multirate.stable),
-            "spectral_radius": float(an.multirate.spectral_radius),
-            "margins": {k: v.to_dict() for k, v in an.margins.items()},
-            "curve": {"freq_hz": [float(f) for f in an.freqs_hz],
-                      "improvement_dual_db": [a - b for a, b in zip(_db(r.Edual), _db(r.E0))],
-                      "E0_db": _db(r.E0)}}
+    return UnitAnalysis(stable=bool(an.stability.stable and an.multirate.stable),
+                        spectral_radius=float(an.multirate.spectral_radius),
+                        margins={k: LoopMargins.from_json(v.to_dict(), f"margins.{k}") for k, v in an.margins.items()},
+                        curve=RejectionCurve(freq_hz=[float(f) for f in an.freqs_hz],
+                                             improvement_dual_db=[a - b for a, b in zip(_db(r.Edual), _db(r.E0))],
+                                             E0_db=_db(r.E0)))
 
 
-def _verify(design: Any, plant: Platform, opts: Mapping[str, Any], out: UnitOutcome) -> None:
+def _verify(design: Any, plant: Platform, opts: UnitOptions, out: UnitOutcome) -> None:
     """Verify the design in the time domain: ``verify.json`` into ``out.files``, the RMS per structure into the record."""
-    v = api.verify(design, platform=plant, freqs_hz=list(opts["verify_freqs_hz"]),
-                   duration_s=float(opts["verify_duration_s"]), seed=int(opts.get("seed", 0)))
+    v = api.verify(design, platform=plant, freqs_hz=list(opts.verify_freqs_hz),
+                   duration_s=float(opts.verify_duration_s), seed=int(opts.seed))
     vj = v.to_json()
     out.files["verify.json"] = json.dumps(vj, indent=2, default=float) + "\n"
-    out.record["verify"] = {"freq_hz": [row["freq_hz"] for row in vj["rows"]],
-                            "rms_urad": {s: [1e6 * row["rms"][s] for row in vj["rows"]]
-                                         for s in vj["rows"][0]["rms"]} if vj["rows"] else {}}
+    rows = vj["rows"]   # verify.json's own layout (dualdob.app.api.verify), not a unit record
+    out.record.verify = UnitVerification(
+        freq_hz=[row["freq_hz"] for row in rows],
+        rms_urad={s: [1e6 * row["rms"][s] for row in rows] for s in rows[0]["rms"]} if rows else {})
 
 
 def _run_stages(task: UnitTask, tmp: Path, out: UnitOutcome, stages: _Stages) -> None:
@@ -203,18 +212,18 @@ def _run_stages(task: UnitTask, tmp: Path, out: UnitOutcome, stages: _Stages) ->
         stages.name = "identify"
         model = _identify(task, tmp, platform, sweep, out)
     opts = task.options
-    if opts.get("identify_only"):
+    if opts.identify_only:
         return
     with stages.timed("tune", "tune"):
         tuned = _tune(task, tmp, platform, model, out)
     with stages.timed("analyze", "analyze"):
         plant = tuned.run.inputs.platform
-        out.record["analysis"] = _analysis(tuned.design, plant)
-    if opts.get("verify"):
+        out.record.analysis = _analysis(tuned.design, plant)
+    if opts.verify:
         with stages.timed("verify", "verify"):
             _verify(tuned.design, plant, opts, out)
     with stages.timed("export", "export"):
-        exp = api.export(tuned.design, platform=platform, formats=tuple(opts["formats"]))
+        exp = api.export(tuned.design, platform=platform, formats=tuple(opts.formats))
         out.files["dualdob_coeffs.h"] = exp.header_text
 
 
@@ -222,10 +231,9 @@ def run_unit(task: UnitTask) -> UnitOutcome:
     """Run one unit (module docstring). Never raises for the unit's own data or fit."""
 
     t_start = time.perf_counter()
-    rec: dict[str, Any] = {"schema": UNIT_SCHEMA, "version": 1, "unit": task.name, "source": task.sweep_source,
-                           "input_hash": task.input_hash, "options": dict(task.options), "timings_s": {}}
+    rec = UnitRecord(unit=task.name, source=task.sweep_source, input_hash=task.input_hash, options=task.options)
     out = UnitOutcome(task.name, "failed", "", {}, rec)
-    stages = _Stages(rec["timings_s"])
+    stages = _Stages(rec.timings_s)
     with tempfile.TemporaryDirectory(prefix="dualdob-fleet-") as tmp, threadpool_limits(1):
         src_dir = str(Path(task.sweep_source).parent)
         try:
@@ -234,7 +242,7 @@ def run_unit(task: UnitTask) -> UnitOutcome:
         except Exception as exc:  # the unit fails with its reason; the lot goes on
             out.status = "failed"
             out.reason = f"{stages.name}: {_one_line(exc, tmp, src_dir)}"[:400]
-    rec["status"], rec["reason"], rec["stage"] = out.status, out.reason, stages.name if out.status == "failed" else "done"
-    rec["timings_s"]["total"] = time.perf_counter() - t_start
-    rec["worker"] = {"pid": os.getpid(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+    rec.status, rec.reason, rec.stage = out.status, out.reason, stages.name if out.status == "failed" else "done"
+    rec.timings_s["total"] = time.perf_counter() - t_start
+    rec.worker = UnitWorker(os.getpid(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     return out
