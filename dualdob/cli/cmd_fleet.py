@@ -21,6 +21,9 @@ from .quantities import parse_band, parse_freqs, parse_quantity
 
 __all__ = ["command"]
 
+#: The options' defaults are the record's (one place for them).
+_DEFAULTS = UnitOptions()
+
 
 @click.group("fleet")
 def command() -> None:
@@ -92,15 +95,18 @@ def _echo_run(n_units: int, res: Any, report: Any, alpha: float, out: Path) -> N
 @click.option("-o", "--output", "output", type=click.Path(), default="fleet", show_default=True,
               help="Output folder: <unit>/model.json, design.json, dualdob_coeffs.h, unit.json; fleet.csv, fleet.html.")
 @platform_option
-@click.option("--band", default="1-20Hz", show_default=True, help="Design band of every unit's tune.")
-@click.option("--starts", type=int, default=4, show_default=True, help="Local refinements of each unit's tune.")
-@click.option("--budget-s", type=float, default=60.0, show_default=True, help="Safety cap on each unit's tune [s].")
+@click.option("--band", default=f"{_DEFAULTS.band_hz[0]:g}-{_DEFAULTS.band_hz[1]:g}Hz", show_default=True,
+              help="Design band of every unit's tune.")
+@click.option("--starts", type=int, default=_DEFAULTS.run.starts, show_default=True, help="Local refinements of each unit's tune.")
+@click.option("--budget-s", type=float, default=_DEFAULTS.run.budget_s, show_default=True, help="Safety cap on each unit's tune [s].")
 @click.option("--verify/--no-verify", "do_verify", default=False, show_default=True,
               help="Also run each unit's time-domain verification (verify.json).")
-@click.option("--verify-freqs", default="1,2,3,10", show_default=True, help="Verification frequencies [Hz].")
-@click.option("--verify-duration", default="20s", show_default=True, help="Verification run length per frequency.")
-@click.option("--format", "formats", default="f32,q31", show_default=True, help="Header formats (f32, q31, q15).")
-@click.option("--gp-form", type=click.Choice(["lag2", "resonant", "auto"]), default="auto", show_default=True,
+@click.option("--verify-freqs", default=",".join(f"{f:g}" for f in _DEFAULTS.verify_freqs_hz), show_default=True,
+              help="Verification frequencies [Hz].")
+@click.option("--verify-duration", default=f"{_DEFAULTS.verify_duration_s:g}s", show_default=True,
+              help="Verification run length per frequency.")
+@click.option("--format", "formats", default=",".join(_DEFAULTS.formats), show_default=True, help="Header formats (f32, q31, q15).")
+@click.option("--gp-form", type=click.Choice(["lag2", "resonant", "auto"]), default=_DEFAULTS.gp_form, show_default=True,
               help="Form of each unit's Gp~ (auto: chosen by BIC as by 'identify --gp-form auto').")
 @click.option("--identify-only", is_flag=True, help="Identify every unit and find the outliers; no tune or export.")
 @click.option("--workers", type=int, default=None, help="Worker processes of the local cluster [default: one per core].")

@@ -245,6 +245,7 @@ class UnitRecord(JsonRecord):
 
     @property
     def passed(self) -> bool:
+        """Whether the unit passed every stage it was asked for."""
         return self.status == "passed"
 
     @classmethod
