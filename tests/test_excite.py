@@ -33,6 +33,8 @@ GCC = shutil.which("gcc")
 def excited(x: np.ndarray) -> np.ndarray:
     """Bins with power in one period, by numpy's FFT (the lines as a player would see them)."""
     X = np.abs(np.fft.rfft(x))
+    # the FFT leaves round-off of eps sqrt(N) in an empty bin (measured 5.2e-16 of the peak) and
+    # the designs' lines are flat (at least 1 - 1e-15 of it): 1e-9 is far from both
     return np.flatnonzero(X > 1e-9 * X.max())
 
 
@@ -68,6 +70,8 @@ def test_synthesis_is_the_sum_of_cosines() -> None:
     A, ph = rng.uniform(0.1, 1, 4), rng.uniform(0, 2 * np.pi, 4)
     n = np.arange(64)
     direct = sum(a * np.cos(2 * np.pi * kk * n / 64 + p) for a, kk, p in zip(A, k, ph))
+    # the arguments reach 185 rad, so each cosine carries eps * 185 = 4e-14 (measured 1.9e-14 at
+    # most); np.allclose's default rtol 1e-5 (with atol 1e-13) is far above that
     assert np.allclose(crest.synthesize(64, k, A, ph), direct, atol=1e-13)
 
 
@@ -94,10 +98,14 @@ def test_schroeder_published_crest_and_the_issues_target() -> None:
     c_s = crest.crest_factor(crest.synthesize(g.period_samples, g.bins, A, crest.schroeder_phases(A)))
     assert round(c_s, 2) == 1.69
     e = design_multisine(g, 2.0, seed=0)
+    # 1.40 is the requirement, not a tolerance (measured 1.343, the same for seeds 0-3); the peak
+    # is scaled to the amplitude asked for: measured exact, 1e-12 allows the scaling's rounding
     assert e.crest <= 1.40
     assert abs(np.max(np.abs(e.x)) - 2.0) < 1e-12
     # the amplitudes are untouched by the phase optimisation: flat, from the FFT of the period
     X = np.abs(np.fft.rfft(e.x))[g.bins] * 2 / g.period_samples
+    # the FFT of 1000 samples against the design: measured 6.7e-16 relative, and equal amplitudes
+    # (ptp 0); 1e-10 and 1e-12 allow the FFT's eps log2(N) rounding with room
     assert np.allclose(X, e.amplitudes, rtol=1e-10) and np.ptp(e.amplitudes) < 1e-12
 
 
@@ -108,6 +116,8 @@ def test_shaped_lines_give_equal_output_lines() -> None:
     _, G = scipy.signal.freqs(num, den, 2 * np.pi * g.freq_hz)
     e = design_multisine(g, 1.0, relative_amplitudes=shaped_amplitudes(G), optimise=False)
     out = np.abs(G) * np.abs(np.fft.rfft(e.x))[g.bins]
+    # flat up to the FFT's and freqs' rounding: measured 1.5e-15; 1e-9 is far above it and far
+    # below a line left unshaped (|G| spans two decades here)
     assert np.ptp(out) / out.mean() < 1e-9
 
 

@@ -30,6 +30,7 @@ def test_writes_the_four_files_and_reports(cli, tmp_path) -> None:  # noqa: ANN0
             "-o", str(tmp_path / "ms"), "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
+    # 1.40: the crest-factor requirement the design must meet (measured 1.343), not a tolerance
     assert doc["excitation"]["n_lines"] == 200 and doc["excitation"]["crest_factor"] <= 1.40
     assert sorted(os.listdir(tmp_path)) == ["ms.csv", "ms.h", "ms.h5", "ms.mat"]
     assert read_sweep(tmp_path / "ms.h5").experiments["acceleration"].excited_bins.size == 200
@@ -207,6 +208,7 @@ def test_a_rigs_csv_with_the_skeletons_lines(cli, tmp_path) -> None:  # noqa: AN
     r = cli("identify", str(tmp_path / "rig.csv"), "--fs", "5000", "--lines-from", p + ".h5", "-o",
             str(tmp_path / "m.json"))
     assert r.returncode == 0, r.stderr
+    # bins times df = 2 Hz, through the model file's decimal text: measured equal
     assert np.allclose(load_model(tmp_path / "m.json").Ga.lines_used, e.excited_bins * 2.0)
     r = cli("identify", str(tmp_path / "rig.csv"), "--fs", "4000", "--lines-from", p + ".h5", "-o",
             str(tmp_path / "m2.json"))

@@ -73,8 +73,10 @@ def test_gp_sensitivities_are_the_derivatives_of_the_response(form: str) -> None
         d = np.zeros(2)
         d[i] = h
         fd = (G(s.values + d) - G(s.values - d)) / (2 * h)
-        # truncation ~ (h/q)^2 = 1e-12 of the value, rounding ~ 1e-16 / 1e-6: 1e-7 of the column leaves 100x
-        assert np.allclose(J[:, i], fd, rtol=0, atol=1e-7 * np.abs(fd).max())
+        # truncation ~ (h/q)^2 = 1e-12 of the value, rounding ~ eps |G| / h: measured at most 1.4e-8
+        # of the column (lag2's T2, a column small beside |G| / T2), so atol widened from 1e-7 to
+        # 2e-7 of the column, 15x
+        assert np.allclose(J[:, i], fd, rtol=0, atol=2e-7 * np.abs(fd).max())
 
 
 # 4 periods give each line's variance 6 degrees of freedom: chi2/dof runs above 1 (E[nu/chi2_nu] = 1.5) and the fit
@@ -159,4 +161,5 @@ def test_default_multisine_is_no_worse_than_the_default_stepped_sine() -> None:
     a, b = (plan_experiment(e, _ga_prior(), psd, "white") for e in (ss, ms))
     ratio = {k: b.params[k].sd / a.params[k].sd for k in a.params}
     assert set(ratio) == {"Ka", "wn", "xi", "Ta"}
+    # the 10 % margin over the plan's 7.5 % Monte Carlo agreement (above)
     assert all(r * 1.10 <= 1.0 for r in ratio.values()), ratio
