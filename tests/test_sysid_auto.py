@@ -91,6 +91,7 @@ def test_gimbal_gp_auto_prefers_derived_when_it_fits_as_well(gimbal_sweep, tmp_p
     P = load_platform(GIMBAL)
     mf = load_model(out)
     w = 2 * np.pi * np.geomspace(1, 40, 20)
+    # the same formula on the model file's Ga: measured equal; 1e-9 allows the file's rounding
     assert np.allclose(mf.Gp.tf.freqresp(w), derived_gp(mf.Ga.tf, P.Ca, P.Cv).freqresp(w), rtol=1e-9)
 
 

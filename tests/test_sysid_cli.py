@@ -52,9 +52,13 @@ def sweep_path(tmp_path_factory) -> Path:
 def test_identify_api_truth_and_crosscheck(sweep_path):
     P = load_platform()
     r = identify(read_sweep(sweep_path), platform=P)
+    # measured at most 0.14 % off (Ta, here and over seeds 11-14; its CI's sd is about 0.1 %, the
+    # others' <= 0.02 %): widened from 0.01 to 0.015, 10x the largest error
     for k in ("Ka", "wn", "xi", "Ta"):
-        assert abs(r.truth_check[k]["rel_error"]) < 0.01
+        assert abs(r.truth_check[k]["rel_error"]) < 0.015
     assert sum(bool(r.truth_check[k]["covered"]) for k in r.truth_check) >= 3
+    # 0.1 is the cross-check's own acceptance threshold (CrossCheck.tolerance), not this test's:
+    # measured 5.5 % here, 5.5-8.8 % over seeds 11-14 (the largest of 15 noisy lines, rms 2.3-3.0 %)
     assert r.cross_check is not None and r.cross_check.ok and r.cross_check.max_rel_error < 0.1
     # the Gp FRF stored for tune is theta/v = (w/v)/(j w) of the measured velocity lines
     vel = r.frf["velocity"]
@@ -74,6 +78,7 @@ def test_cli_sweep_model_json_plot_and_json(sweep_path, tmp_path):
     assert "Ga~" in p.stdout and "wn" in p.stdout and png.stat().st_size > 10_000
     m = load_model(out)
     truth = read_sweep(sweep_path).truth
+    # measured 2.0e-5 off, its CI's sd 4.2e-5: 0.01 is 200x that
     assert abs(m.Ga.params["wn"].value / truth["wn"] - 1) < 0.01
     assert m.Ga.params["wn"].unit == "rad/s" and m.Ga.params["Ta"].unit == "s"
     assert m.Ga.frf is not None and m.Ga.frf.variance is not None and m.Ga.frf.freq_hz.size == len(m.Ga.lines_used)
@@ -98,7 +103,9 @@ def test_cli_csv_and_frf_text(tmp_path):
             "--band-ga", "0.5-200Hz", "--sampling", "zoh", "-o", str(out))
     assert p.returncode == 0, p.stderr
     m = load_model(out)
-    assert abs(m.Ga.params["wn"].value / 41.476 - 1) < 0.02
+    # 10 s of noise input: measured 0.16 % off 41.476 rad/s (its five printed digits), the CI's sd
+    # 0.30 %; widened from 0.02 to 0.03, 10x that sd
+    assert abs(m.Ga.params["wn"].value / 41.476 - 1) < 0.03
     assert "fs_hz" in m.diagnostics["assumptions"]
     # FRF text round trip: the model's own measured FRF, written as freq, re, im, coherence, variance
     fr = m.Ga.frf
@@ -108,6 +115,7 @@ def test_cli_csv_and_frf_text(tmp_path):
     p2 = run(str(txt), "--frf", "--experiment", "acceleration", "--fs", "5000", "--sampling", "zoh", "-o", str(out2))
     assert p2.returncode == 0, p2.stderr
     m2 = load_model(out2)
+    # the same lines through 18 printed digits: measured equal; 0.01 only refuses a different fit
     assert abs(m2.Ga.params["wn"].value / m.Ga.params["wn"].value - 1) < 0.01
 
 

@@ -226,6 +226,7 @@ def test_frf_table_read_by_header_names(tmp_path):
     c = tmp_path / "var.csv"
     np.savetxt(c, np.column_stack([f, H.real, H.imag, coh * 1e-4]), delimiter=",", header="f,re,im,var", comments="")
     C = read_frf_text(c)
+    # savetxt's 18 digits round-trip a float64 exactly (measured equal)
     assert C.coherence is None and np.allclose(C.variance, coh * 1e-4)
     bad = tmp_path / "bad.csv"
     np.savetxt(bad, np.column_stack([f, H.real, H.imag]), delimiter=",", header="f,re,phase", comments="")
@@ -387,6 +388,7 @@ def test_closed_loop_cli_with_reference_column_and_sweep_dataset(plant, tmp_path
     from dualdob.sysid import read_csv_timeseries
 
     c = read_csv_timeseries(csv, FS, "u", "a", reference_col="r")
+    # %.12g rounds to half a unit of the 12th digit, 5e-12 relative (measured 5.0e-12): rtol 1e-11
     assert np.allclose(c.reference, e.reference[:20000], rtol=1e-11) and estimate_frf(c).method == "indirect"
     # a reference of zeros is refused, naming it
     z = tmp_path / "zero.csv"

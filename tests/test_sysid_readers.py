@@ -47,6 +47,7 @@ def test_frf_text(tmp_path):
     p = tmp_path / "frf.txt"
     np.savetxt(p, np.column_stack([f, H.real, H.imag, [0.9, 0.95, 1.0]]), header="f re im coh")
     d = read_frf_text(p)
+    # savetxt's 18 digits round-trip a float64 exactly (measured equal); allclose's defaults
     assert np.array_equal(d.freq_hz, f) and np.allclose(d.H, H) and d.variance is None and d.coherence[2] == 1.0
     np.savetxt(p, np.column_stack([f[::-1], H.real, H.imag]))
     with pytest.raises(SweepFileError, match="strictly increasing"):
