@@ -86,6 +86,7 @@ def test_every_reader_gives_the_sweep_files_parameters_at_the_crb(rig):
     for i, k in enumerate(PARAMS):
         lo, hi = ref[k]["ci95"]
         sd = (hi - lo) / (2 * 1.96)
+        # a truth outside its 95 % CI (1 in 20) must still be within 3 sd (measured: all four inside)
         assert lo <= truth[k] <= hi or abs(ref[k]["value"] - truth[k]) < 3 * sd, k
         # the sweep file's own interval is the Cramer-Rao bound's (estimated variances: within 30 %)
         assert 0.7 < sd / rig["crb_sd"][i] < 1.3, (k, sd / rig["crb_sd"][i])
@@ -108,6 +109,8 @@ def test_uff_frf_without_variance_weights_relatively(rig):
     m = fit(rig, "@frf_bin.uff", "--sampling", "zoh", "--fs", "2000")
     assert m["Ga"]["quality"]["variance_known"] is False and m["Ga"]["quality"]["covariance_scaled"] is True
     assert "none" in m["diagnostics"]["assumptions"]["variance"]
+    # relative weights instead of the variances cost efficiency, not consistency: measured 1.4e-4
+    # off; 0.01 is 70x that
     assert abs(m["Ga"]["params"]["wn"]["value"] / WN - 1) < 0.01
 
 
@@ -195,6 +198,8 @@ def test_uff_record_chosen_by_dof(rig):
     bad(rig, "@two.uff", "--rsp", "1-3", expect="--rsp: '1-3' is not NODE:DIR")
     ka1 = fit(rig, "@two.uff", "--rsp", "1:3", "--ref", "1:3", "--sampling", "zoh", "--fs", "2kHz")["Ga"]["params"]["Ka"]
     ka7 = fit(rig, "@two.uff", "--record", "1", "--sampling", "zoh", "--fs", "2kHz")["Ga"]["params"]["Ka"]
+    # the records differ by an exact factor of 2: measured 2.4e-10 apart (the fits' stopping and
+    # the file's digits); 1e-4 is far above that and far below the wrong record's factor 2
     assert ka7["value"] == pytest.approx(2 * ka1["value"], rel=1e-4)
     m = fit(rig, "@ts_bin.uff", "--ref", "1:3", "--rsp", "2:3", *STEP[:2], "--steps", "@steps.csv", *STEP[2:])
     assert m["diagnostics"]["assumptions"]["input_record"] == 0 and m["diagnostics"]["assumptions"]["output_record"] == 1

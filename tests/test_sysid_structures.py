@@ -196,7 +196,9 @@ def test_chain_on_a_two_mass_plant():
                          method="steady", settle_s=0.0, min_window_s=0.1, seed=2)
     model = identify(sw, platform=P, ga_form="modes:1+lag", gp_form="lag2").model
     assert model.Ga.quality["acceptance"]["accepted"]
-    assert abs(model.Ga.params["wp1"].value / (2 * np.pi * 35) - 1) < 1e-3
+    # measured 1.4e-4 off, the CI's sd 1.9e-4 (1e-3 was 5 sd): widened to 2e-3, 10x that sd and
+    # still far below the 40 % to the other mode
+    assert abs(model.Ga.params["wp1"].value / (2 * np.pi * 35) - 1) < 2e-3
     # the default starts: one start ends at a local point on this plant (-1.7 dB band average against -20 dB)
     tuned = dd.tune(model, platform=P, options=dd.RunOptions(certificate="kkt"))
     assert tuned.run.result.stability["stable"]

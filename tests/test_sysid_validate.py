@@ -46,6 +46,8 @@ def test_resonant_form_recovers_a_complex_pair_and_matches_lag2_on_real_poles():
     wv, xv = 2 * np.pi * 60, 0.45
     H = gp_response(1.2, 2 * xv / wv, 1 / wv**2, w, 3e-4)
     m = fit_gp_resonant(FRFData(f, H, None, np.full(f.size, 1e-24)), fit_gain=True, fit_delay=True, from_velocity=False)
+    # noise-free lines: measured exact (the delay 3.3e-16 off); 1e-6 and 1e-5 are far above the
+    # solver's 1e-14 stopping tolerance
     assert m.params["wv"].value == pytest.approx(wv, rel=1e-6) and m.params["xv"].value == pytest.approx(xv, rel=1e-6)
     assert m.params["K"].value == pytest.approx(1.2, rel=1e-6) and m.delay_s == pytest.approx(3e-4, rel=1e-5)
     # the covariance in (wv, xv) is the delta-method image of (a1, a2): check it by Monte Carlo
@@ -59,6 +61,8 @@ def test_resonant_form_recovers_a_complex_pair_and_matches_lag2_on_real_poles():
         est.append([mm.params["wv"].value, mm.params["xv"].value])
     sd_mc = np.std(est, axis=0, ddof=1)
     sd_cov = np.sqrt(np.diag(mm.covariance))
+    # a sample sd of 60 draws scatters by 1/sqrt(2 * 59) = 9 %: 30 % is 3.3 sd (measured at most
+    # 9 % here, 18 % over seeds 5-8)
     assert np.all(np.abs(sd_mc / sd_cov - 1) < 0.3), (sd_mc, sd_cov)
     # real poles: the resonant form is lag2's family with xv >= 1; same response
     T1, T2 = 0.006, 0.0008
@@ -67,6 +71,8 @@ def test_resonant_form_recovers_a_complex_pair_and_matches_lag2_on_real_poles():
     r = fit_gp_form(fr, form="resonant", from_velocity=False)
     lag = fit_gp_form(fr, form="lag2", from_velocity=False)
     assert r.params["xv"].value > 1
+    # noise-free lines, both fits at the same minimum: measured equal; 1e-6 allows the solvers'
+    # 1e-14 stopping through the two parametrisations
     assert np.allclose(r.tf.den, lag.tf.den, rtol=1e-6)
 
 
@@ -86,8 +92,12 @@ def test_reference_velocity_object_resonant_reaches_chi2_2_and_auto_says_why(swe
 
     poles = velocity_object(P.Ga, P.Ca, P.Cv).poles()
     pair = poles[np.argmax(np.abs(poles.imag) > 0)]
-    assert abs(res.params["wv"].value / abs(pair) - 1) < 0.05
-    assert abs(res.params["xv"].value / (-pair.real / abs(pair)) - 1) < 0.05
+    # a second-order form of the sixth-order object: measured 1.4 % and 0.6 % low here (1.2-3.0 %
+    # and 0.6-1.9 % over seeds 11-14, the reduction's bias of about 1.2 % plus noise of sd 0.8 %
+    # and 0.6 % from the CIs); 0.05 was 2 sd past the worst seed, widened to 0.1, the bias plus
+    # 10 sd
+    assert abs(res.params["wv"].value / abs(pair) - 1) < 0.1
+    assert abs(res.params["xv"].value / (-pair.real / abs(pair)) - 1) < 0.1
 
 
 def test_auto_keeps_lag2_when_the_poles_are_real():
