@@ -80,6 +80,7 @@ def test_angle_lines_through_the_hold_give_the_continuous_object_within_the_alia
     naive = to_object(E, output_quantity("angle"), "acceleration")
     k = np.argmin(np.abs(f - FS / 20))
     assert abs(naive.H[k] - Ga(1j * w[k])) > 100 * bound[k]
+    # the variance's scaling is a closed form: measured equal (allclose's defaults)
     assert np.allclose(A.variance, 1e-6 * np.abs(w ** 2 / hold_kernel(w, FS)) ** 2)
 
 
@@ -92,6 +93,8 @@ def _est(f, H, var=None):
 def test_units_and_sensitivities():
     assert output_quantity(None, "deg").quantity == "angle"
     assert output_quantity(None, "g").scale == 9.80665
+    # unit scales are a product or two of constants: measured equal; approx's default 1e-6 allows
+    # their rounding
     assert output_quantity("velocity", "deg/s").scale == pytest.approx(np.pi / 180)
     # 1 mV from a 100 mV/g accelerometer is 0.01 g
     assert output_quantity(None, "mV", "100mV/g").scale == pytest.approx(0.01 * 9.80665)
@@ -268,6 +271,8 @@ def test_mimo_y_u_inverse_against_the_discrete_truth(plant):
     # drop three periods (the transient) by starting the records three periods in
     recs = [replace(r, inputs=r.inputs[3 * N:], outputs=r.outputs[3 * N:]) for r in recs]
     M = mimo_frf(recs, period_samples=N)
+    # bins times df, measured equal; the condition of an orthogonal design is 1 (measured
+    # 1 + 7e-16), and 1.5 refuses a nearly singular pair of experiments
     assert M.freq_hz.size == k.size and np.allclose(M.freq_hz, k * FS / N)
     assert M.cond.max() < 1.5                   # Hadamard with two similar-power multisines
     for r in range(2):

@@ -34,6 +34,8 @@ def test_robot_arm_first_resonance():
     assert e.input.size == 1024
     # periodic excitation: the second half is close to minus the first (odd harmonics of 1024 samples)
     u = e.input
+    # the record is fixed (its hash above): measured 0.12 of the peak, the rig's noise; an input
+    # without that symmetry differs by O(1) of the peak
     assert np.max(np.abs(u[512:] + u[:512])) < 0.2 * np.max(np.abs(u))
     E = estimate_frf(e, period_samples=1024)
     assert "odd harmonics" in E.notes[0]
@@ -45,10 +47,13 @@ def test_robot_arm_first_resonance():
     f_peak = E.freq_hz[inb][np.argmax(np.abs(E.H[inb]))]
     spacing = 2 * FS / 1024                            # excited (odd) lines are 2 bins apart
     assert abs(wn_hz - f_peak) < spacing, (wn_hz, f_peak)
+    # measured 0.0586 fs; the window, +-0.005 fs about the resonance's 0.060 fs, is half the band fitted
     assert 0.055 < wn_hz / FS < 0.065
     # the phase turns through 180 deg between the two lines that bracket wn
     i = np.searchsorted(E.freq_hz, wn_hz)
     dphi = np.degrees(np.angle(E.H[i] / E.H[i - 1]))
+    # measured 154.5 deg (25 from 180: the damping spreads the turn beyond two lines); 60 deg still
+    # refuses a line pair that does not bracket the resonance (a few degrees)
     assert abs(abs(dphi) - 180) < 60
     # what the data cannot resolve is said, not hidden: the peak is narrower than the line spacing
     assert m.params["Ta"].ci95 is None and m.params["Ta"].note

@@ -121,12 +121,15 @@ def test_resid_statistics_against_scipy_and_a_white_sequence():
     # the autocorrelation equals scipy.signal.correlate normalised by r(0)
     c = scipy.signal.correlate(e - e.mean(), e - e.mean(), mode="full")
     r = c[e.size: e.size + 20] / c[e.size - 1]
+    # the same sums in another order: measured 1.6e-17 (2.5e-15 relative); atol 1e-12 and the default
+    # rtol are far above round-off
     assert np.allclose(w["r"], np.abs(r), atol=1e-12)
     assert cross_independence(u, e, 20)["passed"]
     # coloured residual and residual correlated with the input fail
     col = scipy.signal.lfilter([1.0], [1.0, -0.5], e)
     assert not whiteness(col, 20)["passed"]
     assert not cross_independence(u, e + 0.2 * np.roll(u, 3), 20)["passed"]
+    # the closed form of the NRMSE fit: measured equal; approx's default 1e-6 allows the sums' order
     assert fit_percent(np.arange(5.0), np.arange(5.0) + 0.1) == pytest.approx(100 * (1 - np.sqrt(5 * 0.01) / np.sqrt(10)))
 
 
@@ -136,6 +139,7 @@ def test_validate_writes_compare_and_resid_figures_into_model_json(sweeps, tmp_p
     assert p.returncode == 0, p.stderr
     v = json.loads(out.read_text())["diagnostics"]["validation"]
     ga, gp = v["Ga"], v["Gp"]
+    # thresholds of a right model on an independent sweep: measured 99.65 % and 98.96 %
     assert ga["fit_percent"] > 99 and gp["fit_percent"] > 95
     # right model, right variances: the normalised residual is about 1 in every band
     assert all(0.5 < b["rms_normalised_residual"] < 1.6 for b in ga["bands"])
@@ -272,7 +276,8 @@ def test_tune_takes_a_resonant_gp_and_gives_a_stable_design(sweeps, tmp_path):
     assert code == 0
     dj = json.loads(design.read_text())
     assert dj["models"]["source"] == str(model)
-    # the tuner designed on the resonant Gp~ (its denominator), and the loop is stable
+    # the tuner designed on the resonant Gp~ (its denominator), and the loop is stable; the
+    # coefficients through the JSON files (a float's repr round-trips): measured equal
     assert np.allclose(dj["models"]["Gp"]["den"], doc["Gp"]["den"])
     st = dj["stability"]
     assert st.get("stable", st.get("multirate", {}).get("stable")) is True, st
