@@ -90,6 +90,7 @@ def test_rational_fit_reproduces_a_paper_plant():
     a = np.array([m.params[k].value for k in ("a2", "a1", "a0")])
     sd = np.array([(m.params[k].ci95[1] - m.params[k].ci95[0]) / 3.92 for k in ("a2", "a1", "a0")])
     assert np.all(np.abs(a - true) <= 4.5 * sd)
+    # chi2/dof of a right model is 1 +- sqrt(2 / dof): measured 0.99; 1.5 refuses a wrong structure
     assert m.quality["acceptance"]["accepted"] and m.quality["chi2_per_dof"] < 1.5
 
 
@@ -155,6 +156,7 @@ def test_gp_auto_fits_an_unseen_higher_order_velocity_loop():
     lag = fit_gp_form(FRFData(f, H, None, v), form="lag2")
     assert m.quality["chi2_per_dof"] < lag.quality["chi2_per_dof"]
     d = fit_gp_form(FRFData(f, H, None, v), form="derived", derived=(EQ34, Ca, Cv))
+    # the true structure: measured chi2/dof 0.63; 2 refuses a model error above the noise
     assert d.quality["chi2_per_dof"] < 2 and d.quality["acceptance"]["accepted"]
 
 
@@ -227,7 +229,9 @@ def test_chain_on_a_two_mass_plant():
                          method="steady", settle_s=0.0, min_window_s=0.1, seed=2)
     model = identify(sw, platform=P, ga_form="modes:1+lag", gp_form="lag2").model
     assert model.Ga.quality["acceptance"]["accepted"]
-    assert abs(model.Ga.params["wp1"].value / (2 * np.pi * 35) - 1) < 1e-3
+    # measured 1.4e-4 off, the CI's sd 1.9e-4 (1e-3 was 5 sd): widened to 2e-3, 10x that sd and
+    # still far below the 40 % to the other mode
+    assert abs(model.Ga.params["wp1"].value / (2 * np.pi * 35) - 1) < 2e-3
     # the default starts: one start ends at a local point on this plant (-1.7 dB band average against -20 dB)
     tuned = dd.tune(model, platform=P, options=dd.RunOptions(certificate="kkt"))
     assert tuned.run.result.stability["stable"]
@@ -259,6 +263,7 @@ def test_derived_gp_is_the_velocity_loop_algebra_and_used_without_velocity_data(
     wv = control.feedback(inner * cv / s, 1)                  # w/v with the velocity loop closed
     w = 2 * np.pi * np.geomspace(0.5, 200, 30)
     ref = np.asarray(wv(1j * w)).ravel() / (1j * w)
+    # the same closed loops by two algebras: measured 4.2e-16; 1e-8 is far above round-off
     assert np.allclose(gp.tf.freqresp(w), ref, rtol=1e-8)
     assert identify(SweepFile({"acceleration": acc}), platform=P).model.Gp is None
 
