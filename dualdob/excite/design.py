@@ -134,7 +134,7 @@ def shaped_amplitudes(gain: np.ndarray) -> np.ndarray:
     """
     g = np.abs(np.asarray(gain, complex))
     if not np.all(np.isfinite(g)) or np.any(g <= 0):
-        raise SpecificationError("--shape: the model's response is zero or not finite at a designed line; "
+        raise SpecificationError.on("shape", "the model's response is zero or not finite at a designed line; "
                                  "choose a band where the model has gain")
     a = 1.0 / g
     return a / a.max()
@@ -178,9 +178,9 @@ def design_multisine(grid: LineGrid, amplitude: float, *, kind: str = "multisine
     (1.0, True)
     """
     if not (math.isfinite(amplitude) and amplitude > 0):
-        raise SpecificationError(f"--amplitude: {amplitude!r} must be a positive peak value in the input's unit")
+        raise SpecificationError.on("amplitude", f"{amplitude!r} must be a positive peak value in the input's unit")
     if int(periods) < 1:
-        raise SpecificationError(f"--periods: {periods!r} must be at least 1")
+        raise SpecificationError.on("periods", f"{periods!r} must be at least 1")
     if kind not in MULTISINE_KINDS:
         raise SpecificationError(f"kind {kind!r} is not a multisine; use one of {', '.join(MULTISINE_KINDS)}")
     want = {"multisine": "full", "odd": "odd", "odd-odd": "odd-odd"}[kind]
@@ -198,7 +198,7 @@ def design_multisine(grid: LineGrid, amplitude: float, *, kind: str = "multisine
     elif phases == "random":
         ph = random_phases(K, rng)
     else:
-        raise SpecificationError(f"--phases: {phases!r} is unknown; use schroeder or random")
+        raise SpecificationError.on("phases", f"{phases!r} is unknown; use schroeder or random")
     N = grid.period_samples
     c0 = crest_factor(synthesize(N, grid.bins, A, ph))
     method = f"{phases} phases"

@@ -93,12 +93,12 @@ def period_samples(fs_hz: float, *, period_s: float | None = None, df_hz: float 
     1000
     """
     if not (math.isfinite(fs_hz) and fs_hz > 0):
-        raise SpecificationError(f"--fs: {fs_hz!r} Hz must be a positive sample rate")
+        raise SpecificationError.on("fs_hz", f"{fs_hz!r} Hz must be a positive sample rate")
     if (period_s is None) == (df_hz is None):
-        raise SpecificationError("give the period (--period SECONDS) or the line spacing (--df HZ), one of them")
-    what, t = ("--period", period_s) if period_s is not None else ("--df", 1.0 / df_hz if df_hz else math.inf)
+        raise SpecificationError.on(None, "give the period ({period_s} SECONDS) or the line spacing ({df_hz} HZ), one of them")
+    what, t = ("period_s", period_s) if period_s is not None else ("df_hz", 1.0 / df_hz if df_hz else math.inf)
     if not (math.isfinite(t) and t > 0):
-        raise SpecificationError(f"{what}: must be positive and finite")
+        raise SpecificationError.on(what, "must be positive and finite")
     n = t * fs_hz
     N = int(round(n))
     if N < 4 or abs(n - N) > 1e-6 * max(1.0, n):
@@ -140,13 +140,13 @@ def line_grid(band_hz: tuple[float, float], fs_hz: float, *, period_s: float | N
     N = period_samples(fs_hz, period_s=period_s, df_hz=df_hz)
     lo, hi = float(band_hz[0]), float(band_hz[1])
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-        raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz must be an increasing pair of positive frequencies")
+        raise SpecificationError.on("band_hz", f"{lo:g}-{hi:g} Hz must be an increasing pair of positive frequencies")
     if hi >= fs_hz / 2:
-        raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz reaches the Nyquist frequency {fs_hz / 2:g} Hz of "
-                                 f"--fs {fs_hz:g} Hz; lower the band's top or raise --fs")
+        raise SpecificationError.on("band_hz", f"{lo:g}-{hi:g} Hz reaches the Nyquist frequency {fs_hz / 2:g} Hz "
+                                    f"of {{fs_hz}} {fs_hz:g} Hz; lower the band's top or raise {{fs_hz}}")
     df = fs_hz / N
     if lo < df * (1 - 1e-9):
-        raise SpecificationError(f"--period: one period of {N / fs_hz:g} s (df = {df:g} Hz) does not hold the lowest "
+        raise SpecificationError.on("period_s", f"one period of {N / fs_hz:g} s (df = {df:g} Hz) does not hold the lowest "
                                  f"line {lo:g} Hz; lengthen the period to at least {1 / lo:g} s or raise the band's bottom")
     k = np.arange(math.ceil(lo / df - 1e-9), math.floor(hi / df + 1e-9) + 1, dtype=np.int64)
     if family == "odd":
@@ -154,7 +154,7 @@ def line_grid(band_hz: tuple[float, float], fs_hz: float, *, period_s: float | N
     elif family == "odd-odd":
         k = k[k % 4 == 1]
     if k.size == 0:
-        raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz holds no {family} bin at df = {df:g} Hz; widen the band "
+        raise SpecificationError.on("band_hz", f"{lo:g}-{hi:g} Hz holds no {family} bin at df = {df:g} Hz; widen the band "
                                  "or lengthen the period")
     rule = str(lines).strip().lower()
     if rule == "lin":
@@ -163,11 +163,11 @@ def line_grid(band_hz: tuple[float, float], fs_hz: float, *, period_s: float | N
         try:
             n = int(rule[4:])
         except ValueError:
-            raise SpecificationError(f"--lines: {lines!r} is not lin or log:N (N a whole number)") from None
+            raise SpecificationError.on("lines", f"{lines!r} is not lin or log:N (N a whole number)") from None
         if n < 1:
-            raise SpecificationError(f"--lines: {lines!r} asks for no line; use log:N with N >= 1")
+            raise SpecificationError.on("lines", f"{lines!r} asks for no line; use log:N with N >= 1")
         if n > k.size:
-            raise SpecificationError(f"--lines: {lines!r} asks for {n} lines but {lo:g}-{hi:g} Hz holds only {k.size} "
+            raise SpecificationError.on("lines", f"{lines!r} asks for {n} lines but {lo:g}-{hi:g} Hz holds only {k.size} "
                                      f"{family} bins at df = {df:g} Hz; ask for at most {k.size}, use lin, or lengthen "
                                      "the period")
         targets = np.geomspace(k[0], k[-1], n) if n > 1 else np.array([float(k[0])])
@@ -181,5 +181,5 @@ def line_grid(band_hz: tuple[float, float], fs_hz: float, *, period_s: float | N
             pick = k[pos]
         bins = np.unique(pick)
     else:
-        raise SpecificationError(f"--lines: {lines!r} is not lin or log:N")
+        raise SpecificationError.on("lines", f"{lines!r} is not lin or log:N")
     return LineGrid(float(fs_hz), N, bins.astype(np.int64), family, (lo, hi))
