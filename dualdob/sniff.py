@@ -43,23 +43,24 @@ __all__ = ["FileKind", "sniff", "expect"]
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 _HEAD_BYTES = 65536
 
-# What each kind is called in a message, and which command takes it.
+# What each kind is called in a message, and which command takes it; the hint is a message template
+# (DualdobInputError.on): options as {command.field}, so every command words them as their own does.
 _DESCRIPTION = {
     "sweep": ("a dualdob sweep file (HDF5)", "`dualdob identify` takes it"),
     "hdf5": ("an HDF5 file of another schema", "dualdob reads HDF5 of schema dualdob.sweep "
              "(`dualdob simulate sweep` writes one); export the data as CSV, UFF 58 or .mat"),
     "mat5": ("a MATLAB v5 MAT-file", "`dualdob identify` takes it (name the variables with options)"),
     "mat73": ("a MATLAB v7.3 MAT-file", "`dualdob identify` takes it (name the variables with options)"),
-    "uff": ("a Universal File Format file", "`dualdob identify` takes it (`dualdob identify --list FILE` shows its records)"),
-    "model": ("a dualdob model (model.json)", "`dualdob tune --model` and `dualdob report` take it"),
-    "design": ("a dualdob design (design.json)", "`dualdob verify`, `dualdob export` or `dualdob analyze --design` take it"),
+    "uff": ("a Universal File Format file", "`dualdob identify` takes it (`dualdob identify {identify.list} FILE` shows its records)"),
+    "model": ("a dualdob model (model.json)", "`dualdob tune {tune.model}` and `dualdob report` take it"),
+    "design": ("a dualdob design (design.json)", "`dualdob verify`, `dualdob export` or `dualdob analyze {analyze.design}` take it"),
     "firmware": ("a dualdob firmware export", "it is an output of `dualdob export`"),
     "verify": ("a dualdob verification result", "`dualdob report` takes it"),
     "json": ("a JSON document of no dualdob schema", "dualdob's JSON inputs are model.json and design.json"),
-    "platform": ("a platform file (TOML)", "pass it with --platform"),
-    "image": ("an image", "it is an output (--plot); pass the data file instead"),
+    "platform": ("a platform file (TOML)", "pass it with {verify.platform}"),
+    "image": ("an image", "it is an output ({verify.plot_path}); pass the data file instead"),
     "html": ("an HTML page", "it is an output of `dualdob report`; pass the data file instead"),
-    "table": ("a text table", "`dualdob identify` takes it (with --fs for time series or --frf)"),
+    "table": ("a text table", "`dualdob identify` takes it (with {identify.fs_hz} for time series or {identify.is_frf})"),
     "empty": ("empty", "it holds no data rows; check the step that wrote it"),
     "unknown": ("not a file dualdob reads", "dualdob reads sweep.h5, CSV/ASCII tables, UFF 58 and MATLAB .mat files"),
     "directory": ("a folder", "pass a file inside it"),
@@ -80,7 +81,8 @@ class FileKind:
     description : str
         E.g. ``"a dualdob design (design.json)"``.
     hint : str
-        Which command takes such a file, or what to do instead.
+        Which command takes such a file, or what to do instead: a template naming options as
+        ``{command.field}`` (:meth:`dualdob.errors.DualdobInputError.on`).
     detail : str
         Extra facts read from the file (e.g. the schema of a foreign HDF5 file), or ``""``.
     """
@@ -198,7 +200,8 @@ def expect(path: str | os.PathLike[str], kinds: Collection[str], command: str) -
     kinds : collection of str
         The kinds ``command`` accepts.
     command : str
-        The command or option, e.g. ``"identify"`` or ``"tune --model"`` (used in the message).
+        The command or option, e.g. ``"identify"`` or ``"tune --model"`` (used in the message, a
+        template: an option of the domain is written ``{field}``, e.g. ``"identify {mimo}"``).
 
     Returns
     -------
@@ -216,4 +219,4 @@ def expect(path: str | os.PathLike[str], kinds: Collection[str], command: str) -
     if k.kind == "missing":
         raise DualdobInputError(f"{path}: no such file{'; ' + k.detail if k.detail else ''}; check the path")
     extra = f" ({k.detail})" if k.detail else ""
-    raise DualdobInputError(f"{path} is {k.description}{extra}, not an input of {command}; {k.hint}")
+    raise DualdobInputError.on(None, f"{path} is {k.description}{extra}, not an input of {command}; {k.hint}")

@@ -10,6 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
+from dualdob.cli.optionnames import option_namer
 from dualdob.lti import Rational
 from dualdob.sweepfile import FRFData, SweepFile
 from dualdob.sysid import identify
@@ -84,9 +85,11 @@ def test_few_lines_name_the_structure_and_the_way_out():
     f = np.geomspace(1, 100, 10)
     data = FRFData(f, np.ones(f.size, complex), None, np.full(f.size, 1e-4))
     # 25 parameters need 2 L > 25 real values: 13 lines
+    # the API reads identify's field; identify words it --band-ga
     with pytest.raises(IdentificationError, match=r"rational:12/12 needs >= 13 lines in the band; there are 10 usable "
-                                                  r"lines in 1-100 Hz .*widen --band-ga or lower the order"):
+                                                  r"lines in 1-100 Hz .*widen band_ga_hz or lower the order") as ei:
         fit_ga_form(data, form="rational:12/12", band_hz=(1.0, 100.0))
+    assert ei.value.render(option_namer(("identify",))).endswith("widen --band-ga or lower the order")
     with pytest.raises(IdentificationError, match=r"rational:12/12 needs >= 13 lines.*measure more lines or lower"):
         fit_ga_form(data, form="rational:12/12")
 

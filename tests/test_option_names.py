@@ -22,13 +22,6 @@ from dualdob.fleet.lot import LotSpreads
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: The packages whose raises still name flags, and why they are left.
-LEFT = {
-    "dualdob/sysid/": "its readers and fitters are being reworked on another branch; its flags move there",
-    "dualdob/excite/": "its excitation design is being reworked on another branch; its flags move there",
-}
-
-
 def _structure():
     spec = importlib.util.spec_from_file_location("dualdob_structure", ROOT / "scripts" / "structure.py")
     mod = importlib.util.module_from_spec(spec)
@@ -39,8 +32,7 @@ def _structure():
 
 def test_no_raise_outside_the_cli_names_a_flag():
     found = _structure().flag_raises(ROOT)
-    named = {rel: lines for rel, lines in found.items() if not rel.startswith(tuple(LEFT))}
-    assert named == {}, f"raises naming a --flag (name the field with DualdobInputError.on): {named}"
+    assert found == {}, f"raises naming a --flag (name the field with DualdobInputError.on): {found}"
 
 
 def test_the_scanner_sees_a_flag_in_an_f_string_raise(tmp_path):
@@ -140,3 +132,48 @@ def test_a_default_option_of_the_domain_is_its_field(platform):
         check_freqs([], platform)
     assert str(ei.value) == "freqs_hz: no frequencies given; pass e.g. freqs_hz 1,2,3,10"
     assert ei.value.render(option_namer(("analyze",))) == "--freqs: no frequencies given; pass e.g. --freqs 1,2,3,10"
+
+
+def test_identify_words_a_reader_error_with_its_flags(cli, tmp_path):
+    # read_csv_timeseries names the field of its keyword; identify's own flag is --input-col
+    from dualdob.sysid import read_csv_timeseries
+
+    p = tmp_path / "u.csv"
+    p.write_text("1,2\n" * 30)
+    assert "input_col" in inspect.signature(read_csv_timeseries).parameters
+    with pytest.raises(DualdobInputError) as ei:
+        read_csv_timeseries(p, 10.0, 7, 1, "acceleration")
+    assert str(ei.value) == f"{p}: input_col 7 out of range; the file has columns 0-1"
+    out = tmp_path / "model.json"
+    r = cli("identify", str(p), "--fs", "10", "--input-col", "7", "-o", str(out))
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [f"dualdob: error: {p}: --input-col 7 out of range; the file has columns 0-1"]
+    assert not out.exists()
+
+
+def test_excite_words_a_line_grid_error_with_its_flags():
+    # line_grid's keywords are period_s and fs_hz; excite spells them --period and --fs (RENAMED)
+    from dualdob.excite.lines import line_grid
+
+    assert {"period_s", "fs_hz"} <= set(inspect.signature(line_grid).parameters)
+    with pytest.raises(SpecificationError) as ei:
+        line_grid((0.5, 10.0), 100.0, period_s=1.0)
+    assert str(ei.value).startswith("period_s: one period of 1 s (df = 1 Hz) does not hold the lowest line 0.5 Hz")
+    assert ei.value.render(option_namer(("excite",))).startswith("--period: one period of 1 s")
+
+
+def test_a_file_kind_hint_names_another_commands_flag(cli, tmp_path):
+    # sniff's hints are templates of other commands' fields: --plot even under report, which has none
+    from dualdob.sniff import expect
+
+    png = tmp_path / "fig.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    with pytest.raises(DualdobInputError) as ei:
+        expect(png, {"model"}, "report")
+    assert str(ei.value) == f"{png} is an image, not an input of report; it is an output (plot_path); pass the data file instead"
+    out = tmp_path / "report.html"
+    r = cli("report", "--model", str(png), "-o", str(out))
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"dualdob: error: {png} is an image, not an input of report --model; it is an output (--plot); pass the data file instead"]
+    assert not out.exists()

@@ -8,6 +8,7 @@ import pytest
 import scipy.io
 
 import dualdob.sniff
+from dualdob.cli.optionnames import option_namer
 from dualdob.errors import DualdobInputError
 from dualdob.sniff import expect, sniff
 
@@ -47,8 +48,10 @@ def test_kinds(files):
 
 
 def test_expect_names_the_file_and_the_command(files):
-    with pytest.raises(DualdobInputError, match=r"dualdob model .*not an input of identify; `dualdob tune --model`"):
+    # the hint names tune's field; any command words it as tune's flag
+    with pytest.raises(DualdobInputError, match=r"dualdob model .*not an input of identify; `dualdob tune model`") as ei:
         expect(files["model"], {"sweep", "table"}, "identify")
+    assert "`dualdob tune --model` and `dualdob report` take it" in ei.value.render(option_namer(("identify",)))
     with pytest.raises(DualdobInputError, match=r"no such file"):
         expect(files["model"].parent / "nope.h5", {"sweep"}, "identify")
     assert expect(files["table"], {"table"}, "identify").kind == "table"

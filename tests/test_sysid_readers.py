@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dualdob.cli.optionnames import option_namer
 from dualdob.errors import SweepFileError
 from dualdob.sysid import read_csv_timeseries, read_frf_text
 
@@ -33,10 +34,13 @@ def test_csv_errors_name_line_and_column(tmp_path):
     with pytest.raises(SweepFileError, match="line 2: 3 fields"):
         read_csv_timeseries(p, 10.0, 0, 1, "acceleration")
     p.write_text("1,2\n" * 30)
-    with pytest.raises(SweepFileError, match="--output-col 5 out of range"):
+    # the API reads the fields; identify words them with its flags (read from its click parameters)
+    with pytest.raises(SweepFileError, match="output_col 5 out of range") as ei:
         read_csv_timeseries(p, 10.0, 0, 5, "acceleration")
-    with pytest.raises(SweepFileError, match="--fs"):
+    assert "--output-col 5 out of range" in ei.value.render(option_namer(("identify",)))
+    with pytest.raises(SweepFileError, match="pass fs_hz HZ") as ei:
         read_csv_timeseries(p, None, 0, 1, "acceleration")
+    assert "pass --fs HZ" in ei.value.render(option_namer(("identify",)))
     with pytest.raises(SweepFileError, match="stepped-sine needs the step table"):
         read_csv_timeseries(p, 10.0, 0, 1, "acceleration", excitation="stepped-sine")
 

@@ -230,9 +230,9 @@ def _structure_options(ga_form: str, gp_form: str, platform_path: str | None, va
     """identify's structure options: the forms checked, the validation FRFs for ``auto``, and whether
     a Gp~ may be derived without velocity data (only from a platform file the user named)."""
     if ga_form not in ("paper", "auto"):
-        parse_structure(ga_form, option="--ga-form")
+        parse_structure(ga_form, option="ga_form")
     if gp_form not in GP_FORMS:
-        parse_structure(gp_form, option="--gp-form")
+        parse_structure(gp_form, option="gp_form")
     out: dict[str, Any] = {"ga_form": ga_form, "derive_gp": platform_path is not None}
     if val_src is not None and "auto" in (ga_form, gp_form):
         out["validation_frfs"] = {n: estimate_frf(e, **kw) for n, e in val_src.sweep.experiments.items()}

@@ -137,7 +137,7 @@ def _output_quantity(kw: dict[str, Any]) -> OutputQuantity | None:
     try:
         return output_quantity(q, unit, sens, default=EXPERIMENT_QUANTITY[kw["experiment"]])
     except IdentificationError as exc:
-        raise SpecificationError(str(exc)) from None
+        raise SpecificationError.on(None, exc.template) from None      # keeps its fields for the flags
 
 
 def parse_options(input_paths: tuple[str, ...], kw: dict[str, Any]) -> IdentifyOptions:

@@ -42,6 +42,8 @@ RENAMED: dict[tuple[str, ...], dict[str, str]] = {
     ("verify",): {"duration_s": "--duration", "freqs_hz": "--freqs"},
     ("analyze",): {"freqs_hz": "--freqs"},
     ("export",): {"formats": "--format"},
+    ("identify",): {"band_ga_hz": "--band-ga", "band_gp_hz": "--band-gp", "fix_ta_s": "--fix-ta",
+                    "quantity": "--output-quantity", "unit": "--output-unit", "sensitivity": "--output-sensitivity"},
     ("excite",): {"model": "--plan", "targets": "--target", "fs_hz": "--fs", "period_s": "--period", "df_hz": "--df",
                    "band_hz": "--band"},
     ("simulate", "fleet"): {"Ka": "--spread-ka", "wn": "--spread-wn", "xi": "--spread-xi", "Ta": "--spread-ta"},

@@ -49,15 +49,15 @@ def check_reference(e: Experiment) -> np.ndarray:
         A reference of zeros (or any constant), of the wrong length or with NaN/Inf.
     """
     r = np.asarray(e.reference, float)
-    src = "--reference-col or the sweep file's reference dataset"
+    src = "{reference_col} or the sweep file's reference dataset"
     if r.shape != np.shape(e.input):
-        raise IdentificationError(f"{e.name}: the reference has {r.size} samples but the input {np.size(e.input)}; "
+        raise IdentificationError.on(None, f"{e.name}: the reference has {r.size} samples but the input {np.size(e.input)}; "
                                   f"check {src}")
     if not np.all(np.isfinite(r)):
         raise IdentificationError(f"{e.name}: NaN or Inf samples in the reference; repair them or drop the reference")
     if r.size == 0 or np.ptp(r) == 0:
         what = "zero" if r.size and r[0] == 0 else f"constant ({r[0]:g})" if r.size else "empty"
-        raise IdentificationError(f"{e.name}: the reference channel is {what} in every sample: it cannot stand in for "
+        raise IdentificationError.on(None, f"{e.name}: the reference channel is {what} in every sample: it cannot stand in for "
                                   f"the excitation; name the recorded excitation ({src}), or drop it for an open-loop record")
     return r
 
@@ -140,6 +140,6 @@ def indirect_frf(e: Experiment, *, nperseg: int | None = None, period_samples: i
         notes.append(f"{fl.size} lines thinned to {pick.size} log-spaced lines")
         fl, G, var, coh = fl[pick], G[pick], var[pick], coh[pick]
     if fl.size == 0:
-        raise IdentificationError(f"{e.name}: the reference explains too little of the input at every line "
-                                  f"(coherence r-u < {coherence_min:g}); raise the excitation or lower --coherence-min")
+        raise IdentificationError.on(None, f"{e.name}: the reference explains too little of the input at every line "
+                                            f"(coherence r-u < {coherence_min:g}); raise the excitation or lower {{coherence_min}}")
     return FRFEstimate(e.name, "indirect", fl, G, var, coh, np.full(fl.size, S), ex, tuple(notes))

@@ -156,10 +156,10 @@ def _stepped_sine(e: Experiment, max_blocks: int, clip_run: int, detect_clipping
     short = [x for x in ex if x["reason"].startswith("fewer than 2 whole periods")]
     if not fl and ex and len(short) == len(ex):
         f0, s0, s1 = float(e.step_freq[0]), int(e.step_start[0]), int(e.step_stop[0])
-        raise IdentificationError(
-            f"{e.name}: at fs = {fs:g} Hz no step window holds 2 whole periods (the {f0:g} Hz step: {s1 - s0} samples "
+        raise IdentificationError.on(
+            None, f"{e.name}: at fs = {fs:g} Hz no step window holds 2 whole periods (the {f0:g} Hz step: {s1 - s0} samples "
             f"= {(s1 - s0) * f0 / fs:.3g} periods); the sampling rate is likely wrong: check the group's fs attribute "
-            "(or --fs) against the rate the samples were taken at")
+            "(or {fs_hz}) against the rate the samples were taken at")
     order = np.argsort(fl)
     return FRFEstimate(e.name, "stepped-sine", np.asarray(fl, float)[order], np.asarray(Hl, complex)[order],
                        np.asarray(vl, float)[order], None, np.asarray(nl)[order], tuple(ex))
@@ -376,23 +376,23 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
     """
     e = experiment
     if e.output is None and e.input is not None and e.frf is None:
-        raise IdentificationError(f"{e.name}: holds the designed excitation only (a skeleton written by dualdob "
+        raise IdentificationError.on(None, f"{e.name}: holds the designed excitation only (a skeleton written by dualdob "
                                   "excite); put the measured response in dataset output (and the measured input in "
-                                  "input), or play it on the simulated platform: dualdob simulate sweep --excitation FILE")
+                                  "input), or play it on the simulated platform: dualdob simulate sweep {simulate.sweep.excitation} FILE")
     if e.input is None or e.output is None or (prefer_file_frf and e.frf is not None):
         if e.frf is None:
             raise IdentificationError(f"{e.name}: neither time series nor an FRF to estimate from")
         return _from_file(e, coherence_min)
     if e.fs_hz is None:
-        raise IdentificationError(f"{e.name}: missing sampling rate fs; pass --fs (Hz)")
+        raise IdentificationError.on(None, f"{e.name}: missing sampling rate fs; pass {{fs_hz}} (Hz)")
     if e.input.size != e.output.size:
         raise IdentificationError(f"{e.name}: input has {e.input.size} samples but output has {e.output.size}")
     if not (np.all(np.isfinite(e.input)) and np.all(np.isfinite(e.output))):
         raise IdentificationError(f"{e.name}: NaN or Inf samples in the time series; remove or repair them")
-    for what, x, opt in (("input", e.input, "--input-col, --var input or --record"),
-                         ("output", e.output, "--output-col, --var output or --record")):
+    for what, x, opt in (("input", e.input, "{input_col}, {var} input or {record}"),
+                         ("output", e.output, "{output_col}, {var} output or {record}")):
         if x.size and np.ptp(x) == 0:
-            raise IdentificationError(f"{e.name}: the {what} is constant ({x[0]:g} in every sample): nothing to "
+            raise IdentificationError.on(None, f"{e.name}: the {what} is constant ({x[0]:g} in every sample): nothing to "
                                       f"estimate a response from; check which signal is the {what} ({opt})")
     if e.excitation == "stepped-sine":
         if e.step_freq is None or e.step_start is None or e.step_stop is None:

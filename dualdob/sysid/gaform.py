@@ -269,8 +269,9 @@ def fit_ga_form(frf: Any, *, form: str = "paper", validation: FRFData | None = N
 
 
 def alternatives_hint(frf: Any, refused: str, name: str, fit_other: Any, candidates: Sequence[str]) -> str:
-    """``"; ... --ga-form modes:1 fits with 99.2 %"`` naming the first of ``candidates`` (in order of
-    size) that is accepted, else ``""``.
+    """``"; ... {ga_form} modes:1 fits with 99.2 %"`` naming the first of ``candidates`` (in order of
+    size) that is accepted, else ``""``: a piece of a message template (the option as its field,
+    :meth:`dualdob.errors.DualdobInputError.on`).
 
     ``fit_other(spec)`` fits one structure (warnings are dropped: the hint is a suggestion).
     """
@@ -289,5 +290,5 @@ def alternatives_hint(frf: Any, refused: str, name: str, fit_other: Any, candida
             break
     if best is None:
         return ""
-    opt = "--ga-form" if name == "Ga" else "--gp-form"
+    opt = "{ga_form}" if name == "Ga" else "{gp_form}"          # a template's field (DualdobInputError.on)
     return f"; the structure may be the cause: {opt} {best[1]} fits with {best[0]:.1f} %"

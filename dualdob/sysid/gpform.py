@@ -148,9 +148,9 @@ def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False
     for n, val in (("wv", wv), ("xv", xv)):
         sd = sds[out_names.index(n)]
         if not np.isfinite(sd) or sd > max_rel_sd * abs(val):
-            raise IdentificationError(f"Gp fit (resonant): {n} is not identifiable in {f[0]:g}-{f[-1]:g} Hz "
+            raise IdentificationError.on(None, f"Gp fit (resonant): {n} is not identifiable in {f[0]:g}-{f[-1]:g} Hz "
                                       f"({val:.4g} +- {sd:.2g}); measure up to and beyond the velocity loop's "
-                                      f"corner (about {wv / (2 * np.pi):.3g} Hz) or use --gp-form lag2")
+                                      f"corner (about {wv / (2 * np.pi):.3g} Hz) or use {{gp_form}} lag2")
     if r.scaled and L.variance_known:
         warn_user(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
@@ -208,10 +208,10 @@ def _fit_gp_one(frf: Any, form: str, derived: tuple[Any, ...] | None, kw: Mappin
         return _with_quality(m, {"n_params": _n_params(m)})
     if form == "derived":
         if derived is None:
-            raise IdentificationError("--gp-form derived needs a Ga~ fit and the platform's Ca, Cv (an acceleration "
-                                      "experiment and --platform)")
+            raise IdentificationError.on(None, "{gp_form} derived needs a Ga~ fit and the platform's Ca, Cv (an acceleration "
+                                                "experiment and {platform})")
         return fit_gp_derived(frf, *derived, **{k: kw[k] for k in ("band_hz", "from_velocity") if k in kw})
-    st = parse_structure(form, option="--gp-form")          # its gain is free: --fit-gain changes nothing
+    st = parse_structure(form, option="gp_form")          # its gain is free: fit_gain changes nothing
     st = replace(st, integrator=True, delay=st.delay or bool(kw.get("fit_delay")))
     return fit_structure(frf, st, band_hz=kw.get("band_hz"), what="Gp fit", gain_unit="1",
                          from_velocity=kw.get("from_velocity", True), min_lines=kw.get("min_lines", 6))
@@ -251,10 +251,10 @@ def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Any, ...] | None
         Unknown form, or the fit(s) failing.
     """
     if form not in GP_FORMS and not form.startswith("rational:"):
-        raise IdentificationError(f"--gp-form must be one of {', '.join(GP_FORMS)} or rational:NP/NZ, not {form!r}")
+        raise IdentificationError.on(None, f"{{gp_form}} must be one of {', '.join(GP_FORMS)} or rational:NP/NZ, not {form!r}")
     if frf is None:
         if form not in ("auto", "derived") or derived is None:
-            raise IdentificationError(f"--gp-form {form}: no velocity data; without them only --gp-form derived (from "
+            raise IdentificationError.on(None, f"{{gp_form}} {form}: no velocity data; without them only {{gp_form}} derived (from "
                                       "Ga~ and the platform's Ca, Cv) gives Gp~")
         return _fit_gp_one(None, "derived", derived, kw)
     if form != "auto":

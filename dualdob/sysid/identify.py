@@ -159,7 +159,7 @@ def _quantity_tests(frfs: Mapping[str, FRFEstimate], outputs: Mapping[str, Outpu
                                 structure="the paper's form" if name == "acceleration" else "a closed velocity loop")
         except IdentificationError as exc:
             if not force:
-                raise IdentificationError(f"{exc}; --force fits it anyway") from None
+                raise IdentificationError.on(None, f"{exc.template}; {{force}} fits it anyway") from None
             forced.append(str(exc))
             st = None
         doc[name] = {**oq.to_json(), "slope_test": None if st is None else st.to_json()}
@@ -290,7 +290,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                 raise
             hint = alternatives_hint(frfs["acceleration"], ga_form, "Ga",
                                      lambda sp: fit_ga_form(frfs["acceleration"], form=sp, **ga_kw), AUTO_CANDIDATES)
-            raise IdentificationError(f"{exc}{hint}") from None
+            raise IdentificationError.on(None, f"{exc.template}{hint}") from None
         warns += got
     if ga is not None:
         _log.info("Ga fit: %s", ", ".join(f"{k}={p.value:.6g}" for k, p in ga.params.items()))
@@ -325,7 +325,7 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                                 dist.get(exp), has_hint=bool(hint))
             likely = _likely_cause(diag, exp)
             cause = f"{hint}; else {likely}" if hint and likely else hint or (f"; {likely}" if likely else "")
-            raise IdentificationError(f"{'; '.join(why)}{cause}; --force writes the model anyway")
+            raise IdentificationError.on(None, f"{'; '.join(why)}{cause}; {{force}} writes the model anyway")
         forced += why
     if forced:
         warns.extend(f"{w} (written because of --force{'; ' + LIKELY_CAUSE if _slope_unconfirmed(diag) else ''})"
@@ -373,7 +373,7 @@ def _frfdata(E: Any) -> Any:
 
 def _structure_hint(name: str, m: Any, frfs: Mapping[str, Any], form: str, derived: Any, *, ga_kw: Mapping[str, Any],
                     gp_kw: Mapping[str, Any]) -> str:
-    """``"; the structure may be the cause: --ga-form modes:1 fits with 99.2 %"`` when another structure is accepted."""
+    """``"; the structure may be the cause: {ga_form} modes:1 fits with 99.2 %"`` (a template) when another structure is accepted."""
     spec = str(m.quality.get("ga_form" if name == "Ga" else "gp_form", form))
     if name == "Ga":
         return alternatives_hint(frfs["acceleration"], spec, "Ga",
@@ -404,19 +404,19 @@ def _data_hints(name: str, m: Any, exp: str, frfs: Mapping[str, Any], diag: Mapp
                 dist: DistortionSummary | None, *, has_hint: bool) -> str:
     """What the data may be telling, each only when its premise holds: the hold (not fitted through,
     or divided out of converted lines), nonlinear distortion (measured, or unseen by a record whose
-    every line in the band is excited)."""
+    every line in the band is excited). A piece of a message template: options as ``{field}``."""
     out = ""
     samp = diag.get("sampling", {})
     top = float(m.quality.get("fit_band_hz", (0.0, 0.0))[1])
     if name == "Ga" and samp.get("hold_divided"):
         # the conversion took the hold's kernel out, assuming a DAC-held input; a measured input has no hold
         out += ("; the lines were divided by the hold's kernel (a DAC-held input assumed): if the input is a "
-                "measured signal, not held by a DAC, fit them undivided: --sampling none")
+                "measured signal, not held by a DAC, fit them undivided: {sampling} none")
     elif fs and not m.quality.get("sampling_hz") and (not has_hint or top >= ZOH_BAND_FRACTION * fs):
         # the hold is named beside a structure that fits when the band reaches the hold's region
         # (sysid.sampling): there a continuous rational of higher order mimics the hold's phase
         out += ("; if the data are right and were sampled with the input held by a DAC, fit through the hold: "
-                "--sampling zoh")
+                "{sampling} zoh")
     if dist is not None and dist.dominates:
         out += f"; or nonlinear distortion: {distortion_warning(exp, dist)}"
     E = frfs.get(exp)
@@ -425,5 +425,5 @@ def _data_hints(name: str, m: Any, exp: str, frfs: Mapping[str, Any], diag: Mapp
         out += ("; or nonlinear distortion, which this record cannot show: the lines' variance is their spread over "
                 "the periods and leaves out distortion (the same in every period), and every line of the band is "
                 "excited: an odd-odd multisine measures it at the lines it leaves empty (dualdob excite odd-odd), and "
-                "several random-phase realisations (dualdob excite --seed) put it in the variance")
+                "several random-phase realisations (dualdob excite {excite.seed}) put it in the variance")
     return out

@@ -57,9 +57,9 @@ def parse_var_options(items: Sequence[str]) -> dict[str, str]:
         key, sep, name = str(it).partition("=")
         key, name = key.strip(), name.strip()
         if not sep or not name:
-            raise SweepFileError(f"--var: {it!r} is not KEY=NAME (e.g. --var input=u_volts)")
+            raise SweepFileError.on("var", f"{it!r} is not KEY=NAME (e.g. {{var}} input=u_volts)")
         if key not in DEFAULT_VARS:
-            raise SweepFileError(f"--var: unknown key {key!r}; keys are {', '.join(DEFAULT_VARS)}")
+            raise SweepFileError.on("var", f"unknown key {key!r}; keys are {', '.join(DEFAULT_VARS)}")
         out[key] = name
     return out
 
@@ -83,7 +83,7 @@ def split_column(spec: str) -> tuple[str, int | None]:
     if not sep:
         return str(spec), None
     if not col.strip().isdigit():
-        raise SweepFileError(f"--var: {spec!r}: the part after ':' must be a column number (0-based), e.g. {name}:0")
+        raise SweepFileError.on("var", f"{spec!r}: the part after ':' must be a column number (0-based), e.g. {name}:0")
     return name, int(col)
 
 
@@ -158,21 +158,21 @@ def _get(src: str, v: Mapping[str, np.ndarray], names: Mapping[str, str], key: s
         if not required:
             return None
         have = ", ".join(v) or "none"
-        raise SweepFileError(f"{src}: no variable {name!r} ({key}); the file holds: {have}; "
-                             f"name it with --var {key}=NAME")
+        raise SweepFileError.on(None, f"{src}: no variable {name!r} ({key}); the file holds: {have}; "
+                                       f"name it with {{var}} {key}=NAME")
     a = np.asarray(v[name])
     if col is not None:
         if a.ndim != 2:
-            raise SweepFileError(f"{src}: --var {key}={name}:{col}: {name!r} has shape {a.shape}, not a matrix; "
+            raise SweepFileError.on(None, f"{src}: {{var}} {key}={name}:{col}: {name!r} has shape {a.shape}, not a matrix; "
                                  f"drop :{col}")
         if not (0 <= col < a.shape[1]):
-            raise SweepFileError(f"{src}: --var {key}={name}:{col}: column out of range; {name!r} is "
+            raise SweepFileError.on(None, f"{src}: {{var}} {key}={name}:{col}: column out of range; {name!r} is "
                                  f"{a.shape[0]}x{a.shape[1]} (columns 0-{a.shape[1] - 1})")
         a = a[:, col]
     if real and np.iscomplexobj(a):
         if np.any(np.imag(a) != 0):
-            raise SweepFileError(f"{src}: variable {name!r} ({key}) is complex where a real one is needed; "
-                                 f"pass the real signal (or name another with --var {key}=NAME)")
+            raise SweepFileError.on(None, f"{src}: variable {name!r} ({key}) is complex where a real one is needed; "
+                                           f"pass the real signal (or name another with {{var}} {key}=NAME)")
         a = np.real(a)
     if matrix:
         a = np.atleast_2d(a)
@@ -255,7 +255,8 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
     elif fs_hz is not None:
         fs, fs_from = float(fs_hz), "--fs"
     else:
-        raise SweepFileError(f"{src}: no sampling-rate variable {names['fs']!r}; name it with --var fs=NAME or pass --fs HZ")
+        raise SweepFileError.on(None, f"{src}: no sampling-rate variable {names['fs']!r}; name it with {{var}} fs=NAME or pass "
+                                       "{fs_hz} HZ")
     if not np.isfinite(fs) or fs <= 0:
         raise SweepFileError(f"{src}: sampling rate {fs!r} is not a positive number of Hz")
     kw: dict[str, Any] = {}
@@ -266,8 +267,8 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
             t = _get(src, v, names, "steps", matrix=True)
             table = check_steps(src, (t[:, 0], t[:, 1], t[:, 2]), fs, u.size)
         else:
-            raise SweepFileError(f"{src}: --excitation stepped-sine needs a step table: a variable {names['steps']!r} "
-                                 "(N x 3: freq Hz, start, stop) or --steps steps.csv")
+            raise SweepFileError.on(None, f"{src}: {{excitation}} stepped-sine needs a step table: a variable "
+                                           f"{names['steps']!r} (N x 3: freq Hz, start, stop) or {{steps}} steps.csv")
         kw = dict(zip(("step_freq", "step_start", "step_stop"), table))
     e = Experiment(experiment, fs, excitation, input=u, output=y, input_units=iu, output_units=ou, **kw)
     return e, {"format": "MAT time series", "fs_from": fs_from,

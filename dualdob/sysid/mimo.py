@@ -133,42 +133,42 @@ def mimo_frf(records: Sequence[MimoRecord], *, period_samples: int | None = None
         or experiments that are not independent (condition number of ``U`` past ``cond_max``).
     """
     if not records:
-        raise IdentificationError("--mimo: no experiment given")
+        raise IdentificationError.on("mimo", "no experiment given")
     n = records[0].inputs.shape[1]
     fs = records[0].fs_hz
     for r in records:
         if r.inputs.ndim != 2 or r.outputs.ndim != 2 or r.inputs.shape[1] != r.outputs.shape[1]:
-            raise IdentificationError(f"--mimo: {r.source}: {r.inputs.shape[-1]} input and {r.outputs.shape[-1]} output "
-                                      "channels; a square system has as many of each (--input-col/--output-col)")
+            raise IdentificationError.on("mimo", f"{r.source}: {r.inputs.shape[-1]} input and {r.outputs.shape[-1]} output "
+                                                  "channels; a square system has as many of each ({input_col}/{output_col})")
         if r.inputs.shape[1] != n or r.fs_hz != fs:
-            raise IdentificationError(f"--mimo: {r.source}: every experiment must have the same channels and sample rate "
+            raise IdentificationError.on("mimo", f"{r.source}: every experiment must have the same channels and sample rate "
                                       f"({n} channels at {fs:g} Hz in the first)")
         if r.inputs.shape[0] != r.outputs.shape[0]:
-            raise IdentificationError(f"--mimo: {r.source}: inputs and outputs have different lengths")
+            raise IdentificationError.on("mimo", f"{r.source}: inputs and outputs have different lengths")
     if n < 2:
-        raise IdentificationError("--mimo: one input channel; a MIMO estimate needs at least two (or drop --mimo)")
+        raise IdentificationError.on("mimo", "one input channel; a MIMO estimate needs at least two (or drop {mimo})")
     Nmin = min(r.inputs.shape[0] for r in records)
     if period_samples is not None:
         if Nmin < period_samples:
-            raise IdentificationError(f"--mimo: a record of {Nmin} samples is shorter than one period ({period_samples})")
+            raise IdentificationError.on("mimo", f"a record of {Nmin} samples is shorter than one period ({period_samples})")
         seglen, hann = int(period_samples), False
     else:
         seglen, hann = int(nperseg or default_nperseg(Nmin)), True
         if seglen > Nmin:
-            raise IdentificationError(f"--mimo: a record of {Nmin} samples is shorter than one segment ({seglen})")
+            raise IdentificationError.on("mimo", f"a record of {Nmin} samples is shorter than one segment ({seglen})")
     U_parts, Y_parts = zip(*(_snapshots(r, period_samples, seglen) for r in records))
     U = np.concatenate(U_parts, axis=0)           # (S, n, bins)
     Y = np.concatenate(Y_parts, axis=0)
     S = U.shape[0]
     if S < n:
-        raise IdentificationError(f"--mimo: {S} snapshot(s) (experiments x periods or segments) for {n} inputs; "
+        raise IdentificationError.on("mimo", f"{S} snapshot(s) (experiments x periods or segments) for {n} inputs; "
                                   f"give at least {n} experiments (one per input direction) or longer records")
     f = np.fft.rfftfreq(seglen, 1 / fs)
     pw = np.sum(np.abs(U) ** 2, axis=(0, 1))
     pw[0] = 0.0
     exc = (pw >= pw.max() * 10 ** (min_input_db / 10)) & (np.arange(f.size) >= 1)
     if not exc.any() or pw.max() == 0:
-        raise IdentificationError("--mimo: the inputs carry no power; check --input-col")
+        raise IdentificationError.on("mimo", "the inputs carry no power; check {input_col}")
     idx = np.flatnonzero(exc)
     Ul = U[:, :, idx].transpose(2, 1, 0)          # (L, n, S)
     Yl = Y[:, :, idx].transpose(2, 1, 0)
@@ -178,8 +178,8 @@ def mimo_frf(records: Sequence[MimoRecord], *, period_samples: int | None = None
     bad = cond > cond_max
     if bad.any():
         k = int(np.argmax(cond))
-        raise IdentificationError(
-            f"--mimo: the experiments are not independent: condition number of U {cond[k]:.3g} (> {cond_max:g}) at "
+        raise IdentificationError.on(
+            "mimo", f"the experiments are not independent: condition number of U {cond[k]:.3g} (> {cond_max:g}) at "
             f"{f[idx][k]:.4g} Hz, {int(bad.sum())} of {idx.size} lines past it; excite another input direction in each "
             f"experiment (orthogonal multisines, one actuator at a time) and give at least {n} of them")
     UUh = Ul @ np.conj(Ul.transpose(0, 2, 1))
@@ -214,7 +214,7 @@ def mimo_channel(M: MimoFRF, out: int, inp: int, experiment: str) -> FRFEstimate
     """
     n = M.H.shape[1]
     if not (0 <= out < n and 0 <= inp < n):
-        raise IdentificationError(f"--channel {out},{inp}: out of range; the system is {n}x{n} (channels 0-{n - 1})")
+        raise IdentificationError.on(None, f"{{channel}} {out},{inp}: out of range; the system is {n}x{n} (channels 0-{n - 1})")
     var = None if M.variance is None else M.variance[:, out, inp]
     # n_averages carries the residual's degrees of freedom (S - n) as K - 1, as fit.select_lines reads it
     note = f"channel output {out} / input {inp} of the MIMO estimate"

@@ -118,11 +118,11 @@ def _sensitivity(text: str) -> tuple[float, str, float, str]:
     head, sep, tail = str(text).strip().partition("/")
     m = re.fullmatch(r"\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*(mV|V)\s*", head)
     if not sep or not m or tail.strip() not in UNITS:
-        raise IdentificationError(f"--output-sensitivity: {text!r} is not VALUE mV/UNIT or V/UNIT with UNIT one of "
+        raise IdentificationError.on("sensitivity", f"{text!r} is not VALUE mV/UNIT or V/UNIT with UNIT one of "
                                   f"{', '.join(UNITS)} (e.g. 100mV/g or 20mV/deg/s)")
     volts = float(m.group(1)) * _VOLTS[m.group(2)]
     if not (math.isfinite(volts) and volts > 0):
-        raise IdentificationError(f"--output-sensitivity: {text!r} must be a positive number of volts per unit")
+        raise IdentificationError.on("sensitivity", f"{text!r} must be a positive number of volts per unit")
     q, f, si = UNITS[tail.strip()]
     return volts, q, f, si
 
@@ -154,31 +154,31 @@ def output_quantity(quantity: str | None, unit: str | None = None, sensitivity: 
     0.0980665
     """
     if quantity is not None and quantity not in QUANTITIES:
-        raise IdentificationError(f"--output-quantity: {quantity!r} unknown; use {', '.join(QUANTITIES)}")
+        raise IdentificationError.on("quantity", f"{quantity!r} unknown; use {', '.join(QUANTITIES)}")
     if unit in _VOLTS or (unit is None and sensitivity is not None):
         if sensitivity is None:
-            raise IdentificationError(f"--output-unit {unit}: a sensor read in volts needs its sensitivity; "
-                                      "pass --output-sensitivity (e.g. 100mV/g)")
+            raise IdentificationError.on(None, f"{{unit}} {unit}: a sensor read in volts needs its sensitivity; "
+                                                "pass {sensitivity} (e.g. 100mV/g)")
         volts, q, f, si = _sensitivity(sensitivity)
         u = unit or "V"
         scale = _VOLTS[u] / volts * f
     else:
         if sensitivity is not None:
-            raise IdentificationError(f"--output-sensitivity is for a sensor read in volts; with --output-unit {unit} "
-                                      "drop it (or give --output-unit mV)")
+            raise IdentificationError.on(None, f"{{sensitivity}} is for a sensor read in volts; with {{unit}} {unit} "
+                                                "drop it (or give {unit} mV)")
         if unit is None:
             q = quantity or default
             u = si = {"angle": "rad", "velocity": "rad/s", "acceleration": "rad/s^2"}[q]
             scale = 1.0
         else:
             if unit not in UNITS:
-                raise IdentificationError(f"--output-unit: {unit!r} unknown; use one of {', '.join(UNITS)}, "
-                                          "or mV/V with --output-sensitivity")
+                raise IdentificationError.on("unit", f"{unit!r} unknown; use one of {', '.join(UNITS)}, "
+                                                    "or mV/V with {sensitivity}")
             q, scale, si = UNITS[unit]
             u = unit
     if quantity is not None and q != quantity:
-        raise IdentificationError(f"--output-unit {u}: a unit of {q}, but --output-quantity is {quantity}; give a unit "
-                                  f"of {quantity} or --output-quantity {q}")
+        raise IdentificationError.on(None, f"{{unit}} {u}: a unit of {q}, but {{quantity}} is {quantity}; give a unit "
+                                            f"of {quantity} or {{quantity}} {q}")
     return OutputQuantity(q, u, float(scale), si)
 
 
@@ -415,14 +415,14 @@ def check_quantity(freq_hz: np.ndarray, H: np.ndarray, declared: str,
     likely = declared if dist[declared] <= best + 1e-12 else min(dist, key=dist.__getitem__)
     res = SlopeTest(slope, lo, hi, n, expected, likely, declared, likely == declared)
     if not res.ok:
-        rigid = ("; or the plant has no spring and needs a structure with a rigid body: --ga-form modes:1 or auto"
+        rigid = ("; or the plant has no spring and needs a structure with a rigid body: {identify.ga_form} modes:1 or auto"
                  if declared == "acceleration" and likely == "angle" else "")
         exp = " or ".join(f"{e:+.0f}" for e in expected[declared])
-        raise IdentificationError(
-            f"output quantity: the data contradict the declared {declared}: over the lowest decade "
+        raise IdentificationError.on(
+            None, f"output quantity: the data contradict the declared {declared}: over the lowest decade "
             f"{lo:.3g}-{hi:.3g} Hz |H| changes by {slope:+.2f} decades per decade ({20 * slope:+.0f} dB/decade), "
             f"where the {declared} of {structure} changes by {exp}; it behaves like {_article(likely)} {likely}: "
-            f"declare it with --output-quantity {likely} (or check --experiment and the output column{rigid})")
+            f"declare it with {{quantity}} {likely} (or check {{experiment}} and the output column{rigid})")
     return res
 
 

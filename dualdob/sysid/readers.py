@@ -27,16 +27,16 @@ __all__ = ["read_table", "table_column", "read_csv_timeseries", "read_frf_text",
 
 
 def table_column(t: TextTable, col: int | str, option: str) -> np.ndarray:
-    """Column ``col`` (0-based index or header name) of ``t``; errors name ``option``."""
+    """Column ``col`` (0-based index or header name) of ``t``; errors name the field ``option`` (``"input_col"``)."""
     if isinstance(col, str) and not col.lstrip("-").isdigit():
         if t.header is None or col not in t.header:
-            raise SweepFileError(f"{t.source}: {option} {col!r}: no such column name "
+            raise SweepFileError.on(None, f"{t.source}: {{{option}}} {col!r}: no such column name "
                                  f"(header: {', '.join(t.header) if t.header else 'none'})")
         idx = t.header.index(col)
     else:
         idx = int(col)
     if not (0 <= idx < t.data.shape[1]):
-        raise SweepFileError(f"{t.source}: {option} {idx} out of range; the file has columns 0-{t.data.shape[1] - 1}")
+        raise SweepFileError.on(None, f"{t.source}: {{{option}}} {idx} out of range; the file has columns 0-{t.data.shape[1] - 1}")
     return t.data[:, idx].copy()
 
 
@@ -66,7 +66,7 @@ def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | 
     """
     src = str(path)
     if fs_hz is None:
-        raise SweepFileError(f"{src}: missing sampling rate; a text file carries none, pass --fs HZ")
+        raise SweepFileError.on(None, f"{src}: missing sampling rate; a text file carries none, pass {{fs_hz}} HZ")
     try:
         fs = float(fs_hz)
     except (TypeError, ValueError):
@@ -78,14 +78,14 @@ def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | 
     if excitation not in EXCITATIONS:
         raise SweepFileError(f"{src}: excitation {excitation!r} unknown; use {', '.join(EXCITATIONS)}")
     if excitation == "stepped-sine" and steps is None:
-        raise SweepFileError(f"{src}: --excitation stepped-sine needs the step table: pass --steps steps.csv "
+        raise SweepFileError.on(None, f"{src}: {{excitation}} stepped-sine needs the step table: pass {{steps}} steps.csv "
                              "(columns freq_hz, start, stop: the settled window of each step, in samples)")
     t = read_table(path, min_columns=2)
-    u = table_column(t, input_col, "--input-col")
-    y = table_column(t, output_col, "--output-col")
+    u = table_column(t, input_col, "input_col")
+    y = table_column(t, output_col, "output_col")
     if isinstance(input_col, int) and isinstance(output_col, int) and input_col == output_col:
-        raise SweepFileError(f"{src}: --input-col and --output-col are both {input_col}; they must differ")
-    ref = None if reference_col is None else table_column(t, reference_col, "--reference-col")
+        raise SweepFileError.on(None, f"{src}: {{input_col}} and {{output_col}} are both {input_col}; they must differ")
+    ref = None if reference_col is None else table_column(t, reference_col, "reference_col")
     if u.size < 16:
         raise SweepFileError(f"{src}: only {u.size} samples; at least 16 are needed")
     _, iu, _, ou = EXPERIMENTS[experiment]

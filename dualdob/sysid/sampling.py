@@ -53,7 +53,7 @@ def resolve_sampling(sampling: str, *, from_ts: bool, hold_known: bool, fs_hz: f
         raise IdentificationError(f"sampling must be auto, zoh or none, not {sampling!r}")
     if sampling == "zoh":
         if not fs_hz:
-            raise IdentificationError("--sampling zoh needs the rate the acceleration data were sampled at; pass --fs HZ")
+            raise IdentificationError.on(None, "{sampling} zoh needs the rate the acceleration data were sampled at; pass {fs_hz} HZ")
         return True, f"--sampling zoh: fitted through a zero-order hold at {fs_hz:g} Hz"
     if sampling == "none":
         return False, "--sampling none: fitted as continuous"

@@ -74,17 +74,18 @@ def _refuse_options_of_other_formats(path: str, kind: str, opt: InputOptions) ->
     """An option of one format given with a file of another is refused: silently ignoring it would
     fit something other than what the user asked for."""
 
-    given = {"--record": opt.record, "--rsp": opt.rsp, "--ref": opt.ref, "--averages": opt.averages}
+    given = {"record": opt.record, "rsp": opt.rsp, "ref": opt.ref, "averages": opt.averages}
     if kind != "uff":
         bad = [k for k, v in given.items() if v is not None]
         if bad:
-            raise SpecificationError(f"{', '.join(bad)}: UFF options, but {path} is not a UFF file; drop them")
+            named = ", ".join(f"{{{k}}}" for k in bad)
+            raise SpecificationError.on(None, f"{named}: UFF options, but {path} is not a UFF file; drop them")
 
     if kind not in ("mat5", "mat73") and opt.var and dict(opt.var) != DEFAULT_VARS:
-        raise SpecificationError(f"--var: a MATLAB option, but {path} is not a .mat file; drop it")
+        raise SpecificationError.on("var", f"a MATLAB option, but {path} is not a .mat file; drop it")
     if opt.reference_col is not None and (kind != "table" or opt.is_frf):
-        raise SpecificationError(f"--reference-col: a column of a text time series, but {path} is not one; a sweep file "
-                                 "carries its reference as the dataset 'reference' of the experiment's group")
+        raise SpecificationError.on("reference_col", f"a column of a text time series, but {path} is not one; a sweep "
+                                    "file carries its reference as the dataset 'reference' of the experiment's group")
 
 
 def read_input(path: str, opt: InputOptions) -> Source:
@@ -142,21 +143,21 @@ def read_mimo_record(path: str, opt: InputOptions, input_cols: Sequence[int | st
     # deferred: `dualdob --help` loads this module (through cli.identify_options); the MIMO records serve only --mimo
     from .mimo import MimoRecord
 
-    k = expect(path, {"table", "mat5", "mat73"}, "identify --mimo").kind
+    k = expect(path, {"table", "mat5", "mat73"}, "identify {mimo}").kind
     if k == "table":
         if opt.fs_hz is None:
-            raise SpecificationError(f"{path}: --mimo with a text table needs --fs (a text file carries no sample rate)")
+            raise SpecificationError.on(None, f"{path}: {{mimo}} with a text table needs {{fs_hz}} (a text file carries no sample rate)")
         t = read_table(path, min_columns=2)
-        u = np.column_stack([table_column(t, c, "--input-col") for c in input_cols])
-        y = np.column_stack([table_column(t, c, "--output-col") for c in output_cols])
+        u = np.column_stack([table_column(t, c, "input_col") for c in input_cols])
+        y = np.column_stack([table_column(t, c, "output_col") for c in output_cols])
         return MimoRecord(float(opt.fs_hz), u, y, path)
     v = read_mat_variables(path)
     names = {**DEFAULT_VARS, **dict(opt.var)}
 
     def matrix(key: str) -> np.ndarray:
         if names[key] not in v:
-            raise SpecificationError(f"{path}: no variable {names[key]!r} ({key}); the file holds {', '.join(v)}; name "
-                                     f"it with --var {key}=NAME (a matrix, one column per channel)")
+            raise SpecificationError.on(None, f"{path}: no variable {names[key]!r} ({key}); the file holds {', '.join(v)}; "
+                                               f"name it with {{var}} {key}=NAME (a matrix, one column per channel)")
         a = np.real_if_close(np.asarray(v[names[key]], float))
         a = np.atleast_2d(a)
         return a if a.shape[0] >= a.shape[1] else a.T       # channels are fewer than samples
@@ -164,7 +165,8 @@ def read_mimo_record(path: str, opt: InputOptions, input_cols: Sequence[int | st
     if names["fs"] in v:
         fs = float(np.asarray(v[names["fs"]]).ravel()[0])
     if fs is None:
-        raise SpecificationError(f"{path}: no sampling-rate variable {names['fs']!r}; name it with --var fs=NAME or pass --fs")
+        raise SpecificationError.on(None, f"{path}: no sampling-rate variable {names['fs']!r}; name it with {{var}} fs=NAME or "
+                                       "pass {fs_hz}")
     return MimoRecord(float(fs), matrix("input"), matrix("output"), path)
 
 
@@ -203,4 +205,4 @@ def describe_input(path: str) -> list[str]:
     extra = f" ({k.detail})" if k.detail else ""
     if k.kind == "missing":
         raise DualdobInputError(f"{path}: no such file; check the path")
-    raise DualdobInputError(f"{path} is {k.description}{extra}, not an input of identify; {k.hint}")
+    raise DualdobInputError.on(None, f"{path} is {k.description}{extra}, not an input of identify; {k.hint}")

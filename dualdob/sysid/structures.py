@@ -104,8 +104,16 @@ class Structure:
         return len(structure_names(self))
 
 
-def parse_structure(text: str, *, option: str = "--ga-form") -> Structure:
+def parse_structure(text: str, *, option: str = "identify.ga_form") -> Structure:
     """A :class:`Structure` from ``modes:N[+spring][+lag][+delay]`` or ``rational:NP/NZ[+delay]``.
+
+    Parameters
+    ----------
+    text : str
+        The structure's spec.
+    option : str
+        The field the errors name (:meth:`dualdob.errors.DualdobInputError.on`): ``"gp_form"``;
+        by default identify's ``ga_form``, which every command spells as identify does.
 
     Raises
     ------
@@ -124,21 +132,21 @@ def parse_structure(text: str, *, option: str = "--ga-form") -> Structure:
     if m:
         sfx = [x for x in m.group(2).split("+") if x]
         if len(set(sfx)) != len(sfx):
-            raise IdentificationError(f"{option} {text}: a suffix is repeated; write e.g. modes:1+lag+delay")
+            raise IdentificationError.on(None, f"{{{option}}} {text}: a suffix is repeated; write e.g. modes:1+lag+delay")
         n = int(m.group(1))
         if n > 6:
-            raise IdentificationError(f"{option} {text}: at most 6 mode pairs; use rational:NP/NZ for more")
+            raise IdentificationError.on(None, f"{{{option}}} {text}: at most 6 mode pairs; use rational:NP/NZ for more")
         if n == 0 and "spring" not in sfx:
-            raise IdentificationError(f"{option} {text}: modes:0 is a pure gain; write modes:0+spring(+lag) or modes:1")
+            raise IdentificationError.on(None, f"{{{option}}} {text}: modes:0 is a pure gain; write modes:0+spring(+lag) or modes:1")
         return Structure("modes", n_modes=n, spring="spring" in sfx, lag="lag" in sfx, delay="delay" in sfx)
     m = _RE_RAT.match(t)
     if m:
         npo, nz = int(m.group(1)), int(m.group(2))
         if nz > npo or npo < 1 or npo > 12:
-            raise IdentificationError(f"{option} {text}: need 1 <= NP <= 12 and NZ <= NP (a proper rational), "
+            raise IdentificationError.on(None, f"{{{option}}} {text}: need 1 <= NP <= 12 and NZ <= NP (a proper rational), "
                                       "e.g. rational:4/2")
         return Structure("rational", n_poles=npo, n_zeros=nz, delay=bool(m.group(3)))
-    raise IdentificationError(f"{option} {text!r}: expected paper, auto, modes:N[+spring][+lag][+delay] or "
+    raise IdentificationError.on(None, f"{{{option}}} {text!r}: expected paper, auto, modes:N[+spring][+lag][+delay] or "
                               "rational:NP/NZ[+delay], e.g. modes:1 or rational:4/2")
 
 

@@ -174,8 +174,8 @@ def _check_units(src: str, r: UFFRecord, experiment: str) -> None:
     got = (_norm_unit(r.ordinate_unit), _norm_unit(r.denominator_unit))
     for name, (_, iu, _, ou) in EXPERIMENTS.items():
         if got == (_norm_unit(ou), _norm_unit(iu)) and name != experiment:
-            raise SweepFileError(f"{src}: record {r.index} is {r.ordinate_unit} per {r.denominator_unit}, the {name} "
-                                 f"object, not the {experiment} one; pass --experiment {name}")
+            raise SweepFileError.on(None, f"{src}: record {r.index} is {r.ordinate_unit} per {r.denominator_unit}, the {name} "
+                                 f"object, not the {experiment} one; pass {{experiment}} {name}")
 
 
 def _parse_dof(text: str | None, option: str) -> tuple[int, int] | None:
@@ -184,7 +184,7 @@ def _parse_dof(text: str | None, option: str) -> tuple[int, int] | None:
     try:
         node, direction = (int(v) for v in str(text).split(":"))
     except ValueError:
-        raise SweepFileError(f"{option}: {text!r} is not NODE:DIR (e.g. 1:3 for node 1, +Z)") from None
+        raise SweepFileError.on(option, f"{text!r} is not NODE:DIR (e.g. 1:3 for node 1, +Z)") from None
     return node, direction
 
 
@@ -192,22 +192,22 @@ def _pick(src: str, recs: list[UFFRecord], types: Sequence[int], index: int | No
           rsp: tuple[int, int] | None, ref: tuple[int, int] | None, what: str) -> UFFRecord:
     if index is not None:
         if not (0 <= index < len(recs)):
-            raise SweepFileError(f"{src}: --record {index} out of range; the file has dataset-58 records 0-{len(recs) - 1} "
-                                 f"(`dualdob identify --list {src}` shows them)")
+            raise SweepFileError.on(None, f"{src}: {{record}} {index} out of range; the file has dataset-58 records "
+                                           f"0-{len(recs) - 1} (`dualdob identify {{identify.list}} {src}` shows them)")
         r = recs[index]
         if r.func_type not in types:
-            raise SweepFileError(f"{src}: record {index} is a {FUNC_TYPES.get(r.func_type, r.func_type)} record, not "
-                                 f"{what}; choose another with --record (`dualdob identify --list {src}`)")
+            raise SweepFileError.on(None, f"{src}: record {index} is a {FUNC_TYPES.get(r.func_type, r.func_type)} record, "
+                                           f"not {what}; choose another with {{record}} (`dualdob identify {{identify.list}} {src}`)")
         return r
     cand = [r for r in recs if r.func_type in types and (rsp is None or r.rsp == rsp) and (ref is None or r.ref == ref)]
     if len(cand) == 1:
         return cand[0]
     sel = " with " + " and ".join(f"{n} {d[0]}:{d[1]}" for n, d in (("rsp", rsp), ("ref", ref)) if d) if (rsp or ref) else ""
     if not cand:
-        raise SweepFileError(f"{src}: no {what} record{sel} among its {len(recs)} dataset-58 record(s); "
-                             f"`dualdob identify --list {src}` shows what it holds")
-    raise SweepFileError(f"{src}: {len(cand)} {what} records{sel} (indices {', '.join(str(r.index) for r in cand)}); "
-                         "choose one with --record N or --rsp NODE:DIR / --ref NODE:DIR")
+        raise SweepFileError.on(None, f"{src}: no {what} record{sel} among its {len(recs)} dataset-58 record(s); "
+                                f"`dualdob identify {{identify.list}} {src}` shows what it holds")
+    raise SweepFileError.on(None, f"{src}: {len(cand)} {what} records{sel} (indices {', '.join(str(r.index) for r in cand)}); "
+                            "choose one with {record} N or {rsp} NODE:DIR / {ref} NODE:DIR")
 
 
 def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record: str | None = None,
@@ -244,13 +244,13 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
     recs = read_uff_records(path)
     if experiment not in EXPERIMENTS:
         raise SweepFileError(f"{src}: experiment {experiment!r} unknown; expected one of {', '.join(EXPERIMENTS)}")
-    d_rsp, d_ref = _parse_dof(rsp, "--rsp"), _parse_dof(ref, "--ref")
+    d_rsp, d_ref = _parse_dof(rsp, "rsp"), _parse_dof(ref, "ref")
     idx: list[int] = []
     if record is not None:
         try:
             idx = [int(v) for v in str(record).split(",")]
         except ValueError:
-            raise SweepFileError(f"--record: {record!r} is not an index N or a pair IN,OUT of record indices") from None
+            raise SweepFileError.on("record", f"{record!r} is not an index N or a pair IN,OUT of record indices") from None
     _, iu, _, ou = EXPERIMENTS[experiment]
     has_frf = any(r.func_type == 4 for r in recs)
     if len(idx) == 2 or (not idx and not has_frf):
@@ -265,8 +265,8 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
             elif len(times) == 2:
                 ri, ro = times
             else:
-                raise SweepFileError(f"{src}: {len(times)} time records and no FRF record; name the input and output "
-                                     "with --record IN,OUT (`dualdob identify --list FILE` shows them)")
+                raise SweepFileError.on(None, f"{src}: {len(times)} time records and no FRF record; name the input and output "
+                                               "with {record} IN,OUT (`dualdob identify {identify.list} FILE` shows them)")
         for r in (ri, ro):
             _check_abscissa(src, r, "s")
             if np.iscomplexobj(r.data) and np.any(np.imag(r.data) != 0):
@@ -280,7 +280,7 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
         kw: dict[str, Any] = {}
         if excitation == "stepped-sine":
             if steps is None:
-                raise SweepFileError(f"{src}: --excitation stepped-sine needs the step table (--steps steps.csv)")
+                raise SweepFileError.on(None, f"{src}: {{excitation}} stepped-sine needs the step table ({{steps}} steps.csv)")
 
             kw = dict(zip(("step_freq", "step_start", "step_stop"), read_step_table(steps, fs, ri.data.size)))
         e = Experiment(experiment, fs, excitation, input=np.real(ri.data).astype(float),
@@ -291,7 +291,7 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
                 "binary": ri.binary}
         return e, info
     if len(idx) > 2:
-        raise SweepFileError(f"--record: {record!r}: give one FRF record N or an input/output pair IN,OUT")
+        raise SweepFileError.on("record", f"{record!r}: give one FRF record N or an input/output pair IN,OUT")
     r = _pick(src, recs, (4,), idx[0] if idx else None, d_rsp, d_ref, "FRF")
     _check_abscissa(src, r, "Hz")
     f = r.x
@@ -313,7 +313,7 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
     var = None
     if averages is not None:
         if coh is None:
-            raise SweepFileError(f"{src}: --averages needs a coherence record (function type 6) of the same DOFs as "
+            raise SweepFileError.on(None, f"{src}: {{averages}} needs a coherence record (function type 6) of the same DOFs as "
                                  f"record {r.index}; there is none")
         if np.any(coh <= 0):
             raise SweepFileError(f"{src}: coherence of record {r.index} is 0 at some lines; their variance is unbounded")

@@ -177,8 +177,8 @@ def validate(model: ModelFile, data: SweepFile, frfs: Mapping[str, FRFEstimate],
     if not usable:
         fitted = ", ".join(x for _, _, x in pairs)
         held = ", ".join(frfs) or "nothing"
-        raise IdentificationError(f"--validate {source}: the validation data hold {held}, but the model was fitted on "
-                                  f"{fitted}; validate on data of the same experiment (or pass --experiment)")
+        raise IdentificationError.on(None, f"{{validate}} {source}: the validation data hold {held}, but the model was fitted "
+                                            f"on {fitted}; validate on data of the same experiment (or pass {{experiment}})")
     out: dict[str, Any] = {"source": source, "maxlag": maxlag}
     for name, m, exp in usable:
         E = frfs[exp]
