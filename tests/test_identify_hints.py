@@ -38,11 +38,13 @@ def unheld_angle() -> SweepFile:
 
 
 def _refusal(sw: SweepFile, **kw) -> str:
+    """The refusal as ``dualdob identify`` words it (the API reads the fields: ``sampling zoh``)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with pytest.raises(IdentificationError) as exc:
             identify(sw, hold_known=False, **kw)
-    return str(exc.value)
+    assert "--sampling" not in str(exc.value)
+    return exc.value.render(option_namer(("identify",)))
 
 
 def test_hold_divided_lines_suggest_no_hold_not_zoh(unheld_angle):

@@ -10,6 +10,7 @@ import pytest
 import scipy.io
 import scipy.signal
 
+from dualdob.cli.optionnames import option_namer
 from dualdob.discretize import discretize_zoh, zoh_frequency_response
 from dualdob.lti import Rational
 from dualdob.platform import load_platform
@@ -189,8 +190,9 @@ def test_sampling_auto_fits_a_933hz_mode_through_the_hold_and_says_so():
     # 932.99-933.01 Hz on three seeds; 0.5 Hz is 30x that spread
     assert abs(r.model.Ga.params["wn"].value / (2 * np.pi) - 933) < 0.5
     # the continuous fit of the same lines is refused, pointing at the hold
-    with pytest.raises(IdentificationError, match="--sampling zoh"):
+    with pytest.raises(IdentificationError, match="through the hold: sampling zoh") as ei:
         identify(sw, sampling="none", hold_known=False, band_ga_hz=(100, 1500))
+    assert "through the hold: --sampling zoh" in ei.value.render(option_namer(("identify",)))
 
 
 # ------------------------------------------------------------------------------------------ MAT columns, FRF headers
