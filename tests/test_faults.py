@@ -333,7 +333,8 @@ def test_fleet_unit_with_swapped_experiments_names_the_swap(tmp_path, sweep_path
                     "hash")
     out = run_unit(task)
     assert out.status == "failed"
-    assert "look swapped" in out.reason and str(swapped) in out.reason and "--band-ga" not in out.reason
+    assert "look swapped" in out.reason and str(swapped) in out.reason and "band-ga" not in out.reason
+    assert "band_ga" not in out.reason          # neither the flag nor the field: the band is not the cause
     r = cli("identify", str(swapped), "-o", str(tmp_path / "model.json"))
     _one_line(r, 2, "/acceleration", "look swapped", "rename them")
     assert not (tmp_path / "model.json").exists()

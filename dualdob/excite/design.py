@@ -135,7 +135,7 @@ def shaped_amplitudes(gain: np.ndarray) -> np.ndarray:
     g = np.abs(np.asarray(gain, complex))
     if not np.all(np.isfinite(g)) or np.any(g <= 0):
         raise SpecificationError.on("shape", "the model's response is zero or not finite at a designed line; "
-                                 "choose a band where the model has gain")
+                                    "choose a band where the model has gain")
     a = 1.0 / g
     return a / a.max()
 

@@ -147,7 +147,7 @@ def line_grid(band_hz: tuple[float, float], fs_hz: float, *, period_s: float | N
     df = fs_hz / N
     if lo < df * (1 - 1e-9):
         raise SpecificationError.on("period_s", f"one period of {N / fs_hz:g} s (df = {df:g} Hz) does not hold the lowest "
-                                 f"line {lo:g} Hz; lengthen the period to at least {1 / lo:g} s or raise the band's bottom")
+                                    f"line {lo:g} Hz; lengthen the period to at least {1 / lo:g} s or raise the band's bottom")
     k = np.arange(math.ceil(lo / df - 1e-9), math.floor(hi / df + 1e-9) + 1, dtype=np.int64)
     if family == "odd":
         k = k[k % 2 == 1]
@@ -155,7 +155,7 @@ def line_grid(band_hz: tuple[float, float], fs_hz: float, *, period_s: float | N
         k = k[k % 4 == 1]
     if k.size == 0:
         raise SpecificationError.on("band_hz", f"{lo:g}-{hi:g} Hz holds no {family} bin at df = {df:g} Hz; widen the band "
-                                 "or lengthen the period")
+                                    "or lengthen the period")
     rule = str(lines).strip().lower()
     if rule == "lin":
         bins = k
@@ -168,8 +168,8 @@ def line_grid(band_hz: tuple[float, float], fs_hz: float, *, period_s: float | N
             raise SpecificationError.on("lines", f"{lines!r} asks for no line; use log:N with N >= 1")
         if n > k.size:
             raise SpecificationError.on("lines", f"{lines!r} asks for {n} lines but {lo:g}-{hi:g} Hz holds only {k.size} "
-                                     f"{family} bins at df = {df:g} Hz; ask for at most {k.size}, use lin, or lengthen "
-                                     "the period")
+                                        f"{family} bins at df = {df:g} Hz; ask for at most {k.size}, use lin, or lengthen "
+                                        "the period")
         targets = np.geomspace(k[0], k[-1], n) if n > 1 else np.array([float(k[0])])
         # nearest bin of the family for each log-spaced target
         pos = np.clip(np.searchsorted(k, targets), 1, k.size - 1) if k.size > 1 else np.zeros(n, int)

@@ -52,13 +52,13 @@ def check_reference(e: Experiment) -> np.ndarray:
     src = "{reference_col} or the sweep file's reference dataset"
     if r.shape != np.shape(e.input):
         raise IdentificationError.on(None, f"{e.name}: the reference has {r.size} samples but the input {np.size(e.input)}; "
-                                  f"check {src}")
+                                     f"check {src}")
     if not np.all(np.isfinite(r)):
         raise IdentificationError(f"{e.name}: NaN or Inf samples in the reference; repair them or drop the reference")
     if r.size == 0 or np.ptp(r) == 0:
         what = "zero" if r.size and r[0] == 0 else f"constant ({r[0]:g})" if r.size else "empty"
         raise IdentificationError.on(None, f"{e.name}: the reference channel is {what} in every sample: it cannot stand in for "
-                                  f"the excitation; name the recorded excitation ({src}), or drop it for an open-loop record")
+                                     f"the excitation; name the recorded excitation ({src}), or drop it for an open-loop record")
     return r
 
 

@@ -111,8 +111,8 @@ def select_lines(frf: Any, band_hz: tuple[float, float] | None, *, what: str, mi
             opt = "{band_gp_hz}" if what.startswith("Gp") else "{band_ga_hz}"
             lower = "" if structure in ("paper", "lag2", "resonant") else " or lower the order"
             raise IdentificationError.on(None, f"{what}: {structure} needs >= {min_lines} lines in the band; there are {n} usable "
-                                      f"lines {span} ({len(excluded)} excluded for quality); "
-                                      + (f"widen {opt}{lower}" if band_hz is not None else f"measure more lines{lower}"))
+                                         f"lines {span} ({len(excluded)} excluded for quality); "
+                                         + (f"widen {opt}{lower}" if band_hz is not None else f"measure more lines{lower}"))
         raise IdentificationError(f"{what}: only {n} usable FRF lines {span} ({len(excluded)} excluded for quality); "
                                   f"the fit needs at least {min_lines}; widen the band or measure more lines")
     H = np.asarray(data.H, complex)[keep]
@@ -401,8 +401,8 @@ def _ga_intervals(p: np.ndarray, r: WLSResult, free: list[int], f: np.ndarray, m
     wn_hz = p[1] / (2 * np.pi)
     if not (f[0] <= wn_hz <= f[-1]):
         raise IdentificationError.on(None, f"Ga fit: no resonance inside the band {f[0]:g}-{f[-1]:g} Hz (the fit puts wn at "
-                                  f"{wn_hz:.4g} Hz); data of the velocity experiment (swapped experiments) look "
-                                  "like this; else widen the fit band (identify {identify.band_ga_hz}) to include the resonance peak")
+                                     f"{wn_hz:.4g} Hz); data of the velocity experiment (swapped experiments) look "
+                                     "like this; else widen the fit band (identify {identify.band_ga_hz}) to include the resonance peak")
     sds = np.sqrt(np.maximum(np.diag(r.cov), 0.0))
     one_sided: dict[str, tuple[float, float]] = {}
     for i, k in enumerate(free):

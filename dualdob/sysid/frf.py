@@ -377,8 +377,9 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
     e = experiment
     if e.output is None and e.input is not None and e.frf is None:
         raise IdentificationError.on(None, f"{e.name}: holds the designed excitation only (a skeleton written by dualdob "
-                                  "excite); put the measured response in dataset output (and the measured input in "
-                                  "input), or play it on the simulated platform: dualdob simulate sweep {simulate.sweep.excitation} FILE")
+                                     "excite); put the measured response in dataset output (and the measured input in "
+                                     "input), or play it on the simulated platform: "
+                                     "dualdob simulate sweep {simulate.sweep.excitation} FILE")
     if e.input is None or e.output is None or (prefer_file_frf and e.frf is not None):
         if e.frf is None:
             raise IdentificationError(f"{e.name}: neither time series nor an FRF to estimate from")
@@ -393,7 +394,7 @@ def estimate_frf(experiment: Experiment, *, coherence_min: float = 0.5, nperseg:
                          ("output", e.output, "{output_col}, {var} output or {record}")):
         if x.size and np.ptp(x) == 0:
             raise IdentificationError.on(None, f"{e.name}: the {what} is constant ({x[0]:g} in every sample): nothing to "
-                                      f"estimate a response from; check which signal is the {what} ({opt})")
+                                         f"estimate a response from; check which signal is the {what} ({opt})")
     if e.excitation == "stepped-sine":
         if e.step_freq is None or e.step_start is None or e.step_stop is None:
             raise IdentificationError(f"{e.name}: stepped-sine data without step_freq/step_start/step_stop")

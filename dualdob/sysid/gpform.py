@@ -149,8 +149,8 @@ def fit_gp_resonant(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False
         sd = sds[out_names.index(n)]
         if not np.isfinite(sd) or sd > max_rel_sd * abs(val):
             raise IdentificationError.on(None, f"Gp fit (resonant): {n} is not identifiable in {f[0]:g}-{f[-1]:g} Hz "
-                                      f"({val:.4g} +- {sd:.2g}); measure up to and beyond the velocity loop's "
-                                      f"corner (about {wv / (2 * np.pi):.3g} Hz) or use {{gp_form}} lag2")
+                                         f"({val:.4g} +- {sd:.2g}); measure up to and beyond the velocity loop's "
+                                         f"corner (about {wv / (2 * np.pi):.3g} Hz) or use {{gp_form}} lag2")
     if r.scaled and L.variance_known:
         warn_user(f"Gp fit: residual exceeds the stated noise (chi2/dof = {r.chi2 / r.dof:.3g}); "
                     f"intervals widened by {math.sqrt(r.chi2 / r.dof):.3g}x (model error or under-estimated variance)")
@@ -255,7 +255,7 @@ def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Any, ...] | None
     if frf is None:
         if form not in ("auto", "derived") or derived is None:
             raise IdentificationError.on(None, f"{{gp_form}} {form}: no velocity data; without them only {{gp_form}} derived (from "
-                                      "Ga~ and the platform's Ca, Cv) gives Gp~")
+                                         "Ga~ and the platform's Ca, Cv) gives Gp~")
         return _fit_gp_one(None, "derived", derived, kw)
     if form != "auto":
         return accept(_fit_gp_one(frf, form, derived, kw), "Gp")[0]

@@ -164,10 +164,10 @@ def _get(src: str, v: Mapping[str, np.ndarray], names: Mapping[str, str], key: s
     if col is not None:
         if a.ndim != 2:
             raise SweepFileError.on(None, f"{src}: {{var}} {key}={name}:{col}: {name!r} has shape {a.shape}, not a matrix; "
-                                 f"drop :{col}")
+                                    f"drop :{col}")
         if not (0 <= col < a.shape[1]):
             raise SweepFileError.on(None, f"{src}: {{var}} {key}={name}:{col}: column out of range; {name!r} is "
-                                 f"{a.shape[0]}x{a.shape[1]} (columns 0-{a.shape[1] - 1})")
+                                    f"{a.shape[0]}x{a.shape[1]} (columns 0-{a.shape[1] - 1})")
         a = a[:, col]
     if real and np.iscomplexobj(a):
         if np.any(np.imag(a) != 0):

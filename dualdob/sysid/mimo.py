@@ -142,7 +142,7 @@ def mimo_frf(records: Sequence[MimoRecord], *, period_samples: int | None = None
                                                   "channels; a square system has as many of each ({input_col}/{output_col})")
         if r.inputs.shape[1] != n or r.fs_hz != fs:
             raise IdentificationError.on("mimo", f"{r.source}: every experiment must have the same channels and sample rate "
-                                      f"({n} channels at {fs:g} Hz in the first)")
+                                         f"({n} channels at {fs:g} Hz in the first)")
         if r.inputs.shape[0] != r.outputs.shape[0]:
             raise IdentificationError.on("mimo", f"{r.source}: inputs and outputs have different lengths")
     if n < 2:
@@ -162,7 +162,7 @@ def mimo_frf(records: Sequence[MimoRecord], *, period_samples: int | None = None
     S = U.shape[0]
     if S < n:
         raise IdentificationError.on("mimo", f"{S} snapshot(s) (experiments x periods or segments) for {n} inputs; "
-                                  f"give at least {n} experiments (one per input direction) or longer records")
+                                     f"give at least {n} experiments (one per input direction) or longer records")
     f = np.fft.rfftfreq(seglen, 1 / fs)
     pw = np.sum(np.abs(U) ** 2, axis=(0, 1))
     pw[0] = 0.0

@@ -119,7 +119,7 @@ def _sensitivity(text: str) -> tuple[float, str, float, str]:
     m = re.fullmatch(r"\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*(mV|V)\s*", head)
     if not sep or not m or tail.strip() not in UNITS:
         raise IdentificationError.on("sensitivity", f"{text!r} is not VALUE mV/UNIT or V/UNIT with UNIT one of "
-                                  f"{', '.join(UNITS)} (e.g. 100mV/g or 20mV/deg/s)")
+                                     f"{', '.join(UNITS)} (e.g. 100mV/g or 20mV/deg/s)")
     volts = float(m.group(1)) * _VOLTS[m.group(2)]
     if not (math.isfinite(volts) and volts > 0):
         raise IdentificationError.on("sensitivity", f"{text!r} must be a positive number of volts per unit")

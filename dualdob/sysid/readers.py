@@ -31,7 +31,7 @@ def table_column(t: TextTable, col: int | str, option: str) -> np.ndarray:
     if isinstance(col, str) and not col.lstrip("-").isdigit():
         if t.header is None or col not in t.header:
             raise SweepFileError.on(None, f"{t.source}: {{{option}}} {col!r}: no such column name "
-                                 f"(header: {', '.join(t.header) if t.header else 'none'})")
+                                    f"(header: {', '.join(t.header) if t.header else 'none'})")
         idx = t.header.index(col)
     else:
         idx = int(col)
@@ -79,7 +79,7 @@ def read_csv_timeseries(path: str | Path, fs_hz: float | None, input_col: int | 
         raise SweepFileError(f"{src}: excitation {excitation!r} unknown; use {', '.join(EXCITATIONS)}")
     if excitation == "stepped-sine" and steps is None:
         raise SweepFileError.on(None, f"{src}: {{excitation}} stepped-sine needs the step table: pass {{steps}} steps.csv "
-                             "(columns freq_hz, start, stop: the settled window of each step, in samples)")
+                                "(columns freq_hz, start, stop: the settled window of each step, in samples)")
     t = read_table(path, min_columns=2)
     u = table_column(t, input_col, "input_col")
     y = table_column(t, output_col, "output_col")

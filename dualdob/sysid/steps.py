@@ -61,7 +61,7 @@ def read_step_table(path: str | Path, fs_hz: float, n_samples: int) -> tuple[np.
     t = read_table(path, min_columns=1)
     if t.data.shape[1] != 3:
         raise SweepFileError.on(None, f"{path}: step table has {t.data.shape[1]} columns; expected 3: freq_hz, start, stop "
-                             "({steps} takes the table of the steps, not the time series)")
+                                "({steps} takes the table of the steps, not the time series)")
     d = t.data
     hdr = [h.strip().lower() for h in (t.header or [])]
     if hdr[1:3] == ["start_s", "stop_s"]:

@@ -144,10 +144,10 @@ def parse_structure(text: str, *, option: str = "identify.ga_form") -> Structure
         npo, nz = int(m.group(1)), int(m.group(2))
         if nz > npo or npo < 1 or npo > 12:
             raise IdentificationError.on(None, f"{{{option}}} {text}: need 1 <= NP <= 12 and NZ <= NP (a proper rational), "
-                                      "e.g. rational:4/2")
+                                         "e.g. rational:4/2")
         return Structure("rational", n_poles=npo, n_zeros=nz, delay=bool(m.group(3)))
     raise IdentificationError.on(None, f"{{{option}}} {text!r}: expected paper, auto, modes:N[+spring][+lag][+delay] or "
-                              "rational:NP/NZ[+delay], e.g. modes:1 or rational:4/2")
+                                 "rational:NP/NZ[+delay], e.g. modes:1 or rational:4/2")
 
 
 def structure_names(st: Structure) -> tuple[str, ...]:

@@ -175,7 +175,7 @@ def _check_units(src: str, r: UFFRecord, experiment: str) -> None:
     for name, (_, iu, _, ou) in EXPERIMENTS.items():
         if got == (_norm_unit(ou), _norm_unit(iu)) and name != experiment:
             raise SweepFileError.on(None, f"{src}: record {r.index} is {r.ordinate_unit} per {r.denominator_unit}, the {name} "
-                                 f"object, not the {experiment} one; pass {{experiment}} {name}")
+                                    f"object, not the {experiment} one; pass {{experiment}} {name}")
 
 
 def _parse_dof(text: str | None, option: str) -> tuple[int, int] | None:
@@ -314,7 +314,7 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
     if averages is not None:
         if coh is None:
             raise SweepFileError.on(None, f"{src}: {{averages}} needs a coherence record (function type 6) of the same DOFs as "
-                                 f"record {r.index}; there is none")
+                                    f"record {r.index}; there is none")
         if np.any(coh <= 0):
             raise SweepFileError(f"{src}: coherence of record {r.index} is 0 at some lines; their variance is unbounded")
         var = np.abs(H) ** 2 * (1 - coh) / (coh * int(averages))
