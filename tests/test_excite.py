@@ -8,6 +8,7 @@ import subprocess
 
 import numpy as np
 import pytest
+import scipy.fft
 import scipy.io
 import scipy.signal
 
@@ -84,6 +85,65 @@ def test_lp_gradient_matches_finite_differences() -> None:
         # central differences: truncation ~h^2 = 1e-6, plus the single-precision FFTs' ~1e-7 rounding
         # of the objective over 2h, ~1e-4 of the gradient (measured 1.5e-4); 2e-3 leaves 10x
         assert np.allclose(g, fd, atol=2e-3 * np.abs(g).max()), p
+
+
+def _lp_with_temporaries(n: int, k: np.ndarray, A: np.ndarray, p: int, phi: np.ndarray) -> tuple[float, np.ndarray]:
+    """The L_p objective and gradient of crest's module docstring, one temporary per step."""
+    X = np.zeros(n // 2 + 1, np.complex64)
+    e = np.exp(1j * phi)
+    X[k] = A * (n / 2) * e
+    x = scipy.fft.irfft(X, n)
+    m = float(np.max(np.abs(x)))
+    z = x / np.float32(m)
+    zp = z ** 2
+    for _ in range(int(math.log2(p)) - 1):
+        zp = zp * zp
+    S = float(zp.sum(dtype=np.float64))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(z != 0, zp / z, np.float32(0.0))
+    G = scipy.fft.rfft(g)[k].astype(complex)
+    return math.log(m) + math.log(S) / p, -A * np.imag(e * np.conj(G)) / (m * S)
+
+
+def test_lp_objective_is_the_formula_with_temporaries() -> None:
+    # the objective works in buffers it keeps; every value goes through the same float operations
+    # as the formula with a fresh array per step, so the two agree to the last bit (no tolerance:
+    # any difference would change the L-BFGS path, hence the designed signal)
+    rng = np.random.default_rng(5)
+    k = np.unique(np.geomspace(1, 1500, 120).astype(int))
+    A = rng.uniform(0.3, 1.0, k.size)
+    for p in crest.LP_SCHEDULE:
+        f = crest._lp_objective(4096, k, A, p)
+        for _ in range(3):          # the buffers are reused from one evaluation to the next
+            phi = rng.uniform(0, 2 * np.pi, k.size)
+            v, g = f(phi)
+            v0, g0 = _lp_with_temporaries(4096, k, A, p, phi)
+            assert v == v0 and np.array_equal(g, g0), p
+
+
+#: Every 125th sample of the 200-line (5-1000 Hz, 0.2 s) design and every 4096th of the 2^16-sample
+#: (1-1000 Hz log:200, 13.1072 s) one, at 5 kHz and peak 1, as the objective with temporaries
+#: designed them (scipy 1.17 pocketfft and L-BFGS-B: another scipy may take another path).
+_DESIGNED = {
+    (5.0, 0.2, "lin"): (1.343, [-0.2108354369093109, -0.9948656957397888, 0.7695119951354326, 0.4189405254196025,
+                                0.972428960244416, 0.2877147654138402, -0.8213207984959957, 0.7911208172425355]),
+    (1.0, 13.1072, "log:200"): (2.369, [
+        -0.554988204307318, -0.3744192731698565, 0.49709910976307087, 0.03261384789874082, -0.302105669697865,
+        -0.19802227492835206, 0.30340091085350107, -0.4596249126779556, -0.08490444646422037, 0.2758984721101254,
+        -0.3637133341903139, 0.054626050864901014, 0.1580696314199437, 0.7278823701608521, 0.5499905507043059,
+        0.6531815722004384]),
+}
+
+
+@pytest.mark.parametrize("lo, period, rule", list(_DESIGNED))
+def test_fixed_designs_keep_their_signal(lo: float, period: float, rule: str) -> None:
+    cf, samples = _DESIGNED[(lo, period, rule)]
+    e = design_multisine(line_grid((lo, 1000.0), 5000.0, period_s=period, lines=rule), 1.0)
+    step = e.x.size // len(samples)
+    # measured: bit for bit the stored samples; 1e-12 of the peak is the bound the design must
+    # keep (a different optimiser path moves samples by 1e-4 or more, a crest factor's 3rd digit)
+    assert np.allclose(e.x[::step], samples, rtol=0, atol=1e-12)
+    assert round(e.crest, 3) == cf
 
 
 def test_schroeder_published_crest_and_the_issues_target() -> None:

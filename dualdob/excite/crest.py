@@ -120,10 +120,10 @@ def clip_and_project(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p
     return best
 
 
-def _power_of_two(z: np.ndarray, p: int) -> np.ndarray:
-    out = z * z
+def _power_of_two(z: np.ndarray, p: int, out: np.ndarray | None = None) -> np.ndarray:
+    out = np.multiply(z, z, out=out)
     for _ in range(int(math.log2(p)) - 1):
-        out = out * out
+        np.multiply(out, out, out=out)
     return out
 
 
@@ -152,20 +152,26 @@ def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: i
     X = np.zeros(n_samples // 2 + 1, np.complex64)
     scale = A * (n_samples / 2)
     seen = _Smallest() if seen is None else seen
+    # z^p and the mask of z != 0 in buffers kept across evaluations, and z in the inverse FFT's
+    # own output: a fresh array per step costs page faults and cache misses that, at N = 2^16,
+    # took as long as the arithmetic. Every value is computed by the same operations as with
+    # temporaries, so the iterates (and the designed signal) are the same to the last bit.
+    zp = np.empty(n_samples, np.float32)
+    nonzero = np.empty(n_samples, bool)
 
     def f(phi: np.ndarray) -> tuple[float, np.ndarray]:
         e = np.exp(1j * phi)
         X[bins] = scale * e
-        x = scipy.fft.irfft(X, n_samples)
-        m = float(np.max(np.abs(x)))
+        z = scipy.fft.irfft(X, n_samples)
+        m = float(max(z.max(), -z.min()))                  # max |x|, without the array of |x|
         seen.see(m, phi)
-        z = x / np.float32(m)
-        zp = _power_of_two(z, p)
+        np.divide(z, np.float32(m), out=z)
+        _power_of_two(z, p, out=zp)
         S = float(zp.sum(dtype=np.float64))
-        # z^(p-1) = z^p / z; where z == 0, z^(p-1) = 0 too
-        with np.errstate(divide="ignore", invalid="ignore"):
-            g = np.where(z != 0, zp / z, np.float32(0.0))
-        G = scipy.fft.rfft(g)[bins].astype(complex)
+        # z^(p-1) = z^p / z in place; where z == 0, z^p is 0 already, and so is z^(p-1)
+        np.not_equal(z, 0, out=nonzero)
+        np.divide(zp, z, out=zp, where=nonzero)
+        G = scipy.fft.rfft(zp)[bins].astype(complex)
         grad = -A * np.imag(e * np.conj(G)) / (m * S)
         return math.log(m) + math.log(S) / p, grad
 
