@@ -3,12 +3,17 @@
 Swept-sine measurements -> models (``dualdob.sysid``) -> disturbance-observer
 compensators (``dualdob.tuning``) -> time-domain verification (``dualdob.sim``) ->
 firmware headers (``dualdob.firmware``).
+
+The public names other than the errors are imported lazily (PEP 562 module ``__getattr__``,
+:mod:`dualdob.lazy`): every command imports the package for ``__version__``, and a command such
+as ``excite`` never reads a design file, so ``import dualdob`` loads only the error types.
 """
 
-__version__ = "0.1.0"
+from __future__ import annotations
 
-from .designfile import load_design, resolve_design  # noqa: E402
-from .errors import (  # noqa: E402
+from typing import TYPE_CHECKING
+
+from .errors import (
     DesignFileError,
     DualdobInputError,
     DualdobWarning,
@@ -18,8 +23,25 @@ from .errors import (  # noqa: E402
     SweepFileError,
     UnstableDesignError,
 )
-from .lti import Rational  # noqa: E402
-from .platform import Design, Platform, load_platform, reference_platform_path  # noqa: E402
+from .lazy import lazy_exports
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from .designfile import load_design, resolve_design
+    from .lti import Rational
+    from .platform import Design, Platform, load_platform, reference_platform_path
+
+__version__ = "0.1.0"
+
+#: Public name -> submodule that defines it (imported on first use).
+_EXPORTS = {
+    "Rational": "lti",
+    "Platform": "platform",
+    "Design": "platform",
+    "load_platform": "platform",
+    "reference_platform_path": "platform",
+    "load_design": "designfile",
+    "resolve_design": "designfile",
+}
 
 __all__ = [
     "__version__",
@@ -39,3 +61,5 @@ __all__ = [
     "UnstableDesignError",
     "DualdobWarning",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

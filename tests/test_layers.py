@@ -20,6 +20,7 @@ from __future__ import annotations
 import doctest
 import importlib
 import importlib.util
+import subprocess
 import sys
 from pathlib import Path
 
@@ -242,3 +243,23 @@ def test_public_api_functions_have_examples():
         obj = getattr(api, name)
         if callable(obj) and not isinstance(obj, type):
             assert "Examples\n    --------" in (obj.__doc__ or ""), f"dualdob.app.api.{name} has no Examples section"
+
+
+#: The package's public names, as the package imported them eagerly before they became lazy.
+_PUBLIC = ["__version__", "Rational", "Platform", "Design", "load_platform", "reference_platform_path",
+           "load_design", "resolve_design", "DualdobInputError", "PlatformFileError", "DesignFileError",
+           "ModelFileError", "SweepFileError", "SpecificationError", "UnstableDesignError", "DualdobWarning"]
+
+
+def test_package_names_are_all_there_and_load_lazily():
+    # a fresh interpreter: this one has imported the submodules already
+    code = ("import sys, dualdob; eager = sorted(m for m in sys.modules if m.startswith('dualdob.')); "
+            "from dualdob import *; "
+            "print(eager); print(sorted(dualdob.__all__)); "
+            "print(all(getattr(dualdob, n) is getattr(__import__('dualdob.' + m, fromlist=[n]), n) "
+            "for n, m in dualdob._EXPORTS.items())); print(set(dualdob.__all__) <= set(dir(dualdob)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=ROOT).stdout.splitlines()
+    assert out[0] == str(["dualdob.errors", "dualdob.lazy"])
+    assert out[1] == str(sorted(_PUBLIC))
+    assert out[2:] == ["True", "True"]

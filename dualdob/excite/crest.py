@@ -55,11 +55,20 @@ def crest_factor(x: np.ndarray) -> float:
     """
     x = np.asarray(x, float)
     rms = math.sqrt(float(np.mean(x * x)))
-    return float(np.max(np.abs(x)) / rms) if rms > 0 else math.inf
+    return _peak(x) / rms if rms > 0 else math.inf
 
 
-def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray) -> np.ndarray:
+def _peak(x: np.ndarray) -> float:
+    """``max |x|`` without an array of ``|x|`` (the same value: negation is exact)."""
+    return float(max(x.max(), -x.min()))
+
+
+def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, *,
+               spectrum: np.ndarray | None = None) -> np.ndarray:
     """One period ``sum_k A_k cos(2 pi k n / N + phi_k)``, ``n = 0 .. N-1``.
+
+    ``spectrum``, if given, is a complex buffer of ``N // 2 + 1`` that is zero outside ``bins``
+    (a previous call's with the same bins): it is reused instead of a new one.
 
     Examples
     --------
@@ -70,7 +79,7 @@ def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases:
     # deferred: scipy's FFT module costs 0.3-0.5 s to import, and a stepped sine or chirp never synthesises
     import scipy.fft
 
-    X = np.zeros(n_samples // 2 + 1, complex)
+    X = np.zeros(n_samples // 2 + 1, complex) if spectrum is None else spectrum
     X[np.asarray(bins)] = np.asarray(amplitudes, float) * np.exp(1j * np.asarray(phases, float)) * (n_samples / 2)
     return scipy.fft.irfft(X, n_samples)
 
@@ -110,13 +119,15 @@ def clip_and_project(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p
 
     ph = np.asarray(phases, float).copy()
     best, best_cf = ph.copy(), math.inf
+    X = np.zeros(n_samples // 2 + 1, complex)
     for _ in range(int(iterations)):
-        x = synthesize(n_samples, bins, amplitudes, ph)
+        x = synthesize(n_samples, bins, amplitudes, ph, spectrum=X)
         c = crest_factor(x)
         if c < best_cf:
             best, best_cf = ph.copy(), c
-        m = float(np.max(np.abs(x)))
-        ph = np.angle(scipy.fft.rfft(np.clip(x, -level * m, level * m))[bins])
+        m = _peak(x)
+        # clipped in place: x is not needed again, and a fresh period per iteration costs page faults
+        ph = np.angle(scipy.fft.rfft(np.clip(x, -level * m, level * m, out=x))[bins])
     return best
 
 
@@ -163,7 +174,7 @@ def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: i
         e = np.exp(1j * phi)
         X[bins] = scale * e
         z = scipy.fft.irfft(X, n_samples)
-        m = float(max(z.max(), -z.min()))                  # max |x|, without the array of |x|
+        m = _peak(z)
         seen.see(m, phi)
         np.divide(z, np.float32(m), out=z)
         _power_of_two(z, p, out=zp)
