@@ -46,6 +46,7 @@ import math
 import os
 import platform as _pf
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -101,6 +102,13 @@ def _load() -> str:
     return ", ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
+def _child_cpu() -> float:
+    """User + system CPU [s] of the finished child processes so far (the wall time of a run on a
+    busy machine includes the waits for a core; its CPU time mostly does not)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def bench_speed() -> None:
     from dualdob.cli.main import main
 
@@ -109,14 +117,17 @@ def bench_speed() -> None:
     print(f"\n2. dualdob excite, 2^16 = 65536 samples per period ({period:g} s at 5 kHz), 1-1000 Hz log:200, "
           f"4 periods (load average {_load()} on {os.cpu_count()} cores: wall times scale with it)")
     with tempfile.TemporaryDirectory() as d:
-        times = []
-        for _ in range(3):
+        times, cpu = [], []
+        for _ in range(5):
+            c0 = _child_cpu()
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "dualdob", *args, "-o", os.path.join(d, "c")], check=True,
                            capture_output=True)
             times.append(time.perf_counter() - t0)
+            cpu.append(_child_cpu() - c0)
         print(f"   end to end (a fresh process, imports included), all four files: best {min(times):.3f} s, median "
-              f"{np.median(times):.3f} s (target <= 1 s; load average now {_load()})")
+              f"{np.median(times):.3f} s of 5 (target <= 1 s); user+sys CPU best {min(cpu):.3f} s, median "
+              f"{np.median(cpu):.3f} s (load average now {_load()})")
         _floors()
         for label, kind in (("stepped sine (30 steps; loads neither scipy.optimize nor scipy.fft)", ["stepped-sine"]),
                             ("odd-odd, 2-400 Hz on a 1 Hz grid (random phases; no scipy.optimize)",
