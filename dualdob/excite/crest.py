@@ -189,6 +189,20 @@ def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: i
     return f
 
 
+def _heap_for_temporaries(n_samples: int) -> None:
+    """Let the C allocator serve the minimisation's period-sized temporaries from its heap.
+
+    glibc serves a block above its mmap threshold (128 kB at start) with fresh pages of its own
+    mapping, so every FFT output of a long period costs page faults: at ``N = 2^16`` about 50 000
+    of them over the L_p stages, measured, as much CPU time as the FFTs. Freeing such a block
+    raises the threshold to the block's size (mallopt(3), ``M_MMAP_THRESHOLD``): one untouched
+    block of ``64 N`` bytes (at most glibc's 32 MB cap), allocated and freed here, lets the
+    temporaries reuse heap pages (under 1000 faults). With another C library it is an allocation
+    that is never touched, and no value computed here depends on it.
+    """
+    np.empty(min(64 * int(n_samples), 32 << 20), np.uint8)
+
+
 @dataclass(frozen=True)
 class CrestResult:
     """Phases after crest-factor minimisation.
@@ -253,6 +267,7 @@ def minimise_crest(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, pha
     # their random phases, stepped sines or chirps
     import scipy.optimize
 
+    _heap_for_temporaries(n_samples)
     bins = np.asarray(bins, np.int64)
     A = np.asarray(amplitudes, float)
     ph = np.asarray(phases, float)
