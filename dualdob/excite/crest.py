@@ -164,9 +164,9 @@ def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: i
     scale = A * (n_samples / 2)
     seen = _Smallest() if seen is None else seen
     # z^p and the mask of z != 0 in buffers kept across evaluations, and z in the inverse FFT's
-    # own output: a fresh array per step costs page faults and cache misses that, at N = 2^16,
-    # took as long as the arithmetic. Every value is computed by the same operations as with
-    # temporaries, so the iterates (and the designed signal) are the same to the last bit.
+    # own output: each fresh period-sized array costs cache misses, and page faults unless the
+    # heap serves it (_heap_for_temporaries). Every value is computed by the same operations as
+    # with temporaries, so the iterates (and the designed signal) are the same to the last bit.
     zp = np.empty(n_samples, np.float32)
     nonzero = np.empty(n_samples, bool)
 
