@@ -55,11 +55,20 @@ def crest_factor(x: np.ndarray) -> float:
     """
     x = np.asarray(x, float)
     rms = math.sqrt(float(np.mean(x * x)))
-    return float(np.max(np.abs(x)) / rms) if rms > 0 else math.inf
+    return _peak(x) / rms if rms > 0 else math.inf
 
 
-def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray) -> np.ndarray:
+def _peak(x: np.ndarray) -> float:
+    """``max |x|`` without an array of ``|x|`` (the same value: negation is exact)."""
+    return float(max(x.max(), -x.min()))
+
+
+def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, *,
+               spectrum: np.ndarray | None = None) -> np.ndarray:
     """One period ``sum_k A_k cos(2 pi k n / N + phi_k)``, ``n = 0 .. N-1``.
+
+    ``spectrum``, if given, is a complex buffer of ``N // 2 + 1`` that is zero outside ``bins``
+    (a previous call's with the same bins): it is reused instead of a new one.
 
     Examples
     --------
@@ -70,7 +79,7 @@ def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases:
     # deferred: scipy's FFT module costs 0.3-0.5 s to import, and a stepped sine or chirp never synthesises
     import scipy.fft
 
-    X = np.zeros(n_samples // 2 + 1, complex)
+    X = np.zeros(n_samples // 2 + 1, complex) if spectrum is None else spectrum
     X[np.asarray(bins)] = np.asarray(amplitudes, float) * np.exp(1j * np.asarray(phases, float)) * (n_samples / 2)
     return scipy.fft.irfft(X, n_samples)
 
@@ -110,20 +119,22 @@ def clip_and_project(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p
 
     ph = np.asarray(phases, float).copy()
     best, best_cf = ph.copy(), math.inf
+    X = np.zeros(n_samples // 2 + 1, complex)
     for _ in range(int(iterations)):
-        x = synthesize(n_samples, bins, amplitudes, ph)
+        x = synthesize(n_samples, bins, amplitudes, ph, spectrum=X)
         c = crest_factor(x)
         if c < best_cf:
             best, best_cf = ph.copy(), c
-        m = float(np.max(np.abs(x)))
-        ph = np.angle(scipy.fft.rfft(np.clip(x, -level * m, level * m))[bins])
+        m = _peak(x)
+        # clipped in place: x is not needed again, and a fresh period per iteration costs page faults
+        ph = np.angle(scipy.fft.rfft(np.clip(x, -level * m, level * m, out=x))[bins])
     return best
 
 
-def _power_of_two(z: np.ndarray, p: int) -> np.ndarray:
-    out = z * z
+def _power_of_two(z: np.ndarray, p: int, out: np.ndarray | None = None) -> np.ndarray:
+    out = np.multiply(z, z, out=out)
     for _ in range(int(math.log2(p)) - 1):
-        out = out * out
+        np.multiply(out, out, out=out)
     return out
 
 
@@ -152,24 +163,44 @@ def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: i
     X = np.zeros(n_samples // 2 + 1, np.complex64)
     scale = A * (n_samples / 2)
     seen = _Smallest() if seen is None else seen
+    # z^p and the mask of z != 0 in buffers kept across evaluations, and z in the inverse FFT's
+    # own output: each fresh period-sized array costs cache misses, and page faults unless the
+    # heap serves it (_heap_for_temporaries). Every value is computed by the same operations as
+    # with temporaries, so the iterates (and the designed signal) are the same to the last bit.
+    zp = np.empty(n_samples, np.float32)
+    nonzero = np.empty(n_samples, bool)
 
     def f(phi: np.ndarray) -> tuple[float, np.ndarray]:
         e = np.exp(1j * phi)
         X[bins] = scale * e
-        x = scipy.fft.irfft(X, n_samples)
-        m = float(np.max(np.abs(x)))
+        z = scipy.fft.irfft(X, n_samples)
+        m = _peak(z)
         seen.see(m, phi)
-        z = x / np.float32(m)
-        zp = _power_of_two(z, p)
+        np.divide(z, np.float32(m), out=z)
+        _power_of_two(z, p, out=zp)
         S = float(zp.sum(dtype=np.float64))
-        # z^(p-1) = z^p / z; where z == 0, z^(p-1) = 0 too
-        with np.errstate(divide="ignore", invalid="ignore"):
-            g = np.where(z != 0, zp / z, np.float32(0.0))
-        G = scipy.fft.rfft(g)[bins].astype(complex)
+        # z^(p-1) = z^p / z in place; where z == 0, z^p is 0 already, and so is z^(p-1)
+        np.not_equal(z, 0, out=nonzero)
+        np.divide(zp, z, out=zp, where=nonzero)
+        G = scipy.fft.rfft(zp)[bins].astype(complex)
         grad = -A * np.imag(e * np.conj(G)) / (m * S)
         return math.log(m) + math.log(S) / p, grad
 
     return f
+
+
+def _heap_for_temporaries(n_samples: int) -> None:
+    """Let the C allocator serve the minimisation's period-sized temporaries from its heap.
+
+    glibc serves a block above its mmap threshold (128 kB at start) with fresh pages of its own
+    mapping, so every FFT output of a long period costs page faults: at ``N = 2^16`` about 50 000
+    of them over the L_p stages, measured, as much CPU time as the FFTs. Freeing such a block
+    raises the threshold to the block's size (mallopt(3), ``M_MMAP_THRESHOLD``): one untouched
+    block of ``64 N`` bytes (at most glibc's 32 MB cap), allocated and freed here, lets the
+    temporaries reuse heap pages (under 1000 faults). With another C library it is an allocation
+    that is never touched, and no value computed here depends on it.
+    """
+    np.empty(min(64 * int(n_samples), 32 << 20), np.uint8)
 
 
 @dataclass(frozen=True)
@@ -236,6 +267,7 @@ def minimise_crest(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, pha
     # their random phases, stepped sines or chirps
     import scipy.optimize
 
+    _heap_for_temporaries(n_samples)
     bins = np.asarray(bins, np.int64)
     A = np.asarray(amplitudes, float)
     ph = np.asarray(phases, float)
