@@ -129,3 +129,19 @@ def test_record_examples():
 
     res = doctest.testmod(mod, verbose=False)
     assert res.attempted >= 3 and res.failed == 0
+
+
+def test_a_units_reason_names_the_options_of_the_command_that_reruns_its_stage():
+    """The CLI's fleet names a failed stage's options as the single-unit command does (``--force``
+    of identify); through the API the field stays; the naming travels to workers by reference."""
+    import pickle
+
+    from dualdob.cli.optionnames import fleet_stage_names
+    from dualdob.errors import SpecificationError
+    from dualdob.fleet.unit import _one_line
+
+    exc = SpecificationError.on(None, "Ga fit: systematic residuals; {force} writes the model anyway")
+    assert _one_line(exc, "/tmp/x", "") == "Ga fit: systematic residuals; force writes the model anyway"
+    assert _one_line(exc, "/tmp/x", "", fleet_stage_names("identify")) == (
+        "Ga fit: systematic residuals; --force writes the model anyway")
+    assert pickle.loads(pickle.dumps(fleet_stage_names)) is fleet_stage_names

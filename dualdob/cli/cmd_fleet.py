@@ -11,6 +11,7 @@ from typing import Any
 import click
 
 from dualdob.atomic import write_json_atomic
+from dualdob.cli.optionnames import fleet_stage_names
 from dualdob.errors import DualdobInputError, SpecificationError
 from dualdob.fleet.record import UnitOptions
 from dualdob.platform import load_platform
@@ -155,6 +156,7 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
     update, close = _progress(quiet, len(units))
     try:
         res = run_fleet(units, out, platform_path=platform_path, options=options, workers=n_workers,
+                        option_names=fleet_stage_names,
                         scheduler=scheduler, connect_timeout_s=timeout, progress=update)
     except DualdobInputError:
         if created and not any(out.iterdir()):   # refused before any unit ran: leave nothing behind

@@ -33,7 +33,7 @@ import click
 
 from dualdob.errors import DualdobInputError
 
-__all__ = ["RENAMED", "option_namer", "named_errors"]
+__all__ = ["RENAMED", "option_namer", "named_errors", "fleet_stage_names", "FLEET_STAGE_COMMAND"]
 
 #: Per command path (the words after ``dualdob``), the fields whose flag is not found by the
 #: parameter's name or the field's spelling.
@@ -117,3 +117,17 @@ def named_errors(command: click.Command, path: Sequence[str]) -> click.Command:
     run._dualdob_named = True  # type: ignore[attr-defined]
     command.callback = run
     return command
+
+
+#: The single-unit command that runs each stage of a fleet unit (``dualdob.fleet.unit``): a
+#: unit's reason names that command's options, the ones its stage is rerun with.
+FLEET_STAGE_COMMAND: dict[str, tuple[str, ...]] = {
+    "read": ("identify",), "identify": ("identify",), "tune": ("tune",), "analyze": ("analyze",),
+    "verify": ("verify",), "export": ("export",),
+}
+
+
+def fleet_stage_names(stage: str) -> Callable[[str], str | None]:
+    """``field -> flag`` for a fleet unit's ``stage`` (:data:`FLEET_STAGE_COMMAND`; other stages
+    as ``fleet run``); module-level so that it travels to the workers by reference."""
+    return option_namer(FLEET_STAGE_COMMAND.get(stage, ("fleet", "run")))

@@ -332,6 +332,7 @@ class _Ledger:
     progress: Callable[[int, int, int], Any] | None
     done: int = 0
     failed: int = 0
+    option_names: Callable[[str], Callable[[str], str | None]] | None = None
 
     def report(self) -> None:
         if self.progress is not None:
@@ -346,7 +347,7 @@ class _Ledger:
         self.run.client_s += time.perf_counter() - t
         return UnitTask(name=u.name, sweep_name=u.path.name, sweep_source=str(u.path), sweep_bytes=data,
                         platform_bytes=self.platform_bytes, platform_name=self.platform_path or "",
-                        options=self.options, input_hash=h)
+                        options=self.options, input_hash=h, option_names=self.option_names)
 
     def finish(self, outcome: UnitOutcome) -> None:
         t = time.perf_counter()
@@ -425,7 +426,8 @@ def _run_on_cluster(ledger: _Ledger, todo: deque[tuple[UnitInput, str]], workers
 
 def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str | None, options: UnitOptions,
               workers: int = 2, scheduler: str | None = None, connect_timeout_s: float = 10.0,
-              progress: Callable[[int, int, int], Any] | None = None, serial: bool = False) -> FleetRun:
+              progress: Callable[[int, int, int], Any] | None = None, serial: bool = False,
+              option_names: Callable[[str], Callable[[str], str | None]] | None = None) -> FleetRun:
     """Run every unit not already complete (module docstring).
 
     Parameters
@@ -447,6 +449,8 @@ def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str |
         ``progress(done, failed, remaining)`` after each unit (and once at the start).
     serial : bool
         Run the units in this process, one after the other, without Dask (benchmark baseline).
+    option_names : callable, optional
+        Per stage, how a failed unit's reason names the options (:class:`UnitTask`).
 
     Returns
     -------
@@ -456,7 +460,8 @@ def run_fleet(units: Sequence[UnitInput], out_dir: Path, *, platform_path: str |
     platform_bytes = Path(platform_path).read_bytes() if platform_path else b""
     run = FleetRun()
     todo = _units_to_run(units, out_dir, platform_bytes, options, run)
-    ledger = _Ledger(run, out_dir, platform_path, platform_bytes, options, len(units), progress, done=len(run.skipped))
+    ledger = _Ledger(run, out_dir, platform_path, platform_bytes, options, len(units), progress, done=len(run.skipped),
+                     option_names=option_names)
     ledger.report()
     if todo and serial:
         while todo:

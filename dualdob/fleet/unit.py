@@ -18,6 +18,7 @@ import os
 import resource
 import tempfile
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -74,6 +75,11 @@ class UnitTask:
     options : UnitOptions
         The lot's options (the tune's :class:`dualdob.tuning.RunOptions` among them).
     input_hash : str
+    option_names : callable, optional
+        ``option_names(stage)`` gives the ``field -> flag`` naming of the single-unit command that
+        runs that stage (:func:`dualdob.cli.optionnames.fleet_stage_names`): the CLI passes it so
+        that a unit's reason names the options a user reruns the unit with; the API leaves the
+        fields (module :mod:`dualdob.cli.optionnames`).
     """
 
     name: str
@@ -84,6 +90,7 @@ class UnitTask:
     platform_name: str
     options: UnitOptions
     input_hash: str
+    option_names: Callable[[str], Callable[[str], str | None]] | None = None
 
 
 @dataclass
@@ -97,8 +104,10 @@ class UnitOutcome:
     record: UnitRecord = field(default_factory=UnitRecord)
 
 
-def _one_line(exc: BaseException, tmp: str, source_dir: str) -> str:
-    msg = " ".join(str(exc).split()) or type(exc).__name__
+def _one_line(exc: BaseException, tmp: str, source_dir: str,
+              name: Callable[[str], str | None] | None = None) -> str:
+    text = exc.render(name) if name is not None and isinstance(exc, DualdobInputError) else str(exc)
+    msg = " ".join(text.split()) or type(exc).__name__
     msg = msg.replace(tmp + os.sep, source_dir + os.sep if source_dir else "").replace(tmp, source_dir or ".")
 
     return msg if isinstance(exc, DualdobInputError) else f"{type(exc).__name__}: {msg}"
@@ -241,7 +250,8 @@ def run_unit(task: UnitTask) -> UnitOutcome:
             out.status, out.reason = "passed", ""
         except Exception as exc:  # the unit fails with its reason; the lot goes on
             out.status = "failed"
-            out.reason = f"{stages.name}: {_one_line(exc, tmp, src_dir)}"[:400]
+            name = task.option_names(stages.name) if task.option_names is not None else None
+            out.reason = f"{stages.name}: {_one_line(exc, tmp, src_dir, name)}"[:400]
     rec.status, rec.reason, rec.stage = out.status, out.reason, stages.name if out.status == "failed" else "done"
     rec.timings_s["total"] = time.perf_counter() - t_start
     rec.worker = UnitWorker(os.getpid(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
