@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import functools
 import re
 import subprocess
 import sys
@@ -114,6 +115,26 @@ def sources(root: Path = ROOT) -> list[Path]:
     return sorted((root / "dualdob").rglob("*.py"))
 
 
+def _stamp(path: Path) -> tuple[str, int, int]:
+    """``path`` with its modification time and size: a file edited in place gets a new key."""
+    st = path.stat()
+    return str(path), st.st_mtime_ns, st.st_size
+
+
+@functools.lru_cache(maxsize=1024)
+def _parsed(stamp: tuple[str, int, int]) -> tuple[str, ast.Module]:
+    # Every figure of measure() and every layer test walks the same ~140 files: parsing each once
+    # per process (not once per figure) is most of the scan's time. The tree is shared: read it only.
+    path = Path(stamp[0])
+    text = path.read_text(encoding="utf-8")
+    return text, ast.parse(text, filename=str(path))
+
+
+def syntax(path: Path) -> tuple[str, ast.Module]:
+    """The text of ``path`` and its syntax tree, parsed once per version of the file (do not mutate the tree)."""
+    return _parsed(_stamp(path))
+
+
 def _function_spans(tree: ast.AST) -> list[tuple[int, int]]:
     return [(n.lineno, n.end_lineno or n.lineno) for n in ast.walk(tree)
             if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))]
@@ -134,8 +155,13 @@ def _declared(lines: list[str], node: ast.stmt) -> bool:
 
 def imports_in(path: Path, root: Path = ROOT) -> list[Import]:
     """Every module imported anywhere in ``path`` (dualdob's and others)."""
-    text = path.read_text(encoding="utf-8")
-    tree = ast.parse(text, filename=str(path))
+    return list(_imports_in(_stamp(path), str(root)))
+
+
+@functools.lru_cache(maxsize=1024)
+def _imports_in(stamp: tuple[str, int, int], root_name: str) -> tuple[Import, ...]:
+    path, root = Path(stamp[0]), Path(root_name)
+    text, tree = _parsed(stamp)
     lines = text.splitlines()
     spans = _function_spans(tree)
     me = module_name(path, root)
@@ -160,7 +186,7 @@ def imports_in(path: Path, root: Path = ROOT) -> list[Import]:
             out += [Import(f"{mod}.{a.name}", node.lineno, end, local, dec) for a in node.names]
         else:
             out.append(Import(mod, node.lineno, end, local, dec))
-    return out
+    return tuple(out)
 
 
 def dualdob_imports(path: Path, root: Path = ROOT) -> list[Import]:
@@ -220,6 +246,14 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return sorted(out)
 
 
+def package_cycles(root: Path = ROOT) -> list[list[str]]:
+    """Cycles between packages (any import, function-level ones included), without ``ENTRY_POINTS``."""
+    graph: dict[str, set[str]] = {}
+    for (a, b) in arrows(root, entry_points=False):
+        graph.setdefault(a, set()).add(b)
+    return _cycles(graph)
+
+
 def module_cycles(root: Path = ROOT) -> list[list[str]]:
     """Cycles of module-level imports between dualdob modules (a package's ``__init__`` included)."""
     names = {module_name(p, root) for p in sources(root)}
@@ -241,7 +275,7 @@ def long_functions(root: Path = ROOT, limit: int = LONG_FUNCTION_LINES) -> list[
     """``("path:qualified name", lines)`` of the functions longer than ``limit`` lines, longest first."""
     out = []
     for path in sources(root):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        tree = syntax(path)[1]
         rel = path.relative_to(root).as_posix()
 
         def walk(node: ast.AST, prefix: str) -> None:
@@ -264,7 +298,7 @@ def cli_commands(root: Path = ROOT) -> list[tuple[str, int, int]]:
     """``(path:name, lines, parameters)`` of the click command functions of ``cli/cmd_*.py``."""
     out = []
     for path in sorted((root / "dualdob" / "cli").glob("cmd_*.py")):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        tree = syntax(path)[1]
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef) and any(
                     "command" in ast.unparse(d) or "group" in ast.unparse(d) for d in node.decorator_list):
@@ -286,7 +320,7 @@ def record_fields(root: Path = ROOT) -> set[str]:
     path = root / "dualdob" / "designdoc.py"
     if not path.exists():
         return set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(syntax(path)[1]):
         if isinstance(node, ast.ClassDef) and node.name == "DesignRecord":
             return {st.target.id for st in node.body if isinstance(st, ast.AnnAssign) and isinstance(st.target, ast.Name)
                     and "ClassVar" not in ast.unparse(st.annotation)}       # class constants are no fields
@@ -307,7 +341,7 @@ def design_keys(root: Path = ROOT) -> set[str]:
         path = root / rel
         if not path.exists():
             continue
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in ast.walk(syntax(path)[1]):
             if isinstance(node, ast.FunctionDef) and node.name == fn:
                 for r in ast.walk(node):
                     if isinstance(r, ast.Return) and isinstance(r.value, ast.Dict):
@@ -343,16 +377,17 @@ def _doc_named(name: str) -> bool:
     return name in DOC_NAMES or name.endswith("_doc")
 
 
-def _documents(scope: ast.AST) -> set[str]:
-    """Names in ``scope`` that hold a design document: named so, or bound from a document source
-    or from another such name (``doc = json.loads(...)``, ``d = doc``)."""
-    docs = {x.id for x in ast.walk(scope) if isinstance(x, ast.Name) and _doc_named(x.id)}
-    docs |= {a.arg for a in ast.walk(scope) if isinstance(a, ast.arg) and _doc_named(a.arg)}
+def _documents(nodes: list[ast.AST]) -> set[str]:
+    """Names among a scope's ``nodes`` that hold a design document: named so, or bound from a
+    document source or from another such name (``doc = json.loads(...)``, ``d = doc``)."""
+    docs = {x.id for x in nodes if isinstance(x, ast.Name) and _doc_named(x.id)}
+    docs |= {a.arg for a in nodes if isinstance(a, ast.arg) and _doc_named(a.arg)}
+    assigns = [n for n in nodes if isinstance(n, ast.Assign)]
     changed = True
     while changed:
         changed = False
-        for n in ast.walk(scope):
-            if isinstance(n, ast.Assign) and (_doc_source(n.value) or (isinstance(n.value, ast.Name) and n.value.id in docs)):
+        for n in assigns:
+            if (_doc_source(n.value) or (isinstance(n.value, ast.Name) and n.value.id in docs)):
                 new = {t.id for t in n.targets if isinstance(t, ast.Name)} - docs
                 docs |= new
                 changed |= bool(new)
@@ -372,8 +407,10 @@ def _scope_hits(scope: ast.AST, keys: set[str]) -> list[ast.AST]:
     """Accesses on design documents in one function (or module body): a key of ``keys`` on a
     document (:func:`_is_document`), or any string key on such an access or on a name bound from
     one (``gr = doc["fallback"]``, ``for k, b in doc["jitter"]["budgets"].items()``)."""
-    accesses = [(n, a) for n in ast.walk(scope) if (a := _key_access(n)) is not None]
-    docs = _documents(scope)
+    nodes = list(ast.walk(scope))         # walked once: the fixed points below revisit it
+    accesses = [(n, a) for n in nodes if (a := _key_access(n)) is not None]
+    docs = _documents(nodes)
+    binders = [n for n in nodes if isinstance(n, (ast.Assign, ast.For, ast.comprehension))]
     hits: set[ast.AST] = set()
     aliases: set[str] = set()
 
@@ -393,7 +430,7 @@ def _scope_hits(scope: ast.AST, keys: set[str]) -> list[ast.AST]:
                                   or (isinstance(recv, ast.Name) and recv.id in aliases)):
                 hits.add(n)
                 changed = True
-        for n in ast.walk(scope):
+        for n in binders:
             if isinstance(n, ast.Assign) and tainted(n.value):
                 changed |= any(bind(t) for t in n.targets)
             elif isinstance(n, (ast.For, ast.comprehension)) and tainted(n.iter):
@@ -410,6 +447,16 @@ def design_subscripts(root: Path = ROOT) -> dict[str, int]:
     return out
 
 
+def _outer_functions(tree: ast.AST) -> list[ast.AST]:
+    """The functions of ``tree`` not nested in another function (methods included): one walk that
+    stops at each function, not a search of every function for every other."""
+    out, todo = [], [tree]
+    while todo:
+        for child in ast.iter_child_nodes(todo.pop()):
+            (out if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)) else todo).append(child)
+    return out
+
+
 def design_subscript_sites(root: Path = ROOT) -> list[tuple[str, int, str]]:
     """Each access :func:`design_subscripts` counts: ``(module path, line, source text)``."""
     keys = design_keys(root)
@@ -418,9 +465,8 @@ def design_subscript_sites(root: Path = ROOT) -> list[tuple[str, int, str]]:
         rel = path.relative_to(root).as_posix()
         if rel in RECORD_MODULES:
             continue
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        funcs = [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
-        outer = [f for f in funcs if not any(g is not f and f in ast.walk(g) for g in funcs)]
+        tree = syntax(path)[1]
+        outer = _outer_functions(tree)
         body = ast.Module(body=[s for s in tree.body if not isinstance(s, (ast.FunctionDef, ast.AsyncFunctionDef,
                                                                               ast.ClassDef))], type_ignores=[])
         for scope in [*outer, body]:
@@ -440,7 +486,7 @@ def flag_raises(root: Path = ROOT) -> dict[str, list[int]]:
         rel = path.relative_to(root).as_posix()
         if rel.startswith("dualdob/cli/"):
             continue
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in ast.walk(syntax(path)[1]):
             if isinstance(node, ast.Raise) and node.exc is not None and any(
                     isinstance(c, ast.Constant) and isinstance(c.value, str) and FLAG.search(c.value)
                     for c in ast.walk(node.exc)):
@@ -455,17 +501,14 @@ def measure(root: Path = ROOT) -> dict:
     for rel, i in fl:
         if not (i.deferred or is_heavy(i.module)):
             undeclared[rel] = undeclared.get(rel, 0) + 1
-    graph: dict[str, set[str]] = {}
     arr = arrows(root)
-    for (a, b) in arrows(root, entry_points=False):
-        graph.setdefault(a, set()).add(b)
     cmds = cli_commands(root)
     return {"arrows": arr, "function_level": len(fl),
             "function_level_dualdob": sum(i.module.split(".")[0] == "dualdob" for _, i in fl),
             "function_level_deferred": sum(i.deferred for _, i in fl),
             "function_level_heavy": sum(is_heavy(i.module) and not i.deferred for _, i in fl),
             "function_level_undeclared": undeclared,
-            "package_cycles": _cycles(graph), "module_cycles": module_cycles(root),
+            "package_cycles": package_cycles(root), "module_cycles": module_cycles(root),
             "long_functions": long_functions(root),
             "longest_command": max(cmds, key=lambda c: c[1]) if cmds else None,
             "most_parameters": max(cmds, key=lambda c: c[2]) if cmds else None,

@@ -149,7 +149,7 @@ def test_no_import_cycle():
     """No cycle of module-level imports between modules, none between packages (the entry point
     ``python -m dualdob`` aside); the check finds one when there is one."""
     assert structure.module_cycles(ROOT) == []
-    assert structure.measure(ROOT)["package_cycles"] == []
+    assert structure.package_cycles(ROOT) == []
 
 
 def test_cycle_finder_sees_a_cycle(tmp_path):
