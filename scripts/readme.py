@@ -26,6 +26,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,20 +70,35 @@ def _dualdob(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "dualdob", *args], cwd=cwd, capture_output=True, text=True, env=env)
 
 
-def _json(args: list[str], cwd: Path) -> dict:
-    r = _dualdob([*args, "--json"], cwd)
+def _json(args: list[str], cwd: Path, run: Callable = _dualdob) -> dict:
+    r = run([*args, "--json"], cwd)
     if r.returncode != 0:
         raise RuntimeError(f"dualdob {' '.join(args)}: {r.stderr}")
     return json.loads(r.stdout)
 
 
-def compute_figures(cwd: Path | None = None) -> dict[str, float]:
-    """The README's quoted figures, from runs of this checkout on the reference platform."""
+def compute_figures(cwd: Path | None = None, *, run: Callable = _dualdob) -> dict[str, float]:
+    """The README's quoted figures, from runs of this checkout on the reference platform.
+
+    Parameters
+    ----------
+    cwd : Path, optional
+        Folder the runs write their files into (default: a temporary one).
+    run : callable, optional
+        ``run(args, cwd)`` runs ``dualdob ARGS`` in ``cwd`` and returns an object with
+        ``returncode``, ``stdout`` and ``stderr``; default a fresh ``python -m dualdob`` process.
+        The tests pass an in-process runner: the figures are the same, the start-up is not repeated.
+
+    Returns
+    -------
+    dict
+        Figure name -> value, in the unit its name says (dB, Hz, urad).
+    """
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(cwd or tmp)
-        t = _json(["tune", "--model", "platform", "-o", "t.json"], d)
-        t0 = _json(["tune", "--model", "platform", "--max-noise-increase-db", "0", "-o", "t0.json"], d)
-        demo = _json(["demo", "-o", "out", "--quiet"], d)
+        t = _json(["tune", "--model", "platform", "-o", "t.json"], d, run)
+        t0 = _json(["tune", "--model", "platform", "--max-noise-increase-db", "0", "-o", "t0.json"], d, run)
+        demo = _json(["demo", "-o", "out", "--quiet"], d, run)
     ob, pn = t["objective"], t["predicted_noise"]
     imp = demo["improvement_db"]
     dual = [r["rms"]["dual_dob"] * 1e6 for r in demo["verify"]["rows"]]

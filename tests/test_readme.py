@@ -9,12 +9,15 @@ are not compared.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from .conftest import run_cli_inprocess
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -23,9 +26,15 @@ import readme as gen  # noqa: E402
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
+def _in_process(args: list[str], cwd: Path):
+    # the figures are what the commands print, not how a process starts: run them here, in ``cwd``
+    with contextlib.chdir(cwd):
+        return run_cli_inprocess(*args)
+
+
 @pytest.fixture(scope="module")
 def figures(tmp_path_factory):
-    return gen.compute_figures(tmp_path_factory.mktemp("figures"))
+    return gen.compute_figures(tmp_path_factory.mktemp("figures"), run=_in_process)
 
 
 def test_every_quoted_figure_matches_a_fresh_run(figures):
