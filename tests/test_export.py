@@ -4,6 +4,7 @@ the continuous |1 - Ga~ Cfa|, and bad input fails cleanly."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import shutil
@@ -39,6 +40,8 @@ from dualdob.firmware.export import _realisations
 from dualdob.firmware.realization import reference_coefficients, reference_error_bound, reference_filter
 from dualdob.lti import Rational
 from dualdob.platform import Design, Rates
+
+from .conftest import run_cli_inprocess
 
 GCC = shutil.which("gcc")
 needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
@@ -586,16 +589,23 @@ def _run(args, cwd):
     return subprocess.run([sys.executable, "-m", "dualdob", "export", *args], cwd=cwd, capture_output=True, text=True)
 
 
+def _run_here(args, cwd):
+    # in this process: what the files hold is the subject, not the process's streams (the tests of
+    # the warning lines and of the refusals keep a fresh process, where Python's own display would show)
+    with contextlib.chdir(cwd):
+        return run_cli_inprocess("export", *args)
+
+
 def test_cli_writes_header_and_json(tmp_path):
     d = _design_json(tmp_path / "design.json")
-    r = _run(["--target", "c", "-o", "out.h"], tmp_path)  # ./design.json by default
+    r = _run_here(["--target", "c", "-o", "out.h"], tmp_path)  # ./design.json by default
     assert r.returncode == 0, r.stderr
     assert "design 't'" in r.stdout and "DUALDOB_CFA_GA_CMSIS_Q31" in (tmp_path / "out.h").read_text()
-    r = _run([str(d), "--target", "json", "-o", "out.json", "--controllers"], tmp_path)
+    r = _run_here([str(d), "--target", "json", "-o", "out.json", "--controllers"], tmp_path)
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "out.json").read_text())
     assert set(doc["filters"]) == set(KEYS)
-    r = _run(["--paper", "--prefix", "MIRROR"], tmp_path)
+    r = _run_here(["--paper", "--prefix", "MIRROR"], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "MIRROR_CFA_SOS" in (tmp_path / "dualdob_coeffs.h").read_text()
     assert "mirror_acc_dob_step" in (tmp_path / "dualdob_coeffs.h").read_text()

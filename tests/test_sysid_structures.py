@@ -4,8 +4,6 @@ with a flexible coupling (real data)."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -23,6 +21,7 @@ from dualdob.sysid.structfit import crb_structure, fit_structure
 from dualdob.sysid.structures import jacobian, parse_structure, rational_from_params, response
 from dualdob.sysid.synthetic import velocity_object
 
+from .conftest import run_cli_inprocess
 from .realdata import motor_bench_frf, real_data_dir
 
 EQ34 = Rational(np.array([3.439, 0.0, 0.0]), np.array([0.00035, 1.01, 29.63, 1720.0]))
@@ -128,17 +127,16 @@ def test_cli_refusal_names_the_structure_that_fits(tmp_path):
     np.savetxt(path, np.column_stack([f, H.real, H.imag, np.ones(f.size), v]), delimiter=",",
                header="freq_hz,re,im,coherence,variance")
     out = tmp_path / "model.json"
-    r = subprocess.run([sys.executable, "-m", "dualdob", "identify", str(path), "--frf", "-o", str(out)],
-                       capture_output=True, text=True)
+    # in this process: the message and the exit status are the subject (main turns the refusal into
+    # both), not the interpreter's start-up
+    r = run_cli_inprocess("identify", str(path), "--frf", "-o", str(out))
     assert r.returncode == 2 and not out.exists()
     assert r.stderr.count("\n") == 1 and r.stderr.startswith("dualdob: error: ") and "--ga-form modes:1" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "dualdob", "identify", str(path), "--frf", "--ga-form", "auto",
-                        "-o", str(out), "--json"], capture_output=True, text=True)
+    r = run_cli_inprocess("identify", str(path), "--frf", "--ga-form", "auto", "-o", str(out), "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
     assert doc["Ga"]["quality"]["form_choice"]["chosen"].startswith("modes:1")
-    r = subprocess.run([sys.executable, "-m", "dualdob", "identify", str(path), "--frf", "--ga-form", "modes:x",
-                        "-o", str(tmp_path / "m2.json")], capture_output=True, text=True)
+    r = run_cli_inprocess("identify", str(path), "--frf", "--ga-form", "modes:x", "-o", str(tmp_path / "m2.json"))
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "modes:N" in r.stderr
 
 
@@ -239,8 +237,6 @@ MAT_OPTS = ("--var", "input=iq_adx", "--var", "output=theta_mx", "--fs", "2500",
 def test_motor_bench_type_a_refusal_says_what_would_support_a_fit(tmp_path):
     """Type A from its MAT file: auto chooses among the stable structures only, and the refusal names the
     hold divided out of a measured (not held) input and the distortion this fully excited record cannot show."""
-    from .conftest import run_cli_inprocess
-
     path = real_data_dir() / "fditools_twomass" / "MultisineTypeA.mat"
     if not path.exists():
         pytest.skip(f"real data not found at {path}")
