@@ -141,7 +141,7 @@ def test_a_units_reason_names_the_options_of_the_command_that_reruns_its_stage()
     from dualdob.fleet.unit import _one_line
 
     exc = SpecificationError.on(None, "Ga fit: systematic residuals; {force} writes the model anyway")
-    assert _one_line(exc, "/tmp/x", "") == "Ga fit: systematic residuals; force writes the model anyway"
-    assert _one_line(exc, "/tmp/x", "", fleet_stage_names("identify")) == (
+    assert _one_line(exc, "unit-tmp", "") == "Ga fit: systematic residuals; force writes the model anyway"
+    assert _one_line(exc, "unit-tmp", "", fleet_stage_names("identify")) == (
         "Ga fit: systematic residuals; --force writes the model anyway")
     assert pickle.loads(pickle.dumps(fleet_stage_names)) is fleet_stage_names
