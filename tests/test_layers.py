@@ -26,19 +26,13 @@ from pathlib import Path
 
 import pytest
 
+from .structurescript import load_structure
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _load_scanner():
-    spec = importlib.util.spec_from_file_location("dualdob_structure", ROOT / "scripts" / "structure.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod            # dataclasses resolve their module through sys.modules
-    spec.loader.exec_module(mod)
-    return mod
-
-
 #: The import scanner is scripts/structure.py's (the figures in docs/DESIGN.md come from it).
-structure = _load_scanner()
+structure = load_structure()
 PACKAGES = structure.PACKAGES
 ENTRY_POINTS = structure.ENTRY_POINTS
 RANK = {"core": 0, "domain": 1, "app": 2, "cli": 3}

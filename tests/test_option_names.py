@@ -7,9 +7,7 @@ side of a round trip is the table under test.
 
 from __future__ import annotations
 
-import importlib.util
 import inspect
-import sys
 from pathlib import Path
 
 import click
@@ -20,18 +18,13 @@ from dualdob.cli.optionnames import RENAMED, option_namer
 from dualdob.errors import DualdobInputError, OptionError, SpecificationError
 from dualdob.fleet.lot import LotSpreads
 
-ROOT = Path(__file__).resolve().parents[1]
+from .structurescript import load_structure
 
-def _structure():
-    spec = importlib.util.spec_from_file_location("dualdob_structure", ROOT / "scripts" / "structure.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod            # dataclasses resolve their module through sys.modules
-    spec.loader.exec_module(mod)
-    return mod
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_no_raise_outside_the_cli_names_a_flag():
-    found = _structure().flag_raises(ROOT)
+    found = load_structure().flag_raises(ROOT)
     assert found == {}, f"raises naming a --flag (name the field with DualdobInputError.on): {found}"
 
 
@@ -42,7 +35,7 @@ def test_the_scanner_sees_a_flag_in_an_f_string_raise(tmp_path):
     (pkg / "x.py").write_text('def f(v):\n    raise ValueError(f"--band: {v} is empty")\n'
                               'def g():\n    raise ValueError("a---b and x--y are not flags")\n'
                               'def h():\n    raise ValueError("{band_hz} is empty")\n')
-    assert _structure().flag_raises(tmp_path) == {"dualdob/tuning/x.py": [2]}
+    assert load_structure().flag_raises(tmp_path) == {"dualdob/tuning/x.py": [2]}
 
 
 def test_api_gets_the_field_and_the_cli_the_flag(cli, tmp_path):
