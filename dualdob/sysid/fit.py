@@ -614,8 +614,8 @@ def _gp_with_delay(data: _Lines, fit: _GpFit, fit_gain: bool, max_rel_sd: float,
     return fit2, True
 
 
-def _gp_lag_mode(fit: _GpFit, f: np.ndarray, max_rel_sd: float) -> tuple[str, str, np.ndarray]:
-    """The parametrisation the data support (``a``, ``double`` or ``single``), why, and the cov of ``(a1, a2)``."""
+def _gp_lag_mode(fit: _GpFit, f: np.ndarray, max_rel_sd: float) -> tuple[str, str]:
+    """The parametrisation the data support (``a``, ``double`` or ``single``) and why."""
     a1, a2 = fit.values["a1"], fit.values["a2"]
     ia1, ia2 = fit.names.index("a1"), fit.names.index("a2")
     C = fit.r.cov[np.ix_([ia1, ia2], [ia1, ia2])]
@@ -625,26 +625,23 @@ def _gp_lag_mode(fit: _GpFit, f: np.ndarray, max_rel_sd: float) -> tuple[str, st
     sd_a2 = math.sqrt(max(C[1, 1], 0.0))
     if a2 <= 0 or sd_a2 > max_rel_sd * a2:
         return "single", (f"Gp fit: T2 not identifiable in {f[0]:g}-{f[-1]:g} Hz (T1 T2 = {a2:.3g} +- {sd_a2:.2g} s^2); "
-                          "fixed at 0 s (single lag): measure to higher frequency to resolve it"), C
+                          "fixed at 0 s (single lag): measure to higher frequency to resolve it")
     if disc <= 2 * sd_disc:
         why = ("the data prefer complex poles, which the form's real T1, T2 cannot give" if disc < 0
                else "the data cannot tell them apart")
         return "double", (f"Gp fit: T1 and T2 are not separable (a1^2 - 4 a2 = {disc:.3g} +- {sd_disc:.2g} s^2: {why}); "
-                          "fitted as a double pole T1 = T2"), C
-    return "a", "", C
+                          "fitted as a double pole T1 = T2")
+    return "a", ""
 
 
-def _gp_time_constants(fit: _GpFit, C: np.ndarray) -> tuple[float, float, float | None, float | None]:
-    """``T1, T2`` and their standard deviations from the fit (``C``: the covariance of ``(a1, a2)`` in mode ``a``)."""
-    if fit.mode == "double":
-        return fit.values["T"], fit.values["T"], fit.sd("T"), fit.sd("T")
-    if fit.mode == "single":
-        return fit.values["T1"], 0.0, fit.sd("T1"), None
-    a1, a2 = fit.values["a1"], fit.values["a2"]
-    sq = math.sqrt(a1**2 - 4 * a2)
-    Jt = np.array([[(1 + a1 / sq) / 2, -1 / sq], [(1 - a1 / sq) / 2, 1 / sq]])
-    CT = Jt @ C @ Jt.T
-    return (a1 + sq) / 2, (a1 - sq) / 2, math.sqrt(max(CT[0, 0], 0)), math.sqrt(max(CT[1, 1], 0))
+def _gp_time_constants(fit: _GpFit, cov: np.ndarray, names: tuple[str, ...]
+                       ) -> tuple[float, float, float | None, float | None]:
+    """``T1, T2`` and their standard deviations, from the fit's values and its covariance carried to
+    the reported parameters (:func:`_gp_param_covariance`; a single lag's ``T2 = 0`` has none)."""
+    _, a1, a2, _ = _gp_unpack(fit.mode, fit.values)
+    sq = math.sqrt(max(a1**2 - 4 * a2, 0.0))
+    sd = {k: math.sqrt(max(cov[i, i], 0.0)) for i, k in enumerate(names)}
+    return (a1 + sq) / 2, (a1 - sq) / 2, sd["T1"], sd.get("T2")
 
 
 def _gp_param_covariance(fit: _GpFit) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -665,7 +662,7 @@ def _gp_param_covariance(fit: _GpFit) -> tuple[np.ndarray, tuple[str, ...]]:
 
     if fit.mode == "a":
         a1, a2 = fit.values["a1"], fit.values["a2"]
-        sq = math.sqrt(max(a1**2 - 4 * a2, 0.0)) or np.finfo(float).tiny
+        sq = math.sqrt(a1**2 - 4 * a2)      # mode "a" holds only separable real poles (_gp_lag_mode)
         i1, i2 = names.index("a1"), names.index("a2")
         for k, g in (("T1", ((1 + a1 / sq) / 2, -1 / sq)), ("T2", ((1 - a1 / sq) / 2, 1 / sq))):
             e = np.zeros(len(names))
@@ -720,7 +717,7 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
     delay_free = False
     if fit_delay:
         fit, delay_free = _gp_with_delay(data, fit, fit_gain, max_rel_sd, notes)
-    mode, msg, C = _gp_lag_mode(fit, data.f, max_rel_sd)
+    mode, msg = _gp_lag_mode(fit, data.f, max_rel_sd)
     if mode != "a":
         warn_user(msg)
         notes["T2" if mode == "single" else "T1"] = msg
@@ -728,9 +725,9 @@ def fit_gp(frf: Any, *, fit_gain: bool = False, fit_delay: bool = False, band_hz
             notes["T2"] = msg
         fit = _gp_run(data, mode, fit_gain, delay_free,
                       _gp_start(start0, mode, fit_gain, fit.values.get("delay") if delay_free else None))
-    T1, T2, sdT1, sdT2 = _gp_time_constants(fit, C)
-    K_, a1, a2, dl = _gp_unpack(fit.mode, fit.values)
     cov, cov_names = _gp_param_covariance(fit)
+    T1, T2, sdT1, sdT2 = _gp_time_constants(fit, cov, cov_names)
+    K_, a1, a2, dl = _gp_unpack(fit.mode, fit.values)
     _warn_if_scaled("Gp fit", fit.r, data.variance_known)
     params: dict[str, Param] = {"T1": make_param(T1, sdT1, "s", notes.get("T1", "")),
                                 "T2": make_param(T2, sdT2, "s", notes.get("T2", ""))}
