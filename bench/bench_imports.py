@@ -1,9 +1,12 @@
-"""What each deferred import (``# deferred:`` in dualdob/) would add to a process that does not need it.
+"""What each heavy optional import (``HEAVY_IMPORTS`` in scripts/structure.py) would add to a
+process that does not need it, and what each command's start-up costs.
 
-Each row runs a fresh interpreter that first imports what the deferring module's process has
-already loaded (the baseline), then times the deferred import alone; best of 3 processes (the
-machine is shared, so the minimum is the figure that least depends on its load). The code
-names the reason for deferring; this record holds the figure.
+Each import row runs a fresh interpreter that first imports what the deferring module's process
+has already loaded (the baseline), then times the deferred import alone. Each start-up row times
+``dualdob ... --help`` in a fresh process: the top-level help loads no command module (the table
+of ``dualdob.cli.commands``), a command's help loads that command's module and what it imports at
+module level. Best of 3 processes (the machine is shared, so the minimum is the figure that least
+depends on its load). The code names the reason for deferring; this record holds the figure.
 Run: .venv/bin/python bench/bench_imports.py
 """
 
@@ -16,17 +19,17 @@ import sys
 #: (row label, baseline imports, the deferred import, where it is deferred).
 CASES = (
     ("python-control (with matplotlib)", "dualdob.app.api", "control",
-     "dualdob/app/api.py (TuneResult.Cfa/Cfp, analyze), dualdob/tuning/optimize.py (continuous check)"),
-    ("the rejection figure's module", "dualdob.cli.main, dualdob.cli.cmd_tune", "dualdob.app.figures",
-     "dualdob/cli/cmd_tune.py (--plot)"),
-    ("matplotlib, when a figure is drawn", "dualdob.cli.main, dualdob.cli.cmd_tune, dualdob.app.figures",
+     "dualdob/app/api.py (analyze), dualdob/tuning/optimize.py (continuous check)"),
+    ("matplotlib, when a figure is drawn", "dualdob.cli.main, dualdob.cli.cmd_tune",
      "matplotlib.pyplot", "dualdob/plotting.py (new_figure)"),
-    ("the excitation designer", "dualdob.cli.main, dualdob.app.api", "dualdob.excite.design",
-     "dualdob/sim/experiments.py (stepped_sine, chirp, multisine)"),
-    ("asyncio", "dualdob.cli.main, dualdob.fleet.runner", "asyncio",
-     "dualdob/fleet/runner.py (the scheduler probe)"),
+    ("the cone programs", "dualdob.cli.main, dualdob.cli.cmd_tune", "cvxpy", "dualdob/tuning/cone.py (certification)"),
+    ("HDF5 files", "dualdob.cli.main, dualdob.cli.cmd_tune", "h5py", "dualdob/sweepfile.py (read, write)"),
     ("numba", "numpy, scipy.signal", "numba", "dualdob/sim/compiled.py (the compiled kernel)"),
 )
+
+#: The command lines whose start-up is timed (the words after ``dualdob``).
+STARTUPS = (("--help",), ("tune", "--help"), ("identify", "--help"), ("excite", "--help"), ("simulate", "--help"),
+            ("fleet", "--help"), ("export", "--help"))
 
 _PROBE = """
 import importlib, json, sys, time
@@ -44,6 +47,24 @@ def import_cost(baseline: str, target: str, repeats: int = 3) -> float:
                                          text=True, check=True).stdout) for _ in range(repeats))
 
 
+_START = """
+import sys, time
+t0 = time.perf_counter()
+from dualdob.cli.main import main
+try:
+    main(sys.argv[1:])
+except SystemExit:
+    pass
+print(time.perf_counter() - t0, file=sys.stderr)
+"""
+
+
+def startup_cost(words: tuple[str, ...], repeats: int = 3) -> float:
+    """Best-of-``repeats`` wall time [s] of ``dualdob WORDS`` in a fresh process (imports and run)."""
+    return min(float(subprocess.run([sys.executable, "-c", _START, *words], capture_output=True, text=True,
+                                    check=True).stderr.strip().splitlines()[-1]) for _ in range(repeats))
+
+
 def main() -> None:
     print("deferred import: added wall time in a fresh process after its baseline (best of 3 processes)")
     rows = {}
@@ -51,7 +72,13 @@ def main() -> None:
         s = import_cost(baseline, target)
         rows[label] = {"baseline": baseline, "import": target, "s": s, "deferred_in": where}
         print(f"  {label:36s} import {target:22s} {s * 1e3:7.1f} ms  after {baseline}; deferred in {where}")
-    print(json.dumps({"deferred_imports": rows}))
+    print("start-up: wall time of the command in a fresh process, from its first import (best of 3 processes)")
+    starts = {}
+    for words in STARTUPS:
+        line = "dualdob " + " ".join(words)
+        starts[line] = startup_cost(words)
+        print(f"  {line:36s} {starts[line] * 1e3:7.1f} ms")
+    print(json.dumps({"deferred_imports": rows, "startup": starts}))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ from math import factorial
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import scipy.linalg
+import scipy.signal
 
 __all__ = ["Rational", "balanced_ss", "parse_rational", "parse_expression", "unstable_poles", "ORIGIN_TOL", "pade_delay"]
 
@@ -174,10 +176,6 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     ValueError
         If ``g`` is improper.
     """
-    # deferred: `import dualdob` (every command's start-up, --help too) must not load scipy
-    import scipy.linalg
-    import scipy.signal
-
     if not g.is_proper:
         raise ValueError(f"cannot realise an improper transfer function {g!r}")
     A, B, C, D = scipy.signal.tf2ss(g.num, g.den)

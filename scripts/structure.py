@@ -5,8 +5,9 @@ under ``DIR`` (default: this checkout):
 
 * the arrows between packages (every ``dualdob.*`` import, function-level ones counted, relative
   imports resolved), and how many are carried by function-level imports only;
-* the function-level imports: how many, of dualdob modules and of others, and how many are
-  declared deferred (a ``# deferred:`` comment on the import or directly above it);
+* the function-level imports: how many, of dualdob modules and of others, how many are of the
+  heavy optional packages (:data:`HEAVY_IMPORTS`), and how many of the others are declared
+  deferred (a ``# deferred:`` comment on the import or directly above it, the older rule);
 * the cycles: between packages (the arrows above) and between modules (module-level imports,
   the ones that run at import time);
 * the functions over 80 lines;
@@ -59,17 +60,34 @@ RECORD_MODULES = {"dualdob/tuning/designio.py", "dualdob/tuning/goalsreport.py",
 ENTRY_POINTS = {"dualdob/__main__.py"}
 LONG_FUNCTION_LINES = 80
 DEFERRED = "# deferred:"
-#: Modules a function may import without saying why: optional or heavy third-party packages that
-#: only some runs need (the fleet's dask cluster, the compiled simulation kernel, figures, HDF5 and
-#: UFF files, MATLAB files, the CMSIS-DSP kernels, the cone programs, python-control's
-#: interconnections), and dualdob's own numba module. Every other function-level import carries a
-#: ``# deferred:`` comment giving its reason (tests/test_layers.py).
-HEAVY_IMPORTS = ("dask", "distributed", "numba", "dualdob.sim.compiled", "matplotlib", "h5py", "pyuff", "scipy.io",
-                 "cmsisdsp", "cvxpy", "control")
+#: The modules a function may import, each with the reason it waits: optional or heavy packages
+#: that only some runs need, and dualdob's own modules that stand for one of them. Every other
+#: import is at module level (tests/test_layers.py); the figures are in bench/results/bench_imports.txt.
+HEAVY_IMPORTS: dict[str, str] = {
+    "dask": "the fleet's cluster, only for `fleet run`",
+    "distributed": "the fleet's cluster, only for `fleet run`",
+    "numba": "the compiled simulation kernel (0.14 s), only for long simulations",
+    "dualdob.sim.compiled": "dualdob's numba kernel",
+    "matplotlib": "figures (0.45 s), only for --plot and the report",
+    "h5py": "HDF5 files, only where a file is read or written",
+    "pyuff": "UFF files, only for `identify` on a .uff record",
+    "scipy.io": "MATLAB files, only for .mat records and excite's MAT output",
+    "cmsisdsp": "the CMSIS-DSP kernels, only for the firmware formats' check",
+    "cvxpy": "the cone programs (0.8 s), only for a tune's certification stage",
+    "control": "python-control (0.43 s with its matplotlib), only for the continuous-time checks",
+    "dualdob.loops.closedloop": "python-control's interconnections (as `control`)",
+    "dualdob.loops.analysis": "the analysis on python-control (as `control`)",
+}
 
 
 def is_heavy(module: str) -> bool:
-    """``module`` is one of :data:`HEAVY_IMPORTS` or inside one."""
+    """``module`` is one of :data:`HEAVY_IMPORTS` or inside one.
+
+    Examples
+    --------
+    >>> is_heavy("matplotlib.pyplot"), is_heavy("scipy.signal")
+    (True, False)
+    """
     return any(module == h or module.startswith(h + ".") for h in HEAVY_IMPORTS)
 
 
@@ -499,15 +517,15 @@ def measure(root: Path = ROOT) -> dict:
     fl = [(p.relative_to(root).as_posix(), i) for p in sources(root) for i in imports_in(p, root) if i.local]
     undeclared: dict[str, int] = {}
     for rel, i in fl:
-        if not (i.deferred or is_heavy(i.module)):
+        if not is_heavy(i.module):
             undeclared[rel] = undeclared.get(rel, 0) + 1
     arr = arrows(root)
     cmds = cli_commands(root)
     return {"arrows": arr, "function_level": len(fl),
             "function_level_dualdob": sum(i.module.split(".")[0] == "dualdob" for _, i in fl),
-            "function_level_deferred": sum(i.deferred for _, i in fl),
-            "function_level_heavy": sum(is_heavy(i.module) and not i.deferred for _, i in fl),
-            "function_level_undeclared": undeclared,
+            "function_level_deferred": sum(i.deferred and not is_heavy(i.module) for _, i in fl),
+            "function_level_heavy": sum(is_heavy(i.module) for _, i in fl),
+            "function_level_other": undeclared,
             "package_cycles": package_cycles(root), "module_cycles": module_cycles(root),
             "long_functions": long_functions(root),
             "longest_command": max(cmds, key=lambda c: c[1]) if cmds else None,
@@ -521,10 +539,10 @@ def render(m: dict) -> list[str]:
     only_local = sum(1 for n, k in arr.values() if n == k)
     L = [f"arrows between packages: {len(arr)}, {only_local} of them carried only by function-level imports"]
     L += [f"  {a} -> {b}: {n} import(s)" + (f", {k} function-level" if k else "") for (a, b), (n, k) in sorted(arr.items())]
-    und = m["function_level_undeclared"]
+    und = m["function_level_other"]
     L.append(f"function-level imports: {m['function_level']} ({m['function_level_dualdob']} of dualdob modules): "
-             f"{m['function_level_deferred']} declared '# deferred:', {m['function_level_heavy']} of heavy optional "
-             f"packages, {sum(und.values())} undeclared"
+             f"{m['function_level_heavy']} of heavy optional packages, {sum(und.values())} others"
+             + (f", {m['function_level_deferred']} of them declared '# deferred:'" if m["function_level_deferred"] else "")
              + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(und.items(), key=lambda t: (-t[1], t[0]))[:9])
                 + (f", ... {len(und)} modules" if len(und) > 9 else "") + ")" if und else ""))
     pc, mc = m["package_cycles"], m["module_cycles"]

@@ -47,10 +47,6 @@ DOMAIN_EDGES = {("dualdob.loops", "dualdob.sim"), ("dualdob.sim", "dualdob.excit
 #: Allowed imports between application packages: the fleet runs the single-unit pipeline of the API.
 APP_EDGES = {("dualdob.fleet", "dualdob.app")}
 
-#: Modules under rework by their owners, who hoist their imports with the same rule; each leaves
-#: this set when its rework lands (the test fails on any other module's undeclared import).
-NOT_YET_HOISTED: set[str] = set()
-
 
 def package_of(module: str) -> str:
     return structure.package_of(module)
@@ -106,38 +102,41 @@ def edges() -> dict[tuple[str, str], bool]:
     return out
 
 
-def undeclared_function_level_imports() -> list[str]:
-    """Function-level imports that are neither of the heavy optional packages (``structure.HEAVY_IMPORTS``)
-    nor declared ``# deferred:``."""
+def function_level_imports_not_heavy() -> list[str]:
+    """Function-level imports of anything but the heavy optional packages (``structure.HEAVY_IMPORTS``,
+    each with the reason it waits); a ``# deferred:`` comment no longer excuses one."""
     bad = []
     for path in _sources():
         rel = path.relative_to(ROOT).as_posix()
-        if rel in NOT_YET_HOISTED:
-            continue
         for i in structure.imports_in(path, ROOT):
-            if i.local and not structure.is_heavy(i.module) and not i.deferred:
-                bad.append(f"{rel}:{i.line}: {i.module} imported inside a function: import it at module level, "
-                           "or say why it must wait with a '# deferred: <reason>' comment")
+            if i.local and not structure.is_heavy(i.module):
+                bad.append(f"{rel}:{i.line}: {i.module} imported inside a function: import it at module level "
+                           "(or, for a heavy optional package, add it with its reason to HEAVY_IMPORTS in scripts/structure.py)")
     return bad
 
 
-def test_function_level_imports_are_heavy_or_declared():
-    bad = undeclared_function_level_imports()
+def test_function_level_imports_are_of_heavy_optional_packages():
+    bad = function_level_imports_not_heavy()
     assert not bad, "\n".join(bad)
 
 
-def test_function_level_rule_fails_on_a_new_undeclared_import(tmp_path, monkeypatch):
-    """The rule itself: an undeclared import in a function is reported; a heavy one, a declared one
-    (comment on the line or above its block) and a module-level one are not."""
+def test_function_level_rule_fails_on_a_new_import(tmp_path, monkeypatch):
+    """The rule itself: an import in a function is reported, declared deferred or not; a heavy one
+    and a module-level one are not."""
     (tmp_path / "dualdob").mkdir()
     (tmp_path / "dualdob" / "__init__.py").write_text("")
     (tmp_path / "dualdob" / "x.py").write_text(
         "import json\n\n\ndef f():\n    from dualdob import lti\n    import h5py\n"
-        "    # deferred: --help must not load scipy\n    import scipy.signal\n    import scipy.linalg\n"
+        "    # deferred: --help must not load scipy\n    import scipy.signal\n    import matplotlib.pyplot\n"
         "    import numpy as np  # deferred: a reason\n    return lti, h5py, np, json\n")
     monkeypatch.setattr(__import__(__name__, fromlist=["ROOT"]), "ROOT", tmp_path)
-    bad = undeclared_function_level_imports()
-    assert [b.split(":")[:3] for b in bad] == [["dualdob/x.py", "5", " dualdob.lti imported inside a function"]], bad
+    bad = function_level_imports_not_heavy()
+    assert [b.split(":")[:3] for b in bad] == [
+        ["dualdob/x.py", "5", " dualdob.lti imported inside a function"],
+        ["dualdob/x.py", "8", " scipy.signal imported inside a function"],
+        ["dualdob/x.py", "10", " numpy imported inside a function"]], bad
+
+
 
 
 def test_no_import_cycle():

@@ -7,6 +7,9 @@ import logging
 import click
 import numpy as np
 
+from dualdob.app import api
+from dualdob.app.figures import plot_rejection, shown_designs
+from dualdob.loops.analysis import db
 from dualdob.platform import load_platform
 from dualdob.plotting import check_image_path
 from dualdob.stages import stage
@@ -35,10 +38,6 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
       dualdob analyze --design paper --freqs 1,2,3,10
       dualdob analyze --design design.json --json
     """
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.app import api
-    from dualdob.loops.analysis import db
-
     if plot_path:
         check_image_path(plot_path)
     f = parse_freqs(freqs)
@@ -48,9 +47,6 @@ def command(platform_path: str | None, design_spec: str, freqs: str, as_json: bo
         res = api.analyze(design, platform=platform, freqs_hz=f)
         st.note = "stable" if res.stability.stable and res.multirate.stable else "UNSTABLE"
     if plot_path:
-        # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-        from dualdob.app.figures import plot_rejection, shown_designs
-
         with stage(_log, f"plot {plot_path}"):
             plot_rejection(plot_path, platform, shown_designs(platform, design, with_paper=False),
                            title=f"Disturbance rejection, design '{res.design_name}'")

@@ -7,8 +7,11 @@ import sys
 import click
 import numpy as np
 
+from dualdob.app.demo import DEMO_FREQS_HZ, improvement_db, run_demo
+from dualdob.firmware.export import export_notes
 from dualdob.platform import load_platform
 from dualdob.sim.plots import STRUCTURE_LABELS
+from dualdob.tuning.problem import N_BAND
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band
@@ -47,11 +50,6 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
       dualdob demo -o out
       dualdob demo --platform my_platform.toml -o out_mine
     """
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.app.demo import DEMO_FREQS_HZ, improvement_db, run_demo
-    from dualdob.firmware.export import export_notes  # deferred: as above (the exporter loads scipy)
-    from dualdob.tuning.problem import N_BAND  # deferred: as above
-
     band_hz = parse_band(band, "--band")
     platform = load_platform(platform_path)
     steps = _Steps(quiet)

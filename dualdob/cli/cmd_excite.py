@@ -5,13 +5,24 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import click
 import numpy as np
 
+from dualdob import __version__
+from dualdob.app.plan import d_optimal_weights, plan_experiment
 from dualdob.errors import SpecificationError
+from dualdob.excite import design as dz
+from dualdob.excite import writers
+from dualdob.excite.design import shaped_amplitudes
+from dualdob.excite.lines import DEFAULT_LINES, line_grid
+from dualdob.modelfile import load_model
+from dualdob.platform import load_platform
+from dualdob.psdfile import read_psd
+from dualdob.sweepfile import EXPERIMENTS
 
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band, parse_quantity
@@ -47,9 +58,6 @@ def _noise(spec: str | None, platform: Any, experiment: str) -> tuple[Any, str]:
         unit = "rad/s^2" if experiment == "acceleration" else "rad/s"
         return (lambda f: np.full(np.shape(f), d * d)), f"white, {d:g} {unit}/sqrt(Hz) (the platform's sensor)"
     if Path(spec).is_file():
-        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-        from dualdob.psdfile import read_psd
-
         psd = read_psd(spec, option="--noise", quantities=(f"{experiment}_noise",))
         return psd.value, f"PSD file {spec} ({psd.range_hz[0]:g}-{psd.range_hz[1]:g} Hz)"
     try:
@@ -64,10 +72,6 @@ def _noise(spec: str | None, platform: Any, experiment: str) -> tuple[Any, str]:
 
 def _shape(path: str, platform: Any, experiment: str, freq_hz: np.ndarray, fs: float) -> np.ndarray:
     """Relative line amplitudes ``1/|G|`` from a prior model, refused for another platform."""
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.excite.design import shaped_amplitudes
-    from dualdob.modelfile import load_model
-
     m = load_model(path)
     fit = m.Ga if experiment == "acceleration" else m.Gp
     if fit is None:
@@ -94,13 +98,6 @@ def _shape(path: str, platform: Any, experiment: str, freq_hz: np.ndarray, fs: f
 
 def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
     """The grid's lines that carry D-optimal power, and their relative amplitudes."""
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dataclasses import replace
-
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.app.plan import d_optimal_weights
-    from dualdob.modelfile import load_model
-
     if experiment != "acceleration":
         raise SpecificationError("--shape-rule d-optimal: only the acceleration experiment (Ga) is supported")
     # 10 % of the power on 8 log-spaced check lines: the fit needs 8 lines, and the model is checked
@@ -171,13 +168,6 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
       dualdob excite odd-odd --band 2-400Hz --df 1Hz --periods 8 --amplitude 5 -o oo
       dualdob excite --shape model.json --plan model.json --noise 2e-3 --target wn=0.1%
     """
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob import __version__
-    from dualdob.excite import design as dz
-    from dualdob.excite.lines import DEFAULT_LINES, line_grid
-    from dualdob.platform import load_platform
-    from dualdob.sweepfile import EXPERIMENTS
-
     fmts = [f.strip() for f in formats.split(",") if f.strip()]
     bad = [f for f in fmts if f not in _FORMATS]
     if bad or not fmts:
@@ -230,10 +220,6 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
         e = dz.chirp(lo, hi, parse_quantity(duration_text, "time", "--duration"), amplitude, fs)
     plan = None
     if plan_path is not None:
-        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-        from dualdob.app.plan import plan_experiment
-        from dualdob.modelfile import load_model
-
         psd, noise_txt = _noise(noise_spec, platform, experiment)
         prior = load_model(plan_path)
         if targets is None:
@@ -254,9 +240,6 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
 
 
 def _write(e: Any, prefix: str, fmts: list[str], unit: str, experiment: str, version: str) -> list[str]:
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.excite import writers
-
     out = []
     for f in fmts:
         path = f"{prefix}.{f}"

@@ -9,6 +9,7 @@ import click
 
 from dualdob.atomic import write_json_atomic, write_text_atomic
 from dualdob.errors import DesignFileError
+from dualdob.firmware import build_export, check_prefix, export_header, export_to_json, parse_formats
 from dualdob.firmware.targets import DEFAULT_TARGET, TARGETS, target_help
 from dualdob.platform import load_platform
 from dualdob.sim.stability import require_stable
@@ -81,9 +82,6 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, out
       dualdob export design.json --format f32,q31,q15 --prefix MIRROR --controllers
       dualdob export design.json --target json -o dualdob_coeffs.json
     """
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.firmware import build_export, check_prefix, export_header, export_to_json, parse_formats
-
     check_prefix(prefix)
     fmts = parse_formats(formats)
     platform = load_platform(platform_path)

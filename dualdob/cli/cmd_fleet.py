@@ -13,7 +13,10 @@ import click
 from dualdob.atomic import write_json_atomic
 from dualdob.cli.optionnames import fleet_stage_names
 from dualdob.errors import DualdobInputError, SpecificationError
+from dualdob.fleet.inputs import check_output_folder, discover_units
 from dualdob.fleet.record import UnitOptions
+from dualdob.fleet.runner import run_fleet
+from dualdob.fleet.summary import lot_outlier_report, write_csv, write_html
 from dualdob.platform import load_platform
 from dualdob.tuning.runoptions import RunOptions
 
@@ -134,9 +137,6 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
       dualdob fleet run sweeps -o fleet --workers 2 --verify
       dualdob fleet run sweeps -o fleet --scheduler tcp://10.0.0.5:8786
     """
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.fleet.inputs import check_output_folder, discover_units
-
     options, timeout = _unit_options(band, starts, budget_s, do_verify, verify_freqs, verify_duration, formats, gp_form,
                                      identify_only, workers, alpha, connect_timeout)
     lo, hi = options.band_hz
@@ -148,10 +148,6 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
 
     created = not Path(output).exists()
     out = check_output_folder(output)
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.fleet.runner import run_fleet
-    from dualdob.fleet.summary import lot_outlier_report, write_csv, write_html
-
     n_workers = workers or os.cpu_count() or 1
     update, close = _progress(quiet, len(units))
     try:

@@ -18,6 +18,8 @@ from dualdob.sysid.frf import estimate_frf
 from dualdob.sysid.gaform import fit_ga_form
 from dualdob.sysid.gpform import GP_FORMS, fit_gp_form
 from dualdob.sysid.merge import merge_frfs, merge_report
+from dualdob.sysid.mimo import mimo_channel, mimo_frf
+from dualdob.sysid.plot import plot_fit
 from dualdob.sysid.sources import describe_input, read_input, read_mimo_record
 from dualdob.sysid.structures import parse_structure
 from dualdob.sysid.validate import validate
@@ -170,9 +172,6 @@ def _identified(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[st
 
 def _mimo(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     """``--mimo``: ``H = Y U^-1`` per line over the INPUTs, then the chosen channel is identified."""
-    # deferred: `dualdob --help` imports every command module; the MIMO estimator serves only --mimo
-    from dualdob.sysid.mimo import mimo_channel, mimo_frf
-
     m = o.mimo
     assert m is not None
     recs = [read_mimo_record(p, o.read, m.input_cols, m.output_cols) for p in o.input_paths]
@@ -189,9 +188,6 @@ def _mimo(o: IdentifyOptions, fitkw: dict[str, Any]) -> tuple[Any, dict[str, Any
 def _write(o: IdentifyOptions, res: Any, model: Any, diag: dict[str, Any], platform_name: str) -> None:
     """model.json, the plot, and the text or JSON summary."""
     if o.dest.plot_path:
-        # deferred: `dualdob --help` imports every command module; the figure's module serves only --plot
-        from dualdob.sysid.plot import plot_fit
-
         plot_fit(o.dest.plot_path, res)
     write_model(o.dest.output, model)
     if o.dest.as_json:

@@ -9,7 +9,15 @@ from typing import Any
 
 import click
 
+from dualdob.app.platforminit import InitRequest, build_platform
+from dualdob.atomic import write_text_atomic
 from dualdob.errors import SpecificationError
+from dualdob.loops.diskmargin import BREAK_POINTS
+from dualdob.loops.loopdesign import LOOPS, loop_summary
+from dualdob.modelfile import load_model
+from dualdob.platform import controllers_hash, load_platform, reference_platform_path
+from dualdob.platformtoml import format_rational
+from dualdob.sniff import expect
 
 from .options import echo_json, json_option, platform_option, shown_path
 from .quantities import parse_quantity, parse_transfer
@@ -40,10 +48,6 @@ def command() -> None:
 
 
 def _summary_lines(summary: Any, targets: dict[str, float] | None, gm_db: float, pm_deg: float) -> list[str]:
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.loops.diskmargin import BREAK_POINTS
-    from dualdob.loops.loopdesign import LOOPS
-
     out = ["three loops (no observers), nominal plant:",
            "  loop           target [Hz]   crossover [Hz]" if targets else "  loop           crossover [Hz]"]
     for k in LOOPS:
@@ -81,10 +85,6 @@ def _plant(model_path: str | None, ga_text: str | None,
             return None, None, 0.0, 0.0, "--ga", None
         return (parse_transfer(ga_text, "--ga"), parse_transfer(gp_text, "--gp") if gp_text else None, 0.0, 0.0,
                 "--ga", None)
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.modelfile import load_model
-    from dualdob.sniff import expect
-
     expect(model_path, {"model"}, "platform init --from")
     mf = load_model(model_path)
     if mf.Ga is None:
@@ -113,9 +113,6 @@ def _crossovers(design_loops: bool, texts: dict[str, str | None]) -> dict[str, f
 
 def _echo_init(res: Any, output: str, pname: str, source: str, notes: list[str]) -> None:
     """The printout of ``platform init``: the file, the controllers, the loops' summary and the notes."""
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.platformtoml import format_rational
-
     r = res.platform.rates
     click.echo(f"wrote {output}: platform '{pname}', {r.fast_hz:g} Hz / {r.ccd_hz:g} Hz, CCD latency "
                f"{r.ccd_latency_frames} frame(s); plant from {source}")
@@ -172,11 +169,6 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     Example:
       dualdob platform init --from model.json --fast-hz 2kHz --ccd-hz 50 --ccd-latency-frames 1 --design-loops -o rig.toml
     """
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.app.platforminit import InitRequest, build_platform
-    from dualdob.atomic import write_text_atomic
-    from dualdob.platform import controllers_hash, load_platform
-
     fast = parse_quantity(fast_hz, "frequency", "--fast-hz")
     ccd = parse_quantity(ccd_hz, "frequency", "--ccd-hz")
     Ga, Gp, ga_delay, gp_delay, source, stamp = _plant(model_path, ga_text, gp_text)
@@ -229,11 +221,6 @@ def check(platform_file: str | None, platform_path: str | None, as_json: bool) -
     Example:
       dualdob platform check dualdob/data/gimbal_platform.toml
     """
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.loops.loopdesign import loop_summary
-    from dualdob.platform import controllers_hash, load_platform, reference_platform_path
-    from dualdob.sniff import expect
-
     if platform_file and platform_path and platform_file != platform_path:
         raise SpecificationError(f"two platform files given ({platform_file} and --platform {platform_path}); give one")
     platform_file = platform_file or platform_path or str(reference_platform_path())

@@ -6,6 +6,7 @@ import logging
 
 import click
 
+from dualdob.app.report import build_report, load_report_inputs
 from dualdob.atomic import write_text_atomic
 from dualdob.platform import load_platform
 from dualdob.stages import stage
@@ -36,9 +37,6 @@ def command(folder: str, model_path: str | None, design_path: str | None, verify
     Example:
       dualdob report --dir out -o out/report.html
     """
-
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.app.report import build_report, load_report_inputs
 
     log = logging.getLogger("dualdob.report")
     platform = load_platform(platform_path)

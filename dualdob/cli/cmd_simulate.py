@@ -9,10 +9,12 @@ from pathlib import Path
 import click
 
 from dualdob.errors import SpecificationError
+from dualdob.fleet.lot import LotSpreads, parse_outliers, simulate_lot
 from dualdob.platform import load_platform
+from dualdob.sim.experiments import SWEEP_EXCITATIONS, play_sweep, sweep_experiments
 from dualdob.sim.progress import progress_reporter
 from dualdob.stages import stage
-from dualdob.sweepfile import write_sweep
+from dualdob.sweepfile import read_sweep, write_sweep
 
 from .options import platform_option
 from .quantities import parse_band
@@ -62,21 +64,11 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, sa
       dualdob simulate sweep -o chirp.h5 --excitation chirp --duration 30 --seed 7
       dualdob simulate sweep -o rig.h5 --excitation ms.h5      (ms.h5 from dualdob excite -o ms)
     """
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from pathlib import Path
-
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.errors import SpecificationError
-    from dualdob.sim.experiments import SWEEP_EXCITATIONS, sweep_experiments
-
     skeleton = None
     if excitation not in SWEEP_EXCITATIONS:
         if not Path(excitation).is_file():
             raise SpecificationError(f"--excitation: {excitation!r} is neither one of {', '.join(SWEEP_EXCITATIONS)} nor "
                                      "a file; pass a kind or the .h5 skeleton written by dualdob excite")
-        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-        from dualdob.sweepfile import read_sweep
-
         skeleton = read_sweep(excitation)
     elif saturation:
         raise SpecificationError("--saturation applies to a designed excitation: pass --excitation FILE (from dualdob "
@@ -97,9 +89,6 @@ def sweep(output: str, platform_path: str | None, seed: int, excitation: str, sa
             advance(now - state["last"])
             state["last"] = now
         if skeleton is not None:
-            # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-            from dualdob.sim.experiments import play_sweep
-
             sw = play_sweep(platform, skeleton, seed=seed, noise=not no_noise, saturation=saturation, progress=prog)
         else:
             sw = sweep_experiments(platform, excitation=excitation, seed=seed, noise=not no_noise,
@@ -143,9 +132,6 @@ def fleet(n_units: int, output: str, platform_path: str | None, seed: int, outli
       dualdob simulate fleet --units 20 -o sweeps
       dualdob simulate fleet --units 20 --outlier cracked-flexure:7 --outlier loose-mirror -o sweeps
     """
-
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.fleet.lot import LotSpreads, parse_outliers, simulate_lot
 
     spreads = LotSpreads(spread_ka, spread_wn, spread_xi, spread_ta, late_probability)
     spreads.validate()

@@ -15,6 +15,7 @@ from typing import Any
 import click
 
 from dualdob.app import api
+from dualdob.app.figures import plot_rejection, shown_designs
 from dualdob.errors import ModelFileError
 from dualdob.firmware.targets import TUNE_TARGETS, target_help
 from dualdob.fleet.shared import run_tune_fleet
@@ -217,9 +218,6 @@ def _tune(model: str | None, platform_path: str | None, out_path: str, as_json: 
     if tuned.record.robust_set:     # the confidence region, or the box and why
         click.echo(tuned.record.robust_set.get("line", ""), err=as_json)
     if plot_path:
-        # deferred: only --plot draws the figure (its matplotlib is imported when it draws), a tune without it does not
-        from dualdob.app.figures import plot_rejection, shown_designs
-
         with stage(_log, f"plot {plot_path}"):
             plot_rejection(plot_path, run.inputs.platform, shown_designs(run.inputs.platform, run.result.design),
                            band_hz=spec.band_hz, title="dualdob tune: disturbance rejection (models tuned on)")

@@ -8,8 +8,12 @@ from pathlib import Path
 import click
 import numpy as np
 
+from dualdob.app import api
+from dualdob.app.jittercheck import verify_jitter
 from dualdob.designfile import load_design
+from dualdob.discretize import discretize_design
 from dualdob.errors import DesignFileError, SpecificationError
+from dualdob.firmware import quantized_design
 from dualdob.firmware.targets import DEFAULT_TARGET, TARGETS
 from dualdob.platform import load_platform
 from dualdob.plotting import check_image_path
@@ -33,14 +37,9 @@ _COEFS = {"delta-f32": "ref32", "cmsis-f32": "f32", "cmsis-f64": "f64", "q31": "
 
 
 def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI helper
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.discretize import discretize_design
     dd = discretize_design(platform, design)
     if fmt == "f64":
         return dd
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.firmware import quantized_design
-
     return quantized_design(dd, _COEFS[fmt])
 
 
@@ -89,9 +88,6 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
       dualdob verify --paper --discrete --format f64 --plot errors.png
       dualdob verify design.json --disturbance-psd base_rate.csv --runs 4
     """
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.app import api
-
     if paper and design_path:
         raise SpecificationError("give either a design.json path or --paper, not both")
     platform = load_platform(platform_path)
@@ -150,9 +146,6 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
 
 def _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_json, quiet):  # noqa: ANN001, ANN202, PLR0913
     """``verify --disturbance-psd``: simulated RMS beside the predicted budget."""
-
-    # deferred: `dualdob --help` imports every command module; the domain (scipy) loads on use
-    from dualdob.app.jittercheck import verify_jitter
 
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     seeds = list(range(seed, seed + runs))

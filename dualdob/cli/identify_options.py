@@ -13,7 +13,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from dualdob.errors import SpecificationError
-from dualdob.sysid.quantity import OutputQuantity
+from dualdob.plotting import check_image_path
+from dualdob.sysid.errors import IdentificationError
+from dualdob.sysid.matfile import parse_var_options
+from dualdob.sysid.quantity import EXPERIMENT_QUANTITY, OutputQuantity, output_quantity
 from dualdob.sysid.sources import InputOptions
 
 from .quantities import parse_band, parse_quantity
@@ -127,10 +130,6 @@ def _fit_options(kw: dict[str, Any]) -> FitOptions:
 
 
 def _output_quantity(kw: dict[str, Any]) -> OutputQuantity | None:
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.sysid.errors import IdentificationError
-    from dualdob.sysid.quantity import EXPERIMENT_QUANTITY, output_quantity
-
     q, unit, sens = kw["output_quantity"], kw["output_unit"], kw["output_sensitivity"]
     if q is None and unit is None and sens is None:
         return None
@@ -148,9 +147,6 @@ def parse_options(input_paths: tuple[str, ...], kw: dict[str, Any]) -> IdentifyO
     SpecificationError
         Options that contradict each other or a value out of its range.
     """
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.sysid.matfile import parse_var_options
-
     mimo = kw["mimo"]
     if len(input_paths) > 1 and not (kw["merge"] or mimo):
         raise SpecificationError(f"{len(input_paths)} inputs given; pass --merge to fit one model to all of them, "
@@ -159,9 +155,6 @@ def parse_options(input_paths: tuple[str, ...], kw: dict[str, Any]) -> IdentifyO
         raise SpecificationError("--mimo and --merge: the INPUTs of --mimo are the experiments of one MIMO system; "
                                  "drop --merge")
     if kw["plot_path"]:
-        # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-        from dualdob.plotting import check_image_path
-
         check_image_path(kw["plot_path"])
     fit = _fit_options(kw)
     fs = None if kw["fs_hz"] is None else parse_quantity(kw["fs_hz"], "frequency", "--fs")
@@ -173,9 +166,6 @@ def parse_options(input_paths: tuple[str, ...], kw: dict[str, Any]) -> IdentifyO
                                  "for all of them or once per input, in order")
     steps = list(steps_paths) * len(input_paths) if len(steps_paths) == 1 else list(steps_paths) or [None] * len(input_paths)
     oq = _output_quantity(kw)
-    # deferred: `dualdob --help` imports every command module; the domain loads when this command runs
-    from dualdob.sysid.quantity import EXPERIMENT_QUANTITY
-
     if oq is not None and oq.quantity != EXPERIMENT_QUANTITY[kw["experiment"]] and (kw["merge"] or kw["validate_path"]):
         raise SpecificationError(f"--output-quantity {oq.quantity} with {'--merge' if kw['merge'] else '--validate'}: "
                                  "not supported; identify each record alone")

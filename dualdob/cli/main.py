@@ -1,7 +1,8 @@
 """The ``dualdob`` command: a click group whose subcommands live in ``cli/cmd_*.py``.
 
 Each ``cmd_<name>.py`` module defines ``command`` (a click command or group); it is imported
-only when used, so ``dualdob --help`` stays fast. Errors: a :class:`DualdobInputError`
+only when used, and ``dualdob --help`` lists the commands from the table of
+:mod:`dualdob.cli.commands`, so it imports none of them. Errors: a :class:`DualdobInputError`
 becomes one line on stderr and exit status 2; click's usage errors exit 2 too; anything
 else is an internal error, exit status 1 (traceback with ``-v``).
 """
@@ -9,9 +10,7 @@ else is an internal error, exit status 1 (traceback with ``-v``).
 from __future__ import annotations
 
 import gc
-import importlib
 import logging
-import pkgutil
 import sys
 import warnings
 from typing import Any
@@ -20,22 +19,11 @@ import click
 
 from dualdob import __version__
 from dualdob.atomic import STORAGE_ERRNOS, storage_error_message
+from dualdob.cli.commands import COMMANDS, load_command
 from dualdob.cli.optionnames import named_errors
 from dualdob.errors import DualdobInputError, DualdobWarning
 
 __all__ = ["main", "cli"]
-
-_HERE = __name__.rsplit(".", 1)[0]
-
-
-def _command_modules() -> dict[str, str]:
-    pkg = importlib.import_module(_HERE)
-    names = {}
-    for info in pkgutil.iter_modules(pkg.__path__):
-        if info.name.startswith("cmd_"):
-            names[info.name[4:].replace("_", "-")] = f"{_HERE}.{info.name}"
-    return names
-
 
 class _StderrHandler(logging.StreamHandler):
     """Writes to the ``sys.stderr`` of the moment (not the one at set-up: tests redirect it)."""
@@ -107,14 +95,23 @@ def _add_common_options(cmd: click.Command, path: tuple[str, ...]) -> click.Comm
 
 
 class _LazyGroup(click.Group):
+    """Subcommands from :data:`dualdob.cli.commands.COMMANDS`: a command's module is imported when
+    the command is looked up, and the group's own help lists the table's short help instead."""
+
     def list_commands(self, ctx: click.Context) -> list[str]:
-        return sorted(_command_modules())
+        return list(COMMANDS)
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        mod = _command_modules().get(name)
-        if mod is None:
-            return None
-        return _add_common_options(importlib.import_module(mod).command, (name,))
+        cmd = load_command(name)
+        return None if cmd is None else _add_common_options(cmd, (name,))
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        # click's own lists each command's get_short_help_str, which would import every module
+        limit = formatter.width - 6 - max(map(len, COMMANDS))
+        # a bare Command holding the table's text shortens it as click shortens the command's own
+        rows = [(w, click.Command(w, help=e.short_help).get_short_help_str(limit)) for w, e in COMMANDS.items()]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
 
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

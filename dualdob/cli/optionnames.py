@@ -31,6 +31,7 @@ from typing import Any
 
 import click
 
+from dualdob.cli.commands import command_at
 from dualdob.errors import DualdobInputError
 
 __all__ = ["RENAMED", "option_namer", "named_errors", "fleet_stage_names", "FLEET_STAGE_COMMAND"]
@@ -50,20 +51,6 @@ RENAMED: dict[tuple[str, ...], dict[str, str]] = {
     ("platform", "init"): {"design": "--design-loops"},
     ("fleet", "run"): {"connect_timeout_s": "--connect-timeout"},
 }
-
-
-def _command_at(path: Sequence[str]) -> click.Command | None:
-    """The click command of ``dualdob PATH`` (None: no such command)."""
-    # deferred: the group imports every command module on lookup; only an error being worded needs it
-    from dualdob.cli.main import cli
-
-    cmd: click.Command | None = cli
-    ctx = click.Context(cli)
-    for word in path:
-        if not isinstance(cmd, click.Group):
-            return None
-        cmd = cmd.get_command(ctx, word)
-    return cmd
 
 
 def _flag(command: click.Command | None, path: tuple[str, ...], field: str) -> str | None:
@@ -93,8 +80,8 @@ def option_namer(path: Sequence[str], command: click.Command | None = None) -> C
     def name(field: str) -> str | None:
         *other, last = field.split(".")
         if other:
-            return _flag(_command_at(other), tuple(other), last)
-        return _flag(command if command is not None else _command_at(here), here, field)
+            return _flag(command_at(other), tuple(other), last)
+        return _flag(command if command is not None else command_at(here), here, field)
 
     return name
 

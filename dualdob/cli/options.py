@@ -10,6 +10,7 @@ from typing import Any
 import click
 import numpy as np
 
+from dualdob.designfile import load_design, resolve_design
 from dualdob.platform import reference_platform_path
 from dualdob.sniff import expect
 
@@ -41,9 +42,6 @@ def design_from_cli(spec: str, platform: Any, command: str) -> Any:
     """The design a command is given: a name of the platform's designs (``paper``) or a file,
     which must be a design.json (a model, sweep or image is named as what it is, with the
     command that takes it)."""
-    # deferred: every command imports this module, and only analyze and export read a design file
-    from dualdob.designfile import load_design, resolve_design
-
     if spec in platform.designs:
         return platform.design(spec)
     if Path(spec).exists():

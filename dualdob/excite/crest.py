@@ -30,6 +30,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
+import scipy.optimize
 from threadpoolctl import threadpool_limits
 
 __all__ = ["crest_factor", "synthesize", "schroeder_phases", "random_phases", "clip_and_project",
@@ -76,9 +78,6 @@ def synthesize(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases:
     >>> np.allclose(x, 2 * np.cos(2 * np.pi * np.arange(8) / 8))
     True
     """
-    # deferred: scipy's FFT module costs 0.3-0.5 s to import, and a stepped sine or chirp never synthesises
-    import scipy.fft
-
     X = np.zeros(n_samples // 2 + 1, complex) if spectrum is None else spectrum
     X[np.asarray(bins)] = np.asarray(amplitudes, float) * np.exp(1j * np.asarray(phases, float)) * (n_samples / 2)
     return scipy.fft.irfft(X, n_samples)
@@ -114,9 +113,6 @@ def random_phases(n_lines: int, rng: np.random.Generator) -> np.ndarray:
 def clip_and_project(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, *,
                      iterations: int = 30, level: float = 0.9) -> np.ndarray:
     """Clipping-and-projection iterations (module docstring, step 1); returns the best phases seen."""
-    # deferred: as in synthesize (only a crest-optimised multisine clips)
-    import scipy.fft
-
     ph = np.asarray(phases, float).copy()
     best, best_cf = ph.copy(), math.inf
     X = np.zeros(n_samples // 2 + 1, complex)
@@ -154,9 +150,6 @@ class _Smallest:
 
 def _lp_objective(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, p: int,  # noqa: ANN202
                   seen: _Smallest | None = None):
-    # deferred: as in synthesize (only a crest-optimised multisine evaluates the L_p norm)
-    import scipy.fft
-
     # single precision FFTs: 2-3x faster than double, and the phases only need to move the peak
     # to about 1e-4 (the crest factor is re-evaluated in double precision)
     A = np.asarray(amplitudes, float)
@@ -262,11 +255,6 @@ def minimise_crest(n_samples: int, bins: np.ndarray, amplitudes: np.ndarray, pha
     >>> r.crest < r.crest_start
     True
     """
-    # deferred: scipy.optimize costs about 0.5 s to import (its array-API layer loads much of numpy
-    # and scipy), and only a crest-optimised multisine runs L-BFGS: not odd and odd-odd designs with
-    # their random phases, stepped sines or chirps
-    import scipy.optimize
-
     _heap_for_temporaries(n_samples)
     bins = np.asarray(bins, np.int64)
     A = np.asarray(amplitudes, float)

@@ -21,6 +21,7 @@ Dask is imported here only, inside the functions, so no other command pays for i
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures
 import contextlib
 import hashlib
@@ -227,9 +228,6 @@ def probe_handshake(address: str, timeout_s: float) -> None:
     ...     print("no Dask scheduler answered within 0.5 s" in str(exc))
     True
     """
-    # deferred: asyncio serves only this probe, and `dualdob --help` imports this module
-    import asyncio
-
     from distributed.comm import connect as comm_connect
     from distributed.comm import get_address_host_port, parse_address
 

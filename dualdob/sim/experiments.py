@@ -29,6 +29,8 @@ from typing import Any, Callable
 import numpy as np
 
 from dualdob.errors import SpecificationError
+from dualdob.excite import design as excite_design
+from dualdob.excite.crest import schroeder_phases, synthesize
 from dualdob.platform import Platform
 from dualdob.sweepfile import Experiment, SweepFile
 from dualdob.synthetic import plant_truth
@@ -93,28 +95,19 @@ def stepped_sine(f0: float, f1: float, n_steps: int, amplitude: float, fs: float
                  settle_periods: float = 1.0, settle_s: float = 0.25, measure_periods: int = 4,
                  measure_s: float = 0.4) -> ExcitationSignal:
     """Log-spaced stepped sine (:func:`dualdob.excite.design.stepped_sine`)."""
-    # deferred: `dualdob --help` loads this module (through app.api); the designer serves only the signals
-    from dualdob.excite.design import stepped_sine as design
-
-    return _signal(design(f0, f1, n_steps, amplitude, fs, settle_periods=settle_periods, settle_s=settle_s,
-                          measure_periods=measure_periods, measure_s=measure_s))
+    return _signal(excite_design.stepped_sine(f0, f1, n_steps, amplitude, fs, settle_periods=settle_periods, settle_s=settle_s,
+                                               measure_periods=measure_periods, measure_s=measure_s))
 
 
 def chirp(f0: float, f1: float, duration_s: float, amplitude: float, fs: float) -> ExcitationSignal:
     """Logarithmic chirp from ``f0`` to ``f1`` [Hz] over ``duration_s`` [s] (:func:`dualdob.excite.design.chirp`)."""
-    # deferred: `dualdob --help` loads this module (through app.api); the designer serves only the signals
-    from dualdob.excite.design import chirp as design
-
-    return _signal(design(f0, f1, duration_s, amplitude, fs))
+    return _signal(excite_design.chirp(f0, f1, duration_s, amplitude, fs))
 
 
 def multisine(f0: float, f1: float, period_s: float, n_periods: int, amplitude: float, fs: float,
               *, n_lines: int = 60) -> ExcitationSignal:
     """Schroeder-phased multisine, lines log-spaced on the ``1/period_s`` grid in ``[f0, f1]``,
     scaled so its peak is ``amplitude``, repeated ``n_periods`` times (periodic)."""
-    # deferred: `dualdob --help` loads this module (through app.api); the designer serves only the signals
-    from dualdob.excite.crest import schroeder_phases, synthesize
-
     df = 1.0 / period_s
     k = np.unique(np.clip(np.round(np.geomspace(f0, f1, n_lines) / df), max(1, math.ceil(f0 / df)), math.floor(f1 / df)))
     N = int(round(period_s * fs))

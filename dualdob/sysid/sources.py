@@ -29,6 +29,7 @@ from dualdob.sniff import expect, sniff
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
 
 from .matfile import DEFAULT_VARS, describe_mat, mat_experiment, read_mat_variables
+from .mimo import MimoRecord
 from .readers import read_csv_timeseries, read_frf_text, table_column
 from .texttable import read_table
 from .uff import describe_uff, uff_experiment
@@ -140,9 +141,6 @@ def read_mimo_record(path: str, opt: InputOptions, input_cols: Sequence[int | st
     DualdobInputError
         Another kind of file, a missing column or variable, no sample rate.
     """
-    # deferred: `dualdob --help` loads this module (through cli.identify_options); the MIMO records serve only --mimo
-    from .mimo import MimoRecord
-
     k = expect(path, {"table", "mat5", "mat73"}, "identify {mimo}").kind
     if k == "table":
         if opt.fs_hz is None:

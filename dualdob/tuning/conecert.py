@@ -51,6 +51,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.optimize import nnls
+from threadpoolctl import threadpool_limits
 
 from .cone import block_step
 from .families import Theta
@@ -150,9 +152,6 @@ def cone_certificate(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray,
     """One cone program at ``(th, x, y)`` and its comparison with ``kkt`` (module docstring)."""
 
     t0 = time.perf_counter()
-    # deferred: `dualdob --help` imports cmd_tune, which imports the tuner's records
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=1, user_api="blas"):   # the libraries cvxpy loads now included
         sol = block_step(ctx, th, "v", x, y, ws_ratio=10 ** (-CERT_WS_DB / 20), row_cap=CERT_ROW_CAP)
     goals = ctx.goals
@@ -226,9 +225,6 @@ def _cone_stationarity(ctx: TuneContext, th: Any, x: np.ndarray, y: np.ndarray, 
     """``|grad J - G^T lambda_cone - box| / |grad J|`` on the exact problem (module docstring), the
     box multipliers fitted by non-negative least squares on the bounds ``v`` is on (``nan`` when
     ``grad J = 0``)."""
-    # deferred: `dualdob --help` imports cmd_tune, which imports the tuner's records; scipy.optimize loads on use
-    from scipy.optimize import nnls
-
     _, _, dJ, G = ctx.goals.slsqp(ctx.family, th, x, y, grad=True)
     nrm = float(np.linalg.norm(dJ))
     if nrm == 0:

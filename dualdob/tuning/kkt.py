@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.optimize import nnls
 
 from .families import Family, Theta
 from .goals import GoalSet
@@ -76,9 +77,6 @@ def box_columns(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarr
 def kkt_certificate(goals: GoalSet, fam: Family, th: Theta, x: np.ndarray, y: np.ndarray, lo: np.ndarray,
                     hi: np.ndarray, *, active_tol: float = 1e-5, rel: float = 1e-6) -> KKTCertificate:
     """The KKT multipliers of ``(th, x, y)`` (module docstring); ``lo``, ``hi`` the box of ``v``."""
-    # deferred: `dualdob --help` imports cmd_tune, which imports the tuner's records; scipy.optimize loads on use
-    from scipy.optimize import nnls
-
     _, g, dJ, G = goals.slsqp(fam, th, x, y, grad=True)
     v = search_vector(th, x, y)
     act = np.flatnonzero(g <= active_tol)

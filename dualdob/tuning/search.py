@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.optimize import minimize
 
 from .families import Theta
 from .goals import GoalSet
@@ -97,9 +98,6 @@ def refine(ctx: TuneContext, st: GoalSet, th: Theta, x0: np.ndarray, y0: np.ndar
     Returns the end point whether or not it is feasible; the caller checks it with
     :func:`dualdob.tuning.problem.evaluate`.
     """
-    # deferred: `dualdob --help` imports cmd_tune, which imports the tuner's records; scipy.optimize loads on use
-    from scipy.optimize import minimize
-
     fam = ctx.family
     nx = fam.nx
     lo, hi = box(ctx)
