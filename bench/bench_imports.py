@@ -1,5 +1,6 @@
 """What each heavy optional import (``HEAVY_IMPORTS`` in scripts/structure.py) would add to a
-process that does not need it, and what each command's start-up costs.
+process that does not need it, what the cheap ones imported at module level cost, and what each
+command's start-up costs.
 
 Each import row runs a fresh interpreter that first imports what the deferring module's process
 has already loaded (the baseline), then times the deferred import alone. Each start-up row times
@@ -22,10 +23,16 @@ CASES = (
      "dualdob/app/api.py (analyze), dualdob/tuning/optimize.py (continuous check)"),
     ("matplotlib, when a figure is drawn", "dualdob.cli.main, dualdob.cli.cmd_tune",
      "matplotlib.pyplot", "dualdob/plotting.py (new_figure)"),
-    ("the cone programs", "dualdob.cli.main, dualdob.cli.cmd_tune", "cvxpy", "dualdob/tuning/cone.py (certification)"),
-    ("HDF5 files", "dualdob.cli.main, dualdob.cli.cmd_tune", "h5py", "dualdob/sweepfile.py (read, write)"),
+    ("dask.distributed (the fleet's cluster)", "dualdob.cli.main, dualdob.cli.cmd_fleet", "distributed",
+     "dualdob/fleet/runner.py (fleet run)"),
     ("numba", "numpy, scipy.signal", "numba", "dualdob/sim/compiled.py (the compiled kernel)"),
 )
+
+#: (row label, baseline imports, the import): packages imported at module level because they are cheap
+#: after the scipy every command loads.
+CHEAP = tuple((label, "numpy, scipy.signal, scipy.optimize", target) for label, target in (
+    ("HDF5 files", "h5py"), ("the cone programs", "cvxpy"), ("MATLAB files", "scipy.io"), ("UFF files", "pyuff"),
+    ("the CMSIS-DSP kernels", "cmsisdsp")))
 
 #: The command lines whose start-up is timed (the words after ``dualdob``).
 STARTUPS = (("--help",), ("tune", "--help"), ("identify", "--help"), ("excite", "--help"), ("simulate", "--help"),
@@ -72,13 +79,18 @@ def main() -> None:
         s = import_cost(baseline, target)
         rows[label] = {"baseline": baseline, "import": target, "s": s, "deferred_in": where}
         print(f"  {label:36s} import {target:22s} {s * 1e3:7.1f} ms  after {baseline}; deferred in {where}")
+    print("module-level import: added wall time in a fresh process after its baseline (best of 3 processes)")
+    cheap = {}
+    for label, baseline, target in CHEAP:
+        cheap[label] = import_cost(baseline, target)
+        print(f"  {label:36s} import {target:22s} {cheap[label] * 1e3:7.1f} ms  after {baseline}")
     print("start-up: wall time of the command in a fresh process, from its first import (best of 3 processes)")
     starts = {}
     for words in STARTUPS:
         line = "dualdob " + " ".join(words)
         starts[line] = startup_cost(words)
         print(f"  {line:36s} {starts[line] * 1e3:7.1f} ms")
-    print(json.dumps({"deferred_imports": rows, "startup": starts}))
+    print(json.dumps({"deferred_imports": rows, "module_level": cheap, "startup": starts}))
 
 
 if __name__ == "__main__":

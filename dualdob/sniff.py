@@ -36,6 +36,8 @@ from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 
+import h5py
+
 from .errors import DualdobInputError
 
 __all__ = ["FileKind", "sniff", "expect"]
@@ -102,8 +104,6 @@ def _hdf5_kind(path: Path, head: bytes) -> FileKind:
     if head[:128].lstrip().startswith(b"MATLAB 7.3 MAT-file"):
         return _kind("mat73")
     try:
-        import h5py
-
         with h5py.File(path, "r") as f:
             schema = f.attrs.get("schema")
     except (OSError, ValueError):

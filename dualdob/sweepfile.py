@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+import h5py
 import numpy as np
 
 from .atomic import atomic_path
@@ -136,8 +137,6 @@ def write_sweep(path: str | Path, sweep: SweepFile) -> None:
     ``truth`` values that are scalars or strings become attributes of ``/truth``; arrays
     become datasets; nested mappings become subgroups.
     """
-    import h5py
-
     def put_truth(g: Any, obj: Mapping[str, Any]) -> None:
         for k, v in obj.items():
             if isinstance(v, Mapping):
@@ -192,8 +191,6 @@ def write_sweep(path: str | Path, sweep: SweepFile) -> None:
 
 # ------------------------------------------------------------------------------ reading
 def _vector(g: Any, key: str, where: str, *, dtype: Any = float, required: bool = True) -> np.ndarray | None:
-    import h5py
-
     if key not in g:
         if required:
             raise SweepFileError(f"{where}: missing dataset '{key}'")
@@ -252,8 +249,6 @@ def _periodic(g: Any, where: str) -> tuple[int | None, np.ndarray | None]:
 
 
 def _read_truth(g: Any) -> dict[str, Any]:
-    import h5py
-
     out: dict[str, Any] = {}
     for k, v in g.attrs.items():
         out[k] = v.decode() if isinstance(v, bytes) else (v.item() if isinstance(v, np.generic) else v)
@@ -282,8 +277,6 @@ def read_sweep(path: str | Path) -> SweepFile:
         Missing, truncated or non-HDF5 file; wrong schema or version; missing ``fs``;
         unknown excitation; NaN/Inf samples; mismatched lengths; bad step windows or FRF.
     """
-    import h5py
-
     src = str(path)
     p = Path(path)
     if not p.is_file():
@@ -307,8 +300,6 @@ def read_sweep(path: str | Path) -> SweepFile:
 
 
 def _read_open(f: Any, src: str) -> SweepFile:
-    import h5py
-
     with f:
         schema = f.attrs.get("schema")
         schema = schema.decode() if isinstance(schema, bytes) else schema

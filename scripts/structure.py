@@ -60,20 +60,17 @@ RECORD_MODULES = {"dualdob/tuning/designio.py", "dualdob/tuning/goalsreport.py",
 ENTRY_POINTS = {"dualdob/__main__.py"}
 LONG_FUNCTION_LINES = 80
 DEFERRED = "# deferred:"
-#: The modules a function may import, each with the reason it waits: optional or heavy packages
-#: that only some runs need, and dualdob's own modules that stand for one of them. Every other
-#: import is at module level (tests/test_layers.py); the figures are in bench/results/bench_imports.txt.
+#: The modules a function may import, each with the reason it waits: heavy packages (a tenth of a
+#: second or more after what a command has already loaded) that only some runs need, and dualdob's
+#: own modules that stand for one of them. Every other import is at module level, the cheap
+#: third-party ones too (after scipy: cvxpy 72 ms, h5py 25 ms, scipy.io, pyuff, cmsisdsp under 15 ms);
+#: tests/test_layers.py holds the rule, bench/results/bench_imports.txt the figures.
 HEAVY_IMPORTS: dict[str, str] = {
     "dask": "the fleet's cluster, only for `fleet run`",
     "distributed": "the fleet's cluster, only for `fleet run`",
     "numba": "the compiled simulation kernel (0.14 s), only for long simulations",
     "dualdob.sim.compiled": "dualdob's numba kernel",
     "matplotlib": "figures (0.45 s), only for --plot and the report",
-    "h5py": "HDF5 files, only where a file is read or written",
-    "pyuff": "UFF files, only for `identify` on a .uff record",
-    "scipy.io": "MATLAB files, only for .mat records and excite's MAT output",
-    "cmsisdsp": "the CMSIS-DSP kernels, only for the firmware formats' check",
-    "cvxpy": "the cone programs (0.8 s), only for a tune's certification stage",
     "control": "python-control (0.43 s with its matplotlib), only for the continuous-time checks",
     "dualdob.loops.closedloop": "python-control's interconnections (as `control`)",
     "dualdob.loops.analysis": "the analysis on python-control (as `control`)",

@@ -126,9 +126,9 @@ def test_function_level_rule_fails_on_a_new_import(tmp_path, monkeypatch):
     (tmp_path / "dualdob").mkdir()
     (tmp_path / "dualdob" / "__init__.py").write_text("")
     (tmp_path / "dualdob" / "x.py").write_text(
-        "import json\n\n\ndef f():\n    from dualdob import lti\n    import h5py\n"
+        "import json\n\n\ndef f():\n    from dualdob import lti\n    import numba\n"
         "    # deferred: --help must not load scipy\n    import scipy.signal\n    import matplotlib.pyplot\n"
-        "    import numpy as np  # deferred: a reason\n    return lti, h5py, np, json\n")
+        "    import numpy as np  # deferred: a reason\n    return lti, numba, np, json\n")
     monkeypatch.setattr(__import__(__name__, fromlist=["ROOT"]), "ROOT", tmp_path)
     bad = function_level_imports_not_heavy()
     assert [b.split(":")[:3] for b in bad] == [

@@ -13,6 +13,7 @@ from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
+import scipy.io
 
 from dualdob.atomic import atomic_path, write_text_atomic
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, write_sweep
@@ -153,8 +154,6 @@ def write_mat(path: str | Path, e: Excitation, unit: str) -> None:
     """MATLAB v5 file: ``x`` (one period or the whole signal), ``signal`` (what to play), ``fs``,
     ``periods``, and for multisines ``period_samples``, ``excited_bins``, ``freq_hz``,
     ``amplitudes``, ``phases`` (of ``A cos(2 pi f t + phi)``); ``unit``, ``kind``, ``description``."""
-    import scipy.io
-
     d: dict[str, object] = {"x": e.x, "signal": e.signal, "fs": e.fs_hz, "periods": float(e.periods), "unit": unit,
                             "kind": e.kind, "description": json.dumps(e.to_json())}
     if e.grid is not None:

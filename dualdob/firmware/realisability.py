@@ -49,6 +49,7 @@ import functools
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+import cmsisdsp as dsp
 import numpy as np
 import scipy.signal
 
@@ -123,8 +124,6 @@ class RealisationCheck:
 
 
 def _cmsis_float(q: QuantizedFilter, x: np.ndarray, form: str) -> np.ndarray:
-    import cmsisdsp as dsp
-
     c = np.asarray(q.cmsis, dtype=np.float32)
     n = q.num_stages
     if form == "df2T":
@@ -141,8 +140,6 @@ def _cmsis_float(q: QuantizedFilter, x: np.ndarray, form: str) -> np.ndarray:
 
 
 def _cmsis_fixed(q: QuantizedFilter, xi: np.ndarray) -> np.ndarray:
-    import cmsisdsp as dsp
-
     n = q.num_stages
     if q.fmt == "q31":
         inst = dsp.arm_biquad_casd_df1_inst_q31()

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+import h5py
+
 from dualdob import __version__
 from dualdob.errors import DualdobInputError
 from dualdob.sniff import sniff
@@ -129,8 +131,6 @@ def discover_units(input_dir: str | os.PathLike[str], output_dir: str | os.PathL
 
 
 def _sweep_version(path: Path) -> str:
-    import h5py
-
     try:
         with h5py.File(path, "r") as f:
             v = f.attrs.get("version")

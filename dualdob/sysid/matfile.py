@@ -31,7 +31,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+import h5py
 import numpy as np
+import scipy.io
 
 from dualdob.errors import SweepFileError
 from dualdob.sweepfile import EXPERIMENTS, Experiment, FRFData
@@ -113,8 +115,6 @@ def read_mat_variables(path: str | Path) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     try:
         if _is_v73(p):
-            import h5py
-
             with h5py.File(p, "r") as f:
                 for k, d in f.items():
                     if not isinstance(d, h5py.Dataset) or k.startswith("#"):
@@ -126,8 +126,6 @@ def read_mat_variables(path: str | Path) -> dict[str, np.ndarray]:
                         continue
                     out[k] = np.asarray(a).T       # MATLAB is column-major
         else:
-            import scipy.io
-
             for k, a in scipy.io.loadmat(str(p), squeeze_me=False, mat_dtype=False).items():
                 if k.startswith("__") or not isinstance(a, np.ndarray) or not np.issubdtype(a.dtype, np.number):
                     continue
@@ -278,8 +276,6 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
 def write_mat73(path: str | Path, variables: dict[str, np.ndarray]) -> None:
     """Write ``variables`` as a MAT v7.3 file the way MATLAB does (tests, docs): HDF5 with a 512-byte
     header block, arrays stored transposed, complex as a ``real``/``imag`` compound."""
-    import h5py
-
     with h5py.File(path, "w", userblock_size=512) as f:
         for k, v in variables.items():
             a = np.atleast_2d(np.asarray(v))

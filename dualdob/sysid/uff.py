@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import pyuff
 
 from dualdob.errors import SweepFileError
 from dualdob.sweepfile import EXPERIMENTS, Experiment, FRFData
@@ -106,8 +107,6 @@ def read_uff_records(path: str | Path) -> list[UFFRecord]:
     SweepFileError
         Not readable by ``pyuff``, or no dataset 58 (the message lists the datasets found).
     """
-    import pyuff
-
     src = str(path)
     if not Path(path).is_file():
         raise SweepFileError(f"{src}: file not found")
@@ -329,8 +328,6 @@ def uff_experiment(path: str | Path, experiment: str = "acceleration", *, record
 
 
 def _write(path: str | Path, dsets: list[dict[str, Any]]) -> None:
-    import pyuff
-
     p = Path(path)
     if p.exists():
         p.unlink()
@@ -343,8 +340,6 @@ def write_uff_frf(path: str | Path, freq_hz: np.ndarray, H: np.ndarray, *, binar
                   rsp: tuple[int, int] = (1, 3), ref: tuple[int, int] = (1, 3), output_units: str = "rad/s^2",
                   input_units: str = "V", coherence: np.ndarray | None = None, label: str = "dualdob FRF") -> None:
     """Write an FRF (and optionally its coherence) as UFF 58 records with ``pyuff`` (tests, docs)."""
-    import pyuff
-
     common = dict(binary=int(binary), rsp_node=rsp[0], rsp_dir=rsp[1], ref_node=ref[0], ref_dir=ref[1],
                   x=np.asarray(freq_hz, float), abscissa_spacing=0, abscissa_spec_data_type=18,
                   abscissa_axis_units_lab="Hz", rsp_ent_name="rsp", ref_ent_name="ref", ordinate_spec_data_type=0,
@@ -360,8 +355,6 @@ def write_uff_frf(path: str | Path, freq_hz: np.ndarray, H: np.ndarray, *, binar
 def write_uff_time(path: str | Path, fs_hz: float, u: np.ndarray, y: np.ndarray, *, binary: bool = False,
                    input_units: str = "V", output_units: str = "rad/s^2") -> None:
     """Write input (node 1, reference DOF) and output (node 2) time records as UFF 58 (tests, docs)."""
-    import pyuff
-
     t = np.arange(np.size(u)) / float(fs_hz)
     ds = []
     for node, x, unit in ((1, u, input_units), (2, y, output_units)):

@@ -24,6 +24,7 @@ import warnings
 from dataclasses import dataclass
 from typing import Any
 
+import cvxpy as cp
 import numpy as np
 
 from .families import Theta
@@ -132,8 +133,6 @@ class BlockSolver:
     """
 
     def __init__(self, n: int, K: int, R: int) -> None:
-        import cvxpy as cp
-
         self.cp = cp
         self.n, self.K, self.R = n, K, R
         z = cp.Variable(n, name="z")
