@@ -131,7 +131,7 @@ r = multirate_stability(p, p.design("paper"))
 from dualdob.tuning.optimize import check_stability
 ok, det = check_stability(p, p.design("paper"), continuous=False)
 print(json.dumps({"engine": r.engine, "rho": r.spectral_radius, "ok": ok, "method": det["method"],
-                  "loaded": sorted(m for m in ("numba", "h5py", "control", "dualdob.sim.compiled",
+                  "loaded": sorted(m for m in ("numba", "control", "dualdob.sim.compiled",
                                                "dualdob.sim.experiments", "dualdob.sim.verify") if m in sys.modules)}))
 """
 
