@@ -1,8 +1,15 @@
-"""Exception and warning types of dualdob.
+"""Exception and warning types of dualdob, and the texts that name options by field.
 
 Every error a user can cause with bad input subclasses :class:`DualdobInputError`
 (itself a :class:`ValueError`). The command line turns these into one line on
 stderr and exit status 2; anything else is an internal error (exit status 1).
+
+A message names an option by its field (the API keyword, the dataclass field), never by a
+command-line flag: its template writes the field as ``{field}``. Errors and warnings carry their
+template (:meth:`DualdobInputError.on`, :meth:`DualdobWarning.on`); a text returned as data (a
+warning in a list, a note in model.json, a report's line) is a :class:`Worded`. ``str()`` of each
+shows the fields, what an API caller passed; the command line renders them with its flags
+(:func:`reworded`, :mod:`dualdob.cli.optionnames`).
 """
 
 from __future__ import annotations
@@ -11,9 +18,10 @@ import re
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import TypeVar
+from typing import Any, TypeVar
 
 __all__ = [
+    "OptionText",
     "DualdobInputError",
     "PlatformFileError",
     "DesignFileError",
@@ -23,21 +31,19 @@ __all__ = [
     "OptionError",
     "UnstableDesignError",
     "DualdobWarning",
+    "Worded",
+    "template_of",
+    "reworded",
+    "warning_text",
     "collect_warnings",
 ]
 
 
-E = TypeVar("E", bound="DualdobInputError")
+E = TypeVar("E", bound="OptionText")
 
 
-class DualdobInputError(ValueError):
-    """Bad input from the user: a file, an option or a specification.
-
-    The message names the item, what was given, what was expected, and a way out. An option is
-    named by its field (a stable identifier: the keyword of the API, the dataclass field), never
-    by a command-line flag: build such a message with :meth:`on`, which writes the fields as
-    ``{field}`` in a template. ``str()`` shows the field names; the command line rewords the
-    message with its flags (:meth:`name_options`).
+class OptionText:
+    """A message (of an exception or a warning) that may name options by field, as a template.
 
     Attributes
     ----------
@@ -46,22 +52,21 @@ class DualdobInputError(ValueError):
     detail : str or None
         The message after that start, naming options as ``{field}``; None: a message of plain
         text (braces in it are text).
-
-    Examples
-    --------
-    >>> e = DualdobInputError.on("n_units", "0 must be at least 1; or pass {model}")
-    >>> str(e), e.fields
-    ('n_units: 0 must be at least 1; or pass model', ('n_units', 'model'))
-    >>> e.render({"n_units": "--units"}.get)
-    '--units: 0 must be at least 1; or pass model'
     """
 
     field: str | None = None
     detail: str | None = None
+    args: tuple[Any, ...]
+
+    def __init__(self, *args: Any) -> None:
+        super().__init__(*args)
+        if len(args) == 1 and isinstance(args[0], Worded):
+            # a message made of a worded text keeps its template (the CLI rewords it)
+            self.field, self.detail = None, args[0].template
 
     @classmethod
     def on(cls: type[E], field: str | None, detail: str) -> E:
-        """An error of this class whose message names options by field.
+        """A message of this class that names options by field.
 
         Parameters
         ----------
@@ -100,6 +105,96 @@ class DualdobInputError(ValueError):
         """Reword the message in place with each option called ``name(field)`` (the command line's flags)."""
         if self.detail is not None:
             self.args = (self.render(name),)
+
+
+class DualdobInputError(OptionText, ValueError):
+    """Bad input from the user: a file, an option or a specification.
+
+    The message names the item, what was given, what was expected, and a way out. An option is
+    named by its field (a stable identifier: the keyword of the API, the dataclass field), never
+    by a command-line flag: build such a message with :meth:`on`, which writes the fields as
+    ``{field}`` in a template (or pass a :class:`Worded`). ``str()`` shows the field names; the
+    command line rewords the message with its flags (:meth:`name_options`).
+
+    Examples
+    --------
+    >>> e = DualdobInputError.on("n_units", "0 must be at least 1; or pass {model}")
+    >>> str(e), e.fields
+    ('n_units: 0 must be at least 1; or pass model', ('n_units', 'model'))
+    >>> e.render({"n_units": "--units"}.get)
+    '--units: 0 must be at least 1; or pass model'
+    """
+
+
+class Worded(str):
+    """A text that names options by field: the API's reading, carrying its template.
+
+    For a text returned as data rather than raised: a warning in a list, a note or a reason in
+    model.json, a line of the report. The string is the text with each ``{field}`` called by the
+    field (an API caller's reading; ``{command.field}`` reads as ``field``); :meth:`render` calls
+    each option otherwise (the command line: by its flag). A text built from worded pieces pastes
+    their :func:`template_of`: any other string operation leaves a plain string (the API's reading).
+
+    Parameters
+    ----------
+    template : str
+        The text, each option written ``{field}`` (:meth:`DualdobInputError.on`).
+
+    Examples
+    --------
+    >>> w = Worded("fitted as continuous; {sampling} zoh fits through the hold")
+    >>> w, w.fields
+    ('fitted as continuous; sampling zoh fits through the hold', ('sampling',))
+    >>> w.render({"sampling": "--sampling"}.get)
+    'fitted as continuous; --sampling zoh fits through the hold'
+    """
+
+    template: str
+
+    def __new__(cls, template: str) -> Worded:
+        text = super().__new__(cls, _rendered(None, template, _itself))
+        text.template = template
+        return text
+
+    def __getnewargs__(self) -> tuple[str]:     # a copy or a pickle keeps the template, not the reading
+        return (self.template,)
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The options the text names, in order, each once."""
+        return tuple(dict.fromkeys(_FIELD.findall(self.template)))
+
+    def render(self, name: Callable[[str], str | None]) -> str:
+        """The text with each option called ``name(field)`` (the field itself where that is None)."""
+        return _rendered(None, self.template, name)
+
+
+def template_of(text: Any) -> str:
+    """The template of a worded text, error or warning (its options as ``{field}``); a plain one as it is.
+
+    What a text that quotes another pastes: ``Worded(f"{template_of(reason)} (written anyway)")``.
+    """
+    return text.template if isinstance(text, (Worded, OptionText)) else str(text)
+
+
+def reworded(data: Any, name: Callable[[str], str | None]) -> Any:
+    """``data`` with each worded text, error or warning rendered with ``name`` (a plain ``str``).
+
+    Dicts, lists and tuples are followed (the JSON shape of model.json, a list of warnings);
+    any other value is returned as it is.
+
+    Examples
+    --------
+    >>> reworded({"why": [Worded("pass {force}"), "plain"], "n": 3}, {"force": "--force"}.get)
+    {'why': ['pass --force', 'plain'], 'n': 3}
+    """
+    if isinstance(data, (Worded, OptionText)):
+        return data.render(name)
+    if isinstance(data, dict):
+        return {k: reworded(v, name) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return type(data)(reworded(v, name) for v in data) if type(data) in (list, tuple) else data
+    return data
 
 
 #: A field in a message template: ``{band_hz}``, ``{Ka}``; another command's, ``{identify.ga_form}``.
@@ -169,8 +264,26 @@ class UnstableDesignError(DualdobInputError):
     """A design gives an unstable closed loop, so it cannot be simulated or exported."""
 
 
-class DualdobWarning(UserWarning):
-    """Something the user should know about a result that is still returned."""
+class DualdobWarning(OptionText, UserWarning):
+    """Something the user should know about a result that is still returned.
+
+    Like an error's, its message names options by field (:meth:`on`, or a :class:`Worded` as
+    the message: ``warnings.warn(Worded("..."), DualdobWarning)``); the command line prints it
+    with its flags.
+
+    Examples
+    --------
+    >>> w = DualdobWarning.on(None, "written because of {force}")
+    >>> str(w), w.render({"force": "--force"}.get)
+    ('written because of force', 'written because of --force')
+    """
+
+
+def warning_text(message: Warning | str) -> str:
+    """The text of a warning's message: a :class:`Worded` when it names options, else a plain ``str``."""
+    if isinstance(message, OptionText) and message.detail is not None:
+        return Worded(message.template)
+    return str(message)
 
 
 @contextmanager
@@ -179,7 +292,8 @@ def collect_warnings() -> Iterator[list[str]]:
 
     A result that carries its warnings (model.json's diagnostics, design.json) is built from the
     list, and the command line prints them from there, so the DualdobWarnings are consumed here;
-    warnings of other kinds are re-raised on exit. The list is filled when the block ends.
+    warnings of other kinds are re-raised on exit. The list is filled when the block ends; a
+    message that names options is recorded as a :class:`Worded` (:func:`warning_text`).
 
     Examples
     --------
@@ -194,6 +308,6 @@ def collect_warnings() -> Iterator[list[str]]:
         yield got
     for w in caught:
         if issubclass(w.category, DualdobWarning):
-            got.append(str(w.message))
+            got.append(warning_text(w.message))
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)

@@ -31,13 +31,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from . import __version__
 from .atomic import write_json_atomic
-from .errors import ModelFileError
+from .errors import ModelFileError, reworded
 from .jsondoc import read_versioned_json
 from .lti import Rational, parse_rational
 from .platform import controllers_hash
@@ -161,19 +161,29 @@ def platform_stamp(platform: Any) -> dict[str, str]:
     return {"name": str(platform.name), "controllers_hash": controllers_hash(platform), "file": str(platform.source)}
 
 
-def write_model(path: str | Path, model: ModelFile) -> None:
-    """Write ``model`` as ``model.json`` atomically."""
+def write_model(path: str | Path, model: ModelFile, name: Callable[[str], str | None] | None = None) -> None:
+    """Write ``model`` as ``model.json`` atomically.
+
+    Parameters
+    ----------
+    path : path-like
+    model : ModelFile
+    name : callable, optional
+        ``field -> flag``: its worded texts (diagnostics, notes, reasons: :class:`dualdob.errors.Worded`)
+        call each option so (the command that writes the file passes its flags); default: by the
+        field, the API's reading.
+    """
 
     doc: dict[str, Any] = {"schema": MODEL_SCHEMA, "version": MODEL_VERSION, "source": model.source,
                            "created_by": f"dualdob {__version__}"}
-    for name in ("Ga", "Gp"):
-        m = getattr(model, name)
+    for key in ("Ga", "Gp"):
+        m = getattr(model, key)
         if m is not None:
-            doc[name] = m.to_json()
+            doc[key] = m.to_json()
     if model.platform is not None:
         doc["platform"] = dict(model.platform)
     doc["diagnostics"] = dict(model.diagnostics)
-    write_json_atomic(path, doc)
+    write_json_atomic(path, doc if name is None else reworded(doc, name))
 
 
 def _floats(obj: Any, where: str, n: int | None = None, *, allow_none: bool = False) -> np.ndarray | None:

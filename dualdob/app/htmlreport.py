@@ -12,7 +12,9 @@ import base64
 import html
 import io
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
+
+from dualdob.errors import reworded
 
 __all__ = ["Callout", "Figure", "Table", "Beside", "Section", "figure_png", "render"]
 
@@ -92,56 +94,67 @@ img{max-width:100%;display:block}.callout{border-left:6px solid;padding:0.5em 1e
 """
 
 
-def _item(out: list[str], item: Any) -> None:
+def _escaper(name: Callable[[str], str | None] | None) -> Callable[[Any], str]:
+    """HTML-escape a text, a worded one with each option called ``name(field)`` (None: by the field)."""
+    def esc(text: Any) -> str:
+        return html.escape(reworded(text, name) if name is not None else str(text))
+
+    return esc
+
+
+def _item(out: list[str], item: Any, esc: Callable[[Any], str]) -> None:
     if isinstance(item, Beside):
         out.append("<div class=\"beside\">")
         for it in item.items:
-            _item(out, it)
+            _item(out, it, esc)
         out.append("</div>")
         return
     if isinstance(item, Callout):
         kind = item.kind if item.kind in ("ok", "fail", "warn") else "warn"
-        out.append(f"<div class=\"callout {kind}\" id=\"note-{html.escape(item.name)}\">"
-                   f"<p>{html.escape(item.headline)}</p>")
+        out.append(f"<div class=\"callout {kind}\" id=\"note-{esc(item.name)}\">"
+                   f"<p>{esc(item.headline)}</p>")
         if item.lines:
-            out.append("<ul>" + "".join(f"<li>{html.escape(x)}</li>" for x in item.lines) + "</ul>")
+            out.append("<ul>" + "".join(f"<li>{esc(x)}</li>" for x in item.lines) + "</ul>")
         out.append("</div>")
     elif isinstance(item, Figure):
         b64 = base64.b64encode(item.png).decode("ascii")
-        out.append(f"<figure id=\"fig-{html.escape(item.name)}\"><img alt=\"{html.escape(item.caption)}\" "
-                   f"src=\"data:image/png;base64,{b64}\"><figcaption>{html.escape(item.caption)}</figcaption></figure>")
+        out.append(f"<figure id=\"fig-{esc(item.name)}\"><img alt=\"{esc(item.caption)}\" "
+                   f"src=\"data:image/png;base64,{b64}\"><figcaption>{esc(item.caption)}</figcaption></figure>")
     else:
-        out.append(f"<table id=\"tab-{html.escape(item.name)}\">")
+        out.append(f"<table id=\"tab-{esc(item.name)}\">")
         if item.caption:
-            out.append(f"<caption>{html.escape(item.caption)}</caption>")
+            out.append(f"<caption>{esc(item.caption)}</caption>")
         if item.groups:
             out.append("<tr class=\"group\">" + "".join(
-                f"<th colspan=\"{n}\">{html.escape(g)}</th>" for g, n in item.groups) + "</tr>")
+                f"<th colspan=\"{n}\">{esc(g)}</th>" for g, n in item.groups) + "</tr>")
         # a text column's header sits over its left-aligned cells, a number column's over its right-aligned ones
-        out.append("<tr>" + "".join(f"<th class=\"t\">{html.escape(h)}</th>" if j in item.text_columns else
-                                    f"<th>{html.escape(h)}</th>" for j, h in enumerate(item.header)) + "</tr>")
+        out.append("<tr>" + "".join(f"<th class=\"t\">{esc(h)}</th>" if j in item.text_columns else
+                                    f"<th>{esc(h)}</th>" for j, h in enumerate(item.header)) + "</tr>")
         for row in item.rows:
             out.append("<tr>" + "".join(
-                (f"<td class=\"t\">{html.escape(c)}</td>" if j in item.text_columns else f"<td>{html.escape(c)}</td>")
+                (f"<td class=\"t\">{esc(c)}</td>" if j in item.text_columns else f"<td>{esc(c)}</td>")
                 for j, c in enumerate(row)) + "</tr>")
         out.append("</table>")
 
 
-def render(title: str, sections: Sequence[Section], *, subtitle: str = "") -> str:
-    """The whole HTML document as a string."""
+def render(title: str, sections: Sequence[Section], *, subtitle: str = "",
+           name: Callable[[str], str | None] | None = None) -> str:
+    """The whole HTML document as a string; a worded text (:class:`dualdob.errors.Worded`) calls
+    each option ``name(field)`` (default: by its field, the API's reading)."""
+    esc = _escaper(name)
     out = ["<!DOCTYPE html>", "<html lang=\"en\"><head><meta charset=\"utf-8\"><link rel=\"icon\" href=\"data:,\">",
-           f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
-           f"<h1>{html.escape(title)}</h1>"]
+           f"<title>{esc(title)}</title><style>{_CSS}</style></head><body>",
+           f"<h1>{esc(title)}</h1>"]
     if subtitle:
-        out.append(f"<p>{html.escape(subtitle)}</p>")
+        out.append(f"<p>{esc(subtitle)}</p>")
     for sec in sections:
-        out.append(f"<section><h2>{html.escape(sec.title)}</h2>")
+        out.append(f"<section><h2>{esc(sec.title)}</h2>")
         for p in sec.paragraphs:
-            out.append(f"<p>{html.escape(p)}</p>")
+            out.append(f"<p>{esc(p)}</p>")
         for item in sec.items:
-            _item(out, item)
+            _item(out, item, esc)
         if sec.preformatted:
-            out.append(f"<pre>{html.escape(sec.preformatted)}</pre>")
+            out.append(f"<pre>{esc(sec.preformatted)}</pre>")
         out.append("</section>")
     out.append("</body></html>")
     return "\n".join(out) + "\n"

@@ -20,7 +20,7 @@ import click
 
 from dualdob import __version__
 from dualdob.atomic import STORAGE_ERRNOS, storage_error_message
-from dualdob.cli.optionnames import named_errors
+from dualdob.cli.optionnames import in_flags, named_errors
 from dualdob.errors import DualdobInputError, DualdobWarning
 
 __all__ = ["main", "cli"]
@@ -77,9 +77,10 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
                   file: Any = None, line: str | None = None) -> None:
     """Warnings as one line on stderr, the way the commands print their own: ``dualdob:
     warning: <message>`` (a library's warnings name their category). Python's default form
-    (the raising module's path and source line) says nothing to the user of a command."""
+    (the raising module's path and source line) says nothing to the user of a command. A warning
+    that names options names them by the running command's flags."""
     kind = "" if issubclass(category, DualdobWarning) else f"{category.__name__}: "
-    click.echo(f"dualdob: warning: {kind}{message}", err=True)
+    click.echo(f"dualdob: warning: {kind}{in_flags(message)}", err=True)
 
 
 def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> None:

@@ -1,8 +1,9 @@
-"""The command line's spelling of the fields the domain names in its errors.
+"""The command line's spelling of the fields the domain names in its errors, warnings and texts.
 
 The domain and app layers name an option by its field (the API keyword or dataclass field:
 ``duration_s``), written ``{duration_s}`` in a message template
-(:meth:`dualdob.errors.DualdobInputError.on`); ``str()`` of the error shows the field itself, what an
+(:meth:`dualdob.errors.DualdobInputError.on`, :meth:`dualdob.errors.DualdobWarning.on`, and
+:class:`dualdob.errors.Worded` for a text returned as data); ``str()`` shows the field itself, what an
 API caller passed. Each command rewords the errors raised under it with its own flags
 (:func:`named_errors`, installed on every command by :mod:`dualdob.cli.main`): a field is the flag
 
@@ -12,6 +13,24 @@ API caller passed. Each command rewords the errors raised under it with its own 
 
 A field of another command is written with that command's path, dotted: ``{identify.ga_form}``
 (``--ga-form`` of ``dualdob identify``); an API caller reads the last part, ``ga_form``.
+
+Warnings and texts are rendered where they leave the program, with the flags of the command
+running then (:func:`running_names`, set by :func:`named_errors` for the command's call). A text
+that other commands show too (model.json's, read by ``report``, shown by ``demo``) names its own
+command's fields dotted, ``{identify.sampling}``, so it reads the same under each.
+
+* printed: a warning through :mod:`dualdob.cli.main`'s ``showwarning``, a command's own lines
+  and its ``--json`` output through :func:`in_flags`;
+* written: a file the command writes reads as the command prints, so a control engineer reading
+  ``model.json``'s diagnostics (or the report, export's JSON, a fleet unit's files) finds the flags
+  to rerun with: the command renders the texts with its flags before writing
+  (``write_model(..., name=...)``, ``build_report(..., name=...)``). The same file written through
+  the API holds the API's reading (the fields); no file holds a template, so no reader meets a
+  brace. ``design.json`` is written by the API for both (:func:`dualdob.app.api.tune`), and names
+  its options by field, as its ``inputs.options`` record does.
+
+A text that must show a flag whoever reads it (a command line to copy, a generated header's
+comment) is listed, with its reason, in ``tests/test_option_names.py``.
 
 Examples
 --------
@@ -27,13 +46,15 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
+from contextvars import ContextVar
 from typing import Any
 
 import click
 
-from dualdob.errors import DualdobInputError
+from dualdob.errors import DualdobInputError, reworded
 
-__all__ = ["RENAMED", "option_namer", "named_errors", "fleet_stage_names", "FLEET_STAGE_COMMAND"]
+__all__ = ["RENAMED", "option_namer", "named_errors", "running_names", "in_flags", "fleet_stage_names",
+           "FLEET_STAGE_COMMAND"]
 
 #: Per command path (the words after ``dualdob``), the fields whose flag is not found by the
 #: parameter's name or the field's spelling.
@@ -41,8 +62,8 @@ RENAMED: dict[tuple[str, ...], dict[str, str]] = {
     ("tune",): {"fleet_dir": "--fleet", "robust": "--robust-*"},
     ("verify",): {"duration_s": "--duration", "freqs_hz": "--freqs"},
     ("analyze",): {"freqs_hz": "--freqs"},
-    ("export",): {"formats": "--format"},
-    ("identify",): {"band_ga_hz": "--band-ga", "band_gp_hz": "--band-gp", "fix_ta_s": "--fix-ta",
+    ("export",): {"formats": "--format", "on_inexact": "--allow-inexact"},
+    ("identify",): {"band_ga_hz": "--band-ga", "band_gp_hz": "--band-gp", "fix_ta_s": "--fix-ta", "validation": "--validate",
                     "quantity": "--output-quantity", "unit": "--output-unit", "sensitivity": "--output-sensitivity"},
     ("excite",): {"model": "--plan", "targets": "--target", "fs_hz": "--fs", "period_s": "--period", "df_hz": "--df",
                    "band_hz": "--band"},
@@ -99,8 +120,32 @@ def option_namer(path: Sequence[str], command: click.Command | None = None) -> C
     return name
 
 
+def _no_flags(field: str) -> str | None:
+    """Outside a command: every option by its field."""
+    return None
+
+
+#: The ``field -> flag`` naming of the command running now (:func:`named_errors` sets it for its call).
+_RUNNING: ContextVar[Callable[[str], str | None]] = ContextVar("dualdob_running_command", default=_no_flags)
+
+
+def running_names() -> Callable[[str], str | None]:
+    """``field -> flag`` of the command running now (the fields themselves outside a command)."""
+    return _RUNNING.get()
+
+
+def in_flags(data: Any) -> Any:
+    """``data`` with its worded texts, errors and warnings in the running command's flags.
+
+    :func:`dualdob.errors.reworded` with :func:`running_names`: a text, or the dicts, lists and
+    tuples of a JSON document or a list of warnings (plain strings and other values as they are).
+    """
+    return reworded(data, running_names())
+
+
 def named_errors(command: click.Command, path: Sequence[str]) -> click.Command:
-    """``command`` with the :class:`DualdobInputError` raised under it worded with its flags."""
+    """``command`` with the :class:`DualdobInputError` raised under it worded with its flags, and
+    its flags the :func:`running_names` while it runs (its warnings and texts are printed with them)."""
     callback = command.callback
     if callback is None or getattr(callback, "_dualdob_named", False):
         return command
@@ -108,11 +153,14 @@ def named_errors(command: click.Command, path: Sequence[str]) -> click.Command:
 
     @functools.wraps(callback)
     def run(*args: Any, **kwargs: Any) -> Any:
+        running = _RUNNING.set(name)
         try:
             return callback(*args, **kwargs)
         except DualdobInputError as exc:
             exc.name_options(name)
             raise
+        finally:
+            _RUNNING.reset(running)
 
     run._dualdob_named = True  # type: ignore[attr-defined]
     command.callback = run

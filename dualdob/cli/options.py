@@ -13,6 +13,8 @@ import numpy as np
 from dualdob.platform import reference_platform_path
 from dualdob.sniff import expect
 
+from .optionnames import in_flags
+
 __all__ = ["platform_option", "json_option", "echo_json", "design_from_cli", "shown_path"]
 
 
@@ -53,7 +55,8 @@ def design_from_cli(spec: str, platform: Any, command: str) -> Any:
 
 
 def echo_json(obj: Any) -> None:
-    """Print ``obj`` as JSON on stdout (non-finite numbers become null)."""
+    """Print ``obj`` as JSON on stdout (non-finite numbers become null; worded texts in the
+    running command's flags, :func:`dualdob.cli.optionnames.in_flags`)."""
     def clean(x: Any) -> Any:
         if isinstance(x, float) and not np.isfinite(x):
             return None
@@ -64,4 +67,4 @@ def echo_json(obj: Any) -> None:
         if isinstance(x, np.generic):
             return clean(x.item())
         return x
-    click.echo(json.dumps(clean(obj), indent=2))
+    click.echo(json.dumps(clean(in_flags(obj)), indent=2))
