@@ -25,7 +25,9 @@ under ``DIR`` (default: this checkout):
   ``--list`` prints each counted access with its line.
 * the ``raise`` statements outside ``dualdob/cli/`` whose string literals name a command-line flag
   (``--band``, ``--crossover-a``): the domain and app name an option by its field and the CLI
-  words it with its flag (:mod:`dualdob.cli.optionnames`).
+  words it with its flag (:mod:`dualdob.cli.optionnames`);
+* the string constants outside ``dualdob/cli/`` (docstrings aside) that name a flag: the same rule
+  for warnings and the texts returned as data.
 
 ``--docs docs/DESIGN.md --before REV`` writes the figures of ``git archive REV`` and of this
 checkout between the ``<!-- structure:begin -->`` and ``<!-- structure:end -->`` markers.
@@ -494,6 +496,33 @@ def flag_raises(root: Path = ROOT) -> dict[str, list[int]]:
     return out
 
 
+def _docstrings(tree: ast.AST) -> set[int]:
+    """``id`` of each docstring constant of ``tree``: the first statement of a module, class or function."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+                out.add(id(first.value))
+    return out
+
+
+def flag_strings(root: Path = ROOT) -> list[tuple[str, int, str]]:
+    """Each string constant outside ``dualdob/cli/`` that names a flag (:data:`FLAG`; an f-string's
+    text parts count, docstrings do not): ``(module path, line, text)``, in file order."""
+    out: list[tuple[str, int, str]] = []
+    for path in sources(root):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith("dualdob/cli/"):
+            continue
+        tree = syntax(path)[1]
+        docs = _docstrings(tree)
+        hits = [n for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+                and id(n) not in docs and FLAG.search(n.value)]
+        out += sorted((rel, n.lineno, n.value) for n in hits)
+    return out
+
+
 def measure(root: Path = ROOT) -> dict:
     """Every figure of the module docstring, as plain data."""
     fl = [(p.relative_to(root).as_posix(), i) for p in sources(root) for i in imports_in(p, root) if i.local]
@@ -512,7 +541,8 @@ def measure(root: Path = ROOT) -> dict:
             "long_functions": long_functions(root),
             "longest_command": max(cmds, key=lambda c: c[1]) if cmds else None,
             "most_parameters": max(cmds, key=lambda c: c[2]) if cmds else None,
-            "design_subscripts": design_subscripts(root), "flag_raises": flag_raises(root)}
+            "design_subscripts": design_subscripts(root), "flag_raises": flag_raises(root),
+            "flag_strings": [(rel, line) for rel, line, _ in flag_strings(root)]}
 
 
 def render(m: dict) -> list[str]:
@@ -549,6 +579,10 @@ def render(m: dict) -> list[str]:
     L.append(f"raise statements outside dualdob/cli/ naming a --flag: {sum(by_pkg.values())} in {len(fr)} modules"
              + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(by_pkg.items(), key=lambda t: (-t[1], t[0]))) + ")"
                 if by_pkg else ""))
+    if "flag_strings" in m:
+        fs = m["flag_strings"]
+        L.append(f"string constants outside dualdob/cli/ naming a --flag (docstrings aside): {len(fs)} in "
+                 f"{len({rel for rel, _ in fs})} modules")
     return L
 
 

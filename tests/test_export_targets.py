@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from dualdob.cli.optionnames import option_namer
 from dualdob.firmware import export_header
 from dualdob.firmware.realisability import InexactRealisationError, check_realisable
 from dualdob.tuning import RunOptions, TuneSpec, tune_compensators
@@ -77,8 +78,9 @@ def test_default_tune_checks_ref_only_and_band_box(platform, ref32_design):
     # filters (reference_error_bound, test_export.py), measured up to 1.8e-6 (docs/goals.md)
     assert all(c.error <= 2e-6 for c in rep.checks), [c.error for c in rep.checks]
     assert not check_realisable(platform, r.design, "cmsis-f32").ok
-    with pytest.raises(InexactRealisationError, match=r"retune with 'dualdob tune --firmware-format cmsis-f32'"):
+    with pytest.raises(InexactRealisationError, match=r"retune with 'dualdob tune firmware_format cmsis-f32'") as ei:
         export_header(platform, r.design, formats="f32", target="cmsis-f32")
+    assert "retune with 'dualdob tune --firmware-format cmsis-f32'" in ei.value.render(option_namer(("export",)))
 
 
 @pytest.mark.skipif(GCC is None, reason="gcc not installed")

@@ -23,6 +23,8 @@ from dualdob.sysid.synthetic import stepped_sine
 
 ZOH_HINT = "--sampling zoh"
 UNDIVIDED_HINT = "fit them undivided: --sampling none"
+#: The likely cause as identify words it (the refusals below are rendered so)
+LIKELY_CAUSE_FLAGS = LIKELY_CAUSE.render(option_namer(("identify",)))
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +54,7 @@ def test_hold_divided_lines_suggest_no_hold_not_zoh(unheld_angle):
     msg = _refusal(unheld_angle, outputs={"acceleration": output_quantity("angle")}, ga_form="modes:1")
     assert UNDIVIDED_HINT in msg and ZOH_HINT not in msg, msg
     # the slope test confirmed the declared angle: columns, experiment and units are not blamed
-    assert LIKELY_CAUSE not in msg
+    assert LIKELY_CAUSE_FLAGS not in msg
     # and the remedy named is the right one: undivided, the same structure is accepted
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -66,7 +68,7 @@ def test_continuous_fit_of_sampled_lines_suggests_zoh(unheld_angle):
     msg = _refusal(unheld_angle, outputs={"acceleration": output_quantity("angle")}, ga_form="modes:0+spring+lag",
                    sampling="none")
     assert ZOH_HINT in msg and UNDIVIDED_HINT not in msg, msg
-    assert LIKELY_CAUSE not in msg
+    assert LIKELY_CAUSE_FLAGS not in msg
 
 
 def test_likely_cause_named_when_the_slope_test_does_not_confirm(unheld_angle):

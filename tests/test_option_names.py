@@ -170,3 +170,206 @@ def test_a_file_kind_hint_names_another_commands_flag(cli, tmp_path):
     assert r.stderr.strip().splitlines() == [
         f"dualdob: error: {png} is an image, not an input of report --model; it is an output (--plot); pass the data file instead"]
     assert not out.exists()
+
+
+# ------------------------------------------------------------------- warnings and texts returned as data
+#: Flag text that stays spelled out whoever reads it: (module, a piece of the string) -> why.
+FLAG_TEXT_KEPT = {
+    ("dualdob/app/report.py", "dualdob tune --model model.json -o design.json"):
+        "a command line the reader copies to make the design the report lacks",
+    ("dualdob/firmware/creference.py", "exported with --controllers"):
+        "a comment of the generated C header, read by a firmware engineer beside the command that wrote it",
+    ("dualdob/firmware/export.py", "'dualdob verify --discrete' simulates"):
+        "a comment of the generated C header: the command whose simulation the calling sequence matches",
+    ("dualdob/app/platforminit.py", "(platform init --design-loops)"):
+        "a comment of the generated platform file: the command line that designed the block",
+    ("dualdob/app/platforminit.py", "designed by --design-loops"):
+        "a comment of the generated platform file: the command line that designed the controllers",
+    ("dualdob/app/platforminit.py", "(--ca, --cv, --cp)"):
+        "a comment of the generated platform file: the command line that gave the controllers",
+}
+
+
+def flag_strings_not_kept() -> list[str]:
+    """``file:line: text`` of each string constant outside the CLI (docstrings aside) that names a
+    flag and is not in :data:`FLAG_TEXT_KEPT`."""
+    return [f"{rel}:{line}: {text[:90]!r}" for rel, line, text in load_structure().flag_strings(ROOT)
+            if not any(rel == mod and piece in text for mod, piece in FLAG_TEXT_KEPT)]
+
+
+def test_no_string_outside_the_cli_names_a_flag():
+    bad = flag_strings_not_kept()
+    assert not bad, ("strings naming a --flag outside dualdob/cli/ (name the field: Worded, DualdobWarning.on):\n"
+                     + "\n".join(bad))
+    found = load_structure().flag_strings(ROOT)
+    stale = [k for k in FLAG_TEXT_KEPT if not any(rel == k[0] and k[1] in text for rel, _, text in found)]
+    assert not stale, f"FLAG_TEXT_KEPT entries that match no string any more: {stale}"
+
+
+def test_the_string_rule_fails_on_a_planted_flag(tmp_path, monkeypatch):
+    """The rule itself: a constant and an f-string's text naming a flag are reported, with their
+    lines; docstrings, a template's ``{field}``, ``x--y`` and the CLI's own strings are not."""
+    pkg = tmp_path / "dualdob" / "sysid"
+    pkg.mkdir(parents=True)
+    (tmp_path / "dualdob" / "cli").mkdir()
+    (tmp_path / "dualdob" / "cli" / "cmd_x.py").write_text('HELP = "pass --force"\n')
+    (pkg / "x.py").write_text(
+        '"""Module doc: --sampling auto."""\n'
+        'NOTE = "written because of --force"\n'
+        'def f(v):\n'
+        '    """Doc: --fix-ta."""\n'
+        '    return f"{v} Hz, given with --fs", "{sampling} zoh", "a---b and x--y"\n'
+        'class C:\n'
+        '    """--gp-form."""\n')
+    monkeypatch.setattr(__import__(__name__, fromlist=["ROOT"]), "ROOT", tmp_path)
+    assert [b.split(": ", 1)[0] for b in flag_strings_not_kept()] == ["dualdob/sysid/x.py:2", "dualdob/sysid/x.py:5"]
+
+
+def test_a_worded_text_is_the_field_for_the_api_and_the_flag_on_the_cli():
+    from dualdob.errors import Worded, reworded, template_of
+
+    w = Worded("{identify.sampling} auto: fitted as continuous; pass {identify.fix_ta_s}")
+    assert w == "sampling auto: fitted as continuous; pass fix_ta_s" and isinstance(w, str)
+    assert w.fields == ("identify.sampling", "identify.fix_ta_s")
+    # another command's fields are its flags under any command (here tune's)
+    assert w.render(option_namer(("tune",))) == "--sampling auto: fitted as continuous; pass --fix-ta"
+    quoted = Worded(f"{template_of(w)} (written anyway)")
+    assert reworded({"w": [quoted, 1]}, option_namer(("identify",))) == {
+        "w": ["--sampling auto: fitted as continuous; pass --fix-ta (written anyway)", 1]}
+
+
+def test_a_warning_prints_the_running_commands_flags(capsys):
+    # a DualdobWarning raised under a command, shown by main's showwarning: its field in the flag
+    import importlib
+    import warnings
+
+    from dualdob.cli.optionnames import named_errors, running_names
+    from dualdob.errors import DualdobWarning
+
+    @click.command()
+    @click.option("--duration", "duration_s", type=float)
+    def cmd(duration_s):
+        warnings.warn(DualdobWarning.on(None, "a record of {duration_s} s holds one period"), stacklevel=1)
+
+    named_errors(cmd, ("verify",))
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = importlib.import_module("dualdob.cli.main")._show_warning
+        cmd.main(["--duration", "1"], standalone_mode=False)
+    assert capsys.readouterr().err == "dualdob: warning: a record of --duration s holds one period\n"
+    assert running_names()("duration_s") is None        # outside the command: the field again
+    assert str(DualdobWarning.on(None, "a record of {duration_s} s")) == "a record of duration_s s"
+
+
+@pytest.fixture(scope="module")
+def accel_as_velocity_csv(tmp_path_factory) -> Path:
+    """Acceleration data (a chirp through the platform's Ga) to be declared velocity data."""
+    import numpy as np
+
+    from dualdob.platform import load_platform
+    from dualdob.sysid.synthetic import broadband
+
+    e = broadband(load_platform().Ga, "acceleration", kind="chirp", fs_hz=5000, duration_s=4, noise_sd=0.01, seed=1)
+    p = tmp_path_factory.mktemp("words") / "accel.csv"
+    np.savetxt(p, np.column_stack([e.input, e.output]), delimiter=",", fmt="%.10g")
+    return p
+
+
+def test_forced_fit_warns_with_its_flags_on_the_cli_and_its_fields_in_the_api(accel_as_velocity_csv, cli, tmp_path):
+    # acceleration data declared velocity, forced: the note names --force, the likely cause the
+    # reader's flags; the rate given names --fs (printed, and in the model.json identify writes)
+    import json
+    import warnings
+
+    from dualdob.sysid import identify
+    from dualdob.sysid.sources import InputOptions, read_input
+
+    out = tmp_path / "m.json"
+    r = cli("identify", str(accel_as_velocity_csv), "--fs", "5000", "--experiment", "velocity", "--gp-form", "lag2",
+            "--force", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    cause = ("(written because of --force; likely cause: data of the other experiment (--experiment), wrong or swapped "
+             "columns (--input-col/--output-col, --record, --var) or other units (mV, deg/s, g))")
+    assert cause + "\n" in r.stdout
+    diag = json.loads(out.read_text())["diagnostics"]
+    assert any(w.endswith(cause) for w in diag["warnings"]), diag["warnings"]
+    assert diag["assumptions"]["fs_hz"] == "5000 Hz, given with --fs (a text file carries no sample rate)"
+
+    src = read_input(str(accel_as_velocity_csv), InputOptions(experiment="velocity", fs_hz=5000.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = identify(src.sweep, assumptions=src.info, hold_known=False, gp_form="lag2", force=True)
+    api_cause = ("(written because of force; likely cause: data of the other experiment (experiment), wrong or swapped "
+                 "columns (input_col/output_col, record, var) or other units (mV, deg/s, g))")
+    assert any(w.endswith(api_cause) for w in res.warnings), res.warnings
+    assert res.model.diagnostics["assumptions"]["fs_hz"] == "5000 Hz, given with fs_hz (a text file carries no sample rate)"
+
+
+def test_the_sampling_rule_prints_its_flag_and_reads_its_field_in_the_api(accel_as_velocity_csv, cli, tmp_path):
+    # the same record as acceleration data: `auto` says why it fits through the hold, naming --sampling
+    import json
+    import warnings
+
+    from dualdob.sysid import identify
+    from dualdob.sysid.sampling import resolve_sampling
+    from dualdob.sysid.sources import InputOptions, read_input
+
+    out = tmp_path / "m.json"
+    r = cli("identify", str(accel_as_velocity_csv), "--fs", "5000", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    why = ("--sampling auto: the fit band reaches 273.4 Hz, above a tenth of the Nyquist rate (250 Hz at fs = 5000 Hz), "
+           "so it is fitted through a zero-order hold (a continuous fit would misplace its resonances); --sampling none "
+           "fits it as continuous")
+    assert f"sampling: {why}\n" in r.stdout
+    assert json.loads(out.read_text())["diagnostics"]["sampling"]["why"] == why
+    src = read_input(str(accel_as_velocity_csv), InputOptions(fs_hz=5000.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = identify(src.sweep, assumptions=src.info, hold_known=False)
+    assert res.model.diagnostics["sampling"]["why"] == why.replace("--sampling", "sampling")
+    _, held = resolve_sampling("auto", from_ts=True, hold_known=True, fs_hz=4000.0, band_top_hz=100.0)
+    assert held.startswith("sampling auto: a sweep file's time series")
+    assert held.render(option_namer(("identify",))).startswith("--sampling auto: a sweep file's time series")
+
+
+def test_the_realisability_refusal_names_tune_and_export_flags(cli, platform, tmp_path):
+    from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION, write_design
+    from dualdob.firmware import InexactRealisationError, export_header
+
+    from .test_realisability import EDGE
+
+    with pytest.raises(InexactRealisationError) as ei:
+        export_header(platform, EDGE, formats="f32", target="cmsis-f32")
+    assert str(ei.value).endswith("retune with 'dualdob tune firmware_format cmsis-f32', export with firmware_format "
+                                  "delta-f32, or pass on_inexact to write it anyway")
+    dj, out = tmp_path / "design.json", tmp_path / "c.h"
+    tf = lambda g: {"num": g.num.tolist(), "den": g.den.tolist()}  # noqa: E731
+    write_design(dj, {"schema": DESIGN_SCHEMA, "version": DESIGN_VERSION, "name": "edge", "Cfa": tf(EDGE.Cfa),
+                      "Cfp": tf(EDGE.Cfp), "models": {"Ga": tf(platform.Ga_model), "Gp": tf(platform.Gp_model),
+                                                      "delay_s": platform.model_delay_s}})
+    r = cli("export", str(dj), "-o", str(out), "--firmware-format", "cmsis-f32")
+    assert r.returncode == 2 and r.stderr.strip().endswith(
+        "retune with 'dualdob tune --firmware-format cmsis-f32', export with --firmware-format delta-f32, "
+        "or pass --allow-inexact to write it anyway")
+    # written anyway, the refusal is a warning that names the same flags
+    r = cli("export", str(dj), "-o", str(out), "--allow-inexact", "--firmware-format", "cmsis-f32")
+    assert r.returncode == 0 and "or pass --allow-inexact to write it anyway\n" in r.stderr
+
+
+def test_a_report_label_names_the_reports_flag_and_the_api_its_field(tmp_path, platform):
+    # the report's input labels are templates: load_report_inputs' keyword for the API, the flag under
+    # `dualdob report` (the CLI's wording: test_a_file_kind_hint_names_another_commands_flag)
+    from dualdob.app.htmlreport import Section, render
+    from dualdob.app.report import load_report_inputs
+    from dualdob.errors import Worded
+
+    png = tmp_path / "fig.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    with pytest.raises(DualdobInputError) as ei:
+        load_report_inputs(platform, tmp_path, model_path=str(png))
+    assert "not an input of report model_path;" in str(ei.value)
+    assert "not an input of report --model;" in ei.value.render(option_namer(("report",)))
+    # and a line of the report that names another command's option, as the HTML shows it
+    sec = [Section("s", (Worded("no format asked for ({tune.firmware_format} none)"),))]
+    assert "<p>no format asked for (firmware_format none)</p>" in render("t", sec)
+    assert "<p>no format asked for (--firmware-format none)</p>" in render("t", sec, name=option_namer(("report",)))

@@ -130,7 +130,7 @@ class _StageClock:
             self.on_stage(self.count, _N_STAGES, what, st.seconds)
 
 
-def _identify(run: DemoRun, out: Path) -> None:
+def _identify(run: DemoRun, out: Path, name: Callable[[str], str | None] | None) -> None:
     """Identify the simulated sweep, record where the model comes from, write ``model.json`` and ``fit.png``."""
     platform = run.platform
     ga_form, gp_form = demo_forms(platform)
@@ -139,7 +139,7 @@ def _identify(run: DemoRun, out: Path) -> None:
     model = replace(run.ident.model, source=f"{out / 'sweep.h5'} (simulated on platform '{platform.name}', seed {run.seed})",
                     platform=platform_stamp(platform))
     run.ident = replace(run.ident, model=model)
-    write_model(out / "model.json", model)
+    write_model(out / "model.json", model, name)
     plot_fit(out / "fit.png", run.ident.identification)
     run.files += [out / "model.json", out / "fit.png"]
 
@@ -157,12 +157,12 @@ def _verify(run: DemoRun, out: Path) -> None:
     run.files += [out / "verify.json", out / "errors.png"]
 
 
-def _report(run: DemoRun, out: Path) -> None:
+def _report(run: DemoRun, out: Path, name: Callable[[str], str | None] | None) -> None:
     """Write ``report.html`` of the run."""
     vset = {**run.verified.settings, "freqs_hz": list(DEMO_FREQS_HZ)}
     html = build_report(ReportInputs(platform=run.platform, model=run.ident.model, truth=run.sweep.truth,
                                      design=run.tuned.design, design_doc=run.tuned.document, verify_settings=vset,
-                                     verified=run.verified))
+                                     verified=run.verified), name=name)
     write_text_atomic(out / "report.html", html)
     run.files.append(out / "report.html")
 
@@ -177,7 +177,8 @@ def _output_folder(out_dir: str | Path) -> Path:
 
 
 def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz: tuple[float, float] = (1.0, 20.0),
-             on_stage: Callable[[int, int, str, float | None], None] | None = None) -> DemoRun:
+             on_stage: Callable[[int, int, str, float | None], None] | None = None,
+             name: Callable[[str], str | None] | None = None) -> DemoRun:
     """Run the pipeline into ``out_dir`` (created if missing) and return what it made.
 
     Parameters
@@ -191,6 +192,9 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
     on_stage : callable, optional
         ``on_stage(i, n, what, seconds)``: called with ``seconds=None`` when stage ``i`` of ``n``
         starts and with its wall time [s] when it ends (the command's progress lines).
+    name : callable, optional
+        ``field -> flag``: how model.json and the report call the options their texts name (the
+        command line passes its flags, :mod:`dualdob.cli.optionnames`); default: by the field.
 
     Returns
     -------
@@ -206,7 +210,7 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
         run.sweep = api.simulate_sweep(platform, seed=seed, path=out / "sweep.h5")
         run.files.append(out / "sweep.h5")
     with clock("identify Ga and Gp"):
-        _identify(run, out)
+        _identify(run, out, name)
     with clock(f"tune Cfa and Cfp over {band_hz[0]:g}-{band_hz[1]:g} Hz"):
         run.tuned = api.tune(run.ident.model, platform=platform, band_hz=band_hz, path=out / "design.json",
                              record={"band": f"{band_hz[0]:g}-{band_hz[1]:g}Hz"})
@@ -223,6 +227,6 @@ def run_demo(platform: Platform, out_dir: str | Path, *, seed: int = 0, band_hz:
                        title="Disturbance rejection, tuned vs paper")
         run.files.append(out / "rejection.png")
     with clock("HTML report"):
-        _report(run, out)
+        _report(run, out, name)
     run.wall_s = time.perf_counter() - t0
     return run

@@ -23,7 +23,7 @@ import json
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -41,7 +41,7 @@ from dualdob.designdoc import (
     Promise,
 )
 from dualdob.designfile import load_design, read_design_record
-from dualdob.errors import DualdobInputError
+from dualdob.errors import DualdobInputError, Worded, template_of
 from dualdob.firmware import InexactRealisationError, build_export, export_notes
 from dualdob.loops.analysis import analyze
 from dualdob.modelfile import load_model
@@ -349,8 +349,8 @@ def _budgets(doc: DesignRecord | Mapping[str, Any]) -> tuple[str, list[Budget]]:
                                (pn.tuned, str(doc.name or "tuned"), "tuned")):
             if b is not None and isinstance(b.by_source_urad, Mapping):
                 out.append(Budget(label, role, float(b.rms_urad), {kk: float(v) for kk, v in b.by_source_urad.items()}))
-        src = (f"predicted_noise (design.json): the sensors' white noise only ({_g(pn.record_s, 'g')} s record, "
-               "drift not included); no disturbance PSD was given to dualdob tune (--disturbance-psd)")
+        src = Worded(f"predicted_noise (design.json): the sensors' white noise only ({_g(pn.record_s, 'g')} s record, "
+                     "drift not included); no disturbance PSD was given to dualdob tune ({tune.disturbance_psd})")
         return src, out
     return "", []
 
@@ -422,7 +422,7 @@ def _firmware_verdict(fw: Firmware) -> Check:
     else:
         fig = f"{fw.format}: " + ("no check recorded" if fw.ok is None else "checked")
     if fw.format == "none":
-        fig = "none: no format asked for (--firmware-format none); export checks its own format"
+        fig = Worded("none: no format asked for ({tune.firmware_format} none); export checks its own format")
     return Check(f"firmware format check ({fw.format}) passed", None if fw.ok is None else bool(fw.ok), fig,
                  "- (the filters against float64)")
 
@@ -716,7 +716,7 @@ def _jitter_section(inp: ReportInputs) -> Section | None:
                  "Jitter budget per design on the model: bar height = total RMS, each segment the contribution's "
                  "share of the variance",
                  "jitter")
-    return Section("Jitter budget", [f"On the model. Source: {src}."], [Beside([fig, table])])
+    return Section("Jitter budget", [Worded(f"On the model. Source: {template_of(src)}.")], [Beside([fig, table])])
 
 
 # ------------------------------------------------------------------------------------------- verify
@@ -771,26 +771,29 @@ def _firmware_section(inp: ReportInputs) -> Section:
     try:
         exp = build_export(inp.platform, inp.design, formats=("f32", "q31"))
     except InexactRealisationError as exc:
-        paras.append(f"dualdob export refuses this design: {exc}. Shown as 'dualdob export --allow-inexact' writes it.")
+        paras.append(Worded(f"dualdob export refuses this design: {exc.template}. Shown as 'dualdob export "
+                            "{export.on_inexact}' writes it."))
         exp = build_export(inp.platform, inp.design, formats=("f32", "q31"), on_inexact="warn")
     except DualdobInputError as exc:
-        return Section("Exported firmware coefficients", [intro, f"dualdob export refuses this design: {exc}"])
+        return Section("Exported firmware coefficients", [intro, Worded(f"dualdob export refuses this design: {exc.template}")])
     rows = []
     for ef in exp.filters:
         for i, s in enumerate(ef.filter.sos):
             rows.append([ef.key if i == 0 else "", _g(ef.filter.fs_hz, "g") if i == 0 else "", str(i)]
                         + [f"{v:.9g}" for v in s] + [str(ef.filter.delay_samples) if i == 0 else "",
                                                      f"{ef.worst_radius['f64']:.6f}" if i == 0 else ""])
-    paras += [f"Export warning: {w}" for w in export_notes(exp)]
+    paras += [Worded(f"Export warning: {template_of(w)}") for w in export_notes(exp)]
     return Section("Exported firmware coefficients", paras,
                    [Table(["filter", "fs [Hz]", "stage", "b0", "b1", "b2", "a0", "a1", "a2", "delay [samples]",
                            "pole radius"], rows, name="coefficients")])
 
 
-def build_report(inp: ReportInputs, *, title: str = "dualdob report") -> str:
+def build_report(inp: ReportInputs, *, title: str = "dualdob report",
+                 name: Callable[[str], str | None] | None = None) -> str:
     """Assemble the HTML report (a string) from ``inp``: the verdict first, then the models, the
     design and its promises, the time-domain verification and the firmware coefficients (each
-    when its input is). Without a design the verdict says so and no design is drawn."""
+    when its input is). Without a design the verdict says so and no design is drawn. A line that
+    names an option calls it ``name(field)`` (the command line's flags; default: the field)."""
     secs: list[Section] = []
     analysis = _analysis(inp) if inp.design is not None else None
     secs.append(_verdict_section(inp, analysis))
@@ -804,7 +807,8 @@ def build_report(inp: ReportInputs, *, title: str = "dualdob report") -> str:
                  if sec is not None]
         secs.append(_verify_section(inp)[0])
         secs.append(_firmware_section(inp))
-    return render(title, secs, subtitle=f"dualdob {__version__}; platform {inp.platform.name} ({inp.platform.source})")
+    return render(title, secs, subtitle=f"dualdob {__version__}; platform {inp.platform.name} ({inp.platform.source})",
+                  name=name)
 
 
 def load_report_inputs(platform: Platform, folder: str | Path | None = None, *, model_path: str | None = None,
@@ -825,10 +829,10 @@ def load_report_inputs(platform: Platform, folder: str | Path | None = None, *, 
         expect(p, kinds, "report")
         return p
 
-    mp = pick(model_path, "model.json", {"model"}, "--model")
-    dp = pick(design_path, "design.json", {"design"}, "--design")
-    vp = pick(verify_path, "verify.json", {"verify", "json"}, "--verify")
-    sp = pick(sweep_path, "sweep.h5", {"sweep"}, "--sweep")
+    mp = pick(model_path, "model.json", {"model"}, "{model_path}")
+    dp = pick(design_path, "design.json", {"design"}, "{design_path}")
+    vp = pick(verify_path, "verify.json", {"verify", "json"}, "{verify_path}")
+    sp = pick(sweep_path, "sweep.h5", {"sweep"}, "{sweep_path}")
     model = load_model(mp) if mp else None
     design = load_design(dp) if dp else None
     doc = read_design_record(dp) if dp else None

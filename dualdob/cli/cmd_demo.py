@@ -10,6 +10,7 @@ import numpy as np
 from dualdob.platform import load_platform
 from dualdob.sim.plots import STRUCTURE_LABELS
 
+from .optionnames import in_flags, running_names
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band
 
@@ -55,7 +56,7 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
     band_hz = parse_band(band, "--band")
     platform = load_platform(platform_path)
     steps = _Steps(quiet)
-    run = run_demo(platform, out_dir, seed=seed, band_hz=band_hz, on_stage=steps)
+    run = run_demo(platform, out_dir, seed=seed, band_hz=band_hz, on_stage=steps, name=running_names())
     ident, tuned, ver, ver_paper, exp, sweep = run.ident, run.tuned, run.verified, run.verified_paper, run.export, run.sweep
     paths = run.files
 
@@ -91,9 +92,9 @@ def command(out_dir: str, platform_path: str | None, seed: int, band: str, quiet
         gp = ident.model.Gp
         echo("identified Gp~: " + ", ".join(f"{k} = {p.value:.4g} {p.unit}" for k, p in gp.params.items()))
     for wmsg in ident.identification.warnings:
-        echo(f"  note: {wmsg}")
+        echo(f"  note: {in_flags(wmsg)}")
     for wmsg in export_notes(exp):     # the CMSIS arrays left out: one line, not one per array
-        click.echo(f"dualdob: warning: {wmsg}", err=True)
+        click.echo(f"dualdob: warning: {in_flags(wmsg)}", err=True)
     echo("")
     echo("rejection improvement over three loops, 20log10|E_dual/E_0| [dB] (negative is better), on the simulated")
     echo(f"platform's true plant, each design with its own Ga~, Gp~ (the paper's: the platform file's); band: {N_BAND} "

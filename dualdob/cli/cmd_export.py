@@ -14,6 +14,7 @@ from dualdob.platform import load_platform
 from dualdob.sim.stability import require_stable
 from dualdob.stages import stage
 
+from .optionnames import in_flags
 from .options import design_from_cli, platform_option
 
 __all__ = ["command"]
@@ -115,9 +116,9 @@ def command(design_spec: str | None, paper: bool, platform_path: str | None, out
         if out_target == "c":
             write_text_atomic(out, res.header_text)
         else:
-            write_json_atomic(out, export_to_json(res))
+            write_json_atomic(out, in_flags(export_to_json(res)))
     for w in res.warnings:
-        click.echo(f"dualdob: warning: {w}", err=True)
+        click.echo(f"dualdob: warning: {in_flags(w)}", err=True)
     tgt = TARGETS[res.target]
     click.echo(f"design '{design.name}' on platform '{platform.name}': formats {','.join(res.formats)}; "
                f"firmware target {tgt.name} (runs the {tgt.array} arrays)")

@@ -23,6 +23,7 @@ from dualdob.sysid.structures import parse_structure
 from dualdob.sysid.validate import validate
 
 from .identify_options import IdentifyOptions, parse_options
+from .optionnames import in_flags, running_names
 from .options import echo_json, json_option, platform_option
 
 __all__ = ["command"]
@@ -193,7 +194,7 @@ def _write(o: IdentifyOptions, res: Any, model: Any, diag: dict[str, Any], platf
         from dualdob.sysid.plot import plot_fit
 
         plot_fit(o.dest.plot_path, res)
-    write_model(o.dest.output, model)
+    write_model(o.dest.output, model, running_names())
     if o.dest.as_json:
         doc = {"schema": MODEL_SCHEMA, "output": o.dest.output, "warnings": res.warnings}
         for n in ("Ga", "Gp"):
@@ -309,7 +310,7 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
                        f"{st['band_hz'][1]:.3g} Hz: behaves like {st['likely']}")
     smp = diag.get("sampling")
     if smp and smp.get("requested") == "auto" and not smp.get("hold_known"):
-        click.echo(f"sampling: {smp['why']}")
+        click.echo(f"sampling: {in_flags(smp['why'])}")
     for n in ("Ga", "Gp"):
         m = getattr(model, n)
         if m is None:
@@ -332,7 +333,7 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
                        f"runs test p = {acc['runs_p_value']:.2g}")
         if "form_choice" in q:
             click.echo(f"    structure chosen by --{n.lower()}-form auto: "
-                       f"{q['form_choice']['why']}")
+                       f"{in_flags(q['form_choice']['why'])}")
     for n, parts in diag.get("merge", {}).items():
         for p in parts:
             c = p.get("chi2_per_line")
@@ -363,5 +364,5 @@ def _print_text(res: Any, input_paths: tuple[str, ...], platform_name: str, outp
         click.echo(f"cross-check (velocity object from Ga~, Ca, Cv vs measured): max {100 * cc.max_rel_error:.2f} % "
                    f"at {cc.worst_freq_hz:.3g} Hz, rms {100 * cc.rms_rel_error:.2f} % -> {'OK' if cc.ok else 'WARNING'}")
     for w in res.warnings:
-        click.echo(f"warning: {w}")
+        click.echo(f"warning: {in_flags(w)}")
     click.echo(f"wrote {output}" + (f" and {plot_path}" if plot_path else ""))

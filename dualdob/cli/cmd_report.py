@@ -10,6 +10,7 @@ from dualdob.atomic import write_text_atomic
 from dualdob.platform import load_platform
 from dualdob.stages import stage
 
+from .optionnames import running_names
 from .options import platform_option
 
 __all__ = ["command"]
@@ -46,7 +47,7 @@ def command(folder: str, model_path: str | None, design_path: str | None, verify
         inp = load_report_inputs(platform, folder, model_path=model_path, design_path=design_path,
                                  verify_path=verify_path, sweep_path=sweep_path)
     with stage(log, "verdict, figures, time-domain runs and coefficients") as st:
-        html = build_report(inp)
+        html = build_report(inp, name=running_names())
         st.note = f"{len(html) / 1e3:.0f} kB"
     with stage(log, f"write {out_path}"):
         write_text_atomic(out_path, html)

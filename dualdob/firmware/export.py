@@ -25,7 +25,7 @@ import numpy as np
 
 from dualdob import __version__
 from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize_design
-from dualdob.errors import DualdobInputError, DualdobWarning, collect_warnings
+from dualdob.errors import DualdobInputError, DualdobWarning, Worded, collect_warnings
 from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
@@ -331,6 +331,8 @@ def export_notes(exp: FirmwareExport) -> list[str]:
     Returns
     -------
     list of str
+        The line of the left-out arrays names export's option by field (a
+        :class:`~dualdob.errors.Worded`), as the warnings that do.
 
     Examples
     --------
@@ -363,11 +365,11 @@ def export_notes(exp: FirmwareExport) -> list[str]:
     tgt = TARGETS[exp.target]
     held = all(c.ok for ef in exp.filters for c in ef.measured.values() if c.realisation in tgt.realisations)
     bound = (f"{next(iter(bounds)):g}" if len(bounds) == 1 else "their bound") + " of the output peak"
-    out.append(f"CMSIS arrays left out of the header (each marked by a _OMITTED macro), as their measured error "
-               f"against float64 exceeds {bound}: " + "; ".join(items)
-               + f". The target {tgt.name} runs the {tgt.array} arrays"
-               + (", which pass" if held else " (see the warnings above)")
-               + " ('dualdob export --allow-inexact' keeps the others, with their errors)")
+    out.append(Worded(f"CMSIS arrays left out of the header (each marked by a _OMITTED macro), as their measured error "
+                      f"against float64 exceeds {bound}: " + "; ".join(items)
+                      + f". The target {tgt.name} runs the {tgt.array} arrays"
+                      + (", which pass" if held else " (see the warnings above)")
+                      + " ('dualdob export {export.on_inexact}' keeps the others, with their errors)"))
     return out
 
 
@@ -420,9 +422,9 @@ def judge_realisations(ef: ExportedFilter, *, on_inexact: str = "refuse", target
         fmt = _format_of(c.realisation)
         if c.realisation not in tgt.realisations and c.realisation != "ref32":
             if not c.ok and on_inexact == "warn":   # --allow-inexact: kept, said
-                warnings.warn(f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of the output peak "
-                              f"(above {c.bound:g}; {c.reason}); its CMSIS array is kept (--allow-inexact)",
-                              DualdobWarning, stacklevel=2)
+                warnings.warn(DualdobWarning.on(None, f"{c.key} ({c.realisation}) differs from float64 by {c.error:.2g} of "
+                                                      f"the output peak (above {c.bound:g}; {c.reason}); its CMSIS "
+                                                      "array is kept ({export.on_inexact})"), stacklevel=2)
             elif not c.ok and fmt not in gone:
                 gone[fmt] = None
                 warnings.warn(f"{_left_out_head(ef.key, fmt)}{c.realisation} differs from float64 by "

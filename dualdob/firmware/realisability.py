@@ -53,7 +53,7 @@ import numpy as np
 import scipy.signal
 
 from dualdob.discretize import DiscreteDesign, DiscreteFilter, discretize, discretize_design
-from dualdob.errors import DualdobInputError
+from dualdob.errors import DualdobInputError, Worded
 from dualdob.lti import Rational
 from dualdob.platform import Design, Platform
 
@@ -306,16 +306,19 @@ def check_realisable(platform: Platform, design: Design, fmt: str = DEFAULT_TARG
     return RealisabilityReport(target.name, not any(c.refused for c in checks), checks)
 
 
-def refusal_line(c: RealisationCheck, *, fmt: str, alternatives: Sequence[RealisationCheck] = ()) -> str:
-    """One line naming the filter, the realisation, the figure, the reason and the fix (``fmt``: the target)."""
+def refusal_line(c: RealisationCheck, *, fmt: str, alternatives: Sequence[RealisationCheck] = ()) -> Worded:
+    """One line naming the filter, the realisation, the figure, the reason and the fix (``fmt``: the target).
+
+    The fix names the options of ``tune`` and ``export`` by field (a :class:`~dualdob.errors.Worded`:
+    the command line words them with the flags, under any command that shows the line)."""
     fig = f"{c.error:.2g} of the output peak" if np.isfinite(c.error) else "not representable"
     alt = [a for a in alternatives if a.ok and a.key == c.key and a.realisation != c.realisation]
     hint = (f"; the header's {alt[0].realisation} realisation is within {alt[0].error:.1g}" if alt else "")
     other = "q31" if fmt == "q15" else ("cmsis-f64" if fmt == DEFAULT_TARGET else DEFAULT_TARGET)
-    return (f"{c.key} ({c.realisation}) differs from float64 by {fig} on {TEST_SIGNAL} "
-            f"(warn above {c.bound:g}, refuse above {REFUSE_FACTOR * c.bound:g}; {c.reason}){hint}; "
-            f"retune with 'dualdob tune --firmware-format {fmt}', export with --firmware-format {other}, "
-            "or pass --allow-inexact to write it anyway")
+    return Worded(f"{c.key} ({c.realisation}) differs from float64 by {fig} on {TEST_SIGNAL} "
+                  f"(warn above {c.bound:g}, refuse above {REFUSE_FACTOR * c.bound:g}; {c.reason}){hint}; "
+                  f"retune with 'dualdob tune {{tune.firmware_format}} {fmt}', export with {{export.firmware_format}} "
+                  f"{other}, or pass {{export.on_inexact}} to write it anyway")
 
 
 def model_pole_refusal(Ga_model: Any, fs_hz: float, fmt: str) -> str | None:

@@ -28,7 +28,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from dualdob.designdoc import Compensator
-from dualdob.errors import DualdobInputError, SweepFileError
+from dualdob.errors import DualdobInputError, SweepFileError, reworded
 from dualdob.modelfile import ModelFile, platform_stamp, write_model
 from dualdob.platform import Platform, load_platform
 from dualdob.sweepfile import SweepFile, read_sweep
@@ -161,7 +161,9 @@ def _identify(task: UnitTask, tmp: Path, platform: Platform, sweep: SweepFile, o
     ident = api.identify(sweep, platform=platform, gp_form=task.options.gp_form)
     model = replace(ident.model, platform={**platform_stamp(platform), "file": task.platform_name or "bundled"})
     mp = tmp / "model.json"
-    write_model(mp, model)
+    # the unit's files read as `dualdob identify` writes them (with its flags) when the CLI runs the lot
+    names = task.option_names("identify") if task.option_names is not None else None
+    write_model(mp, model, names)
     out.files["model.json"] = mp.read_text(encoding="utf-8")
     ga = model.Ga
     out.record.identified = UnitIdentification(
@@ -169,7 +171,7 @@ def _identify(task: UnitTask, tmp: Path, platform: Platform, sweep: SweepFile, o
         covariance=None if ga.covariance is None else Covariance(list(ga.covariance_params),
                                                                  np.asarray(ga.covariance).tolist()),
         Gp=_param_record(model.Gp) if model.Gp is not None else None,
-        warnings=list(ident.identification.warnings),
+        warnings=[w if names is None else reworded(w, names) for w in ident.identification.warnings],
         truth_check={k: TruthCheck.from_json(v, f"truth_check.{k}") for k, v in ident.identification.truth_check.items()})
     return model
 

@@ -32,6 +32,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import scipy.signal
 
+from dualdob.errors import Worded
 from dualdob.lti import Rational
 from dualdob.modelfile import FittedModel, Param
 from dualdob.sweepfile import FRFData
@@ -376,11 +377,12 @@ def _ga_best_fit(d: _Lines, Ta_fixed: float | None, sampling_hz: float | None) -
 
 
 def _ta_refusal(p: np.ndarray, r: WLSResult, f: np.ndarray, max_rel_sd: float, ta_band_ratio: float) -> str | None:
-    """Why a free ``Ta`` is to be fixed at 0 (not identifiable, or its corner far above the band); None to keep it."""
+    """Why a free ``Ta`` is to be fixed at 0 (not identifiable, or its corner far above the band); None to keep it.
+    The way out names identify's option by field (a :class:`~dualdob.errors.Worded`)."""
     sd_ta = math.sqrt(max(r.cov[3, 3], 0.0))
     if p[3] <= 0 or sd_ta > max_rel_sd * p[3]:
-        return (f"Ta not identifiable from {f[0]:g}-{f[-1]:g} Hz (estimate {p[3]:.3g} +- {sd_ta:.2g} s); "
-                f"fixed at 0 s: measure up to 1/(2 pi Ta) or pass --fix-ta (e.g. --fix-ta 0.35ms)")
+        return Worded(f"Ta not identifiable from {f[0]:g}-{f[-1]:g} Hz (estimate {p[3]:.3g} +- {sd_ta:.2g} s); "
+                      "fixed at 0 s: measure up to 1/(2 pi Ta) or pass {identify.fix_ta_s} (e.g. {identify.fix_ta_s} 0.35ms)")
     if 2 * np.pi * f[-1] * p[3] < ta_band_ratio:
         return (f"Ta fixed at 0 s: the band stops at {f[-1]:g} Hz, far below the corner 1/(2 pi Ta) = "
                 f"{1 / (2 * np.pi * p[3]):.4g} Hz of the estimate {p[3]:.3g} s")

@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from dualdob.discretize import zoh_frequency_response
-from dualdob.errors import collect_warnings
+from dualdob.errors import Worded, collect_warnings
 from dualdob.lti import unstable_poles
 from dualdob.modelfile import FittedModel
 from dualdob.sweepfile import FRFData
@@ -140,8 +140,8 @@ def choose(fits: Sequence[tuple[str, FittedModel, Acceptance]], validation: FRFD
     pool = firm or ok or stable or list(range(len(rows)))
     k = len(rows) - 1 if (stopped and key == "bic") else min(pool, key=lambda i: rows[i][key])
     as_well = _derived_as_well(rows, pool) if key == "bic" else None
-    crit = ("validation chi2 = sum |H_val - G|^2 / v_val on the --validate lines in the band" if key == "validation_chi2"
-            else "BIC = chi2 + n_params log(2 x lines) (relative weights: 2L log(chi2/2L) + n_params log(2L))")
+    crit = (Worded("validation chi2 = sum |H_val - G|^2 / v_val on the {identify.validation} lines in the band")
+            if key == "validation_chi2" else "BIC = chi2 + n_params log(2 x lines) (relative weights: 2L log(chi2/2L) + n_params log(2L))")
     last = rows[-1]
     passed = [r["structure"] for i, r in enumerate(rows) if i in ok and i not in pool]
     over = ("; passed over for parameters whose 95 % intervals hold 0: "

@@ -23,7 +23,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from dualdob.errors import collect_warnings
+from dualdob.errors import Worded, collect_warnings, template_of
 from dualdob.modelfile import ModelFile
 from dualdob.sweepfile import SweepFile
 from dualdob.velocity import velocity_response
@@ -277,8 +277,8 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
             if dehold:
                 use_zoh = False
                 diag["sampling"]["hold_divided"] = True
-                diag["sampling"]["why"] += (f"; the {oq.quantity} lines, converted, were divided by the hold kernel and "
-                                            "fitted as continuous")
+                diag["sampling"]["why"] = Worded(f"{template_of(diag['sampling']['why'])}; the {oq.quantity} lines, "
+                                                 "converted, were divided by the hold kernel and fitted as continuous")
         vfa = (validation_frfs or {}).get("acceleration")
         ga_kw: dict[str, Any] = dict(band_hz=band_ga_hz, sampling_hz=float(e.fs_hz) if use_zoh else None)
         try:
@@ -325,11 +325,11 @@ def identify(sweep: SweepFile, *, platform: Any = None, band_ga_hz: tuple[float,
                                 dist.get(exp), has_hint=bool(hint))
             likely = _likely_cause(diag, exp)
             cause = f"{hint}; else {likely}" if hint and likely else hint or (f"; {likely}" if likely else "")
-            raise IdentificationError.on(None, f"{'; '.join(why)}{cause}; {{force}} writes the model anyway")
+            raise IdentificationError.on(None, f"{'; '.join(map(template_of, why))}{cause}; {{force}} writes the model anyway")
         forced += why
     if forced:
-        warns.extend(f"{w} (written because of --force{'; ' + LIKELY_CAUSE if _slope_unconfirmed(diag) else ''})"
-                     for w in forced)
+        cause = f"; {LIKELY_CAUSE.template}" if _slope_unconfirmed(diag) else ""
+        warns.extend(Worded(f"{template_of(w)} (written because of {{identify.force}}{cause})") for w in forced)
         diag["forced"] = forced
     cc = None
     if platform is not None and ga is not None and "velocity" in frfs:
@@ -395,9 +395,9 @@ def _slope_unconfirmed(diag: Mapping[str, Any]) -> bool:
 
 
 def _likely_cause(diag: Mapping[str, Any], exp: str) -> str:
-    """:data:`LIKELY_CAUSE` unless the slope test confirmed ``exp``'s declared quantity: other columns,
-    the other experiment or a quantity in other units change the slope, a scale alone no residual."""
-    return "" if _slope_confirmed(diag, exp) else LIKELY_CAUSE
+    """:data:`LIKELY_CAUSE` (its template) unless the slope test confirmed ``exp``'s declared quantity: other
+    columns, the other experiment or a quantity in other units change the slope, a scale alone no residual."""
+    return "" if _slope_confirmed(diag, exp) else LIKELY_CAUSE.template
 
 
 def _data_hints(name: str, m: Any, exp: str, frfs: Mapping[str, Any], diag: Mapping[str, Any], fs: float | None,

@@ -33,7 +33,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from dualdob.errors import SweepFileError
+from dualdob.errors import SweepFileError, Worded
 from dualdob.sweepfile import EXPERIMENTS, Experiment, FRFData
 
 from .steps import check_steps, read_step_table
@@ -253,7 +253,7 @@ def mat_experiment(path: str | Path, experiment: str = "acceleration", *, var: M
         fs = float(_get(src, v, names, "fs", scalar=True))
         fs_from = f"variable {names['fs']!r}"
     elif fs_hz is not None:
-        fs, fs_from = float(fs_hz), "--fs"
+        fs, fs_from = float(fs_hz), Worded("{identify.fs_hz}")
     else:
         raise SweepFileError.on(None, f"{src}: no sampling-rate variable {names['fs']!r}; name it with {{var}} fs=NAME or pass "
                                        "{fs_hz} HZ")

@@ -15,14 +15,18 @@ writes the model with them as warnings.
 
 from __future__ import annotations
 
+from dualdob.errors import Worded
 from dualdob.modelfile import FittedModel
 
 __all__ = ["implausibility", "LIKELY_CAUSE"]
 
 _POSITIVE = ("Ta", "T1", "T2", "wn", "wv")
 _DAMPING = ("xi", "xv")
-LIKELY_CAUSE = ("likely cause: data of the other experiment (--experiment), wrong or swapped columns "
-                "(--input-col/--output-col, --record, --var) or other units (mV, deg/s, g)")
+#: The data that are not what the options say, naming identify's options (a worded text: it is
+#: also read from model.json under other commands, hence the command in each field).
+LIKELY_CAUSE = Worded("likely cause: data of the other experiment ({identify.experiment}), wrong or swapped columns "
+                      "({identify.input_col}/{identify.output_col}, {identify.record}, {identify.var}) or other units "
+                      "(mV, deg/s, g)")
 
 
 def implausibility(name: str, m: FittedModel, experiment: str) -> list[str]:

@@ -20,6 +20,8 @@ False
 
 from __future__ import annotations
 
+from dualdob.errors import Worded
+
 from .errors import IdentificationError
 
 __all__ = ["resolve_sampling", "ZOH_BAND_FRACTION"]
@@ -30,7 +32,8 @@ ZOH_BAND_FRACTION = 0.05
 
 def resolve_sampling(sampling: str, *, from_ts: bool, hold_known: bool, fs_hz: float | None,
                      band_top_hz: float) -> tuple[bool, str]:
-    """``(fit through the hold?, why)`` for ``--sampling`` (module docstring).
+    """``(fit through the hold?, why)`` for ``--sampling`` (module docstring); ``why`` is a
+    :class:`~dualdob.errors.Worded` (it names identify's option by field: model.json keeps it).
 
     Parameters
     ----------
@@ -54,16 +57,18 @@ def resolve_sampling(sampling: str, *, from_ts: bool, hold_known: bool, fs_hz: f
     if sampling == "zoh":
         if not fs_hz:
             raise IdentificationError.on(None, "{sampling} zoh needs the rate the acceleration data were sampled at; pass {fs_hz} HZ")
-        return True, f"--sampling zoh: fitted through a zero-order hold at {fs_hz:g} Hz"
+        return True, Worded(f"{{identify.sampling}} zoh: fitted through a zero-order hold at {fs_hz:g} Hz")
     if sampling == "none":
-        return False, "--sampling none: fitted as continuous"
+        return False, Worded("{identify.sampling} none: fitted as continuous")
     if from_ts and hold_known and fs_hz:
-        return True, f"--sampling auto: a sweep file's time series (DAC-held input), fitted through a zero-order hold at {fs_hz:g} Hz"
+        return True, Worded(f"{{identify.sampling}} auto: a sweep file's time series (DAC-held input), fitted through a zero-order "
+                            f"hold at {fs_hz:g} Hz")
     if fs_hz and band_top_hz >= ZOH_BAND_FRACTION * fs_hz:
-        return True, (f"--sampling auto: the fit band reaches {band_top_hz:.4g} Hz, above a tenth of the Nyquist rate "
-                      f"({ZOH_BAND_FRACTION * fs_hz:.4g} Hz at fs = {fs_hz:g} Hz), so it is fitted through a zero-order "
-                      "hold (a continuous fit would misplace its resonances); --sampling none fits it as continuous")
+        return True, Worded(f"{{identify.sampling}} auto: the fit band reaches {band_top_hz:.4g} Hz, above a tenth of the Nyquist "
+                            f"rate ({ZOH_BAND_FRACTION * fs_hz:.4g} Hz at fs = {fs_hz:g} Hz), so it is fitted through a "
+                            "zero-order hold (a continuous fit would misplace its resonances); {identify.sampling} none fits it as "
+                            "continuous")
     if fs_hz:
-        return False, (f"--sampling auto: the fit band stops at {band_top_hz:.4g} Hz, below a tenth of the Nyquist rate "
-                       f"({ZOH_BAND_FRACTION * fs_hz:.4g} Hz), and the hold is not known: fitted as continuous")
-    return False, "--sampling auto: no sample rate known: fitted as continuous"
+        return False, Worded(f"{{identify.sampling}} auto: the fit band stops at {band_top_hz:.4g} Hz, below a tenth of the Nyquist "
+                             f"rate ({ZOH_BAND_FRACTION * fs_hz:.4g} Hz), and the hold is not known: fitted as continuous")
+    return False, Worded("{identify.sampling} auto: no sample rate known: fitted as continuous")

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from dualdob.errors import DualdobInputError, SpecificationError, SweepFileError
+from dualdob.errors import DualdobInputError, SpecificationError, SweepFileError, Worded
 from dualdob.sniff import expect, sniff
 from dualdob.sweepfile import EXPERIMENTS, Experiment, SweepFile, read_sweep
 
@@ -124,8 +124,8 @@ def read_input(path: str, opt: InputOptions) -> Source:
     e = read_csv_timeseries(path, opt.fs_hz, opt.input_col, opt.output_col, opt.experiment,
                             excitation=opt.excitation, steps=opt.steps, reference_col=opt.reference_col)
     return Source(SweepFile({opt.experiment: e}, source=path), k,
-                  {"format": "text time series", "fs_hz": f"{opt.fs_hz:g} Hz, given with --fs (a text file carries "
-                                                         "no sample rate)",
+                  {"format": "text time series", "fs_hz": Worded(f"{opt.fs_hz:g} Hz, given with {{identify.fs_hz}} (a text file "
+                                                                "carries no sample rate)"),
                    **({"steps": opt.steps} if opt.steps else {})}, False)
 
 

@@ -22,7 +22,7 @@ from dualdob import __version__
 from dualdob.constraints import label_of, labelled
 from dualdob.designdoc import DesignRecord
 from dualdob.designfile import DESIGN_SCHEMA, DESIGN_VERSION
-from dualdob.errors import DualdobWarning, ModelFileError
+from dualdob.errors import DualdobWarning, ModelFileError, Worded
 from dualdob.loops.algebra import LoopBlocks, frequency_grid, hz_to_rad, loop_response
 from dualdob.loops.noise import noise_budget
 from dualdob.modelfile import FittedModel, ModelFile, load_model, platform_stamp
@@ -80,17 +80,22 @@ class ModelInputs:
     confidence: Any = None
     covariance: str = "none"
 
-    def band_outside_data(self, band_hz: tuple[float, float], option: str = "--band") -> str | None:
+    def band_outside_data(self, band_hz: tuple[float, float], option: str = "{tune.band_hz}") -> Worded | None:
         """A warning when ``band_hz`` reaches outside the data of a model, else None.
 
-        There the design rests on the fitted form alone, extrapolated beyond what was measured.
+        There the design rests on the fitted form alone, extrapolated beyond what was measured. The
+        warning names the band's option as ``option`` (a template: by default the field, which the
+        command line words with its flag).
 
         Examples
         --------
         >>> from dualdob.platform import load_platform
         >>> mi = ModelInputs(load_platform(), 0.025, None, None, "model.json", {"Ga": (1.0, 1000.0)})
-        >>> print(mi.band_outside_data((0.001, 1.0))[:78])
-        --band 0.001-1 Hz reaches outside the data of model.json: Ga was measured over
+        >>> w = mi.band_outside_data((0.001, 1.0))
+        >>> print(w[:79])
+        band_hz 0.001-1 Hz reaches outside the data of model.json: Ga was measured over
+        >>> print(w.render({"tune.band_hz": "--band"}.get)[:20])
+        --band 0.001-1 Hz re
         >>> mi.band_outside_data((1.0, 20.0)) is None
         True
         """
@@ -98,9 +103,9 @@ class ModelInputs:
                if band_hz[0] < lo * (1 - 1e-9) or band_hz[1] > hi * (1 + 1e-9)]
         if not out:
             return None
-        return (f"{option} {band_hz[0]:g}-{band_hz[1]:g} Hz reaches outside the data of {self.source}: "
-                f"{', '.join(out)} only; there the design rests on the fitted model alone: measure over the band "
-                f"or narrow {option}")
+        return Worded(f"{option} {band_hz[0]:g}-{band_hz[1]:g} Hz reaches outside the data of {self.source}: "
+                      f"{', '.join(out)} only; there the design rests on the fitted model alone: measure over the band "
+                      f"or narrow {option}")
 
 
 def resolve_models(platform: Platform, model: str | ModelFile | None) -> ModelInputs:
@@ -220,9 +225,9 @@ def check_model_platform(mf: ModelFile, platform: Platform, *, warn_unrecorded: 
     src = mf.path or "model"
     if mf.platform is None:
         if warn_unrecorded:
-            warnings.warn(DualdobWarning(f"{src} does not record the platform it was identified on; it is taken to match "
-                                         f"platform '{platform.name}' (re-run 'dualdob identify --platform FILE' to record it)"),
-                          stacklevel=3)
+            warnings.warn(DualdobWarning.on(None, f"{src} does not record the platform it was identified on; it is taken "
+                                                  f"to match platform '{platform.name}' (re-run 'dualdob identify "
+                                                  "{identify.platform} FILE' to record it)"), stacklevel=3)
         return
     here = controllers_hash(platform)
     if mf.platform.get("controllers_hash") != here:

@@ -148,7 +148,7 @@ class ConfidenceRegion:
                 "params": [self.names[i] for i in self.free],
                 "sd": [float(v) for v in sd], "n_plants": self.n_plants, "n_axis": sum(k != "surface" for k in self.kinds),
                 "n_surface": sum(k == "surface" for k in self.kinds), "seed": SEED, "dropped_unstable": self.dropped,
-                "rows": "every performance and margin row (small gain at --small-gain-margin)"}
+                "rows": "every performance and margin row (small gain at small_gain_margin, as in inputs.options)"}
 
     def describe(self) -> str:
         """One line for the command's output."""

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from dualdob.constraints import label_of
-from dualdob.errors import DualdobWarning, OptionError
+from dualdob.errors import DualdobWarning, OptionError, warning_text
 from dualdob.loops.algebra import LoopBlocks
 from dualdob.loops.jitter import jitter_grid
 from dualdob.loops.noise import noise_grid
@@ -134,7 +134,7 @@ def tune_compensators(platform: Platform, spec: TuneSpec, model: str | ModelFile
     msgs = []
     for w in caught:
         if issubclass(w.category, DualdobWarning):
-            msgs.append(str(w.message))
+            msgs.append(warning_text(w.message))
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return TuneRun(res, res.ctx if res.ctx is not None else ctx, inputs, msgs)
 
