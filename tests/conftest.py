@@ -66,3 +66,56 @@ def run_cli_inprocess(*args: str) -> CliResult:
 def cli():
     """``cli("analyze", "--json")`` -> CliResult (in-process)."""
     return run_cli_inprocess
+
+
+class DemoOutput:
+    """One ``dualdob demo`` run on the reference platform (seed 0, band 1-20 Hz) and what it printed.
+
+    ``folder`` holds every file the demo wrote; ``text`` is the command's summary (``-o folder
+    --quiet``), ``json`` its ``--json`` summary of the same run. Shared by the whole session:
+    read it, never write into ``folder`` (copy it first).
+    """
+
+    #: The arguments of the run, after ``demo -o FOLDER``.
+    ARGS = ("--quiet",)
+
+    def __init__(self, folder, text: CliResult, json: CliResult) -> None:
+        self.folder, self.text, self.json = folder, text, json
+
+
+@pytest.fixture(scope="session")
+def demo_output(tmp_path_factory) -> DemoOutput:
+    """The demo pipeline run once for the session (the report's tests and the README's figures).
+
+    The pipeline (``dualdob.app.demo.run_demo``) runs once, under ``dualdob demo -o DIR
+    --quiet``; the ``--json`` summary is then the same command printing that run again: the
+    command is called a second time with ``run_demo`` answering with the run just made (for
+    the same platform, folder, seed and band only), so both summaries are the command's own
+    printout of one run.
+    """
+    import dualdob.app.demo as demo
+
+    out = tmp_path_factory.mktemp("demo")
+    made: list = []
+    real = demo.run_demo
+
+    def record(platform, out_dir, **kw):
+        run = real(platform, out_dir, **kw)
+        made.append((platform.source, str(out_dir), kw.get("seed"), kw.get("band_hz"), run))
+        return run
+
+    def replay(platform, out_dir, **kw):
+        src, folder, seed, band, run = made[0]
+        assert (platform.source, str(out_dir), kw.get("seed"), kw.get("band_hz")) == (src, folder, seed, band)
+        return run
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(demo, "run_demo", record)
+        text = run_cli_inprocess("demo", "-o", str(out), *DemoOutput.ARGS)
+        assert text.returncode == 0, text.stderr
+        assert len(made) == 1
+        mp.setattr(demo, "run_demo", replay)
+        js = run_cli_inprocess("demo", "-o", str(out), *DemoOutput.ARGS, "--json")
+        assert js.returncode == 0, js.stderr
+    return DemoOutput(out, text, js)
+

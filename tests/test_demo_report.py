@@ -63,18 +63,12 @@ class _Collect(HTMLParser):
             self._cell.append(data)
 
 
-#: The demo run of :func:`demo_dir` (its streams).
-_DEMO_RUN: dict[str, object] = {}
-
-
-@pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("demo")
-    r = run_cli_inprocess("demo", "-o", str(out), "--quiet")
-    assert r.returncode == 0, r.stderr
-    _DEMO_RUN["result"] = r
+@pytest.fixture
+def demo_dir(demo_output) -> Path:
+    """The folder of the session's ``dualdob demo -o DIR --quiet`` run (tests/conftest.py; read only)."""
+    r = demo_output.text
     assert "identified Ga~" in r.stdout and "band average" in r.stdout and "wrote:" in r.stdout
-    return out
+    return demo_output.folder
 
 
 def test_demo_writes_every_file(demo_dir):
@@ -271,10 +265,10 @@ def test_report_opens_with_a_verdict(demo_dir):
     assert "simulated on platform" in models and "identified from: -" not in models
 
 
-def test_demo_says_the_cmsis_arrays_left_out_in_one_line(demo_dir):
+def test_demo_says_the_cmsis_arrays_left_out_in_one_line(demo_dir, demo_output):
     """The demo's header leaves CMSIS arrays out (the default target runs the _REF arrays): one
     stderr line names them all, each as the header marks it (_OMITTED)."""
-    r = _DEMO_RUN["result"]
+    r = demo_output.text
     lines = [ln for ln in r.stderr.splitlines() if "left out" in ln]
     hdr = (demo_dir / "dualdob_coeffs.h").read_text()
     import re

@@ -33,8 +33,15 @@ def _in_process(args: list[str], cwd: Path):
 
 
 @pytest.fixture(scope="module")
-def figures(tmp_path_factory):
-    return gen.compute_figures(tmp_path_factory.mktemp("figures"), run=_in_process)
+def figures(tmp_path_factory, demo_output):
+    # the generator's demo run is the session's (tests/conftest.py: the same command, reference
+    # platform, seed 0, band 1-20 Hz, its --json summary); any other command runs here
+    shared = ["demo", "-o", "out", *demo_output.ARGS, "--json"]
+
+    def run(args: list[str], cwd: Path):
+        return demo_output.json if list(args) == shared else _in_process(args, cwd)
+
+    return gen.compute_figures(tmp_path_factory.mktemp("figures"), run=run)
 
 
 def test_every_quoted_figure_matches_a_fresh_run(figures):
