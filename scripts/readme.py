@@ -121,7 +121,9 @@ def quoted_figures(text: str) -> list[tuple[str, str]]:
     return [(m["name"], m["value"]) for m in FIGURE.finditer(text)]
 
 
-def _transcript(cmd: str, scratch: Path) -> str | None:
+def _transcript(cmd: str, scratch: Path, run: Callable = _dualdob) -> str | None:
+    """``$ CMD`` and what it printed, run in ``scratch`` by ``run`` (as for :func:`compute_figures`);
+    ``None`` when it names a real data file that is not at hand."""
     args = shlex.split(cmd)
     if args[0] != "dualdob":
         raise ValueError(f"readme:run {cmd!r}: only dualdob commands are run")
@@ -132,7 +134,7 @@ def _transcript(cmd: str, scratch: Path) -> str | None:
             if src is None:
                 return None
             shutil.copy(src, scratch / a)
-    r = _dualdob(args[1:], scratch)
+    r = run(args[1:], scratch)
     if r.returncode != 0:
         raise RuntimeError(f"{cmd}: exit {r.returncode}: {r.stderr}")
     out = (r.stderr + r.stdout) if args[1] == "demo" else (r.stdout + r.stderr)

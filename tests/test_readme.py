@@ -27,7 +27,8 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
 def _in_process(args: list[str], cwd: Path):
-    # the figures are what the commands print, not how a process starts: run them here, in ``cwd``
+    # the figures and the transcript are what the commands print, not how a process starts: run them
+    # here, in ``cwd``
     with contextlib.chdir(cwd):
         return run_cli_inprocess(*args)
 
@@ -76,7 +77,7 @@ def test_analyze_transcript_matches_the_code(tmp_path):
     assert {"dualdob demo -o out", "dualdob analyze --design paper --freqs 1,2,3,10"} <= set(cmds)
     m = next(m for m in blocks if m["cmd"].startswith("dualdob analyze"))
     quoted = m.group(0).split("```", 2)[1]
-    fresh = gen._transcript(m["cmd"], tmp_path)
+    fresh = gen._transcript(m["cmd"], tmp_path, run=_in_process)
     qa, fa = _numbers(quoted), _numbers(fresh)
     assert len(qa) == len(fa), "transcript layout changed: run `make readme`"
     for q, f in zip(qa, fa):
