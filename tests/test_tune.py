@@ -247,20 +247,37 @@ def test_working_set_cone_step_equals_full_program(platform, which):
 
 
 def test_close_to_brute_force(platform, runs):
-    """Dense brute force of the paper family (coarse theta grid, dense linear grid) vs the tuner."""
+    """Dense brute force of the paper family (coarse theta grid, dense linear grid) vs the tuner.
+
+    ``best`` is the cheapest feasible candidate of the whole grid. Every candidate's cost is
+    computed (on the objective's points alone: ``GoalSet.restrict`` with no rows); the rows are
+    then evaluated in order of cost until a feasible candidate is found, and no candidate left
+    unchecked costs less than it (each costs more than ``best + 1e-9`` dB). That is the minimum
+    over the feasible candidates of every candidate checked, without the rows of the ~92 % that
+    cost more."""
     ctx = runs["paper"].ctx
     X, Y = np.meshgrid(np.linspace(0.0, 4.0, 41), np.linspace(0.0, 1.0, 26))
     Xc, Yc = X.ravel()[:, None], Y.ravel()[:, None]
-    best = np.inf
-    for f in np.geomspace(5.0, 80.0, 7):
-        for xi in (0.5, 1.0, 2.0, 3.0):
-            for T2 in np.geomspace(0.005, 0.05, 5):
-                c, v = _batch(ctx, Theta(f, xi, T2), Xc, Yc)
-                # feasible as the report counts it: an active row is left on its boundary up to
-                # rounding (margins of -1e-9, dualdob/app/report.py)
-                ok = v <= 1e-9
-                if ok.any():
-                    best = min(best, float(c[ok].min()))
+    thetas = [Theta(f, xi, T2) for f in np.geomspace(5.0, 80.0, 7) for xi in (0.5, 1.0, 2.0, 3.0)
+              for T2 in np.geomspace(0.005, 0.05, 5)]
+    band = ctx.goals.restrict(np.zeros(0, int))
+    cost = np.array([band.objective.values_db(band.terms(ctx.family, th, Xc, Yc)).mean(axis=0) for th in thetas])
+    order = np.argsort(cost, axis=None, kind="stable")
+    best, k = np.inf, 0
+    while k < order.size and cost.flat[order[k]] <= best + 1e-9:
+        chunk = order[k:k + 512]
+        k += 512
+        i, j = np.unravel_index(chunk[cost.flat[chunk] <= best + 1e-9], cost.shape)
+        for ti in np.unique(i):
+            c, v = _batch(ctx, thetas[ti], Xc[j[i == ti]], Yc[j[i == ti]])
+            # the same cost on the full grid: the same operations at the same points (rounding at
+            # most 1e-12 dB here, far below the 1e-9 dB the stopping rule leaves)
+            np.testing.assert_allclose(c, cost[ti, j[i == ti]], rtol=0, atol=1e-12)
+            # feasible as the report counts it: an active row is left on its boundary up to
+            # rounding (margins of -1e-9, dualdob/app/report.py)
+            ok = v <= 1e-9
+            if ok.any():
+                best = min(best, float(c[ok].min()))
     assert np.isfinite(best)
     assert runs["paper"].result.evaluation.cost_db <= best + 0.2
 
