@@ -1,8 +1,10 @@
 """docs/experiment.md's walk-through stays true: it holds the generator's commands in order, and a
 fresh run of its design and nonlinear-distortion steps prints what it quotes.
 
-Oracle: the commands themselves, run now through ``docs/experiment_examples.py``'s ``run`` (the
-generator of the quoted text). Tolerance: every run is seeded, so on one machine each printed
+Oracle: the commands themselves, run now as ``docs/experiment_examples.py``'s ``run`` (the
+generator of the quoted text) runs them, but in this process: the same command line in the same
+kind of scratch folder, its stdout with trailing blanks stripped, a failure an error (the quoted
+text is what the commands print, not how a process starts). Tolerance: every run is seeded, so on one machine each printed
 number repeats to its last digit; the numbers must agree to 0.5 % relative (as the README's
 transcript check, tests/test_readme.py) or half a unit of the quoted last digit, whichever is
 larger, leaving room for another BLAS or scipy's L-BFGS taking a different path.
@@ -10,11 +12,15 @@ larger, leaving room for another BLAS or scipy's L-BFGS taking a different path.
 
 from __future__ import annotations
 
+import contextlib
 import re
+import shlex
 import sys
 from pathlib import Path
 
 import pytest
+
+from .conftest import run_cli_inprocess
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "docs"))
@@ -48,13 +54,23 @@ def test_the_walk_through_holds_the_generators_commands_in_order():
     assert quoted == [cmd for _, cmd, _ in gen.STEPS if cmd], "run `.venv/bin/python docs/experiment_examples.py`"
 
 
+def _run_here(cmd: str, d: Path) -> str:
+    """``gen.run(cmd, d)`` in this process: what the command prints on stdout, stripped at the end."""
+    args = shlex.split(cmd)
+    assert args[0] == "dualdob", cmd
+    with contextlib.chdir(d):
+        r = run_cli_inprocess(*args[1:])
+    assert r.returncode == 0, f"{cmd}: exit {r.returncode}\n{r.stderr}"
+    return r.stdout.rstrip()
+
+
 @pytest.fixture(scope="module")
 def fresh(tmp_path_factory):
     d = tmp_path_factory.mktemp("walk")
     out = {}
     for _, cmd, _ in gen.STEPS:
         if cmd and cmd.startswith(FRESH):
-            out[cmd] = gen.run(cmd, d)
+            out[cmd] = _run_here(cmd, d)
     return out
 
 
