@@ -590,8 +590,11 @@ def _run(args, cwd):
 
 
 def _run_here(args, cwd):
-    # in this process: what the files hold is the subject, not the process's streams (the tests of
-    # the warning lines and of the refusals keep a fresh process, where Python's own display would show)
+    # in this process: the files and the command's own lines are the subject, not the process's
+    # start-up. A fresh process (``_run``) is kept where only one shows what a user sees: the
+    # warning lines of the whole export path, imports included
+    # (test_cli_prints_each_export_warning_once), and a refusal on the real entry point
+    # (test_uncancelled_integrator_in_observer_is_an_error)
     with contextlib.chdir(cwd):
         return run_cli_inprocess("export", *args)
 
@@ -687,7 +690,7 @@ def test_cli_prints_each_export_warning_once(tmp_path, platform):
 def test_cli_bad_input(tmp_path, args, needle):
     (tmp_path / "bad.json").write_text('{"schema": "dualdob.design", "version": 1, "Cfa": ')
     _design_json(tmp_path / "huge.json", cfa_num=(6.3e8, 1.8e12))
-    r = _run([*args, "-o", "out.h"], tmp_path)
+    r = _run_here([*args, "-o", "out.h"], tmp_path)
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
