@@ -119,3 +119,29 @@ def demo_output(tmp_path_factory) -> DemoOutput:
         assert js.returncode == 0, js.stderr
     return DemoOutput(out, text, js)
 
+
+class GimbalIdentified:
+    """``dualdob simulate sweep`` and ``dualdob identify --ga-form auto`` on the bundled gimbal platform.
+
+    ``sweep`` and ``model`` are the two files (read only: copy them where a test writes beside
+    them), ``identify`` what the identify command printed.
+    """
+
+    def __init__(self, sweep, model, identify: CliResult) -> None:
+        self.sweep, self.model, self.identify = sweep, model, identify
+
+
+@pytest.fixture(scope="session")
+def gimbal_identified(tmp_path_factory) -> GimbalIdentified:
+    """The gimbal's simulated sweep (default ranges, seed 0) and its model (``--ga-form auto``),
+    each made once by the command a user types (the chain test and the auto-form test)."""
+    from dualdob.platform import reference_platform_path
+
+    gimbal = reference_platform_path().with_name("gimbal_platform.toml")
+    d = tmp_path_factory.mktemp("gimbal")
+    sweep, model = d / "sweep.h5", d / "model.json"
+    r = run_cli_inprocess("simulate", "sweep", "--platform", str(gimbal), "--quiet", "-o", str(sweep))
+    assert r.returncode == 0, r.stderr
+    ident = run_cli_inprocess("identify", str(sweep), "--platform", str(gimbal), "--ga-form", "auto", "-o", str(model))
+    assert ident.returncode == 0, ident.stderr
+    return GimbalIdentified(sweep, model, ident)

@@ -9,6 +9,7 @@ python-control's interconnected diagram (frequency domain) and by the multi-rate
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -76,18 +77,18 @@ def test_default_sweep_ranges_follow_the_rate():
 
 
 @pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")   # the oracle's realisation of the blocks
-def test_gimbal_chain_from_sweep_to_report_beats_its_three_loops(tmp_path):
+def test_gimbal_chain_from_sweep_to_report_beats_its_three_loops(tmp_path, gimbal_identified):
     P = ["--platform", str(GIMBAL)]
     sweep, model, design = tmp_path / "sweep.h5", tmp_path / "model.json", tmp_path / "design.json"
-    r = run_cli("simulate", "sweep", *P, "--quiet", "-o", str(sweep))
-    assert r.returncode == 0, r.stderr
+    # `simulate sweep --platform gimbal_platform.toml --quiet` and `identify sweep.h5 --ga-form auto`:
+    # the session's run of those two commands (tests/conftest.py), copied into this folder
+    shutil.copy(gimbal_identified.sweep, sweep)
+    shutil.copy(gimbal_identified.model, model)
     sw = read_sweep(sweep)
     # the default ranges stay below the 1 kHz Nyquist frequency and span the 54/76 Hz pair
     assert sw.experiments["acceleration"].step_freq.max() == pytest.approx(400.0)
     assert sw.experiments["velocity"].step_freq.max() == pytest.approx(40.0)
 
-    r = run_cli("identify", str(sweep), *P, "--ga-form", "auto", "-o", str(model))
-    assert r.returncode == 0, r.stderr
     doc = json.loads(model.read_text())
     assert doc["platform"]["name"] == "gimbal"
     # the motor's anti-resonance and resonance [rad/s], from gimbal_platform.toml's Ga: 341.0 and 479.8;

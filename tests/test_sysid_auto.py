@@ -14,8 +14,6 @@ from dualdob.sweepfile import FRFData
 from dualdob.synthetic import relative_noise
 from dualdob.sysid.gaform import DERIVED_AS_WELL, fit_ga_form
 
-from .conftest import run_cli_inprocess as run_cli
-
 GIMBAL = reference_platform_path().with_name("gimbal_platform.toml")
 
 
@@ -63,17 +61,10 @@ def test_spanning_zero_passes_over_an_over_parameterised_rational():
     assert ch["chosen"] == "modes:0+spring+lag" and "intervals hold 0: rational:3/2 (b0, b1)" in ch["why"]
 
 
-@pytest.fixture(scope="module")
-def gimbal_sweep(tmp_path_factory):
-    d = tmp_path_factory.mktemp("gimbal")
-    r = run_cli("simulate", "sweep", "--platform", str(GIMBAL), "--quiet", "-o", str(d / "sweep.h5"))
-    assert r.returncode == 0, r.stderr
-    return d / "sweep.h5"
-
-
-def test_gimbal_gp_auto_prefers_derived_when_it_fits_as_well(gimbal_sweep, tmp_path):
-    out = tmp_path / "model.json"
-    r = run_cli("identify", str(gimbal_sweep), "--platform", str(GIMBAL), "--ga-form", "auto", "-o", str(out))
+def test_gimbal_gp_auto_prefers_derived_when_it_fits_as_well(gimbal_identified):
+    # `identify sweep.h5 --platform gimbal_platform.toml --ga-form auto` on the gimbal's simulated
+    # sweep: the session's run of that command (tests/conftest.py)
+    out, r = gimbal_identified.model, gimbal_identified.identify
     assert r.returncode == 0, r.stderr
     gp = json.loads(out.read_text())["Gp"]
     ch = gp["quality"]["form_choice"]
