@@ -161,9 +161,11 @@ print(json.dumps({"hits": sum(s.cache_hits.values()), "misses": sum(s.cache_miss
 
 def test_compiled_kernel_is_cached_across_processes():
     """The jitted kernel built from the plain source caches: a second process loads, not compiles."""
-    for _ in range(2):  # the first run may compile (stale cache); the second must hit
+    for _ in range(2):  # a process may compile (stale cache, or none yet); the next one must hit
         r = subprocess.run([sys.executable, "-c", _CACHE], capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
+        if json.loads(r.stdout)["misses"] == 0:
+            break     # this process already found the cache an earlier one wrote (this suite's, as a rule)
     assert json.loads(r.stdout) == {"hits": 1, "misses": 0}
 
 
