@@ -26,6 +26,14 @@ def platform() -> Platform:
 
 
 @pytest.fixture(scope="session")
+def default_tune(platform):
+    """The default tune of the reference platform (``TuneSpec()``, 4 starts): a TuneRun shared read only."""
+    from dualdob.tuning import RunOptions, TuneSpec, tune_compensators
+
+    return tune_compensators(platform, TuneSpec(), options=RunOptions(starts=4))
+
+
+@pytest.fixture(scope="session")
 def mismatched(platform: Platform) -> Platform:
     """Reference platform whose true plant differs from the model (Ka +10 %, wn -5 %, xi +20 %)."""
     # Eq. 34 in the paper's form: Ka = 3.439/1720, wn = sqrt(1720/1.01...) etc. are not needed;

@@ -43,9 +43,11 @@ def _cases():
 
 
 @pytest.fixture(scope="module")
-def exchange_runs():
-    p = load_platform()
-    return p, {k: tune_compensators(p, s, options=RunOptions(starts=4)) for k, s in _cases().items()}
+def exchange_runs(platform, default_tune):
+    # "reference" is the default tune with these options: the session's (tests/conftest.py)
+    assert default_tune.ctx.spec == _cases()["reference"]
+    return platform, {k: default_tune if k == "reference" else tune_compensators(platform, s, options=RunOptions(starts=4))
+                      for k, s in _cases().items()}
 
 
 def _rows_on(platform, design, spec, f):

@@ -25,9 +25,10 @@ from dualdob.tuning.goalsreport import acc_only_excess
 from dualdob.tuning.run import context_for
 
 
-@pytest.fixture(scope="module")
-def default_run(platform):
-    return tune_compensators(platform, TuneSpec(), options=RunOptions(starts=4))
+@pytest.fixture
+def default_run(default_tune):
+    """``tune_compensators(platform, TuneSpec(), options=RunOptions(starts=4))`` (tests/conftest.py: the session's)."""
+    return default_tune
 
 
 def test_kernel_disk_rows_are_the_disk_margin_sensitivities(platform):
