@@ -1,4 +1,6 @@
-"""Shared fixtures: the reference platform and perturbed variants of it."""
+"""Shared fixtures: the reference platform and perturbed variants of it, the in-process CLI runner,
+and the session's expensive artefacts that several test files read (the default tune, one demo
+run, the gimbal's sweep and model): each made once, used read only (copy before writing)."""
 
 from __future__ import annotations
 
