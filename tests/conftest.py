@@ -1,4 +1,6 @@
-"""Shared fixtures: the reference platform and perturbed variants of it."""
+"""Shared fixtures: the reference platform and perturbed variants of it, the in-process CLI runner,
+and the session's expensive artefacts that several test files read (the default tune, one demo
+run, the gimbal's sweep and model): each made once, used read only (copy before writing)."""
 
 from __future__ import annotations
 
@@ -23,6 +25,14 @@ def ga_form(Ka: float, wn: float, xi: float, Ta: float) -> Rational:
 @pytest.fixture(scope="session")
 def platform() -> Platform:
     return load_platform()
+
+
+@pytest.fixture(scope="session")
+def default_tune(platform):
+    """The default tune of the reference platform (``TuneSpec()``, 4 starts): a TuneRun shared read only."""
+    from dualdob.tuning import RunOptions, TuneSpec, tune_compensators
+
+    return tune_compensators(platform, TuneSpec(), options=RunOptions(starts=4))
 
 
 @pytest.fixture(scope="session")
@@ -66,3 +76,82 @@ def run_cli_inprocess(*args: str) -> CliResult:
 def cli():
     """``cli("analyze", "--json")`` -> CliResult (in-process)."""
     return run_cli_inprocess
+
+
+class DemoOutput:
+    """One ``dualdob demo`` run on the reference platform (seed 0, band 1-20 Hz) and what it printed.
+
+    ``folder`` holds every file the demo wrote; ``text`` is the command's summary (``-o folder
+    --quiet``), ``json`` its ``--json`` summary of the same run. Shared by the whole session:
+    read it, never write into ``folder`` (copy it first).
+    """
+
+    #: The arguments of the run, after ``demo -o FOLDER``.
+    ARGS = ("--quiet",)
+
+    def __init__(self, folder, text: CliResult, json: CliResult) -> None:
+        self.folder, self.text, self.json = folder, text, json
+
+
+@pytest.fixture(scope="session")
+def demo_output(tmp_path_factory) -> DemoOutput:
+    """The demo pipeline run once for the session (the report's tests and the README's figures).
+
+    The pipeline (``dualdob.app.demo.run_demo``) runs once, under ``dualdob demo -o DIR
+    --quiet``; the ``--json`` summary is then the same command printing that run again: the
+    command is called a second time with ``run_demo`` answering with the run just made (for
+    the same platform, folder, seed and band only), so both summaries are the command's own
+    printout of one run.
+    """
+    import dualdob.app.demo as demo
+
+    out = tmp_path_factory.mktemp("demo")
+    made: list = []
+    real = demo.run_demo
+
+    def record(platform, out_dir, **kw):
+        run = real(platform, out_dir, **kw)
+        made.append((platform.source, str(out_dir), kw.get("seed"), kw.get("band_hz"), run))
+        return run
+
+    def replay(platform, out_dir, **kw):
+        src, folder, seed, band, run = made[0]
+        assert (platform.source, str(out_dir), kw.get("seed"), kw.get("band_hz")) == (src, folder, seed, band)
+        return run
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(demo, "run_demo", record)
+        text = run_cli_inprocess("demo", "-o", str(out), *DemoOutput.ARGS)
+        assert text.returncode == 0, text.stderr
+        assert len(made) == 1
+        mp.setattr(demo, "run_demo", replay)
+        js = run_cli_inprocess("demo", "-o", str(out), *DemoOutput.ARGS, "--json")
+        assert js.returncode == 0, js.stderr
+    return DemoOutput(out, text, js)
+
+
+class GimbalIdentified:
+    """``dualdob simulate sweep`` and ``dualdob identify --ga-form auto`` on the bundled gimbal platform.
+
+    ``sweep`` and ``model`` are the two files (read only: copy them where a test writes beside
+    them), ``identify`` what the identify command printed.
+    """
+
+    def __init__(self, sweep, model, identify: CliResult) -> None:
+        self.sweep, self.model, self.identify = sweep, model, identify
+
+
+@pytest.fixture(scope="session")
+def gimbal_identified(tmp_path_factory) -> GimbalIdentified:
+    """The gimbal's simulated sweep (default ranges, seed 0) and its model (``--ga-form auto``),
+    each made once by the command a user types (the chain test and the auto-form test)."""
+    from dualdob.platform import reference_platform_path
+
+    gimbal = reference_platform_path().with_name("gimbal_platform.toml")
+    d = tmp_path_factory.mktemp("gimbal")
+    sweep, model = d / "sweep.h5", d / "model.json"
+    r = run_cli_inprocess("simulate", "sweep", "--platform", str(gimbal), "--quiet", "-o", str(sweep))
+    assert r.returncode == 0, r.stderr
+    ident = run_cli_inprocess("identify", str(sweep), "--platform", str(gimbal), "--ga-form", "auto", "-o", str(model))
+    assert ident.returncode == 0, ident.stderr
+    return GimbalIdentified(sweep, model, ident)

@@ -27,14 +27,22 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
 def _in_process(args: list[str], cwd: Path):
-    # the figures are what the commands print, not how a process starts: run them here, in ``cwd``
+    # the figures and the transcript are what the commands print, not how a process starts: run them
+    # here, in ``cwd``
     with contextlib.chdir(cwd):
         return run_cli_inprocess(*args)
 
 
 @pytest.fixture(scope="module")
-def figures(tmp_path_factory):
-    return gen.compute_figures(tmp_path_factory.mktemp("figures"), run=_in_process)
+def figures(tmp_path_factory, demo_output):
+    # the generator's demo run is the session's (tests/conftest.py: the same command, reference
+    # platform, seed 0, band 1-20 Hz, its --json summary); any other command runs here
+    shared = ["demo", "-o", "out", *demo_output.ARGS, "--json"]
+
+    def run(args: list[str], cwd: Path):
+        return demo_output.json if list(args) == shared else _in_process(args, cwd)
+
+    return gen.compute_figures(tmp_path_factory.mktemp("figures"), run=run)
 
 
 def test_every_quoted_figure_matches_a_fresh_run(figures):
@@ -69,7 +77,7 @@ def test_analyze_transcript_matches_the_code(tmp_path):
     assert {"dualdob demo -o out", "dualdob analyze --design paper --freqs 1,2,3,10"} <= set(cmds)
     m = next(m for m in blocks if m["cmd"].startswith("dualdob analyze"))
     quoted = m.group(0).split("```", 2)[1]
-    fresh = gen._transcript(m["cmd"], tmp_path)
+    fresh = gen._transcript(m["cmd"], tmp_path, run=_in_process)
     qa, fa = _numbers(quoted), _numbers(fresh)
     assert len(qa) == len(fa), "transcript layout changed: run `make readme`"
     for q, f in zip(qa, fa):
