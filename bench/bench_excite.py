@@ -129,8 +129,8 @@ def bench_speed() -> None:
               f"{np.median(times):.3f} s of 5 (target <= 1 s); user+sys CPU best {min(cpu):.3f} s, median "
               f"{np.median(cpu):.3f} s (load average now {_load()})")
         _floors()
-        for label, kind in (("stepped sine (30 steps; loads neither scipy.optimize nor scipy.fft)", ["stepped-sine"]),
-                            ("odd-odd, 2-400 Hz on a 1 Hz grid (random phases; no scipy.optimize)",
+        for label, kind in (("stepped sine (30 steps)", ["stepped-sine"]),
+                            ("odd-odd, 2-400 Hz on a 1 Hz grid (random phases)",
                              ["odd-odd", "--band", "2-400Hz", "--df", "1Hz"])):
             best = math.inf
             for _ in range(3):
@@ -165,11 +165,13 @@ def bench_speed() -> None:
 def _floors() -> None:
     """What a fresh process pays before ``excite`` computes: the interpreter with numpy and the
     command line (``dualdob --version``), and the libraries the command needs (scipy.optimize for
-    the L-BFGS stages, with the scipy.fft it loads; h5py for the skeleton; scipy.io for the MAT-file)."""
+    the L-BFGS stages, with the scipy.fft it loads; h5py for the skeleton; scipy.io for the MAT-file),
+    and the command's module with everything it imports at module level (what every kind pays)."""
     probes = (("dualdob --version", [sys.executable, "-m", "dualdob", "--version"]),
               ("python -c 'import numpy'", [sys.executable, "-c", "import numpy"]),
               ("+ scipy.optimize", [sys.executable, "-c", "import numpy, scipy.optimize"]),
-              ("+ scipy.optimize, h5py, scipy.io", [sys.executable, "-c", "import numpy, scipy.optimize, h5py, scipy.io"]))
+              ("+ scipy.optimize, h5py, scipy.io", [sys.executable, "-c", "import numpy, scipy.optimize, h5py, scipy.io"]),
+              ("the excite command's module (its imports)", [sys.executable, "-c", "import dualdob.cli.cmd_excite"]))
     parts = []
     for label, cmd in probes:
         best = math.inf

@@ -26,6 +26,10 @@ CASES = (
     ("dask.distributed (the fleet's cluster)", "dualdob.cli.main, dualdob.cli.cmd_fleet", "distributed",
      "dualdob/fleet/runner.py (fleet run)"),
     ("numba", "numpy, scipy.signal", "numba", "dualdob/sim/compiled.py (the compiled kernel)"),
+    ("scipy.signal (with scipy.stats)", "numpy, scipy.optimize, scipy.fft", "scipy.signal",
+     "dualdob/lti.py (balanced_ss), dualdob/excite/design.py (chirp)"),
+    ("the experiment planner", "dualdob.cli.main, dualdob.cli.cmd_excite", "dualdob.app.plan",
+     "dualdob/cli/cmd_excite.py (--plan, --shape-rule d-optimal)"),
 )
 
 #: (row label, baseline imports, the import): packages imported at module level because they are cheap

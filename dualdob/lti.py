@@ -19,8 +19,6 @@ from math import factorial
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
 __all__ = ["Rational", "balanced_ss", "parse_rational", "parse_expression", "unstable_poles", "ORIGIN_TOL", "pade_delay"]
 
@@ -176,6 +174,9 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     ValueError
         If ``g`` is improper.
     """
+    # scipy.signal is heavy (HEAVY_IMPORTS): excite uses this module without it
+    import scipy.signal
+
     if not g.is_proper:
         raise ValueError(f"cannot realise an improper transfer function {g!r}")
     A, B, C, D = scipy.signal.tf2ss(g.num, g.den)

@@ -76,6 +76,10 @@ HEAVY_IMPORTS: dict[str, str] = {
     "control": "python-control (0.43 s with its matplotlib), only for the continuous-time checks",
     "dualdob.loops.closedloop": "python-control's interconnections (as `control`)",
     "dualdob.loops.analysis": "the analysis on python-control (as `control`)",
+    "dualdob.app.plan": "the experiment planner on the identification stack (scipy.signal), only for excite --plan "
+                        "and --shape-rule d-optimal",
+    "scipy.signal": "0.4-0.55 s after numpy and scipy.optimize (it imports scipy.stats); `dualdob excite` runs "
+                    "without it (bench/results/bench_excite.txt)",
 }
 
 

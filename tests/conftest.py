@@ -103,7 +103,7 @@ def demo_output(tmp_path_factory) -> DemoOutput:
     the same platform, folder, seed and band only), so both summaries are the command's own
     printout of one run.
     """
-    import dualdob.cli.cmd_demo as demo   # the command calls the run_demo it imported
+    import dualdob.cli.cmd_demo as demo  # the command calls the run_demo it imported
 
     out = tmp_path_factory.mktemp("demo")
     made: list = []

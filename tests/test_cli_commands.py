@@ -72,3 +72,13 @@ def test_command_at_walks_groups_and_refuses_unknown_words():
 def test_doctests():
     res = doctest.testmod(importlib.import_module(commands.__name__), optionflags=doctest.ELLIPSIS)
     assert res.attempted > 0 and res.failed == 0
+
+
+def test_excite_loads_neither_scipy_signal_nor_the_identification_stack():
+    """``dualdob excite`` holds its wall-time target (bench/results/bench_excite.txt, <= 1 s for 2^16
+    samples) only without scipy.signal (0.4-0.55 s with the scipy.stats it imports) and the planner."""
+    code = ("import sys, json\nimport dualdob.cli.cmd_excite\n"
+            "print(json.dumps(sorted(m for m in ('scipy.signal', 'scipy.stats', 'dualdob.sysid', 'dualdob.app.plan') "
+            "if m in sys.modules)))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout) == []

@@ -127,13 +127,13 @@ def test_function_level_rule_fails_on_a_new_import(tmp_path, monkeypatch):
     (tmp_path / "dualdob" / "__init__.py").write_text("")
     (tmp_path / "dualdob" / "x.py").write_text(
         "import json\n\n\ndef f():\n    from dualdob import lti\n    import numba\n"
-        "    # deferred: --help must not load scipy\n    import scipy.signal\n    import matplotlib.pyplot\n"
+        "    # deferred: --help must not load scipy\n    import scipy.linalg\n    import matplotlib.pyplot\n"
         "    import numpy as np  # deferred: a reason\n    return lti, numba, np, json\n")
     monkeypatch.setattr(__import__(__name__, fromlist=["ROOT"]), "ROOT", tmp_path)
     bad = function_level_imports_not_heavy()
     assert [b.split(":")[:3] for b in bad] == [
         ["dualdob/x.py", "5", " dualdob.lti imported inside a function"],
-        ["dualdob/x.py", "8", " scipy.signal imported inside a function"],
+        ["dualdob/x.py", "8", " scipy.linalg imported inside a function"],
         ["dualdob/x.py", "10", " numpy imported inside a function"]], bad
 
 

@@ -13,7 +13,6 @@ import click
 import numpy as np
 
 from dualdob import __version__
-from dualdob.app.plan import d_optimal_weights, plan_experiment
 from dualdob.errors import SpecificationError
 from dualdob.excite import design as dz
 from dualdob.excite import writers
@@ -102,6 +101,9 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
         raise SpecificationError("--shape-rule d-optimal: only the acceleration experiment (Ga) is supported")
     # 10 % of the power on 8 log-spaced check lines: the fit needs 8 lines, and the model is checked
     # across the band
+    # the planner is heavy (HEAVY_IMPORTS): an excitation without a plan or a d-optimal shape runs without it
+    from dualdob.app.plan import d_optimal_weights
+
     w = d_optimal_weights(load_model(path), grid.freq_hz, check_lines=8)
     keep = w > 0
     return replace(grid, bins=grid.bins[keep]), np.sqrt(w[keep] / w[keep].max())
@@ -229,6 +231,8 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
             have = () if fit is None else tuple(fit.params)
             name = next((n for n in ("wn", "wv", "T1") if n in have), None)
             targets = {} if name is None else {name: 1e-3}
+        from dualdob.app.plan import plan_experiment  # heavy, as in _d_optimal
+
         plan = plan_experiment(e, prior, psd, noise_txt, experiment=experiment, targets=targets)
     written = _write(e, prefix, fmts, unit, experiment, __version__)
     doc = {"excitation": e.to_json(), "unit": unit, "experiment": experiment, "files": written,

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 from dualdob.errors import SpecificationError
 
@@ -256,6 +255,9 @@ def chirp(f0: float, f1: float, duration_s: float, amplitude: float, fs: float) 
     >>> chirp(1.0, 100.0, 2.0, 0.3, 1000.0).x.size
     2000
     """
+    # scipy.signal is heavy (HEAVY_IMPORTS), and of the designs only the chirp uses it
+    import scipy.signal
+
     t = np.arange(int(round(duration_s * fs))) / fs
     x = amplitude * scipy.signal.chirp(t, f0, duration_s, f1, method="logarithmic")
     return Excitation("chirp", float(fs), x, 1, float(np.max(np.abs(x))),
