@@ -5,8 +5,8 @@ compensators (``dualdob.tuning``) -> time-domain verification (``dualdob.sim``) 
 firmware headers (``dualdob.firmware``).
 
 The public names other than the errors are imported lazily (PEP 562 module ``__getattr__``,
-:mod:`dualdob.lazy`): every command imports the package for ``__version__``, and a command such
-as ``excite`` never reads a design file, so ``import dualdob`` loads only the error types.
+:mod:`dualdob.lazy`): ``dualdob --help`` and ``--version`` import the package (for
+``__version__``) and no command module, so ``import dualdob`` loads only the error types.
 """
 
 from __future__ import annotations

@@ -169,18 +169,35 @@ class Worded(str):
         return _rendered(None, self.template, name)
 
 
-def template_of(text: Any) -> str:
+def template_of(text: Any, of: str | None = None) -> str:
     """The template of a worded text, error or warning (its options as ``{field}``); a plain one as it is.
 
     What a text that quotes another pastes: ``Worded(f"{template_of(reason)} (written anyway)")``.
+
+    Parameters
+    ----------
+    text : Worded, OptionText or any
+        The text quoted.
+    of : str, optional
+        The command whose options ``text`` names (``"export"``), for a text that another command
+        shows (the report quotes export's refusal): its undotted fields are written ``{of.field}``,
+        so each is still the flag of the command it belongs to.
+
+    Examples
+    --------
+    >>> template_of(Worded("pass {formats} or {identify.ga_form}"), of="export")
+    'pass {export.formats} or {identify.ga_form}'
     """
-    return text.template if isinstance(text, (Worded, OptionText)) else str(text)
+    t = text.template if isinstance(text, (Worded, OptionText)) else str(text)
+    if of is None or not isinstance(text, (Worded, OptionText)):
+        return t
+    return _FIELD.sub(lambda m: "{" + (m[1] if "." in m[1] else f"{of}.{m[1]}") + "}", t)
 
 
 def reworded(data: Any, name: Callable[[str], str | None]) -> Any:
     """``data`` with each worded text, error or warning rendered with ``name`` (a plain ``str``).
 
-    Dicts, lists and tuples are followed (the JSON shape of model.json, a list of warnings);
+    Dicts, lists, tuples and sets are followed (the JSON shape of model.json, a list of warnings);
     any other value is returned as it is.
 
     Examples
@@ -192,8 +209,12 @@ def reworded(data: Any, name: Callable[[str], str | None]) -> Any:
         return data.render(name)
     if isinstance(data, dict):
         return {k: reworded(v, name) for k, v in data.items()}
-    if isinstance(data, (list, tuple)):
-        return type(data)(reworded(v, name) for v in data) if type(data) in (list, tuple) else data
+    if isinstance(data, (list, tuple, set, frozenset)):
+        # a named tuple is rebuilt field by field; other sequences and sets as lists (JSON has no more)
+        items = [reworded(v, name) for v in data]
+        if isinstance(data, tuple) and hasattr(data, "_fields"):
+            return type(data)(*items)
+        return tuple(items) if isinstance(data, tuple) else items
     return data
 
 
@@ -253,6 +274,10 @@ class OptionError(SpecificationError):
     def __init__(self, field: str | None, detail: str) -> None:
         super().__init__(_rendered(field, detail, _itself))
         self.field, self.detail = field, detail
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # built from (field, detail), not from the message: a pickle (a fleet worker's error) must say so
+        return type(self), (self.field, self.detail), {k: v for k, v in self.__dict__.items() if k not in ("field", "detail")}
 
     @classmethod
     def on(cls: type[E], field: str | None, detail: str) -> E:

@@ -19,6 +19,7 @@ from math import factorial
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import scipy.linalg
 
 __all__ = ["Rational", "balanced_ss", "parse_rational", "parse_expression", "unstable_poles", "ORIGIN_TOL", "pade_delay"]
 
@@ -175,11 +176,11 @@ def balanced_ss(g: Rational) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         If ``g`` is improper.
     """
     # scipy.signal is heavy (HEAVY_IMPORTS): excite uses this module without it
-    import scipy.signal
+    from scipy.signal import tf2ss
 
     if not g.is_proper:
         raise ValueError(f"cannot realise an improper transfer function {g!r}")
-    A, B, C, D = scipy.signal.tf2ss(g.num, g.den)
+    A, B, C, D = tf2ss(g.num, g.den)
     if A.size:
         # Balance the system matrix [[A, B], [C, 0]] (as MATLAB's ssbal does), so that
         # states with an all-zero row in A (integrators) still get a finite scaling.

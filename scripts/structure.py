@@ -7,7 +7,8 @@ under ``DIR`` (default: this checkout):
   imports resolved), and how many are carried by function-level imports only;
 * the function-level imports: how many, of dualdob modules and of others, how many are of the
   heavy optional packages (:data:`HEAVY_IMPORTS`), and how many of the others are declared
-  deferred (a ``# deferred:`` comment on the import or directly above it, the older rule);
+  deferred (a ``# deferred:`` comment on the import or directly above it: counted for the
+  ``--before`` revisions, whose rule took such a comment as the reason);
 * the cycles: between packages (the arrows above) and between modules (module-level imports,
   the ones that run at import time);
 * the functions over 80 lines;
@@ -88,7 +89,7 @@ def is_heavy(module: str) -> bool:
 
     Examples
     --------
-    >>> is_heavy("matplotlib.pyplot"), is_heavy("scipy.signal")
+    >>> is_heavy("matplotlib.pyplot"), is_heavy("scipy.linalg")
     (True, False)
     """
     return any(module == h or module.startswith(h + ".") for h in HEAVY_IMPORTS)
@@ -496,7 +497,7 @@ def design_subscript_sites(root: Path = ROOT) -> list[tuple[str, int, str]]:
 
 
 #: A command-line flag inside a string: ``--band`` (not ``x--y``, not a ``---`` rule).
-FLAG = re.compile(r"(?<![\w-])--[a-z]")
+FLAG = re.compile(r"(?<![\w-])--[a-z{]")
 
 
 def flag_raises(root: Path = ROOT) -> dict[str, list[int]]:
@@ -545,17 +546,17 @@ def flag_strings(root: Path = ROOT) -> list[tuple[str, int, str]]:
 def measure(root: Path = ROOT) -> dict:
     """Every figure of the module docstring, as plain data."""
     fl = [(p.relative_to(root).as_posix(), i) for p in sources(root) for i in imports_in(p, root) if i.local]
-    undeclared: dict[str, int] = {}
+    others: dict[str, int] = {}
     for rel, i in fl:
         if not is_heavy(i.module):
-            undeclared[rel] = undeclared.get(rel, 0) + 1
+            others[rel] = others.get(rel, 0) + 1
     arr = arrows(root)
     cmds = cli_commands(root)
     return {"arrows": arr, "function_level": len(fl),
             "function_level_dualdob": sum(i.module.split(".")[0] == "dualdob" for _, i in fl),
             "function_level_deferred": sum(i.deferred and not is_heavy(i.module) for _, i in fl),
             "function_level_heavy": sum(is_heavy(i.module) for _, i in fl),
-            "function_level_other": undeclared,
+            "function_level_other": others,
             "package_cycles": package_cycles(root), "module_cycles": module_cycles(root),
             "long_functions": long_functions(root),
             "longest_command": max(cmds, key=lambda c: c[1]) if cmds else None,

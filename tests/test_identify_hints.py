@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from dualdob.cli.optionnames import option_namer
+from dualdob.errors import reworded
 from dualdob.lti import Rational
 from dualdob.sweepfile import FRFData, SweepFile
 from dualdob.sysid import identify
@@ -77,6 +78,13 @@ def test_likely_cause_named_when_the_slope_test_does_not_confirm(unheld_angle):
         warnings.simplefilter("always")
         r = identify(unheld_angle, hold_known=False, ga_form="rational:4/4", force=True, sampling="none")
     assert any(LIKELY_CAUSE in w for w in r.warnings), r.warnings
+    # the refusal forced past keeps its options: field names in the API, identify's flags where a command
+    # (identify, or report and demo, which show model.json too) renders it
+    refusal = next(w for w in r.model.diagnostics["forced"] if "declare it with" in w)
+    assert "declare it with quantity angle (or check experiment" in refusal, refusal
+    for path in (("identify",), ("report",)):
+        shown = reworded(refusal, option_namer(path))
+        assert "declare it with --output-quantity angle (or check --experiment" in shown, (path, shown)
     # declared right and forced past a refusal: the warnings do not blame columns or units
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")

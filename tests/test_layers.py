@@ -104,7 +104,7 @@ def edges() -> dict[tuple[str, str], bool]:
 
 def function_level_imports_not_heavy() -> list[str]:
     """Function-level imports of anything but the heavy optional packages (``structure.HEAVY_IMPORTS``,
-    each with the reason it waits); a ``# deferred:`` comment no longer excuses one."""
+    each with the reason it waits), whatever comment stands beside it."""
     bad = []
     for path in _sources():
         rel = path.relative_to(ROOT).as_posix()
@@ -218,7 +218,7 @@ def test_layer_of_every_package_is_declared():
 #: Modules whose numpydoc Examples are run (the application layer's public API and its helpers).
 DOCTEST_MODULES = ["dualdob.app.api", "dualdob.app.report", "dualdob.app.figures", "dualdob.plotting",
                    "dualdob.stages", "dualdob.sniff", "dualdob.gaform", "dualdob.velocity", "dualdob.lti",
-                   "dualdob.lazy"]
+                   "dualdob.lazy", "dualdob.errors", "dualdob.cli.optionnames", "dualdob.tuning.designio"]
 
 
 @pytest.mark.parametrize("name", DOCTEST_MODULES)
@@ -227,6 +227,11 @@ def test_doctests(name):
     res = doctest.testmod(mod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert res.attempted > 0, f"{name} has no examples"
     assert res.failed == 0, f"{res.failed} doctest(s) failed in {name}"
+
+
+def test_structure_script_doctests():
+    res = doctest.testmod(structure, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
+    assert res.attempted > 0 and res.failed == 0, res
 
 
 def test_public_api_functions_have_examples():

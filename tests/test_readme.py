@@ -38,11 +38,16 @@ def figures(tmp_path_factory, demo_output):
     # the generator's demo run is the session's (tests/conftest.py: the same command, reference
     # platform, seed 0, band 1-20 Hz, its --json summary); any other command runs here
     shared = ["demo", "-o", "out", *demo_output.ARGS, "--json"]
+    asked: list[list[str]] = []
 
     def run(args: list[str], cwd: Path):
+        asked.append(list(args))
         return demo_output.json if list(args) == shared else _in_process(args, cwd)
 
-    return gen.compute_figures(tmp_path_factory.mktemp("figures"), run=run)
+    figs = gen.compute_figures(tmp_path_factory.mktemp("figures"), run=run)
+    # the generator's demo is the session's run: a change of its arguments would run a second demo here
+    assert shared in asked and not [a for a in asked if a[0] == "demo" and a != shared], asked
+    return figs
 
 
 def test_every_quoted_figure_matches_a_fresh_run(figures):

@@ -324,8 +324,8 @@ def analyze(design: Design | str = "paper", *, platform: Platform | str | None =
     >>> round(float(an.acc_dob_max), 3)              # the paper's |1 - Ga~ Cfa| peak (README errata)
     1.522
     """
-    # deferred: the analysis imports python-control, and with it matplotlib (bench/results/bench_imports.txt), which
-    # the other calls here (tune above all) do not need
+    # the analysis is heavy (HEAVY_IMPORTS: python-control, and with it matplotlib; bench/results/bench_imports.txt),
+    # and the other calls here (tune above all) do not need it
     from dualdob.loops.analysis import analyze as _analyze
 
     p = _platform(platform)

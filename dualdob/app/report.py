@@ -771,11 +771,12 @@ def _firmware_section(inp: ReportInputs) -> Section:
     try:
         exp = build_export(inp.platform, inp.design, formats=("f32", "q31"))
     except InexactRealisationError as exc:
-        paras.append(Worded(f"dualdob export refuses this design: {exc.template}. Shown as 'dualdob export "
+        paras.append(Worded(f"dualdob export refuses this design: {template_of(exc, of='export')}. Shown as 'dualdob export "
                             "{export.on_inexact}' writes it."))
         exp = build_export(inp.platform, inp.design, formats=("f32", "q31"), on_inexact="warn")
     except DualdobInputError as exc:
-        return Section("Exported firmware coefficients", [intro, Worded(f"dualdob export refuses this design: {exc.template}")])
+        refusal = Worded(f"dualdob export refuses this design: {template_of(exc, of='export')}")
+        return Section("Exported firmware coefficients", [intro, refusal])
     rows = []
     for ef in exp.filters:
         for i, s in enumerate(ef.filter.sos):

@@ -171,7 +171,7 @@ def _identify(task: UnitTask, tmp: Path, platform: Platform, sweep: SweepFile, o
         covariance=None if ga.covariance is None else Covariance(list(ga.covariance_params),
                                                                  np.asarray(ga.covariance).tolist()),
         Gp=_param_record(model.Gp) if model.Gp is not None else None,
-        warnings=[w if names is None else reworded(w, names) for w in ident.identification.warnings],
+        warnings=list(ident.identification.warnings) if names is None else reworded(list(ident.identification.warnings), names),
         truth_check={k: TruthCheck.from_json(v, f"truth_check.{k}") for k, v in ident.identification.truth_check.items()})
     return model
 

@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from dualdob.discretize import zoh_frequency_response
-from dualdob.errors import Worded, collect_warnings
+from dualdob.errors import Worded, collect_warnings, template_of
 from dualdob.lti import unstable_poles
 from dualdob.modelfile import FittedModel
 from dualdob.sweepfile import FRFData
@@ -211,7 +211,7 @@ def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedM
             with collect_warnings() as got:
                 m, a = accept(fit_one(spec), name)
         except IdentificationError as exc:
-            errors.append(f"{spec}: {exc}")
+            errors.append(Worded(f"{spec}: {template_of(exc, of='identify')}"))
             continue
         fits.append((spec, m, a))
         held.append(list(got))
@@ -219,8 +219,8 @@ def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedM
             stopped = True
             break
     if not fits:
-        raise IdentificationError(f"{name} fit (--{name.lower()}-form auto): no structure could be fitted: "
-                                  + "; ".join(errors))
+        raise IdentificationError.on(None, f"{name} fit ({{identify.{name.lower()}_form}} auto): no structure could be "
+                                     "fitted: " + "; ".join(template_of(e) for e in errors))
     k, choice = choose(fits, validation, name, stopped)
     if errors:
         choice["not_fitted"] = errors

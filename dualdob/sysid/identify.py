@@ -160,7 +160,7 @@ def _quantity_tests(frfs: Mapping[str, FRFEstimate], outputs: Mapping[str, Outpu
         except IdentificationError as exc:
             if not force:
                 raise IdentificationError.on(None, f"{exc.template}; {{force}} fits it anyway") from None
-            forced.append(str(exc))
+            forced.append(Worded(template_of(exc, of='identify')))
             st = None
         doc[name] = {**oq.to_json(), "slope_test": None if st is None else st.to_json()}
     return doc, forced

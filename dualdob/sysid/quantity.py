@@ -422,7 +422,7 @@ def check_quantity(freq_hz: np.ndarray, H: np.ndarray, declared: str,
             None, f"output quantity: the data contradict the declared {declared}: over the lowest decade "
             f"{lo:.3g}-{hi:.3g} Hz |H| changes by {slope:+.2f} decades per decade ({20 * slope:+.0f} dB/decade), "
             f"where the {declared} of {structure} changes by {exp}; it behaves like {_article(likely)} {likely}: "
-            f"declare it with {{quantity}} {likely} (or check {{experiment}} and the output column{rigid})")
+            f"declare it with {{identify.quantity}} {likely} (or check {{identify.experiment}} and the output column{rigid})")
     return res
 
 

@@ -103,8 +103,8 @@ def check_stability(platform: Platform, design: Design, *, continuous: bool = Tr
     detail: dict[str, Any] = {"stable": bool(mr.stable), "method": "multirate: " + mr.method,
                               "spectral_radius": float(mr.spectral_radius), "n_states": int(mr.n_states)}
     if continuous:
-        # deferred: the continuous check needs python-control (and the matplotlib it imports;
-        # cost in bench/results/bench_imports.txt), which the tuner's own check (continuous=False) does not
+        # python-control is heavy (HEAVY_IMPORTS: with the matplotlib it imports; bench/results/bench_imports.txt),
+        # and only the continuous check needs it, not the tuner's own (continuous=False)
         from dualdob.loops.closedloop import continuous_stability
 
         rep = continuous_stability(LoopBlocks.from_platform(platform, design))
