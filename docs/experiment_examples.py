@@ -48,16 +48,15 @@ STEPS = [
     ("The same design without saturation: both kinds of empty line at the noise.",
      "dualdob simulate sweep --excitation oo.h5 -o lin.h5", None),
     ("", "dualdob identify lin.h5 -o lin.json", None),
-    ("7. The velocity experiment (`v [rad/s] -> w`): design, simulate, identify `Gp~` in a rational structure "
-     "named with `--gp-form` (the reference platform's velocity object is of higher order than the lag and "
-     "resonant forms; on this record `--gp-form auto` passes over the rational structures that carry a "
-     "coefficient indistinguishable from 0 and is left with the resonant form, which misses the lines, so the "
-     "structure is named: `rational:4/1`), then plan its coefficients under the platform's gyro noise (the "
-     "fit's `sd` beside the bound):",
+    ("7. The velocity experiment (`v [rad/s] -> w`): design, simulate, identify `Gp~` (the reference "
+     "platform's velocity object is of higher order than the lag and resonant forms; `--gp-form auto` passes "
+     "over rational:3/1 and rational:4/2, whose leading numerator coefficient the data do not tell from 0, "
+     "tries each with one zero fewer and stops at rational:4/1, within the noise), then plan its coefficients "
+     "under the platform's gyro noise (the fit's `sd` beside the bound):",
      "dualdob excite --experiment velocity --band 1-100Hz --df 1Hz --lines log:40 --periods 8 --amplitude 0.5 "
      "-o vel --formats h5", None),
     ("", "dualdob simulate sweep --excitation vel.h5 -o vrig.h5 --seed 2", None),
-    ("", "dualdob identify vrig.h5 --gp-form rational:4/1 -o vmodel.json", None),
+    ("", "dualdob identify vrig.h5 -o vmodel.json", None),
     ("", "dualdob excite --experiment velocity --band 1-100Hz --df 1Hz --lines log:40 --periods 8 --amplitude 0.5 "
      "--plan vmodel.json --target a3=1% --formats h5 -o vplan", None),
 ]

@@ -96,3 +96,51 @@ def test_docs_list_the_auto_candidates():
     text = " ".join((Path(__file__).resolve().parents[1] / "docs" / "identification.md").read_text().split())
     assert f"`gaform.AUTO_CANDIDATES`: `{', '.join(AUTO_CANDIDATES)}`" in text
     assert f"`gpform.GP_AUTO_CANDIDATES`: `{', '.join(GP_AUTO_CANDIDATES)}`" in text
+
+
+@pytest.fixture(scope="module")
+def velocity_record(tmp_path_factory):
+    """The velocity experiment of docs/experiment.md, step 7 (a 29-line multisine, 8 periods, on the
+    reference platform's simulated rig, seed 2)."""
+    import contextlib
+
+    from dualdob.sweepfile import read_sweep
+
+    from .conftest import run_cli_inprocess
+
+    d = tmp_path_factory.mktemp("velocity")
+    with contextlib.chdir(d):
+        for args in (("excite", "--experiment", "velocity", "--band", "1-100Hz", "--df", "1Hz", "--lines", "log:40",
+                      "--periods", "8", "--amplitude", "0.5", "-o", "vel", "--formats", "h5"),
+                     ("simulate", "sweep", "--excitation", "vel.h5", "-o", "vrig.h5", "--seed", "2")):
+            r = run_cli_inprocess(*args)
+            assert r.returncode == 0, r.stderr
+    return read_sweep(d / "vrig.h5")
+
+
+def _gp_auto(sweep, reduce_zeros: bool, monkeypatch):
+    import warnings
+
+    from dualdob.sysid import gaform, gpform, identify
+
+    def choose(*a, **kw):
+        return gaform.choose_structure(*a, **{**kw, "reduce_zeros": reduce_zeros})
+
+    monkeypatch.setattr(gpform, "choose_structure", choose)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return identify(sweep, platform=load_platform()).model.Gp
+
+
+def test_auto_tries_one_zero_fewer_where_the_leading_zero_is_not_told_from_0(velocity_record, monkeypatch):
+    """Ablation on the velocity record: rational:3/1 (b1) and rational:4/2 (b2) are passed over for a
+    leading numerator coefficient whose interval holds 0. Without the step auto is left with the
+    resonant form, which misses the lines (chi2/dof 571 measured); with it, rational:4/1 is within
+    the noise (0.761 measured; 2 is beyond the 99.9 % point of chi2/dof on its 52 dof, 1.6)."""
+    with_step = _gp_auto(velocity_record, True, monkeypatch)
+    assert with_step.quality["form_choice"]["chosen"] == "rational:4/1", with_step.quality["form_choice"]["why"]
+    assert with_step.quality["chi2_per_dof"] < 2.0
+    without = _gp_auto(velocity_record, False, monkeypatch)
+    assert without.quality["form_choice"]["chosen"] == "resonant"
+    # 571 measured: a fit that misses the lines by 100x its noise, whatever the seed's spread
+    assert without.quality["chi2_per_dof"] > 100

@@ -11,6 +11,7 @@ its choice, the figures of every structure tried and the reason in ``quality["fo
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 from typing import Any, Callable, Mapping, Sequence
 
@@ -29,8 +30,8 @@ from .fit import clean_json, fit_ga
 from .structfit import fit_structure
 from .structures import parse_structure
 
-__all__ = ["fit_ga_form", "rhp_poles", "AUTO_CANDIDATES", "DERIVED_AS_WELL", "model_response", "accept", "alternatives_hint", "choose",
-           "adequate", "spanning_zero"]
+__all__ = ["fewer_zeros", "fit_ga_form", "rhp_poles", "AUTO_CANDIDATES", "DERIVED_AS_WELL", "model_response",
+           "accept", "alternatives_hint", "choose", "adequate", "spanning_zero"]
 
 #: Structures ``--ga-form auto`` tries, in order of their number of parameters (4, 5, 5, 6, 6, 6, 8, 9,
 #: 9, 10); at equal size the physical structure first. ``rational:2/2`` holds the rigid body with one
@@ -191,11 +192,37 @@ def adequate(m: FittedModel) -> bool:
     q = m.quality
     return consistent_with_noise(float(q["chi2"]), int(q["dof"]), bool(q.get("variance_known", True)))
 
+def fewer_zeros(spec: str, spanning: Sequence[str]) -> str | None:
+    """The structure to try after ``rational:NP/NZ`` whose leading numerator coefficient ``bNZ`` the
+    data do not tell from 0 (its 95 % interval holds 0): the same poles with one zero fewer,
+    ``rational:NP/(NZ-1)`` (and the same suffix); None for any other structure or coefficient.
+
+    Passing over such a fit (:func:`choose`) without trying the structure it points to leaves
+    ``auto`` with the next smaller structure that is not over-parameterised, which may miss the
+    lines (the velocity record of docs/experiment.md, step 7: ``resonant`` at chi2/dof 571 without
+    this step, ``rational:4/1`` at 0.761 with it).
+
+    Examples
+    --------
+    >>> fewer_zeros("rational:4/2", ["b2"]), fewer_zeros("rational:4/2", ["a1"]), fewer_zeros("lag2", ["K"])
+    ('rational:4/1', None, None)
+    >>> fewer_zeros("rational:3/1+delay", ["b1", "b0"])
+    'rational:3/0+delay'
+    """
+    m = re.fullmatch(r"rational:(\d+)/(\d+)(.*)", spec)
+    if m is None or int(m[2]) < 1 or f"b{int(m[2])}" not in spanning:
+        return None
+    return f"rational:{m[1]}/{int(m[2]) - 1}{m[3]}"
+
+
 def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedModel], name: str,
-                     validation: FRFData | None) -> FittedModel:
+                     validation: FRFData | None, *, reduce_zeros: bool = False) -> FittedModel:
     """``auto``: fit the candidate structures in order, stop at the first accepted one that is
     within the noise (without a validation set), and keep the one :func:`choose` picks, with its
     record in ``quality["form_choice"]``; only the chosen fit's warnings are raised.
+
+    ``reduce_zeros``: without a validation set, after a ``rational`` fit whose leading numerator
+    coefficient spans 0, try :func:`fewer_zeros`'s structure next (once each).
 
     Raises
     ------
@@ -206,7 +233,8 @@ def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedM
     held: list[list[str]] = []
     errors: list[str] = []
     stopped = False
-    for spec in candidates:
+    queue = list(candidates)
+    for spec in queue:      # the loop sees what reduce_zeros inserts after the current structure
         try:
             with collect_warnings() as got:
                 m, a = accept(fit_one(spec), name)
@@ -218,6 +246,12 @@ def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedM
         if a.accepted and adequate(m) and validation is None and not spanning_zero(m):
             stopped = True
             break
+        # not with a validation set: its criterion has no price on size, and each structure added is
+        # one more chance for the noise to pick a larger one (docs/identification.md's validated Gp:
+        # rational:4/1 30.6 against derived 33.3, where the chi2's sampling sd on 40 dof is about 9)
+        fewer = fewer_zeros(spec, spanning_zero(m)) if reduce_zeros and validation is None else None
+        if fewer is not None and fewer not in queue:
+            queue.insert(queue.index(spec) + 1, fewer)
     if not fits:
         raise IdentificationError.on(None, f"{name} fit ({{identify.{name.lower()}_form}} auto): no structure could be "
                                      "fitted: " + "; ".join(template_of(e) for e in errors))

@@ -260,7 +260,8 @@ def fit_gp_form(frf: Any, *, form: str = "auto", derived: tuple[Any, ...] | None
     if form != "auto":
         return accept(_fit_gp_one(frf, form, derived, kw), "Gp")[0]
     usable = [c for c in candidates if c != "derived" or derived is not None]
-    return choose_structure(usable, lambda spec: _fit_gp_one(frf, spec, derived, kw), "Gp", validation)
+    return choose_structure(usable, lambda spec: _fit_gp_one(frf, spec, derived, kw), "Gp", validation,
+                            reduce_zeros=True)
 
 
 def _with_quality(m: FittedModel, extra: dict[str, Any]) -> FittedModel:
