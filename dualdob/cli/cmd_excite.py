@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ from dualdob.sweepfile import EXPERIMENTS
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_band, parse_quantity
 
-__all__ = ["command"]
+__all__ = ["command", "ExciteRequest"]
 
 _FORMATS = ("csv", "mat", "h", "h5")
 _DEFAULT_BAND = {"acceleration": (1.0, 1000.0), "velocity": (1.0, 100.0)}
@@ -101,12 +101,67 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
         raise SpecificationError("--shape-rule d-optimal: only the acceleration experiment (Ga) is supported")
     # 10 % of the power on 8 log-spaced check lines: the fit needs 8 lines, and the model is checked
     # across the band
-    # the planner is heavy (HEAVY_IMPORTS): an excitation without a plan or a d-optimal shape runs without it
-    from dualdob.app.plan import d_optimal_weights
+    from dualdob.app.plan import d_optimal_weights  # heavy, as in _plan
 
     w = d_optimal_weights(load_model(path), grid.freq_hz, check_lines=8)
     keep = w > 0
     return replace(grid, bins=grid.bins[keep]), np.sqrt(w[keep] / w[keep].max())
+
+
+@dataclass(frozen=True)
+class ExciteRequest:
+    """What ``dualdob excite`` is asked for, as its options give it (texts with units unparsed).
+
+    Attributes
+    ----------
+    experiment : str
+        ``acceleration`` or ``velocity``.
+    band, fs_text, period_text, df_text, lines : str or None
+        ``--band``, ``--fs``, ``--period``, ``--df``, ``--lines`` (None: the default).
+    amplitude : float
+        Peak of the signal in the input's unit.
+    periods : int
+        Multisine periods to play.
+    phases : str or None
+        Starting phases (None: the kind's default).
+    optimise : bool or None
+        Minimise the crest factor (None: the kind's default).
+    crest_iterations, seed : int
+        L-BFGS iterations per L_p stage; seed of the random phases.
+    shape_path : str or None
+        Prior model shaping the line amplitudes by ``shape_rule``.
+    shape_rule : str
+        ``snr`` or ``d-optimal``.
+    n_steps : int or None
+        Stepped sine's steps (None: the experiment's default).
+    settle_text, duration_text : str
+        Stepped sine's settling time; chirp's length.
+    plan_path, noise_spec : str or None
+        ``--plan`` model and its ``--noise``.
+    target_items : tuple of str
+        ``--target NAME=REL`` items.
+    """
+
+    experiment: str
+    band: str | None
+    fs_text: str | None
+    period_text: str | None
+    df_text: str | None
+    lines: str | None
+    amplitude: float
+    periods: int
+    phases: str | None
+    optimise: bool | None
+    crest_iterations: int
+    seed: int
+    shape_path: str | None
+    shape_rule: str
+    n_steps: int | None
+    settle_text: str
+    duration_text: str
+    plan_path: str | None
+    noise_spec: str | None
+    target_items: tuple[str, ...]
 
 
 @click.command("excite")
@@ -154,11 +209,7 @@ def _d_optimal(path: str, grid: Any, experiment: str) -> tuple[Any, np.ndarray]:
                    "(quantity acceleration_noise or velocity_noise); default the platform's sensor.")
 @click.option("--target", "target_items", multiple=True, help="With --plan: NAME=REL, e.g. wn=0.1% (default wn=0.1% for Ga; T1=0.1%, "
                    "or wv=0.1% for a resonant Gp; none for a structure's coefficients).")
-def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_json: bool, experiment: str,
-            band: str | None, fs_text: str | None, period_text: str | None, df_text: str | None, lines: str | None,
-            amplitude: float, periods: int, phases: str | None, optimise: bool | None, crest_iterations: int,
-            seed: int, shape_path: str | None, shape_rule: str, n_steps: int | None, settle_text: str, duration_text: str,
-            plan_path: str | None, noise_spec: str | None, target_items: tuple[str, ...]) -> None:
+def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_json: bool, **options: Any) -> None:
     """Design an excitation: multisine (crest factor minimised), odd or odd-odd random-phase
     multisine (nonlinear-distortion detection), stepped sine or chirp; write it as CSV and MAT (for
     a rig's player), a C header (for firmware) and a sweep-file skeleton that identify reads back
@@ -170,6 +221,29 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
       dualdob excite odd-odd --band 2-400Hz --df 1Hz --periods 8 --amplitude 5 -o oo
       dualdob excite --shape model.json --plan model.json --noise 2e-3 --target wn=0.1%
     """
+    req = ExciteRequest(**options)
+    fmts = _checked(kind, prefix, formats, req)
+    platform = load_platform(platform_path)
+    fs = platform.rates.fast_hz if req.fs_text is None else parse_quantity(req.fs_text, "frequency", "--fs")
+    lo, hi = _DEFAULT_BAND[req.experiment] if req.band is None else parse_band(req.band, "--band")
+    if hi >= fs / 2:
+        raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz reaches the Nyquist frequency {fs / 2:g} Hz of --fs "
+                                 f"{fs:g} Hz; lower the band's top or raise --fs")
+    targets = _targets(req.target_items) if req.target_items else None
+    e = _design(kind, req, platform, fs, (lo, hi))
+    plan = None if req.plan_path is None else _plan(e, req, platform, targets)
+    unit = EXPERIMENTS[req.experiment][1]
+    written = _write(e, prefix, fmts, unit, req.experiment, __version__)
+    doc = {"excitation": e.to_json(), "unit": unit, "experiment": req.experiment, "files": written,
+           "plan": None if plan is None else plan.to_json()}
+    if as_json:
+        echo_json(doc)
+        return
+    _print(e, unit, plan, written)
+
+
+def _checked(kind: str, prefix: str, formats: str, req: ExciteRequest) -> list[str]:
+    """The formats to write, after the checks that need no platform (each refusal names its option)."""
     fmts = [f.strip() for f in formats.split(",") if f.strip()]
     bad = [f for f in fmts if f not in _FORMATS]
     if bad or not fmts:
@@ -178,69 +252,62 @@ def command(kind: str, prefix: str, formats: str, platform_path: str | None, as_
     folder = Path(prefix).parent
     if not folder.is_dir() or not os.access(folder, os.W_OK):
         raise SpecificationError(f"-o {prefix}: folder {folder} does not exist or is not writable; choose another path")
-    if not (math.isfinite(amplitude) and amplitude > 0):
-        raise SpecificationError(f"--amplitude: {amplitude!r} must be a positive peak in the input's unit "
-                                 f"({EXPERIMENTS[experiment][1]}), e.g. --amplitude 1")
-    multisine = kind in dz.MULTISINE_KINDS
-    if not multisine:
-        for opt, val in (("--period", period_text), ("--df", df_text), ("--lines", lines), ("--shape", shape_path),
-                         ("--phases", phases)):
+    if not (math.isfinite(req.amplitude) and req.amplitude > 0):
+        raise SpecificationError(f"--amplitude: {req.amplitude!r} must be a positive peak in the input's unit "
+                                 f"({EXPERIMENTS[req.experiment][1]}), e.g. --amplitude 1")
+    if kind not in dz.MULTISINE_KINDS:
+        for opt, val in (("--period", req.period_text), ("--df", req.df_text), ("--lines", req.lines),
+                         ("--shape", req.shape_path), ("--phases", req.phases)):
             if val is not None:
                 raise SpecificationError(f"{opt} applies to multisines; a {kind} takes "
                                          f"{'--steps and --settle' if kind == 'stepped-sine' else '--duration'}")
-    if periods < 1:
-        raise SpecificationError(f"--periods: {periods} must be at least 1")
-    platform = load_platform(platform_path)
-    fs = platform.rates.fast_hz if fs_text is None else parse_quantity(fs_text, "frequency", "--fs")
-    lo, hi = _DEFAULT_BAND[experiment] if band is None else parse_band(band, "--band")
-    if hi >= fs / 2:
-        raise SpecificationError(f"--band: {lo:g}-{hi:g} Hz reaches the Nyquist frequency {fs / 2:g} Hz of --fs "
-                                 f"{fs:g} Hz; lower the band's top or raise --fs")
-    targets = _targets(target_items) if target_items else None
-    if (noise_spec is not None or target_items) and plan_path is None:
+    if req.periods < 1:
+        raise SpecificationError(f"--periods: {req.periods} must be at least 1")
+    if (req.noise_spec is not None or req.target_items) and req.plan_path is None:
         raise SpecificationError("--noise and --target go with --plan model.json")
-    unit = EXPERIMENTS[experiment][1]
-    if multisine:
+    return fmts
+
+
+def _design(kind: str, req: ExciteRequest, platform: Any, fs: float, band: tuple[float, float]) -> Any:
+    """The excitation of ``kind`` over ``band`` [Hz] at ``fs`` [Hz]."""
+    lo, hi = band
+    if kind in dz.MULTISINE_KINDS:
         family = {"multisine": "full", "odd": "odd", "odd-odd": "odd-odd"}[kind]
-        period_s = None if period_text is None else parse_quantity(period_text, "time", "--period")
-        df_hz = None if df_text is None else parse_quantity(df_text, "frequency", "--df")
+        period_s = None if req.period_text is None else parse_quantity(req.period_text, "time", "--period")
+        df_hz = None if req.df_text is None else parse_quantity(req.df_text, "frequency", "--df")
         if period_s is None and df_hz is None:
             period_s = math.ceil(fs / lo) / fs          # the shortest whole-sample period holding the lowest line
-        rule = lines or (DEFAULT_LINES if kind == "multisine" else "lin")
+        rule = req.lines or (DEFAULT_LINES if kind == "multisine" else "lin")
         grid = line_grid((lo, hi), fs, period_s=period_s, df_hz=df_hz, lines=rule, family=family)
-        rel = None if shape_path is None else _shape(shape_path, platform, experiment, grid.freq_hz, fs)
-        if shape_path is not None and shape_rule == "d-optimal":
-            grid, rel = _d_optimal(shape_path, grid, experiment)
-        e = dz.design_multisine(grid, amplitude, kind=kind, phases=phases, optimise=optimise, relative_amplitudes=rel,
-                                periods=periods, seed=seed, iterations=crest_iterations)
-    elif kind == "stepped-sine":
-        steps = _DEFAULT_STEPS[experiment] if n_steps is None else n_steps
+        rel = None if req.shape_path is None else _shape(req.shape_path, platform, req.experiment, grid.freq_hz, fs)
+        if req.shape_path is not None and req.shape_rule == "d-optimal":
+            grid, rel = _d_optimal(req.shape_path, grid, req.experiment)
+        return dz.design_multisine(grid, req.amplitude, kind=kind, phases=req.phases, optimise=req.optimise,
+                                   relative_amplitudes=rel, periods=req.periods, seed=req.seed,
+                                   iterations=req.crest_iterations)
+    if kind == "stepped-sine":
+        steps = _DEFAULT_STEPS[req.experiment] if req.n_steps is None else req.n_steps
         if steps < 2:
             raise SpecificationError(f"--steps: {steps} must be at least 2")
-        e = dz.stepped_sine(lo, hi, steps, amplitude, fs, settle_s=parse_quantity(settle_text, "time", "--settle"))
-    else:
-        e = dz.chirp(lo, hi, parse_quantity(duration_text, "time", "--duration"), amplitude, fs)
-    plan = None
-    if plan_path is not None:
-        psd, noise_txt = _noise(noise_spec, platform, experiment)
-        prior = load_model(plan_path)
-        if targets is None:
-            # "how many periods for 0.1 %" of the mode's frequency (Ga's wn, a resonant Gp's wv) or the lag T1;
-            # a structure's coefficients get no default target
-            fit = prior.Ga if experiment == "acceleration" else prior.Gp
-            have = () if fit is None else tuple(fit.params)
-            name = next((n for n in ("wn", "wv", "T1") if n in have), None)
-            targets = {} if name is None else {name: 1e-3}
-        from dualdob.app.plan import plan_experiment  # heavy, as in _d_optimal
+        return dz.stepped_sine(lo, hi, steps, req.amplitude, fs, settle_s=parse_quantity(req.settle_text, "time", "--settle"))
+    return dz.chirp(lo, hi, parse_quantity(req.duration_text, "time", "--duration"), req.amplitude, fs)
 
-        plan = plan_experiment(e, prior, psd, noise_txt, experiment=experiment, targets=targets)
-    written = _write(e, prefix, fmts, unit, experiment, __version__)
-    doc = {"excitation": e.to_json(), "unit": unit, "experiment": experiment, "files": written,
-           "plan": None if plan is None else plan.to_json()}
-    if as_json:
-        echo_json(doc)
-        return
-    _print(e, unit, plan, written)
+
+def _plan(e: Any, req: ExciteRequest, platform: Any, targets: dict[str, float] | None) -> Any:
+    """``--plan``: the fit's predicted parameter sds for ``e`` under the noise of ``--noise``."""
+    # the planner is heavy (HEAVY_IMPORTS): an excitation without a plan or a d-optimal shape runs without it
+    from dualdob.app.plan import plan_experiment
+
+    psd, noise_txt = _noise(req.noise_spec, platform, req.experiment)
+    prior = load_model(req.plan_path)
+    if targets is None:
+        # "how many periods for 0.1 %" of the mode's frequency (Ga's wn, a resonant Gp's wv) or the lag T1;
+        # a structure's coefficients get no default target
+        fit = prior.Ga if req.experiment == "acceleration" else prior.Gp
+        have = () if fit is None else tuple(fit.params)
+        name = next((n for n in ("wn", "wv", "T1") if n in have), None)
+        targets = {} if name is None else {name: 1e-3}
+    return plan_experiment(e, prior, psd, noise_txt, experiment=req.experiment, targets=targets)
 
 
 def _write(e: Any, prefix: str, fmts: list[str], unit: str, experiment: str, version: str) -> list[str]:
