@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ from dualdob.sniff import expect
 from .options import echo_json, json_option, platform_option, shown_path
 from .quantities import parse_quantity, parse_transfer
 
-__all__ = ["command"]
+__all__ = ["command", "InitOptions"]
 
 #: Noise options -> SensorNoise field.
 _NOISE_OPTIONS = {
@@ -124,6 +124,48 @@ def _echo_init(res: Any, output: str, pname: str, source: str, notes: list[str])
         click.echo(f"note: {n}")
 
 
+@dataclass(frozen=True)
+class InitOptions:
+    """The options of ``dualdob platform init`` that describe the rig, as given (texts with units unparsed).
+
+    Attributes
+    ----------
+    model_path, ga_text, gp_text : str or None
+        The plant: ``--from`` model.json, or ``--ga`` (and ``--gp``) transfer functions.
+    fast_hz, ccd_hz : str
+        The rates (``2kHz``, ``50Hz``).
+    latency : int
+        CCD latency [whole frames].
+    ca_text, cv_text, cp_text : str or None
+        The rig's controllers.
+    design_loops : bool
+        Design the controllers for the crossovers instead.
+    crossover_a, crossover_v, crossover_p : str or None
+        The crossovers (None: the defaults).
+    accel_noise_density, accel_bias_random_walk, gyro_arw, gyro_bias_random_walk, ccd_noise_rms : float or None
+        Sensor noise (None: the reference platform's, marked DEFAULT).
+    """
+
+    model_path: str | None
+    ga_text: str | None
+    gp_text: str | None
+    fast_hz: str
+    ccd_hz: str
+    latency: int
+    ca_text: str | None
+    cv_text: str | None
+    cp_text: str | None
+    design_loops: bool
+    crossover_a: str | None
+    crossover_v: str | None
+    crossover_p: str | None
+    accel_noise_density: float | None
+    accel_bias_random_walk: float | None
+    gyro_arw: float | None
+    gyro_bias_random_walk: float | None
+    ccd_noise_rms: float | None
+
+
 @command.command("init")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default="platform.toml", show_default=True,
               help="Platform file to write.")
@@ -151,12 +193,7 @@ def _echo_init(res: Any, output: str, pname: str, source: str, notes: list[str])
 @click.option("--gyro-bias-random-walk", type=float, default=None, help="Gyro bias random walk [(rad/s)/sqrt(s)].")
 @click.option("--ccd-noise-rms", type=float, default=None, help="CCD centroid noise per frame [rad rms].")
 @json_option
-def init(output: str, name: str | None, description: str | None, model_path: str | None, ga_text: str | None,
-         gp_text: str | None, fast_hz: str, ccd_hz: str, latency: int, ca_text: str | None, cv_text: str | None,
-         cp_text: str | None, design_loops: bool, crossover_a: str | None, crossover_v: str | None,
-         crossover_p: str | None, accel_noise_density: float | None, accel_bias_random_walk: float | None,
-         gyro_arw: float | None, gyro_bias_random_walk: float | None, ccd_noise_rms: float | None,
-         as_json: bool) -> None:
+def init(output: str, name: str | None, description: str | None, as_json: bool, **options: Any) -> None:
     """Write a commented platform file (TOML, with units) for a rig.
 
     The plant comes from an identified model (--from model.json) or transfer functions (--ga,
@@ -169,20 +206,22 @@ def init(output: str, name: str | None, description: str | None, model_path: str
     Example:
       dualdob platform init --from model.json --fast-hz 2kHz --ccd-hz 50 --ccd-latency-frames 1 --design-loops -o rig.toml
     """
-    fast = parse_quantity(fast_hz, "frequency", "--fast-hz")
-    ccd = parse_quantity(ccd_hz, "frequency", "--ccd-hz")
-    Ga, Gp, ga_delay, gp_delay, source, stamp = _plant(model_path, ga_text, gp_text)
+    o = InitOptions(**options)
+    model_path = o.model_path
+    Ga, Gp, ga_delay, gp_delay, source, stamp = _plant(model_path, o.ga_text, o.gp_text)
     notes: list[str] = []
-    ctl_text = {"Ca": ca_text, "Cv": cv_text, "Cp": cp_text}
+    ctl_text = {"Ca": o.ca_text, "Cv": o.cv_text, "Cp": o.cp_text}
     ctl = {k: parse_transfer(v, f"--{k.lower()}") for k, v in ctl_text.items() if v is not None}
-    xo = _crossovers(design_loops, {"acceleration": crossover_a, "velocity": crossover_v, "position": crossover_p})
-    given = {"accel_noise_density": accel_noise_density, "accel_bias_instability": accel_bias_random_walk,
-             "gyro_arw": gyro_arw, "gyro_bias_instability": gyro_bias_random_walk, "ccd_noise_rms": ccd_noise_rms}
+    xo = _crossovers(o.design_loops, {"acceleration": o.crossover_a, "velocity": o.crossover_v,
+                                      "position": o.crossover_p})
+    given = {"accel_noise_density": o.accel_noise_density, "accel_bias_instability": o.accel_bias_random_walk,
+             "gyro_arw": o.gyro_arw, "gyro_bias_instability": o.gyro_bias_random_walk, "ccd_noise_rms": o.ccd_noise_rms}
     noise = {k: v for k, v in ((k, _positive(v, _NOISE_OPTIONS[k])) for k, v in given.items()) if v is not None}
     pname = name or Path(output).stem
-    req = InitRequest(name=pname, fast_hz=fast, ccd_hz=ccd, ccd_latency_frames=latency, Ga=Ga, Gp=Gp,
-                      plant_source=source, Gp_delay_s=gp_delay, Ga_delay_s=ga_delay, controllers=ctl,
-                      controller_text={k: v for k, v in ctl_text.items() if v}, design=design_loops, crossovers_hz=xo,
+    req = InitRequest(name=pname, fast_hz=parse_quantity(o.fast_hz, "frequency", "--fast-hz"),
+                      ccd_hz=parse_quantity(o.ccd_hz, "frequency", "--ccd-hz"), ccd_latency_frames=o.latency, Ga=Ga,
+                      Gp=Gp, plant_source=source, Gp_delay_s=gp_delay, Ga_delay_s=ga_delay, controllers=ctl,
+                      controller_text={k: v for k, v in ctl_text.items() if v}, design=o.design_loops, crossovers_hz=xo,
                       noise=noise, description=description or "")
     res = build_platform(req)
     if Gp is not None and stamp is not None:
