@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
@@ -27,7 +29,7 @@ from dualdob.stages import stage
 from .options import echo_json, json_option, platform_option
 from .quantities import parse_freqs
 
-__all__ = ["command"]
+__all__ = ["command", "VerifyOptions"]
 
 _log = logging.getLogger("dualdob.verify")
 
@@ -41,6 +43,42 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
     if fmt == "f64":
         return dd
     return quantized_design(dd, _COEFS[fmt])
+
+
+@dataclass(frozen=True)
+class VerifyOptions:
+    """The options of ``dualdob verify`` that set up the runs.
+
+    Attributes
+    ----------
+    freqs : str
+        Disturbance frequencies [Hz], a comma list.
+    amplitude : float
+        Disturbance amplitude [rad].
+    duration : float
+        Simulated time per run [s].
+    seed : int
+        Noise seed (the first of ``runs`` with a PSD).
+    no_noise, saturate, discrete : bool
+        Noise-free sensors; clip and quantise u; run the firmware coefficients.
+    fmt : str or None
+        Coefficients of the discrete filters (None: f64, or the default target with ``discrete``).
+    psd_path : str or None
+        Random base motion with this spectrum instead of sinusoids.
+    runs : int
+        With ``psd_path``: the number of seeds.
+    """
+
+    freqs: str
+    amplitude: float
+    duration: float
+    seed: int
+    no_noise: bool
+    saturate: bool
+    discrete: bool
+    fmt: str | None
+    psd_path: str | None
+    runs: int
 
 
 @click.command("verify")
@@ -73,9 +111,8 @@ def _discrete(platform, design, fmt: str):  # noqa: ANN001, ANN202 - thin CLI he
                    "simulated line-of-sight RMS beside the predicted jitter budget.")
 @click.option("--runs", type=click.IntRange(min=1), default=4, show_default=True,
               help="With --disturbance-psd: seeds SEED, SEED+1, ... (independent base motion and noise).")
-def command(design_path: str | None, paper: bool, platform_path: str | None, freqs: str, amplitude: float,
-            duration: float, seed: int, no_noise: bool, saturate: bool, discrete: bool, fmt: str, as_json: bool,
-            plot_path: str | None, quiet: bool, psd_path: str | None, runs: int) -> None:
+def command(design_path: str | None, paper: bool, platform_path: str | None, as_json: bool, plot_path: str | None,
+            quiet: bool, **options: Any) -> None:
     """Residual line-of-sight error under sinusoidal base motion for NO-DOB, ACC-DOB and
     Dual-DOB (RMS and peak after transients), printed like the paper's Table 1.
 
@@ -101,27 +138,28 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
         expect(path, {"design"}, "verify")
 
         design = load_design(path)
-    f = parse_freqs(freqs)
+    o = VerifyOptions(**options)
+    f = parse_freqs(o.freqs)
     if plot_path:
         check_image_path(plot_path)
-    if fmt is None:
-        fmt = DEFAULT_TARGET if discrete else "f64"
+    fmt = o.fmt or (DEFAULT_TARGET if o.discrete else "f64")
     psd = None
-    if psd_path:
-        expect(psd_path, {"table"}, "verify --disturbance-psd")
-        psd = read_psd(psd_path)
-        if plot_path or saturate:
+    if o.psd_path:
+        expect(o.psd_path, {"table"}, "verify --disturbance-psd")
+        psd = read_psd(o.psd_path)
+        if plot_path or o.saturate:
             raise SpecificationError("--disturbance-psd runs the linear loop without traces; drop --plot/--saturate")
     dd = _discrete(platform, design, fmt) if fmt != "f64" else None
     if psd is not None:
-        _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_json, quiet)
+        _jitter(platform, design, psd, dd, fmt, o, as_json, quiet)
         return
+    duration, seed, no_noise, amplitude = o.duration, o.seed, o.no_noise, o.amplitude
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     with stage(_log, f"simulate {len(f)} disturbance frequencies x 3 structures, {duration:g} s each ({fmt} filters)"), \
             progress_reporter(3 * len(f) * n_fast, "verifying", quiet=quiet) as advance:
         res = api.verify(design, platform=platform, freqs_hz=f, amplitude=amplitude, duration_s=duration, seed=seed,
-                         noise=not no_noise, discrete=dd, keep_traces=bool(plot_path), saturation=saturate,
-                         quantization=saturate, progress=advance)
+                         noise=not no_noise, discrete=dd, keep_traces=bool(plot_path), saturation=o.saturate,
+                         quantization=o.saturate, progress=advance)
     res.settings["format"] = fmt
     if plot_path:
         with stage(_log, f"plot {plot_path}"):
@@ -144,8 +182,10 @@ def command(design_path: str | None, paper: bool, platform_path: str | None, fre
         click.echo(f"wrote {plot_path}")
 
 
-def _jitter(platform, design, psd, dd, fmt, seed, runs, duration, no_noise, as_json, quiet):  # noqa: ANN001, ANN202, PLR0913
+def _jitter(platform: Any, design: Any, psd: Any, dd: Any, fmt: str, o: VerifyOptions, as_json: bool,
+            quiet: bool) -> None:
     """``verify --disturbance-psd``: simulated RMS beside the predicted budget."""
+    seed, runs, duration, no_noise = o.seed, o.runs, o.duration, o.no_noise
 
     n_fast = int(round(duration * platform.rates.fast_hz)) if duration > 0 else 0
     seeds = list(range(seed, seed + runs))
