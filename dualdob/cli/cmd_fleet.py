@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from dualdob.tuning.runoptions import RunOptions
 from .options import platform_option
 from .quantities import parse_band, parse_freqs, parse_quantity
 
-__all__ = ["command"]
+__all__ = ["command", "FleetRunOptions"]
 
 #: The options' defaults are the record's (one place for them).
 _DEFAULTS = UnitOptions()
@@ -56,26 +57,68 @@ def _progress(quiet: bool, total: int):  # type: ignore[no-untyped-def]
     return update, lambda: bar.__exit__(None, None, None)
 
 
-def _unit_options(band: str, starts: int, budget_s: float, do_verify: bool, verify_freqs: str, verify_duration: str,
-                  formats: str, gp_form: str, identify_only: bool, workers: int | None, alpha: float,
-                  connect_timeout: str) -> tuple[UnitOptions, float]:
+@dataclass(frozen=True)
+class FleetRunOptions:
+    """The options of ``dualdob fleet run`` that set what each unit runs and how the lot is judged.
+
+    Attributes
+    ----------
+    band : str
+        Design band (``1-20Hz``).
+    starts : int
+        Starts of each unit's tune.
+    budget_s : float
+        Each unit's tune budget [s].
+    do_verify : bool
+        Verify each design in the time domain.
+    verify_freqs, verify_duration : str
+        The verification's frequencies and run length (texts with units).
+    formats : str
+        Firmware formats, a comma list.
+    gp_form : str
+        Structure of each unit's Gp~.
+    identify_only : bool
+        Identify, and stop there.
+    workers : int or None
+        Local worker processes (None: one per core).
+    alpha : float
+        Outlier test's level.
+    connect_timeout : str
+        Connection and handshake limit of a ``--scheduler`` (a time).
+    """
+
+    band: str
+    starts: int
+    budget_s: float
+    do_verify: bool
+    verify_freqs: str
+    verify_duration: str
+    formats: str
+    gp_form: str
+    identify_only: bool
+    workers: int | None
+    alpha: float
+    connect_timeout: str
+
+
+def _unit_options(o: FleetRunOptions) -> tuple[UnitOptions, float]:
     """Every unit's options and the connect timeout [s], the options checked."""
-    lo, hi = parse_band(band, "--band")
-    run_options = RunOptions(starts=starts, budget_s=budget_s)
+    lo, hi = parse_band(o.band, "--band")
+    run_options = RunOptions(starts=o.starts, budget_s=o.budget_s)
     run_options.validate()
-    if workers is not None and workers < 1:
-        raise SpecificationError(f"--workers: {workers} must be at least 1")
-    if not (0 < alpha < 1):
-        raise SpecificationError(f"--alpha: {alpha:g} must lie in (0, 1), e.g. 0.01")
-    timeout = parse_quantity(connect_timeout, "time", "--connect-timeout")
-    vf = [float(f) for f in parse_freqs(verify_freqs, "--verify-freqs")]
-    vd = parse_quantity(verify_duration, "time", "--verify-duration")
-    fmts = tuple(f.strip() for f in formats.split(",") if f.strip())
+    if o.workers is not None and o.workers < 1:
+        raise SpecificationError(f"--workers: {o.workers} must be at least 1")
+    if not (0 < o.alpha < 1):
+        raise SpecificationError(f"--alpha: {o.alpha:g} must lie in (0, 1), e.g. 0.01")
+    timeout = parse_quantity(o.connect_timeout, "time", "--connect-timeout")
+    vf = [float(f) for f in parse_freqs(o.verify_freqs, "--verify-freqs")]
+    vd = parse_quantity(o.verify_duration, "time", "--verify-duration")
+    fmts = tuple(f.strip() for f in o.formats.split(",") if f.strip())
     bad = [f for f in fmts if f not in ("f32", "q31", "q15")]
     if bad or not fmts:
-        raise SpecificationError(f"--format: {','.join(bad) or formats!r} unknown; use f32, q31 and/or q15")
-    return (UnitOptions(band_hz=(lo, hi), run=run_options, verify=do_verify, verify_freqs_hz=tuple(vf),
-                        verify_duration_s=vd, formats=fmts, gp_form=gp_form, identify_only=identify_only, seed=0),
+        raise SpecificationError(f"--format: {','.join(bad) or o.formats!r} unknown; use f32, q31 and/or q15")
+    return (UnitOptions(band_hz=(lo, hi), run=run_options, verify=o.do_verify, verify_freqs_hz=tuple(vf),
+                        verify_duration_s=vd, formats=fmts, gp_form=o.gp_form, identify_only=o.identify_only, seed=0),
             timeout)
 
 
@@ -121,9 +164,8 @@ def _echo_run(n_units: int, res: Any, report: Any, alpha: float, out: Path) -> N
 @click.option("--alpha", type=float, default=0.01, show_default=True,
               help="Outliers: probability that a lot without a defect shows a false outlier.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def run(input_dir: str, output: str, platform_path: str | None, band: str, starts: int, budget_s: float,
-        do_verify: bool, verify_freqs: str, verify_duration: str, formats: str, gp_form: str, identify_only: bool,
-        workers: int | None, scheduler: str | None, connect_timeout: str, alpha: float, quiet: bool) -> None:
+def run(input_dir: str, output: str, platform_path: str | None, scheduler: str | None, quiet: bool,
+        **fields: Any) -> None:
     """Identify, tune, (verify) and export every unit of INPUT_DIR (one <unit>.h5 sweep each) on Dask.
 
     A rerun skips the units whose outputs are complete and whose sweep, platform and
@@ -137,8 +179,9 @@ def run(input_dir: str, output: str, platform_path: str | None, band: str, start
       dualdob fleet run sweeps -o fleet --workers 2 --verify
       dualdob fleet run sweeps -o fleet --scheduler tcp://10.0.0.5:8786
     """
-    options, timeout = _unit_options(band, starts, budget_s, do_verify, verify_freqs, verify_duration, formats, gp_form,
-                                     identify_only, workers, alpha, connect_timeout)
+    o = FleetRunOptions(**fields)
+    options, timeout = _unit_options(o)
+    workers, alpha, identify_only, do_verify = o.workers, o.alpha, o.identify_only, o.do_verify
     lo, hi = options.band_hz
     vf = options.verify_freqs_hz
     platform = load_platform(platform_path)          # a bad platform file is refused before any work
