@@ -4,6 +4,8 @@ run, the gimbal's sweep and model): each made once, used read only (copy before 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import settings
@@ -51,8 +53,9 @@ class CliResult:
         self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
 
 
-def run_cli_inprocess(*args: str) -> CliResult:
-    """Run ``dualdob ARGS`` in this process (fast: no interpreter start-up, no re-imports).
+def run_cli_inprocess(*args: str, cwd: Path | str | None = None) -> CliResult:
+    """Run ``dualdob ARGS`` in this process (fast: no interpreter start-up, no re-imports), in the
+    folder ``cwd`` (default: the current one).
 
     Exit status and streams are those a shell would see: ``main`` converts input errors to
     one stderr line and ``SystemExit(2)``.
@@ -64,7 +67,8 @@ def run_cli_inprocess(*args: str) -> CliResult:
 
     out, err = io.StringIO(), io.StringIO()
     code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+    here = contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext()
+    with here, contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
             main(list(args))
         except SystemExit as exc:

@@ -12,7 +12,6 @@ larger, leaving room for another BLAS or scipy's L-BFGS taking a different path.
 
 from __future__ import annotations
 
-import contextlib
 import re
 import shlex
 import sys
@@ -58,8 +57,7 @@ def _run_here(cmd: str, d: Path) -> str:
     """``gen.run(cmd, d)`` in this process: what the command prints on stdout, stripped at the end."""
     args = shlex.split(cmd)
     assert args[0] == "dualdob", cmd
-    with contextlib.chdir(d):
-        r = run_cli_inprocess(*args[1:])
+    r = run_cli_inprocess(*args[1:], cwd=d)
     assert r.returncode == 0, f"{cmd}: exit {r.returncode}\n{r.stderr}"
     return r.stdout.rstrip()
 

@@ -4,7 +4,6 @@ the continuous |1 - Ga~ Cfa|, and bad input fails cleanly."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import re
 import shutil
@@ -595,8 +594,7 @@ def _run_here(args, cwd):
     # warning lines of the whole export path, imports included
     # (test_cli_prints_each_export_warning_once), and a refusal on the real entry point
     # (test_uncancelled_integrator_in_observer_is_an_error)
-    with contextlib.chdir(cwd):
-        return run_cli_inprocess("export", *args)
+    return run_cli_inprocess("export", *args, cwd=cwd)
 
 
 def test_cli_writes_header_and_json(tmp_path):

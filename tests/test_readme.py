@@ -9,7 +9,6 @@ are not compared.
 
 from __future__ import annotations
 
-import contextlib
 import re
 import subprocess
 import sys
@@ -29,8 +28,7 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 def _in_process(args: list[str], cwd: Path):
     # the figures and the transcript are what the commands print, not how a process starts: run them
     # here, in ``cwd``
-    with contextlib.chdir(cwd):
-        return run_cli_inprocess(*args)
+    return run_cli_inprocess(*args, cwd=cwd)
 
 
 @pytest.fixture(scope="module")

@@ -102,19 +102,16 @@ def test_docs_list_the_auto_candidates():
 def velocity_record(tmp_path_factory):
     """The velocity experiment of docs/experiment.md, step 7 (a 29-line multisine, 8 periods, on the
     reference platform's simulated rig, seed 2)."""
-    import contextlib
-
     from dualdob.sweepfile import read_sweep
 
     from .conftest import run_cli_inprocess
 
     d = tmp_path_factory.mktemp("velocity")
-    with contextlib.chdir(d):
-        for args in (("excite", "--experiment", "velocity", "--band", "1-100Hz", "--df", "1Hz", "--lines", "log:40",
-                      "--periods", "8", "--amplitude", "0.5", "-o", "vel", "--formats", "h5"),
-                     ("simulate", "sweep", "--excitation", "vel.h5", "-o", "vrig.h5", "--seed", "2")):
-            r = run_cli_inprocess(*args)
-            assert r.returncode == 0, r.stderr
+    for args in (("excite", "--experiment", "velocity", "--band", "1-100Hz", "--df", "1Hz", "--lines", "log:40",
+                  "--periods", "8", "--amplitude", "0.5", "-o", "vel", "--formats", "h5"),
+                 ("simulate", "sweep", "--excitation", "vel.h5", "-o", "vrig.h5", "--seed", "2")):
+        r = run_cli_inprocess(*args, cwd=d)
+        assert r.returncode == 0, r.stderr
     return read_sweep(d / "vrig.h5")
 
 
