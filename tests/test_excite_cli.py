@@ -191,9 +191,10 @@ def test_d_optimal_weights_meet_the_equivalence_theorem(tmp_path) -> None:  # no
         return np.einsum("k,kij,kil->jl", wt, Jr, Jr)
 
     d = np.einsum("kij,jl,kil->k", Jr, np.linalg.inv(info(w)), Jr)
-    # the multiplicative algorithm converges to max d = 4 from above; after 3000 steps and the
-    # 1 % drop it sits within a few per cent (measured 4.02)
-    assert 4.0 - 1e-9 <= d.max() < 4.2
+    # the convex program's optimum, to the solver's tolerance, and after the 1 % drop (weights off the
+    # support are below 1e-4 of the largest): measured 4.00007, so 4.001 is a 15x margin on the excess
+    # (the multiplicative algorithm's 3000 steps gave 4.02)
+    assert 4.0 - 1e-9 <= d.max() < 4.001
     assert np.linalg.det(info(w)) > 10 * np.linalg.det(info(np.full(f.size, 1 / f.size)))
 
 

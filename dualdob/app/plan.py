@@ -31,10 +31,16 @@ object's lines ``w/v`` turned into
 variance ``/ w^2``).
 
 :func:`d_optimal_weights` spreads the power of a multisine over candidate lines so as to maximise
-the determinant of the Fisher information of the relative parameters (D-optimal design), by the
-multiplicative algorithm of Silvey, Titterington and Torsney (1978): ``w_k <- w_k d_k / n`` with
-``d_k = trace(J_k F^{-1} J_k^T)`` the sensitivity of line ``k`` and ``n`` the number of parameters; at the
-optimum ``max_k d_k = n`` (Kiefer-Wolfowitz), which the iteration approaches monotonically.
+the determinant of the Fisher information of the relative parameters (D-optimal design): the
+convex program ``max log det F(w)``, ``F(w) = sum_k w_k J_k^T J_k``, over the simplex (cvxpy,
+Clarabel), with ``F`` whitened by the flat design's information so that the program is well
+scaled (``log det`` changes by a constant). At the optimum ``max_k d_k = n`` with
+``d_k = trace(J_k F^{-1} J_k^T)`` (Kiefer-Wolfowitz). The multiplicative algorithm of Silvey,
+Titterington and Torsney (1978), ``w_k <- w_k d_k / n``, reaches the same determinant
+(D-efficiency 0.99976 after 3000 steps on the bench's prior) but not the same weights: near a
+support point between grid lines its mass spreads over some twenty lines and moves only slowly,
+so a drop threshold cuts a different number of them for a slightly different model. The convex
+program's weights off the support are below 1e-4 of the largest (4 lines on that prior).
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping
 
+import cvxpy as cp
 import numpy as np
 
 from dualdob.errors import SpecificationError
@@ -425,7 +432,7 @@ def plan_experiment(e: Excitation, model: ModelFile, psd: Callable[[np.ndarray],
 
 
 def d_optimal_weights(model: ModelFile, freq_hz: np.ndarray, psd: Callable[[np.ndarray], np.ndarray] | None = None, *,
-                      iterations: int = 3000, drop: float = 1e-2, check_lines: int = 0,
+                      drop: float = 1e-2, check_lines: int = 0,
                       check_fraction: float = 0.1) -> np.ndarray:
     """Power weights (summing to 1) of candidate lines ``freq_hz`` [Hz] for the D-optimal design of
     the prior ``Ga``'s free parameters; weights below ``drop`` times the largest are set to 0.
@@ -458,12 +465,21 @@ def d_optimal_weights(model: ModelFile, freq_hz: np.ndarray, psd: Callable[[np.n
         J = J / np.sqrt(np.asarray(psd(f), float))[:, None]
     Jr = np.stack([J.real, J.imag], axis=1)                       # lines x 2 x params
     n = len(free)
-    w = np.full(f.size, 1.0 / f.size)
-    for _ in range(int(iterations)):
-        F = np.einsum("k,kij,kil->jl", w, Jr, Jr)
-        d = np.einsum("kij,jl,kil->k", Jr, np.linalg.inv(F), Jr)
-        w = w * d / n
-        w /= w.sum()
+    M = np.einsum("kij,kil->kjl", Jr, Jr)                          # each line's information
+    refusal = ("{shape_rule} d-optimal: Ga's free parameters cannot all be told apart on these lines ({what}); "
+               "widen the band or use {shape_rule} snr")
+    try:
+        L = np.linalg.cholesky(np.linalg.inv(M.mean(axis=0)))      # whitening by the flat design's
+    except np.linalg.LinAlgError:
+        raise SpecificationError.on(None, refusal.replace("{what}", "the flat design's information is singular")) from None
+    Mw = np.einsum("ja,kjl,lb->kab", L, M, L).reshape(f.size, n * n)
+    wv = cp.Variable(f.size, nonneg=True)
+    F = cp.reshape(Mw.T @ wv, (n, n), order="F")
+    prob = cp.Problem(cp.Maximize(cp.log_det((F + F.T) / 2)), [cp.sum(wv) == 1])
+    prob.solve(solver=cp.CLARABEL)
+    if wv.value is None:
+        raise SpecificationError.on(None, refusal.replace("{what}", f"the design program ends {prob.status}"))
+    w = np.maximum(np.asarray(wv.value, float), 0.0)
     w = np.where(w >= drop * w.max(), w, 0.0)
     w = w / w.sum()
     if check_lines:
