@@ -214,3 +214,13 @@ def test_a_rigs_csv_with_the_skeletons_lines(cli, tmp_path) -> None:  # noqa: AN
     r = cli("identify", str(tmp_path / "rig.csv"), "--fs", "4000", "--lines-from", p + ".h5", "-o",
             str(tmp_path / "m2.json"))
     assert r.returncode == 2 and "designed at 5000 Hz" in r.stderr and not (tmp_path / "m2.json").exists()
+
+
+def test_d_optimal_refuses_lines_that_cannot_tell_the_parameters_apart(tmp_path) -> None:  # noqa: ANN001
+    # one line gives 2 real equations for Ga's 4 parameters: no design on it has a regular information
+    from dualdob.app.plan import d_optimal_weights
+    from dualdob.errors import SpecificationError
+
+    _ga_model(tmp_path / "prior.json")
+    with pytest.raises(SpecificationError, match="cannot all be told apart on these lines"):
+        d_optimal_weights(load_model(tmp_path / "prior.json"), np.array([10.0]))
