@@ -8,8 +8,6 @@ process that the top-level help loads neither a command module nor scipy.
 
 from __future__ import annotations
 
-import doctest
-import importlib
 import json
 import pkgutil
 import subprocess
@@ -18,7 +16,6 @@ import sys
 import click
 
 import dualdob.cli
-from dualdob.cli import commands
 from dualdob.cli.commands import COMMANDS, command_at, load_command
 from dualdob.cli.main import cli
 
@@ -67,11 +64,6 @@ def test_command_at_walks_groups_and_refuses_unknown_words():
     assert command_at(("tune", "anything")) is None      # tune is not a group
     assert command_at(()) is None
     assert cli.get_command(click.Context(cli), "nonesuch") is None
-
-
-def test_doctests():
-    res = doctest.testmod(importlib.import_module(commands.__name__), optionflags=doctest.ELLIPSIS)
-    assert res.attempted > 0 and res.failed == 0
 
 
 def test_excite_loads_neither_scipy_signal_nor_the_identification_stack():

@@ -218,7 +218,8 @@ def test_layer_of_every_package_is_declared():
 #: Modules whose numpydoc Examples are run (the application layer's public API and its helpers).
 DOCTEST_MODULES = ["dualdob.app.api", "dualdob.app.report", "dualdob.app.figures", "dualdob.plotting",
                    "dualdob.stages", "dualdob.sniff", "dualdob.gaform", "dualdob.velocity", "dualdob.lti",
-                   "dualdob.lazy", "dualdob.errors", "dualdob.cli.optionnames", "dualdob.tuning.designio"]
+                   "dualdob.lazy", "dualdob.errors", "dualdob.cli.optionnames", "dualdob.tuning.designio",
+                   "dualdob.sysid.gaform", "dualdob.app.plan", "dualdob.cli.commands"]
 
 
 @pytest.mark.parametrize("name", DOCTEST_MODULES)
