@@ -66,21 +66,21 @@ DEFERRED = "# deferred:"
 #: The modules a function may import, each with the reason it waits: heavy packages (a tenth of a
 #: second or more after what a command has already loaded) that only some runs need, and dualdob's
 #: own modules that stand for one of them. Every other import is at module level, the cheap
-#: third-party ones too (after scipy: cvxpy 72 ms, h5py 25 ms, scipy.io, pyuff, cmsisdsp under 15 ms);
-#: tests/test_layers.py holds the rule, bench/results/bench_imports.txt the figures.
+#: third-party ones too (cvxpy, h5py, scipy.io, pyuff, cmsisdsp: under a tenth of a second after
+#: scipy); tests/test_layers.py holds the rule, bench/results/bench_imports.txt every figure.
 HEAVY_IMPORTS: dict[str, str] = {
     "dask": "the fleet's cluster, only for `fleet run`",
     "distributed": "the fleet's cluster, only for `fleet run`",
-    "numba": "the compiled simulation kernel (0.14 s), only for long simulations",
+    "numba": "the compiled simulation kernel, only for long simulations",
     "dualdob.sim.compiled": "dualdob's numba kernel",
-    "matplotlib": "figures (0.45 s), only for --plot and the report",
-    "control": "python-control (0.43 s with its matplotlib), only for the continuous-time checks",
+    "matplotlib": "figures, only for --plot and the report",
+    "control": "python-control (with its matplotlib), only for the continuous-time checks",
     "dualdob.loops.closedloop": "python-control's interconnections (as `control`)",
     "dualdob.loops.analysis": "the analysis on python-control (as `control`)",
     "dualdob.app.plan": "the experiment planner on the identification stack (scipy.signal), only for excite --plan "
                         "and --shape-rule d-optimal",
-    "scipy.signal": "0.4-0.55 s after numpy and scipy.optimize (it imports scipy.stats); `dualdob excite` runs "
-                    "without it (bench/results/bench_excite.txt)",
+    "scipy.signal": "with the scipy.stats it imports; `dualdob excite` runs without it (its 1 s target: "
+                    "bench/results/bench_excite.txt)",
 }
 
 

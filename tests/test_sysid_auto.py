@@ -139,5 +139,5 @@ def test_auto_tries_one_zero_fewer_where_the_leading_zero_is_not_told_from_0(vel
     assert with_step.quality["chi2_per_dof"] < 2.0
     without = _gp_auto(velocity_record, False, monkeypatch)
     assert without.quality["form_choice"]["chosen"] == "resonant"
-    # 571 measured: a fit that misses the lines by 100x its noise, whatever the seed's spread
-    assert without.quality["chi2_per_dof"] > 100
+    # 571 measured: a fit that misses the lines; 20 is 28x below it and 12x above the 99.9 % point (1.6)
+    assert without.quality["chi2_per_dof"] > 20

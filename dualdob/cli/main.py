@@ -107,12 +107,10 @@ class _LazyGroup(click.Group):
         return None if cmd is None else _add_common_options(cmd, (name,))
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
-        # click's own lists each command's get_short_help_str, which would import every module
-        limit = formatter.width - 6 - max(map(len, COMMANDS))
-        # a bare Command holding the table's text shortens it as click shortens the command's own
-        rows = [(w, click.Command(w, help=e.short_help).get_short_help_str(limit)) for w, e in COMMANDS.items()]
-        with formatter.section("Commands"):
-            formatter.write_dl(rows)
+        # click's own would look up (import) every command for its short help: a group of bare
+        # commands holding the table's texts is drawn by click itself instead
+        stand_ins = click.Group(self.name, commands={w: click.Command(w, help=e.short_help) for w, e in COMMANDS.items()})
+        stand_ins.format_commands(ctx, formatter)
 
 
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -11,7 +11,6 @@ its choice, the figures of every structure tried and the reason in ``quality["fo
 
 from __future__ import annotations
 
-import re
 from dataclasses import replace
 from typing import Any, Callable, Mapping, Sequence
 
@@ -209,10 +208,12 @@ def fewer_zeros(spec: str, spanning: Sequence[str]) -> str | None:
     >>> fewer_zeros("rational:3/1+delay", ["b1", "b0"])
     'rational:3/0+delay'
     """
-    m = re.fullmatch(r"rational:(\d+)/(\d+)(.*)", spec)
-    if m is None or int(m[2]) < 1 or f"b{int(m[2])}" not in spanning:
+    if not spec.startswith("rational:"):
         return None
-    return f"rational:{m[1]}/{int(m[2]) - 1}{m[3]}"
+    st = parse_structure(spec)
+    if st.n_zeros < 1 or f"b{st.n_zeros}" not in spanning:
+        return None
+    return replace(st, n_zeros=st.n_zeros - 1).spec
 
 
 def choose_structure(candidates: Sequence[str], fit_one: Callable[[str], FittedModel], name: str,
